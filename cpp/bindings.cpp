@@ -1,0 +1,115 @@
+// The one place that knows Python: nanobind bindings of the Eigen-only kernels.
+#include <nanobind/eigen/dense.h>
+#include <nanobind/eigen/sparse.h>
+#include <nanobind/nanobind.h>
+#include <nanobind/ndarray.h>
+#include <nanobind/stl/tuple.h>
+#include <nanobind/stl/shared_ptr.h>
+#include <nanobind/stl/vector.h>
+
+#include "karcher.hpp"
+#include "ldlt.hpp"
+#include "shonan_factor.hpp"
+#include "so.hpp"
+
+namespace nb = nanobind;
+using namespace shonan;
+
+namespace {
+
+// Generators are cached per level: the factor callbacks call the kernels millions of times.
+const std::vector<Generator>& generators(int p) {
+  static std::vector<std::vector<Generator>> cache;
+  if (p < 2 || p > 64) throw std::invalid_argument("SO(p) needs 2 <= p <= 64");
+  if (static_cast<int>(cache.size()) <= p) cache.resize(p + 1);
+  if (cache[p].empty()) cache[p] = so_generators(p);
+  return cache[p];
+}
+
+// A read-only column-major float64 matrix from numpy, viewed without a copy (nanobind
+// converts arrays of another layout or dtype first).
+using MatrixArg = nb::ndarray<const double, nb::ndim<2>, nb::f_contig, nb::device::cpu>;
+using ConstMap = Eigen::Map<const Matrix>;
+ConstMap view(const MatrixArg& a) {
+  return ConstMap(a.data(), static_cast<Eigen::Index>(a.shape(0)),
+                  static_cast<Eigen::Index>(a.shape(1)));
+}
+
+using OutArray = nb::ndarray<double, nb::ndim<2>, nb::f_contig, nb::device::cpu>;
+
+double* checked(OutArray& a, Eigen::Index rows, Eigen::Index cols) {
+  if (static_cast<Eigen::Index>(a.shape(0)) != rows || static_cast<Eigen::Index>(a.shape(1)) != cols)
+    throw std::invalid_argument("buffer has the wrong shape");
+  return a.data();
+}
+
+}  // namespace
+
+NB_MODULE(_core, m) {
+  m.doc() = "Compiled kernels of shonan_gtsam (Eigen only; see cpp/).";
+  // Factors cached by gtsam graphs may outlive the interpreter's teardown order.
+  nb::set_leak_warnings(false);
+
+  m.def("so_generators", [](int p) {
+        std::vector<std::tuple<int, int>> out;
+        for (const auto& g : generators(p)) out.emplace_back(g.row, g.col);
+        return out;
+      }, nb::arg("p"),
+      "(row, col) of the +1 entry of each so(p) generator, in GTSAM's Hat order.");
+
+  m.def("so_hat", [](const Vector& xi, int p) {
+        if (xi.size() != so_dim(p)) throw std::invalid_argument("xi must have p(p-1)/2 entries");
+        return so_hat(xi, p);
+      }, nb::arg("xi"), nb::arg("p"), "Hat map of so(p) in GTSAM's basis.");
+
+  // The factor callbacks' hot path. A ShonanEdgeKernel holds one measurement; it views
+  // Q_i, Q_j from gtsam's SOn.matrix() (column-major already) without copying and writes
+  // into buffers shared by the level, whose numpy views Python creates once.
+  // Python owns the buffers' memory (numpy arrays convert fastest into gtsam's Jacobians);
+  // the C++ object keeps the arrays alive and writes through Eigen maps.
+  struct OwnedBuffers : LevelBuffers {
+    OwnedBuffers(int p, int d, OutArray e, OutArray Hi, OutArray Hj)
+        : LevelBuffers(p, d, checked(e, p * d, 1), checked(Hi, p * d, so_dim(p)),
+                       checked(Hj, p * d, so_dim(p))),
+          arrays{e, Hi, Hj} {}
+    std::array<OutArray, 3> arrays;
+  };
+  nb::class_<LevelBuffers>(m, "LevelBuffers",
+                           "Error and Jacobian buffers shared by the Shonan factors of a level.");
+  nb::class_<OwnedBuffers, LevelBuffers>(m, "NumpyLevelBuffers")
+      .def(nb::init<int, int, OutArray, OutArray, OutArray>(), nb::arg("p"), nb::arg("d"),
+           nb::arg("e"), nb::arg("Hi"), nb::arg("Hj"),
+           "Wrap Fortran-ordered float64 arrays e (p*d, 1), Hi and Hj (p*d, p(p-1)/2).");
+
+  nb::class_<ShonanEdgeKernel>(m, "ShonanEdgeKernel",
+                               "Residual vec(Q_j P - Q_i P R_ij) of one edge and its Jacobians.")
+      .def(nb::init<const Matrix&, std::shared_ptr<LevelBuffers>>(), nb::arg("Rij"),
+           nb::arg("buffers"))
+      .def("error", [](ShonanEdgeKernel& k, MatrixArg Qi, MatrixArg Qj) {
+             k.error(view(Qi), view(Qj));
+           }, nb::arg("Qi"), nb::arg("Qj"), "Write the error (Shonan eq. 44) into buffers.e.")
+      .def("linearize", [](ShonanEdgeKernel& k, MatrixArg Qi, MatrixArg Qj) {
+             k.linearize(view(Qi), view(Qj));
+           }, nb::arg("Qi"), nb::arg("Qj"),
+           "Write the error and H_i, H_j (eq. 47-48) into buffers.e, .Hi, .Hj.");
+
+  m.def("cayley_local", [](const Matrix& A, bool jacobian) {
+        if (A.rows() != A.cols()) throw std::invalid_argument("A must be square");
+        Vector c;
+        Matrix J;
+        cayley_local(A, generators(static_cast<int>(A.rows())), c, jacobian ? &J : nullptr);
+        return std::make_tuple(c, J);
+      }, nb::arg("A"), nb::arg("jacobian") = true,
+      "Cayley chart of SO(p) at I (as gtsam.SOn.Local) and its right-perturbation Jacobian.");
+
+  nb::class_<SparseLDLT>(m, "SparseLDLT",
+                         "Sparse LDL^T of a symmetric matrix (lower triangle used), with inertia.")
+      .def(nb::init<const SparseMatrix&>(), nb::arg("A"))
+      .def_prop_ro("ok", &SparseLDLT::ok, "False when a zero pivot stopped the factorization.")
+      .def_prop_ro("negative_pivots", &SparseLDLT::negative_pivots,
+                   "Number of non-positive pivots = number of eigenvalues <= 0.")
+      .def_prop_ro("min_pivot", &SparseLDLT::min_pivot)
+      .def_prop_ro("error_bound", &SparseLDLT::error_bound,
+                   "Bound on ||E||_2 with L D L^T = P A P^T + E (Demmel), for positive pivots.")
+      .def("solve", &SparseLDLT::solve, nb::arg("b"));
+}

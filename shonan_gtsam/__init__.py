@@ -1,0 +1,14 @@
+"""shonan_gtsam: certifiably optimal rotation averaging (Shonan averaging) as a GTSAM plugin.
+
+>>> import shonan_gtsam as sg
+>>> result = sg.solve(sg.Problem.from_g2o(path), method="SL")
+>>> result.certified, result.cost, result.suboptimality
+"""
+from .factors import KarcherMeanPrior, ShonanFactor, build_graph
+from .methods import PRESETS, solve
+from .problem import Problem
+from .result import LevelRecord, Result, Status
+
+__all__ = ["Problem", "solve", "PRESETS", "Result", "LevelRecord", "Status", "ShonanFactor",
+           "KarcherMeanPrior", "build_graph"]
+__version__ = "0.1.0"

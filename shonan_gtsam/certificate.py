@@ -1,0 +1,157 @@
+"""Optimality certificate of a Stiefel point: Lambda, C (Shonan eq. 21), lambda_min, bounds.
+
+For any symmetric block-diagonal Lambda, weak duality gives the lower bound
+
+    f_SDP >= tr(Lambda) + d n min(0, lambda_min(L - Lambda)),
+
+so with Lambda_i = sym(sum_j L_ij S_j^T S_i) (eq. 21; tr(Lambda) = f(S)) the bound holds at
+*any* S, critical or not, and a rounded solution R with cost f(R) is at most
+``f(R) - bound`` above the optimum.
+
+How lambda_min is bounded here, rigorously: a sparse LDL^T factorization of C - sigma I whose
+pivots are all positive proves, by Sylvester's law of inertia, that lambda_min(C) > sigma.
+Floating point is accounted for by Demmel's backward error bound for Cholesky: the computed
+factor is exact for C - sigma I + E with |E| <= gamma_{k+1} |L| |D| |L|^T (k the longest inner
+product), and ||E||_2 <= gamma_{k+1} || |L| |D|^{1/2} ||_1 || |L| |D|^{1/2} ||_inf is computed
+from the factor itself, so lambda_min(C) >= sigma - that margin. The bound therefore never rests on
+an iterative eigensolver having converged.
+
+The eigenpair itself (reported, and the escape direction at a saddle, Shonan Thm 5) comes from
+scipy's ``eigsh`` in shift-invert mode around that proven sigma, with our LDL^T as the
+inverse: on 10^4-node graphs one sparse factorization (AMD ordering) plus a few Lanczos steps
+on (C - sigma I)^-1 converge far faster than Lanczos or LOBPCG on C itself, whose smallest
+eigenvalues are clustered near zero (DESIGN.md measures 0.25 s vs 0.7 s vs > 1 s on
+sphere2500). The eigenpair's residual ||C v - lambda v|| is always computed and reported.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from . import _core
+from .problem import Problem
+
+_UNIT_ROUNDOFF = np.finfo(float).eps / 2
+#: Factor by which the trial shift grows while C - sigma I is not positive definite.
+_SHIFT_GROWTH = 8.0
+
+
+@dataclass
+class Certificate:
+    """Dual certificate of a factor S in St(d, p)^n.
+
+    Attributes
+    ----------
+    trace : tr(Lambda) (= f(S)).
+    lambda_min : eigsh's estimate of lambda_min(C).
+    eigenvector : (n, d) unit eigenvector blocks v_i of that eigenvalue.
+    residual : ||C v - lambda_min v||.
+    converged : whether eigsh reported convergence.
+    lambda_lower : proven lower bound on lambda_min(C) (LDL^T inertia, rounding included).
+    seconds : time spent here.
+    """
+
+    trace: float
+    lambda_min: float
+    eigenvector: np.ndarray
+    residual: float
+    converged: bool
+    lambda_lower: float
+    seconds: float
+
+    def lower_bound(self, d: int, n: int) -> float:
+        """Proven f_SDP >= tr(Lambda) + d n min(0, lambda_lower) (a lower bound on f*)."""
+        return self.trace + d * n * min(0.0, self.lambda_lower)
+
+
+def lambda_blocks(problem: Problem, S: np.ndarray, L: sp.spmatrix | None = None) -> np.ndarray:
+    """Lambda_i = sym((L S^T S)_ii) for S given as (n, p, d) blocks S_i (eq. 21)."""
+    n, p, d = S.shape
+    L = problem.laplacian() if L is None else L
+    X = (L @ np.swapaxes(S, 1, 2).reshape(n * d, p)).reshape(n, d, p)  # blocks of L S^T
+    M = X @ S
+    return 0.5 * (M + np.swapaxes(M, 1, 2))
+
+
+def certificate_matrix(L: sp.spmatrix, Lambda: np.ndarray) -> sp.csc_matrix:
+    """C = L - BlockDiag(Lambda) (eq. 21), sparse CSC."""
+    return (L - sp.block_diag(Lambda, format="csr")).tocsc()
+
+
+def proven_lower_eigenvalue(A: sp.spmatrix, sigma: float):
+    """(factorization, margin) if A - sigma I is positive definite, else (None, None).
+
+    A positive factorization proves lambda_min(A) >= sigma - margin (module docstring).
+    """
+    shifted = (A - sigma * sp.identity(A.shape[0], format="csc")).tocsc()
+    factor = _core.SparseLDLT(shifted)
+    if not factor.ok or factor.negative_pivots > 0:
+        return None, None
+    # Backward error of the factorization, plus forming A - sigma I (one rounding per entry).
+    margin = factor.error_bound + _UNIT_ROUNDOFF * float(np.abs(shifted.diagonal()).max())
+    return factor, margin
+
+
+def gershgorin_lower(A: sp.spmatrix) -> float:
+    """min_i (a_ii - sum_{j != i} |a_ij|) <= lambda_min(A)."""
+    A = sp.csr_matrix(A)
+    diagonal = A.diagonal()
+    off = np.asarray(abs(A).sum(axis=1)).ravel() - np.abs(diagonal)
+    return float((diagonal - off).min())
+
+
+def shift_invert_eigs(A: sp.spmatrix, factor, sigma: float, k: int, *, seed: int = 0):
+    """k eigenpairs of A nearest above sigma, with ``factor`` the LDL^T of A - sigma I.
+
+    Returns (values, vectors, converged); on non-convergence the best available pairs.
+    """
+    N = A.shape[0]
+    inverse = spla.LinearOperator((N, N), matvec=lambda x: factor.solve(x.reshape(-1, 1)).ravel(),
+                                  dtype=float)
+    v0 = np.random.default_rng(seed).standard_normal(N)
+    try:
+        values, vectors = spla.eigsh(A, k=k, sigma=sigma, OPinv=inverse, which="LM", v0=v0,
+                                     tol=1e-10, maxiter=max(1000, N))
+        converged = True
+    except spla.ArpackNoConvergence as failure:
+        values, vectors, converged = failure.eigenvalues, failure.eigenvectors, False
+    order = np.argsort(values)
+    return values[order], vectors[:, order], converged
+
+
+def certify(problem: Problem, S: np.ndarray, *, slack: float, L: sp.spmatrix | None = None,
+            seed: int = 0) -> Certificate:
+    """Certificate of S (n, p, d): Lambda, C, a proven lower bound on lambda_min(C), eigenpair.
+
+    ``slack`` is the part of the suboptimality tolerance that the d n |lambda| term may take:
+    the first shift tried is sigma = -slack / (d n); if C - sigma I is not positive definite,
+    sigma grows geometrically until it is (then lambda_min(C) lies between two shifts, and
+    shift-invert around the proven one converges to it).
+    """
+    start = time.perf_counter()
+    n, p, d = S.shape
+    L = problem.laplacian() if L is None else L
+    Lambda = lambda_blocks(problem, S, L)
+    C = certificate_matrix(L, Lambda)
+    scale = float(C.diagonal().mean()) or 1.0
+    sigma = -max(slack / (d * n), 1e-14 * scale)
+    factor, margin = proven_lower_eigenvalue(C, sigma)
+    if factor is None:
+        sigma = min(sigma * _SHIFT_GROWTH, -1e-3 * scale)
+        floor = gershgorin_lower(C)
+        while (factor := proven_lower_eigenvalue(C, sigma))[0] is None:
+            if sigma < floor:
+                raise FloatingPointError("LDL^T failed below the Gershgorin bound")
+            sigma *= _SHIFT_GROWTH
+        factor, margin = factor
+    values, vectors, converged = shift_invert_eigs(C, factor, sigma, 1, seed=seed)
+    v = vectors[:, 0] / np.linalg.norm(vectors[:, 0])
+    lam = float(values[0])
+    residual = float(np.linalg.norm(C @ v - lam * v))
+    return Certificate(trace=float(np.trace(Lambda, axis1=1, axis2=2).sum()), lambda_min=lam,
+                       eigenvector=v.reshape(n, d), residual=residual, converged=converged,
+                       lambda_lower=sigma - margin, seconds=time.perf_counter() - start)

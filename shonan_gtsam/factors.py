@@ -1,0 +1,109 @@
+"""GTSAM factors of the lifted problem on SO(p): the Shonan factor and the Karcher-mean prior.
+
+Both are ``gtsam.CustomFactor`` subclasses whose callbacks call the compiled kernels, so
+they work with GTSAM's own optimizers, noise models and any other factors in the graph.
+"""
+from __future__ import annotations
+
+from functools import lru_cache
+
+import gtsam
+import numpy as np
+
+from . import _core, so
+from .graph import son_from_values
+from .problem import Problem
+
+
+@lru_cache(maxsize=None)
+def _level_buffers(p: int, d: int):
+    """The error and Jacobian buffers shared by the factors of a level, with numpy views.
+
+    Sharing is safe: callbacks run one at a time under the GIL, and GTSAM copies the
+    returned error and the assigned Jacobians before the next callback starts.
+    """
+    D = so.dim(p)
+    e, Hi, Hj = (np.zeros(shape, order="F") for shape in [(p * d, 1), (p * d, D), (p * d, D)])
+    return _core.NumpyLevelBuffers(p, d, e, Hi, Hj), e, Hi, Hj
+
+
+class ShonanFactor(gtsam.CustomFactor):
+    """kappa ||Q_j P - Q_i P R_ij||_F^2 on two ``gtsam.SOn`` keys at level p >= d.
+
+    The unwhitened error is ``vec(Q_j P - Q_i P R_ij)`` (Shonan eq. 44, P = [I_d; 0]) and the
+    Jacobians are eq. 47-48 with respect to GTSAM's right perturbation Q exp([xi]) in its
+    ``SOn.Hat`` basis; the isotropic noise model has precision kappa, so GTSAM's error is
+    half our cost. Equal to ``gtsam.ShonanFactor3`` for d = 3, and valid for any d <= p.
+    """
+
+    def __init__(self, key_i: int, key_j: int, R_ij: np.ndarray, p: int, kappa: float = 1.0):
+        R_ij = np.array(R_ij, dtype=float)
+        d = R_ij.shape[0]
+        if not d <= p:
+            raise ValueError(f"ShonanFactor needs d <= p, got d = {d}, p = {p}")
+        key_i, key_j = int(key_i), int(key_j)
+        buffers, e, Hi, Hj = _level_buffers(p, d)
+        kernel = _core.ShonanEdgeKernel(R_ij, buffers)
+        error, linearize = kernel.error, kernel.linearize
+
+        def evaluate(_, values, H):
+            Qi = values.atSOn(key_i).matrix()
+            Qj = values.atSOn(key_j).matrix()
+            if H is None:
+                error(Qi, Qj)
+            else:
+                linearize(Qi, Qj)
+                H[0] = Hi
+                H[1] = Hj
+            return e
+
+        super().__init__(gtsam.noiseModel.Isotropic.Precision(p * d, kappa), [key_i, key_j],
+                         evaluate)
+        self.measured, self.p, self.kappa = R_ij, p, kappa
+
+
+class KarcherMeanPrior(gtsam.CustomFactor):
+    """Gauge prior keeping the Karcher mean of the rotations at its value at ``anchors``.
+
+    Error ``e(Q) = sum_i c(A_i^T Q_i)`` with c the Cayley chart of ``gtsam.SOn`` at I and
+    A_i the anchor (initial) rotations, with precision beta. At Q = A its Jacobian is the
+    identity for every key, which is GTSAM's ``KarcherMeanFactor`` (the "SK" variant, Shonan
+    App. B.2 and C.1); here it is a consistent nonlinear factor with exact Jacobians
+    (dc/dxi_k = 4 vee((A+I)^-1 A G_k (A+I)^-1)). It touches every key, so its Hessian block is
+    dense: use it with an iterative linear solver (PCG) on large graphs.
+    """
+
+    def __init__(self, keys, anchors: np.ndarray, beta: float = 1.0):
+        keys = [int(k) for k in keys]
+        anchors_T = np.ascontiguousarray(np.swapaxes(np.asarray(anchors, dtype=float), 1, 2))
+        p = anchors_T.shape[-1]
+        if len(keys) != len(anchors_T):
+            raise ValueError("one anchor rotation per key is needed")
+        local = _core.cayley_local
+
+        def evaluate(_, values, H):
+            Q = son_from_values(values, keys)
+            total = np.zeros(so.dim(p))
+            for index, (At, Qi) in enumerate(zip(anchors_T, Q)):
+                c, J = local(At @ Qi, H is not None)
+                total += c
+                if H is not None:
+                    H[index] = J
+            return total
+
+        super().__init__(gtsam.noiseModel.Isotropic.Precision(so.dim(p), beta), keys, evaluate)
+        self.p, self.beta = p, beta
+
+
+def build_graph(problem: Problem, p: int) -> gtsam.NonlinearFactorGraph:
+    """One :class:`ShonanFactor` per measurement at level p, on the problem's keys.
+
+    The returned graph is an ordinary ``gtsam.NonlinearFactorGraph``: add priors, a
+    :class:`KarcherMeanPrior` or your own factors, and optimize it with any GTSAM optimizer
+    over ``gtsam.SOn`` values (see :func:`shonan_gtsam.staircase.optimize_at`).
+    """
+    graph = gtsam.NonlinearFactorGraph()
+    keys = problem.keys[problem.edges]
+    for (key_i, key_j), R, kappa in zip(keys, problem.rotations, problem.weights):
+        graph.add(ShonanFactor(key_i, key_j, R, p, kappa))
+    return graph

@@ -1,0 +1,100 @@
+"""GTSAM interop: rotation measurements out of a factor graph, rotations in and out of Values."""
+from __future__ import annotations
+
+import gtsam
+import numpy as np
+
+#: Between factors whose rotation part we average: class -> (d, rotation of the measurement).
+_BETWEEN = {
+    gtsam.BetweenFactorRot3: (3, lambda m: m.matrix()),
+    gtsam.BetweenFactorPose3: (3, lambda m: m.rotation().matrix()),
+    gtsam.BetweenFactorRot2: (2, lambda m: m.matrix()),
+    gtsam.BetweenFactorPose2: (2, lambda m: m.rotation().matrix()),
+}
+
+#: Index range of the rotation in each measurement type's tangent space (GTSAM order).
+_ROTATION_SLICE = {
+    gtsam.BetweenFactorRot3: slice(0, 3),
+    gtsam.BetweenFactorPose3: slice(0, 3),  # Pose3 tangent = [omega, v]
+    gtsam.BetweenFactorRot2: slice(0, 1),
+    gtsam.BetweenFactorPose2: slice(2, 3),  # Pose2 tangent = [x, y, theta]
+}
+
+ISOTROPY_TOLERANCE = 1e-9
+
+
+def rotation_kappa(noise_model, rotation: slice, reduction: str | None, where: str) -> float:
+    """kappa = 1/sigma^2 of the rotation block of a Gaussian noise model.
+
+    An anisotropic block raises unless ``reduction="trace"``: kappa = r / tr(Sigma_rot).
+    """
+    if isinstance(noise_model, gtsam.noiseModel.Robust):
+        raise ValueError(f"{where}: robust noise models are not supported (the certificate "
+                         "is for the least-squares cost); pass the underlying Gaussian model")
+    if not hasattr(noise_model, "covariance"):
+        raise ValueError(f"{where}: noise model {type(noise_model).__name__} has no covariance")
+    cov = np.atleast_2d(noise_model.covariance())[rotation, rotation]
+    r = cov.shape[0]
+    variance = np.trace(cov) / r
+    if not np.isfinite(variance) or variance <= 0:
+        raise ValueError(f"{where}: rotation variance {variance} must be finite and positive")
+    if reduction is None:
+        if np.abs(cov - variance * np.eye(r)).max() > ISOTROPY_TOLERANCE * variance:
+            raise ValueError(f"{where}: rotation noise is anisotropic (covariance diagonal "
+                             f"{np.diag(cov)}); pass reduction='trace' to use kappa = "
+                             "r / tr(Sigma_rot)")
+    elif reduction != "trace":
+        raise ValueError(f"reduction must be None or 'trace', got {reduction!r}")
+    return 1.0 / variance
+
+
+def between_measurements(graph: gtsam.NonlinearFactorGraph, reduction: str | None = None):
+    """(edges of gtsam keys (m, 2), R_ij (m, d, d), kappa (m,)) of a graph's between factors."""
+    edges, rotations, kappa, dims = [], [], [], set()
+    for index in range(graph.size()):
+        factor = graph.at(index)
+        if factor is None:
+            continue  # an empty slot left by graph.remove()
+        kind = type(factor)
+        if kind not in _BETWEEN:
+            raise ValueError(f"factor {index} is a {kind.__name__}; only BetweenFactor"
+                             "{Rot2,Rot3,Pose2,Pose3} carry rotation measurements")
+        d, rotation_of = _BETWEEN[kind]
+        dims.add(d)
+        if len(dims) > 1:
+            raise ValueError(f"factor {index}: the graph mixes 2D and 3D measurements")
+        edges.append(factor.keys())
+        rotations.append(rotation_of(factor.measured()))
+        kappa.append(rotation_kappa(factor.noiseModel(), _ROTATION_SLICE[kind], reduction,
+                                    f"factor {index} ({kind.__name__})"))
+    if not edges:
+        raise ValueError("the graph has no between factors")
+    return np.array(edges, dtype=np.int64), np.array(rotations), np.array(kappa)
+
+
+def rotations_to_values(keys: np.ndarray, rotations: np.ndarray) -> gtsam.Values:
+    """``gtsam.Values`` of Rot3 (d = 3) or Rot2 (d = 2) under the given keys."""
+    values = gtsam.Values()
+    d = rotations.shape[-1]
+    if d == 3:
+        for key, R in zip(keys, rotations):
+            values.insert(int(key), gtsam.Rot3(R))
+    elif d == 2:
+        for key, R in zip(keys, rotations):
+            values.insert(int(key), gtsam.Rot2.fromCosSin(R[0, 0], R[1, 0]))
+    else:
+        raise ValueError(f"gtsam has no rotation type for d = {d}")
+    return values
+
+
+def son_to_values(keys: np.ndarray, Q: np.ndarray) -> gtsam.Values:
+    """``gtsam.Values`` of SOn (n, p, p) under the given keys."""
+    values = gtsam.Values()
+    for key, M in zip(keys, Q):
+        values.insert(int(key), gtsam.SOn.FromMatrix(M))
+    return values
+
+
+def son_from_values(values: gtsam.Values, keys: np.ndarray) -> np.ndarray:
+    """(n, p, p) matrices of the SOn values under the given keys."""
+    return np.array([values.atSOn(int(key)).matrix() for key in keys])

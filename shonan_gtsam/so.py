@@ -1,0 +1,75 @@
+"""SO(p) and Stiefel helpers on stacked numpy arrays, in GTSAM's so(p) basis.
+
+GTSAM's ``SOn::Hat`` basis is recursive, not the i<j order (e.g. for p = 4,
+``Hat(1..6) = [[0,-6,5,3],[6,0,-4,-2],[-5,4,0,1],[-3,2,-1,0]]``); the compiled core
+defines the generators once and everything here takes them from it.
+"""
+from __future__ import annotations
+
+from functools import lru_cache
+
+import numpy as np
+
+from . import _core
+
+
+def dim(p: int) -> int:
+    """Dimension p(p-1)/2 of SO(p)."""
+    return p * (p - 1) // 2
+
+
+@lru_cache(maxsize=None)
+def basis(p: int) -> np.ndarray:
+    """The generators G_k of so(p) in GTSAM's order, shape (p(p-1)/2, p, p)."""
+    gens = np.zeros((dim(p), p, p))
+    for k, (row, col) in enumerate(_core.so_generators(p)):
+        gens[k, row, col] = 1.0
+        gens[k, col, row] = -1.0
+    gens.setflags(write=False)
+    return gens
+
+
+def hat(xi: np.ndarray, p: int) -> np.ndarray:
+    """[xi] = sum_k xi_k G_k for xi of shape (..., p(p-1)/2); returns (..., p, p)."""
+    return np.tensordot(np.asarray(xi, dtype=float), basis(p), axes=([-1], [0]))
+
+
+def vee(X: np.ndarray) -> np.ndarray:
+    """Inverse of :func:`hat` on skew-symmetric (..., p, p) matrices."""
+    p = X.shape[-1]
+    rows, cols = np.array(_core.so_generators(p)).T
+    return X[..., rows, cols]
+
+
+def project_to_rotations(M: np.ndarray) -> np.ndarray:
+    """Nearest rotation (Frobenius) to each (..., d, d) block: U diag(1,..,det(UV^T)) V^T."""
+    U, _, Vt = np.linalg.svd(M)
+    det = np.linalg.det(U @ Vt)
+    U[..., :, -1] *= det[..., None]
+    return U @ Vt
+
+
+def random_rotations(n: int, p: int, rng: np.random.Generator) -> np.ndarray:
+    """n Haar-distributed rotations of SO(p): QR of Gaussian matrices with sign fix."""
+    Q, R = np.linalg.qr(rng.standard_normal((n, p, p)))
+    Q = Q * np.sign(np.diagonal(R, axis1=1, axis2=2))[:, None, :]
+    flip = np.linalg.det(Q) < 0
+    Q[flip, :, 0] *= -1.0
+    return Q
+
+
+def embed(R: np.ndarray, p: int) -> np.ndarray:
+    """Lift (n, d, d) rotations to SO(p) as diag(R_i, I_{p-d}) (GTSAM's ``SOn.Lift``)."""
+    n, d, _ = R.shape
+    Q = np.broadcast_to(np.eye(p), (n, p, p)).copy()
+    Q[:, :d, :d] = R
+    return Q
+
+
+def rotation_errors(R: np.ndarray, tol: float) -> np.ndarray:
+    """Indices of (n, d, d) blocks that are not rotations within ``tol`` (orthogonality, det)."""
+    d = R.shape[-1]
+    with np.errstate(invalid="ignore"):
+        ortho = np.abs(np.swapaxes(R, -1, -2) @ R - np.eye(d)).max(axis=(-1, -2))
+        det = np.linalg.det(R)
+    return np.flatnonzero(~np.isfinite(ortho) | (ortho > tol) | (np.abs(det - 1.0) > tol))

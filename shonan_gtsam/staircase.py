@@ -1,0 +1,227 @@
+"""The Riemannian staircase (Shonan Algorithm 2), with every step public.
+
+``optimize_at`` (line 3: GTSAM's Levenberg-Marquardt on SO(p)^n), ``certify`` (lines 4-5,
+:mod:`shonan_gtsam.certificate`), ``escape`` (lines 7-9: eq. 27-28 and a line search on the
+true lifted cost) and ``round_solution`` (line 13, Algorithm 1) can be driven by hand;
+:func:`run` chains them from p_min to p_max.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import gtsam
+import numpy as np
+
+from . import so
+from .certificate import Certificate, certify
+from .factors import KarcherMeanPrior, build_graph
+from .graph import son_from_values, son_to_values
+from .lm import LMSettings, levenberg_marquardt
+from .problem import Problem
+from .result import LevelRecord, Result, Status
+from .rounding import round_solution
+
+__all__ = ["StaircaseOptions", "optimize_at", "certify", "escape", "round_solution", "run",
+           "tolerance"]
+
+
+@dataclass
+class StaircaseOptions:
+    """Options of :func:`run`.
+
+    rtol, atol : a result is certified when its proven suboptimality is at most
+        ``max(rtol * f(R), atol * sum(kappa))``. The absolute floor, scaled by the total
+        weight, keeps nearly noiseless problems (f* ~ 1e-4 over thousands of edges) within
+        floating-point reach.
+    linear_solver : ``"cholesky"`` (GTSAM's multifrontal Cholesky, the default) or ``"pcg"``
+        (conjugate gradients with a block-Jacobi preconditioner; for ``karcher`` on large
+        graphs).
+    karcher : weight beta of a :class:`KarcherMeanPrior` at every level (the SK variant), or
+        None.
+    lm_relative_tol, refine_relative_tol : LM stops at a relative error decrease below the
+        first; when the certificate then fails although lambda_min > -saddle_tol * mean(L_ii)
+        (a near-critical point rather than a saddle), LM continues to the second and the
+        level is certified again.
+    """
+
+    p_min: int
+    p_max: int
+    rtol: float = 1e-6
+    atol: float = 1e-12
+    time_limit: float = math.inf
+    linear_solver: str = "cholesky"
+    karcher: float | None = None
+    max_iterations: int = 100
+    lm_relative_tol: float = 1e-6
+    refine_relative_tol: float = 1e-13
+    saddle_tol: float = 1e-5
+    progress: object = None   # callable(LevelRecord) after each level, or None
+
+
+def tolerance(problem: Problem, cost: float, rtol: float, atol: float) -> float:
+    """Absolute suboptimality tolerance max(rtol |f|, atol sum(kappa))."""
+    return max(rtol * abs(cost), atol * float(problem.weights.sum()))
+
+
+def optimize_at(problem: Problem, Q: np.ndarray, options: StaircaseOptions,
+                graph: gtsam.NonlinearFactorGraph | None = None,
+                relative_tol: float | None = None):
+    """Line 3: Levenberg-Marquardt (:mod:`shonan_gtsam.lm`) on the Shonan factors at level
+    p = Q.shape[-1] from Q (n, p, p).
+
+    ``graph`` defaults to :func:`build_graph` (plus the Karcher prior anchored at Q when
+    ``options.karcher`` is set); pass your own to add factors. Returns (Q*, iterations).
+    """
+    p = Q.shape[-1]
+    error = None
+    if graph is None:
+        graph = build_graph(problem, p)
+        if options.karcher is not None:
+            graph.add(KarcherMeanPrior(problem.keys, Q, options.karcher))
+        else:   # GTSAM's error of these factors is half our cost: evaluate it vectorized
+            d = problem.d
+            error = lambda values: 0.5 * problem.cost(  # noqa: E731
+                son_from_values(values, problem.keys)[:, :, :d])
+    settings = LMSettings(max_iterations=options.max_iterations,
+                          relative_tol=options.lm_relative_tol if relative_tol is None
+                          else relative_tol,
+                          absolute_tol=1e-15 * float(problem.weights.sum()),
+                          linear_solver=options.linear_solver)
+    values, iterations, _ = levenberg_marquardt(graph, son_to_values(problem.keys, Q), settings,
+                                                error)
+    return son_from_values(values, problem.keys), iterations
+
+
+def _rank2_exp(w: np.ndarray, t: float) -> np.ndarray:
+    """exp(t Omega_i) for Omega_i = [[0, -w_i], [w_i^T, 0]] ((p+1) x (p+1), w_i in R^p).
+
+    Omega_i has rank 2, so exp(t Omega) = I + sin(theta) K + (1 - cos(theta)) K^2 with
+    K = Omega / |w| and theta = t |w|.
+    """
+    n, p = w.shape
+    norm = np.linalg.norm(w, axis=1)
+    safe = np.where(norm > 0, norm, 1.0)
+    K = np.zeros((n, p + 1, p + 1))
+    K[:, :p, p] = -w / safe[:, None]
+    K[:, p, :p] = w / safe[:, None]
+    theta = (t * norm)[:, None, None]
+    return np.eye(p + 1) + np.sin(theta) * K + (1 - np.cos(theta)) * (K @ K)
+
+
+def escape(problem: Problem, Q: np.ndarray, certificate: Certificate,
+           max_halvings: int = 40) -> np.ndarray:
+    """Lines 7-9: lift Q (n, p, p) to Q+ = diag(Q, 1) (eq. 27) and step along eq. 28.
+
+    Q_i(t) = Q_i+ exp(t [[0, -v_i], [v_i^T, 0]]) with v the unit eigenvector of lambda_min
+    (padded with zeros to R^p). Along it f(t) ~ f(0) + lambda_min t^2, so the step starts at
+    the angle bound max_i t |v_i| = 1 and halves until the true lifted cost falls by at least
+    half that model decrease. Returns Q(t) of shape (n, p + 1, p + 1).
+    """
+    n, p, _ = Q.shape
+    d = problem.d
+    Q_plus = so.embed(Q, p + 1)
+    w = np.zeros((n, p))
+    w[:, :d] = certificate.eigenvector
+    f0 = problem.cost(Q[:, :, :d])
+    lam = min(certificate.lambda_min, 0.0)
+    t = 1.0 / max(np.linalg.norm(w, axis=1).max(), 1e-300)
+    best, best_cost = Q_plus, f0
+    for _ in range(max_halvings):
+        trial = Q_plus @ _rank2_exp(w, t)
+        cost = problem.cost(trial[:, :, :d])
+        if cost < best_cost:
+            best, best_cost = trial, cost
+        if cost <= f0 + 0.5 * lam * t * t:
+            return trial
+        t *= 0.5
+    return best
+
+
+@dataclass
+class _Level:
+    Q: np.ndarray
+    R: np.ndarray
+    cost: float
+    certificate: Certificate
+    record: LevelRecord
+
+
+def _solve_level(problem: Problem, Q: np.ndarray, options: StaircaseOptions, L,
+                 relative_tol: float | None = None) -> _Level:
+    """Lines 3-5 and the rounding of one level, with LM's time and iterations recorded."""
+    t0 = time.perf_counter()
+    Q, lm_iterations = optimize_at(problem, Q, options, relative_tol=relative_tol)
+    seconds_lm = time.perf_counter() - t0
+    d = problem.d
+    S = Q[:, :, :d]
+    R = round_solution(S)
+    cost = problem.cost(R)
+    tol = tolerance(problem, cost, options.rtol, options.atol)
+    certificate = certify(problem, S, slack=0.25 * tol, L=L)
+    record = LevelRecord(Q.shape[-1], lm_iterations, certificate.trace,
+                         certificate.lambda_min, certificate.lambda_lower,
+                         certificate.residual, seconds_lm, certificate.seconds)
+    return _Level(Q, R, cost, certificate, record)
+
+
+def run(problem: Problem, Q0: np.ndarray, options: StaircaseOptions, method: str = "") -> Result:
+    """Shonan Algorithm 2 from Q0 (n, p_min, p_min).
+
+    Every level is certified; the result keeps the lowest-cost rounded rotations seen and the
+    highest proven lower bound (each level's bound is valid for the same optimum f*).
+    """
+    start = time.perf_counter()
+    n, d = problem.n, problem.d
+    L = problem.laplacian()
+    saddle = -options.saddle_tol * float(L.diagonal().mean())
+    Q, levels, best_R, best_cost, lower, status = Q0, [], None, math.inf, -math.inf, None
+
+    def absorb(level: _Level) -> bool:
+        """Keep the best rotations and bound; True when the tolerance is met."""
+        nonlocal best_R, best_cost, lower
+        if level.cost < best_cost:
+            best_R, best_cost = level.R, level.cost
+        lower = max(lower, level.certificate.lower_bound(d, n))
+        return best_cost - lower <= tolerance(problem, best_cost, options.rtol, options.atol)
+
+    while status is None:
+        level = _solve_level(problem, Q, options, L)
+        certified = absorb(level)
+        if not certified and level.certificate.lambda_min >= saddle:
+            # Near-critical rather than a saddle: tighten LM at this level and certify again.
+            first = level.record
+            level = _solve_level(problem, level.Q, options, L, options.refine_relative_tol)
+            level.record.lm_iterations += first.lm_iterations
+            level.record.seconds_lm += first.seconds_lm
+            level.record.seconds_eig += first.seconds_eig
+            certified = absorb(level)
+        record, certificate, Q = level.record, level.certificate, level.Q
+        levels.append(record)
+        tol = tolerance(problem, level.cost, options.rtol, options.atol)
+        if certified:
+            status = Status.CERTIFIED
+        elif certificate.lambda_lower > -0.5 * tol / (d * n):
+            status = Status.NOT_TIGHT       # S solves the SDP; rounding cannot reach it
+        elif Q.shape[-1] >= options.p_max:
+            status = Status.MAX_RANK
+        elif not certificate.converged:
+            status = Status.EIG_IMPRECISE   # no reliable escape direction
+        elif time.perf_counter() - start > options.time_limit:
+            status = Status.TIME_LIMIT
+        else:
+            t0 = time.perf_counter()
+            Q = escape(problem, Q, certificate)
+            record.seconds_escape = time.perf_counter() - t0
+        if options.progress is not None:
+            options.progress(record)
+    timings = {"total": time.perf_counter() - start,
+               "lm": sum(r.seconds_lm for r in levels),
+               "eig": sum(r.seconds_eig for r in levels),
+               "escape": sum(r.seconds_escape for r in levels)}
+    return Result(rotations=best_R, keys=problem.keys, cost=best_cost, lower_bound=lower,
+                  lambda_min=certificate.lambda_min, certified=status is Status.CERTIFIED,
+                  status=status, p=levels[-1].p, method=method,
+                  tolerance=tolerance(problem, best_cost, options.rtol, options.atol),
+                  levels=levels, timings=timings)

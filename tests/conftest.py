@@ -1,0 +1,36 @@
+import gtsam
+import numpy as np
+import pytest
+
+from shonan_gtsam import Problem, so
+
+
+def bundled(name: str) -> str:
+    return gtsam.findExampleDataFile(name)
+
+
+def random_problem(n: int, extra: int, d: int, noise: float, seed: int) -> tuple[Problem, np.ndarray]:
+    """A connected random graph (a spanning path plus ``extra`` random edges) with noisy
+    relative rotations R_ij = R_i^T R_j exp(noise); returns (problem, ground truth)."""
+    rng = np.random.default_rng(seed)
+    truth = so.random_rotations(n, d, rng)
+    pairs = {(i, i + 1) for i in range(n - 1)}
+    while len(pairs) < n - 1 + extra:
+        i, j = sorted(rng.choice(n, 2, replace=False))
+        pairs.add((int(i), int(j)))
+    edges = np.array(sorted(pairs))
+    D = so.dim(d)
+    perturb = np.array([_expm(so.hat(noise * rng.standard_normal(D), d)) for _ in edges])
+    R = np.swapaxes(truth[edges[:, 0]], 1, 2) @ truth[edges[:, 1]] @ perturb
+    weights = rng.uniform(0.5, 2.0, len(edges))
+    return Problem.from_arrays(edges, R, weights), truth
+
+
+def _expm(X):
+    from scipy.linalg import expm
+    return expm(X)
+
+
+@pytest.fixture(scope="session")
+def sphere2500():
+    return Problem.from_g2o(bundled("sphere2500.txt"))

@@ -1,0 +1,164 @@
+import gtsam
+import numpy as np
+import pytest
+
+from shonan_gtsam import Problem, so
+from shonan_gtsam.io import G2oFormatError, read_pose_graph
+from conftest import bundled, random_problem
+
+
+def test_laplacian_gives_the_cost():
+    problem, _ = random_problem(n=15, extra=20, d=3, noise=0.2, seed=0)
+    rng = np.random.default_rng(1)
+    for p in (3, 5):
+        S = rng.standard_normal((problem.n, p, 3))
+        St = np.swapaxes(S, 1, 2).reshape(-1, p)
+        assert problem.cost(S) == pytest.approx(np.trace(St.T @ problem.laplacian() @ St))
+    assert np.linalg.eigvalsh(problem.laplacian().toarray())[0] > -1e-10
+
+
+def test_keys_are_remapped_and_kept():
+    keys = [gtsam.symbol("x", k) for k in (7, 3, 11)]
+    edges = np.array([[keys[0], keys[1]], [keys[1], keys[2]]])
+    R = so.random_rotations(2, 3, np.random.default_rng(0))
+    problem = Problem.from_arrays(edges, R)
+    assert problem.n == 3
+    assert set(problem.keys[problem.edges].ravel()) == set(keys)
+    np.testing.assert_array_equal(problem.keys[problem.edges], edges)
+
+
+@pytest.mark.parametrize("mutate, message", [
+    (lambda e, R, w: (e, R * np.nan, w), "not a rotation"),
+    (lambda e, R, w: (e, R * 1.1, w), "not a rotation"),
+    (lambda e, R, w: (e, -R, w), "not a rotation"),
+    (lambda e, R, w: (e, R, -w), "positive"),
+    (lambda e, R, w: (e, R, w * 0), "positive"),
+    (lambda e, R, w: (e, R, w * np.inf), "positive"),
+    (lambda e, R, w: (np.array([[1, 1], [1, 2]]), R, w), "self-loop"),
+    (lambda e, R, w: (e[:0], R[:0], w[:0]), "non-empty"),
+])
+def test_from_arrays_rejects_bad_input(mutate, message):
+    edges = np.array([[1, 2], [2, 3]])
+    R = so.random_rotations(2, 3, np.random.default_rng(0))
+    with pytest.raises(ValueError, match=message):
+        Problem.from_arrays(*mutate(edges, R, np.ones(2)))
+
+
+def test_from_arrays_rejects_unknown_keys():
+    R = so.random_rotations(1, 3, np.random.default_rng(0))
+    with pytest.raises(ValueError, match="not in keys"):
+        Problem.from_arrays([[1, 5]], R, keys=[1, 2])
+
+
+@pytest.mark.parametrize("name", ["sphere2500.txt", "pose3example-grid", "Klaus3.g2o"])
+def test_g2o_reader_matches_gtsam(name):
+    """Rotations and kappa = 1/sigma^2 exactly as gtsam's parser reads the file."""
+    path = bundled(name)
+    problem = Problem.from_g2o(path)
+    factors = gtsam.parse3DFactors(path)
+    assert problem.m == len(factors)
+    for index in (0, len(factors) // 2, len(factors) - 1):
+        factor = factors[index]
+        np.testing.assert_allclose(problem.rotations[index],
+                                   factor.measured().rotation().matrix(), atol=1e-9)
+        sigma = factor.noiseModel().sigmas()[0]
+        assert problem.weights[index] == pytest.approx(1 / sigma**2)
+        assert tuple(problem.keys[problem.edges[index]]) == tuple(factor.keys())
+
+
+def test_sphere2500_kappa_is_ten():
+    assert np.all(Problem.from_g2o(bundled("sphere2500.txt")).weights == pytest.approx(10.0))
+
+
+def test_2d_reader_matches_gtsam():
+    path = bundled("noisyToyGraph.txt")
+    problem = Problem.from_g2o(path)
+    graph, _ = gtsam.readG2o(path, False)
+    assert problem.d == 2 and problem.m == graph.size()
+    for index in range(graph.size()):
+        np.testing.assert_allclose(problem.rotations[index],
+                                   graph.at(index).measured().rotation().matrix(), atol=1e-12)
+
+
+def test_duplicates_and_unit_weights(tmp_path):
+    lines = ["VERTEX_SE2 0 0 0 0", "VERTEX_SE2 1 1 0 0", "VERTEX_SE2 2 1 1 0",
+             "EDGE_SE2 0 1 1 0 0.1 1 0 0 1 0 4", "EDGE_SE2 1 0 -1 0 -0.1 1 0 0 1 0 9",
+             "EDGE_SE2 1 2 0 1 0.2 1 0 0 1 0 4"]
+    path = tmp_path / "dup.g2o"
+    path.write_text("\n".join(lines) + "\n")
+    keep = Problem.from_g2o(path)
+    assert keep.m == 3 and list(keep.weights) == [4.0, 9.0, 4.0]
+    first = Problem.from_g2o(path, weights="unit", duplicates="first")
+    assert first.m == 2 and list(first.weights) == [1.0, 1.0]
+    np.testing.assert_array_equal(first.edges, [[0, 1], [1, 2]])
+
+
+@pytest.mark.parametrize("line, reason", [
+    ("EDGE_SE2 0 1 1 0 0.1 1 0 0 1 0", "needs 11 fields"),
+    ("EDGE_SE2 0 1 1 0 x 1 0 0 1 0 1", "non-numeric"),
+    ("EDGE_SE2 0 1 1 0 nan 1 0 0 1 0 1", "NaN"),
+    ("EDGE_SE2 0 0 1 0 0.1 1 0 0 1 0 1", "self-loop"),
+    ("EDGE_SE2 0 1 1 0 0.1 1 0 0 1 0 -1", "positive"),
+    ("EDGE_SE2 0 7 1 0 0.1 1 0 0 1 0 1", "no VERTEX line"),
+    ("EDGE_FOO 0 1", "unknown tag"),
+    ("EDGE_SE3:QUAT 0 1 0 0 0 0 0 0 2 " + " ".join(["1"] * 21), "is 3D but earlier lines are 2D"),
+])
+def test_malformed_lines_name_file_and_line(tmp_path, line, reason):
+    path = tmp_path / "bad.g2o"
+    path.write_text(f"VERTEX_SE2 0 0 0 0\nVERTEX_SE2 1 1 0 0\n{line}\n")
+    with pytest.raises(G2oFormatError, match=reason) as failure:
+        read_pose_graph(path)
+    assert failure.value.line == 3 and str(path) in str(failure.value)
+
+
+def test_non_unit_quaternion(tmp_path):
+    path = tmp_path / "bad.g2o"
+    info = " ".join(["1", "0", "0", "0", "0", "0", "1", "0", "0", "0", "0", "1", "0", "0", "0",
+                     "1", "0", "0", "1", "0", "1"])
+    path.write_text(f"EDGE_SE3:QUAT 0 1 0 0 0 0 0 0 1.0001 {info}\n"
+                    f"EDGE_SE3:QUAT 1 2 0 0 0 0 0 0 1.1 {info}\n")
+    with pytest.raises(G2oFormatError, match="quaternion norm") as failure:
+        read_pose_graph(path)
+    assert failure.value.line == 2
+
+
+def test_from_graph_between_factors_and_noise_models():
+    graph = gtsam.NonlinearFactorGraph()
+    R = gtsam.Rot3.Rz(0.3)
+    graph.add(gtsam.BetweenFactorPose3(1, 2, gtsam.Pose3(R, np.zeros(3)),
+                                       gtsam.noiseModel.Diagonal.Sigmas([.1, .1, .1, 1, 2, 3])))
+    graph.add(gtsam.BetweenFactorRot3(2, 3, R, gtsam.noiseModel.Isotropic.Sigma(3, 0.5)))
+    problem = Problem.from_graph(graph)
+    np.testing.assert_allclose(problem.weights, [100.0, 4.0])
+    np.testing.assert_allclose(problem.rotations[0], R.matrix())
+    graph.add(gtsam.BetweenFactorRot3(3, 4, R, gtsam.noiseModel.Diagonal.Sigmas([.1, .2, .3])))
+    with pytest.raises(ValueError, match="anisotropic"):
+        Problem.from_graph(graph)
+    reduced = Problem.from_graph(graph, reduction="trace")
+    assert reduced.weights[2] == pytest.approx(3 / (0.01 + 0.04 + 0.09))
+    graph.add(gtsam.PriorFactorRot3(1, R, gtsam.noiseModel.Isotropic.Sigma(3, 0.1)))
+    with pytest.raises(ValueError, match="PriorFactorRot3"):
+        Problem.from_graph(graph, reduction="trace")
+
+
+def test_from_graph_2d_and_robust_rejected():
+    graph = gtsam.NonlinearFactorGraph()
+    graph.add(gtsam.BetweenFactorPose2(0, 1, gtsam.Pose2(1, 0, 0.2),
+                                       gtsam.noiseModel.Diagonal.Sigmas([1, 1, 0.1])))
+    graph.add(gtsam.BetweenFactorRot2(1, 2, gtsam.Rot2(0.1), gtsam.noiseModel.Isotropic.Sigma(1, 0.2)))
+    problem = Problem.from_graph(graph)
+    np.testing.assert_allclose(problem.weights, [100.0, 25.0])
+    robust = gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Huber.Create(1.0),
+                                            gtsam.noiseModel.Isotropic.Sigma(1, 0.2))
+    graph.add(gtsam.BetweenFactorRot2(2, 3, gtsam.Rot2(0.1), robust))
+    with pytest.raises(ValueError, match="robust"):
+        Problem.from_graph(graph)
+
+
+def test_components_and_subproblem():
+    R = so.random_rotations(3, 3, np.random.default_rng(0))
+    problem = Problem.from_arrays([[0, 1], [1, 2], [5, 6]], R, keys=[0, 1, 2, 5, 6, 9])
+    count, labels = problem.components()
+    assert count == 3
+    sub = problem.subproblem(np.flatnonzero(labels == labels[0]))
+    assert sub.n == 3 and sub.m == 2 and list(sub.keys) == [0, 1, 2]

@@ -1,0 +1,108 @@
+"""End-to-end: certified optima equal GTSAM's, on its bundled data and on synthetic graphs."""
+import gtsam
+import numpy as np
+import pytest
+
+import shonan_gtsam as sg
+from shonan_gtsam import Status, so
+from conftest import bundled, random_problem
+
+#: GTSAM 4.3.0's ShonanAveraging3.cost at the optimum (its 0.5 sum kappa ||.||^2), measured
+#: with run(3, 10) from many seeds; our cost f is twice that (DESIGN.md).
+SPHERE2500_GTSAM_COST = 44.328579
+GRID_GTSAM_COST = 41.055584
+NOISY_TOY_GTSAM_COST = 0.0008211
+
+
+def test_sphere2500_certified_at_gtsam_optimum(sphere2500):
+    result = sg.solve(sphere2500, method="SL")
+    assert result.certified and result.status is Status.CERTIFIED
+    assert result.cost == pytest.approx(2 * SPHERE2500_GTSAM_COST, rel=1e-6)
+    assert result.relative_suboptimality <= 1e-6
+    assert result.lower_bound <= result.cost
+    # The oracle in the same process: GTSAM's own cost of our rotations.
+    shonan = gtsam.ShonanAveraging3(bundled("sphere2500.txt"))
+    assert shonan.cost(result.values()) == pytest.approx(SPHERE2500_GTSAM_COST, rel=1e-6)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_grid_random_inits_reach_gtsam_optimum(seed):
+    problem = sg.Problem.from_g2o(bundled("pose3example-grid"))
+    for method in ("SL", "SA"):
+        result = sg.solve(problem, method=method, init="random", seed=seed)
+        assert result.certified
+        assert result.cost == pytest.approx(2 * GRID_GTSAM_COST, rel=1e-6)
+
+
+def test_2d_noisy_toy_graph_certified():
+    result = sg.solve(sg.Problem.from_g2o(bundled("noisyToyGraph.txt")))
+    assert result.certified and result.d == 2
+    assert result.cost / 2 == pytest.approx(NOISY_TOY_GTSAM_COST, rel=1e-4)
+    shonan = gtsam.ShonanAveraging2(bundled("noisyToyGraph.txt"))
+    values = result.values()
+    assert shonan.cost(values) == pytest.approx(result.cost / 2, rel=1e-9)
+
+
+@pytest.mark.parametrize("d", [2, 3])
+@pytest.mark.parametrize("seed", range(3))
+def test_random_graphs_all_inits_agree(d, seed):
+    problem, truth = random_problem(n=40, extra=60, d=d, noise=0.1, seed=seed)
+    results = [sg.solve(problem, method=m, init=i, seed=seed)
+               for m in ("SL", "SA") for i in ("spectral", "random")]
+    assert all(r.certified for r in results)
+    costs = [r.cost for r in results]
+    assert max(costs) - min(costs) <= 1e-6 * min(costs)
+
+
+def test_symbol_keys_round_trip_through_values():
+    problem, truth = random_problem(n=12, extra=10, d=3, noise=0.05, seed=4)
+    keys = np.array([gtsam.symbol("x", 100 + k) for k in range(problem.n)])
+    graph = gtsam.NonlinearFactorGraph()
+    for (i, j), R, kappa in zip(problem.edges, problem.rotations, problem.weights):
+        graph.add(gtsam.BetweenFactorRot3(int(keys[i]), int(keys[j]), gtsam.Rot3(R),
+                                          gtsam.noiseModel.Isotropic.Precision(3, kappa)))
+    result = sg.solve(graph)
+    assert result.certified
+    values = result.values()
+    assert sorted(values.keys()) == sorted(int(k) for k in keys)
+    reference = sg.solve(problem)
+    assert result.cost == pytest.approx(reference.cost, rel=1e-9)
+    # Rotations agree up to the global gauge: compare relative rotations.
+    a = values.atRot3(int(keys[0])).matrix()
+    for k in range(problem.n):
+        b = values.atRot3(int(keys[k])).matrix()
+        expected = reference.rotations[0].T @ reference.rotations[k]
+        np.testing.assert_allclose(a.T @ b, expected, atol=1e-6)
+
+
+def test_single_level_reports_honestly():
+    problem, _ = random_problem(n=30, extra=40, d=3, noise=0.1, seed=7)
+    result = sg.solve(problem, method="S5", init="random", seed=1)
+    assert result.p == 5 and len(result.levels) == 1
+    assert result.status in (Status.CERTIFIED, Status.MAX_RANK)
+    assert result.certified == (result.status is Status.CERTIFIED)
+
+
+def test_disconnected_graph_solved_per_component():
+    a, _ = random_problem(n=10, extra=8, d=3, noise=0.05, seed=1)
+    b, _ = random_problem(n=8, extra=6, d=3, noise=0.05, seed=2)
+    edges = np.vstack([a.edges, b.edges + 100])
+    problem = sg.Problem.from_arrays(edges, np.concatenate([a.rotations, b.rotations]),
+                                     np.concatenate([a.weights, b.weights]),
+                                     keys=np.concatenate([a.keys, b.keys + 100, [500]]))
+    result = sg.solve(problem)
+    assert len(result.components) == 2 and result.certified
+    assert list(result.isolated_keys) == [500]
+    assert np.isnan(result.rotations[-1]).all()
+    assert result.cost == pytest.approx(sg.solve(a).cost + sg.solve(b).cost, rel=1e-9)
+    assert 500 not in result.values().keys()
+
+
+def test_initial_values_and_bad_method():
+    problem, truth = random_problem(n=10, extra=8, d=3, noise=0.05, seed=3)
+    result = sg.solve(problem, init=truth)
+    assert result.certified
+    with pytest.raises(ValueError, match="unknown method"):
+        sg.solve(problem, method="XX")
+    with pytest.raises(ValueError, match="shape"):
+        sg.solve(problem, init=truth[:3])
