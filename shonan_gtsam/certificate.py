@@ -52,6 +52,9 @@ class Certificate:
     residual : ||C v - lambda_min v||.
     converged : whether eigsh reported convergence.
     lambda_lower : proven lower bound on lambda_min(C) (LDL^T inertia, rounding included).
+    psd_within_slack : C - sigma_0 I was positive definite at the first shift
+        sigma_0 = -slack / (d n): no negative curvature beyond the tolerance, so escaping to
+        the next level cannot lower the bound.
     seconds : time spent here.
     """
 
@@ -61,6 +64,7 @@ class Certificate:
     residual: float
     converged: bool
     lambda_lower: float
+    psd_within_slack: bool
     seconds: float
 
     def lower_bound(self, d: int, n: int) -> float:
@@ -79,7 +83,11 @@ def lambda_blocks(problem: Problem, S: np.ndarray, L: sp.spmatrix | None = None)
 
 def certificate_matrix(L: sp.spmatrix, Lambda: np.ndarray) -> sp.csc_matrix:
     """C = L - BlockDiag(Lambda) (eq. 21), sparse CSC."""
-    return (L - sp.block_diag(Lambda, format="csr")).tocsc()
+    n, d, _ = Lambda.shape
+    rows = (d * np.arange(n)[:, None, None] + np.arange(d)[None, :, None]).repeat(d, axis=2)
+    cols = np.swapaxes(rows, 1, 2)
+    blocks = sp.csr_matrix((Lambda.ravel(), (rows.ravel(), cols.ravel())), shape=L.shape)
+    return (L - blocks).tocsc()
 
 
 def proven_lower_eigenvalue(A: sp.spmatrix, sigma: float):
@@ -114,8 +122,11 @@ def shift_invert_eigs(A: sp.spmatrix, factor, sigma: float, k: int, *, seed: int
                                   dtype=float)
     v0 = np.random.default_rng(seed).standard_normal(N)
     try:
+        # Few Lanczos vectors suffice: around a proven shift the wanted eigenvalues of
+        # (A - sigma I)^-1 are well separated, and each vector costs one sparse solve.
         values, vectors = spla.eigsh(A, k=k, sigma=sigma, OPinv=inverse, which="LM", v0=v0,
-                                     tol=1e-10, maxiter=max(1000, N))
+                                     ncv=min(N - 1, 2 * k + 6), tol=1e-10,
+                                     maxiter=max(1000, N))
         converged = True
     except spla.ArpackNoConvergence as failure:
         values, vectors, converged = failure.eigenvalues, failure.eigenvectors, False
@@ -140,6 +151,7 @@ def certify(problem: Problem, S: np.ndarray, *, slack: float, L: sp.spmatrix | N
     scale = float(C.diagonal().mean()) or 1.0
     sigma = -max(slack / (d * n), 1e-14 * scale)
     factor, margin = proven_lower_eigenvalue(C, sigma)
+    psd_within_slack = factor is not None
     if factor is None:
         sigma = min(sigma * _SHIFT_GROWTH, -1e-3 * scale)
         floor = gershgorin_lower(C)
@@ -154,4 +166,5 @@ def certify(problem: Problem, S: np.ndarray, *, slack: float, L: sp.spmatrix | N
     residual = float(np.linalg.norm(C @ v - lam * v))
     return Certificate(trace=float(np.trace(Lambda, axis1=1, axis2=2).sum()), lambda_min=lam,
                        eigenvector=v.reshape(n, d), residual=residual, converged=converged,
-                       lambda_lower=sigma - margin, seconds=time.perf_counter() - start)
+                       lambda_lower=sigma - margin, psd_within_slack=psd_within_slack,
+                       seconds=time.perf_counter() - start)

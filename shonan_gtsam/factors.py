@@ -15,6 +15,12 @@ from .graph import son_from_values
 from .problem import Problem
 
 
+@lru_cache(maxsize=4096)
+def _isotropic(dim: int, precision: float):
+    """Noise models are immutable: factors with the same weight share one."""
+    return gtsam.noiseModel.Isotropic.Precision(dim, precision)
+
+
 @lru_cache(maxsize=None)
 def _level_buffers(p: int, d: int):
     """The error and Jacobian buffers shared by the factors of a level, with numpy views.
@@ -57,8 +63,7 @@ class ShonanFactor(gtsam.CustomFactor):
                 H[1] = Hj
             return e
 
-        super().__init__(gtsam.noiseModel.Isotropic.Precision(p * d, kappa), [key_i, key_j],
-                         evaluate)
+        super().__init__(_isotropic(p * d, float(kappa)), [key_i, key_j], evaluate)
         self.measured, self.p, self.kappa = R_ij, p, kappa
 
 
@@ -107,3 +112,35 @@ def build_graph(problem: Problem, p: int) -> gtsam.NonlinearFactorGraph:
     for (key_i, key_j), R, kappa in zip(keys, problem.rotations, problem.weights):
         graph.add(ShonanFactor(key_i, key_j, R, p, kappa))
     return graph
+
+
+def second_order_blocks(problem: Problem, Q: np.ndarray) -> np.ndarray:
+    """Per-node blocks B_i (n, D, D) with JᵀJ + BlockDiag(B) the exact Hessian of GTSAM's
+    error (0.5 f) of the Shonan factors at Q, in the coordinates of ``SOn.retract``.
+
+    GTSAM linearizes to Gauss-Newton (JᵀJ); the missing term sum_r e_r grad^2 e_r comes only
+    from the second-order part of the retraction, Q (I + X + X^2/2 + O(X^3)) for both the
+    exponential and the Cayley map, and is block diagonal: with E_ij = S_j - S_i R_ij and
+    W_i = sum_{edges (k, i)} kappa Q_i^T E_ki - sum_{edges (i, j)} kappa Q_i^T E_ij R_ij^T
+    (p x d), node i contributes 0.5 tr([W_i, 0]^T X_i^2), so
+    B_i[k, l] = 0.5 tr([W_i, 0]^T (G_k G_l + G_l G_k)). Adding it makes LM a Newton method
+    (quadratic instead of linear convergence on large-residual problems).
+    """
+    n, p, _ = Q.shape
+    d = problem.d
+    i, j = problem.edges.T
+    kappa = problem.weights[:, None, None]
+    E = Q[j, :, :d] - Q[i, :, :d] @ problem.rotations                   # (m, p, d)
+    W = np.zeros((n, p, d))
+    np.add.at(W, j, kappa * np.swapaxes(Q[j], 1, 2) @ E)
+    np.add.at(W, i, -kappa * np.swapaxes(Q[i], 1, 2) @ E @ np.swapaxes(problem.rotations, 1, 2))
+    products = _generator_products(p)[:, :, :, :d]                        # (D, D, p, d)
+    B = 0.5 * np.einsum("iac,klac->ikl", W, products)
+    return B + np.swapaxes(B, 1, 2)
+
+
+@lru_cache(maxsize=None)
+def _generator_products(p: int) -> np.ndarray:
+    """G_k G_l for all pairs of so(p) generators, shape (D, D, p, p)."""
+    G = so.basis(p)
+    return np.einsum("kab,lbc->klac", G, G)

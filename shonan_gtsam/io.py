@@ -161,16 +161,20 @@ class _LineParser:
         return quaternion_to_rotation(*(q / norm)), values[:3], 7
 
     def information(self, values: np.ndarray, k: int) -> np.ndarray:
+        """The information in GTSAM's order; its rotation block must be positive definite.
+
+        The full matrix is not checked for definiteness: rotation averaging uses only the
+        rotation block, and public files have indefinite translation-rotation blocks
+        (cubicle.g2o line 5753).
+        """
         info = _upper_to_symmetric(values, k)
         perm = _TO_GTSAM_ORDER[self.tag]
         info = info[np.ix_(perm, perm)]
-        eig = np.linalg.eigvalsh(info)
-        if eig[0] < -1e-9 * max(1.0, abs(eig[-1])):
-            self.fail(f"{self.tag}: information matrix is not positive semidefinite "
-                      f"(eigenvalue {eig[0]:.3g})")
         r = 1 if k == 3 else 3
-        if np.any(np.diag(info)[:r] <= 0):
-            self.fail(f"{self.tag}: rotation information must be positive")
+        lowest = np.linalg.eigvalsh(info[:r, :r])[0]
+        if lowest <= 0:
+            self.fail(f"{self.tag}: rotation information must be positive definite "
+                      f"(eigenvalue {lowest:.3g})")
         return info
 
 

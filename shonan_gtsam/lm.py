@@ -56,8 +56,9 @@ class _DampedSolver:
     def _damping_parts(dim: int):
         return np.eye(dim), np.zeros(dim), gtsam.noiseModel.Unit.Create(dim)
 
-    def linearize(self, graph: gtsam.NonlinearFactorGraph, values: gtsam.Values):
+    def linearize(self, graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, blocks=None):
         self.linear = graph.linearize(values)
+        self.blocks = blocks
         if self.settings.linear_solver == "cholesky":
             if self.ordering is None:
                 self.ordering = gtsam.Ordering.ColamdGaussianFactorGraph(self.linear)
@@ -67,14 +68,21 @@ class _DampedSolver:
     def solve(self, lam: float) -> gtsam.VectorValues | None:
         if self.settings.linear_solver == "cholesky":
             damped = self.linear.clone()
-            for key, dim in zip(self.keys, self.dims):
-                identity, zero, unit = self._damping_parts(int(dim))
-                damped.add(gtsam.JacobianFactor(int(key), np.sqrt(lam) * identity, zero, unit))
+            if self.blocks is None:
+                for key, dim in zip(self.keys, self.dims):
+                    identity, zero, unit = self._damping_parts(int(dim))
+                    damped.add(gtsam.JacobianFactor(int(key), np.sqrt(lam) * identity, zero, unit))
+            else:   # curvature plus damping; indefinite blocks are fine if the sum is not
+                for key, dim, block in zip(self.keys, self.dims, self.blocks):
+                    identity, zero, _ = self._damping_parts(int(dim))
+                    damped.add(gtsam.HessianFactor(int(key), block + lam * identity, zero, 0.0))
             try:
                 return damped.optimize(self.ordering)
             except RuntimeError:   # indeterminant system: let LM raise lambda
                 return None
         damped = (self.H + lam * sp.identity(self.H.shape[0], format="csr")).tocsr()
+        if self.blocks is not None:
+            damped = (damped + sp.block_diag(self.blocks, format="csr")).tocsr()
         delta, info = spla.cg(damped, self.g, rtol=self.settings.pcg_tol,
                               M=_block_jacobi(damped, self.dims), maxiter=10 * len(self.g))
         return _vector_values(self.keys, self.dims, delta) if info == 0 else None
@@ -123,11 +131,14 @@ def _vector_values(keys, dims, delta: np.ndarray) -> gtsam.VectorValues:
 
 
 def levenberg_marquardt(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values,
-                        settings: LMSettings | None = None, error=None):
+                        settings: LMSettings | None = None, error=None, curvature=None):
     """Minimize ``graph.error`` from ``values``. Returns (values, iterations, error).
 
     ``error`` may replace ``graph.error`` by an equal but faster function of the values
     (the staircase evaluates its Shonan cost vectorized instead of through m callbacks).
+    ``curvature(values)`` may return per-variable blocks (in sorted-key order) of the
+    second-order term that Gauss-Newton omits; they are added to the damped system, which
+    turns LM into a damped Newton method (see ``factors.second_order_blocks``).
 
     Each iteration linearizes once and raises lambda by ``lambda_factor`` until a step lowers
     the error (then lowers it by the same factor); it stops when the error decrease is below
@@ -144,7 +155,7 @@ def levenberg_marquardt(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values,
     lam = settings.lambda_initial
     iterations = 0
     while iterations < settings.max_iterations:
-        solver.linearize(graph, values)
+        solver.linearize(graph, values, None if curvature is None else curvature(values))
         iterations += 1
         accepted = False
         while lam <= settings.lambda_max:

@@ -27,7 +27,7 @@ PRESETS = {
 
 def solve(problem, *, method: str = "SL", init="spectral", seed: int | None = None,
           p_min: int | None = None, p_max: int | None = None, rtol: float = 1e-6,
-          atol: float = 1e-12, time_limit: float | None = None,
+          atol: float = 1e-10, time_limit: float | None = None,
           linear_solver: str = "cholesky", karcher: float | None = None,
           max_iterations: int = 100, progress=None) -> Result:
     """Certifiably optimal rotation averaging.
@@ -65,9 +65,15 @@ def solve(problem, *, method: str = "SL", init="spectral", seed: int | None = No
     R0 = _initial_rotations(problem, init)
     rng = np.random.default_rng(seed)
     count, labels = problem.components()
-    if count == 1:
-        return run(problem, _initial_point(problem, R0, init, p_min, rng), options, method)
-    return _solve_components(problem, labels, count, R0, init, options, method, rng)
+    if count > 1:
+        return _solve_components(problem, labels, count, R0, init, options, method, rng)
+    start = time.perf_counter()
+    Q0 = _initial_point(problem, R0, init, p_min, rng)
+    seconds_init = time.perf_counter() - start
+    result = run(problem, Q0, options, method)
+    result.timings["init"] = seconds_init
+    result.timings["total"] += seconds_init
+    return result
 
 
 def _initial_rotations(problem: Problem, init):
@@ -108,8 +114,10 @@ def _solve_components(problem, labels, count, R0, init, options, method, rng) ->
     for label in np.flatnonzero(sizes > 1):
         indices = np.flatnonzero(labels == label)
         sub = problem.subproblem(indices)
+        t0 = time.perf_counter()
         Q0 = _initial_point(sub, None if R0 is None else R0[indices], init, options.p_min, rng)
         result = run(sub, Q0, options, method)
+        result.timings["init"] = time.perf_counter() - t0 - result.timings["total"]
         rotations[indices] = result.rotations
         components.append(result)
     cost = sum(r.cost for r in components)

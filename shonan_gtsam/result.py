@@ -18,6 +18,7 @@ class Status(enum.Enum):
     EIG_IMPRECISE = "eigensolver did not converge; optimality not verified"
     TIME_LIMIT = "time limit reached"
     NOT_TIGHT = "relaxation not tight: rounded cost above the certified lower bound"
+    PRECISION_LIMIT = "optimal within floating-point precision, bound above the tolerance"
 
 
 @dataclass

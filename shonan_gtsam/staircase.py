@@ -16,7 +16,7 @@ import numpy as np
 
 from . import so
 from .certificate import Certificate, certify
-from .factors import KarcherMeanPrior, build_graph
+from .factors import KarcherMeanPrior, build_graph, second_order_blocks
 from .graph import son_from_values, son_to_values
 from .lm import LMSettings, levenberg_marquardt
 from .problem import Problem
@@ -40,6 +40,9 @@ class StaircaseOptions:
         graphs).
     karcher : weight beta of a :class:`KarcherMeanPrior` at every level (the SK variant), or
         None.
+    newton : add the second-order term of the Shonan factors to LM's Gauss-Newton system
+        (:func:`shonan_gtsam.factors.second_order_blocks`): a damped Newton method with
+        quadratic convergence; False gives GTSAM's plain LM model.
     lm_relative_tol, refine_relative_tol : LM stops at a relative error decrease below the
         first; when the certificate then fails although lambda_min > -saddle_tol * mean(L_ii)
         (a near-critical point rather than a saddle), LM continues to the second and the
@@ -49,7 +52,7 @@ class StaircaseOptions:
     p_min: int
     p_max: int
     rtol: float = 1e-6
-    atol: float = 1e-12
+    atol: float = 1e-10
     time_limit: float = math.inf
     linear_solver: str = "cholesky"
     karcher: float | None = None
@@ -57,6 +60,7 @@ class StaircaseOptions:
     lm_relative_tol: float = 1e-6
     refine_relative_tol: float = 1e-13
     saddle_tol: float = 1e-5
+    newton: bool = True
     progress: object = None   # callable(LevelRecord) after each level, or None
 
 
@@ -76,6 +80,11 @@ def optimize_at(problem: Problem, Q: np.ndarray, options: StaircaseOptions,
     """
     p = Q.shape[-1]
     error = None
+    order = np.argsort(problem.keys)   # LM works in sorted-key order
+
+    def curvature(values):
+        return second_order_blocks(problem, son_from_values(values, problem.keys))[order]
+
     if graph is None:
         graph = build_graph(problem, p)
         if options.karcher is not None:
@@ -90,7 +99,7 @@ def optimize_at(problem: Problem, Q: np.ndarray, options: StaircaseOptions,
                           absolute_tol=1e-15 * float(problem.weights.sum()),
                           linear_solver=options.linear_solver)
     values, iterations, _ = levenberg_marquardt(graph, son_to_values(problem.keys, Q), settings,
-                                                error)
+                                                error, curvature if options.newton else None)
     return son_from_values(values, problem.keys), iterations
 
 
@@ -202,8 +211,12 @@ def run(problem: Problem, Q0: np.ndarray, options: StaircaseOptions, method: str
         tol = tolerance(problem, level.cost, options.rtol, options.atol)
         if certified:
             status = Status.CERTIFIED
-        elif certificate.lambda_lower > -0.5 * tol / (d * n):
-            status = Status.NOT_TIGHT       # S solves the SDP; rounding cannot reach it
+        elif certificate.psd_within_slack:
+            # C is PSD up to the tolerance: S solves the relaxation and a higher level cannot
+            # lower the bound. Either its rounding is far from it, or the floating-point
+            # margin of the proof alone exceeds the tolerance.
+            rounding_gap = level.cost - certificate.trace
+            status = Status.NOT_TIGHT if rounding_gap > 0.5 * tol else Status.PRECISION_LIMIT
         elif Q.shape[-1] >= options.p_max:
             status = Status.MAX_RANK
         elif not certificate.converged:

@@ -1,0 +1,144 @@
+"""Benchmarks (not tests): ``python -m shonan_gtsam.bench [core|factor] [--repeats N]``.
+
+``core``: on gtsam's bundled sphere2500 and pose3example-grid, our default solve (SL,
+spectral init) and a random-init SA solve against ``gtsam.ShonanAveraging3`` in the same
+process: ``run(initial, 3, 10)`` from its random initialization with default parameters, and
+``run(3, 10)`` (4.3's FAST-Sync initialization) with method CHOLESKY and the Karcher prior
+off. Wall time is the median of ``--repeats`` runs; costs are given in GTSAM's convention
+(0.5 sum kappa ||.||^2) and ours (f, twice that).
+
+``factor``: the per-factor linearize cost of our ShonanFactor against gtsam.ShonanFactor3
+and against a CustomFactor that returns constants (the callback floor).
+"""
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+
+import gtsam
+import numpy as np
+
+from . import so
+from .factors import ShonanFactor
+from .methods import solve
+from .problem import Problem
+
+DATASETS = {"sphere2500": "sphere2500.txt", "pose3example-grid": "pose3example-grid.txt"}
+
+
+def median_time(run, repeats: int):
+    """(median seconds, last output) of ``repeats`` calls of run()."""
+    times, out = [], None
+    for _ in range(repeats):
+        start = time.perf_counter()
+        out = run()
+        times.append(time.perf_counter() - start)
+    return statistics.median(times), out
+
+
+def gtsam_fast(path) -> gtsam.ShonanAveraging3:
+    """GTSAM's fastest configuration: CHOLESKY, Karcher prior off (run(3, 10) uses FAST-Sync)."""
+    params = gtsam.ShonanAveragingParameters3(gtsam.LevenbergMarquardtParams.CeresDefaults(),
+                                              "CHOLESKY")
+    params.setKarcherWeight(0.0)
+    return gtsam.ShonanAveraging3(path, params)
+
+
+def bench_core(repeats: int) -> list[dict]:
+    rows = []
+    for name, filename in DATASETS.items():
+        path = gtsam.findExampleDataFile(filename)
+        problem = Problem.from_g2o(path)
+        oracle = gtsam.ShonanAveraging3(path)   # GTSAM's cost of any rotations we return
+        ours = {
+            "ours SL spectral": lambda: solve(problem, method="SL"),
+            "ours SA random": lambda: solve(problem, method="SA", init="random", seed=0),
+        }
+        for label, run in ours.items():
+            seconds, result = median_time(run, repeats)
+            rows.append(dict(dataset=name, method=label, seconds=seconds, p=result.p,
+                             lambda_min=result.lambda_min, gtsam_cost=oracle.cost(result.values()),
+                             f=result.cost, bound=result.relative_suboptimality,
+                             certified=result.certified))
+        fast, default = gtsam_fast(path), gtsam.ShonanAveraging3(path)
+        initial = default.initializeRandomly()
+        # Only run() is timed, as only solve() is for us (file reading excluded for both).
+        for label, run in {"gtsam run(3,10) FAST-Sync CHOLESKY": lambda: fast.run(3, 10),
+                           "gtsam run(initial,3,10) random": lambda: default.run(initial, 3, 10)
+                           }.items():
+            seconds, (values, lam) = median_time(run, repeats)
+            cost = oracle.cost(values)
+            rows.append(dict(dataset=name, method=label, seconds=seconds, p=None, lambda_min=lam,
+                             gtsam_cost=cost, f=2 * cost, bound=None, certified=None))
+    return rows
+
+
+def print_core(rows) -> None:
+    print(f"{'dataset':<18} {'method':<36} {'time [s]':>9} {'p':>3} {'lambda_min':>11} "
+          f"{'GTSAM cost':>14} {'f (ours)':>14} {'rel. bound':>10} {'cert':>5}")
+    for row in rows:
+        p = "" if row["p"] is None else row["p"]
+        bound = "" if row["bound"] is None else f"{row['bound']:.2e}"
+        cert = "" if row["certified"] is None else ("yes" if row["certified"] else "no")
+        print(f"{row['dataset']:<18} {row['method']:<36} {row['seconds']:9.3f} {p:>3} "
+              f"{row['lambda_min']:11.2e} {row['gtsam_cost']:14.8f} {row['f']:14.8f} "
+              f"{bound:>10} {cert:>5}")
+    for dataset in DATASETS:
+        by = {r["method"]: r["seconds"] for r in rows if r["dataset"] == dataset}
+        ours = by["ours SL spectral"]
+        print(f"{dataset}: GTSAM FAST-Sync / ours = "
+              f"{by['gtsam run(3,10) FAST-Sync CHOLESKY'] / ours:.2f}x, GTSAM random / ours = "
+              f"{by['gtsam run(initial,3,10) random'] / ours:.1f}x, "
+              f"ours random SA / ours default = {by['ours SA random'] / ours:.1f}x")
+
+
+def bench_factor(calls: int = 20000, p: int = 5) -> dict:
+    """Median-of-5 microseconds per linearize() for the three factors at level p (d = 3)."""
+    rng = np.random.default_rng(0)
+    Q = so.random_rotations(2, p, rng)
+    R = so.random_rotations(1, 3, rng)[0]
+    values = gtsam.Values()
+    for key, M in enumerate(Q):
+        values.insert(key, gtsam.SOn.FromMatrix(M))
+    noise = gtsam.noiseModel.Isotropic.Precision(3 * p, 2.0)
+    e0, H0 = np.zeros((3 * p, 1), order="F"), np.zeros((3 * p, so.dim(p)), order="F")
+
+    def constant(_, __, H):
+        if H is not None:
+            H[0] = H0
+            H[1] = H0
+        return e0
+
+    factors = {"ours ShonanFactor": ShonanFactor(0, 1, R, p, 2.0),
+               "gtsam.ShonanFactor3 (C++)": gtsam.ShonanFactor3(0, 1, gtsam.Rot3(R), p, noise),
+               "CustomFactor returning constants": gtsam.CustomFactor(noise, [0, 1], constant)}
+    out = {}
+    for label, factor in factors.items():
+        samples = []
+        for _ in range(5):
+            start = time.perf_counter()
+            for _ in range(calls):
+                factor.linearize(values)
+            samples.append((time.perf_counter() - start) / calls * 1e6)
+        out[label] = statistics.median(samples)
+    return out
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(prog="python -m shonan_gtsam.bench", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("suite", nargs="?", default="core", choices=["core", "factor"])
+    parser.add_argument("--repeats", type=int, default=3)
+    args = parser.parse_args(argv)
+    if args.suite in ("core",):
+        print_core(bench_core(args.repeats))
+    micro = bench_factor()
+    floor = micro["CustomFactor returning constants"]
+    print("\nper-factor linearize, p = 5, d = 3 (median of 5 x 20000 calls)")
+    for label, us in micro.items():
+        print(f"  {label:<36} {us:6.2f} us  ({us / floor:.2f}x the constant CustomFactor)")
+
+
+if __name__ == "__main__":
+    main()
