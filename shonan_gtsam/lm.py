@@ -33,6 +33,7 @@ class LMSettings:
     lambda_max: float = 1e10
     linear_solver: str = "cholesky"   # or "pcg"
     pcg_tol: float = 1e-10
+    newton_switch: float = 1e-3       # use ``curvature`` once a step gains less than this
 
 
 class _DampedSolver:
@@ -138,7 +139,10 @@ def levenberg_marquardt(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values,
     (the staircase evaluates its Shonan cost vectorized instead of through m callbacks).
     ``curvature(values)`` may return per-variable blocks (in sorted-key order) of the
     second-order term that Gauss-Newton omits; they are added to the damped system, which
-    turns LM into a damped Newton method (see ``factors.second_order_blocks``).
+    turns LM into a damped Newton method (see ``factors.second_order_blocks``). Far from a
+    minimum that term is indefinite and slows LM down, so it is used only once a step has
+    lowered the error by less than ``newton_switch`` (relative): Gauss-Newton's robust
+    global progress, then Newton's quadratic local convergence.
 
     Each iteration linearizes once and raises lambda by ``lambda_factor`` until a step lowers
     the error (then lowers it by the same factor); it stops when the error decrease is below
@@ -154,8 +158,9 @@ def levenberg_marquardt(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values,
     error = evaluate(values)
     lam = settings.lambda_initial
     iterations = 0
+    newton = False
     while iterations < settings.max_iterations:
-        solver.linearize(graph, values, None if curvature is None else curvature(values))
+        solver.linearize(graph, values, curvature(values) if newton else None)
         iterations += 1
         accepted = False
         while lam <= settings.lambda_max:
@@ -172,6 +177,7 @@ def levenberg_marquardt(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values,
         decrease = error - trial_error
         values, error = trial, trial_error
         lam /= settings.lambda_factor
+        newton = curvature is not None and decrease <= settings.newton_switch * error
         if decrease <= settings.absolute_tol or decrease <= settings.relative_tol * error:
             break
     return values, iterations, error

@@ -57,7 +57,7 @@ class StaircaseOptions:
     linear_solver: str = "cholesky"
     karcher: float | None = None
     max_iterations: int = 100
-    lm_relative_tol: float = 1e-6
+    lm_relative_tol: float = 1e-4
     refine_relative_tol: float = 1e-13
     saddle_tol: float = 1e-5
     newton: bool = True

@@ -1,0 +1,57 @@
+"""docs/api.md stays true: every name it lists exists where it says."""
+import dataclasses
+import importlib
+import re
+from pathlib import Path
+
+import pytest
+
+API = Path(__file__).resolve().parents[1] / "docs" / "api.md"
+
+
+def documented_names():
+    """(module, dotted name) for each backticked identifier in the reference's bullets;
+    for a class, also each attribute listed after it."""
+    module, out = None, []
+    for line in API.read_text().splitlines():
+        header = re.match(r"## `([\w.]+)`", line)
+        if header:
+            module = header.group(1)
+            continue
+        if line.startswith("## "):
+            module = None
+        bullet = re.match(r"- `([\w.]+)`(: )?(.*)", line)
+        if not bullet:
+            continue
+        head, rest = bullet.group(1), bullet.group(3)
+        if module is None:   # "- `shonan_gtsam.mod`: `a(...)`, `b`"
+            for name in re.findall(r"`(\w+)", rest):
+                out.append((head, name))
+            continue
+        else:
+            out.append((module, head))
+            target = getattr(importlib.import_module(module), head.split(".")[0], None)
+            if isinstance(target, type) and "." not in head:   # its attributes and methods
+                for name in re.findall(r"`(\w+)", rest):
+                    out.append((module, f"{head}.{name}"))
+    return out
+
+
+def has(obj, name):
+    if hasattr(obj, name):
+        return True
+    return dataclasses.is_dataclass(obj) and name in {f.name for f in dataclasses.fields(obj)}
+
+
+@pytest.mark.parametrize("module, dotted", documented_names())
+def test_documented_name_exists(module, dotted):
+    obj = importlib.import_module(module)
+    for part in dotted.split("."):
+        if isinstance(obj, type) and not has(obj, part):
+            pytest.fail(f"{module}.{dotted}: {obj.__name__} has no {part!r}")
+        assert has(obj, part), f"{module} has no {dotted}"
+        obj = getattr(obj, part, None)
+
+
+def test_reference_lists_many_names():
+    assert len(documented_names()) >= 40   # the parser did not silently miss the lists
