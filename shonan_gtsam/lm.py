@@ -37,12 +37,14 @@ class LMSettings:
 
 
 class _DampedSolver:
-    """Solves min ||A delta - b||^2 + lambda ||delta||^2 for a linearized graph.
+    """Solves (A^T A + B + lambda I) delta = A^T b for a linearized graph (B: curvature).
 
     ``cholesky``: GTSAM's multifrontal Cholesky on the linear graph plus one damping factor
-    sqrt(lambda) I per variable (as GTSAM's LM builds it), with a COLAMD ordering computed
-    once. ``pcg``: scipy's conjugate gradients on the normal equations with a block-Jacobi
-    preconditioner (A from ``sparseJacobian_``, columns in sorted-key order).
+    per variable (``JacobianFactor`` sqrt(lambda) I as GTSAM's LM builds it, or
+    ``HessianFactor`` B_i + lambda I with curvature), with a COLAMD ordering computed once.
+    ``pcg``: scipy's conjugate gradients with x -> A^T (A x) + (B + lambda I) x as an operator,
+    never forming A^T A (a Karcher prior makes it dense), preconditioned by the inverse of its
+    block diagonal (block Jacobi). A comes from ``sparseJacobian_`` in sorted-key order.
     """
 
     def __init__(self, keys, dims, settings: LMSettings):
@@ -63,65 +65,107 @@ class _DampedSolver:
         if self.settings.linear_solver == "cholesky":
             if self.ordering is None:
                 self.ordering = gtsam.Ordering.ColamdGaussianFactorGraph(self.linear)
-        else:
-            self.H, self.g = _normal_equations(self.linear, self.dims)
+            return
+        self.A, b = _jacobian(self.linear, self.dims)
+        self.g = self.A.T @ b
+        self.gram = _gram_blocks(self.A, self.dims)
+        if blocks is not None:
+            self.gram[:, :blocks.shape[1], :blocks.shape[2]] += blocks
 
     def solve(self, lam: float) -> gtsam.VectorValues | None:
         if self.settings.linear_solver == "cholesky":
-            damped = self.linear.clone()
-            if self.blocks is None:
-                for key, dim in zip(self.keys, self.dims):
-                    identity, zero, unit = self._damping_parts(int(dim))
-                    damped.add(gtsam.JacobianFactor(int(key), np.sqrt(lam) * identity, zero, unit))
-            else:   # curvature plus damping; indefinite blocks are fine if the sum is not
-                for key, dim, block in zip(self.keys, self.dims, self.blocks):
-                    identity, zero, _ = self._damping_parts(int(dim))
-                    damped.add(gtsam.HessianFactor(int(key), block + lam * identity, zero, 0.0))
-            try:
-                return damped.optimize(self.ordering)
-            except RuntimeError:   # indeterminant system: let LM raise lambda
-                return None
-        damped = (self.H + lam * sp.identity(self.H.shape[0], format="csr")).tocsr()
-        if self.blocks is not None:
-            damped = (damped + sp.block_diag(self.blocks, format="csr")).tocsr()
-        delta, info = spla.cg(damped, self.g, rtol=self.settings.pcg_tol,
-                              M=_block_jacobi(damped, self.dims), maxiter=10 * len(self.g))
+            return self._solve_cholesky(lam)
+        return self._solve_pcg(lam)
+
+    def _solve_cholesky(self, lam: float):
+        damped = self.linear.clone()
+        if self.blocks is None:
+            for key, dim in zip(self.keys, self.dims):
+                identity, zero, unit = self._damping_parts(int(dim))
+                damped.add(gtsam.JacobianFactor(int(key), np.sqrt(lam) * identity, zero, unit))
+        else:   # curvature plus damping; indefinite blocks are fine if the sum is not
+            for key, dim, block in zip(self.keys, self.dims, self.blocks):
+                identity, zero, _ = self._damping_parts(int(dim))
+                damped.add(gtsam.HessianFactor(int(key), block + lam * identity, zero, 0.0))
+        try:
+            return damped.optimize(self.ordering)
+        except RuntimeError:   # indeterminant system: let LM raise lambda
+            return None
+
+    def _solve_pcg(self, lam: float):
+        layout = _BlockLayout(self.dims)
+        size = self.gram.shape[1]
+        diagonal = self.gram + lam * np.eye(size)
+        eigenvalues = np.linalg.eigvalsh(diagonal)
+        if eigenvalues[:, 0].min() <= 0:   # B + lambda I too indefinite: raise lambda
+            return None
+        inverse = np.linalg.inv(diagonal)
+        A, blocks = self.A, self.blocks
+
+        def apply(x):
+            y = A.T @ (A @ x) + lam * x
+            if blocks is not None:
+                y += layout.unpad(np.einsum("kab,kb->ka", blocks, layout.pad(x)))
+            return y
+
+        operator = spla.LinearOperator((len(self.g),) * 2, dtype=float, matvec=apply)
+        preconditioner = spla.LinearOperator(
+            operator.shape, dtype=float,
+            matvec=lambda x: layout.unpad(np.einsum("kab,kb->ka", inverse, layout.pad(x))))
+        delta, info = spla.cg(operator, self.g, rtol=self.settings.pcg_tol, M=preconditioner,
+                              maxiter=10 * len(self.g))
         return _vector_values(self.keys, self.dims, delta) if info == 0 else None
 
 
-def _normal_equations(linear: gtsam.GaussianFactorGraph, dims):
-    """(A^T A, A^T b) of a whitened linear graph, columns in sorted-key order."""
+class _BlockLayout:
+    """Maps a vector of concatenated variable blocks to (variables, max dim) and back."""
+
+    def __init__(self, dims):
+        offsets = np.concatenate([[0], np.cumsum(dims)])
+        self.block = np.repeat(np.arange(len(dims)), dims)
+        self.local = np.arange(int(offsets[-1])) - offsets[self.block]
+        self.shape = (len(dims), int(dims.max()))
+
+    def pad(self, x):
+        out = np.zeros(self.shape)
+        out[self.block, self.local] = x
+        return out
+
+    def unpad(self, X):
+        return X[self.block, self.local]
+
+
+def _jacobian(linear: gtsam.GaussianFactorGraph, dims):
+    """(A, b) of a whitened linear graph as scipy CSC, columns in sorted-key order."""
     rows, cols, entries = linear.sparseJacobian_()
     rows, cols = rows.astype(np.int64) - 1, cols.astype(np.int64) - 1
     total = int(dims.sum())
     is_b = cols == total
-    A = sp.csr_matrix((entries[~is_b], (rows[~is_b], cols[~is_b])),
+    A = sp.csc_matrix((entries[~is_b], (rows[~is_b], cols[~is_b])),
                       shape=(int(rows.max()) + 1, total))
     b = np.zeros(A.shape[0])
     b[rows[is_b]] = entries[is_b]
-    return (A.T @ A).tocsr(), A.T @ b
+    return A, b
 
 
-def _block_jacobi(H: sp.csc_matrix, dims) -> spla.LinearOperator:
-    """Inverse of the block diagonal of H (one block per variable), as an operator."""
-    offsets = np.concatenate([[0], np.cumsum(dims)])
-    size = int(dims.max())
-    block_of = np.repeat(np.arange(len(dims)), dims)
-    H = H.tocoo()
-    keep = block_of[H.row] == block_of[H.col]
-    blocks = np.broadcast_to(np.eye(size), (len(dims), size, size)).copy()
-    blocks[:, :, :] *= (np.arange(size) >= dims[:, None])[:, :, None]  # identity padding only
-    k = block_of[H.row[keep]]
-    blocks[k, H.row[keep] - offsets[k], H.col[keep] - offsets[k]] = H.data[keep]
-    inverse = np.linalg.inv(blocks)
-    local = np.arange(int(offsets[-1])) - offsets[block_of]
-    padded = np.zeros((len(dims), size))
+def _gram_blocks(A: sp.csc_matrix, dims) -> np.ndarray:
+    """Diagonal blocks of A^T A, (variables, max dim, max dim), identity-padded.
 
-    def apply(x):
-        padded[block_of, local] = x
-        return np.einsum("kab,kb->ka", inverse, padded)[block_of, local]
-
-    return spla.LinearOperator(H.shape, dtype=float, matvec=apply)
+    Each row of A is split into its per-variable pieces x_u; block b is sum x_u^T x_u over
+    the pieces of b, accumulated one local column at a time (memory O(nnz))."""
+    layout = _BlockLayout(dims)
+    A = A.tocoo()
+    block, local = layout.block[A.col], layout.local[A.col]
+    pieces, piece_of = np.unique(A.row * len(dims) + block, return_inverse=True)
+    X = np.zeros((len(pieces), layout.shape[1]))
+    X[piece_of, local] = A.data
+    owner = pieces % len(dims)
+    gram = np.zeros((len(dims), layout.shape[1], layout.shape[1]))
+    for k in range(layout.shape[1]):
+        np.add.at(gram[:, k, :], owner, X[:, k:k + 1] * X)
+    padding = np.arange(layout.shape[1]) >= dims[:, None]
+    gram[:, np.arange(layout.shape[1]), np.arange(layout.shape[1])] += padding
+    return gram
 
 
 def _vector_values(keys, dims, delta: np.ndarray) -> gtsam.VectorValues:
