@@ -108,8 +108,9 @@ def build_graph(problem: Problem, p: int) -> gtsam.NonlinearFactorGraph:
     over ``gtsam.SOn`` values (see :func:`shonan_gtsam.staircase.optimize_at`).
     """
     graph = gtsam.NonlinearFactorGraph()
-    keys = problem.keys[problem.edges]
-    for (key_i, key_j), R, kappa in zip(keys, problem.rotations, problem.weights):
+    # Python lists iterate several times faster than numpy rows.
+    keys = problem.keys[problem.edges].tolist()
+    for (key_i, key_j), R, kappa in zip(keys, list(problem.rotations), problem.weights.tolist()):
         graph.add(ShonanFactor(key_i, key_j, R, p, kappa))
     return graph
 
