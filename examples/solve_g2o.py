@@ -12,7 +12,7 @@ from shonan_gtsam.datasets import resolve
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("input", nargs="?", default="sphere2500")
+    parser.add_argument("input", nargs="?", default="gtsam:sphere2500")
     parser.add_argument("--method", default="SL", choices=sorted(sg.PRESETS))
     args = parser.parse_args()
     problem = sg.Problem.from_g2o(resolve(args.input))

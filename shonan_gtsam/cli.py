@@ -1,9 +1,11 @@
-"""Command line: ``shonan solve INPUT`` (a g2o/TORO file or the name of a bundled dataset)."""
+"""Command line: ``shonan solve INPUT`` (a g2o/TORO file or a dataset name), ``shonan datasets``."""
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 
+from . import datasets as _datasets
 from .datasets import resolve
 from .methods import PRESETS, solve
 from .problem import Problem
@@ -13,6 +15,27 @@ def _progress(record) -> None:
     print(f"  p={record.p:<3d} LM {record.lm_iterations:3d} it  f(S)={record.cost:.10g}  "
           f"lambda_min={record.lambda_min:+.3e}  LM {record.seconds_lm:.3f} s  "
           f"eig {record.seconds_eig:.3f} s", file=sys.stderr)
+
+
+def _count(value) -> str:
+    return "?" if value is None else str(value)
+
+
+def _print_datasets(data_dir) -> int:
+    """``shonan datasets``: the registry as a table with each file's local path or "missing"."""
+    table = [("name", "d", "n", "m", "local file")]
+    for name, entry, path in _datasets.available(data_dir=data_dir):
+        where = str(path) if path else "missing"
+        if path and path.name != entry["file"]:
+            where += f"  (fallback {entry['fallback']})"
+        table.append((name, _count(entry["d"]), _count(entry["n"]), _count(entry["m"]), where))
+    widths = [max(len(row[k]) for row in table) for k in range(4)]
+    for name, d, n, m, where in table:
+        print(f"{name:<{widths[0]}}  {d:>{widths[1]}}  {n:>{widths[2]}}  {m:>{widths[3]}}  {where}")
+    env = os.environ.get(_datasets.ENV_VAR)
+    print(f"searched: {_datasets.ENV_VAR}={env or '(unset)'}, the cache {_datasets.cache_dir()}, "
+          "gtsam's bundled data", file=sys.stderr)
+    return 0
 
 
 def main(argv=None) -> int:
@@ -27,7 +50,11 @@ def main(argv=None) -> int:
     run.add_argument("--weights", default="information", choices=["information", "unit"])
     run.add_argument("--duplicates", default="keep", choices=["keep", "first"])
     run.add_argument("--quiet", action="store_true", help="no per-level progress lines")
+    listing = commands.add_parser("datasets", help="list the benchmark registry and local files")
+    listing.add_argument("--data-dir", default=None, help="also search this directory first")
     args = parser.parse_args(argv)
+    if args.command == "datasets":
+        return _print_datasets(args.data_dir)
     try:
         path = resolve(args.input)
         problem = Problem.from_g2o(path, weights=args.weights, duplicates=args.duplicates)

@@ -1,26 +1,247 @@
-"""Finding pose-graph files by path or by name (gtsam's bundled example data)."""
+"""Benchmark pose graphs by name: the registry, local search, the cache and checked downloads.
+
+The registry (``shonan_gtsam/registry.json``, shipped in the wheel) names every public benchmark
+with its file name, SHA-256, size, d, n (poses), m (edges), unique pairs, format and source URL.
+:func:`load` turns a name (or a path) into a local file, looking in this order:
+
+1. ``name_or_path`` itself, when it is an existing file (returned as is, never checked);
+2. the ``data_dir`` argument, then each directory of the environment variable
+   ``SHONAN_GTSAM_DATA`` (``os.pathsep``-separated): the entry's ``path`` (e.g.
+   ``sesync/sphere2500.g2o``), the file name at the top level, then in each immediate sub-folder;
+3. the user cache directory, ``$XDG_CACHE_HOME/shonan_gtsam`` or ``~/.cache/shonan_gtsam``;
+4. gtsam's bundled example data (``gtsam.findExampleDataFile``) for ``gtsam:`` entries, and an
+   entry's ``fallback`` entry: with no local copy of SE-Sync's ``sphere2500.g2o``, the name
+   ``sphere2500`` gives gtsam's bundled ``sphere2500.txt`` (``gtsam:sphere2500``), which is how
+   ``shonan solve sphere2500`` runs offline with nothing downloaded. Pass ``fallback=False`` to
+   get the SE-Sync file (downloading it) instead;
+5. a download of the source URL into the cache (``download=True``), refused when the registry
+   has no checksum for the file.
+
+Every file found by name is checked against the registry's SHA-256 (the result is remembered per
+path, size and mtime, so repeated loads hash once); a mismatch raises :class:`ChecksumError`, and
+a downloaded file that fails the check is deleted. A name that is not in the registry but is
+``gtsam:<name>`` (e.g. ``Klaus3``) means the bundled file.
+"""
 from __future__ import annotations
 
+import copy
+import difflib
+import hashlib
+import json
+import os
+import tempfile
+import urllib.request
+import warnings
+from functools import lru_cache
+from importlib import resources
 from pathlib import Path
 
 import gtsam
 
-#: Names of gtsam's bundled files that need no download.
-BUNDLED = {
-    "sphere2500": "sphere2500.txt",
-    "pose3example-grid": "pose3example-grid.txt",
-    "noisyToyGraph": "noisyToyGraph.txt",
-    "toyExample": "toyExample.g2o",
-    "Klaus3": "Klaus3.g2o",
-}
+#: Environment variable naming the directories (os.pathsep-separated) that hold benchmark files.
+ENV_VAR = "SHONAN_GTSAM_DATA"
+#: Prefix of the registry names of gtsam's bundled files.
+BUNDLED_PREFIX = "gtsam:"
+#: Seconds before a download without an answer gives up.
+DOWNLOAD_TIMEOUT_S = 15.0
+
+_CHUNK = 1 << 16
+_HASHES: dict[tuple[str, int, int], str] = {}
 
 
-def resolve(name_or_path) -> Path:
-    """An existing file path, or the path of a bundled gtsam dataset by name."""
+class ChecksumError(ValueError):
+    """A file whose SHA-256 is not the one the registry records for it."""
+
+
+@lru_cache(maxsize=1)
+def _registry() -> dict:
+    """The parsed registry.json (shared; callers must not mutate it)."""
+    text = resources.files(__package__).joinpath("registry.json").read_text(encoding="utf-8")
+    return json.loads(text)
+
+
+def registry() -> dict:
+    """Name -> entry of every known benchmark (a copy of ``shonan_gtsam/registry.json``)."""
+    return copy.deepcopy(_registry())
+
+
+def cache_dir() -> Path:
+    """``$XDG_CACHE_HOME/shonan_gtsam`` (if absolute), else ``~/.cache/shonan_gtsam``."""
+    base = os.environ.get("XDG_CACHE_HOME", "")
+    root = Path(base) if os.path.isabs(base) else Path.home() / ".cache"
+    return root / "shonan_gtsam"
+
+
+def data_dirs(data_dir=None) -> list[Path]:
+    """The directories searched by name: ``data_dir``, then those of ``$SHONAN_GTSAM_DATA``."""
+    dirs = [Path(data_dir)] if data_dir is not None else []
+    dirs += [Path(p) for p in os.environ.get(ENV_VAR, "").split(os.pathsep) if p]
+    return dirs
+
+
+def sha256(path) -> str:
+    """Hex SHA-256 of a file, remembered per (resolved path, size, mtime) in this process."""
+    stat = os.stat(path)
+    key = (str(Path(path).resolve()), stat.st_size, stat.st_mtime_ns)
+    if key not in _HASHES:
+        digest = hashlib.sha256()
+        with open(path, "rb") as handle:
+            for chunk in iter(lambda: handle.read(_CHUNK), b""):
+                digest.update(chunk)
+        _HASHES[key] = digest.hexdigest()
+    return _HASHES[key]
+
+
+def _entry(name: str) -> tuple[str, dict]:
+    """(registry name, entry) of ``name`` or of ``gtsam:<name>``; FileNotFoundError otherwise."""
+    reg = _registry()
+    for candidate in (name, BUNDLED_PREFIX + name):
+        if candidate in reg:
+            return candidate, reg[candidate]
+    close = difflib.get_close_matches(name, list(reg), n=3)
+    hint = f"; did you mean {', '.join(close)}?" if close else ""
+    raise FileNotFoundError(f"{name!r} is neither an existing file nor a dataset name "
+                            f"(`shonan datasets` lists them){hint}")
+
+
+def _verified(path: Path, name: str, entry: dict) -> Path:
+    """``path`` when its SHA-256 is the registry's (or the registry has none)."""
+    expected = entry.get("sha256")
+    if expected is not None and sha256(path) != expected:
+        raise ChecksumError(
+            f"{path}: SHA-256 {sha256(path)} differs from {expected} recorded for dataset "
+            f"{name!r}; the file is corrupted or another version: delete or replace it "
+            f"(source: {entry.get('source') or 'none known'})")
+    return path
+
+
+def _candidates(folder: Path, entry: dict) -> list[Path]:
+    """Where ``entry``'s file may lie under ``folder``: its path, top level, sub-folders."""
+    file = entry["file"]
+    paths = [folder / entry["path"]] if entry.get("path") else []
+    paths.append(folder / file)
+    if folder.is_dir():
+        paths += sorted(sub / file for sub in folder.iterdir() if sub.is_dir())
+    return paths
+
+
+def _bundled(entry: dict) -> Path | None:
+    """gtsam's bundled copy of the entry's file, or None."""
+    if not entry.get("bundled"):
+        return None
+    try:
+        return Path(gtsam.findExampleDataFile(entry["bundled"]))
+    except (FileNotFoundError, RuntimeError):
+        return None
+
+
+def _find_local(name: str, entry: dict, data_dir, fallback: bool) -> Path | None:
+    """The first verified local file of the entry (steps 2-4 of the module docstring)."""
+    folders = data_dirs(data_dir)
+    for path in [p for folder in folders for p in _candidates(folder, entry)]:
+        if path.is_file():
+            return _verified(path, name, entry)
+    cached = cache_dir() / entry["file"]
+    if cached.is_file():
+        return _verified(cached, name, entry)
+    bundled = _bundled(entry)
+    if bundled is not None:
+        return _verified(bundled, name, entry)
+    if fallback and entry.get("fallback"):
+        other, other_entry = _entry(entry["fallback"])
+        return _find_local(other, other_entry, data_dir, fallback)
+    return None
+
+
+def _missing(name: str, entry: dict, reason: str) -> FileNotFoundError:
+    """The error for a dataset with no local copy: where to put it and where it comes from."""
+    env = os.environ.get(ENV_VAR)
+    url = entry.get("source")
+    where = (f"put {entry['file']} in a directory named by the environment variable {ENV_VAR} "
+             f"(top level or a sub-folder; now {'=' + env if env else 'unset'}) or in the cache "
+             f"directory {cache_dir()}")
+    source = f"; it is published at {url}" if url else "; no public source URL is known"
+    return FileNotFoundError(f"dataset {name!r} ({entry['file']}) was not found locally and "
+                             f"{reason}: {where}{source}")
+
+
+def _download(name: str, entry: dict) -> Path:
+    """Fetch the entry's source URL into the cache, checking its SHA-256 (step 5)."""
+    url, expected = entry.get("source"), entry.get("sha256")
+    if not url:
+        raise _missing(name, entry, "the registry has no source URL to download it from")
+    if expected is None:
+        raise _missing(name, entry, "the registry has no checksum for it, so it is not "
+                                    "downloaded (an unverifiable file is never fetched)")
+    target = cache_dir() / entry["file"]
+    target.parent.mkdir(parents=True, exist_ok=True)
+    fd, part = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".part")
+    digest = hashlib.sha256()
+    try:
+        with os.fdopen(fd, "wb") as out, \
+                urllib.request.urlopen(url, timeout=DOWNLOAD_TIMEOUT_S) as response:
+            for chunk in iter(lambda: response.read(_CHUNK), b""):
+                digest.update(chunk)
+                out.write(chunk)
+    except (OSError, ValueError) as error:  # URLError, timeouts and HTTP errors are OSErrors
+        os.unlink(part)
+        raise _missing(name, entry, f"downloading it failed ({error})") from error
+    if digest.hexdigest() != expected:
+        os.unlink(part)
+        raise ChecksumError(f"downloaded {url}: SHA-256 {digest.hexdigest()} differs from "
+                            f"{expected} recorded for dataset {name!r}; the file was deleted")
+    os.replace(part, target)
+    return target
+
+
+def load(name_or_path, *, data_dir=None, download=True, fallback=True) -> Path:
+    """The local path of a pose-graph file given by path or by registry name.
+
+    Parameters
+    ----------
+    name_or_path : an existing file (returned unchanged), or a registry name such as
+        ``"smallGrid3D"``, ``"sphere2500"`` or ``"gtsam:Klaus3"``.
+    data_dir : a directory searched before those of ``$SHONAN_GTSAM_DATA``.
+    download : fetch a file found nowhere locally from its source URL into the cache.
+    fallback : let an entry with a ``fallback`` (``sphere2500``) use that entry's local file
+        (gtsam's bundled ``sphere2500.txt``) before downloading.
+
+    Raises
+    ------
+    FileNotFoundError : unknown name, or no local copy and no (permitted, working) download;
+        the message names ``SHONAN_GTSAM_DATA``, the cache directory and the source URL.
+    ChecksumError : a file found or downloaded whose SHA-256 is not the registry's.
+    """
     path = Path(name_or_path)
     if path.is_file():
         return path
-    if str(name_or_path) in BUNDLED:
-        return Path(gtsam.findExampleDataFile(BUNDLED[str(name_or_path)]))
-    raise FileNotFoundError(f"{name_or_path!r} is neither a file nor a bundled dataset "
-                            f"({', '.join(sorted(BUNDLED))})")
+    name, entry = _entry(str(name_or_path))
+    local = _find_local(name, entry, data_dir, fallback)
+    if local is not None:
+        return local
+    if not download:
+        raise _missing(name, entry, "downloading is disabled (download=False)")
+    return _download(name, entry)
+
+
+def resolve(name_or_path) -> Path:
+    """An existing file path, or the local file of a dataset name (:func:`load` defaults)."""
+    return load(name_or_path)
+
+
+def available(*, data_dir=None) -> list[tuple[str, dict, Path | None]]:
+    """(name, entry, verified local path or None) of every registry entry; downloads nothing.
+
+    A local file that fails its checksum is reported as None, with a warning naming it.
+    """
+    rows = []
+    for name, entry in registry().items():
+        try:
+            path = load(name, data_dir=data_dir, download=False)
+        except FileNotFoundError:
+            path = None
+        except ChecksumError as error:
+            warnings.warn(str(error), stacklevel=2)
+            path = None
+        rows.append((name, entry, path))
+    return rows

@@ -1,0 +1,280 @@
+"""The dataset registry, local lookup, cache, checksums and (file://, offline) downloads."""
+import hashlib
+import json
+import os
+import subprocess
+import sys
+from importlib import resources
+from pathlib import Path
+
+import gtsam
+import numpy as np
+import pytest
+
+from shonan_gtsam import datasets
+from shonan_gtsam.io import read_pose_graph
+
+SHARED = os.environ.get(datasets.ENV_VAR)
+SKIP_SHARED = ("set SHONAN_GTSAM_DATA to the benchmark copies (../shared/datasets, as CI does) "
+               "to check the registry against INVENTORY.jsonl and the files")
+REQUIRED = {"file", "source", "sha256", "size", "d", "n", "m", "unique_pairs", "format",
+            "description"}
+
+
+def _shared() -> Path:
+    """The benchmark folder of SHONAN_GTSAM_DATA with its INVENTORY.jsonl, or skip."""
+    if not SHARED or not (Path(SHARED) / "INVENTORY.jsonl").is_file():
+        pytest.skip(SKIP_SHARED)
+    return Path(SHARED)
+
+
+@pytest.fixture
+def isolated(monkeypatch, tmp_path):
+    """No SHONAN_GTSAM_DATA, an empty cache under tmp_path; returns the cache directory."""
+    monkeypatch.delenv(datasets.ENV_VAR, raising=False)
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    return tmp_path / "xdg" / "shonan_gtsam"
+
+
+@pytest.fixture
+def toy(monkeypatch, tmp_path):
+    """A registry of one entry 'toy' (gtsam's toyExample.g2o content, true checksum, file://
+    source under tmp_path/src); returns (entry, content)."""
+    content = Path(gtsam.findExampleDataFile("toyExample.g2o")).read_bytes()
+    source = tmp_path / "src" / "toy.g2o"
+    source.parent.mkdir()
+    source.write_bytes(content)
+    entry = {"file": "toy.g2o", "path": None, "source": source.as_uri(),
+             "sha256": hashlib.sha256(content).hexdigest(), "size": len(content), "d": 3, "n": 5,
+             "m": 6, "unique_pairs": 6, "format": "g2o", "description": "test entry"}
+    monkeypatch.setattr(datasets, "_registry", lambda: {"toy": entry})
+    return entry, content
+
+
+# --- the registry --------------------------------------------------------------------------
+
+def test_registry_ships_as_package_data():
+    path = resources.files("shonan_gtsam").joinpath("registry.json")
+    assert path.is_file()
+    assert json.loads(path.read_text(encoding="utf-8")) == datasets.registry()
+
+
+def test_registry_entries_are_complete():
+    reg = datasets.registry()
+    for name, entry in reg.items():
+        assert REQUIRED <= set(entry), name
+        assert entry["format"] in ("g2o", "toro") and entry["d"] in (2, 3), name
+        assert entry["description"] and "\n" not in entry["description"], name
+        if entry["sha256"] is None:
+            assert "checksum" in entry["description"], name
+        else:
+            assert len(entry["sha256"]) == 64 and entry["size"] > 0, name
+            assert (entry.get("bundled") is not None) != (entry["source"] is not None), name
+        if entry.get("bundled"):
+            assert name.startswith(datasets.BUNDLED_PREFIX), name
+        if entry.get("fallback"):
+            assert entry["fallback"] in reg, name
+    for name in ("CSAIL", "ais2klinik", "kitti_00", "kitti_02", "kitti_05"):
+        assert reg[name]["sha256"] is None and reg[name]["d"] == 2
+
+
+def test_registry_matches_inventory():
+    shared = _shared()
+    reg = datasets.registry()
+    by_file = {e["file"]: (name, e) for name, e in reg.items() if not e.get("bundled")}
+    lines = (shared / "INVENTORY.jsonl").read_text().splitlines()
+    for record in map(json.loads, lines):
+        name, entry = by_file[record["file"]]
+        assert name == record["file"].rsplit(".", 1)[0]
+        assert entry["path"] == record["path"] and entry["source"] == record["source"]
+        assert (entry["sha256"], entry["size"]) == (record["sha256"], record["size"])
+        assert (entry["n"], entry["m"]) == (record["nodes_in_edges"], record["edges"])
+        assert entry["unique_pairs"] == record["unique_pairs"]
+        assert entry["d"] == (2 if "SE2" in record["edge_tags"] else 3)
+    assert len(lines) == sum(1 for e in reg.values() if e["sha256"] and e["source"])
+
+
+def _counts(path) -> tuple[int, int, int, int]:
+    data = read_pose_graph(path)
+    pairs = {tuple(sorted(edge)) for edge in data.edges.tolist()}
+    return data.d, len(np.unique(data.edges)), len(data.edges), len(pairs)
+
+
+@pytest.mark.parametrize("name", ["tinyGrid3D", "smallGrid3D", "intel", "cycle20_0.5_SO3"])
+def test_registry_counts_match_the_files(name):
+    _shared()
+    entry = datasets.registry()[name]
+    path = datasets.load(name, download=False)
+    assert _counts(path) == (entry["d"], entry["n"], entry["m"], entry["unique_pairs"])
+
+
+def test_gtsam_bundled_names():
+    for name, entry in datasets.registry().items():
+        if entry.get("bundled"):
+            path = datasets.load(name, download=False)
+            assert path == Path(gtsam.findExampleDataFile(entry["bundled"]))
+            assert _counts(path) == (entry["d"], entry["n"], entry["m"], entry["unique_pairs"])
+    # the names the first resolver knew, without the prefix
+    assert datasets.resolve("Klaus3") == Path(gtsam.findExampleDataFile("Klaus3.g2o"))
+
+
+# --- local lookup --------------------------------------------------------------------------
+
+def test_explicit_path_is_returned(tmp_path):
+    path = tmp_path / "any.g2o"
+    path.write_text("garbage is not checked")
+    assert datasets.load(path) == path and datasets.load(str(path)) == path
+
+
+def test_load_by_name_through_env(monkeypatch, isolated):
+    shared = _shared()
+    monkeypatch.setenv(datasets.ENV_VAR, str(shared))
+    assert datasets.load("smallGrid3D", download=False) == shared / "sesync" / "smallGrid3D.g2o"
+    assert datasets.load("smallGrid3D_SO3", download=False) == (
+        shared / "ravess" / "smallGrid3D_SO3.g2o")
+    # with the SE-Sync copies at hand, sphere2500 is SE-Sync's g2o, not gtsam's txt
+    assert datasets.resolve("sphere2500") == shared / "sesync" / "sphere2500.g2o"
+
+
+def test_env_dir_searched_top_level_and_subfolders(monkeypatch, isolated, toy, tmp_path):
+    _, content = toy
+    root = tmp_path / "data"
+    (root / "some" / "where").mkdir(parents=True)
+    (root / "some" / "toy.g2o").write_bytes(content)
+    monkeypatch.setenv(datasets.ENV_VAR, str(root))
+    assert datasets.load("toy", download=False) == root / "some" / "toy.g2o"
+    (root / "toy.g2o").write_bytes(content)
+    assert datasets.load("toy", download=False) == root / "toy.g2o"
+    other = tmp_path / "other"
+    other.mkdir()
+    (other / "toy.g2o").write_bytes(content)
+    assert datasets.load("toy", data_dir=other, download=False) == other / "toy.g2o"
+
+
+def test_sphere2500_falls_back_to_gtsam_bundled(isolated):
+    bundled = Path(gtsam.findExampleDataFile("sphere2500.txt"))
+    assert datasets.resolve("sphere2500") == bundled
+    assert datasets.load("sphere2500", download=False) == bundled
+    with pytest.raises(FileNotFoundError, match="sphere2500.g2o"):
+        datasets.load("sphere2500", download=False, fallback=False)
+
+
+def test_cache_dir_lookup(isolated, toy):
+    _, content = toy
+    assert datasets.cache_dir() == isolated
+    isolated.mkdir(parents=True)
+    (isolated / "toy.g2o").write_bytes(content)
+    assert datasets.load("toy", download=False) == isolated / "toy.g2o"
+
+
+def test_default_cache_dir(monkeypatch, tmp_path):
+    monkeypatch.delenv("XDG_CACHE_HOME", raising=False)
+    monkeypatch.setenv("HOME", str(tmp_path))
+    assert datasets.cache_dir() == tmp_path / ".cache" / "shonan_gtsam"
+
+
+def test_checksum_mismatch_is_an_error(isolated, toy):
+    entry, content = toy
+    isolated.mkdir(parents=True)
+    (isolated / "toy.g2o").write_bytes(content.replace(b"VERTEX", b"VERTEZ", 1))
+    with pytest.raises(datasets.ChecksumError, match=entry["sha256"]):
+        datasets.load("toy")
+
+
+def test_checksum_mismatch_of_a_real_entry(isolated):
+    isolated.mkdir(parents=True)
+    (isolated / "tinyGrid3D.g2o").write_text("VERTEX_SE3:QUAT 0 0 0 0 0 0 0 1\n")
+    with pytest.raises(datasets.ChecksumError, match="tinyGrid3D"):
+        datasets.load("tinyGrid3D", download=False)
+
+
+def test_verification_is_cached(monkeypatch, isolated, toy):
+    _, content = toy
+    isolated.mkdir(parents=True)
+    path = isolated / "toy.g2o"
+    path.write_bytes(content)
+    calls = []
+    real = hashlib.sha256
+    monkeypatch.setattr(datasets.hashlib, "sha256", lambda *a: calls.append(1) or real(*a))
+    for _ in range(3):
+        datasets.load("toy", download=False)
+    assert len(calls) == 1
+    os.utime(path, ns=(0, 12345))  # a changed mtime means hashing again
+    datasets.load("toy", download=False)
+    assert len(calls) == 2
+
+
+# --- missing files and downloads -----------------------------------------------------------
+
+def test_missing_without_download_says_where_to_put_it(isolated):
+    with pytest.raises(FileNotFoundError) as error:
+        datasets.load("torus3D", download=False)
+    message = str(error.value)
+    assert datasets.ENV_VAR in message and str(isolated) in message
+    assert datasets.registry()["torus3D"]["source"] in message and "torus3D.g2o" in message
+
+
+def test_null_checksum_is_never_downloaded(isolated):
+    with pytest.raises(FileNotFoundError, match="no checksum"):
+        datasets.load("CSAIL")  # refused before any network access
+    with pytest.raises(FileNotFoundError, match="no source URL"):
+        datasets.load("kitti_02")
+
+
+def test_unknown_name(isolated):
+    with pytest.raises(FileNotFoundError, match="smallGrid3D"):
+        datasets.load("smallgrid3d")
+
+
+def test_download_from_file_url(isolated, toy, tmp_path):
+    entry, content = toy
+    path = datasets.load("toy")
+    assert path == isolated / "toy.g2o" and path.read_bytes() == content
+    (tmp_path / "src" / "toy.g2o").unlink()
+    assert datasets.load("toy", download=False) == path  # now from the cache
+    assert [p.name for p in isolated.iterdir()] == ["toy.g2o"]
+
+
+def test_download_checksum_mismatch_deletes_the_file(isolated, toy):
+    entry, _ = toy
+    entry["sha256"] = "0" * 64
+    with pytest.raises(datasets.ChecksumError, match="deleted"):
+        datasets.load("toy")
+    assert list(isolated.iterdir()) == []
+
+
+def test_download_failure_names_the_url(isolated, toy, tmp_path):
+    entry, _ = toy
+    entry["source"] = (tmp_path / "nowhere.g2o").as_uri()
+    with pytest.raises(FileNotFoundError, match="nowhere.g2o") as error:
+        datasets.load("toy")
+    assert datasets.ENV_VAR in str(error.value)
+    assert list(isolated.iterdir()) == []
+
+
+# --- available() and the CLI ---------------------------------------------------------------
+
+def test_available(isolated):
+    rows = {name: path for name, _, path in datasets.available()}
+    assert set(rows) == set(datasets.registry())
+    assert rows["torus3D"] is None
+    assert rows["gtsam:Klaus3"] == Path(gtsam.findExampleDataFile("Klaus3.g2o"))
+
+
+def test_available_reports_bad_checksum_as_missing(isolated):
+    isolated.mkdir(parents=True)
+    (isolated / "tinyGrid3D.g2o").write_text("not the file\n")
+    with pytest.warns(UserWarning, match="tinyGrid3D"):
+        rows = {name: path for name, _, path in datasets.available()}
+    assert rows["tinyGrid3D"] is None
+
+
+def test_cli_datasets_lists_the_registry(tmp_path):
+    result = subprocess.run([sys.executable, "-m", "shonan_gtsam", "datasets"], cwd=tmp_path,
+                            capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stderr
+    lines = result.stdout.splitlines()
+    assert lines[0].split()[:4] == ["name", "d", "n", "m"]
+    small = next(line for line in lines if line.split()[0] == "smallGrid3D")
+    assert small.split()[1:4] == ["3", "125", "297"]
+    assert len(lines) == 1 + len(datasets.registry())
