@@ -8,6 +8,7 @@ import sys
 from . import datasets as _datasets
 from .datasets import resolve
 from .methods import PRESETS, solve
+from .io import write_report, write_rotations_g2o
 from .problem import Problem
 
 
@@ -49,12 +50,17 @@ def main(argv=None) -> int:
     run.add_argument("--p-max", type=int, default=None)
     run.add_argument("--weights", default="information", choices=["information", "unit"])
     run.add_argument("--duplicates", default="keep", choices=["keep", "first"])
+    run.add_argument("--out", default=None, help="write the rotations as g2o vertices")
+    run.add_argument("--report", default=None, help="write a .json or .csv report")
     run.add_argument("--quiet", action="store_true", help="no per-level progress lines")
     listing = commands.add_parser("datasets", help="list the benchmark registry and local files")
     listing.add_argument("--data-dir", default=None, help="also search this directory first")
     args = parser.parse_args(argv)
     if args.command == "datasets":
         return _print_datasets(args.data_dir)
+    if args.report and not args.report.endswith((".json", ".csv")):
+        print(f"shonan: error: --report {args.report}: use a .json or .csv file", file=sys.stderr)
+        return 2
     try:
         path = resolve(args.input)
         problem = Problem.from_g2o(path, weights=args.weights, duplicates=args.duplicates)
@@ -65,6 +71,10 @@ def main(argv=None) -> int:
     result = solve(problem, method=args.method, init=args.init, seed=args.seed,
                    p_max=args.p_max, progress=None if args.quiet else _progress)
     print(result.summary())
+    if args.out:
+        write_rotations_g2o(args.out, result.keys, result.rotations)
+    if args.report:
+        write_report(args.report, result)
     return 0 if result.certified else 1
 
 

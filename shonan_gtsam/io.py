@@ -229,3 +229,75 @@ def read_pose_graph(path) -> PoseGraphData:
                                  "which has no VERTEX line")
     return PoseGraphData(str(path), d, edges, np.array(rotations), np.array(translations),
                          np.array(infos), np.array(lines), vertices, fixed)
+
+
+# ---------------------------------------------------------------------------- writers
+def rotation_to_quaternion(R: np.ndarray) -> np.ndarray:
+    """(qx, qy, qz, qw) of a rotation matrix, qw >= 0 (gtsam's Rot3.toQuaternion, as g2o)."""
+    import gtsam
+
+    q = gtsam.Rot3(R).toQuaternion()
+    out = np.array([q.x(), q.y(), q.z(), q.w()])
+    return -out if out[3] < 0 else out
+
+
+def write_rotations_g2o(path, keys, rotations: np.ndarray) -> None:
+    """Rotations as g2o vertices with zero translation (the rotation-only g2o convention of
+    the RAveSS ``*_SO3.g2o`` files): ``VERTEX_SE3:QUAT`` in 3D, ``VERTEX_SE2`` in 2D. Keys with
+    NaN rotations (isolated, unsolved) are skipped."""
+    d = rotations.shape[-1]
+    with Path(path).open("w") as handle:
+        for key, R in zip(keys, rotations):
+            if not np.all(np.isfinite(R)):
+                continue
+            if d == 3:
+                qx, qy, qz, qw = rotation_to_quaternion(R)
+                handle.write(f"VERTEX_SE3:QUAT {int(key)} 0 0 0 {qx:.17g} {qy:.17g} {qz:.17g} "
+                             f"{qw:.17g}\n")
+            elif d == 2:
+                handle.write(f"VERTEX_SE2 {int(key)} 0 0 {math.atan2(R[1, 0], R[0, 0]):.17g}\n")
+            else:
+                raise ValueError(f"g2o has no vertex type for d = {d}")
+
+
+def result_report(result) -> dict:
+    """A JSON-ready dict of a Result: summary, bound, levels, timings and components."""
+    def level(record):
+        return {k: float(v) if isinstance(v, (float, np.floating)) else v
+                for k, v in vars(record).items()}
+
+    report = {
+        "method": result.method, "status": result.status.name,
+        "status_text": result.status.value, "certified": bool(result.certified),
+        "cost": float(result.cost), "lower_bound": float(result.lower_bound),
+        "suboptimality": float(result.suboptimality),
+        "relative_suboptimality": float(result.relative_suboptimality),
+        "tolerance": float(result.tolerance), "lambda_min": float(result.lambda_min),
+        "p": int(result.p), "n": int(len(result.keys)), "d": int(result.d),
+        "levels": [level(r) for r in result.levels],
+        "timings": {k: float(v) for k, v in result.timings.items()},
+        "isolated_keys": [int(k) for k in result.isolated_keys],
+    }
+    if result.components:
+        report["components"] = [dict(result_report(c), keys=[int(k) for k in c.keys])
+                                for c in result.components]
+    return report
+
+
+def write_report(path, result) -> None:
+    """``.json``: :func:`result_report`; ``.csv``: one row per key (key, then the row-major
+    rotation matrix), NaN for isolated keys."""
+    path = Path(path)
+    if path.suffix == ".json":
+        import json
+
+        path.write_text(json.dumps(result_report(result), indent=2) + "\n")
+    elif path.suffix == ".csv":
+        d = result.d
+        header = ["key"] + [f"r{a + 1}{b + 1}" for a in range(d) for b in range(d)]
+        rows = [",".join(header)]
+        for key, R in zip(result.keys, result.rotations):
+            rows.append(",".join([str(int(key))] + [f"{x:.17g}" for x in R.ravel()]))
+        path.write_text("\n".join(rows) + "\n")
+    else:
+        raise ValueError(f"{path}: report format must be .json or .csv")
