@@ -52,12 +52,19 @@ def main(argv=None) -> int:
     run.add_argument("--duplicates", default="keep", choices=["keep", "first"])
     run.add_argument("--out", default=None, help="write the rotations as g2o vertices")
     run.add_argument("--report", default=None, help="write a .json or .csv report")
+    run.add_argument("--plot", default=None, help="draw the staircase (needs matplotlib)")
     run.add_argument("--quiet", action="store_true", help="no per-level progress lines")
+    bench = commands.add_parser("bench", help="run the benchmarks (python -m shonan_gtsam.bench)")
+    bench.add_argument("arguments", nargs=argparse.REMAINDER)
     listing = commands.add_parser("datasets", help="list the benchmark registry and local files")
     listing.add_argument("--data-dir", default=None, help="also search this directory first")
     args = parser.parse_args(argv)
     if args.command == "datasets":
         return _print_datasets(args.data_dir)
+    if args.command == "bench":
+        from .bench import main as bench_main
+        bench_main(args.arguments)
+        return 0
     if args.report and not args.report.endswith((".json", ".csv")):
         print(f"shonan: error: --report {args.report}: use a .json or .csv file", file=sys.stderr)
         return 2
@@ -75,6 +82,9 @@ def main(argv=None) -> int:
         write_rotations_g2o(args.out, result.keys, result.rotations)
     if args.report:
         write_report(args.report, result)
+    if args.plot:
+        from .plot import staircase_figure
+        staircase_figure(result, args.plot)
     return 0 if result.certified else 1
 
 

@@ -50,3 +50,12 @@ def test_report_of_disconnected_problem_lists_components(tmp_path):
     assert [len(c["keys"]) for c in report["components"]] == [6, 6]
     assert report["isolated_keys"] == [99]
     assert all(c["certified"] for c in report["components"])
+
+
+def test_staircase_plot(tmp_path):
+    from shonan_gtsam.plot import staircase_figure
+
+    problem, _ = random_problem(n=20, extra=25, d=3, noise=0.3, seed=1)
+    result = sg.solve(problem, method="SL", init="random", seed=2)
+    path = staircase_figure(result, tmp_path / "staircase.png")
+    assert path.stat().st_size > 10_000 and path.read_bytes()[:4] == b"\x89PNG"
