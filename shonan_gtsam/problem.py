@@ -157,6 +157,14 @@ class Problem:
         residual = X[j] - X[i] @ self.rotations
         return float(np.einsum("m,mab,mab->", self.weights, residual, residual))
 
+    def ravess_value(self, cost: float) -> float:
+        """The RAveSS paper's objective -(d n + 2 sum tr(R_ij R_j R_i^T)) (its convention,
+        R_ij ~ R_i R_j^T, kappa = 1) of rotations whose cost in ours is ``cost``: since
+        ||R_j - R_i R_ij||^2 = 2d - 2 tr(R_j^T R_i R_ij), it equals -(d n + 2 d m - f)."""
+        if not np.all(self.weights == 1.0):
+            raise ValueError("the RAveSS objective is defined for unit weights")
+        return -(self.d * self.n + 2 * self.d * self.m - cost)
+
     def components(self) -> tuple[int, np.ndarray]:
         """(number of connected components, component label of each index)."""
         i, j = self.edges.T

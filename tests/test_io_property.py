@@ -23,15 +23,18 @@ from dataclasses import dataclass, field, replace
 import gtsam
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, assume, given, note, settings
+from hypothesis import HealthCheck, assume, event, given, note, settings
 from hypothesis import strategies as st
 
 from shonan_gtsam import Problem
-from shonan_gtsam.io import QUATERNION_TOLERANCE, G2oFormatError, read_pose_graph
+from shonan_gtsam.io import G2oFormatError, read_pose_graph
 
 SETTINGS = dict(deadline=None, suppress_health_check=[HealthCheck.too_slow,
                                                       HealthCheck.data_too_large])
 INT64_MAX = 2**63 - 1
+#: The specified quaternion tolerance (shonan_gtsam.io.QUATERNION_TOLERANCE), fixed here so that
+#: a change of the reader's constant is caught rather than followed.
+QUATERNION_TOLERANCE = 1e-3
 
 # ---------------------------------------------------------------------------- file formats
 # Documented layout of every tag: number of ids, number of pose values, information size and
@@ -234,14 +237,15 @@ def _info_tokens(tag: str, rng, fmt) -> list:
 
 
 @st.composite
-def g2o_files(draw, dims=(2, 3), declare=None) -> Model:
-    """A small valid pose-graph file."""
-    d = draw(st.sampled_from(dims))
-    style = "SE2" if d == 2 else draw(st.sampled_from(["SE3:QUAT", "3", "mixed"]))
+def g2o_files(draw, styles=("SE2", "SE3:QUAT", "3", "mixed"), declare=None) -> Model:
+    """A small valid pose-graph file: 2D g2o ("SE2"), 3D g2o ("SE3:QUAT"), TORO ("3") or
+    3D g2o and TORO lines mixed."""
+    style = draw(st.sampled_from(styles))
+    d = 2 if style == "SE2" else 3
     n = draw(st.integers(2, 6))
     ids = draw(st.lists(IDS, min_size=n, max_size=n, unique=True))
-    pairs = draw(st.lists(st.tuples(st.integers(0, n - 1), st.integers(0, n - 1))
-                          .filter(lambda p: p[0] != p[1]), min_size=1, max_size=8))
+    pairs = [(a, (a + step) % n) for a, step in draw(st.lists(
+        st.tuples(st.integers(0, n - 1), st.integers(1, n - 1)), min_size=1, max_size=8))]
     declare = draw(st.integers(0, 9)) > 0 if declare is None else declare
     fixes = draw(st.lists(st.sampled_from(ids), max_size=1))
     rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
@@ -372,15 +376,15 @@ NON_INTEGER = st.one_of(
 )
 NEAR_MISS_TAGS = ["EDGE_SE2:QUAT", "edge_se2", "Edge_SE2", "VERTEX_SE3", "EDGE_SE3",
                   "VERTEX_SE3:QUAT:", "EDGE2", "VERTEX2", "FIX1", "FIXED", "EDGE_SE3:QUAT\x00",
-                  "VERTEX_SE2,", "EDGE_SE3:EXPMAP", "EDGE_SE2_XY", "\ufeffVERTEX_SE2",
-                  "VERTEX\u00a0SE2"[:6]]
+                  "VERTEX_SE2,", "EDGE_SE3:EXPMAP", "EDGE_SE2_XY", "\ufeffVERTEX_SE2"]
 UNKNOWN_TAGS = st.one_of(st.sampled_from(NEAR_MISS_TAGS),
                          st.text(st.characters(codec="utf-8"), min_size=1, max_size=12)).filter(
     lambda t: is_one_token(t) and t not in KNOWN_TAGS and not t.startswith("#"))
 ZERO_OR_NEGATIVE = st.one_of(st.sampled_from(["0", "-0", "0.0", "-0.0", "0e0", "-0e5"]),
                              st.floats(1e-300, 1e300).map(lambda v: repr(-v)))
 SCALES = st.one_of(st.floats(-10, 10), st.floats(1 - 3e-3, 1 + 3e-3),
-                   st.floats(-1 - 3e-3, -1 + 3e-3), st.sampled_from([0.0, 2.0, 1e10, 1e-10]))
+                   st.floats(1 - 9e-4, 1 + 9e-4), st.floats(-1 - 9e-4, -1 + 9e-4),
+                   st.sampled_from([0.0, 2.0, 1e10, 1e-10, -1.0, 1.0005, 0.998]))
 
 
 def _id_positions(c: Content) -> list:
@@ -526,26 +530,32 @@ def test_corruption_tokens_are_what_they_claim():
         assert float(t) == 0
 
 
-@settings(max_examples=400, **SETTINGS)
+# Models each corruption needs (quaternion lines; VERTEX lines to be undeclared).
+MODELS = {scale_quaternion: g2o_files(styles=("SE3:QUAT", "mixed")),
+          undeclared_vertex: g2o_files(declare=True)}
+
+
+@pytest.mark.parametrize("corruption", list(CORRUPTIONS), ids=lambda f: f.__name__)
+@settings(max_examples=50, **SETTINGS)
 @given(data=st.data())
-def test_corrupted_line_is_reported(workdir, data):
-    model = data.draw(g2o_files(), label="model")
-    corruption = data.draw(st.sampled_from(list(CORRUPTIONS)), label="corruption")
+def test_corrupted_line_is_reported(workdir, corruption, data):
+    model = data.draw(MODELS.get(corruption, g2o_files()), label="model")
     numbers = [k for k in model.content_numbers()
                if CORRUPTIONS[corruption](model, model.lines[k - 1])]
     assume(numbers)
     number = data.draw(st.sampled_from(numbers), label="line")
     tokens, reason = corruption(data.draw, model, model.lines[number - 1])
+    event("error" if reason else "still valid")
     corrupted = model.with_line(number, tokens)
     text = corrupted.render()
     note(f"{corruption.__name__} on line {number}:\n{text}")
     path = write(workdir, text)
     if reason is None:  # still valid: same edges, and the same rotations
-        data_ = read_pose_graph(path)
-        assert_matches_oracle(data_, oracle(corrupted), path)
+        parsed = read_pose_graph(path)
+        assert_matches_oracle(parsed, oracle(corrupted), path)
         original = oracle(model)
-        np.testing.assert_array_equal(data_.edges, original.edges)
-        np.testing.assert_allclose(data_.rotations, original.rotations, atol=1e-12)
+        np.testing.assert_array_equal(parsed.edges, original.edges)
+        np.testing.assert_allclose(parsed.rotations, original.rotations, atol=1e-12)
         Problem.from_g2o(path)
     else:
         assert_clean_error(path, number, reason)
@@ -627,6 +637,8 @@ def count_lines(text: str) -> int:
 
 
 def assert_parses_or_clean_error(workdir, text: str) -> None:
+    """Valid UTF-8 text parses or raises G2oFormatError (the module's promise, stricter than
+    "some ValueError"); anything else (OverflowError, IndexError, ...) fails the test."""
     path = write(workdir, text)
     try:
         data = read_pose_graph(path)
@@ -634,9 +646,7 @@ def assert_parses_or_clean_error(workdir, text: str) -> None:
         assert str(path) in str(err) and err.path == str(path)
         assert 0 <= err.line <= count_lines(text)
         assert err.line >= 1 or err.reason == "no edges in file"
-        return
-    except ValueError as err:  # allowed by the contract, though G2oFormatError is promised
-        note(f"plain ValueError: {type(err).__name__}: {err}")
+        event("G2oFormatError: " + re.sub(r"[0-9'(].*", "", err.reason)[:30])
         return
     # parsed: every invariant of PoseGraphData holds
     m = len(data.edges)
@@ -657,6 +667,7 @@ def assert_parses_or_clean_error(workdir, text: str) -> None:
     assert data.lines[-1] <= count_lines(text)
     if data.vertices:
         assert set(data.edges.ravel().tolist()) <= set(data.vertices)
+    event("parsed")
     try:
         Problem.from_g2o(path)
     except ValueError:  # e.g. a kappa that under/overflows: rejected, not crashed
@@ -698,9 +709,31 @@ def token_soup(draw) -> str:
     return draw(st.sampled_from(["\n", "\r\n", "\r"])).join(lines)
 
 
-@settings(max_examples=200, **SETTINGS)
+# Quaternions like (1e200, 1e200, 0, 0) overflow np.linalg.norm (a RuntimeWarning) before being
+# rightly rejected.
+@pytest.mark.filterwarnings("ignore:overflow encountered:RuntimeWarning")
+@settings(max_examples=150, **SETTINGS)
 @given(text=token_soup())
 def test_token_soup_parses_or_fails_cleanly(workdir, text):
+    assert_parses_or_clean_error(workdir, text)
+
+
+@st.composite
+def field_mutated_files(draw) -> str:
+    """A valid file with a few fields (tag included) replaced by arbitrary tokens."""
+    model = draw(g2o_files())
+    for _ in range(draw(st.integers(1, 3))):
+        number = draw(st.sampled_from(model.content_numbers()))
+        tokens = list(model.lines[number - 1].tokens)
+        tokens[draw(st.integers(0, len(tokens) - 1))] = draw(SOUP_TOKENS)
+        model = model.with_line(number, tokens)
+    return model.render()
+
+
+@pytest.mark.filterwarnings("ignore:overflow encountered:RuntimeWarning")
+@settings(max_examples=150, **SETTINGS)
+@given(text=field_mutated_files())
+def test_field_mutated_files_parse_or_fail_cleanly(workdir, text):
     assert_parses_or_clean_error(workdir, text)
 
 
