@@ -5,10 +5,13 @@ import argparse
 import os
 import sys
 
+import numpy as np
+
 from . import datasets as _datasets
 from .datasets import resolve
 from .methods import PRESETS, solve
-from .io import write_report, write_rotations_g2o
+from .posegraph import solve_translations
+from .io import read_pose_graph, write_poses_g2o, write_report
 from .problem import Problem
 
 
@@ -16,6 +19,19 @@ def _progress(record) -> None:
     print(f"  p={record.p:<3d} LM {record.lm_iterations:3d} it  f(S)={record.cost:.10g}  "
           f"lambda_min={record.lambda_min:+.3e}  LM {record.seconds_lm:.3f} s  "
           f"eig {record.seconds_eig:.3f} s", file=sys.stderr)
+
+
+def write_out(out, path, problem, result) -> None:
+    """Rotations as g2o vertices; with the input's translations (when it has any), poses
+    whose translations solve the linear problem the rotations leave."""
+    data = read_pose_graph(path)
+    translations = None
+    if data.has_translations:   # every measured translation, duplicates included
+        order = np.argsort(problem.keys)
+        edges = order[np.searchsorted(problem.keys[order], data.edges)]
+        translations = solve_translations(problem.n, edges, result.rotations,
+                                          data.translations, data.translation_precision)
+    write_poses_g2o(out, result.keys, result.rotations, translations)
 
 
 def _count(value) -> str:
@@ -79,7 +95,7 @@ def main(argv=None) -> int:
                    p_max=args.p_max, progress=None if args.quiet else _progress)
     print(result.summary())
     if args.out:
-        write_rotations_g2o(args.out, result.keys, result.rotations)
+        write_out(args.out, path, problem, result)
     if args.report:
         write_report(args.report, result)
     if args.plot:

@@ -63,6 +63,17 @@ class PoseGraphData:
     fixed: list = field(default_factory=list)
 
     @property
+    def has_translations(self) -> bool:
+        return bool(np.any(self.translations != 0))
+
+    @property
+    def translation_precision(self) -> np.ndarray:
+        """(m,) tau = d / tr(Omega_t^{-1}) of the translation block Omega_t (isotropic reduction)."""
+        r = 1 if self.d == 2 else 3
+        block = self.information[:, r:, r:]
+        return self.d / np.trace(np.linalg.inv(block), axis1=1, axis2=2)
+
+    @property
     def rotation_information(self) -> np.ndarray:
         """(m, r, r) rotation block of the information (r = d(d-1)/2)."""
         r = 1 if self.d == 2 else 3
@@ -241,21 +252,23 @@ def rotation_to_quaternion(R: np.ndarray) -> np.ndarray:
     return -out if out[3] < 0 else out
 
 
-def write_rotations_g2o(path, keys, rotations: np.ndarray) -> None:
-    """Rotations as g2o vertices with zero translation (the rotation-only g2o convention of
-    the RAveSS ``*_SO3.g2o`` files): ``VERTEX_SE3:QUAT`` in 3D, ``VERTEX_SE2`` in 2D. Keys with
-    NaN rotations (isolated, unsolved) are skipped."""
+def write_poses_g2o(path, keys, rotations: np.ndarray, translations=None) -> None:
+    """Poses as g2o vertices: ``VERTEX_SE3:QUAT`` in 3D, ``VERTEX_SE2`` in 2D. Without
+    ``translations`` they are zero (the rotation-only convention of the RAveSS ``*_SO3.g2o``
+    files). Keys with NaN rotations (isolated, unsolved) are skipped."""
     d = rotations.shape[-1]
+    translations = np.zeros((len(keys), d)) if translations is None else translations
     with Path(path).open("w") as handle:
-        for key, R in zip(keys, rotations):
+        for key, R, t in zip(keys, rotations, translations):
             if not np.all(np.isfinite(R)):
                 continue
+            position = " ".join(f"{x:.17g}" for x in t)
             if d == 3:
-                qx, qy, qz, qw = rotation_to_quaternion(R)
-                handle.write(f"VERTEX_SE3:QUAT {int(key)} 0 0 0 {qx:.17g} {qy:.17g} {qz:.17g} "
-                             f"{qw:.17g}\n")
+                q = " ".join(f"{x:.17g}" for x in rotation_to_quaternion(R))
+                handle.write(f"VERTEX_SE3:QUAT {int(key)} {position} {q}\n")
             elif d == 2:
-                handle.write(f"VERTEX_SE2 {int(key)} 0 0 {math.atan2(R[1, 0], R[0, 0]):.17g}\n")
+                handle.write(f"VERTEX_SE2 {int(key)} {position} "
+                             f"{math.atan2(R[1, 0], R[0, 0]):.17g}\n")
             else:
                 raise ValueError(f"g2o has no vertex type for d = {d}")
 

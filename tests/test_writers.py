@@ -5,7 +5,11 @@ import numpy as np
 import pytest
 
 import shonan_gtsam as sg
-from shonan_gtsam.io import write_report, write_rotations_g2o
+import subprocess
+import sys
+
+from shonan_gtsam.io import write_poses_g2o, write_report
+from shonan_gtsam.posegraph import solve_translations
 from conftest import bundled, random_problem
 
 
@@ -14,7 +18,7 @@ def test_g2o_vertices_read_back_by_gtsam(tmp_path, d):
     problem, _ = random_problem(n=12, extra=10, d=d, noise=0.05, seed=d)
     result = sg.solve(problem)
     path = tmp_path / "out.g2o"
-    write_rotations_g2o(path, result.keys, result.rotations)
+    write_poses_g2o(path, result.keys, result.rotations)
     _, values = gtsam.readG2o(str(path), d == 3)
     for key, R in zip(result.keys, result.rotations):
         pose = values.atPose3(int(key)) if d == 3 else values.atPose2(int(key))
@@ -59,3 +63,42 @@ def test_staircase_plot(tmp_path):
     result = sg.solve(problem, method="SL", init="random", seed=2)
     path = staircase_figure(result, tmp_path / "staircase.png")
     assert path.stat().st_size > 10_000 and path.read_bytes()[:4] == b"\x89PNG"
+
+
+def test_translations_given_optimal_rotations_are_a_good_pose_initialization():
+    """Exactly the minimizer of the linear problem, and GTSAM's LM from it reaches the same
+    pose-graph optimum as from the file's own initial estimate."""
+    from shonan_gtsam.io import read_pose_graph
+
+    path = bundled("pose3example-grid")
+    data = read_pose_graph(path)
+    problem = sg.Problem.from_g2o(path)
+    result = sg.solve(problem)
+    tau = data.translation_precision
+    t = solve_translations(problem.n, problem.edges, result.rotations, data.translations, tau)
+    i, j = problem.edges.T
+    residual = t[j] - t[i] - np.einsum("mab,mb->ma", result.rotations[i], data.translations)
+    gradient = np.zeros_like(t)
+    np.add.at(gradient, j, tau[:, None] * residual)
+    np.add.at(gradient, i, -tau[:, None] * residual)
+    np.testing.assert_allclose(gradient[1:], 0, atol=1e-9)   # index 0 is the anchor
+    graph, initial = gtsam.readG2o(path, True)
+    ours = gtsam.Values()
+    for key, R, position in zip(problem.keys, result.rotations, t):
+        ours.insert(int(key), gtsam.Pose3(gtsam.Rot3(R), position))
+    graph.add(gtsam.PriorFactorPose3(0, ours.atPose3(0), gtsam.noiseModel.Isotropic.Sigma(6, 1e-6)))
+    from_ours = graph.error(gtsam.LevenbergMarquardtOptimizer(graph, ours).optimize())
+    from_file = graph.error(gtsam.LevenbergMarquardtOptimizer(graph, initial).optimize())
+    assert from_ours == pytest.approx(from_file, rel=1e-6)
+
+
+def test_cli_out_writes_poses_and_report(tmp_path):
+    out, report = tmp_path / "poses.g2o", tmp_path / "report.json"
+    run = subprocess.run([sys.executable, "-m", "shonan_gtsam", "solve", "pose3example-grid",
+                          "--out", str(out), "--report", str(report), "--quiet"],
+                         capture_output=True, text=True, timeout=120)
+    assert run.returncode == 0, run.stderr
+    _, values = gtsam.readG2o(str(out), True)
+    assert values.size() == 27
+    assert np.abs(values.atPose3(5).translation()).max() > 0.1   # real translations
+    assert json.loads(report.read_text())["certified"] is True
