@@ -146,6 +146,8 @@ class _LineParser:
                 self.fail(f"{self.tag}: vertex id {text!r} is not an integer")
             if value < 0:
                 self.fail(f"{self.tag}: vertex id {value} is negative")
+            if value >= 2**63:
+                self.fail(f"{self.tag}: vertex id {value} does not fit a 64-bit signed key")
             out.append(value)
         return out
 
@@ -165,7 +167,8 @@ class _LineParser:
         if self.tag.endswith("3"):  # TORO EDGE3 / VERTEX3
             return rpy_to_rotation(*values[3:6]), values[:3], 6
         q = values[3:7]
-        norm = float(np.linalg.norm(q))
+        with np.errstate(over="ignore"):
+            norm = float(np.linalg.norm(q))
         if abs(norm - 1.0) > QUATERNION_TOLERANCE:
             self.fail(f"{self.tag}: quaternion norm {norm:.6g} is not 1 "
                       f"(tolerance {QUATERNION_TOLERANCE})")
@@ -183,9 +186,11 @@ class _LineParser:
         info = info[np.ix_(perm, perm)]
         r = 1 if k == 3 else 3
         lowest = np.linalg.eigvalsh(info[:r, :r])[0]
-        if lowest <= 0:
-            self.fail(f"{self.tag}: rotation information must be positive definite "
-                      f"(eigenvalue {lowest:.3g})")
+        with np.errstate(all="ignore"):
+            kappa = r / np.trace(np.linalg.inv(info[:r, :r])) if lowest > 0 else 0.0
+        if lowest <= 0 or not np.isfinite(kappa) or kappa <= 0:
+            self.fail(f"{self.tag}: rotation information must be positive definite and "
+                      f"invertible (eigenvalue {lowest:.3g})")
         return info
 
 
@@ -193,9 +198,13 @@ def read_pose_graph(path) -> PoseGraphData:
     """Parse a g2o / TORO pose-graph file (see the module docstring for the lines read)."""
     path = Path(path)
     edges, rotations, translations, infos, lines = [], [], [], [], []
-    vertices, fixed, dims = {}, [], set()
-    with path.open() as handle:
-        for number, raw in enumerate(handle, start=1):
+    vertices, fixed, fix_lines, dims = {}, [], [], set()
+    with path.open("rb") as handle:
+        for number, binary in enumerate(handle, start=1):
+            try:
+                raw = binary.decode("utf-8-sig" if number == 1 else "utf-8")
+            except UnicodeDecodeError as error:
+                raise G2oFormatError(path, number, f"not UTF-8 text ({error.reason})") from None
             fields = raw.split()
             if not fields or fields[0].startswith("#"):
                 continue
@@ -208,6 +217,7 @@ def read_pose_graph(path) -> PoseGraphData:
                 line.fail(f"{tag} needs {count} fields, found {len(rest)}")
             if kind == "fix":
                 fixed.extend(line.ints(1))
+                fix_lines.append(number)
                 continue
             if dims and d not in dims:
                 line.fail(f"{tag} is {d}D but earlier lines are {dims.pop()}D")
@@ -232,6 +242,9 @@ def read_pose_graph(path) -> PoseGraphData:
         raise G2oFormatError(path, 0, "no edges in file")
     d = dims.pop()
     edges = np.array(edges, dtype=np.int64)
+    for key, number in zip(fixed, fix_lines):
+        if vertices and key not in vertices:
+            raise G2oFormatError(path, number, f"FIX names vertex {key}, which has no VERTEX line")
     if vertices:
         missing = ~np.isin(edges, np.fromiter(vertices, dtype=np.int64))
         if missing.any():

@@ -44,9 +44,9 @@ class StaircaseOptions:
         (:func:`shonan_gtsam.factors.second_order_blocks`): a damped Newton method with
         quadratic convergence; False gives GTSAM's plain LM model.
     lm_relative_tol, refine_relative_tol : LM stops at a relative error decrease below the
-        first; when the certificate then fails although lambda_min > -saddle_tol * mean(L_ii)
-        (a near-critical point rather than a saddle), LM continues to the second and the
-        level is certified again.
+        first (cheap, and enough to certify from a good start); when that point is not
+        certified, LM continues to the second, which gives the critical point that both the
+        certificate and the escape (Thm 5) need, and the level is certified again.
     """
 
     p_min: int
@@ -59,7 +59,6 @@ class StaircaseOptions:
     max_iterations: int = 100
     lm_relative_tol: float = 1e-4
     refine_relative_tol: float = 1e-13
-    saddle_tol: float = 1e-5
     newton: bool = True
     progress: object = None   # callable(LevelRecord) after each level, or None
 
@@ -184,7 +183,6 @@ def run(problem: Problem, Q0: np.ndarray, options: StaircaseOptions, method: str
     start = time.perf_counter()
     n, d = problem.n, problem.d
     L = problem.laplacian()
-    saddle = -options.saddle_tol * float(L.diagonal().mean())
     Q, levels, best_R, best_cost, lower, status = Q0, [], None, math.inf, -math.inf, None
 
     def absorb(level: _Level) -> bool:
@@ -198,8 +196,9 @@ def run(problem: Problem, Q0: np.ndarray, options: StaircaseOptions, method: str
     while status is None:
         level = _solve_level(problem, Q, options, L)
         certified = absorb(level)
-        if not certified and level.certificate.lambda_min >= saddle:
-            # Near-critical rather than a saddle: tighten LM at this level and certify again.
+        if not certified:
+            # Not certified at LM's coarse tolerance: converge to a critical point (needed
+            # both for the certificate and for the escape, Thm 5) and certify again.
             first = level.record
             level = _solve_level(problem, level.Q, options, L, options.refine_relative_tol)
             level.record.lm_iterations += first.lm_iterations

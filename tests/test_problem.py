@@ -162,3 +162,25 @@ def test_components_and_subproblem():
     assert count == 3
     sub = problem.subproblem(np.flatnonzero(labels == labels[0]))
     assert sub.n == 3 and sub.m == 2 and list(sub.keys) == [0, 1, 2]
+
+
+@pytest.mark.parametrize("content, line, reason", [
+    (b"EDGE_SE2 0 9223372036854775808 1 0 0.1 1 0 0 1 0 1\n", 1, "64-bit"),
+    (b"VERTEX_SE2 0 0 0 0\nVERTEX_SE2 1 0 0 0 \xff\n", 2, "not UTF-8"),
+    (b"EDGE_SE2 0 1 1 0 0.1 1 0 0 1 0 1e-310\n", 1, "invertible"),
+    (b"VERTEX_SE2 0 0 0 0\nVERTEX_SE2 1 0 0 0\nEDGE_SE2 0 1 1 0 0.1 1 0 0 1 0 1\nFIX 7\n", 4,
+     "FIX names vertex 7"),
+])
+def test_reader_edge_cases_name_the_line(tmp_path, content, line, reason):
+    path = tmp_path / "edge.g2o"
+    path.write_bytes(content)
+    with pytest.raises(G2oFormatError, match=reason) as failure:
+        read_pose_graph(path)
+    assert failure.value.line == line and str(path) in str(failure.value)
+
+
+def test_reader_accepts_utf8_bom(tmp_path):
+    path = tmp_path / "bom.g2o"
+    path.write_bytes(b"\xef\xbb\xbfVERTEX_SE2 0 0 0 0\nVERTEX_SE2 1 1 0 0\n"
+                     b"EDGE_SE2 0 1 1 0 0.1 1 0 0 1 0 1\n")
+    assert read_pose_graph(path).edges.tolist() == [[0, 1]]
