@@ -30,6 +30,16 @@ const std::vector<Generator>& generators(int p) {
 // converts arrays of another layout or dtype first).
 using MatrixArg = nb::ndarray<const double, nb::ndim<2>, nb::f_contig, nb::device::cpu>;
 using ConstMap = Eigen::Map<const Matrix>;
+// A stack of n p x p matrices, C-contiguous, block k holding Q_k^T row-major (= Q_k
+// column-major).
+using StackArg = nb::ndarray<const double, nb::ndim<3>, nb::c_contig, nb::device::cpu>;
+
+ConstMap block(const StackArg& a, std::size_t k) {
+  if (k >= a.shape(0)) throw std::out_of_range("index beyond the stack of rotations");
+  const auto p = static_cast<Eigen::Index>(a.shape(1));
+  return ConstMap(a.data() + k * a.shape(1) * a.shape(2), p, p);
+}
+
 ConstMap view(const MatrixArg& a) {
   return ConstMap(a.data(), static_cast<Eigen::Index>(a.shape(0)),
                   static_cast<Eigen::Index>(a.shape(1)));
@@ -91,7 +101,12 @@ NB_MODULE(_core, m) {
       .def("linearize", [](ShonanEdgeKernel& k, MatrixArg Qi, MatrixArg Qj) {
              k.linearize(view(Qi), view(Qj));
            }, nb::arg("Qi"), nb::arg("Qj"),
-           "Write the error and H_i, H_j (eq. 47-48) into buffers.e, .Hi, .Hj.");
+           "Write the error and H_i, H_j (eq. 47-48) into buffers.e, .Hi, .Hj.")
+      .def("linearize_at", [](ShonanEdgeKernel& k, StackArg QT, std::size_t i, std::size_t j) {
+             k.linearize(block(QT, i), block(QT, j));
+           }, nb::arg("QT"), nb::arg("i"), nb::arg("j"),
+           "As linearize, with Q_i, Q_j taken from a stack QT (n, p, p) of transposed "
+           "rotations (QT[k] row-major is Q_k column-major): one array argument instead of two.");
 
   m.def("cayley_local", [](const Matrix& A, bool jacobian) {
         if (A.rows() != A.cols()) throw std::invalid_argument("A must be square");

@@ -7,8 +7,10 @@ process: ``run(initial, 3, 10)`` from its random initialization with default par
 off. Wall time is the median of ``--repeats`` runs; costs are given in GTSAM's convention
 (0.5 sum kappa ||.||^2) and ours (f, twice that).
 
-``factor``: the per-factor linearize cost of our ShonanFactor against gtsam.ShonanFactor3
-and against a CustomFactor that returns constants (the callback floor).
+``factor``: the per-factor linearize cost of our ShonanFactor, both as a user's GTSAM graph
+calls it (two ``Values.atSOn`` look-ups) and as our LM calls it (rotations from a
+``SharedPoint``), against gtsam.ShonanFactor3 and against a CustomFactor that returns
+constants (the callback floor).
 """
 from __future__ import annotations
 
@@ -20,7 +22,7 @@ import gtsam
 import numpy as np
 
 from . import so
-from .factors import ShonanFactor
+from .factors import SharedPoint, ShonanFactor
 from .methods import solve
 from .problem import Problem
 
@@ -110,7 +112,11 @@ def bench_factor(calls: int = 20000, p: int = 5) -> dict:
             H[1] = H0
         return e0
 
-    factors = {"ours ShonanFactor": ShonanFactor(0, 1, R, p, 2.0),
+    point = SharedPoint()
+    point.publish(values, Q)
+    factors = {"ours ShonanFactor (Values look-up)": ShonanFactor(0, 1, R, p, 2.0),
+               "ours ShonanFactor (in our LM: SharedPoint)":
+                   ShonanFactor(0, 1, R, p, 2.0, point=point, indices=(0, 1)),
                "gtsam.ShonanFactor3 (C++)": gtsam.ShonanFactor3(0, 1, gtsam.Rot3(R), p, noise),
                "CustomFactor returning constants": gtsam.CustomFactor(noise, [0, 1], constant)}
     out = {}
@@ -137,7 +143,7 @@ def main(argv=None) -> None:
     floor = micro["CustomFactor returning constants"]
     print("\nper-factor linearize, p = 5, d = 3 (median of 5 x 20000 calls)")
     for label, us in micro.items():
-        print(f"  {label:<36} {us:6.2f} us  ({us / floor:.2f}x the constant CustomFactor)")
+        print(f"  {label:<44} {us:6.2f} us  ({us / floor:.2f}x the constant CustomFactor)")
 
 
 if __name__ == "__main__":

@@ -33,6 +33,26 @@ def _level_buffers(p: int, d: int):
     return _core.NumpyLevelBuffers(p, d, e, Hi, Hj), e, Hi, Hj
 
 
+class SharedPoint:
+    """The rotations at one ``gtsam.Values``, shared with the factors of a graph.
+
+    A driver that knows the point it is about to linearize at (our LM does) publishes the
+    stacked matrices once; a :class:`ShonanFactor` built with this point and its edge's
+    indices then reads Q_i, Q_j from the stack (one array argument to the kernel) instead of
+    two ``Values.atSOn(..).matrix()`` look-ups per callback. The factor checks that the
+    ``Values`` it is called with is the very object published (identity, not equality), and
+    otherwise looks the rotations up as usual.
+    """
+
+    def __init__(self):
+        self.values, self.QT = None, None
+
+    def publish(self, values: gtsam.Values, Q: np.ndarray) -> None:
+        """Q (n, p, p) in the graph's index order, the matrices of ``values``."""
+        self.values = values
+        self.QT = np.ascontiguousarray(np.swapaxes(Q, 1, 2))   # block k: Q_k column-major
+
+
 class ShonanFactor(gtsam.CustomFactor):
     """kappa ||Q_j P - Q_i P R_ij||_F^2 on two ``gtsam.SOn`` keys at level p >= d.
 
@@ -40,27 +60,36 @@ class ShonanFactor(gtsam.CustomFactor):
     Jacobians are eq. 47-48 with respect to GTSAM's right perturbation Q exp([xi]) in its
     ``SOn.Hat`` basis; the isotropic noise model has precision kappa, so GTSAM's error is
     half our cost. Equal to ``gtsam.ShonanFactor3`` for d = 3, and valid for any d <= p.
+    ``point`` and ``indices`` (i, j) opt into a :class:`SharedPoint` (see there).
     """
 
-    def __init__(self, key_i: int, key_j: int, R_ij: np.ndarray, p: int, kappa: float = 1.0):
+    def __init__(self, key_i: int, key_j: int, R_ij: np.ndarray, p: int, kappa: float = 1.0,
+                 *, point: SharedPoint | None = None, indices: tuple[int, int] | None = None):
         R_ij = np.array(R_ij, dtype=float)
         d = R_ij.shape[0]
         if not d <= p:
             raise ValueError(f"ShonanFactor needs d <= p, got d = {d}, p = {p}")
+        if (point is None) != (indices is None):
+            raise ValueError("point and indices go together")
         key_i, key_j = int(key_i), int(key_j)
         buffers, e, Hi, Hj = _level_buffers(p, d)
         kernel = _core.ShonanEdgeKernel(R_ij, buffers)
-        error, linearize = kernel.error, kernel.linearize
+        error, linearize, linearize_at = kernel.error, kernel.linearize, kernel.linearize_at
+        i, j = indices if indices is not None else (0, 0)
+        shared = point if point is not None else SharedPoint()
 
         def evaluate(_, values, H):
-            Qi = values.atSOn(key_i).matrix()
-            Qj = values.atSOn(key_j).matrix()
-            if H is None:
-                error(Qi, Qj)
+            if H is not None and values is shared.values:
+                linearize_at(shared.QT, i, j)
             else:
+                Qi = values.atSOn(key_i).matrix()
+                Qj = values.atSOn(key_j).matrix()
+                if H is None:
+                    error(Qi, Qj)
+                    return e
                 linearize(Qi, Qj)
-                H[0] = Hi
-                H[1] = Hj
+            H[0] = Hi
+            H[1] = Hj
             return e
 
         super().__init__(_isotropic(p * d, float(kappa)), [key_i, key_j], evaluate)
@@ -100,18 +129,23 @@ class KarcherMeanPrior(gtsam.CustomFactor):
         self.p, self.beta = p, beta
 
 
-def build_graph(problem: Problem, p: int) -> gtsam.NonlinearFactorGraph:
+def build_graph(problem: Problem, p: int,
+                point: SharedPoint | None = None) -> gtsam.NonlinearFactorGraph:
     """One :class:`ShonanFactor` per measurement at level p, on the problem's keys.
 
     The returned graph is an ordinary ``gtsam.NonlinearFactorGraph``: add priors, a
     :class:`KarcherMeanPrior` or your own factors, and optimize it with any GTSAM optimizer
-    over ``gtsam.SOn`` values (see :func:`shonan_gtsam.staircase.optimize_at`).
+    over ``gtsam.SOn`` values (see :func:`shonan_gtsam.staircase.optimize_at`). With ``point``
+    the factors read the rotations a driver publishes there (problem index order).
     """
     graph = gtsam.NonlinearFactorGraph()
     # Python lists iterate several times faster than numpy rows.
     keys = problem.keys[problem.edges].tolist()
-    for (key_i, key_j), R, kappa in zip(keys, list(problem.rotations), problem.weights.tolist()):
-        graph.add(ShonanFactor(key_i, key_j, R, p, kappa))
+    indices = problem.edges.tolist() if point is not None else [None] * problem.m
+    for (key_i, key_j), R, kappa, ij in zip(keys, list(problem.rotations),
+                                            problem.weights.tolist(), indices):
+        graph.add(ShonanFactor(key_i, key_j, R, p, kappa, point=point,
+                               indices=None if ij is None else tuple(ij)))
     return graph
 
 

@@ -176,7 +176,8 @@ def _vector_values(keys, dims, delta: np.ndarray) -> gtsam.VectorValues:
 
 
 def levenberg_marquardt(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values,
-                        settings: LMSettings | None = None, error=None, curvature=None):
+                        settings: LMSettings | None = None, error=None, curvature=None,
+                        before_linearize=None):
     """Minimize ``graph.error`` from ``values``. Returns (values, iterations, error).
 
     ``error`` may replace ``graph.error`` by an equal but faster function of the values
@@ -186,7 +187,8 @@ def levenberg_marquardt(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values,
     turns LM into a damped Newton method (see ``factors.second_order_blocks``). Far from a
     minimum that term is indefinite and slows LM down, so it is used only once a step has
     lowered the error by less than ``newton_switch`` (relative): Gauss-Newton's robust
-    global progress, then Newton's quadratic local convergence.
+    global progress, then Newton's quadratic local convergence. ``before_linearize(values)``
+    is called before each linearization (the staircase publishes a ``factors.SharedPoint``).
 
     Each iteration linearizes once and raises lambda by ``lambda_factor`` until a step lowers
     the error (then lowers it by the same factor); it stops when the error decrease is below
@@ -204,6 +206,8 @@ def levenberg_marquardt(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values,
     iterations = 0
     newton = False
     while iterations < settings.max_iterations:
+        if before_linearize is not None:
+            before_linearize(values)
         solver.linearize(graph, values, curvature(values) if newton else None)
         iterations += 1
         accepted = False

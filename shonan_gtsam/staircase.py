@@ -16,7 +16,7 @@ import numpy as np
 
 from . import so
 from .certificate import Certificate, certify
-from .factors import KarcherMeanPrior, build_graph, second_order_blocks
+from .factors import KarcherMeanPrior, SharedPoint, build_graph, second_order_blocks
 from .graph import son_from_values, son_to_values
 from .lm import LMSettings, levenberg_marquardt
 from .problem import Problem
@@ -78,27 +78,36 @@ def optimize_at(problem: Problem, Q: np.ndarray, options: StaircaseOptions,
     ``options.karcher`` is set); pass your own to add factors. Returns (Q*, iterations).
     """
     p = Q.shape[-1]
-    error = None
+    error, point = None, None
     order = np.argsort(problem.keys)   # LM works in sorted-key order
+    cache = {}
+
+    def matrices(values):
+        """Q (n, p, p) of values, extracted once per Values object."""
+        if cache.get("values") is not values:
+            cache.update(values=values, Q=son_from_values(values, problem.keys))
+        return cache["Q"]
 
     def curvature(values):
-        return second_order_blocks(problem, son_from_values(values, problem.keys))[order]
+        return second_order_blocks(problem, matrices(values))[order]
 
     if graph is None:
-        graph = build_graph(problem, p)
+        point = SharedPoint()
+        graph = build_graph(problem, p, point)
         if options.karcher is not None:
             graph.add(KarcherMeanPrior(problem.keys, Q, options.karcher))
         else:   # GTSAM's error of these factors is half our cost: evaluate it vectorized
             d = problem.d
-            error = lambda values: 0.5 * problem.cost(  # noqa: E731
-                son_from_values(values, problem.keys)[:, :, :d])
+            error = lambda values: 0.5 * problem.cost(matrices(values)[:, :, :d])  # noqa: E731
     settings = LMSettings(max_iterations=options.max_iterations,
                           relative_tol=options.lm_relative_tol if relative_tol is None
                           else relative_tol,
                           absolute_tol=1e-15 * float(problem.weights.sum()),
                           linear_solver=options.linear_solver)
+    publish = None if point is None else (lambda values: point.publish(values, matrices(values)))
     values, iterations, _ = levenberg_marquardt(graph, son_to_values(problem.keys, Q), settings,
-                                                error, curvature if options.newton else None)
+                                                error, curvature if options.newton else None,
+                                                publish)
     return son_from_values(values, problem.keys), iterations
 
 

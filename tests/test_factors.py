@@ -101,3 +101,28 @@ def test_build_graph_accepts_user_factors_and_gtsam_lm():
     result = gtsam.LevenbergMarquardtOptimizer(graph, initial).optimize()
     assert graph.error(result) < 1e-3 * graph.error(initial)
     np.testing.assert_allclose(result.atSOn(key0).matrix(), np.eye(4), atol=1e-2)
+
+
+def test_shared_point_gives_the_same_linearization():
+    f = gtsam.findExampleDataFile("pose3example-grid")
+    problem = sg.Problem.from_g2o(f)
+    rng = np.random.default_rng(3)
+    Q = so.random_rotations(problem.n, 5, rng)
+    values = gtsam.Values()
+    for key, M in zip(problem.keys, Q):
+        values.insert(int(key), gtsam.SOn.FromMatrix(M))
+    point = sg.factors.SharedPoint()
+    shared, plain = sg.build_graph(problem, 5, point), sg.build_graph(problem, 5)
+    point.publish(values, Q)
+    A, b = shared.linearize(values).jacobian()
+    A_ref, b_ref = plain.linearize(values).jacobian()
+    np.testing.assert_array_equal(A, A_ref)
+    np.testing.assert_array_equal(b, b_ref)
+    # Another Values object (equal or not) is looked up, never read from the stale point.
+    other = gtsam.Values()
+    for key, M in zip(problem.keys, so.random_rotations(problem.n, 5, rng)):
+        other.insert(int(key), gtsam.SOn.FromMatrix(M))
+    np.testing.assert_array_equal(shared.linearize(other).jacobian()[0],
+                                  plain.linearize(other).jacobian()[0])
+    with pytest.raises(ValueError, match="together"):
+        ShonanFactor(0, 1, np.eye(3), 3, point=point)

@@ -96,7 +96,7 @@ def test_cli_out_writes_poses_and_report(tmp_path):
     out, report = tmp_path / "poses.g2o", tmp_path / "report.json"
     run = subprocess.run([sys.executable, "-m", "shonan_gtsam", "solve", "pose3example-grid",
                           "--out", str(out), "--report", str(report), "--quiet"],
-                         capture_output=True, text=True, timeout=120)
+                         capture_output=True, text=True, timeout=120, cwd=tmp_path)
     assert run.returncode == 0, run.stderr
     _, values = gtsam.readG2o(str(out), True)
     assert values.size() == 27
