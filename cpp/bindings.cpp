@@ -126,5 +126,12 @@ NB_MODULE(_core, m) {
       .def_prop_ro("min_pivot", &SparseLDLT::min_pivot)
       .def_prop_ro("error_bound", &SparseLDLT::error_bound,
                    "Bound on ||E||_2 with L D L^T = P A P^T + E (Demmel), for positive pivots.")
-      .def("solve", &SparseLDLT::solve, nb::arg("b"));
+      .def("solve", [](const SparseLDLT& f, MatrixArg b) {
+             // Views b without a copy and hands the solution to numpy without another.
+             auto* x = new Matrix(f.solve(view(b)));
+             nb::capsule owner(x, [](void* p) noexcept { delete static_cast<Matrix*>(p); });
+             const std::size_t shape[2] = {static_cast<std::size_t>(x->rows()),
+                                           static_cast<std::size_t>(x->cols())};
+             return nb::ndarray<nb::numpy, double, nb::f_contig>(x->data(), 2, shape, owner);
+           }, nb::arg("b"), "Solve A x = b for b of shape (n, k).");
 }

@@ -33,7 +33,7 @@ class SparseLDLT {
   // Cholesky, |E| <= gamma_{k+1} |L| |D| |L|^T, with k the longest inner product, and
   // || |L| |D|^{1/2} ||_2^2 <= || . ||_1 || . ||_inf). Only meaningful when all pivots > 0.
   double error_bound() const { return error_bound_; }
-  Eigen::MatrixXd solve(const Eigen::MatrixXd& b) const {
+  Eigen::MatrixXd solve(const Eigen::Ref<const Eigen::MatrixXd>& b) const {
     if (!ok_) throw std::runtime_error("SparseLDLT: factorization failed (zero pivot)");
     if (b.rows() != n_) throw std::invalid_argument("SparseLDLT.solve: wrong number of rows");
     return solver_.solve(b);

@@ -121,15 +121,17 @@ def shift_invert_eigs(A: sp.spmatrix, factor, sigma: float, k: int, *, seed: int
     inverse = spla.LinearOperator((N, N), matvec=lambda x: factor.solve(x.reshape(-1, 1)).ravel(),
                                   dtype=float)
     v0 = np.random.default_rng(seed).standard_normal(N)
+    values, vectors, converged = np.zeros(0), np.zeros((N, 0)), False
+    # Few Lanczos vectors suffice: around a proven shift the wanted eigenvalues of
+    # (A - sigma I)^-1 are well separated, and each vector costs one sparse solve.
     try:
-        # Few Lanczos vectors suffice: around a proven shift the wanted eigenvalues of
-        # (A - sigma I)^-1 are well separated, and each vector costs one sparse solve.
         values, vectors = spla.eigsh(A, k=k, sigma=sigma, OPinv=inverse, which="LM", v0=v0,
                                      ncv=min(N - 1, 2 * k + 6), tol=1e-10,
                                      maxiter=max(1000, N))
         converged = True
     except spla.ArpackNoConvergence as failure:
-        values, vectors, converged = failure.eigenvalues, failure.eigenvectors, False
+        if len(failure.eigenvalues) == k:
+            values, vectors = failure.eigenvalues, failure.eigenvectors
     order = np.argsort(values)
     return values[order], vectors[:, order], converged
 
@@ -161,9 +163,12 @@ def certify(problem: Problem, S: np.ndarray, *, slack: float, L: sp.spmatrix | N
             sigma *= _SHIFT_GROWTH
         factor, margin = factor
     values, vectors, converged = shift_invert_eigs(C, factor, sigma, 1, seed=seed)
-    v = vectors[:, 0] / np.linalg.norm(vectors[:, 0])
-    lam = float(values[0])
-    residual = float(np.linalg.norm(C @ v - lam * v))
+    if len(values):
+        v = vectors[:, 0] / np.linalg.norm(vectors[:, 0])
+        lam = float(values[0])
+        residual = float(np.linalg.norm(C @ v - lam * v))
+    else:   # no Ritz pair at all: nothing to report or escape along
+        v, lam, residual = np.full(n * d, np.nan), np.nan, np.nan
     return Certificate(trace=float(np.trace(Lambda, axis1=1, axis2=2).sum()), lambda_min=lam,
                        eigenvector=v.reshape(n, d), residual=residual, converged=converged,
                        lambda_lower=sigma - margin, psd_within_slack=psd_within_slack,
