@@ -5,6 +5,8 @@ they work with GTSAM's own optimizers, noise models and any other factors in the
 """
 from __future__ import annotations
 
+import gc
+from contextlib import contextmanager
 from functools import lru_cache
 
 import gtsam
@@ -138,6 +140,25 @@ def build_graph(problem: Problem, p: int,
     over ``gtsam.SOn`` values (see :func:`shonan_gtsam.staircase.optimize_at`). With ``point``
     the factors read the rotations a driver publishes there (problem index order).
     """
+    with without_gc():
+        return _build(problem, p, point)
+
+
+@contextmanager
+def without_gc():
+    """Pause Python's cyclic garbage collector while creating many objects that live on
+    (thousands of factors with their closures): collections would rescan the whole heap
+    repeatedly and find nothing to free."""
+    enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if enabled:
+            gc.enable()
+
+
+def _build(problem: Problem, p: int, point: SharedPoint | None) -> gtsam.NonlinearFactorGraph:
     graph = gtsam.NonlinearFactorGraph()
     # Python lists iterate several times faster than numpy rows.
     keys = problem.keys[problem.edges].tolist()

@@ -1,6 +1,7 @@
 """The Riemannian staircase (Shonan Algorithm 2), with every step public.
 
-``optimize_at`` (line 3: GTSAM's Levenberg-Marquardt on SO(p)^n), ``certify`` (lines 4-5,
+``optimize_at`` (line 3: Levenberg-Marquardt on SO(p)^n over GTSAM's linearization, see
+:mod:`shonan_gtsam.lm`), ``certify`` (lines 4-5,
 :mod:`shonan_gtsam.certificate`), ``escape`` (lines 7-9: eq. 27-28 and a line search on the
 true lifted cost) and ``round_solution`` (line 13, Algorithm 1) can be driven by hand;
 :func:`run` chains them from p_min to p_max.
@@ -75,7 +76,8 @@ def optimize_at(problem: Problem, Q: np.ndarray, options: StaircaseOptions,
     p = Q.shape[-1] from Q (n, p, p).
 
     ``graph`` defaults to :func:`build_graph` (plus the Karcher prior anchored at Q when
-    ``options.karcher`` is set); pass your own to add factors. Returns (Q*, iterations).
+    ``options.karcher`` is set); pass your own to add factors (it is then optimized as it
+    is: plain Gauss-Newton LM, errors through GTSAM). Returns (Q*, iterations).
     """
     p = Q.shape[-1]
     error, point = None, None
@@ -104,10 +106,11 @@ def optimize_at(problem: Problem, Q: np.ndarray, options: StaircaseOptions,
                           else relative_tol,
                           absolute_tol=1e-15 * float(problem.weights.sum()),
                           linear_solver=options.linear_solver)
-    publish = None if point is None else (lambda values: point.publish(values, matrices(values)))
+    own = point is not None     # our graph: its second-order term and shared point are known
+    publish = (lambda values: point.publish(values, matrices(values))) if own else None
     values, iterations, _ = levenberg_marquardt(graph, son_to_values(problem.keys, Q), settings,
-                                                error, curvature if options.newton else None,
-                                                publish)
+                                                error, curvature if own and options.newton
+                                                else None, publish)
     return son_from_values(values, problem.keys), iterations
 
 
