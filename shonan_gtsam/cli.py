@@ -90,7 +90,10 @@ def main(argv=None) -> int:
     except (ValueError, FileNotFoundError) as error:
         print(f"shonan: error: {error}", file=sys.stderr)
         return 2
-    print(f"{path}: n = {problem.n}, m = {problem.m}, d = {problem.d}", file=sys.stderr)
+    pairs = len(np.unique(np.sort(problem.edges, axis=1), axis=0))
+    repeated = f", {problem.m - pairs} repeated measurements of a pair kept as separate edges" \
+        if pairs < problem.m else ""
+    print(f"{path}: n = {problem.n}, m = {problem.m}, d = {problem.d}{repeated}", file=sys.stderr)
     result = solve(problem, method=args.method, init=args.init, seed=args.seed,
                    p_max=args.p_max, progress=None if args.quiet else _progress)
     print(result.summary())

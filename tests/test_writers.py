@@ -102,3 +102,15 @@ def test_cli_out_writes_poses_and_report(tmp_path):
     assert values.size() == 27
     assert np.abs(values.atPose3(5).translation()).max() > 0.1   # real translations
     assert json.loads(report.read_text())["certified"] is True
+
+
+def test_cli_says_when_repeated_measurements_are_kept(tmp_path):
+    path = tmp_path / "dup.g2o"
+    path.write_text("EDGE_SE2 0 1 1 0 0.1 1 0 0 1 0 4\nEDGE_SE2 1 0 -1 0 -0.1 1 0 0 1 0 9\n"
+                    "EDGE_SE2 1 2 0 1 0.2 1 0 0 1 0 4\n")
+    command = [sys.executable, "-m", "shonan_gtsam", "solve", str(path), "--quiet"]
+    kept = subprocess.run(command, capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    assert kept.returncode == 0 and "1 repeated measurements of a pair kept" in kept.stderr
+    first = subprocess.run(command + ["--duplicates", "first"], capture_output=True, text=True,
+                           timeout=120, cwd=tmp_path)
+    assert first.returncode == 0 and "repeated" not in first.stderr
