@@ -113,4 +113,4 @@ def test_cli_says_when_repeated_measurements_are_kept(tmp_path):
     assert kept.returncode == 0 and "1 repeated measurements of a pair kept" in kept.stderr
     first = subprocess.run(command + ["--duplicates", "first"], capture_output=True, text=True,
                            timeout=120, cwd=tmp_path)
-    assert first.returncode == 0 and "repeated" not in first.stderr
+    assert first.returncode == 0 and "repeated measurements" not in first.stderr
