@@ -8,7 +8,6 @@ import gtsam
 import numpy as np
 
 from . import so
-from .graph import rotations_to_values
 from .initialization import random_init, spectral_init
 from .problem import Problem
 from .result import Result, Status

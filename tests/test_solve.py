@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import shonan_gtsam as sg
-from shonan_gtsam import Status, so
+from shonan_gtsam import Status
 from conftest import bundled, random_problem
 
 #: GTSAM 4.3.0's ShonanAveraging3.cost at the optimum (its 0.5 sum kappa ||.||^2), measured
