@@ -227,7 +227,9 @@ def run(problem: Problem, Q0: np.ndarray, options: StaircaseOptions, method: str
             # lower the bound. Either its rounding is far from it, or the floating-point
             # margin of the proof alone exceeds the tolerance.
             rounding_gap = level.cost - certificate.trace
-            status = Status.NOT_TIGHT if rounding_gap > 0.5 * tol else Status.PRECISION_LIMIT
+            noise = 64 * np.finfo(float).eps * abs(level.cost)   # f(R) - f(S) at rank d
+            status = (Status.NOT_TIGHT if rounding_gap > max(0.5 * tol, noise)
+                      else Status.PRECISION_LIMIT)
         elif Q.shape[-1] >= options.p_max:
             status = Status.MAX_RANK
         elif not certificate.converged:

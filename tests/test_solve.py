@@ -106,3 +106,19 @@ def test_initial_values_and_bad_method():
         sg.solve(problem, method="XX")
     with pytest.raises(ValueError, match="shape"):
         sg.solve(problem, init=truth[:3])
+
+
+def test_statuses_when_the_bound_cannot_meet_the_tolerance():
+    """Honest outcomes: a non-tight relaxation is NOT_TIGHT, and a zero tolerance, which the
+    floating-point margin of the proof cannot meet, is PRECISION_LIMIT; neither is certified
+    and neither escapes further (one level)."""
+    loose, _ = random_problem(n=20, extra=10, d=3, noise=0.5, seed=0)
+    result = sg.solve(loose, method="SA", init="random", seed=1)
+    assert result.status is Status.NOT_TIGHT and not result.certified
+    assert result.lower_bound < result.cost - 1e-3
+    problem = sg.Problem.from_g2o(bundled("pose3example-grid"))
+    exact = sg.solve(problem, rtol=0.0, atol=0.0)
+    assert exact.status is Status.PRECISION_LIMIT and not exact.certified
+    assert len(exact.levels) == 1
+    assert exact.cost == pytest.approx(2 * GRID_GTSAM_COST, rel=1e-6)
+    assert 0 < exact.suboptimality < 1e-4
