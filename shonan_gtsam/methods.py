@@ -8,6 +8,7 @@ import gtsam
 import numpy as np
 
 from . import so
+from .baselines.cycle import solve_cycle
 from .initialization import random_init, spectral_init
 from .problem import Problem
 from .result import Result, Status
@@ -23,6 +24,11 @@ PRESETS = {
     "S5": (5, 5),
 }
 
+#: Methods outside the staircase, certified the same way (staircase.certify_rotations).
+BASELINES = {
+    "C-RAveSS": solve_cycle,
+}
+
 
 def solve(problem, *, method: str = "SL", init="spectral", seed: int | None = None,
           p_min: int | None = None, p_max: int | None = None, rtol: float = 1e-6,
@@ -35,7 +41,8 @@ def solve(problem, *, method: str = "SL", init="spectral", seed: int | None = No
     ----------
     problem : :class:`Problem`, or a ``gtsam.NonlinearFactorGraph`` of between factors
         (read with :meth:`Problem.from_graph`).
-    method : a key of :data:`PRESETS` (``"SL"`` by default).
+    method : a key of :data:`PRESETS` (``"SL"`` by default) or of :data:`BASELINES`
+        (``"C-RAveSS"``: closed form for cycle graphs).
     init : ``"spectral"`` (eigenvectors of the connection Laplacian, rounded; embedded at
         p_min), ``"random"`` (Haar-random SO(p_min)^n, seeded by ``seed``), an (n, d, d)
         array of rotations in index order, or ``gtsam.Values`` of Rot2/Rot3 under the keys.
@@ -51,8 +58,11 @@ def solve(problem, *, method: str = "SL", init="spectral", seed: int | None = No
     """
     if isinstance(problem, gtsam.NonlinearFactorGraph):
         problem = Problem.from_graph(problem)
+    if method in BASELINES:
+        return BASELINES[method](problem, rtol=rtol, atol=atol)
     if method not in PRESETS:
-        raise ValueError(f"unknown method {method!r}; choose from {sorted(PRESETS)}")
+        raise ValueError(f"unknown method {method!r}; choose from "
+                         f"{sorted(PRESETS) + sorted(BASELINES)}")
     low, high = PRESETS[method]
     low = problem.d if low is None else low
     p_min = max(low if p_min is None else p_min, problem.d)

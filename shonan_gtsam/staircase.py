@@ -251,3 +251,26 @@ def run(problem: Problem, Q0: np.ndarray, options: StaircaseOptions, method: str
                   status=status, p=levels[-1].p, method=method,
                   tolerance=tolerance(problem, best_cost, options.rtol, options.atol),
                   levels=levels, timings=timings)
+
+
+def certify_rotations(problem: Problem, R: np.ndarray, method: str, *, rtol: float = 1e-6,
+                      atol: float = 1e-10, timings: dict | None = None) -> Result:
+    """A Result for rotations found by any method, certified exactly as the staircase does:
+    the certificate of S = R (level p = d), bound f(R) - [tr(Lambda) + d n min(0, lambda)],
+    and the same tolerance, so that every method's result compares side by side."""
+    start = time.perf_counter()
+    cost = problem.cost(R)
+    tol = tolerance(problem, cost, rtol, atol)
+    certificate = certify(problem, R, slack=0.25 * tol)
+    lower = certificate.lower_bound(problem.d, problem.n)
+    certified = cost - lower <= tol
+    status = Status.CERTIFIED if certified else Status.MAX_RANK
+    record = LevelRecord(problem.d, 0, certificate.trace, certificate.lambda_min,
+                         certificate.lambda_lower, certificate.residual, 0.0,
+                         certificate.seconds)
+    timings = dict(timings or {})
+    timings["eig"] = time.perf_counter() - start
+    timings["total"] = timings.get("total", 0.0) + timings["eig"]
+    return Result(rotations=R, keys=problem.keys, cost=cost, lower_bound=lower,
+                  lambda_min=certificate.lambda_min, certified=certified, status=status,
+                  p=problem.d, method=method, tolerance=tol, levels=[record], timings=timings)
