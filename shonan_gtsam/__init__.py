@@ -5,10 +5,10 @@
 >>> result.certified, result.cost, result.suboptimality
 """
 from .factors import KarcherMeanPrior, ShonanFactor, build_graph
-from .methods import PRESETS, solve
+from .methods import BASELINES, PRESETS, solve
 from .problem import Problem
 from .result import LevelRecord, Result, Status
 
-__all__ = ["Problem", "solve", "PRESETS", "Result", "LevelRecord", "Status", "ShonanFactor",
+__all__ = ["Problem", "solve", "PRESETS", "BASELINES", "Result", "LevelRecord", "Status", "ShonanFactor",
            "KarcherMeanPrior", "build_graph"]
 __version__ = "0.1.0"
