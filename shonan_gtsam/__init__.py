@@ -9,6 +9,6 @@ from .methods import BASELINES, PRESETS, solve
 from .problem import Problem
 from .result import LevelRecord, Result, Status
 
-__all__ = ["Problem", "solve", "PRESETS", "BASELINES", "Result", "LevelRecord", "Status", "ShonanFactor",
-           "KarcherMeanPrior", "build_graph"]
+__all__ = ["Problem", "solve", "PRESETS", "BASELINES", "Result", "LevelRecord", "Status",
+           "ShonanFactor", "KarcherMeanPrior", "build_graph"]
 __version__ = "0.1.0"
