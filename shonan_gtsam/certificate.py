@@ -157,11 +157,12 @@ def certify(problem: Problem, S: np.ndarray, *, slack: float, L: sp.spmatrix | N
     if factor is None:
         sigma = min(sigma * _SHIFT_GROWTH, -1e-3 * scale)
         floor = gershgorin_lower(C)
-        while (factor := proven_lower_eigenvalue(C, sigma))[0] is None:
+        factor, margin = proven_lower_eigenvalue(C, sigma)
+        while factor is None:
             if sigma < floor:
                 raise FloatingPointError("LDL^T failed below the Gershgorin bound")
             sigma *= _SHIFT_GROWTH
-        factor, margin = factor
+            factor, margin = proven_lower_eigenvalue(C, sigma)
     values, vectors, converged = shift_invert_eigs(C, factor, sigma, 1, seed=seed)
     if len(values):
         v = vectors[:, 0] / np.linalg.norm(vectors[:, 0])
