@@ -76,8 +76,13 @@ def solve(problem, *, method: str = "SL", init="spectral", seed: int | None = No
     count, labels = problem.components()
     if count > 1:
         return _solve_components(problem, labels, count, R0, init, options, method, rng)
+    return _initialize_and_run(problem, R0, init, options, method, rng)
+
+
+def _initialize_and_run(problem, R0, init, options, method, rng) -> Result:
+    """The staircase from the initial point, its initialization timed in the result."""
     start = time.perf_counter()
-    Q0 = _initial_point(problem, R0, init, p_min, rng)
+    Q0 = _initial_point(problem, R0, init, options.p_min, rng)
     seconds_init = time.perf_counter() - start
     result = run(problem, Q0, options, method)
     result.timings["init"] = seconds_init
@@ -123,10 +128,8 @@ def _solve_components(problem, labels, count, R0, init, options, method, rng) ->
     for label in np.flatnonzero(sizes > 1):
         indices = np.flatnonzero(labels == label)
         sub = problem.subproblem(indices)
-        t0 = time.perf_counter()
-        Q0 = _initial_point(sub, None if R0 is None else R0[indices], init, options.p_min, rng)
-        result = run(sub, Q0, options, method)
-        result.timings["init"] = time.perf_counter() - t0 - result.timings["total"]
+        result = _initialize_and_run(sub, None if R0 is None else R0[indices], init, options,
+                                     method, rng)
         rotations[indices] = result.rotations
         components.append(result)
     cost = sum(r.cost for r in components)

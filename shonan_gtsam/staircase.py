@@ -186,6 +186,15 @@ def _solve_level(problem: Problem, Q: np.ndarray, options: StaircaseOptions, L,
     return _Level(Q, R, cost, certificate, record)
 
 
+def _solved_relaxation_status(cost: float, certificate: Certificate, tol: float) -> Status:
+    """Why a point whose C is PSD up to the tolerance is not certified: S solves the
+    relaxation, so no higher level can lower the bound. Either the rounded cost is far from
+    it (NOT_TIGHT), or the floating-point margin of the proof alone exceeds the tolerance."""
+    rounding_gap = cost - certificate.trace
+    noise = 64 * np.finfo(float).eps * abs(cost)   # f(R) - f(S) at rank d
+    return Status.NOT_TIGHT if rounding_gap > max(0.5 * tol, noise) else Status.PRECISION_LIMIT
+
+
 def run(problem: Problem, Q0: np.ndarray, options: StaircaseOptions, method: str = "") -> Result:
     """Shonan Algorithm 2 from Q0 (n, p_min, p_min).
 
@@ -223,13 +232,7 @@ def run(problem: Problem, Q0: np.ndarray, options: StaircaseOptions, method: str
         if certified:
             status = Status.CERTIFIED
         elif certificate.psd_within_slack:
-            # C is PSD up to the tolerance: S solves the relaxation and a higher level cannot
-            # lower the bound. Either its rounding is far from it, or the floating-point
-            # margin of the proof alone exceeds the tolerance.
-            rounding_gap = level.cost - certificate.trace
-            noise = 64 * np.finfo(float).eps * abs(level.cost)   # f(R) - f(S) at rank d
-            status = (Status.NOT_TIGHT if rounding_gap > max(0.5 * tol, noise)
-                      else Status.PRECISION_LIMIT)
+            status = _solved_relaxation_status(level.cost, certificate, tol)
         elif Q.shape[-1] >= options.p_max:
             status = Status.MAX_RANK
         elif not certificate.converged:
@@ -264,7 +267,12 @@ def certify_rotations(problem: Problem, R: np.ndarray, method: str, *, rtol: flo
     certificate = certify(problem, R, slack=0.25 * tol)
     lower = certificate.lower_bound(problem.d, problem.n)
     certified = cost - lower <= tol
-    status = Status.CERTIFIED if certified else Status.MAX_RANK
+    if certified:
+        status = Status.CERTIFIED
+    elif certificate.psd_within_slack:
+        status = _solved_relaxation_status(cost, certificate, tol)
+    else:
+        status = Status.MAX_RANK    # a non-optimal critical point at p = d (or no critical point)
     record = LevelRecord(problem.d, 0, certificate.trace, certificate.lambda_min,
                          certificate.lambda_lower, certificate.residual, 0.0,
                          certificate.seconds)
