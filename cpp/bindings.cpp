@@ -7,6 +7,7 @@
 #include <nanobind/stl/shared_ptr.h>
 #include <nanobind/stl/vector.h>
 
+#include "bcd.hpp"
 #include "karcher.hpp"
 #include "ldlt.hpp"
 #include "shonan_factor.hpp"
@@ -134,4 +135,27 @@ NB_MODULE(_core, m) {
                                            static_cast<std::size_t>(x->cols())};
              return nb::ndarray<nb::numpy, double, nb::f_contig>(x->data(), 2, shape, owner);
            }, nb::arg("b"), "Solve A x = b for b of shape (n, k).");
+
+  // The sweep loop of block coordinate descent (Eriksson et al.), GIL released.
+  using IndexArray = nb::ndarray<const std::int64_t, nb::ndim<1>, nb::c_contig, nb::device::cpu>;
+  using BlockArray = nb::ndarray<const double, nb::ndim<3>, nb::c_contig, nb::device::cpu>;
+  m.def("bcd_sweeps", [](OutArray Z, IndexArray start, IndexArray neighbour, BlockArray blocks,
+                         int sweeps) {
+        const auto d = static_cast<Eigen::Index>(blocks.shape(1));
+        const auto n = static_cast<Eigen::Index>(start.shape(0)) - 1;
+        if (blocks.shape(2) != blocks.shape(1) || neighbour.shape(0) != blocks.shape(0) ||
+            n < 1 || start.data()[n] != static_cast<std::int64_t>(neighbour.shape(0)))
+          throw std::invalid_argument("inconsistent block adjacency");
+        for (std::size_t e = 0; e < neighbour.shape(0); ++e)
+          if (neighbour.data()[e] < 0 || neighbour.data()[e] >= n)
+            throw std::out_of_range("neighbour index out of range");
+        Eigen::Map<Matrix> map(checked(Z, n * d, n * d), n * d, n * d);
+        const BlockAdjacency W{start.data(), neighbour.data(), blocks.data(), n, d};
+        nb::gil_scoped_release release;
+        return bcd_sweeps(map, W, sweeps);
+      }, nb::arg("Z"), nb::arg("start"), nb::arg("neighbour"), nb::arg("blocks"),
+      nb::arg("sweeps"),
+      "Sweeps of the BCD block update on Z (dn, dn) Fortran-ordered, in place; returns "
+      "tr(W Z). W in CSR blocks: node k's entries start[k]:start[k+1], neighbour j and the "
+      "block W_jk (blocks[e] is W_jk^T row-major, i.e. W_jk column-major).");
 }

@@ -136,6 +136,25 @@ def shift_invert_eigs(A: sp.spmatrix, factor, sigma: float, k: int, *, seed: int
     return values[order], vectors[:, order], converged
 
 
+def proven_shift(A: sp.spmatrix, sigma: float):
+    """(sigma', factor, margin, first) with A - sigma' I positive definite (so lambda_min(A)
+    >= sigma' - margin), trying ``sigma`` first (``first``: it succeeded), then shifts from
+    min(8 sigma, -1e-3 mean(diag A)) growing by 8 down to the Gershgorin bound."""
+    factor, margin = proven_lower_eigenvalue(A, sigma)
+    if factor is not None:
+        return sigma, factor, margin, True
+    scale = float(A.diagonal().mean()) or 1.0
+    sigma = min(sigma * _SHIFT_GROWTH, -1e-3 * scale)
+    floor = gershgorin_lower(A)
+    factor, margin = proven_lower_eigenvalue(A, sigma)
+    while factor is None:
+        if sigma < floor:
+            raise FloatingPointError("LDL^T failed below the Gershgorin bound")
+        sigma *= _SHIFT_GROWTH
+        factor, margin = proven_lower_eigenvalue(A, sigma)
+    return sigma, factor, margin, False
+
+
 def certify(problem: Problem, S: np.ndarray, *, slack: float, L: sp.spmatrix | None = None,
             seed: int = 0) -> Certificate:
     """Certificate of S (n, p, d): Lambda, C, a proven lower bound on lambda_min(C), eigenpair.
@@ -143,7 +162,9 @@ def certify(problem: Problem, S: np.ndarray, *, slack: float, L: sp.spmatrix | N
     ``slack`` is the part of the suboptimality tolerance that the d n |lambda| term may take:
     the first shift tried is sigma = -slack / (d n); if C - sigma I is not positive definite,
     sigma grows geometrically until it is (then lambda_min(C) lies between two shifts, and
-    shift-invert around the proven one converges to it).
+    shift-invert around the proven one converges to it). The proven bound is then tightened
+    by one more factorization just below the Ritz value, so that the suboptimality bound of a
+    non-optimal point reflects its lambda_min rather than the last trial shift.
     """
     start = time.perf_counter()
     n, p, d = S.shape
@@ -151,23 +172,19 @@ def certify(problem: Problem, S: np.ndarray, *, slack: float, L: sp.spmatrix | N
     Lambda = lambda_blocks(problem, S, L)
     C = certificate_matrix(L, Lambda)
     scale = float(C.diagonal().mean()) or 1.0
-    sigma = -max(slack / (d * n), 1e-14 * scale)
-    factor, margin = proven_lower_eigenvalue(C, sigma)
-    psd_within_slack = factor is not None
-    if factor is None:
-        sigma = min(sigma * _SHIFT_GROWTH, -1e-3 * scale)
-        floor = gershgorin_lower(C)
-        factor, margin = proven_lower_eigenvalue(C, sigma)
-        while factor is None:
-            if sigma < floor:
-                raise FloatingPointError("LDL^T failed below the Gershgorin bound")
-            sigma *= _SHIFT_GROWTH
-            factor, margin = proven_lower_eigenvalue(C, sigma)
+    sigma, factor, margin, psd_within_slack = proven_shift(
+        C, -max(slack / (d * n), 1e-14 * scale))
     values, vectors, converged = shift_invert_eigs(C, factor, sigma, 1, seed=seed)
     if len(values):
         v = vectors[:, 0] / np.linalg.norm(vectors[:, 0])
         lam = float(values[0])
         residual = float(np.linalg.norm(C @ v - lam * v))
+        if not psd_within_slack:    # tighten the proven bound to just below the Ritz value
+            tighter = lam - max(2 * residual, 1e-6 * abs(lam))
+            if tighter > sigma:
+                tight_factor, tight_margin = proven_lower_eigenvalue(C, tighter)
+                if tight_factor is not None:
+                    sigma, margin = tighter, tight_margin
     else:   # no Ritz pair at all: nothing to report or escape along
         v, lam, residual = np.full(n * d, np.nan), np.nan, np.nan
     return Certificate(trace=float(np.trace(Lambda, axis1=1, axis2=2).sum()), lambda_min=lam,

@@ -72,18 +72,20 @@ def between_measurements(graph: gtsam.NonlinearFactorGraph, reduction: str | Non
     return np.array(edges, dtype=np.int64), np.array(rotations), np.array(kappa)
 
 
+def gtsam_rotation(R: np.ndarray):
+    """``gtsam.Rot3`` (3 x 3) or ``gtsam.Rot2`` (2 x 2) of a rotation matrix."""
+    if R.shape == (3, 3):
+        return gtsam.Rot3(R)
+    if R.shape == (2, 2):
+        return gtsam.Rot2.fromCosSin(R[0, 0], R[1, 0])
+    raise ValueError(f"gtsam has no rotation type for a {R.shape} matrix")
+
+
 def rotations_to_values(keys: np.ndarray, rotations: np.ndarray) -> gtsam.Values:
     """``gtsam.Values`` of Rot3 (d = 3) or Rot2 (d = 2) under the given keys."""
     values = gtsam.Values()
-    d = rotations.shape[-1]
-    if d == 3:
-        for key, R in zip(keys, rotations):
-            values.insert(int(key), gtsam.Rot3(R))
-    elif d == 2:
-        for key, R in zip(keys, rotations):
-            values.insert(int(key), gtsam.Rot2.fromCosSin(R[0, 0], R[1, 0]))
-    else:
-        raise ValueError(f"gtsam has no rotation type for d = {d}")
+    for key, R in zip(keys, rotations):
+        values.insert(int(key), gtsam_rotation(R))
     return values
 
 

@@ -20,6 +20,8 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from . import _core
+
 
 @dataclass
 class LMSettings:
@@ -31,7 +33,7 @@ class LMSettings:
     lambda_initial: float = 1e-5
     lambda_factor: float = 10.0
     lambda_max: float = 1e10
-    linear_solver: str = "cholesky"   # or "pcg"
+    linear_solver: str = "cholesky"   # or "pcg", "woodbury"
     pcg_tol: float = 1e-10
     newton_switch: float = 1e-3       # use ``curvature`` once a step gains less than this
 
@@ -45,11 +47,17 @@ class _DampedSolver:
     ``pcg``: scipy's conjugate gradients with x -> A^T (A x) + (B + lambda I) x as an operator,
     never forming A^T A (a Karcher prior makes it dense), preconditioned by the inverse of its
     block diagonal (block Jacobi). A comes from ``sparseJacobian_`` in sorted-key order.
+    ``woodbury``: for graphs with a few dense rows (a Karcher prior touches every variable),
+    split A into its sparse rows A_s (touching at most two variables) and dense rows A_d and
+    solve with H = A_s^T A_s + B + lambda I by a sparse LDL^T (AMD) and the
+    Sherman-Morrison-Woodbury identity
+    (H + A_d^T A_d)^-1 g = H^-1 g - H^-1 A_d^T (I + A_d H^-1 A_d^T)^-1 A_d H^-1 g,
+    so the factorization stays as sparse as without the prior.
     """
 
     def __init__(self, keys, dims, settings: LMSettings):
-        if settings.linear_solver not in ("cholesky", "pcg"):
-            raise ValueError("linear_solver must be 'cholesky' or 'pcg', got "
+        if settings.linear_solver not in ("cholesky", "pcg", "woodbury"):
+            raise ValueError("linear_solver must be 'cholesky', 'pcg' or 'woodbury', got "
                              f"{settings.linear_solver!r}")
         self.keys, self.dims, self.settings = keys, dims, settings
         self.ordering = None
@@ -68,13 +76,16 @@ class _DampedSolver:
             return
         self.A, b = _jacobian(self.linear, self.dims)
         self.g = self.A.T @ b
-        self.gram = _gram_blocks(self.A, self.dims)
-        if blocks is not None:
-            self.gram[:, :blocks.shape[1], :blocks.shape[2]] += blocks
+        if self.settings.linear_solver == "pcg":
+            self.gram = _gram_blocks(self.A, self.dims)
+            if blocks is not None:
+                self.gram[:, :blocks.shape[1], :blocks.shape[2]] += blocks
 
     def solve(self, lam: float) -> gtsam.VectorValues | None:
         if self.settings.linear_solver == "cholesky":
             return self._solve_cholesky(lam)
+        if self.settings.linear_solver == "woodbury":
+            return self._solve_woodbury(lam)
         return self._solve_pcg(lam)
 
     def _solve_cholesky(self, lam: float):
@@ -115,6 +126,27 @@ class _DampedSolver:
         delta, info = spla.cg(operator, self.g, rtol=self.settings.pcg_tol, M=preconditioner,
                               maxiter=10 * len(self.g))
         return _vector_values(self.keys, self.dims, delta) if info == 0 else None
+
+
+    def _solve_woodbury(self, lam: float):
+        layout = _BlockLayout(self.dims)
+        A = self.A.tocsr()
+        per_variable = sp.csr_matrix((np.ones(A.nnz), layout.block[A.indices], A.indptr.copy()),
+                                     shape=(A.shape[0], len(self.dims)))
+        per_variable.sum_duplicates()                      # in place: hence the copy above
+        dense = np.diff(per_variable.indptr) > 2          # rows touching > 2 variables
+        A_s, A_d = A[~dense], A[dense].toarray()
+        H = A_s.T @ A_s + lam * sp.identity(A.shape[1])
+        if self.blocks is not None:
+            H = H + _block_diagonal(self.blocks, self.dims)
+        factor = _core.SparseLDLT(H.tocsc())
+        if not factor.ok or factor.negative_pivots > 0:
+            return None
+        solved = factor.solve(np.column_stack([self.g, A_d.T]))
+        Hg, HU = solved[:, 0], solved[:, 1:]
+        capacitance = np.eye(A_d.shape[0]) + A_d @ HU
+        delta = Hg - HU @ np.linalg.solve(capacitance, A_d @ Hg)
+        return _vector_values(self.keys, self.dims, delta)
 
 
 class _BlockLayout:
@@ -166,6 +198,15 @@ def _gram_blocks(A: sp.csc_matrix, dims) -> np.ndarray:
     padding = np.arange(layout.shape[1]) >= dims[:, None]
     gram[:, np.arange(layout.shape[1]), np.arange(layout.shape[1])] += padding
     return gram
+
+
+def _block_diagonal(blocks: np.ndarray, dims) -> sp.csr_matrix:
+    """Sparse block-diagonal matrix of the (identity-padded) per-variable blocks."""
+    offsets = np.concatenate([[0], np.cumsum(dims)[:-1]])
+    k, a, b = np.nonzero((np.arange(blocks.shape[1]) < dims[:, None])[:, :, None]
+                         & (np.arange(blocks.shape[2]) < dims[:, None])[:, None, :])
+    size = int(dims.sum())
+    return sp.csr_matrix((blocks[k, a, b], (offsets[k] + a, offsets[k] + b)), shape=(size, size))
 
 
 def _vector_values(keys, dims, delta: np.ndarray) -> gtsam.VectorValues:

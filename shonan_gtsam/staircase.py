@@ -272,7 +272,7 @@ def certify_rotations(problem: Problem, R: np.ndarray, method: str, *, rtol: flo
     elif certificate.psd_within_slack:
         status = _solved_relaxation_status(cost, certificate, tol)
     else:
-        status = Status.MAX_RANK    # a non-optimal critical point at p = d (or no critical point)
+        status = Status.SUBOPTIMAL  # lambda_min(C) < 0 beyond the slack: not the optimum
     record = LevelRecord(problem.d, 0, certificate.trace, certificate.lambda_min,
                          certificate.lambda_lower, certificate.residual, 0.0,
                          certificate.seconds)

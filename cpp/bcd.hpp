@@ -1,0 +1,75 @@
+// Block coordinate descent on the SDP relaxation of rotation averaging (Eriksson, Olsson,
+// Kahl and Chin, "Rotation averaging and strong duality", CVPR 2018, Alg. 1: the row-by-row
+// method of Wen et al. applied to  max tr(W Z)  s.t.  Z >= 0, Z_kk = I_d).
+//
+// With the other blocks fixed, the k-th block column y = Z_{-k,k} only has to keep Z PSD,
+// i.e. y^T B^+ y <= I with y in range(B), B = Z_{-k,-k} (Schur complement). The objective is
+// 2 tr(W_k^T y) with W_k = W_{-k,k}, so the maximizer is
+//     y = B W_k S^{-1/2},   S = W_k^T B W_k,
+// (pseudo-inverse square root when S is singular). W is sparse (block (j, k) nonzero only
+// for neighbours j of k), so one update costs O(n deg(k) d^2).
+#pragma once
+
+#include <Eigen/Dense>
+#include <cstdint>
+#include <stdexcept>
+
+namespace shonan {
+
+// Adjacency of the data matrix W in CSR form: for node k, entries start[k] .. start[k+1]-1
+// give a neighbour j = neighbour[e] and the d x d block W_jk stored column-major at
+// blocks + e d^2.
+struct BlockAdjacency {
+  const std::int64_t* start;
+  const std::int64_t* neighbour;
+  const double* blocks;
+  Eigen::Index n;
+  Eigen::Index d;
+};
+
+// S^{-1/2} of a symmetric PSD d x d matrix, inverting only eigenvalues above a relative floor.
+inline Eigen::MatrixXd inverse_sqrt_psd(const Eigen::MatrixXd& S) {
+  Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> eig(S);
+  const Eigen::VectorXd& values = eig.eigenvalues();
+  const double floor = 1e-14 * std::max(values.cwiseAbs().maxCoeff(), 1e-300);
+  Eigen::VectorXd inv = Eigen::VectorXd::Zero(values.size());
+  for (Eigen::Index a = 0; a < values.size(); ++a)
+    if (values(a) > floor) inv(a) = 1.0 / std::sqrt(values(a));
+  return eig.eigenvectors() * inv.asDiagonal() * eig.eigenvectors().transpose();
+}
+
+// `sweeps` passes of the block update over k = 0 .. n-1, in place on the dense symmetric
+// Z (dn x dn, column-major). Returns tr(W Z) after the last sweep.
+inline double bcd_sweeps(Eigen::Ref<Eigen::MatrixXd> Z, const BlockAdjacency& W, int sweeps) {
+  const Eigen::Index n = W.n, d = W.d, N = n * d;
+  if (Z.rows() != N || Z.cols() != N) throw std::invalid_argument("Z must be dn x dn");
+  Eigen::MatrixXd y(N, d), S(d, d);
+  for (int sweep = 0; sweep < sweeps; ++sweep) {
+    for (Eigen::Index k = 0; k < n; ++k) {
+      y.setZero();
+      for (std::int64_t e = W.start[k]; e < W.start[k + 1]; ++e) {
+        const Eigen::Map<const Eigen::MatrixXd> Wjk(W.blocks + e * d * d, d, d);
+        y.noalias() += Z.middleCols(W.neighbour[e] * d, d) * Wjk;
+      }
+      y.middleRows(k * d, d).setZero();            // B = Z_{-k,-k}: row block k excluded
+      S.setZero();
+      for (std::int64_t e = W.start[k]; e < W.start[k + 1]; ++e) {
+        const Eigen::Map<const Eigen::MatrixXd> Wjk(W.blocks + e * d * d, d, d);
+        S.noalias() += Wjk.transpose() * y.middleRows(W.neighbour[e] * d, d);
+      }
+      y = y * inverse_sqrt_psd(0.5 * (S + S.transpose()));
+      y.middleRows(k * d, d).setIdentity();
+      Z.middleCols(k * d, d) = y;
+      Z.middleRows(k * d, d) = y.transpose();
+    }
+  }
+  double value = 0.0;                              // tr(W Z) = sum_k sum_j tr(W_jk^T Z_jk)
+  for (Eigen::Index k = 0; k < n; ++k)
+    for (std::int64_t e = W.start[k]; e < W.start[k + 1]; ++e) {
+      const Eigen::Map<const Eigen::MatrixXd> Wjk(W.blocks + e * d * d, d, d);
+      value += (Wjk.array() * Z.block(W.neighbour[e] * d, k * d, d, d).array()).sum();
+    }
+  return value;
+}
+
+}  // namespace shonan

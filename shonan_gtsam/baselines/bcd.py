@@ -1,0 +1,122 @@
+"""BD: block coordinate descent on the SDP relaxation (Eriksson, Olsson, Kahl, Chin 2018).
+
+The relaxation of f(R) = sum kappa ||R_j - R_i R_ij||^2 (the "dual of the dual", Shonan
+eq. 16) is
+
+    max tr(W Z)   s.t.  Z >= 0, Z_kk = I_d,     f_SDP = 2 d sum(kappa) - max tr(W Z),
+
+with Z_ij ~ R_i^T R_j and W the symmetric block matrix W_ij = kappa_ij R_ij (so that the
+connection Laplacian is L = D - W). Eriksson et al.'s Alg. 1 updates one block column at a
+time in closed form (``cpp/bcd.hpp``: y = B W_k (W_k^T B W_k)^{-1/2}); the sweep loop runs
+in C++. Z is dense: memory 8 (dn)^2 bytes, so BD is for the small problems the papers use.
+
+Termination follows the Shonan paper (Sec. 5.2): the rank-d factor of Z is rounded
+(Algorithm 1) and certified; BD stops once lambda_min(C) >= -``lambda_threshold`` (1e-5 in the
+paper; by default, once certified like every method here) or at ``time_limit``, which is reported as ``Status.TIME_LIMIT``, never as a solution.
+
+Initialization: ``"identity"`` (Z = I, Eriksson et al.'s Alg. 1) or rotations R0 (Z =
+X X^T with X_i = R0_i^T, the Shonan paper's random initialization). Note that the update keeps
+y in range(B) with a zero Schur complement, so rank(Z) never grows: from a rank-d start BD is
+a local method on O(d)^n, and only the identity start searches the full relaxation.
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import scipy.linalg
+
+from .. import _core
+from ..problem import Problem
+from ..rounding import round_solution
+from ..result import Status
+from ..staircase import certify_rotations
+
+#: Largest dense Z BD will allocate (bytes).
+MAX_BYTES = 2 << 30
+
+
+def block_adjacency(problem: Problem):
+    """(start, neighbour, blocks) of W in CSR form: for node k, its entries e give the
+    neighbour j and blocks[e] = W_jk^T (row-major, i.e. W_jk column-major for the kernel)."""
+    i, j = problem.edges.T
+    kappa_R = problem.weights[:, None, None] * problem.rotations        # W_ij
+    # Entry of node k = i lists j with W_ji = W_ij^T; entry of node k = j lists i with W_ij.
+    owner = np.concatenate([i, j])
+    neighbour = np.concatenate([j, i])
+    W_jk = np.concatenate([np.swapaxes(kappa_R, 1, 2), kappa_R])
+    order = np.argsort(owner, kind="stable")
+    start = np.searchsorted(owner[order], np.arange(problem.n + 1)).astype(np.int64)
+    blocks = np.ascontiguousarray(np.swapaxes(W_jk[order], 1, 2))
+    return start, np.ascontiguousarray(neighbour[order], dtype=np.int64), blocks
+
+
+def sdp_value(problem: Problem, trace_WZ: float) -> float:
+    """f_SDP(Z) = tr(L Z) = 2 d sum(kappa) - tr(W Z) (Z_kk = I)."""
+    return 2 * problem.d * float(problem.weights.sum()) - trace_WZ
+
+
+def rank_d_factor(Z: np.ndarray, d: int) -> np.ndarray:
+    """S (n, d, d) with Z ~ S^T S from the top-d eigenpairs of Z (blocks S_i of S)."""
+    N = Z.shape[0]
+    values, vectors = scipy.linalg.eigh(Z, subset_by_index=[N - d, N - 1])
+    S = np.sqrt(np.maximum(values, 0.0))[:, None] * vectors.T          # d x dn
+    return S.reshape(d, N // d, d).transpose(1, 0, 2)
+
+
+def solve_bcd(problem: Problem, *, init="identity", lambda_threshold: float | None = None,
+              time_limit: float = 60.0, rtol: float = 1e-6, atol: float = 1e-10):
+    """BD from ``init`` until its rounded factor is certified (or, with ``lambda_threshold``,
+    the paper's test lambda_min >= -lambda_threshold: 1e-5 in Shonan Sec. 5.2, Table 2).
+
+    Returns the shared :class:`Result` (certificate and bound as for every method); a run
+    stopped by ``time_limit`` has status ``TIME_LIMIT`` and ``certified`` False.
+    """
+    start_time = time.perf_counter()
+    n, d = problem.n, problem.d
+    if 8 * (n * d) ** 2 > MAX_BYTES:
+        raise ValueError(f"BD stores the dense {n * d} x {n * d} SDP variable "
+                         f"({8 * (n * d) ** 2 / 2**30:.1f} GiB); use SL or RAveSS for n = {n}")
+    Z = _initial_Z(problem, init)
+    adjacency = block_adjacency(problem)
+    sweeps, batch, seconds = 0, 1, {"sweeps": 0.0, "eig": 0.0}
+    while True:
+        t0 = time.perf_counter()
+        _core.bcd_sweeps(Z, *adjacency, batch)
+        sweeps += batch
+        t1 = time.perf_counter()
+        R = round_solution(rank_d_factor(Z, d))
+        result = certify_rotations(problem, R, "BD", rtol=rtol, atol=atol)
+        t2 = time.perf_counter()
+        seconds["sweeps"] += t1 - t0
+        seconds["eig"] += t2 - t1
+        if _converged(result, lambda_threshold) or t2 - start_time >= time_limit:
+            break
+        if t1 - t0 < t2 - t1:                       # keep certification under half the time
+            batch *= 2
+    result.timings = {**seconds, "total": time.perf_counter() - start_time}
+    result.levels[0].lm_iterations = sweeps
+    if not _converged(result, lambda_threshold):
+        result.status, result.certified = Status.TIME_LIMIT, False
+    return result
+
+
+def _converged(result, lambda_threshold: float | None) -> bool:
+    """The paper's test lambda_min >= -threshold, or (threshold None) the shared one: the
+    bound is within the tolerance, or the relaxation is solved (NOT_TIGHT, PRECISION_LIMIT)."""
+    if lambda_threshold is not None:
+        return result.lambda_min >= -lambda_threshold
+    return result.status in (Status.CERTIFIED, Status.NOT_TIGHT, Status.PRECISION_LIMIT)
+
+
+def _initial_Z(problem: Problem, init) -> np.ndarray:
+    n, d = problem.n, problem.d
+    if isinstance(init, str):
+        if init != "identity":
+            raise ValueError(f"BD init must be 'identity' or rotations (n, d, d); got {init!r}")
+        return np.asfortranarray(np.eye(n * d))
+    R0 = np.asarray(init, dtype=float)
+    if R0.shape != (n, d, d):
+        raise ValueError(f"BD initial rotations must have shape {(n, d, d)}")
+    X = np.swapaxes(R0, 1, 2).reshape(n * d, d)                         # X_i = R0_i^T
+    return np.asfortranarray(X @ X.T)
