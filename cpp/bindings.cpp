@@ -15,6 +15,8 @@
 namespace nb = nanobind;
 using namespace shonan;
 
+void bind_averaging(nb::module_& m);  // cpp/bindings_averaging.cpp
+
 namespace {
 
 // Generators are cached per level: the factor callbacks call the kernels millions of times.
@@ -59,6 +61,7 @@ NB_MODULE(_core, m) {
   m.doc() = "Compiled kernels of shonan_gtsam (Eigen only; see cpp/).";
   // Factors cached by gtsam graphs may outlive the interpreter's teardown order.
   nb::set_leak_warnings(false);
+  bind_averaging(m);
 
   m.def("so_generators", [](int p) {
         std::vector<std::tuple<int, int>> out;
