@@ -3,7 +3,10 @@
 
 >>> from shonan_gtsam import averaging
 >>> averaging.mean(R, metric="geodesic", order=1).rotation     # the geodesic median of R (n, 3, 3)
+>>> averaging.conjugate(R, L, method="quaternion")             # S with R_i S ~ S L_i
 """
+from .conjugate import ConjugateConditions, conjugate, conjugate_conditions, conjugate_cost
 from .single import ALGORITHMS, MeanResult, distances, mean
 
-__all__ = ["mean", "MeanResult", "ALGORITHMS", "distances"]
+__all__ = ["mean", "MeanResult", "ALGORITHMS", "distances", "conjugate", "conjugate_conditions",
+           "ConjugateConditions", "conjugate_cost"]
