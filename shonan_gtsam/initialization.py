@@ -24,12 +24,18 @@ def spectral_init(problem: Problem) -> np.ndarray:
     eigenvectors come from shift-invert Lanczos around a small negative shift that the
     LDL^T of L - sigma I proves is below the spectrum.
     """
-    L = problem.laplacian()
     d, n = problem.d, problem.n
-    sigma = -1e-6 * float(L.diagonal().mean())
-    factor, _ = proven_lower_eigenvalue(L, sigma)
-    if factor is None:  # unreachable for a Laplacian (PSD); kept as a clear error
-        raise FloatingPointError("connection Laplacian is not positive semidefinite")
-    _, vectors, _ = shift_invert_eigs(L, factor, sigma, d)
-    Y = vectors.reshape(n, d, d)              # rows d i .. d i + d of Y
+    Y = lowest_eigenvectors(problem.laplacian(), d).reshape(n, d, d)  # rows d i .. d i + d
     return round_solution(np.swapaxes(Y, 1, 2))  # S_i = Y_i^T, shape (n, d, d)
+
+
+def lowest_eigenvectors(A, k: int) -> np.ndarray:
+    """The k eigenvectors (columns) of the smallest eigenvalues of a sparse positive
+    semidefinite A, by shift-invert Lanczos around a small negative shift that the LDL^T of
+    A - sigma I proves is below the spectrum."""
+    sigma = -1e-6 * float(A.diagonal().mean())
+    factor, _ = proven_lower_eigenvalue(A, sigma)
+    if factor is None:  # unreachable for a PSD matrix; kept as a clear error
+        raise FloatingPointError("matrix is not positive semidefinite")
+    _, vectors, _ = shift_invert_eigs(A, factor, sigma, k)
+    return vectors
