@@ -8,6 +8,7 @@ import gtsam
 import numpy as np
 
 from . import so
+from .averaging import multiple as hartley
 from .baselines.cycle import solve_cycle
 from .initialization import random_init, spectral_init
 from .problem import Problem
@@ -27,6 +28,10 @@ PRESETS = {
 #: Methods outside the staircase, certified the same way (staircase.certify_rotations).
 BASELINES = {
     "C-RAveSS": solve_cycle,
+    "govindu": hartley.govindu,
+    "chordal-linear": hartley.chordal_linear,
+    "block-jacobi": hartley.block_jacobi,
+    "l1-weiszfeld": hartley.l1_weiszfeld,
 }
 
 
