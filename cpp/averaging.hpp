@@ -77,7 +77,10 @@ struct Penalty {
   }
   // The L1 costs have a cusp at theta = 0; for order 2, slope(t) / t -> 2 d'(0)^2 there.
   bool kinked() const { return order == 1; }
-  double slope_over_angle_at_zero() const { const double c = distance_slope(0.0); return 2 * c * c; }
+  double slope_over_angle_at_zero() const {
+    const double c = distance_slope(0.0);
+    return 2 * c * c;
+  }
 };
 
 // C(S) = sum_i w_i d(R_i, S)^order (eq. 14, weighted).
@@ -327,7 +330,8 @@ struct ConjugateL1 {
 
   double operator()(const Quat& s) const {
     double c = 0.0;
-    for (std::size_t i = 0; i < r.size(); ++i) c += w[i] * angle((r[i] * s).conjugate() * (s * l[i]));
+    for (std::size_t i = 0; i < r.size(); ++i)
+      c += w[i] * angle((r[i] * s).conjugate() * (s * l[i]));
     return c;
   }
   // d theta_i / dx at S exp(x) is (log(L_i A_i) - log(A_i L_i)) / theta_i: Alg. 4 line 4's
@@ -368,7 +372,8 @@ class Graph {
 
   Graph(int n, const std::vector<std::pair<int, int>>& edges) : start_(n + 1, 0) {
     for (const auto& [i, j] : edges) {
-      if (i < 0 || j < 0 || i >= n || j >= n) throw std::invalid_argument("edge index out of range");
+      if (i < 0 || j < 0 || i >= n || j >= n)
+        throw std::invalid_argument("edge index out of range");
       ++start_[i + 1], ++start_[j + 1];
     }
     for (int k = 0; k < n; ++k) start_[k + 1] += start_[k];
@@ -423,7 +428,8 @@ inline Quats propagate(const Graph& g, const Quats& m, int root) {
       queue.push_back(it->other);
     }
   }
-  if (static_cast<int>(queue.size()) != g.n()) throw std::invalid_argument("graph is not connected");
+  if (static_cast<int>(queue.size()) != g.n())
+    throw std::invalid_argument("graph is not connected");
   return r;
 }
 

@@ -19,7 +19,9 @@ namespace {
 using QuatArray = nb::ndarray<const double, nb::shape<-1, 4>, nb::c_contig, nb::device::cpu>;
 using VectorArray = nb::ndarray<const double, nb::ndim<1>, nb::c_contig, nb::device::cpu>;
 using EdgeArray = nb::ndarray<const std::int64_t, nb::shape<-1, 2>, nb::c_contig, nb::device::cpu>;
+using RotationArray = nb::ndarray<const double, nb::shape<-1, 3, 3>, nb::c_contig, nb::device::cpu>;
 using QuatMatrix = Eigen::Matrix<double, Eigen::Dynamic, 4, Eigen::RowMajor>;
+using RowMajor3 = Eigen::Map<const Eigen::Matrix<double, 3, 3, Eigen::RowMajor>>;
 
 avg::Quats quats(const QuatArray& a) {
   avg::Quats q(a.shape(0));
@@ -67,8 +69,10 @@ struct SweepInput {
   SweepInput(int n, const EdgeArray& edges, const QuatArray& measured, const VectorArray& w,
              const QuatArray& start)
       : g(graph(n, edges)), m(quats(measured)), kappa(weights(w, m.size())), r(quats(start)) {
-    if (m.size() != edges.shape(0)) throw std::invalid_argument("one measurement per edge is needed");
-    if (static_cast<int>(r.size()) != n) throw std::invalid_argument("one start per node is needed");
+    if (m.size() != edges.shape(0))
+      throw std::invalid_argument("one measurement per edge is needed");
+    if (static_cast<int>(r.size()) != n)
+      throw std::invalid_argument("one start per node is needed");
   }
 };
 
@@ -89,6 +93,13 @@ void bind_averaging(nb::module_& m) {
       .value("svd", avg::Algorithm::SVD)
       .value("eigenvector", avg::Algorithm::Eigenvector)
       .value("signed_sum", avg::Algorithm::SignedSum);
+
+  a.def("quaternions", [](RotationArray R) {
+          avg::Quats q(R.shape(0));
+          for (std::size_t k = 0; k < q.size(); ++k)
+            q[k] = avg::Quat(avg::Mat3(RowMajor3(R.data() + 9 * k))).normalized();
+          return matrix(q);
+        }, nb::arg("R"), "Unit quaternions (n, 4) of rotation matrices (n, 3, 3).");
 
   a.def("mean", [](QuatArray q, VectorArray w, avg::Metric metric, int order,
                    avg::Algorithm algorithm, std::optional<Eigen::Vector4d> start, double tol,
@@ -134,7 +145,8 @@ void bind_averaging(nb::module_& m) {
   a.def("propagate", [](int n, EdgeArray edges, QuatArray measured) {
           const avg::Graph g = graph(n, edges);
           const avg::Quats m = quats(measured);
-          if (m.size() != edges.shape(0)) throw std::invalid_argument("one measurement per edge is needed");
+          if (m.size() != edges.shape(0))
+            throw std::invalid_argument("one measurement per edge is needed");
           const int root = g.hub();
           return std::make_tuple(matrix(avg::propagate(g, m, root)), root);
         }, nb::arg("n"), nb::arg("edges"), nb::arg("m"),
@@ -151,12 +163,14 @@ void bind_averaging(nb::module_& m) {
             return avg::mean(inner, q, w, &s).q;
           };
           nb::gil_scoped_release release;
-          const avg::SweepOutcome out = avg::sweep(in.g, in.m, in.kappa, in.r, update, tol, max_sweeps);
+          const avg::SweepOutcome out =
+              avg::sweep(in.g, in.m, in.kappa, in.r, update, tol, max_sweeps);
           return std::make_tuple(matrix(in.r), out.sweeps, out.converged);
         }, nb::arg("n"), nb::arg("edges"), nb::arg("m"), nb::arg("kappa"), nb::arg("start"),
         nb::arg("metric"), nb::arg("order"), nb::arg("algorithm"), nb::arg("inner_tol"),
         nb::arg("inner_max_iterations"), nb::arg("tol"), nb::arg("max_sweeps"),
-        "Alg. 5 sweeps, each node set to the mean of its neighbours' estimates: (r, sweeps, converged).");
+        "Alg. 5 sweeps, each node set to the mean of its neighbours' estimates: "
+        "(r, sweeps, converged).");
 
   a.def("weiszfeld_sweeps", [](int n, EdgeArray edges, QuatArray measured, VectorArray kappa,
                                QuatArray start, double tol, int max_sweeps) {
@@ -166,7 +180,8 @@ void bind_averaging(nb::module_& m) {
             return avg::Quat(s * avg::exp(avg::fixed_step(avg::descent(l1, q, w, s))));
           };
           nb::gil_scoped_release release;
-          const avg::SweepOutcome out = avg::sweep(in.g, in.m, in.kappa, in.r, update, tol, max_sweeps);
+          const avg::SweepOutcome out =
+              avg::sweep(in.g, in.m, in.kappa, in.r, update, tol, max_sweeps);
           return std::make_tuple(matrix(in.r), out.sweeps, out.converged);
         }, nb::arg("n"), nb::arg("edges"), nb::arg("m"), nb::arg("kappa"), nb::arg("start"),
         nb::arg("tol"), nb::arg("max_sweeps"),

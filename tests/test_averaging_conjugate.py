@@ -55,7 +55,8 @@ def test_linear_quaternion_solution_minimizes_the_squared_quaternion_distance():
     S, R, L, w = pairs(12, 0.1, seed=3)
     quat = averaging.conjugate(R, L, method="quaternion", weights=w)
     assert averaging.conjugate_conditions(R, L, quat).satisfied
-    f = lambda X: averaging.conjugate_cost(R, L, X, metric="quaternion", order=2, weights=w)  # noqa: E731
+    def f(X):
+        return averaging.conjugate_cost(R, L, X, metric="quaternion", order=2, weights=w)
     assert f(quat) <= local_minimum(f, quat) + 1e-13
     assert angle(averaging.conjugate(R, L, method="axis", weights=w), quat) < 1e-9
 

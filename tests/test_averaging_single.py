@@ -105,8 +105,9 @@ def test_signed_sum_resigns_outside_the_ball():
     R = so.random_rotations(20, 3, rng)
     result = averaging.mean(R, metric="quaternion", init=R[7])
     assert result.converged and result.iterations >= 1
-    f = lambda x: cost(R, np.ones(20), result.rotation @ Rotation.from_rotvec(x).as_matrix(),  # noqa: E731
-                       "quaternion", 2)
+    def f(x):
+        return cost(R, np.ones(20), result.rotation @ Rotation.from_rotvec(x).as_matrix(),
+                    "quaternion", 2)
     assert minimize(f, np.zeros(3), method="Nelder-Mead").fun >= result.cost - 1e-12
 
 

@@ -4,7 +4,7 @@
 >>> from shonan_gtsam import averaging
 >>> averaging.mean(R, metric="geodesic", order=1).rotation     # the geodesic median of R (n, 3, 3)
 >>> averaging.conjugate(R, L, method="quaternion")             # S with R_i S ~ S L_i
->>> averaging.block_jacobi(problem)                            # or solve(problem, method="block-jacobi")
+>>> averaging.block_jacobi(problem)       # a Result, as solve(problem, method="block-jacobi")
 
 The multiple-averaging functions take a :class:`~shonan_gtsam.Problem` (R_ij ~ R_i^T R_j) and
 convert to the paper's R_ij R_i = R_j internally (see :mod:`.multiple`).

@@ -8,10 +8,12 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from .. import _core
+
 
 def from_rotations(R: np.ndarray) -> np.ndarray:
-    """Quaternions (n, 4) of rotation matrices (n, 3, 3), sign chosen by scipy."""
-    return np.ascontiguousarray(Rotation.from_matrix(R).as_quat())
+    """Unit quaternions (n, 4) of rotation matrices (n, 3, 3) (Eigen's conversion; either sign)."""
+    return _core.averaging.quaternions(np.ascontiguousarray(R, dtype=float))
 
 
 def to_rotations(q: np.ndarray) -> np.ndarray:
