@@ -111,8 +111,8 @@ def chordal_linear(problem: Problem, *, rtol: float = 1e-6, atol: float = 1e-10)
 
 
 def block_jacobi(problem: Problem, *, metric: str = "chordal", order: int = 2,
-                 algorithm: str | None = None, init=None, tol: float = 1e-9,
-                 max_sweeps: int = 2000, inner_tol: float = 1e-12,
+                 algorithm: str | None = None, init=None, tol: float = 1e-7,
+                 max_sweeps: int = 5000, inner_tol: float = 1e-12,
                  inner_max_iterations: int = 100, rtol: float = 1e-6,
                  atol: float = 1e-10) -> Result:
     """Alg. 5: sweeps setting each R_j in turn to the ``metric`` L``order`` mean
@@ -134,7 +134,7 @@ def block_jacobi(problem: Problem, *, metric: str = "chordal", order: int = 2,
                              timings={"total": time.perf_counter() - start})
 
 
-def l1_weiszfeld(problem: Problem, *, init=None, tol: float = 1e-9, max_sweeps: int = 2000,
+def l1_weiszfeld(problem: Problem, *, init=None, tol: float = 1e-7, max_sweeps: int = 5000,
                  rtol: float = 1e-6, atol: float = 1e-10) -> Result:
     """L1 averaging by Weiszfeld sweeps (Sec. 7.5): spanning-tree initialization from the node
     with most neighbours (or ``init``, our convention), then sweeps of one weighted Weiszfeld
