@@ -147,10 +147,9 @@ void bind_averaging(nb::module_& m) {
           const avg::Quats m = quats(measured);
           if (m.size() != edges.shape(0))
             throw std::invalid_argument("one measurement per edge is needed");
-          const int root = g.hub();
-          return std::make_tuple(matrix(avg::propagate(g, m, root)), root);
+          return matrix(avg::propagate(g, m, g.hub()));
         }, nb::arg("n"), nb::arg("edges"), nb::arg("m"),
-        "Spanning-tree propagation r_j = m_e r_i from the node with most neighbours: (r, root).");
+        "Spanning-tree propagation r_j = m_e r_i from the node with most neighbours.");
 
   a.def("block_jacobi", [](int n, EdgeArray edges, QuatArray measured, VectorArray kappa,
                            QuatArray start, avg::Metric metric, int order,

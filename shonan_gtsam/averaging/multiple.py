@@ -57,8 +57,7 @@ def _edges(problem: Problem) -> np.ndarray:
 
 def _tree(problem: Problem, m: np.ndarray) -> np.ndarray:
     """Spanning-tree propagation P_j = M_ij P_i from the node with most neighbours."""
-    p, _ = _core.averaging.propagate(problem.n, _edges(problem), m)
-    return p
+    return _core.averaging.propagate(problem.n, _edges(problem), m)
 
 
 def quaternion_system(problem: Problem, *, signs: bool = True) -> sp.csr_matrix:
