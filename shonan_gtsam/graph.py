@@ -12,12 +12,24 @@ _BETWEEN = {
     gtsam.BetweenFactorPose2: (2, lambda m: m.rotation().matrix()),
 }
 
+#: Prior factors: a rotation measured from the world frame, i.e. from a key fixed at I.
+_PRIOR = {
+    gtsam.PriorFactorRot3: (3, lambda m: m.matrix()),
+    gtsam.PriorFactorPose3: (3, lambda m: m.rotation().matrix()),
+    gtsam.PriorFactorRot2: (2, lambda m: m.matrix()),
+    gtsam.PriorFactorPose2: (2, lambda m: m.rotation().matrix()),
+}
+
 #: Index range of the rotation in each measurement type's tangent space (GTSAM order).
 _ROTATION_SLICE = {
     gtsam.BetweenFactorRot3: slice(0, 3),
     gtsam.BetweenFactorPose3: slice(0, 3),  # Pose3 tangent = [omega, v]
     gtsam.BetweenFactorRot2: slice(0, 1),
     gtsam.BetweenFactorPose2: slice(2, 3),  # Pose2 tangent = [x, y, theta]
+    gtsam.PriorFactorRot3: slice(0, 3),
+    gtsam.PriorFactorPose3: slice(0, 3),
+    gtsam.PriorFactorRot2: slice(0, 1),
+    gtsam.PriorFactorPose2: slice(2, 3),
 }
 
 ISOTROPY_TOLERANCE = 1e-9
@@ -48,23 +60,36 @@ def rotation_kappa(noise_model, rotation: slice, reduction: str | None, where: s
     return 1.0 / variance
 
 
-def between_measurements(graph: gtsam.NonlinearFactorGraph, reduction: str | None = None):
-    """(edges of gtsam keys (m, 2), R_ij (m, d, d), kappa (m,)) of a graph's between factors."""
+def between_measurements(graph: gtsam.NonlinearFactorGraph, reduction: str | None = None,
+                         anchor: int | None = None):
+    """(edges of gtsam keys (m, 2), R_ij (m, d, d), kappa (m,)) of a graph's between factors.
+
+    With an ``anchor`` key (one the graph does not use), each ``PriorFactor{Rot2,Rot3,Pose2,
+    Pose3}`` on key k with prior rotation Rbar becomes the edge (anchor, k) with R_ij = Rbar:
+    GTSAM's prior error Log(Rbar^T R_k) is the between error of a key fixed at R_anchor = I.
+    Without one, priors are rejected like every other non-between factor.
+    """
     edges, rotations, kappa, dims = [], [], [], set()
     for index in range(graph.size()):
         factor = graph.at(index)
         if factor is None:
             continue  # an empty slot left by graph.remove()
         kind = type(factor)
-        if kind not in _BETWEEN:
+        if kind in _BETWEEN:
+            d, rotation_of = _BETWEEN[kind]
+            keys, measured = factor.keys(), factor.measured()
+        elif kind in _PRIOR and anchor is not None:
+            d, rotation_of = _PRIOR[kind]
+            keys, measured = [anchor, factor.keys()[0]], factor.prior()
+        else:
             raise ValueError(f"factor {index} is a {kind.__name__}; only BetweenFactor"
-                             "{Rot2,Rot3,Pose2,Pose3} carry rotation measurements")
-        d, rotation_of = _BETWEEN[kind]
+                             "{Rot2,Rot3,Pose2,Pose3} carry rotation measurements (priors are "
+                             "anchors for shonan_gtsam.posegraph.initialize_poses)")
         dims.add(d)
         if len(dims) > 1:
             raise ValueError(f"factor {index}: the graph mixes 2D and 3D measurements")
-        edges.append(factor.keys())
-        rotations.append(rotation_of(factor.measured()))
+        edges.append(keys)
+        rotations.append(rotation_of(measured))
         kappa.append(rotation_kappa(factor.noiseModel(), _ROTATION_SLICE[kind], reduction,
                                     f"factor {index} ({kind.__name__})"))
     if not edges:

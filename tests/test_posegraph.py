@@ -1,0 +1,217 @@
+"""Pose-graph initialization: translations against GTSAM's own cost, exact recovery of
+noiseless graphs, priors as anchors, keys, Pose2/Pose3, and GTSAM LM from the result."""
+import gtsam
+import numpy as np
+import pytest
+
+from conftest import bundled
+import shonan_gtsam as sg
+from shonan_gtsam import datasets, so
+from shonan_gtsam.posegraph import initialize_poses, pose_initialization, poses_from_rotations
+
+X = lambda i: gtsam.symbol("x", i)  # noqa: E731
+
+
+def random_pose(d, rng, scale=3.0):
+    if d == 3:
+        return gtsam.Pose3(gtsam.Rot3(so.random_rotations(1, 3, rng)[0]),
+                           scale * rng.standard_normal(3))
+    x, y = scale * rng.standard_normal(2)
+    return gtsam.Pose2(x, y, rng.uniform(-np.pi, np.pi))
+
+
+def random_model(d, rng, kind):
+    """Isotropic, diagonal, or a full covariance coupling rotation and translation."""
+    dim = 6 if d == 3 else 3
+    if kind == "isotropic":
+        return gtsam.noiseModel.Isotropic.Sigma(dim, 0.1)
+    if kind == "diagonal":
+        return gtsam.noiseModel.Diagonal.Sigmas(rng.uniform(0.05, 0.3, dim))
+    B = 0.1 * rng.standard_normal((dim, dim))
+    return gtsam.noiseModel.Gaussian.Covariance(B @ B.T + 0.01 * np.eye(dim))
+
+
+def pose_graph(d=3, n=8, extra=8, noise=0.0, seed=0, key=X, kinds=("full",)):
+    """A connected graph (path plus random chords) of between factors T_i^-1 T_j Exp(noise)
+    on random poses; returns (graph, truth as a dict key -> pose)."""
+    rng = np.random.default_rng(seed)
+    truth = {key(i): random_pose(d, rng) for i in range(n)}
+    pairs = [(i, i + 1) for i in range(n - 1)]
+    while len(pairs) < n - 1 + extra:
+        i, j = sorted(rng.choice(n, 2, replace=False))
+        if (i, j) not in pairs:
+            pairs.append((int(i), int(j)))
+    Between = gtsam.BetweenFactorPose3 if d == 3 else gtsam.BetweenFactorPose2
+    Pose = gtsam.Pose3 if d == 3 else gtsam.Pose2
+    graph = gtsam.NonlinearFactorGraph()
+    for k, (i, j) in enumerate(pairs):
+        relative = truth[key(i)].between(truth[key(j)])
+        measured = relative.compose(Pose.Expmap(noise * rng.standard_normal(6 if d == 3 else 3)))
+        graph.add(Between(key(i), key(j), measured, random_model(d, rng, kinds[k % len(kinds)])))
+    return graph, truth
+
+
+def poses_of(values, keys, d):
+    get = values.atPose3 if d == 3 else values.atPose2
+    return [get(k) for k in keys]
+
+
+def assert_poses_equal(a, b, atol=1e-8):
+    for pa, pb in zip(a, b):
+        np.testing.assert_allclose(pa.matrix(), pb.matrix(), atol=atol)
+
+
+def whitened_errors(graph, values):
+    return np.concatenate([graph.at(k).whitenedError(values) for k in range(graph.size())])
+
+
+@pytest.mark.parametrize("d", [3, 2])
+def test_translations_minimize_gtsams_cost_given_any_rotations(d):
+    """Oracle: with rotations fixed, GTSAM's whitened errors are affine in the translations;
+    their dense least-squares minimizer (gauge t_first = 0) equals ours."""
+    graph, truth = pose_graph(d=d, noise=0.05, seed=1, kinds=("full", "diagonal", "isotropic"))
+    rng = np.random.default_rng(2)
+    keys = sorted(truth)
+    rotations = gtsam.Values()
+    for k in keys:   # not the optimal rotations: any rotations will do
+        R = truth[k].rotation()
+        rotations.insert(k, R.compose(R.Expmap(0.2 * rng.standard_normal(3 if d == 3 else 1))))
+    ours = poses_from_rotations(graph, rotations)
+    get = rotations.atRot3 if d == 3 else rotations.atRot2
+    Pose = gtsam.Pose3 if d == 3 else gtsam.Pose2
+
+    def errors(t):
+        values = gtsam.Values()
+        for k, tk in zip(keys, t.reshape(len(keys), d)):
+            values.insert(k, Pose(get(k), tk) if d == 3 else Pose(get(k), gtsam.Point2(tk)))
+        return whitened_errors(graph, values)
+
+    zero = np.zeros(len(keys) * d)
+    e0 = errors(zero)
+    J = np.array([errors(np.eye(len(zero))[c]) - e0 for c in range(len(zero))]).T
+    x = np.zeros_like(zero)
+    x[d:] = np.linalg.lstsq(J[:, d:], -e0, rcond=None)[0]
+    t = np.array([p.translation() for p in poses_of(ours, keys, d)]).ravel()
+    np.testing.assert_allclose(t, x, atol=1e-9)
+    assert np.linalg.norm(errors(t)) <= np.linalg.norm(errors(x)) * (1 + 1e-12)
+
+
+@pytest.mark.parametrize("d", [3, 2])
+def test_noiseless_graph_recovered_exactly_with_symbol_keys(d):
+    graph, truth = pose_graph(d=d, seed=3, kinds=("full", "isotropic"))
+    values = initialize_poses(graph)
+    keys = sorted(truth)
+    assert sorted(values.keys()) == keys
+    first = truth[keys[0]]   # gauge: the smallest key is the identity
+    expected = [first.between(truth[k]) for k in keys]
+    assert_poses_equal(poses_of(values, keys, d), expected)
+
+
+def test_prior_anchors_instead_of_the_default_gauge():
+    """Noiseless betweens and a prior at the true pose of a middle key: no gauge left, the
+    poses are the truth. With noise, the prior's pose is still met exactly (one prior)."""
+    graph, truth = pose_graph(seed=4)
+    k = X(5)
+    graph.add(gtsam.PriorFactorPose3(k, truth[k], gtsam.noiseModel.Isotropic.Sigma(6, 0.1)))
+    keys = sorted(truth)
+    assert_poses_equal(poses_of(initialize_poses(graph), keys, 3), [truth[j] for j in keys])
+
+    noisy, _ = pose_graph(seed=4, noise=0.1)
+    prior = random_pose(3, np.random.default_rng(5))
+    noisy.add(gtsam.PriorFactorPose3(k, prior, random_model(3, np.random.default_rng(6), "full")))
+    init = pose_initialization(noisy)
+    assert init.result.certified and init.anchor not in keys
+    assert init.anchor in init.result.keys
+    assert_poses_equal([init.values.atPose3(k)], [prior], atol=1e-6)
+
+
+def test_disconnected_components_each_get_an_anchor():
+    """Two components joined by their priors (through the world frame) and one without a
+    prior, gauged at its smallest key (Pose2)."""
+    a, truth_a = pose_graph(d=2, n=5, extra=3, seed=7, key=lambda i: X(i))
+    b, truth_b = pose_graph(d=2, n=4, extra=2, seed=8, key=lambda i: X(10 + i))
+    c, truth_c = pose_graph(d=2, n=4, extra=2, seed=9, key=lambda i: gtsam.symbol("y", i))
+    graph = gtsam.NonlinearFactorGraph()
+    for part in (a, b, c):
+        graph.push_back(part)
+    model = gtsam.noiseModel.Diagonal.Sigmas([0.1, 0.2, 0.05])
+    graph.add(gtsam.PriorFactorPose2(X(2), truth_a[X(2)], model))
+    graph.add(gtsam.PriorFactorPose2(X(13), truth_b[X(13)], model))
+    init = pose_initialization(graph)
+    assert len(init.result.components) == 2
+    truth = truth_a | truth_b
+    assert_poses_equal(poses_of(init.values, sorted(truth), 2), [truth[k] for k in sorted(truth)])
+    keys_c = sorted(truth_c)
+    first = truth_c[keys_c[0]]
+    assert_poses_equal(poses_of(init.values, keys_c, 2),
+                       [first.between(truth_c[k]) for k in keys_c])
+
+
+def test_anisotropic_rotation_noise_is_reduced_to_kappa_or_rejected():
+    """kappa = 3 / tr(Sigma_rot) of each full covariance: the rotations are those of
+    Problem.from_graph(graph, reduction="trace"); reduction=None rejects the graph."""
+    graph, _ = pose_graph(seed=10, noise=0.02, kinds=("full",))
+    init = pose_initialization(graph)
+    reference = sg.solve(sg.Problem.from_graph(graph, reduction="trace"))
+    assert init.result.certified
+    assert init.result.cost == pytest.approx(reference.cost, rel=1e-9)
+    with pytest.raises(ValueError, match="anisotropic"):
+        initialize_poses(graph, reduction=None)
+
+
+def lm_cost(graph, initial):
+    params = gtsam.LevenbergMarquardtParams()
+    params.setRelativeErrorTol(1e-12)
+    params.setAbsoluteErrorTol(1e-12)
+    params.setMaxIterations(200)
+    return graph.error(gtsam.LevenbergMarquardtOptimizer(graph, initial, params).optimize())
+
+
+def anchored(graph, initial):
+    """The graph plus a prior at the smallest key's pose in ``initial`` (GTSAM's chordal
+    initialization needs one)."""
+    out = gtsam.NonlinearFactorGraph(graph)
+    key = min(initial.keys())
+    out.add(gtsam.PriorFactorPose3(key, initial.atPose3(key), gtsam.noiseModel.Isotropic.Sigma(6, 1e-3)))
+    return out
+
+
+def sesync_sphere2500():
+    try:
+        return str(datasets.load("sphere2500", download=False, fallback=False))
+    except FileNotFoundError as missing:
+        pytest.skip(str(missing))
+
+
+@pytest.mark.parametrize("path", [lambda: bundled("pose3example-grid.txt"), sesync_sphere2500],
+                         ids=["pose3example-grid", "sphere2500"])
+def test_gtsam_lm_from_ours_at_least_as_low_as_from_chordal(path):
+    graph, initial = gtsam.readG2o(path(), True)
+    graph = anchored(graph, initial)
+    ours = lm_cost(graph, initialize_poses(graph))
+    chordal = lm_cost(graph, gtsam.InitializePose3.initialize(graph))
+    assert ours <= chordal * (1 + 1e-6)
+
+
+def test_unsupported_graphs_raise_clearly():
+    graph, truth = pose_graph(seed=11)
+    point = gtsam.NonlinearFactorGraph(graph)
+    point.add(gtsam.BetweenFactorPoint3(X(0), X(1), np.zeros(3), gtsam.noiseModel.Unit.Create(3)))
+    with pytest.raises(ValueError, match="factor 15 is a BetweenFactorPoint3"):
+        initialize_poses(point)
+    robust = gtsam.NonlinearFactorGraph()
+    huber = gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Huber.Create(1.0),
+                                           gtsam.noiseModel.Isotropic.Sigma(6, 0.1))
+    robust.add(gtsam.BetweenFactorPose3(X(0), X(1), gtsam.Pose3(), huber))
+    with pytest.raises(ValueError, match="robust"):
+        initialize_poses(robust)
+    mixed = gtsam.NonlinearFactorGraph(graph)
+    mixed.add(gtsam.BetweenFactorPose2(X(0), X(1), gtsam.Pose2(), gtsam.noiseModel.Unit.Create(3)))
+    with pytest.raises(ValueError, match="mixes Pose2 and Pose3"):
+        initialize_poses(mixed)
+    priors_only = gtsam.NonlinearFactorGraph()
+    priors_only.add(gtsam.PriorFactorPose3(X(0), gtsam.Pose3(), gtsam.noiseModel.Unit.Create(6)))
+    with pytest.raises(ValueError, match="no between factors"):
+        initialize_poses(priors_only)
+    with pytest.raises(ValueError, match="lack keys"):
+        poses_from_rotations(graph, gtsam.Values())
