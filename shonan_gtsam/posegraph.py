@@ -12,10 +12,13 @@ anisotropic block Sigma_rot is reduced to kappa = r / tr(Sigma_rot), ``reduction
 Log(Rbar^T R_k) is the between error of a key fixed at the identity. :func:`solve` returns
 the certified optimum of that problem (``Result``: cost, proven bound, status).
 
-**Gauge.** The rotation cost is invariant under R_i -> G R_i on each connected component. A
-component with priors gets G = R_anchor^T (with one prior, that pose's rotation equals the
-prior's exactly). A component without priors gets G = R_ref^T, ref its smallest key, whose
-pose becomes the identity (rotation I, translation 0).
+**Gauge.** The rotation cost is invariant under R_i -> G R_i on each connected component. In
+the component of the anchor (all the graph's components with priors, joined through it),
+G = R_a^T with R_a = Proj_SO(d)(sum kappa_k R_k Rbar_k^T), the anchor's best rotation given
+the others (a Procrustes step; at a critical point it is the solver's own R_anchor), so a
+single prior's rotation is met exactly even when the rotations are not certified. A
+component without priors gets G = R_ref^T, ref its smallest key, whose pose becomes the
+identity (rotation I, translation 0).
 
 **Translations** (:func:`poses_from_rotations`). GTSAM's error of a ``BetweenFactorPose3`` is
 e = Log(T~_ij^-1 T_i^-1 T_j) = [omega, V(omega)^-1 u] in the tangent frame of the measurement
@@ -45,9 +48,9 @@ from dataclasses import dataclass, field
 import gtsam
 import numpy as np
 import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 from scipy.sparse.csgraph import connected_components
 
+from . import _core, so
 from .graph import between_measurements
 from .lm import _jacobian
 from .methods import solve
@@ -220,23 +223,36 @@ def _references(n: int, edges: np.ndarray, anchored=()) -> np.ndarray:
 
 
 def _gauge(problem: Problem, R: np.ndarray, anchor: int | None) -> np.ndarray:
-    """R_i -> R_ref^T R_i per component; ref = the anchor's index, else the first index."""
+    """R_i -> G R_i per component: G = R_ref^T with ref its first index, or, in the component
+    of the anchor, G = R_a^T with R_a the anchor's best rotation given the others."""
     _, labels = problem.components()
     first = np.unique(labels, return_index=True)[1]
-    reference = first[labels]
+    G = np.swapaxes(R[first[labels]], 1, 2)
     if anchor is not None:
         a = int(np.searchsorted(problem.keys, anchor))
-        reference[labels == labels[a]] = a
-    return np.swapaxes(R[reference], 1, 2) @ R
+        G[labels == labels[a]] = _anchor_rotation(problem, R, a).T
+    return G @ R
+
+
+def _anchor_rotation(problem: Problem, R: np.ndarray, a: int) -> np.ndarray:
+    """argmin_{R_a} sum kappa ||R_k - R_a Rbar_k||^2 over the prior edges (a, k):
+    R_a = Proj_SO(d)(sum kappa R_k Rbar_k^T) (Procrustes). At a critical point of the
+    rotation problem this is the solver's R_a; otherwise it still meets a single prior
+    exactly."""
+    prior = problem.edges[:, 0] == a
+    k = problem.edges[prior, 1]
+    B = np.einsum("m,mab,mcb->ac", problem.weights[prior], R[k], problem.rotations[prior])
+    return so.project_to_rotations(B[None])[0]
 
 
 def _least_squares(A: sp.spmatrix, b: np.ndarray, free: np.ndarray) -> np.ndarray:
-    """argmin ||A x - b|| over the ``free`` entries of x (the others are 0), by a sparse LU
-    of the normal equations; b may have several columns."""
+    """argmin ||A x - b|| over the ``free`` entries of x (the others are 0), by a sparse
+    LDL^T (AMD ordering) of the normal equations; b may have several columns."""
     x = np.zeros((A.shape[1],) + b.shape[1:])
     if free.any():
         A_free = A[:, np.flatnonzero(free)]
-        x[free] = spla.splu((A_free.T @ A_free).tocsc()).solve(np.asarray(A_free.T @ b))
+        rhs = np.asarray(A_free.T @ b).reshape(free.sum(), -1)
+        x[free] = _core.SparseLDLT((A_free.T @ A_free).tocsc()).solve(rhs).reshape(x[free].shape)
     return x
 
 

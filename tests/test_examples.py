@@ -11,3 +11,23 @@ def test_solve_g2o_example(tmp_path):
                          capture_output=True, text=True, timeout=120, cwd=tmp_path)
     assert run.returncode == 0, run.stderr
     assert "certified optimum" in run.stdout and "n = 27" in run.stdout
+
+
+def test_existing_graph_example(tmp_path):
+    run = subprocess.run([sys.executable, str(EXAMPLES / "existing_graph.py"), "--poses", "60"],
+                         capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    assert run.returncode == 0, run.stderr
+    assert "rotations: SL: certified optimum" in run.stdout
+    assert "X(0) = prior: True" in run.stdout
+    costs = [float(line.split("cost ")[1].split()[0]) for line in run.stdout.splitlines()
+             if line.startswith("LM from")]
+    assert len(costs) == 2 and costs[0] <= costs[1] * (1 + 1e-6)
+
+
+def test_staircase_by_hand_example(tmp_path):
+    run = subprocess.run([sys.executable, str(EXAMPLES / "staircase_by_hand.py")],
+                         capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    assert run.returncode == 0, run.stderr
+    lines = run.stdout.splitlines()
+    assert lines[0].startswith("p = 3:") and any("escape to p = 4" in l for l in lines)
+    assert any(l.startswith("p = 4:") for l in lines) and "  certified: " in run.stdout

@@ -109,7 +109,7 @@ def test_noiseless_graph_recovered_exactly_with_symbol_keys(d):
 
 def test_prior_anchors_instead_of_the_default_gauge():
     """Noiseless betweens and a prior at the true pose of a middle key: no gauge left, the
-    poses are the truth. With noise, the prior's pose is still met exactly (one prior)."""
+    poses are the truth. With noise, a single prior's pose is still met exactly."""
     graph, truth = pose_graph(seed=4)
     k = X(5)
     graph.add(gtsam.PriorFactorPose3(k, truth[k], gtsam.noiseModel.Isotropic.Sigma(6, 0.1)))
@@ -123,6 +123,10 @@ def test_prior_anchors_instead_of_the_default_gauge():
     assert init.result.certified and init.anchor not in keys
     assert init.anchor in init.result.keys
     assert_poses_equal([init.values.atPose3(k)], [prior], atol=1e-6)
+    # ...and so it is from rotations that are not a critical point (one level, random start)
+    rough = pose_initialization(noisy, method="S3", init="random", seed=0, max_iterations=1)
+    assert not rough.result.certified
+    assert_poses_equal([rough.values.atPose3(k)], [prior], atol=1e-9)
 
 
 def test_disconnected_components_each_get_an_anchor():
