@@ -9,30 +9,45 @@ import pytest
 API = Path(__file__).resolve().parents[1] / "docs" / "api.md"
 
 
+def bullets(text):
+    """The reference's lines with each bullet's continuation lines joined to it."""
+    out = []
+    for line in text.splitlines():
+        if line.startswith("  ") and out and out[-1].startswith("- "):
+            out[-1] += " " + line.strip()
+        else:
+            out.append(line)
+    return out
+
+
+#: A backticked name: `name`, `name(...)` or `name[...]` (not `module.name` prefixes).
+NAME = r"`(\w+)(?=[`(\[])"
+
+
 def documented_names():
-    """(module, dotted name) for each backticked identifier in the reference's bullets;
-    for a class, also each attribute listed after it."""
+    """(module, dotted name) for each backticked identifier in the reference's bullets
+    (continuation lines included); for a class, also each attribute listed after it."""
     module, out = None, []
-    for line in API.read_text().splitlines():
+    for line in bullets(API.read_text()):
         header = re.match(r"## `([\w.]+)`", line)
         if header:
             module = header.group(1)
             continue
         if line.startswith("## "):
             module = None
-        bullet = re.match(r"- `([\w.]+)`(: )?(.*)", line)
+        bullet = re.match(r"- `([\w.]+)[^`]*`(: )?(.*)", line)
         if not bullet:
             continue
         head, rest = bullet.group(1), bullet.group(3)
         if module is None:   # "- `shonan_gtsam.mod`: `a(...)`, `b`"
-            for name in re.findall(r"`(\w+)", rest):
+            for name in re.findall(NAME, rest):
                 out.append((head, name))
             continue
         else:
             out.append((module, head))
             target = getattr(importlib.import_module(module), head.split(".")[0], None)
             if isinstance(target, type) and "." not in head:   # its attributes and methods
-                for name in re.findall(r"`(\w+)", rest):
+                for name in re.findall(NAME, rest):
                     out.append((module, f"{head}.{name}"))
     return out
 
