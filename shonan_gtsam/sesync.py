@@ -239,8 +239,9 @@ class SESyncModel:
                 factor = None
         C = spla.LinearOperator((d * n,) * 2, dtype=float, matvec=lambda x: (
             M_YY @ x - M_TY.T @ lu.solve(M_TY @ x) - Lambda @ x))
-        values_, _, converged = shift_invert_eigs(C, _SchurSolve(factor, k), sigma, 1, seed=seed)
-        lam = float(values_[0]) if len(values_) else sigma
+        eigenvalues, _, converged = shift_invert_eigs(C, _SchurSolve(factor, k), sigma, 1,
+                                                      seed=seed)
+        lam = float(eigenvalues[0]) if len(eigenvalues) else sigma
         return SESyncCertificate(cost, lam, converged, cost + d * n * min(0.0, lam))
 
 
