@@ -30,8 +30,8 @@ def helix_graph(poses: int, noise: float, seed: int):
     truth = []
     for k in range(poses):
         angle = 2 * np.pi * k / per_turn
-        truth.append(gtsam.Pose3(gtsam.Rot3.Yaw(angle + np.pi / 2),
-                                 np.array([10 * np.cos(angle), 10 * np.sin(angle), 0.5 * k / per_turn])))
+        position = np.array([10 * np.cos(angle), 10 * np.sin(angle), 0.5 * k / per_turn])
+        truth.append(gtsam.Pose3(gtsam.Rot3.Yaw(angle + np.pi / 2), position))
     sigmas = np.array([noise, noise, noise, 0.2, 0.2, 0.2])     # [rotation (rad), translation (m)]
     model = gtsam.noiseModel.Diagonal.Sigmas(sigmas)
     graph = gtsam.NonlinearFactorGraph()

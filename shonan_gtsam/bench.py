@@ -195,12 +195,14 @@ def _initializations(graph: gtsam.NonlinearFactorGraph) -> dict:
             "odometry": lambda: (odometry(graph), "")}
 
 
-def bench_posegraph_model(graph: gtsam.NonlinearFactorGraph, sesync: SESyncModel | None) -> list[dict]:
+def bench_posegraph_model(graph: gtsam.NonlinearFactorGraph,
+                          sesync: SESyncModel | None) -> list[dict]:
     """Each initialization then GTSAM's LM on ``graph`` (plus a prior at the smallest key);
     with ``sesync``, F at the final poses too."""
     anchored = gtsam.NonlinearFactorGraph(graph)
     first = min(graph.keys())
-    anchored.add(gtsam.PriorFactorPose3(first, gtsam.Pose3(), gtsam.noiseModel.Isotropic.Sigma(6, 1e-3)))
+    anchored.add(gtsam.PriorFactorPose3(first, gtsam.Pose3(),
+                                        gtsam.noiseModel.Isotropic.Sigma(6, 1e-3)))
     rows = []
     for label, initialize in _initializations(anchored).items():
         start = time.perf_counter()

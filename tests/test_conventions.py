@@ -32,8 +32,9 @@ def test_ravess_value_in_the_ravess_convention():
     R = so.random_rotations(problem.n, 3, np.random.default_rng(3))
     theirs = np.swapaxes(R, 1, 2)
     i, j = problem.edges.T
-    value = -(3 * problem.n + 2 * np.trace(problem.rotations @ theirs[j] @ np.swapaxes(theirs[i], 1, 2),
-                                           axis1=1, axis2=2).sum())
+    traces = np.trace(problem.rotations @ theirs[j] @ np.swapaxes(theirs[i], 1, 2),
+                      axis1=1, axis2=2)
+    value = -(3 * problem.n + 2 * traces.sum())
     assert problem.ravess_value(problem.cost(R)) == pytest.approx(value, rel=1e-12)
 
 
@@ -61,6 +62,7 @@ def test_wrong_measurement_direction_gives_a_certified_low_cost_and_wrong_rotati
         return np.degrees(np.linalg.norm(Rotation.from_matrix(relative).as_rotvec(), axis=1).max())
 
     assert worst_error_degrees(ok.rotations) < 1e-5
-    noisy = sg.Problem.from_arrays(edges, right.rotations @ noise_rotations(len(edges), 0.05, 3, rng))
+    noise = noise_rotations(len(edges), 0.05, 3, rng)
+    noisy = sg.Problem.from_arrays(edges, right.rotations @ noise)
     assert bad.cost < sg.solve(noisy).cost
     assert worst_error_degrees(bad.rotations) > 5

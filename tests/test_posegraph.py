@@ -176,7 +176,8 @@ def anchored(graph, initial):
     initialization needs one)."""
     out = gtsam.NonlinearFactorGraph(graph)
     key = min(initial.keys())
-    out.add(gtsam.PriorFactorPose3(key, initial.atPose3(key), gtsam.noiseModel.Isotropic.Sigma(6, 1e-3)))
+    out.add(gtsam.PriorFactorPose3(key, initial.atPose3(key),
+                                   gtsam.noiseModel.Isotropic.Sigma(6, 1e-3)))
     return out
 
 

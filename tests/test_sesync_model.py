@@ -22,7 +22,8 @@ def random_model(n=7, extra=6, noise=0.1, seed=0, equal_weights=False):
     i, j = edges.T
     noise_R = so.project_to_rotations(np.eye(3) + noise * rng.standard_normal((len(edges), 3, 3)))
     rotations = np.swapaxes(R[i], 1, 2) @ R[j] @ noise_R
-    translations = np.einsum("mba,mb->ma", R[i], t[j] - t[i]) + noise * rng.standard_normal((len(edges), 3))
+    translations = (np.einsum("mba,mb->ma", R[i], t[j] - t[i])
+                    + noise * rng.standard_normal((len(edges), 3)))
     kappa = rng.uniform(1, 5, len(edges))
     tau = kappa if equal_weights else rng.uniform(0.5, 3, len(edges))
     truth = gtsam.Values()
@@ -37,8 +38,9 @@ def test_objective_is_gtsams_frobenius_between_error():
     model, truth = random_model(equal_weights=True, noise=0.3)
     graph = gtsam.NonlinearFactorGraph()
     for (i, j), R, t, k in zip(model.edges, model.rotations, model.translations, model.kappa):
-        graph.add(gtsam.FrobeniusBetweenFactorPose3(int(i), int(j), gtsam.Pose3(gtsam.Rot3(R), t),
-                                                    gtsam.noiseModel.Isotropic.Sigma(6, np.sqrt(1 / (2 * k)))))
+        model = gtsam.noiseModel.Isotropic.Sigma(6, np.sqrt(1 / (2 * k)))
+        graph.add(gtsam.FrobeniusBetweenFactorPose3(int(i), int(j),
+                                                    gtsam.Pose3(gtsam.Rot3(R), t), model))
     assert model.objective(truth) == pytest.approx(graph.error(truth), rel=1e-12)
 
 
@@ -75,7 +77,8 @@ def test_data_matrix_and_certificate_against_dense_algebra():
 def test_refined_optimum_is_certified_and_below_the_gtsam_optimum():
     model, truth = random_model(n=10, extra=10, noise=0.1, seed=2)
     graph = model.graph()
-    graph.add(gtsam.PriorFactorPose3(0, truth.atPose3(0), gtsam.noiseModel.Isotropic.Sigma(6, 1e-3)))
+    graph.add(gtsam.PriorFactorPose3(0, truth.atPose3(0),
+                                     gtsam.noiseModel.Isotropic.Sigma(6, 1e-3)))
     gtsam_optimum = gtsam.LevenbergMarquardtOptimizer(graph, truth).optimize()
     # twice GTSAM's error is F up to O(theta^2) per edge
     assert 2 * graph.error(gtsam_optimum) == pytest.approx(model.objective(gtsam_optimum), rel=0.05)
