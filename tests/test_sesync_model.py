@@ -38,9 +38,9 @@ def test_objective_is_gtsams_frobenius_between_error():
     model, truth = random_model(equal_weights=True, noise=0.3)
     graph = gtsam.NonlinearFactorGraph()
     for (i, j), R, t, k in zip(model.edges, model.rotations, model.translations, model.kappa):
-        model = gtsam.noiseModel.Isotropic.Sigma(6, np.sqrt(1 / (2 * k)))
+        noise = gtsam.noiseModel.Isotropic.Sigma(6, np.sqrt(1 / (2 * k)))
         graph.add(gtsam.FrobeniusBetweenFactorPose3(int(i), int(j),
-                                                    gtsam.Pose3(gtsam.Rot3(R), t), model))
+                                                    gtsam.Pose3(gtsam.Rot3(R), t), noise))
     assert model.objective(truth) == pytest.approx(graph.error(truth), rel=1e-12)
 
 
