@@ -161,4 +161,4 @@ def test_curvature_converges_in_no_more_iterations(relative_tol, linear_solver):
     assert newton_error == pytest.approx(plain_error, rel=1e-10)
     assert newton_error == pytest.approx(graph.error(values), rel=1e-12)
     # Both sit at the certified optimum of this problem (GTSAM's error is half our cost).
-    assert 2 * newton_error == pytest.approx(sg.solve(problem).cost, rel=1e-8)
+    assert 2 * newton_error == pytest.approx(sg.solve(problem, rtol=1e-10).cost, rel=1e-8)
