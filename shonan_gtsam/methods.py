@@ -1,6 +1,12 @@
-"""``solve(problem, method=...)``: the Shonan presets of the paper (App. C.1) on any input."""
+"""``solve(problem, method=...)``: every method of the papers, one :class:`Result` type.
+
+The Shonan presets (App. C.1) run the Riemannian staircase; the baselines (:data:`BASELINES`)
+run their own algorithm and are then certified exactly like the staircase's result
+(:func:`shonan_gtsam.staircase.certify_rotations`), so any two compare side by side.
+"""
 from __future__ import annotations
 
+import inspect
 import math
 import time
 
@@ -9,24 +15,34 @@ import numpy as np
 
 from . import so
 from .averaging import multiple as hartley
+from .baselines.bcd import solve_bcd
 from .baselines.cycle import solve_cycle
+from .baselines.local import solve_lm
+from .baselines.primal_dual import solve_primal_dual
 from .initialization import random_init, spectral_init
 from .problem import Problem
 from .result import Result, Status
 from .staircase import StaircaseOptions, run, tolerance
 
-#: method -> (p_min, p_max); None means d. SA starts at p = 5, SL at p = d ("starting low");
-#: S3/S4/S5 optimize one level only (no guarantee; the certificate is still reported).
+#: method -> staircase options; p_min None means d. SA starts at p = 5, SL at p = d
+#: ("starting low"); S3/S4/S5 optimize one level only (no guarantee; the certificate is
+#: still reported); SK is SA with the Karcher-mean gauge prior at every level (weight 1),
+#: whose dense Hessian term the Woodbury solver keeps out of the sparse factorization
+#: (measured faster than PCG and than GTSAM's dense Cholesky: docs/performance.md).
 PRESETS = {
-    "SA": (5, 30),
-    "SL": (None, 30),
-    "S3": (3, 3),
-    "S4": (4, 4),
-    "S5": (5, 5),
+    "SA": dict(p_min=5, p_max=30),
+    "SL": dict(p_min=None, p_max=30),
+    "S3": dict(p_min=3, p_max=3),
+    "S4": dict(p_min=4, p_max=4),
+    "S5": dict(p_min=5, p_max=5),
+    "SK": dict(p_min=5, p_max=30, karcher=1.0, linear_solver="woodbury"),
 }
 
 #: Methods outside the staircase, certified the same way (staircase.certify_rotations).
 BASELINES = {
+    "LM": solve_lm,
+    "BD": solve_bcd,
+    "RAveSS": solve_primal_dual,
     "C-RAveSS": solve_cycle,
     "govindu": hartley.govindu,
     "chordal-linear": hartley.chordal_linear,
@@ -34,25 +50,32 @@ BASELINES = {
     "l1-weiszfeld": hartley.l1_weiszfeld,
 }
 
+#: Default start of each method that takes one (the others have their own, e.g. BD: Z = I).
+_DEFAULT_INIT = {"LM": "spectral"}
 
-def solve(problem, *, method: str = "SL", init="spectral", seed: int | None = None,
+
+def solve(problem, *, method: str = "SL", init=None, seed: int | None = None,
           p_min: int | None = None, p_max: int | None = None, rtol: float = 1e-6,
           atol: float = 1e-10, time_limit: float | None = None,
-          linear_solver: str = "cholesky", karcher: float | None = None,
-          max_iterations: int = 100, progress=None) -> Result:
-    """Certifiably optimal rotation averaging.
+          linear_solver: str | None = None, karcher: float | None = None,
+          max_iterations: int | None = None, progress=None) -> Result:
+    """Rotation averaging by any method of the papers, certified.
 
     Parameters
     ----------
     problem : :class:`Problem`, or a ``gtsam.NonlinearFactorGraph`` of between factors
         (read with :meth:`Problem.from_graph`).
-    method : a key of :data:`PRESETS` (``"SL"`` by default) or of :data:`BASELINES`
-        (``"C-RAveSS"``: closed form for cycle graphs).
-    init : ``"spectral"`` (eigenvectors of the connection Laplacian, rounded; embedded at
-        p_min), ``"random"`` (Haar-random SO(p_min)^n, seeded by ``seed``), an (n, d, d)
-        array of rotations in index order, or ``gtsam.Values`` of Rot2/Rot3 under the keys.
-    rtol, atol, time_limit, linear_solver, karcher, max_iterations, progress : see
-        :class:`shonan_gtsam.staircase.StaircaseOptions`.
+    method : a key of :data:`PRESETS` (``"SL"`` by default) or of :data:`BASELINES`.
+    init : None (the method's default: spectral for the staircase and LM), ``"spectral"``
+        (eigenvectors of the connection Laplacian, rounded), ``"random"`` (Haar-random,
+        seeded by ``seed``; at p_min for the staircase), an (n, d, d) array of rotations in
+        index order, or ``gtsam.Values`` of Rot2/Rot3 under the keys. A method without a
+        start (C-RAveSS, RAveSS, govindu, chordal-linear) raises if one is given.
+    p_min, p_max, linear_solver, karcher, progress : staircase options (a preset's values
+        are its defaults); see :class:`shonan_gtsam.staircase.StaircaseOptions`.
+    rtol, atol : the suboptimality tolerance max(rtol f, atol sum(kappa)) of every method.
+    time_limit, max_iterations : passed to the methods that take them (the staircase, BD,
+        RAveSS, LM), an error for the others.
 
     Returns
     -------
@@ -63,25 +86,61 @@ def solve(problem, *, method: str = "SL", init="spectral", seed: int | None = No
     """
     if isinstance(problem, gtsam.NonlinearFactorGraph):
         problem = Problem.from_graph(problem)
-    if method in BASELINES:
-        return BASELINES[method](problem, rtol=rtol, atol=atol)
-    if method not in PRESETS:
-        raise ValueError(f"unknown method {method!r}; choose from "
-                         f"{sorted(PRESETS) + sorted(BASELINES)}")
-    low, high = PRESETS[method]
-    low = problem.d if low is None else low
-    p_min = max(low if p_min is None else p_min, problem.d)
-    p_max = max(high if p_max is None else p_max, p_min)
-    options = StaircaseOptions(p_min=p_min, p_max=p_max, rtol=rtol, atol=atol,
-                               time_limit=math.inf if time_limit is None else time_limit,
-                               linear_solver=linear_solver, karcher=karcher,
-                               max_iterations=max_iterations, progress=progress)
     R0 = _initial_rotations(problem, init)
     rng = np.random.default_rng(seed)
+    if method in PRESETS:
+        options = _staircase_options(problem, PRESETS[method], p_min=p_min, p_max=p_max,
+                                     rtol=rtol, atol=atol, time_limit=time_limit,
+                                     linear_solver=linear_solver, karcher=karcher,
+                                     max_iterations=max_iterations, progress=progress)
+        init = "spectral" if init is None else init
+
+        def solve_one(sub, R0_sub):
+            return _initialize_and_run(sub, R0_sub, init, options, method, rng)
+    elif method in BASELINES:
+        extra = dict(time_limit=time_limit, max_iterations=max_iterations)
+        solve_one = _baseline(method, init, rng, rtol=rtol, atol=atol,
+                              **{k: v for k, v in extra.items() if v is not None})
+    else:
+        raise ValueError(f"unknown method {method!r}; choose from "
+                         f"{list(PRESETS) + list(BASELINES)}")
     count, labels = problem.components()
     if count > 1:
-        return _solve_components(problem, labels, count, R0, init, options, method, rng)
-    return _initialize_and_run(problem, R0, init, options, method, rng)
+        return _solve_components(problem, labels, count, R0, solve_one, method, rtol, atol)
+    return solve_one(problem, R0)
+
+
+def _staircase_options(problem: Problem, preset: dict, *, rtol, atol, time_limit,
+                       progress, **overrides) -> StaircaseOptions:
+    """A preset's staircase options, with the caller's non-None overrides."""
+    settings = dict(preset)
+    settings.update({k: v for k, v in overrides.items() if v is not None})
+    low = problem.d if settings["p_min"] is None else settings["p_min"]
+    settings["p_min"] = max(low, problem.d)
+    settings["p_max"] = max(settings["p_max"], settings["p_min"])
+    return StaircaseOptions(rtol=rtol, atol=atol, progress=progress,
+                            time_limit=math.inf if time_limit is None else time_limit,
+                            **settings)
+
+
+def _baseline(method: str, init, rng, **options):
+    """solve_one(problem, R0) for a baseline, passing only the options it takes."""
+    function = BASELINES[method]
+    accepted = inspect.signature(function).parameters
+    unknown = [name for name in options if name not in accepted]
+    if unknown:
+        raise ValueError(f"method {method!r} takes no {', '.join(unknown)}")
+    takes_init = "init" in accepted
+    if init is not None and not takes_init:
+        raise ValueError(f"method {method!r} takes no initialization")
+    init = _DEFAULT_INIT.get(method) if init is None else init
+
+    def solve_one(problem, R0):
+        if takes_init and init is not None:
+            start = R0 if R0 is not None else _initial_point(problem, None, init, problem.d, rng)
+            return function(problem, init=start, **options)
+        return function(problem, **options)
+    return solve_one
 
 
 def _initialize_and_run(problem, R0, init, options, method, rng) -> Result:
@@ -96,7 +155,9 @@ def _initialize_and_run(problem, R0, init, options, method, rng) -> Result:
 
 
 def _initial_rotations(problem: Problem, init):
-    """Rotations (n, d, d) of an explicit init, or None for the named ones."""
+    """Rotations (n, d, d) of an explicit init, or None for the named ones (and None)."""
+    if init is None:
+        return None
     if isinstance(init, str):
         if init not in ("spectral", "random"):
             raise ValueError(f"init must be 'spectral', 'random', rotations or Values; got {init!r}")
@@ -123,7 +184,7 @@ def _initial_point(problem: Problem, R0, init, p: int, rng) -> np.ndarray:
     return so.embed(spectral_init(problem), p)
 
 
-def _solve_components(problem, labels, count, R0, init, options, method, rng) -> Result:
+def _solve_components(problem, labels, count, R0, solve_one, method, rtol, atol) -> Result:
     """Solve each connected component with edges on its own and assemble the result."""
     start = time.perf_counter()
     n, d = problem.n, problem.d
@@ -132,9 +193,7 @@ def _solve_components(problem, labels, count, R0, init, options, method, rng) ->
     components, isolated = [], problem.keys[sizes[labels] == 1]
     for label in np.flatnonzero(sizes > 1):
         indices = np.flatnonzero(labels == label)
-        sub = problem.subproblem(indices)
-        result = _initialize_and_run(sub, None if R0 is None else R0[indices], init, options,
-                                     method, rng)
+        result = solve_one(problem.subproblem(indices), None if R0 is None else R0[indices])
         rotations[indices] = result.rotations
         components.append(result)
     cost = sum(r.cost for r in components)
@@ -145,7 +204,7 @@ def _solve_components(problem, labels, count, R0, init, options, method, rng) ->
     result = Result(rotations=rotations, keys=problem.keys, cost=cost, lower_bound=lower,
                     lambda_min=min(r.lambda_min for r in components), certified=certified,
                     status=status, p=max(r.p for r in components), method=method,
-                    tolerance=tolerance(problem, cost, options.rtol, options.atol),
+                    tolerance=tolerance(problem, cost, rtol, atol),
                     levels=[level for r in components for level in r.levels],
                     timings={"total": time.perf_counter() - start})
     result.components, result.isolated_keys = components, isolated

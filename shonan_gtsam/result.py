@@ -19,7 +19,7 @@ class Status(enum.Enum):
     TIME_LIMIT = "time limit reached"
     NOT_TIGHT = "relaxation not tight: rounded cost above the certified lower bound"
     PRECISION_LIMIT = "optimal within floating-point precision, bound above the tolerance"
-    SUBOPTIMAL = "stopped at a point with negative curvature: not the global optimum"
+    SUBOPTIMAL = "not certified: lambda_min(C) < 0 beyond the tolerance (suboptimal or unconverged)"
 
 
 @dataclass

@@ -142,6 +142,9 @@ def test_planar_and_disconnected_problems():
                                    np.concatenate([three.rotations, three.rotations]))
     for name in ("govindu", "block-jacobi", "l1-weiszfeld"):
         with pytest.raises(ValueError, match="connected"):
-            sg.solve(apart, method=name)
+            getattr(averaging, name.replace("-", "_"))(apart)
+        # solve() runs each connected component on its own, with its own gauge.
+        result = sg.solve(apart, method=name)
+        assert len(result.components) == 2 and result.certified and result.cost < 1e-12
     with pytest.raises(ValueError, match="init must hold"):
         averaging.block_jacobi(three, init=so.random_rotations(5, 3, np.random.default_rng(0)))
