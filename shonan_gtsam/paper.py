@@ -118,17 +118,21 @@ def run_trials(configs, methods, *, time_limit: float = 60.0, map=map) -> list[T
 
 
 def summarize(trials: list[Trial]) -> list[dict]:
-    """Per (n, sigma, method): mean relative error (%), mean time, success fraction, certified
-    fraction, the number of runs, and the Shonan paper's (error %, time, success %)."""
+    """Per (n, sigma, method): relative error (%) and time averaged over the successful runs
+    (the paper prints nan for both at 0% success, so it averaged over successes), the time
+    over all runs, success and certified fractions, runs, and the Shonan paper's (error %,
+    time, success %)."""
     groups: dict = {}
     for trial in trials:
         groups.setdefault((trial.n, trial.sigma, trial.method), []).append(trial)
     rows = []
     for (n, sigma, method), group in groups.items():
+        good = [t for t in group if t.success]
         rows.append(dict(n=n, sigma=sigma, method=method, runs=len(group),
-                         error=100 * float(np.mean([t.error for t in group])),
-                         seconds=float(np.mean([t.seconds for t in group])),
-                         success=float(np.mean([t.success for t in group])),
+                         error=100 * float(np.mean([t.error for t in good])) if good else np.nan,
+                         seconds=float(np.mean([t.seconds for t in good])) if good else np.nan,
+                         seconds_all=float(np.mean([t.seconds for t in group])),
+                         success=len(good) / len(group),
                          certified=float(np.mean([t.certified for t in group])),
                          paper=SHONAN_TABLE2.get((n, sigma), {}).get(method)))
     return rows
