@@ -6,7 +6,10 @@ In the paper's convention (R'_i R'_j^T ~ R~_ij, unit weights, R~_ii = I) it alte
   gauge-anchored as X X_1^{-1}, then R'_i = the nearest rotation to each block X_i;
 - dual (eq. 14): Lambda_i = R'_i R'_i^T + Psi(sum_j R~_ij R'_j R'_i^T), Psi(A) = (A + A^T)/2;
 
-from Lambda^0 = (D + I) (x) I (eq. 16), until the smallest eigenvalue is ~ 0 (|lambda| < eps).
+from Lambda^0 = (D + I) (x) I (eq. 16), until the eigenvalues are ~ 0. Alg. 1 tests
+min(|lambda_1|, |lambda_2|, |lambda_3|) < eps; we require all d of them below eps, as at the
+optimum (C(R*) R*^T = 0 has d zero eigenvalues): one alone is not enough, e.g. on a cycle
+graph L itself has an exact null vector along the axis of the cycle error.
 
 In ours (R_ij ~ R_i^T R_j, weights kappa) R'_i = R_i^T and R~_ij = kappa_ij R_ij, and
 Lambda - R~ is exactly our certificate matrix C(R) = L - BlockDiag(Lambda(R)) (Shonan eq. 21):
@@ -28,34 +31,37 @@ from ..staircase import certify_rotations
 
 
 def primal_step(M, d: int, n: int, seed: int = 0):
-    """Eq. 12-13: (rotations (n, d, d) in our convention, lowest eigenvalue, converged)."""
+    """Eq. 12-13: (rotations (n, d, d) in our convention, the d lowest eigenvalues,
+    converged)."""
     scale = float(M.diagonal().mean()) or 1.0
     sigma, factor, _, _ = proven_shift(M, -1e-6 * scale)        # the paper's sigma = -1e-6
     values, vectors, converged = shift_invert_eigs(M, factor, sigma, d, seed=seed)
     if len(values) < d:
-        return None, np.nan, False
+        return None, np.full(d, np.nan), False
     X = vectors.reshape(n, d, d)                                 # blocks X_i = R'_i
     X = X @ np.linalg.inv(X[0])                                  # anchor: X X_1^{-1}
-    return so.project_to_rotations(np.swapaxes(X, 1, 2)), float(values[0]), converged
+    return so.project_to_rotations(np.swapaxes(X, 1, 2)), values, converged
 
 
 def solve_primal_dual(problem: Problem, *, eps: float = 1e-12, max_iterations: int = 100,
                       time_limit: float = 60.0, rtol: float = 1e-6, atol: float = 1e-10):
-    """RAveSS (Alg. 1) until |lambda_min(Lambda - R~)| < eps mean(diag L) (the paper: 1e-15
-    with unit weights), ``max_iterations`` or ``time_limit``; then certified like every
-    method. Stopping on either limit is reported as ``Status.TIME_LIMIT``."""
+    """RAveSS (Alg. 1) until the d lowest |eigenvalues| of Lambda - R~ are below
+    eps mean(diag L) (the paper: 1e-15 with unit weights), ``max_iterations`` or ``time_limit``; then certified like every
+    method: running out of time is ``Status.TIME_LIMIT``; RAveSS has no optimality guarantee,
+    and a fixed point that is not optimal (seen on cycle graphs, where the spectral start
+    sits in the basin of a non-optimal "winding" solution) comes back ``SUBOPTIMAL``."""
     start = time.perf_counter()
     n, d = problem.n, problem.d
     L = problem.laplacian()
     threshold = eps * float(L.diagonal().mean())
     M, iterations, converged = L, 0, False
     while iterations < max_iterations and time.perf_counter() - start < time_limit:
-        R, lam, ok = primal_step(M, d, n)
+        R, values, ok = primal_step(M, d, n)
         iterations += 1
         if R is None:
             break
         M = certificate_matrix(L, lambda_blocks(problem, R, L))     # dual update, eq. 14
-        if ok and abs(lam) < threshold:
+        if ok and np.abs(values).max() < threshold:
             converged = True
             break
     seconds = time.perf_counter() - start
@@ -64,6 +70,6 @@ def solve_primal_dual(problem: Problem, *, eps: float = 1e-12, max_iterations: i
     result = certify_rotations(problem, R, "RAveSS", rtol=rtol, atol=atol,
                                timings={"total": seconds})
     result.levels[0].lm_iterations = iterations
-    if not converged and not result.certified:
+    if not converged and not result.certified and seconds >= time_limit:
         result.status = Status.TIME_LIMIT
     return result
