@@ -1,0 +1,76 @@
+"""Benchmarks (not tests): ``python -m shonan_gtsam.bench [core|factor|averaging|posegraph|table2]``.
+
+``core``: on gtsam's bundled sphere2500 and pose3example-grid, our default solve (SL,
+spectral init) and a random-init SA solve against ``gtsam.ShonanAveraging3`` in the same
+process: ``run(initial, 3, 10)`` from its random initialization with default parameters, and
+``run(3, 10)`` (4.3's FAST-Sync initialization) with method CHOLESKY and the Karcher prior
+off. Wall time is the median of ``--repeats`` runs; costs are given in GTSAM's convention
+(0.5 sum kappa ||.||^2) and ours (f, twice that).
+
+``factor``: the per-factor linearize cost of our ShonanFactor, both as a user's GTSAM graph
+calls it (two ``Values.atSOn`` look-ups) and as our LM calls it (rotations from a
+``SharedPoint``), against gtsam.ShonanFactor3 and against a CustomFactor that returns
+constants (the callback floor).
+
+``averaging``: Hartley et al.'s methods (:mod:`shonan_gtsam.averaging`): the time per call of
+each single-rotation mean on 10^5 rotations (median of ``--repeats``), and the multiple
+averaging methods against SL on sphere2500 (one run each): cost f, proven bound, and the
+rotation error after the best common gauge relative to SL's certified rotations.
+
+``posegraph``: on each SE-Sync 3D graph found locally (``SHONAN_GTSAM_DATA``), GTSAM's
+``LevenbergMarquardtOptimizer`` from three initializations: ours (:func:`initialize_poses`),
+``gtsam.InitializePose3.initialize`` (chordal) and odometry (the measurements composed along a
+spanning tree grown in the file's edge order), each graph with a prior fixing the smallest
+key at the identity. Two models of each file: its own information matrices
+(``gtsam.readG2o``), and SE-Sync's isotropic model (:class:`shonan_gtsam.sesync.SESyncModel`),
+where the final poses are also evaluated in SE-Sync's objective F and compared with SE-Sync's
+optimum F*, bracketed by minimizing F itself from the best final poses (``refine``) and
+certifying the result (SE-Sync's certificate, Lanczos lambda_min). One run per cell.
+
+``table2``: Shonan Table 2 (SA, SL, LM, BD and ``gtsam.ShonanAveraging3`` on the papers'
+cycle graphs, ``--seeds`` random starts per cell) and RAveSS Table 2 (C-RAveSS, SA, BD) beside
+the published numbers (:mod:`shonan_gtsam.paper`), then RAveSS, SL and GTSAM's fastest Shonan
+on the SE-Sync graphs found locally (unit weights, one measurement per pair, as RAveSS Table 1).
+"""
+from __future__ import annotations
+
+import argparse
+
+from .averaging import bench_multiple, bench_single_means, print_averaging
+from .common import gtsam_fast, median_time
+from .core import bench_core, bench_factor, print_core
+from .posegraph import bench_posegraph, gtsam_lm, odometry
+from .table2 import bench_table2, print_table2
+
+__all__ = ["main", "bench_core", "bench_factor", "bench_single_means", "bench_multiple",
+           "bench_posegraph", "bench_table2", "gtsam_fast", "gtsam_lm", "median_time",
+           "odometry", "print_table2"]
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(prog="python -m shonan_gtsam.bench", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("suite", nargs="?", default="core",
+                        choices=["core", "factor", "averaging", "posegraph", "table2"])
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--seeds", type=int, default=5, help="table2: trials per cell")
+    parser.add_argument("--bd-time-limit", type=float, default=10.0,
+                        help="table2: seconds before BD is stopped (reported as TIME_LIMIT)")
+    args = parser.parse_args(argv)
+    if args.suite == "table2":
+        print_table2(bench_table2(args.seeds, args.bd_time_limit))
+        return
+    if args.suite == "averaging":
+        n = 100_000
+        print_averaging(bench_single_means(n, args.repeats), bench_multiple(), n, args.repeats)
+        return
+    if args.suite == "posegraph":
+        bench_posegraph()
+        return
+    if args.suite in ("core",):
+        print_core(bench_core(args.repeats))
+    micro = bench_factor()
+    floor = micro["CustomFactor returning constants"]
+    print("\nper-factor linearize, p = 5, d = 3 (median of 5 x 20000 calls)")
+    for label, us in micro.items():
+        print(f"  {label:<44} {us:6.2f} us  ({us / floor:.2f}x the constant CustomFactor)")

@@ -1,0 +1,4 @@
+"""``python -m shonan_gtsam.bench``."""
+from . import main
+
+main()
