@@ -36,9 +36,10 @@ class StaircaseOptions:
         ``max(rtol * f(R), atol * sum(kappa))``. The absolute floor, scaled by the total
         weight, keeps nearly noiseless problems (f* ~ 1e-4 over thousands of edges) within
         floating-point reach.
-    linear_solver : ``"cholesky"`` (GTSAM's multifrontal Cholesky, the default) or ``"pcg"``
-        (conjugate gradients with a block-Jacobi preconditioner; for ``karcher`` on large
-        graphs).
+    linear_solver : ``"cholesky"`` (GTSAM's multifrontal Cholesky, the default), ``"pcg"``
+        (conjugate gradients with a block-Jacobi preconditioner, as the paper's SK) or
+        ``"woodbury"`` (sparse LDL^T plus a low-rank update for the dense Karcher rows: the
+        fastest for ``karcher``, see :mod:`shonan_gtsam.lm`).
     karcher : weight beta of a :class:`KarcherMeanPrior` at every level (the SK variant), or
         None.
     newton : add the second-order term of the Shonan factors to LM's Gauss-Newton system

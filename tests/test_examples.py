@@ -31,3 +31,25 @@ def test_staircase_by_hand_example(tmp_path):
     lines = run.stdout.splitlines()
     assert lines[0].startswith("p = 3:") and any("escape to p = 4" in l for l in lines)
     assert any(l.startswith("p = 4:") for l in lines) and "  certified: " in run.stdout
+
+
+def test_compare_methods_example(tmp_path):
+    run = subprocess.run([sys.executable, str(EXAMPLES / "compare_methods.py"), "--plot",
+                          "methods.png"], capture_output=True, text=True, timeout=300,
+                         cwd=tmp_path)
+    assert run.returncode == 0, run.stderr
+    status = {line.split()[0]: line.split()[-1] for line in run.stdout.splitlines()[2:]
+              if line and not line.startswith("wrote")}
+    assert all(status[m] == "CERTIFIED" for m in ("SA", "SL", "SK", "BD", "RAveSS"))
+    assert (tmp_path / "methods.png").stat().st_size > 0
+
+
+def test_reproduce_table2_example(tmp_path):
+    run = subprocess.run([sys.executable, str(EXAMPLES / "reproduce_table2.py"), "--sizes",
+                          "20", "--seeds", "2", "--methods", "SA", "LM"],
+                         capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    assert run.returncode == 0, run.stderr
+    rows = [line.split() for line in run.stdout.splitlines()[1:]]
+    assert {(r[0], r[1], r[2]) for r in rows} == {("20", s, m) for s in ("0.2", "0.5")
+                                                   for m in ("SA", "LM")}
+    assert all(r[5] == "100%" for r in rows if r[2] == "SA")

@@ -1,0 +1,34 @@
+"""A small version of the Shonan paper's Table 2: cycle graphs from random starts.
+
+    python examples/reproduce_table2.py [--sizes 20 50] [--seeds 3]
+
+For each size n and noise sigma, each method runs from the paper's random start on the same
+seeded problems; a run succeeds when lambda_min >= -1e-4 or its cost is within 5% of the
+optimum (the paper's test), here the closed-form C-RAveSS optimum. The full table, with
+the paper's numbers and GTSAM beside ours, is ``python -m shonan_gtsam.bench table2``.
+"""
+import argparse
+
+from shonan_gtsam.paper import run_trials, summarize
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--sizes", type=int, nargs="+", default=[20, 50])
+    parser.add_argument("--seeds", type=int, default=3)
+    parser.add_argument("--methods", nargs="+", default=["SA", "SL", "LM", "BD"])
+    args = parser.parse_args()
+    configs = [(n, sigma, seed) for n in args.sizes for sigma in (0.2, 0.5)
+               for seed in range(args.seeds)]
+    rows = summarize(run_trials(configs, args.methods, time_limit=10.0))
+    print(f"{'n':>4} {'sigma':>5} {'method':<7} {'error %':>9} {'time [s]':>9} {'success':>8} "
+          f"{'paper success':>14}")
+    for row in rows:
+        paper = f"{row['paper'][2]}%" if row["paper"] else "-"
+        print(f"{row['n']:4d} {row['sigma']:5.1f} {row['method']:<7} {row['error']:9.4f} "
+              f"{row['seconds']:9.3f} {100 * row['success']:7.0f}% {paper:>14}")
+
+
+if __name__ == "__main__":
+    main()
