@@ -12,7 +12,8 @@ in C++. Z is dense: memory 8 (dn)^2 bytes, so BD is for the small problems the p
 
 Termination follows the Shonan paper (Sec. 5.2): the rank-d factor of Z is rounded
 (Algorithm 1) and certified; BD stops once lambda_min(C) >= -``lambda_threshold`` (1e-5 in the
-paper; by default, once certified like every method here) or at ``time_limit``, which is reported as ``Status.TIME_LIMIT``, never as a solution.
+paper; by default, once certified like every method here) or at ``time_limit``, which is
+reported as ``Status.TIME_LIMIT``, never as a solution.
 
 Initialization: ``"identity"`` (Z = I, Eriksson et al.'s Alg. 1) or rotations R0 (Z =
 X X^T with X_i = R0_i^T, the Shonan paper's random initialization). Note that the update keeps

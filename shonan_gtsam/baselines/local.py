@@ -36,7 +36,8 @@ def rotation_graph(problem: Problem, first: np.ndarray) -> gtsam.NonlinearFactor
     for (i, j), R, kappa in zip(problem.edges.tolist(), problem.rotations, problem.weights):
         graph.add(between(int(keys[i]), int(keys[j]), gtsam_rotation(R),
                           gtsam.noiseModel.Isotropic.Precision(dim, float(kappa))))
-    graph.add(prior(int(keys[0]), gtsam_rotation(first), gtsam.noiseModel.Isotropic.Sigma(dim, 1e-6)))
+    graph.add(prior(int(keys[0]), gtsam_rotation(first),
+                    gtsam.noiseModel.Isotropic.Sigma(dim, 1e-6)))
     return graph
 
 

@@ -1,4 +1,6 @@
-"""Benchmarks (not tests): ``python -m shonan_gtsam.bench [core|factor|averaging|posegraph|table2]``.
+"""Benchmarks (not tests): ``python -m shonan_gtsam.bench SUITE``.
+
+SUITE is one of core (the default), factor, averaging, posegraph, table2.
 
 ``core``: on gtsam's bundled sphere2500 and pose3example-grid, our default solve (SL,
 spectral init) and a random-init SA solve against ``gtsam.ShonanAveraging3`` in the same

@@ -1,4 +1,6 @@
-"""``table2`` suite: the papers' Table 2 and RAveSS Table 1 graphs (see :mod:`shonan_gtsam.bench`)."""
+"""``table2`` suite: both papers' Table 2 and the RAveSS Table 1 graphs.
+
+See :mod:`shonan_gtsam.bench`."""
 from __future__ import annotations
 
 import time
