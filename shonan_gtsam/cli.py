@@ -9,7 +9,7 @@ import numpy as np
 
 from . import datasets as _datasets
 from .datasets import resolve
-from .methods import PRESETS, solve
+from .methods import BASELINES, PRESETS, solve
 from .posegraph import solve_translations
 from .io import read_pose_graph, write_poses_g2o, write_report
 from .problem import Problem
@@ -60,8 +60,9 @@ def main(argv=None) -> int:
     commands = parser.add_subparsers(dest="command", required=True)
     run = commands.add_parser("solve", help="certified rotation averaging of a pose graph")
     run.add_argument("input", help="g2o / TORO file, or a dataset name such as sphere2500")
-    run.add_argument("--method", default="SL", choices=sorted(PRESETS))
-    run.add_argument("--init", default="spectral", choices=["spectral", "random"])
+    run.add_argument("--method", default="SL", choices=list(PRESETS) + list(BASELINES))
+    run.add_argument("--init", default=None, choices=["spectral", "random"],
+                     help="start (default: the method's own; spectral for the staircase)")
     run.add_argument("--seed", type=int, default=None)
     run.add_argument("--p-max", type=int, default=None)
     run.add_argument("--weights", default="information", choices=["information", "unit"])
@@ -94,8 +95,14 @@ def main(argv=None) -> int:
     repeated = f", {problem.m - pairs} repeated measurements of a pair kept as separate edges" \
         if pairs < problem.m else ""
     print(f"{path}: n = {problem.n}, m = {problem.m}, d = {problem.d}{repeated}", file=sys.stderr)
-    result = solve(problem, method=args.method, init=args.init, seed=args.seed,
-                   p_max=args.p_max, progress=None if args.quiet else _progress)
+    staircase = args.method in PRESETS
+    try:
+        result = solve(problem, method=args.method, init=args.init, seed=args.seed,
+                       p_max=args.p_max,
+                       progress=_progress if staircase and not args.quiet else None)
+    except ValueError as error:       # e.g. C-RAveSS on a graph that is not a cycle
+        print(f"shonan: error: {error}", file=sys.stderr)
+        return 2
     print(result.summary())
     if args.out:
         write_out(args.out, path, problem, result)

@@ -98,6 +98,12 @@ def solve(problem, *, method: str = "SL", init=None, seed: int | None = None,
         def solve_one(sub, R0_sub):
             return _initialize_and_run(sub, R0_sub, init, options, method, rng)
     elif method in BASELINES:
+        staircase_only = dict(p_min=p_min, p_max=p_max, linear_solver=linear_solver,
+                              karcher=karcher, progress=progress)
+        given = [name for name, value in staircase_only.items() if value is not None]
+        if given:
+            raise ValueError(f"{', '.join(given)}: options of the staircase presets, not of "
+                             f"method {method!r}")
         extra = dict(time_limit=time_limit, max_iterations=max_iterations)
         solve_one = _baseline(method, init, rng, rtol=rtol, atol=atol,
                               **{k: v for k, v in extra.items() if v is not None})

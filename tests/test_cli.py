@@ -62,3 +62,13 @@ def test_truncated_line_exits_2_with_path_and_line(tmp_path):
     run = shonan(path, cwd=tmp_path)
     assert run.returncode == 2
     assert f"{path}:2: " in run.stderr
+
+
+def test_baseline_methods_from_the_command_line(tmp_path):
+    run = shonan("gtsam:pose3example-grid", "--method", "RAveSS", cwd=tmp_path)
+    assert run.returncode == 0, run.stderr
+    assert run.stdout.startswith("RAveSS: certified optimum; f = 82.111")
+    cycle = shonan("gtsam:pose3example-grid", "--method", "C-RAveSS", cwd=tmp_path)
+    assert cycle.returncode == 2 and "C-RAveSS needs a cycle graph" in cycle.stderr
+    bad = shonan("gtsam:pose3example-grid", "--method", "LM", "--p-max", "5", cwd=tmp_path)
+    assert bad.returncode == 2 and "p_max: options of the staircase presets" in bad.stderr
