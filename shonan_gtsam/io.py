@@ -50,6 +50,8 @@ class PoseGraphData:
     lines : (m,) 1-based line number of each edge.
     vertices : dict id -> (R_i, t_i) of the VERTEX lines.
     fixed : ids named on FIX lines.
+    quaternion_norms : (m,) norm of each edge's quaternion as printed (the rotations are
+        built from the re-normalized quaternion), or None for formats without quaternions.
     """
 
     path: str
@@ -61,6 +63,7 @@ class PoseGraphData:
     lines: np.ndarray
     vertices: dict = field(default_factory=dict)
     fixed: list = field(default_factory=list)
+    quaternion_norms: np.ndarray | None = None
 
     @property
     def has_translations(self) -> bool:
@@ -161,18 +164,19 @@ class _LineParser:
         return values
 
     def pose(self, values: np.ndarray, d: int):
-        """(R, t, number of values used) of a pose in this tag's parameterization."""
+        """(R, t, number of values used, quaternion norm or None) of a pose in this tag's
+        parameterization."""
         if self.tag.endswith("SE2"):
-            return angle_to_rotation(values[2]), values[:2], 3
+            return angle_to_rotation(values[2]), values[:2], 3, None
         if self.tag.endswith("3"):  # TORO EDGE3 / VERTEX3
-            return rpy_to_rotation(*values[3:6]), values[:3], 6
+            return rpy_to_rotation(*values[3:6]), values[:3], 6, None
         q = values[3:7]
         with np.errstate(over="ignore"):
             norm = float(np.linalg.norm(q))
         if abs(norm - 1.0) > QUATERNION_TOLERANCE:
             self.fail(f"{self.tag}: quaternion norm {norm:.6g} is not 1 "
                       f"(tolerance {QUATERNION_TOLERANCE})")
-        return quaternion_to_rotation(*(q / norm)), values[:3], 7
+        return quaternion_to_rotation(*(q / norm)), values[:3], 7, norm
 
     def information(self, values: np.ndarray, k: int) -> np.ndarray:
         """The information in GTSAM's order; its rotation block must be positive definite.
@@ -197,7 +201,7 @@ class _LineParser:
 def read_pose_graph(path) -> PoseGraphData:
     """Parse a g2o / TORO pose-graph file (see the module docstring for the lines read)."""
     path = Path(path)
-    edges, rotations, translations, infos, lines = [], [], [], [], []
+    edges, rotations, translations, infos, lines, norms = [], [], [], [], [], []
     vertices, fixed, fix_lines, dims = {}, [], [], set()
     with path.open("rb") as handle:
         for number, binary in enumerate(handle, start=1):
@@ -224,7 +228,7 @@ def read_pose_graph(path) -> PoseGraphData:
             dims.add(d)
             ids = line.ints(1 if kind == "vertex" else 2)
             values = line.floats(len(ids))
-            R, t, used = line.pose(values, d)
+            R, t, used, norm = line.pose(values, d)
             if kind == "vertex":
                 if ids[0] in vertices:
                     line.fail(f"vertex {ids[0]} is declared twice")
@@ -238,6 +242,7 @@ def read_pose_graph(path) -> PoseGraphData:
             rotations.append(R)
             translations.append(t)
             lines.append(number)
+            norms.append(norm)
     if not edges:
         raise G2oFormatError(path, 0, "no edges in file")
     d = dims.pop()
@@ -251,8 +256,9 @@ def read_pose_graph(path) -> PoseGraphData:
             row, col = np.argwhere(missing)[0]
             raise G2oFormatError(path, lines[row], f"edge to vertex {edges[row, col]}, "
                                  "which has no VERTEX line")
+    quaternion_norms = None if None in norms else np.array(norms)
     return PoseGraphData(str(path), d, edges, np.array(rotations), np.array(translations),
-                         np.array(infos), np.array(lines), vertices, fixed)
+                         np.array(infos), np.array(lines), vertices, fixed, quaternion_norms)
 
 
 # ---------------------------------------------------------------------------- writers

@@ -98,25 +98,29 @@ class Problem:
 
     @classmethod
     def from_g2o(cls, path, *, weights: str = "information", duplicates: str = "keep") -> "Problem":
-        """Read a g2o / TORO file (see :mod:`shonan_gtsam.io`).
+        """Read a g2o / TORO file (see :mod:`shonan_gtsam.io` and :meth:`from_pose_graph`)."""
+        return cls.from_pose_graph(io.read_pose_graph(path), weights=weights, duplicates=duplicates)
+
+    @classmethod
+    def from_pose_graph(cls, data: io.PoseGraphData, *, weights: str = "information",
+                        duplicates: str = "keep") -> "Problem":
+        """The rotation measurements of a parsed pose-graph file.
 
         weights : ``"information"`` gives kappa = r / tr(Omega_rot^{-1}) from the rotation block
             Omega_rot (r x r, r = 1 or 3) of each edge's information, i.e. 1/sigma^2 for an
             isotropic model as GTSAM reads it (SE-Sync's kappa is half this value);
-            ``"unit"`` gives kappa = 1 (the RAveSS paper and SE-Sync comparisons).
+            ``"unit"`` gives kappa = 1 (the RAveSS paper and SE-Sync comparisons);
+            ``"isotropic"`` gives kappa = 1/sigma^2 where the r rotation variances sigma^2
+            (diagonal of the rotation block of the inverse information) are equal, and
+            kappa = 1 on the other edges: how the GTSAM code of the Shonan paper read a file
+            (its ``ConvertPose3NoiseModel`` fell back to unit noise on anisotropic rotation
+            noise; Shonan Table 1, see :mod:`shonan_gtsam.paper`).
         duplicates : ``"keep"`` keeps every measurement of a vertex pair as its own edge;
             ``"first"`` keeps the first measurement per unordered pair (as the RAveSS paper).
         Keys are the file's vertex ids; declared vertices without edges are kept (isolated).
         """
-        data = io.read_pose_graph(path)
-        if weights == "information":
-            info = data.rotation_information
-            kappa = info.shape[-1] / np.trace(np.linalg.inv(info), axis1=1, axis2=2)
-        elif weights == "unit":
-            kappa = np.ones(len(data.edges))
-        else:
-            raise ValueError(f"weights must be 'information' or 'unit', got {weights!r}")
-        keep = _duplicate_mask(data.edges, duplicates)
+        kappa = _edge_weights(data, weights)
+        keep = duplicate_mask(data.edges, duplicates)
         keys = np.union1d(np.unique(data.edges), np.fromiter(data.vertices, dtype=np.int64))
         return cls.from_arrays(data.edges[keep], data.rotations[keep], kappa[keep], keys=keys)
 
@@ -191,7 +195,28 @@ class Problem:
                        self.keys[indices])
 
 
-def _duplicate_mask(edges: np.ndarray, duplicates: str) -> np.ndarray:
+#: Relative spread below which the rotation variances of an edge count as equal
+#: (``weights="isotropic"``).
+ISOTROPY_TOLERANCE = 1e-12
+
+
+def _edge_weights(data: io.PoseGraphData, weights: str) -> np.ndarray:
+    """kappa of every edge of ``data`` under the ``weights`` rule of :meth:`Problem.from_pose_graph`."""
+    if weights == "information":
+        info = data.rotation_information
+        return info.shape[-1] / np.trace(np.linalg.inv(info), axis1=1, axis2=2)
+    if weights == "unit":
+        return np.ones(len(data.edges))
+    if weights == "isotropic":
+        r = data.rotation_information.shape[-1]
+        variances = np.diagonal(np.linalg.inv(data.information)[:, :r, :r], axis1=1, axis2=2)
+        spread = np.ptp(variances, axis=1) / variances.max(axis=1)
+        return np.where(spread <= ISOTROPY_TOLERANCE, 1 / variances[:, 0], 1.0)
+    raise ValueError(f"weights must be 'information', 'unit' or 'isotropic', got {weights!r}")
+
+
+def duplicate_mask(edges: np.ndarray, duplicates: str) -> np.ndarray:
+    """Edges kept: all (``"keep"``) or the first measurement per unordered pair (``"first"``)."""
     if duplicates == "keep":
         return np.ones(len(edges), bool)
     if duplicates == "first":

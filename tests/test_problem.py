@@ -122,6 +122,27 @@ def test_non_unit_quaternion(tmp_path):
     assert failure.value.line == 2
 
 
+def se3_information(translation, rotation) -> str:
+    """The 21 upper-triangular entries of a g2o EDGE_SE3:QUAT information (translation first)
+    with diagonal translation and rotation blocks."""
+    info = np.diag(np.concatenate([translation, rotation]))
+    return " ".join(map(str, info[np.triu_indices(6)]))
+
+
+def test_isotropic_weights_and_quaternion_norms(tmp_path):
+    """weights="isotropic": 1/sigma^2 where the rotation variances are equal, else 1 (the
+    Shonan paper's GTSAM reading); the norms of the quaternions as printed are kept."""
+    path = tmp_path / "mixed.g2o"
+    path.write_text(
+        f"EDGE_SE3:QUAT 0 1 0 0 0 0 0 0 1.0000002 {se3_information([1, 2, 3], [25, 25, 25])}\n"
+        f"EDGE_SE3:QUAT 1 2 0 0 0 0 0 0.6 0.8 {se3_information([4, 4, 4], [10, 20, 20])}\n")
+    problem = Problem.from_g2o(path, weights="isotropic")
+    np.testing.assert_allclose(problem.weights, [25.0, 1.0], rtol=1e-12)
+    np.testing.assert_allclose(read_pose_graph(path).quaternion_norms, [1.0000002, 1.0])
+    with pytest.raises(ValueError, match="isotropic"):
+        Problem.from_g2o(path, weights="trace")
+
+
 def test_from_graph_between_factors_and_noise_models():
     graph = gtsam.NonlinearFactorGraph()
     R = gtsam.Rot3.Rz(0.3)
