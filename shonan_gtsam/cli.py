@@ -64,7 +64,8 @@ def main(argv=None) -> int:
     run.add_argument("--init", default="spectral", choices=["spectral", "random"])
     run.add_argument("--seed", type=int, default=None)
     run.add_argument("--p-max", type=int, default=None)
-    run.add_argument("--weights", default="information", choices=["information", "unit", "isotropic"])
+    run.add_argument("--weights", default="information",
+                     choices=["information", "unit", "isotropic"])
     run.add_argument("--duplicates", default="keep", choices=["keep", "first"])
     run.add_argument("--out", default=None, help="write the rotations as g2o vertices")
     run.add_argument("--report", default=None, help="write a .json or .csv report")

@@ -99,7 +99,8 @@ class Problem:
     @classmethod
     def from_g2o(cls, path, *, weights: str = "information", duplicates: str = "keep") -> "Problem":
         """Read a g2o / TORO file (see :mod:`shonan_gtsam.io` and :meth:`from_pose_graph`)."""
-        return cls.from_pose_graph(io.read_pose_graph(path), weights=weights, duplicates=duplicates)
+        return cls.from_pose_graph(io.read_pose_graph(path), weights=weights,
+                                   duplicates=duplicates)
 
     @classmethod
     def from_pose_graph(cls, data: io.PoseGraphData, *, weights: str = "information",
@@ -201,7 +202,7 @@ ISOTROPY_TOLERANCE = 1e-12
 
 
 def _edge_weights(data: io.PoseGraphData, weights: str) -> np.ndarray:
-    """kappa of every edge of ``data`` under the ``weights`` rule of :meth:`Problem.from_pose_graph`."""
+    """kappa of every edge of ``data`` by the ``weights`` rule of ``Problem.from_pose_graph``."""
     if weights == "information":
         info = data.rotation_information
         return info.shape[-1] / np.trace(np.linalg.inv(info), axis1=1, axis2=2)
