@@ -2,7 +2,7 @@ import gtsam
 import numpy as np
 import pytest
 
-from shonan_gtsam import Problem, so
+from shonan_gtsam import Problem, datasets, so
 
 
 def bundled(name: str) -> str:
@@ -34,3 +34,11 @@ def _expm(X):
 @pytest.fixture(scope="session")
 def sphere2500():
     return Problem.from_g2o(bundled("sphere2500.txt"))
+
+
+def local(name: str):
+    """The local file of a registry dataset (SHONAN_GTSAM_DATA, the cache), or skip."""
+    try:
+        return datasets.load(name, download=False, fallback=False)
+    except FileNotFoundError as missing:
+        pytest.skip(str(missing))
