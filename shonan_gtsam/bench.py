@@ -1,4 +1,6 @@
-"""Benchmarks (not tests): ``python -m shonan_gtsam.bench [core|factor|averaging|posegraph] [--repeats N]``.
+"""Benchmarks (not tests): ``python -m shonan_gtsam.bench [core|factor|averaging|posegraph]
+[--repeats N]``, and ``python -m shonan_gtsam.bench paper [...]``, the papers' tables
+regenerated side by side with GTSAM (:mod:`shonan_gtsam.report`; ``--help`` for its options).
 
 ``core``: on gtsam's bundled sphere2500 and pose3example-grid, our default solve (SL,
 spectral init) and a random-init SA solve against ``gtsam.ShonanAveraging3`` in the same
@@ -31,6 +33,7 @@ from __future__ import annotations
 
 import argparse
 import statistics
+import sys
 import time
 
 import gtsam
@@ -369,10 +372,15 @@ def print_posegraph(title: str, rows: list[dict], optimum: dict | None = None) -
 
 
 def main(argv=None) -> None:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["paper"]:
+        from .report import main as report_main
+        report_main(argv[1:])
+        return
     parser = argparse.ArgumentParser(prog="python -m shonan_gtsam.bench", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("suite", nargs="?", default="core",
-                        choices=["core", "factor", "averaging", "posegraph"])
+                        choices=["core", "factor", "averaging", "posegraph", "paper"])
     parser.add_argument("--repeats", type=int, default=3)
     args = parser.parse_args(argv)
     if args.suite == "averaging":

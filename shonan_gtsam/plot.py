@@ -1,17 +1,24 @@
-"""Figures (matplotlib, the optional ``plot`` extra): the staircase of a solve."""
+"""Figures (matplotlib, the optional ``plot`` extra): the staircase of a solve, and the
+time-vs-n curves of the Shonan paper's Table 2."""
 from __future__ import annotations
 
 from pathlib import Path
 
 
-def staircase_figure(result, path) -> Path:
-    """Cost f(S) and lambda_min per level of ``result`` (one panel each), saved to ``path``."""
+def _pyplot():
+    """matplotlib.pyplot on the Agg backend, or an ImportError naming the extra."""
     try:
         import matplotlib
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
     except ImportError as error:   # pragma: no cover - depends on the environment
         raise ImportError("plots need matplotlib: pip install 'shonan_gtsam[plot]'") from error
+    return plt
+
+
+def staircase_figure(result, path) -> Path:
+    """Cost f(S) and lambda_min per level of ``result`` (one panel each), saved to ``path``."""
+    plt = _pyplot()
     levels = result.levels
     p = [level.p for level in levels]
     figure, (top, bottom) = plt.subplots(2, 1, sharex=True, figsize=(6, 5))
@@ -28,6 +35,39 @@ def staircase_figure(result, path) -> Path:
     bottom.set_ylabel("eigenvalue")
     bottom.legend()
     figure.suptitle(f"{result.method}: {result.status.value}")
+    figure.tight_layout()
+    path = Path(path)
+    figure.savefig(path, dpi=100)
+    plt.close(figure)
+    return path
+
+
+def table2_time_figure(rows, path) -> Path:
+    """Mean time over all runs against n, one panel per sigma and one curve per method, from
+    :func:`shonan_gtsam.paper.summarize` rows of the Table 2 trials; the paper's times
+    (Shonan Table 2, averaged over its successful runs) dashed. Saved to ``path``."""
+    from .paper import SHONAN_TABLE2
+    plt = _pyplot()
+    sigmas = sorted({r["sigma"] for r in rows})
+    methods = list(dict.fromkeys(r["method"] for r in rows))
+    figure, axes = plt.subplots(1, len(sigmas), sharey=True, figsize=(5 * len(sigmas), 4),
+                                squeeze=False)
+    for axis, sigma in zip(axes[0], sigmas):
+        for k, method in enumerate(methods):
+            ours = sorted((r["n"], r["seconds_all"]) for r in rows
+                          if r["sigma"] == sigma and r["method"] == method)
+            line, = axis.plot(*zip(*ours), "o-", color=f"C{k}", label=f"{method} (ours)")
+            published = sorted((n, row[method][1]) for (n, s), row in SHONAN_TABLE2.items()
+                               if s == sigma and method in row and row[method][1] is not None)
+            if published:
+                axis.plot(*zip(*published), "s--", color=line.get_color(), alpha=0.6,
+                          label=f"{method} (paper)")
+        axis.set_xscale("log")
+        axis.set_yscale("log")
+        axis.set_xlabel("n")
+        axis.set_title(f"sigma = {sigma}")
+    axes[0][0].set_ylabel("mean time [s]")
+    axes[0][-1].legend(fontsize=7)
     figure.tight_layout()
     path = Path(path)
     figure.savefig(path, dpi=100)
