@@ -1,6 +1,8 @@
 """Benchmarks (not tests): ``python -m shonan_gtsam.bench SUITE``.
 
-SUITE is one of core (the default), factor, averaging, posegraph, table2.
+SUITE is one of core (the default), factor, averaging, posegraph, table2, and
+``paper [...]``: the papers' tables regenerated side by side with GTSAM
+(:mod:`shonan_gtsam.report`; ``paper --help`` for its options).
 
 ``core``: on gtsam's bundled sphere2500 and pose3example-grid, our default solve (SL,
 spectral init) and a random-init SA solve against ``gtsam.ShonanAveraging3`` in the same
@@ -37,9 +39,11 @@ on the SE-Sync graphs found locally (unit weights, one measurement per pair, as 
 from __future__ import annotations
 
 import argparse
+import sys
 
 from .averaging import bench_multiple, bench_single_means, print_averaging
-from .common import gtsam_fast, median_time
+from ..gtsam_peer import gtsam_fast
+from .common import median_time
 from .core import bench_core, bench_factor, print_core
 from .posegraph import bench_posegraph, gtsam_lm, odometry
 from .table2 import bench_table2, print_table2
@@ -50,10 +54,15 @@ __all__ = ["main", "bench_core", "bench_factor", "bench_single_means", "bench_mu
 
 
 def main(argv=None) -> None:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["paper"]:
+        from ..report import main as report_main
+        report_main(argv[1:])
+        return
     parser = argparse.ArgumentParser(prog="python -m shonan_gtsam.bench", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("suite", nargs="?", default="core",
-                        choices=["core", "factor", "averaging", "posegraph", "table2"])
+                        choices=["core", "factor", "averaging", "posegraph", "table2", "paper"])
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--seeds", type=int, default=5, help="table2: trials per cell")
     parser.add_argument("--bd-time-limit", type=float, default=10.0,

@@ -10,7 +10,8 @@ from .. import so
 from ..factors import SharedPoint, ShonanFactor
 from ..methods import solve
 from ..problem import Problem
-from .common import DATASETS, gtsam_fast, median_time
+from ..gtsam_peer import gtsam_fast
+from .common import DATASETS, median_time
 
 
 def bench_core(repeats: int) -> list[dict]:

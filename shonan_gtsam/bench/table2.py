@@ -9,6 +9,7 @@ import gtsam
 import numpy as np
 
 from .. import datasets
+from ..gtsam_peer import gtsam_from_problem
 from ..methods import solve
 from ..paper import (RAVESS_TABLE2, SHONAN_TABLE2, SUCCESS_LAMBDA, SUCCESS_RELATIVE_COST,
                      run_trials, summarize, table2_problem)
@@ -20,26 +21,11 @@ SESYNC_GRAPHS = ["smallGrid3D", "parking-garage", "sphere2500", "sphere_bignoise
                  "torus3D", "cubicle"]
 
 
-def gtsam_shonan(problem: Problem, *, fast: bool) -> gtsam.ShonanAveraging3:
-    """``gtsam.ShonanAveraging3`` on a problem's measurements (indices as keys, isotropic
-    precision kappa); ``fast``: CHOLESKY with the Karcher prior off (GTSAM's fastest)."""
-    measurements = gtsam.BinaryMeasurementsRot3()
-    for (i, j), R, kappa in zip(problem.edges.tolist(), problem.rotations, problem.weights):
-        measurements.append(gtsam.BinaryMeasurementRot3(
-            i, j, gtsam.Rot3(R), gtsam.noiseModel.Isotropic.Precision(3, float(kappa))))
-    if not fast:
-        return gtsam.ShonanAveraging3(measurements)
-    params = gtsam.ShonanAveragingParameters3(gtsam.LevenbergMarquardtParams.CeresDefaults(),
-                                              "CHOLESKY")
-    params.setKarcherWeight(0.0)
-    return gtsam.ShonanAveraging3(measurements, params)
-
-
 def gtsam_table2_trial(n: int, sigma: float, seed: int) -> dict:
     """GTSAM's Shonan from its random start at p = 5..30 (the paper's SA protocol)."""
     problem, _ = table2_problem(n, sigma, seed)
     optimum = solve(problem, method="C-RAveSS")
-    shonan = gtsam_shonan(problem, fast=False)
+    shonan = gtsam_from_problem(problem, gtsam.ShonanAveragingParameters3())
     initial = shonan.initializeRandomly()
     start = time.perf_counter()
     values, lam = shonan.run(initial, 5, 30)
@@ -74,7 +60,7 @@ def bench_sesync_graphs() -> list[dict]:
             rows.append(dict(dataset=name, method=method, seconds=result.timings["total"],
                              value=problem.ravess_value(result.cost),
                              lambda_min=result.lambda_min, certified=result.certified))
-        shonan = gtsam_shonan(problem, fast=True)
+        shonan = gtsam_from_problem(problem)
         start = time.perf_counter()
         values, lam = shonan.run(3, 10)
         rows.append(dict(dataset=name, method="gtsam FAST-Sync",
