@@ -51,10 +51,17 @@ def problem_and_optimum(name):
     return problem, sg.solve(problem).cost
 
 
-@functools.lru_cache(maxsize=None)
 def trials(name, method):
+    """The 10 runs of ``method``; SA to S5 run interleaved, one start at a time, so that
+    their times share the machine's conditions (SK, slow, runs apart)."""
+    group = ("SK",) if method == "SK" else tuple(m for m in SUCCESSES[name] if m != "SK")
+    return [t for t in group_trials(name, group) if t.method == method]
+
+
+@functools.lru_cache(maxsize=None)
+def group_trials(name, methods):
     problem, optimum = problem_and_optimum(name)
-    return paper.dataset_trials(name, problem, SEEDS, [method], optimum=optimum)
+    return paper.dataset_trials(name, problem, SEEDS, list(methods), optimum=optimum)
 
 
 @pytest.mark.parametrize("name, method", [row(name, method) for name, counts in SUCCESSES.items()
