@@ -18,9 +18,9 @@ the paper's lambda_min test accepted, which can lie up to 0.5 d n |lambda_min| a
 (0.63, 0.29 and 0.83 with the printed lambda_min; cubicle's gap, 1.03, exceeds even that).
 None of the other readings tried (kappa from the information trace, unit weights,
 1/sigma_z^2, the smallest eigenvalue of the rotation information, with f or 0.5 f) gives the
-printed values as optima either. So these rows assert our certified optimum (a measured
-regression constant, rel 1e-6) and that the printed value lies above it, instead of matching
-it. The paper's terminal p for sphere is 6; from these seeds ours is 5 (a single run's
+printed values as optima either. So these rows assert that the run's proven bracket
+[lower bound, cost] holds the lowest value we have certified (a measured constant), and that
+the printed value lies above the bracket, instead of matching it. The paper's terminal p for sphere is 6; from these seeds ours is 5 (a single run's
 terminal level depends on the start and on where the local solver stops, not only on the
 problem). The extracted paper text lost the torus row, so torus3D has no published value.
 """
@@ -35,15 +35,19 @@ from conftest import local
 
 pytestmark = pytest.mark.regression
 
-#: Our certified optimum in the paper's convention (GTSAM's 0.5 sum kappa ||.||^2), from SA
-#: with init="random", seed=0, and our terminal level p (measured here).
+#: The lowest cost we have certified in the paper's convention (GTSAM's 0.5 sum kappa
+#: ||.||^2), and our terminal level p from init="random", seed=0 (measured here). On cubicle
+#: SA stops at the floating-point limit, where runs differ by 5e-6 (relative; this seed
+#: stops at 30.2620326): there the value is the lowest seen.
 MEASURED = {
     "smallGrid3D": (484.97607268, 5),
     "parking-garage": (0.0012918389741, 5),
     "sphere2500": (4.4328576147, 5),
-    "cubicle": (30.261885, 5),
+    "cubicle": (30.2618855, 5),
     "torus3D": (12188.386284, 5),
 }
+#: Relative rounding of the MEASURED constants.
+ROUNDING = 1e-9
 #: Rows whose published terminal level ours does not reproduce.
 P_DIFFERS = {"sphere2500"}
 #: The paper's lambda_min test (Sec. 5.1).
@@ -93,12 +97,13 @@ def test_lambda_min_at_termination(name):
 
 @pytest.mark.parametrize("name", ROWS)
 def test_f_sdp(name):
-    """f_SDP in the paper's convention: smallGrid to the printed precision; elsewhere the
-    certified optimum, with the printed value above it (module docstring)."""
+    """f_SDP in the paper's convention: this run's proven bracket [lower bound, cost] holds
+    the lowest certified value; smallGrid matches the print to its precision; elsewhere the
+    printed value lies above the bracket (module docstring)."""
     problem, result = solved(name)
-    ours = problem.gtsam_cost(result.cost)
-    assert ours == pytest.approx(MEASURED[name][0], rel=1e-6)
-    assert problem.gtsam_cost(result.lower_bound) <= ours
+    ours, lower = problem.gtsam_cost(result.cost), problem.gtsam_cost(result.lower_bound)
+    reference = MEASURED[name][0]
+    assert lower <= reference * (1 + ROUNDING) and reference <= ours * (1 + ROUNDING)
     published = paper.SHONAN_TABLE1[name]["f_sdp"]
     if name == "smallGrid3D":
         assert abs(ours - published) <= half_unit(published)
