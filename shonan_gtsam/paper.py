@@ -273,7 +273,8 @@ class Trial:
     the registry name of a graph otherwise (then ``sigma`` is None). ``lambda_min`` is the
     method's own estimate at its last level (GTSAM's for GTSAM); ``certified`` is our proven
     bound's verdict on the returned rotations; ``p`` the terminal level (None for GTSAM,
-    which does not report it).
+    which does not report it); ``levels`` the staircase trace, (p, f(S), lambda_min) per
+    level (a baseline's single certificate at p = d; empty for GTSAM).
     """
 
     n: int
@@ -288,6 +289,7 @@ class Trial:
     seconds: float
     p: int | None = None
     dataset: str | None = None
+    levels: tuple = ()
 
     @property
     def error(self) -> float:
@@ -381,16 +383,17 @@ def run_method(problem: Problem, method: str, start: np.ndarray, seed: int, opti
     against the optimal cost ``optimum``; ``ids`` are the Trial's n, sigma and dataset."""
     if method == GTSAM:
         result, lambda_min, seconds = run_gtsam(problem, start)
-        p = None
+        p, levels = None, ()
     else:
         options = _start(method, start, seed)
         if method == "BD":
             options["time_limit"] = time_limit
         result = solve(problem, method=method, **options)
         lambda_min, seconds, p = result.lambda_min, result.timings["total"], result.p
+        levels = tuple((r.p, r.cost, r.lambda_min) for r in result.levels)
     return Trial(seed=seed, method=method, cost=result.cost, optimum=optimum,
                  lambda_min=lambda_min, certified=result.certified, status=result.status.name,
-                 seconds=seconds, p=p, **ids)
+                 seconds=seconds, p=p, levels=levels, **ids)
 
 
 # ---------------------------------------------------------------------------- protocols

@@ -16,8 +16,9 @@ def _pyplot():
     return plt
 
 
-def staircase_figure(result, path) -> Path:
-    """Cost f(S) and lambda_min per level of ``result`` (one panel each), saved to ``path``."""
+def staircase_figure(result, path, title: str | None = None) -> Path:
+    """Cost f(S) and lambda_min per level of ``result`` (one panel each), saved to ``path``;
+    the title is ``title`` (default: the method) and the status."""
     plt = _pyplot()
     levels = result.levels
     p = [level.p for level in levels]
@@ -34,7 +35,7 @@ def staircase_figure(result, path) -> Path:
     bottom.set_xlabel("level p")
     bottom.set_ylabel("eigenvalue")
     bottom.legend()
-    figure.suptitle(f"{result.method}: {result.status.value}")
+    figure.suptitle(f"{title or result.method}: {result.status.value}")
     figure.tight_layout()
     path = Path(path)
     figure.savefig(path, dpi=100)
@@ -71,6 +72,35 @@ def table2_time_figure(rows, path) -> Path:
         axis.set_title(f"sigma = {sigma}")
     axes[0][0].set_ylabel("mean time [s]")
     axes[0][-1].legend(fontsize=7)
+    figure.tight_layout()
+    path = Path(path)
+    figure.savefig(path, dpi=100)
+    plt.close(figure)
+    return path
+
+
+def staircase_traces_figure(trials, path, title: str = "") -> Path:
+    """The staircase of each trial (:class:`shonan_gtsam.paper.Trial` with ``levels``), one
+    line per run and one colour per method: relative excess (f(S) - f*) / f* and
+    lambda_min per level p. Saved to ``path``."""
+    plt = _pyplot()
+    figure, (top, bottom) = plt.subplots(2, 1, sharex=True, figsize=(6, 5))
+    methods = list(dict.fromkeys(t.method for t in trials if t.levels))
+    for k, method in enumerate(methods):
+        for n, trial in enumerate(t for t in trials if t.method == method and t.levels):
+            p, cost, lam = zip(*trial.levels)
+            label = method if n == 0 else None
+            excess = [(c - trial.optimum) / abs(trial.optimum) for c in cost]
+            top.plot(p, excess, "o-", color=f"C{k}", alpha=0.5, label=label)
+            bottom.plot(p, lam, "o-", color=f"C{k}", alpha=0.5, label=label)
+    top.set_yscale("symlog", linthresh=1e-8)
+    top.set_ylabel("(f(S) - f*) / f*")
+    top.legend()
+    bottom.axhline(0.0, color="gray", linewidth=0.5)
+    bottom.set_yscale("symlog", linthresh=1e-12)
+    bottom.set_xlabel("level p")
+    bottom.set_ylabel("lambda_min(C)")
+    figure.suptitle(title)
     figure.tight_layout()
     path = Path(path)
     figure.savefig(path, dpi=100)

@@ -45,8 +45,9 @@ import scipy
 
 from . import __version__, datasets, paper
 from .bench import gtsam_from_problem
-from .methods import solve
+from .methods import PRESETS, solve
 from .problem import Problem
+from .staircase import certify_rotations
 
 #: Table 1's graphs, in the paper's row order.
 TABLE1_DATASETS = ["smallGrid3D", "sphere2500", "torus3D", "parking-garage", "cubicle"]
@@ -141,6 +142,7 @@ def ravess1_run(name: str) -> dict:
                 printed=paper.ravess_objective(problem, ours.rotations, norms),
                 renormalized=paper.ravess_objective(problem, ours.rotations),
                 gtsam=paper.ravess_objective(problem, R), gtsam_lambda=float(gtsam_lambda),
+                gtsam_certified=certify_rotations(problem, R, paper.GTSAM).certified,
                 gtsam_seconds=gtsam_seconds)
 
 
@@ -192,9 +194,10 @@ class Table:
         return [(self.label(row), row[index]) for row in self.rows]
 
     def markdown(self) -> str:
-        lines = [f"### {self.title}", "", "| " + " | ".join(self.header) + " |",
-                 "|" + "---|" * len(self.header)]
-        lines += ["| " + " | ".join(cell(v) for v in row) + " |" for row in self.rows]
+        def line(cells):
+            return "| " + " | ".join(text.replace("|", "\\|") for text in cells) + " |"
+        lines = [f"### {self.title}", "", line(self.header), "|" + "---|" * len(self.header)]
+        lines += [line(cell(v) for v in row) for row in self.rows]
         return "\n".join(lines + [""] + [f"- {note}" for note in self.notes])
 
     def write_csv(self, folder: Path) -> Path:
@@ -254,13 +257,14 @@ def table1_table(runs: list) -> Table:
                      published["lambda_min"], ours.lambda_min, run["gtsam_lambda"],
                      digits(f_paper, SHONAN_DIGITS), digits(f_ours),
                      digits(Problem.gtsam_cost(ours.lower_bound)),
-                     digits(Problem.gtsam_cost(theirs.cost)), same_f, slack,
+                     digits(Problem.gtsam_cost(theirs.cost)), theirs.certified, same_f, slack,
                      published["seconds_eig"], ours.timings["total"], run["gtsam_seconds"],
                      ratio(ours.timings["total"], run["gtsam_seconds"])])
     return Table(
         "shonan_table1", "Shonan Table 1: SLAM benchmarks, SA from a random point of SO(5)^n",
         ["graph", "n", "m", "p paper", "p ours", "p same", "λ_min paper", "λ_min ours",
-         "λ_min GTSAM", "f_SDP paper", "f ours", "lower bound ours", "f GTSAM", "f same",
+         "λ_min GTSAM", "f_SDP paper", "f ours", "lower bound ours", "f GTSAM",
+         "GTSAM certified", "f same",
          "½dn|λ_paper|", "time paper [s]", "time ours [s]", "time GTSAM [s]", "ours/GTSAM"],
         rows,
         ["Weights as the paper's GTSAM code read the files: κ = 1/σ² on edges with isotropic "
@@ -271,7 +275,8 @@ def table1_table(runs: list) -> Table:
          "A printed f_SDP above our certified optimum is not the SDP optimum: it is a point the "
          "paper's λ_min ≥ −1e-4 test accepted, up to ½dn|λ_min| above the optimum.",
          "GTSAM: `ShonanAveraging3.run(initial, 5, 30)` from a random start (CHOLESKY, no "
-         "Karcher prior); its f is our cost of its rotations. Paper time: the last printed "
+         "Karcher prior); its f is our cost of its rotations, `GTSAM certified` our bound's "
+         "verdict on them. Paper time: the last printed "
          "column (\"min. eig. time\"). The paper's torus row was lost in its text."],
         checks=["p same", "f same"], ratios=["ours/GTSAM"])
 
@@ -382,7 +387,8 @@ def ravess1_table(runs: list) -> Table:
                      abs(run["printed"] - published["f_star"]) <= half,
                      decimals(run["renormalized"]),
                      abs(run["renormalized"] - published["f_star"]) <= half,
-                     published["sa"][1], run["renormalized"] - run["gtsam"],
+                     published["sa"][0], run["gtsam_lambda"], published["sa"][1],
+                     run["renormalized"] - run["gtsam"], run["gtsam_certified"],
                      run["ours"].certified, published["seconds"], run["ours"].timings["total"],
                      run["gtsam_seconds"], ratio(run["ours"].timings["total"],
                                                  run["gtsam_seconds"])])
@@ -390,9 +396,9 @@ def ravess1_table(runs: list) -> Table:
         "ravess_table1", "RAveSS Table 1: f* = −(3n + 2Σtr(R̃_ij R_j R_iᵀ)), κ = 1, first "
         "measurement per pair",
         ["graph", "n", "m", "f* paper", "f* ours (as printed)", "same (as printed)",
-         "f* ours (re-normalized)", "same (re-normalized)", "δ* Shonan paper", "δ* GTSAM",
-         "certified", "time RAveSS paper [s]", "time ours [s]", "time GTSAM [s]",
-         "ours/GTSAM"],
+         "f* ours (re-normalized)", "same (re-normalized)", "|λ0| Shonan paper",
+         "λ_min GTSAM", "δ* Shonan paper", "δ* GTSAM", "GTSAM certified", "certified ours",
+         "time RAveSS paper [s]", "time ours [s]", "time GTSAM [s]", "ours/GTSAM"],
         rows,
         ["\"As printed\": measurements built from the file's quaternions without "
          "re-normalizing them, the reading that reproduces the paper's garage and cubicle "
@@ -439,11 +445,17 @@ def ravess2_table(trials) -> Table:
 
 # ---------------------------------------------------------------------------- figures
 def figures(results: dict, folder: Path) -> list[Path]:
-    """Staircase traces of the Table 1 runs and Table 2's time-vs-n curves (PNG)."""
-    from .plot import staircase_figure, table2_time_figure
+    """Staircases of the Table 1 runs (with the proven bounds) and of the App. C runs of the
+    staircase presets (one line per start), and Table 2's time-vs-n curves (PNG)."""
+    from .plot import staircase_figure, staircase_traces_figure, table2_time_figure
     folder.mkdir(parents=True, exist_ok=True)
-    paths = [staircase_figure(run["ours"], folder / f"staircase_{run['name']}.png")
+    paths = [staircase_figure(run["ours"], folder / f"table1_{run['name']}.png",
+                              title=f"Table 1, {run['name']}, SA")
              for run in results["table1"]]
+    paths += [staircase_traces_figure(
+        [t for t in trials if t.method in PRESETS], folder / f"appendix_c_{name}.png",
+        title=f"App. C protocol on {name}: every start") for name, trials in
+        results["appendix_c"].items()]
     paths.append(table2_time_figure(paper.summarize(results["table2"]),
                                     folder / "table2_time_vs_n.png"))
     return paths

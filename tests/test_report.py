@@ -55,6 +55,6 @@ def test_quick_report_end_to_end(tmp_path):
     assert (tmp_path / "figures" / "table2_time_vs_n.png").stat().st_size > 0
     assert "![table2_time_vs_n](figures/table2_time_vs_n.png)" in text
     if os.environ.get("SHONAN_GTSAM_DATA"):
-        assert (tmp_path / "figures" / "staircase_smallGrid3D.png").is_file()
+        assert (tmp_path / "figures" / "table1_smallGrid3D.png").is_file()
         row = re.search(r"\| smallGrid3D \| 125 \| 297 \| 5 \| 5 \| yes \|.*", text).group(0)
         assert "| 485.0 | 484.97607 |" in row
