@@ -93,11 +93,14 @@ def staircase_traces_figure(trials, path, title: str = "") -> Path:
             excess = [(c - trial.optimum) / abs(trial.optimum) for c in cost]
             top.plot(p, excess, "o-", color=f"C{k}", alpha=0.5, label=label)
             bottom.plot(p, lam, "o-", color=f"C{k}", alpha=0.5, label=label)
-    top.set_yscale("symlog", linthresh=1e-8)
+    from matplotlib.ticker import MaxNLocator, SymmetricalLogLocator
+    for axis, threshold in ((top, 1e-8), (bottom, 1e-12)):
+        axis.set_yscale("symlog", linthresh=threshold)
+        axis.yaxis.set_major_locator(SymmetricalLogLocator(linthresh=threshold, base=1e4))
+        axis.axhline(0.0, color="gray", linewidth=0.5)
     top.set_ylabel("(f(S) - f*) / f*")
     top.legend()
-    bottom.axhline(0.0, color="gray", linewidth=0.5)
-    bottom.set_yscale("symlog", linthresh=1e-12)
+    bottom.xaxis.set_major_locator(MaxNLocator(integer=True))
     bottom.set_xlabel("level p")
     bottom.set_ylabel("lambda_min(C)")
     figure.suptitle(title)
