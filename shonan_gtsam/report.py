@@ -474,7 +474,8 @@ def environment(command: str, workers: str) -> list[str]:
             f"- Machine: {machine} ({platform.system()} {platform.release()})",
             f"- Python {platform.python_version()}, shonan_gtsam {__version__}, gtsam "
             f"{metadata.version('gtsam')}, numpy {np.__version__}, scipy {scipy.__version__}",
-            f"- Command: `{command}` ({workers})"]
+            f"- Command: `{command}` ({workers}), with {datasets.ENV_VAR}="
+            f"{os.environ.get(datasets.ENV_VAR, '(unset)')}"]
 
 
 def headline(tables: dict) -> list[str]:
@@ -516,6 +517,9 @@ def render(tables: dict, results: dict, environment_lines: list, seconds: float,
     """The whole Markdown report."""
     parts = ["# Reproduction of the Shonan and RAveSS papers' results", "",
              *environment_lines, f"- Wall time: {seconds:.0f} s", "", "## Headline", "",
+             "Each yes/**no** cell is a reproduction check of a published number or claim; the "
+             "notes under each table say why a row does not reproduce. Time ratios are ours "
+             "over GTSAM's, measured one after the other in the same process.", "",
              *headline(tables), ""]
     if results["missing"]:
         parts += [f"Not found locally (skipped): {', '.join(results['missing'])}.", ""]
