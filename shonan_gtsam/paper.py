@@ -37,8 +37,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import io
-from .gtsam_peer import gtsam_from_problem
-from .graph import rotations_to_values
+from .certificate import certificate_matrix, certify, lambda_blocks
+from .gtsam_peer import gtsam_from_problem, gtsam_staircase
 from .methods import PRESETS, solve
 from .problem import Problem, duplicate_mask
 from .result import Result
@@ -272,9 +272,10 @@ class Trial:
     ``dataset`` is None for the synthetic cycles (then ``sigma`` is their noise level) and
     the registry name of a graph otherwise (then ``sigma`` is None). ``lambda_min`` is the
     method's own estimate at its last level (GTSAM's for GTSAM); ``certified`` is our proven
-    bound's verdict on the returned rotations; ``p`` the terminal level (None for GTSAM,
-    which does not report it); ``levels`` the staircase trace, (p, f(S), lambda_min) per
-    level (a baseline's single certificate at p = d; empty for GTSAM).
+    bound's verdict on the returned rotations; ``p`` the terminal level; ``levels`` the
+    staircase trace, (p, f(S), lambda_min) per level (a baseline's single certificate at
+    p = d; empty for GTSAM); ``lambda_checked`` (GTSAM only) :func:`lifted_lambda` of its
+    last lifted point, below -1e-4 where GTSAM's own lambda_min test passed wrongly.
     """
 
     n: int
@@ -290,6 +291,14 @@ class Trial:
     p: int | None = None
     dataset: str | None = None
     levels: tuple = ()
+    lambda_checked: float | None = None
+
+    @property
+    def false_certificate(self) -> bool:
+        """The method's lambda_min passed the paper's test, but lambda_checked proves its
+        lifted point has an eigenvalue below -1e-4 (GTSAM only)."""
+        return (self.lambda_checked is not None and self.lambda_min >= SUCCESS_LAMBDA
+                and self.lambda_checked < SUCCESS_LAMBDA)
 
     @property
     def error(self) -> float:
@@ -350,22 +359,35 @@ def ravess_objective(problem: Problem, R: np.ndarray, norms: np.ndarray | None =
 
 # ---------------------------------------------------------------------------- solvers
 def run_gtsam(problem: Problem, init: np.ndarray, *, p_min: int = P_MIN, p_max: int = 30,
-              rtol: float = 1e-6, atol: float = 1e-10) -> tuple[Result, float, float]:
+              rtol: float = 1e-6, atol: float = 1e-10) -> tuple[Result, float, float, int, float]:
     """GTSAM 4.3's ``ShonanAveraging3.run(initial, p_min, p_max)`` from rotations ``init``
-    (GTSAM lifts them to SO(p_min)), in :func:`shonan_gtsam.gtsam_peer.gtsam_parameters`.
+    (GTSAM lifts them to SO(p_min)), in :func:`shonan_gtsam.gtsam_peer.gtsam_parameters`,
+    through :func:`~shonan_gtsam.gtsam_peer.gtsam_staircase` (the same calls as ``run``).
 
-    Returns (result, lambda_min, seconds): the rotations certified as every method's are
-    (:func:`certify_rotations`), the lambda_min GTSAM reports at its last level, and the time
-    of ``run`` alone (its own eigenvalue test included; building the object excluded, as
-    reading the problem is for ours).
+    Returns (result, lambda_min, seconds, p, lambda_checked): the rotations certified as every
+    method's are (:func:`certify_rotations`), the lambda_min GTSAM reports at its last level
+    p, the time of its staircase alone (its own eigenvalue test included; building the object
+    excluded, as reading the problem is for ours), and :func:`lifted_lambda` of its last
+    lifted point.
     """
     shonan = gtsam_from_problem(problem)
-    initial = rotations_to_values(np.arange(problem.n), init)
     start = time.perf_counter()
-    values, lambda_min = shonan.run(initial, p_min, p_max)
+    run = gtsam_staircase(shonan, init, p_min, p_max)
     seconds = time.perf_counter() - start
-    R = np.array([values.atRot3(k).matrix() for k in range(problem.n)])
-    return certify_rotations(problem, R, GTSAM, rtol=rtol, atol=atol), float(lambda_min), seconds
+    R = np.array([run.values.atRot3(k).matrix() for k in range(problem.n)])
+    return (certify_rotations(problem, R, GTSAM, rtol=rtol, atol=atol), run.lambda_min,
+            seconds, run.p, lifted_lambda(problem, run.lifted))
+
+
+def lifted_lambda(problem: Problem, S: np.ndarray) -> float:
+    """An upper bound on lambda_min(C(S)) of a lifted point S (n, p, d) (Shonan eq. 21): the
+    Rayleigh quotient v^T C v / v^T v of our certificate's eigenvector. A value below -1e-4
+    proves that an eigenvalue test passing S at that threshold was wrong."""
+    L = problem.laplacian()
+    C = certificate_matrix(L, lambda_blocks(problem, S, L))
+    v = certify(problem, S, slack=-SUCCESS_LAMBDA * problem.d * problem.n, L=L).eigenvector
+    v = v.ravel()
+    return float(v @ (C @ v) / (v @ v))
 
 
 def _start(method: str, start: np.ndarray, seed: int) -> dict:
@@ -382,9 +404,10 @@ def run_method(problem: Problem, method: str, start: np.ndarray, seed: int, opti
     """One method (a solve() method or :data:`GTSAM`) from the trial's start, as a Trial
     against the optimal cost ``optimum``; ``ids`` are the Trial's n, sigma and dataset."""
     if method == GTSAM:
-        result, lambda_min, seconds = run_gtsam(problem, start)
-        p, levels = None, ()
+        result, lambda_min, seconds, p, lambda_checked = run_gtsam(problem, start)
+        levels = ()
     else:
+        lambda_checked = None
         options = _start(method, start, seed)
         if method == "BD":
             options["time_limit"] = time_limit
@@ -393,7 +416,7 @@ def run_method(problem: Problem, method: str, start: np.ndarray, seed: int, opti
         levels = tuple((r.p, r.cost, r.lambda_min) for r in result.levels)
     return Trial(seed=seed, method=method, cost=result.cost, optimum=optimum,
                  lambda_min=lambda_min, certified=result.certified, status=result.status.name,
-                 seconds=seconds, p=p, levels=levels, **ids)
+                 seconds=seconds, p=p, levels=levels, lambda_checked=lambda_checked, **ids)
 
 
 # ---------------------------------------------------------------------------- protocols
@@ -432,7 +455,7 @@ def summarize(trials: list[Trial]) -> list[dict]:
     """Per (dataset, n, sigma, method): relative error (%) and time averaged over the
     successful runs (the paper prints nan for both at 0% success, so it averaged over
     successes), the min and max time over successes (App. C), the time over all runs,
-    success and certified fractions, runs, and the Shonan paper's Table 2 (error %, time,
+    success, certified and false-certificate fractions, runs, and the Shonan paper's Table 2 (error %, time,
     success %) where it has the row."""
     groups: dict = {}
     for trial in trials:
@@ -449,5 +472,7 @@ def summarize(trials: list[Trial]) -> list[dict]:
                          seconds_all=float(np.mean([t.seconds for t in group])),
                          success=len(good) / len(group),
                          certified=float(np.mean([t.certified for t in group])),
+                         false_certificates=float(np.mean([t.false_certificate
+                                                           for t in group])),
                          paper=None if dataset else SHONAN_TABLE2.get((n, sigma), {}).get(method)))
     return rows

@@ -57,7 +57,7 @@ def table2_time_figure(rows, path) -> Path:
         for k, method in enumerate(methods):
             ours = sorted((r["n"], r["seconds_all"]) for r in rows
                           if r["sigma"] == sigma and r["method"] == method)
-            line, = axis.plot(*zip(*ours), "o-", color=f"C{k}", label=f"{method} (ours)")
+            line, = axis.plot(*zip(*ours), "o-", color=f"C{k}", label=f"{method} (this run)")
             published = sorted((n, row[method][1]) for (n, s), row in SHONAN_TABLE2.items()
                                if s == sigma and method in row and row[method][1] is not None)
             if published:

@@ -60,6 +60,10 @@ TABLE2_METHODS = ["SA", "LM", "BD", "C-RAveSS", paper.GTSAM]
 ON_PAR = 1.25
 #: |lambda_0| "at machine precision" (RAveSS Table 2 prints 1e-15, its solver's tolerance).
 MACHINE_LAMBDA = 1e-12
+#: How GTSAM's lambda_min is checked (report notes).
+CHECKED = ("the Rayleigh quotient of our certificate's eigenvector there, "
+           "`paper.lifted_lambda`; below −1e-4 it proves that GTSAM's own eigenvalue test "
+           "passed a point that is not optimal")
 #: Half a unit of the last printed digit: Shonan Table 1 prints 4 significant digits,
 #: RAveSS Table 1 three decimals.
 SHONAN_DIGITS, RAVESS_DECIMALS = 4, 3
@@ -123,10 +127,11 @@ def table1_run(name: str) -> dict:
     """Shonan Table 1 on one graph: ours (SA, random, seed 0) and GTSAM from random_start(0)."""
     problem = paper.table1_problem(local_file(name))
     ours = solve(problem, method="SA", init="random", seed=0)
-    gtsam_result, gtsam_lambda, gtsam_seconds = paper.run_gtsam(
+    gtsam_result, gtsam_lambda, gtsam_seconds, _, gtsam_checked = paper.run_gtsam(
         problem, paper.random_start(problem.n, 0))
     return dict(name=name, n=problem.n, m=problem.m, d=problem.d, ours=ours,
-                gtsam=gtsam_result, gtsam_lambda=gtsam_lambda, gtsam_seconds=gtsam_seconds)
+                gtsam=gtsam_result, gtsam_lambda=gtsam_lambda, gtsam_checked=gtsam_checked,
+                gtsam_seconds=gtsam_seconds)
 
 
 def ravess1_run(name: str) -> dict:
@@ -255,7 +260,7 @@ def table1_table(runs: list) -> Table:
         rows.append([run["name"], run["n"], run["m"], published["p"], ours.p,
                      None if published["p"] is None else published["p"] == ours.p,
                      published["lambda_min"], ours.lambda_min, run["gtsam_lambda"],
-                     digits(f_paper, SHONAN_DIGITS), digits(f_ours),
+                     run["gtsam_checked"], digits(f_paper, SHONAN_DIGITS), digits(f_ours),
                      digits(Problem.gtsam_cost(ours.lower_bound)),
                      digits(Problem.gtsam_cost(theirs.cost)), theirs.certified, same_f, slack,
                      published["seconds_eig"], ours.timings["total"], run["gtsam_seconds"],
@@ -263,7 +268,7 @@ def table1_table(runs: list) -> Table:
     return Table(
         "shonan_table1", "Shonan Table 1: SLAM benchmarks, SA from a random point of SO(5)^n",
         ["graph", "n", "m", "p paper", "p ours", "p same", "λ_min paper", "λ_min ours",
-         "λ_min GTSAM", "f_SDP paper", "f ours", "lower bound ours", "f GTSAM",
+         "λ_min GTSAM", "λ_min GTSAM checked", "f_SDP paper", "f ours", "lower bound ours", "f GTSAM",
          "GTSAM certified", "f same",
          "½dn|λ_paper|", "time paper [s]", "time ours [s]", "time GTSAM [s]", "ours/GTSAM"],
         rows,
@@ -276,8 +281,9 @@ def table1_table(runs: list) -> Table:
          "paper's λ_min ≥ −1e-4 test accepted, up to ½dn|λ_min| above the optimum.",
          "GTSAM: `ShonanAveraging3.run(initial, 5, 30)` from a random start (CHOLESKY, no "
          "Karcher prior); its f is our cost of its rotations, `GTSAM certified` our bound's "
-         "verdict on them. Paper time: the last printed "
-         "column (\"min. eig. time\"). The paper's torus row was lost in its text."],
+         "verdict on them, `λ_min GTSAM checked` an upper bound on the true λ_min at its last "
+         "lifted point (" + CHECKED + "). Paper time: the last printed column (\"min. eig. "
+         "time\"). The paper's torus row was lost in its text."],
         checks=["p same", "f same"], ratios=["ours/GTSAM"])
 
 
@@ -299,20 +305,23 @@ def table2_table(trials) -> Table:
             error, seconds, success = methods.get(method, (None, None, None))
             rows.append([n, sigma, method, error, seconds, success, r["error"],
                          r["seconds"], r["seconds_all"], 100 * r["success"],
-                         100 * r["certified"], r["runs"],
-                         ratio(r["seconds_all"], gtsam_time) if method == "SA" else None])
+                         100 * r["certified"],
+                         100 * r["false_certificates"] if method == paper.GTSAM else None,
+                         r["runs"], ratio(r["seconds_all"], gtsam_time) if method == "SA" else None])
     return Table(
         "shonan_table2", "Shonan Table 2: cycle graphs, random initialization",
         ["n", "σ", "method", "error % paper", "time paper [s]", "success % paper",
          "error % ours", "time ours (successes) [s]", "time ours (all) [s]", "success % ours",
-         "certified % ours", "runs", "SA/GTSAM time"],
+         "certified % ours", "false λ test %", "runs", "SA/GTSAM time"],
         rows,
         ["Success: λ_min ≥ −1e-4 or within 5% of the optimum (Sec. 5.2; the optimum is "
          "C-RAveSS's certified closed form); error and time averaged over the successful runs, "
          "as the paper (nan at 0%). GTSAM's λ_min is its own; `certified` is our bound's "
-         "verdict on each method's rotations. GTSAM passes the paper's test on runs whose "
-         "rounded rotations cost many times the optimum (its error column): its λ_min "
-         "certifies its lifted solution, not the rotations it returns.",
+         "verdict on each method's rotations.",
+         "GTSAM passes the paper's test on runs whose rotations cost many times the optimum "
+         "(its error column): there its eigenvalue solver missed the negative eigenvalue. "
+         "`false λ test %` counts the runs where it reported λ_min ≥ −1e-4 at a lifted point "
+         "whose λ_min is proven below −1e-4 (" + CHECKED + ").",
          "BD stops at the time limit (a lower bound on its time then)."],
         ratios=["SA/GTSAM time"], keys=3)
 
@@ -345,13 +354,14 @@ def appendix_c_table(results: dict) -> Table:
         for method, r in summary.items():
             rows.append([name, method, r["runs"], r["error"], r["seconds_min"], r["seconds"],
                          r["seconds_max"], 100 * r["success"], 100 * r["certified"],
+                         100 * r["false_certificates"] if method == paper.GTSAM else None,
                          ratio(r["seconds_all"], gtsam_time) if method == "SA" else None,
                          sl_sa if method == "SL" else None,
                          sl_sa <= ON_PAR if method == "SL" else None])
     return Table(
         "shonan_appendix_c", "Shonan App. C protocol (Tables 4-7) on the SLAM graphs at hand",
         ["graph", "method", "runs", "error %", "min [s]", "avg [s]", "max [s]", "success %",
-         "certified %", "SA/GTSAM time", "SL/SA time", f"SL on par (≤ {ON_PAR})"],
+         "certified %", "false λ test %", "SA/GTSAM time", "SL/SA time", f"SL on par (≤ {ON_PAR})"],
         rows, [*yfcc_notes(), "Starts: Haar-random at p_min for the presets (SL and S3 at "
                "p = 3), random rotations lifted by GTSAM for GTSAM; times over successful runs "
                "(min/avg/max), the ratios over all runs."],
