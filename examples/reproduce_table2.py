@@ -5,7 +5,7 @@
 For each size n and noise sigma, each method runs from the paper's random start on the same
 seeded problems; a run succeeds when lambda_min >= -1e-4 or its cost is within 5% of the
 optimum (the paper's test), here the closed-form C-RAveSS optimum. The full table, with
-the paper's numbers and GTSAM beside ours, is ``python -m shonan_gtsam.bench table2``.
+the paper's numbers and GTSAM beside ours, is ``shonan bench paper``.
 """
 import argparse
 

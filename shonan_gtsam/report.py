@@ -135,15 +135,19 @@ def table1_run(name: str) -> dict:
 
 
 def ravess1_run(name: str) -> dict:
-    """RAveSS Table 1 on one graph: our default solve and GTSAM's run(3, 30) (FAST-Sync)."""
+    """RAveSS Table 1 on one graph: our default solve, our RAveSS (primal-dual) and GTSAM's
+    run(3, 30) (FAST-Sync)."""
     problem, norms = paper.ravess_problem(local_file(name))
     ours = solve(problem)
+    ravess = solve(problem, method="RAveSS")
     shonan = gtsam_from_problem(problem)
     start = time.perf_counter()
     values, gtsam_lambda = shonan.run(problem.d, 30)
     gtsam_seconds = time.perf_counter() - start
     R = np.array([values.atRot3(k).matrix() for k in range(problem.n)])
-    return dict(name=name, n=problem.n, m=problem.m, ours=ours,
+    return dict(name=name, n=problem.n, m=problem.m, ours=ours, ravess=ravess,
+                ravess_delta=paper.ravess_objective(problem, ours.rotations)
+                - paper.ravess_objective(problem, ravess.rotations),
                 printed=paper.ravess_objective(problem, ours.rotations, norms),
                 renormalized=paper.ravess_objective(problem, ours.rotations),
                 gtsam=paper.ravess_objective(problem, R), gtsam_lambda=float(gtsam_lambda),
@@ -399,24 +403,29 @@ def ravess1_table(runs: list) -> Table:
                      abs(run["renormalized"] - published["f_star"]) <= half,
                      published["sa"][0], run["gtsam_lambda"], published["sa"][1],
                      run["renormalized"] - run["gtsam"], run["gtsam_certified"],
-                     run["ours"].certified, published["seconds"], run["ours"].timings["total"],
-                     run["gtsam_seconds"], ratio(run["ours"].timings["total"],
-                                                 run["gtsam_seconds"])])
+                     run["ours"].certified, run["ravess_delta"], run["ravess"].certified,
+                     published["seconds"], run["ours"].timings["total"],
+                     run["ravess"].timings["total"], run["gtsam_seconds"],
+                     ratio(run["ours"].timings["total"], run["gtsam_seconds"]),
+                     ratio(run["ravess"].timings["total"], run["gtsam_seconds"])])
     return Table(
         "ravess_table1", "RAveSS Table 1: f* = −(3n + 2Σtr(R̃_ij R_j R_iᵀ)), κ = 1, first "
         "measurement per pair",
         ["graph", "n", "m", "f* paper", "f* ours (as printed)", "same (as printed)",
          "f* ours (re-normalized)", "same (re-normalized)", "|λ0| Shonan paper",
          "λ_min GTSAM", "δ* Shonan paper", "δ* GTSAM", "GTSAM certified", "certified ours",
-         "time RAveSS paper [s]", "time ours [s]", "time GTSAM [s]", "ours/GTSAM"],
+         "δ* RAveSS ours", "RAveSS ours certified", "time RAveSS paper [s]", "time ours [s]",
+         "time RAveSS ours [s]", "time GTSAM [s]", "ours/GTSAM", "RAveSS ours/GTSAM"],
         rows,
         ["\"As printed\": measurements built from the file's quaternions without "
          "re-normalizing them, the reading that reproduces the paper's garage and cubicle "
          "values; re-normalized is how this package and GTSAM read a file.",
-         "Ours: the default solve (SL, spectral start); GTSAM: `run(3, 30)` (FAST-Sync "
-         "start). δ* = f*(ours) − f(GTSAM's rotations), re-normalized reading (the paper's "
+         "Ours: the default solve (SL, spectral start); RAveSS ours: `method=\"RAveSS\"` "
+         "(Alg. 1, primal-dual, certified by the same bound); GTSAM: `run(3, 30)` (FAST-Sync "
+         "start). δ* = f*(ours) − f(their rotations), re-normalized reading (the paper's "
          "δ* for Shonan is an order of magnitude)."],
-        checks=["same (as printed)", "same (re-normalized)"], ratios=["ours/GTSAM"])
+        checks=["same (as printed)", "same (re-normalized)"],
+        ratios=["ours/GTSAM", "RAveSS ours/GTSAM"])
 
 
 def ravess2_table(trials) -> Table:

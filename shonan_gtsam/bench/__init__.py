@@ -1,8 +1,9 @@
 """Benchmarks (not tests): ``python -m shonan_gtsam.bench SUITE``.
 
-SUITE is one of core (the default), factor, averaging, posegraph, table2, and
-``paper [...]``: the papers' tables regenerated side by side with GTSAM
-(:mod:`shonan_gtsam.report`; ``paper --help`` for its options).
+SUITE is one of core (the default), factor, averaging, posegraph, and ``paper [...]``: the
+papers' tables (both Table 2s, Shonan Table 1 and App. C, RAveSS Table 1) regenerated side by
+side with the published values and GTSAM (:mod:`shonan_gtsam.report`; ``paper --help`` for
+its options).
 
 ``core``: on gtsam's bundled sphere2500 and pose3example-grid, our default solve (SL,
 spectral init) and a random-init SA solve against ``gtsam.ShonanAveraging3`` in the same
@@ -30,11 +31,6 @@ key at the identity. Two models of each file: its own information matrices
 where the final poses are also evaluated in SE-Sync's objective F and compared with SE-Sync's
 optimum F*, bracketed by minimizing F itself from the best final poses (``refine``) and
 certifying the result (SE-Sync's certificate, Lanczos lambda_min). One run per cell.
-
-``table2``: Shonan Table 2 (SA, SL, LM, BD and ``gtsam.ShonanAveraging3`` on the papers'
-cycle graphs, ``--seeds`` random starts per cell) and RAveSS Table 2 (C-RAveSS, SA, BD) beside
-the published numbers (:mod:`shonan_gtsam.paper`), then RAveSS, SL and GTSAM's fastest Shonan
-on the SE-Sync graphs found locally (unit weights, one measurement per pair, as RAveSS Table 1).
 """
 from __future__ import annotations
 
@@ -46,11 +42,9 @@ from ..gtsam_peer import gtsam_fast
 from .common import median_time
 from .core import bench_core, bench_factor, print_core
 from .posegraph import bench_posegraph, gtsam_lm, odometry
-from .table2 import bench_table2, print_table2
 
 __all__ = ["main", "bench_core", "bench_factor", "bench_single_means", "bench_multiple",
-           "bench_posegraph", "bench_table2", "gtsam_fast", "gtsam_lm", "median_time",
-           "odometry", "print_table2"]
+           "bench_posegraph", "gtsam_fast", "gtsam_lm", "median_time", "odometry"]
 
 
 def main(argv=None) -> None:
@@ -62,15 +56,9 @@ def main(argv=None) -> None:
     parser = argparse.ArgumentParser(prog="python -m shonan_gtsam.bench", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("suite", nargs="?", default="core",
-                        choices=["core", "factor", "averaging", "posegraph", "table2", "paper"])
+                        choices=["core", "factor", "averaging", "posegraph", "paper"])
     parser.add_argument("--repeats", type=int, default=3)
-    parser.add_argument("--seeds", type=int, default=5, help="table2: trials per cell")
-    parser.add_argument("--bd-time-limit", type=float, default=10.0,
-                        help="table2: seconds before BD is stopped (reported as TIME_LIMIT)")
     args = parser.parse_args(argv)
-    if args.suite == "table2":
-        print_table2(bench_table2(args.seeds, args.bd_time_limit))
-        return
     if args.suite == "averaging":
         n = 100_000
         print_averaging(bench_single_means(n, args.repeats), bench_multiple(), n, args.repeats)
