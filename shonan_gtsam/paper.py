@@ -455,8 +455,8 @@ def summarize(trials: list[Trial]) -> list[dict]:
     """Per (dataset, n, sigma, method): relative error (%) and time averaged over the
     successful runs (the paper prints nan for both at 0% success, so it averaged over
     successes), the min and max time over successes (App. C), the time over all runs,
-    success, certified and false-certificate fractions, runs, and the Shonan paper's Table 2 (error %, time,
-    success %) where it has the row."""
+    success, certified and false-certificate fractions, runs, and the Shonan paper's Table 2
+    (error %, time, success %) where it has the row."""
     groups: dict = {}
     for trial in trials:
         groups.setdefault((trial.dataset, trial.n, trial.sigma, trial.method), []).append(trial)

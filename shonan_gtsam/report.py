@@ -272,8 +272,8 @@ def table1_table(runs: list) -> Table:
     return Table(
         "shonan_table1", "Shonan Table 1: SLAM benchmarks, SA from a random point of SO(5)^n",
         ["graph", "n", "m", "p paper", "p ours", "p same", "λ_min paper", "λ_min ours",
-         "λ_min GTSAM", "λ_min GTSAM checked", "f_SDP paper", "f ours", "lower bound ours", "f GTSAM",
-         "GTSAM certified", "f same",
+         "λ_min GTSAM", "λ_min GTSAM checked", "f_SDP paper", "f ours", "lower bound ours",
+         "f GTSAM", "GTSAM certified", "f same",
          "½dn|λ_paper|", "time paper [s]", "time ours [s]", "time GTSAM [s]", "ours/GTSAM"],
         rows,
         ["Weights as the paper's GTSAM code read the files: κ = 1/σ² on edges with isotropic "
@@ -311,7 +311,8 @@ def table2_table(trials) -> Table:
                          r["seconds"], r["seconds_all"], 100 * r["success"],
                          100 * r["certified"],
                          100 * r["false_certificates"] if method == paper.GTSAM else None,
-                         r["runs"], ratio(r["seconds_all"], gtsam_time) if method == "SA" else None])
+                         r["runs"],
+                         ratio(r["seconds_all"], gtsam_time) if method == "SA" else None])
     return Table(
         "shonan_table2", "Shonan Table 2: cycle graphs, random initialization",
         ["n", "σ", "method", "error % paper", "time paper [s]", "success % paper",
@@ -365,7 +366,8 @@ def appendix_c_table(results: dict) -> Table:
     return Table(
         "shonan_appendix_c", "Shonan App. C protocol (Tables 4-7) on the SLAM graphs at hand",
         ["graph", "method", "runs", "error %", "min [s]", "avg [s]", "max [s]", "success %",
-         "certified %", "false λ test %", "SA/GTSAM time", "SL/SA time", f"SL on par (≤ {ON_PAR})"],
+         "certified %", "false λ test %", "SA/GTSAM time", "SL/SA time",
+         f"SL on par (≤ {ON_PAR})"],
         rows, [*yfcc_notes(), "Starts: Haar-random at p_min for the presets (SL and S3 at "
                "p = 3), random rotations lifted by GTSAM for GTSAM; times over successful runs "
                "(min/avg/max), the ratios over all runs."],
