@@ -23,16 +23,14 @@ def gtsam_fast(path) -> gtsam.ShonanAveraging3:
     return gtsam.ShonanAveraging3(path, gtsam_parameters())
 
 
-def gtsam_from_problem(problem: Problem, parameters=None) -> gtsam.ShonanAveraging3:
+def gtsam_from_problem(problem: Problem) -> gtsam.ShonanAveraging3:
     """``gtsam.ShonanAveraging3`` of a problem's measurements, keys 0..n-1 (GTSAM requires
-    them), isotropic noise of precision kappa (d = 3 only); ``parameters`` default to
-    :func:`gtsam_parameters` (pass ``gtsam.ShonanAveragingParameters3()`` for GTSAM's)."""
+    them), isotropic noise of precision kappa (d = 3 only), in :func:`gtsam_parameters`."""
     measurements = gtsam.BinaryMeasurementsRot3()
     for (i, j), R, kappa in zip(problem.edges.tolist(), problem.rotations, problem.weights):
         measurements.append(gtsam.BinaryMeasurementRot3(
             i, j, gtsam.Rot3(R), gtsam.noiseModel.Isotropic.Precision(3, float(kappa))))
-    return gtsam.ShonanAveraging3(measurements,
-                                  gtsam_parameters() if parameters is None else parameters)
+    return gtsam.ShonanAveraging3(measurements, gtsam_parameters())
 
 
 @dataclass

@@ -47,9 +47,10 @@ def solve_primal_dual(problem: Problem, *, eps: float = 1e-12, max_iterations: i
                       time_limit: float = 60.0, rtol: float = 1e-6, atol: float = 1e-10):
     """RAveSS (Alg. 1) until the d lowest |eigenvalues| of Lambda - R~ are below
     eps mean(diag L) (the paper: 1e-15 with unit weights), ``max_iterations`` or
-    ``time_limit``; then certified like every method: running out of time is ``Status.TIME_LIMIT``; RAveSS has no optimality guarantee,
-    and a fixed point that is not optimal (seen on cycle graphs, where the spectral start
-    sits in the basin of a non-optimal "winding" solution) comes back ``SUBOPTIMAL``."""
+    ``time_limit``; then certified like every method: running out of time is
+    ``Status.TIME_LIMIT``; RAveSS has no optimality guarantee, and a fixed point that is not
+    optimal (seen on cycle graphs, where the spectral start sits in the basin of a
+    non-optimal "winding" solution) comes back ``SUBOPTIMAL``."""
     start = time.perf_counter()
     n, d = problem.n, problem.d
     L = problem.laplacian()
