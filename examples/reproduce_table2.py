@@ -9,7 +9,7 @@ the paper's numbers and GTSAM beside ours, is ``shonan bench paper``.
 """
 import argparse
 
-from shonan_gtsam.paper import run_trials, summarize
+from shonan_gtsam.experiments.paper import run_trials, summarize
 
 
 def main() -> None:

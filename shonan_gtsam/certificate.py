@@ -34,6 +34,7 @@ import scipy.sparse.linalg as spla
 
 from . import _core
 from .problem import Problem
+from .result import LevelRecord, Result, Status
 
 _UNIT_ROUNDOFF = np.finfo(float).eps / 2
 #: Factor by which the trial shift grows while C - sigma I is not positive definite.
@@ -191,3 +192,45 @@ def certify(problem: Problem, S: np.ndarray, *, slack: float, L: sp.spmatrix | N
                        eigenvector=v.reshape(n, d), residual=residual, converged=converged,
                        lambda_lower=sigma - margin, psd_within_slack=psd_within_slack,
                        seconds=time.perf_counter() - start)
+
+
+def tolerance(problem: Problem, cost: float, rtol: float, atol: float) -> float:
+    """Absolute suboptimality tolerance max(rtol |f|, atol sum(kappa))."""
+    return max(rtol * abs(cost), atol * float(problem.weights.sum()))
+
+
+def solved_relaxation_status(cost: float, certificate: Certificate, tol: float) -> Status:
+    """Why a point whose C is PSD up to the tolerance is not certified: S solves the
+    relaxation, so no higher level can lower the bound. Either the rounded cost is far from
+    it (NOT_TIGHT), or the floating-point margin of the proof alone exceeds the tolerance."""
+    rounding_gap = cost - certificate.trace
+    noise = 64 * np.finfo(float).eps * abs(cost)   # f(R) - f(S) at rank d
+    return Status.NOT_TIGHT if rounding_gap > max(0.5 * tol, noise) else Status.PRECISION_LIMIT
+
+
+def certify_rotations(problem: Problem, R: np.ndarray, method: str, *, rtol: float = 1e-6,
+                      atol: float = 1e-10, timings: dict | None = None) -> Result:
+    """A Result for rotations found by any method, certified exactly as the staircase does:
+    the certificate of S = R (level p = d), bound f(R) - [tr(Lambda) + d n min(0, lambda)],
+    and the same tolerance, so that every method's result compares side by side."""
+    start = time.perf_counter()
+    cost = problem.cost(R)
+    tol = tolerance(problem, cost, rtol, atol)
+    certificate = certify(problem, R, slack=0.25 * tol)
+    lower = certificate.lower_bound(problem.d, problem.n)
+    certified = cost - lower <= tol
+    if certified:
+        status = Status.CERTIFIED
+    elif certificate.psd_within_slack:
+        status = solved_relaxation_status(cost, certificate, tol)
+    else:
+        status = Status.SUBOPTIMAL  # lambda_min(C) < 0 beyond the slack: not the optimum
+    record = LevelRecord(problem.d, 0, certificate.trace, certificate.lambda_min,
+                         certificate.lambda_lower, certificate.residual, 0.0,
+                         certificate.seconds)
+    timings = dict(timings or {})
+    timings["eig"] = time.perf_counter() - start
+    timings["total"] = timings.get("total", 0.0) + timings["eig"]
+    return Result(rotations=R, keys=problem.keys, cost=cost, lower_bound=lower,
+                  lambda_min=certificate.lambda_min, certified=certified, status=status,
+                  p=problem.d, method=method, tolerance=tol, levels=[record], timings=timings)

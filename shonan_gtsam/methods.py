@@ -2,7 +2,7 @@
 
 The Shonan presets (App. C.1) run the Riemannian staircase; the baselines (:data:`BASELINES`)
 run their own algorithm and are then certified exactly like the staircase's result
-(:func:`shonan_gtsam.staircase.certify_rotations`), so any two compare side by side.
+(:func:`shonan_gtsam.certificate.certify_rotations`), so any two compare side by side.
 """
 from __future__ import annotations
 
@@ -22,7 +22,8 @@ from .baselines.primal_dual import solve_primal_dual
 from .initialization import random_init, spectral_init
 from .problem import Problem
 from .result import Result, Status
-from .staircase import StaircaseOptions, run, tolerance
+from .certificate import tolerance
+from .staircase import StaircaseOptions, run
 
 #: method -> staircase options; p_min None means d. SA starts at p = 5, SL at p = d
 #: ("starting low"); S3/S4/S5 optimize one level only (no guarantee; the certificate is
@@ -38,7 +39,7 @@ PRESETS = {
     "SK": dict(p_min=5, p_max=30, karcher=1.0, linear_solver="woodbury"),
 }
 
-#: Methods outside the staircase, certified the same way (staircase.certify_rotations).
+#: Methods outside the staircase, certified the same way (certificate.certify_rotations).
 BASELINES = {
     "LM": solve_lm,
     "BD": solve_bcd,

@@ -45,9 +45,9 @@ def staircase_figure(result, path, title: str | None = None) -> Path:
 
 def table2_time_figure(rows, path) -> Path:
     """Mean time over all runs against n, one panel per sigma and one curve per method, from
-    :func:`shonan_gtsam.paper.summarize` rows of the Table 2 trials; the paper's times
+    :func:`shonan_gtsam.experiments.paper.summarize` rows of the Table 2 trials; the paper's times
     (Shonan Table 2, averaged over its successful runs) dashed. Saved to ``path``."""
-    from .paper import SHONAN_TABLE2
+    from .experiments.paper import SHONAN_TABLE2
     plt = _pyplot()
     sigmas = sorted({r["sigma"] for r in rows})
     methods = list(dict.fromkeys(r["method"] for r in rows))
@@ -80,7 +80,7 @@ def table2_time_figure(rows, path) -> Path:
 
 
 def staircase_traces_figure(trials, path, title: str = "") -> Path:
-    """The staircase of each trial (:class:`shonan_gtsam.paper.Trial` with ``levels``), one
+    """The staircase of each trial (:class:`shonan_gtsam.experiments.paper.Trial` with ``levels``), one
     line per run and one colour per method: relative excess (f(S) - f*) / f* and
     lambda_min per level p. Saved to ``path``."""
     plt = _pyplot()

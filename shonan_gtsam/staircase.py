@@ -16,7 +16,7 @@ import gtsam
 import numpy as np
 
 from . import so
-from .certificate import Certificate, certify
+from .certificate import Certificate, certify, solved_relaxation_status, tolerance
 from .factors import KarcherMeanPrior, SharedPoint, build_graph, second_order_blocks
 from .graph import son_from_values, son_to_values
 from .lm import LMSettings, levenberg_marquardt
@@ -63,11 +63,6 @@ class StaircaseOptions:
     refine_relative_tol: float = 1e-13
     newton: bool = True
     progress: object = None   # callable(LevelRecord) after each level, or None
-
-
-def tolerance(problem: Problem, cost: float, rtol: float, atol: float) -> float:
-    """Absolute suboptimality tolerance max(rtol |f|, atol sum(kappa))."""
-    return max(rtol * abs(cost), atol * float(problem.weights.sum()))
 
 
 def optimize_at(problem: Problem, Q: np.ndarray, options: StaircaseOptions,
@@ -187,15 +182,6 @@ def _solve_level(problem: Problem, Q: np.ndarray, options: StaircaseOptions, L,
     return _Level(Q, R, cost, certificate, record)
 
 
-def _solved_relaxation_status(cost: float, certificate: Certificate, tol: float) -> Status:
-    """Why a point whose C is PSD up to the tolerance is not certified: S solves the
-    relaxation, so no higher level can lower the bound. Either the rounded cost is far from
-    it (NOT_TIGHT), or the floating-point margin of the proof alone exceeds the tolerance."""
-    rounding_gap = cost - certificate.trace
-    noise = 64 * np.finfo(float).eps * abs(cost)   # f(R) - f(S) at rank d
-    return Status.NOT_TIGHT if rounding_gap > max(0.5 * tol, noise) else Status.PRECISION_LIMIT
-
-
 def run(problem: Problem, Q0: np.ndarray, options: StaircaseOptions, method: str = "") -> Result:
     """Shonan Algorithm 2 from Q0 (n, p_min, p_min).
 
@@ -233,7 +219,7 @@ def run(problem: Problem, Q0: np.ndarray, options: StaircaseOptions, method: str
         if certified:
             status = Status.CERTIFIED
         elif certificate.psd_within_slack:
-            status = _solved_relaxation_status(level.cost, certificate, tol)
+            status = solved_relaxation_status(level.cost, certificate, tol)
         elif Q.shape[-1] >= options.p_max:
             status = Status.MAX_RANK
         elif not certificate.converged:
@@ -255,31 +241,3 @@ def run(problem: Problem, Q0: np.ndarray, options: StaircaseOptions, method: str
                   status=status, p=levels[-1].p, method=method,
                   tolerance=tolerance(problem, best_cost, options.rtol, options.atol),
                   levels=levels, timings=timings)
-
-
-def certify_rotations(problem: Problem, R: np.ndarray, method: str, *, rtol: float = 1e-6,
-                      atol: float = 1e-10, timings: dict | None = None) -> Result:
-    """A Result for rotations found by any method, certified exactly as the staircase does:
-    the certificate of S = R (level p = d), bound f(R) - [tr(Lambda) + d n min(0, lambda)],
-    and the same tolerance, so that every method's result compares side by side."""
-    start = time.perf_counter()
-    cost = problem.cost(R)
-    tol = tolerance(problem, cost, rtol, atol)
-    certificate = certify(problem, R, slack=0.25 * tol)
-    lower = certificate.lower_bound(problem.d, problem.n)
-    certified = cost - lower <= tol
-    if certified:
-        status = Status.CERTIFIED
-    elif certificate.psd_within_slack:
-        status = _solved_relaxation_status(cost, certificate, tol)
-    else:
-        status = Status.SUBOPTIMAL  # lambda_min(C) < 0 beyond the slack: not the optimum
-    record = LevelRecord(problem.d, 0, certificate.trace, certificate.lambda_min,
-                         certificate.lambda_lower, certificate.residual, 0.0,
-                         certificate.seconds)
-    timings = dict(timings or {})
-    timings["eig"] = time.perf_counter() - start
-    timings["total"] = timings.get("total", 0.0) + timings["eig"]
-    return Result(rotations=R, keys=problem.keys, cost=cost, lower_bound=lower,
-                  lambda_min=certificate.lambda_min, certified=certified, status=status,
-                  p=problem.d, method=method, tolerance=tol, levels=[record], timings=timings)

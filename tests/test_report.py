@@ -1,4 +1,4 @@
-"""``shonan bench paper`` (shonan_gtsam.report): the report's tables and files, and trials
+"""``shonan bench paper`` (shonan_gtsam.experiments.report): the report's tables and files, and trials
 through Dask identical to the serial run."""
 import csv
 import os
@@ -9,7 +9,7 @@ from dataclasses import astuple, replace
 
 import pytest
 
-from shonan_gtsam import paper, report
+from shonan_gtsam.experiments import paper, report
 
 
 def test_dask_cluster_gives_the_serial_results():

@@ -24,7 +24,7 @@ from .. import _core, so
 from ..initialization import lowest_eigenvectors, spectral_init
 from ..problem import Problem
 from ..result import Result
-from ..staircase import certify_rotations
+from ..certificate import certify_rotations
 from . import inputs, quaternion
 from .single import core_algorithm, core_metric, distances
 

@@ -31,7 +31,7 @@ from .. import _core
 from ..problem import Problem
 from ..rounding import round_solution
 from ..result import Status
-from ..staircase import certify_rotations
+from ..certificate import certify_rotations
 
 #: Largest dense Z BD will allocate (bytes).
 MAX_BYTES = 2 << 30

@@ -19,7 +19,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from ..problem import Problem
-from ..staircase import certify_rotations
+from ..certificate import certify_rotations
 
 
 def cycle_order(problem: Problem):

@@ -18,7 +18,7 @@ import numpy as np
 
 from ..graph import gtsam_rotation, rotations_to_values
 from ..problem import Problem
-from ..staircase import certify_rotations
+from ..certificate import certify_rotations
 
 _FACTORS = {3: (gtsam.BetweenFactorRot3, gtsam.PriorFactorRot3),
             2: (gtsam.BetweenFactorRot2, gtsam.PriorFactorRot2)}

@@ -27,7 +27,7 @@ from .. import so
 from ..certificate import certificate_matrix, lambda_blocks, proven_shift, shift_invert_eigs
 from ..problem import Problem
 from ..result import Status
-from ..staircase import certify_rotations
+from ..certificate import certify_rotations
 
 
 def primal_step(M, d: int, n: int, seed: int = 0):

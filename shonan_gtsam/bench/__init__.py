@@ -2,7 +2,7 @@
 
 SUITE is one of core (the default), factor, averaging, posegraph, and ``paper [...]``: the
 papers' tables (both Table 2s, Shonan Table 1 and App. C, RAveSS Table 1) regenerated side by
-side with the published values and GTSAM (:mod:`shonan_gtsam.report`; ``paper --help`` for
+side with the published values and GTSAM (:mod:`shonan_gtsam.experiments.report`; ``paper --help`` for
 its options).
 
 ``core``: on gtsam's bundled sphere2500 and pose3example-grid, our default solve (SL,
@@ -38,7 +38,7 @@ import argparse
 import sys
 
 from .averaging import bench_multiple, bench_single_means, print_averaging
-from ..gtsam_peer import gtsam_fast
+from ..experiments.gtsam_peer import gtsam_fast
 from .common import median_time
 from .core import bench_core, bench_factor, print_core
 from .posegraph import bench_posegraph, gtsam_lm, odometry
@@ -50,7 +50,7 @@ __all__ = ["main", "bench_core", "bench_factor", "bench_single_means", "bench_mu
 def main(argv=None) -> None:
     argv = sys.argv[1:] if argv is None else list(argv)
     if argv[:1] == ["paper"]:
-        from ..report import main as report_main
+        from ..experiments.report import main as report_main
         report_main(argv[1:])
         return
     parser = argparse.ArgumentParser(prog="python -m shonan_gtsam.bench", description=__doc__,

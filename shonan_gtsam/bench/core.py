@@ -10,7 +10,7 @@ from .. import so
 from ..factors import SharedPoint, ShonanFactor
 from ..methods import solve
 from ..problem import Problem
-from ..gtsam_peer import gtsam_fast
+from ..experiments.gtsam_peer import gtsam_fast
 from .common import DATASETS, median_time
 
 

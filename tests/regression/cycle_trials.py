@@ -3,7 +3,7 @@ LM and C-RAveSS on the seeded problem (n, sigma, seed) for every seed of SEEDS, 
 per (n, sigma) in a test session."""
 import functools
 
-from shonan_gtsam import paper
+from shonan_gtsam.experiments import paper
 
 #: The fixed seed list of the Table 2 checks.
 SEEDS = range(10)

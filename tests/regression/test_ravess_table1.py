@@ -3,7 +3,7 @@ optimum of the rotation-only SLAM graphs (kappa = 1, the first measurement per p
 paper kept), to the printed precision (3 decimals).
 
 Both readings of the files are checked. Built from the quaternions as printed (not
-re-normalized, :func:`shonan_gtsam.paper.ravess_objective` with the norms), every row
+re-normalized, :func:`shonan_gtsam.experiments.paper.ravess_objective` with the norms), every row
 rounds to the published value: that is the reading the paper used. Re-normalized (how this
 package and GTSAM read a file), f* is the value SE-Sync and RAveSS's own code agree on to
 1e-4 (../shared/datasets/README.md); for Garage and Cubicle it then differs from the print
@@ -16,7 +16,7 @@ import functools
 import pytest
 
 import shonan_gtsam as sg
-from shonan_gtsam import paper
+from shonan_gtsam.experiments import paper
 from conftest import local
 
 pytestmark = pytest.mark.regression

@@ -12,7 +12,7 @@ RAveSS authors' own cycle files (cycleN_0.5_SO3), where they are present.
 import pytest
 
 import shonan_gtsam as sg
-from shonan_gtsam import paper
+from shonan_gtsam.experiments import paper
 from conftest import local
 from cycle_trials import CONFIGS, row_id, trials
 

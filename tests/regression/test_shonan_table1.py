@@ -5,7 +5,7 @@ Weights. The paper ran GTSAM's C++ Shonan code of 2020 on the g2o files; that co
 measurement (Table 1's m counts cubicle's 16869 edges, duplicates included) and converted each
 Pose3 noise model with ``ConvertPose3NoiseModel``: kappa = 1/sigma^2 when the three rotation
 sigmas are equal, and kappa = 1 (``defaultToUnit``) otherwise; its printed f_SDP is GTSAM's
-cost 0.5 sum kappa ||R_j - R_i R_ij||^2. That is :func:`shonan_gtsam.paper.table1_problem`
+cost 0.5 sum kappa ||R_j - R_i R_ij||^2. That is :func:`shonan_gtsam.experiments.paper.table1_problem`
 (``weights="isotropic"``) and ``Problem.gtsam_cost``. The evidence: smallGrid3D (sigma = 0.2
 on every edge) gives 484.976, printed 4.850e2, while unit weights give 19.40 and our cost f
 (no 0.5) 969.95; sphere2500 and parking-garage have anisotropic rotation noise on every edge,
@@ -30,7 +30,8 @@ import math
 import pytest
 
 import shonan_gtsam as sg
-from shonan_gtsam import Status, paper
+from shonan_gtsam import Status
+from shonan_gtsam.experiments import paper
 from conftest import local
 
 pytestmark = pytest.mark.regression

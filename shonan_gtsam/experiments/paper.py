@@ -36,14 +36,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import io
-from .certificate import certificate_matrix, certify, lambda_blocks
+from .. import io
+from ..certificate import certificate_matrix, certify, lambda_blocks
 from .gtsam_peer import gtsam_from_problem, gtsam_staircase
-from .methods import PRESETS, solve
-from .problem import Problem, duplicate_mask
-from .result import Result
-from .staircase import certify_rotations
-from .synthetic import cycle_graph, random_initialization
+from ..methods import PRESETS, solve
+from ..problem import Problem, duplicate_mask
+from ..result import Result
+from ..certificate import certify_rotations
+from ..synthetic import cycle_graph, random_initialization
 
 #: Shonan paper, Table 1 (registry name -> row): relaxation rank p at termination, lambda_min,
 #: f_SDP (GTSAM's 0.5 sum kappa ||.||^2) and the two time columns as printed ("opt." and
@@ -362,8 +362,8 @@ def run_gtsam(problem: Problem, init: np.ndarray, *, p_min: int = P_MIN, p_max: 
               rtol: float = 1e-6,
               atol: float = 1e-10) -> tuple[Result, float, float, int, float]:
     """GTSAM 4.3's ``ShonanAveraging3.run(initial, p_min, p_max)`` from rotations ``init``
-    (GTSAM lifts them to SO(p_min)), in :func:`shonan_gtsam.gtsam_peer.gtsam_parameters`,
-    through :func:`~shonan_gtsam.gtsam_peer.gtsam_staircase` (the same calls as ``run``).
+    (GTSAM lifts them to SO(p_min)), in :func:`shonan_gtsam.experiments.gtsam_peer.gtsam_parameters`,
+    through :func:`~shonan_gtsam.experiments.gtsam_peer.gtsam_staircase` (the same calls as ``run``).
 
     Returns (result, lambda_min, seconds, p, lambda_checked): the rotations certified as every
     method's are (:func:`certify_rotations`), the lambda_min GTSAM reports at its last level
