@@ -17,6 +17,12 @@ with its file name, SHA-256, size, d, n (poses), m (edges), unique pairs, format
 5. a download of the source URL into the cache (``download=True``), refused when the registry
    has no checksum for the file.
 
+A multi-file dataset (``1dsfm:Madrid_Metropolis``: ``EGs.txt`` with ``cc.txt`` and ``list.txt``)
+names its main file in ``file`` and the others in ``companions`` (each with its own path, source,
+SHA-256 and size); :func:`load` returns the main file once every companion beside it is verified,
+and caches such a dataset under its ``path`` (``1dsfm/Madrid_Metropolis/``) so that scenes with
+the same file names do not collide.
+
 Every file found by name is checked against the registry's SHA-256 (the result is remembered per
 path, size and mtime, so repeated loads hash once); a mismatch raises :class:`ChecksumError`, and
 a downloaded file that fails the check is deleted. A name that is not in the registry but is
@@ -141,7 +147,7 @@ def _find_local(name: str, entry: dict, data_dir, fallback: bool) -> Path | None
     for path in [p for folder in folders for p in _candidates(folder, entry)]:
         if path.is_file():
             return _verified(path, name, entry)
-    cached = cache_dir() / entry["file"]
+    cached = _cache_path(entry)
     if cached.is_file():
         return _verified(cached, name, entry)
     bundled = _bundled(entry)
@@ -165,15 +171,36 @@ def _missing(name: str, entry: dict, reason: str) -> FileNotFoundError:
                              f"{reason}: {where}{source}")
 
 
-def _download(name: str, entry: dict) -> Path:
-    """Fetch the entry's source URL into the cache, checking its SHA-256 (step 5)."""
+def _cache_path(entry: dict) -> Path:
+    """Where the entry's main file lies in the cache (under its path when it has companions)."""
+    if entry.get("companions"):
+        return cache_dir() / entry["path"]
+    return cache_dir() / entry["file"]
+
+
+def _with_companions(main: Path, name: str, entry: dict, download: bool) -> Path:
+    """``main`` once each companion of the entry beside it is verified (downloaded into the
+    cache when ``main`` lies there and ``download`` is on)."""
+    in_cache = main == _cache_path(entry)
+    for companion in entry.get("companions", ()):
+        path = main.parent / companion["file"]
+        if path.is_file():
+            _verified(path, name, companion)
+        elif download and in_cache:
+            _download(name, companion, path)
+        else:
+            raise _missing(name, companion, f"it must lie beside {main}")
+    return main
+
+
+def _download(name: str, entry: dict, target: Path) -> Path:
+    """Fetch the entry's source URL into ``target`` in the cache, checking its SHA-256."""
     url, expected = entry.get("source"), entry.get("sha256")
     if not url:
         raise _missing(name, entry, "the registry has no source URL to download it from")
     if expected is None:
         raise _missing(name, entry, "the registry has no checksum for it, so it is not "
                                     "downloaded (an unverifiable file is never fetched)")
-    target = cache_dir() / entry["file"]
     target.parent.mkdir(parents=True, exist_ok=True)
     fd, part = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".part")
     digest = hashlib.sha256()
@@ -200,7 +227,8 @@ def load(name_or_path, *, data_dir=None, download=True, fallback=True) -> Path:
     Parameters
     ----------
     name_or_path : an existing file (returned unchanged), or a registry name such as
-        ``"smallGrid3D"``, ``"sphere2500"`` or ``"gtsam:Klaus3"``.
+        ``"smallGrid3D"``, ``"sphere2500"``, ``"gtsam:Klaus3"`` or
+        ``"1dsfm:Madrid_Metropolis"`` (a multi-file dataset: its main file is returned).
     data_dir : a directory searched before those of ``$SHONAN_GTSAM_DATA``.
     download : fetch a file found nowhere locally from its source URL into the cache.
     fallback : let an entry with a ``fallback`` (``sphere2500``) use that entry's local file
@@ -217,11 +245,11 @@ def load(name_or_path, *, data_dir=None, download=True, fallback=True) -> Path:
         return path
     name, entry = _entry(str(name_or_path))
     local = _find_local(name, entry, data_dir, fallback)
-    if local is not None:
-        return local
-    if not download:
-        raise _missing(name, entry, "downloading is disabled (download=False)")
-    return _download(name, entry)
+    if local is None:
+        if not download:
+            raise _missing(name, entry, "downloading is disabled (download=False)")
+        local = _download(name, entry, _cache_path(entry))
+    return _with_companions(local, name, entry, download)
 
 
 def resolve(name_or_path) -> Path:

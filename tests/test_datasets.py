@@ -19,6 +19,8 @@ SKIP_SHARED = ("set SHONAN_GTSAM_DATA to the benchmark copies (../shared/dataset
                "to check the registry against INVENTORY.jsonl and the files")
 REQUIRED = {"file", "source", "sha256", "size", "d", "n", "m", "unique_pairs", "format",
             "description"}
+#: The keys of each companion file of a multi-file dataset.
+COMPANION = {"file", "path", "source", "sha256", "size"}
 
 
 def _shared() -> Path:
@@ -63,7 +65,10 @@ def test_registry_entries_are_complete():
     reg = datasets.registry()
     for name, entry in reg.items():
         assert REQUIRED <= set(entry), name
-        assert entry["format"] in ("g2o", "toro") and entry["d"] in (2, 3), name
+        assert entry["format"] in ("g2o", "toro", "1dsfm") and entry["d"] in (2, 3), name
+        for companion in entry.get("companions", ()):
+            assert set(companion) == COMPANION and companion["size"] > 0, name
+            assert len(companion["sha256"]) == 64 and entry["sha256"], name
         assert entry["description"] and "\n" not in entry["description"], name
         if entry["sha256"] is None:
             assert "checksum" in entry["description"], name
@@ -78,20 +83,38 @@ def test_registry_entries_are_complete():
         assert reg[name]["sha256"] is None and reg[name]["d"] == 2
 
 
+def _registry_files(reg) -> dict:
+    """INVENTORY path -> (name, dataset entry, file record) of every downloadable file: the
+    main file of each entry and the companions of the multi-file ones."""
+    files = {}
+    for name, entry in reg.items():
+        if entry["sha256"] and entry["source"]:
+            for record in [entry, *entry.get("companions", ())]:
+                files[record["path"] or record["file"]] = (name, entry, record)
+    return files
+
+
 def test_registry_matches_inventory():
     shared = _shared()
-    reg = datasets.registry()
-    by_file = {e["file"]: (name, e) for name, e in reg.items() if not e.get("bundled")}
+    files = _registry_files(datasets.registry())
     lines = (shared / "INVENTORY.jsonl").read_text().splitlines()
     for record in map(json.loads, lines):
-        name, entry = by_file[record["file"]]
-        assert name == record["file"].rsplit(".", 1)[0]
-        assert entry["path"] == record["path"] and entry["source"] == record["source"]
-        assert (entry["sha256"], entry["size"]) == (record["sha256"], record["size"])
-        assert (entry["n"], entry["m"]) == (record["nodes_in_edges"], record["edges"])
-        assert entry["unique_pairs"] == record["unique_pairs"]
-        assert entry["d"] == (2 if "SE2" in record["edge_tags"] else 3)
-    assert len(lines) == sum(1 for e in reg.values() if e["sha256"] and e["source"])
+        name, entry, file = files[record["path"]]
+        assert (file["file"], file["source"]) == (record["file"], record["source"])
+        assert (file["sha256"], file["size"]) == (record["sha256"], record["size"])
+        if entry.get("companions"):  # a multi-file dataset: "<collection>:<folder>"
+            folder = Path(record["path"]).parent
+            assert name == f"{folder.parent.name}:{folder.name}"
+            assert entry["path"] == str(folder / entry["file"])
+        else:
+            assert name == record["file"].rsplit(".", 1)[0]
+        if "edges" in record:  # a file of measurements (pose graph or view graph)
+            assert (entry["n"], entry["m"]) == (record["nodes_in_edges"], record["edges"])
+            assert entry["unique_pairs"] == record["unique_pairs"]
+            assert entry["d"] == (2 if "SE2" in record.get("edge_tags", ()) else 3)
+        if "nodes" in record:  # a list of the nodes of the graph (1DSfM cc.txt)
+            assert record["nodes"] == entry["n"]
+    assert len(lines) == len(files)
 
 
 def _counts(path) -> tuple[int, int, int, int]:
@@ -134,6 +157,48 @@ def test_load_by_name_through_env(monkeypatch, isolated):
         shared / "ravess" / "smallGrid3D_SO3.g2o")
     # with the SE-Sync copies at hand, sphere2500 is SE-Sync's g2o, not gtsam's txt
     assert datasets.resolve("sphere2500") == shared / "sesync" / "sphere2500.g2o"
+
+
+def test_multi_file_dataset_through_env(monkeypatch, isolated):
+    shared = _shared()
+    monkeypatch.setenv(datasets.ENV_VAR, str(shared))
+    path = datasets.load("1dsfm:Madrid_Metropolis", download=False)
+    assert path == shared / "1dsfm" / "Madrid_Metropolis" / "EGs.txt"
+
+
+@pytest.fixture
+def scene(monkeypatch, tmp_path):
+    """A registry of one multi-file entry 'set:scene' (main.txt + side.txt, file:// sources
+    under tmp_path/src); returns the source folder."""
+    source = tmp_path / "src"
+    source.mkdir()
+    files = {}
+    for file, text in (("main.txt", b"main\n"), ("side.txt", b"side\n")):
+        (source / file).write_bytes(text)
+        files[file] = {"file": file, "path": f"set/scene/{file}", "source": (source / file).as_uri(),
+                       "sha256": hashlib.sha256(text).hexdigest(), "size": len(text)}
+    entry = dict(files["main.txt"], d=3, n=2, m=1, unique_pairs=1, format="1dsfm",
+                 description="test entry", companions=[files["side.txt"]])
+    monkeypatch.setattr(datasets, "_registry", lambda: {"set:scene": entry})
+    return source
+
+
+def test_multi_file_dataset_download_and_companion_checks(isolated, scene, tmp_path,
+                                                          monkeypatch):
+    path = datasets.load("set:scene")
+    assert path == isolated / "set" / "scene" / "main.txt"
+    assert (path.parent / "side.txt").read_bytes() == b"side\n"
+    (path.parent / "side.txt").write_bytes(b"changed\n")
+    with pytest.raises(datasets.ChecksumError, match="side.txt"):
+        datasets.load("set:scene", download=False)
+    local = tmp_path / "data"
+    local.mkdir()
+    (local / "main.txt").write_bytes(b"main\n")
+    monkeypatch.setenv(datasets.ENV_VAR, str(local))
+    with pytest.raises(FileNotFoundError, match="side.txt.*beside"):
+        datasets.load("set:scene")  # never downloaded into the user's data folder
+    (local / "side.txt").write_bytes(b"side\n")
+    assert datasets.load("set:scene", download=False) == local / "main.txt"
 
 
 def test_env_dir_searched_top_level_and_subfolders(monkeypatch, isolated, toy, tmp_path):
