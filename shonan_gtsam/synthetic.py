@@ -70,13 +70,26 @@ def random_graph(n: int, m: int, sigma: float, *, d: int = 3,
     return _measure(truth, np.array(sorted(pairs)), sigma, rng), truth
 
 
-def sfm_graph(n: int, m: int, sigma: float, outlier_fraction: float, *,
-              seed: int = 0) -> tuple[Problem, np.ndarray]:
+#: The outlier kinds of :func:`sfm_graph`.
+OUTLIER_KINDS = ("uniform", "structured")
+
+
+def sfm_graph(n: int, m: int, sigma: float, outlier_fraction: float, *, seed: int = 0,
+              outliers: str = "uniform", return_outliers: bool = False):
     """SfM-like: cameras on a sphere looking at its centre, edges between cameras with
     overlapping views (the m nearest pairs by viewing angle, kept connected), and a
-    fraction of the measurements replaced by uniformly random rotations (outliers)."""
+    fraction of the measurements replaced by outliers.
+
+    ``outliers="uniform"``: Haar-random rotations. ``"structured"``: a symmetric scene, each
+    outlier measurement made as if camera j stood at its mirror image F R_j (F the rotation by
+    pi about the world z axis, the symmetry axis), with the same noise as the inliers: the
+    outliers agree with each other and with F. ``return_outliers=True`` adds the (m,) boolean
+    mask of the outlier edges to the returned tuple.
+    """
     if not 0 <= outlier_fraction < 1:
         raise ValueError("outlier_fraction must be in [0, 1)")
+    if outliers not in OUTLIER_KINDS:
+        raise ValueError(f"outliers must be one of {OUTLIER_KINDS}, got {outliers!r}")
     rng = np.random.default_rng(seed)
     centres = rng.standard_normal((n, 3))
     centres /= np.linalg.norm(centres, axis=1, keepdims=True)
@@ -95,10 +108,16 @@ def sfm_graph(n: int, m: int, sigma: float, outlier_fraction: float, *,
         pairs.add((int(i[k]), int(j[k])))
     edges = np.array(sorted(pairs))
     problem = _measure(truth, edges, sigma, rng)
-    outliers = rng.random(len(edges)) < outlier_fraction
+    bad = rng.random(len(edges)) < outlier_fraction
     R = problem.rotations.copy()
-    R[outliers] = so.random_rotations(int(outliers.sum()), 3, rng)
-    return Problem(problem.edges, R, problem.weights, problem.keys), truth
+    if outliers == "uniform":
+        R[bad] = so.random_rotations(int(bad.sum()), 3, rng)
+    else:
+        i, j = edges[bad].T
+        mirrored = np.swapaxes(truth[i], 1, 2) @ np.diag([-1.0, -1.0, 1.0]) @ truth[j]
+        R[bad] = so.project_to_rotations(mirrored @ noise_rotations(len(i), sigma, 3, rng))
+    noisy = Problem(problem.edges, R, problem.weights, problem.keys)
+    return (noisy, truth, bad) if return_outliers else (noisy, truth)
 
 
 def _spanning_tree(n: int, distance: np.ndarray) -> list[tuple[int, int]]:

@@ -67,3 +67,19 @@ def test_solve_certifies_synthetic_problems():
     for problem, _ in (synthetic.cycle_graph(50, 0.5, seed=2),
                        synthetic.sfm_graph(50, 300, 0.1, 0.0, seed=2)):
         assert sg.solve(problem).certified
+
+
+def test_sfm_graph_outlier_kinds():
+    from shonan_gtsam.robust import residual_angles_deg, residuals
+
+    plain, _ = synthetic.sfm_graph(60, 400, 0.01, 0.3, seed=4)
+    uniform, truth, bad = synthetic.sfm_graph(60, 400, 0.01, 0.3, seed=4, return_outliers=True)
+    np.testing.assert_array_equal(plain.rotations, uniform.rotations)   # same stream as before
+    mirrored, truth_m, bad_m = synthetic.sfm_graph(60, 400, 0.01, 0.3, seed=4,
+                                                   outliers="structured", return_outliers=True)
+    np.testing.assert_array_equal(bad, bad_m)
+    np.testing.assert_array_equal(truth, truth_m)
+    angles = residual_angles_deg(residuals(mirrored, truth))
+    assert (angles[bad] > 175).all() and (angles[~bad] < 5).all()   # pi about z, plus noise
+    with pytest.raises(ValueError, match="outliers must be"):
+        synthetic.sfm_graph(10, 20, 0.1, 0.1, outliers="gaussian")

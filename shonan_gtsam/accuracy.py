@@ -1,0 +1,75 @@
+"""Accuracy of estimated rotations against ground truth, after a robust global alignment.
+
+The gauge of rotation averaging is a global rotation G (R_i -> G R_i leaves every R_i^T R_j
+unchanged). It is estimated robustly as the L1 single-rotation mean (Hartley et al., IJCV 2013,
+Sec. 5.4: Weiszfeld on the geodesic distance) of G_i = R_gt,i R_est,i^T, so that a few badly
+estimated cameras do not tilt the alignment; the error of camera i is the angle of
+R_gt,i^T G R_est,i in degrees.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .averaging import mean
+
+#: Thresholds (degrees) of the fractions reported by :func:`accuracy`.
+THRESHOLDS_DEG = (1.0, 2.0, 5.0)
+
+
+@dataclass
+class Accuracy:
+    """Angular errors of aligned estimates (degrees) and their statistics.
+
+    Attributes
+    ----------
+    errors_deg : (n,) error of each camera (NaN where the estimate is missing).
+    alignment : (3, 3) the gauge G applied to the estimate.
+    mean_deg, median_deg, max_deg : statistics over the estimated cameras.
+    within : {threshold: fraction of the estimated cameras with error <= threshold}.
+    missing : number of cameras without an estimate (NaN rotations, e.g. isolated keys).
+    """
+
+    errors_deg: np.ndarray
+    alignment: np.ndarray
+    mean_deg: float
+    median_deg: float
+    max_deg: float
+    within: dict
+    missing: int
+
+    def summary(self) -> str:
+        fractions = ", ".join(f"{100 * v:.1f} % <= {k:g} deg" for k, v in self.within.items())
+        return (f"error vs ground truth: median {self.median_deg:.3f} deg, mean "
+                f"{self.mean_deg:.3f}, max {self.max_deg:.3f}; {fractions}"
+                + (f"; {self.missing} missing" if self.missing else ""))
+
+
+def angles_deg(A: np.ndarray) -> np.ndarray:
+    """Rotation angles (degrees) of rotations A (k, 3, 3): 2 asin(||A - I||_F / sqrt(8))."""
+    chord = np.linalg.norm(A - np.eye(3), axis=(1, 2)) / np.sqrt(8.0)
+    return np.degrees(2 * np.arcsin(np.clip(chord, 0.0, 1.0)))
+
+
+def accuracy(estimate, truth) -> Accuracy:
+    """Errors of ``estimate`` (n, 3, 3) against ``truth`` (n, 3, 3), same index order, after
+    the robust alignment of the module docstring. Rows of ``estimate`` holding NaN count as
+    missing."""
+    estimate, truth = np.asarray(estimate, dtype=float), np.asarray(truth, dtype=float)
+    if estimate.shape != truth.shape or estimate.ndim != 3 or estimate.shape[1:] != (3, 3):
+        raise ValueError(f"estimate and truth must both be (n, 3, 3), got {estimate.shape} "
+                         f"and {truth.shape}")
+    if not np.isfinite(truth).all():
+        raise ValueError("truth holds NaN or infinite values")
+    present = np.isfinite(estimate).all(axis=(1, 2))
+    if not present.any():
+        raise ValueError("no camera has an estimate")
+    E, T = estimate[present], truth[present]
+    G = mean(T @ np.swapaxes(E, 1, 2), order=1).rotation
+    errors = np.full(len(estimate), np.nan)
+    errors[present] = angles_deg(np.swapaxes(T, 1, 2) @ G @ E)
+    valid = errors[present]
+    return Accuracy(errors, G, float(valid.mean()), float(np.median(valid)), float(valid.max()),
+                    {t: float(np.mean(valid <= t)) for t in THRESHOLDS_DEG},
+                    int((~present).sum()))

@@ -1,0 +1,335 @@
+"""Robust rotation averaging with outliers: GNC and IRLS, each inner problem certified.
+
+Both schemes minimize sum kappa_ij rho(r_ij) over the chordal residuals
+r_ij = ||R_j - R_i R_ij||_F (so rho(r) = r^2 is the cost f of DESIGN.md) by a sequence of
+weighted least-squares problems: the :class:`Problem` with weights kappa_ij w_ij, each solved by
+the Riemannian staircase (``solve(..., method="SL", init=previous rotations)``) and certified
+like every other solve. The loss scale and the inlier threshold are given in degrees and turned
+into chordal distances, c = 2 sqrt(2) sin(theta / 2).
+
+- **IRLS** (Holland & Welsch; Chatterjee & Govindu, ICCV 2013, Sec. 4) from an L1 start
+  (``start="l1"``: Hartley et al.'s L1 Weiszfeld averaging, ``l1-weiszfeld``) or a maximum
+  spanning tree by kappa (``"tree"``): weights w = rho'(r) / r of the residuals of the previous
+  rotations, for :data:`IRLS_LOSSES` (Huber, Cauchy, Geman-McClure, L1/2). A tree through
+  outlier edges misplaces whole subtrees: only the convex Huber loss recovers from such a
+  start (tests/test_robust.py), so the redescending losses start from L1.
+- **GNC** (Yang, Antonante, Tzoumas, Carlone, RA-L 2020, Sec. III and Prop. 3-4) from the plain
+  least-squares optimum (``start="sl"``): truncated least squares, mu from
+  c^2 / (2 r_max^2 - c^2) up by 1.4 per step, and Geman-McClure, mu from 2 r_max^2 / c^2 down
+  by 1.4 to 1, with the closed-form weights of the surrogates.
+
+Weights below :data:`WEIGHT_FLOOR` are raised to it, so every inner problem keeps the input's
+edges and connectivity (its certificate is for exactly those weights). After the scheme
+converges, the edges with residual angle <= ``inlier_deg`` are the inliers and a last inner
+problem with weights kappa (inliers) and kappa * WEIGHT_FLOOR (outliers) is solved and certified
+(the rejection step of SfM pipelines, e.g. GLOMAP); its :class:`Result` is
+:attr:`RobustResult.final`. With no outlier found this is exactly the plain SL problem.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import minimum_spanning_tree
+
+from .averaging import multiple as hartley
+from .averaging.multiple import _ours, _paper_measurements, _tree
+from .methods import solve
+from .problem import Problem
+from .result import Result, Status
+
+#: loss -> the schemes that minimize it.
+SCHEMES = {"huber": ("irls",), "cauchy": ("irls",), "gm": ("irls", "gnc"), "l1/2": ("irls",),
+           "tls": ("gnc",)}
+IRLS_LOSSES = tuple(loss for loss, schemes in SCHEMES.items() if "irls" in schemes)
+GNC_LOSSES = tuple(loss for loss, schemes in SCHEMES.items() if "gnc" in schemes)
+#: The starts: L1 Weiszfeld averaging, a maximum spanning tree by kappa, the plain SL optimum.
+STARTS = ("l1", "tree", "sl")
+#: Smallest weight of an inner problem (relative to kappa).
+WEIGHT_FLOOR = 1e-6
+#: The L1/2 weight (c / r)^(3/2) is taken at r >= L_HALF_CAP c (so w <= 1000).
+L_HALF_CAP = 1e-2
+#: Yang et al.'s mu update factor (RA-L 2020, Sec. V).
+GNC_FACTOR = 1.4
+
+
+def chordal(angle_deg: float) -> float:
+    """The chordal distance ||A - I||_F of a rotation by ``angle_deg`` degrees."""
+    return 2.0 * math.sqrt(2.0) * math.sin(math.radians(angle_deg) / 2.0)
+
+
+def residuals(problem: Problem, R: np.ndarray) -> np.ndarray:
+    """(m,) chordal residuals r_ij = ||R_j - R_i R_ij||_F of rotations R (n, d, d)."""
+    i, j = problem.edges.T
+    return np.linalg.norm(R[j] - R[i] @ problem.rotations, axis=(1, 2))
+
+
+def residual_angles_deg(r: np.ndarray) -> np.ndarray:
+    """Rotation angles (degrees) of chordal residuals r: 2 asin(r / sqrt(8))."""
+    return np.degrees(2.0 * np.arcsin(np.clip(r / math.sqrt(8.0), 0.0, 1.0)))
+
+
+def loss_values(loss: str, r: np.ndarray, c: float) -> np.ndarray:
+    """rho(r) per edge: huber r^2/2 | c (r - c/2); cauchy c^2/2 log(1 + r^2/c^2);
+    gm c^2 r^2 / (2 (c^2 + r^2)); l1/2 2 c^(3/2) sqrt(r); tls min(r^2, c^2) (Yang et al. eq. 2)."""
+    r = np.asarray(r, dtype=float)
+    if loss == "huber":
+        return np.where(r <= c, r ** 2 / 2, c * (r - c / 2))
+    if loss == "cauchy":
+        return c ** 2 / 2 * np.log1p((r / c) ** 2)
+    if loss == "gm":
+        return c ** 2 * r ** 2 / (2 * (c ** 2 + r ** 2))
+    if loss == "l1/2":
+        return 2 * c ** 1.5 * np.sqrt(r)
+    if loss == "tls":
+        return np.minimum(r ** 2, c ** 2)
+    raise ValueError(f"unknown loss {loss!r}; choose from {list(SCHEMES)}")
+
+
+def irls_weights(loss: str, r: np.ndarray, c: float) -> np.ndarray:
+    """IRLS weights w = rho'(r) / r of :func:`loss_values`: huber min(1, c/r); cauchy
+    1 / (1 + r^2/c^2); gm c^4 / (c^2 + r^2)^2; l1/2 (c / max(r, L_HALF_CAP c))^(3/2)."""
+    r = np.asarray(r, dtype=float)
+    if loss == "huber":
+        return np.minimum(1.0, c / np.maximum(r, np.finfo(float).tiny))
+    if loss == "cauchy":
+        return 1.0 / (1.0 + (r / c) ** 2)
+    if loss == "gm":
+        return c ** 4 / (c ** 2 + r ** 2) ** 2
+    if loss == "l1/2":
+        return (c / np.maximum(r, L_HALF_CAP * c)) ** 1.5
+    raise ValueError(f"IRLS takes the losses {list(IRLS_LOSSES)}, not {loss!r}")
+
+
+def gnc_weights(loss: str, r: np.ndarray, c: float, mu: float) -> np.ndarray:
+    """The GNC weights of Yang et al. (RA-L 2020): Geman-McClure (Prop. 3)
+    (mu c^2 / (r^2 + mu c^2))^2; truncated least squares (Prop. 4) 1 for
+    r^2 <= mu/(mu+1) c^2, 0 for r^2 >= (mu+1)/mu c^2, c/r sqrt(mu (mu+1)) - mu between."""
+    r2 = np.asarray(r, dtype=float) ** 2
+    if loss == "gm":
+        return (mu * c ** 2 / (r2 + mu * c ** 2)) ** 2
+    if loss == "tls":
+        middle = c / np.sqrt(np.maximum(r2, np.finfo(float).tiny)) * math.sqrt(mu * (mu + 1)) - mu
+        w = np.where(r2 >= (mu + 1) / mu * c ** 2, 0.0, middle)
+        return np.where(r2 <= mu / (mu + 1) * c ** 2, 1.0, w)
+    raise ValueError(f"GNC takes the losses {list(GNC_LOSSES)}, not {loss!r}")
+
+
+def gnc_initial_mu(loss: str, r_max: float, c: float) -> float:
+    """mu_0 of Yang et al.: gm 2 r_max^2 / c^2 (at least 1); tls c^2 / (2 r_max^2 - c^2)
+    (inf when 2 r_max^2 <= c^2: every residual is already inside the threshold)."""
+    if loss == "gm":
+        return max(1.0, 2 * r_max ** 2 / c ** 2)
+    if loss == "tls":
+        excess = 2 * r_max ** 2 - c ** 2
+        return c ** 2 / excess if excess > 0 else math.inf
+    raise ValueError(f"GNC takes the losses {list(GNC_LOSSES)}, not {loss!r}")
+
+
+def gnc_next_mu(loss: str, mu: float) -> float:
+    """One step of the schedule: gm mu / 1.4 down to 1; tls 1.4 mu."""
+    return max(1.0, mu / GNC_FACTOR) if loss == "gm" else GNC_FACTOR * mu
+
+
+@dataclass
+class RobustIteration:
+    """One inner weighted problem: its GNC mu (None for IRLS), the robust loss
+    sum kappa rho(r) and the inlier count at the rotations it returned, and its certificate."""
+
+    mu: float | None
+    loss: float
+    inliers: int
+    cost: float               # f of the inner weighted problem at its solution
+    suboptimality: float      # proven bound on cost - optimum of that problem
+    certified: bool
+    status: Status
+    seconds: float
+
+
+@dataclass
+class RobustResult:
+    """Rotations of a robust solve, per-edge weights and inlier flags, per-iteration records.
+
+    Attributes
+    ----------
+    rotations, keys : as in :class:`Result` (the final inner problem's rotations).
+    weights : (m,) the scheme's last weights w_ij (the inner weights are kappa w).
+    inliers : (m,) residual angle <= ``inlier_deg`` at the scheme's rotations; the set the
+        final problem keeps.
+    residuals_deg : (m,) residual angles at the returned rotations.
+    loss : sum kappa rho(r) at the returned rotations.
+    final : the certified :class:`Result` of the final inner problem (module docstring).
+    iterations : one :class:`RobustIteration` per inner problem, the final one last.
+    """
+
+    rotations: np.ndarray
+    keys: np.ndarray
+    weights: np.ndarray
+    inliers: np.ndarray
+    residuals_deg: np.ndarray
+    loss: float
+    final: Result
+    method: str
+    iterations: list[RobustIteration] = field(default_factory=list)
+    timings: dict = field(default_factory=dict)
+
+    @property
+    def certified(self) -> bool:
+        """Whether the final inner problem's optimum is certified."""
+        return self.final.certified
+
+    def summary(self) -> str:
+        return (f"{self.method}: {int(self.inliers.sum())}/{len(self.inliers)} inliers, loss "
+                f"{self.loss:.6g}, {len(self.iterations)} inner problems, "
+                f"{self.timings.get('total', float('nan')):.3f} s; final inner problem: "
+                f"{self.final.summary()}")
+
+
+def solve_robust(problem: Problem, *, loss: str = "gm", scheme: str | None = None,
+                 start: str | None = None, scale_deg: float = 5.0, inlier_deg: float = 10.0,
+                 max_iterations: int = 50, tol: float = 1e-4, rtol: float = 1e-6,
+                 atol: float = 1e-10) -> RobustResult:
+    """Robust rotation averaging (module docstring), every inner problem certified.
+
+    Parameters
+    ----------
+    problem : a connected :class:`Problem`.
+    loss : a key of :data:`SCHEMES` (``"gm"``: Geman-McClure, the SfM default).
+    scheme : ``"irls"`` or ``"gnc"``; default the first of ``SCHEMES[loss]``.
+    start : a key of :data:`STARTS`; default ``"l1"`` for IRLS, ``"sl"`` for GNC.
+    scale_deg : the loss scale c of Huber, Cauchy, Geman-McClure and L1/2 (degrees).
+    inlier_deg : the inlier threshold (degrees); also the truncation c of TLS.
+    max_iterations : limit on the inner problems of the scheme (the final one not counted).
+    tol : IRLS stops when no rotation moves by more than ``tol`` (chordal) in an iteration,
+        GNC when the TLS weights are binary or the GM schedule has reached mu = 1, and both
+        when the robust loss changes by less than ``tol`` relative.
+    rtol, atol : the certificate tolerance of every inner solve (as :func:`solve`).
+    """
+    scheme = _check(problem, loss, scheme)
+    start = start or ("l1" if scheme == "irls" else "sl")
+    clock = time.perf_counter()
+    c = chordal(inlier_deg if loss == "tls" else scale_deg)
+    inner = _Inner(problem, loss, c, chordal(inlier_deg), rtol, atol)
+    R = _start(problem, start, inner)
+    step = _irls if scheme == "irls" else _gnc
+    R, w = step(problem, R, loss, c, inner, max_iterations, tol)
+    inliers = residuals(problem, R) <= inner.threshold
+    final = inner(np.where(inliers, 1.0, 0.0), R)
+    r = residuals(problem, final.rotations)
+    return RobustResult(final.rotations, problem.keys, w, inliers, residual_angles_deg(r),
+                        float(problem.weights @ loss_values(loss, r, c)), final,
+                        f"{scheme}-{loss}", inner.records,
+                        {"total": time.perf_counter() - clock})
+
+
+class _Inner:
+    """Solves and certifies the inner problems (weights kappa max(w, WEIGHT_FLOOR)) and keeps
+    a :class:`RobustIteration` of each."""
+
+    def __init__(self, problem: Problem, loss: str, c: float, threshold: float, rtol, atol):
+        self.problem, self.loss, self.c, self.threshold = problem, loss, c, threshold
+        self.rtol, self.atol = rtol, atol
+        self.records: list[RobustIteration] = []
+
+    def __call__(self, w: np.ndarray, R0, mu: float | None = None) -> Result:
+        began = time.perf_counter()
+        p = self.problem
+        weighted = Problem(p.edges, p.rotations, p.weights * np.maximum(w, WEIGHT_FLOOR), p.keys)
+        result = solve(weighted, method="SL", init=R0, rtol=self.rtol, atol=self.atol)
+        r = residuals(p, result.rotations)
+        self.records.append(RobustIteration(
+            mu, float(p.weights @ loss_values(self.loss, r, self.c)),
+            int((r <= self.threshold).sum()), result.cost, result.suboptimality,
+            result.certified, result.status, time.perf_counter() - began))
+        return result
+
+    @property
+    def loss_value(self) -> float:
+        """The robust loss at the last inner problem's rotations."""
+        return self.records[-1].loss
+
+
+def _check(problem: Problem, loss: str, scheme: str | None) -> str:
+    """The scheme to run; ValueError for an unknown loss or scheme, or a disconnected graph."""
+    if loss not in SCHEMES:
+        raise ValueError(f"unknown loss {loss!r}; choose from {list(SCHEMES)}")
+    scheme = scheme or SCHEMES[loss][0]
+    if scheme not in SCHEMES[loss]:
+        raise ValueError(f"loss {loss!r} is minimized by {list(SCHEMES[loss])}, not {scheme!r}")
+    count = problem.components()[0]
+    if count != 1:
+        raise ValueError(f"robust averaging needs a connected graph, got {count} components; "
+                         "solve each (Problem.subproblem) on its own")
+    return scheme
+
+
+def _start(problem: Problem, start: str, inner) -> np.ndarray:
+    """The starting rotations (n, d, d)."""
+    if start == "l1":
+        return hartley.l1_weiszfeld(problem).rotations
+    if start == "tree":
+        return _maximum_spanning_tree(problem)
+    if start == "sl":
+        return inner(np.ones(problem.m), None).rotations
+    raise ValueError(f"unknown start {start!r}; choose from {list(STARTS)}")
+
+
+def _maximum_spanning_tree(problem: Problem) -> np.ndarray:
+    """Rotations propagated along a maximum spanning tree by kappa (the largest kappa of
+    repeated pairs), from the node with most tree neighbours."""
+    i, j = np.sort(problem.edges, axis=1).T
+    order = np.argsort(-problem.weights, kind="stable")   # keep the heaviest of repeated pairs
+    pair = i[order] * problem.n + j[order]
+    _, first = np.unique(pair, return_index=True)
+    keep = order[first]
+    # minimum_spanning_tree of (max kappa + 1 - kappa) > 0 maximizes the sum of kappa
+    cost = problem.weights.max() + 1.0 - problem.weights[keep]
+    tree = minimum_spanning_tree(coo_matrix((cost, (i[keep], j[keep])),
+                                            shape=(problem.n, problem.n))).tocoo()
+    lookup = dict(zip((i[keep] * problem.n + j[keep]).tolist(), keep.tolist()))
+    edges = np.sort(np.stack([tree.row, tree.col], 1), axis=1)
+    chosen = np.array([lookup[a * problem.n + b] for a, b in edges.tolist()], dtype=np.int64)
+    sub = Problem(problem.edges[chosen], problem.rotations[chosen], problem.weights[chosen],
+                  problem.keys)
+    return _ours(_tree(sub, _paper_measurements(sub, "the spanning-tree start")))
+
+
+def _irls(problem, R, loss, c, inner, max_iterations, tol):
+    """IRLS: weights of the residuals of R, the weighted problem solved from R, repeated."""
+    w = irls_weights(loss, residuals(problem, R), c)
+    previous = math.inf
+    for _ in range(max_iterations):
+        R_next = inner(w, R).rotations
+        moved = float(np.linalg.norm(R_next - R, axis=(1, 2)).max())
+        R = R_next
+        w = irls_weights(loss, residuals(problem, R), c)
+        current = inner.loss_value
+        if moved <= tol or abs(previous - current) <= tol * abs(current):
+            break
+        previous = current
+    return R, w
+
+
+def _gnc(problem, R, loss, c, inner, max_iterations, tol):
+    """GNC: weights of the surrogate at mu, the weighted problem solved, mu updated."""
+    r = residuals(problem, R)
+    mu = gnc_initial_mu(loss, float(r.max()), c)
+    w = np.ones(problem.m)
+    if not math.isfinite(mu):
+        return R, w
+    previous = math.inf
+    for _ in range(max_iterations):
+        w = gnc_weights(loss, r, c, mu)
+        R = inner(w, R, mu).rotations
+        r = residuals(problem, R)
+        current = inner.loss_value
+        binary = loss == "tls" and float(np.sum(w * (1 - w))) <= tol
+        settled = abs(previous - current) <= tol * abs(current)
+        if binary or (loss == "gm" and mu == 1.0 and settled):
+            break
+        previous = current
+        mu = gnc_next_mu(loss, mu)
+    return R, w

@@ -1,0 +1,140 @@
+"""Robust rotation averaging (shonan_gtsam.robust): losses, schedules, planted outliers."""
+import math
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from shonan_gtsam import robust, solve, synthetic
+from shonan_gtsam.accuracy import accuracy
+from shonan_gtsam.problem import Problem
+
+VARIANTS = [("gm", "irls"), ("huber", "irls"), ("cauchy", "irls"), ("l1/2", "irls"),
+            ("tls", "gnc"), ("gm", "gnc")]
+
+
+# --- losses and schedules, hand-computed ---------------------------------------------------
+
+def test_irls_weights_by_hand():
+    r = np.array([0.5, 2.0])
+    assert robust.irls_weights("huber", r, 1.0) == pytest.approx([1.0, 0.5])
+    assert robust.irls_weights("cauchy", np.array([1.0, 3.0]), 1.0) == pytest.approx([0.5, 0.1])
+    assert robust.irls_weights("gm", np.array([1.0, 0.0]), 1.0) == pytest.approx([0.25, 1.0])
+    assert robust.irls_weights("l1/2", np.array([4.0, 0.0]), 1.0) == pytest.approx([1 / 8, 1e3])
+
+
+@pytest.mark.parametrize("loss", robust.IRLS_LOSSES)
+def test_irls_weights_are_derivative_over_r(loss):
+    """w(r) = rho'(r) / r, the derivative by central differences of loss_values."""
+    r, c, h = np.array([0.05, 0.3, 0.9, 2.5]), 0.7, 1e-6
+    derivative = (robust.loss_values(loss, r + h, c) - robust.loss_values(loss, r - h, c)) / (2 * h)
+    assert robust.irls_weights(loss, r, c) == pytest.approx(derivative / r, rel=1e-6)
+
+
+def test_losses_by_hand():
+    assert robust.loss_values("huber", np.array([0.5, 2.0]), 1.0) == pytest.approx([0.125, 1.5])
+    assert robust.loss_values("tls", np.array([0.5, 2.0]), 1.0) == pytest.approx([0.25, 1.0])
+    assert robust.loss_values("gm", np.array([1.0]), 1.0) == pytest.approx([0.25])
+    assert robust.loss_values("cauchy", np.array([1.0]), 2.0) == pytest.approx([2 * math.log(1.25)])
+    assert robust.loss_values("l1/2", np.array([4.0]), 1.0) == pytest.approx([4.0])
+
+
+def test_gnc_weights_by_hand():
+    # TLS at mu = 1, c = 1: inner band r^2 <= 1/2, outer r^2 >= 2, sqrt(2)/r - 1 between
+    r = np.sqrt([0.25, 1.0, 3.0])
+    assert robust.gnc_weights("tls", r, 1.0, 1.0) == pytest.approx([1.0, math.sqrt(2) - 1, 0.0])
+    assert robust.gnc_weights("gm", np.array([1.0]), 1.0, 2.0) == pytest.approx([4 / 9])
+    # GM's surrogate at mu = 1 is GM: the GNC and IRLS weights agree
+    r = np.linspace(0, 3, 7)
+    assert robust.gnc_weights("gm", r, 0.8, 1.0) == pytest.approx(robust.irls_weights("gm", r, 0.8))
+
+
+def test_gnc_schedules_by_hand():
+    assert robust.gnc_initial_mu("gm", 2.0, 1.0) == 8.0
+    assert robust.gnc_initial_mu("gm", 0.1, 1.0) == 1.0
+    assert robust.gnc_next_mu("gm", 8.0) == pytest.approx(8 / 1.4)
+    assert robust.gnc_next_mu("gm", 1.2) == 1.0
+    assert robust.gnc_initial_mu("tls", 1.0, 1.0) == 1.0
+    assert robust.gnc_initial_mu("tls", 0.5, 1.0) == math.inf
+    assert robust.gnc_next_mu("tls", 1.0) == pytest.approx(1.4)
+
+
+def test_chordal_and_residual_angles():
+    for angle in (0.0, 3.0, 45.0, 179.0):
+        A = Rotation.from_rotvec([0, 0, math.radians(angle)]).as_matrix()
+        assert robust.chordal(angle) == pytest.approx(np.linalg.norm(A - np.eye(3)), abs=1e-12)
+        assert robust.residual_angles_deg(np.array([robust.chordal(angle)])) == pytest.approx(
+            [angle], abs=1e-9)
+
+
+# --- solves --------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("loss,scheme", [("gm", "irls"), ("tls", "gnc")])
+def test_no_outliers_gives_the_plain_sl_optimum(loss, scheme):
+    problem, _ = synthetic.sfm_graph(40, 240, math.radians(2), 0.0, seed=3)
+    plain = solve(problem, method="SL")
+    result = robust.solve_robust(problem, loss=loss, scheme=scheme)
+    assert result.inliers.all() and result.certified and plain.certified
+    assert result.final.cost == pytest.approx(plain.cost, rel=1e-6)
+    assert accuracy(result.rotations, plain.rotations).max_deg < 1e-6
+
+
+@pytest.mark.parametrize("kind,fraction", [("uniform", 0.3), ("structured", 0.15)])
+@pytest.mark.parametrize("loss,scheme", VARIANTS)
+def test_planted_outliers_are_all_found(loss, scheme, kind, fraction):
+    """Uniform outliers at 30 %, mirrored ones (a symmetric scene) at 15 %: above that the
+    mirrored edges of a camera can outvote its true ones (at 20 % IRLS flips one camera by
+    180 degrees on this graph while GNC does not)."""
+    problem, truth, bad = synthetic.sfm_graph(50, 400, math.radians(1), fraction, seed=5,
+                                              outliers=kind, return_outliers=True)
+    result = robust.solve_robust(problem, loss=loss, scheme=scheme)
+    assert np.array_equal(result.inliers, ~bad)
+    assert result.method == f"{scheme}-{loss}" and result.certified
+    assert accuracy(result.rotations, truth).median_deg < 1.0
+    assert result.weights.shape == (problem.m,) and result.residuals_deg.shape == (problem.m,)
+    records = result.iterations
+    assert len(records) >= 2 and records[-1].inliers == (~bad).sum()
+    assert all(record.certified for record in records)
+    # GNC: the start (plain SL) and the final problem have no mu, the schedule's problems do
+    scheduled = [record.mu is not None for record in records]
+    assert scheduled == [False] + [scheme == "gnc"] * (len(records) - 2) + [False]
+
+
+def test_plain_sl_fails_where_robust_succeeds():
+    problem, truth, bad = synthetic.sfm_graph(50, 400, math.radians(1), 0.3, seed=5,
+                                              return_outliers=True)
+    assert accuracy(solve(problem, method="SL").rotations, truth).median_deg > 3.0
+
+
+def test_spanning_tree_start():
+    """A tree through outliers is a bad start: the convex Huber loss recovers from it (the
+    redescending ones keep the wrong subtrees: their documented start is L1)."""
+    problem, truth, bad = synthetic.sfm_graph(50, 400, math.radians(1), 0.2, seed=6,
+                                              return_outliers=True)
+    result = robust.solve_robust(problem, loss="huber", start="tree")
+    assert np.array_equal(result.inliers, ~bad)
+
+
+def test_maximum_spanning_tree_follows_the_heaviest_edges():
+    """On a triangle with one wrong, light edge the tree keeps the two heavy exact ones."""
+    truth = synthetic.random_initialization(3, np.random.default_rng(0))
+    edges = np.array([[0, 1], [1, 2], [0, 2]])
+    R = np.swapaxes(truth[edges[:, 0]], 1, 2) @ truth[edges[:, 1]]
+    R[2] = np.eye(3)
+    problem = Problem(edges, R, np.array([5.0, 4.0, 1.0]), np.arange(3))
+    start = robust._maximum_spanning_tree(problem)
+    assert accuracy(start, truth).max_deg < 1e-9
+
+
+def test_bad_arguments():
+    problem, _ = synthetic.sfm_graph(20, 60, 0.01, 0.0, seed=1)
+    with pytest.raises(ValueError, match="unknown loss"):
+        robust.solve_robust(problem, loss="l2")
+    with pytest.raises(ValueError, match="not 'irls'"):
+        robust.solve_robust(problem, loss="tls", scheme="irls")
+    with pytest.raises(ValueError, match="unknown start"):
+        robust.solve_robust(problem, start="spectral")
+    split = Problem(np.array([[0, 1], [2, 3]]), np.stack([np.eye(3)] * 2), np.ones(2),
+                    np.arange(4))
+    with pytest.raises(ValueError, match="2 components"):
+        robust.solve_robust(split)
