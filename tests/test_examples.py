@@ -53,3 +53,12 @@ def test_reproduce_table2_example(tmp_path):
     assert {(r[0], r[1], r[2]) for r in rows} == {("20", s, m) for s in ("0.2", "0.5")
                                                    for m in ("SA", "LM")}
     assert all(r[5] == "100%" for r in rows if r[2] == "SA")
+
+
+def test_robust_sfm_example(tmp_path):
+    run = subprocess.run([sys.executable, str(EXAMPLES / "robust_sfm.py"), "--cameras", "40"],
+                         capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    assert run.returncode == 0, run.stderr
+    assert "irls-gm:" in run.stdout and "final inner problem: SL: certified optimum" in run.stdout
+    robust_line = next(l for l in run.stdout.splitlines() if l.startswith("robust"))
+    assert float(robust_line.split("median ")[1].split()[0]) < 1.0

@@ -1,6 +1,8 @@
 """Benchmarks (not tests): ``python -m shonan_gtsam.bench SUITE``.
 
-SUITE is one of core (the default), factor, averaging, posegraph, and ``paper [...]``: the
+SUITE is one of core (the default), factor, averaging, posegraph, ``robust [...]`` (robust
+averaging with outliers against pytheia: :mod:`shonan_gtsam.bench.robust`, ``robust --help``)
+and ``paper [...]``: the
 papers' tables (both Table 2s, Shonan Table 1 and App. C, RAveSS Table 1) regenerated side by
 side with the published values and GTSAM (:mod:`shonan_gtsam.experiments.report`; ``paper --help`` for
 its options).
@@ -53,10 +55,15 @@ def main(argv=None) -> None:
         from ..experiments.report import main as report_main
         report_main(argv[1:])
         return
+    if argv[:1] == ["robust"]:
+        from .robust import main as robust_main
+        robust_main(argv[1:])
+        return
     parser = argparse.ArgumentParser(prog="python -m shonan_gtsam.bench", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("suite", nargs="?", default="core",
-                        choices=["core", "factor", "averaging", "posegraph", "paper"])
+                        choices=["core", "factor", "averaging", "posegraph", "paper",
+                                 "robust"])
     parser.add_argument("--repeats", type=int, default=3)
     args = parser.parse_args(argv)
     if args.suite == "averaging":

@@ -1,0 +1,40 @@
+"""Robust rotation averaging of an SfM-like view graph with outliers, every inner problem
+certified.
+
+    python examples/robust_sfm.py [--cameras 80] [--outliers 0.3]
+    python examples/robust_sfm.py --egs path/to/EGs.txt   # a 1DSfM scene (no ground truth)
+"""
+import argparse
+import math
+
+from shonan_gtsam import robust, solve, synthetic, viewgraph
+from shonan_gtsam.accuracy import accuracy
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--cameras", type=int, default=80)
+    parser.add_argument("--outliers", type=float, default=0.3)
+    parser.add_argument("--egs", help="a 1DSfM EGs.txt (cc.txt beside it is used)")
+    args = parser.parse_args()
+    if args.egs:
+        data = viewgraph.read_1dsfm(args.egs)
+        print(f"{args.egs}: {len(data.edges)} edges, {len(data.cameras)} cameras, largest "
+              f"projection to SO(3) {data.max_correction:.2g}")
+        problem, truth = data.problem(), None
+    else:
+        problem, truth = synthetic.sfm_graph(args.cameras, 8 * args.cameras, math.radians(2),
+                                             args.outliers, seed=0)
+    result = robust.solve_robust(problem, loss="gm", scheme="irls")
+    print(result.summary())
+    for k, record in enumerate(result.iterations):
+        print(f"  inner problem {k}: loss {record.loss:.6g}, {record.inliers} inliers, "
+              f"{record.status.value}, bound {record.suboptimality:.2g}")
+    if truth is not None:
+        print("robust (IRLS-GM):", accuracy(result.rotations, truth).summary())
+        print("plain SL:        ", accuracy(solve(problem, method="SL").rotations,
+                                            truth).summary())
+
+
+if __name__ == "__main__":
+    main()
