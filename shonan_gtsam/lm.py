@@ -12,6 +12,7 @@ block-Jacobi preconditioner; lambda and the stopping rules follow GTSAM's LM.
 """
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -21,6 +22,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from . import _core
+from .result import IterationRecord
 
 
 @dataclass
@@ -216,9 +218,75 @@ def _vector_values(keys, dims, delta: np.ndarray) -> gtsam.VectorValues:
     return out
 
 
+class _GraphModel:
+    """A ``gtsam.NonlinearFactorGraph`` as a model of :func:`damped_minimize`."""
+
+    def __init__(self, graph, values, settings, error, curvature, before_linearize):
+        keys = sorted(values.keys())
+        zero = values.zeroVectors()
+        dims = np.array([zero.dim(k) for k in keys])
+        self.graph, self.curvature, self.before_linearize = graph, curvature, before_linearize
+        self.error = graph.error if error is None else error
+        self.solver = _DampedSolver(keys, dims, settings)
+        self.has_curvature = curvature is not None
+
+    def linearize(self, values: gtsam.Values, newton: bool) -> None:
+        if self.before_linearize is not None:
+            self.before_linearize(values)
+        self.solver.linearize(self.graph, values, self.curvature(values) if newton else None)
+
+    def solve(self, lam: float):
+        return self.solver.solve(lam)
+
+    @staticmethod
+    def retract(values: gtsam.Values, delta: gtsam.VectorValues) -> gtsam.Values:
+        return values.retract(delta)
+
+
+def damped_minimize(model, x, settings: LMSettings, on_iteration=None, p: int = 0):
+    """The Levenberg-Marquardt loop of both level backends. Returns (x, iterations, error).
+
+    ``model`` has ``error(x)`` (GTSAM's error), ``linearize(x, newton)``, ``solve(lam)`` (the
+    damped step at the last linearization, or None when that system cannot be solved),
+    ``retract(x, step)`` and ``has_curvature`` (whether ``linearize`` can add the exact
+    second-order term, see :func:`levenberg_marquardt`). ``on_iteration`` is called with an
+    :class:`~shonan_gtsam.result.IterationRecord` (level ``p``) after each accepted step.
+    """
+    start = time.perf_counter()
+    error = model.error(x)
+    lam = settings.lambda_initial
+    iterations = 0
+    newton = False
+    while iterations < settings.max_iterations:
+        model.linearize(x, newton)
+        iterations += 1
+        accepted = False
+        while lam <= settings.lambda_max:
+            delta = model.solve(lam)
+            if delta is not None:
+                trial = model.retract(x, delta)
+                trial_error = model.error(trial)
+                if trial_error < error:
+                    accepted = True
+                    break
+            lam *= settings.lambda_factor
+        if not accepted:
+            break
+        decrease = error - trial_error
+        x, error = trial, trial_error
+        if on_iteration is not None:
+            on_iteration(IterationRecord(p, iterations, 2.0 * error, 2.0 * decrease, lam,
+                                         time.perf_counter() - start))
+        lam /= settings.lambda_factor
+        newton = model.has_curvature and decrease <= settings.newton_switch * error
+        if decrease <= settings.absolute_tol or decrease <= settings.relative_tol * error:
+            break
+    return x, iterations, error
+
+
 def levenberg_marquardt(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values,
                         settings: LMSettings | None = None, error=None, curvature=None,
-                        before_linearize=None):
+                        before_linearize=None, on_iteration=None, p: int = 0):
     """Minimize ``graph.error`` from ``values``. Returns (values, iterations, error).
 
     ``error`` may replace ``graph.error`` by an equal but faster function of the values
@@ -230,6 +298,7 @@ def levenberg_marquardt(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values,
     lowered the error by less than ``newton_switch`` (relative): Gauss-Newton's robust
     global progress, then Newton's quadratic local convergence. ``before_linearize(values)``
     is called before each linearization (the staircase publishes a ``factors.SharedPoint``).
+    ``on_iteration`` and ``p``: see :func:`damped_minimize`.
 
     Each iteration linearizes once and raises lambda by ``lambda_factor`` until a step lowers
     the error (then lowers it by the same factor); it stops when the error decrease is below
@@ -237,36 +306,5 @@ def levenberg_marquardt(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values,
     ``max_iterations``.
     """
     settings = settings or LMSettings()
-    keys = sorted(values.keys())
-    zero = values.zeroVectors()
-    dims = np.array([zero.dim(k) for k in keys])
-    evaluate = graph.error if error is None else error
-    solver = _DampedSolver(keys, dims, settings)
-    error = evaluate(values)
-    lam = settings.lambda_initial
-    iterations = 0
-    newton = False
-    while iterations < settings.max_iterations:
-        if before_linearize is not None:
-            before_linearize(values)
-        solver.linearize(graph, values, curvature(values) if newton else None)
-        iterations += 1
-        accepted = False
-        while lam <= settings.lambda_max:
-            delta = solver.solve(lam)
-            if delta is not None:
-                trial = values.retract(delta)
-                trial_error = evaluate(trial)
-                if trial_error < error:
-                    accepted = True
-                    break
-            lam *= settings.lambda_factor
-        if not accepted:
-            break
-        decrease = error - trial_error
-        values, error = trial, trial_error
-        lam /= settings.lambda_factor
-        newton = curvature is not None and decrease <= settings.newton_switch * error
-        if decrease <= settings.absolute_tol or decrease <= settings.relative_tol * error:
-            break
-    return values, iterations, error
+    model = _GraphModel(graph, values, settings, error, curvature, before_linearize)
+    return damped_minimize(model, values, settings, on_iteration, p)

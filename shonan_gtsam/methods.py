@@ -59,7 +59,8 @@ def solve(problem, *, method: str = "SL", init=None, seed: int | None = None,
           p_min: int | None = None, p_max: int | None = None, rtol: float = 1e-6,
           atol: float = 1e-10, time_limit: float | None = None,
           linear_solver: str | None = None, karcher: float | None = None,
-          max_iterations: int | None = None, progress=None) -> Result:
+          max_iterations: int | None = None, progress=None, backend: str | None = None,
+          on_iteration=None) -> Result:
     """Rotation averaging by any method of the papers, certified.
 
     Parameters
@@ -72,8 +73,11 @@ def solve(problem, *, method: str = "SL", init=None, seed: int | None = None,
         seeded by ``seed``; at p_min for the staircase), an (n, d, d) array of rotations in
         index order, or ``gtsam.Values`` of Rot2/Rot3 under the keys. A method without a
         start (C-RAveSS, RAveSS, govindu, chordal-linear) raises if one is given.
-    p_min, p_max, linear_solver, karcher, progress : staircase options (a preset's values
-        are its defaults); see :class:`shonan_gtsam.staircase.StaircaseOptions`.
+    p_min, p_max, linear_solver, karcher, progress, backend, on_iteration : staircase
+        options (a preset's values are its defaults); see
+        :class:`shonan_gtsam.staircase.StaircaseOptions`. ``backend`` is ``"native"`` (the
+        default: each level solved in C++) or ``"gtsam"`` (GTSAM's linearization of the
+        Shonan factors); ``on_iteration(IterationRecord)`` is called after each LM step.
     rtol, atol : the suboptimality tolerance max(rtol f, atol sum(kappa)) of every method.
     time_limit, max_iterations : passed to the methods that take them (the staircase, BD,
         RAveSS, LM), an error for the others.
@@ -93,14 +97,16 @@ def solve(problem, *, method: str = "SL", init=None, seed: int | None = None,
         options = _staircase_options(problem, PRESETS[method], p_min=p_min, p_max=p_max,
                                      rtol=rtol, atol=atol, time_limit=time_limit,
                                      linear_solver=linear_solver, karcher=karcher,
-                                     max_iterations=max_iterations, progress=progress)
+                                     max_iterations=max_iterations, progress=progress,
+                                     backend=backend, on_iteration=on_iteration)
         init = "spectral" if init is None else init
 
         def solve_one(sub, R0_sub):
             return _initialize_and_run(sub, R0_sub, init, options, method, rng)
     elif method in BASELINES:
         staircase_only = dict(p_min=p_min, p_max=p_max, linear_solver=linear_solver,
-                              karcher=karcher, progress=progress)
+                              karcher=karcher, progress=progress, backend=backend,
+                              on_iteration=on_iteration)
         given = [name for name, value in staircase_only.items() if value is not None]
         if given:
             raise ValueError(f"{', '.join(given)}: options of the staircase presets, not of "
@@ -118,14 +124,14 @@ def solve(problem, *, method: str = "SL", init=None, seed: int | None = None,
 
 
 def _staircase_options(problem: Problem, preset: dict, *, rtol, atol, time_limit,
-                       progress, **overrides) -> StaircaseOptions:
+                       progress, on_iteration, **overrides) -> StaircaseOptions:
     """A preset's staircase options, with the caller's non-None overrides."""
     settings = dict(preset)
     settings.update({k: v for k, v in overrides.items() if v is not None})
     low = problem.d if settings["p_min"] is None else settings["p_min"]
     settings["p_min"] = max(low, problem.d)
     settings["p_max"] = max(settings["p_max"], settings["p_min"])
-    return StaircaseOptions(rtol=rtol, atol=atol, progress=progress,
+    return StaircaseOptions(rtol=rtol, atol=atol, progress=progress, on_iteration=on_iteration,
                             time_limit=math.inf if time_limit is None else time_limit,
                             **settings)
 

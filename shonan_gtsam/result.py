@@ -1,4 +1,4 @@
-"""Result types shared by every solver: Status, LevelRecord, Result."""
+"""Result types shared by every solver: Status, IterationRecord, LevelRecord, Result."""
 from __future__ import annotations
 
 import enum
@@ -20,6 +20,24 @@ class Status(enum.Enum):
     NOT_TIGHT = "relaxation not tight: rounded cost above the certified lower bound"
     PRECISION_LIMIT = "optimal within floating-point precision, bound above the tolerance"
     SUBOPTIMAL = "not certified: lambda_min(C) < 0 beyond the tolerance (suboptimal or unconverged)"
+
+
+@dataclass
+class IterationRecord:
+    """One accepted Levenberg-Marquardt step inside a staircase level, for progress reports.
+
+    ``cost`` is the level's objective after the step in the package's convention (f, twice
+    GTSAM's error; with a Karcher prior it includes the prior's term), ``decrease`` how much
+    the step lowered it, ``lam`` the damping of the accepted step and ``seconds`` the time
+    since the level's LM started.
+    """
+
+    p: int
+    iteration: int
+    cost: float
+    decrease: float
+    lam: float
+    seconds: float
 
 
 @dataclass

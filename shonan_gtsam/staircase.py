@@ -1,7 +1,8 @@
 """The Riemannian staircase (Shonan Algorithm 2), with every step public.
 
-``optimize_at`` (line 3: Levenberg-Marquardt on SO(p)^n over GTSAM's linearization, see
-:mod:`shonan_gtsam.lm`), ``certify`` (lines 4-5,
+``optimize_at`` (line 3: Levenberg-Marquardt on SO(p)^n, natively by default
+(:mod:`shonan_gtsam.native`) or over GTSAM's linearization of the Shonan factors
+(:mod:`shonan_gtsam.lm`)), ``certify`` (lines 4-5,
 :mod:`shonan_gtsam.certificate`), ``escape`` (lines 7-9: eq. 27-28 and a line search on the
 true lifted cost) and ``round_solution`` (line 13, Algorithm 1) can be driven by hand;
 :func:`run` chains them from p_min to p_max.
@@ -15,7 +16,7 @@ from dataclasses import dataclass
 import gtsam
 import numpy as np
 
-from . import so
+from . import native, so
 from .certificate import Certificate, certify, solved_relaxation_status, tolerance
 from .factors import KarcherMeanPrior, SharedPoint, build_graph, second_order_blocks
 from .graph import son_from_values, son_to_values
@@ -24,8 +25,11 @@ from .problem import Problem
 from .result import LevelRecord, Result, Status
 from .rounding import round_solution
 
-__all__ = ["StaircaseOptions", "optimize_at", "certify", "escape", "round_solution", "run",
-           "tolerance"]
+__all__ = ["BACKENDS", "StaircaseOptions", "optimize_at", "certify", "escape", "round_solution",
+           "run", "tolerance"]
+
+#: The level solvers behind :func:`optimize_at`.
+BACKENDS = ("native", "gtsam")
 
 
 @dataclass
@@ -36,10 +40,17 @@ class StaircaseOptions:
         ``max(rtol * f(R), atol * sum(kappa))``. The absolute floor, scaled by the total
         weight, keeps nearly noiseless problems (f* ~ 1e-4 over thousands of edges) within
         floating-point reach.
-    linear_solver : ``"cholesky"`` (GTSAM's multifrontal Cholesky, the default), ``"pcg"``
-        (conjugate gradients with a block-Jacobi preconditioner, as the paper's SK) or
-        ``"woodbury"`` (sparse LDL^T plus a low-rank update for the dense Karcher rows: the
-        fastest for ``karcher``, see :mod:`shonan_gtsam.lm`).
+    backend : ``"native"`` (the default: the level's system assembled and factored in C++,
+        :mod:`shonan_gtsam.native`) or ``"gtsam"`` (GTSAM's linearization of
+        :func:`shonan_gtsam.factors.build_graph`, :mod:`shonan_gtsam.lm`). Both run the same
+        LM loop (:func:`shonan_gtsam.lm.damped_minimize`) to the same critical points; a graph
+        passed to :func:`optimize_at` always takes the GTSAM path.
+    linear_solver : of the ``"gtsam"`` backend: ``"cholesky"`` (GTSAM's multifrontal
+        Cholesky, the default), ``"pcg"`` (conjugate gradients with a block-Jacobi
+        preconditioner, as the paper's SK) or ``"woodbury"`` (sparse LDL^T plus a low-rank
+        update for the dense Karcher rows: the fastest for ``karcher``, see
+        :mod:`shonan_gtsam.lm`). The native backend takes ``"cholesky"`` and ``"woodbury"``,
+        which mean the same there (sparse Cholesky, Woodbury for the Karcher rows).
     karcher : weight beta of a :class:`KarcherMeanPrior` at every level (the SK variant), or
         None.
     newton : add the second-order term of the Shonan factors to LM's Gauss-Newton system
@@ -63,18 +74,39 @@ class StaircaseOptions:
     refine_relative_tol: float = 1e-13
     newton: bool = True
     progress: object = None   # callable(LevelRecord) after each level, or None
+    backend: str = "native"
+    on_iteration: object = None   # callable(IterationRecord) after each LM step, or None
+
+    def __post_init__(self):
+        if self.backend not in BACKENDS:
+            raise ValueError(f"backend must be one of {BACKENDS}, got {self.backend!r}")
 
 
 def optimize_at(problem: Problem, Q: np.ndarray, options: StaircaseOptions,
                 graph: gtsam.NonlinearFactorGraph | None = None,
                 relative_tol: float | None = None):
-    """Line 3: Levenberg-Marquardt (:mod:`shonan_gtsam.lm`) on the Shonan factors at level
-    p = Q.shape[-1] from Q (n, p, p).
+    """Line 3: Levenberg-Marquardt on the Shonan factors at level p = Q.shape[-1] from Q
+    (n, p, p), by ``options.backend`` (the Karcher prior anchored at Q when
+    ``options.karcher`` is set).
 
-    ``graph`` defaults to :func:`build_graph` (plus the Karcher prior anchored at Q when
-    ``options.karcher`` is set); pass your own to add factors (it is then optimized as it
-    is: plain Gauss-Newton LM, errors through GTSAM). Returns (Q*, iterations).
+    ``graph`` (GTSAM backend) defaults to :func:`build_graph` (plus the prior); pass your own
+    to add factors (it is then optimized as it is: plain Gauss-Newton LM, errors through
+    GTSAM). Returns (Q*, iterations).
     """
+    settings = LMSettings(max_iterations=options.max_iterations,
+                          relative_tol=options.lm_relative_tol if relative_tol is None
+                          else relative_tol,
+                          absolute_tol=1e-15 * float(problem.weights.sum()),
+                          linear_solver=options.linear_solver)
+    if graph is None and options.backend == "native":
+        return native.optimize(problem, Q, settings, karcher=options.karcher,
+                               newton=options.newton, on_iteration=options.on_iteration)
+    return _optimize_gtsam(problem, Q, options, settings, graph)
+
+
+def _optimize_gtsam(problem: Problem, Q: np.ndarray, options: StaircaseOptions,
+                    settings: LMSettings, graph: gtsam.NonlinearFactorGraph | None):
+    """:func:`optimize_at` by :mod:`shonan_gtsam.lm` over GTSAM's linearization."""
     p = Q.shape[-1]
     error, point = None, None
     order = np.argsort(problem.keys)   # LM works in sorted-key order
@@ -97,16 +129,11 @@ def optimize_at(problem: Problem, Q: np.ndarray, options: StaircaseOptions,
         else:   # GTSAM's error of these factors is half our cost: evaluate it vectorized
             d = problem.d
             error = lambda values: 0.5 * problem.cost(matrices(values)[:, :, :d])  # noqa: E731
-    settings = LMSettings(max_iterations=options.max_iterations,
-                          relative_tol=options.lm_relative_tol if relative_tol is None
-                          else relative_tol,
-                          absolute_tol=1e-15 * float(problem.weights.sum()),
-                          linear_solver=options.linear_solver)
     own = point is not None     # our graph: its second-order term and shared point are known
     publish = (lambda values: point.publish(values, matrices(values))) if own else None
     values, iterations, _ = levenberg_marquardt(graph, son_to_values(problem.keys, Q), settings,
                                                 error, curvature if own and options.newton
-                                                else None, publish)
+                                                else None, publish, options.on_iteration, p)
     return son_from_values(values, problem.keys), iterations
 
 

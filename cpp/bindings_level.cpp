@@ -1,0 +1,156 @@
+// Bindings of cpp/level_solver.hpp: the native level solver of the staircase.
+// Every array is checked here (shape) and in the solver (indices, finiteness); the heavy
+// calls run without the GIL.
+#include <nanobind/eigen/dense.h>
+#include <nanobind/eigen/sparse.h>
+#include <nanobind/nanobind.h>
+#include <nanobind/ndarray.h>
+
+#include <cstdint>
+#include <string>
+
+#include "level_solver.hpp"
+
+namespace nb = nanobind;
+using namespace shonan;
+
+namespace {
+
+using EdgeArray = nb::ndarray<const std::int64_t, nb::ndim<2>, nb::c_contig, nb::device::cpu>;
+using Array1 = nb::ndarray<const double, nb::ndim<1>, nb::c_contig, nb::device::cpu>;
+using Array2 = nb::ndarray<const double, nb::ndim<2>, nb::c_contig, nb::device::cpu>;
+using Array3 = nb::ndarray<const double, nb::ndim<3>, nb::c_contig, nb::device::cpu>;
+using Numpy = nb::ndarray<nb::numpy, double, nb::c_contig>;
+
+std::string shape_text(std::initializer_list<std::size_t> dims) {
+  std::string s = "(";
+  for (std::size_t v : dims) s += std::to_string(v) + ", ";
+  s.resize(s.size() - 2);
+  return s + ")";
+}
+
+// Q must be a stack (n, p, p) for the solver's n and p.
+void check_stack(const Array3& Q, std::size_t n, std::size_t p, const char* name) {
+  if (Q.shape(0) != n || Q.shape(1) != p || Q.shape(2) != p)
+    throw std::invalid_argument(std::string(name) + " must have shape " + shape_text({n, p, p}) +
+                                ", got " + shape_text({Q.shape(0), Q.shape(1), Q.shape(2)}));
+}
+
+// A numpy array owning `values` (moved), with the given shape.
+template <class Owned>
+Numpy to_numpy(Owned&& values, std::initializer_list<std::size_t> shape) {
+  auto* owned = new std::decay_t<Owned>(std::forward<Owned>(values));
+  nb::capsule owner(owned, [](void* p) noexcept { delete static_cast<std::decay_t<Owned>*>(p); });
+  return Numpy(owned->data(), shape.size(), shape.begin(), owner);
+}
+
+// The measurement dimension d, after checking the arrays' shapes against each other.
+int measurement_dim(const EdgeArray& edges, const Array3& R, const Array1& kappa, int p) {
+  const std::size_t m = edges.shape(0);
+  if (edges.shape(1) != 2) throw std::invalid_argument("edges must have shape (m, 2)");
+  if (R.shape(0) != m || R.shape(1) != R.shape(2))
+    throw std::invalid_argument("R must have shape (m, d, d) with m = len(edges) = " +
+                                std::to_string(m));
+  if (kappa.shape(0) != m)
+    throw std::invalid_argument("kappa must have shape (m,) with m = " + std::to_string(m));
+  if (R.shape(1) > static_cast<std::size_t>(std::max(p, 0)))
+    throw std::invalid_argument("the level p must be at least d");
+  return static_cast<int>(R.shape(1));
+}
+
+}  // namespace
+
+void bind_level(nb::module_& m) {
+  nb::class_<LevelSolver>(
+      m, "LevelSolver",
+      "The level-p problem of the staircase (Shonan eq. 44-49) on the node graph of edges "
+      "(m, 2) int64 in 0..n-1, measurements R (m, d, d) and weights kappa (m,): cost, the "
+      "damped Gauss-Newton / Newton system of GTSAM's error 0.5 f (block-sparse, pattern and "
+      "symbolic factorization built once) and its solution.")
+      .def("__init__",
+           [](LevelSolver* self, EdgeArray edges, Array3 R, Array1 kappa, int n, int p) {
+             const int d = measurement_dim(edges, R, kappa, p);
+             nb::gil_scoped_release release;
+             new (self) LevelSolver(n, p, d, edges.data(), R.data(), kappa.data(),
+                                    edges.shape(0));
+           },
+           nb::arg("edges"), nb::arg("R"), nb::arg("kappa"), nb::arg("n"), nb::arg("p"))
+      .def_prop_ro("n", &LevelSolver::n)
+      .def_prop_ro("p", &LevelSolver::p)
+      .def_prop_ro("d", &LevelSolver::d)
+      .def_prop_ro("tangent_dim", &LevelSolver::tangent_dim, "D = p(p-1)/2.")
+      .def_prop_ro("has_prior", &LevelSolver::has_prior)
+      .def("set_prior",
+           [](LevelSolver& s, Array3 anchors, double beta) {
+             check_stack(anchors, s.n(), s.p(), "anchors");
+             nb::gil_scoped_release release;
+             s.set_prior(anchors.data(), beta);
+           },
+           nb::arg("anchors"), nb::arg("beta"),
+           "Karcher-mean prior beta ||sum_i c(A_i^T Q_i)||^2 (c: gtsam.SOn's Cayley chart) "
+           "anchored at A (n, p, p); beta = 0 removes it.")
+      .def("cost",
+           [](const LevelSolver& s, Array3 Q) {
+             check_stack(Q, s.n(), s.p(), "Q");
+             nb::gil_scoped_release release;
+             return s.cost(Q.data());
+           },
+           nb::arg("Q"),
+           "f(Q) = sum kappa ||Q_j P - Q_i P R_ij||^2 (+ the prior's beta ||e||^2) for Q (n, p, p).")
+      .def("linearize",
+           [](LevelSolver& s, Array3 Q, bool newton) {
+             check_stack(Q, s.n(), s.p(), "Q");
+             nb::gil_scoped_release release;
+             s.linearize(Q.data(), newton);
+           },
+           nb::arg("Q"), nb::arg("newton"),
+           "Assemble J^T W J (+ the exact second-order blocks when newton, + the prior's "
+           "beta J_K^T J_K) and the gradient -J^T W e at Q.")
+      .def("solve",
+           [](LevelSolver& s, double lam) -> nb::object {
+             std::optional<Vector> delta;
+             {
+               nb::gil_scoped_release release;
+               delta = s.solve(lam);
+             }
+             if (!delta) return nb::none();
+             const std::size_t n = s.n(), D = s.tangent_dim();
+             return nb::cast(to_numpy(std::move(*delta), {n, D}));
+           },
+           nb::arg("lam"),
+           "The step delta (n, D) of the damped system (H + lam I) delta = g at the last "
+           "linearization, or None when H + lam I is not positive definite.")
+      .def("hessian", &LevelSolver::hessian,
+           "Lower triangle (n D, n D) of the last linearization's undamped system matrix.")
+      .def("gradient", &LevelSolver::gradient, "Right-hand side -J^T W e (n D,).")
+      .def("prior_factor", &LevelSolver::prior_factor,
+           "U = sqrt(beta) J_K^T (n D, D) of the prior at the last linearization.");
+
+  m.def("cayley_retract",
+        [](Array3 Q, Array2 xi) {
+          const std::size_t n = Q.shape(0), p = Q.shape(1);
+          if (Q.shape(2) != p || p < 2 || p > 64)
+            throw std::invalid_argument("Q must have shape (n, p, p) with 2 <= p <= 64");
+          const std::size_t D = so_dim(static_cast<int>(p));
+          if (xi.shape(0) != n || xi.shape(1) != D)
+            throw std::invalid_argument("xi must have shape " + shape_text({n, D}));
+          std::vector<double> out(n * p * p);
+          {
+            nb::gil_scoped_release release;
+            const auto gens = so_generators(static_cast<int>(p));
+            const auto P = static_cast<Eigen::Index>(p);
+            for (std::size_t k = 0; k < n * p * p; ++k)
+              if (!std::isfinite(Q.data()[k])) throw std::invalid_argument("Q is not finite");
+            for (std::size_t k = 0; k < n * D; ++k)
+              if (!std::isfinite(xi.data()[k])) throw std::invalid_argument("xi is not finite");
+            for (std::size_t k = 0; k < n; ++k) {
+              const Matrix Qk = Eigen::Map<const RowMatrix>(Q.data() + k * p * p, P, P);
+              Eigen::Map<RowMatrix>(out.data() + k * p * p, P, P) =
+                  cayley_retract(Qk, xi.data() + k * D, gens);
+            }
+          }
+          return to_numpy(std::move(out), {n, p, p});
+        },
+        nb::arg("Q"), nb::arg("xi"),
+        "Q_k (I + X_k)(I - X_k)^{-1} with X_k = Hat(xi_k / 2): gtsam.SOn.retract per block.");
+}

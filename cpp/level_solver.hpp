@@ -1,0 +1,366 @@
+// The level-p problem of the Riemannian staircase, natively (Shonan eq. 44-49): the lifted
+// cost, the damped (Gauss-)Newton system of GTSAM's error 0.5 f on the node graph's block
+// pattern, its sparse Cholesky factorization (symbolic analysis once, numeric per trial), the
+// Cayley retraction of gtsam.SOn, and an optional Karcher-mean prior (Shonan App. B.2) whose
+// dense rank-D term is solved by Sherman-Morrison-Woodbury.
+#pragma once
+#include <Eigen/Sparse>
+#include <Eigen/SparseCholesky>
+#include <algorithm>
+#include <climits>
+#include <cmath>
+#include <cstdint>
+#include <mutex>
+#include <optional>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+#include "karcher.hpp"
+#include "shonan_factor.hpp"
+#include "so.hpp"
+
+namespace shonan {
+
+using SparseMatrix = Eigen::SparseMatrix<double, Eigen::ColMajor, int>;
+// The one place that names the factorization of the damped system (lower triangle used).
+using LevelFactorization =
+    Eigen::SimplicialLLT<SparseMatrix, Eigen::Lower, Eigen::AMDOrdering<int>>;
+
+using RowMatrix = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
+using ConstMatrixMap = Eigen::Map<const Matrix>;
+
+// Cayley retraction of gtsam.SOn: Q <- Q (I + X)(I - X)^{-1} with X = Hat(xi / 2).
+inline Matrix cayley_retract(const ConstRef& Q, const double* xi,
+                             const std::vector<Generator>& gens) {
+  const Eigen::Index p = Q.rows();
+  Matrix X = Matrix::Zero(p, p);
+  for (std::size_t k = 0; k < gens.size(); ++k) {
+    X(gens[k].row, gens[k].col) += 0.5 * xi[k];
+    X(gens[k].col, gens[k].row) -= 0.5 * xi[k];
+  }
+  const Matrix I = Matrix::Identity(p, p);
+  const Matrix C = (I + X) * (I - X).inverse();
+  return Q * C;
+}
+
+// Edges (i, j) with measurements R_ij (column-major d x d blocks) and weights kappa.
+struct LevelMeasurements {
+  int n, d;
+  std::vector<int> i, j;
+  std::vector<double> R;       // m blocks, column-major
+  std::vector<double> kappa;
+  std::size_t m() const { return kappa.size(); }
+  ConstMatrixMap rotation(std::size_t k) const {
+    return ConstMatrixMap(R.data() + k * d * d, d, d);
+  }
+};
+
+class LevelSolver {
+ public:
+  // edges: 2m indices (i_0, j_0, i_1, ...); R: m row-major d x d blocks; kappa: m weights.
+  LevelSolver(int n, int p, int d, const std::int64_t* edges, const double* R,
+              const double* kappa, std::size_t m)
+      : p_(p), D_(so_dim(p)), gens_(so_generators(p)) {
+    if (n < 1) throw std::invalid_argument("LevelSolver needs n >= 1 nodes");
+    if (d < 1 || d > p || p > 64) throw std::invalid_argument("LevelSolver needs 1 <= d <= p <= 64");
+    if (m < 1) throw std::invalid_argument("LevelSolver needs at least one edge");
+    data_.n = n;
+    data_.d = d;
+    data_.i.resize(m);
+    data_.j.resize(m);
+    data_.R.resize(m * d * d);
+    data_.kappa.assign(kappa, kappa + m);
+    for (std::size_t k = 0; k < m; ++k) {
+      const std::int64_t a = edges[2 * k], b = edges[2 * k + 1];
+      if (a < 0 || a >= n || b < 0 || b >= n)
+        throw std::out_of_range("edge " + std::to_string(k) + " has an index outside 0..n-1");
+      if (a == b) throw std::invalid_argument("edge " + std::to_string(k) + " is a self-loop");
+      if (!std::isfinite(kappa[k]) || kappa[k] <= 0)
+        throw std::invalid_argument("weight of edge " + std::to_string(k) +
+                                    " must be finite and positive");
+      data_.i[k] = static_cast<int>(a);
+      data_.j[k] = static_cast<int>(b);
+      for (int r = 0; r < d; ++r)
+        for (int c = 0; c < d; ++c) {
+          const double v = R[k * d * d + r * d + c];
+          if (!std::isfinite(v))
+            throw std::invalid_argument("measurement of edge " + std::to_string(k) +
+                                        " is not finite");
+          data_.R[k * d * d + c * d + r] = v;
+        }
+    }
+    build_pattern();
+    factorization_.analyzePattern(A_);
+  }
+
+  int n() const { return data_.n; }
+  int p() const { return p_; }
+  int d() const { return data_.d; }
+  int tangent_dim() const { return D_; }
+
+  // Anchors (n row-major p x p rotations) and weight beta of a Karcher-mean prior
+  // e(Q) = sum_i c(A_i^T Q_i) with precision beta; beta = 0 removes it.
+  void set_prior(const double* anchors, double beta) {
+    std::lock_guard<std::mutex> lock(mutex_);
+    if (!std::isfinite(beta) || beta < 0)
+      throw std::invalid_argument("the prior's weight beta must be finite and >= 0");
+    anchors_ = beta > 0 ? column_major(anchors) : std::vector<double>();
+    beta_ = beta;
+    g_.resize(0);   // the next solve needs a linearization with this prior
+  }
+  bool has_prior() const { return beta_ > 0; }
+
+  // f(Q) = sum kappa ||Q_j P - Q_i P R_ij||^2 (+ beta ||e(Q)||^2 with a prior): twice
+  // GTSAM's error of the level's factors. Q: n row-major p x p blocks.
+  double cost(const double* Q) const {
+    std::lock_guard<std::mutex> lock(mutex_);
+    const std::vector<double> Qc = column_major(Q);
+    const int d = data_.d;
+    double total = 0.0;
+    Vector e(p_ * d);
+    for (std::size_t k = 0; k < data_.m(); ++k) {
+      shonan_error(block(Qc, data_.i[k]), block(Qc, data_.j[k]), data_.rotation(k), e);
+      total += data_.kappa[k] * e.squaredNorm();
+    }
+    if (has_prior()) total += beta_ * prior_error(Qc, nullptr).squaredNorm();
+    return total;
+  }
+
+  // Assemble J^T W J (+ B, the exact second-order blocks, when newton) and the gradient
+  // g = -J^T W e at Q, of GTSAM's error 0.5 f (Shonan eq. 47-48, factors.second_order_blocks).
+  void linearize(const double* Q, bool newton) {
+    std::lock_guard<std::mutex> lock(mutex_);
+    const std::vector<double> Qc = column_major(Q);
+    const int d = data_.d, pd = p_ * d;
+    std::fill(base_.begin(), base_.end(), 0.0);
+    g_.setZero(static_cast<Eigen::Index>(data_.n) * D_);
+    std::vector<double> W(newton ? static_cast<std::size_t>(data_.n) * p_ * d : 0, 0.0);
+    Vector e(pd);
+    Matrix Hi(pd, D_), Hj(pd, D_), Hii(D_, D_), Hjj(D_, D_), Hij(D_, D_);
+    for (std::size_t k = 0; k < data_.m(); ++k) {
+      const int i = data_.i[k], j = data_.j[k];
+      const double w = data_.kappa[k];
+      const auto Qi = block(Qc, i), Qj = block(Qc, j);
+      const auto Rij = data_.rotation(k);
+      shonan_error(Qi, Qj, Rij, e);
+      shonan_jacobians(Qi, Qj, Rij, gens_, Hi, Hj);
+      Hii.noalias() = w * Hi.transpose().lazyProduct(Hi);
+      Hjj.noalias() = w * Hj.transpose().lazyProduct(Hj);
+      Hij.noalias() = w * Hi.transpose().lazyProduct(Hj);
+      g_.segment(static_cast<Eigen::Index>(i) * D_, D_).noalias() -= w * Hi.transpose() * e;
+      g_.segment(static_cast<Eigen::Index>(j) * D_, D_).noalias() -= w * Hj.transpose() * e;
+      add_diagonal_block(i, Hii);
+      add_diagonal_block(j, Hjj);
+      add_edge_block(k, Hij);
+      if (newton) {
+        const auto E = e.reshaped(p_, d);
+        Eigen::Map<Matrix>(W.data() + static_cast<std::size_t>(j) * p_ * d, p_, d).noalias() +=
+            w * Qj.transpose() * E;
+        Eigen::Map<Matrix>(W.data() + static_cast<std::size_t>(i) * p_ * d, p_, d).noalias() -=
+            w * Qi.transpose() * E * Rij.transpose();
+      }
+    }
+    if (newton) add_second_order(W);
+    if (has_prior()) linearize_prior(Qc);
+  }
+
+  // Solve (J^T W J + B + lambda I + beta J_K^T J_K) delta = g at the last linearization:
+  // numeric refactorization of the sparse part, Woodbury for the prior's rank-D term.
+  // Returns delta (n D, node-major) or nothing when the damped matrix is not positive
+  // definite (then LM raises lambda).
+  std::optional<Vector> solve(double lambda) {
+    std::lock_guard<std::mutex> lock(mutex_);
+    if (!std::isfinite(lambda) || lambda < 0)
+      throw std::invalid_argument("lambda must be finite and >= 0");
+    if (g_.size() == 0) throw std::logic_error("LevelSolver.solve before linearize");
+    std::copy(base_.begin(), base_.end(), A_.valuePtr());
+    for (int pos : diagonal_) A_.valuePtr()[pos] += lambda;
+    factorization_.factorize(A_);
+    if (factorization_.info() != Eigen::Success) return std::nullopt;
+    Vector delta;
+    if (!has_prior()) {
+      delta = factorization_.solve(g_);
+    } else {   // (H + U U^T)^-1 g = H^-1 g - H^-1 U (I + U^T H^-1 U)^-1 U^T H^-1 g
+      Matrix rhs(g_.size(), 1 + D_);
+      rhs.col(0) = g_;
+      rhs.rightCols(D_) = U_;
+      const Matrix solved = factorization_.solve(rhs);
+      const Matrix HU = solved.rightCols(D_);
+      const Matrix capacitance = Matrix::Identity(D_, D_) + U_.transpose() * HU;
+      delta = solved.col(0) - HU * capacitance.ldlt().solve(U_.transpose() * solved.col(0));
+    }
+    if (!delta.allFinite()) return std::nullopt;
+    return delta;
+  }
+
+  // The last linearization's (undamped) lower triangle and gradient, for tests.
+  SparseMatrix hessian() const {
+    std::lock_guard<std::mutex> lock(mutex_);
+    SparseMatrix H = A_;
+    std::copy(base_.begin(), base_.end(), H.valuePtr());
+    return H;
+  }
+  Vector gradient() const {
+    std::lock_guard<std::mutex> lock(mutex_);
+    return g_;
+  }
+  Matrix prior_factor() const {
+    std::lock_guard<std::mutex> lock(mutex_);
+    return U_;
+  }
+
+ private:
+  LevelMeasurements data_;
+  int p_, D_;
+  std::vector<Generator> gens_;
+  SparseMatrix A_;                  // lower triangle, on the node graph's block pattern
+  std::vector<double> base_;        // values of J^T W J + B at the last linearization
+  std::vector<int> diagonal_;       // value positions of the diagonal
+  std::vector<int> edge_offset_;    // per edge: its off-diagonal block's row offset
+  Vector g_;
+  LevelFactorization factorization_;
+  double beta_ = 0.0;
+  std::vector<double> anchors_;     // column-major p x p blocks
+  Matrix U_;                        // sqrt(beta) J_K^T (n D x D) at the last linearization
+  mutable std::mutex mutex_;
+
+  std::vector<double> column_major(const double* Q) const {
+    const std::size_t pp = static_cast<std::size_t>(p_) * p_;
+    std::vector<double> out(static_cast<std::size_t>(data_.n) * pp);
+    for (int b = 0; b < data_.n; ++b)
+      for (int r = 0; r < p_; ++r)
+        for (int c = 0; c < p_; ++c) {
+          const double v = Q[b * pp + r * p_ + c];
+          if (!std::isfinite(v)) throw std::invalid_argument("Q is not finite");
+          out[b * pp + c * p_ + r] = v;
+        }
+    return out;
+  }
+
+  ConstMatrixMap block(const std::vector<double>& Qc, int node) const {
+    return ConstMatrixMap(Qc.data() + static_cast<std::size_t>(node) * p_ * p_, p_, p_);
+  }
+
+  // Block column c holds, for each local column a, the rows c D + a .. c D + D - 1 of its
+  // diagonal block and then the D rows of each neighbour r > c in increasing order.
+  void build_pattern() {
+    const int n = data_.n;
+    const std::size_t m = data_.m();
+    std::vector<std::int64_t> pairs(m);
+    for (std::size_t k = 0; k < m; ++k) {
+      const std::int64_t lo = std::min(data_.i[k], data_.j[k]), hi = std::max(data_.i[k], data_.j[k]);
+      pairs[k] = lo * n + hi;
+    }
+    std::vector<std::int64_t> unique = pairs;
+    std::sort(unique.begin(), unique.end());
+    unique.erase(std::unique(unique.begin(), unique.end()), unique.end());
+    std::vector<std::int64_t> first(n + 1, 0);   // first unique pair of each low node
+    for (std::int64_t pair : unique) ++first[pair / n + 1];
+    for (int c = 0; c < n; ++c) first[c + 1] += first[c];
+    const std::int64_t D = D_, N = static_cast<std::int64_t>(n) * D;
+    std::int64_t nnz = 0;
+    for (int c = 0; c < n; ++c) nnz += D * (D + 1) / 2 + (first[c + 1] - first[c]) * D * D;
+    if (nnz > INT_MAX || N > INT_MAX)
+      throw std::length_error("the level's system is too large for 32-bit sparse indices");
+    A_ = SparseMatrix(static_cast<int>(N), static_cast<int>(N));
+    A_.resizeNonZeros(static_cast<Eigen::Index>(nnz));
+    int* outer = A_.outerIndexPtr();
+    int* inner = A_.innerIndexPtr();
+    diagonal_.resize(N);
+    std::int64_t pos = 0;
+    for (int c = 0; c < n; ++c)
+      for (std::int64_t a = 0; a < D; ++a) {
+        const std::int64_t col = c * D + a;
+        outer[col] = static_cast<int>(pos);
+        diagonal_[col] = static_cast<int>(pos);
+        for (std::int64_t b = a; b < D; ++b) inner[pos++] = static_cast<int>(c * D + b);
+        for (std::int64_t q = first[c]; q < first[c + 1]; ++q)
+          for (std::int64_t b = 0; b < D; ++b) inner[pos++] = static_cast<int>((unique[q] % n) * D + b);
+      }
+    outer[N] = static_cast<int>(pos);
+    base_.assign(nnz, 0.0);
+    edge_offset_.resize(m);
+    for (std::size_t k = 0; k < m; ++k) {
+      const auto q = std::lower_bound(unique.begin(), unique.end(), pairs[k]) - unique.begin();
+      edge_offset_[k] = static_cast<int>((q - first[pairs[k] / n]) * D);
+    }
+  }
+
+  // Lower triangle of the symmetric block M of node c added into base_.
+  void add_diagonal_block(int c, const Matrix& M) {
+    const int* outer = A_.outerIndexPtr();
+    for (int a = 0; a < D_; ++a) {
+      double* column = base_.data() + outer[c * D_ + a];
+      for (int b = a; b < D_; ++b) column[b - a] += M(b, a);
+    }
+  }
+
+  // Block (i, j) = Hij of edge k added at its lower-triangle place (hi, lo).
+  void add_edge_block(std::size_t k, const Matrix& Hij) {
+    const int i = data_.i[k], j = data_.j[k];
+    const int lo = std::min(i, j);
+    const bool transpose = i < j;   // the lower block is (j, i) = Hij^T
+    const int* outer = A_.outerIndexPtr();
+    for (int a = 0; a < D_; ++a) {
+      double* rows = base_.data() + outer[lo * D_ + a] + (D_ - a) + edge_offset_[k];
+      for (int b = 0; b < D_; ++b) rows[b] += transpose ? Hij(a, b) : Hij(b, a);
+    }
+  }
+
+  // B_i[k, l] = 0.5 <[W_i, 0], G_k G_l + G_l G_k> (factors.second_order_blocks).
+  void add_second_order(const std::vector<double>& W) {
+    const int d = data_.d;
+    Matrix B(D_, D_);
+    for (int node = 0; node < data_.n; ++node) {
+      const ConstMatrixMap Wi(W.data() + static_cast<std::size_t>(node) * p_ * d, p_, d);
+      const auto M = [&](int r, int c) { return c < d ? Wi(r, c) : 0.0; };
+      for (int k = 0; k < D_; ++k)
+        for (int l = 0; l <= k; ++l) {
+          B(k, l) = 0.5 * (generator_product(M, gens_[k], gens_[l]) +
+                           generator_product(M, gens_[l], gens_[k]));
+          B(l, k) = B(k, l);
+        }
+      add_diagonal_block(node, B);
+    }
+  }
+
+  // <M, G_k G_l> with G = e_r e_c^T - e_c e_r^T.
+  template <class Entry>
+  static double generator_product(const Entry& M, const Generator& gk, const Generator& gl) {
+    const int r = gk.row, c = gk.col, s = gl.row, t = gl.col;
+    double v = 0.0;
+    if (c == s) v += M(r, t);
+    if (c == t) v -= M(r, s);
+    if (r == s) v -= M(c, t);
+    if (r == t) v += M(c, s);
+    return v;
+  }
+
+  // e(Q) = sum_i c(A_i^T Q_i); with J, the per-node Jacobians dc/dxi_i (n blocks D x D).
+  Vector prior_error(const std::vector<double>& Qc, std::vector<Matrix>* J) const {
+    Vector total = Vector::Zero(D_), c;
+    Matrix Ji;
+    if (J) J->resize(data_.n);
+    for (int node = 0; node < data_.n; ++node) {
+      const Matrix A = block(anchors_, node).transpose() * block(Qc, node);
+      cayley_local(A, gens_, c, J ? &(*J)[node] : nullptr);
+      total += c;
+    }
+    return total;
+  }
+
+  void linearize_prior(const std::vector<double>& Qc) {
+    std::vector<Matrix> J;
+    const Vector e = prior_error(Qc, &J);
+    const double root = std::sqrt(beta_);
+    U_.resize(static_cast<Eigen::Index>(data_.n) * D_, D_);
+    for (int node = 0; node < data_.n; ++node) {
+      U_.middleRows(static_cast<Eigen::Index>(node) * D_, D_) = root * J[node].transpose();
+      g_.segment(static_cast<Eigen::Index>(node) * D_, D_).noalias() -=
+          beta_ * J[node].transpose() * e;
+    }
+  }
+};
+
+}  // namespace shonan
