@@ -147,9 +147,10 @@ def test_ravess_first_step_is_the_spectral_start_and_noiseless_recovery():
 
 def test_sk_solvers_agree():
     problem, _ = synthetic.random_graph(20, 40, 0.2, seed=8)
-    costs = [sg.solve(problem, method="SK", linear_solver=s).cost
+    costs = [sg.solve(problem, method="SK", linear_solver=s, backend="gtsam").cost
              for s in ("woodbury", "pcg", "cholesky")]
-    assert costs == pytest.approx([costs[0]] * 3, rel=1e-7)
+    costs.append(sg.solve(problem, method="SK").cost)   # native: Cholesky + Woodbury
+    assert costs == pytest.approx([costs[0]] * 4, rel=1e-7)
 
 
 def test_methods_reject_what_they_cannot_do():

@@ -140,11 +140,13 @@ def test_round_solution_recovers_a_rank_d_factor_up_to_gauge(d, p, seed):
     # branches of Algorithm 1's sign flip (lines 3-6) are exercised.
 
 
+@pytest.mark.parametrize("backend, linear_solver", [("gtsam", "pcg"), ("native", "cholesky")])
 @pytest.mark.parametrize("seed", [0, 1])
-def test_karcher_sk_variant_certified_at_the_sa_cost(seed):
+def test_karcher_sk_variant_certified_at_the_sa_cost(seed, backend, linear_solver):
     problem, _ = random_problem(n=25, extra=30, d=3, noise=0.15, seed=seed)
     plain = sg.solve(problem, method="SA")
-    karcher = sg.solve(problem, method="SA", karcher=1.0, linear_solver="pcg")
+    karcher = sg.solve(problem, method="SA", karcher=1.0, linear_solver=linear_solver,
+                       backend=backend)
     assert plain.certified and karcher.certified
     assert karcher.status is Status.CERTIFIED
     assert karcher.cost == pytest.approx(plain.cost, rel=1e-6)

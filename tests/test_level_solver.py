@@ -1,0 +1,246 @@
+"""The native level solver (shonan_gtsam.native, cpp/level_solver.hpp) against GTSAM.
+
+Oracles: GTSAM's linearization of our ShonanFactor / KarcherMeanPrior graph (its Hessian
+(A^T A, A^T b)), factors.second_order_blocks, Problem.cost, gtsam.SOn.retract, dense numpy
+solves, and the GTSAM backend's certified optimum.
+"""
+import gtsam
+import numpy as np
+import pytest
+import scipy.linalg
+
+import shonan_gtsam as sg
+from shonan_gtsam import _core, native, so
+from shonan_gtsam.factors import KarcherMeanPrior, build_graph, second_order_blocks
+from shonan_gtsam.graph import son_to_values
+from shonan_gtsam.result import IterationRecord
+from shonan_gtsam.staircase import StaircaseOptions
+from conftest import local, random_problem
+
+LEVELS = [(d, p) for d in (2, 3) for p in range(d, 7)]
+
+
+def symmetric(lower) -> np.ndarray:
+    """The dense symmetric matrix of a sparse lower triangle."""
+    L = lower.toarray()
+    return L + L.T - np.diag(np.diag(L))
+
+
+def level(d: int, p: int, seed: int = 1):
+    problem, _ = random_problem(n=12, extra=15, d=d, noise=0.2, seed=seed)
+    Q = so.random_rotations(problem.n, p, np.random.default_rng(seed))
+    return problem, Q, _core.LevelSolver(problem.edges, problem.rotations, problem.weights,
+                                         problem.n, p)
+
+
+def gtsam_system(graph, keys, Q):
+    """GTSAM's (A^T A, A^T b) of the graph linearized at Q (keys sorted = index order)."""
+    return graph.linearize(son_to_values(keys, Q)).hessian()
+
+
+@pytest.mark.parametrize("d, p", LEVELS)
+def test_gauss_newton_system_equals_gtsams_linearization(d, p):
+    problem, Q, solver = level(d, p)
+    H, g = gtsam_system(build_graph(problem, p), problem.keys, Q)
+    solver.linearize(Q, False)
+    scale = np.abs(H).max()
+    assert np.abs(symmetric(solver.hessian()) - H).max() <= 1e-12 * scale
+    assert np.abs(solver.gradient() - g).max() <= 1e-12 * np.abs(g).max()
+
+
+@pytest.mark.parametrize("d, p", LEVELS)
+def test_newton_system_adds_the_second_order_blocks(d, p):
+    problem, Q, solver = level(d, p, seed=2)
+    H, _ = gtsam_system(build_graph(problem, p), problem.keys, Q)
+    expected = H + scipy.linalg.block_diag(*second_order_blocks(problem, Q))
+    solver.linearize(Q, True)
+    assert np.abs(symmetric(solver.hessian()) - expected).max() <= 1e-12 * np.abs(H).max()
+
+
+def test_system_on_a_shared_graph_equals_gtsams():
+    problem = sg.Problem.from_g2o(local("smallGrid3D"))
+    p = 4
+    Q = so.random_rotations(problem.n, p, np.random.default_rng(3))
+    H, g = gtsam_system(build_graph(problem, p), problem.keys, Q)
+    solver = native.level_solver(problem, p)
+    solver.linearize(Q, False)
+    assert np.abs(symmetric(solver.hessian()) - H).max() <= 1e-12 * np.abs(H).max()
+    assert np.abs(solver.gradient() - g).max() <= 1e-12 * np.abs(g).max()
+
+
+@pytest.mark.parametrize("d, p", [(2, 3), (3, 3), (3, 5)])
+def test_karcher_prior_system_and_woodbury_step(d, p):
+    problem, Q, solver = level(d, p, seed=3)
+    beta, lam = 2.0, 1e-2
+    solver.set_prior(Q, beta)
+    X = _core.cayley_retract(Q, 0.1 * np.random.default_rng(4).standard_normal(
+        (problem.n, so.dim(p))))
+    graph = build_graph(problem, p)
+    graph.add(KarcherMeanPrior(problem.keys, Q, beta))
+    H, g = gtsam_system(graph, problem.keys, X)
+    solver.linearize(X, False)
+    U = solver.prior_factor()
+    full = symmetric(solver.hessian()) + U @ U.T
+    assert np.abs(full - H).max() <= 1e-12 * np.abs(H).max()
+    assert np.abs(solver.gradient() - g).max() <= 1e-12 * np.abs(g).max()
+    assert solver.cost(X) == pytest.approx(2 * graph.error(son_to_values(problem.keys, X)),
+                                           rel=1e-12)
+    step = solver.solve(lam)
+    expected = np.linalg.solve(H + lam * np.eye(len(H)), g)
+    np.testing.assert_allclose(step.ravel(), expected, rtol=0, atol=1e-9 * np.abs(expected).max())
+
+
+@pytest.mark.parametrize("d, p", [(2, 2), (3, 4)])
+def test_step_solves_the_damped_system(d, p):
+    problem, Q, solver = level(d, p, seed=5)
+    solver.linearize(Q, False)
+    H, g, lam = symmetric(solver.hessian()), solver.gradient(), 1e-3
+    step = solver.solve(lam)
+    assert step.shape == (problem.n, so.dim(p))
+    np.testing.assert_allclose(step.ravel(), np.linalg.solve(H + lam * np.eye(len(H)), g),
+                               rtol=1e-8, atol=1e-10)
+
+
+def test_indefinite_newton_system_gives_no_step():
+    """Far from a minimum the second-order blocks make H indefinite: no step, LM raises
+    lambda (as GTSAM's Cholesky throws in the other backend)."""
+    problem, Q, solver = level(3, 5, seed=6)
+    solver.linearize(Q, True)
+    H = symmetric(solver.hessian())
+    lam = 1e-8
+    assert np.linalg.eigvalsh(H + lam * np.eye(len(H)))[0] < 0
+    assert solver.solve(lam) is None
+    assert solver.solve(1e6) is not None
+
+
+@pytest.mark.parametrize("d, p", LEVELS)
+def test_cost_equals_problem_cost(d, p):
+    problem, Q, solver = level(d, p, seed=7)
+    assert solver.cost(Q) == pytest.approx(problem.cost(Q[:, :, :d]), rel=1e-13)
+
+
+@pytest.mark.parametrize("p", [2, 3, 4, 5, 6])
+def test_retraction_equals_gtsam_son_retract(p):
+    rng = np.random.default_rng(p)
+    Q = so.random_rotations(9, p, rng)
+    xi = rng.standard_normal((9, so.dim(p)))
+    expected = np.array([gtsam.SOn.FromMatrix(Qk).retract(x).matrix() for Qk, x in zip(Q, xi)])
+    np.testing.assert_allclose(_core.cayley_retract(Q, xi), expected, rtol=0, atol=1e-14)
+
+
+def test_invalid_arguments_raise():
+    problem, Q, solver = level(3, 4)
+    edges, R, kappa, n = problem.edges, problem.rotations, problem.weights, problem.n
+    bad_edges = edges.copy()
+    bad_edges[3, 1] = n
+    with pytest.raises(IndexError, match="outside 0..n-1"):
+        _core.LevelSolver(bad_edges, R, kappa, n, 4)
+    bad_edges[3] = [2, 2]
+    with pytest.raises(ValueError, match="self-loop"):
+        _core.LevelSolver(bad_edges, R, kappa, n, 4)
+    bad_R = R.copy()
+    bad_R[0, 0, 0] = np.nan
+    with pytest.raises(ValueError, match="not finite"):
+        _core.LevelSolver(edges, bad_R, kappa, n, 4)
+    with pytest.raises(ValueError, match="finite and positive"):
+        _core.LevelSolver(edges, R, -kappa, n, 4)
+    with pytest.raises(ValueError, match="at least d"):
+        _core.LevelSolver(edges, R, kappa, n, 2)
+    with pytest.raises(ValueError, match="shape"):
+        _core.LevelSolver(edges, R[1:], kappa, n, 4)
+    with pytest.raises(ValueError, match="shape"):
+        _core.LevelSolver(edges[:, :1].copy(), R, kappa, n, 4)
+    with pytest.raises(RuntimeError, match="before linearize"):
+        solver.solve(1.0)
+    with pytest.raises(ValueError, match="shape"):
+        solver.linearize(Q[:, :3, :3], False)
+    with pytest.raises(ValueError, match="shape"):
+        solver.cost(Q[1:])
+    bad_Q = Q.copy()
+    bad_Q[0, 1, 1] = np.inf
+    with pytest.raises(ValueError, match="not finite"):
+        solver.linearize(bad_Q, False)
+    solver.linearize(Q, False)
+    with pytest.raises(ValueError, match="lambda"):
+        solver.solve(np.nan)
+    with pytest.raises(ValueError, match="beta"):
+        solver.set_prior(Q, -1.0)
+    with pytest.raises(ValueError, match="shape"):
+        _core.cayley_retract(Q, np.zeros((n, 5)))
+    with pytest.raises(ValueError, match="not finite"):
+        _core.cayley_retract(Q, np.full((n, so.dim(4)), np.nan))
+
+
+def test_backend_option_is_checked():
+    with pytest.raises(ValueError, match="backend"):
+        StaircaseOptions(p_min=3, p_max=3, backend="eigen")
+    problem, _ = random_problem(n=10, extra=5, d=3, noise=0.1, seed=0)
+    with pytest.raises(ValueError, match="backend='gtsam'"):
+        sg.solve(problem, linear_solver="pcg")
+    with pytest.raises(ValueError, match="backend"):
+        sg.solve(problem, method="BD", backend="native")
+
+
+def same_certified_optimum(problem, **options):
+    results = {b: sg.solve(problem, backend=b, **options) for b in ("native", "gtsam")}
+    for result in results.values():
+        assert result.certified, result.summary()
+    assert results["native"].cost == pytest.approx(results["gtsam"].cost, rel=1e-9)
+    return results
+
+
+@pytest.mark.parametrize("d, p", LEVELS)
+def test_backends_reach_the_same_certified_optimum(d, p):
+    problem, _ = random_problem(n=40, extra=60, d=d, noise=0.3, seed=10 * d + p)
+    same_certified_optimum(problem, p_min=p, init="random", seed=p)
+
+
+@pytest.mark.parametrize("name", ["smallGrid3D", "intel", "sphere2500"])
+def test_backends_agree_on_shared_graphs(name):
+    same_certified_optimum(sg.Problem.from_g2o(local(name)))
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_karcher_sk_on_both_backends(seed):
+    problem, _ = random_problem(n=25, extra=30, d=3, noise=0.15, seed=seed)
+    results = same_certified_optimum(problem, method="SK")
+    plain = sg.solve(problem, method="SA")
+    assert results["native"].cost == pytest.approx(plain.cost, rel=1e-6)
+
+
+def test_on_iteration_reports_every_step_alike_on_both_backends():
+    problem, _ = random_problem(n=30, extra=40, d=3, noise=0.3, seed=2)
+    records = {}
+    for backend in ("native", "gtsam"):
+        records[backend] = []
+        result = sg.solve(problem, backend=backend, init="random", seed=1,
+                          on_iteration=records[backend].append)
+    native_records, gtsam_records = records["native"], records["gtsam"]
+    assert len(native_records) == len(gtsam_records) >= sum(r.lm_iterations for r in result.levels) - len(result.levels)
+    for mine, theirs in zip(native_records, gtsam_records):
+        assert isinstance(mine, IterationRecord)
+        assert (mine.p, mine.iteration, mine.lam) == (theirs.p, theirs.iteration, theirs.lam)
+        assert mine.cost == pytest.approx(theirs.cost, rel=1e-9)
+        assert mine.decrease > 0 and mine.seconds >= 0
+    first = [r for r in native_records if r.p == result.levels[0].p]
+    for before, after in zip(first, first[1:]):
+        assert after.cost == pytest.approx(before.cost - after.decrease, rel=1e-12)
+
+
+def test_native_path_builds_no_gtsam_objects(monkeypatch):
+    import shonan_gtsam.staircase as staircase
+
+    def forbidden(*args, **kwargs):
+        raise AssertionError("the native path must not build gtsam factors or Values")
+
+    for name in ("build_graph", "son_to_values", "son_from_values"):
+        monkeypatch.setattr(staircase, name, forbidden)
+    problem, _ = random_problem(n=30, extra=40, d=3, noise=0.3, seed=3)
+    assert sg.solve(problem, method="SA").certified
+    assert sg.solve(problem, method="SK").certified
+
+
+def test_level_solver_is_built_once_per_problem_and_level():
+    problem, _ = random_problem(n=10, extra=5, d=3, noise=0.1, seed=0)
+    assert native.level_solver(problem, 4) is native.level_solver(problem, 4)
+    assert native.level_solver(problem, 4) is not native.level_solver(problem, 5)
