@@ -7,6 +7,7 @@
 #include <Eigen/Sparse>
 #include <Eigen/SparseCholesky>
 #include <algorithm>
+#include <array>
 #include <climits>
 #include <cmath>
 #include <cstdint>
@@ -56,6 +57,12 @@ struct LevelMeasurements {
   }
 };
 
+// A non-zero column of G_k P (P = [I_d; 0]): (G_k P) e_col = sign e_u.
+struct Column {
+  int col, u;
+  double sign;
+};
+
 class LevelSolver {
  public:
   // edges: 2m indices (i_0, j_0, i_1, ...); R: m row-major d x d blocks; kappa: m weights.
@@ -89,6 +96,14 @@ class LevelSolver {
                                         " is not finite");
           data_.R[k * d * d + c * d + r] = v;
         }
+    }
+    for (const Generator& g : gens_) {   // G_k e_a = [a == col] e_row - [a == row] e_col
+      std::array<Column, 2> columns{};
+      int count = 0;
+      if (g.col < d) columns[count++] = {g.col, g.row, 1.0};
+      if (g.row < d) columns[count++] = {g.row, g.col, -1.0};
+      active_.push_back(columns);
+      active_count_.push_back(count);
     }
     build_pattern();
     factorization_.analyzePattern(A_);
@@ -129,36 +144,71 @@ class LevelSolver {
 
   // Assemble J^T W J (+ B, the exact second-order blocks, when newton) and the gradient
   // g = -J^T W e at Q, of GTSAM's error 0.5 f (Shonan eq. 47-48, factors.second_order_blocks).
+  // The columns of J (shonan_jacobians) are vec(Q_j G_k P) and -vec(Q_i G_k P R_ij), and each
+  // G_k P has at most two non-zero columns, signed unit vectors (Column): so every entry of
+  // H_i^T H_i, H_j^T H_j, H_i^T H_j and J^T e is a sum of at most four entries of the p x p
+  // products Q_i^T Q_i, Q_j^T Q_j, Q_i^T Q_j and the p x d products Q^T E (R^T), with
+  // E = Q_j P - Q_i P R_ij: no p d x D Jacobian is formed.
   void linearize(const double* Q, bool newton) {
     std::lock_guard<std::mutex> lock(mutex_);
     const std::vector<double> Qc = column_major(Q);
-    const int d = data_.d, pd = p_ * d;
+    const int d = data_.d, n = data_.n;
     std::fill(base_.begin(), base_.end(), 0.0);
-    g_.setZero(static_cast<Eigen::Index>(data_.n) * D_);
-    std::vector<double> W(newton ? static_cast<std::size_t>(data_.n) * p_ * d : 0, 0.0);
-    Vector e(pd);
-    Matrix Hi(pd, D_), Hj(pd, D_), Hii(D_, D_), Hjj(D_, D_), Hij(D_, D_);
+    g_.setZero(static_cast<Eigen::Index>(n) * D_);
+    std::vector<Matrix> gram(n);
+    for (int node = 0; node < n; ++node)
+      gram[node].noalias() = block(Qc, node).transpose() * block(Qc, node);
+    std::vector<double> W(newton ? static_cast<std::size_t>(n) * p_ * d : 0, 0.0);
+    Matrix E(p_, d), Fi(p_, d), Fj(p_, d), T(p_, d), cross(p_, p_), M(d, d);
+    Matrix Hii(D_, D_), Hjj(D_, D_), Hij(D_, D_);
     for (std::size_t k = 0; k < data_.m(); ++k) {
       const int i = data_.i[k], j = data_.j[k];
       const double w = data_.kappa[k];
       const auto Qi = block(Qc, i), Qj = block(Qc, j);
-      const auto Rij = data_.rotation(k);
-      shonan_error(Qi, Qj, Rij, e);
-      shonan_jacobians(Qi, Qj, Rij, gens_, Hi, Hj);
-      Hii.noalias() = w * Hi.transpose().lazyProduct(Hi);
-      Hjj.noalias() = w * Hj.transpose().lazyProduct(Hj);
-      Hij.noalias() = w * Hi.transpose().lazyProduct(Hj);
-      g_.segment(static_cast<Eigen::Index>(i) * D_, D_).noalias() -= w * Hi.transpose() * e;
-      g_.segment(static_cast<Eigen::Index>(j) * D_, D_).noalias() -= w * Hj.transpose() * e;
+      const auto R = data_.rotation(k);
+      E.noalias() = Qj.leftCols(d) - Qi.leftCols(d) * R;
+      Fj.noalias() = Qj.transpose() * E;
+      T.noalias() = Qi.transpose() * E;
+      Fi.noalias() = T * R.transpose();
+      cross.noalias() = Qi.transpose() * Qj;
+      M.noalias() = R * R.transpose();
+      const Matrix &Gi = gram[i], &Gj = gram[j];
+      for (int a = 0; a < D_; ++a) {
+        const Column* ka = active_[a].data();
+        const int na = active_count_[a];
+        double gi = 0.0, gj = 0.0;
+        for (int s = 0; s < na; ++s) {
+          gi += ka[s].sign * Fi(ka[s].u, ka[s].col);
+          gj += ka[s].sign * Fj(ka[s].u, ka[s].col);
+        }
+        g_(static_cast<Eigen::Index>(i) * D_ + a) += w * gi;
+        g_(static_cast<Eigen::Index>(j) * D_ + a) -= w * gj;
+        for (int b = 0; b < D_; ++b) {
+          const Column* kb = active_[b].data();
+          const int nb = active_count_[b];
+          double ii = 0.0, jj = 0.0, ij = 0.0;
+          for (int s = 0; s < na; ++s)
+            for (int t = 0; t < nb; ++t) {
+              const double st = ka[s].sign * kb[t].sign;
+              const int u = ka[s].u, v = kb[t].u, x = ka[s].col, y = kb[t].col;
+              ij += st * cross(u, v) * R(x, y);
+              if (b > a) continue;
+              ii += st * Gi(u, v) * M(y, x);
+              if (x == y) jj += st * Gj(u, v);
+            }
+          Hij(a, b) = -w * ij;
+          if (b <= a) {
+            Hii(a, b) = w * ii;
+            Hjj(a, b) = w * jj;
+          }
+        }
+      }
       add_diagonal_block(i, Hii);
       add_diagonal_block(j, Hjj);
       add_edge_block(k, Hij);
-      if (newton) {
-        const auto E = e.reshaped(p_, d);
-        Eigen::Map<Matrix>(W.data() + static_cast<std::size_t>(j) * p_ * d, p_, d).noalias() +=
-            w * Qj.transpose() * E;
-        Eigen::Map<Matrix>(W.data() + static_cast<std::size_t>(i) * p_ * d, p_, d).noalias() -=
-            w * Qi.transpose() * E * Rij.transpose();
+      if (newton) {   // W_j += kappa Q_j^T E, W_i -= kappa Q_i^T E R^T
+        Eigen::Map<Matrix>(W.data() + static_cast<std::size_t>(j) * p_ * d, p_, d) += w * Fj;
+        Eigen::Map<Matrix>(W.data() + static_cast<std::size_t>(i) * p_ * d, p_, d) -= w * Fi;
       }
     }
     if (newton) add_second_order(W);
@@ -214,6 +264,8 @@ class LevelSolver {
   LevelMeasurements data_;
   int p_, D_;
   std::vector<Generator> gens_;
+  std::vector<std::array<Column, 2>> active_;   // per generator, the non-zero columns of G_k P
+  std::vector<int> active_count_;
   SparseMatrix A_;                  // lower triangle, on the node graph's block pattern
   std::vector<double> base_;        // values of J^T W J + B at the last linearization
   std::vector<int> diagonal_;       // value positions of the diagonal

@@ -9,9 +9,9 @@ from .factors import KarcherMeanPrior, ShonanFactor, build_graph
 from .methods import BASELINES, PRESETS, solve
 from .posegraph import PoseInitialization, initialize_poses, pose_initialization
 from .problem import Problem
-from .result import LevelRecord, Result, Status
+from .result import IterationRecord, LevelRecord, Result, Status
 
-__all__ = ["Problem", "solve", "PRESETS", "BASELINES", "Result", "LevelRecord", "Status",
-           "ShonanFactor", "KarcherMeanPrior", "build_graph", "initialize_poses",
-           "pose_initialization", "PoseInitialization"]
+__all__ = ["Problem", "solve", "PRESETS", "BASELINES", "Result", "LevelRecord",
+           "IterationRecord", "Status", "ShonanFactor", "KarcherMeanPrior", "build_graph",
+           "initialize_poses", "pose_initialization", "PoseInitialization"]
 __version__ = "0.1.0"

@@ -6,6 +6,7 @@ solver reports is ``f(R) = sum_ij kappa_ij ||R_j - R_i R_ij||_F^2`` (twice GTSAM
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import gtsam
 import numpy as np
@@ -142,7 +143,15 @@ class Problem:
 
     # ------------------------------------------------------------------ structure
     def laplacian(self) -> sp.csr_matrix:
-        """Connection Laplacian L (dn x dn): L_ii = sum kappa I, L_ij = -kappa R_ij, L_ji = L_ij^T."""
+        """Connection Laplacian L (dn x dn): L_ii = sum kappa I, L_ij = -kappa R_ij, L_ji = L_ij^T.
+
+        Built once per problem and shared by every caller (the staircase, the spectral
+        initialization, the certificate): do not modify it in place.
+        """
+        return self._laplacian
+
+    @cached_property
+    def _laplacian(self) -> sp.csr_matrix:
         n, d = self.n, self.d
         i, j = self.edges.T
         k = self.weights

@@ -205,3 +205,8 @@ def test_reader_accepts_utf8_bom(tmp_path):
     path.write_bytes(b"\xef\xbb\xbfVERTEX_SE2 0 0 0 0\nVERTEX_SE2 1 1 0 0\n"
                      b"EDGE_SE2 0 1 1 0 0.1 1 0 0 1 0 1\n")
     assert read_pose_graph(path).edges.tolist() == [[0, 1]]
+
+
+def test_laplacian_is_built_once_per_problem():
+    problem, _ = random_problem(n=10, extra=5, d=3, noise=0.1, seed=0)
+    assert problem.laplacian() is problem.laplacian()
