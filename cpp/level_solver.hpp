@@ -70,7 +70,8 @@ class LevelSolver {
               const double* kappa, std::size_t m)
       : p_(p), D_(so_dim(p)), gens_(so_generators(p)) {
     if (n < 1) throw std::invalid_argument("LevelSolver needs n >= 1 nodes");
-    if (d < 1 || d > p || p > 64) throw std::invalid_argument("LevelSolver needs 1 <= d <= p <= 64");
+    if (d < 1 || d > p || p < 2 || p > 64)
+      throw std::invalid_argument("LevelSolver needs 1 <= d <= p and 2 <= p <= 64");
     if (m < 1) throw std::invalid_argument("LevelSolver needs at least one edge");
     data_.n = n;
     data_.d = d;

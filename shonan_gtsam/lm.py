@@ -1,5 +1,9 @@
 """Levenberg-Marquardt over any ``gtsam.NonlinearFactorGraph``, with GTSAM's linearization.
 
+The loop itself (:func:`damped_minimize`: damping, stopping rules, Newton switch) is shared
+with the native level solver (:mod:`shonan_gtsam.native`), so both backends of the
+staircase take the same steps.
+
 Why not ``gtsam.LevenbergMarquardtOptimizer``? It works with our factors, but inside it every
 ``CustomFactor`` callback receives a *copy* of the optimizer's whole ``Values`` (pybind11
 copies a ``const Values&`` argument that has no Python wrapper), so one linearization costs

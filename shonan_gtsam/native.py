@@ -22,8 +22,9 @@ from . import _core
 from .lm import LMSettings, damped_minimize
 from .problem import Problem
 
-#: Per problem, its level solvers by p (pattern and symbolic factorization kept).
-_SOLVERS: "weakref.WeakKeyDictionary[Problem, dict]" = weakref.WeakKeyDictionary()
+#: Per problem, the level solver of its latest level (pattern and symbolic factorization
+#: kept while the staircase stays at that p; it only climbs, so older levels are released).
+_SOLVERS: "weakref.WeakKeyDictionary[Problem, _core.LevelSolver]" = weakref.WeakKeyDictionary()
 
 #: ``linear_solver`` values the native backend accepts: its system is always factored by a
 #: sparse Cholesky, with Woodbury for the Karcher rows ("pcg" belongs to the GTSAM backend).
@@ -31,12 +32,13 @@ LINEAR_SOLVERS = ("cholesky", "woodbury")
 
 
 def level_solver(problem: Problem, p: int) -> _core.LevelSolver:
-    """The problem's :class:`_core.LevelSolver` at level p, built once and cached."""
-    levels = _SOLVERS.setdefault(problem, {})
-    if p not in levels:
-        levels[p] = _core.LevelSolver(problem.edges, problem.rotations, problem.weights,
-                                      problem.n, p)
-    return levels[p]
+    """The problem's :class:`_core.LevelSolver` at level p, built once while p is unchanged."""
+    solver = _SOLVERS.get(problem)
+    if solver is None or solver.p != p:
+        solver = _core.LevelSolver(problem.edges, problem.rotations, problem.weights,
+                                   problem.n, p)
+        _SOLVERS[problem] = solver
+    return solver
 
 
 class _LevelModel:

@@ -146,6 +146,10 @@ def test_invalid_arguments_raise():
         _core.LevelSolver(edges, R, -kappa, n, 4)
     with pytest.raises(ValueError, match="at least d"):
         _core.LevelSolver(edges, R, kappa, n, 2)
+    with pytest.raises(ValueError, match="2 <= p"):
+        _core.LevelSolver(edges, R[:, :1, :1].copy(), kappa, n, 1)
+    with pytest.raises(ValueError, match="n >= 1"):
+        _core.LevelSolver(edges, R, kappa, 0, 4)
     with pytest.raises(ValueError, match="shape"):
         _core.LevelSolver(edges, R[1:], kappa, n, 4)
     with pytest.raises(ValueError, match="shape"):
@@ -242,5 +246,9 @@ def test_native_path_builds_no_gtsam_objects(monkeypatch):
 
 def test_level_solver_is_built_once_per_problem_and_level():
     problem, _ = random_problem(n=10, extra=5, d=3, noise=0.1, seed=0)
-    assert native.level_solver(problem, 4) is native.level_solver(problem, 4)
-    assert native.level_solver(problem, 4) is not native.level_solver(problem, 5)
+    other, _ = random_problem(n=10, extra=5, d=3, noise=0.1, seed=1)
+    at_4 = native.level_solver(problem, 4)
+    assert native.level_solver(other, 4) is not at_4
+    assert native.level_solver(problem, 4) is at_4
+    at_5 = native.level_solver(problem, 5)
+    assert at_5.p == 5 and native.level_solver(problem, 5) is at_5
