@@ -22,6 +22,8 @@ def bench_core(repeats: int) -> list[dict]:
         oracle = gtsam.ShonanAveraging3(path)   # GTSAM's cost of any rotations we return
         ours = {
             "ours SL spectral": lambda: solve(problem, method="SL"),
+            "ours SL spectral, gtsam backend": lambda: solve(problem, method="SL",
+                                                             backend="gtsam"),
             "ours SA random": lambda: solve(problem, method="SA", init="random", seed=0),
         }
         for label, run in ours.items():
@@ -59,7 +61,8 @@ def print_core(rows) -> None:
         print(f"{dataset}: GTSAM FAST-Sync / ours = "
               f"{by['gtsam run(3,10) FAST-Sync CHOLESKY'] / ours:.2f}x, GTSAM random / ours = "
               f"{by['gtsam run(initial,3,10) random'] / ours:.1f}x, "
-              f"ours random SA / ours default = {by['ours SA random'] / ours:.1f}x")
+              f"ours random SA / ours default = {by['ours SA random'] / ours:.1f}x, "
+              f"ours gtsam backend / native = {by['ours SL spectral, gtsam backend'] / ours:.1f}x")
 
 
 def bench_factor(calls: int = 20000, p: int = 5) -> dict:
