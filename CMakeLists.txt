@@ -21,7 +21,21 @@ if(NOT EIGEN3_INCLUDE_DIR)
   message(FATAL_ERROR "Eigen headers not found under ${CMEEL_PREFIX} (build requirement cmeel-eigen)")
 endif()
 
-nanobind_add_module(_core NB_STATIC NOMINSIZE cpp/bindings.cpp cpp/bindings_averaging.cpp)  # -O3, not -Os
-target_include_directories(_core PRIVATE "${EIGEN3_INCLUDE_DIR}" cpp)
+# METIS (nested dissection) from PyPI's cmeel-metis, a shared library also needed at run time:
+# found there through an rpath to the cmeel prefix beside the installed package. GKlib is
+# linked directly because libmetis's own runpath is broken ("$$ORIGIN").
+find_path(METIS_INCLUDE_DIR metis.h PATHS "${CMEEL_PREFIX}/include" NO_DEFAULT_PATH)
+find_library(METIS_LIBRARY metis PATHS "${CMEEL_PREFIX}/lib" NO_DEFAULT_PATH)
+find_library(GKLIB_LIBRARY GKlib PATHS "${CMEEL_PREFIX}/lib" NO_DEFAULT_PATH)
+if(NOT METIS_INCLUDE_DIR OR NOT METIS_LIBRARY OR NOT GKLIB_LIBRARY)
+  message(FATAL_ERROR "METIS not found under ${CMEEL_PREFIX} (build requirement cmeel-metis)")
+endif()
+
+nanobind_add_module(_core NB_STATIC NOMINSIZE cpp/bindings.cpp cpp/bindings_averaging.cpp
+                    cpp/bindings_cholesky.cpp)  # -O3, not -Os
+target_include_directories(_core PRIVATE "${EIGEN3_INCLUDE_DIR}" "${METIS_INCLUDE_DIR}" cpp)
+target_link_options(_core PRIVATE "LINKER:--no-as-needed")
+target_link_libraries(_core PRIVATE "${GKLIB_LIBRARY}" "${METIS_LIBRARY}")
+set_target_properties(_core PROPERTIES INSTALL_RPATH "$ORIGIN/../cmeel.prefix/lib")
 target_compile_definitions(_core PRIVATE EIGEN_MPL2_ONLY)
 install(TARGETS _core LIBRARY DESTINATION shonan_gtsam)

@@ -10,6 +10,8 @@
 #include <stdexcept>
 #include <vector>
 
+#include "backward_error.hpp"
+
 namespace shonan {
 
 using SparseMatrix = Eigen::SparseMatrix<double, Eigen::ColMajor, int>;
@@ -29,9 +31,8 @@ class SparseLDLT {
   bool ok() const { return ok_; }
   long negative_pivots() const { return negative_; }
   double min_pivot() const { return min_pivot_; }
-  // Bound on ||E||_2 with L D L^T = P A P^T + E exactly (Demmel's componentwise bound for
-  // Cholesky, |E| <= gamma_{k+1} |L| |D| |L|^T, with k the longest inner product, and
-  // || |L| |D|^{1/2} ||_2^2 <= || . ||_1 || . ||_inf). Only meaningful when all pivots > 0.
+  // Bound on ||E||_2 with L D L^T = P A P^T + E exactly (demmel_backward_error_bound).
+  // Only meaningful when all pivots > 0.
   double error_bound() const { return error_bound_; }
   Eigen::MatrixXd solve(const Eigen::Ref<const Eigen::MatrixXd>& b) const {
     if (!ok_) throw std::runtime_error("SparseLDLT: factorization failed (zero pivot)");
@@ -48,28 +49,7 @@ class SparseLDLT {
   double error_bound_ = 0.0;
 
   double backward_error_bound(const Eigen::VectorXd& D) const {
-    const auto& L = solver_.matrixL().nestedExpression();
-    const Eigen::VectorXd root = D.cwiseAbs().cwiseSqrt();
-    Eigen::VectorXd col_sum = root, row_sum = root;   // unit diagonal of L
-    std::vector<long> row_terms(static_cast<std::size_t>(n_), 1);
-    long max_terms = 1;
-    for (Eigen::Index j = 0; j < L.outerSize(); ++j) {
-      long col_terms = 1;
-      for (int k = L.outerIndexPtr()[j]; k < L.outerIndexPtr()[j + 1]; ++k) {
-        const Eigen::Index i = L.innerIndexPtr()[k];
-        if (i == j) continue;
-        const double a = std::abs(L.valuePtr()[k]);
-        col_sum(j) += a * root(j);
-        row_sum(i) += a * root(j);
-        ++col_terms;
-        ++row_terms[static_cast<std::size_t>(i)];
-      }
-      max_terms = std::max(max_terms, col_terms);
-    }
-    for (long t : row_terms) max_terms = std::max(max_terms, t);
-    const double u = std::numeric_limits<double>::epsilon() / 2;
-    const double gamma = (max_terms + 1) * u / (1 - (max_terms + 1) * u);
-    return gamma * col_sum.maxCoeff() * row_sum.maxCoeff();
+    return demmel_backward_error_bound(solver_.matrixL().nestedExpression(), D);
   }
 };
 

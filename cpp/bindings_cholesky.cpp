@@ -1,0 +1,82 @@
+// Bindings of the supernodal Cholesky (cpp/cholesky.hpp).
+#include <nanobind/eigen/dense.h>
+#include <nanobind/eigen/sparse.h>
+#include <nanobind/nanobind.h>
+#include <nanobind/ndarray.h>
+#include <nanobind/stl/string.h>
+
+#include "cholesky.hpp"
+
+namespace nb = nanobind;
+using namespace shonan;
+
+namespace {
+
+using Cholesky = SupernodalCholesky;
+using SparseMatrix = SupernodalCholesky::MatrixType;
+using MatrixArg = nb::ndarray<const double, nb::ndim<2>, nb::f_contig, nb::device::cpu>;
+
+CholeskyOrdering parse_ordering(const std::string& name) {
+  if (name == "auto") return CholeskyOrdering::Auto;
+  if (name == "amd") return CholeskyOrdering::AMD;
+  if (name == "metis") return CholeskyOrdering::METIS;
+  if (name == "dense") return CholeskyOrdering::Dense;
+  throw std::invalid_argument("ordering must be 'auto', 'amd', 'metis' or 'dense', got '" + name + "'");
+}
+
+const char* ordering_name(CholeskyOrdering ordering) {
+  switch (ordering) {
+    case CholeskyOrdering::AMD: return "amd";
+    case CholeskyOrdering::METIS: return "metis";
+    case CholeskyOrdering::Dense: return "dense";
+    default: return "auto";
+  }
+}
+
+bool proven(const Cholesky& f) { return f.info() == Eigen::Success; }
+
+}  // namespace
+
+void bind_cholesky(nb::module_& m) {
+  nb::class_<Cholesky>(m, "Cholesky",
+                       "Supernodal sparse Cholesky P A P^T = L L^T (lower triangle of A read); "
+                       "ordering on the node graph of block size `block` (0: detected).")
+      .def("__init__", [](Cholesky* self, const SparseMatrix& A, int block, const std::string& ordering) {
+             new (self) Cholesky();
+             self->setBlockSize(block).setOrdering(parse_ordering(ordering));
+             nb::gil_scoped_release release;
+             self->compute(A);
+           }, nb::arg("A"), nb::kw_only(), nb::arg("block") = 0, nb::arg("ordering") = "auto")
+      .def("factorize", [](Cholesky& f, const SparseMatrix& A) {
+             nb::gil_scoped_release release;
+             f.factorize(A);
+           }, nb::arg("A"),
+           "Refactor with new values; the pattern of A must lie within the analysed one.")
+      .def_prop_ro("positive_definite", &proven,
+                   "All pivots positive and finite: A + E is positive definite, ||E||_2 <= error_bound.")
+      .def_prop_ro("ok", &proven, "Same as positive_definite.")
+      .def_prop_ro("error_bound", [](const Cholesky& f) { return f.error_bound(); },
+                   "Bound on ||E||_2 with L L^T = P A P^T + E (Demmel), for a proven factor.")
+      .def_prop_ro("nnz_L", &Cholesky::nnz_L)
+      .def_prop_ro("nnz_A", &Cholesky::nnz_A, "Entries of the lower triangle of A.")
+      .def_prop_ro("fill", &Cholesky::fill, "nnz(L) / nnz(lower triangle of A).")
+      .def_prop_ro("block", &Cholesky::block_size)
+      .def_prop_ro("ordering", [](const Cholesky& f) { return std::string(ordering_name(f.ordering())); })
+      .def_prop_ro("supernodes", &Cholesky::supernodes)
+      .def_prop_ro("permutation", [](const Cholesky& f) {
+             return Eigen::VectorXi(f.permutationPinv().indices());
+           }, "perm with (P A P^T) = A[perm][:, perm].")
+      .def("matrix_L", &Cholesky::matrixL, "L as a scipy CSC matrix.")
+      .def("solve", [](const Cholesky& f, MatrixArg b) {
+             const auto* data = b.data();
+             for (std::size_t k = 0; k < b.size(); ++k)
+               if (!std::isfinite(data[k])) throw std::invalid_argument("Cholesky.solve: non-finite b");
+             Eigen::Map<const Eigen::MatrixXd> B(data, static_cast<Eigen::Index>(b.shape(0)),
+                                                 static_cast<Eigen::Index>(b.shape(1)));
+             auto* x = new Eigen::MatrixXd(f.solve(B));
+             nb::capsule owner(x, [](void* p) noexcept { delete static_cast<Eigen::MatrixXd*>(p); });
+             const std::size_t shape[2] = {static_cast<std::size_t>(x->rows()),
+                                           static_cast<std::size_t>(x->cols())};
+             return nb::ndarray<nb::numpy, double, nb::f_contig>(x->data(), 2, shape, owner);
+           }, nb::arg("b"), "Solve A x = b for b of shape (n, k).");
+}

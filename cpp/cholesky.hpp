@@ -1,0 +1,511 @@
+// Supernodal sparse Cholesky P A P^T = L L^T of a symmetric positive definite matrix whose
+// pattern is a graph of n nodes with b x b blocks (b = d for the connection Laplacian and the
+// certificate, b = p(p-1)/2 for the LM systems). Multifrontal: for each supernode in
+// postorder, its frontal matrix is assembled from A and its children's update matrices, then
+// factored with Eigen's dense kernels (blocked LLT, TRSM, SYRK).
+//
+// The fill-reducing ordering is computed once per pattern on the node graph and expanded to
+// blocks: Eigen's AMD or METIS nested dissection, whichever predicts the smaller nnz(L); when
+// the predicted sparse work exceeds dense work, the whole matrix is one dense front.
+//
+// A factorization that completes with all pivots positive and finite proves that A + E is
+// positive definite for the backward error E bounded by error_bound() (backward_error.hpp);
+// otherwise info() is Eigen::NumericalIssue ("not proven positive definite"). Invalid input
+// (non-square, non-finite values, entries outside the analysed pattern) throws.
+//
+// Interface of Eigen::SimplicialLLT<SparseMatrix, Eigen::Lower>: only the lower triangle of A
+// is read; analyzePattern once per pattern, factorize with new values, solve.
+#pragma once
+#include <Eigen/Dense>
+#include <Eigen/OrderingMethods>
+#include <Eigen/Sparse>
+#include <metis.h>
+
+#include <algorithm>
+#include <cmath>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+#include "backward_error.hpp"
+
+namespace shonan {
+
+enum class CholeskyOrdering { Auto, AMD, METIS, Dense };
+
+namespace cholesky_detail {
+
+using Index = Eigen::Index;
+using SpMat = Eigen::SparseMatrix<double, Eigen::ColMajor, int>;
+
+// A symmetric node graph without its diagonal, CSC arrays (column j: adj[ptr[j]..ptr[j+1])).
+struct Graph {
+  int n = 0;
+  std::vector<int> ptr, adj;
+};
+
+// Symbolic analysis of one node ordering: order[k] = old node at new position k (postordered),
+// parent (elimination tree, -1 at roots) and count (off-diagonal nodes of column k of L).
+struct Symbolic {
+  std::vector<int> order, parent, count;
+  double nnz_L = 0.0, flops = 0.0;  // scalar, for blocks of size b
+};
+
+inline Graph node_graph(const SpMat& A, int b) {
+  const int n = static_cast<int>(A.cols() / b);
+  std::vector<int> mark(static_cast<std::size_t>(n), -1);
+  std::vector<std::vector<int>> lower(static_cast<std::size_t>(n));
+  for (int J = 0; J < n; ++J)
+    for (int j = J * b; j < (J + 1) * b; ++j)
+      for (SpMat::InnerIterator it(A, j); it; ++it) {
+        const int I = static_cast<int>(it.row()) / b;
+        if (I > J && mark[I] != J) {
+          mark[I] = J;
+          lower[J].push_back(I);
+        }
+      }
+  Graph g;
+  g.n = n;
+  std::vector<int> degree(static_cast<std::size_t>(n), 0);
+  for (int J = 0; J < n; ++J)
+    for (int I : lower[J]) ++degree[J], ++degree[I];
+  g.ptr.assign(static_cast<std::size_t>(n) + 1, 0);
+  for (int J = 0; J < n; ++J) g.ptr[J + 1] = g.ptr[J] + degree[J];
+  g.adj.resize(static_cast<std::size_t>(g.ptr[n]));
+  std::vector<int> next(g.ptr.begin(), g.ptr.end() - 1);
+  for (int J = 0; J < n; ++J)
+    for (int I : lower[J]) g.adj[next[J]++] = I, g.adj[next[I]++] = J;
+  return g;
+}
+
+inline std::vector<int> amd_order(const Graph& g) {
+  // Eigen's AMD wants the diagonal in the pattern (without it the ordering is far worse).
+  std::vector<Eigen::Triplet<double, int>> entries;
+  entries.reserve(g.adj.size() + static_cast<std::size_t>(g.n));
+  for (int j = 0; j < g.n; ++j) {
+    entries.emplace_back(j, j, 1.0);
+    for (int e = g.ptr[j]; e < g.ptr[j + 1]; ++e) entries.emplace_back(g.adj[e], j, 1.0);
+  }
+  SpMat symmetric(g.n, g.n);
+  symmetric.setFromTriplets(entries.begin(), entries.end());
+  Eigen::PermutationMatrix<Eigen::Dynamic, Eigen::Dynamic, int> perm;
+  Eigen::AMDOrdering<int>()(symmetric, perm);  // perm.indices()[new] = old
+  return std::vector<int>(perm.indices().data(), perm.indices().data() + g.n);
+}
+
+inline std::vector<int> metis_order(const Graph& g) {
+  std::vector<int> order(static_cast<std::size_t>(g.n));
+  if (g.adj.empty()) {  // METIS needs edges; any order of isolated nodes has no fill
+    for (int k = 0; k < g.n; ++k) order[k] = k;
+    return order;
+  }
+  idx_t n = g.n, options[METIS_NOPTIONS];
+  METIS_SetDefaultOptions(options);
+  options[METIS_OPTION_NUMBERING] = 0;
+  std::vector<idx_t> ptr(g.ptr.begin(), g.ptr.end()), adj(g.adj.begin(), g.adj.end());
+  std::vector<idx_t> perm(static_cast<std::size_t>(n)), iperm(static_cast<std::size_t>(n));
+  if (METIS_NodeND(&n, ptr.data(), adj.data(), nullptr, options, perm.data(), iperm.data()) !=
+      METIS_OK)
+    throw std::runtime_error("METIS_NodeND failed");
+  for (int k = 0; k < g.n; ++k) order[k] = static_cast<int>(perm[k]);  // perm[new] = old
+  return order;
+}
+
+// Elimination tree, postorder and column counts of the node graph in the given order.
+inline Symbolic analyse(const Graph& g, const std::vector<int>& order, int b) {
+  const int n = g.n;
+  std::vector<int> inverse(static_cast<std::size_t>(n)), parent(n, -1), ancestor(n, -1);
+  for (int k = 0; k < n; ++k) inverse[order[k]] = k;
+  for (int k = 0; k < n; ++k)  // Liu's algorithm with path compression
+    for (int e = g.ptr[order[k]]; e < g.ptr[order[k] + 1]; ++e)
+      for (int r = inverse[g.adj[e]]; r < k && r != -1;) {
+        const int up = ancestor[r];
+        ancestor[r] = k;
+        if (up == -1) parent[r] = k;
+        r = up == k ? -1 : up;
+      }
+  // Postorder (children before parents, subtrees contiguous), iterative depth-first.
+  std::vector<int> head(n, -1), next(n, -1), post, stack;
+  post.reserve(n);
+  for (int k = n - 1; k >= 0; --k)
+    if (parent[k] != -1) next[k] = head[parent[k]], head[parent[k]] = k;
+  for (int root = 0; root < n; ++root) {
+    if (parent[root] != -1) continue;
+    stack.push_back(root);
+    while (!stack.empty()) {
+      const int k = stack.back();
+      if (head[k] != -1) {
+        stack.push_back(head[k]);
+        head[k] = next[head[k]];
+      } else {
+        post.push_back(k);
+        stack.pop_back();
+      }
+    }
+  }
+  Symbolic s;
+  s.order.resize(n);
+  s.parent.assign(n, -1);
+  s.count.assign(n, 0);
+  std::vector<int> rank(n);
+  for (int k = 0; k < n; ++k) rank[post[k]] = k;
+  for (int k = 0; k < n; ++k) {
+    s.order[k] = order[post[k]];
+    if (parent[post[k]] != -1) s.parent[k] = rank[parent[post[k]]];
+    inverse[s.order[k]] = k;
+  }
+  // Row subtrees: row k of L has a nonzero in column j for each j on the tree paths from
+  // the neighbours i < k of k up to k.
+  std::vector<int> mark(n, -1);
+  for (int k = 0; k < n; ++k)
+    for (int e = g.ptr[s.order[k]]; e < g.ptr[s.order[k] + 1]; ++e)
+      for (int j = inverse[g.adj[e]]; j < k && mark[j] != k; j = s.parent[j]) {
+        mark[j] = k;
+        ++s.count[j];
+      }
+  for (int j = 0; j < n; ++j)
+    for (int t = 0; t < b; ++t) {
+      const double below = static_cast<double>(b) * s.count[j] + (b - 1 - t);
+      s.nnz_L += below + 1;
+      s.flops += (below + 1) * (below + 1);
+    }
+  return s;
+}
+
+// The largest block size b <= 16 dividing N whose b x b blocks of the lower triangle are on
+// average at least 3/4 full (explicit zeros inside blocks cost work, never correctness).
+inline int detect_block(const SpMat& A) {
+  const int N = static_cast<int>(A.cols());
+  for (int b = std::min(16, N); b > 1; --b) {
+    if (N % b) continue;
+    std::vector<int> mark(static_cast<std::size_t>(N / b), -1);
+    double blocks = 0.0, entries = 0.0;
+    for (int J = 0; J < N / b; ++J) {
+      for (int j = J * b; j < (J + 1) * b; ++j)
+        for (SpMat::InnerIterator it(A, j); it; ++it) {
+          const int I = static_cast<int>(it.row()) / b;
+          if (it.row() < j) continue;
+          entries += 1;
+          if (mark[I] != J) {
+            mark[I] = J;
+            blocks += I == J ? b * (b + 1) / 2.0 : static_cast<double>(b) * b;
+          }
+        }
+    }
+    if (entries >= 0.75 * blocks) return b;
+  }
+  return 1;
+}
+
+}  // namespace cholesky_detail
+
+class SupernodalCholesky {
+ public:
+  using MatrixType = Eigen::SparseMatrix<double, Eigen::ColMajor, int>;
+  using Scalar = double;
+  using StorageIndex = int;
+  using Permutation = Eigen::PermutationMatrix<Eigen::Dynamic, Eigen::Dynamic, int>;
+
+  SupernodalCholesky() = default;
+  explicit SupernodalCholesky(const MatrixType& A) { compute(A); }
+
+  // Block size of the node graph (0: detect) and ordering, used by the next analyzePattern.
+  SupernodalCholesky& setBlockSize(int b) {
+    if (b < 0) throw std::invalid_argument("Cholesky: block size must be >= 0");
+    requested_block_ = b;
+    return *this;
+  }
+  SupernodalCholesky& setOrdering(CholeskyOrdering ordering) {
+    requested_ordering_ = ordering;
+    return *this;
+  }
+
+  SupernodalCholesky& compute(const MatrixType& A) {
+    analyzePattern(A);
+    factorize(A);
+    return *this;
+  }
+
+  // Ordering, elimination tree, supernodes and their row structures, once per pattern.
+  void analyzePattern(const MatrixType& A) {
+    using namespace cholesky_detail;
+    check_square(A);
+    if (A.rows() == 0) throw std::invalid_argument("Cholesky: A is empty");
+    N_ = static_cast<int>(A.rows());
+    block_ = requested_block_ ? requested_block_ : detect_block(A);
+    if (N_ % block_)
+      throw std::invalid_argument("Cholesky: block size " + std::to_string(block_) +
+                                  " does not divide the matrix size " + std::to_string(N_));
+    nnz_A_ = 0;
+    for (int j = 0; j < N_; ++j)
+      for (MatrixType::InnerIterator it(A, j); it; ++it) nnz_A_ += it.row() >= j;
+    const Graph g = node_graph(A, block_);
+    const double dense_flops = static_cast<double>(N_) * N_ * N_ / 3.0;
+    Symbolic best;
+    ordering_ = CholeskyOrdering::Dense;
+    if (requested_ordering_ != CholeskyOrdering::Dense) {
+      if (requested_ordering_ != CholeskyOrdering::METIS) {
+        best = analyse(g, amd_order(g), block_);
+        ordering_ = CholeskyOrdering::AMD;
+      }
+      if (requested_ordering_ == CholeskyOrdering::METIS ||
+          requested_ordering_ == CholeskyOrdering::Auto) {
+        Symbolic nd = analyse(g, metis_order(g), block_);
+        if (ordering_ != CholeskyOrdering::AMD || nd.nnz_L < best.nnz_L) {
+          best = std::move(nd);
+          ordering_ = CholeskyOrdering::METIS;
+        }
+      }
+      // Dense kernels run several times faster per flop than small sparse fronts.
+      if (requested_ordering_ == CholeskyOrdering::Auto && best.flops > kDenseWork * dense_flops)
+        ordering_ = CholeskyOrdering::Dense;
+    }
+    if (ordering_ == CholeskyOrdering::Dense) {
+      best = Symbolic();
+      best.order.resize(static_cast<std::size_t>(g.n));
+      for (int k = 0; k < g.n; ++k) best.order[k] = k;
+    }
+    build_supernodes(g, best);
+    factored_ = false;
+    info_ = Eigen::Success;
+  }
+
+  // Numeric factorization of A, whose pattern must lie within the analysed one.
+  void factorize(const MatrixType& A) {
+    check_square(A);
+    if (A.rows() != N_) throw std::invalid_argument("Cholesky: matrix size differs from the analysed pattern");
+    for (Eigen::Index k = 0; k < A.nonZeros(); ++k)
+      if (!std::isfinite(A.valuePtr()[k])) throw std::invalid_argument("Cholesky: non-finite entry in A");
+    MatrixType Ap(N_, N_);  // lower triangle of P A P^T
+    Ap.selfadjointView<Eigen::Lower>() = A.selfadjointView<Eigen::Lower>().twistedBy(P_);
+    values_.assign(panel_ptr_.back(), 0.0);
+    std::vector<int> pos(static_cast<std::size_t>(N_)), mark(static_cast<std::size_t>(N_), -1);
+    std::vector<Eigen::MatrixXd> update(first_.size() - 1);
+    factored_ = false;
+    info_ = Eigen::Success;
+    for (std::size_t s = 0; s + 1 < first_.size(); ++s) {
+      const int f = first_[s], nc = first_[s + 1] - f, nr = row_ptr_[s + 1] - row_ptr_[s];
+      const int* rows = rows_.data() + row_ptr_[s];
+      Eigen::Map<Eigen::MatrixXd> panel(values_.data() + panel_ptr_[s], nc + nr, nc);
+      Eigen::MatrixXd U = Eigen::MatrixXd::Zero(nr, nr);
+      for (int t = 0; t < nc; ++t) pos[f + t] = t, mark[f + t] = static_cast<int>(s);
+      for (int r = 0; r < nr; ++r) pos[rows[r]] = nc + r, mark[rows[r]] = static_cast<int>(s);
+      for (int j = f; j < f + nc; ++j)
+        for (MatrixType::InnerIterator it(Ap, j); it; ++it) {
+          if (mark[it.row()] != static_cast<int>(s))
+            throw std::invalid_argument("Cholesky: A has an entry outside the analysed pattern");
+          panel(pos[it.row()], j - f) += it.value();
+        }
+      for (int c = child_ptr_[s]; c < child_ptr_[s + 1]; ++c) {
+        extend_add(update[children_[c]], children_[c], pos, nc, panel, U);
+        update[children_[c]] = Eigen::MatrixXd();
+      }
+      Eigen::Ref<Eigen::MatrixXd> L11 = panel.topRows(nc);
+      Eigen::LLT<Eigen::Ref<Eigen::MatrixXd>> llt(L11);
+      if (llt.info() != Eigen::Success || !(L11.diagonal().array() > 0.0).all() ||
+          !L11.diagonal().allFinite()) {
+        info_ = Eigen::NumericalIssue;
+        return;
+      }
+      if (nr) {
+        auto L21 = panel.bottomRows(nr);
+        L11.triangularView<Eigen::Lower>().solveInPlace(L21.transpose());
+        U.selfadjointView<Eigen::Lower>().rankUpdate(L21, -1.0);
+      }
+      if (!panel.allFinite()) {
+        info_ = Eigen::NumericalIssue;
+        return;
+      }
+      update[s] = std::move(U);
+    }
+    factored_ = true;
+    error_bound_ = -1.0;
+  }
+
+  Eigen::ComputationInfo info() const { return info_; }
+
+  // x with A x = B (B: N x k).
+  template <typename Rhs>
+  Eigen::MatrixXd solve(const Eigen::MatrixBase<Rhs>& B) const {
+    require_factor();
+    if (B.rows() != N_) throw std::invalid_argument("Cholesky.solve: wrong number of rows");
+    Eigen::MatrixXd X = P_ * B.derived().eval(), G;
+    const int S = static_cast<int>(first_.size()) - 1;
+    for (int s = 0; s < S; ++s) {  // L y = P b
+      const auto [f, nc, nr, rows, panel] = supernode(s);
+      auto Xs = X.middleRows(f, nc);
+      panel.topRows(nc).triangularView<Eigen::Lower>().solveInPlace(Xs);
+      if (!nr) continue;
+      G.noalias() = panel.bottomRows(nr) * Xs;
+      for (int r = 0; r < nr; ++r) X.row(rows[r]) -= G.row(r);
+    }
+    for (int s = S - 1; s >= 0; --s) {  // L^T z = y
+      const auto [f, nc, nr, rows, panel] = supernode(s);
+      auto Xs = X.middleRows(f, nc);
+      if (nr) {
+        G.resize(nr, X.cols());
+        for (int r = 0; r < nr; ++r) G.row(r) = X.row(rows[r]);
+        Xs.noalias() -= panel.bottomRows(nr).transpose() * G;
+      }
+      panel.topRows(nc).triangularView<Eigen::Lower>().transpose().solveInPlace(Xs);
+    }
+    return P_.transpose() * X;
+  }
+
+  // The factor L (P A P^T = L L^T) as a scalar lower-triangular CSC matrix.
+  MatrixType matrixL() const {
+    require_factor();
+    MatrixType L(N_, N_);
+    L.reserve(static_cast<Eigen::Index>(nnz_L_));
+    const int S = static_cast<int>(first_.size()) - 1;
+    for (int s = 0; s < S; ++s) {
+      const auto [f, nc, nr, rows, panel] = supernode(s);
+      for (int t = 0; t < nc; ++t) {
+        L.startVec(f + t);
+        for (int i = t; i < nc; ++i) L.insertBack(f + i, f + t) = panel(i, t);
+        for (int r = 0; r < nr; ++r) L.insertBack(rows[r], f + t) = panel(nc + r, t);
+      }
+    }
+    L.finalize();
+    return L;
+  }
+
+  // Bound on ||E||_2 with L L^T = P A P^T + E (demmel_backward_error_bound, D = ones).
+  double error_bound() const {
+    if (error_bound_ < 0.0)
+      error_bound_ = demmel_backward_error_bound(matrixL(), Eigen::VectorXd::Ones(N_));
+    return error_bound_;
+  }
+
+  const Permutation& permutationP() const { return P_; }
+  const Permutation& permutationPinv() const { return Pinv_; }
+  Eigen::Index rows() const { return N_; }
+  Eigen::Index cols() const { return N_; }
+  int block_size() const { return block_; }
+  CholeskyOrdering ordering() const { return ordering_; }
+  long nnz_L() const { return nnz_L_; }
+  long nnz_A() const { return nnz_A_; }
+  // nnz(L) / nnz(lower triangle of A).
+  double fill() const { return nnz_A_ ? static_cast<double>(nnz_L_) / nnz_A_ : 1.0; }
+  int supernodes() const { return static_cast<int>(first_.size()) - 1; }
+
+ private:
+  // Predicted sparse flops above this fraction of dense flops N^3/3 choose the dense front.
+  static constexpr double kDenseWork = 0.5;
+
+  int requested_block_ = 0;
+  CholeskyOrdering requested_ordering_ = CholeskyOrdering::Auto;
+  int N_ = 0, block_ = 1;
+  CholeskyOrdering ordering_ = CholeskyOrdering::Auto;
+  Permutation P_, Pinv_;  // P_.indices()[old] = new
+  // Supernode s: scalar columns first_[s]..first_[s+1]-1, rows below rows_[row_ptr_[s]..],
+  // dense column-major panel (columns x (columns + rows below)) at values_[panel_ptr_[s]].
+  std::vector<int> first_{0}, row_ptr_{0}, rows_, child_ptr_{0}, children_;
+  std::vector<std::size_t> panel_ptr_{0};
+  std::vector<double> values_;
+  long nnz_L_ = 0, nnz_A_ = 0;
+  bool factored_ = false;
+  Eigen::ComputationInfo info_ = Eigen::InvalidInput;
+  mutable double error_bound_ = -1.0;
+
+  struct View {
+    int f, nc, nr;
+    const int* rows;
+    Eigen::Map<const Eigen::MatrixXd> panel;
+  };
+  View supernode(int s) const {
+    const int f = first_[s], nc = first_[s + 1] - f, nr = row_ptr_[s + 1] - row_ptr_[s];
+    return {f, nc, nr, rows_.data() + row_ptr_[s],
+            Eigen::Map<const Eigen::MatrixXd>(values_.data() + panel_ptr_[s], nc + nr, nc)};
+  }
+
+  static void check_square(const MatrixType& A) {
+    if (A.rows() != A.cols()) throw std::invalid_argument("Cholesky: A must be square");
+  }
+  void require_factor() const {
+    if (!factored_ || info_ != Eigen::Success)
+      throw std::runtime_error("Cholesky: no successful factorization");
+  }
+
+  // Adds a child's update matrix (lower triangle, rows = the child's structure) into the
+  // parent's front: columns of the supernode into its panel, the rest into U.
+  void extend_add(const Eigen::MatrixXd& Uc, int c, const std::vector<int>& pos, int nc,
+                  Eigen::Map<Eigen::MatrixXd>& panel, Eigen::MatrixXd& U) const {
+    const int* rows = rows_.data() + row_ptr_[c];
+    const int m = row_ptr_[c + 1] - row_ptr_[c];
+    for (int a = 0; a < m; ++a) {
+      const int pa = pos[rows[a]];
+      if (pa < nc)
+        for (int r = a; r < m; ++r) panel(pos[rows[r]], pa) += Uc(r, a);
+      else
+        for (int r = a; r < m; ++r) U(pos[rows[r]] - nc, pa - nc) += Uc(r, a);
+    }
+  }
+
+  // Fundamental supernodes of the node elimination tree (node j joins j+1 when j+1 is its
+  // parent and column j of L is column j+1 plus the diagonal), their row structures, and
+  // the scalar permutation.
+  void build_supernodes(const cholesky_detail::Graph& g, const cholesky_detail::Symbolic& sym) {
+    const int n = g.n, b = block_;
+    const bool dense = ordering_ == CholeskyOrdering::Dense;
+    Eigen::VectorXi old_of(N_);
+    for (int k = 0; k < n; ++k)
+      for (int t = 0; t < b; ++t) old_of[k * b + t] = sym.order[k] * b + t;
+    Pinv_.indices() = old_of;
+    P_ = Pinv_.inverse();
+    std::vector<int> node_first{0}, super_of(static_cast<std::size_t>(n));
+    for (int j = 1; j < n && !dense; ++j)
+      if (sym.parent[j - 1] != j || sym.count[j - 1] != sym.count[j] + 1) node_first.push_back(j);
+    node_first.push_back(n);
+    const int S = static_cast<int>(node_first.size()) - 1;
+    for (int s = 0; s < S; ++s)
+      for (int j = node_first[s]; j < node_first[s + 1]; ++j) super_of[j] = s;
+    // Children of each supernode (CSR), in increasing order.
+    std::vector<int> super_parent(S, -1), degree(S + 1, 0);
+    for (int s = 0; s < S && !dense; ++s) {
+      const int p = sym.parent[node_first[s + 1] - 1];
+      if (p != -1) super_parent[s] = super_of[p], ++degree[super_of[p] + 1];
+    }
+    child_ptr_.assign(S + 1, 0);
+    for (int s = 0; s < S; ++s) child_ptr_[s + 1] = child_ptr_[s] + degree[s + 1];
+    children_.resize(child_ptr_[S]);
+    std::vector<int> next(child_ptr_.begin(), child_ptr_.end() - 1);
+    for (int s = 0; s < S; ++s)
+      if (super_parent[s] != -1) children_[next[super_parent[s]]++] = s;
+    // Node structures below each supernode: its columns' neighbours plus its children's.
+    std::vector<int> inverse(static_cast<std::size_t>(n)), mark(static_cast<std::size_t>(n), -1);
+    std::vector<int> node_ptr{0}, node_rows;
+    for (int k = 0; k < n; ++k) inverse[sym.order[k]] = k;
+    for (int s = 0; s < S && !dense; ++s) {
+      const int last = node_first[s + 1] - 1, start = static_cast<int>(node_rows.size());
+      auto add = [&](int i) {
+        if (i > last && mark[i] != s) mark[i] = s, node_rows.push_back(i);
+      };
+      for (int j = node_first[s]; j <= last; ++j)
+        for (int e = g.ptr[sym.order[j]]; e < g.ptr[sym.order[j] + 1]; ++e) add(inverse[g.adj[e]]);
+      for (int c = child_ptr_[s]; c < child_ptr_[s + 1]; ++c)
+        for (int r = node_ptr[children_[c]]; r < node_ptr[children_[c] + 1]; ++r) add(node_rows[r]);
+      std::sort(node_rows.begin() + start, node_rows.end());
+      node_ptr.push_back(static_cast<int>(node_rows.size()));
+    }
+    if (dense) node_ptr.push_back(0);
+    // Expand to scalars.
+    first_.assign(S + 1, 0);
+    row_ptr_.assign(S + 1, 0);
+    panel_ptr_.assign(S + 1, 0);
+    rows_.clear();
+    rows_.reserve(node_rows.size() * b);
+    nnz_L_ = 0;
+    for (int s = 0; s < S; ++s) {
+      first_[s + 1] = node_first[s + 1] * b;
+      for (int r = node_ptr[s]; r < node_ptr[s + 1]; ++r)
+        for (int t = 0; t < b; ++t) rows_.push_back(node_rows[r] * b + t);
+      row_ptr_[s + 1] = static_cast<int>(rows_.size());
+      const long nc = first_[s + 1] - first_[s], nr = row_ptr_[s + 1] - row_ptr_[s];
+      panel_ptr_[s + 1] = panel_ptr_[s] + static_cast<std::size_t>((nc + nr) * nc);
+      nnz_L_ += nc * (nc + 1) / 2 + nc * nr;
+    }
+  }
+};
+
+}  // namespace shonan
