@@ -272,17 +272,18 @@ class SupernodalCholesky {
 
   // Numeric factorization of A, whose pattern must lie within the analysed one.
   void factorize(const MatrixType& A) {
+    factored_ = false;
+    info_ = Eigen::InvalidInput;
     check_square(A);
     if (A.rows() != N_) throw std::invalid_argument("Cholesky: matrix size differs from the analysed pattern");
-    for (Eigen::Index k = 0; k < A.nonZeros(); ++k)
-      if (!std::isfinite(A.valuePtr()[k])) throw std::invalid_argument("Cholesky: non-finite entry in A");
+    for (Eigen::Index j = 0; j < A.outerSize(); ++j)
+      for (MatrixType::InnerIterator it(A, j); it; ++it)
+        if (!std::isfinite(it.value())) throw std::invalid_argument("Cholesky: non-finite entry in A");
     MatrixType Ap(N_, N_);  // lower triangle of P A P^T
     Ap.selfadjointView<Eigen::Lower>() = A.selfadjointView<Eigen::Lower>().twistedBy(P_);
     values_.assign(panel_ptr_.back(), 0.0);
     std::vector<int> pos(static_cast<std::size_t>(N_)), mark(static_cast<std::size_t>(N_), -1);
     std::vector<Eigen::MatrixXd> update(first_.size() - 1);
-    factored_ = false;
-    info_ = Eigen::Success;
     for (std::size_t s = 0; s + 1 < first_.size(); ++s) {
       const int f = first_[s], nc = first_[s + 1] - f, nr = row_ptr_[s + 1] - row_ptr_[s];
       const int* rows = rows_.data() + row_ptr_[s];
@@ -319,6 +320,7 @@ class SupernodalCholesky {
       update[s] = std::move(U);
     }
     factored_ = true;
+    info_ = Eigen::Success;
     error_bound_ = -1.0;
   }
 

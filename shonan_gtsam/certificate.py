@@ -17,8 +17,8 @@ from the factor itself, so lambda_min(C) >= sigma - that margin. The bound there
 an iterative eigensolver having converged.
 
 The eigenpair itself (reported, and the escape direction at a saddle, Shonan Thm 5) comes from
-scipy's ``eigsh`` in shift-invert mode around that proven sigma, with our LDL^T as the
-inverse: on 10^4-node graphs one sparse factorization (AMD ordering) plus a few Lanczos steps
+scipy's ``eigsh`` in shift-invert mode around that proven sigma, with our Cholesky (factorization.py) as
+the inverse: on 10^4-node graphs one sparse factorization plus a few Lanczos steps
 on (C - sigma I)^-1 converge far faster than Lanczos or LOBPCG on C itself, whose smallest
 eigenvalues are clustered near zero (DESIGN.md measures 0.25 s vs 0.7 s vs > 1 s on
 sphere2500). The eigenpair's residual ||C v - lambda v|| is always computed and reported.
@@ -32,7 +32,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from . import _core
+from . import factorization
 from .problem import Problem
 from .result import LevelRecord, Result, Status
 
@@ -97,8 +97,8 @@ def proven_lower_eigenvalue(A: sp.spmatrix, sigma: float):
     A positive factorization proves lambda_min(A) >= sigma - margin (module docstring).
     """
     shifted = (A - sigma * sp.identity(A.shape[0], format="csc")).tocsc()
-    factor = _core.SparseLDLT(shifted)
-    if not factor.ok or factor.negative_pivots > 0:
+    factor = factorization.cholesky(shifted)
+    if not factor.positive_definite:
         return None, None
     # Backward error of the factorization, plus forming A - sigma I (one rounding per entry).
     margin = factor.error_bound + _UNIT_ROUNDOFF * float(np.abs(shifted.diagonal()).max())
@@ -114,7 +114,7 @@ def gershgorin_lower(A: sp.spmatrix) -> float:
 
 
 def shift_invert_eigs(A: sp.spmatrix, factor, sigma: float, k: int, *, seed: int = 0):
-    """k eigenpairs of A nearest above sigma, with ``factor`` the LDL^T of A - sigma I.
+    """k eigenpairs of A nearest above sigma, with ``factor`` a factorization of A - sigma I.
 
     Returns (values, vectors, converged); on non-convergence the best available pairs.
     """

@@ -2,9 +2,11 @@
 from __future__ import annotations
 
 import numpy as np
+import scipy.sparse as sp
 
 from . import so
-from .certificate import proven_lower_eigenvalue, shift_invert_eigs
+from . import factorization
+from .certificate import shift_invert_eigs
 from .problem import Problem
 from .rounding import round_solution
 
@@ -22,7 +24,7 @@ def spectral_init(problem: Problem) -> np.ndarray:
     relaxation's solution in the noiseless limit (L R^T = 0 there), so the blocks
     S_i = Y_i^T form a point of R^{d x d n} that Shonan Algorithm 1 rounds to SO(d)^n. The
     eigenvectors come from shift-invert Lanczos around a small negative shift that the
-    LDL^T of L - sigma I proves is below the spectrum.
+    Cholesky factorization of L - sigma I proves is below the spectrum.
     """
     d, n = problem.d, problem.n
     Y = lowest_eigenvectors(problem.laplacian(), d).reshape(n, d, d)  # rows d i .. d i + d
@@ -31,11 +33,11 @@ def spectral_init(problem: Problem) -> np.ndarray:
 
 def lowest_eigenvectors(A, k: int) -> np.ndarray:
     """The k eigenvectors (columns) of the smallest eigenvalues of a sparse positive
-    semidefinite A, by shift-invert Lanczos around a small negative shift that the LDL^T of
-    A - sigma I proves is below the spectrum."""
+    semidefinite A, by shift-invert Lanczos around a small negative shift that the Cholesky
+    factorization of A - sigma I proves is below the spectrum."""
     sigma = -1e-6 * float(A.diagonal().mean())
-    factor, _ = proven_lower_eigenvalue(A, sigma)
-    if factor is None:  # unreachable for a PSD matrix; kept as a clear error
+    factor = factorization.cholesky(A - sigma * sp.identity(A.shape[0], format="csc"))
+    if not factor.positive_definite:  # unreachable for a PSD matrix; kept as a clear error
         raise FloatingPointError("matrix is not positive semidefinite")
     _, vectors, _ = shift_invert_eigs(A, factor, sigma, k)
     return vectors

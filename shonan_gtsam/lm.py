@@ -20,7 +20,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from . import _core
+from . import factorization
 
 
 @dataclass
@@ -49,7 +49,7 @@ class _DampedSolver:
     block diagonal (block Jacobi). A comes from ``sparseJacobian_`` in sorted-key order.
     ``woodbury``: for graphs with a few dense rows (a Karcher prior touches every variable),
     split A into its sparse rows A_s (touching at most two variables) and dense rows A_d and
-    solve with H = A_s^T A_s + B + lambda I by a sparse LDL^T (AMD) and the
+    solve with H = A_s^T A_s + B + lambda I by the sparse Cholesky of factorization.py and the
     Sherman-Morrison-Woodbury identity
     (H + A_d^T A_d)^-1 g = H^-1 g - H^-1 A_d^T (I + A_d H^-1 A_d^T)^-1 A_d H^-1 g,
     so the factorization stays as sparse as without the prior.
@@ -139,8 +139,10 @@ class _DampedSolver:
         H = A_s.T @ A_s + lam * sp.identity(A.shape[1])
         if self.blocks is not None:
             H = H + _block_diagonal(self.blocks, self.dims)
-        factor = _core.SparseLDLT(H.tocsc())
-        if not factor.ok or factor.negative_pivots > 0:
+        dims = np.asarray(self.dims)
+        block = int(dims[0]) if np.ptp(dims) == 0 else 0   # one block size: order its graph
+        factor = factorization.cholesky(H, block=block)
+        if not factor.positive_definite:
             return None
         solved = factor.solve(np.column_stack([self.g, A_d.T]))
         Hg, HU = solved[:, 0], solved[:, 1:]

@@ -1,0 +1,158 @@
+"""The supernodal Cholesky (cpp/cholesky.hpp via shonan_gtsam.factorization) against dense
+numpy and Eigen's SparseLDLT: factors, solves, orderings, refactorization, PD decisions near
+the boundary, the rounding margin and invalid input."""
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+from shonan_gtsam import _core, synthetic
+from shonan_gtsam.factorization import ORDERINGS, cholesky
+
+
+def block_pattern_matrix(n, b, degree, rng, shift=1.0):
+    """A symmetric positive definite matrix on a random graph of n nodes with dense b x b
+    blocks (diagonally dominant plus ``shift``)."""
+    edges = {tuple(sorted(rng.choice(n, 2, replace=False))) for _ in range(degree * n // 2)}
+    edges |= {(i, i + 1) for i in range(n - 1)}
+    rows, cols, vals = [], [], []
+    for i, j in edges:
+        block = rng.standard_normal((b, b))
+        r, c = np.meshgrid(np.arange(b), np.arange(b), indexing="ij")
+        rows += [(i * b + r).ravel(), (j * b + c).ravel()]
+        cols += [(j * b + c).ravel(), (i * b + r).ravel()]
+        vals += [block.ravel(), block.ravel()]
+    A = sp.csc_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                      shape=(n * b, n * b))
+    return (A + sp.diags(np.asarray(abs(A).sum(axis=1)).ravel() + shift)).tocsc()
+
+
+@pytest.mark.parametrize("b", range(1, 11))
+@pytest.mark.parametrize("ordering", ORDERINGS)
+def test_factor_and_solve_match_dense(b, ordering):
+    rng = np.random.default_rng(b)
+    A = block_pattern_matrix(25, b, 4, rng)
+    factor = cholesky(A, block=b, ordering=ordering)
+    assert factor.positive_definite and factor.block == b
+    assert ordering == "auto" or factor.ordering == ordering
+    L = factor.matrix_L().toarray()
+    perm = factor.permutation
+    assert sorted(perm) == list(range(A.shape[0]))
+    dense = A.toarray()
+    np.testing.assert_allclose(L @ L.T, dense[np.ix_(perm, perm)], atol=1e-12 * abs(dense).max())
+    assert np.array_equal(L, np.tril(L))
+    assert factor.nnz_L == factor.matrix_L().nnz
+    assert factor.fill == pytest.approx(factor.nnz_L / sp.tril(A).nnz)
+    B = rng.standard_normal((A.shape[0], 3))
+    np.testing.assert_allclose(factor.solve(B), np.linalg.solve(dense, B), rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(factor.solve(B), _core.SparseLDLT(A).solve(B), rtol=1e-10,
+                               atol=1e-12)
+
+
+@pytest.mark.parametrize("d", [2, 3])
+def test_block_detected_on_laplacians(d):
+    problem, _ = synthetic.random_graph(60, 200, 0.1, d=d, seed=d)
+    factor = cholesky(problem.laplacian() + sp.identity(60 * d))
+    assert factor.block == d and factor.positive_definite
+
+
+def test_orderings_agree_and_auto_takes_the_smaller_fill():
+    rng = np.random.default_rng(7)
+    A = block_pattern_matrix(300, 3, 3, rng)
+    B = rng.standard_normal((A.shape[0], 2))
+    factors = {o: cholesky(A, block=3, ordering=o) for o in ORDERINGS}
+    for f in factors.values():
+        np.testing.assert_allclose(f.solve(B), factors["dense"].solve(B), rtol=1e-10, atol=1e-12)
+    assert factors["auto"].nnz_L == min(factors["amd"].nnz_L, factors["metis"].nnz_L)
+    assert factors["dense"].nnz_L == A.shape[0] * (A.shape[0] + 1) // 2
+
+
+def test_dense_fallback_on_a_dense_graph():
+    problem, _ = synthetic.random_graph(40, 40 * 39 // 2, 0.1, seed=0)   # complete graph
+    factor = cholesky(problem.laplacian() + sp.identity(120))
+    assert factor.ordering == "dense" and factor.supernodes == 1 and factor.positive_definite
+
+
+def test_refactorization_with_new_values():
+    rng = np.random.default_rng(3)
+    A = block_pattern_matrix(40, 3, 4, rng)
+    factor = cholesky(A)
+    B = rng.standard_normal((A.shape[0], 1))
+    for shift in (0.5, 10.0):
+        A2 = A.copy()
+        A2.data *= rng.uniform(0.5, 1.5, A2.nnz)                # new values, same pattern
+        A2 = ((A2 + A2.T) / 2 + shift * sp.identity(A.shape[0])).tocsc()
+        A2 = A2 + sp.diags(np.asarray(abs(A2).sum(axis=1)).ravel())
+        factor.factorize(A2)
+        assert factor.positive_definite
+        np.testing.assert_allclose(factor.solve(B), np.linalg.solve(A2.toarray(), B), rtol=1e-10)
+    factor.factorize(sp.identity(A.shape[0], format="csc"))  # a sub-pattern is fine
+    np.testing.assert_allclose(factor.solve(B), B)
+
+
+@pytest.mark.parametrize("seed", range(4))
+@pytest.mark.parametrize("ordering", ORDERINGS)
+def test_positive_definite_decided_correctly_near_the_boundary(seed, ordering):
+    """A - (lambda_min -+ delta) I: proven PD just above the smallest eigenvalue, refused just
+    below, as numpy's eigvalsh and SparseLDLT's inertia say."""
+    rng = np.random.default_rng(seed)
+    A = block_pattern_matrix(30, 3, 4, rng)
+    A = (A - sp.diags(np.asarray(abs(A).sum(axis=1)).ravel()) * 0.9).tocsc()  # indefinite-ish
+    lowest = np.linalg.eigvalsh(A.toarray())[0]
+    identity = sp.identity(A.shape[0], format="csc")
+    delta = 1e-8 * abs(A).max()
+    above = cholesky(A - (lowest - delta) * identity, block=3, ordering=ordering)
+    below = cholesky(A - (lowest + delta) * identity, block=3, ordering=ordering)
+    assert above.positive_definite and not below.positive_definite
+    assert _core.SparseLDLT(A - (lowest + delta) * identity).negative_pivots == 1
+    assert 0 < above.error_bound < delta
+    with pytest.raises(RuntimeError):
+        below.solve(np.ones((A.shape[0], 1)))
+
+
+def test_error_bound_bounds_the_backward_error():
+    rng = np.random.default_rng(5)
+    A = block_pattern_matrix(50, 4, 5, rng)
+    factor = cholesky(A)
+    L = factor.matrix_L().toarray()
+    perm = factor.permutation
+    residual = np.linalg.norm(L @ L.T - A.toarray()[np.ix_(perm, perm)], 2)
+    assert residual <= factor.error_bound < 1e-10 * abs(A).max()
+
+
+def test_not_positive_definite_is_a_result_not_an_error():
+    A = sp.csc_matrix(np.diag([1.0, -1.0, 2.0]))
+    assert not cholesky(A).positive_definite
+    assert not cholesky(sp.csc_matrix((3, 3))).positive_definite   # zero matrix
+
+
+def test_invalid_input_raises():
+    A = block_pattern_matrix(10, 2, 3, np.random.default_rng(0))
+    bad = A.copy()
+    bad.data[3] = np.nan
+    with pytest.raises(ValueError, match="non-finite"):
+        cholesky(bad)
+    bad.data[3] = np.inf
+    with pytest.raises(ValueError, match="non-finite"):
+        cholesky(bad)
+    with pytest.raises(ValueError, match="empty"):
+        cholesky(sp.csc_matrix((0, 0)))
+    with pytest.raises(ValueError, match="square"):
+        cholesky(sp.csc_matrix((4, 3)))
+    with pytest.raises(ValueError, match="divide"):
+        cholesky(A, block=3)
+    with pytest.raises(ValueError, match="ordering"):
+        cholesky(A, ordering="colamd")
+    factor = cholesky(A, block=2)
+    with pytest.raises(ValueError, match="rows"):
+        factor.solve(np.ones((3, 1)))
+    with pytest.raises(ValueError, match="non-finite"):
+        factor.solve(np.full((A.shape[0], 1), np.nan))
+    with pytest.raises(ValueError, match="pattern"):
+        factor.factorize(sp.csc_matrix(np.ones(A.shape)))
+    with pytest.raises(ValueError, match="size"):
+        factor.factorize(sp.identity(4, format="csc"))
+    with pytest.raises(ValueError, match="non-finite"):
+        factor.factorize(bad)
+    assert not factor.positive_definite
+    with pytest.raises(RuntimeError):
+        factor.solve(np.ones((A.shape[0], 1)))
