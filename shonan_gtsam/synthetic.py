@@ -1,4 +1,4 @@
-"""Seeded synthetic problems: the papers' cycle graphs, random graphs, SfM-like graphs.
+"""Seeded synthetic problems: the papers' cycle graphs, random graphs, SLAM- and SfM-like graphs.
 
 Every generator returns (Problem, ground-truth rotations (n, d, d)); measurements follow our
 convention R_ij = R_i^T R_j E_ij with E_ij a random-axis rotation by an angle ~ N(0, sigma^2)
@@ -68,6 +68,37 @@ def random_graph(n: int, m: int, sigma: float, *, d: int = 3,
         i, j = sorted(rng.choice(n, 2, replace=False).tolist())
         pairs.add((i, j))
     return _measure(truth, np.array(sorted(pairs)), sigma, rng), truth
+
+
+def slam_graph(n: int, d: int = 3, sigma: float = 0.05, *, closures: float = 1.0,
+               seed: int = 0) -> tuple[Problem, np.ndarray]:
+    """SLAM-like: n poses on a lawnmower trajectory over a square grid (d = 2) or a stack of
+    square layers (d = 3), the odometry chain (k, k + 1), and loop closures from each pose to
+    the pose visited before it at the same place in the previous row (and, for d = 3, the
+    previous layer), each kept with probability closures / (d - 1): about ``closures`` loop
+    closures per pose, average degree ~ 2 + 2 closures (4 by default). Rotations are
+    Haar-random (the graph, not the trajectory's headings, is what this family tests)."""
+    if d not in (2, 3) or n < 2:
+        raise ValueError(f"slam_graph needs d = 2 or 3 and n >= 2, got d = {d}, n = {n}")
+    if not 0 <= closures <= d - 1:
+        raise ValueError(f"closures must be in [0, {d - 1}], got {closures}")
+    rng = np.random.default_rng(seed)
+    w = int(np.ceil(n ** (1 / d)))
+    k = np.arange(n)
+    layer, place = np.divmod(k, w * w) if d == 3 else (np.zeros(n, int), k)
+    row, step = np.divmod(place, w)
+    column = np.where(row % 2 == 0, step, w - 1 - step)            # boustrophedon rows
+    previous_row = layer * w * w + (row - 1) * w + np.where((row - 1) % 2 == 0, column,
+                                                            w - 1 - column)
+    candidates = [np.stack([previous_row, k], 1)[row > 0]]
+    if d == 3:
+        candidates.append(np.stack([k - w * w, k], 1)[layer > 0])
+    loops = np.concatenate(candidates)
+    loops = loops[rng.random(len(loops)) < closures / (d - 1)]
+    chain = np.stack([k[:-1], k[1:]], 1)
+    edges = np.unique(np.concatenate([chain, loops]), axis=0)
+    truth = so.random_rotations(n, d, rng)
+    return _measure(truth, edges, sigma, rng), truth
 
 
 def sfm_graph(n: int, m: int, sigma: float, outlier_fraction: float, *,

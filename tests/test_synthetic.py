@@ -14,6 +14,8 @@ def angles_of(R):
     lambda s, seed: synthetic.random_graph(40, 100, s, seed=seed),
     lambda s, seed: synthetic.random_graph(40, 100, s, d=2, seed=seed),
     lambda s, seed: synthetic.sfm_graph(40, 200, s, 0.0, seed=seed),
+    lambda s, seed: synthetic.slam_graph(50, 2, s, seed=seed),
+    lambda s, seed: synthetic.slam_graph(70, 3, s, seed=seed),
 ])
 def test_noiseless_truth_has_zero_cost_and_seeds_reproduce(make):
     problem, truth = make(0.0, 3)
@@ -54,6 +56,17 @@ def test_random_initialization_angles_uniform():
     assert angles_of(R).mean() == pytest.approx(np.pi / 2, rel=0.02)
 
 
+@pytest.mark.parametrize("d", [2, 3])
+def test_slam_graph_is_a_chain_with_local_loop_closures(d):
+    problem, _ = synthetic.slam_graph(4000, d, seed=1)
+    i, j = problem.edges.T
+    assert np.all(i < j) and len(np.unique(problem.edges, axis=0)) == len(i)
+    assert np.isin(np.arange(3999), i[j - i == 1]).all()                 # odometry chain
+    assert 2 * len(i) / 4000 == pytest.approx(4.0, abs=0.3)               # average degree
+    w = int(np.ceil(4000 ** (1 / d)))
+    assert (j - i).max() <= (w * w if d == 3 else 2 * w)                   # closures are local
+
+
 def test_generators_reject_bad_sizes():
     with pytest.raises(ValueError, match="at least 3"):
         synthetic.cycle_graph(2, 0.1)
@@ -61,6 +74,8 @@ def test_generators_reject_bad_sizes():
         synthetic.random_graph(10, 5, 0.1)
     with pytest.raises(ValueError, match="outlier_fraction"):
         synthetic.sfm_graph(10, 20, 0.1, 1.5)
+    with pytest.raises(ValueError, match="closures"):
+        synthetic.slam_graph(10, 3, closures=3.0)
 
 
 def test_solve_certifies_synthetic_problems():
