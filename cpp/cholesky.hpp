@@ -444,9 +444,47 @@ class SupernodalCholesky {
     }
   }
 
+  // Relaxed amalgamation (as CHOLMOD's): a supernode merges into its parent when the two are
+  // contiguous and the explicit zeros this adds stay a small fraction of the merged panel
+  // (any fraction up to 4 nodes, 80% up to 16, 10% up to 48, 5% beyond), trading a few
+  // zero flops for larger dense kernels. Structures stay those of the parent.
+  static std::vector<int> relaxed(const std::vector<int>& fundamental,
+                                  const cholesky_detail::Symbolic& sym) {
+    const int S = static_cast<int>(fundamental.size()) - 1;
+    std::vector<int> first(fundamental.begin(), fundamental.end() - 1), columns(S), below(S);
+    std::vector<int> super_of(sym.parent.size()), parent(S, -1);
+    std::vector<double> zeros(S, 0.0);
+    std::vector<char> merged(S, 0);
+    for (int s = 0; s < S; ++s) {
+      columns[s] = fundamental[s + 1] - fundamental[s];
+      below[s] = sym.count[fundamental[s + 1] - 1];
+      for (int j = fundamental[s]; j < fundamental[s + 1]; ++j) super_of[j] = s;
+    }
+    for (int s = 0; s < S; ++s)
+      if (sym.parent[fundamental[s + 1] - 1] != -1) parent[s] = super_of[sym.parent[fundamental[s + 1] - 1]];
+    for (int s = 0; s < S; ++s) {
+      const int p = parent[s];
+      if (p == -1 || first[p] != first[s] + columns[s]) continue;
+      const double nc = columns[s] + columns[p];
+      const double z = zeros[s] + zeros[p] + columns[s] * double(columns[p] + below[p] - below[s]);
+      const double entries = nc * (nc + 1) / 2 + nc * below[p];
+      const double allowed = nc <= 4 ? 1.0 : nc <= 16 ? 0.8 : nc <= 48 ? 0.1 : 0.05;
+      if (z > allowed * entries) continue;
+      merged[s] = 1;
+      first[p] = first[s];
+      columns[p] += columns[s];
+      zeros[p] = z;
+    }
+    std::vector<int> out;
+    for (int s = 0; s < S; ++s)
+      if (!merged[s]) out.push_back(first[s]);
+    out.push_back(fundamental.back());
+    return out;
+  }
+
   // Fundamental supernodes of the node elimination tree (node j joins j+1 when j+1 is its
-  // parent and column j of L is column j+1 plus the diagonal), their row structures, and
-  // the scalar permutation.
+  // parent and column j of L is column j+1 plus the diagonal), relaxed, their row
+  // structures, and the scalar permutation.
   void build_supernodes(const cholesky_detail::Graph& g, const cholesky_detail::Symbolic& sym) {
     const int n = g.n, b = block_;
     const bool dense = ordering_ == CholeskyOrdering::Dense;
@@ -459,6 +497,7 @@ class SupernodalCholesky {
     for (int j = 1; j < n && !dense; ++j)
       if (sym.parent[j - 1] != j || sym.count[j - 1] != sym.count[j] + 1) node_first.push_back(j);
     node_first.push_back(n);
+    if (!dense) node_first = relaxed(node_first, sym);
     const int S = static_cast<int>(node_first.size()) - 1;
     for (int s = 0; s < S; ++s)
       for (int j = node_first[s]; j < node_first[s + 1]; ++j) super_of[j] = s;
