@@ -18,6 +18,7 @@ using namespace shonan;
 
 void bind_averaging(nb::module_& m);  // cpp/bindings_averaging.cpp
 void bind_level(nb::module_& m);      // cpp/bindings_level.cpp
+void bind_cholesky(nb::module_& m);   // cpp/bindings_cholesky.cpp
 
 namespace {
 
@@ -65,6 +66,7 @@ NB_MODULE(_core, m) {
   nb::set_leak_warnings(false);
   bind_averaging(m);
   bind_level(m);
+  bind_cholesky(m);
 
   m.def("so_generators", [](int p) {
         std::vector<std::tuple<int, int>> out;

@@ -17,6 +17,7 @@
 #include <string>
 #include <vector>
 
+#include "cholesky.hpp"
 #include "karcher.hpp"
 #include "shonan_factor.hpp"
 #include "so.hpp"
@@ -25,8 +26,7 @@ namespace shonan {
 
 using SparseMatrix = Eigen::SparseMatrix<double, Eigen::ColMajor, int>;
 // The one place that names the factorization of the damped system (lower triangle used).
-using LevelFactorization =
-    Eigen::SimplicialLLT<SparseMatrix, Eigen::Lower, Eigen::AMDOrdering<int>>;
+using LevelFactorization = SupernodalCholesky;
 
 using RowMatrix = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
 using ConstMatrixMap = Eigen::Map<const Matrix>;
@@ -107,7 +107,7 @@ class LevelSolver {
       active_count_.push_back(count);
     }
     build_pattern();
-    factorization_.analyzePattern(A_);
+    factorization_.setBlockSize(D_).analyzePattern(A_);
   }
 
   int n() const { return data_.n; }

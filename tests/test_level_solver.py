@@ -223,9 +223,13 @@ def test_on_iteration_reports_every_step_alike_on_both_backends():
     assert len(native_records) == len(gtsam_records) >= sum(r.lm_iterations for r in result.levels) - len(result.levels)
     for mine, theirs in zip(native_records, gtsam_records):
         assert isinstance(mine, IterationRecord)
-        assert (mine.p, mine.iteration, mine.lam) == (theirs.p, theirs.iteration, theirs.lam)
         assert mine.cost == pytest.approx(theirs.cost, rel=1e-9)
         assert mine.decrease > 0 and mine.seconds >= 0
+        # Steps that gain more than rounding noise are taken alike; at the floor of
+        # double precision (decrease ~ 1e-15 f) whether a trial step "lowers" the error is
+        # decided by the last bits of two different factorizations, so lambda may differ.
+        if theirs.decrease > 1e-10 * theirs.cost:
+            assert (mine.p, mine.iteration, mine.lam) == (theirs.p, theirs.iteration, theirs.lam)
     first = [r for r in native_records if r.p == result.levels[0].p]
     for before, after in zip(first, first[1:]):
         assert after.cost == pytest.approx(before.cost - after.decrease, rel=1e-12)
