@@ -21,7 +21,8 @@ if(NOT EIGEN3_INCLUDE_DIR)
   message(FATAL_ERROR "Eigen headers not found under ${CMEEL_PREFIX} (build requirement cmeel-eigen)")
 endif()
 
-nanobind_add_module(_core NB_STATIC NOMINSIZE cpp/bindings.cpp cpp/bindings_averaging.cpp)  # -O3, not -Os
+nanobind_add_module(_core NB_STATIC NOMINSIZE cpp/bindings.cpp cpp/bindings_averaging.cpp
+                     cpp/bindings_io.cpp)  # -O3, not -Os
 target_include_directories(_core PRIVATE "${EIGEN3_INCLUDE_DIR}" cpp)
 target_compile_definitions(_core PRIVATE EIGEN_MPL2_ONLY)
 install(TARGETS _core LIBRARY DESTINATION shonan_gtsam)

@@ -17,6 +17,7 @@ namespace nb = nanobind;
 using namespace shonan;
 
 void bind_averaging(nb::module_& m);  // cpp/bindings_averaging.cpp
+void bind_io(nb::module_& m);         // cpp/bindings_io.cpp
 
 namespace {
 
@@ -63,6 +64,7 @@ NB_MODULE(_core, m) {
   // Factors cached by gtsam graphs may outlive the interpreter's teardown order.
   nb::set_leak_warnings(false);
   bind_averaging(m);
+  bind_io(m);
 
   m.def("so_generators", [](int p) {
         std::vector<std::tuple<int, int>> out;

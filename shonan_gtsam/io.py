@@ -12,19 +12,43 @@ as gtsam reads ``sphere2500.txt``: R = Rz(yaw) Ry(pitch) Rx(roll), and the infor
 GTSAM's [rotation, translation] order)
 ``FIX id`` (g2o's gauge hint; recorded, since our solvers fix the gauge themselves).
 
+``EDGE_SE3:QUAT`` and ``EDGE_SE2`` lines may stop after the pose (no information block, as
+RAveSS's published files): their information is the identity, and
+:attr:`PoseGraphData.information_given` says which edges had one.
+
+Vertex ids are non-negative ASCII integers below 2^63; numbers are decimal or scientific
+ASCII (as C's ``strtod`` without hexadecimal), finite. Lines end at ``\n``; fields are
+separated by ASCII whitespace; a first field starting with ``#`` makes a comment line. The
+text is tokenized by the C++ core in one pass (:func:`shonan_gtsam._core.parse_g2o`), and the
+rotations and information are built and checked vectorized.
+
 The measured rotation of an edge is R_ij ~ R_i^T R_j (GTSAM's ``BetweenFactor``).
 """
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from . import _core
+
 #: Quaternions whose norm differs from 1 by more than this are rejected; closer ones are
 #: normalized (files print them to ~6 digits).
 QUATERNION_TOLERANCE = 1e-3
+
+#: (name, ids, pose values, information entries) of every tag, indexed by the tag codes of
+#: the C++ tokenizer's records (cpp/g2o_reader.hpp).
+TAGS = _core.G2O_TAGS
+
+# Permutation from a file's information order to GTSAM's [rotation, translation] order.
+_TO_GTSAM_ORDER = {
+    "EDGE_SE3:QUAT": [3, 4, 5, 0, 1, 2],
+    "EDGE_SE2": [2, 0, 1],
+    "EDGE3": [0, 1, 2, 3, 4, 5],
+}
 
 
 class G2oFormatError(ValueError):
@@ -33,6 +57,33 @@ class G2oFormatError(ValueError):
     def __init__(self, path, line: int, reason: str):
         self.path, self.line, self.reason = str(path), line, reason
         super().__init__(f"{path}:{line}: {reason}")
+
+
+class VertexPoses(Mapping):
+    """id -> (R_i, t_i) of the VERTEX lines, a read-only mapping over arrays.
+
+    Attributes
+    ----------
+    ids : (nv,) int64 vertex ids, in file order.
+    rotations : (nv, d, d) and translations : (nv, d) of the vertices.
+    """
+
+    def __init__(self, ids=(), rotations=None, translations=None):
+        self.ids = np.asarray(ids, dtype=np.int64)
+        self.rotations, self.translations = rotations, translations
+        self._rows = None
+
+    def __len__(self) -> int:
+        return len(self.ids)
+
+    def __iter__(self):
+        return iter(self.ids.tolist())
+
+    def __getitem__(self, key):
+        if self._rows is None:
+            self._rows = dict(zip(self.ids.tolist(), range(len(self.ids))))
+        row = self._rows[key]
+        return self.rotations[row], self.translations[row]
 
 
 @dataclass
@@ -46,12 +97,16 @@ class PoseGraphData:
     rotations : (m, d, d) measured R_ij.
     translations : (m, d) measured t_ij.
     information : (m, k, k) information matrices in GTSAM's tangent order
-        [rotation, translation] (k = 3 for d = 2, 6 for d = 3).
+        [rotation, translation] (k = 3 for d = 2, 6 for d = 3); the identity for edges
+        whose line has no information block.
     lines : (m,) 1-based line number of each edge.
-    vertices : dict id -> (R_i, t_i) of the VERTEX lines.
+    vertices : mapping id -> (R_i, t_i) of the VERTEX lines (a :class:`VertexPoses`).
     fixed : ids named on FIX lines.
     quaternion_norms : (m,) norm of each edge's quaternion as printed (the rotations are
         built from the re-normalized quaternion), or None for formats without quaternions.
+    information_given : (m,) bool, False for edges whose line has no information block
+        (``EDGE_SE3:QUAT i j x y z qx qy qz qw``, ``EDGE_SE2 i j x y theta``); None means
+        every edge has one.
     """
 
     path: str
@@ -61,9 +116,10 @@ class PoseGraphData:
     translations: np.ndarray
     information: np.ndarray
     lines: np.ndarray
-    vertices: dict = field(default_factory=dict)
+    vertices: Mapping = field(default_factory=dict)
     fixed: list = field(default_factory=list)
     quaternion_norms: np.ndarray | None = None
+    information_given: np.ndarray | None = None
 
     @property
     def has_translations(self) -> bool:
@@ -82,183 +138,194 @@ class PoseGraphData:
         r = 1 if self.d == 2 else 3
         return self.information[:, :r, :r]
 
+    @property
+    def missing_information(self) -> np.ndarray:
+        """(m,) bool: edges read without an information block (identity information)."""
+        if self.information_given is None:
+            return np.zeros(len(self.edges), bool)
+        return ~np.asarray(self.information_given, bool)
+
 
 def quaternion_to_rotation(qx, qy, qz, qw) -> np.ndarray:
-    """Rotation matrix of a unit quaternion (Hamilton convention, as g2o and gtsam)."""
-    x, y, z, w = qx, qy, qz, qw
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-    ])
+    """Rotation matrices (..., 3, 3) of unit quaternions (Hamilton convention, as g2o and
+    gtsam); the arguments are scalars or arrays of one shape."""
+    x, y, z, w = np.broadcast_arrays(*(np.asarray(v, dtype=float) for v in (qx, qy, qz, qw)))
+    entries = [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w),
+               2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w),
+               2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]
+    return np.stack(entries, axis=-1).reshape(x.shape + (3, 3))
 
 
 def rpy_to_rotation(roll, pitch, yaw) -> np.ndarray:
-    """Rz(yaw) Ry(pitch) Rx(roll) (gtsam ``Rot3.Ypr``)."""
-    cr, sr, cp, sp, cy, sy = (math.cos(roll), math.sin(roll), math.cos(pitch),
-                              math.sin(pitch), math.cos(yaw), math.sin(yaw))
-    Rz = np.array([[cy, -sy, 0], [sy, cy, 0], [0, 0, 1]])
-    Ry = np.array([[cp, 0, sp], [0, 1, 0], [-sp, 0, cp]])
-    Rx = np.array([[1, 0, 0], [0, cr, -sr], [0, sr, cr]])
-    return Rz @ Ry @ Rx
+    """Rz(yaw) Ry(pitch) Rx(roll) (gtsam ``Rot3.Ypr``), (..., 3, 3) for scalars or arrays."""
+    r, p, y = np.broadcast_arrays(*(np.asarray(v, dtype=float) for v in (roll, pitch, yaw)))
+    cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
+    entries = [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr,
+               sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr,
+               -sp, cp * sr, cp * cr]
+    return np.stack(entries, axis=-1).reshape(r.shape + (3, 3))
 
 
 def angle_to_rotation(theta) -> np.ndarray:
-    c, s = math.cos(theta), math.sin(theta)
-    return np.array([[c, -s], [s, c]])
+    """[[cos, -sin], [sin, cos]] of angles, (..., 2, 2)."""
+    c, s = np.cos(theta), np.sin(theta)
+    return np.stack([c, -s, s, c], axis=-1).reshape(np.shape(theta) + (2, 2))
 
 
-def _upper_to_symmetric(values, k: int) -> np.ndarray:
-    M = np.zeros((k, k))
-    M[np.triu_indices(k)] = values
-    return M + np.triu(M, 1).T
+def rotation_precision(blocks: np.ndarray) -> np.ndarray:
+    """kappa = r / tr(Omega^{-1}) of symmetric blocks Omega (m, r, r), r = 1 or 3 (the
+    precision of the mean rotation variance, 1/sigma^2 for an isotropic model); NaN where a
+    block is not numerically positive definite or its inverse's trace overflows.
+
+    Closed form from the LDL^T pivots of Omega / s, s = max |Omega_ab| (no inverse, no
+    overflow): tr(Omega^{-1}) = sum_j ||row_j(L^{-1})||^2 / d_j, a sum of positive terms.
+    """
+    r = blocks.shape[-1]
+    if r == 1:
+        kappa = blocks[:, 0, 0]
+        with np.errstate(divide="ignore", over="ignore"):
+            return np.where((kappa > 0) & np.isfinite(1 / kappa), kappa, np.nan)
+    with np.errstate(all="ignore"):
+        s = np.abs(blocks).max(axis=(1, 2))
+        A = blocks / s[:, None, None]
+        d0 = A[:, 0, 0]
+        l10, l20 = A[:, 1, 0] / d0, A[:, 2, 0] / d0
+        d1 = A[:, 1, 1] - l10 * A[:, 1, 0]
+        l21 = (A[:, 2, 1] - l20 * A[:, 1, 0]) / d1
+        d2 = A[:, 2, 2] - l20 * A[:, 2, 0] - l21 * l21 * d1
+        trace = 1 / d0 + (1 + l10 ** 2) / d1 + (1 + l21 ** 2 + (l10 * l21 - l20) ** 2) / d2
+        kappa = s * (3 / trace)
+        positive = ((d0 > 0) & (d1 > 0) & (d2 > 0) & (kappa > 0) & np.isfinite(kappa)
+                    & np.isfinite(3 / kappa))
+    return np.where(positive, kappa, np.nan)
 
 
-# tag -> (number of fields after the tag, d, kind)
-_FORMATS = {
-    "VERTEX_SE3:QUAT": (8, 3, "vertex"),
-    "VERTEX_SE2": (4, 2, "vertex"),
-    "VERTEX3": (7, 3, "vertex"),
-    "EDGE_SE3:QUAT": (30, 3, "edge"),
-    "EDGE_SE2": (11, 2, "edge"),
-    "EDGE3": (29, 3, "edge"),
-    "FIX": (1, None, "fix"),
-}
+class _Errors:
+    """The malformed lines found by the vectorized checks and the tokenizer: the first line
+    of the file is reported (and, on one line, the first check in reading order)."""
 
-# Permutation from a file's information order to GTSAM's [rotation, translation] order.
-_TO_GTSAM_ORDER = {
-    "EDGE_SE3:QUAT": [3, 4, 5, 0, 1, 2],
-    "EDGE_SE2": [2, 0, 1],
-    "EDGE3": [0, 1, 2, 3, 4, 5],
-}
+    def __init__(self, path, records: dict):
+        self.path, self.found = path, []
+        if records["error"]:
+            self.found.append((records["error_line"], 0, records["error"]))
+
+    def add(self, bad: np.ndarray, lines: np.ndarray, order: int, reason) -> None:
+        """Rows where ``bad``; ``reason(row)`` says why (rows are in file order)."""
+        rows = np.flatnonzero(bad)
+        if len(rows):
+            self.found.append((int(lines[rows[0]]), order, reason(rows[0])))
+
+    def raise_first(self) -> None:
+        if self.found:
+            line, _, reason = min(self.found)
+            raise G2oFormatError(self.path, line, reason)
 
 
-class _LineParser:
-    def __init__(self, path, number: int, tag: str, fields: list[str]):
-        self.path, self.number, self.tag, self.fields = path, number, tag, fields
+def _poses(tags, values, lines, d: int, errors: _Errors):
+    """(R, t, quaternion norms (NaN where the tag has none)) of records, vectorized per tag."""
+    R = np.empty((len(tags), d, d))
+    norms = np.full(len(tags), np.nan)
+    for code in np.unique(tags):  # a loop over the (at most two) tags of the file's kind
+        rows = np.flatnonzero(tags == code)
+        name, v = TAGS[code][0], values[rows]
+        if name.endswith("SE2"):
+            R[rows] = angle_to_rotation(v[:, 2])
+        elif name.endswith("3"):  # TORO EDGE3 / VERTEX3
+            R[rows] = rpy_to_rotation(v[:, 3], v[:, 4], v[:, 5])
+        else:
+            q = v[:, 3:7]
+            with np.errstate(over="ignore"):
+                norm = np.linalg.norm(q, axis=1)
+            errors.add(~(np.abs(norm - 1.0) <= QUATERNION_TOLERANCE), lines[rows], 1,
+                       lambda k: f"{name}: quaternion norm {norm[k]:.6g} is not 1 "
+                                 f"(tolerance {QUATERNION_TOLERANCE})")
+            with np.errstate(all="ignore"):
+                R[rows] = quaternion_to_rotation(*(q / norm[:, None]).T)
+            norms[rows] = norm
+    return R, values[:, :d].copy(), norms
 
-    def fail(self, reason: str):
-        raise G2oFormatError(self.path, self.number, reason)
 
-    def ints(self, count: int) -> list[int]:
-        out = []
-        for text in self.fields[:count]:
-            try:
-                value = int(text)
-            except ValueError:
-                self.fail(f"{self.tag}: vertex id {text!r} is not an integer")
-            if value < 0:
-                self.fail(f"{self.tag}: vertex id {value} is negative")
-            if value >= 2**63:
-                self.fail(f"{self.tag}: vertex id {value} does not fit a 64-bit signed key")
-            out.append(value)
-        return out
+def _gtsam_order_index(name: str, k: int) -> np.ndarray:
+    """(k, k) positions in a file's upper-triangular information of GTSAM's entries."""
+    perm = np.array(_TO_GTSAM_ORDER[name])
+    a, b = np.minimum.outer(perm, perm), np.maximum.outer(perm, perm)
+    return a * k - a * (a - 1) // 2 + (b - a)
 
-    def floats(self, start: int) -> np.ndarray:
-        try:
-            values = np.array([float(t) for t in self.fields[start:]])
-        except ValueError as exc:
-            self.fail(f"{self.tag}: non-numeric value ({exc})")
-        if not np.all(np.isfinite(values)):
-            self.fail(f"{self.tag}: NaN or infinite value")
-        return values
 
-    def pose(self, values: np.ndarray, d: int):
-        """(R, t, number of values used, quaternion norm or None) of a pose in this tag's
-        parameterization."""
-        if self.tag.endswith("SE2"):
-            return angle_to_rotation(values[2]), values[:2], 3, None
-        if self.tag.endswith("3"):  # TORO EDGE3 / VERTEX3
-            return rpy_to_rotation(*values[3:6]), values[:3], 6, None
-        q = values[3:7]
-        with np.errstate(over="ignore"):
-            norm = float(np.linalg.norm(q))
-        if abs(norm - 1.0) > QUATERNION_TOLERANCE:
-            self.fail(f"{self.tag}: quaternion norm {norm:.6g} is not 1 "
-                      f"(tolerance {QUATERNION_TOLERANCE})")
-        return quaternion_to_rotation(*(q / norm)), values[:3], 7, norm
-
-    def information(self, values: np.ndarray, k: int) -> np.ndarray:
-        """The information in GTSAM's order; its rotation block must be positive definite.
-
-        The full matrix is not checked for definiteness: rotation averaging uses only the
-        rotation block, and public files have indefinite translation-rotation blocks
-        (cubicle.g2o line 5753).
-        """
-        info = _upper_to_symmetric(values, k)
-        perm = _TO_GTSAM_ORDER[self.tag]
-        info = info[np.ix_(perm, perm)]
-        r = 1 if k == 3 else 3
-        lowest = np.linalg.eigvalsh(info[:r, :r])[0]
-        with np.errstate(all="ignore"):
-            kappa = r / np.trace(np.linalg.inv(info[:r, :r])) if lowest > 0 else 0.0
-        if lowest <= 0 or not np.isfinite(kappa) or kappa <= 0:
-            self.fail(f"{self.tag}: rotation information must be positive definite and "
-                      f"invertible (eigenvalue {lowest:.3g})")
-        return info
+def _information(records: dict, d: int, errors: _Errors) -> np.ndarray:
+    """(m, k, k) information in GTSAM order (identity where the line has none). The rotation
+    block must be positive definite; the full matrix is not checked: rotation averaging
+    uses only that block, and public files have indefinite translation-rotation blocks
+    (cubicle.g2o line 5753)."""
+    tags, values, lines = records["edge_tag"], records["edge_values"], records["edge_line"]
+    given = records["edge_has_information"].astype(bool)
+    k, r = (3, 1) if d == 2 else (6, 3)
+    info = np.broadcast_to(np.eye(k), (len(tags), k, k)).copy()
+    for code in np.unique(tags[given]):
+        rows = np.flatnonzero(given & (tags == code))
+        name, pose = TAGS[code][0], TAGS[code][2]
+        info[rows] = values[rows, pose:pose + k * (k + 1) // 2][:, _gtsam_order_index(name, k)]
+    block = info[:, :r, :r]
+    kappa = rotation_precision(block)
+    bad = np.isnan(kappa)
+    # lambda_min >= kappa / r: only nearly singular blocks need the eigenvalues themselves.
+    close = np.flatnonzero(~bad & (kappa < 1e-8 * r * np.abs(block).max(axis=(1, 2))))
+    if len(close):
+        bad[close] = np.linalg.eigvalsh(block[close])[:, 0] <= 0
+    errors.add(bad, lines, 3, lambda row: (
+        f"{TAGS[tags[row]][0]}: rotation information must be positive definite and "
+        f"invertible (eigenvalue {np.linalg.eigvalsh(block[row])[0]:.3g})"))
+    return info
 
 
 def read_pose_graph(path) -> PoseGraphData:
-    """Parse a g2o / TORO pose-graph file (see the module docstring for the lines read)."""
+    """Parse a g2o / TORO pose-graph file (see the module docstring for the lines read).
+
+    The text is tokenized in C++ (``_core.parse_g2o``); the geometry is vectorized here.
+    Raises :class:`G2oFormatError` naming the first malformed line, ``OSError`` when the file
+    cannot be read.
+    """
     path = Path(path)
-    edges, rotations, translations, infos, lines, norms = [], [], [], [], [], []
-    vertices, fixed, fix_lines, dims = {}, [], [], set()
-    with path.open("rb") as handle:
-        for number, binary in enumerate(handle, start=1):
-            try:
-                raw = binary.decode("utf-8-sig" if number == 1 else "utf-8")
-            except UnicodeDecodeError as error:
-                raise G2oFormatError(path, number, f"not UTF-8 text ({error.reason})") from None
-            fields = raw.split()
-            if not fields or fields[0].startswith("#"):
-                continue
-            tag, rest = fields[0], fields[1:]
-            if tag not in _FORMATS:
-                raise G2oFormatError(path, number, f"unknown tag {tag!r}")
-            count, d, kind = _FORMATS[tag]
-            line = _LineParser(path, number, tag, rest)
-            if len(rest) != count:
-                line.fail(f"{tag} needs {count} fields, found {len(rest)}")
-            if kind == "fix":
-                fixed.extend(line.ints(1))
-                fix_lines.append(number)
-                continue
-            if dims and d not in dims:
-                line.fail(f"{tag} is {d}D but earlier lines are {dims.pop()}D")
-            dims.add(d)
-            ids = line.ints(1 if kind == "vertex" else 2)
-            values = line.floats(len(ids))
-            R, t, used, norm = line.pose(values, d)
-            if kind == "vertex":
-                if ids[0] in vertices:
-                    line.fail(f"vertex {ids[0]} is declared twice")
-                vertices[ids[0]] = (R, t)
-                continue
-            if ids[0] == ids[1]:
-                line.fail(f"self-loop on vertex {ids[0]}")
-            k = 3 if d == 2 else 6
-            infos.append(line.information(values[used:], k))
-            edges.append(ids)
-            rotations.append(R)
-            translations.append(t)
-            lines.append(number)
-            norms.append(norm)
-    if not edges:
+    records = _core.parse_g2o(path.read_bytes())
+    return _pose_graph(path, records)
+
+
+def _pose_graph(path: Path, records: dict) -> PoseGraphData:
+    errors, d = _Errors(path, records), records["d"]
+    edges, lines = records["edge_ids"], records["edge_line"]
+    vertex_ids, vertex_lines = records["vertex_id"], records["vertex_line"]
+    if d == 0:  # no vertex or edge line was read
+        errors.raise_first()
         raise G2oFormatError(path, 0, "no edges in file")
-    d = dims.pop()
-    edges = np.array(edges, dtype=np.int64)
-    for key, number in zip(fixed, fix_lines):
-        if vertices and key not in vertices:
-            raise G2oFormatError(path, number, f"FIX names vertex {key}, which has no VERTEX line")
-    if vertices:
-        missing = ~np.isin(edges, np.fromiter(vertices, dtype=np.int64))
+    vertex_R, vertex_t, _ = _poses(records["vertex_tag"], records["vertex_values"],
+                                   vertex_lines, d, errors)
+    rotations, translations, norms = _poses(records["edge_tag"], records["edge_values"],
+                                            lines, d, errors)
+    order = np.argsort(vertex_ids, kind="stable")
+    repeated = np.zeros(len(vertex_ids), bool)
+    repeated[order[1:]] = vertex_ids[order[1:]] == vertex_ids[order[:-1]]
+    errors.add(repeated, vertex_lines, 2, lambda k: f"vertex {vertex_ids[k]} is declared twice")
+    errors.add(edges[:, 0] == edges[:, 1], lines, 2,
+               lambda k: f"self-loop on vertex {edges[k, 0]}")
+    information = _information(records, d, errors)
+    errors.raise_first()
+    if len(edges) == 0:
+        raise G2oFormatError(path, 0, "no edges in file")
+    fixed, fix_lines = records["fix_id"], records["fix_line"]
+    if len(vertex_ids):
+        errors.add(~np.isin(fixed, vertex_ids), fix_lines, 0, lambda k: (
+            f"FIX names vertex {fixed[k]}, which has no VERTEX line"))
+        errors.raise_first()
+        missing = ~np.isin(edges, vertex_ids)
         if missing.any():
             row, col = np.argwhere(missing)[0]
-            raise G2oFormatError(path, lines[row], f"edge to vertex {edges[row, col]}, "
+            raise G2oFormatError(path, int(lines[row]), f"edge to vertex {edges[row, col]}, "
                                  "which has no VERTEX line")
-    quaternion_norms = None if None in norms else np.array(norms)
-    return PoseGraphData(str(path), d, edges, np.array(rotations), np.array(translations),
-                         np.array(infos), np.array(lines), vertices, fixed, quaternion_norms)
+    given = records["edge_has_information"].astype(bool)
+    return PoseGraphData(
+        str(path), d, edges, rotations, translations, information, lines,
+        VertexPoses(vertex_ids, vertex_R, vertex_t), fixed.tolist(),
+        None if np.isnan(norms).any() else norms, None if given.all() else given)
 
 
 # ---------------------------------------------------------------------------- writers

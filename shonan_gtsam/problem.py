@@ -5,6 +5,7 @@ solver reports is ``f(R) = sum_ij kappa_ij ||R_j - R_i R_ij||_F^2`` (twice GTSAM
 """
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import gtsam
@@ -119,10 +120,17 @@ class Problem:
         duplicates : ``"keep"`` keeps every measurement of a vertex pair as its own edge;
             ``"first"`` keeps the first measurement per unordered pair (as the RAveSS paper).
         Keys are the file's vertex ids; declared vertices without edges are kept (isolated).
+        Edges read without an information block have the identity information: a
+        ``UserWarning`` says so when the weights come from the information.
+
+        Raises :class:`~shonan_gtsam.io.G2oFormatError` naming the line of an edge whose
+        weight is not finite or lies outside :data:`WEIGHT_RANGE`, or (``"isotropic"``)
+        whose information is singular.
         """
-        kappa = _edge_weights(data, weights)
         keep = duplicate_mask(data.edges, duplicates)
-        keys = np.union1d(np.unique(data.edges), np.fromiter(data.vertices, dtype=np.int64))
+        kappa = _edge_weights(data, weights, keep)
+        keys = np.union1d(np.unique(data.edges),
+                          np.fromiter(data.vertices, dtype=np.int64, count=len(data.vertices)))
         return cls.from_arrays(data.edges[keep], data.rotations[keep], kappa[keep], keys=keys)
 
     @classmethod
@@ -200,20 +208,56 @@ class Problem:
 #: (``weights="isotropic"``).
 ISOTROPY_TOLERANCE = 1e-12
 
+#: Weights read from a file must lie in this range: beyond it their squares (which the
+#: eigensolvers and the certificate's factorization form) leave the double range (about
+#: 1e-154 .. 1e154), and the solvers would fail without saying why.
+WEIGHT_RANGE = (1e-150, 1e150)
 
-def _edge_weights(data: io.PoseGraphData, weights: str) -> np.ndarray:
-    """kappa of every edge of ``data`` by the ``weights`` rule of ``Problem.from_pose_graph``."""
-    if weights == "information":
-        info = data.rotation_information
-        return info.shape[-1] / np.trace(np.linalg.inv(info), axis1=1, axis2=2)
+
+def _edge_weights(data: io.PoseGraphData, weights: str, keep: np.ndarray) -> np.ndarray:
+    """kappa of every edge of ``data`` by the ``weights`` rule of ``Problem.from_pose_graph``,
+    checked (with the file's line) on the ``keep`` edges."""
     if weights == "unit":
         return np.ones(len(data.edges))
-    if weights == "isotropic":
-        r = data.rotation_information.shape[-1]
-        variances = np.diagonal(np.linalg.inv(data.information)[:, :r, :r], axis1=1, axis2=2)
+    if weights not in ("information", "isotropic"):
+        raise ValueError(f"weights must be 'information', 'unit' or 'isotropic', got {weights!r}")
+    missing = data.missing_information & keep
+    if missing.any():
+        warnings.warn(f"{data.path}: {int(missing.sum())} of {int(keep.sum())} edges have no "
+                      f"information block (first on line {data.lines[missing][0]}): identity "
+                      f"information, kappa = 1, for weights={weights!r}", UserWarning,
+                      stacklevel=3)
+    if weights == "information":
+        kappa = io.rotation_precision(data.rotation_information)
+        reason = "rotation information"
+    else:
+        kappa = _isotropic_weights(data, keep)
+        reason = "rotation variances of the inverse information"
+    low, high = WEIGHT_RANGE
+    bad = np.flatnonzero(keep & ~((kappa >= low) & (kappa <= high)))
+    if len(bad):
+        raise io.G2oFormatError(data.path, int(data.lines[bad[0]]), (
+            f"weights={weights!r}: kappa = {kappa[bad[0]]:.3g} from the {reason} is outside "
+            f"[{low:g}, {high:g}], the range the solvers handle"))
+    return kappa
+
+
+def _isotropic_weights(data: io.PoseGraphData, keep: np.ndarray) -> np.ndarray:
+    """1/sigma^2 where the rotation variances (diagonal of the rotation block of the inverse
+    information) are equal, 1 elsewhere; NaN where they are not finite."""
+    info = data.information
+    sign, _ = np.linalg.slogdet(info)
+    singular = np.flatnonzero(keep & (sign == 0))
+    if len(singular):
+        raise io.G2oFormatError(data.path, int(data.lines[singular[0]]), (
+            "weights='isotropic' needs the inverse of the information, which is singular"))
+    r = data.rotation_information.shape[-1]
+    with np.errstate(all="ignore"):
+        inverse = np.linalg.inv(np.where((sign == 0)[:, None, None], np.eye(info.shape[-1]), info))
+        variances = np.diagonal(inverse[:, :r, :r], axis1=1, axis2=2)
         spread = np.ptp(variances, axis=1) / variances.max(axis=1)
-        return np.where(spread <= ISOTROPY_TOLERANCE, 1 / variances[:, 0], 1.0)
-    raise ValueError(f"weights must be 'information', 'unit' or 'isotropic', got {weights!r}")
+        kappa = np.where(spread <= ISOTROPY_TOLERANCE, 1 / variances[:, 0], 1.0)
+    return np.where(np.isfinite(variances).all(axis=1), kappa, np.nan)
 
 
 def duplicate_mask(edges: np.ndarray, duplicates: str) -> np.ndarray:

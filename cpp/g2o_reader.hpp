@@ -1,0 +1,274 @@
+// Tokenizer of g2o / TORO pose-graph text (shonan_gtsam/io.py documents the lines read).
+//
+// One pass over the bytes, no copy of a line or a token: each data line becomes a record of
+// its tag, its vertex ids (strict non-negative ASCII integers below 2^63) and its numbers
+// (std::from_chars, finite only). The geometry (rotations, information, their checks) is
+// left to the caller, vectorized over the records. Parsing stops at the first malformed
+// line and reports its 1-based number and the reason; the records before it are kept, so
+// that the caller can report an earlier line its own checks reject.
+#pragma once
+
+#include <array>
+#include <charconv>
+#include <cmath>
+#include <cstdint>
+#include <cstdlib>
+#include <cstring>
+#include <limits>
+#include <string>
+#include <string_view>
+#include <system_error>
+#include <vector>
+
+namespace shonan::g2o {
+
+struct TagSpec {
+  std::string_view name;
+  int ids;             // vertex ids after the tag
+  int pose;            // pose values after the ids
+  int information;     // upper-triangular information entries after the pose
+  bool optional_info;  // the line may end after the pose (no information block)
+  int d;               // rotation dimension (0: FIX, any)
+  char kind;           // 'v' vertex, 'e' edge, 'f' FIX
+};
+
+// The order is the tag code of the records (exported to Python as G2O_TAGS).
+inline constexpr std::array<TagSpec, 7> kTags = {{
+    {"VERTEX_SE2", 1, 3, 0, false, 2, 'v'},
+    {"VERTEX_SE3:QUAT", 1, 7, 0, false, 3, 'v'},
+    {"VERTEX3", 1, 6, 0, false, 3, 'v'},
+    {"EDGE_SE2", 2, 3, 6, true, 2, 'e'},
+    {"EDGE_SE3:QUAT", 2, 7, 21, true, 3, 'e'},
+    {"EDGE3", 2, 6, 21, false, 3, 'e'},
+    {"FIX", 1, 0, 0, false, 0, 'f'},
+}};
+inline constexpr int kEdgeWidth = 28;   // widest edge: 7 pose values + 21 information entries
+inline constexpr int kVertexWidth = 7;  // widest vertex pose
+inline constexpr std::size_t kMaxTokens = 31;  // tag + the most fields of any tag
+
+struct Records {
+  int d = 0;  // 0 until a vertex or edge line is read
+  std::vector<std::uint8_t> edge_tag, edge_has_information;
+  std::vector<std::int64_t> edge_ids, edge_line;  // ids: 2 per edge
+  std::vector<double> edge_values;                // kEdgeWidth per edge, NaN-padded
+  std::vector<std::uint8_t> vertex_tag;
+  std::vector<std::int64_t> vertex_id, vertex_line;
+  std::vector<double> vertex_values;  // kVertexWidth per vertex, NaN-padded
+  std::vector<std::int64_t> fix_id, fix_line;
+  std::int64_t error_line = 0;
+  std::string error;  // empty: the whole text parsed
+};
+
+namespace detail {
+
+inline bool is_space(unsigned char c) {
+  return c == ' ' || c == '\t' || c == '\r' || c == '\v' || c == '\f' || (c >= 0x1c && c <= 0x1f);
+}
+
+// Why a line is not UTF-8 (the reasons of Python's decoder), or nullptr when it is.
+inline const char* utf8_error(std::string_view s, bool at_end_of_text) {
+  const auto* p = reinterpret_cast<const unsigned char*>(s.data());
+  const auto* end = p + s.size();
+  while (p < end) {
+    const unsigned c = *p;
+    if (c < 0x80) { ++p; continue; }
+    int extra;
+    unsigned low = 0x80, high = 0xBF;  // range of the first continuation byte
+    if (c >= 0xC2 && c <= 0xDF) extra = 1;
+    else if (c >= 0xE0 && c <= 0xEF) {
+      extra = 2;
+      if (c == 0xE0) low = 0xA0;
+      if (c == 0xED) high = 0x9F;  // no surrogates
+    } else if (c >= 0xF0 && c <= 0xF4) {
+      extra = 3;
+      if (c == 0xF0) low = 0x90;
+      if (c == 0xF4) high = 0x8F;  // nothing above U+10FFFF
+    } else {
+      return "invalid start byte";
+    }
+    for (int k = 1; k <= extra; ++k) {
+      if (p + k >= end) return at_end_of_text ? "unexpected end of data" : "invalid continuation byte";
+      const unsigned b = p[k];
+      if (b < (k == 1 ? low : 0x80u) || b > (k == 1 ? high : 0xBFu)) return "invalid continuation byte";
+    }
+    p += extra + 1;
+  }
+  return nullptr;
+}
+
+// A token for a message: quoted as Python's repr would, control bytes escaped, cut after 40
+// bytes (a 100 MB token must not become a 100 MB message).
+inline std::string quoted(std::string_view token) {
+  constexpr std::size_t limit = 40;
+  std::string out = "'";
+  std::size_t k = 0;
+  for (; k < token.size() && k < limit; ++k) {
+    const auto c = static_cast<unsigned char>(token[k]);
+    if (c == '\\' || c == '\'') { out += '\\'; out += static_cast<char>(c); }
+    else if (c < 0x20 || c == 0x7f) {
+      static const char* hex = "0123456789abcdef";
+      out += "\\x"; out += hex[c >> 4]; out += hex[c & 15];
+    } else out += static_cast<char>(c);
+  }
+  if (k < token.size()) {
+    while (k > 0 && (static_cast<unsigned char>(token[k]) & 0xC0) == 0x80) {  // whole characters
+      --k;
+      out.pop_back();
+    }
+    out += "...";
+  }
+  return out + "'";
+}
+
+// A number as Python's float() reads ASCII text: optional sign, decimal or scientific
+// notation, inf / infinity / nan; values beyond the double range become +-inf or 0
+// (as strtod). No hexadecimal, no digit separators, no NaN payloads.
+inline bool parse_double(std::string_view token, double& value) {
+  const char* first = token.data();
+  const char* last = first + token.size();
+  if (first != last && *first == '+') {
+    ++first;
+    if (first == last || *first == '-' || *first == '+') return false;
+  }
+  const auto [ptr, ec] = std::from_chars(first, last, value, std::chars_format::general);
+  if (ec == std::errc::invalid_argument || ptr != last) return false;
+  if (std::memchr(first, '(', last - first) != nullptr) return false;
+  if (ec == std::errc::result_out_of_range) value = std::strtod(std::string(first, last).c_str(), nullptr);
+  return true;
+}
+
+struct LineParser {
+  Records& out;
+  std::int64_t number;
+  std::string_view tag;
+
+  bool fail(const std::string& reason) {
+    out.error_line = number;
+    out.error = reason;
+    return false;
+  }
+
+  bool id(std::string_view token, std::int64_t& value) {
+    const bool negative = !token.empty() && token[0] == '-';
+    const std::string_view digits = token.substr(negative ? 1 : 0);
+    bool ok = !digits.empty();
+    for (const char c : digits) ok = ok && c >= '0' && c <= '9';
+    const std::string prefix = std::string(tag) + ": vertex id ";
+    if (!ok) return fail(prefix + quoted(token) + " is not an integer");
+    // Only ASCII digits (and the sign) from here on: shown unquoted, as numbers.
+    const std::string shown = token.size() > 40 ? std::string(token.substr(0, 40)) + "..."
+                                                : std::string(token);
+    if (negative) return fail(prefix + shown + " is negative");
+    value = 0;
+    for (const char c : digits) {
+      const int digit = c - '0';
+      if (value > (std::numeric_limits<std::int64_t>::max() - digit) / 10)
+        return fail(prefix + shown + " does not fit a 64-bit signed key");
+      value = 10 * value + digit;
+    }
+    return true;
+  }
+
+  bool numbers(const std::string_view* tokens, int count, double* values) {
+    for (int k = 0; k < count; ++k)
+      if (!parse_double(tokens[k], values[k]))
+        return fail(std::string(tag) + ": non-numeric value " + quoted(tokens[k]));
+    for (int k = 0; k < count; ++k)
+      if (!std::isfinite(values[k])) return fail(std::string(tag) + ": NaN or infinite value");
+    return true;
+  }
+};
+
+inline int tag_code(std::string_view tag) {
+  for (std::size_t k = 0; k < kTags.size(); ++k)
+    if (kTags[k].name == tag) return static_cast<int>(k);
+  return -1;
+}
+
+// Splits a line into at most kMaxTokens tokens; returns the number of tokens (all counted).
+inline std::size_t split(std::string_view line, std::array<std::string_view, kMaxTokens>& tokens) {
+  std::size_t count = 0, k = 0;
+  const std::size_t n = line.size();
+  while (k < n) {
+    while (k < n && is_space(static_cast<unsigned char>(line[k]))) ++k;
+    if (k == n) break;
+    const std::size_t start = k;
+    while (k < n && !is_space(static_cast<unsigned char>(line[k]))) ++k;
+    if (count < kMaxTokens) tokens[count] = line.substr(start, k - start);
+    ++count;
+  }
+  return count;
+}
+
+// Parses one line into `out`; false (with out.error set) when it is malformed.
+inline bool parse_line(std::string_view line, std::int64_t number, bool last, Records& out) {
+  if (const char* reason = utf8_error(line, last))
+    return LineParser{out, number, ""}.fail(std::string("not UTF-8 text (") + reason + ")");
+  std::array<std::string_view, kMaxTokens> tokens;
+  const std::size_t count = split(line, tokens);
+  if (count == 0 || tokens[0][0] == '#') return true;
+  const int code = tag_code(tokens[0]);
+  LineParser parser{out, number, tokens[0]};
+  if (code < 0) return parser.fail("unknown tag " + quoted(tokens[0]));
+  const TagSpec& spec = kTags[code];
+  const std::size_t fields = count - 1;
+  const std::size_t full = spec.ids + spec.pose + spec.information;
+  const std::size_t bare = spec.ids + spec.pose;
+  const bool has_information = fields == full && spec.information > 0;
+  if (fields != full && !(spec.optional_info && fields == bare)) {
+    std::string reason = std::string(spec.name) + " needs " + std::to_string(full) +
+                         " fields, found " + std::to_string(fields);
+    if (spec.optional_info) reason += " (or " + std::to_string(bare) + " without information)";
+    return parser.fail(reason);
+  }
+  if (spec.kind == 'f') {
+    std::int64_t id;
+    if (!parser.id(tokens[1], id)) return false;
+    out.fix_id.push_back(id);
+    out.fix_line.push_back(number);
+    return true;
+  }
+  if (out.d != 0 && out.d != spec.d)
+    return parser.fail(std::string(spec.name) + " is " + std::to_string(spec.d) +
+                       "D but earlier lines are " + std::to_string(out.d) + "D");
+  out.d = spec.d;
+  std::int64_t ids[2];
+  for (int k = 0; k < spec.ids; ++k)
+    if (!parser.id(tokens[1 + k], ids[k])) return false;
+  const int values = static_cast<int>(fields) - spec.ids;
+  std::array<double, kEdgeWidth> row;
+  row.fill(std::numeric_limits<double>::quiet_NaN());
+  if (!parser.numbers(tokens.data() + 1 + spec.ids, values, row.data())) return false;
+  if (spec.kind == 'v') {
+    out.vertex_tag.push_back(static_cast<std::uint8_t>(code));
+    out.vertex_id.push_back(ids[0]);
+    out.vertex_line.push_back(number);
+    out.vertex_values.insert(out.vertex_values.end(), row.begin(), row.begin() + kVertexWidth);
+  } else {
+    out.edge_tag.push_back(static_cast<std::uint8_t>(code));
+    out.edge_has_information.push_back(has_information ? 1 : 0);
+    out.edge_ids.insert(out.edge_ids.end(), ids, ids + 2);
+    out.edge_line.push_back(number);
+    out.edge_values.insert(out.edge_values.end(), row.begin(), row.end());
+  }
+  return true;
+}
+
+}  // namespace detail
+
+// Parses a whole pose-graph text (a leading UTF-8 byte-order mark is skipped). Lines end at
+// '\n'; tokens are separated by ASCII whitespace; '#' starts a comment line.
+inline Records parse(std::string_view text) {
+  Records out;
+  std::size_t pos = text.substr(0, 3) == "\xEF\xBB\xBF" ? 3 : 0;
+  for (std::int64_t number = 1; pos < text.size(); ++number) {
+    std::size_t end = text.find('\n', pos);
+    const bool last = end == std::string_view::npos;
+    if (last) end = text.size();
+    if (!detail::parse_line(text.substr(pos, end - pos), number, last, out)) break;
+    pos = end + 1;
+  }
+  return out;
+}
+
+}  // namespace shonan::g2o
