@@ -69,6 +69,10 @@ inline bool is_space(unsigned char c) {
 inline const char* utf8_error(std::string_view s, bool at_end_of_text) {
   const auto* p = reinterpret_cast<const unsigned char*>(s.data());
   const auto* end = p + s.size();
+  for (std::uint64_t word; end - p >= 8; p += 8) {  // ASCII fast path, 8 bytes at a time
+    std::memcpy(&word, p, 8);
+    if (word & 0x8080808080808080ull) break;
+  }
   while (p < end) {
     const unsigned c = *p;
     if (c < 0x80) { ++p; continue; }
@@ -120,6 +124,39 @@ inline std::string quoted(std::string_view token) {
   return out + "'";
 }
 
+// Clinger's fast path for the common short decimals ("0", "-0.0125663", "1.5e-3"): at most
+// 15 digits and a decimal exponent within 22 make both the digits and the power of ten
+// exact doubles, so one IEEE multiplication or division rounds correctly. false: not such a
+// number (parse_double then asks std::from_chars, which decides).
+inline bool parse_short_decimal(const char* p, const char* last, double& value) {
+  static constexpr double kPowers[] = {1e0,  1e1,  1e2,  1e3,  1e4,  1e5,  1e6,  1e7,
+                                       1e8,  1e9,  1e10, 1e11, 1e12, 1e13, 1e14, 1e15,
+                                       1e16, 1e17, 1e18, 1e19, 1e20, 1e21, 1e22};
+  const bool negative = p != last && *p == '-';
+  p += negative;
+  std::uint64_t mantissa = 0;
+  int digits = 0, exponent = 0;
+  for (; p != last && *p >= '0' && *p <= '9'; ++p, ++digits) mantissa = 10 * mantissa + (*p - '0');
+  if (p != last && *p == '.')
+    for (++p; p != last && *p >= '0' && *p <= '9'; ++p, ++digits, --exponent)
+      mantissa = 10 * mantissa + (*p - '0');
+  if (digits == 0 || digits > 15) return false;
+  if (p != last && (*p == 'e' || *p == 'E')) {
+    ++p;
+    const bool minus = p != last && *p == '-';
+    p += (p != last && (*p == '-' || *p == '+'));
+    int e = 0, e_digits = 0;
+    for (; p != last && *p >= '0' && *p <= '9' && e_digits < 4; ++p, ++e_digits) e = 10 * e + (*p - '0');
+    if (e_digits == 0) return false;
+    exponent += minus ? -e : e;
+  }
+  if (p != last || exponent < -22 || exponent > 22) return false;
+  const double m = static_cast<double>(mantissa);
+  value = exponent < 0 ? m / kPowers[-exponent] : m * kPowers[exponent];
+  if (negative) value = -value;
+  return true;
+}
+
 // A number as Python's float() reads ASCII text: optional sign, decimal or scientific
 // notation, inf / infinity / nan; values beyond the double range become +-inf or 0
 // (as strtod). No hexadecimal, no digit separators, no NaN payloads.
@@ -130,9 +167,10 @@ inline bool parse_double(std::string_view token, double& value) {
     ++first;
     if (first == last || *first == '-' || *first == '+') return false;
   }
+  if (parse_short_decimal(first, last, value)) return true;
   const auto [ptr, ec] = std::from_chars(first, last, value, std::chars_format::general);
   if (ec == std::errc::invalid_argument || ptr != last) return false;
-  if (std::memchr(first, '(', last - first) != nullptr) return false;
+  if (std::isnan(value) && std::memchr(first, '(', last - first) != nullptr) return false;
   if (ec == std::errc::result_out_of_range) value = std::strtod(std::string(first, last).c_str(), nullptr);
   return true;
 }
@@ -153,20 +191,23 @@ struct LineParser {
     const std::string_view digits = token.substr(negative ? 1 : 0);
     bool ok = !digits.empty();
     for (const char c : digits) ok = ok && c >= '0' && c <= '9';
-    const std::string prefix = std::string(tag) + ": vertex id ";
-    if (!ok) return fail(prefix + quoted(token) + " is not an integer");
-    // Only ASCII digits (and the sign) from here on: shown unquoted, as numbers.
-    const std::string shown = token.size() > 40 ? std::string(token.substr(0, 40)) + "..."
-                                                : std::string(token);
-    if (negative) return fail(prefix + shown + " is negative");
+    if (!ok) return fail(std::string(tag) + ": vertex id " + quoted(token) + " is not an integer");
+    if (negative) return fail_id(token, " is negative");
     value = 0;
     for (const char c : digits) {
       const int digit = c - '0';
       if (value > (std::numeric_limits<std::int64_t>::max() - digit) / 10)
-        return fail(prefix + shown + " does not fit a 64-bit signed key");
+        return fail_id(token, " does not fit a 64-bit signed key");
       value = 10 * value + digit;
     }
     return true;
+  }
+
+  // An id of ASCII digits (and a sign), shown unquoted, as a number, cut after 40 digits.
+  bool fail_id(std::string_view token, const char* reason) {
+    const std::string shown = token.size() > 40 ? std::string(token.substr(0, 40)) + "..."
+                                                : std::string(token);
+    return fail(std::string(tag) + ": vertex id " + shown + reason);
   }
 
   bool numbers(const std::string_view* tokens, int count, double* values) {
@@ -236,20 +277,24 @@ inline bool parse_line(std::string_view line, std::int64_t number, bool last, Re
   for (int k = 0; k < spec.ids; ++k)
     if (!parser.id(tokens[1 + k], ids[k])) return false;
   const int values = static_cast<int>(fields) - spec.ids;
-  std::array<double, kEdgeWidth> row;
-  row.fill(std::numeric_limits<double>::quiet_NaN());
-  if (!parser.numbers(tokens.data() + 1 + spec.ids, values, row.data())) return false;
-  if (spec.kind == 'v') {
+  const bool vertex = spec.kind == 'v';
+  std::vector<double>& table = vertex ? out.vertex_values : out.edge_values;
+  const std::size_t width = vertex ? kVertexWidth : kEdgeWidth;
+  const std::size_t start = table.size();
+  table.resize(start + width, std::numeric_limits<double>::quiet_NaN());
+  if (!parser.numbers(tokens.data() + 1 + spec.ids, values, table.data() + start)) {
+    table.resize(start);
+    return false;
+  }
+  if (vertex) {
     out.vertex_tag.push_back(static_cast<std::uint8_t>(code));
     out.vertex_id.push_back(ids[0]);
     out.vertex_line.push_back(number);
-    out.vertex_values.insert(out.vertex_values.end(), row.begin(), row.begin() + kVertexWidth);
   } else {
     out.edge_tag.push_back(static_cast<std::uint8_t>(code));
     out.edge_has_information.push_back(has_information ? 1 : 0);
     out.edge_ids.insert(out.edge_ids.end(), ids, ids + 2);
     out.edge_line.push_back(number);
-    out.edge_values.insert(out.edge_values.end(), row.begin(), row.end());
   }
   return true;
 }

@@ -221,12 +221,21 @@ class _Errors:
             raise G2oFormatError(self.path, line, reason)
 
 
+def _groups(tags: np.ndarray, mask=None):
+    """(tag code, rows) of each tag among the records (``mask``: only those); rows is a
+    slice when one tag covers every record. A loop over the (at most two) tags of a kind."""
+    codes = np.unique(tags if mask is None else tags[mask])
+    if len(codes) == 1 and (mask is None or mask.all()):
+        return [(codes[0], slice(None))]
+    keep = np.ones(len(tags), bool) if mask is None else mask
+    return [(code, np.flatnonzero(keep & (tags == code))) for code in codes]
+
+
 def _poses(tags, values, lines, d: int, errors: _Errors):
     """(R, t, quaternion norms (NaN where the tag has none)) of records, vectorized per tag."""
     R = np.empty((len(tags), d, d))
     norms = np.full(len(tags), np.nan)
-    for code in np.unique(tags):  # a loop over the (at most two) tags of the file's kind
-        rows = np.flatnonzero(tags == code)
+    for code, rows in _groups(tags):
         name, v = TAGS[code][0], values[rows]
         if name.endswith("SE2"):
             R[rows] = angle_to_rotation(v[:, 2])
@@ -235,7 +244,7 @@ def _poses(tags, values, lines, d: int, errors: _Errors):
         else:
             q = v[:, 3:7]
             with np.errstate(over="ignore"):
-                norm = np.linalg.norm(q, axis=1)
+                norm = np.sqrt(np.einsum("ij,ij->i", q, q))
             errors.add(~(np.abs(norm - 1.0) <= QUATERNION_TOLERANCE), lines[rows], 1,
                        lambda k: f"{name}: quaternion norm {norm[k]:.6g} is not 1 "
                                  f"(tolerance {QUATERNION_TOLERANCE})")
@@ -260,9 +269,9 @@ def _information(records: dict, d: int, errors: _Errors) -> np.ndarray:
     tags, values, lines = records["edge_tag"], records["edge_values"], records["edge_line"]
     given = records["edge_has_information"].astype(bool)
     k, r = (3, 1) if d == 2 else (6, 3)
-    info = np.broadcast_to(np.eye(k), (len(tags), k, k)).copy()
-    for code in np.unique(tags[given]):
-        rows = np.flatnonzero(given & (tags == code))
+    info = np.empty((len(tags), k, k))
+    info[~given] = np.eye(k)
+    for code, rows in _groups(tags, given):
         name, pose = TAGS[code][0], TAGS[code][2]
         info[rows] = values[rows, pose:pose + k * (k + 1) // 2][:, _gtsam_order_index(name, k)]
     block = info[:, :r, :r]
