@@ -177,25 +177,27 @@ def rotation_precision(blocks: np.ndarray) -> np.ndarray:
     precision of the mean rotation variance, 1/sigma^2 for an isotropic model); NaN where a
     block is not numerically positive definite or its inverse's trace overflows.
 
-    Closed form from the LDL^T pivots of Omega / s, s = max |Omega_ab| (no inverse, no
-    overflow): tr(Omega^{-1}) = sum_j ||row_j(L^{-1})||^2 / d_j, a sum of positive terms.
+    Closed form from the LDL^T pivots of Omega / s, s = max_a |Omega_aa| (no inverse, no
+    overflow): tr(Omega^{-1}) = sum_j ||row_j(L^{-1})||^2 / d_j, a sum of positive terms. A
+    pivot is at most its diagonal entry, so no overflow or NaN makes a pivot positive.
     """
     r = blocks.shape[-1]
     if r == 1:
         kappa = blocks[:, 0, 0]
         with np.errstate(divide="ignore", over="ignore"):
             return np.where((kappa > 0) & np.isfinite(1 / kappa), kappa, np.nan)
+    # the six distinct entries, each a contiguous (m,) array
+    a00, a01, a02, a11, a12, a22 = blocks.reshape(-1, 9)[:, [0, 1, 2, 4, 5, 8]].T.copy()
     with np.errstate(all="ignore"):
-        s = np.abs(blocks).max(axis=(1, 2))
-        A = blocks / s[:, None, None]
-        d0 = A[:, 0, 0]
-        l10, l20 = A[:, 1, 0] / d0, A[:, 2, 0] / d0
-        d1 = A[:, 1, 1] - l10 * A[:, 1, 0]
-        l21 = (A[:, 2, 1] - l20 * A[:, 1, 0]) / d1
-        d2 = A[:, 2, 2] - l20 * A[:, 2, 0] - l21 * l21 * d1
-        trace = 1 / d0 + (1 + l10 ** 2) / d1 + (1 + l21 ** 2 + (l10 * l21 - l20) ** 2) / d2
+        s = np.maximum(np.maximum(np.abs(a00), np.abs(a11)), np.abs(a22))
+        a00, a01, a02, a11, a12, a22 = (x / s for x in (a00, a01, a02, a11, a12, a22))
+        l10, l20 = a01 / a00, a02 / a00
+        d1 = a11 - l10 * a01
+        l21 = (a12 - l20 * a01) / d1
+        d2 = a22 - l20 * a02 - l21 * l21 * d1
+        trace = 1 / a00 + (1 + l10 * l10) / d1 + (1 + l21 * l21 + (l10 * l21 - l20) ** 2) / d2
         kappa = s * (3 / trace)
-        positive = ((d0 > 0) & (d1 > 0) & (d2 > 0) & (kappa > 0) & np.isfinite(kappa)
+        positive = ((a00 > 0) & (d1 > 0) & (d2 > 0) & (kappa > 0) & np.isfinite(kappa)
                     & np.isfinite(3 / kappa))
     return np.where(positive, kappa, np.nan)
 
@@ -224,7 +226,7 @@ class _Errors:
 def _groups(tags: np.ndarray, mask=None):
     """(tag code, rows) of each tag among the records (``mask``: only those); rows is a
     slice when one tag covers every record. A loop over the (at most two) tags of a kind."""
-    codes = np.unique(tags if mask is None else tags[mask])
+    codes = np.flatnonzero(np.bincount(tags if mask is None else tags[mask], minlength=len(TAGS)))
     if len(codes) == 1 and (mask is None or mask.all()):
         return [(codes[0], slice(None))]
     keep = np.ones(len(tags), bool) if mask is None else mask
@@ -278,7 +280,8 @@ def _information(records: dict, d: int, errors: _Errors) -> np.ndarray:
     kappa = rotation_precision(block)
     bad = np.isnan(kappa)
     # lambda_min >= kappa / r: only nearly singular blocks need the eigenvalues themselves.
-    close = np.flatnonzero(~bad & (kappa < 1e-8 * r * np.abs(block).max(axis=(1, 2))))
+    scale = np.diagonal(block, axis1=1, axis2=2).max(axis=1)  # max |entry| when positive
+    close = np.flatnonzero(~bad & (kappa < 1e-8 * r * scale))
     if len(close):
         bad[close] = np.linalg.eigvalsh(block[close])[:, 0] <= 0
     errors.add(bad, lines, 3, lambda row: (
