@@ -16,7 +16,7 @@ import pytest
 CHILD = Path(__file__).with_name("fuzz_readers.py")
 
 
-def run_fuzz(tmp_path, seed: int, count: int, *flags: str) -> dict:
+def run_fuzz(tmp_path, seed: int, count: int, flags=()) -> dict:
     out = subprocess.run([sys.executable, str(CHILD), str(seed), str(count), *flags],
                          capture_output=True, text=True, cwd=tmp_path, timeout=3000)
     assert out.returncode >= 0, f"the reader crashed (signal {-out.returncode}):\n{out.stdout}"
@@ -39,4 +39,4 @@ def test_fuzz_readers_wide(tmp_path, seed):
 
 @pytest.mark.slow
 def test_fuzz_readers_100_mb_lines(tmp_path):
-    run_fuzz(tmp_path, seed=4, count=40, "--huge")
+    run_fuzz(tmp_path, seed=4, count=40, flags=["--huge"])
