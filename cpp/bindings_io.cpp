@@ -1,9 +1,11 @@
-// Bindings of the pose-graph tokenizer (cpp/g2o_reader.hpp): bytes in, numpy arrays out.
+// Bindings of the pose-graph reader (cpp/g2o_reader.hpp): bytes in, numpy arrays out.
 #include <nanobind/nanobind.h>
 #include <nanobind/ndarray.h>
 #include <nanobind/stl/string.h>
 
+#include <cmath>
 #include <initializer_list>
+#include <stdexcept>
 #include <utility>
 
 #include "g2o_reader.hpp"
@@ -22,35 +24,34 @@ nb::object to_numpy(std::vector<T>&& values, std::initializer_list<std::size_t> 
 }
 
 nb::dict records_to_dict(shonan::g2o::Records&& r) {
-  using shonan::g2o::kEdgeWidth;
-  using shonan::g2o::kVertexWidth;
   const std::size_t m = r.edge_line.size(), nv = r.vertex_line.size(), nf = r.fix_line.size();
+  const std::size_t d = r.d, k = r.d == 2 ? 3 : 6;
   nb::dict out;
   out["d"] = r.d;
   out["error_line"] = r.error_line;
   out["error"] = r.error;
-  out["edge_tag"] = to_numpy(std::move(r.edge_tag), {m});
-  out["edge_has_information"] = to_numpy(std::move(r.edge_has_information), {m});
   out["edge_ids"] = to_numpy(std::move(r.edge_ids), {m, 2});
   out["edge_line"] = to_numpy(std::move(r.edge_line), {m});
-  out["edge_values"] = to_numpy(std::move(r.edge_values), {m, std::size_t(kEdgeWidth)});
-  out["vertex_tag"] = to_numpy(std::move(r.vertex_tag), {nv});
+  out["edge_rotation"] = to_numpy(std::move(r.edge_rotation), {m, d, d});
+  out["edge_translation"] = to_numpy(std::move(r.edge_translation), {m, d});
+  out["edge_information"] = to_numpy(std::move(r.edge_information), {m, k, k});
+  out["edge_quaternion_norm"] = to_numpy(std::move(r.edge_quaternion_norm), {m});
+  out["edge_has_information"] = to_numpy(std::move(r.edge_has_information), {m});
   out["vertex_id"] = to_numpy(std::move(r.vertex_id), {nv});
   out["vertex_line"] = to_numpy(std::move(r.vertex_line), {nv});
-  out["vertex_values"] = to_numpy(std::move(r.vertex_values), {nv, std::size_t(kVertexWidth)});
+  out["vertex_rotation"] = to_numpy(std::move(r.vertex_rotation), {nv, d, d});
+  out["vertex_translation"] = to_numpy(std::move(r.vertex_translation), {nv, d});
   out["fix_id"] = to_numpy(std::move(r.fix_id), {nf});
   out["fix_line"] = to_numpy(std::move(r.fix_line), {nf});
   return out;
 }
 
+using Blocks = nb::ndarray<const double, nb::ndim<3>, nb::c_contig, nb::device::cpu>;
+
 }  // namespace
 
 void bind_io(nb::module_& m) {
-  nb::list tags;
-  for (const auto& spec : shonan::g2o::kTags)
-    tags.append(nb::make_tuple(nb::str(spec.name.data(), spec.name.size()), spec.ids, spec.pose,
-                               spec.information));
-  m.attr("G2O_TAGS") = nb::tuple(tags);
+  m.attr("G2O_QUATERNION_TOLERANCE") = shonan::g2o::kQuaternionTolerance;
 
   m.def("parse_g2o", [](nb::bytes text) {
         const std::string_view view(text.c_str(), text.size());
@@ -61,8 +62,29 @@ void bind_io(nb::module_& m) {
         }
         return records_to_dict(std::move(records));
       }, nb::arg("text"),
-      "Tokenize pose-graph text (bytes) into records: a dict of d, error_line, error ('' when\n"
-      "every line parsed) and numpy arrays edge_tag (codes into G2O_TAGS), edge_has_information,\n"
-      "edge_ids (m, 2), edge_line, edge_values (m, 28: pose then information, NaN-padded),\n"
-      "vertex_tag, vertex_id, vertex_line, vertex_values (nv, 7), fix_id, fix_line.");
+      "Read pose-graph text (bytes) into a dict: d, error_line and error ('' when every line\n"
+      "parsed; the records before the malformed line are kept) and numpy arrays: edge_ids\n"
+      "(m, 2), edge_line, edge_rotation (m, d, d), edge_translation (m, d), edge_information\n"
+      "(m, k, k) in GTSAM order, edge_quaternion_norm (NaN without a quaternion),\n"
+      "edge_has_information, vertex_id, vertex_line, vertex_rotation, vertex_translation,\n"
+      "fix_id, fix_line.");
+
+  m.def("rotation_precision", [](Blocks blocks) {
+        const std::size_t n = blocks.shape(0), r = blocks.shape(1);
+        if (blocks.shape(2) != r || (r != 1 && r != 3))
+          throw std::invalid_argument("blocks must be (m, 1, 1) or (m, 3, 3)");
+        std::vector<double> kappa(n);
+        for (std::size_t e = 0; e < n; ++e) {
+          const double* a = blocks.data() + e * r * r;
+          for (std::size_t q = 0; q < r * r; ++q)
+            if (!std::isfinite(a[q])) throw std::invalid_argument("blocks must be finite");
+          for (std::size_t i = 0; i < r; ++i)
+            for (std::size_t j = 0; j < i; ++j)
+              if (a[i * r + j] != a[j * r + i]) throw std::invalid_argument("blocks must be symmetric");
+          kappa[e] = shonan::g2o::rotation_precision(a, static_cast<int>(r));
+        }
+        return to_numpy(std::move(kappa), {n});
+      }, nb::arg("blocks"),
+      "kappa = r / tr(A^-1) of each symmetric block A of (m, r, r), r = 1 or 3; NaN where A is\n"
+      "not numerically positive definite (the reader's test of rotation information).");
 }

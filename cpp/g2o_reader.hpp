@@ -1,23 +1,29 @@
-// Tokenizer of g2o / TORO pose-graph text (shonan_gtsam/io.py documents the lines read).
+// Reader of g2o / TORO pose-graph text (shonan_gtsam/io.py documents the lines read).
 //
-// One pass over the bytes, no copy of a line or a token: each data line becomes a record of
-// its tag, its vertex ids (strict non-negative ASCII integers below 2^63) and its numbers
-// (std::from_chars, finite only). The geometry (rotations, information, their checks) is
-// left to the caller, vectorized over the records. Parsing stops at the first malformed
-// line and reports its 1-based number and the reason; the records before it are kept, so
-// that the caller can report an earlier line its own checks reject.
+// One pass over the bytes, no copy of a line or a token: each data line is tokenized, its
+// vertex ids read as strict non-negative ASCII integers below 2^63, its numbers with
+// std::from_chars (finite only), and its pose and information turned into the arrays the
+// Python side returns: rotations (quaternions normalized within a tolerance, TORO's
+// Rz(yaw) Ry(pitch) Rx(roll), 2D angles), information in GTSAM's [rotation, translation]
+// order with a positive-definite rotation block. Parsing stops at the first malformed line
+// and reports its 1-based number and the reason.
 #pragma once
 
+#include <Eigen/Dense>
+
+#include <algorithm>
 #include <array>
 #include <charconv>
 #include <cmath>
 #include <cstdint>
+#include <cstdio>
 #include <cstdlib>
 #include <cstring>
 #include <limits>
 #include <string>
 #include <string_view>
 #include <system_error>
+#include <unordered_set>
 #include <vector>
 
 namespace shonan::g2o {
@@ -32,7 +38,6 @@ struct TagSpec {
   char kind;           // 'v' vertex, 'e' edge, 'f' FIX
 };
 
-// The order is the tag code of the records (exported to Python as G2O_TAGS).
 inline constexpr std::array<TagSpec, 7> kTags = {{
     {"VERTEX_SE2", 1, 3, 0, false, 2, 'v'},
     {"VERTEX_SE3:QUAT", 1, 7, 0, false, 3, 'v'},
@@ -42,22 +47,61 @@ inline constexpr std::array<TagSpec, 7> kTags = {{
     {"EDGE3", 2, 6, 21, false, 3, 'e'},
     {"FIX", 1, 0, 0, false, 0, 'f'},
 }};
-inline constexpr int kEdgeWidth = 28;   // widest edge: 7 pose values + 21 information entries
-inline constexpr int kVertexWidth = 7;  // widest vertex pose
+inline constexpr int kEdgeWidth = 28;  // widest edge: 7 pose values + 21 information entries
 inline constexpr std::size_t kMaxTokens = 31;  // tag + the most fields of any tag
 
+//: Quaternions whose norm differs from 1 by more than this are rejected; closer ones are
+//: normalized (files print them to ~6 digits).
+inline constexpr double kQuaternionTolerance = 1e-3;
+
 struct Records {
-  int d = 0;  // 0 until a vertex or edge line is read
-  std::vector<std::uint8_t> edge_tag, edge_has_information;
+  int d = 0;  // 0 until a vertex or edge line is read; then every record has this d
+  // edges, in file order
   std::vector<std::int64_t> edge_ids, edge_line;  // ids: 2 per edge
-  std::vector<double> edge_values;                // kEdgeWidth per edge, NaN-padded
-  std::vector<std::uint8_t> vertex_tag;
+  std::vector<double> edge_rotation;               // d x d per edge, row-major
+  std::vector<double> edge_translation;            // d per edge
+  std::vector<double> edge_information;            // k x k per edge (k = 3 or 6), GTSAM order
+  std::vector<double> edge_quaternion_norm;        // NaN for lines without a quaternion
+  std::vector<std::uint8_t> edge_has_information;  // 0: no block on the line (identity)
+  // vertices, in file order
   std::vector<std::int64_t> vertex_id, vertex_line;
-  std::vector<double> vertex_values;  // kVertexWidth per vertex, NaN-padded
+  std::vector<double> vertex_rotation, vertex_translation;
   std::vector<std::int64_t> fix_id, fix_line;
+  std::unordered_set<std::int64_t> vertices_seen;  // to reject a vertex declared twice
   std::int64_t error_line = 0;
   std::string error;  // empty: the whole text parsed
 };
+
+// kappa = r / tr(A^{-1}) of a symmetric r x r block (r = 1 or 3, row-major): the precision of
+// the mean rotation variance, 1/sigma^2 for an isotropic model. NaN when the block is not
+// numerically positive definite or the trace of its inverse overflows.
+//
+// Closed form from the LDL^T pivots of A / s, s = max_a |A_aa| (no inverse, no overflow):
+// tr(A^{-1}) = sum_j ||row_j(L^{-1})||^2 / d_j, a sum of positive terms. A pivot is at most its
+// diagonal entry, so no overflow or NaN makes a pivot positive. Since lambda_min >= kappa / r,
+// only nearly singular blocks (kappa < 1e-8 r s) need their eigenvalues, which must be > 0.
+inline double rotation_precision(const double* a, int r) {
+  const double nan = std::numeric_limits<double>::quiet_NaN();
+  if (r == 1) return a[0] > 0 && std::isfinite(1 / a[0]) ? a[0] : nan;
+  const double s = std::max({std::abs(a[0]), std::abs(a[4]), std::abs(a[8])});
+  const double a00 = a[0] / s, a01 = a[1] / s, a02 = a[2] / s, a11 = a[4] / s, a12 = a[5] / s,
+               a22 = a[8] / s;
+  const double l10 = a01 / a00, l20 = a02 / a00;
+  const double d1 = a11 - l10 * a01;
+  const double l21 = (a12 - l20 * a01) / d1;
+  const double d2 = a22 - l20 * a02 - l21 * l21 * d1;
+  const double m = l10 * l21 - l20;
+  const double trace = 1 / a00 + (1 + l10 * l10) / d1 + (1 + l21 * l21 + m * m) / d2;
+  const double kappa = s * (3 / trace);
+  if (!(a00 > 0 && d1 > 0 && d2 > 0 && kappa > 0 && std::isfinite(kappa) && std::isfinite(3 / kappa)))
+    return nan;
+  if (kappa < 1e-8 * 3 * s) {
+    const Eigen::Map<const Eigen::Matrix<double, 3, 3, Eigen::RowMajor>> A(a);
+    if (!(Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d>(A, Eigen::EigenvaluesOnly).eigenvalues()(0) > 0))
+      return nan;
+  }
+  return kappa;
+}
 
 namespace detail {
 
@@ -276,26 +320,84 @@ inline bool parse_line(std::string_view line, std::int64_t number, bool last, Re
   std::int64_t ids[2];
   for (int k = 0; k < spec.ids; ++k)
     if (!parser.id(tokens[1 + k], ids[k])) return false;
-  const int values = static_cast<int>(fields) - spec.ids;
-  const bool vertex = spec.kind == 'v';
-  std::vector<double>& table = vertex ? out.vertex_values : out.edge_values;
-  const std::size_t width = vertex ? kVertexWidth : kEdgeWidth;
-  const std::size_t start = table.size();
-  table.resize(start + width, std::numeric_limits<double>::quiet_NaN());
-  if (!parser.numbers(tokens.data() + 1 + spec.ids, values, table.data() + start)) {
-    table.resize(start);
+  double v[kEdgeWidth];
+  if (!parser.numbers(tokens.data() + 1 + spec.ids, static_cast<int>(fields) - spec.ids, v))
     return false;
+  const int d = spec.d;
+  double R[9], norm = std::numeric_limits<double>::quiet_NaN();
+  if (spec.name.back() == '2') {  // SE2: x y theta
+    const double c = std::cos(v[2]), s = std::sin(v[2]);
+    R[0] = c; R[1] = -s; R[2] = s; R[3] = c;
+  } else if (spec.name.back() == '3') {  // TORO: x y z roll pitch yaw, Rz(yaw) Ry(pitch) Rx(roll)
+    const double cr = std::cos(v[3]), sr = std::sin(v[3]), cp = std::cos(v[4]), sp = std::sin(v[4]),
+                 cy = std::cos(v[5]), sy = std::sin(v[5]);
+    const double rows[9] = {cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr,
+                            sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr,
+                            -sp,     cp * sr,                cp * cr};
+    std::copy(rows, rows + 9, R);
+  } else {  // quaternion x y z qx qy qz qw (Hamilton, as g2o and gtsam)
+    norm = std::sqrt(v[3] * v[3] + v[4] * v[4] + v[5] * v[5] + v[6] * v[6]);
+    if (!(std::abs(norm - 1.0) <= kQuaternionTolerance)) {
+      char reason[160];
+      std::snprintf(reason, sizeof reason, ": quaternion norm %.6g is not 1 (tolerance %g)", norm,
+                    kQuaternionTolerance);
+      return parser.fail(std::string(spec.name) + reason);
+    }
+    const double x = v[3] / norm, y = v[4] / norm, z = v[5] / norm, w = v[6] / norm;
+    const double rows[9] = {1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w),
+                            2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w),
+                            2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)};
+    std::copy(rows, rows + 9, R);
   }
-  if (vertex) {
-    out.vertex_tag.push_back(static_cast<std::uint8_t>(code));
+  if (spec.kind == 'v') {
+    if (!out.vertices_seen.insert(ids[0]).second)
+      return parser.fail("vertex " + std::to_string(ids[0]) + " is declared twice");
     out.vertex_id.push_back(ids[0]);
     out.vertex_line.push_back(number);
-  } else {
-    out.edge_tag.push_back(static_cast<std::uint8_t>(code));
-    out.edge_has_information.push_back(has_information ? 1 : 0);
-    out.edge_ids.insert(out.edge_ids.end(), ids, ids + 2);
-    out.edge_line.push_back(number);
+    out.vertex_rotation.insert(out.vertex_rotation.end(), R, R + d * d);
+    out.vertex_translation.insert(out.vertex_translation.end(), v, v + d);
+    return true;
   }
+  if (ids[0] == ids[1]) return parser.fail("self-loop on vertex " + std::to_string(ids[0]));
+  const int k = d == 2 ? 3 : 6, r = d == 2 ? 1 : 3;
+  const std::size_t start = out.edge_information.size();
+  out.edge_information.resize(start + k * k, 0.0);
+  double* info = out.edge_information.data() + start;
+  if (has_information) {
+    // GTSAM entry (a, b) is the file's entry (perm[a], perm[b]) of its upper triangle
+    static constexpr int kSE2[3] = {2, 0, 1}, kSE3[6] = {3, 4, 5, 0, 1, 2}, kTORO[6] = {0, 1, 2, 3, 4, 5};
+    const int* perm = d == 2 ? kSE2 : spec.name == "EDGE3" ? kTORO : kSE3;
+    const double* upper = v + spec.pose;
+    for (int a = 0; a < k; ++a)
+      for (int b = 0; b < k; ++b) {
+        const int i = std::min(perm[a], perm[b]), j = std::max(perm[a], perm[b]);
+        info[a * k + b] = upper[i * k - i * (i - 1) / 2 + (j - i)];
+      }
+    double block[9];
+    for (int a = 0; a < r; ++a)
+      for (int b = 0; b < r; ++b) block[a * r + b] = info[a * k + b];
+    if (std::isnan(rotation_precision(block, r))) {
+      double lowest = block[0];
+      if (r == 3)
+        lowest = Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d>(
+                     Eigen::Map<const Eigen::Matrix<double, 3, 3, Eigen::RowMajor>>(block),
+                     Eigen::EigenvaluesOnly).eigenvalues()(0);
+      char reason[160];
+      std::snprintf(reason, sizeof reason,
+                    ": rotation information must be positive definite and invertible "
+                    "(eigenvalue %.3g)", lowest);
+      out.edge_information.resize(start);
+      return parser.fail(std::string(spec.name) + reason);
+    }
+  } else {
+    for (int a = 0; a < k; ++a) info[a * k + a] = 1.0;
+  }
+  out.edge_ids.insert(out.edge_ids.end(), ids, ids + 2);
+  out.edge_line.push_back(number);
+  out.edge_rotation.insert(out.edge_rotation.end(), R, R + d * d);
+  out.edge_translation.insert(out.edge_translation.end(), v, v + d);
+  out.edge_quaternion_norm.push_back(norm);
+  out.edge_has_information.push_back(has_information ? 1 : 0);
   return true;
 }
 

@@ -19,8 +19,8 @@ RAveSS's published files): their information is the identity, and
 Vertex ids are non-negative ASCII integers below 2^63; numbers are decimal or scientific
 ASCII (as C's ``strtod`` without hexadecimal), finite. Lines end at ``\n``; fields are
 separated by ASCII whitespace; a first field starting with ``#`` makes a comment line. The
-text is tokenized by the C++ core in one pass (:func:`shonan_gtsam._core.parse_g2o`), and the
-rotations and information are built and checked vectorized.
+C++ core reads the text in one pass (``_core.parse_g2o``): tokens, rotations and information
+with their checks, stopping at the first malformed line.
 
 The measured rotation of an edge is R_ij ~ R_i^T R_j (GTSAM's ``BetweenFactor``).
 """
@@ -36,19 +36,8 @@ import numpy as np
 from . import _core
 
 #: Quaternions whose norm differs from 1 by more than this are rejected; closer ones are
-#: normalized (files print them to ~6 digits).
-QUATERNION_TOLERANCE = 1e-3
-
-#: (name, ids, pose values, information entries) of every tag, indexed by the tag codes of
-#: the C++ tokenizer's records (cpp/g2o_reader.hpp).
-TAGS = _core.G2O_TAGS
-
-# Permutation from a file's information order to GTSAM's [rotation, translation] order.
-_TO_GTSAM_ORDER = {
-    "EDGE_SE3:QUAT": [3, 4, 5, 0, 1, 2],
-    "EDGE_SE2": [2, 0, 1],
-    "EDGE3": [0, 1, 2, 3, 4, 5],
-}
+#: normalized (files print them to ~6 digits). Set in the C++ reader (cpp/g2o_reader.hpp).
+QUATERNION_TOLERANCE = _core.G2O_QUATERNION_TOLERANCE
 
 
 class G2oFormatError(ValueError):
@@ -146,198 +135,45 @@ class PoseGraphData:
         return ~np.asarray(self.information_given, bool)
 
 
-def quaternion_to_rotation(qx, qy, qz, qw) -> np.ndarray:
-    """Rotation matrices (..., 3, 3) of unit quaternions (Hamilton convention, as g2o and
-    gtsam); the arguments are scalars or arrays of one shape."""
-    x, y, z, w = np.broadcast_arrays(*(np.asarray(v, dtype=float) for v in (qx, qy, qz, qw)))
-    entries = [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w),
-               2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w),
-               2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]
-    return np.stack(entries, axis=-1).reshape(x.shape + (3, 3))
-
-
-def rpy_to_rotation(roll, pitch, yaw) -> np.ndarray:
-    """Rz(yaw) Ry(pitch) Rx(roll) (gtsam ``Rot3.Ypr``), (..., 3, 3) for scalars or arrays."""
-    r, p, y = np.broadcast_arrays(*(np.asarray(v, dtype=float) for v in (roll, pitch, yaw)))
-    cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
-    entries = [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr,
-               sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr,
-               -sp, cp * sr, cp * cr]
-    return np.stack(entries, axis=-1).reshape(r.shape + (3, 3))
-
-
-def angle_to_rotation(theta) -> np.ndarray:
-    """[[cos, -sin], [sin, cos]] of angles, (..., 2, 2)."""
-    c, s = np.cos(theta), np.sin(theta)
-    return np.stack([c, -s, s, c], axis=-1).reshape(np.shape(theta) + (2, 2))
-
-
 def rotation_precision(blocks: np.ndarray) -> np.ndarray:
-    """kappa = r / tr(Omega^{-1}) of symmetric blocks Omega (m, r, r), r = 1 or 3 (the
-    precision of the mean rotation variance, 1/sigma^2 for an isotropic model); NaN where a
-    block is not numerically positive definite or its inverse's trace overflows.
-
-    Closed form from the LDL^T pivots of Omega / s, s = max_a |Omega_aa| (no inverse, no
-    overflow): tr(Omega^{-1}) = sum_j ||row_j(L^{-1})||^2 / d_j, a sum of positive terms. A
-    pivot is at most its diagonal entry, so no overflow or NaN makes a pivot positive.
-    """
-    r = blocks.shape[-1]
-    if r == 1:
-        kappa = blocks[:, 0, 0]
-        with np.errstate(divide="ignore", over="ignore"):
-            return np.where((kappa > 0) & np.isfinite(1 / kappa), kappa, np.nan)
-    # the six distinct entries, each a contiguous (m,) array
-    a00, a01, a02, a11, a12, a22 = blocks.reshape(-1, 9)[:, [0, 1, 2, 4, 5, 8]].T.copy()
-    with np.errstate(all="ignore"):
-        s = np.maximum(np.maximum(np.abs(a00), np.abs(a11)), np.abs(a22))
-        a00, a01, a02, a11, a12, a22 = (x / s for x in (a00, a01, a02, a11, a12, a22))
-        l10, l20 = a01 / a00, a02 / a00
-        d1 = a11 - l10 * a01
-        l21 = (a12 - l20 * a01) / d1
-        d2 = a22 - l20 * a02 - l21 * l21 * d1
-        trace = 1 / a00 + (1 + l10 * l10) / d1 + (1 + l21 * l21 + (l10 * l21 - l20) ** 2) / d2
-        kappa = s * (3 / trace)
-        positive = ((a00 > 0) & (d1 > 0) & (d2 > 0) & (kappa > 0) & np.isfinite(kappa)
-                    & np.isfinite(3 / kappa))
-    return np.where(positive, kappa, np.nan)
-
-
-class _Errors:
-    """The malformed lines found by the vectorized checks and the tokenizer: the first line
-    of the file is reported (and, on one line, the first check in reading order)."""
-
-    def __init__(self, path, records: dict):
-        self.path, self.found = path, []
-        if records["error"]:
-            self.found.append((records["error_line"], 0, records["error"]))
-
-    def add(self, bad: np.ndarray, lines: np.ndarray, order: int, reason) -> None:
-        """Rows where ``bad``; ``reason(row)`` says why (rows are in file order)."""
-        rows = np.flatnonzero(bad)
-        if len(rows):
-            self.found.append((int(lines[rows[0]]), order, reason(rows[0])))
-
-    def raise_first(self) -> None:
-        if self.found:
-            line, _, reason = min(self.found)
-            raise G2oFormatError(self.path, line, reason)
-
-
-def _groups(tags: np.ndarray, mask=None):
-    """(tag code, rows) of each tag among the records (``mask``: only those); rows is a
-    slice when one tag covers every record. A loop over the (at most two) tags of a kind."""
-    codes = np.flatnonzero(np.bincount(tags if mask is None else tags[mask], minlength=len(TAGS)))
-    if len(codes) == 1 and (mask is None or mask.all()):
-        return [(codes[0], slice(None))]
-    keep = np.ones(len(tags), bool) if mask is None else mask
-    return [(code, np.flatnonzero(keep & (tags == code))) for code in codes]
-
-
-def _poses(tags, values, lines, d: int, errors: _Errors):
-    """(R, t, quaternion norms (NaN where the tag has none)) of records, vectorized per tag."""
-    R = np.empty((len(tags), d, d))
-    norms = np.full(len(tags), np.nan)
-    for code, rows in _groups(tags):
-        name, v = TAGS[code][0], values[rows]
-        if name.endswith("SE2"):
-            R[rows] = angle_to_rotation(v[:, 2])
-        elif name.endswith("3"):  # TORO EDGE3 / VERTEX3
-            R[rows] = rpy_to_rotation(v[:, 3], v[:, 4], v[:, 5])
-        else:
-            q = v[:, 3:7]
-            with np.errstate(over="ignore"):
-                norm = np.sqrt(np.einsum("ij,ij->i", q, q))
-            errors.add(~(np.abs(norm - 1.0) <= QUATERNION_TOLERANCE), lines[rows], 1,
-                       lambda k: f"{name}: quaternion norm {norm[k]:.6g} is not 1 "
-                                 f"(tolerance {QUATERNION_TOLERANCE})")
-            with np.errstate(all="ignore"):
-                R[rows] = quaternion_to_rotation(*(q / norm[:, None]).T)
-            norms[rows] = norm
-    return R, values[:, :d].copy(), norms
-
-
-def _gtsam_order_index(name: str, k: int) -> np.ndarray:
-    """(k, k) positions in a file's upper-triangular information of GTSAM's entries."""
-    perm = np.array(_TO_GTSAM_ORDER[name])
-    a, b = np.minimum.outer(perm, perm), np.maximum.outer(perm, perm)
-    return a * k - a * (a - 1) // 2 + (b - a)
-
-
-def _information(records: dict, d: int, errors: _Errors) -> np.ndarray:
-    """(m, k, k) information in GTSAM order (identity where the line has none). The rotation
-    block must be positive definite; the full matrix is not checked: rotation averaging
-    uses only that block, and public files have indefinite translation-rotation blocks
-    (cubicle.g2o line 5753)."""
-    tags, values, lines = records["edge_tag"], records["edge_values"], records["edge_line"]
-    given = records["edge_has_information"].astype(bool)
-    k, r = (3, 1) if d == 2 else (6, 3)
-    info = np.empty((len(tags), k, k))
-    info[~given] = np.eye(k)
-    for code, rows in _groups(tags, given):
-        name, pose = TAGS[code][0], TAGS[code][2]
-        info[rows] = values[rows, pose:pose + k * (k + 1) // 2][:, _gtsam_order_index(name, k)]
-    block = info[:, :r, :r]
-    kappa = rotation_precision(block)
-    bad = np.isnan(kappa)
-    # lambda_min >= kappa / r: only nearly singular blocks need the eigenvalues themselves.
-    scale = np.diagonal(block, axis1=1, axis2=2).max(axis=1)  # max |entry| when positive
-    close = np.flatnonzero(~bad & (kappa < 1e-8 * r * scale))
-    if len(close):
-        bad[close] = np.linalg.eigvalsh(block[close])[:, 0] <= 0
-    errors.add(bad, lines, 3, lambda row: (
-        f"{TAGS[tags[row]][0]}: rotation information must be positive definite and "
-        f"invertible (eigenvalue {np.linalg.eigvalsh(block[row])[0]:.3g})"))
-    return info
+    """kappa = r / tr(Omega^{-1}) of symmetric blocks Omega (m, r, r), r = 1 or 3: the
+    precision of the mean rotation variance (1/sigma^2 for an isotropic model), NaN where a
+    block is not numerically positive definite; the reader's own test of the rotation
+    information (closed form from the LDL^T pivots, cpp/g2o_reader.hpp)."""
+    return _core.rotation_precision(np.ascontiguousarray(blocks, dtype=float))
 
 
 def read_pose_graph(path) -> PoseGraphData:
     """Parse a g2o / TORO pose-graph file (see the module docstring for the lines read).
 
-    The text is tokenized in C++ (``_core.parse_g2o``); the geometry is vectorized here.
     Raises :class:`G2oFormatError` naming the first malformed line, ``OSError`` when the file
     cannot be read.
     """
     path = Path(path)
     records = _core.parse_g2o(path.read_bytes())
-    return _pose_graph(path, records)
-
-
-def _pose_graph(path: Path, records: dict) -> PoseGraphData:
-    errors, d = _Errors(path, records), records["d"]
+    if records["error"]:
+        raise G2oFormatError(path, records["error_line"], records["error"])
     edges, lines = records["edge_ids"], records["edge_line"]
-    vertex_ids, vertex_lines = records["vertex_id"], records["vertex_line"]
-    if d == 0:  # no vertex or edge line was read
-        errors.raise_first()
-        raise G2oFormatError(path, 0, "no edges in file")
-    vertex_R, vertex_t, _ = _poses(records["vertex_tag"], records["vertex_values"],
-                                   vertex_lines, d, errors)
-    rotations, translations, norms = _poses(records["edge_tag"], records["edge_values"],
-                                            lines, d, errors)
-    order = np.argsort(vertex_ids, kind="stable")
-    repeated = np.zeros(len(vertex_ids), bool)
-    repeated[order[1:]] = vertex_ids[order[1:]] == vertex_ids[order[:-1]]
-    errors.add(repeated, vertex_lines, 2, lambda k: f"vertex {vertex_ids[k]} is declared twice")
-    errors.add(edges[:, 0] == edges[:, 1], lines, 2,
-               lambda k: f"self-loop on vertex {edges[k, 0]}")
-    information = _information(records, d, errors)
-    errors.raise_first()
     if len(edges) == 0:
         raise G2oFormatError(path, 0, "no edges in file")
-    fixed, fix_lines = records["fix_id"], records["fix_line"]
+    vertex_ids, fixed = records["vertex_id"], records["fix_id"]
     if len(vertex_ids):
-        errors.add(~np.isin(fixed, vertex_ids), fix_lines, 0, lambda k: (
-            f"FIX names vertex {fixed[k]}, which has no VERTEX line"))
-        errors.raise_first()
+        unknown = np.flatnonzero(~np.isin(fixed, vertex_ids))
+        if len(unknown):
+            raise G2oFormatError(path, int(records["fix_line"][unknown[0]]),
+                                 f"FIX names vertex {fixed[unknown[0]]}, which has no VERTEX line")
         missing = ~np.isin(edges, vertex_ids)
         if missing.any():
             row, col = np.argwhere(missing)[0]
             raise G2oFormatError(path, int(lines[row]), f"edge to vertex {edges[row, col]}, "
                                  "which has no VERTEX line")
-    given = records["edge_has_information"].astype(bool)
+    norms, given = records["edge_quaternion_norm"], records["edge_has_information"].astype(bool)
     return PoseGraphData(
-        str(path), d, edges, rotations, translations, information, lines,
-        VertexPoses(vertex_ids, vertex_R, vertex_t), fixed.tolist(),
-        None if np.isnan(norms).any() else norms, None if given.all() else given)
+        str(path), records["d"], edges, records["edge_rotation"], records["edge_translation"],
+        records["edge_information"], lines,
+        VertexPoses(vertex_ids, records["vertex_rotation"], records["vertex_translation"]),
+        fixed.tolist(), None if np.isnan(norms).any() else norms,
+        None if given.all() else given)
 
 
 # ---------------------------------------------------------------------------- writers

@@ -56,10 +56,10 @@ def test_numbers_are_read_exactly_as_python_float():
     """Every token (fast decimal path or std::from_chars) gives the double Python's float()
     gives, bit for bit."""
     tokens = random_tokens(20000, seed=0)
-    text = "".join(f"VERTEX_SE2 0 {t} 0 0\n" for t in tokens).encode()
+    text = "".join(f"VERTEX_SE2 {k} {t} 0 0\n" for k, t in enumerate(tokens)).encode()
     records = _core.parse_g2o(text)
     assert records["error"] == ""
-    got = records["vertex_values"][:, 0]
+    got = records["vertex_translation"][:, 0]
     expected = np.array([float(t) for t in tokens])
     np.testing.assert_array_equal(got.view(np.int64), expected.view(np.int64))
 
@@ -263,7 +263,17 @@ def test_rotation_precision_against_inverse():
     indefinite[:, 2, 2] = -indefinite[:, 2, 2]
     assert np.isnan(io.rotation_precision(indefinite)).all()
     assert np.isnan(io.rotation_precision(np.zeros((1, 3, 3)))).all()
-    assert np.isnan(io.rotation_precision(np.full((1, 3, 3), np.nan))).all()
-    with np.errstate(over="ignore"):
-        assert np.isnan(io.rotation_precision(np.diag([1e-310, 1, 1])[None])).all()
+    assert np.isnan(io.rotation_precision(np.diag([1e-310, 1, 1])[None])).all()
     np.testing.assert_allclose(io.rotation_precision(np.diag([1e308] * 3)[None]), [1e308])
+    np.testing.assert_array_equal(io.rotation_precision(np.array([[[4.0]], [[0.0]]])), [4, np.nan])
+
+
+@pytest.mark.parametrize("blocks, message", [
+    (np.full((1, 3, 3), np.nan), "finite"), (np.ones((2, 2, 2)), r"\(m, 3, 3\)"),
+    (np.ones((1, 3, 4)), r"\(m, 3, 3\)"), (np.triu(np.ones((3, 3)))[None], "symmetric"),
+])
+def test_rotation_precision_checks_its_argument(blocks, message):
+    with pytest.raises(ValueError, match=message):
+        io.rotation_precision(blocks)
+    with pytest.raises(TypeError):
+        _core.rotation_precision(np.ones((3, 3)))  # not a stack
