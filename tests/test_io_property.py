@@ -635,9 +635,6 @@ def count_lines(text: str) -> int:
 def assert_parses_or_clean_error(workdir, text: str) -> None:
     """Valid UTF-8 text parses or raises G2oFormatError (the module's promise, stricter than
     "some ValueError"); anything else (OverflowError, IndexError, ...) fails the test."""
-    # Known bug, reported and deliberately not encoded here: an id >= 2**63 makes the reader
-    # raise OverflowError (np.int64 conversion of the ids). Texts with such an integer skip.
-    assume(not any(parses_as_int(t) and int(t) > INT64_MAX for t in text.split()))
     path = write(workdir, text)
     try:
         data = read_pose_graph(path)
@@ -679,11 +676,11 @@ def test_arbitrary_text_parses_or_fails_cleanly(workdir, text):
     assert_parses_or_clean_error(workdir, text)
 
 
-# Fields the reader must cope with. Ids stay below 2**63 here and in IDS: larger ones currently
-# make the reader raise OverflowError (np.int64 conversion), a known bug left out on purpose.
+# Fields the reader must cope with, ids at and beyond 2**63 included.
 SOUP_TOKENS = st.one_of(
     st.integers(-3, 12).map(str),
     st.integers(0, INT64_MAX).map(str),
+    st.integers(INT64_MAX - 2, 2**70).map(str),
     st.floats(allow_nan=True, allow_infinity=True).map(repr),
     st.floats(-1e3, 1e3).map("{:.3g}".format),
     st.sampled_from(["nan", "inf", "-inf", "1e308", "-1e308", "1e-320", "0", "-0", "1",
@@ -766,12 +763,8 @@ def test_mutated_files_parse_or_fail_cleanly(workdir, text):
     b"EDGE_SE2 0 1 1 0 0.1 1 0 0 1 0 1\n\xc3",           # truncated 2-byte sequence at EOF
 ])
 def test_invalid_utf8_is_a_value_error(workdir, raw):
-    """Invalid UTF-8 must give a ValueError. The expected behaviour is a G2oFormatError naming
-    the file and line 2; today a bare UnicodeDecodeError (a ValueError subclass, without the
-    file name) escapes, so the file-name check only applies once the reader wraps it."""
-    assert issubclass(UnicodeDecodeError, ValueError)
+    """Invalid UTF-8 gives a G2oFormatError naming the file and line 2."""
     path = write(workdir, raw)
-    with pytest.raises(ValueError) as failure:
+    with pytest.raises(G2oFormatError, match="not UTF-8 text") as failure:
         read_pose_graph(path)
-    if isinstance(failure.value, G2oFormatError):
-        assert str(path) in str(failure.value) and failure.value.line == 2
+    assert str(path) in str(failure.value) and failure.value.line == 2
