@@ -11,6 +11,7 @@ import re
 import subprocess
 import sys
 import warnings
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -277,3 +278,13 @@ def test_rotation_precision_checks_its_argument(blocks, message):
         io.rotation_precision(blocks)
     with pytest.raises(TypeError):
         _core.rotation_precision(np.ones((3, 3)))  # not a stack
+
+
+def test_cli_names_the_line_of_huge_information(tmp_path):
+    """The CLI on a file with 1e308 information: exit 2 and file:line, no traceback."""
+    path = write(tmp_path, se3_line(0, 1, diagonal_information([1] * 3, [1e308] * 3)) + "\n")
+    shonan = str(Path(sys.executable).with_name("shonan"))
+    out = subprocess.run([shonan, "solve", str(path)], capture_output=True, text=True,
+                         cwd=tmp_path)
+    assert out.returncode == 2 and "Traceback" not in out.stderr
+    assert f"{path}:1: weights='information': kappa = 1e+308" in out.stderr
