@@ -50,8 +50,8 @@ inline constexpr std::array<TagSpec, 7> kTags = {{
 inline constexpr int kEdgeWidth = 28;  // widest edge: 7 pose values + 21 information entries
 inline constexpr std::size_t kMaxTokens = 31;  // tag + the most fields of any tag
 
-//: Quaternions whose norm differs from 1 by more than this are rejected; closer ones are
-//: normalized (files print them to ~6 digits).
+// Quaternions whose norm differs from 1 by more than this are rejected; closer ones are
+// normalized (files print them to ~6 digits).
 inline constexpr double kQuaternionTolerance = 1e-3;
 
 struct Records {

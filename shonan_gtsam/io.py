@@ -57,7 +57,7 @@ class VertexPoses(Mapping):
     rotations : (nv, d, d) and translations : (nv, d) of the vertices.
     """
 
-    def __init__(self, ids=(), rotations=None, translations=None):
+    def __init__(self, ids: np.ndarray, rotations: np.ndarray, translations: np.ndarray):
         self.ids = np.asarray(ids, dtype=np.int64)
         self.rotations, self.translations = rotations, translations
         self._rows = None
