@@ -19,6 +19,7 @@ using namespace shonan;
 void bind_averaging(nb::module_& m);  // cpp/bindings_averaging.cpp
 void bind_level(nb::module_& m);      // cpp/bindings_level.cpp
 void bind_cholesky(nb::module_& m);   // cpp/bindings_cholesky.cpp
+void bind_io(nb::module_& m);         // cpp/bindings_io.cpp
 
 namespace {
 
@@ -67,6 +68,7 @@ NB_MODULE(_core, m) {
   bind_averaging(m);
   bind_level(m);
   bind_cholesky(m);
+  bind_io(m);
 
   m.def("so_generators", [](int p) {
         std::vector<std::tuple<int, int>> out;

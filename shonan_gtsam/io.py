@@ -12,19 +12,32 @@ as gtsam reads ``sphere2500.txt``: R = Rz(yaw) Ry(pitch) Rx(roll), and the infor
 GTSAM's [rotation, translation] order)
 ``FIX id`` (g2o's gauge hint; recorded, since our solvers fix the gauge themselves).
 
+``EDGE_SE3:QUAT`` and ``EDGE_SE2`` lines may stop after the pose (no information block, as
+RAveSS's published files): their information is the identity, and
+:attr:`PoseGraphData.information_given` says which edges had one.
+
+Vertex ids are non-negative ASCII integers below 2^63; numbers are decimal or scientific
+ASCII (as C's ``strtod`` without hexadecimal), finite. Lines end at ``\n``; fields are
+separated by ASCII whitespace; a first field starting with ``#`` makes a comment line. The
+C++ core reads the text in one pass (``_core.parse_g2o``): tokens, rotations and information
+with their checks, stopping at the first malformed line.
+
 The measured rotation of an edge is R_ij ~ R_i^T R_j (GTSAM's ``BetweenFactor``).
 """
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from . import _core
+
 #: Quaternions whose norm differs from 1 by more than this are rejected; closer ones are
-#: normalized (files print them to ~6 digits).
-QUATERNION_TOLERANCE = 1e-3
+#: normalized (files print them to ~6 digits). Set in the C++ reader (cpp/g2o_reader.hpp).
+QUATERNION_TOLERANCE = _core.G2O_QUATERNION_TOLERANCE
 
 
 class G2oFormatError(ValueError):
@@ -33,6 +46,33 @@ class G2oFormatError(ValueError):
     def __init__(self, path, line: int, reason: str):
         self.path, self.line, self.reason = str(path), line, reason
         super().__init__(f"{path}:{line}: {reason}")
+
+
+class VertexPoses(Mapping):
+    """id -> (R_i, t_i) of the VERTEX lines, a read-only mapping over arrays.
+
+    Attributes
+    ----------
+    ids : (nv,) int64 vertex ids, in file order.
+    rotations : (nv, d, d) and translations : (nv, d) of the vertices.
+    """
+
+    def __init__(self, ids: np.ndarray, rotations: np.ndarray, translations: np.ndarray):
+        self.ids = np.asarray(ids, dtype=np.int64)
+        self.rotations, self.translations = rotations, translations
+        self._rows = None
+
+    def __len__(self) -> int:
+        return len(self.ids)
+
+    def __iter__(self):
+        return iter(self.ids.tolist())
+
+    def __getitem__(self, key):
+        if self._rows is None:
+            self._rows = dict(zip(self.ids.tolist(), range(len(self.ids))))
+        row = self._rows[key]
+        return self.rotations[row], self.translations[row]
 
 
 @dataclass
@@ -46,12 +86,16 @@ class PoseGraphData:
     rotations : (m, d, d) measured R_ij.
     translations : (m, d) measured t_ij.
     information : (m, k, k) information matrices in GTSAM's tangent order
-        [rotation, translation] (k = 3 for d = 2, 6 for d = 3).
+        [rotation, translation] (k = 3 for d = 2, 6 for d = 3); the identity for edges
+        whose line has no information block.
     lines : (m,) 1-based line number of each edge.
-    vertices : dict id -> (R_i, t_i) of the VERTEX lines.
+    vertices : mapping id -> (R_i, t_i) of the VERTEX lines (a :class:`VertexPoses`).
     fixed : ids named on FIX lines.
     quaternion_norms : (m,) norm of each edge's quaternion as printed (the rotations are
         built from the re-normalized quaternion), or None for formats without quaternions.
+    information_given : (m,) bool, False for edges whose line has no information block
+        (``EDGE_SE3:QUAT i j x y z qx qy qz qw``, ``EDGE_SE2 i j x y theta``); None means
+        every edge has one.
     """
 
     path: str
@@ -61,9 +105,10 @@ class PoseGraphData:
     translations: np.ndarray
     information: np.ndarray
     lines: np.ndarray
-    vertices: dict = field(default_factory=dict)
+    vertices: Mapping = field(default_factory=dict)
     fixed: list = field(default_factory=list)
     quaternion_norms: np.ndarray | None = None
+    information_given: np.ndarray | None = None
 
     @property
     def has_translations(self) -> bool:
@@ -82,183 +127,53 @@ class PoseGraphData:
         r = 1 if self.d == 2 else 3
         return self.information[:, :r, :r]
 
-
-def quaternion_to_rotation(qx, qy, qz, qw) -> np.ndarray:
-    """Rotation matrix of a unit quaternion (Hamilton convention, as g2o and gtsam)."""
-    x, y, z, w = qx, qy, qz, qw
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-    ])
+    @property
+    def missing_information(self) -> np.ndarray:
+        """(m,) bool: edges read without an information block (identity information)."""
+        if self.information_given is None:
+            return np.zeros(len(self.edges), bool)
+        return ~np.asarray(self.information_given, bool)
 
 
-def rpy_to_rotation(roll, pitch, yaw) -> np.ndarray:
-    """Rz(yaw) Ry(pitch) Rx(roll) (gtsam ``Rot3.Ypr``)."""
-    cr, sr, cp, sp, cy, sy = (math.cos(roll), math.sin(roll), math.cos(pitch),
-                              math.sin(pitch), math.cos(yaw), math.sin(yaw))
-    Rz = np.array([[cy, -sy, 0], [sy, cy, 0], [0, 0, 1]])
-    Ry = np.array([[cp, 0, sp], [0, 1, 0], [-sp, 0, cp]])
-    Rx = np.array([[1, 0, 0], [0, cr, -sr], [0, sr, cr]])
-    return Rz @ Ry @ Rx
-
-
-def angle_to_rotation(theta) -> np.ndarray:
-    c, s = math.cos(theta), math.sin(theta)
-    return np.array([[c, -s], [s, c]])
-
-
-def _upper_to_symmetric(values, k: int) -> np.ndarray:
-    M = np.zeros((k, k))
-    M[np.triu_indices(k)] = values
-    return M + np.triu(M, 1).T
-
-
-# tag -> (number of fields after the tag, d, kind)
-_FORMATS = {
-    "VERTEX_SE3:QUAT": (8, 3, "vertex"),
-    "VERTEX_SE2": (4, 2, "vertex"),
-    "VERTEX3": (7, 3, "vertex"),
-    "EDGE_SE3:QUAT": (30, 3, "edge"),
-    "EDGE_SE2": (11, 2, "edge"),
-    "EDGE3": (29, 3, "edge"),
-    "FIX": (1, None, "fix"),
-}
-
-# Permutation from a file's information order to GTSAM's [rotation, translation] order.
-_TO_GTSAM_ORDER = {
-    "EDGE_SE3:QUAT": [3, 4, 5, 0, 1, 2],
-    "EDGE_SE2": [2, 0, 1],
-    "EDGE3": [0, 1, 2, 3, 4, 5],
-}
-
-
-class _LineParser:
-    def __init__(self, path, number: int, tag: str, fields: list[str]):
-        self.path, self.number, self.tag, self.fields = path, number, tag, fields
-
-    def fail(self, reason: str):
-        raise G2oFormatError(self.path, self.number, reason)
-
-    def ints(self, count: int) -> list[int]:
-        out = []
-        for text in self.fields[:count]:
-            try:
-                value = int(text)
-            except ValueError:
-                self.fail(f"{self.tag}: vertex id {text!r} is not an integer")
-            if value < 0:
-                self.fail(f"{self.tag}: vertex id {value} is negative")
-            if value >= 2**63:
-                self.fail(f"{self.tag}: vertex id {value} does not fit a 64-bit signed key")
-            out.append(value)
-        return out
-
-    def floats(self, start: int) -> np.ndarray:
-        try:
-            values = np.array([float(t) for t in self.fields[start:]])
-        except ValueError as exc:
-            self.fail(f"{self.tag}: non-numeric value ({exc})")
-        if not np.all(np.isfinite(values)):
-            self.fail(f"{self.tag}: NaN or infinite value")
-        return values
-
-    def pose(self, values: np.ndarray, d: int):
-        """(R, t, number of values used, quaternion norm or None) of a pose in this tag's
-        parameterization."""
-        if self.tag.endswith("SE2"):
-            return angle_to_rotation(values[2]), values[:2], 3, None
-        if self.tag.endswith("3"):  # TORO EDGE3 / VERTEX3
-            return rpy_to_rotation(*values[3:6]), values[:3], 6, None
-        q = values[3:7]
-        with np.errstate(over="ignore"):
-            norm = float(np.linalg.norm(q))
-        if abs(norm - 1.0) > QUATERNION_TOLERANCE:
-            self.fail(f"{self.tag}: quaternion norm {norm:.6g} is not 1 "
-                      f"(tolerance {QUATERNION_TOLERANCE})")
-        return quaternion_to_rotation(*(q / norm)), values[:3], 7, norm
-
-    def information(self, values: np.ndarray, k: int) -> np.ndarray:
-        """The information in GTSAM's order; its rotation block must be positive definite.
-
-        The full matrix is not checked for definiteness: rotation averaging uses only the
-        rotation block, and public files have indefinite translation-rotation blocks
-        (cubicle.g2o line 5753).
-        """
-        info = _upper_to_symmetric(values, k)
-        perm = _TO_GTSAM_ORDER[self.tag]
-        info = info[np.ix_(perm, perm)]
-        r = 1 if k == 3 else 3
-        lowest = np.linalg.eigvalsh(info[:r, :r])[0]
-        with np.errstate(all="ignore"):
-            kappa = r / np.trace(np.linalg.inv(info[:r, :r])) if lowest > 0 else 0.0
-        if lowest <= 0 or not np.isfinite(kappa) or kappa <= 0:
-            self.fail(f"{self.tag}: rotation information must be positive definite and "
-                      f"invertible (eigenvalue {lowest:.3g})")
-        return info
+def rotation_precision(blocks: np.ndarray) -> np.ndarray:
+    """kappa = r / tr(Omega^{-1}) of symmetric blocks Omega (m, r, r), r = 1 or 3: the
+    precision of the mean rotation variance (1/sigma^2 for an isotropic model), NaN where a
+    block is not numerically positive definite; the reader's own test of the rotation
+    information (closed form from the LDL^T pivots, cpp/g2o_reader.hpp)."""
+    return _core.rotation_precision(np.ascontiguousarray(blocks, dtype=float))
 
 
 def read_pose_graph(path) -> PoseGraphData:
-    """Parse a g2o / TORO pose-graph file (see the module docstring for the lines read)."""
+    """Parse a g2o / TORO pose-graph file (see the module docstring for the lines read).
+
+    Raises :class:`G2oFormatError` naming the first malformed line, ``OSError`` when the file
+    cannot be read.
+    """
     path = Path(path)
-    edges, rotations, translations, infos, lines, norms = [], [], [], [], [], []
-    vertices, fixed, fix_lines, dims = {}, [], [], set()
-    with path.open("rb") as handle:
-        for number, binary in enumerate(handle, start=1):
-            try:
-                raw = binary.decode("utf-8-sig" if number == 1 else "utf-8")
-            except UnicodeDecodeError as error:
-                raise G2oFormatError(path, number, f"not UTF-8 text ({error.reason})") from None
-            fields = raw.split()
-            if not fields or fields[0].startswith("#"):
-                continue
-            tag, rest = fields[0], fields[1:]
-            if tag not in _FORMATS:
-                raise G2oFormatError(path, number, f"unknown tag {tag!r}")
-            count, d, kind = _FORMATS[tag]
-            line = _LineParser(path, number, tag, rest)
-            if len(rest) != count:
-                line.fail(f"{tag} needs {count} fields, found {len(rest)}")
-            if kind == "fix":
-                fixed.extend(line.ints(1))
-                fix_lines.append(number)
-                continue
-            if dims and d not in dims:
-                line.fail(f"{tag} is {d}D but earlier lines are {dims.pop()}D")
-            dims.add(d)
-            ids = line.ints(1 if kind == "vertex" else 2)
-            values = line.floats(len(ids))
-            R, t, used, norm = line.pose(values, d)
-            if kind == "vertex":
-                if ids[0] in vertices:
-                    line.fail(f"vertex {ids[0]} is declared twice")
-                vertices[ids[0]] = (R, t)
-                continue
-            if ids[0] == ids[1]:
-                line.fail(f"self-loop on vertex {ids[0]}")
-            k = 3 if d == 2 else 6
-            infos.append(line.information(values[used:], k))
-            edges.append(ids)
-            rotations.append(R)
-            translations.append(t)
-            lines.append(number)
-            norms.append(norm)
-    if not edges:
+    records = _core.parse_g2o(path.read_bytes())
+    if records["error"]:
+        raise G2oFormatError(path, records["error_line"], records["error"])
+    edges, lines = records["edge_ids"], records["edge_line"]
+    if len(edges) == 0:
         raise G2oFormatError(path, 0, "no edges in file")
-    d = dims.pop()
-    edges = np.array(edges, dtype=np.int64)
-    for key, number in zip(fixed, fix_lines):
-        if vertices and key not in vertices:
-            raise G2oFormatError(path, number, f"FIX names vertex {key}, which has no VERTEX line")
-    if vertices:
-        missing = ~np.isin(edges, np.fromiter(vertices, dtype=np.int64))
+    vertex_ids, fixed = records["vertex_id"], records["fix_id"]
+    if len(vertex_ids):
+        unknown = np.flatnonzero(~np.isin(fixed, vertex_ids))
+        if len(unknown):
+            raise G2oFormatError(path, int(records["fix_line"][unknown[0]]),
+                                 f"FIX names vertex {fixed[unknown[0]]}, which has no VERTEX line")
+        missing = ~np.isin(edges, vertex_ids)
         if missing.any():
             row, col = np.argwhere(missing)[0]
-            raise G2oFormatError(path, lines[row], f"edge to vertex {edges[row, col]}, "
+            raise G2oFormatError(path, int(lines[row]), f"edge to vertex {edges[row, col]}, "
                                  "which has no VERTEX line")
-    quaternion_norms = None if None in norms else np.array(norms)
-    return PoseGraphData(str(path), d, edges, np.array(rotations), np.array(translations),
-                         np.array(infos), np.array(lines), vertices, fixed, quaternion_norms)
+    norms, given = records["edge_quaternion_norm"], records["edge_has_information"].astype(bool)
+    return PoseGraphData(
+        str(path), records["d"], edges, records["edge_rotation"], records["edge_translation"],
+        records["edge_information"], lines,
+        VertexPoses(vertex_ids, records["vertex_rotation"], records["vertex_translation"]),
+        fixed.tolist(), None if np.isnan(norms).any() else norms,
+        None if given.all() else given)
 
 
 # ---------------------------------------------------------------------------- writers
