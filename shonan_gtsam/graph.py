@@ -83,8 +83,8 @@ def between_measurements(graph: gtsam.NonlinearFactorGraph, reduction: str | Non
             keys, measured = [anchor, factor.keys()[0]], factor.prior()
         else:
             raise ValueError(f"factor {index} is a {kind.__name__}; only BetweenFactor"
-                             "{Rot2,Rot3,Pose2,Pose3} carry rotation measurements (priors are "
-                             "anchors for shonan_gtsam.posegraph.initialize_poses)")
+                             "{Rot2,Rot3,Pose2,Pose3} and PriorFactor{Rot2,Rot3,Pose2,Pose3} "
+                             "carry rotation measurements")
         dims.add(d)
         if len(dims) > 1:
             raise ValueError(f"factor {index}: the graph mixes 2D and 3D measurements")
@@ -95,6 +95,37 @@ def between_measurements(graph: gtsam.NonlinearFactorGraph, reduction: str | Non
     if not edges:
         raise ValueError("the graph has no between factors")
     return np.array(edges, dtype=np.int64), np.array(rotations), np.array(kappa)
+
+
+def unused_key(keys) -> int:
+    """A non-negative int64 key outside ``keys`` (for the virtual world key of priors)."""
+    keys = np.asarray(keys, dtype=np.int64)
+    top = int(keys.max()) if len(keys) else -1
+    if top + 1 < 2**63:
+        return max(top + 1, 0)
+    free = np.setdiff1d(np.arange(len(keys) + 1), keys)   # some key in 0..len(keys) is free
+    return int(free[0])
+
+
+def rotations_from_values(values: gtsam.Values, keys: np.ndarray, d: int) -> np.ndarray:
+    """(n, d, d) rotations of the Rot2/Rot3 or Pose2/Pose3 values under ``keys``."""
+    kinds = ((values.atRot3, lambda x: x.matrix()),
+             (values.atPose3, lambda x: x.rotation().matrix())) if d == 3 else \
+        ((values.atRot2, lambda x: x.matrix()), (values.atPose2, lambda x: x.rotation().matrix()))
+    rotations = []
+    for key in keys.tolist():
+        if not values.exists(key):
+            missing = [k for k in keys.tolist() if not values.exists(k)]
+            raise ValueError(f"initial Values lack {len(missing)} keys, e.g. {missing[:5]}")
+        for get, rotation in kinds:
+            try:
+                rotations.append(rotation(get(key)))
+                break
+            except RuntimeError:
+                continue
+        else:
+            raise ValueError(f"initial value of key {key} is neither a Rot{d} nor a Pose{d}")
+    return np.array(rotations)
 
 
 def gtsam_rotation(R: np.ndarray):
@@ -108,6 +139,9 @@ def gtsam_rotation(R: np.ndarray):
 
 def rotations_to_values(keys: np.ndarray, rotations: np.ndarray) -> gtsam.Values:
     """``gtsam.Values`` of Rot3 (d = 3) or Rot2 (d = 2) under the given keys."""
+    if len(keys) and np.min(keys) < 0:
+        raise ValueError(f"key {int(np.min(keys))} is negative: gtsam keys are unsigned; use "
+                         "the rotations array with its keys instead of gtsam.Values")
     values = gtsam.Values()
     for key, R in zip(keys, rotations):
         values.insert(int(key), gtsam_rotation(R))

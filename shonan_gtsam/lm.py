@@ -12,6 +12,7 @@ block-Jacobi preconditioner; lambda and the stopping rules follow GTSAM's LM.
 """
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -218,7 +219,7 @@ def _vector_values(keys, dims, delta: np.ndarray) -> gtsam.VectorValues:
 
 def levenberg_marquardt(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values,
                         settings: LMSettings | None = None, error=None, curvature=None,
-                        before_linearize=None):
+                        before_linearize=None, on_iteration=None):
     """Minimize ``graph.error`` from ``values``. Returns (values, iterations, error).
 
     ``error`` may replace ``graph.error`` by an equal but faster function of the values
@@ -229,7 +230,9 @@ def levenberg_marquardt(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values,
     minimum that term is indefinite and slows LM down, so it is used only once a step has
     lowered the error by less than ``newton_switch`` (relative): Gauss-Newton's robust
     global progress, then Newton's quadratic local convergence. ``before_linearize(values)``
-    is called before each linearization (the staircase publishes a ``factors.SharedPoint``).
+    is called before each linearization (the staircase publishes a ``factors.SharedPoint``);
+    ``on_iteration(iteration, error, decrease, lam, seconds)`` after each accepted step
+    (seconds since the start; lam of the accepted step).
 
     Each iteration linearizes once and raises lambda by ``lambda_factor`` until a step lowers
     the error (then lowers it by the same factor); it stops when the error decrease is below
@@ -237,6 +240,7 @@ def levenberg_marquardt(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values,
     ``max_iterations``.
     """
     settings = settings or LMSettings()
+    start = time.perf_counter()
     keys = sorted(values.keys())
     zero = values.zeroVectors()
     dims = np.array([zero.dim(k) for k in keys])
@@ -265,6 +269,8 @@ def levenberg_marquardt(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values,
             break
         decrease = error - trial_error
         values, error = trial, trial_error
+        if on_iteration is not None:
+            on_iteration(iterations, error, decrease, lam, time.perf_counter() - start)
         lam /= settings.lambda_factor
         newton = curvature is not None and decrease <= settings.newton_switch * error
         if decrease <= settings.absolute_tol or decrease <= settings.relative_tol * error:

@@ -6,8 +6,10 @@ run their own algorithm and are then certified exactly like the staircase's resu
 """
 from __future__ import annotations
 
+import dataclasses
 import inspect
 import math
+import os
 import time
 
 import gtsam
@@ -20,6 +22,7 @@ from .baselines.cycle import solve_cycle
 from .baselines.local import solve_lm
 from .baselines.primal_dual import solve_primal_dual
 from .initialization import random_init, spectral_init
+from .graph import rotations_from_values
 from .problem import Problem
 from .result import Result, Status
 from .certificate import tolerance
@@ -56,24 +59,33 @@ _DEFAULT_INIT = {"LM": "spectral"}
 
 
 def solve(problem, *, method: str = "SL", init=None, seed: int | None = None,
-          p_min: int | None = None, p_max: int | None = None, rtol: float = 1e-6,
-          atol: float = 1e-10, time_limit: float | None = None,
+          anchor: int | None = None, p_min: int | None = None, p_max: int | None = None,
+          rtol: float = 1e-6, atol: float = 1e-10, time_limit: float | None = None,
           linear_solver: str | None = None, karcher: float | None = None,
-          max_iterations: int | None = None, progress=None) -> Result:
+          max_iterations: int | None = None, progress=None, on_iteration=None) -> Result:
     """Rotation averaging by any method of the papers, certified.
 
     Parameters
     ----------
-    problem : :class:`Problem`, or a ``gtsam.NonlinearFactorGraph`` of between factors
-        (read with :meth:`Problem.from_graph`).
+    problem : :class:`Problem`; a ``gtsam.NonlinearFactorGraph`` or a list of between
+        (and prior) factors, e.g. what ``gtsam.parse3DFactors`` returns (read with
+        :meth:`Problem.from_graph`); or the path of a g2o / TORO file or a dataset name
+        (read with :meth:`Problem.from_g2o`, information weights).
     method : a key of :data:`PRESETS` (``"SL"`` by default) or of :data:`BASELINES`.
     init : None (the method's default: spectral for the staircase and LM), ``"spectral"``
         (eigenvectors of the connection Laplacian, rounded), ``"random"`` (Haar-random,
         seeded by ``seed``; at p_min for the staircase), an (n, d, d) array of rotations in
-        index order, or ``gtsam.Values`` of Rot2/Rot3 under the keys. A method without a
-        start (C-RAveSS, RAveSS, govindu, chordal-linear) raises if one is given.
-    p_min, p_max, linear_solver, karcher, progress : staircase options (a preset's values
-        are its defaults); see :class:`shonan_gtsam.staircase.StaircaseOptions`.
+        index order, or ``gtsam.Values`` of Rot2/Rot3 or Pose2/Pose3 (their rotations) under
+        the keys. A method without a start (C-RAveSS, RAveSS, govindu, chordal-linear)
+        raises if one is given.
+    anchor : the gauge. The cost is invariant under R_i -> G R_i (one G per connected
+        component), so the optimum is a set of rotations up to that global rotation. With
+        ``anchor=KEY`` the returned rotations are expressed in the frame of that key:
+        R_KEY = I (on its component), as SE-Sync reports them. By default it is the
+        problem's world key when it has one (prior factors, :meth:`Problem.from_graph`),
+        and otherwise the gauge is left as the solver found it (arbitrary).
+    p_min, p_max, linear_solver, karcher, progress, on_iteration : staircase options (a
+        preset's values are its defaults); see :class:`shonan_gtsam.staircase.StaircaseOptions`.
     rtol, atol : the suboptimality tolerance max(rtol f, atol sum(kappa)) of every method.
     time_limit, max_iterations : passed to the methods that take them (the staircase, BD,
         RAveSS, LM), an error for the others.
@@ -81,26 +93,90 @@ def solve(problem, *, method: str = "SL", init=None, seed: int | None = None,
     Returns
     -------
     Result
-        Disconnected graphs are solved per connected component (each with its own gauge
-        and certificate, in ``Result.components``); isolated keys get NaN rotations and are
-        listed in ``Result.isolated_keys``.
+        Rotations under the problem's keys (any int64 keys: negative ones and gtsam
+        ``Symbol`` keys included; the solvers see the indices 0..n-1). Disconnected graphs
+        are solved per connected component (each with its own gauge and certificate, in
+        ``Result.components``); isolated keys get NaN rotations and are listed in
+        ``Result.isolated_keys``.
     """
-    if isinstance(problem, gtsam.NonlinearFactorGraph):
-        problem = Problem.from_graph(problem)
+    problem = as_problem(problem)
     R0 = _initial_rotations(problem, init)
+    anchor = problem.world if anchor is None else anchor
+    if anchor is not None and anchor not in set(problem.keys.tolist()):
+        raise ValueError(f"anchor {anchor} is not a key of the problem")
+    result = _solve_indexed(dataclasses.replace(problem, keys=np.arange(problem.n), world=None),
+                            method=method, R0=R0, init=init, seed=seed, p_min=p_min,
+                            p_max=p_max, rtol=rtol, atol=atol, time_limit=time_limit,
+                            linear_solver=linear_solver, karcher=karcher,
+                            max_iterations=max_iterations, progress=progress,
+                            on_iteration=on_iteration)
+    _restore_keys(result, problem.keys)
+    result.world_key = problem.world
+    if anchor is not None:
+        _fix_gauge(result, problem, int(np.flatnonzero(problem.keys == anchor)[0]))
+    return result
+
+
+def as_problem(problem) -> Problem:
+    """A :class:`Problem` from what :func:`solve` accepts (see there); TypeError otherwise."""
+    if isinstance(problem, Problem):
+        return problem
+    if isinstance(problem, gtsam.NonlinearFactorGraph):
+        return Problem.from_graph(problem)
+    if isinstance(problem, (str, os.PathLike)):
+        from .datasets import resolve
+        return Problem.from_g2o(resolve(problem))
+    if isinstance(problem, (list, tuple)) and problem and all(
+            isinstance(f, gtsam.NonlinearFactor) for f in problem):
+        graph = gtsam.NonlinearFactorGraph()
+        for factor in problem:
+            graph.add(factor)
+        return Problem.from_graph(graph)
+    raise TypeError(f"solve() takes a Problem, a gtsam.NonlinearFactorGraph, a list of "
+                    f"gtsam between factors or a g2o/TORO path; got {type(problem).__name__}")
+
+
+def _restore_keys(result: Result, keys: np.ndarray) -> None:
+    """Index keys 0..n-1 of a result (and its components) back to the user's keys."""
+    result.keys = keys[result.keys]
+    result.isolated_keys = keys[result.isolated_keys]
+    for part in result.components:
+        _restore_keys(part, keys)
+
+
+def _fix_gauge(result: Result, problem: Problem, a: int) -> None:
+    """R_i -> R_a^T R_i on the component of index a (so R_a = I); cost and certificate are
+    invariant under this global rotation (Shonan eq. 1)."""
+    if problem.keys[a] in set(result.isolated_keys.tolist()):
+        raise ValueError(f"anchor {problem.keys[a]} has no measurements")
+    _, labels = problem.components()
+    members = labels == labels[a]
+    G = result.rotations[a].T.copy()
+    result.rotations = result.rotations.copy()
+    result.rotations[members] = so.project_to_rotations(G @ result.rotations[members])
+    for part in result.components:
+        if problem.keys[a] in set(part.keys.tolist()):
+            part.rotations = so.project_to_rotations(G @ part.rotations)
+
+
+def _solve_indexed(problem: Problem, *, method, R0, init, seed, p_min, p_max, rtol, atol,
+                   time_limit, linear_solver, karcher, max_iterations, progress,
+                   on_iteration) -> Result:
+    """:func:`solve` on a problem whose keys are its indices 0..n-1 (GTSAM keys)."""
     rng = np.random.default_rng(seed)
     if method in PRESETS:
         options = _staircase_options(problem, PRESETS[method], p_min=p_min, p_max=p_max,
                                      rtol=rtol, atol=atol, time_limit=time_limit,
                                      linear_solver=linear_solver, karcher=karcher,
-                                     max_iterations=max_iterations, progress=progress)
+                                     max_iterations=max_iterations, progress=progress,
+                                     on_iteration=on_iteration)
         init = "spectral" if init is None else init
 
         def solve_one(sub, R0_sub):
             return _initialize_and_run(sub, R0_sub, init, options, method, rng)
     elif method in BASELINES:
         staircase_only = dict(p_min=p_min, p_max=p_max, linear_solver=linear_solver,
-                              karcher=karcher, progress=progress)
+                              karcher=karcher, progress=progress, on_iteration=on_iteration)
         given = [name for name, value in staircase_only.items() if value is not None]
         if given:
             raise ValueError(f"{', '.join(given)}: options of the staircase presets, not of "
@@ -118,14 +194,14 @@ def solve(problem, *, method: str = "SL", init=None, seed: int | None = None,
 
 
 def _staircase_options(problem: Problem, preset: dict, *, rtol, atol, time_limit,
-                       progress, **overrides) -> StaircaseOptions:
+                       progress, on_iteration, **overrides) -> StaircaseOptions:
     """A preset's staircase options, with the caller's non-None overrides."""
     settings = dict(preset)
     settings.update({k: v for k, v in overrides.items() if v is not None})
     low = problem.d if settings["p_min"] is None else settings["p_min"]
     settings["p_min"] = max(low, problem.d)
     settings["p_max"] = max(settings["p_max"], settings["p_min"])
-    return StaircaseOptions(rtol=rtol, atol=atol, progress=progress,
+    return StaircaseOptions(rtol=rtol, atol=atol, progress=progress, on_iteration=on_iteration,
                             time_limit=math.inf if time_limit is None else time_limit,
                             **settings)
 
@@ -170,11 +246,7 @@ def _initial_rotations(problem: Problem, init):
             raise ValueError(f"init must be 'spectral', 'random', rotations or Values; got {init!r}")
         return None
     if isinstance(init, gtsam.Values):
-        get = init.atRot3 if problem.d == 3 else init.atRot2
-        missing = [int(k) for k in problem.keys if not init.exists(int(k))]
-        if missing:
-            raise ValueError(f"initial Values lack keys {missing[:5]}")
-        return np.array([get(int(k)).matrix() for k in problem.keys])
+        return rotations_from_values(init, problem.keys, problem.d)
     R0 = np.asarray(init, dtype=float)
     if R0.shape != (problem.n, problem.d, problem.d):
         raise ValueError(f"initial rotations must have shape {(problem.n, problem.d, problem.d)}")

@@ -51,7 +51,7 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
 from . import _core, so
-from .graph import between_measurements
+from .graph import between_measurements, unused_key
 from .lm import _jacobian
 from .methods import solve
 from .problem import Problem
@@ -122,7 +122,7 @@ def pose_initialization(graph: gtsam.NonlinearFactorGraph, *, method: str = "SL"
     """:func:`initialize_poses` with the rotation :class:`Result` and timings."""
     start = time.perf_counter()
     structure = _pose_graph(graph)
-    anchor = _unused_key(structure.keys) if len(structure.priors) else None
+    anchor = unused_key(structure.keys) if len(structure.priors) else None
     edges, rotations, kappa = between_measurements(graph, reduction, anchor)
     problem = Problem.from_arrays(edges, rotations, kappa)
     result = solve(problem, method=method, **options)
@@ -205,12 +205,6 @@ def _pose_graph(graph: gtsam.NonlinearFactorGraph) -> _PoseGraph:
     keys = np.unique(np.concatenate([pairs.ravel(), prior_keys]))
     return _PoseGraph(dims.pop(), keys, np.searchsorted(keys, pairs),
                       np.searchsorted(keys, prior_keys))
-
-
-def _unused_key(keys: np.ndarray) -> int:
-    """An integer key outside ``keys`` (for the virtual anchor)."""
-    top = int(keys.max())
-    return top + 1 if top + 1 < 2**63 else int(keys.min()) - 1
 
 
 def _references(n: int, edges: np.ndarray, anchored=()) -> np.ndarray:

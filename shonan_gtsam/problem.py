@@ -5,7 +5,7 @@ solver reports is ``f(R) = sum_ij kappa_ij ||R_j - R_i R_ij||_F^2`` (twice GTSAM
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import gtsam
 import numpy as np
@@ -28,12 +28,15 @@ class Problem:
     rotations : (m, d, d) measured R_ij ~ R_i^T R_j.
     weights : (m,) positive kappa_ij.
     keys : (n,) the user's key for each index (gtsam keys, g2o ids, ...).
+    world : the key that stands for the world frame (R = I) of prior factors, or None
+        (:meth:`from_graph`); :func:`shonan_gtsam.solve` anchors the gauge there.
     """
 
     edges: np.ndarray
     rotations: np.ndarray
     weights: np.ndarray
     keys: np.ndarray
+    world: int | None = None
 
     @property
     def n(self) -> int:
@@ -127,18 +130,26 @@ class Problem:
 
     @classmethod
     def from_graph(cls, graph: gtsam.NonlinearFactorGraph, *, reduction: str | None = None) -> "Problem":
-        """Extract the rotation measurements of a graph's ``BetweenFactor{Rot2,Rot3,Pose2,Pose3}``.
+        """Extract the rotation measurements of a graph's ``BetweenFactor{Rot2,Rot3,Pose2,Pose3}``
+        and ``PriorFactor{Rot2,Rot3,Pose2,Pose3}``.
 
         kappa = 1/sigma^2 from each factor's noise model, which must be isotropic on the
         rotation part (the translation part of a pose model is ignored). With
         ``reduction="trace"`` an anisotropic rotation covariance Sigma_rot (r x r) is reduced
-        to kappa = r / tr(Sigma_rot), the precision of the mean variance. Other factors are
+        to kappa = r / tr(Sigma_rot), the precision of the mean variance. A prior with
+        rotation Rbar on key k is a world-frame measurement: the edge (w, k) with R_wk = Rbar
+        from a virtual key w (an integer the graph does not use, ``Problem.world``), since
+        GTSAM's prior error Log(Rbar^T R_k) is the between error of a key fixed at I; solve()
+        then returns the rotations in that world frame (R_w = I). Other factors are
         rejected: build the problem from the measurements you want averaged.
         """
-        from .graph import between_measurements
+        from .graph import between_measurements, unused_key
 
-        edges, rotations, kappa = between_measurements(graph, reduction)
-        return cls.from_arrays(edges, rotations, kappa)
+        world = unused_key(np.array(graph.keyVector(), dtype=np.uint64).astype(np.int64))
+        edges, rotations, kappa = between_measurements(graph, reduction, world)
+        problem = cls.from_arrays(edges, rotations, kappa)
+        has_priors = bool(np.any(edges == world))
+        return replace(problem, world=world) if has_priors else problem
 
     # ------------------------------------------------------------------ structure
     def laplacian(self) -> sp.csr_matrix:

@@ -1,4 +1,4 @@
-"""Result types shared by every solver: Status, LevelRecord, Result."""
+"""Result types shared by every solver: Status, IterationRecord, LevelRecord, Result."""
 from __future__ import annotations
 
 import enum
@@ -23,6 +23,18 @@ class Status(enum.Enum):
 
 
 @dataclass
+class IterationRecord:
+    """One accepted Levenberg-Marquardt iteration at level p (``on_iteration(record)``)."""
+
+    p: int
+    iteration: int            # 1, 2, ... within this run of LM
+    cost: float               # f(S) after the iteration (twice GTSAM's graph error)
+    decrease: float           # decrease of f(S) by this iteration
+    lam: float                # damping lambda of the accepted step
+    seconds: float            # since this run of LM started
+
+
+@dataclass
 class LevelRecord:
     """One step of the Riemannian staircase at level p."""
 
@@ -37,7 +49,7 @@ class LevelRecord:
     seconds_escape: float = 0.0
 
 
-@dataclass
+@dataclass(repr=False)
 class Result:
     """Rotations, certificate and timings of a solve.
 
@@ -60,6 +72,7 @@ class Result:
     timings: dict = field(default_factory=dict)
     components: list["Result"] = field(default_factory=list)   # per connected component
     isolated_keys: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    world_key: int | None = None   # the problem's virtual world key (priors), R = I
 
     @property
     def suboptimality(self) -> float:
@@ -78,12 +91,50 @@ class Result:
         return self.rotations.shape[-1]
 
     def values(self) -> gtsam.Values:
-        """``gtsam.Values`` of Rot3 / Rot2 under the user's keys (isolated keys omitted)."""
+        """``gtsam.Values`` of Rot3 / Rot2 under the user's keys (isolated keys and the
+        virtual world key of priors omitted)."""
         solved = ~np.isin(self.keys, self.isolated_keys)
+        if self.world_key is not None:
+            solved &= self.keys != self.world_key
         return rotations_to_values(self.keys[solved], self.rotations[solved])
 
     def summary(self) -> str:
+        """One line: status, cost, proven bound, lambda_min, p, time, and the connected
+        components and isolated keys of a disconnected graph."""
         return (f"{self.method}: {self.status.value}; f = {self.cost:.9g}, bound "
-                f"{self.suboptimality:.3g} ({self.relative_suboptimality:.3g} relative), "
+                f"{self.suboptimality:.3g} ({self._relative_text()}), "
                 f"lambda_min = {self.lambda_min:.3g}, p = {self.p}, "
-                f"{self.timings.get('total', float('nan')):.3f} s")
+                f"{self.timings.get('total', float('nan')):.3f} s{self._parts_text()}")
+
+    def _relative_text(self) -> str:
+        """The relative bound, or why there is none: when f is within the bound of 0 a
+        relative bound says nothing (it grows without limit as f -> 0)."""
+        if self.suboptimality >= abs(self.cost):
+            return "absolute; f is within it of 0"
+        return f"{self.relative_suboptimality:.3g} relative"
+
+    def _parts_text(self) -> str:
+        """"; k connected components ..." of a disconnected graph, or ""."""
+        text = ""
+        if self.components:
+            parts = [f"{len(part.keys)} keys {_keys_text(part.keys)} ({part.status.name})"
+                     for part in self.components]
+            text += f"; {len(parts)} connected components solved apart: {', '.join(parts)}"
+        if len(self.isolated_keys):
+            text += (f"; {len(self.isolated_keys)} isolated keys without measurements "
+                     f"{_keys_text(self.isolated_keys)} (NaN rotations)")
+        return text
+
+    def __repr__(self) -> str:
+        """Short: the scalars, not the arrays."""
+        return (f"Result(method={self.method!r}, status={self.status.name}, "
+                f"cost={float(self.cost):.10g}, suboptimality={float(self.suboptimality):.3g}, "
+                f"lambda_min={float(self.lambda_min):.3g}, p={int(self.p)}, "
+                f"n={len(self.keys)}, d={self.d}, levels={len(self.levels)}, "
+                f"components={len(self.components)}, isolated={len(self.isolated_keys)})")
+
+
+def _keys_text(keys: np.ndarray, shown: int = 4) -> str:
+    """``[k1, k2, ...]`` with at most ``shown`` keys (plain ints)."""
+    listed = ", ".join(str(int(k)) for k in keys[:shown])
+    return f"[{listed}{', ...' if len(keys) > shown else ''}]"

@@ -21,7 +21,7 @@ from .factors import KarcherMeanPrior, SharedPoint, build_graph, second_order_bl
 from .graph import son_from_values, son_to_values
 from .lm import LMSettings, levenberg_marquardt
 from .problem import Problem
-from .result import LevelRecord, Result, Status
+from .result import IterationRecord, LevelRecord, Result, Status
 from .rounding import round_solution
 
 __all__ = ["StaircaseOptions", "optimize_at", "certify", "escape", "round_solution", "run",
@@ -63,6 +63,7 @@ class StaircaseOptions:
     refine_relative_tol: float = 1e-13
     newton: bool = True
     progress: object = None   # callable(LevelRecord) after each level, or None
+    on_iteration: object = None   # callable(IterationRecord) after each LM iteration, or None
 
 
 def optimize_at(problem: Problem, Q: np.ndarray, options: StaircaseOptions,
@@ -104,9 +105,14 @@ def optimize_at(problem: Problem, Q: np.ndarray, options: StaircaseOptions,
                           linear_solver=options.linear_solver)
     own = point is not None     # our graph: its second-order term and shared point are known
     publish = (lambda values: point.publish(values, matrices(values))) if own else None
+    report = None
+    if options.on_iteration is not None:
+        def report(iteration, value, decrease, lam, seconds):
+            options.on_iteration(IterationRecord(p, iteration, 2 * value, 2 * decrease, lam,
+                                                 seconds))
     values, iterations, _ = levenberg_marquardt(graph, son_to_values(problem.keys, Q), settings,
                                                 error, curvature if own and options.newton
-                                                else None, publish)
+                                                else None, publish, report)
     return son_from_values(values, problem.keys), iterations
 
 
