@@ -174,14 +174,14 @@ class Problem:
         return float(np.einsum("m,mab,mab->", self.weights, residual, residual))
 
     @staticmethod
-    def gtsam_cost(cost: float) -> float:
+    def gtsam_error_from_cost(cost: float) -> float:
         """GTSAM's error 0.5 sum kappa ||R_j - R_i R_ij||^2 of rotations whose cost in ours is
         ``cost``: ``ShonanAveraging.cost``, the summed errors of ``ShonanFactor`` /
         ``FrobeniusBetweenFactor`` with sigma^2 = 1/kappa. Not the error of
         ``BetweenFactorRot3``, which is geodesic: 0.5 sum kappa theta_ij^2."""
         return 0.5 * cost
 
-    def ravess_value(self, cost: float) -> float:
+    def ravess_objective_from_cost(self, cost: float) -> float:
         """The RAveSS paper's objective -(d n + 2 sum tr(R_ij R_j R_i^T)) (its convention,
         R_ij ~ R_i R_j^T, kappa = 1) of rotations whose cost in ours is ``cost``: since
         ||R_j - R_i R_ij||^2 = 2d - 2 tr(R_j^T R_i R_ij), it equals -(d n + 2 d m - f)."""

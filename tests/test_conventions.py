@@ -21,12 +21,12 @@ def test_gtsam_cost_is_the_frobenius_between_error():
                                                    gtsam.noiseModel.Isotropic.Precision(3, kappa)))
     for k, Rk in enumerate(R):
         values.insert(k, gtsam.Rot3(Rk))
-    assert sg.Problem.gtsam_cost(problem.cost(R)) == pytest.approx(graph.error(values), rel=1e-12)
+    assert sg.Problem.gtsam_error_from_cost(problem.cost(R)) == pytest.approx(graph.error(values), rel=1e-12)
 
 
 def test_ravess_value_in_the_ravess_convention():
     """RAveSS's absolute rotations are our R_i^T (so R_ij = R'_i R'_j^T is the same matrix):
-    its objective -(d n + 2 sum tr(R_ij R'_j R'_i^T)) is ravess_value of our cost."""
+    its objective -(d n + 2 sum tr(R_ij R'_j R'_i^T)) is ravess_objective_from_cost of our cost."""
     problem, _ = random_problem(n=12, extra=8, d=3, noise=0.3, seed=2)
     problem = sg.Problem.from_arrays(problem.keys[problem.edges], problem.rotations)  # kappa = 1
     R = so.random_rotations(problem.n, 3, np.random.default_rng(3))
@@ -35,7 +35,7 @@ def test_ravess_value_in_the_ravess_convention():
     traces = np.trace(problem.rotations @ theirs[j] @ np.swapaxes(theirs[i], 1, 2),
                       axis1=1, axis2=2)
     value = -(3 * problem.n + 2 * traces.sum())
-    assert problem.ravess_value(problem.cost(R)) == pytest.approx(value, rel=1e-12)
+    assert problem.ravess_objective_from_cost(problem.cost(R)) == pytest.approx(value, rel=1e-12)
 
 
 def test_wrong_measurement_direction_gives_a_certified_low_cost_and_wrong_rotations():

@@ -7,7 +7,7 @@ Shonan paper (Dellaert et al. 2020, ``../shared/papers/000_…``):
   :func:`table1_problem` reads a file as the paper's GTSAM code did (every measurement kept,
   kappa = 1/sigma^2 on isotropic rotation noise and kappa = 1 elsewhere, see
   :meth:`Problem.from_pose_graph`), and f_SDP is GTSAM's cost 0.5 sum kappa ||.||^2, i.e.
-  ``Problem.gtsam_cost`` of ours: smallGrid3D (the only graph whose published f_SDP is a
+  ``Problem.gtsam_error_from_cost`` of ours: smallGrid3D (the only graph whose published f_SDP is a
   certified optimum) gives 484.976, printed 4.850e2.
 - Table 2 (Sec. 5.2): cycle graphs, n poses on a circular trajectory, measurements perturbed
   by random-axis rotations with angles ~ N(0, sigma^2)
@@ -346,7 +346,7 @@ def ravess_objective(problem: Problem, R: np.ndarray, norms: np.ndarray | None =
     With ``norms`` the measurement of each edge is the matrix the quaternion formula gives for
     the quaternion as printed, q = s q^ with s = |q|: M = (1 - s^2) I + s^2 R(q^) (each entry
     of the formula is quadratic in q and equals the identity's at q = 0); without, the
-    re-normalized rotation R(q^), where f equals ``problem.ravess_value(problem.cost(R))``.
+    re-normalized rotation R(q^), where f equals ``problem.ravess_objective_from_cost(problem.cost(R))``.
     """
     i, j = problem.edges.T
     measured = problem.rotations

@@ -256,7 +256,7 @@ def table1_table(runs: list) -> Table:
     for run in runs:
         published = paper.SHONAN_TABLE1[run["name"]]
         ours, theirs = run["ours"], run["gtsam"]
-        f_ours = Problem.gtsam_cost(ours.cost)
+        f_ours = Problem.gtsam_error_from_cost(ours.cost)
         f_paper = published["f_sdp"]
         same_f = None if f_paper is None else (
             abs(f_ours - f_paper) <= half_unit_digits(f_paper, SHONAN_DIGITS))
@@ -266,8 +266,8 @@ def table1_table(runs: list) -> Table:
                      None if published["p"] is None else published["p"] == ours.p,
                      published["lambda_min"], ours.lambda_min, run["gtsam_lambda"],
                      run["gtsam_checked"], digits(f_paper, SHONAN_DIGITS), digits(f_ours),
-                     digits(Problem.gtsam_cost(ours.lower_bound)),
-                     digits(Problem.gtsam_cost(theirs.cost)), theirs.certified, same_f, slack,
+                     digits(Problem.gtsam_error_from_cost(ours.lower_bound)),
+                     digits(Problem.gtsam_error_from_cost(theirs.cost)), theirs.certified, same_f, slack,
                      published["seconds_eig"], ours.timings["total"], run["gtsam_seconds"],
                      ratio(ours.timings["total"], run["gtsam_seconds"])])
     return Table(

@@ -56,9 +56,9 @@ def test_certified_at_renormalized_optimum(name):
     problem, _, result = solved(name)
     assert result.certified
     assert paper.ravess_objective(problem, result.rotations) == pytest.approx(
-        problem.ravess_value(result.cost), abs=1e-9)
-    assert problem.ravess_value(result.cost) == pytest.approx(RENORMALIZED[name], abs=1e-4)
-    assert problem.ravess_value(result.lower_bound) <= RENORMALIZED[name] + 1e-4
+        problem.ravess_objective_from_cost(result.cost), abs=1e-9)
+    assert problem.ravess_objective_from_cost(result.cost) == pytest.approx(RENORMALIZED[name], abs=1e-4)
+    assert problem.ravess_objective_from_cost(result.lower_bound) <= RENORMALIZED[name] + 1e-4
 
 
 @pytest.mark.parametrize("name", list(paper.RAVESS_TABLE1), ids=ids)
@@ -69,5 +69,5 @@ def test_f_star_as_printed(name):
     published = paper.RAVESS_TABLE1[name]["f_star"]
     assert paper.ravess_objective(problem, result.rotations, norms) == pytest.approx(
         published, abs=PRINTED)
-    renormalized = abs(problem.ravess_value(result.cost) - published)
+    renormalized = abs(problem.ravess_objective_from_cost(result.cost) - published)
     assert (renormalized > PRINTED) == (name in UNNORMALIZED_ONLY)

@@ -6,7 +6,7 @@ measurement (Table 1's m counts cubicle's 16869 edges, duplicates included) and 
 Pose3 noise model with ``ConvertPose3NoiseModel``: kappa = 1/sigma^2 when the three rotation
 sigmas are equal, and kappa = 1 (``defaultToUnit``) otherwise; its printed f_SDP is GTSAM's
 cost 0.5 sum kappa ||R_j - R_i R_ij||^2. That is :func:`shonan_gtsam.experiments.paper.table1_problem`
-(``weights="isotropic"``) and ``Problem.gtsam_cost``. The evidence: smallGrid3D (sigma = 0.2
+(``weights="isotropic"``) and ``Problem.gtsam_error_from_cost``. The evidence: smallGrid3D (sigma = 0.2
 on every edge) gives 484.976, printed 4.850e2, while unit weights give 19.40 and our cost f
 (no 0.5) 969.95; sphere2500 and parking-garage have anisotropic rotation noise on every edge,
 so the paper's code used unit weights there, and cubicle mixes both (6099 isotropic edges).
@@ -102,7 +102,7 @@ def test_f_sdp(name):
     the lowest certified value; smallGrid matches the print to its precision; elsewhere the
     printed value lies above the bracket (module docstring)."""
     problem, result = solved(name)
-    ours, lower = problem.gtsam_cost(result.cost), problem.gtsam_cost(result.lower_bound)
+    ours, lower = problem.gtsam_error_from_cost(result.cost), problem.gtsam_error_from_cost(result.lower_bound)
     reference = MEASURED[name][0]
     assert lower <= reference * (1 + ROUNDING) and reference <= ours * (1 + ROUNDING)
     published = paper.SHONAN_TABLE1[name]["f_sdp"]
