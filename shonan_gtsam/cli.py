@@ -1,9 +1,11 @@
-"""Command line: ``shonan solve INPUT`` (a g2o/TORO file or a dataset name), ``shonan datasets``."""
+"""Command line: ``shonan solve INPUT`` (a g2o/TORO file or a dataset name), ``shonan datasets``,
+``shonan bench SUITE``."""
 from __future__ import annotations
 
 import argparse
 import os
 import sys
+import time
 
 import numpy as np
 
@@ -14,11 +16,66 @@ from .posegraph import solve_translations
 from .io import read_pose_graph, write_poses_g2o, write_report
 from .problem import Problem
 
+#: Exit codes of ``shonan solve``.
+CERTIFIED, NOT_CERTIFIED, BAD_INPUT, OUTPUT_FAILED = 0, 1, 2, 3
+
+DESCRIPTION = """\
+Certifiably optimal rotation averaging (Shonan averaging) of a pose graph's rotations.
+
+  shonan solve INPUT      solve a g2o / TORO file or a dataset name, print the certificate
+  shonan datasets         list the benchmark datasets: local file, source URL, SHA-256
+  shonan bench [SUITE]    run a benchmark suite (core, factor, averaging, posegraph, paper)
+
+`shonan COMMAND --help` explains each command's options."""
+
+#: One line per method for ``shonan solve --help``.
+METHOD_HELP = {
+    "SL": "Shonan staircase from p = d ('starting low', spectral start): the default",
+    "SA": "Shonan staircase from p = 5 (the Shonan paper's SA)",
+    "S3": "Shonan at the single level p = 3 (no escape; certificate still reported)",
+    "S4": "Shonan at the single level p = 4",
+    "S5": "Shonan at the single level p = 5",
+    "SK": "SA with a Karcher-mean gauge prior at every level (the Shonan paper's SK)",
+    "LM": "GTSAM's Levenberg-Marquardt on BetweenFactorRot3 (local; geodesic cost)",
+    "BD": "block-coordinate descent on the SDP relaxation (Eriksson et al. 2018)",
+    "RAveSS": "the RAveSS paper's primal-dual method (Moreira et al. 2021)",
+    "C-RAveSS": "closed-form optimum of a cycle graph (RAveSS Thm 4; cycles only)",
+    "govindu": "Govindu's quaternion method (Hartley et al.'s survey, Sec. 7.1.2)",
+    "chordal-linear": "chordal linear averaging, SVD then projection (Martinec & Pajdla)",
+    "block-jacobi": "block-Jacobi sweeps of single-rotation averaging (Hartley et al.)",
+    "l1-weiszfeld": "L1 averaging by Weiszfeld sweeps (Hartley et al., Sec. 7.5)",
+}
+
+SOLVE_EPILOG = "methods (all certified the same way afterwards):\n" + "\n".join(
+    f"  {name:<15} {text}" for name, text in METHOD_HELP.items()) + """
+
+exit status: 0 certified optimum, 1 solved but not certified, 2 bad input or option,
+3 solved (the summary is printed) but writing --out/--summary-json/--rotations-csv/--plot
+failed."""
+
+#: Seconds between two progress lines inside a level.
+PROGRESS_INTERVAL_S = 2.0
+
 
 def _progress(record) -> None:
     print(f"  p={record.p:<3d} LM {record.lm_iterations:3d} it  f(S)={record.cost:.10g}  "
           f"lambda_min={record.lambda_min:+.3e}  LM {record.seconds_lm:.3f} s  "
           f"eig {record.seconds_eig:.3f} s", file=sys.stderr)
+
+
+class _IterationProgress:
+    """``on_iteration``: one line per LM iteration, at most every PROGRESS_INTERVAL_S."""
+
+    def __init__(self):
+        self.last = time.perf_counter()
+
+    def __call__(self, record) -> None:
+        now = time.perf_counter()
+        if now - self.last >= PROGRESS_INTERVAL_S:
+            self.last = now
+            print(f"  p={record.p:<3d} LM it {record.iteration:3d}  f(S)={record.cost:.10g}  "
+                  f"gain {record.decrease:.3e}  lambda {record.lam:.1e}  "
+                  f"{record.seconds:.1f} s", file=sys.stderr)
 
 
 def write_out(out, path, problem, result) -> None:
@@ -39,80 +96,167 @@ def _count(value) -> str:
 
 
 def _print_datasets(data_dir) -> int:
-    """``shonan datasets``: the registry as a table with each file's local path or "missing"."""
+    """``shonan datasets``: the registry as a table with each file's local path or "missing",
+    then each entry's source URL and SHA-256."""
+    rows = _datasets.available(data_dir=data_dir)
     table = [("name", "d", "n", "m", "local file")]
-    for name, entry, path in _datasets.available(data_dir=data_dir):
-        where = str(path) if path else "missing"
-        if path and path.name != entry["file"]:
-            where += f"  (fallback {entry['fallback']})"
-        table.append((name, _count(entry["d"]), _count(entry["n"]), _count(entry["m"]), where))
+    for name, entry, path in rows:
+        table.append((name, _count(entry["d"]), _count(entry["n"]), _count(entry["m"]),
+                      str(path) if path else "missing"))
     widths = [max(len(row[k]) for row in table) for k in range(4)]
     for name, d, n, m, where in table:
         print(f"{name:<{widths[0]}}  {d:>{widths[1]}}  {n:>{widths[2]}}  {m:>{widths[3]}}  {where}")
+    print("\nsources (SHA-256 checked on every load):")
+    for name, entry, _ in rows:
+        source = entry.get("source") or (f"gtsam's bundled {entry['bundled']}"
+                                         if entry.get("bundled") else "no public source known")
+        print(f"{name:<{widths[0]}}  {source}\n{'':<{widths[0]}}  sha256 "
+              f"{entry.get('sha256') or 'unknown (never downloaded)'}")
     env = os.environ.get(_datasets.ENV_VAR)
     print(f"searched: {_datasets.ENV_VAR}={env or '(unset)'}, the cache {_datasets.cache_dir()}, "
           "gtsam's bundled data", file=sys.stderr)
     return 0
 
 
-def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog="shonan", description=__doc__)
-    commands = parser.add_subparsers(dest="command", required=True)
-    run = commands.add_parser("solve", help="certified rotation averaging of a pose graph")
-    run.add_argument("input", help="g2o / TORO file, or a dataset name such as sphere2500")
-    run.add_argument("--method", default="SL", choices=list(PRESETS) + list(BASELINES))
+def _solve_parser(commands) -> argparse.ArgumentParser:
+    run = commands.add_parser(
+        "solve", help="certified rotation averaging of a pose graph",
+        description="Average the rotations of a pose graph (g2o EDGE_SE3:QUAT / EDGE_SE2, "
+                    "TORO EDGE3 / EDGE2) and certify the result: print one summary line "
+                    "(status, f = sum kappa ||R_j - R_i R_ij||^2, proven suboptimality bound, "
+                    "lambda_min of the certificate) and per-level progress on stderr.",
+        epilog=SOLVE_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    run.add_argument("input", help="g2o / TORO file, or a dataset name (`shonan datasets`), "
+                                   "e.g. gtsam:sphere2500")
+    run.add_argument("--method", default="SL", choices=list(PRESETS) + list(BASELINES),
+                     metavar="METHOD", help="the algorithm, listed below (default SL)")
     run.add_argument("--init", default=None, choices=["spectral", "random"],
                      help="start (default: the method's own; spectral for the staircase)")
-    run.add_argument("--seed", type=int, default=None)
-    run.add_argument("--p-max", type=int, default=None)
+    run.add_argument("--seed", type=int, default=None,
+                     help="seed of the Haar-random start (with --init random only)")
+    run.add_argument("--p-max", type=int, default=None,
+                     help="highest staircase level p (>= d; default 30; Shonan methods only)")
+    run.add_argument("--rtol", type=float, default=1e-6,
+                     help="certify when the proven bound <= max(rtol f, atol sum kappa) "
+                          "(default 1e-6)")
+    run.add_argument("--atol", type=float, default=1e-10, help="see --rtol (default 1e-10)")
+    run.add_argument("--time-limit", type=float, default=None, metavar="SECONDS",
+                     help="stop climbing the staircase after this time (status TIME_LIMIT; "
+                          "methods with a time limit only)")
     run.add_argument("--weights", default="information",
-                     choices=["information", "unit", "isotropic"])
-    run.add_argument("--duplicates", default="keep", choices=["keep", "first"])
-    run.add_argument("--out", default=None, help="write the rotations as g2o vertices")
-    run.add_argument("--report", default=None, help="write a .json or .csv report")
-    run.add_argument("--plot", default=None, help="draw the staircase (needs matplotlib)")
-    run.add_argument("--quiet", action="store_true", help="no per-level progress lines")
-    bench = commands.add_parser("bench", help="run the benchmarks (python -m shonan_gtsam.bench)")
-    bench.add_argument("arguments", nargs=argparse.REMAINDER)
-    listing = commands.add_parser("datasets", help="list the benchmark registry and local files")
-    listing.add_argument("--data-dir", default=None, help="also search this directory first")
-    args = parser.parse_args(argv)
-    if args.command == "datasets":
-        return _print_datasets(args.data_dir)
-    if args.command == "bench":
-        from .bench import main as bench_main
-        bench_main(args.arguments)
-        return 0
-    if args.report and not args.report.endswith((".json", ".csv")):
-        print(f"shonan: error: --report {args.report}: use a .json or .csv file", file=sys.stderr)
-        return 2
+                     choices=["information", "unit", "isotropic"],
+                     help="kappa per edge: information = r / tr(Omega_rot^-1) from the file's "
+                          "information matrix (1/sigma^2, as GTSAM reads it), unit = 1 (the "
+                          "RAveSS paper), isotropic = 1/sigma^2 where the rotation noise is "
+                          "isotropic and 1 elsewhere (the Shonan paper's GTSAM code)")
+    run.add_argument("--duplicates", default="keep", choices=["keep", "first"],
+                     help="repeated measurements of a vertex pair: keep each as its own edge "
+                          "(default), or keep the first only (the RAveSS paper)")
+    run.add_argument("--anchor", type=int, default=None, metavar="KEY",
+                     help="gauge: return the rotations in the frame of vertex KEY (R_KEY = I); "
+                          "by default the gauge is the solver's (arbitrary)")
+    run.add_argument("--out", default=None, metavar="FILE.g2o",
+                     help="write the solution as g2o vertices (with translations when the "
+                          "input has any)")
+    run.add_argument("--summary-json", default=None, metavar="FILE.json",
+                     help="write the summary (status, cost, bound, levels, timings) as JSON")
+    run.add_argument("--rotations-csv", default=None, metavar="FILE.csv",
+                     help="write one row per key: key, then the row-major rotation matrix")
+    run.add_argument("--plot", default=None, metavar="FILE.png",
+                     help="draw the staircase (cost and lambda_min per level; needs matplotlib)")
+    run.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+    return run
+
+
+def _option_errors(args, problem) -> list[str]:
+    """Options that would be ignored or are invalid for this problem."""
+    errors = []
+    if args.seed is not None and args.init != "random":
+        errors.append("--seed seeds the random start only: add --init random")
+    if args.p_max is not None and args.p_max < problem.d:
+        errors.append(f"--p-max {args.p_max} is below d = {problem.d}: the staircase starts "
+                      f"at p >= d")
+    return errors
+
+
+def _write_outputs(args, path, problem, result) -> str | None:
+    """Write the requested outputs; the first failure as one line, or None."""
+    try:
+        if args.out:
+            write_out(args.out, path, problem, result)
+        if args.summary_json:
+            write_report(args.summary_json, result)
+        if args.rotations_csv:
+            write_report(args.rotations_csv, result)
+        if args.plot:
+            from .plot import staircase_figure
+            staircase_figure(result, args.plot, dataset=os.path.basename(str(path)))
+    except (OSError, ImportError, ValueError) as error:
+        return str(error)
+    return None
+
+
+def _run_solve(args) -> int:
+    for option, suffix in (("summary_json", ".json"), ("rotations_csv", ".csv")):
+        value = getattr(args, option)
+        if value and not value.endswith(suffix):
+            flag = "--" + option.replace("_", "-")
+            print(f"shonan: error: {flag} {value}: use a {suffix} file", file=sys.stderr)
+            return BAD_INPUT
     try:
         path = resolve(args.input)
         problem = Problem.from_g2o(path, weights=args.weights, duplicates=args.duplicates)
     except (ValueError, FileNotFoundError) as error:
         print(f"shonan: error: {error}", file=sys.stderr)
-        return 2
+        return BAD_INPUT
+    errors = _option_errors(args, problem)
+    if errors:
+        print(f"shonan: error: {'; '.join(errors)}", file=sys.stderr)
+        return BAD_INPUT
     pairs = len(np.unique(np.sort(problem.edges, axis=1), axis=0))
     repeated = f", {problem.m - pairs} repeated measurements of a pair kept as separate edges" \
         if pairs < problem.m else ""
     print(f"{path}: n = {problem.n}, m = {problem.m}, d = {problem.d}{repeated}", file=sys.stderr)
     staircase = args.method in PRESETS
+    talk = staircase and not args.quiet
     try:
         result = solve(problem, method=args.method, init=args.init, seed=args.seed,
-                       p_max=args.p_max,
-                       progress=_progress if staircase and not args.quiet else None)
+                       p_max=args.p_max, rtol=args.rtol, atol=args.atol,
+                       time_limit=args.time_limit, anchor=args.anchor,
+                       progress=_progress if talk else None,
+                       on_iteration=_IterationProgress() if talk else None)
     except ValueError as error:       # e.g. C-RAveSS on a graph that is not a cycle
         print(f"shonan: error: {error}", file=sys.stderr)
-        return 2
-    print(result.summary())
-    if args.out:
-        write_out(args.out, path, problem, result)
-    if args.report:
-        write_report(args.report, result)
-    if args.plot:
-        from .plot import staircase_figure
-        staircase_figure(result, args.plot)
-    return 0 if result.certified else 1
+        return BAD_INPUT
+    print(result.summary(), flush=True)
+    failure = _write_outputs(args, path, problem, result)
+    if failure is not None:
+        print(f"shonan: error: the solve finished, but writing its output failed: {failure}",
+              file=sys.stderr)
+        return OUTPUT_FAILED
+    return CERTIFIED if result.certified else NOT_CERTIFIED
+
+
+def main(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["bench"]:    # its own parser: `shonan bench --help` lists the suites
+        from .bench import main as bench_main
+        bench_main(argv[1:])
+        return 0
+    parser = argparse.ArgumentParser(prog="shonan", description=DESCRIPTION,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    _solve_parser(commands)
+    from .bench import SUITES
+    commands.add_parser("bench", help=f"run a benchmark suite ({', '.join(SUITES)}); "
+                                      "`shonan bench --help` describes them")
+    listing = commands.add_parser("datasets", help="list the benchmark datasets: local file, "
+                                                   "source URL and SHA-256")
+    listing.add_argument("--data-dir", default=None, help="also search this directory first")
+    args = parser.parse_args(argv)
+    if args.command == "datasets":
+        return _print_datasets(args.data_dir)
+    return _run_solve(args)
 
 
 if __name__ == "__main__":

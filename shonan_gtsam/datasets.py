@@ -2,6 +2,15 @@
 
 The registry (``shonan_gtsam/registry.json``, shipped in the wheel) names every public benchmark
 with its file name, SHA-256, size, d, n (poses), m (edges), unique pairs, format and source URL.
+
+**Names.** Each entry belongs to a collection: the first folder of its ``path`` (``sesync``,
+``ravess``, ...) or ``gtsam`` for gtsam's bundled files (registry names ``gtsam:<name>``). A
+name is either qualified, ``collection:name`` (``sesync:sphere2500``, ``gtsam:sphere2500``,
+``ravess:cycle20_0.5_SO3``), or bare. A bare name that fits one entry is that entry
+(``smallGrid3D``, ``Klaus3``); one that fits several (``sphere2500``: SE-Sync's g2o and gtsam's
+bundled TORO file, two different problems) raises :class:`AmbiguousNameError` listing the
+qualified names, so the same command never silently changes its answer with the environment.
+
 :func:`load` turns a name (or a path) into a local file, looking in this order:
 
 1. ``name_or_path`` itself, when it is an existing file (returned as is, never checked);
@@ -9,18 +18,13 @@ with its file name, SHA-256, size, d, n (poses), m (edges), unique pairs, format
    ``SHONAN_GTSAM_DATA`` (``os.pathsep``-separated): the entry's ``path`` (e.g.
    ``sesync/sphere2500.g2o``), the file name at the top level, then in each immediate sub-folder;
 3. the user cache directory, ``$XDG_CACHE_HOME/shonan_gtsam`` or ``~/.cache/shonan_gtsam``;
-4. gtsam's bundled example data (``gtsam.findExampleDataFile``) for ``gtsam:`` entries, and an
-   entry's ``fallback`` entry: with no local copy of SE-Sync's ``sphere2500.g2o``, the name
-   ``sphere2500`` gives gtsam's bundled ``sphere2500.txt`` (``gtsam:sphere2500``), which is how
-   ``shonan solve sphere2500`` runs offline with nothing downloaded. Pass ``fallback=False`` to
-   get the SE-Sync file (downloading it) instead;
+4. gtsam's bundled example data (``gtsam.findExampleDataFile``) for ``gtsam:`` entries;
 5. a download of the source URL into the cache (``download=True``), refused when the registry
    has no checksum for the file.
 
 Every file found by name is checked against the registry's SHA-256 (the result is remembered per
 path, size and mtime, so repeated loads hash once); a mismatch raises :class:`ChecksumError`, and
-a downloaded file that fails the check is deleted. A name that is not in the registry but is
-``gtsam:<name>`` (e.g. ``Klaus3``) means the bundled file.
+a downloaded file that fails the check is deleted.
 """
 from __future__ import annotations
 
@@ -51,6 +55,10 @@ _HASHES: dict[tuple[str, int, int], str] = {}
 
 class ChecksumError(ValueError):
     """A file whose SHA-256 is not the one the registry records for it."""
+
+
+class AmbiguousNameError(ValueError):
+    """A bare dataset name that fits several registry entries (module docstring)."""
 
 
 @lru_cache(maxsize=1)
@@ -92,13 +100,43 @@ def sha256(path) -> str:
     return _HASHES[key]
 
 
+def collection(entry: dict) -> str | None:
+    """The collection of an entry: the first folder of its ``path``, ``gtsam`` when bundled."""
+    if entry.get("bundled"):
+        return BUNDLED_PREFIX[:-1]
+    return entry["path"].split("/")[0] if entry.get("path") else None
+
+
+def qualified_name(name: str) -> str:
+    """``collection:name`` of a registry name (unchanged when it has no collection or is
+    qualified already); unambiguous for :func:`load`."""
+    entry = _registry()[name]
+    group = collection(entry)
+    return name if ":" in name or group is None else f"{group}:{name}"
+
+
 def _entry(name: str) -> tuple[str, dict]:
-    """(registry name, entry) of ``name`` or of ``gtsam:<name>``; FileNotFoundError otherwise."""
+    """(registry name, entry) of a qualified or bare name (module docstring);
+    AmbiguousNameError or FileNotFoundError otherwise."""
     reg = _registry()
-    for candidate in (name, BUNDLED_PREFIX + name):
-        if candidate in reg:
-            return candidate, reg[candidate]
-    close = difflib.get_close_matches(name, list(reg), n=3)
+    if ":" in name:
+        group, bare = name.split(":", 1)
+        if name in reg:
+            return name, reg[name]
+        if bare in reg and collection(reg[bare]) == group:
+            return bare, reg[bare]
+    else:
+        fits = [key for key in reg if key == name or key.split(":", 1)[-1] == name
+                and ":" in key]
+        if len(fits) == 1:
+            return fits[0], reg[fits[0]]
+        if fits:
+            options = "; ".join(f"{qualified_name(key)} ({reg[key]['description']})"
+                                for key in fits)
+            raise AmbiguousNameError(f"dataset name {name!r} is ambiguous, name one of: "
+                                     f"{options}")
+    names = [qualified_name(key) for key in reg] + list(reg)
+    close = difflib.get_close_matches(name, names, n=3)
     hint = f"; did you mean {', '.join(close)}?" if close else ""
     raise FileNotFoundError(f"{name!r} is neither an existing file nor a dataset name "
                             f"(`shonan datasets` lists them){hint}")
@@ -135,7 +173,7 @@ def _bundled(entry: dict) -> Path | None:
         return None
 
 
-def _find_local(name: str, entry: dict, data_dir, fallback: bool) -> Path | None:
+def _find_local(name: str, entry: dict, data_dir) -> Path | None:
     """The first verified local file of the entry (steps 2-4 of the module docstring)."""
     folders = data_dirs(data_dir)
     for path in [p for folder in folders for p in _candidates(folder, entry)]:
@@ -147,9 +185,6 @@ def _find_local(name: str, entry: dict, data_dir, fallback: bool) -> Path | None
     bundled = _bundled(entry)
     if bundled is not None:
         return _verified(bundled, name, entry)
-    if fallback and entry.get("fallback"):
-        other, other_entry = _entry(entry["fallback"])
-        return _find_local(other, other_entry, data_dir, fallback)
     return None
 
 
@@ -194,20 +229,19 @@ def _download(name: str, entry: dict) -> Path:
     return target
 
 
-def load(name_or_path, *, data_dir=None, download=True, fallback=True) -> Path:
+def load(name_or_path, *, data_dir=None, download=True) -> Path:
     """The local path of a pose-graph file given by path or by registry name.
 
     Parameters
     ----------
-    name_or_path : an existing file (returned unchanged), or a registry name such as
-        ``"smallGrid3D"``, ``"sphere2500"`` or ``"gtsam:Klaus3"``.
+    name_or_path : an existing file (returned unchanged), or a dataset name such as
+        ``"smallGrid3D"``, ``"sesync:sphere2500"`` or ``"gtsam:Klaus3"`` (module docstring).
     data_dir : a directory searched before those of ``$SHONAN_GTSAM_DATA``.
     download : fetch a file found nowhere locally from its source URL into the cache.
-    fallback : let an entry with a ``fallback`` (``sphere2500``) use that entry's local file
-        (gtsam's bundled ``sphere2500.txt``) before downloading.
 
     Raises
     ------
+    AmbiguousNameError : a bare name of several entries (``"sphere2500"``).
     FileNotFoundError : unknown name, or no local copy and no (permitted, working) download;
         the message names ``SHONAN_GTSAM_DATA``, the cache directory and the source URL.
     ChecksumError : a file found or downloaded whose SHA-256 is not the registry's.
@@ -216,7 +250,7 @@ def load(name_or_path, *, data_dir=None, download=True, fallback=True) -> Path:
     if path.is_file():
         return path
     name, entry = _entry(str(name_or_path))
-    local = _find_local(name, entry, data_dir, fallback)
+    local = _find_local(name, entry, data_dir)
     if local is not None:
         return local
     if not download:
@@ -237,7 +271,7 @@ def available(*, data_dir=None) -> list[tuple[str, dict, Path | None]]:
     rows = []
     for name, entry in registry().items():
         try:
-            path = load(name, data_dir=data_dir, download=False)
+            path = load(qualified_name(name), data_dir=data_dir, download=False)
         except FileNotFoundError:
             path = None
         except ChecksumError as error:

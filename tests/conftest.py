@@ -39,6 +39,6 @@ def sphere2500():
 def local(name: str):
     """The local file of a registry dataset (SHONAN_GTSAM_DATA, the cache), or skip."""
     try:
-        return datasets.load(name, download=False, fallback=False)
+        return datasets.load(datasets.qualified_name(name), download=False)
     except FileNotFoundError as missing:
         pytest.skip(str(missing))

@@ -72,8 +72,6 @@ def test_registry_entries_are_complete():
             assert (entry.get("bundled") is not None) != (entry["source"] is not None), name
         if entry.get("bundled"):
             assert name.startswith(datasets.BUNDLED_PREFIX), name
-        if entry.get("fallback"):
-            assert entry["fallback"] in reg, name
     for name in ("CSAIL", "ais2klinik", "kitti_00", "kitti_02", "kitti_05"):
         assert reg[name]["sha256"] is None and reg[name]["d"] == 2
 
@@ -132,8 +130,9 @@ def test_load_by_name_through_env(monkeypatch, isolated):
     assert datasets.load("smallGrid3D", download=False) == shared / "sesync" / "smallGrid3D.g2o"
     assert datasets.load("smallGrid3D_SO3", download=False) == (
         shared / "ravess" / "smallGrid3D_SO3.g2o")
-    # with the SE-Sync copies at hand, sphere2500 is SE-Sync's g2o, not gtsam's txt
-    assert datasets.resolve("sphere2500") == shared / "sesync" / "sphere2500.g2o"
+    assert datasets.resolve("sesync:sphere2500") == shared / "sesync" / "sphere2500.g2o"
+    assert datasets.load("ravess:smallGrid3D_SO3", download=False) == (
+        shared / "ravess" / "smallGrid3D_SO3.g2o")
 
 
 def test_env_dir_searched_top_level_and_subfolders(monkeypatch, isolated, toy, tmp_path):
@@ -151,12 +150,23 @@ def test_env_dir_searched_top_level_and_subfolders(monkeypatch, isolated, toy, t
     assert datasets.load("toy", data_dir=other, download=False) == other / "toy.g2o"
 
 
-def test_sphere2500_falls_back_to_gtsam_bundled(isolated):
+def test_bare_sphere2500_is_ambiguous_and_qualified_names_are_not(monkeypatch, isolated):
+    """SE-Sync's sphere2500.g2o and gtsam's sphere2500.txt are different problems (f 1770.7 vs
+    88.66): the bare name must not pick one depending on the environment."""
+    with pytest.raises(datasets.AmbiguousNameError,
+                       match="sesync:sphere2500.*gtsam:sphere2500"):
+        datasets.load("sphere2500", download=False)
+    monkeypatch.setenv(datasets.ENV_VAR, str(_shared()))
+    with pytest.raises(datasets.AmbiguousNameError):
+        datasets.load("sphere2500", download=False)
     bundled = Path(gtsam.findExampleDataFile("sphere2500.txt"))
-    assert datasets.resolve("sphere2500") == bundled
-    assert datasets.load("sphere2500", download=False) == bundled
-    with pytest.raises(FileNotFoundError, match="sphere2500.g2o"):
-        datasets.load("sphere2500", download=False, fallback=False)
+    assert datasets.resolve("gtsam:sphere2500") == bundled
+    assert datasets.resolve("sesync:sphere2500").name == "sphere2500.g2o"
+    assert datasets.qualified_name("sphere2500") == "sesync:sphere2500"
+    assert datasets.qualified_name("gtsam:Klaus3") == "gtsam:Klaus3"
+    assert datasets.resolve("Klaus3") == Path(gtsam.findExampleDataFile("Klaus3.g2o"))
+    with pytest.raises(FileNotFoundError, match="did you mean"):
+        datasets.load("sesync:sphere2050", download=False)
 
 
 def test_cache_dir_lookup(isolated, toy):
@@ -277,4 +287,10 @@ def test_cli_datasets_lists_the_registry(tmp_path):
     assert lines[0].split()[:4] == ["name", "d", "n", "m"]
     small = next(line for line in lines if line.split()[0] == "smallGrid3D")
     assert small.split()[1:4] == ["3", "125", "297"]
-    assert len(lines) == 1 + len(datasets.registry())
+    table = lines[:lines.index("")]
+    assert len(table) == 1 + len(datasets.registry())
+    # the README promises each dataset's source URL and SHA-256
+    entry = datasets.registry()["smallGrid3D"]
+    sources = "\n".join(lines[len(table):])
+    assert entry["source"] in sources and entry["sha256"] in sources
+    assert "gtsam's bundled sphere2500.txt" in sources

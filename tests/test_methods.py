@@ -31,7 +31,7 @@ def test_global_methods_reach_the_same_optimum_on_random_graphs(seed):
 
 def test_global_methods_reach_the_same_optimum_on_smallgrid3d():
     try:
-        path = datasets.load("smallGrid3D", download=False, fallback=False)
+        path = datasets.load("smallGrid3D", download=False)
     except FileNotFoundError as missing:
         pytest.skip(str(missing))
     assert_same_certified_optimum(sg.Problem.from_g2o(path), GLOBAL)

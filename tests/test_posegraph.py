@@ -183,7 +183,7 @@ def anchored(graph, initial):
 
 def sesync_sphere2500():
     try:
-        return str(datasets.load("sphere2500", download=False, fallback=False))
+        return str(datasets.load("sesync:sphere2500", download=False))
     except FileNotFoundError as missing:
         pytest.skip(str(missing))
 

@@ -1,9 +1,9 @@
-"""Benchmarks (not tests): ``python -m shonan_gtsam.bench SUITE``.
+"""Benchmarks (not tests): ``shonan bench SUITE`` or ``python -m shonan_gtsam.bench SUITE``.
 
 SUITE is one of core (the default), factor, averaging, posegraph, and ``paper [...]``: the
 papers' tables (both Table 2s, Shonan Table 1 and App. C, RAveSS Table 1) regenerated side by
 side with the published values and GTSAM (:mod:`shonan_gtsam.experiments.report`; ``paper --help`` for
-its options).
+its options). ``--quick`` runs each suite on tiny inputs (a smoke test of a few seconds).
 
 ``core``: on gtsam's bundled sphere2500 and pose3example-grid, our default solve (SL,
 spectral init) and a random-init SA solve against ``gtsam.ShonanAveraging3`` in the same
@@ -39,12 +39,29 @@ import sys
 
 from .averaging import bench_multiple, bench_single_means, print_averaging
 from ..experiments.gtsam_peer import gtsam_fast
-from .common import median_time
+from .common import DATASETS, median_time
 from .core import bench_core, bench_factor, print_core
-from .posegraph import bench_posegraph, gtsam_lm, odometry
+from .posegraph import POSEGRAPH_DATASETS, bench_posegraph, gtsam_lm, odometry
 
 __all__ = ["main", "bench_core", "bench_factor", "bench_single_means", "bench_multiple",
-           "bench_posegraph", "gtsam_fast", "gtsam_lm", "median_time", "odometry"]
+           "bench_posegraph", "gtsam_fast", "gtsam_lm", "median_time", "odometry", "SUITES"]
+
+#: The suites, in ``--help`` order.
+SUITES = ["core", "factor", "averaging", "posegraph", "paper"]
+
+DESCRIPTION = """\
+Benchmarks (not tests). SUITE is one of:
+
+  core       our SL and SA against gtsam.ShonanAveraging3 on gtsam's bundled sphere2500 and
+             pose3example-grid (median time of --repeats runs, cost, bound)  [default]
+  factor     per-factor linearize cost of our ShonanFactor against gtsam.ShonanFactor3
+  averaging  Hartley et al.'s single and multiple rotation averaging methods against SL
+  posegraph  GTSAM's LM on the SE-Sync 3D graphs from three initializations (needs the files:
+             `shonan datasets` says which are missing and where to get them)
+  paper      the papers' tables beside the published values and GTSAM
+             (`shonan bench paper --help` for its options)
+
+--quick runs a suite on tiny inputs (a smoke test of a few seconds)."""
 
 
 def main(argv=None) -> None:
@@ -53,23 +70,26 @@ def main(argv=None) -> None:
         from ..experiments.report import main as report_main
         report_main(argv[1:])
         return
-    parser = argparse.ArgumentParser(prog="python -m shonan_gtsam.bench", description=__doc__,
+    parser = argparse.ArgumentParser(prog="shonan bench", description=DESCRIPTION,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("suite", nargs="?", default="core",
-                        choices=["core", "factor", "averaging", "posegraph", "paper"])
-    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("suite", nargs="?", default="core", choices=SUITES)
+    parser.add_argument("--repeats", type=int, default=3, help="runs per timing (median)")
+    parser.add_argument("--quick", action="store_true", help="tiny inputs (smoke test)")
     args = parser.parse_args(argv)
+    repeats = 1 if args.quick else args.repeats
     if args.suite == "averaging":
-        n = 100_000
-        print_averaging(bench_single_means(n, args.repeats), bench_multiple(), n, args.repeats)
+        n = 1000 if args.quick else 100_000
+        name = "pose3example-grid" if args.quick else "sphere2500"
+        print_averaging(bench_single_means(n, repeats), bench_multiple(name), n, repeats, name)
         return
     if args.suite == "posegraph":
-        bench_posegraph()
+        bench_posegraph(["tinyGrid3D"] if args.quick else POSEGRAPH_DATASETS)
         return
-    if args.suite in ("core",):
-        print_core(bench_core(args.repeats))
-    micro = bench_factor()
+    if args.suite == "core":
+        print_core(bench_core(repeats, ["pose3example-grid"] if args.quick else DATASETS))
+    micro = bench_factor(calls=200 if args.quick else 20000)
     floor = micro["CustomFactor returning constants"]
-    print("\nper-factor linearize, p = 5, d = 3 (median of 5 x 20000 calls)")
+    calls = 200 if args.quick else 20000
+    print(f"\nper-factor linearize, p = 5, d = 3 (median of 5 x {calls} calls)")
     for label, us in micro.items():
         print(f"  {label:<44} {us:6.2f} us  ({us / floor:.2f}x the constant CustomFactor)")

@@ -71,7 +71,7 @@ def _multiple_row(label, seconds, result, sl) -> dict:
                 error_mean=error.mean(), error_max=error.max(), rotations=result.rotations)
 
 
-def print_averaging(means, multiple, n: int, repeats: int) -> None:
+def print_averaging(means, multiple, n: int, repeats: int, name: str = "sphere2500") -> None:
     print(f"single rotation averaging, n = {n} rotations (median of {repeats} calls; 'core' is "
           "the compiled iteration alone, without input checks and conversion)")
     print(f"  {'mean':<36} {'call [ms]':>10} {'core [ms]':>10} {'iter':>5} {'conv':>5} "
@@ -80,7 +80,7 @@ def print_averaging(means, multiple, n: int, repeats: int) -> None:
         print(f"  {r['mean']:<36} {1e3 * r['seconds']:10.2f} {1e3 * r['core_seconds']:10.2f} "
               f"{r['iterations']:5d} "
               f"{'yes' if r['converged'] else 'no':>5} {r['cost']:14.6f} {r['error']:10.4f}")
-    print("\nmultiple rotation averaging on sphere2500 (one run each; errors after the best "
+    print(f"\nmultiple rotation averaging on {name} (one run each; errors after the best "
           "gauge, vs SL)")
     print(f"  {'method':<34} {'time [s]':>9} {'f (ours)':>14} {'f/f_SL-1':>10} "
           f"{'rel. bound':>10} {'cert':>5} {'err mean':>9} {'err max':>8} {'L1 cost':>10}")

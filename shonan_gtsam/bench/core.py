@@ -1,6 +1,7 @@
 """``core`` and ``factor`` suites (see :mod:`shonan_gtsam.bench`)."""
 from __future__ import annotations
 
+import statistics
 import time
 
 import gtsam
@@ -14,9 +15,11 @@ from ..experiments.gtsam_peer import gtsam_fast
 from .common import DATASETS, median_time
 
 
-def bench_core(repeats: int) -> list[dict]:
+def bench_core(repeats: int, names=tuple(DATASETS)) -> list[dict]:
+    """Rows of the core suite on the bundled ``names`` (keys of ``common.DATASETS``)."""
     rows = []
-    for name, filename in DATASETS.items():
+    for name in names:
+        filename = DATASETS[name]
         path = gtsam.findExampleDataFile(filename)
         problem = Problem.from_g2o(path)
         oracle = gtsam.ShonanAveraging3(path)   # GTSAM's cost of any rotations we return
@@ -53,7 +56,7 @@ def print_core(rows) -> None:
         print(f"{row['dataset']:<18} {row['method']:<36} {row['seconds']:9.3f} {p:>3} "
               f"{row['lambda_min']:11.2e} {row['gtsam_cost']:14.8f} {row['f']:14.8f} "
               f"{bound:>10} {cert:>5}")
-    for dataset in DATASETS:
+    for dataset in dict.fromkeys(r["dataset"] for r in rows):
         by = {r["method"]: r["seconds"] for r in rows if r["dataset"] == dataset}
         ours = by["ours SL spectral"]
         print(f"{dataset}: GTSAM FAST-Sync / ours = "

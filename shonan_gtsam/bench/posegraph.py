@@ -102,7 +102,7 @@ def bench_posegraph(names=POSEGRAPH_DATASETS) -> None:
     """Print the posegraph suite (module docstring) for each dataset found locally."""
     for name in names:
         try:
-            path = str(datasets.load(name, download=False, fallback=False))
+            path = str(datasets.load(datasets.qualified_name(name), download=False))
         except FileNotFoundError:
             print(f"{name}: not found locally (SHONAN_GTSAM_DATA), skipped\n")
             continue

@@ -119,7 +119,7 @@ def parallel_map(workers: int | None = None, scheduler: str | None = None):
 def local_file(name: str):
     """The local file of a dataset, or None (nothing is downloaded)."""
     try:
-        return datasets.load(name, download=False, fallback=False)
+        return datasets.load(datasets.qualified_name(name), download=False)
     except FileNotFoundError:
         return None
 
