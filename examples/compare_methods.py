@@ -24,9 +24,11 @@ def main() -> None:
     args = parser.parse_args()
     if args.data:
         problem = sg.Problem.from_g2o(sg.datasets.resolve(args.data))
+        name = args.data
     else:
         problem, _ = random_graph(100, 300, 0.3, seed=0)
-    print(f"n = {problem.n}, m = {problem.m}")
+        name = "random graph (noise 0.3 rad)"
+    print(f"{name}: n = {problem.n}, m = {problem.m}")
     print(f"{'method':<15} {'f':>14} {'f/f*-1':>10} {'lambda_min':>11} {'rel. bound':>10} "
           f"{'time [s]':>9}  status")
     results = {method: sg.solve(problem, method=method) for method in METHODS}
@@ -42,7 +44,8 @@ def main() -> None:
         colors = ["tab:green" if r.certified else "tab:gray" for r in results.values()]
         axes.bar(list(results), [r.timings["total"] for r in results.values()], color=colors)
         axes.set_ylabel("time [s]")
-        axes.set_title("green: certified optimum")
+        axes.set_title(f"{name} (n = {problem.n}, m = {problem.m}): time per method\n"
+                       "green: certified optimum, gray: not certified", fontsize=10)
         axes.tick_params(axis="x", rotation=45)
         figure.tight_layout()
         figure.savefig(args.plot)

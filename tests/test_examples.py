@@ -49,7 +49,37 @@ def test_reproduce_table2_example(tmp_path):
                           "20", "--seeds", "2", "--methods", "SA", "LM"],
                          capture_output=True, text=True, timeout=300, cwd=tmp_path)
     assert run.returncode == 0, run.stderr
-    rows = [line.split() for line in run.stdout.splitlines()[1:]]
+    lines = run.stdout.splitlines()
+    rows = [line.split() for line in lines[1:lines.index("")]]
     assert {(r[0], r[1], r[2]) for r in rows} == {("20", s, m) for s in ("0.2", "0.5")
                                                    for m in ("SA", "LM")}
     assert all(r[5] == "100%" for r in rows if r[2] == "SA")
+    total = lines[-1]
+    assert total.startswith("total time over all runs") and "SA " in total and "LM " in total
+    assert "dominates" in total
+
+
+def test_compare_methods_example_on_a_dataset_name_and_a_path(tmp_path):
+    """The arguments its docstring advertises: a registry name or a g2o file."""
+    import gtsam
+    for data in ("gtsam:toyExample", gtsam.findExampleDataFile("toyExample.g2o")):
+        run = subprocess.run([sys.executable, str(EXAMPLES / "compare_methods.py"), data],
+                             capture_output=True, text=True, timeout=300, cwd=tmp_path)
+        assert run.returncode == 0, run.stderr
+        assert run.stdout.startswith(f"{data}: n = 5, m = 6")
+
+
+def test_solve_g2o_example_on_a_path_with_a_method(tmp_path):
+    import gtsam
+    path = gtsam.findExampleDataFile("pose3example-grid.txt")
+    run = subprocess.run([sys.executable, str(EXAMPLES / "solve_g2o.py"), path, "--method",
+                          "SA"], capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    assert run.returncode == 0, run.stderr
+    assert "SA: certified optimum" in run.stdout and "n = 27" in run.stdout
+
+
+def test_staircase_by_hand_example_with_its_seed_option(tmp_path):
+    run = subprocess.run([sys.executable, str(EXAMPLES / "staircase_by_hand.py"), "--seed", "5"],
+                         capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    assert run.returncode == 0, run.stderr
+    assert run.stdout.startswith("p = 3:") and "  certified: " in run.stdout
