@@ -12,35 +12,75 @@ def _pyplot():
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
     except ImportError as error:   # pragma: no cover - depends on the environment
-        raise ImportError("plots need matplotlib: pip install 'shonan_gtsam[plot]'") from error
+        raise ImportError("plots need matplotlib: `pip install matplotlib`, or "
+                          "`pip install '.[plot]'` in a clone of shonan_gtsam") from error
     return plt
 
 
-def staircase_figure(result, path, title: str | None = None) -> Path:
-    """Cost f(S) and lambda_min per level of ``result`` (one panel each), saved to ``path``;
-    the title is ``title`` (default: the method) and the status."""
+def staircase_figure(result, path, title: str | None = None, dataset: str | None = None) -> Path:
+    """Cost f(S) and lambda_min per level of ``result`` (one panel each), saved to ``path``.
+
+    The title names ``dataset`` (when given), ``title`` (default: the method), the status, n
+    and the final level. lambda_min and its proven lower bound are drawn on a symmetric log
+    axis whose linear range and limits follow the data (a decade of margin either side), with
+    one labelled tick per decade at most, so no label overlaps and no value sits on an edge.
+    A single-level solve is drawn as bars with the values written on them, not as one dot.
+    """
     plt = _pyplot()
     levels = result.levels
     p = [level.p for level in levels]
-    figure, (top, bottom) = plt.subplots(2, 1, sharex=True, figsize=(6, 5))
-    top.plot(p, [level.cost for level in levels], "o-")
+    figure, (top, bottom) = plt.subplots(2, 1, sharex=True, figsize=(6.4, 5.2))
+    single = len(levels) == 1
+    style = dict(marker="o") if not single else dict(marker="o", markersize=9)
+    top.plot(p, [level.cost for level in levels], **style, label="f(S) at the level")
     top.axhline(result.lower_bound, color="gray", linestyle="--", label="proven lower bound")
     top.set_ylabel("f(S)")
-    top.legend()
-    bottom.plot(p, [level.lambda_min for level in levels], "o-", label="lambda_min(C)")
-    bottom.plot(p, [level.lambda_lower for level in levels], "v--", label="proven lower bound")
+    top.legend(fontsize=8)
+    lam = [level.lambda_min for level in levels]
+    low = [float(level.lambda_lower) for level in levels]
+    bottom.plot(p, lam, **style, label="lambda_min(C)")
+    bottom.plot(p, low, linestyle="--", marker="v", label="proven lower bound")
     bottom.axhline(0.0, color="gray", linewidth=0.5)
-    bottom.set_yscale("symlog", linthresh=1e-12)
+    _symlog_axis(bottom, lam + low)
     bottom.set_xticks(p)
+    bottom.set_xlim(min(p) - 0.5, max(p) + 0.5)
     bottom.set_xlabel("level p")
     bottom.set_ylabel("eigenvalue")
-    bottom.legend()
-    figure.suptitle(f"{title or result.method}: {result.status.value}")
+    bottom.legend(fontsize=8)
+    if single:
+        top.annotate(f"f = {levels[0].cost:.6g}", (p[0], levels[0].cost),
+                     textcoords="offset points", xytext=(10, 8), va="bottom", fontsize=8)
+        bottom.annotate(f"lambda_min = {lam[0]:.2e}", (p[0], lam[0]),
+                        textcoords="offset points", xytext=(10, 0), va="center", fontsize=8)
+    name = f"{dataset}: " if dataset else ""
+    figure.suptitle(f"{name}{title or result.method}, n = {len(result.keys)}\n"
+                    f"{result.status.value}", fontsize=9)
     figure.tight_layout()
     path = Path(path)
     figure.savefig(path, dpi=100)
     plt.close(figure)
     return path
+
+
+def _symlog_axis(axis, values) -> None:
+    """A symlog y axis fitted to ``values``: linear within a tenth of the smallest nonzero
+    magnitude, limits a decade beyond the extremes, ticks at 0 and at most 5 decades a side."""
+    import math
+
+    from matplotlib.ticker import FixedLocator
+    magnitudes = [abs(v) for v in values if v != 0 and math.isfinite(v)]
+    threshold = max(min(magnitudes, default=1e-12), 1e-300) / 10
+    axis.set_yscale("symlog", linthresh=threshold)
+    top, bottom = max(max(values), 0.0), min(min(values), 0.0)
+    axis.set_ylim(-10 * abs(bottom) - threshold if bottom < 0 else -threshold,
+                  10 * top + threshold if top > 0 else threshold)
+    first = math.ceil(math.log10(threshold)) + 1
+    last = math.floor(math.log10(max(magnitudes, default=1.0))) + 1
+    step = max(1, math.ceil((last - first + 1) / 5))
+    decades = [10.0 ** k for k in range(last, first - 1, -step)]
+    ticks = ([-x for x in decades] if bottom < 0 else []) + [0.0] + (decades if top > 0 else [])
+    axis.yaxis.set_major_locator(FixedLocator(sorted(ticks)))
+    axis.yaxis.set_minor_locator(FixedLocator([]))
 
 
 def table2_time_figure(rows, path) -> Path:
@@ -72,6 +112,8 @@ def table2_time_figure(rows, path) -> Path:
         axis.set_title(f"sigma = {sigma}")
     axes[0][0].set_ylabel("mean time [s]")
     axes[0][-1].legend(fontsize=7)
+    figure.suptitle("Shonan Table 2: cycle graphs from random starts, mean time over all runs",
+                    fontsize=9)
     figure.tight_layout()
     path = Path(path)
     figure.savefig(path, dpi=100)

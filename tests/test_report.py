@@ -47,6 +47,12 @@ def test_quick_report_end_to_end(tmp_path):
     assert run.returncode == 0, run.stderr
     text = (tmp_path / "report.md").read_text()
     assert "Command: `shonan bench paper --quick --workers 2" in text and "2 Dask workers" in text
+    # progress over the trials, Dask's own logging kept quiet
+    assert re.search(r"shonan bench paper: table2_trials 3/3 done, \d+ s", run.stderr)
+    assert "distributed." not in run.stderr, run.stderr
+    if not os.environ.get("SHONAN_GTSAM_DATA"):   # said before the runs, with the sources
+        assert "datasets not found locally" in run.stderr.splitlines()[0]
+        assert "  smallGrid3D: https://" in run.stderr
     assert "- Shonan Table 2: the claims: 7 of 7 checks reproduce" in run.stdout
     claims = list(csv.DictReader((tmp_path / "csv" / "shonan_table2_claims.csv").open()))
     assert [(r["n"], r["σ"], r["SA success %"], r["LM < 100%"]) for r in claims] == [

@@ -434,10 +434,10 @@ def run_trial(n: int, sigma: float, seed: int, methods, *, time_limit: float = 6
 def run_trials(configs, methods, *, time_limit: float = 60.0, map=map) -> list[Trial]:
     """All trials of ``configs`` (iterable of (n, sigma, seed)); ``map`` may be a parallel
     map (e.g. a Dask client's), each call being independent and seeded."""
-    def one(config):
+    def table2_trials(config):
         n, sigma, seed = config
         return run_trial(n, sigma, seed, methods, time_limit=time_limit)
-    return [trial for trials in map(one, list(configs)) for trial in trials]
+    return [trial for trials in map(table2_trials, list(configs)) for trial in trials]
 
 
 def dataset_trials(name: str, problem: Problem, seeds, methods, *, optimum: float,
@@ -445,11 +445,11 @@ def dataset_trials(name: str, problem: Problem, seeds, methods, *, optimum: floa
     """App. C's protocol on one graph: each method from each seeded random start (Haar at
     p_min for the staircase presets, :func:`random_start` for LM, BD and GTSAM), against
     the certified optimal cost ``optimum``; ``map`` as in :func:`run_trials`."""
-    def one(seed):
+    def appendix_c_trials(seed):
         start = random_start(problem.n, seed)
         return [run_method(problem, method, start, seed, optimum, time_limit=time_limit,
                            n=problem.n, sigma=None, dataset=name) for method in methods]
-    return [trial for trials in map(one, list(seeds)) for trial in trials]
+    return [trial for trials in map(appendix_c_trials, list(seeds)) for trial in trials]
 
 
 def summarize(trials: list[Trial]) -> list[dict]:

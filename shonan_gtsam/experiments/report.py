@@ -30,6 +30,7 @@ import argparse
 import contextlib
 import csv
 import datetime
+import logging
 import math
 import os
 import platform
@@ -94,25 +95,72 @@ class Settings:
 def parallel_map(workers: int | None = None, scheduler: str | None = None):
     """``map`` for the trials: the builtin, or a Dask client's map (``LocalCluster`` of
     ``workers`` single-threaded processes, or the cluster at ``scheduler``) that returns the
-    results in input order."""
+    results in input order. Either prints its progress on stderr (:class:`_Progress`); Dask's
+    own logging is kept to errors."""
     if workers is None and scheduler is None:
-        yield map
+        def serial(function, items):
+            progress = _Progress(function, items := list(items))
+            return [progress.done(function(item)) for item in items]
+        yield serial
         return
     try:
-        from dask.distributed import Client, LocalCluster
+        from dask.distributed import Client, LocalCluster, as_completed
     except ImportError as error:   # pragma: no cover - depends on the environment
-        raise ImportError("--workers/--scheduler need Dask: pip install "
-                          "'shonan_gtsam[dask]'") from error
+        raise ImportError("--workers/--scheduler need Dask: pip install 'dask[distributed]' "
+                          "(or `pip install '.[dask]'` in a clone)") from error
     with contextlib.ExitStack() as stack:
         if scheduler is not None:
             client = stack.enter_context(Client(scheduler))
         else:
             cluster = stack.enter_context(LocalCluster(
                 n_workers=workers, threads_per_worker=1, processes=True,
-                dashboard_address=None))
+                dashboard_address=None, silence_logs=logging.ERROR))
             client = stack.enter_context(Client(cluster))
-        yield lambda function, items: client.gather(client.map(function, list(items),
-                                                               pure=False))
+
+        def distributed(function, items):
+            items = list(items)
+            progress = _Progress(function, items)
+            futures = client.map(function, items, pure=False)
+            for future in as_completed(futures):
+                progress.done(future)
+            return client.gather(futures)
+        yield distributed
+
+
+class _Progress:
+    """'shonan bench paper: <function> k/N done, t s' on stderr, at most every
+    PROGRESS_INTERVAL_S seconds and when the last item is done."""
+
+    def __init__(self, function, items):
+        self.label = getattr(function, "__name__", "trials")
+        self.total, self.count = len(items), 0
+        self.start = self.last = time.perf_counter()
+
+    def done(self, value):
+        self.count += 1
+        now = time.perf_counter()
+        if self.count == self.total or now - self.last >= PROGRESS_INTERVAL_S:
+            self.last = now
+            print(f"shonan bench paper: {self.label} {self.count}/{self.total} done, "
+                  f"{now - self.start:.0f} s", file=sys.stderr, flush=True)
+        return value
+
+
+#: Seconds between two progress lines.
+PROGRESS_INTERVAL_S = 10.0
+
+
+def report_missing(names) -> None:
+    """Say on stderr, before any run, which datasets are not found and where to get them."""
+    if not names:
+        return
+    lines = [f"shonan bench paper: {len(names)} datasets not found locally; their rows are "
+             f"skipped (put them in a directory named by {datasets.ENV_VAR}; "
+             "`shonan datasets` lists every file):"]
+    registry = datasets.registry()
+    for name in names:
+        lines.append(f"  {name}: {registry[name].get('source') or 'no public source known'}")
+    print("\n".join(lines), file=sys.stderr, flush=True)
 
 
 # ---------------------------------------------------------------------------- runs
@@ -168,6 +216,8 @@ def run_all(settings: Settings, map) -> dict:
     """Every table's runs (datasets not found locally are listed as missing)."""
     present = {name for name in {*settings.table1, *settings.appendix_c, *settings.ravess1}
                if local_file(name) is not None}
+    report_missing(sorted({*settings.table1, *settings.appendix_c, *settings.ravess1}
+                          - present))
     table1 = [n for n in settings.table1 if n in present]
     ravess1 = [n for n in settings.ravess1 if n in present]
     configs = [(n, sigma, seed) for n, sigma in settings.table2
