@@ -1,8 +1,11 @@
 """``shonan solve`` end to end, in a subprocess (``python -m shonan_gtsam``)."""
+import os
 import re
 import subprocess
 import sys
+from pathlib import Path
 
+import numpy as np
 import pytest
 
 
@@ -72,3 +75,97 @@ def test_baseline_methods_from_the_command_line(tmp_path):
     assert cycle.returncode == 2 and "C-RAveSS needs a cycle graph" in cycle.stderr
     bad = shonan("gtsam:pose3example-grid", "--method", "LM", "--p-max", "5", cwd=tmp_path)
     assert bad.returncode == 2 and "p_max: options of the staircase presets" in bad.stderr
+
+
+# ---------------------------------------------------------------- the installed `shonan` command
+SHONAN = str(Path(sys.executable).with_name("shonan"))
+
+
+def installed(*args, cwd, env=None):
+    return subprocess.run([SHONAN, *map(str, args)], capture_output=True, text=True,
+                          timeout=120, cwd=cwd, env=env)
+
+
+def test_help_explains_methods_and_options_without_rest_markup(tmp_path):
+    top = installed("--help", cwd=tmp_path)
+    assert top.returncode == 0 and "``" not in top.stdout and ":func:" not in top.stdout
+    assert "shonan solve INPUT" in top.stdout and "shonan datasets" in top.stdout
+    solve = installed("solve", "--help", cwd=tmp_path).stdout
+    for text in ("SL ", "starting low", "SA ", "S3 ", "SK ", "Karcher", "BD ", "RAveSS",
+                 "--seed", "random start", "--p-max", "highest staircase level",
+                 "--weights", "information matrix", "--duplicates", "first only",
+                 "--rtol", "--atol", "--time-limit", "--anchor", "--summary-json",
+                 "--rotations-csv", "exit status: 0 certified"):
+        assert text in solve, text
+    bench = installed("bench", "--help", cwd=tmp_path)
+    assert bench.returncode == 0
+    for suite in ("core", "factor", "averaging", "posegraph", "paper"):
+        assert f"  {suite} " in bench.stdout, suite
+
+
+def test_tolerances_time_limit_and_anchor_from_the_command_line(tmp_path):
+    run = installed("solve", "gtsam:pose3example-grid", "--rtol", "1e-3", "--atol", "1e-6",
+                    "--time-limit", "60", "--anchor", "3", "--rotations-csv", "R.csv",
+                    "--summary-json", "summary.json", "--quiet", cwd=tmp_path)
+    assert run.returncode == 0, run.stderr
+    import json
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["tolerance"] == pytest.approx(1e-3 * summary["cost"], rel=1e-6)
+    rows = (tmp_path / "R.csv").read_text().splitlines()
+    assert rows[0].startswith("key,r11") and rows[4].split(",")[0] == "3"
+    R3 = np.array(rows[4].split(",")[1:], dtype=float).reshape(3, 3)
+    np.testing.assert_allclose(R3, np.eye(3), atol=1e-12)
+    strict = installed("solve", "gtsam:pose3example-grid", "--rtol", "0", "--atol", "0",
+                       "--quiet", cwd=tmp_path)
+    assert strict.returncode == 1 and "certified optimum" not in strict.stdout
+
+
+def test_ignored_options_are_errors(tmp_path):
+    seed = installed("solve", "gtsam:pose3example-grid", "--seed", "3", cwd=tmp_path)
+    assert seed.returncode == 2 and "--seed seeds the random start only" in seed.stderr
+    low = installed("solve", "gtsam:pose3example-grid", "--p-max", "2", cwd=tmp_path)
+    assert low.returncode == 2 and "--p-max 2 is below d = 3" in low.stderr
+    suffix = installed("solve", "gtsam:pose3example-grid", "--summary-json", "x.csv",
+                       cwd=tmp_path)
+    assert suffix.returncode == 2 and "use a .json file" in suffix.stderr
+    ambiguous = installed("solve", "sphere2500", cwd=tmp_path)
+    assert ambiguous.returncode == 2 and "sesync:sphere2500" in ambiguous.stderr
+    assert "gtsam:sphere2500" in ambiguous.stderr and "Traceback" not in ambiguous.stderr
+
+
+def test_output_failure_after_the_solve_exits_3_in_one_line(tmp_path):
+    run = installed("solve", "gtsam:pose3example-grid", "--out", tmp_path / "no" / "x.g2o",
+                    "--quiet", cwd=tmp_path)
+    assert run.returncode == 3
+    assert run.stdout.startswith("SL: certified optimum")
+    assert run.stderr.count("\n") == 2 and "Traceback" not in run.stderr   # input line + error
+    assert "writing its output failed" in run.stderr and "No such file" in run.stderr
+    fake = tmp_path / "fake"
+    (fake / "matplotlib").mkdir(parents=True)
+    (fake / "matplotlib" / "__init__.py").write_text("raise ImportError('no matplotlib')\n")
+    env = {**os.environ, "PYTHONPATH": str(fake)}
+    plot = installed("solve", "gtsam:pose3example-grid", "--plot", "s.png", "--quiet",
+                     cwd=tmp_path, env=env)
+    assert plot.returncode == 3 and "Traceback" not in plot.stderr
+    assert "pip install matplotlib" in plot.stderr and "'.[plot]'" in plot.stderr
+    assert "shonan_gtsam[plot]" not in plot.stderr
+
+
+def test_plot_names_the_dataset(tmp_path):
+    run = installed("solve", "gtsam:pose3example-grid", "--plot", "s.png", "--quiet",
+                    cwd=tmp_path)
+    assert run.returncode == 0, run.stderr
+    assert (tmp_path / "s.png").stat().st_size > 0
+
+
+def test_progress_inside_a_level(monkeypatch, capsys):
+    """One line per LM iteration (throttled to PROGRESS_INTERVAL_S; 0 here)."""
+    from shonan_gtsam import cli
+    monkeypatch.setattr(cli, "PROGRESS_INTERVAL_S", 0.0)
+    assert cli.main(["solve", "gtsam:pose3example-grid", "--init", "random", "--seed",
+                     "1"]) == 0
+    lines = [line for line in capsys.readouterr().err.splitlines() if " LM it " in line]
+    assert len(lines) >= 3
+    assert re.match(r"  p=3 +LM it +1  f\(S\)=\S+  gain \S+  lambda \S+  \d+\.\d s", lines[0])
+    assert cli.main(["solve", "gtsam:pose3example-grid", "--quiet"]) == 0
+    assert " LM it " not in capsys.readouterr().err

@@ -166,3 +166,22 @@ def test_time_limit_stops_after_the_first_level():
                                                          rel=1e-9)
     assert limited.lower_bound < limited.cost
     assert limited.suboptimality > limited.tolerance
+
+
+def test_on_iteration_reports_every_lm_iteration():
+    """IterationRecord(p, iteration, cost, decrease, lam, seconds) after each accepted step:
+    the cost falls by ``decrease`` and the last one is the level's f(S)."""
+    import shonan_gtsam as sg
+    from conftest import bundled
+    records = []
+    result = sg.solve(bundled("pose3example-grid.txt"), method="SA", init="random", seed=2,
+                      on_iteration=records.append)
+    assert records and all(isinstance(r, sg.IterationRecord) for r in records)
+    assert {r.p for r in records} == {level.p for level in result.levels}
+    first_level = [r for r in records if r.p == result.levels[0].p]
+    for before, after in zip(first_level, first_level[1:]):
+        if after.iteration == before.iteration + 1:
+            assert after.cost == pytest.approx(before.cost - after.decrease, rel=1e-9)
+            assert after.seconds >= before.seconds
+    assert records[-1].cost == pytest.approx(result.levels[-1].cost, rel=1e-6)
+    assert all(r.decrease > 0 and r.lam > 0 for r in records)
