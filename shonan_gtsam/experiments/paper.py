@@ -1,6 +1,7 @@
 """The papers' experiments: published values, problems, protocols and success criteria.
 
-Shonan paper (Dellaert et al. 2020, ``../shared/papers/000_…``):
+Shonan paper (Dellaert, Rosen, Wu, Mahony, Carlone, "Shonan Rotation Averaging: Global
+Optimality by Surfing SO(p)^n", ECCV 2020):
 
 - Table 1 (Sec. 5.1): SA from a Haar-random point of SO(5)^n on the SLAM benchmarks,
   terminal level p, lambda_min at termination (>= -1e-4 required) and f_SDP.
@@ -20,12 +21,13 @@ Shonan paper (Dellaert et al. 2020, ``../shared/papers/000_…``):
   claims that SL is on par with or faster than SA (C.1). :func:`dataset_trials` runs that
   protocol on any graph at hand.
 
-RAveSS paper (Moreira et al. 2021, ``../shared/papers/001_…``):
+RAveSS paper (Moreira, Marques, Costeira, "Rotation Averaging in a Split Second: A Primal-Dual
+Method and a Closed-Form for Cycle Graphs", ICCV 2021):
 
 - Table 1: f* = -(3n + 2 sum tr(R~_ij R_j R_i^T)) at the optimum, kappa = 1, the first
   measurement per pair (:func:`ravess_problem`, :func:`ravess_objective`). The paper's
   garage and cubicle values come out when the measurements are built from the file's
-  quaternions as printed, without re-normalizing them (``../shared/datasets/README.md``).
+  quaternions as printed, without re-normalizing them.
 - Table 2: the closed-form C-RAveSS on cycle graphs (the Table 2 generator above), |lambda_0|
   at machine precision, and delta* = f(SA) - f(C-RAveSS) (orders of magnitude).
 """
