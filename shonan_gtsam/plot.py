@@ -135,13 +135,13 @@ def staircase_traces_figure(trials, path, title: str = "") -> Path:
             excess = [(c - trial.optimum) / abs(trial.optimum) for c in cost]
             top.plot(p, excess, "o-", color=f"C{k}", alpha=0.5, label=label)
             bottom.plot(p, lam, "o-", color=f"C{k}", alpha=0.5, label=label)
-    from matplotlib.ticker import MaxNLocator, SymmetricalLogLocator
-    for axis, threshold in ((top, 1e-8), (bottom, 1e-12)):
-        axis.set_yscale("symlog", linthresh=threshold)
-        axis.yaxis.set_major_locator(SymmetricalLogLocator(linthresh=threshold, base=1e4))
+    from matplotlib.ticker import MaxNLocator
+    for axis in (top, bottom):
+        _symlog_axis(axis, [y for line in axis.get_lines() for y in line.get_ydata()])
         axis.axhline(0.0, color="gray", linewidth=0.5)
     top.set_ylabel("(f(S) - f*) / f*")
-    top.legend()
+    top.legend(fontsize=7, ncol=len(methods), loc="lower center", bbox_to_anchor=(0.5, 1.0),
+               frameon=False)
     bottom.xaxis.set_major_locator(MaxNLocator(integer=True))
     bottom.set_xlabel("level p")
     bottom.set_ylabel("lambda_min(C)")
