@@ -92,10 +92,10 @@ def test_translations_given_optimal_rotations_are_a_good_pose_initialization():
     assert from_ours == pytest.approx(from_file, rel=1e-6)
 
 
-def test_cli_out_writes_poses_and_report(tmp_path):
+def test_cli_out_writes_poses_and_summary_json(tmp_path):
     out, report = tmp_path / "poses.g2o", tmp_path / "report.json"
     run = subprocess.run([sys.executable, "-m", "shonan_gtsam", "solve", "pose3example-grid",
-                          "--out", str(out), "--report", str(report), "--quiet"],
+                          "--out", str(out), "--summary-json", str(report), "--quiet"],
                          capture_output=True, text=True, timeout=120, cwd=tmp_path)
     assert run.returncode == 0, run.stderr
     _, values = gtsam.readG2o(str(out), True)
