@@ -1,0 +1,51 @@
+"""The package as a user first imports it: its subpackages, and the source tree."""
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_documented_subpackages_are_attributes_after_import(tmp_path):
+    code = ("import shonan_gtsam as sg; "
+            "print(sg.datasets.resolve, sg.synthetic.random_graph, sg.staircase.optimize_at, "
+            "sg.experiments.paper.summarize, sg.experiments.report.main, sg.so.basis, "
+            "sg.averaging.mean, sg.baselines.cycle.solve_cycle, sg.certificate.certify, "
+            "sg.io.read_pose_graph, sg.graph.rotation_kappa, sg.sesync.SESyncModel, "
+            "sg.initialization.spectral_init)")
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=120, cwd=tmp_path)
+    assert run.returncode == 0, run.stderr
+
+
+def test_import_from_the_repository_root_says_what_to_do():
+    """From the root, ``import shonan_gtsam`` finds the source tree first: without the
+    compiled extension there, the error says so (an editable install imports fine)."""
+    run = subprocess.run([sys.executable, "-c", "import shonan_gtsam"], capture_output=True,
+                         text=True, timeout=120, cwd=ROOT)
+    if run.returncode == 0:     # the source tree has its extension (pip install -e .)
+        return
+    last = run.stderr.strip().splitlines()[-1]
+    assert last.startswith("ImportError: shonan_gtsam was imported from ")
+    assert "without its compiled extension" in last and "pip install -e ." in last
+    assert "circular import" not in run.stderr
+
+
+@pytest.mark.slow
+def test_editable_install_imports_from_the_repository_root(tmp_path):
+    """``pip install -e .`` (scikit-build-core's editable mode) into a fresh environment: the
+    package then imports from the repository root too (minutes: a full C++ build)."""
+    venv = tmp_path / "venv"
+    subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True, timeout=300)
+    python = str(venv / "bin" / "python")
+    install = subprocess.run([python, "-m", "pip", "install", "-q", "-e", str(ROOT),
+                              f"--config-settings=build-dir={tmp_path / 'build'}"],
+                             capture_output=True, text=True, timeout=1800)
+    assert install.returncode == 0, install.stderr[-3000:]
+    run = subprocess.run([python, "-c", "import shonan_gtsam as sg; "
+                          "print(sg.solve('gtsam:toyExample').summary())"],
+                         capture_output=True, text=True, timeout=300, cwd=ROOT)
+    assert run.returncode == 0, run.stderr
+    assert run.stdout.startswith("SL: certified optimum")
