@@ -157,8 +157,15 @@ def test_from_graph_between_factors_and_noise_models():
         Problem.from_graph(graph)
     reduced = Problem.from_graph(graph, reduction="trace")
     assert reduced.weights[2] == pytest.approx(3 / (0.01 + 0.04 + 0.09))
+    # a rotation prior is a world-frame measurement: an edge from the virtual world key
     graph.add(gtsam.PriorFactorRot3(1, R, gtsam.noiseModel.Isotropic.Sigma(3, 0.1)))
-    with pytest.raises(ValueError, match="PriorFactorRot3"):
+    anchored = Problem.from_graph(graph, reduction="trace")
+    assert anchored.world == 5 and anchored.m == 4 and list(anchored.keys) == [1, 2, 3, 4, 5]
+    world, key = anchored.keys[anchored.edges[3]]
+    assert (world, key) == (5, 1) and anchored.weights[3] == pytest.approx(100.0)
+    np.testing.assert_allclose(anchored.rotations[3], R.matrix())
+    graph.add(gtsam.PriorFactorPoint3(1, np.zeros(3), gtsam.noiseModel.Isotropic.Sigma(3, 0.1)))
+    with pytest.raises(ValueError, match="PriorFactorPoint3"):
         Problem.from_graph(graph, reduction="trace")
 
 
