@@ -48,7 +48,7 @@ def test_quick_report_end_to_end(tmp_path):
     text = (tmp_path / "report.md").read_text()
     assert "Command: `shonan bench paper --quick --workers 2" in text and "2 Dask workers" in text
     # progress over the trials, Dask's own logging kept quiet
-    assert re.search(r"shonan bench paper: table2_trials 3/3 done, \d+ s", run.stderr)
+    assert re.search(r"shonan bench paper: table2_trials 6/6 done, \d+ s", run.stderr)
     assert "distributed." not in run.stderr, run.stderr
     if not os.environ.get("SHONAN_GTSAM_DATA"):   # said before the runs, with the sources
         assert "datasets not found locally" in run.stderr.splitlines()[0]
