@@ -26,8 +26,9 @@ def _check_compiled() -> None:
 
 _check_compiled()
 
-from . import (averaging, baselines, certificate, datasets, experiments, graph,  # noqa: E402
-               initialization, io, lm, rounding, sesync, so, staircase, synthetic)
+from . import (accuracy, averaging, baselines, certificate, datasets, experiments,  # noqa: E402
+               graph, initialization, io, lm, robust, rounding, sesync, so, staircase,
+               synthetic, viewgraph)
 from .factors import KarcherMeanPrior, ShonanFactor, build_graph  # noqa: E402
 from .methods import BASELINES, PRESETS, solve  # noqa: E402
 from .posegraph import PoseInitialization, initialize_poses, pose_initialization  # noqa: E402
@@ -36,6 +37,7 @@ from .result import IterationRecord, LevelRecord, Result, Status  # noqa: E402
 
 __all__ = ["Problem", "solve", "PRESETS", "BASELINES", "Result", "LevelRecord",
            "IterationRecord", "Status", "ShonanFactor", "KarcherMeanPrior", "build_graph",
-           "initialize_poses", "pose_initialization", "PoseInitialization", "averaging",
-           "baselines", "certificate", "datasets", "experiments", "graph", "initialization",
-           "io", "lm", "rounding", "sesync", "so", "staircase", "synthetic"]
+           "initialize_poses", "pose_initialization", "PoseInitialization", "accuracy",
+           "averaging", "baselines", "certificate", "datasets", "experiments", "graph",
+           "initialization", "io", "lm", "robust", "rounding", "sesync", "so", "staircase",
+           "synthetic", "viewgraph"]

@@ -83,3 +83,12 @@ def test_staircase_by_hand_example_with_its_seed_option(tmp_path):
                          capture_output=True, text=True, timeout=120, cwd=tmp_path)
     assert run.returncode == 0, run.stderr
     assert run.stdout.startswith("p = 3:") and "  certified: " in run.stdout
+
+
+def test_robust_sfm_example(tmp_path):
+    run = subprocess.run([sys.executable, str(EXAMPLES / "robust_sfm.py"), "--cameras", "40"],
+                         capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    assert run.returncode == 0, run.stderr
+    assert "irls-gm:" in run.stdout and "final inner problem: SL: certified optimum" in run.stdout
+    robust_line = next(l for l in run.stdout.splitlines() if l.startswith("robust"))
+    assert float(robust_line.split("median ")[1].split()[0]) < 1.0

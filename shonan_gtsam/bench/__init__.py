@@ -1,6 +1,8 @@
 """Benchmarks (not tests): ``shonan bench SUITE`` or ``python -m shonan_gtsam.bench SUITE``.
 
-SUITE is one of core (the default), factor, averaging, posegraph, and ``paper [...]``: the
+SUITE is one of core (the default), factor, averaging, posegraph, ``robust [...]`` (robust
+averaging with outliers against pytheia: :mod:`shonan_gtsam.bench.robust`, ``robust --help``)
+and ``paper [...]``: the
 papers' tables (both Table 2s, Shonan Table 1 and App. C, RAveSS Table 1) regenerated side by
 side with the published values and GTSAM (:mod:`shonan_gtsam.experiments.report`; ``paper --help`` for
 its options). ``--quick`` runs each suite on tiny inputs (a smoke test of a few seconds).
@@ -47,7 +49,7 @@ __all__ = ["main", "bench_core", "bench_factor", "bench_single_means", "bench_mu
            "bench_posegraph", "gtsam_fast", "gtsam_lm", "median_time", "odometry", "SUITES"]
 
 #: The suites, in ``--help`` order.
-SUITES = ["core", "factor", "averaging", "posegraph", "paper"]
+SUITES = ["core", "factor", "averaging", "posegraph", "robust", "paper"]
 
 DESCRIPTION = """\
 Benchmarks (not tests). SUITE is one of:
@@ -58,6 +60,8 @@ Benchmarks (not tests). SUITE is one of:
   averaging  Hartley et al.'s single and multiple rotation averaging methods against SL
   posegraph  GTSAM's LM on the SE-Sync 3D graphs from three initializations (needs the files:
              `shonan datasets` says which are missing and where to get them)
+  robust     robust averaging with outliers against pytheia
+             (`shonan bench robust --help` for its options)
   paper      the papers' tables beside the published values and GTSAM
              (`shonan bench paper --help` for its options)
 
@@ -69,6 +73,10 @@ def main(argv=None) -> None:
     if argv[:1] == ["paper"]:
         from ..experiments.report import main as report_main
         report_main(argv[1:])
+        return
+    if argv[:1] == ["robust"]:
+        from .robust import main as robust_main
+        robust_main(argv[1:])
         return
     parser = argparse.ArgumentParser(prog="shonan bench", description=DESCRIPTION,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
