@@ -100,6 +100,7 @@ def _print_datasets(data_dir) -> int:
     then each entry's source URL and SHA-256."""
     rows = _datasets.available(data_dir=data_dir)
     table = [("name", "d", "n", "m", "local file")]
+    rows = [(_datasets.short_name(name), entry, path) for name, entry, path in rows]
     for name, entry, path in rows:
         table.append((name, _count(entry["d"]), _count(entry["n"]), _count(entry["m"]),
                       str(path) if path else "missing"))

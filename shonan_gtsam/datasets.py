@@ -114,11 +114,21 @@ def collection(entry: dict) -> str | None:
 
 
 def qualified_name(name: str) -> str:
-    """``collection:name`` of a registry name (unchanged when it has no collection or is
-    qualified already); unambiguous for :func:`load`."""
-    entry = _registry()[name]
-    group = collection(entry)
+    """``collection:name`` of a registry name, unambiguous for :func:`load` (unchanged when
+    it is qualified already, has no collection or is not in the registry)."""
+    entry = _registry().get(name)
+    group = None if entry is None else collection(entry)
     return name if ":" in name or group is None else f"{group}:{name}"
+
+
+def short_name(name: str) -> str:
+    """The shortest name that :func:`load` resolves to registry entry ``name``: the bare
+    name, or the qualified one where the bare name is ambiguous (``sesync:sphere2500``)."""
+    bare = name.split(":", 1)[-1]
+    try:
+        return bare if _entry(bare)[0] == name else qualified_name(name)
+    except AmbiguousNameError:
+        return qualified_name(name)
 
 
 def _entry(name: str) -> tuple[str, dict]:

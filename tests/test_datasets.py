@@ -229,6 +229,9 @@ def test_bare_sphere2500_is_ambiguous_and_qualified_names_are_not(monkeypatch, i
     assert datasets.resolve("sesync:sphere2500").name == "sphere2500.g2o"
     assert datasets.qualified_name("sphere2500") == "sesync:sphere2500"
     assert datasets.qualified_name("gtsam:Klaus3") == "gtsam:Klaus3"
+    assert datasets.qualified_name("rim") == "rim"    # not in the registry: load says so
+    with pytest.raises(FileNotFoundError, match="neither an existing file nor a dataset"):
+        datasets.load(datasets.qualified_name("rim"), download=False)
     assert datasets.resolve("Klaus3") == Path(gtsam.findExampleDataFile("Klaus3.g2o"))
     with pytest.raises(FileNotFoundError, match="did you mean"):
         datasets.load("sesync:sphere2050", download=False)
@@ -359,3 +362,6 @@ def test_cli_datasets_lists_the_registry(tmp_path):
     sources = "\n".join(lines[len(table):])
     assert entry["source"] in sources and entry["sha256"] in sources
     assert "gtsam's bundled sphere2500.txt" in sources
+    names = [line.split()[0] for line in table[1:]]   # names that `shonan solve` accepts
+    assert "sesync:sphere2500" in names and "gtsam:sphere2500" in names
+    assert "sphere2500" not in names and "Klaus3" in names
