@@ -1,13 +1,14 @@
 """The papers' experiments: published values, problems, protocols and success criteria.
 
-Shonan paper (Dellaert et al. 2020, ``../shared/papers/000_…``):
+Shonan paper (Dellaert, Rosen, Wu, Mahony, Carlone, "Shonan Rotation Averaging: Global
+Optimality by Surfing SO(p)^n", ECCV 2020):
 
 - Table 1 (Sec. 5.1): SA from a Haar-random point of SO(5)^n on the SLAM benchmarks,
   terminal level p, lambda_min at termination (>= -1e-4 required) and f_SDP.
   :func:`table1_problem` reads a file as the paper's GTSAM code did (every measurement kept,
   kappa = 1/sigma^2 on isotropic rotation noise and kappa = 1 elsewhere, see
   :meth:`Problem.from_pose_graph`), and f_SDP is GTSAM's cost 0.5 sum kappa ||.||^2, i.e.
-  ``Problem.gtsam_cost`` of ours: smallGrid3D (the only graph whose published f_SDP is a
+  ``Problem.gtsam_error_from_cost`` of ours: smallGrid3D (the only graph whose published f_SDP is a
   certified optimum) gives 484.976, printed 4.850e2.
 - Table 2 (Sec. 5.2): cycle graphs, n poses on a circular trajectory, measurements perturbed
   by random-axis rotations with angles ~ N(0, sigma^2)
@@ -20,12 +21,13 @@ Shonan paper (Dellaert et al. 2020, ``../shared/papers/000_…``):
   claims that SL is on par with or faster than SA (C.1). :func:`dataset_trials` runs that
   protocol on any graph at hand.
 
-RAveSS paper (Moreira et al. 2021, ``../shared/papers/001_…``):
+RAveSS paper (Moreira, Marques, Costeira, "Rotation Averaging in a Split Second: A Primal-Dual
+Method and a Closed-Form for Cycle Graphs", ICCV 2021):
 
 - Table 1: f* = -(3n + 2 sum tr(R~_ij R_j R_i^T)) at the optimum, kappa = 1, the first
   measurement per pair (:func:`ravess_problem`, :func:`ravess_objective`). The paper's
   garage and cubicle values come out when the measurements are built from the file's
-  quaternions as printed, without re-normalizing them (``../shared/datasets/README.md``).
+  quaternions as printed, without re-normalizing them.
 - Table 2: the closed-form C-RAveSS on cycle graphs (the Table 2 generator above), |lambda_0|
   at machine precision, and delta* = f(SA) - f(C-RAveSS) (orders of magnitude).
 """
@@ -346,7 +348,7 @@ def ravess_objective(problem: Problem, R: np.ndarray, norms: np.ndarray | None =
     With ``norms`` the measurement of each edge is the matrix the quaternion formula gives for
     the quaternion as printed, q = s q^ with s = |q|: M = (1 - s^2) I + s^2 R(q^) (each entry
     of the formula is quadratic in q and equals the identity's at q = 0); without, the
-    re-normalized rotation R(q^), where f equals ``problem.ravess_value(problem.cost(R))``.
+    re-normalized rotation R(q^), where f equals ``problem.ravess_objective_from_cost(problem.cost(R))``.
     """
     i, j = problem.edges.T
     measured = problem.rotations
@@ -434,10 +436,10 @@ def run_trial(n: int, sigma: float, seed: int, methods, *, time_limit: float = 6
 def run_trials(configs, methods, *, time_limit: float = 60.0, map=map) -> list[Trial]:
     """All trials of ``configs`` (iterable of (n, sigma, seed)); ``map`` may be a parallel
     map (e.g. a Dask client's), each call being independent and seeded."""
-    def one(config):
+    def table2_trials(config):
         n, sigma, seed = config
         return run_trial(n, sigma, seed, methods, time_limit=time_limit)
-    return [trial for trials in map(one, list(configs)) for trial in trials]
+    return [trial for trials in map(table2_trials, list(configs)) for trial in trials]
 
 
 def dataset_trials(name: str, problem: Problem, seeds, methods, *, optimum: float,
@@ -445,11 +447,11 @@ def dataset_trials(name: str, problem: Problem, seeds, methods, *, optimum: floa
     """App. C's protocol on one graph: each method from each seeded random start (Haar at
     p_min for the staircase presets, :func:`random_start` for LM, BD and GTSAM), against
     the certified optimal cost ``optimum``; ``map`` as in :func:`run_trials`."""
-    def one(seed):
+    def appendix_c_trials(seed):
         start = random_start(problem.n, seed)
         return [run_method(problem, method, start, seed, optimum, time_limit=time_limit,
                            n=problem.n, sigma=None, dataset=name) for method in methods]
-    return [trial for trials in map(one, list(seeds)) for trial in trials]
+    return [trial for trials in map(appendix_c_trials, list(seeds)) for trial in trials]
 
 
 def summarize(trials: list[Trial]) -> list[dict]:
