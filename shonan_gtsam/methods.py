@@ -113,8 +113,11 @@ def solve(problem, *, method: str = "SL", init=None, seed: int | None = None,
                          f"{list(PRESETS) + list(BASELINES)}")
     count, labels = problem.components()
     if count > 1:
-        return _solve_components(problem, labels, count, R0, solve_one, method, rtol, atol)
-    return solve_one(problem, R0)
+        result = _solve_components(problem, labels, count, R0, solve_one, method, rtol, atol)
+    else:
+        result = solve_one(problem, R0)
+    result.projection = problem.projection
+    return result
 
 
 def _staircase_options(problem: Problem, preset: dict, *, rtol, atol, time_limit,

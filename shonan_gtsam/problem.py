@@ -28,12 +28,15 @@ class Problem:
     rotations : (m, d, d) measured R_ij ~ R_i^T R_j.
     weights : (m,) positive kappa_ij.
     keys : (n,) the user's key for each index (gtsam keys, g2o ids, ...).
+    projection : largest ||P(R_ij) - R_ij||_F over the measurements as given, P the nearest
+        rotation, which replaced them (:meth:`from_arrays`); 0 for exact rotations.
     """
 
     edges: np.ndarray
     rotations: np.ndarray
     weights: np.ndarray
     keys: np.ndarray
+    projection: float = 0.0
 
     @property
     def n(self) -> int:
@@ -49,41 +52,54 @@ class Problem:
 
     # ------------------------------------------------------------------ construction
     @classmethod
-    def from_arrays(cls, edges, rotations, weights=None, *, keys=None) -> "Problem":
+    def from_arrays(cls, edges, rotations, weights=None, *, keys=None,
+                    project: bool = False) -> "Problem":
         """Build from the user's keys: ``edges`` (m, 2) of keys, ``rotations`` (m, d, d).
 
         ``keys`` lists every key (isolated ones included) and fixes the index order; by
-        default it is the sorted set of keys in ``edges``. Raises ``ValueError`` on NaN/inf,
-        non-rotations, non-positive weights, self-loops, unknown keys or an empty problem.
+        default it is the sorted set of keys in ``edges``. Keys must fit a signed 64-bit
+        integer. Raises ``ValueError`` on NaN/inf, non-rotations, non-positive weights,
+        self-loops, unknown keys or an empty problem.
+
+        Every measurement is replaced by its nearest rotation (:func:`so.project_to_rotations`)
+        and the largest Frobenius correction is kept in :attr:`projection`: the relaxation's
+        bound tr(L Z) equals the cost f only when every R_ij is in SO(d) (for other matrices
+        f = tr(L R^T R) + sum kappa (||R_ij||_F^2 - d), docs/conventions.md), so projecting
+        is what lets a certificate speak of the cost reported. Without ``project`` only
+        matrices within :data:`ROTATION_TOLERANCE` of a rotation (R^T R = I, det R = 1) are
+        accepted; ``project=True`` accepts any finite matrix of positive determinant.
         """
         edges = np.asarray(edges)
         rotations = np.asarray(rotations, dtype=float)
         if edges.ndim != 2 or edges.shape[1] != 2 or len(edges) == 0:
             raise ValueError(f"edges must be a non-empty (m, 2) array, got shape {edges.shape}")
         if not np.issubdtype(edges.dtype, np.integer):
-            raise ValueError("edges must hold integer keys")
+            raise ValueError(f"edges must hold integer keys, got dtype {edges.dtype}")
         m = len(edges)
         if rotations.ndim != 3 or rotations.shape[0] != m or rotations.shape[1] != rotations.shape[2]:
             raise ValueError(f"rotations must be ({m}, d, d), got shape {rotations.shape}")
         if rotations.shape[1] < 2:
             raise ValueError("rotations must be at least 2x2")
-        bad = so.rotation_errors(rotations, ROTATION_TOLERANCE)
-        if len(bad):
-            raise ValueError(f"measurement {bad[0]} (edge {tuple(edges[bad[0]])}) is not a "
-                             f"rotation (NaN/inf, R^T R != I or det != 1 beyond "
-                             f"{ROTATION_TOLERANCE})")
+        rotations, correction = _measured_rotations(rotations, edges, project)
         weights = np.ones(m) if weights is None else np.asarray(weights, dtype=float)
         if weights.shape != (m,):
             raise ValueError(f"weights must have shape ({m},), got {weights.shape}")
         invalid = np.flatnonzero(~np.isfinite(weights) | (weights <= 0))
         if len(invalid):
             k = invalid[0]
-            raise ValueError(f"weight {weights[k]} of edge {tuple(edges[k])} must be finite "
-                             "and positive")
+            raise ValueError(f"weight {float(weights[k])} of edge {_pair(edges[k])} must be "
+                             "finite and positive")
         loops = np.flatnonzero(edges[:, 0] == edges[:, 1])
         if len(loops):
-            raise ValueError(f"edge {loops[0]} is a self-loop on key {edges[loops[0], 0]}")
+            raise ValueError(f"edge {int(loops[0])} is a self-loop on key "
+                             f"{int(edges[loops[0], 0])}")
         keys = np.unique(edges) if keys is None else np.asarray(keys)
+        if keys.ndim != 1 or len(keys) == 0 or not np.issubdtype(keys.dtype, np.integer):
+            raise ValueError(f"keys must be a non-empty 1-D array of integers, got shape {keys.shape} "
+                             f"and dtype {keys.dtype}")
+        _check_int64(edges, "edge key")
+        _check_int64(keys, "key")
+        edges, keys = edges.astype(np.int64), keys.astype(np.int64)
         if len(np.unique(keys)) != len(keys):
             raise ValueError("keys must be distinct")
         order = np.argsort(keys, kind="stable")
@@ -92,9 +108,9 @@ class Problem:
         unknown = keys[order][pos] != edges
         if unknown.any():
             row, col = np.argwhere(unknown)[0]
-            raise ValueError(f"edge {row} refers to key {edges[row, col]}, not in keys")
+            raise ValueError(f"edge {int(row)} refers to key {int(edges[row, col])}, not in keys")
         index = order[pos].astype(np.int64)
-        return cls(index, rotations, weights, keys.astype(np.int64))
+        return cls(index, rotations, weights, keys, correction)
 
     @classmethod
     def from_g2o(cls, path, *, weights: str = "information", duplicates: str = "keep") -> "Problem":
@@ -193,7 +209,45 @@ class Problem:
         remap = np.full(self.n, -1)
         remap[indices] = np.arange(len(indices))
         return Problem(remap[self.edges[keep]], self.rotations[keep], self.weights[keep],
-                       self.keys[indices])
+                       self.keys[indices], self.projection)
+
+
+def _measured_rotations(rotations: np.ndarray, edges: np.ndarray, project: bool):
+    """(nearest rotations, largest Frobenius correction) of measured (m, d, d) matrices,
+    which must be rotations within ROTATION_TOLERANCE unless ``project``."""
+    if project:
+        finite = np.isfinite(rotations).all(axis=(1, 2))
+        with np.errstate(invalid="ignore"):
+            positive = np.linalg.det(np.where(finite[:, None, None], rotations, 0.0)) > 0
+        bad = np.flatnonzero(~finite | ~positive)
+        reason = "NaN/inf or det <= 0, so it has no nearest rotation"
+    else:
+        bad = so.rotation_errors(rotations, ROTATION_TOLERANCE)
+        reason = (f"NaN/inf, R^T R != I or det != 1 beyond {ROTATION_TOLERANCE}; pass "
+                  "project=True, or so.project_to_rotations, to use the nearest rotations")
+    if len(bad):
+        k = int(bad[0])
+        raise ValueError(f"measurement {k} (edge {_pair(edges[k])}) is not a rotation "
+                         f"({reason})")
+    projected = so.project_to_rotations(rotations)
+    if not np.isfinite(projected).all():
+        k = int(np.flatnonzero(~np.isfinite(projected).all(axis=(1, 2)))[0])
+        raise ValueError(f"measurement {k} (edge {_pair(edges[k])}): its nearest rotation "
+                         "is not finite (entries too large)")
+    correction = float(np.linalg.norm(projected - rotations, axis=(1, 2)).max())
+    return projected, correction
+
+
+def _pair(edge) -> str:
+    """An edge's keys as plain integers, "(a, b)"."""
+    return f"({int(edge[0])}, {int(edge[1])})"
+
+
+def _check_int64(keys: np.ndarray, what: str) -> None:
+    """Raise if unsigned keys do not fit int64 (numpy would wrap them to negative)."""
+    if keys.size and keys.dtype.kind == "u" and keys.max() > np.iinfo(np.int64).max:
+        raise ValueError(f"{what} {int(keys.max())} exceeds 2^63 - 1: keys are stored as "
+                         "signed 64-bit integers")
 
 
 #: Relative spread below which the rotation variances of an edge count as equal

@@ -60,6 +60,8 @@ class Result:
     timings: dict = field(default_factory=dict)
     components: list["Result"] = field(default_factory=list)   # per connected component
     isolated_keys: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    #: Largest Frobenius correction of a measurement projected to SO(d) (Problem.projection).
+    projection: float = 0.0
 
     @property
     def suboptimality(self) -> float:
@@ -83,7 +85,9 @@ class Result:
         return rotations_to_values(self.keys[solved], self.rotations[solved])
 
     def summary(self) -> str:
+        projected = (f"; measurements projected to SO(d), largest correction "
+                     f"{self.projection:.3g}" if self.projection > 0 else "")
         return (f"{self.method}: {self.status.value}; f = {self.cost:.9g}, bound "
                 f"{self.suboptimality:.3g} ({self.relative_suboptimality:.3g} relative), "
                 f"lambda_min = {self.lambda_min:.3g}, p = {self.p}, "
-                f"{self.timings.get('total', float('nan')):.3f} s")
+                f"{self.timings.get('total', float('nan')):.3f} s{projected}")

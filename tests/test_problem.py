@@ -205,3 +205,75 @@ def test_reader_accepts_utf8_bom(tmp_path):
     path.write_bytes(b"\xef\xbb\xbfVERTEX_SE2 0 0 0 0\nVERTEX_SE2 1 1 0 0\n"
                      b"EDGE_SE2 0 1 1 0 0.1 1 0 0 1 0 1\n")
     assert read_pose_graph(path).edges.tolist() == [[0, 1]]
+
+
+def _almost_rotations(n=12, d=3, scale=1 - 3e-7, seed=0):
+    """A complete graph whose measurements are exact rotations scaled by ``scale`` (within
+    ROTATION_TOLERANCE of SO(d)), and the truth."""
+    rng = np.random.default_rng(seed)
+    truth = so.random_rotations(n, d, rng)
+    i, j = np.triu_indices(n, 1)
+    R = np.swapaxes(truth[i], 1, 2) @ truth[j] * scale
+    return np.stack([i, j], axis=1), R, truth
+
+
+@pytest.mark.parametrize("method", ["SL", "LM", "chordal-linear", "BD"])
+def test_almost_rotations_are_projected_and_the_bound_holds(method):
+    """Issue 17.1: measurements (1 - 3e-7) R gave lower bounds 3.4e-4 above an attained cost
+    5e-11. They are projected at the boundary, the correction is reported, and the bound
+    and cost agree with the SDP oracle (which includes c = sum kappa (||R_ij||^2 - d))."""
+    from sdp_oracle import sdp_optimum
+    from shonan_gtsam import solve
+
+    edges, R, truth = _almost_rotations()
+    problem = Problem.from_arrays(edges, R)
+    assert problem.projection == pytest.approx(3e-7 * np.sqrt(3), rel=1e-3)
+    assert len(so.rotation_errors(problem.rotations, 1e-14)) == 0
+    result = solve(problem, method=method)
+    assert result.projection == problem.projection
+    assert "largest correction 5.2e-07" in result.summary()
+    assert result.lower_bound <= problem.cost(truth) + 1e-12
+    oracle = sdp_optimum(problem)
+    assert result.lower_bound <= oracle.primal + oracle.accuracy
+    assert result.cost - oracle.dual <= result.suboptimality + oracle.accuracy
+
+
+def test_from_graph_projects_scaled_rot3():
+    """Issue 17.1 through from_graph: a Rot3 built from a scaled matrix."""
+    edges, R, truth = _almost_rotations(n=6)
+    graph = gtsam.NonlinearFactorGraph()
+    model = gtsam.noiseModel.Isotropic.Sigma(3, 1.0)
+    for (i, j), Rij in zip(edges, R):
+        graph.add(gtsam.BetweenFactorRot3(int(i), int(j), gtsam.Rot3(Rij), model))
+    problem = Problem.from_graph(graph)
+    assert problem.projection > 1e-7
+    assert len(so.rotation_errors(problem.rotations, 1e-14)) == 0
+    assert problem.cost(truth) < 1e-25
+
+
+def test_project_option_and_plain_messages():
+    """Issue 13.13: no numpy reprs in messages; they say how to project, and project=True
+    takes any finite matrix of positive determinant."""
+    edges, R, truth = _almost_rotations(n=4, scale=1 + 1e-3)
+    with pytest.raises(ValueError, match=r"edge \(0, 1\)\) .*project=True") as error:
+        Problem.from_arrays(edges, R)
+    assert "np." not in str(error.value)
+    problem = Problem.from_arrays(edges, R, project=True)
+    assert problem.projection == pytest.approx(1e-3 * np.sqrt(3), rel=1e-3)
+    np.testing.assert_allclose(problem.rotations, R / (1 + 1e-3), atol=1e-12)
+    flipped = R.copy()
+    flipped[2] *= -1
+    with pytest.raises(ValueError, match=r"measurement 2 \(edge \(0, 3\)\).*det <= 0"):
+        Problem.from_arrays(edges, flipped, project=True)
+    with pytest.raises(ValueError, match=r"weight -1.0 of edge \(0, 1\)"):
+        Problem.from_arrays(edges, R, -np.ones(len(edges)), project=True)
+
+
+def test_unsigned_keys_beyond_int64_are_rejected():
+    """Issue 17.5: uint64 keys >= 2^63 wrapped to negative int64 silently."""
+    R = so.random_rotations(1, 3, np.random.default_rng(0))
+    big = np.array([[1, 2**63 + 5]], dtype=np.uint64)
+    with pytest.raises(ValueError, match="9223372036854775813 exceeds 2\\^63 - 1"):
+        Problem.from_arrays(big, R)
+    fits = np.array([[1, 2**63 - 1]], dtype=np.uint64)
+    assert Problem.from_arrays(fits, R).keys[1] == 2**63 - 1
