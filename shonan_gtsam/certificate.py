@@ -32,7 +32,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from . import _core
+from . import _core, so
 from .problem import Problem
 from .result import LevelRecord, Result, Status
 
@@ -194,8 +194,15 @@ def certify(problem: Problem, S: np.ndarray, *, slack: float, L: sp.spmatrix | N
                        seconds=time.perf_counter() - start)
 
 
+def check_tolerances(rtol: float, atol: float) -> None:
+    """Raise ``ValueError`` unless rtol and atol are finite and >= 0."""
+    if not (np.isfinite(rtol) and np.isfinite(atol) and rtol >= 0 and atol >= 0):
+        raise ValueError(f"rtol and atol must be finite and >= 0, got rtol={rtol}, atol={atol}")
+
+
 def tolerance(problem: Problem, cost: float, rtol: float, atol: float) -> float:
     """Absolute suboptimality tolerance max(rtol |f|, atol sum(kappa))."""
+    check_tolerances(rtol, atol)
     return max(rtol * abs(cost), atol * float(problem.weights.sum()))
 
 
@@ -214,6 +221,7 @@ def certify_rotations(problem: Problem, R: np.ndarray, method: str, *, rtol: flo
     the certificate of S = R (level p = d), bound f(R) - [tr(Lambda) + d n min(0, lambda)],
     and the same tolerance, so that every method's result compares side by side."""
     start = time.perf_counter()
+    R = so.check_rotations(R, (problem.n, problem.d, problem.d), "rotations")
     cost = problem.cost(R)
     tol = tolerance(problem, cost, rtol, atol)
     certificate = certify(problem, R, slack=0.25 * tol)

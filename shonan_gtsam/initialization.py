@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import so
-from .certificate import proven_lower_eigenvalue, shift_invert_eigs
+from .certificate import proven_shift, shift_invert_eigs
 from .problem import Problem
 from .rounding import round_solution
 
@@ -21,21 +21,44 @@ def spectral_init(problem: Problem) -> np.ndarray:
     With Y (dn x d) those eigenvectors, Y Y^T is the best rank-d approximation of the
     relaxation's solution in the noiseless limit (L R^T = 0 there), so the blocks
     S_i = Y_i^T form a point of R^{d x d n} that Shonan Algorithm 1 rounds to SO(d)^n. The
-    eigenvectors come from shift-invert Lanczos around a small negative shift that the
-    LDL^T of L - sigma I proves is below the spectrum.
+    eigenvectors come from :func:`lowest_eigenpairs`.
     """
     d, n = problem.d, problem.n
     Y = lowest_eigenvectors(problem.laplacian(), d).reshape(n, d, d)  # rows d i .. d i + d
     return round_solution(np.swapaxes(Y, 1, 2))  # S_i = Y_i^T, shape (n, d, d)
 
 
+#: Largest matrix order for which the eigensolvers fall back to a dense ``eigh`` (about
+#: 72 MB and a few seconds at 3000) when shift-invert Lanczos returns too few vectors.
+DENSE_EIGEN_LIMIT = 3000
+
+
 def lowest_eigenvectors(A, k: int) -> np.ndarray:
     """The k eigenvectors (columns) of the smallest eigenvalues of a sparse positive
-    semidefinite A, by shift-invert Lanczos around a small negative shift that the LDL^T of
-    A - sigma I proves is below the spectrum."""
-    sigma = -1e-6 * float(A.diagonal().mean())
-    factor, _ = proven_lower_eigenvalue(A, sigma)
-    if factor is None:  # unreachable for a PSD matrix; kept as a clear error
-        raise FloatingPointError("matrix is not positive semidefinite")
-    _, vectors, _ = shift_invert_eigs(A, factor, sigma, k)
-    return vectors
+    semidefinite A (see :func:`lowest_eigenpairs`)."""
+    return lowest_eigenpairs(A, k)[1]
+
+
+def lowest_eigenpairs(A, k: int, *, seed: int = 0):
+    """(values, vectors, converged): the k smallest eigenpairs of a sparse symmetric A.
+
+    Shift-invert Lanczos around a shift that the LDL^T of A - sigma I proves is below the
+    spectrum (from sigma = -1e-6 mean(diag A)). Weights spanning many decades can make
+    (A - sigma I)^-1 too ill-conditioned for Lanczos to return k vectors; then a dense
+    ``eigh`` gives them up to order :data:`DENSE_EIGEN_LIMIT`, and larger matrices raise
+    ``FloatingPointError`` saying so.
+    """
+    sigma, factor, _, _ = proven_shift(A, -1e-6 * (float(A.diagonal().mean()) or 1.0))
+    values, vectors, converged = shift_invert_eigs(A, factor, sigma, k, seed=seed)
+    if vectors.shape[1] == k:
+        return values, vectors, converged
+    N = A.shape[0]
+    if N <= DENSE_EIGEN_LIMIT:
+        values, vectors = np.linalg.eigh(A.toarray())
+        return values[:k], vectors[:, :k], True
+    diagonal = A.diagonal()
+    raise FloatingPointError(
+        f"shift-invert Lanczos returned {vectors.shape[1]} of the {k} lowest eigenvectors of "
+        f"a {N} x {N} matrix (diagonal from {diagonal.min():.3g} to {diagonal.max():.3g}: "
+        f"weights spanning many decades make it ill-conditioned), and it is above the dense "
+        f"fallback's limit {DENSE_EIGEN_LIMIT}; rescale or drop the weakest measurements")

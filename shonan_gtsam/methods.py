@@ -22,7 +22,7 @@ from .baselines.primal_dual import solve_primal_dual
 from .initialization import random_init, spectral_init
 from .problem import Problem
 from .result import Result, Status
-from .certificate import tolerance
+from .certificate import check_tolerances, tolerance
 from .staircase import StaircaseOptions, run
 
 #: method -> staircase options; p_min None means d. SA starts at p = 5, SL at p = d
@@ -85,6 +85,7 @@ def solve(problem, *, method: str = "SL", init=None, seed: int | None = None,
         and certificate, in ``Result.components``); isolated keys get NaN rotations and are
         listed in ``Result.isolated_keys``.
     """
+    check_tolerances(rtol, atol)
     if isinstance(problem, gtsam.NonlinearFactorGraph):
         problem = Problem.from_graph(problem)
     R0 = _initial_rotations(problem, init)
@@ -178,12 +179,7 @@ def _initial_rotations(problem: Problem, init):
         if missing:
             raise ValueError(f"initial Values lack keys {missing[:5]}")
         return np.array([get(int(k)).matrix() for k in problem.keys])
-    R0 = np.asarray(init, dtype=float)
-    if R0.shape != (problem.n, problem.d, problem.d):
-        raise ValueError(f"initial rotations must have shape {(problem.n, problem.d, problem.d)}")
-    if len(so.rotation_errors(R0, 1e-6)):
-        raise ValueError("initial rotations must be rotation matrices")
-    return R0
+    return so.check_rotations(init, (problem.n, problem.d, problem.d), "initial rotations")
 
 
 def _initial_point(problem: Problem, R0, init, p: int, rng) -> np.ndarray:

@@ -13,9 +13,11 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
 from . import io, so
+from .so import ROTATION_TOLERANCE
 
-#: Tolerance on R^T R = I and det R = 1 for measured rotations.
-ROTATION_TOLERANCE = 1e-6
+#: Weights accepted: costs, Laplacians and their sums over any number of edges stay finite
+#: and far from underflow (1e308 or 5e-324 would overflow or vanish in sum kappa 2d).
+WEIGHT_RANGE = (1e-150, 1e150)
 
 
 @dataclass(frozen=True, eq=False)
@@ -58,7 +60,7 @@ class Problem:
 
         ``keys`` lists every key (isolated ones included) and fixes the index order; by
         default it is the sorted set of keys in ``edges``. Keys must fit a signed 64-bit
-        integer. Raises ``ValueError`` on NaN/inf, non-rotations, non-positive weights,
+        integer. Raises ``ValueError`` on NaN/inf, non-rotations, weights outside :data:`WEIGHT_RANGE`,
         self-loops, unknown keys or an empty problem.
 
         Every measurement is replaced by its nearest rotation (:func:`so.project_to_rotations`)
@@ -84,11 +86,13 @@ class Problem:
         weights = np.ones(m) if weights is None else np.asarray(weights, dtype=float)
         if weights.shape != (m,):
             raise ValueError(f"weights must have shape ({m},), got {weights.shape}")
-        invalid = np.flatnonzero(~np.isfinite(weights) | (weights <= 0))
+        low, high = WEIGHT_RANGE
+        invalid = np.flatnonzero(~(weights >= low) | ~(weights <= high))
         if len(invalid):
             k = invalid[0]
             raise ValueError(f"weight {float(weights[k])} of edge {_pair(edges[k])} must be "
-                             "finite and positive")
+                             f"finite, positive and in [{low:g}, {high:g}] (the solution "
+                             "does not change when all weights are scaled by one factor)")
         loops = np.flatnonzero(edges[:, 0] == edges[:, 1])
         if len(loops):
             raise ValueError(f"edge {int(loops[0])} is a self-loop on key "

@@ -12,6 +12,9 @@ import numpy as np
 
 from . import _core
 
+#: Tolerance on R^T R = I and det R = 1 for rotations given by the user.
+ROTATION_TOLERANCE = 1e-6
+
 
 def dim(p: int) -> int:
     """Dimension p(p-1)/2 of SO(p)."""
@@ -73,3 +76,17 @@ def rotation_errors(R: np.ndarray, tol: float) -> np.ndarray:
         ortho = np.abs(np.swapaxes(R, -1, -2) @ R - np.eye(d)).max(axis=(-1, -2))
         det = np.linalg.det(R)
     return np.flatnonzero(~np.isfinite(ortho) | (ortho > tol) | (np.abs(det - 1.0) > tol))
+
+
+def check_rotations(R, shape: tuple, name: str) -> np.ndarray:
+    """R as a float array of the given shape whose blocks are rotations within
+    ROTATION_TOLERANCE, else ``ValueError`` naming the first bad block."""
+    R = np.asarray(R, dtype=float)
+    if R.shape != tuple(shape):
+        raise ValueError(f"{name} must have shape {tuple(shape)}, got {R.shape}")
+    bad = rotation_errors(R, ROTATION_TOLERANCE)
+    if len(bad):
+        raise ValueError(f"{name}[{int(bad[0])}] is not a rotation (NaN/inf, R^T R != I or "
+                         f"det != 1 beyond {ROTATION_TOLERANCE}); so.project_to_rotations "
+                         "gives the nearest rotations")
+    return R

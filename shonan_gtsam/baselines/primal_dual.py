@@ -24,7 +24,8 @@ import time
 import numpy as np
 
 from .. import so
-from ..certificate import certificate_matrix, lambda_blocks, proven_shift, shift_invert_eigs
+from ..certificate import certificate_matrix, lambda_blocks
+from ..initialization import lowest_eigenpairs
 from ..problem import Problem
 from ..result import Status
 from ..certificate import certify_rotations
@@ -33,14 +34,17 @@ from ..certificate import certify_rotations
 def primal_step(M, d: int, n: int, seed: int = 0):
     """Eq. 12-13: (rotations (n, d, d) in our convention, the d lowest eigenvalues,
     converged)."""
-    scale = float(M.diagonal().mean()) or 1.0
-    sigma, factor, _, _ = proven_shift(M, -1e-6 * scale)        # the paper's sigma = -1e-6
-    values, vectors, converged = shift_invert_eigs(M, factor, sigma, d, seed=seed)
-    if len(values) < d:
-        return None, np.full(d, np.nan), False
+    values, vectors, converged = lowest_eigenpairs(M, d, seed=seed)  # the paper's sigma = -1e-6
     X = vectors.reshape(n, d, d)                                 # blocks X_i = R'_i
-    X = X @ np.linalg.inv(X[0])                                  # anchor: X X_1^{-1}
+    X = X @ np.linalg.inv(X[_anchor(X)])                         # anchor: X X_1^{-1}
     return so.project_to_rotations(np.swapaxes(X, 1, 2)), values, converged
+
+
+def _anchor(X: np.ndarray) -> int:
+    """The block of the gauge anchor: X_1 as in the paper, unless it is (numerically)
+    singular, as small-weight nodes' blocks can be; then the best-conditioned block."""
+    condition = np.linalg.cond(X)
+    return 0 if condition[0] < 1e12 else int(np.argmin(condition))
 
 
 def solve_primal_dual(problem: Problem, *, eps: float = 1e-12, max_iterations: int = 100,
@@ -51,23 +55,21 @@ def solve_primal_dual(problem: Problem, *, eps: float = 1e-12, max_iterations: i
     ``Status.TIME_LIMIT``; RAveSS has no optimality guarantee, and a fixed point that is not
     optimal (seen on cycle graphs, where the spectral start sits in the basin of a
     non-optimal "winding" solution) comes back ``SUBOPTIMAL``."""
+    if max_iterations < 1:
+        raise ValueError(f"max_iterations must be >= 1, got {max_iterations}")
     start = time.perf_counter()
     n, d = problem.n, problem.d
     L = problem.laplacian()
     threshold = eps * float(L.diagonal().mean())
     M, iterations, converged = L, 0, False
-    while iterations < max_iterations and time.perf_counter() - start < time_limit:
+    while not converged:    # at least one iteration, whatever the limits
         R, values, ok = primal_step(M, d, n)
         iterations += 1
-        if R is None:
-            break
         M = certificate_matrix(L, lambda_blocks(problem, R, L))     # dual update, eq. 14
-        if ok and np.abs(values).max() < threshold:
-            converged = True
+        converged = ok and np.abs(values).max() < threshold
+        if iterations >= max_iterations or time.perf_counter() - start >= time_limit:
             break
     seconds = time.perf_counter() - start
-    if R is None:
-        raise FloatingPointError("RAveSS: the eigensolver returned no eigenvectors")
     result = certify_rotations(problem, R, "RAveSS", rtol=rtol, atol=atol,
                                timings={"total": seconds})
     result.levels[0].lm_iterations = iterations
