@@ -8,6 +8,7 @@
 #include <nanobind/stl/vector.h>
 
 #include "bcd.hpp"
+#include "checks.hpp"
 #include "karcher.hpp"
 #include "ldlt.hpp"
 #include "shonan_factor.hpp"
@@ -39,6 +40,7 @@ using StackArg = nb::ndarray<const double, nb::ndim<3>, nb::c_contig, nb::device
 
 ConstMap block(const StackArg& a, std::size_t k) {
   if (k >= a.shape(0)) throw std::out_of_range("index beyond the stack of rotations");
+  if (a.shape(1) != a.shape(2)) throw std::invalid_argument("the stack's blocks must be square");
   const auto p = static_cast<Eigen::Index>(a.shape(1));
   return ConstMap(a.data() + k * a.shape(1) * a.shape(2), p, p);
 }
@@ -49,6 +51,13 @@ ConstMap view(const MatrixArg& a) {
 }
 
 using OutArray = nb::ndarray<double, nb::ndim<2>, nb::f_contig, nb::device::cpu>;
+
+// p of a level, checked (2 <= p <= 64 and 1 <= d <= p) before any buffer is sized by it.
+int level(int p, int d) {
+  generators(p);
+  if (d < 1 || d > p) throw std::invalid_argument("a level needs 1 <= d <= p");
+  return p;
+}
 
 double* checked(OutArray& a, Eigen::Index rows, Eigen::Index cols) {
   if (static_cast<Eigen::Index>(a.shape(0)) != rows || static_cast<Eigen::Index>(a.shape(1)) != cols)
@@ -72,6 +81,7 @@ NB_MODULE(_core, m) {
       "(row, col) of the +1 entry of each so(p) generator, in GTSAM's Hat order.");
 
   m.def("so_hat", [](const Vector& xi, int p) {
+        generators(p);  // checks 2 <= p <= 64
         if (xi.size() != so_dim(p)) throw std::invalid_argument("xi must have p(p-1)/2 entries");
         return so_hat(xi, p);
       }, nb::arg("xi"), nb::arg("p"), "Hat map of so(p) in GTSAM's basis.");
@@ -83,7 +93,7 @@ NB_MODULE(_core, m) {
   // the C++ object keeps the arrays alive and writes through Eigen maps.
   struct OwnedBuffers : LevelBuffers {
     OwnedBuffers(int p, int d, OutArray e, OutArray Hi, OutArray Hj)
-        : LevelBuffers(p, d, checked(e, p * d, 1), checked(Hi, p * d, so_dim(p)),
+        : LevelBuffers(level(p, d), d, checked(e, p * d, 1), checked(Hi, p * d, so_dim(p)),
                        checked(Hj, p * d, so_dim(p))),
           arrays{e, Hi, Hj} {}
     std::array<OutArray, 3> arrays;
@@ -97,8 +107,11 @@ NB_MODULE(_core, m) {
 
   nb::class_<ShonanEdgeKernel>(m, "ShonanEdgeKernel",
                                "Residual vec(Q_j P - Q_i P R_ij) of one edge and its Jacobians.")
-      .def(nb::init<const Matrix&, std::shared_ptr<LevelBuffers>>(), nb::arg("Rij"),
-           nb::arg("buffers"))
+      .def("__init__", [](ShonanEdgeKernel* self, const Matrix& Rij,
+                          std::shared_ptr<LevelBuffers> buffers) {
+             check_finite(Rij.data(), static_cast<std::size_t>(Rij.size()), "R_ij");
+             new (self) ShonanEdgeKernel(Rij, std::move(buffers));
+           }, nb::arg("Rij"), nb::arg("buffers"))
       .def("error", [](ShonanEdgeKernel& k, MatrixArg Qi, MatrixArg Qj) {
              k.error(view(Qi), view(Qj));
            }, nb::arg("Qi"), nb::arg("Qj"), "Write the error (Shonan eq. 44) into buffers.e.")
@@ -123,8 +136,12 @@ NB_MODULE(_core, m) {
 
   nb::class_<SparseLDLT>(m, "SparseLDLT",
                          "Sparse LDL^T of a symmetric matrix (lower triangle used), with inertia.")
-      .def(nb::init<const SparseMatrix&>(), nb::arg("A"))
-      .def_prop_ro("ok", &SparseLDLT::ok, "False when a zero pivot stopped the factorization.")
+      .def("__init__", [](SparseLDLT* self, const SparseMatrix& A) {
+             check_sparse_matrix(A, "SparseLDLT: A");
+             new (self) SparseLDLT(A);
+           }, nb::arg("A"))
+      .def_prop_ro("ok", &SparseLDLT::ok,
+                   "False when a zero or non-finite pivot stopped the factorization.")
       .def_prop_ro("negative_pivots", &SparseLDLT::negative_pivots,
                    "Number of non-positive pivots = number of eigenvalues <= 0.")
       .def_prop_ro("min_pivot", &SparseLDLT::min_pivot)
@@ -146,12 +163,14 @@ NB_MODULE(_core, m) {
                          int sweeps) {
         const auto d = static_cast<Eigen::Index>(blocks.shape(1));
         const auto n = static_cast<Eigen::Index>(start.shape(0)) - 1;
+        const auto nnz = static_cast<std::int64_t>(neighbour.shape(0));
         if (blocks.shape(2) != blocks.shape(1) || neighbour.shape(0) != blocks.shape(0) ||
-            n < 1 || start.data()[n] != static_cast<std::int64_t>(neighbour.shape(0)))
+            n < 1 || d < 1 || start.data()[0] != 0 || start.data()[n] != nnz)
           throw std::invalid_argument("inconsistent block adjacency");
-        for (std::size_t e = 0; e < neighbour.shape(0); ++e)
-          if (neighbour.data()[e] < 0 || neighbour.data()[e] >= n)
-            throw std::out_of_range("neighbour index out of range");
+        for (Eigen::Index k = 0; k < n; ++k)
+          if (start.data()[k + 1] < start.data()[k])
+            throw std::invalid_argument("block adjacency: start must not decrease");
+        for (std::int64_t e = 0; e < nnz; ++e) checked_index(neighbour.data()[e], n, "neighbour");
         Eigen::Map<Matrix> map(checked(Z, n * d, n * d), n * d, n * d);
         const BlockAdjacency W{start.data(), neighbour.data(), blocks.data(), n, d};
         nb::gil_scoped_release release;

@@ -10,6 +10,7 @@
 #include <optional>
 
 #include "averaging.hpp"
+#include "checks.hpp"
 
 namespace nb = nanobind;
 namespace avg = shonan::averaging;
@@ -24,6 +25,7 @@ using QuatMatrix = Eigen::Matrix<double, Eigen::Dynamic, 4, Eigen::RowMajor>;
 using RowMajor3 = Eigen::Map<const Eigen::Matrix<double, 3, 3, Eigen::RowMajor>>;
 
 avg::Quats quats(const QuatArray& a) {
+  shonan::check_finite(a.data(), 4 * a.shape(0), "quaternions");
   avg::Quats q(a.shape(0));
   for (std::size_t k = 0; k < q.size(); ++k)
     q[k].coeffs() = Eigen::Map<const Eigen::Vector4d>(a.data() + 4 * k);
@@ -31,6 +33,8 @@ avg::Quats quats(const QuatArray& a) {
 }
 
 avg::Quat quat(const Eigen::Vector4d& coeffs) {
+  if (!coeffs.allFinite() || coeffs.norm() == 0.0)
+    throw std::invalid_argument("a quaternion must be finite and non-zero");
   avg::Quat q;
   q.coeffs() = coeffs;
   return q.normalized();
@@ -38,6 +42,9 @@ avg::Quat quat(const Eigen::Vector4d& coeffs) {
 
 avg::Weights weights(const VectorArray& a, std::size_t n) {
   if (a.shape(0) != n) throw std::invalid_argument("one weight per rotation is needed");
+  shonan::check_finite(a.data(), n, "weights");
+  for (std::size_t k = 0; k < n; ++k)
+    if (a.data()[k] < 0) throw std::invalid_argument("weights must be >= 0");
   return avg::Weights(a.data(), a.data() + n);
 }
 
@@ -52,10 +59,13 @@ avg::Penalty penalty(avg::Metric metric, int order) {
   return {metric, order};
 }
 
+// Node indices are checked as int64, before any narrowing to int (2^32 + 1 is not 1).
 avg::Graph graph(int n, const EdgeArray& edges) {
+  if (n < 1) throw std::invalid_argument("a graph needs n >= 1 nodes");
   std::vector<std::pair<int, int>> pairs(edges.shape(0));
   for (std::size_t e = 0; e < pairs.size(); ++e)
-    pairs[e] = {static_cast<int>(edges(e, 0)), static_cast<int>(edges(e, 1))};
+    pairs[e] = {shonan::checked_index(edges(e, 0), n, "edge index"),
+                shonan::checked_index(edges(e, 1), n, "edge index")};
   return avg::Graph(n, pairs);
 }
 
@@ -124,6 +134,7 @@ void bind_averaging(nb::module_& m) {
 
   a.def("best_sample", [](QuatArray q, VectorArray w, avg::Metric metric, int order) {
           const avg::Quats samples = quats(q);
+          if (samples.empty()) throw std::invalid_argument("no rotations to choose from");
           const avg::Weights weight = weights(w, samples.size());
           nb::gil_scoped_release release;
           return avg::best_sample(penalty(metric, order), samples, weight);

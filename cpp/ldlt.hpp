@@ -24,8 +24,11 @@ class SparseLDLT {
       negative_ = static_cast<long>((D.array() <= 0.0).count());
       min_pivot_ = D.minCoeff();
       error_bound_ = backward_error_bound(D);
+      // A non-finite pivot or bound (overflow, NaN in A) proves nothing about the inertia.
+      ok_ = D.allFinite() && std::isfinite(error_bound_);
     }
   }
+  // False when a zero or non-finite pivot (or an overflowing error bound) stopped the proof.
   bool ok() const { return ok_; }
   long negative_pivots() const { return negative_; }
   double min_pivot() const { return min_pivot_; }
@@ -34,7 +37,7 @@ class SparseLDLT {
   // || |L| |D|^{1/2} ||_2^2 <= || . ||_1 || . ||_inf). Only meaningful when all pivots > 0.
   double error_bound() const { return error_bound_; }
   Eigen::MatrixXd solve(const Eigen::Ref<const Eigen::MatrixXd>& b) const {
-    if (!ok_) throw std::runtime_error("SparseLDLT: factorization failed (zero pivot)");
+    if (!ok_) throw std::runtime_error("SparseLDLT: factorization failed (zero or non-finite pivot)");
     if (b.rows() != n_) throw std::invalid_argument("SparseLDLT.solve: wrong number of rows");
     return solver_.solve(b);
   }
