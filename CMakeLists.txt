@@ -24,4 +24,13 @@ endif()
 nanobind_add_module(_core NB_STATIC NOMINSIZE cpp/bindings.cpp cpp/bindings_averaging.cpp)  # -O3, not -Os
 target_include_directories(_core PRIVATE "${EIGEN3_INCLUDE_DIR}" cpp)
 target_compile_definitions(_core PRIVATE EIGEN_MPL2_ONLY)
+# AddressSanitizer + UndefinedBehaviorSanitizer build (README.md, "Sanitizers"): any finding
+# aborts the process, so a clean test run means no finding.
+option(SHONAN_SANITIZE "Build _core with -fsanitize=address,undefined" OFF)
+if(SHONAN_SANITIZE)
+  set(SANITIZE_FLAGS -fsanitize=address,undefined -fno-sanitize-recover=undefined
+      -fno-omit-frame-pointer -g)
+  target_compile_options(_core PRIVATE ${SANITIZE_FLAGS})
+  target_link_options(_core PRIVATE ${SANITIZE_FLAGS})
+endif()
 install(TARGETS _core LIBRARY DESTINATION shonan_gtsam)

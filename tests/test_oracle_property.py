@@ -1,0 +1,125 @@
+"""Issue 17: no false certificate, checked against an independent oracle (tests/sdp_oracle.py,
+the SDP relaxation by Clarabel) over graph shapes, noise, weights and measurements, for every
+method of ``solve``.
+
+The bound is proven for every result, certified or not: lower_bound <= f_SDP (hence
+cost - f_SDP <= suboptimality) and lower_bound <= cost. A fast slice runs by default; the
+long one is ``-m slow``. SHONAN_ORACLE_EXAMPLES overrides the long run's number of graphs and
+SHONAN_ORACLE_LOG names a file that gets one JSON line per (graph, method) for the counts.
+"""
+import json
+import os
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings, strategies as st
+
+from shonan_gtsam import Problem, so, solve
+from shonan_gtsam.methods import BASELINES, PRESETS
+from sdp_oracle import sdp_optimum
+
+METHODS = list(PRESETS) + list(BASELINES)
+SHAPES = ["tree", "cycle", "complete", "random", "disconnected", "duplicates"]
+NOISE = {"none": 0.0, "small": 0.02, "large": 0.5, "pure": None}
+WEIGHTS = ["uniform", "log-uniform"]
+MEASUREMENTS = ["exact", "almost", "projected"]
+#: Messages of methods that do not apply to a graph (any other exception fails the test).
+NOT_APPLICABLE = ("averages SO(3)", "C-RAveSS needs", "C-RAveSS is derived")
+#: Methods with a time limit: kept short, a run that hits it must still hold its bound.
+TIMED = set(PRESETS) | {"BD", "RAveSS"}
+
+
+def _pairs(shape: str, n: int, rng) -> np.ndarray:
+    if shape == "tree":
+        return np.array([(int(rng.integers(0, k)), k) for k in range(1, n)])
+    if shape == "cycle":
+        return np.array([(k, (k + 1) % n) for k in range(n)])
+    if shape == "complete":
+        return np.stack(np.triu_indices(n, 1), axis=1)
+    path = [(k, k + 1) for k in range(n - 1)]
+    extra = [tuple(rng.choice(n, 2, replace=False)) for _ in range(n)]
+    if shape == "random":
+        return np.array(path + extra)
+    if shape == "disconnected":     # two components and an isolated key
+        half = n // 2
+        return np.array([e for e in path + extra
+                         if (e[0] < half) == (e[1] < half) and n - 1 not in e])
+    return np.array(path + extra + [(j, i) for i, j in path[: n // 2]])   # duplicates
+
+
+def make_problem(shape, n, d, noise, weights, measurements, seed) -> Problem:
+    """A small problem of the given regime; keys 0..n-1 are all kept (isolated ones too)."""
+    rng = np.random.default_rng(seed)
+    edges = _pairs(shape, n, rng)
+    truth = so.random_rotations(n, d, rng)
+    if NOISE[noise] is None:
+        R = so.random_rotations(len(edges), d, rng)
+    else:
+        xi = NOISE[noise] * rng.standard_normal((len(edges), so.dim(d)))
+        from scipy.linalg import expm
+        R = np.swapaxes(truth[edges[:, 0]], 1, 2) @ truth[edges[:, 1]] @ np.array(
+            [expm(so.hat(x, d)) for x in xi])
+    kappa = (np.ones(len(edges)) if weights == "uniform"
+             else 10 ** rng.uniform(-8, 8, len(edges)))
+    if measurements == "almost":
+        R = R * (1 - 3e-7)
+    elif measurements == "projected":
+        R = R + 1e-2 * rng.standard_normal(R.shape)
+    return Problem.from_arrays(edges, R, kappa, keys=np.arange(n),
+                               project=measurements == "projected")
+
+
+def check_methods(problem: Problem, regime: dict) -> list[dict]:
+    """Run every method, check its bound against the oracle; one record per method run."""
+    oracle = sdp_optimum(problem)
+    slack = oracle.accuracy + 1e-9 * abs(oracle.primal) + 1e-12 * float(problem.weights.sum())
+    records = []
+    for method in METHODS:
+        options = {"time_limit": 5.0} if method in TIMED else {}
+        try:
+            result = solve(problem, method=method, **options)
+        except ValueError as error:
+            assert any(text in str(error) for text in NOT_APPLICABLE), (method, error)
+            continue
+        where = (method, regime, result.summary())
+        assert result.lower_bound <= result.cost + slack, where
+        assert result.lower_bound <= oracle.primal + slack, where
+        assert result.cost - oracle.primal <= result.suboptimality + slack, where
+        records.append(dict(regime, method=method, certified=bool(result.certified),
+                            status=result.status.name))
+    return records
+
+
+regimes = st.fixed_dictionaries({
+    "shape": st.sampled_from(SHAPES), "d": st.sampled_from([2, 3]),
+    "noise": st.sampled_from(list(NOISE)), "weights": st.sampled_from(WEIGHTS),
+    "measurements": st.sampled_from(MEASUREMENTS), "seed": st.integers(0, 2**31),
+})
+
+
+def _run(regime: dict, n: int) -> None:
+    records = check_methods(make_problem(n=n, **regime), dict(regime, n=n))
+    log = os.environ.get("SHONAN_ORACLE_LOG")
+    if log:
+        with open(log, "a") as out:
+            out.writelines(json.dumps(r) + "\n" for r in records)
+
+
+@settings(max_examples=3, deadline=None, suppress_health_check=list(HealthCheck))
+@given(regime=regimes, n=st.integers(4, 7))
+def test_no_false_certificate_fast(regime, n):
+    _run(regime, n)
+
+
+@pytest.mark.slow
+@settings(max_examples=int(os.environ.get("SHONAN_ORACLE_EXAMPLES", 100)), deadline=None,
+          suppress_health_check=list(HealthCheck))
+@given(regime=regimes, n=st.integers(3, 30))
+def test_no_false_certificate_wide(regime, n):
+    _run(regime, n)
+
+
+@pytest.mark.parametrize("shape", SHAPES)
+def test_every_shape_builds(shape):
+    problem = make_problem(shape, 8, 3, "small", "uniform", "exact", 0)
+    assert problem.n == 8 and problem.m > 0
