@@ -94,7 +94,8 @@ def between_measurements(graph: gtsam.NonlinearFactorGraph, reduction: str | Non
                                     f"factor {index} ({kind.__name__})"))
     if not edges:
         raise ValueError("the graph has no between factors")
-    return np.array(edges, dtype=np.int64), np.array(rotations), np.array(kappa)
+    # gtsam keys are unsigned 64-bit: Problem.from_arrays rejects those beyond int64.
+    return np.array(edges, dtype=np.uint64), np.array(rotations), np.array(kappa)
 
 
 def gtsam_rotation(R: np.ndarray):

@@ -59,9 +59,9 @@ class Problem:
         """Build from the user's keys: ``edges`` (m, 2) of keys, ``rotations`` (m, d, d).
 
         ``keys`` lists every key (isolated ones included) and fixes the index order; by
-        default it is the sorted set of keys in ``edges``. Keys must fit a signed 64-bit
-        integer. Raises ``ValueError`` on NaN/inf, non-rotations, weights outside :data:`WEIGHT_RANGE`,
-        self-loops, unknown keys or an empty problem.
+        default it is the sorted set of keys in ``edges``. Keys must lie in [0, 2^63).
+        Raises ``ValueError`` on NaN/inf, non-rotations, weights outside
+        :data:`WEIGHT_RANGE`, self-loops, unknown keys or an empty problem.
 
         Every measurement is replaced by its nearest rotation (:func:`so.project_to_rotations`)
         and the largest Frobenius correction is kept in :attr:`projection`: the relaxation's
@@ -72,7 +72,7 @@ class Problem:
         accepted; ``project=True`` accepts any finite matrix of positive determinant.
         """
         edges = np.asarray(edges)
-        rotations = np.asarray(rotations, dtype=float)
+        rotations = _real_array(rotations, "rotations")
         if edges.ndim != 2 or edges.shape[1] != 2 or len(edges) == 0:
             raise ValueError(f"edges must be a non-empty (m, 2) array, got shape {edges.shape}")
         if not np.issubdtype(edges.dtype, np.integer):
@@ -83,7 +83,7 @@ class Problem:
         if rotations.shape[1] < 2:
             raise ValueError("rotations must be at least 2x2")
         rotations, correction = _measured_rotations(rotations, edges, project)
-        weights = np.ones(m) if weights is None else np.asarray(weights, dtype=float)
+        weights = np.ones(m) if weights is None else _real_array(weights, "weights")
         if weights.shape != (m,):
             raise ValueError(f"weights must have shape ({m},), got {weights.shape}")
         low, high = WEIGHT_RANGE
@@ -242,16 +242,28 @@ def _measured_rotations(rotations: np.ndarray, edges: np.ndarray, project: bool)
     return projected, correction
 
 
+def _real_array(values, name: str) -> np.ndarray:
+    """``values`` as a float array; complex, text or object input raises (numpy would drop
+    imaginary parts with only a warning)."""
+    array = np.asarray(values)
+    if array.dtype.kind not in "iuf":
+        raise ValueError(f"{name} must hold real numbers, got dtype {array.dtype}")
+    return array.astype(float)
+
+
 def _pair(edge) -> str:
     """An edge's keys as plain integers, "(a, b)"."""
     return f"({int(edge[0])}, {int(edge[1])})"
 
 
 def _check_int64(keys: np.ndarray, what: str) -> None:
-    """Raise if unsigned keys do not fit int64 (numpy would wrap them to negative)."""
+    """Raise unless keys lie in [0, 2^63): gtsam keys are unsigned, ours int64 (numpy would
+    wrap larger unsigned keys to negative)."""
     if keys.size and keys.dtype.kind == "u" and keys.max() > np.iinfo(np.int64).max:
         raise ValueError(f"{what} {int(keys.max())} exceeds 2^63 - 1: keys are stored as "
                          "signed 64-bit integers")
+    if keys.size and keys.dtype.kind == "i" and keys.min() < 0:
+        raise ValueError(f"{what} {int(keys.min())} is negative (gtsam keys are unsigned)")
 
 
 #: Relative spread below which the rotation variances of an edge count as equal
