@@ -72,3 +72,13 @@ def test_initial_rotations_are_checked():
     problem, truth = random_problem(6, 3, 3, 0.1, 0)
     with pytest.raises(ValueError, match=r"initial rotations\[0\] is not a rotation"):
         solve(problem, method="SL", init=truth * (1 + 1e-3))
+
+
+def test_dense_methods_refuse_before_allocating(monkeypatch):
+    """Issue 17.9: BD's dense Z (dn x dn) is refused above MAX_BYTES with a message; the
+    eigensolvers' dense fallback only runs up to DENSE_EIGEN_LIMIT (tested above)."""
+    n = 20000
+    edges = np.stack([np.arange(n - 1), np.arange(1, n)], axis=1)
+    problem = Problem.from_arrays(edges, np.broadcast_to(np.eye(3), (n - 1, 3, 3)))
+    with pytest.raises(ValueError, match=r"BD stores the dense 60000 x 60000 SDP variable"):
+        solve(problem, method="BD")
