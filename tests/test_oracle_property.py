@@ -4,8 +4,9 @@ method of ``solve``.
 
 The bound is proven for every result, certified or not: lower_bound <= f_SDP (hence
 cost - f_SDP <= suboptimality) and lower_bound <= cost. A fast slice runs by default; the
-long one is ``-m slow``. SHONAN_ORACLE_EXAMPLES overrides the long run's number of graphs and
-SHONAN_ORACLE_LOG names a file that gets one JSON line per (graph, method) for the counts.
+long one is ``-m slow``. SHONAN_ORACLE_EXAMPLES and SHONAN_ORACLE_MAX_N override the long
+run's number of graphs and largest n (30; Clarabel takes ~45 s at n = 20 with weights over
+16 decades), and SHONAN_ORACLE_LOG names a file that gets one JSON line per (graph, method).
 """
 import json
 import os
@@ -114,7 +115,7 @@ def test_no_false_certificate_fast(regime, n):
 @pytest.mark.slow
 @settings(max_examples=int(os.environ.get("SHONAN_ORACLE_EXAMPLES", 100)), deadline=None,
           suppress_health_check=list(HealthCheck))
-@given(regime=regimes, n=st.integers(3, 30))
+@given(regime=regimes, n=st.integers(3, int(os.environ.get("SHONAN_ORACLE_MAX_N", 30))))
 def test_no_false_certificate_wide(regime, n):
     _run(regime, n)
 
