@@ -63,8 +63,9 @@ class Problem:
         Raises ``ValueError`` on NaN/inf, non-rotations, weights outside
         :data:`WEIGHT_RANGE`, self-loops, unknown keys or an empty problem.
 
-        Every measurement is replaced by its nearest rotation (:func:`so.project_to_rotations`)
-        and the largest Frobenius correction is kept in :attr:`projection`: the relaxation's
+        Every measurement farther than :data:`EXACT_TOLERANCE` from SO(d) is replaced by its
+        nearest rotation (:func:`so.project_to_rotations`) and the largest Frobenius
+        correction is kept in :attr:`projection`: the relaxation's
         bound tr(L Z) equals the cost f only when every R_ij is in SO(d) (for other matrices
         f = tr(L R^T R) + sum kappa (||R_ij||_F^2 - d), docs/conventions.md), so projecting
         is what lets a certificate speak of the cost reported. Without ``project`` only
@@ -216,9 +217,15 @@ class Problem:
                        self.keys[indices], self.projection)
 
 
+#: Measurements within this of SO(d) (R^T R = I, det R = 1) are rotations to working
+#: precision and kept as given (their c = sum kappa (||R_ij||^2 - d) is ~1e-16 sum kappa).
+EXACT_TOLERANCE = 1e-14
+
+
 def _measured_rotations(rotations: np.ndarray, edges: np.ndarray, project: bool):
     """(nearest rotations, largest Frobenius correction) of measured (m, d, d) matrices,
-    which must be rotations within ROTATION_TOLERANCE unless ``project``."""
+    which must be rotations within ROTATION_TOLERANCE unless ``project``; those within
+    EXACT_TOLERANCE are kept as they are."""
     if project:
         finite = np.isfinite(rotations).all(axis=(1, 2))
         with np.errstate(invalid="ignore"):
@@ -233,7 +240,11 @@ def _measured_rotations(rotations: np.ndarray, edges: np.ndarray, project: bool)
         k = int(bad[0])
         raise ValueError(f"measurement {k} (edge {_pair(edges[k])}) is not a rotation "
                          f"({reason})")
-    projected = so.project_to_rotations(rotations)
+    inexact = so.rotation_errors(rotations, EXACT_TOLERANCE)
+    if not len(inexact):
+        return rotations, 0.0
+    projected = rotations.copy()
+    projected[inexact] = so.project_to_rotations(rotations[inexact])
     if not np.isfinite(projected).all():
         k = int(np.flatnonzero(~np.isfinite(projected).all(axis=(1, 2)))[0])
         raise ValueError(f"measurement {k} (edge {_pair(edges[k])}): its nearest rotation "
