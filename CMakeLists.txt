@@ -25,11 +25,13 @@ nanobind_add_module(_core NB_STATIC NOMINSIZE cpp/bindings.cpp cpp/bindings_aver
 target_include_directories(_core PRIVATE "${EIGEN3_INCLUDE_DIR}" cpp)
 target_compile_definitions(_core PRIVATE EIGEN_MPL2_ONLY)
 # AddressSanitizer + UndefinedBehaviorSanitizer build (README.md, "Sanitizers"): any finding
-# aborts the process, so a clean test run means no finding.
+# aborts the process, so a clean test run means no finding. nonnull-attribute is left out:
+# nanobind's Eigen caster (eigen/dense.h) memcpys 0 bytes from the null data pointer of an
+# empty array, which that check reports.
 option(SHONAN_SANITIZE "Build _core with -fsanitize=address,undefined" OFF)
 if(SHONAN_SANITIZE)
-  set(SANITIZE_FLAGS -fsanitize=address,undefined -fno-sanitize-recover=undefined
-      -fno-omit-frame-pointer -g)
+  set(SANITIZE_FLAGS -fsanitize=address,undefined -fno-sanitize=nonnull-attribute
+      -fno-sanitize-recover=undefined -fno-omit-frame-pointer -g)
   target_compile_options(_core PRIVATE ${SANITIZE_FLAGS})
   target_link_options(_core PRIVATE ${SANITIZE_FLAGS})
 endif()

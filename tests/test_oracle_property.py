@@ -41,7 +41,7 @@ def _pairs(shape: str, n: int, rng) -> np.ndarray:
     extra = [tuple(rng.choice(n, 2, replace=False)) for _ in range(n)]
     if shape == "random":
         return np.array(path + extra)
-    if shape == "disconnected":     # two components and an isolated key
+    if shape == "disconnected":     # two components and an isolated key (n >= 5)
         half = n // 2
         return np.array([e for e in path + extra
                          if (e[0] < half) == (e[1] < half) and n - 1 not in e])
@@ -51,6 +51,7 @@ def _pairs(shape: str, n: int, rng) -> np.ndarray:
 def make_problem(shape, n, d, noise, weights, measurements, seed) -> Problem:
     """A small problem of the given regime; keys 0..n-1 are all kept (isolated ones too)."""
     rng = np.random.default_rng(seed)
+    n = max(n, 5) if shape == "disconnected" else n
     edges = _pairs(shape, n, rng)
     truth = so.random_rotations(n, d, rng)
     if NOISE[noise] is None:
@@ -73,7 +74,11 @@ def make_problem(shape, n, d, noise, weights, measurements, seed) -> Problem:
 def check_methods(problem: Problem, regime: dict) -> list[dict]:
     """Run every method, check its bound against the oracle; one record per method run."""
     oracle = sdp_optimum(problem)
-    slack = oracle.accuracy + 1e-9 * abs(oracle.primal) + 1e-12 * float(problem.weights.sum())
+    # Clarabel meets Z_ii = I to its feasibility tolerance 1e-10 on L / max|L|: tr(L Z) may
+    # be off by that times max|L| d n (weights over 16 decades made f_SDP come out < 0).
+    feasibility = 1e-10 * float(problem.laplacian().diagonal().max()) * problem.d * problem.n
+    slack = (oracle.accuracy + feasibility + 1e-9 * abs(oracle.primal)
+             + 1e-12 * float(problem.weights.sum()))
     records = []
     for method in METHODS:
         options = {"time_limit": 5.0} if method in TIMED else {}
