@@ -51,4 +51,15 @@ if(SHONAN_NATIVE_ARCH AND SHONAN_HAS_MARCH_NATIVE)
   target_compile_options(_core PRIVATE -march=native)
 endif()
 target_compile_options(_core PRIVATE -ffp-contract=off)
+# AddressSanitizer + UndefinedBehaviorSanitizer build (README.md, "Sanitizers"): any finding
+# aborts the process, so a clean test run means no finding. nonnull-attribute is left out:
+# nanobind's Eigen caster (eigen/dense.h) memcpys 0 bytes from the null data pointer of an
+# empty array, which that check reports.
+option(SHONAN_SANITIZE "Build _core with -fsanitize=address,undefined" OFF)
+if(SHONAN_SANITIZE)
+  set(SANITIZE_FLAGS -fsanitize=address,undefined -fno-sanitize=nonnull-attribute
+      -fno-sanitize-recover=undefined -fno-omit-frame-pointer -g)
+  target_compile_options(_core PRIVATE ${SANITIZE_FLAGS})
+  target_link_options(_core PRIVATE ${SANITIZE_FLAGS})
+endif()
 install(TARGETS _core LIBRARY DESTINATION shonan_gtsam)

@@ -25,7 +25,7 @@ from .initialization import random_init, spectral_init
 from .graph import rotations_from_values
 from .problem import Problem
 from .result import Result, Status
-from .certificate import tolerance
+from .certificate import check_tolerances, tolerance
 from .staircase import StaircaseOptions, run
 
 #: method -> staircase options; p_min None means d. SA starts at p = 5, SL at p = d
@@ -103,6 +103,7 @@ def solve(problem, *, method: str = "SL", init=None, seed: int | None = None,
         ``Result.components``); isolated keys get NaN rotations and are listed in
         ``Result.isolated_keys``.
     """
+    check_tolerances(rtol, atol)
     problem = as_problem(problem)
     R0 = _initial_rotations(problem, init)
     anchor = problem.world if anchor is None else anchor
@@ -194,8 +195,11 @@ def _solve_indexed(problem: Problem, *, method, R0, init, seed, p_min, p_max, rt
                          f"{list(PRESETS) + list(BASELINES)}")
     count, labels = problem.components()
     if count > 1:
-        return _solve_components(problem, labels, count, R0, solve_one, method, rtol, atol)
-    return solve_one(problem, R0)
+        result = _solve_components(problem, labels, count, R0, solve_one, method, rtol, atol)
+    else:
+        result = solve_one(problem, R0)
+    result.projection = problem.projection
+    return result
 
 
 def _staircase_options(problem: Problem, preset: dict, *, rtol, atol, time_limit,
@@ -252,12 +256,7 @@ def _initial_rotations(problem: Problem, init):
         return None
     if isinstance(init, gtsam.Values):
         return rotations_from_values(init, problem.keys, problem.d)
-    R0 = np.asarray(init, dtype=float)
-    if R0.shape != (problem.n, problem.d, problem.d):
-        raise ValueError(f"initial rotations must have shape {(problem.n, problem.d, problem.d)}")
-    if len(so.rotation_errors(R0, 1e-6)):
-        raise ValueError("initial rotations must be rotation matrices")
-    return R0
+    return so.check_rotations(init, (problem.n, problem.d, problem.d), "initial rotations")
 
 
 def _initial_point(problem: Problem, R0, init, p: int, rng) -> np.ndarray:

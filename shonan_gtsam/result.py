@@ -79,6 +79,8 @@ class Result:
     components: list["Result"] = field(default_factory=list)   # per connected component
     isolated_keys: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
     world_key: int | None = None   # the problem's virtual world key (priors), R = I
+    #: Largest Frobenius correction of a measurement projected to SO(d) (Problem.projection).
+    projection: float = 0.0
 
     @property
     def suboptimality(self) -> float:
@@ -107,10 +109,12 @@ class Result:
     def summary(self) -> str:
         """One line: status, cost, proven bound, lambda_min, p, time, and the connected
         components and isolated keys of a disconnected graph."""
+        projected = (f"; measurements projected to SO(d), largest correction "
+                     f"{self.projection:.3g}" if self.projection > 0 else "")
         return (f"{self.method}: {self.status.value}; f = {self.cost:.9g}, bound "
                 f"{self.suboptimality:.3g} ({self._relative_text()}), "
                 f"lambda_min = {self.lambda_min:.3g}, p = {self.p}, "
-                f"{self.timings.get('total', float('nan')):.3f} s{self._parts_text()}")
+                f"{self.timings.get('total', float('nan')):.3f} s{projected}{self._parts_text()}")
 
     def _relative_text(self) -> str:
         """The relative bound, or why there is none: when f is within the bound of 0 a
