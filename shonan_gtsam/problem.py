@@ -122,7 +122,7 @@ class Problem:
             row, col = np.argwhere(unknown)[0]
             raise ValueError(f"edge {int(row)} refers to key {int(edges[row, col])}, not in keys")
         index = order[pos].astype(np.int64)
-        return cls(index, rotations, weights, keys, correction)
+        return cls(index, rotations, weights, keys, projection=correction)
 
     @classmethod
     def from_g2o(cls, path, *, weights: str = "information", duplicates: str = "keep") -> "Problem":
@@ -243,8 +243,10 @@ class Problem:
         keep = inside[self.edges].all(axis=1)
         remap = np.full(self.n, -1)
         remap[indices] = np.arange(len(indices))
-        return Problem(remap[self.edges[keep]], self.rotations[keep], self.weights[keep],
-                       self.keys[indices], self.projection)
+        keys = self.keys[indices]
+        world = self.world if self.world is not None and self.world in keys else None
+        return Problem(remap[self.edges[keep]], self.rotations[keep], self.weights[keep], keys,
+                       world=world, projection=self.projection)
 
 
 #: Measurements within this of SO(d) (R^T R = I, det R = 1) are rotations to working
