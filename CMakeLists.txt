@@ -24,4 +24,9 @@ endif()
 nanobind_add_module(_core NB_STATIC NOMINSIZE cpp/bindings.cpp cpp/bindings_averaging.cpp)  # -O3, not -Os
 target_include_directories(_core PRIVATE "${EIGEN3_INCLUDE_DIR}" cpp)
 target_compile_definitions(_core PRIVATE EIGEN_MPL2_ONLY)
+# cpp/margin.hpp's error-free transformations (TwoSum, TwoProduct) must not be fused into
+# FMAs by the compiler: their exactness is what makes the certificate's margin rigorous.
+if(CMAKE_CXX_COMPILER_ID MATCHES "GNU|Clang")
+  target_compile_options(_core PRIVATE -ffp-contract=off)
+endif()
 install(TARGETS _core LIBRARY DESTINATION shonan_gtsam)

@@ -64,6 +64,26 @@ NB_MODULE(_core, m) {
   nb::set_leak_warnings(false);
   bind_averaging(m);
 
+  m.def("accurate_sum_of_products", [](const Vector& x, const Vector& y, const Vector& z) {
+        if (y.size() != x.size() || z.size() != x.size())
+          throw std::invalid_argument("accurate_sum_of_products: x, y, z differ in length");
+        const AccurateSum s =
+            accurate_sum_of_products(x.data(), y.data(), z.data(), static_cast<long>(x.size()));
+        return std::make_tuple(s.value, s.error);
+      }, nb::arg("x"), nb::arg("y"), nb::arg("z"),
+      "(value, error): sum(x * y * z) in twice the working precision and a rigorous bound "
+      "on |sum - value| (cpp/margin.hpp); error is inf when anything overflows.");
+
+  m.def("residual_bound", [](const SparseMatrix& A, const SparseMatrix& L, const Vector& D,
+                             bool unit_diagonal, double budget) {
+        if (!(budget >= 0.0)) throw std::invalid_argument("budget must be >= 0");
+        const ResidualBound r = residual_bound(A, L, D, unit_diagonal, budget);
+        return std::make_tuple(r.abs_sum, r.norm1);
+      }, nb::arg("A"), nb::arg("L"), nb::arg("D"), nb::arg("unit_diagonal"),
+      nb::arg("budget") = 0.0,
+      "(s, r) with s >= sum_ab |E_ab| and r >= ||E||_1 for E = A - L D L^T (A symmetric by "
+      "its lower triangle, L lower triangular CSC; unit_diagonal: L stores no diagonal).");
+
   m.def("so_generators", [](int p) {
         std::vector<std::tuple<int, int>> out;
         for (const auto& g : generators(p)) out.emplace_back(g.row, g.col);
@@ -130,6 +150,14 @@ NB_MODULE(_core, m) {
       .def_prop_ro("min_pivot", &SparseLDLT::min_pivot)
       .def_prop_ro("error_bound", &SparseLDLT::error_bound,
                    "Bound on ||E||_2 with L D L^T = P A P^T + E (Demmel), for positive pivots.")
+      .def("residual_bound", [](const SparseLDLT& f, const SparseMatrix& A, double budget) {
+             if (!(budget >= 0.0)) throw std::invalid_argument("budget must be >= 0");
+             const ResidualBound r = f.residual_bound(A, budget);
+             return std::make_tuple(r.abs_sum, r.norm1);
+           }, nb::arg("A"), nb::arg("budget") = 0.0,
+           "(s, r) with s >= sum_ab |E_ab| and r >= ||E||_1 >= ||E||_2 for E = P A P^T - "
+           "L D L^T (lower triangle of A read), rigorous: evaluated in compensated arithmetic, "
+           "or in plain double when that bound stays below ``budget`` (cpp/margin.hpp).")
       .def("solve", [](const SparseLDLT& f, MatrixArg b) {
              // Views b without a copy and hands the solution to numpy without another.
              auto* x = new Matrix(f.solve(view(b)));

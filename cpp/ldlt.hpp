@@ -10,6 +10,8 @@
 #include <stdexcept>
 #include <vector>
 
+#include "margin.hpp"
+
 namespace shonan {
 
 using SparseMatrix = Eigen::SparseMatrix<double, Eigen::ColMajor, int>;
@@ -17,6 +19,10 @@ using SparseMatrix = Eigen::SparseMatrix<double, Eigen::ColMajor, int>;
 class SparseLDLT {
  public:
   explicit SparseLDLT(const SparseMatrix& A) : n_(A.rows()) {
+    if (A.rows() != A.cols()) throw std::invalid_argument("SparseLDLT: A must be square");
+    for (Eigen::Index k = 0; k < A.nonZeros(); ++k)
+      if (!std::isfinite(A.valuePtr()[k]))
+        throw std::invalid_argument("SparseLDLT: A has a non-finite entry");
     solver_.compute(A);
     ok_ = solver_.info() == Eigen::Success;
     if (ok_) {
@@ -33,6 +39,20 @@ class SparseLDLT {
   // Cholesky, |E| <= gamma_{k+1} |L| |D| |L|^T, with k the longest inner product, and
   // || |L| |D|^{1/2} ||_2^2 <= || . ||_1 || . ||_inf). Only meaningful when all pivots > 0.
   double error_bound() const { return error_bound_; }
+  // Rigorous bounds on E = P A P^T - L D L^T (margin.hpp), for the A that was factored or any
+  // other of the same size: only its lower triangle is read, as the factorization reads it.
+  // A bound below `budget` may come from the cheaper plain evaluation (margin.hpp).
+  ResidualBound residual_bound(const SparseMatrix& A, double budget = 0.0) const {
+    if (!ok_) throw std::runtime_error("SparseLDLT: factorization failed (zero pivot)");
+    if (A.rows() != n_ || A.cols() != n_)
+      throw std::invalid_argument("SparseLDLT.residual_bound: A has the wrong size");
+    SparseMatrix permuted(n_, n_);
+    permuted.selfadjointView<Eigen::Lower>() =
+        A.selfadjointView<Eigen::Lower>().twistedBy(solver_.permutationP());
+    permuted.makeCompressed();
+    return shonan::residual_bound(permuted, solver_.matrixL().nestedExpression(),
+                                  solver_.vectorD(), true, budget);
+  }
   Eigen::MatrixXd solve(const Eigen::Ref<const Eigen::MatrixXd>& b) const {
     if (!ok_) throw std::runtime_error("SparseLDLT: factorization failed (zero pivot)");
     if (b.rows() != n_) throw std::invalid_argument("SparseLDLT.solve: wrong number of rows");

@@ -53,6 +53,9 @@ class Certificate:
     residual : ||C v - lambda_min v||.
     converged : whether eigsh reported convergence.
     lambda_lower : proven lower bound on lambda_min(C) (LDL^T inertia, rounding included).
+    bound : proven lower bound on the optimum f* (:func:`dual_bound`).
+    margin : the rounding allowance subtracted in ``bound`` (residual of the factorization,
+        rounding of the Laplacian and of the trace).
     psd_within_slack : C - sigma_0 I was positive definite at the first shift
         sigma_0 = -slack / (d n): no negative curvature beyond the tolerance, so escaping to
         the next level cannot lower the bound.
@@ -65,12 +68,16 @@ class Certificate:
     residual: float
     converged: bool
     lambda_lower: float
+    bound: float
+    margin: float
     psd_within_slack: bool
     seconds: float
 
     def lower_bound(self, d: int, n: int) -> float:
-        """Proven f_SDP >= tr(Lambda) + d n min(0, lambda_lower) (a lower bound on f*)."""
-        return self.trace + d * n * min(0.0, self.lambda_lower)
+        """The proven lower bound ``bound`` on f* of this certificate's (n, d) problem."""
+        if self.eigenvector.shape != (n, d):
+            raise ValueError(f"certificate of {self.eigenvector.shape} blocks, not ({n}, {d})")
+        return self.bound
 
 
 def lambda_blocks(problem: Problem, S: np.ndarray, L: sp.spmatrix | None = None) -> np.ndarray:
@@ -91,18 +98,37 @@ def certificate_matrix(L: sp.spmatrix, Lambda: np.ndarray) -> sp.csc_matrix:
     return (L - blocks).tocsc()
 
 
+def factor_shifted(A: sp.spmatrix, sigma: float):
+    """(shifted, factor): shifted = A - sigma I (CSC) and its LDL^T if every pivot is
+    positive, else (shifted, None)."""
+    shifted = (A - sigma * sp.identity(A.shape[0], format="csc")).tocsc()
+    shifted.sort_indices()
+    factor = _core.SparseLDLT(shifted)
+    if not factor.ok or factor.negative_pivots > 0:
+        return shifted, None
+    return shifted, factor
+
+
+def eigenvalue_margin(shifted: sp.spmatrix, factor, norm1: float | None = None) -> float:
+    """m with lambda_min(A) >= sigma - m, for ``factor`` the positive LDL^T of
+    ``shifted`` = fl(A - sigma I): ||E||_2 <= ||E||_1 of the residual E = P shifted P^T -
+    L D L^T (evaluated in compensated arithmetic, cpp/margin.hpp), plus one rounding of
+    each shifted diagonal entry. ``norm1`` is that ||E||_1 bound when already computed."""
+    if norm1 is None:
+        norm1 = factor.residual_bound(shifted)[1]
+    diagonal = float(np.abs(shifted.diagonal()).max(initial=0.0))
+    return np.nextafter(norm1 + _UNIT_ROUNDOFF * diagonal * (1 + 4 * _UNIT_ROUNDOFF), np.inf)
+
+
 def proven_lower_eigenvalue(A: sp.spmatrix, sigma: float):
     """(factorization, margin) if A - sigma I is positive definite, else (None, None).
 
-    A positive factorization proves lambda_min(A) >= sigma - margin (module docstring).
+    A positive factorization proves lambda_min(A) >= sigma - margin (:func:`eigenvalue_margin`).
     """
-    shifted = (A - sigma * sp.identity(A.shape[0], format="csc")).tocsc()
-    factor = _core.SparseLDLT(shifted)
-    if not factor.ok or factor.negative_pivots > 0:
+    shifted, factor = factor_shifted(A, sigma)
+    if factor is None:
         return None, None
-    # Backward error of the factorization, plus forming A - sigma I (one rounding per entry).
-    margin = factor.error_bound + _UNIT_ROUNDOFF * float(np.abs(shifted.diagonal()).max())
-    return factor, margin
+    return factor, eigenvalue_margin(shifted, factor)
 
 
 def gershgorin_lower(A: sp.spmatrix) -> float:
@@ -138,22 +164,65 @@ def shift_invert_eigs(A: sp.spmatrix, factor, sigma: float, k: int, *, seed: int
 
 
 def proven_shift(A: sp.spmatrix, sigma: float):
-    """(sigma', factor, margin, first) with A - sigma' I positive definite (so lambda_min(A)
-    >= sigma' - margin), trying ``sigma`` first (``first``: it succeeded), then shifts from
-    min(8 sigma, -1e-3 mean(diag A)) growing by 8 down to the Gershgorin bound."""
-    factor, margin = proven_lower_eigenvalue(A, sigma)
+    """(sigma', factor, shifted, first): the positive LDL^T ``factor`` of ``shifted`` =
+    A - sigma' I (:func:`factor_shifted`), trying ``sigma`` first (``first``: it succeeded),
+    then shifts from min(8 sigma, -1e-3 mean(diag A)) growing by 8 down to the Gershgorin
+    bound."""
+    shifted, factor = factor_shifted(A, sigma)
     if factor is not None:
-        return sigma, factor, margin, True
+        return sigma, factor, shifted, True
     scale = float(A.diagonal().mean()) or 1.0
     sigma = min(sigma * _SHIFT_GROWTH, -1e-3 * scale)
     floor = gershgorin_lower(A)
-    factor, margin = proven_lower_eigenvalue(A, sigma)
+    shifted, factor = factor_shifted(A, sigma)
     while factor is None:
         if sigma < floor:
             raise FloatingPointError("LDL^T failed below the Gershgorin bound")
         sigma *= _SHIFT_GROWTH
-        factor, margin = proven_lower_eigenvalue(A, sigma)
-    return sigma, factor, margin, False
+        shifted, factor = factor_shifted(A, sigma)
+    return sigma, factor, shifted, False
+
+
+def laplacian_rounding(problem: Problem) -> float:
+    """Bound on sum_ab |L_ab - fl(L)_ab| over the off-diagonal blocks of the connection
+    Laplacian as :meth:`Problem.laplacian` stores it (both triangles). Each stored entry is
+    the float sum of the k <= k_max products -kappa r of the edges on its pair of nodes, so
+    its error is at most gamma_k sum |kappa r| (Higham, Accuracy and Stability, eq. 3.5)."""
+    i, j = np.sort(problem.edges, axis=1).T
+    pairs = sp.coo_matrix((np.ones(problem.m), (i, j)), shape=(problem.n, problem.n)).tocsr()
+    k = float(pairs.max())
+    total = 2 * float(np.einsum("m,mab->", problem.weights, np.abs(problem.rotations)))
+    # The factor 2 covers the rounding of ``total`` (m d^2 terms, m d^2 u << 1/2).
+    return np.nextafter(2 * total * k * _UNIT_ROUNDOFF / (1 - k * _UNIT_ROUNDOFF), np.inf)
+
+
+def dual_bound(problem: Problem, shifted: sp.spmatrix, residual_sum: float):
+    """(bound, margin): a proven f* >= bound, given the positive LDL^T of ``shifted`` (the
+    float matrix C - sigma I that was factored) and ``residual_sum`` >= sum_ab |E_ab| of its
+    residual E (cpp/margin.hpp).
+
+    For every Z >= 0 with Z_ii = I_d (so |Z_ab| <= 1) and Lambda' = BlockDiag(L - shifted),
+    tr(L Z) = tr(Lambda') + tr(shifted Z) + tr(Delta Z) with Delta the rounding of L's
+    off-diagonal blocks (:func:`laplacian_rounding`), and tr(shifted Z) = tr(L D L^T Z') +
+    tr(E Z') >= -sum |E|. With f(R) = tr(L R^T R) + c, c = sum kappa (||R_ij||^2 - d),
+
+        f* >= tr(Lambda') + c - sum |E| - sum |Delta|,
+        tr(Lambda') + c = sum kappa (d + ||R_ij||_F^2) - sum_a shifted_aa,
+
+    the last sum evaluated in twice the working precision with a proven error
+    (docs/certification.md, "The bound"). ``margin`` is everything subtracted for rounding.
+    """
+    d, m = problem.d, problem.m
+    kappa, R = problem.weights, problem.rotations.reshape(-1)
+    diagonal = shifted.diagonal()
+    N = len(diagonal)
+    x = np.concatenate([kappa, np.repeat(kappa, d * d), diagonal])
+    y = np.concatenate([np.full(m, float(d)), R, np.full(N, -1.0)])
+    z = np.concatenate([np.ones(m), R, np.ones(N)])
+    value, error = _core.accurate_sum_of_products(x, y, z)
+    allowance = np.nextafter(residual_sum + laplacian_rounding(problem), np.inf)
+    bound = np.nextafter(np.nextafter(value - error, -np.inf) - allowance, -np.inf)
+    return float(bound), float(np.nextafter(error + allowance, np.inf))
 
 
 def certify(problem: Problem, S: np.ndarray, *, slack: float, L: sp.spmatrix | None = None,
@@ -173,8 +242,10 @@ def certify(problem: Problem, S: np.ndarray, *, slack: float, L: sp.spmatrix | N
     Lambda = lambda_blocks(problem, S, L)
     C = certificate_matrix(L, Lambda)
     scale = float(C.diagonal().mean()) or 1.0
-    sigma, factor, margin, psd_within_slack = proven_shift(
-        C, -max(slack / (d * n), 1e-14 * scale))
+    # Below ~8 u mean(diag C) the shift would not dominate C's own rounding (its null space
+    # C R^T = 0 holds only to about u kappa); it costs d n |sigma| ~ 5e-15 sum(kappa).
+    sigma, factor, shifted, psd_within_slack = proven_shift(
+        C, -max(slack / (d * n), 8 * _UNIT_ROUNDOFF * scale))
     values, vectors, converged = shift_invert_eigs(C, factor, sigma, 1, seed=seed)
     if len(values):
         v = vectors[:, 0] / np.linalg.norm(vectors[:, 0])
@@ -183,15 +254,19 @@ def certify(problem: Problem, S: np.ndarray, *, slack: float, L: sp.spmatrix | N
         if not psd_within_slack:    # tighten the proven bound to just below the Ritz value
             tighter = lam - max(2 * residual, 1e-6 * abs(lam))
             if tighter > sigma:
-                tight_factor, tight_margin = proven_lower_eigenvalue(C, tighter)
+                tight_shifted, tight_factor = factor_shifted(C, tighter)
                 if tight_factor is not None:
-                    sigma, margin = tighter, tight_margin
+                    sigma, factor, shifted = tighter, tight_factor, tight_shifted
     else:   # no Ritz pair at all: nothing to report or escape along
         v, lam, residual = np.full(n * d, np.nan), np.nan, np.nan
+    # A residual bound below 1% of the slack needs no compensated evaluation (cpp/margin.hpp).
+    residual_sum, norm1 = factor.residual_bound(shifted, 0.04 * slack)
+    bound, margin = dual_bound(problem, shifted, residual_sum)
+    lambda_lower = np.nextafter(sigma - eigenvalue_margin(shifted, factor, norm1), -np.inf)
     return Certificate(trace=float(np.trace(Lambda, axis1=1, axis2=2).sum()), lambda_min=lam,
                        eigenvector=v.reshape(n, d), residual=residual, converged=converged,
-                       lambda_lower=sigma - margin, psd_within_slack=psd_within_slack,
-                       seconds=time.perf_counter() - start)
+                       lambda_lower=float(lambda_lower), bound=bound, margin=margin,
+                       psd_within_slack=psd_within_slack, seconds=time.perf_counter() - start)
 
 
 def tolerance(problem: Problem, cost: float, rtol: float, atol: float) -> float:
@@ -204,12 +279,14 @@ def solved_relaxation_status(cost: float, certificate: Certificate, tol: float) 
     relaxation, so no higher level can lower the bound. Either the rounded cost is far from
     it (NOT_TIGHT), or the floating-point margin of the proof alone exceeds the tolerance."""
     rounding_gap = cost - certificate.trace
-    noise = 64 * np.finfo(float).eps * abs(cost)   # f(R) - f(S) at rank d
+    # f(R) - f(S) at rank d is rounding, up to the relative noise of f or the proof's own
+    # margin (tr(Lambda) carries errors of u sum(kappa) as the Laplacian does).
+    noise = max(64 * np.finfo(float).eps * abs(cost), certificate.margin)
     return Status.NOT_TIGHT if rounding_gap > max(0.5 * tol, noise) else Status.PRECISION_LIMIT
 
 
 def certify_rotations(problem: Problem, R: np.ndarray, method: str, *, rtol: float = 1e-6,
-                      atol: float = 1e-10, timings: dict | None = None) -> Result:
+                      atol: float = 1e-14, timings: dict | None = None) -> Result:
     """A Result for rotations found by any method, certified exactly as the staircase does:
     the certificate of S = R (level p = d), bound f(R) - [tr(Lambda) + d n min(0, lambda)],
     and the same tolerance, so that every method's result compares side by side."""

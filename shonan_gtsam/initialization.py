@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import so
-from .certificate import proven_lower_eigenvalue, shift_invert_eigs
+from .certificate import factor_shifted, shift_invert_eigs
 from .problem import Problem
 from .rounding import round_solution
 
@@ -34,7 +34,7 @@ def lowest_eigenvectors(A, k: int) -> np.ndarray:
     semidefinite A, by shift-invert Lanczos around a small negative shift that the LDL^T of
     A - sigma I proves is below the spectrum."""
     sigma = -1e-6 * float(A.diagonal().mean())
-    factor, _ = proven_lower_eigenvalue(A, sigma)
+    _, factor = factor_shifted(A, sigma)
     if factor is None:  # unreachable for a PSD matrix; kept as a clear error
         raise FloatingPointError("matrix is not positive semidefinite")
     _, vectors, _ = shift_invert_eigs(A, factor, sigma, k)

@@ -57,7 +57,7 @@ _DEFAULT_INIT = {"LM": "spectral"}
 
 def solve(problem, *, method: str = "SL", init=None, seed: int | None = None,
           p_min: int | None = None, p_max: int | None = None, rtol: float = 1e-6,
-          atol: float = 1e-10, time_limit: float | None = None,
+          atol: float = 1e-14, time_limit: float | None = None,
           linear_solver: str | None = None, karcher: float | None = None,
           max_iterations: int | None = None, progress=None) -> Result:
     """Rotation averaging by any method of the papers, certified.
@@ -74,7 +74,9 @@ def solve(problem, *, method: str = "SL", init=None, seed: int | None = None,
         start (C-RAveSS, RAveSS, govindu, chordal-linear) raises if one is given.
     p_min, p_max, linear_solver, karcher, progress : staircase options (a preset's values
         are its defaults); see :class:`shonan_gtsam.staircase.StaircaseOptions`.
-    rtol, atol : the suboptimality tolerance max(rtol f, atol sum(kappa)) of every method.
+    rtol, atol : the suboptimality tolerance max(rtol f, atol sum(kappa)) of every method;
+        atol = 1e-14 is the double-precision floor (docs/certification.md), 0 for a purely
+        relative tolerance.
     time_limit, max_iterations : passed to the methods that take them (the staircase, BD,
         RAveSS, LM), an error for the others.
 

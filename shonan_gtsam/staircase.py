@@ -33,9 +33,10 @@ class StaircaseOptions:
     """Options of :func:`run`.
 
     rtol, atol : a result is certified when its proven suboptimality is at most
-        ``max(rtol * f(R), atol * sum(kappa))``. The absolute floor, scaled by the total
-        weight, keeps nearly noiseless problems (f* ~ 1e-4 over thousands of edges) within
-        floating-point reach.
+        ``max(rtol * f(R), atol * sum(kappa))``. The floor atol = 1e-14 is what double
+        precision can prove: the Laplacian's own entries carry a rounding of about
+        u sum(kappa), u = 1.1e-16 (docs/certification.md). It only matters when f* is
+        below ~1e-8 sum(kappa); atol = 0 makes the tolerance purely relative.
     linear_solver : ``"cholesky"`` (GTSAM's multifrontal Cholesky, the default), ``"pcg"``
         (conjugate gradients with a block-Jacobi preconditioner, as the paper's SK) or
         ``"woodbury"`` (sparse LDL^T plus a low-rank update for the dense Karcher rows: the
@@ -54,7 +55,7 @@ class StaircaseOptions:
     p_min: int
     p_max: int
     rtol: float = 1e-6
-    atol: float = 1e-10
+    atol: float = 1e-14
     time_limit: float = math.inf
     linear_solver: str = "cholesky"
     karcher: float | None = None

@@ -84,7 +84,7 @@ def quaternion_system(problem: Problem, *, signs: bool = True) -> sp.csr_matrix:
 
 
 def govindu(problem: Problem, *, signs: bool = True, rtol: float = 1e-6,
-            atol: float = 1e-10) -> Result:
+            atol: float = 1e-14) -> Result:
     """Govindu's quaternion method (Sec. 7.1.2): the least-squares null vector of
     :func:`quaternion_system` (the eigenvector of the smallest eigenvalue of M^T M), each
     4-block normalized. ``signs=False`` solves the unsigned equations (24) instead.
@@ -97,7 +97,7 @@ def govindu(problem: Problem, *, signs: bool = True, rtol: float = 1e-6,
                              rtol=rtol, atol=atol, timings={"total": time.perf_counter() - start})
 
 
-def chordal_linear(problem: Problem, *, rtol: float = 1e-6, atol: float = 1e-10) -> Result:
+def chordal_linear(problem: Problem, *, rtol: float = 1e-6, atol: float = 1e-14) -> Result:
     """Chordal linear averaging (Martinec and Pajdla, Sec. 7.2): minimize
     sum kappa ||R_i R_ij - R_j||_F^2 over unconstrained d x d blocks by SVD, then project each
     block to SO(d). The least-squares solution is spanned by the d eigenvectors of the
@@ -113,7 +113,7 @@ def block_jacobi(problem: Problem, *, metric: str = "chordal", order: int = 2,
                  algorithm: str | None = None, init=None, tol: float = 1e-7,
                  max_sweeps: int = 5000, inner_tol: float = 1e-12,
                  inner_max_iterations: int = 100, rtol: float = 1e-6,
-                 atol: float = 1e-10) -> Result:
+                 atol: float = 1e-14) -> Result:
     """Alg. 5: sweeps setting each R_j in turn to the ``metric`` L``order`` mean
     (:func:`shonan_gtsam.averaging.mean` with ``algorithm``, warm-started at R_j, to
     ``inner_tol``) of its neighbours' estimates R_i R_ij (weights kappa), until no rotation
@@ -134,7 +134,7 @@ def block_jacobi(problem: Problem, *, metric: str = "chordal", order: int = 2,
 
 
 def l1_weiszfeld(problem: Problem, *, init=None, tol: float = 1e-7, max_sweeps: int = 5000,
-                 rtol: float = 1e-6, atol: float = 1e-10) -> Result:
+                 rtol: float = 1e-6, atol: float = 1e-14) -> Result:
     """L1 averaging by Weiszfeld sweeps (Sec. 7.5): spanning-tree initialization from the node
     with most neighbours (or ``init``, our convention), then sweeps of one weighted Weiszfeld
     step (Sec. 5.4.1) per node on its neighbours' estimates, new values used at once, until no

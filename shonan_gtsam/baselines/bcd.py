@@ -66,7 +66,7 @@ def rank_d_factor(Z: np.ndarray, d: int) -> np.ndarray:
 
 
 def solve_bcd(problem: Problem, *, init="identity", lambda_threshold: float | None = None,
-              time_limit: float = 60.0, rtol: float = 1e-6, atol: float = 1e-10):
+              time_limit: float = 60.0, rtol: float = 1e-6, atol: float = 1e-14):
     """BD from ``init`` until its rounded factor is certified (or, with ``lambda_threshold``,
     the paper's test lambda_min >= -lambda_threshold: 1e-5 in Shonan Sec. 5.2, Table 2).
 

@@ -51,7 +51,7 @@ def cycle_order(problem: Problem):
     return np.array(nodes[:-1]), np.array(steps), np.array(reversed_)
 
 
-def solve_cycle(problem: Problem, *, rtol: float = 1e-6, atol: float = 1e-10):
+def solve_cycle(problem: Problem, *, rtol: float = 1e-6, atol: float = 1e-14):
     """The global optimum of a 3D cycle graph in closed form, with its certificate."""
     start = time.perf_counter()
     if problem.d != 3:

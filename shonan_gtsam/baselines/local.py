@@ -42,7 +42,7 @@ def rotation_graph(problem: Problem, first: np.ndarray) -> gtsam.NonlinearFactor
 
 
 def solve_lm(problem: Problem, *, init: np.ndarray, max_iterations: int = 100,
-             rtol: float = 1e-6, atol: float = 1e-10):
+             rtol: float = 1e-6, atol: float = 1e-14):
     """GTSAM LM (default parameters, ``max_iterations``) from rotations ``init`` (n, d, d)."""
     start = time.perf_counter()
     graph = rotation_graph(problem, init[0])

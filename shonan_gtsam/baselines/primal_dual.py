@@ -44,7 +44,7 @@ def primal_step(M, d: int, n: int, seed: int = 0):
 
 
 def solve_primal_dual(problem: Problem, *, eps: float = 1e-12, max_iterations: int = 100,
-                      time_limit: float = 60.0, rtol: float = 1e-6, atol: float = 1e-10):
+                      time_limit: float = 60.0, rtol: float = 1e-6, atol: float = 1e-14):
     """RAveSS (Alg. 1) until the d lowest |eigenvalues| of Lambda - R~ are below
     eps mean(diag L) (the paper: 1e-15 with unit weights), ``max_iterations`` or
     ``time_limit``; then certified like every method: running out of time is

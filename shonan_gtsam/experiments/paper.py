@@ -360,7 +360,7 @@ def ravess_objective(problem: Problem, R: np.ndarray, norms: np.ndarray | None =
 # ---------------------------------------------------------------------------- solvers
 def run_gtsam(problem: Problem, init: np.ndarray, *, p_min: int = P_MIN, p_max: int = 30,
               rtol: float = 1e-6,
-              atol: float = 1e-10) -> tuple[Result, float, float, int, float]:
+              atol: float = 1e-14) -> tuple[Result, float, float, int, float]:
     """GTSAM 4.3's ``ShonanAveraging3.run(initial, p_min, p_max)`` from rotations ``init``
     (GTSAM lifts them to SO(p_min)), in :func:`shonan_gtsam.experiments.gtsam_peer.gtsam_parameters`,
     through :func:`~shonan_gtsam.experiments.gtsam_peer.gtsam_staircase` (the same calls as ``run``).
