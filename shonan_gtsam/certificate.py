@@ -8,13 +8,18 @@ so with Lambda_i = sym(sum_j L_ij S_j^T S_i) (eq. 21; tr(Lambda) = f(S)) the bou
 *any* S, critical or not, and a rounded solution R with cost f(R) is at most
 ``f(R) - bound`` above the optimum.
 
-How lambda_min is bounded here, rigorously: a sparse LDL^T factorization of C - sigma I whose
-pivots are all positive proves, by Sylvester's law of inertia, that lambda_min(C) > sigma.
-Floating point is accounted for by Demmel's backward error bound for Cholesky: the computed
-factor is exact for C - sigma I + E with |E| <= gamma_{k+1} |L| |D| |L|^T (k the longest inner
-product), and ||E||_2 <= gamma_{k+1} || |L| |D|^{1/2} ||_1 || |L| |D|^{1/2} ||_inf is computed
-from the factor itself, so lambda_min(C) >= sigma - that margin. The bound therefore never rests on
-an iterative eigensolver having converged.
+How the bound is proven here (docs/certification.md, "How the bound is proven"): a sparse
+LDL^T of C - sigma I whose pivots are all positive (so L D L^T is exactly PSD) gives, for
+every feasible Z of the relaxation (|Z_ab| <= 1),
+
+    f* >= sum kappa (d + ||R_ij||^2) - sum_a (C - sigma I)_aa - sum |E| - sum |Delta|,
+
+with E the exact residual of the computed factor, evaluated a posteriori in compensated
+arithmetic (cpp/margin.hpp), and Delta the rounding of the Laplacian's off-diagonal entries
+(:func:`laplacian_rounding`); the first sum is evaluated in twice the working precision.
+There is no d n ||E||_2 term, so the margin is the factorization's actual rounding error.
+A proven lambda_min(C) >= sigma - ||E||_1 - u max|diag| is reported beside it. The bound never
+rests on an iterative eigensolver having converged.
 
 The eigenpair itself (reported, and the escape direction at a saddle, Shonan Thm 5) comes from
 scipy's ``eigsh`` in shift-invert mode around that proven sigma, with our LDL^T as the
@@ -234,7 +239,8 @@ def certify(problem: Problem, S: np.ndarray, *, slack: float, L: sp.spmatrix | N
     sigma grows geometrically until it is (then lambda_min(C) lies between two shifts, and
     shift-invert around the proven one converges to it). The proven bound is then tightened
     by one more factorization just below the Ritz value, so that the suboptimality bound of a
-    non-optimal point reflects its lambda_min rather than the last trial shift.
+    non-optimal point reflects its lambda_min rather than the last trial shift. ``L`` must be
+    ``problem.laplacian()`` (passed when already built): the bound accounts for its rounding.
     """
     start = time.perf_counter()
     n, p, d = S.shape

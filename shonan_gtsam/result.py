@@ -42,8 +42,9 @@ class Result:
     """Rotations, certificate and timings of a solve.
 
     ``cost`` is f(R) = sum kappa ||R_j - R_i R_ij||^2 at the returned rotations;
-    ``lower_bound`` a proven lower bound on the optimum f* (f_SDP >= tr(Lambda) + d n
-    min(0, lambda_min)); ``suboptimality = cost - lower_bound`` bounds f(R) - f*.
+    ``lower_bound`` a proven lower bound on the optimum f*, rounding included
+    (:func:`shonan_gtsam.certificate.dual_bound`); ``suboptimality = cost - lower_bound``
+    bounds f(R) - f*.
     """
 
     rotations: np.ndarray
