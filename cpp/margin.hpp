@@ -1,12 +1,13 @@
 // Rigorous a-posteriori bounds on the residual E = A - L D L^T of a symmetric factorization,
 // evaluated in compensated arithmetic (error-free transformations: TwoSum, and TwoProduct by
-// Dekker's product or an FMA; Ogita, Rump and Oishi, "Accurate sum and dot product", SIAM J. Sci. Comput. 2005),
-// so that the bound is the actual rounding error of the factorization plus a second-order
-// term, never a worst-case estimate. It needs only the computed factor, so any factorization
+// an FMA or Dekker's product; Ogita, Rump and Oishi, "Accurate sum and dot product", SIAM J.
+// Sci. Comput. 2005), so that the bound is the actual rounding error of the factorization
+// plus a second-order term, never a worst-case estimate. It needs only the computed factor, so any factorization
 // (LDL^T with D > 0, or Cholesky L L^T with D = 1) can use it. docs/certification.md has the
 // proof and how the certificate uses it.
 #pragma once
 #include <Eigen/Sparse>
+#include <algorithm>
 #include <cfenv>
 #include <cfloat>
 #include <cmath>
@@ -17,7 +18,7 @@
 namespace shonan {
 
 static_assert(std::numeric_limits<double>::is_iec559, "margin.hpp needs IEEE 754 doubles");
-static_assert(FLT_EVAL_METHOD == 0, "margin.hpp needs double arithmetic without extended precision");
+static_assert(FLT_EVAL_METHOD == 0, "margin.hpp needs doubles without extended precision");
 
 struct ResidualBound {
   double abs_sum = 0.0;  // >= sum_ab |E_ab| over the whole symmetric matrix

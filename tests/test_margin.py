@@ -190,7 +190,9 @@ def test_bound_below_sdp_oracle_with_weights_over_twelve_decades(d, seed, chain)
 def test_bound_below_sdp_oracle_many(d, seed, chain):
     problem = log_uniform_problem(30 if d == 2 else 25, d, seed, chain=chain,
                                   noise=[0.0, 1e-6, 0.05, 0.3, 1.0, 2.0][seed])
-    result = solve(problem, atol=0.0, seed=seed)
+    # Random starts: the spectral start's shift-invert Lanczos does not converge on some of
+    # these chains (weights over 12 decades), and the bound is what is tested here.
+    result = solve(problem, atol=0.0, seed=seed, init="random")
     check_against_oracles(problem, result)
 
 
