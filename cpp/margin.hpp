@@ -2,9 +2,9 @@
 // evaluated in compensated arithmetic (error-free transformations: TwoSum, and TwoProduct by
 // an FMA or Dekker's product; Ogita, Rump and Oishi, "Accurate sum and dot product", SIAM J.
 // Sci. Comput. 2005), so that the bound is the actual rounding error of the factorization
-// plus a second-order term, never a worst-case estimate. It needs only the computed factor, so any factorization
-// (LDL^T with D > 0, or Cholesky L L^T with D = 1) can use it. docs/certification.md has the
-// proof and how the certificate uses it.
+// plus a second-order term, never a worst-case estimate. It needs only the computed factor,
+// so any factorization (LDL^T with D > 0, or Cholesky L L^T with D = 1) can use it.
+// docs/certification.md has the proof and how the certificate uses it.
 #pragma once
 #include <Eigen/Sparse>
 #include <algorithm>
