@@ -265,8 +265,9 @@ def certify(problem: Problem, S: np.ndarray, *, slack: float, L: sp.spmatrix | N
                     sigma, factor, shifted = tighter, tight_factor, tight_shifted
     else:   # no Ritz pair at all: nothing to report or escape along
         v, lam, residual = np.full(n * d, np.nan), np.nan, np.nan
-    # A residual bound below 1% of the slack needs no compensated evaluation (cpp/margin.hpp).
-    residual_sum, norm1 = factor.residual_bound(shifted, 0.04 * slack)
+    # A residual bound below a quarter of the slack (1/16 of the tolerance) needs no
+    # compensated evaluation (cpp/margin.hpp): the plain one costs a few times less.
+    residual_sum, norm1 = factor.residual_bound(shifted, 0.25 * slack)
     bound, margin = dual_bound(problem, shifted, residual_sum)
     lambda_lower = np.nextafter(sigma - eigenvalue_margin(shifted, factor, norm1), -np.inf)
     return Certificate(trace=float(np.trace(Lambda, axis1=1, axis2=2).sum()), lambda_min=lam,
