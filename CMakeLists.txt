@@ -41,9 +41,10 @@ set_target_properties(_core PROPERTIES INSTALL_RPATH "$ORIGIN/../cmeel.prefix/li
 target_compile_definitions(_core PRIVATE EIGEN_MPL2_ONLY)
 # The package is compiled on the machine that runs it (pip install from source), so its dense
 # kernels (the supernodal Cholesky's fronts above all) may use that CPU's vector units: about
-# 3x faster factorizations measured with AVX-512. Contraction to FMA stays off so results are
-# the same with and without: the compensated arithmetic and the rounding-error bounds assume
-# each operation rounds once as written. -DSHONAN_NATIVE_ARCH=OFF builds portable code.
+# 3x faster factorizations measured with AVX-512. -DSHONAN_NATIVE_ARCH=OFF builds portable
+# code. Contraction to FMA stays off on every build: cpp/margin.hpp's error-free
+# transformations (TwoSum, TwoProduct) must not be fused by the compiler, their exactness is
+# what makes the certificate's margin rigorous.
 option(SHONAN_NATIVE_ARCH "Optimize for the building machine's CPU (-march=native)" ON)
 include(CheckCXXCompilerFlag)
 check_cxx_compiler_flag("-march=native" SHONAN_HAS_MARCH_NATIVE)

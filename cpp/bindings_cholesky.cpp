@@ -4,6 +4,7 @@
 #include <nanobind/nanobind.h>
 #include <nanobind/ndarray.h>
 #include <nanobind/stl/string.h>
+#include <nanobind/stl/tuple.h>
 
 #include "cholesky.hpp"
 
@@ -67,6 +68,14 @@ void bind_cholesky(nb::module_& m) {
              return Eigen::VectorXi(f.permutationPinv().indices());
            }, "perm with (P A P^T) = A[perm][:, perm].")
       .def("matrix_L", &Cholesky::matrixL, "L as a scipy CSC matrix.")
+      .def("residual_bound", [](const Cholesky& f, const SparseMatrix& A, double budget) {
+             if (!(budget >= 0.0)) throw std::invalid_argument("budget must be >= 0");
+             const ResidualBound r = f.residual_bound(A, budget);
+             return std::make_tuple(r.abs_sum, r.norm1);
+           }, nb::arg("A"), nb::arg("budget") = 0.0,
+           "(s, r) with s >= sum_ab |E_ab| and r >= ||E||_1 >= ||E||_2 for E = P A P^T - "
+           "L L^T (lower triangle of A read), rigorous: evaluated in compensated arithmetic, "
+           "or in plain double when that bound stays below ``budget`` (cpp/margin.hpp).")
       .def("solve", [](const Cholesky& f, MatrixArg b) {
              const auto* data = b.data();
              for (std::size_t k = 0; k < b.size(); ++k)

@@ -28,6 +28,7 @@
 #include <vector>
 
 #include "backward_error.hpp"
+#include "margin.hpp"
 
 namespace shonan {
 
@@ -377,6 +378,19 @@ class SupernodalCholesky {
     if (error_bound_ < 0.0)
       error_bound_ = demmel_backward_error_bound(matrixL(), Eigen::VectorXd::Ones(N_));
     return error_bound_;
+  }
+
+  // Rigorous bounds on sum_ab |E_ab| and ||E||_1 for the exact residual E = P A P^T - L L^T
+  // (lower triangle of A read; cpp/margin.hpp, compensated unless plain double stays below
+  // `budget`).
+  ResidualBound residual_bound(const MatrixType& A, double budget = 0.0) const {
+    require_factor();
+    check_square(A);
+    if (A.rows() != N_) throw std::invalid_argument("Cholesky.residual_bound: A has the wrong size");
+    MatrixType permuted(N_, N_);
+    permuted.selfadjointView<Eigen::Lower>() = A.selfadjointView<Eigen::Lower>().twistedBy(P_);
+    permuted.makeCompressed();
+    return shonan::residual_bound(permuted, matrixL(), Eigen::VectorXd::Ones(N_), false, budget);
   }
 
   const Permutation& permutationP() const { return P_; }

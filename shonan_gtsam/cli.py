@@ -140,7 +140,7 @@ def _solve_parser(commands) -> argparse.ArgumentParser:
     run.add_argument("--rtol", type=float, default=1e-6,
                      help="certify when the proven bound <= max(rtol f, atol sum kappa) "
                           "(default 1e-6)")
-    run.add_argument("--atol", type=float, default=1e-10, help="see --rtol (default 1e-10)")
+    run.add_argument("--atol", type=float, default=1e-14, help="see --rtol (default 1e-14)")
     run.add_argument("--time-limit", type=float, default=None, metavar="SECONDS",
                      help="stop climbing the staircase after this time (status TIME_LIMIT; "
                           "methods with a time limit only)")

@@ -60,7 +60,7 @@ _DEFAULT_INIT = {"LM": "spectral"}
 
 def solve(problem, *, method: str = "SL", init=None, seed: int | None = None,
           anchor: int | None = None, p_min: int | None = None, p_max: int | None = None,
-          rtol: float = 1e-6, atol: float = 1e-10, time_limit: float | None = None,
+          rtol: float = 1e-6, atol: float = 1e-14, time_limit: float | None = None,
           linear_solver: str | None = None, karcher: float | None = None,
           max_iterations: int | None = None, progress=None, backend: str | None = None,
           on_iteration=None) -> Result:
@@ -90,7 +90,9 @@ def solve(problem, *, method: str = "SL", init=None, seed: int | None = None,
         :class:`shonan_gtsam.staircase.StaircaseOptions`. ``backend`` is ``"native"`` (the
         default: each level solved in C++) or ``"gtsam"`` (GTSAM's linearization of the
         Shonan factors); ``on_iteration(IterationRecord)`` is called after each LM step.
-    rtol, atol : the suboptimality tolerance max(rtol f, atol sum(kappa)) of every method.
+    rtol, atol : the suboptimality tolerance max(rtol f, atol sum(kappa)) of every method;
+        atol = 1e-14 is the double-precision floor (docs/certification.md), 0 for a purely
+        relative tolerance.
     time_limit, max_iterations : passed to the methods that take them (the staircase, BD,
         RAveSS, LM), an error for the others.
 

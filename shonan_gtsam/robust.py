@@ -191,7 +191,7 @@ class RobustResult:
 def solve_robust(problem: Problem, *, loss: str = "gm", scheme: str | None = None,
                  start: str | None = None, scale_deg: float = 5.0, inlier_deg: float = 10.0,
                  max_iterations: int = 50, tol: float = 1e-4, rtol: float = 1e-6,
-                 atol: float = 1e-10) -> RobustResult:
+                 atol: float = 1e-14) -> RobustResult:
     """Robust rotation averaging (module docstring), every inner problem certified.
 
     Parameters

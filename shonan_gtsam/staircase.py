@@ -37,9 +37,10 @@ class StaircaseOptions:
     """Options of :func:`run`.
 
     rtol, atol : a result is certified when its proven suboptimality is at most
-        ``max(rtol * f(R), atol * sum(kappa))``. The absolute floor, scaled by the total
-        weight, keeps nearly noiseless problems (f* ~ 1e-4 over thousands of edges) within
-        floating-point reach.
+        ``max(rtol * f(R), atol * sum(kappa))``. The floor atol = 1e-14 is what double
+        precision can prove: the Laplacian's own entries carry a rounding of about
+        u sum(kappa), u = 1.1e-16 (docs/certification.md). It only matters when f* is
+        below ~1e-8 sum(kappa); atol = 0 makes the tolerance purely relative.
     backend : ``"native"`` (the default: the level's system assembled and factored in C++,
         :mod:`shonan_gtsam.native`) or ``"gtsam"`` (GTSAM's linearization of
         :func:`shonan_gtsam.factors.build_graph`, :mod:`shonan_gtsam.lm`). Both run the same
@@ -65,7 +66,7 @@ class StaircaseOptions:
     p_min: int
     p_max: int
     rtol: float = 1e-6
-    atol: float = 1e-10
+    atol: float = 1e-14
     time_limit: float = math.inf
     linear_solver: str = "cholesky"
     karcher: float | None = None
