@@ -145,10 +145,19 @@ def gershgorin_lower(A: sp.spmatrix) -> float:
     return float((diagonal - off).min())
 
 
+#: Largest matrix order for which the eigenpairs fall back to a dense ``eigh`` (about
+#: 72 MB and a few seconds at 3000) when shift-invert Lanczos returns too few vectors.
+DENSE_EIGEN_LIMIT = 3000
+
+
 def shift_invert_eigs(A: sp.spmatrix, factor, sigma: float, k: int, *, seed: int = 0):
     """k eigenpairs of A nearest above sigma, with ``factor`` a factorization of A - sigma I.
 
     Returns (values, vectors, converged); on non-convergence the best available pairs.
+    Weights spanning many decades can make (A - sigma I)^-1 too ill-conditioned for Lanczos
+    to return k vectors at all; then a dense ``eigh`` of A gives them, up to order
+    :data:`DENSE_EIGEN_LIMIT` (beyond it fewer than k are returned). These eigenpairs are
+    estimates (reported, and the escape direction), never part of the proof.
     """
     N = A.shape[0]
     inverse = spla.LinearOperator((N, N), matvec=lambda x: factor.solve(x.reshape(-1, 1)).ravel(),
@@ -165,6 +174,9 @@ def shift_invert_eigs(A: sp.spmatrix, factor, sigma: float, k: int, *, seed: int
     except spla.ArpackNoConvergence as failure:
         if len(failure.eigenvalues) == k:
             values, vectors = failure.eigenvalues, failure.eigenvectors
+    if vectors.shape[1] < k and N <= DENSE_EIGEN_LIMIT:
+        values, vectors = np.linalg.eigh(A.toarray())
+        values, vectors, converged = values[:k], vectors[:, :k], True
     order = np.argsort(values)
     return values[order], vectors[:, order], converged
 

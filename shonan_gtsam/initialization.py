@@ -5,6 +5,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from . import so
+from . import certificate
 from .certificate import proven_shift, shift_invert_eigs
 from .problem import Problem
 from .rounding import round_solution
@@ -29,11 +30,6 @@ def spectral_init(problem: Problem) -> np.ndarray:
     return round_solution(np.swapaxes(Y, 1, 2))  # S_i = Y_i^T, shape (n, d, d)
 
 
-#: Largest matrix order for which the eigensolvers fall back to a dense ``eigh`` (about
-#: 72 MB and a few seconds at 3000) when shift-invert Lanczos returns too few vectors.
-DENSE_EIGEN_LIMIT = 3000
-
-
 def lowest_eigenvectors(A, k: int) -> np.ndarray:
     """The k eigenvectors (columns) of the smallest eigenvalues of a sparse positive
     semidefinite A (see :func:`lowest_eigenpairs`)."""
@@ -46,20 +42,18 @@ def lowest_eigenpairs(A, k: int, *, seed: int = 0):
     Shift-invert Lanczos around a shift that the LDL^T of A - sigma I proves is below the
     spectrum (from sigma = -1e-6 mean(diag A)). Weights spanning many decades can make
     (A - sigma I)^-1 too ill-conditioned for Lanczos to return k vectors; then a dense
-    ``eigh`` gives them up to order :data:`DENSE_EIGEN_LIMIT`, and larger matrices raise
+    ``eigh`` gives them up to order :data:`shonan_gtsam.certificate.DENSE_EIGEN_LIMIT`
+    (:func:`shonan_gtsam.certificate.shift_invert_eigs`), and larger matrices raise
     ``FloatingPointError`` saying so.
     """
     sigma, factor, _, _ = proven_shift(A, -1e-6 * (float(A.diagonal().mean()) or 1.0))
     values, vectors, converged = shift_invert_eigs(A, factor, sigma, k, seed=seed)
     if vectors.shape[1] == k:
         return values, vectors, converged
-    N = A.shape[0]
-    if N <= DENSE_EIGEN_LIMIT:
-        values, vectors = np.linalg.eigh(A.toarray())
-        return values[:k], vectors[:, :k], True
-    diagonal = A.diagonal()
+    N, diagonal = A.shape[0], A.diagonal()
     raise FloatingPointError(
         f"shift-invert Lanczos returned {vectors.shape[1]} of the {k} lowest eigenvectors of "
         f"a {N} x {N} matrix (diagonal from {diagonal.min():.3g} to {diagonal.max():.3g}: "
         f"weights spanning many decades make it ill-conditioned), and it is above the dense "
-        f"fallback's limit {DENSE_EIGEN_LIMIT}; rescale or drop the weakest measurements")
+        f"fallback's limit {certificate.DENSE_EIGEN_LIMIT}; rescale or drop the weakest "
+        "measurements")

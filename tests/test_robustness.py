@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from shonan_gtsam import Problem, initialization, so, solve
+from shonan_gtsam import Problem, certificate, initialization, so, solve
 from shonan_gtsam.certificate import certify_rotations
 from conftest import random_problem
 
@@ -28,7 +28,7 @@ def test_weights_over_16_decades_solve(method):
 
 
 def test_eigensolver_failure_above_the_dense_limit_says_why(monkeypatch):
-    monkeypatch.setattr(initialization, "DENSE_EIGEN_LIMIT", 10)
+    monkeypatch.setattr(certificate, "DENSE_EIGEN_LIMIT", 10)
     with pytest.raises(FloatingPointError, match="weights spanning many decades"):
         initialization.spectral_init(_wide_weights())
 
