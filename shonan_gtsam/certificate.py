@@ -155,7 +155,8 @@ def shift_invert_eigs(A: sp.spmatrix, factor, sigma: float, k: int, *, seed: int
 
     Returns (values, vectors, converged); on non-convergence the best available pairs.
     Weights spanning many decades can make (A - sigma I)^-1 too ill-conditioned for Lanczos
-    to return k vectors at all; then a dense ``eigh`` of A gives them, up to order
+    to return k vectors at all, and ARPACK fails outright on some tiny matrices; then a dense
+    ``eigh`` of A gives them, up to order
     :data:`DENSE_EIGEN_LIMIT` (beyond it fewer than k are returned). These eigenpairs are
     estimates (reported, and the escape direction), never part of the proof.
     """
@@ -174,6 +175,8 @@ def shift_invert_eigs(A: sp.spmatrix, factor, sigma: float, k: int, *, seed: int
     except spla.ArpackNoConvergence as failure:
         if len(failure.eigenvalues) == k:
             values, vectors = failure.eigenvalues, failure.eigenvectors
+    except spla.ArpackError:   # e.g. error 3 on tiny matrices (N close to ncv): dense below
+        pass
     if vectors.shape[1] < k and N <= DENSE_EIGEN_LIMIT:
         values, vectors = np.linalg.eigh(A.toarray())
         values, vectors, converged = values[:k], vectors[:, :k], True
@@ -278,9 +281,9 @@ def certify(problem: Problem, S: np.ndarray, *, slack: float, L: sp.spmatrix | N
                     sigma, factor, shifted = tighter, tight_factor, tight_shifted
     else:   # no Ritz pair at all: nothing to report or escape along
         v, lam, residual = np.full(n * d, np.nan), np.nan, np.nan
-    # A residual bound below a quarter of the slack (1/16 of the tolerance) needs no
-    # compensated evaluation (cpp/margin.hpp): the plain one costs a few times less.
-    residual_sum, norm1 = factor.residual_bound(shifted, 0.25 * slack)
+    # A residual bound below the slack (1/4 of the tolerance, as much as the shift takes)
+    # needs no compensated evaluation (cpp/margin.hpp): the plain one costs half as much.
+    residual_sum, norm1 = factor.residual_bound(shifted, slack)
     bound, margin = dual_bound(problem, shifted, residual_sum)
     lambda_lower = np.nextafter(sigma - eigenvalue_margin(shifted, factor, norm1), -np.inf)
     return Certificate(trace=float(np.trace(Lambda, axis1=1, axis2=2).sum()), lambda_min=lam,

@@ -36,7 +36,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import minimum_spanning_tree
 
 from .averaging import multiple as hartley
-from .averaging.multiple import _ours, _paper_measurements, _tree
+from .averaging.multiple import spanning_tree_rotations
 from .methods import solve
 from .problem import Problem
 from .result import Result, Status
@@ -294,7 +294,7 @@ def _maximum_spanning_tree(problem: Problem) -> np.ndarray:
     chosen = np.array([lookup[a * problem.n + b] for a, b in edges.tolist()], dtype=np.int64)
     sub = Problem(problem.edges[chosen], problem.rotations[chosen], problem.weights[chosen],
                   problem.keys)
-    return _ours(_tree(sub, _paper_measurements(sub, "the spanning-tree start")))
+    return spanning_tree_rotations(sub)
 
 
 def _irls(problem, R, loss, c, inner, max_iterations, tol):

@@ -60,6 +60,14 @@ def _tree(problem: Problem, m: np.ndarray) -> np.ndarray:
     return _core.averaging.propagate(problem.n, _edges(problem), m)
 
 
+def spanning_tree_rotations(problem: Problem,
+                            method: str = "the spanning-tree start") -> np.ndarray:
+    """Rotations (n, 3, 3) propagated along a spanning tree from the node with most
+    neighbours (Sec. 7.1.2, :func:`_tree`), in our convention; ``method`` names the caller
+    in the error for a non-3D or disconnected problem."""
+    return _ours(_tree(problem, _paper_measurements(problem, method)))
+
+
 def quaternion_system(problem: Problem, *, signs: bool = True) -> sp.csr_matrix:
     """Govindu's system M r = 0 (4m x 4n, eq. 25-27): the rows of edge e = (i, j) are
     sqrt(kappa_e) (M_ij^x r_i - eps_ij r_j), M_ij^x the left multiplication by M_ij's quaternion

@@ -37,14 +37,15 @@ from conftest import local
 pytestmark = pytest.mark.regression
 
 #: The lowest cost we have certified in the paper's convention (GTSAM's 0.5 sum kappa
-#: ||.||^2), and our terminal level p from init="random", seed=0 (measured here). On cubicle
-#: SA stops at the floating-point limit, where runs differ by 5e-6 (relative; this seed
-#: stops at 30.2620326): there the value is the lowest seen.
+#: ||.||^2), and our terminal level p from init="random", seed=0 (measured here). cubicle's
+#: value was once 30.2618855, a point inside the bracket [30.2618851, 30.2620326] of the
+#: older, looser proof (PRECISION_LIMIT there); the a-posteriori margin now certifies it at
+#: [30.2620250, 30.2620326] (2.5e-7 relative), and the value is that run's cost.
 MEASURED = {
     "smallGrid3D": (484.97607268, 5),
     "parking-garage": (0.0012918389741, 5),
     "sphere2500": (4.4328576147, 5),
-    "cubicle": (30.2618855, 5),
+    "cubicle": (30.2620325611, 5),
     "torus3D": (12188.386284, 5),
 }
 #: Relative rounding of the MEASURED constants.
@@ -89,11 +90,12 @@ def test_terminal_level(name):
 @pytest.mark.parametrize("name", ROWS)
 def test_lambda_min_at_termination(name):
     """lambda_min >= -1e-4 at termination (the paper's test); our proven bound certifies the
-    result, except on cubicle, where it stops at the floating-point limit (kappa from 1 to
-    400, relative bound 5e-6 against the default 1e-6)."""
+    result on every row, cubicle included (kappa from 1 to 400: the old margin, d n times
+    Demmel's bound, stopped it at the floating-point limit, relative bound 5e-6; the
+    a-posteriori residual bound of docs/certification.md certifies it at 1e-6)."""
     _, result = solved(name)
     assert result.lambda_min >= LAMBDA_THRESHOLD
-    assert result.status is (Status.PRECISION_LIMIT if name == "cubicle" else Status.CERTIFIED)
+    assert result.status is Status.CERTIFIED
 
 
 @pytest.mark.parametrize("name", ROWS)
