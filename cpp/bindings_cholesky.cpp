@@ -68,6 +68,13 @@ void bind_cholesky(nb::module_& m) {
              return Eigen::VectorXi(f.permutationPinv().indices());
            }, "perm with (P A P^T) = A[perm][:, perm].")
       .def("matrix_L", &Cholesky::matrixL, "L as a scipy CSC matrix.")
+      .def("backward_bound", [](const Cholesky& f) {
+             const ResidualBound r = f.backward_bound();
+             return std::make_tuple(r.abs_sum, r.norm1);
+           },
+           "(s, r) with s >= sum_ab |E_ab| and r >= ||E||_1 for E = P A P^T - L L^T, A the "
+           "matrix this factor was computed from: Higham's a-priori componentwise bound "
+           "|E| <= gamma_{K+1} |L| |L^T| (Thm 10.3), one pass over L (cpp/margin.hpp).")
       .def("residual_bound", [](const Cholesky& f, const SparseMatrix& A, double budget) {
              if (!(budget >= 0.0)) throw std::invalid_argument("budget must be >= 0");
              const ResidualBound r = f.residual_bound(A, budget);

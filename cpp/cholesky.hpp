@@ -396,6 +396,13 @@ class SupernodalCholesky {
     return shonan::residual_bound(permuted, matrixL(), Eigen::VectorXd::Ones(N_), false, budget);
   }
 
+  // A-priori bounds on sum_ab |E_ab| and ||E||_1 for E = P A P^T - L L^T, A the matrix this
+  // factor was computed from (cholesky_backward_bound, cpp/margin.hpp).
+  ResidualBound backward_bound() const {
+    require_factor();
+    return cholesky_backward_bound(matrixL());
+  }
+
   const Permutation& permutationP() const { return P_; }
   const Permutation& permutationPinv() const { return Pinv_; }
   Eigen::Index rows() const { return N_; }

@@ -260,6 +260,52 @@ inline ResidualBound residual_bound(const Eigen::SparseMatrix<double, Eigen::Col
   return finish(true);
 }
 
+// A-priori bounds for a Cholesky factor L (lower CSC, diagonal first in each column) that was
+// computed in floating point from A, by any order of its inner products (blocked, multifrontal,
+// with or without FMA): P A P^T + E = L L^T with |E| <= gamma_{K+1} |L| |L^T| componentwise
+// (Higham, Accuracy and Stability of Numerical Algorithms, Thm 10.3, with K the most nonzeros
+// in a row of L, the longest inner product). Hence sum_ab |E_ab| <= gamma_{K+1} sum_k s_k^2
+// with s_k the absolute column sums of L, and ||E||_1 <= gamma_{K+1} max_b sum_k |L_bk| s_k:
+// one pass over L, no residual evaluated. Valid only for the matrix L was computed from.
+inline ResidualBound cholesky_backward_bound(
+    const Eigen::SparseMatrix<double, Eigen::ColMajor, int>& L) {
+  using detail::inflate;
+  using detail::kUnit;
+  constexpr double kInf = std::numeric_limits<double>::infinity();
+  const int n = static_cast<int>(L.cols());
+  detail::require(L.isCompressed() && L.rows() == n, "cholesky_backward_bound: L must be square");
+  const int* Lp = L.outerIndexPtr();
+  const int* Li = L.innerIndexPtr();
+  const double* Lx = L.valuePtr();
+  std::vector<int> row_count(static_cast<std::size_t>(n), 0);
+  std::vector<double> s(static_cast<std::size_t>(n), 0.0), weighted(static_cast<std::size_t>(n), 0.0);
+  int max_column = 1;
+  double squares = 0.0;
+  for (int k = 0; k < n; ++k) {
+    double sum = 0.0;
+    for (int q = Lp[k]; q < Lp[k + 1]; ++q) {
+      detail::require(Li[q] >= k && Li[q] < n, "cholesky_backward_bound: L must be lower triangular");
+      sum += std::abs(Lx[q]);
+      ++row_count[static_cast<std::size_t>(Li[q])];
+    }
+    s[static_cast<std::size_t>(k)] = sum;
+    squares += sum * sum;
+    max_column = std::max(max_column, Lp[k + 1] - Lp[k]);
+    for (int q = Lp[k]; q < Lp[k + 1]; ++q) weighted[static_cast<std::size_t>(Li[q])] += std::abs(Lx[q]) * sum;
+  }
+  const int K = std::max(1, *std::max_element(row_count.begin(), row_count.end()));
+  const double k1 = K + 1.0;
+  if (!(k1 * kUnit < 0.01)) return {kInf, kInf};
+  // gamma_{K+1} rounded up, then each float sum of nonnegative terms inflated by its length
+  // (a column sum of <= max_column terms, one square, then n or K more terms).
+  const double gamma = std::nextafter(k1 * kUnit / (1 - k1 * kUnit) * (1 + 4 * kUnit), kInf);
+  const double norm = *std::max_element(weighted.begin(), weighted.end());
+  ResidualBound bound{inflate(gamma * inflate(squares, 2.0 * max_column + n + 2), 2),
+                      inflate(gamma * inflate(norm, 2.0 * max_column + K + 2), 2)};
+  if (!std::isfinite(bound.abs_sum) || !std::isfinite(bound.norm1)) bound.abs_sum = bound.norm1 = kInf;
+  return bound;
+}
+
 // sum_i x_i y_i z_i in twice the working precision, with a rigorous bound on its error:
 // |sum - value| <= error. Each product is first expanded exactly into four floats by
 // TwoProduct (x_i y_i = h + l, h z_i = p1 + e1, l z_i = p2 + e2), and their sum is Ogita,

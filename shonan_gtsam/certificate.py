@@ -281,9 +281,13 @@ def certify(problem: Problem, S: np.ndarray, *, slack: float, L: sp.spmatrix | N
                     sigma, factor, shifted = tighter, tight_factor, tight_shifted
     else:   # no Ritz pair at all: nothing to report or escape along
         v, lam, residual = np.full(n * d, np.nan), np.nan, np.nan
-    # A residual bound below the slack (1/4 of the tolerance, as much as the shift takes)
-    # needs no compensated evaluation (cpp/margin.hpp): the plain one costs half as much.
-    residual_sum, norm1 = factor.residual_bound(shifted, slack)
+    # Rounding of the factorization: Higham's a-priori componentwise bound (one pass over L)
+    # when it is below the slack (1/4 of the tolerance, as much as the shift takes), else the
+    # residual itself, evaluated a posteriori (cpp/margin.hpp; plain double when that fits
+    # the slack, compensated otherwise).
+    residual_sum, norm1 = factor.backward_bound()
+    if not residual_sum <= slack:
+        residual_sum, norm1 = factor.residual_bound(shifted, slack)
     bound, margin = dual_bound(problem, shifted, residual_sum)
     lambda_lower = np.nextafter(sigma - eigenvalue_margin(shifted, factor, norm1), -np.inf)
     return Certificate(trace=float(np.trace(Lambda, axis1=1, axis2=2).sum()), lambda_min=lam,

@@ -67,6 +67,27 @@ def test_residual_bound_encloses_the_exact_residual(seed):
     assert exact_sum <= cheap
 
 
+@pytest.mark.parametrize("ordering", ["dense", "amd", "metis"])
+@pytest.mark.parametrize("seed", range(3))
+def test_cholesky_backward_bound_encloses_the_exact_residual(seed, ordering):
+    """Higham's a-priori bound |E| <= gamma_{K+1} |L||L^T| of the supernodal Cholesky's own
+    factor (Cholesky.backward_bound), against the exact rational residual: on dense SPD
+    matrices with rows over 12 decades and on a sparse Laplacian-like block pattern."""
+    A = spread_spd(12, seed) if ordering == "dense" else None
+    if A is None:
+        problem, _ = random_problem(6, 4, 2, 0.3, seed)
+        A = problem.laplacian().toarray() + 1e-3 * np.eye(12)
+    factor = _core.Cholesky(sp.csc_matrix(A), ordering=ordering)
+    assert factor.positive_definite
+    perm = np.asarray(factor.permutation)
+    R = factor.matrix_L().toarray()
+    E = exact_residual(A[np.ix_(perm, perm)], R, np.ones(len(A)))
+    total, norm1 = factor.backward_bound()
+    assert float(E.sum()) <= total and float(max(E.sum(axis=0))) <= norm1
+    # It is an a-priori bound: looser than the a-posteriori one, which it never undercuts.
+    assert total >= factor.residual_bound(sp.csc_matrix(np.tril(A)), 0.0)[0]
+
+
 def test_residual_bound_reads_the_lower_triangle_of_any_pattern():
     """A sparse factor whose pattern is not closed under elimination (entries of L D L^T
     outside L's pattern) and an A with an upper triangle that disagrees are still bounded."""
