@@ -5,7 +5,8 @@
 // factored with Eigen's dense kernels (blocked LLT, TRSM, SYRK).
 //
 // The fill-reducing ordering is computed once per pattern on the node graph and expanded to
-// blocks: Eigen's AMD or METIS nested dissection, whichever predicts the smaller nnz(L); when
+// blocks: Eigen's AMD, or METIS nested dissection where AMD's factor would cost over 2e8 flops
+// and METIS predicts the smaller nnz(L); when
 // the predicted sparse work exceeds dense work, the whole matrix is one dense front.
 //
 // A factorization that completes with all pivots positive and finite proves that A + E is

@@ -9,15 +9,17 @@ so with Lambda_i = sym(sum_j L_ij S_j^T S_i) (eq. 21; tr(Lambda) = f(S)) the bou
 ``f(R) - bound`` above the optimum.
 
 How the bound is proven here (docs/certification.md, "How the bound is proven"): a sparse
-LDL^T of C - sigma I whose pivots are all positive (so L D L^T is exactly PSD) gives, for
-every feasible Z of the relaxation (|Z_ab| <= 1),
+Cholesky L L^T of C - sigma I (:mod:`shonan_gtsam.factorization`) that completes with
+positive pivots (L L^T is exactly PSD) gives, for every feasible Z of the relaxation
+(|Z_ab| <= 1),
 
     f* >= sum kappa (d + ||R_ij||^2) - sum_a (C - sigma I)_aa - sum |E| - sum |Delta|,
 
-with E the exact residual of the computed factor, evaluated a posteriori in compensated
-arithmetic (cpp/margin.hpp), and Delta the rounding of the Laplacian's off-diagonal entries
-(:func:`laplacian_rounding`); the first sum is evaluated in twice the working precision.
-There is no d n ||E||_2 term, so the margin is the factorization's actual rounding error.
+with E the exact residual of the computed factor and Delta the rounding of the Laplacian's
+off-diagonal entries (:func:`laplacian_rounding`); the first sum is evaluated in twice the
+working precision. sum |E| is bounded by Higham's a-priori componentwise bound
+gamma_{K+1} sum_k s_k^2 (one pass over L) when that fits the slack, else by the residual
+evaluated a posteriori (cpp/margin.hpp). There is no d n ||E||_2 term.
 A proven lambda_min(C) >= sigma - ||E||_1 - u max|diag| is reported beside it. The bound never
 rests on an iterative eigensolver having converged.
 

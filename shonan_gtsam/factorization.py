@@ -1,8 +1,9 @@
 """Sparse Cholesky factorization: the one place the package asks for one.
 
 ``cholesky(A)`` factors a symmetric matrix (its lower triangle is read) with the supernodal
-multifrontal Cholesky of ``cpp/cholesky.hpp``: a fill-reducing ordering (AMD or METIS nested
-dissection, whichever predicts the smaller nnz(L)) is computed once on the graph of the
+multifrontal Cholesky of ``cpp/cholesky.hpp``: a fill-reducing ordering (AMD, and METIS nested
+dissection too when AMD's factor would cost over 2e8 flops, whichever predicts the smaller
+nnz(L)) is computed once on the graph of the
 matrix's b x b blocks (b detected, or given), and when the predicted sparse work exceeds
 dense work the matrix is factored as one dense front.
 
@@ -19,7 +20,7 @@ import scipy.sparse as sp
 
 from . import _core
 
-#: Orderings: "auto" (the smaller predicted fill of AMD and METIS, or dense), or forced.
+#: Orderings: "auto" (AMD, or METIS where it predicts less fill on costly factors, or dense), or forced.
 ORDERINGS = ("auto", "amd", "metis", "dense")
 
 
@@ -36,6 +37,8 @@ def cholesky(A: sp.spmatrix, *, block: int = 0, ordering: str = "auto") -> _core
     Returns
     -------
     The factor: ``positive_definite``, ``solve(b)`` for b of shape (N, k), ``error_bound``,
+    ``backward_bound()`` and ``residual_bound(A, budget)`` (bounds on sum |E| and ||E||_1 that
+    the certificate uses, cpp/margin.hpp),
     ``fill`` (nnz(L) / nnz(lower A)), ``nnz_L``, ``ordering`` (the one used), ``block``,
     ``factorize(A2)`` to refactor new values of the same pattern.
     """
