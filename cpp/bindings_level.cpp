@@ -120,6 +120,30 @@ void bind_level(nb::module_& m) {
            nb::arg("lam"),
            "The step delta (n, D) of the damped system (H + lam I) delta = g at the last "
            "linearization, or None when H + lam I is not positive definite.")
+      .def("solve_pcg",
+           [](LevelSolver& s, double lam, double rtol, int max_iterations) {
+             LevelSolver::PcgResult result;
+             {
+               nb::gil_scoped_release release;
+               result = s.solve_pcg(lam, rtol, max_iterations);
+             }
+             static const char* names[] = {"converged", "indefinite", "not converged"};
+             const char* status = names[static_cast<int>(result.status)];
+             if (result.status == LevelSolver::PcgStatus::Indefinite)
+               return nb::make_tuple(status, nb::none(), result.iterations);
+             const std::size_t n = s.n(), D = s.tangent_dim();
+             return nb::make_tuple(status, to_numpy(std::move(result.delta), {n, D}),
+                                   result.iterations);
+           },
+           nb::arg("lam"), nb::arg("rtol"), nb::arg("max_iterations"),
+           "(status, delta, iterations): block-Jacobi preconditioned CG on the system of "
+           "``solve`` from 0 until ||r|| <= rtol ||g||; status 'converged', 'indefinite' "
+           "(delta None: H + lam I is not positive definite) or 'not converged' (the last "
+           "iterate).")
+      .def_prop_ro("factor_flops", &LevelSolver::factor_flops,
+                   "Predicted multiply-adds of one factorization of the damped system.")
+      .def_prop_ro("system_nonzeros", &LevelSolver::system_nonzeros,
+                   "Stored entries (lower triangle) of the damped system.")
       .def("hessian", &LevelSolver::hessian,
            "Lower triangle (n D, n D) of the last linearization's undamped system matrix.")
       .def("gradient", &LevelSolver::gradient, "Right-hand side -J^T W e (n D,).")

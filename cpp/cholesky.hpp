@@ -270,6 +270,7 @@ class SupernodalCholesky {
       best.order.resize(static_cast<std::size_t>(g.n));
       for (int k = 0; k < g.n; ++k) best.order[k] = k;
     }
+    flops_ = ordering_ == CholeskyOrdering::Dense ? dense_flops : best.flops;
     build_supernodes(g, best);
     factored_ = false;
     info_ = Eigen::Success;
@@ -415,6 +416,8 @@ class SupernodalCholesky {
   // nnz(L) / nnz(lower triangle of A).
   double fill() const { return nnz_A_ ? static_cast<double>(nnz_L_) / nnz_A_ : 1.0; }
   int supernodes() const { return static_cast<int>(first_.size()) - 1; }
+  // Predicted multiply-adds of one numeric factorization (sum of squared column counts).
+  double flops() const { return flops_; }
 
  private:
   // Predicted sparse flops above this fraction of dense flops N^3/3 choose the dense front.
@@ -432,6 +435,7 @@ class SupernodalCholesky {
   std::vector<std::size_t> panel_ptr_{0};
   std::vector<double> values_;
   long nnz_L_ = 0, nnz_A_ = 0;
+  double flops_ = 0.0;
   bool factored_ = false;
   Eigen::ComputationInfo info_ = Eigen::InvalidInput;
   mutable double error_bound_ = -1.0;

@@ -245,6 +245,66 @@ class LevelSolver {
     return delta;
   }
 
+  // Block-Jacobi preconditioned conjugate gradients on the same damped system (H + lambda I
+  // + U U^T) delta = g, from delta = 0, until ||r|| <= rtol ||g|| or max_iterations: the
+  // inexact step of levels whose factorization would cost far more than a few hundred
+  // products with H (dense random or SfM view graphs). Indefinite when a diagonal block is
+  // not positive definite or a search direction has p^T A p <= 0 (LM then raises lambda,
+  // as for a failed factorization); NotConverged returns the last iterate.
+  enum class PcgStatus { Converged, Indefinite, NotConverged };
+  struct PcgResult {
+    PcgStatus status;
+    Vector delta;
+    int iterations;
+  };
+  PcgResult solve_pcg(double lambda, double rtol, int max_iterations) {
+    std::lock_guard<std::mutex> lock(mutex_);
+    if (!std::isfinite(lambda) || lambda < 0)
+      throw std::invalid_argument("lambda must be finite and >= 0");
+    if (!(rtol > 0) || max_iterations < 1)
+      throw std::invalid_argument("PCG needs rtol > 0 and max_iterations >= 1");
+    if (g_.size() == 0) throw std::logic_error("LevelSolver.solve_pcg before linearize");
+    std::vector<double> values(base_);
+    for (int pos : diagonal_) values[pos] += lambda;
+    std::vector<Eigen::LLT<Matrix>> blocks(static_cast<std::size_t>(data_.n));
+    const int* outer = A_.outerIndexPtr();
+    for (int c = 0; c < data_.n; ++c) {
+      Matrix B(D_, D_);
+      for (int a = 0; a < D_; ++a)
+        for (int b = a; b < D_; ++b) B(b, a) = B(a, b) = values[outer[c * D_ + a] + b - a];
+      blocks[c].compute(B);
+      if (blocks[c].info() != Eigen::Success) return {PcgStatus::Indefinite, Vector(), 0};
+    }
+    const auto precondition = [&](const Vector& r) {
+      Vector z(r.size());
+      for (int c = 0; c < data_.n; ++c) z.segment(c * D_, D_) = blocks[c].solve(r.segment(c * D_, D_));
+      return z;
+    };
+    const double target = rtol * g_.norm();
+    Vector x = Vector::Zero(g_.size()), r = g_, z = precondition(r), d = z, Ad;
+    double rz = r.dot(z);
+    for (int k = 1; k <= max_iterations; ++k) {
+      Ad = symmetric_product(values, d);
+      if (has_prior()) Ad.noalias() += U_ * (U_.transpose() * d);
+      const double dAd = d.dot(Ad);
+      if (!(dAd > 0)) return {PcgStatus::Indefinite, Vector(), k};
+      const double alpha = rz / dAd;
+      x += alpha * d;
+      r -= alpha * Ad;
+      if (r.norm() <= target) return {PcgStatus::Converged, x, k};
+      z = precondition(r);
+      const double rz_next = r.dot(z);
+      d = z + (rz_next / rz) * d;
+      rz = rz_next;
+    }
+    return {x.allFinite() ? PcgStatus::NotConverged : PcgStatus::Indefinite, x, max_iterations};
+  }
+
+  // Predicted multiply-adds of one factorization of the damped system, and its stored
+  // entries (lower triangle): what a PCG iteration costs is a few times the latter.
+  double factor_flops() const { return factorization_.flops(); }
+  long system_nonzeros() const { return static_cast<long>(A_.nonZeros()); }
+
   // The last linearization's (undamped) lower triangle and gradient, for tests.
   SparseMatrix hessian() const {
     std::lock_guard<std::mutex> lock(mutex_);
@@ -289,6 +349,24 @@ class LevelSolver {
           out[b * pp + c * p_ + r] = v;
         }
     return out;
+  }
+
+  // y = A x for the symmetric A whose lower triangle has A_'s pattern and these values.
+  Vector symmetric_product(const std::vector<double>& values, const Vector& x) const {
+    Vector y = Vector::Zero(x.size());
+    const int* outer = A_.outerIndexPtr();
+    const int* inner = A_.innerIndexPtr();
+    for (Eigen::Index j = 0; j < A_.cols(); ++j) {
+      double sum = 0.0;
+      const double xj = x[j];
+      for (int e = outer[j]; e < outer[j + 1]; ++e) {
+        const int i = inner[e];
+        y[i] += values[e] * xj;
+        if (i != j) sum += values[e] * x[i];
+      }
+      y[j] += sum;
+    }
+    return y;
   }
 
   ConstMatrixMap block(const std::vector<double>& Qc, int node) const {

@@ -5,7 +5,9 @@ assembled in C++ (:class:`shonan_gtsam._core.LevelSolver`, ``cpp/level_solver.hp
 Jacobians of eq. 47-48 in GTSAM's so(p) basis, the damped normal equations
 (J^T W J + B + lambda I) delta = -J^T W e of GTSAM's error 0.5 f on the node graph's block
 pattern (B: the exact second-order blocks of :func:`shonan_gtsam.factors.second_order_blocks`),
-a sparse Cholesky factorization whose symbolic analysis is done once per (problem, p), and
+a sparse Cholesky factorization whose symbolic analysis is done once per (problem, p) (or,
+where one factorization would cost more than a few hundred products with the system --
+dense random and SfM view graphs -- block-Jacobi preconditioned conjugate gradients), and
 the Cayley retraction of ``gtsam.SOn``. The SK variant's Karcher-mean prior (Shonan App.
 B.2, :class:`shonan_gtsam.factors.KarcherMeanPrior`) adds beta J_K^T J_K with J_K dense
 (D x nD): a rank-D update solved by Sherman-Morrison-Woodbury next to the sparse factor.
@@ -26,9 +28,24 @@ from .problem import Problem
 #: kept while the staircase stays at that p; it only climbs, so older levels are released).
 _SOLVERS: "weakref.WeakKeyDictionary[Problem, _core.LevelSolver]" = weakref.WeakKeyDictionary()
 
-#: ``linear_solver`` values the native backend accepts: its system is always factored by a
-#: sparse Cholesky, with Woodbury for the Karcher rows ("pcg" belongs to the GTSAM backend).
-LINEAR_SOLVERS = ("cholesky", "woodbury")
+#: ``linear_solver`` values the native backend accepts: ``"cholesky"`` (the sparse Cholesky,
+#: with Woodbury for the Karcher rows; ``"woodbury"`` means the same here), ``"pcg"``
+#: (block-Jacobi preconditioned conjugate gradients on the same system) and ``"auto"``
+#: (:func:`pcg_iterations`).
+LINEAR_SOLVERS = ("auto", "cholesky", "woodbury", "pcg")
+
+#: PCG stops at ||r|| <= PCG_RTOL ||g||, or after its iteration cap: PCG_MAX_ITERATIONS when
+#: asked for, :func:`pcg_iterations` under ``"auto"``.
+PCG_RTOL = 1e-10
+PCG_MAX_ITERATIONS = 1000
+#: A PCG iteration costs ~3 memory-bound multiply-adds per stored entry of the system, as
+#: long as 50-90 flops of the factorization's dense kernels (measured on random and
+#: SLAM-like graphs): 64 flops per entry and iteration.
+PCG_COST_PER_ENTRY = 64.0
+#: Under ``"auto"`` a PCG solve that does not converge may cost at most this fraction of
+#: one factorization, and PCG is tried only if that allows PCG_MIN_ITERATIONS iterations.
+PCG_BUDGET = 0.1
+PCG_MIN_ITERATIONS = 50
 
 
 def level_solver(problem: Problem, p: int) -> _core.LevelSolver:
@@ -41,11 +58,35 @@ def level_solver(problem: Problem, p: int) -> _core.LevelSolver:
     return solver
 
 
-class _LevelModel:
-    """A level solver as a model of :func:`shonan_gtsam.lm.damped_minimize` (on arrays)."""
+def pcg_iterations(solver: _core.LevelSolver, linear_solver: str) -> int:
+    """The iteration cap of the level's PCG steps, 0 for the factorization.
 
-    def __init__(self, solver: _core.LevelSolver, newton: bool):
+    ``"pcg"``: PCG_MAX_ITERATIONS. ``"auto"``: PCG_BUDGET times the factorization's predicted
+    flops (from the symbolic analysis), in iterations of PCG_COST_PER_ENTRY flops per stored
+    entry, when that is at least PCG_MIN_ITERATIONS: where fill makes the factorization
+    expensive (dense random graphs: 3.2e10 flops and 1.5e5 entries at 3000 nodes of degree
+    10, 43 iterations, 100x faster), not on SLAM-like graphs (2.3e4 flops per entry at 3e4
+    nodes, where PCG needs ~430 iterations and the factorization is faster).
+    """
+    if linear_solver == "pcg":
+        return PCG_MAX_ITERATIONS
+    if linear_solver != "auto":
+        return 0
+    cap = int(PCG_BUDGET * solver.factor_flops / (PCG_COST_PER_ENTRY * solver.system_nonzeros))
+    return min(cap, PCG_MAX_ITERATIONS) if cap >= PCG_MIN_ITERATIONS else 0
+
+
+class _LevelModel:
+    """A level solver as a model of :func:`shonan_gtsam.lm.damped_minimize` (on arrays).
+
+    With ``pcg_cap`` > 0 the steps come from :meth:`_core.LevelSolver.solve_pcg` capped at
+    that many iterations; ``fallback`` (``"auto"``) factors instead from the first PCG
+    solve that does not converge."""
+
+    def __init__(self, solver: _core.LevelSolver, newton: bool, pcg_cap: int = 0,
+                 fallback: bool = False):
         self.solver, self.has_curvature = solver, newton
+        self.pcg_cap, self.fallback = pcg_cap, fallback
 
     def error(self, Q: np.ndarray) -> float:
         return 0.5 * self.solver.cost(Q)   # GTSAM's error, as the other backend's rules see it
@@ -54,6 +95,11 @@ class _LevelModel:
         self.solver.linearize(Q, newton)
 
     def solve(self, lam: float):
+        if self.pcg_cap:
+            status, delta, _ = self.solver.solve_pcg(lam, PCG_RTOL, self.pcg_cap)
+            if status != "not converged" or not self.fallback:
+                return delta      # None when indefinite: LM raises lambda
+            self.pcg_cap = 0
         return self.solver.solve(lam)
 
     @staticmethod
@@ -70,11 +116,13 @@ def optimize(problem: Problem, Q: np.ndarray, settings: LMSettings, *,
     Newton, as the GTSAM backend). ``on_iteration``: see :func:`damped_minimize`.
     """
     if settings.linear_solver not in LINEAR_SOLVERS:
-        raise ValueError(f"linear_solver {settings.linear_solver!r} is an option of "
-                         f"backend='gtsam'; the native backend takes {LINEAR_SOLVERS}")
+        raise ValueError(f"linear_solver must be one of {LINEAR_SOLVERS}, got "
+                         f"{settings.linear_solver!r}")
     Q = np.ascontiguousarray(Q, dtype=float)
     p = Q.shape[-1]
     solver = level_solver(problem, p)
     solver.set_prior(Q, 0.0 if karcher is None else float(karcher))
-    Q, iterations, _ = damped_minimize(_LevelModel(solver, newton), Q, settings, on_iteration, p)
+    model = _LevelModel(solver, newton, pcg_iterations(solver, settings.linear_solver),
+                        fallback=settings.linear_solver == "auto")
+    Q, iterations, _ = damped_minimize(model, Q, settings, on_iteration, p)
     return Q, iterations

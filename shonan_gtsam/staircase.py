@@ -46,12 +46,16 @@ class StaircaseOptions:
         :func:`shonan_gtsam.factors.build_graph`, :mod:`shonan_gtsam.lm`). Both run the same
         LM loop (:func:`shonan_gtsam.lm.damped_minimize`) to the same critical points; a graph
         passed to :func:`optimize_at` always takes the GTSAM path.
-    linear_solver : of the ``"gtsam"`` backend: ``"cholesky"`` (GTSAM's multifrontal
-        Cholesky, the default), ``"pcg"`` (conjugate gradients with a block-Jacobi
+    linear_solver : ``"auto"`` (the default), ``"cholesky"``, ``"pcg"`` or ``"woodbury"``.
+        For the ``"gtsam"`` backend: ``"cholesky"`` (GTSAM's multifrontal Cholesky; what
+        ``"auto"`` means there), ``"pcg"`` (conjugate gradients with a block-Jacobi
         preconditioner, as the paper's SK) or ``"woodbury"`` (sparse LDL^T plus a low-rank
         update for the dense Karcher rows: the fastest for ``karcher``, see
-        :mod:`shonan_gtsam.lm`). The native backend takes ``"cholesky"`` and ``"woodbury"``,
-        which mean the same there (sparse Cholesky, Woodbury for the Karcher rows).
+        :mod:`shonan_gtsam.lm`). For the native backend ``"cholesky"`` and ``"woodbury"``
+        mean the same (sparse Cholesky, Woodbury for the Karcher rows), ``"pcg"`` is
+        block-Jacobi PCG on the same system, and ``"auto"`` starts with PCG only where one
+        factorization would cost over ten times a PCG solve's iteration cap, and factors
+        from its first solve that does not converge (:func:`shonan_gtsam.native.pcg_iterations`).
     karcher : weight beta of a :class:`KarcherMeanPrior` at every level (the SK variant), or
         None.
     newton : add the second-order term of the Shonan factors to LM's Gauss-Newton system
@@ -60,7 +64,11 @@ class StaircaseOptions:
     lm_relative_tol, refine_relative_tol : LM stops at a relative error decrease below the
         first (cheap, and enough to certify from a good start); when that point is not
         certified, LM continues to the second, which gives the critical point that both the
-        certificate and the escape (Thm 5) need, and the level is certified again.
+        certificate and the escape (Thm 5) need, and the level is certified again. A
+        certificate costs several LM iterations (a factorization of the same size plus the
+        eigensolver), so 1e-6 rather than a coarser 1e-4: on the shared SE-Sync graphs it
+        certifies the first time everywhere (1e-4 certified MIT only on the second
+        attempt), and a finer one only adds Newton steps.
     """
 
     p_min: int
@@ -68,10 +76,10 @@ class StaircaseOptions:
     rtol: float = 1e-6
     atol: float = 1e-14
     time_limit: float = math.inf
-    linear_solver: str = "cholesky"
+    linear_solver: str = "auto"
     karcher: float | None = None
     max_iterations: int = 100
-    lm_relative_tol: float = 1e-4
+    lm_relative_tol: float = 1e-6
     refine_relative_tol: float = 1e-13
     newton: bool = True
     progress: object = None   # callable(LevelRecord) after each level, or None
@@ -98,7 +106,9 @@ def optimize_at(problem: Problem, Q: np.ndarray, options: StaircaseOptions,
                           relative_tol=options.lm_relative_tol if relative_tol is None
                           else relative_tol,
                           absolute_tol=1e-15 * float(problem.weights.sum()),
-                          linear_solver=options.linear_solver)
+                          linear_solver="cholesky" if options.linear_solver == "auto"
+                          and (graph is not None or options.backend == "gtsam")
+                          else options.linear_solver)
     if graph is None and options.backend == "native":
         return native.optimize(problem, Q, settings, karcher=options.karcher,
                                newton=options.newton, on_iteration=options.on_iteration)

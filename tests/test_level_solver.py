@@ -101,6 +101,57 @@ def test_step_solves_the_damped_system(d, p):
                                rtol=1e-8, atol=1e-10)
 
 
+@pytest.mark.parametrize("d, p", [(2, 2), (2, 4), (3, 3), (3, 5)])
+@pytest.mark.parametrize("beta", [0.0, 2.0])
+def test_pcg_step_equals_the_factored_step(d, p, beta):
+    problem, Q, solver = level(d, p, seed=8)
+    solver.set_prior(Q, beta)
+    X = _core.cayley_retract(Q, 0.1 * np.random.default_rng(9).standard_normal(
+        (problem.n, so.dim(p))))
+    solver.linearize(X, False)
+    lam = 1e-3
+    factored = solver.solve(lam)
+    status, step, iterations = solver.solve_pcg(lam, 1e-12, 500)
+    assert status == "converged" and 1 <= iterations <= 500
+    np.testing.assert_allclose(step, factored, rtol=0, atol=1e-9 * np.abs(factored).max())
+    status, partial, iterations = solver.solve_pcg(lam, 1e-12, 1)
+    assert status == "not converged" and iterations == 1 and partial.shape == step.shape
+
+
+def test_pcg_finds_an_indefinite_newton_system():
+    problem, Q, solver = level(3, 5, seed=6)
+    solver.linearize(Q, True)
+    assert solver.solve(1e-8) is None
+    assert solver.solve_pcg(1e-8, 1e-10, 500)[:2] == ("indefinite", None)
+    assert solver.solve_pcg(1e6, 1e-10, 500)[0] == "converged"
+    with pytest.raises(ValueError):
+        solver.solve_pcg(1.0, 0.0, 10)
+
+
+def test_auto_linear_solver_iterates_on_dense_graphs_only():
+    """The policy: PCG where one factorization costs more than PCG's iteration cap (a random
+    graph of degree 10), the factorization on SLAM-like graphs; every choice certifies the
+    same optimum."""
+    from shonan_gtsam import synthetic
+
+    def solver(problem, p=3):
+        return _core.LevelSolver(problem.edges, problem.rotations, problem.weights,
+                                 problem.n, p)
+
+    dense, _ = synthetic.random_graph(1500, 7500, 0.05, seed=1)
+    slam, _ = synthetic.slam_graph(30000, 3)
+    assert native.pcg_iterations(solver(dense), "auto") >= native.PCG_MIN_ITERATIONS
+    assert native.pcg_iterations(solver(slam), "auto") == 0
+    assert native.pcg_iterations(solver(dense), "cholesky") == 0
+    assert native.pcg_iterations(solver(slam), "pcg") == native.PCG_MAX_ITERATIONS
+    reference = sg.solve(dense, linear_solver="cholesky")
+    assert reference.certified
+    for linear_solver in ("auto", "pcg"):
+        result = sg.solve(dense, linear_solver=linear_solver)
+        assert result.certified
+        assert result.cost == pytest.approx(reference.cost, rel=1e-9)
+
+
 def test_indefinite_newton_system_gives_no_step():
     """Far from a minimum the second-order blocks make H indefinite: no step, LM raises
     lambda (as GTSAM's Cholesky throws in the other backend)."""
@@ -179,8 +230,9 @@ def test_backend_option_is_checked():
     with pytest.raises(ValueError, match="backend"):
         StaircaseOptions(p_min=3, p_max=3, backend="eigen")
     problem, _ = random_problem(n=10, extra=5, d=3, noise=0.1, seed=0)
-    with pytest.raises(ValueError, match="backend='gtsam'"):
-        sg.solve(problem, linear_solver="pcg")
+    for backend in ("native", "gtsam"):
+        with pytest.raises(ValueError, match="linear_solver must be"):
+            sg.solve(problem, linear_solver="qr", backend=backend)
     with pytest.raises(ValueError, match="backend"):
         sg.solve(problem, method="BD", backend="native")
 

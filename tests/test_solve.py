@@ -43,6 +43,22 @@ def test_2d_noisy_toy_graph_certified():
     assert shonan.cost(values) == pytest.approx(result.cost / 2, rel=1e-9)
 
 
+@pytest.mark.parametrize("seed", range(3))
+def test_2d_spectral_init_is_the_rounded_lowest_eigenspace(seed):
+    """d = 2: the spectral start built from one eigenvector v and J v equals the rounding of
+    the two lowest eigenvectors of the dense Laplacian (a double eigenvalue), up to one
+    global rotation."""
+    from shonan_gtsam import initialization, rounding
+
+    problem, _ = random_problem(n=30, extra=40, d=2, noise=0.2, seed=seed)
+    values, vectors = np.linalg.eigh(problem.laplacian().toarray())
+    assert values[1] - values[0] <= 1e-12 * values[-1]          # the pair is exact
+    dense = rounding.round_solution(np.swapaxes(vectors[:, :2].reshape(-1, 2, 2), 1, 2))
+    ours = initialization.spectral_init(problem)
+    relative = np.swapaxes(dense, 1, 2) @ ours                     # constant if equal up to G
+    assert np.abs(relative - relative[0]).max() <= 1e-8
+
+
 @pytest.mark.parametrize("d", [2, 3])
 @pytest.mark.parametrize("seed", range(3))
 def test_random_graphs_all_inits_agree(d, seed):

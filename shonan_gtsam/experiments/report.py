@@ -95,8 +95,10 @@ class Settings:
 def parallel_map(workers: int | None = None, scheduler: str | None = None):
     """``map`` for the trials: the builtin, or a Dask client's map (``LocalCluster`` of
     ``workers`` single-threaded processes, or the cluster at ``scheduler``) that returns the
-    results in input order. Either prints its progress on stderr (:class:`_Progress`); Dask's
-    own logging is kept to errors."""
+    results in input order. Either prints its progress on stderr (:class:`_Progress`). Dask's
+    own logging is silenced: a failing trial raises from ``gather`` with its traceback, and
+    what Dask alone would log are shutdown races (a worker's heartbeat reaching a scheduler
+    that has just closed, seen under load) that say nothing about the results."""
     if workers is None and scheduler is None:
         def serial(function, items):
             progress = _Progress(function, items := list(items))
@@ -114,7 +116,7 @@ def parallel_map(workers: int | None = None, scheduler: str | None = None):
         else:
             cluster = stack.enter_context(LocalCluster(
                 n_workers=workers, threads_per_worker=1, processes=True,
-                dashboard_address=None, silence_logs=logging.ERROR))
+                dashboard_address=None, silence_logs=logging.CRITICAL))
             client = stack.enter_context(Client(cluster))
 
         def distributed(function, items):
