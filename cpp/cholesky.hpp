@@ -28,6 +28,8 @@
 #include <string>
 #include <vector>
 
+#include "aligned.hpp"
+
 #include "backward_error.hpp"
 #include "margin.hpp"
 
@@ -433,7 +435,7 @@ class SupernodalCholesky {
   // dense column-major panel (columns x (columns + rows below)) at values_[panel_ptr_[s]].
   std::vector<int> first_{0}, row_ptr_{0}, rows_, child_ptr_{0}, children_;
   std::vector<std::size_t> panel_ptr_{0};
-  std::vector<double> values_;
+  shonan::AlignedDoubles values_;
   long nnz_L_ = 0, nnz_A_ = 0;
   double flops_ = 0.0;
   bool factored_ = false;

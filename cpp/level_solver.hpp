@@ -17,6 +17,7 @@
 #include <string>
 #include <vector>
 
+#include "aligned.hpp"
 #include "cholesky.hpp"
 #include "karcher.hpp"
 #include "shonan_factor.hpp"
@@ -49,7 +50,7 @@ inline Matrix cayley_retract(const ConstRef& Q, const double* xi,
 struct LevelMeasurements {
   int n, d;
   std::vector<int> i, j;
-  std::vector<double> R;       // m blocks, column-major
+  AlignedDoubles R;            // m blocks, column-major
   std::vector<double> kappa;
   std::size_t m() const { return kappa.size(); }
   ConstMatrixMap rotation(std::size_t k) const {
@@ -121,7 +122,7 @@ class LevelSolver {
     std::lock_guard<std::mutex> lock(mutex_);
     if (!std::isfinite(beta) || beta < 0)
       throw std::invalid_argument("the prior's weight beta must be finite and >= 0");
-    anchors_ = beta > 0 ? column_major(anchors) : std::vector<double>();
+    anchors_ = beta > 0 ? column_major(anchors) : AlignedDoubles();
     beta_ = beta;
     g_.resize(0);   // the next solve needs a linearization with this prior
   }
@@ -131,7 +132,7 @@ class LevelSolver {
   // GTSAM's error of the level's factors. Q: n row-major p x p blocks.
   double cost(const double* Q) const {
     std::lock_guard<std::mutex> lock(mutex_);
-    const std::vector<double> Qc = column_major(Q);
+    const AlignedDoubles Qc = column_major(Q);
     const int d = data_.d;
     double total = 0.0;
     Vector e(p_ * d);
@@ -152,14 +153,14 @@ class LevelSolver {
   // E = Q_j P - Q_i P R_ij: no p d x D Jacobian is formed.
   void linearize(const double* Q, bool newton) {
     std::lock_guard<std::mutex> lock(mutex_);
-    const std::vector<double> Qc = column_major(Q);
+    const AlignedDoubles Qc = column_major(Q);
     const int d = data_.d, n = data_.n;
     std::fill(base_.begin(), base_.end(), 0.0);
     g_.setZero(static_cast<Eigen::Index>(n) * D_);
     std::vector<Matrix> gram(n);
     for (int node = 0; node < n; ++node)
       gram[node].noalias() = block(Qc, node).transpose() * block(Qc, node);
-    std::vector<double> W(newton ? static_cast<std::size_t>(n) * p_ * d : 0, 0.0);
+    AlignedDoubles W(newton ? static_cast<std::size_t>(n) * p_ * d : 0, 0.0);
     Matrix E(p_, d), Fi(p_, d), Fj(p_, d), T(p_, d), cross(p_, p_), M(d, d);
     Matrix Hii(D_, D_), Hjj(D_, D_), Hij(D_, D_);
     for (std::size_t k = 0; k < data_.m(); ++k) {
@@ -264,7 +265,7 @@ class LevelSolver {
     if (!(rtol > 0) || max_iterations < 1)
       throw std::invalid_argument("PCG needs rtol > 0 and max_iterations >= 1");
     if (g_.size() == 0) throw std::logic_error("LevelSolver.solve_pcg before linearize");
-    std::vector<double> values(base_);
+    AlignedDoubles values(base_);
     for (int pos : diagonal_) values[pos] += lambda;
     std::vector<Eigen::LLT<Matrix>> blocks(static_cast<std::size_t>(data_.n));
     const int* outer = A_.outerIndexPtr();
@@ -328,19 +329,19 @@ class LevelSolver {
   std::vector<std::array<Column, 2>> active_;   // per generator, the non-zero columns of G_k P
   std::vector<int> active_count_;
   SparseMatrix A_;                  // lower triangle, on the node graph's block pattern
-  std::vector<double> base_;        // values of J^T W J + B at the last linearization
+  AlignedDoubles base_;             // values of J^T W J + B at the last linearization
   std::vector<int> diagonal_;       // value positions of the diagonal
   std::vector<int> edge_offset_;    // per edge: its off-diagonal block's row offset
   Vector g_;
   LevelFactorization factorization_;
   double beta_ = 0.0;
-  std::vector<double> anchors_;     // column-major p x p blocks
+  AlignedDoubles anchors_;          // column-major p x p blocks
   Matrix U_;                        // sqrt(beta) J_K^T (n D x D) at the last linearization
   mutable std::mutex mutex_;
 
-  std::vector<double> column_major(const double* Q) const {
+  AlignedDoubles column_major(const double* Q) const {
     const std::size_t pp = static_cast<std::size_t>(p_) * p_;
-    std::vector<double> out(static_cast<std::size_t>(data_.n) * pp);
+    AlignedDoubles out(static_cast<std::size_t>(data_.n) * pp);
     for (int b = 0; b < data_.n; ++b)
       for (int r = 0; r < p_; ++r)
         for (int c = 0; c < p_; ++c) {
@@ -352,7 +353,7 @@ class LevelSolver {
   }
 
   // y = A x for the symmetric A whose lower triangle has A_'s pattern and these values.
-  Vector symmetric_product(const std::vector<double>& values, const Vector& x) const {
+  Vector symmetric_product(const AlignedDoubles& values, const Vector& x) const {
     Vector y = Vector::Zero(x.size());
     const int* outer = A_.outerIndexPtr();
     const int* inner = A_.innerIndexPtr();
@@ -369,7 +370,7 @@ class LevelSolver {
     return y;
   }
 
-  ConstMatrixMap block(const std::vector<double>& Qc, int node) const {
+  ConstMatrixMap block(const AlignedDoubles& Qc, int node) const {
     return ConstMatrixMap(Qc.data() + static_cast<std::size_t>(node) * p_ * p_, p_, p_);
   }
 
@@ -440,7 +441,7 @@ class LevelSolver {
   }
 
   // B_i[k, l] = 0.5 <[W_i, 0], G_k G_l + G_l G_k> (factors.second_order_blocks).
-  void add_second_order(const std::vector<double>& W) {
+  void add_second_order(const AlignedDoubles& W) {
     const int d = data_.d;
     Matrix B(D_, D_);
     for (int node = 0; node < data_.n; ++node) {
@@ -469,7 +470,7 @@ class LevelSolver {
   }
 
   // e(Q) = sum_i c(A_i^T Q_i); with J, the per-node Jacobians dc/dxi_i (n blocks D x D).
-  Vector prior_error(const std::vector<double>& Qc, std::vector<Matrix>* J) const {
+  Vector prior_error(const AlignedDoubles& Qc, std::vector<Matrix>* J) const {
     Vector total = Vector::Zero(D_), c;
     Matrix Ji;
     if (J) J->resize(data_.n);
@@ -481,7 +482,7 @@ class LevelSolver {
     return total;
   }
 
-  void linearize_prior(const std::vector<double>& Qc) {
+  void linearize_prior(const AlignedDoubles& Qc) {
     std::vector<Matrix> J;
     const Vector e = prior_error(Qc, &J);
     const double root = std::sqrt(beta_);

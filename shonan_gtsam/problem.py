@@ -261,7 +261,7 @@ def _measured_rotations(rotations: np.ndarray, edges: np.ndarray, project: bool)
     if project:
         finite = np.isfinite(rotations).all(axis=(1, 2))
         with np.errstate(invalid="ignore"):
-            positive = np.linalg.det(np.where(finite[:, None, None], rotations, 0.0)) > 0
+            positive = so.det(np.where(finite[:, None, None], rotations, 0.0)) > 0
         bad = np.flatnonzero(~finite | ~positive)
         reason = "NaN/inf or det <= 0, so it has no nearest rotation"
     else:

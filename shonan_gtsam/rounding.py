@@ -18,6 +18,6 @@ def round_solution(S: np.ndarray) -> np.ndarray:
     _, vectors = np.linalg.eigh(gram)
     U_d = vectors[:, ::-1][:, :d]                      # top-d left singular vectors
     R = np.einsum("ak,iab->ikb", U_d, S)               # blocks of U_d^T S
-    if np.count_nonzero(np.linalg.det(R) > 0) < -(-n // 2):
+    if np.count_nonzero(so.det(R) > 0) < -(-n // 2):
         R[:, -1, :] *= -1.0
     return so.project_to_rotations(R)

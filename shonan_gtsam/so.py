@@ -47,8 +47,7 @@ def vee(X: np.ndarray) -> np.ndarray:
 def project_to_rotations(M: np.ndarray) -> np.ndarray:
     """Nearest rotation (Frobenius) to each (..., d, d) block: U diag(1,..,det(UV^T)) V^T."""
     U, _, Vt = np.linalg.svd(M)
-    det = np.linalg.det(U @ Vt)
-    U[..., :, -1] *= det[..., None]
+    U[..., :, -1] *= det(U @ Vt)[..., None]
     return U @ Vt
 
 
@@ -56,7 +55,7 @@ def random_rotations(n: int, p: int, rng: np.random.Generator) -> np.ndarray:
     """n Haar-distributed rotations of SO(p): QR of Gaussian matrices with sign fix."""
     Q, R = np.linalg.qr(rng.standard_normal((n, p, p)))
     Q = Q * np.sign(np.diagonal(R, axis1=1, axis2=2))[:, None, :]
-    flip = np.linalg.det(Q) < 0
+    flip = det(Q) < 0
     Q[flip, :, 0] *= -1.0
     return Q
 
@@ -69,13 +68,27 @@ def embed(R: np.ndarray, p: int) -> np.ndarray:
     return Q
 
 
+def det(R: np.ndarray) -> np.ndarray:
+    """Determinants of (..., d, d) blocks: the explicit formula for d = 2, 3 (numpy's batched
+    LU costs ~2 us per block, 30x more), ``np.linalg.det`` otherwise."""
+    d = R.shape[-1]
+    if d == 2:
+        return R[..., 0, 0] * R[..., 1, 1] - R[..., 0, 1] * R[..., 1, 0]
+    if d == 3:
+        r = [[R[..., i, j] for j in range(3)] for i in range(3)]
+        return (r[0][0] * (r[1][1] * r[2][2] - r[1][2] * r[2][1])
+                - r[0][1] * (r[1][0] * r[2][2] - r[1][2] * r[2][0])
+                + r[0][2] * (r[1][0] * r[2][1] - r[1][1] * r[2][0]))
+    return np.linalg.det(R)
+
+
 def rotation_errors(R: np.ndarray, tol: float) -> np.ndarray:
     """Indices of (n, d, d) blocks that are not rotations within ``tol`` (orthogonality, det)."""
     d = R.shape[-1]
     with np.errstate(invalid="ignore"):
         ortho = np.abs(np.swapaxes(R, -1, -2) @ R - np.eye(d)).max(axis=(-1, -2))
-        det = np.linalg.det(R)
-    return np.flatnonzero(~np.isfinite(ortho) | (ortho > tol) | (np.abs(det - 1.0) > tol))
+        determinant = det(R)
+    return np.flatnonzero(~np.isfinite(ortho) | (ortho > tol) | (np.abs(determinant - 1.0) > tol))
 
 
 def check_rotations(R, shape: tuple, name: str) -> np.ndarray:

@@ -35,3 +35,9 @@ def test_random_rotations_and_projection():
 def test_embed_matches_gtsam_lift():
     R = so.random_rotations(1, 3, np.random.default_rng(1))[0]
     np.testing.assert_array_equal(so.embed(R[None], 5)[0], gtsam.SOn.Lift(5, R).matrix())
+
+
+@pytest.mark.parametrize("d", [2, 3, 4])
+def test_det_equals_numpys(d):
+    M = np.random.default_rng(d).standard_normal((7, 5, d, d))
+    np.testing.assert_allclose(so.det(M), np.linalg.det(M), rtol=1e-12, atol=1e-12)
