@@ -24,8 +24,8 @@ A proven lambda_min(C) >= sigma - ||E||_1 - u max|diag| is reported beside it. T
 rests on an iterative eigensolver having converged.
 
 The eigenpair itself (reported, and the escape direction at a saddle, Shonan Thm 5) comes from
-scipy's ``eigsh`` in shift-invert mode around that proven sigma, with our Cholesky (factorization.py) as
-the inverse: on 10^4-node graphs one sparse factorization plus a few Lanczos steps
+thick-restart Lanczos in shift-invert mode around that proven sigma (:mod:`shonan_gtsam.lanczos`),
+with our Cholesky (factorization.py) as the inverse: on 10^4-node graphs one sparse factorization plus a few Lanczos steps
 on (C - sigma I)^-1 converge far faster than Lanczos or LOBPCG on C itself, whose smallest
 eigenvalues are clustered near zero (DESIGN.md measures 0.25 s vs 0.7 s vs > 1 s on
 sphere2500). The eigenpair's residual ||C v - lambda v|| is always computed and reported.
@@ -37,9 +37,8 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 
-from . import _core, factorization, so
+from . import _core, factorization, lanczos, so
 from .problem import Problem
 from .result import LevelRecord, Result, Status
 
@@ -55,10 +54,10 @@ class Certificate:
     Attributes
     ----------
     trace : tr(Lambda) (= f(S)).
-    lambda_min : eigsh's estimate of lambda_min(C).
+    lambda_min : Lanczos' estimate of lambda_min(C) (:func:`shift_invert_eigs`).
     eigenvector : (n, d) unit eigenvector blocks v_i of that eigenvalue.
     residual : ||C v - lambda_min v||.
-    converged : whether eigsh reported convergence.
+    converged : whether Lanczos converged (or the dense fallback was used).
     lambda_lower : proven lower bound on lambda_min(C) (LDL^T inertia, rounding included).
     bound : proven lower bound on the optimum f* (:func:`dual_bound`).
     margin : the rounding allowance subtracted in ``bound`` (residual of the factorization,
@@ -156,30 +155,23 @@ def shift_invert_eigs(A: sp.spmatrix, factor, sigma: float, k: int, *, seed: int
     """k eigenpairs of A nearest above sigma, with ``factor`` a factorization of A - sigma I.
 
     Returns (values, vectors, converged); on non-convergence the best available pairs.
-    Weights spanning many decades can make (A - sigma I)^-1 too ill-conditioned for Lanczos
-    to return k vectors at all, and ARPACK fails outright on some tiny matrices; then a dense
-    ``eigh`` of A gives them, up to order
-    :data:`DENSE_EIGEN_LIMIT` (beyond it fewer than k are returned). These eigenpairs are
-    estimates (reported, and the escape direction), never part of the proof.
+    The largest eigenpairs (theta, x) of (A - sigma I)^-1 by thick-restart Lanczos
+    (:func:`shonan_gtsam.lanczos.largest_eigenpairs`, one sparse solve per product) give
+    lambda = sigma + 1 / theta. Weights spanning many decades can make (A - sigma I)^-1 too
+    ill-conditioned for Lanczos to converge; then a dense ``eigh`` of A gives the pairs, up to
+    order :data:`DENSE_EIGEN_LIMIT` (beyond it the unconverged ones are returned). These
+    eigenpairs are estimates (reported, and the escape direction), never part of the proof.
     """
     N = A.shape[0]
-    inverse = spla.LinearOperator((N, N), matvec=lambda x: factor.solve(x.reshape(-1, 1)).ravel(),
-                                  dtype=float)
-    v0 = np.random.default_rng(seed).standard_normal(N)
     values, vectors, converged = np.zeros(0), np.zeros((N, 0)), False
-    # Few Lanczos vectors suffice: around a proven shift the wanted eigenvalues of
-    # (A - sigma I)^-1 are well separated, and each vector costs one sparse solve.
-    try:
-        values, vectors = spla.eigsh(A, k=k, sigma=sigma, OPinv=inverse, which="LM", v0=v0,
-                                     ncv=min(N - 1, 2 * k + 6), tol=1e-10,
-                                     maxiter=max(1000, N))
-        converged = True
-    except spla.ArpackNoConvergence as failure:
-        if len(failure.eigenvalues) == k:
-            values, vectors = failure.eigenvalues, failure.eigenvectors
-    except spla.ArpackError:   # e.g. error 3 on tiny matrices (N close to ncv): dense below
-        pass
-    if vectors.shape[1] < k and N <= DENSE_EIGEN_LIMIT:
+    if k < N:
+        v0 = np.random.default_rng(seed).standard_normal(N)
+        theta, vectors, converged = lanczos.largest_eigenpairs(
+            lambda x: factor.solve(x.reshape(-1, 1)).ravel(), N, k, v0, tol=1e-10,
+            basis=2 * k + 18, max_products=max(1000, N))
+        values = sigma + 1.0 / theta
+        converged = converged and bool(np.all(np.isfinite(values)))
+    if not converged and N <= DENSE_EIGEN_LIMIT:
         values, vectors = np.linalg.eigh(A.toarray())
         values, vectors, converged = values[:k], vectors[:, :k], True
     order = np.argsort(values)

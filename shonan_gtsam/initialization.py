@@ -5,7 +5,6 @@ import numpy as np
 import scipy.sparse as sp
 
 from . import so
-from . import certificate
 from .certificate import proven_shift, shift_invert_eigs
 from .problem import Problem
 from .rounding import round_solution
@@ -49,21 +48,13 @@ def lowest_eigenvectors(A, k: int) -> np.ndarray:
 def lowest_eigenpairs(A, k: int, *, seed: int = 0):
     """(values, vectors, converged): the k smallest eigenpairs of a sparse symmetric A.
 
-    Shift-invert Lanczos around a shift that the LDL^T of A - sigma I proves is below the
-    spectrum (from sigma = -1e-6 mean(diag A)). Weights spanning many decades can make
-    (A - sigma I)^-1 too ill-conditioned for Lanczos to return k vectors; then a dense
-    ``eigh`` gives them up to order :data:`shonan_gtsam.certificate.DENSE_EIGEN_LIMIT`
-    (:func:`shonan_gtsam.certificate.shift_invert_eigs`), and larger matrices raise
-    ``FloatingPointError`` saying so.
+    Shift-invert Lanczos around a shift that the Cholesky of A - sigma I proves is below the
+    spectrum (from sigma = -1e-6 mean(diag A)); where Lanczos does not converge (weights
+    spanning many decades make (A - sigma I)^-1 ill-conditioned) a dense ``eigh`` gives the
+    pairs up to order :data:`shonan_gtsam.certificate.DENSE_EIGEN_LIMIT`, and beyond it the
+    unconverged pairs are returned with ``converged`` False
+    (:func:`shonan_gtsam.certificate.shift_invert_eigs`): still a start, whose result the
+    certificate judges.
     """
     sigma, factor, _, _ = proven_shift(A, -1e-6 * (float(A.diagonal().mean()) or 1.0))
-    values, vectors, converged = shift_invert_eigs(A, factor, sigma, k, seed=seed)
-    if vectors.shape[1] == k:
-        return values, vectors, converged
-    N, diagonal = A.shape[0], A.diagonal()
-    raise FloatingPointError(
-        f"shift-invert Lanczos returned {vectors.shape[1]} of the {k} lowest eigenvectors of "
-        f"a {N} x {N} matrix (diagonal from {diagonal.min():.3g} to {diagonal.max():.3g}: "
-        f"weights spanning many decades make it ill-conditioned), and it is above the dense "
-        f"fallback's limit {certificate.DENSE_EIGEN_LIMIT}; rescale or drop the weakest "
-        "measurements")
+    return shift_invert_eigs(A, factor, sigma, k, seed=seed)
