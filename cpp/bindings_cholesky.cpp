@@ -3,6 +3,7 @@
 #include <nanobind/eigen/sparse.h>
 #include <nanobind/nanobind.h>
 #include <nanobind/ndarray.h>
+#include <nanobind/stl/shared_ptr.h>
 #include <nanobind/stl/string.h>
 #include <nanobind/stl/tuple.h>
 
@@ -36,18 +37,60 @@ const char* ordering_name(CholeskyOrdering ordering) {
 
 bool proven(const Cholesky& f) { return f.info() == Eigen::Success; }
 
+// nanobind holds the analysis as a shared_ptr to non-const; it is never modified after
+// CholeskyAnalysis::analyse.
+using AnalysisPtr = std::shared_ptr<CholeskyAnalysis>;
+AnalysisPtr held(const SupernodalCholesky::Analysis& a) { return std::const_pointer_cast<CholeskyAnalysis>(a); }
+
 }  // namespace
 
 void bind_cholesky(nb::module_& m) {
+  nb::class_<CholeskyAnalysis>(m, "CholeskyAnalysis",
+                               "Symbolic analysis of a pattern (ordering, supernodes), shared by "
+                               "every Cholesky made from it; see cholesky_analysis.")
+      .def_prop_ro("size", [](const CholeskyAnalysis& a) { return a.N; })
+      .def_prop_ro("block", [](const CholeskyAnalysis& a) { return a.block; })
+      .def_prop_ro("ordering", [](const CholeskyAnalysis& a) { return std::string(ordering_name(a.ordering)); })
+      .def_prop_ro("nnz_L", [](const CholeskyAnalysis& a) { return a.nnz_L; })
+      .def_prop_ro("nnz_A", [](const CholeskyAnalysis& a) { return a.nnz_A; }, "Entries of the lower triangle of A.")
+      .def_prop_ro("fill", &CholeskyAnalysis::fill, "nnz(L) / nnz(lower triangle of A).")
+      .def_prop_ro("flops", [](const CholeskyAnalysis& a) { return a.flops; }, "Predicted flops of one factorization.")
+      .def_prop_ro("supernodes", &CholeskyAnalysis::supernodes)
+      .def_prop_ro("factor_bytes", &CholeskyAnalysis::factor_bytes,
+                   "Bytes one numeric factor keeps (its dense supernodal panels).")
+      .def_prop_ro("factorization_bytes", &CholeskyAnalysis::factorization_bytes,
+                   "Predicted peak bytes of one factorization: the panels, the update matrices "
+                   "alive at once (postorder) and the permuted copy of A.");
+
+  m.def("cholesky_analysis", [](const SparseMatrix& A, int block, const std::string& ordering) {
+          const CholeskyOrdering o = parse_ordering(ordering);
+          nb::gil_scoped_release release;
+          return held(CholeskyAnalysis::analyse(A, block, o));
+        }, nb::arg("A"), nb::kw_only(), nb::arg("block") = 0, nb::arg("ordering") = "auto",
+        "Ordering and supernodal symbolic analysis of A's pattern (lower triangle), blocks of "
+        "size `block` (0: detected).");
+
   nb::class_<Cholesky>(m, "Cholesky",
                        "Supernodal sparse Cholesky P A P^T = L L^T (lower triangle of A read); "
-                       "ordering on the node graph of block size `block` (0: detected).")
-      .def("__init__", [](Cholesky* self, const SparseMatrix& A, int block, const std::string& ordering) {
-             new (self) Cholesky();
-             self->setBlockSize(block).setOrdering(parse_ordering(ordering));
-             nb::gil_scoped_release release;
-             self->compute(A);
-           }, nb::arg("A"), nb::kw_only(), nb::arg("block") = 0, nb::arg("ordering") = "auto")
+                       "ordering on the node graph of block size `block` (0: detected), or "
+                       "those of a shared `analysis` (no re-ordering).")
+      .def("__init__", [](Cholesky* self, const SparseMatrix& A, int block, const std::string& ordering,
+                          AnalysisPtr analysis) {
+             const CholeskyOrdering o = parse_ordering(ordering);
+             if (analysis) {
+               new (self) Cholesky(SupernodalCholesky::Analysis(analysis));
+               nb::gil_scoped_release release;
+               self->factorize(A);
+             } else {
+               new (self) Cholesky();
+               self->setBlockSize(block).setOrdering(o);
+               nb::gil_scoped_release release;
+               self->compute(A);
+             }
+           }, nb::arg("A"), nb::kw_only(), nb::arg("block") = 0, nb::arg("ordering") = "auto",
+           nb::arg("analysis").none() = nb::none())
+      .def_prop_ro("analysis", [](const Cholesky& f) { return held(f.analysis()); },
+                   "The shared symbolic analysis of this factor.")
       .def("factorize", [](Cholesky& f, const SparseMatrix& A) {
              nb::gil_scoped_release release;
              f.factorize(A);

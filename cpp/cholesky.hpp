@@ -15,7 +15,9 @@
 // (non-square, non-finite values, entries outside the analysed pattern) throws.
 //
 // Interface of Eigen::SimplicialLLT<SparseMatrix, Eigen::Lower>: only the lower triangle of A
-// is read; analyzePattern once per pattern, factorize with new values, solve.
+// is read; analyzePattern once per pattern, factorize with new values, solve. The symbolic
+// part (CholeskyAnalysis) is immutable and shared: SupernodalCholesky(analysis) makes a new
+// numeric factor of it without re-ordering, so a failed trial never touches another factor.
 #pragma once
 #include <Eigen/Dense>
 #include <Eigen/OrderingMethods>
@@ -24,6 +26,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <memory>
 #include <stdexcept>
 #include <string>
 #include <vector>
@@ -201,15 +204,71 @@ inline int detect_block(const SpMat& A) {
 
 }  // namespace cholesky_detail
 
+// The symbolic part of a factorization: ordering, supernodes, their row structures and the
+// predicted memory. Immutable once built, shared (std::shared_ptr) by every numeric factor of
+// matrices whose node graph lies within the analysed one, so that refactoring a new matrix
+// (another shift, another certificate of the same problem) re-runs no ordering.
+struct CholeskyAnalysis {
+  using MatrixType = Eigen::SparseMatrix<double, Eigen::ColMajor, int>;
+  using Permutation = Eigen::PermutationMatrix<Eigen::Dynamic, Eigen::Dynamic, int>;
+
+  int N = 0, block = 1;
+  CholeskyOrdering ordering = CholeskyOrdering::Auto;
+  Permutation P, Pinv;  // P.indices()[old] = new
+  // Supernode s: scalar columns first[s]..first[s+1]-1, rows below rows[row_ptr[s]..],
+  // dense column-major panel (columns x (columns + rows below)) at panel_ptr[s] of the values.
+  std::vector<int> first{0}, row_ptr{0}, rows, child_ptr{0}, children;
+  std::vector<std::size_t> panel_ptr{0};
+  long nnz_L = 0, nnz_A = 0;
+  double flops = 0.0;
+  // Largest number of doubles held by update matrices at once during factorize (postorder).
+  double peak_update = 0.0;
+
+  int supernodes() const { return static_cast<int>(first.size()) - 1; }
+  double fill() const { return nnz_A ? static_cast<double>(nnz_L) / nnz_A : 1.0; }
+  // Bytes of one numeric factor's panels (kept as long as the factor lives).
+  double factor_bytes() const { return 8.0 * static_cast<double>(panel_ptr.back()); }
+  // Predicted peak bytes of one factorize: panels, the update matrices alive at once and the
+  // permuted copy of A's lower triangle (value and row index per entry, column pointers).
+  double factorization_bytes() const {
+    return factor_bytes() + 8.0 * peak_update + 12.0 * static_cast<double>(nnz_A) + 4.0 * (N + 1);
+  }
+
+  // Ordering, elimination tree, supernodes and their row structures of A's pattern (lower
+  // triangle), blocks of size `requested_block` (0: detect) ordered by `requested`.
+  static std::shared_ptr<const CholeskyAnalysis> analyse(const MatrixType& A, int requested_block,
+                                                         CholeskyOrdering requested);
+
+  // Throws unless A (square, size N) can be factored with this analysis (entries outside the
+  // pattern are detected during factorize).
+  void check_size(const MatrixType& A) const {
+    if (A.rows() != A.cols()) throw std::invalid_argument("Cholesky: A must be square");
+    if (A.rows() != N) throw std::invalid_argument("Cholesky: matrix size differs from the analysed pattern");
+  }
+
+ private:
+  // Predicted sparse flops above this fraction of dense flops N^3/3 choose the dense front.
+  static constexpr double kDenseWork = 0.5;
+  static constexpr double kMetisWork = 2e8;   // flops of AMD's factor (see analyse)
+  void build_supernodes(const cholesky_detail::Graph& g, const cholesky_detail::Symbolic& sym);
+  static std::vector<int> relaxed(const std::vector<int>& fundamental,
+                                  const cholesky_detail::Symbolic& sym);
+};
+
 class SupernodalCholesky {
  public:
-  using MatrixType = Eigen::SparseMatrix<double, Eigen::ColMajor, int>;
+  using MatrixType = CholeskyAnalysis::MatrixType;
   using Scalar = double;
   using StorageIndex = int;
-  using Permutation = Eigen::PermutationMatrix<Eigen::Dynamic, Eigen::Dynamic, int>;
+  using Permutation = CholeskyAnalysis::Permutation;
+  using Analysis = std::shared_ptr<const CholeskyAnalysis>;
 
   SupernodalCholesky() = default;
   explicit SupernodalCholesky(const MatrixType& A) { compute(A); }
+  // A factor that reuses an existing analysis (no ordering); factorize() gives it values.
+  explicit SupernodalCholesky(Analysis analysis) : analysis_(std::move(analysis)) {
+    if (!analysis_) throw std::invalid_argument("Cholesky: no analysis");
+  }
 
   // Block size of the node graph (0: detect) and ordering, used by the next analyzePattern.
   SupernodalCholesky& setBlockSize(int b) {
@@ -228,100 +287,61 @@ class SupernodalCholesky {
     return *this;
   }
 
-  // Ordering, elimination tree, supernodes and their row structures, once per pattern.
+  // A new analysis of A's pattern (other factors sharing the previous one keep it).
   void analyzePattern(const MatrixType& A) {
-    using namespace cholesky_detail;
-    check_square(A);
-    if (A.rows() == 0) throw std::invalid_argument("Cholesky: A is empty");
-    N_ = static_cast<int>(A.rows());
-    block_ = requested_block_ ? requested_block_ : detect_block(A);
-    if (N_ % block_)
-      throw std::invalid_argument("Cholesky: block size " + std::to_string(block_) +
-                                  " does not divide the matrix size " + std::to_string(N_));
-    nnz_A_ = 0;
-    for (int j = 0; j < N_; ++j)
-      for (MatrixType::InnerIterator it(A, j); it; ++it) nnz_A_ += it.row() >= j;
-    const Graph g = node_graph(A, block_);
-    const double dense_flops = static_cast<double>(N_) * N_ * N_ / 3.0;
-    Symbolic best;
-    ordering_ = CholeskyOrdering::Dense;
-    if (requested_ordering_ != CholeskyOrdering::Dense) {
-      if (requested_ordering_ != CholeskyOrdering::METIS) {
-        best = analyse(g, amd_order(g), block_);
-        ordering_ = CholeskyOrdering::AMD;
-      }
-      // Auto tries METIS only when AMD's factorization is costly enough for nested
-      // dissection's analysis (a few ms per 10^4 nodes) to pay: measured on SLAM-like graphs,
-      // AMD wins below ~1e8 flops (SE-Sync's graphs) and METIS cuts fill 25-30 % above.
-      if (requested_ordering_ == CholeskyOrdering::METIS ||
-          (requested_ordering_ == CholeskyOrdering::Auto && best.flops > kMetisWork)) {
-        Symbolic nd = analyse(g, metis_order(g), block_);
-        if (ordering_ != CholeskyOrdering::AMD || nd.nnz_L < best.nnz_L) {
-          best = std::move(nd);
-          ordering_ = CholeskyOrdering::METIS;
-        }
-      }
-      // Dense kernels run several times faster per flop than small sparse fronts.
-      if (requested_ordering_ == CholeskyOrdering::Auto && best.flops > kDenseWork * dense_flops)
-        ordering_ = CholeskyOrdering::Dense;
-    }
-    if (ordering_ == CholeskyOrdering::Dense) {
-      best = Symbolic();
-      best.order.resize(static_cast<std::size_t>(g.n));
-      for (int k = 0; k < g.n; ++k) best.order[k] = k;
-    }
-    build_supernodes(g, best);
+    analysis_ = CholeskyAnalysis::analyse(A, requested_block_, requested_ordering_);
+    values_.clear();
     factored_ = false;
     info_ = Eigen::Success;
   }
 
-  // Numeric factorization of A, whose pattern must lie within the analysed one.
+  // Numeric factorization of A, whose pattern must lie within the analysed one. A factor
+  // that is not proven positive definite keeps no values.
   void factorize(const MatrixType& A) {
     factored_ = false;
     info_ = Eigen::InvalidInput;
-    check_square(A);
-    if (A.rows() != N_) throw std::invalid_argument("Cholesky: matrix size differs from the analysed pattern");
+    if (!analysis_) throw std::logic_error("Cholesky: factorize before analyzePattern");
+    const CholeskyAnalysis& a = *analysis_;
+    a.check_size(A);
     for (Eigen::Index j = 0; j < A.outerSize(); ++j)
       for (MatrixType::InnerIterator it(A, j); it; ++it)
         if (!std::isfinite(it.value())) throw std::invalid_argument("Cholesky: non-finite entry in A");
-    MatrixType Ap(N_, N_);  // lower triangle of P A P^T
-    Ap.selfadjointView<Eigen::Lower>() = A.selfadjointView<Eigen::Lower>().twistedBy(P_);
-    values_.assign(panel_ptr_.back(), 0.0);
-    std::vector<int> pos(static_cast<std::size_t>(N_)), mark(static_cast<std::size_t>(N_), -1);
-    std::vector<Eigen::MatrixXd> update(first_.size() - 1);
-    for (std::size_t s = 0; s + 1 < first_.size(); ++s) {
-      const int f = first_[s], nc = first_[s + 1] - f, nr = row_ptr_[s + 1] - row_ptr_[s];
-      const int* rows = rows_.data() + row_ptr_[s];
-      Eigen::Map<Eigen::MatrixXd> panel(values_.data() + panel_ptr_[s], nc + nr, nc);
+    const int N = a.N;
+    MatrixType Ap(N, N);  // lower triangle of P A P^T
+    Ap.selfadjointView<Eigen::Lower>() = A.selfadjointView<Eigen::Lower>().twistedBy(a.P);
+    values_.assign(a.panel_ptr.back(), 0.0);
+    std::vector<int> pos(static_cast<std::size_t>(N)), mark(static_cast<std::size_t>(N), -1);
+    std::vector<Eigen::MatrixXd> update(a.first.size() - 1);
+    for (std::size_t s = 0; s + 1 < a.first.size(); ++s) {
+      const int f = a.first[s], nc = a.first[s + 1] - f, nr = a.row_ptr[s + 1] - a.row_ptr[s];
+      const int* rows = a.rows.data() + a.row_ptr[s];
+      Eigen::Map<Eigen::MatrixXd> panel(values_.data() + a.panel_ptr[s], nc + nr, nc);
       Eigen::MatrixXd U = Eigen::MatrixXd::Zero(nr, nr);
       for (int t = 0; t < nc; ++t) pos[f + t] = t, mark[f + t] = static_cast<int>(s);
       for (int r = 0; r < nr; ++r) pos[rows[r]] = nc + r, mark[rows[r]] = static_cast<int>(s);
       for (int j = f; j < f + nc; ++j)
         for (MatrixType::InnerIterator it(Ap, j); it; ++it) {
-          if (mark[it.row()] != static_cast<int>(s))
+          if (mark[it.row()] != static_cast<int>(s)) {
+            values_.clear();
             throw std::invalid_argument("Cholesky: A has an entry outside the analysed pattern");
+          }
           panel(pos[it.row()], j - f) += it.value();
         }
-      for (int c = child_ptr_[s]; c < child_ptr_[s + 1]; ++c) {
-        extend_add(update[children_[c]], children_[c], pos, nc, panel, U);
-        update[children_[c]] = Eigen::MatrixXd();
+      for (int c = a.child_ptr[s]; c < a.child_ptr[s + 1]; ++c) {
+        extend_add(update[a.children[c]], a.children[c], pos, nc, panel, U);
+        update[a.children[c]] = Eigen::MatrixXd();
       }
       Eigen::Ref<Eigen::MatrixXd> L11 = panel.topRows(nc);
       Eigen::LLT<Eigen::Ref<Eigen::MatrixXd>> llt(L11);
       if (llt.info() != Eigen::Success || !(L11.diagonal().array() > 0.0).all() ||
-          !L11.diagonal().allFinite()) {
-        info_ = Eigen::NumericalIssue;
-        return;
-      }
+          !L11.diagonal().allFinite())
+        return fail();
       if (nr) {
         auto L21 = panel.bottomRows(nr);
         L11.triangularView<Eigen::Lower>().solveInPlace(L21.transpose());
         U.selfadjointView<Eigen::Lower>().rankUpdate(L21, -1.0);
       }
-      if (!panel.allFinite()) {
-        info_ = Eigen::NumericalIssue;
-        return;
-      }
+      if (!panel.allFinite()) return fail();
       update[s] = std::move(U);
     }
     factored_ = true;
@@ -335,9 +355,10 @@ class SupernodalCholesky {
   template <typename Rhs>
   Eigen::MatrixXd solve(const Eigen::MatrixBase<Rhs>& B) const {
     require_factor();
-    if (B.rows() != N_) throw std::invalid_argument("Cholesky.solve: wrong number of rows");
-    Eigen::MatrixXd X = P_ * B.derived().eval(), G;
-    const int S = static_cast<int>(first_.size()) - 1;
+    const CholeskyAnalysis& a = *analysis_;
+    if (B.rows() != a.N) throw std::invalid_argument("Cholesky.solve: wrong number of rows");
+    Eigen::MatrixXd X = a.P * B.derived().eval(), G;
+    const int S = a.supernodes();
     for (int s = 0; s < S; ++s) {  // L y = P b
       const auto [f, nc, nr, rows, panel] = supernode(s);
       auto Xs = X.middleRows(f, nc);
@@ -356,16 +377,16 @@ class SupernodalCholesky {
       }
       panel.topRows(nc).triangularView<Eigen::Lower>().transpose().solveInPlace(Xs);
     }
-    return P_.transpose() * X;
+    return a.P.transpose() * X;
   }
 
   // The factor L (P A P^T = L L^T) as a scalar lower-triangular CSC matrix.
   MatrixType matrixL() const {
     require_factor();
-    MatrixType L(N_, N_);
-    L.reserve(static_cast<Eigen::Index>(nnz_L_));
-    const int S = static_cast<int>(first_.size()) - 1;
-    for (int s = 0; s < S; ++s) {
+    const int N = analysis_->N;
+    MatrixType L(N, N);
+    L.reserve(static_cast<Eigen::Index>(analysis_->nnz_L));
+    for (int s = 0; s < analysis_->supernodes(); ++s) {
       const auto [f, nc, nr, rows, panel] = supernode(s);
       for (int t = 0; t < nc; ++t) {
         L.startVec(f + t);
@@ -380,7 +401,7 @@ class SupernodalCholesky {
   // Bound on ||E||_2 with L L^T = P A P^T + E (demmel_backward_error_bound, D = ones).
   double error_bound() const {
     if (error_bound_ < 0.0)
-      error_bound_ = demmel_backward_error_bound(matrixL(), Eigen::VectorXd::Ones(N_));
+      error_bound_ = demmel_backward_error_bound(matrixL(), Eigen::VectorXd::Ones(analysis_->N));
     return error_bound_;
   }
 
@@ -389,12 +410,13 @@ class SupernodalCholesky {
   // `budget`).
   ResidualBound residual_bound(const MatrixType& A, double budget = 0.0) const {
     require_factor();
-    check_square(A);
-    if (A.rows() != N_) throw std::invalid_argument("Cholesky.residual_bound: A has the wrong size");
-    MatrixType permuted(N_, N_);
-    permuted.selfadjointView<Eigen::Lower>() = A.selfadjointView<Eigen::Lower>().twistedBy(P_);
+    const CholeskyAnalysis& a = *analysis_;
+    if (A.rows() != a.N || A.cols() != a.N)
+      throw std::invalid_argument("Cholesky.residual_bound: A has the wrong size");
+    MatrixType permuted(a.N, a.N);
+    permuted.selfadjointView<Eigen::Lower>() = A.selfadjointView<Eigen::Lower>().twistedBy(a.P);
     permuted.makeCompressed();
-    return shonan::residual_bound(permuted, matrixL(), Eigen::VectorXd::Ones(N_), false, budget);
+    return shonan::residual_bound(permuted, matrixL(), Eigen::VectorXd::Ones(a.N), false, budget);
   }
 
   // A-priori bounds on sum_ab |E_ab| and ||E||_1 for E = P A P^T - L L^T, A the matrix this
@@ -404,37 +426,38 @@ class SupernodalCholesky {
     return cholesky_backward_bound(matrixL());
   }
 
-  const Permutation& permutationP() const { return P_; }
-  const Permutation& permutationPinv() const { return Pinv_; }
-  Eigen::Index rows() const { return N_; }
-  Eigen::Index cols() const { return N_; }
-  int block_size() const { return block_; }
-  CholeskyOrdering ordering() const { return ordering_; }
-  long nnz_L() const { return nnz_L_; }
-  long nnz_A() const { return nnz_A_; }
+  const Analysis& analysis() const { return analysis_; }
+  const Permutation& permutationP() const { return analysed().P; }
+  const Permutation& permutationPinv() const { return analysed().Pinv; }
+  Eigen::Index rows() const { return analysed().N; }
+  Eigen::Index cols() const { return analysed().N; }
+  int block_size() const { return analysed().block; }
+  CholeskyOrdering ordering() const { return analysed().ordering; }
+  long nnz_L() const { return analysed().nnz_L; }
+  long nnz_A() const { return analysed().nnz_A; }
   // nnz(L) / nnz(lower triangle of A).
-  double fill() const { return nnz_A_ ? static_cast<double>(nnz_L_) / nnz_A_ : 1.0; }
-  int supernodes() const { return static_cast<int>(first_.size()) - 1; }
+  double fill() const { return analysed().fill(); }
+  int supernodes() const { return analysed().supernodes(); }
+  // Predicted multiply-adds of one numeric factorization (sum of squared column counts).
+  double flops() const { return analysed().flops; }
 
  private:
-  // Predicted sparse flops above this fraction of dense flops N^3/3 choose the dense front.
-  static constexpr double kDenseWork = 0.5;
-  static constexpr double kMetisWork = 2e8;   // flops of AMD's factor (see analyzePattern)
-
   int requested_block_ = 0;
   CholeskyOrdering requested_ordering_ = CholeskyOrdering::Auto;
-  int N_ = 0, block_ = 1;
-  CholeskyOrdering ordering_ = CholeskyOrdering::Auto;
-  Permutation P_, Pinv_;  // P_.indices()[old] = new
-  // Supernode s: scalar columns first_[s]..first_[s+1]-1, rows below rows_[row_ptr_[s]..],
-  // dense column-major panel (columns x (columns + rows below)) at values_[panel_ptr_[s]].
-  std::vector<int> first_{0}, row_ptr_{0}, rows_, child_ptr_{0}, children_;
-  std::vector<std::size_t> panel_ptr_{0};
+  Analysis analysis_;
   std::vector<double> values_;
-  long nnz_L_ = 0, nnz_A_ = 0;
   bool factored_ = false;
   Eigen::ComputationInfo info_ = Eigen::InvalidInput;
   mutable double error_bound_ = -1.0;
+
+  const CholeskyAnalysis& analysed() const {
+    if (!analysis_) throw std::logic_error("Cholesky: not analysed");
+    return *analysis_;
+  }
+  void fail() {
+    values_ = std::vector<double>();   // release the memory of a factor that proves nothing
+    info_ = Eigen::NumericalIssue;
+  }
 
   struct View {
     int f, nc, nr;
@@ -442,14 +465,12 @@ class SupernodalCholesky {
     Eigen::Map<const Eigen::MatrixXd> panel;
   };
   View supernode(int s) const {
-    const int f = first_[s], nc = first_[s + 1] - f, nr = row_ptr_[s + 1] - row_ptr_[s];
-    return {f, nc, nr, rows_.data() + row_ptr_[s],
-            Eigen::Map<const Eigen::MatrixXd>(values_.data() + panel_ptr_[s], nc + nr, nc)};
+    const CholeskyAnalysis& a = *analysis_;
+    const int f = a.first[s], nc = a.first[s + 1] - f, nr = a.row_ptr[s + 1] - a.row_ptr[s];
+    return {f, nc, nr, a.rows.data() + a.row_ptr[s],
+            Eigen::Map<const Eigen::MatrixXd>(values_.data() + a.panel_ptr[s], nc + nr, nc)};
   }
 
-  static void check_square(const MatrixType& A) {
-    if (A.rows() != A.cols()) throw std::invalid_argument("Cholesky: A must be square");
-  }
   void require_factor() const {
     if (!factored_ || info_ != Eigen::Success)
       throw std::runtime_error("Cholesky: no successful factorization");
@@ -459,120 +480,181 @@ class SupernodalCholesky {
   // parent's front: columns of the supernode into its panel, the rest into U.
   void extend_add(const Eigen::MatrixXd& Uc, int c, const std::vector<int>& pos, int nc,
                   Eigen::Map<Eigen::MatrixXd>& panel, Eigen::MatrixXd& U) const {
-    const int* rows = rows_.data() + row_ptr_[c];
-    const int m = row_ptr_[c + 1] - row_ptr_[c];
-    for (int a = 0; a < m; ++a) {
-      const int pa = pos[rows[a]];
+    const CholeskyAnalysis& a = *analysis_;
+    const int* rows = a.rows.data() + a.row_ptr[c];
+    const int m = a.row_ptr[c + 1] - a.row_ptr[c];
+    for (int i = 0; i < m; ++i) {
+      const int pa = pos[rows[i]];
       if (pa < nc)
-        for (int r = a; r < m; ++r) panel(pos[rows[r]], pa) += Uc(r, a);
+        for (int r = i; r < m; ++r) panel(pos[rows[r]], pa) += Uc(r, i);
       else
-        for (int r = a; r < m; ++r) U(pos[rows[r]] - nc, pa - nc) += Uc(r, a);
-    }
-  }
-
-  // Relaxed amalgamation (as CHOLMOD's): a supernode merges into its parent when the two are
-  // contiguous and the explicit zeros this adds stay a small fraction of the merged panel
-  // (any fraction up to 4 nodes, 80% up to 16, 10% up to 48, 5% beyond), trading a few
-  // zero flops for larger dense kernels. Structures stay those of the parent.
-  static std::vector<int> relaxed(const std::vector<int>& fundamental,
-                                  const cholesky_detail::Symbolic& sym) {
-    const int S = static_cast<int>(fundamental.size()) - 1;
-    std::vector<int> first(fundamental.begin(), fundamental.end() - 1), columns(S), below(S);
-    std::vector<int> super_of(sym.parent.size()), parent(S, -1);
-    std::vector<double> zeros(S, 0.0);
-    std::vector<char> merged(S, 0);
-    for (int s = 0; s < S; ++s) {
-      columns[s] = fundamental[s + 1] - fundamental[s];
-      below[s] = sym.count[fundamental[s + 1] - 1];
-      for (int j = fundamental[s]; j < fundamental[s + 1]; ++j) super_of[j] = s;
-    }
-    for (int s = 0; s < S; ++s)
-      if (sym.parent[fundamental[s + 1] - 1] != -1) parent[s] = super_of[sym.parent[fundamental[s + 1] - 1]];
-    for (int s = 0; s < S; ++s) {
-      const int p = parent[s];
-      if (p == -1 || first[p] != first[s] + columns[s]) continue;
-      const double nc = columns[s] + columns[p];
-      const double z = zeros[s] + zeros[p] + columns[s] * double(columns[p] + below[p] - below[s]);
-      const double entries = nc * (nc + 1) / 2 + nc * below[p];
-      const double allowed = nc <= 4 ? 1.0 : nc <= 16 ? 0.8 : nc <= 48 ? 0.1 : 0.05;
-      if (z > allowed * entries) continue;
-      merged[s] = 1;
-      first[p] = first[s];
-      columns[p] += columns[s];
-      zeros[p] = z;
-    }
-    std::vector<int> out;
-    for (int s = 0; s < S; ++s)
-      if (!merged[s]) out.push_back(first[s]);
-    out.push_back(fundamental.back());
-    return out;
-  }
-
-  // Fundamental supernodes of the node elimination tree (node j joins j+1 when j+1 is its
-  // parent and column j of L is column j+1 plus the diagonal), relaxed, their row
-  // structures, and the scalar permutation.
-  void build_supernodes(const cholesky_detail::Graph& g, const cholesky_detail::Symbolic& sym) {
-    const int n = g.n, b = block_;
-    const bool dense = ordering_ == CholeskyOrdering::Dense;
-    Eigen::VectorXi old_of(N_);
-    for (int k = 0; k < n; ++k)
-      for (int t = 0; t < b; ++t) old_of[k * b + t] = sym.order[k] * b + t;
-    Pinv_.indices() = old_of;
-    P_ = Pinv_.inverse();
-    std::vector<int> node_first{0}, super_of(static_cast<std::size_t>(n));
-    for (int j = 1; j < n && !dense; ++j)
-      if (sym.parent[j - 1] != j || sym.count[j - 1] != sym.count[j] + 1) node_first.push_back(j);
-    node_first.push_back(n);
-    if (!dense) node_first = relaxed(node_first, sym);
-    const int S = static_cast<int>(node_first.size()) - 1;
-    for (int s = 0; s < S; ++s)
-      for (int j = node_first[s]; j < node_first[s + 1]; ++j) super_of[j] = s;
-    // Children of each supernode (CSR), in increasing order.
-    std::vector<int> super_parent(S, -1), degree(S + 1, 0);
-    for (int s = 0; s < S && !dense; ++s) {
-      const int p = sym.parent[node_first[s + 1] - 1];
-      if (p != -1) super_parent[s] = super_of[p], ++degree[super_of[p] + 1];
-    }
-    child_ptr_.assign(S + 1, 0);
-    for (int s = 0; s < S; ++s) child_ptr_[s + 1] = child_ptr_[s] + degree[s + 1];
-    children_.resize(child_ptr_[S]);
-    std::vector<int> next(child_ptr_.begin(), child_ptr_.end() - 1);
-    for (int s = 0; s < S; ++s)
-      if (super_parent[s] != -1) children_[next[super_parent[s]]++] = s;
-    // Node structures below each supernode: its columns' neighbours plus its children's.
-    std::vector<int> inverse(static_cast<std::size_t>(n)), mark(static_cast<std::size_t>(n), -1);
-    std::vector<int> node_ptr{0}, node_rows;
-    for (int k = 0; k < n; ++k) inverse[sym.order[k]] = k;
-    for (int s = 0; s < S && !dense; ++s) {
-      const int last = node_first[s + 1] - 1, start = static_cast<int>(node_rows.size());
-      auto add = [&](int i) {
-        if (i > last && mark[i] != s) mark[i] = s, node_rows.push_back(i);
-      };
-      for (int j = node_first[s]; j <= last; ++j)
-        for (int e = g.ptr[sym.order[j]]; e < g.ptr[sym.order[j] + 1]; ++e) add(inverse[g.adj[e]]);
-      for (int c = child_ptr_[s]; c < child_ptr_[s + 1]; ++c)
-        for (int r = node_ptr[children_[c]]; r < node_ptr[children_[c] + 1]; ++r) add(node_rows[r]);
-      std::sort(node_rows.begin() + start, node_rows.end());
-      node_ptr.push_back(static_cast<int>(node_rows.size()));
-    }
-    if (dense) node_ptr.push_back(0);
-    // Expand to scalars.
-    first_.assign(S + 1, 0);
-    row_ptr_.assign(S + 1, 0);
-    panel_ptr_.assign(S + 1, 0);
-    rows_.clear();
-    rows_.reserve(node_rows.size() * b);
-    nnz_L_ = 0;
-    for (int s = 0; s < S; ++s) {
-      first_[s + 1] = node_first[s + 1] * b;
-      for (int r = node_ptr[s]; r < node_ptr[s + 1]; ++r)
-        for (int t = 0; t < b; ++t) rows_.push_back(node_rows[r] * b + t);
-      row_ptr_[s + 1] = static_cast<int>(rows_.size());
-      const long nc = first_[s + 1] - first_[s], nr = row_ptr_[s + 1] - row_ptr_[s];
-      panel_ptr_[s + 1] = panel_ptr_[s] + static_cast<std::size_t>((nc + nr) * nc);
-      nnz_L_ += nc * (nc + 1) / 2 + nc * nr;
+        for (int r = i; r < m; ++r) U(pos[rows[r]] - nc, pa - nc) += Uc(r, i);
     }
   }
 };
+
+inline std::shared_ptr<const CholeskyAnalysis> CholeskyAnalysis::analyse(
+    const MatrixType& A, int requested_block, CholeskyOrdering requested) {
+  using namespace cholesky_detail;
+  if (requested_block < 0) throw std::invalid_argument("Cholesky: block size must be >= 0");
+  if (A.rows() != A.cols()) throw std::invalid_argument("Cholesky: A must be square");
+  if (A.rows() == 0) throw std::invalid_argument("Cholesky: A is empty");
+  auto out = std::make_shared<CholeskyAnalysis>();
+  CholeskyAnalysis& a = *out;
+  a.N = static_cast<int>(A.rows());
+  a.block = requested_block ? requested_block : detect_block(A);
+  if (a.N % a.block)
+    throw std::invalid_argument("Cholesky: block size " + std::to_string(a.block) +
+                                " does not divide the matrix size " + std::to_string(a.N));
+  for (int j = 0; j < a.N; ++j)
+    for (MatrixType::InnerIterator it(A, j); it; ++it) a.nnz_A += it.row() >= j;
+  const Graph g = node_graph(A, a.block);
+  const double dense_flops = static_cast<double>(a.N) * a.N * a.N / 3.0;
+  Symbolic best;
+  a.ordering = CholeskyOrdering::Dense;
+  if (requested != CholeskyOrdering::Dense) {
+    if (requested != CholeskyOrdering::METIS) {
+      best = cholesky_detail::analyse(g, amd_order(g), a.block);
+      a.ordering = CholeskyOrdering::AMD;
+    }
+    // Auto tries METIS only when AMD's factorization is costly enough for nested
+    // dissection's analysis (a few ms per 10^4 nodes) to pay: measured on SLAM-like graphs,
+    // AMD wins below ~1e8 flops (SE-Sync's graphs) and METIS cuts fill 25-30 % above.
+    if (requested == CholeskyOrdering::METIS ||
+        (requested == CholeskyOrdering::Auto && best.flops > kMetisWork)) {
+      Symbolic nd = cholesky_detail::analyse(g, metis_order(g), a.block);
+      if (a.ordering != CholeskyOrdering::AMD || nd.nnz_L < best.nnz_L) {
+        best = std::move(nd);
+        a.ordering = CholeskyOrdering::METIS;
+      }
+    }
+    // Dense kernels run several times faster per flop than small sparse fronts.
+    if (requested == CholeskyOrdering::Auto && best.flops > kDenseWork * dense_flops)
+      a.ordering = CholeskyOrdering::Dense;
+  }
+  if (a.ordering == CholeskyOrdering::Dense) {
+    best = Symbolic();
+    best.order.resize(static_cast<std::size_t>(g.n));
+    for (int k = 0; k < g.n; ++k) best.order[k] = k;
+    best.flops = dense_flops;
+  }
+  a.flops = best.flops;
+  a.build_supernodes(g, best);
+  return out;
+}
+
+// Relaxed amalgamation (as CHOLMOD's): a supernode merges into its parent when the two are
+// contiguous and the explicit zeros this adds stay a small fraction of the merged panel
+// (any fraction up to 4 nodes, 80% up to 16, 10% up to 48, 5% beyond), trading a few
+// zero flops for larger dense kernels. Structures stay those of the parent.
+inline std::vector<int> CholeskyAnalysis::relaxed(const std::vector<int>& fundamental,
+                                                  const cholesky_detail::Symbolic& sym) {
+  const int S = static_cast<int>(fundamental.size()) - 1;
+  std::vector<int> first(fundamental.begin(), fundamental.end() - 1), columns(S), below(S);
+  std::vector<int> super_of(sym.parent.size()), parent(S, -1);
+  std::vector<double> zeros(S, 0.0);
+  std::vector<char> merged(S, 0);
+  for (int s = 0; s < S; ++s) {
+    columns[s] = fundamental[s + 1] - fundamental[s];
+    below[s] = sym.count[fundamental[s + 1] - 1];
+    for (int j = fundamental[s]; j < fundamental[s + 1]; ++j) super_of[j] = s;
+  }
+  for (int s = 0; s < S; ++s)
+    if (sym.parent[fundamental[s + 1] - 1] != -1) parent[s] = super_of[sym.parent[fundamental[s + 1] - 1]];
+  for (int s = 0; s < S; ++s) {
+    const int p = parent[s];
+    if (p == -1 || first[p] != first[s] + columns[s]) continue;
+    const double nc = columns[s] + columns[p];
+    const double z = zeros[s] + zeros[p] + columns[s] * double(columns[p] + below[p] - below[s]);
+    const double entries = nc * (nc + 1) / 2 + nc * below[p];
+    const double allowed = nc <= 4 ? 1.0 : nc <= 16 ? 0.8 : nc <= 48 ? 0.1 : 0.05;
+    if (z > allowed * entries) continue;
+    merged[s] = 1;
+    first[p] = first[s];
+    columns[p] += columns[s];
+    zeros[p] = z;
+  }
+  std::vector<int> out;
+  for (int s = 0; s < S; ++s)
+    if (!merged[s]) out.push_back(first[s]);
+  out.push_back(fundamental.back());
+  return out;
+}
+
+// Fundamental supernodes of the node elimination tree (node j joins j+1 when j+1 is its
+// parent and column j of L is column j+1 plus the diagonal), relaxed, their row
+// structures, the scalar permutation and the peak memory of the update matrices.
+inline void CholeskyAnalysis::build_supernodes(const cholesky_detail::Graph& g,
+                                               const cholesky_detail::Symbolic& sym) {
+  const int n = g.n, b = block;
+  const bool dense = ordering == CholeskyOrdering::Dense;
+  Eigen::VectorXi old_of(N);
+  for (int k = 0; k < n; ++k)
+    for (int t = 0; t < b; ++t) old_of[k * b + t] = sym.order[k] * b + t;
+  Pinv.indices() = old_of;
+  P = Pinv.inverse();
+  std::vector<int> node_first{0}, super_of(static_cast<std::size_t>(n));
+  for (int j = 1; j < n && !dense; ++j)
+    if (sym.parent[j - 1] != j || sym.count[j - 1] != sym.count[j] + 1) node_first.push_back(j);
+  node_first.push_back(n);
+  if (!dense) node_first = relaxed(node_first, sym);
+  const int S = static_cast<int>(node_first.size()) - 1;
+  for (int s = 0; s < S; ++s)
+    for (int j = node_first[s]; j < node_first[s + 1]; ++j) super_of[j] = s;
+  // Children of each supernode (CSR), in increasing order.
+  std::vector<int> super_parent(S, -1), degree(S + 1, 0);
+  for (int s = 0; s < S && !dense; ++s) {
+    const int p = sym.parent[node_first[s + 1] - 1];
+    if (p != -1) super_parent[s] = super_of[p], ++degree[super_of[p] + 1];
+  }
+  child_ptr.assign(S + 1, 0);
+  for (int s = 0; s < S; ++s) child_ptr[s + 1] = child_ptr[s] + degree[s + 1];
+  children.resize(child_ptr[S]);
+  std::vector<int> next(child_ptr.begin(), child_ptr.end() - 1);
+  for (int s = 0; s < S; ++s)
+    if (super_parent[s] != -1) children[next[super_parent[s]]++] = s;
+  // Node structures below each supernode: its columns' neighbours plus its children's.
+  std::vector<int> inverse(static_cast<std::size_t>(n)), mark(static_cast<std::size_t>(n), -1);
+  std::vector<int> node_ptr{0}, node_rows;
+  for (int k = 0; k < n; ++k) inverse[sym.order[k]] = k;
+  for (int s = 0; s < S && !dense; ++s) {
+    const int last = node_first[s + 1] - 1, start = static_cast<int>(node_rows.size());
+    auto add = [&](int i) {
+      if (i > last && mark[i] != s) mark[i] = s, node_rows.push_back(i);
+    };
+    for (int j = node_first[s]; j <= last; ++j)
+      for (int e = g.ptr[sym.order[j]]; e < g.ptr[sym.order[j] + 1]; ++e) add(inverse[g.adj[e]]);
+    for (int c = child_ptr[s]; c < child_ptr[s + 1]; ++c)
+      for (int r = node_ptr[children[c]]; r < node_ptr[children[c] + 1]; ++r) add(node_rows[r]);
+    std::sort(node_rows.begin() + start, node_rows.end());
+    node_ptr.push_back(static_cast<int>(node_rows.size()));
+  }
+  if (dense) node_ptr.push_back(0);
+  // Expand to scalars; the update matrices (nr x nr each) live from their supernode's
+  // factorization to their parent's assembly.
+  first.assign(S + 1, 0);
+  row_ptr.assign(S + 1, 0);
+  panel_ptr.assign(S + 1, 0);
+  rows.clear();
+  rows.reserve(node_rows.size() * b);
+  nnz_L = 0;
+  double live = 0.0;
+  for (int s = 0; s < S; ++s) {
+    first[s + 1] = node_first[s + 1] * b;
+    for (int r = node_ptr[s]; r < node_ptr[s + 1]; ++r)
+      for (int t = 0; t < b; ++t) rows.push_back(node_rows[r] * b + t);
+    row_ptr[s + 1] = static_cast<int>(rows.size());
+    const long nc = first[s + 1] - first[s], nr = row_ptr[s + 1] - row_ptr[s];
+    panel_ptr[s + 1] = panel_ptr[s] + static_cast<std::size_t>((nc + nr) * nc);
+    nnz_L += nc * (nc + 1) / 2 + nc * nr;
+    const double own = static_cast<double>(nr) * nr;
+    peak_update = std::max(peak_update, live + own);
+    for (int c = child_ptr[s]; c < child_ptr[s + 1]; ++c) {
+      const double m = row_ptr[children[c] + 1] - row_ptr[children[c]];
+      live -= m * m;
+    }
+    live += own;
+  }
+}
 
 }  // namespace shonan

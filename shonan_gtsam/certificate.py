@@ -29,6 +29,13 @@ the inverse: on 10^4-node graphs one sparse factorization plus a few Lanczos ste
 on (C - sigma I)^-1 converge far faster than Lanczos or LOBPCG on C itself, whose smallest
 eigenvalues are clustered near zero (DESIGN.md measures 0.25 s vs 0.7 s vs > 1 s on
 sphere2500). The eigenpair's residual ||C v - lambda v|| is always computed and reported.
+
+All these factorizations share one ordering and symbolic analysis per problem
+(:meth:`Problem.cholesky_analysis`). When its predicted memory exceeds the budget (or on
+request: ``eigensolver="iterative"``), the eigenpair comes from LOBPCG instead
+(:mod:`shonan_gtsam.iterative`) and nothing is proven: ``Certificate.proven`` is False,
+``bound`` is -inf and ``estimated_bound`` takes its place (status ``ESTIMATED_OPTIMAL`` at
+best).
 """
 from __future__ import annotations
 
@@ -39,7 +46,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from . import _core, factorization, so
+from . import _core, factorization, iterative, so
 from .problem import Problem
 from .result import LevelRecord, Result, Status
 
@@ -67,6 +74,11 @@ class Certificate:
         sigma_0 = -slack / (d n): no negative curvature beyond the tolerance, so escaping to
         the next level cannot lower the bound.
     seconds : time spent here.
+    proven : whether ``bound`` and ``lambda_lower`` are proven by a factorization (the direct
+        path). False on the iterative path: then ``lambda_lower`` is NaN, ``bound`` is -inf,
+        and ``psd_within_slack`` is the estimate lambda_min >= sigma_0.
+    estimated_bound : the proven ``bound`` on the direct path; on the iterative one the
+        estimate tr(Lambda) + d n min(0, lambda_min - residual) (not a proof).
     """
 
     trace: float
@@ -79,6 +91,8 @@ class Certificate:
     margin: float
     psd_within_slack: bool
     seconds: float
+    proven: bool = True
+    estimated_bound: float = np.nan
 
     def lower_bound(self, d: int, n: int) -> float:
         """The proven lower bound ``bound`` on f* of this certificate's (n, d) problem."""
@@ -105,13 +119,14 @@ def certificate_matrix(L: sp.spmatrix, Lambda: np.ndarray) -> sp.csc_matrix:
     return (L - blocks).tocsc()
 
 
-def factor_shifted(A: sp.spmatrix, sigma: float, block: int = 0):
+def factor_shifted(A: sp.spmatrix, sigma: float, block: int = 0, analysis=None):
     """(shifted, factor): shifted = A - sigma I (CSC) and its Cholesky factorization
-    (:func:`shonan_gtsam.factorization.cholesky`, blocks of size ``block``, 0: detected) if
+    (:func:`shonan_gtsam.factorization.cholesky`, blocks of size ``block``, 0: detected, or
+    reusing ``analysis``, a :func:`shonan_gtsam.factorization.analyse` of A's pattern) if
     every pivot is positive, else (shifted, None)."""
     shifted = (A - sigma * sp.identity(A.shape[0], format="csc")).tocsc()
     shifted.sort_indices()
-    factor = factorization.cholesky(shifted, block=block)
+    factor = factorization.cholesky(shifted, block=block, analysis=analysis)
     if not factor.positive_definite:
         return shifted, None
     return shifted, factor
@@ -186,23 +201,23 @@ def shift_invert_eigs(A: sp.spmatrix, factor, sigma: float, k: int, *, seed: int
     return values[order], vectors[:, order], converged
 
 
-def proven_shift(A: sp.spmatrix, sigma: float):
+def proven_shift(A: sp.spmatrix, sigma: float, analysis=None):
     """(sigma', factor, shifted, first): the positive LDL^T ``factor`` of ``shifted`` =
-    A - sigma' I (:func:`factor_shifted`), trying ``sigma`` first (``first``: it succeeded),
-    then shifts from min(8 sigma, -1e-3 mean(diag A)) growing by 8 down to the Gershgorin
-    bound."""
-    shifted, factor = factor_shifted(A, sigma)
+    A - sigma' I (:func:`factor_shifted`, every trial reusing ``analysis`` when given),
+    trying ``sigma`` first (``first``: it succeeded), then shifts from
+    min(8 sigma, -1e-3 mean(diag A)) growing by 8 down to the Gershgorin bound."""
+    shifted, factor = factor_shifted(A, sigma, analysis=analysis)
     if factor is not None:
         return sigma, factor, shifted, True
     scale = float(A.diagonal().mean()) or 1.0
     sigma = min(sigma * _SHIFT_GROWTH, -1e-3 * scale)
     floor = gershgorin_lower(A)
-    shifted, factor = factor_shifted(A, sigma)
+    shifted, factor = factor_shifted(A, sigma, analysis=analysis)
     while factor is None:
         if sigma < floor:
             raise FloatingPointError("LDL^T failed below the Gershgorin bound")
         sigma *= _SHIFT_GROWTH
-        shifted, factor = factor_shifted(A, sigma)
+        shifted, factor = factor_shifted(A, sigma, analysis=analysis)
     return sigma, factor, shifted, False
 
 
@@ -249,7 +264,8 @@ def dual_bound(problem: Problem, shifted: sp.spmatrix, residual_sum: float):
 
 
 def certify(problem: Problem, S: np.ndarray, *, slack: float, L: sp.spmatrix | None = None,
-            seed: int = 0) -> Certificate:
+            seed: int = 0, eigensolver: str = "auto",
+            memory_budget: float | None = None) -> Certificate:
     """Certificate of S (n, p, d): Lambda, C, a proven lower bound on lambda_min(C), eigenpair.
 
     ``slack`` is the part of the suboptimality tolerance that the d n |lambda| term may take:
@@ -259,17 +275,26 @@ def certify(problem: Problem, S: np.ndarray, *, slack: float, L: sp.spmatrix | N
     by one more factorization just below the Ritz value, so that the suboptimality bound of a
     non-optimal point reflects its lambda_min rather than the last trial shift. ``L`` must be
     ``problem.laplacian()`` (passed when already built): the bound accounts for its rounding.
+
+    ``eigensolver`` and ``memory_budget`` choose the path
+    (:func:`shonan_gtsam.factorization.choose_eigensolver`): "direct" factors with the
+    problem's shared :meth:`Problem.cholesky_analysis` (proven), "iterative" estimates by
+    LOBPCG (:func:`estimated_certificate`, nothing proven), "auto" the direct path when it
+    fits the budget.
     """
     start = time.perf_counter()
     n, p, d = S.shape
+    path, analysis = factorization.choose_eigensolver(problem, eigensolver, memory_budget)
     L = problem.laplacian() if L is None else L
     Lambda = lambda_blocks(problem, S, L)
     C = certificate_matrix(L, Lambda)
     scale = float(C.diagonal().mean()) or 1.0
     # Below ~8 u mean(diag C) the shift would not dominate C's own rounding (its null space
     # C R^T = 0 holds only to about u kappa); it costs d n |sigma| ~ 5e-15 sum(kappa).
-    sigma, factor, shifted, psd_within_slack = proven_shift(
-        C, -max(slack / (d * n), 8 * _UNIT_ROUNDOFF * scale))
+    sigma = -max(slack / (d * n), 8 * _UNIT_ROUNDOFF * scale)
+    if path == "iterative":
+        return estimated_certificate(C, Lambda, sigma, seed=seed, start=start)
+    sigma, factor, shifted, psd_within_slack = proven_shift(C, sigma, analysis)
     values, vectors, converged = shift_invert_eigs(C, factor, sigma, 1, seed=seed)
     if len(values):
         v = vectors[:, 0] / np.linalg.norm(vectors[:, 0])
@@ -278,7 +303,7 @@ def certify(problem: Problem, S: np.ndarray, *, slack: float, L: sp.spmatrix | N
         if not psd_within_slack:    # tighten the proven bound to just below the Ritz value
             tighter = lam - max(2 * residual, 1e-6 * abs(lam))
             if tighter > sigma:
-                tight_shifted, tight_factor = factor_shifted(C, tighter)
+                tight_shifted, tight_factor = factor_shifted(C, tighter, analysis=analysis)
                 if tight_factor is not None:
                     sigma, factor, shifted = tighter, tight_factor, tight_shifted
     else:   # no Ritz pair at all: nothing to report or escape along
@@ -295,7 +320,30 @@ def certify(problem: Problem, S: np.ndarray, *, slack: float, L: sp.spmatrix | N
     return Certificate(trace=float(np.trace(Lambda, axis1=1, axis2=2).sum()), lambda_min=lam,
                        eigenvector=v.reshape(n, d), residual=residual, converged=converged,
                        lambda_lower=float(lambda_lower), bound=bound, margin=margin,
-                       psd_within_slack=psd_within_slack, seconds=time.perf_counter() - start)
+                       psd_within_slack=psd_within_slack, seconds=time.perf_counter() - start,
+                       estimated_bound=bound)
+
+
+def estimated_certificate(C: sp.spmatrix, Lambda: np.ndarray, sigma: float, *, seed: int = 0,
+                          start: float | None = None) -> Certificate:
+    """The certificate without a factorization: lambda_min(C) and its eigenvector estimated
+    by block-Jacobi LOBPCG (:func:`shonan_gtsam.iterative.lowest_eigenpairs`) to a residual
+    of |sigma| (floored at 1e-10 mean(diag C)). Nothing is proven (``proven`` False,
+    ``bound`` -inf): ``psd_within_slack`` says the converged estimate is >= sigma, and
+    ``estimated_bound`` = tr(Lambda) + d n min(0, lambda - residual)."""
+    start = time.perf_counter() if start is None else start
+    n, d, _ = Lambda.shape
+    scale = float(C.diagonal().mean()) or 1.0
+    tol = max(abs(sigma), 1e-10 * abs(scale))
+    values, vectors, residuals, converged = iterative.lowest_eigenpairs(C, 1, block=d, tol=tol,
+                                                                        seed=seed)
+    lam, residual, v = float(values[0]), float(residuals[0]), vectors[:, 0]
+    trace = float(np.trace(Lambda, axis1=1, axis2=2).sum())
+    return Certificate(trace=trace, lambda_min=lam, eigenvector=v.reshape(n, d),
+                       residual=residual, converged=converged, lambda_lower=np.nan,
+                       bound=-np.inf, margin=0.0, psd_within_slack=converged and lam >= sigma,
+                       seconds=time.perf_counter() - start, proven=False,
+                       estimated_bound=trace + d * n * min(0.0, lam - residual))
 
 
 def check_tolerances(rtol: float, atol: float) -> None:
@@ -321,20 +369,39 @@ def solved_relaxation_status(cost: float, certificate: Certificate, tol: float) 
     return Status.NOT_TIGHT if rounding_gap > max(0.5 * tol, noise) else Status.PRECISION_LIMIT
 
 
+def unproven_status(cost: float, estimate: float, certificate: Certificate, tol: float) -> Status:
+    """Status of a point whose certificate is an estimate (the iterative path): never
+    CERTIFIED. ESTIMATED_OPTIMAL when cost - ``estimate`` (the estimated lower bound) is
+    within the tolerance; else EIG_IMPRECISE when LOBPCG did not converge, NOT_TIGHT when the
+    estimated lambda_min is >= sigma_0 (the relaxation is solved, the rounding far from it),
+    SUBOPTIMAL otherwise (its Rayleigh quotient proves lambda_min(C) < 0)."""
+    if cost - estimate <= tol:
+        return Status.ESTIMATED_OPTIMAL
+    if not certificate.converged:
+        return Status.EIG_IMPRECISE
+    return Status.NOT_TIGHT if certificate.psd_within_slack else Status.SUBOPTIMAL
+
+
 def certify_rotations(problem: Problem, R: np.ndarray, method: str, *, rtol: float = 1e-6,
-                      atol: float = 1e-14, timings: dict | None = None) -> Result:
+                      atol: float = 1e-14, timings: dict | None = None,
+                      eigensolver: str = "auto", memory_budget: float | None = None) -> Result:
     """A Result for rotations found by any method, certified exactly as the staircase does:
     the certificate of S = R (level p = d), bound f(R) - [tr(Lambda) + d n min(0, lambda)],
-    and the same tolerance, so that every method's result compares side by side."""
+    and the same tolerance, so that every method's result compares side by side
+    (``eigensolver``, ``memory_budget``: :func:`certify`)."""
     start = time.perf_counter()
     R = so.check_rotations(R, (problem.n, problem.d, problem.d), "rotations")
     cost = problem.cost(R)
     tol = tolerance(problem, cost, rtol, atol)
-    certificate = certify(problem, R, slack=0.25 * tol)
+    path, analysis = factorization.choose_eigensolver(problem, eigensolver, memory_budget)
+    certificate = certify(problem, R, slack=0.25 * tol, eigensolver=path,
+                          memory_budget=memory_budget)
     lower = certificate.lower_bound(problem.d, problem.n)
     certified = cost - lower <= tol
     if certified:
         status = Status.CERTIFIED
+    elif not certificate.proven:
+        status = unproven_status(cost, certificate.estimated_bound, certificate, tol)
     elif certificate.psd_within_slack:
         status = solved_relaxation_status(cost, certificate, tol)
     else:
@@ -347,4 +414,6 @@ def certify_rotations(problem: Problem, R: np.ndarray, method: str, *, rtol: flo
     timings["total"] = timings.get("total", 0.0) + timings["eig"]
     return Result(rotations=R, keys=problem.keys, cost=cost, lower_bound=lower,
                   lambda_min=certificate.lambda_min, certified=certified, status=status,
-                  p=problem.d, method=method, tolerance=tol, levels=[record], timings=timings)
+                  p=problem.d, method=method, tolerance=tol, levels=[record], timings=timings,
+                  estimated_lower_bound=certificate.estimated_bound,
+                  factorization=factorization.summary(analysis, path))

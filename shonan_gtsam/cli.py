@@ -144,6 +144,14 @@ def _solve_parser(commands) -> argparse.ArgumentParser:
     run.add_argument("--time-limit", type=float, default=None, metavar="SECONDS",
                      help="stop climbing the staircase after this time (status TIME_LIMIT; "
                           "methods with a time limit only)")
+    run.add_argument("--eigensolver", default=None, choices=["auto", "direct", "iterative"],
+                     help="spectral initialization and certificate: direct = sparse Cholesky "
+                          "(proven), iterative = LOBPCG (estimated: ESTIMATED_OPTIMAL at best, "
+                          "never certified), auto = direct when it fits --memory-budget "
+                          "(default; Shonan methods only)")
+    run.add_argument("--memory-budget", type=float, default=None, metavar="GB",
+                     help="memory the factorization may take (default: half the available "
+                          "memory); a path that cannot fit stops with an error naming its size")
     run.add_argument("--weights", default="information",
                      choices=["information", "unit", "isotropic"],
                      help="kappa per edge: information = r / tr(Omega_rot^-1) from the file's "
@@ -225,8 +233,11 @@ def _run_solve(args) -> int:
                        p_max=args.p_max, rtol=args.rtol, atol=args.atol,
                        time_limit=args.time_limit, anchor=args.anchor,
                        progress=_progress if talk else None,
-                       on_iteration=_IterationProgress() if talk else None)
-    except ValueError as error:       # e.g. C-RAveSS on a graph that is not a cycle
+                       on_iteration=_IterationProgress() if talk else None,
+                       eigensolver=args.eigensolver,
+                       memory_budget=None if args.memory_budget is None
+                       else args.memory_budget * 1e9)
+    except (ValueError, MemoryError) as error:  # e.g. C-RAveSS on a graph that is not a cycle
         print(f"shonan: error: {error}", file=sys.stderr)
         return BAD_INPUT
     print(result.summary(), flush=True)

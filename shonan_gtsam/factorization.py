@@ -13,9 +13,21 @@ componentwise bound |E| <= gamma_{k+1} |L| |L|^T, Higham Thm 10.3); hence lambda
 -error_bound. A non-positive or non-finite pivot means "not proven positive definite"
 (``factor.positive_definite`` is False), never an exception; invalid input (non-finite
 entries, non-square, empty) raises ValueError.
+
+The symbolic part (ordering, supernodes: :func:`analyse`) depends only on the pattern: every
+matrix the certificate factors (the connection Laplacian L, C - sigma I of every level and
+every trial shift) has the node graph of the problem with d x d blocks, so
+:meth:`shonan_gtsam.Problem.cholesky_analysis` computes it once and every factorization of
+the problem reuses it (``cholesky(A, analysis=...)``). It also predicts the memory of a
+factorization before any numeric work, which :func:`choose_eigensolver` compares with a
+memory budget to pick the direct path (factorization, proven) or the iterative one
+(:mod:`shonan_gtsam.iterative`, estimated).
 """
 from __future__ import annotations
 
+import os
+
+import numpy as np
 import scipy.sparse as sp
 
 from . import _core
@@ -24,7 +36,21 @@ from . import _core
 ORDERINGS = ("auto", "amd", "metis", "dense")
 
 
-def cholesky(A: sp.spmatrix, *, block: int = 0, ordering: str = "auto") -> _core.Cholesky:
+def analyse(A: sp.spmatrix, *, block: int = 0, ordering: str = "auto") -> _core.CholeskyAnalysis:
+    """Ordering and supernodal symbolic analysis of the pattern of A (lower triangle).
+
+    Returns a ``_core.CholeskyAnalysis`` with ``ordering`` (the one chosen), ``nnz_L``,
+    ``nnz_A`` (lower triangle), ``fill`` = nnz_L / nnz_A, ``flops``, ``supernodes``,
+    ``factor_bytes`` (what one numeric factor keeps) and ``factorization_bytes`` (predicted
+    peak of one factorization: the panels, the update matrices alive at once, the permuted
+    copy of A). Any matrix whose b x b block graph lies within A's can be factored with it.
+    """
+    _check_ordering(ordering)
+    return _core.cholesky_analysis(sp.csc_matrix(A), block=block, ordering=ordering)
+
+
+def cholesky(A: sp.spmatrix, *, block: int = 0, ordering: str = "auto",
+             analysis: _core.CholeskyAnalysis | None = None) -> _core.Cholesky:
     """Supernodal Cholesky of the symmetric matrix A (lower triangle read).
 
     Parameters
@@ -40,8 +66,112 @@ def cholesky(A: sp.spmatrix, *, block: int = 0, ordering: str = "auto") -> _core
     ``backward_bound()`` and ``residual_bound(A, budget)`` (bounds on sum |E| and ||E||_1 that
     the certificate uses, cpp/margin.hpp),
     ``fill`` (nnz(L) / nnz(lower A)), ``nnz_L``, ``ordering`` (the one used), ``block``,
-    ``factorize(A2)`` to refactor new values of the same pattern.
+    ``factorize(A2)`` to refactor new values of the same pattern, ``analysis``.
+    analysis : a shared :func:`analyse` of a pattern containing A's (then ``block`` and
+        ``ordering`` are those of the analysis): no ordering is recomputed. Factors made from
+        one analysis are independent: one that fails leaves the others intact.
     """
+    _check_ordering(ordering)
+    return _core.Cholesky(sp.csc_matrix(A), block=block, ordering=ordering, analysis=analysis)
+
+
+def _check_ordering(ordering: str) -> None:
     if ordering not in ORDERINGS:
         raise ValueError(f"ordering must be one of {ORDERINGS}, got {ordering!r}")
-    return _core.Cholesky(sp.csc_matrix(A), block=block, ordering=ordering)
+
+
+def summary(analysis: _core.CholeskyAnalysis | None, eigensolver: str) -> dict:
+    """What :attr:`shonan_gtsam.Result.factorization` reports: the eigensolver path taken and,
+    for the direct path, the certificate's factorization (ordering, nnz_L, nnz_A, fill,
+    factor_bytes)."""
+    info = {"eigensolver": eigensolver}
+    if analysis is not None:
+        info.update(ordering=analysis.ordering, nnz_L=int(analysis.nnz_L),
+                    nnz_A=int(analysis.nnz_A), fill=float(analysis.fill),
+                    factor_bytes=int(analysis.factor_bytes))
+    return info
+
+
+# ---------------------------------------------------------------------------- memory
+#: The eigensolver paths: "direct" (sparse Cholesky: proven bounds, shift-invert Lanczos),
+#: "iterative" (LOBPCG, :mod:`shonan_gtsam.iterative`: estimated, nothing proven), "auto"
+#: (direct when its predicted memory fits the budget, else iterative).
+EIGENSOLVERS = ("auto", "direct", "iterative")
+#: Default memory budget: this fraction of the available physical memory.
+MEMORY_FRACTION = 0.5
+
+
+def available_memory() -> int:
+    """Available physical memory in bytes: MemAvailable of /proc/meminfo, else
+    ``os.sysconf`` (available pages times the page size)."""
+    try:
+        with open("/proc/meminfo") as meminfo:
+            for line in meminfo:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return int(os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
+
+
+def direct_bytes(analysis: _core.CholeskyAnalysis) -> int:
+    """Predicted peak bytes of the direct path: one factorization while a proven factor of
+    the same pattern is kept (the certificate's tightening step)."""
+    return int(np.ceil(analysis.factorization_bytes + analysis.factor_bytes))
+
+
+def iterative_bytes(N: int, nnz: int, block: int) -> int:
+    """Predicted peak bytes of the iterative path on an N x N matrix with nnz stored
+    entries: the matrix and a shifted copy (value and index each), the block-Jacobi
+    preconditioner (block x block per block row) and LOBPCG's ~16 blocks of N x k vectors
+    (k = block + 2)."""
+    return int(24 * nnz + 8 * N * block + 8 * 16 * N * (block + 2))
+
+
+def memory_budget(budget: float | None) -> float:
+    """The budget in bytes: ``budget`` itself, or :data:`MEMORY_FRACTION` of
+    :func:`available_memory` when None."""
+    if budget is None:
+        return MEMORY_FRACTION * available_memory()
+    if not budget > 0:
+        raise ValueError(f"memory_budget must be > 0 bytes, got {budget!r}")
+    return float(budget)
+
+
+def choose_eigensolver(problem, eigensolver: str = "auto", budget: float | None = None):
+    """(path, analysis): "direct" with the problem's cached :meth:`cholesky_analysis
+    <shonan_gtsam.Problem.cholesky_analysis>`, or "iterative" with None.
+
+    "auto" takes the direct path when :func:`direct_bytes` fits the budget
+    (:func:`memory_budget`), else the iterative one. Raises ``MemoryError`` naming the bytes
+    needed when the requested path (or, for "auto", even the iterative one) does not fit.
+    """
+    if eigensolver not in EIGENSOLVERS:
+        raise ValueError(f"eigensolver must be one of {EIGENSOLVERS}, got {eigensolver!r}")
+    limit = memory_budget(budget)
+    N = problem.n * problem.d
+    iterative = iterative_bytes(N, problem.laplacian().nnz + N * problem.d, problem.d)
+    if eigensolver != "iterative":
+        analysis = problem.cholesky_analysis()
+        needed = direct_bytes(analysis)
+        if needed <= limit:
+            return "direct", analysis
+        if eigensolver == "direct":
+            raise MemoryError(f"the sparse Cholesky of the {N} x {N} certificate needs about "
+                              f"{_size(needed)} (nnz(L) = {analysis.nnz_L}, {analysis.ordering} "
+                              f"ordering), above the memory budget of {_size(limit)}; use "
+                              "eigensolver='iterative' or 'auto' (estimated, not proven)")
+    if iterative <= limit:
+        return "iterative", None
+    direct = "" if eigensolver == "iterative" else f"the factorization {_size(needed)}, "
+    raise MemoryError(f"the {N} x {N} eigenproblem does not fit the memory budget of "
+                      f"{_size(limit)}: {direct}the iterative eigensolver needs about "
+                      f"{_size(iterative)}")
+
+
+def _size(nbytes: float) -> str:
+    """Bytes as text in the largest unit below them (e.g. '12.3 GB')."""
+    for unit, scale in (("GB", 1e9), ("MB", 1e6), ("kB", 1e3)):
+        if nbytes >= scale:
+            return f"{nbytes / scale:.3g} {unit} ({int(nbytes)} bytes)"
+    return f"{int(nbytes)} bytes"

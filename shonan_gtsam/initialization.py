@@ -5,7 +5,8 @@ import numpy as np
 import scipy.sparse as sp
 
 from . import so
-from . import certificate
+from . import certificate, factorization
+from .iterative import lowest_eigenpairs as iterative_eigenpairs
 from .certificate import proven_shift, shift_invert_eigs
 from .problem import Problem
 from .rounding import round_solution
@@ -17,36 +18,49 @@ def random_init(problem: Problem, p: int, rng: np.random.Generator) -> np.ndarra
     return so.random_rotations(problem.n, p, rng)
 
 
-def spectral_init(problem: Problem) -> np.ndarray:
+def spectral_init(problem: Problem, *, eigensolver: str = "auto",
+                  memory_budget: float | None = None) -> np.ndarray:
     """Rotations (n, d, d) from the d eigenvectors of L with the smallest eigenvalues.
 
     With Y (dn x d) those eigenvectors, Y Y^T is the best rank-d approximation of the
     relaxation's solution in the noiseless limit (L R^T = 0 there), so the blocks
     S_i = Y_i^T form a point of R^{d x d n} that Shonan Algorithm 1 rounds to SO(d)^n. The
-    eigenvectors come from :func:`lowest_eigenpairs`.
+    eigenvectors come from :func:`lowest_eigenpairs`, by the path that ``eigensolver`` and
+    ``memory_budget`` choose (:func:`shonan_gtsam.factorization.choose_eigensolver`; the
+    direct one reuses the problem's :meth:`Problem.cholesky_analysis`).
     """
     d, n = problem.d, problem.n
-    Y = lowest_eigenvectors(problem.laplacian(), d).reshape(n, d, d)  # rows d i .. d i + d
+    path, analysis = factorization.choose_eigensolver(problem, eigensolver, memory_budget)
+    Y = lowest_eigenvectors(problem.laplacian(), d, analysis=analysis,
+                            iterative=path == "iterative").reshape(n, d, d)  # rows d i .. d i + d
     return round_solution(np.swapaxes(Y, 1, 2))  # S_i = Y_i^T, shape (n, d, d)
 
 
-def lowest_eigenvectors(A, k: int) -> np.ndarray:
+def lowest_eigenvectors(A, k: int, **options) -> np.ndarray:
     """The k eigenvectors (columns) of the smallest eigenvalues of a sparse positive
-    semidefinite A (see :func:`lowest_eigenpairs`)."""
-    return lowest_eigenpairs(A, k)[1]
+    semidefinite A (see :func:`lowest_eigenpairs`, which takes ``options``)."""
+    return lowest_eigenpairs(A, k, **options)[1]
 
 
-def lowest_eigenpairs(A, k: int, *, seed: int = 0):
+def lowest_eigenpairs(A, k: int, *, seed: int = 0, analysis=None, iterative: bool = False):
     """(values, vectors, converged): the k smallest eigenpairs of a sparse symmetric A.
 
     Shift-invert Lanczos around a shift that the LDL^T of A - sigma I proves is below the
-    spectrum (from sigma = -1e-6 mean(diag A)). Weights spanning many decades can make
+    spectrum (from sigma = -1e-6 mean(diag A)), every factorization reusing ``analysis``
+    (:func:`shonan_gtsam.factorization.analyse` of A's pattern) when given. With
+    ``iterative`` there is no factorization: Jacobi-preconditioned LOBPCG to a residual of
+    1e-8 mean(diag A) (:func:`shonan_gtsam.iterative.lowest_eigenpairs`), an estimate. Weights spanning many decades can make
     (A - sigma I)^-1 too ill-conditioned for Lanczos to return k vectors; then a dense
     ``eigh`` gives them up to order :data:`shonan_gtsam.certificate.DENSE_EIGEN_LIMIT`
     (:func:`shonan_gtsam.certificate.shift_invert_eigs`), and larger matrices raise
     ``FloatingPointError`` saying so.
     """
-    sigma, factor, _, _ = proven_shift(A, -1e-6 * (float(A.diagonal().mean()) or 1.0))
+    scale = float(A.diagonal().mean()) or 1.0
+    if iterative:
+        values, vectors, _, converged = iterative_eigenpairs(A, k, block=1, tol=1e-8 * abs(scale),
+                                                             seed=seed)
+        return values, vectors, converged
+    sigma, factor, _, _ = proven_shift(A, -1e-6 * scale, analysis)
     values, vectors, converged = shift_invert_eigs(A, factor, sigma, k, seed=seed)
     if vectors.shape[1] == k:
         return values, vectors, converged

@@ -223,6 +223,8 @@ def result_report(result) -> dict:
         "p": int(result.p), "n": int(len(result.keys)), "d": int(result.d),
         "levels": [level(r) for r in result.levels],
         "timings": {k: float(v) for k, v in result.timings.items()},
+        "estimated_lower_bound": float(result.estimated_lower_bound),
+        "factorization": dict(result.factorization),
         "isolated_keys": [int(k) for k in result.isolated_keys],
     }
     if result.components:

@@ -63,7 +63,8 @@ def solve(problem, *, method: str = "SL", init=None, seed: int | None = None,
           rtol: float = 1e-6, atol: float = 1e-14, time_limit: float | None = None,
           linear_solver: str | None = None, karcher: float | None = None,
           max_iterations: int | None = None, progress=None, backend: str | None = None,
-          on_iteration=None) -> Result:
+          on_iteration=None, eigensolver: str | None = None,
+          memory_budget: float | None = None) -> Result:
     """Rotation averaging by any method of the papers, certified.
 
     Parameters
@@ -90,6 +91,12 @@ def solve(problem, *, method: str = "SL", init=None, seed: int | None = None,
         :class:`shonan_gtsam.staircase.StaircaseOptions`. ``backend`` is ``"native"`` (the
         default: each level solved in C++) or ``"gtsam"`` (GTSAM's linearization of the
         Shonan factors); ``on_iteration(IterationRecord)`` is called after each LM step.
+    eigensolver, memory_budget : staircase options too: the path of the spectral
+        initialization and of every certificate, ``"auto"`` (default: the sparse Cholesky,
+        proven, when its predicted memory fits ``memory_budget`` bytes, by default half the
+        available memory; else LOBPCG), ``"direct"`` or ``"iterative"`` (LOBPCG: estimated,
+        status ``ESTIMATED_OPTIMAL`` at best, never certified). ``MemoryError`` names the
+        bytes needed when the path cannot fit.
     rtol, atol : the suboptimality tolerance max(rtol f, atol sum(kappa)) of every method;
         atol = 1e-14 is the double-precision floor (docs/certification.md), 0 for a purely
         relative tolerance.
@@ -116,7 +123,8 @@ def solve(problem, *, method: str = "SL", init=None, seed: int | None = None,
                             p_max=p_max, rtol=rtol, atol=atol, time_limit=time_limit,
                             linear_solver=linear_solver, karcher=karcher,
                             max_iterations=max_iterations, progress=progress,
-                            backend=backend, on_iteration=on_iteration)
+                            backend=backend, on_iteration=on_iteration,
+                            eigensolver=eigensolver, memory_budget=memory_budget)
     _restore_keys(result, problem.keys)
     result.world_key = problem.world
     if anchor is not None:
@@ -168,7 +176,7 @@ def _fix_gauge(result: Result, problem: Problem, a: int) -> None:
 
 def _solve_indexed(problem: Problem, *, method, R0, init, seed, p_min, p_max, rtol, atol,
                    time_limit, linear_solver, karcher, max_iterations, progress,
-                   backend, on_iteration) -> Result:
+                   backend, on_iteration, eigensolver, memory_budget) -> Result:
     """:func:`solve` on a problem whose keys are its indices 0..n-1 (GTSAM keys)."""
     rng = np.random.default_rng(seed)
     if method in PRESETS:
@@ -176,7 +184,8 @@ def _solve_indexed(problem: Problem, *, method, R0, init, seed, p_min, p_max, rt
                                      rtol=rtol, atol=atol, time_limit=time_limit,
                                      linear_solver=linear_solver, karcher=karcher,
                                      max_iterations=max_iterations, progress=progress,
-                                     backend=backend, on_iteration=on_iteration)
+                                     backend=backend, on_iteration=on_iteration,
+                                     eigensolver=eigensolver, memory_budget=memory_budget)
         init = "spectral" if init is None else init
 
         def solve_one(sub, R0_sub):
@@ -184,7 +193,8 @@ def _solve_indexed(problem: Problem, *, method, R0, init, seed, p_min, p_max, rt
     elif method in BASELINES:
         staircase_only = dict(p_min=p_min, p_max=p_max, linear_solver=linear_solver,
                               karcher=karcher, progress=progress, backend=backend,
-                              on_iteration=on_iteration)
+                              on_iteration=on_iteration, eigensolver=eigensolver,
+                              memory_budget=memory_budget)
         given = [name for name, value in staircase_only.items() if value is not None]
         if given:
             raise ValueError(f"{', '.join(given)}: options of the staircase presets, not of "
@@ -240,7 +250,8 @@ def _baseline(method: str, init, rng, **options):
 def _initialize_and_run(problem, R0, init, options, method, rng) -> Result:
     """The staircase from the initial point, its initialization timed in the result."""
     start = time.perf_counter()
-    Q0 = _initial_point(problem, R0, init, options.p_min, rng)
+    Q0 = _initial_point(problem, R0, init, options.p_min, rng, options.eigensolver,
+                        options.memory_budget)
     seconds_init = time.perf_counter() - start
     result = run(problem, Q0, options, method)
     result.timings["init"] = seconds_init
@@ -261,12 +272,14 @@ def _initial_rotations(problem: Problem, init):
     return so.check_rotations(init, (problem.n, problem.d, problem.d), "initial rotations")
 
 
-def _initial_point(problem: Problem, R0, init, p: int, rng) -> np.ndarray:
+def _initial_point(problem: Problem, R0, init, p: int, rng, eigensolver: str = "auto",
+                   memory_budget: float | None = None) -> np.ndarray:
     if R0 is not None:
         return so.embed(R0, p)
     if init == "random":
         return random_init(problem, p, rng)
-    return so.embed(spectral_init(problem), p)
+    return so.embed(spectral_init(problem, eigensolver=eigensolver,
+                                  memory_budget=memory_budget), p)
 
 
 def _solve_components(problem, labels, count, R0, solve_one, method, rtol, atol) -> Result:
@@ -291,6 +304,7 @@ def _solve_components(problem, labels, count, R0, solve_one, method, rtol, atol)
                     status=status, p=max(r.p for r in components), method=method,
                     tolerance=tolerance(problem, cost, rtol, atol),
                     levels=[level for r in components for level in r.levels],
-                    timings={"total": time.perf_counter() - start})
+                    timings={"total": time.perf_counter() - start},
+                    estimated_lower_bound=sum(r.estimated_lower_bound for r in components))
     result.components, result.isolated_keys = components, isolated
     return result

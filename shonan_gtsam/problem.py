@@ -14,7 +14,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
-from . import io, so
+from . import factorization, io, so
 from .so import ROTATION_TOLERANCE
 
 #: Weights accepted (from arrays, graphs and files alike): costs, Laplacians and their sums
@@ -191,6 +191,20 @@ class Problem:
         initialization, the certificate): do not modify it in place.
         """
         return self._laplacian
+
+    def cholesky_analysis(self):
+        """The ordering and supernodal symbolic analysis (:func:`shonan_gtsam.factorization.analyse`,
+        blocks d x d) of the connection Laplacian's pattern, computed once per problem.
+
+        Every matrix the certificate and the spectral initialization factor (L - sigma I,
+        C - sigma I of any level and shift) has this node graph, so all their factorizations
+        share it and none recomputes an ordering.
+        """
+        return self._cholesky_analysis
+
+    @cached_property
+    def _cholesky_analysis(self):
+        return factorization.analyse(self.laplacian(), block=self.d)
 
     @cached_property
     def _laplacian(self) -> sp.csr_matrix:

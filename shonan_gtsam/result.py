@@ -20,6 +20,8 @@ class Status(enum.Enum):
     NOT_TIGHT = "relaxation not tight: rounded cost above the certified lower bound"
     PRECISION_LIMIT = "optimal within floating-point precision, bound above the tolerance"
     SUBOPTIMAL = "not certified: lambda_min(C) < 0 beyond the tolerance (suboptimal or unconverged)"
+    ESTIMATED_OPTIMAL = ("lambda_min(C) estimated >= -tol/(d n), not proven: no factorization "
+                         "(iterative eigensolver)")
 
 
 @dataclass
@@ -49,6 +51,7 @@ class LevelRecord:
     cost: float               # f(S) of the lifted solution at this level
     lambda_min: float         # estimate of lambda_min(C) (Shonan eq. 21)
     lambda_lower: float       # proven lower bound on lambda_min(C), from an LDL^T inertia
+    #                           (NaN on the iterative path: nothing proven)
     eig_residual: float       # ||C v - lambda v|| of the computed eigenpair (unit v)
     seconds_lm: float
     seconds_eig: float
@@ -62,7 +65,15 @@ class Result:
     ``cost`` is f(R) = sum kappa ||R_j - R_i R_ij||^2 at the returned rotations;
     ``lower_bound`` a proven lower bound on the optimum f*, rounding included
     (:func:`shonan_gtsam.certificate.dual_bound`); ``suboptimality = cost - lower_bound``
-    bounds f(R) - f*.
+    bounds f(R) - f*. Without a factorization (the iterative eigensolver) nothing is proven:
+    ``lower_bound`` is -inf and ``estimated_lower_bound`` holds the estimate
+    tr(Lambda) + d n min(0, lambda_min - residual); on the direct path the two are equal.
+    ``factorization`` describes the certificate's eigensolver path
+    (:func:`shonan_gtsam.factorization.summary`): ``eigensolver`` ("direct" or
+    "iterative") and, when direct, the ``ordering``, ``nnz_L``, ``nnz_A``, ``fill``
+    (nnz(L)/nnz(A), lower triangles) and ``factor_bytes`` of the factorization that every
+    certificate of the problem shares; empty for a disconnected graph (see each of
+    ``components``).
     """
 
     rotations: np.ndarray
@@ -82,6 +93,8 @@ class Result:
     world_key: int | None = None   # the problem's virtual world key (priors), R = I
     #: Largest Frobenius correction of a measurement projected to SO(d) (Problem.projection).
     projection: float = 0.0
+    estimated_lower_bound: float = np.nan
+    factorization: dict = field(default_factory=dict)
 
     @property
     def suboptimality(self) -> float:
@@ -108,12 +121,16 @@ class Result:
         return rotations_to_values(self.keys[solved], self.rotations[solved])
 
     def summary(self) -> str:
-        """One line: status, cost, proven bound, lambda_min, p, time, and the connected
-        components and isolated keys of a disconnected graph."""
+        """One line: status, cost, proven (or, without a factorization, estimated) bound,
+        lambda_min, p, time, and the connected components and isolated keys of a
+        disconnected graph."""
         projected = (f"; measurements projected to SO(d), largest correction "
                      f"{self.projection:.3g}" if self.projection > 0 else "")
-        return (f"{self.method}: {self.status.value}; f = {self.cost:.9g}, bound "
-                f"{self.suboptimality:.3g} ({self._relative_text()}), "
+        bound = f"bound {self.suboptimality:.3g} ({self._relative_text()})"
+        if self.lower_bound == -np.inf and np.isfinite(self.estimated_lower_bound):
+            bound = (f"estimated bound {max(0.0, self.cost - self.estimated_lower_bound):.3g} "
+                     "(not proven)")
+        return (f"{self.method}: {self.status.value}; f = {self.cost:.9g}, {bound}, "
                 f"lambda_min = {self.lambda_min:.3g}, p = {self.p}, "
                 f"{self.timings.get('total', float('nan')):.3f} s{projected}{self._parts_text()}")
 

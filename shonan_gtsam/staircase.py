@@ -16,8 +16,9 @@ from dataclasses import dataclass
 import gtsam
 import numpy as np
 
-from . import native, so
-from .certificate import Certificate, certify, solved_relaxation_status, tolerance
+from . import factorization, native, so
+from .certificate import (Certificate, certify, solved_relaxation_status, tolerance,
+                          unproven_status)
 from .factors import KarcherMeanPrior, SharedPoint, build_graph, second_order_blocks
 from .graph import son_from_values, son_to_values
 from .lm import LMSettings, levenberg_marquardt
@@ -61,6 +62,12 @@ class StaircaseOptions:
         first (cheap, and enough to certify from a good start); when that point is not
         certified, LM continues to the second, which gives the critical point that both the
         certificate and the escape (Thm 5) need, and the level is certified again.
+    eigensolver, memory_budget : the certificate's path
+        (:func:`shonan_gtsam.factorization.choose_eigensolver`): ``"auto"`` (the default:
+        the sparse Cholesky when its predicted memory fits ``memory_budget`` bytes, by
+        default half the available memory, else LOBPCG), ``"direct"`` (always factor:
+        proven; MemoryError when it does not fit) or ``"iterative"`` (LOBPCG, no
+        factorization: estimated, the best status is ``ESTIMATED_OPTIMAL``).
     """
 
     p_min: int
@@ -77,10 +84,15 @@ class StaircaseOptions:
     progress: object = None   # callable(LevelRecord) after each level, or None
     backend: str = "native"
     on_iteration: object = None   # callable(IterationRecord) after each LM step, or None
+    eigensolver: str = "auto"
+    memory_budget: float | None = None
 
     def __post_init__(self):
         if self.backend not in BACKENDS:
             raise ValueError(f"backend must be one of {BACKENDS}, got {self.backend!r}")
+        if self.eigensolver not in factorization.EIGENSOLVERS:
+            raise ValueError(f"eigensolver must be one of {factorization.EIGENSOLVERS}, "
+                             f"got {self.eigensolver!r}")
 
 
 def optimize_at(problem: Problem, Q: np.ndarray, options: StaircaseOptions,
@@ -192,7 +204,7 @@ class _Level:
     record: LevelRecord
 
 
-def _solve_level(problem: Problem, Q: np.ndarray, options: StaircaseOptions, L,
+def _solve_level(problem: Problem, Q: np.ndarray, options: StaircaseOptions, L, path: str,
                  relative_tol: float | None = None) -> _Level:
     """Lines 3-5 and the rounding of one level, with LM's time and iterations recorded."""
     t0 = time.perf_counter()
@@ -203,7 +215,8 @@ def _solve_level(problem: Problem, Q: np.ndarray, options: StaircaseOptions, L,
     R = round_solution(S)
     cost = problem.cost(R)
     tol = tolerance(problem, cost, options.rtol, options.atol)
-    certificate = certify(problem, S, slack=0.25 * tol, L=L)
+    certificate = certify(problem, S, slack=0.25 * tol, L=L, eigensolver=path,
+                          memory_budget=options.memory_budget)
     record = LevelRecord(Q.shape[-1], lm_iterations, certificate.trace,
                          certificate.lambda_min, certificate.lambda_lower,
                          certificate.residual, seconds_lm, certificate.seconds)
@@ -214,29 +227,37 @@ def run(problem: Problem, Q0: np.ndarray, options: StaircaseOptions, method: str
     """Shonan Algorithm 2 from Q0 (n, p_min, p_min).
 
     Every level is certified; the result keeps the lowest-cost rounded rotations seen and the
-    highest proven lower bound (each level's bound is valid for the same optimum f*).
+    highest proven lower bound (each level's bound is valid for the same optimum f*). On the
+    iterative eigensolver path (``options.eigensolver``) the bounds are estimates and the
+    best status is ``ESTIMATED_OPTIMAL``.
     """
     start = time.perf_counter()
     n, d = problem.n, problem.d
+    path, analysis = factorization.choose_eigensolver(problem, options.eigensolver,
+                                                      options.memory_budget)
     L = problem.laplacian()
     Q, levels, best_R, best_cost, lower, status = Q0, [], None, math.inf, -math.inf, None
+    estimate = -math.inf
 
     def absorb(level: _Level) -> bool:
-        """Keep the best rotations and bound; True when the tolerance is met."""
-        nonlocal best_R, best_cost, lower
+        """Keep the best rotations and (proven or estimated) bounds; True when the tolerance
+        is met by the proven bound, or on the iterative path by the estimated one."""
+        nonlocal best_R, best_cost, lower, estimate
         if level.cost < best_cost:
             best_R, best_cost = level.R, level.cost
         lower = max(lower, level.certificate.lower_bound(d, n))
-        return best_cost - lower <= tolerance(problem, best_cost, options.rtol, options.atol)
+        estimate = max(estimate, level.certificate.estimated_bound)
+        met = lower if level.certificate.proven else estimate
+        return best_cost - met <= tolerance(problem, best_cost, options.rtol, options.atol)
 
     while status is None:
-        level = _solve_level(problem, Q, options, L)
+        level = _solve_level(problem, Q, options, L, path)
         certified = absorb(level)
         if not certified:
             # Not certified at LM's coarse tolerance: converge to a critical point (needed
             # both for the certificate and for the escape, Thm 5) and certify again.
             first = level.record
-            level = _solve_level(problem, level.Q, options, L, options.refine_relative_tol)
+            level = _solve_level(problem, level.Q, options, L, path, options.refine_relative_tol)
             level.record.lm_iterations += first.lm_iterations
             level.record.seconds_lm += first.seconds_lm
             level.record.seconds_eig += first.seconds_eig
@@ -244,8 +265,10 @@ def run(problem: Problem, Q0: np.ndarray, options: StaircaseOptions, method: str
         record, certificate, Q = level.record, level.certificate, level.Q
         levels.append(record)
         tol = tolerance(problem, level.cost, options.rtol, options.atol)
-        if certified:
+        if certified and certificate.proven:
             status = Status.CERTIFIED
+        elif not certificate.proven and (certified or certificate.psd_within_slack):
+            status = unproven_status(best_cost, estimate, certificate, tol)
         elif certificate.psd_within_slack:
             status = solved_relaxation_status(level.cost, certificate, tol)
         elif Q.shape[-1] >= options.p_max:
@@ -268,4 +291,5 @@ def run(problem: Problem, Q0: np.ndarray, options: StaircaseOptions, method: str
                   lambda_min=certificate.lambda_min, certified=status is Status.CERTIFIED,
                   status=status, p=levels[-1].p, method=method,
                   tolerance=tolerance(problem, best_cost, options.rtol, options.atol),
-                  levels=levels, timings=timings)
+                  levels=levels, timings=timings, estimated_lower_bound=estimate,
+                  factorization=factorization.summary(analysis, path))

@@ -169,3 +169,22 @@ def test_progress_inside_a_level(monkeypatch, capsys):
     assert re.match(r"  p=3 +LM it +1  f\(S\)=\S+  gain \S+  lambda \S+  \d+\.\d s", lines[0])
     assert cli.main(["solve", "gtsam:pose3example-grid", "--quiet"]) == 0
     assert " LM it " not in capsys.readouterr().err
+
+
+def test_eigensolver_and_memory_budget_from_the_command_line(tmp_path):
+    """--eigensolver iterative: estimated, never certified; a budget too small for either
+    path exits 2 naming the size it would need."""
+    run = shonan("gtsam:pose3example-grid", "--eigensolver", "iterative", "--quiet",
+                 "--summary-json", tmp_path / "s.json", cwd=tmp_path)
+    assert run.returncode == 1, run.stderr    # solved, not certified
+    assert run.stdout.startswith("SL: lambda_min(C) estimated") and "not proven" in run.stdout
+    import json
+    report = json.loads((tmp_path / "s.json").read_text())
+    assert report["status"] == "ESTIMATED_OPTIMAL" and report["certified"] is False
+    assert report["factorization"] == {"eigensolver": "iterative"}
+    run = shonan("gtsam:pose3example-grid", "--memory-budget", "1e-6", cwd=tmp_path)
+    assert run.returncode == 2 and "needs about" in run.stderr and "bytes" in run.stderr
+    run = shonan("gtsam:pose3example-grid", "--summary-json", tmp_path / "d.json", cwd=tmp_path)
+    report = json.loads((tmp_path / "d.json").read_text())
+    assert report["factorization"]["eigensolver"] == "direct"
+    assert report["factorization"]["fill"] >= 1.0

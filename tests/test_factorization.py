@@ -157,3 +157,52 @@ def test_invalid_input_raises():
     assert not factor.positive_definite
     with pytest.raises(RuntimeError):
         factor.solve(np.ones((A.shape[0], 1)))
+
+
+def test_factors_sharing_one_analysis_match_fresh_ones_and_survive_a_failed_trial():
+    """One symbolic analysis serves every shift of the pattern (no re-ordering), and a factor
+    that fails (not positive definite) leaves the proven one made before it intact."""
+    from shonan_gtsam.factorization import analyse
+    rng = np.random.default_rng(3)
+    A = block_pattern_matrix(200, 3, 4, rng)
+    analysis = analyse(A, block=3)
+    assert analysis.block == 3 and analysis.size == 600
+    assert analysis.factor_bytes >= 8 * analysis.nnz_L
+    assert analysis.factorization_bytes > analysis.factor_bytes
+    B = rng.standard_normal((600, 2))
+    proven = cholesky(A, analysis=analysis)
+    assert proven.positive_definite and proven.analysis.nnz_L == analysis.nnz_L
+    fresh = cholesky(A, block=3)
+    np.testing.assert_allclose(proven.solve(B), fresh.solve(B), rtol=1e-12, atol=1e-14)
+    assert np.array_equal(proven.permutation, fresh.permutation)
+    lowest = np.linalg.eigvalsh(A.toarray())[0]
+    failed = cholesky((A - 2 * lowest * sp.identity(600)).tocsc(), analysis=analysis)
+    assert not failed.positive_definite
+    np.testing.assert_allclose(proven.solve(B), np.linalg.solve(A.toarray(), B), rtol=1e-10)
+    # The diagonal blocks of the pattern are dense in the analysis: a matrix with full
+    # d x d diagonal blocks (as C - sigma I) factors with the analysis of a diagonal one.
+    diagonal = analyse(sp.identity(600, format="csc"), block=3)
+    blocks = sp.block_diag([np.full((3, 3), 0.1) + 3 * np.eye(3)] * 200, format="csc")
+    assert cholesky(blocks, analysis=diagonal).positive_definite
+    with pytest.raises(ValueError, match="outside the analysed pattern"):
+        cholesky(A, analysis=diagonal)
+    with pytest.raises(ValueError, match="size differs"):
+        cholesky(sp.identity(300, format="csc"), analysis=diagonal)
+
+
+def test_the_problem_analyses_its_pattern_once(monkeypatch):
+    """Every factorization of a solve (spectral initialization, each level's certificate,
+    each trial shift, the tightening step) reuses the problem's one analysis."""
+    from shonan_gtsam import factorization, solve
+    calls = []
+    original = factorization.analyse
+    monkeypatch.setattr(factorization, "analyse",
+                        lambda *args, **kwargs: calls.append(1) or original(*args, **kwargs))
+    problem, _ = synthetic.random_graph(80, 240, 0.3, d=3, seed=2)
+    result = solve(problem, method="SL", init="random", seed=1)
+    assert len(calls) == 1 and len(result.levels) >= 1
+    info = result.factorization
+    analysis = problem.cholesky_analysis()
+    assert info["eigensolver"] == "direct" and info["ordering"] == analysis.ordering
+    assert info["nnz_L"] == analysis.nnz_L
+    assert info["fill"] == pytest.approx(analysis.nnz_L / sp.tril(problem.laplacian()).nnz)
