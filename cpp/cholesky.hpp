@@ -295,8 +295,7 @@ class SupernodalCholesky {
     info_ = Eigen::Success;
   }
 
-  // Numeric factorization of A, whose pattern must lie within the analysed one. A factor
-  // that is not proven positive definite keeps no values.
+  // Numeric factorization of A, whose pattern must lie within the analysed one.
   void factorize(const MatrixType& A) {
     factored_ = false;
     info_ = Eigen::InvalidInput;
@@ -321,10 +320,8 @@ class SupernodalCholesky {
       for (int r = 0; r < nr; ++r) pos[rows[r]] = nc + r, mark[rows[r]] = static_cast<int>(s);
       for (int j = f; j < f + nc; ++j)
         for (MatrixType::InnerIterator it(Ap, j); it; ++it) {
-          if (mark[it.row()] != static_cast<int>(s)) {
-            values_.clear();
+          if (mark[it.row()] != static_cast<int>(s))
             throw std::invalid_argument("Cholesky: A has an entry outside the analysed pattern");
-          }
           panel(pos[it.row()], j - f) += it.value();
         }
       for (int c = a.child_ptr[s]; c < a.child_ptr[s + 1]; ++c) {
@@ -454,10 +451,7 @@ class SupernodalCholesky {
     if (!analysis_) throw std::logic_error("Cholesky: not analysed");
     return *analysis_;
   }
-  void fail() {
-    values_ = std::vector<double>();   // release the memory of a factor that proves nothing
-    info_ = Eigen::NumericalIssue;
-  }
+  void fail() { info_ = Eigen::NumericalIssue; }
 
   struct View {
     int f, nc, nr;

@@ -395,7 +395,7 @@ def certify_rotations(problem: Problem, R: np.ndarray, method: str, *, rtol: flo
     tol = tolerance(problem, cost, rtol, atol)
     path, analysis = factorization.choose_eigensolver(problem, eigensolver, memory_budget)
     certificate = certify(problem, R, slack=0.25 * tol, eigensolver=path,
-                          memory_budget=memory_budget)
+                          memory_budget=np.inf)   # the budget is checked above
     lower = certificate.lower_bound(problem.d, problem.n)
     certified = cost - lower <= tol
     if certified:

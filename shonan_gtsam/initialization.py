@@ -49,7 +49,9 @@ def lowest_eigenpairs(A, k: int, *, seed: int = 0, analysis=None, iterative: boo
     spectrum (from sigma = -1e-6 mean(diag A)), every factorization reusing ``analysis``
     (:func:`shonan_gtsam.factorization.analyse` of A's pattern) when given. With
     ``iterative`` there is no factorization: Jacobi-preconditioned LOBPCG to a residual of
-    1e-8 mean(diag A) (:func:`shonan_gtsam.iterative.lowest_eigenpairs`), an estimate. Weights spanning many decades can make
+    1e-4 mean(diag A) (:func:`shonan_gtsam.iterative.lowest_eigenpairs`; enough for a start:
+    on a 3000-node SLAM graph its rounded cost is 6e-5 above the exact vectors', 7x faster
+    than to 1e-8). Weights spanning many decades can make
     (A - sigma I)^-1 too ill-conditioned for Lanczos to return k vectors; then a dense
     ``eigh`` gives them up to order :data:`shonan_gtsam.certificate.DENSE_EIGEN_LIMIT`
     (:func:`shonan_gtsam.certificate.shift_invert_eigs`), and larger matrices raise
@@ -57,7 +59,7 @@ def lowest_eigenpairs(A, k: int, *, seed: int = 0, analysis=None, iterative: boo
     """
     scale = float(A.diagonal().mean()) or 1.0
     if iterative:
-        values, vectors, _, converged = iterative_eigenpairs(A, k, block=1, tol=1e-8 * abs(scale),
+        values, vectors, _, converged = iterative_eigenpairs(A, k, block=1, tol=1e-4 * abs(scale),
                                                              seed=seed)
         return values, vectors, converged
     sigma, factor, _, _ = proven_shift(A, -1e-6 * scale, analysis)

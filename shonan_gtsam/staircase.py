@@ -215,8 +215,9 @@ def _solve_level(problem: Problem, Q: np.ndarray, options: StaircaseOptions, L, 
     R = round_solution(S)
     cost = problem.cost(R)
     tol = tolerance(problem, cost, options.rtol, options.atol)
+    # The budget was checked once, when run() chose the path.
     certificate = certify(problem, S, slack=0.25 * tol, L=L, eigensolver=path,
-                          memory_budget=options.memory_budget)
+                          memory_budget=math.inf)
     record = LevelRecord(Q.shape[-1], lm_iterations, certificate.trace,
                          certificate.lambda_min, certificate.lambda_lower,
                          certificate.residual, seconds_lm, certificate.seconds)
