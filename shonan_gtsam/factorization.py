@@ -72,6 +72,8 @@ def cholesky(A: sp.spmatrix, *, block: int = 0, ordering: str = "auto",
         one analysis are independent: one that fails leaves the others intact.
     """
     _check_ordering(ordering)
+    if analysis is not None and block not in (0, analysis.block):
+        raise ValueError(f"block {block} differs from the analysis' block {analysis.block}")
     return _core.Cholesky(sp.csc_matrix(A), block=block, ordering=ordering, analysis=analysis)
 
 

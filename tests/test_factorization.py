@@ -188,6 +188,8 @@ def test_factors_sharing_one_analysis_match_fresh_ones_and_survive_a_failed_tria
         cholesky(A, analysis=diagonal)
     with pytest.raises(ValueError, match="size differs"):
         cholesky(sp.identity(300, format="csc"), analysis=diagonal)
+    with pytest.raises(ValueError, match="differs from the analysis"):
+        cholesky(blocks, block=2, analysis=diagonal)
 
 
 def test_the_problem_analyses_its_pattern_once(monkeypatch):
