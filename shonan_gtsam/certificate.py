@@ -249,7 +249,7 @@ def dual_bound(problem: Problem, shifted: sp.spmatrix, residual_sum: float):
 
 
 def certify(problem: Problem, S: np.ndarray, *, slack: float, L: sp.spmatrix | None = None,
-            seed: int = 0) -> Certificate:
+            seed: int = 0, eigenpair: bool = True) -> Certificate:
     """Certificate of S (n, p, d): Lambda, C, a proven lower bound on lambda_min(C), eigenpair.
 
     ``slack`` is the part of the suboptimality tolerance that the d n |lambda| term may take:
@@ -259,6 +259,10 @@ def certify(problem: Problem, S: np.ndarray, *, slack: float, L: sp.spmatrix | N
     by one more factorization just below the Ritz value, so that the suboptimality bound of a
     non-optimal point reflects its lambda_min rather than the last trial shift. ``L`` must be
     ``problem.laplacian()`` (passed when already built): the bound accounts for its rounding.
+    ``eigenpair=False`` skips the Lanczos eigenpair when the first shift is proven (C is then
+    PSD within the slack, no escape is needed, and the proof never uses the eigenpair):
+    ``lambda_min`` and ``residual`` are NaN, ``converged`` False; when that shift fails the
+    eigenpair is computed as always.
     """
     start = time.perf_counter()
     n, p, d = S.shape
@@ -270,7 +274,10 @@ def certify(problem: Problem, S: np.ndarray, *, slack: float, L: sp.spmatrix | N
     # C R^T = 0 holds only to about u kappa); it costs d n |sigma| ~ 5e-15 sum(kappa).
     sigma, factor, shifted, psd_within_slack = proven_shift(
         C, -max(slack / (d * n), 8 * _UNIT_ROUNDOFF * scale))
-    values, vectors, converged = shift_invert_eigs(C, factor, sigma, 1, seed=seed)
+    if eigenpair or not psd_within_slack:
+        values, vectors, converged = shift_invert_eigs(C, factor, sigma, 1, seed=seed)
+    else:
+        values, vectors, converged = np.zeros(0), np.zeros((n * d, 0)), False
     if len(values):
         v = vectors[:, 0] / np.linalg.norm(vectors[:, 0])
         lam = float(values[0])
@@ -281,7 +288,7 @@ def certify(problem: Problem, S: np.ndarray, *, slack: float, L: sp.spmatrix | N
                 tight_shifted, tight_factor = factor_shifted(C, tighter)
                 if tight_factor is not None:
                     sigma, factor, shifted = tighter, tight_factor, tight_shifted
-    else:   # no Ritz pair at all: nothing to report or escape along
+    else:   # no Ritz pair (or none asked for): nothing to report or escape along
         v, lam, residual = np.full(n * d, np.nan), np.nan, np.nan
     # Rounding of the factorization: Higham's a-priori componentwise bound (one pass over L)
     # when it is below the slack (1/4 of the tolerance, as much as the shift takes), else the

@@ -3,16 +3,22 @@
 Both schemes minimize sum kappa_ij rho(r_ij) over the chordal residuals
 r_ij = ||R_j - R_i R_ij||_F (so rho(r) = r^2 is the cost f of DESIGN.md) by a sequence of
 weighted least-squares problems: the :class:`Problem` with weights kappa_ij w_ij, each solved by
-the Riemannian staircase (``solve(..., method="SL", init=previous rotations)``) and certified
-like every other solve. The loss scale and the inlier threshold are given in degrees and turned
-into chordal distances, c = 2 sqrt(2) sin(theta / 2).
+the Riemannian staircase (SL, from the previous rotations, :func:`shonan_gtsam.staircase.run`)
+and certified like every other solve: the proof (a positive sparse Cholesky factor of
+C - sigma I) is made for every inner problem; the Lanczos eigenpair of C, which the proof
+never uses, only where the staircase needs it to escape and for the final problem (so the
+inner records report the proven bound, and lambda_min only for the final problem). The loss
+scale and the inlier threshold are given in degrees and turned into chordal distances,
+c = 2 sqrt(2) sin(theta / 2).
 
-- **IRLS** (Holland & Welsch; Chatterjee & Govindu, ICCV 2013, Sec. 4) from an L1 start
-  (``start="l1"``: Hartley et al.'s L1 Weiszfeld averaging, ``l1-weiszfeld``) or a maximum
-  spanning tree by kappa (``"tree"``): weights w = rho'(r) / r of the residuals of the previous
-  rotations, for :data:`IRLS_LOSSES` (Huber, Cauchy, Geman-McClure, L1/2). A tree through
-  outlier edges misplaces whole subtrees: only the convex Huber loss recovers from such a
-  start (tests/test_robust.py), so the redescending losses start from L1.
+- **IRLS** (Holland & Welsch; Chatterjee & Govindu, ICCV 2013, Sec. 4): weights
+  w = rho'(r) / r of the residuals of the previous rotations, for :data:`IRLS_LOSSES` (Huber,
+  Cauchy, Geman-McClure, L1/2), by default from the spectral (chordal linear) estimate
+  (``start="spectral"``), else from Hartley et al.'s L1 Weiszfeld averaging (``"l1"``,
+  ``l1-weiszfeld``: slow, and at 30 % outliers on 1000 cameras far worse than the spectral
+  start, which the first reweighting already cleans) or a maximum spanning tree by kappa
+  (``"tree"``). A tree through outlier edges misplaces whole subtrees: only the convex Huber
+  loss recovers from such a start (tests/test_robust.py).
 - **GNC** (Yang, Antonante, Tzoumas, Carlone, RA-L 2020, Sec. III and Prop. 3-4) from the plain
   least-squares optimum (``start="sl"``): truncated least squares, mu from
   c^2 / (2 r_max^2 - c^2) up by 1.4 per step, and Geman-McClure, mu from 2 r_max^2 / c^2 down
@@ -21,12 +27,15 @@ into chordal distances, c = 2 sqrt(2) sin(theta / 2).
 Weights below :data:`WEIGHT_FLOOR` are raised to it, so every inner problem keeps the input's
 edges and connectivity (its certificate is for exactly those weights). After the scheme
 converges, the edges with residual angle <= ``inlier_deg`` are the inliers and a last inner
-problem with weights kappa (inliers) and kappa * WEIGHT_FLOOR (outliers) is solved and certified
-(the rejection step of SfM pipelines, e.g. GLOMAP); its :class:`Result` is
-:attr:`RobustResult.final`. With no outlier found this is exactly the plain SL problem.
+problem is solved and certified, its :class:`Result` is :attr:`RobustResult.final`: with
+``final="inliers"`` (the default) weights kappa on the inliers and kappa * WEIGHT_FLOOR on the
+outliers (the rejection step of SfM pipelines; with no outlier found exactly the plain SL
+problem); with ``final="weighted"`` the inliers keep the loss's weights at the scheme's
+rotations (:func:`fixed_point_weights`): the M-estimate of the loss itself.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
@@ -35,19 +44,25 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import minimum_spanning_tree
 
+from . import so
 from .averaging import multiple as hartley
 from .averaging.multiple import spanning_tree_rotations
-from .methods import solve
+from .initialization import spectral_init
+from .methods import PRESETS
 from .problem import Problem
 from .result import Result, Status
+from .staircase import StaircaseOptions, run
 
 #: loss -> the schemes that minimize it.
 SCHEMES = {"huber": ("irls",), "cauchy": ("irls",), "gm": ("irls", "gnc"), "l1/2": ("irls",),
            "tls": ("gnc",)}
 IRLS_LOSSES = tuple(loss for loss, schemes in SCHEMES.items() if "irls" in schemes)
 GNC_LOSSES = tuple(loss for loss, schemes in SCHEMES.items() if "gnc" in schemes)
-#: The starts: L1 Weiszfeld averaging, a maximum spanning tree by kappa, the plain SL optimum.
-STARTS = ("l1", "tree", "sl")
+#: The starts: the spectral (chordal linear) estimate, L1 Weiszfeld averaging, a maximum
+#: spanning tree by kappa, the plain SL optimum.
+STARTS = ("spectral", "l1", "tree", "sl")
+#: The weights of the final inner problem (solve_robust's ``final``).
+FINALS = ("inliers", "weighted")
 #: Smallest weight of an inner problem (relative to kappa).
 WEIGHT_FLOOR = 1e-6
 #: The L1/2 weight (c / r)^(3/2) is taken at r >= L_HALF_CAP c (so w <= 1000).
@@ -102,6 +117,15 @@ def irls_weights(loss: str, r: np.ndarray, c: float) -> np.ndarray:
     if loss == "l1/2":
         return (c / np.maximum(r, L_HALF_CAP * c)) ** 1.5
     raise ValueError(f"IRLS takes the losses {list(IRLS_LOSSES)}, not {loss!r}")
+
+
+def fixed_point_weights(loss: str, r: np.ndarray, c: float) -> np.ndarray:
+    """rho'(r) / r up to a constant factor: :func:`irls_weights`, and for TLS
+    (rho = min(r^2, c^2)) 1 for r <= c, 0 beyond. Rotations that solve the weighted problem
+    with these weights of their own residuals are a stationary point of the robust loss."""
+    if loss == "tls":
+        return (np.asarray(r, dtype=float) <= c).astype(float)
+    return irls_weights(loss, r, c)
 
 
 def gnc_weights(loss: str, r: np.ndarray, c: float, mu: float) -> np.ndarray:
@@ -190,8 +214,8 @@ class RobustResult:
 
 def solve_robust(problem: Problem, *, loss: str = "gm", scheme: str | None = None,
                  start: str | None = None, scale_deg: float = 5.0, inlier_deg: float = 10.0,
-                 max_iterations: int = 50, tol: float = 1e-4, rtol: float = 1e-6,
-                 atol: float = 1e-14) -> RobustResult:
+                 final: str = "inliers", max_iterations: int = 50, tol: float = 1e-4,
+                 rtol: float = 1e-6, atol: float = 1e-14) -> RobustResult:
     """Robust rotation averaging (module docstring), every inner problem certified.
 
     Parameters
@@ -199,9 +223,14 @@ def solve_robust(problem: Problem, *, loss: str = "gm", scheme: str | None = Non
     problem : a connected :class:`Problem`.
     loss : a key of :data:`SCHEMES` (``"gm"``: Geman-McClure, the SfM default).
     scheme : ``"irls"`` or ``"gnc"``; default the first of ``SCHEMES[loss]``.
-    start : a key of :data:`STARTS`; default ``"l1"`` for IRLS, ``"sl"`` for GNC.
+    start : a key of :data:`STARTS`; default ``"spectral"`` for IRLS, ``"sl"`` for GNC.
     scale_deg : the loss scale c of Huber, Cauchy, Geman-McClure and L1/2 (degrees).
     inlier_deg : the inlier threshold (degrees); also the truncation c of TLS.
+    final : the weights of the final inner problem (a key of :data:`FINALS`): ``"inliers"``
+        kappa on the inliers (the plain SL problem on them: at 0 % outliers the SL
+        optimum), ``"weighted"`` kappa rho'(r)/r on them (the loss's own IRLS weights at the
+        scheme's rotations, binary for TLS: the M-estimate, what Theia and GLOMAP return;
+        more accurate when the inlier noise has heavier tails than a Gaussian).
     max_iterations : limit on the inner problems of the scheme (the final one not counted).
     tol : IRLS stops when no rotation moves by more than ``tol`` (chordal) in an iteration,
         GNC when the TLS weights are binary or the GM schedule has reached mu = 1, and both
@@ -209,18 +238,22 @@ def solve_robust(problem: Problem, *, loss: str = "gm", scheme: str | None = Non
     rtol, atol : the certificate tolerance of every inner solve (as :func:`solve`).
     """
     scheme = _check(problem, loss, scheme)
-    start = start or ("l1" if scheme == "irls" else "sl")
+    if final not in FINALS:
+        raise ValueError(f"unknown final {final!r}; choose from {list(FINALS)}")
+    start = start or ("spectral" if scheme == "irls" else "sl")
     clock = time.perf_counter()
     c = chordal(inlier_deg if loss == "tls" else scale_deg)
     inner = _Inner(problem, loss, c, chordal(inlier_deg), rtol, atol)
     R = _start(problem, start, inner)
     step = _irls if scheme == "irls" else _gnc
     R, w = step(problem, R, loss, c, inner, max_iterations, tol)
-    inliers = residuals(problem, R) <= inner.threshold
-    final = inner(np.where(inliers, 1.0, 0.0), R)
-    r = residuals(problem, final.rotations)
-    return RobustResult(final.rotations, problem.keys, w, inliers, residual_angles_deg(r),
-                        float(problem.weights @ loss_values(loss, r, c)), final,
+    r = residuals(problem, R)
+    inliers = r <= inner.threshold
+    kept = np.ones(problem.m) if final == "inliers" else fixed_point_weights(loss, r, c)
+    result = inner(np.where(inliers, kept, 0.0), R, eigenpair=True)
+    r = residuals(problem, result.rotations)
+    return RobustResult(result.rotations, problem.keys, w, inliers, residual_angles_deg(r),
+                        float(problem.weights @ loss_values(loss, r, c)), result,
                         f"{scheme}-{loss}", inner.records,
                         {"total": time.perf_counter() - clock})
 
@@ -231,14 +264,21 @@ class _Inner:
 
     def __init__(self, problem: Problem, loss: str, c: float, threshold: float, rtol, atol):
         self.problem, self.loss, self.c, self.threshold = problem, loss, c, threshold
-        self.rtol, self.atol = rtol, atol
+        self.options = StaircaseOptions(p_min=problem.d, p_max=PRESETS["SL"]["p_max"],
+                                        rtol=rtol, atol=atol)
         self.records: list[RobustIteration] = []
 
-    def __call__(self, w: np.ndarray, R0, mu: float | None = None) -> Result:
+    def __call__(self, w: np.ndarray, R0, mu: float | None = None, *,
+                 eigenpair: bool = False) -> Result:
+        """The SL staircase on weights kappa max(w, WEIGHT_FLOOR) from R0 (None: spectral).
+        The Lanczos eigenpair of the certificate, never part of the proof, is computed only
+        with ``eigenpair`` or where the staircase needs it (certificate.certify)."""
         began = time.perf_counter()
         p = self.problem
         weighted = Problem(p.edges, p.rotations, p.weights * np.maximum(w, WEIGHT_FLOOR), p.keys)
-        result = solve(weighted, method="SL", init=R0, rtol=self.rtol, atol=self.atol)
+        R0 = spectral_init(weighted) if R0 is None else R0
+        result = run(weighted, so.embed(R0, p.d),
+                     dataclasses.replace(self.options, eigenpair=eigenpair), "SL")
         r = residuals(p, result.rotations)
         self.records.append(RobustIteration(
             mu, float(p.weights @ loss_values(self.loss, r, self.c)),
@@ -268,6 +308,8 @@ def _check(problem: Problem, loss: str, scheme: str | None) -> str:
 
 def _start(problem: Problem, start: str, inner) -> np.ndarray:
     """The starting rotations (n, d, d)."""
+    if start == "spectral":
+        return spectral_init(problem)
     if start == "l1":
         return hartley.l1_weiszfeld(problem).rotations
     if start == "tree":

@@ -57,6 +57,9 @@ class StaircaseOptions:
     newton : add the second-order term of the Shonan factors to LM's Gauss-Newton system
         (:func:`shonan_gtsam.factors.second_order_blocks`): a damped Newton method with
         quadratic convergence; False gives GTSAM's plain LM model.
+    eigenpair : compute the Lanczos eigenpair of C at every level (``lambda_min`` reported);
+        False skips it at levels whose first shift is proven (``lambda_min`` NaN there; the
+        proof never needs it, :func:`shonan_gtsam.certificate.certify`).
     lm_relative_tol, refine_relative_tol : LM stops at a relative error decrease below the
         first (cheap, and enough to certify from a good start); when that point is not
         certified, LM continues to the second, which gives the critical point that both the
@@ -74,6 +77,7 @@ class StaircaseOptions:
     lm_relative_tol: float = 1e-4
     refine_relative_tol: float = 1e-13
     newton: bool = True
+    eigenpair: bool = True
     progress: object = None   # callable(LevelRecord) after each level, or None
     backend: str = "native"
     on_iteration: object = None   # callable(IterationRecord) after each LM step, or None
@@ -203,7 +207,7 @@ def _solve_level(problem: Problem, Q: np.ndarray, options: StaircaseOptions, L,
     R = round_solution(S)
     cost = problem.cost(R)
     tol = tolerance(problem, cost, options.rtol, options.atol)
-    certificate = certify(problem, S, slack=0.25 * tol, L=L)
+    certificate = certify(problem, S, slack=0.25 * tol, L=L, eigenpair=options.eigenpair)
     record = LevelRecord(Q.shape[-1], lm_iterations, certificate.trace,
                          certificate.lambda_min, certificate.lambda_lower,
                          certificate.residual, seconds_lm, certificate.seconds)

@@ -67,3 +67,25 @@ def test_lower_bound_never_above_optimum(seed):
     for trial in range(5):
         other = solve(problem, method="S3", init="random", seed=100 + trial)
         assert other.cost >= result.cost - result.suboptimality - 1e-9
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_certificate_without_eigenpair_proves_the_same_bound(seed):
+    """eigenpair=False at an optimum: the same proof (bound, lambda_lower, shift) and no
+    Lanczos pair; at a random point (first shift fails) the eigenpair is computed anyway."""
+    problem, _ = random_problem(n=25, extra=30, d=3, noise=0.1, seed=seed)
+    result = solve(problem, method="SL", seed=seed)
+    assert result.certified
+    S, slack = result.rotations, 0.25 * result.tolerance   # the staircase's slack
+    full = certify(problem, S, slack=slack)
+    bare = certify(problem, S, slack=slack, eigenpair=False)
+    assert full.psd_within_slack and bare.psd_within_slack
+    assert (bare.bound, bare.lambda_lower, bare.margin) == (full.bound, full.lambda_lower,
+                                                            full.margin)
+    assert np.isnan(bare.lambda_min) and np.isnan(bare.residual) and not bare.converged
+    assert bare.lower_bound(3, problem.n) == full.lower_bound(3, problem.n)
+    R = so.random_rotations(problem.n, 3, np.random.default_rng(seed))
+    saddle = certify(problem, R, slack=1e-9, eigenpair=False)
+    assert not saddle.psd_within_slack and saddle.converged
+    assert saddle.lambda_min == pytest.approx(certify(problem, R, slack=1e-9).lambda_min,
+                                              rel=1e-9)

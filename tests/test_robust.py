@@ -79,6 +79,43 @@ def test_no_outliers_gives_the_plain_sl_optimum(loss, scheme):
     assert accuracy(result.rotations, plain.rotations).max_deg < 1e-6
 
 
+def test_no_outliers_tls_weighted_final_is_the_plain_sl_optimum():
+    """TLS's fixed-point weights are binary: final="weighted" is then the SL problem too."""
+    problem, _ = synthetic.sfm_graph(40, 240, math.radians(2), 0.0, seed=3)
+    plain = solve(problem, method="SL")
+    result = robust.solve_robust(problem, loss="tls", final="weighted")
+    assert result.final.cost == pytest.approx(plain.cost, rel=1e-6)
+    assert accuracy(result.rotations, plain.rotations).max_deg < 1e-6
+
+
+def test_fixed_point_weights_by_hand():
+    r = np.array([0.5, 2.0])
+    assert robust.fixed_point_weights("tls", r, 1.0) == pytest.approx([1.0, 0.0])
+    assert robust.fixed_point_weights("gm", r, 1.0) == pytest.approx([1 / 1.5625, 1 / 25])
+
+
+def test_weighted_final_is_a_fixed_point_of_the_loss():
+    """final="weighted" returns rotations that solve the weighted problem with the loss's
+    weights of their own residuals (on the inliers): a stationary point of the robust loss,
+    up to the scheme's stopping rule. Re-solving with the weights of the returned rotations
+    moves them by < 0.01 degree (Geman-McClure; Cauchy's slower IRLS stops on the loss
+    change 0.012 degree away on this graph), and the outliers are still found."""
+    loss = "gm"
+    problem, truth, bad = synthetic.sfm_graph(50, 400, math.radians(2), 0.3, seed=5,
+                                              return_outliers=True)
+    result = robust.solve_robust(problem, loss=loss, final="weighted", tol=1e-8)
+    assert np.array_equal(result.inliers, ~bad) and result.certified
+    c = robust.chordal(5.0)
+    w = robust.fixed_point_weights(loss, robust.residuals(problem, result.rotations), c)
+    again = robust._Inner(problem, loss, c, robust.chordal(10.0), 1e-6, 1e-14)(
+        np.where(result.inliers, w, 0.0), result.rotations)
+    assert again.certified
+    assert accuracy(again.rotations, result.rotations).max_deg < 1e-2
+    # its final cost is that weighted problem's (the inliers' weights are not 1)
+    plain = robust.solve_robust(problem, loss=loss)
+    assert result.final.cost < plain.final.cost
+
+
 @pytest.mark.parametrize("kind,fraction", [("uniform", 0.3), ("structured", 0.15)])
 @pytest.mark.parametrize("loss,scheme", VARIANTS)
 def test_planted_outliers_are_all_found(loss, scheme, kind, fraction):
@@ -133,7 +170,9 @@ def test_bad_arguments():
     with pytest.raises(ValueError, match="not 'irls'"):
         robust.solve_robust(problem, loss="tls", scheme="irls")
     with pytest.raises(ValueError, match="unknown start"):
-        robust.solve_robust(problem, start="spectral")
+        robust.solve_robust(problem, start="median")
+    with pytest.raises(ValueError, match="unknown final"):
+        robust.solve_robust(problem, final="all")
     split = Problem(np.array([[0, 1], [2, 3]]), np.stack([np.eye(3)] * 2), np.ones(2),
                     np.arange(4))
     with pytest.raises(ValueError, match="2 components"):
