@@ -215,7 +215,8 @@ class RobustResult:
 def solve_robust(problem: Problem, *, loss: str = "gm", scheme: str | None = None,
                  start: str | None = None, scale_deg: float = 5.0, inlier_deg: float = 10.0,
                  final: str = "inliers", max_iterations: int = 50, tol: float = 1e-4,
-                 rtol: float = 1e-6, atol: float = 1e-14) -> RobustResult:
+                 rtol: float = 1e-6, atol: float = 1e-14,
+                 time_limit: float | None = None) -> RobustResult:
     """Robust rotation averaging (module docstring), every inner problem certified.
 
     Parameters
@@ -236,6 +237,11 @@ def solve_robust(problem: Problem, *, loss: str = "gm", scheme: str | None = Non
         GNC when the TLS weights are binary or the GM schedule has reached mu = 1, and both
         when the robust loss changes by less than ``tol`` relative.
     rtol, atol : the certificate tolerance of every inner solve (as :func:`solve`).
+    time_limit : seconds for each inner problem's staircase (checked between levels, as in
+        :func:`solve`), or None. Weighted problems close to plain least squares on a heavily
+        contaminated graph (a GNC schedule's first steps, the ``"sl"`` start) have relaxations
+        that are not tight, and the staircase climbs for minutes on 1000 cameras; an inner
+        problem stopped by the limit is recorded with status TIME_LIMIT, not certified.
     """
     scheme = _check(problem, loss, scheme)
     if final not in FINALS:
@@ -243,7 +249,7 @@ def solve_robust(problem: Problem, *, loss: str = "gm", scheme: str | None = Non
     start = start or ("spectral" if scheme == "irls" else "sl")
     clock = time.perf_counter()
     c = chordal(inlier_deg if loss == "tls" else scale_deg)
-    inner = _Inner(problem, loss, c, chordal(inlier_deg), rtol, atol)
+    inner = _Inner(problem, loss, c, chordal(inlier_deg), rtol, atol, time_limit)
     R = _start(problem, start, inner)
     step = _irls if scheme == "irls" else _gnc
     R, w = step(problem, R, loss, c, inner, max_iterations, tol)
@@ -262,10 +268,13 @@ class _Inner:
     """Solves and certifies the inner problems (weights kappa max(w, WEIGHT_FLOOR)) and keeps
     a :class:`RobustIteration` of each."""
 
-    def __init__(self, problem: Problem, loss: str, c: float, threshold: float, rtol, atol):
+    def __init__(self, problem: Problem, loss: str, c: float, threshold: float, rtol, atol,
+                 time_limit: float | None = None):
         self.problem, self.loss, self.c, self.threshold = problem, loss, c, threshold
         self.options = StaircaseOptions(p_min=problem.d, p_max=PRESETS["SL"]["p_max"],
-                                        rtol=rtol, atol=atol)
+                                        rtol=rtol, atol=atol,
+                                        time_limit=math.inf if time_limit is None
+                                        else time_limit)
         self.records: list[RobustIteration] = []
 
     def __call__(self, w: np.ndarray, R0, mu: float | None = None, *,

@@ -1,15 +1,35 @@
-"""``shonan bench robust``: robust rotation averaging on synthetic SfM graphs with outliers.
+"""``shonan bench robust``: robust rotation averaging on SfM view graphs with outliers.
 
-Per graph (``synthetic.sfm_graph``: n cameras, 10 n edges, noise sigma = 2 degrees, uniform
-outliers at each fraction) and method, one run: median and mean angular error after the
-robust alignment (:func:`shonan_gtsam.accuracy.accuracy`) and wall time. Methods: each robust
-variant (:func:`shonan_gtsam.robust.solve_robust`), the plain certified SL solve, SL on the
-inlier edges alone (the oracle the 50 % target refers to), and pytheia's
-``RobustRotationEstimator`` (Chatterjee-Govindu L1 then IRLS; its ``rotation_2`` is our
-R_ij^T and it returns world-to-camera rotations, both checked against ground truth).
-pytheia 1.2.1's ``HybridRotationEstimator.EstimateRotations`` returns None and leaves its
-argument unchanged from Python, so it is not compared; pycolmap's ``run_rotation_averaging``
-needs a ``Reconstruction`` (cameras, rigs, frames), not driven here.
+Synthetic graphs (:func:`bench_robust`): per size n (``synthetic.sfm_graph``: n cameras,
+10 n edges), noise sigma (degrees) and uniform outlier fraction, each method runs once on the
+same graph: median and mean angular error after the robust alignment
+(:func:`shonan_gtsam.accuracy.accuracy`) and wall time. Methods: each robust variant
+(:func:`shonan_gtsam.robust.solve_robust`; ``-weighted``: ``final="weighted"``), the plain
+certified SL solve, SL on the inlier edges alone (the oracle
+the 50 % target refers to), and the peers below. Every staircase (SL's, and each inner
+problem of ours) stops climbing after :data:`TIME_LIMIT` seconds:
+
+- pytheia's ``RobustRotationEstimator`` (Chatterjee-Govindu L1 then IRLS with Geman-McClure
+  at 5 degrees): its ``TwoViewInfo.rotation_2`` is our R_ij^T (angle-axis) and it returns
+  world-to-camera rotations, both checked against ground truth;
+- pycolmap's ``run_rotation_averaging`` (GLOMAP's rotation averaging: spanning tree, L1,
+  IRLS with Geman-McClure at 5 degrees, edges above 10 degrees marked invalid), driven from
+  relative rotations alone: a ``Reconstruction`` with one pinhole camera (a trivial rig) and
+  one image per camera (a trivial frame), a ``PoseGraph`` with one edge per measurement whose
+  ``cam2_from_cam1`` is R_ij^T (zero translation); the result is ``cam_from_world``, our
+  R_i^T. Cameras it leaves unregistered count as missing.
+
+pytheia 1.2.1's ``HybridRotationEstimator`` is not driven: its binding
+``EstimateRotationsWrapper(view_pairs, std::unordered_map<ViewId, Vector3d>& orientations)``
+returns void and writes into its map argument, which pybind11 converts from a Python dict
+into a temporary copy, so the estimate is discarded (it returns None and the dict is left
+unchanged; no other entry point takes relative rotations).
+
+On a 1DSfM graph (:func:`bench_view_graph`, e.g. Madrid_Metropolis, no ground truth): per
+method the time, the inlier count (edges within ``inlier_deg`` at its rotations), the robust
+loss sum rho_GM(r) at 5 degrees of its rotations (one yardstick for every method), for ours
+the final inner problem's cost and certificate, and the median angular distance between each
+pair of methods' rotations after alignment.
 """
 from __future__ import annotations
 
@@ -23,10 +43,21 @@ from .. import robust, solve, synthetic
 from ..accuracy import accuracy
 from ..problem import Problem
 
-#: (loss, scheme) of every robust variant; --quick runs the first three.
-VARIANTS = [("gm", "irls"), ("tls", "gnc"), ("huber", "irls"), ("cauchy", "irls"),
-            ("l1/2", "irls"), ("gm", "gnc")]
+#: (loss, scheme, final) of every robust variant; --quick runs the first four.
+VARIANTS = [("gm", "irls", "inliers"), ("gm", "irls", "weighted"), ("tls", "gnc", "inliers"),
+            ("huber", "irls", "inliers"), ("cauchy", "irls", "inliers"),
+            ("l1/2", "irls", "inliers"), ("gm", "gnc", "inliers")]
+QUICK_VARIANTS = 4
 FRACTIONS = (0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8)
+SIZES, QUICK_SIZES = (100, 1000, 5000), (100, 1000)
+SIGMAS_DEG, QUICK_SIGMAS_DEG = (1.0, 2.0, 5.0), (2.0,)
+#: Seconds after which the plain SL baseline, and each inner problem of ours, stops climbing
+#: the staircase (checked between levels; the rows count the certified inner problems).
+TIME_LIMIT = 10.0
+
+
+def variant_name(loss: str, scheme: str, final: str) -> str:
+    return f"{scheme}-{loss}" + ("-weighted" if final == "weighted" else "")
 
 
 def pytheia_robust(problem: Problem) -> np.ndarray:
@@ -46,62 +77,176 @@ def pytheia_robust(problem: Problem) -> np.ndarray:
     return np.swapaxes(R, 1, 2)
 
 
-def _methods(quick: bool, bad: np.ndarray):
-    """name -> (peer, callable problem -> rotations)."""
-    methods = {f"{scheme}-{loss}": (False, lambda p, l=loss, s=scheme:
-                                    robust.solve_robust(p, loss=l, scheme=s).rotations)
-               for loss, scheme in (VARIANTS[:3] if quick else VARIANTS)}
-    methods["SL"] = (False, lambda p: solve(p, method="SL").rotations)
-    methods["SL-inliers-only"] = (False, lambda p: _inliers_only(p, bad))
-    methods["pytheia-robust"] = (True, pytheia_robust)
+def pycolmap_rotation_averaging(problem: Problem) -> np.ndarray:
+    """Rotations (ours; NaN for cameras it does not register) from pycolmap's
+    ``run_rotation_averaging`` with default ``RotationEstimatorOptions`` (module docstring)."""
+    import pycolmap
+
+    reconstruction = pycolmap.Reconstruction()
+    reconstruction.add_camera_with_trivial_rig(pycolmap.Camera(
+        model="SIMPLE_PINHOLE", width=640, height=480, params=[500.0, 320.0, 240.0],
+        camera_id=1))
+    for k in range(problem.n):
+        reconstruction.add_image_with_trivial_frame(
+            pycolmap.Image(name=str(k), camera_id=1, image_id=k + 1))
+    graph = pycolmap.PoseGraph()
+    for (i, j), R in zip(problem.edges.tolist(), problem.rotations):
+        edge = pycolmap.PoseGraphEdge(pycolmap.Rigid3d(pycolmap.Rotation3d(R.T), np.zeros(3)))
+        graph.add_edge(i + 1, j + 1, edge)
+    rotations = np.full((problem.n, 3, 3), np.nan)
+    if pycolmap.run_rotation_averaging(pycolmap.RotationEstimatorOptions(), graph,
+                                       reconstruction, []):
+        for image_id in reconstruction.reg_image_ids():
+            world = reconstruction.image(image_id).cam_from_world().rotation.matrix()
+            rotations[image_id - 1] = world.T
+    return rotations
+
+
+#: The peers: name -> (package, problem -> rotations).
+PEERS = {"pytheia-robust": ("pytheia", pytheia_robust),
+         "pycolmap": ("pycolmap", pycolmap_rotation_averaging)}
+
+
+def installed_peers(progress=print) -> dict:
+    """name -> callable of the peers whose package is installed (the extra ``peers``); the
+    others are named through ``progress``."""
+    from importlib.util import find_spec
+
+    found = {name: run for name, (package, run) in PEERS.items() if find_spec(package)}
+    missing = sorted(set(PEERS) - set(found))
+    if missing:
+        progress(f"not installed, left out: {', '.join(missing)} (pip install "
+                 "'shonan_gtsam[peers]')")
+    return found
+
+
+def _ours(loss: str, scheme: str, final: str):
+    """problem -> (rotations, extra row fields) of one robust variant."""
+    def run(problem):
+        result = robust.solve_robust(problem, loss=loss, scheme=scheme, final=final,
+                                     time_limit=TIME_LIMIT)
+        return result.rotations, {
+            "certified": result.certified,
+            "inner_certified": sum(record.certified for record in result.iterations),
+            "inner_problems": len(result.iterations), "result": result}
+    return run
+
+
+def _sl(problem):
+    result = solve(problem, method="SL", time_limit=TIME_LIMIT)
+    return result.rotations, {"certified": result.certified, "status": result.status.name,
+                              "result": result}
+
+
+def _methods(quick: bool, bad: np.ndarray | None, peers: dict):
+    """name -> (peer, callable problem -> (rotations, extra row fields))."""
+    methods = {variant_name(*v): (False, _ours(*v))
+               for v in (VARIANTS[:QUICK_VARIANTS] if quick else VARIANTS)}
+    methods["SL"] = (False, _sl)
+    if bad is not None:
+        methods["SL-inliers-only"] = (False, lambda p: _sl(_inliers_only(p, bad)))
+    for name, peer in peers.items():
+        methods[name] = (True, lambda p, peer=peer: (peer(p), {}))
     return methods
 
 
-def _inliers_only(problem: Problem, bad: np.ndarray) -> np.ndarray:
+def _inliers_only(problem: Problem, bad: np.ndarray) -> Problem:
     keep = ~bad
-    sub = Problem(problem.edges[keep], problem.rotations[keep], problem.weights[keep],
-                  problem.keys)
-    return solve(sub, method="SL").rotations
+    return Problem(problem.edges[keep], problem.rotations[keep], problem.weights[keep],
+                   problem.keys)
 
 
-def bench_robust(*, quick: bool = False, sizes=None, sigma_deg: float = 2.0,
+def _timed(run, problem):
+    start = time.perf_counter()
+    R, extra = run(problem)
+    return R, extra, time.perf_counter() - start
+
+
+def bench_robust(*, quick: bool = False, sizes=None, sigmas_deg=None, fractions=FRACTIONS,
                  seed: int = 0, progress=print) -> list[dict]:
-    """The rows of the module docstring."""
-    sizes = sizes or ((100, 1000) if quick else (100, 1000, 5000))
-    rows = []
+    """The synthetic rows of the module docstring: ``method``, ``peer``,
+    ``outlier_fraction``, ``n``, ``sigma_deg``, ``median_deg``, ``mean_deg``, ``seconds``,
+    ``missing`` (cameras without an estimate) and, for ours and SL, ``certified`` (the final
+    inner problem's) and ``inner_certified`` / ``inner_problems``."""
+    sizes = sizes or (QUICK_SIZES if quick else SIZES)
+    sigmas_deg = sigmas_deg or (QUICK_SIGMAS_DEG if quick else SIGMAS_DEG)
+    rows, peers = [], installed_peers(progress)
     for n in sizes:
-        for fraction in FRACTIONS:
-            problem, truth, bad = synthetic.sfm_graph(n, 10 * n, math.radians(sigma_deg),
-                                                      fraction, seed=seed,
-                                                      return_outliers=True)
-            for name, (peer, run) in _methods(quick, bad).items():
-                start = time.perf_counter()
-                R = run(problem)
-                seconds = time.perf_counter() - start
-                a = accuracy(R, truth)
-                rows.append({"method": name, "peer": peer, "outlier_fraction": fraction,
-                             "n": n, "median_deg": a.median_deg, "mean_deg": a.mean_deg,
-                             "seconds": seconds})
-                progress(f"n={n} outliers={fraction:.0%} {name:16s} median "
-                         f"{a.median_deg:8.3f} deg mean {a.mean_deg:8.3f} {seconds:7.2f} s")
+        for sigma in sigmas_deg:
+            for fraction in fractions:
+                problem, truth, bad = synthetic.sfm_graph(n, 10 * n, math.radians(sigma),
+                                                          fraction, seed=seed,
+                                                          return_outliers=True)
+                for name, (peer, run) in _methods(quick, bad, peers).items():
+                    R, extra, seconds = _timed(run, problem)
+                    extra.pop("result", None)
+                    a = accuracy(R, truth)
+                    rows.append({"method": name, "peer": peer, "outlier_fraction": fraction,
+                                 "n": n, "sigma_deg": sigma, "median_deg": a.median_deg,
+                                 "mean_deg": a.mean_deg, "seconds": seconds,
+                                 "missing": a.missing, **extra})
+                    progress(f"n={n} sigma={sigma:g} outliers={fraction:.0%} {name:20s} "
+                             f"median {a.median_deg:8.3f} deg mean {a.mean_deg:8.3f} "
+                             f"{seconds:7.2f} s")
     return rows
 
 
-def plot_rows(rows: list[dict], path, n: int) -> None:
-    """Median error vs outlier fraction, one line per method, for graphs of n cameras."""
+def bench_view_graph(path, *, inlier_deg: float = 10.0, progress=print) -> list[dict]:
+    """The view-graph rows of the module docstring for a 1DSfM ``EGs.txt`` (its largest
+    component, ``cc.txt``): ``dataset``, ``method``, ``peer``, ``n``, ``m``, ``seconds``,
+    ``inliers``, ``loss``, ``missing``, ``distance_deg`` (method -> median angular distance),
+    and for ours and SL ``cost``, ``suboptimality``, ``certified``, ``inner_certified``."""
+    from pathlib import Path
+
+    from ..viewgraph import read_1dsfm
+
+    problem = read_1dsfm(path).problem()
+    dataset = Path(path).parent.name
+    threshold, scale = robust.chordal(inlier_deg), robust.chordal(5.0)
+    rows, estimates = [], {}
+    for name, (peer, run) in _methods(True, None, installed_peers(progress)).items():
+        R, extra, seconds = _timed(run, problem)
+        result = extra.pop("result", None)
+        found = ~np.isnan(R[:, 0, 0])
+        r = robust.residuals(problem, np.where(found[:, None, None], R, np.eye(3)))
+        counted = found[problem.edges].all(axis=1)
+        row = {"dataset": dataset, "method": name, "peer": peer, "n": problem.n,
+               "m": problem.m, "seconds": seconds,
+               "inliers": int((r[counted] <= threshold).sum()),
+               "loss": float(problem.weights[counted]
+                             @ robust.loss_values("gm", r[counted], scale)),
+               "missing": int((~found).sum()), **extra}
+        if result is not None:
+            final = getattr(result, "final", result)
+            row.update(cost=final.cost, suboptimality=final.suboptimality)
+        rows.append(row)
+        estimates[name] = R
+        progress(f"{dataset} {name:20s} {seconds:7.2f} s, {row['inliers']} of {problem.m} "
+                 f"edges within {inlier_deg:g} deg, GM loss {row['loss']:.6g}")
+    for row in rows:
+        row["distance_deg"] = {other: accuracy(estimates[row["method"]], R).median_deg
+                               for other, R in estimates.items() if other != row["method"]}
+    return rows
+
+
+def plot_rows(rows: list[dict], path, n: int, sigma_deg: float) -> None:
+    """Median error vs outlier fraction, one line per method, for the graphs of n cameras
+    and noise sigma_deg."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(7, 4.5))
-    for method in dict.fromkeys(r["method"] for r in rows):
-        mine = [r for r in rows if r["method"] == method and r["n"] == n]
+    chosen = [r for r in rows if r["n"] == n and r["sigma_deg"] == sigma_deg]
+    for method in dict.fromkeys(r["method"] for r in chosen):
+        mine = [r for r in chosen if r["method"] == method]
         ax.plot([100 * r["outlier_fraction"] for r in mine], [r["median_deg"] for r in mine],
                 marker="o", linestyle="--" if mine[0]["peer"] else "-", label=method)
     ax.set_yscale("log")
     ax.set_xlabel("outlier fraction (%)")
     ax.set_ylabel("median angular error (deg)")
-    ax.set_title(f"synthetic SfM graph, n = {n}, m = {10 * n}, noise 2 deg, uniform outliers")
+    ax.set_title(f"synthetic SfM graph, n = {n}, m = {10 * n}, noise {sigma_deg:g} deg, "
+                 "uniform outliers")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
@@ -113,14 +258,24 @@ def main(argv) -> None:
 
     parser = argparse.ArgumentParser(prog="shonan bench robust", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--quick", action="store_true", help="graphs of <= 1000 cameras")
+    parser.add_argument("--quick", action="store_true",
+                        help="graphs of <= 1000 cameras, noise 2 deg, four robust variants")
     parser.add_argument("--sizes", type=int, nargs="+", help="override the graph sizes")
+    parser.add_argument("--sigmas", type=float, nargs="+", help="override the noise (deg)")
+    parser.add_argument("--fractions", type=float, nargs="+", help="override the outlier "
+                        "fractions")
+    parser.add_argument("--view-graph", help="also run a 1DSfM EGs.txt (e.g. "
+                        "$SHONAN_GTSAM_DATA/1dsfm/Madrid_Metropolis/EGs.txt)")
     parser.add_argument("--json", help="write the rows to this file")
-    parser.add_argument("--plot", help="write the figure (error vs outlier fraction) here")
+    parser.add_argument("--plot", help="write the figure (error vs outlier fraction of the "
+                        "first size and noise) here")
     args = parser.parse_args(argv)
-    rows = bench_robust(quick=args.quick, sizes=args.sizes)
+    rows = bench_robust(quick=args.quick, sizes=args.sizes, sigmas_deg=args.sigmas,
+                        fractions=tuple(args.fractions or FRACTIONS))
+    if args.plot:
+        plot_rows(rows, args.plot, rows[0]["n"], rows[0]["sigma_deg"])
+    if args.view_graph:
+        rows += bench_view_graph(args.view_graph)
     if args.json:
         with open(args.json, "w") as out:
             json.dump(rows, out, indent=1)
-    if args.plot:
-        plot_rows(rows, args.plot, rows[0]["n"])
