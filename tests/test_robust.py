@@ -8,6 +8,7 @@ from scipy.spatial.transform import Rotation
 from shonan_gtsam import robust, solve, synthetic
 from shonan_gtsam.accuracy import accuracy
 from shonan_gtsam.problem import Problem
+from shonan_gtsam.result import Status
 
 VARIANTS = [("gm", "irls"), ("huber", "irls"), ("cauchy", "irls"), ("l1/2", "irls"),
             ("tls", "gnc"), ("gm", "gnc")]
@@ -135,6 +136,18 @@ def test_planted_outliers_are_all_found(loss, scheme, kind, fraction):
     # GNC: the start (plain SL) and the final problem have no mu, the schedule's problems do
     scheduled = [record.mu is not None for record in records]
     assert scheduled == [False] + [scheme == "gnc"] * (len(records) - 2) + [False]
+
+
+def test_time_limit_stops_an_inner_staircase_and_says_so():
+    """At 50 % outliers the plain problem (GNC's ``sl`` start) is not tight and the staircase
+    climbs; with time_limit=0 it stops after its first level, recorded TIME_LIMIT and not
+    certified, and the schedule goes on from there to a certified final problem."""
+    problem, _ = synthetic.sfm_graph(50, 400, math.radians(2), 0.5, seed=5)
+    assert solve(problem, method="SL").p > 3
+    result = robust.solve_robust(problem, loss="tls", time_limit=0.0)
+    first = result.iterations[0]
+    assert first.status is Status.TIME_LIMIT and not first.certified
+    assert result.certified
 
 
 def test_plain_sl_fails_where_robust_succeeds():
