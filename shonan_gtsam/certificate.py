@@ -257,7 +257,7 @@ def dual_bound(problem: Problem, shifted: sp.spmatrix, residual_sum: float):
 
 def certify(problem: Problem, S: np.ndarray, *, slack: float, L: sp.spmatrix | None = None,
             seed: int = 0, eigensolver: str = "auto",
-            memory_budget: float | None = None) -> Certificate:
+            memory_budget: float | None = None, eigenpair: bool = True) -> Certificate:
     """Certificate of S (n, p, d): Lambda, C, a proven lower bound on lambda_min(C), eigenpair.
 
     ``slack`` is the part of the suboptimality tolerance that the d n |lambda| term may take:
@@ -272,7 +272,10 @@ def certify(problem: Problem, S: np.ndarray, *, slack: float, L: sp.spmatrix | N
     (:func:`shonan_gtsam.factorization.choose_eigensolver`): "direct" factors with the
     problem's shared :meth:`Problem.cholesky_analysis` (proven), "iterative" estimates by
     LOBPCG (:func:`estimated_certificate`, nothing proven), "auto" the direct path when it
-    fits the budget.
+    fits the budget. ``eigenpair=False`` skips the Lanczos eigenpair when the first shift is
+    proven (C is then PSD within the slack, no escape is needed, and the proof never uses the
+    eigenpair): ``lambda_min`` and ``residual`` are NaN, ``converged`` False; when that shift
+    fails the eigenpair is computed as always.
     """
     start = time.perf_counter()
     n, p, d = S.shape
@@ -287,7 +290,10 @@ def certify(problem: Problem, S: np.ndarray, *, slack: float, L: sp.spmatrix | N
     if path == "iterative":
         return estimated_certificate(C, Lambda, sigma, seed=seed, start=start)
     sigma, factor, shifted, psd_within_slack = proven_shift(C, sigma, analysis)
-    values, vectors, converged = shift_invert_eigs(C, factor, sigma, 1, seed=seed)
+    if eigenpair or not psd_within_slack:
+        values, vectors, converged = shift_invert_eigs(C, factor, sigma, 1, seed=seed)
+    else:
+        values, vectors, converged = np.zeros(0), np.zeros((n * d, 0)), False
     if len(values):
         v = vectors[:, 0] / np.linalg.norm(vectors[:, 0])
         lam = float(values[0])
@@ -298,7 +304,7 @@ def certify(problem: Problem, S: np.ndarray, *, slack: float, L: sp.spmatrix | N
                 tight_shifted, tight_factor = factor_shifted(C, tighter, analysis=analysis)
                 if tight_factor is not None:
                     sigma, factor, shifted = tighter, tight_factor, tight_shifted
-    else:   # no Ritz pair at all: nothing to report or escape along
+    else:   # no Ritz pair (or none asked for): nothing to report or escape along
         v, lam, residual = np.full(n * d, np.nan), np.nan, np.nan
     # Rounding of the factorization: Higham's a-priori componentwise bound (one pass over L)
     # when it is below the slack (1/4 of the tolerance, as much as the shift takes), else the

@@ -62,6 +62,9 @@ class StaircaseOptions:
     newton : add the second-order term of the Shonan factors to LM's Gauss-Newton system
         (:func:`shonan_gtsam.factors.second_order_blocks`): a damped Newton method with
         quadratic convergence; False gives GTSAM's plain LM model.
+    eigenpair : compute the Lanczos eigenpair of C at every level (``lambda_min`` reported);
+        False skips it at levels whose first shift is proven (``lambda_min`` NaN there; the
+        proof never needs it, :func:`shonan_gtsam.certificate.certify`).
     lm_relative_tol, refine_relative_tol : LM stops at a relative error decrease below the
         first (cheap, and enough to certify from a good start); when that point is not
         certified, LM continues to the second, which gives the critical point that both the
@@ -89,6 +92,7 @@ class StaircaseOptions:
     lm_relative_tol: float = 1e-6
     refine_relative_tol: float = 1e-13
     newton: bool = True
+    eigenpair: bool = True
     progress: object = None   # callable(LevelRecord) after each level, or None
     backend: str = "native"
     on_iteration: object = None   # callable(IterationRecord) after each LM step, or None
@@ -227,7 +231,7 @@ def _solve_level(problem: Problem, Q: np.ndarray, options: StaircaseOptions, L, 
     tol = tolerance(problem, cost, options.rtol, options.atol)
     # The budget was checked once, when run() chose the path.
     certificate = certify(problem, S, slack=0.25 * tol, L=L, eigensolver=path,
-                          memory_budget=math.inf)
+                          memory_budget=math.inf, eigenpair=options.eigenpair)
     record = LevelRecord(Q.shape[-1], lm_iterations, certificate.trace,
                          certificate.lambda_min, certificate.lambda_lower,
                          certificate.residual, seconds_lm, certificate.seconds)
