@@ -108,8 +108,8 @@ OUTLIER_KINDS = ("uniform", "structured")
 def sfm_graph(n: int, m: int, sigma: float, outlier_fraction: float, *, seed: int = 0,
               outliers: str = "uniform", return_outliers: bool = False):
     """SfM-like: cameras on a sphere looking at its centre, edges between cameras with
-    overlapping views (the m nearest pairs by viewing angle, kept connected), and a
-    fraction of the measurements replaced by outliers.
+    overlapping views (:func:`view_graph`: the nearest pairs by viewing angle, kept
+    connected, m edges), and a fraction of the measurements replaced by outliers.
 
     ``outliers="uniform"``: Haar-random rotations. ``"structured"``: a symmetric scene, each
     outlier measurement made as if camera j stood at its mirror image F R_j (F the rotation by
@@ -128,16 +128,7 @@ def sfm_graph(n: int, m: int, sigma: float, outlier_fraction: float, *, seed: in
     x = np.cross(z, rng.standard_normal((n, 3)))
     x /= np.linalg.norm(x, axis=1, keepdims=True)
     truth = np.stack([x, np.cross(z, x), z], axis=2)      # columns: camera axes in the world
-    angle = np.arccos(np.clip(z @ z.T, -1, 1))
-    i, j = np.triu_indices(n, 1)
-    nearest = np.argsort(angle[i, j], kind="stable")
-    tree = _spanning_tree(n, angle)
-    pairs = {tuple(e) for e in tree}
-    for k in nearest:
-        if len(pairs) >= m:
-            break
-        pairs.add((int(i[k]), int(j[k])))
-    edges = np.array(sorted(pairs))
+    edges = view_graph(z, m)
     problem = _measure(truth, edges, sigma, rng)
     bad = rng.random(len(edges)) < outlier_fraction
     R = problem.rotations.copy()
@@ -151,8 +142,93 @@ def sfm_graph(n: int, m: int, sigma: float, outlier_fraction: float, *, seed: in
     return (noisy, truth, bad) if return_outliers else (noisy, truth)
 
 
-def _spanning_tree(n: int, distance: np.ndarray) -> list[tuple[int, int]]:
+def view_graph(axes: np.ndarray, m: int) -> np.ndarray:
+    """Edges (max(m, n - 1), 2), i < j, lexicographically sorted, of cameras with optical
+    axes ``axes`` (n, 3) (unit vectors): the minimum spanning tree of the viewing angles
+    arccos(z_i . z_j) plus the nearest pairs by viewing angle not in the tree (ties by
+    (i, j)), as many as make m edges (all pairs when m >= n(n - 1)/2).
+
+    No n x n array: the chord |z_i - z_j| is monotone in the angle, so the m nearest pairs
+    are the pairs within the chord radius r of a k-d tree query, r the m-th smallest
+    distance among the k = ceil(2m/n) nearest neighbours of every camera (at least m
+    distinct pairs, so r bounds the m-th smallest of all pairs); and the minimum spanning
+    tree of all pairs lies in the spherical Delaunay triangulation, the faces of the
+    convex hull of the axes (the MST is a subgraph of the Delaunay graph), whose ~3n edges
+    (with the k-nearest-neighbour edges, for cameras the hull leaves coplanar) are the
+    candidates of a sparse MST. O(n log n + m log m) time, O(n + m) memory.
+    """
+    from scipy.spatial import cKDTree
+
+    n = len(axes)
+    if n < 2:
+        raise ValueError(f"a view graph needs at least 2 cameras, got {n}")
+    m = min(m, n * (n - 1) // 2)
+    tree = cKDTree(axes)
+    k = max(1, min(n - 1, -(-2 * m // n)))
+    distances, neighbours = tree.query(axes, list(range(1, k + 2)))
+    own = np.repeat(np.arange(n), k + 1).reshape(n, k + 1)
+    near = neighbours != own
+    knn = _codes(own[near], neighbours[near], n)
+    first = _first_of_each(knn)
+    codes = knn[first]
+    radius = np.partition(distances[near][first], m - 1)[m - 1] if m > 0 else 0.0
+    spanning = _spanning_tree(axes, np.concatenate([codes, _codes(*_hull_edges(axes).T, n)]))
+    extra = m - len(spanning)
+    if extra > 0:
+        pairs = tree.query_pairs(radius * (1 + 1e-6) + 1e-300, output_type="ndarray")
+        angle, pairs = _angles(axes, pairs), _codes(*pairs.T, n)
+        pairs = pairs[np.lexsort((pairs, angle))[:m]]
+        new = ~np.isin(pairs, spanning)
+        last = np.searchsorted(np.cumsum(new), extra)       # the extra-th pair not in the tree
+        spanning = np.sort(np.concatenate([spanning, pairs[:last + 1][new[:last + 1]]]))
+    return np.stack(np.divmod(spanning, n), 1)
+
+
+def _codes(i: np.ndarray, j: np.ndarray, n: int) -> np.ndarray:
+    """min(i, j) n + max(i, j) (int64) of the pairs: sorting the codes sorts the pairs."""
+    i, j = np.asarray(i, np.int64), np.asarray(j, np.int64)
+    return np.minimum(i, j) * n + np.maximum(i, j)
+
+
+def _first_of_each(values: np.ndarray) -> np.ndarray:
+    """Indices of the first occurrence of each distinct value, in increasing value order
+    (``np.unique(values, return_index=True)[1]`` by a stable sort: numpy's hashing unique
+    is ~10x slower on 10^7 integers)."""
+    order = np.argsort(values, kind="stable")
+    ordered = values[order]
+    return order[np.r_[True, ordered[1:] != ordered[:-1]]]
+
+
+def _angles(axes: np.ndarray, pairs: np.ndarray) -> np.ndarray:
+    """Viewing angles arccos(z_i . z_j) of the pairs (k, 2)."""
+    return np.arccos(np.clip(np.einsum("ij,ij->i", axes[pairs[:, 0]], axes[pairs[:, 1]]),
+                             -1, 1))
+
+
+def _hull_edges(axes: np.ndarray) -> np.ndarray:
+    """The edges (k, 2) of the convex hull's triangles (all pairs below 5 cameras, where
+    the hull is degenerate)."""
+    n = len(axes)
+    if n < 5:
+        return np.stack(np.triu_indices(n, 1), 1)
+    from scipy.spatial import ConvexHull
+
+    faces = ConvexHull(axes).simplices
+    return np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [0, 2]]])
+
+
+def _spanning_tree(axes: np.ndarray, candidates: np.ndarray) -> np.ndarray:
+    """The minimum spanning tree (sorted pair codes, :func:`_codes`) of the viewing angles
+    over the candidate pairs (codes), which must contain it."""
+    from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import minimum_spanning_tree
 
-    tree = minimum_spanning_tree(distance + 1e-9).tocoo()
-    return [tuple(sorted((int(a), int(b)))) for a, b in zip(tree.row, tree.col)]
+    n = len(axes)
+    pairs = np.stack(np.divmod(candidates[_first_of_each(candidates)], n), 1)
+    weights = _angles(axes, pairs) + 1e-9                     # 0 would mean "no edge"
+    graph = coo_matrix((weights, (pairs[:, 0], pairs[:, 1])), shape=(n, n))
+    tree = minimum_spanning_tree(graph.tocsr()).tocoo()
+    if tree.nnz != n - 1:
+        raise RuntimeError(f"the view graph's candidate edges leave {n - tree.nnz} "
+                           "components (cameras in a degenerate position)")
+    return np.sort(_codes(tree.row, tree.col, n))

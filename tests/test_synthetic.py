@@ -98,3 +98,47 @@ def test_sfm_graph_outlier_kinds():
     assert (angles[bad] > 175).all() and (angles[~bad] < 5).all()   # pi about z, plus noise
     with pytest.raises(ValueError, match="outliers must be"):
         synthetic.sfm_graph(10, 20, 0.1, 0.1, outliers="gaussian")
+
+
+def dense_view_graph(axes, m):
+    """The former O(n^2) sfm_graph edges (the oracle): the dense MST of the viewing angles,
+    then the nearest pairs in (angle, i, j) order until there are m distinct edges."""
+    from scipy.sparse.csgraph import minimum_spanning_tree
+
+    angle = np.arccos(np.clip(axes @ axes.T, -1, 1))
+    i, j = np.triu_indices(len(axes), 1)
+    tree = minimum_spanning_tree(angle + 1e-9).tocoo()
+    pairs = {tuple(sorted((int(a), int(b)))) for a, b in zip(tree.row, tree.col)}
+    for k in np.argsort(angle[i, j], kind="stable"):
+        if len(pairs) >= m:
+            break
+        pairs.add((int(i[k]), int(j[k])))
+    return np.array(sorted(pairs))
+
+
+def unit_axes(n, seed):
+    axes = np.random.default_rng(seed).standard_normal((n, 3))
+    return axes / np.linalg.norm(axes, axis=1, keepdims=True)
+
+
+@pytest.mark.parametrize("n, m", [(2, 1), (3, 2), (4, 8), (5, 10), (6, 18), (20, 60), (40, 10),
+                                  (50, 400), (80, 600), (30, 10_000), (300, 1500), (1500, 15000)])
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_view_graph_equals_the_dense_construction(n, m, seed):
+    axes = unit_axes(n, seed)
+    np.testing.assert_array_equal(synthetic.view_graph(axes, m), dense_view_graph(axes, m))
+
+
+def test_sfm_graph_of_1e5_cameras_builds_in_seconds():
+    import time
+
+    start = time.perf_counter()
+    problem, truth = synthetic.sfm_graph(100_000, 500_000, 0.05, 0.0, seed=0)
+    assert time.perf_counter() - start < 60        # ~6 s here; the n x n version needed 80 GB
+    assert problem.m == 500_000 and problem.components()[0] == 1
+    assert truth.shape == (100_000, 3, 3)
+
+
+def test_view_graph_rejects_a_single_camera():
+    with pytest.raises(ValueError, match="at least 2 cameras"):
+        synthetic.view_graph(unit_axes(1, 0), 3)
