@@ -24,7 +24,8 @@ Certifiably optimal rotation averaging (Shonan averaging) of a pose graph's rota
 
   shonan solve INPUT      solve a g2o / TORO file or a dataset name, print the certificate
   shonan datasets         list the benchmark datasets: local file, source URL, SHA-256
-  shonan bench [SUITE]    run a benchmark suite (core, factor, averaging, posegraph, paper)
+  shonan bench [SUITE]    run a benchmark suite (core, factor, averaging, posegraph, robust,
+                          scale, paper)
 
 `shonan COMMAND --help` explains each command's options."""
 

@@ -207,6 +207,30 @@ def write_poses_g2o(path, keys, rotations: np.ndarray, translations=None) -> Non
                 raise ValueError(f"g2o has no vertex type for d = {d}")
 
 
+def write_measurements_g2o(path, edges: np.ndarray, rotations: np.ndarray,
+                           weights: np.ndarray) -> None:
+    """Rotation measurements as g2o edges with zero translations, read back by
+    :func:`read_pose_graph` (and GTSAM) as the same graph: ``EDGE_SE3:QUAT`` (quaternion with
+    qw >= 0, information diag(I_3, kappa I_3) in g2o's [translation, rotation] order) in 3D,
+    ``EDGE_SE2`` (information diag(1, 1, kappa)) in 2D; kappa = r / tr(Omega_rot^{-1}) as
+    :meth:`Problem.from_g2o` reads it. Numbers to 17 significant digits."""
+    from scipy.spatial.transform import Rotation
+
+    d = rotations.shape[-1]
+    if d == 3:
+        quaternions = Rotation.from_matrix(rotations).as_quat(canonical=True)
+        columns = np.column_stack([edges, quaternions, weights, weights, weights])
+        fmt = ("EDGE_SE3:QUAT %d %d 0 0 0 %.17g %.17g %.17g %.17g "
+               "1 0 0 0 0 0 1 0 0 0 0 1 0 0 0 %.17g 0 0 %.17g 0 %.17g")
+    elif d == 2:
+        columns = np.column_stack([edges, np.arctan2(rotations[:, 1, 0], rotations[:, 0, 0]),
+                                   weights])
+        fmt = "EDGE_SE2 %d %d 0 0 %.17g 1 0 0 1 0 %.17g"
+    else:
+        raise ValueError(f"g2o has no edge type for d = {d}")
+    np.savetxt(path, columns, fmt=fmt)
+
+
 def result_report(result) -> dict:
     """A JSON-ready dict of a Result: summary, bound, levels, timings and components."""
     def level(record):

@@ -1,5 +1,5 @@
-"""Figures (matplotlib, the optional ``plot`` extra): the staircase of a solve, and the
-time-vs-n curves of the Shonan paper's Table 2."""
+"""Figures (matplotlib, the optional ``plot`` extra): the staircase of a solve, the
+time-vs-n curves of the Shonan paper's Table 2, and the scaling benchmark's time vs n."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -146,6 +146,42 @@ def staircase_traces_figure(trials, path, title: str = "") -> Path:
     bottom.set_xlabel("level p")
     bottom.set_ylabel("lambda_min(C)")
     figure.suptitle(title)
+    figure.tight_layout()
+    path = Path(path)
+    figure.savefig(path, dpi=100)
+    plt.close(figure)
+    return path
+
+
+def scaling_figure(report: dict, path) -> Path:
+    """Time of the whole call (read + solve) against n, log-log, of a
+    :func:`shonan_gtsam.bench.scale.bench_scale` report: one colour per family, ours solid and
+    GTSAM dashed, the fitted exponent in each label. Saved to ``path``."""
+    plt = _pyplot()
+    exponents = {(e["family"], e["solver"]): e["exponent"] for e in report["exponents"]
+                 if e["quantity"] == "total"}
+    figure, axis = plt.subplots(figsize=(7, 4.8))
+    families = list(dict.fromkeys(c["family"] for c in report["cases"]))
+    for k, family in enumerate(families):
+        for solver, style in (("ours", "o-"), ("gtsam", "s--")):
+            done = sorted((c["n"], c["total"]) for c in report["cases"]
+                          if (c["family"], c["solver"]) == (family, solver) and "total" in c)
+            if not done:
+                continue
+            slope = exponents.get((family, solver))
+            label = f"{report['families'].get(family, family)}, {solver}" + (
+                f" (n^{slope:.2f})" if slope is not None else "")
+            axis.plot(*zip(*done), style, color=f"C{k}", label=label)
+    axis.set_xscale("log")
+    axis.set_yscale("log")
+    sizes = sorted({c["n"] for c in report["cases"]})
+    axis.set_xticks(sizes, [f"{n:g}" for n in sizes], minor=False)
+    axis.xaxis.set_minor_locator(plt.NullLocator())
+    axis.set_xlabel("n (nodes)")
+    axis.set_ylabel("time, read + solve [s]")
+    axis.set_title("shonan bench scale: time vs n", fontsize=10)
+    axis.grid(True, which="both", alpha=0.3)
+    axis.legend(fontsize=7)
     figure.tight_layout()
     path = Path(path)
     figure.savefig(path, dpi=100)

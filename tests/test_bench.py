@@ -1,15 +1,20 @@
-"""Every benchmark suite runs (``--quick``: tiny inputs, a few seconds each)."""
+"""Every benchmark suite runs (``--quick``: tiny inputs, a few seconds each); the scale
+suite's report, exponent fit and limits."""
+import json
 import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 SHONAN = str(Path(sys.executable).with_name("shonan"))
 
 
 @pytest.mark.parametrize("suite, expected", [
-    ("core", "pose3example-grid: GTSAM FAST-Sync / ours = "),
+    ("core", "pose3example-grid  native "),
+    ("core", "pose3example-grid  gtsam "),
+    ("core", "scaling run: 2D SLAM-like"),
     ("factor", "per-factor linearize, p = 5, d = 3 (median of 5 x 200 calls)"),
     ("averaging", "multiple rotation averaging on pose3example-grid"),
     ("posegraph", "tinyGrid3D"),
@@ -26,3 +31,70 @@ def test_bench_module_entry_point(tmp_path):
                          capture_output=True, text=True, timeout=120, cwd=tmp_path)
     assert run.returncode == 0, run.stderr
     assert "gtsam.ShonanFactor3 (C++)" in run.stdout
+
+
+def test_scale_suite_writes_json_and_plot(tmp_path):
+    from shonan_gtsam.bench import scale
+
+    out, figure = tmp_path / "scale.json", tmp_path / "scale.png"
+    scale.main(["--families", "slam2d", "--sizes", "40", "80", "--json", str(out),
+                "--plot", str(figure)])
+    report = json.loads(out.read_text())
+    assert set(report) == {"cases", "exponents", "families", "machine"}
+    assert [(c["n"], c["solver"]) for c in report["cases"]] == [
+        (40, "ours"), (40, "gtsam"), (80, "ours"), (80, "gtsam")]
+    for case in report["cases"]:
+        assert case["family"] == "slam2d" and case["d"] == 2 and case["m"] >= case["n"] - 1
+        assert case["peak_rss_mb"] >= case["rss_imports_mb"] > 0
+        assert case["total"] == pytest.approx(case["read"] + case["solve"])
+        if case["solver"] == "ours":
+            assert case["status"] == "CERTIFIED" and case["certified"] and case["p"] >= 2
+            assert min(case[k] for k in ("init", "lm", "certificate")) >= 0
+        else:
+            assert case["status"] == "ESTIMATED" and case["certified"] is None
+    exponents = {(e["family"], e["solver"], e["quantity"]): e for e in report["exponents"]}
+    assert {("slam2d", "ours", "total"), ("slam2d", "gtsam", "total")} <= set(exponents)
+    assert exponents["slam2d", "ours", "total"]["sizes"] == [40, 80]
+    assert figure.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_scale_fitted_exponent_is_the_log_log_slope():
+    from shonan_gtsam.bench.scale import fit_exponents, format_exponents
+
+    sizes = [1_000, 10_000, 100_000]
+    cases = [dict(family="sfm", solver="gtsam", n=n, status="ESTIMATED", total=2e-6 * n ** 1.5,
+                  read=1e-7 * n, solve=2e-6 * n ** 1.5 - 1e-7 * n) for n in sizes]
+    cases.append(dict(family="sfm", solver="gtsam", n=10**6, status="TIMEOUT"))   # left out
+    cases += [dict(family="random", solver="ours", n=n, status="CERTIFIED", total=t, read=t,
+                   init=t, lm=t, certificate=t) for n, t in ((10, 1.0), (100, 100.0))]
+    cases.append(dict(family="random", solver="ours", n=1000, status="FAILED"))
+    fits = {(e["family"], e["solver"], e["quantity"]): e for e in fit_exponents(cases)}
+    assert fits["sfm", "gtsam", "total"]["exponent"] == pytest.approx(1.5, abs=1e-12)
+    assert fits["sfm", "gtsam", "read"]["exponent"] == pytest.approx(1.0, abs=1e-12)
+    assert fits["sfm", "gtsam", "total"]["sizes"] == sizes
+    assert fits["random", "ours", "lm"]["exponent"] == pytest.approx(2.0, abs=1e-12)
+    assert "sfm     gtsam  time ~ n^1.50" in format_exponents(list(fits.values()))[0]
+    noisy = [dict(c, total=c["total"] * f) for c, f in zip(cases[:3], (1.1, 0.9, 1.1))]
+    x, y = np.log(sizes), np.log([c["total"] for c in noisy])
+    assert fit_exponents(noisy)[0]["exponent"] == pytest.approx(np.polyfit(x, y, 1)[0])
+
+
+def test_scale_stops_a_solver_at_its_time_limit():
+    from shonan_gtsam.bench.scale import bench_scale
+
+    lines = []
+    report = bench_scale(["sfm"], [30, 60], gtsam_limit=0.001, limit=0.001,
+                         progress=lines.append)
+    assert [(c["n"], c["solver"], c["status"]) for c in report["cases"]] == [
+        (30, "ours", "TIMEOUT"), (30, "gtsam", "TIMEOUT")]       # not run at n = 60
+    assert report["exponents"] == [] and "TIMEOUT after 0 s" in lines[0]
+
+
+def test_scale_skips_a_size_whose_linear_extrapolation_passes_the_limit():
+    from shonan_gtsam.bench.scale import _worth_running
+
+    done = dict(status="CERTIFIED", n=1_000, total=5.0)
+    assert _worth_running(None, 1_000, 600) and not _worth_running(None, 1_000, 0)
+    assert _worth_running(done, 100_000, 600)                       # >= 500 s: still tried
+    assert not _worth_running(dict(done, total=10.0), 100_000, 600)  # >= 1000 s: never
+    assert not _worth_running(dict(status="TIMEOUT", n=1_000), 10_000, 600)

@@ -8,7 +8,7 @@ import shonan_gtsam as sg
 import subprocess
 import sys
 
-from shonan_gtsam.io import write_poses_g2o, write_report
+from shonan_gtsam.io import write_measurements_g2o, write_poses_g2o, write_report
 from shonan_gtsam.posegraph import solve_translations
 from conftest import bundled, random_problem
 
@@ -114,3 +114,19 @@ def test_cli_says_when_repeated_measurements_are_kept(tmp_path):
     first = subprocess.run(command + ["--duplicates", "first"], capture_output=True, text=True,
                            timeout=120, cwd=tmp_path)
     assert first.returncode == 0 and "repeated measurements" not in first.stderr
+
+
+@pytest.mark.parametrize("d", [2, 3])
+def test_measurements_g2o_read_back_as_the_same_problem(tmp_path, d):
+    problem, _ = random_problem(30, 40, d, 0.3, seed=d)
+    path = tmp_path / "graph.g2o"
+    write_measurements_g2o(path, problem.edges, problem.rotations, problem.weights)
+    again = sg.Problem.from_g2o(path)
+    np.testing.assert_array_equal(again.edges, problem.edges)
+    np.testing.assert_allclose(again.rotations, problem.rotations, atol=1e-15)
+    np.testing.assert_allclose(again.weights, problem.weights, rtol=1e-15)
+    kind = gtsam.ShonanAveraging2 if d == 2 else gtsam.ShonanAveraging3
+    assert kind(str(path)).numberMeasurements() == problem.m
+    with pytest.raises(ValueError, match="d = 4"):
+        write_measurements_g2o(path, problem.edges, np.tile(np.eye(4), (problem.m, 1, 1)),
+                               problem.weights)

@@ -1,18 +1,23 @@
 """Benchmarks (not tests): ``shonan bench SUITE`` or ``python -m shonan_gtsam.bench SUITE``.
 
 SUITE is one of core (the default), factor, averaging, posegraph, ``robust [...]`` (robust
-averaging with outliers against pytheia: :mod:`shonan_gtsam.bench.robust`, ``robust --help``)
-and ``paper [...]``: the
+averaging with outliers against pytheia: :mod:`shonan_gtsam.bench.robust`, ``robust --help``),
+``scale [...]`` (time and peak memory against n, 10^3 ... 10^6 nodes:
+:mod:`shonan_gtsam.bench.scale`, ``scale --help``) and ``paper [...]``: the
 papers' tables (both Table 2s, Shonan Table 1 and App. C, RAveSS Table 1) regenerated side by
 side with the published values and GTSAM (:mod:`shonan_gtsam.experiments.report`; ``paper --help`` for
 its options). ``--quick`` runs each suite on tiny inputs (a smoke test of a few seconds).
 
 ``core``: on gtsam's bundled sphere2500 and pose3example-grid, our default solve (SL,
-spectral init) and a random-init SA solve against ``gtsam.ShonanAveraging3`` in the same
-process: ``run(initial, 3, 10)`` from its random initialization with default parameters, and
-``run(3, 10)`` (4.3's FAST-Sync initialization) with method CHOLESKY and the Karcher prior
-off. Wall time is the median of ``--repeats`` runs; costs are given in GTSAM's convention
-(0.5 sum kappa ||.||^2) and ours (f, twice that).
+spectral init) with the native and with the GTSAM backend, and a random-init SA solve,
+against ``gtsam.ShonanAveraging3`` in the same process: ``run(initial, 3, 10)`` from its
+random initialization with default parameters, and ``run(3, 10)`` (4.3's FAST-Sync
+initialization) with method CHOLESKY and the Karcher prior off. Wall time is the median of
+``--repeats`` runs; costs are given in GTSAM's convention (0.5 sum kappa ||.||^2) and ours (f,
+twice that); the time ratios GTSAM / ours are printed for each backend of ours. Then a scaling
+run (:func:`core_scaling`, the runner of ``scale``): 2D SLAM-like graphs of 10^4, 10^5 and
+10^6 nodes (``--max-n`` caps them, ``--max-n 0`` leaves the run out), read / init / LM /
+certificate time and peak memory of each in a fresh process, and the fitted exponents.
 
 ``factor``: the per-factor linearize cost of our ShonanFactor, both as a user's GTSAM graph
 calls it (two ``Values.atSOn`` look-ups) and as our LM calls it (rotations from a
@@ -42,26 +47,32 @@ import sys
 from .averaging import bench_multiple, bench_single_means, print_averaging
 from ..experiments.gtsam_peer import gtsam_fast
 from .common import DATASETS, median_time
-from .core import bench_core, bench_factor, print_core
+from .core import (CORE_QUICK_SIZES, CORE_SCALING_SIZES, bench_core, bench_factor,
+                   core_scaling, print_core)
 from .posegraph import POSEGRAPH_DATASETS, bench_posegraph, gtsam_lm, odometry
 
 __all__ = ["main", "bench_core", "bench_factor", "bench_single_means", "bench_multiple",
            "bench_posegraph", "gtsam_fast", "gtsam_lm", "median_time", "odometry", "SUITES"]
 
 #: The suites, in ``--help`` order.
-SUITES = ["core", "factor", "averaging", "posegraph", "robust", "paper"]
+SUITES = ["core", "factor", "averaging", "posegraph", "robust", "scale", "paper"]
 
 DESCRIPTION = """\
 Benchmarks (not tests). SUITE is one of:
 
-  core       our SL and SA against gtsam.ShonanAveraging3 on gtsam's bundled sphere2500 and
-             pose3example-grid (median time of --repeats runs, cost, bound)  [default]
+  core       our SL (native and GTSAM backends) and SA against gtsam.ShonanAveraging3 on
+             gtsam's bundled sphere2500 and pose3example-grid (median time of --repeats runs,
+             cost, bound), then a scaling run on 2D SLAM-like graphs of 10^4..10^6 nodes
+             (--max-n caps it, 0 leaves it out)  [default]
   factor     per-factor linearize cost of our ShonanFactor against gtsam.ShonanFactor3
   averaging  Hartley et al.'s single and multiple rotation averaging methods against SL
   posegraph  GTSAM's LM on the SE-Sync 3D graphs from three initializations (needs the files:
              `shonan datasets` says which are missing and where to get them)
   robust     robust averaging with outliers against pytheia
              (`shonan bench robust --help` for its options)
+  scale      time and peak memory vs n (10^3 .. 10^6) on synthetic SLAM-, random and
+             SfM-like graphs, ours and GTSAM, fitted exponents, a log-log plot
+             (`shonan bench scale --help` for its options)
   paper      the papers' tables beside the published values and GTSAM
              (`shonan bench paper --help` for its options)
 
@@ -78,11 +89,18 @@ def main(argv=None) -> None:
         from .robust import main as robust_main
         robust_main(argv[1:])
         return
+    if argv[:1] == ["scale"]:
+        from .scale import main as scale_main
+        scale_main(argv[1:])
+        return
     parser = argparse.ArgumentParser(prog="shonan bench", description=DESCRIPTION,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("suite", nargs="?", default="core", choices=SUITES)
     parser.add_argument("--repeats", type=int, default=3, help="runs per timing (median)")
     parser.add_argument("--quick", action="store_true", help="tiny inputs (smoke test)")
+    parser.add_argument("--max-n", type=int, default=None,
+                        help="core: the largest graph of the scaling run (default "
+                             f"{CORE_SCALING_SIZES[-1]}; 0 leaves the scaling run out)")
     args = parser.parse_args(argv)
     repeats = 1 if args.quick else args.repeats
     if args.suite == "averaging":
@@ -95,6 +113,8 @@ def main(argv=None) -> None:
         return
     if args.suite == "core":
         print_core(bench_core(repeats, ["pose3example-grid"] if args.quick else DATASETS))
+        if args.max_n != 0:
+            core_scaling(CORE_QUICK_SIZES if args.quick else CORE_SCALING_SIZES, args.max_n)
     micro = bench_factor(calls=200 if args.quick else 20000)
     floor = micro["CustomFactor returning constants"]
     calls = 200 if args.quick else 20000

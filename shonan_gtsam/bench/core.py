@@ -1,4 +1,4 @@
-"""``core`` and ``factor`` suites (see :mod:`shonan_gtsam.bench`)."""
+"""``core`` (with its scaling run) and ``factor`` suites (see :mod:`shonan_gtsam.bench`)."""
 from __future__ import annotations
 
 import statistics
@@ -13,6 +13,11 @@ from ..methods import solve
 from ..problem import Problem
 from ..experiments.gtsam_peer import gtsam_fast
 from .common import DATASETS, median_time
+from .scale import FAMILIES, HEADER, bench_scale, print_scale
+
+
+#: The rows of ours per level-solver backend (``solve(..., backend=...)``).
+BACKENDS = {"native": "ours SL spectral", "gtsam": "ours SL spectral, gtsam backend"}
 
 
 def bench_core(repeats: int, names=tuple(DATASETS)) -> list[dict]:
@@ -24,9 +29,8 @@ def bench_core(repeats: int, names=tuple(DATASETS)) -> list[dict]:
         problem = Problem.from_g2o(path)
         oracle = gtsam.ShonanAveraging3(path)   # GTSAM's cost of any rotations we return
         ours = {
-            "ours SL spectral": lambda: solve(problem, method="SL"),
-            "ours SL spectral, gtsam backend": lambda: solve(problem, method="SL",
-                                                             backend="gtsam"),
+            BACKENDS["native"]: lambda: solve(problem, method="SL"),
+            BACKENDS["gtsam"]: lambda: solve(problem, method="SL", backend="gtsam"),
             "ours SA random": lambda: solve(problem, method="SA", init="random", seed=0),
         }
         for label, run in ours.items():
@@ -58,14 +62,35 @@ def print_core(rows) -> None:
         print(f"{row['dataset']:<18} {row['method']:<36} {row['seconds']:9.3f} {p:>3} "
               f"{row['lambda_min']:11.2e} {row['gtsam_cost']:14.8f} {row['f']:14.8f} "
               f"{bound:>10} {cert:>5}")
+    print("\nsame-run time ratios, GTSAM / ours (> 1: ours faster), per backend of ours:")
+    print(f"{'dataset':<18} {'backend':<7} {'ours [s]':>9} {'FAST-Sync / ours':>17} "
+          f"{'random / ours':>14}")
     for dataset in dict.fromkeys(r["dataset"] for r in rows):
         by = {r["method"]: r["seconds"] for r in rows if r["dataset"] == dataset}
-        ours = by["ours SL spectral"]
-        print(f"{dataset}: GTSAM FAST-Sync / ours = "
-              f"{by['gtsam run(3,10) FAST-Sync CHOLESKY'] / ours:.2f}x, GTSAM random / ours = "
-              f"{by['gtsam run(initial,3,10) random'] / ours:.1f}x, "
-              f"ours random SA / ours default = {by['ours SA random'] / ours:.1f}x, "
-              f"ours gtsam backend / native = {by['ours SL spectral, gtsam backend'] / ours:.1f}x")
+        for backend, label in BACKENDS.items():
+            ours = by[label]
+            print(f"{dataset:<18} {backend:<7} {ours:9.3f} "
+                  f"{by['gtsam run(3,10) FAST-Sync CHOLESKY'] / ours:16.2f}x "
+                  f"{by['gtsam run(initial,3,10) random'] / ours:13.2f}x")
+        print(f"{dataset:<18} ours random SA / ours default (native) = "
+              f"{by['ours SA random'] / by[BACKENDS['native']]:.1f}x")
+
+
+#: Sizes of core's scaling run (2D SLAM-like graphs, ours only).
+CORE_SCALING_SIZES = (10_000, 100_000, 1_000_000)
+#: ... with --quick.
+CORE_QUICK_SIZES = (1_000, 3_000)
+
+
+def core_scaling(sizes, max_n=None) -> dict:
+    """Core's scaling run: :func:`shonan_gtsam.bench.scale.bench_scale` on 2D SLAM-like
+    graphs of ``sizes`` nodes (at most ``max_n``), ours alone: read, solve and certificate
+    time and peak memory per size, and the fitted exponents."""
+    print(f"\nscaling run: {FAMILIES['slam2d'].text}, each size in a fresh process")
+    print(HEADER)
+    report = bench_scale(["slam2d"], sizes, max_n=max_n, gtsam_limit=0)
+    print_scale(report)
+    return report
 
 
 def bench_factor(calls: int = 20000, p: int = 5) -> dict:

@@ -9,18 +9,20 @@ import numpy as np
 from ..problem import Problem
 
 
-def gtsam_parameters() -> gtsam.ShonanAveragingParameters3:
-    """GTSAM's fastest configuration: CHOLESKY, Karcher prior off, its default lambda_min
-    threshold -1e-4 (run(3, 10) then uses FAST-Sync)."""
-    params = gtsam.ShonanAveragingParameters3(gtsam.LevenbergMarquardtParams.CeresDefaults(),
-                                              "CHOLESKY")
+def gtsam_parameters(d: int = 3):
+    """GTSAM's fastest configuration (``ShonanAveragingParameters{d}``): CHOLESKY, Karcher
+    prior off, its default lambda_min threshold -1e-4 (run(d, 10) then uses FAST-Sync)."""
+    kind = {2: gtsam.ShonanAveragingParameters2, 3: gtsam.ShonanAveragingParameters3}[d]
+    params = kind(gtsam.LevenbergMarquardtParams.CeresDefaults(), "CHOLESKY")
     params.setKarcherWeight(0.0)
     return params
 
 
-def gtsam_fast(path) -> gtsam.ShonanAveraging3:
-    """``gtsam.ShonanAveraging3`` of a file in the configuration of :func:`gtsam_parameters`."""
-    return gtsam.ShonanAveraging3(path, gtsam_parameters())
+def gtsam_fast(path, d: int = 3):
+    """``gtsam.ShonanAveraging{d}`` of a file in the configuration of
+    :func:`gtsam_parameters`."""
+    kind = {2: gtsam.ShonanAveraging2, 3: gtsam.ShonanAveraging3}[d]
+    return kind(path, gtsam_parameters(d))
 
 
 def gtsam_from_problem(problem: Problem) -> gtsam.ShonanAveraging3:
