@@ -12,18 +12,18 @@ SHONAN = str(Path(sys.executable).with_name("shonan"))
 
 
 @pytest.mark.parametrize("suite, expected", [
-    ("core", "pose3example-grid  native "),
-    ("core", "pose3example-grid  gtsam "),
-    ("core", "scaling run: 2D SLAM-like"),
-    ("factor", "per-factor linearize, p = 5, d = 3 (median of 5 x 200 calls)"),
-    ("averaging", "multiple rotation averaging on pose3example-grid"),
-    ("posegraph", "tinyGrid3D"),
+    ("core", ["pose3example-grid  native ", "pose3example-grid  gtsam ",
+              "scaling run: 2D SLAM-like", "slam2d      3000 "]),
+    ("factor", ["per-factor linearize, p = 5, d = 3 (median of 5 x 200 calls)"]),
+    ("averaging", ["multiple rotation averaging on pose3example-grid"]),
+    ("posegraph", ["tinyGrid3D"]),
 ])
 def test_bench_suite_runs_quick(suite, expected, tmp_path):
     run = subprocess.run([SHONAN, "bench", suite, "--quick"], capture_output=True, text=True,
                          timeout=120, cwd=tmp_path)
     assert run.returncode == 0, run.stderr
-    assert expected in run.stdout
+    for line in expected:
+        assert line in run.stdout
 
 
 def test_bench_module_entry_point(tmp_path):

@@ -17,9 +17,9 @@ the imports:
 
 A solver that fails or passes its time limit (``--gtsam-limit``, default 600 s; ``--limit``
 for ours) is not run on the larger graphs of that family, nor where its last time scaled
-linearly in n (a lower bound on its growth) exceeds the limit. The fitted exponent of a family and
-solver is the least-squares slope of log(time) against log(n) over its completed sizes
-(:func:`fit_exponents`), for the whole call (read + solve) and each phase.
+linearly in n exceeds the limit (no family grows slower than n). The fitted exponent of a
+family and solver is the least-squares slope of log(time) against log(n) over its completed
+sizes (:func:`fit_exponents`), for the whole call (read + solve) and each phase.
 """
 from __future__ import annotations
 
@@ -36,6 +36,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import synthetic
+from ..io import write_measurements_g2o
 from ..problem import Problem
 
 #: Noise of every family's measurements (radians).
@@ -107,8 +108,8 @@ def bench_scale(families=tuple(FAMILIES), sizes=None, *, max_n: int | None = Non
 
 def _worth_running(previous: dict | None, n: int, limit: float) -> bool:
     """Whether a solver runs at n: a positive limit, and its previous (smaller) case of the
-    family completed with its time scaled linearly in n, a lower bound on every family's
-    growth, within the limit."""
+    family completed, with its time scaled linearly in n within the limit (no family's time
+    grows slower than n)."""
     if limit <= 0:
         return False
     if previous is None:
@@ -124,8 +125,6 @@ def _sizes(family: Family, sizes, max_n) -> list[int]:
 
 def _write_graph(family: Family, n: int, seed: int, folder: str) -> tuple[str, int, float]:
     """(path, m, seconds) of the family's graph of n nodes written as g2o."""
-    from ..io import write_measurements_g2o
-
     start = time.perf_counter()
     problem = family.make(n, seed)
     path = os.path.join(folder, f"graph-{n}.g2o")
@@ -135,8 +134,8 @@ def _write_graph(family: Family, n: int, seed: int, folder: str) -> tuple[str, i
 
 def run_worker(solver: str, path: str, d: int, timeout: float) -> dict:
     """One solver on one file in a fresh process (:func:`shonan_gtsam.bench.worker.measure`):
-    its report, or status
-    ``TIMEOUT`` / ``FAILED`` (with the error's last line)."""
+    its report, or status ``TIMEOUT`` / ``FAILED`` (with the error's last line; a process
+    killed for memory reports its negative exit status)."""
     command = [sys.executable, "-m", "shonan_gtsam.bench.worker", solver, path, str(d)]
     try:
         run = subprocess.run(command, capture_output=True, text=True, timeout=timeout,
