@@ -175,7 +175,7 @@ def scaling_figure(report: dict, path) -> Path:
     axis.set_xscale("log")
     axis.set_yscale("log")
     sizes = sorted({c["n"] for c in report["cases"]})
-    axis.set_xticks(sizes, [f"{n:g}" for n in sizes], minor=False)
+    axis.set_xticks(sizes, [f"{n:,}" for n in sizes], minor=False)
     axis.xaxis.set_minor_locator(plt.NullLocator())
     axis.set_xlabel("n (nodes)")
     axis.set_ylabel("time, read + solve [s]")
