@@ -10,7 +10,7 @@ the imports:
 
 - ``ours``: ``Problem.from_g2o`` (read) then ``solve(problem, method="SL")``: spectral
   initialization, LM and certificate times from ``result.timings``, status, p, and the
-  factorization fill when the result reports it;
+  certificate's factorization fill (nnz(L)/nnz(A), ``Result.factorization``);
 - ``gtsam``: ``gtsam.ShonanAveraging{2,3}(file, params)`` (read) then ``run(d, 10)`` in
   GTSAM's fastest configuration (:func:`shonan_gtsam.experiments.gtsam_peer.gtsam_parameters`);
   its lambda_min is an estimate (GTSAM proves nothing).

@@ -32,8 +32,9 @@ def _ours(path: str) -> dict:
                   total=read + timings["total"], status=result.status.name,
                   certified=bool(result.certified), p=int(result.p),
                   lambda_min=float(result.lambda_min), f=float(result.cost), timings=timings)
-    if "fill" in timings:
-        report["fill"] = timings["fill"]
+    if "fill" in result.factorization:   # the certificate's factorization (issue 14 item 1)
+        report["fill"] = float(result.factorization["fill"])
+        report["ordering"] = result.factorization["ordering"]
     return report
 
 
