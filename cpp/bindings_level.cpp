@@ -161,17 +161,12 @@ void bind_level(nb::module_& m) {
           std::vector<double> out(n * p * p);
           {
             nb::gil_scoped_release release;
-            const auto gens = so_generators(static_cast<int>(p));
-            const auto P = static_cast<Eigen::Index>(p);
             for (std::size_t k = 0; k < n * p * p; ++k)
               if (!std::isfinite(Q.data()[k])) throw std::invalid_argument("Q is not finite");
             for (std::size_t k = 0; k < n * D; ++k)
               if (!std::isfinite(xi.data()[k])) throw std::invalid_argument("xi is not finite");
-            for (std::size_t k = 0; k < n; ++k) {
-              const Matrix Qk = Eigen::Map<const RowMatrix>(Q.data() + k * p * p, P, P);
-              Eigen::Map<RowMatrix>(out.data() + k * p * p, P, P) =
-                  cayley_retract(Qk, xi.data() + k * D, gens);
-            }
+            cayley_retract_blocks(Q.data(), xi.data(), out.data(), n, static_cast<int>(p),
+                                  so_generators(static_cast<int>(p)));
           }
           return to_numpy(std::move(out), {n, p, p});
         },

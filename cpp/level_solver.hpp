@@ -32,18 +32,36 @@ using LevelFactorization = SupernodalCholesky;
 using RowMatrix = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
 using ConstMatrixMap = Eigen::Map<const Matrix>;
 
-// Cayley retraction of gtsam.SOn: Q <- Q (I + X)(I - X)^{-1} with X = Hat(xi / 2).
-inline Matrix cayley_retract(const ConstRef& Q, const double* xi,
-                             const std::vector<Generator>& gens) {
-  const Eigen::Index p = Q.rows();
-  Matrix X = Matrix::Zero(p, p);
-  for (std::size_t k = 0; k < gens.size(); ++k) {
-    X(gens[k].row, gens[k].col) += 0.5 * xi[k];
-    X(gens[k].col, gens[k].row) -= 0.5 * xi[k];
+// Cayley retraction of gtsam.SOn on n row-major p x p blocks: Q_k <- Q_k (I + X)(I - X)^{-1}
+// with X = Hat(xi_k / 2), xi_k the k-th D-vector. P is p at compile time (no allocation per
+// block: a tenth of the dynamic version's time at p = 2) or Eigen::Dynamic.
+template <int P>
+void cayley_retract_blocks(const double* Q, const double* xi, double* out, std::size_t n,
+                           int p, const std::vector<Generator>& gens) {
+  using Block = Eigen::Matrix<double, P, P, Eigen::RowMajor>;
+  const std::size_t D = gens.size(), pp = static_cast<std::size_t>(p) * p;
+  const Block I = Block::Identity(p, p);
+  Block X(p, p);
+  for (std::size_t k = 0; k < n; ++k) {
+    X.setZero();
+    for (std::size_t g = 0; g < D; ++g) {
+      X(gens[g].row, gens[g].col) += 0.5 * xi[k * D + g];
+      X(gens[g].col, gens[g].row) -= 0.5 * xi[k * D + g];
+    }
+    Eigen::Map<Block>(out + k * pp, p, p).noalias() =
+        Eigen::Map<const Block>(Q + k * pp, p, p) * ((I + X) * (I - X).inverse());
   }
-  const Matrix I = Matrix::Identity(p, p);
-  const Matrix C = (I + X) * (I - X).inverse();
-  return Q * C;
+}
+
+inline void cayley_retract_blocks(const double* Q, const double* xi, double* out,
+                                  std::size_t n, int p, const std::vector<Generator>& gens) {
+  switch (p) {
+    case 2: return cayley_retract_blocks<2>(Q, xi, out, n, p, gens);
+    case 3: return cayley_retract_blocks<3>(Q, xi, out, n, p, gens);
+    case 4: return cayley_retract_blocks<4>(Q, xi, out, n, p, gens);
+    case 5: return cayley_retract_blocks<5>(Q, xi, out, n, p, gens);
+    default: return cayley_retract_blocks<Eigen::Dynamic>(Q, xi, out, n, p, gens);
+  }
 }
 
 // Edges (i, j) with measurements R_ij (column-major d x d blocks) and weights kappa.

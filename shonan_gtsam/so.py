@@ -45,7 +45,20 @@ def vee(X: np.ndarray) -> np.ndarray:
 
 
 def project_to_rotations(M: np.ndarray) -> np.ndarray:
-    """Nearest rotation (Frobenius) to each (..., d, d) block: U diag(1,..,det(UV^T)) V^T."""
+    """Nearest rotation (Frobenius) to each (..., d, d) block: U diag(1,..,det(UV^T)) V^T.
+
+    For d = 2 in closed form (numpy's batched SVD costs ~1.4 us per block): the rotation by
+    theta maximizing tr(R^T M) = a cos(theta) + b sin(theta), a = M_00 + M_11,
+    b = M_10 - M_01, is (cos, sin) = (a, b) / hypot(a, b) (the identity where a = b = 0,
+    where every rotation is as near)."""
+    M = np.asarray(M, dtype=float)
+    if M.shape[-2:] == (2, 2):
+        a, b = M[..., 0, 0] + M[..., 1, 1], M[..., 1, 0] - M[..., 0, 1]
+        r = np.hypot(a, b)
+        degenerate = r == 0
+        c = np.where(degenerate, 1.0, a / np.where(degenerate, 1.0, r))
+        s = np.where(degenerate, 0.0, b / np.where(degenerate, 1.0, r))
+        return np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)
     U, _, Vt = np.linalg.svd(M)
     U[..., :, -1] *= det(U @ Vt)[..., None]
     return U @ Vt

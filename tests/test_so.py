@@ -41,3 +41,11 @@ def test_embed_matches_gtsam_lift():
 def test_det_equals_numpys(d):
     M = np.random.default_rng(d).standard_normal((7, 5, d, d))
     np.testing.assert_allclose(so.det(M), np.linalg.det(M), rtol=1e-12, atol=1e-12)
+
+
+def test_2d_projection_in_closed_form_equals_the_svd():
+    M = np.random.default_rng(3).standard_normal((50, 2, 2))
+    U, _, Vt = np.linalg.svd(M)
+    U[..., :, -1] *= np.linalg.det(U @ Vt)[..., None]
+    np.testing.assert_allclose(so.project_to_rotations(M), U @ Vt, atol=1e-13)
+    np.testing.assert_array_equal(so.project_to_rotations(np.zeros((1, 2, 2))), [np.eye(2)])
