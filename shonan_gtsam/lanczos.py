@@ -45,11 +45,15 @@ def largest_eigenpairs(apply, N: int, k: int, v0: np.ndarray, *, tol: float = 1e
         T[j, :j] = T[:j, j]
         j += 1
         beta = float(np.linalg.norm(w))
+        invariant = beta <= 1e-14 * max(float(np.abs(T[:j, :j]).max()), 1e-300)
+        if not (invariant or j == m or j == N or products >= max_products
+                or (j >= k and (j - k) % 2 == 0)):
+            V[:, j] = w / beta   # Ritz pairs every other product: their eigh costs as much
+            continue
         theta, Y = np.linalg.eigh(T[:j, :j])
         theta, Y = theta[::-1], Y[:, ::-1]
         residual = beta * np.abs(Y[j - 1, :])
         converged = j >= k and bool(np.all(residual[:k] <= tol * np.abs(theta[:k])))
-        invariant = beta <= 1e-14 * max(abs(theta[0]), 1e-300)
         if converged or (invariant and j >= k) or products >= max_products or j == N:
             X = V[:, :j] @ Y[:, :k]
             return theta[:k], X, converged or (invariant and j >= k)
