@@ -44,6 +44,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
+import scipy.sparse.linalg as spla
 
 from . import _core, factorization, iterative, lanczos, so
 from .problem import Problem
@@ -170,22 +171,39 @@ def shift_invert_eigs(A: sp.spmatrix, factor, sigma: float, k: int, *, seed: int
     """k eigenpairs of A nearest above sigma, with ``factor`` a factorization of A - sigma I.
 
     Returns (values, vectors, converged); on non-convergence the best available pairs.
-    The largest eigenpairs (theta, x) of (A - sigma I)^-1 by thick-restart Lanczos
-    (:func:`shonan_gtsam.lanczos.largest_eigenpairs`, one sparse solve per product) give
-    lambda = sigma + 1 / theta. Weights spanning many decades can make (A - sigma I)^-1 too
-    ill-conditioned for Lanczos to converge; then a dense ``eigh`` of A gives the pairs, up to
-    order :data:`DENSE_EIGEN_LIMIT` (beyond it the unconverged ones are returned). These
-    eigenpairs are estimates (reported, and the escape direction), never part of the proof.
+    The largest eigenpairs (theta, x) of (A - sigma I)^-1, one sparse solve per product,
+    give lambda = sigma + 1 / theta: for k = 1 by our thick-restart Lanczos
+    (:func:`shonan_gtsam.lanczos.largest_eigenpairs`; scipy 1.17's ARPACK spends more in
+    forming the Ritz vectors than in iterating), for k > 1 by scipy's ``eigsh``, whose many
+    implicit restarts let rounding reveal every copy of a multiple eigenvalue (single-vector
+    Lanczos finds one copy only: the d lowest eigenvalues of a noiseless graph's Laplacian
+    are one d-fold eigenvalue; :func:`shonan_gtsam.initialization.spectral_init` treats the
+    d = 2 case with k = 1). Weights spanning many decades can make (A - sigma I)^-1 too
+    ill-conditioned to converge; then a dense ``eigh`` of A gives the pairs, up to order
+    :data:`DENSE_EIGEN_LIMIT` (beyond it the unconverged ones are returned). These eigenpairs
+    are estimates (reported, and the escape direction), never part of the proof.
     """
     N = A.shape[0]
     values, vectors, converged = np.zeros(0), np.zeros((N, 0)), False
-    if k < N:
-        v0 = np.random.default_rng(seed).standard_normal(N)
+    solve = lambda x: factor.solve(x.reshape(-1, 1)).ravel()  # noqa: E731
+    v0 = np.random.default_rng(seed).standard_normal(N)
+    if k == 1 < N:
         theta, vectors, converged = lanczos.largest_eigenpairs(
-            lambda x: factor.solve(x.reshape(-1, 1)).ravel(), N, k, v0, tol=1e-10,
-            basis=2 * k + 18, max_products=max(1000, N))
+            solve, N, k, v0, tol=1e-10, basis=20, max_products=max(1000, N))
         values = sigma + 1.0 / theta
         converged = converged and bool(np.all(np.isfinite(values)))
+    elif k < N:
+        inverse = spla.LinearOperator((N, N), matvec=solve, dtype=float)
+        try:
+            values, vectors = spla.eigsh(A, k=k, sigma=sigma, OPinv=inverse, which="LM",
+                                         v0=v0, ncv=min(N - 1, 2 * k + 6), tol=1e-10,
+                                         maxiter=max(1000, N))
+            converged = True
+        except spla.ArpackNoConvergence as failure:
+            if len(failure.eigenvalues) == k:
+                values, vectors = failure.eigenvalues, failure.eigenvectors
+        except spla.ArpackError:   # e.g. error 3 on tiny matrices (N close to ncv)
+            pass
     if not converged and N <= DENSE_EIGEN_LIMIT:
         values, vectors = np.linalg.eigh(A.toarray())
         values, vectors, converged = values[:k], vectors[:, :k], True

@@ -5,7 +5,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from . import so
-from . import factorization
+from . import certificate, factorization
 from .iterative import lowest_eigenpairs as iterative_eigenpairs
 from .certificate import proven_shift, shift_invert_eigs
 from .problem import Problem
@@ -62,7 +62,8 @@ def lowest_eigenpairs(A, k: int, *, seed: int = 0, analysis=None, iterative: boo
     a dense ``eigh`` gives the pairs up to order
     :data:`shonan_gtsam.certificate.DENSE_EIGEN_LIMIT`, and beyond it the unconverged pairs
     are returned with ``converged`` False (:func:`shonan_gtsam.certificate.shift_invert_eigs`):
-    still a start, whose result the certificate judges. With ``iterative`` there is no
+    still a start, whose result the certificate judges; where fewer than k come back,
+    ``FloatingPointError`` says why. With ``iterative`` there is no
     factorization: Jacobi-preconditioned LOBPCG to a residual of 1e-4 mean(diag A)
     (:func:`shonan_gtsam.iterative.lowest_eigenpairs`; enough for a start: on a 3000-node
     SLAM graph its rounded cost is 6e-5 above the exact vectors', 7x faster than to 1e-8).
@@ -73,4 +74,13 @@ def lowest_eigenpairs(A, k: int, *, seed: int = 0, analysis=None, iterative: boo
                                                              seed=seed)
         return values, vectors, converged
     sigma, factor, _, _ = proven_shift(A, -1e-6 * scale, analysis)
-    return shift_invert_eigs(A, factor, sigma, k, seed=seed)
+    values, vectors, converged = shift_invert_eigs(A, factor, sigma, k, seed=seed)
+    if vectors.shape[1] == k:
+        return values, vectors, converged
+    N, diagonal = A.shape[0], A.diagonal()
+    raise FloatingPointError(
+        f"shift-invert Lanczos returned {vectors.shape[1]} of the {k} lowest eigenvectors of "
+        f"a {N} x {N} matrix (diagonal from {diagonal.min():.3g} to {diagonal.max():.3g}: "
+        f"weights spanning many decades make it ill-conditioned), and it is above the dense "
+        f"fallback's limit {certificate.DENSE_EIGEN_LIMIT}; rescale or drop the weakest "
+        "measurements")

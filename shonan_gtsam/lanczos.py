@@ -1,10 +1,12 @@
 """Thick-restart Lanczos for the few largest eigenpairs of a symmetric positive operator.
 
-The eigensolver behind :func:`shonan_gtsam.certificate.shift_invert_eigs`: applied to
-OP = (A - sigma I)^-1 with sigma proven below the spectrum of A, the largest eigenvalues
-theta of OP are 1 / (lambda - sigma) for the lowest lambda of A. It replaces scipy's
-``eigsh`` there: scipy 1.17's ARPACK spends more in computing the Ritz vectors (``dseupd``)
-than in the whole iteration (48 of 66 ms on parking-garage's 4983 x 4983 certificate).
+The eigensolver behind :func:`shonan_gtsam.certificate.shift_invert_eigs` for one eigenpair
+(the certificate's, and the d = 2 spectral start's): applied to OP = (A - sigma I)^-1 with
+sigma proven below the spectrum of A, the largest eigenvalues theta of OP are
+1 / (lambda - sigma) for the lowest lambda of A. It replaces scipy's ``eigsh`` there: scipy
+1.17's ARPACK spends more in computing the Ritz vectors (``dseupd``) than in the whole
+iteration (48 of 66 ms on parking-garage's 4983 x 4983 certificate). From one start vector it
+finds one copy of a multiple eigenvalue, so several eigenpairs (k > 1) are left to ``eigsh``.
 
 With V (N x j) orthonormal, the Rayleigh quotient T = V^T OP V (j x j) and the residual
 vector w, OP V = V T + w e_j^T holds throughout (full reorthogonalization keeps V orthonormal

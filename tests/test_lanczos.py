@@ -53,3 +53,18 @@ def test_shift_invert_eigs_equal_dense_eigh_on_a_laplacian(d):
     np.testing.assert_allclose(values, dense, rtol=1e-8, atol=1e-12)
     residual = np.linalg.norm(L @ vectors - vectors * values, axis=0)
     assert residual.max() <= 1e-8 * abs(L.diagonal()).max()
+
+
+def test_k_above_one_finds_every_copy_of_a_multiple_eigenvalue():
+    """A noiseless graph's d lowest eigenvalues are one d-fold zero: every copy comes back
+    (single-vector Lanczos alone would find one), as does the double spectrum in 2D."""
+    for d in (2, 3):
+        problem, _ = random_problem(n=200, extra=300, d=d, noise=0.0, seed=d)
+        L = problem.laplacian()
+        sigma = -1e-3
+        factor = factorization.cholesky((L - sigma * sp.identity(L.shape[0])).tocsc())
+        values, vectors, converged = certificate.shift_invert_eigs(L, factor, sigma, d)
+        dense = np.linalg.eigvalsh(L.toarray())[:d]
+        assert converged
+        np.testing.assert_allclose(values, dense, atol=1e-9)
+        assert np.linalg.matrix_rank(vectors, tol=1e-6) == d

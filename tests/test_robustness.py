@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from shonan_gtsam import Problem, Status, certificate, initialization, so, solve
+from shonan_gtsam import Problem, certificate, initialization, so, solve
 from shonan_gtsam.certificate import certify_rotations
 from conftest import random_problem
 
@@ -27,16 +27,10 @@ def test_weights_over_16_decades_solve(method):
         assert result.certified
 
 
-def test_eigensolver_failure_above_the_dense_limit_is_reported(monkeypatch):
-    """Where Lanczos cannot converge and the dense fallback is out of reach, the unconverged
-    pairs still give a start and the result says that optimality is not verified."""
+def test_eigensolver_failure_above_the_dense_limit_says_why(monkeypatch):
     monkeypatch.setattr(certificate, "DENSE_EIGEN_LIMIT", 10)
-    problem = _wide_weights()
-    _, vectors, converged = initialization.lowest_eigenpairs(problem.laplacian(), 3)
-    assert not converged and vectors.shape == (3 * problem.n, 3)
-    result = solve(problem, method="SL")
-    assert result.status is Status.EIG_IMPRECISE and not result.certified
-    assert result.lower_bound <= result.cost
+    with pytest.raises(FloatingPointError, match="weights spanning many decades"):
+        initialization.spectral_init(_wide_weights())
 
 
 @pytest.mark.parametrize("weight", [1e308, 5e-324, -1.0, 0.0, np.nan])
