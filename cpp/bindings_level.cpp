@@ -5,6 +5,7 @@
 #include <nanobind/eigen/sparse.h>
 #include <nanobind/nanobind.h>
 #include <nanobind/ndarray.h>
+#include <nanobind/stl/shared_ptr.h>
 
 #include <cstdint>
 #include <string>
@@ -68,13 +69,17 @@ void bind_level(nb::module_& m) {
       "damped Gauss-Newton / Newton system of GTSAM's error 0.5 f (block-sparse, pattern and "
       "symbolic factorization built once) and its solution.")
       .def("__init__",
-           [](LevelSolver* self, EdgeArray edges, Array3 R, Array1 kappa, int n, int p) {
+           [](LevelSolver* self, EdgeArray edges, Array3 R, Array1 kappa, int n, int p,
+              std::shared_ptr<CholeskyAnalysis> analysis) {
              const int d = measurement_dim(edges, R, kappa, p);
              nb::gil_scoped_release release;
              new (self) LevelSolver(n, p, d, edges.data(), R.data(), kappa.data(),
-                                    edges.shape(0));
+                                    edges.shape(0), std::move(analysis));
            },
-           nb::arg("edges"), nb::arg("R"), nb::arg("kappa"), nb::arg("n"), nb::arg("p"))
+           nb::arg("edges"), nb::arg("R"), nb::arg("kappa"), nb::arg("n"), nb::arg("p"),
+           nb::kw_only(), nb::arg("analysis").none() = nb::none(),
+           "``analysis``: a shared CholeskyAnalysis of the node graph with D x D blocks (the "
+           "problem's when D = d) instead of a new ordering; its size and block must match.")
       .def_prop_ro("n", &LevelSolver::n)
       .def_prop_ro("p", &LevelSolver::p)
       .def_prop_ro("d", &LevelSolver::d)
@@ -121,11 +126,12 @@ void bind_level(nb::module_& m) {
            "The step delta (n, D) of the damped system (H + lam I) delta = g at the last "
            "linearization, or None when H + lam I is not positive definite.")
       .def("solve_pcg",
-           [](LevelSolver& s, double lam, double rtol, int max_iterations) {
+           [](LevelSolver& s, double lam, double rtol, int max_iterations,
+              const SupernodalCholesky* preconditioner, double scale) {
              LevelSolver::PcgResult result;
              {
                nb::gil_scoped_release release;
-               result = s.solve_pcg(lam, rtol, max_iterations);
+               result = s.solve_pcg(lam, rtol, max_iterations, preconditioner, scale);
              }
              static const char* names[] = {"converged", "indefinite", "not converged"};
              const char* status = names[static_cast<int>(result.status)];
@@ -136,10 +142,12 @@ void bind_level(nb::module_& m) {
                                    result.iterations);
            },
            nb::arg("lam"), nb::arg("rtol"), nb::arg("max_iterations"),
-           "(status, delta, iterations): block-Jacobi preconditioned CG on the system of "
-           "``solve`` from 0 until ||r|| <= rtol ||g||; status 'converged', 'indefinite' "
-           "(delta None: H + lam I is not positive definite) or 'not converged' (the last "
-           "iterate).")
+           nb::arg("preconditioner").none() = nb::none(), nb::arg("scale") = 1.0,
+           "(status, delta, iterations): preconditioned CG on the system of ``solve`` from 0 "
+           "until ||r|| <= rtol ||g||, preconditioned block-Jacobi or, given a positive "
+           "definite Cholesky ``preconditioner`` F of the system's size, by r -> scale F^-1 r; "
+           "status 'converged', 'indefinite' (delta None: H + lam I is not positive definite) "
+           "or 'not converged' (the last iterate).")
       .def_prop_ro("factor_flops", &LevelSolver::factor_flops,
                    "Predicted multiply-adds of one factorization of the damped system.")
       .def_prop_ro("system_nonzeros", &LevelSolver::system_nonzeros,

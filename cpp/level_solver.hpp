@@ -85,8 +85,11 @@ struct Column {
 class LevelSolver {
  public:
   // edges: 2m indices (i_0, j_0, i_1, ...); R: m row-major d x d blocks; kappa: m weights.
+  // analysis: the symbolic analysis of the node graph's pattern with D x D blocks to share
+  // (the problem's, cpp/cholesky.hpp, when D = d), or null to analyse the pattern here.
   LevelSolver(int n, int p, int d, const std::int64_t* edges, const double* R,
-              const double* kappa, std::size_t m)
+              const double* kappa, std::size_t m,
+              SupernodalCholesky::Analysis analysis = nullptr)
       : p_(p), D_(so_dim(p)), gens_(so_generators(p)) {
     if (n < 1) throw std::invalid_argument("LevelSolver needs n >= 1 nodes");
     if (d < 1 || d > p || p < 2 || p > 64)
@@ -126,7 +129,16 @@ class LevelSolver {
       active_count_.push_back(count);
     }
     build_pattern();
-    factorization_.setBlockSize(D_).analyzePattern(A_);
+    if (!analysis) {
+      factorization_.setBlockSize(D_).analyzePattern(A_);
+    } else if (analysis->N == A_.rows() && analysis->block == D_) {
+      factorization_ = SupernodalCholesky(std::move(analysis));
+    } else {
+      throw std::invalid_argument("the shared analysis is of size " + std::to_string(analysis->N) +
+                                  " with blocks " + std::to_string(analysis->block) +
+                                  ", the level's system of size " + std::to_string(A_.rows()) +
+                                  " with blocks " + std::to_string(D_));
+    }
   }
 
   int n() const { return data_.n; }
@@ -264,37 +276,52 @@ class LevelSolver {
     return delta;
   }
 
-  // Block-Jacobi preconditioned conjugate gradients on the same damped system (H + lambda I
-  // + U U^T) delta = g, from delta = 0, until ||r|| <= rtol ||g|| or max_iterations: the
-  // inexact step of levels whose factorization would cost far more than a few hundred
-  // products with H (dense random or SfM view graphs). Indefinite when a diagonal block is
-  // not positive definite or a search direction has p^T A p <= 0 (LM then raises lambda,
-  // as for a failed factorization); NotConverged returns the last iterate.
+  // Preconditioned conjugate gradients on the same damped system (H + lambda I + U U^T)
+  // delta = g, from delta = 0, until ||r|| <= rtol ||g|| or max_iterations: the inexact step
+  // of levels whose factorization would cost far more than a few hundred products with H
+  // (dense random or SfM view graphs: block-Jacobi), or whose H is close to a matrix already
+  // factored (`preconditioner`, a factor F of M ~ H / scale: z = scale F^-1 r). Indefinite
+  // when a diagonal block is not positive definite (block-Jacobi) or a search direction has
+  // p^T A p <= 0 (LM then raises lambda, as for a failed factorization); NotConverged
+  // returns the last iterate.
   enum class PcgStatus { Converged, Indefinite, NotConverged };
   struct PcgResult {
     PcgStatus status;
     Vector delta;
     int iterations;
   };
-  PcgResult solve_pcg(double lambda, double rtol, int max_iterations) {
+  PcgResult solve_pcg(double lambda, double rtol, int max_iterations,
+                      const SupernodalCholesky* preconditioner = nullptr, double scale = 1.0) {
     std::lock_guard<std::mutex> lock(mutex_);
     if (!std::isfinite(lambda) || lambda < 0)
       throw std::invalid_argument("lambda must be finite and >= 0");
     if (!(rtol > 0) || max_iterations < 1)
       throw std::invalid_argument("PCG needs rtol > 0 and max_iterations >= 1");
     if (g_.size() == 0) throw std::logic_error("LevelSolver.solve_pcg before linearize");
+    if (preconditioner) {
+      if (preconditioner->rows() != A_.rows())
+        throw std::invalid_argument("the preconditioner's size " +
+                                    std::to_string(preconditioner->rows()) +
+                                    " differs from the level's system size " +
+                                    std::to_string(A_.rows()));
+      if (preconditioner->info() != Eigen::Success)
+        throw std::invalid_argument("the preconditioner is not a positive definite factor");
+      if (!(scale > 0) || !std::isfinite(scale))
+        throw std::invalid_argument("the preconditioner's scale must be finite and > 0");
+    }
     AlignedDoubles values(base_);
     for (int pos : diagonal_) values[pos] += lambda;
-    std::vector<Eigen::LLT<Matrix>> blocks(static_cast<std::size_t>(data_.n));
+    std::vector<Eigen::LLT<Matrix>> blocks(preconditioner ? 0 : static_cast<std::size_t>(data_.n));
     const int* outer = A_.outerIndexPtr();
-    for (int c = 0; c < data_.n; ++c) {
+    for (int c = 0; c < static_cast<int>(blocks.size()); ++c) {
       Matrix B(D_, D_);
       for (int a = 0; a < D_; ++a)
         for (int b = a; b < D_; ++b) B(b, a) = B(a, b) = values[outer[c * D_ + a] + b - a];
       blocks[c].compute(B);
       if (blocks[c].info() != Eigen::Success) return {PcgStatus::Indefinite, Vector(), 0};
     }
-    const auto precondition = [&](const Vector& r) {
+    const auto precondition = [&](const Vector& r) -> Vector {
+      if (preconditioner) return scale * preconditioner->solve(r);
       Vector z(r.size());
       for (int c = 0; c < data_.n; ++c) z.segment(c * D_, D_) = blocks[c].solve(r.segment(c * D_, D_));
       return z;

@@ -167,8 +167,10 @@ def gershgorin_lower(A: sp.spmatrix) -> float:
 DENSE_EIGEN_LIMIT = 3000
 
 
-def shift_invert_eigs(A: sp.spmatrix, factor, sigma: float, k: int, *, seed: int = 0):
-    """k eigenpairs of A nearest above sigma, with ``factor`` a factorization of A - sigma I.
+def shift_invert_eigs(A: sp.spmatrix, factor, sigma: float, k: int, *, seed: int = 0,
+                      tol: float = 1e-10):
+    """k eigenpairs of A nearest above sigma, with ``factor`` a factorization of A - sigma I,
+    each Ritz pair (theta, x) of (A - sigma I)^-1 to ||OP x - theta x|| <= tol theta.
 
     Returns (values, vectors, converged); on non-convergence the best available pairs.
     The largest eigenpairs (theta, x) of (A - sigma I)^-1, one sparse solve per product,
@@ -189,14 +191,14 @@ def shift_invert_eigs(A: sp.spmatrix, factor, sigma: float, k: int, *, seed: int
     v0 = np.random.default_rng(seed).standard_normal(N)
     if k == 1 < N:
         theta, vectors, converged = lanczos.largest_eigenpairs(
-            solve, N, k, v0, tol=1e-10, basis=20, max_products=max(1000, N))
+            solve, N, k, v0, tol=tol, basis=20, max_products=max(1000, N))
         values = sigma + 1.0 / theta
         converged = converged and bool(np.all(np.isfinite(values)))
     elif k < N:
         inverse = spla.LinearOperator((N, N), matvec=solve, dtype=float)
         try:
             values, vectors = spla.eigsh(A, k=k, sigma=sigma, OPinv=inverse, which="LM",
-                                         v0=v0, ncv=min(N - 1, 2 * k + 6), tol=1e-10,
+                                         v0=v0, ncv=min(N - 1, 2 * k + 6), tol=tol,
                                          maxiter=max(1000, N))
             converged = True
         except spla.ArpackNoConvergence as failure:

@@ -18,9 +18,26 @@ def random_init(problem: Problem, p: int, rng: np.random.Generator) -> np.ndarra
     return so.random_rotations(problem.n, p, rng)
 
 
+#: Relative residual tolerance of the spectral start's eigenvectors (ARPACK's criterion,
+#: ||OP x - theta x|| <= tol theta for OP = (L - sigma I)^-1): a start, refined by LM. On a
+#: 3e4-node 3D SLAM-like graph 1e-4 takes 14 sparse solves where 1e-10 takes 23, and its
+#: rounded cost is 2e-10 relative above.
+START_TOL = 1e-4
+
+
 def spectral_init(problem: Problem, *, eigensolver: str = "auto",
                   memory_budget: float | None = None) -> np.ndarray:
-    """Rotations (n, d, d) from the d eigenvectors of L with the smallest eigenvalues.
+    """Rotations (n, d, d) from the d eigenvectors of L with the smallest eigenvalues
+    (:func:`spectral_start` without its factor)."""
+    return spectral_start(problem, eigensolver=eigensolver, memory_budget=memory_budget)[0]
+
+
+def spectral_start(problem: Problem, *, eigensolver: str = "auto",
+                   memory_budget: float | None = None):
+    """(R, factor): rotations (n, d, d) from the d eigenvectors of L with the smallest
+    eigenvalues, and the positive definite Cholesky factor of L - sigma I (sigma <= 0) that
+    the eigensolver used (None on the iterative path), which can precondition LM
+    (:func:`shonan_gtsam.native.pcg_plan`).
 
     With Y (dn x d) those eigenvectors, Y Y^T is the best rank-d approximation of the
     relaxation's solution in the noiseless limit (L R^T = 0 there), so the blocks
@@ -37,13 +54,18 @@ def spectral_init(problem: Problem, *, eigensolver: str = "auto",
     """
     d, n = problem.d, problem.n
     path, analysis = factorization.choose_eigensolver(problem, eigensolver, memory_budget)
-    options = dict(analysis=analysis, iterative=path == "iterative")
+    k = 1 if d == 2 else d
+    L = problem.laplacian()
+    if path == "iterative":
+        vectors, factor = lowest_eigenpairs(L, k, iterative=True)[1], None
+    else:
+        _, vectors, _, factor = _shift_invert_lowest(L, k, 0, analysis, START_TOL)
     if d == 2:
-        v = lowest_eigenvectors(problem.laplacian(), 1, **options).reshape(n, 2)
+        v = vectors.reshape(n, 2)
         Y = np.stack([v, v[:, ::-1] * [-1.0, 1.0]], axis=2)  # columns v_i, J v_i
     else:   # rows d i .. d i + d
-        Y = lowest_eigenvectors(problem.laplacian(), d, **options).reshape(n, d, d)
-    return round_solution(np.swapaxes(Y, 1, 2))  # S_i = Y_i^T, shape (n, d, d)
+        Y = vectors.reshape(n, d, d)
+    return round_solution(np.swapaxes(Y, 1, 2)), factor  # S_i = Y_i^T, shape (n, d, d)
 
 
 def lowest_eigenvectors(A, k: int, **options) -> np.ndarray:
@@ -52,7 +74,8 @@ def lowest_eigenvectors(A, k: int, **options) -> np.ndarray:
     return lowest_eigenpairs(A, k, **options)[1]
 
 
-def lowest_eigenpairs(A, k: int, *, seed: int = 0, analysis=None, iterative: bool = False):
+def lowest_eigenpairs(A, k: int, *, seed: int = 0, analysis=None, iterative: bool = False,
+                      tol: float = 1e-10):
     """(values, vectors, converged): the k smallest eigenpairs of a sparse symmetric A.
 
     Shift-invert Lanczos around a shift that the Cholesky of A - sigma I proves is below the
@@ -67,16 +90,24 @@ def lowest_eigenpairs(A, k: int, *, seed: int = 0, analysis=None, iterative: boo
     factorization: Jacobi-preconditioned LOBPCG to a residual of 1e-4 mean(diag A)
     (:func:`shonan_gtsam.iterative.lowest_eigenpairs`; enough for a start: on a 3000-node
     SLAM graph its rounded cost is 6e-5 above the exact vectors', 7x faster than to 1e-8).
+    ``tol``: the shift-invert Lanczos tolerance (:func:`shonan_gtsam.certificate.shift_invert_eigs`).
     """
-    scale = float(A.diagonal().mean()) or 1.0
     if iterative:
+        scale = float(A.diagonal().mean()) or 1.0
         values, vectors, _, converged = iterative_eigenpairs(A, k, block=1, tol=1e-4 * abs(scale),
                                                              seed=seed)
         return values, vectors, converged
+    return _shift_invert_lowest(A, k, seed, analysis, tol)[:3]
+
+
+def _shift_invert_lowest(A, k: int, seed: int, analysis, tol: float):
+    """(values, vectors, converged, factor) of :func:`lowest_eigenpairs`' direct path, with
+    the factor of A - sigma I it used."""
+    scale = float(A.diagonal().mean()) or 1.0
     sigma, factor, _, _ = proven_shift(A, -1e-6 * scale, analysis)
-    values, vectors, converged = shift_invert_eigs(A, factor, sigma, k, seed=seed)
+    values, vectors, converged = shift_invert_eigs(A, factor, sigma, k, seed=seed, tol=tol)
     if vectors.shape[1] == k:
-        return values, vectors, converged
+        return values, vectors, converged, factor
     N, diagonal = A.shape[0], A.diagonal()
     raise FloatingPointError(
         f"shift-invert Lanczos returned {vectors.shape[1]} of the {k} lowest eigenvectors of "

@@ -21,7 +21,7 @@ from .baselines.bcd import solve_bcd
 from .baselines.cycle import solve_cycle
 from .baselines.local import solve_lm
 from .baselines.primal_dual import solve_primal_dual
-from .initialization import random_init, spectral_init
+from .initialization import random_init, spectral_start
 from .graph import rotations_from_values
 from .problem import Problem
 from .result import Result, Status
@@ -241,7 +241,8 @@ def _baseline(method: str, init, rng, **options):
 
     def solve_one(problem, R0):
         if takes_init and init is not None:
-            start = R0 if R0 is not None else _initial_point(problem, None, init, problem.d, rng)
+            start = R0 if R0 is not None else _initial_point(problem, None, init, problem.d,
+                                                             rng)[0]
             return function(problem, init=start, **options)
         return function(problem, **options)
     return solve_one
@@ -250,10 +251,10 @@ def _baseline(method: str, init, rng, **options):
 def _initialize_and_run(problem, R0, init, options, method, rng) -> Result:
     """The staircase from the initial point, its initialization timed in the result."""
     start = time.perf_counter()
-    Q0 = _initial_point(problem, R0, init, options.p_min, rng, options.eigensolver,
-                        options.memory_budget)
+    Q0, laplacian = _initial_point(problem, R0, init, options.p_min, rng, options.eigensolver,
+                                   options.memory_budget)
     seconds_init = time.perf_counter() - start
-    result = run(problem, Q0, options, method)
+    result = run(problem, Q0, options, method, laplacian=laplacian)
     result.timings["init"] = seconds_init
     result.timings["total"] += seconds_init
     return result
@@ -273,13 +274,14 @@ def _initial_rotations(problem: Problem, init):
 
 
 def _initial_point(problem: Problem, R0, init, p: int, rng, eigensolver: str = "auto",
-                   memory_budget: float | None = None) -> np.ndarray:
+                   memory_budget: float | None = None):
+    """(Q0 (n, p, p), the spectral start's Laplacian factor or None)."""
     if R0 is not None:
-        return so.embed(R0, p)
+        return so.embed(R0, p), None
     if init == "random":
-        return random_init(problem, p, rng)
-    return so.embed(spectral_init(problem, eigensolver=eigensolver,
-                                  memory_budget=memory_budget), p)
+        return random_init(problem, p, rng), None
+    R, factor = spectral_start(problem, eigensolver=eigensolver, memory_budget=memory_budget)
+    return so.embed(R, p), factor
 
 
 def _solve_components(problem, labels, count, R0, solve_one, method, rtol, atol) -> Result:

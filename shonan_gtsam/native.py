@@ -5,9 +5,12 @@ assembled in C++ (:class:`shonan_gtsam._core.LevelSolver`, ``cpp/level_solver.hp
 Jacobians of eq. 47-48 in GTSAM's so(p) basis, the damped normal equations
 (J^T W J + B + lambda I) delta = -J^T W e of GTSAM's error 0.5 f on the node graph's block
 pattern (B: the exact second-order blocks of :func:`shonan_gtsam.factors.second_order_blocks`),
-a sparse Cholesky factorization whose symbolic analysis is done once per (problem, p) (or,
-where one factorization would cost more than a few hundred products with the system --
-dense random and SfM view graphs -- block-Jacobi preconditioned conjugate gradients), and
+a sparse Cholesky factorization whose symbolic analysis is done once per (problem, p) (the
+problem's own, :meth:`Problem.cholesky_analysis`, where the level's blocks are d x d: p = d = 3)
+-- or, where one factorization would cost more than a few hundred products with the system
+(dense random and SfM view graphs), block-Jacobi preconditioned conjugate gradients, and at
+the first level of d = 3 problems conjugate gradients preconditioned by the spectral start's
+factor of the connection Laplacian (:func:`pcg_plan`) --, and
 the Cayley retraction of ``gtsam.SOn``. The SK variant's Karcher-mean prior (Shonan App.
 B.2, :class:`shonan_gtsam.factors.KarcherMeanPrior`) adds beta J_K^T J_K with J_K dense
 (D x nD): a rank-D update solved by Sherman-Morrison-Woodbury next to the sparse factor.
@@ -46,47 +49,84 @@ PCG_COST_PER_ENTRY = 64.0
 #: one factorization, and PCG is tried only if that allows PCG_MIN_ITERATIONS iterations.
 PCG_BUDGET = 0.1
 PCG_MIN_ITERATIONS = 50
+#: A solve with a sparse factor costs about as long as this many flops of the factorization
+#: per stored entry of the factor (two memory-bound triangular sweeps; measured 45-48 on 3D
+#: SLAM-like graphs of 3e4-1e5 nodes).
+SOLVE_COST_PER_ENTRY = 48.0
+#: PCG preconditioned by the Laplacian factor stops at ||r|| <= LAPLACIAN_RTOL ||g||: an
+#: inexact Newton step with forcing term 1e-6, which LM (stopping at a relative decrease of
+#: 1e-6) does not notice: on 3D SLAM-like graphs of 3e4 nodes, the same two LM iterations and
+#: certificate as exact steps, with 4 and 11 PCG iterations instead of 6 and 23 at 1e-10.
+LAPLACIAN_RTOL = 1e-6
+#: Under ``"auto"`` a PCG solve preconditioned by the Laplacian factor that does not converge
+#: may cost at most one factorization (near a solution it converges in 4-12 iterations), and
+#: it is tried only if that allows LAPLACIAN_MIN_ITERATIONS iterations.
+LAPLACIAN_BUDGET = 1.0
+LAPLACIAN_MIN_ITERATIONS = 10
 
 
 def level_solver(problem: Problem, p: int) -> _core.LevelSolver:
-    """The problem's :class:`_core.LevelSolver` at level p, built once while p is unchanged."""
+    """The problem's :class:`_core.LevelSolver` at level p, built once while p is unchanged;
+    where its blocks are d x d (p = d = 3) it shares the problem's Cholesky analysis."""
     solver = _SOLVERS.get(problem)
     if solver is None or solver.p != p:
+        shared = problem.cholesky_analysis() if p * (p - 1) // 2 == problem.d else None
         solver = _core.LevelSolver(problem.edges, problem.rotations, problem.weights,
-                                   problem.n, p)
+                                   problem.n, p, analysis=shared)
         _SOLVERS[problem] = solver
     return solver
 
 
-def pcg_iterations(solver: _core.LevelSolver, linear_solver: str) -> int:
-    """The iteration cap of the level's PCG steps, 0 for the factorization.
+def pcg_plan(solver: _core.LevelSolver, linear_solver: str, laplacian=None) -> tuple[int, object]:
+    """(cap, preconditioner) of the level's PCG steps: cap 0 for the factorization, the
+    preconditioner a Cholesky factor or None (block-Jacobi).
 
-    ``"pcg"``: PCG_MAX_ITERATIONS. ``"auto"``: PCG_BUDGET times the factorization's predicted
-    flops (from the symbolic analysis), in iterations of PCG_COST_PER_ENTRY flops per stored
-    entry, when that is at least PCG_MIN_ITERATIONS: where fill makes the factorization
-    expensive (dense random graphs: 3.2e10 flops and 1.5e5 entries at 3000 nodes of degree
-    10, 43 iterations, 100x faster), not on SLAM-like graphs (2.3e4 flops per entry at 3e4
-    nodes, where PCG needs ~430 iterations and the factorization is faster).
+    ``laplacian``: a factor of L - sigma I (sigma <= 0, the spectral start's), used where it
+    has the size of the level's system (tangent dimension D = d: d = 3 at p = 3). Near a
+    consistent configuration, H = J^T W J of GTSAM's error 0.5 f is 2 L in GTSAM's so(3)
+    basis: the Jacobian of e_ij = Q_j - Q_i R_ij at Q_j = Q_i R_ij is
+    Q_j [w_j - R_ij^T w_i]_x and ||[v]_x||_F^2 = 2 |v|^2 (Shonan eq. 47-48). So the steps are
+    PCG by r -> F^-1 r / 2 to LAPLACIAN_RTOL, 4-12 iterations on 3D SLAM-like graphs where
+    one factorization costs as long as 20-35 solves with F. ``"auto"`` uses it when LAPLACIAN_BUDGET of a
+    factorization allows LAPLACIAN_MIN_ITERATIONS (SOLVE_COST_PER_ENTRY per entry of F plus
+    PCG_COST_PER_ENTRY per entry of the system), ``"pcg"`` always.
+
+    Otherwise ``"pcg"``: PCG_MAX_ITERATIONS, block-Jacobi. ``"auto"``: PCG_BUDGET times the
+    factorization's predicted flops (from the symbolic analysis), in iterations of
+    PCG_COST_PER_ENTRY flops per stored entry, when that is at least PCG_MIN_ITERATIONS:
+    where fill makes the factorization expensive (dense random graphs: 3.2e10 flops and
+    1.5e5 entries at 3000 nodes of degree 10, 43 iterations, 100x faster), not on SLAM-like
+    graphs (2.3e4 flops per entry at 3e4 nodes, where PCG needs ~430 iterations and the
+    factorization is faster).
     """
+    if linear_solver not in ("auto", "pcg"):
+        return 0, None
+    flops, entries = solver.factor_flops, solver.system_nonzeros
+    if laplacian is not None and laplacian.analysis.size == solver.n * solver.tangent_dim:
+        if linear_solver == "pcg":
+            return PCG_MAX_ITERATIONS, laplacian
+        cap = int(LAPLACIAN_BUDGET * flops / (SOLVE_COST_PER_ENTRY * laplacian.nnz_L
+                                              + PCG_COST_PER_ENTRY * entries))
+        if cap >= LAPLACIAN_MIN_ITERATIONS:
+            return min(cap, PCG_MAX_ITERATIONS), laplacian
     if linear_solver == "pcg":
-        return PCG_MAX_ITERATIONS
-    if linear_solver != "auto":
-        return 0
-    cap = int(PCG_BUDGET * solver.factor_flops / (PCG_COST_PER_ENTRY * solver.system_nonzeros))
-    return min(cap, PCG_MAX_ITERATIONS) if cap >= PCG_MIN_ITERATIONS else 0
+        return PCG_MAX_ITERATIONS, None
+    cap = int(PCG_BUDGET * flops / (PCG_COST_PER_ENTRY * entries))
+    return (min(cap, PCG_MAX_ITERATIONS), None) if cap >= PCG_MIN_ITERATIONS else (0, None)
 
 
 class _LevelModel:
     """A level solver as a model of :func:`shonan_gtsam.lm.damped_minimize` (on arrays).
 
     With ``pcg_cap`` > 0 the steps come from :meth:`_core.LevelSolver.solve_pcg` capped at
-    that many iterations; ``fallback`` (``"auto"``) factors instead from the first PCG
-    solve that does not converge."""
+    that many iterations, preconditioned by ``laplacian`` (a factor of L - sigma I, applied
+    as F^-1 / 2: :func:`pcg_plan`) or block-Jacobi; ``fallback`` (``"auto"``) factors
+    instead from the first PCG solve that does not converge."""
 
     def __init__(self, solver: _core.LevelSolver, newton: bool, pcg_cap: int = 0,
-                 fallback: bool = False):
+                 fallback: bool = False, laplacian=None):
         self.solver, self.has_curvature = solver, newton
-        self.pcg_cap, self.fallback = pcg_cap, fallback
+        self.pcg_cap, self.fallback, self.laplacian = pcg_cap, fallback, laplacian
 
     def error(self, Q: np.ndarray) -> float:
         return 0.5 * self.solver.cost(Q)   # GTSAM's error, as the other backend's rules see it
@@ -96,7 +136,8 @@ class _LevelModel:
 
     def solve(self, lam: float):
         if self.pcg_cap:
-            status, delta, _ = self.solver.solve_pcg(lam, PCG_RTOL, self.pcg_cap)
+            rtol = PCG_RTOL if self.laplacian is None else LAPLACIAN_RTOL
+            status, delta, _ = self.solver.solve_pcg(lam, rtol, self.pcg_cap, self.laplacian, 0.5)
             if status != "not converged" or not self.fallback:
                 return delta      # None when indefinite: LM raises lambda
             self.pcg_cap = 0
@@ -108,12 +149,15 @@ class _LevelModel:
 
 
 def optimize(problem: Problem, Q: np.ndarray, settings: LMSettings, *,
-             karcher: float | None = None, newton: bool = True, on_iteration=None):
+             karcher: float | None = None, newton: bool = True, on_iteration=None,
+             laplacian=None):
     """LM at level p = Q.shape[-1] from Q (n, p, p). Returns (Q*, iterations).
 
     ``karcher``: weight beta of the Karcher-mean prior anchored at Q (the SK variant), or
     None. ``newton``: add the exact second-order blocks once steps gain little (damped
     Newton, as the GTSAM backend). ``on_iteration``: see :func:`damped_minimize`.
+    ``laplacian``: a positive definite factor of L - sigma I (sigma <= 0) that may
+    precondition the steps (:func:`pcg_plan`), or None.
     """
     if settings.linear_solver not in LINEAR_SOLVERS:
         raise ValueError(f"linear_solver must be one of {LINEAR_SOLVERS}, got "
@@ -122,7 +166,8 @@ def optimize(problem: Problem, Q: np.ndarray, settings: LMSettings, *,
     p = Q.shape[-1]
     solver = level_solver(problem, p)
     solver.set_prior(Q, 0.0 if karcher is None else float(karcher))
-    model = _LevelModel(solver, newton, pcg_iterations(solver, settings.linear_solver),
-                        fallback=settings.linear_solver == "auto")
+    cap, preconditioner = pcg_plan(solver, settings.linear_solver, laplacian)
+    model = _LevelModel(solver, newton, cap, fallback=settings.linear_solver == "auto",
+                        laplacian=preconditioner)
     Q, iterations, _ = damped_minimize(model, Q, settings, on_iteration, p)
     return Q, iterations

@@ -109,14 +109,15 @@ class StaircaseOptions:
 
 def optimize_at(problem: Problem, Q: np.ndarray, options: StaircaseOptions,
                 graph: gtsam.NonlinearFactorGraph | None = None,
-                relative_tol: float | None = None):
+                relative_tol: float | None = None, laplacian=None):
     """Line 3: Levenberg-Marquardt on the Shonan factors at level p = Q.shape[-1] from Q
     (n, p, p), by ``options.backend`` (the Karcher prior anchored at Q when
     ``options.karcher`` is set).
 
     ``graph`` (GTSAM backend) defaults to :func:`build_graph` (plus the prior); pass your own
     to add factors (it is then optimized as it is: plain Gauss-Newton LM, errors through
-    GTSAM). Returns (Q*, iterations).
+    GTSAM). ``laplacian``: a factor of L - sigma I that may precondition the native
+    backend's steps (:func:`shonan_gtsam.native.pcg_plan`). Returns (Q*, iterations).
     """
     settings = LMSettings(max_iterations=options.max_iterations,
                           relative_tol=options.lm_relative_tol if relative_tol is None
@@ -127,7 +128,8 @@ def optimize_at(problem: Problem, Q: np.ndarray, options: StaircaseOptions,
                           else options.linear_solver)
     if graph is None and options.backend == "native":
         return native.optimize(problem, Q, settings, karcher=options.karcher,
-                               newton=options.newton, on_iteration=options.on_iteration)
+                               newton=options.newton, on_iteration=options.on_iteration,
+                               laplacian=laplacian)
     return _optimize_gtsam(problem, Q, options, settings, graph)
 
 
@@ -219,10 +221,11 @@ class _Level:
 
 
 def _solve_level(problem: Problem, Q: np.ndarray, options: StaircaseOptions, L, path: str,
-                 relative_tol: float | None = None) -> _Level:
+                 relative_tol: float | None = None, laplacian=None) -> _Level:
     """Lines 3-5 and the rounding of one level, with LM's time and iterations recorded."""
     t0 = time.perf_counter()
-    Q, lm_iterations = optimize_at(problem, Q, options, relative_tol=relative_tol)
+    Q, lm_iterations = optimize_at(problem, Q, options, relative_tol=relative_tol,
+                                   laplacian=laplacian)
     seconds_lm = time.perf_counter() - t0
     d = problem.d
     S = Q[:, :, :d]
@@ -238,13 +241,16 @@ def _solve_level(problem: Problem, Q: np.ndarray, options: StaircaseOptions, L, 
     return _Level(Q, R, cost, certificate, record)
 
 
-def run(problem: Problem, Q0: np.ndarray, options: StaircaseOptions, method: str = "") -> Result:
+def run(problem: Problem, Q0: np.ndarray, options: StaircaseOptions, method: str = "", *,
+        laplacian=None) -> Result:
     """Shonan Algorithm 2 from Q0 (n, p_min, p_min).
 
     Every level is certified; the result keeps the lowest-cost rounded rotations seen and the
     highest proven lower bound (each level's bound is valid for the same optimum f*). On the
     iterative eigensolver path (``options.eigensolver``) the bounds are estimates and the
-    best status is ``ESTIMATED_OPTIMAL``.
+    best status is ``ESTIMATED_OPTIMAL``. ``laplacian``: the spectral start's factor of
+    L - sigma I (:func:`shonan_gtsam.initialization.spectral_start`), offered to the first
+    level's LM (:func:`shonan_gtsam.native.pcg_plan`) and released after it.
     """
     start = time.perf_counter()
     n, d = problem.n, problem.d
@@ -266,18 +272,20 @@ def run(problem: Problem, Q0: np.ndarray, options: StaircaseOptions, method: str
         return best_cost - met <= tolerance(problem, best_cost, options.rtol, options.atol)
 
     while status is None:
-        level = _solve_level(problem, Q, options, L, path)
+        level = _solve_level(problem, Q, options, L, path, laplacian=laplacian)
         certified = absorb(level)
         if not certified:
             # Not certified at LM's coarse tolerance: converge to a critical point (needed
             # both for the certificate and for the escape, Thm 5) and certify again.
             first = level.record
-            level = _solve_level(problem, level.Q, options, L, path, options.refine_relative_tol)
+            level = _solve_level(problem, level.Q, options, L, path, options.refine_relative_tol,
+                                 laplacian=laplacian)
             level.record.lm_iterations += first.lm_iterations
             level.record.seconds_lm += first.seconds_lm
             level.record.seconds_eig += first.seconds_eig
             certified = absorb(level)
         record, certificate, Q = level.record, level.certificate, level.Q
+        laplacian = None
         levels.append(record)
         tol = tolerance(problem, level.cost, options.rtol, options.atol)
         if certified and certificate.proven:
