@@ -421,7 +421,16 @@ class SupernodalCholesky {
   // factor was computed from (cholesky_backward_bound, cpp/margin.hpp).
   ResidualBound backward_bound() const {
     require_factor();
-    return cholesky_backward_bound(matrixL());
+    const CholeskyAnalysis& a = *analysis_;
+    std::vector<int> super_of(static_cast<std::size_t>(a.N));
+    for (int s = 0; s < a.supernodes(); ++s)
+      std::fill(super_of.begin() + a.first[s], super_of.begin() + a.first[s + 1], s);
+    return cholesky_backward_bound(a.N, [&](int k, auto&& g) {   // matrixL()'s entries, in place
+      const auto [f, nc, nr, rows, panel] = supernode(super_of[k]);
+      const int t = k - f;
+      for (int i = t; i < nc; ++i) g(f + i, panel(i, t));
+      for (int r = 0; r < nr; ++r) g(rows[r], panel(nc + r, t));
+    });
   }
 
   const Analysis& analysis() const { return analysis_; }

@@ -260,38 +260,39 @@ inline ResidualBound residual_bound(const Eigen::SparseMatrix<double, Eigen::Col
   return finish(true);
 }
 
-// A-priori bounds for a Cholesky factor L (lower CSC, diagonal first in each column) that was
-// computed in floating point from A, by any order of its inner products (blocked, multifrontal,
-// with or without FMA): P A P^T + E = L L^T with |E| <= gamma_{K+1} |L| |L^T| componentwise
+// A-priori bounds for a Cholesky factor L (n x n lower triangular) that was computed in
+// floating point from A, by any order of its inner products (blocked, multifrontal, with or
+// without FMA): P A P^T + E = L L^T with |E| <= gamma_{K+1} |L| |L^T| componentwise
 // (Higham, Accuracy and Stability of Numerical Algorithms, Thm 10.3, with K the most nonzeros
 // in a row of L, the longest inner product). Hence sum_ab |E_ab| <= gamma_{K+1} sum_k s_k^2
 // with s_k the absolute column sums of L, and ||E||_1 <= gamma_{K+1} max_b sum_k |L_bk| s_k:
 // one pass over L, no residual evaluated. Valid only for the matrix L was computed from.
-inline ResidualBound cholesky_backward_bound(
-    const Eigen::SparseMatrix<double, Eigen::ColMajor, int>& L) {
+// L is read through entries(k, g), which calls g(row, value) for each stored entry of column
+// k (row >= k): the supernodal factor's panels in place (cpp/cholesky.hpp), or a CSC matrix
+// (the overload below).
+template <class Entries>
+ResidualBound cholesky_backward_bound(int n, Entries&& entries) {
   using detail::inflate;
   using detail::kUnit;
   constexpr double kInf = std::numeric_limits<double>::infinity();
-  const int n = static_cast<int>(L.cols());
-  detail::require(L.isCompressed() && L.rows() == n, "cholesky_backward_bound: L must be square");
-  const int* Lp = L.outerIndexPtr();
-  const int* Li = L.innerIndexPtr();
-  const double* Lx = L.valuePtr();
   std::vector<int> row_count(static_cast<std::size_t>(n), 0);
-  std::vector<double> s(static_cast<std::size_t>(n), 0.0), weighted(static_cast<std::size_t>(n), 0.0);
+  std::vector<double> weighted(static_cast<std::size_t>(n), 0.0);
   int max_column = 1;
   double squares = 0.0;
   for (int k = 0; k < n; ++k) {
     double sum = 0.0;
-    for (int q = Lp[k]; q < Lp[k + 1]; ++q) {
-      detail::require(Li[q] >= k && Li[q] < n, "cholesky_backward_bound: L must be lower triangular");
-      sum += std::abs(Lx[q]);
-      ++row_count[static_cast<std::size_t>(Li[q])];
-    }
-    s[static_cast<std::size_t>(k)] = sum;
+    int count = 0;
+    entries(k, [&](int row, double value) {
+      detail::require(row >= k && row < n, "cholesky_backward_bound: L must be lower triangular");
+      sum += std::abs(value);
+      ++row_count[static_cast<std::size_t>(row)];
+      ++count;
+    });
     squares += sum * sum;
-    max_column = std::max(max_column, Lp[k + 1] - Lp[k]);
-    for (int q = Lp[k]; q < Lp[k + 1]; ++q) weighted[static_cast<std::size_t>(Li[q])] += std::abs(Lx[q]) * sum;
+    max_column = std::max(max_column, count);
+    entries(k, [&](int row, double value) {
+      weighted[static_cast<std::size_t>(row)] += std::abs(value) * sum;
+    });
   }
   const int K = std::max(1, *std::max_element(row_count.begin(), row_count.end()));
   const double k1 = K + 1.0;
@@ -304,6 +305,18 @@ inline ResidualBound cholesky_backward_bound(
                       inflate(gamma * inflate(norm, 2.0 * max_column + K + 2), 2)};
   if (!std::isfinite(bound.abs_sum) || !std::isfinite(bound.norm1)) bound.abs_sum = bound.norm1 = kInf;
   return bound;
+}
+
+inline ResidualBound cholesky_backward_bound(
+    const Eigen::SparseMatrix<double, Eigen::ColMajor, int>& L) {
+  const int n = static_cast<int>(L.cols());
+  detail::require(L.isCompressed() && L.rows() == n, "cholesky_backward_bound: L must be square");
+  const int* Lp = L.outerIndexPtr();
+  const int* Li = L.innerIndexPtr();
+  const double* Lx = L.valuePtr();
+  return cholesky_backward_bound(n, [&](int k, auto&& g) {
+    for (int q = Lp[k]; q < Lp[k + 1]; ++q) g(Li[q], Lx[q]);
+  });
 }
 
 // sum_i x_i y_i z_i in twice the working precision, with a rigorous bound on its error:

@@ -140,10 +140,11 @@ def test_auto_linear_solver_iterates_on_dense_graphs_only():
 
     dense, _ = synthetic.random_graph(1500, 7500, 0.05, seed=1)
     slam, _ = synthetic.slam_graph(30000, 3)
-    assert native.pcg_iterations(solver(dense), "auto") >= native.PCG_MIN_ITERATIONS
-    assert native.pcg_iterations(solver(slam), "auto") == 0
-    assert native.pcg_iterations(solver(dense), "cholesky") == 0
-    assert native.pcg_iterations(solver(slam), "pcg") == native.PCG_MAX_ITERATIONS
+    cap, preconditioner = native.pcg_plan(solver(dense), "auto")
+    assert cap >= native.PCG_MIN_ITERATIONS and preconditioner is None
+    assert native.pcg_plan(solver(slam), "auto") == (0, None)
+    assert native.pcg_plan(solver(dense), "cholesky") == (0, None)
+    assert native.pcg_plan(solver(slam), "pcg") == (native.PCG_MAX_ITERATIONS, None)
     reference = sg.solve(dense, linear_solver="cholesky")
     assert reference.certified
     for linear_solver in ("auto", "pcg"):
@@ -308,3 +309,102 @@ def test_level_solver_is_built_once_per_problem_and_level():
     assert native.level_solver(problem, 4) is at_4
     at_5 = native.level_solver(problem, 5)
     assert at_5.p == 5 and native.level_solver(problem, 5) is at_5
+
+
+def laplacian_factor(problem):
+    """The spectral start's factor of L - sigma I (sigma = -1e-6 mean(diag L))."""
+    from shonan_gtsam.certificate import proven_shift
+
+    L = problem.laplacian()
+    return proven_shift(L, -1e-6 * L.diagonal().mean(), problem.cholesky_analysis())[1]
+
+
+def test_gauss_newton_system_is_twice_the_laplacian_at_a_consistent_point():
+    """At p = d = 3 and Q_j = Q_i R_ij on every edge (noiseless, at the truth), H = J^T W J
+    of GTSAM's error 0.5 f is exactly 2 L in GTSAM's so(3) basis (what makes L's factor the
+    preconditioner of native.pcg_plan), and the gradient vanishes."""
+    from shonan_gtsam import synthetic
+
+    problem, truth = synthetic.slam_graph(300, 3, 0.0, seed=3)
+    solver = _core.LevelSolver(problem.edges, problem.rotations, problem.weights, problem.n, 3)
+    solver.linearize(np.ascontiguousarray(truth), False)
+    L = problem.laplacian().toarray()
+    assert np.abs(symmetric(solver.hessian()) - 2 * L).max() <= 1e-12 * np.abs(L).max()
+    assert np.abs(solver.gradient()).max() <= 1e-12
+
+
+def test_pcg_preconditioned_by_the_laplacian_equals_the_factorization():
+    from shonan_gtsam import synthetic
+    from shonan_gtsam.initialization import spectral_init
+
+    problem, _ = synthetic.slam_graph(2000, 3, 0.05, seed=4)
+    Q = np.ascontiguousarray(spectral_init(problem))
+    solver = native.level_solver(problem, 3)
+    solver.linearize(Q, True)
+    exact = solver.solve(1e-5)
+    status, delta, iterations = solver.solve_pcg(1e-5, 1e-12, 100, laplacian_factor(problem), 0.5)
+    assert status == "converged" and iterations <= 30
+    assert np.abs(delta - exact).max() <= 1e-9 * np.abs(exact).max()
+    # the same system with block-Jacobi needs several times more iterations
+    assert solver.solve_pcg(1e-5, 1e-12, 2000)[2] > 3 * iterations
+
+
+def test_pcg_rejects_a_preconditioner_of_another_size_or_scale():
+    from shonan_gtsam import synthetic
+
+    problem, _ = synthetic.slam_graph(200, 3, 0.05, seed=5)
+    other, _ = synthetic.slam_graph(201, 3, 0.05, seed=5)
+    solver = native.level_solver(problem, 3)
+    solver.linearize(np.ascontiguousarray(so.random_rotations(200, 3, np.random.default_rng(0))),
+                     False)
+    with pytest.raises(ValueError, match="size"):
+        solver.solve_pcg(1.0, 1e-8, 10, laplacian_factor(other), 0.5)
+    for scale in (0.0, -1.0, float("nan")):
+        with pytest.raises(ValueError, match="scale"):
+            solver.solve_pcg(1.0, 1e-8, 10, laplacian_factor(problem), scale)
+
+
+def test_level_solver_shares_the_problems_analysis_where_blocks_are_d_by_d():
+    """p = d = 3: the problem's Cholesky analysis (no second ordering), the same steps as a
+    solver with its own; an analysis of another size or block is refused."""
+    from shonan_gtsam import synthetic
+
+    problem, _ = synthetic.slam_graph(500, 3, 0.05, seed=6)
+    Q = np.ascontiguousarray(so.random_rotations(500, 3, np.random.default_rng(1)))
+    shared = _core.LevelSolver(problem.edges, problem.rotations, problem.weights, 500, 3,
+                               analysis=problem.cholesky_analysis())
+    own = _core.LevelSolver(problem.edges, problem.rotations, problem.weights, 500, 3)
+    for solver in (shared, own):
+        solver.linearize(Q, False)
+    assert np.abs(shared.solve(1.0) - own.solve(1.0)).max() <= 1e-10
+    assert shared.factor_flops == problem.cholesky_analysis().flops
+    with pytest.raises(ValueError, match="shared analysis"):
+        _core.LevelSolver(problem.edges, problem.rotations, problem.weights, 500, 4,
+                          analysis=problem.cholesky_analysis())
+    plane, _ = synthetic.slam_graph(500, 2, 0.05, seed=6)
+    assert native.level_solver(plane, 2).tangent_dim == 1   # D != d: its own analysis
+
+
+def test_the_laplacian_preconditions_only_levels_of_its_size():
+    from shonan_gtsam import synthetic
+
+    problem, _ = synthetic.slam_graph(30000, 3, 0.05, seed=0)
+    factor = laplacian_factor(problem)
+    cap, preconditioner = native.pcg_plan(native.level_solver(problem, 3), "auto", factor)
+    assert cap >= native.LAPLACIAN_MIN_ITERATIONS and preconditioner is factor
+    four = _core.LevelSolver(problem.edges, problem.rotations, problem.weights, problem.n, 4)
+    assert native.pcg_plan(four, "auto", factor) == native.pcg_plan(four, "auto")  # D = 6
+    assert native.pcg_plan(four, "pcg", factor) == (native.PCG_MAX_ITERATIONS, None)
+    assert native.pcg_plan(native.level_solver(problem, 3), "cholesky", factor) == (0, None)
+
+
+def test_first_level_preconditioned_by_the_spectral_factor_certifies_the_same_optimum():
+    """The whole solve with the spectral start's factor handed to LM (forced by "pcg") and
+    with factorizations only: the same certified optimum."""
+    from shonan_gtsam import synthetic
+
+    problem, _ = synthetic.slam_graph(3000, 3, 0.05, seed=7)
+    reference = sg.solve(problem, linear_solver="cholesky")
+    result = sg.solve(problem, linear_solver="pcg")
+    assert reference.certified and result.certified
+    assert result.cost == pytest.approx(reference.cost, rel=1e-9)

@@ -224,3 +224,24 @@ def test_nearly_noiseless_graph_certified_at_the_honest_floor():
     result = solve(problem, seed=0)
     assert result.certified
     assert result.tolerance <= 1e-14 * problem.weights.sum()
+
+
+def test_backward_bound_reads_every_entry_of_the_supernodal_panels():
+    """Cholesky.backward_bound reads L in the panels: it equals gamma_{K+1} sum_k s_k^2 and
+    gamma_{K+1} max_b sum_k |L_bk| s_k of the assembled L (matrix_L) up to its own
+    inflation of the float sums, on a METIS-ordered graph with thousands of supernodes."""
+    from shonan_gtsam import synthetic
+
+    problem, _ = synthetic.slam_graph(4000, 3, 0.05, seed=8)
+    A = (problem.laplacian() + 1e-3 * sp.identity(3 * problem.n)).tocsc()
+    factor = _core.Cholesky(A, ordering="metis")
+    assert factor.positive_definite and factor.supernodes > 1000
+    L = abs(factor.matrix_L().tocsc())
+    s = np.asarray(L.sum(axis=0)).ravel()
+    K = int(np.bincount(L.indices).max())
+    u = 2.0 ** -53
+    gamma = (K + 1) * u / (1 - (K + 1) * u)
+    total, norm1 = factor.backward_bound()
+    assert gamma * (s @ s) <= total <= gamma * (s @ s) * (1 + 1e-9)
+    weighted = L @ s
+    assert gamma * weighted.max() <= norm1 <= gamma * weighted.max() * (1 + 1e-9)

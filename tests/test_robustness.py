@@ -28,9 +28,13 @@ def test_weights_over_16_decades_solve(method):
 
 
 def test_eigensolver_failure_above_the_dense_limit_says_why(monkeypatch):
+    """At the default 1e-10 the Lanczos of these weights fails (the spectral start's looser
+    START_TOL converges, and the start is still returned)."""
     monkeypatch.setattr(certificate, "DENSE_EIGEN_LIMIT", 10)
+    problem = _wide_weights()
     with pytest.raises(FloatingPointError, match="weights spanning many decades"):
-        initialization.spectral_init(_wide_weights())
+        initialization.lowest_eigenpairs(problem.laplacian(), 3)
+    assert np.isfinite(problem.cost(initialization.spectral_init(problem)))
 
 
 @pytest.mark.parametrize("weight", [1e308, 5e-324, -1.0, 0.0, np.nan])

@@ -2,6 +2,7 @@
 import gtsam
 import numpy as np
 import pytest
+import scipy.linalg
 
 import shonan_gtsam as sg
 from shonan_gtsam import Status
@@ -44,12 +45,13 @@ def test_2d_noisy_toy_graph_certified():
 
 
 @pytest.mark.parametrize("seed", range(3))
-def test_2d_spectral_init_is_the_rounded_lowest_eigenspace(seed):
+def test_2d_spectral_init_is_the_rounded_lowest_eigenspace(seed, monkeypatch):
     """d = 2: the spectral start built from one eigenvector v and J v equals the rounding of
     the two lowest eigenvectors of the dense Laplacian (a double eigenvalue), up to one
-    global rotation."""
+    global rotation (eigenvectors converged to 1e-10 here, not to the start's START_TOL)."""
     from shonan_gtsam import initialization, rounding
 
+    monkeypatch.setattr(initialization, "START_TOL", 1e-10)
     problem, _ = random_problem(n=30, extra=40, d=2, noise=0.2, seed=seed)
     values, vectors = np.linalg.eigh(problem.laplacian().toarray())
     assert values[1] - values[0] <= 1e-12 * values[-1]          # the pair is exact
@@ -57,6 +59,25 @@ def test_2d_spectral_init_is_the_rounded_lowest_eigenspace(seed):
     ours = initialization.spectral_init(problem)
     relative = np.swapaxes(dense, 1, 2) @ ours                     # constant if equal up to G
     assert np.abs(relative - relative[0]).max() <= 1e-8
+
+
+@pytest.mark.parametrize("d", [2, 3])
+def test_spectral_start_tolerance_costs_little(d):
+    """The start's eigenvectors to START_TOL: its rounded cost within 1e-6 relative of the
+    rounding of the exact (dense) lowest eigenvectors, on a 700-node SLAM-like graph."""
+    from shonan_gtsam import initialization, rounding, synthetic
+
+    problem, _ = synthetic.slam_graph(700, d, 0.05, seed=d)
+    k = 1 if d == 2 else d
+    _, vectors = scipy.linalg.eigh(problem.laplacian().toarray(), subset_by_index=[0, k - 1])
+    if d == 2:
+        v = vectors[:, 0].reshape(-1, 2)
+        Y = np.stack([v, v[:, ::-1] * [-1.0, 1.0]], axis=2)
+    else:
+        Y = vectors[:, :k].reshape(-1, d, d)
+    exact = problem.cost(rounding.round_solution(np.swapaxes(Y, 1, 2)))
+    ours = problem.cost(initialization.spectral_init(problem))
+    assert abs(ours - exact) <= 1e-6 * exact
 
 
 @pytest.mark.parametrize("d", [2, 3])
