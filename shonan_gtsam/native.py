@@ -6,12 +6,12 @@ Jacobians of eq. 47-48 in GTSAM's so(p) basis, the damped normal equations
 (J^T W J + B + lambda I) delta = -J^T W e of GTSAM's error 0.5 f on the node graph's block
 pattern (B: the exact second-order blocks of :func:`shonan_gtsam.factors.second_order_blocks`),
 a sparse Cholesky factorization whose symbolic analysis is done once per (problem, p) (the
-problem's own, :meth:`Problem.cholesky_analysis`, where the level's blocks are d x d: p = d = 3)
--- or, where one factorization would cost more than a few hundred products with the system
-(dense random and SfM view graphs), block-Jacobi preconditioned conjugate gradients, and at
-the first level of d = 3 problems conjugate gradients preconditioned by the spectral start's
-factor of the connection Laplacian (:func:`pcg_plan`) --, and
-the Cayley retraction of ``gtsam.SOn``. The SK variant's Karcher-mean prior (Shonan App.
+problem's own, :meth:`Problem.cholesky_analysis`, where the level's blocks are d x d:
+p = d = 3), and the Cayley retraction of ``gtsam.SOn``. Where a factorization is costly the
+steps are preconditioned conjugate gradients instead (:func:`pcg_plan`): block-Jacobi where
+one factorization would cost more than a few hundred products with the system (dense
+random and SfM view graphs), the spectral start's factor of the connection Laplacian at the
+first level of d = 3 problems. The SK variant's Karcher-mean prior (Shonan App.
 B.2, :class:`shonan_gtsam.factors.KarcherMeanPrior`) adds beta J_K^T J_K with J_K dense
 (D x nD): a rank-D update solved by Sherman-Morrison-Woodbury next to the sparse factor.
 The loop, its damping and stopping rules are :func:`shonan_gtsam.lm.damped_minimize`, the
@@ -87,9 +87,9 @@ def pcg_plan(solver: _core.LevelSolver, linear_solver: str, laplacian=None) -> t
     basis: the Jacobian of e_ij = Q_j - Q_i R_ij at Q_j = Q_i R_ij is
     Q_j [w_j - R_ij^T w_i]_x and ||[v]_x||_F^2 = 2 |v|^2 (Shonan eq. 47-48). So the steps are
     PCG by r -> F^-1 r / 2 to LAPLACIAN_RTOL, 4-12 iterations on 3D SLAM-like graphs where
-    one factorization costs as long as 20-35 solves with F. ``"auto"`` uses it when LAPLACIAN_BUDGET of a
-    factorization allows LAPLACIAN_MIN_ITERATIONS (SOLVE_COST_PER_ENTRY per entry of F plus
-    PCG_COST_PER_ENTRY per entry of the system), ``"pcg"`` always.
+    one factorization costs as long as 20-35 solves with F. ``"auto"`` uses it when
+    LAPLACIAN_BUDGET of a factorization allows LAPLACIAN_MIN_ITERATIONS (SOLVE_COST_PER_ENTRY
+    per entry of F plus PCG_COST_PER_ENTRY per entry of the system), ``"pcg"`` always.
 
     Otherwise ``"pcg"``: PCG_MAX_ITERATIONS, block-Jacobi. ``"auto"``: PCG_BUDGET times the
     factorization's predicted flops (from the symbolic analysis), in iterations of
