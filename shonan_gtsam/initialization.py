@@ -90,7 +90,8 @@ def lowest_eigenpairs(A, k: int, *, seed: int = 0, analysis=None, iterative: boo
     factorization: Jacobi-preconditioned LOBPCG to a residual of 1e-4 mean(diag A)
     (:func:`shonan_gtsam.iterative.lowest_eigenpairs`; enough for a start: on a 3000-node
     SLAM graph its rounded cost is 6e-5 above the exact vectors', 7x faster than to 1e-8).
-    ``tol``: the shift-invert Lanczos tolerance (:func:`shonan_gtsam.certificate.shift_invert_eigs`).
+    ``tol``: the shift-invert Lanczos tolerance
+    (:func:`shonan_gtsam.certificate.shift_invert_eigs`).
     """
     if iterative:
         scale = float(A.diagonal().mean()) or 1.0
