@@ -62,6 +62,10 @@ void bind_cholesky(nb::module_& m) {
                    "Predicted peak bytes of one factorization: the panels, the update matrices "
                    "alive at once (postorder) and the permuted copy of A.");
 
+  m.def("threads", &thread_count,
+        "Threads the Cholesky's large fronts use: SHONAN_GTSAM_THREADS if set (an integer >= 1, "
+        "else ValueError), otherwise the CPUs this process may run on.");
+
   m.def("cholesky_analysis", [](const SparseMatrix& A, int block, const std::string& ordering) {
           const CholeskyOrdering o = parse_ordering(ordering);
           nb::gil_scoped_release release;

@@ -9,6 +9,11 @@
 // and METIS predicts the smaller nnz(L); when
 // the predicted sparse work exceeds dense work, the whole matrix is one dense front.
 //
+// Fronts whose work exceeds kParallelWork are factored by tiles on all the threads of
+// thread_count() (cpp/parallel.hpp; SHONAN_GTSAM_THREADS), on a grid of fixed tile size: the
+// factor is bitwise the same for any thread count. Smaller fronts take Eigen's kernels on the
+// calling thread.
+//
 // A factorization that completes with all pivots positive and finite proves that A + E is
 // positive definite for the backward error E bounded by error_bound() (backward_error.hpp);
 // otherwise info() is Eigen::NumericalIssue ("not proven positive definite"). Invalid input
@@ -25,6 +30,7 @@
 #include <metis.h>
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <memory>
 #include <stdexcept>
@@ -34,6 +40,7 @@
 #include "aligned.hpp"
 #include "backward_error.hpp"
 #include "margin.hpp"
+#include "parallel.hpp"
 
 namespace shonan {
 
@@ -203,6 +210,83 @@ inline int detect_block(const SpMat& A) {
   return 1;
 }
 
+// Dense kernels of a large front on a fixed grid of kTile x kTile tiles: each tile of the
+// output is written by one task, with the same Eigen calls on the same operands whatever the
+// number of threads, and tasks of one step write disjoint tiles, so the result is bitwise
+// independent of the thread count (and of the schedule).
+//
+// The tiled factorization is Cholesky in another order of the same operations: every entry
+// l_ij is still a_ij minus the sum of the products l_ik l_jk (k < j), accumulated in some
+// order, then divided by l_jj (or square-rooted, i = j). Demmel's componentwise bound
+// |E| <= gamma_{k+1} |L| |L|^T holds for any order of evaluation of these inner products,
+// blocked variants included (Higham, Accuracy and Stability of Numerical Algorithms, 2nd ed.,
+// Thm 10.3: its proof bounds each entry by Lemma 8.4, which holds for any order), so
+// backward_error.hpp's and margin.hpp's bounds cover this path as they cover Eigen's
+// (itself blocked) LLT.
+constexpr int kTile = 256;
+// Multiply-adds of a front (nc^3 / 3 + nc^2 nr + nc nr^2, as CholeskyAnalysis::flops counts
+// them) above which it is factored by tiles on several threads (about a millisecond of work:
+// thread starts cost microseconds).
+constexpr double kParallelWork = 2e7;
+
+inline double front_work(double nc, double nr) { return nc * (nc * nc / 3 + nc * nr + nr * nr); }
+
+// S -= P P.topRows(S.cols())^T on the lower trapezoid of S (S.rows() >= S.cols(), P with
+// S.rows() rows): per column tile of width kTile, its diagonal tile by a symmetric rank
+// update (lower part) and the kTile-row tiles below it by products.
+inline void lower_update(Eigen::Ref<Eigen::MatrixXd> S, const Eigen::Ref<const Eigen::MatrixXd>& P,
+                         int threads) {
+  const int m = static_cast<int>(S.rows()), n = static_cast<int>(S.cols());
+  std::vector<std::array<int, 3>> tiles;  // first row, first column, width
+  for (int k = 0; k < n; k += kTile) {
+    const int kb = std::min(kTile, n - k);
+    for (int i = k; i < m; i += i == k ? kb : kTile) tiles.push_back({i, k, kb});
+  }
+  parallel_for(static_cast<int>(tiles.size()), threads, [&](int t) {
+    const auto [i, k, kb] = tiles[static_cast<std::size_t>(t)];
+    const auto Pk = P.middleRows(k, kb);
+    if (i == k) {
+      S.block(k, k, kb, kb).selfadjointView<Eigen::Lower>().rankUpdate(Pk, -1.0);
+    } else {
+      const int ib = std::min(kTile, m - i);
+      S.block(i, k, ib, kb).noalias() -= P.middleRows(i, ib) * Pk.transpose();
+    }
+  });
+}
+
+// X <- X L^-T (L lower triangular) by kTile-row tiles of X.
+inline void solve_right_transposed(const Eigen::Ref<const Eigen::MatrixXd>& L,
+                                   Eigen::Ref<Eigen::MatrixXd> X, int threads) {
+  const int m = static_cast<int>(X.rows());
+  parallel_for((m + kTile - 1) / kTile, threads, [&](int t) {
+    const int i = t * kTile;
+    L.triangularView<Eigen::Lower>().solveInPlace(X.middleRows(i, std::min(kTile, m - i)).transpose());
+  });
+}
+
+// Right-looking tiled Cholesky of the front: panel = [A11; A21] ((nc + nr) x nc) becomes
+// [L11; L21] with L11 L11^T = A11, L21 = A21 L11^-T, and U -= L21 L21^T (lower part). Per
+// column tile: its diagonal tile by Eigen's LLT on the calling thread (false, the panel left
+// partly factored, at a non-positive or non-finite pivot), the rows below it by triangular
+// solves, the trailing columns of the panel by lower_update; then U by lower_update.
+inline bool factor_front(Eigen::Ref<Eigen::MatrixXd> panel, int nc, Eigen::MatrixXd& U, int threads) {
+  const int m = static_cast<int>(panel.rows());
+  for (int j = 0; j < nc; j += kTile) {
+    const int jb = std::min(kTile, nc - j), below = j + jb;
+    Eigen::Ref<Eigen::MatrixXd> D = panel.block(j, j, jb, jb);
+    Eigen::LLT<Eigen::Ref<Eigen::MatrixXd>> llt(D);
+    if (llt.info() != Eigen::Success || !(D.diagonal().array() > 0.0).all() || !D.diagonal().allFinite())
+      return false;
+    if (below == m) break;
+    solve_right_transposed(D, panel.block(below, j, m - below, jb), threads);
+    if (below < nc)
+      lower_update(panel.block(below, below, m - below, nc - below), panel.block(below, j, m - below, jb),
+                   threads);
+  }
+  if (m > nc) lower_update(U, panel.bottomRows(m - nc), threads);
+  return true;
+}
+
 }  // namespace cholesky_detail
 
 // The symbolic part of a factorization: ordering, supernodes, their row structures and the
@@ -312,6 +396,7 @@ class SupernodalCholesky {
     values_.assign(a.panel_ptr.back(), 0.0);
     std::vector<int> pos(static_cast<std::size_t>(N)), mark(static_cast<std::size_t>(N), -1);
     std::vector<Eigen::MatrixXd> update(a.first.size() - 1);
+    int threads = 0;  // thread_count(), read at the first large front
     for (std::size_t s = 0; s + 1 < a.first.size(); ++s) {
       const int f = a.first[s], nc = a.first[s + 1] - f, nr = a.row_ptr[s + 1] - a.row_ptr[s];
       const int* rows = a.rows.data() + a.row_ptr[s];
@@ -329,15 +414,20 @@ class SupernodalCholesky {
         extend_add(update[a.children[c]], a.children[c], pos, nc, panel, U);
         update[a.children[c]] = Eigen::MatrixXd();
       }
-      Eigen::Ref<Eigen::MatrixXd> L11 = panel.topRows(nc);
-      Eigen::LLT<Eigen::Ref<Eigen::MatrixXd>> llt(L11);
-      if (llt.info() != Eigen::Success || !(L11.diagonal().array() > 0.0).all() ||
-          !L11.diagonal().allFinite())
-        return fail();
-      if (nr) {
-        auto L21 = panel.bottomRows(nr);
-        L11.triangularView<Eigen::Lower>().solveInPlace(L21.transpose());
-        U.selfadjointView<Eigen::Lower>().rankUpdate(L21, -1.0);
+      if (cholesky_detail::front_work(nc, nr) > cholesky_detail::kParallelWork) {
+        if (!threads) threads = thread_count();
+        if (!cholesky_detail::factor_front(panel, nc, U, threads)) return fail();
+      } else {
+        Eigen::Ref<Eigen::MatrixXd> L11 = panel.topRows(nc);
+        Eigen::LLT<Eigen::Ref<Eigen::MatrixXd>> llt(L11);
+        if (llt.info() != Eigen::Success || !(L11.diagonal().array() > 0.0).all() ||
+            !L11.diagonal().allFinite())
+          return fail();
+        if (nr) {
+          auto L21 = panel.bottomRows(nr);
+          L11.triangularView<Eigen::Lower>().solveInPlace(L21.transpose());
+          U.selfadjointView<Eigen::Lower>().rankUpdate(L21, -1.0);
+        }
       }
       if (!panel.allFinite()) return fail();
       update[s] = std::move(U);
