@@ -264,6 +264,16 @@ inline void solve_right_transposed(const Eigen::Ref<const Eigen::MatrixXd>& L,
   });
 }
 
+// An n x n matrix whose lower triangle (diagonal included) is zero, zeroed by column tiles;
+// the strict upper triangle is left uninitialized.
+inline Eigen::MatrixXd lower_zeros(int n, int threads) {
+  Eigen::MatrixXd U(n, n);
+  parallel_for((n + kTile - 1) / kTile, threads, [&](int t) {
+    for (int i = t * kTile; i < std::min(n, (t + 1) * kTile); ++i) U.col(i).tail(n - i).setZero();
+  });
+  return U;
+}
+
 // Right-looking tiled Cholesky of the front: panel = [A11; A21] ((nc + nr) x nc) becomes
 // [L11; L21] with L11 L11^T = A11, L21 = A21 L11^-T, and U -= L21 L21^T (lower part). Per
 // column tile: its diagonal tile by Eigen's LLT on the calling thread (false, the panel left
@@ -401,7 +411,11 @@ class SupernodalCholesky {
       const int f = a.first[s], nc = a.first[s + 1] - f, nr = a.row_ptr[s + 1] - a.row_ptr[s];
       const int* rows = a.rows.data() + a.row_ptr[s];
       Eigen::Map<Eigen::MatrixXd> panel(values_.data() + a.panel_ptr[s], nc + nr, nc);
-      Eigen::MatrixXd U = Eigen::MatrixXd::Zero(nr, nr);
+      // A large front is assembled and factored on `threads` threads, its update matrix
+      // zeroed in its lower triangle only (the only part ever read).
+      const bool large = cholesky_detail::front_work(nc, nr) > cholesky_detail::kParallelWork;
+      if (large && !threads) threads = thread_count();
+      Eigen::MatrixXd U = large ? cholesky_detail::lower_zeros(nr, threads) : Eigen::MatrixXd::Zero(nr, nr);
       for (int t = 0; t < nc; ++t) pos[f + t] = t, mark[f + t] = static_cast<int>(s);
       for (int r = 0; r < nr; ++r) pos[rows[r]] = nc + r, mark[rows[r]] = static_cast<int>(s);
       for (int j = f; j < f + nc; ++j)
@@ -411,11 +425,18 @@ class SupernodalCholesky {
           panel(pos[it.row()], j - f) += it.value();
         }
       for (int c = a.child_ptr[s]; c < a.child_ptr[s + 1]; ++c) {
-        extend_add(update[a.children[c]], a.children[c], pos, nc, panel, U);
-        update[a.children[c]] = Eigen::MatrixXd();
+        const int child = a.children[c], m = a.row_ptr[child + 1] - a.row_ptr[child];
+        if (large) {  // children in order, each by chunks of its columns: the same sums
+          constexpr int kChunk = 64;
+          parallel_for((m + kChunk - 1) / kChunk, threads, [&](int t) {
+            extend_add(update[child], child, pos, nc, panel, U, t * kChunk, std::min(m, (t + 1) * kChunk));
+          });
+        } else {
+          extend_add(update[child], child, pos, nc, panel, U, 0, m);
+        }
+        update[child] = Eigen::MatrixXd();
       }
-      if (cholesky_detail::front_work(nc, nr) > cholesky_detail::kParallelWork) {
-        if (!threads) threads = thread_count();
+      if (large) {
         if (!cholesky_detail::factor_front(panel, nc, U, threads)) return fail();
       } else {
         Eigen::Ref<Eigen::MatrixXd> L11 = panel.topRows(nc);
@@ -561,14 +582,15 @@ class SupernodalCholesky {
       throw std::runtime_error("Cholesky: no successful factorization");
   }
 
-  // Adds a child's update matrix (lower triangle, rows = the child's structure) into the
-  // parent's front: columns of the supernode into its panel, the rest into U.
+  // Adds columns [begin, end) of a child's update matrix (lower triangle, rows = the child's
+  // structure) into the parent's front: columns of the supernode into its panel, the rest
+  // into U. Distinct child columns go to distinct front columns.
   void extend_add(const Eigen::MatrixXd& Uc, int c, const std::vector<int>& pos, int nc,
-                  Eigen::Map<Eigen::MatrixXd>& panel, Eigen::MatrixXd& U) const {
+                  Eigen::Map<Eigen::MatrixXd>& panel, Eigen::MatrixXd& U, int begin, int end) const {
     const CholeskyAnalysis& a = *analysis_;
     const int* rows = a.rows.data() + a.row_ptr[c];
     const int m = a.row_ptr[c + 1] - a.row_ptr[c];
-    for (int i = 0; i < m; ++i) {
+    for (int i = begin; i < end; ++i) {
       const int pa = pos[rows[i]];
       if (pa < nc)
         for (int r = i; r < m; ++r) panel(pos[rows[r]], pa) += Uc(r, i);

@@ -5,7 +5,9 @@ multifrontal Cholesky of ``cpp/cholesky.hpp``: a fill-reducing ordering (AMD, an
 dissection too when AMD's factor would cost over 2e8 flops, whichever predicts the smaller
 nnz(L)) is computed once on the graph of the
 matrix's b x b blocks (b detected, or given), and when the predicted sparse work exceeds
-dense work the matrix is factored as one dense front.
+dense work the matrix is factored as one dense front. Fronts above 2e7 multiply-adds are
+factored by fixed 256 x 256 tiles on ``_core.threads()`` threads (``SHONAN_GTSAM_THREADS``,
+docs/performance.md): the factor is bitwise the same for any thread count.
 
 A factorization P A P^T = L L^T that completes with all pivots positive proves that A + E is
 positive definite for the backward error E, ||E||_2 <= ``factor.error_bound`` (Demmel's
