@@ -6,8 +6,31 @@
 // alignment a function of its offset alone, so results are reproducible.
 #pragma once
 #include <Eigen/Core>
+#include <utility>
 #include <vector>
 
 namespace shonan {
 using AlignedDoubles = std::vector<double, Eigen::aligned_allocator<double>>;
+
+// Eigen's aligned allocator whose value-initialization (resize(n), vector(n)) leaves the
+// elements uninitialized: for buffers that are written before they are read.
+template <typename T>
+struct UninitializedAllocator : Eigen::aligned_allocator<T> {
+  template <typename U>
+  struct rebind {
+    using other = UninitializedAllocator<U>;
+  };
+  UninitializedAllocator() = default;
+  template <typename U>
+  UninitializedAllocator(const UninitializedAllocator<U>&) noexcept {}
+  template <typename U>
+  void construct(U* p) noexcept {
+    ::new (static_cast<void*>(p)) U;
+  }
+  template <typename U, typename... Args>
+  void construct(U* p, Args&&... args) {
+    ::new (static_cast<void*>(p)) U(std::forward<Args>(args)...);
+  }
+};
+using UninitializedAlignedDoubles = std::vector<double, UninitializedAllocator<double>>;
 }  // namespace shonan

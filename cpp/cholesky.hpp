@@ -403,7 +403,7 @@ class SupernodalCholesky {
     const int N = a.N;
     MatrixType Ap(N, N);  // lower triangle of P A P^T
     Ap.selfadjointView<Eigen::Lower>() = A.selfadjointView<Eigen::Lower>().twistedBy(a.P);
-    values_.assign(a.panel_ptr.back(), 0.0);
+    values_.resize(a.panel_ptr.back());  // each panel is zeroed before its assembly
     std::vector<int> pos(static_cast<std::size_t>(N)), mark(static_cast<std::size_t>(N), -1);
     std::vector<Eigen::MatrixXd> update(a.first.size() - 1);
     int threads = 0;  // thread_count(), read at the first large front
@@ -416,6 +416,13 @@ class SupernodalCholesky {
       const bool large = cholesky_detail::front_work(nc, nr) > cholesky_detail::kParallelWork;
       if (large && !threads) threads = thread_count();
       Eigen::MatrixXd U = large ? cholesky_detail::lower_zeros(nr, threads) : Eigen::MatrixXd::Zero(nr, nr);
+      if (large)
+        parallel_for((nc + cholesky_detail::kTile - 1) / cholesky_detail::kTile, threads, [&](int t) {
+          const int k = t * cholesky_detail::kTile;
+          panel.middleCols(k, std::min(cholesky_detail::kTile, nc - k)).setZero();
+        });
+      else
+        panel.setZero();
       for (int t = 0; t < nc; ++t) pos[f + t] = t, mark[f + t] = static_cast<int>(s);
       for (int r = 0; r < nr; ++r) pos[rows[r]] = nc + r, mark[rows[r]] = static_cast<int>(s);
       for (int j = f; j < f + nc; ++j)
@@ -554,7 +561,7 @@ class SupernodalCholesky {
   int requested_block_ = 0;
   CholeskyOrdering requested_ordering_ = CholeskyOrdering::Auto;
   Analysis analysis_;
-  AlignedDoubles values_;
+  UninitializedAlignedDoubles values_;
   bool factored_ = false;
   Eigen::ComputationInfo info_ = Eigen::InvalidInput;
   mutable double error_bound_ = -1.0;
