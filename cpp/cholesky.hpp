@@ -264,16 +264,6 @@ inline void solve_right_transposed(const Eigen::Ref<const Eigen::MatrixXd>& L,
   });
 }
 
-// An n x n matrix whose lower triangle (diagonal included) is zero, zeroed by column tiles;
-// the strict upper triangle is left uninitialized.
-inline Eigen::MatrixXd lower_zeros(int n, int threads) {
-  Eigen::MatrixXd U(n, n);
-  parallel_for((n + kTile - 1) / kTile, threads, [&](int t) {
-    for (int i = t * kTile; i < std::min(n, (t + 1) * kTile); ++i) U.col(i).tail(n - i).setZero();
-  });
-  return U;
-}
-
 // Right-looking tiled Cholesky of the front: panel = [A11; A21] ((nc + nr) x nc) becomes
 // [L11; L21] with L11 L11^T = A11, L21 = A21 L11^-T, and U -= L21 L21^T (lower part). Per
 // column tile: its diagonal tile by Eigen's LLT on the calling thread (false, the panel left
@@ -411,38 +401,23 @@ class SupernodalCholesky {
       const int f = a.first[s], nc = a.first[s + 1] - f, nr = a.row_ptr[s + 1] - a.row_ptr[s];
       const int* rows = a.rows.data() + a.row_ptr[s];
       Eigen::Map<Eigen::MatrixXd> panel(values_.data() + a.panel_ptr[s], nc + nr, nc);
-      // A large front is assembled and factored on `threads` threads, its update matrix
-      // zeroed in its lower triangle only (the only part ever read).
+      // A large front is assembled (by chunks of its columns) and factored on `threads`
+      // threads. Only U's lower triangle is ever written or read.
       const bool large = cholesky_detail::front_work(nc, nr) > cholesky_detail::kParallelWork;
       if (large && !threads) threads = thread_count();
-      Eigen::MatrixXd U = large ? cholesky_detail::lower_zeros(nr, threads) : Eigen::MatrixXd::Zero(nr, nr);
-      if (large)
-        parallel_for((nc + cholesky_detail::kTile - 1) / cholesky_detail::kTile, threads, [&](int t) {
-          const int k = t * cholesky_detail::kTile;
-          panel.middleCols(k, std::min(cholesky_detail::kTile, nc - k)).setZero();
-        });
-      else
-        panel.setZero();
+      Eigen::MatrixXd U(nr, nr);
       for (int t = 0; t < nc; ++t) pos[f + t] = t, mark[f + t] = static_cast<int>(s);
       for (int r = 0; r < nr; ++r) pos[rows[r]] = nc + r, mark[rows[r]] = static_cast<int>(s);
-      for (int j = f; j < f + nc; ++j)
-        for (MatrixType::InnerIterator it(Ap, j); it; ++it) {
-          if (mark[it.row()] != static_cast<int>(s))
-            throw std::invalid_argument("Cholesky: A has an entry outside the analysed pattern");
-          panel(pos[it.row()], j - f) += it.value();
-        }
-      for (int c = a.child_ptr[s]; c < a.child_ptr[s + 1]; ++c) {
-        const int child = a.children[c], m = a.row_ptr[child + 1] - a.row_ptr[child];
-        if (large) {  // children in order, each by chunks of its columns: the same sums
-          constexpr int kChunk = 64;
-          parallel_for((m + kChunk - 1) / kChunk, threads, [&](int t) {
-            extend_add(update[child], child, pos, nc, panel, U, t * kChunk, std::min(m, (t + 1) * kChunk));
-          });
-        } else {
-          extend_add(update[child], child, pos, nc, panel, U, 0, m);
-        }
-        update[child] = Eigen::MatrixXd();
+      if (large) {
+        constexpr int kChunk = 64;
+        parallel_for((nc + nr + kChunk - 1) / kChunk, threads, [&](int t) {
+          assemble(static_cast<int>(s), Ap, pos, mark, update, panel, U, t * kChunk,
+                   std::min(nc + nr, (t + 1) * kChunk));
+        });
+      } else {
+        assemble(static_cast<int>(s), Ap, pos, mark, update, panel, U, 0, nc + nr);
       }
+      for (int c = a.child_ptr[s]; c < a.child_ptr[s + 1]; ++c) update[a.children[c]] = Eigen::MatrixXd();
       if (large) {
         if (!cholesky_detail::factor_front(panel, nc, U, threads)) return fail();
       } else {
@@ -587,6 +562,37 @@ class SupernodalCholesky {
   void require_factor() const {
     if (!factored_ || info_ != Eigen::Success)
       throw std::runtime_error("Cholesky: no successful factorization");
+  }
+
+  // Columns [begin, end) of front s (its panel's, then U's: numbered as pos numbers the
+  // front's rows) zeroed (U: its lower triangle), plus A's entries there, plus the children's
+  // update columns that land there, children in order: whatever the chunks, every entry is
+  // the same sum in the same order.
+  void assemble(int s, const MatrixType& Ap, const std::vector<int>& pos, const std::vector<int>& mark,
+                const std::vector<Eigen::MatrixXd>& update, Eigen::Map<Eigen::MatrixXd>& panel,
+                Eigen::MatrixXd& U, int begin, int end) const {
+    const CholeskyAnalysis& a = *analysis_;
+    const int f = a.first[s], nc = a.first[s + 1] - f, nr = a.row_ptr[s + 1] - a.row_ptr[s];
+    for (int j = begin; j < end; ++j)
+      if (j < nc)
+        panel.col(j).setZero();
+      else
+        U.col(j - nc).tail(nr - (j - nc)).setZero();
+    for (int j = begin; j < std::min(end, nc); ++j)
+      for (MatrixType::InnerIterator it(Ap, f + j); it; ++it) {
+        if (mark[it.row()] != s) throw std::invalid_argument("Cholesky: A has an entry outside the analysed pattern");
+        panel(pos[it.row()], j) += it.value();
+      }
+    for (int c = a.child_ptr[s]; c < a.child_ptr[s + 1]; ++c) {
+      const int child = a.children[c];
+      const int* rows = a.rows.data() + a.row_ptr[child];
+      const int m = a.row_ptr[child + 1] - a.row_ptr[child];
+      // pos increases along a child's sorted rows: the columns landing in [begin, end) are a range
+      const auto lands = [&](int bound) {
+        return static_cast<int>(std::partition_point(rows, rows + m, [&](int r) { return pos[r] < bound; }) - rows);
+      };
+      extend_add(update[child], child, pos, nc, panel, U, lands(begin), lands(end));
+    }
   }
 
   // Adds columns [begin, end) of a child's update matrix (lower triangle, rows = the child's
