@@ -99,6 +99,17 @@ def test_not_positive_definite_through_the_tiled_path(threads, monkeypatch):
     assert not factor(sp.csc_matrix(B), threads, monkeypatch, ordering="dense").positive_definite
 
 
+@pytest.mark.parametrize("threads", THREADS)
+def test_entry_outside_the_pattern_raises_from_the_threads(threads, monkeypatch):
+    A = two_cliques(300, 300, np.random.default_rng(4))
+    analysis = analyse(sp.csc_matrix(A), ordering="amd")
+    B = A.copy()
+    B[0, -1] = B[-1, 0] = 0.5   # couples the two cliques' own nodes: outside the pattern
+    with pytest.raises(ValueError, match="outside the analysed pattern"):
+        factor(sp.csc_matrix(B), threads, monkeypatch, analysis=analysis)
+    assert factor(sp.csc_matrix(A), threads, monkeypatch, analysis=analysis).positive_definite
+
+
 def test_certificate_through_the_tiled_path(monkeypatch):
     monkeypatch.setenv("SHONAN_GTSAM_THREADS", "2")
     problem, _ = synthetic.slam_graph(5000, 3, 0.05, seed=0)
