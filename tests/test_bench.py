@@ -46,12 +46,31 @@ def test_bench_robust_rows(tmp_path):
     json.dumps(rows)
     ours = [row for row in rows if not row["peer"]]
     assert {row["method"] for row in ours} == {
-        "irls-gm", "irls-gm-weighted", "gnc-tls", "irls-huber", "SL", "SL-inliers-only"}
+        "irls-gm", "irls-gm-weighted", "gnc-tls", "irls-huber", "irls-l1/2-weighted", "SL",
+        "SL-inliers-only"}
     assert all(row["certified"] for row in ours)
     assert all(row["inner_certified"] == row["inner_problems"] for row in ours
                if "inner_problems" in row)
     clean = [row for row in ours if row["outlier_fraction"] == 0.0]
     assert max(row["median_deg"] for row in clean) < 1.0
+
+
+def test_bench_robust_variants_option(tmp_path, capsys):
+    """--variants runs only the named robust variants (besides SL, SL on the inliers and the
+    peers); an unknown name is a usage error naming the known ones."""
+    from shonan_gtsam.bench import robust as bench
+
+    out = tmp_path / "rows.json"
+    bench.main(["--sizes", "30", "--sigmas", "1", "--fractions", "0.1", "--variants",
+                "irls-l1/2-weighted", "--json", str(out)])
+    ours = {row["method"] for row in json.loads(out.read_text()) if not row["peer"]}
+    assert ours == {"irls-l1/2-weighted", "SL", "SL-inliers-only"}
+    with pytest.raises(SystemExit) as error:
+        bench.main(["--variants", "irls-l1/2-weighted", "irls-gm5"])
+    assert error.value.code == 2
+    assert "unknown robust variants ['irls-gm5']" in capsys.readouterr().err
+    assert bench.chosen_variants(["gnc-tls", "irls-gm"]) == [("gm", "irls", "inliers"),
+                                                             ("tls", "gnc", "inliers")]
 
 
 @pytest.mark.parametrize("peer", ["pytheia-robust", "pycolmap"])

@@ -43,11 +43,11 @@ from .. import robust, solve, synthetic
 from ..accuracy import accuracy
 from ..problem import Problem
 
-#: (loss, scheme, final) of every robust variant; --quick runs the first four.
+#: (loss, scheme, final) of every robust variant; --quick runs the first five.
 VARIANTS = [("gm", "irls", "inliers"), ("gm", "irls", "weighted"), ("tls", "gnc", "inliers"),
-            ("huber", "irls", "inliers"), ("cauchy", "irls", "inliers"),
-            ("l1/2", "irls", "inliers"), ("gm", "gnc", "inliers")]
-QUICK_VARIANTS = 4
+            ("huber", "irls", "inliers"), ("l1/2", "irls", "weighted"),
+            ("cauchy", "irls", "inliers"), ("l1/2", "irls", "inliers"), ("gm", "gnc", "inliers")]
+QUICK_VARIANTS = 5
 FRACTIONS = (0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8)
 SIZES, QUICK_SIZES = (100, 1000, 5000), (100, 1000)
 SIGMAS_DEG, QUICK_SIGMAS_DEG = (1.0, 2.0, 5.0), (2.0,)
@@ -58,6 +58,19 @@ TIME_LIMIT = 10.0
 
 def variant_name(loss: str, scheme: str, final: str) -> str:
     return f"{scheme}-{loss}" + ("-weighted" if final == "weighted" else "")
+
+
+def chosen_variants(names=None, quick: bool = False) -> list[tuple]:
+    """The (loss, scheme, final) of the variants named (:func:`variant_name`), in the order
+    of :data:`VARIANTS`; by default all of them, or the first :data:`QUICK_VARIANTS` with
+    ``quick``. ValueError for an unknown name."""
+    if names is None:
+        return VARIANTS[:QUICK_VARIANTS] if quick else list(VARIANTS)
+    known = {variant_name(*v): v for v in VARIANTS}
+    unknown = sorted(set(names) - set(known))
+    if unknown:
+        raise ValueError(f"unknown robust variants {unknown}; choose from {list(known)}")
+    return [v for name, v in known.items() if name in set(names)]
 
 
 def pytheia_robust(problem: Problem) -> np.ndarray:
@@ -138,10 +151,9 @@ def _sl(problem):
                               "result": result}
 
 
-def _methods(quick: bool, bad: np.ndarray | None, peers: dict):
+def _methods(variants: list[tuple], bad: np.ndarray | None, peers: dict):
     """name -> (peer, callable problem -> (rotations, extra row fields))."""
-    methods = {variant_name(*v): (False, _ours(*v))
-               for v in (VARIANTS[:QUICK_VARIANTS] if quick else VARIANTS)}
+    methods = {variant_name(*v): (False, _ours(*v)) for v in variants}
     methods["SL"] = (False, _sl)
     if bad is not None:
         methods["SL-inliers-only"] = (False, lambda p: _sl(_inliers_only(p, bad)))
@@ -163,13 +175,15 @@ def _timed(run, problem):
 
 
 def bench_robust(*, quick: bool = False, sizes=None, sigmas_deg=None, fractions=FRACTIONS,
-                 seed: int = 0, progress=print) -> list[dict]:
-    """The synthetic rows of the module docstring: ``method``, ``peer``,
-    ``outlier_fraction``, ``n``, ``sigma_deg``, ``median_deg``, ``mean_deg``, ``seconds``,
+                 variants=None, seed: int = 0, progress=print) -> list[dict]:
+    """The synthetic rows of the module docstring (``variants``: names for
+    :func:`chosen_variants`; SL, SL-inliers-only and the peers always run): ``method``,
+    ``peer``, ``outlier_fraction``, ``n``, ``sigma_deg``, ``median_deg``, ``mean_deg``, ``seconds``,
     ``missing`` (cameras without an estimate) and, for ours and SL, ``certified`` (the final
     inner problem's) and ``inner_certified`` / ``inner_problems``."""
     sizes = sizes or (QUICK_SIZES if quick else SIZES)
     sigmas_deg = sigmas_deg or (QUICK_SIGMAS_DEG if quick else SIGMAS_DEG)
+    variants = chosen_variants(variants, quick)
     rows, peers = [], installed_peers(progress)
     for n in sizes:
         for sigma in sigmas_deg:
@@ -177,7 +191,7 @@ def bench_robust(*, quick: bool = False, sizes=None, sigmas_deg=None, fractions=
                 problem, truth, bad = synthetic.sfm_graph(n, 10 * n, math.radians(sigma),
                                                           fraction, seed=seed,
                                                           return_outliers=True)
-                for name, (peer, run) in _methods(quick, bad, peers).items():
+                for name, (peer, run) in _methods(variants, bad, peers).items():
                     R, extra, seconds = _timed(run, problem)
                     extra.pop("result", None)
                     a = accuracy(R, truth)
@@ -204,7 +218,8 @@ def bench_view_graph(path, *, inlier_deg: float = 10.0, progress=print) -> list[
     dataset = Path(path).parent.name
     threshold, scale = robust.chordal(inlier_deg), robust.chordal(5.0)
     rows, estimates = [], {}
-    for name, (peer, run) in _methods(True, None, installed_peers(progress)).items():
+    methods = _methods(chosen_variants(quick=True), None, installed_peers(progress))
+    for name, (peer, run) in methods.items():
         R, extra, seconds = _timed(run, problem)
         result = extra.pop("result", None)
         found = ~np.isnan(R[:, 0, 0])
@@ -259,19 +274,25 @@ def main(argv) -> None:
     parser = argparse.ArgumentParser(prog="shonan bench robust", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--quick", action="store_true",
-                        help="graphs of <= 1000 cameras, noise 2 deg, four robust variants")
+                        help="graphs of <= 1000 cameras, noise 2 deg, five robust variants")
     parser.add_argument("--sizes", type=int, nargs="+", help="override the graph sizes")
     parser.add_argument("--sigmas", type=float, nargs="+", help="override the noise (deg)")
     parser.add_argument("--fractions", type=float, nargs="+", help="override the outlier "
                         "fractions")
+    parser.add_argument("--variants", nargs="+", help="only these robust variants (e.g. "
+                        "irls-gm-weighted irls-l1/2-weighted; default: all, or --quick's)")
     parser.add_argument("--view-graph", help="also run a 1DSfM EGs.txt (e.g. "
                         "$SHONAN_GTSAM_DATA/1dsfm/Madrid_Metropolis/EGs.txt)")
     parser.add_argument("--json", help="write the rows to this file")
     parser.add_argument("--plot", help="write the figure (error vs outlier fraction of the "
                         "first size and noise) here")
     args = parser.parse_args(argv)
+    try:
+        chosen_variants(args.variants)
+    except ValueError as error:
+        parser.error(str(error))
     rows = bench_robust(quick=args.quick, sizes=args.sizes, sigmas_deg=args.sigmas,
-                        fractions=tuple(args.fractions or FRACTIONS))
+                        fractions=tuple(args.fractions or FRACTIONS), variants=args.variants)
     if args.plot:
         plot_rows(rows, args.plot, rows[0]["n"], rows[0]["sigma_deg"])
     if args.view_graph:
