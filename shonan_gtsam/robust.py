@@ -230,8 +230,14 @@ def solve_robust(problem: Problem, *, loss: str = "gm", scheme: str | None = Non
     final : the weights of the final inner problem (a key of :data:`FINALS`): ``"inliers"``
         kappa on the inliers (the plain SL problem on them: at 0 % outliers the SL
         optimum), ``"weighted"`` kappa rho'(r)/r on them (the loss's own IRLS weights at the
-        scheme's rotations, binary for TLS: the M-estimate, what Theia and GLOMAP return;
-        more accurate when the inlier noise has heavier tails than a Gaussian).
+        scheme's rotations, binary for TLS: the M-estimate, what Theia and GLOMAP return).
+        Which is more accurate depends on the inlier noise (docs/robust.md): under noise
+        peaked at zero, as the random-axis, Gaussian-angle noise of :mod:`.synthetic`
+        (maximum-likelihood weight 1/sigma^2 + 2/r^2), ``loss="l1/2", final="weighted"``
+        (weight ~ r^(-3/2)) is the most accurate of ours and of the peers' on the
+        benchmark's view graphs; under isotropic Gaussian noise in the tangent space
+        (weight constant) ``"inliers"`` is, and L1/2's median error there is 1.2-1.4 times
+        the best peer's at 0-20 % outliers.
     max_iterations : limit on the inner problems of the scheme (the final one not counted).
     tol : IRLS stops when no rotation moves by more than ``tol`` (chordal) in an iteration,
         GNC when the TLS weights are binary or the GM schedule has reached mu = 1, and both

@@ -246,17 +246,19 @@ def bench_view_graph(path, *, inlier_deg: float = 10.0, progress=print) -> list[
 
 def plot_rows(rows: list[dict], path, n: int, sigma_deg: float) -> None:
     """Median error vs outlier fraction, one line per method, for the graphs of n cameras
-    and noise sigma_deg."""
+    and noise sigma_deg (each method in the same colour in every figure)."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(7, 4.5))
     chosen = [r for r in rows if r["n"] == n and r["sigma_deg"] == sigma_deg]
+    every = [variant_name(*v) for v in VARIANTS] + ["SL", "SL-inliers-only", *PEERS]
     for method in dict.fromkeys(r["method"] for r in chosen):
         mine = [r for r in chosen if r["method"] == method]
         ax.plot([100 * r["outlier_fraction"] for r in mine], [r["median_deg"] for r in mine],
-                marker="o", linestyle="--" if mine[0]["peer"] else "-", label=method)
+                marker="o", linestyle="--" if mine[0]["peer"] else "-", label=method,
+                color=plt.cm.tab20(every.index(method) % 20))   # one colour per method
     ax.set_yscale("log")
     ax.set_xlabel("outlier fraction (%)")
     ax.set_ylabel("median angular error (deg)")
