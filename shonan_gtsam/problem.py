@@ -206,6 +206,14 @@ class Problem:
     def _cholesky_analysis(self):
         return factorization.analyse(self.laplacian(), block=self.d)
 
+    def reweighted(self, weights: np.ndarray) -> "Problem":
+        """The same measurements with weights ``weights`` (m,) (robust reweighting), sharing
+        this problem's :meth:`cholesky_analysis`: it depends on the pattern only, so no
+        reweighting orders the graph again."""
+        other = replace(self, weights=weights)
+        other.__dict__["_cholesky_analysis"] = self._cholesky_analysis   # cached_property's slot
+        return other
+
     @cached_property
     def _laplacian(self) -> sp.csr_matrix:
         n, d = self.n, self.d

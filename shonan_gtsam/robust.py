@@ -290,7 +290,7 @@ class _Inner:
         with ``eigenpair`` or where the staircase needs it (certificate.certify)."""
         began = time.perf_counter()
         p = self.problem
-        weighted = Problem(p.edges, p.rotations, p.weights * np.maximum(w, WEIGHT_FLOOR), p.keys)
+        weighted = p.reweighted(p.weights * np.maximum(w, WEIGHT_FLOOR))
         R0 = spectral_init(weighted) if R0 is None else R0
         result = run(weighted, so.embed(R0, p.d),
                      dataclasses.replace(self.options, eigenpair=eigenpair), "SL")

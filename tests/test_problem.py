@@ -289,3 +289,15 @@ def test_unsigned_keys_beyond_int64_are_rejected():
         Problem.from_arrays(big, R)
     fits = np.array([[1, 2**63 - 1]], dtype=np.uint64)
     assert Problem.from_arrays(fits, R).keys[1] == 2**63 - 1
+
+
+def test_reweighted_shares_the_cholesky_analysis():
+    """Problem.reweighted: other weights, the same measurements and keys, and the pattern's
+    analysis shared (not recomputed); its Laplacian is that of the new weights."""
+    problem, _ = random_problem(20, 15, 3, 0.1, 0)
+    weights = np.linspace(0.5, 2.0, problem.m)
+    other = problem.reweighted(weights)
+    assert other.cholesky_analysis() is problem.cholesky_analysis()
+    fresh = Problem(problem.edges, problem.rotations, weights, problem.keys)
+    assert np.array_equal(other.weights, weights) and other.keys is problem.keys
+    assert abs(other.laplacian() - fresh.laplacian()).max() == 0.0
