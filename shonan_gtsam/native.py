@@ -33,12 +33,12 @@ _SOLVERS: "weakref.WeakKeyDictionary[Problem, _core.LevelSolver]" = weakref.Weak
 
 #: ``linear_solver`` values the native backend accepts: ``"cholesky"`` (the sparse Cholesky,
 #: with Woodbury for the Karcher rows; ``"woodbury"`` means the same here), ``"pcg"``
-#: (block-Jacobi preconditioned conjugate gradients on the same system) and ``"auto"``
-#: (:func:`pcg_iterations`).
+#: (preconditioned conjugate gradients on the same system: by the spectral start's Laplacian
+#: factor where it fits, else block-Jacobi) and ``"auto"`` (:func:`pcg_plan`).
 LINEAR_SOLVERS = ("auto", "cholesky", "woodbury", "pcg")
 
-#: PCG stops at ||r|| <= PCG_RTOL ||g||, or after its iteration cap: PCG_MAX_ITERATIONS when
-#: asked for, :func:`pcg_iterations` under ``"auto"``.
+#: Block-Jacobi PCG stops at ||r|| <= PCG_RTOL ||g||, or after its iteration cap:
+#: PCG_MAX_ITERATIONS when asked for, :func:`pcg_plan`'s under ``"auto"``.
 PCG_RTOL = 1e-10
 PCG_MAX_ITERATIONS = 1000
 #: A PCG iteration costs ~3 memory-bound multiply-adds per stored entry of the system, as

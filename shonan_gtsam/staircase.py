@@ -53,10 +53,11 @@ class StaircaseOptions:
         preconditioner, as the paper's SK) or ``"woodbury"`` (sparse LDL^T plus a low-rank
         update for the dense Karcher rows: the fastest for ``karcher``, see
         :mod:`shonan_gtsam.lm`). For the native backend ``"cholesky"`` and ``"woodbury"``
-        mean the same (sparse Cholesky, Woodbury for the Karcher rows), ``"pcg"`` is
-        block-Jacobi PCG on the same system, and ``"auto"`` starts with PCG only where one
-        factorization would cost over ten times a PCG solve's iteration cap, and factors
-        from its first solve that does not converge (:func:`shonan_gtsam.native.pcg_iterations`).
+        mean the same (sparse Cholesky, Woodbury for the Karcher rows), ``"pcg"`` is PCG on
+        the same system (preconditioned by the spectral start's Laplacian factor at the first
+        level of d = 3 problems, else block-Jacobi), and ``"auto"`` takes PCG only where one
+        factorization would cost more than its iteration cap, and factors from its first
+        solve that does not converge (:func:`shonan_gtsam.native.pcg_plan`).
     karcher : weight beta of a :class:`KarcherMeanPrior` at every level (the SK variant), or
         None.
     newton : add the second-order term of the Shonan factors to LM's Gauss-Newton system
