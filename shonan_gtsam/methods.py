@@ -15,7 +15,7 @@ import time
 import gtsam
 import numpy as np
 
-from . import so
+from . import native, so
 from .averaging import multiple as hartley
 from .baselines.bcd import solve_bcd
 from .baselines.cycle import solve_cycle
@@ -253,6 +253,8 @@ def _initialize_and_run(problem, R0, init, options, method, rng) -> Result:
     start = time.perf_counter()
     Q0, laplacian = _initial_point(problem, R0, init, options.p_min, rng, options.eigensolver,
                                    options.memory_budget)
+    if options.backend != "native" or not native.blocks_are_d_by_d(problem.d, options.p_min):
+        laplacian = None   # it cannot precondition the first level: not kept
     seconds_init = time.perf_counter() - start
     result = run(problem, Q0, options, method, laplacian=laplacian)
     result.timings["init"] = seconds_init

@@ -65,12 +65,18 @@ LAPLACIAN_BUDGET = 1.0
 LAPLACIAN_MIN_ITERATIONS = 10
 
 
+def blocks_are_d_by_d(d: int, p: int) -> bool:
+    """Whether level p's system has the connection Laplacian's d x d blocks (tangent
+    dimension p(p-1)/2 = d: p = d = 3), so that L's analysis and factor fit it."""
+    return p * (p - 1) // 2 == d
+
+
 def level_solver(problem: Problem, p: int) -> _core.LevelSolver:
     """The problem's :class:`_core.LevelSolver` at level p, built once while p is unchanged;
     where its blocks are d x d (p = d = 3) it shares the problem's Cholesky analysis."""
     solver = _SOLVERS.get(problem)
     if solver is None or solver.p != p:
-        shared = problem.cholesky_analysis() if p * (p - 1) // 2 == problem.d else None
+        shared = problem.cholesky_analysis() if blocks_are_d_by_d(problem.d, p) else None
         solver = _core.LevelSolver(problem.edges, problem.rotations, problem.weights,
                                    problem.n, p, analysis=shared)
         _SOLVERS[problem] = solver
@@ -82,7 +88,7 @@ def pcg_plan(solver: _core.LevelSolver, linear_solver: str, laplacian=None) -> t
     preconditioner a Cholesky factor or None (block-Jacobi).
 
     ``laplacian``: a factor of L - sigma I (sigma <= 0, the spectral start's), used where it
-    has the size of the level's system (tangent dimension D = d: d = 3 at p = 3). Near a
+    has the size of the level's system (:func:`blocks_are_d_by_d`). Near a
     consistent configuration, H = J^T W J of GTSAM's error 0.5 f is 2 L in GTSAM's so(3)
     basis: the Jacobian of e_ij = Q_j - Q_i R_ij at Q_j = Q_i R_ij is
     Q_j [w_j - R_ij^T w_i]_x and ||[v]_x||_F^2 = 2 |v|^2 (Shonan eq. 47-48). So the steps are
@@ -102,7 +108,7 @@ def pcg_plan(solver: _core.LevelSolver, linear_solver: str, laplacian=None) -> t
     if linear_solver not in ("auto", "pcg"):
         return 0, None
     flops, entries = solver.factor_flops, solver.system_nonzeros
-    if laplacian is not None and laplacian.analysis.size == solver.n * solver.tangent_dim:
+    if laplacian is not None and blocks_are_d_by_d(solver.d, solver.p):
         if linear_solver == "pcg":
             return PCG_MAX_ITERATIONS, laplacian
         cap = int(LAPLACIAN_BUDGET * flops / (SOLVE_COST_PER_ENTRY * laplacian.nnz_L
