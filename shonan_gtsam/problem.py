@@ -211,8 +211,40 @@ class Problem:
         this problem's :meth:`cholesky_analysis`: it depends on the pattern only, so no
         reweighting orders the graph again."""
         other = replace(self, weights=weights)
-        other.__dict__["_cholesky_analysis"] = self._cholesky_analysis   # cached_property's slot
+        pattern, assembly = self._laplacian_assembly
+        laplacian = sp.csr_matrix((assembly @ np.asarray(weights, dtype=float), *pattern),
+                                  shape=self._laplacian.shape)
+        laplacian.eliminate_zeros()   # as the direct assembly, which stores no zero
+        for name, value in (("_cholesky_analysis", self._cholesky_analysis),   # the cached
+                            ("_laplacian_assembly", (pattern, assembly)),      # properties'
+                            ("_laplacian", laplacian)):                        # slots
+            other.__dict__[name] = value
         return other
+
+    @cached_property
+    def _laplacian_assembly(self):
+        """((indices, indptr), M): the connection Laplacian is linear in the weights,
+        L(w) = sum_ij w_ij L_ij, so for any weights its CSR data on the pattern (indices,
+        indptr) of every edge's blocks and the diagonal is M w, M sparse (nnz, m): one sparse
+        product per :meth:`reweighted` problem instead of an assembly."""
+        n, d, m = self.n, self.d, self.m
+        N = n * d
+        i, j = self.edges.T
+        a = np.arange(d)
+        # -R_ij at block (i, j), -R_ij^T at (j, i), 1 on the d diagonal entries of i and j
+        def block(u, v):   # (m, d^2) keys r N + c of the entries of block (u, v)
+            return ((d * u[:, None, None] + a[None, :, None]) * N
+                    + d * v[:, None, None] + a[None, None, :]).reshape(m, -1)
+        diagonal = (d * self.edges[:, :, None] + a).reshape(m, -1) * (N + 1)
+        key = np.concatenate([block(i, j), block(j, i), diagonal], axis=1)
+        values = np.concatenate([-self.rotations.reshape(m, -1),
+                                 -np.swapaxes(self.rotations, 1, 2).reshape(m, -1),
+                                 np.ones((m, 2 * d))], axis=1)
+        edge = np.repeat(np.arange(m), key.shape[1])
+        unique, slot = np.unique(key.ravel(), return_inverse=True)
+        assembly = sp.csr_matrix((values.ravel(), (slot, edge)), shape=(len(unique), m))
+        indptr = np.searchsorted(unique // N, np.arange(N + 1))
+        return (unique % N, indptr), assembly
 
     @cached_property
     def _laplacian(self) -> sp.csr_matrix:

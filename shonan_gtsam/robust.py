@@ -3,7 +3,8 @@
 Both schemes minimize sum kappa_ij rho(r_ij) over the chordal residuals
 r_ij = ||R_j - R_i R_ij||_F (so rho(r) = r^2 is the cost f of DESIGN.md) by a sequence of
 weighted least-squares problems: the :class:`Problem` with weights kappa_ij w_ij, each solved by
-the Riemannian staircase (SL, from the previous rotations, :func:`shonan_gtsam.staircase.run`)
+the Riemannian staircase (SL, from the previous rotations, the first IRLS problem from its
+spectral estimate, :func:`shonan_gtsam.staircase.run`)
 and certified like every other solve: the proof (a positive sparse Cholesky factor of
 C - sigma I) is made for every inner problem; the Lanczos eigenpair of C, which the proof
 never uses, only where the staircase needs it to escape and for the final problem (so the
@@ -263,7 +264,7 @@ def solve_robust(problem: Problem, *, loss: str = "gm", scheme: str | None = Non
     inliers = r <= inner.threshold
     kept = np.ones(problem.m) if final == "inliers" else fixed_point_weights(loss, r, c)
     result = inner(np.where(inliers, kept, 0.0), R, eigenpair=True)
-    r = residuals(problem, result.rotations)
+    r = inner.residuals
     return RobustResult(result.rotations, problem.keys, w, inliers, residual_angles_deg(r),
                         float(problem.weights @ loss_values(loss, r, c)), result,
                         f"{scheme}-{loss}", inner.records,
@@ -272,7 +273,7 @@ def solve_robust(problem: Problem, *, loss: str = "gm", scheme: str | None = Non
 
 class _Inner:
     """Solves and certifies the inner problems (weights kappa max(w, WEIGHT_FLOOR)) and keeps
-    a :class:`RobustIteration` of each."""
+    a :class:`RobustIteration` of each, and the residuals of the last one's rotations."""
 
     def __init__(self, problem: Problem, loss: str, c: float, threshold: float, rtol, atol,
                  time_limit: float | None = None):
@@ -294,7 +295,7 @@ class _Inner:
         R0 = spectral_init(weighted) if R0 is None else R0
         result = run(weighted, so.embed(R0, p.d),
                      dataclasses.replace(self.options, eigenpair=eigenpair), "SL")
-        r = residuals(p, result.rotations)
+        self.residuals = r = residuals(p, result.rotations)
         self.records.append(RobustIteration(
             mu, float(p.weights @ loss_values(self.loss, r, self.c)),
             int((r <= self.threshold).sum()), result.cost, result.suboptimality,
@@ -355,14 +356,17 @@ def _maximum_spanning_tree(problem: Problem) -> np.ndarray:
 
 
 def _irls(problem, R, loss, c, inner, max_iterations, tol):
-    """IRLS: weights of the residuals of R, the weighted problem solved from R, repeated."""
+    """IRLS: weights of the residuals of R, the weighted problem solved, repeated. The first
+    weighted problem starts from its own spectral estimate (its weights differ most from
+    those R was found with: on 5000 cameras at 30 % outliers LM takes 8 iterations from it,
+    30 from R), each later one from the previous rotations."""
     w = irls_weights(loss, residuals(problem, R), c)
     previous = math.inf
-    for _ in range(max_iterations):
-        R_next = inner(w, R).rotations
+    for iteration in range(max_iterations):
+        R_next = inner(w, R if iteration else None).rotations
         moved = float(np.linalg.norm(R_next - R, axis=(1, 2)).max())
         R = R_next
-        w = irls_weights(loss, residuals(problem, R), c)
+        w = irls_weights(loss, inner.residuals, c)
         current = inner.loss_value
         if moved <= tol or abs(previous - current) <= tol * abs(current):
             break
@@ -381,7 +385,7 @@ def _gnc(problem, R, loss, c, inner, max_iterations, tol):
     for _ in range(max_iterations):
         w = gnc_weights(loss, r, c, mu)
         R = inner(w, R, mu).rotations
-        r = residuals(problem, R)
+        r = inner.residuals
         current = inner.loss_value
         binary = loss == "tls" and float(np.sum(w * (1 - w))) <= tol
         settled = abs(previous - current) <= tol * abs(current)

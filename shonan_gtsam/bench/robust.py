@@ -33,6 +33,7 @@ pair of methods' rotations after alignment.
 """
 from __future__ import annotations
 
+import itertools
 import json
 import math
 import time
@@ -175,10 +176,11 @@ def _timed(run, problem):
 
 
 def bench_robust(*, quick: bool = False, sizes=None, sigmas_deg=None, fractions=FRACTIONS,
-                 variants=None, seed: int = 0, progress=print) -> list[dict]:
+                 variants=None, seeds=(0,), progress=print) -> list[dict]:
     """The synthetic rows of the module docstring (``variants``: names for
-    :func:`chosen_variants`; SL, SL-inliers-only and the peers always run): ``method``,
-    ``peer``, ``outlier_fraction``, ``n``, ``sigma_deg``, ``median_deg``, ``mean_deg``, ``seconds``,
+    :func:`chosen_variants`; SL, SL-inliers-only and the peers always run), one graph per
+    seed of ``seeds`` and setting: ``method``, ``peer``, ``outlier_fraction``, ``n``,
+    ``sigma_deg``, ``seed``, ``median_deg``, ``mean_deg``, ``seconds``,
     ``missing`` (cameras without an estimate) and, for ours and SL, ``certified`` (the final
     inner problem's) and ``inner_certified`` / ``inner_problems``."""
     sizes = sizes or (QUICK_SIZES if quick else SIZES)
@@ -187,7 +189,7 @@ def bench_robust(*, quick: bool = False, sizes=None, sigmas_deg=None, fractions=
     rows, peers = [], installed_peers(progress)
     for n in sizes:
         for sigma in sigmas_deg:
-            for fraction in fractions:
+            for fraction, seed in itertools.product(fractions, seeds):
                 problem, truth, bad = synthetic.sfm_graph(n, 10 * n, math.radians(sigma),
                                                           fraction, seed=seed,
                                                           return_outliers=True)
@@ -196,12 +198,13 @@ def bench_robust(*, quick: bool = False, sizes=None, sigmas_deg=None, fractions=
                     extra.pop("result", None)
                     a = accuracy(R, truth)
                     rows.append({"method": name, "peer": peer, "outlier_fraction": fraction,
-                                 "n": n, "sigma_deg": sigma, "median_deg": a.median_deg,
+                                 "n": n, "sigma_deg": sigma, "seed": seed,
+                                 "median_deg": a.median_deg,
                                  "mean_deg": a.mean_deg, "seconds": seconds,
                                  "missing": a.missing, **extra})
-                    progress(f"n={n} sigma={sigma:g} outliers={fraction:.0%} {name:20s} "
-                             f"median {a.median_deg:8.3f} deg mean {a.mean_deg:8.3f} "
-                             f"{seconds:7.2f} s")
+                    progress(f"n={n} sigma={sigma:g} outliers={fraction:.0%} seed={seed} "
+                             f"{name:20s} median {a.median_deg:8.3f} deg mean "
+                             f"{a.mean_deg:8.3f} {seconds:7.2f} s")
     return rows
 
 
@@ -246,7 +249,8 @@ def bench_view_graph(path, *, inlier_deg: float = 10.0, progress=print) -> list[
 
 def plot_rows(rows: list[dict], path, n: int, sigma_deg: float) -> None:
     """Median error vs outlier fraction, one line per method, for the graphs of n cameras
-    and noise sigma_deg (each method in the same colour in every figure)."""
+    and noise sigma_deg (the mean over seeds; each method in the same colour in every
+    figure)."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -256,7 +260,10 @@ def plot_rows(rows: list[dict], path, n: int, sigma_deg: float) -> None:
     every = [variant_name(*v) for v in VARIANTS] + ["SL", "SL-inliers-only", *PEERS]
     for method in dict.fromkeys(r["method"] for r in chosen):
         mine = [r for r in chosen if r["method"] == method]
-        ax.plot([100 * r["outlier_fraction"] for r in mine], [r["median_deg"] for r in mine],
+        fractions = sorted({r["outlier_fraction"] for r in mine})
+        medians = [np.mean([r["median_deg"] for r in mine if r["outlier_fraction"] == f])
+                   for f in fractions]
+        ax.plot([100 * f for f in fractions], medians,
                 marker="o", linestyle="--" if mine[0]["peer"] else "-", label=method,
                 color=plt.cm.tab20(every.index(method) % 20))   # one colour per method
     ax.set_yscale("log")
@@ -281,6 +288,8 @@ def main(argv) -> None:
     parser.add_argument("--sigmas", type=float, nargs="+", help="override the noise (deg)")
     parser.add_argument("--fractions", type=float, nargs="+", help="override the outlier "
                         "fractions")
+    parser.add_argument("--seeds", type=int, default=1, help="graphs per setting (seeds 0 .. "
+                        "K-1; the figure shows the mean of their median errors)")
     parser.add_argument("--variants", nargs="+", help="only these robust variants (e.g. "
                         "irls-gm-weighted irls-l1/2-weighted; default: all, or --quick's)")
     parser.add_argument("--view-graph", help="also run a 1DSfM EGs.txt (e.g. "
@@ -294,7 +303,8 @@ def main(argv) -> None:
     except ValueError as error:
         parser.error(str(error))
     rows = bench_robust(quick=args.quick, sizes=args.sizes, sigmas_deg=args.sigmas,
-                        fractions=tuple(args.fractions or FRACTIONS), variants=args.variants)
+                        fractions=tuple(args.fractions or FRACTIONS), variants=args.variants,
+                        seeds=range(args.seeds))
     if args.plot:
         plot_rows(rows, args.plot, rows[0]["n"], rows[0]["sigma_deg"])
     if args.view_graph:
