@@ -35,14 +35,69 @@ const char* ordering_name(CholeskyOrdering ordering) {
   }
 }
 
-bool proven(const Cholesky& f) { return f.info() == Eigen::Success; }
+template <typename Factor>
+bool proven(const Factor& f) { return f.info() == Eigen::Success; }
 
 // nanobind holds the analysis as a shared_ptr to non-const; it is never modified after
 // CholeskyAnalysis::analyse.
 using AnalysisPtr = std::shared_ptr<CholeskyAnalysis>;
-AnalysisPtr held(const SupernodalCholesky::Analysis& a) { return std::const_pointer_cast<CholeskyAnalysis>(a); }
+AnalysisPtr held(const std::shared_ptr<const CholeskyAnalysis>& a) { return std::const_pointer_cast<CholeskyAnalysis>(a); }
 
 }  // namespace
+
+// The interface both precisions share: construction (own or shared analysis), factorize,
+// positive_definite, structure, solve (double in and out).
+template <typename Factor>
+nb::class_<Factor> bind_factor(nb::module_& m, const char* name, const char* doc) {
+  return nb::class_<Factor>(m, name, doc)
+      .def("__init__", [](Factor* self, const SparseMatrix& A, int block, const std::string& ordering,
+                          AnalysisPtr analysis) {
+             const CholeskyOrdering o = parse_ordering(ordering);
+             if (analysis) {
+               new (self) Factor(typename Factor::Analysis(analysis));
+               nb::gil_scoped_release release;
+               self->factorize(A);
+             } else {
+               new (self) Factor();
+               self->setBlockSize(block).setOrdering(o);
+               nb::gil_scoped_release release;
+               self->compute(A);
+             }
+           }, nb::arg("A"), nb::kw_only(), nb::arg("block") = 0, nb::arg("ordering") = "auto",
+           nb::arg("analysis").none() = nb::none())
+      .def_prop_ro("analysis", [](const Factor& f) { return held(f.analysis()); },
+                   "The shared symbolic analysis of this factor.")
+      .def("factorize", [](Factor& f, const SparseMatrix& A) {
+             nb::gil_scoped_release release;
+             f.factorize(A);
+           }, nb::arg("A"),
+           "Refactor with new values; the pattern of A must lie within the analysed one.")
+      .def_prop_ro("positive_definite", &proven<Factor>,
+                   "All pivots positive and finite (in double: A + E is positive definite, "
+                   "||E||_2 <= error_bound).")
+      .def_prop_ro("ok", &proven<Factor>, "Same as positive_definite.")
+      .def_prop_ro("nnz_L", &Factor::nnz_L)
+      .def_prop_ro("nnz_A", &Factor::nnz_A, "Entries of the lower triangle of A.")
+      .def_prop_ro("fill", &Factor::fill, "nnz(L) / nnz(lower triangle of A).")
+      .def_prop_ro("block", &Factor::block_size)
+      .def_prop_ro("ordering", [](const Factor& f) { return std::string(ordering_name(f.ordering())); })
+      .def_prop_ro("supernodes", &Factor::supernodes)
+      .def_prop_ro("permutation", [](const Factor& f) {
+             return Eigen::VectorXi(f.permutationPinv().indices());
+           }, "perm with (P A P^T) = A[perm][:, perm].")
+      .def("solve", [](const Factor& f, MatrixArg b) {
+             const auto* data = b.data();
+             for (std::size_t k = 0; k < b.size(); ++k)
+               if (!std::isfinite(data[k])) throw std::invalid_argument("Cholesky.solve: non-finite b");
+             Eigen::Map<const Eigen::MatrixXd> B(data, static_cast<Eigen::Index>(b.shape(0)),
+                                                 static_cast<Eigen::Index>(b.shape(1)));
+             auto* x = new Eigen::MatrixXd(f.solve(B));
+             nb::capsule owner(x, [](void* p) noexcept { delete static_cast<Eigen::MatrixXd*>(p); });
+             const std::size_t shape[2] = {static_cast<std::size_t>(x->rows()),
+                                           static_cast<std::size_t>(x->cols())};
+             return nb::ndarray<nb::numpy, double, nb::f_contig>(x->data(), 2, shape, owner);
+           }, nb::arg("b"), "Solve A x = b for b of shape (n, k), in the factor's precision.");
+}
 
 void bind_cholesky(nb::module_& m) {
   nb::class_<CholeskyAnalysis>(m, "CholeskyAnalysis",
@@ -74,46 +129,12 @@ void bind_cholesky(nb::module_& m) {
         "Ordering and supernodal symbolic analysis of A's pattern (lower triangle), blocks of "
         "size `block` (0: detected).");
 
-  nb::class_<Cholesky>(m, "Cholesky",
-                       "Supernodal sparse Cholesky P A P^T = L L^T (lower triangle of A read); "
-                       "ordering on the node graph of block size `block` (0: detected), or "
-                       "those of a shared `analysis` (no re-ordering).")
-      .def("__init__", [](Cholesky* self, const SparseMatrix& A, int block, const std::string& ordering,
-                          AnalysisPtr analysis) {
-             const CholeskyOrdering o = parse_ordering(ordering);
-             if (analysis) {
-               new (self) Cholesky(SupernodalCholesky::Analysis(analysis));
-               nb::gil_scoped_release release;
-               self->factorize(A);
-             } else {
-               new (self) Cholesky();
-               self->setBlockSize(block).setOrdering(o);
-               nb::gil_scoped_release release;
-               self->compute(A);
-             }
-           }, nb::arg("A"), nb::kw_only(), nb::arg("block") = 0, nb::arg("ordering") = "auto",
-           nb::arg("analysis").none() = nb::none())
-      .def_prop_ro("analysis", [](const Cholesky& f) { return held(f.analysis()); },
-                   "The shared symbolic analysis of this factor.")
-      .def("factorize", [](Cholesky& f, const SparseMatrix& A) {
-             nb::gil_scoped_release release;
-             f.factorize(A);
-           }, nb::arg("A"),
-           "Refactor with new values; the pattern of A must lie within the analysed one.")
-      .def_prop_ro("positive_definite", &proven,
-                   "All pivots positive and finite: A + E is positive definite, ||E||_2 <= error_bound.")
-      .def_prop_ro("ok", &proven, "Same as positive_definite.")
+  bind_factor<Cholesky>(m, "Cholesky",
+                        "Supernodal sparse Cholesky P A P^T = L L^T (lower triangle of A read); "
+                        "ordering on the node graph of block size `block` (0: detected), or "
+                        "those of a shared `analysis` (no re-ordering).")
       .def_prop_ro("error_bound", [](const Cholesky& f) { return f.error_bound(); },
                    "Bound on ||E||_2 with L L^T = P A P^T + E (Demmel), for a proven factor.")
-      .def_prop_ro("nnz_L", &Cholesky::nnz_L)
-      .def_prop_ro("nnz_A", &Cholesky::nnz_A, "Entries of the lower triangle of A.")
-      .def_prop_ro("fill", &Cholesky::fill, "nnz(L) / nnz(lower triangle of A).")
-      .def_prop_ro("block", &Cholesky::block_size)
-      .def_prop_ro("ordering", [](const Cholesky& f) { return std::string(ordering_name(f.ordering())); })
-      .def_prop_ro("supernodes", &Cholesky::supernodes)
-      .def_prop_ro("permutation", [](const Cholesky& f) {
-             return Eigen::VectorXi(f.permutationPinv().indices());
-           }, "perm with (P A P^T) = A[perm][:, perm].")
       .def("matrix_L", &Cholesky::matrixL, "L as a scipy CSC matrix.")
       .def("backward_bound", [](const Cholesky& f) {
              const ResidualBound r = f.backward_bound();
@@ -129,17 +150,10 @@ void bind_cholesky(nb::module_& m) {
            }, nb::arg("A"), nb::arg("budget") = 0.0,
            "(s, r) with s >= sum_ab |E_ab| and r >= ||E||_1 >= ||E||_2 for E = P A P^T - "
            "L L^T (lower triangle of A read), rigorous: evaluated in compensated arithmetic, "
-           "or in plain double when that bound stays below ``budget`` (cpp/margin.hpp).")
-      .def("solve", [](const Cholesky& f, MatrixArg b) {
-             const auto* data = b.data();
-             for (std::size_t k = 0; k < b.size(); ++k)
-               if (!std::isfinite(data[k])) throw std::invalid_argument("Cholesky.solve: non-finite b");
-             Eigen::Map<const Eigen::MatrixXd> B(data, static_cast<Eigen::Index>(b.shape(0)),
-                                                 static_cast<Eigen::Index>(b.shape(1)));
-             auto* x = new Eigen::MatrixXd(f.solve(B));
-             nb::capsule owner(x, [](void* p) noexcept { delete static_cast<Eigen::MatrixXd*>(p); });
-             const std::size_t shape[2] = {static_cast<std::size_t>(x->rows()),
-                                           static_cast<std::size_t>(x->cols())};
-             return nb::ndarray<nb::numpy, double, nb::f_contig>(x->data(), 2, shape, owner);
-           }, nb::arg("b"), "Solve A x = b for b of shape (n, k).");
+           "or in plain double when that bound stays below ``budget`` (cpp/margin.hpp).");
+  bind_factor<SingleSupernodalCholesky>(
+      m, "SingleCholesky",
+      "The supernodal Cholesky in single precision (float panels: half the memory and "
+      "bandwidth) of the same double A and analysis, for preconditioners and shift-invert "
+      "starts: no error bounds, it proves nothing.");
 }

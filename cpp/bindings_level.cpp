@@ -59,6 +59,24 @@ int measurement_dim(const EdgeArray& edges, const Array3& R, const Array1& kappa
   return static_cast<int>(R.shape(1));
 }
 
+// LevelSolver.solve_pcg for a preconditioner of either precision: (status, delta or None,
+// iterations).
+template <typename Factor>
+nb::tuple solve_pcg(LevelSolver& s, double lam, double rtol, int max_iterations,
+                    const Factor* preconditioner, double scale) {
+  LevelSolver::PcgResult result;
+  {
+    nb::gil_scoped_release release;
+    result = s.solve_pcg(lam, rtol, max_iterations, preconditioner, scale);
+  }
+  static const char* names[] = {"converged", "indefinite", "not converged"};
+  const char* status = names[static_cast<int>(result.status)];
+  if (result.status == LevelSolver::PcgStatus::Indefinite)
+    return nb::make_tuple(status, nb::none(), result.iterations);
+  const std::size_t n = s.n(), D = s.tangent_dim();
+  return nb::make_tuple(status, to_numpy(std::move(result.delta), {n, D}), result.iterations);
+}
+
 }  // namespace
 
 void bind_level(nb::module_& m) {
@@ -125,29 +143,16 @@ void bind_level(nb::module_& m) {
            nb::arg("lam"),
            "The step delta (n, D) of the damped system (H + lam I) delta = g at the last "
            "linearization, or None when H + lam I is not positive definite.")
-      .def("solve_pcg",
-           [](LevelSolver& s, double lam, double rtol, int max_iterations,
-              const SupernodalCholesky* preconditioner, double scale) {
-             LevelSolver::PcgResult result;
-             {
-               nb::gil_scoped_release release;
-               result = s.solve_pcg(lam, rtol, max_iterations, preconditioner, scale);
-             }
-             static const char* names[] = {"converged", "indefinite", "not converged"};
-             const char* status = names[static_cast<int>(result.status)];
-             if (result.status == LevelSolver::PcgStatus::Indefinite)
-               return nb::make_tuple(status, nb::none(), result.iterations);
-             const std::size_t n = s.n(), D = s.tangent_dim();
-             return nb::make_tuple(status, to_numpy(std::move(result.delta), {n, D}),
-                                   result.iterations);
-           },
-           nb::arg("lam"), nb::arg("rtol"), nb::arg("max_iterations"),
-           nb::arg("preconditioner").none() = nb::none(), nb::arg("scale") = 1.0,
+      .def("solve_pcg", &solve_pcg<SupernodalCholesky>, nb::arg("lam"), nb::arg("rtol"),
+           nb::arg("max_iterations"), nb::arg("preconditioner").none() = nb::none(),
+           nb::arg("scale") = 1.0,
            "(status, delta, iterations): preconditioned CG on the system of ``solve`` from 0 "
            "until ||r|| <= rtol ||g||, preconditioned block-Jacobi or, given a positive "
-           "definite Cholesky ``preconditioner`` F of the system's size, by r -> scale F^-1 r; "
-           "status 'converged', 'indefinite' (delta None: H + lam I is not positive definite) "
-           "or 'not converged' (the last iterate).")
+           "definite Cholesky ``preconditioner`` F (Cholesky or SingleCholesky) of the "
+           "system's size, by r -> scale F^-1 r; status 'converged', 'indefinite' (delta "
+           "None: H + lam I is not positive definite) or 'not converged' (the last iterate).")
+      .def("solve_pcg", &solve_pcg<SingleSupernodalCholesky>, nb::arg("lam"), nb::arg("rtol"),
+           nb::arg("max_iterations"), nb::arg("preconditioner"), nb::arg("scale") = 1.0)
       .def_prop_ro("factor_flops", &LevelSolver::factor_flops,
                    "Predicted multiply-adds of one factorization of the damped system.")
       .def_prop_ro("system_nonzeros", &LevelSolver::system_nonzeros,

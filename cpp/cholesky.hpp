@@ -19,6 +19,11 @@
 // otherwise info() is Eigen::NumericalIssue ("not proven positive definite"). Invalid input
 // (non-square, non-finite values, entries outside the analysed pattern) throws.
 //
+// The factor's scalar is a template parameter: SupernodalCholesky (double) is the one every
+// proof uses; SingleSupernodalCholesky (float: half the memory and bandwidth, twice the SIMD
+// width) factors and solves where no bound is needed (a preconditioner, the spectral start's
+// shift-invert), from the same double A and analysis; it has no error bounds.
+//
 // Interface of Eigen::SimplicialLLT<SparseMatrix, Eigen::Lower>: only the lower triangle of A
 // is read; analyzePattern once per pattern, factorize with new values, solve. The symbolic
 // part (CholeskyAnalysis) is immutable and shared: SupernodalCholesky(analysis) makes a new
@@ -234,8 +239,11 @@ inline double front_work(double nc, double nr) { return nc * (nc * nc / 3 + nc *
 // S -= P P.topRows(S.cols())^T on the lower trapezoid of S (S.rows() >= S.cols(), P with
 // S.rows() rows): per column tile of width kTile, its diagonal tile by a symmetric rank
 // update (lower part) and the kTile-row tiles below it by products.
-inline void lower_update(Eigen::Ref<Eigen::MatrixXd> S, const Eigen::Ref<const Eigen::MatrixXd>& P,
-                         int threads) {
+template <typename Scalar>
+using Dense = Eigen::Matrix<Scalar, Eigen::Dynamic, Eigen::Dynamic>;
+
+template <typename Scalar>
+void lower_update(Eigen::Ref<Dense<Scalar>> S, const Eigen::Ref<const Dense<Scalar>>& P, int threads) {
   const int m = static_cast<int>(S.rows()), n = static_cast<int>(S.cols());
   std::vector<std::array<int, 3>> tiles;  // first row, first column, width
   for (int k = 0; k < n; k += kTile) {
@@ -246,7 +254,7 @@ inline void lower_update(Eigen::Ref<Eigen::MatrixXd> S, const Eigen::Ref<const E
     const auto [i, k, kb] = tiles[static_cast<std::size_t>(t)];
     const auto Pk = P.middleRows(k, kb);
     if (i == k) {
-      S.block(k, k, kb, kb).selfadjointView<Eigen::Lower>().rankUpdate(Pk, -1.0);
+      S.block(k, k, kb, kb).template selfadjointView<Eigen::Lower>().rankUpdate(Pk, Scalar(-1));
     } else {
       const int ib = std::min(kTile, m - i);
       S.block(i, k, ib, kb).noalias() -= P.middleRows(i, ib) * Pk.transpose();
@@ -255,12 +263,13 @@ inline void lower_update(Eigen::Ref<Eigen::MatrixXd> S, const Eigen::Ref<const E
 }
 
 // X <- X L^-T (L lower triangular) by kTile-row tiles of X.
-inline void solve_right_transposed(const Eigen::Ref<const Eigen::MatrixXd>& L,
-                                   Eigen::Ref<Eigen::MatrixXd> X, int threads) {
+template <typename Scalar>
+void solve_right_transposed(const Eigen::Ref<const Dense<Scalar>>& L, Eigen::Ref<Dense<Scalar>> X,
+                            int threads) {
   const int m = static_cast<int>(X.rows());
   parallel_for((m + kTile - 1) / kTile, threads, [&](int t) {
     const int i = t * kTile;
-    L.triangularView<Eigen::Lower>().solveInPlace(X.middleRows(i, std::min(kTile, m - i)).transpose());
+    L.template triangularView<Eigen::Lower>().solveInPlace(X.middleRows(i, std::min(kTile, m - i)).transpose());
   });
 }
 
@@ -269,21 +278,22 @@ inline void solve_right_transposed(const Eigen::Ref<const Eigen::MatrixXd>& L,
 // column tile: its diagonal tile by Eigen's LLT on the calling thread (false, the panel left
 // partly factored, at a non-positive or non-finite pivot), the rows below it by triangular
 // solves, the trailing columns of the panel by lower_update; then U by lower_update.
-inline bool factor_front(Eigen::Ref<Eigen::MatrixXd> panel, int nc, Eigen::MatrixXd& U, int threads) {
+template <typename Scalar>
+bool factor_front(Eigen::Ref<Dense<Scalar>> panel, int nc, Dense<Scalar>& U, int threads) {
   const int m = static_cast<int>(panel.rows());
   for (int j = 0; j < nc; j += kTile) {
     const int jb = std::min(kTile, nc - j), below = j + jb;
-    Eigen::Ref<Eigen::MatrixXd> D = panel.block(j, j, jb, jb);
-    Eigen::LLT<Eigen::Ref<Eigen::MatrixXd>> llt(D);
-    if (llt.info() != Eigen::Success || !(D.diagonal().array() > 0.0).all() || !D.diagonal().allFinite())
+    Eigen::Ref<Dense<Scalar>> D = panel.block(j, j, jb, jb);
+    Eigen::LLT<Eigen::Ref<Dense<Scalar>>> llt(D);
+    if (llt.info() != Eigen::Success || !(D.diagonal().array() > Scalar(0)).all() || !D.diagonal().allFinite())
       return false;
     if (below == m) break;
-    solve_right_transposed(D, panel.block(below, j, m - below, jb), threads);
+    solve_right_transposed<Scalar>(D, panel.block(below, j, m - below, jb), threads);
     if (below < nc)
-      lower_update(panel.block(below, below, m - below, nc - below), panel.block(below, j, m - below, jb),
-                   threads);
+      lower_update<Scalar>(panel.block(below, below, m - below, nc - below),
+                           panel.block(below, j, m - below, jb), threads);
   }
-  if (m > nc) lower_update(U, panel.bottomRows(m - nc), threads);
+  if (m > nc) lower_update<Scalar>(U, panel.bottomRows(m - nc), threads);
   return true;
 }
 
@@ -340,33 +350,35 @@ struct CholeskyAnalysis {
                                   const cholesky_detail::Symbolic& sym);
 };
 
-class SupernodalCholesky {
+template <typename Scalar_>
+class BasicSupernodalCholesky {
  public:
   using MatrixType = CholeskyAnalysis::MatrixType;
-  using Scalar = double;
+  using Scalar = Scalar_;
+  using Dense = cholesky_detail::Dense<Scalar>;
   using StorageIndex = int;
   using Permutation = CholeskyAnalysis::Permutation;
   using Analysis = std::shared_ptr<const CholeskyAnalysis>;
 
-  SupernodalCholesky() = default;
-  explicit SupernodalCholesky(const MatrixType& A) { compute(A); }
+  BasicSupernodalCholesky() = default;
+  explicit BasicSupernodalCholesky(const MatrixType& A) { compute(A); }
   // A factor that reuses an existing analysis (no ordering); factorize() gives it values.
-  explicit SupernodalCholesky(Analysis analysis) : analysis_(std::move(analysis)) {
+  explicit BasicSupernodalCholesky(Analysis analysis) : analysis_(std::move(analysis)) {
     if (!analysis_) throw std::invalid_argument("Cholesky: no analysis");
   }
 
   // Block size of the node graph (0: detect) and ordering, used by the next analyzePattern.
-  SupernodalCholesky& setBlockSize(int b) {
+  BasicSupernodalCholesky& setBlockSize(int b) {
     if (b < 0) throw std::invalid_argument("Cholesky: block size must be >= 0");
     requested_block_ = b;
     return *this;
   }
-  SupernodalCholesky& setOrdering(CholeskyOrdering ordering) {
+  BasicSupernodalCholesky& setOrdering(CholeskyOrdering ordering) {
     requested_ordering_ = ordering;
     return *this;
   }
 
-  SupernodalCholesky& compute(const MatrixType& A) {
+  BasicSupernodalCholesky& compute(const MatrixType& A) {
     analyzePattern(A);
     factorize(A);
     return *this;
@@ -395,17 +407,17 @@ class SupernodalCholesky {
     Ap.selfadjointView<Eigen::Lower>() = A.selfadjointView<Eigen::Lower>().twistedBy(a.P);
     values_.resize(a.panel_ptr.back());  // each panel is zeroed before its assembly
     std::vector<int> pos(static_cast<std::size_t>(N)), mark(static_cast<std::size_t>(N), -1);
-    std::vector<Eigen::MatrixXd> update(a.first.size() - 1);
+    std::vector<Dense> update(a.first.size() - 1);
     int threads = 0;  // thread_count(), read at the first large front
     for (std::size_t s = 0; s + 1 < a.first.size(); ++s) {
       const int f = a.first[s], nc = a.first[s + 1] - f, nr = a.row_ptr[s + 1] - a.row_ptr[s];
       const int* rows = a.rows.data() + a.row_ptr[s];
-      Eigen::Map<Eigen::MatrixXd> panel(values_.data() + a.panel_ptr[s], nc + nr, nc);
+      Eigen::Map<Dense> panel(values_.data() + a.panel_ptr[s], nc + nr, nc);
       // A large front is assembled (by chunks of its columns) and factored on `threads`
       // threads. Only U's lower triangle is ever written or read.
       const bool large = cholesky_detail::front_work(nc, nr) > cholesky_detail::kParallelWork;
       if (large && !threads) threads = thread_count();
-      Eigen::MatrixXd U(nr, nr);
+      Dense U(nr, nr);
       for (int t = 0; t < nc; ++t) pos[f + t] = t, mark[f + t] = static_cast<int>(s);
       for (int r = 0; r < nr; ++r) pos[rows[r]] = nc + r, mark[rows[r]] = static_cast<int>(s);
       if (large) {
@@ -417,19 +429,19 @@ class SupernodalCholesky {
       } else {
         assemble(static_cast<int>(s), Ap, pos, mark, update, panel, U, 0, nc + nr);
       }
-      for (int c = a.child_ptr[s]; c < a.child_ptr[s + 1]; ++c) update[a.children[c]] = Eigen::MatrixXd();
+      for (int c = a.child_ptr[s]; c < a.child_ptr[s + 1]; ++c) update[a.children[c]] = Dense();
       if (large) {
-        if (!cholesky_detail::factor_front(panel, nc, U, threads)) return fail();
+        if (!cholesky_detail::factor_front<Scalar>(panel, nc, U, threads)) return fail();
       } else {
-        Eigen::Ref<Eigen::MatrixXd> L11 = panel.topRows(nc);
-        Eigen::LLT<Eigen::Ref<Eigen::MatrixXd>> llt(L11);
-        if (llt.info() != Eigen::Success || !(L11.diagonal().array() > 0.0).all() ||
+        Eigen::Ref<Dense> L11 = panel.topRows(nc);
+        Eigen::LLT<Eigen::Ref<Dense>> llt(L11);
+        if (llt.info() != Eigen::Success || !(L11.diagonal().array() > Scalar(0)).all() ||
             !L11.diagonal().allFinite())
           return fail();
         if (nr) {
           auto L21 = panel.bottomRows(nr);
-          L11.triangularView<Eigen::Lower>().solveInPlace(L21.transpose());
-          U.selfadjointView<Eigen::Lower>().rankUpdate(L21, -1.0);
+          L11.template triangularView<Eigen::Lower>().solveInPlace(L21.transpose());
+          U.template selfadjointView<Eigen::Lower>().rankUpdate(L21, Scalar(-1));
         }
       }
       if (!panel.allFinite()) return fail();
@@ -442,18 +454,18 @@ class SupernodalCholesky {
 
   Eigen::ComputationInfo info() const { return info_; }
 
-  // x with A x = B (B: N x k).
+  // x with A x = B (B: N x k), in the factor's precision.
   template <typename Rhs>
   Eigen::MatrixXd solve(const Eigen::MatrixBase<Rhs>& B) const {
     require_factor();
     const CholeskyAnalysis& a = *analysis_;
     if (B.rows() != a.N) throw std::invalid_argument("Cholesky.solve: wrong number of rows");
-    Eigen::MatrixXd X = a.P * B.derived().eval(), G;
+    Dense X = (a.P * B.derived().eval()).template cast<Scalar>(), G;
     const int S = a.supernodes();
     for (int s = 0; s < S; ++s) {  // L y = P b
       const auto [f, nc, nr, rows, panel] = supernode(s);
       auto Xs = X.middleRows(f, nc);
-      panel.topRows(nc).triangularView<Eigen::Lower>().solveInPlace(Xs);
+      panel.topRows(nc).template triangularView<Eigen::Lower>().solveInPlace(Xs);
       if (!nr) continue;
       G.noalias() = panel.bottomRows(nr) * Xs;
       for (int r = 0; r < nr; ++r) X.row(rows[r]) -= G.row(r);
@@ -466,9 +478,9 @@ class SupernodalCholesky {
         for (int r = 0; r < nr; ++r) G.row(r) = X.row(rows[r]);
         Xs.noalias() -= panel.bottomRows(nr).transpose() * G;
       }
-      panel.topRows(nc).triangularView<Eigen::Lower>().transpose().solveInPlace(Xs);
+      panel.topRows(nc).template triangularView<Eigen::Lower>().transpose().solveInPlace(Xs);
     }
-    return a.P.transpose() * X;
+    return a.P.transpose() * X.template cast<double>();
   }
 
   // The factor L (P A P^T = L L^T) as a scalar lower-triangular CSC matrix.
@@ -545,7 +557,7 @@ class SupernodalCholesky {
   int requested_block_ = 0;
   CholeskyOrdering requested_ordering_ = CholeskyOrdering::Auto;
   Analysis analysis_;
-  UninitializedAlignedDoubles values_;
+  std::vector<Scalar, UninitializedAllocator<Scalar>> values_;
   bool factored_ = false;
   Eigen::ComputationInfo info_ = Eigen::InvalidInput;
   mutable double error_bound_ = -1.0;
@@ -559,13 +571,13 @@ class SupernodalCholesky {
   struct View {
     int f, nc, nr;
     const int* rows;
-    Eigen::Map<const Eigen::MatrixXd> panel;
+    Eigen::Map<const Dense> panel;
   };
   View supernode(int s) const {
     const CholeskyAnalysis& a = *analysis_;
     const int f = a.first[s], nc = a.first[s + 1] - f, nr = a.row_ptr[s + 1] - a.row_ptr[s];
     return {f, nc, nr, a.rows.data() + a.row_ptr[s],
-            Eigen::Map<const Eigen::MatrixXd>(values_.data() + a.panel_ptr[s], nc + nr, nc)};
+            Eigen::Map<const Dense>(values_.data() + a.panel_ptr[s], nc + nr, nc)};
   }
 
   void require_factor() const {
@@ -578,8 +590,8 @@ class SupernodalCholesky {
   // update columns that land there, children in order: whatever the chunks, every entry is
   // the same sum in the same order.
   void assemble(int s, const MatrixType& Ap, const std::vector<int>& pos, const std::vector<int>& mark,
-                const std::vector<Eigen::MatrixXd>& update, Eigen::Map<Eigen::MatrixXd>& panel,
-                Eigen::MatrixXd& U, int begin, int end) const {
+                const std::vector<Dense>& update, Eigen::Map<Dense>& panel, Dense& U, int begin,
+                int end) const {
     const CholeskyAnalysis& a = *analysis_;
     const int f = a.first[s], nc = a.first[s + 1] - f, nr = a.row_ptr[s + 1] - a.row_ptr[s];
     for (int j = begin; j < end; ++j)
@@ -590,7 +602,7 @@ class SupernodalCholesky {
     for (int j = begin; j < std::min(end, nc); ++j)
       for (MatrixType::InnerIterator it(Ap, f + j); it; ++it) {
         if (mark[it.row()] != s) throw std::invalid_argument("Cholesky: A has an entry outside the analysed pattern");
-        panel(pos[it.row()], j) += it.value();
+        panel(pos[it.row()], j) += static_cast<Scalar>(it.value());
       }
     for (int c = a.child_ptr[s]; c < a.child_ptr[s + 1]; ++c) {
       const int child = a.children[c];
@@ -607,8 +619,8 @@ class SupernodalCholesky {
   // Adds columns [begin, end) of a child's update matrix (lower triangle, rows = the child's
   // structure) into the parent's front: columns of the supernode into its panel, the rest
   // into U. Distinct child columns go to distinct front columns.
-  void extend_add(const Eigen::MatrixXd& Uc, int c, const std::vector<int>& pos, int nc,
-                  Eigen::Map<Eigen::MatrixXd>& panel, Eigen::MatrixXd& U, int begin, int end) const {
+  void extend_add(const Dense& Uc, int c, const std::vector<int>& pos, int nc, Eigen::Map<Dense>& panel,
+                  Dense& U, int begin, int end) const {
     const CholeskyAnalysis& a = *analysis_;
     const int* rows = a.rows.data() + a.row_ptr[c];
     const int m = a.row_ptr[c + 1] - a.row_ptr[c];
@@ -621,6 +633,11 @@ class SupernodalCholesky {
     }
   }
 };
+
+// The factor of every proof, and the single-precision one (its error bounds and matrixL are
+// never instantiated).
+using SupernodalCholesky = BasicSupernodalCholesky<double>;
+using SingleSupernodalCholesky = BasicSupernodalCholesky<float>;
 
 inline std::shared_ptr<const CholeskyAnalysis> CholeskyAnalysis::analyse(
     const MatrixType& A, int requested_block, CholeskyOrdering requested) {

@@ -290,8 +290,9 @@ class LevelSolver {
     Vector delta;
     int iterations;
   };
+  template <typename Factor = SupernodalCholesky>   // or SingleSupernodalCholesky
   PcgResult solve_pcg(double lambda, double rtol, int max_iterations,
-                      const SupernodalCholesky* preconditioner = nullptr, double scale = 1.0) {
+                      const Factor* preconditioner = nullptr, double scale = 1.0) {
     std::lock_guard<std::mutex> lock(mutex_);
     if (!std::isfinite(lambda) || lambda < 0)
       throw std::invalid_argument("lambda must be finite and >= 0");

@@ -119,14 +119,15 @@ def certificate_matrix(L: sp.spmatrix, Lambda: np.ndarray) -> sp.csc_matrix:
     return (L - blocks).tocsc()
 
 
-def factor_shifted(A: sp.spmatrix, sigma: float, block: int = 0, analysis=None):
+def factor_shifted(A: sp.spmatrix, sigma: float, block: int = 0, analysis=None,
+                   precision: str = "double"):
     """(shifted, factor): shifted = A - sigma I (CSC) and its Cholesky factorization
     (:func:`shonan_gtsam.factorization.cholesky`, blocks of size ``block``, 0: detected, or
-    reusing ``analysis``, a :func:`shonan_gtsam.factorization.analyse` of A's pattern) if
-    every pivot is positive, else (shifted, None)."""
+    reusing ``analysis``, a :func:`shonan_gtsam.factorization.analyse` of A's pattern, in
+    ``precision``) if every pivot is positive, else (shifted, None)."""
     shifted = (A - sigma * sp.identity(A.shape[0], format="csc")).tocsc()
     shifted.sort_indices()
-    factor = factorization.cholesky(shifted, block=block, analysis=analysis)
+    factor = factorization.cholesky(shifted, block=block, analysis=analysis, precision=precision)
     if not factor.positive_definite:
         return shifted, None
     return shifted, factor
@@ -213,23 +214,25 @@ def shift_invert_eigs(A: sp.spmatrix, factor, sigma: float, k: int, *, seed: int
     return values[order], vectors[:, order], converged
 
 
-def proven_shift(A: sp.spmatrix, sigma: float, analysis=None):
+def proven_shift(A: sp.spmatrix, sigma: float, analysis=None, precision: str = "double"):
     """(sigma', factor, shifted, first): the positive LDL^T ``factor`` of ``shifted`` =
     A - sigma' I (:func:`factor_shifted`, every trial reusing ``analysis`` when given),
     trying ``sigma`` first (``first``: it succeeded), then shifts from
-    min(8 sigma, -1e-3 mean(diag A)) growing by 8 down to the Gershgorin bound."""
-    shifted, factor = factor_shifted(A, sigma, analysis=analysis)
+    min(8 sigma, -1e-3 mean(diag A)) growing by 8 down to the Gershgorin bound. A
+    ``"single"`` ``precision`` factor proves nothing: it only places the shift below the
+    float matrix's spectrum, for shift-invert."""
+    shifted, factor = factor_shifted(A, sigma, analysis=analysis, precision=precision)
     if factor is not None:
         return sigma, factor, shifted, True
     scale = float(A.diagonal().mean()) or 1.0
     sigma = min(sigma * _SHIFT_GROWTH, -1e-3 * scale)
     floor = gershgorin_lower(A)
-    shifted, factor = factor_shifted(A, sigma, analysis=analysis)
+    shifted, factor = factor_shifted(A, sigma, analysis=analysis, precision=precision)
     while factor is None:
         if sigma < floor:
             raise FloatingPointError("LDL^T failed below the Gershgorin bound")
         sigma *= _SHIFT_GROWTH
-        shifted, factor = factor_shifted(A, sigma, analysis=analysis)
+        shifted, factor = factor_shifted(A, sigma, analysis=analysis, precision=precision)
     return sigma, factor, shifted, False
 
 

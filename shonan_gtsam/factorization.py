@@ -38,6 +38,11 @@ from . import _core
 ORDERINGS = ("auto", "amd", "metis", "dense")
 
 
+#: The factor's precisions (:func:`cholesky`): "double" for every proof, "single" where
+#: nothing is proven.
+PRECISIONS = ("double", "single")
+
+
 def analyse(A: sp.spmatrix, *, block: int = 0, ordering: str = "auto") -> _core.CholeskyAnalysis:
     """Ordering and supernodal symbolic analysis of the pattern of A (lower triangle).
 
@@ -52,7 +57,7 @@ def analyse(A: sp.spmatrix, *, block: int = 0, ordering: str = "auto") -> _core.
 
 
 def cholesky(A: sp.spmatrix, *, block: int = 0, ordering: str = "auto",
-             analysis: _core.CholeskyAnalysis | None = None) -> _core.Cholesky:
+             analysis: _core.CholeskyAnalysis | None = None, precision: str = "double"):
     """Supernodal Cholesky of the symmetric matrix A (lower triangle read).
 
     Parameters
@@ -72,11 +77,18 @@ def cholesky(A: sp.spmatrix, *, block: int = 0, ordering: str = "auto",
     analysis : a shared :func:`analyse` of a pattern containing A's (then ``block`` and
         ``ordering`` are those of the analysis): no ordering is recomputed. Factors made from
         one analysis are independent: one that fails leaves the others intact.
+    precision : one of :data:`PRECISIONS`. ``"single"`` gives a ``_core.SingleCholesky``:
+        float panels (half the memory and bandwidth, twice the SIMD width) of the same A,
+        with ``solve`` and the structure but no error bounds: it proves nothing, and serves
+        where none is needed (preconditioners, the spectral start's shift-invert).
     """
     _check_ordering(ordering)
+    if precision not in PRECISIONS:
+        raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
     if analysis is not None and block not in (0, analysis.block):
         raise ValueError(f"block {block} differs from the analysis' block {analysis.block}")
-    return _core.Cholesky(sp.csc_matrix(A), block=block, ordering=ordering, analysis=analysis)
+    factor = _core.Cholesky if precision == "double" else _core.SingleCholesky
+    return factor(sp.csc_matrix(A), block=block, ordering=ordering, analysis=analysis)
 
 
 def _check_ordering(ordering: str) -> None:
@@ -120,8 +132,9 @@ def available_memory() -> int:
 
 def direct_bytes(analysis: _core.CholeskyAnalysis) -> int:
     """Predicted peak bytes of the direct path: one factorization while a proven factor of
-    the same pattern is kept (the certificate's tightening step)."""
-    return int(np.ceil(analysis.factorization_bytes + analysis.factor_bytes))
+    the same pattern is kept (the certificate's tightening step) and the spectral start's
+    single-precision factor (half a double one) preconditions the first level."""
+    return int(np.ceil(analysis.factorization_bytes + 1.5 * analysis.factor_bytes))
 
 
 def iterative_bytes(N: int, nnz: int, block: int) -> int:

@@ -208,3 +208,29 @@ def test_the_problem_analyses_its_pattern_once(monkeypatch):
     assert info["eigensolver"] == "direct" and info["ordering"] == analysis.ordering
     assert info["nnz_L"] == analysis.nnz_L
     assert info["fill"] == pytest.approx(analysis.nnz_L / sp.tril(problem.laplacian()).nnz)
+
+
+@pytest.mark.parametrize("ordering", ["amd", "metis", "dense"])
+def test_single_precision_factor(ordering):
+    """precision="single": the same double A and analysis, float panels; solves to float
+    accuracy (residual ~ u_float cond(A)), an indefinite matrix not positive definite, no
+    error bounds (it proves nothing), and an unknown precision refused."""
+    rng = np.random.default_rng(4)
+    A = block_pattern_matrix(150, 3, 4, rng)
+    double = cholesky(A, block=3, ordering=ordering)
+    single = cholesky(A, analysis=double.analysis, precision="single")
+    assert isinstance(single, _core.SingleCholesky) and single.positive_definite
+    assert single.nnz_L == double.nnz_L and np.array_equal(single.permutation, double.permutation)
+    B = rng.standard_normal((A.shape[0], 3))
+    exact = np.linalg.solve(A.toarray(), B)
+    x = single.solve(B)
+    assert x.dtype == np.float64
+    assert np.abs(x - exact).max() <= 1e-5 * np.abs(exact).max()
+    assert np.abs(x - exact).max() > 1e-12 * np.abs(exact).max()   # float, not double
+    assert not any(hasattr(single, name) for name in
+                   ("error_bound", "backward_bound", "residual_bound", "matrix_L"))
+    lowest = np.linalg.eigvalsh(A.toarray())[0]
+    single.factorize((A - 2 * lowest * sp.identity(A.shape[0])).tocsc())
+    assert not single.positive_definite
+    with pytest.raises(ValueError, match="precision"):
+        cholesky(A, precision="half")

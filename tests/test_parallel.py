@@ -115,3 +115,16 @@ def test_certificate_through_the_tiled_path(monkeypatch):
     problem, _ = synthetic.slam_graph(5000, 3, 0.05, seed=0)
     result = solve(problem)
     assert result.certified and result.status is Status.CERTIFIED
+
+
+def test_single_precision_tiled_fronts(monkeypatch):
+    """The tiled path in single precision: bitwise independent of the thread count, solves
+    to float accuracy against dense numpy."""
+    rng = np.random.default_rng(5)
+    A = sp.csc_matrix(two_cliques(300, 300, rng))
+    b = rng.standard_normal((A.shape[0], 2))
+    x = [factor(A, t, monkeypatch, ordering="dense", precision="single").solve(b)
+         for t in THREADS]
+    assert all(np.array_equal(xt, x[0]) for xt in x[1:])
+    exact = np.linalg.solve(A.toarray(), b)
+    assert np.abs(x[0] - exact).max() <= 1e-5 * np.abs(exact).max()

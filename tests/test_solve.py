@@ -48,10 +48,12 @@ def test_2d_noisy_toy_graph_certified():
 def test_2d_spectral_init_is_the_rounded_lowest_eigenspace(seed, monkeypatch):
     """d = 2: the spectral start built from one eigenvector v and J v equals the rounding of
     the two lowest eigenvectors of the dense Laplacian (a double eigenvalue), up to one
-    global rotation (eigenvectors converged to 1e-10 here, not to the start's START_TOL)."""
+    global rotation (eigenvectors converged to 1e-10 here, not to the start's START_TOL, by
+    solves in double, not in the start's START_PRECISION)."""
     from shonan_gtsam import initialization, rounding
 
     monkeypatch.setattr(initialization, "START_TOL", 1e-10)
+    monkeypatch.setattr(initialization, "START_PRECISION", "double")
     problem, _ = random_problem(n=30, extra=40, d=2, noise=0.2, seed=seed)
     values, vectors = np.linalg.eigh(problem.laplacian().toarray())
     assert values[1] - values[0] <= 1e-12 * values[-1]          # the pair is exact
@@ -78,6 +80,56 @@ def test_spectral_start_tolerance_costs_little(d):
     exact = problem.cost(rounding.round_solution(np.swapaxes(Y, 1, 2)))
     ours = problem.cost(initialization.spectral_init(problem))
     assert abs(ours - exact) <= 1e-6 * exact
+
+
+@pytest.mark.parametrize("d", [2, 3])
+def test_spectral_start_in_single_precision(d, monkeypatch):
+    """The start's factor is a SingleCholesky; its rotations are the double factor's (up to
+    the global rotation that the eigenbasis leaves free) to float accuracy (the gap above the
+    d lowest eigenvalues dwarfs float rounding), and the solve from it reaches the same
+    certified optimum."""
+    from shonan_gtsam import _core, initialization, synthetic
+
+    problem, _ = synthetic.slam_graph(2000, d, 0.05, seed=d)
+    R, factor = initialization.spectral_start(problem)
+    assert isinstance(factor, _core.SingleCholesky)
+    single = sg.solve(problem)
+    monkeypatch.setattr(initialization, "START_PRECISION", "double")
+    R_double, factor_double = initialization.spectral_start(problem)
+    assert isinstance(factor_double, _core.Cholesky)
+    relative = R @ np.swapaxes(R_double, 1, 2)     # one global rotation G: R = G R_double
+    assert np.abs(relative - relative[0]).max() <= 1e-5
+    double = sg.solve(problem)
+    assert single.certified and double.certified
+    assert single.cost == pytest.approx(double.cost, rel=1e-10)
+
+
+@pytest.mark.parametrize("scale", [1e-40, 1e40])
+def test_spectral_start_outside_the_single_range_takes_double(scale):
+    """Weights whose Laplacian float cannot hold (underflow or overflow; Problem accepts
+    1e-150 .. 1e150) get the double factor, and the same start up to a global rotation."""
+    from shonan_gtsam import _core, initialization
+
+    problem, _ = random_problem(n=40, extra=60, d=3, noise=0.1, seed=0)
+    R, factor = initialization.spectral_start(problem)
+    scaled = sg.Problem(problem.edges, problem.rotations, scale * problem.weights, problem.keys)
+    R_scaled, factor_scaled = initialization.spectral_start(scaled)
+    assert isinstance(factor, _core.SingleCholesky)
+    assert isinstance(factor_scaled, _core.Cholesky)
+    relative = R @ np.swapaxes(R_scaled, 1, 2)
+    assert np.abs(relative - relative[0]).max() <= 1e-5
+
+
+def test_spectral_start_of_a_noiseless_graph_takes_double():
+    """lambda_1 = 0: L - sigma I is too ill-conditioned for float solves to meet
+    SINGLE_ERROR, so the double factor serves the start, which is then the truth."""
+    from shonan_gtsam import _core, initialization
+
+    problem, truth = random_problem(n=40, extra=60, d=3, noise=0.0, seed=0)
+    R, factor = initialization.spectral_start(problem)
+    assert isinstance(factor, _core.Cholesky)
+    relative = R @ np.swapaxes(truth, 1, 2)
+    assert np.abs(relative - relative[0]).max() <= 1e-8
 
 
 @pytest.mark.parametrize("d", [2, 3])

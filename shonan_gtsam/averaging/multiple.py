@@ -110,9 +110,10 @@ def chordal_linear(problem: Problem, *, rtol: float = 1e-6, atol: float = 1e-14)
     sum kappa ||R_i R_ij - R_j||_F^2 over unconstrained d x d blocks by SVD, then project each
     block to SO(d). The least-squares solution is spanned by the d eigenvectors of the
     connection Laplacian with the smallest eigenvalues, which is this package's spectral
-    initialization (:func:`shonan_gtsam.initialization.spectral_init`): any d."""
+    initialization (:func:`shonan_gtsam.initialization.spectral_init`; here converged to
+    1e-10 in double, not to a start's accuracy): any d."""
     start = time.perf_counter()
-    R = spectral_init(problem)
+    R = spectral_init(problem, tol=1e-10, precision="double")
     return certify_rotations(problem, R, "chordal-linear", rtol=rtol, atol=atol,
                              timings={"total": time.perf_counter() - start})
 
