@@ -40,6 +40,7 @@
 #include <memory>
 #include <stdexcept>
 #include <string>
+#include <type_traits>
 #include <vector>
 
 #include "aligned.hpp"
@@ -454,13 +455,17 @@ class BasicSupernodalCholesky {
 
   Eigen::ComputationInfo info() const { return info_; }
 
-  // x with A x = B (B: N x k), in the factor's precision.
+  // x with A x = B (B: N x k), in the factor's precision. A float factor solves for B / 2^e,
+  // 2^e near max |B| (exact scalings), so that B's magnitude never under- or overflows float.
   template <typename Rhs>
   Eigen::MatrixXd solve(const Eigen::MatrixBase<Rhs>& B) const {
     require_factor();
     const CholeskyAnalysis& a = *analysis_;
     if (B.rows() != a.N) throw std::invalid_argument("Cholesky.solve: wrong number of rows");
-    Dense X = (a.P * B.derived().eval()).template cast<Scalar>(), G;
+    int e = 0;
+    if constexpr (!std::is_same_v<Scalar, double>)
+      if (B.size()) std::frexp(B.cwiseAbs().maxCoeff(), &e);
+    Dense X = (a.P * B.derived().eval() * std::ldexp(1.0, -e)).template cast<Scalar>(), G;
     const int S = a.supernodes();
     for (int s = 0; s < S; ++s) {  // L y = P b
       const auto [f, nc, nr, rows, panel] = supernode(s);
@@ -480,7 +485,7 @@ class BasicSupernodalCholesky {
       }
       panel.topRows(nc).template triangularView<Eigen::Lower>().transpose().solveInPlace(Xs);
     }
-    return a.P.transpose() * X.template cast<double>();
+    return a.P.transpose() * X.template cast<double>() * std::ldexp(1.0, e);
   }
 
   // The factor L (P A P^T = L L^T) as a scalar lower-triangular CSC matrix.

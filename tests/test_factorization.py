@@ -213,8 +213,9 @@ def test_the_problem_analyses_its_pattern_once(monkeypatch):
 @pytest.mark.parametrize("ordering", ["amd", "metis", "dense"])
 def test_single_precision_factor(ordering):
     """precision="single": the same double A and analysis, float panels; solves to float
-    accuracy (residual ~ u_float cond(A)), an indefinite matrix not positive definite, no
-    error bounds (it proves nothing), and an unknown precision refused."""
+    accuracy (residual ~ u_float cond(A)) for right-hand sides of any magnitude, an
+    indefinite matrix not positive definite, no error bounds (it proves nothing), and an
+    unknown precision refused."""
     rng = np.random.default_rng(4)
     A = block_pattern_matrix(150, 3, 4, rng)
     double = cholesky(A, block=3, ordering=ordering)
@@ -227,6 +228,9 @@ def test_single_precision_factor(ordering):
     assert x.dtype == np.float64
     assert np.abs(x - exact).max() <= 1e-5 * np.abs(exact).max()
     assert np.abs(x - exact).max() > 1e-12 * np.abs(exact).max()   # float, not double
+    for tiny_or_huge in (1e-300, 1e300):           # far outside float's range: scaled
+        y = single.solve(tiny_or_huge * B) / tiny_or_huge
+        assert np.abs(y - exact).max() <= 1e-5 * np.abs(exact).max()
     assert not any(hasattr(single, name) for name in
                    ("error_bound", "backward_bound", "residual_bound", "matrix_L"))
     lowest = np.linalg.eigvalsh(A.toarray())[0]
