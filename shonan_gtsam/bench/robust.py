@@ -269,8 +269,10 @@ def plot_rows(rows: list[dict], path, n: int, sigma_deg: float) -> None:
     ax.set_yscale("log")
     ax.set_xlabel("outlier fraction (%)")
     ax.set_ylabel("median angular error (deg)")
+    graphs = len({r.get("seed", 0) for r in chosen})
     ax.set_title(f"synthetic SfM graph, n = {n}, m = {10 * n}, noise {sigma_deg:g} deg, "
-                 "uniform outliers")
+                 "uniform outliers" + (f" (mean of {graphs} graphs)" if graphs > 1 else ""),
+                 fontsize=10)
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
