@@ -208,8 +208,9 @@ class Problem:
 
     def reweighted(self, weights: np.ndarray) -> "Problem":
         """The same measurements with weights ``weights`` (m,) (robust reweighting), sharing
-        this problem's :meth:`cholesky_analysis`: it depends on the pattern only, so no
-        reweighting orders the graph again."""
+        this problem's :meth:`cholesky_analysis` (it depends on the pattern only, so no
+        reweighting orders the graph again) and its Laplacian's assembly map: the new
+        Laplacian is one sparse product on this pattern (:attr:`_laplacian_assembly`)."""
         other = replace(self, weights=weights)
         pattern, assembly = self._laplacian_assembly
         laplacian = sp.csr_matrix((assembly @ np.asarray(weights, dtype=float), *pattern),
