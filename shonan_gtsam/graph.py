@@ -108,15 +108,21 @@ def unused_key(keys) -> int:
     return int(free[0])
 
 
-def rotations_from_values(values: gtsam.Values, keys: np.ndarray, d: int) -> np.ndarray:
-    """(n, d, d) rotations of the Rot2/Rot3 or Pose2/Pose3 values under ``keys``."""
+def rotations_from_values(values: gtsam.Values, keys: np.ndarray, d: int,
+                          world: int | None = None) -> np.ndarray:
+    """(n, d, d) rotations of the Rot2/Rot3 or Pose2/Pose3 values under ``keys``; the
+    ``world`` key (the virtual key of priors, ``Problem.world``) is the identity by definition
+    and is never read from ``values``."""
     kinds = ((values.atRot3, lambda x: x.matrix()),
              (values.atPose3, lambda x: x.rotation().matrix())) if d == 3 else \
         ((values.atRot2, lambda x: x.matrix()), (values.atPose2, lambda x: x.rotation().matrix()))
     rotations = []
     for key in keys.tolist():
+        if key == world:
+            rotations.append(np.eye(d))
+            continue
         if not values.exists(key):
-            missing = [k for k in keys.tolist() if not values.exists(k)]
+            missing = [k for k in keys.tolist() if k != world and not values.exists(k)]
             raise ValueError(f"initial Values lack {len(missing)} keys, e.g. {missing[:5]}")
         for get, rotation in kinds:
             try:

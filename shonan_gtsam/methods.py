@@ -271,7 +271,7 @@ def _initial_rotations(problem: Problem, init):
             raise ValueError(f"init must be 'spectral', 'random', rotations or Values; got {init!r}")
         return None
     if isinstance(init, gtsam.Values):
-        return rotations_from_values(init, problem.keys, problem.d)
+        return rotations_from_values(init, problem.keys, problem.d, problem.world)
     return so.check_rotations(init, (problem.n, problem.d, problem.d), "initial rotations")
 
 

@@ -51,10 +51,9 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
 from . import _core, so
-from .graph import between_measurements, unused_key
 from .lm import _jacobian
 from .methods import solve
-from .problem import Problem
+from .problem import Problem, _check_int64
 from .result import Result
 
 #: Factor classes a pose graph may hold -> (d, is a prior).
@@ -77,9 +76,12 @@ class PoseInitialization:
     ----------
     values : ``gtsam.Values`` of Pose3 / Pose2 under the graph's keys, in the gauge of the
         module docstring.
-    result : the certified rotation averaging :class:`Result` (solver's gauge). When the graph
-        has priors, its problem has one edge per prior from the virtual key ``anchor``, which
-        ``result.keys`` then includes and ``values`` does not.
+    result : the certified rotation averaging :class:`Result` of
+        ``Problem.from_graph(graph, reduction=...)``. When the graph has priors, its problem
+        has one edge per prior from the virtual key ``anchor`` (``Problem.world``), which
+        ``result.keys`` then includes and ``values`` does not, and the rotations are in that
+        world frame (R_anchor = I, as :func:`shonan_gtsam.solve` returns a graph's); without
+        priors they are in the solver's gauge.
     anchor : that virtual key (an integer the graph does not use), or None without priors.
     timings : seconds of ``"rotations"`` (extraction and solve), ``"translations"`` and
         ``"total"``.
@@ -122,10 +124,9 @@ def pose_initialization(graph: gtsam.NonlinearFactorGraph, *, method: str = "SL"
     """:func:`initialize_poses` with the rotation :class:`Result` and timings."""
     start = time.perf_counter()
     structure = _pose_graph(graph)
-    anchor = unused_key(structure.keys) if len(structure.priors) else None
-    edges, rotations, kappa = between_measurements(graph, reduction, anchor)
-    problem = Problem.from_arrays(edges, rotations, kappa)
+    problem = Problem.from_graph(graph, reduction=reduction)
     result = solve(problem, method=method, **options)
+    anchor = problem.world
     R = _gauge(problem, result.rotations, anchor)
     own = np.searchsorted(problem.keys, structure.keys)   # the graph's keys in the problem
     seconds_rotations = time.perf_counter() - start
@@ -200,11 +201,18 @@ def _pose_graph(graph: gtsam.NonlinearFactorGraph) -> _PoseGraph:
         (prior_keys if prior else pairs).append(factor.keys())
     if not pairs:
         raise ValueError("the graph has no between factors")
-    pairs = np.array(pairs, dtype=np.int64)
-    prior_keys = np.array(prior_keys, dtype=np.int64).reshape(-1)
+    pairs = _signed_keys(pairs)
+    prior_keys = _signed_keys(prior_keys).reshape(-1)
     keys = np.unique(np.concatenate([pairs.ravel(), prior_keys]))
     return _PoseGraph(dims.pop(), keys, np.searchsorted(keys, pairs),
                       np.searchsorted(keys, prior_keys))
+
+
+def _signed_keys(keys: list) -> np.ndarray:
+    """gtsam keys (unsigned 64-bit) as int64; ValueError beyond 2^63 - 1, as Problem's."""
+    keys = np.array(keys, dtype=np.uint64)
+    _check_int64(keys, "key")
+    return keys.astype(np.int64)
 
 
 def _references(n: int, edges: np.ndarray, anchored=()) -> np.ndarray:

@@ -129,6 +129,24 @@ def test_prior_anchors_instead_of_the_default_gauge():
     assert_poses_equal([rough.values.atPose3(k)], [prior], atol=1e-9)
 
 
+def test_values_init_of_a_graph_with_priors_and_huge_keys():
+    """init=Values of the graph's keys only (the virtual anchor is the identity); a key beyond
+    2^63 - 1 is the ValueError solve() gives, not an OverflowError."""
+    graph, truth = pose_graph(seed=4, noise=0.05, kinds=("isotropic",))
+    k = X(5)
+    graph.add(gtsam.PriorFactorPose3(k, truth[k], gtsam.noiseModel.Isotropic.Sigma(6, 0.1)))
+    start = gtsam.Values()
+    for key, pose in truth.items():
+        start.insert(key, pose)
+    assert pose_initialization(graph, init=start).result.certified
+    huge = gtsam.NonlinearFactorGraph(graph)
+    huge.add(gtsam.BetweenFactorPose3(2**63 + 1, k, gtsam.Pose3(),
+                                      gtsam.noiseModel.Isotropic.Sigma(6, 0.1)))
+    for run in (sg.solve, pose_initialization):
+        with pytest.raises(ValueError, match="9223372036854775809 exceeds 2"):
+            run(huge)
+
+
 def test_disconnected_components_each_get_an_anchor():
     """Two components joined by their priors (through the world frame) and one without a
     prior, gauged at its smallest key (Pose2)."""

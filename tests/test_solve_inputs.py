@@ -116,6 +116,27 @@ def test_rotation_priors_are_world_frame_measurements():
     assert values2.atRot2(1).theta() == pytest.approx(1.5, abs=1e-8)
 
 
+@pytest.mark.parametrize("method", ["S3", "LM"])
+def test_values_init_on_a_graph_with_priors_needs_no_world_key(method):
+    """The world key of priors (Problem.world) is the identity by definition: a Values of the
+    graph's own keys is a complete start (with no iteration the result is that start)."""
+    rng = np.random.default_rng(1)
+    truth = [gtsam.Rot3.Expmap(rng.normal(size=3)) for _ in range(6)]
+    noise = gtsam.noiseModel.Isotropic.Sigma(3, 0.1)
+    graph = gtsam.NonlinearFactorGraph()
+    for k in range(5):
+        measured = truth[k].between(truth[k + 1]).compose(gtsam.Rot3.Expmap(0.1 * rng.normal(size=3)))
+        graph.add(gtsam.BetweenFactorRot3(k, k + 1, measured, noise))
+    graph.add(gtsam.PriorFactorRot3(2, truth[2], noise))
+    start = gtsam.Values()
+    for k in range(6):
+        start.insert(k, truth[k])
+    assert sg.solve(graph, init=start, method=method).certified
+    unmoved = sg.solve(graph, init=start, method=method, max_iterations=0).values()
+    for k in range(6):
+        assert unmoved.atRot3(k).equals(truth[k], 1e-12)
+
+
 def test_summary_of_a_disconnected_noiseless_graph():
     """f ~ 0: no absurd relative bound; the components and isolated keys are named."""
     a, _ = random_problem(n=5, extra=3, d=3, noise=0.0, seed=1)
