@@ -56,6 +56,21 @@ def analyse(A: sp.spmatrix, *, block: int = 0, ordering: str = "auto") -> _core.
     return _core.cholesky_analysis(sp.csc_matrix(A), block=block, ordering=ordering)
 
 
+def graph_pattern(edges: np.ndarray, n: int, block: int) -> sp.csc_matrix:
+    """The pattern (ones) of the node graph of ``edges`` (m, 2) on n nodes with block x block
+    blocks: full blocks (i, j) and (j, i) of every edge, and the diagonal.
+
+    It is the connection Laplacian's pattern when no measurements cancel, but it holds
+    whatever the values: parallel measurements with sum kappa R_ij = 0 leave L_ij = 0, while
+    the level systems and C = L - BlockDiag(Lambda) keep a block there (C_ij = L_ij, so it
+    may be dropped; a matrix factored with the analysis of this pattern may hold any subset).
+    """
+    i, j = np.asarray(edges).T
+    nodes = sp.coo_matrix((np.ones(len(i)), (i, j)), shape=(n, n))
+    blocks = sp.kron((nodes + nodes.T).tocsr(), np.ones((block, block)), format="csc")
+    return (blocks + sp.identity(n * block, format="csc")).tocsc()
+
+
 def cholesky(A: sp.spmatrix, *, block: int = 0, ordering: str = "auto",
              analysis: _core.CholeskyAnalysis | None = None, precision: str = "double"):
     """Supernodal Cholesky of the symmetric matrix A (lower triangle read).

@@ -204,7 +204,10 @@ class Problem:
 
     @cached_property
     def _cholesky_analysis(self):
-        return factorization.analyse(self.laplacian(), block=self.d)
+        """Of the graph's pattern (:func:`factorization.graph_pattern`), not of L's nonzeros:
+        measurements that cancel leave blocks of L zero that other matrices keep."""
+        return factorization.analyse(factorization.graph_pattern(self.edges, self.n, self.d),
+                                     block=self.d)
 
     def reweighted(self, weights: np.ndarray) -> "Problem":
         """The same measurements with weights ``weights`` (m,) (robust reweighting), sharing
