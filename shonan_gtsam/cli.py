@@ -6,6 +6,7 @@ import argparse
 import os
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -13,7 +14,7 @@ from . import datasets as _datasets
 from .datasets import resolve
 from .methods import BASELINES, PRESETS, solve
 from .posegraph import solve_translations
-from .io import read_pose_graph, write_poses_g2o, write_report
+from .io import atomic_output, read_pose_graph, write_poses_g2o, write_report
 from .problem import Problem
 
 #: Exit codes of ``shonan solve``.
@@ -50,9 +51,15 @@ METHOD_HELP = {
 SOLVE_EPILOG = "methods (all certified the same way afterwards):\n" + "\n".join(
     f"  {name:<15} {text}" for name, text in METHOD_HELP.items()) + """
 
+output files are checked before the solve (an existing directory, a file name, not the
+input) and each is written atomically: a failed write leaves no partial file.
+
 exit status: 0 certified optimum, 1 solved but not certified, 2 bad input or option,
 3 solved (the summary is printed) but writing --out/--summary-json/--rotations-csv/--plot
 failed."""
+
+#: Output options of ``shonan solve`` -> the suffix their file must have (None: any).
+OUTPUTS = {"out": None, "summary_json": ".json", "rotations_csv": ".csv", "plot": None}
 
 #: Seconds between two progress lines inside a level.
 PROGRESS_INTERVAL_S = 2.0
@@ -169,11 +176,14 @@ def _solve_parser(commands) -> argparse.ArgumentParser:
                      help="write the solution as g2o vertices (with translations when the "
                           "input has any)")
     run.add_argument("--summary-json", default=None, metavar="FILE.json",
-                     help="write the summary (status, cost, bound, levels, timings) as JSON")
+                     help="write the summary (status, cost, bound, levels, timings) as JSON "
+                          "(RFC 8259: a non-finite number, e.g. an estimated lambda_min, is "
+                          "null)")
     run.add_argument("--rotations-csv", default=None, metavar="FILE.csv",
                      help="write one row per key: key, then the row-major rotation matrix")
     run.add_argument("--plot", default=None, metavar="FILE.png",
-                     help="draw the staircase (cost and lambda_min per level; needs matplotlib)")
+                     help="draw the staircase (cost and lambda_min per level; needs "
+                          "matplotlib; the format from the suffix, PNG without one)")
     run.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
     return run
 
@@ -189,32 +199,77 @@ def _option_errors(args, problem) -> list[str]:
     return errors
 
 
+def _identity(path) -> tuple | str:
+    """What names one file: (device, inode) of an existing path (hard and symbolic links
+    alike), else its real path."""
+    if os.path.exists(path):
+        status = os.stat(path)
+        return status.st_dev, status.st_ino
+    return os.path.realpath(path)
+
+
+def _path_error(value: str, suffix: str | None, label: str, written: dict) -> str | None:
+    """Why the output ``label`` (its option and path ``value``) cannot be written, checked
+    before the solve, or None. ``written`` maps the :func:`_identity` of the input and of the
+    outputs checked so far to their labels."""
+    path = Path(value)
+    if not value or value.endswith(("/", os.sep)) or path.is_dir():
+        return "not a file name (empty or a directory)"
+    if suffix is not None and path.suffix != suffix:
+        return f"use a {suffix} file, e.g. result{suffix}"
+    if path.exists() and not path.is_file():   # a device or a pipe: written in place
+        return None if os.access(path, os.W_OK) else "not writable"
+    same = written.setdefault(_identity(path), label)
+    if same != label:
+        return f"the same file as {same}: it would be overwritten"
+    folder = Path(os.path.realpath(path)).parent   # where atomic_output writes
+    if not folder.is_dir():
+        return f"directory {folder} does not exist"
+    if not os.access(folder, os.W_OK | os.X_OK):
+        return f"directory {folder} is not writable"
+    return None
+
+
+def _output_errors(args, source) -> list[str]:
+    """Output paths that cannot be written (:func:`_path_error`), the input ``source``
+    included among the files they must not overwrite."""
+    written = {_identity(source): f"the input {source}"}
+    errors = []
+    for option, suffix in OUTPUTS.items():
+        value = getattr(args, option)
+        flag = "--" + option.replace("_", "-")
+        label = f"{flag} {value}" if value else f"{flag} ''"
+        reason = None if value is None else _path_error(value, suffix, label, written)
+        if reason:
+            errors.append(f"{label}: {reason}")
+    return errors
+
+
 def _write_outputs(args, path, problem, result) -> str | None:
-    """Write the requested outputs; the first failure as one line, or None."""
+    """Write the requested outputs, each atomically; the first failure as one line, or None."""
     try:
-        if args.out:
+        if args.out is not None:
             write_out(args.out, path, problem, result)
-        if args.summary_json:
+        if args.summary_json is not None:
             write_report(args.summary_json, result)
-        if args.rotations_csv:
+        if args.rotations_csv is not None:
             write_report(args.rotations_csv, result)
-        if args.plot:
+        if args.plot is not None:
             from .plot import staircase_figure
-            staircase_figure(result, args.plot, dataset=os.path.basename(str(path)))
+            with atomic_output(args.plot, suffix=Path(args.plot).suffix or ".png") as temp:
+                staircase_figure(result, temp, dataset=os.path.basename(str(path)))
     except (OSError, ImportError, ValueError) as error:
         return str(error)
     return None
 
 
 def _run_solve(args) -> int:
-    for option, suffix in (("summary_json", ".json"), ("rotations_csv", ".csv")):
-        value = getattr(args, option)
-        if value and not value.endswith(suffix):
-            flag = "--" + option.replace("_", "-")
-            print(f"shonan: error: {flag} {value}: use a {suffix} file", file=sys.stderr)
-            return BAD_INPUT
     try:
         path = resolve(args.input)
+        errors = _output_errors(args, path)
+        if errors:
+            print(f"shonan: error: {'; '.join(errors)}", file=sys.stderr)
+            return BAD_INPUT
         problem = Problem.from_g2o(path, weights=args.weights, duplicates=args.duplicates)
     except (ValueError, FileNotFoundError) as error:
         print(f"shonan: error: {error}", file=sys.stderr)

@@ -26,8 +26,12 @@ The measured rotation of an edge is R_ij ~ R_i^T R_j (GTSAM's ``BetweenFactor``)
 """
 from __future__ import annotations
 
+import json
 import math
+import os
+import tempfile
 from collections.abc import Mapping
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -177,6 +181,41 @@ def read_pose_graph(path) -> PoseGraphData:
 
 
 # ---------------------------------------------------------------------------- writers
+@contextmanager
+def atomic_output(path, suffix: str | None = None):
+    """A temporary path to write ``path``'s content to, moved onto ``path`` (``os.replace``
+    from the same directory) when the block succeeds and removed when it fails, so ``path``
+    never holds a partial file. The temporary name ends with ``suffix`` (default: ``path``'s
+    own, from which writers such as matplotlib take the format). A symbolic link is followed;
+    a ``path`` that exists and is not a regular file (a device, a pipe) receives the bytes
+    in place."""
+    target = Path(os.path.realpath(path))
+    in_place = target.exists() and not target.is_file()
+    handle, temp = tempfile.mkstemp(prefix=f".{target.name}.",
+                                    suffix=target.suffix if suffix is None else suffix,
+                                    dir=None if in_place else target.parent)
+    os.close(handle)
+    try:
+        yield Path(temp)
+        if in_place:
+            with target.open("wb") as out:   # a write error (ENOSPC) raises here
+                out.write(Path(temp).read_bytes())
+        else:
+            umask = os.umask(0)
+            os.umask(umask)
+            os.chmod(temp, 0o666 & ~umask)   # a new file's mode, not mkstemp's 0600
+            os.replace(temp, target)
+    finally:
+        if os.path.lexists(temp):
+            os.unlink(temp)
+
+
+def write_text(path, text: str) -> None:
+    """``text`` as the content of ``path``, atomically (:func:`atomic_output`)."""
+    with atomic_output(path) as temp:
+        temp.write_text(text)
+
+
 def rotation_to_quaternion(R: np.ndarray) -> np.ndarray:
     """(qx, qy, qz, qw) of a rotation matrix, qw >= 0 (gtsam's Rot3.toQuaternion, as g2o)."""
     import gtsam
@@ -189,22 +228,23 @@ def rotation_to_quaternion(R: np.ndarray) -> np.ndarray:
 def write_poses_g2o(path, keys, rotations: np.ndarray, translations=None) -> None:
     """Poses as g2o vertices: ``VERTEX_SE3:QUAT`` in 3D, ``VERTEX_SE2`` in 2D. Without
     ``translations`` they are zero (the rotation-only convention of the RAveSS ``*_SO3.g2o``
-    files). Keys with NaN rotations (isolated, unsolved) are skipped."""
+    files). Keys with NaN rotations (isolated, unsolved) are skipped. Written atomically."""
     d = rotations.shape[-1]
+    if d not in (2, 3):
+        raise ValueError(f"g2o has no vertex type for d = {d}")
     translations = np.zeros((len(keys), d)) if translations is None else translations
-    with Path(path).open("w") as handle:
-        for key, R, t in zip(keys, rotations, translations):
-            if not np.all(np.isfinite(R)):
-                continue
-            position = " ".join(f"{x:.17g}" for x in t)
-            if d == 3:
-                q = " ".join(f"{x:.17g}" for x in rotation_to_quaternion(R))
-                handle.write(f"VERTEX_SE3:QUAT {int(key)} {position} {q}\n")
-            elif d == 2:
-                handle.write(f"VERTEX_SE2 {int(key)} {position} "
-                             f"{math.atan2(R[1, 0], R[0, 0]):.17g}\n")
-            else:
-                raise ValueError(f"g2o has no vertex type for d = {d}")
+    lines = []
+    for key, R, t in zip(keys, rotations, translations):
+        if not np.all(np.isfinite(R)):
+            continue
+        position = " ".join(f"{x:.17g}" for x in t)
+        if d == 3:
+            q = " ".join(f"{x:.17g}" for x in rotation_to_quaternion(R))
+            lines.append(f"VERTEX_SE3:QUAT {int(key)} {position} {q}\n")
+        else:
+            lines.append(f"VERTEX_SE2 {int(key)} {position} "
+                         f"{math.atan2(R[1, 0], R[0, 0]):.17g}\n")
+    write_text(path, "".join(lines))
 
 
 def write_measurements_g2o(path, edges: np.ndarray, rotations: np.ndarray,
@@ -213,7 +253,7 @@ def write_measurements_g2o(path, edges: np.ndarray, rotations: np.ndarray,
     :func:`read_pose_graph` (and GTSAM) as the same graph: ``EDGE_SE3:QUAT`` (quaternion with
     qw >= 0, information diag(I_3, kappa I_3) in g2o's [translation, rotation] order) in 3D,
     ``EDGE_SE2`` (information diag(1, 1, kappa)) in 2D; kappa = r / tr(Omega_rot^{-1}) as
-    :meth:`Problem.from_g2o` reads it. Numbers to 17 significant digits."""
+    :meth:`Problem.from_g2o` reads it. Numbers to 17 significant digits; written atomically."""
     from scipy.spatial.transform import Rotation
 
     d = rotations.shape[-1]
@@ -228,11 +268,14 @@ def write_measurements_g2o(path, edges: np.ndarray, rotations: np.ndarray,
         fmt = "EDGE_SE2 %d %d 0 0 %.17g 1 0 0 1 0 %.17g"
     else:
         raise ValueError(f"g2o has no edge type for d = {d}")
-    np.savetxt(path, columns, fmt=fmt)
+    with atomic_output(path) as temp:
+        np.savetxt(temp, columns, fmt=fmt)
 
 
 def result_report(result) -> dict:
-    """A JSON-ready dict of a Result: summary, bound, levels, timings and components."""
+    """A dict of a Result (summary, bound, levels, timings and components) of Python floats,
+    ints, strings, lists and dicts; its floats may be non-finite (an estimated lambda_min of
+    -inf, a NaN bound), which :func:`write_report` writes as null."""
     def level(record):
         return {k: float(v) if isinstance(v, (float, np.floating)) else v
                 for k, v in vars(record).items()}
@@ -257,20 +300,31 @@ def result_report(result) -> dict:
     return report
 
 
+def _finite_or_none(value):
+    """``value`` with every non-finite float replaced by None (JSON's null), recursively."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _finite_or_none(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_finite_or_none(v) for v in value]
+    return value
+
+
 def write_report(path, result) -> None:
-    """``.json``: :func:`result_report`; ``.csv``: one row per key (key, then the row-major
-    rotation matrix), NaN for isolated keys."""
+    """``.json``: :func:`result_report` as RFC 8259 JSON, non-finite numbers (NaN, +-inf)
+    written as null; ``.csv``: one row per key (key, then the row-major rotation matrix),
+    NaN for isolated keys. Written atomically (:func:`atomic_output`)."""
     path = Path(path)
     if path.suffix == ".json":
-        import json
-
-        path.write_text(json.dumps(result_report(result), indent=2) + "\n")
+        report = _finite_or_none(result_report(result))
+        write_text(path, json.dumps(report, indent=2, allow_nan=False) + "\n")
     elif path.suffix == ".csv":
         d = result.d
         header = ["key"] + [f"r{a + 1}{b + 1}" for a in range(d) for b in range(d)]
         rows = [",".join(header)]
         for key, R in zip(result.keys, result.rotations):
             rows.append(",".join([str(int(key))] + [f"{x:.17g}" for x in R.ravel()]))
-        path.write_text("\n".join(rows) + "\n")
+        write_text(path, "\n".join(rows) + "\n")
     else:
         raise ValueError(f"{path}: report format must be .json or .csv")

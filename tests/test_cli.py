@@ -1,4 +1,5 @@
 """``shonan solve`` end to end, in a subprocess (``python -m shonan_gtsam``)."""
+import json
 import os
 import re
 import subprocess
@@ -7,6 +8,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
+from conftest import bundled
 
 
 def shonan(*args, cwd):
@@ -133,13 +136,15 @@ def test_ignored_options_are_errors(tmp_path):
     assert "gtsam:sphere2500" in ambiguous.stderr and "Traceback" not in ambiguous.stderr
 
 
+@pytest.mark.skipif(not os.path.exists("/dev/full"), reason="needs Linux's /dev/full")
 def test_output_failure_after_the_solve_exits_3_in_one_line(tmp_path):
-    run = installed("solve", "gtsam:pose3example-grid", "--out", tmp_path / "no" / "x.g2o",
-                    "--quiet", cwd=tmp_path)
-    assert run.returncode == 3
-    assert run.stdout.startswith("SL: certified optimum")
-    assert run.stderr.count("\n") == 2 and "Traceback" not in run.stderr   # input line + error
-    assert "writing its output failed" in run.stderr and "No such file" in run.stderr
+    for option in ("--out", "--plot"):
+        run = installed("solve", "gtsam:pose3example-grid", option, "/dev/full", "--quiet",
+                        cwd=tmp_path)
+        assert run.returncode == 3, (option, run.stderr)
+        assert run.stdout.startswith("SL: certified optimum")
+        assert run.stderr.count("\n") == 2 and "Traceback" not in run.stderr  # input + error
+        assert "writing its output failed" in run.stderr and "No space left" in run.stderr
     fake = tmp_path / "fake"
     (fake / "matplotlib").mkdir(parents=True)
     (fake / "matplotlib" / "__init__.py").write_text("raise ImportError('no matplotlib')\n")
@@ -149,6 +154,47 @@ def test_output_failure_after_the_solve_exits_3_in_one_line(tmp_path):
     assert plot.returncode == 3 and "Traceback" not in plot.stderr
     assert "pip install matplotlib" in plot.stderr and "'.[plot]'" in plot.stderr
     assert "shonan_gtsam[plot]" not in plot.stderr
+
+
+def test_output_paths_are_checked_before_the_solve(tmp_path, monkeypatch, capsys):
+    """Exit 2 before solving (nothing on stdout) for an output that is the input (by any
+    name) or another output, in a missing directory, a directory, or a name without stem."""
+    source = tmp_path / "X.g2o"
+    source.write_bytes(Path(bundled("pose3example-grid.txt")).read_bytes())
+    (tmp_path / "hard.g2o").hardlink_to(source)
+    (tmp_path / "soft.g2o").symlink_to(source)
+    (tmp_path / "d").mkdir()
+    cases = {("--out", "X.g2o"): "the same file as the input",
+             ("--out", "./hard.g2o"): "the same file as the input",
+             ("--out", "soft.g2o"): "the same file as the input",
+             ("--out", "no/x.g2o"): "does not exist",
+             ("--out", "d"): "not a file name",
+             ("--plot", ""): "not a file name",
+             ("--rotations-csv", "d/.csv"): "use a .csv file",
+             ("--out", "s.json", "--summary-json", "s.json"): "the same file as --out s.json"}
+    from shonan_gtsam import cli
+    monkeypatch.chdir(tmp_path)
+    for args, reason in cases.items():
+        assert cli.main(["solve", str(source), *args]) == 2, args
+        out, err = capsys.readouterr()
+        assert out == "" and f"shonan: error: {args[-2]} {args[-1] or chr(39) * 2}: " in err
+        assert reason in err, (args, err)
+    assert source.read_bytes() == Path(bundled("pose3example-grid.txt")).read_bytes()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["X.g2o", "d", "hard.g2o", "soft.g2o"]
+
+
+def test_summary_json_is_strict_json_with_null_for_non_finite_numbers(tmp_path):
+    """--eigensolver iterative leaves the bound unproven (NaN) and lambda bounds infinite:
+    RFC 8259 has no NaN/Infinity, so they are null."""
+    run = shonan("gtsam:pose3example-grid", "--eigensolver", "iterative", "--quiet",
+                 "--summary-json", tmp_path / "s.json", cwd=tmp_path)
+    assert run.returncode == 1, run.stderr
+
+    def reject(constant):
+        raise ValueError(f"{constant} is not JSON")
+    report = json.loads((tmp_path / "s.json").read_text(), parse_constant=reject)
+    assert report["lower_bound"] is None and report["suboptimality"] is None
+    assert isinstance(report["cost"], float)
 
 
 def test_plot_names_the_dataset(tmp_path):

@@ -26,6 +26,34 @@ def test_g2o_vertices_read_back_by_gtsam(tmp_path, d):
         np.testing.assert_allclose(pose.translation(), np.zeros(d))
 
 
+def test_a_failed_write_leaves_the_old_file_and_no_temporary(tmp_path, monkeypatch):
+    """Writers write a temporary file beside the target and os.replace it: a failure midway
+    (here the second vertex) keeps the previous content, and the new file gets the mode a
+    plain open() would give it."""
+    from shonan_gtsam import io
+    problem, _ = random_problem(n=6, extra=4, d=3, noise=0.05, seed=1)
+    result = sg.solve(problem)
+    path = tmp_path / "out.g2o"
+    path.write_text("previous\n")
+    calls = []
+
+    def failing(R):
+        calls.append(R)
+        if len(calls) == 2:
+            raise OSError("disk failed")
+        return np.array([0.0, 0.0, 0.0, 1.0])
+    monkeypatch.setattr(io, "rotation_to_quaternion", failing)
+    with pytest.raises(OSError, match="disk failed"):
+        write_poses_g2o(path, result.keys, result.rotations)
+    assert path.read_text() == "previous\n"
+    assert [p.name for p in tmp_path.iterdir()] == ["out.g2o"]
+    monkeypatch.undo()
+    write_report(tmp_path / "r.csv", result)
+    reference = tmp_path / "plain"
+    reference.write_text("")
+    assert (tmp_path / "r.csv").stat().st_mode == reference.stat().st_mode
+
+
 def test_json_and_csv_reports(tmp_path):
     result = sg.solve(sg.Problem.from_g2o(bundled("pose3example-grid")))
     write_report(tmp_path / "r.json", result)
