@@ -16,9 +16,16 @@ out and counted (:attr:`ViewGraphData.outside_component`).
 Plain relative-rotation files: one measurement per line, ``i j qx qy qz qw`` (unit quaternion,
 Hamilton, g2o's order) or ``i j r11 r12 r13 r21 r22 r23 r31 r32 r33`` (row-major 3x3), both
 meaning R_ij ~ R_i^T R_j; blank lines and ``#`` comments are skipped.
+
+All three formats are read as bytes: lines end at ``\n``, fields are separated by ASCII
+whitespace, and a comment may hold any bytes. Camera ids are ASCII decimal integers in
+[0, 2^63), converted exactly (never through a float); numbers are ASCII decimal or scientific
+(no hexadecimal, digit separators or non-ASCII digits, which Python's ``float`` would take),
+finite.
 """
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -30,6 +37,12 @@ from .problem import Problem
 
 #: A printed 3x3 whose projection to SO(3) moves it by more than this (Frobenius) is rejected.
 ROTATION_TOLERANCE = 1e-3
+
+#: A byte no number may hold: with these excluded, what ``float`` accepts is ASCII decimal or
+#: scientific notation, or a spelling of NaN / infinity (rejected as not finite).
+_NOT_NUMBER = re.compile(rb"[^0-9eE+\-.nNaAiIfFtTyY ]")
+
+_INT64_MAX = 2**63 - 1
 
 
 @dataclass
@@ -67,29 +80,43 @@ class ViewGraphData:
         return Problem.from_arrays(self.edges, self.rotations, weights, keys=self.cameras)
 
 
-def _table(path) -> tuple[np.ndarray, np.ndarray, list[list[str]]]:
+def _table(path) -> tuple[np.ndarray, np.ndarray, list[list[bytes]]]:
     """(1-based line numbers, token counts, tokens) of the file's non-blank, non-comment lines."""
-    text = Path(path).read_text()
-    rows = [line.split("#", 1)[0].split() for line in text.splitlines()]
+    rows = [line.split(b"#", 1)[0].split() for line in Path(path).read_bytes().split(b"\n")]
     numbers = np.array([k + 1 for k, row in enumerate(rows) if row], dtype=np.int64)
     rows = [row for row in rows if row]
     counts = np.array([len(row) for row in rows], dtype=np.int64)
     return numbers, counts, rows
 
 
-def _numbers(path, numbers: np.ndarray, rows: list[list[str]], width: int) -> np.ndarray:
-    """The (len(rows), width) float array of the rows; a bad number names its line."""
+def _text(token: bytes) -> str:
+    """A token quoted for a message: its text when it is UTF-8, else its bytes escaped."""
+    try:
+        return repr(token.decode())
+    except UnicodeDecodeError:
+        return repr(token)[1:]
+
+
+def _is_number(token: bytes) -> bool:
+    """Whether ``float`` takes the token and it holds no byte of :data:`_NOT_NUMBER`."""
+    try:
+        float(token)
+    except ValueError:
+        return False
+    return _NOT_NUMBER.search(token) is None
+
+
+def _numbers(path, numbers: np.ndarray, rows: list[list[bytes]], width: int) -> np.ndarray:
+    """The (len(rows), width) float array of the rows' fields; a bad number names its line."""
     flat = [token for row in rows for token in row]
     try:
+        if _NOT_NUMBER.search(b" ".join(flat)):
+            raise ValueError("a byte outside numbers")
         values = np.array(flat, dtype=float)
     except ValueError:
-        for line, row in zip(numbers, rows):
-            for token in row:
-                try:
-                    float(token)
-                except ValueError:
-                    raise G2oFormatError(path, int(line), f"{token!r} is not a number") from None
-        raise
+        line, token = next((line, token) for line, row in zip(numbers, rows)
+                           for token in row if not _is_number(token))
+        raise G2oFormatError(path, int(line), f"{_text(token)} is not a number") from None
     values = values.reshape(len(rows), width)
     bad = np.flatnonzero(~np.isfinite(values).all(axis=1))
     if len(bad):
@@ -97,14 +124,23 @@ def _numbers(path, numbers: np.ndarray, rows: list[list[str]], width: int) -> np
     return values
 
 
-def _ids(path, numbers: np.ndarray, values: np.ndarray) -> np.ndarray:
-    """The (m, 2) integer camera ids of the first two columns: integers >= 0, i != j."""
-    ids = values[:, :2]
-    bad = np.flatnonzero((ids != np.round(ids)).any(axis=1) | (ids < 0).any(axis=1))
-    if len(bad):
-        raise G2oFormatError(path, int(numbers[bad[0]]),
-                             f"camera ids must be integers >= 0, got {ids[bad[0]].tolist()}")
-    ids = ids.astype(np.int64)
+def _camera_ids(path, lines, tokens: list[bytes]) -> np.ndarray:
+    """int64 ids of tokens that must be ASCII decimal integers in [0, 2^63), converted
+    exactly; a bad one names its line."""
+    ids = []
+    for line, token in zip(lines, tokens):
+        value = int(token) if token.isdigit() else -1   # bytes.isdigit: ASCII digits only
+        if not 0 <= value <= _INT64_MAX:
+            raise G2oFormatError(path, int(line), f"{_text(token)} is not a camera id: camera "
+                                 "ids must be integers >= 0 and below 2^63, in ASCII decimal")
+        ids.append(value)
+    return np.array(ids, dtype=np.int64)
+
+
+def _ids(path, numbers: np.ndarray, rows: list[list[bytes]]) -> np.ndarray:
+    """The (m, 2) camera ids of the rows' first two fields (:func:`_camera_ids`), i != j."""
+    tokens = [token for row in rows for token in row[:2]]
+    ids = _camera_ids(path, np.repeat(numbers, 2), tokens).reshape(-1, 2)
     loops = np.flatnonzero(ids[:, 0] == ids[:, 1])
     if len(loops):
         raise G2oFormatError(path, int(numbers[loops[0]]), f"self-loop on camera {ids[loops[0], 0]}")
@@ -147,13 +183,8 @@ def read_component(path) -> np.ndarray:
     numbers, counts, rows = _table(path)
     if not rows:
         raise G2oFormatError(path, 1, "no camera ids")
-    tokens = np.array([token for row in rows for token in row])
     lines = np.repeat(numbers, counts)
-    bad = np.flatnonzero(~np.char.isdigit(tokens))
-    if len(bad):
-        raise G2oFormatError(path, int(lines[bad[0]]),
-                             f"{str(tokens[bad[0]])!r} is not a camera id")
-    values = tokens.astype(np.int64)
+    values = _camera_ids(path, lines, [token for row in rows for token in row])
     unique, repeats = np.unique(values, return_counts=True)
     if (repeats > 1).any():
         k = np.flatnonzero(values == unique[repeats > 1][0])[1]
@@ -186,10 +217,10 @@ def read_1dsfm(path, component="auto") -> ViewGraphData:
     if len(bad):
         raise G2oFormatError(path, int(numbers[bad[0]]),
                              f"expected 14 fields (i j R(9) t(3)), got {counts[bad[0]]}")
-    values = _numbers(path, numbers, rows, 14)
-    edges = _ids(path, numbers, values)
-    R, corrections = _projected(path, numbers, values[:, 2:11].reshape(-1, 3, 3))
-    data = ViewGraphData(str(path), edges, R, numbers, corrections, values[:, 11:14],
+    edges = _ids(path, numbers, rows)
+    values = _numbers(path, numbers, [row[2:] for row in rows], 12)
+    R, corrections = _projected(path, numbers, values[:, :9].reshape(-1, 3, 3))
+    data = ViewGraphData(str(path), edges, R, numbers, corrections, values[:, 9:],
                          np.unique(edges))
     if isinstance(component, str) and component == "auto":
         beside = Path(path).with_name("cc.txt")
@@ -220,9 +251,9 @@ def read_relative_rotations(path) -> ViewGraphData:
         rows_k = np.flatnonzero(counts == width)
         if not len(rows_k):
             continue
-        values = _numbers(path, numbers[rows_k], [rows[k] for k in rows_k], width)
-        edges[rows_k] = _ids(path, numbers[rows_k], values)
+        edges[rows_k] = _ids(path, numbers[rows_k], [rows[k] for k in rows_k])
+        values = _numbers(path, numbers[rows_k], [rows[k][2:] for k in rows_k], width - 2)
         convert = _quaternions if width == 6 else _projected
-        blocks = values[:, 2:] if width == 6 else values[:, 2:].reshape(-1, 3, 3)
+        blocks = values if width == 6 else values.reshape(-1, 3, 3)
         R[rows_k], corrections[rows_k] = convert(path, numbers[rows_k], blocks)
     return ViewGraphData(str(path), edges, R, numbers, corrections, None, np.unique(edges))

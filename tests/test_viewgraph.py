@@ -63,6 +63,44 @@ def test_1dsfm_errors_name_file_and_line(tmp_path, line, reason):
     assert error.value.line == 3 and str(error.value).startswith(f"{path}:3: ")
 
 
+@pytest.mark.parametrize("ids,reason", [
+    ("1e19 2", "'1e19' is not a camera id"),
+    ("9223372036854775808 2", "'9223372036854775808' is not a camera id"),
+    ("\uff11 2", "'\uff11' is not a camera id"),          # full-width digit one
+    ("\u0661 2", "'\u0661' is not a camera id"),          # Arabic-Indic digit one
+    ("+1 2", "'\\+1' is not a camera id"),
+])
+def test_camera_ids_are_ascii_decimal_int64_exactly(tmp_path, ids, reason):
+    """Ids are parsed as integers, never through a float: 2^53 + 1 and 2^53 stay distinct,
+    2^63 - 1 is the largest; anything else names its file and line."""
+    R = " ".join(f"{v:.6f}" for v in R1.ravel())
+    exact = _write(tmp_path / "exact.txt", f"9007199254740993 9007199254740992 {R} 0 0 0",
+                   f"9223372036854775807 0 {R} 0 0 0")
+    assert viewgraph.read_1dsfm(exact, component=None).edges.tolist() == [
+        [9007199254740993, 9007199254740992], [9223372036854775807, 0]]
+    path = _write(tmp_path / "EGs.txt", f"0 1 {R} 0 0 0", f"{ids} {R} 0 0 0")
+    with pytest.raises(G2oFormatError, match=reason) as error:
+        viewgraph.read_1dsfm(path, component=None)
+    assert str(error.value).startswith(f"{path}:2: ")
+    cc = tmp_path / "cc.txt"
+    cc.write_text(f"0\n{ids.split()[0]}\n", encoding="utf-8")
+    with pytest.raises(G2oFormatError, match=f"cc.txt:2: {reason}"):
+        viewgraph.read_component(cc)
+
+
+def test_bytes_that_are_not_text_name_their_line(tmp_path):
+    """A latin-1 byte in a field is a format error naming file and line; in a comment it is
+    ignored (comments may hold any bytes)."""
+    R = " ".join(f"{v:.6f}" for v in R1.ravel()).encode()
+    path = tmp_path / "EGs.txt"
+    path.write_bytes(b"0 1 " + R + b" 0 0 0 # caf\xe9\n1 2 " + R + b" 0 0 \xe9\n")
+    with pytest.raises(G2oFormatError, match=r":2: '\\xe9' is not a number"):
+        viewgraph.read_1dsfm(path, component=None)
+    path.write_bytes(b"0 1 0 0 0 1 # \xe9\n1 2 0 0 0 \xd9\xa1\n")
+    with pytest.raises(G2oFormatError, match=r":2: '\u0661' is not a number"):
+        viewgraph.read_relative_rotations(path)
+
+
 def test_component_errors(tmp_path):
     _write(tmp_path / "EGs.txt", _eg_line(0, 1, R1))
     with pytest.raises(G2oFormatError, match=r"cc.txt:2: 'a' is not a camera id"):
