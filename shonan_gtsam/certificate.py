@@ -39,6 +39,7 @@ best).
 """
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass
 
@@ -300,6 +301,9 @@ def certify(problem: Problem, S: np.ndarray, *, slack: float, L: sp.spmatrix | N
     eigenpair): ``lambda_min`` and ``residual`` are NaN, ``converged`` False; when that shift
     fails the eigenpair is computed as always.
     """
+    if problem.proof_core is not None:
+        return _certify_core(problem, S, slack=slack, seed=seed, eigensolver=eigensolver,
+                             memory_budget=memory_budget, eigenpair=eigenpair)
     start = time.perf_counter()
     n, p, d = S.shape
     path, analysis = factorization.choose_eigensolver(problem, eigensolver, memory_budget)
@@ -345,6 +349,17 @@ def certify(problem: Problem, S: np.ndarray, *, slack: float, L: sp.spmatrix | N
                        estimated_bound=bound)
 
 
+def _certify_core(problem: Problem, S: np.ndarray, **options) -> Certificate:
+    """:func:`certify` on :attr:`Problem.proof_core`, whose bound bounds the problem's f*;
+    the eigenvector is zero on the nodes left out."""
+    indices, core = problem.proof_core
+    certificate = certify(core, S[indices], **options)
+    n, d = problem.n, problem.d
+    vector = np.zeros((n, d))
+    vector[indices] = certificate.eigenvector
+    return dataclasses.replace(certificate, eigenvector=vector)
+
+
 def estimated_certificate(C: sp.spmatrix, Lambda: np.ndarray, sigma: float, *, seed: int = 0,
                           start: float | None = None) -> Certificate:
     """The certificate without a factorization: lambda_min(C) and its eigenvector estimated
@@ -374,9 +389,12 @@ def check_tolerances(rtol: float, atol: float) -> None:
 
 
 def tolerance(problem: Problem, cost: float, rtol: float, atol: float) -> float:
-    """Absolute suboptimality tolerance max(rtol |f|, atol sum(kappa))."""
+    """Absolute suboptimality tolerance max(rtol |f|, atol m median(kappa))
+    (:attr:`Problem.weight_scale`). The floor serves problems whose optimum is near 0; a
+    heavy edge does not raise it, so where the proof's rounding (about u kappa_max) exceeds
+    rtol |f| the status is PRECISION_LIMIT, never CERTIFIED."""
     check_tolerances(rtol, atol)
-    return max(rtol * abs(cost), atol * float(problem.weights.sum()))
+    return max(rtol * abs(cost), atol * problem.weight_scale)
 
 
 def solved_relaxation_status(cost: float, certificate: Certificate, tol: float) -> Status:

@@ -97,7 +97,7 @@ def solve(problem, *, method: str = "SL", init=None, seed: int | None = None,
         available memory; else LOBPCG), ``"direct"`` or ``"iterative"`` (LOBPCG: estimated,
         status ``ESTIMATED_OPTIMAL`` at best, never certified). ``MemoryError`` names the
         bytes needed when the path cannot fit.
-    rtol, atol : the suboptimality tolerance max(rtol f, atol sum(kappa)) of every method;
+    rtol, atol : the suboptimality tolerance max(rtol f, atol m median(kappa)) of every method;
         atol = 1e-14 is the double-precision floor (docs/certification.md), 0 for a purely
         relative tolerance.
     time_limit, max_iterations : passed to the methods that take them (the staircase, BD,
@@ -300,15 +300,27 @@ def _solve_components(problem, labels, count, R0, solve_one, method, rtol, atol)
         components.append(result)
     cost = sum(r.cost for r in components)
     lower = sum(r.lower_bound for r in components)
-    certified = all(r.certified for r in components)
-    status = Status.CERTIFIED if certified else next(r.status for r in components
-                                                     if not r.certified)
+    tol = tolerance(problem, cost, rtol, atol)
+    status = _combined_status([r.status for r in components], cost - lower <= tol)
     result = Result(rotations=rotations, keys=problem.keys, cost=cost, lower_bound=lower,
-                    lambda_min=min(r.lambda_min for r in components), certified=certified,
+                    lambda_min=min(r.lambda_min for r in components),
+                    certified=status is Status.CERTIFIED,
                     status=status, p=max(r.p for r in components), method=method,
-                    tolerance=tolerance(problem, cost, rtol, atol),
+                    tolerance=tol,
                     levels=[level for r in components for level in r.levels],
                     timings={"total": time.perf_counter() - start},
                     estimated_lower_bound=sum(r.estimated_lower_bound for r in components))
     result.components, result.isolated_keys = components, isolated
     return result
+
+
+def _combined_status(statuses: list[Status], within: bool) -> Status:
+    """The status of components solved apart, judged on the total: f* is the sum of their
+    optima and the bound the sum of their bounds, so the problem is CERTIFIED only when every
+    bound is proven and their sum is ``within`` the whole problem's tolerance. Otherwise the
+    first component's status that is not CERTIFIED, or PRECISION_LIMIT when each component
+    met its own tolerance but not their sum the total's (a component near f = 0 certified
+    at its absolute floor)."""
+    if all(status is Status.CERTIFIED for status in statuses):
+        return Status.CERTIFIED if within else Status.PRECISION_LIMIT
+    return next(status for status in statuses if status is not Status.CERTIFIED)

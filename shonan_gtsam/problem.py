@@ -47,6 +47,12 @@ class Problem:
     world: int | None = None
     projection: float = 0.0
 
+    def __post_init__(self):
+        """Hold read-only arrays (copies of writeable ones): every Laplacian, analysis and
+        certificate derived from a problem stays true of its data."""
+        for name in ("edges", "rotations", "weights", "keys"):
+            object.__setattr__(self, name, read_only(getattr(self, name)))
+
     @property
     def n(self) -> int:
         return len(self.keys)
@@ -58,6 +64,14 @@ class Problem:
     @property
     def d(self) -> int:
         return self.rotations.shape[-1]
+
+    @cached_property
+    def weight_scale(self) -> float:
+        """m median(kappa): the total weight of m typical edges, the scale of absolute
+        tolerances (:func:`shonan_gtsam.certificate.tolerance`, LM's absolute stop). Unlike
+        sum(kappa), no single weight dominates it: a tight prior (kappa = 1e16) leaves it
+        where the other edges put it."""
+        return self.m * float(np.median(self.weights))
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -91,16 +105,7 @@ class Problem:
         if rotations.shape[1] < 2:
             raise ValueError("rotations must be at least 2x2")
         rotations, correction = _measured_rotations(rotations, edges, project)
-        weights = np.ones(m) if weights is None else _real_array(weights, "weights")
-        if weights.shape != (m,):
-            raise ValueError(f"weights must have shape ({m},), got {weights.shape}")
-        low, high = WEIGHT_RANGE
-        invalid = np.flatnonzero(~(weights >= low) | ~(weights <= high))
-        if len(invalid):
-            k = invalid[0]
-            raise ValueError(f"weight {float(weights[k])} of edge {_pair(edges[k])} must be "
-                             f"finite, positive and in [{low:g}, {high:g}] (the solution "
-                             "does not change when all weights are scaled by one factor)")
+        weights = _checked_weights(np.ones(m) if weights is None else weights, edges)
         loops = np.flatnonzero(edges[:, 0] == edges[:, 1])
         if len(loops):
             raise ValueError(f"edge {int(loops[0])} is a self-loop on key "
@@ -209,16 +214,38 @@ class Problem:
         return factorization.analyse(factorization.graph_pattern(self.edges, self.n, self.d),
                                      block=self.d)
 
+    @cached_property
+    def proof_core(self) -> tuple[np.ndarray, "Problem"] | None:
+        """(indices, subproblem) on which certificates are proven, or None: the whole problem.
+
+        A leaf (a node with one measurement, such as the world key of a single prior) can
+        always match its measurement exactly, so the optimum f* of the problem without the
+        leaves' edges is f* itself, and any lower bound on it bounds f* (dropping terms of a
+        sum of squares only lowers it). A proof loses about u kappa to the rounding of each
+        edge it contains; where the heaviest edges are leaf edges (a tight gauge prior,
+        kappa = 1e16) the core without them is proven instead, at the precision the other
+        edges allow.
+        """
+        degree = np.bincount(self.edges.ravel(), minlength=self.n)
+        leaf_edge = (degree[self.edges] == 1).any(axis=1)
+        if not leaf_edge.any() or leaf_edge.all():
+            return None
+        if self.weights[leaf_edge].max() <= self.weights[~leaf_edge].max():
+            return None
+        indices = np.unique(self.edges[~leaf_edge])
+        return indices, self.subproblem(indices)
+
     def reweighted(self, weights: np.ndarray) -> "Problem":
         """The same measurements with weights ``weights`` (m,) (robust reweighting), sharing
         this problem's :meth:`cholesky_analysis` (it depends on the pattern only, so no
         reweighting orders the graph again) and its Laplacian's assembly map: the new
         Laplacian is one sparse product on this pattern (:attr:`_laplacian_assembly`)."""
-        other = replace(self, weights=weights)
+        other = replace(self, weights=_checked_weights(weights, self.edges))
         pattern, assembly = self._laplacian_assembly
-        laplacian = sp.csr_matrix((assembly @ np.asarray(weights, dtype=float), *pattern),
+        laplacian = sp.csr_matrix((assembly @ other.weights, *pattern),
                                   shape=self._laplacian.shape)
         laplacian.eliminate_zeros()   # as the direct assembly, which stores no zero
+        laplacian = _read_only_sparse(laplacian)
         for name, value in (("_cholesky_analysis", self._cholesky_analysis),   # the cached
                             ("_laplacian_assembly", (pattern, assembly)),      # properties'
                             ("_laplacian", laplacian)):                        # slots
@@ -248,7 +275,7 @@ class Problem:
         unique, slot = np.unique(key.ravel(), return_inverse=True)
         assembly = sp.csr_matrix((values.ravel(), (slot, edge)), shape=(len(unique), m))
         indptr = np.searchsorted(unique // N, np.arange(N + 1))
-        return (unique % N, indptr), assembly
+        return (read_only(unique % N), read_only(indptr)), _read_only_sparse(assembly)
 
     @cached_property
     def _laplacian(self) -> sp.csr_matrix:
@@ -263,7 +290,7 @@ class Problem:
         c = (d * cols[:, None, None] + np.arange(d)[None, None, :]).repeat(d, axis=1)
         degree = np.bincount(self.edges.ravel(), weights=np.repeat(k, 2), minlength=n)
         off = sp.coo_matrix((blocks.ravel(), (r.ravel(), c.ravel())), shape=(d * n, d * n))
-        return (off + sp.diags(np.repeat(degree, d))).tocsr()
+        return _read_only_sparse((off + sp.diags(np.repeat(degree, d))).tocsr())
 
     def cost(self, X: np.ndarray) -> float:
         """f = sum kappa ||X_j - X_i R_ij||_F^2 for rotations (n, d, d) or Stiefel (n, p, d) X."""
@@ -341,6 +368,45 @@ def _measured_rotations(rotations: np.ndarray, edges: np.ndarray, project: bool)
                          "is not finite (entries too large)")
     correction = float(np.linalg.norm(projected - rotations, axis=(1, 2)).max())
     return projected, correction
+
+
+def read_only(array: np.ndarray) -> np.ndarray:
+    """``array`` itself when neither it nor any array it views can be written, else a
+    read-only copy: an array a problem holds cannot change under its Laplacian or a proof."""
+    array = np.asarray(array)
+    base = array
+    while isinstance(base, np.ndarray):
+        if base.flags.writeable:
+            array = array.copy()
+            break
+        base = base.base
+    array.setflags(write=False)
+    return array
+
+
+def _read_only_sparse(matrix: sp.spmatrix) -> sp.spmatrix:
+    """A compressed sparse matrix whose data, indices and index pointers are read-only."""
+    matrix.has_sorted_indices    # noqa: B018  (computed and cached before freezing)
+    for name in ("data", "indices", "indptr"):
+        getattr(matrix, name).setflags(write=False)
+    return matrix
+
+
+def _checked_weights(weights, edges: np.ndarray) -> np.ndarray:
+    """``weights`` (m,) as floats, each finite, positive and in :data:`WEIGHT_RANGE`;
+    ``ValueError`` naming the first edge that is not."""
+    weights = _real_array(weights, "weights")
+    m = len(edges)
+    if weights.shape != (m,):
+        raise ValueError(f"weights must have shape ({m},), got {weights.shape}")
+    low, high = WEIGHT_RANGE
+    invalid = np.flatnonzero(~(weights >= low) | ~(weights <= high))
+    if len(invalid):
+        k = invalid[0]
+        raise ValueError(f"weight {float(weights[k])} of edge {_pair(edges[k])} must be "
+                         f"finite, positive and in [{low:g}, {high:g}] (the solution "
+                         "does not change when all weights are scaled by one factor)")
+    return weights
 
 
 def _real_array(values, name: str) -> np.ndarray:

@@ -18,7 +18,8 @@ class Status(enum.Enum):
     EIG_IMPRECISE = "eigensolver did not converge; optimality not verified"
     TIME_LIMIT = "time limit reached"
     NOT_TIGHT = "relaxation not tight: rounded cost above the certified lower bound"
-    PRECISION_LIMIT = "optimal within floating-point precision, bound above the tolerance"
+    PRECISION_LIMIT = ("not certified: the bound's floating-point margin exceeds the tolerance "
+                       "(no higher rank can lower it)")
     SUBOPTIMAL = "not certified: lambda_min(C) < 0 beyond the tolerance (suboptimal or unconverged)"
     ESTIMATED_OPTIMAL = ("lambda_min(C) estimated >= -tol/(d n), not proven: no factorization "
                          "(iterative eigensolver)")

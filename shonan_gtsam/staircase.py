@@ -38,10 +38,11 @@ class StaircaseOptions:
     """Options of :func:`run`.
 
     rtol, atol : a result is certified when its proven suboptimality is at most
-        ``max(rtol * f(R), atol * sum(kappa))``. The floor atol = 1e-14 is what double
-        precision can prove: the Laplacian's own entries carry a rounding of about
-        u sum(kappa), u = 1.1e-16 (docs/certification.md). It only matters when f* is
-        below ~1e-8 sum(kappa); atol = 0 makes the tolerance purely relative.
+        ``max(rtol * f(R), atol * m * median(kappa))`` (:func:`tolerance`). The floor
+        atol = 1e-14 is what double precision can prove: the Laplacian's own entries carry
+        a rounding of about u sum(kappa), u = 1.1e-16 (docs/certification.md). It only
+        matters when f* is below ~1e-8 m median(kappa); atol = 0 makes the tolerance purely
+        relative.
     backend : ``"native"`` (the default: the level's system assembled and factored in C++,
         :mod:`shonan_gtsam.native`) or ``"gtsam"`` (GTSAM's linearization of
         :func:`shonan_gtsam.factors.build_graph`, :mod:`shonan_gtsam.lm`). Both run the same
@@ -123,7 +124,7 @@ def optimize_at(problem: Problem, Q: np.ndarray, options: StaircaseOptions,
     settings = LMSettings(max_iterations=options.max_iterations,
                           relative_tol=options.lm_relative_tol if relative_tol is None
                           else relative_tol,
-                          absolute_tol=1e-15 * float(problem.weights.sum()),
+                          absolute_tol=1e-15 * problem.weight_scale,
                           linear_solver="cholesky" if options.linear_solver == "auto"
                           and (graph is not None or options.backend == "gtsam")
                           else options.linear_solver)

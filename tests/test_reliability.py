@@ -1,0 +1,192 @@
+"""Issue 27, items 1-3: a certificate cannot be made false by editing a problem's arrays, by
+one heavy edge, or by components that each meet their own tolerance but not the total's."""
+import dataclasses
+
+import gtsam
+import numpy as np
+import pytest
+
+from shonan_gtsam import Problem, so, solve, synthetic
+from shonan_gtsam.certificate import certify_rotations
+from shonan_gtsam.methods import BASELINES, PRESETS
+from conftest import bundled
+
+#: Methods with a time limit, kept short (a run that hits it must still hold its bound).
+TIMED = set(PRESETS) | {"BD", "RAveSS"}
+
+
+def _problem(n=12, m=30, sigma=0.3, seed=0) -> Problem:
+    return synthetic.random_graph(n, m, sigma, seed=seed)[0]
+
+
+# ----------------------------------------------------------------------------- item 1
+def test_reweighted_copies_the_callers_weights():
+    """Issue 27.1: editing w after reweighted(w) made a CERTIFIED bound 295.90 > f* = 2.3992."""
+    problem, _ = synthetic.random_graph(6, 10, 0.5, seed=0)
+    w = np.ones(problem.m)
+    q = problem.reweighted(w)
+    w[0] = 50.0
+    assert q.weights[0] == 1.0
+    R = solve(q).rotations
+    certified = certify_rotations(q, R, "SL")
+    optimum = solve(Problem.from_arrays(problem.edges, problem.rotations, np.ones(problem.m),
+                                        keys=problem.keys), method="SA")
+    assert certified.certified
+    assert certified.lower_bound <= optimum.cost + 1e-12
+
+
+@pytest.mark.parametrize("make", ["from_arrays", "reweighted", "subproblem", "replace"])
+def test_every_array_of_a_problem_is_read_only(make):
+    problem = _problem()
+    problem = {"from_arrays": lambda: problem,
+               "reweighted": lambda: problem.reweighted(np.full(problem.m, 2.0)),
+               "subproblem": lambda: problem.subproblem(np.arange(problem.n)),
+               "replace": lambda: dataclasses.replace(problem, weights=np.ones(problem.m))}[make]()
+    L = problem.laplacian()
+    for array in (problem.edges, problem.rotations, problem.weights, problem.keys,
+                  problem.rotations.reshape(-1), L.data, L.indices, L.indptr):
+        with pytest.raises(ValueError, match="read-only"):
+            array[0] = array[0]
+
+
+def test_a_problem_does_not_view_the_callers_arrays():
+    edges = np.array([[0, 1], [1, 2], [2, 0]])
+    R = so.random_rotations(3, 3, np.random.default_rng(0))
+    w = np.ones(3)
+    problem = Problem.from_arrays(edges, R, w)
+    w[0], R[0] = 7.0, np.eye(3)
+    assert problem.weights[0] == 1.0 and not np.array_equal(problem.rotations[0], np.eye(3))
+
+
+@pytest.mark.parametrize("weight", [0.0, -1.0, np.nan, np.inf, 1e300])
+def test_reweighted_rejects_weights_outside_the_range(weight):
+    """Issue 27.12: certify_rotations accepted zero or negative weights from reweighted."""
+    problem = _problem()
+    w = np.ones(problem.m)
+    w[3] = weight
+    with pytest.raises(ValueError, match="must be finite, positive"):
+        problem.reweighted(w)
+
+
+# ----------------------------------------------------------------------------- item 2
+def _with_leaf(problem: Problem, kappa: float, seed=0) -> Problem:
+    """``problem`` plus a new key hanging on key 0 by one edge of weight kappa: the new key
+    can match it exactly, so the optimum is the problem's own."""
+    R = so.random_rotations(1, problem.d, np.random.default_rng(seed))
+    return Problem.from_arrays(np.concatenate([problem.edges, [[0, problem.n]]]),
+                               np.concatenate([problem.rotations, R]),
+                               np.concatenate([problem.weights, [kappa]]),
+                               keys=np.arange(problem.n + 1))
+
+
+def _with_heavy_edge(problem: Problem, kappa: float, k=5) -> Problem:
+    """``problem`` with edge k (on a cycle of the graph) weighted kappa."""
+    w = problem.weights.copy()
+    w[k] = kappa
+    return Problem.from_arrays(problem.edges, problem.rotations, w, keys=problem.keys)
+
+
+def _run(problem: Problem, method: str):
+    options = {"time_limit": 2.0} if method in TIMED else {}
+    try:
+        return solve(problem, method=method, **options)
+    except ValueError as error:   # C-RAveSS on unequal weights
+        assert "C-RAveSS needs" in str(error)
+        return None
+
+
+KAPPAS = [1.0, 1e4, 1e8, 1e12, 3e15, 1e16]
+
+
+def _check(result, problem: Problem, optimum: float, method, kappa) -> None:
+    """The bound holds, and CERTIFIED means within the default tolerance of the optimum,
+    its floor 1e-14 m median(kappa) (the other weights') and not one that follows kappa."""
+    where = (method, kappa, result.summary())
+    assert result.lower_bound <= optimum * (1 + 1e-12), where
+    if result.certified:
+        floor = 1e-14 * problem.m * float(np.median(problem.weights))
+        assert result.cost - optimum <= max(1e-6 * result.cost, floor), where
+
+
+@pytest.mark.parametrize("seed", [1])
+@pytest.mark.parametrize("kappa", KAPPAS)
+def test_a_heavy_leaf_edge_neither_loosens_nor_blocks_the_certificate(kappa, seed):
+    """Issue 27.2: a leaf edge of kappa = 3e15 gave SL CERTIFIED 0.3 % above f* (lower bound
+    -11.9), 1e16 l1-weiszfeld CERTIFIED 29 % above: the floor atol sum(kappa) and LM's stop
+    1e-15 sum(kappa) followed the one heavy weight. f* is the problem's without the leaf."""
+    base = _problem(30, 80, 0.1, seed)
+    optimum = solve(base, method="SA").cost
+    problem = _with_leaf(base, kappa, seed)
+    for method in list(PRESETS) + list(BASELINES):
+        result = _run(problem, method)
+        if result is not None:
+            _check(result, problem, optimum, method, kappa)
+    sl = solve(problem)
+    assert sl.certified and sl.p == problem.d, (kappa, sl.summary())
+    assert sl.cost - optimum <= 1e-6 * optimum
+
+
+@pytest.mark.parametrize("kappa", [1e8, 1e12, 3e15, 1e16])
+def test_a_heavy_edge_in_a_cycle_is_never_a_false_certificate(kappa):
+    """The heavy edge inside the graph: its rounding (about u kappa) enters every proof, so
+    past ~1e8 times the other weights the answer is PRECISION_LIMIT, at rank d, promptly
+    (the staircase climbed to p = 22 for minutes)."""
+    problem = _with_heavy_edge(_problem(30, 80, 0.1, 1), kappa)
+    best = solve(problem, method="SA")
+    for method in list(PRESETS) + list(BASELINES):
+        result = _run(problem, method)
+        if result is not None:
+            _check(result, problem, best.cost, method, kappa)
+    sl = solve(problem)
+    assert sl.p == problem.d and sl.status.name in ("CERTIFIED", "PRECISION_LIMIT")
+    assert sl.cost - best.cost <= 1e-9 * best.cost
+
+
+@pytest.mark.parametrize("sigma", [1e-3, 1e-6, 1e-8])
+def test_a_tight_gauge_prior_keeps_the_certificate(sigma):
+    """Issue 27.2 on a GTSAM graph: smallGrid3D + PriorFactorPose3(Sigma(6, 1e-8)) was
+    "certified" by BD 3.3 % above f*. The prior hangs from the world key alone: f* is the
+    graph's without it, and the certificate is proven as tightly as without it."""
+    graph, _ = gtsam.readG2o(bundled("pose3example-grid"), True)
+    optimum = solve(Problem.from_graph(graph), method="SA")
+    graph.add(gtsam.PriorFactorPose3(0, gtsam.Pose3(), gtsam.noiseModel.Isotropic.Sigma(6, sigma)))
+    problem = Problem.from_graph(graph)
+    for method in ("SL", "SA", "BD", "l1-weiszfeld", "chordal-linear"):
+        _check(_run(problem, method), problem, optimum.cost, method, sigma)
+    sl = solve(problem)
+    assert sl.certified and sl.relative_suboptimality <= 1e-6
+
+
+def test_the_absolute_floor_ignores_one_heavy_weight():
+    problem = _problem(30, 80, 0.1, 1)
+    assert _with_leaf(problem, 1e16).weight_scale == pytest.approx(problem.weight_scale,
+                                                                   rel=0.05)
+
+
+# ----------------------------------------------------------------------------- item 3
+def _two_components() -> Problem:
+    """A noiseless component of weights 1e4 (f = 0: certified at its absolute floor
+    1e-14 m 1e4) and a nearly noiseless one of weights 1 (certified at 1e-6 of its f)."""
+    a = synthetic.random_graph(20, 60, 0.0, seed=1)[0]
+    b = synthetic.random_graph(50, 200, 1e-4, seed=2)[0]
+    return Problem.from_arrays(np.concatenate([a.edges, b.edges + a.n]),
+                               np.concatenate([a.rotations, b.rotations]),
+                               np.concatenate([np.full(a.m, 1e4), np.ones(b.m)]),
+                               keys=np.arange(a.n + b.n))
+
+
+def test_components_are_judged_on_the_total():
+    """Issue 27.3: each component met its own tolerance, their sum not the problem's (the
+    summed bound 5.4e-9 against the total's tolerance 3.0e-12): it said CERTIFIED."""
+    result = solve(_two_components())
+    assert all(part.certified for part in result.components)
+    assert result.suboptimality > result.tolerance
+    assert not result.certified and result.status.name == "PRECISION_LIMIT"
+
+
+@pytest.mark.parametrize("method", ["SL", "BD", "chordal-linear"])
+def test_a_certified_disconnected_result_meets_its_tolerance(method):
+    problem = _two_components()
+    result = solve(dataclasses.replace(problem, weights=np.ones(problem.m)), method=method)
+    assert len(result.components) == 2
+    assert result.certified == (result.suboptimality <= result.tolerance)
