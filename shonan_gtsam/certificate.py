@@ -281,7 +281,8 @@ def dual_bound(problem: Problem, shifted: sp.spmatrix, residual_sum: float):
 
 def certify(problem: Problem, S: np.ndarray, *, slack: float, L: sp.spmatrix | None = None,
             seed: int = 0, eigensolver: str = "auto",
-            memory_budget: float | None = None, eigenpair: bool = True) -> Certificate:
+            memory_budget: float | None = None, eigenpair: bool = True,
+            escape: bool = True) -> Certificate:
     """Certificate of S (n, p, d): Lambda, C, a proven lower bound on lambda_min(C), eigenpair.
 
     ``slack`` is the part of the suboptimality tolerance that the d n |lambda| term may take:
@@ -299,11 +300,13 @@ def certify(problem: Problem, S: np.ndarray, *, slack: float, L: sp.spmatrix | N
     fits the budget. ``eigenpair=False`` skips the Lanczos eigenpair when the first shift is
     proven (C is then PSD within the slack, no escape is needed, and the proof never uses the
     eigenpair): ``lambda_min`` and ``residual`` are NaN, ``converged`` False; when that shift
-    fails the eigenpair is computed as always.
+    fails the eigenpair is computed as always, unless ``escape`` is False: no escape
+    follows (a time limit), so nothing needs the eigenpair, and the bound is the trial
+    shift's.
     """
     if problem.proof_core is not None:
         return _certify_core(problem, S, slack=slack, seed=seed, eigensolver=eigensolver,
-                             memory_budget=memory_budget, eigenpair=eigenpair)
+                             memory_budget=memory_budget, eigenpair=eigenpair, escape=escape)
     start = time.perf_counter()
     n, p, d = S.shape
     path, analysis = factorization.choose_eigensolver(problem, eigensolver, memory_budget)
@@ -317,7 +320,7 @@ def certify(problem: Problem, S: np.ndarray, *, slack: float, L: sp.spmatrix | N
     if path == "iterative":
         return estimated_certificate(C, Lambda, sigma, seed=seed, start=start)
     sigma, factor, shifted, psd_within_slack = proven_shift(C, sigma, analysis)
-    if eigenpair or not psd_within_slack:
+    if eigenpair or (escape and not psd_within_slack):
         values, vectors, converged = shift_invert_eigs(C, factor, sigma, 1, seed=seed)
     else:
         values, vectors, converged = np.zeros(0), np.zeros((n * d, 0)), False

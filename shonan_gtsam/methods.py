@@ -22,6 +22,7 @@ from .baselines.cycle import solve_cycle
 from .baselines.local import solve_lm
 from .baselines.primal_dual import solve_primal_dual
 from .initialization import random_init, spectral_start
+from .lm import deadline as deadline_after
 from .graph import rotations_from_values
 from .problem import Problem
 from .result import Result, Status
@@ -101,7 +102,9 @@ def solve(problem, *, method: str = "SL", init=None, seed: int | None = None,
         atol = 1e-14 is the double-precision floor (docs/certification.md), 0 for a purely
         relative tolerance.
     time_limit, max_iterations : passed to the methods that take them (the staircase, BD,
-        RAveSS, LM), an error for the others.
+        RAveSS, LM), an error for the others. The staircase's limit counts from its start
+        (the spectral start included) and is checked inside LM: a run past it certifies its
+        last point without an eigenpair and ends with TIME_LIMIT unless that certifies.
 
     Returns
     -------
@@ -251,12 +254,13 @@ def _baseline(method: str, init, rng, **options):
 def _initialize_and_run(problem, R0, init, options, method, rng) -> Result:
     """The staircase from the initial point, its initialization timed in the result."""
     start = time.perf_counter()
+    deadline = deadline_after(options.time_limit, start)
     Q0, laplacian = _initial_point(problem, R0, init, options.p_min, rng, options.eigensolver,
                                    options.memory_budget)
     if options.backend != "native" or not native.blocks_are_d_by_d(problem.d, options.p_min):
         laplacian = None   # it cannot precondition the first level: not kept
     seconds_init = time.perf_counter() - start
-    result = run(problem, Q0, options, method, laplacian=laplacian)
+    result = run(problem, Q0, options, method, laplacian=laplacian, deadline=deadline)
     result.timings["init"] = seconds_init
     result.timings["total"] += seconds_init
     return result

@@ -22,6 +22,7 @@ from .certificate import (Certificate, certify, solved_relaxation_status, tolera
 from .factors import KarcherMeanPrior, SharedPoint, build_graph, second_order_blocks
 from .graph import son_from_values, son_to_values
 from .lm import LMSettings, levenberg_marquardt
+from .lm import deadline as deadline_after
 from .problem import Problem
 from .result import LevelRecord, Result, Status
 from .rounding import round_solution
@@ -111,7 +112,8 @@ class StaircaseOptions:
 
 def optimize_at(problem: Problem, Q: np.ndarray, options: StaircaseOptions,
                 graph: gtsam.NonlinearFactorGraph | None = None,
-                relative_tol: float | None = None, laplacian=None):
+                relative_tol: float | None = None, laplacian=None,
+                deadline: float = math.inf):
     """Line 3: Levenberg-Marquardt on the Shonan factors at level p = Q.shape[-1] from Q
     (n, p, p), by ``options.backend`` (the Karcher prior anchored at Q when
     ``options.karcher`` is set).
@@ -119,7 +121,8 @@ def optimize_at(problem: Problem, Q: np.ndarray, options: StaircaseOptions,
     ``graph`` (GTSAM backend) defaults to :func:`build_graph` (plus the prior); pass your own
     to add factors (it is then optimized as it is: plain Gauss-Newton LM, errors through
     GTSAM). ``laplacian``: a factor of L - sigma I that may precondition the native
-    backend's steps (:func:`shonan_gtsam.native.pcg_plan`). Returns (Q*, iterations).
+    backend's steps (:func:`shonan_gtsam.native.pcg_plan`). LM stops at ``deadline`` (a
+    ``time.perf_counter()`` value). Returns (Q*, iterations).
     """
     settings = LMSettings(max_iterations=options.max_iterations,
                           relative_tol=options.lm_relative_tol if relative_tol is None
@@ -127,7 +130,7 @@ def optimize_at(problem: Problem, Q: np.ndarray, options: StaircaseOptions,
                           absolute_tol=1e-15 * problem.weight_scale,
                           linear_solver="cholesky" if options.linear_solver == "auto"
                           and (graph is not None or options.backend == "gtsam")
-                          else options.linear_solver)
+                          else options.linear_solver, deadline=deadline)
     if graph is None and options.backend == "native":
         return native.optimize(problem, Q, settings, karcher=options.karcher,
                                newton=options.newton, on_iteration=options.on_iteration,
@@ -223,11 +226,13 @@ class _Level:
 
 
 def _solve_level(problem: Problem, Q: np.ndarray, options: StaircaseOptions, L, path: str,
-                 relative_tol: float | None = None, laplacian=None) -> _Level:
-    """Lines 3-5 and the rounding of one level, with LM's time and iterations recorded."""
+                 deadline: float, relative_tol: float | None = None,
+                 laplacian=None) -> _Level:
+    """Lines 3-5 and the rounding of one level, with LM's time and iterations recorded (LM
+    stops at ``deadline``; the certificate of its last point is computed all the same)."""
     t0 = time.perf_counter()
     Q, lm_iterations = optimize_at(problem, Q, options, relative_tol=relative_tol,
-                                   laplacian=laplacian)
+                                   laplacian=laplacian, deadline=deadline)
     seconds_lm = time.perf_counter() - t0
     d = problem.d
     S = Q[:, :, :d]
@@ -235,8 +240,10 @@ def _solve_level(problem: Problem, Q: np.ndarray, options: StaircaseOptions, L, 
     cost = problem.cost(R)
     tol = tolerance(problem, cost, options.rtol, options.atol)
     # The budget was checked once, when run() chose the path.
+    late = time.perf_counter() >= deadline   # no escape follows: no eigenpair needed
     certificate = certify(problem, S, slack=0.25 * tol, L=L, eigensolver=path,
-                          memory_budget=math.inf, eigenpair=options.eigenpair)
+                          memory_budget=math.inf, eigenpair=options.eigenpair and not late,
+                          escape=not late)
     record = LevelRecord(Q.shape[-1], lm_iterations, certificate.trace,
                          certificate.lambda_min, certificate.lambda_lower,
                          certificate.residual, seconds_lm, certificate.seconds)
@@ -244,7 +251,7 @@ def _solve_level(problem: Problem, Q: np.ndarray, options: StaircaseOptions, L, 
 
 
 def run(problem: Problem, Q0: np.ndarray, options: StaircaseOptions, method: str = "", *,
-        laplacian=None) -> Result:
+        laplacian=None, deadline: float | None = None) -> Result:
     """Shonan Algorithm 2 from Q0 (n, p_min, p_min).
 
     Every level is certified; the result keeps the lowest-cost rounded rotations seen and the
@@ -253,8 +260,13 @@ def run(problem: Problem, Q0: np.ndarray, options: StaircaseOptions, method: str
     best status is ``ESTIMATED_OPTIMAL``. ``laplacian``: the spectral start's factor of
     L - sigma I (:func:`shonan_gtsam.initialization.spectral_start`), offered to the first
     level's LM (:func:`shonan_gtsam.native.pcg_plan`) and released after it.
+
+    ``options.time_limit`` counts from ``deadline - time_limit`` (a ``time.perf_counter()``
+    value; by default from this call): LM stops at the deadline, and a level that ends past
+    it uncertified ends the run with TIME_LIMIT, its point's bound still proven.
     """
     start = time.perf_counter()
+    deadline = deadline_after(options.time_limit, start) if deadline is None else deadline
     n, d = problem.n, problem.d
     path, analysis = factorization.choose_eigensolver(problem, options.eigensolver,
                                                       options.memory_budget)
@@ -274,14 +286,14 @@ def run(problem: Problem, Q0: np.ndarray, options: StaircaseOptions, method: str
         return best_cost - met <= tolerance(problem, best_cost, options.rtol, options.atol)
 
     while status is None:
-        level = _solve_level(problem, Q, options, L, path, laplacian=laplacian)
+        level = _solve_level(problem, Q, options, L, path, deadline, laplacian=laplacian)
         certified = absorb(level)
-        if not certified:
+        if not certified and time.perf_counter() < deadline:
             # Not certified at LM's coarse tolerance: converge to a critical point (needed
             # both for the certificate and for the escape, Thm 5) and certify again.
             first = level.record
-            level = _solve_level(problem, level.Q, options, L, path, options.refine_relative_tol,
-                                 laplacian=laplacian)
+            level = _solve_level(problem, level.Q, options, L, path, deadline,
+                                 options.refine_relative_tol, laplacian=laplacian)
             level.record.lm_iterations += first.lm_iterations
             level.record.seconds_lm += first.seconds_lm
             level.record.seconds_eig += first.seconds_eig
@@ -292,6 +304,8 @@ def run(problem: Problem, Q0: np.ndarray, options: StaircaseOptions, method: str
         tol = tolerance(problem, level.cost, options.rtol, options.atol)
         if certified and certificate.proven:
             status = Status.CERTIFIED
+        elif time.perf_counter() >= deadline:
+            status = Status.TIME_LIMIT   # LM may have stopped short of a critical point
         elif not certificate.proven and (certified or certificate.psd_within_slack):
             status = unproven_status(best_cost, estimate, certificate, tol)
         elif certificate.psd_within_slack:
@@ -300,8 +314,6 @@ def run(problem: Problem, Q0: np.ndarray, options: StaircaseOptions, method: str
             status = Status.MAX_RANK
         elif not certificate.converged:
             status = Status.EIG_IMPRECISE   # no reliable escape direction
-        elif time.perf_counter() - start > options.time_limit:
-            status = Status.TIME_LIMIT
         else:
             t0 = time.perf_counter()
             Q = escape(problem, Q, certificate)

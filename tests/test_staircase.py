@@ -153,9 +153,11 @@ def test_karcher_sk_variant_certified_at_the_sa_cost(seed, backend, linear_solve
     assert karcher.relative_suboptimality <= 1e-6
 
 
-def test_time_limit_stops_after_the_first_level():
+def test_time_limit_stops_inside_the_first_level():
     """At p = 5 from this random start LM ends at a saddle (lambda_min ~ -0.06), so SA
-    needs more than one level; with time_limit = 0 it stops after the first one."""
+    needs more than one level; with time_limit = 0 LM stops before its first step and the
+    run ends there (issue 27.6: the limit was checked only between levels), the start's
+    bound proven and no eigenpair computed (no escape follows)."""
     problem, _ = random_problem(n=50, extra=25, d=3, noise=0.6, seed=0)
     unlimited = sg.solve(problem, method="SA", init="random", seed=0)
     assert len(unlimited.levels) > 1
@@ -164,10 +166,10 @@ def test_time_limit_stops_after_the_first_level():
     assert limited.status is Status.TIME_LIMIT
     assert limited.certified is False
     assert len(limited.levels) == 1 and limited.p == 5
-    assert limited.levels[0].lambda_min == pytest.approx(unlimited.levels[0].lambda_min,
-                                                         rel=1e-9)
+    assert limited.levels[0].lm_iterations == 0 and np.isnan(limited.levels[0].lambda_min)
     assert limited.lower_bound < limited.cost
     assert limited.suboptimality > limited.tolerance
+    assert limited.cost > unlimited.cost
 
 
 def test_on_iteration_reports_every_lm_iteration():
