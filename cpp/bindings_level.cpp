@@ -157,6 +157,9 @@ void bind_level(nb::module_& m) {
                    "Predicted multiply-adds of one factorization of the damped system.")
       .def_prop_ro("system_nonzeros", &LevelSolver::system_nonzeros,
                    "Stored entries (lower triangle) of the damped system.")
+      .def_prop_ro("solve_bytes", &LevelSolver::solve_bytes,
+                   "Predicted peak bytes of one solve: the factorization's, from the symbolic "
+                   "analysis, plus Woodbury's dense blocks with a prior.")
       .def("hessian", &LevelSolver::hessian,
            "Lower triangle (n D, n D) of the last linearization's undamped system matrix.")
       .def("gradient", &LevelSolver::gradient, "Right-hand side -J^T W e (n D,).")

@@ -351,6 +351,14 @@ class LevelSolver {
   // entries (lower triangle): what a PCG iteration costs is a few times the latter.
   double factor_flops() const { return factorization_.flops(); }
   long system_nonzeros() const { return static_cast<long>(A_.nonZeros()); }
+  // Predicted peak bytes of one solve(): its factorization's (CholeskyAnalysis::
+  // factorization_bytes, from the symbolic analysis of this system's pattern) plus, with a
+  // prior, Woodbury's dense n D x (1 + D) blocks: the right-hand sides, the factor's solve
+  // (its evaluated, permuted and returned copies), the solution and H^-1 U, six in all.
+  double solve_bytes() const {
+    const double woodbury = has_prior() ? 6.0 * 8.0 * static_cast<double>(A_.rows()) * (1 + D_) : 0.0;
+    return factorization_.analysis()->factorization_bytes() + woodbury;
+  }
 
   // The last linearization's (undamped) lower triangle and gradient, for tests.
   SparseMatrix hessian() const {

@@ -170,6 +170,17 @@ def memory_budget(budget: float | None) -> float:
     return float(budget)
 
 
+def memory_error(needed: float, budget: float | None, what: str,
+                 remedy: str) -> MemoryError | None:
+    """None when ``needed`` bytes fit :func:`memory_budget` (``budget``), else the
+    ``MemoryError`` to raise, naming ``what`` needs them, the budget and the ``remedy``."""
+    limit = memory_budget(budget)
+    if needed <= limit:
+        return None
+    return MemoryError(f"{what} needs about {_size(needed)}, above the memory budget of "
+                       f"{_size(limit)}; {remedy}")
+
+
 def choose_eigensolver(problem, eigensolver: str = "auto", budget: float | None = None):
     """(path, analysis): "direct" with the problem's cached :meth:`cholesky_analysis
     <shonan_gtsam.Problem.cholesky_analysis>`, or "iterative" with None.

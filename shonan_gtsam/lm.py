@@ -42,6 +42,8 @@ class LMSettings:
     linear_solver: str = "cholesky"   # or "pcg", "woodbury"
     pcg_tol: float = 1e-10
     newton_switch: float = 1e-3       # use ``curvature`` once a step gains less than this
+    memory_budget: float | None = None   # bytes a factorization may take (ours; None: the
+                                         # default of factorization.memory_budget)
 
 
 class _DampedSolver:
@@ -59,6 +61,11 @@ class _DampedSolver:
     Sherman-Morrison-Woodbury identity
     (H + A_d^T A_d)^-1 g = H^-1 g - H^-1 A_d^T (I + A_d H^-1 A_d^T)^-1 A_d H^-1 g,
     so the factorization stays as sparse as without the prior.
+    Both factorizations raise ``MemoryError`` where their predicted peak exceeds
+    ``settings.memory_budget`` (:meth:`_analyse_within_budget`): Cholesky's from the
+    symbolic analysis of the first linearization's pattern (:func:`_hessian_pattern`; an
+    estimate: GTSAM orders by COLAMD, its fronts differ), Woodbury's from the analysis that
+    factors H.
     """
 
     def __init__(self, keys, dims, settings: LMSettings):
@@ -78,6 +85,9 @@ class _DampedSolver:
         self.blocks = blocks
         if self.settings.linear_solver == "cholesky":
             if self.ordering is None:
+                pattern = _hessian_pattern(self.linear, self.keys, self.dims)
+                self._analyse_within_budget(pattern, 0, "GTSAM's multifrontal Cholesky "
+                                            "(predicted by our analysis of its pattern)")
                 self.ordering = gtsam.Ordering.ColamdGaussianFactorGraph(self.linear)
             return
         self.A, b = _jacobian(self.linear, self.dims)
@@ -108,6 +118,19 @@ class _DampedSolver:
             return damped.optimize(self.ordering)
         except RuntimeError:   # indeterminant system: let LM raise lambda
             return None
+
+    def _analyse_within_budget(self, H, dense: float, what: str):
+        """The symbolic analysis of H (blocks of the variables' one dimension, if one);
+        ``MemoryError`` when its factorization plus ``dense`` bytes exceed the budget."""
+        dims = np.asarray(self.dims)
+        block = int(dims[0]) if np.ptp(dims) == 0 else 0   # one block size: order its graph
+        analysis = factorization.analyse(H, block=block)
+        error = factorization.memory_error(analysis.factorization_bytes + dense,
+                                           self.settings.memory_budget, what,
+                                           "use linear_solver='pcg' or a larger memory_budget")
+        if error is not None:
+            raise error
+        return analysis
 
     def _solve_pcg(self, lam: float):
         layout = _BlockLayout(self.dims)
@@ -145,9 +168,9 @@ class _DampedSolver:
         H = A_s.T @ A_s + lam * sp.identity(A.shape[1])
         if self.blocks is not None:
             H = H + _block_diagonal(self.blocks, self.dims)
-        dims = np.asarray(self.dims)
-        block = int(dims[0]) if np.ptp(dims) == 0 else 0   # one block size: order its graph
-        factor = factorization.cholesky(H, block=block)
+        analysis = self._analyse_within_budget(H, 6 * 8 * H.shape[0] * (1 + len(A_d)),
+                                               "the sparse Cholesky of Woodbury's sparse part")
+        factor = factorization.cholesky(H, analysis=analysis)
         if not factor.positive_definite:
             return None
         solved = factor.solve(np.column_stack([self.g, A_d.T]))
@@ -186,6 +209,22 @@ def _jacobian(linear: gtsam.GaussianFactorGraph, dims):
     b = np.zeros(A.shape[0])
     b[rows[is_b]] = entries[is_b]
     return A, b
+
+
+def _hessian_pattern(linear: gtsam.GaussianFactorGraph, keys, dims) -> sp.csc_matrix:
+    """The pattern of a linear graph's damped system A^T A + B + lambda I (variables in
+    ``keys`` order): E (F^T F + I) E^T, F the factors' incidence of the variables (so F^T F
+    links every two variables of one factor) and E the map of each scalar to its variable."""
+    position = {key: k for k, key in enumerate(keys)}
+    factors = [linear.at(f) for f in range(linear.size())]
+    touched = [[position[key] for key in factor.keys()] for factor in factors
+               if factor is not None]
+    F = sp.csr_matrix((np.ones(sum(map(len, touched))),
+                       (np.repeat(np.arange(len(touched)), list(map(len, touched))),
+                        np.concatenate(touched))), shape=(len(touched), len(keys)))
+    E = sp.csr_matrix((np.ones(int(np.sum(dims))),
+                       (np.arange(int(np.sum(dims))), np.repeat(np.arange(len(keys)), dims))))
+    return (E @ (F.T @ F + sp.identity(len(keys))) @ E.T).tocsc()
 
 
 def _gram_blocks(A: sp.csc_matrix, dims) -> np.ndarray:

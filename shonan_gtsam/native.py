@@ -23,7 +23,7 @@ import weakref
 
 import numpy as np
 
-from . import _core
+from . import _core, factorization
 from .lm import LMSettings, damped_minimize
 from .problem import Problem
 
@@ -34,7 +34,9 @@ _SOLVERS: "weakref.WeakKeyDictionary[Problem, _core.LevelSolver]" = weakref.Weak
 #: ``linear_solver`` values the native backend accepts: ``"cholesky"`` (the sparse Cholesky,
 #: with Woodbury for the Karcher rows; ``"woodbury"`` means the same here), ``"pcg"``
 #: (preconditioned conjugate gradients on the same system: by the spectral start's Laplacian
-#: factor where it fits, else block-Jacobi) and ``"auto"`` (:func:`pcg_plan`).
+#: factor where it fits, else block-Jacobi) and ``"auto"`` (:func:`pcg_plan`); a
+#: factorization above the memory budget turns ``"auto"`` into ``"pcg"`` and makes the
+#: others raise ``MemoryError`` (:func:`within_budget`).
 LINEAR_SOLVERS = ("auto", "cholesky", "woodbury", "pcg")
 
 #: Block-Jacobi PCG stops at ||r|| <= PCG_RTOL ||g||, or after its iteration cap:
@@ -81,6 +83,32 @@ def level_solver(problem: Problem, p: int) -> _core.LevelSolver:
                                    problem.n, p, analysis=shared)
         _SOLVERS[problem] = solver
     return solver
+
+
+def within_budget(solver: _core.LevelSolver, linear_solver: str, budget: float | None) -> str:
+    """The level's ``linear_solver`` under a memory budget (bytes, None: the default of
+    :func:`shonan_gtsam.factorization.memory_budget`): itself where its factorization fits
+    (``solver.solve_bytes``, predicted by the symbolic analysis of the level's own system),
+    else ``"pcg"`` for ``"auto"``, and ``MemoryError`` for ``"cholesky"`` / ``"woodbury"``.
+
+    The system at level p has blocks of D = p(p-1)/2 per node where the certificate's have
+    d: (D/d)^2 times the entries, and its factor as much more (D = 10 at p = 5, d = 3: a
+    random graph of 2000 nodes and 10^4 edges predicts 3.1 GB at p = 5 against the
+    certificate's 0.4 GB), so a budget that the certificate fits may not hold the level's.
+    """
+    if linear_solver == "pcg":
+        return linear_solver
+    N = solver.n * solver.tangent_dim
+    error = factorization.memory_error(
+        solver.solve_bytes, budget,
+        f"the sparse Cholesky of the level-{solver.p} system ({N} x {N}, blocks "
+        f"{solver.tangent_dim}{', Woodbury for the Karcher prior' if solver.has_prior else ''})",
+        "use linear_solver='pcg' (or 'auto', which then steps by PCG) or a larger memory_budget")
+    if error is None:
+        return linear_solver
+    if linear_solver == "auto":
+        return "pcg"
+    raise error
 
 
 def pcg_plan(solver: _core.LevelSolver, linear_solver: str, laplacian=None) -> tuple[int, object]:
@@ -163,7 +191,8 @@ def optimize(problem: Problem, Q: np.ndarray, settings: LMSettings, *,
     None. ``newton``: add the exact second-order blocks once steps gain little (damped
     Newton, as the GTSAM backend). ``on_iteration``: see :func:`damped_minimize`.
     ``laplacian``: a positive definite factor of L - sigma I (sigma <= 0) that may
-    precondition the steps (:func:`pcg_plan`), or None.
+    precondition the steps (:func:`pcg_plan`), or None. ``settings.memory_budget`` bounds the
+    factorization (:func:`within_budget`).
     """
     if settings.linear_solver not in LINEAR_SOLVERS:
         raise ValueError(f"linear_solver must be one of {LINEAR_SOLVERS}, got "
@@ -172,8 +201,9 @@ def optimize(problem: Problem, Q: np.ndarray, settings: LMSettings, *,
     p = Q.shape[-1]
     solver = level_solver(problem, p)
     solver.set_prior(Q, 0.0 if karcher is None else float(karcher))
-    cap, preconditioner = pcg_plan(solver, settings.linear_solver, laplacian)
-    model = _LevelModel(solver, newton, cap, fallback=settings.linear_solver == "auto",
+    linear_solver = within_budget(solver, settings.linear_solver, settings.memory_budget)
+    cap, preconditioner = pcg_plan(solver, linear_solver, laplacian)
+    model = _LevelModel(solver, newton, cap, fallback=linear_solver == "auto",
                         laplacian=preconditioner)
     Q, iterations, _ = damped_minimize(model, Q, settings, on_iteration, p)
     return Q, iterations

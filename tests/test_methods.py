@@ -163,9 +163,9 @@ def test_methods_reject_what_they_cannot_do():
         sg.solve(tree, method="LM", time_limit=1.0)
     with pytest.raises(ValueError, match="unknown method"):
         sg.solve(tree, method="SDP")
-    big = sg.Problem.from_arrays(np.stack([np.arange(20000), np.arange(1, 20001)], 1),
-                                 np.repeat(np.eye(3)[None], 20000, 0))
-    with pytest.raises(ValueError, match="dense"):
+    big = sg.Problem.from_arrays(np.stack([np.arange(100000), np.arange(1, 100001)], 1),
+                                 np.repeat(np.eye(3)[None], 100000, 0))
+    with pytest.raises(MemoryError, match="dense"):
         sg.solve(big, method="BD")
     planar, _ = synthetic.random_graph(10, 20, 0.1, d=2, seed=0)
     assert sg.solve(planar, method="LM").rotations.shape == (10, 2, 2)

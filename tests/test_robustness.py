@@ -79,10 +79,11 @@ def test_initial_rotations_are_checked():
 
 
 def test_dense_methods_refuse_before_allocating(monkeypatch):
-    """Issue 17.9: BD's dense Z (dn x dn) is refused above MAX_BYTES with a message; the
-    eigensolvers' dense fallback only runs up to DENSE_EIGEN_LIMIT (tested above)."""
-    n = 20000
+    """Issue 17.9, 27.5: BD's dense Z (dn x dn, 720 GB here) is refused above the memory
+    budget with a message; the eigensolvers' dense fallback only runs up to
+    DENSE_EIGEN_LIMIT (tested above)."""
+    n = 100000
     edges = np.stack([np.arange(n - 1), np.arange(1, n)], axis=1)
     problem = Problem.from_arrays(edges, np.broadcast_to(np.eye(3), (n - 1, 3, 3)))
-    with pytest.raises(ValueError, match=r"BD stores the dense 60000 x 60000 SDP variable"):
+    with pytest.raises(MemoryError, match=r"BD's dense 300000 x 300000 SDP variable Z needs"):
         solve(problem, method="BD")

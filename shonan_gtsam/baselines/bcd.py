@@ -27,15 +27,11 @@ import time
 import numpy as np
 import scipy.linalg
 
-from .. import _core
+from .. import _core, factorization
 from ..problem import Problem
 from ..rounding import round_solution
 from ..result import Status
 from ..certificate import certify_rotations
-
-#: Largest dense Z BD will allocate (bytes).
-MAX_BYTES = 2 << 30
-
 
 def block_adjacency(problem: Problem):
     """(start, neighbour, blocks) of W in CSR form: for node k, its entries e give the
@@ -66,18 +62,24 @@ def rank_d_factor(Z: np.ndarray, d: int) -> np.ndarray:
 
 
 def solve_bcd(problem: Problem, *, init="identity", lambda_threshold: float | None = None,
-              time_limit: float = 60.0, rtol: float = 1e-6, atol: float = 1e-14):
+              time_limit: float = 60.0, rtol: float = 1e-6, atol: float = 1e-14,
+              memory_budget: float | None = None):
     """BD from ``init`` until its rounded factor is certified (or, with ``lambda_threshold``,
     the paper's test lambda_min >= -lambda_threshold: 1e-5 in Shonan Sec. 5.2, Table 2).
+    ``MemoryError`` before any allocation where the dense Z (8 (dn)^2 bytes) exceeds
+    ``memory_budget`` (bytes; None: :func:`shonan_gtsam.factorization.memory_budget`'s
+    default, half the available memory).
 
     Returns the shared :class:`Result` (certificate and bound as for every method); a run
     stopped by ``time_limit`` has status ``TIME_LIMIT`` and ``certified`` False.
     """
     start_time = time.perf_counter()
     n, d = problem.n, problem.d
-    if 8 * (n * d) ** 2 > MAX_BYTES:
-        raise ValueError(f"BD stores the dense {n * d} x {n * d} SDP variable "
-                         f"({8 * (n * d) ** 2 / 2**30:.1f} GiB); use SL or RAveSS for n = {n}")
+    error = factorization.memory_error(8 * (n * d) ** 2, memory_budget,
+                                       f"BD's dense {n * d} x {n * d} SDP variable Z",
+                                       f"use SL or RAveSS for n = {n}, or a larger memory_budget")
+    if error is not None:
+        raise error
     Z = _initial_Z(problem, init)
     adjacency = block_adjacency(problem)
     sweeps, batch, seconds = 0, 1, {"sweeps": 0.0, "eig": 0.0}
