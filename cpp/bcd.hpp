@@ -11,6 +11,9 @@
 #pragma once
 
 #include <Eigen/Dense>
+#include <algorithm>
+#include <chrono>
+#include <cmath>
 #include <cstdint>
 #include <stdexcept>
 
@@ -38,14 +41,47 @@ inline Eigen::MatrixXd inverse_sqrt_psd(const Eigen::MatrixXd& S) {
   return eig.eigenvectors() * inv.asDiagonal() * eig.eigenvectors().transpose();
 }
 
+// tr(W Z) = sum_k sum_j tr(W_jk^T Z_jk).
+inline double trace_WZ(const Eigen::Ref<const Eigen::MatrixXd>& Z, const BlockAdjacency& W) {
+  const Eigen::Index d = W.d;
+  double value = 0.0;
+  for (Eigen::Index k = 0; k < W.n; ++k)
+    for (std::int64_t e = W.start[k]; e < W.start[k + 1]; ++e) {
+      const Eigen::Map<const Eigen::MatrixXd> Wjk(W.blocks + e * d * d, d, d);
+      value += (Wjk.array() * Z.block(W.neighbour[e] * d, k * d, d, d).array()).sum();
+    }
+  return value;
+}
+
+// True once `seconds` (<= 0: at once) have passed since the construction; never for
+// seconds >= 1e9 (inf included: no overflow of the clock's integer ticks).
+class Timer {
+ public:
+  explicit Timer(double seconds) : unlimited_(seconds >= 1e9) {
+    if (!unlimited_)
+      stop_ = std::chrono::steady_clock::now() +
+              std::chrono::duration_cast<std::chrono::steady_clock::duration>(
+                  std::chrono::duration<double>(std::max(seconds, 0.0)));
+  }
+  bool expired() const { return !unlimited_ && std::chrono::steady_clock::now() >= stop_; }
+
+ private:
+  bool unlimited_;
+  std::chrono::steady_clock::time_point stop_{};
+};
+
 // `sweeps` passes of the block update over k = 0 .. n-1, in place on the dense symmetric
-// Z (dn x dn, column-major). Returns tr(W Z) after the last sweep.
-inline double bcd_sweeps(Eigen::Ref<Eigen::MatrixXd> Z, const BlockAdjacency& W, int sweeps) {
+// Z (dn x dn, column-major), stopping before any update once `seconds` have passed (each
+// update keeps Z feasible: PSD with identity diagonal blocks). Returns tr(W Z) at the end.
+inline double bcd_sweeps(Eigen::Ref<Eigen::MatrixXd> Z, const BlockAdjacency& W, int sweeps,
+                         double seconds = INFINITY) {
   const Eigen::Index n = W.n, d = W.d, N = n * d;
   if (Z.rows() != N || Z.cols() != N) throw std::invalid_argument("Z must be dn x dn");
+  const Timer timer(seconds);
   Eigen::MatrixXd y(N, d), S(d, d);
   for (int sweep = 0; sweep < sweeps; ++sweep) {
     for (Eigen::Index k = 0; k < n; ++k) {
+      if (timer.expired()) return trace_WZ(Z, W);
       y.setZero();
       for (std::int64_t e = W.start[k]; e < W.start[k + 1]; ++e) {
         const Eigen::Map<const Eigen::MatrixXd> Wjk(W.blocks + e * d * d, d, d);
@@ -63,13 +99,7 @@ inline double bcd_sweeps(Eigen::Ref<Eigen::MatrixXd> Z, const BlockAdjacency& W,
       Z.middleRows(k * d, d) = y.transpose();
     }
   }
-  double value = 0.0;                              // tr(W Z) = sum_k sum_j tr(W_jk^T Z_jk)
-  for (Eigen::Index k = 0; k < n; ++k)
-    for (std::int64_t e = W.start[k]; e < W.start[k + 1]; ++e) {
-      const Eigen::Map<const Eigen::MatrixXd> Wjk(W.blocks + e * d * d, d, d);
-      value += (Wjk.array() * Z.block(W.neighbour[e] * d, k * d, d, d).array()).sum();
-    }
-  return value;
+  return trace_WZ(Z, W);
 }
 
 }  // namespace shonan

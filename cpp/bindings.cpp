@@ -194,7 +194,8 @@ NB_MODULE(_core, m) {
   using IndexArray = nb::ndarray<const std::int64_t, nb::ndim<1>, nb::c_contig, nb::device::cpu>;
   using BlockArray = nb::ndarray<const double, nb::ndim<3>, nb::c_contig, nb::device::cpu>;
   m.def("bcd_sweeps", [](OutArray Z, IndexArray start, IndexArray neighbour, BlockArray blocks,
-                         int sweeps) {
+                         int sweeps, double seconds) {
+        if (std::isnan(seconds)) throw std::invalid_argument("seconds must not be NaN");
         const auto d = static_cast<Eigen::Index>(blocks.shape(1));
         const auto n = static_cast<Eigen::Index>(start.shape(0)) - 1;
         const auto nnz = static_cast<std::int64_t>(neighbour.shape(0));
@@ -208,10 +209,11 @@ NB_MODULE(_core, m) {
         Eigen::Map<Matrix> map(checked(Z, n * d, n * d), n * d, n * d);
         const BlockAdjacency W{start.data(), neighbour.data(), blocks.data(), n, d};
         nb::gil_scoped_release release;
-        return bcd_sweeps(map, W, sweeps);
+        return bcd_sweeps(map, W, sweeps, seconds);
       }, nb::arg("Z"), nb::arg("start"), nb::arg("neighbour"), nb::arg("blocks"),
-      nb::arg("sweeps"),
+      nb::arg("sweeps"), nb::arg("seconds") = INFINITY,
       "Sweeps of the BCD block update on Z (dn, dn) Fortran-ordered, in place; returns "
       "tr(W Z). W in CSR blocks: node k's entries start[k]:start[k+1], neighbour j and the "
-      "block W_jk (blocks[e] is W_jk^T row-major, i.e. W_jk column-major).");
+      "block W_jk (blocks[e] is W_jk^T row-major, i.e. W_jk column-major). No update starts "
+      "once `seconds` have passed (<= 0: none; Z stays feasible).");
 }

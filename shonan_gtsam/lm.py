@@ -16,6 +16,7 @@ block-Jacobi preconditioner; lambda and the stopping rules follow GTSAM's LM.
 """
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 from functools import lru_cache
@@ -44,6 +45,16 @@ class LMSettings:
     newton_switch: float = 1e-3       # use ``curvature`` once a step gains less than this
     memory_budget: float | None = None   # bytes a factorization may take (ours; None: the
                                          # default of factorization.memory_budget)
+    deadline: float = math.inf        # ``time.perf_counter()`` at which the loop stops (ours)
+
+
+def deadline(time_limit: float, start: float | None = None) -> float:
+    """The :attr:`LMSettings.deadline` of a run given ``time_limit`` seconds from ``start``
+    (a ``time.perf_counter()`` value, default now): start + time_limit. ``time_limit`` must
+    be >= 0 (0: stop at the first check; ``math.inf``: no limit); ValueError otherwise."""
+    if not time_limit >= 0:
+        raise ValueError(f"time_limit must be >= 0 seconds (inf for none), got {time_limit!r}")
+    return (time.perf_counter() if start is None else start) + time_limit
 
 
 class _DampedSolver:
@@ -296,17 +307,22 @@ def damped_minimize(model, x, settings: LMSettings, on_iteration=None, p: int = 
     ``retract(x, step)`` and ``has_curvature`` (whether ``linearize`` can add the exact
     second-order term, see :func:`levenberg_marquardt`). ``on_iteration`` is called with an
     :class:`~shonan_gtsam.result.IterationRecord` (level ``p``) after each accepted step.
+
+    ``settings.deadline`` is checked before each linearization and before each damped solve:
+    past it the loop returns the last accepted point (x itself when the deadline has already
+    passed), so it overruns by at most one linearization or one solve. A caller tells a
+    stop at the deadline by ``time.perf_counter() >= settings.deadline`` after the call.
     """
     start = time.perf_counter()
     error = model.error(x)
     lam = settings.lambda_initial
     iterations = 0
     newton = False
-    while iterations < settings.max_iterations:
+    while iterations < settings.max_iterations and time.perf_counter() < settings.deadline:
         model.linearize(x, newton)
         iterations += 1
         accepted = False
-        while lam <= settings.lambda_max:
+        while lam <= settings.lambda_max and time.perf_counter() < settings.deadline:
             delta = model.solve(lam)
             if delta is not None:
                 trial = model.retract(x, delta)
@@ -347,8 +363,8 @@ def levenberg_marquardt(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values,
 
     Each iteration linearizes once and raises lambda by ``lambda_factor`` until a step lowers
     the error (then lowers it by the same factor); it stops when the error decrease is below
-    ``relative_tol * error`` or ``absolute_tol``, when lambda exceeds ``lambda_max``, or after
-    ``max_iterations``.
+    ``relative_tol * error`` or ``absolute_tol``, when lambda exceeds ``lambda_max``, after
+    ``max_iterations``, or at ``deadline``.
     """
     settings = settings or LMSettings()
     model = _GraphModel(graph, values, settings, error, curvature, before_linearize)

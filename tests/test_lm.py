@@ -1,14 +1,17 @@
 """Our Levenberg-Marquardt (shonan_gtsam.lm) against GTSAM's, and the exact Hessian term."""
+import math
+import time
+
 import gtsam
 import numpy as np
 import pytest
 
 import shonan_gtsam as sg
-from shonan_gtsam import so
+from shonan_gtsam import native, so
 from shonan_gtsam.factors import second_order_blocks
 from shonan_gtsam.graph import son_from_values, son_to_values
 from shonan_gtsam.initialization import spectral_init
-from shonan_gtsam.lm import LMSettings, levenberg_marquardt
+from shonan_gtsam.lm import LMSettings, deadline, levenberg_marquardt
 from conftest import bundled, random_problem
 
 
@@ -162,3 +165,49 @@ def test_curvature_converges_in_no_more_iterations(relative_tol, linear_solver):
     assert newton_error == pytest.approx(graph.error(values), rel=1e-12)
     # Both sit at the certified optimum of this problem (GTSAM's error is half our cost).
     assert 2 * newton_error == pytest.approx(sg.solve(problem, rtol=1e-10).cost, rel=1e-8)
+
+
+# --- the deadline (issue 27.6) ---------------------------------------------------------------
+
+def _minimizer(backend):
+    """(Q0, minimize(settings, on_iteration) -> (Q, iterations)): LM at p = 4 from a random
+    start through ``backend`` (both run lm.damped_minimize)."""
+    problem = small_problem("random")
+    Q0 = so.random_rotations(problem.n, 4, np.random.default_rng(4))
+    graph = sg.build_graph(problem, 4)
+
+    def minimize(settings, on_iteration=None):
+        if backend == "native":
+            return native.optimize(problem, Q0, settings, on_iteration=on_iteration)
+        values, iterations, _ = levenberg_marquardt(graph, son_to_values(problem.keys, Q0),
+                                                    settings, on_iteration=on_iteration)
+        return son_from_values(values, problem.keys), iterations
+    return Q0, minimize
+
+
+@pytest.mark.parametrize("backend", ["native", "gtsam"])
+def test_lm_past_its_deadline_returns_the_start(backend):
+    Q0, minimize = _minimizer(backend)
+    Q, iterations = minimize(LMSettings(deadline=time.perf_counter()))
+    assert iterations == 0
+    np.testing.assert_array_equal(Q, Q0)
+    assert minimize(LMSettings())[1] > 1            # without it the same run iterates
+
+
+@pytest.mark.parametrize("backend", ["native", "gtsam"])
+def test_lm_stops_at_the_first_check_past_its_deadline(backend):
+    """A deadline that passes during the first step: that step is kept, no other taken."""
+    _, minimize = _minimizer(backend)
+    settings = LMSettings()
+
+    def expire(record):
+        settings.deadline = -math.inf
+    assert minimize(settings, expire)[1] == 1
+
+
+def test_deadline_validates_the_time_limit():
+    assert deadline(2.0, start=10.0) == 12.0
+    assert deadline(math.inf) == math.inf
+    for bad in (-1.0, math.nan):
+        with pytest.raises(ValueError, match=r"time_limit must be >= 0 seconds.*got"):
+            deadline(bad)

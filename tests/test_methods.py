@@ -133,7 +133,8 @@ def test_bcd_reports_the_time_limit_as_a_status():
     problem, start = table2_problem(50, 0.5, seed=1)
     result = solve_bcd(problem, init=start, time_limit=0.0)
     assert result.status is Status.TIME_LIMIT and not result.certified
-    assert result.levels[0].lm_iterations >= 1                 # sweeps done
+    assert result.levels[0].lm_iterations == 0                 # no time for a sweep
+    assert result.cost == pytest.approx(problem.cost(start), rel=1e-12)    # the start
 
 
 def test_ravess_first_step_is_the_spectral_start_and_noiseless_recovery():

@@ -13,7 +13,12 @@ in C++. Z is dense: memory 8 (dn)^2 bytes, so BD is for the small problems the p
 Termination follows the Shonan paper (Sec. 5.2): the rank-d factor of Z is rounded
 (Algorithm 1) and certified; BD stops once lambda_min(C) >= -``lambda_threshold`` (1e-5 in the
 paper; by default, once certified like every method here) or at ``time_limit``, which is
-reported as ``Status.TIME_LIMIT``, never as a solution.
+reported as ``Status.TIME_LIMIT`` (unless the bound meets the tolerance), never as a solution.
+The limit is checked before Z is built and before every block update (``cpp/bcd.hpp``),
+keeping the last rounding and certificate's time in reserve for the one after the sweeps;
+the rank-d factor is a subspace-iteration step (two products Z X, no dense
+eigendecomposition: that alone took minutes at dn = 7500). So a run overruns its limit by
+about one rounding and certificate when its first sweeps reach it, else by their jitter.
 
 Initialization: ``"identity"`` (Z = I, Eriksson et al.'s Alg. 1) or rotations R0 (Z =
 X X^T with X_i = R0_i^T, the Shonan paper's random initialization). Note that the update keeps
@@ -25,9 +30,9 @@ from __future__ import annotations
 import time
 
 import numpy as np
-import scipy.linalg
 
 from .. import _core, factorization
+from ..lm import deadline as deadline_after
 from ..problem import Problem
 from ..rounding import round_solution
 from ..result import Status
@@ -53,12 +58,24 @@ def sdp_value(problem: Problem, trace_WZ: float) -> float:
     return 2 * problem.d * float(problem.weights.sum()) - trace_WZ
 
 
-def rank_d_factor(Z: np.ndarray, d: int) -> np.ndarray:
-    """S (n, d, d) with Z ~ S^T S from the top-d eigenpairs of Z (blocks S_i of S)."""
-    N = Z.shape[0]
-    values, vectors = scipy.linalg.eigh(Z, subset_by_index=[N - d, N - 1])
-    S = np.sqrt(np.maximum(values, 0.0))[:, None] * vectors.T          # d x dn
-    return S.reshape(d, N // d, d).transpose(1, 0, 2)
+def rank_d_factor(Z: np.ndarray, X: np.ndarray):
+    """(S (n, d, d), Y (dn, d)): Z ~ S^T S on the top-d eigenspace estimated from X (dn, d).
+
+    One step of subspace iteration with Rayleigh-Ritz: V = orth(Z X), V^T Z V = U diag(t) U^T,
+    Ritz vectors Y = V U, S = diag(sqrt(max(t, 0))) Y^T (blocks S_i of S). Exact when
+    rank(Z) = d and X spans range(Z) (a rank-d start) or Z X does (BD's converged Z); Y is
+    the next call's X, so the calls of one run form a subspace iteration on the moving Z.
+    """
+    V = np.linalg.qr(Z @ X)[0]
+    values, U = np.linalg.eigh(V.T @ (Z @ V))
+    Y = V @ U
+    return _blocks(np.sqrt(np.maximum(values, 0.0))[:, None] * Y.T), Y
+
+
+def _blocks(S: np.ndarray) -> np.ndarray:
+    """The blocks (n, d, d) of a d x dn factor S."""
+    d = S.shape[0]
+    return S.reshape(d, S.shape[1] // d, d).transpose(1, 0, 2)
 
 
 def solve_bcd(problem: Problem, *, init="identity", lambda_threshold: float | None = None,
@@ -70,38 +87,50 @@ def solve_bcd(problem: Problem, *, init="identity", lambda_threshold: float | No
     ``memory_budget`` (bytes; None: :func:`shonan_gtsam.factorization.memory_budget`'s
     default, half the available memory).
 
-    Returns the shared :class:`Result` (certificate and bound as for every method); a run
-    stopped by ``time_limit`` has status ``TIME_LIMIT`` and ``certified`` False.
+    Returns the shared :class:`Result` (certificate and bound as for every method) of the
+    lowest-cost rounding seen; a run stopped by ``time_limit`` has status ``TIME_LIMIT``
+    unless that rounding's proven bound meets the tolerance. With no time left for a first
+    sweep, the start itself is rounded. ``levels[0].lm_iterations`` counts the sweeps begun.
     """
     start_time = time.perf_counter()
+    deadline = deadline_after(time_limit, start_time)
     n, d = problem.n, problem.d
     error = factorization.memory_error(8 * (n * d) ** 2, memory_budget,
                                        f"BD's dense {n * d} x {n * d} SDP variable Z",
                                        f"use SL or RAveSS for n = {n}, or a larger memory_budget")
     if error is not None:
         raise error
-    Z = _initial_Z(problem, init)
+    X, rank_d = _initial_factor(problem, init)
     adjacency = block_adjacency(problem)
-    sweeps, batch, seconds = 0, 1, {"sweeps": 0.0, "eig": 0.0}
-    while True:
+    Z = _initial_Z(X, rank_d) if time.perf_counter() < deadline else None
+    best, sweeps, batch, seconds = None, 0, 1, {"sweeps": 0.0, "eig": 0.0}
+    check = 0.0                 # the last rounding and certificate's seconds, kept in reserve
+    while Z is not None and deadline - time.perf_counter() > check:
         t0 = time.perf_counter()
-        _core.bcd_sweeps(Z, *adjacency, batch)
+        _core.bcd_sweeps(Z, *adjacency, batch, deadline - t0 - check)
         sweeps += batch
         t1 = time.perf_counter()
-        R = round_solution(rank_d_factor(Z, d))
-        result = certify_rotations(problem, R, "BD", rtol=rtol, atol=atol)
+        S, X = rank_d_factor(Z, X)
+        result = certify_rotations(problem, round_solution(S), "BD", rtol=rtol, atol=atol)
         t2 = time.perf_counter()
         seconds["sweeps"] += t1 - t0
         seconds["eig"] += t2 - t1
-        if _converged(result, lambda_threshold) or t2 - start_time >= time_limit:
+        check = t2 - t1
+        converged = _converged(result, lambda_threshold)
+        if best is None or result.cost < best.cost or converged:
+            best = result
+        if converged:
             break
         if t1 - t0 < t2 - t1:                       # keep certification under half the time
             batch *= 2
-    result.timings = {**seconds, "total": time.perf_counter() - start_time}
-    result.levels[0].lm_iterations = sweeps
-    if not _converged(result, lambda_threshold):
-        result.status, result.certified = Status.TIME_LIMIT, False
-    return result
+    if best is None:                                # no time for a sweep: the start
+        best = certify_rotations(problem, round_solution(_blocks(X.T)), "BD", rtol=rtol,
+                                 atol=atol)
+    best.timings = {**seconds, "total": time.perf_counter() - start_time}
+    best.levels[0].lm_iterations = sweeps
+    if not best.certified and not _converged(best, lambda_threshold):
+        best.status = Status.TIME_LIMIT
+    return best
 
 
 def _converged(result, lambda_threshold: float | None) -> bool:
@@ -112,14 +141,26 @@ def _converged(result, lambda_threshold: float | None) -> bool:
     return result.status in (Status.CERTIFIED, Status.NOT_TIGHT, Status.PRECISION_LIMIT)
 
 
-def _initial_Z(problem: Problem, init) -> np.ndarray:
+def _initial_factor(problem: Problem, init):
+    """(X (dn, d), rank_d): Z0 = X X^T for rotations R0 (X_i = R0_i^T, rank_d True), or for
+    ``"identity"`` Z0 = I and X an orthonormal (seeded) random start of the subspace
+    iteration (:func:`rank_d_factor`). Either way :func:`rank_d_factor` of Z0 from X is X^T
+    up to a left d x d orthogonal factor (to which rounding is invariant)."""
     n, d = problem.n, problem.d
     if isinstance(init, str):
         if init != "identity":
             raise ValueError(f"BD init must be 'identity' or rotations (n, d, d); got {init!r}")
-        return np.asfortranarray(np.eye(n * d))
+        return np.linalg.qr(np.random.default_rng(0).standard_normal((n * d, d)))[0], False
     R0 = np.asarray(init, dtype=float)
     if R0.shape != (n, d, d):
         raise ValueError(f"BD initial rotations must have shape {(n, d, d)}")
-    X = np.swapaxes(R0, 1, 2).reshape(n * d, d)                         # X_i = R0_i^T
-    return np.asfortranarray(X @ X.T)
+    return np.swapaxes(R0, 1, 2).reshape(n * d, d), True
+
+
+def _initial_Z(X: np.ndarray, rank_d: bool) -> np.ndarray:
+    """Z0 (dn, dn), Fortran-ordered: X X^T (symmetric, so its transpose is that order) or I."""
+    if rank_d:
+        return (X @ X.T).T
+    Z = np.zeros((X.shape[0],) * 2, order="F")
+    np.fill_diagonal(Z, 1.0)
+    return Z

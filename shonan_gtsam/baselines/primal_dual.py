@@ -26,6 +26,7 @@ import numpy as np
 from .. import so
 from ..certificate import certificate_matrix, lambda_blocks
 from ..initialization import lowest_eigenpairs
+from ..lm import deadline as deadline_after
 from ..problem import Problem
 from ..result import Status
 from ..certificate import certify_rotations
@@ -51,28 +52,37 @@ def solve_primal_dual(problem: Problem, *, eps: float = 1e-12, max_iterations: i
                       time_limit: float = 60.0, rtol: float = 1e-6, atol: float = 1e-14):
     """RAveSS (Alg. 1) until the d lowest |eigenvalues| of Lambda - R~ are below
     eps mean(diag L) (the paper: 1e-15 with unit weights), ``max_iterations`` or
-    ``time_limit``; then certified like every method: running out of time is
-    ``Status.TIME_LIMIT``; RAveSS has no optimality guarantee, and a fixed point that is not
-    optimal (seen on cycle graphs, where the spectral start sits in the basin of a
-    non-optimal "winding" solution) comes back ``SUBOPTIMAL``."""
+    ``time_limit`` (an iteration starts only where it and the certificate, each taking
+    about the last iteration's time, end before the limit; the first one, the spectral
+    estimate, always runs); then the lowest-cost iterate is certified like every method:
+    running out of time is ``Status.TIME_LIMIT`` unless its proven bound meets the
+    tolerance; RAveSS has no optimality guarantee, and a fixed point that is not optimal
+    (seen on cycle graphs, where the spectral start sits in the basin of a non-optimal
+    "winding" solution) comes back ``SUBOPTIMAL``."""
     if max_iterations < 1:
         raise ValueError(f"max_iterations must be >= 1, got {max_iterations}")
     start = time.perf_counter()
+    deadline = deadline_after(time_limit, start)
     n, d = problem.n, problem.d
     L = problem.laplacian()
     threshold = eps * float(L.diagonal().mean())
-    M, iterations, converged = L, 0, False
+    M, iterations, converged, best, best_cost = L, 0, False, None, np.inf
     while not converged:    # at least one iteration, whatever the limits
+        began = time.perf_counter()
         R, values, ok = primal_step(M, d, n)
         iterations += 1
+        cost = problem.cost(R)
+        if cost < best_cost:
+            best, best_cost = R, cost
         M = certificate_matrix(L, lambda_blocks(problem, R, L))     # dual update, eq. 14
         converged = ok and np.abs(values).max() < threshold
-        if iterations >= max_iterations or time.perf_counter() - start >= time_limit:
+        now = time.perf_counter()   # the next iteration and the certificate: ~ this one each
+        if iterations >= max_iterations or now + 2 * (now - began) >= deadline:
             break
     seconds = time.perf_counter() - start
-    result = certify_rotations(problem, R, "RAveSS", rtol=rtol, atol=atol,
+    result = certify_rotations(problem, best, "RAveSS", rtol=rtol, atol=atol,
                                timings={"total": seconds})
     result.levels[0].lm_iterations = iterations
-    if not converged and not result.certified and seconds >= time_limit:
+    if not converged and not result.certified and iterations < max_iterations:
         result.status = Status.TIME_LIMIT
     return result
