@@ -215,19 +215,23 @@ def shift_invert_eigs(A: sp.spmatrix, factor, sigma: float, k: int, *, seed: int
     return values[order], vectors[:, order], converged
 
 
-def proven_shift(A: sp.spmatrix, sigma: float, analysis=None, precision: str = "double"):
+def proven_shift(A: sp.spmatrix, sigma: float, analysis=None, precision: str = "double",
+                 quick: bool = False):
     """(sigma', factor, shifted, first): the positive LDL^T ``factor`` of ``shifted`` =
     A - sigma' I (:func:`factor_shifted`, every trial reusing ``analysis`` when given),
     trying ``sigma`` first (``first``: it succeeded), then shifts from
-    min(8 sigma, -1e-3 mean(diag A)) growing by 8 down to the Gershgorin bound. A
-    ``"single"`` ``precision`` factor proves nothing: it only places the shift below the
-    float matrix's spectrum, for shift-invert."""
+    min(8 sigma, -1e-3 mean(diag A)) growing by 8 down to the Gershgorin bound; with
+    ``quick``, the Gershgorin bound itself (less 1e-3 of it) second: one more factorization
+    for a weaker shift. A ``"single"`` ``precision`` factor proves nothing: it only places
+    the shift below the float matrix's spectrum, for shift-invert."""
     shifted, factor = factor_shifted(A, sigma, analysis=analysis, precision=precision)
     if factor is not None:
         return sigma, factor, shifted, True
     scale = float(A.diagonal().mean()) or 1.0
-    sigma = min(sigma * _SHIFT_GROWTH, -1e-3 * scale)
     floor = gershgorin_lower(A)
+    sigma = min(sigma * _SHIFT_GROWTH, -1e-3 * scale)
+    if quick:
+        sigma = min(sigma, floor - 1e-3 * abs(floor))
     shifted, factor = factor_shifted(A, sigma, analysis=analysis, precision=precision)
     while factor is None:
         if sigma < floor:
@@ -301,8 +305,8 @@ def certify(problem: Problem, S: np.ndarray, *, slack: float, L: sp.spmatrix | N
     proven (C is then PSD within the slack, no escape is needed, and the proof never uses the
     eigenpair): ``lambda_min`` and ``residual`` are NaN, ``converged`` False; when that shift
     fails the eigenpair is computed as always, unless ``escape`` is False: no escape
-    follows (a time limit), so nothing needs the eigenpair, and the bound is the trial
-    shift's.
+    follows (a time limit), so nothing needs the eigenpair, and the bound is proven at the
+    Gershgorin shift (``proven_shift(quick=True)``: two factorizations in all).
     """
     if problem.proof_core is not None:
         return _certify_core(problem, S, slack=slack, seed=seed, eigensolver=eigensolver,
@@ -319,7 +323,8 @@ def certify(problem: Problem, S: np.ndarray, *, slack: float, L: sp.spmatrix | N
     sigma = -max(slack / (d * n), 8 * _UNIT_ROUNDOFF * scale)
     if path == "iterative":
         return estimated_certificate(C, Lambda, sigma, seed=seed, start=start)
-    sigma, factor, shifted, psd_within_slack = proven_shift(C, sigma, analysis)
+    sigma, factor, shifted, psd_within_slack = proven_shift(C, sigma, analysis,
+                                                            quick=not escape)
     if eigenpair or (escape and not psd_within_slack):
         values, vectors, converged = shift_invert_eigs(C, factor, sigma, 1, seed=seed)
     else:

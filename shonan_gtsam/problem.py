@@ -219,20 +219,21 @@ class Problem:
         """(indices, subproblem) on which certificates are proven, or None: the whole problem.
 
         A leaf (a node with one measurement, such as the world key of a single prior) can
-        always match its measurement exactly, so the optimum f* of the problem without the
-        leaves' edges is f* itself, and any lower bound on it bounds f* (dropping terms of a
-        sum of squares only lowers it). A proof loses about u kappa to the rounding of each
-        edge it contains; where the heaviest edges are leaf edges (a tight gauge prior,
-        kappa = 1e16) the core without them is proven instead, at the precision the other
-        edges allow.
+        always match its measurement exactly, and so can, leaf by leaf, every tree that
+        hangs from the graph: the optimum f* of the problem without those pendant edges is
+        f* itself, and any lower bound on it bounds f* (dropping terms of a sum of squares
+        only lowers the optimum). A proof loses about u kappa to the rounding of each edge it
+        contains; where the heaviest edges hang in such trees (a tight gauge prior,
+        kappa = 1e16) the rest is proven instead, at the precision its own edges allow.
+        Trees are peeled from their leaves for at most :data:`PEEL_ROUNDS` rounds (what is
+        left of a deeper tree stays in the proof: still f* itself).
         """
-        degree = np.bincount(self.edges.ravel(), minlength=self.n)
-        leaf_edge = (degree[self.edges] == 1).any(axis=1)
-        if not leaf_edge.any() or leaf_edge.all():
+        pendant = _pendant_edges(self.edges, self.n, PEEL_ROUNDS)
+        if not pendant.any() or pendant.all():
             return None
-        if self.weights[leaf_edge].max() <= self.weights[~leaf_edge].max():
+        if self.weights[pendant].max() <= self.weights[~pendant].max():
             return None
-        indices = np.unique(self.edges[~leaf_edge])
+        indices = np.unique(self.edges[~pendant])
         return indices, self.subproblem(indices)
 
     def reweighted(self, weights: np.ndarray) -> "Problem":
@@ -368,6 +369,35 @@ def _measured_rotations(rotations: np.ndarray, edges: np.ndarray, project: bool)
                          "is not finite (entries too large)")
     correction = float(np.linalg.norm(projected - rotations, axis=(1, 2)).max())
     return projected, correction
+
+
+#: Rounds of leaf removal in :attr:`Problem.proof_core` (each one costs the edges it removes).
+PEEL_ROUNDS = 1000
+
+
+def _pendant_edges(edges: np.ndarray, n: int, rounds: int) -> np.ndarray:
+    """Mask of the edges removed by ``rounds`` rounds of removing every edge that has an end
+    of degree 1 (parallel edges count apart: two measurements of one pair cannot both be
+    matched exactly). Each round visits only the edges of the nodes that became leaves."""
+    ends = edges.ravel()
+    order = np.argsort(ends, kind="stable")
+    incident = order // 2                                   # edge ids, grouped by node
+    start = np.searchsorted(ends[order], np.arange(n + 1))
+    degree = np.bincount(ends, minlength=n)
+    pendant = np.zeros(len(edges), bool)
+    leaves = np.flatnonzero(degree == 1)
+    for _ in range(rounds):
+        if not len(leaves):
+            break
+        count = start[leaves + 1] - start[leaves]
+        offset = np.arange(count.sum()) - np.repeat(np.cumsum(count) - count, count)
+        found = np.unique(incident[np.repeat(start[leaves], count) + offset])
+        found = found[~pendant[found]]                      # each leaf's one live edge
+        pendant[found] = True
+        touched = edges[found].ravel()
+        degree -= np.bincount(touched, minlength=n)
+        leaves = np.unique(touched[degree[touched] == 1])
+    return pendant
 
 
 def read_only(array: np.ndarray) -> np.ndarray:

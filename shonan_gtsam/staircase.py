@@ -130,7 +130,8 @@ def optimize_at(problem: Problem, Q: np.ndarray, options: StaircaseOptions,
                           absolute_tol=1e-15 * problem.weight_scale,
                           linear_solver="cholesky" if options.linear_solver == "auto"
                           and (graph is not None or options.backend == "gtsam")
-                          else options.linear_solver, deadline=deadline)
+                          else options.linear_solver, deadline=deadline,
+                          memory_budget=options.memory_budget)
     if graph is None and options.backend == "native":
         return native.optimize(problem, Q, settings, karcher=options.karcher,
                                newton=options.newton, on_iteration=options.on_iteration,

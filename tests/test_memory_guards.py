@@ -76,8 +76,6 @@ def test_a_default_solve_is_unchanged_by_the_guards(monkeypatch):
     np.testing.assert_array_equal(guarded.rotations, unguarded.rotations)
 
 
-@pytest.mark.xfail(strict=True, reason="staircase.optimize_at does not yet pass "
-                   "options.memory_budget on as LMSettings(memory_budget=...)")
 def test_solve_holds_the_levels_to_its_memory_budget():
     problem, _ = _slam()
     needed = int(native.level_solver(problem, 5).solve_bytes)

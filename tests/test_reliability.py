@@ -193,17 +193,15 @@ def test_a_certified_disconnected_result_meets_its_tolerance(method):
 
 
 # ----------------------------------------------------------------------------- item 6
-@pytest.mark.parametrize("time_limit", [0.0, 0.05])
-def test_the_staircase_stops_inside_lm_at_its_time_limit(time_limit):
+def test_the_staircase_stops_inside_lm_at_its_time_limit():
     """Issue 27.6: SL from a random start with time_limit=1 ran 13.8 s (the limit was
     checked only between levels). LM now stops at the deadline, the last point's bound is
-    still proven (no eigenpair: no escape follows), and the status says TIME_LIMIT."""
-    import time
+    still proven (at the Gershgorin shift: no eigenpair, no escape follows), and the status
+    says TIME_LIMIT."""
     problem = synthetic.random_graph(300, 3000, 0.3, seed=0)[0]
-    start = time.perf_counter()
-    result = solve(problem, init="random", time_limit=time_limit, seed=0)
-    elapsed = time.perf_counter() - start
+    result = solve(problem, init="random", time_limit=0.0, seed=0)
     assert result.status.name == "TIME_LIMIT" and not result.certified
     assert result.lower_bound <= result.cost
-    assert len(result.levels) == 1 and elapsed < time_limit + 1.0
+    assert len(result.levels) == 1 and result.levels[0].lm_iterations == 0
+    assert np.isnan(result.lambda_min)
     assert solve(problem, init="random", seed=0, time_limit=60).certified

@@ -24,7 +24,12 @@ def test_weights_over_16_decades_solve(method):
     result = solve(problem, method=method)
     assert result.lower_bound <= result.cost
     if method == "SL":
-        assert result.certified
+        # A tree and one cycle that holds a weight ~1e8: the proof's rounding, about
+        # u sum(kappa) = 1e-6, exceeds f = 4e-8 (issue 27.2: no longer CERTIFIED at a floor
+        # of 1e-14 sum(kappa)); at that floor, asked for explicitly, it certifies.
+        assert result.status.name == "PRECISION_LIMIT"
+        floor = 1e-14 * float(problem.weights.sum()) / problem.weight_scale
+        assert solve(problem, method=method, atol=floor).certified
 
 
 def test_eigensolver_failure_above_the_dense_limit_says_why(monkeypatch):
