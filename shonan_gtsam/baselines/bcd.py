@@ -14,11 +14,12 @@ Termination follows the Shonan paper (Sec. 5.2): the rank-d factor of Z is round
 (Algorithm 1) and certified; BD stops once lambda_min(C) >= -``lambda_threshold`` (1e-5 in the
 paper; by default, once certified like every method here) or at ``time_limit``, which is
 reported as ``Status.TIME_LIMIT`` (unless the bound meets the tolerance), never as a solution.
-The limit is checked before Z is built and before every block update (``cpp/bcd.hpp``),
-keeping the last rounding and certificate's time in reserve for the one after the sweeps;
-the rank-d factor is a subspace-iteration step (two products Z X, no dense
-eigendecomposition: that alone took minutes at dn = 7500). So a run overruns its limit by
-about one rounding and certificate when its first sweeps reach it, else by their jitter.
+The start is rounded and certified first; then the limit is checked before Z is built and
+before every block update (``cpp/bcd.hpp``), keeping the last rounding and certificate's
+time in reserve for the one after the sweeps. The rank-d factor is a subspace-iteration
+step (two products Z X, no dense eigendecomposition: that alone took minutes at dn = 7500).
+So a run overruns its limit by the jitter of that reserve, by building Z (a pass over
+8 (dn)^2 bytes) when that crosses the limit, or at time_limit=0 by the start's certificate.
 
 Initialization: ``"identity"`` (Z = I, Eriksson et al.'s Alg. 1) or rotations R0 (Z =
 X X^T with X_i = R0_i^T, the Shonan paper's random initialization). Note that the update keeps
@@ -88,9 +89,9 @@ def solve_bcd(problem: Problem, *, init="identity", lambda_threshold: float | No
     default, half the available memory).
 
     Returns the shared :class:`Result` (certificate and bound as for every method) of the
-    lowest-cost rounding seen; a run stopped by ``time_limit`` has status ``TIME_LIMIT``
-    unless that rounding's proven bound meets the tolerance. With no time left for a first
-    sweep, the start itself is rounded. ``levels[0].lm_iterations`` counts the sweeps begun.
+    lowest-cost rounding seen, the start's included (with no time for a sweep, the start's);
+    a run stopped by ``time_limit`` has status ``TIME_LIMIT`` unless that rounding's proven
+    bound meets the tolerance. ``levels[0].lm_iterations`` counts the sweeps begun.
     """
     start_time = time.perf_counter()
     deadline = deadline_after(time_limit, start_time)
@@ -102,9 +103,13 @@ def solve_bcd(problem: Problem, *, init="identity", lambda_threshold: float | No
         raise error
     X, rank_d = _initial_factor(problem, init)
     adjacency = block_adjacency(problem)
-    Z = _initial_Z(X, rank_d) if time.perf_counter() < deadline else None
-    best, sweeps, batch, seconds = None, 0, 1, {"sweeps": 0.0, "eig": 0.0}
-    check = 0.0                 # the last rounding and certificate's seconds, kept in reserve
+    began = time.perf_counter()
+    best = certify_rotations(problem, round_solution(_blocks(X.T)), "BD", rtol=rtol, atol=atol)
+    check = time.perf_counter() - began    # the last rounding's seconds, kept in reserve
+    seconds = {"sweeps": 0.0, "eig": check}
+    converged = _converged(best, lambda_threshold)
+    Z = None if converged or deadline - time.perf_counter() <= check else _initial_Z(X, rank_d)
+    sweeps, batch = 0, 1
     while Z is not None and deadline - time.perf_counter() > check:
         t0 = time.perf_counter()
         _core.bcd_sweeps(Z, *adjacency, batch, deadline - t0 - check)
@@ -117,18 +122,15 @@ def solve_bcd(problem: Problem, *, init="identity", lambda_threshold: float | No
         seconds["eig"] += t2 - t1
         check = t2 - t1
         converged = _converged(result, lambda_threshold)
-        if best is None or result.cost < best.cost or converged:
+        if result.cost < best.cost or converged:
             best = result
         if converged:
             break
-        if t1 - t0 < t2 - t1:                       # keep certification under half the time
+        if t1 - t0 < check:                         # keep certification under half the time
             batch *= 2
-    if best is None:                                # no time for a sweep: the start
-        best = certify_rotations(problem, round_solution(_blocks(X.T)), "BD", rtol=rtol,
-                                 atol=atol)
     best.timings = {**seconds, "total": time.perf_counter() - start_time}
     best.levels[0].lm_iterations = sweeps
-    if not best.certified and not _converged(best, lambda_threshold):
+    if not (best.certified or converged):
         best.status = Status.TIME_LIMIT
     return best
 
