@@ -56,10 +56,16 @@ void bind_io(nb::module_& m) {
   m.def("parse_g2o", [](nb::bytes text) {
         const std::string_view view(text.c_str(), text.size());
         shonan::g2o::Records records;
+        bool signalled = false;
         {
           nb::gil_scoped_release release;  // bytes are immutable
-          records = shonan::g2o::parse(view);
+          records = shonan::g2o::parse(view, [&signalled] {
+            nb::gil_scoped_acquire acquire;  // Python's signal handlers run here (main thread)
+            signalled = PyErr_CheckSignals() != 0;
+            return signalled;
+          });
         }
+        if (signalled) throw nb::python_error();  // e.g. KeyboardInterrupt
         return records_to_dict(std::move(records));
       }, nb::arg("text"),
       "Read pose-graph text (bytes) into a dict: d, error_line and error ('' when every line\n"
@@ -67,7 +73,8 @@ void bind_io(nb::module_& m) {
       "(m, 2), edge_line, edge_rotation (m, d, d), edge_translation (m, d), edge_information\n"
       "(m, k, k) in GTSAM order, edge_quaternion_norm (NaN without a quaternion),\n"
       "edge_has_information, vertex_id, vertex_line, vertex_rotation, vertex_translation,\n"
-      "fix_id, fix_line.");
+      "fix_id, fix_line. Signals are checked every 65536 lines: Ctrl-C raises\n"
+      "KeyboardInterrupt within milliseconds.");
 
   m.def("rotation_precision", [](Blocks blocks) {
         const std::size_t n = blocks.shape(0), r = blocks.shape(1);

@@ -403,12 +403,19 @@ inline bool parse_line(std::string_view line, std::int64_t number, bool last, Re
 
 }  // namespace detail
 
+// Lines parsed between two calls of parse's `interrupted` (a few milliseconds).
+inline constexpr std::int64_t kPollLines = std::int64_t{1} << 16;
+
 // Parses a whole pose-graph text (a leading UTF-8 byte-order mark is skipped). Lines end at
-// '\n'; tokens are separated by ASCII whitespace; '#' starts a comment line.
-inline Records parse(std::string_view text) {
+// '\n'; tokens are separated by ASCII whitespace; '#' starts a comment line. Every
+// kPollLines lines it calls `interrupted()` (e.g. a check for Ctrl-C) and stops, returning
+// the records so far, when that returns true.
+template <class Interrupted>
+Records parse(std::string_view text, Interrupted&& interrupted) {
   Records out;
   std::size_t pos = text.substr(0, 3) == "\xEF\xBB\xBF" ? 3 : 0;
   for (std::int64_t number = 1; pos < text.size(); ++number) {
+    if (number % kPollLines == 0 && interrupted()) break;
     std::size_t end = text.find('\n', pos);
     const bool last = end == std::string_view::npos;
     if (last) end = text.size();
@@ -416,6 +423,10 @@ inline Records parse(std::string_view text) {
     pos = end + 1;
   }
   return out;
+}
+
+inline Records parse(std::string_view text) {
+  return parse(text, [] { return false; });
 }
 
 }  // namespace shonan::g2o

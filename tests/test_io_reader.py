@@ -8,8 +8,10 @@ from __future__ import annotations
 
 import random
 import re
+import signal
 import subprocess
 import sys
+import time
 import warnings
 from pathlib import Path
 
@@ -98,6 +100,33 @@ def test_parse_g2o_checks_its_argument():
         _core.parse_g2o("VERTEX_SE2 0 0 0 0")  # str, not bytes
     with pytest.raises(TypeError):
         _core.parse_g2o(None)
+
+
+@pytest.mark.skipif(not hasattr(signal, "setitimer"), reason="needs POSIX interval timers")
+def test_signal_handlers_run_while_the_reader_parses():
+    """The C++ reader checks for signals every kPollLines lines (with the GIL released in
+    between): a handler's exception (Ctrl-C's KeyboardInterrupt) stops it within
+    milliseconds, not after the whole text."""
+    text = b"EDGE_SE2 0 1 1 0 0.1\n" * 3_000_000
+    start = time.perf_counter()
+    assert len(_core.parse_g2o(text)["edge_line"]) == 3_000_000
+    whole = time.perf_counter() - start
+
+    class Stop(Exception):
+        pass
+
+    def stop(signum, frame):
+        raise Stop
+    previous = signal.signal(signal.SIGALRM, stop)
+    try:
+        signal.setitimer(signal.ITIMER_REAL, whole / 10)
+        start = time.perf_counter()
+        with pytest.raises(Stop):
+            _core.parse_g2o(text)
+        assert time.perf_counter() - start < whole / 2
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, previous)
 
 
 def test_unreadable_file_is_a_clear_os_error(tmp_path):
