@@ -39,6 +39,11 @@ def rotation_kappa(noise_model, rotation: slice, reduction: str | None, where: s
     """kappa = 1/sigma^2 of the rotation block of a Gaussian noise model.
 
     An anisotropic block raises unless ``reduction="trace"``: kappa = r / tr(Sigma_rot).
+    Sigma_rot is the rotation block of the model's *covariance* (as GTSAM's Shonan averaging
+    reads it): the marginal covariance of the rotation, (Omega_RR - Omega_Rt Omega_tt^-1
+    Omega_tR)^-1 for a full pose information Omega. ``Problem.from_g2o`` reads a file's
+    rotation block Omega_RR of the information instead (SE-Sync's convention), which gives a
+    larger kappa when Omega couples rotation and translation (docs/conventions.md).
     """
     if isinstance(noise_model, gtsam.noiseModel.Robust):
         raise ValueError(f"{where}: robust noise models are not supported (the certificate "

@@ -127,7 +127,11 @@ class PoseGraphData:
 
     @property
     def rotation_information(self) -> np.ndarray:
-        """(m, r, r) rotation block of the information (r = d(d-1)/2)."""
+        """(m, r, r) rotation block Omega_RR of the information (r = d(d-1)/2): the rotation's
+        precision conditional on the translation residual, not the inverse of the rotation
+        block of the covariance (which is the marginal one, Omega_RR - Omega_Rt Omega_tt^-1
+        Omega_tR; the two differ when Omega couples rotation and translation,
+        docs/conventions.md)."""
         r = 1 if self.d == 2 else 3
         return self.information[:, :r, :r]
 
@@ -143,7 +147,10 @@ def rotation_precision(blocks: np.ndarray) -> np.ndarray:
     """kappa = r / tr(Omega^{-1}) of symmetric blocks Omega (m, r, r), r = 1 or 3: the
     precision of the mean rotation variance (1/sigma^2 for an isotropic model), NaN where a
     block is not numerically positive definite; the reader's own test of the rotation
-    information (closed form from the LDL^T pivots, cpp/g2o_reader.hpp)."""
+    information (closed form from the LDL^T pivots, cpp/g2o_reader.hpp). Applied to
+    :attr:`PoseGraphData.rotation_information` (as ``Problem.from_g2o`` and SE-Sync do) it is
+    the conditional precision; GTSAM's reading of the same file gives the marginal one, which
+    is smaller when rotation and translation are correlated (docs/conventions.md)."""
     return _core.rotation_precision(np.ascontiguousarray(blocks, dtype=float))
 
 

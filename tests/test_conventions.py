@@ -66,3 +66,43 @@ def test_wrong_measurement_direction_gives_a_certified_low_cost_and_wrong_rotati
     noisy = sg.Problem.from_arrays(edges, right.rotations @ noise)
     assert bad.cost < sg.solve(noisy).cost
     assert worst_error_degrees(bad.rotations) > 5
+
+
+def _correlated_g2o(path, information):
+    """Two EDGE_SE3:QUAT lines with the 6x6 ``information`` (g2o order [t, R])."""
+    upper = " ".join(f"{information[a, b]:.17g}" for a in range(6) for b in range(a, 6))
+    path.write_text("".join(f"VERTEX_SE3:QUAT {k} {k} 0 0 0 0 0 1\n" for k in range(3))
+                    + f"EDGE_SE3:QUAT 0 1 1 0 0 0 0 0 1 {upper}\n"
+                    + f"EDGE_SE3:QUAT 1 2 1 0 0 0 0 0 1 {upper}\n")
+    return path
+
+
+def test_file_kappa_is_conditional_and_gtsam_kappa_marginal(tmp_path):
+    """With information Omega = [[O_tt, O_tR], [O_Rt, O_RR]] (g2o order), Problem.from_g2o
+    gives kappa = 3 / tr(O_RR^-1) (SE-Sync's reading: the rotation block of the
+    information) and gtsam.readG2o + from_graph(reduction="trace") gives 3 / tr(Sigma_RR)
+    with Sigma = Omega^-1, i.e. 3 / tr(S^-1) for the Schur complement
+    S = O_RR - O_Rt O_tt^-1 O_tR (the marginal information of the rotation). S <= O_RR, so
+    the graph's kappa is the smaller one, equal only without rotation-translation coupling."""
+    eye = np.eye(3)
+    example = np.block([[eye, eye], [eye, 10 * eye]])      # kappa 10 against 9
+    B = np.random.default_rng(3).standard_normal((6, 6))
+    random = B @ B.T + np.eye(6)
+    uncoupled = random.copy()
+    uncoupled[:3, 3:] = uncoupled[3:, :3] = 0
+    for name, omega in [("example", example), ("random", random), ("uncoupled", uncoupled)]:
+        path = _correlated_g2o(tmp_path / f"{name}.g2o", omega)
+        file_kappa = sg.Problem.from_g2o(path).weights
+        graph, _ = gtsam.readG2o(str(path), True)
+        graph_kappa = sg.Problem.from_graph(graph, reduction="trace").weights
+        O_tt, O_tR, O_RR = omega[:3, :3], omega[:3, 3:], omega[3:, 3:]
+        schur = O_RR - O_tR.T @ np.linalg.solve(O_tt, O_tR)
+        np.testing.assert_allclose(file_kappa, 3 / np.trace(np.linalg.inv(O_RR)), rtol=1e-12)
+        np.testing.assert_allclose(graph_kappa, 3 / np.trace(np.linalg.inv(schur)), rtol=1e-9)
+        if name == "uncoupled":
+            np.testing.assert_allclose(graph_kappa, file_kappa, rtol=1e-9)
+        else:
+            assert np.all(graph_kappa < file_kappa)
+    np.testing.assert_allclose(sg.Problem.from_g2o(tmp_path / "example.g2o").weights, 10)
+    graph, _ = gtsam.readG2o(str(tmp_path / "example.g2o"), True)
+    np.testing.assert_allclose(sg.Problem.from_graph(graph, reduction="trace").weights, 9)
