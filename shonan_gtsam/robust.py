@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 import time
 from dataclasses import dataclass, field
 
@@ -48,6 +49,7 @@ from scipy.sparse.csgraph import minimum_spanning_tree
 from . import so
 from .averaging import multiple as hartley
 from .averaging.multiple import spanning_tree_rotations
+from .certificate import check_tolerances
 from .initialization import spectral_init
 from .methods import PRESETS
 from .problem import Problem
@@ -70,6 +72,10 @@ WEIGHT_FLOOR = 1e-6
 L_HALF_CAP = 1e-2
 #: Yang et al.'s mu update factor (RA-L 2020, Sec. V).
 GNC_FACTOR = 1.4
+#: [low, high] of ``scale_deg`` and ``inlier_deg`` (degrees): at most a half turn, and at
+#: least 1e-12 degrees, the accuracy of the measurements themselves (they are projected onto
+#: SO(d) to 1e-14, DESIGN.md); below it c^2 and c^4 of the weights underflow to 0.
+ANGLE_RANGE_DEG = (1e-12, 180.0)
 
 
 def chordal(angle_deg: float) -> float:
@@ -203,14 +209,18 @@ class RobustResult:
 
     @property
     def certified(self) -> bool:
-        """Whether the final inner problem's optimum is certified."""
-        return self.final.certified
+        """Whether the final inner problem's optimum is certified and that problem has an
+        inlier: with none, every edge has the weight kappa * WEIGHT_FLOOR, and its optimum
+        says nothing about the robust problem (its edges' final weights are positive:
+        :data:`ANGLE_RANGE_DEG` keeps the loss weights from underflowing)."""
+        return self.final.certified and bool(self.inliers.any())
 
     def summary(self) -> str:
+        final = self.final.summary() if self.inliers.any() else "no inliers, not certified"
         return (f"{self.method}: {int(self.inliers.sum())}/{len(self.inliers)} inliers, loss "
                 f"{self.loss:.6g}, {len(self.iterations)} inner problems, "
                 f"{self.timings.get('total', float('nan')):.3f} s; final inner problem: "
-                f"{self.final.summary()}")
+                f"{final}")
 
 
 def solve_robust(problem: Problem, *, loss: str = "gm", scheme: str | None = None,
@@ -226,8 +236,11 @@ def solve_robust(problem: Problem, *, loss: str = "gm", scheme: str | None = Non
     loss : a key of :data:`SCHEMES` (``"gm"``: Geman-McClure, the SfM default).
     scheme : ``"irls"`` or ``"gnc"``; default the first of ``SCHEMES[loss]``.
     start : a key of :data:`STARTS`; default ``"spectral"`` for IRLS, ``"sl"`` for GNC.
-    scale_deg : the loss scale c of Huber, Cauchy, Geman-McClure and L1/2 (degrees).
-    inlier_deg : the inlier threshold (degrees); also the truncation c of TLS.
+    scale_deg : the loss scale c of Huber, Cauchy, Geman-McClure and L1/2 (degrees, in
+        :data:`ANGLE_RANGE_DEG`).
+    inlier_deg : the inlier threshold (degrees, in :data:`ANGLE_RANGE_DEG`); also the
+        truncation c of TLS. With no inlier the result is not certified
+        (:attr:`RobustResult.certified`).
     final : the weights of the final inner problem (a key of :data:`FINALS`): ``"inliers"``
         kappa on the inliers (the plain SL problem on them: at 0 % outliers the SL
         optimum), ``"weighted"`` kappa rho'(r)/r on them (the loss's own IRLS weights at the
@@ -239,12 +252,13 @@ def solve_robust(problem: Problem, *, loss: str = "gm", scheme: str | None = Non
         benchmark's view graphs; under isotropic Gaussian noise in the tangent space
         (weight constant) ``"inliers"`` is, and L1/2's median error there is 1.2-1.4 times
         the best peer's at 0-20 % outliers.
-    max_iterations : limit on the inner problems of the scheme (the final one not counted).
-    tol : IRLS stops when no rotation moves by more than ``tol`` (chordal) in an iteration,
-        GNC when the TLS weights are binary or the GM schedule has reached mu = 1, and both
-        when the robust loss changes by less than ``tol`` relative.
+    max_iterations : limit (>= 1) on the inner problems of the scheme (the final one not
+        counted).
+    tol : (finite, >= 0) IRLS stops when no rotation moves by more than ``tol`` (chordal)
+        in an iteration, GNC when the TLS weights are binary or the GM schedule has reached
+        mu = 1, and both when the robust loss changes by less than ``tol`` relative.
     rtol, atol : the certificate tolerance of every inner solve (as :func:`solve`).
-    time_limit : seconds for each inner problem's staircase (checked between levels, as in
+    time_limit : seconds (>= 0) for each inner problem's staircase (checked inside LM, as in
         :func:`solve`), or None. Weighted problems close to plain least squares on a heavily
         contaminated graph (a GNC schedule's first steps, the ``"sl"`` start) have relaxations
         that are not tight, and the staircase climbs for minutes on 1000 cameras; an inner
@@ -254,6 +268,11 @@ def solve_robust(problem: Problem, *, loss: str = "gm", scheme: str | None = Non
     if final not in FINALS:
         raise ValueError(f"unknown final {final!r}; choose from {list(FINALS)}")
     start = start or ("spectral" if scheme == "irls" else "sl")
+    if start not in STARTS:
+        raise ValueError(f"unknown start {start!r}; choose from {list(STARTS)}")
+    _check_numbers(scale_deg=scale_deg, inlier_deg=inlier_deg, tol=tol,
+                   max_iterations=max_iterations, time_limit=time_limit)
+    check_tolerances(rtol, atol)
     clock = time.perf_counter()
     c = chordal(inlier_deg if loss == "tls" else scale_deg)
     inner = _Inner(problem, loss, c, chordal(inlier_deg), rtol, atol, time_limit)
@@ -322,6 +341,29 @@ def _check(problem: Problem, loss: str, scheme: str | None) -> str:
     return scheme
 
 
+def _check_numbers(*, scale_deg, inlier_deg, tol, max_iterations, time_limit) -> None:
+    """ValueError naming the first numeric option outside its range: the angles in
+    :data:`ANGLE_RANGE_DEG`, ``tol`` finite >= 0, ``max_iterations`` an integer >= 1,
+    ``time_limit`` None or >= 0 (inf allowed)."""
+    low, high = ANGLE_RANGE_DEG
+    for name, value in (("scale_deg", scale_deg), ("inlier_deg", inlier_deg)):
+        if not (_is_real(value) and low <= value <= high):
+            raise ValueError(f"{name} must be an angle in (0, {high:g}] degrees (at least "
+                             f"{low:g}, the measurements' accuracy), got {value!r}")
+    if not (_is_real(tol) and 0 <= tol < math.inf):
+        raise ValueError(f"tol must be finite and >= 0, got {tol!r}")
+    if not (isinstance(max_iterations, numbers.Integral) and not isinstance(max_iterations, bool)
+            and max_iterations >= 1):
+        raise ValueError(f"max_iterations must be an integer >= 1, got {max_iterations!r}")
+    if time_limit is not None and not (_is_real(time_limit) and time_limit >= 0):
+        raise ValueError(f"time_limit must be None or >= 0 seconds, got {time_limit!r}")
+
+
+def _is_real(value) -> bool:
+    """A real number (numpy's included), not a bool."""
+    return isinstance(value, numbers.Real) and not isinstance(value, bool)
+
+
 def _start(problem: Problem, start: str, inner) -> np.ndarray:
     """The starting rotations (n, d, d)."""
     if start == "spectral":
@@ -330,9 +372,7 @@ def _start(problem: Problem, start: str, inner) -> np.ndarray:
         return hartley.l1_weiszfeld(problem).rotations
     if start == "tree":
         return _maximum_spanning_tree(problem)
-    if start == "sl":
-        return inner(np.ones(problem.m), None).rotations
-    raise ValueError(f"unknown start {start!r}; choose from {list(STARTS)}")
+    return inner(np.ones(problem.m), None).rotations           # "sl"
 
 
 def _maximum_spanning_tree(problem: Problem) -> np.ndarray:

@@ -138,16 +138,16 @@ def test_planted_outliers_are_all_found(loss, scheme, kind, fraction):
     assert scheduled == [False] + [scheme == "gnc"] * (len(records) - 2) + [False]
 
 
-def test_time_limit_stops_an_inner_staircase_and_says_so():
+def test_time_limit_stops_every_inner_staircase_and_says_so():
     """At 50 % outliers the plain problem (GNC's ``sl`` start) is not tight and the staircase
-    climbs; with time_limit=0 it stops after its first level, recorded TIME_LIMIT and not
-    certified, and the schedule goes on from there to a certified final problem."""
+    climbs; with time_limit=0 every inner staircase stops at once (LM's deadline), each is
+    recorded TIME_LIMIT and not certified, and so is the result."""
     problem, _ = synthetic.sfm_graph(50, 400, math.radians(2), 0.5, seed=5)
     assert solve(problem, method="SL").p > 3
     result = robust.solve_robust(problem, loss="tls", time_limit=0.0)
-    first = result.iterations[0]
-    assert first.status is Status.TIME_LIMIT and not first.certified
-    assert result.certified
+    assert all(record.status is Status.TIME_LIMIT and not record.certified
+               for record in result.iterations)
+    assert not result.certified and result.final.status is Status.TIME_LIMIT
 
 
 def test_plain_sl_fails_where_robust_succeeds():
@@ -190,3 +190,54 @@ def test_bad_arguments():
                     np.arange(4))
     with pytest.raises(ValueError, match="2 components"):
         robust.solve_robust(split)
+
+
+# --- option checks (issue 27.11) ---------------------------------------------------------
+
+@pytest.mark.parametrize("options, message", [
+    (dict(loss="cauchy", scale_deg=0.0), r"scale_deg must be an angle in \(0, 180\].*got 0\.0"),
+    (dict(loss="gm", scheme="gnc", scale_deg=0.0), r"scale_deg .* got 0\.0"),
+    (dict(loss="tls", inlier_deg=0.0), r"inlier_deg .* got 0\.0"),
+    (dict(loss="l1/2", scale_deg=math.nan), r"scale_deg .* got nan"),
+    (dict(loss="l1/2", scale_deg=1e6), r"scale_deg .* got 1000000\.0"),
+    (dict(loss="huber", scale_deg=-1.0), r"scale_deg .* got -1\.0"),
+    (dict(loss="huber", scale_deg=math.inf), r"scale_deg .* got inf"),
+    (dict(loss="huber", inlier_deg=-5.0), r"inlier_deg .* got -5\.0"),
+    (dict(loss="huber", inlier_deg=181.0), r"inlier_deg .* got 181\.0"),
+    (dict(scale_deg="5"), r"scale_deg .* got '5'"),
+    (dict(tol=-1e-4), r"tol must be finite and >= 0, got -0\.0001"),
+    (dict(tol=math.nan), r"tol must be finite and >= 0, got nan"),
+    (dict(tol=math.inf), r"tol must be finite and >= 0, got inf"),
+    (dict(max_iterations=0), r"max_iterations must be an integer >= 1, got 0"),
+    (dict(max_iterations=2.5), r"max_iterations .* got 2\.5"),
+    (dict(max_iterations=True), r"max_iterations .* got True"),
+    (dict(time_limit=-1.0), r"time_limit must be None or >= 0 seconds, got -1\.0"),
+    (dict(time_limit=math.nan), r"time_limit .* got nan"),
+    (dict(rtol=-1.0), r"rtol and atol must be finite and >= 0"),
+    (dict(atol=math.nan), r"rtol and atol must be finite and >= 0"),
+    (dict(loss="L2"), r"unknown loss 'L2'; choose from \['huber', 'cauchy', 'gm', 'l1/2', 'tls'\]"),
+])
+def test_every_option_is_checked_up_front(options, message):
+    problem, _ = synthetic.sfm_graph(20, 60, 0.01, 0.0, seed=1)
+    with pytest.raises(ValueError, match=message):
+        robust.solve_robust(problem, **options)
+
+
+def test_angles_at_the_ends_of_their_range_are_accepted():
+    problem, _ = synthetic.sfm_graph(20, 60, 0.01, 0.0, seed=1)
+    low, high = robust.ANGLE_RANGE_DEG
+    assert robust.solve_robust(problem, loss="huber", scale_deg=high, inlier_deg=high,
+                               max_iterations=np.int64(3)).certified
+    assert robust.solve_robust(problem, loss="cauchy", scale_deg=low).loss > 0
+
+
+@pytest.mark.parametrize("loss", ["huber", "tls"])
+def test_no_inliers_is_never_certified(loss):
+    """With an inlier threshold below every residual the final problem keeps no edge at full
+    weight (all at WEIGHT_FLOOR): its optimum certifies nothing about the robust problem."""
+    problem, _ = synthetic.sfm_graph(20, 60, 0.01, 0.0, seed=1)
+    result = robust.solve_robust(problem, loss=loss, inlier_deg=robust.ANGLE_RANGE_DEG[0],
+                                 max_iterations=5)
+    assert not result.inliers.any()
+    assert not result.certified
+    assert "no inliers, not certified" in result.summary()
