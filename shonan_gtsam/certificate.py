@@ -431,18 +431,20 @@ def unproven_status(cost: float, estimate: float, certificate: Certificate, tol:
 
 def certify_rotations(problem: Problem, R: np.ndarray, method: str, *, rtol: float = 1e-6,
                       atol: float = 1e-14, timings: dict | None = None,
-                      eigensolver: str = "auto", memory_budget: float | None = None) -> Result:
+                      eigensolver: str = "auto", memory_budget: float | None = None,
+                      escape: bool = True) -> Result:
     """A Result for rotations found by any method, certified exactly as the staircase does:
     the certificate of S = R (level p = d), bound f(R) - [tr(Lambda) + d n min(0, lambda)],
     and the same tolerance, so that every method's result compares side by side
-    (``eigensolver``, ``memory_budget``: :func:`certify`)."""
+    (``eigensolver``, ``memory_budget``; ``escape=False`` for a point no step follows, e.g.
+    at a time limit: the bound at the Gershgorin shift and no eigenpair, :func:`certify`)."""
     start = time.perf_counter()
     R = so.check_rotations(R, (problem.n, problem.d, problem.d), "rotations")
     cost = problem.cost(R)
     tol = tolerance(problem, cost, rtol, atol)
     path, analysis = factorization.choose_eigensolver(problem, eigensolver, memory_budget)
-    certificate = certify(problem, R, slack=0.25 * tol, eigensolver=path,
-                          memory_budget=np.inf)   # the budget is checked above
+    certificate = certify(problem, R, slack=0.25 * tol, eigensolver=path, escape=escape,
+                          eigenpair=escape, memory_budget=np.inf)   # budget checked above
     lower = certificate.lower_bound(problem.d, problem.n)
     certified = cost - lower <= tol
     if certified:

@@ -101,10 +101,12 @@ def solve(problem, *, method: str = "SL", init=None, seed: int | None = None,
     rtol, atol : the suboptimality tolerance max(rtol f, atol m median(kappa)) of every method;
         atol = 1e-14 is the double-precision floor (docs/certification.md), 0 for a purely
         relative tolerance.
-    time_limit, max_iterations : passed to the methods that take them (the staircase, BD,
-        RAveSS, LM), an error for the others. The staircase's limit counts from its start
-        (the spectral start included) and is checked inside LM: a run past it certifies its
-        last point without an eigenpair and ends with TIME_LIMIT unless that certifies.
+    time_limit : seconds for the whole call, every connected component included: passed to
+        the methods that take it (the staircase, BD, RAveSS), an error for the others. The
+        staircase's limit counts the spectral start and is checked inside LM: a run past it
+        certifies its last point without an eigenpair and ends with TIME_LIMIT unless that
+        certifies.
+    max_iterations : passed to the methods that take it (the staircase's LM, RAveSS, LM).
 
     Returns
     -------
@@ -180,8 +182,10 @@ def _fix_gauge(result: Result, problem: Problem, a: int) -> None:
 def _solve_indexed(problem: Problem, *, method, R0, init, seed, p_min, p_max, rtol, atol,
                    time_limit, linear_solver, karcher, max_iterations, progress,
                    backend, on_iteration, eigensolver, memory_budget) -> Result:
-    """:func:`solve` on a problem whose keys are its indices 0..n-1 (GTSAM keys)."""
+    """:func:`solve` on a problem whose keys are its indices 0..n-1 (GTSAM keys). One
+    deadline serves every connected component."""
     rng = np.random.default_rng(seed)
+    deadline = deadline_after(math.inf if time_limit is None else time_limit)
     if method in PRESETS:
         options = _staircase_options(problem, PRESETS[method], p_min=p_min, p_max=p_max,
                                      rtol=rtol, atol=atol, time_limit=time_limit,
@@ -192,7 +196,7 @@ def _solve_indexed(problem: Problem, *, method, R0, init, seed, p_min, p_max, rt
         init = "spectral" if init is None else init
 
         def solve_one(sub, R0_sub):
-            return _initialize_and_run(sub, R0_sub, init, options, method, rng)
+            return _initialize_and_run(sub, R0_sub, init, options, method, rng, deadline)
     elif method in BASELINES:
         staircase_only = dict(p_min=p_min, p_max=p_max, linear_solver=linear_solver,
                               karcher=karcher, progress=progress, backend=backend,
@@ -203,7 +207,8 @@ def _solve_indexed(problem: Problem, *, method, R0, init, seed, p_min, p_max, rt
             raise ValueError(f"{', '.join(given)}: options of the staircase presets, not of "
                              f"method {method!r}")
         extra = dict(time_limit=time_limit, max_iterations=max_iterations)
-        solve_one = _baseline(method, init, rng, rtol=rtol, atol=atol,
+        solve_one = _baseline(method, init, rng, deadline if time_limit is not None else None,
+                              rtol=rtol, atol=atol,
                               **{k: v for k, v in extra.items() if v is not None})
     else:
         raise ValueError(f"unknown method {method!r}; choose from "
@@ -230,8 +235,9 @@ def _staircase_options(problem: Problem, preset: dict, *, rtol, atol, time_limit
                             **settings)
 
 
-def _baseline(method: str, init, rng, **options):
-    """solve_one(problem, R0) for a baseline, passing only the options it takes."""
+def _baseline(method: str, init, rng, deadline: float | None, **options):
+    """solve_one(problem, R0) for a baseline, passing only the options it takes (a time
+    limit as the time left until ``deadline``)."""
     function = BASELINES[method]
     accepted = inspect.signature(function).parameters
     unknown = [name for name in options if name not in accepted]
@@ -243,6 +249,8 @@ def _baseline(method: str, init, rng, **options):
     init = _DEFAULT_INIT.get(method) if init is None else init
 
     def solve_one(problem, R0):
+        if deadline is not None:
+            options["time_limit"] = max(0.0, deadline - time.perf_counter())
         if takes_init and init is not None:
             start = R0 if R0 is not None else _initial_point(problem, None, init, problem.d,
                                                              rng)[0]
@@ -251,10 +259,10 @@ def _baseline(method: str, init, rng, **options):
     return solve_one
 
 
-def _initialize_and_run(problem, R0, init, options, method, rng) -> Result:
-    """The staircase from the initial point, its initialization timed in the result."""
+def _initialize_and_run(problem, R0, init, options, method, rng, deadline) -> Result:
+    """The staircase from the initial point until ``deadline``, its initialization timed in
+    the result."""
     start = time.perf_counter()
-    deadline = deadline_after(options.time_limit, start)
     Q0, laplacian = _initial_point(problem, R0, init, options.p_min, rng, options.eigensolver,
                                    options.memory_budget)
     if options.backend != "native" or not native.blocks_are_d_by_d(problem.d, options.p_min):

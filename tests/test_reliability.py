@@ -205,3 +205,18 @@ def test_the_staircase_stops_inside_lm_at_its_time_limit():
     assert len(result.levels) == 1 and result.levels[0].lm_iterations == 0
     assert np.isnan(result.lambda_min)
     assert solve(problem, init="random", seed=0, time_limit=60).certified
+
+
+def test_one_time_limit_serves_every_component():
+    """Each connected component got the whole time limit afresh (k components: k times the
+    limit); now the second starts with what the first left: nothing, here."""
+    big = synthetic.random_graph(1500, 12000, 0.3, seed=0)[0]
+    small = synthetic.random_graph(20, 60, 0.1, seed=1)[0]
+    problem = Problem.from_arrays(np.concatenate([big.edges, small.edges + big.n]),
+                                  np.concatenate([big.rotations, small.rotations]),
+                                  keys=np.arange(big.n + small.n))
+    result = solve(problem, init="random", seed=0, time_limit=0.2)
+    first, second = result.components
+    assert first.timings["total"] > 0.2
+    assert second.status.name == "TIME_LIMIT" and second.levels[0].lm_iterations == 0
+    assert solve(small, init="random", seed=0, time_limit=0.2).certified

@@ -53,7 +53,7 @@ FRACTIONS = (0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8)
 SIZES, QUICK_SIZES = (100, 1000, 5000), (100, 1000)
 SIGMAS_DEG, QUICK_SIGMAS_DEG = (1.0, 2.0, 5.0), (2.0,)
 #: Seconds after which the plain SL baseline, and each inner problem of ours, stops climbing
-#: the staircase (checked between levels; the rows count the certified inner problems).
+#: the staircase (checked inside LM; the rows count the certified inner problems).
 TIME_LIMIT = 10.0
 
 
