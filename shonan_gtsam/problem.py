@@ -142,7 +142,10 @@ class Problem:
 
         weights : ``"information"`` gives kappa = r / tr(Omega_rot^{-1}) from the rotation block
             Omega_rot (r x r, r = 1 or 3) of each edge's information, i.e. 1/sigma^2 for an
-            isotropic model as GTSAM reads it (SE-Sync's kappa is half this value);
+            isotropic model (SE-Sync's kappa is half this value): the rotation's precision
+            given the translation, which :meth:`from_graph` of GTSAM's reading of the file
+            (the marginal r / tr(Sigma_rot)) equals only where the information does not
+            couple rotation and translation (docs/conventions.md);
             ``"unit"`` gives kappa = 1 (the RAveSS paper and SE-Sync comparisons);
             ``"isotropic"`` gives kappa = 1/sigma^2 where the r rotation variances sigma^2
             (diagonal of the rotation block of the inverse information) are equal, and
@@ -173,7 +176,9 @@ class Problem:
         kappa = 1/sigma^2 from each factor's noise model, which must be isotropic on the
         rotation part (the translation part of a pose model is ignored). With
         ``reduction="trace"`` an anisotropic rotation covariance Sigma_rot (r x r) is reduced
-        to kappa = r / tr(Sigma_rot), the precision of the mean variance. A prior with
+        to kappa = r / tr(Sigma_rot), the precision of the mean variance: the marginal
+        precision of the rotation, below :meth:`from_g2o`'s where a file's information
+        couples rotation and translation (docs/conventions.md). A prior with
         rotation Rbar on key k is a world-frame measurement: the edge (w, k) with R_wk = Rbar
         from a virtual key w (an integer the graph does not use, ``Problem.world``), since
         GTSAM's prior error Log(Rbar^T R_k) is the between error of a key fixed at I; solve()
@@ -199,7 +204,9 @@ class Problem:
 
     def cholesky_analysis(self):
         """The ordering and supernodal symbolic analysis (:func:`shonan_gtsam.factorization.analyse`,
-        blocks d x d) of the connection Laplacian's pattern, computed once per problem.
+        blocks d x d) of the graph's pattern (every edge's blocks, whatever their values:
+        the connection Laplacian's nonzeros and more where measurements cancel), computed
+        once per problem.
 
         Every matrix the certificate and the spectral initialization factor (L - sigma I,
         C - sigma I of any level and shift) has this node graph, so all their factorizations
