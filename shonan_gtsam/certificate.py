@@ -27,8 +27,7 @@ The eigenpair itself (reported, and the escape direction at a saddle, Shonan Thm
 thick-restart Lanczos in shift-invert mode around that proven sigma (:mod:`shonan_gtsam.lanczos`),
 with our Cholesky (factorization.py) as the inverse: on 10^4-node graphs one sparse factorization plus a few Lanczos steps
 on (C - sigma I)^-1 converge far faster than Lanczos or LOBPCG on C itself, whose smallest
-eigenvalues are clustered near zero (DESIGN.md measures 0.25 s vs 0.7 s vs > 1 s on
-sphere2500). The eigenpair's residual ||C v - lambda v|| is always computed and reported.
+eigenvalues are clustered near zero. The eigenpair's residual ||C v - lambda v|| is always computed and reported.
 
 All these factorizations share one ordering and symbolic analysis per problem
 (:meth:`Problem.cholesky_analysis`). When its predicted memory exceeds the budget (or on

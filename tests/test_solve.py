@@ -9,7 +9,7 @@ from shonan_gtsam import Status
 from conftest import bundled, random_problem
 
 #: GTSAM 4.3.0's ShonanAveraging3.cost at the optimum (its 0.5 sum kappa ||.||^2), measured
-#: with run(3, 10) from many seeds; our cost f is twice that (DESIGN.md).
+#: with run(3, 10) from many seeds; our cost f is twice that (docs/conventions.md).
 SPHERE2500_GTSAM_COST = 44.328579
 GRID_GTSAM_COST = 41.055584
 NOISY_TOY_GTSAM_COST = 0.0008211
