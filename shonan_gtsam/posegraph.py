@@ -32,7 +32,10 @@ W e). Its minimizer is therefore one Gauss-Newton step from t = 0: we linearize 
 with GTSAM at (R_i, 0), keep the translation columns of the whitened Jacobian (GTSAM's
 retract moves t_i by R_i dv_i, so the columns are mapped by R_i^T to world translations) and
 solve the sparse linear least-squares problem min_t sum_k ||A_k t - b_k||^2 by its normal
-equations (a block graph Laplacian, dn x dn). The same holds for ``PriorFactorPose3``
+equations (a block graph Laplacian, dn x dn, on the rotation problem's node graph: one
+supernodal Cholesky of :mod:`shonan_gtsam.factorization` with the problem's own ordering, so
+it costs about one of the rotation solve's factorizations; the assembly is GTSAM's
+linearization in C++ and sparse products, nothing per edge in Python). The same holds for ``PriorFactorPose3``
 (e = Log(Tbar^-1 T_k)), for Pose2 and for a non-exponential Pose3 chart (V = I). Priors
 anchor the translations of their component; a component without priors has t_ref = 0.
 
@@ -50,7 +53,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
-from . import _core, so
+from . import _core, factorization, so
 from .lm import _jacobian
 from .methods import solve
 from .problem import Problem, _check_int64
@@ -130,7 +133,7 @@ def pose_initialization(graph: gtsam.NonlinearFactorGraph, *, method: str = "SL"
     R = _gauge(problem, result.rotations, anchor)
     own = np.searchsorted(problem.keys, structure.keys)   # the graph's keys in the problem
     seconds_rotations = time.perf_counter() - start
-    t = _translations(graph, structure, R[own])
+    t = _translations(graph, structure, R[own], problem)
     values = _pose_values(structure.keys, R[own], t)
     total = time.perf_counter() - start
     return PoseInitialization(values, result, anchor,
@@ -247,20 +250,49 @@ def _anchor_rotation(problem: Problem, R: np.ndarray, a: int) -> np.ndarray:
     return so.project_to_rotations(B[None])[0]
 
 
-def _least_squares(A: sp.spmatrix, b: np.ndarray, free: np.ndarray) -> np.ndarray:
-    """argmin ||A x - b|| over the ``free`` entries of x (the others are 0), by a sparse
-    LDL^T (AMD ordering) of the normal equations; b may have several columns."""
+def _least_squares(A: sp.spmatrix, b: np.ndarray, free: np.ndarray, *, block: int = 0,
+                   analysis=None) -> np.ndarray:
+    """argmin ||A x - b|| over the ``free`` entries of x (the others are 0); b may have
+    several columns.
+
+    The normal equations H x = A^T b, with the fixed entries' rows and columns of H replaced
+    by the identity (so x there is 0 and the free part is the restricted minimizer), are
+    factored by the package's supernodal Cholesky (:func:`shonan_gtsam.factorization.cholesky`,
+    ordered on its ``block`` x ``block`` graph, or with a shared ``analysis`` whose pattern
+    contains H's): the translation system is a block graph Laplacian, whose factorization
+    costs what one of the rotation problem's does. Should that factorization not complete
+    (H only semidefinite), Eigen's simplicial LDL^T solves the restricted system instead.
+    """
     x = np.zeros((A.shape[1],) + b.shape[1:])
-    if free.any():
-        A_free = A[:, np.flatnonzero(free)]
-        rhs = np.asarray(A_free.T @ b).reshape(free.sum(), -1)
-        x[free] = _core.SparseLDLT((A_free.T @ A_free).tocsc()).solve(rhs).reshape(x[free].shape)
-    return x
+    if not free.any():
+        return x
+    A = sp.csc_matrix(A)
+    keep = free.astype(float)
+    rhs = keep[:, None] * np.asarray(A.T @ b).reshape(A.shape[1], -1)
+    gram = (A.T @ A).tocsr()
+    H = (sp.diags(keep) @ gram @ sp.diags(keep) + sp.diags(1.0 - keep)).tocsc()
+    factor = factorization.cholesky(H, block=0 if analysis is not None else block,
+                                    analysis=analysis)
+    if factor.positive_definite:
+        solution = np.asarray(factor.solve(rhs))
+    else:
+        index = np.flatnonzero(free)
+        restricted = H[index][:, index].tocsc()
+        solution = np.zeros_like(rhs)
+        solution[index] = _core.SparseLDLT(restricted).solve(rhs[index])
+    solution[~free] = 0.0
+    return solution.reshape(x.shape)
 
 
-def _translations(graph: gtsam.NonlinearFactorGraph, structure: _PoseGraph,
-                  R: np.ndarray) -> np.ndarray:
-    """World translations (n, d) minimizing the graph's cost at rotations R (module docstring)."""
+def _translations(graph: gtsam.NonlinearFactorGraph, structure: _PoseGraph, R: np.ndarray,
+                  problem: Problem | None = None) -> np.ndarray:
+    """World translations (n, d) minimizing the graph's cost at rotations R (module docstring).
+
+    With the rotation ``problem`` of the graph (``Problem.from_graph``), the system is laid
+    out on its nodes (the graph's keys and the virtual anchor, held at 0), whose node graph
+    contains the translations' (the between edges; a prior only adds to its key's diagonal
+    block), so it is factored with the problem's cached ``cholesky_analysis()``: no second
+    ordering."""
     n, d = len(structure.keys), structure.d
     dim, translation = _TANGENT[d]
     A, b = _jacobian(graph.linearize(_pose_values(structure.keys, R, np.zeros((n, d)))),
@@ -270,9 +302,18 @@ def _translations(graph: gtsam.NonlinearFactorGraph, structure: _PoseGraph,
     rows = (d * np.arange(n)[:, None, None] + np.arange(d)[None, :, None]).repeat(d, axis=2)
     to_world = sp.csc_matrix((np.swapaxes(R, 1, 2).ravel(),
                               (rows.ravel(), np.swapaxes(rows, 1, 2).ravel())), shape=(n * d,) * 2)
+    A = (A[:, columns] @ to_world).tocoo()
     free = np.ones(n, bool)
     free[_references(n, structure.edges, structure.priors)] = False
-    return _least_squares((A[:, columns] @ to_world).tocsc(), b, np.repeat(free, d)).reshape(n, d)
+    if problem is None:
+        return _least_squares(A, b, np.repeat(free, d), block=d).reshape(n, d)
+    own = np.searchsorted(problem.keys, structure.keys)    # graph index -> problem index
+    place = own[:, None] * d + np.arange(d)                # (n, d) columns in the problem's
+    A = sp.csc_matrix((A.data, (A.row, place.ravel()[A.col])), shape=(A.shape[0], problem.n * d))
+    on_problem = np.zeros(problem.n, bool)
+    on_problem[own] = free
+    t = _least_squares(A, b, np.repeat(on_problem, d), analysis=problem.cholesky_analysis())
+    return t.reshape(problem.n, d)[own]
 
 
 def _pose_values(keys: np.ndarray, R: np.ndarray, t: np.ndarray) -> gtsam.Values:

@@ -238,3 +238,92 @@ def test_unsupported_graphs_raise_clearly():
         initialize_poses(priors_only)
     with pytest.raises(ValueError, match="lack keys"):
         poses_from_rotations(graph, gtsam.Values())
+
+
+def test_translations_use_the_supernodal_factorization_with_the_rotation_problems_ordering(
+        monkeypatch):
+    """Why the translations scale like the rotation solve (issue 25): the system is factored
+    by factorization.cholesky (supernodal, no simplicial LDL^T) with the rotation problem's
+    own cached analysis (no second ordering), and its solution is the dense least-squares one."""
+    import shonan_gtsam.posegraph as posegraph
+    from shonan_gtsam import _core, factorization
+
+    graph, truth = pose_graph(seed=12, noise=0.05, kinds=("full", "diagonal"))
+    graph.add(gtsam.PriorFactorPose3(X(3), truth[X(3)], random_model(3, np.random.default_rng(13),
+                                                                     "full")))
+    calls = []
+    real = factorization.cholesky
+
+    def recording(A, **options):
+        factor = real(A, **options)
+        calls.append((A.shape, options.get("analysis"), factor))
+        return factor
+
+    def forbidden(*args, **kwargs):
+        raise AssertionError("the simplicial LDL^T is only a fallback")
+
+    monkeypatch.setattr(factorization, "cholesky", recording)
+    monkeypatch.setattr(_core, "SparseLDLT", forbidden)
+    problem = sg.Problem.from_graph(graph, reduction="trace")
+    monkeypatch.setattr(sg.Problem, "from_graph", classmethod(lambda cls, g, **kw: problem))
+    init = pose_initialization(graph)
+    translation_calls = [c for c in calls if c[1] is problem.cholesky_analysis()]
+    assert len(translation_calls) == 1
+    shape, analysis, factor = translation_calls[0]
+    assert shape == (3 * problem.n,) * 2 and factor.positive_definite   # anchor included, at 0
+
+    # dense oracle: GTSAM's whitened errors are affine in t given these rotations
+    keys = sorted(truth)
+    R = [init.values.atPose3(k).rotation() for k in keys]
+
+    def errors(t):
+        values = gtsam.Values()
+        for k, Rk, tk in zip(keys, R, t.reshape(-1, 3)):
+            values.insert(k, gtsam.Pose3(Rk, tk))
+        return whitened_errors(graph, values)
+
+    zero = np.zeros(3 * len(keys))
+    e0 = errors(zero)
+    J = np.array([errors(np.eye(len(zero))[c]) - e0 for c in range(len(zero))]).T
+    dense = np.linalg.solve(J.T @ J, -J.T @ e0)    # the prior fixes the gauge: J has full rank
+    ours = np.array([init.values.atPose3(k).translation() for k in keys]).ravel()
+    np.testing.assert_allclose(ours, dense, rtol=0, atol=1e-9 * np.abs(dense).max())
+
+
+def test_least_squares_fixes_entries_and_rejects_an_undetermined_system():
+    """The fixed entries are 0 and the free ones the restricted minimizer; a free entry no
+    row constrains is a RuntimeError (as with the former LDL^T), not a silent answer."""
+    import scipy.sparse as sparse
+    from shonan_gtsam.posegraph import _least_squares
+
+    rng = np.random.default_rng(14)
+    A = sparse.random(30, 8, density=0.4, random_state=15, format="csc") + sparse.eye(30, 8)
+    b = rng.standard_normal((30, 2))
+    free = np.array([True] * 3 + [False] + [True] * 4)
+    x = _least_squares(A, b, free, block=1)
+    expected = np.zeros((8, 2))
+    expected[free] = np.linalg.lstsq(A.toarray()[:, free], b, rcond=None)[0]
+    np.testing.assert_allclose(x, expected, atol=1e-12)
+    undetermined = sparse.hstack([A, sparse.csc_matrix((30, 1))]).tocsc()
+    with pytest.raises(RuntimeError, match="pivot"):
+        _least_squares(undetermined, b, np.ones(9, bool), block=1)
+
+
+def test_gtsam_lm_from_ours_converges_to_the_optimum_from_the_truth():
+    """A small noisy graph with a prior: GTSAM's LM from our initialization reaches the cost
+    it reaches from the ground truth, in a few iterations (as it did with the former
+    translation solver: the initialization is the same to ~1e-12)."""
+    graph, truth = pose_graph(n=30, extra=40, seed=16, noise=0.05,
+                              kinds=("full", "diagonal", "isotropic"))
+    graph.add(gtsam.PriorFactorPose3(X(0), truth[X(0)], gtsam.noiseModel.Isotropic.Sigma(6, 0.01)))
+    true_values = gtsam.Values()
+    for key, pose in truth.items():
+        true_values.insert(key, pose)
+    params = gtsam.LevenbergMarquardtParams()
+    params.setRelativeErrorTol(1e-12)
+    params.setAbsoluteErrorTol(1e-12)
+    optimizer = gtsam.LevenbergMarquardtOptimizer(graph, initialize_poses(graph), params)
+    ours = graph.error(optimizer.optimize())
+    from_truth = lm_cost(graph, true_values)
+    assert ours == pytest.approx(from_truth, rel=1e-9)
+    assert optimizer.iterations() <= 10
