@@ -3,6 +3,10 @@ certified.
 
     python examples/robust_sfm.py [--cameras 80] [--outliers 0.3]
     python examples/robust_sfm.py --egs path/to/EGs.txt   # a 1DSfM scene (no ground truth)
+
+``robust.solve_robust`` takes what ``solve`` takes: a Problem, a gtsam graph, a path or a
+dataset name (``robust.solve_robust("1dsfm:Madrid_Metropolis")``); from the shell,
+``shonan robust 1dsfm:Madrid_Metropolis --summary-json s.json --rotations-csv R.csv``.
 """
 import argparse
 import math

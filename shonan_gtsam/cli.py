@@ -1,9 +1,12 @@
-"""Command line: ``shonan solve INPUT`` (a g2o/TORO file or a dataset name), ``shonan datasets``,
-``shonan bench SUITE``."""
+"""Command line: ``shonan solve INPUT`` (a g2o/TORO file or a dataset name), ``shonan robust
+INPUT`` (a view graph with outliers), ``shonan datasets``, ``shonan bench SUITE``."""
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import json
 import os
+import re
 import sys
 import time
 from pathlib import Path
@@ -11,10 +14,12 @@ from pathlib import Path
 import numpy as np
 
 from . import datasets as _datasets
-from .datasets import resolve
+from .datasets import resolve, view_graph_format
+from .graph import key_text
 from .methods import BASELINES, PRESETS, solve
 from .posegraph import solve_translations
-from .io import atomic_output, read_pose_graph, write_poses_g2o, write_report
+from .io import (atomic_output, read_pose_graph, result_report, write_poses_g2o, write_report,
+                 write_text)
 from .problem import Problem
 
 #: Exit codes of ``shonan solve``.
@@ -24,6 +29,8 @@ DESCRIPTION = """\
 Certifiably optimal rotation averaging (Shonan averaging) of a pose graph's rotations.
 
   shonan solve INPUT      solve a g2o / TORO file or a dataset name, print the certificate
+  shonan robust INPUT     robust averaging of a view graph with outliers (1DSfM EGs.txt,
+                          relative rotations) or a pose graph, each inner problem certified
   shonan datasets         list the benchmark datasets: local file, source URL, SHA-256
   shonan bench [SUITE]    run a benchmark suite (core, factor, averaging, posegraph, robust,
                           scale, paper)
@@ -61,8 +68,33 @@ failed."""
 #: Output options of ``shonan solve`` -> the suffix their file must have (None: any).
 OUTPUTS = {"out": None, "summary_json": ".json", "rotations_csv": ".csv", "plot": None}
 
+#: datasets.view_graph_format -> its name in messages.
+VIEW_GRAPHS = {"1dsfm": "1DSfM EGs.txt", "relative_rotations": "relative-rotation file"}
+
 #: Seconds between two progress lines inside a level.
 PROGRESS_INTERVAL_S = 2.0
+
+
+def _anchor_key(text: str) -> int:
+    """``--anchor``: an integer key, or a gtsam Symbol written as GTSAM prints it (``x0``)."""
+    try:
+        return int(text)
+    except ValueError:
+        pass
+    match = re.fullmatch(r"([!-~])(\d+)", text)
+    if match is None or match.group(1).isdigit():
+        raise argparse.ArgumentTypeError(f"{text!r} is neither an integer key nor a gtsam "
+                                         "Symbol such as x0")
+    import gtsam
+    return gtsam.Symbol(match.group(1), int(match.group(2))).key()
+
+
+def _cli_words(message: str) -> str:
+    """An error of the Python API in the words of the command line: ``eigensolver='x'`` ->
+    ``--eigensolver x``, ``memory_budget`` -> ``--memory-budget``."""
+    message = re.sub(r"eigensolver='(\w+)' or '(\w+)'", r"--eigensolver \1 or \2", message)
+    message = re.sub(r"eigensolver='(\w+)'", r"--eigensolver \1", message)
+    return message.replace("memory_budget", "--memory-budget")
 
 
 def _progress(record) -> None:
@@ -169,9 +201,10 @@ def _solve_parser(commands) -> argparse.ArgumentParser:
     run.add_argument("--duplicates", default="keep", choices=["keep", "first"],
                      help="repeated measurements of a vertex pair: keep each as its own edge "
                           "(default), or keep the first only (the RAveSS paper)")
-    run.add_argument("--anchor", type=int, default=None, metavar="KEY",
-                     help="gauge: return the rotations in the frame of vertex KEY (R_KEY = I); "
-                          "by default the gauge is the solver's (arbitrary)")
+    run.add_argument("--anchor", type=_anchor_key, default=None, metavar="KEY",
+                     help="gauge: return the rotations in the frame of vertex KEY (R_KEY = I; "
+                          "an integer, or a gtsam Symbol such as x0); by default the gauge is "
+                          "the solver's (arbitrary)")
     run.add_argument("--out", default=None, metavar="FILE.g2o",
                      help="write the solution as g2o vertices (with translations when the "
                           "input has any)")
@@ -184,7 +217,56 @@ def _solve_parser(commands) -> argparse.ArgumentParser:
     run.add_argument("--plot", default=None, metavar="FILE.png",
                      help="draw the staircase (cost and lambda_min per level; needs "
                           "matplotlib; the format from the suffix, PNG without one)")
-    run.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+    run.add_argument("--quiet", action="store_true",
+                     help="nothing on stderr but errors (no header, no progress); the summary "
+                          "line stays on stdout")
+    return run
+
+
+def _robust_parser(commands) -> argparse.ArgumentParser:
+    from .robust import FINALS, SCHEMES, STARTS
+    run = commands.add_parser(
+        "robust", help="robust rotation averaging of a view graph with outliers",
+        description="Robust rotation averaging (IRLS or GNC, shonan_gtsam.robust): a sequence "
+                    "of weighted least-squares problems, each solved and certified by the SL "
+                    "staircase, then a final problem on the inliers. Prints one summary line "
+                    "(inliers, robust loss, the final problem's certificate).",
+        epilog="inputs: a 1DSfM EGs.txt (restricted to the cc.txt beside it), a relative-\n"
+               "rotation file (i j qx qy qz qw, or i j R(9)), a g2o / TORO pose graph, or a\n"
+               "dataset name such as 1dsfm:Madrid_Metropolis (`shonan datasets`).\n\n"
+               "exit status: 0 the final problem certified (with at least one inlier), 1 not\n"
+               "certified, 2 bad input or option, 3 solved but writing an output failed.",
+        formatter_class=argparse.RawDescriptionHelpFormatter)
+    run.add_argument("input", help="view-graph or pose-graph file, or a dataset name")
+    run.add_argument("--loss", default="gm", choices=list(SCHEMES),
+                     help="robust loss: huber, cauchy, gm (Geman-McClure, default), l1/2, tls")
+    run.add_argument("--scheme", default=None, choices=["irls", "gnc"],
+                     help="IRLS or GNC (default: the loss's first; tls needs gnc)")
+    run.add_argument("--start", default=None, choices=list(STARTS),
+                     help="start: spectral (IRLS default), l1, tree, sl (GNC default)")
+    run.add_argument("--scale-deg", type=float, default=5.0, metavar="DEG",
+                     help="loss scale c in degrees (default 5)")
+    run.add_argument("--inlier-deg", type=float, default=10.0, metavar="DEG",
+                     help="inlier threshold in degrees, also TLS's truncation (default 10)")
+    run.add_argument("--final", default="inliers", choices=list(FINALS),
+                     help="final problem: kappa on the inliers (default), or the loss's "
+                          "weights on them (the M-estimate)")
+    run.add_argument("--max-iterations", type=int, default=50, metavar="N",
+                     help="inner problems of the scheme at most (default 50)")
+    run.add_argument("--tol", type=float, default=1e-4,
+                     help="convergence tolerance of the scheme (default 1e-4)")
+    run.add_argument("--rtol", type=float, default=1e-6,
+                     help="certificate tolerance of every inner problem (default 1e-6)")
+    run.add_argument("--atol", type=float, default=1e-14, help="see --rtol (default 1e-14)")
+    run.add_argument("--time-limit", type=float, default=None, metavar="SECONDS",
+                     help="seconds for each inner problem's staircase")
+    run.add_argument("--summary-json", default=None, metavar="FILE.json",
+                     help="write the summary (inliers, loss, iterations, the final problem's "
+                          "certificate, outlier edges) as JSON")
+    run.add_argument("--rotations-csv", default=None, metavar="FILE.csv",
+                     help="write one row per key: key, then the row-major rotation matrix")
+    run.add_argument("--quiet", action="store_true",
+                     help="nothing on stderr but errors; the summary line stays on stdout")
     return run
 
 
@@ -196,6 +278,8 @@ def _option_errors(args, problem) -> list[str]:
     if args.p_max is not None and args.p_max < problem.d:
         errors.append(f"--p-max {args.p_max} is below d = {problem.d}: the staircase starts "
                       f"at p >= d")
+    if args.memory_budget is not None and not args.memory_budget > 0:
+        errors.append(f"--memory-budget {args.memory_budget} must be > 0 GB")
     return errors
 
 
@@ -236,7 +320,7 @@ def _output_errors(args, source) -> list[str]:
     written = {_identity(source): f"the input {source}"}
     errors = []
     for option, suffix in OUTPUTS.items():
-        value = getattr(args, option)
+        value = getattr(args, option, None)   # `shonan robust` has no --out or --plot
         flag = "--" + option.replace("_", "-")
         label = f"{flag} {value}" if value else f"{flag} ''"
         reason = None if value is None else _path_error(value, suffix, label, written)
@@ -267,6 +351,11 @@ def _run_solve(args) -> int:
     try:
         path = resolve(args.input)
         errors = _output_errors(args, path)
+        kind = view_graph_format(path)
+        if kind is not None:
+            errors.append(f"{path} is a view graph ({VIEW_GRAPHS[kind]}: relative rotations, "
+                          f"typically with outliers), not a pose graph; average it robustly "
+                          f"with `shonan robust {args.input}`")
         if errors:
             print(f"shonan: error: {'; '.join(errors)}", file=sys.stderr)
             return BAD_INPUT
@@ -281,7 +370,9 @@ def _run_solve(args) -> int:
     pairs = len(np.unique(np.sort(problem.edges, axis=1), axis=0))
     repeated = f", {problem.m - pairs} repeated measurements of a pair kept as separate edges" \
         if pairs < problem.m else ""
-    print(f"{path}: n = {problem.n}, m = {problem.m}, d = {problem.d}{repeated}", file=sys.stderr)
+    if not args.quiet:
+        print(f"{path}: n = {problem.n}, m = {problem.m}, d = {problem.d}{repeated}",
+              file=sys.stderr)
     staircase = args.method in PRESETS
     talk = staircase and not args.quiet
     try:
@@ -294,12 +385,73 @@ def _run_solve(args) -> int:
                        memory_budget=None if args.memory_budget is None
                        else args.memory_budget * 1e9)
     except (ValueError, MemoryError) as error:  # e.g. C-RAveSS on a graph that is not a cycle
-        print(f"shonan: error: {error}", file=sys.stderr)
+        print(f"shonan: error: {_cli_words(str(error))}", file=sys.stderr)
         return BAD_INPUT
     print(result.summary(), flush=True)
     failure = _write_outputs(args, path, problem, result)
     if failure is not None:
         print(f"shonan: error: the solve finished, but writing its output failed: {failure}",
+              file=sys.stderr)
+        return OUTPUT_FAILED
+    return CERTIFIED if result.certified else NOT_CERTIFIED
+
+
+def robust_report(result, problem) -> dict:
+    """``shonan robust --summary-json``: the robust solve's summary, its inner problems, the
+    final problem's :func:`shonan_gtsam.io.result_report` and the outlier edges (key pairs)."""
+    outliers = problem.keys[problem.edges[~result.inliers]]
+    return {
+        "method": result.method, "certified": bool(result.certified),
+        "inliers": int(result.inliers.sum()), "m": int(len(result.inliers)),
+        "n": int(len(result.keys)), "loss": float(result.loss),
+        "summary": result.summary(),
+        "iterations": [{k: (v.name if hasattr(v, "name") else v)
+                        for k, v in dataclasses.asdict(record).items()}
+                       for record in result.iterations],
+        "timings": {k: float(v) for k, v in result.timings.items()},
+        "final": result_report(result.final),
+        "outlier_edges": [[key_text(i), key_text(j)] for i, j in outliers.tolist()],
+    }
+
+
+def _run_robust(args) -> int:
+    from .io import _finite_or_none
+    from .methods import as_problem
+    from .robust import solve_robust
+    try:
+        path = resolve(args.input)
+        errors = _output_errors(args, path)
+        if errors:
+            print(f"shonan: error: {'; '.join(errors)}", file=sys.stderr)
+            return BAD_INPUT
+        problem = as_problem(path, caller="shonan robust")
+    except (ValueError, FileNotFoundError) as error:
+        print(f"shonan: error: {error}", file=sys.stderr)
+        return BAD_INPUT
+    if not args.quiet:
+        kind = view_graph_format(path)
+        what = f"view graph ({VIEW_GRAPHS[kind]}), kappa = 1" if kind else "pose graph"
+        print(f"{path}: n = {problem.n}, m = {problem.m}, d = {problem.d}, {what}",
+              file=sys.stderr)
+    try:
+        result = solve_robust(problem, loss=args.loss, scheme=args.scheme, start=args.start,
+                              scale_deg=args.scale_deg, inlier_deg=args.inlier_deg,
+                              final=args.final, max_iterations=args.max_iterations,
+                              tol=args.tol, rtol=args.rtol, atol=args.atol,
+                              time_limit=args.time_limit)
+    except (ValueError, MemoryError) as error:
+        print(f"shonan: error: {_cli_words(str(error))}", file=sys.stderr)
+        return BAD_INPUT
+    print(result.summary(), flush=True)
+    try:
+        if args.summary_json is not None:
+            report = _finite_or_none(robust_report(result, problem))
+            write_text(args.summary_json, json.dumps(report, indent=2, allow_nan=False) + "\n")
+        if args.rotations_csv is not None:
+            write_report(args.rotations_csv, dataclasses.replace(
+                result.final, keys=result.keys, rotations=result.rotations))
+    except (OSError, ValueError) as error:
+        print(f"shonan: error: the solve finished, but writing its output failed: {error}",
               file=sys.stderr)
         return OUTPUT_FAILED
     return CERTIFIED if result.certified else NOT_CERTIFIED
@@ -315,6 +467,7 @@ def main(argv=None) -> int:
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     _solve_parser(commands)
+    _robust_parser(commands)
     from .bench import SUITES
     commands.add_parser("bench", help=f"run a benchmark suite ({', '.join(SUITES)}); "
                                       "`shonan bench --help` describes them")
@@ -324,6 +477,8 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     if args.command == "datasets":
         return _print_datasets(args.data_dir)
+    if args.command == "robust":
+        return _run_robust(args)
     return _run_solve(args)
 
 

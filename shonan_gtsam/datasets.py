@@ -318,3 +318,38 @@ def available(*, data_dir=None) -> list[tuple[str, dict, Path | None]]:
             path = None
         rows.append((name, entry, path))
     return rows
+
+
+#: View-graph formats by the field count of a measurement line (``shonan_gtsam.viewgraph``).
+VIEW_GRAPH_FIELDS = {14: "1dsfm", 6: "relative_rotations", 11: "relative_rotations"}
+#: Bytes read to recognize a view graph (its first measurement line).
+_SNIFF_BYTES = 1 << 16
+
+
+def view_graph_format(path) -> str | None:
+    """``"1dsfm"`` (``EGs.txt``: ``i j R(9) t(3)``) or ``"relative_rotations"`` (``i j`` and
+    a quaternion or a 3x3) when the first line that is neither blank nor a ``#`` comment starts
+    with a camera id (a decimal integer) and has that format's field count; None otherwise
+    (a pose graph: g2o and TORO lines start with a tag such as ``EDGE_SE3:QUAT``)."""
+    with open(path, "rb") as handle:
+        head = handle.read(_SNIFF_BYTES)
+    for line in head.split(b"\n"):
+        fields = line.split()
+        if not fields or fields[0].startswith(b"#"):
+            continue
+        if not fields[0].isdigit():
+            return None
+        return VIEW_GRAPH_FIELDS.get(len(fields))
+    return None
+
+
+def read_view_graph(path):
+    """The :class:`shonan_gtsam.viewgraph.ViewGraphData` of a view-graph file
+    (:func:`view_graph_format`; a 1DSfM file restricted to the ``cc.txt`` beside it)."""
+    from . import viewgraph
+    kind = view_graph_format(path)
+    if kind == "1dsfm":
+        return viewgraph.read_1dsfm(path)
+    if kind == "relative_rotations":
+        return viewgraph.read_relative_rotations(path)
+    raise ValueError(f"{path} is not a view graph (1DSfM EGs.txt or relative rotations)")

@@ -34,6 +34,27 @@ _ROTATION_SLICE = {
 
 ISOTROPY_TOLERANCE = 1e-9
 
+#: The low 56 bits of a gtsam Symbol key hold its index, the high byte its character.
+_SYMBOL_INDEX_BITS = 56
+
+
+def key_text(key) -> str:
+    """A key as the user wrote it: ``x0`` for a gtsam ``Symbol`` key (its high byte a
+    printable character, as GTSAM's ``DefaultKeyFormatter`` prints it), else the integer."""
+    key = int(key.key()) if isinstance(key, gtsam.Symbol) else int(key)
+    if 0 <= key < 2**64:
+        char = key >> _SYMBOL_INDEX_BITS
+        if 32 <= char < 127:
+            return f"{chr(char)}{key & ((1 << _SYMBOL_INDEX_BITS) - 1)}"
+    return str(key)
+
+
+def keys_text(keys, shown: int = 4) -> str:
+    """``[x0, x1, ...]``: at most ``shown`` keys, each as :func:`key_text` prints it."""
+    keys = list(keys)
+    listed = ", ".join(key_text(k) for k in keys[:shown])
+    return f"[{listed}{', ...' if len(keys) > shown else ''}]"
+
 
 def rotation_kappa(noise_model, rotation: slice, reduction: str | None, where: str) -> float:
     """kappa = 1/sigma^2 of the rotation block of a Gaussian noise model.
@@ -45,6 +66,9 @@ def rotation_kappa(noise_model, rotation: slice, reduction: str | None, where: s
     rotation block Omega_RR of the information instead (SE-Sync's convention), which gives a
     larger kappa when Omega couples rotation and translation (docs/conventions.md).
     """
+    if isinstance(noise_model, gtsam.noiseModel.Constrained):
+        raise ValueError(f"constrained noise models are not supported ({where}): use a small "
+                         "sigma, e.g. gtsam.noiseModel.Isotropic.Sigma(dim, 1e-3)")
     if isinstance(noise_model, gtsam.noiseModel.Robust):
         raise ValueError(f"{where}: robust noise models are not supported (the certificate "
                          "is for the least-squares cost); pass the underlying Gaussian model")
@@ -93,10 +117,16 @@ def between_measurements(graph: gtsam.NonlinearFactorGraph, reduction: str | Non
         dims.add(d)
         if len(dims) > 1:
             raise ValueError(f"factor {index}: the graph mixes 2D and 3D measurements")
+        shown = factor.keys() if kind in _BETWEEN else keys[1:]
+        where = f"factor {index}, keys {', '.join(key_text(k) for k in shown)}"
+        if not np.isfinite(measured.matrix()).all():
+            raise ValueError(f"{where} ({kind.__name__}): the measured "
+                             f"{type(measured).__name__} is not finite (NaN or inf in its "
+                             f"rotation or translation):\n{measured.matrix()}")
         edges.append(keys)
         rotations.append(rotation_of(measured))
         kappa.append(rotation_kappa(factor.noiseModel(), _ROTATION_SLICE[kind], reduction,
-                                    f"factor {index} ({kind.__name__})"))
+                                    where))
     if not edges:
         raise ValueError("the graph has no between factors")
     # gtsam keys are unsigned 64-bit: Problem.from_arrays rejects those beyond int64.
@@ -128,7 +158,8 @@ def rotations_from_values(values: gtsam.Values, keys: np.ndarray, d: int,
             continue
         if not values.exists(key):
             missing = [k for k in keys.tolist() if k != world and not values.exists(k)]
-            raise ValueError(f"initial Values lack {len(missing)} keys, e.g. {missing[:5]}")
+            raise ValueError(f"initial Values lack {len(missing)} keys, e.g. "
+                             f"{keys_text(missing, 5)}")
         for get, rotation in kinds:
             try:
                 rotations.append(rotation(get(key)))
@@ -136,7 +167,8 @@ def rotations_from_values(values: gtsam.Values, keys: np.ndarray, d: int,
             except RuntimeError:
                 continue
         else:
-            raise ValueError(f"initial value of key {key} is neither a Rot{d} nor a Pose{d}")
+            raise ValueError(f"initial value of key {key_text(key)} is neither a Rot{d} nor a "
+                             f"Pose{d}")
     return np.array(rotations)
 
 

@@ -331,7 +331,8 @@ def write_report(path, result) -> None:
         header = ["key"] + [f"r{a + 1}{b + 1}" for a in range(d) for b in range(d)]
         rows = [",".join(header)]
         for key, R in zip(result.keys, result.rotations):
-            rows.append(",".join([str(int(key))] + [f"{x:.17g}" for x in R.ravel()]))
+            # + 0.0 turns -0.0 into 0.0: the CSV never holds "-0"
+            rows.append(",".join([str(int(key))] + [f"{x + 0.0:.17g}" for x in R.ravel()]))
         write_text(path, "\n".join(rows) + "\n")
     else:
         raise ValueError(f"{path}: report format must be .json or .csv")

@@ -9,6 +9,7 @@ from __future__ import annotations
 import dataclasses
 import inspect
 import math
+import numbers
 import os
 import time
 
@@ -23,7 +24,7 @@ from .baselines.local import solve_lm
 from .baselines.primal_dual import solve_primal_dual
 from .initialization import random_init, spectral_start
 from .lm import deadline as deadline_after
-from .graph import rotations_from_values
+from .graph import key_text, rotations_from_values
 from .problem import Problem
 from .result import Result, Status
 from .certificate import check_tolerances, tolerance
@@ -65,7 +66,7 @@ def solve(problem, *, method: str = "SL", init=None, seed: int | None = None,
           linear_solver: str | None = None, karcher: float | None = None,
           max_iterations: int | None = None, progress=None, backend: str | None = None,
           on_iteration=None, eigensolver: str | None = None,
-          memory_budget: float | None = None) -> Result:
+          memory_budget: float | None = None, reduction: str | None = None) -> Result:
     """Rotation averaging by any method of the papers, certified.
 
     Parameters
@@ -73,7 +74,9 @@ def solve(problem, *, method: str = "SL", init=None, seed: int | None = None,
     problem : :class:`Problem`; a ``gtsam.NonlinearFactorGraph`` or a list of between
         (and prior) factors, e.g. what ``gtsam.parse3DFactors`` returns (read with
         :meth:`Problem.from_graph`); or the path of a g2o / TORO file or a dataset name
-        (read with :meth:`Problem.from_g2o`, information weights).
+        (read with :meth:`Problem.from_g2o`, information weights), or of a view graph (a 1DSfM
+        ``EGs.txt`` or a relative-rotation file, :mod:`shonan_gtsam.viewgraph`, kappa = 1:
+        plain least squares; with outliers use :func:`shonan_gtsam.robust.solve_robust`).
     method : a key of :data:`PRESETS` (``"SL"`` by default) or of :data:`BASELINES`.
     init : None (the method's default: spectral for the staircase and LM), ``"spectral"``
         (eigenvectors of the connection Laplacian, rounded), ``"random"`` (Haar-random,
@@ -81,8 +84,11 @@ def solve(problem, *, method: str = "SL", init=None, seed: int | None = None,
         index order, or ``gtsam.Values`` of Rot2/Rot3 or Pose2/Pose3 (their rotations) under
         the keys. A method without a start (C-RAveSS, RAveSS, govindu, chordal-linear)
         raises if one is given.
-    anchor : the gauge. The cost is invariant under R_i -> G R_i (one G per connected
-        component), so the optimum is a set of rotations up to that global rotation. With
+    reduction : for a gtsam graph or list of factors (:meth:`Problem.from_graph`): None
+        (anisotropic rotation noise is an error) or ``"trace"`` (kappa = r / tr(Sigma_rot)).
+    anchor : the gauge (a key, or a ``gtsam.Symbol``). The cost is invariant under
+        R_i -> G R_i (one G per connected component), so the optimum is a set of rotations
+        up to that global rotation. With
         ``anchor=KEY`` the returned rotations are expressed in the frame of that key:
         R_KEY = I (on its component), as SE-Sync reports them. By default it is the
         problem's world key when it has one (prior factors, :meth:`Problem.from_graph`),
@@ -118,11 +124,15 @@ def solve(problem, *, method: str = "SL", init=None, seed: int | None = None,
         ``Result.isolated_keys``.
     """
     check_tolerances(rtol, atol)
-    problem = as_problem(problem)
+    problem = as_problem(problem, reduction=reduction)
+    _check_levels(problem.d, method, p_min, p_max)
     R0 = _initial_rotations(problem, init)
+    if isinstance(anchor, gtsam.Symbol):
+        anchor = anchor.key()
     anchor = problem.world if anchor is None else anchor
     if anchor is not None and anchor not in set(problem.keys.tolist()):
-        raise ValueError(f"anchor {anchor} is not a key of the problem")
+        raise ValueError(f"anchor {key_text(anchor) if _is_int(anchor) else repr(anchor)} is "
+                         f"not a key of the problem")
     result = _solve_indexed(dataclasses.replace(problem, keys=np.arange(problem.n), world=None),
                             method=method, R0=R0, init=init, seed=seed, p_min=p_min,
                             p_max=p_max, rtol=rtol, atol=atol, time_limit=time_limit,
@@ -137,23 +147,60 @@ def solve(problem, *, method: str = "SL", init=None, seed: int | None = None,
     return result
 
 
-def as_problem(problem) -> Problem:
-    """A :class:`Problem` from what :func:`solve` accepts (see there); TypeError otherwise."""
-    if isinstance(problem, Problem):
-        return problem
+def as_problem(problem, *, reduction: str | None = None, caller: str = "solve") -> Problem:
+    """A :class:`Problem` from what :func:`solve` accepts (see there); TypeError otherwise.
+
+    ``reduction`` (None or ``"trace"``) is :meth:`Problem.from_graph`'s, for a graph or a
+    list of factors only; ``caller`` names the entry point in the errors."""
+    if reduction not in (None, "trace"):
+        raise ValueError(f"reduction must be None or 'trace', got {reduction!r}")
+    graph = None
     if isinstance(problem, gtsam.NonlinearFactorGraph):
-        return Problem.from_graph(problem)
-    if isinstance(problem, (str, os.PathLike)):
-        from .datasets import resolve
-        return Problem.from_g2o(resolve(problem))
-    if isinstance(problem, (list, tuple)) and problem and all(
+        graph = problem
+    elif isinstance(problem, (list, tuple)) and problem and all(
             isinstance(f, gtsam.NonlinearFactor) for f in problem):
         graph = gtsam.NonlinearFactorGraph()
         for factor in problem:
             graph.add(factor)
-        return Problem.from_graph(graph)
-    raise TypeError(f"solve() takes a Problem, a gtsam.NonlinearFactorGraph, a list of "
-                    f"gtsam between factors or a g2o/TORO path; got {type(problem).__name__}")
+    if graph is not None:
+        return Problem.from_graph(graph, reduction=reduction)
+    if reduction is not None and isinstance(problem, (Problem, str, os.PathLike)):
+        raise ValueError("reduction applies to gtsam graphs and lists of factors (it reduces "
+                         "their noise models); a file's weights are chosen when it is read "
+                         "(Problem.from_g2o(path, weights=...))")
+    if isinstance(problem, Problem):
+        return problem
+    if isinstance(problem, (str, os.PathLike)):
+        from .datasets import read_view_graph, resolve, view_graph_format
+        path = resolve(problem)
+        if view_graph_format(path) is not None:
+            return read_view_graph(path).problem()
+        return Problem.from_g2o(path)
+    raise TypeError(f"{caller}() takes a Problem, a gtsam.NonlinearFactorGraph, a list of "
+                    f"gtsam between factors, a g2o/TORO or view-graph path or a dataset name; "
+                    f"got {type(problem).__name__}")
+
+
+def _is_int(value) -> bool:
+    return isinstance(value, numbers.Integral) and not isinstance(value, bool)
+
+
+def _check_levels(d: int, method: str, p_min, p_max) -> None:
+    """ValueError for a level below d, a non-integer level, or p_max below the (preset's)
+    p_min: the staircase's levels are p >= d (Shonan Sec. 4)."""
+    for name, value in (("p_min", p_min), ("p_max", p_max)):
+        if value is None:
+            continue
+        if not _is_int(value):
+            raise ValueError(f"{name} must be an integer >= d = {d}, got {value!r}")
+        if value < d:
+            raise ValueError(f"{name} = {value} is below d = {d}: the staircase's levels are "
+                             f"p >= d")
+    if method in PRESETS and p_max is not None:
+        low = p_min if p_min is not None else max(PRESETS[method]["p_min"] or d, d)
+        if p_max < low:
+            start = "" if p_min is not None else f" (method {method} starts at p = {low})"
+            raise ValueError(f"p_max = {p_max} is below p_min = {low}{start}")
 
 
 def _restore_keys(result: Result, keys: np.ndarray) -> None:
@@ -168,7 +215,7 @@ def _fix_gauge(result: Result, problem: Problem, a: int) -> None:
     """R_i -> R_a^T R_i on the component of index a (so R_a = I); cost and certificate are
     invariant under this global rotation (Shonan eq. 1)."""
     if problem.keys[a] in set(result.isolated_keys.tolist()):
-        raise ValueError(f"anchor {problem.keys[a]} has no measurements")
+        raise ValueError(f"anchor {key_text(problem.keys[a])} has no measurements")
     _, labels = problem.components()
     members = labels == labels[a]
     G = result.rotations[a].T.copy()

@@ -24,7 +24,9 @@ def staircase_figure(result, path, title: str | None = None, dataset: str | None
     and the final level. lambda_min and its proven lower bound are drawn on a symmetric log
     axis whose linear range and limits follow the data (a decade of margin either side), with
     one labelled tick per decade at most, so no label overlaps and no value sits on an edge.
-    A single-level solve is drawn as bars with the values written on them, not as one dot.
+    A single-level solve (one point per panel) has its values written beside the points:
+    f, the proven lower bound and their gap, lambda_min and its proven lower bound, and the
+    level's LM iterations and times.
     """
     plt = _pyplot()
     levels = result.levels
@@ -52,6 +54,17 @@ def staircase_figure(result, path, title: str | None = None, dataset: str | None
                      textcoords="offset points", xytext=(10, 8), va="bottom", fontsize=8)
         bottom.annotate(f"lambda_min = {lam[0]:.2e}", (p[0], lam[0]),
                         textcoords="offset points", xytext=(10, 0), va="center", fontsize=8)
+        if low[0] == low[0]:   # NaN on the iterative path: nothing proven
+            bottom.annotate(f"proven lower bound = {low[0]:.2e}", (p[0], low[0]),
+                            textcoords="offset points", xytext=(10, 0), va="center",
+                            fontsize=8)
+        level = levels[0]
+        top.text(0.02, 0.04, f"one level, p = {level.p}: {level.lm_iterations} LM iterations "
+                 f"({level.seconds_lm:.3g} s), certificate {level.seconds_eig:.3g} s\n"
+                 f"f - proven lower bound = {result.suboptimality:.3g} "
+                 f"({result.relative_suboptimality:.2g} relative)",
+                 transform=top.transAxes, fontsize=8, va="bottom",
+                 bbox=dict(boxstyle="round", facecolor="white", alpha=0.8))
     name = f"{dataset}: " if dataset else ""
     figure.suptitle(f"{name}{title or result.method}, n = {len(result.keys)}\n"
                     f"{result.status.value}", fontsize=9)

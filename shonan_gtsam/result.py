@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 import gtsam
 import numpy as np
 
-from .graph import rotations_to_values
+from .graph import keys_text, rotations_to_values
 
 
 class Status(enum.Enum):
@@ -164,6 +164,6 @@ class Result:
 
 
 def _keys_text(keys: np.ndarray, shown: int = 4) -> str:
-    """``[k1, k2, ...]`` with at most ``shown`` keys (plain ints)."""
-    listed = ", ".join(str(int(k)) for k in keys[:shown])
-    return f"[{listed}{', ...' if len(keys) > shown else ''}]"
+    """``[x0, x1, ...]`` with at most ``shown`` keys, gtsam Symbols as GTSAM prints them
+    (:func:`shonan_gtsam.graph.key_text`)."""
+    return keys_text(keys, shown)

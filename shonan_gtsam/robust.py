@@ -51,7 +51,7 @@ from .averaging import multiple as hartley
 from .averaging.multiple import spanning_tree_rotations
 from .certificate import check_tolerances
 from .initialization import spectral_init
-from .methods import PRESETS
+from .methods import PRESETS, as_problem
 from .problem import Problem
 from .result import Result, Status
 from .staircase import StaircaseOptions, run
@@ -223,16 +223,21 @@ class RobustResult:
                 f"{final}")
 
 
-def solve_robust(problem: Problem, *, loss: str = "gm", scheme: str | None = None,
+def solve_robust(problem, *, loss: str = "gm", scheme: str | None = None,
                  start: str | None = None, scale_deg: float = 5.0, inlier_deg: float = 10.0,
                  final: str = "inliers", max_iterations: int = 50, tol: float = 1e-4,
                  rtol: float = 1e-6, atol: float = 1e-14,
-                 time_limit: float | None = None) -> RobustResult:
+                 time_limit: float | None = None,
+                 reduction: str | None = None) -> RobustResult:
     """Robust rotation averaging (module docstring), every inner problem certified.
 
     Parameters
     ----------
-    problem : a connected :class:`Problem`.
+    problem : what :func:`shonan_gtsam.solve` takes (read by the same
+        :func:`shonan_gtsam.methods.as_problem`): a :class:`Problem`, a
+        ``gtsam.NonlinearFactorGraph`` or a list of between (and prior) factors, the path of
+        a view graph (1DSfM ``EGs.txt``, relative rotations) or of a g2o / TORO file, or a
+        dataset name (``"1dsfm:Madrid_Metropolis"``); its graph must be connected.
     loss : a key of :data:`SCHEMES` (``"gm"``: Geman-McClure, the SfM default).
     scheme : ``"irls"`` or ``"gnc"``; default the first of ``SCHEMES[loss]``.
     start : a key of :data:`STARTS`; default ``"spectral"`` for IRLS, ``"sl"`` for GNC.
@@ -263,7 +268,9 @@ def solve_robust(problem: Problem, *, loss: str = "gm", scheme: str | None = Non
         contaminated graph (a GNC schedule's first steps, the ``"sl"`` start) have relaxations
         that are not tight, and the staircase climbs for minutes on 1000 cameras; an inner
         problem stopped by the limit is recorded with status TIME_LIMIT, not certified.
+    reduction : for a gtsam graph or list of factors, as :func:`shonan_gtsam.solve`.
     """
+    problem = as_problem(problem, reduction=reduction, caller="solve_robust")
     scheme = _check(problem, loss, scheme)
     if final not in FINALS:
         raise ValueError(f"unknown final {final!r}; choose from {list(FINALS)}")

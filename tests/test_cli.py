@@ -143,7 +143,7 @@ def test_output_failure_after_the_solve_exits_3_in_one_line(tmp_path):
                         cwd=tmp_path)
         assert run.returncode == 3, (option, run.stderr)
         assert run.stdout.startswith("SL: certified optimum")
-        assert run.stderr.count("\n") == 2 and "Traceback" not in run.stderr  # input + error
+        assert run.stderr.count("\n") == 1 and "Traceback" not in run.stderr  # the error only
         assert "writing its output failed" in run.stderr and "No space left" in run.stderr
     fake = tmp_path / "fake"
     (fake / "matplotlib").mkdir(parents=True)

@@ -136,7 +136,7 @@ def test_cli_says_when_repeated_measurements_are_kept(tmp_path):
     path = tmp_path / "dup.g2o"
     path.write_text("EDGE_SE2 0 1 1 0 0.1 1 0 0 1 0 4\nEDGE_SE2 1 0 -1 0 -0.1 1 0 0 1 0 9\n"
                     "EDGE_SE2 1 2 0 1 0.2 1 0 0 1 0 4\n")
-    command = [sys.executable, "-m", "shonan_gtsam", "solve", str(path), "--quiet"]
+    command = [sys.executable, "-m", "shonan_gtsam", "solve", str(path)]   # the header says it
     kept = subprocess.run(command, capture_output=True, text=True, timeout=120, cwd=tmp_path)
     assert kept.returncode == 0 and "1 repeated measurements of a pair kept" in kept.stderr
     first = subprocess.run(command + ["--duplicates", "first"], capture_output=True, text=True,
