@@ -7,12 +7,17 @@
 #include <nanobind/stl/string.h>
 #include <nanobind/stl/tuple.h>
 
+#include <limits>
+
+#include "bindings_interrupt.hpp"
 #include "cholesky.hpp"
 
 namespace nb = nanobind;
 using namespace shonan;
 
 namespace {
+
+constexpr double kNoDeadline = std::numeric_limits<double>::infinity();
 
 using Cholesky = SupernodalCholesky;
 using SparseMatrix = SupernodalCholesky::MatrixType;
@@ -50,28 +55,37 @@ AnalysisPtr held(const std::shared_ptr<const CholeskyAnalysis>& a) { return std:
 template <typename Factor>
 nb::class_<Factor> bind_factor(nb::module_& m, const char* name, const char* doc) {
   return nb::class_<Factor>(m, name, doc)
+      // Built aside and moved in: an exception (invalid input, Ctrl-C, the deadline) leaves
+      // no half-constructed instance (nanobind never destroys one whose __init__ raised).
       .def("__init__", [](Factor* self, const SparseMatrix& A, int block, const std::string& ordering,
-                          AnalysisPtr analysis) {
+                          AnalysisPtr analysis, double deadline) {
              const CholeskyOrdering o = parse_ordering(ordering);
-             if (analysis) {
-               new (self) Factor(typename Factor::Analysis(analysis));
+             Factor factor = analysis ? Factor(typename Factor::Analysis(analysis)) : Factor();
+             {
+               interrupt::PythonHook hook(deadline);
                nb::gil_scoped_release release;
-               self->factorize(A);
-             } else {
-               new (self) Factor();
-               self->setBlockSize(block).setOrdering(o);
-               nb::gil_scoped_release release;
-               self->compute(A);
+               if (analysis) {
+                 factor.factorize(A);
+               } else {
+                 factor.setBlockSize(block).setOrdering(o);
+                 factor.compute(A);
+               }
              }
+             new (self) Factor(std::move(factor));
            }, nb::arg("A"), nb::kw_only(), nb::arg("block") = 0, nb::arg("ordering") = "auto",
-           nb::arg("analysis").none() = nb::none())
+           nb::arg("analysis").none() = nb::none(), nb::arg("deadline") = kNoDeadline,
+           "Analyse (unless ``analysis`` is given) and factor A. Signals are checked every few "
+           "ms of work (Ctrl-C raises KeyboardInterrupt); at ``deadline`` (a "
+           "time.perf_counter() value) DeadlineExceeded (a TimeoutError) is raised.")
       .def_prop_ro("analysis", [](const Factor& f) { return held(f.analysis()); },
                    "The shared symbolic analysis of this factor.")
-      .def("factorize", [](Factor& f, const SparseMatrix& A) {
+      .def("factorize", [](Factor& f, const SparseMatrix& A, double deadline) {
+             interrupt::PythonHook hook(deadline);
              nb::gil_scoped_release release;
              f.factorize(A);
-           }, nb::arg("A"),
-           "Refactor with new values; the pattern of A must lie within the analysed one.")
+           }, nb::arg("A"), nb::kw_only(), nb::arg("deadline") = kNoDeadline,
+           "Refactor with new values; the pattern of A must lie within the analysed one. "
+           "Interruptible as the constructor (a stopped factor is not positive definite).")
       .def_prop_ro("positive_definite", &proven<Factor>,
                    "All pivots positive and finite (in double: A + E is positive definite, "
                    "||E||_2 <= error_bound).")
@@ -100,6 +114,7 @@ nb::class_<Factor> bind_factor(nb::module_& m, const char* name, const char* doc
 }
 
 void bind_cholesky(nb::module_& m) {
+  interrupt::bind_exceptions(m);
   nb::class_<CholeskyAnalysis>(m, "CholeskyAnalysis",
                                "Symbolic analysis of a pattern (ordering, supernodes), shared by "
                                "every Cholesky made from it; see cholesky_analysis.")
@@ -121,13 +136,17 @@ void bind_cholesky(nb::module_& m) {
         "Threads the Cholesky's large fronts use: SHONAN_GTSAM_THREADS if set (an integer >= 1, "
         "else ValueError), otherwise the CPUs this process may run on.");
 
-  m.def("cholesky_analysis", [](const SparseMatrix& A, int block, const std::string& ordering) {
+  m.def("cholesky_analysis", [](const SparseMatrix& A, int block, const std::string& ordering,
+                                 double deadline) {
           const CholeskyOrdering o = parse_ordering(ordering);
+          interrupt::PythonHook hook(deadline);
           nb::gil_scoped_release release;
           return held(CholeskyAnalysis::analyse(A, block, o));
         }, nb::arg("A"), nb::kw_only(), nb::arg("block") = 0, nb::arg("ordering") = "auto",
+        nb::arg("deadline") = kNoDeadline,
         "Ordering and supernodal symbolic analysis of A's pattern (lower triangle), blocks of "
-        "size `block` (0: detected).");
+        "size `block` (0: detected). Signals are checked between its steps (not inside AMD or "
+        "METIS); at ``deadline`` (time.perf_counter()) DeadlineExceeded is raised.");
 
   bind_factor<Cholesky>(m, "Cholesky",
                         "Supernodal sparse Cholesky P A P^T = L L^T (lower triangle of A read); "

@@ -1,6 +1,7 @@
 // Bindings of cpp/level_solver.hpp: the native level solver of the staircase.
 // Every array is checked here (shape) and in the solver (indices, finiteness); the heavy
-// calls run without the GIL.
+// calls run without the GIL, polling Python's signals (cpp/bindings_interrupt.hpp: Ctrl-C
+// raises KeyboardInterrupt within milliseconds).
 #include <nanobind/eigen/dense.h>
 #include <nanobind/eigen/sparse.h>
 #include <nanobind/nanobind.h>
@@ -10,6 +11,7 @@
 #include <cstdint>
 #include <string>
 
+#include "bindings_interrupt.hpp"
 #include "level_solver.hpp"
 
 namespace nb = nanobind;
@@ -66,6 +68,7 @@ nb::tuple solve_pcg(LevelSolver& s, double lam, double rtol, int max_iterations,
                     const Factor* preconditioner, double scale) {
   LevelSolver::PcgResult result;
   {
+    interrupt::PythonHook hook;
     nb::gil_scoped_release release;
     result = s.solve_pcg(lam, rtol, max_iterations, preconditioner, scale);
   }
@@ -80,6 +83,7 @@ nb::tuple solve_pcg(LevelSolver& s, double lam, double rtol, int max_iterations,
 }  // namespace
 
 void bind_level(nb::module_& m) {
+  interrupt::bind_exceptions(m);
   nb::class_<LevelSolver>(
       m, "LevelSolver",
       "The level-p problem of the staircase (Shonan eq. 44-49) on the node graph of edges "
@@ -90,6 +94,7 @@ void bind_level(nb::module_& m) {
            [](LevelSolver* self, EdgeArray edges, Array3 R, Array1 kappa, int n, int p,
               std::shared_ptr<CholeskyAnalysis> analysis) {
              const int d = measurement_dim(edges, R, kappa, p);
+             interrupt::PythonHook hook;
              nb::gil_scoped_release release;
              new (self) LevelSolver(n, p, d, edges.data(), R.data(), kappa.data(),
                                     edges.shape(0), std::move(analysis));
@@ -115,6 +120,7 @@ void bind_level(nb::module_& m) {
       .def("cost",
            [](const LevelSolver& s, Array3 Q) {
              check_stack(Q, s.n(), s.p(), "Q");
+             interrupt::PythonHook hook;
              nb::gil_scoped_release release;
              return s.cost(Q.data());
            },
@@ -123,6 +129,7 @@ void bind_level(nb::module_& m) {
       .def("linearize",
            [](LevelSolver& s, Array3 Q, bool newton) {
              check_stack(Q, s.n(), s.p(), "Q");
+             interrupt::PythonHook hook;
              nb::gil_scoped_release release;
              s.linearize(Q.data(), newton);
            },
@@ -133,6 +140,7 @@ void bind_level(nb::module_& m) {
            [](LevelSolver& s, double lam) -> nb::object {
              std::optional<Vector> delta;
              {
+               interrupt::PythonHook hook;
                nb::gil_scoped_release release;
                delta = s.solve(lam);
              }

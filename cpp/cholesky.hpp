@@ -24,6 +24,10 @@
 // width) factors and solves where no bound is needed (a preconditioner, the spectral start's
 // shift-invert), from the same double A and analysis; it has no error bounds.
 //
+// Ctrl-C and deadlines: the analysis and factorize poll cpp/interrupt.hpp's hook (between
+// analysis steps, while AMD or METIS run on a helper thread, after every front and every
+// tile of a parallel front); a stop throws out of them and leaves the factor without values.
+//
 // Interface of Eigen::SimplicialLLT<SparseMatrix, Eigen::Lower>: only the lower triangle of A
 // is read; analyzePattern once per pattern, factorize with new values, solve. The symbolic
 // part (CholeskyAnalysis) is immutable and shared: SupernodalCholesky(analysis) makes a new
@@ -37,14 +41,20 @@
 #include <algorithm>
 #include <array>
 #include <cmath>
+#include <condition_variable>
+#include <exception>
 #include <memory>
+#include <mutex>
 #include <stdexcept>
 #include <string>
+#include <system_error>
+#include <thread>
 #include <type_traits>
 #include <vector>
 
 #include "aligned.hpp"
 #include "backward_error.hpp"
+#include "interrupt.hpp"
 #include "margin.hpp"
 #include "parallel.hpp"
 
@@ -74,7 +84,8 @@ inline Graph node_graph(const SpMat& A, int b) {
   const int n = static_cast<int>(A.cols() / b);
   std::vector<int> mark(static_cast<std::size_t>(n), -1);
   std::vector<std::vector<int>> lower(static_cast<std::size_t>(n));
-  for (int J = 0; J < n; ++J)
+  for (int J = 0; J < n; ++J) {
+    if ((J & 1023) == 0) interrupt::poll();
     for (int j = J * b; j < (J + 1) * b; ++j)
       for (SpMat::InnerIterator it(A, j); it; ++it) {
         const int I = static_cast<int>(it.row()) / b;
@@ -83,6 +94,7 @@ inline Graph node_graph(const SpMat& A, int b) {
           lower[J].push_back(I);
         }
       }
+  }
   Graph g;
   g.n = n;
   std::vector<int> degree(static_cast<std::size_t>(n), 0);
@@ -108,7 +120,7 @@ inline std::vector<int> amd_order(const Graph& g) {
   SpMat symmetric(g.n, g.n);
   symmetric.setFromTriplets(entries.begin(), entries.end());
   Eigen::PermutationMatrix<Eigen::Dynamic, Eigen::Dynamic, int> perm;
-  Eigen::AMDOrdering<int>()(symmetric, perm);  // perm.indices()[new] = old
+  Eigen::AMDOrdering<int>()(symmetric, perm);  // perm.indices()[new] = old (no polls inside)
   return std::vector<int>(perm.indices().data(), perm.indices().data() + g.n);
 }
 
@@ -123,11 +135,68 @@ inline std::vector<int> metis_order(const Graph& g) {
   options[METIS_OPTION_NUMBERING] = 0;
   std::vector<idx_t> ptr(g.ptr.begin(), g.ptr.end()), adj(g.adj.begin(), g.adj.end());
   std::vector<idx_t> perm(static_cast<std::size_t>(n)), iperm(static_cast<std::size_t>(n));
+  // One METIS call at a time (a call left running by interruptible_order may still be at work;
+  // METIS' random generator may be shared): the same graph always gets the same ordering.
+  static std::mutex& metis_mutex = *new std::mutex;  // never destroyed (detached callers)
+  std::lock_guard<std::mutex> lock(metis_mutex);
   if (METIS_NodeND(&n, ptr.data(), adj.data(), nullptr, options, perm.data(), iperm.data()) !=
-      METIS_OK)
+      METIS_OK)  // no polls inside
     throw std::runtime_error("METIS_NodeND failed");
   for (int k = 0; k < g.n; ++k) order[k] = static_cast<int>(perm[k]);  // perm[new] = old
   return order;
+}
+
+// order(g) (amd_order or metis_order, which cannot poll) on a helper thread while this thread
+// polls its interrupt hook (cpp/interrupt.hpp) every few ms, so that Ctrl-C acts within
+// milliseconds even inside METIS; on a stop the helper is detached and finishes on its own
+// copy of g, its result discarded. Without a hook (or a thread) order(g) runs here. The
+// ordering is the same either way.
+inline std::vector<int> interruptible_order(const Graph& g, std::vector<int> (*order)(const Graph&)) {
+  if (!interrupt::current_hook) return order(g);
+  struct State {
+    std::mutex mutex;
+    std::condition_variable finished;
+    bool done = false;
+    std::vector<int> result;
+    std::exception_ptr error;
+    Graph graph;
+  };
+  auto state = std::make_shared<State>();
+  state->graph = g;
+  std::thread helper;
+  try {
+    helper = std::thread([state, order] {
+      std::vector<int> result;
+      std::exception_ptr error;
+      try {
+        result = order(state->graph);
+      } catch (...) {
+        error = std::current_exception();
+      }
+      std::lock_guard<std::mutex> lock(state->mutex);
+      state->result = std::move(result);
+      state->error = error;
+      state->done = true;
+      state->finished.notify_all();
+    });
+  } catch (const std::system_error&) {
+    return order(g);
+  }
+  std::unique_lock<std::mutex> lock(state->mutex);
+  while (!state->finished.wait_for(lock, interrupt::kCheckInterval, [&] { return state->done; })) {
+    lock.unlock();
+    try {
+      interrupt::poll();
+    } catch (...) {
+      helper.detach();
+      throw;
+    }
+    lock.lock();
+  }
+  lock.unlock();
+  helper.join();
+  if (state->error) std::rethrow_exception(state->error);
+  return std::move(state->result);
 }
 
 // Elimination tree, postorder and column counts of the node graph in the given order.
@@ -135,7 +204,8 @@ inline Symbolic analyse(const Graph& g, const std::vector<int>& order, int b) {
   const int n = g.n;
   std::vector<int> inverse(static_cast<std::size_t>(n)), parent(n, -1), ancestor(n, -1);
   for (int k = 0; k < n; ++k) inverse[order[k]] = k;
-  for (int k = 0; k < n; ++k)  // Liu's algorithm with path compression
+  for (int k = 0; k < n; ++k) {  // Liu's algorithm with path compression
+    if ((k & 1023) == 0) interrupt::poll();
     for (int e = g.ptr[order[k]]; e < g.ptr[order[k] + 1]; ++e)
       for (int r = inverse[g.adj[e]]; r < k && r != -1;) {
         const int up = ancestor[r];
@@ -143,6 +213,7 @@ inline Symbolic analyse(const Graph& g, const std::vector<int>& order, int b) {
         if (up == -1) parent[r] = k;
         r = up == k ? -1 : up;
       }
+  }
   // Postorder (children before parents, subtrees contiguous), iterative depth-first.
   std::vector<int> head(n, -1), next(n, -1), post, stack;
   post.reserve(n);
@@ -176,12 +247,14 @@ inline Symbolic analyse(const Graph& g, const std::vector<int>& order, int b) {
   // Row subtrees: row k of L has a nonzero in column j for each j on the tree paths from
   // the neighbours i < k of k up to k.
   std::vector<int> mark(n, -1);
-  for (int k = 0; k < n; ++k)
+  for (int k = 0; k < n; ++k) {
+    if ((k & 255) == 0) interrupt::poll();
     for (int e = g.ptr[s.order[k]]; e < g.ptr[s.order[k] + 1]; ++e)
       for (int j = inverse[g.adj[e]]; j < k && mark[j] != k; j = s.parent[j]) {
         mark[j] = k;
         ++s.count[j];
       }
+  }
   for (int j = 0; j < n; ++j)
     for (int t = 0; t < b; ++t) {
       const double below = static_cast<double>(b) * s.count[j] + (b - 1 - t);
@@ -200,6 +273,7 @@ inline int detect_block(const SpMat& A) {
     std::vector<int> mark(static_cast<std::size_t>(N / b), -1);
     double blocks = 0.0, entries = 0.0;
     for (int J = 0; J < N / b; ++J) {
+      if ((J & 1023) == 0) interrupt::poll();
       for (int j = J * b; j < (J + 1) * b; ++j)
         for (SpMat::InnerIterator it(A, j); it; ++it) {
           const int I = static_cast<int>(it.row()) / b;
@@ -403,6 +477,7 @@ class BasicSupernodalCholesky {
     for (Eigen::Index j = 0; j < A.outerSize(); ++j)
       for (MatrixType::InnerIterator it(A, j); it; ++it)
         if (!std::isfinite(it.value())) throw std::invalid_argument("Cholesky: non-finite entry in A");
+    interrupt::poll();
     const int N = a.N;
     MatrixType Ap(N, N);  // lower triangle of P A P^T
     Ap.selfadjointView<Eigen::Lower>() = A.selfadjointView<Eigen::Lower>().twistedBy(a.P);
@@ -447,6 +522,7 @@ class BasicSupernodalCholesky {
       }
       if (!panel.allFinite()) return fail();
       update[s] = std::move(U);
+      interrupt::poll(large ? 0.0 : cholesky_detail::front_work(nc, nr) + nc + nr);  // large: polled by tiles
     }
     factored_ = true;
     info_ = Eigen::Success;
@@ -665,7 +741,7 @@ inline std::shared_ptr<const CholeskyAnalysis> CholeskyAnalysis::analyse(
   a.ordering = CholeskyOrdering::Dense;
   if (requested != CholeskyOrdering::Dense) {
     if (requested != CholeskyOrdering::METIS) {
-      best = cholesky_detail::analyse(g, amd_order(g), a.block);
+      best = cholesky_detail::analyse(g, interruptible_order(g, amd_order), a.block);
       a.ordering = CholeskyOrdering::AMD;
     }
     // Auto tries METIS only when AMD's factorization is costly enough for nested
@@ -673,7 +749,7 @@ inline std::shared_ptr<const CholeskyAnalysis> CholeskyAnalysis::analyse(
     // AMD wins below ~1e8 flops (SE-Sync's graphs) and METIS cuts fill 25-30 % above.
     if (requested == CholeskyOrdering::METIS ||
         (requested == CholeskyOrdering::Auto && best.flops > kMetisWork)) {
-      Symbolic nd = cholesky_detail::analyse(g, metis_order(g), a.block);
+      Symbolic nd = cholesky_detail::analyse(g, interruptible_order(g, metis_order), a.block);
       if (a.ordering != CholeskyOrdering::AMD || nd.nnz_L < best.nnz_L) {
         best = std::move(nd);
         a.ordering = CholeskyOrdering::METIS;
@@ -769,6 +845,7 @@ inline void CholeskyAnalysis::build_supernodes(const cholesky_detail::Graph& g,
   std::vector<int> node_ptr{0}, node_rows;
   for (int k = 0; k < n; ++k) inverse[sym.order[k]] = k;
   for (int s = 0; s < S && !dense; ++s) {
+    if ((s & 255) == 0) interrupt::poll();
     const int last = node_first[s + 1] - 1, start = static_cast<int>(node_rows.size());
     auto add = [&](int i) {
       if (i > last && mark[i] != s) mark[i] = s, node_rows.push_back(i);
@@ -791,6 +868,7 @@ inline void CholeskyAnalysis::build_supernodes(const cholesky_detail::Graph& g,
   nnz_L = 0;
   double live = 0.0;
   for (int s = 0; s < S; ++s) {
+    if ((s & 1023) == 0) interrupt::poll();
     first[s + 1] = node_first[s + 1] * b;
     for (int r = node_ptr[s]; r < node_ptr[s + 1]; ++r)
       for (int t = 0; t < b; ++t) rows.push_back(node_rows[r] * b + t);

@@ -2,7 +2,8 @@
 // cost, the damped (Gauss-)Newton system of GTSAM's error 0.5 f on the node graph's block
 // pattern, its sparse Cholesky factorization (symbolic analysis once, numeric per trial), the
 // Cayley retraction of gtsam.SOn, and an optional Karcher-mean prior (Shonan App. B.2) whose
-// dense rank-D term is solved by Sherman-Morrison-Woodbury.
+// dense rank-D term is solved by Sherman-Morrison-Woodbury. The assembly loops, PCG and the
+// factorization poll cpp/interrupt.hpp's hook (Ctrl-C from the bindings).
 #pragma once
 #include <Eigen/Sparse>
 #include <Eigen/SparseCholesky>
@@ -19,6 +20,7 @@
 
 #include "aligned.hpp"
 #include "cholesky.hpp"
+#include "interrupt.hpp"
 #include "karcher.hpp"
 #include "shonan_factor.hpp"
 #include "so.hpp"
@@ -167,6 +169,7 @@ class LevelSolver {
     double total = 0.0;
     Vector e(p_ * d);
     for (std::size_t k = 0; k < data_.m(); ++k) {
+      if ((k & 4095) == 0) interrupt::poll();
       shonan_error(block(Qc, data_.i[k]), block(Qc, data_.j[k]), data_.rotation(k), e);
       total += data_.kappa[k] * e.squaredNorm();
     }
@@ -193,7 +196,13 @@ class LevelSolver {
     AlignedDoubles W(newton ? static_cast<std::size_t>(n) * p_ * d : 0, 0.0);
     Matrix E(p_, d), Fi(p_, d), Fj(p_, d), T(p_, d), cross(p_, p_), M(d, d);
     Matrix Hii(D_, D_), Hjj(D_, D_), Hij(D_, D_);
+    struct Unfinished {  // a stop (cpp/interrupt.hpp) mid-assembly leaves no linearization
+      Vector& g;
+      bool done = false;
+      ~Unfinished() { if (!done) g.resize(0); }
+    } unfinished{g_};
     for (std::size_t k = 0; k < data_.m(); ++k) {
+      if ((k & 511) == 0) interrupt::poll();
       const int i = data_.i[k], j = data_.j[k];
       const double w = data_.kappa[k];
       const auto Qi = block(Qc, i), Qj = block(Qc, j);
@@ -245,6 +254,7 @@ class LevelSolver {
     }
     if (newton) add_second_order(W);
     if (has_prior()) linearize_prior(Qc);
+    unfinished.done = true;
   }
 
   // Solve (J^T W J + B + lambda I + beta J_K^T J_K) delta = g at the last linearization:
@@ -331,6 +341,7 @@ class LevelSolver {
     Vector x = Vector::Zero(g_.size()), r = g_, z = precondition(r), d = z, Ad;
     double rz = r.dot(z);
     for (int k = 1; k <= max_iterations; ++k) {
+      interrupt::poll(4.0 * static_cast<double>(values.size()));
       Ad = symmetric_product(values, d);
       if (has_prior()) Ad.noalias() += U_ * (U_.transpose() * d);
       const double dAd = d.dot(Ad);

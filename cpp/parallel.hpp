@@ -14,6 +14,8 @@
 #include <thread>
 #include <vector>
 
+#include "interrupt.hpp"
+
 #ifdef __linux__
 #include <sched.h>
 #endif
@@ -46,7 +48,8 @@ inline int thread_count() {
 // index never changes what fn(i) computes, so results are those of the sequential loop as
 // long as the fn(i) write disjoint data. The first exception thrown by any fn(i) stops the
 // remaining indices and is rethrown here after every thread has joined; a thread that cannot
-// be started leaves its share to the others.
+// be started leaves its share to the others. The calling thread polls its interrupt hook
+// (cpp/interrupt.hpp) after each of its tasks: a stop ends the loop like an exception.
 template <typename Fn>
 void parallel_for(int count, int threads, const Fn& fn) {
   std::atomic<int> next{0};
@@ -59,6 +62,7 @@ void parallel_for(int count, int threads, const Fn& fn) {
       if (i >= count) break;
       try {
         fn(i);
+        interrupt::poll();  // the calling thread's hook, if any (workers have none)
       } catch (...) {
         std::lock_guard<std::mutex> lock(error_mutex);
         if (!error) error = std::current_exception();

@@ -24,6 +24,8 @@ from .problem import Problem
 
 #: Exit codes of ``shonan solve``.
 CERTIFIED, NOT_CERTIFIED, BAD_INPUT, OUTPUT_FAILED = 0, 1, 2, 3
+#: Exit status after Ctrl-C (128 + SIGINT, as shells report it).
+INTERRUPTED = 130
 
 DESCRIPTION = """\
 Certifiably optimal rotation averaging (Shonan averaging) of a pose graph's rotations.
@@ -458,28 +460,35 @@ def _run_robust(args) -> int:
 
 
 def main(argv=None) -> int:
-    argv = sys.argv[1:] if argv is None else list(argv)
-    if argv[:1] == ["bench"]:    # its own parser: `shonan bench --help` lists the suites
-        from .bench import main as bench_main
-        bench_main(argv[1:])
-        return 0
-    parser = argparse.ArgumentParser(prog="shonan", description=DESCRIPTION,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
-    commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    _solve_parser(commands)
-    _robust_parser(commands)
-    from .bench import SUITES
-    commands.add_parser("bench", help=f"run a benchmark suite ({', '.join(SUITES)}); "
-                                      "`shonan bench --help` describes them")
-    listing = commands.add_parser("datasets", help="list the benchmark datasets: local file, "
-                                                   "source URL and SHA-256")
-    listing.add_argument("--data-dir", default=None, help="also search this directory first")
-    args = parser.parse_args(argv)
-    if args.command == "datasets":
-        return _print_datasets(args.data_dir)
-    if args.command == "robust":
-        return _run_robust(args)
-    return _run_solve(args)
+    """The ``shonan`` command. Ctrl-C prints one line, ``shonan: interrupted``, and returns
+    :data:`INTERRUPTED` (130, the shell's 128 + SIGINT); outputs are written atomically
+    (:func:`shonan_gtsam.io.atomic_output`), so an interrupted solve leaves none."""
+    try:
+        argv = sys.argv[1:] if argv is None else list(argv)
+        if argv[:1] == ["bench"]:    # its own parser: `shonan bench --help` lists the suites
+            from .bench import main as bench_main
+            bench_main(argv[1:])
+            return 0
+        parser = argparse.ArgumentParser(prog="shonan", description=DESCRIPTION,
+                                         formatter_class=argparse.RawDescriptionHelpFormatter)
+        commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+        _solve_parser(commands)
+        _robust_parser(commands)
+        from .bench import SUITES
+        commands.add_parser("bench", help=f"run a benchmark suite ({', '.join(SUITES)}); "
+                                          "`shonan bench --help` describes them")
+        listing = commands.add_parser("datasets", help="list the benchmark datasets: local file, "
+                                                       "source URL and SHA-256")
+        listing.add_argument("--data-dir", default=None, help="also search this directory first")
+        args = parser.parse_args(argv)
+        if args.command == "datasets":
+            return _print_datasets(args.data_dir)
+        if args.command == "robust":
+            return _run_robust(args)
+        return _run_solve(args)
+    except KeyboardInterrupt:
+        print("shonan: interrupted", file=sys.stderr, flush=True)
+        return INTERRUPTED
 
 
 if __name__ == "__main__":

@@ -24,9 +24,19 @@ the problem reuses it (``cholesky(A, analysis=...)``). It also predicts the memo
 factorization before any numeric work, which :func:`choose_eigensolver` compares with a
 memory budget to pick the direct path (factorization, proven) or the iterative one
 (:mod:`shonan_gtsam.iterative`, estimated).
+
+Ctrl-C and deadlines act inside the C++: the analysis and the factorization poll Python's
+signal handlers every few milliseconds of work (also while AMD or METIS run, on a helper
+thread), so Ctrl-C raises ``KeyboardInterrupt`` within milliseconds; a ``deadline``
+(a :func:`time.perf_counter` value: the argument, or the innermost :func:`deadline_scope`)
+raises :class:`DeadlineExceeded`. A stopped factorization leaves no factor; an uninterrupted
+one is bitwise that of a build without polling.
 """
 from __future__ import annotations
 
+import contextlib
+import contextvars
+import math
 import os
 
 import numpy as np
@@ -42,8 +52,36 @@ ORDERINGS = ("auto", "amd", "metis", "dense")
 #: nothing is proven.
 PRECISIONS = ("double", "single")
 
+#: Raised by :func:`analyse`, :func:`cholesky` and ``factor.factorize`` when their deadline
+#: passes inside the C++ (a ``TimeoutError``).
+DeadlineExceeded = _core.DeadlineExceeded
 
-def analyse(A: sp.spmatrix, *, block: int = 0, ordering: str = "auto") -> _core.CholeskyAnalysis:
+_DEADLINE = contextvars.ContextVar("shonan_gtsam_factorization_deadline", default=math.inf)
+
+
+@contextlib.contextmanager
+def deadline_scope(deadline: float):
+    """Within the ``with`` block, every :func:`analyse` and :func:`cholesky` called without a
+    ``deadline`` of its own (those made by the certificate's and the spectral start's
+    helpers too) stops at ``deadline`` (a :func:`time.perf_counter` value, or the enclosing
+    scope's if earlier) with :class:`DeadlineExceeded`."""
+    deadline = float(deadline)
+    if math.isnan(deadline):
+        raise ValueError("deadline must be a time.perf_counter() value or inf, got nan")
+    token = _DEADLINE.set(min(deadline, _DEADLINE.get()))
+    try:
+        yield
+    finally:
+        _DEADLINE.reset(token)
+
+
+def current_deadline(deadline: float | None = None) -> float:
+    """``deadline`` if given, else the innermost :func:`deadline_scope`'s (inf: none)."""
+    return _DEADLINE.get() if deadline is None else float(deadline)
+
+
+def analyse(A: sp.spmatrix, *, block: int = 0, ordering: str = "auto",
+            deadline: float | None = None) -> _core.CholeskyAnalysis:
     """Ordering and supernodal symbolic analysis of the pattern of A (lower triangle).
 
     Returns a ``_core.CholeskyAnalysis`` with ``ordering`` (the one chosen), ``nnz_L``,
@@ -51,9 +89,13 @@ def analyse(A: sp.spmatrix, *, block: int = 0, ordering: str = "auto") -> _core.
     ``factor_bytes`` (what one numeric factor keeps) and ``factorization_bytes`` (predicted
     peak of one factorization: the panels, the update matrices alive at once, the permuted
     copy of A). Any matrix whose b x b block graph lies within A's can be factored with it.
+    Ctrl-C raises ``KeyboardInterrupt`` within milliseconds; ``deadline`` (a
+    :func:`time.perf_counter` value; None: :func:`current_deadline`) raises
+    :class:`DeadlineExceeded`.
     """
     _check_ordering(ordering)
-    return _core.cholesky_analysis(sp.csc_matrix(A), block=block, ordering=ordering)
+    return _core.cholesky_analysis(sp.csc_matrix(A), block=block, ordering=ordering,
+                                   deadline=current_deadline(deadline))
 
 
 def graph_pattern(edges: np.ndarray, n: int, block: int) -> sp.csc_matrix:
@@ -72,7 +114,8 @@ def graph_pattern(edges: np.ndarray, n: int, block: int) -> sp.csc_matrix:
 
 
 def cholesky(A: sp.spmatrix, *, block: int = 0, ordering: str = "auto",
-             analysis: _core.CholeskyAnalysis | None = None, precision: str = "double"):
+             analysis: _core.CholeskyAnalysis | None = None, precision: str = "double",
+             deadline: float | None = None):
     """Supernodal Cholesky of the symmetric matrix A (lower triangle read).
 
     Parameters
@@ -96,6 +139,10 @@ def cholesky(A: sp.spmatrix, *, block: int = 0, ordering: str = "auto",
         float panels (half the memory and bandwidth, twice the SIMD width) of the same A,
         with ``solve`` and the structure but no error bounds: it proves nothing, and serves
         where none is needed (preconditioners, the spectral start's shift-invert).
+    deadline : a :func:`time.perf_counter` value (None: :func:`current_deadline`, inf when no
+        :func:`deadline_scope` is open) at which the analysis or factorization stops with
+        :class:`DeadlineExceeded`; Ctrl-C stops it within milliseconds (KeyboardInterrupt).
+        ``factor.factorize(A2, deadline=...)`` takes one too.
     """
     _check_ordering(ordering)
     if precision not in PRECISIONS:
@@ -103,7 +150,8 @@ def cholesky(A: sp.spmatrix, *, block: int = 0, ordering: str = "auto",
     if analysis is not None and block not in (0, analysis.block):
         raise ValueError(f"block {block} differs from the analysis' block {analysis.block}")
     factor = _core.Cholesky if precision == "double" else _core.SingleCholesky
-    return factor(sp.csc_matrix(A), block=block, ordering=ordering, analysis=analysis)
+    return factor(sp.csc_matrix(A), block=block, ordering=ordering, analysis=analysis,
+                  deadline=current_deadline(deadline))
 
 
 def _check_ordering(ordering: str) -> None:

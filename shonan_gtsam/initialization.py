@@ -1,13 +1,25 @@
-"""Initial rotations: seeded random (the Shonan paper's protocol) and spectral."""
+"""Initial rotations: seeded random (the Shonan paper's protocol) and spectral.
+
+The spectral start takes a ``deadline`` (a :func:`time.perf_counter` value): at it the
+factorizations (inside the C++) and the shift-invert eigensolver stop, and the start is the
+current Ritz vectors rounded to rotations (or, before any solve, the spanning-tree chaining
+of the measurements, :func:`tree_start`), flagged ``stopped``.
+"""
 from __future__ import annotations
+
+import collections
+import math
+import time
 
 import numpy as np
 import scipy.sparse as sp
+from scipy.sparse import csgraph
 
 from . import so
 from . import certificate, factorization
 from .iterative import lowest_eigenpairs as iterative_eigenpairs
 from .certificate import proven_shift, shift_invert_eigs
+from .lanczos import Eigenpairs
 from .problem import Problem
 from .rounding import round_solution
 
@@ -36,15 +48,36 @@ SINGLE_RANGE = (1e-30, 1e30)
 SINGLE_ERROR = 1e-2
 
 
+class SpectralStart(tuple):
+    """``(R, factor)`` of :func:`spectral_start`, unpacked as a pair, with ``stopped``: True
+    when its deadline cut the eigensolver short (R is then the current Ritz vectors rounded,
+    or :func:`tree_start` when no solve had finished; a valid start either way)."""
+
+    def __new__(cls, R: np.ndarray, factor, stopped: bool = False):
+        self = super().__new__(cls, (R, factor))
+        self.stopped = stopped
+        return self
+
+    @property
+    def rotations(self) -> np.ndarray:
+        return self[0]
+
+    @property
+    def factor(self):
+        return self[1]
+
+
 def spectral_init(problem: Problem, **options) -> np.ndarray:
     """Rotations (n, d, d) from the d eigenvectors of L with the smallest eigenvalues
-    (:func:`spectral_start`, which takes ``options``, without its factor)."""
+    (:func:`spectral_start`, which takes ``options``, ``deadline`` included, without its
+    factor)."""
     return spectral_start(problem, **options)[0]
 
 
 def spectral_start(problem: Problem, *, eigensolver: str = "auto",
                    memory_budget: float | None = None, tol: float | None = None,
-                   precision: str | None = None):
+                   precision: str | None = None,
+                   deadline: float = math.inf) -> SpectralStart:
     """(R, factor): rotations (n, d, d) from the d eigenvectors of L with the smallest
     eigenvalues, and the positive definite Cholesky factor of L - sigma I (sigma <= 0) that
     the eigensolver used (None on the iterative path), which can precondition LM
@@ -71,23 +104,64 @@ def spectral_start(problem: Problem, *, eigensolver: str = "auto",
     ``tol`` and ``precision`` (default :data:`START_TOL` and :data:`START_PRECISION`, a
     start's) are the eigenvectors' tolerance and the factor's precision: chordal linear
     averaging, whose result these rotations are, asks for 1e-10 in double.
+
+    ``deadline`` (a :func:`time.perf_counter` value; inf, the default: none, and the result
+    is unchanged) stops the analysis and factorizations inside the C++
+    (:func:`shonan_gtsam.factorization.deadline_scope`) and the eigensolver before its next
+    sparse solve: the start is then the Rayleigh-Ritz vectors of L on the last solves'
+    results, rounded as above, or :func:`tree_start` when none had finished; the result's
+    ``stopped`` is True and its factor the last positive definite one made (or None). The
+    iterative path (LOBPCG) is not stopped inside: past the deadline before it starts, the
+    start is :func:`tree_start`.
     """
-    d, n = problem.d, problem.n
+    deadline = float(deadline)
+    if math.isnan(deadline):
+        raise ValueError("deadline must be a time.perf_counter() value or inf, got nan")
+    if deadline == math.inf:
+        return SpectralStart(*_spectral(problem, eigensolver, memory_budget, tol, precision))
+    recorder = _Recorder(deadline, 2 * _k(problem.d) + 6)
+    try:
+        if time.perf_counter() >= deadline:
+            raise _Stopped
+        with factorization.deadline_scope(deadline):
+            return SpectralStart(*_spectral(problem, eigensolver, memory_budget, tol, precision,
+                                            recorder))
+    except (_Stopped, factorization.DeadlineExceeded):
+        pass
+    vectors = recorder.ritz_vectors(problem.laplacian(), _k(problem.d))
+    R = tree_start(problem) if vectors is None else _rotations(problem, vectors)
+    return SpectralStart(R, recorder.factor, stopped=True)
+
+
+def _k(d: int) -> int:
+    """Eigenvectors the spectral start computes (d = 2: one, see :func:`spectral_start`)."""
+    return 1 if d == 2 else d
+
+
+def _spectral(problem: Problem, eigensolver: str, memory_budget, tol, precision, recorder=None):
+    """(R, factor) of :func:`spectral_start`; ``recorder`` (a :class:`_Recorder`) watches
+    the shift-invert solves for the deadline."""
     path, analysis = factorization.choose_eigensolver(problem, eigensolver, memory_budget)
-    k = 1 if d == 2 else d
+    k = _k(problem.d)
     L = problem.laplacian()
     if path == "iterative":
         vectors, factor = lowest_eigenpairs(L, k, iterative=True)[1], None
     else:
         _, vectors, _, factor = _shift_invert_lowest(
             L, k, 0, analysis, START_TOL if tol is None else tol,
-            START_PRECISION if precision is None else precision)
+            START_PRECISION if precision is None else precision, recorder)
+    return _rotations(problem, vectors), factor
+
+
+def _rotations(problem: Problem, vectors: np.ndarray) -> np.ndarray:
+    """Shonan Algorithm 1's rounding of the blocks of the lowest eigenvectors (dn x k)."""
+    d, n = problem.d, problem.n
     if d == 2:
         v = vectors.reshape(n, 2)
         Y = np.stack([v, v[:, ::-1] * [-1.0, 1.0]], axis=2)  # columns v_i, J v_i
     else:   # rows d i .. d i + d
         Y = vectors.reshape(n, d, d)
-    return round_solution(np.swapaxes(Y, 1, 2)), factor  # S_i = Y_i^T, shape (n, d, d)
+    return round_solution(np.swapaxes(Y, 1, 2))  # S_i = Y_i^T, shape (n, d, d)
 
 
 def lowest_eigenvectors(A, k: int, **options) -> np.ndarray:
@@ -97,7 +171,7 @@ def lowest_eigenvectors(A, k: int, **options) -> np.ndarray:
 
 
 def lowest_eigenpairs(A, k: int, *, seed: int = 0, analysis=None, iterative: bool = False,
-                      tol: float = 1e-10):
+                      tol: float = 1e-10, deadline: float = math.inf):
     """(values, vectors, converged): the k smallest eigenpairs of a sparse symmetric A.
 
     Shift-invert Lanczos around a shift that the Cholesky of A - sigma I proves is below the
@@ -114,34 +188,63 @@ def lowest_eigenpairs(A, k: int, *, seed: int = 0, analysis=None, iterative: boo
     SLAM graph its rounded cost is 6e-5 above the exact vectors', 7x faster than to 1e-8).
     ``tol``: the shift-invert Lanczos tolerance
     (:func:`shonan_gtsam.certificate.shift_invert_eigs`).
+
+    Returns a :class:`shonan_gtsam.lanczos.Eigenpairs` (unpacked as the triple). ``deadline``
+    (a :func:`time.perf_counter` value; inf: none, the result unchanged) stops the direct
+    path's factorizations (inside the C++) and solves: then the pairs are the Rayleigh-Ritz
+    pairs of A on the last solves' results, ``converged`` False and ``stopped`` True, or,
+    when no solve had finished, :class:`shonan_gtsam.factorization.DeadlineExceeded` is
+    raised. The iterative path does not stop inside.
     """
     if iterative:
         scale = float(A.diagonal().mean()) or 1.0
         values, vectors, _, converged = iterative_eigenpairs(A, k, block=1, tol=1e-4 * abs(scale),
                                                              seed=seed)
-        return values, vectors, converged
-    return _shift_invert_lowest(A, k, seed, analysis, tol)[:3]
+        return Eigenpairs(values, vectors, converged)
+    deadline = float(deadline)
+    if math.isnan(deadline):
+        raise ValueError("deadline must be a time.perf_counter() value or inf, got nan")
+    if deadline == math.inf:
+        return Eigenpairs(*_shift_invert_lowest(A, k, seed, analysis, tol)[:3])
+    recorder = _Recorder(deadline, 2 * k + 6)
+    try:
+        with factorization.deadline_scope(deadline):
+            return Eigenpairs(*_shift_invert_lowest(A, k, seed, analysis, tol, "double",
+                                                    recorder)[:3])
+    except _Stopped:
+        pass
+    except factorization.DeadlineExceeded:
+        if recorder.factor is None:
+            raise
+    pairs = recorder.ritz_pairs(A, k)
+    if pairs is None:
+        raise factorization.DeadlineExceeded("the deadline passed before the eigensolver's "
+                                             "first solves")
+    return Eigenpairs(*pairs, False, stopped=True)
 
 
-def _shift_invert_lowest(A, k: int, seed: int, analysis, tol: float, precision: str = "double"):
+def _shift_invert_lowest(A, k: int, seed: int, analysis, tol: float, precision: str = "double",
+                         recorder=None):
     """(values, vectors, converged, factor) of :func:`lowest_eigenpairs`' direct path, with
     the factor of A - sigma I it used, in ``precision``. A ``"single"`` one is made only for
     entries of A within :data:`SINGLE_RANGE`, and the double one replaces it where its
     factorization fails, its Lanczos does not converge, or its solves may be less accurate
-    than :data:`SINGLE_ERROR` (:func:`_single_error`)."""
+    than :data:`SINGLE_ERROR` (:func:`_single_error`). A ``recorder`` (:class:`_Recorder`)
+    sees every solve and raises :class:`_Stopped` at its deadline."""
     if precision == "single" and not _fits_single(A):
         precision = "double"
     scale = float(A.diagonal().mean()) or 1.0
     try:
         sigma, factor, _, _ = proven_shift(A, -1e-6 * scale, analysis, precision)
-        values, vectors, converged = shift_invert_eigs(A, factor, sigma, k, seed=seed, tol=tol)
+        operator = factor if recorder is None else recorder.watch(factor)
+        values, vectors, converged = shift_invert_eigs(A, operator, sigma, k, seed=seed, tol=tol)
     except FloatingPointError:
         if precision == "double":
             raise
         converged = False
     if precision == "single" and not (converged and vectors.shape[1] == k
                                       and _single_error(A, sigma, values) <= SINGLE_ERROR):
-        return _shift_invert_lowest(A, k, seed, analysis, tol, "double")
+        return _shift_invert_lowest(A, k, seed, analysis, tol, "double", recorder)
     if vectors.shape[1] == k:
         return values, vectors, converged, factor
     N, diagonal = A.shape[0], A.diagonal()
@@ -167,3 +270,86 @@ def _single_error(A, sigma: float, values: np.ndarray) -> float:
     kappa <= (||A||_inf - sigma) / (lambda_1 - sigma) from the lowest Ritz value."""
     norm = float(abs(A).sum(axis=1).max())
     return float(np.finfo(np.float32).eps / 2 * (norm - sigma) / (values.min() - sigma))
+
+
+def tree_start(problem: Problem) -> np.ndarray:
+    """Rotations (n, d, d) chained along a breadth-first spanning tree of the measurements
+    from the node of largest weighted degree (R_j = R_i R_ij on each tree edge, R_root = I;
+    nodes outside its component stay I): O(n log n + m), the fallback start when the spectral
+    start's deadline passes before any solve."""
+    n, d = problem.n, problem.d
+    i, j = problem.edges[:, 0], problem.edges[:, 1]
+    degree = np.bincount(i, problem.weights, n) + np.bincount(j, problem.weights, n)
+    root = int(np.argmax(degree))
+    graph = sp.coo_matrix((np.ones(problem.m), (i, j)), shape=(n, n)).tocsr()
+    _, parent = csgraph.breadth_first_order(graph, root, directed=False,
+                                            return_predecessors=True)
+    # Each node's rotation relative to its parent (R_v = R_parent T_v), by an edge joining them.
+    key = np.concatenate([i * n + j, j * n + i])
+    relative = np.concatenate([problem.rotations, np.swapaxes(problem.rotations, 1, 2)])
+    order = np.argsort(key, kind="stable")
+    T = np.broadcast_to(np.eye(d), (n, d, d)).copy()
+    up = np.arange(n)
+    child = np.flatnonzero(parent >= 0)
+    found = order[np.searchsorted(key[order], parent[child] * n + child)]
+    T[child] = relative[found]
+    up[child] = parent[child]
+    while np.any(up != up[up]):   # pointer doubling: R_v = R_up(v) T_v, up(v) -> up(up(v))
+        T = np.einsum("nab,nbc->nac", T[up], T)
+        up = up[up]
+    return so.project_to_rotations(T)
+
+
+class _Stopped(Exception):
+    """The spectral start's deadline passed between two solves."""
+
+
+class _Recorder:
+    """Watches the shift-invert solves of a deadline-bound spectral start: raises
+    :class:`_Stopped` before a solve once ``deadline`` has passed, and keeps the last
+    ``keep`` results OP x (they span the directions the eigensolver converges to) and the
+    last factor, for :meth:`ritz_vectors`."""
+
+    def __init__(self, deadline: float, keep: int):
+        self.deadline = deadline
+        self.results = collections.deque(maxlen=keep)
+        self.factor = None
+
+    def watch(self, factor):
+        self.factor = factor
+        return _Watched(factor, self)
+
+    def ritz_vectors(self, A, k: int):
+        """The k Rayleigh-Ritz vectors of A of smallest Ritz values on the span of the kept
+        results (N x k), or None when that span has fewer than k dimensions."""
+        pairs = self.ritz_pairs(A, k)
+        return None if pairs is None else pairs[1]
+
+    def ritz_pairs(self, A, k: int):
+        """(values (k,), vectors (N, k)) of :meth:`ritz_vectors`, or None."""
+        if len(self.results) < k:
+            return None
+        U, s, _ = np.linalg.svd(np.column_stack(list(self.results)), full_matrices=False)
+        Q = U[:, s > 1e-10 * s[0]] if s[0] > 0 else U[:, :0]
+        if Q.shape[1] < k or not np.all(np.isfinite(Q)):
+            return None
+        H = Q.T @ (A @ Q)
+        values, W = np.linalg.eigh((H + H.T) / 2)
+        return values[:k], Q @ W[:, :k]
+
+
+class _Watched:
+    """A factor whose ``solve`` the :class:`_Recorder` watches (the rest is the factor's)."""
+
+    def __init__(self, factor, recorder: _Recorder):
+        self._factor, self._recorder = factor, recorder
+
+    def solve(self, b):
+        if time.perf_counter() >= self._recorder.deadline:
+            raise _Stopped
+        x = self._factor.solve(b)
+        self._recorder.results.extend(np.asarray(x).T)
+        return x
+
+    def __getattr__(self, name):
+        return getattr(self._factor, name)

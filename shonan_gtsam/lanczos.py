@@ -15,19 +15,41 @@ residual ||OP V y - theta V y|| = ||w|| |y_j|; the iteration stops when each of 
 has residual <= tol theta (ARPACK's criterion). When the basis is full, it restarts thick
 (Wu & Simon, SIAM J. Matrix Anal. Appl. 22, 2000): the best Ritz vectors are kept, T becomes
 their diagonal of Ritz values bordered by the row ||w|| y_j, and w continues the basis.
+
+A ``deadline`` (a :func:`time.perf_counter` value) ends the iteration before the next product
+once it has passed, with the current Ritz pairs (``converged`` False, ``stopped`` True).
 """
 from __future__ import annotations
+
+import math
+import time
 
 import numpy as np
 
 
+class Eigenpairs(tuple):
+    """``(theta, X, converged)``, unpacked as a 3-tuple, with ``stopped``: True when the
+    deadline ended the iteration (then ``converged`` is False and the pairs are the current
+    Ritz pairs)."""
+
+    def __new__(cls, theta, X, converged, stopped: bool = False):
+        self = super().__new__(cls, (theta, X, converged))
+        self.stopped = stopped
+        return self
+
+
 def largest_eigenpairs(apply, N: int, k: int, v0: np.ndarray, *, tol: float = 1e-10,
-                       basis: int = 20, max_products: int = 1000):
+                       basis: int = 20, max_products: int = 1000,
+                       deadline: float = math.inf) -> Eigenpairs:
     """(theta, X, converged): the k largest eigenpairs of the symmetric positive operator
-    ``apply`` (x (N,) -> OP x), theta descending, X (N, k) orthonormal.
+    ``apply`` (x (N,) -> OP x), theta descending, X (N, k) orthonormal; an
+    :class:`Eigenpairs` (its ``stopped`` says whether the deadline ended it).
 
     ``basis`` vectors at most are kept (a restart keeps about half of them); the iteration
-    stops at convergence or after ``max_products`` products, returning the best pairs.
+    stops at convergence or after ``max_products`` products, returning the best pairs, or,
+    once ``deadline`` (a :func:`time.perf_counter` value; inf: none) has passed and the basis
+    holds at least k vectors, before the next product with the current Ritz pairs
+    (``converged`` False, ``stopped`` True). Without a deadline the result is unchanged.
     """
     if not 1 <= k < N:
         raise ValueError(f"need 1 <= k < N, got k = {k}, N = {N}")
@@ -38,6 +60,10 @@ def largest_eigenpairs(apply, N: int, k: int, v0: np.ndarray, *, tol: float = 1e
     V[:, 0] = v0 / np.linalg.norm(v0)
     j, products = 0, 0      # V[:, :j] holds the basis; V[:, j] the next vector
     while True:
+        if j >= k and time.perf_counter() >= deadline:   # T[:j, :j] = V[:, :j]^T OP V[:, :j]
+            theta, Y = np.linalg.eigh(T[:j, :j])
+            theta, Y = theta[::-1], Y[:, ::-1]
+            return Eigenpairs(theta[:k], V[:, :j] @ Y[:, :k], False, stopped=True)
         w = apply(V[:, j])
         products += 1
         for _ in range(2):   # classical Gram-Schmidt, twice: orthogonal to working precision
@@ -58,7 +84,7 @@ def largest_eigenpairs(apply, N: int, k: int, v0: np.ndarray, *, tol: float = 1e
         converged = j >= k and bool(np.all(residual[:k] <= tol * np.abs(theta[:k])))
         if converged or (invariant and j >= k) or products >= max_products or j == N:
             X = V[:, :j] @ Y[:, :k]
-            return theta[:k], X, converged or (invariant and j >= k)
+            return Eigenpairs(theta[:k], X, converged or (invariant and j >= k))
         if invariant:   # an invariant subspace smaller than k: continue from a fresh vector
             w = np.random.default_rng(products).standard_normal(N)
             w -= V[:, :j] @ (V[:, :j].T @ w)
