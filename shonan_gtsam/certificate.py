@@ -67,7 +67,9 @@ class Certificate:
     residual : ||C v - lambda_min v||.
     converged : whether Lanczos converged (or the dense fallback was used).
     lambda_lower : proven lower bound on lambda_min(C) (LDL^T inertia, rounding included).
-    bound : proven lower bound on the optimum f* (:func:`dual_bound`).
+    bound : proven lower bound on the optimum f*: :func:`dual_bound`, or 0 where that is
+        higher (f is a sum of squares; a noiseless problem's f(R) ~ 1e-23 is then proven
+        within f(R) of f*, where the dual bound's rounding is about u sum(kappa)).
     margin : the rounding allowance subtracted in ``bound`` (residual of the factorization,
         rounding of the Laplacian and of the trace).
     psd_within_slack : C - sigma_0 I was positive definite at the first shift
@@ -348,6 +350,7 @@ def certify(problem: Problem, S: np.ndarray, *, slack: float, L: sp.spmatrix | N
     if not residual_sum <= slack:
         residual_sum, norm1 = factor.residual_bound(shifted, slack)
     bound, margin = dual_bound(problem, shifted, residual_sum)
+    bound = max(bound, 0.0)   # f* >= 0 too: f is a sum of squares
     lambda_lower = np.nextafter(sigma - eigenvalue_margin(shifted, factor, norm1), -np.inf)
     return Certificate(trace=float(np.trace(Lambda, axis1=1, axis2=2).sum()), lambda_min=lam,
                        eigenvector=v.reshape(n, d), residual=residual, converged=converged,
@@ -386,7 +389,7 @@ def estimated_certificate(C: sp.spmatrix, Lambda: np.ndarray, sigma: float, *, s
                        residual=residual, converged=converged, lambda_lower=np.nan,
                        bound=-np.inf, margin=0.0, psd_within_slack=converged and lam >= sigma,
                        seconds=time.perf_counter() - start, proven=False,
-                       estimated_bound=trace + d * n * min(0.0, lam - residual))
+                       estimated_bound=max(0.0, trace + d * n * min(0.0, lam - residual)))
 
 
 def check_tolerances(rtol: float, atol: float) -> None:

@@ -200,7 +200,10 @@ def test_bound_below_sdp_oracle_with_weights_over_twelve_decades(d, seed, chain)
         assert result.certified
     else:                             # f* at the floor of what double precision proves
         assert result.status is Status.PRECISION_LIMIT
-        assert solve(problem, seed=seed).certified      # default atol = 1e-14
+        # That floor is 1e-14 sum(kappa), the heaviest weights' (issue 27: the default one,
+        # 1e-14 m median(kappa), follows no single weight); asked for, it certifies.
+        at_floor = 1e-14 * problem.weights.sum() / problem.weight_scale
+        assert solve(problem, seed=seed, atol=at_floor).certified
     assert result.cost - oracle.primal <= max(1e-6 * result.cost, floor) + oracle.accuracy
 
 

@@ -165,9 +165,9 @@ def test_the_absolute_floor_ignores_one_heavy_weight():
 
 # ----------------------------------------------------------------------------- item 3
 def _two_components() -> Problem:
-    """A noiseless component of weights 1e4 (f = 0: certified at its absolute floor
-    1e-14 m 1e4) and a nearly noiseless one of weights 1 (certified at 1e-6 of its f)."""
-    a = synthetic.random_graph(20, 60, 0.0, seed=1)[0]
+    """A nearly noiseless component of weights 1e4 (certified at its absolute floor
+    1e-14 m 1e4) and another of weights 1 (certified at 1e-6 of its f)."""
+    a = synthetic.random_graph(20, 60, 1e-7, seed=1)[0]
     b = synthetic.random_graph(50, 200, 1e-4, seed=2)[0]
     return Problem.from_arrays(np.concatenate([a.edges, b.edges + a.n]),
                                np.concatenate([a.rotations, b.rotations]),
@@ -176,8 +176,8 @@ def _two_components() -> Problem:
 
 
 def test_components_are_judged_on_the_total():
-    """Issue 27.3: each component met its own tolerance, their sum not the problem's (the
-    summed bound 5.4e-9 against the total's tolerance 3.0e-12): it said CERTIFIED."""
+    """Issue 27.3: each component met its own tolerance, their sum not the problem's: it
+    said CERTIFIED."""
     result = solve(_two_components())
     assert all(part.certified for part in result.components)
     assert result.suboptimality > result.tolerance
