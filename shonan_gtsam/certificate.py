@@ -39,6 +39,7 @@ best).
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 from dataclasses import dataclass
 
@@ -171,7 +172,7 @@ DENSE_EIGEN_LIMIT = 3000
 
 
 def shift_invert_eigs(A: sp.spmatrix, factor, sigma: float, k: int, *, seed: int = 0,
-                      tol: float = 1e-10):
+                      tol: float = 1e-10, deadline: float = math.inf):
     """k eigenpairs of A nearest above sigma, with ``factor`` a factorization of A - sigma I,
     each Ritz pair (theta, x) of (A - sigma I)^-1 to ||OP x - theta x|| <= tol theta.
 
@@ -186,7 +187,8 @@ def shift_invert_eigs(A: sp.spmatrix, factor, sigma: float, k: int, *, seed: int
     d = 2 case with k = 1). Weights spanning many decades can make (A - sigma I)^-1 too
     ill-conditioned to converge; then a dense ``eigh`` of A gives the pairs, up to order
     :data:`DENSE_EIGEN_LIMIT` (beyond it the unconverged ones are returned). These eigenpairs
-    are estimates (reported, and the escape direction), never part of the proof.
+    are estimates (reported, and the escape direction), never part of the proof. Lanczos
+    stops at ``deadline`` (a ``time.perf_counter()`` value) with its current pairs.
     """
     N = A.shape[0]
     values, vectors, converged = np.zeros(0), np.zeros((N, 0)), False
@@ -194,7 +196,7 @@ def shift_invert_eigs(A: sp.spmatrix, factor, sigma: float, k: int, *, seed: int
     v0 = np.random.default_rng(seed).standard_normal(N)
     if k == 1 < N:
         theta, vectors, converged = lanczos.largest_eigenpairs(
-            solve, N, k, v0, tol=tol, basis=20, max_products=max(1000, N))
+            solve, N, k, v0, tol=tol, basis=20, max_products=max(1000, N), deadline=deadline)
         values = sigma + 1.0 / theta
         converged = converged and bool(np.all(np.isfinite(values)))
     elif k < N:
@@ -209,30 +211,26 @@ def shift_invert_eigs(A: sp.spmatrix, factor, sigma: float, k: int, *, seed: int
                 values, vectors = failure.eigenvalues, failure.eigenvectors
         except spla.ArpackError:   # e.g. error 3 on tiny matrices (N close to ncv)
             pass
-    if not converged and N <= DENSE_EIGEN_LIMIT:
+    if not converged and N <= DENSE_EIGEN_LIMIT and time.perf_counter() < deadline:
         values, vectors = np.linalg.eigh(A.toarray())
         values, vectors, converged = values[:k], vectors[:, :k], True
     order = np.argsort(values)
     return values[order], vectors[:, order], converged
 
 
-def proven_shift(A: sp.spmatrix, sigma: float, analysis=None, precision: str = "double",
-                 quick: bool = False):
+def proven_shift(A: sp.spmatrix, sigma: float, analysis=None, precision: str = "double"):
     """(sigma', factor, shifted, first): the positive LDL^T ``factor`` of ``shifted`` =
     A - sigma' I (:func:`factor_shifted`, every trial reusing ``analysis`` when given),
     trying ``sigma`` first (``first``: it succeeded), then shifts from
-    min(8 sigma, -1e-3 mean(diag A)) growing by 8 down to the Gershgorin bound; with
-    ``quick``, the Gershgorin bound itself (less 1e-3 of it) second: one more factorization
-    for a weaker shift. A ``"single"`` ``precision`` factor proves nothing: it only places
-    the shift below the float matrix's spectrum, for shift-invert."""
+    min(8 sigma, -1e-3 mean(diag A)) growing by 8 down to the Gershgorin bound. A
+    ``"single"`` ``precision`` factor proves nothing: it only places the shift below the
+    float matrix's spectrum, for shift-invert."""
     shifted, factor = factor_shifted(A, sigma, analysis=analysis, precision=precision)
     if factor is not None:
         return sigma, factor, shifted, True
     scale = float(A.diagonal().mean()) or 1.0
-    floor = gershgorin_lower(A)
     sigma = min(sigma * _SHIFT_GROWTH, -1e-3 * scale)
-    if quick:
-        sigma = min(sigma, floor - 1e-3 * abs(floor))
+    floor = gershgorin_lower(A)
     shifted, factor = factor_shifted(A, sigma, analysis=analysis, precision=precision)
     while factor is None:
         if sigma < floor:
@@ -287,7 +285,7 @@ def dual_bound(problem: Problem, shifted: sp.spmatrix, residual_sum: float):
 def certify(problem: Problem, S: np.ndarray, *, slack: float, L: sp.spmatrix | None = None,
             seed: int = 0, eigensolver: str = "auto",
             memory_budget: float | None = None, eigenpair: bool = True,
-            escape: bool = True) -> Certificate:
+            deadline: float = math.inf) -> Certificate:
     """Certificate of S (n, p, d): Lambda, C, a proven lower bound on lambda_min(C), eigenpair.
 
     ``slack`` is the part of the suboptimality tolerance that the d n |lambda| term may take:
@@ -305,13 +303,31 @@ def certify(problem: Problem, S: np.ndarray, *, slack: float, L: sp.spmatrix | N
     fits the budget. ``eigenpair=False`` skips the Lanczos eigenpair when the first shift is
     proven (C is then PSD within the slack, no escape is needed, and the proof never uses the
     eigenpair): ``lambda_min`` and ``residual`` are NaN, ``converged`` False; when that shift
-    fails the eigenpair is computed as always, unless ``escape`` is False: no escape
-    follows (a time limit), so nothing needs the eigenpair, and the bound is proven at the
-    Gershgorin shift (``proven_shift(quick=True)``: two factorizations in all).
+    fails the eigenpair is computed as always.
+
+    ``deadline`` (a ``time.perf_counter()`` value) stops the work: a factorization past it
+    (:func:`shonan_gtsam.factorization.deadline_scope`), or a call made past it, gives
+    :func:`trivial_certificate` (bound 0); the Lanczos eigenpair stops at it unconverged, and
+    the bound of the factorization already done is proven all the same.
     """
+    if time.perf_counter() >= deadline:
+        return trivial_certificate(problem, S)
+    try:
+        with factorization.deadline_scope(deadline):
+            return _certify(problem, S, slack=slack, L=L, seed=seed, eigensolver=eigensolver,
+                            memory_budget=memory_budget, eigenpair=eigenpair,
+                            deadline=deadline)
+    except factorization.DeadlineExceeded:
+        return trivial_certificate(problem, S)
+
+
+def _certify(problem: Problem, S: np.ndarray, *, slack: float, L, seed: int, eigensolver: str,
+             memory_budget, eigenpair: bool, deadline: float) -> Certificate:
+    """:func:`certify` within its deadline."""
     if problem.proof_core is not None:
         return _certify_core(problem, S, slack=slack, seed=seed, eigensolver=eigensolver,
-                             memory_budget=memory_budget, eigenpair=eigenpair, escape=escape)
+                             memory_budget=memory_budget, eigenpair=eigenpair,
+                             deadline=deadline)
     start = time.perf_counter()
     n, p, d = S.shape
     path, analysis = factorization.choose_eigensolver(problem, eigensolver, memory_budget)
@@ -324,17 +340,18 @@ def certify(problem: Problem, S: np.ndarray, *, slack: float, L: sp.spmatrix | N
     sigma = -max(slack / (d * n), 8 * _UNIT_ROUNDOFF * scale)
     if path == "iterative":
         return estimated_certificate(C, Lambda, sigma, seed=seed, start=start)
-    sigma, factor, shifted, psd_within_slack = proven_shift(C, sigma, analysis,
-                                                            quick=not escape)
-    if eigenpair or (escape and not psd_within_slack):
-        values, vectors, converged = shift_invert_eigs(C, factor, sigma, 1, seed=seed)
+    sigma, factor, shifted, psd_within_slack = proven_shift(C, sigma, analysis)
+    if eigenpair or not psd_within_slack:
+        values, vectors, converged = shift_invert_eigs(C, factor, sigma, 1, seed=seed,
+                                                       deadline=deadline)
     else:
         values, vectors, converged = np.zeros(0), np.zeros((n * d, 0)), False
     if len(values):
         v = vectors[:, 0] / np.linalg.norm(vectors[:, 0])
         lam = float(values[0])
         residual = float(np.linalg.norm(C @ v - lam * v))
-        if not psd_within_slack:    # tighten the proven bound to just below the Ritz value
+        if not psd_within_slack and time.perf_counter() < deadline:   # tighten the bound
+            # to just below the Ritz value
             tighter = lam - max(2 * residual, 1e-6 * abs(lam))
             if tighter > sigma:
                 tight_shifted, tight_factor = factor_shifted(C, tighter, analysis=analysis)
@@ -357,6 +374,16 @@ def certify(problem: Problem, S: np.ndarray, *, slack: float, L: sp.spmatrix | N
                        lambda_lower=float(lambda_lower), bound=bound, margin=margin,
                        psd_within_slack=psd_within_slack, seconds=time.perf_counter() - start,
                        estimated_bound=bound)
+
+
+def trivial_certificate(problem: Problem, S: np.ndarray) -> Certificate:
+    """The certificate of S (n, p, d) that no time was left for: f* >= 0 (f is a sum of
+    squares) proves the bound 0; no eigenvalue is known (NaN) and no escape direction.
+    ``trace`` is f(S) (= tr(Lambda) + c, c ~ 0), which needs no Laplacian."""
+    n, _, d = S.shape
+    return Certificate(trace=problem.cost(S), lambda_min=np.nan, eigenvector=np.zeros((n, d)),
+                       residual=np.nan, converged=False, lambda_lower=np.nan, bound=0.0,
+                       margin=0.0, psd_within_slack=False, seconds=0.0, estimated_bound=0.0)
 
 
 def _certify_core(problem: Problem, S: np.ndarray, **options) -> Certificate:
@@ -434,19 +461,18 @@ def unproven_status(cost: float, estimate: float, certificate: Certificate, tol:
 def certify_rotations(problem: Problem, R: np.ndarray, method: str, *, rtol: float = 1e-6,
                       atol: float = 1e-14, timings: dict | None = None,
                       eigensolver: str = "auto", memory_budget: float | None = None,
-                      escape: bool = True) -> Result:
+                      deadline: float = math.inf) -> Result:
     """A Result for rotations found by any method, certified exactly as the staircase does:
     the certificate of S = R (level p = d), bound f(R) - [tr(Lambda) + d n min(0, lambda)],
     and the same tolerance, so that every method's result compares side by side
-    (``eigensolver``, ``memory_budget``; ``escape=False`` for a point no step follows, e.g.
-    at a time limit: the bound at the Gershgorin shift and no eigenpair, :func:`certify`)."""
+    (``eigensolver``, ``memory_budget``, ``deadline``: :func:`certify`)."""
     start = time.perf_counter()
     R = so.check_rotations(R, (problem.n, problem.d, problem.d), "rotations")
     cost = problem.cost(R)
     tol = tolerance(problem, cost, rtol, atol)
     path, analysis = factorization.choose_eigensolver(problem, eigensolver, memory_budget)
-    certificate = certify(problem, R, slack=0.25 * tol, eigensolver=path, escape=escape,
-                          eigenpair=escape, memory_budget=np.inf)   # budget checked above
+    certificate = certify(problem, R, slack=0.25 * tol, eigensolver=path, deadline=deadline,
+                          memory_budget=np.inf)   # the budget is checked above
     lower = certificate.lower_bound(problem.d, problem.n)
     certified = cost - lower <= tol
     if certified:

@@ -311,7 +311,7 @@ def _initialize_and_run(problem, R0, init, options, method, rng, deadline) -> Re
     the result."""
     start = time.perf_counter()
     Q0, laplacian = _initial_point(problem, R0, init, options.p_min, rng, options.eigensolver,
-                                   options.memory_budget)
+                                   options.memory_budget, deadline)
     if options.backend != "native" or not native.blocks_are_d_by_d(problem.d, options.p_min):
         laplacian = None   # it cannot precondition the first level: not kept
     seconds_init = time.perf_counter() - start
@@ -335,13 +335,15 @@ def _initial_rotations(problem: Problem, init):
 
 
 def _initial_point(problem: Problem, R0, init, p: int, rng, eigensolver: str = "auto",
-                   memory_budget: float | None = None):
-    """(Q0 (n, p, p), the spectral start's Laplacian factor or None)."""
+                   memory_budget: float | None = None, deadline: float = math.inf):
+    """(Q0 (n, p, p), the spectral start's Laplacian factor or None); the spectral start
+    stops at ``deadline`` with its current estimate, rounded."""
     if R0 is not None:
         return so.embed(R0, p), None
     if init == "random":
         return random_init(problem, p, rng), None
-    R, factor = spectral_start(problem, eigensolver=eigensolver, memory_budget=memory_budget)
+    R, factor = spectral_start(problem, eigensolver=eigensolver, memory_budget=memory_budget,
+                               deadline=deadline)
     return so.embed(R, p), factor
 
 

@@ -124,6 +124,8 @@ def optimize_at(problem: Problem, Q: np.ndarray, options: StaircaseOptions,
     backend's steps (:func:`shonan_gtsam.native.pcg_plan`). LM stops at ``deadline`` (a
     ``time.perf_counter()`` value). Returns (Q*, iterations).
     """
+    if time.perf_counter() >= deadline:   # nothing to set up a level solver for
+        return Q, 0
     settings = LMSettings(max_iterations=options.max_iterations,
                           relative_tol=options.lm_relative_tol if relative_tol is None
                           else relative_tol,
@@ -226,11 +228,12 @@ class _Level:
     record: LevelRecord
 
 
-def _solve_level(problem: Problem, Q: np.ndarray, options: StaircaseOptions, L, path: str,
+def _solve_level(problem: Problem, Q: np.ndarray, options: StaircaseOptions, path: str,
                  deadline: float, relative_tol: float | None = None,
                  laplacian=None) -> _Level:
     """Lines 3-5 and the rounding of one level, with LM's time and iterations recorded (LM
-    stops at ``deadline``; the certificate of its last point is computed all the same)."""
+    and the certificate stop at ``deadline``: past it the bound is what was proven by then,
+    at worst 0, :func:`shonan_gtsam.certificate.trivial_certificate`)."""
     t0 = time.perf_counter()
     Q, lm_iterations = optimize_at(problem, Q, options, relative_tol=relative_tol,
                                    laplacian=laplacian, deadline=deadline)
@@ -241,10 +244,9 @@ def _solve_level(problem: Problem, Q: np.ndarray, options: StaircaseOptions, L, 
     cost = problem.cost(R)
     tol = tolerance(problem, cost, options.rtol, options.atol)
     # The budget was checked once, when run() chose the path.
-    late = time.perf_counter() >= deadline   # no escape follows: no eigenpair needed
-    certificate = certify(problem, S, slack=0.25 * tol, L=L, eigensolver=path,
-                          memory_budget=math.inf, eigenpair=options.eigenpair and not late,
-                          escape=not late)
+    certificate = certify(problem, S, slack=0.25 * tol, eigensolver=path,
+                          memory_budget=math.inf, eigenpair=options.eigenpair,
+                          deadline=deadline)
     record = LevelRecord(Q.shape[-1], lm_iterations, certificate.trace,
                          certificate.lambda_min, certificate.lambda_lower,
                          certificate.residual, seconds_lm, certificate.seconds)
@@ -269,9 +271,12 @@ def run(problem: Problem, Q0: np.ndarray, options: StaircaseOptions, method: str
     start = time.perf_counter()
     deadline = deadline_after(options.time_limit, start) if deadline is None else deadline
     n, d = problem.n, problem.d
-    path, analysis = factorization.choose_eigensolver(problem, options.eigensolver,
-                                                      options.memory_budget)
-    L = problem.laplacian()
+    try:
+        with factorization.deadline_scope(deadline):
+            path, analysis = factorization.choose_eigensolver(problem, options.eigensolver,
+                                                              options.memory_budget)
+    except factorization.DeadlineExceeded:   # no time to order: every certificate trivial
+        path, analysis = "direct", None
     Q, levels, best_R, best_cost, lower, status = Q0, [], None, math.inf, -math.inf, None
     estimate = -math.inf
 
@@ -287,13 +292,13 @@ def run(problem: Problem, Q0: np.ndarray, options: StaircaseOptions, method: str
         return best_cost - met <= tolerance(problem, best_cost, options.rtol, options.atol)
 
     while status is None:
-        level = _solve_level(problem, Q, options, L, path, deadline, laplacian=laplacian)
+        level = _solve_level(problem, Q, options, path, deadline, laplacian=laplacian)
         certified = absorb(level)
         if not certified and time.perf_counter() < deadline:
             # Not certified at LM's coarse tolerance: converge to a critical point (needed
             # both for the certificate and for the escape, Thm 5) and certify again.
             first = level.record
-            level = _solve_level(problem, level.Q, options, L, path, deadline,
+            level = _solve_level(problem, level.Q, options, path, deadline,
                                  options.refine_relative_tol, laplacian=laplacian)
             level.record.lm_iterations += first.lm_iterations
             level.record.seconds_lm += first.seconds_lm

@@ -220,3 +220,17 @@ def test_one_time_limit_serves_every_component():
     assert first.timings["total"] > 0.2
     assert second.status.name == "TIME_LIMIT" and second.levels[0].lm_iterations == 0
     assert solve(small, init="random", seed=0, time_limit=0.2).certified
+
+
+def test_past_its_deadline_a_certificate_is_the_trivial_one():
+    """No ordering, factorization or eigenpair once the deadline has passed: f* >= 0 is the
+    bound proven (a time limit of 0 on 10^5 poses took 9 s in two factorizations)."""
+    import time
+    from shonan_gtsam.certificate import certify
+    problem = synthetic.random_graph(300, 3000, 0.3, seed=0)[0]
+    R = so.random_rotations(problem.n, 3, np.random.default_rng(0))
+    certificate = certify(problem, R, slack=1e-6, deadline=time.perf_counter())
+    assert certificate.bound == 0.0 and np.isnan(certificate.lambda_min)
+    assert certificate.trace == pytest.approx(problem.cost(R))
+    result = solve(problem, time_limit=0.0)
+    assert result.status.name == "TIME_LIMIT" and result.lower_bound == 0.0
