@@ -48,8 +48,8 @@ def test_iterative_direct_and_dense_lambda_min_agree(seed, p):
     assert estimate.lower_bound(3, problem.n) == -np.inf
     v = estimate.eigenvector.ravel()
     assert abs(np.linalg.norm(v) - 1) < 1e-12
-    assert estimate.estimated_bound == pytest.approx(
-        estimate.trace + 3 * problem.n * min(0.0, estimate.lambda_min - estimate.residual))
+    assert estimate.estimated_bound == pytest.approx(max(   # never below 0: f* >= 0
+        0.0, estimate.trace + 3 * problem.n * min(0.0, estimate.lambda_min - estimate.residual)))
 
 
 def test_lobpcg_lowest_eigenpairs_match_eigh():
