@@ -9,7 +9,7 @@ import pytest
 from shonan_gtsam import Problem, so, solve, synthetic
 from shonan_gtsam.certificate import certify_rotations
 from shonan_gtsam.methods import BASELINES, PRESETS
-from conftest import bundled
+from conftest import bundled, local
 
 #: Methods with a time limit, kept short (a run that hits it must still hold its bound).
 TIMED = set(PRESETS) | {"BD", "RAveSS"}
@@ -155,6 +155,24 @@ def test_a_tight_gauge_prior_keeps_the_certificate(sigma):
         _check(_run(problem, method), problem, optimum.cost, method, sigma)
     sl = solve(problem)
     assert sl.certified and sl.relative_suboptimality <= 1e-6
+
+
+@pytest.mark.parametrize("name", ["smallGrid3D", "tinyGrid3D"])
+def test_a_heavy_prior_on_a_shared_graph_keeps_its_optimum(name):
+    """The shared graphs with a prior of kappa 1 .. 1e16 on their first key: f* is the
+    graph's own, and SL certifies it at the default tolerance whatever the prior's weight."""
+    base = Problem.from_g2o(local(name))
+    optimum = solve(base).cost
+    first = int(base.keys[0])
+    for kappa in (1.0, 1e8, 1e16):
+        problem = Problem.from_arrays(
+            np.concatenate([base.keys[base.edges], [[first, -1]]]),
+            np.concatenate([base.rotations, so.random_rotations(1, 3, np.random.default_rng(0))]),
+            np.concatenate([base.weights, [kappa]]), keys=np.append(base.keys, -1))
+        result = solve(problem)
+        assert result.certified, (name, kappa, result.summary())
+        assert abs(result.cost - optimum) <= 1e-6 * optimum
+        assert result.lower_bound <= optimum * (1 + 1e-12)
 
 
 def test_the_absolute_floor_ignores_one_heavy_weight():
