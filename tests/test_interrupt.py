@@ -179,8 +179,8 @@ def test_shonan_solve_exits_130_on_ctrl_c_without_output(tmp_path):
     process = subprocess.Popen(
         [sys.executable, "-m", "shonan_gtsam", "solve", str(graph),
          "--out", str(out), "--summary-json", str(report)],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-        env={**os.environ, "PYTHONUNBUFFERED": "1"})
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"})   # not the source tree's package
     first = process.stderr.readline()          # "<path>: n = ..., m = ..., d = 3" once read
     assert "n = 40000" in first, first
     time.sleep(0.5)                            # into the spectral start's analysis/factor
