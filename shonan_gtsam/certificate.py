@@ -58,7 +58,9 @@ _SHIFT_GROWTH = 8.0
 
 @dataclass
 class Certificate:
-    """Dual certificate of a factor S in St(d, p)^n.
+    """Dual certificate of a factor S in St(d, p)^n. Where the bound is proven on
+    :attr:`Problem.proof_core`, lambda_min, lambda_lower and the residual are of that core's
+    C (the eigenvector zero on the other keys).
 
     Attributes
     ----------

@@ -260,6 +260,7 @@ def _solve_indexed(problem: Problem, *, method, R0, init, seed, p_min, p_max, rt
     else:
         raise ValueError(f"unknown method {method!r}; choose from "
                          f"{list(PRESETS) + list(BASELINES)}")
+    solve_one = _on_the_core(solve_one, rtol, atol)
     count, labels = problem.components()
     if count > 1:
         result = _solve_components(problem, labels, count, R0, solve_one, method, rtol, atol)
@@ -267,6 +268,29 @@ def _solve_indexed(problem: Problem, *, method, R0, init, seed, p_min, p_max, rt
         result = solve_one(problem, R0)
     result.projection = problem.projection
     return result
+
+
+def _on_the_core(solve_one, rtol: float, atol: float):
+    """solve_one for a connected problem, on its :attr:`Problem.proof_core` where it has
+    one: the pendant trees that hold its heaviest edges (a tight prior) are then matched
+    exactly (:meth:`Problem.from_core`), the optimum is the core's, and neither the solver
+    nor the proof meets their weights. The result is the whole problem's (its cost, its
+    tolerance: CERTIFIED only where the core's bound meets it)."""
+    def solve(problem: Problem, R0):
+        if problem.proof_core is None:
+            return solve_one(problem, R0)
+        indices, core = problem.proof_core
+        part = solve_one(core, None if R0 is None else R0[indices])
+        rotations = problem.from_core(part.rotations)
+        cost = problem.cost(rotations)
+        tol = tolerance(problem, cost, rtol, atol)
+        status = part.status
+        if status is Status.CERTIFIED and cost - part.lower_bound > tol:
+            status = Status.PRECISION_LIMIT
+        return dataclasses.replace(part, rotations=rotations, keys=problem.keys, cost=cost,
+                                   tolerance=tol, status=status,
+                                   certified=status is Status.CERTIFIED)
+    return solve
 
 
 def _staircase_options(problem: Problem, preset: dict, *, rtol, atol, time_limit,

@@ -235,13 +235,34 @@ class Problem:
         Trees are peeled from their leaves for at most :data:`PEEL_ROUNDS` rounds (what is
         left of a deeper tree stays in the proof: still f* itself).
         """
-        pendant = _pendant_edges(self.edges, self.n, PEEL_ROUNDS)
+        pendant = _peel_rounds(self.edges, self.n, PEEL_ROUNDS) > 0
         if not pendant.any() or pendant.all():
             return None
         if self.weights[pendant].max() <= self.weights[~pendant].max():
             return None
         indices = np.unique(self.edges[~pendant])
         return indices, self.subproblem(indices)
+
+    def from_core(self, R: np.ndarray) -> np.ndarray:
+        """Rotations (n, d, d) of every key from those (k, d, d) of :attr:`proof_core`'s keys:
+        each pendant key matches its one edge exactly (R_j = R_i R_ij, R_i = R_j R_ij^T),
+        round by round from the core outward, so f = the core's f and the problem's optimum
+        is reached from the core's."""
+        indices, _ = self.proof_core
+        rounds = _peel_rounds(self.edges, self.n, PEEL_ROUNDS)
+        full = np.full((self.n, self.d, self.d), np.nan)
+        full[indices] = R
+        known = np.zeros(self.n, bool)
+        known[indices] = True
+        for round_ in range(int(rounds.max()), 0, -1):
+            k = np.flatnonzero(rounds == round_)
+            i, j = self.edges[k].T
+            forward = known[i]                               # i known: set j
+            full[j[forward]] = full[i[forward]] @ self.rotations[k[forward]]
+            back = ~forward
+            full[i[back]] = full[j[back]] @ np.swapaxes(self.rotations[k[back]], 1, 2)
+            known[j[forward]] = known[i[back]] = True
+        return full
 
     def reweighted(self, weights: np.ndarray) -> "Problem":
         """The same measurements with weights ``weights`` (m,) (robust reweighting), sharing
@@ -382,29 +403,30 @@ def _measured_rotations(rotations: np.ndarray, edges: np.ndarray, project: bool)
 PEEL_ROUNDS = 1000
 
 
-def _pendant_edges(edges: np.ndarray, n: int, rounds: int) -> np.ndarray:
-    """Mask of the edges removed by ``rounds`` rounds of removing every edge that has an end
-    of degree 1 (parallel edges count apart: two measurements of one pair cannot both be
-    matched exactly). Each round visits only the edges of the nodes that became leaves."""
+def _peel_rounds(edges: np.ndarray, n: int, rounds: int) -> np.ndarray:
+    """The round (1, 2, ...) in which each edge is removed by ``rounds`` rounds of removing
+    every edge that has an end of degree 1, 0 for the edges left (parallel edges count
+    apart: two measurements of one pair cannot both be matched exactly). Each round visits
+    only the edges of the nodes that became leaves."""
     ends = edges.ravel()
     order = np.argsort(ends, kind="stable")
     incident = order // 2                                   # edge ids, grouped by node
     start = np.searchsorted(ends[order], np.arange(n + 1))
     degree = np.bincount(ends, minlength=n)
-    pendant = np.zeros(len(edges), bool)
+    removed = np.zeros(len(edges), np.int64)
     leaves = np.flatnonzero(degree == 1)
-    for _ in range(rounds):
+    for round_ in range(1, rounds + 1):
         if not len(leaves):
             break
         count = start[leaves + 1] - start[leaves]
         offset = np.arange(count.sum()) - np.repeat(np.cumsum(count) - count, count)
         found = np.unique(incident[np.repeat(start[leaves], count) + offset])
-        found = found[~pendant[found]]                      # each leaf's one live edge
-        pendant[found] = True
+        found = found[removed[found] == 0]                  # each leaf's one live edge
+        removed[found] = round_
         touched = edges[found].ravel()
         degree -= np.bincount(touched, minlength=n)
         leaves = np.unique(touched[degree[touched] == 1])
-    return pendant
+    return removed
 
 
 def read_only(array: np.ndarray) -> np.ndarray:

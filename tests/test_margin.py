@@ -185,7 +185,11 @@ def check_against_oracles(problem, result):
         S = so.random_rotations(problem.n, p, rng)[:, :, :problem.d]
         cert = certify(problem, S, slack=1e-9)
         assert cert.bound <= oracle.primal + oracle.accuracy
-        C = certificate_matrix(problem.laplacian(), lambda_blocks(problem, S)).toarray()
+        proven, T = problem, S      # lambda_lower is of the C the bound is proven on
+        if problem.proof_core is not None:
+            indices, proven = problem.proof_core
+            T = S[indices]
+        C = certificate_matrix(proven.laplacian(), lambda_blocks(proven, T)).toarray()
         assert cert.lambda_lower <= np.linalg.eigvalsh(C)[0]
     return oracle
 

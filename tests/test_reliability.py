@@ -155,6 +155,31 @@ def test_a_tight_gauge_prior_keeps_the_certificate(sigma):
         _check(_run(problem, method), problem, optimum.cost, method, sigma)
     sl = solve(problem)
     assert sl.certified and sl.relative_suboptimality <= 1e-6
+    assert sl.p == 3 and np.allclose(sl.values().atRot3(0).matrix(), np.eye(3), atol=1e-12)
+
+
+def test_pendant_trees_are_matched_exactly_from_the_core():
+    """solve() runs on Problem.proof_core and extends it along the pendant trees (a chain
+    of 5 keys with a heavy edge hanging from key 0): the cost is the core's, every pendant
+    edge's residual is 0, and the staircase never meets the heavy weight (cubicle with a
+    Sigma(6, 1e-8) prior climbed to p = 7 for 150 s; now 0.7 s, certified)."""
+    base = _problem(30, 80, 0.1, 1)
+    R = so.random_rotations(5, 3, np.random.default_rng(0))
+    chain = np.array([[0, 30], [30, 31], [32, 31], [32, 33], [33, 34]])
+    problem = Problem.from_arrays(np.concatenate([base.edges, chain]),
+                                  np.concatenate([base.rotations, R]),
+                                  np.concatenate([base.weights, [1e16, 1, 1, 1, 1]]),
+                                  keys=np.arange(35))
+    indices, core = problem.proof_core
+    assert indices.max() < 30          # the chain (and any leaf of the graph) left out
+    core_result = solve(core)
+    full = problem.from_core(core_result.rotations)
+    assert np.array_equal(full[indices], core_result.rotations) and np.isfinite(full).all()
+    i, j = chain.T
+    assert np.abs(full[j] - full[i] @ R).max() < 1e-14
+    result = solve(problem)
+    assert result.certified and result.p == 3
+    assert result.cost == pytest.approx(core_result.cost, rel=1e-12)
 
 
 @pytest.mark.parametrize("name", ["smallGrid3D", "tinyGrid3D"])
