@@ -1,6 +1,7 @@
-"""Issue 27, items 1-3: a certificate cannot be made false by editing a problem's arrays, by
+"""Issue 27, items 1-3 and 6: a certificate cannot be made false by editing a problem's arrays, by
 one heavy edge, or by components that each meet their own tolerance but not the total's."""
 import dataclasses
+import functools
 
 import gtsam
 import numpy as np
@@ -250,19 +251,33 @@ def test_the_staircase_stops_inside_lm_at_its_time_limit():
     assert solve(problem, init="random", seed=0, time_limit=60).certified
 
 
-def test_one_time_limit_serves_every_component():
+def test_one_time_limit_serves_every_component(monkeypatch):
     """Each connected component got the whole time limit afresh (k components: k times the
-    limit); now the second starts with what the first left: nothing, here."""
-    big = synthetic.random_graph(1500, 12000, 0.3, seed=0)[0]
-    small = synthetic.random_graph(20, 60, 0.1, seed=1)[0]
-    problem = Problem.from_arrays(np.concatenate([big.edges, small.edges + big.n]),
-                                  np.concatenate([big.rotations, small.rotations]),
-                                  keys=np.arange(big.n + small.n))
-    result = solve(problem, init="random", seed=0, time_limit=0.2)
-    first, second = result.components
-    assert first.timings["total"] > 0.2
-    assert second.status.name == "TIME_LIMIT" and second.levels[0].lm_iterations == 0
-    assert solve(small, init="random", seed=0, time_limit=0.2).certified
+    limit); now every component's staircase runs to the one deadline of the call, and a
+    timed baseline gets the time left."""
+    from shonan_gtsam import methods
+    a = synthetic.random_graph(30, 90, 0.1, seed=0)[0]
+    b = synthetic.random_graph(20, 60, 0.1, seed=1)[0]
+    problem = Problem.from_arrays(np.concatenate([a.edges, b.edges + a.n]),
+                                  np.concatenate([a.rotations, b.rotations]),
+                                  keys=np.arange(a.n + b.n))
+    deadlines, run = [], methods._initialize_and_run
+
+    def recording(*args):
+        deadlines.append(args[-1])
+        return run(*args)
+    monkeypatch.setattr(methods, "_initialize_and_run", recording)
+    result = solve(problem, time_limit=30.0)
+    assert len(result.components) == 2 and len(set(deadlines)) == 1
+    limits, bd = [], methods.BASELINES["BD"]
+
+    @functools.wraps(bd)    # the same signature, which solve() reads
+    def timed(problem, **options):
+        limits.append(options["time_limit"])
+        return bd(problem, **options)
+    monkeypatch.setitem(methods.BASELINES, "BD", timed)
+    solve(problem, method="BD", time_limit=30.0)
+    assert len(limits) == 2 and limits[1] < limits[0] <= 30.0
 
 
 def test_past_its_deadline_a_certificate_is_the_trivial_one():
