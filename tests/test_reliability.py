@@ -1,5 +1,6 @@
-"""Issue 27, items 1-3 and 6: a certificate cannot be made false by editing a problem's arrays, by
-one heavy edge, or by components that each meet their own tolerance but not the total's."""
+"""Issue 27, items 1-3 and 6: a certificate cannot be made false by editing a problem's
+arrays, by one heavy edge, by components that each meet their own tolerance but not the
+total's, or by a time limit."""
 import dataclasses
 import functools
 
