@@ -230,12 +230,12 @@ def proven_shift(A: sp.spmatrix, sigma: float, analysis=None, precision: str = "
     shifted, factor = factor_shifted(A, sigma, analysis=analysis, precision=precision)
     if factor is not None:
         return sigma, factor, shifted, True
-    scale = float(A.diagonal().mean()) or 1.0
+    scale = float(np.abs(A.diagonal()).mean()) or 1.0   # A's diagonal may be negative (RAveSS)
     sigma = min(sigma * _SHIFT_GROWTH, -1e-3 * scale)
     floor = gershgorin_lower(A)
     shifted, factor = factor_shifted(A, sigma, analysis=analysis, precision=precision)
     while factor is None:
-        if sigma < floor:
+        if not sigma >= floor:
             raise FloatingPointError("LDL^T failed below the Gershgorin bound")
         sigma *= _SHIFT_GROWTH
         shifted, factor = factor_shifted(A, sigma, analysis=analysis, precision=precision)

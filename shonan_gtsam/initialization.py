@@ -233,7 +233,7 @@ def _shift_invert_lowest(A, k: int, seed: int, analysis, tol: float, precision: 
     sees every solve and raises :class:`_Stopped` at its deadline."""
     if precision == "single" and not _fits_single(A):
         precision = "double"
-    scale = float(A.diagonal().mean()) or 1.0
+    scale = float(np.abs(A.diagonal()).mean()) or 1.0
     try:
         sigma, factor, _, _ = proven_shift(A, -1e-6 * scale, analysis, precision)
         operator = factor if recorder is None else recorder.watch(factor)

@@ -200,3 +200,14 @@ def test_every_variant_holds(variant):
 def test_every_shape_builds(shape):
     problem = make_problem(shape, 8, 3, "small", "uniform", "exact", 0)
     assert problem.n == 8 and problem.m > 0
+
+
+#: Cases the wide slice found, kept: RAveSS's dual matrix had a negative mean diagonal, and
+#: the shift search grew a positive shift until it overflowed ("non-finite entry in A").
+FOUND = [(dict(shape="random", d=3, noise="pure", weights="log-uniform", measurements="exact",
+               variant="cancelling", seed=19540469), 3)]
+
+
+@pytest.mark.parametrize("regime, n", FOUND)
+def test_cases_the_wide_slice_found(regime, n):
+    _run(regime, n)
