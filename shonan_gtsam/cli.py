@@ -7,7 +7,9 @@ import dataclasses
 import json
 import os
 import re
+import signal
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -462,7 +464,17 @@ def _run_robust(args) -> int:
 def main(argv=None) -> int:
     """The ``shonan`` command. Ctrl-C prints one line, ``shonan: interrupted``, and returns
     :data:`INTERRUPTED` (130, the shell's 128 + SIGINT); outputs are written atomically
-    (:func:`shonan_gtsam.io.atomic_output`), so an interrupted solve leaves none."""
+    (:func:`shonan_gtsam.io.atomic_output`), so an interrupted solve leaves none. An error
+    raised after a SIGINT counts as the interruption: a signal that lands while a binding
+    converts its arguments surfaces as that binding's TypeError, not KeyboardInterrupt."""
+    interrupted = []
+
+    def on_sigint(signum, frame):
+        interrupted.append(signum)
+        signal.default_int_handler(signum, frame)
+
+    main_thread = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGINT, on_sigint) if main_thread else None
     try:
         argv = sys.argv[1:] if argv is None else list(argv)
         if argv[:1] == ["bench"]:    # its own parser: `shonan bench --help` lists the suites
@@ -486,9 +498,17 @@ def main(argv=None) -> int:
         if args.command == "robust":
             return _run_robust(args)
         return _run_solve(args)
+    except Exception:
+        if not interrupted:
+            raise
+        print("shonan: interrupted", file=sys.stderr, flush=True)
+        return INTERRUPTED
     except KeyboardInterrupt:
         print("shonan: interrupted", file=sys.stderr, flush=True)
         return INTERRUPTED
+    finally:
+        if main_thread:
+            signal.signal(signal.SIGINT, previous)
 
 
 if __name__ == "__main__":
