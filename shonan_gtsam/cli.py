@@ -182,12 +182,12 @@ def _solve_parser(commands) -> argparse.ArgumentParser:
     run.add_argument("--p-max", type=int, default=None,
                      help="highest staircase level p (>= d; default 30; Shonan methods only)")
     run.add_argument("--rtol", type=float, default=1e-6,
-                     help="certify when the proven bound <= max(rtol f, atol sum kappa) "
+                     help="certify when the proven bound <= max(rtol f, atol m median(kappa)) "
                           "(default 1e-6)")
     run.add_argument("--atol", type=float, default=1e-14, help="see --rtol (default 1e-14)")
     run.add_argument("--time-limit", type=float, default=None, metavar="SECONDS",
-                     help="stop climbing the staircase after this time (status TIME_LIMIT; "
-                          "methods with a time limit only)")
+                     help="stop after this time, checked inside LM and the certificate "
+                          "(status TIME_LIMIT; methods with a time limit only)")
     run.add_argument("--eigensolver", default=None, choices=["auto", "direct", "iterative"],
                      help="spectral initialization and certificate: direct = sparse Cholesky "
                           "(proven), iterative = LOBPCG (estimated: ESTIMATED_OPTIMAL at best, "
