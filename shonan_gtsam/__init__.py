@@ -6,7 +6,7 @@
 >>> initial = sg.initialize_poses(graph)   # Pose3 Values for gtsam.LevenbergMarquardtOptimizer
 
 Every subpackage the documentation names (``sg.datasets``, ``sg.synthetic``, ``sg.staircase``,
-``sg.experiments``, ...) is importable as an attribute after ``import shonan_gtsam``.
+``sg.experiments``, ...) is an attribute after ``import shonan_gtsam``, imported on first use.
 """
 __version__ = "0.1.0"
 
@@ -26,19 +26,38 @@ def _check_compiled() -> None:
 
 _check_compiled()
 
-from . import (accuracy, averaging, baselines, certificate, datasets, experiments,  # noqa: E402
-               factorization, graph, initialization, io, lm, native, robust, rounding, sesync,
-               so, staircase,
-               synthetic, viewgraph)
-from .factors import KarcherMeanPrior, ShonanFactor, build_graph  # noqa: E402
-from .methods import BASELINES, PRESETS, solve  # noqa: E402
-from .posegraph import PoseInitialization, initialize_poses, pose_initialization  # noqa: E402
-from .problem import Problem  # noqa: E402
-from .result import IterationRecord, LevelRecord, Result, Status  # noqa: E402
+#: Subpackages and modules, imported on first access (PEP 562): ``import shonan_gtsam`` loads
+#: none of them, so the command line and a user's first import pay only for what they use.
+_MODULES = ("accuracy", "averaging", "baselines", "certificate", "datasets",
+            "experiments", "factorization", "graph", "initialization", "io", "lm", "native",
+            "robust", "rounding", "sesync", "so", "staircase", "synthetic", "viewgraph")
+
+#: Public names -> the module that defines them, imported on first access.
+_NAMES = {"KarcherMeanPrior": "factors", "ShonanFactor": "factors", "build_graph": "factors",
+          "BASELINES": "methods", "PRESETS": "methods", "solve": "methods",
+          "PoseInitialization": "posegraph", "initialize_poses": "posegraph",
+          "pose_initialization": "posegraph", "Problem": "problem",
+          "IterationRecord": "result", "LevelRecord": "result", "Result": "result",
+          "Status": "result"}
 
 __all__ = ["Problem", "solve", "PRESETS", "BASELINES", "Result", "LevelRecord",
            "IterationRecord", "Status", "ShonanFactor", "KarcherMeanPrior", "build_graph",
-           "initialize_poses", "pose_initialization", "PoseInitialization", "accuracy",
-           "averaging", "baselines", "certificate", "datasets", "experiments", "graph",
-           "initialization", "io", "lm", "robust", "rounding", "sesync", "so", "staircase",
-           "synthetic", "viewgraph"]
+           "initialize_poses", "pose_initialization", "PoseInitialization", *_MODULES]
+
+
+def __getattr__(name: str):
+    """The module or public name ``name``, imported now (and kept: the next access is a plain
+    attribute lookup)."""
+    from importlib import import_module
+    if name in _MODULES:
+        value = import_module(f".{name}", __name__)
+    elif name in _NAMES:
+        value = getattr(import_module(f".{_NAMES[name]}", __name__), name)
+    else:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))

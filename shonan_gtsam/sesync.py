@@ -38,7 +38,6 @@ import gtsam
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
-from scipy.spatial.transform import Rotation
 
 from . import _core
 from .certificate import shift_invert_eigs
@@ -139,6 +138,7 @@ class SESyncModel:
         """Minimize F itself from Pose3 ``values``: Levenberg-Marquardt on the 12 residuals
         per edge of the module docstring, R_k <- R_k Exp(omega_k), t_k <- t_k + dt_k, with
         the pose of index 0 held fixed. Returns Pose3 values under the keys."""
+        from scipy.spatial.transform import Rotation
         R, t = self.poses(values)
         cost, lam = self._cost(R, t), 1e-8
         for _ in range(max_iterations):

@@ -7,7 +7,6 @@ convention R_ij = R_i^T R_j E_ij with E_ij a random-axis rotation by an angle ~ 
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from . import so
 from .problem import Problem
@@ -15,6 +14,7 @@ from .problem import Problem
 
 def axis_angle_rotations(angles: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     """Rotations (len(angles), 3, 3) about uniformly random axes by the given angles."""
+    from scipy.spatial.transform import Rotation
     axes = rng.standard_normal((len(angles), 3))
     axes /= np.linalg.norm(axes, axis=1, keepdims=True)
     return Rotation.from_rotvec(axes * np.asarray(angles)[:, None]).as_matrix()
@@ -45,6 +45,7 @@ def _measure(truth, edges, sigma, rng, weights=None) -> Problem:
 
 def cycle_graph(n: int, sigma: float, *, seed: int = 0) -> tuple[Problem, np.ndarray]:
     """n poses on a circular trajectory (R_i = Rz(2 pi i / n)), edges (i, i+1 mod n)."""
+    from scipy.spatial.transform import Rotation
     if n < 3:
         raise ValueError("a cycle needs at least 3 poses")
     rng = np.random.default_rng(seed)

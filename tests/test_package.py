@@ -20,6 +20,28 @@ def test_documented_subpackages_are_attributes_after_import(tmp_path):
     assert run.returncode == 0, run.stderr
 
 
+def test_import_is_lazy_and_a_solve_loads_no_lab(tmp_path):
+    """``import shonan_gtsam`` imports no submodule (PEP 562 ``__getattr__``); a solve loads
+    neither scipy.spatial, matplotlib, Dask nor the experiments and benchmarks."""
+    code = ("import sys, shonan_gtsam as sg; "
+            "print(sorted(m for m in sys.modules if m.startswith(('shonan_gtsam.', 'scipy', "
+            "'gtsam')))); sg.solve('gtsam:toyExample'); "
+            "print(sorted(m for m in sys.modules if m.startswith(('scipy.spatial', 'matplotlib', "
+            "'dask', 'shonan_gtsam.experiments', 'shonan_gtsam.bench')))); "
+            "from shonan_gtsam import Problem, solve; print(sg.Problem is Problem, "
+            "'solve' in dir(sg))")
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=120, cwd=tmp_path)
+    assert run.returncode == 0, run.stderr
+    assert run.stdout.splitlines() == ["[]", "[]", "True True"]
+
+
+def test_an_unknown_attribute_is_an_attribute_error():
+    import shonan_gtsam
+    with pytest.raises(AttributeError, match="no attribute 'solver'"):
+        shonan_gtsam.solver
+
+
 def test_import_from_the_repository_root_says_what_to_do():
     """From the root, ``import shonan_gtsam`` finds the source tree first: without the
     compiled extension there, the error says so (an editable install imports fine)."""

@@ -33,7 +33,6 @@ import warnings
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from .. import _core, so
 from . import inputs, quaternion
@@ -59,6 +58,7 @@ class ConjugateConditions:
 
 def conjugate_conditions(R, L, S) -> ConjugateConditions:
     """Check conditions 1-3 of Sec. 6 for pairs (R_i, L_i) at the rotation S."""
+    from scipy.spatial.transform import Rotation
     R, L = _pairs(R, L)
     S = inputs.rotation(S, "S")
     theta_max = float(max(Rotation.from_matrix(R).magnitude().max(),
@@ -84,6 +84,7 @@ def conjugate(R, L, *, method: str = "quaternion", weights=None, tol: float = 1e
     weights : (n,) w_i >= 0; ones by default. ``tol`` and ``max_iterations`` bound the
     iterations of ``"geodesic-l1"`` (step length in radians).
     """
+    from scipy.spatial.transform import Rotation
     R, L = _pairs(R, L)
     w = inputs.weights(weights, len(R))
     if method not in METHODS:
@@ -128,6 +129,7 @@ def _pairs(R, L):
 
 def _residual_angles(R, L, S) -> np.ndarray:
     """d_angle(R_i S, S L_i): the angle of (R_i S)^T S L_i."""
+    from scipy.spatial.transform import Rotation
     return Rotation.from_matrix(np.swapaxes(R @ S, 1, 2) @ S @ L).magnitude()
 
 

@@ -6,7 +6,6 @@ the last coefficient, and the multiplication matrices of eq. 26 are written in t
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from .. import _core
 
@@ -18,6 +17,7 @@ def from_rotations(R: np.ndarray) -> np.ndarray:
 
 def to_rotations(q: np.ndarray) -> np.ndarray:
     """Rotation matrices (..., 3, 3) of quaternions (..., 4) (normalized first)."""
+    from scipy.spatial.transform import Rotation
     return Rotation.from_quat(q).as_matrix()
 
 

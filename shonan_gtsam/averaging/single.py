@@ -45,7 +45,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from .. import _core
 from . import inputs, quaternion
@@ -141,6 +140,7 @@ def _start(q, w, core, order, name, init):
 
 def distances(rotations, S, *, metric: str = "geodesic") -> np.ndarray:
     """d(R_i, S) for rotations (n, 3, 3) and a rotation S (3, 3) (Table 2)."""
+    from scipy.spatial.transform import Rotation
     R = inputs.rotations(rotations)
     S = inputs.rotation(S, "S")
     core_metric(metric)

@@ -16,7 +16,6 @@ from __future__ import annotations
 import time
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from ..problem import Problem
 from ..certificate import certify_rotations
@@ -53,6 +52,7 @@ def cycle_order(problem: Problem):
 
 def solve_cycle(problem: Problem, *, rtol: float = 1e-6, atol: float = 1e-14):
     """The global optimum of a 3D cycle graph in closed form, with its certificate."""
+    from scipy.spatial.transform import Rotation
     start = time.perf_counter()
     if problem.d != 3:
         raise ValueError("C-RAveSS is derived for SO(3)")
