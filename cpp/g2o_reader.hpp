@@ -70,6 +70,17 @@ struct Records {
   std::unordered_set<std::int64_t> vertices_seen;  // to reject a vertex declared twice
   std::int64_t error_line = 0;
   std::string error;  // empty: the whole text parsed
+
+  // Room for `lines` edges of the widest kind (3D), so that no array grows while parsing.
+  void reserve(std::size_t lines) {
+    edge_ids.reserve(2 * lines);
+    edge_line.reserve(lines);
+    edge_rotation.reserve(9 * lines);
+    edge_translation.reserve(3 * lines);
+    edge_information.reserve(36 * lines);
+    edge_quaternion_norm.reserve(lines);
+    edge_has_information.reserve(lines);
+  }
 };
 
 // kappa = r / tr(A^{-1}) of a symmetric r x r block (r = 1 or 3, row-major): the precision of
@@ -105,9 +116,15 @@ inline double rotation_precision(const double* a, int r) {
 
 namespace detail {
 
-inline bool is_space(unsigned char c) {
-  return c == ' ' || c == '\t' || c == '\r' || c == '\v' || c == '\f' || (c >= 0x1c && c <= 0x1f);
-}
+// Python's str.split() whitespace among single bytes: ' ', \t, \r, \v, \f and 0x1c-0x1f.
+inline constexpr std::array<bool, 256> kSpace = [] {
+  std::array<bool, 256> table{};
+  for (const unsigned char c : {' ', '\t', '\r', '\v', '\f', '\x1c', '\x1d', '\x1e', '\x1f'})
+    table[c] = true;
+  return table;
+}();
+
+inline bool is_space(unsigned char c) { return kSpace[c]; }
 
 // Why a line is not UTF-8 (the reasons of Python's decoder), or nullptr when it is.
 inline const char* utf8_error(std::string_view s, bool at_end_of_text) {
@@ -413,6 +430,7 @@ inline constexpr std::int64_t kPollLines = std::int64_t{1} << 16;
 template <class Interrupted>
 Records parse(std::string_view text, Interrupted&& interrupted) {
   Records out;
+  out.reserve(static_cast<std::size_t>(std::count(text.begin(), text.end(), '\n')) + 1);
   std::size_t pos = text.substr(0, 3) == "\xEF\xBB\xBF" ? 3 : 0;
   for (std::int64_t number = 1; pos < text.size(); ++number) {
     if (number % kPollLines == 0 && interrupted()) break;
