@@ -73,7 +73,7 @@ failed."""
 OUTPUTS = {"out": None, "summary_json": ".json", "rotations_csv": ".csv", "plot": None}
 
 #: datasets.view_graph_format -> its name in messages.
-VIEW_GRAPHS = {"1dsfm": "1DSfM EGs.txt", "relative_rotations": "relative-rotation file"}
+VIEW_GRAPHS = {"1dsfm": "1DSfM EGs.txt", "relative_rotations": "relative-rotation file", "colmap": "COLMAP database"}
 
 #: Seconds between two progress lines inside a level.
 PROGRESS_INTERVAL_S = 2.0

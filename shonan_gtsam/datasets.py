@@ -327,12 +327,17 @@ _SNIFF_BYTES = 1 << 16
 
 
 def view_graph_format(path) -> str | None:
-    """``"1dsfm"`` (``EGs.txt``: ``i j R(9) t(3)``) or ``"relative_rotations"`` (``i j`` and
-    a quaternion or a 3x3) when the first line that is neither blank nor a ``#`` comment starts
-    with a camera id (a decimal integer) and has that format's field count; None otherwise
-    (a pose graph: g2o and TORO lines start with a tag such as ``EDGE_SE3:QUAT``)."""
+    """``"colmap"`` for a COLMAP database (a file starting with the SQLite 3 header, whatever
+    its suffix; ``shonan_gtsam.colmap``); ``"1dsfm"`` (``EGs.txt``: ``i j R(9) t(3)``) or
+    ``"relative_rotations"`` (``i j`` and a quaternion or a 3x3) when the first line that is
+    neither blank nor a ``#`` comment starts with a camera id (a decimal integer) and has that
+    format's field count; None otherwise (a pose graph: g2o and TORO lines start with a tag
+    such as ``EDGE_SE3:QUAT``)."""
+    from .colmap import SQLITE_MAGIC
     with open(path, "rb") as handle:
         head = handle.read(_SNIFF_BYTES)
+    if head.startswith(SQLITE_MAGIC):
+        return "colmap"
     for line in head.split(b"\n"):
         fields = line.split()
         if not fields or fields[0].startswith(b"#"):
@@ -345,11 +350,16 @@ def view_graph_format(path) -> str | None:
 
 def read_view_graph(path):
     """The :class:`shonan_gtsam.viewgraph.ViewGraphData` of a view-graph file
-    (:func:`view_graph_format`; a 1DSfM file restricted to the ``cc.txt`` beside it)."""
+    (:func:`view_graph_format`; a 1DSfM file restricted to the ``cc.txt`` beside it, a COLMAP
+    database to its largest connected component: ``colmap.read_colmap_database``)."""
     from . import viewgraph
     kind = view_graph_format(path)
+    if kind == "colmap":
+        from .colmap import read_colmap_database
+        return read_colmap_database(path)
     if kind == "1dsfm":
         return viewgraph.read_1dsfm(path)
     if kind == "relative_rotations":
         return viewgraph.read_relative_rotations(path)
-    raise ValueError(f"{path} is not a view graph (1DSfM EGs.txt or relative rotations)")
+    raise ValueError(f"{path} is not a view graph (1DSfM EGs.txt, relative rotations or a "
+                     f"COLMAP database)")

@@ -40,6 +40,7 @@ import dataclasses
 import math
 import numbers
 import time
+import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -72,10 +73,31 @@ WEIGHT_FLOOR = 1e-6
 L_HALF_CAP = 1e-2
 #: Yang et al.'s mu update factor (RA-L 2020, Sec. V).
 GNC_FACTOR = 1.4
+#: Below this fraction of inlier edges :func:`solve_robust` warns (:class:`LowInlierWarning`).
+LOW_INLIER_FRACTION = 0.5
 #: [low, high] of ``scale_deg`` and ``inlier_deg`` (degrees): at most a half turn, and at
 #: least 1e-12 degrees, the accuracy of the measurements themselves (they are projected onto
 #: SO(d) to 1e-14, DESIGN.md); below it c^2 and c^4 of the weights underflow to 0.
 ANGLE_RANGE_DEG = (1e-12, 180.0)
+
+
+class LowInlierWarning(UserWarning):
+    """Fewer than :data:`LOW_INLIER_FRACTION` of the edges are inliers: the outliers dominate,
+    or the measurements do not follow R_ij ~ R_i^T R_j (e.g. COLMAP's cam2_from_cam1 given
+    without the transpose). The certificate proves optimality for the data given, not that
+    the data follow the convention (docs/conventions.md)."""
+
+
+def low_inlier_message(inliers: np.ndarray) -> str | None:
+    """The :class:`LowInlierWarning` text of an (m,) inlier mask, None at a fraction of at
+    least :data:`LOW_INLIER_FRACTION`."""
+    fraction = float(np.mean(inliers)) if len(inliers) else 1.0
+    if fraction >= LOW_INLIER_FRACTION:
+        return None
+    return (f"only {int(np.sum(inliers))} of {len(inliers)} edges ({100 * fraction:.1f} %) "
+            f"are inliers (below {100 * LOW_INLIER_FRACTION:g} %): check the measurement "
+            f"convention, R_ij ~ R_i^T R_j (transposed relative rotations, such as COLMAP's "
+            f"cam2_from_cam1 given untransposed, give a certified optimum with few inliers)")
 
 
 def chordal(angle_deg: float) -> float:
@@ -217,10 +239,11 @@ class RobustResult:
 
     def summary(self) -> str:
         final = self.final.summary() if self.inliers.any() else "no inliers, not certified"
+        low = low_inlier_message(self.inliers)
         return (f"{self.method}: {int(self.inliers.sum())}/{len(self.inliers)} inliers, loss "
                 f"{self.loss:.6g}, {len(self.iterations)} inner problems, "
                 f"{self.timings.get('total', float('nan')):.3f} s; final inner problem: "
-                f"{final}")
+                f"{final}" + (f"; warning: {low}" if low else ""))
 
 
 def solve_robust(problem, *, loss: str = "gm", scheme: str | None = None,
@@ -269,6 +292,9 @@ def solve_robust(problem, *, loss: str = "gm", scheme: str | None = None,
         that are not tight, and the staircase climbs for minutes on 1000 cameras; an inner
         problem stopped by the limit is recorded with status TIME_LIMIT, not certified.
     reduction : for a gtsam graph or list of factors, as :func:`shonan_gtsam.solve`.
+
+    Warns :class:`LowInlierWarning` when fewer than :data:`LOW_INLIER_FRACTION` of the edges
+    are inliers (:func:`low_inlier_message`, also appended to :meth:`RobustResult.summary`).
     """
     problem = as_problem(problem, reduction=reduction, caller="solve_robust")
     scheme = _check(problem, loss, scheme)
@@ -291,6 +317,9 @@ def solve_robust(problem, *, loss: str = "gm", scheme: str | None = None,
     kept = np.ones(problem.m) if final == "inliers" else fixed_point_weights(loss, r, c)
     result = inner(np.where(inliers, kept, 0.0), R, eigenpair=True)
     r = inner.residuals
+    low = low_inlier_message(inliers)
+    if low:
+        warnings.warn(LowInlierWarning(low), stacklevel=2)
     return RobustResult(result.rotations, problem.keys, w, inliers, residual_angles_deg(r),
                         float(problem.weights @ loss_values(loss, r, c)), result,
                         f"{scheme}-{loss}", inner.records,
