@@ -105,12 +105,34 @@ def test_scale_suite_writes_json_and_plot(tmp_path):
         if case["solver"] == "ours":
             assert case["status"] == "CERTIFIED" and case["certified"] and case["p"] >= 2
             assert min(case[k] for k in ("init", "lm", "certificate")) >= 0
+            cost = scale.units(case)
+            assert case["unit"] > 0 and set(cost) == {"init", "lm", "certificate", "solve"}
+            assert cost["solve"] == pytest.approx(case["solve"] / case["unit"])
         else:
+            assert "unit" not in case and scale.units(case) == {}
             assert case["status"] == "ESTIMATED" and case["certified"] is None
     exponents = {(e["family"], e["solver"], e["quantity"]): e for e in report["exponents"]}
     assert {("slam2d", "ours", "total"), ("slam2d", "gtsam", "total")} <= set(exponents)
     assert exponents["slam2d", "ours", "total"]["sizes"] == [40, 80]
     assert figure.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_the_unit_of_cost_is_one_damped_step_of_the_level_system():
+    """``level_unit`` times what a damped step at level d does: linearize, factor,
+    solve; the same step by hand takes as long, within a wide margin."""
+    import time
+
+    from shonan_gtsam import synthetic
+    from shonan_gtsam.bench.worker import level_unit
+    from shonan_gtsam.native import level_solver
+
+    problem, truth = synthetic.slam_graph(2000, 3, 0.05, seed=0)
+    unit = level_unit(problem, truth)
+    solver = level_solver(problem, 3)
+    start = time.perf_counter()
+    solver.linearize(truth, False)
+    assert solver.solve(1e-6).shape == (problem.n, 3)
+    assert 0 < unit < 10 * (time.perf_counter() - start) + 0.05
 
 
 def test_scale_fitted_exponent_is_the_log_log_slope():

@@ -9,8 +9,10 @@ resident set size (``getrusage`` ``ru_maxrss``: C++ allocations included) and it
 the imports:
 
 - ``ours``: ``Problem.from_g2o`` (read) then ``solve(problem, method="SL")``: spectral
-  initialization, LM and certificate times from ``result.timings``, status, p, and the
-  certificate's factorization fill (nnz(L)/nnz(A), ``Result.factorization``);
+  initialization, LM and certificate times from ``result.timings``, status, p, the
+  certificate's factorization fill (nnz(L)/nnz(A), ``Result.factorization``), and the unit of
+  cost (:func:`shonan_gtsam.bench.worker.level_unit`: one linearization, factorization and
+  solve of the level-d system, in the same process) with every phase's time in units;
 - ``gtsam``: ``gtsam.ShonanAveraging{2,3}(file, params)`` (read) then ``run(d, 10)`` in
   GTSAM's fastest configuration (:func:`shonan_gtsam.experiments.gtsam_peer.gtsam_parameters`);
   its lambda_min is an estimate (GTSAM proves nothing).
@@ -176,7 +178,17 @@ def _machine() -> dict:
 
 
 HEADER = (f"{'family':<7} {'n':>8} {'m':>8} {'solver':<6} {'read':>7} {'init':>7} {'lm':>7} "
-          f"{'cert':>7} {'solve':>7} {'total':>8} {'peak MB':>8} {'p':>2}  status")
+          f"{'cert':>7} {'solve':>7} {'total':>8} {'peak MB':>8} {'p':>2} {'units':>22}  status")
+
+
+def units(case: dict) -> dict:
+    """Each phase of ``case`` (init, lm, certificate, the whole solve) in units of its
+    ``unit`` (:func:`shonan_gtsam.bench.worker.level_unit`); empty where it has none."""
+    unit = case.get("unit")
+    if not unit:
+        return {}
+    return {phase: case[phase] / unit for phase in ("init", "lm", "certificate", "solve")
+            if isinstance(case.get(phase), (int, float))}
 
 
 def _seconds(value) -> str:
@@ -194,11 +206,14 @@ def format_case(case: dict) -> str:
         status += f": {case['error']}"
     if "limit" in case:
         status += f" after {case['limit']:.0f} s"
+    cost = units(case)
+    in_units = ("/".join(f"{cost.get(phase, 0):.1f}" for phase in ("init", "lm", "certificate"))
+                + f" = {cost['solve']:.1f}") if cost else "-"
     return (f"{case['family']:<7} {case['n']:>8} {case['m']:>8} {case['solver']:<6} "
             f"{_seconds(case.get('read'))} {_seconds(case.get('init'))} "
             f"{_seconds(case.get('lm'))} {_seconds(case.get('certificate'))} "
             f"{_seconds(case.get('solve'))} {total} {peak} "
-            f"{case.get('p') or '':>2}  {status}")
+            f"{case.get('p') or '':>2} {in_units:>22}  {status}")
 
 
 def format_exponents(exponents: list[dict]) -> list[str]:

@@ -35,7 +35,25 @@ def _ours(path: str) -> dict:
     if "fill" in result.factorization:   # the certificate's factorization (issue 14 item 1)
         report["fill"] = float(result.factorization["fill"])
         report["ordering"] = result.factorization["ordering"]
+    report["unit"] = level_unit(problem, result.rotations)
     return report
+
+
+def level_unit(problem, R, repeats: int = 3) -> float:
+    """The unit of cost of a solve: seconds of one linearization, factorization and solve
+    of the damped system of level p = d at rotations R (n, d, d) (Gauss-Newton, positive
+    definite anywhere; the Newton system has the same pattern and cost), the fastest of
+    ``repeats`` (the level's symbolic analysis is built before, once, as in a solve)."""
+    from ..native import level_solver
+
+    solver = level_solver(problem, problem.d)
+    seconds = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        solver.linearize(R, False)
+        solver.solve(1e-6)
+        seconds.append(time.perf_counter() - start)
+    return min(seconds)
 
 
 def _gtsam(path: str, d: int) -> dict:
