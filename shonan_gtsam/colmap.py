@@ -20,9 +20,9 @@ matcher ran with ``TwoViewGeometry.compute_relative_pose`` (pycolmap's
 (UNDEFINED, DEGENERATE, WATERMARK, MULTIPLE, or a code this module does not know), and a row of
 a pose configuration whose ``qvec`` is NULL, all zeros, or the default pose (qvec = (1, 0, 0,
 0) with tvec zero or NULL: what COLMAP writes when no pose was estimated; an estimated pose is
-never exactly that). A row whose ``qvec`` is malformed (not four doubles, not finite, norm not
-1 within ``QUATERNION_TOLERANCE``) raises :class:`ColmapDatabaseError`, as do a ``pair_id``
-naming an image absent from ``images``, and a database with no usable row.
+practically never exactly that). A row whose ``qvec`` is malformed (not four doubles, not
+finite, norm not 1 within ``QUATERNION_TOLERANCE``) raises :class:`ColmapDatabaseError`, as do
+a ``pair_id`` naming an image absent from ``images``, and a database with no usable row.
 
 The database is opened read-only with the standard library's ``sqlite3``; pycolmap is needed
 only for :func:`reconstruction_rotations` (imported there).
@@ -151,7 +151,7 @@ def _columns(connection, path, table: str, needed: tuple[str, ...]) -> None:
         raise ColmapDatabaseError(path, f"no table {table!r}: not a COLMAP database")
     missing = [c for c in needed if c not in have]
     if missing:
-        hint = (" (a database of COLMAP before 3.7 stores no relative poses)"
+        hint = (" (an old COLMAP's database, which stores no relative poses)"
                 if "qvec" in missing else "")
         raise ColmapDatabaseError(path, f"table {table!r} has no column "
                                         f"{', '.join(map(repr, missing))}{hint}")

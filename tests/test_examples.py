@@ -92,3 +92,16 @@ def test_robust_sfm_example(tmp_path):
     assert "irls-gm:" in run.stdout and "final inner problem: SL: certified optimum" in run.stdout
     robust_line = next(l for l in run.stdout.splitlines() if l.startswith("robust"))
     assert float(robust_line.split("median ")[1].split()[0]) < 1.0
+
+
+def test_colmap_rotations_example(tmp_path):
+    import pytest
+    pytest.importorskip("pycolmap")
+    run = subprocess.run([sys.executable, str(EXAMPLES / "colmap_rotations.py"), "--images",
+                          "20", "--out", "R.txt"], capture_output=True, text=True, timeout=120,
+                         cwd=tmp_path)
+    assert run.returncode == 0, run.stderr
+    assert "20 of 20 images, 190 relative rotations; 0 rows skipped" in run.stdout
+    assert "certified optimum" in run.stdout and "100.0 % <= 2 deg" in run.stdout
+    lines = (tmp_path / "R.txt").read_text().splitlines()
+    assert lines[0].startswith("# IMAGE_ID QW QX QY QZ NAME") and len(lines) == 21
