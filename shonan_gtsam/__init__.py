@@ -30,19 +30,20 @@ _check_compiled()
 #: none of them, so the command line and a user's first import pay only for what they use.
 _MODULES = ("accuracy", "averaging", "baselines", "certificate", "datasets",
             "experiments", "factorization", "graph", "initialization", "io", "lm", "native",
-            "robust", "rounding", "sesync", "so", "staircase", "synthetic", "viewgraph")
+            "progress", "robust", "rounding", "sesync", "so", "staircase", "synthetic",
+            "viewgraph")
 
 #: Public names -> the module that defines them, imported on first access.
 _NAMES = {"KarcherMeanPrior": "factors", "ShonanFactor": "factors", "build_graph": "factors",
           "BASELINES": "methods", "PRESETS": "methods", "solve": "methods",
           "PoseInitialization": "posegraph", "initialize_poses": "posegraph",
           "pose_initialization": "posegraph", "Problem": "problem",
-          "IterationRecord": "result", "LevelRecord": "result", "Result": "result",
-          "Status": "result"}
+          "IterationRecord": "result", "LevelRecord": "result", "PhaseRecord": "result",
+          "Result": "result", "Status": "result"}
 
 __all__ = ["Problem", "solve", "PRESETS", "BASELINES", "Result", "LevelRecord",
-           "IterationRecord", "Status", "ShonanFactor", "KarcherMeanPrior", "build_graph",
-           "initialize_poses", "pose_initialization", "PoseInitialization", *_MODULES]
+           "IterationRecord", "PhaseRecord", "Status", "ShonanFactor", "KarcherMeanPrior",
+           "build_graph", "initialize_poses", "pose_initialization", "PoseInitialization", *_MODULES]
 
 
 def __getattr__(name: str):

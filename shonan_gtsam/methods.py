@@ -16,7 +16,8 @@ import time
 import gtsam
 import numpy as np
 
-from . import native, so
+from . import factorization, native, so
+from . import progress as _progress
 from .averaging import multiple as hartley
 from .baselines.bcd import solve_bcd
 from .baselines.cycle import solve_cycle
@@ -65,7 +66,7 @@ def solve(problem, *, method: str = "SL", init=None, seed: int | None = None,
           rtol: float = 1e-6, atol: float = 1e-14, time_limit: float | None = None,
           linear_solver: str | None = None, karcher: float | None = None,
           max_iterations: int | None = None, progress=None, backend: str | None = None,
-          on_iteration=None, eigensolver: str | None = None,
+          on_iteration=None, on_phase=None, eigensolver: str | None = None,
           memory_budget: float | None = None, reduction: str | None = None) -> Result:
     """Rotation averaging by any method of the papers, certified.
 
@@ -98,6 +99,12 @@ def solve(problem, *, method: str = "SL", init=None, seed: int | None = None,
         :class:`shonan_gtsam.staircase.StaircaseOptions`. ``backend`` is ``"native"`` (the
         default: each level solved in C++) or ``"gtsam"`` (GTSAM's linearization of the
         Shonan factors); ``on_iteration(IterationRecord)`` is called after each LM step.
+    on_phase : ``on_phase(PhaseRecord)`` (:class:`shonan_gtsam.result.PhaseRecord`) as each
+        phase of the solve begins and ends (setup, start, optimize, rounding, certificate,
+        escape, each connected component), and, from a helper thread, after every
+        :data:`shonan_gtsam.progress.HEARTBEAT_S` seconds without a record while one lasts
+        (:mod:`shonan_gtsam.progress`); for every method. No two of ``on_phase``,
+        ``on_iteration`` and ``progress`` run at once.
     eigensolver, memory_budget : staircase options too: the path of the spectral
         initialization and of every certificate, ``"auto"`` (default: the sparse Cholesky,
         proven, when its predicted memory fits ``memory_budget`` bytes, by default half the
@@ -124,26 +131,29 @@ def solve(problem, *, method: str = "SL", init=None, seed: int | None = None,
         ``Result.isolated_keys``.
     """
     check_tolerances(rtol, atol)
-    problem = as_problem(problem, reduction=reduction)
-    _check_levels(problem.d, method, p_min, p_max)
-    R0 = _initial_rotations(problem, init)
-    if isinstance(anchor, gtsam.Symbol):
-        anchor = anchor.key()
-    anchor = problem.world if anchor is None else anchor
-    if anchor is not None and anchor not in set(problem.keys.tolist()):
-        raise ValueError(f"anchor {key_text(anchor) if _is_int(anchor) else repr(anchor)} is "
-                         f"not a key of the problem")
-    result = _solve_indexed(dataclasses.replace(problem, keys=np.arange(problem.n), world=None),
-                            method=method, R0=R0, init=init, seed=seed, p_min=p_min,
-                            p_max=p_max, rtol=rtol, atol=atol, time_limit=time_limit,
-                            linear_solver=linear_solver, karcher=karcher,
-                            max_iterations=max_iterations, progress=progress,
-                            backend=backend, on_iteration=on_iteration,
-                            eigensolver=eigensolver, memory_budget=memory_budget)
-    _restore_keys(result, problem.keys)
-    result.world_key = problem.world
-    if anchor is not None:
-        _fix_gauge(result, problem, int(np.flatnonzero(problem.keys == anchor)[0]))
+    reporter = _progress.Reporter(on_phase)
+    with _progress.reporting(reporter), _progress.phase("solve", method) as outcome:
+        problem = as_problem(problem, reduction=reduction)
+        _check_levels(problem.d, method, p_min, p_max)
+        R0 = _initial_rotations(problem, init)
+        if isinstance(anchor, gtsam.Symbol):
+            anchor = anchor.key()
+        anchor = problem.world if anchor is None else anchor
+        if anchor is not None and anchor not in set(problem.keys.tolist()):
+            raise ValueError(f"anchor {key_text(anchor) if _is_int(anchor) else repr(anchor)} "
+                             f"is not a key of the problem")
+        result = _solve_indexed(
+            dataclasses.replace(problem, keys=np.arange(problem.n), world=None),
+            method=method, R0=R0, init=init, seed=seed, p_min=p_min, p_max=p_max, rtol=rtol,
+            atol=atol, time_limit=time_limit, linear_solver=linear_solver, karcher=karcher,
+            max_iterations=max_iterations, progress=reporter.serialized(progress),
+            backend=backend, on_iteration=reporter.serialized(on_iteration),
+            eigensolver=eigensolver, memory_budget=memory_budget)
+        _restore_keys(result, problem.keys)
+        result.world_key = problem.world
+        if anchor is not None:
+            _fix_gauge(result, problem, int(np.flatnonzero(problem.keys == anchor)[0]))
+        outcome.text = result.status.name
     return result
 
 
@@ -334,8 +344,11 @@ def _initialize_and_run(problem, R0, init, options, method, rng, deadline) -> Re
     """The staircase from the initial point until ``deadline``, its initialization timed in
     the result."""
     start = time.perf_counter()
-    Q0, laplacian = _initial_point(problem, R0, init, options.p_min, rng, options.eigensolver,
-                                   options.memory_budget, deadline)
+    with _progress.phase("setup", "Laplacian and ordering"):
+        _prepare(problem, options, deadline)
+    with _progress.phase("start", init if isinstance(init, str) else "given"):
+        Q0, laplacian = _initial_point(problem, R0, init, options.p_min, rng,
+                                       options.eigensolver, options.memory_budget, deadline)
     if options.backend != "native" or not native.blocks_are_d_by_d(problem.d, options.p_min):
         laplacian = None   # it cannot precondition the first level: not kept
     seconds_init = time.perf_counter() - start
@@ -343,6 +356,18 @@ def _initialize_and_run(problem, R0, init, options, method, rng, deadline) -> Re
     result.timings["init"] = seconds_init
     result.timings["total"] += seconds_init
     return result
+
+
+def _prepare(problem: Problem, options, deadline: float) -> None:
+    """The Laplacian and the ordering and symbolic analysis, cached on ``problem``, that the
+    start and every certificate share (:func:`shonan_gtsam.factorization.choose_eigensolver`),
+    until ``deadline``: past it the start and the staircase meet it themselves."""
+    try:
+        with factorization.deadline_scope(deadline):
+            factorization.choose_eigensolver(problem, options.eigensolver,
+                                             options.memory_budget)
+    except factorization.DeadlineExceeded:
+        pass
 
 
 def _initial_rotations(problem: Problem, init):
@@ -378,9 +403,14 @@ def _solve_components(problem, labels, count, R0, solve_one, method, rtol, atol)
     rotations = np.full((n, d, d), np.nan)
     sizes = np.bincount(labels, minlength=count)
     components, isolated = [], problem.keys[sizes[labels] == 1]
-    for label in np.flatnonzero(sizes > 1):
+    solved = np.flatnonzero(sizes > 1)
+    for k, label in enumerate(solved):
         indices = np.flatnonzero(labels == label)
-        result = solve_one(problem.subproblem(indices), None if R0 is None else R0[indices])
+        with _progress.phase("component", f"{k + 1} of {len(solved)}, n = {len(indices)}") \
+                as outcome:
+            result = solve_one(problem.subproblem(indices),
+                               None if R0 is None else R0[indices])
+            outcome.text = result.status.name
         rotations[indices] = result.rotations
         components.append(result)
     cost = sum(r.cost for r in components)

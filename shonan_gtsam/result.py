@@ -1,4 +1,5 @@
-"""Result types shared by every solver: Status, IterationRecord, LevelRecord, Result."""
+"""Result types shared by every solver: Status, PhaseRecord, IterationRecord, LevelRecord,
+Result."""
 from __future__ import annotations
 
 import enum
@@ -23,6 +24,25 @@ class Status(enum.Enum):
     SUBOPTIMAL = "not certified: lambda_min(C) < 0 beyond the tolerance (suboptimal or unconverged)"
     ESTIMATED_OPTIMAL = ("lambda_min(C) estimated >= -tol/(d n), not proven: no factorization "
                          "(iterative eigensolver)")
+
+
+@dataclass
+class PhaseRecord:
+    """A phase of a solve beginning, still running, or ending, for progress reports
+    (:mod:`shonan_gtsam.progress`).
+
+    ``phase`` names it ("solve", "component", "setup", "start", "optimize", "rounding",
+    "certificate", "escape"), ``detail`` what it works on (e.g. "p = 3"), the same in its
+    three events; ``event`` is "begin", "running" (a heartbeat: the phase is still the
+    innermost one open) or "end"; ``seconds`` the time since it began; ``outcome`` what it
+    found, on "end" only (e.g. the certificate's bound).
+    """
+
+    phase: str
+    event: str
+    seconds: float
+    detail: str = ""
+    outcome: str = ""
 
 
 @dataclass

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import gtsam
 import numpy as np
 
-from . import factorization, native, so
+from . import factorization, native, progress, so
 from .certificate import (Certificate, certify, solved_relaxation_status, tolerance,
                           unproven_status)
 from .factors import KarcherMeanPrior, SharedPoint, build_graph, second_order_blocks
@@ -235,22 +235,39 @@ def _solve_level(problem: Problem, Q: np.ndarray, options: StaircaseOptions, pat
     and the certificate stop at ``deadline``: past it the bound is what was proven by then,
     at worst 0, :func:`shonan_gtsam.certificate.trivial_certificate`)."""
     t0 = time.perf_counter()
-    Q, lm_iterations = optimize_at(problem, Q, options, relative_tol=relative_tol,
-                                   laplacian=laplacian, deadline=deadline)
+    level = f"p = {Q.shape[-1]}"
+    with progress.phase("optimize", level) as outcome:
+        Q, lm_iterations = optimize_at(problem, Q, options, relative_tol=relative_tol,
+                                       laplacian=laplacian, deadline=deadline)
+        outcome.text = f"{lm_iterations} iterations"
     seconds_lm = time.perf_counter() - t0
     d = problem.d
     S = Q[:, :, :d]
-    R = round_solution(S)
-    cost = problem.cost(R)
+    with progress.phase("rounding", level):
+        R = round_solution(S)
+        cost = problem.cost(R)
     tol = tolerance(problem, cost, options.rtol, options.atol)
-    # The budget was checked once, when run() chose the path.
-    certificate = certify(problem, S, slack=0.25 * tol, eigensolver=path,
-                          memory_budget=math.inf, eigenpair=options.eigenpair,
-                          deadline=deadline)
+    with progress.phase("certificate", level) as outcome:
+        # The budget was checked once, when run() chose the path.
+        certificate = certify(problem, S, slack=0.25 * tol, eigensolver=path,
+                              memory_budget=math.inf, eigenpair=options.eigenpair,
+                              deadline=deadline)
+        outcome.text = _bound_text(problem, cost, certificate)
     record = LevelRecord(Q.shape[-1], lm_iterations, certificate.trace,
                          certificate.lambda_min, certificate.lambda_lower,
                          certificate.residual, seconds_lm, certificate.seconds)
     return _Level(Q, R, cost, certificate, record)
+
+
+def _bound_text(problem: Problem, cost: float, certificate: Certificate) -> str:
+    """The certificate's bound on cost - f* (proven, or estimated) and lambda_min, as text."""
+    if certificate.proven:
+        bound = f"bound {max(0.0, cost - certificate.lower_bound(problem.d, problem.n)):.3g}"
+    else:
+        bound = f"estimated bound {max(0.0, cost - certificate.estimated_bound):.3g}"
+    if math.isnan(certificate.lambda_min):   # no eigenpair computed
+        return bound
+    return f"{bound}, lambda_min {certificate.lambda_min:+.3e}"
 
 
 def run(problem: Problem, Q0: np.ndarray, options: StaircaseOptions, method: str = "", *,
@@ -267,6 +284,10 @@ def run(problem: Problem, Q0: np.ndarray, options: StaircaseOptions, method: str
     ``options.time_limit`` counts from ``deadline - time_limit`` (a ``time.perf_counter()``
     value; by default from this call): LM stops at the deadline, and a level that ends past
     it uncertified ends the run with TIME_LIMIT, its point's bound still proven.
+
+    Each level's phases (optimize, rounding, certificate, escape) are reported to the
+    enclosing :func:`shonan_gtsam.progress.reporting` scope (:func:`shonan_gtsam.solve`'s
+    ``on_phase``).
     """
     start = time.perf_counter()
     deadline = deadline_after(options.time_limit, start) if deadline is None else deadline
@@ -322,7 +343,8 @@ def run(problem: Problem, Q0: np.ndarray, options: StaircaseOptions, method: str
             status = Status.EIG_IMPRECISE   # no reliable escape direction
         else:
             t0 = time.perf_counter()
-            Q = escape(problem, Q, certificate)
+            with progress.phase("escape", f"p = {Q.shape[-1]} -> {Q.shape[-1] + 1}"):
+                Q = escape(problem, Q, certificate)
             record.seconds_escape = time.perf_counter() - t0
         if options.progress is not None:
             options.progress(record)
