@@ -250,8 +250,8 @@ def solve_robust(problem, *, loss: str = "gm", scheme: str | None = None,
                  start: str | None = None, scale_deg: float = 5.0, inlier_deg: float = 10.0,
                  final: str = "inliers", max_iterations: int = 50, tol: float = 1e-4,
                  rtol: float = 1e-6, atol: float = 1e-14,
-                 time_limit: float | None = None,
-                 reduction: str | None = None) -> RobustResult:
+                 time_limit: float | None = None, reduction: str | None = None,
+                 progress=None) -> RobustResult:
     """Robust rotation averaging (module docstring), every inner problem certified.
 
     Parameters
@@ -292,6 +292,8 @@ def solve_robust(problem, *, loss: str = "gm", scheme: str | None = None,
         that are not tight, and the staircase climbs for minutes on 1000 cameras; an inner
         problem stopped by the limit is recorded with status TIME_LIMIT, not certified.
     reduction : for a gtsam graph or list of factors, as :func:`shonan_gtsam.solve`.
+    progress : ``progress(RobustIteration)`` after each inner problem (the final one too), or
+        None.
 
     Warns :class:`LowInlierWarning` when fewer than :data:`LOW_INLIER_FRACTION` of the edges
     are inliers (:func:`low_inlier_message`, also appended to :meth:`RobustResult.summary`).
@@ -308,7 +310,7 @@ def solve_robust(problem, *, loss: str = "gm", scheme: str | None = None,
     check_tolerances(rtol, atol)
     clock = time.perf_counter()
     c = chordal(inlier_deg if loss == "tls" else scale_deg)
-    inner = _Inner(problem, loss, c, chordal(inlier_deg), rtol, atol, time_limit)
+    inner = _Inner(problem, loss, c, chordal(inlier_deg), rtol, atol, time_limit, progress)
     R = _start(problem, start, inner)
     step = _irls if scheme == "irls" else _gnc
     R, w = step(problem, R, loss, c, inner, max_iterations, tol)
@@ -328,11 +330,13 @@ def solve_robust(problem, *, loss: str = "gm", scheme: str | None = None,
 
 class _Inner:
     """Solves and certifies the inner problems (weights kappa max(w, WEIGHT_FLOOR)) and keeps
-    a :class:`RobustIteration` of each, and the residuals of the last one's rotations."""
+    a :class:`RobustIteration` of each (passed to ``progress``), and the residuals of the last
+    one's rotations."""
 
     def __init__(self, problem: Problem, loss: str, c: float, threshold: float, rtol, atol,
-                 time_limit: float | None = None):
+                 time_limit: float | None = None, progress=None):
         self.problem, self.loss, self.c, self.threshold = problem, loss, c, threshold
+        self.progress = progress
         self.options = StaircaseOptions(p_min=problem.d, p_max=PRESETS["SL"]["p_max"],
                                         rtol=rtol, atol=atol,
                                         time_limit=math.inf if time_limit is None
@@ -355,6 +359,8 @@ class _Inner:
             mu, float(p.weights @ loss_values(self.loss, r, self.c)),
             int((r <= self.threshold).sum()), result.cost, result.suboptimality,
             result.certified, result.status, time.perf_counter() - began))
+        if self.progress is not None:
+            self.progress(self.records[-1])
         return result
 
     @property
