@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import itertools
 import json
 import os
 import re
@@ -75,8 +76,9 @@ OUTPUTS = {"out": None, "summary_json": ".json", "rotations_csv": ".csv", "plot"
 #: datasets.view_graph_format -> its name in messages.
 VIEW_GRAPHS = {"1dsfm": "1DSfM EGs.txt", "relative_rotations": "relative-rotation file", "colmap": "COLMAP database"}
 
-#: Seconds between two progress lines inside a level.
-PROGRESS_INTERVAL_S = 2.0
+#: Seconds of silence after which the next progress record is printed; with a heartbeat
+#: every progress.HEARTBEAT_S, stderr is never quiet for more than about 2 s.
+PROGRESS_INTERVAL_S = 1.5
 
 
 def _anchor_key(text: str) -> int:
@@ -101,25 +103,65 @@ def _cli_words(message: str) -> str:
     return message.replace("memory_budget", "--memory-budget")
 
 
-def _progress(record) -> None:
-    print(f"  p={record.p:<3d} LM {record.lm_iterations:3d} it  f(S)={record.cost:.10g}  "
-          f"lambda_min={record.lambda_min:+.3e}  LM {record.seconds_lm:.3f} s  "
-          f"eig {record.seconds_eig:.3f} s", file=sys.stderr)
+class _Progress:
+    """The progress lines of ``shonan solve`` on stderr: one per staircase level, and, after
+    PROGRESS_INTERVAL_S without a line, the next record that comes (an LM iteration, or a
+    phase beginning, running or ending); a phase with a line prints its end too. A solve
+    shorter than PROGRESS_INTERVAL_S prints its levels only. ``clock``: seconds, as
+    ``time.perf_counter``."""
+
+    def __init__(self, clock=time.perf_counter):
+        self.clock = clock
+        self.last = clock()
+        self.shown: list[bool] = []   # per open phase: has it printed a line?
+
+    def say(self, text: str) -> None:
+        print(text, file=sys.stderr, flush=True)
+        self.last = self.clock()
+
+    def due(self) -> bool:
+        return self.clock() - self.last >= PROGRESS_INTERVAL_S
+
+    def level(self, record) -> None:
+        """``progress``: the level's LM iterations, cost, lambda_min and times."""
+        self.say(f"  p={record.p:<3d} LM {record.lm_iterations:3d} it  f(S)={record.cost:.10g}  "
+                 f"lambda_min={record.lambda_min:+.3e}  LM {record.seconds_lm:.3f} s  "
+                 f"eig {record.seconds_eig:.3f} s")
+
+    def iteration(self, record) -> None:
+        """``on_iteration``: an LM step."""
+        if self.due():
+            self.say(f"  p={record.p:<3d} LM it {record.iteration:3d}  f(S)={record.cost:.10g}  "
+                     f"gain {record.decrease:.3e}  lambda {record.lam:.1e}  "
+                     f"{record.seconds:.1f} s")
+
+    def phase(self, record) -> None:
+        """``on_phase``: a phase beginning, running or ending."""
+        name = f"{record.phase} {record.detail}".rstrip()
+        if record.event == "begin":
+            self.shown.append(False)
+            if self.due():
+                self.shown[-1] = True
+                self.say(f"  {name} ...")
+        elif record.event == "running":
+            if self.due():
+                self.shown[-1] = True
+                self.say(f"  {name} ... {record.seconds:.1f} s")
+        elif self.shown.pop() or self.due():
+            outcome = f", {record.outcome}" if record.outcome else ""
+            self.say(f"  {name}: {record.seconds:.1f} s{outcome}")
 
 
-class _IterationProgress:
-    """``on_iteration``: one line per LM iteration, at most every PROGRESS_INTERVAL_S."""
+def _inner_progress(m: int):
+    """``shonan robust``'s line per inner problem (a RobustIteration of a graph of m edges)."""
+    count = itertools.count(1)
 
-    def __init__(self):
-        self.last = time.perf_counter()
-
-    def __call__(self, record) -> None:
-        now = time.perf_counter()
-        if now - self.last >= PROGRESS_INTERVAL_S:
-            self.last = now
-            print(f"  p={record.p:<3d} LM it {record.iteration:3d}  f(S)={record.cost:.10g}  "
-                  f"gain {record.decrease:.3e}  lambda {record.lam:.1e}  "
-                  f"{record.seconds:.1f} s", file=sys.stderr)
+    def line(record) -> None:
+        mu = "" if record.mu is None else f"  mu={record.mu:.3g}"
+        print(f"  inner {next(count):3d}{mu}  loss={record.loss:.6g}  inliers={record.inliers}/{m}"
+              f"  f={record.cost:.6g}  bound {record.suboptimality:.3g}  {record.status.name}  "
+              f"{record.seconds:.2f} s", file=sys.stderr, flush=True)
+    return line
 
 
 def write_out(out, path, problem, result) -> None:
@@ -363,6 +405,8 @@ def _run_solve(args) -> int:
         if errors:
             print(f"shonan: error: {'; '.join(errors)}", file=sys.stderr)
             return BAD_INPUT
+        if not args.quiet:
+            print(f"reading {path} ...", file=sys.stderr, flush=True)
         problem = Problem.from_g2o(path, weights=args.weights, duplicates=args.duplicates)
     except (ValueError, FileNotFoundError) as error:
         print(f"shonan: error: {error}", file=sys.stderr)
@@ -374,17 +418,17 @@ def _run_solve(args) -> int:
     pairs = len(np.unique(np.sort(problem.edges, axis=1), axis=0))
     repeated = f", {problem.m - pairs} repeated measurements of a pair kept as separate edges" \
         if pairs < problem.m else ""
-    if not args.quiet:
-        print(f"{path}: n = {problem.n}, m = {problem.m}, d = {problem.d}{repeated}",
-              file=sys.stderr)
-    staircase = args.method in PRESETS
-    talk = staircase and not args.quiet
+    report = None if args.quiet else _Progress()
+    if report is not None:
+        report.say(f"{path}: n = {problem.n}, m = {problem.m}, d = {problem.d}{repeated}")
+    staircase = report is not None and args.method in PRESETS
     try:
         result = solve(problem, method=args.method, init=args.init, seed=args.seed,
                        p_max=args.p_max, rtol=args.rtol, atol=args.atol,
                        time_limit=args.time_limit, anchor=args.anchor,
-                       progress=_progress if talk else None,
-                       on_iteration=_IterationProgress() if talk else None,
+                       progress=report.level if staircase else None,
+                       on_iteration=report.iteration if staircase else None,
+                       on_phase=None if report is None else report.phase,
                        eigensolver=args.eigensolver,
                        memory_budget=None if args.memory_budget is None
                        else args.memory_budget * 1e9)
@@ -442,7 +486,8 @@ def _run_robust(args) -> int:
                               scale_deg=args.scale_deg, inlier_deg=args.inlier_deg,
                               final=args.final, max_iterations=args.max_iterations,
                               tol=args.tol, rtol=args.rtol, atol=args.atol,
-                              time_limit=args.time_limit)
+                              time_limit=args.time_limit,
+                              progress=None if args.quiet else _inner_progress(problem.m))
     except (ValueError, MemoryError) as error:
         print(f"shonan: error: {_cli_words(str(error))}", file=sys.stderr)
         return BAD_INPUT

@@ -181,6 +181,7 @@ def test_shonan_solve_exits_130_on_ctrl_c_without_output(tmp_path):
          "--out", str(out), "--summary-json", str(report)],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path,
         env={**os.environ, "PYTHONUNBUFFERED": "1"})   # not the source tree's package
+    assert process.stderr.readline().startswith("reading ")
     first = process.stderr.readline()          # "<path>: n = ..., m = ..., d = 3" once read
     assert "n = 40000" in first, first
     time.sleep(0.5)                            # into the spectral start's analysis/factor
