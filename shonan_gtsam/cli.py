@@ -1,5 +1,8 @@
 """Command line: ``shonan solve INPUT`` (a g2o/TORO file or a dataset name), ``shonan robust
-INPUT`` (a view graph with outliers), ``shonan datasets``, ``shonan bench SUITE``."""
+INPUT`` (a view graph with outliers), ``shonan datasets``, ``shonan bench SUITE``.
+
+The solver's modules (gtsam, scipy) are imported by the commands that use them, so
+``shonan --help`` answers at once and ``shonan solve`` says what it reads before they load."""
 from __future__ import annotations
 
 import argparse
@@ -14,16 +17,6 @@ import threading
 import time
 from pathlib import Path
 
-import numpy as np
-
-from . import datasets as _datasets
-from .datasets import resolve, view_graph_format
-from .graph import key_text
-from .methods import BASELINES, PRESETS, solve
-from .posegraph import solve_translations
-from .io import (atomic_output, read_pose_graph, result_report, write_poses_g2o, write_report,
-                 write_text)
-from .problem import Problem
 
 #: Exit codes of ``shonan solve``.
 CERTIFIED, NOT_CERTIFIED, BAD_INPUT, OUTPUT_FAILED = 0, 1, 2, 3
@@ -167,6 +160,11 @@ def _inner_progress(m: int):
 def write_out(out, path, problem, result) -> None:
     """Rotations as g2o vertices; with the input's translations (when it has any), poses
     whose translations solve the linear problem the rotations leave."""
+    import numpy as np
+
+    from .io import read_pose_graph, write_poses_g2o
+    from .posegraph import solve_translations
+
     data = read_pose_graph(path)
     translations = None
     if data.has_translations:   # every measured translation, duplicates included
@@ -184,6 +182,8 @@ def _count(value) -> str:
 def _print_datasets(data_dir) -> int:
     """``shonan datasets``: the registry as a table with each file's local path or "missing",
     then each entry's source URL and SHA-256."""
+    from . import datasets as _datasets
+
     rows = _datasets.available(data_dir=data_dir)
     table = [("name", "d", "n", "m", "local file")]
     rows = [(_datasets.short_name(name), entry, path) for name, entry, path in rows]
@@ -215,7 +215,7 @@ def _solve_parser(commands) -> argparse.ArgumentParser:
         epilog=SOLVE_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     run.add_argument("input", help="g2o / TORO file, or a dataset name (`shonan datasets`), "
                                    "e.g. gtsam:sphere2500")
-    run.add_argument("--method", default="SL", choices=list(PRESETS) + list(BASELINES),
+    run.add_argument("--method", default="SL", choices=list(METHOD_HELP),
                      metavar="METHOD", help="the algorithm, listed below (default SL)")
     run.add_argument("--init", default=None, choices=["spectral", "random"],
                      help="start (default: the method's own; spectral for the staircase)")
@@ -377,6 +377,8 @@ def _output_errors(args, source) -> list[str]:
 
 def _write_outputs(args, path, problem, result) -> str | None:
     """Write the requested outputs, each atomically; the first failure as one line, or None."""
+    from .io import atomic_output, write_report
+
     try:
         if args.out is not None:
             write_out(args.out, path, problem, result)
@@ -394,6 +396,10 @@ def _write_outputs(args, path, problem, result) -> str | None:
 
 
 def _run_solve(args) -> int:
+    import numpy as np
+
+    from .datasets import resolve, view_graph_format
+
     try:
         path = resolve(args.input)
         errors = _output_errors(args, path)
@@ -407,6 +413,8 @@ def _run_solve(args) -> int:
             return BAD_INPUT
         if not args.quiet:
             print(f"reading {path} ...", file=sys.stderr, flush=True)
+        from .methods import PRESETS, solve     # the solver's imports, after the first line
+        from .problem import Problem
         problem = Problem.from_g2o(path, weights=args.weights, duplicates=args.duplicates)
     except (ValueError, FileNotFoundError) as error:
         print(f"shonan: error: {error}", file=sys.stderr)
@@ -447,6 +455,9 @@ def _run_solve(args) -> int:
 def robust_report(result, problem) -> dict:
     """``shonan robust --summary-json``: the robust solve's summary, its inner problems, the
     final problem's :func:`shonan_gtsam.io.result_report` and the outlier edges (key pairs)."""
+    from .graph import key_text
+    from .io import result_report
+
     outliers = problem.keys[problem.edges[~result.inliers]]
     return {
         "method": result.method, "certified": bool(result.certified),
@@ -463,7 +474,8 @@ def robust_report(result, problem) -> dict:
 
 
 def _run_robust(args) -> int:
-    from .io import _finite_or_none
+    from .datasets import resolve, view_graph_format
+    from .io import _finite_or_none, write_report, write_text
     from .methods import as_problem
     from .robust import solve_robust
     try:
@@ -531,9 +543,8 @@ def main(argv=None) -> int:
         commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
         _solve_parser(commands)
         _robust_parser(commands)
-        from .bench import SUITES
-        commands.add_parser("bench", help=f"run a benchmark suite ({', '.join(SUITES)}); "
-                                          "`shonan bench --help` describes them")
+        commands.add_parser("bench", help="run a benchmark suite; `shonan bench --help` "
+                                          "lists and describes them")
         listing = commands.add_parser("datasets", help="list the benchmark datasets: local file, "
                                                        "source URL and SHA-256")
         listing.add_argument("--data-dir", default=None, help="also search this directory first")

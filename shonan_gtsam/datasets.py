@@ -46,8 +46,6 @@ from functools import lru_cache
 from importlib import resources
 from pathlib import Path
 
-import gtsam
-
 #: Environment variable naming the directories (os.pathsep-separated) that hold benchmark files.
 ENV_VAR = "SHONAN_GTSAM_DATA"
 #: Prefix of the registry names of gtsam's bundled files.
@@ -184,6 +182,7 @@ def _bundled(entry: dict) -> Path | None:
     if not entry.get("bundled"):
         return None
     try:
+        import gtsam
         return Path(gtsam.findExampleDataFile(entry["bundled"]))
     except (FileNotFoundError, RuntimeError):
         return None
