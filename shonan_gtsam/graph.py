@@ -1,24 +1,18 @@
 """GTSAM interop: rotation measurements out of a factor graph, rotations in and out of Values."""
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import gtsam
 import numpy as np
 
-#: Between factors whose rotation part we average: class -> (d, rotation of the measurement).
-_BETWEEN = {
-    gtsam.BetweenFactorRot3: (3, lambda m: m.matrix()),
-    gtsam.BetweenFactorPose3: (3, lambda m: m.rotation().matrix()),
-    gtsam.BetweenFactorRot2: (2, lambda m: m.matrix()),
-    gtsam.BetweenFactorPose2: (2, lambda m: m.rotation().matrix()),
-}
+#: Between factors whose rotation part we average: class -> d.
+_BETWEEN = {gtsam.BetweenFactorRot3: 3, gtsam.BetweenFactorPose3: 3,
+            gtsam.BetweenFactorRot2: 2, gtsam.BetweenFactorPose2: 2}
 
 #: Prior factors: a rotation measured from the world frame, i.e. from a key fixed at I.
-_PRIOR = {
-    gtsam.PriorFactorRot3: (3, lambda m: m.matrix()),
-    gtsam.PriorFactorPose3: (3, lambda m: m.rotation().matrix()),
-    gtsam.PriorFactorRot2: (2, lambda m: m.matrix()),
-    gtsam.PriorFactorPose2: (2, lambda m: m.rotation().matrix()),
-}
+_PRIOR = {gtsam.PriorFactorRot3: 3, gtsam.PriorFactorPose3: 3,
+          gtsam.PriorFactorRot2: 2, gtsam.PriorFactorPose2: 2}
 
 #: Index range of the rotation in each measurement type's tangent space (GTSAM order).
 _ROTATION_SLICE = {
@@ -31,6 +25,16 @@ _ROTATION_SLICE = {
     gtsam.PriorFactorRot2: slice(0, 1),
     gtsam.PriorFactorPose2: slice(2, 3),
 }
+
+#: The factor codes :func:`read_factors` reads, between factors first.
+KINDS = (*_BETWEEN, *_PRIOR)
+
+#: Rotation dimension of each factor class.
+_DIMENSION = {**_BETWEEN, **_PRIOR}
+
+#: The gtsam type a factor class measures (for error messages).
+_MEASURED_NAME = {kind: kind.__name__.replace("BetweenFactor", "").replace("PriorFactor", "")
+                  for kind in (*_BETWEEN, *_PRIOR)}
 
 ISOTROPY_TOLERANCE = 1e-9
 
@@ -56,6 +60,19 @@ def keys_text(keys, shown: int = 4) -> str:
     return f"[{listed}{', ...' if len(keys) > shown else ''}]"
 
 
+def check_gaussian(noise_model, where: str) -> None:
+    """``ValueError`` unless the noise model is Gaussian with a finite covariance (not
+    constrained, not robust: the certificate is for the least-squares cost)."""
+    if isinstance(noise_model, gtsam.noiseModel.Constrained):
+        raise ValueError(f"constrained noise models are not supported ({where}): use a small "
+                         "sigma, e.g. gtsam.noiseModel.Isotropic.Sigma(dim, 1e-3)")
+    if isinstance(noise_model, gtsam.noiseModel.Robust):
+        raise ValueError(f"{where}: robust noise models are not supported (the certificate "
+                         "is for the least-squares cost); pass the underlying Gaussian model")
+    if not hasattr(noise_model, "covariance"):
+        raise ValueError(f"{where}: noise model {type(noise_model).__name__} has no covariance")
+
+
 def rotation_kappa(noise_model, rotation: slice, reduction: str | None, where: str) -> float:
     """kappa = 1/sigma^2 of the rotation block of a Gaussian noise model.
 
@@ -66,14 +83,7 @@ def rotation_kappa(noise_model, rotation: slice, reduction: str | None, where: s
     rotation block Omega_RR of the information instead (SE-Sync's convention), which gives a
     larger kappa when Omega couples rotation and translation (docs/conventions.md).
     """
-    if isinstance(noise_model, gtsam.noiseModel.Constrained):
-        raise ValueError(f"constrained noise models are not supported ({where}): use a small "
-                         "sigma, e.g. gtsam.noiseModel.Isotropic.Sigma(dim, 1e-3)")
-    if isinstance(noise_model, gtsam.noiseModel.Robust):
-        raise ValueError(f"{where}: robust noise models are not supported (the certificate "
-                         "is for the least-squares cost); pass the underlying Gaussian model")
-    if not hasattr(noise_model, "covariance"):
-        raise ValueError(f"{where}: noise model {type(noise_model).__name__} has no covariance")
+    check_gaussian(noise_model, where)
     cov = np.atleast_2d(noise_model.covariance())[rotation, rotation]
     r = cov.shape[0]
     variance = np.trace(cov) / r
@@ -89,48 +99,119 @@ def rotation_kappa(noise_model, rotation: slice, reduction: str | None, where: s
     return 1.0 / variance
 
 
-def between_measurements(graph: gtsam.NonlinearFactorGraph, reduction: str | None = None,
-                         anchor: int | None = None):
-    """(edges of gtsam keys (m, 2), R_ij (m, d, d), kappa (m,)) of a graph's between factors.
+@dataclass(frozen=True)
+class Factors:
+    """The rotation-carrying factors of a graph, read in one pass (:func:`read_factors`).
 
-    With an ``anchor`` key (one the graph does not use), each ``PriorFactor{Rot2,Rot3,Pose2,
-    Pose3}`` on key k with prior rotation Rbar becomes the edge (anchor, k) with R_ij = Rbar:
-    GTSAM's prior error Log(Rbar^T R_k) is the between error of a key fixed at R_anchor = I.
-    Without one, priors are rejected like every other non-between factor.
+    Attributes
+    ----------
+    d : the rotation dimension (2 or 3).
+    positions : (m,) index of each factor in the graph.
+    kinds : (m,) each factor's class as an index into :data:`KINDS`.
+    keys : (m, 2) uint64: (i, j) of a between factor, (anchor, k) of a prior.
+    measured : (m, d + 1, d + 1) the measurement as a homogeneous matrix (a Rot2 / Rot3 with
+        translation 0): the rotation R_ij is ``measured[:, :d, :d]``, the translation
+        ``measured[:, :d, d]``.
+    models : the distinct noise models (gtsam returns one Python object per C++ model).
+    model : (m,) index into ``models`` of each factor's.
     """
-    edges, rotations, kappa, dims = [], [], [], set()
+
+    d: int
+    positions: np.ndarray
+    kinds: np.ndarray
+    keys: np.ndarray
+    measured: np.ndarray
+    models: list
+    model: np.ndarray
+
+    @property
+    def prior(self) -> np.ndarray:
+        """(m,) True for the prior factors (rows (anchor, k))."""
+        return self.kinds >= len(_BETWEEN)
+
+    def where(self, k: int) -> str:
+        """``factor <position>, keys <keys>`` of row k, for error messages."""
+        shown = self.keys[k, 1:] if self.prior[k] else self.keys[k]
+        return f"factor {self.positions[k]}, keys {', '.join(key_text(int(x)) for x in shown)}"
+
+    def kappa(self, reduction: str | None) -> np.ndarray:
+        """(m,) kappa = 1/sigma^2 of each factor's rotation block (:func:`rotation_kappa`),
+        computed once per distinct (noise model, rotation block)."""
+        starts = np.array([_ROTATION_SLICE[kind].start for kind in KINDS])[self.kinds]
+        pairs, first, inverse = np.unique(np.stack([self.model, starts], 1), axis=0,
+                                          return_index=True, return_inverse=True)
+        values = [rotation_kappa(self.models[model], _ROTATION_SLICE[KINDS[self.kinds[k]]],
+                                 reduction, self.where(k))
+                  for (model, _), k in zip(pairs, first)]
+        return np.array(values)[inverse.reshape(-1)]
+
+
+def read_factors(graph, anchor: int | None = None, kinds=None,
+                 hint: str | None = None) -> Factors:
+    """The between factors (and, with an ``anchor`` key the graph does not use, the prior
+    factors as edges (anchor, k)) of ``graph`` in one pass: one loop of a few gtsam calls per
+    factor, everything else on the stacked arrays.
+
+    ``kinds``: the factor codes accepted (default: every BetweenFactor / PriorFactor of
+    Rot2, Rot3, Pose2, Pose3); any other factor raises ``ValueError`` (with ``hint``, the
+    caller's explanation, after its position and class), as do a graph that mixes 2D and 3D
+    measurements, one without between factors and a non-finite measurement. A graph's
+    ``gtsam.NonlinearFactorGraph`` or any sequence of factors (``size()``, ``at(k)``).
+    """
+    accepted = {kind: code for code, kind in enumerate(KINDS)
+                if (kind in _BETWEEN or anchor is not None) and (kinds is None or kind in kinds)}
+    positions, codes, keys, matrices, model, models = [], [], [], [], [], {}
     for index in range(graph.size()):
         factor = graph.at(index)
         if factor is None:
             continue  # an empty slot left by graph.remove()
         kind = type(factor)
-        if kind in _BETWEEN:
-            d, rotation_of = _BETWEEN[kind]
-            keys, measured = factor.keys(), factor.measured()
-        elif kind in _PRIOR and anchor is not None:
-            d, rotation_of = _PRIOR[kind]
-            keys, measured = [anchor, factor.keys()[0]], factor.prior()
+        code = accepted.get(kind)
+        if code is None:
+            raise _unaccepted(index, kind, hint)
+        if code < len(_BETWEEN):
+            keys.append(factor.keys())
+            matrices.append(factor.measured().matrix())
         else:
-            raise ValueError(f"factor {index} is a {kind.__name__}; only BetweenFactor"
-                             "{Rot2,Rot3,Pose2,Pose3} and PriorFactor{Rot2,Rot3,Pose2,Pose3} "
-                             "carry rotation measurements")
-        dims.add(d)
-        if len(dims) > 1:
-            raise ValueError(f"factor {index}: the graph mixes 2D and 3D measurements")
-        shown = factor.keys() if kind in _BETWEEN else keys[1:]
-        where = f"factor {index}, keys {', '.join(key_text(k) for k in shown)}"
-        if not np.isfinite(measured.matrix()).all():
-            raise ValueError(f"{where} ({kind.__name__}): the measured "
-                             f"{type(measured).__name__} is not finite (NaN or inf in its "
-                             f"rotation or translation):\n{measured.matrix()}")
-        edges.append(keys)
-        rotations.append(rotation_of(measured))
-        kappa.append(rotation_kappa(factor.noiseModel(), _ROTATION_SLICE[kind], reduction,
-                                    where))
-    if not edges:
+            keys.append([anchor, factor.keys()[0]])
+            matrices.append(factor.prior().matrix())
+        noise = factor.noiseModel()
+        model.append(models.setdefault(id(noise), (len(models), noise))[0])
+        positions.append(index)
+        codes.append(code)
+    codes = np.array(codes, dtype=np.int64)
+    dims = np.array([_DIMENSION[kind] for kind in KINDS])[codes]
+    if len(dims) and (dims != dims[0]).any():
+        mixed = int(np.flatnonzero(dims != dims[0])[0])
+        raise ValueError(f"factor {positions[mixed]}: the graph mixes 2D and 3D measurements")
+    d = int(dims[0]) if len(dims) else 3
+    measured = np.zeros((len(codes), d + 1, d + 1))
+    measured[:, d, d] = 1.0
+    shapes = np.array([np.shape(M)[0] for M in matrices], dtype=np.int64)
+    for size in np.unique(shapes):       # Rot matrices (d x d) and Pose ones (homogeneous)
+        rows = np.flatnonzero(shapes == size)
+        measured[rows, :size, :size] = np.array([matrices[k] for k in rows])
+    factors = Factors(d, np.array(positions, dtype=np.int64), codes,
+                      np.array(keys, dtype=np.uint64).reshape(-1, 2), measured,
+                      [noise for _, noise in sorted(models.values(), key=lambda x: x[0])],
+                      np.array(model, dtype=np.int64))
+    bad = np.flatnonzero(~np.isfinite(measured).all(axis=(1, 2)))
+    if len(bad):
+        k = int(bad[0])
+        kind = KINDS[codes[k]]
+        raise ValueError(f"{factors.where(k)} ({kind.__name__}): the measured "
+                         f"{_MEASURED_NAME[kind]} is not finite (NaN or inf in its "
+                         f"rotation or translation):\n{matrices[k]}")
+    if factors.prior.all():
         raise ValueError("the graph has no between factors")
-    # gtsam keys are unsigned 64-bit: Problem.from_arrays rejects those beyond int64.
-    return np.array(edges, dtype=np.uint64), np.array(rotations), np.array(kappa)
+    return factors
+
+
+def _unaccepted(index: int, kind, hint: str | None) -> ValueError:
+    """The error for a factor of a class :func:`read_factors` does not take."""
+    hint = hint or ("only BetweenFactor{Rot2,Rot3,Pose2,Pose3} and "
+                    "PriorFactor{Rot2,Rot3,Pose2,Pose3} carry rotation measurements")
+    return ValueError(f"factor {index} is a {kind.__name__}; {hint}")
 
 
 def unused_key(keys) -> int:

@@ -28,15 +28,17 @@ u = R~_ij^T (R_i^T (t_j - t_i) - t~_ij) and V the left Jacobian of SO(3); its co
 rotations fixed, omega and V are constants, so e is *affine* in the translations: the cost
 is an exact quadratic in t, including the translation block of Omega in full (anisotropic,
 in that frame) and its rotation-translation coupling (through the constant omega rows of
-W e). Its minimizer is therefore one Gauss-Newton step from t = 0: we linearize the graph
-with GTSAM at (R_i, 0), keep the translation columns of the whitened Jacobian (GTSAM's
-retract moves t_i by R_i dv_i, so the columns are mapped by R_i^T to world translations) and
-solve the sparse linear least-squares problem min_t sum_k ||A_k t - b_k||^2 by its normal
-equations (a block graph Laplacian, dn x dn, on the rotation problem's node graph: one
-supernodal Cholesky of :mod:`shonan_gtsam.factorization` with the problem's own ordering, so
-it costs about one of the rotation solve's factorizations; the assembly is GTSAM's
-linearization in C++ and sparse products, nothing per edge in Python). The same holds for ``PriorFactorPose3``
-(e = Log(Tbar^-1 T_k)), for Pose2 and for a non-exponential Pose3 chart (V = I). Priors
+W e). Its minimizer solves the normal equations of that quadratic, assembled directly
+from the measurements: with R_e = R~_ij^T R_i^T R_j, omega = Log(R_e), B = V(omega)^-1
+R~_ij^T R_i^T and c = V(omega)^-1 R~_ij^T t~_ij, the translation rows of the error are
+B (t_j - t_i) - c, so the edge adds K = B^T Omega_tt B to the blocks (i, i), (j, j), -K to
+(i, j), (j, i), and B^T (Omega_tt c - Omega_tR omega) to the right-hand side of j (minus it
+to that of i); a prior is the same with R_i = I, t_i = 0 (e = Log(Tbar^-1 T_k)), and Pose2
+the same with its Logmap's V(theta)^-1 (GTSAM's expmap charts; the tests check the solution
+against GTSAM's own linearization). The system is a block graph Laplacian, dn x dn, on the
+rotation problem's node graph: one supernodal Cholesky of :mod:`shonan_gtsam.factorization`
+with the rotation solve's own symbolic analysis, so it costs about one of the rotation
+solve's factorizations; nothing per edge in Python. Priors
 anchor the translations of their component; a component without priors has t_ref = 0.
 
 So the result is exact given the rotations: the rotations are certified for the rotation
@@ -54,21 +56,20 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
 from . import _core, factorization, so
-from .lm import _jacobian
+from .graph import Factors, check_gaussian, read_factors, unused_key
 from .methods import solve
 from .problem import Problem, _check_int64
 from .result import Result
 
-#: Factor classes a pose graph may hold -> (d, is a prior).
-_POSE_FACTORS = {
-    gtsam.BetweenFactorPose3: (3, False),
-    gtsam.PriorFactorPose3: (3, True),
-    gtsam.BetweenFactorPose2: (2, False),
-    gtsam.PriorFactorPose2: (2, True),
-}
-#: Tangent dimension and translation columns of each pose type (Pose3 [omega, v], Pose2
-#: [x, y, theta]).
-_TANGENT = {3: (6, slice(3, 6)), 2: (3, slice(0, 2))}
+#: Factor classes a pose graph may hold.
+_POSE_FACTORS = (gtsam.BetweenFactorPose3, gtsam.PriorFactorPose3,
+                 gtsam.BetweenFactorPose2, gtsam.PriorFactorPose2)
+_HINT = ("a pose-graph initialization uses only BetweenFactorPose3 / PriorFactorPose3 (or the "
+         "Pose2 ones): initialize from a graph of those and optimize your full graph from the "
+         "result")
+#: Translation and rotation entries of each pose type's tangent vector (GTSAM's order:
+#: Pose3 [omega, v], Pose2 [x, y, theta]).
+_TANGENT = {3: (slice(3, 6), slice(0, 3)), 2: (slice(0, 2), slice(2, 3))}
 
 
 @dataclass
@@ -98,13 +99,27 @@ class PoseInitialization:
 
 @dataclass(frozen=True)
 class _PoseGraph:
-    """Structure of a validated pose graph: d, sorted keys, between edges and prior keys
-    (both as indices into keys)."""
+    """A validated pose graph: its factors (priors as rows (anchor, k)), the anchor key,
+    its sorted keys, and each factor's ends as indices into keys (-1: the anchor)."""
 
-    d: int
+    factors: Factors
+    anchor: int
     keys: np.ndarray
-    edges: np.ndarray
-    priors: np.ndarray
+    ends: np.ndarray
+
+    @property
+    def d(self) -> int:
+        return self.factors.d
+
+    @property
+    def priors(self) -> np.ndarray:
+        """Indices (into keys) of the prior factors' keys."""
+        return self.ends[self.ends[:, 0] < 0, 1]
+
+    @property
+    def edges(self) -> np.ndarray:
+        """(m_between, 2) indices of the between factors' keys."""
+        return self.ends[self.ends[:, 0] >= 0]
 
 
 def initialize_poses(graph: gtsam.NonlinearFactorGraph, *, method: str = "SL",
@@ -127,13 +142,13 @@ def pose_initialization(graph: gtsam.NonlinearFactorGraph, *, method: str = "SL"
     """:func:`initialize_poses` with the rotation :class:`Result` and timings."""
     start = time.perf_counter()
     structure = _pose_graph(graph)
-    problem = Problem.from_graph(graph, reduction=reduction)
+    problem = Problem.from_factors(structure.factors, structure.anchor, reduction=reduction)
     result = solve(problem, method=method, **options)
     anchor = problem.world
     R = _gauge(problem, result.rotations, anchor)
     own = np.searchsorted(problem.keys, structure.keys)   # the graph's keys in the problem
     seconds_rotations = time.perf_counter() - start
-    t = _translations(graph, structure, R[own], problem)
+    t = _translations(structure, R[own], problem)
     values = _pose_values(structure.keys, R[own], t)
     total = time.perf_counter() - start
     return PoseInitialization(values, result, anchor,
@@ -156,7 +171,7 @@ def poses_from_rotations(graph: gtsam.NonlinearFactorGraph,
     if missing:
         raise ValueError(f"rotations lack keys {missing[:5]} of the graph")
     R = np.array([get(int(k)).matrix() for k in structure.keys])
-    return _pose_values(structure.keys, R, _translations(graph, structure, R))
+    return _pose_values(structure.keys, R, _translations(structure, R))
 
 
 def solve_translations(n: int, edges: np.ndarray, rotations: np.ndarray,
@@ -185,30 +200,18 @@ def solve_translations(n: int, edges: np.ndarray, rotations: np.ndarray,
 
 # ---------------------------------------------------------------------- helpers
 def _pose_graph(graph: gtsam.NonlinearFactorGraph) -> _PoseGraph:
-    """Validate the factor types (pose between factors and priors, one d) and index them."""
-    dims, pairs, prior_keys = set(), [], []
-    for index in range(graph.size()):
-        factor = graph.at(index)
-        if factor is None:
-            continue
-        kind = type(factor)
-        if kind not in _POSE_FACTORS:
-            raise ValueError(
-                f"factor {index} is a {kind.__name__}; a pose-graph initialization uses only "
-                "BetweenFactorPose3 / PriorFactorPose3 (or the Pose2 ones): initialize from "
-                "a graph of those and optimize your full graph from the result")
-        d, prior = _POSE_FACTORS[kind]
-        dims.add(d)
-        if len(dims) > 1:
-            raise ValueError(f"factor {index}: the graph mixes Pose2 and Pose3 factors")
-        (prior_keys if prior else pairs).append(factor.keys())
-    if not pairs:
-        raise ValueError("the graph has no between factors")
-    pairs = _signed_keys(pairs)
-    prior_keys = _signed_keys(prior_keys).reshape(-1)
-    keys = np.unique(np.concatenate([pairs.ravel(), prior_keys]))
-    return _PoseGraph(dims.pop(), keys, np.searchsorted(keys, pairs),
-                      np.searchsorted(keys, prior_keys))
+    """Read the factors (pose between factors and priors, one d, Gaussian noise) and index
+    their keys."""
+    anchor = unused_key(_signed_keys(graph.keyVector()))
+    factors = read_factors(graph, anchor, kinds=_POSE_FACTORS, hint=_HINT)
+    for model, k in zip(factors.models, np.unique(factors.model, return_index=True)[1]):
+        check_gaussian(model, factors.where(int(k)))
+    keys = _signed_keys(factors.keys)
+    prior = factors.prior
+    own = np.unique(np.concatenate([keys[~prior].ravel(), keys[prior, 1]]))
+    ends = np.searchsorted(own, keys)
+    ends[prior, 0] = -1
+    return _PoseGraph(factors, anchor, own, ends)
 
 
 def _signed_keys(keys: list) -> np.ndarray:
@@ -253,24 +256,31 @@ def _anchor_rotation(problem: Problem, R: np.ndarray, a: int) -> np.ndarray:
 def _least_squares(A: sp.spmatrix, b: np.ndarray, free: np.ndarray, *, block: int = 0,
                    analysis=None) -> np.ndarray:
     """argmin ||A x - b|| over the ``free`` entries of x (the others are 0); b may have
-    several columns.
+    several columns: :func:`_solve_normal` of H = A^T A, A^T b."""
+    A = sp.csc_matrix(A)
+    rhs = np.asarray(A.T @ b).reshape(A.shape[1], *np.shape(b)[1:])
+    return _solve_normal((A.T @ A).tocsc(), rhs, free, block=block, analysis=analysis)
 
-    The normal equations H x = A^T b, with the fixed entries' rows and columns of H replaced
-    by the identity (so x there is 0 and the free part is the restricted minimizer), are
-    factored by the package's supernodal Cholesky (:func:`shonan_gtsam.factorization.cholesky`,
-    ordered on its ``block`` x ``block`` graph, or with a shared ``analysis`` whose pattern
-    contains H's): the translation system is a block graph Laplacian, whose factorization
-    costs what one of the rotation problem's does. Should that factorization not complete
-    (H only semidefinite), Eigen's simplicial LDL^T solves the restricted system instead.
+
+def _solve_normal(H: sp.spmatrix, rhs: np.ndarray, free: np.ndarray, *, block: int = 0,
+                  analysis=None) -> np.ndarray:
+    """argmin 0.5 x^T H x - rhs^T x over the ``free`` entries of x (the others are 0), H
+    symmetric positive semidefinite; rhs may have several columns.
+
+    H's fixed rows and columns are replaced by the identity (so x there is 0 and the free
+    part is the restricted minimizer), and the system is factored by the package's
+    supernodal Cholesky (:func:`shonan_gtsam.factorization.cholesky`, ordered on its
+    ``block`` x ``block`` graph, or with a shared ``analysis`` whose pattern contains H's):
+    the translation system is a block graph Laplacian, whose factorization costs what one of
+    the rotation problem's does. Should that factorization not complete (H only
+    semidefinite), Eigen's simplicial LDL^T solves the restricted system instead.
     """
-    x = np.zeros((A.shape[1],) + b.shape[1:])
+    x = np.zeros(rhs.shape)
     if not free.any():
         return x
-    A = sp.csc_matrix(A)
     keep = free.astype(float)
-    rhs = keep[:, None] * np.asarray(A.T @ b).reshape(A.shape[1], -1)
-    gram = (A.T @ A).tocsr()
-    H = (sp.diags(keep) @ gram @ sp.diags(keep) + sp.diags(1.0 - keep)).tocsc()
+    rhs = (keep[:, None] * rhs.reshape(len(keep), -1))
+    H = (sp.diags(keep) @ sp.csc_matrix(H) @ sp.diags(keep) + sp.diags(1.0 - keep)).tocsc()
     factor = factorization.cholesky(H, block=0 if analysis is not None else block,
                                     analysis=analysis)
     if factor.positive_definite:
@@ -284,36 +294,151 @@ def _least_squares(A: sp.spmatrix, b: np.ndarray, free: np.ndarray, *, block: in
     return solution.reshape(x.shape)
 
 
-def _translations(graph: gtsam.NonlinearFactorGraph, structure: _PoseGraph, R: np.ndarray,
+def _translations(structure: _PoseGraph, R: np.ndarray,
                   problem: Problem | None = None) -> np.ndarray:
-    """World translations (n, d) minimizing the graph's cost at rotations R (module docstring).
+    """World translations (n, d) minimizing the graph's cost at rotations R (n, d, d) of its
+    keys (module docstring).
 
-    With the rotation ``problem`` of the graph (``Problem.from_graph``), the system is laid
-    out on its nodes (the graph's keys and the virtual anchor, held at 0), whose node graph
-    contains the translations' (the between edges; a prior only adds to its key's diagonal
-    block), so it is factored with the problem's cached ``cholesky_analysis()``: no second
-    ordering."""
+    With the rotation ``problem`` of the graph (:meth:`Problem.from_factors`), the system is
+    factored with the symbolic analysis the rotation solve used: its proof core's where that
+    core holds every key of the graph (the pendant anchor of a prior left out), else the
+    problem's own, the system laid out on the problem's nodes (the anchor held at 0). Both
+    node graphs contain the translations' (the between edges; a prior adds to its key's
+    diagonal block only): no second ordering."""
     n, d = len(structure.keys), structure.d
-    dim, translation = _TANGENT[d]
-    A, b = _jacobian(graph.linearize(_pose_values(structure.keys, R, np.zeros((n, d)))),
-                     np.full(n, dim))
-    columns = (dim * np.arange(n)[:, None] + np.arange(dim)[translation]).ravel()
-    # dv_k = R_k^T dt_k: right-multiply the translation columns by blockdiag(R_k^T).
-    rows = (d * np.arange(n)[:, None, None] + np.arange(d)[None, :, None]).repeat(d, axis=2)
-    to_world = sp.csc_matrix((np.swapaxes(R, 1, 2).ravel(),
-                              (rows.ravel(), np.swapaxes(rows, 1, 2).ravel())), shape=(n * d,) * 2)
-    A = (A[:, columns] @ to_world).tocoo()
+    K, h = _edge_systems(structure, R)
     free = np.ones(n, bool)
     free[_references(n, structure.edges, structure.priors)] = False
     if problem is None:
-        return _least_squares(A, b, np.repeat(free, d), block=d).reshape(n, d)
+        return _solve_normal(*_assemble(structure.ends, K, h, np.arange(n), n), np.repeat(free, d),
+                             block=d).reshape(n, d)
     own = np.searchsorted(problem.keys, structure.keys)    # graph index -> problem index
-    place = own[:, None] * d + np.arange(d)                # (n, d) columns in the problem's
-    A = sp.csc_matrix((A.data, (A.row, place.ravel()[A.col])), shape=(A.shape[0], problem.n * d))
-    on_problem = np.zeros(problem.n, bool)
-    on_problem[own] = free
-    t = _least_squares(A, b, np.repeat(on_problem, d), analysis=problem.cholesky_analysis())
-    return t.reshape(problem.n, d)[own]
+    core = problem.proof_core
+    if core is not None and np.array_equal(core[0], own):
+        place, size, analysis = np.arange(n), n, core[1].cholesky_analysis()
+    else:
+        place, size, analysis = own, problem.n, problem.cholesky_analysis()
+    on_system = np.zeros(size, bool)
+    on_system[place] = free
+    t = _solve_normal(*_assemble(structure.ends, K, h, place, size), np.repeat(on_system, d),
+                      analysis=analysis)
+    return t.reshape(size, d)[place]
+
+
+def _edge_systems(structure: _PoseGraph, R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per factor, (K (m, d, d), h (m, d)): its translation cost is
+    0.5 (t_j - t_i)^T K (t_j - t_i) - h^T (t_j - t_i) + const (module docstring), with
+    t_i = 0 and R_i = I for a prior."""
+    factors, d = structure.factors, structure.d
+    translation, rotation = _TANGENT[d]
+    i, j = structure.ends.T
+    Ri = np.where((i < 0)[:, None, None], np.eye(d), R[np.maximum(i, 0)])
+    Rm, tm = factors.measured[:, :d, :d], factors.measured[:, :d, d]
+    RmT_RiT = np.einsum("mba,mcb->mac", Rm, Ri)                 # R~^T R_i^T
+    omega, V_inv = _log_and_inverse_jacobian(RmT_RiT @ R[j])
+    B = V_inv @ RmT_RiT
+    c = np.einsum("mab,mcb,mc->ma", V_inv, Rm, tm)               # V^-1 R~^T t~
+    information = np.array([model.information() for model in factors.models])
+    Ott = information[:, translation, translation][factors.model]
+    OtR = information[:, translation, rotation][factors.model]
+    K = np.einsum("mba,mbc,mcd->mad", B, Ott, B)
+    K = 0.5 * (K + np.swapaxes(K, 1, 2))
+    g = np.einsum("mab,mb->ma", Ott, c) - np.einsum("mab,mb->ma", OtR, omega)
+    return K, np.einsum("mba,mb->ma", B, g)
+
+
+def _log_and_inverse_jacobian(E: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(omega, V(omega)^-1) of GTSAM's Pose Logmap for rotations E (m, d, d): the
+    translation part of Logmap((E, u)) is V^-1 u.
+
+    d = 3: omega = Log(E) (m, 3), V the left Jacobian of SO(3):
+    V^-1 = I - [omega]/2 + (1 - (theta/2) cot(theta/2)) / theta^2 [omega]^2.
+    d = 2: omega = (theta,), V = (sin theta / theta) I + ((1 - cos theta) / theta) J with J
+    the rotation by pi/2, so V^-1 = (theta/2) cot(theta/2) I - (theta/2) J (GTSAM's
+    Pose2::Logmap computes the same from cos theta - 1, to about 1e-8 near 0).
+    """
+    d = E.shape[-1]
+    if d == 2:
+        theta = np.arctan2(E[:, 1, 0], E[:, 0, 0])
+        return theta[:, None], (_half_cot(theta)[:, None, None] * np.eye(2)
+                                - 0.5 * theta[:, None, None] * np.array([[0.0, -1.0], [1.0, 0.0]]))
+    omega = _so3_log(E)
+    theta = np.linalg.norm(omega, axis=1)
+    W = _skew(omega)
+    small = theta < 1e-4
+    coefficient = np.where(small, 1.0 / 12.0 + theta ** 2 / 720.0,
+                           (1.0 - _half_cot(theta)) / np.where(small, 1.0, theta) ** 2)
+    return omega, np.eye(3) - 0.5 * W + coefficient[:, None, None] * (W @ W)
+
+
+def _half_cot(theta: np.ndarray) -> np.ndarray:
+    """(theta/2) cot(theta/2), 1 at theta = 0 (series below 1e-4)."""
+    half = 0.5 * theta
+    small = np.abs(theta) < 1e-4
+    safe = np.where(small, 1.0, half)
+    return np.where(small, 1.0 - theta ** 2 / 12.0, safe * np.cos(safe) / np.sin(safe))
+
+
+def _skew(omega: np.ndarray) -> np.ndarray:
+    """[omega] (m, 3, 3), [omega] v = omega x v."""
+    x, y, z = omega.T
+    zero = np.zeros_like(x)
+    return np.stack([np.stack([zero, -z, y], -1), np.stack([z, zero, -x], -1),
+                     np.stack([-y, x, zero], -1)], -2)
+
+
+def _so3_log(E: np.ndarray) -> np.ndarray:
+    """Log of rotations E (m, 3, 3) as vectors omega (m, 3), theta = |omega| in [0, pi].
+
+    With v = vee(E - E^T) / 2 = sin(theta) a and cos(theta) = (tr E - 1) / 2: omega =
+    (theta / sin theta) v for theta <= pi/2; beyond, the axis a is the normalised largest
+    column of sym(E) - cos(theta) I = (1 - cos theta) a a^T, signed to agree with v
+    (accurate near pi, where v vanishes).
+    """
+    v = 0.5 * np.stack([E[:, 2, 1] - E[:, 1, 2], E[:, 0, 2] - E[:, 2, 0],
+                        E[:, 1, 0] - E[:, 0, 1]], -1)
+    s = np.linalg.norm(v, axis=1)
+    c = np.clip(0.5 * (np.trace(E, axis1=1, axis2=2) - 1.0), -1.0, 1.0)
+    theta = np.arctan2(s, c)
+    tiny = s < 1e-8
+    ratio = np.where(tiny, 1.0 + s ** 2 / 6.0, theta / np.where(tiny, 1.0, s))
+    omega = ratio[:, None] * v
+    wide = c < 0.0
+    if wide.any():
+        S = 0.5 * (E[wide] + np.swapaxes(E[wide], 1, 2)) - c[wide, None, None] * np.eye(3)
+        column = np.argmax(np.diagonal(S, axis1=1, axis2=2), axis=1)
+        a = S[np.arange(len(S)), :, column]
+        a /= np.linalg.norm(a, axis=1)[:, None]
+        sign = np.where(np.einsum("ma,ma->m", a, v[wide]) < 0.0, -1.0, 1.0)
+        omega[wide] = (sign * theta[wide])[:, None] * a
+    return omega
+
+
+def _assemble(ends: np.ndarray, K: np.ndarray, h: np.ndarray, place: np.ndarray,
+              size: int) -> tuple[sp.csc_matrix, np.ndarray]:
+    """(H (size d x size d), rhs (size d,)) of the summed factor systems: K at the blocks
+    (i, i) and (j, j), -K at (i, j) and (j, i), h at j and -h at i, with the graph's node k
+    at system node place[k]; a prior's i (-1) is the fixed anchor (t = 0) and adds nothing."""
+    d = K.shape[-1]
+    i, j = ends.T
+    between = i >= 0
+    pi, pj = place[np.maximum(i, 0)], place[j]
+    a = np.arange(d)
+
+    def block(u, v, values):
+        rows = (d * u[:, None, None] + a[None, :, None]).repeat(d, axis=2)
+        cols = (d * v[:, None, None] + a[None, None, :]).repeat(d, axis=1)
+        return rows.ravel(), cols.ravel(), values.ravel()
+
+    parts = [block(pj, pj, K), block(pi[between], pi[between], K[between]),
+             block(pi[between], pj[between], -K[between]),
+             block(pj[between], pi[between], -np.swapaxes(K[between], 1, 2))]
+    rows, cols, values = (np.concatenate(x) for x in zip(*parts))
+    H = sp.coo_matrix((values, (rows, cols)), shape=(size * d,) * 2).tocsc()
+    rhs = np.zeros((size, d))
+    np.add.at(rhs, pj, h)
+    np.add.at(rhs, pi[between], -h[between])
+    return H, rhs.ravel()
 
 
 def _pose_values(keys: np.ndarray, R: np.ndarray, t: np.ndarray) -> gtsam.Values:

@@ -6,7 +6,7 @@ solver reports is ``f(R) = sum_ij kappa_ij ||R_j - R_i R_ij||_F^2`` (twice GTSAM
 from __future__ import annotations
 
 import warnings
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from functools import cached_property
 
 import gtsam
@@ -38,6 +38,11 @@ class Problem:
         (:meth:`from_graph`); :func:`shonan_gtsam.solve` anchors the gauge there.
     projection : largest ||P(R_ij) - R_ij||_F over the measurements as given, P the nearest
         rotation, which replaced them (:meth:`from_arrays`); 0 for exact rotations.
+
+    What depends on the edges alone (the symbolic analysis) or on the edges and weights
+    (the proof core's indices and its analysis) is kept in a store that copies made by
+    ``dataclasses.replace`` share (``solve`` solves a copy with keys 0..n-1): computed once
+    for all of them, checked against the arrays it was derived from.
     """
 
     edges: np.ndarray
@@ -46,6 +51,7 @@ class Problem:
     keys: np.ndarray
     world: int | None = None
     projection: float = 0.0
+    _shared: dict = field(default_factory=dict, repr=False)
 
     def __post_init__(self):
         """Hold read-only arrays (copies of writeable ones): every Laplacian, analysis and
@@ -185,12 +191,22 @@ class Problem:
         then returns the rotations in that world frame (R_w = I). Other factors are
         rejected: build the problem from the measurements you want averaged.
         """
-        from .graph import between_measurements, unused_key
+        from .graph import read_factors, unused_key
 
         world = unused_key(np.array(graph.keyVector(), dtype=np.uint64).astype(np.int64))
-        edges, rotations, kappa = between_measurements(graph, reduction, world)
-        problem = cls.from_arrays(edges, rotations, kappa)
-        has_priors = bool(np.any(edges == world))
+        return cls.from_factors(read_factors(graph, world), world, reduction=reduction)
+
+    @classmethod
+    def from_factors(cls, factors, world: int, *, reduction: str | None = None) -> "Problem":
+        """:meth:`from_graph` of factors already read (:func:`shonan_gtsam.graph.read_factors`
+        with anchor ``world``): edges (i, j) or (world, k) with R_ij the measurements'
+        rotation blocks and kappa their noise models' (``reduction`` as in
+        :meth:`from_graph`)."""
+        d = factors.d
+        # gtsam keys are unsigned 64-bit: from_arrays rejects those beyond int64.
+        problem = cls.from_arrays(factors.keys, factors.measured[:, :d, :d],
+                                  factors.kappa(reduction))
+        has_priors = bool(np.any(factors.keys == np.uint64(world)))
         return replace(problem, world=world) if has_priors else problem
 
     # ------------------------------------------------------------------ structure
@@ -218,8 +234,18 @@ class Problem:
     def _cholesky_analysis(self):
         """Of the graph's pattern (:func:`factorization.graph_pattern`), not of L's nonzeros:
         measurements that cancel leave blocks of L zero that other matrices keep."""
-        return factorization.analyse(factorization.graph_pattern(self.edges, self.n, self.d),
-                                     block=self.d)
+        return self._derived("analysis", lambda: factorization.analyse(
+            factorization.graph_pattern(self.edges, self.n, self.d), block=self.d), self.edges)
+
+    def _derived(self, name: str, compute, *sources):
+        """``compute()``, kept in the store shared with this problem's copies (class
+        docstring) while ``sources`` (arrays of the problem: edges, weights) are the very
+        arrays it was computed from."""
+        entry = self._shared.get(name)
+        if entry is None or any(a is not b for a, b in zip(entry[0], sources)):
+            entry = (sources, compute())
+            self._shared[name] = entry
+        return entry[1]
 
     @cached_property
     def proof_core(self) -> tuple[np.ndarray, "Problem"] | None:
@@ -235,11 +261,20 @@ class Problem:
         Trees are peeled from their leaves for at most :data:`PEEL_ROUNDS` rounds (what is
         left of a deeper tree stays in the proof: still f* itself).
         """
+        indices, core = self._derived("core", self._core, self.edges, self.weights)
+        if indices is None:
+            return None
+        keys = self.keys[indices]      # a copy's core: the same core, under the copy's keys
+        world = self.world if self.world is not None and self.world in keys else None
+        return indices, replace(core, keys=keys, world=world, projection=self.projection)
+
+    def _core(self):
+        """(indices, subproblem) of :attr:`proof_core`, or (None, None)."""
         pendant = _peel_rounds(self.edges, self.n, PEEL_ROUNDS) > 0
         if not pendant.any() or pendant.all():
-            return None
+            return None, None
         if self.weights[pendant].max() <= self.weights[~pendant].max():
-            return None
+            return None, None
         indices = np.unique(self.edges[~pendant])
         return indices, self.subproblem(indices)
 

@@ -230,7 +230,7 @@ def test_unsupported_graphs_raise_clearly():
         initialize_poses(robust)
     mixed = gtsam.NonlinearFactorGraph(graph)
     mixed.add(gtsam.BetweenFactorPose2(X(0), X(1), gtsam.Pose2(), gtsam.noiseModel.Unit.Create(3)))
-    with pytest.raises(ValueError, match="mixes Pose2 and Pose3"):
+    with pytest.raises(ValueError, match="mixes 2D and 3D"):
         initialize_poses(mixed)
     priors_only = gtsam.NonlinearFactorGraph()
     priors_only.add(gtsam.PriorFactorPose3(X(0), gtsam.Pose3(), gtsam.noiseModel.Unit.Create(6)))
@@ -240,37 +240,65 @@ def test_unsupported_graphs_raise_clearly():
         poses_from_rotations(graph, gtsam.Values())
 
 
+@pytest.mark.parametrize("tight", [False, True], ids=["problem", "core"])
 def test_translations_use_the_supernodal_factorization_with_the_rotation_problems_ordering(
-        monkeypatch):
+        monkeypatch, tight):
     """Why the translations scale like the rotation solve (issue 25): the system is factored
-    by factorization.cholesky (supernodal, no simplicial LDL^T) with the rotation problem's
-    own cached analysis (no second ordering), and its solution is the dense least-squares one."""
+    by factorization.cholesky (supernodal, no simplicial LDL^T) with the symbolic analysis
+    the rotation solve made (the problem's, the anchor held at 0, or, with a tight prior, its
+    proof core's, which holds every key once the prior's pendant anchor is left out: one
+    ordering in all), and its solution is the dense least-squares one."""
     import shonan_gtsam.posegraph as posegraph
     from shonan_gtsam import _core, factorization
 
     graph, truth = pose_graph(seed=12, noise=0.05, kinds=("full", "diagonal"))
-    graph.add(gtsam.PriorFactorPose3(X(3), truth[X(3)], random_model(3, np.random.default_rng(13),
-                                                                     "full")))
-    calls = []
-    real = factorization.cholesky
+    graph.add(gtsam.BetweenFactorPose3(X(7), X(0), truth[X(7)].between(truth[X(0)]),
+                                       random_model(3, np.random.default_rng(17), "full")))
+    prior = (gtsam.noiseModel.Isotropic.Sigma(6, 1e-4) if tight     # no leaves but the anchor
+             else random_model(3, np.random.default_rng(13), "full"))
+    graph.add(gtsam.PriorFactorPose3(X(3), truth[X(3)], prior))
+    calls, analyses = [], []
+    real, real_analyse = factorization.cholesky, factorization.analyse
 
     def recording(A, **options):
         factor = real(A, **options)
         calls.append((A.shape, options.get("analysis"), factor))
         return factor
 
+    def analyse(A, **options):
+        analyses.append(A.shape)
+        return real_analyse(A, **options)
+
     def forbidden(*args, **kwargs):
         raise AssertionError("the simplicial LDL^T is only a fallback")
 
     monkeypatch.setattr(factorization, "cholesky", recording)
+    monkeypatch.setattr(factorization, "analyse", analyse)
     monkeypatch.setattr(_core, "SparseLDLT", forbidden)
+    during = []
+    real_translations = posegraph._translations
+
+    def translations(*args):
+        before = len(calls)
+        t = real_translations(*args)
+        during.extend(calls[before:])
+        return t
+
+    monkeypatch.setattr(posegraph, "_translations", translations)
     problem = sg.Problem.from_graph(graph, reduction="trace")
-    monkeypatch.setattr(sg.Problem, "from_graph", classmethod(lambda cls, g, **kw: problem))
+    monkeypatch.setattr(sg.Problem, "from_factors", classmethod(lambda cls, *a, **kw: problem))
     init = pose_initialization(graph)
-    translation_calls = [c for c in calls if c[1] is problem.cholesky_analysis()]
-    assert len(translation_calls) == 1
-    shape, analysis, factor = translation_calls[0]
-    assert shape == (3 * problem.n,) * 2 and factor.positive_definite   # anchor included, at 0
+    assert len(analyses) == 1
+    if tight:
+        indices, core = problem.proof_core
+        assert len(indices) == len(truth)
+        analysis, size = core.cholesky_analysis(), len(truth)
+    else:
+        assert problem.proof_core is None
+        analysis, size = problem.cholesky_analysis(), problem.n   # the anchor included, at 0
+    assert len(during) == 1 and during[0][1] is analysis and during[0][0] == (3 * size,) * 2
+    translation_calls = during
+    assert translation_calls[0][2].positive_definite
 
     # dense oracle: GTSAM's whitened errors are affine in t given these rotations
     keys = sorted(truth)
@@ -327,3 +355,41 @@ def test_gtsam_lm_from_ours_converges_to_the_optimum_from_the_truth():
     from_truth = lm_cost(graph, true_values)
     assert ours == pytest.approx(from_truth, rel=1e-9)
     assert optimizer.iterations() <= 10
+
+
+@pytest.mark.parametrize("d", [3, 2])
+def test_logmap_of_the_direct_assembly_is_gtsams(d):
+    """The translation system is assembled from omega = Log(E) and V(omega)^-1 in numpy: they
+    are GTSAM's Pose Logmap [omega, V^-1 u] (Pose2: [V^-1 u, theta]) at small, generic and
+    near-pi angles (to 1e-7, GTSAM's own rounding near 0 and pi), and V^-1 is the inverse of
+    the forward V(omega) to rounding."""
+    from shonan_gtsam.posegraph import _log_and_inverse_jacobian, _skew
+
+    rng = np.random.default_rng(18)
+    angles = [0.0, 1e-12, 1e-9, 1e-6, 1e-4, 0.3, 1.5, 2.5, np.pi - 1e-3, np.pi - 1e-7]
+    poses = []
+    for angle in angles:
+        u = rng.standard_normal(d)
+        if d == 3:
+            axis = rng.standard_normal(3)
+            poses.append(gtsam.Pose3(gtsam.Rot3.AxisAngle(axis / np.linalg.norm(axis), angle), u))
+        else:
+            poses.append(gtsam.Pose2(u[0], u[1], angle * rng.choice([-1, 1])))
+    E = np.array([p.rotation().matrix() for p in poses])
+    omega, V_inv = _log_and_inverse_jacobian(E)
+    for pose, w, inverse in zip(poses, omega, V_inv):
+        u = pose.translation()
+        expected = (gtsam.Pose3 if d == 3 else gtsam.Pose2).Logmap(pose)
+        ours = np.concatenate([w, inverse @ u]) if d == 3 else np.concatenate([inverse @ u, w])
+        np.testing.assert_allclose(ours, expected, rtol=0, atol=1e-7)
+        theta = np.linalg.norm(w)
+        sine = np.sinc(theta / np.pi)                                   # sin(theta) / theta
+        versine = 2 * np.sin(theta / 2) ** 2 / theta if theta else 0.0  # (1 - cos) / theta
+        if d == 3:
+            W = _skew(w[None])[0]
+            third = (1 / 6 - theta ** 2 / 120 + theta ** 4 / 5040 if theta < 1e-2
+                     else (theta - np.sin(theta)) / theta ** 3)
+            V = np.eye(3) + (versine / theta if theta else 0.5) * W + third * W @ W
+        else:
+            V = sine * np.eye(2) + np.sign(w[0]) * versine * np.array([[0.0, -1.0], [1.0, 0.0]])
+        np.testing.assert_allclose(V @ (inverse @ u), u, rtol=0, atol=1e-13)
