@@ -49,3 +49,22 @@ def test_2d_projection_in_closed_form_equals_the_svd():
     U[..., :, -1] *= np.linalg.det(U @ Vt)[..., None]
     np.testing.assert_allclose(so.project_to_rotations(M), U @ Vt, atol=1e-13)
     np.testing.assert_array_equal(so.project_to_rotations(np.zeros((1, 2, 2))), [np.eye(2)])
+
+
+def test_polar_projection_of_3x3_blocks_is_the_svds():
+    """project_to_rotations's Newton polar factor equals the SVD's nearest rotation to
+    rounding on near-rotations, noisy and far blocks; reflections, singular and zero blocks
+    go to the SVD (the polar factor of det < 0 is no rotation)."""
+    from shonan_gtsam.so import _polar_3x3, _svd_projection
+
+    rng = np.random.default_rng(5)
+    R = so.random_rotations(300, 3, rng)
+    M = np.concatenate([R + 1e-9 * rng.standard_normal(R.shape),
+                        R + 0.3 * rng.standard_normal(R.shape),
+                        5.0 * rng.standard_normal((300, 3, 3)),
+                        -R, np.zeros((2, 3, 3)), np.ones((2, 3, 3))])
+    ours = so.project_to_rotations(M)
+    np.testing.assert_allclose(ours, _svd_projection(M), rtol=0, atol=1e-13)
+    assert so.rotation_errors(ours, 1e-13).size == 0
+    _, settled = _polar_3x3(M)
+    assert settled[:600].all() and not settled[900:].any()
