@@ -2,7 +2,8 @@
 
 Every generator returns (Problem, ground-truth rotations (n, d, d)); measurements follow our
 convention R_ij = R_i^T R_j E_ij with E_ij a random-axis rotation by an angle ~ N(0, sigma^2)
-(Shonan Sec. 5.2 / Table 2, RAveSS Sec. 6 / Table 2).
+(Shonan Sec. 5.2 / Table 2, RAveSS Sec. 6 / Table 2); :func:`sfm_graph` also draws
+E_ij = exp([w]x) with w ~ N(0, sigma^2 I_3) (``noise="isotropic"``).
 """
 from __future__ import annotations
 
@@ -31,15 +32,33 @@ def noise_rotations(m: int, sigma: float, d: int, rng: np.random.Generator) -> n
     raise ValueError(f"noise is defined for d = 2 or 3, got {d}")
 
 
+def isotropic_noise_rotations(m: int, sigma: float, rng: np.random.Generator) -> np.ndarray:
+    """m rotations exp([w]x), w ~ N(0, sigma^2 I_3): isotropic Gaussian noise in the tangent
+    space (angle |w| Maxwell-distributed, RMS angle sqrt(3) sigma)."""
+    from scipy.spatial.transform import Rotation
+    return Rotation.from_rotvec(sigma * rng.standard_normal((m, 3))).as_matrix()
+
+
+#: The inlier noise models of :func:`sfm_graph`.
+NOISE_MODELS = ("axis-angle", "isotropic")
+
+
 def random_initialization(n: int, rng: np.random.Generator) -> np.ndarray:
     """The papers' random initial rotations: random axes, angles uniform in (-pi, pi)."""
     return axis_angle_rotations(rng.uniform(-np.pi, np.pi, n), rng)
 
 
-def _measure(truth, edges, sigma, rng, weights=None) -> Problem:
+def _noise(m: int, sigma: float, d: int, rng, noise: str = "axis-angle") -> np.ndarray:
+    """m perturbations of the noise model ``noise`` (:data:`NOISE_MODELS`)."""
+    if noise == "isotropic":
+        return isotropic_noise_rotations(m, sigma, rng)
+    return noise_rotations(m, sigma, d, rng)
+
+
+def _measure(truth, edges, sigma, rng, weights=None, noise: str = "axis-angle") -> Problem:
     d = truth.shape[-1]
     R = np.swapaxes(truth[edges[:, 0]], 1, 2) @ truth[edges[:, 1]]
-    R = so.project_to_rotations(R @ noise_rotations(len(edges), sigma, d, rng))
+    R = so.project_to_rotations(R @ _noise(len(edges), sigma, d, rng, noise))
     return Problem.from_arrays(edges, R, weights, keys=np.arange(len(truth)))
 
 
@@ -103,25 +122,36 @@ def slam_graph(n: int, d: int = 3, sigma: float = 0.05, *, closures: float = 1.0
 
 
 #: The outlier kinds of :func:`sfm_graph`.
-OUTLIER_KINDS = ("uniform", "structured")
+OUTLIER_KINDS = ("uniform", "structured", "twisted", "consistent")
 
 
 def sfm_graph(n: int, m: int, sigma: float, outlier_fraction: float, *, seed: int = 0,
-              outliers: str = "uniform", return_outliers: bool = False):
+              outliers: str = "uniform", noise: str = "axis-angle",
+              return_outliers: bool = False):
     """SfM-like: cameras on a sphere looking at its centre, edges between cameras with
     overlapping views (:func:`view_graph`: the nearest pairs by viewing angle, kept
     connected, m edges), and a fraction of the measurements replaced by outliers.
 
+    ``noise`` (:data:`NOISE_MODELS`): ``"axis-angle"`` a random axis and an angle
+    ~ N(0, sigma^2) (:func:`noise_rotations`), ``"isotropic"`` w ~ N(0, sigma^2 I_3)
+    (:func:`isotropic_noise_rotations`); outliers of the structured kinds carry the same noise.
+
     ``outliers="uniform"``: Haar-random rotations. ``"structured"``: a symmetric scene, each
     outlier measurement made as if camera j stood at its mirror image F R_j (F the rotation by
-    pi about the world z axis, the symmetry axis), with the same noise as the inliers: the
-    outliers agree with each other and with F. ``return_outliers=True`` adds the (m,) boolean
-    mask of the outlier edges to the returned tuple.
+    pi about the world z axis, the symmetry axis): the outliers agree with each other and
+    with F. ``"twisted"``: the twisted pair of the essential matrix, camera j turned by pi
+    about the baseline b = (c_j - c_i) / |c_j - c_i| of the camera centres,
+    R_ij = R_i^T (2 b b^T - I) R_j. ``"consistent"``: the outliers agree with a second,
+    Haar-random set of camera rotations S, R_ij = S_i^T S_j (cycle-consistent among
+    themselves). ``return_outliers=True`` adds the (m,) boolean mask of the outlier edges to
+    the returned tuple.
     """
     if not 0 <= outlier_fraction < 1:
         raise ValueError("outlier_fraction must be in [0, 1)")
     if outliers not in OUTLIER_KINDS:
         raise ValueError(f"outliers must be one of {OUTLIER_KINDS}, got {outliers!r}")
+    if noise not in NOISE_MODELS:
+        raise ValueError(f"noise must be one of {NOISE_MODELS}, got {noise!r}")
     rng = np.random.default_rng(seed)
     centres = rng.standard_normal((n, 3))
     centres /= np.linalg.norm(centres, axis=1, keepdims=True)
@@ -130,15 +160,24 @@ def sfm_graph(n: int, m: int, sigma: float, outlier_fraction: float, *, seed: in
     x /= np.linalg.norm(x, axis=1, keepdims=True)
     truth = np.stack([x, np.cross(z, x), z], axis=2)      # columns: camera axes in the world
     edges = view_graph(z, m)
-    problem = _measure(truth, edges, sigma, rng)
+    problem = _measure(truth, edges, sigma, rng, noise=noise)
     bad = rng.random(len(edges)) < outlier_fraction
     R = problem.rotations.copy()
+    i, j = edges[bad].T
     if outliers == "uniform":
         R[bad] = so.random_rotations(int(bad.sum()), 3, rng)
+    elif outliers == "consistent":
+        S = so.random_rotations(n, 3, rng)
+        R[bad] = np.swapaxes(S[i], 1, 2) @ S[j]
     else:
-        i, j = edges[bad].T
-        mirrored = np.swapaxes(truth[i], 1, 2) @ np.diag([-1.0, -1.0, 1.0]) @ truth[j]
-        R[bad] = so.project_to_rotations(mirrored @ noise_rotations(len(i), sigma, 3, rng))
+        if outliers == "structured":
+            turn = np.diag([-1.0, -1.0, 1.0])
+        else:
+            b = centres[j] - centres[i]
+            b /= np.linalg.norm(b, axis=1, keepdims=True)
+            turn = 2 * b[:, :, None] * b[:, None, :] - np.eye(3)
+        wrong = np.swapaxes(truth[i], 1, 2) @ turn @ truth[j]
+        R[bad] = so.project_to_rotations(wrong @ _noise(len(i), sigma, 3, rng, noise))
     noisy = Problem(problem.edges, R, problem.weights, problem.keys)
     return (noisy, truth, bad) if return_outliers else (noisy, truth)
 
