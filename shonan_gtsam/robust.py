@@ -49,7 +49,7 @@ from scipy.sparse.csgraph import minimum_spanning_tree
 
 from . import so
 from .averaging import multiple as hartley
-from .averaging.multiple import spanning_tree_rotations
+from .averaging.multiple import align, spanning_tree_rotations
 from .certificate import check_tolerances
 from .initialization import spectral_init
 from .methods import PRESETS, as_problem
@@ -69,6 +69,16 @@ STARTS = ("spectral", "l1", "tree", "sl")
 FINALS = ("inliers", "weighted")
 #: Smallest weight of an inner problem (relative to kappa).
 WEIGHT_FLOOR = 1e-6
+#: The scheme's inner problems climb the staircase to rank d + INNER_LIFT at most; one that is
+#: not certified there is a local solution of its weighted problem (status MAX_RANK), which
+#: is what IRLS needs: the robust objective is not certified by any inner certificate.
+INNER_LIFT = 0
+#: Default seconds of a whole :func:`solve_robust` call (``time_limit``).
+TIME_LIMIT = 300.0
+#: The schemes also stop when the robust loss changes by at most ``tol`` times
+#: max(|loss|, LOSS_FLOOR sum(kappa) rho(c)): an absolute floor for losses near 0
+#: (noiseless data), where a relative change is rounding noise.
+LOSS_FLOOR = 1e-9
 #: The L1/2 weight (c / r)^(3/2) is taken at r >= L_HALF_CAP c (so w <= 1000).
 L_HALF_CAP = 1e-2
 #: Yang et al.'s mu update factor (RA-L 2020, Sec. V).
@@ -190,7 +200,8 @@ def gnc_next_mu(loss: str, mu: float) -> float:
 @dataclass
 class RobustIteration:
     """One inner weighted problem: its GNC mu (None for IRLS), the robust loss
-    sum kappa rho(r) and the inlier count at the rotations it returned, and its certificate."""
+    sum kappa rho(r) and the inlier count at the rotations it returned, its certificate, and
+    the rank its staircase ended at."""
 
     mu: float | None
     loss: float
@@ -200,6 +211,7 @@ class RobustIteration:
     certified: bool
     status: Status
     seconds: float
+    rank: int = 0
 
 
 @dataclass
@@ -250,7 +262,7 @@ def solve_robust(problem, *, loss: str = "gm", scheme: str | None = None,
                  start: str | None = None, scale_deg: float = 5.0, inlier_deg: float = 10.0,
                  final: str = "inliers", max_iterations: int = 50, tol: float = 1e-4,
                  rtol: float = 1e-6, atol: float = 1e-14,
-                 time_limit: float | None = None, reduction: str | None = None,
+                 time_limit: float | None = TIME_LIMIT, reduction: str | None = None,
                  progress=None) -> RobustResult:
     """Robust rotation averaging (module docstring), every inner problem certified.
 
@@ -282,15 +294,18 @@ def solve_robust(problem, *, loss: str = "gm", scheme: str | None = None,
         the best peer's at 0-20 % outliers.
     max_iterations : limit (>= 1) on the inner problems of the scheme (the final one not
         counted).
-    tol : (finite, >= 0) IRLS stops when no rotation moves by more than ``tol`` (chordal)
-        in an iteration, GNC when the TLS weights are binary or the GM schedule has reached
-        mu = 1, and both when the robust loss changes by less than ``tol`` relative.
+    tol : (finite, >= 0) IRLS stops when no rotation moves by more than ``tol`` (chordal,
+        up to a global rotation: :func:`rotation_change`) in an iteration, GNC when the TLS
+        weights are binary or the GM schedule has reached mu = 1, and both when the robust
+        loss changes by less than ``tol`` relative (with the absolute floor of
+        :data:`LOSS_FLOOR`).
     rtol, atol : the certificate tolerance of every inner solve (as :func:`solve`).
-    time_limit : seconds (>= 0) for each inner problem's staircase (checked inside LM, as in
-        :func:`solve`), or None. Weighted problems close to plain least squares on a heavily
-        contaminated graph (a GNC schedule's first steps, the ``"sl"`` start) have relaxations
-        that are not tight, and the staircase climbs for minutes on 1000 cameras; an inner
-        problem stopped by the limit is recorded with status TIME_LIMIT, not certified.
+    time_limit : seconds (>= 0) for the whole call (default :data:`TIME_LIMIT`), or None.
+        Checked inside every inner staircase's LM and between inner problems: at the
+        deadline the scheme stops and the final problem ends at its first LM step, with
+        status TIME_LIMIT. The time is bounded without it: the scheme's inner problems stop
+        at rank d + :data:`INNER_LIFT` (an inner problem whose relaxation is not tight there
+        is a local solution of its weighted problem, status MAX_RANK, not certified).
     reduction : for a gtsam graph or list of factors, as :func:`shonan_gtsam.solve`.
     progress : ``progress(RobustIteration)`` after each inner problem (the final one too), or
         None.
@@ -317,7 +332,7 @@ def solve_robust(problem, *, loss: str = "gm", scheme: str | None = None,
     r = residuals(problem, R)
     inliers = r <= inner.threshold
     kept = np.ones(problem.m) if final == "inliers" else fixed_point_weights(loss, r, c)
-    result = inner(np.where(inliers, kept, 0.0), R, eigenpair=True)
+    result = inner(np.where(inliers, kept, 0.0), R, final=True)
     r = inner.residuals
     low = low_inlier_message(inliers)
     if low:
@@ -337,28 +352,36 @@ class _Inner:
                  time_limit: float | None = None, progress=None):
         self.problem, self.loss, self.c, self.threshold = problem, loss, c, threshold
         self.progress = progress
-        self.options = StaircaseOptions(p_min=problem.d, p_max=PRESETS["SL"]["p_max"],
-                                        rtol=rtol, atol=atol,
-                                        time_limit=math.inf if time_limit is None
-                                        else time_limit)
+        self.options = StaircaseOptions(p_min=problem.d, p_max=problem.d + INNER_LIFT,
+                                        rtol=rtol, atol=atol)
+        self.deadline = time.perf_counter() + (math.inf if time_limit is None else time_limit)
         self.records: list[RobustIteration] = []
 
+    @property
+    def expired(self) -> bool:
+        """Whether the call's deadline has passed."""
+        return time.perf_counter() >= self.deadline
+
     def __call__(self, w: np.ndarray, R0, mu: float | None = None, *,
-                 eigenpair: bool = False) -> Result:
-        """The SL staircase on weights kappa max(w, WEIGHT_FLOOR) from R0 (None: spectral).
-        The Lanczos eigenpair of the certificate, never part of the proof, is computed only
-        with ``eigenpair`` or where the staircase needs it (certificate.certify)."""
+                 final: bool = False) -> Result:
+        """The SL staircase on weights kappa max(w, WEIGHT_FLOOR) from R0 (None: spectral),
+        up to rank d + INNER_LIFT, or for the ``final`` problem to SL's p_max, with its
+        eigenpair; both stop at the call's deadline. The Lanczos eigenpair of the
+        certificate, never part of the proof, is otherwise computed only where the staircase
+        needs it (certificate.certify)."""
         began = time.perf_counter()
         p = self.problem
         weighted = p.reweighted(p.weights * np.maximum(w, WEIGHT_FLOOR))
         R0 = spectral_init(weighted) if R0 is None else R0
-        result = run(weighted, so.embed(R0, p.d),
-                     dataclasses.replace(self.options, eigenpair=eigenpair), "SL")
+        options = dataclasses.replace(self.options, eigenpair=final)
+        if final:
+            options = dataclasses.replace(options, p_max=PRESETS["SL"]["p_max"])
+        result = run(weighted, so.embed(R0, p.d), options, "SL", deadline=self.deadline)
         self.residuals = r = residuals(p, result.rotations)
         self.records.append(RobustIteration(
             mu, float(p.weights @ loss_values(self.loss, r, self.c)),
             int((r <= self.threshold).sum()), result.cost, result.suboptimality,
-            result.certified, result.status, time.perf_counter() - began))
+            result.certified, result.status, time.perf_counter() - began, result.p))
         if self.progress is not None:
             self.progress(self.records[-1])
         return result
@@ -367,6 +390,18 @@ class _Inner:
     def loss_value(self) -> float:
         """The robust loss at the last inner problem's rotations."""
         return self.records[-1].loss
+
+    def settled(self, previous: float, current: float, tol: float) -> bool:
+        """|previous - current| <= tol max(|current|, LOSS_FLOOR sum(kappa) rho(c))."""
+        scale = LOSS_FLOOR * float(np.sum(self.problem.weights)) * float(
+            loss_values(self.loss, np.array([self.c]), self.c)[0])
+        return abs(previous - current) <= tol * max(abs(current), scale)
+
+
+def rotation_change(R: np.ndarray, R0: np.ndarray) -> float:
+    """max_i ||R_i - G R0_i||_F, G R0 the gauge of R0 nearest R (``averaging.multiple.align``):
+    a global rotation of the solution is no change."""
+    return float(np.linalg.norm(R - align(R0, R), axis=(1, 2)).max())
 
 
 def _check(problem: Problem, loss: str, scheme: str | None) -> str:
@@ -446,11 +481,11 @@ def _irls(problem, R, loss, c, inner, max_iterations, tol):
     previous = math.inf
     for iteration in range(max_iterations):
         R_next = inner(w, R if iteration else None).rotations
-        moved = float(np.linalg.norm(R_next - R, axis=(1, 2)).max())
+        moved = rotation_change(R_next, R)
         R = R_next
         w = irls_weights(loss, inner.residuals, c)
         current = inner.loss_value
-        if moved <= tol or abs(previous - current) <= tol * abs(current):
+        if moved <= tol or inner.settled(previous, current, tol) or inner.expired:
             break
         previous = current
     return R, w
@@ -470,8 +505,8 @@ def _gnc(problem, R, loss, c, inner, max_iterations, tol):
         r = inner.residuals
         current = inner.loss_value
         binary = loss == "tls" and float(np.sum(w * (1 - w))) <= tol
-        settled = abs(previous - current) <= tol * abs(current)
-        if binary or (loss == "gm" and mu == 1.0 and settled):
+        settled = inner.settled(previous, current, tol)
+        if binary or (loss == "gm" and mu == 1.0 and settled) or inner.expired:
             break
         previous = current
         mu = gnc_next_mu(loss, mu)

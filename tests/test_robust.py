@@ -139,15 +139,50 @@ def test_planted_outliers_are_all_found(loss, scheme, kind, fraction):
 
 
 def test_time_limit_stops_every_inner_staircase_and_says_so():
-    """At 50 % outliers the plain problem (GNC's ``sl`` start) is not tight and the staircase
-    climbs; with time_limit=0 every inner staircase stops at once (LM's deadline), each is
-    recorded TIME_LIMIT and not certified, and so is the result."""
+    """time_limit is the whole call's: with 0 the first inner staircase stops at once (LM's
+    deadline), the scheme stops after it, the final problem too; each is recorded
+    TIME_LIMIT and not certified, and so is the result."""
     problem, _ = synthetic.sfm_graph(50, 400, math.radians(2), 0.5, seed=5)
     assert solve(problem, method="SL").p > 3
     result = robust.solve_robust(problem, loss="tls", time_limit=0.0)
     assert all(record.status is Status.TIME_LIMIT and not record.certified
                for record in result.iterations)
     assert not result.certified and result.final.status is Status.TIME_LIMIT
+
+
+def test_inner_problems_do_not_climb():
+    """At 50 % outliers the plain problem is not tight (SL climbs); GNC's inner problems stop
+    at rank d + INNER_LIFT, those not certified there are reported MAX_RANK, and the final
+    problem (on the inliers) is certified."""
+    problem, _ = synthetic.sfm_graph(50, 400, math.radians(2), 0.5, seed=5)
+    assert solve(problem, method="SL").p > 3
+    result = robust.solve_robust(problem, loss="tls")
+    scheme = result.iterations[:-1]
+    assert all(record.rank <= 3 + robust.INNER_LIFT for record in scheme)
+    assert any(record.status is Status.MAX_RANK and not record.certified for record in scheme)
+    assert all(record.certified or record.status is Status.MAX_RANK for record in scheme)
+    assert result.final.certified
+
+
+def test_noiseless_data_stops_at_the_fixed_point():
+    """Exact measurements: the loss is ~1e-29 after the first inner problem and the solution a
+    fixed point; the absolute loss floor (or the gauge-free rotation change) stops IRLS at
+    once instead of running all max_iterations."""
+    problem, truth = synthetic.sfm_graph(40, 240, 0.0, 0.0, seed=3)
+    for loss in ("gm", "l1/2"):
+        result = robust.solve_robust(problem, loss=loss)
+        assert len(result.iterations) <= 3 and result.certified
+        assert accuracy(result.rotations, truth).max_deg < 1e-6
+
+
+def test_rotation_change_ignores_the_gauge():
+    rng = np.random.default_rng(0)
+    R = synthetic.random_initialization(6, rng)
+    G = synthetic.random_initialization(1, rng)[0]
+    assert robust.rotation_change(G @ R, R) < 1e-12
+    moved = R.copy()
+    moved[2] = R[2] @ Rotation.from_rotvec([0, 0, 0.1]).as_matrix()
+    assert robust.rotation_change(moved, R) > 0.05
 
 
 def test_plain_sl_fails_where_robust_succeeds():
