@@ -1,0 +1,805 @@
+"""Certifiably optimal pose-graph optimization on SE(d): SE-Sync's problem with a proven bound.
+
+**Problem** (Rosen, Carlone, Bandeira, Leonard, IJRR 2019, eq. 10). Measurements
+(R~_ij, t~_ij) of edges (i, j), with ``BetweenFactor``'s convention R~_ij ~ R_i^T R_j,
+t~_ij ~ R_i^T (t_j - t_i), and the objective
+
+    F(R, t) = sum kappa_ij ||R_j - R_i R~_ij||_F^2 + tau_ij ||t_j - t_i - R_i t~_ij||^2,
+
+kappa = d / (2 tr Sigma_rot), tau = d / tr Sigma_t (SE-Sync's isotropic reduction of each
+edge's covariance: :meth:`PoseProblem.from_g2o`, :meth:`PoseProblem.from_graph`).
+
+**Data matrix.** Per node i the rows [t_i^T; Y_i] with Y_i = S_i^T (d x p), S_i in St(d, p)
+(S_i = R_i at p = d), so a point is Z ((d + 1) n x p) and F = tr(Z^T M Z) (+ c, zero for exact
+rotations: c = sum kappa (||R~_ij||^2 - d)). M is the sum over edges of
+tau w w^T (w = e_{t_j} - e_{t_i} - sum_r t~_r e_{Y_i, r}) and of the connection Laplacian on
+the Y rows (:meth:`shonan_gtsam.Problem.laplacian`). The gauge t_a = 0 of the anchor a
+(the world key of priors, else index 0) is fixed by replacing the anchor's t row and column
+by the identity's: a decoupled row that every point holds at 0.
+
+**Certificate** (docs/certification.md, "The pose-graph bound"). With
+Lambda_i = sym((M Z)_{Y_i} Y_i^T) and K = M - BlockDiag_Y(Lambda), a positive Cholesky of
+D K D - sigma I (D diagonal: powers of two s_a >= l_a on the t rows, 1 on the Y rows; l_a a
+proven bound on ||t_a|| over every SDP point whose cost is at most an upper value) proves
+
+    F* >= min(upper, sum kappa (d + ||R~||^2) + tau ||t~||^2 - sum_{a in Y} A_aa
+              - (n - 1) |sigma| - u sum_{a in T} A_aa - sum |E| - rho_L - rho_T),
+
+A the matrix factored, E its factor's residual, rho_L and rho_T the rounding of the stored
+Laplacian and translation entries weighted by D. Every term is evaluated rigorously
+(outward rounding, twice the working precision for the first difference).
+
+**Solver.** A Riemannian staircase on the translation-explicit relaxation: damped Newton
+(:func:`shonan_gtsam.lm.damped_minimize`) on (Q_i in SO(p), S_i = Q_i P, t_i in R^p) in a
+basis of St(d, p)'s tangent space plus R^p, started from the certified rotation averaging of
+the rotation measurements (:func:`shonan_gtsam.solve`) and the optimal translations; at
+each level the certificate above, SE-Sync's rounding (Shonan Algorithm 1, optimal
+translations), and at a saddle the escape along the eigenvector of the scaled K of a
+negative eigenvalue into the new column of level p + 1.
+"""
+from __future__ import annotations
+
+import math
+import os
+import time
+from dataclasses import dataclass, field
+from functools import cached_property, lru_cache
+
+import gtsam
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.csgraph import connected_components, dijkstra
+
+from . import _core, certificate, factorization, io, rounding, so
+from .certificate import (Certificate, eigenvalue_margin, laplacian_rounding, proven_shift,
+                          shift_invert_eigs)
+from .graph import read_factors, rotation_kappa, unused_key
+from .lm import LMSettings, damped_minimize
+from .lm import deadline as lm_deadline
+from .posegraph import _pose_values, solve_translations
+from .problem import Problem, _checked_weights, read_only
+from .result import LevelRecord, Status
+
+_UNIT_ROUNDOFF = np.finfo(float).eps / 2
+
+#: The pose factors :meth:`PoseProblem.from_graph` reads (priors: edges from a world key).
+_BETWEEN_POSE = (gtsam.BetweenFactorPose2, gtsam.BetweenFactorPose3)
+_PRIOR_POSE = (gtsam.PriorFactorPose2, gtsam.PriorFactorPose3)
+#: (rotation, translation) index ranges of a pose's tangent space in GTSAM's order:
+#: Pose3 [omega, v], Pose2 [x, y, theta].
+_TANGENT = {3: (slice(0, 3), slice(3, 6)), 2: (slice(2, 3), slice(0, 2))}
+
+
+def _gamma(k: float) -> float:
+    """gamma_k = k u / (1 - k u), rounded up."""
+    return float(np.nextafter(k * _UNIT_ROUNDOFF / (1 - k * _UNIT_ROUNDOFF), np.inf))
+
+
+def _upper_sum(values: np.ndarray) -> float:
+    """An upper bound on the exact sum of nonnegative floats: fl(sum) (1 + 2 gamma_N)."""
+    values = np.asarray(values, dtype=float).ravel()
+    total = float(values.sum())
+    return float(np.nextafter(total * (1 + 2 * _gamma(len(values) + 1)), np.inf))
+
+
+@dataclass(frozen=True, eq=False)
+class PoseProblem:
+    """Measurements of an SE(d) pose graph, indexed 0..n-1 (read-only arrays).
+
+    Attributes
+    ----------
+    edges : (m, 2) int64 indices (i, j); repeated measurements are separate edges.
+    rotations : (m, d, d) R~_ij ~ R_i^T R_j (projected to SO(d) where they entered).
+    translations : (m, d) t~_ij ~ R_i^T (t_j - t_i).
+    kappa, tau : (m,) positive rotation and translation weights of F (module docstring).
+    keys : (n,) int64, the user's key of each index.
+    world : the world key of prior factors (R = I, t = 0 there), or None.
+    projection : largest ||P(R~) - R~||_F of the projection to SO(d) (``Problem.projection``).
+    """
+
+    edges: np.ndarray
+    rotations: np.ndarray
+    translations: np.ndarray
+    kappa: np.ndarray
+    tau: np.ndarray
+    keys: np.ndarray
+    world: int | None = None
+    projection: float = 0.0
+
+    def __post_init__(self):
+        for name in ("edges", "rotations", "translations", "kappa", "tau", "keys"):
+            object.__setattr__(self, name, read_only(getattr(self, name)))
+
+    @property
+    def n(self) -> int:
+        return len(self.keys)
+
+    @property
+    def m(self) -> int:
+        return len(self.edges)
+
+    @property
+    def d(self) -> int:
+        return self.rotations.shape[-1]
+
+    @property
+    def anchor(self) -> int:
+        """Index whose translation is the gauge t = 0 (and rotation R = I in the output):
+        the world key's when there is one, else 0."""
+        if self.world is None:
+            return 0
+        return int(np.flatnonzero(self.keys == self.world)[0])
+
+    @cached_property
+    def weight_scale(self) -> float:
+        """m median(kappa + tau), the scale of the absolute tolerance
+        (:func:`shonan_gtsam.certificate.tolerance`)."""
+        return self.m * float(np.median(self.kappa + self.tau))
+
+    # ------------------------------------------------------------------ construction
+    @classmethod
+    def from_arrays(cls, edges, rotations, translations, kappa, tau, *, keys=None,
+                    project: bool = False, world: int | None = None) -> "PoseProblem":
+        """Build from the user's keys: ``edges`` (m, 2) of keys, ``rotations`` (m, d, d),
+        ``translations`` (m, d), ``kappa`` and ``tau`` (m,).
+
+        Edges, keys, rotations and kappa are checked (and rotations projected) as
+        :meth:`shonan_gtsam.Problem.from_arrays` does; translations must be finite, tau
+        in :data:`shonan_gtsam.problem.WEIGHT_RANGE`, and the graph connected (one gauge).
+        ``world``: the key of the world frame (the anchor). Raises ``ValueError``.
+        """
+        rotation = Problem.from_arrays(edges, rotations, kappa, keys=keys, project=project)
+        m, d = rotation.m, rotation.d
+        translations = np.asarray(translations)
+        if translations.dtype.kind not in "iuf" or translations.shape != (m, d):
+            raise ValueError(f"translations must be real, of shape ({m}, {d}), got "
+                             f"{translations.shape} of dtype {translations.dtype}")
+        translations = translations.astype(float)
+        bad = np.flatnonzero(~np.isfinite(translations).all(axis=1))
+        if len(bad):
+            raise ValueError(f"translation of edge {int(bad[0])} is not finite: "
+                             f"{translations[bad[0]]}")
+        tau = _checked_weights(tau, rotation.edges)
+        count, _ = connected_components(_adjacency(rotation.edges, rotation.n), directed=False)
+        if count != 1:
+            raise ValueError(f"the pose graph has {count} connected components; solve each "
+                             "on its own (one gauge per component)")
+        if world is not None and world not in set(rotation.keys.tolist()):
+            raise ValueError(f"world key {world} is not a key of the problem")
+        return cls(rotation.edges, rotation.rotations, translations, rotation.weights, tau,
+                   rotation.keys, world, rotation.projection)
+
+    @classmethod
+    def from_g2o(cls, path) -> "PoseProblem":
+        """Every edge of a g2o / TORO file (repeated measurements kept, as SE-Sync reads
+        them) with SE-Sync's weights: kappa = d / (2 tr(Omega_RR^-1)), tau =
+        d / tr(Omega_tt^-1) of the rotation and translation blocks of each edge's
+        information (:func:`shonan_gtsam.io.rotation_precision`,
+        :attr:`shonan_gtsam.io.PoseGraphData.translation_precision`). Raises
+        :class:`~shonan_gtsam.io.G2oFormatError` naming the line of a singular block."""
+        data = io.read_pose_graph(path)
+        d = data.d
+        r = so.dim(d)
+        kappa = d / (2 * r) * io.rotation_precision(data.rotation_information)
+        sign, _ = np.linalg.slogdet(data.information[:, r:, r:])
+        tau = data.translation_precision if np.all(sign > 0) else np.where(sign > 0, 1.0, np.nan)
+        for name, weight in (("rotation", kappa), ("translation", tau)):
+            bad = np.flatnonzero(~(weight > 0) | ~np.isfinite(weight))
+            if len(bad):
+                raise io.G2oFormatError(data.path, int(data.lines[bad[0]]),
+                                        f"the {name} block of the information is not "
+                                        "positive definite")
+        keys = np.union1d(np.unique(data.edges),
+                          np.fromiter(data.vertices, dtype=np.int64, count=len(data.vertices)))
+        return cls.from_arrays(data.edges, data.rotations, data.translations, kappa, tau,
+                               keys=keys)
+
+    @classmethod
+    def from_graph(cls, graph: gtsam.NonlinearFactorGraph) -> "PoseProblem":
+        """The ``BetweenFactorPose2/3`` and ``PriorFactorPose2/3`` of a graph (any other
+        factor raises). A prior on key k is the edge (w, k) from a world key w the graph does
+        not use (:attr:`world`, the anchor: R_w = I, t_w = 0), as GTSAM's prior error is the
+        between error of a key fixed at the identity.
+
+        Each Gaussian noise model (covariance Sigma, GTSAM's tangent order) is reduced to
+        SE-Sync's isotropic weights kappa = d / (2 tr Sigma_rot) and tau = d / tr Sigma_t,
+        Sigma_rot and Sigma_t its rotation and translation blocks: the marginal
+        covariances, as :func:`shonan_gtsam.graph.rotation_kappa` reads the rotation part
+        (for an isotropic rotation sigma, kappa = 1 / (2 sigma^2) in 3D and 1 / sigma^2 in
+        2D, SE-Sync's own reading). Raises ``ValueError`` naming the factor for a robust or
+        constrained model, a singular information and a translation block without
+        information (tau = 0).
+        """
+        keys = np.array(graph.keyVector(), dtype=np.uint64).astype(np.int64)
+        world = unused_key(keys)
+        factors = read_factors(graph, world, kinds=_BETWEEN_POSE + _PRIOR_POSE)
+        d = factors.d
+        rotation, translation = _TANGENT[d]
+        pairs, first, inverse = np.unique(factors.model, return_index=True, return_inverse=True)
+        weights = np.array([_pose_weights(factors.models[model], rotation, translation, d,
+                                          factors.where(k)) for model, k in zip(pairs, first)])
+        kappa, tau = weights[inverse.reshape(-1)].T
+        has_priors = bool(np.any(factors.keys[:, 0] == np.uint64(world)))
+        return cls.from_arrays(factors.keys.astype(np.int64),
+                               factors.measured[:, :d, :d].copy(),
+                               factors.measured[:, :d, d].copy(), kappa, tau,
+                               world=world if has_priors else None)
+
+    # ------------------------------------------------------------------ the objective
+    @cached_property
+    def rotation_problem(self) -> Problem:
+        """The rotation measurements with weights kappa (index keys): the start's problem,
+        and the Laplacian of M's Y rows."""
+        return Problem(self.edges, self.rotations, self.kappa, np.arange(self.n))
+
+    def residuals(self, S: np.ndarray, t: np.ndarray):
+        """(sqrt(kappa) (S_j - S_i R~) (m, p, d), sqrt(tau) (t_j - t_i - S_i t~) (m, p)) for
+        S (n, p, d) (rotations at p = d) and t (n, p)."""
+        i, j = self.edges.T
+        rotation = S[j] - S[i] @ self.rotations
+        translation = t[j] - t[i] - np.einsum("mab,mb->ma", S[i], self.translations)
+        return (np.sqrt(self.kappa)[:, None, None] * rotation,
+                np.sqrt(self.tau)[:, None] * translation)
+
+    def cost(self, S: np.ndarray, t: np.ndarray) -> float:
+        """F(S, t) (module docstring), for rotations S (n, d, d) or a lifted S (n, p, d)
+        with t (n, p)."""
+        rotation, translation = self.residuals(S, t)
+        return float(np.einsum("mab,mab->", rotation, rotation)
+                     + np.einsum("ma,ma->", translation, translation))
+
+    def point(self, S: np.ndarray, t: np.ndarray) -> np.ndarray:
+        """Z ((d + 1) n, p): rows [t_i - t_anchor; S_i^T] per node (the anchor's t row 0)."""
+        n, p, d = S.shape
+        Z = np.empty((n, d + 1, p))
+        Z[:, 0] = t - t[self.anchor]
+        Z[:, 1:] = np.swapaxes(S, 1, 2)
+        return Z.reshape(n * (d + 1), p)
+
+    @cached_property
+    def _assembly(self):
+        """(M, terms): the data matrix (CSC, read-only) and the translation entries that lie
+        off the Y diagonal blocks, as (rows, cols, |value|) of each float term summed into
+        them, with k the most terms in one entry (their rounding: :meth:`entry_rounding`)."""
+        n, m, d = self.n, self.m, self.d
+        i, j = self.edges.T
+        t_row = (d + 1) * np.arange(n)
+        y_row = t_row[:, None] + 1 + np.arange(d)                  # (n, d)
+        tau = self.tau
+        scaled = tau[:, None] * self.translations                  # one rounding each
+        ones = np.ones(d, dtype=np.int64)
+        rows = [t_row[i], t_row[j], t_row[i], t_row[j],
+                np.outer(t_row[j], ones).ravel(), y_row[i].ravel(),
+                np.outer(t_row[i], ones).ravel(), y_row[i].ravel()]
+        cols = [t_row[i], t_row[j], t_row[j], t_row[i],
+                y_row[i].ravel(), np.outer(t_row[j], ones).ravel(),
+                y_row[i].ravel(), np.outer(t_row[i], ones).ravel()]
+        values = [tau, tau, -tau, -tau, -scaled.ravel(), -scaled.ravel(),
+                  scaled.ravel(), scaled.ravel()]
+        rows, cols, values = map(np.concatenate, (rows, cols, values))
+        anchor = t_row[self.anchor]
+        keep = (rows != anchor) & (cols != anchor)
+        rows, cols, values = rows[keep], cols[keep], values[keep]
+        # Y diagonal blocks: tau t~ t~^T (absorbed by the certificate's Lambda', any value)
+        block_rows = (y_row[i][:, :, None] + 0 * y_row[i][:, None, :]).ravel()
+        block_cols = (0 * y_row[i][:, :, None] + y_row[i][:, None, :]).ravel()
+        block_values = (scaled[:, :, None] * self.translations[:, None, :]).ravel()
+        L = self.rotation_problem.laplacian().tocoo()
+        remap = y_row.ravel()                                       # Laplacian row -> M row
+        M = sp.coo_matrix((np.concatenate([values, block_values, L.data, [1.0]]),
+                           (np.concatenate([rows, block_rows, remap[L.row], [anchor]]),
+                            np.concatenate([cols, block_cols, remap[L.col], [anchor]]))),
+                          shape=((d + 1) * n,) * 2).tocsc()
+        M.sort_indices()
+        for name in ("data", "indices", "indptr"):
+            getattr(M, name).setflags(write=False)
+        _, counts = np.unique(rows * (d + 1) * n + cols, return_counts=True)
+        return M, (rows, cols, np.abs(values), int(counts.max()))
+
+    def data_matrix(self) -> sp.csc_matrix:
+        """M ((d + 1) n square, module docstring): F(S, t) = tr(Z^T M Z) + c for
+        Z = :meth:`point`."""
+        return self._assembly[0]
+
+    def entry_rounding(self, scale: np.ndarray) -> float:
+        """rho_T >= sum_ab scale_a scale_b |M_ab - fl(M)_ab| over M's translation entries
+        (t-t and t-Y, both triangles): each is the float sum of at most k terms, each
+        a float or a product rounded once, so its error is at most gamma_{k+1} sum |term|
+        (Higham, Accuracy and Stability, eq. 3.5). The Y rows' off-diagonal blocks are the
+        Laplacian's (:func:`shonan_gtsam.certificate.laplacian_rounding`)."""
+        rows, cols, values, k = self._assembly[1]
+        return float(np.nextafter(_gamma(k + 1) * _upper_sum(values * scale[rows]
+                                                             * scale[cols]), np.inf))
+
+    @cached_property
+    def analysis(self):
+        """Symbolic analysis of the node graph with (d + 1) x (d + 1) blocks, shared by every
+        certificate factorization of the problem (M's pattern lies within it)."""
+        return factorization.analyse(
+            factorization.graph_pattern(self.edges, self.n, self.d + 1), block=self.d + 1)
+
+    def translation_radius(self, upper: float) -> np.ndarray:
+        """(n,) l with ||z_{t_a}|| <= l_a for every point W = Z Z^T of the relaxation whose
+        cost is <= ``upper`` and whose anchor translation is 0 (docs/certification.md, "The
+        pose-graph bound"): along the anchor's shortest-path tree (edge lengths
+        ||t~|| + sqrt(upper / tau)), l_a = sum ||t~_e|| + sqrt(upper sum 1 / tau_e) over
+        the tree path to a, rounded up."""
+        n = self.n
+        i, j = self.edges.T
+        norms = np.linalg.norm(self.translations, axis=1)
+        # a positive length for every edge (csgraph drops explicit zeros); any tree will do
+        length = np.maximum(norms + np.sqrt(upper / self.tau), np.finfo(float).tiny)
+        # the shortest parallel edge of each pair (sparse matrices sum duplicates)
+        pair = np.minimum(i, j) * n + np.maximum(i, j)
+        order = np.lexsort((length, pair))
+        unique, first = np.unique(pair[order], return_index=True)
+        best = order[first]
+        graph = sp.coo_matrix((length[best], (i[best], j[best])), shape=(n, n)).tocsr()
+        _, parent = dijkstra(graph, directed=False, indices=self.anchor,
+                             return_predecessors=True)
+        child = np.flatnonzero(parent >= 0)
+        if len(child) != n - 1:
+            raise ValueError("the pose graph is not connected")
+        edge = best[np.searchsorted(unique, np.minimum(child, parent[child]) * n
+                                    + np.maximum(child, parent[child]))]
+        a, b = np.zeros(n), np.zeros(n)
+        a[child], b[child] = norms[edge], 1.0 / self.tau[edge]
+        up = np.arange(n)
+        up[child] = parent[child]
+        for _ in range(max(1, int(np.ceil(np.log2(n))))):   # pointer jumping to the anchor
+            a, b, up = a + a[up], b + b[up], up[up]   # a, b are 0 at the anchor
+        radius = a + np.sqrt(upper * b)
+        # every operation above rounds by at most u relative, at most n + 8 of them
+        return np.nextafter(radius * (1 + 2 * _gamma(n + 8)), np.inf)
+
+
+def _adjacency(edges: np.ndarray, n: int) -> sp.csr_matrix:
+    return sp.coo_matrix((np.ones(len(edges)), tuple(np.asarray(edges).T)), shape=(n, n)).tocsr()
+
+
+def _pose_weights(noise, rotation: slice, translation: slice, d: int, where: str):
+    """(kappa, tau) = (d / (2 tr Sigma_rot), d / tr Sigma_t) of a Gaussian noise model
+    (:meth:`PoseProblem.from_graph`)."""
+    if not isinstance(noise, (gtsam.noiseModel.Robust, gtsam.noiseModel.Constrained)) \
+            and hasattr(noise, "covariance"):
+        if not np.isfinite(noise.covariance()).all():
+            raise ValueError(f"{where}: the noise model's information is singular (its "
+                             "covariance is not finite)")
+    r = so.dim(d)
+    kappa = d / (2 * r) * rotation_kappa(noise, rotation, "trace", where)
+    variance = float(np.trace(np.atleast_2d(noise.covariance())[translation, translation]))
+    if not (np.isfinite(variance) and variance > 0):
+        raise ValueError(f"{where}: no translation information (translation covariance "
+                         f"trace {variance})")
+    return kappa, d / variance
+
+
+def as_pose_problem(problem) -> PoseProblem:
+    """A :class:`PoseProblem` from a PoseProblem, a ``gtsam.NonlinearFactorGraph``, or the
+    path of a g2o / TORO file or a dataset name (:func:`shonan_gtsam.datasets.resolve`)."""
+    if isinstance(problem, PoseProblem):
+        return problem
+    if isinstance(problem, gtsam.NonlinearFactorGraph):
+        return PoseProblem.from_graph(problem)
+    if isinstance(problem, (str, os.PathLike)):
+        from .datasets import resolve
+        return PoseProblem.from_g2o(resolve(problem))
+    raise TypeError("solve_poses() takes a PoseProblem, a gtsam.NonlinearFactorGraph, a "
+                    f"g2o/TORO path or a dataset name; got {type(problem).__name__}")
+
+
+# ---------------------------------------------------------------------------- certificate
+@dataclass
+class PoseCertificate:
+    """The proven bound at a point (S, t) of level p.
+
+    ``certificate`` holds what :class:`shonan_gtsam.certificate.Certificate` does, for the
+    scaled K~ = D K D (same inertia as K): trace tr(Lambda), lambda_min and the unit
+    eigenvector ((n, d + 1) blocks [t_i, Y_i]) of K~ (when computed), the proven lower
+    bound ``lambda_lower`` on lambda_min(K~), ``bound`` (proven F* >= bound), ``margin``
+    (all that is subtracted for rounding), ``psd_within_slack`` (the first shift was
+    positive definite). ``scale`` is D's diagonal ((n, d + 1) blocks); ``scale *
+    eigenvector`` is a direction of negative curvature of K when lambda_min < 0.
+    """
+
+    certificate: Certificate
+    scale: np.ndarray
+
+
+def lambda_blocks(problem: PoseProblem, Z: np.ndarray) -> np.ndarray:
+    """Lambda_i = sym((M Z)_{Y_i} Y_i^T) (n, d, d) at a point Z (:meth:`PoseProblem.point`)."""
+    n, d = problem.n, problem.d
+    G = (problem.data_matrix() @ Z).reshape(n, d + 1, -1)[:, 1:]
+    Y = Z.reshape(n, d + 1, -1)[:, 1:]
+    blocks = G @ np.swapaxes(Y, 1, 2)
+    return 0.5 * (blocks + np.swapaxes(blocks, 1, 2))
+
+
+def certify_poses(problem: PoseProblem, S: np.ndarray, t: np.ndarray, *, upper: float,
+                  slack: float, seed: int = 0, eigenpair: bool = True) -> PoseCertificate:
+    """A proven lower bound on F* from the point (S (n, p, d), t (n, p)).
+
+    ``upper`` is any number (the cost of the best rounded poses): the bound holds for the
+    points of the relaxation whose cost is <= upper, and F* >= min(upper, that bound)
+    (docs/certification.md, "The pose-graph bound"). ``slack``: the shift sigma =
+    -slack / ((d + 1) n - 1) costs at most ``slack``, and the a-priori residual bound is
+    used when below it (else the residual a posteriori, cpp/margin.hpp), as
+    :func:`shonan_gtsam.certificate.certify` does. ``eigenpair``: compute the eigenpair
+    even when the first shift is proven (it is computed whenever that shift fails).
+    """
+    start = time.perf_counter()
+    n, d = problem.n, problem.d
+    Z = problem.point(S, t)
+    Lambda = lambda_blocks(problem, Z)
+    padded = np.zeros((n, d + 1, d + 1))
+    padded[:, 1:, 1:] = Lambda
+    K = certificate.certificate_matrix(problem.data_matrix(), padded)
+    radius = problem.translation_radius(max(float(upper), 0.0))
+    bounded = bool(np.all(np.isfinite(radius)))   # else only F* >= 0 is proven
+    scale = np.ones((n, d + 1))
+    scale[:, 0] = np.ldexp(1.0, np.maximum(np.frexp(np.where(bounded, radius, 0.0))[1], 0))
+    # 2^e > radius (frexp: radius = f 2^e, f < 1), and >= 1
+    scale = scale.ravel()
+    coo = K.tocoo()
+    C = sp.csc_matrix((coo.data * scale[coo.row] * scale[coo.col], (coo.row, coo.col)),
+                      shape=K.shape)                                  # exact: powers of two
+    is_y = np.ones((n, d + 1), bool)
+    is_y[:, 0] = False
+    is_y = is_y.ravel()
+    mean_y = float(np.abs(C.diagonal()[is_y]).mean()) or 1.0
+    sigma = -max(slack / ((d + 1) * n - 1), 8 * _UNIT_ROUNDOFF * mean_y)
+    sigma, factor, shifted, first = proven_shift(C, sigma, problem.analysis)
+    lam, v, residual, converged = np.nan, np.full(C.shape[0], np.nan), np.nan, False
+    if eigenpair or not first:
+        values, vectors, converged = shift_invert_eigs(C, factor, sigma, 1, seed=seed)
+        if len(values):
+            v = vectors[:, 0] / np.linalg.norm(vectors[:, 0])
+            lam = float(values[0])
+            residual = float(np.linalg.norm(C @ v - lam * v))
+    residual_sum, norm1 = factor.backward_bound()
+    if not residual_sum <= slack:
+        residual_sum, norm1 = factor.residual_bound(shifted, slack)
+    bound, margin = _pose_dual_bound(problem, shifted, sigma, scale, is_y, residual_sum)
+    bound = max(0.0, min(float(upper), bound)) if bounded else 0.0
+    lambda_lower = np.nextafter(sigma - eigenvalue_margin(shifted, factor, norm1), -np.inf)
+    record = Certificate(trace=float(np.trace(Lambda, axis1=1, axis2=2).sum()),
+                         lambda_min=lam, eigenvector=v.reshape(n, d + 1), residual=residual,
+                         converged=converged, lambda_lower=float(lambda_lower), bound=bound,
+                         margin=margin, psd_within_slack=first,
+                         seconds=time.perf_counter() - start, estimated_bound=bound)
+    return PoseCertificate(record, scale.reshape(n, d + 1))
+
+
+def _pose_dual_bound(problem: PoseProblem, shifted: sp.spmatrix, sigma: float,
+                     scale: np.ndarray, is_y: np.ndarray, residual_sum: float):
+    """(B, margin): the bound of docs/certification.md, "The pose-graph bound", given the
+    factored A = ``shifted`` (= fl(D K D - sigma I)), the scale D, which rows are Y rows,
+    and ``residual_sum`` >= sum |E| of A's factor."""
+    d, m = problem.d, problem.m
+    R, t = problem.rotations.reshape(-1), problem.translations.reshape(-1)
+    diagonal = shifted.diagonal()
+    y_diagonal = diagonal[is_y]
+    x = np.concatenate([problem.kappa, np.repeat(problem.kappa, d * d),
+                        np.repeat(problem.tau, d), y_diagonal])
+    y = np.concatenate([np.full(m, float(d)), R, t, np.full(len(y_diagonal), -1.0)])
+    z = np.concatenate([np.ones(m), R, t, np.ones(len(y_diagonal))])
+    value, error = _core.accurate_sum_of_products(x, y, z)
+    t_rows = np.flatnonzero(~is_y)
+    t_rows = t_rows[t_rows != (d + 1) * problem.anchor]
+    shift = float(np.nextafter(abs(sigma) * len(t_rows) * (1 + 2 * _gamma(2)), np.inf))
+    t_diagonal = _UNIT_ROUNDOFF * _upper_sum(np.abs(diagonal[t_rows]))
+    parts = np.array([residual_sum, laplacian_rounding(problem.rotation_problem),
+                      problem.entry_rounding(scale), shift, t_diagonal])
+    allowance = _upper_sum(parts)
+    bound = np.nextafter(np.nextafter(value - error, -np.inf) - allowance, -np.inf)
+    return float(bound), float(np.nextafter(error + allowance, np.inf))
+
+
+# ---------------------------------------------------------------------------- level solver
+@lru_cache(maxsize=None)
+def _stiefel_basis(p: int, d: int):
+    """(pairs (D, 2), E (D, p, p), EP (D, p, d), EEP (D, D, p, d)): the generators
+    E_k = e_a e_b^T - e_b e_a^T of so(p) with b < d, a > b (their first d columns span the
+    tangent space Q xi P of St(d, p) at S = Q P: D = d(d - 1)/2 + (p - d) d), and the
+    products E_k P and E_k E_l P of the retraction's second-order term."""
+    pairs = np.array([(a, b) for b in range(d) for a in range(b + 1, p)], dtype=np.int64)
+    E = np.zeros((len(pairs), p, p))
+    E[np.arange(len(pairs)), pairs[:, 0], pairs[:, 1]] = 1.0
+    E[np.arange(len(pairs)), pairs[:, 1], pairs[:, 0]] = -1.0
+    EP = E[:, :, :d]
+    EEP = np.einsum("kab,lbc->klac", E, EP)
+    for array in (pairs, E, EP, EEP):
+        array.setflags(write=False)
+    return pairs, E, EP, EEP
+
+
+def cayley(xi: np.ndarray) -> np.ndarray:
+    """(I - xi / 2)^-1 (I + xi / 2) of skew (n, p, p) blocks: a rotation, I + xi + xi^2/2 +
+    O(xi^3)."""
+    identity = np.eye(xi.shape[-1])
+    return np.linalg.solve(identity - 0.5 * xi, identity + 0.5 * xi)
+
+
+class _PoseLevelModel:
+    """Level p of the translation-explicit relaxation as a model of
+    :func:`shonan_gtsam.lm.damped_minimize` on x = (Q (n, p, p), t (n, p)), S_i = Q_i P.
+
+    Coordinates per node: x_i in R^D for Q_i cay(sum x_k E_k) (:func:`_stiefel_basis`) and
+    dt_i in R^p. The error is GTSAM's, 0.5 F; the residuals (:meth:`PoseProblem.residuals`)
+    are linear in (S, t), so the Gauss-Newton matrix is J^T J with J their Jacobian
+    (d S_i / d x_k = Q_i E_k P), and the Newton term of the retraction's second order,
+    0.5 <G_i, Q_i xi^2 P> with G_i the Euclidean gradient, gives per-node blocks
+    B_kl = sym <Q_i^T G_i, E_k E_l P>. Steps solve (J^T J [+ B] + lambda I) delta = -J^T r by
+    the package's Cholesky, one symbolic analysis per level (blocks D + p per node).
+    """
+
+    has_curvature = True
+
+    def __init__(self, problem: PoseProblem, p: int):
+        self.problem, self.p = problem, p
+        self.pairs, self.E, self.EP, self.EEP = _stiefel_basis(p, problem.d)
+        self.D = len(self.pairs)
+        self.width = self.D + p
+
+    @cached_property
+    def analysis(self):
+        """The symbolic analysis of the level's node graph, blocks D + p."""
+        return factorization.analyse(
+            factorization.graph_pattern(self.problem.edges, self.problem.n, self.width),
+            block=self.width)
+
+    def error(self, x) -> float:
+        Q, t = x
+        return 0.5 * self.problem.cost(Q[:, :, :self.problem.d], t)
+
+    def linearize(self, x, newton: bool) -> None:
+        problem, p, D, width = self.problem, self.p, self.D, self.width
+        n, m, d = problem.n, problem.m, problem.d
+        Q, t = x
+        S = Q[:, :, :d]
+        i, j = problem.edges.T
+        k, s = np.sqrt(problem.kappa), np.sqrt(problem.tau)
+        A = np.einsum("nab,kbc->nkac", Q, self.EP)                     # (n, D, p, d)
+        blocks = [  # (row offset, values (m, rows, cols), column node, column offset)
+            (0, (k[:, None, None, None] * A[j]).reshape(m, D, p * d).swapaxes(1, 2), j, 0),
+            (0, -(k[:, None, None, None] * (A[i] @ problem.rotations[:, None]))
+             .reshape(m, D, p * d).swapaxes(1, 2), i, 0),
+            (p * d, -s[:, None, None] * np.einsum("mkac,mc->mak", A[i], problem.translations),
+             i, 0),
+            (p * d, -s[:, None, None] * np.eye(p), i, D),
+            (p * d, s[:, None, None] * np.eye(p), j, D)]
+        rows_per_edge = p * d + p
+        rows, cols, data = [], [], []
+        for row0, value, node, col0 in blocks:
+            value = np.broadcast_to(value, (m,) + value.shape[1:])
+            r_, c_ = value.shape[1:]
+            rows.append(np.broadcast_to((rows_per_edge * np.arange(m) + row0)[:, None, None]
+                                        + np.arange(r_)[None, :, None], value.shape).ravel())
+            cols.append(np.broadcast_to((width * node + col0)[:, None, None]
+                                        + np.arange(c_)[None, None, :], value.shape).ravel())
+            data.append(value.ravel())
+        J = sp.csc_matrix((np.concatenate(data), (np.concatenate(rows), np.concatenate(cols))),
+                          shape=(rows_per_edge * m, width * n))
+        rotation, translation = problem.residuals(S, t)
+        r = np.concatenate([rotation.reshape(m, p * d), translation], axis=1).ravel()
+        self.H = (J.T @ J).tocsc()
+        self.g = J.T @ r
+        self.curvature = None
+        if newton:
+            G = np.zeros((n, p, d))          # Euclidean gradient of 0.5 F in S
+            np.add.at(G, j, k[:, None, None] * rotation)
+            np.add.at(G, i, -(k[:, None, None] * rotation) @ np.swapaxes(problem.rotations, 1, 2))
+            np.add.at(G, i, -s[:, None, None] * translation[:, :, None]
+                      * problem.translations[:, None, :])
+            B = np.einsum("nac,klac->nkl", np.swapaxes(Q, 1, 2) @ G, self.EEP)
+            B = 0.5 * (B + np.swapaxes(B, 1, 2))
+            node, a, b = np.meshgrid(np.arange(n), np.arange(D), np.arange(D), indexing="ij")
+            self.curvature = sp.csc_matrix(
+                (B.ravel(), ((width * node + a).ravel(), (width * node + b).ravel())),
+                shape=self.H.shape)
+
+    def solve(self, lam: float):
+        H = self.H if self.curvature is None else self.H + self.curvature
+        H = (H + lam * sp.identity(H.shape[0], format="csc")).tocsc()
+        factor = factorization.cholesky(H, analysis=self.analysis)
+        if not factor.positive_definite:
+            return None
+        return -np.asarray(factor.solve(self.g.reshape(-1, 1))).ravel()
+
+    def retract(self, x, delta: np.ndarray):
+        Q, t = x
+        delta = delta.reshape(self.problem.n, self.width)
+        xi = np.einsum("nk,kab->nab", delta[:, :self.D], self.E)
+        return Q @ cayley(xi), t + delta[:, self.D:]
+
+
+def optimize_level(problem: PoseProblem, Q: np.ndarray, t: np.ndarray,
+                   settings: LMSettings):
+    """Damped Newton at level p = Q.shape[-1] from (Q, t) (:class:`_PoseLevelModel`).
+    Returns ((Q, t), iterations)."""
+    model = _PoseLevelModel(problem, Q.shape[-1])
+    x, iterations, _ = damped_minimize(model, (Q, t), settings, p=Q.shape[-1])
+    return x, iterations
+
+
+def optimal_translations(problem: PoseProblem, S: np.ndarray) -> np.ndarray:
+    """argmin_t F(S, t) (n, p) for S (n, p, d), with t_anchor = 0
+    (:func:`shonan_gtsam.posegraph.solve_translations`)."""
+    t = solve_translations(problem.n, problem.edges, S, problem.translations, problem.tau)
+    return t - t[problem.anchor]
+
+
+def round_poses(problem: PoseProblem, S: np.ndarray):
+    """SE-Sync's rounding of a level's S (n, p, d): rotations by Shonan Algorithm 1
+    (:func:`shonan_gtsam.rounding.round_solution`), then their optimal translations."""
+    R = rounding.round_solution(S)
+    return R, optimal_translations(problem, R)
+
+
+def escape(problem: PoseProblem, Q: np.ndarray, t: np.ndarray, pose_certificate,
+           max_halvings: int = 40):
+    """The start of level p + 1 from a saddle (Q, t) of level p (Shonan Thm 5): the lift
+    (diag(Q_i, 1), [t_i, 0]) moved along the direction whose new column is
+    v = scale * eigenvector (negative curvature of K): in Q coordinates x_(p, b) = v_{Y_i, b},
+    dt_i = v_{t_i} e_p, by the largest step 2^-k max|v_Y|^-1 that lowers F. Returns
+    (Q+, t+) or None when no step lowers F."""
+    n, p, _ = Q.shape
+    d = problem.d
+    v = (pose_certificate.scale * pose_certificate.certificate.eigenvector)
+    if not np.all(np.isfinite(v)):
+        return None
+    lifted = np.zeros((n, p + 1, p + 1))
+    lifted[:, :p, :p] = Q
+    lifted[:, p, p] = 1.0
+    t_lifted = np.concatenate([t, np.zeros((n, 1))], axis=1)
+    model = _PoseLevelModel(problem, p + 1)
+    direction = np.zeros((n, model.width))
+    new = np.flatnonzero(model.pairs[:, 0] == p)                 # generators (p, b), b < d
+    direction[:, new] = v[:, 1:][:, model.pairs[new, 1]]
+    direction[:, model.D + p] = v[:, 0]
+    base = model.error((lifted, t_lifted))
+    step = 1.0 / max(float(np.abs(v[:, 1:]).max()), 1e-300)
+    for _ in range(max_halvings):
+        trial = model.retract((lifted, t_lifted), step * direction.ravel())
+        if model.error(trial) < base:
+            return trial
+        step *= 0.5
+    return None
+
+
+# ---------------------------------------------------------------------------- solve
+@dataclass(repr=False)
+class PoseResult:
+    """Poses, proven bound and timings of :func:`solve_poses`.
+
+    ``rotations`` (n, d, d) and ``translations`` (n, d) under ``keys``, in the anchor's frame
+    (the world key of priors, else the first index: R = I, t = 0 there); ``cost`` F at them,
+    ``lower_bound`` a proven lower bound on F* (docs/certification.md, "The pose-graph
+    bound"); ``tolerance`` max(rtol F, atol m median(kappa + tau)).
+    """
+
+    rotations: np.ndarray
+    translations: np.ndarray
+    keys: np.ndarray
+    cost: float
+    lower_bound: float
+    status: Status
+    p: int
+    tolerance: float
+    levels: list[LevelRecord] = field(default_factory=list)
+    timings: dict = field(default_factory=dict)
+    world_key: int | None = None
+    projection: float = 0.0
+
+    @property
+    def certified(self) -> bool:
+        return self.status is Status.CERTIFIED
+
+    @property
+    def suboptimality(self) -> float:
+        """Proven upper bound on cost - F*."""
+        return max(0.0, self.cost - self.lower_bound)
+
+    @property
+    def relative_suboptimality(self) -> float:
+        if self.cost == 0.0:
+            return 0.0 if self.suboptimality == 0.0 else np.inf
+        return self.suboptimality / abs(self.cost)
+
+    def values(self) -> gtsam.Values:
+        """``gtsam.Values`` of Pose3 / Pose2 under the user's keys (the world key omitted)."""
+        solved = self.keys != self.world_key if self.world_key is not None else \
+            np.ones(len(self.keys), bool)
+        return _pose_values(self.keys[solved], self.rotations[solved],
+                            self.translations[solved])
+
+    def __repr__(self) -> str:
+        return (f"PoseResult(status={self.status.name}, cost={self.cost:.12g}, "
+                f"suboptimality={self.suboptimality:.3g}, p={self.p}, n={len(self.keys)}, "
+                f"d={self.rotations.shape[-1]}, levels={len(self.levels)})")
+
+
+def solve_poses(problem, *, rtol: float = 1e-6, atol: float = 1e-14, p_max: int = 10,
+                time_limit: float | None = None, max_iterations: int = 100,
+                seed: int = 0) -> PoseResult:
+    """Certifiably optimal SE(d) pose-graph optimization (module docstring).
+
+    Parameters
+    ----------
+    problem : :class:`PoseProblem`, ``gtsam.NonlinearFactorGraph`` of pose factors, or the
+        path of a g2o / TORO file or a dataset name (:func:`as_pose_problem`).
+    rtol, atol : certified means F - lower_bound <= max(rtol F, atol m median(kappa + tau)).
+    p_max : the highest level of the staircase (from p = d).
+    time_limit : seconds for the whole call (checked between phases and inside LM).
+    max_iterations : LM iterations per level.
+
+    Returns
+    -------
+    PoseResult, with ``status`` CERTIFIED, NOT_TIGHT / PRECISION_LIMIT (the relaxation is
+    solved but the bound is not within the tolerance), MAX_RANK or TIME_LIMIT.
+    """
+    from .methods import solve as solve_rotations
+
+    certificate.check_tolerances(rtol, atol)
+    start = time.perf_counter()
+    deadline = lm_deadline(math.inf if time_limit is None else time_limit, start)
+    problem = as_pose_problem(problem)
+    n, d = problem.n, problem.d
+    timings = {"setup": time.perf_counter() - start}
+    mark = time.perf_counter()
+    R0 = solve_rotations(problem.rotation_problem).rotations
+    Q, t = so.embed(R0, d), optimal_translations(problem, R0)
+    timings["start"] = time.perf_counter() - mark
+    best = None   # (cost, R, t)
+    lower, levels, status = 0.0, [], Status.MAX_RANK
+    for p in range(d, max(p_max, d) + 1):
+        mark = time.perf_counter()
+        settings = LMSettings(max_iterations=max_iterations, deadline=deadline,
+                              absolute_tol=1e-15 * problem.weight_scale)
+        (Q, t), iterations = optimize_level(problem, Q, t, settings)
+        seconds_lm = time.perf_counter() - mark
+        mark = time.perf_counter()
+        S = Q[:, :, :d]
+        t = optimal_translations(problem, S)
+        R, tr = round_poses(problem, S)
+        cost = problem.cost(R, tr)
+        if best is None or cost < best[0]:
+            best = (cost, R, tr)
+        tol = certificate.tolerance(problem, best[0], rtol, atol)
+        proof = certify_poses(problem, S, t, upper=best[0], slack=0.25 * tol, seed=seed,
+                              eigenpair=False)
+        record = proof.certificate
+        lower = max(lower, record.bound)
+        levels.append(LevelRecord(p, iterations, problem.cost(S, t), record.lambda_min,
+                                  record.lambda_lower, record.residual, seconds_lm,
+                                  time.perf_counter() - mark))
+        if best[0] - lower <= tol:
+            status = Status.CERTIFIED
+            break
+        if record.psd_within_slack:
+            status = certificate.solved_relaxation_status(best[0], record, tol)
+            break
+        if time.perf_counter() >= deadline:
+            status = Status.TIME_LIMIT
+            break
+        if p >= p_max:
+            break
+        mark = time.perf_counter()
+        lifted = escape(problem, Q, t, proof)
+        levels[-1].seconds_escape = time.perf_counter() - mark
+        if lifted is None:
+            status = Status.EIG_IMPRECISE
+            break
+        Q, t = lifted
+    cost, R, tr = best
+    R, tr = _in_anchor_frame(R, tr, problem.anchor)
+    timings["total"] = time.perf_counter() - start
+    return PoseResult(R, tr, problem.keys.copy(), cost, lower, status, levels[-1].p,
+                      certificate.tolerance(problem, cost, rtol, atol), levels, timings,
+                      problem.world, problem.projection)
+
+
+def _in_anchor_frame(R: np.ndarray, t: np.ndarray, a: int):
+    """Poses (R_a^T R_i, R_a^T (t_i - t_a)): the same F, the anchor at the identity."""
+    Ra = R[a]
+    return Ra.T @ R, (t - t[a]) @ Ra

@@ -1,0 +1,326 @@
+"""Certified SE(d) pose-graph optimization (shonan_gtsam.poses): the objective and its data
+matrix, the proven bound against an independent SDP solve and SE-Sync's optima, the level
+system's derivatives, and the errors of bad input."""
+import gtsam
+import numpy as np
+import pytest
+from conftest import local
+from sdp_oracle import SdpSolution
+
+from shonan_gtsam import io, so
+from shonan_gtsam.certificate import certificate_matrix
+from shonan_gtsam.poses import (PoseProblem, _PoseLevelModel, certify_poses, lambda_blocks,
+                                optimal_translations, solve_poses)
+from shonan_gtsam.result import Status
+
+#: SE-Sync's certified optima F* (GlobalOpt at rank 5, its g2o reader), issue 23.
+SESYNC_OPTIMA = {"tinyGrid3D": 18.519386832583, "smallGrid3D": 1025.3980207411,
+                 "MIT": 61.154115524781, "intel": 52.348227286002}
+
+
+def random_pose_problem(n: int, extra: int, d: int, noise: float, seed: int,
+                        parallel: int = 0) -> PoseProblem:
+    """A connected random pose graph (a path plus ``extra`` random edges and ``parallel``
+    repeated measurements) with noisy relative poses and random weights."""
+    rng = np.random.default_rng(seed)
+    R = so.random_rotations(n, d, rng)
+    t = 3 * rng.standard_normal((n, d))
+    pairs = {(i, i + 1) for i in range(n - 1)}
+    while len(pairs) < n - 1 + extra:
+        i, j = sorted(rng.choice(n, 2, replace=False))
+        pairs.add((int(i), int(j)))
+    edges = np.array(sorted(pairs))
+    edges = np.concatenate([edges, edges[rng.choice(len(edges), parallel)]])
+    i, j = edges.T
+    perturb = so.project_to_rotations(np.eye(d) + noise * rng.standard_normal((len(edges), d, d)))
+    Rij = np.swapaxes(R[i], 1, 2) @ R[j] @ perturb
+    tij = np.einsum("mba,mb->ma", R[i], t[j] - t[i]) + noise * rng.standard_normal((len(edges), d))
+    return PoseProblem.from_arrays(edges, Rij, tij, rng.uniform(0.5, 2, len(edges)),
+                                   rng.uniform(0.5, 2, len(edges)))
+
+
+def random_point(problem: PoseProblem, p: int, seed: int):
+    rng = np.random.default_rng(seed)
+    S = so.random_rotations(problem.n, p, rng)[:, :, :problem.d]
+    return S, rng.standard_normal((problem.n, p))
+
+
+# ------------------------------------------------------------------ objective and M
+def dense_data_matrix(problem: PoseProblem) -> np.ndarray:
+    """M of the module docstring built entry by entry from the measurements, rows
+    [t_i; Y_i] per node, the anchor's t row replaced by the identity's."""
+    n, d = problem.n, problem.d
+    N = (d + 1) * n
+    M = np.zeros((N, N))
+    T = lambda k: (d + 1) * k                        # noqa: E731
+    Y = lambda k: slice((d + 1) * k + 1, (d + 1) * k + 1 + d)   # noqa: E731
+    for (i, j), R, t, kappa, tau in zip(problem.edges, problem.rotations, problem.translations,
+                                        problem.kappa, problem.tau):
+        w = np.zeros(N)
+        w[T(j)] += 1
+        w[T(i)] -= 1
+        w[Y(i)] -= t
+        M += tau * np.outer(w, w)
+        M[Y(i), Y(i)] += kappa * R @ R.T
+        M[Y(j), Y(j)] += kappa * np.eye(d)
+        M[Y(i), Y(j)] -= kappa * R
+        M[Y(j), Y(i)] -= kappa * R.T
+    a = T(problem.anchor)
+    M[a, :] = M[:, a] = 0
+    M[a, a] = 1
+    return M
+
+
+@pytest.mark.parametrize("d, p", [(2, 2), (2, 4), (3, 3), (3, 5)])
+def test_cost_is_the_trace_of_the_data_matrix(d, p):
+    problem = random_pose_problem(12, 10, d, 0.1, seed=d + p, parallel=3)
+    S, t = random_point(problem, p, seed=p)
+    Z = problem.point(S, t)
+    M = problem.data_matrix()
+    assert np.allclose(M.toarray(), dense_data_matrix(problem), atol=1e-12)
+    F = problem.cost(S, t)
+    assert np.isclose(np.einsum("ap,ap->", Z, M @ Z), F, rtol=1e-12)
+    # the direct form, edge by edge
+    direct = sum(k * np.sum((S[j] - S[i] @ R) ** 2) + w * np.sum((t[j] - t[i] - S[i] @ x) ** 2)
+                 for (i, j), R, x, k, w in zip(problem.edges, problem.rotations,
+                                               problem.translations, problem.kappa, problem.tau))
+    assert np.isclose(F, direct, rtol=1e-12)
+
+
+# ------------------------------------------------------------------ the bound
+def pose_sdp_optimum(problem: PoseProblem, *, tol: float = 1e-10) -> SdpSolution:
+    """min tr(M W) over W >= 0 with W_{Y_i Y_i} = I_d and the anchor's t row 0 (Clarabel),
+    M from :func:`dense_data_matrix` without the anchor's row: SE-Sync's relaxation with the
+    translations in the PSD matrix."""
+    import cvxpy as cp
+
+    n, d = problem.n, problem.d
+    keep = np.setdiff1d(np.arange((d + 1) * n), [(d + 1) * problem.anchor])
+    M = dense_data_matrix(problem)[np.ix_(keep, keep)]
+    index = {row: k for k, row in enumerate(keep)}
+    scale = float(np.abs(M).max())
+    W = cp.Variable(M.shape, symmetric=True)
+    blocks = [[index[(d + 1) * i + 1 + r] for r in range(d)] for i in range(n)]
+    constraints = [W >> 0] + [W[b[0]:b[-1] + 1, b[0]:b[-1] + 1] == np.eye(d) for b in blocks]
+    sdp = cp.Problem(cp.Minimize(cp.trace((M / scale) @ W)), constraints)
+    sdp.solve(solver=cp.CLARABEL, tol_gap_abs=tol, tol_gap_rel=tol, tol_feas=tol, max_iter=500)
+    assert sdp.status in ("optimal", "optimal_inaccurate"), sdp.status
+    primal = float(np.trace(M @ W.value))
+    dual = -scale * float(sum(np.trace(c.dual_value) for c in constraints[1:]))
+    # Clarabel's W meets W_ii = I to about 1e-8: a relative 1e-6 of slack
+    return SdpSolution(primal, dual, abs(primal - dual) + 1e-6 * (abs(primal) + scale * tol))
+
+
+@pytest.mark.parametrize("d, noise, seed", [(2, 0.1, 0), (3, 0.1, 1), (3, 0.3, 2)])
+def test_bound_against_the_sdp_oracle(d, noise, seed):
+    problem = random_pose_problem(7, 6, d, noise, seed, parallel=2)
+    result = solve_poses(problem)
+    sdp = pose_sdp_optimum(problem)
+    assert result.lower_bound <= sdp.primal + sdp.accuracy
+    assert sdp.dual - sdp.accuracy <= result.cost
+    if result.certified:   # tight: our F is the SDP optimum
+        assert result.cost - sdp.primal <= result.tolerance + sdp.accuracy
+
+
+def test_tiny_grid_against_the_sdp_oracle():
+    problem = PoseProblem.from_g2o(local("tinyGrid3D"))
+    result = solve_poses(problem)
+    sdp = pose_sdp_optimum(problem)
+    assert result.certified
+    assert result.lower_bound <= sdp.primal + sdp.accuracy <= result.cost + 2 * sdp.accuracy
+    assert abs(result.cost - sdp.primal) <= result.tolerance + sdp.accuracy
+
+
+def test_bound_holds_at_any_point():
+    """Certified from random (non-critical) points of several levels, the bound stays
+    below the cost of every point, the optimum included."""
+    problem = random_pose_problem(15, 12, 3, 0.2, seed=4, parallel=2)
+    best = solve_poses(problem)
+    assert best.certified
+    for p in (3, 4):
+        S, t = random_point(problem, p, seed=p)
+        upper = problem.cost(S, t)
+        proof = certify_poses(problem, S, t, upper=upper, slack=1e-8 * upper)
+        assert 0 <= proof.certificate.bound <= best.cost
+        assert not proof.certificate.psd_within_slack      # far from critical
+        assert proof.certificate.lambda_min < 0
+        v = (proof.scale * proof.certificate.eigenvector).ravel()   # negative curvature of K
+        Lambda = lambda_blocks(problem, problem.point(S, t))
+        padded = np.zeros((problem.n, problem.d + 1, problem.d + 1))
+        padded[:, 1:, 1:] = Lambda
+        K = certificate_matrix(problem.data_matrix(), padded)
+        assert v @ (K @ v) < 0
+    S = np.pad(best.rotations, ((0, 0), (0, 1), (0, 0)))
+    t = np.pad(best.translations, ((0, 0), (0, 1)))
+    proof = certify_poses(problem, S, t, upper=best.cost, slack=0.25 * best.tolerance)
+    assert best.cost - best.tolerance <= proof.certificate.bound <= best.cost
+
+
+@pytest.mark.parametrize("name", sorted(SESYNC_OPTIMA))
+def test_sesync_optima(name):
+    """Certified at SE-Sync's optimum: F within 1e-6 of F*, and the proven bound below it
+    (SE-Sync's rounded F is an upper bound on F*; on tinyGrid3D ours is 1.1e-6 below
+    it, inside our proven 2.5e-7 of the optimum)."""
+    result = solve_poses(local(name))
+    F_star = SESYNC_OPTIMA[name]
+    assert result.status is Status.CERTIFIED
+    assert result.lower_bound <= F_star
+    assert result.cost <= F_star * (1 + 1e-6)
+    assert abs(result.cost - F_star) <= 2e-6 * F_star
+    assert result.relative_suboptimality <= 1e-6
+
+
+# ------------------------------------------------------------------ the level system
+@pytest.mark.parametrize("d, p", [(2, 3), (3, 3), (3, 5)])
+def test_level_gradient_and_hessian_by_finite_differences(d, p):
+    problem = random_pose_problem(6, 4, d, 0.2, seed=p, parallel=1)
+    rng = np.random.default_rng(d + p)
+    Q = so.random_rotations(problem.n, p, rng)
+    t = rng.standard_normal((problem.n, p))
+    model = _PoseLevelModel(problem, p)
+    model.linearize((Q, t), newton=True)
+    H = (model.H + model.curvature).toarray()
+    size = H.shape[0]
+    h = 1e-5
+    f = lambda delta: model.error(model.retract((Q, t), delta))   # noqa: E731
+    basis = np.eye(size)
+    gradient = np.array([(f(h * e) - f(-h * e)) / (2 * h) for e in basis])
+    assert np.allclose(gradient, model.g, atol=1e-6 * (1 + np.abs(model.g).max()))
+    u, v = rng.standard_normal(size), rng.standard_normal(size)
+    mixed = (f(h * (u + v)) - f(h * (u - v)) - f(h * (v - u)) + f(-h * (u + v))) / (4 * h * h)
+    assert np.isclose(mixed, u @ H @ v, rtol=1e-4, atol=1e-5 * np.abs(H).max())
+
+
+def test_level_solver_reaches_the_translation_optimum():
+    """At a fixed S, LM's translations are the exact least-squares ones."""
+    problem = random_pose_problem(10, 8, 3, 0.1, seed=9)
+    result = solve_poses(problem)
+    S = result.rotations
+    t = optimal_translations(problem, S)
+    assert problem.cost(S, t) <= result.cost * (1 + 1e-12)
+    Z = problem.point(S, t)
+    gradient = (problem.data_matrix() @ Z).reshape(problem.n, problem.d + 1, -1)[:, 0]
+    gradient[problem.anchor] = 0
+    assert np.abs(gradient).max() <= 1e-9 * np.abs(problem.data_matrix()).max() * \
+        max(1.0, np.abs(t).max())
+
+
+# ------------------------------------------------------------------ input and output
+def pose_graph(d: int, sigma_rot: float = 0.1, sigma_t: float = 0.2, prior: bool = True):
+    """A square loop of Pose2 / Pose3 between factors (Diagonal sigmas) and a prior."""
+    graph = gtsam.NonlinearFactorGraph()
+    if d == 3:
+        model = gtsam.noiseModel.Diagonal.Sigmas(np.array([sigma_rot] * 3 + [sigma_t] * 3))
+        step = gtsam.Pose3(gtsam.Rot3.Yaw(np.pi / 2 + 0.05), np.array([1.0, 0.02, 0.0]))
+        factor, prior_factor, origin = gtsam.BetweenFactorPose3, gtsam.PriorFactorPose3, \
+            gtsam.Pose3()
+    else:
+        model = gtsam.noiseModel.Diagonal.Sigmas(np.array([sigma_t, sigma_t, sigma_rot]))
+        step = gtsam.Pose2(1.0, 0.02, np.pi / 2 + 0.05)
+        factor, prior_factor, origin = gtsam.BetweenFactorPose2, gtsam.PriorFactorPose2, \
+            gtsam.Pose2()
+    for k in range(4):
+        graph.add(factor(k, (k + 1) % 4, step, model))
+    graph.add(factor(0, 1, step, model))                 # a repeated measurement
+    if prior:
+        graph.add(prior_factor(0, origin, model))
+    return graph, model
+
+
+@pytest.mark.parametrize("d", [2, 3])
+def test_from_graph_weights_priors_and_values(d):
+    sigma_rot, sigma_t = 0.1, 0.2
+    graph, _ = pose_graph(d, sigma_rot, sigma_t)
+    problem = PoseProblem.from_graph(graph)
+    assert problem.m == 6 and problem.n == 5 and problem.world is not None
+    assert np.allclose(problem.kappa, d / (2 * so.dim(d) * sigma_rot ** 2))   # SE-Sync's
+    assert np.allclose(problem.tau, 1 / sigma_t ** 2)
+    result = solve_poses(graph)
+    assert result.certified
+    values = result.values()
+    assert values.size() == 4        # the world key left out
+    pose = values.atPose3(0) if d == 3 else values.atPose2(0)
+    assert np.allclose(pose.matrix(), np.eye(d + 1), atol=0.2)   # near its prior
+    # F of the returned values equals the result's cost
+    get = values.atPose3 if d == 3 else values.atPose2
+    R = np.array([get(k).rotation().matrix() for k in range(4)] + [np.eye(d)])
+    t = np.array([get(k).translation() for k in range(4)] + [np.zeros(d)])
+    index = np.searchsorted(problem.keys, np.append(np.arange(4), problem.world))
+    order = np.argsort(index)
+    assert np.isclose(problem.cost(R[order], t[order]), result.cost, rtol=1e-12)
+
+
+def test_from_g2o_uses_sesync_weights():
+    data = io.read_pose_graph(local("smallGrid3D"))
+    problem = PoseProblem.from_g2o(local("smallGrid3D"))
+    covariance = np.linalg.inv
+    assert np.allclose(problem.kappa, 3 / (2 * np.trace(covariance(data.information[:, :3, :3]),
+                                                        axis1=1, axis2=2)))
+    assert np.allclose(problem.tau, 3 / np.trace(covariance(data.information[:, 3:, 3:]),
+                                                 axis1=1, axis2=2))
+    assert problem.m == len(data.edges) == 297
+
+
+def test_from_arrays_errors():
+    edges = np.array([[0, 1], [1, 2], [2, 0]])
+    R = np.broadcast_to(np.eye(3), (3, 3, 3))
+    t, w = np.ones((3, 3)), np.ones(3)
+    PoseProblem.from_arrays(edges, R, t, w, w)
+    with pytest.raises(ValueError, match="translations must be"):
+        PoseProblem.from_arrays(edges, R, np.ones((3, 2)), w, w)
+    with pytest.raises(ValueError, match="not finite"):
+        PoseProblem.from_arrays(edges, R, np.where(np.eye(3, dtype=bool), np.nan, 0), w, w)
+    with pytest.raises(ValueError, match="weight"):
+        PoseProblem.from_arrays(edges, R, t, w, np.array([1, 0, 1.0]))
+    with pytest.raises(ValueError, match="rotation"):
+        PoseProblem.from_arrays(edges, 2 * R, t, w, w)
+    with pytest.raises(ValueError, match="connected components"):
+        PoseProblem.from_arrays(np.array([[0, 1], [2, 3]]), R[:2], t[:2], w[:2], w[:2])
+
+
+def test_from_graph_errors():
+    graph, model = pose_graph(3)
+    robust = gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Huber.Create(1.0), model)
+    graph.add(gtsam.BetweenFactorPose3(1, 3, gtsam.Pose3(), robust))
+    with pytest.raises(ValueError, match="factor 6.*robust"):
+        PoseProblem.from_graph(graph)
+    graph, _ = pose_graph(3)
+    graph.add(gtsam.BetweenFactorPose3(
+        1, 3, gtsam.Pose3(), gtsam.noiseModel.Gaussian.Information(np.diag([1.0] * 3 + [0] * 3))))
+    with pytest.raises(ValueError, match="factor 6.*singular"):
+        PoseProblem.from_graph(graph)
+    graph, _ = pose_graph(3)
+    graph.add(gtsam.BetweenFactorRot3(1, 3, gtsam.Rot3(), gtsam.noiseModel.Unit.Create(3)))
+    with pytest.raises(ValueError, match="factor 6 is a BetweenFactorRot3"):
+        PoseProblem.from_graph(graph)
+
+
+def test_from_g2o_singular_translation_information(tmp_path):
+    path = tmp_path / "singular.g2o"
+    path.write_text("EDGE_SE2 0 1 1 0 0 0 0 0 0 0 1\nEDGE_SE2 1 2 1 0 0 1 0 0 1 0 1\n")
+    with pytest.raises(io.G2oFormatError, match=":1: the translation block"):
+        PoseProblem.from_g2o(path)
+
+
+def test_time_limit():
+    problem = random_pose_problem(10, 8, 2, 0.1, seed=3)
+    result = solve_poses(problem, time_limit=0.0)
+    assert result.status in (Status.TIME_LIMIT, Status.CERTIFIED)
+    assert 0 <= result.lower_bound <= result.cost
+
+
+def test_escape_lowers_the_cost_one_level_up():
+    """From a point with negative curvature at p = 3, the escape's lift to p = 4 along
+    scale * eigenvector lowers F."""
+    from shonan_gtsam.poses import escape
+    problem = random_pose_problem(12, 10, 3, 0.3, seed=5)
+    rng = np.random.default_rng(0)
+    Q = so.random_rotations(problem.n, 3, rng)
+    t = optimal_translations(problem, Q)
+    F = problem.cost(Q, t)
+    proof = certify_poses(problem, Q, t, upper=F, slack=1e-8 * F)
+    assert proof.certificate.lambda_min < 0
+    Q4, t4 = escape(problem, Q, t, proof)
+    assert Q4.shape == (problem.n, 4, 4) and t4.shape == (problem.n, 4)
+    assert np.allclose(np.swapaxes(Q4, 1, 2) @ Q4, np.eye(4), atol=1e-12)
+    assert problem.cost(Q4[:, :, :3], t4) < F
