@@ -281,8 +281,8 @@ class PoseProblem:
         keep = (rows != anchor) & (cols != anchor)
         rows, cols, values = rows[keep], cols[keep], values[keep]
         # Y diagonal blocks: tau t~ t~^T (absorbed by the certificate's Lambda', any value)
-        block_rows = (y_row[i][:, :, None] + 0 * y_row[i][:, None, :]).ravel()
-        block_cols = (0 * y_row[i][:, :, None] + y_row[i][:, None, :]).ravel()
+        block_rows = np.broadcast_to(y_row[i][:, :, None], (m, d, d)).ravel()
+        block_cols = np.broadcast_to(y_row[i][:, None, :], (m, d, d)).ravel()
         block_values = (scaled[:, :, None] * self.translations[:, None, :]).ravel()
         L = self.rotation_problem.laplacian().tocoo()
         remap = y_row.ravel()                                       # Laplacian row -> M row
