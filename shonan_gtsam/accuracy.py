@@ -5,6 +5,14 @@ unchanged). It is estimated robustly as the L1 single-rotation mean (Hartley et 
 Sec. 5.4: Weiszfeld on the geodesic distance) of G_i = R_gt,i R_est,i^T, so that a few badly
 estimated cameras do not tilt the alignment; the error of camera i is the angle of
 R_gt,i^T G R_est,i in degrees.
+
+The area under the recall curve of relative rotation errors (GLOMAP's AUC@t, which needs no
+alignment): for every pair i < j the angle e_ij of (R_est,i^T R_est,j)(R_gt,i^T R_gt,j)^T, and
+AUC@t = (1/t) int_0^t F(e) de with F the fraction of pairs with error <= e, i.e.
+sum over e_ij <= t of (1 - e_ij / t) / #pairs (a pair with a missing camera never within).
+e_ij is the angle between D_i = R_est,i R_gt,i^T and D_j (R_gt,i^T D_i^T D_j R_gt,i is the
+relative error), so with unit quaternions q_i of D_i, cos(e_ij / 2) = |q_i . q_j|: all
+n(n-1)/2 pairs in blocks of rows, O(n) memory per row.
 """
 from __future__ import annotations
 
@@ -16,6 +24,10 @@ from .averaging import mean
 
 #: Thresholds (degrees) of the fractions reported by :func:`accuracy`.
 THRESHOLDS_DEG = (1.0, 2.0, 5.0)
+#: Thresholds (degrees) of the relative-rotation AUC (:func:`relative_auc`), as GLOMAP's.
+AUC_THRESHOLDS_DEG = (1.0, 5.0, 10.0)
+#: Pairs per block of :func:`relative_auc`.
+_AUC_BLOCK = 1 << 22
 
 
 @dataclass
@@ -29,6 +41,7 @@ class Accuracy:
     mean_deg, median_deg, max_deg : statistics over the estimated cameras.
     within : {threshold: fraction of the estimated cameras with error <= threshold}.
     missing : number of cameras without an estimate (NaN rotations, e.g. isolated keys).
+    auc : {threshold: AUC of the relative rotation errors} (:func:`relative_auc`, in [0, 1]).
     """
 
     errors_deg: np.ndarray
@@ -38,11 +51,14 @@ class Accuracy:
     max_deg: float
     within: dict
     missing: int
+    auc: dict
 
     def summary(self) -> str:
         fractions = ", ".join(f"{100 * v:.1f} % <= {k:g} deg" for k, v in self.within.items())
+        aucs = " / ".join(f"{100 * v:.1f}" for v in self.auc.values())
         return (f"error vs ground truth: median {self.median_deg:.3f} deg, mean "
-                f"{self.mean_deg:.3f}, max {self.max_deg:.3f}; {fractions}"
+                f"{self.mean_deg:.3f}, max {self.max_deg:.3f}; {fractions}; relative AUC@"
+                f"{'/'.join(f'{k:g}' for k in self.auc)} deg {aucs} %"
                 + (f"; {self.missing} missing" if self.missing else ""))
 
 
@@ -72,4 +88,27 @@ def accuracy(estimate, truth) -> Accuracy:
     valid = errors[present]
     return Accuracy(errors, G, float(valid.mean()), float(np.median(valid)), float(valid.max()),
                     {t: float(np.mean(valid <= t)) for t in THRESHOLDS_DEG},
-                    int((~present).sum()))
+                    int((~present).sum()), relative_auc(estimate, truth))
+
+
+def relative_auc(estimate, truth, thresholds=AUC_THRESHOLDS_DEG) -> dict:
+    """{t: AUC@t} of the relative rotation errors of all pairs (module docstring) of
+    ``estimate`` and ``truth`` (n, 3, 3); rows of ``estimate`` holding NaN are missing."""
+    from scipy.spatial.transform import Rotation
+
+    estimate, truth = np.asarray(estimate, dtype=float), np.asarray(truth, dtype=float)
+    n = len(truth)
+    pairs = n * (n - 1) // 2
+    present = np.isfinite(estimate).all(axis=(1, 2))
+    D = estimate[present] @ np.swapaxes(truth[present], 1, 2)
+    q = Rotation.from_matrix(D).as_quat() if len(D) else np.zeros((0, 4))
+    sums = np.zeros(len(thresholds))
+    limits = np.radians(np.asarray(thresholds, dtype=float))
+    rows = max(1, _AUC_BLOCK // max(len(q), 1))
+    for start in range(0, len(q), rows):
+        block = np.abs(q[start:start + rows] @ q[start:].T)
+        upper = np.arange(block.shape[0])[:, None] < np.arange(block.shape[1])[None, :]
+        e = 2 * np.arccos(np.minimum(block[upper], 1.0))
+        e = e[e <= limits[-1]]
+        sums += [np.sum(1 - e[e <= t] / t) for t in limits]
+    return {t: float(v / pairs) if pairs else 1.0 for t, v in zip(thresholds, sums)}
