@@ -3,23 +3,26 @@
 Both schemes minimize sum kappa_ij rho(r_ij) over the chordal residuals
 r_ij = ||R_j - R_i R_ij||_F (so rho(r) = r^2 is the cost f of DESIGN.md) by a sequence of
 weighted least-squares problems: the :class:`Problem` with weights kappa_ij w_ij, each solved by
-the Riemannian staircase (SL, from the previous rotations, the first IRLS problem from its
-spectral estimate, :func:`shonan_gtsam.staircase.run`)
-and certified like every other solve: the proof (a positive sparse Cholesky factor of
-C - sigma I) is made for every inner problem; the Lanczos eigenpair of C, which the proof
-never uses, only where the staircase needs it to escape and for the final problem (so the
-inner records report the proven bound, and lambda_min only for the final problem). The loss
+the Riemannian staircase (SL, from the previous rotations, :func:`shonan_gtsam.staircase.run`)
+up to rank d + :data:`INNER_LIFT` and certified like every other solve: the proof (a positive
+sparse Cholesky factor of C - sigma I) is made for every inner problem; one whose relaxation
+is not tight at that rank is a local solution of its weighted problem, reported MAX_RANK
+(not certified), and the scheme goes on from it (climbing does not help the robust
+objective, which no inner certificate covers). The Lanczos eigenpair of C, which the proof
+never uses, is computed only for the final problem, which may climb to SL's p_max. The loss
 scale and the inlier threshold are given in degrees and turned into chordal distances,
 c = 2 sqrt(2) sin(theta / 2).
 
 - **IRLS** (Holland & Welsch; Chatterjee & Govindu, ICCV 2013, Sec. 4): weights
   w = rho'(r) / r of the residuals of the previous rotations, for :data:`IRLS_LOSSES` (Huber,
-  Cauchy, Geman-McClure, L1/2), by default from the spectral (chordal linear) estimate
-  (``start="spectral"``), else from Hartley et al.'s L1 Weiszfeld averaging (``"l1"``,
-  ``l1-weiszfeld``: slow, and at 30 % outliers on 1000 cameras far worse than the spectral
-  start, which the first reweighting already cleans) or a maximum spanning tree by kappa
-  (``"tree"``). A tree through outlier edges misplaces whole subtrees: only the convex Huber
-  loss recovers from such a start (tests/test_robust.py).
+  Cauchy, Geman-McClure, L1/2), by default from tangent-space L1 averaging started at the
+  spectral estimate (``start="l1"``, :func:`l1_rotations`, Chatterjee & Govindu's first
+  stage: outliers that agree with each other, a mirror symmetry or twisted pairs, drag the
+  least-squares spectral estimate into a wrong basin of the redescending losses, not the L1
+  estimate), else from the spectral (chordal linear) estimate alone (``"spectral"``),
+  Hartley et al.'s L1 Weiszfeld averaging (``"weiszfeld"``, slow), a maximum spanning tree
+  by kappa (``"tree"``: a tree through outlier edges misplaces whole subtrees, which only
+  the convex Huber loss recovers from) or the least-squares problem (``"sl"``).
 - **GNC** (Yang, Antonante, Tzoumas, Carlone, RA-L 2020, Sec. III and Prop. 3-4) from the plain
   least-squares optimum (``start="sl"``): truncated least squares, mu from
   c^2 / (2 r_max^2 - c^2) up by 1.4 per step, and Geman-McClure, mu from 2 r_max^2 / c^2 down
@@ -29,10 +32,10 @@ Weights below :data:`WEIGHT_FLOOR` are raised to it, so every inner problem keep
 edges and connectivity (its certificate is for exactly those weights). After the scheme
 converges, the edges with residual angle <= ``inlier_deg`` are the inliers and a last inner
 problem is solved and certified, its :class:`Result` is :attr:`RobustResult.final`: with
-``final="inliers"`` (the default) weights kappa on the inliers and kappa * WEIGHT_FLOOR on the
-outliers (the rejection step of SfM pipelines; with no outlier found exactly the plain SL
-problem); with ``final="weighted"`` the inliers keep the loss's weights at the scheme's
-rotations (:func:`fixed_point_weights`): the M-estimate of the loss itself.
+``final="weighted"`` (the default) the inliers keep the loss's weights at the scheme's
+rotations (:func:`fixed_point_weights`): the M-estimate of the loss itself; with
+``final="inliers"`` weights kappa on the inliers and kappa * WEIGHT_FLOOR on the outliers
+(the rejection step of SfM pipelines; with no outlier found exactly the plain SL problem).
 """
 from __future__ import annotations
 
@@ -49,6 +52,7 @@ from scipy.sparse.csgraph import minimum_spanning_tree
 
 from . import so
 from .averaging import multiple as hartley
+from .averaging import quaternion
 from .averaging.multiple import align, spanning_tree_rotations
 from .certificate import check_tolerances
 from .initialization import spectral_init
@@ -62,9 +66,10 @@ SCHEMES = {"huber": ("irls",), "cauchy": ("irls",), "gm": ("irls", "gnc"), "l1/2
            "tls": ("gnc",)}
 IRLS_LOSSES = tuple(loss for loss, schemes in SCHEMES.items() if "irls" in schemes)
 GNC_LOSSES = tuple(loss for loss, schemes in SCHEMES.items() if "gnc" in schemes)
-#: The starts: the spectral (chordal linear) estimate, L1 Weiszfeld averaging, a maximum
-#: spanning tree by kappa, the plain SL optimum.
-STARTS = ("spectral", "l1", "tree", "sl")
+#: The starts: the spectral (chordal linear) estimate refined by tangent-space L1 averaging
+#: (:func:`l1_rotations`), the spectral estimate alone, Hartley's L1 Weiszfeld averaging, a
+#: maximum spanning tree by kappa, the plain least-squares problem at rank d.
+STARTS = ("l1", "spectral", "weiszfeld", "tree", "sl")
 #: The weights of the final inner problem (solve_robust's ``final``).
 FINALS = ("inliers", "weighted")
 #: Smallest weight of an inner problem (relative to kappa).
@@ -73,6 +78,9 @@ WEIGHT_FLOOR = 1e-6
 #: not certified there is a local solution of its weighted problem (status MAX_RANK), which
 #: is what IRLS needs: the robust objective is not certified by any inner certificate.
 INNER_LIFT = 0
+#: :func:`l1_rotations`: at most L1_STEPS reweighted steps, residuals below L1_DELTA radians
+#: weighted as at L1_DELTA, stop when no rotation moves by more than L1_TOL radians.
+L1_STEPS, L1_DELTA, L1_TOL = 25, 1e-4, 1e-3
 #: Default seconds of a whole :func:`solve_robust` call (``time_limit``).
 TIME_LIMIT = 300.0
 #: The schemes also stop when the robust loss changes by at most ``tol`` times
@@ -260,7 +268,7 @@ class RobustResult:
 
 def solve_robust(problem, *, loss: str = "gm", scheme: str | None = None,
                  start: str | None = None, scale_deg: float = 5.0, inlier_deg: float = 10.0,
-                 final: str = "inliers", max_iterations: int = 50, tol: float = 1e-4,
+                 final: str = "weighted", max_iterations: int = 50, tol: float = 1e-4,
                  rtol: float = 1e-6, atol: float = 1e-14,
                  time_limit: float | None = TIME_LIMIT, reduction: str | None = None,
                  progress=None) -> RobustResult:
@@ -275,23 +283,20 @@ def solve_robust(problem, *, loss: str = "gm", scheme: str | None = None,
         dataset name (``"1dsfm:Madrid_Metropolis"``); its graph must be connected.
     loss : a key of :data:`SCHEMES` (``"gm"``: Geman-McClure, the SfM default).
     scheme : ``"irls"`` or ``"gnc"``; default the first of ``SCHEMES[loss]``.
-    start : a key of :data:`STARTS`; default ``"spectral"`` for IRLS, ``"sl"`` for GNC.
+    start : a key of :data:`STARTS`; default ``"l1"`` for IRLS, ``"sl"`` for GNC.
     scale_deg : the loss scale c of Huber, Cauchy, Geman-McClure and L1/2 (degrees, in
         :data:`ANGLE_RANGE_DEG`).
     inlier_deg : the inlier threshold (degrees, in :data:`ANGLE_RANGE_DEG`); also the
         truncation c of TLS. With no inlier the result is not certified
         (:attr:`RobustResult.certified`).
-    final : the weights of the final inner problem (a key of :data:`FINALS`): ``"inliers"``
-        kappa on the inliers (the plain SL problem on them: at 0 % outliers the SL
-        optimum), ``"weighted"`` kappa rho'(r)/r on them (the loss's own IRLS weights at the
-        scheme's rotations, binary for TLS: the M-estimate, what Theia and GLOMAP return).
-        Which is more accurate depends on the inlier noise (docs/robust.md): under noise
-        peaked at zero, as the random-axis, Gaussian-angle noise of :mod:`.synthetic`
-        (maximum-likelihood weight 1/sigma^2 + 2/r^2), ``loss="l1/2", final="weighted"``
-        (weight ~ r^(-3/2)) is the most accurate of ours and of the peers' on the
-        benchmark's view graphs; under isotropic Gaussian noise in the tangent space
-        (weight constant) ``"inliers"`` is, and L1/2's median error there is 1.2-1.4 times
-        the best peer's at 0-20 % outliers.
+    final : the weights of the final inner problem (a key of :data:`FINALS`):
+        ``"weighted"`` (default) kappa rho'(r)/r on the inliers (the loss's own IRLS weights
+        at the scheme's rotations, binary for TLS: the M-estimate, what Theia and GLOMAP
+        return), ``"inliers"`` kappa on them (the plain SL problem on them: at 0 % outliers
+        the SL optimum). Which is more accurate depends on the inlier noise
+        (docs/robust.md): ``"inliers"`` under isotropic Gaussian noise in the tangent space,
+        ``"weighted"`` under noise peaked at zero (the random-axis, Gaussian-angle noise of
+        :mod:`.synthetic`); the default is never far from the better of the two.
     max_iterations : limit (>= 1) on the inner problems of the scheme (the final one not
         counted).
     tol : (finite, >= 0) IRLS stops when no rotation moves by more than ``tol`` (chordal,
@@ -317,7 +322,7 @@ def solve_robust(problem, *, loss: str = "gm", scheme: str | None = None,
     scheme = _check(problem, loss, scheme)
     if final not in FINALS:
         raise ValueError(f"unknown final {final!r}; choose from {list(FINALS)}")
-    start = start or ("spectral" if scheme == "irls" else "sl")
+    start = start or ("l1" if scheme == "irls" else "sl")
     if start not in STARTS:
         raise ValueError(f"unknown start {start!r}; choose from {list(STARTS)}")
     _check_numbers(scale_deg=scale_deg, inlier_deg=inlier_deg, tol=tol,
@@ -328,7 +333,7 @@ def solve_robust(problem, *, loss: str = "gm", scheme: str | None = None,
     inner = _Inner(problem, loss, c, chordal(inlier_deg), rtol, atol, time_limit, progress)
     R = _start(problem, start, inner)
     step = _irls if scheme == "irls" else _gnc
-    R, w = step(problem, R, loss, c, inner, max_iterations, tol)
+    R, w = step(problem, R, loss, c, inner, max_iterations, tol, start)
     r = residuals(problem, R)
     inliers = r <= inner.threshold
     kept = np.ones(problem.m) if final == "inliers" else fixed_point_weights(loss, r, c)
@@ -446,10 +451,82 @@ def _start(problem: Problem, start: str, inner) -> np.ndarray:
     if start == "spectral":
         return spectral_init(problem)
     if start == "l1":
+        return l1_rotations(problem, spectral_init(problem))
+    if start == "weiszfeld":
         return hartley.l1_weiszfeld(problem).rotations
     if start == "tree":
         return _maximum_spanning_tree(problem)
     return inner(np.ones(problem.m), None).rotations           # "sl"
+
+
+def l1_rotations(problem: Problem, R: np.ndarray, *, steps: int = L1_STEPS,
+                 delta: float = L1_DELTA, tol: float = L1_TOL) -> np.ndarray:
+    """Tangent-space L1 rotation averaging (Chatterjee & Govindu, ICCV 2013, Sec. 3-4; the
+    first stage of Theia's and GLOMAP's averagers) from R (n, 3, 3), by reweighted steps.
+
+    At the current R the world-frame residual of edge (i, j) is b_ij = log(R_i R_ij R_j^T)
+    (a rotation vector; 0 for an exact edge), and the update R_i <- exp([x_i]x) R_i makes it
+    b_ij + x_i - x_j to first order: b + A x with A the (m, n) incidence matrix (+1 at i,
+    -1 at j), the same for the three components. One step minimizes
+    sum kappa_ij ||b_ij + x_i - x_j||_2 reweighted at x = 0: weights
+    w = kappa / max(theta, delta) (theta = ||b||, the residual angle), x solving (A^T W A + eps I) x = -A^T W b (eps = 1e-10
+    times the mean weighted degree: A^T W b sums to 0 over the nodes, so it only fixes the
+    gauge), one sparse Cholesky of a fixed pattern per step (:mod:`.factorization`). Stops
+    after ``steps`` or when max ||x_i|| <= ``tol``. Unlike the chordal least-squares
+    estimate it is not dragged by outliers that agree with each other (a mirror symmetry,
+    twisted pairs)."""
+    import scipy.sparse as sp
+
+    from . import factorization
+
+    n, m = problem.n, problem.m
+    i, j = problem.edges.T
+    e = np.arange(m)
+    A = sp.csr_matrix((np.r_[np.ones(m), -np.ones(m)], (np.r_[e, e], np.r_[i, j])),
+                      shape=(m, n))
+    kappa = problem.weights
+    ridge = 1e-10 * 2 * float(kappa.sum()) / n * sp.identity(n, format="csc")
+    factor = None
+    measured, q = quaternion.from_rotations(problem.rotations), quaternion.from_rotations(R)
+    for _ in range(steps):
+        b, theta = _qlog(_qmul(_qmul(q[i], measured), quaternion.conjugate(q[j])))
+        w = kappa / np.maximum(theta, delta)
+        L = (A.T.multiply(w) @ A).tocsc() + ridge
+        if factor is None:
+            factor = factorization.cholesky(L, block=1)
+        else:
+            factor.factorize(L)
+        x = factor.solve(-(A.T @ (w[:, None] * b)))
+        q = _qmul(_qexp(x), q)
+        q /= np.linalg.norm(q, axis=1, keepdims=True)
+        if np.linalg.norm(x, axis=1).max() <= tol:
+            break
+    return so.project_to_rotations(quaternion.to_rotations(q))
+
+
+def _qmul(p: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """Products p q of unit quaternions (k, 4), (x, y, z, w) order (:mod:`.averaging.quaternion`)."""
+    pv, pw, qv, qw = p[:, :3], p[:, 3:], q[:, :3], q[:, 3:]
+    return np.concatenate([pw * qv + qw * pv + np.cross(pv, qv),
+                           pw * qw - np.sum(pv * qv, axis=1, keepdims=True)], axis=1)
+
+
+def _qlog(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Rotation vectors (k, 3) of unit quaternions q (k, 4) and their angles theta (k,) in
+    [0, pi]: theta = 2 atan2(|v|, |w|), b = theta sign(w) v / |v|."""
+    v, w = q[:, :3], q[:, 3]
+    sine = np.linalg.norm(v, axis=1)
+    theta = 2 * np.arctan2(sine, np.abs(w))
+    scale = np.where(w < 0, -1.0, 1.0) * np.where(sine > 0, theta / np.where(sine > 0, sine, 1),
+                                                  2.0)
+    return v * scale[:, None], theta
+
+
+def _qexp(x: np.ndarray) -> np.ndarray:
+    """Unit quaternions (k, 4) of rotation vectors x (k, 3)."""
+    half = 0.5 * np.linalg.norm(x, axis=1, keepdims=True)
+    sinc = np.where(half > 0, np.sin(half) / np.where(half > 0, half, 1), 1.0)
+    return np.concatenate([0.5 * sinc * x, np.cos(half)], axis=1)
 
 
 def _maximum_spanning_tree(problem: Problem) -> np.ndarray:
@@ -472,15 +549,15 @@ def _maximum_spanning_tree(problem: Problem) -> np.ndarray:
     return spanning_tree_rotations(sub)
 
 
-def _irls(problem, R, loss, c, inner, max_iterations, tol):
-    """IRLS: weights of the residuals of R, the weighted problem solved, repeated. The first
-    weighted problem starts from its own spectral estimate (its weights differ most from
-    those R was found with: on 5000 cameras at 30 % outliers LM takes 8 iterations from it,
-    30 from R), each later one from the previous rotations."""
+def _irls(problem, R, loss, c, inner, max_iterations, tol, start):
+    """IRLS: weights of the residuals of R, the weighted problem solved, repeated. After the
+    ``"spectral"`` start the first weighted problem starts from its own spectral estimate
+    (its weights differ most from those the unweighted estimate was found with), every other
+    from the previous rotations."""
     w = irls_weights(loss, residuals(problem, R), c)
     previous = math.inf
     for iteration in range(max_iterations):
-        R_next = inner(w, R if iteration else None).rotations
+        R_next = inner(w, None if iteration == 0 and start == "spectral" else R).rotations
         moved = rotation_change(R_next, R)
         R = R_next
         w = irls_weights(loss, inner.residuals, c)
@@ -491,7 +568,7 @@ def _irls(problem, R, loss, c, inner, max_iterations, tol):
     return R, w
 
 
-def _gnc(problem, R, loss, c, inner, max_iterations, tol):
+def _gnc(problem, R, loss, c, inner, max_iterations, tol, start=None):
     """GNC: weights of the surrogate at mu, the weighted problem solved, mu updated."""
     r = residuals(problem, R)
     mu = gnc_initial_mu(loss, float(r.max()), c)

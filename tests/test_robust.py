@@ -74,7 +74,7 @@ def test_chordal_and_residual_angles():
 def test_no_outliers_gives_the_plain_sl_optimum(loss, scheme):
     problem, _ = synthetic.sfm_graph(40, 240, math.radians(2), 0.0, seed=3)
     plain = solve(problem, method="SL")
-    result = robust.solve_robust(problem, loss=loss, scheme=scheme)
+    result = robust.solve_robust(problem, loss=loss, scheme=scheme, final="inliers")
     assert result.inliers.all() and result.certified and plain.certified
     assert result.final.cost == pytest.approx(plain.cost, rel=1e-6)
     assert accuracy(result.rotations, plain.rotations).max_deg < 1e-6
@@ -113,7 +113,7 @@ def test_weighted_final_is_a_fixed_point_of_the_loss():
     assert again.certified
     assert accuracy(again.rotations, result.rotations).max_deg < 1e-2
     # its final cost is that weighted problem's (the inliers' weights are not 1)
-    plain = robust.solve_robust(problem, loss=loss)
+    plain = robust.solve_robust(problem, loss=loss, final="inliers")
     assert result.final.cost < plain.final.cost
 
 
@@ -183,6 +183,74 @@ def test_rotation_change_ignores_the_gauge():
     moved = R.copy()
     moved[2] = R[2] @ Rotation.from_rotvec([0, 0, 0.1]).as_matrix()
     assert robust.rotation_change(moved, R) > 0.05
+
+
+def test_l1_start_escapes_the_mirror_minimum():
+    """20 % mirrored outliers (a symmetric scene): from the least-squares spectral estimate
+    IRLS-GM keeps one camera turned by 180 degrees; from the tangent-space L1 estimate (the
+    default start) every outlier is found and every camera is within 1 degree."""
+    problem, truth, bad = synthetic.sfm_graph(50, 400, math.radians(1), 0.2, seed=5,
+                                              outliers="structured", return_outliers=True)
+    assert accuracy(robust.solve_robust(problem, start="spectral").rotations,
+                    truth).max_deg > 170
+    result = robust.solve_robust(problem)
+    assert np.array_equal(result.inliers, ~bad) and result.certified
+    assert accuracy(result.rotations, truth).max_deg < 1.0
+
+
+def test_twisted_pairs_are_found():
+    problem, truth, bad = synthetic.sfm_graph(50, 400, math.radians(1), 0.25, seed=5,
+                                              outliers="twisted", return_outliers=True)
+    result = robust.solve_robust(problem)
+    assert np.array_equal(result.inliers, ~bad)
+    assert accuracy(result.rotations, truth).max_deg < 1.0
+
+
+def test_l1_rotations_recover_exact_rotations_through_consistent_outliers():
+    """Tangent-space L1 from a start 10 degrees off, 30 % outliers that agree with another
+    scene: the median camera lands within 0.01 degree of the truth (the stop is 1e-3 rad),
+    every camera within 1 degree."""
+    problem, truth = synthetic.sfm_graph(60, 480, 0.0, 0.3, seed=2, outliers="consistent")
+    rng = np.random.default_rng(0)
+    start = truth @ synthetic.axis_angle_rotations(np.full(60, math.radians(10)), rng)
+    found = accuracy(robust.l1_rotations(problem, start), truth)
+    assert found.median_deg < 0.01 and found.max_deg < 1.0
+
+
+def test_quaternion_helpers_match_scipy():
+    rng = np.random.default_rng(1)
+    x = rng.standard_normal((50, 3))
+    x[:2] *= 1e-12
+    a, b = Rotation.from_rotvec(x), Rotation.random(50, random_state=2)
+    product = Rotation.from_quat(robust._qmul(a.as_quat(), b.as_quat()))
+    assert product.as_matrix() == pytest.approx((a * b).as_matrix(), abs=1e-14)
+    assert Rotation.from_quat(robust._qexp(x)).as_matrix() == pytest.approx(a.as_matrix(),
+                                                                             abs=1e-14)
+    v, theta = robust._qlog(-a.as_quat())            # either sign of the quaternion
+    assert v == pytest.approx(a.as_rotvec(), abs=1e-14)
+    assert theta == pytest.approx(np.linalg.norm(a.as_rotvec(), axis=1), abs=1e-14)
+
+
+def test_relative_auc_by_brute_force():
+    """AUC@t of all pairs' relative rotation errors, against a loop over the pairs; a missing
+    camera's pairs count, never within."""
+    rng = np.random.default_rng(3)
+    truth = synthetic.random_initialization(25, rng)
+    estimate = Rotation.random(random_state=4).as_matrix() @ truth @ \
+        synthetic.axis_angle_rotations(rng.normal(0, math.radians(3), 25), rng)
+    estimate[7] = np.nan
+    errors = []
+    for i in range(25):
+        for j in range(i + 1, 25):
+            E = (estimate[i].T @ estimate[j]) @ (truth[i].T @ truth[j]).T
+            errors.append(np.degrees(np.arccos(np.clip((np.trace(E) - 1) / 2, -1, 1)))
+                          if np.isfinite(E).all() else np.inf)
+    errors = np.array(errors)
+    auc = accuracy(estimate, truth).auc
+    for t in (1.0, 5.0, 10.0):
+        assert auc[t] == pytest.approx(np.sum(1 - errors[errors <= t] / t) / len(errors),
+                                       abs=1e-12)
+    assert accuracy(truth, truth).auc == {1.0: 1.0, 5.0: 1.0, 10.0: 1.0}
 
 
 def test_plain_sl_fails_where_robust_succeeds():
