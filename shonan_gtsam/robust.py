@@ -71,7 +71,9 @@ GNC_LOSSES = tuple(loss for loss, schemes in SCHEMES.items() if "gnc" in schemes
 #: maximum spanning tree by kappa, the plain least-squares problem at rank d.
 STARTS = ("l1", "spectral", "weiszfeld", "tree", "sl")
 #: The weights of the final inner problem (solve_robust's ``final``).
-FINALS = ("inliers", "weighted")
+FINALS = ("weighted", "inliers")
+#: Which connected components :func:`solve_robust` solves (``components``).
+COMPONENTS = ("each", "largest")
 #: Smallest weight of an inner problem (relative to kappa).
 WEIGHT_FLOOR = 1e-6
 #: The scheme's inner problems climb the staircase to rank d + INNER_LIFT at most; one that is
@@ -226,16 +228,30 @@ class RobustIteration:
 class RobustResult:
     """Rotations of a robust solve, per-edge weights and inlier flags, per-iteration records.
 
+    What is certified: each inner weighted problem whose record says so (its optimum, by
+    the proven bound; :attr:`inner_certified`), the final one included (:attr:`certified`).
+    What is not: the robust objective sum kappa rho(r), which is not convex; :attr:`loss` is
+    its value at the returned rotations (a stationary point of the scheme, not a proven
+    minimum).
+
     Attributes
     ----------
-    rotations, keys : as in :class:`Result` (the final inner problem's rotations).
-    weights : (m,) the scheme's last weights w_ij (the inner weights are kappa w).
+    rotations, keys : as in :class:`Result` (the final inner problem's rotations; NaN for
+        keys left unsolved: isolated, or outside the largest component with
+        ``components="largest"``); in the world frame (R_world = I) when the problem has
+        priors (:attr:`Problem.world`).
+    weights : (m,) the scheme's last weights w_ij (the inner weights are kappa w; 0 on the
+        edges of unsolved components).
     inliers : (m,) residual angle <= ``inlier_deg`` at the scheme's rotations; the set the
         final problem keeps.
-    residuals_deg : (m,) residual angles at the returned rotations.
-    loss : sum kappa rho(r) at the returned rotations.
-    final : the certified :class:`Result` of the final inner problem (module docstring).
-    iterations : one :class:`RobustIteration` per inner problem, the final one last.
+    residuals_deg : (m,) residual angles at the returned rotations (NaN where unsolved).
+    loss : sum kappa rho(r) at the returned rotations (the solved edges).
+    final : the :class:`Result` of the final inner problem (module docstring); of the
+        largest component when there are several.
+    iterations : one :class:`RobustIteration` per inner problem, the final one last (the
+        components' one after another).
+    components : one :class:`RobustResult` per solved connected component (largest first)
+        when the graph has several, else empty.
     """
 
     rotations: np.ndarray
@@ -248,20 +264,31 @@ class RobustResult:
     method: str
     iterations: list[RobustIteration] = field(default_factory=list)
     timings: dict = field(default_factory=dict)
+    components: list["RobustResult"] = field(default_factory=list)
 
     @property
     def certified(self) -> bool:
-        """Whether the final inner problem's optimum is certified and that problem has an
-        inlier: with none, every edge has the weight kappa * WEIGHT_FLOOR, and its optimum
-        says nothing about the robust problem (its edges' final weights are positive:
-        :data:`ANGLE_RANGE_DEG` keeps the loss weights from underflowing)."""
+        """Whether the final inner problem's optimum is certified (of every component) and
+        that problem has an inlier: with none, every edge has the weight kappa *
+        WEIGHT_FLOOR, and its optimum says nothing about the robust problem (its edges'
+        final weights are positive: :data:`ANGLE_RANGE_DEG` keeps the loss weights from
+        underflowing). The robust objective itself is never certified (class docstring)."""
+        if self.components:
+            return all(part.certified for part in self.components)
         return self.final.certified and bool(self.inliers.any())
+
+    @property
+    def inner_certified(self) -> int:
+        """How many of :attr:`iterations` are certified."""
+        return sum(record.certified for record in self.iterations)
 
     def summary(self) -> str:
         final = self.final.summary() if self.inliers.any() else "no inliers, not certified"
         low = low_inlier_message(self.inliers)
-        return (f"{self.method}: {int(self.inliers.sum())}/{len(self.inliers)} inliers, loss "
-                f"{self.loss:.6g}, {len(self.iterations)} inner problems, "
+        parts = f", {len(self.components)} components" if self.components else ""
+        return (f"{self.method}: {int(self.inliers.sum())}/{len(self.inliers)} inliers, robust "
+                f"loss {self.loss:.6g} (not certified), {self.inner_certified} of "
+                f"{len(self.iterations)} inner problems certified{parts}, "
                 f"{self.timings.get('total', float('nan')):.3f} s; final inner problem: "
                 f"{final}" + (f"; warning: {low}" if low else ""))
 
@@ -271,7 +298,7 @@ def solve_robust(problem, *, loss: str = "gm", scheme: str | None = None,
                  final: str = "weighted", max_iterations: int = 50, tol: float = 1e-4,
                  rtol: float = 1e-6, atol: float = 1e-14,
                  time_limit: float | None = TIME_LIMIT, reduction: str | None = None,
-                 progress=None) -> RobustResult:
+                 components: str = "each", progress=None) -> RobustResult:
     """Robust rotation averaging (module docstring), every inner problem certified.
 
     Parameters
@@ -280,7 +307,8 @@ def solve_robust(problem, *, loss: str = "gm", scheme: str | None = None,
         :func:`shonan_gtsam.methods.as_problem`): a :class:`Problem`, a
         ``gtsam.NonlinearFactorGraph`` or a list of between (and prior) factors, the path of
         a view graph (1DSfM ``EGs.txt``, relative rotations) or of a g2o / TORO file, or a
-        dataset name (``"1dsfm:Madrid_Metropolis"``); its graph must be connected.
+        dataset name (``"1dsfm:Madrid_Metropolis"``). With priors (:attr:`Problem.world`) the
+        rotations are returned in the world frame.
     loss : a key of :data:`SCHEMES` (``"gm"``: Geman-McClure, the SfM default).
     scheme : ``"irls"`` or ``"gnc"``; default the first of ``SCHEMES[loss]``.
     start : a key of :data:`STARTS`; default ``"l1"`` for IRLS, ``"sl"`` for GNC.
@@ -312,6 +340,10 @@ def solve_robust(problem, *, loss: str = "gm", scheme: str | None = None,
         at rank d + :data:`INNER_LIFT` (an inner problem whose relaxation is not tight there
         is a local solution of its weighted problem, status MAX_RANK, not certified).
     reduction : for a gtsam graph or list of factors, as :func:`shonan_gtsam.solve`.
+    components : a disconnected graph's connected components (:data:`COMPONENTS`):
+        ``"each"`` solved one after another (as Theia; :attr:`RobustResult.components`),
+        ``"largest"`` only the one with most cameras (as GLOMAP), the others' rotations
+        NaN. Isolated keys are never solved.
     progress : ``progress(RobustIteration)`` after each inner problem (the final one too), or
         None.
 
@@ -319,18 +351,54 @@ def solve_robust(problem, *, loss: str = "gm", scheme: str | None = None,
     are inliers (:func:`low_inlier_message`, also appended to :meth:`RobustResult.summary`).
     """
     problem = as_problem(problem, reduction=reduction, caller="solve_robust")
-    scheme = _check(problem, loss, scheme)
+    scheme = _check(loss, scheme)
     if final not in FINALS:
         raise ValueError(f"unknown final {final!r}; choose from {list(FINALS)}")
     start = start or ("l1" if scheme == "irls" else "sl")
     if start not in STARTS:
         raise ValueError(f"unknown start {start!r}; choose from {list(STARTS)}")
+    if components not in COMPONENTS:
+        raise ValueError(f"unknown components {components!r}; choose from {list(COMPONENTS)}")
     _check_numbers(scale_deg=scale_deg, inlier_deg=inlier_deg, tol=tol,
                    max_iterations=max_iterations, time_limit=time_limit)
     check_tolerances(rtol, atol)
     clock = time.perf_counter()
+    deadline = clock + (math.inf if time_limit is None else time_limit)
+    options = dict(loss=loss, scheme=scheme, start=start, scale_deg=scale_deg,
+                   inlier_deg=inlier_deg, final=final, max_iterations=max_iterations, tol=tol,
+                   rtol=rtol, atol=atol, progress=progress)
+    count, labels = problem.components()
+    if count == 1:
+        result = _solve_connected(problem, deadline=deadline, **options)
+    else:
+        sizes = np.bincount(labels)
+        order = [k for k in np.argsort(-sizes, kind="stable") if sizes[k] > 1]
+        if not order:
+            raise ValueError("the graph has no edges")
+        result = _assemble(problem, [
+            (np.flatnonzero(labels == k),
+             _solve_connected(problem.subproblem(np.flatnonzero(labels == k)),
+                              deadline=deadline, **options))
+            for k in (order[:1] if components == "largest" else order)])
+    if problem.world is not None:
+        w = int(np.flatnonzero(problem.keys == problem.world)[0])
+        if np.isfinite(result.rotations[w]).all():
+            result.rotations = so.project_to_rotations(result.rotations[w].T @ result.rotations)
+    result.timings["total"] = time.perf_counter() - clock
+    low = low_inlier_message(result.inliers)
+    if low:
+        warnings.warn(LowInlierWarning(low), stacklevel=2)
+    return result
+
+
+def _solve_connected(problem: Problem, *, loss, scheme, start, scale_deg, inlier_deg, final,
+                     max_iterations, tol, rtol, atol, deadline, progress) -> RobustResult:
+    """:func:`solve_robust` on a connected problem, up to the ``deadline``
+    (:func:`time.perf_counter`)."""
+    clock = time.perf_counter()
     c = chordal(inlier_deg if loss == "tls" else scale_deg)
-    inner = _Inner(problem, loss, c, chordal(inlier_deg), rtol, atol, time_limit, progress)
+    inner = _Inner(problem, loss, c, chordal(inlier_deg), rtol, atol,
+                   max(0.0, deadline - clock), progress)
     R = _start(problem, start, inner)
     step = _irls if scheme == "irls" else _gnc
     R, w = step(problem, R, loss, c, inner, max_iterations, tol, start)
@@ -339,13 +407,31 @@ def solve_robust(problem, *, loss: str = "gm", scheme: str | None = None,
     kept = np.ones(problem.m) if final == "inliers" else fixed_point_weights(loss, r, c)
     result = inner(np.where(inliers, kept, 0.0), R, final=True)
     r = inner.residuals
-    low = low_inlier_message(inliers)
-    if low:
-        warnings.warn(LowInlierWarning(low), stacklevel=2)
     return RobustResult(result.rotations, problem.keys, w, inliers, residual_angles_deg(r),
                         float(problem.weights @ loss_values(loss, r, c)), result,
                         f"{scheme}-{loss}", inner.records,
                         {"total": time.perf_counter() - clock})
+
+
+def _assemble(problem: Problem, parts: list) -> RobustResult:
+    """One :class:`RobustResult` of the whole problem from (node indices, result) of its
+    solved components, largest first."""
+    rotations = np.full((problem.n, problem.d, problem.d), np.nan)
+    weights, residual = np.zeros(problem.m), np.full(problem.m, np.nan)
+    inliers = np.zeros(problem.m, bool)
+    for nodes, part in parts:
+        rotations[nodes] = part.rotations
+        inside = np.zeros(problem.n, bool)
+        inside[nodes] = True
+        edges = np.flatnonzero(inside[problem.edges].all(axis=1))   # subproblem's edge order
+        weights[edges], inliers[edges] = part.weights, part.inliers
+        residual[edges] = part.residuals_deg
+    results = [part for _, part in parts]
+    return RobustResult(rotations, problem.keys, weights, inliers, residual,
+                        sum(part.loss for part in results), results[0].final,
+                        results[0].method,
+                        [record for part in results for record in part.iterations], {},
+                        results)
 
 
 class _Inner:
@@ -409,17 +495,13 @@ def rotation_change(R: np.ndarray, R0: np.ndarray) -> float:
     return float(np.linalg.norm(R - align(R0, R), axis=(1, 2)).max())
 
 
-def _check(problem: Problem, loss: str, scheme: str | None) -> str:
-    """The scheme to run; ValueError for an unknown loss or scheme, or a disconnected graph."""
+def _check(loss: str, scheme: str | None) -> str:
+    """The scheme to run; ValueError for an unknown loss or scheme."""
     if loss not in SCHEMES:
         raise ValueError(f"unknown loss {loss!r}; choose from {list(SCHEMES)}")
     scheme = scheme or SCHEMES[loss][0]
     if scheme not in SCHEMES[loss]:
         raise ValueError(f"loss {loss!r} is minimized by {list(SCHEMES[loss])}, not {scheme!r}")
-    count = problem.components()[0]
-    if count != 1:
-        raise ValueError(f"robust averaging needs a connected graph, got {count} components; "
-                         "solve each (Problem.subproblem) on its own")
     return scheme
 
 

@@ -289,10 +289,53 @@ def test_bad_arguments():
         robust.solve_robust(problem, start="median")
     with pytest.raises(ValueError, match="unknown final"):
         robust.solve_robust(problem, final="all")
-    split = Problem(np.array([[0, 1], [2, 3]]), np.stack([np.eye(3)] * 2), np.ones(2),
-                    np.arange(4))
-    with pytest.raises(ValueError, match="2 components"):
-        robust.solve_robust(split)
+    with pytest.raises(ValueError, match="unknown components"):
+        robust.solve_robust(problem, components="all")
+
+
+def _two_scenes():
+    """Two disjoint SfM graphs (30 and 20 cameras, 20 % outliers) and an isolated key."""
+    a, truth_a, bad_a = synthetic.sfm_graph(30, 240, math.radians(1), 0.2, seed=1,
+                                            return_outliers=True)
+    b, truth_b, bad_b = synthetic.sfm_graph(20, 160, math.radians(1), 0.2, seed=2,
+                                            return_outliers=True)
+    problem = Problem(np.concatenate([a.edges, b.edges + 30]),
+                      np.concatenate([a.rotations, b.rotations]),
+                      np.concatenate([a.weights, b.weights]), np.arange(51))
+    return problem, (truth_a, truth_b), np.concatenate([bad_a, bad_b])
+
+
+def test_every_component_or_the_largest():
+    """components="each" solves both scenes (each its own gauge), "largest" the 30 cameras
+    and leaves the others NaN; the isolated key is NaN either way."""
+    problem, (truth_a, truth_b), bad = _two_scenes()
+    each = robust.solve_robust(problem)
+    assert len(each.components) == 2 and each.certified
+    assert np.array_equal(each.inliers, ~bad)
+    assert accuracy(each.rotations[:30], truth_a).max_deg < 1.0
+    assert accuracy(each.rotations[30:50], truth_b).max_deg < 1.0
+    assert np.isnan(each.rotations[50]).all()
+    assert len(each.iterations) == sum(len(p.iterations) for p in each.components)
+    largest = robust.solve_robust(problem, components="largest")
+    assert len(largest.components) == 1 and np.isnan(largest.rotations[30:]).all()
+    assert accuracy(largest.rotations[:30], truth_a).max_deg < 1.0
+    assert np.isnan(largest.residuals_deg[240:]).all()     # the second scene's edges
+
+
+def test_priors_keep_the_world_frame():
+    """A prior on every camera (edges from the world key 99, R_w,k = R_k): the rotations come
+    back in the world frame, R_world = I, without an alignment."""
+    problem, truth = synthetic.sfm_graph(30, 240, math.radians(1), 0.2, seed=4)
+    priors = np.stack([np.full(30, 30), np.arange(30)], 1)
+    world = Problem(np.concatenate([problem.edges, priors]),
+                    np.concatenate([problem.rotations, truth]),
+                    np.concatenate([problem.weights, np.ones(30)]),
+                    np.r_[np.arange(30), 99], world=99)
+    result = robust.solve_robust(world)
+    assert result.rotations[30] == pytest.approx(np.eye(3), abs=1e-12)
+    angles = robust.residual_angles_deg(np.linalg.norm(result.rotations[:30] - truth,
+                                                       axis=(1, 2)))
+    assert angles.max() < 1.0
 
 
 # --- option checks (issue 27.11) ---------------------------------------------------------
