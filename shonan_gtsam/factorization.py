@@ -37,6 +37,7 @@ from __future__ import annotations
 import contextlib
 import contextvars
 import math
+import time
 import os
 
 import numpy as np
@@ -78,6 +79,13 @@ def deadline_scope(deadline: float):
 def current_deadline(deadline: float | None = None) -> float:
     """``deadline`` if given, else the innermost :func:`deadline_scope`'s (inf: none)."""
     return _DEADLINE.get() if deadline is None else float(deadline)
+
+
+def check_deadline(deadline: float | None = None) -> None:
+    """:class:`DeadlineExceeded` if :func:`current_deadline` (``deadline``) has passed: the
+    check made before Python-side work that cannot poll (building a pattern, a Laplacian)."""
+    if time.perf_counter() >= current_deadline(deadline):
+        raise DeadlineExceeded("the deadline passed before the work began")
 
 
 def analyse(A: sp.spmatrix, *, block: int = 0, ordering: str = "auto",

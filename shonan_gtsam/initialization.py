@@ -128,7 +128,8 @@ def spectral_start(problem: Problem, *, eigensolver: str = "auto",
                                             recorder))
     except (_Stopped, factorization.DeadlineExceeded):
         pass
-    vectors = recorder.ritz_vectors(problem.laplacian(), _k(problem.d))
+    k = _k(problem.d)
+    vectors = recorder.ritz_vectors(problem.laplacian(), k) if recorder.has(k) else None
     R = tree_start(problem) if vectors is None else _rotations(problem, vectors)
     return SpectralStart(R, recorder.factor, stopped=True)
 
@@ -295,7 +296,7 @@ def tree_start(problem: Problem) -> np.ndarray:
     T[child] = relative[found]
     up[child] = parent[child]
     while np.any(up != up[up]):   # pointer doubling: R_v = R_up(v) T_v, up(v) -> up(up(v))
-        T = np.einsum("nab,nbc->nac", T[up], T)
+        T = T[up] @ T
         up = up[up]
     return so.project_to_rotations(T)
 
@@ -325,9 +326,13 @@ class _Recorder:
         pairs = self.ritz_pairs(A, k)
         return None if pairs is None else pairs[1]
 
+    def has(self, k: int) -> bool:
+        """Whether k results are kept (else :meth:`ritz_vectors` is None, whatever A)."""
+        return len(self.results) >= k
+
     def ritz_pairs(self, A, k: int):
         """(values (k,), vectors (N, k)) of :meth:`ritz_vectors`, or None."""
-        if len(self.results) < k:
+        if not self.has(k):
             return None
         U, s, _ = np.linalg.svd(np.column_stack(list(self.results)), full_matrices=False)
         Q = U[:, s > 1e-10 * s[0]] if s[0] > 0 else U[:, :0]

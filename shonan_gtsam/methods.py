@@ -364,6 +364,7 @@ def _prepare(problem: Problem, options, deadline: float) -> None:
     until ``deadline``: past it the start and the staircase meet it themselves."""
     try:
         with factorization.deadline_scope(deadline):
+            factorization.check_deadline()
             factorization.choose_eigensolver(problem, options.eigensolver,
                                              options.memory_budget)
     except factorization.DeadlineExceeded:

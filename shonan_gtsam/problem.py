@@ -234,8 +234,14 @@ class Problem:
     def _cholesky_analysis(self):
         """Of the graph's pattern (:func:`factorization.graph_pattern`), not of L's nonzeros:
         measurements that cancel leave blocks of L zero that other matrices keep."""
-        return self._derived("analysis", lambda: factorization.analyse(
-            factorization.graph_pattern(self.edges, self.n, self.d), block=self.d), self.edges)
+        return self._derived("analysis", self._analyse, self.edges)
+
+    def _analyse(self):
+        """The analysis itself; past :func:`factorization.current_deadline` it raises
+        ``DeadlineExceeded`` before the pattern is built (the C++ analysis polls it)."""
+        factorization.check_deadline()
+        pattern = factorization.graph_pattern(self.edges, self.n, self.d)
+        return factorization.analyse(pattern, block=self.d)
 
     def _derived(self, name: str, compute, *sources):
         """``compute()``, kept in the store shared with this problem's copies (class

@@ -294,6 +294,7 @@ def run(problem: Problem, Q0: np.ndarray, options: StaircaseOptions, method: str
     n, d = problem.n, problem.d
     try:
         with factorization.deadline_scope(deadline):
+            factorization.check_deadline()
             path, analysis = factorization.choose_eigensolver(problem, options.eigensolver,
                                                               options.memory_budget)
     except factorization.DeadlineExceeded:   # no time to order: every certificate trivial

@@ -117,3 +117,22 @@ def test_rank_d_factor_is_exact_on_a_rank_d_Z():
     np.testing.assert_allclose(factor.T @ factor, X @ X.T, atol=1e-12)
     rounded = round_solution(S)
     np.testing.assert_allclose(R[0] @ rounded[0].T @ rounded, R, atol=1e-12)
+
+
+def test_past_its_deadline_a_solve_builds_no_pattern_laplacian_or_analysis(monkeypatch):
+    """time_limit=0: the tree start, rounded, with the trivial bound; nothing that cannot
+    poll the deadline (the graph's pattern, the Laplacian, the ordering) is started."""
+    from shonan_gtsam import factorization
+    from shonan_gtsam.problem import Problem
+
+    def refused(*args, **kwargs):
+        raise AssertionError("built past the deadline")
+
+    problem = synthetic.slam_graph(300, 3, 0.05, seed=1)[0]
+    monkeypatch.setattr(factorization, "graph_pattern", refused)
+    monkeypatch.setattr(Problem, "_laplacian", property(refused))
+    result = sg.solve(problem, time_limit=0)
+    assert result.status is Status.TIME_LIMIT and result.lower_bound == 0.0
+    assert result.cost == pytest.approx(problem.cost(result.rotations))
+    assert np.isfinite(result.cost) and result.cost < problem.cost(
+        np.broadcast_to(np.eye(3), (problem.n, 3, 3)))
