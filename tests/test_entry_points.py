@@ -279,3 +279,17 @@ def test_single_level_plot_writes_its_values(tmp_path, monkeypatch):
     assert "f = 82.11" in texts and "lambda_min = " in texts
     assert "proven lower bound = " in texts and "LM iterations" in texts
     assert (tmp_path / "one.png").stat().st_size > 0
+
+
+def test_the_readme_rebuild_recipe_installs_the_build_requirements():
+    """Issue 25 item 11: the README's rebuild without isolation reuses ``build-dir``; its
+    ``pip install`` names every requirement of ``[build-system]`` (so it stays buildable)."""
+    pyproject = (README.parent / "pyproject.toml").read_text()   # no tomllib on Python 3.10
+    assert re.search(r'^build-dir = "build/', pyproject, re.M)
+    requires = re.search(r"^requires = \[(.*)\]$", pyproject, re.M).group(1)
+    recipe = re.search(r"```bash\n(pip install [^\n]*)\npip install --no-build-isolation "
+                       r"\"\.\[test\]\"\n```", README.read_text())
+    assert recipe, "the README's rebuild recipe"
+    named = set(recipe.group(1).split()[2:])
+    for requirement in re.findall(r'"([\w-]+)', requires):
+        assert requirement in named, requirement
