@@ -387,3 +387,29 @@ def test_no_inliers_is_never_certified(loss):
     assert not result.inliers.any()
     assert not result.certified
     assert "no inliers, not certified" in result.summary()
+
+
+@pytest.mark.parametrize("peer", ["pytheia-tree", "pycolmap"])
+def test_peer_from_its_tree_and_with_counts(peer):
+    """Theia from its maximum spanning tree, GLOMAP with inlier counts (num_matches and the
+    INLIER_MATCH_COUNT reweighting): both read our convention (accurate on a clean graph)."""
+    from shonan_gtsam.bench import robust as bench
+
+    package, run = bench.PEERS[peer]
+    pytest.importorskip(package)
+    problem, truth = synthetic.sfm_graph(40, 300, math.radians(1), 0.0, seed=2)
+    counts = np.random.default_rng(0).integers(15, 500, problem.m)
+    assert accuracy(run(problem, counts), truth).median_deg < 0.5
+
+
+def test_bench_rows_name_the_outliers_noise_and_auc():
+    from shonan_gtsam.bench import robust as bench
+
+    rows = bench.bench_robust(sizes=(30,), sigmas_deg=(1.0,), fractions=(0.2,),
+                              variants=[bench.DEFAULT_VARIANT], outliers=("twisted",),
+                              noises=("isotropic",), baselines=False, progress=lambda _: None)
+    assert {row["method"] for row in rows} <= {bench.DEFAULT_VARIANT, *bench.PEERS}
+    ours = next(row for row in rows if row["method"] == bench.DEFAULT_VARIANT)
+    assert ours["outliers"] == "twisted" and ours["noise"] == "isotropic"
+    assert set(ours["auc"]) == {1.0, 5.0, 10.0} and ours["auc"][10.0] > 0.9
+    assert ours["cpu_seconds"] > 0 and ours["inner_certified"] == ours["inner_problems"]
