@@ -82,7 +82,7 @@ WEIGHT_FLOOR = 1e-6
 INNER_LIFT = 0
 #: :func:`l1_rotations`: at most L1_STEPS reweighted steps, residuals below L1_DELTA radians
 #: weighted as at L1_DELTA, stop when no rotation moves by more than L1_TOL radians.
-L1_STEPS, L1_DELTA, L1_TOL = 25, 1e-4, 1e-3
+L1_STEPS, L1_DELTA, L1_TOL = 25, 1e-4, 1e-2
 #: Default seconds of a whole :func:`solve_robust` call (``time_limit``).
 TIME_LIMIT = 300.0
 #: The schemes also stop when the robust loss changes by at most ``tol`` times
@@ -295,7 +295,7 @@ class RobustResult:
 
 def solve_robust(problem, *, loss: str = "gm", scheme: str | None = None,
                  start: str | None = None, scale_deg: float = 5.0, inlier_deg: float = 10.0,
-                 final: str = "weighted", max_iterations: int = 50, tol: float = 1e-4,
+                 final: str = "weighted", max_iterations: int = 50, tol: float = 1e-3,
                  rtol: float = 1e-6, atol: float = 1e-14,
                  time_limit: float | None = TIME_LIMIT, reduction: str | None = None,
                  components: str = "each", progress=None) -> RobustResult:
@@ -553,7 +553,8 @@ def l1_rotations(problem: Problem, R: np.ndarray, *, steps: int = L1_STEPS,
     sum kappa_ij ||b_ij + x_i - x_j||_2 reweighted at x = 0: weights
     w = kappa / max(theta, delta) (theta = ||b||, the residual angle), x solving (A^T W A + eps I) x = -A^T W b (eps = 1e-10
     times the mean weighted degree: A^T W b sums to 0 over the nodes, so it only fixes the
-    gauge), one sparse Cholesky of a fixed pattern per step (:mod:`.factorization`). Stops
+    gauge), one sparse Cholesky of a fixed pattern per step (:mod:`.factorization`; the
+    Laplacian's values are M w + eps on the diagonal, M the fixed assembly map). Stops
     after ``steps`` or when max ||x_i|| <= ``tol``. Unlike the chordal least-squares
     estimate it is not dragged by outliers that agree with each other (a mirror symmetry,
     twisted pairs)."""
@@ -567,48 +568,73 @@ def l1_rotations(problem: Problem, R: np.ndarray, *, steps: int = L1_STEPS,
     A = sp.csr_matrix((np.r_[np.ones(m), -np.ones(m)], (np.r_[e, e], np.r_[i, j])),
                       shape=(m, n))
     kappa = problem.weights
-    ridge = 1e-10 * 2 * float(kappa.sum()) / n * sp.identity(n, format="csc")
+    ridge = 1e-10 * 2 * float(kappa.sum()) / n
+    L, assembly, diagonal = _scalar_laplacian_assembly(problem.edges, n)
     factor = None
-    measured, q = quaternion.from_rotations(problem.rotations), quaternion.from_rotations(R)
+    measured = np.ascontiguousarray(quaternion.from_rotations(problem.rotations).T)
+    q = np.ascontiguousarray(quaternion.from_rotations(R).T)
+    flip = np.array([[-1.0], [-1.0], [-1.0], [1.0]])             # the conjugate
     for _ in range(steps):
-        b, theta = _qlog(_qmul(_qmul(q[i], measured), quaternion.conjugate(q[j])))
+        b, theta = _qlog(_qmul(_qmul(q[:, i], measured), flip * q[:, j]))
         w = kappa / np.maximum(theta, delta)
-        L = (A.T.multiply(w) @ A).tocsc() + ridge
+        L.data = assembly @ w
+        L.data[diagonal] += ridge
         if factor is None:
             factor = factorization.cholesky(L, block=1)
         else:
             factor.factorize(L)
         x = factor.solve(-(A.T @ (w[:, None] * b)))
         q = _qmul(_qexp(x), q)
-        q /= np.linalg.norm(q, axis=1, keepdims=True)
+        q /= np.linalg.norm(q, axis=0)
         if np.linalg.norm(x, axis=1).max() <= tol:
             break
-    return so.project_to_rotations(quaternion.to_rotations(q))
+    return so.project_to_rotations(quaternion.to_rotations(q.T))
+
+
+def _scalar_laplacian_assembly(edges: np.ndarray, n: int):
+    """(L, M, diagonal): the pattern of the weighted graph Laplacian A^T W A of ``edges``
+    (CSC, n x n, sorted indices), the sparse map M (nnz x m) with L.data = M w, and the
+    positions of the diagonal in L.data."""
+    import scipy.sparse as sp
+
+    i, j = np.asarray(edges, dtype=np.int64).T
+    m = len(i)
+    rows, cols = np.r_[i, j, i, j], np.r_[i, j, j, i]
+    L = sp.csc_matrix((np.ones(4 * m), (rows, cols)), shape=(n, n))
+    L.sum_duplicates()
+    L.sort_indices()
+    keys = np.repeat(np.arange(n, dtype=np.int64), np.diff(L.indptr)) * n + L.indices
+    where = np.searchsorted(keys, cols * n + rows)
+    sign = np.r_[np.ones(2 * m), -np.ones(2 * m)]
+    assembly = sp.csr_matrix((sign, (where, np.tile(np.arange(m), 4))), shape=(L.nnz, m))
+    diagonal = np.searchsorted(keys, np.arange(n, dtype=np.int64) * (n + 1))
+    return L, assembly, diagonal
 
 
 def _qmul(p: np.ndarray, q: np.ndarray) -> np.ndarray:
-    """Products p q of unit quaternions (k, 4), (x, y, z, w) order (:mod:`.averaging.quaternion`)."""
-    pv, pw, qv, qw = p[:, :3], p[:, 3:], q[:, :3], q[:, 3:]
-    return np.concatenate([pw * qv + qw * pv + np.cross(pv, qv),
-                           pw * qw - np.sum(pv * qv, axis=1, keepdims=True)], axis=1)
+    """Products p q of unit quaternions stored by component, (4, k): rows x, y, z, w (the
+    order of :mod:`.averaging.quaternion`; contiguous rows make this elementwise)."""
+    (a, b, c, w), (x, y, z, v) = p, q
+    return np.stack([w * x + v * a + b * z - c * y, w * y + v * b + c * x - a * z,
+                     w * z + v * c + a * y - b * x, w * v - a * x - b * y - c * z])
 
 
 def _qlog(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Rotation vectors (k, 3) of unit quaternions q (k, 4) and their angles theta (k,) in
+    """Rotation vectors (k, 3) of unit quaternions q (4, k) and their angles theta (k,) in
     [0, pi]: theta = 2 atan2(|v|, |w|), b = theta sign(w) v / |v|."""
-    v, w = q[:, :3], q[:, 3]
-    sine = np.linalg.norm(v, axis=1)
+    v, w = q[:3], q[3]
+    sine = np.sqrt(v[0] ** 2 + v[1] ** 2 + v[2] ** 2)
     theta = 2 * np.arctan2(sine, np.abs(w))
     scale = np.where(w < 0, -1.0, 1.0) * np.where(sine > 0, theta / np.where(sine > 0, sine, 1),
                                                   2.0)
-    return v * scale[:, None], theta
+    return (v * scale).T, theta
 
 
 def _qexp(x: np.ndarray) -> np.ndarray:
-    """Unit quaternions (k, 4) of rotation vectors x (k, 3)."""
-    half = 0.5 * np.linalg.norm(x, axis=1, keepdims=True)
+    """Unit quaternions (4, k) of rotation vectors x (k, 3)."""
+    half = 0.5 * np.linalg.norm(x, axis=1)
     sinc = np.where(half > 0, np.sin(half) / np.where(half > 0, half, 1), 1.0)
-    return np.concatenate([0.5 * sinc * x, np.cos(half)], axis=1)
+    return np.vstack([0.5 * sinc * x.T, np.cos(half)])
 
 
 def _maximum_spanning_tree(problem: Problem) -> np.ndarray:

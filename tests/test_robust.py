@@ -208,12 +208,12 @@ def test_twisted_pairs_are_found():
 
 def test_l1_rotations_recover_exact_rotations_through_consistent_outliers():
     """Tangent-space L1 from a start 10 degrees off, 30 % outliers that agree with another
-    scene: the median camera lands within 0.01 degree of the truth (the stop is 1e-3 rad),
+    scene: with a stop at 1e-4 rad the median camera lands within 0.01 degree of the truth,
     every camera within 1 degree."""
     problem, truth = synthetic.sfm_graph(60, 480, 0.0, 0.3, seed=2, outliers="consistent")
     rng = np.random.default_rng(0)
     start = truth @ synthetic.axis_angle_rotations(np.full(60, math.radians(10)), rng)
-    found = accuracy(robust.l1_rotations(problem, start), truth)
+    found = accuracy(robust.l1_rotations(problem, start, tol=1e-4, steps=100), truth)
     assert found.median_deg < 0.01 and found.max_deg < 1.0
 
 
@@ -222,11 +222,11 @@ def test_quaternion_helpers_match_scipy():
     x = rng.standard_normal((50, 3))
     x[:2] *= 1e-12
     a, b = Rotation.from_rotvec(x), Rotation.random(50, random_state=2)
-    product = Rotation.from_quat(robust._qmul(a.as_quat(), b.as_quat()))
+    product = Rotation.from_quat(robust._qmul(a.as_quat().T, b.as_quat().T).T)
     assert product.as_matrix() == pytest.approx((a * b).as_matrix(), abs=1e-14)
-    assert Rotation.from_quat(robust._qexp(x)).as_matrix() == pytest.approx(a.as_matrix(),
-                                                                             abs=1e-14)
-    v, theta = robust._qlog(-a.as_quat())            # either sign of the quaternion
+    assert Rotation.from_quat(robust._qexp(x).T).as_matrix() == pytest.approx(a.as_matrix(),
+                                                                               abs=1e-14)
+    v, theta = robust._qlog(-a.as_quat().T)          # either sign of the quaternion
     assert v == pytest.approx(a.as_rotvec(), abs=1e-14)
     assert theta == pytest.approx(np.linalg.norm(a.as_rotvec(), axis=1), abs=1e-14)
 
