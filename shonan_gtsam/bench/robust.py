@@ -243,11 +243,14 @@ def bench_robust(*, quick: bool = False, sizes=None, sigmas_deg=None, fractions=
     return rows
 
 
-def bench_view_graph(path, *, inlier_deg: float = 10.0, progress=print) -> list[dict]:
+def bench_view_graph(path, *, inlier_deg: float = 10.0, variants=None,
+                     progress=print) -> list[dict]:
     """The view-graph rows of the module docstring for a 1DSfM ``EGs.txt`` (its largest
-    component, ``cc.txt``): ``dataset``, ``method``, ``peer``, ``n``, ``m``, ``seconds``,
-    ``inliers``, ``loss``, ``missing``, ``distance_deg`` (method -> median angular distance),
-    and for ours and SL ``cost``, ``suboptimality``, ``certified``, ``inner_certified``."""
+    component, ``cc.txt``) or a COLMAP database (its largest component), ``variants`` as
+    :func:`chosen_variants` (default ``--quick``'s): ``dataset``, ``method``, ``peer``,
+    ``n``, ``m``, ``seconds``, ``cpu_seconds``, ``inliers``, ``loss``, ``missing``,
+    ``distance_deg`` (method -> median angular distance), and for ours and SL ``cost``,
+    ``suboptimality``, ``certified``, ``inner_certified``."""
     from pathlib import Path
 
     from ..colmap import is_colmap_database, read_colmap_database
@@ -261,7 +264,8 @@ def bench_view_graph(path, *, inlier_deg: float = 10.0, progress=print) -> list[
         problem, dataset = read_1dsfm(path).problem(), Path(path).parent.name
     threshold, scale = robust.chordal(inlier_deg), robust.chordal(5.0)
     rows, estimates = [], {}
-    methods = _methods(chosen_variants(quick=True), None, installed_peers(progress), counts)
+    methods = _methods(chosen_variants(variants, quick=True), None, installed_peers(progress),
+                       counts)
     for name, (peer, run) in methods.items():
         R, extra, seconds = _timed(run, problem)
         result = extra.pop("result", None)
@@ -360,7 +364,7 @@ def main(argv) -> None:
     if args.plot:
         plot_rows(rows, args.plot, rows[0]["n"], rows[0]["sigma_deg"])
     if args.view_graph:
-        rows += bench_view_graph(args.view_graph)
+        rows += bench_view_graph(args.view_graph, variants=args.variants)
     if args.json:
         with open(args.json, "w") as out:
             json.dump(rows, out, indent=1)
