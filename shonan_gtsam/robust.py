@@ -82,7 +82,7 @@ WEIGHT_FLOOR = 1e-6
 INNER_LIFT = 0
 #: :func:`l1_rotations`: at most L1_STEPS reweighted steps, residuals below L1_DELTA radians
 #: weighted as at L1_DELTA, stop when no rotation moves by more than L1_TOL radians.
-L1_STEPS, L1_DELTA, L1_TOL = 25, 1e-4, 1e-2
+L1_STEPS, L1_DELTA, L1_TOL = 100, 1e-4, 1e-2
 #: Default seconds of a whole :func:`solve_robust` call (``time_limit``).
 TIME_LIMIT = 300.0
 #: The schemes also stop when the robust loss changes by at most ``tol`` times
