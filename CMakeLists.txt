@@ -33,7 +33,7 @@ endif()
 
 nanobind_add_module(_core NB_STATIC NOMINSIZE cpp/bindings.cpp cpp/bindings_averaging.cpp
                     cpp/bindings_cholesky.cpp
-                    cpp/bindings_level.cpp cpp/bindings_io.cpp)  # -O3, not -Os
+                    cpp/bindings_level.cpp cpp/bindings_poses.cpp cpp/bindings_io.cpp)  # -O3, not -Os
 target_include_directories(_core PRIVATE "${EIGEN3_INCLUDE_DIR}" "${METIS_INCLUDE_DIR}" cpp)
 target_link_options(_core PRIVATE "LINKER:--no-as-needed")
 target_link_libraries(_core PRIVATE "${GKLIB_LIBRARY}" "${METIS_LIBRARY}")

@@ -19,6 +19,7 @@ using namespace shonan;
 
 void bind_averaging(nb::module_& m);  // cpp/bindings_averaging.cpp
 void bind_level(nb::module_& m);      // cpp/bindings_level.cpp
+void bind_poses(nb::module_& m);      // cpp/bindings_poses.cpp
 void bind_cholesky(nb::module_& m);   // cpp/bindings_cholesky.cpp
 void bind_io(nb::module_& m);         // cpp/bindings_io.cpp
 
@@ -76,6 +77,7 @@ NB_MODULE(_core, m) {
   nb::set_leak_warnings(false);
   bind_averaging(m);
   bind_level(m);
+  bind_poses(m);
   bind_cholesky(m);
   bind_io(m);
 

@@ -19,6 +19,7 @@
 #include <vector>
 
 #include "aligned.hpp"
+#include "block_system.hpp"
 #include "cholesky.hpp"
 #include "interrupt.hpp"
 #include "karcher.hpp"
@@ -27,12 +28,7 @@
 
 namespace shonan {
 
-using SparseMatrix = Eigen::SparseMatrix<double, Eigen::ColMajor, int>;
-// The one place that names the factorization of the damped system (lower triangle used).
-using LevelFactorization = SupernodalCholesky;
-
 using RowMatrix = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
-using ConstMatrixMap = Eigen::Map<const Matrix>;
 
 // Cayley retraction of gtsam.SOn on n row-major p x p blocks: Q_k <- Q_k (I + X)(I - X)^{-1}
 // with X = Hat(xi_k / 2), xi_k the k-th D-vector. P is p at compile time (no allocation per
@@ -76,13 +72,55 @@ struct LevelMeasurements {
   ConstMatrixMap rotation(std::size_t k) const {
     return ConstMatrixMap(R.data() + k * d * d, d, d);
   }
+
+  // edges: 2m indices (i_0, j_0, i_1, ...) in 0..n-1, no self-loops; R: m row-major d x d
+  // blocks, finite; kappa: m finite positive weights (checked).
+  LevelMeasurements(int n_, int d_, const std::int64_t* edges, const double* R_,
+                    const double* kappa_, std::size_t m)
+      : n(n_), d(d_), i(m), j(m), R(m * d_ * d_), kappa(kappa_, kappa_ + m) {
+    for (std::size_t k = 0; k < m; ++k) {
+      const std::int64_t a = edges[2 * k], b = edges[2 * k + 1];
+      if (a < 0 || a >= n || b < 0 || b >= n)
+        throw std::out_of_range("edge " + std::to_string(k) + " has an index outside 0..n-1");
+      if (a == b) throw std::invalid_argument("edge " + std::to_string(k) + " is a self-loop");
+      if (!std::isfinite(kappa[k]) || kappa[k] <= 0)
+        throw std::invalid_argument("weight of edge " + std::to_string(k) +
+                                    " must be finite and positive");
+      i[k] = static_cast<int>(a);
+      j[k] = static_cast<int>(b);
+      for (int r = 0; r < d; ++r)
+        for (int c = 0; c < d; ++c) {
+          const double v = R_[k * d * d + r * d + c];
+          if (!std::isfinite(v))
+            throw std::invalid_argument("measurement of edge " + std::to_string(k) +
+                                        " is not finite");
+          R[k * d * d + c * d + r] = v;
+        }
+    }
+  }
 };
 
-// A non-zero column of G_k P (P = [I_d; 0]): (G_k P) e_col = sign e_u.
-struct Column {
-  int col, u;
-  double sign;
-};
+// Row-major p x p blocks (n of them, finite: checked) in column-major order.
+inline AlignedDoubles column_major_blocks(const double* Q, int n, int p) {
+  const std::size_t pp = static_cast<std::size_t>(p) * p;
+  AlignedDoubles out(static_cast<std::size_t>(n) * pp);
+  for (int b = 0; b < n; ++b)
+    for (int r = 0; r < p; ++r)
+      for (int c = 0; c < p; ++c) {
+        const double v = Q[b * pp + r * p + c];
+        if (!std::isfinite(v)) throw std::invalid_argument("Q is not finite");
+        out[b * pp + c * p + r] = v;
+      }
+  return out;
+}
+
+// The level's sizes, checked before anything is sized by them.
+inline void check_level(int n, int p, int d, std::size_t m) {
+  if (n < 1) throw std::invalid_argument("the level needs n >= 1 nodes");
+  if (d < 1 || d > p || p < 2 || p > 64)
+    throw std::invalid_argument("the level needs 1 <= d <= p and 2 <= p <= 64");
+  if (m < 1) throw std::invalid_argument("the level needs at least one edge");
+}
 
 class LevelSolver {
  public:
@@ -92,55 +130,10 @@ class LevelSolver {
   LevelSolver(int n, int p, int d, const std::int64_t* edges, const double* R,
               const double* kappa, std::size_t m,
               SupernodalCholesky::Analysis analysis = nullptr)
-      : p_(p), D_(so_dim(p)), gens_(so_generators(p)) {
-    if (n < 1) throw std::invalid_argument("LevelSolver needs n >= 1 nodes");
-    if (d < 1 || d > p || p < 2 || p > 64)
-      throw std::invalid_argument("LevelSolver needs 1 <= d <= p and 2 <= p <= 64");
-    if (m < 1) throw std::invalid_argument("LevelSolver needs at least one edge");
-    data_.n = n;
-    data_.d = d;
-    data_.i.resize(m);
-    data_.j.resize(m);
-    data_.R.resize(m * d * d);
-    data_.kappa.assign(kappa, kappa + m);
-    for (std::size_t k = 0; k < m; ++k) {
-      const std::int64_t a = edges[2 * k], b = edges[2 * k + 1];
-      if (a < 0 || a >= n || b < 0 || b >= n)
-        throw std::out_of_range("edge " + std::to_string(k) + " has an index outside 0..n-1");
-      if (a == b) throw std::invalid_argument("edge " + std::to_string(k) + " is a self-loop");
-      if (!std::isfinite(kappa[k]) || kappa[k] <= 0)
-        throw std::invalid_argument("weight of edge " + std::to_string(k) +
-                                    " must be finite and positive");
-      data_.i[k] = static_cast<int>(a);
-      data_.j[k] = static_cast<int>(b);
-      for (int r = 0; r < d; ++r)
-        for (int c = 0; c < d; ++c) {
-          const double v = R[k * d * d + r * d + c];
-          if (!std::isfinite(v))
-            throw std::invalid_argument("measurement of edge " + std::to_string(k) +
-                                        " is not finite");
-          data_.R[k * d * d + c * d + r] = v;
-        }
-    }
-    for (const Generator& g : gens_) {   // G_k e_a = [a == col] e_row - [a == row] e_col
-      std::array<Column, 2> columns{};
-      int count = 0;
-      if (g.col < d) columns[count++] = {g.col, g.row, 1.0};
-      if (g.row < d) columns[count++] = {g.row, g.col, -1.0};
-      active_.push_back(columns);
-      active_count_.push_back(count);
-    }
-    build_pattern();
-    if (!analysis) {
-      factorization_.setBlockSize(D_).analyzePattern(A_);
-    } else if (analysis->N == A_.rows() && analysis->block == D_) {
-      factorization_ = SupernodalCholesky(std::move(analysis));
-    } else {
-      throw std::invalid_argument("the shared analysis is of size " + std::to_string(analysis->N) +
-                                  " with blocks " + std::to_string(analysis->block) +
-                                  ", the level's system of size " + std::to_string(A_.rows()) +
-                                  " with blocks " + std::to_string(D_));
-    }
+      : data_((check_level(n, p, d, m), n), d, edges, R, kappa, m),
+        p_(p), D_(so_dim(p)), gens_(so_generators(p)) {
+    active_columns(gens_, d, active_, active_count_);
+    system_ = BlockSystem(n, data_.i, data_.j, D_, std::move(analysis));
   }
 
   int n() const { return data_.n; }
@@ -188,7 +181,7 @@ class LevelSolver {
     std::lock_guard<std::mutex> lock(mutex_);
     const AlignedDoubles Qc = column_major(Q);
     const int d = data_.d, n = data_.n;
-    std::fill(base_.begin(), base_.end(), 0.0);
+    system_.clear();
     g_.setZero(static_cast<Eigen::Index>(n) * D_);
     std::vector<Matrix> gram(n);
     for (int node = 0; node < n; ++node)
@@ -244,9 +237,9 @@ class LevelSolver {
           }
         }
       }
-      add_diagonal_block(i, Hii);
-      add_diagonal_block(j, Hjj);
-      add_edge_block(k, Hij);
+      system_.add_diagonal_block(i, Hii);
+      system_.add_diagonal_block(j, Hjj);
+      system_.add_edge_block(k, i, j, Hij);
       if (newton) {   // W_j += kappa Q_j^T E, W_i -= kappa Q_i^T E R^T
         Eigen::Map<Matrix>(W.data() + static_cast<std::size_t>(j) * p_ * d, p_, d) += w * Fj;
         Eigen::Map<Matrix>(W.data() + static_cast<std::size_t>(i) * p_ * d, p_, d) -= w * Fi;
@@ -266,18 +259,15 @@ class LevelSolver {
     if (!std::isfinite(lambda) || lambda < 0)
       throw std::invalid_argument("lambda must be finite and >= 0");
     if (g_.size() == 0) throw std::logic_error("LevelSolver.solve before linearize");
-    std::copy(base_.begin(), base_.end(), A_.valuePtr());
-    for (int pos : diagonal_) A_.valuePtr()[pos] += lambda;
-    factorization_.factorize(A_);
-    if (factorization_.info() != Eigen::Success) return std::nullopt;
+    if (!system_.factor(lambda)) return std::nullopt;
     Vector delta;
     if (!has_prior()) {
-      delta = factorization_.solve(g_);
+      delta = system_.factorization().solve(g_);
     } else {   // (H + U U^T)^-1 g = H^-1 g - H^-1 U (I + U^T H^-1 U)^-1 U^T H^-1 g
       Matrix rhs(g_.size(), 1 + D_);
       rhs.col(0) = g_;
       rhs.rightCols(D_) = U_;
-      const Matrix solved = factorization_.solve(rhs);
+      const Matrix solved = system_.factorization().solve(rhs);
       const Matrix HU = solved.rightCols(D_);
       const Matrix capacitance = Matrix::Identity(D_, D_) + U_.transpose() * HU;
       delta = solved.col(0) - HU * capacitance.ldlt().solve(U_.transpose() * solved.col(0));
@@ -310,20 +300,20 @@ class LevelSolver {
       throw std::invalid_argument("PCG needs rtol > 0 and max_iterations >= 1");
     if (g_.size() == 0) throw std::logic_error("LevelSolver.solve_pcg before linearize");
     if (preconditioner) {
-      if (preconditioner->rows() != A_.rows())
+      if (preconditioner->rows() != system_.size())
         throw std::invalid_argument("the preconditioner's size " +
                                     std::to_string(preconditioner->rows()) +
                                     " differs from the level's system size " +
-                                    std::to_string(A_.rows()));
+                                    std::to_string(system_.size()));
       if (preconditioner->info() != Eigen::Success)
         throw std::invalid_argument("the preconditioner is not a positive definite factor");
       if (!(scale > 0) || !std::isfinite(scale))
         throw std::invalid_argument("the preconditioner's scale must be finite and > 0");
     }
-    AlignedDoubles values(base_);
-    for (int pos : diagonal_) values[pos] += lambda;
+    AlignedDoubles values(system_.values());
+    for (int pos : system_.diagonal()) values[pos] += lambda;
     std::vector<Eigen::LLT<Matrix>> blocks(preconditioner ? 0 : static_cast<std::size_t>(data_.n));
-    const int* outer = A_.outerIndexPtr();
+    const int* outer = system_.pattern().outerIndexPtr();
     for (int c = 0; c < static_cast<int>(blocks.size()); ++c) {
       Matrix B(D_, D_);
       for (int a = 0; a < D_; ++a)
@@ -342,7 +332,7 @@ class LevelSolver {
     double rz = r.dot(z);
     for (int k = 1; k <= max_iterations; ++k) {
       interrupt::poll(4.0 * static_cast<double>(values.size()));
-      Ad = symmetric_product(values, d);
+      Ad = system_.symmetric_product(values, d);
       if (has_prior()) Ad.noalias() += U_ * (U_.transpose() * d);
       const double dAd = d.dot(Ad);
       if (!(dAd > 0)) return {PcgStatus::Indefinite, Vector(), k};
@@ -360,23 +350,21 @@ class LevelSolver {
 
   // Predicted multiply-adds of one factorization of the damped system, and its stored
   // entries (lower triangle): what a PCG iteration costs is a few times the latter.
-  double factor_flops() const { return factorization_.flops(); }
-  long system_nonzeros() const { return static_cast<long>(A_.nonZeros()); }
+  double factor_flops() const { return system_.factor_flops(); }
+  long system_nonzeros() const { return system_.nonzeros(); }
   // Predicted peak bytes of one solve(): its factorization's (CholeskyAnalysis::
   // factorization_bytes, from the symbolic analysis of this system's pattern) plus, with a
   // prior, Woodbury's dense n D x (1 + D) blocks: the right-hand sides, the factor's solve
   // (its evaluated, permuted and returned copies), the solution and H^-1 U, six in all.
   double solve_bytes() const {
-    const double woodbury = has_prior() ? 6.0 * 8.0 * static_cast<double>(A_.rows()) * (1 + D_) : 0.0;
-    return factorization_.analysis()->factorization_bytes() + woodbury;
+    const double woodbury = has_prior() ? 6.0 * 8.0 * static_cast<double>(system_.size()) * (1 + D_) : 0.0;
+    return system_.factor_bytes() + woodbury;
   }
 
   // The last linearization's (undamped) lower triangle and gradient, for tests.
   SparseMatrix hessian() const {
     std::lock_guard<std::mutex> lock(mutex_);
-    SparseMatrix H = A_;
-    std::copy(base_.begin(), base_.end(), H.valuePtr());
-    return H;
+    return system_.matrix();
   }
   Vector gradient() const {
     std::lock_guard<std::mutex> lock(mutex_);
@@ -393,145 +381,30 @@ class LevelSolver {
   std::vector<Generator> gens_;
   std::vector<std::array<Column, 2>> active_;   // per generator, the non-zero columns of G_k P
   std::vector<int> active_count_;
-  SparseMatrix A_;                  // lower triangle, on the node graph's block pattern
-  AlignedDoubles base_;             // values of J^T W J + B at the last linearization
-  std::vector<int> diagonal_;       // value positions of the diagonal
-  std::vector<int> edge_offset_;    // per edge: its off-diagonal block's row offset
+  BlockSystem system_;              // J^T W J + B at the last linearization, its factor
   Vector g_;
-  LevelFactorization factorization_;
   double beta_ = 0.0;
   AlignedDoubles anchors_;          // column-major p x p blocks
   Matrix U_;                        // sqrt(beta) J_K^T (n D x D) at the last linearization
   mutable std::mutex mutex_;
 
   AlignedDoubles column_major(const double* Q) const {
-    const std::size_t pp = static_cast<std::size_t>(p_) * p_;
-    AlignedDoubles out(static_cast<std::size_t>(data_.n) * pp);
-    for (int b = 0; b < data_.n; ++b)
-      for (int r = 0; r < p_; ++r)
-        for (int c = 0; c < p_; ++c) {
-          const double v = Q[b * pp + r * p_ + c];
-          if (!std::isfinite(v)) throw std::invalid_argument("Q is not finite");
-          out[b * pp + c * p_ + r] = v;
-        }
-    return out;
-  }
-
-  // y = A x for the symmetric A whose lower triangle has A_'s pattern and these values.
-  Vector symmetric_product(const AlignedDoubles& values, const Vector& x) const {
-    Vector y = Vector::Zero(x.size());
-    const int* outer = A_.outerIndexPtr();
-    const int* inner = A_.innerIndexPtr();
-    for (Eigen::Index j = 0; j < A_.cols(); ++j) {
-      double sum = 0.0;
-      const double xj = x[j];
-      for (int e = outer[j]; e < outer[j + 1]; ++e) {
-        const int i = inner[e];
-        y[i] += values[e] * xj;
-        if (i != j) sum += values[e] * x[i];
-      }
-      y[j] += sum;
-    }
-    return y;
+    return column_major_blocks(Q, data_.n, p_);
   }
 
   ConstMatrixMap block(const AlignedDoubles& Qc, int node) const {
     return ConstMatrixMap(Qc.data() + static_cast<std::size_t>(node) * p_ * p_, p_, p_);
   }
 
-  // Block column c holds, for each local column a, the rows c D + a .. c D + D - 1 of its
-  // diagonal block and then the D rows of each neighbour r > c in increasing order.
-  void build_pattern() {
-    const int n = data_.n;
-    const std::size_t m = data_.m();
-    std::vector<std::int64_t> pairs(m);
-    for (std::size_t k = 0; k < m; ++k) {
-      const std::int64_t lo = std::min(data_.i[k], data_.j[k]), hi = std::max(data_.i[k], data_.j[k]);
-      pairs[k] = lo * n + hi;
-    }
-    std::vector<std::int64_t> unique = pairs;
-    std::sort(unique.begin(), unique.end());
-    unique.erase(std::unique(unique.begin(), unique.end()), unique.end());
-    std::vector<std::int64_t> first(n + 1, 0);   // first unique pair of each low node
-    for (std::int64_t pair : unique) ++first[pair / n + 1];
-    for (int c = 0; c < n; ++c) first[c + 1] += first[c];
-    const std::int64_t D = D_, N = static_cast<std::int64_t>(n) * D;
-    std::int64_t nnz = 0;
-    for (int c = 0; c < n; ++c) nnz += D * (D + 1) / 2 + (first[c + 1] - first[c]) * D * D;
-    if (nnz > INT_MAX || N > INT_MAX)
-      throw std::length_error("the level's system is too large for 32-bit sparse indices");
-    A_ = SparseMatrix(static_cast<int>(N), static_cast<int>(N));
-    A_.resizeNonZeros(static_cast<Eigen::Index>(nnz));
-    int* outer = A_.outerIndexPtr();
-    int* inner = A_.innerIndexPtr();
-    diagonal_.resize(N);
-    std::int64_t pos = 0;
-    for (int c = 0; c < n; ++c)
-      for (std::int64_t a = 0; a < D; ++a) {
-        const std::int64_t col = c * D + a;
-        outer[col] = static_cast<int>(pos);
-        diagonal_[col] = static_cast<int>(pos);
-        for (std::int64_t b = a; b < D; ++b) inner[pos++] = static_cast<int>(c * D + b);
-        for (std::int64_t q = first[c]; q < first[c + 1]; ++q)
-          for (std::int64_t b = 0; b < D; ++b) inner[pos++] = static_cast<int>((unique[q] % n) * D + b);
-      }
-    outer[N] = static_cast<int>(pos);
-    base_.assign(nnz, 0.0);
-    edge_offset_.resize(m);
-    for (std::size_t k = 0; k < m; ++k) {
-      const auto q = std::lower_bound(unique.begin(), unique.end(), pairs[k]) - unique.begin();
-      edge_offset_[k] = static_cast<int>((q - first[pairs[k] / n]) * D);
-    }
-  }
-
-  // Lower triangle of the symmetric block M of node c added into base_.
-  void add_diagonal_block(int c, const Matrix& M) {
-    const int* outer = A_.outerIndexPtr();
-    for (int a = 0; a < D_; ++a) {
-      double* column = base_.data() + outer[c * D_ + a];
-      for (int b = a; b < D_; ++b) column[b - a] += M(b, a);
-    }
-  }
-
-  // Block (i, j) = Hij of edge k added at its lower-triangle place (hi, lo).
-  void add_edge_block(std::size_t k, const Matrix& Hij) {
-    const int i = data_.i[k], j = data_.j[k];
-    const int lo = std::min(i, j);
-    const bool transpose = i < j;   // the lower block is (j, i) = Hij^T
-    const int* outer = A_.outerIndexPtr();
-    for (int a = 0; a < D_; ++a) {
-      double* rows = base_.data() + outer[lo * D_ + a] + (D_ - a) + edge_offset_[k];
-      for (int b = 0; b < D_; ++b) rows[b] += transpose ? Hij(a, b) : Hij(b, a);
-    }
-  }
-
   // B_i[k, l] = 0.5 <[W_i, 0], G_k G_l + G_l G_k> (factors.second_order_blocks).
   void add_second_order(const AlignedDoubles& W) {
     const int d = data_.d;
-    Matrix B(D_, D_);
+    Matrix B;
     for (int node = 0; node < data_.n; ++node) {
-      const ConstMatrixMap Wi(W.data() + static_cast<std::size_t>(node) * p_ * d, p_, d);
-      const auto M = [&](int r, int c) { return c < d ? Wi(r, c) : 0.0; };
-      for (int k = 0; k < D_; ++k)
-        for (int l = 0; l <= k; ++l) {
-          B(k, l) = 0.5 * (generator_product(M, gens_[k], gens_[l]) +
-                           generator_product(M, gens_[l], gens_[k]));
-          B(l, k) = B(k, l);
-        }
-      add_diagonal_block(node, B);
+      second_order_block(ConstMatrixMap(W.data() + static_cast<std::size_t>(node) * p_ * d, p_, d),
+                         gens_, B);
+      system_.add_diagonal_block(node, B);
     }
-  }
-
-  // <M, G_k G_l> with G = e_r e_c^T - e_c e_r^T.
-  template <class Entry>
-  static double generator_product(const Entry& M, const Generator& gk, const Generator& gl) {
-    const int r = gk.row, c = gk.col, s = gl.row, t = gl.col;
-    double v = 0.0;
-    if (c == s) v += M(r, t);
-    if (c == t) v -= M(r, s);
-    if (r == s) v -= M(c, t);
-    if (r == t) v += M(c, s);
-    return v;
   }
 
   // e(Q) = sum_i c(A_i^T Q_i); with J, the per-node Jacobians dc/dxi_i (n blocks D x D).

@@ -43,7 +43,7 @@ import math
 import os
 import time
 from dataclasses import dataclass, field
-from functools import cached_property, lru_cache
+from functools import cached_property
 
 import gtsam
 import numpy as np
@@ -56,7 +56,7 @@ from .certificate import (Certificate, eigenvalue_margin, laplacian_rounding, pr
 from .graph import read_factors, rotation_kappa, unused_key
 from .lm import LMSettings, damped_minimize
 from .lm import deadline as lm_deadline
-from .posegraph import _pose_values, solve_translations
+from .posegraph import _pose_values
 from .problem import Problem, _checked_weights, read_only
 from .result import LevelRecord, Status
 
@@ -318,6 +318,34 @@ class PoseProblem:
         return factorization.analyse(
             factorization.graph_pattern(self.edges, self.n, self.d + 1), block=self.d + 1)
 
+    def level_solver(self, p: int) -> "_core.PoseLevelSolver":
+        """The native level-p system (:class:`_PoseLevelModel`), built once per (problem, p):
+        its pattern and symbolic analysis (blocks D + p) are kept while the staircase stays
+        at p; it only climbs, so an older level's is released."""
+        cached = self.__dict__.get("_level")
+        if cached is None or cached.p != p:
+            cached = _core.PoseLevelSolver(self.edges, self.rotations, self.translations,
+                                           self.kappa, self.tau, self.n, p)
+            self.__dict__["_level"] = cached
+        return cached
+
+    @cached_property
+    def translation_factor(self):
+        """(factor, B): the Cholesky factor of L_tau = B^T diag(tau) B without the anchor's
+        row and column (positive definite: the graph is connected), B (m, n) the edge-node
+        incidence (+1 at j, -1 at i); :func:`optimal_translations` solves with it."""
+        m, n = self.m, self.n
+        i, j = self.edges.T
+        incidence = sp.csr_matrix((np.concatenate([-np.ones(m), np.ones(m)]),
+                                   (np.tile(np.arange(m), 2), np.concatenate([i, j]))),
+                                  shape=(m, n))
+        free = np.flatnonzero(np.arange(n) != self.anchor)
+        L = (incidence.T @ sp.diags(self.tau) @ incidence).tocsc()[free][:, free]
+        factor = factorization.cholesky(L.tocsc())
+        if not factor.positive_definite:
+            raise FloatingPointError("the translation Laplacian is not positive definite")
+        return factor, incidence
+
     def translation_radius(self, upper: float) -> np.ndarray:
         """(n,) l with ||z_{t_a}|| <= l_a for every point W = Z Z^T of the relaxation whose
         cost is <= ``upper`` and whose anchor translation is 0 (docs/certification.md, "The
@@ -496,121 +524,45 @@ def _pose_dual_bound(problem: PoseProblem, shifted: sp.spmatrix, sigma: float,
 
 
 # ---------------------------------------------------------------------------- level solver
-@lru_cache(maxsize=None)
-def _stiefel_basis(p: int, d: int):
-    """(pairs (D, 2), E (D, p, p), EP (D, p, d), EEP (D, D, p, d)): the generators
-    E_k = e_a e_b^T - e_b e_a^T of so(p) with b < d, a > b (their first d columns span the
-    tangent space Q xi P of St(d, p) at S = Q P: D = d(d - 1)/2 + (p - d) d), and the
-    products E_k P and E_k E_l P of the retraction's second-order term."""
-    pairs = np.array([(a, b) for b in range(d) for a in range(b + 1, p)], dtype=np.int64)
-    E = np.zeros((len(pairs), p, p))
-    E[np.arange(len(pairs)), pairs[:, 0], pairs[:, 1]] = 1.0
-    E[np.arange(len(pairs)), pairs[:, 1], pairs[:, 0]] = -1.0
-    EP = E[:, :, :d]
-    EEP = np.einsum("kab,lbc->klac", E, EP)
-    for array in (pairs, E, EP, EEP):
-        array.setflags(write=False)
-    return pairs, E, EP, EEP
-
-
-def cayley(xi: np.ndarray) -> np.ndarray:
-    """(I - xi / 2)^-1 (I + xi / 2) of skew (n, p, p) blocks: a rotation, I + xi + xi^2/2 +
-    O(xi^3)."""
-    identity = np.eye(xi.shape[-1])
-    return np.linalg.solve(identity - 0.5 * xi, identity + 0.5 * xi)
+def stiefel_generator(p: int, d: int, a: int, b: int) -> int:
+    """Index of E = e_a e_b^T - e_b e_a^T (b < d, a > b) among level p's St(d, p) tangent
+    coordinates, ordered b = 0..d-1, a = b+1..p-1 (``cpp/pose_level.hpp``)."""
+    return sum(p - 1 - c for c in range(b)) + a - b - 1
 
 
 class _PoseLevelModel:
     """Level p of the translation-explicit relaxation as a model of
-    :func:`shonan_gtsam.lm.damped_minimize` on x = (Q (n, p, p), t (n, p)), S_i = Q_i P.
+    :func:`shonan_gtsam.lm.damped_minimize` on x = (Q (n, p, p), t (n, p)), S_i = Q_i P,
+    assembled and factored in C++ (:class:`shonan_gtsam._core.PoseLevelSolver`,
+    ``cpp/pose_level.hpp``).
 
-    Coordinates per node: x_i in R^D for Q_i cay(sum x_k E_k) (:func:`_stiefel_basis`) and
-    dt_i in R^p. The error is GTSAM's, 0.5 F; the residuals (:meth:`PoseProblem.residuals`)
-    are linear in (S, t), so the Gauss-Newton matrix is J^T J with J their Jacobian
-    (d S_i / d x_k = Q_i E_k P), and the Newton term of the retraction's second order,
-    0.5 <G_i, Q_i xi^2 P> with G_i the Euclidean gradient, gives per-node blocks
-    B_kl = sym <Q_i^T G_i, E_k E_l P>. Steps solve (J^T J [+ B] + lambda I) delta = -J^T r by
-    the package's Cholesky, one symbolic analysis per level (blocks D + p per node).
+    Coordinates per node: x_i in R^D for Q_i cay(sum x_k E_k) (:func:`stiefel_generator`,
+    D = d(d - 1)/2 + (p - d) d) and dt_i in R^p. The error is GTSAM's, 0.5 F; the residuals
+    (:meth:`PoseProblem.residuals`) are linear in (S, t), so the Gauss-Newton matrix is
+    J^T J with J their Jacobian (d S_i / d x_k = Q_i E_k P), and the Newton term of the
+    retraction's second order, 0.5 <G_i, Q_i xi^2 P> with G_i the Euclidean gradient, gives
+    per-node blocks B_kl = sym <Q_i^T G_i, E_k E_l P>. Steps solve (J^T J [+ B] + lambda I)
+    delta = -J^T r by the shared supernodal Cholesky, one symbolic analysis per (problem, p)
+    (blocks D + p per node).
     """
 
     has_curvature = True
 
     def __init__(self, problem: PoseProblem, p: int):
         self.problem, self.p = problem, p
-        self.pairs, self.E, self.EP, self.EEP = _stiefel_basis(p, problem.d)
-        self.D = len(self.pairs)
-        self.width = self.D + p
-
-    @cached_property
-    def analysis(self):
-        """The symbolic analysis of the level's node graph, blocks D + p."""
-        return factorization.analyse(
-            factorization.graph_pattern(self.problem.edges, self.problem.n, self.width),
-            block=self.width)
+        self.solver = problem.level_solver(p)
 
     def error(self, x) -> float:
-        Q, t = x
-        return 0.5 * self.problem.cost(Q[:, :, :self.problem.d], t)
+        return 0.5 * self.solver.cost(*x)
 
     def linearize(self, x, newton: bool) -> None:
-        problem, p, D, width = self.problem, self.p, self.D, self.width
-        n, m, d = problem.n, problem.m, problem.d
-        Q, t = x
-        S = Q[:, :, :d]
-        i, j = problem.edges.T
-        k, s = np.sqrt(problem.kappa), np.sqrt(problem.tau)
-        A = np.einsum("nab,kbc->nkac", Q, self.EP)                     # (n, D, p, d)
-        blocks = [  # (row offset, values (m, rows, cols), column node, column offset)
-            (0, (k[:, None, None, None] * A[j]).reshape(m, D, p * d).swapaxes(1, 2), j, 0),
-            (0, -(k[:, None, None, None] * (A[i] @ problem.rotations[:, None]))
-             .reshape(m, D, p * d).swapaxes(1, 2), i, 0),
-            (p * d, -s[:, None, None] * np.einsum("mkac,mc->mak", A[i], problem.translations),
-             i, 0),
-            (p * d, -s[:, None, None] * np.eye(p), i, D),
-            (p * d, s[:, None, None] * np.eye(p), j, D)]
-        rows_per_edge = p * d + p
-        rows, cols, data = [], [], []
-        for row0, value, node, col0 in blocks:
-            value = np.broadcast_to(value, (m,) + value.shape[1:])
-            r_, c_ = value.shape[1:]
-            rows.append(np.broadcast_to((rows_per_edge * np.arange(m) + row0)[:, None, None]
-                                        + np.arange(r_)[None, :, None], value.shape).ravel())
-            cols.append(np.broadcast_to((width * node + col0)[:, None, None]
-                                        + np.arange(c_)[None, None, :], value.shape).ravel())
-            data.append(value.ravel())
-        J = sp.csc_matrix((np.concatenate(data), (np.concatenate(rows), np.concatenate(cols))),
-                          shape=(rows_per_edge * m, width * n))
-        rotation, translation = problem.residuals(S, t)
-        r = np.concatenate([rotation.reshape(m, p * d), translation], axis=1).ravel()
-        self.H = (J.T @ J).tocsc()
-        self.g = J.T @ r
-        self.curvature = None
-        if newton:
-            G = np.zeros((n, p, d))          # Euclidean gradient of 0.5 F in S
-            np.add.at(G, j, k[:, None, None] * rotation)
-            np.add.at(G, i, -(k[:, None, None] * rotation) @ np.swapaxes(problem.rotations, 1, 2))
-            np.add.at(G, i, -s[:, None, None] * translation[:, :, None]
-                      * problem.translations[:, None, :])
-            B = np.einsum("nac,klac->nkl", np.swapaxes(Q, 1, 2) @ G, self.EEP)
-            B = 0.5 * (B + np.swapaxes(B, 1, 2))
-            node, a, b = np.meshgrid(np.arange(n), np.arange(D), np.arange(D), indexing="ij")
-            self.curvature = sp.csc_matrix(
-                (B.ravel(), ((width * node + a).ravel(), (width * node + b).ravel())),
-                shape=self.H.shape)
+        self.solver.linearize(*x, newton)
 
     def solve(self, lam: float):
-        H = self.H if self.curvature is None else self.H + self.curvature
-        H = (H + lam * sp.identity(H.shape[0], format="csc")).tocsc()
-        factor = factorization.cholesky(H, analysis=self.analysis)
-        if not factor.positive_definite:
-            return None
-        return -np.asarray(factor.solve(self.g.reshape(-1, 1))).ravel()
+        return self.solver.solve(lam)
 
     def retract(self, x, delta: np.ndarray):
-        Q, t = x
-        delta = delta.reshape(self.problem.n, self.width)
-        xi = np.einsum("nk,kab->nab", delta[:, :self.D], self.E)
-        return Q @ cayley(xi), t + delta[:, self.D:]
+        return self.solver.retract(*x, delta)
 
 
 def optimize_level(problem: PoseProblem, Q: np.ndarray, t: np.ndarray,
@@ -618,15 +570,25 @@ def optimize_level(problem: PoseProblem, Q: np.ndarray, t: np.ndarray,
     """Damped Newton at level p = Q.shape[-1] from (Q, t) (:class:`_PoseLevelModel`).
     Returns ((Q, t), iterations)."""
     model = _PoseLevelModel(problem, Q.shape[-1])
-    x, iterations, _ = damped_minimize(model, (Q, t), settings, p=Q.shape[-1])
+    x, iterations, _ = damped_minimize(model, (np.ascontiguousarray(Q, dtype=float),
+                                               np.ascontiguousarray(t, dtype=float)),
+                                       settings, p=Q.shape[-1])
     return x, iterations
 
 
 def optimal_translations(problem: PoseProblem, S: np.ndarray) -> np.ndarray:
-    """argmin_t F(S, t) (n, p) for S (n, p, d), with t_anchor = 0
-    (:func:`shonan_gtsam.posegraph.solve_translations`)."""
-    t = solve_translations(problem.n, problem.edges, S, problem.translations, problem.tau)
-    return t - t[problem.anchor]
+    """argmin_t F(S, t) (n, p) for S (n, p, d), with t_anchor = 0: the normal equations
+    L_tau t = B^T (tau S_i t~) (B the edge-node incidence, L_tau = B^T diag(tau) B) without
+    the anchor's row, by the problem's one factor of that L_tau
+    (:meth:`PoseProblem.translation_factor`)."""
+    factor, incidence = problem.translation_factor
+    i = problem.edges[:, 0]
+    rhs = incidence.T @ (problem.tau[:, None] * np.einsum("mab,mb->ma", S[i],
+                                                         problem.translations))
+    free = np.arange(problem.n) != problem.anchor
+    t = np.zeros_like(rhs)
+    t[free] = np.asarray(factor.solve(np.ascontiguousarray(rhs[free])))
+    return t
 
 
 def round_poses(problem: PoseProblem, S: np.ndarray):
@@ -653,14 +615,15 @@ def escape(problem: PoseProblem, Q: np.ndarray, t: np.ndarray, pose_certificate,
     lifted[:, p, p] = 1.0
     t_lifted = np.concatenate([t, np.zeros((n, 1))], axis=1)
     model = _PoseLevelModel(problem, p + 1)
-    direction = np.zeros((n, model.width))
-    new = np.flatnonzero(model.pairs[:, 0] == p)                 # generators (p, b), b < d
-    direction[:, new] = v[:, 1:][:, model.pairs[new, 1]]
-    direction[:, model.D + p] = v[:, 0]
+    D = model.solver.tangent_dim
+    direction = np.zeros((n, model.solver.width))
+    new = [stiefel_generator(p + 1, d, p, b) for b in range(d)]    # generators (p, b), b < d
+    direction[:, new] = v[:, 1:]
+    direction[:, D + p] = v[:, 0]
     base = model.error((lifted, t_lifted))
     step = 1.0 / max(float(np.abs(v[:, 1:]).max()), 1e-300)
     for _ in range(max_halvings):
-        trial = model.retract((lifted, t_lifted), step * direction.ravel())
+        trial = model.retract((lifted, t_lifted), step * direction)
         if model.error(trial) < base:
             return trial
         step *= 0.5

@@ -4,13 +4,15 @@ system's derivatives, and the errors of bad input."""
 import gtsam
 import numpy as np
 import pytest
+import scipy.sparse as sp
 from conftest import local
 from sdp_oracle import SdpSolution
 
 from shonan_gtsam import io, so
 from shonan_gtsam.certificate import certificate_matrix
+from shonan_gtsam import _core
 from shonan_gtsam.poses import (PoseProblem, _PoseLevelModel, certify_poses, lambda_blocks,
-                                optimal_translations, solve_poses)
+                                optimal_translations, solve_poses, stiefel_generator)
 from shonan_gtsam.result import Status
 
 #: SE-Sync's certified optima F* (GlobalOpt at rank 5, its g2o reader), issue 23.
@@ -171,6 +173,102 @@ def test_sesync_optima(name):
 
 
 # ------------------------------------------------------------------ the level system
+def stiefel_basis(p: int, d: int):
+    """(E (D, p, p), EP (D, p, d), EEP (D, D, p, d)): the generators E_k = e_a e_b^T -
+    e_b e_a^T, b < d, a > b, in the order of :func:`stiefel_generator`, and the products
+    E_k P and E_k E_l P of the retraction's second-order term."""
+    pairs = [(a, b) for b in range(d) for a in range(b + 1, p)]
+    assert [stiefel_generator(p, d, a, b) for a, b in pairs] == list(range(len(pairs)))
+    E = np.zeros((len(pairs), p, p))
+    for k, (a, b) in enumerate(pairs):
+        E[k, a, b], E[k, b, a] = 1.0, -1.0
+    EP = E[:, :, :d]
+    return E, EP, np.einsum("kab,lbc->klac", E, EP)
+
+
+def numpy_level_system(problem: PoseProblem, Q: np.ndarray, t: np.ndarray):
+    """The oracle of the native level system (cpp/pose_level.hpp), from the residuals'
+    Jacobian J as a sparse matrix: (J^T J, B, J^T r, retract) at (Q, t), for 0.5 F with
+    coordinates per node [x (D), dt (p)] (:class:`shonan_gtsam.poses._PoseLevelModel`)."""
+    n, m, d, p = problem.n, problem.m, problem.d, Q.shape[-1]
+    E, EP, EEP = stiefel_basis(p, d)
+    D = len(E)
+    width = D + p
+    S = Q[:, :, :d]
+    i, j = problem.edges.T
+    k, s = np.sqrt(problem.kappa), np.sqrt(problem.tau)
+    A = np.einsum("nab,kbc->nkac", Q, EP)                           # (n, D, p, d)
+    blocks = [  # (row offset, values (m, rows, cols), column node, column offset)
+        (0, (k[:, None, None, None] * A[j]).reshape(m, D, p * d).swapaxes(1, 2), j, 0),
+        (0, -(k[:, None, None, None] * (A[i] @ problem.rotations[:, None]))
+         .reshape(m, D, p * d).swapaxes(1, 2), i, 0),
+        (p * d, -s[:, None, None] * np.einsum("mkac,mc->mak", A[i], problem.translations), i, 0),
+        (p * d, -s[:, None, None] * np.eye(p), i, D),
+        (p * d, s[:, None, None] * np.eye(p), j, D)]
+    rows_per_edge = p * d + p
+    rows, cols, data = [], [], []
+    for row0, value, node, col0 in blocks:
+        value = np.broadcast_to(value, (m,) + value.shape[1:])
+        r_, c_ = value.shape[1:]
+        rows.append(np.broadcast_to((rows_per_edge * np.arange(m) + row0)[:, None, None]
+                                    + np.arange(r_)[None, :, None], value.shape).ravel())
+        cols.append(np.broadcast_to((width * node + col0)[:, None, None]
+                                    + np.arange(c_)[None, None, :], value.shape).ravel())
+        data.append(value.ravel())
+    J = sp.csc_matrix((np.concatenate(data), (np.concatenate(rows), np.concatenate(cols))),
+                      shape=(rows_per_edge * m, width * n))
+    rotation, translation = problem.residuals(S, t)
+    r = np.concatenate([rotation.reshape(m, p * d), translation], axis=1).ravel()
+    G = np.zeros((n, p, d))          # Euclidean gradient of 0.5 F in S
+    np.add.at(G, j, k[:, None, None] * rotation)
+    np.add.at(G, i, -(k[:, None, None] * rotation) @ np.swapaxes(problem.rotations, 1, 2))
+    np.add.at(G, i, -s[:, None, None] * translation[:, :, None] * problem.translations[:, None, :])
+    B = np.einsum("nac,klac->nkl", np.swapaxes(Q, 1, 2) @ G, EEP)
+    curvature = np.zeros((n * width, n * width))
+    for node in range(n):
+        curvature[width * node:width * node + D, width * node:width * node + D] = \
+            0.5 * (B[node] + B[node].T)
+
+    def retract(delta):
+        delta = delta.reshape(n, width)
+        xi = np.einsum("nk,kab->nab", delta[:, :D], E)
+        identity = np.eye(p)
+        return Q @ np.linalg.solve(identity - 0.5 * xi, identity + 0.5 * xi), t + delta[:, D:]
+
+    return (J.T @ J).toarray(), curvature, J.T @ r, retract
+
+
+def native_hessian(solver) -> np.ndarray:
+    lower = solver.hessian().toarray()
+    return lower + np.tril(lower, -1).T
+
+
+@pytest.mark.parametrize("d, p", [(2, 2), (2, 3), (3, 3), (3, 5)])
+def test_native_level_system_equals_the_numpy_oracle(d, p):
+    problem = random_pose_problem(9, 7, d, 0.2, seed=p, parallel=2)
+    rng = np.random.default_rng(d + p)
+    Q = so.random_rotations(problem.n, p, rng)
+    t = rng.standard_normal((problem.n, p))
+    gauss_newton, curvature, gradient, retract = numpy_level_system(problem, Q, t)
+    solver = problem.level_solver(p)
+    assert solver.width == solver.tangent_dim + p == so.dim(d) + (p - d) * d + p
+    scale = np.abs(gauss_newton).max()
+    for newton in (False, True):
+        solver.linearize(Q, t, newton)
+        expected = gauss_newton + curvature if newton else gauss_newton
+        assert np.abs(native_hessian(solver) - expected).max() <= 1e-12 * scale
+        assert np.abs(solver.gradient() + gradient).max() <= 1e-12 * np.abs(gradient).max()
+    assert np.isclose(solver.cost(Q, t), problem.cost(Q[:, :, :d], t), rtol=1e-12)
+    delta = 0.1 * rng.standard_normal((problem.n, solver.width))
+    for native, oracle in zip(solver.retract(Q, t, delta), retract(delta)):
+        assert np.abs(native - oracle).max() <= 1e-12
+    solver.linearize(Q, t, False)     # J^T J + lam I: positive definite
+    lam = 1e-3 * scale
+    step = solver.solve(lam)
+    H = native_hessian(solver) + lam * np.eye(len(gradient))
+    assert np.allclose(H @ step.ravel(), solver.gradient(), atol=1e-10 * np.abs(gradient).max())
+
+
 @pytest.mark.parametrize("d, p", [(2, 3), (3, 3), (3, 5)])
 def test_level_gradient_and_hessian_by_finite_differences(d, p):
     problem = random_pose_problem(6, 4, d, 0.2, seed=p, parallel=1)
@@ -179,16 +277,54 @@ def test_level_gradient_and_hessian_by_finite_differences(d, p):
     t = rng.standard_normal((problem.n, p))
     model = _PoseLevelModel(problem, p)
     model.linearize((Q, t), newton=True)
-    H = (model.H + model.curvature).toarray()
+    H, g = native_hessian(model.solver), -model.solver.gradient()
     size = H.shape[0]
     h = 1e-5
-    f = lambda delta: model.error(model.retract((Q, t), delta))   # noqa: E731
+    f = lambda delta: model.error(model.retract((Q, t), delta.reshape(problem.n, -1)))  # noqa: E731
     basis = np.eye(size)
     gradient = np.array([(f(h * e) - f(-h * e)) / (2 * h) for e in basis])
-    assert np.allclose(gradient, model.g, atol=1e-6 * (1 + np.abs(model.g).max()))
+    assert np.allclose(gradient, g, atol=1e-6 * (1 + np.abs(g).max()))
     u, v = rng.standard_normal(size), rng.standard_normal(size)
     mixed = (f(h * (u + v)) - f(h * (u - v)) - f(h * (v - u)) + f(-h * (u + v))) / (4 * h * h)
     assert np.isclose(mixed, u @ H @ v, rtol=1e-4, atol=1e-5 * np.abs(H).max())
+
+
+def test_level_solver_rejects_bad_input():
+    problem = random_pose_problem(5, 3, 3, 0.1, seed=0)
+    args = [problem.edges, problem.rotations, problem.translations, problem.kappa, problem.tau]
+    errors = (ValueError, IndexError, TypeError)
+
+    def build(index, value, n=problem.n, p=3):
+        changed = list(args)
+        changed[index] = value
+        return _core.PoseLevelSolver(*changed, n, p)
+
+    for index, value, message in [
+            (0, problem.edges + problem.n, "outside"), (0, problem.edges[:, :1].copy(), "shape"),
+            (1, problem.rotations[:-1].copy(), "shape"), (2, problem.translations[:, :2].copy(),
+                                                          "shape"),
+            (2, np.where(np.eye(problem.m, 3, dtype=bool), np.nan, problem.translations),
+             "not finite"), (3, -problem.kappa, "positive"), (4, 0 * problem.tau, "positive"),
+            (4, problem.tau[:-1].copy(), "shape")]:
+        with pytest.raises(errors, match=message):
+            build(index, value)
+    with pytest.raises(errors, match="at least d"):
+        _core.PoseLevelSolver(*args, problem.n, 2)
+    solver = _core.PoseLevelSolver(*args, problem.n, 4)
+    Q, t = np.broadcast_to(np.eye(4), (problem.n, 4, 4)).copy(), np.zeros((problem.n, 4))
+    with pytest.raises(RuntimeError, match="before linearize"):
+        solver.solve(1.0)
+    with pytest.raises(errors, match="shape"):
+        solver.cost(Q[:, :3, :3].copy(), t)
+    with pytest.raises(errors, match="shape"):
+        solver.linearize(Q, t[:, :3].copy(), True)
+    with pytest.raises(errors, match="not finite"):
+        solver.cost(Q, np.full_like(t, np.inf))
+    with pytest.raises(errors, match="shape"):
+        solver.retract(Q, t, np.zeros((problem.n, 3)))
+    solver.linearize(Q, t, False)
+    with pytest.raises(errors, match="lambda"):
+        solver.solve(-1.0)
 
 
 def test_level_solver_reaches_the_translation_optimum():

@@ -1,0 +1,47 @@
+// Array types and helpers shared by the level bindings (cpp/bindings_level.cpp,
+// cpp/bindings_poses.cpp): C-contiguous float64 / int64 inputs, shape messages, numpy
+// outputs that own their buffers.
+#pragma once
+#include <nanobind/nanobind.h>
+#include <nanobind/ndarray.h>
+
+#include <cstdint>
+#include <initializer_list>
+#include <stdexcept>
+#include <string>
+#include <type_traits>
+#include <utility>
+
+namespace shonan::bindings {
+
+namespace nb = nanobind;
+
+using EdgeArray = nb::ndarray<const std::int64_t, nb::ndim<2>, nb::c_contig, nb::device::cpu>;
+using Array1 = nb::ndarray<const double, nb::ndim<1>, nb::c_contig, nb::device::cpu>;
+using Array2 = nb::ndarray<const double, nb::ndim<2>, nb::c_contig, nb::device::cpu>;
+using Array3 = nb::ndarray<const double, nb::ndim<3>, nb::c_contig, nb::device::cpu>;
+using Numpy = nb::ndarray<nb::numpy, double, nb::c_contig>;
+
+inline std::string shape_text(std::initializer_list<std::size_t> dims) {
+  std::string s = "(";
+  for (std::size_t v : dims) s += std::to_string(v) + ", ";
+  s.resize(s.size() - 2);
+  return s + ")";
+}
+
+// Q must be a stack (n, p, p) for the solver's n and p.
+inline void check_stack(const Array3& Q, std::size_t n, std::size_t p, const char* name) {
+  if (Q.shape(0) != n || Q.shape(1) != p || Q.shape(2) != p)
+    throw std::invalid_argument(std::string(name) + " must have shape " + shape_text({n, p, p}) +
+                                ", got " + shape_text({Q.shape(0), Q.shape(1), Q.shape(2)}));
+}
+
+// A numpy array owning `values` (moved), with the given shape.
+template <class Owned>
+Numpy to_numpy(Owned&& values, std::initializer_list<std::size_t> shape) {
+  auto* owned = new std::decay_t<Owned>(std::forward<Owned>(values));
+  nb::capsule owner(owned, [](void* p) noexcept { delete static_cast<std::decay_t<Owned>*>(p); });
+  return Numpy(owned->data(), shape.size(), shape.begin(), owner);
+}
+
+}  // namespace shonan::bindings
