@@ -50,7 +50,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components, dijkstra
 
-from . import _core, certificate, factorization, io, rounding, so
+from . import _core, certificate, factorization, initialization, io, native, rounding, so
 from .certificate import (Certificate, eigenvalue_margin, laplacian_rounding, proven_shift,
                           shift_invert_eigs)
 from .graph import read_factors, rotation_kappa, unused_key
@@ -61,6 +61,13 @@ from .problem import Problem, _checked_weights, read_only
 from .result import LevelRecord, Status
 
 _UNIT_ROUNDOFF = np.finfo(float).eps / 2
+
+#: LM stops at a relative decrease of F below LM_RELATIVE_TOL; where that point's bound is not
+#: within the tolerance, it goes on to REFINE_RELATIVE_TOL (the critical point that the
+#: certificate and the escape need) and the level is certified again, as the rotation
+#: staircase does (:class:`shonan_gtsam.staircase.StaircaseOptions`).
+LM_RELATIVE_TOL = 1e-6
+REFINE_RELATIVE_TOL = 1e-13
 
 #: The pose factors :meth:`PoseProblem.from_graph` reads (priors: edges from a world key).
 _BETWEEN_POSE = (gtsam.BetweenFactorPose2, gtsam.BetweenFactorPose3)
@@ -591,6 +598,19 @@ def optimal_translations(problem: PoseProblem, S: np.ndarray) -> np.ndarray:
     return t
 
 
+def start_rotations(problem: PoseProblem, deadline: float = math.inf) -> np.ndarray:
+    """The staircase's start (n, d, d): the rotation measurements' spectral estimate
+    (:func:`shonan_gtsam.initialization.spectral_start`) refined by the native rotation LM at
+    level d to a relative decrease of LM_RELATIVE_TOL (:func:`shonan_gtsam.native.optimize`),
+    with no certificate of its own: only the pose problem's is proven."""
+    rotations = problem.rotation_problem
+    spectral = initialization.spectral_start(rotations, deadline=deadline)
+    settings = LMSettings(relative_tol=LM_RELATIVE_TOL, deadline=deadline,
+                          absolute_tol=1e-15 * rotations.weight_scale)
+    Q, _ = native.optimize(rotations, so.embed(spectral.rotations, problem.d), settings)
+    return rounding.round_solution(Q[:, :, :problem.d])
+
+
 def round_poses(problem: PoseProblem, S: np.ndarray):
     """SE-Sync's rounding of a level's S (n, p, d): rotations by Shonan Algorithm 1
     (:func:`shonan_gtsam.rounding.round_solution`), then their optimal translations."""
@@ -701,8 +721,6 @@ def solve_poses(problem, *, rtol: float = 1e-6, atol: float = 1e-14, p_max: int 
     PoseResult, with ``status`` CERTIFIED, NOT_TIGHT / PRECISION_LIMIT (the relaxation is
     solved but the bound is not within the tolerance), MAX_RANK or TIME_LIMIT.
     """
-    from .methods import solve as solve_rotations
-
     certificate.check_tolerances(rtol, atol)
     start = time.perf_counter()
     deadline = lm_deadline(math.inf if time_limit is None else time_limit, start)
@@ -710,32 +728,39 @@ def solve_poses(problem, *, rtol: float = 1e-6, atol: float = 1e-14, p_max: int 
     n, d = problem.n, problem.d
     timings = {"setup": time.perf_counter() - start}
     mark = time.perf_counter()
-    R0 = solve_rotations(problem.rotation_problem).rotations
+    R0 = start_rotations(problem, deadline)
     Q, t = so.embed(R0, d), optimal_translations(problem, R0)
     timings["start"] = time.perf_counter() - mark
     best = None   # (cost, R, t)
     lower, levels, status = 0.0, [], Status.MAX_RANK
     for p in range(d, max(p_max, d) + 1):
-        mark = time.perf_counter()
-        settings = LMSettings(max_iterations=max_iterations, deadline=deadline,
-                              absolute_tol=1e-15 * problem.weight_scale)
-        (Q, t), iterations = optimize_level(problem, Q, t, settings)
-        seconds_lm = time.perf_counter() - mark
-        mark = time.perf_counter()
-        S = Q[:, :, :d]
-        t = optimal_translations(problem, S)
-        R, tr = round_poses(problem, S)
-        cost = problem.cost(R, tr)
-        if best is None or cost < best[0]:
-            best = (cost, R, tr)
-        tol = certificate.tolerance(problem, best[0], rtol, atol)
-        proof = certify_poses(problem, S, t, upper=best[0], slack=0.25 * tol, seed=seed,
-                              eigenpair=False)
-        record = proof.certificate
-        lower = max(lower, record.bound)
+        iterations, seconds_lm, seconds_proof = 0, 0.0, 0.0
+        for relative_tol in (LM_RELATIVE_TOL, REFINE_RELATIVE_TOL):
+            mark = time.perf_counter()
+            settings = LMSettings(max_iterations=max_iterations, deadline=deadline,
+                                  relative_tol=relative_tol,
+                                  absolute_tol=1e-15 * problem.weight_scale)
+            (Q, t), more = optimize_level(problem, Q, t, settings)
+            iterations += more
+            seconds_lm += time.perf_counter() - mark
+            mark = time.perf_counter()
+            S = Q[:, :, :d]
+            t = optimal_translations(problem, S)
+            R, tr = round_poses(problem, S)
+            cost = problem.cost(R, tr)
+            if best is None or cost < best[0]:
+                best = (cost, R, tr)
+            tol = certificate.tolerance(problem, best[0], rtol, atol)
+            proof = certify_poses(problem, S, t, upper=best[0], slack=0.25 * tol, seed=seed,
+                                  eigenpair=False)
+            record = proof.certificate
+            lower = max(lower, record.bound)
+            seconds_proof += time.perf_counter() - mark
+            if best[0] - lower <= tol or time.perf_counter() >= deadline:
+                break
         levels.append(LevelRecord(p, iterations, problem.cost(S, t), record.lambda_min,
                                   record.lambda_lower, record.residual, seconds_lm,
-                                  time.perf_counter() - mark))
+                                  seconds_proof))
         if best[0] - lower <= tol:
             status = Status.CERTIFIED
             break
