@@ -467,7 +467,9 @@ def certify_rotations(problem: Problem, R: np.ndarray, method: str, *, rtol: flo
     """A Result for rotations found by any method, certified exactly as the staircase does:
     the certificate of S = R (level p = d), bound f(R) - [tr(Lambda) + d n min(0, lambda)],
     and the same tolerance, so that every method's result compares side by side
-    (``eigensolver``, ``memory_budget``, ``deadline``: :func:`certify`)."""
+    (``eigensolver``, ``memory_budget``, ``deadline``: :func:`certify`). The eigenpair is
+    computed (``lambda_min`` reported): the baselines' protocols test it (BD's
+    lambda_min >= -threshold, the papers' tables)."""
     start = time.perf_counter()
     R = so.check_rotations(R, (problem.n, problem.d, problem.d), "rotations")
     cost = problem.cost(R)
@@ -492,7 +494,8 @@ def certify_rotations(problem: Problem, R: np.ndarray, method: str, *, rtol: flo
     timings["eig"] = time.perf_counter() - start
     timings["total"] = timings.get("total", 0.0) + timings["eig"]
     return Result(rotations=R, keys=problem.keys, cost=cost, lower_bound=lower,
-                  lambda_min=certificate.lambda_min, certified=certified, status=status,
+                  lambda_min=certificate.lambda_min, lambda_lower=certificate.lambda_lower,
+                  certified=certified, status=status,
                   p=problem.d, method=method, tolerance=tol, levels=[record], timings=timings,
                   estimated_lower_bound=certificate.estimated_bound,
                   factorization=factorization.summary(analysis, path))

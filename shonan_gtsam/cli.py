@@ -23,6 +23,7 @@ from .posegraph import solve_translations
 from .io import (atomic_output, read_pose_graph, result_report, write_poses_g2o, write_report,
                  write_text)
 from .problem import Problem
+from .result import eigenvalue_text
 
 #: Exit codes of ``shonan solve``.
 CERTIFIED, NOT_CERTIFIED, BAD_INPUT, OUTPUT_FAILED = 0, 1, 2, 3
@@ -103,7 +104,8 @@ def _cli_words(message: str) -> str:
 
 def _progress(record) -> None:
     print(f"  p={record.p:<3d} LM {record.lm_iterations:3d} it  f(S)={record.cost:.10g}  "
-          f"lambda_min={record.lambda_min:+.3e}  LM {record.seconds_lm:.3f} s  "
+          f"{eigenvalue_text(record.lambda_min, record.lambda_lower)}  "
+          f"LM {record.seconds_lm:.3f} s  "
           f"eig {record.seconds_eig:.3f} s", file=sys.stderr)
 
 

@@ -282,7 +282,7 @@ def write_measurements_g2o(path, edges: np.ndarray, rotations: np.ndarray,
 def result_report(result) -> dict:
     """A dict of a Result (summary, bound, levels, timings and components) of Python floats,
     ints, strings, lists and dicts; its floats may be non-finite (an estimated lambda_min of
-    -inf, a NaN bound), which :func:`write_report` writes as null."""
+    -inf, a NaN bound, a lambda_min not computed), which :func:`write_report` writes as null."""
     def level(record):
         return {k: float(v) if isinstance(v, (float, np.floating)) else v
                 for k, v in vars(record).items()}
@@ -294,6 +294,7 @@ def result_report(result) -> dict:
         "suboptimality": float(result.suboptimality),
         "relative_suboptimality": float(result.relative_suboptimality),
         "tolerance": float(result.tolerance), "lambda_min": float(result.lambda_min),
+        "lambda_lower": float(result.lambda_lower),
         "p": int(result.p), "n": int(len(result.keys)), "d": int(result.d),
         "levels": [level(r) for r in result.levels],
         "timings": {k: float(v) for k, v in result.timings.items()},

@@ -66,7 +66,8 @@ def solve(problem, *, method: str = "SL", init=None, seed: int | None = None,
           linear_solver: str | None = None, karcher: float | None = None,
           max_iterations: int | None = None, progress=None, backend: str | None = None,
           on_iteration=None, eigensolver: str | None = None,
-          memory_budget: float | None = None, reduction: str | None = None) -> Result:
+          memory_budget: float | None = None, reduction: str | None = None,
+          eigenpair: bool | None = None) -> Result:
     """Rotation averaging by any method of the papers, certified.
 
     Parameters
@@ -98,6 +99,10 @@ def solve(problem, *, method: str = "SL", init=None, seed: int | None = None,
         :class:`shonan_gtsam.staircase.StaircaseOptions`. ``backend`` is ``"native"`` (the
         default: each level solved in C++) or ``"gtsam"`` (GTSAM's linearization of the
         Shonan factors); ``on_iteration(IterationRecord)`` is called after each LM step.
+    eigenpair : staircase option: True computes the certificate's eigenpair at every level
+        (``Result.lambda_min`` reported); by default only where an escape uses it, and
+        ``Result.lambda_lower`` (proven) bounds lambda_min where it is not computed. The
+        baselines' certificate always computes it.
     eigensolver, memory_budget : staircase options too: the path of the spectral
         initialization and of every certificate, ``"auto"`` (default: the sparse Cholesky,
         proven, when its predicted memory fits ``memory_budget`` bytes, by default half the
@@ -139,7 +144,8 @@ def solve(problem, *, method: str = "SL", init=None, seed: int | None = None,
                             linear_solver=linear_solver, karcher=karcher,
                             max_iterations=max_iterations, progress=progress,
                             backend=backend, on_iteration=on_iteration,
-                            eigensolver=eigensolver, memory_budget=memory_budget)
+                            eigensolver=eigensolver, memory_budget=memory_budget,
+                            eigenpair=eigenpair)
     _restore_keys(result, problem.keys)
     result.world_key = problem.world
     if anchor is not None:
@@ -228,7 +234,7 @@ def _fix_gauge(result: Result, problem: Problem, a: int) -> None:
 
 def _solve_indexed(problem: Problem, *, method, R0, init, seed, p_min, p_max, rtol, atol,
                    time_limit, linear_solver, karcher, max_iterations, progress,
-                   backend, on_iteration, eigensolver, memory_budget) -> Result:
+                   backend, on_iteration, eigensolver, memory_budget, eigenpair) -> Result:
     """:func:`solve` on a problem whose keys are its indices 0..n-1 (GTSAM keys). One
     deadline serves every connected component."""
     rng = np.random.default_rng(seed)
@@ -239,7 +245,8 @@ def _solve_indexed(problem: Problem, *, method, R0, init, seed, p_min, p_max, rt
                                      linear_solver=linear_solver, karcher=karcher,
                                      max_iterations=max_iterations, progress=progress,
                                      backend=backend, on_iteration=on_iteration,
-                                     eigensolver=eigensolver, memory_budget=memory_budget)
+                                     eigensolver=eigensolver, memory_budget=memory_budget,
+                                     eigenpair=eigenpair)
         init = "spectral" if init is None else init
 
         def solve_one(sub, R0_sub):
@@ -248,7 +255,7 @@ def _solve_indexed(problem: Problem, *, method, R0, init, seed, p_min, p_max, rt
         staircase_only = dict(p_min=p_min, p_max=p_max, linear_solver=linear_solver,
                               karcher=karcher, progress=progress, backend=backend,
                               on_iteration=on_iteration, eigensolver=eigensolver,
-                              memory_budget=memory_budget)
+                              memory_budget=memory_budget, eigenpair=eigenpair)
         given = [name for name, value in staircase_only.items() if value is not None]
         if given:
             raise ValueError(f"{', '.join(given)}: options of the staircase presets, not of "
@@ -388,7 +395,8 @@ def _solve_components(problem, labels, count, R0, solve_one, method, rtol, atol)
     tol = tolerance(problem, cost, rtol, atol)
     status = _combined_status([r.status for r in components], cost - lower <= tol)
     result = Result(rotations=rotations, keys=problem.keys, cost=cost, lower_bound=lower,
-                    lambda_min=min(r.lambda_min for r in components),
+                    lambda_min=_smallest([r.lambda_min for r in components]),
+                    lambda_lower=_smallest([r.lambda_lower for r in components]),
                     certified=status is Status.CERTIFIED,
                     status=status, p=max(r.p for r in components), method=method,
                     tolerance=tol,
@@ -397,6 +405,12 @@ def _solve_components(problem, labels, count, R0, solve_one, method, rtol, atol)
                     estimated_lower_bound=sum(r.estimated_lower_bound for r in components))
     result.components, result.isolated_keys = components, isolated
     return result
+
+
+def _smallest(values: list[float]) -> float:
+    """The smallest of the components' eigenvalues (C is block diagonal over them), NaN
+    where one of them is unknown."""
+    return float(np.min(values))   # NaN propagates
 
 
 def _combined_status(statuses: list[Status], within: bool) -> Status:

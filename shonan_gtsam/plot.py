@@ -21,8 +21,8 @@ def staircase_figure(result, path, title: str | None = None, dataset: str | None
     """Cost f(S) and lambda_min per level of ``result`` (one panel each), saved to ``path``.
 
     The title names ``dataset`` (when given), ``title`` (default: the method), the status, n
-    and the final level. lambda_min and its proven lower bound are drawn on a symmetric log
-    axis whose linear range and limits follow the data (a decade of margin either side), with
+    and the final level. lambda_min (where its eigenpair was computed) and its proven lower
+    bound are drawn on a symmetric log axis whose linear range and limits follow the data (a decade of margin either side), with
     one labelled tick per decade at most, so no label overlaps and no value sits on an edge.
     A single-level solve (one point per panel) has its values written beside the points:
     f, the proven lower bound and their gap, lambda_min and its proven lower bound, and the
@@ -52,8 +52,10 @@ def staircase_figure(result, path, title: str | None = None, dataset: str | None
     if single:
         top.annotate(f"f = {levels[0].cost:.6g}", (p[0], levels[0].cost),
                      textcoords="offset points", xytext=(10, 8), va="bottom", fontsize=8)
-        bottom.annotate(f"lambda_min = {lam[0]:.2e}", (p[0], lam[0]),
-                        textcoords="offset points", xytext=(10, 0), va="center", fontsize=8)
+        if lam[0] == lam[0]:   # NaN where no eigenpair was computed
+            bottom.annotate(f"lambda_min = {lam[0]:.2e}", (p[0], lam[0]),
+                            textcoords="offset points", xytext=(10, 0), va="center",
+                            fontsize=8)
         if low[0] == low[0]:   # NaN on the iterative path: nothing proven
             bottom.annotate(f"proven lower bound = {low[0]:.2e}", (p[0], low[0]),
                             textcoords="offset points", xytext=(10, 0), va="center",
@@ -76,11 +78,13 @@ def staircase_figure(result, path, title: str | None = None, dataset: str | None
 
 
 def _symlog_axis(axis, values) -> None:
-    """A symlog y axis fitted to ``values``: linear within a tenth of the smallest nonzero
-    magnitude, limits a decade beyond the extremes, ticks at 0 and at most 5 decades a side."""
+    """A symlog y axis fitted to the finite ``values`` (NaN: not computed): linear within a
+    tenth of the smallest nonzero magnitude, limits a decade beyond the extremes, ticks at 0
+    and at most 5 decades a side."""
     import math
 
     from matplotlib.ticker import FixedLocator
+    values = [v for v in values if math.isfinite(v)] or [0.0]
     magnitudes = [abs(v) for v in values if v != 0 and math.isfinite(v)]
     threshold = max(min(magnitudes, default=1e-12), 1e-300) / 10
     axis.set_yscale("symlog", linthresh=threshold)

@@ -50,10 +50,11 @@ class LevelRecord:
     p: int
     lm_iterations: int
     cost: float               # f(S) of the lifted solution at this level
-    lambda_min: float         # estimate of lambda_min(C) (Shonan eq. 21)
-    lambda_lower: float       # proven lower bound on lambda_min(C), from an LDL^T inertia
-    #                           (NaN on the iterative path: nothing proven)
-    eig_residual: float       # ||C v - lambda v|| of the computed eigenpair (unit v)
+    lambda_min: float         # eigensolver's estimate of lambda_min(C) (Shonan eq. 21),
+    #                           NaN where no eigenpair was computed (StaircaseOptions.eigenpair)
+    lambda_lower: float       # proven lower bound on lambda_min(C), from a positive Cholesky
+    #                           of C - sigma I (NaN on the iterative path: nothing proven)
+    eig_residual: float       # ||C v - lambda v|| of the computed eigenpair (unit v), or NaN
     seconds_lm: float
     seconds_eig: float
     seconds_escape: float = 0.0
@@ -69,6 +70,10 @@ class Result:
     bounds f(R) - f*. Without a factorization (the iterative eigensolver) nothing is proven:
     ``lower_bound`` is -inf and ``estimated_lower_bound`` holds the estimate
     tr(Lambda) + d n min(0, lambda_min - residual); on the direct path the two are equal.
+    ``lambda_min`` is the eigensolver's estimate of lambda_min(C) at the last level's point
+    where its eigenpair was computed (an escape needed it, or ``eigenpair=True``), else NaN;
+    ``lambda_lower`` is the proven lower bound on it (the certificate's shift less its
+    rounding; NaN where nothing is proven).
     ``factorization`` describes the certificate's eigensolver path
     (:func:`shonan_gtsam.factorization.summary`): ``eigensolver`` ("direct" or
     "iterative") and, when direct, the ``ordering``, ``nnz_L``, ``nnz_A``, ``fill``
@@ -96,6 +101,7 @@ class Result:
     projection: float = 0.0
     estimated_lower_bound: float = np.nan
     factorization: dict = field(default_factory=dict)
+    lambda_lower: float = np.nan
 
     @property
     def suboptimality(self) -> float:
@@ -123,8 +129,8 @@ class Result:
 
     def summary(self) -> str:
         """One line: status, cost, proven (or, without a factorization, estimated) bound,
-        lambda_min, p, time, and the connected components and isolated keys of a
-        disconnected graph."""
+        lambda_min (``lambda_min >= lambda_lower`` where no eigenpair was computed), p, time,
+        and the connected components and isolated keys of a disconnected graph."""
         projected = (f"; measurements projected to SO(d), largest correction "
                      f"{self.projection:.3g}" if self.projection > 0 else "")
         bound = f"bound {self.suboptimality:.3g} ({self._relative_text()})"
@@ -132,7 +138,7 @@ class Result:
             bound = (f"estimated bound {max(0.0, self.cost - self.estimated_lower_bound):.3g} "
                      "(not proven)")
         return (f"{self.method}: {self.status.value}; f = {self.cost:.9g}, {bound}, "
-                f"lambda_min = {self.lambda_min:.3g}, p = {self.p}, "
+                f"{eigenvalue_text(self.lambda_min, self.lambda_lower, '.3g', ' ')}, p = {self.p}, "
                 f"{self.timings.get('total', float('nan')):.3f} s{projected}{self._parts_text()}")
 
     def _relative_text(self) -> str:
@@ -161,6 +167,16 @@ class Result:
                 f"lambda_min={float(self.lambda_min):.3g}, p={int(self.p)}, "
                 f"n={len(self.keys)}, d={self.d}, levels={len(self.levels)}, "
                 f"components={len(self.components)}, isolated={len(self.isolated_keys)})")
+
+
+def eigenvalue_text(lambda_min: float, lambda_lower: float, spec: str = "+.3e",
+                    space: str = "") -> str:
+    """``lambda_min=x`` where the eigenpair was computed, else the proven
+    ``lambda_min>=lower`` (``lambda_min=nan`` where neither is known), the numbers in
+    format ``spec``, ``space`` around the sign."""
+    if np.isnan(lambda_min) and not np.isnan(lambda_lower):
+        return f"lambda_min{space}>={space}{lambda_lower:{spec}}"
+    return f"lambda_min{space}={space}{lambda_min:{spec}}"
 
 
 def _keys_text(keys: np.ndarray, shown: int = 4) -> str:

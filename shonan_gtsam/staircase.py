@@ -65,9 +65,13 @@ class StaircaseOptions:
     newton : add the second-order term of the Shonan factors to LM's Gauss-Newton system
         (:func:`shonan_gtsam.factors.second_order_blocks`): a damped Newton method with
         quadratic convergence; False gives GTSAM's plain LM model.
-    eigenpair : compute the Lanczos eigenpair of C at every level (``lambda_min`` reported);
-        False skips it at levels whose first shift is proven (``lambda_min`` NaN there; the
-        proof never needs it, :func:`shonan_gtsam.certificate.certify`).
+    eigenpair : compute the Lanczos eigenpair of C at every level, so that ``lambda_min``
+        is reported there. False (the default) computes it only where it is used: at a
+        level whose first shift sigma_0 = -slack / (d n) is not proven (C is not PSD within
+        the slack), whose eigenvector is the escape direction (Thm 5). Elsewhere
+        ``lambda_min`` is NaN and the proven ``lambda_lower`` >= sigma_0 - margin bounds it;
+        the proof never uses the eigenpair, so bounds and statuses are the same either way
+        (:func:`shonan_gtsam.certificate.certify`).
     lm_relative_tol, refine_relative_tol : LM stops at a relative error decrease below the
         first (cheap, and enough to certify from a good start); when that point is not
         certified, LM continues to the second, which gives the critical point that both the
@@ -95,7 +99,7 @@ class StaircaseOptions:
     lm_relative_tol: float = 1e-6
     refine_relative_tol: float = 1e-13
     newton: bool = True
-    eigenpair: bool = True
+    eigenpair: bool = False
     progress: object = None   # callable(LevelRecord) after each level, or None
     backend: str = "native"
     on_iteration: object = None   # callable(IterationRecord) after each LM step, or None
@@ -331,7 +335,8 @@ def run(problem: Problem, Q0: np.ndarray, options: StaircaseOptions, method: str
                "eig": sum(r.seconds_eig for r in levels),
                "escape": sum(r.seconds_escape for r in levels)}
     return Result(rotations=best_R, keys=problem.keys, cost=best_cost, lower_bound=lower,
-                  lambda_min=certificate.lambda_min, certified=status is Status.CERTIFIED,
+                  lambda_min=certificate.lambda_min, lambda_lower=certificate.lambda_lower,
+                  certified=status is Status.CERTIFIED,
                   status=status, p=levels[-1].p, method=method,
                   tolerance=tolerance(problem, best_cost, options.rtol, options.atol),
                   levels=levels, timings=timings, estimated_lower_bound=estimate,

@@ -30,14 +30,14 @@ def test_solve_bundled_dataset_by_name(tmp_path):
     assert "noisyToyGraph.txt: n = 4, m = 5, d = 2" in run.stderr
     progress = [line for line in run.stderr.splitlines() if "p=" in line]
     assert len(progress) == 1 and progress[0].lstrip().startswith("p=2 ")
-    assert "lambda_min=" in progress[0]
+    assert "lambda_min>=" in progress[0]   # proven; no eigenpair where no escape needs it
 
 
 def test_quiet_suppresses_progress(tmp_path):
     run = shonan("noisyToyGraph", "--quiet", cwd=tmp_path)
     assert run.returncode == 0, run.stderr
     assert "certified optimum" in run.stdout
-    assert "p=" not in run.stderr and "lambda_min=" not in run.stderr
+    assert "p=" not in run.stderr and "lambda_min" not in run.stderr
 
 
 def test_missing_input_exits_2_naming_it(tmp_path):

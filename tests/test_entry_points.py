@@ -270,7 +270,7 @@ def test_single_level_plot_writes_its_values(tmp_path, monkeypatch):
     pytest.importorskip("matplotlib")
     import matplotlib.pyplot as plt
     from shonan_gtsam.plot import staircase_figure
-    result = sg.solve(bundled("pose3example-grid.txt"))
+    result = sg.solve(bundled("pose3example-grid.txt"), eigenpair=True)
     assert len(result.levels) == 1
     figures = []
     monkeypatch.setattr(plt, "close", figures.append)

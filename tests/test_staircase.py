@@ -189,3 +189,38 @@ def test_on_iteration_reports_every_lm_iteration():
             assert after.seconds >= before.seconds
     assert records[-1].cost == pytest.approx(result.levels[-1].cost, rel=1e-6)
     assert all(r.decrease > 0 and r.lam > 0 for r in records)
+
+
+
+def _escaping_problem():
+    """SADDLE_PROBLEM from its trap start: SL escapes from p = 3 before it certifies."""
+    return random_problem(**SADDLE_PROBLEM)[0], dict(method="SL", init="random",
+                                                      seed=SADDLE_INIT_SEED)
+
+
+@pytest.mark.parametrize("graph", ["smallGrid3D", "parking-garage", "escape"])
+def test_eigenpair_changes_no_bound_or_status(graph):
+    """The proof never uses the eigenpair: with it at every level (eigenpair=True) or only
+    at escapes (the default), every level's proven lambda_lower, the bound, the status, the
+    rotations and the levels are bit-identical. Without it lambda_min is NaN at the level
+    proven PSD within the slack (whose lambda_lower is that shift less its rounding), and
+    the summary gives the proven lambda_min >= ...; an escape's level has its eigenpair."""
+    from conftest import local
+    if graph == "escape":
+        problem, options = _escaping_problem()
+    else:
+        problem, options = sg.Problem.from_g2o(local(graph)), dict(method="SL")
+    lazy = sg.solve(problem, **options)
+    full = sg.solve(problem, **options, eigenpair=True)
+    assert lazy.status is full.status and lazy.certified
+    assert (lazy.lower_bound, lazy.cost, lazy.p, lazy.lambda_lower) == (
+        full.lower_bound, full.cost, full.p, full.lambda_lower)
+    assert np.array_equal(lazy.rotations, full.rotations)
+    assert [(r.p, r.lm_iterations, r.cost, r.lambda_lower) for r in lazy.levels] == [
+        (r.p, r.lm_iterations, r.cost, r.lambda_lower) for r in full.levels]
+    assert np.isnan(lazy.lambda_min) and full.lambda_lower <= full.lambda_min
+    sigma_0 = -0.25 * lazy.tolerance / (problem.d * problem.n)
+    assert 2 * sigma_0 <= lazy.lambda_lower < sigma_0
+    assert f"lambda_min >= {lazy.lambda_lower:.3g}" in lazy.summary()
+    assert len(lazy.levels) > 1 or graph != "escape"
+    assert all(r.lambda_min < 0 for r in lazy.levels[:-1])

@@ -394,9 +394,10 @@ def lifted_lambda(problem: Problem, S: np.ndarray) -> float:
 
 
 def _start(method: str, start: np.ndarray, seed: int) -> dict:
-    """solve() arguments for the paper's random initialization of each method."""
-    if method in PRESETS:
-        return dict(init="random", seed=seed)     # Haar-random at p_min (Shonan Sec. 5)
+    """solve() arguments of the paper's protocol for each method: its random start, and for
+    the staircase the eigenpair at every level (lambda_min is reported)."""
+    if method in PRESETS:   # Haar-random at p_min (Shonan Sec. 5)
+        return dict(init="random", seed=seed, eigenpair=True)
     if method in ("LM", "BD"):
         return dict(init=start)                   # angles uniform in (-pi, pi)
     return {}

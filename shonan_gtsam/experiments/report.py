@@ -177,7 +177,7 @@ def local_file(name: str):
 def table1_run(name: str) -> dict:
     """Shonan Table 1 on one graph: ours (SA, random, seed 0) and GTSAM from random_start(0)."""
     problem = paper.table1_problem(local_file(name))
-    ours = solve(problem, method="SA", init="random", seed=0)
+    ours = solve(problem, method="SA", init="random", seed=0, eigenpair=True)
     gtsam_result, gtsam_lambda, gtsam_seconds, _, gtsam_checked = paper.run_gtsam(
         problem, paper.random_start(problem.n, 0))
     return dict(name=name, n=problem.n, m=problem.m, d=problem.d, ours=ours,

@@ -67,7 +67,7 @@ ROWS = [pytest.param("smallGrid3D", id="shonan-table1-smallGrid"),
 @functools.lru_cache(maxsize=None)
 def solved(name):
     problem = paper.table1_problem(local(name))
-    return problem, sg.solve(problem, method="SA", init="random", seed=0)
+    return problem, sg.solve(problem, method="SA", init="random", seed=0, eigenpair=True)
 
 
 def half_unit(value: float) -> float:
