@@ -1,4 +1,5 @@
-"""Initial rotations: seeded random (the Shonan paper's protocol) and spectral.
+"""Initial rotations: seeded random (the Shonan paper's protocol), spectral and anchored
+chordal.
 
 The spectral start takes a ``deadline`` (a :func:`time.perf_counter` value): at it the
 factorizations (inside the C++) and the shift-invert eigensolver stop, and the start is the
@@ -46,6 +47,13 @@ SINGLE_RANGE = (1e-30, 1e30)
 #: kept: 2e-4 to 6e-4 on the graphs of ``shonan bench scale``; weights over 16 decades
 #: (tests/test_robustness.py) or a noiseless graph (lambda_1 = 0) exceed it.
 SINGLE_ERROR = 1e-2
+
+#: Residual ||L x - theta x|| / mean(diag L) of the chordal start's Ritz vectors at which its
+#: iteration stops (:func:`chordal_start`): a start, which LM refines; at it the rounded
+#: start is as near the optimum as the spectral start's (docs/performance.md).
+CHORDAL_TOL = 1e-5
+#: Most block solves of the chordal start's iteration after the chordal solve.
+CHORDAL_MAX_SOLVES = 20
 
 
 class SpectralStart(tuple):
@@ -270,6 +278,129 @@ def _single_error(A, sigma: float, values: np.ndarray) -> float:
     kappa <= (||A||_inf - sigma) / (lambda_1 - sigma) from the lowest Ritz value."""
     norm = float(abs(A).sum(axis=1).max())
     return float(np.finfo(np.float32).eps / 2 * (norm - sigma) / (values.min() - sigma))
+
+
+def chordal_start(problem: Problem, *, eigensolver: str = "auto",
+                  memory_budget: float | None = None,
+                  deadline: float = math.inf) -> SpectralStart:
+    """(R, factor): the anchored chordal relaxation refined to the spectral start's
+    eigenvectors with its own factor, rounded, and that positive definite Cholesky factor,
+    which can precondition LM as the spectral start's does
+    (:func:`shonan_gtsam.native.pcg_plan`). One factorization where the single-precision
+    one serves.
+
+    With Y (dn x d) of blocks Y_i = R_i^T, f(R) = tr(Y^T L Y) (docs/conventions.md).
+    Dropping R_i in SO(d) and fixing Y_a = I at the anchor a (the node of largest weighted
+    degree) leaves a linear least-squares problem with normal equations L_ff Y_f = -L_fa
+    (f: the other nodes), solved as G Y = B: G is L with block row and column a replaced by
+    those of the identity (a pattern within the problem's, so the factorization reuses
+    :meth:`Problem.cholesky_analysis`) and B = -L_{:,a} with block a set to I.
+
+    G = L + Delta with Delta supported on block row and column a (rank <= 2d), so an
+    eigenvector of L of eigenvalue lambda, v = (G - lambda I)^-1 Delta v, lies near the block
+    Krylov space of G^-1 on range(G^-1 Delta) = span{E_a, Y} (E_a: the anchor's unit vectors;
+    G^-1 E_a = E_a). :func:`_grounded_iteration` grows that space one block solve at a time
+    and takes the Rayleigh-Ritz vectors of L of the d smallest values, until their residual
+    ||L x - theta x|| is below :data:`CHORDAL_TOL` mean(diag L) (or after
+    :data:`CHORDAL_MAX_SOLVES` solves); they are rounded as the spectral start's
+    (Shonan Algorithm 1). The residual is L's own, in double, so the factor may be in
+    single precision (:data:`START_PRECISION`, where G's diagonal lies within
+    :data:`SINGLE_RANGE`): its solves only span the space. Where the single factor is not
+    positive definite or its iteration does not converge, the double one replaces it.
+
+    G is positive definite for a connected graph. Where the eigensolver path is iterative
+    (``eigensolver``, ``memory_budget``: :func:`shonan_gtsam.factorization.choose_eigensolver`)
+    or the double factorization does not prove G positive definite, the start is
+    :func:`spectral_start`'s. ``deadline`` (a :func:`time.perf_counter` value) stops the
+    factorization (the start is then :func:`tree_start`) and the iteration (its current
+    Ritz vectors), flagged ``stopped``.
+    """
+    try:
+        with factorization.deadline_scope(deadline):
+            if time.perf_counter() >= deadline:
+                raise factorization.DeadlineExceeded("the chordal start's deadline passed")
+            path, analysis = factorization.choose_eigensolver(problem, eigensolver,
+                                                              memory_budget)
+            start = None if path == "iterative" else _chordal(problem, analysis, deadline)
+    except factorization.DeadlineExceeded:
+        return SpectralStart(tree_start(problem), None, stopped=True)
+    if start is None:
+        return spectral_start(problem, eigensolver=path, memory_budget=memory_budget,
+                              deadline=deadline)
+    return start
+
+
+def _chordal(problem: Problem, analysis, deadline: float) -> SpectralStart | None:
+    """:func:`chordal_start` on the direct path, None where no factor of G serves."""
+    n, d = problem.n, problem.d
+    L = problem.laplacian()
+    i, j = problem.edges[:, 0], problem.edges[:, 1]
+    degree = np.bincount(i, problem.weights, n) + np.bincount(j, problem.weights, n)
+    anchor = d * int(np.argmax(degree)) + np.arange(d)
+    free = np.ones(n * d)
+    free[anchor] = 0.0
+    G = (sp.diags(free) @ L @ sp.diags(free) + sp.diags(1.0 - free)).tocsc()
+    G.sort_indices()
+    B = -(L[:, anchor].toarray() * free[:, None])
+    B[anchor] = np.eye(d)
+    for precision in (START_PRECISION, "double") if _fits_single(G) else ("double",):
+        factor = factorization.cholesky(G, analysis=analysis, precision=precision)
+        if not factor.positive_definite:
+            continue
+        X, converged, stopped = _grounded_iteration(L, factor, factor.solve(B), anchor,
+                                                    deadline)
+        if X is not None and (converged or stopped or precision == "double"):
+            R = round_solution(np.swapaxes(X.reshape(n, d, d), 1, 2))
+            return SpectralStart(R, factor, stopped=stopped)
+    return None
+
+
+def _grounded_iteration(L, factor, Y: np.ndarray, anchor: np.ndarray, deadline: float):
+    """(X, converged, stopped): the d Rayleigh-Ritz vectors of L of smallest values (N x d)
+    on the block Krylov space span{E_a, Y, G^-1 Y, G^-2 Y, ...} of ``factor`` (G), grown
+    until their residual meets :data:`CHORDAL_TOL` (``converged``, :func:`chordal_start`).
+
+    Each new block is orthogonalized twice against the orthonormal basis V; H = V^T L V and
+    M = (L V)^T (L V) grow by its rows, so the residual of a Ritz pair (theta, V w) is
+    sqrt(w^T M w - theta^2) without forming it. For d = 2, L and G commute with I (x) J (J
+    the rotation by pi/2, :func:`spectral_start`), so the space is J-invariant and one
+    column of each block is solved, the other is J times it. X is None where a solve is
+    not finite; ``stopped`` when ``deadline`` cut the iteration short."""
+    N, d = Y.shape
+    tolerance = CHORDAL_TOL * (float(np.abs(L.diagonal()).mean()) or 1.0)
+    width = d * (CHORDAL_MAX_SOLVES + 2)
+    V, LV = np.zeros((N, width)), np.zeros((N, width))
+    H, M = np.zeros((width, width)), np.zeros((width, width))
+    V[anchor, :d] = np.eye(d)
+    K, block, converged, stopped = 0, V[:, :d].copy(), False, False
+    for solves in range(CHORDAL_MAX_SOLVES + 2):
+        if not np.all(np.isfinite(block)):
+            return None, False, False
+        for _ in range(2):
+            block = block - V[:, :K] @ (V[:, :K].T @ block)
+        block, upper = np.linalg.qr(block)
+        block = block[:, np.abs(np.diag(upper)) > 1e-12 * max(np.abs(upper).max(), 1e-300)]
+        k = block.shape[1]
+        V[:, K:K + k], LV[:, K:K + k] = block, L @ block
+        H[:K + k, K:K + k] = V[:, :K + k].T @ LV[:, K:K + k]
+        M[:K + k, K:K + k] = LV[:, :K + k].T @ LV[:, K:K + k]
+        H[K:K + k, :K], M[K:K + k, :K] = H[:K, K:K + k].T, M[:K, K:K + k].T
+        K += k
+        theta, W = np.linalg.eigh(0.5 * (H[:K, :K] + H[:K, :K].T))
+        W = W[:, :d]
+        squares = np.einsum("ki,kl,li->i", W, M[:K, :K], W) - theta[:d] ** 2
+        converged = solves > 0 and (np.sqrt(max(squares.max(), 0.0)) <= tolerance or k == 0)
+        stopped = not converged and time.perf_counter() >= deadline
+        if converged or stopped or solves > CHORDAL_MAX_SOLVES:
+            break
+        if solves == 0:
+            block = Y
+        elif d == 2:
+            x = factor.solve(block[:, :1]).reshape(-1, 2)
+            block = np.column_stack([x.ravel(), (x[:, ::-1] * [-1.0, 1.0]).ravel()])
+        else:
+            block = factor.solve(block)
+    return V[:, :K] @ W, converged, stopped
 
 
 def tree_start(problem: Problem) -> np.ndarray:

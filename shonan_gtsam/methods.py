@@ -22,7 +22,7 @@ from .baselines.bcd import solve_bcd
 from .baselines.cycle import solve_cycle
 from .baselines.local import solve_lm
 from .baselines.primal_dual import solve_primal_dual
-from .initialization import random_init, spectral_start
+from .initialization import chordal_start, random_init, spectral_start
 from .lm import deadline as deadline_after
 from .graph import key_text, rotations_from_values
 from .problem import Problem
@@ -56,6 +56,9 @@ BASELINES = {
     "l1-weiszfeld": hartley.l1_weiszfeld,
 }
 
+#: The named starts (``solve(init=...)``).
+INITS = ("spectral", "chordal", "random")
+
 #: Default start of each method that takes one (the others have their own, e.g. BD: Z = I).
 _DEFAULT_INIT = {"LM": "spectral"}
 
@@ -80,7 +83,9 @@ def solve(problem, *, method: str = "SL", init=None, seed: int | None = None,
         plain least squares; with outliers use :func:`shonan_gtsam.robust.solve_robust`).
     method : a key of :data:`PRESETS` (``"SL"`` by default) or of :data:`BASELINES`.
     init : None (the method's default: spectral for the staircase and LM), ``"spectral"``
-        (eigenvectors of the connection Laplacian, rounded), ``"random"`` (Haar-random,
+        (eigenvectors of the connection Laplacian, rounded), ``"chordal"`` (the anchored
+        chordal relaxation refined to those eigenvectors with its one factorization,
+        :func:`shonan_gtsam.initialization.chordal_start`), ``"random"`` (Haar-random,
         seeded by ``seed``; at p_min for the staircase), an (n, d, d) array of rotations in
         index order, or ``gtsam.Values`` of Rot2/Rot3 or Pose2/Pose3 (their rotations) under
         the keys. A method without a start (C-RAveSS, RAveSS, govindu, chordal-linear)
@@ -357,8 +362,8 @@ def _initial_rotations(problem: Problem, init):
     if init is None:
         return None
     if isinstance(init, str):
-        if init not in ("spectral", "random"):
-            raise ValueError(f"init must be 'spectral', 'random', rotations or Values; got {init!r}")
+        if init not in INITS:
+            raise ValueError(f"init must be one of {INITS}, rotations or Values; got {init!r}")
         return None
     if isinstance(init, gtsam.Values):
         return rotations_from_values(init, problem.keys, problem.d, problem.world)
@@ -367,12 +372,16 @@ def _initial_rotations(problem: Problem, init):
 
 def _initial_point(problem: Problem, R0, init, p: int, rng, eigensolver: str = "auto",
                    memory_budget: float | None = None, deadline: float = math.inf):
-    """(Q0 (n, p, p), the spectral start's Laplacian factor or None); the spectral start
-    stops at ``deadline`` with its current estimate, rounded."""
+    """(Q0 (n, p, p), the spectral or chordal start's Laplacian factor or None); those
+    starts stop at ``deadline`` with their current estimate, rounded."""
     if R0 is not None:
         return so.embed(R0, p), None
     if init == "random":
         return random_init(problem, p, rng), None
+    if init == "chordal":
+        R, factor = chordal_start(problem, eigensolver=eigensolver, memory_budget=memory_budget,
+                                  deadline=deadline)
+        return so.embed(R, p), factor
     R, factor = spectral_start(problem, eigensolver=eigensolver, memory_budget=memory_budget,
                                deadline=deadline)
     return so.embed(R, p), factor

@@ -211,3 +211,73 @@ def test_statuses_when_the_bound_cannot_meet_the_tolerance():
     assert len(exact.levels) == 1
     assert exact.cost == pytest.approx(2 * GRID_GTSAM_COST, rel=1e-6)
     assert 0 < exact.suboptimality < 1e-4
+
+
+@pytest.mark.parametrize("d", [2, 3])
+def test_chordal_start_matches_the_spectral_start(d):
+    """The chordal start's iteration converges to the spectral start's eigenspace: on a
+    700-node SLAM-like graph its rounded cost is within 1e-5 relative of the spectral
+    start's, from one factorization (in single precision) of the anchored Laplacian, whose
+    solves are few; the solve from it certifies the same optimum."""
+    from shonan_gtsam import _core, initialization, synthetic
+
+    problem, _ = synthetic.slam_graph(700, d, 0.05, seed=d)
+    R, factor = initialization.chordal_start(problem)
+    assert isinstance(factor, _core.SingleCholesky)
+    spectral = problem.cost(initialization.spectral_init(problem))
+    assert abs(problem.cost(R) - spectral) <= 1e-5 * spectral
+    chordal, default = sg.solve(problem, init="chordal"), sg.solve(problem)
+    assert chordal.certified and default.certified
+    assert chordal.cost == pytest.approx(default.cost, rel=1e-9)
+
+
+def test_chordal_start_of_a_noiseless_graph_is_the_truth():
+    """Noiseless measurements: the anchored least squares is solved by the true rotations
+    (up to the gauge), whatever the precision of the factor."""
+    from shonan_gtsam import initialization
+
+    problem, truth = random_problem(n=40, extra=60, d=3, noise=0.0, seed=0)
+    R, _ = initialization.chordal_start(problem)
+    relative = R @ np.swapaxes(truth, 1, 2)
+    assert np.abs(relative - relative[0]).max() <= 1e-6
+
+
+@pytest.mark.parametrize("scale", [1e-40, 1e40])
+def test_chordal_start_outside_the_single_range_takes_double(scale):
+    """Weights float cannot hold get the double factor, and the same start up to a global
+    rotation."""
+    from shonan_gtsam import _core, initialization
+
+    problem, _ = random_problem(n=40, extra=60, d=3, noise=0.1, seed=0)
+    R, _ = initialization.chordal_start(problem)
+    scaled = sg.Problem(problem.edges, problem.rotations, scale * problem.weights, problem.keys)
+    R_scaled, factor_scaled = initialization.chordal_start(scaled)
+    assert isinstance(factor_scaled, _core.Cholesky)
+    relative = R @ np.swapaxes(R_scaled, 1, 2)
+    assert np.abs(relative - relative[0]).max() <= 1e-5
+
+
+def test_chordal_start_without_a_factorization_or_time_is_another_start():
+    """The iterative path takes the spectral start's LOBPCG; a deadline already passed
+    gives the spanning-tree start, flagged stopped."""
+    import time
+
+    from shonan_gtsam import initialization
+
+    problem, _ = random_problem(n=40, extra=60, d=3, noise=0.1, seed=0)
+    R, factor = initialization.chordal_start(problem, eigensolver="iterative")
+    assert factor is None
+    assert np.array_equal(R, initialization.spectral_init(problem, eigensolver="iterative"))
+    stopped = initialization.chordal_start(problem, deadline=time.perf_counter())
+    assert stopped.stopped and stopped.factor is None
+    assert np.array_equal(stopped.rotations, initialization.tree_start(problem))
+
+
+@pytest.mark.parametrize("name", ["smallGrid3D", "parking-garage", "MIT", "intel"])
+def test_chordal_start_certifies_the_same_optimum_on_the_shared_graphs(name):
+    from conftest import local
+
+    problem = sg.Problem.from_g2o(local(name))
+    chordal, spectral = sg.solve(problem, init="chordal"), sg.solve(problem)
+    assert chordal.certified and spectral.certified and chordal.p == spectral.p
+    assert chordal.cost == pytest.approx(spectral.cost, rel=1e-9)
