@@ -185,6 +185,14 @@ def test_disconnected_graph_solved_per_component():
     assert np.isnan(result.rotations[-1]).all()
     assert result.cost == pytest.approx(sg.solve(a).cost + sg.solve(b).cost, rel=1e-9)
     assert 500 not in result.values().keys()
+    # C is block diagonal over the components: its proven bound is their smallest, and its
+    # lambda_min is known only where every component's eigenpair was computed.
+    assert result.lambda_lower == min(part.lambda_lower for part in result.components)
+    assert np.isnan(result.lambda_min)
+    full = sg.solve(problem, eigenpair=True)
+    assert full.lambda_min == min(part.lambda_min for part in full.components)
+    with pytest.raises(ValueError, match="eigenpair"):
+        sg.solve(problem, method="C-RAveSS", eigenpair=True)   # a staircase option
 
 
 def test_initial_values_and_bad_method():
