@@ -117,9 +117,11 @@ class _Progress:
 
     def level(self, record) -> None:
         """``progress``: the level's LM iterations, cost, lambda_min and times."""
+        from .result import eigenvalue_text
+
         self.say(f"  p={record.p:<3d} LM {record.lm_iterations:3d} it  f(S)={record.cost:.10g}  "
-                 f"lambda_min={record.lambda_min:+.3e}  LM {record.seconds_lm:.3f} s  "
-                 f"eig {record.seconds_eig:.3f} s")
+                 f"{eigenvalue_text(record.lambda_min, record.lambda_lower)}  "
+                 f"LM {record.seconds_lm:.3f} s  eig {record.seconds_eig:.3f} s")
 
     def iteration(self, record) -> None:
         """``on_iteration``: an LM step."""
@@ -217,7 +219,7 @@ def _solve_parser(commands) -> argparse.ArgumentParser:
                                    "e.g. gtsam:sphere2500")
     run.add_argument("--method", default="SL", choices=list(METHOD_HELP),
                      metavar="METHOD", help="the algorithm, listed below (default SL)")
-    run.add_argument("--init", default=None, choices=["spectral", "random"],
+    run.add_argument("--init", default=None, choices=["spectral", "chordal", "random"],
                      help="start (default: the method's own; spectral for the staircase)")
     run.add_argument("--seed", type=int, default=None,
                      help="seed of the Haar-random start (with --init random only)")

@@ -23,7 +23,7 @@ from .baselines.bcd import solve_bcd
 from .baselines.cycle import solve_cycle
 from .baselines.local import solve_lm
 from .baselines.primal_dual import solve_primal_dual
-from .initialization import random_init, spectral_start
+from .initialization import chordal_start, random_init, spectral_start
 from .lm import deadline as deadline_after
 from .graph import key_text, rotations_from_values
 from .problem import Problem
@@ -57,6 +57,9 @@ BASELINES = {
     "l1-weiszfeld": hartley.l1_weiszfeld,
 }
 
+#: The named starts (``solve(init=...)``).
+INITS = ("spectral", "chordal", "random")
+
 #: Default start of each method that takes one (the others have their own, e.g. BD: Z = I).
 _DEFAULT_INIT = {"LM": "spectral"}
 
@@ -67,7 +70,8 @@ def solve(problem, *, method: str = "SL", init=None, seed: int | None = None,
           linear_solver: str | None = None, karcher: float | None = None,
           max_iterations: int | None = None, progress=None, backend: str | None = None,
           on_iteration=None, on_phase=None, eigensolver: str | None = None,
-          memory_budget: float | None = None, reduction: str | None = None) -> Result:
+          memory_budget: float | None = None, reduction: str | None = None,
+          eigenpair: bool | None = None) -> Result:
     """Rotation averaging by any method of the papers, certified.
 
     Parameters
@@ -80,7 +84,9 @@ def solve(problem, *, method: str = "SL", init=None, seed: int | None = None,
         plain least squares; with outliers use :func:`shonan_gtsam.robust.solve_robust`).
     method : a key of :data:`PRESETS` (``"SL"`` by default) or of :data:`BASELINES`.
     init : None (the method's default: spectral for the staircase and LM), ``"spectral"``
-        (eigenvectors of the connection Laplacian, rounded), ``"random"`` (Haar-random,
+        (eigenvectors of the connection Laplacian, rounded), ``"chordal"`` (the anchored
+        chordal relaxation refined to those eigenvectors with its one factorization,
+        :func:`shonan_gtsam.initialization.chordal_start`), ``"random"`` (Haar-random,
         seeded by ``seed``; at p_min for the staircase), an (n, d, d) array of rotations in
         index order, or ``gtsam.Values`` of Rot2/Rot3 or Pose2/Pose3 (their rotations) under
         the keys. A method without a start (C-RAveSS, RAveSS, govindu, chordal-linear)
@@ -105,6 +111,10 @@ def solve(problem, *, method: str = "SL", init=None, seed: int | None = None,
         :data:`shonan_gtsam.progress.HEARTBEAT_S` seconds without a record while one lasts
         (:mod:`shonan_gtsam.progress`); for every method. No two of ``on_phase``,
         ``on_iteration`` and ``progress`` run at once.
+    eigenpair : staircase option: True computes the certificate's eigenpair at every level
+        (``Result.lambda_min`` reported); by default only where an escape uses it, and
+        ``Result.lambda_lower`` (proven) bounds lambda_min where it is not computed. The
+        baselines' certificate always computes it.
     eigensolver, memory_budget : staircase options too: the path of the spectral
         initialization and of every certificate, ``"auto"`` (default: the sparse Cholesky,
         proven, when its predicted memory fits ``memory_budget`` bytes, by default half the
@@ -148,7 +158,7 @@ def solve(problem, *, method: str = "SL", init=None, seed: int | None = None,
             atol=atol, time_limit=time_limit, linear_solver=linear_solver, karcher=karcher,
             max_iterations=max_iterations, progress=reporter.serialized(progress),
             backend=backend, on_iteration=reporter.serialized(on_iteration),
-            eigensolver=eigensolver, memory_budget=memory_budget)
+            eigensolver=eigensolver, memory_budget=memory_budget, eigenpair=eigenpair)
         _restore_keys(result, problem.keys)
         result.world_key = problem.world
         if anchor is not None:
@@ -238,7 +248,7 @@ def _fix_gauge(result: Result, problem: Problem, a: int) -> None:
 
 def _solve_indexed(problem: Problem, *, method, R0, init, seed, p_min, p_max, rtol, atol,
                    time_limit, linear_solver, karcher, max_iterations, progress,
-                   backend, on_iteration, eigensolver, memory_budget) -> Result:
+                   backend, on_iteration, eigensolver, memory_budget, eigenpair) -> Result:
     """:func:`solve` on a problem whose keys are its indices 0..n-1 (GTSAM keys). One
     deadline serves every connected component."""
     rng = np.random.default_rng(seed)
@@ -249,7 +259,8 @@ def _solve_indexed(problem: Problem, *, method, R0, init, seed, p_min, p_max, rt
                                      linear_solver=linear_solver, karcher=karcher,
                                      max_iterations=max_iterations, progress=progress,
                                      backend=backend, on_iteration=on_iteration,
-                                     eigensolver=eigensolver, memory_budget=memory_budget)
+                                     eigensolver=eigensolver, memory_budget=memory_budget,
+                                     eigenpair=eigenpair)
         init = "spectral" if init is None else init
 
         def solve_one(sub, R0_sub):
@@ -258,7 +269,7 @@ def _solve_indexed(problem: Problem, *, method, R0, init, seed, p_min, p_max, rt
         staircase_only = dict(p_min=p_min, p_max=p_max, linear_solver=linear_solver,
                               karcher=karcher, progress=progress, backend=backend,
                               on_iteration=on_iteration, eigensolver=eigensolver,
-                              memory_budget=memory_budget)
+                              memory_budget=memory_budget, eigenpair=eigenpair)
         given = [name for name, value in staircase_only.items() if value is not None]
         if given:
             raise ValueError(f"{', '.join(given)}: options of the staircase presets, not of "
@@ -376,8 +387,8 @@ def _initial_rotations(problem: Problem, init):
     if init is None:
         return None
     if isinstance(init, str):
-        if init not in ("spectral", "random"):
-            raise ValueError(f"init must be 'spectral', 'random', rotations or Values; got {init!r}")
+        if init not in INITS:
+            raise ValueError(f"init must be one of {INITS}, rotations or Values; got {init!r}")
         return None
     if isinstance(init, gtsam.Values):
         return rotations_from_values(init, problem.keys, problem.d, problem.world)
@@ -386,12 +397,16 @@ def _initial_rotations(problem: Problem, init):
 
 def _initial_point(problem: Problem, R0, init, p: int, rng, eigensolver: str = "auto",
                    memory_budget: float | None = None, deadline: float = math.inf):
-    """(Q0 (n, p, p), the spectral start's Laplacian factor or None); the spectral start
-    stops at ``deadline`` with its current estimate, rounded."""
+    """(Q0 (n, p, p), the spectral or chordal start's Laplacian factor or None); those
+    starts stop at ``deadline`` with their current estimate, rounded."""
     if R0 is not None:
         return so.embed(R0, p), None
     if init == "random":
         return random_init(problem, p, rng), None
+    if init == "chordal":
+        R, factor = chordal_start(problem, eigensolver=eigensolver, memory_budget=memory_budget,
+                                  deadline=deadline)
+        return so.embed(R, p), factor
     R, factor = spectral_start(problem, eigensolver=eigensolver, memory_budget=memory_budget,
                                deadline=deadline)
     return so.embed(R, p), factor
@@ -419,7 +434,8 @@ def _solve_components(problem, labels, count, R0, solve_one, method, rtol, atol)
     tol = tolerance(problem, cost, rtol, atol)
     status = _combined_status([r.status for r in components], cost - lower <= tol)
     result = Result(rotations=rotations, keys=problem.keys, cost=cost, lower_bound=lower,
-                    lambda_min=min(r.lambda_min for r in components),
+                    lambda_min=_smallest([r.lambda_min for r in components]),
+                    lambda_lower=_smallest([r.lambda_lower for r in components]),
                     certified=status is Status.CERTIFIED,
                     status=status, p=max(r.p for r in components), method=method,
                     tolerance=tol,
@@ -428,6 +444,12 @@ def _solve_components(problem, labels, count, R0, solve_one, method, rtol, atol)
                     estimated_lower_bound=sum(r.estimated_lower_bound for r in components))
     result.components, result.isolated_keys = components, isolated
     return result
+
+
+def _smallest(values: list[float]) -> float:
+    """The smallest of the components' eigenvalues (C is block diagonal over them), NaN
+    where one of them is unknown."""
+    return float(np.min(values))   # NaN propagates
 
 
 def _combined_status(statuses: list[Status], within: bool) -> Status:

@@ -40,7 +40,7 @@ def test_phase_records_in_order():
                                  ("certificate", "end"), "level", ("solve", "end")]
     phases = {(r.phase, r.event): r for r in records if isinstance(r, PhaseRecord)}
     assert phases["optimize", "begin"].detail == "p = 3"
-    assert re.match(r"bound \S+, lambda_min \S+$", phases["certificate", "end"].outcome)
+    assert re.match(r"bound \S+, lambda_min >?= \S+$", phases["certificate", "end"].outcome)
     assert phases["solve", "end"].outcome == "CERTIFIED"
     assert phases["solve", "end"].seconds >= phases["certificate", "end"].seconds > 0
 
@@ -124,7 +124,7 @@ def test_cli_prints_the_phases_in_order(monkeypatch, capsys):
                 "p=3   LM", "solve SL: "]
     assert len(shown) == len(expected)
     assert all(line.startswith("  " + text) for line, text in zip(shown, expected))
-    assert re.search(r"s, bound \S+, lambda_min \S+$", shown[10])
+    assert re.search(r"s, bound \S+, lambda_min >?= \S+$", shown[10])
     assert shown[-1].endswith(" s, CERTIFIED")
 
 
