@@ -146,6 +146,14 @@ class Factors:
         return np.array(values)[inverse.reshape(-1)]
 
 
+def between_measurements(graph, reduction: str | None = None, anchor: int | None = None):
+    """(edges of gtsam keys (m, 2) uint64, R_ij (m, d, d), kappa (m,)) of a graph's between
+    factors, and with an ``anchor`` key its priors as edges (anchor, k): :func:`read_factors`'
+    table as the arrays this function returned before that one existed."""
+    factors = read_factors(graph, anchor)
+    return factors.keys, factors.measured[:, :factors.d, :factors.d], factors.kappa(reduction)
+
+
 def read_factors(graph, anchor: int | None = None, kinds=None,
                  hint: str | None = None) -> Factors:
     """The between factors (and, with an ``anchor`` key the graph does not use, the prior

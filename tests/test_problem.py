@@ -301,3 +301,20 @@ def test_reweighted_shares_the_cholesky_analysis():
     fresh = Problem(problem.edges, problem.rotations, weights, problem.keys)
     assert np.array_equal(other.weights, weights) and other.keys is problem.keys
     assert abs(other.laplacian() - fresh.laplacian()).max() == 0.0
+
+
+def test_between_measurements_is_read_factors_as_arrays():
+    """The spelling before ``graph.read_factors`` keeps working: edges, rotations, kappa."""
+    import gtsam
+
+    from shonan_gtsam.graph import between_measurements, read_factors
+
+    graph = gtsam.NonlinearFactorGraph()
+    noise = gtsam.noiseModel.Isotropic.Sigma(3, 0.1)
+    graph.add(gtsam.BetweenFactorRot3(0, 1, gtsam.Rot3.Rz(0.1), noise))
+    graph.add(gtsam.PriorFactorRot3(0, gtsam.Rot3.Rx(0.2), noise))
+    edges, rotations, kappa = between_measurements(graph, anchor=99)
+    factors = read_factors(graph, 99)
+    assert edges.tolist() == [[0, 1], [99, 0]] and kappa.tolist() == [100.0, 100.0]
+    assert np.array_equal(rotations, factors.measured[:, :3, :3])
+    assert np.allclose(rotations[1], gtsam.Rot3.Rx(0.2).matrix())
