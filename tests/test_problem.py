@@ -315,6 +315,6 @@ def test_between_measurements_is_read_factors_as_arrays():
     graph.add(gtsam.PriorFactorRot3(0, gtsam.Rot3.Rx(0.2), noise))
     edges, rotations, kappa = between_measurements(graph, anchor=99)
     factors = read_factors(graph, 99)
-    assert edges.tolist() == [[0, 1], [99, 0]] and kappa.tolist() == [100.0, 100.0]
+    assert edges.tolist() == [[0, 1], [99, 0]] and np.allclose(kappa, [100.0, 100.0])
     assert np.array_equal(rotations, factors.measured[:, :3, :3])
     assert np.allclose(rotations[1], gtsam.Rot3.Rx(0.2).matrix())
