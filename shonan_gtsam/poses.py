@@ -451,16 +451,18 @@ def lambda_blocks(problem: PoseProblem, Z: np.ndarray) -> np.ndarray:
 
 
 def certify_poses(problem: PoseProblem, S: np.ndarray, t: np.ndarray, *, upper: float,
-                  slack: float, seed: int = 0, eigenpair: bool = True) -> PoseCertificate:
+                  slack: float, tolerance: float = 0.0, seed: int = 0,
+                  eigenpair: bool = True) -> PoseCertificate:
     """A proven lower bound on F* from the point (S (n, p, d), t (n, p)).
 
     ``upper`` is any number (the cost of the best rounded poses): the bound holds for the
     points of the relaxation whose cost is <= upper, and F* >= min(upper, that bound)
     (docs/certification.md, "The pose-graph bound"). ``slack``: the shift sigma =
     -slack / ((d + 1) n - 1) costs at most ``slack``, and the a-priori residual bound is
-    used when below it (else the residual a posteriori, cpp/margin.hpp), as
-    :func:`shonan_gtsam.certificate.certify` does. ``eigenpair``: compute the eigenpair
-    even when the first shift is proven (it is computed whenever that shift fails).
+    used when below it or when the bound it gives is within ``tolerance`` of ``upper``
+    (:func:`weighted_backward_bound`; else the residual a posteriori, cpp/margin.hpp).
+    ``eigenpair``: compute the eigenpair even when the first shift is proven (it is
+    computed whenever that shift fails).
     """
     start = time.perf_counter()
     n, d = problem.n, problem.d
@@ -491,10 +493,17 @@ def certify_poses(problem: PoseProblem, S: np.ndarray, t: np.ndarray, *, upper: 
             v = vectors[:, 0] / np.linalg.norm(vectors[:, 0])
             lam = float(values[0])
             residual = float(np.linalg.norm(C @ v - lam * v))
-    residual_sum, norm1 = factor.backward_bound()
-    if not residual_sum <= slack:
-        residual_sum, norm1 = factor.residual_bound(shifted, slack)
+    # |W'_ab| <= w_a w_b: w = l / s on the t rows (0 at the anchor), 1 on the Y rows
+    weight = np.ones((n, d + 1))
+    if bounded:
+        weight[:, 0] = radius / scale.reshape(n, d + 1)[:, 0]
+    weight[problem.anchor, 0] = 0.0
+    residual_sum = weighted_backward_bound(factor, weight.ravel())
+    _, norm1 = factor.backward_bound()
     bound, margin = _pose_dual_bound(problem, shifted, sigma, scale, is_y, residual_sum)
+    if not (residual_sum <= slack or upper - bound <= tolerance):
+        residual_sum, norm1 = factor.residual_bound(shifted, slack)
+        bound, margin = _pose_dual_bound(problem, shifted, sigma, scale, is_y, residual_sum)
     bound = max(0.0, min(float(upper), bound)) if bounded else 0.0
     lambda_lower = np.nextafter(sigma - eigenvalue_margin(shifted, factor, norm1), -np.inf)
     record = Certificate(trace=float(np.trace(Lambda, axis1=1, axis2=2).sum()),
@@ -503,6 +512,35 @@ def certify_poses(problem: PoseProblem, S: np.ndarray, t: np.ndarray, *, upper: 
                          margin=margin, psd_within_slack=first,
                          seconds=time.perf_counter() - start, estimated_bound=bound)
     return PoseCertificate(record, scale.reshape(n, d + 1))
+
+
+def weighted_backward_bound(factor, weight: np.ndarray) -> float:
+    """An upper bound on sum_ab |E_ab| w_a w_b for E = P A P^T - L L^T, the residual of a
+    Cholesky ``factor`` of A (rows a of L in P's order), and weights w >= 0 on A's rows.
+
+    Entry (a, b) of L L^T sums the n_ab <= min(r_a, r_b) products L_ak L_bk of the columns
+    k that rows a and b share (r_a: the entries in row a of L; the products with a
+    structural zero are exact), so Higham's componentwise bound (Accuracy and Stability,
+    Thm 10.3, entrywise) gives |E_ab| <= gamma_{n_ab + 1} sum_k |L_ak| |L_bk|, and
+    gamma_{min(r_a, r_b) + 1} <= (gamma_{r_a + 1} gamma_{r_b + 1})^(1/2):
+
+        sum_ab |E_ab| w_a w_b <= sum_k c_k^2,   c_k = sum_a |L_ak| w_a gamma_{r_a + 1}^(1/2),
+
+    each float operation rounded up (``factor.backward_bound`` is the case w = 1 with the
+    largest r_a for every row)."""
+    L = factor.matrix_L()
+    rows = L.indices
+    counts = np.bincount(rows, minlength=L.shape[0]).astype(float) + 1
+    unit = _UNIT_ROUNDOFF
+    gamma = counts * unit / (1 - counts * unit) * (1 + 4 * unit)        # >= gamma_{r + 1}
+    root = np.nextafter(np.sqrt(gamma) * (1 + 2 * unit), np.inf)
+    row_weight = np.nextafter(np.asarray(weight, dtype=float)[np.asarray(factor.permutation)]
+                              * root * (1 + 2 * unit), np.inf)
+    columns = np.add.reduceat(np.abs(L.data) * row_weight[rows], L.indptr[:-1])
+    longest = int(np.diff(L.indptr).max())   # every column holds its diagonal
+    squares = float(np.dot(columns, columns))
+    return float(np.nextafter(squares * (1 + 2 * _gamma(2 * longest + len(columns) + 4)),
+                              np.inf))
 
 
 def _pose_dual_bound(problem: PoseProblem, shifted: sp.spmatrix, sigma: float,
@@ -751,8 +789,8 @@ def solve_poses(problem, *, rtol: float = 1e-6, atol: float = 1e-14, p_max: int 
             if best is None or cost < best[0]:
                 best = (cost, R, tr)
             tol = certificate.tolerance(problem, best[0], rtol, atol)
-            proof = certify_poses(problem, S, t, upper=best[0], slack=0.25 * tol, seed=seed,
-                                  eigenpair=False)
+            proof = certify_poses(problem, S, t, upper=best[0], slack=0.25 * tol,
+                                  tolerance=tol, seed=seed, eigenpair=False)
             record = proof.certificate
             lower = max(lower, record.bound)
             seconds_proof += time.perf_counter() - mark

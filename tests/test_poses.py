@@ -158,6 +158,25 @@ def test_bound_holds_at_any_point():
     assert best.cost - best.tolerance <= proof.certificate.bound <= best.cost
 
 
+@pytest.mark.parametrize("seed", [0, 1])
+def test_weighted_backward_bound(seed):
+    """Above the factor's weighted residual (in extended precision), and at most the
+    factor's own a-priori bound for weights <= 1."""
+    from shonan_gtsam import factorization
+    from shonan_gtsam.poses import weighted_backward_bound
+    rng = np.random.default_rng(seed)
+    B = sp.random(120, 120, density=0.05, random_state=seed)
+    A = (B @ B.T + sp.diags(rng.uniform(1, 1e3, 120))).tocsc()
+    factor = factorization.cholesky(A)
+    L = factor.matrix_L().toarray().astype(np.longdouble)
+    perm = np.asarray(factor.permutation)
+    E = np.abs(L @ L.T - A.toarray()[np.ix_(perm, perm)].astype(np.longdouble))
+    for w in (np.ones(120), rng.uniform(0, 1, 120), np.where(np.arange(120) == 7, 1.0, 0.0)):
+        bound = weighted_backward_bound(factor, w)
+        assert float((E * np.outer(w[perm], w[perm])).sum()) <= bound
+        assert bound <= factor.backward_bound()[0]
+
+
 @pytest.mark.parametrize("name", sorted(SESYNC_OPTIMA))
 def test_sesync_optima(name):
     """Certified at SE-Sync's optimum: F within 1e-6 of F*, and the proven bound below it
