@@ -9,7 +9,8 @@ sparse Cholesky factor of C - sigma I) is made for every inner problem; one whos
 is not tight at that rank is a local solution of its weighted problem, reported MAX_RANK
 (not certified), and the scheme goes on from it (climbing does not help the robust
 objective, which no inner certificate covers). The Lanczos eigenpair of C, which the proof
-never uses, is computed only for the final problem, which may climb to SL's p_max. The loss
+never uses, is computed only for the final problem, which may climb to SL's p_max, and where
+a certificate's first shift fails (:func:`shonan_gtsam.certificate.certify`). The loss
 scale and the inlier threshold are given in degrees and turned into chordal distances,
 c = 2 sqrt(2) sin(theta / 2).
 
@@ -23,8 +24,9 @@ c = 2 sqrt(2) sin(theta / 2).
   Hartley et al.'s L1 Weiszfeld averaging (``"weiszfeld"``, slow), a maximum spanning tree
   by kappa (``"tree"``: a tree through outlier edges misplaces whole subtrees, which only
   the convex Huber loss recovers from) or the least-squares problem (``"sl"``).
-- **GNC** (Yang, Antonante, Tzoumas, Carlone, RA-L 2020, Sec. III and Prop. 3-4) from the plain
-  least-squares optimum (``start="sl"``): truncated least squares, mu from
+- **GNC** (Yang, Antonante, Tzoumas, Carlone, RA-L 2020, Sec. III and Prop. 3-4) from the
+  least-squares problem solved at rank d (``start="sl"``; its optimum where that relaxation
+  is tight, a local solution otherwise): truncated least squares, mu from
   c^2 / (2 r_max^2 - c^2) up by 1.4 per step, and Geman-McClure, mu from 2 r_max^2 / c^2 down
   by 1.4 to 1, with the closed-form weights of the surrogates.
 
@@ -47,10 +49,11 @@ import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
+import scipy.sparse as sp
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import minimum_spanning_tree
 
-from . import so
+from . import factorization, so
 from .averaging import multiple as hartley
 from .averaging import quaternion
 from .averaging.multiple import align, spanning_tree_rotations
@@ -278,13 +281,18 @@ class RobustResult:
         return self.final.certified and bool(self.inliers.any())
 
     @property
+    def solved(self) -> np.ndarray:
+        """(m,) the edges of the solved components (finite residuals)."""
+        return np.isfinite(self.residuals_deg)
+
+    @property
     def inner_certified(self) -> int:
         """How many of :attr:`iterations` are certified."""
         return sum(record.certified for record in self.iterations)
 
     def summary(self) -> str:
         final = self.final.summary() if self.inliers.any() else "no inliers, not certified"
-        low = low_inlier_message(self.inliers)
+        low = low_inlier_message(self.inliers[self.solved])
         parts = f", {len(self.components)} components" if self.components else ""
         return (f"{self.method}: {int(self.inliers.sum())}/{len(self.inliers)} inliers, robust "
                 f"loss {self.loss:.6g} (not certified), {self.inner_certified} of "
@@ -385,7 +393,7 @@ def solve_robust(problem, *, loss: str = "gm", scheme: str | None = None,
         if np.isfinite(result.rotations[w]).all():
             result.rotations = so.project_to_rotations(result.rotations[w].T @ result.rotations)
     result.timings["total"] = time.perf_counter() - clock
-    low = low_inlier_message(result.inliers)
+    low = low_inlier_message(result.inliers[result.solved])
     if low:
         warnings.warn(LowInlierWarning(low), stacklevel=2)
     return result
@@ -558,10 +566,6 @@ def l1_rotations(problem: Problem, R: np.ndarray, *, steps: int = L1_STEPS,
     after ``steps`` or when max ||x_i|| <= ``tol``. Unlike the chordal least-squares
     estimate it is not dragged by outliers that agree with each other (a mirror symmetry,
     twisted pairs)."""
-    import scipy.sparse as sp
-
-    from . import factorization
-
     n, m = problem.n, problem.m
     i, j = problem.edges.T
     e = np.arange(m)
@@ -595,8 +599,6 @@ def _scalar_laplacian_assembly(edges: np.ndarray, n: int):
     """(L, M, diagonal): the pattern of the weighted graph Laplacian A^T W A of ``edges``
     (CSC, n x n, sorted indices), the sparse map M (nnz x m) with L.data = M w, and the
     positions of the diagonal in L.data."""
-    import scipy.sparse as sp
-
     i, j = np.asarray(edges, dtype=np.int64).T
     m = len(i)
     rows, cols = np.r_[i, j, i, j], np.r_[i, j, j, i]

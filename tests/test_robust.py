@@ -1,5 +1,6 @@
 """Robust rotation averaging (shonan_gtsam.robust): losses, schedules, planted outliers."""
 import math
+import warnings
 
 import numpy as np
 import pytest
@@ -316,7 +317,9 @@ def test_every_component_or_the_largest():
     assert accuracy(each.rotations[30:50], truth_b).max_deg < 1.0
     assert np.isnan(each.rotations[50]).all()
     assert len(each.iterations) == sum(len(p.iterations) for p in each.components)
-    largest = robust.solve_robust(problem, components="largest")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", robust.LowInlierWarning)   # counted on solved edges
+        largest = robust.solve_robust(problem, components="largest")
     assert len(largest.components) == 1 and np.isnan(largest.rotations[30:]).all()
     assert accuracy(largest.rotations[:30], truth_a).max_deg < 1.0
     assert np.isnan(largest.residuals_deg[240:]).all()     # the second scene's edges
