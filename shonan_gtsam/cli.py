@@ -272,49 +272,66 @@ def _solve_parser(commands) -> argparse.ArgumentParser:
 
 
 def _robust_parser(commands) -> argparse.ArgumentParser:
-    from .robust import FINALS, SCHEMES, STARTS
+    """``shonan robust``: its options are :func:`shonan_gtsam.robust.solve_robust`'s, with
+    that function's defaults (one place for them)."""
+    import inspect
+
+    from .robust import COMPONENTS, FINALS, SCHEMES, STARTS, solve_robust
+    default = {name: parameter.default
+               for name, parameter in inspect.signature(solve_robust).parameters.items()}
     run = commands.add_parser(
         "robust", help="robust rotation averaging of a view graph with outliers",
         description="Robust rotation averaging (IRLS or GNC, shonan_gtsam.robust): a sequence "
-                    "of weighted least-squares problems, each solved and certified by the SL "
+                    "of weighted least-squares problems, each solved and certified by the "
                     "staircase, then a final problem on the inliers. Prints one summary line "
                     "(inliers, robust loss, the final problem's certificate).",
         epilog="inputs: a 1DSfM EGs.txt (restricted to the cc.txt beside it), a relative-\n"
-               "rotation file (i j qx qy qz qw, or i j R(9)), a g2o / TORO pose graph, or a\n"
-               "dataset name such as 1dsfm:Madrid_Metropolis (`shonan datasets`).\n\n"
+               "rotation file (i j qx qy qz qw, or i j R(9)), a COLMAP database (its\n"
+               "two_view_geometries, docs/colmap.md), a g2o / TORO pose graph, or a dataset\n"
+               "name such as 1dsfm:Madrid_Metropolis (`shonan datasets`).\n\n"
                "exit status: 0 the final problem certified (with at least one inlier), 1 not\n"
                "certified, 2 bad input or option, 3 solved but writing an output failed.",
         formatter_class=argparse.RawDescriptionHelpFormatter)
     run.add_argument("input", help="view-graph or pose-graph file, or a dataset name")
-    run.add_argument("--loss", default="gm", choices=list(SCHEMES),
-                     help="robust loss: huber, cauchy, gm (Geman-McClure, default), l1/2, tls")
-    run.add_argument("--scheme", default=None, choices=["irls", "gnc"],
+    run.add_argument("--loss", default=default["loss"], choices=list(SCHEMES),
+                     help=f"robust loss: huber, cauchy, gm (Geman-McClure), l1/2, tls "
+                          f"(default {default['loss']})")
+    run.add_argument("--scheme", default=default["scheme"], choices=["irls", "gnc"],
                      help="IRLS or GNC (default: the loss's first; tls needs gnc)")
-    run.add_argument("--start", default=None, choices=list(STARTS),
-                     help="start: spectral (IRLS default), l1, tree, sl (GNC default)")
-    run.add_argument("--scale-deg", type=float, default=5.0, metavar="DEG",
-                     help="loss scale c in degrees (default 5)")
-    run.add_argument("--inlier-deg", type=float, default=10.0, metavar="DEG",
-                     help="inlier threshold in degrees, also TLS's truncation (default 10)")
-    run.add_argument("--final", default="inliers", choices=list(FINALS),
-                     help="final problem: kappa on the inliers (default), or the loss's "
-                          "weights on them (the M-estimate)")
-    run.add_argument("--max-iterations", type=int, default=50, metavar="N",
-                     help="inner problems of the scheme at most (default 50)")
-    run.add_argument("--tol", type=float, default=1e-4,
-                     help="convergence tolerance of the scheme (default 1e-4)")
-    run.add_argument("--rtol", type=float, default=1e-6,
-                     help="certificate tolerance of every inner problem (default 1e-6)")
-    run.add_argument("--atol", type=float, default=1e-14, help="see --rtol (default 1e-14)")
-    run.add_argument("--time-limit", type=float, default=None, metavar="SECONDS",
-                     help="seconds for each inner problem's staircase")
+    run.add_argument("--start", default=default["start"], choices=list(STARTS),
+                     help="start (default: l1 for IRLS, sl for GNC)")
+    run.add_argument("--scale-deg", type=float, default=default["scale_deg"], metavar="DEG",
+                     help=f"loss scale c in degrees (default {default['scale_deg']:g})")
+    run.add_argument("--inlier-deg", type=float, default=default["inlier_deg"], metavar="DEG",
+                     help=f"inlier threshold in degrees, also TLS's truncation (default "
+                          f"{default['inlier_deg']:g})")
+    run.add_argument("--final", default=default["final"], choices=list(FINALS),
+                     help=f"final problem: the loss's weights on the inliers (weighted: the "
+                          f"M-estimate) or kappa on them (inliers); default {default['final']}")
+    run.add_argument("--components", default=default["components"], choices=list(COMPONENTS),
+                     help=f"solve each connected component or the largest only (default "
+                          f"{default['components']})")
+    run.add_argument("--max-iterations", type=int, default=default["max_iterations"],
+                     metavar="N", help=f"inner problems of the scheme at most (default "
+                                       f"{default['max_iterations']})")
+    run.add_argument("--tol", type=float, default=default["tol"],
+                     help=f"convergence tolerance of the scheme (default {default['tol']:g})")
+    run.add_argument("--rtol", type=float, default=default["rtol"],
+                     help=f"certificate tolerance of every inner problem (default "
+                          f"{default['rtol']:g})")
+    run.add_argument("--atol", type=float, default=default["atol"],
+                     help=f"see --rtol (default {default['atol']:g})")
+    run.add_argument("--time-limit", type=float, default=default["time_limit"],
+                     metavar="SECONDS", help=f"seconds for the whole call (default "
+                                             f"{default['time_limit']:g})")
     run.add_argument("--summary-json", default=None, metavar="FILE.json",
                      help="write the summary (inliers, loss, iterations, the final problem's "
                           "certificate, outlier edges) as JSON")
     run.add_argument("--rotations-csv", default=None, metavar="FILE.csv",
                      help="write one row per key: key, then the row-major rotation matrix")
     run.add_argument("--quiet", action="store_true",
-                     help="nothing on stderr but errors; the summary line stays on stdout")
+                     help="nothing on stderr but errors and warnings; the summary line stays "
+                          "on stdout")
     return run
 
 
@@ -500,7 +517,7 @@ def _run_robust(args) -> int:
                               scale_deg=args.scale_deg, inlier_deg=args.inlier_deg,
                               final=args.final, max_iterations=args.max_iterations,
                               tol=args.tol, rtol=args.rtol, atol=args.atol,
-                              time_limit=args.time_limit,
+                              time_limit=args.time_limit, components=args.components,
                               progress=None if args.quiet else _inner_progress(problem.m))
     except (ValueError, MemoryError) as error:
         print(f"shonan: error: {_cli_words(str(error))}", file=sys.stderr)

@@ -293,3 +293,19 @@ def test_the_readme_rebuild_recipe_installs_the_build_requirements():
     named = set(recipe.group(1).split()[2:])
     for requirement in re.findall(r'"([\w-]+)', requires):
         assert requirement in named, requirement
+
+
+def test_shonan_robust_defaults_are_solve_robusts():
+    """One place for the robust options' defaults: the CLI's are ``solve_robust``'s."""
+    import argparse
+    import inspect
+
+    from shonan_gtsam.cli import _robust_parser
+    from shonan_gtsam.robust import solve_robust
+
+    parser = argparse.ArgumentParser()
+    args = vars(_robust_parser(parser.add_subparsers()).parse_args(["graph.txt"]))
+    for name, parameter in inspect.signature(solve_robust).parameters.items():
+        if name in args:
+            assert args[name] == parameter.default, name
+    assert {"loss", "start", "final", "components", "time_limit", "tol"} <= set(args)
