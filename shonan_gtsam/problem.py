@@ -6,7 +6,7 @@ solver reports is ``f(R) = sum_ij kappa_ij ||R_j - R_i R_ij||_F^2`` (twice GTSAM
 from __future__ import annotations
 
 import warnings
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 from functools import cached_property
 
 import gtsam
@@ -58,6 +58,17 @@ class Problem:
         certificate derived from a problem stays true of its data."""
         for name in ("edges", "rotations", "weights", "keys"):
             object.__setattr__(self, name, read_only(getattr(self, name)))
+
+    def __getstate__(self) -> dict:
+        """Pickled as its fields alone: what is derived (the Laplacian, the symbolic analysis,
+        the proof core, a C++ object that does not pickle) is recomputed where it is needed."""
+        return {f.name: getattr(self, f.name) for f in fields(self) if f.name != "_shared"}
+
+    def __setstate__(self, state: dict) -> None:
+        for name, value in state.items():
+            object.__setattr__(self, name, value)
+        object.__setattr__(self, "_shared", {})
+        self.__post_init__()
 
     @property
     def n(self) -> int:

@@ -318,3 +318,20 @@ def test_between_measurements_is_read_factors_as_arrays():
     assert edges.tolist() == [[0, 1], [99, 0]] and np.allclose(kappa, [100.0, 100.0])
     assert np.array_equal(rotations, factors.measured[:, :3, :3])
     assert np.allclose(rotations[1], gtsam.Rot3.Rx(0.2).matrix())
+
+
+def test_a_problem_pickles_without_what_is_derived():
+    """A problem whose analysis and Laplacian are cached pickles as its fields (the C++
+    analysis does not pickle: Dask sends problems to its workers), read-only again."""
+    import pickle
+
+    from shonan_gtsam import synthetic
+
+    problem = synthetic.random_graph(30, 60, 0.1, seed=0)[0]
+    problem.cholesky_analysis(), problem.laplacian(), problem.proof_core
+    copy = pickle.loads(pickle.dumps(problem))
+    for name in ("edges", "rotations", "weights", "keys"):
+        assert np.array_equal(getattr(copy, name), getattr(problem, name))
+        assert not getattr(copy, name).flags.writeable
+    assert (copy.laplacian() != problem.laplacian()).nnz == 0
+    assert copy.cholesky_analysis().nnz_L == problem.cholesky_analysis().nnz_L
