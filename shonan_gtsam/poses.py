@@ -14,8 +14,9 @@ edge's covariance: :meth:`PoseProblem.from_g2o`, :meth:`PoseProblem.from_graph`)
 rotations: c = sum kappa (||R~_ij||^2 - d)). M is the sum over edges of
 tau w w^T (w = e_{t_j} - e_{t_i} - sum_r t~_r e_{Y_i, r}) and of the connection Laplacian on
 the Y rows (:meth:`shonan_gtsam.Problem.laplacian`). The gauge t_a = 0 of the anchor a
-(the world key of priors, else index 0) is fixed by replacing the anchor's t row and column
-by the identity's: a decoupled row that every point holds at 0.
+(the world key of priors, else index 0 or the graph's centre: :attr:`PoseProblem.anchor`)
+is fixed by replacing the anchor's t row and column by the identity's: a decoupled row that
+every point holds at 0.
 
 **Certificate** (docs/certification.md, "The pose-graph bound"). With
 Lambda_i = sym((M Z)_{Y_i} Y_i^T) and K = M - BlockDiag_Y(Lambda), a positive Cholesky of
@@ -82,6 +83,27 @@ def _gamma(k: float) -> float:
     return float(np.nextafter(k * _UNIT_ROUNDOFF / (1 - k * _UNIT_ROUNDOFF), np.inf))
 
 
+def _gammas(k: np.ndarray) -> np.ndarray:
+    """gamma_k = k u / (1 - k u) of an array of counts, rounded up."""
+    k = np.asarray(k, dtype=float)
+    return np.nextafter(k * _UNIT_ROUNDOFF / (1 - k * _UNIT_ROUNDOFF) * (1 + 4 * _UNIT_ROUNDOFF),
+                        np.inf)
+
+
+def _lowest_bit(x: np.ndarray) -> np.ndarray:
+    """e with 2^e the lowest set bit of each float (x a multiple of 2^e; a large e for 0)."""
+    fraction, exponent = np.frexp(x)
+    mantissa = np.ldexp(np.abs(fraction), 53).astype(np.int64)      # exact: 53 bits
+    lowest = mantissa & -mantissa
+    bit = exponent.astype(np.int64) - 53 + (np.frexp(lowest.astype(float))[1] - 1)
+    return np.where(x == 0, np.iinfo(np.int32).max, bit)
+
+
+def _is_power_of_two(x: np.ndarray) -> np.ndarray:
+    """Whether each positive float is a power of two (multiplying by it is exact)."""
+    return np.frexp(x)[0] == 0.5
+
+
 def _upper_sum(values: np.ndarray) -> float:
     """An upper bound on the exact sum of nonnegative floats: fl(sum) (1 + 2 gamma_N)."""
     values = np.asarray(values, dtype=float).ravel()
@@ -130,12 +152,33 @@ class PoseProblem:
         return self.rotations.shape[-1]
 
     @property
-    def anchor(self) -> int:
-        """Index whose translation is the gauge t = 0 (and rotation R = I in the output):
-        the world key's when there is one, else 0."""
+    def frame(self) -> int:
+        """Index whose pose is the identity in the output: the world key's when there is
+        one, else 0."""
         if self.world is None:
             return 0
         return int(np.flatnonzero(self.keys == self.world)[0])
+
+    @cached_property
+    def anchor(self) -> int:
+        """Index whose translation is the gauge t = 0 of M and of the proof: the world key's
+        when there is one; else, of index 0 and the centre c of the translation graph
+        (edge lengths ||t~||; c minimizes max(dist(u, c), dist(v, c)) for the ends u, v of
+        a double sweep), the one with the smaller sum over nodes of the squared powers of
+        two above dist(anchor, a): the proof's rounding terms grow with those squares
+        (docs/certification.md, "The pose-graph bound"). F* does not depend on it."""
+        if self.world is not None:
+            return self.frame
+        graph = self._tree_graph(np.linalg.norm(self.translations, axis=1))[0]
+        from_zero = dijkstra(graph, directed=False, indices=0)
+        u = int(np.argmax(from_zero))
+        from_u = dijkstra(graph, directed=False, indices=u)
+        from_v = dijkstra(graph, directed=False, indices=int(np.argmax(from_u)))
+        centre = int(np.argmin(np.maximum(from_u, from_v)))
+        from_centre = dijkstra(graph, directed=False, indices=centre)
+        score = [float(np.sum(np.ldexp(1.0, 2 * np.frexp(distance)[1])))
+                 for distance in (from_zero, from_centre)]
+        return 0 if score[0] <= score[1] else centre
 
     @cached_property
     def weight_scale(self) -> float:
@@ -266,8 +309,9 @@ class PoseProblem:
     @cached_property
     def _assembly(self):
         """(M, terms): the data matrix (CSC, read-only) and the translation entries that lie
-        off the Y diagonal blocks, as (rows, cols, |value|) of each float term summed into
-        them, with k the most terms in one entry (their rounding: :meth:`entry_rounding`)."""
+        off the Y diagonal blocks, as (rows, cols, value, rounded) of each float term summed
+        into them, ``rounded`` where the term is a product that rounds (their rounding:
+        :meth:`entry_rounding`)."""
         n, m, d = self.n, self.m, self.d
         i, j = self.edges.T
         t_row = (d + 1) * np.arange(n)
@@ -300,8 +344,10 @@ class PoseProblem:
         M.sort_indices()
         for name in ("data", "indices", "indptr"):
             getattr(M, name).setflags(write=False)
-        _, counts = np.unique(rows * (d + 1) * n + cols, return_counts=True)
-        return M, (rows, cols, np.abs(values), int(counts.max()))
+        rounded = np.concatenate([np.zeros(4 * m, bool), np.ones(4 * d * m, bool)])
+        rounded = rounded[keep] & ~_is_power_of_two(np.concatenate(
+            [tau] * 4 + [np.repeat(tau, d)] * 4))[keep]
+        return M, (rows, cols, values, rounded)
 
     def data_matrix(self) -> sp.csc_matrix:
         """M ((d + 1) n square, module docstring): F(S, t) = tr(Z^T M Z) + c for
@@ -310,13 +356,33 @@ class PoseProblem:
 
     def entry_rounding(self, scale: np.ndarray) -> float:
         """rho_T >= sum_ab scale_a scale_b |M_ab - fl(M)_ab| over M's translation entries
-        (t-t and t-Y, both triangles): each is the float sum of at most k terms, each
-        a float or a product rounded once, so its error is at most gamma_{k+1} sum |term|
-        (Higham, Accuracy and Stability, eq. 3.5). The Y rows' off-diagonal blocks are the
-        Laplacian's (:func:`shonan_gtsam.certificate.laplacian_rounding`)."""
-        rows, cols, values, k = self._assembly[1]
-        return float(np.nextafter(_gamma(k + 1) * _upper_sum(values * scale[rows]
-                                                             * scale[cols]), np.inf))
+        (t-t and t-Y, both triangles), scale >= 0 per row. Entry (a, b) is the float sum of
+        its k_ab terms, each a float (+-tau) or a product tau t~ rounded once (exact where
+        tau is a power of two). Where the k_ab floats are multiples of 2^e (the lowest set
+        bit of the finest) with sum |term| <= 2^(e + 53), every partial sum is a multiple of
+        2^e below 2^(e + 53), hence a float, and only the products
+        round: error <= u sum |rounded products| (1 + u); elsewhere gamma_{k_ab + 1}
+        sum |term| (Higham, Accuracy and Stability, eq. 3.5). The Y rows' off-diagonal
+        blocks are the Laplacian's (:func:`shonan_gtsam.certificate.laplacian_rounding`)."""
+        rows, cols, values, rounded = self._assembly[1]
+        code = rows * ((self.d + 1) * self.n) + cols
+        order = np.argsort(code, kind="stable")
+        code, values, rounded = code[order], values[order], rounded[order]
+        start = np.flatnonzero(np.concatenate([[True], code[1:] != code[:-1]]))
+        absolute = np.abs(values)
+        count = np.diff(np.append(start, len(code)))
+        total = np.add.reduceat(absolute, start)
+        finest = np.minimum.reduceat(_lowest_bit(values), start)
+        exact = (finest >= -1021) & (np.nextafter(total * (1 + 2 * _gammas(count + 1)), np.inf)
+                                     <= np.ldexp(1.0, np.minimum(finest + 53, 1023)))
+        products = np.add.reduceat(np.where(rounded, absolute, 0.0), start)
+        # (+ 2^-1074 per term: a product's absolute error where it underflows)
+        error = np.where(exact, 2 * _UNIT_ROUNDOFF * products, _gammas(count + 1) * total) \
+            + count * np.ldexp(1.0, -1074)
+        weight = scale[code[start] // ((self.d + 1) * self.n)] * \
+            scale[code[start] % ((self.d + 1) * self.n)]
+        return float(np.nextafter(_upper_sum(error * weight) * (1 + 4 * _UNIT_ROUNDOFF),
+                                  np.inf))
 
     @cached_property
     def analysis(self):
@@ -360,16 +426,8 @@ class PoseProblem:
         ||t~|| + sqrt(upper / tau)), l_a = sum ||t~_e|| + sqrt(upper sum 1 / tau_e) over
         the tree path to a, rounded up."""
         n = self.n
-        i, j = self.edges.T
         norms = np.linalg.norm(self.translations, axis=1)
-        # a positive length for every edge (csgraph drops explicit zeros); any tree will do
-        length = np.maximum(norms + np.sqrt(upper / self.tau), np.finfo(float).tiny)
-        # the shortest parallel edge of each pair (sparse matrices sum duplicates)
-        pair = np.minimum(i, j) * n + np.maximum(i, j)
-        order = np.lexsort((length, pair))
-        unique, first = np.unique(pair[order], return_index=True)
-        best = order[first]
-        graph = sp.coo_matrix((length[best], (i[best], j[best])), shape=(n, n)).tocsr()
+        graph, unique, best = self._tree_graph(norms + np.sqrt(upper / self.tau))
         _, parent = dijkstra(graph, directed=False, indices=self.anchor,
                              return_predecessors=True)
         child = np.flatnonzero(parent >= 0)
@@ -386,6 +444,22 @@ class PoseProblem:
         radius = a + np.sqrt(upper * b)
         # every operation above rounds by at most u relative, at most n + 8 of them
         return np.nextafter(radius * (1 + 2 * _gamma(n + 8)), np.inf)
+
+
+    def _tree_graph(self, length: np.ndarray):
+        """(graph, pairs, edges): the node graph (CSR) whose weight on each adjacent pair is
+        the smallest ``length`` of its edges (floored at the smallest positive float:
+        csgraph drops explicit zeros; any tree will do), the sorted pair codes
+        min n + max and the edge chosen for each."""
+        n = self.n
+        i, j = self.edges.T
+        length = np.maximum(length, np.finfo(float).tiny)
+        pair = np.minimum(i, j) * n + np.maximum(i, j)
+        order = np.lexsort((length, pair))
+        unique, first = np.unique(pair[order], return_index=True)
+        best = order[first]
+        graph = sp.coo_matrix((length[best], (i[best], j[best])), shape=(n, n)).tocsr()
+        return graph, unique, best
 
 
 def _adjacency(edges: np.ndarray, n: int) -> sp.csr_matrix:
@@ -500,10 +574,12 @@ def certify_poses(problem: PoseProblem, S: np.ndarray, t: np.ndarray, *, upper: 
     weight[problem.anchor, 0] = 0.0
     residual_sum = weighted_backward_bound(factor, weight.ravel())
     _, norm1 = factor.backward_bound()
-    bound, margin = _pose_dual_bound(problem, shifted, sigma, scale, is_y, residual_sum)
+    weight = weight.ravel()
+    bound, margin = _pose_dual_bound(problem, shifted, sigma, scale, weight, is_y, residual_sum)
     if not (residual_sum <= slack or upper - bound <= tolerance):
         residual_sum, norm1 = factor.residual_bound(shifted, slack)
-        bound, margin = _pose_dual_bound(problem, shifted, sigma, scale, is_y, residual_sum)
+        bound, margin = _pose_dual_bound(problem, shifted, sigma, scale, weight, is_y,
+                                         residual_sum)
     bound = max(0.0, min(float(upper), bound)) if bounded else 0.0
     lambda_lower = np.nextafter(sigma - eigenvalue_margin(shifted, factor, norm1), -np.inf)
     record = Certificate(trace=float(np.trace(Lambda, axis1=1, axis2=2).sum()),
@@ -530,12 +606,10 @@ def weighted_backward_bound(factor, weight: np.ndarray) -> float:
     largest r_a for every row)."""
     L = factor.matrix_L()
     rows = L.indices
-    counts = np.bincount(rows, minlength=L.shape[0]).astype(float) + 1
-    unit = _UNIT_ROUNDOFF
-    gamma = counts * unit / (1 - counts * unit) * (1 + 4 * unit)        # >= gamma_{r + 1}
-    root = np.nextafter(np.sqrt(gamma) * (1 + 2 * unit), np.inf)
+    root = np.nextafter(np.sqrt(_gammas(np.bincount(rows, minlength=L.shape[0]) + 1))
+                        * (1 + 2 * _UNIT_ROUNDOFF), np.inf)
     row_weight = np.nextafter(np.asarray(weight, dtype=float)[np.asarray(factor.permutation)]
-                              * root * (1 + 2 * unit), np.inf)
+                              * root * (1 + 2 * _UNIT_ROUNDOFF), np.inf)
     columns = np.add.reduceat(np.abs(L.data) * row_weight[rows], L.indptr[:-1])
     longest = int(np.diff(L.indptr).max())   # every column holds its diagonal
     squares = float(np.dot(columns, columns))
@@ -544,10 +618,12 @@ def weighted_backward_bound(factor, weight: np.ndarray) -> float:
 
 
 def _pose_dual_bound(problem: PoseProblem, shifted: sp.spmatrix, sigma: float,
-                     scale: np.ndarray, is_y: np.ndarray, residual_sum: float):
+                     scale: np.ndarray, weight: np.ndarray, is_y: np.ndarray,
+                     residual_sum: float):
     """(B, margin): the bound of docs/certification.md, "The pose-graph bound", given the
-    factored A = ``shifted`` (= fl(D K D - sigma I)), the scale D, which rows are Y rows,
-    and ``residual_sum`` >= sum |E| of A's factor."""
+    factored A = ``shifted`` (= fl(D K D - sigma I)), the scale D, the weights w
+    (|W'_ab| <= w_a w_b), which rows are Y rows, and ``residual_sum`` >= sum w_a w_b |E_ab|
+    of A's factor."""
     d, m = problem.d, problem.m
     R, t = problem.rotations.reshape(-1), problem.translations.reshape(-1)
     diagonal = shifted.diagonal()
@@ -560,9 +636,9 @@ def _pose_dual_bound(problem: PoseProblem, shifted: sp.spmatrix, sigma: float,
     t_rows = np.flatnonzero(~is_y)
     t_rows = t_rows[t_rows != (d + 1) * problem.anchor]
     shift = float(np.nextafter(abs(sigma) * len(t_rows) * (1 + 2 * _gamma(2)), np.inf))
-    t_diagonal = _UNIT_ROUNDOFF * _upper_sum(np.abs(diagonal[t_rows]))
+    t_diagonal = _UNIT_ROUNDOFF * _upper_sum(np.abs(diagonal[t_rows]) * weight[t_rows] ** 2)
     parts = np.array([residual_sum, laplacian_rounding(problem.rotation_problem),
-                      problem.entry_rounding(scale), shift, t_diagonal])
+                      problem.entry_rounding(scale * weight), shift, t_diagonal])
     allowance = _upper_sum(parts)
     bound = np.nextafter(np.nextafter(value - error, -np.inf) - allowance, -np.inf)
     return float(bound), float(np.nextafter(error + allowance, np.inf))
@@ -818,7 +894,7 @@ def solve_poses(problem, *, rtol: float = 1e-6, atol: float = 1e-14, p_max: int 
             break
         Q, t = lifted
     cost, R, tr = best
-    R, tr = _in_anchor_frame(R, tr, problem.anchor)
+    R, tr = _in_anchor_frame(R, tr, problem.frame)
     timings["total"] = time.perf_counter() - start
     return PoseResult(R, tr, problem.keys.copy(), cost, lower, status, levels[-1].p,
                       certificate.tolerance(problem, cost, rtol, atol), levels, timings,

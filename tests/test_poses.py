@@ -158,6 +158,48 @@ def test_bound_holds_at_any_point():
     assert best.cost - best.tolerance <= proof.certificate.bound <= best.cost
 
 
+@pytest.mark.parametrize("unit", [False, True])
+def test_entry_rounding_bounds_the_stored_translation_entries(unit):
+    """rho_T against M's translation entries in exact rational arithmetic, with random
+    weights tau and with tau = 1 (every t-t entry an exact integer sum)."""
+    from fractions import Fraction
+    problem = random_pose_problem(8, 8, 3, 0.1, seed=3, parallel=3)
+    if unit:
+        problem = PoseProblem.from_arrays(problem.edges, problem.rotations,
+                                          problem.translations, problem.kappa,
+                                          np.ones(problem.m))
+    n, d = problem.n, problem.d
+    exact = {}
+    for (i, j), t, tau in zip(problem.edges, problem.translations, problem.tau):
+        w = {(d + 1) * j: Fraction(1), (d + 1) * i: Fraction(-1)}
+        for r in range(d):
+            w[(d + 1) * i + 1 + r] = -Fraction(float(t[r]))
+        for a, wa in w.items():
+            for b, wb in w.items():
+                if (a % (d + 1) == 0 or b % (d + 1) == 0):
+                    exact[a, b] = exact.get((a, b), 0) + Fraction(float(tau)) * wa * wb
+    M = problem.data_matrix().toarray()
+    anchor = (d + 1) * problem.anchor
+    scale = np.random.default_rng(0).uniform(0, 300, (d + 1) * n)
+    error = sum(Fraction(float(scale[a])) * Fraction(float(scale[b])) * abs(Fraction(M[a, b]) - v)
+                for (a, b), v in exact.items() if anchor not in (a, b))
+    bound = problem.entry_rounding(scale)
+    assert error <= Fraction(bound)
+    t_only = np.where(np.arange(len(scale)) % (d + 1) == 0, scale, 0.0)
+    if unit:   # integer sums of +-1: the t-t entries are exact
+        assert problem.entry_rounding(t_only) <= 1e-300
+    else:
+        assert problem.entry_rounding(t_only) > 0
+
+
+def test_lowest_bit():
+    from shonan_gtsam.poses import _lowest_bit
+    x = np.array([1.0, 3.0, 0.75, -6.0, 0.1, 2.0 ** -1000])
+    bits = _lowest_bit(x)
+    assert list(bits[:4]) == [0, 0, -2, 1] and bits[5] == -1000
+    assert np.all(np.ldexp(x, -bits) % 2 == 1)
+
+
 @pytest.mark.parametrize("seed", [0, 1])
 def test_weighted_backward_bound(seed):
     """Above the factor's weighted residual (in extended precision), and at most the
@@ -358,6 +400,18 @@ def test_level_solver_reaches_the_translation_optimum():
     gradient[problem.anchor] = 0
     assert np.abs(gradient).max() <= 1e-9 * np.abs(problem.data_matrix()).max() * \
         max(1.0, np.abs(t).max())
+
+
+def test_anchor_at_the_centre_and_output_in_the_first_frame():
+    """On a long path the gauge moves to the centre (smaller proven radii); the result is
+    still expressed in index 0's frame, and certified with the same cost."""
+    problem = random_pose_problem(21, 0, 2, 0.05, seed=2)
+    assert 8 <= problem.anchor <= 12 and problem.frame == 0
+    result = solve_poses(problem)
+    assert result.certified
+    assert np.allclose(result.rotations[0], np.eye(2)) and np.allclose(result.translations[0], 0)
+    assert np.isclose(problem.cost(result.rotations, result.translations), result.cost,
+                      rtol=1e-12)
 
 
 # ------------------------------------------------------------------ input and output
