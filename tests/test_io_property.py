@@ -658,7 +658,11 @@ def assert_parses_or_clean_error(workdir, text: str) -> None:
                                np.broadcast_to(np.eye(d), data.rotations.shape), atol=1e-9)
     np.testing.assert_allclose(np.linalg.det(data.rotations), 1.0, atol=1e-9)
     np.testing.assert_array_equal(data.information, np.swapaxes(data.information, 1, 2))
-    assert np.all(np.linalg.eigvalsh(data.rotation_information)[:, 0] > 0)
+    # Positive definite, judged after symmetric diagonal scaling (unit diagonal): eigvalsh's
+    # absolute error u ||A|| would call [[20, .5, 3], [.5, 27, -1], [3, -1, 9e18]] indefinite.
+    blocks = data.rotation_information
+    scale = 1 / np.sqrt(np.einsum("kii->ki", blocks))
+    assert np.all(np.linalg.eigvalsh(scale[:, :, None] * blocks * scale[:, None, :])[:, 0] > 0)
     assert np.all(np.diff(data.lines) > 0) and 1 <= data.lines[0]
     assert data.lines[-1] <= count_lines(text)
     if data.vertices:
@@ -768,3 +772,18 @@ def test_invalid_utf8_is_a_value_error(workdir, raw):
     with pytest.raises(G2oFormatError, match="not UTF-8 text") as failure:
         read_pose_graph(path)
     assert str(path) in str(failure.value) and failure.value.line == 2
+
+
+def test_a_rotation_block_of_widely_scaled_entries_is_positive_definite(tmp_path):
+    """The case hypothesis found: a positive definite rotation information with one diagonal
+    entry 9.3e18 is read (eigvalsh alone calls it indefinite: its error is u ||A||)."""
+    line = ("EDGE3 0 1 1 2 3 0.1 0.2 0.3 " + " ".join(["19.93", "0.47", "3.09", "0", "0", "0",
+            "27.09", "-1.33", "0", "0", "0", "9270148515310629889", "0", "0", "0", "20", "0",
+            "0", "22", "0", "22"]) + "\n")
+    path = tmp_path / "scaled.g2o"
+    path.write_text(line)
+    from shonan_gtsam.io import read_pose_graph
+    block = read_pose_graph(path).rotation_information[0]
+    assert np.all(np.linalg.eigvalsh(block / np.sqrt(np.outer(np.diag(block), np.diag(block))))
+                  > 0)
+    assert np.linalg.cholesky(block)[2, 2] > 0
