@@ -271,14 +271,11 @@ def _solve_parser(commands) -> argparse.ArgumentParser:
     return run
 
 
-def _robust_parser(commands) -> argparse.ArgumentParser:
+def _robust_parser(commands, options: bool = True) -> argparse.ArgumentParser:
     """``shonan robust``: its options are :func:`shonan_gtsam.robust.solve_robust`'s, with
-    that function's defaults (one place for them)."""
-    import inspect
-
-    from .robust import COMPONENTS, FINALS, SCHEMES, STARTS, solve_robust
-    default = {name: parameter.default
-               for name, parameter in inspect.signature(solve_robust).parameters.items()}
+    that function's defaults (one place for them). Without ``options`` only the command's
+    help line and description: what the other commands need, without importing the
+    solver."""
     run = commands.add_parser(
         "robust", help="robust rotation averaging of a view graph with outliers",
         description="Robust rotation averaging (IRLS or GNC, shonan_gtsam.robust): a sequence "
@@ -292,6 +289,13 @@ def _robust_parser(commands) -> argparse.ArgumentParser:
                "exit status: 0 the final problem certified (with at least one inlier), 1 not\n"
                "certified, 2 bad input or option, 3 solved but writing an output failed.",
         formatter_class=argparse.RawDescriptionHelpFormatter)
+    if not options:
+        return run
+    import inspect
+
+    from .robust import COMPONENTS, FINALS, SCHEMES, STARTS, solve_robust
+    default = {name: parameter.default
+               for name, parameter in inspect.signature(solve_robust).parameters.items()}
     run.add_argument("input", help="view-graph or pose-graph file, or a dataset name")
     run.add_argument("--loss", default=default["loss"], choices=list(SCHEMES),
                      help=f"robust loss: huber, cauchy, gm (Geman-McClure), l1/2, tls "
@@ -561,7 +565,7 @@ def main(argv=None) -> int:
                                          formatter_class=argparse.RawDescriptionHelpFormatter)
         commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
         _solve_parser(commands)
-        _robust_parser(commands)
+        _robust_parser(commands, options=argv[:1] == ["robust"])
         commands.add_parser("bench", help="run a benchmark suite; `shonan bench --help` "
                                           "lists and describes them")
         listing = commands.add_parser("datasets", help="list the benchmark datasets: local file, "

@@ -36,14 +36,13 @@ from pathlib import Path
 
 import numpy as np
 
+from .datasets import SQLITE_MAGIC
 from .io import QUATERNION_TOLERANCE, G2oFormatError, write_text
 from .problem import Problem
 from .viewgraph import ViewGraphData, _quaternions
 
 #: COLMAP's ``kMaxNumImages``: pair_id = image_id1 * PAIR_ID_BASE + image_id2.
 PAIR_ID_BASE = 2147483647
-#: The first 16 bytes of every SQLite 3 database file.
-SQLITE_MAGIC = b"SQLite format 3\x00"
 #: COLMAP's TwoViewGeometry::ConfigurationType codes.
 CONFIGS = {0: "UNDEFINED", 1: "DEGENERATE", 2: "CALIBRATED", 3: "UNCALIBRATED", 4: "PLANAR",
            5: "PANORAMIC", 6: "PLANAR_OR_PANORAMIC", 7: "WATERMARK", 8: "MULTIPLE",

@@ -325,6 +325,10 @@ VIEW_GRAPH_FIELDS = {14: "1dsfm", 6: "relative_rotations", 11: "relative_rotatio
 _SNIFF_BYTES = 1 << 16
 
 
+#: The first 16 bytes of every SQLite 3 database file (a COLMAP database's).
+SQLITE_MAGIC = b"SQLite format 3\x00"
+
+
 def view_graph_format(path) -> str | None:
     """``"colmap"`` for a COLMAP database (a file starting with the SQLite 3 header, whatever
     its suffix; ``shonan_gtsam.colmap``); ``"1dsfm"`` (``EGs.txt``: ``i j R(9) t(3)``) or
@@ -332,7 +336,6 @@ def view_graph_format(path) -> str | None:
     neither blank nor a ``#`` comment starts with a camera id (a decimal integer) and has that
     format's field count; None otherwise (a pose graph: g2o and TORO lines start with a tag
     such as ``EDGE_SE3:QUAT``)."""
-    from .colmap import SQLITE_MAGIC
     with open(path, "rb") as handle:
         head = handle.read(_SNIFF_BYTES)
     if head.startswith(SQLITE_MAGIC):
