@@ -71,3 +71,15 @@ def test_editable_install_imports_from_the_repository_root(tmp_path):
                          capture_output=True, text=True, timeout=300, cwd=ROOT)
     assert run.returncode == 0, run.stderr
     assert run.stdout.startswith("SL: certified optimum")
+
+
+def test_shonan_help_imports_neither_gtsam_nor_scipy(tmp_path):
+    """``shonan --help`` and ``shonan solve --help`` answer without the solver's imports."""
+    code = ("import sys\nfrom shonan_gtsam import cli\n"
+            "for argv in (['--help'], ['solve', '--help']):\n"
+            "    try:\n        cli.main(argv)\n    except SystemExit:\n        pass\n"
+            "print([m for m in ('gtsam', 'scipy') if m in sys.modules])")
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=120, cwd=tmp_path)
+    assert run.returncode == 0, run.stderr
+    assert run.stdout.splitlines()[-1] == "[]"
