@@ -4,7 +4,8 @@
 
 Without an argument: a random graph (100 rotations, 300 measurements, noise 0.3 rad). Every
 method of ``sg.PRESETS`` and ``sg.BASELINES`` runs; each returns the same ``Result`` (cost f in
-our convention, lambda_min of its certificate, the proven suboptimality bound, status), so the
+our convention, the proven lower bound on lambda_min of its certificate, the proven
+suboptimality bound, status), so the
 table compares like with like. LM (GTSAM's geodesic between factors), the single-level
 staircases S3/S4/S5 (no escape) and the single-shot linear and L1 methods carry no guarantee
 (the certificate says when they happen to reach the optimum);
@@ -32,7 +33,7 @@ def main() -> None:
         problem, _ = random_graph(100, 300, 0.3, seed=0)
         name = "random graph (noise 0.3 rad)"
     print(f"{name}: n = {problem.n}, m = {problem.m}")
-    print(f"{'method':<15} {'f':>14} {'f/f*-1':>10} {'lambda_min':>11} {'rel. bound':>10} "
+    print(f"{'method':<15} {'f':>14} {'f/f*-1':>10} {'lambda_min>=':>12} {'rel. bound':>10} "
           f"{'time [s]':>9}  status")
     results, skipped = {}, {}
     for method in METHODS:
@@ -46,7 +47,7 @@ def main() -> None:
             print(f"{method:<15} not applicable: {skipped[method]}")
             continue
         r = results[method]
-        print(f"{method:<15} {r.cost:14.8g} {r.cost / best - 1:10.1e} {r.lambda_min:11.1e} "
+        print(f"{method:<15} {r.cost:14.8g} {r.cost / best - 1:10.1e} {r.lambda_lower:12.1e} "
               f"{r.relative_suboptimality:10.1e} {r.timings['total']:9.3f}  {r.status.name}")
     if args.plot:
         import matplotlib

@@ -7,6 +7,7 @@ Without an argument it solves gtsam's bundled sphere2500.
 import argparse
 
 import shonan_gtsam as sg
+from shonan_gtsam.result import eigenvalue_text
 from shonan_gtsam.datasets import resolve
 
 
@@ -19,7 +20,8 @@ def main() -> None:
     print(f"n = {problem.n} rotations, m = {problem.m} measurements, d = {problem.d}")
     result = sg.solve(problem, method=args.method)
     for level in result.levels:
-        print(f"  p = {level.p}: f(S) = {level.cost:.9g}, lambda_min = {level.lambda_min:.2e}, "
+        eigenvalue = eigenvalue_text(level.lambda_min, level.lambda_lower, ".2e", " ")
+        print(f"  p = {level.p}: f(S) = {level.cost:.9g}, {eigenvalue}, "
               f"LM {level.lm_iterations} iterations ({level.seconds_lm:.3f} s), "
               f"eigensolver {level.seconds_eig:.3f} s")
     print(result.summary())
