@@ -40,7 +40,8 @@ def staircase_figure(result, path, title: str | None = None, dataset: str | None
     top.legend(fontsize=8)
     lam = [level.lambda_min for level in levels]
     low = [float(level.lambda_lower) for level in levels]
-    bottom.plot(p, lam, **style, label="lambda_min(C)")
+    if any(value == value for value in lam):   # NaN where no eigenpair was computed
+        bottom.plot(p, lam, **style, label="lambda_min(C)")
     bottom.plot(p, low, linestyle="--", marker="v", label="proven lower bound")
     bottom.axhline(0.0, color="gray", linewidth=0.5)
     _symlog_axis(bottom, lam + low)
