@@ -25,6 +25,7 @@ from .baselines.local import solve_lm
 from .baselines.primal_dual import solve_primal_dual
 from .initialization import chordal_start, random_init, spectral_start
 from .lm import deadline as deadline_after
+from .threads import one_blas_thread
 from .graph import key_text, rotations_from_values
 from .problem import Problem
 from .result import Result, Status
@@ -64,6 +65,7 @@ INITS = ("spectral", "chordal", "random")
 _DEFAULT_INIT = {"LM": "spectral"}
 
 
+@one_blas_thread
 def solve(problem, *, method: str = "SL", init=None, seed: int | None = None,
           anchor: int | None = None, p_min: int | None = None, p_max: int | None = None,
           rtol: float = 1e-6, atol: float = 1e-14, time_limit: float | None = None,

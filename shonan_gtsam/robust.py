@@ -63,6 +63,7 @@ from .methods import PRESETS, as_problem
 from .problem import Problem
 from .result import Result, Status
 from .staircase import StaircaseOptions, run
+from .threads import one_blas_thread
 
 #: loss -> the schemes that minimize it.
 SCHEMES = {"huber": ("irls",), "cauchy": ("irls",), "gm": ("irls", "gnc"), "l1/2": ("irls",),
@@ -301,6 +302,7 @@ class RobustResult:
                 f"{final}" + (f"; warning: {low}" if low else ""))
 
 
+@one_blas_thread
 def solve_robust(problem, *, loss: str = "gm", scheme: str | None = None,
                  start: str | None = None, scale_deg: float = 5.0, inlier_deg: float = 10.0,
                  final: str = "weighted", max_iterations: int = 50, tol: float = 1e-3,

@@ -1,0 +1,33 @@
+"""A solve runs BLAS on one thread (shonan_gtsam.threads) and gives the user's setting back."""
+import pytest
+from threadpoolctl import threadpool_info, threadpool_limits
+
+import shonan_gtsam as sg
+from shonan_gtsam import synthetic
+from shonan_gtsam.robust import solve_robust
+
+
+def blas_threads():
+    return [library["num_threads"] for library in threadpool_info()
+            if library["user_api"] == "blas"]
+
+
+@pytest.mark.parametrize("entry", ["solve", "solve_robust"])
+def test_blas_runs_on_one_thread_inside_and_as_the_user_set_it_after(entry):
+    problem = synthetic.random_graph(60, 180, 0.1, seed=0)[0]
+    seen = []
+    with threadpool_limits(limits=2, user_api="blas"):
+        assert set(blas_threads()) == {2}
+        if entry == "solve":
+            sg.solve(problem, progress=lambda record: seen.append(blas_threads()))
+        else:
+            solve_robust(problem, progress=lambda record: seen.append(blas_threads()))
+        assert seen and all(set(threads) == {1} for threads in seen)
+        assert set(blas_threads()) == {2}
+
+
+def test_the_limit_keeps_the_signature():
+    import inspect
+
+    assert "on_phase" in inspect.signature(sg.solve).parameters
+    assert inspect.signature(solve_robust).parameters["final"].default == "weighted"
