@@ -349,6 +349,22 @@ class PoseProblem:
             [tau] * 4 + [np.repeat(tau, d)] * 4))[keep]
         return M, (rows, cols, values, rounded)
 
+    @cached_property
+    def _trace_terms(self):
+        """(x, y, z): sum x y z = sum_e kappa (d + ||R~||^2) + tau ||t~||^2, the constant of
+        the bound (:func:`_pose_dual_bound`)."""
+        d, m = self.d, self.m
+        R, t = self.rotations.reshape(-1), self.translations.reshape(-1)
+        return (np.concatenate([self.kappa, np.repeat(self.kappa, d * d),
+                                np.repeat(self.tau, d)]),
+                np.concatenate([np.full(m, float(d)), R, t]),
+                np.concatenate([np.ones(m), R, t]))
+
+    @cached_property
+    def _laplacian_rounding(self) -> float:
+        """:func:`shonan_gtsam.certificate.laplacian_rounding` of the Y rows' blocks."""
+        return laplacian_rounding(self.rotation_problem)
+
     def data_matrix(self) -> sp.csc_matrix:
         """M ((d + 1) n square, module docstring): F(S, t) = tr(Z^T M Z) + c for
         Z = :meth:`point`."""
@@ -364,6 +380,14 @@ class PoseProblem:
         round: error <= u sum |rounded products| (1 + u); elsewhere gamma_{k_ab + 1}
         sum |term| (Higham, Accuracy and Stability, eq. 3.5). The Y rows' off-diagonal
         blocks are the Laplacian's (:func:`shonan_gtsam.certificate.laplacian_rounding`)."""
+        rows, cols, error = self._entry_errors
+        return float(np.nextafter(_upper_sum(error * scale[rows] * scale[cols])
+                                  * (1 + 4 * _UNIT_ROUNDOFF), np.inf))
+
+    @cached_property
+    def _entry_errors(self):
+        """(rows, cols, error): each translation entry of M and the bound on its rounding
+        of :meth:`entry_rounding`."""
         rows, cols, values, rounded = self._assembly[1]
         code = rows * ((self.d + 1) * self.n) + cols
         order = np.argsort(code, kind="stable")
@@ -379,10 +403,8 @@ class PoseProblem:
         # (+ 2^-1074 per term: a product's absolute error where it underflows)
         error = np.where(exact, 2 * _UNIT_ROUNDOFF * products, _gammas(count + 1) * total) \
             + count * np.ldexp(1.0, -1074)
-        weight = scale[code[start] // ((self.d + 1) * self.n)] * \
-            scale[code[start] % ((self.d + 1) * self.n)]
-        return float(np.nextafter(_upper_sum(error * weight) * (1 + 4 * _UNIT_ROUNDOFF),
-                                  np.inf))
+        size = (self.d + 1) * self.n
+        return code[start] // size, code[start] % size, error
 
     @cached_property
     def analysis(self):
@@ -394,11 +416,14 @@ class PoseProblem:
     def level_solver(self, p: int) -> "_core.PoseLevelSolver":
         """The native level-p system (:class:`_PoseLevelModel`), built once per (problem, p):
         its pattern and symbolic analysis (blocks D + p) are kept while the staircase stays
-        at p; it only climbs, so an older level's is released."""
+        at p; it only climbs, so an older level's is released. Where the blocks are the
+        certificate's, (d + 1) x (d + 1) (d = p = 2), it shares :attr:`analysis`."""
         cached = self.__dict__.get("_level")
         if cached is None or cached.p != p:
-            cached = _core.PoseLevelSolver(self.edges, self.rotations, self.translations,
-                                           self.kappa, self.tau, self.n, p)
+            width = self.d * (self.d - 1) // 2 + (p - self.d) * self.d + p
+            cached = _core.PoseLevelSolver(
+                self.edges, self.rotations, self.translations, self.kappa, self.tau, self.n,
+                p, analysis=self.analysis if width == self.d + 1 else None)
             self.__dict__["_level"] = cached
         return cached
 
@@ -624,20 +649,18 @@ def _pose_dual_bound(problem: PoseProblem, shifted: sp.spmatrix, sigma: float,
     factored A = ``shifted`` (= fl(D K D - sigma I)), the scale D, the weights w
     (|W'_ab| <= w_a w_b), which rows are Y rows, and ``residual_sum`` >= sum w_a w_b |E_ab|
     of A's factor."""
-    d, m = problem.d, problem.m
-    R, t = problem.rotations.reshape(-1), problem.translations.reshape(-1)
+    d = problem.d
     diagonal = shifted.diagonal()
     y_diagonal = diagonal[is_y]
-    x = np.concatenate([problem.kappa, np.repeat(problem.kappa, d * d),
-                        np.repeat(problem.tau, d), y_diagonal])
-    y = np.concatenate([np.full(m, float(d)), R, t, np.full(len(y_diagonal), -1.0)])
-    z = np.concatenate([np.ones(m), R, t, np.ones(len(y_diagonal))])
+    x, y, z = (np.concatenate([terms, extra]) for terms, extra in zip(
+        problem._trace_terms, (y_diagonal, np.full(len(y_diagonal), -1.0),
+                               np.ones(len(y_diagonal)))))
     value, error = _core.accurate_sum_of_products(x, y, z)
     t_rows = np.flatnonzero(~is_y)
     t_rows = t_rows[t_rows != (d + 1) * problem.anchor]
     shift = float(np.nextafter(abs(sigma) * len(t_rows) * (1 + 2 * _gamma(2)), np.inf))
     t_diagonal = _UNIT_ROUNDOFF * _upper_sum(np.abs(diagonal[t_rows]) * weight[t_rows] ** 2)
-    parts = np.array([residual_sum, laplacian_rounding(problem.rotation_problem),
+    parts = np.array([residual_sum, problem._laplacian_rounding,
                       problem.entry_rounding(scale * weight), shift, t_diagonal])
     allowance = _upper_sum(parts)
     bound = np.nextafter(np.nextafter(value - error, -np.inf) - allowance, -np.inf)
