@@ -32,11 +32,13 @@ Laplacian and translation entries weighted by D. Every term is evaluated rigorou
 
 **Solver.** A Riemannian staircase on the translation-explicit relaxation: damped Newton
 (:func:`shonan_gtsam.lm.damped_minimize`) on (Q_i in SO(p), S_i = Q_i P, t_i in R^p) in a
-basis of St(d, p)'s tangent space plus R^p, started from the certified rotation averaging of
-the rotation measurements (:func:`shonan_gtsam.solve`) and the optimal translations; at
-each level the certificate above, SE-Sync's rounding (Shonan Algorithm 1, optimal
-translations), and at a saddle the escape along the eigenvector of the scaled K of a
-negative eigenvalue into the new column of level p + 1.
+basis of St(d, p)'s tangent space plus R^p, its system assembled and factored in C++
+(:class:`_PoseLevelModel`), started from the spectral estimate of the rotation measurements
+(:func:`start_rotations`) and the optimal translations (one factor of the translation
+Laplacian per problem: :func:`optimal_translations`); at each level the certificate above,
+SE-Sync's rounding (Shonan Algorithm 1, optimal translations), and at a saddle the escape
+along the eigenvector of the scaled K of a negative eigenvalue into the new column of level
+p + 1.
 """
 from __future__ import annotations
 
@@ -51,7 +53,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components, dijkstra
 
-from . import _core, certificate, factorization, initialization, io, native, rounding, so
+from . import _core, certificate, factorization, initialization, io, rounding, so
 from .certificate import (Certificate, eigenvalue_margin, laplacian_rounding, proven_shift,
                           shift_invert_eigs)
 from .graph import read_factors, rotation_kappa, unused_key
@@ -737,15 +739,11 @@ def optimal_translations(problem: PoseProblem, S: np.ndarray) -> np.ndarray:
 
 def start_rotations(problem: PoseProblem, deadline: float = math.inf) -> np.ndarray:
     """The staircase's start (n, d, d): the rotation measurements' spectral estimate
-    (:func:`shonan_gtsam.initialization.spectral_start`) refined by the native rotation LM at
-    level d to a relative decrease of LM_RELATIVE_TOL (:func:`shonan_gtsam.native.optimize`),
-    with no certificate of its own: only the pose problem's is proven."""
-    rotations = problem.rotation_problem
-    spectral = initialization.spectral_start(rotations, deadline=deadline)
-    settings = LMSettings(relative_tol=LM_RELATIVE_TOL, deadline=deadline,
-                          absolute_tol=1e-15 * rotations.weight_scale)
-    Q, _ = native.optimize(rotations, so.embed(spectral.rotations, problem.d), settings)
-    return rounding.round_solution(Q[:, :, :problem.d])
+    (:func:`shonan_gtsam.initialization.spectral_start`; SE-Sync starts from the chordal
+    one), with the optimal translations the first level's LM then refines rotations and
+    translations together (as many pose LM iterations on the SE-Sync graphs as from the
+    rotation optimum)."""
+    return initialization.spectral_start(problem.rotation_problem, deadline=deadline).rotations
 
 
 def round_poses(problem: PoseProblem, S: np.ndarray):
