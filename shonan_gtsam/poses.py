@@ -68,8 +68,10 @@ _UNIT_ROUNDOFF = np.finfo(float).eps / 2
 #: LM stops at a relative decrease of F below LM_RELATIVE_TOL; where that point's bound is not
 #: within the tolerance, it goes on to REFINE_RELATIVE_TOL (the critical point that the
 #: certificate and the escape need) and the level is certified again, as the rotation
-#: staircase does (:class:`shonan_gtsam.staircase.StaircaseOptions`).
-LM_RELATIVE_TOL = 1e-6
+#: staircase does (:class:`shonan_gtsam.staircase.StaircaseOptions`). 1e-5 certifies every
+#: SE-Sync graph the first time with one Newton step fewer than 1e-6 on most; 1e-4 needs the
+#: refinement on some (docs/performance.md, "Pose graphs").
+LM_RELATIVE_TOL = 1e-5
 REFINE_RELATIVE_TOL = 1e-13
 
 #: The pose factors :meth:`PoseProblem.from_graph` reads (priors: edges from a world key).
