@@ -17,13 +17,13 @@ def test_blas_runs_on_one_thread_inside_and_as_the_user_set_it_after(entry):
     problem = synthetic.random_graph(60, 180, 0.1, seed=0)[0]
     seen = []
     with threadpool_limits(limits=2, user_api="blas"):
-        assert set(blas_threads()) == {2}
+        before = blas_threads()   # 2, or fewer for a library built for fewer
         if entry == "solve":
             sg.solve(problem, progress=lambda record: seen.append(blas_threads()))
         else:
             solve_robust(problem, progress=lambda record: seen.append(blas_threads()))
         assert seen and all(set(threads) == {1} for threads in seen)
-        assert set(blas_threads()) == {2}
+        assert blas_threads() == before and 2 in before
 
 
 def test_the_limit_keeps_the_signature():
