@@ -13,6 +13,7 @@
 
 #include "bindings_arrays.hpp"
 #include "bindings_interrupt.hpp"
+#include "pose_bound.hpp"
 #include "pose_level.hpp"
 
 namespace nb = nanobind;
@@ -31,6 +32,18 @@ void check_translations(const Array2& t, std::size_t n, std::size_t p, const cha
 }  // namespace
 
 void bind_poses(nb::module_& m) {
+  m.def("weighted_backward_bound",
+        [](const SupernodalCholesky& factor, Array1 weight) {
+          if (weight.shape(0) != static_cast<std::size_t>(factor.rows()))
+            throw std::invalid_argument("weight must have shape (" +
+                                        std::to_string(factor.rows()) + ",)");
+          nb::gil_scoped_release release;
+          return weighted_backward_bound(factor, weight.data());
+        },
+        nb::arg("factor"), nb::arg("weight"),
+        "An upper bound on sum_ab w_a w_b |E_ab|, E = P A P^T - L L^T the residual of a "
+        "positive definite Cholesky factor of A and w (N,) >= 0 weights on A's rows: "
+        "sum_k c_k^2, c_k = sum_a |L_ak| w_perm(a) gamma_{r_a + 1}^(1/2) (cpp/pose_bound.hpp).");
   nb::class_<PoseLevelSolver>(
       m, "PoseLevelSolver",
       "Level p of SE-Sync's translation-explicit relaxation (shonan_gtsam.poses) on edges "

@@ -563,7 +563,8 @@ def certify_poses(problem: PoseProblem, S: np.ndarray, t: np.ndarray, *, upper: 
     (docs/certification.md, "The pose-graph bound"). ``slack``: the shift sigma =
     -slack / ((d + 1) n - 1) costs at most ``slack``, and the a-priori residual bound is
     used when below it or when the bound it gives is within ``tolerance`` of ``upper``
-    (:func:`weighted_backward_bound`; else the residual a posteriori, cpp/margin.hpp).
+    (``_core.weighted_backward_bound``, cpp/pose_bound.hpp: Higham's entrywise bound
+    with weights w_a >= |W'_ab| / w_b; else the residual a posteriori, cpp/margin.hpp).
     ``eigenpair``: compute the eigenpair even when the first shift is proven (it is
     computed whenever that shift fails).
     """
@@ -580,8 +581,9 @@ def certify_poses(problem: PoseProblem, S: np.ndarray, t: np.ndarray, *, upper: 
     scale[:, 0] = np.ldexp(1.0, np.maximum(np.frexp(np.where(bounded, radius, 0.0))[1], 0))
     # 2^e > radius (frexp: radius = f 2^e, f < 1), and >= 1
     scale = scale.ravel()
-    coo = K.tocoo()
-    C = sp.csc_matrix((coo.data * scale[coo.row] * scale[coo.col], (coo.row, coo.col)),
+    K = K.tocsc()
+    column = np.repeat(np.arange(K.shape[1]), np.diff(K.indptr))
+    C = sp.csc_matrix((K.data * scale[K.indices] * scale[column], K.indices, K.indptr),
                       shape=K.shape)                                  # exact: powers of two
     is_y = np.ones((n, d + 1), bool)
     is_y[:, 0] = False
@@ -601,7 +603,7 @@ def certify_poses(problem: PoseProblem, S: np.ndarray, t: np.ndarray, *, upper: 
     if bounded:
         weight[:, 0] = radius / scale.reshape(n, d + 1)[:, 0]
     weight[problem.anchor, 0] = 0.0
-    residual_sum = weighted_backward_bound(factor, weight.ravel())
+    residual_sum = _core.weighted_backward_bound(factor, weight.ravel())
     _, norm1 = factor.backward_bound()
     weight = weight.ravel()
     bound, margin = _pose_dual_bound(problem, shifted, sigma, scale, weight, is_y, residual_sum)
@@ -617,33 +619,6 @@ def certify_poses(problem: PoseProblem, S: np.ndarray, t: np.ndarray, *, upper: 
                          margin=margin, psd_within_slack=first,
                          seconds=time.perf_counter() - start, estimated_bound=bound)
     return PoseCertificate(record, scale.reshape(n, d + 1))
-
-
-def weighted_backward_bound(factor, weight: np.ndarray) -> float:
-    """An upper bound on sum_ab |E_ab| w_a w_b for E = P A P^T - L L^T, the residual of a
-    Cholesky ``factor`` of A (rows a of L in P's order), and weights w >= 0 on A's rows.
-
-    Entry (a, b) of L L^T sums the n_ab <= min(r_a, r_b) products L_ak L_bk of the columns
-    k that rows a and b share (r_a: the entries in row a of L; the products with a
-    structural zero are exact), so Higham's componentwise bound (Accuracy and Stability,
-    Thm 10.3, entrywise) gives |E_ab| <= gamma_{n_ab + 1} sum_k |L_ak| |L_bk|, and
-    gamma_{min(r_a, r_b) + 1} <= (gamma_{r_a + 1} gamma_{r_b + 1})^(1/2):
-
-        sum_ab |E_ab| w_a w_b <= sum_k c_k^2,   c_k = sum_a |L_ak| w_a gamma_{r_a + 1}^(1/2),
-
-    each float operation rounded up (``factor.backward_bound`` is the case w = 1 with the
-    largest r_a for every row)."""
-    L = factor.matrix_L()
-    rows = L.indices
-    root = np.nextafter(np.sqrt(_gammas(np.bincount(rows, minlength=L.shape[0]) + 1))
-                        * (1 + 2 * _UNIT_ROUNDOFF), np.inf)
-    row_weight = np.nextafter(np.asarray(weight, dtype=float)[np.asarray(factor.permutation)]
-                              * root * (1 + 2 * _UNIT_ROUNDOFF), np.inf)
-    columns = np.add.reduceat(np.abs(L.data) * row_weight[rows], L.indptr[:-1])
-    longest = int(np.diff(L.indptr).max())   # every column holds its diagonal
-    squares = float(np.dot(columns, columns))
-    return float(np.nextafter(squares * (1 + 2 * _gamma(2 * longest + len(columns) + 4)),
-                              np.inf))
 
 
 def _pose_dual_bound(problem: PoseProblem, shifted: sp.spmatrix, sigma: float,

@@ -205,7 +205,7 @@ def test_weighted_backward_bound(seed):
     """Above the factor's weighted residual (in extended precision), and at most the
     factor's own a-priori bound for weights <= 1."""
     from shonan_gtsam import factorization
-    from shonan_gtsam.poses import weighted_backward_bound
+    weighted_backward_bound = _core.weighted_backward_bound
     rng = np.random.default_rng(seed)
     B = sp.random(120, 120, density=0.05, random_state=seed)
     A = (B @ B.T + sp.diags(rng.uniform(1, 1e3, 120))).tocsc()
@@ -217,6 +217,10 @@ def test_weighted_backward_bound(seed):
         bound = weighted_backward_bound(factor, w)
         assert float((E * np.outer(w[perm], w[perm])).sum()) <= bound
         assert bound <= factor.backward_bound()[0]
+    with pytest.raises(ValueError, match="shape"):
+        weighted_backward_bound(factor, np.ones(119))
+    with pytest.raises(ValueError, match="finite"):
+        weighted_backward_bound(factor, -np.ones(120))
 
 
 @pytest.mark.parametrize("name", sorted(SESYNC_OPTIMA))
