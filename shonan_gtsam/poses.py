@@ -62,6 +62,7 @@ from .lm import deadline as lm_deadline
 from .posegraph import _pose_values
 from .problem import Problem, _checked_weights, read_only
 from .result import LevelRecord, Status
+from .threads import one_blas_thread
 
 _UNIT_ROUNDOFF = np.finfo(float).eps / 2
 
@@ -814,6 +815,7 @@ class PoseResult:
                 f"d={self.rotations.shape[-1]}, levels={len(self.levels)})")
 
 
+@one_blas_thread
 def solve_poses(problem, *, rtol: float = 1e-6, atol: float = 1e-14, p_max: int = 10,
                 time_limit: float | None = None, max_iterations: int = 100,
                 seed: int = 0) -> PoseResult:
