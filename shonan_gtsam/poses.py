@@ -768,8 +768,9 @@ def escape(problem: PoseProblem, Q: np.ndarray, t: np.ndarray, pose_certificate,
 class PoseResult:
     """Poses, proven bound and timings of :func:`solve_poses`.
 
-    ``rotations`` (n, d, d) and ``translations`` (n, d) under ``keys``, in the anchor's frame
-    (the world key of priors, else the first index: R = I, t = 0 there); ``cost`` F at them,
+    ``rotations`` (n, d, d) and ``translations`` (n, d) under ``keys``, in the frame of
+    :attr:`PoseProblem.frame` (the world key of priors, else the first index: R = I, t = 0
+    there); ``cost`` F at them,
     ``lower_bound`` a proven lower bound on F* (docs/certification.md, "The pose-graph
     bound"); ``tolerance`` max(rtol F, atol m median(kappa + tau)).
     """
@@ -894,14 +895,14 @@ def solve_poses(problem, *, rtol: float = 1e-6, atol: float = 1e-14, p_max: int 
             break
         Q, t = lifted
     cost, R, tr = best
-    R, tr = _in_anchor_frame(R, tr, problem.frame)
+    R, tr = _in_frame(R, tr, problem.frame)
     timings["total"] = time.perf_counter() - start
     return PoseResult(R, tr, problem.keys.copy(), cost, lower, status, levels[-1].p,
                       certificate.tolerance(problem, cost, rtol, atol), levels, timings,
                       problem.world, problem.projection)
 
 
-def _in_anchor_frame(R: np.ndarray, t: np.ndarray, a: int):
-    """Poses (R_a^T R_i, R_a^T (t_i - t_a)): the same F, the anchor at the identity."""
+def _in_frame(R: np.ndarray, t: np.ndarray, a: int):
+    """Poses (R_a^T R_i, R_a^T (t_i - t_a)): the same F, index a at the identity."""
     Ra = R[a]
     return Ra.T @ R, (t - t[a]) @ Ra
