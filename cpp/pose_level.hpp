@@ -4,8 +4,8 @@
 // the node graph's block pattern (blocks of D + p per node: D = d(d-1)/2 + (p-d) d Stiefel
 // tangent coordinates, then p translation coordinates), its sparse Cholesky factorization
 // (cpp/block_system.hpp: symbolic analysis once, numeric per trial) and the retraction
-// (Q_i cay(sum_k x_k G_k), t_i + dt_i) with the generators G_k = e_a e_b^T - e_b e_a^T,
-// b < d < ... in the order b = 0..d-1, a = b+1..p-1 (their first d columns span the tangent
+// (Q_i cay(sum_k x_k G_k), t_i + dt_i) with the generators G_k = e_a e_b^T - e_b e_a^T
+// (b < d, a > b) in the order b = 0..d-1, a = b+1..p-1 (their first d columns span the tangent
 // space of St(d, p) at Q_i P). The loops poll cpp/interrupt.hpp's hook.
 #pragma once
 #include <Eigen/Dense>
