@@ -28,10 +28,10 @@ _check_compiled()
 
 #: Subpackages and modules, imported on first access (PEP 562): ``import shonan_gtsam`` loads
 #: none of them, so the command line and a user's first import pay only for what they use.
-_MODULES = ("accuracy", "averaging", "baselines", "certificate", "datasets",
+_MODULES = ("accuracy", "averaging", "baselines", "certificate", "colmap", "datasets",
             "experiments", "factorization", "graph", "initialization", "io", "lm", "native",
-            "progress", "robust", "rounding", "sesync", "so", "staircase", "synthetic",
-            "viewgraph")
+            "poses", "progress", "robust", "rounding", "sesync", "so", "staircase",
+            "synthetic", "threads", "viewgraph")
 
 #: Public names -> the module that defines them, imported on first access.
 _NAMES = {"KarcherMeanPrior": "factors", "ShonanFactor": "factors", "build_graph": "factors",
