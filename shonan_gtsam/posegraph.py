@@ -44,11 +44,23 @@ anchor the translations of their component; a component without priors has t_ref
 So the result is exact given the rotations: the rotations are certified for the rotation
 averaging problem (chordal cost, kappa weights), not for the full pose-graph cost, which
 GTSAM's optimizer then minimizes from this point.
+
+**Certified poses** (``certify="poses"``). Instead of the rotations alone, the whole pose
+graph is certified: :func:`shonan_gtsam.poses.solve_poses` returns the proven optimum of
+SE-Sync's SE(d) objective sum kappa ||R_j - R_i R~_ij||^2 + tau ||t_j - t_i - R_i t~_ij||^2
+(each noise model reduced to the isotropic kappa = d / (2 tr Sigma_rot), tau = d / tr Sigma_t,
+:meth:`shonan_gtsam.poses.PoseProblem.from_graph`), rotations and translations together. It
+is a different cost from GTSAM's (chordal, isotropic weights against geodesic, full
+information), so GTSAM's optimizer still refines it; it is the certified optimum of a
+pose-graph problem rather than of its rotations alone. The graph (priors joined through the
+world key) must be connected, and its frame is that of the default: the world frame of the
+priors, else the smallest key at the identity.
 """
 from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import gtsam
 import numpy as np
@@ -60,6 +72,12 @@ from .graph import Factors, check_gaussian, read_factors, unused_key
 from .methods import solve
 from .problem import Problem, _check_int64
 from .result import Result
+
+if TYPE_CHECKING:
+    from .poses import PoseResult
+
+#: What :func:`pose_initialization` certifies (``certify=``).
+CERTIFY = ("rotations", "poses")
 
 #: Factor classes a pose graph may hold.
 _POSE_FACTORS = (gtsam.BetweenFactorPose3, gtsam.PriorFactorPose3,
@@ -80,21 +98,29 @@ class PoseInitialization:
     ----------
     values : ``gtsam.Values`` of Pose3 / Pose2 under the graph's keys, in the gauge of the
         module docstring.
-    result : the certified rotation averaging :class:`Result` of
-        ``Problem.from_graph(graph, reduction=...)``. When the graph has priors, its problem
-        has one edge per prior from the virtual key ``anchor`` (``Problem.world``), which
-        ``result.keys`` then includes and ``values`` does not, and the rotations are in that
-        world frame (R_anchor = I, as :func:`shonan_gtsam.solve` returns a graph's); without
-        priors they are in the solver's gauge.
+    result : the certificate of what was certified (``certify``). With ``"rotations"``, the
+        rotation averaging :class:`Result` of ``Problem.from_graph(graph, reduction=...)``.
+        When the graph has priors, its problem has one edge per prior from the virtual key
+        ``anchor`` (``Problem.world``), which ``result.keys`` then includes and ``values``
+        does not, and the rotations are in that world frame (R_anchor = I, as
+        :func:`shonan_gtsam.solve` returns a graph's); without priors they are in the
+        solver's gauge. With ``"poses"``, the :class:`shonan_gtsam.poses.PoseResult` of
+        :func:`shonan_gtsam.poses.solve_poses` (its ``world_key`` is ``anchor``, in its
+        ``keys`` as above; ``values`` is its ``values()``). Both have ``status``,
+        ``certified``, ``cost``, ``lower_bound`` and ``suboptimality``, each of its own
+        objective.
     anchor : that virtual key (an integer the graph does not use), or None without priors.
     timings : seconds of ``"rotations"`` (extraction and solve), ``"translations"`` and
-        ``"total"``.
+        ``"total"``; with ``"poses"``, of ``"poses"`` (the graph's check and
+        :func:`shonan_gtsam.poses.solve_poses`) and ``"total"``.
+    certify : ``"rotations"`` or ``"poses"``, the choice that made it.
     """
 
     values: gtsam.Values
-    result: Result
+    result: Result | PoseResult
     anchor: int | None = None
     timings: dict = field(default_factory=dict)
+    certify: str = "rotations"
 
 
 @dataclass(frozen=True)
@@ -123,23 +149,39 @@ class _PoseGraph:
 
 
 def initialize_poses(graph: gtsam.NonlinearFactorGraph, *, method: str = "SL",
-                     reduction: str | None = "trace", **options) -> gtsam.Values:
-    """Poses from certified rotations and the translations they leave (module docstring).
+                     reduction: str | None = "trace", certify: str = "rotations",
+                     **options) -> gtsam.Values:
+    """Poses from certified rotations and the translations they leave (module docstring),
+    or, with ``certify="poses"``, the certified optimum of the whole pose graph.
 
     ``graph`` holds ``BetweenFactorPose3`` and ``PriorFactorPose3`` factors (or the Pose2
     ones) with Gaussian noise models (isotropic, diagonal or full); robust models and other
     factors raise ``ValueError``. ``method`` and ``options`` (``rtol``, ``seed``, ...) go to
     :func:`shonan_gtsam.solve`; ``reduction`` to
     :func:`shonan_gtsam.graph.rotation_kappa` (None: reject anisotropic rotation noise).
+
+    ``certify="poses"``: the poses of :func:`shonan_gtsam.poses.solve_poses` (SE-Sync's
+    objective, rotations and translations certified together; the graph connected through
+    its priors), ``options`` (``rtol``, ``atol``, ``p_max``, ``time_limit``,
+    ``max_iterations``, ``seed``) going to it; ``method`` and ``reduction`` belong to the
+    rotation solve and must keep their defaults (its reduction of the noise is SE-Sync's).
+
     Returns ``gtsam.Values`` of Pose3 / Pose2 under the graph's keys; use
-    :func:`pose_initialization` for the rotation certificate too.
+    :func:`pose_initialization` for the certificate too.
     """
-    return pose_initialization(graph, method=method, reduction=reduction, **options).values
+    return pose_initialization(graph, method=method, reduction=reduction, certify=certify,
+                               **options).values
 
 
 def pose_initialization(graph: gtsam.NonlinearFactorGraph, *, method: str = "SL",
-                        reduction: str | None = "trace", **options) -> PoseInitialization:
-    """:func:`initialize_poses` with the rotation :class:`Result` and timings."""
+                        reduction: str | None = "trace", certify: str = "rotations",
+                        **options) -> PoseInitialization:
+    """:func:`initialize_poses` with its certificate (the rotation :class:`Result`, or with
+    ``certify="poses"`` the :class:`shonan_gtsam.poses.PoseResult`) and timings."""
+    if certify not in CERTIFY:
+        raise ValueError(f"certify must be one of {CERTIFY}, got {certify!r}")
+    if certify == "poses":
+        return _certified_poses(graph, method, reduction, options)
     start = time.perf_counter()
     structure = _pose_graph(graph)
     problem = Problem.from_factors(structure.factors, structure.anchor, reduction=reduction)
@@ -154,6 +196,26 @@ def pose_initialization(graph: gtsam.NonlinearFactorGraph, *, method: str = "SL"
     return PoseInitialization(values, result, anchor,
                               {"rotations": seconds_rotations,
                                "translations": total - seconds_rotations, "total": total})
+
+
+def _certified_poses(graph: gtsam.NonlinearFactorGraph, method: str, reduction: str | None,
+                     options: dict) -> PoseInitialization:
+    """``certify="poses"``: :func:`shonan_gtsam.poses.solve_poses` on the graph's pose
+    factors (validated as the rotation path does, so errors name the factor the same way)."""
+    from .poses import solve_poses     # poses imports this module
+
+    if method != "SL" or reduction != "trace":
+        raise ValueError('certify="poses" solves SE-Sync\'s pose-graph problem, with its own '
+                         f"solver and noise reduction: method={method!r} and "
+                         f"reduction={reduction!r} apply to certify=\"rotations\" only")
+    start = time.perf_counter()
+    _pose_graph(graph)
+    result = solve_poses(graph, **options)
+    mark = time.perf_counter()
+    values = result.values()
+    total = time.perf_counter() - start
+    return PoseInitialization(values, result, result.world_key,
+                              {"poses": mark - start, "total": total}, certify="poses")
 
 
 def poses_from_rotations(graph: gtsam.NonlinearFactorGraph,

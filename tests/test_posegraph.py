@@ -393,3 +393,82 @@ def test_logmap_of_the_direct_assembly_is_gtsams(d):
         else:
             V = sine * np.eye(2) + np.sign(w[0]) * versine * np.array([[0.0, -1.0], [1.0, 0.0]])
         np.testing.assert_allclose(V @ (inverse @ u), u, rtol=0, atol=1e-13)
+
+
+def slam_graph(d):
+    """A small SLAM-like graph with Symbol keys: a loop of 12 poses, odometry and two loop
+    closures with anisotropic diagonal noise, and one prior (also anisotropic)."""
+    rng = np.random.default_rng(19 + d)
+    n = 12
+    if d == 3:
+        truth = [gtsam.Pose3(gtsam.Rot3.Yaw(2 * np.pi * k / n),
+                             [5 * np.cos(2 * np.pi * k / n), 5 * np.sin(2 * np.pi * k / n),
+                              0.1 * k]) for k in range(n)]
+        sigmas = np.array([0.01, 0.02, 0.05, 0.05, 0.1, 0.2])
+        Between, Prior, Pose = gtsam.BetweenFactorPose3, gtsam.PriorFactorPose3, gtsam.Pose3
+    else:
+        truth = [gtsam.Pose2(5 * np.cos(2 * np.pi * k / n), 5 * np.sin(2 * np.pi * k / n),
+                             2 * np.pi * k / n + np.pi / 2) for k in range(n)]
+        sigmas = np.array([0.05, 0.2, 0.03])
+        Between, Prior, Pose = gtsam.BetweenFactorPose2, gtsam.PriorFactorPose2, gtsam.Pose2
+    graph = gtsam.NonlinearFactorGraph()
+    for i, j in [(k, (k + 1) % n) for k in range(n)] + [(0, 6), (3, 9)]:
+        measured = truth[i].between(truth[j]).compose(
+            Pose.Expmap(sigmas * rng.standard_normal(len(sigmas))))
+        graph.add(Between(X(i), X(j), measured, gtsam.noiseModel.Diagonal.Sigmas(sigmas)))
+    graph.add(Prior(X(4), truth[4], gtsam.noiseModel.Diagonal.Sigmas(0.1 * sigmas)))
+    return graph
+
+
+@pytest.mark.parametrize("d", [3, 2])
+def test_certify_poses_gives_the_certified_pose_graph_optimum(d):
+    """certify="poses": the Values are solve_poses' optimum (its SE-Sync cost, from
+    PoseProblem.from_graph, evaluated at them; its certificate carried in ``result``), and
+    GTSAM's LM from them reaches what it reaches from the default initialization."""
+    from shonan_gtsam.poses import PoseProblem, PoseResult, solve_poses
+
+    graph = slam_graph(d)
+    init = pose_initialization(graph, certify="poses")
+    reference = solve_poses(graph)
+    assert isinstance(init.result, PoseResult) and init.certify == "poses"
+    assert init.result.certified and init.result.cost == pytest.approx(reference.cost, rel=1e-9)
+    assert set(init.timings) == {"poses", "total"}
+
+    problem = PoseProblem.from_graph(graph)
+    assert init.anchor is not None and init.anchor == problem.world == init.result.world_key
+    keys = [int(k) for k in problem.keys]
+    assert sorted(init.values.keys()) == sorted(k for k in keys if k != init.anchor)
+    R, t = np.empty((len(keys), d, d)), np.zeros((len(keys), d))
+    for index, key in enumerate(keys):
+        if key == init.anchor:
+            R[index] = np.eye(d)
+            continue
+        pose = init.values.atPose3(key) if d == 3 else init.values.atPose2(key)
+        R[index], t[index] = pose.rotation().matrix(), pose.translation()
+    assert problem.cost(R, t) == pytest.approx(reference.cost, rel=1e-9)
+
+    values = initialize_poses(graph, certify="poses")
+    own = sorted(values.keys())
+    assert_poses_equal(poses_of(values, own, d), poses_of(init.values, own, d), atol=1e-12)
+    from_default = lm_cost(graph, initialize_poses(graph))
+    assert lm_cost(graph, values) == pytest.approx(from_default, rel=1e-6)
+    assert pose_initialization(graph).certify == "rotations"
+
+    # without priors, the default's gauge too: the smallest key at the identity
+    free, _ = pose_graph(d=d, noise=0.05, seed=2, kinds=("diagonal",))
+    init = pose_initialization(free, certify="poses")
+    assert init.anchor is None and init.result.certified
+    first = min(init.values.keys())
+    np.testing.assert_allclose(poses_of(init.values, [first], d)[0].matrix(), np.eye(d + 1),
+                               atol=1e-12)
+
+
+def test_certify_poses_rejects_rotation_options_and_unknown_choices():
+    graph = slam_graph(3)
+    with pytest.raises(ValueError, match="certify must be one of"):
+        initialize_poses(graph, certify="translations")
+    for options in ({"method": "SA"}, {"reduction": None}):
+        with pytest.raises(ValueError, match='certify="rotations" only'):
+            initialize_poses(graph, certify="poses", **options)
+    with pytest.raises(TypeError):
+        initialize_poses(graph, certify="poses", init="random")   # not a solve_poses option
