@@ -24,6 +24,38 @@ def test_existing_graph_example(tmp_path):
     assert len(costs) == 2 and costs[0] <= costs[1] * (1 + 1e-6)
 
 
+def test_certified_pose_graph_example(tmp_path):
+    """Both its graphs (Pose3 helix, --2d Pose2 spiral), small: solve_poses certifies, and
+    GTSAM's LM from our poses and from GTSAM's own start reach the same error."""
+    for extra, label in [([], "InitializePose3"), (["--2d"], "lago.initialize")]:
+        run = subprocess.run([sys.executable, str(EXAMPLES / "certified_pose_graph.py"),
+                              "--poses", "80", "--seed", "1", *extra],
+                             capture_output=True, text=True, timeout=120, cwd=tmp_path)
+        assert run.returncode == 0, run.stderr
+        assert "graph: " in run.stdout and "of 80 poses x0..x79" in run.stdout
+        assert "solve_poses: CERTIFIED" in run.stdout
+        rows = {line[:22].strip(): line[22:].split() for line in run.stdout.splitlines()
+                if line.startswith((label, "solve_poses (ours)"))}
+        assert set(rows) == {label, "solve_poses (ours)"}
+        finals = [float(row[-1]) for row in rows.values()]
+        assert abs(finals[1] - finals[0]) <= 1e-6 * abs(finals[0])
+        assert all(float(row[1]) >= float(row[-1]) for row in rows.values())   # LM lowered E
+
+
+def test_certified_pose_graph_example_on_a_g2o_file(tmp_path):
+    """--g2o FILE (3D, and 2D with --2d: LAGO given the file's full models as diagonal ones):
+    gtsam.readG2o's graph, a prior added on its first key."""
+    import gtsam
+    for name, extra, poses in [("pose3example-grid.txt", [], 27),
+                               ("noisyToyGraph.txt", ["--2d"], 4)]:
+        run = subprocess.run([sys.executable, str(EXAMPLES / "certified_pose_graph.py"),
+                              "--g2o", gtsam.findExampleDataFile(name), *extra],
+                             capture_output=True, text=True, timeout=120, cwd=tmp_path)
+        assert run.returncode == 0, run.stderr
+        assert f"({poses} poses)" in run.stdout and "solve_poses: CERTIFIED" in run.stdout
+        assert "final errors differ by" in run.stdout
+
+
 def test_staircase_by_hand_example(tmp_path):
     run = subprocess.run([sys.executable, str(EXAMPLES / "staircase_by_hand.py")],
                          capture_output=True, text=True, timeout=120, cwd=tmp_path)
