@@ -1,6 +1,7 @@
 """Every benchmark suite runs (``--quick``: tiny inputs, a few seconds each); the scale
 suite's report, exponent fit and limits."""
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -16,7 +17,6 @@ SHONAN = str(Path(sys.executable).with_name("shonan"))
               "scaling run: 2D SLAM-like", "slam2d      3000 "]),
     ("factor", ["per-factor linearize, p = 5, d = 3 (median of 5 x 200 calls)"]),
     ("averaging", ["multiple rotation averaging on pose3example-grid"]),
-    ("posegraph", ["tinyGrid3D"]),
 ])
 def test_bench_suite_runs_quick(suite, expected, tmp_path):
     run = subprocess.run([SHONAN, "bench", suite, "--quick"], capture_output=True, text=True,
@@ -24,6 +24,91 @@ def test_bench_suite_runs_quick(suite, expected, tmp_path):
     assert run.returncode == 0, run.stderr
     for line in expected:
         assert line in run.stdout
+
+
+SESYNC_LINE = ("SESYNC_RESULT status=GlobalOpt n=9 m=11 d=3 r=5 Fxhat=18.51938687307435 "
+               "SDPval=18.519386873074389 trLambda=18.519386873074392 "
+               "subopt=-4.2632564145606011e-14 gradnorm=0.00295666 t_read=0.000253 "
+               "t_construct=0.000609 t_sesync=0.001000 t_init=0.000000 t_solve_wall=0.001467 "
+               "t_total=0.002328 levels=1 escape_curv_last=0")
+
+
+def fake_sesync(folder: Path) -> Path:
+    """A stand-in for sesync_rot: logs its arguments, prints a SESYNC_RESULT line with
+    t_total 2 (4 with --tight) and Fxhat 17 (16 with --tight)."""
+    script = folder / "sesync_rot"
+    script.write_text(f"""#!/bin/sh
+echo "$@ OMP=$OMP_NUM_THREADS" >> {folder / 'calls.txt'}
+case "$*" in *--tight*) t=4; f=16;; *) t=2; f=17;; esac
+echo "some SE-Sync output"
+echo "SESYNC_RESULT status=GlobalOpt n=9 m=11 d=3 Fxhat=$f t_read=0.1 t_total=$t"
+""")
+    script.chmod(0o755)
+    return script
+
+
+def test_bench_posegraph_quick_with_a_fake_sesync(tmp_path):
+    """``posegraph --quick --sesync FAKE``: the fake runs on the original file with
+    --threads 1 (and --tight) under one OpenMP thread; its t_total and Fxhat fill the row."""
+    from shonan_gtsam import datasets
+
+    fake = fake_sesync(tmp_path)
+    env = {key: value for key, value in os.environ.items() if key != "SHONAN_SESYNC"}
+    run = subprocess.run([SHONAN, "bench", "posegraph", "--quick", "--sesync", str(fake)],
+                         capture_output=True, text=True, timeout=120, cwd=tmp_path, env=env)
+    assert run.returncode == 0, run.stderr
+    assert f"- SE-Sync: {fake} --threads 1" in run.stdout
+    try:
+        path = datasets.load("sesync:tinyGrid3D", download=False)
+    except FileNotFoundError:
+        assert "tinyGrid3D: not found locally" in run.stdout
+        return
+    cells = next(line for line in run.stdout.splitlines()
+                 if line.startswith("| tinyGrid3D |")).split(" | ")
+    assert cells[1:3] == ["9", "11"] and cells[4:6] == ["2.000", "4.000"]
+    assert cells[11:13] == ["17", "16"] and cells[-2] == "CERTIFIED"
+    calls = (tmp_path / "calls.txt").read_text().splitlines()
+    assert calls == [f"{path} --threads 1 OMP=1", f"{path} --threads 1 --tight OMP=1"]
+
+
+def test_bench_posegraph_without_sesync_skips_its_columns(monkeypatch, capsys):
+    from shonan_gtsam.bench.posegraph import bench_posegraph, sesync_binary
+
+    monkeypatch.delenv("SHONAN_SESYNC", raising=False)
+    rows = bench_posegraph(["tinyGrid3D"], repeats=1)
+    out = capsys.readouterr().out
+    assert "SE-Sync columns skipped: no sesync_rot binary (--sesync PATH or SHONAN_SESYNC)" in out
+    assert all("sesync" not in row for row in rows.values())
+    monkeypatch.setenv("SHONAN_SESYNC", "/nonexistent/sesync_rot")
+    assert sesync_binary() == (None, "SE-Sync columns skipped: '/nonexistent/sesync_rot' is "
+                                     "not an executable file")
+
+
+def test_parse_sesync_result_line():
+    from shonan_gtsam.bench.posegraph import parse_sesync
+
+    earlier = "SESYNC_RESULT status=SaddlePoint t_total=9"
+    result = parse_sesync(f"Solving...\n{earlier}\n{SESYNC_LINE}\n")
+    assert result["status"] == "GlobalOpt"
+    assert result["Fxhat"] == 18.51938687307435 and result["t_total"] == 0.002328
+    assert result["n"] == 9.0 and result["subopt"] == -4.2632564145606011e-14
+    with pytest.raises(ValueError, match="no SESYNC_RESULT line"):
+        parse_sesync("Segmentation fault\n")
+
+
+@pytest.mark.parametrize("name", ["pose3example-grid.txt", "noisyToyGraph.txt"])
+def test_bench_posegraph_objective_at_gtsam_values_is_F(name):
+    """F at a Values (GTSAM's result in the bench) is PoseProblem.cost: our certified poses
+    as gtsam.Values give back our F (the Pose3 / Pose2 layout of extractPose3 / 2)."""
+    import gtsam
+
+    from shonan_gtsam.bench.posegraph import objective
+    from shonan_gtsam.poses import PoseProblem, solve_poses
+
+    path = gtsam.findExampleDataFile(name)
+    result = solve_poses(path)
+    assert objective(PoseProblem.from_g2o(path), result.values()) == pytest.approx(
+        result.cost, rel=1e-10)
 
 
 def test_bench_module_entry_point(tmp_path):

@@ -29,15 +29,19 @@ each single-rotation mean on 10^5 rotations (median of ``--repeats``), and the m
 averaging methods against SL on sphere2500 (one run each): cost f, proven bound, and the
 rotation error after the best common gauge relative to SL's certified rotations.
 
-``posegraph``: on each SE-Sync 3D graph found locally (``SHONAN_GTSAM_DATA``), GTSAM's
-``LevenbergMarquardtOptimizer`` from three initializations: ours (:func:`initialize_poses`),
-``gtsam.InitializePose3.initialize`` (chordal) and odometry (the measurements composed along a
-spanning tree grown in the file's edge order), each graph with a prior fixing the smallest
-key at the identity. Two models of each file: its own information matrices
-(``gtsam.readG2o``), and SE-Sync's isotropic model (:class:`shonan_gtsam.sesync.SESyncModel`),
-where the final poses are also evaluated in SE-Sync's objective F and compared with SE-Sync's
-optimum F*, bracketed by minimizing F itself from the best final poses (``refine``) and
-certifying the result (SE-Sync's certificate, Lanczos lambda_min). One run per cell.
+``posegraph``: on each SE-Sync graph found locally (``SHONAN_GTSAM_DATA``; 3D and 2D), the
+whole call ``solve_poses(path)`` (read, start, staircase, certificate) against SE-Sync's C++
+(``sesync_rot FILE --threads 1``, default tolerances and ``--tight``, OpenMP/MKL/OpenBLAS at
+one thread; its t_total: read + construction + solve, process start excluded) and GTSAM's
+``LevenbergMarquardtOptimizer`` from its chordal initialization (``InitializePose3`` in 3D,
+``lago`` in 2D; read + init + LM on the file's own information, a prior fixing the first
+key). The methods alternate within each of ``--repeats`` repeats; medians. A Markdown table:
+times and ratios, F (SE-Sync's objective, ``PoseProblem.cost``) of each result (SE-Sync's
+Fxhat, F at GTSAM's poses), GTSAM's own error at its result and after its LM from our
+certified poses (one untimed run: where GTSAM's chordal start falls short of GTSAM's own
+optimum, or fails), our status and proven relative gap.
+``sesync_rot`` is not a dependency: ``--sesync PATH`` or ``$SHONAN_SESYNC`` names it, and
+without it the SE-Sync columns are left empty with a note.
 """
 from __future__ import annotations
 
@@ -49,10 +53,10 @@ from ..experiments.gtsam_peer import gtsam_fast
 from .common import DATASETS, median_time
 from .core import (CORE_QUICK_SIZES, CORE_SCALING_SIZES, bench_core, bench_factor,
                    core_scaling, print_core)
-from .posegraph import POSEGRAPH_DATASETS, bench_posegraph, gtsam_lm, odometry
+from .posegraph import POSEGRAPH_DATASETS, bench_posegraph, gtsam_lm
 
 __all__ = ["main", "bench_core", "bench_factor", "bench_single_means", "bench_multiple",
-           "bench_posegraph", "gtsam_fast", "gtsam_lm", "median_time", "odometry", "SUITES"]
+           "bench_posegraph", "gtsam_fast", "gtsam_lm", "median_time", "SUITES"]
 
 #: The suites, in ``--help`` order.
 SUITES = ["core", "factor", "averaging", "posegraph", "robust", "scale", "paper"]
@@ -66,7 +70,9 @@ Benchmarks (not tests). SUITE is one of:
              (--max-n caps it, 0 leaves it out)  [default]
   factor     per-factor linearize cost of our ShonanFactor against gtsam.ShonanFactor3
   averaging  Hartley et al.'s single and multiple rotation averaging methods against SL
-  posegraph  GTSAM's LM on the SE-Sync 3D graphs from three initializations (needs the files:
+  posegraph  our certified solve_poses(path) against SE-Sync's sesync_rot (--sesync PATH or
+             $SHONAN_SESYNC; default and --tight) and GTSAM's LM from its chordal init on
+             the SE-Sync 3D and 2D graphs, whole calls, median of --repeats (needs the files:
              `shonan datasets` says which are missing and where to get them)
   robust     robust averaging with outliers against pytheia
              (`shonan bench robust --help` for its options)
@@ -101,6 +107,9 @@ def main(argv=None) -> None:
     parser.add_argument("--max-n", type=int, default=None,
                         help="core: the largest graph of the scaling run (default "
                              f"{CORE_SCALING_SIZES[-1]}; 0 leaves the scaling run out)")
+    parser.add_argument("--sesync", metavar="PATH", default=None,
+                        help="posegraph: SE-Sync's sesync_rot binary (default $SHONAN_SESYNC; "
+                             "without either the SE-Sync columns are skipped)")
     args = parser.parse_args(argv)
     repeats = 1 if args.quick else args.repeats
     if args.suite == "averaging":
@@ -109,7 +118,8 @@ def main(argv=None) -> None:
         print_averaging(bench_single_means(n, repeats), bench_multiple(name), n, repeats, name)
         return
     if args.suite == "posegraph":
-        bench_posegraph(["tinyGrid3D"] if args.quick else POSEGRAPH_DATASETS)
+        bench_posegraph(["tinyGrid3D"] if args.quick else POSEGRAPH_DATASETS,
+                        repeats=repeats, sesync=args.sesync)
         return
     if args.suite == "core":
         print_core(bench_core(repeats, ["pose3example-grid"] if args.quick else DATASETS))
