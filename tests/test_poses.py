@@ -17,7 +17,11 @@ from shonan_gtsam.result import Status
 
 #: SE-Sync's certified optima F* (GlobalOpt at rank 5, its g2o reader), issue 23.
 SESYNC_OPTIMA = {"tinyGrid3D": 18.519386832583, "smallGrid3D": 1025.3980207411,
-                 "MIT": 61.154115524781, "intel": 52.348227286002}
+                 "parking-garage": 1.2624841351, "sphere2500": 1687.0056711263,
+                 "sphere_bignoise_vertex3": 2961756.5054745, "torus3D": 24227.041529069,
+                 "cubicle": 717.13403923868, "MIT": 61.154115524781,
+                 "intel": 52.348227286002, "manhattan": 6431.3913872069,
+                 "city10000": 638.62461965136}
 
 
 def random_pose_problem(n: int, extra: int, d: int, noise: float, seed: int,
@@ -223,18 +227,58 @@ def test_weighted_backward_bound(seed):
         weighted_backward_bound(factor, -np.ones(120))
 
 
-@pytest.mark.parametrize("name", sorted(SESYNC_OPTIMA))
+def eigen_quaternion_matrices(q: np.ndarray) -> np.ndarray:
+    """Eigen's ``Quaternion::toRotationMatrix`` of quaternions (m, 4) as x y z w, without
+    normalizing them: what SE-Sync's reader stores as R~ for the file's printed quaternion
+    (not a rotation where |q| != 1)."""
+    x, y, z, w = q.T
+    return np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w),
+                     2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w),
+                     2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+                    1).reshape(-1, 3, 3)
+
+
+def sesync_convention_cost(path, problem: PoseProblem, R: np.ndarray, t: np.ndarray) -> float:
+    """F as SE-Sync's arithmetic evaluates it: tr(X M X^T) with the connection Laplacian's
+    diagonal blocks kappa I (which assumes R~^T R~ = I), so each rotation term is
+    kappa (2d - 2 <R_j, R_i R~_ij>), R~ the unnormalized quaternion's matrix in 3D (2D
+    measurements are angles: exact rotations, the same F as ours)."""
+    i, j = problem.edges.T
+    if problem.d == 3:
+        lines = [line.split() for line in open(path) if line.startswith("EDGE_SE3:QUAT")]
+        measured = eigen_quaternion_matrices(np.array([row[6:10] for row in lines], float))
+    else:
+        measured = problem.rotations
+    inner = np.einsum("mab,mab->m", R[j], R[i] @ measured)
+    translation = t[j] - t[i] - np.einsum("mab,mb->ma", R[i], problem.translations)
+    return float(problem.kappa @ (2 * problem.d - 2 * inner)
+                 + problem.tau @ np.einsum("ma,ma->m", translation, translation))
+
+
+#: The SE-Sync graphs that take over a second: in the slow run.
+LARGE = {"cubicle", "sphere_bignoise_vertex3", "torus3D", "city10000"}
+
+
+@pytest.mark.parametrize("name", [pytest.param(name, marks=pytest.mark.slow) if name in LARGE
+                                  else name for name in sorted(SESYNC_OPTIMA)])
 def test_sesync_optima(name):
-    """Certified at SE-Sync's optimum: F within 1e-6 of F*, and the proven bound below it
-    (SE-Sync's rounded F is an upper bound on F*; on tinyGrid3D ours is 1.1e-6 below
-    it, inside our proven 2.5e-7 of the optimum)."""
-    result = solve_poses(local(name))
+    """Certified on every SE-Sync graph, and SE-Sync's F* reproduced: our optimum evaluated
+    as SE-Sync evaluates F (:func:`sesync_convention_cost`) is within 1e-6 of F*. Our own
+    F differs from F* by the data, not the optimum: the files print quaternions to ~6
+    digits, which we normalize and SE-Sync does not (3.2e-5 of F on parking-garage, whose
+    F is small against the weights; 2D files give angles, where the two coincide)."""
+    path = local(name)
+    problem = PoseProblem.from_g2o(path)
+    result = solve_poses(problem)
     F_star = SESYNC_OPTIMA[name]
     assert result.status is Status.CERTIFIED
-    assert result.lower_bound <= F_star
-    assert result.cost <= F_star * (1 + 1e-6)
-    assert abs(result.cost - F_star) <= 2e-6 * F_star
     assert result.relative_suboptimality <= 1e-6
+    assert problem.cost(result.rotations, result.translations) == pytest.approx(result.cost,
+                                                                              rel=1e-12)
+    F_sesync = sesync_convention_cost(path, problem, result.rotations, result.translations)
+    assert abs(F_sesync - F_star) <= 1e-6 * F_star
+    if problem.d == 2:
+        assert F_sesync == pytest.approx(result.cost, rel=1e-9)   # cancellation in 2d - 2<,>
 
 
 # ------------------------------------------------------------------ the level system
