@@ -45,7 +45,7 @@ from __future__ import annotations
 import math
 import os
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import cached_property
 
 import gtsam
@@ -56,7 +56,7 @@ from scipy.sparse.csgraph import connected_components, dijkstra
 from . import _core, certificate, factorization, initialization, io, rounding, so
 from .certificate import (Certificate, eigenvalue_margin, laplacian_rounding, proven_shift,
                           shift_invert_eigs)
-from .graph import read_factors, rotation_kappa, unused_key
+from .graph import key_text, read_factors, rotation_kappa, unused_key
 from .lm import LMSettings, damped_minimize
 from .lm import deadline as lm_deadline
 from .posegraph import _pose_values
@@ -809,6 +809,26 @@ class PoseResult:
             np.ones(len(self.keys), bool)
         return _pose_values(self.keys[solved], self.rotations[solved],
                             self.translations[solved])
+
+    def in_frame(self, key) -> "PoseResult":
+        """The same solution in the frame of vertex ``key`` (an integer or a
+        ``gtsam.Symbol``): poses (R_k^T R_i, R_k^T (t_i - t_k)), so R = I, t = 0 at ``key``;
+        F, the bound and the status are unchanged (F is invariant under a common rigid
+        motion; R_k is set to I exactly). Raises ``ValueError`` for a key that is not the
+        result's, and for one other than the world key when the problem has priors (they
+        fix the frame)."""
+        key = int(key.key()) if isinstance(key, gtsam.Symbol) else int(key)
+        where = np.flatnonzero(self.keys == key)
+        if len(where) == 0:
+            raise ValueError(f"anchor {key_text(key)} is not a key of the problem")
+        if self.world_key is not None and key != self.world_key:
+            raise ValueError(f"anchor {key_text(key)}: the problem's priors fix the frame "
+                             f"(the world key {key_text(self.world_key)})")
+        a = int(where[0])
+        R, t = _in_frame(self.rotations, self.translations, a)
+        R[a] = np.eye(R.shape[-1])   # R_k^T R_k, exactly
+        return replace(self, rotations=R, translations=t, keys=self.keys.copy(),
+                       levels=list(self.levels), timings=dict(self.timings))
 
     def __repr__(self) -> str:
         return (f"PoseResult(status={self.status.name}, cost={self.cost:.12g}, "
