@@ -279,29 +279,46 @@ def write_measurements_g2o(path, edges: np.ndarray, rotations: np.ndarray,
         np.savetxt(temp, columns, fmt=fmt)
 
 
+#: The ``method`` of a :class:`~shonan_gtsam.poses.PoseResult` in reports and summary lines.
+POSE_METHOD = "poses"
+
+
 def result_report(result) -> dict:
-    """A dict of a Result (summary, bound, levels, timings and components) of Python floats,
-    ints, strings, lists and dicts; its floats may be non-finite (an estimated lambda_min of
-    -inf, a NaN bound, a lambda_min not computed), which :func:`write_report` writes as null."""
+    """A dict of a Result (summary, bound, levels, timings and components) or of a
+    :class:`~shonan_gtsam.poses.PoseResult` (``method`` :data:`POSE_METHOD`; status, cost F,
+    bound, levels, timings, the world key and the projection of the measurements) of Python
+    floats, ints, strings, lists and dicts; its floats may be non-finite (an estimated
+    lambda_min of -inf, a NaN bound, a lambda_min not computed), which :func:`write_report`
+    writes as null."""
+    from .poses import PoseResult
+
     def level(record):
         return {k: float(v) if isinstance(v, (float, np.floating)) else v
                 for k, v in vars(record).items()}
 
+    poses = isinstance(result, PoseResult)
     report = {
-        "method": result.method, "status": result.status.name,
+        "method": POSE_METHOD if poses else result.method, "status": result.status.name,
         "status_text": result.status.value, "certified": bool(result.certified),
         "cost": float(result.cost), "lower_bound": float(result.lower_bound),
         "suboptimality": float(result.suboptimality),
         "relative_suboptimality": float(result.relative_suboptimality),
-        "tolerance": float(result.tolerance), "lambda_min": float(result.lambda_min),
-        "lambda_lower": float(result.lambda_lower),
-        "p": int(result.p), "n": int(len(result.keys)), "d": int(result.d),
+        "tolerance": float(result.tolerance)}
+    if not poses:
+        report.update(lambda_min=float(result.lambda_min),
+                      lambda_lower=float(result.lambda_lower))
+    report.update({
+        "p": int(result.p), "n": int(len(result.keys)), "d": int(result.rotations.shape[-1]),
         "levels": [level(r) for r in result.levels],
-        "timings": {k: float(v) for k, v in result.timings.items()},
+        "timings": {k: float(v) for k, v in result.timings.items()}})
+    if poses:
+        report.update(world_key=None if result.world_key is None else int(result.world_key),
+                      projection=float(result.projection))
+        return report
+    report.update({
         "estimated_lower_bound": float(result.estimated_lower_bound),
         "factorization": dict(result.factorization),
-        "isolated_keys": [int(k) for k in result.isolated_keys],
-    }
+        "isolated_keys": [int(k) for k in result.isolated_keys]})
     if result.components:
         report["components"] = [dict(result_report(c), keys=[int(k) for k in c.keys])
                                 for c in result.components]
@@ -320,9 +337,10 @@ def _finite_or_none(value):
 
 
 def write_report(path, result) -> None:
-    """``.json``: :func:`result_report` as RFC 8259 JSON, non-finite numbers (NaN, +-inf)
-    written as null; ``.csv``: one row per key (key, then the row-major rotation matrix),
-    NaN for isolated keys. Written atomically (:func:`atomic_output`)."""
+    """``.json``: :func:`result_report` (of a Result or a PoseResult) as RFC 8259 JSON,
+    non-finite numbers (NaN, +-inf) written as null; ``.csv`` (a Result's): one row per key
+    (key, then the row-major rotation matrix), NaN for isolated keys. Written atomically
+    (:func:`atomic_output`)."""
     path = Path(path)
     if path.suffix == ".json":
         report = _finite_or_none(result_report(result))
