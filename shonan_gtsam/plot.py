@@ -1,5 +1,6 @@
 """Figures (matplotlib, the optional ``plot`` extra): the staircase of a solve, the
-time-vs-n curves of the Shonan paper's Table 2, and the scaling benchmark's time vs n."""
+trajectory of a pose-graph solve, the time-vs-n curves of the Shonan paper's Table 2, and the
+scaling benchmark's time vs n."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -71,6 +72,58 @@ def staircase_figure(result, path, title: str | None = None, dataset: str | None
     name = f"{dataset}: " if dataset else ""
     figure.suptitle(f"{name}{title or result.method}, n = {len(result.keys)}\n"
                     f"{result.status.value}", fontsize=9)
+    figure.tight_layout()
+    path = Path(path)
+    figure.savefig(path, dpi=100)
+    plt.close(figure)
+    return path
+
+
+def trajectory_figure(result, edges, path, dataset: str | None = None) -> Path:
+    """The positions t_i of a :class:`~shonan_gtsam.poses.PoseResult` as points, and each
+    measurement as a thin line between its poses: odometry (edges between consecutive keys)
+    blue, the other edges (loop closures) orange; x-y in 2D, a 3D view in 3D, equal
+    scales on every axis. ``edges`` (m, 2) are indices into the result's poses
+    (:attr:`PoseProblem.edges`). The title names ``dataset`` (when given), the status, n, m,
+    F and the proven bound on F - F*. Saved to ``path``."""
+    import numpy as np
+    plt = _pyplot()
+    t = np.asarray(result.translations, dtype=float)
+    edges = np.asarray(edges)
+    d = t.shape[-1]
+    keys = np.asarray(result.keys)
+    odometry = np.abs(keys[edges[:, 0]] - keys[edges[:, 1]]) == 1
+    segments = t[edges]                      # (m, 2, d)
+    figure = plt.figure(figsize=(7, 6.4))
+    if d == 3:
+        from mpl_toolkits.mplot3d.art3d import Line3DCollection
+        axis = figure.add_subplot(projection="3d")
+        lines = Line3DCollection
+    else:
+        from matplotlib.collections import LineCollection
+        axis = figure.add_subplot()
+        lines = LineCollection
+    for chosen, color, width, label in ((odometry, "C0", 0.6, "odometry"),
+                                        (~odometry, "C1", 0.4, "loop closures")):
+        if chosen.any():
+            axis.add_collection(lines(segments[chosen], colors=color, linewidths=width,
+                                      label=f"{label} ({int(chosen.sum())})"))
+    axis.scatter(*t.T, s=0.6, color="k", label=f"poses ({len(t)})",
+                 **(dict(depthshade=False) if d == 3 else dict(zorder=3)))
+    low, high = t.min(axis=0), t.max(axis=0)
+    centre, half = (low + high) / 2, max(float((high - low).max()) / 2, 1e-9) * 1.05
+    for k, name in enumerate("xyz"[:d]):
+        getattr(axis, f"set_{name}lim")(centre[k] - half, centre[k] + half)
+        getattr(axis, f"set_{name}label")(name)
+    if d == 3:
+        axis.set_box_aspect((1, 1, 1))
+    else:
+        axis.set_aspect("equal")
+    axis.legend(fontsize=8, loc="upper right", markerscale=6)
+    name = f"{dataset}: " if dataset else ""
+    figure.suptitle(f"{name}SE({d}) poses, n = {len(t)}, m = {len(edges)}: "
+                    f"{result.status.value}\nF = {result.cost:.9g}, F - F* <= "
+                    f"{result.suboptimality:.3g}, p = {result.p}", fontsize=9)
     figure.tight_layout()
     path = Path(path)
     figure.savefig(path, dpi=100)
