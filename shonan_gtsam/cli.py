@@ -27,6 +27,7 @@ DESCRIPTION = """\
 Certifiably optimal rotation averaging (Shonan averaging) of a pose graph's rotations.
 
   shonan solve INPUT      solve a g2o / TORO file or a dataset name, print the certificate
+                          (--poses: the whole pose graph, rotations and translations)
   shonan robust INPUT     robust averaging of a view graph with outliers (1DSfM EGs.txt,
                           relative rotations) or a pose graph, each inner problem certified
   shonan datasets         list the benchmark datasets: local file, source URL, SHA-256
@@ -66,6 +67,13 @@ failed."""
 #: Output options of ``shonan solve`` -> the suffix their file must have (None: any).
 OUTPUTS = {"out": None, "summary_json": ".json", "rotations_csv": ".csv", "plot": None}
 
+#: Options of ``shonan solve`` that ``--poses`` does not use -> their default; a value other
+#: than the default is an error there (the pose solver has its own start, SE-Sync's weights
+#: and one certificate path).
+NOT_FOR_POSES = {"method": "SL", "init": None, "seed": None, "eigensolver": None,
+                 "memory_budget": None, "weights": "information", "duplicates": "keep",
+                 "rotations_csv": None}
+
 #: datasets.view_graph_format -> its name in messages.
 VIEW_GRAPHS = {"1dsfm": "1DSfM EGs.txt", "relative_rotations": "relative-rotation file", "colmap": "COLMAP database"}
 
@@ -101,10 +109,10 @@ class _Progress:
     PROGRESS_INTERVAL_S without a line, the next record that comes (an LM iteration, or a
     phase beginning, running or ending); a phase with a line prints its end too. A solve
     shorter than PROGRESS_INTERVAL_S prints its levels only. ``clock``: seconds, as
-    ``time.perf_counter``."""
+    ``time.perf_counter``; ``cost``: the objective's name in the lines."""
 
-    def __init__(self, clock=time.perf_counter):
-        self.clock = clock
+    def __init__(self, clock=time.perf_counter, cost: str = "f(S)"):
+        self.clock, self.cost = clock, cost
         self.last = clock()
         self.shown: list[bool] = []   # per open phase: has it printed a line?
 
@@ -119,14 +127,16 @@ class _Progress:
         """``progress``: the level's LM iterations, cost, lambda_min and times."""
         from .result import eigenvalue_text
 
-        self.say(f"  p={record.p:<3d} LM {record.lm_iterations:3d} it  f(S)={record.cost:.10g}  "
+        self.say(f"  p={record.p:<3d} LM {record.lm_iterations:3d} it  "
+                 f"{self.cost}={record.cost:.10g}  "
                  f"{eigenvalue_text(record.lambda_min, record.lambda_lower)}  "
                  f"LM {record.seconds_lm:.3f} s  eig {record.seconds_eig:.3f} s")
 
     def iteration(self, record) -> None:
         """``on_iteration``: an LM step."""
         if self.due():
-            self.say(f"  p={record.p:<3d} LM it {record.iteration:3d}  f(S)={record.cost:.10g}  "
+            self.say(f"  p={record.p:<3d} LM it {record.iteration:3d}  "
+                     f"{self.cost}={record.cost:.10g}  "
                      f"gain {record.decrease:.3e}  lambda {record.lam:.1e}  "
                      f"{record.seconds:.1f} s")
 
@@ -213,10 +223,19 @@ def _solve_parser(commands) -> argparse.ArgumentParser:
         description="Average the rotations of a pose graph (g2o EDGE_SE3:QUAT / EDGE_SE2, "
                     "TORO EDGE3 / EDGE2) and certify the result: print one summary line "
                     "(status, f = sum kappa ||R_j - R_i R_ij||^2, proven suboptimality bound, "
-                    "lambda_min of the certificate) and per-level progress on stderr.",
+                    "lambda_min of the certificate) and per-level progress on stderr. With "
+                    "--poses, optimize and certify the whole pose graph instead (SE-Sync's "
+                    "problem: F = sum kappa ||R_j - R_i R_ij||^2 + tau ||t_j - t_i - R_i "
+                    "t_ij||^2, shonan_gtsam.poses.solve_poses).",
         epilog=SOLVE_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     run.add_argument("input", help="g2o / TORO file, or a dataset name (`shonan datasets`), "
                                    "e.g. gtsam:sphere2500")
+    run.add_argument("--poses", action="store_true",
+                     help="solve the full pose graph, rotations and translations (certified "
+                          "SE(d) pose-graph optimization); the summary gives F, the proven "
+                          "lower bound and the suboptimality. Options that apply: --p-max "
+                          "(default 10), --rtol, --atol, --time-limit, --anchor, --out, "
+                          "--summary-json, --plot, --quiet; any other is an error")
     run.add_argument("--method", default="SL", choices=list(METHOD_HELP),
                      metavar="METHOD", help="the algorithm, listed below (default SL)")
     run.add_argument("--init", default=None, choices=["spectral", "chordal", "random"],
@@ -224,10 +243,11 @@ def _solve_parser(commands) -> argparse.ArgumentParser:
     run.add_argument("--seed", type=int, default=None,
                      help="seed of the Haar-random start (with --init random only)")
     run.add_argument("--p-max", type=int, default=None,
-                     help="highest staircase level p (>= d; default 30; Shonan methods only)")
+                     help="highest staircase level p (>= d; default 30, 10 with --poses; "
+                          "Shonan methods only)")
     run.add_argument("--rtol", type=float, default=1e-6,
                      help="certify when the proven bound <= max(rtol f, atol m median(kappa)) "
-                          "(default 1e-6)")
+                          "(with --poses: F and kappa + tau; default 1e-6)")
     run.add_argument("--atol", type=float, default=1e-14, help="see --rtol (default 1e-14)")
     run.add_argument("--time-limit", type=float, default=None, metavar="SECONDS",
                      help="stop after this time, checked inside LM and the certificate "
@@ -252,10 +272,11 @@ def _solve_parser(commands) -> argparse.ArgumentParser:
     run.add_argument("--anchor", type=_anchor_key, default=None, metavar="KEY",
                      help="gauge: return the rotations in the frame of vertex KEY (R_KEY = I; "
                           "an integer, or a gtsam Symbol such as x0); by default the gauge is "
-                          "the solver's (arbitrary)")
+                          "the solver's (arbitrary). With --poses the poses (R = I, t = 0 "
+                          "there; by default at the smallest key)")
     run.add_argument("--out", default=None, metavar="FILE.g2o",
                      help="write the solution as g2o vertices (with translations when the "
-                          "input has any)")
+                          "input has any; with --poses the solved poses)")
     run.add_argument("--summary-json", default=None, metavar="FILE.json",
                      help="write the summary (status, cost, bound, levels, timings) as JSON "
                           "(RFC 8259: a non-finite number, e.g. an estimated lambda_min, is "
@@ -263,8 +284,9 @@ def _solve_parser(commands) -> argparse.ArgumentParser:
     run.add_argument("--rotations-csv", default=None, metavar="FILE.csv",
                      help="write one row per key: key, then the row-major rotation matrix")
     run.add_argument("--plot", default=None, metavar="FILE.png",
-                     help="draw the staircase (cost and lambda_min per level; needs "
-                          "matplotlib; the format from the suffix, PNG without one)")
+                     help="draw the staircase (cost and lambda_min per level), with --poses "
+                          "the trajectory (the positions, and each edge as a line); needs "
+                          "matplotlib; the format from the suffix, PNG without one")
     run.add_argument("--quiet", action="store_true",
                      help="nothing on stderr but errors (no header, no progress); the summary "
                           "line stays on stdout")
@@ -352,6 +374,34 @@ def _option_errors(args, problem) -> list[str]:
     return errors
 
 
+def _pose_option_error(args) -> str | None:
+    """The options given with ``--poses`` that it would ignore (:data:`NOT_FOR_POSES`), as
+    one message, or None."""
+    given = [f"--{name.replace('_', '-')}" for name, default in NOT_FOR_POSES.items()
+             if getattr(args, name) != default]
+    if not given:
+        return None
+    return (f"{', '.join(given)}: not applicable with --poses (the pose solver has its own "
+            f"start, SE-Sync's weights and one certificate path); drop "
+            f"{'it' if len(given) == 1 else 'them'}")
+
+
+def pose_summary(result) -> str:
+    """The summary line of ``shonan solve --poses``: status, F, the proven lower bound and
+    suboptimality, p and time (as :meth:`shonan_gtsam.Result.summary` for rotations)."""
+    from .io import POSE_METHOD
+
+    if result.suboptimality >= abs(result.cost):
+        relative = "absolute; F is within it of 0"
+    else:
+        relative = f"{result.relative_suboptimality:.3g} relative"
+    projected = (f"; measurements projected to SO(d), largest correction "
+                 f"{result.projection:.3g}" if result.projection > 0 else "")
+    return (f"{POSE_METHOD}: {result.status.value}; F = {result.cost:.9g}, lower bound "
+            f"{result.lower_bound:.9g}, bound {result.suboptimality:.3g} ({relative}), "
+            f"p = {result.p}, {result.timings.get('total', float('nan')):.3f} s{projected}")
+
+
 def _identity(path) -> tuple | str:
     """What names one file: (device, inode) of an existing path (hard and symbolic links
     alike), else its real path."""
@@ -400,22 +450,64 @@ def _output_errors(args, source) -> list[str]:
 
 def _write_outputs(args, path, problem, result) -> str | None:
     """Write the requested outputs, each atomically; the first failure as one line, or None."""
-    from .io import atomic_output, write_report
+    from .io import atomic_output, write_poses_g2o, write_report
 
     try:
-        if args.out is not None:
+        if args.out is not None and args.poses:
+            write_poses_g2o(args.out, result.keys, result.rotations, result.translations)
+        elif args.out is not None:
             write_out(args.out, path, problem, result)
         if args.summary_json is not None:
             write_report(args.summary_json, result)
         if args.rotations_csv is not None:
             write_report(args.rotations_csv, result)
         if args.plot is not None:
-            from .plot import staircase_figure
+            from .plot import staircase_figure, trajectory_figure
+            dataset = os.path.basename(str(path))
             with atomic_output(args.plot, suffix=Path(args.plot).suffix or ".png") as temp:
-                staircase_figure(result, temp, dataset=os.path.basename(str(path)))
+                if args.poses:
+                    trajectory_figure(result, problem.edges, temp, dataset=dataset)
+                else:
+                    staircase_figure(result, temp, dataset=dataset)
     except (OSError, ImportError, ValueError) as error:
         return str(error)
     return None
+
+
+def _solve_rotations(args, problem, report):
+    """``shonan solve``: :func:`shonan_gtsam.solve` with the options, progress to ``report``
+    (a :class:`_Progress`, or None with --quiet)."""
+    from .methods import PRESETS, solve
+
+    staircase = report is not None and args.method in PRESETS
+    return solve(problem, method=args.method, init=args.init, seed=args.seed,
+                 p_max=args.p_max, rtol=args.rtol, atol=args.atol,
+                 time_limit=args.time_limit, anchor=args.anchor,
+                 progress=report.level if staircase else None,
+                 on_iteration=report.iteration if staircase else None,
+                 on_phase=None if report is None else report.phase,
+                 eigensolver=args.eigensolver,
+                 memory_budget=None if args.memory_budget is None
+                 else args.memory_budget * 1e9)
+
+
+def _solve_poses(args, problem, report):
+    """``shonan solve --poses``: :func:`shonan_gtsam.poses.solve_poses` in one progress phase
+    (its heartbeat keeps stderr alive), then a line per level to ``report``; in the frame of
+    --anchor (:meth:`~shonan_gtsam.poses.PoseResult.in_frame`)."""
+    from .poses import solve_poses
+    from .progress import Reporter, phase, reporting
+
+    options = {} if args.p_max is None else {"p_max": args.p_max}
+    with reporting(Reporter(None if report is None else report.phase)), \
+            phase("solve", "poses") as outcome:
+        result = solve_poses(problem, rtol=args.rtol, atol=args.atol,
+                             time_limit=args.time_limit, **options)
+        outcome.text = result.status.name
+    if report is not None:
+        for record in result.levels:
+            report.level(record)
+    return result if args.anchor is None else result.in_frame(args.anchor)
 
 
 def _run_solve(args) -> int:
@@ -436,37 +528,35 @@ def _run_solve(args) -> int:
             return BAD_INPUT
         if not args.quiet:
             print(f"reading {path} ...", file=sys.stderr, flush=True)
-        from .methods import PRESETS, solve     # the solver's imports, after the first line
-        from .problem import Problem
-        problem = Problem.from_g2o(path, weights=args.weights, duplicates=args.duplicates)
+        if args.poses:                          # the solver's imports, after the first line
+            from .poses import PoseProblem
+            problem = PoseProblem.from_g2o(path)
+        else:
+            from .problem import Problem
+            problem = Problem.from_g2o(path, weights=args.weights, duplicates=args.duplicates)
     except (ValueError, FileNotFoundError) as error:
         print(f"shonan: error: {error}", file=sys.stderr)
         return BAD_INPUT
     errors = _option_errors(args, problem)
+    if args.poses and args.anchor is not None and args.anchor not in set(problem.keys.tolist()):
+        from .graph import key_text
+        errors.append(f"--anchor {key_text(args.anchor)} is not a key of the graph")
     if errors:
         print(f"shonan: error: {'; '.join(errors)}", file=sys.stderr)
         return BAD_INPUT
     pairs = len(np.unique(np.sort(problem.edges, axis=1), axis=0))
     repeated = f", {problem.m - pairs} repeated measurements of a pair kept as separate edges" \
         if pairs < problem.m else ""
-    report = None if args.quiet else _Progress()
+    report = None if args.quiet else _Progress(cost="F(S,t)" if args.poses else "f(S)")
     if report is not None:
-        report.say(f"{path}: n = {problem.n}, m = {problem.m}, d = {problem.d}{repeated}")
-    staircase = report is not None and args.method in PRESETS
+        what = f", SE({problem.d}) poses" if args.poses else ""
+        report.say(f"{path}: n = {problem.n}, m = {problem.m}, d = {problem.d}{what}{repeated}")
     try:
-        result = solve(problem, method=args.method, init=args.init, seed=args.seed,
-                       p_max=args.p_max, rtol=args.rtol, atol=args.atol,
-                       time_limit=args.time_limit, anchor=args.anchor,
-                       progress=report.level if staircase else None,
-                       on_iteration=report.iteration if staircase else None,
-                       on_phase=None if report is None else report.phase,
-                       eigensolver=args.eigensolver,
-                       memory_budget=None if args.memory_budget is None
-                       else args.memory_budget * 1e9)
+        result = (_solve_poses if args.poses else _solve_rotations)(args, problem, report)
     except (ValueError, MemoryError) as error:  # e.g. C-RAveSS on a graph that is not a cycle
         print(f"shonan: error: {_cli_words(str(error))}", file=sys.stderr)
         return BAD_INPUT
-    print(result.summary(), flush=True)
+    print(pose_summary(result) if args.poses else result.summary(), flush=True)
     failure = _write_outputs(args, path, problem, result)
     if failure is not None:
         print(f"shonan: error: the solve finished, but writing its output failed: {failure}",
@@ -564,7 +654,7 @@ def main(argv=None) -> int:
         parser = argparse.ArgumentParser(prog="shonan", description=DESCRIPTION,
                                          formatter_class=argparse.RawDescriptionHelpFormatter)
         commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-        _solve_parser(commands)
+        solve = _solve_parser(commands)
         _robust_parser(commands, options=argv[:1] == ["robust"])
         commands.add_parser("bench", help="run a benchmark suite; `shonan bench --help` "
                                           "lists and describes them")
@@ -572,6 +662,9 @@ def main(argv=None) -> int:
                                                        "source URL and SHA-256")
         listing.add_argument("--data-dir", default=None, help="also search this directory first")
         args = parser.parse_args(argv)
+        inapplicable = args.command == "solve" and args.poses and _pose_option_error(args)
+        if inapplicable:
+            solve.error(inapplicable)   # argparse's usage line, exit 2
         if args.command == "datasets":
             return _print_datasets(args.data_dir)
         if args.command == "robust":
