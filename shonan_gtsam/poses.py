@@ -267,7 +267,9 @@ class PoseProblem:
         """
         keys = np.array(graph.keyVector(), dtype=np.uint64).astype(np.int64)
         world = unused_key(keys)
-        factors = read_factors(graph, world, kinds=_BETWEEN_POSE + _PRIOR_POSE)
+        factors = read_factors(graph, world, kinds=_BETWEEN_POSE + _PRIOR_POSE,
+                               hint="a pose graph holds BetweenFactorPose2/Pose3 and "
+                                    "PriorFactorPose2/Pose3 only")
         d = factors.d
         rotation, translation = _TANGENT[d]
         pairs, first, inverse = np.unique(factors.model, return_index=True, return_inverse=True)

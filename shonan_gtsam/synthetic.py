@@ -121,6 +121,34 @@ def slam_graph(n: int, d: int = 3, sigma: float = 0.05, *, closures: float = 1.0
     return _measure(truth, edges, sigma, rng), truth
 
 
+def slam_pose_graph(n: int, d: int = 3, sigma: float = 0.05, sigma_t: float = 0.05, *,
+                    closures: float = 1.0, seed: int = 0):
+    """The graph of :func:`slam_graph` with translations: pose k at its grid place
+    (column, row[, layer]) with unit spacing, t~_ij = R_i^T (t_j - t_i) + e, e ~ N(0,
+    sigma_t^2 I_d), and SE-Sync's weights of that noise, kappa = d / (2 tr Sigma_rot) with
+    Sigma_rot = sigma^2 I_r (r = d(d-1)/2), tau = 1 / sigma_t^2. Returns (PoseProblem,
+    rotations (n, d, d), translations (n, d)) of the truth."""
+    from .poses import PoseProblem
+
+    rotation_problem, truth = slam_graph(n, d, sigma, closures=closures, seed=seed)
+    rng = np.random.default_rng([seed, 1])
+    w = int(np.ceil(n ** (1 / d)))
+    k = np.arange(n)
+    layer, place = np.divmod(k, w * w)
+    row, step = np.divmod(place, w)
+    column = np.where(row % 2 == 0, step, w - 1 - step)
+    position = np.stack([column, row, layer][:d], 1).astype(float)
+    i, j = rotation_problem.edges.T
+    measured = np.einsum("mba,mb->ma", truth[i], position[j] - position[i])
+    measured += sigma_t * rng.standard_normal(measured.shape)
+    m, r = len(i), so.dim(d)
+    kappa = np.full(m, d / (2 * r * sigma**2))
+    tau = np.full(m, 1 / sigma_t**2)
+    problem = PoseProblem.from_arrays(rotation_problem.edges, rotation_problem.rotations,
+                                      measured, kappa, tau, keys=np.arange(n))
+    return problem, truth, position
+
+
 #: The outlier kinds of :func:`sfm_graph`.
 OUTLIER_KINDS = ("uniform", "structured", "twisted", "consistent")
 

@@ -548,7 +548,7 @@ def test_from_graph_errors():
         PoseProblem.from_graph(graph)
     graph, _ = pose_graph(3)
     graph.add(gtsam.BetweenFactorRot3(1, 3, gtsam.Rot3(), gtsam.noiseModel.Unit.Create(3)))
-    with pytest.raises(ValueError, match="factor 6 is a BetweenFactorRot3"):
+    with pytest.raises(ValueError, match="factor 6 is a BetweenFactorRot3; a pose graph holds"):
         PoseProblem.from_graph(graph)
 
 
@@ -557,6 +557,15 @@ def test_from_g2o_singular_translation_information(tmp_path):
     path.write_text("EDGE_SE2 0 1 1 0 0 0 0 0 0 0 1\nEDGE_SE2 1 2 1 0 0 1 0 0 1 0 1\n")
     with pytest.raises(io.G2oFormatError, match=":1: the translation block"):
         PoseProblem.from_g2o(path)
+
+
+def test_disconnected_file_is_an_error(tmp_path):
+    """Two components have no common gauge: an error naming the count, from the file's
+    path through solve_poses."""
+    path = tmp_path / "two.g2o"
+    path.write_text("EDGE_SE2 0 1 1 0 0 1 0 0 1 0 1\nEDGE_SE2 2 3 1 0 0 1 0 0 1 0 1\n")
+    with pytest.raises(ValueError, match="2 connected components"):
+        solve_poses(path)
 
 
 def test_time_limit():

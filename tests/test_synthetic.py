@@ -67,6 +67,23 @@ def test_slam_graph_is_a_chain_with_local_loop_closures(d):
     assert (j - i).max() <= (w * w if d == 3 else 2 * w)                   # closures are local
 
 
+@pytest.mark.parametrize("d", [2, 3])
+def test_slam_pose_graph_measures_the_truth(d):
+    """Noiseless: the truth has cost 0 and every measurement is the true relative pose;
+    noisy: SE-Sync's weights of the noise, and the certified optimum near the truth."""
+    from shonan_gtsam.poses import solve_poses
+    problem, R, t = synthetic.slam_pose_graph(300, d, sigma=1e-12, sigma_t=1e-12)
+    assert problem.cost(R, t) == pytest.approx(0.0, abs=1e-12 * problem.kappa.sum())
+    problem, R, t = synthetic.slam_pose_graph(300, d, sigma=0.05, sigma_t=0.1, seed=2)
+    assert problem.tau == pytest.approx(100.0)
+    assert problem.kappa == pytest.approx(1 / (0.05**2 if d == 2 else 2 * 0.05**2))
+    result = solve_poses(problem)
+    assert result.certified
+    gauge = R[0] @ result.rotations[0].T     # R_i -> G R_i leaves F unchanged
+    assert np.abs(gauge @ result.rotations - R).max() < 0.3
+    assert result.cost <= problem.cost(R, t)
+
+
 def test_generators_reject_bad_sizes():
     with pytest.raises(ValueError, match="at least 3"):
         synthetic.cycle_graph(2, 0.1)
