@@ -604,8 +604,9 @@ class BasicSupernodalCholesky {
   }
 
   // A-priori bounds on sum_ab |E_ab| and ||E||_1 for E = P A P^T - L L^T, A the matrix this
-  // factor was computed from (cholesky_backward_bound, cpp/margin.hpp).
-  ResidualBound backward_bound() const {
+  // factor was computed from (cholesky_backward_bound, cpp/margin.hpp); with `weight` (one per
+  // row of L, i.e. of P A P^T), on sum_ab w_a w_b |E_ab| only.
+  ResidualBound backward_bound(const double* weight = nullptr) const {
     require_factor();
     const CholeskyAnalysis& a = *analysis_;
     std::vector<int> super_of(static_cast<std::size_t>(a.N));
@@ -616,7 +617,7 @@ class BasicSupernodalCholesky {
       const int t = k - f;
       for (int i = t; i < nc; ++i) g(f + i, panel(i, t));
       for (int r = 0; r < nr; ++r) g(rows[r], panel(nc + r, t));
-    });
+    }, weight);
   }
 
   const Analysis& analysis() const { return analysis_; }

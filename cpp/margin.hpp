@@ -262,49 +262,63 @@ inline ResidualBound residual_bound(const Eigen::SparseMatrix<double, Eigen::Col
 
 // A-priori bounds for a Cholesky factor L (n x n lower triangular) that was computed in
 // floating point from A, by any order of its inner products (blocked, multifrontal, with or
-// without FMA): P A P^T + E = L L^T with |E| <= gamma_{K+1} |L| |L^T| componentwise
-// (Higham, Accuracy and Stability of Numerical Algorithms, Thm 10.3, with K the most nonzeros
-// in a row of L, the longest inner product). Hence sum_ab |E_ab| <= gamma_{K+1} sum_k s_k^2
-// with s_k the absolute column sums of L, and ||E||_1 <= gamma_{K+1} max_b sum_k |L_bk| s_k:
-// one pass over L, no residual evaluated. Valid only for the matrix L was computed from.
-// L is read through entries(k, g), which calls g(row, value) for each stored entry of column
+// without FMA): P A P^T + E = L L^T with, entrywise, |E_ab| <= gamma_{t_ab+1} (|L| |L^T|)_ab,
+// t_ab the number of columns k where both L_ak and L_bk are stored (Higham, Accuracy and
+// Stability of Numerical Algorithms, Thm 10.3: each entry is one inner product of that
+// length, whatever the order of its sum; stored zeros add nothing). With r_a the entries of
+// row a of L, t_ab <= min(r_a, r_b) gives gamma_{t_ab+1} <= g_a g_b, g_a = gamma_{r_a+1}^(1/2).
+// For weights w >= 0 on L's rows (w = 1 when `weight` is null):
+//   sum_ab w_a w_b |E_ab| <= sum_k c_k^2,  c_k = sum_a |L_ak| w_a g_a,
+//   ||E||_1 <= max_b g_b sum_k |L_bk| c_k  (unweighted only),
+// three passes over L, no residual evaluated. Valid only for the matrix L was computed from.
+// L is read through entries(k, f), which calls f(row, value) for each stored entry of column
 // k (row >= k): the supernodal factor's panels in place (cpp/cholesky.hpp), or a CSC matrix
-// (the overload below).
+// (the overload below). Every float operation is rounded up, or its sum inflated by its
+// length.
 template <class Entries>
-ResidualBound cholesky_backward_bound(int n, Entries&& entries) {
+ResidualBound cholesky_backward_bound(int n, Entries&& entries, const double* weight = nullptr) {
   using detail::inflate;
   using detail::kUnit;
   constexpr double kInf = std::numeric_limits<double>::infinity();
-  std::vector<int> row_count(static_cast<std::size_t>(n), 0);
-  std::vector<double> weighted(static_cast<std::size_t>(n), 0.0);
-  int max_column = 1;
-  double squares = 0.0;
+  const auto up = [](double x) { return std::nextafter(x, kInf); };
+  std::vector<double> g(static_cast<std::size_t>(n), 0.0);      // r_a, then w_a g_a
+  int max_column = 1, K = 1;
   for (int k = 0; k < n; ++k) {
-    double sum = 0.0;
     int count = 0;
-    entries(k, [&](int row, double value) {
+    entries(k, [&](int row, double) {
       detail::require(row >= k && row < n, "cholesky_backward_bound: L must be lower triangular");
-      sum += std::abs(value);
-      ++row_count[static_cast<std::size_t>(row)];
+      g[static_cast<std::size_t>(row)] += 1.0;
       ++count;
     });
-    squares += sum * sum;
     max_column = std::max(max_column, count);
-    entries(k, [&](int row, double value) {
-      weighted[static_cast<std::size_t>(row)] += std::abs(value) * sum;
-    });
   }
-  const int K = std::max(1, *std::max_element(row_count.begin(), row_count.end()));
-  const double k1 = K + 1.0;
-  if (!(k1 * kUnit < 0.01)) return {kInf, kInf};
-  // gamma_{K+1} rounded up, then each float sum of nonnegative terms inflated by its length
-  // (a column sum of <= max_column terms, one square, then n or K more terms).
-  const double gamma = std::nextafter(k1 * kUnit / (1 - k1 * kUnit) * (1 + 4 * kUnit), kInf);
-  const double norm = *std::max_element(weighted.begin(), weighted.end());
-  ResidualBound bound{inflate(gamma * inflate(squares, 2.0 * max_column + n + 2), 2),
-                      inflate(gamma * inflate(norm, 2.0 * max_column + K + 2), 2)};
-  if (!std::isfinite(bound.abs_sum) || !std::isfinite(bound.norm1)) bound.abs_sum = bound.norm1 = kInf;
-  return bound;
+  for (int a = 0; a < n; ++a) {
+    const double k1 = g[a] + 1.0;
+    K = std::max(K, static_cast<int>(g[a]));
+    if (!(k1 * kUnit < 0.01)) return {kInf, kInf};
+    const double gamma = up(k1 * kUnit / (1 - k1 * kUnit) * (1 + 4 * kUnit));  // >= gamma_{r_a+1}
+    const double w = weight ? weight[a] : 1.0;
+    if (!(w >= 0) || !std::isfinite(w))
+      throw std::invalid_argument("cholesky_backward_bound: weights must be finite and >= 0");
+    g[a] = up(up(std::sqrt(gamma) * (1 + 2 * kUnit)) * w * (1 + 2 * kUnit));
+  }
+  std::vector<double> weighted(static_cast<std::size_t>(n), 0.0);
+  double squares = 0.0;
+  for (int k = 0; k < n; ++k) {
+    double c = 0.0;
+    entries(k, [&](int row, double value) { c += std::abs(value) * g[row]; });
+    squares += c * c;
+    entries(k, [&](int row, double value) { weighted[row] += std::abs(value) * c; });
+  }
+  double norm = 0.0;
+  for (int b = 0; b < n; ++b) norm = std::max(norm, g[b] * weighted[b]);
+  // a column sum (<= max_column products), its square and the sum of n squares; a row sum
+  // (<= K products of a column sum) and its product with g_b
+  // (weighted: the 1-norm is not bounded, +inf)
+  const double abs_sum = inflate(squares, 2.0 * max_column + n + 4);
+  const double norm1 = weight ? kInf : inflate(norm, 2.0 * max_column + K + 4);
+  if (!std::isfinite(abs_sum) || !(norm1 >= 0)) return {kInf, kInf};
+  return {abs_sum, norm1};
 }
 
 inline ResidualBound cholesky_backward_bound(

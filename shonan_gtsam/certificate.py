@@ -287,7 +287,8 @@ def dual_bound(problem: Problem, shifted: sp.spmatrix, residual_sum: float):
 def certify(problem: Problem, S: np.ndarray, *, slack: float, L: sp.spmatrix | None = None,
             seed: int = 0, eigensolver: str = "auto",
             memory_budget: float | None = None, eigenpair: bool = True,
-            deadline: float = math.inf) -> Certificate:
+            deadline: float = math.inf, upper: float = math.inf,
+            tolerance: float = 0.0) -> Certificate:
     """Certificate of S (n, p, d): Lambda, C, a proven lower bound on lambda_min(C), eigenpair.
 
     ``slack`` is the part of the suboptimality tolerance that the d n |lambda| term may take:
@@ -307,6 +308,11 @@ def certify(problem: Problem, S: np.ndarray, *, slack: float, L: sp.spmatrix | N
     eigenpair): ``lambda_min`` and ``residual`` are NaN, ``converged`` False; when that shift
     fails the eigenpair is computed as always.
 
+    ``upper`` and ``tolerance``: the factorization's rounding is bounded a priori (one pass
+    over the factor) when that bound is below ``slack`` or gives a bound within
+    ``tolerance`` of ``upper`` (the cost the caller certifies), else a posteriori from the
+    residual (several factorizations' work, a tighter bound).
+
     ``deadline`` (a ``time.perf_counter()`` value) stops the work: a factorization past it
     (:func:`shonan_gtsam.factorization.deadline_scope`), or a call made past it, gives
     :func:`trivial_certificate` (bound 0); the Lanczos eigenpair stops at it unconverged, and
@@ -318,18 +324,19 @@ def certify(problem: Problem, S: np.ndarray, *, slack: float, L: sp.spmatrix | N
         with factorization.deadline_scope(deadline):
             return _certify(problem, S, slack=slack, L=L, seed=seed, eigensolver=eigensolver,
                             memory_budget=memory_budget, eigenpair=eigenpair,
-                            deadline=deadline)
+                            deadline=deadline, upper=upper, tolerance=tolerance)
     except factorization.DeadlineExceeded:
         return trivial_certificate(problem, S)
 
 
 def _certify(problem: Problem, S: np.ndarray, *, slack: float, L, seed: int, eigensolver: str,
-             memory_budget, eigenpair: bool, deadline: float) -> Certificate:
+             memory_budget, eigenpair: bool, deadline: float, upper: float,
+             tolerance: float) -> Certificate:
     """:func:`certify` within its deadline."""
     if problem.proof_core is not None:
         return _certify_core(problem, S, slack=slack, seed=seed, eigensolver=eigensolver,
                              memory_budget=memory_budget, eigenpair=eigenpair,
-                             deadline=deadline)
+                             deadline=deadline, upper=upper, tolerance=tolerance)
     start = time.perf_counter()
     n, p, d = S.shape
     path, analysis = factorization.choose_eigensolver(problem, eigensolver, memory_budget)
@@ -361,14 +368,16 @@ def _certify(problem: Problem, S: np.ndarray, *, slack: float, L, seed: int, eig
                     sigma, factor, shifted = tighter, tight_factor, tight_shifted
     else:   # no Ritz pair (or none asked for): nothing to report or escape along
         v, lam, residual = np.full(n * d, np.nan), np.nan, np.nan
-    # Rounding of the factorization: Higham's a-priori componentwise bound (one pass over L)
-    # when it is below the slack (1/4 of the tolerance, as much as the shift takes), else the
-    # residual itself, evaluated a posteriori (cpp/margin.hpp; plain double when that fits
-    # the slack, compensated otherwise).
+    # Rounding of the factorization: Higham's a-priori componentwise bound (passes over L)
+    # when it is below the slack (1/4 of the tolerance, as much as the shift takes) or its
+    # bound is within the tolerance of the cost certified, else the residual itself,
+    # evaluated a posteriori (cpp/margin.hpp; plain double when that fits the slack,
+    # compensated otherwise).
     residual_sum, norm1 = factor.backward_bound()
-    if not residual_sum <= slack:
-        residual_sum, norm1 = factor.residual_bound(shifted, slack)
     bound, margin = dual_bound(problem, shifted, residual_sum)
+    if not (residual_sum <= slack or upper - bound <= tolerance):
+        residual_sum, norm1 = factor.residual_bound(shifted, slack)
+        bound, margin = dual_bound(problem, shifted, residual_sum)
     bound = max(bound, 0.0)   # f* >= 0 too: f is a sum of squares
     lambda_lower = np.nextafter(sigma - eigenvalue_margin(shifted, factor, norm1), -np.inf)
     return Certificate(trace=float(np.trace(Lambda, axis1=1, axis2=2).sum()), lambda_min=lam,
@@ -476,7 +485,8 @@ def certify_rotations(problem: Problem, R: np.ndarray, method: str, *, rtol: flo
     tol = tolerance(problem, cost, rtol, atol)
     path, analysis = factorization.choose_eigensolver(problem, eigensolver, memory_budget)
     certificate = certify(problem, R, slack=0.25 * tol, eigensolver=path, deadline=deadline,
-                          memory_budget=np.inf)   # the budget is checked above
+                          memory_budget=np.inf,   # the budget is checked above
+                          upper=cost, tolerance=tol)
     lower = certificate.lower_bound(problem.d, problem.n)
     certified = cost - lower <= tol
     if certified:

@@ -255,7 +255,7 @@ def _solve_level(problem: Problem, Q: np.ndarray, options: StaircaseOptions, pat
         # The budget was checked once, when run() chose the path.
         certificate = certify(problem, S, slack=0.25 * tol, eigensolver=path,
                               memory_budget=math.inf, eigenpair=options.eigenpair,
-                              deadline=deadline)
+                              deadline=deadline, upper=cost, tolerance=tol)
         outcome.text = _bound_text(problem, cost, certificate)
     record = LevelRecord(Q.shape[-1], lm_iterations, certificate.trace,
                          certificate.lambda_min, certificate.lambda_lower,

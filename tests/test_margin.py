@@ -70,8 +70,9 @@ def test_residual_bound_encloses_the_exact_residual(seed):
 @pytest.mark.parametrize("ordering", ["dense", "amd", "metis"])
 @pytest.mark.parametrize("seed", range(3))
 def test_cholesky_backward_bound_encloses_the_exact_residual(seed, ordering):
-    """Higham's a-priori bound |E| <= gamma_{K+1} |L||L^T| of the supernodal Cholesky's own
-    factor (Cholesky.backward_bound), against the exact rational residual: on dense SPD
+    """Higham's a-priori bound |E_ab| <= gamma_{min(r_a, r_b)+1} (|L||L^T|)_ab of the
+    supernodal Cholesky's own factor (Cholesky.backward_bound), against the exact rational
+    residual: on dense SPD
     matrices with rows over 12 decades and on a sparse Laplacian-like block pattern."""
     A = spread_spd(12, seed) if ordering == "dense" else None
     if A is None:
@@ -234,9 +235,11 @@ def test_nearly_noiseless_graph_certified_at_the_honest_floor():
 
 
 def test_backward_bound_reads_every_entry_of_the_supernodal_panels():
-    """Cholesky.backward_bound reads L in the panels: it equals gamma_{K+1} sum_k s_k^2 and
-    gamma_{K+1} max_b sum_k |L_bk| s_k of the assembled L (matrix_L) up to its own
-    inflation of the float sums, on a METIS-ordered graph with thousands of supernodes."""
+    """Cholesky.backward_bound reads L in the panels: it equals sum_k c_k^2 and
+    max_b g_b sum_k |L_bk| c_k (c_k = sum_a |L_ak| g_a, g_a = gamma_{r_a+1}^(1/2), r_a the
+    entries of row a) of the assembled L (matrix_L) up to its own inflation of the float
+    sums, on a METIS-ordered graph with thousands of supernodes; it is tighter than
+    gamma_{K+1} sum_k s_k^2 with the longest row's K."""
     from shonan_gtsam import synthetic
 
     problem, _ = synthetic.slam_graph(4000, 3, 0.05, seed=8)
@@ -244,11 +247,16 @@ def test_backward_bound_reads_every_entry_of_the_supernodal_panels():
     factor = _core.Cholesky(A, ordering="metis")
     assert factor.positive_definite and factor.supernodes > 1000
     L = abs(factor.matrix_L().tocsc())
-    s = np.asarray(L.sum(axis=0)).ravel()
-    K = int(np.bincount(L.indices).max())
+    rows = np.bincount(L.indices, minlength=L.shape[0]).astype(float)
     u = 2.0 ** -53
-    gamma = (K + 1) * u / (1 - (K + 1) * u)
+    g = np.sqrt((rows + 1) * u / (1 - (rows + 1) * u))
+    c = L.T @ g
     total, norm1 = factor.backward_bound()
-    assert gamma * (s @ s) <= total <= gamma * (s @ s) * (1 + 1e-9)
-    weighted = L @ s
-    assert gamma * weighted.max() <= norm1 <= gamma * weighted.max() * (1 + 1e-9)
+    assert c @ c <= total <= (c @ c) * (1 + 1e-9)
+    weighted = g * (L @ c)
+    assert weighted.max() <= norm1 <= weighted.max() * (1 + 1e-9)
+    s = np.asarray(L.sum(axis=0)).ravel()
+    K = rows.max()
+    assert total < (K + 1) * u / (1 - (K + 1) * u) * (s @ s)
+    # the weighted form (the pose certificate's) with unit weights is the same bound
+    assert _core.weighted_backward_bound(factor, np.ones(L.shape[0])) == total

@@ -220,7 +220,10 @@ def test_eigenpair_changes_no_bound_or_status(graph):
         (r.p, r.lm_iterations, r.cost, r.lambda_lower) for r in full.levels]
     assert np.isnan(lazy.lambda_min) and full.lambda_lower <= full.lambda_min
     sigma_0 = -0.25 * lazy.tolerance / (problem.d * problem.n)
-    assert 2 * sigma_0 <= lazy.lambda_lower < sigma_0
+    # lambda_lower = sigma_0 less the factorization's rounding (||E||_1, a priori where that
+    # certifies: a few u ||C|| over sigma_0 on parking-garage)
+    scale = float(problem.laplacian().diagonal().mean())
+    assert sigma_0 - 1e-11 * scale <= lazy.lambda_lower < sigma_0
     assert f"lambda_min >= {lazy.lambda_lower:.3g}" in lazy.summary()
     assert len(lazy.levels) > 1 or graph != "escape"
     assert all(r.lambda_min < 0 for r in lazy.levels[:-1])
