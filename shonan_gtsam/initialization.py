@@ -43,9 +43,12 @@ START_PRECISION = "single"
 #: positive semidefinite matrix and of its factor is at most its largest diagonal entry):
 #: weights beyond it, which Problem's WEIGHT_RANGE allows, take the double factor.
 SINGLE_RANGE = (1e-30, 1e30)
-#: Largest relative error of the single-precision start's solves (:func:`_single_error`)
-#: kept: 2e-4 to 6e-4 on the graphs of ``shonan bench scale``; weights over 16 decades
-#: (tests/test_robustness.py) or a noiseless graph (lambda_1 = 0) exceed it.
+#: Largest relative error bound of the single-precision start's solves (:func:`_single_error`)
+#: whose Lanczos pairs are taken as they are: 2e-4 to 6e-4 on the graphs of ``shonan bench
+#: scale``; weights over 16 decades (tests/test_robustness.py), a noiseless graph
+#: (lambda_1 = 0) or a nearly noiseless one (parking-garage) exceed it. Beyond it the pairs'
+#: residuals are checked in double (:func:`_ritz_in_double`), and only where they fail is
+#: the double factor made.
 SINGLE_ERROR = 1e-2
 
 #: Residual ||L x - theta x|| / mean(diag L) of the chordal start's Ritz vectors at which its
@@ -251,9 +254,11 @@ def _shift_invert_lowest(A, k: int, seed: int, analysis, tol: float, precision: 
         if precision == "double":
             raise
         converged = False
-    if precision == "single" and not (converged and vectors.shape[1] == k
-                                      and _single_error(A, sigma, values) <= SINGLE_ERROR):
-        return _shift_invert_lowest(A, k, seed, analysis, tol, "double", recorder)
+    if precision == "single":
+        if converged and vectors.shape[1] == k and _single_error(A, sigma, values) > SINGLE_ERROR:
+            values, vectors, converged = _ritz_in_double(A, vectors, tol)
+        if not (converged and vectors.shape[1] == k):
+            return _shift_invert_lowest(A, k, seed, analysis, tol, "double", recorder)
     if vectors.shape[1] == k:
         return values, vectors, converged, factor
     N, diagonal = A.shape[0], A.diagonal()
@@ -263,6 +268,21 @@ def _shift_invert_lowest(A, k: int, seed: int, analysis, tol: float, precision: 
         f"weights spanning many decades make it ill-conditioned), and it is above the dense "
         f"fallback's limit {certificate.DENSE_EIGEN_LIMIT}; rescale or drop the weakest "
         "measurements")
+
+
+def _ritz_in_double(A, vectors: np.ndarray, tol: float):
+    """(values, vectors, converged): the Rayleigh-Ritz pairs of A on the span of ``vectors``
+    (found with single-precision solves that may be inaccurate), converged when every
+    residual ||A x - theta x|| <= tol ||A||_inf: what the double factor's Lanczos guarantees
+    (its ||OP x - theta x|| <= tol theta, OP = (A - sigma I)^-1, gives
+    ||A x - lambda x|| <= tol ||A - sigma I||), whatever the single solves' error."""
+    basis, _ = np.linalg.qr(vectors)
+    product = A @ basis
+    values, rotation = np.linalg.eigh(basis.T @ product)
+    vectors, product = basis @ rotation, product @ rotation
+    residual = np.linalg.norm(product - vectors * values, axis=0).max()
+    norm = float(abs(A).sum(axis=1).max())
+    return values, vectors, bool(residual <= tol * norm)
 
 
 def _fits_single(A) -> bool:

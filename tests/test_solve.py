@@ -5,7 +5,7 @@ import pytest
 import scipy.linalg
 
 import shonan_gtsam as sg
-from shonan_gtsam import Status
+from shonan_gtsam import Status, so
 from conftest import bundled, random_problem
 
 #: GTSAM 4.3.0's ShonanAveraging3.cost at the optimum (its 0.5 sum kappa ||.||^2), measured
@@ -120,16 +120,40 @@ def test_spectral_start_outside_the_single_range_takes_double(scale):
     assert np.abs(relative - relative[0]).max() <= 1e-5
 
 
-def test_spectral_start_of_a_noiseless_graph_takes_double():
+def test_spectral_start_of_a_noiseless_graph_checks_its_float_pairs_in_double(monkeypatch):
     """lambda_1 = 0: L - sigma I is too ill-conditioned for float solves to meet
-    SINGLE_ERROR, so the double factor serves the start, which is then the truth."""
+    SINGLE_ERROR, so their Lanczos pairs are checked in double (residual <= START_TOL
+    ||L||_inf, what the double factor's Lanczos guarantees): they pass, the float factor
+    serves the start, which is the truth to 1e-6. Where the check fails, the double factor
+    serves, and the start is the truth to 1e-8."""
     from shonan_gtsam import _core, initialization
 
     problem, truth = random_problem(n=40, extra=60, d=3, noise=0.0, seed=0)
     R, factor = initialization.spectral_start(problem)
+    assert isinstance(factor, _core.SingleCholesky)
+    relative = R @ np.swapaxes(truth, 1, 2)
+    assert np.abs(relative - relative[0]).max() <= 1e-6
+    monkeypatch.setattr(initialization, "_ritz_in_double",
+                        lambda A, vectors, tol: (np.zeros(0), vectors, False))
+    R, factor = initialization.spectral_start(problem)
     assert isinstance(factor, _core.Cholesky)
     relative = R @ np.swapaxes(truth, 1, 2)
     assert np.abs(relative - relative[0]).max() <= 1e-8
+
+
+def test_ritz_in_double_accepts_what_double_lanczos_would():
+    """The check of float-solve pairs: exact eigenvectors (any basis of their span) pass
+    with their eigenvalues; vectors 1e-2 off do not pass at tol 1e-4."""
+    from shonan_gtsam import initialization
+
+    problem, _ = random_problem(n=30, extra=40, d=3, noise=0.1, seed=1)
+    A = problem.laplacian()
+    values, vectors = np.linalg.eigh(A.toarray())
+    mixed = vectors[:, :3] @ so.random_rotations(1, 3, np.random.default_rng(0))[0]
+    found, _, converged = initialization._ritz_in_double(A, mixed, 1e-4)
+    assert converged and found == pytest.approx(values[:3], abs=1e-10 * values[-1])
+    noisy = mixed + 1e-2 * np.random.default_rng(1).standard_normal(mixed.shape)
+    assert not initialization._ritz_in_double(A, noisy, 1e-4)[2]
 
 
 @pytest.mark.parametrize("d", [2, 3])
