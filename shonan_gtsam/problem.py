@@ -424,6 +424,7 @@ def _measured_rotations(rotations: np.ndarray, edges: np.ndarray, project: bool)
     """(nearest rotations, largest Frobenius correction) of measured (m, d, d) matrices,
     which must be rotations within ROTATION_TOLERANCE unless ``project``; those within
     EXACT_TOLERANCE are kept as they are."""
+    deviation = so.rotation_deviation(rotations)
     if project:
         finite = np.isfinite(rotations).all(axis=(1, 2))
         with np.errstate(invalid="ignore"):
@@ -431,14 +432,14 @@ def _measured_rotations(rotations: np.ndarray, edges: np.ndarray, project: bool)
         bad = np.flatnonzero(~finite | ~positive)
         reason = "NaN/inf or det <= 0, so it has no nearest rotation"
     else:
-        bad = so.rotation_errors(rotations, ROTATION_TOLERANCE)
+        bad = so.rotation_errors(rotations, ROTATION_TOLERANCE, deviation)
         reason = (f"NaN/inf, R^T R != I or det != 1 beyond {ROTATION_TOLERANCE}; pass "
                   "project=True, or so.project_to_rotations, to use the nearest rotations")
     if len(bad):
         k = int(bad[0])
         raise ValueError(f"measurement {k} (edge {_pair(edges[k])}) is not a rotation "
                          f"({reason})")
-    inexact = so.rotation_errors(rotations, EXACT_TOLERANCE)
+    inexact = so.rotation_errors(rotations, EXACT_TOLERANCE, deviation)
     if not len(inexact):
         return rotations, 0.0
     projected = rotations.copy()
@@ -597,8 +598,10 @@ def duplicate_mask(edges: np.ndarray, duplicates: str) -> np.ndarray:
     if duplicates == "keep":
         return np.ones(len(edges), bool)
     if duplicates == "first":
-        pairs = np.sort(edges, axis=1)
-        _, first = np.unique(pairs, axis=0, return_index=True)
+        _, index = np.unique(edges, return_inverse=True)          # keys -> 0..n-1
+        pairs = np.sort(index.reshape(-1, 2), axis=1)
+        _, first = np.unique(pairs[:, 0] * (int(index.max()) + 1) + pairs[:, 1],
+                             return_index=True)                  # one int64 code per pair
         mask = np.zeros(len(edges), bool)
         mask[first] = True
         return mask

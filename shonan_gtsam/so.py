@@ -143,13 +143,20 @@ def det(R: np.ndarray) -> np.ndarray:
     return np.linalg.det(R)
 
 
-def rotation_errors(R: np.ndarray, tol: float) -> np.ndarray:
-    """Indices of (n, d, d) blocks that are not rotations within ``tol`` (orthogonality, det)."""
+def rotation_deviation(R: np.ndarray) -> np.ndarray:
+    """(n,) max(|R^T R - I|_max, |det R - 1|) of (n, d, d) blocks (NaN/inf where an entry is)."""
     d = R.shape[-1]
     with np.errstate(invalid="ignore"):
         ortho = np.abs(np.swapaxes(R, -1, -2) @ R - np.eye(d)).max(axis=(-1, -2))
-        determinant = det(R)
-    return np.flatnonzero(~np.isfinite(ortho) | (ortho > tol) | (np.abs(determinant - 1.0) > tol))
+        deviation = np.maximum(ortho, np.abs(det(R) - 1.0))
+    return np.where(np.isfinite(ortho), deviation, np.inf)
+
+
+def rotation_errors(R: np.ndarray, tol: float, deviation: np.ndarray | None = None) -> np.ndarray:
+    """Indices of (n, d, d) blocks that are not rotations within ``tol`` (orthogonality, det),
+    from their :func:`rotation_deviation` when given."""
+    deviation = rotation_deviation(R) if deviation is None else deviation
+    return np.flatnonzero(~(deviation <= tol))
 
 
 def check_rotations(R, shape: tuple, name: str) -> np.ndarray:
