@@ -51,17 +51,17 @@ from functools import cached_property
 import gtsam
 import numpy as np
 import scipy.sparse as sp
-from scipy.sparse.csgraph import connected_components, dijkstra
+from scipy.sparse.csgraph import breadth_first_order, connected_components, dijkstra
 
 from . import _core, certificate, factorization, initialization, io, rounding, so
-from .certificate import (Certificate, eigenvalue_margin, laplacian_rounding, proven_shift,
-                          shift_invert_eigs)
+from . import progress as _progress
+from .certificate import Certificate, eigenvalue_margin, laplacian_rounding, proven_shift
 from .graph import key_text, read_factors, rotation_kappa, unused_key
 from .lm import LMSettings, damped_minimize
 from .lm import deadline as lm_deadline
 from .posegraph import _pose_values
 from .problem import Problem, _checked_weights, read_only
-from .result import LevelRecord, Status
+from .result import LevelRecord, Status, eigenvalue_text
 from .threads import one_blas_thread
 
 _UNIT_ROUNDOFF = np.finfo(float).eps / 2
@@ -74,6 +74,14 @@ _UNIT_ROUNDOFF = np.finfo(float).eps / 2
 #: refinement on some (docs/performance.md, "Pose graphs").
 LM_RELATIVE_TOL = 1e-5
 REFINE_RELATIVE_TOL = 1e-13
+
+#: Seconds per predicted multiply-add (``PoseLevelSolver.factor_flops``) of a level's damped
+#: solve that LM assumes before it has timed one: the solve runs in C++ without a deadline,
+#: so LM starts none it predicts to end past its deadline (:class:`_PoseLevelModel`). The
+#: first level's narrow blocks (D + p = 3 in 2D, 6 in 3D) ran at 7e-11 (sphere2500) and
+#: 8e-11 (a 10^5-pose 2D graph) s per flop; wider blocks of higher levels run faster, and
+#: every later prediction is the timed one (docs/api.md, ``solve_poses``).
+SOLVE_SECONDS_PER_FLOP = 1e-10
 
 #: The pose factors :meth:`PoseProblem.from_graph` reads (priors: edges from a world key).
 _BETWEEN_POSE = (gtsam.BetweenFactorPose2, gtsam.BetweenFactorPose3)
@@ -114,6 +122,16 @@ def _upper_sum(values: np.ndarray) -> float:
     values = np.asarray(values, dtype=float).ravel()
     total = float(values.sum())
     return float(np.nextafter(total * (1 + 2 * _gamma(len(values) + 1)), np.inf))
+
+
+def shift_invert_eigs(A: sp.spmatrix, factor, sigma: float, k: int, **options):
+    """:func:`shonan_gtsam.certificate.shift_invert_eigs` (the certificate's eigenpair, the
+    escape's direction: never part of the proof), whose Lanczos stops at the innermost
+    :func:`shonan_gtsam.factorization.deadline_scope` unless given a ``deadline`` of its
+    own, as the certificate's factorizations do: :func:`solve_poses` certifies within its
+    deadline's scope. Outside a scope nothing changes."""
+    options.setdefault("deadline", factorization.current_deadline())
+    return certificate.shift_invert_eigs(A, factor, sigma, k, **options)
 
 
 @dataclass(frozen=True, eq=False)
@@ -656,6 +674,19 @@ def stiefel_generator(p: int, d: int, a: int, b: int) -> int:
     return sum(p - 1 - c for c in range(b)) + a - b - 1
 
 
+class _OutOfTime(Exception):
+    """A damped solve or linearization that LM would end past its deadline
+    (:class:`_PoseLevelModel`): LM stops before it, at the last accepted point."""
+
+
+class _Pace:
+    """Seconds per predicted multiply-add of the damped solves timed so far in one solve
+    (:data:`SOLVE_SECONDS_PER_FLOP` until one is timed): a new level's first prediction."""
+
+    def __init__(self):
+        self.per_flop = SOLVE_SECONDS_PER_FLOP
+
+
 class _PoseLevelModel:
     """Level p of the translation-explicit relaxation as a model of
     :func:`shonan_gtsam.lm.damped_minimize` on x = (Q (n, p, p), t (n, p)), S_i = Q_i P,
@@ -670,36 +701,72 @@ class _PoseLevelModel:
     per-node blocks B_kl = sym <Q_i^T G_i, E_k E_l P>. Steps solve (J^T J [+ B] + lambda I)
     delta = -J^T r by the shared supernodal Cholesky, one symbolic analysis per (problem, p)
     (blocks D + p per node).
+
+    ``deadline``: the C++ linearization and solve take none, so each raises
+    :class:`_OutOfTime` instead of starting when it would end past it, predicted by the
+    longest one timed at this level (a solve before any: ``pace``'s seconds per flop times
+    ``factor_flops``; a linearization that would leave no time for the solve after it counts
+    that solve too). ``x`` is the last point linearized (LM's last accepted one) and
+    ``linearizations`` their count.
     """
 
     has_curvature = True
 
-    def __init__(self, problem: PoseProblem, p: int):
+    def __init__(self, problem: PoseProblem, p: int, deadline: float = math.inf,
+                 pace: _Pace | None = None):
         self.problem, self.p = problem, p
         self.solver = problem.level_solver(p)
+        self.deadline = deadline
+        self.pace = _Pace() if pace is None else pace
+        self.x, self.linearizations = None, 0
+        self._seconds_solve, self._seconds_linearize = None, 0.0   # longest timed here
+
+    def _predicted_solve(self) -> float:
+        if self._seconds_solve is not None:
+            return self._seconds_solve
+        return self.pace.per_flop * self.solver.factor_flops
 
     def error(self, x) -> float:
         return 0.5 * self.solver.cost(*x)
 
     def linearize(self, x, newton: bool) -> None:
+        self.x = x
+        began = time.perf_counter()
+        if began + self._seconds_linearize + self._predicted_solve() > self.deadline:
+            raise _OutOfTime
         self.solver.linearize(*x, newton)
+        self._seconds_linearize = max(self._seconds_linearize, time.perf_counter() - began)
+        self.linearizations += 1
 
     def solve(self, lam: float):
-        return self.solver.solve(lam)
+        began = time.perf_counter()
+        if began + self._predicted_solve() > self.deadline:
+            raise _OutOfTime
+        delta = self.solver.solve(lam)
+        self._seconds_solve = max(self._seconds_solve or 0.0, time.perf_counter() - began)
+        self.pace.per_flop = self._seconds_solve / max(self.solver.factor_flops, 1.0)
+        return delta
 
     def retract(self, x, delta: np.ndarray):
         return self.solver.retract(*x, delta)
 
 
 def optimize_level(problem: PoseProblem, Q: np.ndarray, t: np.ndarray,
-                   settings: LMSettings):
-    """Damped Newton at level p = Q.shape[-1] from (Q, t) (:class:`_PoseLevelModel`).
-    Returns ((Q, t), iterations)."""
-    model = _PoseLevelModel(problem, Q.shape[-1])
-    x, iterations, _ = damped_minimize(model, (np.ascontiguousarray(Q, dtype=float),
-                                               np.ascontiguousarray(t, dtype=float)),
-                                       settings, p=Q.shape[-1])
-    return x, iterations
+                   settings: LMSettings, on_iteration=None, pace: _Pace | None = None):
+    """Damped Newton at level p = Q.shape[-1] from (Q, t) (:class:`_PoseLevelModel`) until
+    ``settings.deadline``: none is started past it, and no linearization or damped solve
+    predicted to end past it (``pace``: the solve's seconds per flop so far).
+    ``on_iteration(IterationRecord)`` after each accepted step (``cost`` F).
+    Returns ((Q, t), iterations, stopped), ``stopped`` True when the deadline ended LM."""
+    x = (np.ascontiguousarray(Q, dtype=float), np.ascontiguousarray(t, dtype=float))
+    if time.perf_counter() >= settings.deadline:   # no level system to build for it
+        return x, 0, True
+    model = _PoseLevelModel(problem, Q.shape[-1], settings.deadline, pace)
+    try:
+        x, iterations, _ = damped_minimize(model, x, settings, on_iteration, p=Q.shape[-1])
+    except _OutOfTime:
+        return model.x, model.linearizations, True
+    return x, iterations, time.perf_counter() >= settings.deadline
 
 
 def optimal_translations(problem: PoseProblem, S: np.ndarray) -> np.ndarray:
@@ -717,33 +784,61 @@ def optimal_translations(problem: PoseProblem, S: np.ndarray) -> np.ndarray:
     return t
 
 
+def tree_translations(problem: PoseProblem, R: np.ndarray) -> np.ndarray:
+    """Translations (n, d) for rotations R (n, d, d) chained along a breadth-first spanning
+    tree of the graph from index 0 (t_0 = 0; t_j - t_i = R_i t~_ij on each tree edge
+    (i, j)): O(n log n + m), with no factorization. The start's and the rounding's
+    translations when the deadline passes before the translation Laplacian is factored
+    (:func:`optimal_translations` needs that factor); F is finite, far from optimal."""
+    n, d = problem.n, problem.d
+    i, j = problem.edges[:, 0], problem.edges[:, 1]
+    graph = sp.coo_matrix((np.ones(problem.m), (i, j)), shape=(n, n)).tocsr()
+    _, parent = breadth_first_order(graph, 0, directed=False, return_predecessors=True)
+    offset = np.einsum("mab,mb->ma", R[i], problem.translations)      # t_j - t_i
+    key = np.concatenate([i * n + j, j * n + i])                      # (parent, child) codes
+    value = np.concatenate([offset, -offset])                         # t_child - t_parent
+    order = np.argsort(key, kind="stable")
+    child = np.flatnonzero(parent >= 0)
+    found = order[np.searchsorted(key[order], parent[child] * n + child)]
+    t = np.zeros((n, d))
+    t[child] = value[found]
+    up = np.arange(n)
+    up[child] = parent[child]
+    while np.any(up != up[up]):   # pointer doubling: t_v = (t_v - t_up(v)) + t_up(v)
+        t, up = t + t[up], up[up]
+    return t
+
+
 def start_rotations(problem: PoseProblem, deadline: float = math.inf) -> np.ndarray:
     """The staircase's start (n, d, d): the rotation measurements' spectral estimate
     (:func:`shonan_gtsam.initialization.spectral_start`; SE-Sync starts from the chordal
     one), with the optimal translations the first level's LM then refines rotations and
     translations together (as many pose LM iterations on the SE-Sync graphs as from the
-    rotation optimum)."""
+    rotation optimum). At ``deadline`` the spectral start's current estimate, rounded, or
+    its spanning-tree chaining (:func:`shonan_gtsam.initialization.tree_start`)."""
     return initialization.spectral_start(problem.rotation_problem, deadline=deadline).rotations
 
 
-def round_poses(problem: PoseProblem, S: np.ndarray):
+def round_poses(problem: PoseProblem, S: np.ndarray, translations=None):
     """SE-Sync's rounding of a level's S (n, p, d): rotations by Shonan Algorithm 1
-    (:func:`shonan_gtsam.rounding.round_solution`), then their optimal translations."""
+    (:func:`shonan_gtsam.rounding.round_solution`), then their optimal translations (or
+    ``translations(problem, R)``, e.g. :func:`tree_translations`)."""
     R = rounding.round_solution(S)
-    return R, optimal_translations(problem, R)
+    return R, (optimal_translations if translations is None else translations)(problem, R)
 
 
 def escape(problem: PoseProblem, Q: np.ndarray, t: np.ndarray, pose_certificate,
-           max_halvings: int = 40):
+           max_halvings: int = 40, deadline: float = math.inf):
     """The start of level p + 1 from a saddle (Q, t) of level p (Shonan Thm 5): the lift
     (diag(Q_i, 1), [t_i, 0]) moved along the direction whose new column is
     v = scale * eigenvector (negative curvature of K): in Q coordinates x_(p, b) = v_{Y_i, b},
     dt_i = v_{t_i} e_p, by the largest step 2^-k max|v_Y|^-1 that lowers F. Returns
-    (Q+, t+) or None when no step lowers F."""
+    (Q+, t+) or None when no step lowers F, or when ``deadline`` (a ``time.perf_counter()``
+    value) passes first (the line search checks it before each trial)."""
     n, p, _ = Q.shape
     d = problem.d
     v = (pose_certificate.scale * pose_certificate.certificate.eigenvector)
-    if not np.all(np.isfinite(v)):
+    if not np.all(np.isfinite(v)) or time.perf_counter() >= deadline:
         return None
     lifted = np.zeros((n, p + 1, p + 1))
     lifted[:, :p, :p] = Q
@@ -758,6 +853,8 @@ def escape(problem: PoseProblem, Q: np.ndarray, t: np.ndarray, pose_certificate,
     base = model.error((lifted, t_lifted))
     step = 1.0 / max(float(np.abs(v[:, 1:]).max()), 1e-300)
     for _ in range(max_halvings):
+        if time.perf_counter() >= deadline:
+            return None
         trial = model.retract((lifted, t_lifted), step * direction)
         if model.error(trial) < base:
             return trial
@@ -841,7 +938,8 @@ class PoseResult:
 @one_blas_thread
 def solve_poses(problem, *, rtol: float = 1e-6, atol: float = 1e-14, p_max: int = 10,
                 time_limit: float | None = None, max_iterations: int = 100,
-                seed: int = 0) -> PoseResult:
+                seed: int = 0, progress=None, on_iteration=None,
+                on_phase=None) -> PoseResult:
     """Certifiably optimal SE(d) pose-graph optimization (module docstring).
 
     Parameters
@@ -850,72 +948,185 @@ def solve_poses(problem, *, rtol: float = 1e-6, atol: float = 1e-14, p_max: int 
         path of a g2o / TORO file or a dataset name (:func:`as_pose_problem`).
     rtol, atol : certified means F - lower_bound <= max(rtol F, atol m median(kappa + tau)).
     p_max : the highest level of the staircase (from p = d).
-    time_limit : seconds for the whole call (checked between phases and inside LM).
+    time_limit : seconds for the whole call, reading the problem included. The setup's
+        factorizations and the certificate's (its Lanczos eigenpair too) stop inside at the
+        deadline (:func:`shonan_gtsam.factorization.deadline_scope`), the spectral start
+        returns its current estimate, and LM starts no linearization or damped solve that
+        it predicts to end past it (:class:`_PoseLevelModel`: those run in C++ without a
+        deadline); a level whose LM the deadline stopped is rounded but not certified. The
+        result is then TIME_LIMIT: the best rounded poses so far (the start's, where no
+        level ran: the spanning-tree chaining of rotations and translations when even the
+        spectral start and the translation factor had no time) and the best proven bound
+        (0 where none was proven).
     max_iterations : LM iterations per level.
+    progress : ``progress(LevelRecord)`` after each level, as :func:`shonan_gtsam.solve`'s.
+    on_iteration : ``on_iteration(IterationRecord)`` after each LM step (``cost`` is F).
+    on_phase : ``on_phase(PhaseRecord)`` (:class:`shonan_gtsam.result.PhaseRecord`) as
+        each phase begins and ends: "solve" (detail "poses"), "setup" (the translation
+        Laplacian's factor and the ordering), "start", and per level "optimize",
+        "rounding", "certificate" (detail "p = 3"), "escape" ("p = 3 -> 4"); and from a
+        helper thread after every :data:`shonan_gtsam.progress.HEARTBEAT_S` seconds without
+        a record while one lasts (:mod:`shonan_gtsam.progress`), as
+        :func:`shonan_gtsam.solve`'s. No two of ``on_phase``, ``on_iteration`` and
+        ``progress`` run at once.
 
     Returns
     -------
     PoseResult, with ``status`` CERTIFIED, NOT_TIGHT / PRECISION_LIMIT (the relaxation is
-    solved but the bound is not within the tolerance), MAX_RANK or TIME_LIMIT.
+    solved but the bound is not within the tolerance), MAX_RANK, EIG_IMPRECISE (no escape
+    step lowers F) or TIME_LIMIT.
     """
     certificate.check_tolerances(rtol, atol)
     start = time.perf_counter()
     deadline = lm_deadline(math.inf if time_limit is None else time_limit, start)
-    problem = as_pose_problem(problem)
-    n, d = problem.n, problem.d
+    reporter = _progress.Reporter(on_phase)
+    with _progress.reporting(reporter), _progress.phase("solve", "poses") as outcome:
+        problem = as_pose_problem(problem)
+        result = _staircase(problem, rtol, atol, p_max, max_iterations, seed, start, deadline,
+                            reporter.serialized(progress), reporter.serialized(on_iteration))
+        outcome.text = result.status.name
+    return result
+
+
+def _start_translations(problem: PoseProblem, R: np.ndarray, deadline: float):
+    """(t, factored): the start's translations for rotations R, optimal (the anchor and the
+    translation Laplacian's factor made and cached on ``problem`` first,
+    :func:`optimal_translations`) until ``deadline``, else :func:`tree_translations`;
+    ``factored`` whether the factor was made."""
+    try:
+        with factorization.deadline_scope(deadline):
+            factorization.check_deadline()
+            problem.anchor
+            factorization.check_deadline()
+            return optimal_translations(problem, R), True
+    except factorization.DeadlineExceeded:
+        return tree_translations(problem, R), False
+
+
+def _setup(problem: PoseProblem, deadline: float) -> None:
+    """The ordering and symbolic analysis of the certificate's matrix (and of a 2D
+    problem's first level), cached on ``problem``, until ``deadline``: past it, LM and
+    the certificate do not start."""
+    try:
+        with factorization.deadline_scope(deadline):
+            factorization.check_deadline()
+            problem.analysis
+    except factorization.DeadlineExceeded:
+        pass
+
+
+def _certify_within(problem: PoseProblem, S: np.ndarray, t: np.ndarray, deadline: float,
+                    **options) -> "PoseCertificate | None":
+    """:func:`certify_poses` of (S, t) within ``deadline``'s
+    :func:`~shonan_gtsam.factorization.deadline_scope` (its factorizations and Lanczos stop
+    there), or None when the deadline passes before its bound is proven. M is built first
+    (once per problem; it cannot poll the deadline)."""
+    try:
+        with factorization.deadline_scope(deadline):
+            factorization.check_deadline()
+            problem.data_matrix()
+            factorization.check_deadline()
+            return certify_poses(problem, S, t, **options)
+    except factorization.DeadlineExceeded:
+        return None
+
+
+def _staircase(problem: PoseProblem, rtol: float, atol: float, p_max: int,
+               max_iterations: int, seed: int, start: float, deadline: float, progress,
+               on_iteration) -> PoseResult:
+    """:func:`solve_poses` on a :class:`PoseProblem`, its phases reported."""
+    d = problem.d
     timings = {"setup": time.perf_counter() - start}
     mark = time.perf_counter()
-    R0 = start_rotations(problem, deadline)
-    Q, t = so.embed(R0, d), optimal_translations(problem, R0)
+    with _progress.phase("start", "spectral") as outcome:
+        R0 = start_rotations(problem, deadline)
+        t0, factored = _start_translations(problem, R0, deadline)
+        start_cost = problem.cost(R0, t0)
+        best = (start_cost, R0, t0)   # (cost, R, t) of the best rounded poses
+        outcome.text = f"F = {start_cost:.10g}"
     timings["start"] = time.perf_counter() - mark
-    best = None   # (cost, R, t)
-    lower, levels, status = 0.0, [], Status.MAX_RANK
-    for p in range(d, max(p_max, d) + 1):
+    mark = time.perf_counter()
+    with _progress.phase("setup", "ordering"):
+        _setup(problem, deadline)
+    timings["setup"] += time.perf_counter() - mark
+    translations = optimal_translations if factored else tree_translations
+    Q, t = so.embed(R0, d), t0
+    rounded = best   # the rounding of the current point Q, while LM has not moved it
+    pace = _Pace()
+    lower, levels, status, p = 0.0, [], None, d
+    while status is None:
+        level = f"p = {p}"
         iterations, seconds_lm, seconds_proof = 0, 0.0, 0.0
+        proof, record = None, None
         for relative_tol in (LM_RELATIVE_TOL, REFINE_RELATIVE_TOL):
             mark = time.perf_counter()
             settings = LMSettings(max_iterations=max_iterations, deadline=deadline,
                                   relative_tol=relative_tol,
                                   absolute_tol=1e-15 * problem.weight_scale)
-            (Q, t), more = optimize_level(problem, Q, t, settings)
+            with _progress.phase("optimize", level) as outcome:
+                (Q, t), more, stopped = optimize_level(problem, Q, t, settings, on_iteration,
+                                                       pace)
+                outcome.text = f"{more} iterations"
             iterations += more
             seconds_lm += time.perf_counter() - mark
             mark = time.perf_counter()
             S = Q[:, :, :d]
-            t = optimal_translations(problem, S)
-            R, tr = round_poses(problem, S)
-            cost = problem.cost(R, tr)
-            if best is None or cost < best[0]:
-                best = (cost, R, tr)
+            if more or rounded is None:   # (no linearization: Q and its rounding unchanged)
+                with _progress.phase("rounding", level):
+                    R, tr = round_poses(problem, S, translations)
+                    rounded = (problem.cost(R, tr), R, tr)
+            if rounded[0] < best[0]:
+                best = rounded
             tol = certificate.tolerance(problem, best[0], rtol, atol)
-            proof = certify_poses(problem, S, t, upper=best[0], slack=0.25 * tol,
-                                  tolerance=tol, seed=seed, eigenpair=False)
-            record = proof.certificate
-            lower = max(lower, record.bound)
-            seconds_proof += time.perf_counter() - mark
-            if best[0] - lower <= tol or time.perf_counter() >= deadline:
+            stopped = stopped or time.perf_counter() >= deadline
+            if stopped:    # no certificate: it could not end by the deadline
+                seconds_proof += time.perf_counter() - mark
                 break
-        levels.append(LevelRecord(p, iterations, problem.cost(S, t), record.lambda_min,
-                                  record.lambda_lower, record.residual, seconds_lm,
-                                  seconds_proof))
+            t = optimal_translations(problem, S)
+            with _progress.phase("certificate", level) as outcome:
+                proof = _certify_within(problem, S, t, deadline, upper=best[0],
+                                        slack=0.25 * tol, tolerance=tol, seed=seed,
+                                        eigenpair=False)
+                if proof is not None:
+                    record = proof.certificate
+                    lower = max(lower, record.bound)
+                    outcome.text = (f"bound {max(0.0, best[0] - lower):.3g}, "
+                                    + eigenvalue_text(record.lambda_min, record.lambda_lower,
+                                                      space=" "))
+                else:
+                    outcome.text = "stopped at the deadline"
+            seconds_proof += time.perf_counter() - mark
+            stopped = proof is None or time.perf_counter() >= deadline
+            if best[0] - lower <= tol or stopped:
+                break
+        levels.append(LevelRecord(p, iterations,
+                                  start_cost if t is t0 else problem.cost(S, t),
+                                  math.nan if record is None else record.lambda_min,
+                                  math.nan if record is None else record.lambda_lower,
+                                  math.nan if record is None else record.residual,
+                                  seconds_lm, seconds_proof))
         if best[0] - lower <= tol:
             status = Status.CERTIFIED
-            break
-        if record.psd_within_slack:
-            status = certificate.solved_relaxation_status(best[0], record, tol)
-            break
-        if time.perf_counter() >= deadline:
+        elif stopped:
             status = Status.TIME_LIMIT
-            break
-        if p >= p_max:
-            break
-        mark = time.perf_counter()
-        lifted = escape(problem, Q, t, proof)
-        levels[-1].seconds_escape = time.perf_counter() - mark
-        if lifted is None:
-            status = Status.EIG_IMPRECISE
-            break
-        Q, t = lifted
+        elif record.psd_within_slack:
+            status = certificate.solved_relaxation_status(best[0], record, tol)
+        elif p >= p_max:
+            status = Status.MAX_RANK
+        else:
+            mark = time.perf_counter()
+            with _progress.phase("escape", f"p = {p} -> {p + 1}"):
+                lifted = escape(problem, Q, t, proof, deadline=deadline)
+            levels[-1].seconds_escape = time.perf_counter() - mark
+            if lifted is not None:
+                (Q, t), rounded = lifted, None
+                p += 1
+            elif time.perf_counter() >= deadline:
+                status = Status.TIME_LIMIT
+            else:
+                status = Status.EIG_IMPRECISE
+        if progress is not None:
+            progress(levels[-1])
     cost, R, tr = best
     R, tr = _in_frame(R, tr, problem.frame)
     timings["total"] = time.perf_counter() - start
