@@ -492,21 +492,18 @@ def _solve_rotations(args, problem, report):
 
 
 def _solve_poses(args, problem, report):
-    """``shonan solve --poses``: :func:`shonan_gtsam.poses.solve_poses` in one progress phase
-    (its heartbeat keeps stderr alive), then a line per level to ``report``; in the frame of
-    --anchor (:meth:`~shonan_gtsam.poses.PoseResult.in_frame`)."""
+    """``shonan solve --poses``: :func:`shonan_gtsam.poses.solve_poses` with the options,
+    progress to ``report`` (a :class:`_Progress`, or None with --quiet) as the rotation
+    path's: a line per level as it ends, LM steps and phases after a silence; in the frame
+    of --anchor (:meth:`~shonan_gtsam.poses.PoseResult.in_frame`)."""
     from .poses import solve_poses
-    from .progress import Reporter, phase, reporting
 
     options = {} if args.p_max is None else {"p_max": args.p_max}
-    with reporting(Reporter(None if report is None else report.phase)), \
-            phase("solve", "poses") as outcome:
-        result = solve_poses(problem, rtol=args.rtol, atol=args.atol,
-                             time_limit=args.time_limit, **options)
-        outcome.text = result.status.name
-    if report is not None:
-        for record in result.levels:
-            report.level(record)
+    result = solve_poses(problem, rtol=args.rtol, atol=args.atol,
+                         time_limit=args.time_limit,
+                         progress=None if report is None else report.level,
+                         on_iteration=None if report is None else report.iteration,
+                         on_phase=None if report is None else report.phase, **options)
     return result if args.anchor is None else result.in_frame(args.anchor)
 
 

@@ -1,6 +1,6 @@
 """solve_poses as solve for a user who waits: its phases (on_phase, PhaseRecord), levels and LM
-steps as they happen, and a time limit that limits (TIME_LIMIT with the best rounded poses
-and a proven bound)."""
+steps as they happen, a time limit that limits (TIME_LIMIT with the best rounded poses and a
+proven bound), and ``shonan solve --poses`` printing its levels live."""
 import math
 import threading
 import time
@@ -208,3 +208,32 @@ def test_tree_translations_are_exact_for_exact_measurements():
     chained = tree_translations(problem, R)
     np.testing.assert_allclose(chained, t - t[0], atol=1e-10)
     assert problem.cost(R, chained) == pytest.approx(0.0, abs=1e-18)
+
+
+# ---------------------------------------------------------------------------- the CLI
+def test_cli_poses_prints_each_level_while_it_runs(monkeypatch, capsys):
+    """The level lines reach stderr before solve_poses returns (not after it, as before)."""
+    lines, running = [], [False]
+    say = cli._Progress.say
+
+    def recording_say(self, text):
+        lines.append((text, running[0]))
+        say(self, text)
+
+    real = poses.solve_poses
+
+    def watched(*args, **kwargs):
+        running[0] = True
+        try:
+            return real(*args, **kwargs)
+        finally:
+            running[0] = False
+
+    monkeypatch.setattr(cli._Progress, "say", recording_say)
+    monkeypatch.setattr(poses, "solve_poses", watched)
+    status = cli.main(["solve", str(local("sesync:smallGrid3D")), "--poses"])
+    _, err = capsys.readouterr()
+    assert status == cli.CERTIFIED
+    levels = [(text, live) for text, live in lines if text.lstrip().startswith("p=")]
+    assert levels and all(live for _, live in levels)
+    assert "p=3 " in levels[0][0] and "F(S,t)=" in levels[0][0] and levels[0][0] in err
