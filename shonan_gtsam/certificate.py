@@ -174,7 +174,7 @@ DENSE_EIGEN_LIMIT = 3000
 
 
 def shift_invert_eigs(A: sp.spmatrix, factor, sigma: float, k: int, *, seed: int = 0,
-                      tol: float = 1e-10, deadline: float = math.inf):
+                      tol: float = 1e-10, deadline: float | None = None):
     """k eigenpairs of A nearest above sigma, with ``factor`` a factorization of A - sigma I,
     each Ritz pair (theta, x) of (A - sigma I)^-1 to ||OP x - theta x|| <= tol theta.
 
@@ -190,8 +190,11 @@ def shift_invert_eigs(A: sp.spmatrix, factor, sigma: float, k: int, *, seed: int
     ill-conditioned to converge; then a dense ``eigh`` of A gives the pairs, up to order
     :data:`DENSE_EIGEN_LIMIT` (beyond it the unconverged ones are returned). These eigenpairs
     are estimates (reported, and the escape direction), never part of the proof. Lanczos
-    stops at ``deadline`` (a ``time.perf_counter()`` value) with its current pairs.
+    stops at ``deadline`` (a ``time.perf_counter()`` value; None: the innermost
+    :func:`shonan_gtsam.factorization.deadline_scope`'s, as the factorizations) with its
+    current pairs.
     """
+    deadline = factorization.current_deadline(deadline)
     N = A.shape[0]
     values, vectors, converged = np.zeros(0), np.zeros((N, 0)), False
     solve = lambda x: factor.solve(x.reshape(-1, 1)).ravel()  # noqa: E731

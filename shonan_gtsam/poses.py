@@ -124,16 +124,6 @@ def _upper_sum(values: np.ndarray) -> float:
     return float(np.nextafter(total * (1 + 2 * _gamma(len(values) + 1)), np.inf))
 
 
-def shift_invert_eigs(A: sp.spmatrix, factor, sigma: float, k: int, **options):
-    """:func:`shonan_gtsam.certificate.shift_invert_eigs` (the certificate's eigenpair, the
-    escape's direction: never part of the proof), whose Lanczos stops at the innermost
-    :func:`shonan_gtsam.factorization.deadline_scope` unless given a ``deadline`` of its
-    own, as the certificate's factorizations do: :func:`solve_poses` certifies within its
-    deadline's scope. Outside a scope nothing changes."""
-    options.setdefault("deadline", factorization.current_deadline())
-    return certificate.shift_invert_eigs(A, factor, sigma, k, **options)
-
-
 @dataclass(frozen=True, eq=False)
 class PoseProblem:
     """Measurements of an SE(d) pose graph, indexed 0..n-1 (read-only arrays).
@@ -614,7 +604,8 @@ def certify_poses(problem: PoseProblem, S: np.ndarray, t: np.ndarray, *, upper: 
     sigma, factor, shifted, first = proven_shift(C, sigma, problem.analysis)
     lam, v, residual, converged = np.nan, np.full(C.shape[0], np.nan), np.nan, False
     if eigenpair or not first:
-        values, vectors, converged = shift_invert_eigs(C, factor, sigma, 1, seed=seed)
+        values, vectors, converged = certificate.shift_invert_eigs(C, factor, sigma, 1,
+                                                                   seed=seed)
         if len(values):
             v = vectors[:, 0] / np.linalg.norm(vectors[:, 0])
             lam = float(values[0])

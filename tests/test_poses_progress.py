@@ -180,18 +180,16 @@ def test_lm_starts_no_step_it_predicts_past_its_deadline(graph):
 
 
 def test_the_certificate_eigenpair_stops_at_the_deadline_scope():
-    """poses.shift_invert_eigs: the certificate's Lanczos ends with the enclosing deadline
-    scope, as its factorizations do; outside one it is certificate.shift_invert_eigs."""
+    """certificate.shift_invert_eigs: the certificate's Lanczos ends with the enclosing
+    deadline scope, as its factorizations do; outside one it runs to convergence."""
     problem = synthetic.slam_pose_graph(300, 2, seed=1)[0]
     L = problem.rotation_problem.laplacian()
     sigma = -1e-3
     shifted, factor = certificate.factor_shifted(L, sigma)
-    values, _, converged = poses.shift_invert_eigs(L, factor, sigma, 1)
+    values, _, converged = certificate.shift_invert_eigs(L, factor, sigma, 1)
     assert converged
-    expected = certificate.shift_invert_eigs(L, factor, sigma, 1)[0]
-    np.testing.assert_array_equal(values, expected)
     with factorization.deadline_scope(time.perf_counter()):
-        _, _, converged = poses.shift_invert_eigs(L, factor, sigma, 1)
+        _, _, converged = certificate.shift_invert_eigs(L, factor, sigma, 1)
     assert not converged
 
 
