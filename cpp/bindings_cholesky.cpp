@@ -161,15 +161,22 @@ void bind_cholesky(nb::module_& m) {
            },
            "(s, r) with s >= sum_ab |E_ab| and r >= ||E||_1 for E = P A P^T - L L^T, A the "
            "matrix this factor was computed from: Higham's a-priori componentwise bound "
-           "|E| <= gamma_{K+1} |L| |L^T| (Thm 10.3), one pass over L (cpp/margin.hpp).")
-      .def("residual_bound", [](const Cholesky& f, const SparseMatrix& A, double budget) {
+           "|E_ab| <= gamma_{min(r_a, r_b)+1} (|L| |L^T|)_ab (Thm 10.3, r_a the entries of row a "
+           "of L), three passes over L (cpp/margin.hpp).")
+      .def("residual_bound", [](const Cholesky& f, const SparseMatrix& A, double budget,
+                                double deadline) {
              if (!(budget >= 0.0)) throw std::invalid_argument("budget must be >= 0");
+             interrupt::PythonHook hook(deadline);
+             nb::gil_scoped_release release;
              const ResidualBound r = f.residual_bound(A, budget);
              return std::make_tuple(r.abs_sum, r.norm1);
-           }, nb::arg("A"), nb::arg("budget") = 0.0,
+           }, nb::arg("A"), nb::arg("budget") = 0.0, nb::kw_only(),
+           nb::arg("deadline") = kNoDeadline,
            "(s, r) with s >= sum_ab |E_ab| and r >= ||E||_1 >= ||E||_2 for E = P A P^T - "
            "L L^T (lower triangle of A read), rigorous: evaluated in compensated arithmetic, "
-           "or in plain double when that bound stays below ``budget`` (cpp/margin.hpp).");
+           "or in plain double when that bound stays below ``budget`` (cpp/margin.hpp). "
+           "Interruptible as the factorization: Ctrl-C raises KeyboardInterrupt, ``deadline`` "
+           "(a time.perf_counter() value) DeadlineExceeded.");
   bind_factor<SingleSupernodalCholesky>(
       m, "SingleCholesky",
       "The supernodal Cholesky in single precision (float panels: half the memory and "

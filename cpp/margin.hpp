@@ -15,6 +15,8 @@
 #include <stdexcept>
 #include <vector>
 
+#include "interrupt.hpp"
+
 namespace shonan {
 
 static_assert(std::numeric_limits<double>::is_iec559, "margin.hpp needs IEEE 754 doubles");
@@ -98,6 +100,7 @@ void accumulate(const Factor& f, double& total, double& max_column, double& prod
   int* __restrict rows = touched.data();
   total = products = 0.0;
   for (int j = 0; j < n; ++j) {
+    const double before = products;
     int count = 0;   // rows touched in column j: any pattern works, closed or not
     auto touch = [&](int i) {
       if (mark[i] != j) { mark[i] = j; rows[count++] = i; }
@@ -149,6 +152,7 @@ void accumulate(const Factor& f, double& total, double& max_column, double& prod
       if (i != j) column_sum[i] += value;
       H[i] = Lo[i] = 0.0;
     }
+    interrupt::poll(count + (products - before));   // Ctrl-C, the deadline (cpp/interrupt.hpp)
   }
   max_column = 0.0;
   for (double c : column_sum) max_column = std::max(max_column, c);

@@ -379,8 +379,11 @@ def _certify(problem: Problem, S: np.ndarray, *, slack: float, L, seed: int, eig
     residual_sum, norm1 = factor.backward_bound()
     bound, margin = dual_bound(problem, shifted, residual_sum)
     if not (residual_sum <= slack or upper - bound <= tolerance):
-        residual_sum, norm1 = factor.residual_bound(shifted, slack)
-        bound, margin = dual_bound(problem, shifted, residual_sum)
+        try:   # past the deadline, the a-priori bound stands
+            residual_sum, norm1 = factor.residual_bound(shifted, slack, deadline=deadline)
+            bound, margin = dual_bound(problem, shifted, residual_sum)
+        except factorization.DeadlineExceeded:
+            pass
     bound = max(bound, 0.0)   # f* >= 0 too: f is a sum of squares
     lambda_lower = np.nextafter(sigma - eigenvalue_margin(shifted, factor, norm1), -np.inf)
     return Certificate(trace=float(np.trace(Lambda, axis1=1, axis2=2).sum()), lambda_min=lam,

@@ -620,9 +620,13 @@ def certify_poses(problem: PoseProblem, S: np.ndarray, t: np.ndarray, *, upper: 
     weight = weight.ravel()
     bound, margin = _pose_dual_bound(problem, shifted, sigma, scale, weight, is_y, residual_sum)
     if not (residual_sum <= slack or upper - bound <= tolerance):
-        residual_sum, norm1 = factor.residual_bound(shifted, slack)
-        bound, margin = _pose_dual_bound(problem, shifted, sigma, scale, weight, is_y,
-                                         residual_sum)
+        try:   # past the deadline (factorization.deadline_scope), the a-priori bound stands
+            residual_sum, norm1 = factor.residual_bound(
+                shifted, slack, deadline=factorization.current_deadline())
+            bound, margin = _pose_dual_bound(problem, shifted, sigma, scale, weight, is_y,
+                                             residual_sum)
+        except factorization.DeadlineExceeded:
+            pass
     bound = max(0.0, min(float(upper), bound)) if bounded else 0.0
     lambda_lower = np.nextafter(sigma - eigenvalue_margin(shifted, factor, norm1), -np.inf)
     record = Certificate(trace=float(np.trace(Lambda, axis1=1, axis2=2).sum()),

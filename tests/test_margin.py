@@ -103,6 +103,22 @@ def test_residual_bound_reads_the_lower_triangle_of_any_pattern():
     assert float(E.sum()) <= total <= float(E.sum()) * (1 + 1e-12) + 1e-25
 
 
+def test_residual_bound_stops_at_its_deadline():
+    """Cholesky.residual_bound polls the deadline between columns: one already past raises
+    DeadlineExceeded (a TimeoutError); without one the bound is computed."""
+    import time
+
+    from shonan_gtsam import factorization, synthetic
+
+    problem, _ = synthetic.slam_graph(3000, 3, 0.05, seed=8)
+    A = (problem.laplacian() + 1e-3 * sp.identity(3 * problem.n)).tocsc()
+    factor = _core.Cholesky(A)
+    lower = sp.csc_matrix(sp.tril(A))
+    assert np.isfinite(factor.residual_bound(lower)[0])
+    with pytest.raises(factorization.DeadlineExceeded):
+        factor.residual_bound(lower, deadline=time.perf_counter())
+
+
 def test_residual_bound_rejects_malformed_factors():
     A = sp.csc_matrix(np.eye(3))
     upper = sp.csc_matrix(np.triu(np.ones((3, 3)), 1))
