@@ -8,6 +8,7 @@
 #pragma once
 #include <Eigen/Sparse>
 #include <algorithm>
+#include <atomic>
 #include <cfenv>
 #include <cfloat>
 #include <cmath>
@@ -16,6 +17,7 @@
 #include <vector>
 
 #include "interrupt.hpp"
+#include "parallel.hpp"
 
 namespace shonan {
 
@@ -86,20 +88,18 @@ struct Factor {
   int max_terms = 1;       // K: the most products in one entry of L D L^T
 };
 
-// One pass over the factor: the products of column j's entries, accumulated as hi + lo
-// (Compensated: TwoProduct, TwoSum, every error gathered into lo) or in plain double (lo = 0).
-// Returns (sum_ab |hi_ab + lo_ab|, max_b sum_a |hi_ab + lo_ab|, number of products).
+// Columns [begin, end) of one pass over the factor: the products of column j's entries,
+// accumulated as hi + lo (Compensated: TwoProduct, TwoSum, every error gathered into lo) or
+// in plain double (lo = 0), each entry's |hi + lo| added to `total` (twice off the diagonal),
+// to column_sum[j] and, off the diagonal, column_sum[i]; `products` counts the products.
+// H and Lo are zero on entry and exit; mark holds no index in [begin, end). Stops early
+// (its sums then meaningless) once `halt` is set.
 template <bool Compensated>
-void accumulate(const Factor& f, double& total, double& max_column, double& products) {
-  const int n = f.n;
-  std::vector<double> hi(n, 0.0), lo(n, 0.0), column_sum(n, 0.0);
-  std::vector<int> stamp(n, -1), touched(n);
-  double* __restrict H = hi.data();
-  double* __restrict Lo = lo.data();
-  int* __restrict mark = stamp.data();
-  int* __restrict rows = touched.data();
-  total = products = 0.0;
-  for (int j = 0; j < n; ++j) {
+void accumulate_columns(const Factor& f, int begin, int end, double* __restrict H,
+                        double* __restrict Lo, int* __restrict mark, int* __restrict rows,
+                        double* __restrict column_sum, double& total, double& products,
+                        const std::atomic<bool>& halt) {
+  for (int j = begin; j < end && !halt.load(std::memory_order_relaxed); ++j) {
     const double before = products;
     int count = 0;   // rows touched in column j: any pattern works, closed or not
     auto touch = [&](int i) {
@@ -113,9 +113,9 @@ void accumulate(const Factor& f, double& total, double& max_column, double& prod
       two_sum(H[i], f.Ax[q], H[i], t);   // exact: H[i] = 0 unless A repeats an entry
       Lo[i] += t;
     }
-    // Subtracts x_t (wh + wl) from the entries of rows Li[t], t in [begin, end).
-    auto subtract = [&](int begin, int end, double wh, double wl) {
-      for (int t = begin; t < end; ++t) {
+    // Subtracts x_t (wh + wl) from the entries of rows Li[t], t in [first, last).
+    auto subtract = [&](int first, int last, double wh, double wl) {
+      for (int t = first; t < last; ++t) {
         const int i = f.Li[t];
         const double x = f.Lx[t];
         touch(i);
@@ -129,7 +129,7 @@ void accumulate(const Factor& f, double& total, double& max_column, double& prod
           H[i] -= x * wh;
         }
       }
-      products += end - begin;
+      products += last - first;
     };
     for (int r = f.row_start[j]; r < f.row_start[j + 1]; ++r) {   // k < j (or k = j, stored)
       const int q = f.row_pos[r];                                 // L_jk at q, column k
@@ -154,6 +154,60 @@ void accumulate(const Factor& f, double& total, double& max_column, double& prod
     }
     interrupt::poll(count + (products - before));   // Ctrl-C, the deadline (cpp/interrupt.hpp)
   }
+}
+
+// Products of a pass below which it runs on one thread.
+inline constexpr double kParallelProducts = 1 << 22;
+
+// The whole pass (accumulate_columns over every column), on thread_count() threads where it
+// is large: the columns are cut into chunks of about equal products, chunk c taken by thread
+// slot c mod T, each slot with its own scratch and column sums; the sums are combined in
+// chunk and slot order, so a given thread count gives the same result on every run.
+// Returns (sum_ab |hi_ab + lo_ab|, max_b sum_a |hi_ab + lo_ab|, number of products).
+template <bool Compensated>
+void accumulate(const Factor& f, double& total, double& max_column, double& products) {
+  const int n = f.n;
+  std::vector<double> work(static_cast<std::size_t>(n) + 1, 0.0);   // products before column j
+  for (int j = 0; j < n; ++j) {
+    double w = 1.0 + (f.unit ? 1.0 + f.Lp[j + 1] - f.Lp[j] : 0.0);
+    for (int r = f.row_start[j]; r < f.row_start[j + 1]; ++r)
+      w += f.Lp[f.row_col[r] + 1] - f.row_pos[r];
+    work[j + 1] = work[j] + w;
+  }
+  const int threads = work[n] < kParallelProducts ? 1 : std::max(1, thread_count());
+  const int chunks = threads == 1 ? 1 : 8 * threads;
+  std::vector<int> first(static_cast<std::size_t>(chunks) + 1, n);
+  first[0] = 0;
+  for (int c = 1; c < chunks; ++c)
+    first[c] = static_cast<int>(std::lower_bound(work.begin(), work.end(), work[n] * c / chunks) -
+                                work.begin());
+  std::vector<double> chunk_total(chunks, 0.0), chunk_products(chunks, 0.0);
+  std::vector<std::vector<double>> column_sums(threads);
+  std::atomic<bool> halt{false};
+  parallel_for(threads, threads, [&](int t) {
+    std::vector<double> hi(n, 0.0), lo(n, 0.0);
+    std::vector<int> stamp(n, -1), touched(n);
+    std::vector<double>& column_sum = column_sums[t];
+    column_sum.assign(n, 0.0);
+    for (int c = t; c < chunks && !halt.load(std::memory_order_relaxed); c += threads) {
+      try {
+        accumulate_columns<Compensated>(f, first[c], first[c + 1], hi.data(), lo.data(),
+                                        stamp.data(), touched.data(), column_sum.data(),
+                                        chunk_total[c], chunk_products[c], halt);
+      } catch (...) {   // Ctrl-C or the deadline on the calling thread: the others stop too
+        halt = true;
+        throw;
+      }
+    }
+  });
+  total = products = 0.0;
+  for (int c = 0; c < chunks; ++c) {
+    total += chunk_total[c];
+    products += chunk_products[c];
+  }
+  std::vector<double>& column_sum = column_sums[0];
+  for (int t = 1; t < threads; ++t)
+    for (int i = 0; i < n; ++i) column_sum[i] += column_sums[t][i];
   max_column = 0.0;
   for (double c : column_sum) max_column = std::max(max_column, c);
 }

@@ -103,9 +103,11 @@ def test_residual_bound_reads_the_lower_triangle_of_any_pattern():
     assert float(E.sum()) <= total <= float(E.sum()) * (1 + 1e-12) + 1e-25
 
 
-def test_residual_bound_stops_at_its_deadline():
-    """Cholesky.residual_bound polls the deadline between columns: one already past raises
-    DeadlineExceeded (a TimeoutError); without one the bound is computed."""
+def test_residual_bound_on_threads_and_its_deadline(monkeypatch):
+    """Cholesky.residual_bound of a large factor runs on SHONAN_GTSAM_THREADS threads: the
+    same bound as on one up to the order of its float sums (which inflate() covers), the
+    same on every run for one thread count; it polls the deadline between columns (one
+    already past raises DeadlineExceeded, a TimeoutError, on either)."""
     import time
 
     from shonan_gtsam import factorization, synthetic
@@ -114,9 +116,14 @@ def test_residual_bound_stops_at_its_deadline():
     A = (problem.laplacian() + 1e-3 * sp.identity(3 * problem.n)).tocsc()
     factor = _core.Cholesky(A)
     lower = sp.csc_matrix(sp.tril(A))
-    assert np.isfinite(factor.residual_bound(lower)[0])
-    with pytest.raises(factorization.DeadlineExceeded):
-        factor.residual_bound(lower, deadline=time.perf_counter())
+    bounds = {}
+    for threads in ("1", "2"):
+        monkeypatch.setenv("SHONAN_GTSAM_THREADS", threads)
+        bounds[threads] = factor.residual_bound(lower)
+        assert factor.residual_bound(lower) == bounds[threads]
+        with pytest.raises(factorization.DeadlineExceeded):
+            factor.residual_bound(lower, deadline=time.perf_counter())
+    assert np.array(bounds["2"]) == pytest.approx(np.array(bounds["1"]), rel=1e-12)
 
 
 def test_residual_bound_rejects_malformed_factors():
