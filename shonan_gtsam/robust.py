@@ -1,11 +1,12 @@
 """Robust rotation averaging with outliers: GNC and IRLS, each inner problem certified.
 
 Both schemes minimize sum kappa_ij rho(r_ij) over the chordal residuals
-r_ij = ||R_j - R_i R_ij||_F (so rho(r) = r^2 is the cost f of DESIGN.md) by a sequence of
-weighted least-squares problems: the :class:`Problem` with weights kappa_ij w_ij, each solved by
-the Riemannian staircase (SL, from the previous rotations, :func:`shonan_gtsam.staircase.run`)
-up to rank d + :data:`INNER_LIFT` and certified like every other solve: the proof (a positive
-sparse Cholesky factor of C - sigma I) is made for every inner problem; one whose relaxation
+r_ij = ||R_j - R_i R_ij||_F (so rho(r) = r^2 is the cost f of docs/conventions.md) by a
+sequence of weighted least-squares problems: the :class:`Problem` with weights
+kappa_ij w_ij, each solved by the Riemannian staircase (SL, from the previous rotations,
+:func:`shonan_gtsam.staircase.run`) up to rank d + :data:`INNER_LIFT` and certified like
+every other solve: the proof (a positive sparse Cholesky factor of C - sigma I) is made for
+every inner problem; one whose relaxation
 is not tight at that rank is a local solution of its weighted problem, reported MAX_RANK
 (not certified), and the scheme goes on from it (climbing does not help the robust
 objective, which no inner certificate covers). The Lanczos eigenpair of C, which the proof
@@ -101,7 +102,7 @@ GNC_FACTOR = 1.4
 LOW_INLIER_FRACTION = 0.5
 #: [low, high] of ``scale_deg`` and ``inlier_deg`` (degrees): at most a half turn, and at
 #: least 1e-12 degrees, the accuracy of the measurements themselves (they are projected onto
-#: SO(d) to 1e-14, DESIGN.md); below it c^2 and c^4 of the weights underflow to 0.
+#: SO(d) to 1e-14, docs/conventions.md); below it c^2 and c^4 of the weights underflow to 0.
 ANGLE_RANGE_DEG = (1e-12, 180.0)
 
 

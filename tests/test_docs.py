@@ -70,3 +70,14 @@ def test_documented_name_exists(module, dotted):
 
 def test_reference_lists_many_names():
     assert len(documented_names()) >= 40   # the parser did not silently miss the lists
+
+
+def test_no_source_cites_a_design_file_the_repository_lacks():
+    """The project's design document is docs/design.md: no module, C++ file, example or test
+    cites the workspace's upper-case design file, which is not part of the repository."""
+    root = Path(__file__).resolve().parents[1]
+    files = [p for folder in ("shonan_gtsam", "cpp", "examples", "tests")
+             for p in (root / folder).rglob("*") if p.suffix in (".py", ".hpp", ".cpp")]
+    citing = [str(p.relative_to(root)) for p in files
+              if "DESIGN" + ".md" in p.read_text(encoding="utf-8")]
+    assert files and not citing

@@ -121,7 +121,7 @@ def test_lanczos_stops_at_its_deadline_with_ritz_pairs():
 
 
 def _cost(problem, R: np.ndarray) -> float:
-    """f(R) = tr(L S^T S), S = [R_1 ... R_n] (DESIGN.md conventions)."""
+    """f(R) = tr(L S^T S), S = [R_1 ... R_n] (docs/conventions.md)."""
     Y = np.swapaxes(R, 1, 2).reshape(-1, R.shape[1])
     return float(np.trace(Y.T @ (problem.laplacian() @ Y)))
 
