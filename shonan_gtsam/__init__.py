@@ -30,7 +30,7 @@ _check_compiled()
 #: none of them, so the command line and a user's first import pay only for what they use.
 _MODULES = ("accuracy", "averaging", "baselines", "certificate", "colmap", "datasets",
             "experiments", "factorization", "graph", "initialization", "io", "lm", "native",
-            "poses", "progress", "robust", "rounding", "sesync", "so", "staircase",
+            "poses", "progress", "robust", "rounding", "so", "staircase",
             "synthetic", "threads", "viewgraph")
 
 #: Public names -> the module that defines them, imported on first access.

@@ -13,7 +13,7 @@ def test_documented_subpackages_are_attributes_after_import(tmp_path):
             "print(sg.datasets.resolve, sg.synthetic.random_graph, sg.staircase.optimize_at, "
             "sg.experiments.paper.summarize, sg.experiments.report.main, sg.so.basis, "
             "sg.averaging.mean, sg.baselines.cycle.solve_cycle, sg.certificate.certify, "
-            "sg.io.read_pose_graph, sg.graph.rotation_kappa, sg.sesync.SESyncModel, "
+            "sg.io.read_pose_graph, sg.graph.rotation_kappa, "
             "sg.initialization.spectral_init)")
     run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          timeout=120, cwd=tmp_path)
