@@ -81,3 +81,32 @@ def test_no_source_cites_a_design_file_the_repository_lacks():
     citing = [str(p.relative_to(root)) for p in files
               if "DESIGN" + ".md" in p.read_text(encoding="utf-8")]
     assert files and not citing
+
+
+#: A number, optionally followed by " s" (a time, which no run repeats).
+NUMBER = re.compile(r"-?\d+(?:\.\d+)?(?:e[+-]?\d+)?( s\b)?")
+
+
+def test_getting_started_sample_output_is_what_the_command_prints(tmp_path):
+    """The README's first command prints getting-started's sample, up to its times and to the
+    last digit of the proven bounds (the a-posteriori residual's sum depends on the thread
+    count): words, counts and f exactly."""
+    import subprocess
+    import sys
+    text = (API.parent / "getting-started.md").read_text()
+    sample = text.split("The first one prints", 1)[1].split("```\n", 2)[1].splitlines()
+    run = subprocess.run([sys.executable, "-m", "shonan_gtsam", "solve", "gtsam:sphere2500"],
+                         capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    assert run.returncode == 0, run.stderr
+    printed = [re.sub(r"\S+(?=/gtsam/Data/)", "...", line)
+               for line in (run.stderr + run.stdout).splitlines()]
+    assert len(printed) == len(sample), printed
+    for documented, actual in zip(sample, printed):
+        assert NUMBER.sub("#", documented) == NUMBER.sub("#", actual), (documented, actual)
+        for a, b in zip(NUMBER.finditer(documented), NUMBER.finditer(actual)):
+            if a.group(1):
+                continue
+            if "e" in a.group(0):
+                assert float(a.group(0)) == pytest.approx(float(b.group(0)), rel=0.05), actual
+            else:
+                assert a.group(0) == b.group(0), (documented, actual)
