@@ -110,6 +110,20 @@ def test_solve_g2o_example_on_a_path_with_a_method(tmp_path):
     assert "SA: certified optimum" in run.stdout and "n = 27" in run.stdout
 
 
+def test_solve_g2o_example_with_phases_and_a_time_limit(tmp_path):
+    run = subprocess.run([sys.executable, str(EXAMPLES / "solve_g2o.py"), "pose3example-grid",
+                          "--phases"], capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    assert run.returncode == 0, run.stderr
+    events = [line.split("] ", 1)[1] for line in run.stdout.splitlines() if "] " in line]
+    assert events[0] == "solve SL begin" and events[-1] == "solve SL end CERTIFIED"
+    assert any(e.startswith("certificate p = 3 end bound") for e in events)
+    run = subprocess.run([sys.executable, str(EXAMPLES / "solve_g2o.py"), "pose3example-grid",
+                          "--time-limit", "0"], capture_output=True, text=True, timeout=120,
+                         cwd=tmp_path)
+    assert run.returncode == 0, run.stderr
+    assert "SL: time limit reached" in run.stdout
+
+
 def test_staircase_by_hand_example_with_its_seed_option(tmp_path):
     run = subprocess.run([sys.executable, str(EXAMPLES / "staircase_by_hand.py"), "--seed", "5"],
                          capture_output=True, text=True, timeout=120, cwd=tmp_path)
