@@ -271,9 +271,9 @@ def _solve_parser(commands) -> argparse.ArgumentParser:
                           "(default), or keep the first only (the RAveSS paper)")
     run.add_argument("--anchor", type=_anchor_key, default=None, metavar="KEY",
                      help="gauge: return the rotations in the frame of vertex KEY (R_KEY = I; "
-                          "an integer, or a gtsam Symbol such as x0); by default the gauge is "
-                          "the solver's (arbitrary). With --poses the poses (R = I, t = 0 "
-                          "there; by default at the smallest key)")
+                          "an integer, or a gtsam Symbol such as x0); by default each connected "
+                          "component's smallest key, or the world frame of priors. With "
+                          "--poses the poses (R = I, t = 0 there)")
     run.add_argument("--out", default=None, metavar="FILE.g2o",
                      help="write the solution as g2o vertices (with translations when the "
                           "input has any; with --poses the solved poses)")
@@ -480,7 +480,7 @@ def _solve_rotations(args, problem, report):
     from .methods import PRESETS, solve
 
     staircase = report is not None and args.method in PRESETS
-    return solve(problem, method=args.method, init=args.init, seed=args.seed,
+    result = solve(problem, method=args.method, init=args.init, seed=args.seed,
                  p_max=args.p_max, rtol=args.rtol, atol=args.atol,
                  time_limit=args.time_limit, anchor=args.anchor,
                  progress=report.level if staircase else None,
@@ -489,6 +489,26 @@ def _solve_rotations(args, problem, report):
                  eigensolver=args.eigensolver,
                  memory_budget=None if args.memory_budget is None
                  else args.memory_budget * 1e9)
+    if args.anchor is None and problem.world is None:
+        _smallest_keys_at_identity(problem, result)
+    return result
+
+
+def _smallest_keys_at_identity(problem, result) -> None:
+    """The CLI's default gauge: each connected component in the frame of its smallest key
+    (R = I there), so that written rotations and poses start GTSAM's optimizer near a prior
+    at the identity; the cost and the certificate do not depend on it."""
+    import numpy as np
+
+    from .methods import _fix_gauge
+
+    _, labels = problem.components()
+    isolated = set(result.isolated_keys.tolist())
+    for label in np.unique(labels):
+        members = np.flatnonzero(labels == label)
+        a = members[np.argmin(problem.keys[members])]
+        if problem.keys[a] not in isolated:
+            _fix_gauge(result, problem, int(a))
 
 
 def _solve_poses(args, problem, report):

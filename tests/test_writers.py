@@ -158,3 +158,22 @@ def test_measurements_g2o_read_back_as_the_same_problem(tmp_path, d):
     with pytest.raises(ValueError, match="d = 4"):
         write_measurements_g2o(path, problem.edges, np.tile(np.eye(4), (problem.m, 1, 1)),
                                problem.weights)
+
+
+def test_cli_out_is_in_the_frame_of_each_components_smallest_vertex(tmp_path):
+    """Without --anchor the written poses start GTSAM's optimizer at a prior's identity: the
+    smallest vertex of each component at R = I, t = 0 (the solver's own frame is arbitrary)."""
+    path = tmp_path / "two.g2o"
+    lines = [f"EDGE_SE2 {i} {i + 1} 1 0 0.3 10 0 0 10 0 10" for i in (3, 4, 7)]
+    lines.append("EDGE_SE2 5 3 -1.5 0.5 -0.55 10 0 0 10 0 10")
+    path.write_text("\n".join(lines) + "\n")
+    out = tmp_path / "poses.g2o"
+    run = subprocess.run([sys.executable, "-m", "shonan_gtsam", "solve", str(path), "--out",
+                          str(out), "--quiet"], capture_output=True, text=True, timeout=120,
+                         cwd=tmp_path)
+    assert run.returncode == 0, run.stderr
+    _, values = gtsam.readG2o(str(out), False)
+    for key in (3, 7):   # components {3, 4, 5} and {7, 8}
+        pose = values.atPose2(key)
+        assert abs(pose.theta()) < 1e-12 and np.abs(pose.translation()).max() < 1e-12
+    assert abs(values.atPose2(4).theta() - 0.3) < 0.1
