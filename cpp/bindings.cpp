@@ -8,6 +8,7 @@
 #include <nanobind/stl/vector.h>
 
 #include "bcd.hpp"
+#include "bindings_arrays.hpp"
 #include "checks.hpp"
 #include "karcher.hpp"
 #include "ldlt.hpp"
@@ -107,6 +108,22 @@ NB_MODULE(_core, m) {
         return out;
       }, nb::arg("p"),
       "(row, col) of the +1 entry of each so(p) generator, in GTSAM's Hat order.");
+
+  m.def("polar_rotations3", [](StackArg M) {
+        if (M.shape(1) != 3 || M.shape(2) != 3) throw std::invalid_argument("M must be (k, 3, 3)");
+        const std::size_t k = M.shape(0);
+        std::vector<double> R(9 * k, 0.0);
+        std::vector<std::uint8_t> settled(k);
+        {
+          nb::gil_scoped_release release;
+          for (std::size_t b = 0; b < k; ++b)
+            settled[b] = polar_rotation3(M.data() + 9 * b, R.data() + 9 * b);
+        }
+        return nb::make_tuple(bindings::to_numpy(std::move(R), {k, 3, 3}),
+                              bindings::to_numpy(std::move(settled), {k}));
+      }, nb::arg("M"),
+      "(R (k, 3, 3), settled (k,) uint8): the Newton polar factor of each block where it "
+      "settles (cpp/so.hpp: the nearest rotation for det M > 0), zeros where it does not.");
 
   m.def("so_hat", [](const Vector& xi, int p) {
         generators(p);  // checks 2 <= p <= 64

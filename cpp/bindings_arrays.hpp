@@ -11,6 +11,7 @@
 #include <string>
 #include <type_traits>
 #include <utility>
+#include <vector>
 
 namespace shonan::bindings {
 
@@ -36,12 +37,25 @@ inline void check_stack(const Array3& Q, std::size_t n, std::size_t p, const cha
                                 ", got " + shape_text({Q.shape(0), Q.shape(1), Q.shape(2)}));
 }
 
-// A numpy array owning `values` (moved), with the given shape.
+// Storage with a valid data pointer even when empty (numpy needs one).
+template <class T>
+void ensure_storage(std::vector<T>& values) {
+  if (values.empty()) values.reserve(1);
+}
+template <class Other>
+void ensure_storage(Other&) {}
+
+// A numpy array owning `values` (moved: a std::vector or an Eigen matrix), with the given
+// shape and the element type of the storage.
 template <class Owned>
-Numpy to_numpy(Owned&& values, std::initializer_list<std::size_t> shape) {
-  auto* owned = new std::decay_t<Owned>(std::forward<Owned>(values));
-  nb::capsule owner(owned, [](void* p) noexcept { delete static_cast<std::decay_t<Owned>*>(p); });
-  return Numpy(owned->data(), shape.size(), shape.begin(), owner);
+auto to_numpy(Owned&& values, std::initializer_list<std::size_t> shape) {
+  using Stored = std::decay_t<Owned>;
+  using T = std::remove_cv_t<std::remove_pointer_t<decltype(std::declval<Stored&>().data())>>;
+  auto* owned = new Stored(std::forward<Owned>(values));
+  ensure_storage(*owned);
+  nb::capsule owner(owned, [](void* p) noexcept { delete static_cast<Stored*>(p); });
+  return nb::ndarray<nb::numpy, T, nb::c_contig>(owned->data(), shape.size(), shape.begin(),
+                                                  owner);
 }
 
 }  // namespace shonan::bindings

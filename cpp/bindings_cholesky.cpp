@@ -1,4 +1,5 @@
-// Bindings of the supernodal Cholesky (cpp/cholesky.hpp).
+// Bindings of the supernodal Cholesky (cpp/cholesky.hpp) and of the block-sparse matrices it
+// factors (cpp/block_sparse.hpp).
 #include <nanobind/eigen/dense.h>
 #include <nanobind/eigen/sparse.h>
 #include <nanobind/nanobind.h>
@@ -9,7 +10,9 @@
 
 #include <limits>
 
+#include "bindings_arrays.hpp"
 #include "bindings_interrupt.hpp"
+#include "block_sparse.hpp"
 #include "cholesky.hpp"
 
 namespace nb = nanobind;
@@ -47,6 +50,41 @@ bool proven(const Factor& f) { return f.info() == Eigen::Success; }
 // CholeskyAnalysis::analyse.
 using AnalysisPtr = std::shared_ptr<CholeskyAnalysis>;
 AnalysisPtr held(const std::shared_ptr<const CholeskyAnalysis>& a) { return std::const_pointer_cast<CholeskyAnalysis>(a); }
+
+using bindings::EdgeArray;
+using bindings::to_numpy;
+
+// (indptr, indices, data) of a block matrix as numpy arrays: int32 indices where the order
+// and the entries fit (scipy's own choice), else int64.
+nb::tuple csc_arrays(block_sparse::BlockMatrix&& A) {
+  const std::size_t columns = A.indptr.size() - 1, nnz = A.indices.size();
+  nb::object data = nb::cast(to_numpy(std::move(A.data), {nnz}));
+  if (nnz < static_cast<std::size_t>(std::numeric_limits<std::int32_t>::max())) {
+    std::vector<std::int32_t> indptr(A.indptr.begin(), A.indptr.end());
+    std::vector<std::int32_t> indices(A.indices.begin(), A.indices.end());
+    return nb::make_tuple(to_numpy(std::move(indptr), {columns + 1}),
+                          to_numpy(std::move(indices), {nnz}), data);
+  }
+  return nb::make_tuple(to_numpy(std::move(A.indptr), {columns + 1}),
+                        to_numpy(std::move(A.indices), {nnz}), data);
+}
+
+template <class Index>
+using IndexArray = nb::ndarray<const Index, nb::ndim<1>, nb::c_contig, nb::device::cpu>;
+
+template <class Index>
+nb::object diagonal_positions(IndexArray<Index> indptr, IndexArray<Index> indices,
+                              std::int64_t n, std::int64_t d) {
+  if (n < 0 || d < 1 || indptr.shape(0) != static_cast<std::size_t>(n * d + 1))
+    throw std::invalid_argument("indptr must have n d + 1 entries");
+  for (std::size_t c = 0; c + 1 < indptr.shape(0); ++c)
+    if (indptr.data()[c] > indptr.data()[c + 1] || indptr.data()[c + 1] < 0 ||
+        static_cast<std::size_t>(indptr.data()[c + 1]) > indices.shape(0))
+      throw std::invalid_argument("indptr must be nondecreasing and within indices");
+  const auto n_ = static_cast<std::size_t>(n), d_ = static_cast<std::size_t>(d);
+  return nb::cast(to_numpy(block_sparse::diagonal_block_positions(indptr.data(), indices.data(), n, d),
+                           {n_, d_, d_}));
+}
 
 }  // namespace
 
@@ -131,6 +169,37 @@ void bind_cholesky(nb::module_& m) {
       .def_prop_ro("factorization_bytes", &CholeskyAnalysis::factorization_bytes,
                    "Predicted peak bytes of one factorization: the panels, the update matrices "
                    "alive at once (postorder) and the permuted copy of A.");
+
+  m.def("block_pattern", [](EdgeArray edges, std::int64_t n, std::int64_t d) {
+        if (edges.shape(1) != 2) throw std::invalid_argument("edges must have shape (m, 2)");
+        auto A = block_sparse::block_matrix(block_sparse::node_graph(edges.data(), edges.shape(0), n), d);
+        std::fill(A.data.begin(), A.data.end(), 1.0);
+        return csc_arrays(std::move(A));
+      }, nb::arg("edges"), nb::arg("n"), nb::arg("d"),
+      "(indptr, indices, data) of the CSC pattern (ones) of the node graph of ``edges`` (m, 2) "
+      "on n nodes with full d x d blocks: every edge's (i, j) and (j, i), every node's (c, c); "
+      "rows sorted within each column.");
+  m.def("block_laplacian", [](EdgeArray edges, bindings::Array3 rotations, bindings::Array1 weights,
+                              std::int64_t n) {
+        const std::size_t m_ = edges.shape(0);
+        if (edges.shape(1) != 2) throw std::invalid_argument("edges must have shape (m, 2)");
+        if (rotations.shape(0) != m_ || rotations.shape(1) != rotations.shape(2) ||
+            weights.shape(0) != m_)
+          throw std::invalid_argument("rotations must be (m, d, d) and weights (m,) for edges (m, 2)");
+        const auto d = static_cast<std::int64_t>(rotations.shape(1));
+        return csc_arrays(block_sparse::laplacian(edges.data(), rotations.data(), weights.data(),
+                                                  m_, n, d));
+      }, nb::arg("edges"), nb::arg("rotations"), nb::arg("weights"), nb::arg("n"),
+      "(indptr, indices, data) of the connection Laplacian (CSC, symmetric) on the pattern of "
+      "block_pattern: L_ii = sum kappa I, L_ij = -kappa R_ij, L_ji = L_ij^T, with zeros stored "
+      "where the blocks vanish.");
+  m.def("diagonal_block_positions", &diagonal_positions<std::int32_t>, nb::arg("indptr"),
+        nb::arg("indices"), nb::arg("n"), nb::arg("d"));
+  m.def("diagonal_block_positions", &diagonal_positions<std::int64_t>, nb::arg("indptr"),
+        nb::arg("indices"), nb::arg("n"), nb::arg("d"),
+        "Positions (n, d, d) in a CSC matrix's data (order n d, rows sorted within each column) "
+        "of its diagonal blocks' entries, [c, t, s] for (row c d + t, column c d + s); -1 "
+        "where the pattern lacks one.");
 
   m.def("threads", &thread_count,
         "Threads the Cholesky's large fronts use: SHONAN_GTSAM_THREADS if set (an integer >= 1, "

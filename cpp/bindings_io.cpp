@@ -8,20 +8,14 @@
 #include <stdexcept>
 #include <utility>
 
+#include "bindings_arrays.hpp"
 #include "g2o_reader.hpp"
 
 namespace nb = nanobind;
 
 namespace {
 
-// A numpy array that owns the vector's storage (no copy).
-template <class T>
-nb::object to_numpy(std::vector<T>&& values, std::initializer_list<std::size_t> shape) {
-  auto* owned = new std::vector<T>(std::move(values));
-  if (owned->empty()) owned->reserve(1);  // a valid data pointer for empty arrays
-  nb::capsule owner(owned, [](void* p) noexcept { delete static_cast<std::vector<T>*>(p); });
-  return nb::cast(nb::ndarray<nb::numpy, T>(owned->data(), shape.size(), shape.begin(), owner));
-}
+using shonan::bindings::to_numpy;
 
 nb::dict records_to_dict(shonan::g2o::Records&& r) {
   const std::size_t m = r.edge_line.size(), nv = r.vertex_line.size(), nf = r.fix_line.size();

@@ -1,6 +1,7 @@
 // SO(p) algebra in GTSAM's Hat basis (gtsam/geometry/SOn.cpp, SO<N>::Hat).
 #pragma once
 #include <Eigen/Dense>
+#include <cmath>
 #include <vector>
 
 namespace shonan {
@@ -48,6 +49,41 @@ inline Matrix so_hat(const Vector& xi, int p) {
     X(gens[k].col, gens[k].row) -= xi(k);
   }
   return X;
+}
+
+// Newton steps of polar_rotation3 at most, and the conditioning it accepts:
+// det M / (||M||_F / sqrt 3)^3 (1 for a rotation's multiple, 0 for a singular block).
+constexpr int kPolarSteps = 12;
+constexpr double kPolarMinDet = 1e-4;
+
+// The nearest rotation (Frobenius) to the 3 x 3 matrix M (row-major in, R row-major out)
+// where det M > 0: the orthogonal polar factor U V^T by the scaled Newton iteration
+// X <- (g X + (g X)^-T) / 2, g = (||X^-1||_F / ||X||_F)^(1/2) (Higham, Functions of
+// Matrices, ch. 8), with cofactor inverses. Returns true (R written) when det M is at least
+// kPolarMinDet of a rotation's (relative to its norm) and a step moved X by under 1e-15,
+// i.e. to rounding; false (R untouched) for reflections, near-singular or non-finite
+// blocks, which need the SVD.
+inline bool polar_rotation3(const double* M, double* R) {
+  using Mat3 = Eigen::Matrix<double, 3, 3, Eigen::RowMajor>;
+  const Eigen::Map<const Mat3> A(M);
+  const double scale = std::sqrt(A.squaredNorm() / 3.0);
+  if (!(A.determinant() >= kPolarMinDet * scale * scale * scale)) return false;
+  Mat3 X = A / scale;
+  for (int k = 0; k < kPolarSteps; ++k) {
+    Mat3 cofactor;  // det(X) X^-T: column c is the cross product of the other two columns
+    for (int c = 0; c < 3; ++c) cofactor.col(c) = X.col((c + 1) % 3).cross(X.col((c + 2) % 3));
+    const Mat3 inverse_t = cofactor / ((X.array() * cofactor.array()).sum() / 3.0);
+    const double g = std::sqrt(std::sqrt(inverse_t.squaredNorm() / X.squaredNorm()));
+    const Mat3 step = 0.5 * (g * X + inverse_t / g);
+    const double change = (step - X).cwiseAbs().maxCoeff();
+    X = step;
+    if (change <= 1e-15) {
+      Eigen::Map<Mat3> out(R);
+      out = X;
+      return true;
+    }
+  }
+  return false;
 }
 
 }  // namespace shonan

@@ -117,11 +117,7 @@ def lambda_blocks(problem: Problem, S: np.ndarray, L: sp.spmatrix | None = None)
 
 def certificate_matrix(L: sp.spmatrix, Lambda: np.ndarray) -> sp.csc_matrix:
     """C = L - BlockDiag(Lambda) (eq. 21), sparse CSC."""
-    n, d, _ = Lambda.shape
-    rows = (d * np.arange(n)[:, None, None] + np.arange(d)[None, :, None]).repeat(d, axis=2)
-    cols = np.swapaxes(rows, 1, 2)
-    blocks = sp.csr_matrix((Lambda.ravel(), (rows.ravel(), cols.ravel())), shape=L.shape)
-    return (L - blocks).tocsc()
+    return factorization.minus_block_diagonal(L, Lambda)
 
 
 def factor_shifted(A: sp.spmatrix, sigma: float, block: int = 0, analysis=None,
@@ -130,8 +126,8 @@ def factor_shifted(A: sp.spmatrix, sigma: float, block: int = 0, analysis=None,
     (:func:`shonan_gtsam.factorization.cholesky`, blocks of size ``block``, 0: detected, or
     reusing ``analysis``, a :func:`shonan_gtsam.factorization.analyse` of A's pattern, in
     ``precision``) if every pivot is positive, else (shifted, None)."""
-    shifted = (A - sigma * sp.identity(A.shape[0], format="csc")).tocsc()
-    shifted.sort_indices()
+    shifted = factorization.minus_block_diagonal(
+        A, np.broadcast_to(sigma * np.eye(1), (A.shape[0], 1, 1)))
     factor = factorization.cholesky(shifted, block=block, analysis=analysis, precision=precision)
     if not factor.positive_definite:
         return shifted, None

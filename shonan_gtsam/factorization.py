@@ -108,17 +108,44 @@ def analyse(A: sp.spmatrix, *, block: int = 0, ordering: str = "auto",
 
 def graph_pattern(edges: np.ndarray, n: int, block: int) -> sp.csc_matrix:
     """The pattern (ones) of the node graph of ``edges`` (m, 2) on n nodes with block x block
-    blocks: full blocks (i, j) and (j, i) of every edge, and the diagonal.
+    blocks: full blocks (i, j) and (j, i) of every edge, and the diagonal blocks; rows sorted
+    (``_core.block_pattern``, cpp/block_sparse.hpp).
 
-    It is the connection Laplacian's pattern when no measurements cancel, but it holds
-    whatever the values: parallel measurements with sum kappa R_ij = 0 leave L_ij = 0, while
-    the level systems and C = L - BlockDiag(Lambda) keep a block there (C_ij = L_ij, so it
-    may be dropped; a matrix factored with the analysis of this pattern may hold any subset).
+    It is the connection Laplacian's pattern (:meth:`shonan_gtsam.Problem.laplacian` stores
+    zeros where blocks vanish), whatever the values: parallel measurements with sum kappa
+    R_ij = 0 leave L_ij = 0, and the level systems and C = L - BlockDiag(Lambda) keep a block
+    there (a matrix factored with the analysis of this pattern may hold any subset).
     """
-    i, j = np.asarray(edges).T
-    nodes = sp.coo_matrix((np.ones(len(i)), (i, j)), shape=(n, n))
-    blocks = sp.kron((nodes + nodes.T).tocsr(), np.ones((block, block)), format="csc")
-    return (blocks + sp.identity(n * block, format="csc")).tocsc()
+    N = n * block
+    indptr, indices, data = _core.block_pattern(
+        np.ascontiguousarray(edges, dtype=np.int64).reshape(-1, 2), n, block)
+    pattern = sp.csc_matrix((data, indices, indptr), shape=(N, N))
+    pattern.has_sorted_indices = True
+    return pattern
+
+
+def minus_block_diagonal(A: sp.spmatrix, blocks: np.ndarray) -> sp.csc_matrix:
+    """A - BlockDiag(blocks) (CSC) for a symmetric A (n d x n d) and symmetric blocks
+    (n, d, d): on A's pattern, a copy of its values with the diagonal blocks' entries changed
+    (``_core.diagonal_block_positions``), where A stores every nonzero of ``blocks`` with rows
+    sorted (a CSR A's arrays are then its CSC ones); else the sparse difference."""
+    n, d, _ = blocks.shape
+    if A.format in ("csc", "csr") and A.has_sorted_indices:
+        positions = _core.diagonal_block_positions(A.indptr, A.indices, n, d)
+        stored = positions >= 0
+        if stored.all() or not np.any(blocks[~stored]):
+            data = np.array(A.data)
+            data[positions[stored]] -= blocks[stored]
+            # own index arrays: A's may be read-only, and the factorization takes writable ones
+            out = sp.csc_matrix((data, np.array(A.indices), np.array(A.indptr)), shape=A.shape)
+            out.has_sorted_indices = True
+            return out
+    rows = (d * np.arange(n)[:, None, None] + np.arange(d)[None, :, None]).repeat(d, axis=2)
+    cols = np.swapaxes(rows, 1, 2)
+    diagonal = sp.csr_matrix((blocks.ravel(), (rows.ravel(), cols.ravel())), shape=A.shape)
+    out = (A - diagonal).tocsc()
+    out.sort_indices()
+    return out
 
 
 def cholesky(A: sp.spmatrix, *, block: int = 0, ordering: str = "auto",

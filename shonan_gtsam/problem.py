@@ -14,7 +14,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
-from . import factorization, io, so
+from . import _core, factorization, io, so
 from .so import ROTATION_TOLERANCE
 
 #: Weights accepted (from arrays, graphs and files alike): costs, Laplacians and their sums
@@ -319,59 +319,23 @@ class Problem:
     def reweighted(self, weights: np.ndarray) -> "Problem":
         """The same measurements with weights ``weights`` (m,) (robust reweighting), sharing
         this problem's :meth:`cholesky_analysis` (it depends on the pattern only, so no
-        reweighting orders the graph again) and its Laplacian's assembly map: the new
-        Laplacian is one sparse product on this pattern (:attr:`_laplacian_assembly`)."""
+        reweighting orders the graph again); its Laplacian is assembled on the same pattern."""
         other = replace(self, weights=_checked_weights(weights, self.edges))
-        pattern, assembly = self._laplacian_assembly
-        laplacian = sp.csr_matrix((assembly @ other.weights, *pattern),
-                                  shape=self._laplacian.shape)
-        laplacian.eliminate_zeros()   # as the direct assembly, which stores no zero
-        laplacian = _read_only_sparse(laplacian)
-        for name, value in (("_cholesky_analysis", self._cholesky_analysis),   # the cached
-                            ("_laplacian_assembly", (pattern, assembly)),      # properties'
-                            ("_laplacian", laplacian)):                        # slots
-            other.__dict__[name] = value
+        other.__dict__["_cholesky_analysis"] = self._cholesky_analysis   # the cached slot
         return other
 
     @cached_property
-    def _laplacian_assembly(self):
-        """((indices, indptr), M): the connection Laplacian is linear in the weights,
-        L(w) = sum_ij w_ij L_ij, so for any weights its CSR data on the pattern (indices,
-        indptr) of every edge's blocks and the diagonal is M w, M sparse (nnz, m): one sparse
-        product per :meth:`reweighted` problem instead of an assembly."""
-        n, d, m = self.n, self.d, self.m
-        N = n * d
-        i, j = self.edges.T
-        a = np.arange(d)
-        # -R_ij at block (i, j), -R_ij^T at (j, i), 1 on the d diagonal entries of i and j
-        def block(u, v):   # (m, d^2) keys r N + c of the entries of block (u, v)
-            return ((d * u[:, None, None] + a[None, :, None]) * N
-                    + d * v[:, None, None] + a[None, None, :]).reshape(m, -1)
-        diagonal = (d * self.edges[:, :, None] + a).reshape(m, -1) * (N + 1)
-        key = np.concatenate([block(i, j), block(j, i), diagonal], axis=1)
-        values = np.concatenate([-self.rotations.reshape(m, -1),
-                                 -np.swapaxes(self.rotations, 1, 2).reshape(m, -1),
-                                 np.ones((m, 2 * d))], axis=1)
-        edge = np.repeat(np.arange(m), key.shape[1])
-        unique, slot = np.unique(key.ravel(), return_inverse=True)
-        assembly = sp.csr_matrix((values.ravel(), (slot, edge)), shape=(len(unique), m))
-        indptr = np.searchsorted(unique // N, np.arange(N + 1))
-        return (read_only(unique % N), read_only(indptr)), _read_only_sparse(assembly)
-
-    @cached_property
     def _laplacian(self) -> sp.csr_matrix:
-        n, d = self.n, self.d
-        i, j = self.edges.T
-        k = self.weights
-        blocks = np.concatenate([-k[:, None, None] * self.rotations,
-                                 -k[:, None, None] * np.swapaxes(self.rotations, 1, 2)])
-        rows = np.concatenate([i, j])
-        cols = np.concatenate([j, i])
-        r = (d * rows[:, None, None] + np.arange(d)[None, :, None]).repeat(d, axis=2)
-        c = (d * cols[:, None, None] + np.arange(d)[None, None, :]).repeat(d, axis=1)
-        degree = np.bincount(self.edges.ravel(), weights=np.repeat(k, 2), minlength=n)
-        off = sp.coo_matrix((blocks.ravel(), (r.ravel(), c.ravel())), shape=(d * n, d * n))
-        return _read_only_sparse((off + sp.diags(np.repeat(degree, d))).tocsr())
+        """On :func:`factorization.graph_pattern` (zeros stored where blocks vanish), so that
+        C = L - BlockDiag(Lambda) and L - sigma I change values only
+        (:func:`factorization.minus_block_diagonal`). L is symmetric: its CSC arrays are its
+        CSR arrays."""
+        N = self.n * self.d
+        indptr, indices, data = _core.block_laplacian(self.edges, self.rotations, self.weights,
+                                                      self.n)
+        L = sp.csr_matrix((data, indices, indptr), shape=(N, N))
+        L.has_sorted_indices = True
+        return _read_only_sparse(L)
 
     def cost(self, X: np.ndarray) -> float:
         """f = sum kappa ||X_j - X_i R_ij||_F^2 for rotations (n, d, d) or Stiefel (n, p, d) X."""

@@ -50,9 +50,9 @@ def project_to_rotations(M: np.ndarray) -> np.ndarray:
     For d = 2 in closed form (numpy's batched SVD costs ~1.4 us per block): the rotation by
     theta maximizing tr(R^T M) = a cos(theta) + b sin(theta), a = M_00 + M_11,
     b = M_10 - M_01, is (cos, sin) = (a, b) / hypot(a, b) (the identity where a = b = 0,
-    where every rotation is as near). For d = 3, :func:`_polar_3x3` (the orthogonal polar
-    factor U V^T, which is the nearest rotation where det M > 0) with the SVD for the blocks
-    it does not settle."""
+    where every rotation is as near). For d = 3, ``_core.polar_rotations3`` (cpp/so.hpp:
+    the orthogonal polar factor U V^T by Newton's iteration, which is the nearest rotation
+    where det M > 0) with the SVD for the blocks it does not settle."""
     M = np.asarray(M, dtype=float)
     if M.shape[-2:] == (2, 2):
         a, b = M[..., 0, 0] + M[..., 1, 1], M[..., 1, 0] - M[..., 0, 1]
@@ -62,9 +62,9 @@ def project_to_rotations(M: np.ndarray) -> np.ndarray:
         s = np.where(degenerate, 0.0, b / np.where(degenerate, 1.0, r))
         return np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)
     if M.shape[-2:] == (3, 3) and M.size:
-        blocks = M.reshape(-1, 3, 3)
-        R, settled = _polar_3x3(blocks)
-        rest = ~settled
+        blocks = np.ascontiguousarray(M.reshape(-1, 3, 3))
+        R, settled = _core.polar_rotations3(blocks)
+        rest = settled == 0
         if rest.any():
             R[rest] = _svd_projection(blocks[rest])
         return R.reshape(M.shape)
@@ -76,40 +76,6 @@ def _svd_projection(M: np.ndarray) -> np.ndarray:
     U, _, Vt = np.linalg.svd(M)
     U[..., :, -1] *= det(U @ Vt)[..., None]
     return U @ Vt
-
-
-#: Newton steps of :func:`_polar_3x3` at most, and the conditioning it accepts:
-#: det M / (||M||_F / sqrt 3)^3 (1 for a rotation's multiple, 0 for a singular block).
-POLAR_STEPS = 12
-POLAR_MIN_DET = 1e-4
-
-
-def _polar_3x3(M: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(R (m, 3, 3), settled (m,)): the orthogonal polar factor of each block by the scaled
-    Newton iteration X <- (g X + (g X)^-T) / 2, g = (||X^-1||_F / ||X||_F)^(1/2) (Higham,
-    Functions of Matrices, ch. 8), with cofactor inverses: elementwise arithmetic on all
-    blocks at once. It is the nearest rotation U V^T for det M > 0; a block is settled when
-    det M is at least POLAR_MIN_DET of a rotation's (relative to its norm) and the last step
-    moved it by under 1e-15, i.e. to rounding; the others are left to the SVD."""
-    X = M.copy()
-    scale = np.sqrt((M * M).sum(axis=(1, 2)) / 3.0)
-    with np.errstate(all="ignore"):
-        settled = det(M) >= POLAR_MIN_DET * scale ** 3
-        X[~settled] = np.eye(3)
-        X /= np.where(settled, scale, 1.0)[:, None, None]
-        for _ in range(POLAR_STEPS):
-            cofactor = np.cross(X[:, :, [1, 2, 0]], X[:, :, [2, 0, 1]], axis=1)  # det X X^-T
-            d = np.einsum("mij,mij->m", X, cofactor) / 3.0
-            inverse_t = cofactor / d[:, None, None]
-            g = np.sqrt(np.sqrt((inverse_t * inverse_t).sum(axis=(1, 2))
-                                / (X * X).sum(axis=(1, 2))))
-            step = 0.5 * (g[:, None, None] * X + inverse_t / g[:, None, None])
-            change = np.abs(step - X).max(axis=(1, 2))
-            X = step
-            if change.max() <= 1e-15:
-                break
-        settled &= change <= 1e-15
-    return X, settled
 
 
 def random_rotations(n: int, p: int, rng: np.random.Generator) -> np.ndarray:

@@ -238,3 +238,55 @@ def test_single_precision_factor(ordering):
     assert not single.positive_definite
     with pytest.raises(ValueError, match="precision"):
         cholesky(A, precision="half")
+
+
+@pytest.mark.parametrize("d", [2, 3])
+def test_laplacian_and_pattern_assembled_in_blocks_equal_a_dense_assembly(d):
+    """cpp/block_sparse.hpp: L_ii = sum kappa I, L_ij = -kappa R_ij, L_ji = L_ij^T with
+    repeated (also reversed) edges summed, on the full-block pattern of graph_pattern, rows
+    sorted; a node without edges keeps its diagonal block (zeros)."""
+    from shonan_gtsam import Problem, so
+    from shonan_gtsam.factorization import graph_pattern
+    rng = np.random.default_rng(d)
+    n = 12
+    edges = np.array([(k, k + 1) for k in range(n - 2)] + [(0, 5), (5, 0), (3, 7), (3, 7)])
+    R = so.random_rotations(len(edges), d, rng)
+    kappa = rng.uniform(0.5, 4.0, len(edges))
+    problem = Problem(edges, R, kappa, np.arange(n))
+    dense = np.zeros((n * d, n * d))
+    for (i, j), Rij, k in zip(edges, R, kappa):
+        dense[i * d:(i + 1) * d, j * d:(j + 1) * d] -= k * Rij
+        dense[j * d:(j + 1) * d, i * d:(i + 1) * d] -= k * Rij.T
+        for v in (i, j):
+            dense[v * d:(v + 1) * d, v * d:(v + 1) * d] += k * np.eye(d)
+    L = problem.laplacian()
+    np.testing.assert_allclose(L.toarray(), dense, rtol=0, atol=1e-14)
+    pattern = graph_pattern(edges, n, d)
+    nodes = np.zeros((n, n), bool)
+    nodes[edges[:, 0], edges[:, 1]] = nodes[edges[:, 1], edges[:, 0]] = True
+    nodes |= np.eye(n, dtype=bool)
+    np.testing.assert_array_equal(pattern.toarray() != 0, np.kron(nodes, np.ones((d, d))) != 0)
+    for M in (L, pattern):
+        assert np.array_equal(M.indptr, pattern.indptr) and np.array_equal(M.indices, pattern.indices)
+        assert all((np.diff(M.indices[a:b]) > 0).all() for a, b in zip(M.indptr, M.indptr[1:]))
+
+
+def test_minus_block_diagonal_changes_values_only_and_falls_back_off_the_pattern():
+    from shonan_gtsam.factorization import minus_block_diagonal
+    rng = np.random.default_rng(1)
+    A = (block_pattern_matrix(10, 3, 3, rng) + sp.kron(sp.identity(10), np.full((3, 3), 0.1))).tocsc()
+    A.sort_indices()   # full diagonal blocks stored
+    blocks = rng.standard_normal((10, 3, 3))
+    blocks = blocks + np.swapaxes(blocks, 1, 2)
+    expected = A.toarray() - sp.block_diag(list(blocks)).toarray()
+    for matrix in (A, A.tocsr()):
+        out = minus_block_diagonal(matrix, blocks)
+        assert out.format == "csc"
+        np.testing.assert_array_equal(out.toarray(), expected)
+        assert np.array_equal(out.indices, A.indices)   # the same pattern, values changed
+    sparse_diagonal = sp.csc_matrix(np.diag(np.arange(1.0, 31.0)))   # lacks off-diagonal entries
+    out = minus_block_diagonal(sparse_diagonal, blocks)
+    np.testing.assert_array_equal(out.toarray(), sparse_diagonal.toarray()
+                                  - sp.block_diag(list(blocks)).toarray())
+    shift = minus_block_diagonal(sparse_diagonal, np.full((30, 1, 1), 0.5))
+    np.testing.assert_array_equal(shift.toarray(), np.diag(np.arange(1.0, 31.0) - 0.5))

@@ -37,7 +37,7 @@ def _dense_lambda_min(problem: Problem, R: np.ndarray) -> float:
 
 def test_the_analysis_has_the_graphs_blocks_where_the_laplacian_is_zero():
     problem = _with_cancelling_pair(None, 0, 1)
-    assert problem.laplacian()[:3, 3:].nnz == 0
+    assert problem.laplacian()[:3, 3:].count_nonzero() == 0   # stored, as zeros
     system = sp.csc_matrix(np.ones((6, 6)) + 6 * np.eye(6))   # a level system's pattern
     assert factorization.cholesky(system, analysis=problem.cholesky_analysis()).positive_definite
 
@@ -61,7 +61,7 @@ def test_a_cancelling_pair_inside_a_graph_adds_its_constant(options):
                                 np.concatenate([cycle.rotations, [np.eye(3)]]),
                                 np.concatenate([cycle.weights, [1.0]]))
     problem = _with_cancelling_pair(cycle, 0, 4)
-    assert problem.laplacian()[:3, 12:15].nnz == 0
+    assert problem.laplacian()[:3, 12:15].count_nonzero() == 0   # stored, as zeros
     result, alone = solve(problem, **options), solve(cycle, **options)
     assert result.lower_bound <= result.cost
     assert problem.cost(result.rotations) == pytest.approx(cycle.cost(result.rotations) + 24.0)

@@ -52,10 +52,11 @@ def test_2d_projection_in_closed_form_equals_the_svd():
 
 
 def test_polar_projection_of_3x3_blocks_is_the_svds():
-    """project_to_rotations's Newton polar factor equals the SVD's nearest rotation to
-    rounding on near-rotations, noisy and far blocks; reflections, singular and zero blocks
-    go to the SVD (the polar factor of det < 0 is no rotation)."""
-    from shonan_gtsam.so import _polar_3x3, _svd_projection
+    """project_to_rotations's Newton polar factor (cpp/so.hpp) equals the SVD's nearest
+    rotation to rounding on near-rotations, noisy and far blocks; reflections, singular and
+    zero blocks go to the SVD (the polar factor of det < 0 is no rotation)."""
+    from shonan_gtsam import _core
+    from shonan_gtsam.so import _svd_projection
 
     rng = np.random.default_rng(5)
     R = so.random_rotations(300, 3, rng)
@@ -66,5 +67,6 @@ def test_polar_projection_of_3x3_blocks_is_the_svds():
     ours = so.project_to_rotations(M)
     np.testing.assert_allclose(ours, _svd_projection(M), rtol=0, atol=1e-13)
     assert so.rotation_errors(ours, 1e-13).size == 0
-    _, settled = _polar_3x3(M)
+    _, settled = _core.polar_rotations3(M)
+    settled = settled.astype(bool)
     assert settled[:600].all() and not settled[900:].any()
