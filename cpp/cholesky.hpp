@@ -354,7 +354,7 @@ void solve_right_transposed(const Eigen::Ref<const Dense<Scalar>>& L, Eigen::Ref
 // partly factored, at a non-positive or non-finite pivot), the rows below it by triangular
 // solves, the trailing columns of the panel by lower_update; then U by lower_update.
 template <typename Scalar>
-bool factor_front(Eigen::Ref<Dense<Scalar>> panel, int nc, Dense<Scalar>& U, int threads) {
+bool factor_front(Eigen::Ref<Dense<Scalar>> panel, int nc, Eigen::Ref<Dense<Scalar>> U, int threads) {
   const int m = static_cast<int>(panel.rows());
   for (int j = 0; j < nc; j += kTile) {
     const int jb = std::min(kTile, nc - j), below = j + jb;
@@ -431,6 +431,7 @@ class BasicSupernodalCholesky {
   using MatrixType = CholeskyAnalysis::MatrixType;
   using Scalar = Scalar_;
   using Dense = cholesky_detail::Dense<Scalar>;
+  using Buffer = std::vector<Scalar, UninitializedAllocator<Scalar>>;
   using StorageIndex = int;
   using Permutation = CholeskyAnalysis::Permutation;
   using Analysis = std::shared_ptr<const CholeskyAnalysis>;
@@ -483,7 +484,7 @@ class BasicSupernodalCholesky {
     Ap.selfadjointView<Eigen::Lower>() = A.selfadjointView<Eigen::Lower>().twistedBy(a.P);
     values_.resize(a.panel_ptr.back());  // each panel is zeroed before its assembly
     std::vector<int> pos(static_cast<std::size_t>(N)), mark(static_cast<std::size_t>(N), -1);
-    std::vector<Dense> update(a.first.size() - 1);
+    std::vector<Buffer> update(a.first.size() - 1);  // pooled storage (cpp/aligned.hpp)
     int threads = 0;  // thread_count(), read at the first large front
     for (std::size_t s = 0; s + 1 < a.first.size(); ++s) {
       const int f = a.first[s], nc = a.first[s + 1] - f, nr = a.row_ptr[s + 1] - a.row_ptr[s];
@@ -493,7 +494,8 @@ class BasicSupernodalCholesky {
       // threads. Only U's lower triangle is ever written or read.
       const bool large = cholesky_detail::front_work(nc, nr) > cholesky_detail::kParallelWork;
       if (large && !threads) threads = thread_count();
-      Dense U(nr, nr);
+      Buffer u_store(static_cast<std::size_t>(nr) * nr);
+      Eigen::Map<Dense> U(u_store.data(), nr, nr);
       for (int t = 0; t < nc; ++t) pos[f + t] = t, mark[f + t] = static_cast<int>(s);
       for (int r = 0; r < nr; ++r) pos[rows[r]] = nc + r, mark[rows[r]] = static_cast<int>(s);
       if (large) {
@@ -505,7 +507,7 @@ class BasicSupernodalCholesky {
       } else {
         assemble(static_cast<int>(s), Ap, pos, mark, update, panel, U, 0, nc + nr);
       }
-      for (int c = a.child_ptr[s]; c < a.child_ptr[s + 1]; ++c) update[a.children[c]] = Dense();
+      for (int c = a.child_ptr[s]; c < a.child_ptr[s + 1]; ++c) Buffer().swap(update[a.children[c]]);
       if (large) {
         if (!cholesky_detail::factor_front<Scalar>(panel, nc, U, threads)) return fail();
       } else {
@@ -521,7 +523,7 @@ class BasicSupernodalCholesky {
         }
       }
       if (!panel.allFinite()) return fail();
-      update[s] = std::move(U);
+      update[s] = std::move(u_store);
       interrupt::poll(large ? 0.0 : cholesky_detail::front_work(nc, nr) + nc + nr);  // large: polled by tiles
     }
     factored_ = true;
@@ -672,7 +674,7 @@ class BasicSupernodalCholesky {
   // update columns that land there, children in order: whatever the chunks, every entry is
   // the same sum in the same order.
   void assemble(int s, const MatrixType& Ap, const std::vector<int>& pos, const std::vector<int>& mark,
-                const std::vector<Dense>& update, Eigen::Map<Dense>& panel, Dense& U, int begin,
+                const std::vector<Buffer>& update, Eigen::Map<Dense>& panel, Eigen::Map<Dense>& U, int begin,
                 int end) const {
     const CholeskyAnalysis& a = *analysis_;
     const int f = a.first[s], nc = a.first[s + 1] - f, nr = a.row_ptr[s + 1] - a.row_ptr[s];
@@ -694,15 +696,16 @@ class BasicSupernodalCholesky {
       const auto lands = [&](int bound) {
         return static_cast<int>(std::partition_point(rows, rows + m, [&](int r) { return pos[r] < bound; }) - rows);
       };
-      extend_add(update[child], child, pos, nc, panel, U, lands(begin), lands(end));
+      extend_add(Eigen::Map<const Dense>(update[child].data(), m, m), child, pos, nc, panel, U,
+                 lands(begin), lands(end));
     }
   }
 
   // Adds columns [begin, end) of a child's update matrix (lower triangle, rows = the child's
   // structure) into the parent's front: columns of the supernode into its panel, the rest
   // into U. Distinct child columns go to distinct front columns.
-  void extend_add(const Dense& Uc, int c, const std::vector<int>& pos, int nc, Eigen::Map<Dense>& panel,
-                  Dense& U, int begin, int end) const {
+  void extend_add(const Eigen::Map<const Dense>& Uc, int c, const std::vector<int>& pos, int nc,
+                  Eigen::Map<Dense>& panel, Eigen::Map<Dense>& U, int begin, int end) const {
     const CholeskyAnalysis& a = *analysis_;
     const int* rows = a.rows.data() + a.row_ptr[c];
     const int m = a.row_ptr[c + 1] - a.row_ptr[c];

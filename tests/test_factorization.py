@@ -1,6 +1,8 @@
 """The supernodal Cholesky (cpp/cholesky.hpp via shonan_gtsam.factorization) against dense
 numpy and Eigen's SparseLDLT: factors, solves, orderings, refactorization, PD decisions near
 the boundary, the rounding margin and invalid input."""
+import sys
+
 import numpy as np
 import pytest
 import scipy.sparse as sp
@@ -290,3 +292,27 @@ def test_minus_block_diagonal_changes_values_only_and_falls_back_off_the_pattern
                                   - sp.block_diag(list(blocks)).toarray())
     shift = minus_block_diagonal(sparse_diagonal, np.full((30, 1, 1), 0.5))
     np.testing.assert_array_equal(shift.toarray(), np.diag(np.arange(1.0, 31.0) - 0.5))
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="minor page faults: Linux")
+def test_a_refactorization_reuses_the_previous_factors_pages():
+    """cpp/aligned.hpp keeps freed large buffers (up to 64 MiB) for reuse: factoring a
+    matrix again after the previous factor is gone maps almost no new pages for its panels
+    and update matrices."""
+    import resource
+    from shonan_gtsam.factorization import analyse
+    rng = np.random.default_rng(3)
+    A = block_pattern_matrix(1000, 3, 3, rng)
+    analysis = analyse(A, block=3)
+    panel_pages = 8 * analysis.nnz_L / 4096
+    assert panel_pages > 1000 and analysis.factorization_bytes < 2 ** 26
+
+    def faults_of_one_factorization():
+        before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+        factor = cholesky(A, analysis=analysis)
+        assert factor.positive_definite
+        del factor
+        return resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before
+
+    faults_of_one_factorization()
+    assert min(faults_of_one_factorization() for _ in range(3)) < 0.25 * panel_pages
