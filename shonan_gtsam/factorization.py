@@ -215,9 +215,23 @@ EIGENSOLVERS = ("auto", "direct", "iterative")
 MEMORY_FRACTION = 0.5
 
 
+#: Seconds a reading of :func:`available_memory` is reused (a solve asks several times).
+MEMINFO_TTL_S = 1.0
+_meminfo: list = [-math.inf, 0]   # (time.monotonic() of the last reading, bytes)
+
+
 def available_memory() -> int:
     """Available physical memory in bytes: MemAvailable of /proc/meminfo, else
-    ``os.sysconf`` (available pages times the page size)."""
+    ``os.sysconf`` (available pages times the page size); read again after
+    :data:`MEMINFO_TTL_S` seconds."""
+    now = time.monotonic()
+    if now - _meminfo[0] < MEMINFO_TTL_S:
+        return _meminfo[1]
+    _meminfo[:] = [now, _read_available_memory()]
+    return _meminfo[1]
+
+
+def _read_available_memory() -> int:
     try:
         with open("/proc/meminfo") as meminfo:
             for line in meminfo:
