@@ -99,29 +99,24 @@ inline BlockMatrix block_matrix(NodeGraph graph, std::int64_t d) {
 }
 
 // The connection Laplacian L_ii = (sum of kappa over edges at i) I, L_ij = -kappa R_ij,
-// L_ji = L_ij^T, summed over repeated edges in the order of scipy's COO assembly of the
-// same terms (every (i, j) block in edge order, then every (j, i) block, then the degrees),
-// so that the values are those of that assembly. R: m row-major d x d blocks.
+// L_ji = L_ij^T, summed over repeated edges in a fixed order (every (i, j) block in edge
+// order, then every (j, i) block, then the degrees in edge order). R: m row-major d x d
+// blocks.
 inline BlockMatrix laplacian(const std::int64_t* edges, const double* R, const double* kappa,
                              std::size_t m, std::int64_t n, std::int64_t d) {
   BlockMatrix L = block_matrix(node_graph(edges, m, n), d);
   const std::int64_t dd = d * d;
-  for (std::size_t e = 0; e < m; ++e) {
-    const std::int64_t i = edges[2 * e], j = edges[2 * e + 1];
-    const double* block = R + e * dd;
-    const std::int64_t q = L.graph.local(i, j);
-    for (std::int64_t s = 0; s < d; ++s)
-      for (std::int64_t t = 0; t < d; ++t)
-        L.data[L.indptr[j * d + s] + q * d + t] += -kappa[e] * block[t * d + s];
-  }
-  for (std::size_t e = 0; e < m; ++e) {
-    const std::int64_t i = edges[2 * e], j = edges[2 * e + 1];
-    const double* block = R + e * dd;
-    const std::int64_t q = L.graph.local(j, i);
-    for (std::int64_t s = 0; s < d; ++s)
-      for (std::int64_t t = 0; t < d; ++t)
-        L.data[L.indptr[i * d + s] + q * d + t] += -kappa[e] * block[s * d + t];
-  }
+  for (const bool transposed : {false, true})  // every (i, j) block, then every (j, i) block
+    for (std::size_t e = 0; e < m; ++e) {
+      const std::int64_t i = edges[2 * e], j = edges[2 * e + 1];
+      const std::int64_t row = transposed ? j : i, col = transposed ? i : j;
+      const double* block = R + e * dd;
+      const std::int64_t q = L.graph.local(row, col);
+      for (std::int64_t s = 0; s < d; ++s)
+        for (std::int64_t t = 0; t < d; ++t)
+          L.data[L.indptr[col * d + s] + q * d + t] +=
+              -kappa[e] * (transposed ? block[s * d + t] : block[t * d + s]);
+    }
   std::vector<double> degree(n, 0.0);
   for (std::size_t e = 0; e < m; ++e) {
     degree[edges[2 * e]] += kappa[e];

@@ -481,14 +481,14 @@ def _solve_rotations(args, problem, report):
 
     staircase = report is not None and args.method in PRESETS
     result = solve(problem, method=args.method, init=args.init, seed=args.seed,
-                 p_max=args.p_max, rtol=args.rtol, atol=args.atol,
-                 time_limit=args.time_limit, anchor=args.anchor,
-                 progress=report.level if staircase else None,
-                 on_iteration=report.iteration if staircase else None,
-                 on_phase=None if report is None else report.phase,
-                 eigensolver=args.eigensolver,
-                 memory_budget=None if args.memory_budget is None
-                 else args.memory_budget * 1e9)
+                   p_max=args.p_max, rtol=args.rtol, atol=args.atol,
+                   time_limit=args.time_limit, anchor=args.anchor,
+                   progress=report.level if staircase else None,
+                   on_iteration=report.iteration if staircase else None,
+                   on_phase=None if report is None else report.phase,
+                   eigensolver=args.eigensolver,
+                   memory_budget=None if args.memory_budget is None
+                   else args.memory_budget * 1e9)
     if args.anchor is None and problem.world is None:
         _smallest_keys_at_identity(problem, result)
     return result
