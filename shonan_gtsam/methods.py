@@ -234,18 +234,21 @@ def _restore_keys(result: Result, keys: np.ndarray) -> None:
 
 
 def _fix_gauge(result: Result, problem: Problem, a: int) -> None:
-    """R_i -> R_a^T R_i on the component of index a (so R_a = I); cost and certificate are
-    invariant under this global rotation (Shonan eq. 1)."""
-    if problem.keys[a] in set(result.isolated_keys.tolist()):
-        raise ValueError(f"anchor {key_text(problem.keys[a])} has no measurements")
+    """R_i -> R_a^T R_i on the component of index a (so R_a = I, exactly); cost and
+    certificate are invariant under this global rotation (Shonan eq. 1)."""
+    key = problem.keys[a]
+    if key in set(result.isolated_keys.tolist()):
+        raise ValueError(f"anchor {key_text(key)} has no measurements")
     _, labels = problem.components()
     members = labels == labels[a]
     G = result.rotations[a].T.copy()
     result.rotations = result.rotations.copy()
     result.rotations[members] = so.project_to_rotations(G @ result.rotations[members])
+    result.rotations[a] = np.eye(problem.d)
     for part in result.components:
-        if problem.keys[a] in set(part.keys.tolist()):
+        if key in set(part.keys.tolist()):
             part.rotations = so.project_to_rotations(G @ part.rotations)
+            part.rotations[np.flatnonzero(part.keys == key)[0]] = np.eye(problem.d)
 
 
 def _solve_indexed(problem: Problem, *, method, R0, init, seed, p_min, p_max, rtol, atol,
