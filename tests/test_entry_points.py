@@ -141,7 +141,7 @@ def test_anchor_takes_a_symbol_and_errors_print_symbols():
     graph = rot3_chain(n=4)
     result = sg.solve(graph, anchor=gtsam.Symbol("x", 2))
     k = int(np.flatnonzero(result.keys == x(2))[0])
-    np.testing.assert_allclose(result.rotations[k], np.eye(3), atol=1e-12)
+    np.testing.assert_array_equal(result.rotations[k], np.eye(3))   # exactly the gauge
     with pytest.raises(ValueError, match=r"anchor y9 is not a key"):
         sg.solve(graph, anchor=gtsam.Symbol("y", 9))
     with pytest.raises(ValueError, match=r"anchor y9 is not a key"):
