@@ -444,20 +444,25 @@ class PoseProblem:
 
     @cached_property
     def translation_factor(self):
-        """(factor, B): the Cholesky factor of L_tau = B^T diag(tau) B without the anchor's
-        row and column (positive definite: the graph is connected), B (m, n) the edge-node
-        incidence (+1 at j, -1 at i); :func:`optimal_translations` solves with it."""
-        m, n = self.m, self.n
-        i, j = self.edges.T
-        incidence = sp.csr_matrix((np.concatenate([-np.ones(m), np.ones(m)]),
-                                   (np.tile(np.arange(m), 2), np.concatenate([i, j]))),
-                                  shape=(m, n))
-        free = np.flatnonzero(np.arange(n) != self.anchor)
-        L = (incidence.T @ sp.diags(self.tau) @ incidence).tocsc()[free][:, free]
-        factor = factorization.cholesky(L.tocsc())
+        """The Cholesky factor of L_tau = B^T diag(tau) B (B the (m, n) edge-node incidence,
+        +1 at j, -1 at i) without the anchor's row and column, the other nodes in their order
+        (positive definite: the graph is connected); :func:`optimal_translations` solves with
+        it. L_tau is assembled in C++ (``_core.block_laplacian`` with 1 x 1 blocks) with the
+        anchor numbered last, whose row and column are then dropped."""
+        n, a = self.n, self.anchor
+        order = np.arange(n)
+        order[a + 1:] -= 1
+        order[a] = n - 1                         # the others keep their order
+        indptr, indices, data = _core.block_laplacian(
+            order[self.edges], np.ones((self.m, 1, 1)), self.tau, n)
+        keep = indices[:indptr[n - 1]] != n - 1   # the first n - 1 columns, without row n - 1
+        counts = np.add.reduceat(keep, indptr[:n - 1])   # every column holds its diagonal
+        L = sp.csc_matrix((data[:indptr[n - 1]][keep], indices[:indptr[n - 1]][keep],
+                           np.concatenate([[0], np.cumsum(counts)])), shape=(n - 1, n - 1))
+        factor = factorization.cholesky(L)
         if not factor.positive_definite:
             raise FloatingPointError("the translation Laplacian is not positive definite")
-        return factor, incidence
+        return factor
 
     def translation_radius(self, upper: float) -> np.ndarray:
         """(n,) l with ||z_{t_a}|| <= l_a for every point W = Z Z^T of the relaxation whose
@@ -769,13 +774,14 @@ def optimal_translations(problem: PoseProblem, S: np.ndarray) -> np.ndarray:
     L_tau t = B^T (tau S_i t~) (B the edge-node incidence, L_tau = B^T diag(tau) B) without
     the anchor's row, by the problem's one factor of that L_tau
     (:meth:`PoseProblem.translation_factor`)."""
-    factor, incidence = problem.translation_factor
-    i = problem.edges[:, 0]
-    rhs = incidence.T @ (problem.tau[:, None] * np.einsum("mab,mb->ma", S[i],
-                                                         problem.translations))
-    free = np.arange(problem.n) != problem.anchor
+    i, j = problem.edges.T
+    flow = problem.tau[:, None] * np.einsum("mab,mb->ma", S[i], problem.translations)
+    n, p = problem.n, flow.shape[1]
+    rhs = np.stack([np.bincount(j, flow[:, c], n) - np.bincount(i, flow[:, c], n)
+                    for c in range(p)], axis=1)   # B^T flow
+    free = np.arange(n) != problem.anchor
     t = np.zeros_like(rhs)
-    t[free] = np.asarray(factor.solve(np.ascontiguousarray(rhs[free])))
+    t[free] = np.asarray(problem.translation_factor.solve(np.ascontiguousarray(rhs[free])))
     return t
 
 
