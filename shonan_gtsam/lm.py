@@ -308,6 +308,10 @@ def damped_minimize(model, x, settings: LMSettings, on_iteration=None, p: int = 
     second-order term, see :func:`levenberg_marquardt`). ``on_iteration`` is called with an
     :class:`~shonan_gtsam.result.IterationRecord` (level ``p``) after each accepted step.
 
+    A damped system that is not positive definite (Newton's, away from a minimum, misses a
+    shift of unknown size) raises lambda by ``lambda_factor`` squared, a rejected step by
+    ``lambda_factor``; an accepted one lowers it by ``lambda_factor``.
+
     ``settings.deadline`` is checked before each linearization and before each damped solve:
     past it the loop returns the last accepted point (x itself when the deadline has already
     passed), so it overruns by at most one linearization or one solve. A caller tells a
@@ -324,12 +328,14 @@ def damped_minimize(model, x, settings: LMSettings, on_iteration=None, p: int = 
         accepted = False
         while lam <= settings.lambda_max and time.perf_counter() < settings.deadline:
             delta = model.solve(lam)
-            if delta is not None:
-                trial = model.retract(x, delta)
-                trial_error = model.error(trial)
-                if trial_error < error:
-                    accepted = True
-                    break
+            if delta is None:   # not positive definite: a shift of unknown size is missing
+                lam *= settings.lambda_factor ** 2
+                continue
+            trial = model.retract(x, delta)
+            trial_error = model.error(trial)
+            if trial_error < error:
+                accepted = True
+                break
             lam *= settings.lambda_factor
         if not accepted:
             break
