@@ -42,3 +42,45 @@ def local(name: str):
         return datasets.load(datasets.qualified_name(name), download=False)
     except FileNotFoundError as missing:
         pytest.skip(str(missing))
+
+
+def progress_events(records):
+    """(phase, event) of the phase records, heartbeats left out, "lm" per LM step and "level"
+    per level record."""
+    from shonan_gtsam.result import IterationRecord, LevelRecord
+    out = []
+    for record in records:
+        if isinstance(record, IterationRecord):
+            out.append("lm")
+        elif isinstance(record, LevelRecord):
+            out.append("level")
+        elif record.event != "running":
+            out.append((record.phase, record.event))
+    return out
+
+
+def heartbeat_phases(monkeypatch, run):
+    """The phases that heartbeats report while every factorization waits until one arrives
+    (no timing assumed): ``run(on_phase)`` solves and returns its result, which must be
+    certified; afterwards no progress thread is left."""
+    import threading
+    from shonan_gtsam import factorization, progress
+    monkeypatch.setattr(progress, "HEARTBEAT_S", 0.01)
+    beat, inside = threading.Event(), set()
+
+    def on_phase(record):
+        if record.event == "running":
+            inside.add(record.phase)
+            beat.set()
+
+    cholesky = factorization.cholesky
+
+    def slow_cholesky(*args, **kwargs):
+        beat.clear()
+        assert beat.wait(30), "no heartbeat within 30 s"
+        return cholesky(*args, **kwargs)
+
+    monkeypatch.setattr(factorization, "cholesky", slow_cholesky)
+    assert run(on_phase).certified
+    assert not [t for t in threading.enumerate() if t.name == "shonan-progress"]
+    return inside

@@ -2,14 +2,13 @@
 steps as they happen, a time limit that limits (TIME_LIMIT with the best rounded poses and a
 proven bound), and ``shonan solve --poses`` printing its levels live."""
 import math
-import threading
 import time
 
 import numpy as np
 import pytest
 
-from conftest import local
-from shonan_gtsam import Status, certificate, cli, factorization, poses, progress, so, synthetic
+from conftest import heartbeat_phases, local, progress_events
+from shonan_gtsam import Status, certificate, cli, factorization, poses, so, synthetic
 from shonan_gtsam.lm import LMSettings
 from shonan_gtsam.poses import (PoseProblem, optimize_level, solve_poses, tree_translations)
 from shonan_gtsam.result import IterationRecord, LevelRecord, PhaseRecord
@@ -19,26 +18,12 @@ from shonan_gtsam.result import IterationRecord, LevelRecord, PhaseRecord
 OVERRUN = 1.0
 
 
-def events(records):
-    """(phase, event) of the phase records, heartbeats left out, "lm" per LM step and "level"
-    per level record (test_progress.py's)."""
-    out = []
-    for record in records:
-        if isinstance(record, IterationRecord):
-            out.append("lm")
-        elif isinstance(record, LevelRecord):
-            out.append("level")
-        elif record.event != "running":
-            out.append((record.phase, record.event))
-    return out
-
-
 def test_phase_records_in_order():
     records = []
     result = solve_poses(local("sesync:smallGrid3D"), on_phase=records.append,
                          on_iteration=records.append, progress=records.append)
     assert result.certified and result.p == 3
-    seen = events(records)
+    seen = progress_events(records)
     lm = [k for k, item in enumerate(seen) if item == "lm"]
     assert lm and seen[:lm[0]] == [("solve", "begin"), ("start", "begin"), ("start", "end"),
                                    ("setup", "begin"), ("setup", "end"),
@@ -64,7 +49,7 @@ def test_escape_is_a_phase_between_levels():
     records = []
     result = solve_poses(graph, on_phase=records.append, progress=records.append)
     assert result.p == 3 and [level.p for level in result.levels] == [2, 3]
-    seen = events(records)
+    seen = progress_events(records)
     escapes = [r for r in records if isinstance(r, PhaseRecord) and r.phase == "escape"]
     assert [(r.event, r.detail) for r in escapes] == [("begin", "p = 2 -> 3"),
                                                       ("end", "p = 2 -> 3")]
@@ -75,27 +60,10 @@ def test_escape_is_a_phase_between_levels():
 
 
 def test_heartbeats_from_inside_the_start_and_the_certificate(monkeypatch):
-    """Every factorization waits for a heartbeat: the helper thread reports the innermost
-    phase while the solver is busy in it (test_progress.py's, for the pose solver)."""
-    monkeypatch.setattr(progress, "HEARTBEAT_S", 0.01)
-    beat, inside = threading.Event(), set()
-
-    def on_phase(record):
-        if record.event == "running":
-            inside.add(record.phase)
-            beat.set()
-
-    cholesky = factorization.cholesky
-
-    def slow_cholesky(*args, **kwargs):
-        beat.clear()
-        assert beat.wait(30), "no heartbeat within 30 s"
-        return cholesky(*args, **kwargs)
-
-    monkeypatch.setattr(factorization, "cholesky", slow_cholesky)
-    assert solve_poses(local("sesync:tinyGrid3D"), on_phase=on_phase).certified
+    """The helper thread reports the innermost phase while the solver is busy in it
+    (conftest.heartbeat_phases), for the pose solver as test_progress.py's for rotations."""
+    inside = heartbeat_phases(monkeypatch, lambda on_phase: solve_poses(local("sesync:tinyGrid3D"), on_phase=on_phase))
     assert {"start", "certificate"} <= inside
-    assert not [t for t in threading.enumerate() if t.name == "shonan-progress"]
 
 
 # ---------------------------------------------------------------------------- time limits

@@ -7,22 +7,10 @@ import threading
 import numpy as np
 import pytest
 
+from conftest import heartbeat_phases, progress_events
 import shonan_gtsam as sg
-from shonan_gtsam import cli, factorization, progress, so
-from shonan_gtsam.result import IterationRecord, LevelRecord, PhaseRecord
-
-
-def events(records):
-    """(phase, event) of the phase records, heartbeats left out, and "lm" per LM step."""
-    out = []
-    for record in records:
-        if isinstance(record, IterationRecord):
-            out.append("lm")
-        elif isinstance(record, LevelRecord):
-            out.append("level")
-        elif record.event != "running":
-            out.append((record.phase, record.event))
-    return out
+from shonan_gtsam import cli, so
+from shonan_gtsam.result import PhaseRecord
 
 
 def test_phase_records_in_order():
@@ -30,7 +18,7 @@ def test_phase_records_in_order():
     result = sg.solve("gtsam:pose3example-grid", on_phase=records.append,
                       on_iteration=records.append, progress=records.append)
     assert result.certified
-    seen = events(records)
+    seen = progress_events(records)
     lm = [k for k, item in enumerate(seen) if item == "lm"]
     assert lm and seen[:lm[0]] == [("solve", "begin"), ("setup", "begin"), ("setup", "end"),
                                    ("start", "begin"), ("start", "end"),
@@ -56,34 +44,17 @@ def test_components_are_phases():
 
 
 def test_heartbeats_from_inside_the_start_and_the_certificate(monkeypatch):
-    """Every factorization waits until a heartbeat arrives: the helper thread reports the
-    innermost phase while the solver is busy inside it (no timing assumed)."""
-    monkeypatch.setattr(progress, "HEARTBEAT_S", 0.01)
-    beat, inside = threading.Event(), set()
-
-    def on_phase(record):
-        if record.event == "running":
-            inside.add(record.phase)
-            beat.set()
-
-    cholesky = factorization.cholesky
-
-    def slow_cholesky(*args, **kwargs):
-        beat.clear()
-        assert beat.wait(30), "no heartbeat within 30 s"
-        return cholesky(*args, **kwargs)
-
-    monkeypatch.setattr(factorization, "cholesky", slow_cholesky)
-    assert sg.solve("gtsam:pose3example-grid", on_phase=on_phase).certified
+    """The helper thread reports the innermost phase while the solver is busy inside it
+    (conftest.heartbeat_phases)."""
+    inside = heartbeat_phases(monkeypatch, lambda on_phase: sg.solve("gtsam:pose3example-grid", on_phase=on_phase))
     assert {"start", "certificate"} <= inside
-    assert not [t for t in threading.enumerate() if t.name == "shonan-progress"]
 
 
 def test_an_exception_ends_the_phases_silently():
     records = []
     with pytest.raises(ValueError, match="anchor"):
         sg.solve("gtsam:pose3example-grid", anchor=10 ** 9, on_phase=records.append)
-    assert events(records) == [("solve", "begin")]
+    assert progress_events(records) == [("solve", "begin")]
     assert not [t for t in threading.enumerate() if t.name == "shonan-progress"]
 
 
