@@ -72,11 +72,7 @@ def staircase_figure(result, path, title: str | None = None, dataset: str | None
     name = f"{dataset}: " if dataset else ""
     figure.suptitle(f"{name}{title or result.method}, n = {len(result.keys)}\n"
                     f"{result.status.value}", fontsize=9)
-    figure.tight_layout()
-    path = Path(path)
-    figure.savefig(path, dpi=100)
-    plt.close(figure)
-    return path
+    return _save(figure, path)
 
 
 def trajectory_figure(result, edges, path, dataset: str | None = None) -> Path:
@@ -124,11 +120,7 @@ def trajectory_figure(result, edges, path, dataset: str | None = None) -> Path:
     figure.suptitle(f"{name}SE({d}) poses, n = {len(t)}, m = {len(edges)}: "
                     f"{result.status.value}\nF = {result.cost:.9g}, F - F* <= "
                     f"{result.suboptimality:.3g}, p = {result.p}", fontsize=9)
-    figure.tight_layout()
-    path = Path(path)
-    figure.savefig(path, dpi=100)
-    plt.close(figure)
-    return path
+    return _save(figure, path)
 
 
 def _symlog_axis(axis, values) -> None:
@@ -185,11 +177,7 @@ def table2_time_figure(rows, path) -> Path:
     axes[0][-1].legend(fontsize=7)
     figure.suptitle("Shonan Table 2: cycle graphs from random starts, mean time over all runs",
                     fontsize=9)
-    figure.tight_layout()
-    path = Path(path)
-    figure.savefig(path, dpi=100)
-    plt.close(figure)
-    return path
+    return _save(figure, path)
 
 
 def staircase_traces_figure(trials, path, title: str = "") -> Path:
@@ -217,11 +205,7 @@ def staircase_traces_figure(trials, path, title: str = "") -> Path:
     bottom.set_xlabel("level p")
     bottom.set_ylabel("lambda_min(C)")
     figure.suptitle(title)
-    figure.tight_layout()
-    path = Path(path)
-    figure.savefig(path, dpi=100)
-    plt.close(figure)
-    return path
+    return _save(figure, path)
 
 
 def scaling_figure(report: dict, path) -> Path:
@@ -253,8 +237,13 @@ def scaling_figure(report: dict, path) -> Path:
     axis.set_title("shonan bench scale: time vs n", fontsize=10)
     axis.grid(True, which="both", alpha=0.3)
     axis.legend(fontsize=7)
+    return _save(figure, path)
+
+
+def _save(figure, path) -> Path:
+    """``figure`` laid out, written to ``path`` (100 dpi) and closed; the path."""
     figure.tight_layout()
     path = Path(path)
     figure.savefig(path, dpi=100)
-    plt.close(figure)
+    _pyplot().close(figure)
     return path
