@@ -515,7 +515,8 @@ def _solve_poses(args, problem, report):
     """``shonan solve --poses``: :func:`shonan_gtsam.poses.solve_poses` with the options,
     progress to ``report`` (a :class:`_Progress`, or None with --quiet) as the rotation
     path's: a line per level as it ends, LM steps and phases after a silence; in the frame
-    of --anchor (:meth:`~shonan_gtsam.poses.PoseResult.in_frame`)."""
+    of --anchor, by default of the smallest key unless priors fix the frame
+    (:meth:`~shonan_gtsam.poses.PoseResult.in_frame`: R = I and t = 0 there, exactly)."""
     from .poses import solve_poses
 
     options = {} if args.p_max is None else {"p_max": args.p_max}
@@ -524,7 +525,9 @@ def _solve_poses(args, problem, report):
                          progress=None if report is None else report.level,
                          on_iteration=None if report is None else report.iteration,
                          on_phase=None if report is None else report.phase, **options)
-    return result if args.anchor is None else result.in_frame(args.anchor)
+    if args.anchor is not None:
+        return result.in_frame(args.anchor)
+    return result if result.world_key is not None else result.in_frame(result.keys.min())
 
 
 def _run_solve(args) -> int:
