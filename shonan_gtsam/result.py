@@ -1,9 +1,11 @@
-"""Result types shared by every solver: Status, PhaseRecord, IterationRecord, LevelRecord,
-Result."""
+"""Result types shared by every solver: Status, Timings, FactorizationInfo, Report,
+PhaseRecord, IterationRecord, LevelRecord, Result."""
 from __future__ import annotations
 
 import enum
-from dataclasses import dataclass, field
+from collections.abc import Mapping
+from dataclasses import dataclass, field, fields
+from typing import ClassVar
 
 import gtsam
 import numpy as np
@@ -24,6 +26,84 @@ class Status(enum.Enum):
     SUBOPTIMAL = "not certified: lambda_min(C) < 0 beyond the tolerance (suboptimal or unconverged)"
     ESTIMATED_OPTIMAL = ("lambda_min(C) estimated >= -tol/(d n), not proven: no factorization "
                          "(iterative eigensolver)")
+    STOPPED = "stopped by a callback"
+
+    @property
+    def certified(self) -> bool:
+        """True for CERTIFIED only: a proven bound within the tolerance."""
+        return self is Status.CERTIFIED
+
+
+class _Fields(Mapping):
+    """A frozen dataclass that also reads as the mapping of its fields (``timings["total"]``,
+    ``dict(timings)``, ``timings.get("eig", 0.0)``), the spelling of the dicts it replaces;
+    ``_aliases`` maps former keys to fields."""
+
+    _aliases: ClassVar[dict[str, str]] = {}
+
+    def __getitem__(self, name: str):
+        name = self._aliases.get(name, name)
+        if name not in self._names():
+            raise KeyError(name)
+        return getattr(self, name)
+
+    def __iter__(self):
+        return iter(self._names())
+
+    def __len__(self) -> int:
+        return len(self._names())
+
+    def _names(self) -> tuple[str, ...]:
+        return tuple(f.name for f in fields(self))   # type: ignore[arg-type]
+
+
+@dataclass(frozen=True)
+class Timings(_Fields):
+    """Seconds spent by a solve, the same fields for every method (0 where a method has no
+    such phase): ``total`` the whole call; ``init`` the start (spectral, chordal, a
+    baseline's own initialization); ``iterations`` the method's iterations (the staircase's
+    LM, BD's sweeps, RAveSS's primal-dual steps, IRLS's inner problems); ``eig`` the
+    certificates; ``escape`` the staircase's escapes."""
+
+    _aliases: ClassVar[dict[str, str]] = {"lm": "iterations"}
+
+    total: float = 0.0
+    init: float = 0.0
+    iterations: float = 0.0
+    eig: float = 0.0
+    escape: float = 0.0
+
+
+@dataclass(frozen=True)
+class FactorizationInfo(_Fields):
+    """The certificate's eigensolver path (:func:`shonan_gtsam.factorization.summary`):
+    ``eigensolver`` ("direct" or "iterative", "" for a disconnected graph: see each
+    component) and, when direct, the ``ordering``, ``nnz_L``, ``nnz_A``, ``fill``
+    (nnz(L)/nnz(A), lower triangles) and ``factor_bytes`` of the factorization that every
+    certificate of the problem shares (0 / "" when not direct)."""
+
+    eigensolver: str = ""
+    ordering: str = ""
+    nnz_L: int = 0
+    nnz_A: int = 0
+    fill: float = 0.0
+    factor_bytes: int = 0
+
+
+class Report:
+    """The two reports of every result type (as Ceres' ``Summary::BriefReport`` /
+    ``FullReport``): :meth:`brief_report`, one line; :meth:`full_report`, that line followed
+    by the per-level (or per-iteration) table, the timings and the factorization.
+    ``summary()`` is the former name of :meth:`brief_report`."""
+
+    def brief_report(self) -> str:
+        raise NotImplementedError
+
+    def full_report(self) -> str:
+        raise NotImplementedError
+
+    def summary(self) -> str:
+        return self.brief_report()
 
 
 @dataclass

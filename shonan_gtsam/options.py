@@ -1,0 +1,209 @@
+"""The options of every entry point, each written once and validated in one place.
+
+:class:`SolveOptions` (:func:`shonan_gtsam.solve`), :class:`RobustOptions`
+(:func:`shonan_gtsam.robust.solve_robust`, its inner problems a :class:`SolveOptions`) and
+:class:`PoseOptions` (:func:`shonan_gtsam.poses.solve_poses`) are frozen dataclasses: an entry
+point takes one of them, or its fields as keywords (``solve(problem, method="SA")`` is
+``solve(problem, SolveOptions(method="SA"))``), and keywords given with an options object
+replace its fields. The same name means the same thing everywhere: ``init`` the start,
+``rtol`` / ``atol`` the certificate's tolerance (:func:`tolerance_check`), ``time_limit``
+seconds for the whole call (None: no limit), ``max_iterations`` the iterations of the method's
+outer loop, ``threads`` the BLAS and C++ threads (None: :mod:`shonan_gtsam.threads`' default).
+Callbacks (``progress``, ``on_iteration``, ``on_phase``) are not options: they are keywords of
+the entry points.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import numbers
+from dataclasses import dataclass, field
+
+__all__ = ["SolveOptions", "RobustOptions", "PoseOptions", "with_keywords", "tolerance_check"]
+
+
+def tolerance_check(rtol, atol) -> None:
+    """ValueError unless rtol and atol are finite reals >= 0 (the suboptimality tolerance
+    max(rtol f, atol m median(kappa)), :func:`shonan_gtsam.certificate.tolerance`)."""
+    if not (_is_real(rtol) and _is_real(atol) and math.isfinite(rtol) and math.isfinite(atol)
+            and rtol >= 0 and atol >= 0):
+        raise ValueError(f"rtol and atol must be finite and >= 0, got rtol={rtol}, atol={atol}")
+
+
+def _is_real(value) -> bool:
+    return isinstance(value, numbers.Real) and not isinstance(value, bool)
+
+
+def _is_int(value) -> bool:
+    return isinstance(value, numbers.Integral) and not isinstance(value, bool)
+
+
+def _check_time_limit(time_limit) -> None:
+    if time_limit is not None and not (_is_real(time_limit) and time_limit >= 0
+                                       and not math.isnan(time_limit)):
+        raise ValueError(f"time_limit must be None or seconds >= 0, got {time_limit!r}")
+
+
+def _check_count(name: str, value, low: int = 1, optional: bool = True) -> None:
+    if value is None and optional:
+        return
+    if not _is_int(value) or value < low:
+        raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
+
+
+def _check_choice(name: str, value, choices, optional: bool = True) -> None:
+    if value is None and optional:
+        return
+    if value not in choices:
+        raise ValueError(f"{name} must be one of {list(choices)}, got {value!r}")
+
+
+@dataclass(frozen=True)
+class SolveOptions:
+    """Options of :func:`shonan_gtsam.solve`; None means the method's default.
+
+    Attributes
+    ----------
+    method : a key of :data:`shonan_gtsam.methods.PRESETS` or of the baselines registry.
+    init : None (the method's default start), ``"spectral"``, ``"chordal"``, ``"random"``,
+        an (n, d, d) array of rotations or ``gtsam.Values``.
+    seed : seed of the random start.
+    anchor : the key (or ``gtsam.Symbol``) whose rotation is the identity in the result.
+    p_min, p_max : the staircase's lowest and highest level (integers >= d).
+    rtol, atol : certified means cost - bound <= max(rtol f, atol m median(kappa)).
+    time_limit : seconds for the whole call, or None.
+    linear_solver, karcher, backend, eigensolver, memory_budget, eigenpair : staircase
+        options (:class:`shonan_gtsam.staircase.StaircaseOptions`).
+    max_iterations : LM iterations per level (the staircase, LM) or the baseline's iterations.
+    reduction : None or ``"trace"``: how a gtsam graph's noise models become kappa.
+    threads : threads of BLAS and of the C++ kernels, or None.
+    """
+
+    method: str = "SL"
+    init: object = None
+    seed: int | None = None
+    anchor: object = None
+    p_min: int | None = None
+    p_max: int | None = None
+    rtol: float = 1e-6
+    atol: float = 1e-14
+    time_limit: float | None = None
+    linear_solver: str | None = None
+    karcher: float | None = None
+    max_iterations: int | None = None
+    backend: str | None = None
+    eigensolver: str | None = None
+    memory_budget: float | None = None
+    reduction: str | None = None
+    eigenpair: bool | None = None
+    threads: int | None = None
+
+    def validate(self) -> SolveOptions:
+        """Self, or ValueError naming the first option that is not valid (checks that need
+        the problem, such as p_min >= d, are the entry point's)."""
+        tolerance_check(self.rtol, self.atol)
+        _check_time_limit(self.time_limit)
+        _check_count("max_iterations", self.max_iterations)
+        _check_count("threads", self.threads)
+        _check_choice("reduction", self.reduction, (None, "trace"), optional=False)
+        for name in ("p_min", "p_max"):
+            value = getattr(self, name)
+            if value is not None and not _is_int(value):
+                raise ValueError(f"{name} must be an integer >= d, got {value!r}")
+        if self.memory_budget is not None and not (_is_real(self.memory_budget)
+                                                   and self.memory_budget > 0):
+            raise ValueError(f"memory_budget must be None or bytes > 0, "
+                             f"got {self.memory_budget!r}")
+        return self
+
+
+@dataclass(frozen=True)
+class RobustOptions:
+    """Options of :func:`shonan_gtsam.robust.solve_robust`.
+
+    Attributes
+    ----------
+    loss, scheme : the robust loss and its scheme (``"irls"`` or ``"gnc"``).
+    init : the start (a key of :data:`shonan_gtsam.robust.STARTS`; None: the scheme's
+        default). Formerly ``start``.
+    scale_deg, inlier_deg : the loss scale and the inlier threshold, degrees.
+    final : the weights of the final inner problem.
+    max_iterations : inner problems of the scheme (the final one not counted).
+    step_tol : the scheme stops when no rotation moves by more than it (chordal) in an
+        iteration, or the robust loss changes by less than it relative. Formerly ``tol``.
+    time_limit : seconds for the whole call, or None.
+    components : ``"each"`` or ``"largest"`` connected component.
+    inner : the options of every inner problem (its ``rtol``, ``atol``, ``eigensolver``,
+        ``memory_budget``, ``backend``, ``threads``, ``reduction``, ...).
+    """
+
+    loss: str = "gm"
+    scheme: str | None = None
+    init: str | None = None
+    scale_deg: float = 5.0
+    inlier_deg: float = 10.0
+    final: str = "weighted"
+    max_iterations: int = 50
+    step_tol: float = 1e-3
+    time_limit: float | None = 300.0
+    components: str = "each"
+    inner: SolveOptions = field(default_factory=SolveOptions)
+
+    def validate(self) -> RobustOptions:
+        """Self, or ValueError naming the first option that is not valid."""
+        _check_time_limit(self.time_limit)
+        _check_count("max_iterations", self.max_iterations, optional=False)
+        if not (_is_real(self.step_tol) and math.isfinite(self.step_tol) and self.step_tol >= 0):
+            raise ValueError(f"step_tol must be finite and >= 0, got {self.step_tol!r}")
+        self.inner.validate()
+        return self
+
+
+@dataclass(frozen=True)
+class PoseOptions:
+    """Options of :func:`shonan_gtsam.poses.solve_poses`.
+
+    Attributes
+    ----------
+    rtol, atol : certified means F - bound <= max(rtol F, atol m median(kappa + tau)).
+    p_max : the staircase's highest level (from p = d).
+    time_limit : seconds for the whole call, or None.
+    max_iterations : LM iterations per level.
+    seed : seed of the escape's and the eigensolver's random vectors.
+    threads : threads of BLAS and of the C++ kernels, or None.
+    """
+
+    rtol: float = 1e-6
+    atol: float = 1e-14
+    p_max: int = 10
+    time_limit: float | None = None
+    max_iterations: int = 100
+    seed: int = 0
+    threads: int | None = None
+
+    def validate(self) -> PoseOptions:
+        """Self, or ValueError naming the first option that is not valid."""
+        tolerance_check(self.rtol, self.atol)
+        _check_time_limit(self.time_limit)
+        _check_count("max_iterations", self.max_iterations, optional=False)
+        _check_count("p_max", self.p_max, low=2, optional=False)
+        _check_count("threads", self.threads)
+        return self
+
+
+def with_keywords(options, default_type, keywords: dict, caller: str):
+    """``options`` (an instance of ``default_type``, or None for its defaults) with the
+    fields given as ``keywords`` replaced, validated; TypeError naming ``caller`` for a
+    keyword that is no field."""
+    if options is None:
+        options = default_type()
+    elif not isinstance(options, default_type):
+        raise TypeError(f"{caller}() takes a {default_type.__name__} as options, "
+                        f"got {type(options).__name__}")
+    names = {f.name for f in dataclasses.fields(default_type)}
+    unknown = sorted(set(keywords) - names)
+    if unknown:
+        raise TypeError(f"{caller}() got unexpected keyword argument(s) {', '.join(unknown)}; "
+                        f"its options are {', '.join(sorted(names))}")
+    return dataclasses.replace(options, **keywords).validate() if keywords else \
+        options.validate()
