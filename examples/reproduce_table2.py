@@ -8,10 +8,15 @@ optimum (the paper's test), here the closed-form C-RAveSS optimum. The time colu
 mean over successful runs (as the paper's); the total time of each method over all its runs
 follows the table, and BD (10 s time limit per run, often reached) dominates the wall time.
 The full table, with the paper's numbers and GTSAM beside ours, is ``shonan bench paper``.
+The protocol is the benchmarks' (``shonan_bench.paper``, in the repository's benchmarks/
+folder, not installed with the package): this script finds it beside itself.
 """
 import argparse
+import sys
+from pathlib import Path
 
-from shonan_gtsam.experiments.paper import run_trials, summarize
+sys.path.append(str(Path(__file__).resolve().parents[1] / "benchmarks"))
+from shonan_bench.paper import run_trials, summarize  # noqa: E402
 
 
 def main() -> None:

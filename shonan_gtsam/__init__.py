@@ -6,7 +6,9 @@
 >>> initial = sg.initialize_poses(graph)   # Pose3 Values for gtsam.LevenbergMarquardtOptimizer
 
 Every subpackage the documentation names (``sg.datasets``, ``sg.synthetic``, ``sg.staircase``,
-``sg.experiments``, ...) is an attribute after ``import shonan_gtsam``, imported on first use.
+...) is an attribute after ``import shonan_gtsam``, imported on first use. The benchmarks and
+the papers' experiments are not part of the package: they live in the repository's
+benchmarks/ folder (``shonan bench``, ``python -m shonan_bench``).
 """
 __version__ = "0.1.0"
 
@@ -29,7 +31,7 @@ _check_compiled()
 #: Subpackages and modules, imported on first access (PEP 562): ``import shonan_gtsam`` loads
 #: none of them, so the command line and a user's first import pay only for what they use.
 _MODULES = ("accuracy", "averaging", "baselines", "certificate", "colmap", "datasets",
-            "experiments", "factorization", "graph", "initialization", "io", "lm", "native",
+            "factorization", "graph", "initialization", "io", "lm", "native",
             "poses", "progress", "robust", "rounding", "so", "staircase",
             "synthetic", "threads", "viewgraph")
 

@@ -651,6 +651,37 @@ def _run_robust(args) -> int:
     return CERTIFIED if result.certified else NOT_CERTIFIED
 
 
+def _benchmarks(source_tree: Path):
+    """The benchmarks' ``main`` (``shonan_bench``, kept out of the installed package): where
+    it is importable (``PYTHONPATH=benchmarks``), else from the ``benchmarks/`` folder of
+    ``source_tree`` (the repository of an editable install); None where neither has it."""
+    try:
+        from shonan_bench import main as bench_main
+        return bench_main
+    except ModuleNotFoundError as error:
+        if error.name != "shonan_bench":
+            raise
+    folder = source_tree / "benchmarks"
+    if not (folder / "shonan_bench" / "__init__.py").is_file():
+        return None
+    sys.path.append(str(folder))
+    from shonan_bench import main as bench_main
+    return bench_main
+
+
+def _run_bench(argv: list, source_tree: Path) -> int:
+    """``shonan bench ARGS``: the suite runner of :func:`_benchmarks`, or exit status 2 with
+    one line saying where the benchmarks are."""
+    bench_main = _benchmarks(source_tree)
+    if bench_main is None:
+        print("shonan bench: the benchmarks are not installed with the package; they live in "
+              "the repository's benchmarks/ folder: from a clone, run `PYTHONPATH=benchmarks "
+              "python -m shonan_bench SUITE` (or `pip install -e .` there)", file=sys.stderr)
+        return 2
+    bench_main(argv)
+    return 0
+
+
 def main(argv=None) -> int:
     """The ``shonan`` command. Ctrl-C prints one line, ``shonan: interrupted``, and returns
     :data:`INTERRUPTED` (130, the shell's 128 + SIGINT); outputs are written atomically
@@ -668,9 +699,7 @@ def main(argv=None) -> int:
     try:
         argv = sys.argv[1:] if argv is None else list(argv)
         if argv[:1] == ["bench"]:    # its own parser: `shonan bench --help` lists the suites
-            from .bench import main as bench_main
-            bench_main(argv[1:])
-            return 0
+            return _run_bench(argv[1:], Path(__file__).resolve().parents[1])
         parser = argparse.ArgumentParser(prog="shonan", description=DESCRIPTION,
                                          formatter_class=argparse.RawDescriptionHelpFormatter)
         commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")

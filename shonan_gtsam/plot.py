@@ -146,11 +146,12 @@ def _symlog_axis(axis, values) -> None:
     axis.yaxis.set_minor_locator(FixedLocator([]))
 
 
-def table2_time_figure(rows, path) -> Path:
+def table2_time_figure(rows, path, published) -> Path:
     """Mean time over all runs against n, one panel per sigma and one curve per method, from
-    :func:`shonan_gtsam.experiments.paper.summarize` rows of the Table 2 trials; the paper's times
-    (Shonan Table 2, averaged over its successful runs) dashed. Saved to ``path``."""
-    from .experiments.paper import SHONAN_TABLE2
+    summary rows of the Table 2 trials (``shonan_bench.paper.summarize``: n, sigma, method,
+    seconds_all); the published times dashed, ``published`` being (n, sigma) -> method ->
+    (error %, time s, success %) as the Shonan paper's Table 2 (averaged over its successful
+    runs; None where it has no time). Saved to ``path``."""
     plt = _pyplot()
     sigmas = sorted({r["sigma"] for r in rows})
     methods = list(dict.fromkeys(r["method"] for r in rows))
@@ -161,14 +162,14 @@ def table2_time_figure(rows, path) -> Path:
             ours = sorted((r["n"], r["seconds_all"]) for r in rows
                           if r["sigma"] == sigma and r["method"] == method)
             line, = axis.plot(*zip(*ours), "o-", color=f"C{k}", label=f"{method} (this run)")
-            published = sorted((n, row[method][1]) for (n, s), row in SHONAN_TABLE2.items()
-                               if s == sigma and method in row and row[method][1] is not None)
-            if published:
-                axis.plot(*zip(*published), "s--", color=line.get_color(), alpha=0.6,
+            paper = sorted((n, row[method][1]) for (n, s), row in published.items()
+                           if s == sigma and method in row and row[method][1] is not None)
+            if paper:
+                axis.plot(*zip(*paper), "s--", color=line.get_color(), alpha=0.6,
                           label=f"{method} (paper)")
         axis.set_xscale("log")
         axis.set_yscale("log")
-        sizes = sorted({n for n, _ in SHONAN_TABLE2})
+        sizes = sorted({n for n, _ in published})
         axis.set_xticks(sizes, [str(n) for n in sizes], minor=False)
         axis.xaxis.set_minor_locator(plt.NullLocator())
         axis.set_xlabel("n")
@@ -181,7 +182,7 @@ def table2_time_figure(rows, path) -> Path:
 
 
 def staircase_traces_figure(trials, path, title: str = "") -> Path:
-    """The staircase of each trial (:class:`shonan_gtsam.experiments.paper.Trial` with ``levels``), one
+    """The staircase of each trial (``shonan_bench.paper.Trial`` with ``levels``), one
     line per run and one colour per method: relative excess (f(S) - f*) / f* and
     lambda_min per level p. Saved to ``path``."""
     plt = _pyplot()
@@ -210,7 +211,7 @@ def staircase_traces_figure(trials, path, title: str = "") -> Path:
 
 def scaling_figure(report: dict, path) -> Path:
     """Time of the whole call (read + solve) against n, log-log, of a
-    :func:`shonan_gtsam.bench.scale.bench_scale` report: one colour per family, ours solid and
+    ``shonan_bench.scale.bench_scale`` report: one colour per family, ours solid and
     GTSAM dashed, the fitted exponent in each label. Saved to ``path``."""
     plt = _pyplot()
     exponents = {(e["family"], e["solver"]): e["exponent"] for e in report["exponents"]

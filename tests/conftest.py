@@ -1,8 +1,20 @@
+import os
+from pathlib import Path
+
 import gtsam
 import numpy as np
 import pytest
 
 from shonan_gtsam import Problem, datasets, so
+
+#: The repository's benchmarks/ folder: shonan_bench, not installed with the package.
+BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
+
+
+def lab_env(environ=os.environ) -> dict:
+    """``environ`` with :data:`BENCHMARKS` as PYTHONPATH: what a subprocess that runs
+    ``shonan bench`` or ``python -m shonan_bench`` needs, from any directory and install."""
+    return {**environ, "PYTHONPATH": str(BENCHMARKS)}
 
 
 def bundled(name: str) -> str:

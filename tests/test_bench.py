@@ -9,6 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from conftest import BENCHMARKS, lab_env
+
 SHONAN = str(Path(sys.executable).with_name("shonan"))
 
 
@@ -20,7 +22,7 @@ SHONAN = str(Path(sys.executable).with_name("shonan"))
 ])
 def test_bench_suite_runs_quick(suite, expected, tmp_path):
     run = subprocess.run([SHONAN, "bench", suite, "--quick"], capture_output=True, text=True,
-                         timeout=120, cwd=tmp_path)
+                         timeout=120, cwd=tmp_path, env=lab_env())
     assert run.returncode == 0, run.stderr
     for line in expected:
         assert line in run.stdout
@@ -53,7 +55,7 @@ def test_bench_posegraph_quick_with_a_fake_sesync(tmp_path):
     from shonan_gtsam import datasets
 
     fake = fake_sesync(tmp_path)
-    env = {key: value for key, value in os.environ.items() if key != "SHONAN_SESYNC"}
+    env = lab_env({key: value for key, value in os.environ.items() if key != "SHONAN_SESYNC"})
     run = subprocess.run([SHONAN, "bench", "posegraph", "--quick", "--sesync", str(fake)],
                          capture_output=True, text=True, timeout=120, cwd=tmp_path, env=env)
     assert run.returncode == 0, run.stderr
@@ -72,7 +74,7 @@ def test_bench_posegraph_quick_with_a_fake_sesync(tmp_path):
 
 
 def test_bench_posegraph_without_sesync_skips_its_columns(monkeypatch, capsys):
-    from shonan_gtsam.bench.posegraph import bench_posegraph, sesync_binary
+    from shonan_bench.posegraph import bench_posegraph, sesync_binary
 
     monkeypatch.delenv("SHONAN_SESYNC", raising=False)
     rows = bench_posegraph(["tinyGrid3D"], repeats=1)
@@ -85,7 +87,7 @@ def test_bench_posegraph_without_sesync_skips_its_columns(monkeypatch, capsys):
 
 
 def test_parse_sesync_result_line():
-    from shonan_gtsam.bench.posegraph import parse_sesync
+    from shonan_bench.posegraph import parse_sesync
 
     earlier = "SESYNC_RESULT status=SaddlePoint t_total=9"
     result = parse_sesync(f"Solving...\n{earlier}\n{SESYNC_LINE}\n")
@@ -102,7 +104,7 @@ def test_bench_posegraph_objective_at_gtsam_values_is_F(name):
     as gtsam.Values give back our F (the Pose3 / Pose2 layout of extractPose3 / 2)."""
     import gtsam
 
-    from shonan_gtsam.bench.posegraph import objective
+    from shonan_bench.posegraph import objective
     from shonan_gtsam.poses import PoseProblem, solve_poses
 
     path = gtsam.findExampleDataFile(name)
@@ -112,17 +114,42 @@ def test_bench_posegraph_objective_at_gtsam_values_is_F(name):
 
 
 def test_bench_module_entry_point(tmp_path):
-    run = subprocess.run([sys.executable, "-m", "shonan_gtsam.bench", "factor", "--quick"],
-                         capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    run = subprocess.run([sys.executable, "-m", "shonan_bench", "factor", "--quick"],
+                         capture_output=True, text=True, timeout=120, cwd=tmp_path, env=lab_env())
     assert run.returncode == 0, run.stderr
     assert "gtsam.ShonanFactor3 (C++)" in run.stdout
+
+
+def test_shonan_bench_finds_the_benchmarks_or_says_where_they_are(tmp_path, monkeypatch,
+                                                                   capsys):
+    """``shonan bench`` runs shonan_bench where it is importable (PYTHONPATH=benchmarks), else
+    from benchmarks/ in the package's source tree (an editable install), else exits 2 with
+    one line saying where the benchmarks live."""
+    importable = subprocess.run([SHONAN, "bench", "--help"], capture_output=True, text=True,
+                                timeout=120, cwd=tmp_path, env=lab_env())
+    assert importable.returncode == 0 and "  posegraph " in importable.stdout
+    code = ("import sys; from pathlib import Path; from shonan_gtsam import cli; "
+            "print(cli._benchmarks(Path(sys.argv[1])), "
+            "cli._benchmarks(Path(sys.argv[2])).__module__)")
+    env = {key: value for key, value in os.environ.items() if key != "PYTHONPATH"}
+    source_tree = subprocess.run([sys.executable, "-c", code, tmp_path, BENCHMARKS.parent],
+                                 capture_output=True, text=True, timeout=120, cwd=tmp_path,
+                                 env=env)
+    assert source_tree.returncode == 0, source_tree.stderr
+    assert source_tree.stdout.split() == ["None", "shonan_bench"]
+    from shonan_gtsam import cli
+    monkeypatch.setitem(sys.modules, "shonan_bench", None)      # importable nowhere
+    assert cli._run_bench(["core"], tmp_path) == 2
+    message = capsys.readouterr().err
+    assert message.count("\n") == 1 and "repository's benchmarks/" in message
+    assert "PYTHONPATH=benchmarks python -m shonan_bench SUITE" in message
 
 
 def test_bench_robust_rows(tmp_path):
     """The --json schema of ``shonan bench robust``, on a tiny graph; ours certified."""
     import json
 
-    from shonan_gtsam.bench import robust as bench
+    from shonan_bench import robust as bench
 
     rows = bench.bench_robust(quick=True, sizes=(30,), fractions=(0.0, 0.2),
                               progress=lambda line: None)
@@ -143,7 +170,7 @@ def test_bench_robust_rows(tmp_path):
 def test_bench_robust_variants_option(tmp_path, capsys):
     """--variants runs only the named robust variants (besides SL, SL on the inliers and the
     peers); an unknown name is a usage error naming the known ones."""
-    from shonan_gtsam.bench import robust as bench
+    from shonan_bench import robust as bench
 
     out = tmp_path / "rows.json"
     bench.main(["--sizes", "30", "--sigmas", "1", "--fractions", "0.1", "--variants",
@@ -165,7 +192,7 @@ def test_robust_peers_conventions(peer):
 
     from shonan_gtsam import synthetic
     from shonan_gtsam.accuracy import accuracy
-    from shonan_gtsam.bench import robust as bench
+    from shonan_bench import robust as bench
 
     package, run = bench.PEERS[peer]
     pytest.importorskip(package)
@@ -174,7 +201,7 @@ def test_robust_peers_conventions(peer):
 
 
 def test_scale_suite_writes_json_and_plot(tmp_path):
-    from shonan_gtsam.bench import scale
+    from shonan_bench import scale
 
     out, figure = tmp_path / "scale.json", tmp_path / "scale.png"
     scale.main(["--families", "slam2d", "--sizes", "40", "80", "--json", str(out),
@@ -208,7 +235,7 @@ def test_the_unit_of_cost_is_one_damped_step_of_the_level_system():
     import time
 
     from shonan_gtsam import synthetic
-    from shonan_gtsam.bench.worker import level_unit
+    from shonan_bench.worker import level_unit
     from shonan_gtsam.native import level_solver
 
     problem, truth = synthetic.slam_graph(2000, 3, 0.05, seed=0)
@@ -221,7 +248,7 @@ def test_the_unit_of_cost_is_one_damped_step_of_the_level_system():
 
 
 def test_scale_fitted_exponent_is_the_log_log_slope():
-    from shonan_gtsam.bench.scale import fit_exponents, format_exponents
+    from shonan_bench.scale import fit_exponents, format_exponents
 
     sizes = [1_000, 10_000, 100_000]
     cases = [dict(family="sfm", solver="gtsam", n=n, status="ESTIMATED", total=2e-6 * n ** 1.5,
@@ -242,7 +269,7 @@ def test_scale_fitted_exponent_is_the_log_log_slope():
 
 
 def test_scale_stops_a_solver_at_its_time_limit():
-    from shonan_gtsam.bench.scale import bench_scale
+    from shonan_bench.scale import bench_scale
 
     lines = []
     report = bench_scale(["sfm"], [30, 60], gtsam_limit=0.001, limit=0.001,
@@ -253,7 +280,7 @@ def test_scale_stops_a_solver_at_its_time_limit():
 
 
 def test_scale_skips_a_size_whose_linear_extrapolation_passes_the_limit():
-    from shonan_gtsam.bench.scale import _worth_running
+    from shonan_bench.scale import _worth_running
 
     done = dict(status="CERTIFIED", n=1_000, total=5.0)
     assert _worth_running(None, 1_000, 600) and not _worth_running(None, 1_000, 0)

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import bundled
+from conftest import bundled, lab_env
 
 
 def shonan(*args, cwd):
@@ -100,7 +100,7 @@ def test_help_explains_methods_and_options_without_rest_markup(tmp_path):
                  "--rtol", "--atol", "--time-limit", "--anchor", "--summary-json",
                  "--rotations-csv", "exit status: 0 certified"):
         assert text in solve, text
-    bench = installed("bench", "--help", cwd=tmp_path)
+    bench = installed("bench", "--help", cwd=tmp_path, env=lab_env())
     assert bench.returncode == 0
     for suite in ("core", "factor", "averaging", "posegraph", "paper"):
         assert f"  {suite} " in bench.stdout, suite

@@ -1,11 +1,11 @@
-"""shonan_gtsam.experiments.gtsam_peer: GTSAM's staircase step for step, and a measured fact about
+"""shonan_bench.gtsam_peer: GTSAM's staircase step for step, and a measured fact about
 GTSAM 4.3's eigenvalue test, checked against dense linear algebra on its own matrix."""
 import numpy as np
 import pytest
 
-from shonan_gtsam.experiments import paper
+from shonan_bench import paper
 from shonan_gtsam.graph import rotations_to_values
-from shonan_gtsam.experiments.gtsam_peer import gtsam_from_problem, gtsam_staircase
+from shonan_bench.gtsam_peer import gtsam_from_problem, gtsam_staircase
 
 #: Shonan Table 2's n = 20, sigma = 0.2 row, seeds 0..4 (seeds 1 and 3 climb above p = 5).
 SEEDS = range(5)

@@ -7,7 +7,7 @@ import shonan_gtsam as sg
 from shonan_gtsam import Status, _core, datasets, so, synthetic
 from shonan_gtsam.baselines.bcd import block_adjacency, sdp_value, solve_bcd
 from shonan_gtsam.baselines.primal_dual import solve_primal_dual
-from shonan_gtsam.experiments.paper import run_trials, summarize, table2_problem
+from shonan_bench.paper import run_trials, summarize, table2_problem
 
 GLOBAL = ["SA", "SL", "SK", "BD", "RAveSS"]
 

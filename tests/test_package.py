@@ -5,13 +5,15 @@ from pathlib import Path
 
 import pytest
 
+from conftest import lab_env
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_documented_subpackages_are_attributes_after_import(tmp_path):
     code = ("import shonan_gtsam as sg; "
             "print(sg.datasets.resolve, sg.synthetic.random_graph, sg.staircase.optimize_at, "
-            "sg.experiments.paper.summarize, sg.experiments.report.main, sg.so.basis, "
+            "sg.so.basis, "
             "sg.averaging.mean, sg.baselines.cycle.solve_cycle, sg.certificate.certify, "
             "sg.io.read_pose_graph, sg.graph.rotation_kappa, "
             "sg.initialization.spectral_init)")
@@ -21,17 +23,19 @@ def test_documented_subpackages_are_attributes_after_import(tmp_path):
 
 
 def test_import_is_lazy_and_a_solve_loads_no_lab(tmp_path):
-    """``import shonan_gtsam`` imports no submodule (PEP 562 ``__getattr__``); a solve loads
-    neither scipy.spatial, matplotlib, Dask nor the experiments and benchmarks."""
+    """``import shonan_gtsam`` imports no submodule (PEP 562 ``__getattr__``) and no argparse;
+    a solve loads neither scipy.spatial, matplotlib, Dask, the command line nor the benchmarks
+    and experiments (shonan_bench, importable here). (argparse itself comes with scipy.sparse,
+    through numpy.testing's unittest.)"""
     code = ("import sys, shonan_gtsam as sg; "
             "print(sorted(m for m in sys.modules if m.startswith(('shonan_gtsam.', 'scipy', "
-            "'gtsam')))); sg.solve('gtsam:toyExample'); "
+            "'gtsam', 'argparse')))); sg.solve('gtsam:toyExample'); "
             "print(sorted(m for m in sys.modules if m.startswith(('scipy.spatial', 'matplotlib', "
-            "'dask', 'shonan_gtsam.experiments', 'shonan_gtsam.bench')))); "
+            "'dask', 'shonan_bench', 'shonan_gtsam.cli')))); "
             "from shonan_gtsam import Problem, solve; print(sg.Problem is Problem, "
             "'solve' in dir(sg))")
     run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         timeout=120, cwd=tmp_path)
+                         timeout=120, cwd=tmp_path, env=lab_env())
     assert run.returncode == 0, run.stderr
     assert run.stdout.splitlines() == ["[]", "[]", "True True"]
 

@@ -1,4 +1,4 @@
-"""``shonan bench paper`` (shonan_gtsam.experiments.report): the report's tables and files, and trials
+"""``shonan bench paper`` (shonan_bench.report): the report's tables and files, and trials
 through Dask identical to the serial run."""
 import csv
 import os
@@ -9,7 +9,8 @@ from dataclasses import astuple, replace
 
 import pytest
 
-from shonan_gtsam.experiments import paper, report
+from conftest import lab_env
+from shonan_bench import paper, report
 
 
 def test_dask_cluster_gives_the_serial_results():
@@ -43,7 +44,8 @@ def test_quick_report_end_to_end(tmp_path):
     run = subprocess.run([sys.executable, "-m", "shonan_gtsam", "bench", "paper", "--quick",
                           "--workers", "2", "--out", "report.md", "--csv", "csv",
                           "--figures", "figures"],
-                         capture_output=True, text=True, timeout=300, cwd=tmp_path)
+                         capture_output=True, text=True, timeout=300, cwd=tmp_path,
+                         env=lab_env())
     assert run.returncode == 0, run.stderr
     text = (tmp_path / "report.md").read_text()
     assert "Command: `shonan bench paper --quick --workers 2" in text and "2 Dask workers" in text

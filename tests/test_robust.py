@@ -396,7 +396,7 @@ def test_no_inliers_is_never_certified(loss):
 def test_peer_from_its_tree_and_with_counts(peer):
     """Theia from its maximum spanning tree, GLOMAP with inlier counts (num_matches and the
     INLIER_MATCH_COUNT reweighting): both read our convention (accurate on a clean graph)."""
-    from shonan_gtsam.bench import robust as bench
+    from shonan_bench import robust as bench
 
     package, run = bench.PEERS[peer]
     pytest.importorskip(package)
@@ -406,7 +406,7 @@ def test_peer_from_its_tree_and_with_counts(peer):
 
 
 def test_bench_rows_name_the_outliers_noise_and_auc():
-    from shonan_gtsam.bench import robust as bench
+    from shonan_bench import robust as bench
 
     rows = bench.bench_robust(sizes=(30,), sigmas_deg=(1.0,), fractions=(0.2,),
                               variants=[bench.DEFAULT_VARIANT], outliers=("twisted",),

@@ -1,11 +1,11 @@
-"""Benchmarks (not tests): ``shonan bench SUITE`` or ``python -m shonan_gtsam.bench SUITE``.
+"""Benchmarks (not tests): ``shonan bench SUITE`` or ``python -m shonan_bench SUITE``.
 
 SUITE is one of core (the default), factor, averaging, posegraph, ``robust [...]`` (robust
-averaging with outliers against pytheia: :mod:`shonan_gtsam.bench.robust`, ``robust --help``),
+averaging with outliers against pytheia: :mod:`shonan_bench.robust`, ``robust --help``),
 ``scale [...]`` (time and peak memory against n, 10^3 ... 10^6 nodes:
-:mod:`shonan_gtsam.bench.scale`, ``scale --help``) and ``paper [...]``: the
+:mod:`shonan_bench.scale`, ``scale --help``) and ``paper [...]``: the
 papers' tables (both Table 2s, Shonan Table 1 and App. C, RAveSS Table 1) regenerated side by
-side with the published values and GTSAM (:mod:`shonan_gtsam.experiments.report`; ``paper --help`` for
+side with the published values and GTSAM (:mod:`shonan_bench.report`; ``paper --help`` for
 its options). ``--quick`` runs each suite on tiny inputs (a smoke test of a few seconds).
 
 ``core``: on gtsam's bundled sphere2500 and pose3example-grid, our default solve (SL,
@@ -49,7 +49,7 @@ import argparse
 import sys
 
 from .averaging import bench_multiple, bench_single_means, print_averaging
-from ..experiments.gtsam_peer import gtsam_fast
+from .gtsam_peer import gtsam_fast
 from .common import DATASETS, median_time
 from .core import (CORE_QUICK_SIZES, CORE_SCALING_SIZES, bench_core, bench_factor,
                    core_scaling, print_core)
@@ -88,7 +88,7 @@ Benchmarks (not tests). SUITE is one of:
 def main(argv=None) -> None:
     argv = sys.argv[1:] if argv is None else list(argv)
     if argv[:1] == ["paper"]:
-        from ..experiments.report import main as report_main
+        from .report import main as report_main
         report_main(argv[1:])
         return
     if argv[:1] == ["robust"]:

@@ -1,4 +1,4 @@
-"""``python -m shonan_gtsam.bench``."""
+"""``python -m shonan_bench``."""
 from . import main
 
 main()

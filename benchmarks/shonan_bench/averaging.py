@@ -1,4 +1,4 @@
-"""``averaging`` suite: Hartley et al.'s methods (see :mod:`shonan_gtsam.bench`)."""
+"""``averaging`` suite: Hartley et al.'s methods (see :mod:`shonan_bench`)."""
 from __future__ import annotations
 
 import time
@@ -7,10 +7,10 @@ import gtsam
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from .. import _core, averaging, so
-from ..averaging import quaternion, single
-from ..methods import solve
-from ..problem import Problem
+from shonan_gtsam import _core, averaging, so
+from shonan_gtsam.averaging import quaternion, single
+from shonan_gtsam.methods import solve
+from shonan_gtsam.problem import Problem
 from .common import DATASETS, median_time
 
 

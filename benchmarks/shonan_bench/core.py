@@ -1,4 +1,4 @@
-"""``core`` (with its scaling run) and ``factor`` suites (see :mod:`shonan_gtsam.bench`)."""
+"""``core`` (with its scaling run) and ``factor`` suites (see :mod:`shonan_bench`)."""
 from __future__ import annotations
 
 import statistics
@@ -7,11 +7,11 @@ import time
 import gtsam
 import numpy as np
 
-from .. import so
-from ..factors import SharedPoint, ShonanFactor
-from ..methods import solve
-from ..problem import Problem
-from ..experiments.gtsam_peer import gtsam_fast
+from shonan_gtsam import so
+from shonan_gtsam.factors import SharedPoint, ShonanFactor
+from shonan_gtsam.methods import solve
+from shonan_gtsam.problem import Problem
+from .gtsam_peer import gtsam_fast
 from .common import DATASETS, median_time
 from .scale import FAMILIES, HEADER, bench_scale, print_scale
 
@@ -83,7 +83,7 @@ CORE_QUICK_SIZES = (1_000, 3_000)
 
 
 def core_scaling(sizes, max_n=None) -> dict:
-    """Core's scaling run: :func:`shonan_gtsam.bench.scale.bench_scale` on 2D SLAM-like
+    """Core's scaling run: :func:`shonan_bench.scale.bench_scale` on 2D SLAM-like
     graphs of ``sizes`` nodes (at most ``max_n``), ours alone: read, solve and certificate
     time and peak memory per size, and the fitted exponents."""
     print(f"\nscaling run: {FAMILIES['slam2d'].text}, each size in a fresh process")

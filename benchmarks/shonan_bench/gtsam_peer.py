@@ -6,7 +6,7 @@ from dataclasses import dataclass
 import gtsam
 import numpy as np
 
-from ..problem import Problem
+from shonan_gtsam.problem import Problem
 
 
 def gtsam_parameters(d: int = 3):

@@ -1,5 +1,5 @@
 """``posegraph`` suite: the whole call ``solve_poses(path)`` against SE-Sync and GTSAM's LM on
-the SE-Sync graphs (see :mod:`shonan_gtsam.bench`)."""
+the SE-Sync graphs (see :mod:`shonan_bench`)."""
 from __future__ import annotations
 
 import math
@@ -12,8 +12,8 @@ from statistics import median
 import gtsam
 import numpy as np
 
-from .. import datasets
-from ..poses import PoseProblem, solve_poses
+from shonan_gtsam import datasets
+from shonan_gtsam.poses import PoseProblem, solve_poses
 
 #: The SE-Sync graphs the posegraph suite looks for, 3D then 2D (rim is not in the registry:
 #: it runs when a copy is added there).

@@ -4,7 +4,7 @@ and GTSAM 4.3's ``ShonanAveraging3``, as Markdown (and CSV) with figures.
 Usage: ``shonan bench paper [--out report.md] [--csv DIR] [--figures DIR] [--workers N |
 --scheduler ADDR] [--seeds K] [--quick] [--bd-time-limit S]``.
 
-What runs (the protocols of :mod:`shonan_gtsam.experiments.paper`):
+What runs (the protocols of :mod:`shonan_bench.paper`):
 
 - Shonan Table 1: SA from a Haar-random point of SO(5)^n (seed 0) on each SLAM graph found
   locally (``SHONAN_GTSAM_DATA``), read as the paper did (:func:`paper.table1_problem`), and
@@ -44,12 +44,12 @@ from pathlib import Path
 import numpy as np
 import scipy
 
-from .. import __version__, datasets
+from shonan_gtsam import __version__, datasets
 from . import paper
 from .gtsam_peer import gtsam_from_problem
-from ..methods import PRESETS, solve
-from ..problem import Problem
-from ..certificate import certify_rotations
+from shonan_gtsam.methods import PRESETS, solve
+from shonan_gtsam.problem import Problem
+from shonan_gtsam.certificate import certify_rotations
 
 #: Table 1's graphs, in the paper's row order.
 TABLE1_DATASETS = ["smallGrid3D", "sphere2500", "torus3D", "parking-garage", "cubicle"]
@@ -521,7 +521,7 @@ def ravess2_table(trials) -> Table:
 def figures(results: dict, folder: Path) -> list[Path]:
     """Staircases of the Table 1 runs (with the proven bounds) and of the App. C runs of the
     staircase presets (one line per start), and Table 2's time-vs-n curves (PNG)."""
-    from ..plot import staircase_figure, staircase_traces_figure, table2_time_figure
+    from shonan_gtsam.plot import staircase_figure, staircase_traces_figure, table2_time_figure
     folder.mkdir(parents=True, exist_ok=True)
     paths = [staircase_figure(run["ours"], folder / f"table1_{run['name']}.png",
                               title=f"Table 1, {run['name']}, SA")
@@ -531,7 +531,7 @@ def figures(results: dict, folder: Path) -> list[Path]:
         title=f"App. C protocol on {name}: every start") for name, trials in
         results["appendix_c"].items()]
     paths.append(table2_time_figure(paper.summarize(results["table2"]),
-                                    folder / "table2_time_vs_n.png"))
+                                    folder / "table2_time_vs_n.png", paper.SHONAN_TABLE2))
     return paths
 
 

@@ -50,9 +50,9 @@ import time
 
 import numpy as np
 
-from .. import robust, solve, synthetic
-from ..accuracy import accuracy
-from ..problem import Problem
+from shonan_gtsam import robust, solve, synthetic
+from shonan_gtsam.accuracy import accuracy
+from shonan_gtsam.problem import Problem
 
 #: (loss, scheme, final) of every robust variant; --quick runs the first five.
 VARIANTS = [("gm", "irls", "inliers"), ("gm", "irls", "weighted"), ("tls", "gnc", "inliers"),
@@ -253,8 +253,8 @@ def bench_view_graph(path, *, inlier_deg: float = 10.0, variants=None,
     ``suboptimality``, ``certified``, ``inner_certified``."""
     from pathlib import Path
 
-    from ..colmap import is_colmap_database, read_colmap_database
-    from ..viewgraph import read_1dsfm
+    from shonan_gtsam.colmap import is_colmap_database, read_colmap_database
+    from shonan_gtsam.viewgraph import read_1dsfm
 
     counts = None
     if is_colmap_database(path):

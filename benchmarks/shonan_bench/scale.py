@@ -11,10 +11,10 @@ the imports:
 - ``ours``: ``Problem.from_g2o`` (read) then ``solve(problem, method="SL")``: spectral
   initialization, LM and certificate times from ``result.timings``, status, p, the
   certificate's factorization fill (nnz(L)/nnz(A), ``Result.factorization``), and the unit of
-  cost (:func:`shonan_gtsam.bench.worker.level_unit`: one linearization, factorization and
+  cost (:func:`shonan_bench.worker.level_unit`: one linearization, factorization and
   solve of the level-d system, in the same process) with every phase's time in units;
 - ``gtsam``: ``gtsam.ShonanAveraging{2,3}(file, params)`` (read) then ``run(d, 10)`` in
-  GTSAM's fastest configuration (:func:`shonan_gtsam.experiments.gtsam_peer.gtsam_parameters`);
+  GTSAM's fastest configuration (:func:`shonan_bench.gtsam_peer.gtsam_parameters`);
   its lambda_min is an estimate (GTSAM proves nothing).
 
 A solver that fails or passes its time limit (``--gtsam-limit``, default 600 s; ``--limit``
@@ -37,9 +37,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .. import synthetic
-from ..io import write_measurements_g2o
-from ..problem import Problem
+from shonan_gtsam import synthetic
+from shonan_gtsam.io import write_measurements_g2o
+from shonan_gtsam.problem import Problem
 
 #: Noise of every family's measurements (radians).
 SIGMA = 0.05
@@ -135,12 +135,15 @@ def _write_graph(family: Family, n: int, seed: int, folder: str) -> tuple[str, i
 
 
 def run_worker(solver: str, path: str, d: int, timeout: float) -> dict:
-    """One solver on one file in a fresh process (:func:`shonan_gtsam.bench.worker.measure`):
+    """One solver on one file in a fresh process (:func:`shonan_bench.worker.measure`):
     its report, or status ``TIMEOUT`` / ``FAILED`` (with the error's last line; a process
     killed for memory reports its negative exit status)."""
-    command = [sys.executable, "-m", "shonan_gtsam.bench.worker", solver, path, str(d)]
+    command = [sys.executable, "-m", "shonan_bench.worker", solver, path, str(d)]
+    lab = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))   # benchmarks/
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(
+        filter(None, [lab, os.environ.get("PYTHONPATH")]))}
     try:
-        run = subprocess.run(command, capture_output=True, text=True, timeout=timeout,
+        run = subprocess.run(command, capture_output=True, text=True, timeout=timeout, env=env,
                              cwd=os.path.dirname(os.path.abspath(path)))  # not a source tree
     except subprocess.TimeoutExpired:
         return {"status": "TIMEOUT", "limit": timeout}
@@ -183,7 +186,7 @@ HEADER = (f"{'family':<7} {'n':>8} {'m':>8} {'solver':<6} {'read':>7} {'init':>7
 
 def units(case: dict) -> dict:
     """Each phase of ``case`` (init, lm, certificate, the whole solve) in units of its
-    ``unit`` (:func:`shonan_gtsam.bench.worker.level_unit`); empty where it has none."""
+    ``unit`` (:func:`shonan_bench.worker.level_unit`); empty where it has none."""
     unit = case.get("unit")
     if not unit:
         return {}
@@ -267,5 +270,5 @@ def main(argv) -> None:
         with open(args.json, "w") as out:
             json.dump(report, out, indent=1)
     if args.plot:
-        from ..plot import scaling_figure
+        from shonan_gtsam.plot import scaling_figure
         scaling_figure(report, args.plot)

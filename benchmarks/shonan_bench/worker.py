@@ -1,4 +1,4 @@
-"""The child process of ``shonan bench scale``: ``python -m shonan_gtsam.bench.worker SOLVER
+"""The child process of ``shonan bench scale``: ``python -m shonan_bench.worker SOLVER
 FILE D`` reads and solves one g2o file and prints one JSON line (:func:`measure`)."""
 from __future__ import annotations
 
@@ -19,8 +19,8 @@ def measure(solver: str, path: str, d: int) -> dict:
 
 
 def _ours(path: str) -> dict:
-    from ..methods import solve
-    from ..problem import Problem
+    from shonan_gtsam.methods import solve
+    from shonan_gtsam.problem import Problem
 
     start = time.perf_counter()
     problem = Problem.from_g2o(path)
@@ -44,7 +44,7 @@ def level_unit(problem, R, repeats: int = 3) -> float:
     of the damped system of level p = d at rotations R (n, d, d) (Gauss-Newton, positive
     definite anywhere; the Newton system has the same pattern and cost), the fastest of
     ``repeats`` (the level's symbolic analysis is built before, once, as in a solve)."""
-    from ..native import level_solver
+    from shonan_gtsam.native import level_solver
 
     solver = level_solver(problem, problem.d)
     seconds = []
@@ -57,7 +57,7 @@ def level_unit(problem, R, repeats: int = 3) -> float:
 
 
 def _gtsam(path: str, d: int) -> dict:
-    from ..experiments.gtsam_peer import gtsam_fast
+    from .gtsam_peer import gtsam_fast
 
     start = time.perf_counter()
     shonan = gtsam_fast(path, d)

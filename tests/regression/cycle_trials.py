@@ -3,12 +3,13 @@ LM and C-RAveSS on the seeded problem (n, sigma, seed) for every seed of SEEDS, 
 per (n, sigma) in a test session."""
 import functools
 
-from shonan_gtsam.experiments import paper
+from shonan_bench import paper
+from paper_values import SHONAN_TABLE2
 
 #: The fixed seed list of the Table 2 checks.
 SEEDS = range(10)
 #: The paper's table rows (n, sigma).
-CONFIGS = list(paper.SHONAN_TABLE2)
+CONFIGS = list(SHONAN_TABLE2)
 
 
 def row_id(config) -> str:

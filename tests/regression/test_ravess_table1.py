@@ -3,7 +3,7 @@ optimum of the rotation-only SLAM graphs (kappa = 1, the first measurement per p
 paper kept), to the printed precision (3 decimals).
 
 Both readings of the files are checked. Built from the quaternions as printed (not
-re-normalized, :func:`shonan_gtsam.experiments.paper.ravess_objective` with the norms), every row
+re-normalized, :func:`shonan_bench.paper.ravess_objective` with the norms), every row
 rounds to the published value: that is the reading the paper used. Re-normalized (how this
 package and GTSAM read a file), f* is the value SE-Sync and RAveSS's own code agree on to
 1e-4 (../shared/datasets/README.md); for Garage and Cubicle it then differs from the print
@@ -16,7 +16,8 @@ import functools
 import pytest
 
 import shonan_gtsam as sg
-from shonan_gtsam.experiments import paper
+from shonan_bench import paper
+from paper_values import RAVESS_TABLE1
 from conftest import local
 
 pytestmark = pytest.mark.regression
@@ -38,7 +39,7 @@ UNNORMALIZED_ONLY = {"parking-garage", "cubicle"}
 
 
 def ids(name):
-    row = paper.RAVESS_TABLE1.get(name)
+    row = RAVESS_TABLE1.get(name)
     return f"ravess-table1-{row['label']}" if row else f"datasets-README-{name}"
 
 
@@ -61,12 +62,12 @@ def test_certified_at_renormalized_optimum(name):
     assert problem.ravess_objective_from_cost(result.lower_bound) <= RENORMALIZED[name] + 1e-4
 
 
-@pytest.mark.parametrize("name", list(paper.RAVESS_TABLE1), ids=ids)
+@pytest.mark.parametrize("name", list(RAVESS_TABLE1), ids=ids)
 def test_f_star_as_printed(name):
     """As-printed reading: f* rounds to the published value; the re-normalized reading does
     so except on Garage and Cubicle. (Grid3D and Rim are not in the shared datasets.)"""
     problem, norms, result = solved(name)
-    published = paper.RAVESS_TABLE1[name]["f_star"]
+    published = RAVESS_TABLE1[name]["f_star"]
     assert paper.ravess_objective(problem, result.rotations, norms) == pytest.approx(
         published, abs=PRINTED)
     renormalized = abs(problem.ravess_objective_from_cost(result.cost) - published)

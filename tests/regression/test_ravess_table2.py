@@ -12,7 +12,7 @@ RAveSS authors' own cycle files (cycleN_0.5_SO3), where they are present.
 import pytest
 
 import shonan_gtsam as sg
-from shonan_gtsam.experiments import paper
+from paper_values import RAVESS_TABLE2
 from conftest import local
 from cycle_trials import CONFIGS, row_id, trials
 
@@ -35,7 +35,7 @@ def test_closed_form_certified_and_shonan_within_delta(n, sigma):
     assert all(t.certified and t.status == "CERTIFIED" for t in rows["C-RAveSS"])
     assert max(abs(t.lambda_min) for t in rows["C-RAveSS"]) <= MACHINE_LAMBDA
     deltas = [abs(t.cost - t.optimum) for t in rows["SA"]]
-    assert max(deltas) <= paper.RAVESS_TABLE2[(n, sigma)]["SA"][0]
+    assert max(deltas) <= RAVESS_TABLE2[(n, sigma)]["SA"][0]
     assert all(d <= certified_tolerance(t.optimum, n) for d, t in zip(deltas, rows["SA"]))
 
 
@@ -47,5 +47,5 @@ def test_ravess_cycle_files(n):
     shonan = sg.solve(problem, method="SA", init="random", seed=0)
     assert closed.certified and abs(closed.lambda_min) <= MACHINE_LAMBDA
     delta = abs(shonan.cost - closed.cost)
-    assert delta <= paper.RAVESS_TABLE2[(n, 0.5)]["SA"][0]
+    assert delta <= RAVESS_TABLE2[(n, 0.5)]["SA"][0]
     assert delta <= certified_tolerance(closed.cost, problem.m)

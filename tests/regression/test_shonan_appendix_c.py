@@ -4,10 +4,10 @@ success fractions, and App. C.1's claim that SL is "always either on par or much
 SA", as the ratio of mean times measured in this process.
 
 The paper's graphs (YFCC) are not distributed; its graphs read as in Table 1
-(:func:`shonan_gtsam.experiments.paper.table1_problem`) stand in. Success is the paper's criterion
-(:attr:`shonan_gtsam.experiments.paper.Trial.success`); every run counted a success here is also certified
+(:func:`shonan_bench.paper.table1_problem`) stand in. Success is the paper's criterion
+(:attr:`shonan_bench.paper.Trial.success`); every run counted a success here is also certified
 by our proven bound. "On par" is SL's mean time at most 1.25 times SA's
-(:data:`shonan_gtsam.experiments.report.ON_PAR`). On smallGrid3D every variant succeeds from every start
+(:data:`shonan_bench.report.ON_PAR`). On smallGrid3D every variant succeeds from every start
 and SL is on par. On parking-garage the claim does not reproduce: S3 and S4 never reach the
 global minimum from a random start (the paper's YFCC graphs mostly do, which is what makes
 SL fast there), so SL climbs p = 3, 4, 5 with a full local solve at each level, while SA
@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 
 import shonan_gtsam as sg
-from shonan_gtsam.experiments import paper, report
+from shonan_bench import paper, report
 from conftest import local
 
 pytestmark = pytest.mark.regression

@@ -5,7 +5,7 @@ Weights. The paper ran GTSAM's C++ Shonan code of 2020 on the g2o files; that co
 measurement (Table 1's m counts cubicle's 16869 edges, duplicates included) and converted each
 Pose3 noise model with ``ConvertPose3NoiseModel``: kappa = 1/sigma^2 when the three rotation
 sigmas are equal, and kappa = 1 (``defaultToUnit``) otherwise; its printed f_SDP is GTSAM's
-cost 0.5 sum kappa ||R_j - R_i R_ij||^2. That is :func:`shonan_gtsam.experiments.paper.table1_problem`
+cost 0.5 sum kappa ||R_j - R_i R_ij||^2. That is :func:`shonan_bench.paper.table1_problem`
 (``weights="isotropic"``) and ``Problem.gtsam_error_from_cost``. The evidence: smallGrid3D (sigma = 0.2
 on every edge) gives 484.976, printed 4.850e2, while unit weights give 19.40 and our cost f
 (no 0.5) 969.95; sphere2500 and parking-garage have anisotropic rotation noise on every edge,
@@ -31,7 +31,8 @@ import pytest
 
 import shonan_gtsam as sg
 from shonan_gtsam import Status
-from shonan_gtsam.experiments import paper
+from shonan_bench import paper
+from paper_values import SHONAN_TABLE1
 from conftest import local
 
 pytestmark = pytest.mark.regression
@@ -82,7 +83,7 @@ def test_terminal_level(name):
     _, result = solved(name)
     assert result.levels[0].p == paper.P_MIN
     assert result.p == MEASURED[name][1]
-    published = paper.SHONAN_TABLE1[name]["p"]
+    published = SHONAN_TABLE1[name]["p"]
     if published is not None:
         assert (result.p == published) == (name not in P_DIFFERS)
 
@@ -107,7 +108,7 @@ def test_f_sdp(name):
     ours, lower = problem.gtsam_error_from_cost(result.cost), problem.gtsam_error_from_cost(result.lower_bound)
     reference = MEASURED[name][0]
     assert lower <= reference * (1 + ROUNDING) and reference <= ours * (1 + ROUNDING)
-    published = paper.SHONAN_TABLE1[name]["f_sdp"]
+    published = SHONAN_TABLE1[name]["f_sdp"]
     if name == "smallGrid3D":
         assert abs(ours - published) <= half_unit(published)
     elif published is not None:

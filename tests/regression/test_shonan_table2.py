@@ -1,7 +1,7 @@
 """Shonan paper (000_…), Table 2 (Sec. 5.2): synthetic cycle graphs, random initialization
 (angles uniform in (-pi, pi); SA from a Haar-random point of SO(5)^n).
 
-Success is the paper's criterion (:attr:`shonan_gtsam.experiments.paper.Trial.success`): certified by
+Success is the paper's criterion (:attr:`shonan_bench.paper.Trial.success`): certified by
 lambda_min >= -1e-4, or within 5% of the optimal cost (the optimum being C-RAveSS's certified
 closed form). Over the fixed seeds 0..9 of every row, SA succeeds 10 times out of 10 (the
 paper: 100%) and LM 3 to 6 times (the paper: 20% to 80%), counts measured here and asserted
@@ -12,7 +12,7 @@ bound on its time and the ratio a lower bound on the true ratio.
 import numpy as np
 import pytest
 
-from shonan_gtsam.experiments import paper
+from shonan_bench import paper
 from cycle_trials import CONFIGS, SEEDS, row_id, trials
 
 pytestmark = pytest.mark.regression
