@@ -675,8 +675,9 @@ def _run_bench(argv: list, source_tree: Path) -> int:
     bench_main = _benchmarks(source_tree)
     if bench_main is None:
         print("shonan bench: the benchmarks are not installed with the package; they live in "
-              "the repository's benchmarks/ folder: from a clone, run `PYTHONPATH=benchmarks "
-              "python -m shonan_bench SUITE` (or `pip install -e .` there)", file=sys.stderr)
+              "the repository's benchmarks/ folder: run `PYTHONPATH=benchmarks shonan bench "
+              "SUITE` from the repository root (or install it with `pip install -e .`)",
+              file=sys.stderr)
         return 2
     bench_main(argv)
     return 0

@@ -168,7 +168,7 @@ class Problem:
             (diagonal of the rotation block of the inverse information) are equal, and
             kappa = 1 on the other edges: how the GTSAM code of the Shonan paper read a file
             (its ``ConvertPose3NoiseModel`` fell back to unit noise on anisotropic rotation
-            noise; Shonan Table 1, see :mod:`shonan_gtsam.experiments.paper`).
+            noise; Shonan Table 1, see ``shonan_bench.paper``).
         duplicates : ``"keep"`` keeps every measurement of a vertex pair as its own edge;
             ``"first"`` keeps the first measurement per unordered pair (as the RAveSS paper).
         Keys are the file's vertex ids; declared vertices without edges are kept (isolated).

@@ -142,7 +142,7 @@ def test_shonan_bench_finds_the_benchmarks_or_says_where_they_are(tmp_path, monk
     assert cli._run_bench(["core"], tmp_path) == 2
     message = capsys.readouterr().err
     assert message.count("\n") == 1 and "repository's benchmarks/" in message
-    assert "PYTHONPATH=benchmarks python -m shonan_bench SUITE" in message
+    assert "PYTHONPATH=benchmarks shonan bench SUITE` from the repository root" in message
 
 
 def test_bench_robust_rows(tmp_path):

@@ -1,4 +1,6 @@
-"""Benchmarks (not tests): ``shonan bench SUITE`` or ``python -m shonan_bench SUITE``.
+"""Benchmarks (not tests) and the papers' experiments, kept out of the installed package:
+``shonan bench SUITE`` from a source checkout (an editable install), or ``PYTHONPATH=benchmarks
+python -m shonan_bench SUITE`` from the repository root.
 
 SUITE is one of core (the default), factor, averaging, posegraph, ``robust [...]`` (robust
 averaging with outliers against pytheia: :mod:`shonan_bench.robust`, ``robust --help``),
