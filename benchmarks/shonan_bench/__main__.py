@@ -1,0 +1,4 @@
+"""``python -m shonan_bench``."""
+from . import main
+
+main()

@@ -1,4 +1,0 @@
-"""``python -m shonan_gtsam.bench``."""
-from . import main
-
-main()
