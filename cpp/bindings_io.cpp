@@ -6,7 +6,9 @@
 #include <cmath>
 #include <initializer_list>
 #include <stdexcept>
+#include <string>
 #include <utility>
+#include <vector>
 
 #include "bindings_arrays.hpp"
 #include "g2o_reader.hpp"
@@ -41,6 +43,7 @@ nb::dict records_to_dict(shonan::g2o::Records&& r) {
 }
 
 using Blocks = nb::ndarray<const double, nb::ndim<3>, nb::c_contig, nb::device::cpu>;
+using Quaternions = nb::ndarray<const double, nb::shape<-1, 4>, nb::c_contig, nb::device::cpu>;
 
 }  // namespace
 
@@ -69,6 +72,23 @@ void bind_io(nb::module_& m) {
       "edge_has_information, vertex_id, vertex_line, vertex_rotation, vertex_translation,\n"
       "fix_id, fix_line. Signals are checked every 65536 lines: Ctrl-C raises\n"
       "KeyboardInterrupt within milliseconds.");
+
+  m.def("quaternion_rotations", [](Quaternions q) {
+        const std::size_t n = q.shape(0);
+        std::vector<double> R(9 * n);
+        for (std::size_t k = 0; k < n; ++k) {
+          const double* a = q.data() + 4 * k;
+          const double norm = std::sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2] + a[3] * a[3]);
+          if (!std::isfinite(norm) || norm == 0)
+            throw std::invalid_argument("quaternion " + std::to_string(k) +
+                                        " must be finite and non-zero");
+          const double unit[4] = {a[0] / norm, a[1] / norm, a[2] / norm, a[3] / norm};
+          shonan::g2o::quaternion_rotation(unit, R.data() + 9 * k);
+        }
+        return to_numpy(std::move(R), {n, 3, 3});
+      }, nb::arg("q"),
+      "Rotation matrices (n, 3, 3) of quaternions (n, 4) (x, y, z, w), each normalized first\n"
+      "(the g2o reader's conversion); ValueError for a zero or non-finite quaternion.");
 
   m.def("rotation_precision", [](Blocks blocks) {
         const std::size_t n = blocks.shape(0), r = blocks.shape(1);

@@ -54,6 +54,18 @@ inline constexpr std::size_t kMaxTokens = 31;  // tag + the most fields of any t
 // normalized (files print them to ~6 digits).
 inline constexpr double kQuaternionTolerance = 1e-3;
 
+// The row-major rotation matrix R of a unit quaternion q = (x, y, z, w) (Hamilton, w the
+// scalar, as g2o, gtsam and Eigen): R = (w^2 - v.v) I + 2 v v^T + 2 w [v]x for v = (x, y, z),
+// with w^2 = 1 - v.v on the diagonal. The one quaternion-to-matrix conversion of the package
+// (shonan_gtsam.so.quaternions_to_rotations binds it).
+inline void quaternion_rotation(const double q[4], double R[9]) {
+  const double x = q[0], y = q[1], z = q[2], w = q[3];
+  const double rows[9] = {1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w),
+                          2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w),
+                          2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)};
+  std::copy(rows, rows + 9, R);
+}
+
 struct Records {
   int d = 0;  // 0 until a vertex or edge line is read; then every record has this d
   // edges, in file order
@@ -360,11 +372,8 @@ inline bool parse_line(std::string_view line, std::int64_t number, bool last, Re
                     kQuaternionTolerance);
       return parser.fail(std::string(spec.name) + reason);
     }
-    const double x = v[3] / norm, y = v[4] / norm, z = v[5] / norm, w = v[6] / norm;
-    const double rows[9] = {1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w),
-                            2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w),
-                            2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)};
-    std::copy(rows, rows + 9, R);
+    const double q[4] = {v[3] / norm, v[4] / norm, v[5] / norm, v[6] / norm};
+    quaternion_rotation(q, R);
   }
   if (spec.kind == 'v') {
     if (!out.vertices_seen.insert(ids[0]).second)
