@@ -1,6 +1,7 @@
-// Validation of the arguments the bindings receive from Python: every failure throws a
-// std::invalid_argument (a Python ValueError) before a kernel can read out of bounds, trip
-// an Eigen assertion or turn NaN into a "proof".
+// Validation of the arguments the bindings receive from Python, before a kernel can read
+// out of bounds, trip an Eigen assertion or turn NaN into a "proof": a malformed argument
+// throws std::invalid_argument (a Python ValueError), an index outside its range
+// std::out_of_range (a Python IndexError), as Python's own sequences do.
 #pragma once
 #include <Eigen/Sparse>
 #include <cmath>
@@ -40,6 +41,7 @@ void check_sparse_matrix(const Sparse& A, const std::string& what) {
 }
 
 // An index given as int64 that must lie in [0, n); returned as int (n <= INT_MAX).
+// Outside: std::out_of_range (IndexError) naming `what`, the index and the range.
 inline int checked_index(std::int64_t k, std::int64_t n, const char* what) {
   if (k < 0 || k >= n)
     throw std::out_of_range(std::string(what) + " " + std::to_string(k) + " outside [0, " +

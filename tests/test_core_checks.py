@@ -33,6 +33,24 @@ def test_bcd_sweeps_rejects_inconsistent_input(mutate):
         _core.bcd_sweeps(*mutate(Z, start, neighbour, blocks), 1)
 
 
+def test_checks_raise_what_checks_hpp_promises():
+    """cpp/checks.hpp: a malformed argument is a ValueError (std::invalid_argument), an index
+    outside its range an IndexError (std::out_of_range), never one for the other."""
+    Z, start, neighbour, blocks = _bcd_arguments()
+    n = len(start) - 1
+    neighbour = neighbour.copy()
+    neighbour[0] = n
+    with pytest.raises(IndexError, match=rf"neighbour {n} outside \[0, {n}\)") as error:
+        _core.bcd_sweeps(Z, start, neighbour, blocks, 1)
+    assert not isinstance(error.value, ValueError)
+    with pytest.raises(ValueError, match="non-finite entry in column 0") as error:
+        _core.SparseLDLT(sp.csc_matrix(np.array([[np.inf, 0.0], [0.0, 1.0]])))
+    assert not isinstance(error.value, IndexError)
+    with pytest.raises(ValueError, match="quaternions must be finite"):
+        avg.mean(np.full((1, 4), np.nan), np.ones(1), avg.Metric.geodesic, 2,
+                 avg.Algorithm.manton, None, 1e-9, 10)
+
+
 @pytest.mark.parametrize("matrix, message", [
     (sp.csc_matrix((0, 0)), "square and non-empty"),
     (sp.csc_matrix(np.ones((2, 3))), "square and non-empty"),
