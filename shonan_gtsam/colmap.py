@@ -37,9 +37,10 @@ from pathlib import Path
 import numpy as np
 
 from .datasets import SQLITE_MAGIC
+from . import so
 from .io import QUATERNION_TOLERANCE, G2oFormatError, write_text
 from .problem import Problem
-from .viewgraph import ViewGraphData, _quaternions
+from .viewgraph import ViewGraphData
 
 #: COLMAP's ``kMaxNumImages``: pair_id = image_id1 * PAIR_ID_BASE + image_id2.
 PAIR_ID_BASE = 2147483647
@@ -254,9 +255,9 @@ def read_colmap_database(path, *, component: str | None = "largest") -> ColmapVi
                                   f"relative pose ({_reasons(skipped)}); re-run the matcher "
                                   "with TwoViewGeometry.compute_relative_pose enabled")
     # R_21 from (qw, qx, qy, qz); our measurement is its transpose
-    R21, corrections = _quaternions(path, pair_id[keep], q[keep][:, [1, 2, 3, 0]])
+    R21 = so.quaternions_to_rotations(q[keep], scalar_first=True)
     data = ColmapViewGraph(str(path), edges[keep], np.swapaxes(R21, 1, 2), pair_id[keep],
-                           corrections, np.where(t_ok[keep, None], t[keep], np.nan),
+                           np.abs(norms[keep] - 1), np.where(t_ok[keep, None], t[keep], np.nan),
                            np.unique(edges[keep]), 0, inliers[keep], None, config[keep],
                            skipped, len(image_ids))
     if component == "largest":
@@ -328,12 +329,9 @@ def reconstruction_rotations(reconstruction, keys=None) -> tuple[np.ndarray, np.
 
 
 def rotation_quaternions_wxyz(R: np.ndarray) -> np.ndarray:
-    """(k, 4) unit quaternions (qw, qx, qy, qz), qw >= 0, of rotations R (k, 3, 3)."""
-    from scipy.spatial.transform import Rotation
-
-    q = Rotation.from_matrix(np.asarray(R, dtype=float).reshape(-1, 3, 3)).as_quat()
-    q = q[:, [3, 0, 1, 2]]
-    return np.where(q[:, :1] < 0, -q, q)
+    """(k, 4) unit quaternions (qw, qx, qy, qz), qw >= 0, of rotations R (k, 3, 3)
+    (:func:`shonan_gtsam.so.rotations_to_quaternions` in COLMAP's order)."""
+    return so.rotations_to_quaternions(np.reshape(R, (-1, 3, 3)), scalar_first=True)
 
 
 def write_rotations(path, keys, rotations, names=None) -> None:

@@ -37,7 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import _core
+from . import _core, so
 
 #: Quaternions whose norm differs from 1 by more than this are rejected; closer ones are
 #: normalized (files print them to ~6 digits). Set in the C++ reader (cpp/g2o_reader.hpp).
@@ -224,12 +224,9 @@ def write_text(path, text: str) -> None:
 
 
 def rotation_to_quaternion(R: np.ndarray) -> np.ndarray:
-    """(qx, qy, qz, qw) of a rotation matrix, qw >= 0 (gtsam's Rot3.toQuaternion, as g2o)."""
-    import gtsam
-
-    q = gtsam.Rot3(R).toQuaternion()
-    out = np.array([q.x(), q.y(), q.z(), q.w()])
-    return -out if out[3] < 0 else out
+    """(qx, qy, qz, qw) of a rotation matrix, qw >= 0, g2o's order
+    (:func:`shonan_gtsam.so.rotations_to_quaternions`)."""
+    return so.rotations_to_quaternions(R)
 
 
 def write_poses_g2o(path, keys, rotations: np.ndarray, translations=None) -> None:
@@ -261,11 +258,9 @@ def write_measurements_g2o(path, edges: np.ndarray, rotations: np.ndarray,
     qw >= 0, information diag(I_3, kappa I_3) in g2o's [translation, rotation] order) in 3D,
     ``EDGE_SE2`` (information diag(1, 1, kappa)) in 2D; kappa = r / tr(Omega_rot^{-1}) as
     :meth:`Problem.from_g2o` reads it. Numbers to 17 significant digits; written atomically."""
-    from scipy.spatial.transform import Rotation
-
     d = rotations.shape[-1]
     if d == 3:
-        quaternions = Rotation.from_matrix(rotations).as_quat(canonical=True)
+        quaternions = so.rotations_to_quaternions(rotations)
         columns = np.column_stack([edges, quaternions, weights, weights, weights])
         fmt = ("EDGE_SE3:QUAT %d %d 0 0 0 %.17g %.17g %.17g %.17g "
                "1 0 0 0 0 0 1 0 0 0 0 1 0 0 0 %.17g 0 0 %.17g 0 %.17g")

@@ -78,6 +78,37 @@ def _svd_projection(M: np.ndarray) -> np.ndarray:
     return U @ Vt
 
 
+def quaternions_to_rotations(q, *, scalar_first: bool = False) -> np.ndarray:
+    """Rotation matrices (..., 3, 3) of quaternions (..., 4), each normalized first:
+    R = (w^2 - v.v) I + 2 v v^T + 2 w [v]x for q = (v, w), v = (x, y, z) (Hamilton). The
+    order is (x, y, z, w), as g2o, gtsam, Eigen and scipy store it, or with ``scalar_first``
+    (w, x, y, z), as COLMAP does. The compiled g2o reader's own conversion
+    (``_core.quaternion_rotations``, cpp/g2o_reader.hpp); ValueError for a zero or non-finite
+    quaternion."""
+    q = np.asarray(q, dtype=float)
+    if scalar_first:
+        q = q[..., [1, 2, 3, 0]]
+    R = _core.quaternion_rotations(np.ascontiguousarray(q.reshape(-1, 4)))
+    return R.reshape(q.shape[:-1] + (3, 3))
+
+
+def rotations_to_quaternions(R, *, scalar_first: bool = False) -> np.ndarray:
+    """Unit quaternions (..., 4) of rotation matrices (..., 3, 3), of the sign with w >= 0
+    (:func:`nonnegative_scalar`), in the order of :func:`quaternions_to_rotations`, which
+    inverts it. Eigen's conversion (Shepperd's: from the trace or the largest diagonal
+    entry, accurate at every angle), as gtsam's ``Rot3.toQuaternion``."""
+    R = np.asarray(R, dtype=float)
+    q = nonnegative_scalar(_core.averaging.quaternions(np.ascontiguousarray(R.reshape(-1, 3, 3))))
+    if scalar_first:
+        q = q[:, [3, 0, 1, 2]]
+    return q.reshape(R.shape[:-2] + (4,))
+
+
+def nonnegative_scalar(q: np.ndarray) -> np.ndarray:
+    """The sign of each quaternion (..., 4) (x, y, z, w) with w >= 0 (rotation angle <= pi)."""
+    return np.where(q[..., 3:] < 0, -q, q)
+
+
 def random_rotations(n: int, p: int, rng: np.random.Generator) -> np.ndarray:
     """n Haar-distributed rotations of SO(p): QR of Gaussian matrices with sign fix."""
     Q, R = np.linalg.qr(rng.standard_normal((n, p, p)))

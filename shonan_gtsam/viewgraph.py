@@ -169,13 +169,7 @@ def _quaternions(path, numbers: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, 
         raise G2oFormatError(path, int(numbers[bad[0]]),
                              f"quaternion norm {norms[bad[0]]:.6g} is not 1 (tolerance "
                              f"{QUATERNION_TOLERANCE})")
-    x, y, z, w = (q / norms[:, None]).T
-    R = np.stack([
-        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
-        np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
-        np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1),
-    ], 1)
-    return R, np.abs(norms - 1)
+    return so.quaternions_to_rotations(q), np.abs(norms - 1)
 
 
 def read_component(path) -> np.ndarray:

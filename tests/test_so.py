@@ -70,3 +70,36 @@ def test_polar_projection_of_3x3_blocks_is_the_svds():
     _, settled = _core.polar_rotations3(M)
     settled = settled.astype(bool)
     assert settled[:600].all() and not settled[900:].any()
+
+
+def test_quaternion_conversions_invert_each_other_in_both_orders():
+    """so.quaternions_to_rotations / rotations_to_quaternions: Hamilton, (x, y, z, w) or
+    scalar first, w >= 0, as scipy's; the g2o reader's matrices are the same conversion."""
+    from scipy.spatial.transform import Rotation
+
+    R = so.random_rotations(50, 3, np.random.default_rng(4))
+    R[0] = np.diag([1.0, -1.0, -1.0])                    # angle pi: w = 0
+    q = so.rotations_to_quaternions(R)
+    assert np.all(q[:, 3] >= 0)
+    np.testing.assert_allclose(np.linalg.norm(q, axis=1), 1, atol=1e-15)
+    np.testing.assert_allclose(so.quaternions_to_rotations(q), R, atol=1e-14)
+    np.testing.assert_allclose(so.quaternions_to_rotations(3 * q), R, atol=1e-14)
+    np.testing.assert_allclose(Rotation.from_quat(q).as_matrix(), R, atol=1e-14)
+    wxyz = so.rotations_to_quaternions(R, scalar_first=True)
+    np.testing.assert_array_equal(wxyz, q[:, [3, 0, 1, 2]])
+    np.testing.assert_array_equal(so.quaternions_to_rotations(wxyz, scalar_first=True),
+                                  so.quaternions_to_rotations(q))
+    assert so.quaternions_to_rotations(q.reshape(5, 10, 4)).shape == (5, 10, 3, 3)
+    with pytest.raises(ValueError, match="finite and non-zero"):
+        so.quaternions_to_rotations(np.zeros(4))
+
+
+def test_the_g2o_reader_uses_the_same_quaternion_conversion(tmp_path):
+    from shonan_gtsam.io import read_pose_graph
+
+    q = np.array([0.1, -0.2, 0.3, 0.9])
+    q /= np.linalg.norm(q)
+    path = tmp_path / "one.g2o"
+    path.write_text("EDGE_SE3:QUAT 0 1 0 0 0 " + " ".join(map(repr, q.tolist())) + "\n")
+    np.testing.assert_array_equal(read_pose_graph(path).rotations[0],
+                                  so.quaternions_to_rotations(q))

@@ -7,23 +7,15 @@ from __future__ import annotations
 
 import numpy as np
 
-from .. import _core
+from .. import so
 
 
-def from_rotations(R: np.ndarray) -> np.ndarray:
-    """Unit quaternions (n, 4) of rotation matrices (n, 3, 3) (Eigen's conversion; either sign)."""
-    return _core.averaging.quaternions(np.ascontiguousarray(R, dtype=float))
-
-
-def to_rotations(q: np.ndarray) -> np.ndarray:
-    """Rotation matrices (..., 3, 3) of quaternions (..., 4) (normalized first)."""
-    from scipy.spatial.transform import Rotation
-    return Rotation.from_quat(q).as_matrix()
-
-
-def upper(q: np.ndarray) -> np.ndarray:
-    """The sign of each quaternion with non-negative real part (rotation angle <= pi)."""
-    return np.where(q[..., 3:] < 0, -q, q)
+#: Unit quaternions (n, 4) of rotation matrices (n, 3, 3), w >= 0.
+from_rotations = so.rotations_to_quaternions
+#: Rotation matrices (..., 3, 3) of quaternions (..., 4) (normalized first).
+to_rotations = so.quaternions_to_rotations
+#: The sign of each quaternion with non-negative real part (rotation angle <= pi).
+upper = so.nonnegative_scalar
 
 
 def conjugate(q: np.ndarray) -> np.ndarray:
