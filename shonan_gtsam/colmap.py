@@ -38,7 +38,7 @@ import numpy as np
 
 from .datasets import SQLITE_MAGIC
 from . import so
-from .io import QUATERNION_TOLERANCE, G2oFormatError, write_text
+from .io import QUATERNION_TOLERANCE, FormatError, write_text
 from .problem import Problem
 from .viewgraph import ViewGraphData
 
@@ -57,18 +57,18 @@ ROTATIONS_HEADER = ("# IMAGE_ID QW QX QY QZ NAME: cam_from_world rotations (COLM
                     "world-to-camera convention, Hamilton, w first)\n")
 
 
-class ColmapDatabaseError(G2oFormatError):
+class ColmapDatabaseError(FormatError):
     """A file that is not a usable COLMAP database: ``path: [pair_id P (images i, j): ]reason``
-    (a :class:`ValueError`, as every reader's error; ``line`` is None, ``pair_id`` the row's
-    pair_id or None)."""
+    (a :class:`~shonan_gtsam.io.FormatError`, as every reader's error; ``line`` is None,
+    ``pair_id`` the row's pair_id or None)."""
 
     def __init__(self, path, reason: str, pair_id: int | None = None):
-        self.path, self.line, self.reason, self.pair_id = str(path), None, reason, pair_id
         where = ""
         if pair_id is not None:
             i, j = divmod(int(pair_id), PAIR_ID_BASE)
             where = f"two_view_geometries pair_id {pair_id} (images {i}, {j}): "
-        ValueError.__init__(self, f"{path}: {where}{reason}")
+        super().__init__(path, None, where + reason)
+        self.reason, self.pair_id = reason, pair_id
 
 
 @dataclass
@@ -179,6 +179,10 @@ def read_colmap_database(path, *, component: str | None = "largest") -> ColmapVi
     path : the ``database.db`` (recognized by its SQLite header, opened read-only).
     component : ``"largest"`` keeps the largest connected component of the edges (the others
         counted in ``outside_component``), None every edge.
+
+    Returns
+    -------
+    ColmapViewGraph : keys = image_ids, ``lines`` the rows' pair_ids.
 
     Rows without a pose are skipped, counted in :attr:`ColmapViewGraph.skipped`, and named in a
     :class:`SkippedPairsWarning`. Raises :class:`ColmapDatabaseError` naming the file, the

@@ -1,7 +1,8 @@
 """Readers for pose-graph files (g2o and the TORO-style 3D format of gtsam's data).
 
-Every malformed line raises :class:`G2oFormatError` (a ``ValueError``) naming the file, the
-line number and the reason; nothing is silently dropped. Supported lines:
+Every malformed line raises :class:`G2oFormatError` (a :class:`FormatError`, every reader's
+``ValueError``) naming the file, the line number and the reason; nothing is silently
+dropped. Supported lines:
 
 ``VERTEX_SE3:QUAT id x y z qx qy qz qw``
 ``EDGE_SE3:QUAT i j x y z qx qy qz qw I_11 I_12 .. I_66`` (21 upper-triangular entries of the
@@ -44,12 +45,20 @@ from . import _core, so
 QUATERNION_TOLERANCE = _core.G2O_QUATERNION_TOLERANCE
 
 
-class G2oFormatError(ValueError):
-    """A malformed pose-graph file: ``path:line: reason``."""
+class FormatError(ValueError):
+    """A malformed input file: ``path:line: reason``, or ``path: reason`` where no line
+    applies (``line`` None). The base of every reader's error (:class:`G2oFormatError`,
+    :class:`~shonan_gtsam.viewgraph.ViewGraphFormatError`,
+    :class:`~shonan_gtsam.colmap.ColmapDatabaseError`): ``except FormatError`` catches a bad
+    file of any format, and a bad file is a ``ValueError``."""
 
-    def __init__(self, path, line: int, reason: str):
+    def __init__(self, path, line: int | None, reason: str):
         self.path, self.line, self.reason = str(path), line, reason
-        super().__init__(f"{path}:{line}: {reason}")
+        super().__init__(f"{path}: {reason}" if line is None else f"{path}:{line}: {reason}")
+
+
+class G2oFormatError(FormatError):
+    """A malformed pose-graph file (g2o or TORO): ``path:line: reason``."""
 
 
 class VertexPoses(Mapping):

@@ -1,8 +1,9 @@
 """Readers for SfM view graphs: 1DSfM ``EGs.txt`` (+ ``cc.txt``) and plain relative rotations.
 
-Every malformed line raises :class:`shonan_gtsam.io.G2oFormatError` (a ``ValueError``)
-``path:line: reason``; nothing is silently dropped. Parsing is vectorized: the lines are split
-once, the numbers converted in one array, the checks run on arrays.
+Every malformed line raises :class:`ViewGraphFormatError` (a
+:class:`shonan_gtsam.io.FormatError`, so a ``ValueError``) ``path:line: reason``; nothing is
+silently dropped. Parsing is vectorized: the lines are split once, the numbers converted in
+one array, the checks run on arrays.
 
 1DSfM (Wilson & Snavely, ECCV 2014) ``EGs.txt``: one line ``i j R(9, row-major) t(3)`` per
 epipolar geometry. Theia's reader (``read_1dsfm.cc``) reads R as the rotation from camera 2 to
@@ -32,11 +33,21 @@ from pathlib import Path
 import numpy as np
 
 from . import so
-from .io import QUATERNION_TOLERANCE, G2oFormatError
+from .io import QUATERNION_TOLERANCE, FormatError
 from .problem import Problem
 
 #: A printed 3x3 whose projection to SO(3) moves it by more than this (Frobenius) is rejected.
-ROTATION_TOLERANCE = 1e-3
+#: Looser than ``so.ROTATION_TOLERANCE`` (1e-6, rotations given as arrays, kept as given):
+#: a file prints R to a few decimals (1DSfM: 6, ||R^T R - I|| up to ~3e-6) and the reader
+#: projects it, so the tolerance only has to tell a rounded rotation from a non-rotation.
+PRINTED_ROTATION_TOLERANCE = 1e-3
+#: The old name of :data:`PRINTED_ROTATION_TOLERANCE`.
+ROTATION_TOLERANCE = PRINTED_ROTATION_TOLERANCE
+
+
+class ViewGraphFormatError(FormatError):
+    """A malformed view-graph file (1DSfM ``EGs.txt``, ``cc.txt``, relative rotations):
+    ``path:line: reason``."""
 
 #: A byte no number may hold: with these excluded, what ``float`` accepts is ASCII decimal or
 #: scientific notation, or a spelling of NaN / infinity (rejected as not finite).
@@ -116,11 +127,11 @@ def _numbers(path, numbers: np.ndarray, rows: list[list[bytes]], width: int) -> 
     except ValueError:
         line, token = next((line, token) for line, row in zip(numbers, rows)
                            for token in row if not _is_number(token))
-        raise G2oFormatError(path, int(line), f"{_text(token)} is not a number") from None
+        raise ViewGraphFormatError(path, int(line), f"{_text(token)} is not a number") from None
     values = values.reshape(len(rows), width)
     bad = np.flatnonzero(~np.isfinite(values).all(axis=1))
     if len(bad):
-        raise G2oFormatError(path, int(numbers[bad[0]]), "NaN or infinite value")
+        raise ViewGraphFormatError(path, int(numbers[bad[0]]), "NaN or infinite value")
     return values
 
 
@@ -131,8 +142,9 @@ def _camera_ids(path, lines, tokens: list[bytes]) -> np.ndarray:
     for line, token in zip(lines, tokens):
         value = int(token) if token.isdigit() else -1   # bytes.isdigit: ASCII digits only
         if not 0 <= value <= _INT64_MAX:
-            raise G2oFormatError(path, int(line), f"{_text(token)} is not a camera id: camera "
-                                 "ids must be integers >= 0 and below 2^63, in ASCII decimal")
+            raise ViewGraphFormatError(path, int(line), f"{_text(token)} is not a camera id: "
+                                       "camera ids must be integers >= 0 and below 2^63, in "
+                                       "ASCII decimal")
         ids.append(value)
     return np.array(ids, dtype=np.int64)
 
@@ -143,7 +155,8 @@ def _ids(path, numbers: np.ndarray, rows: list[list[bytes]]) -> np.ndarray:
     ids = _camera_ids(path, np.repeat(numbers, 2), tokens).reshape(-1, 2)
     loops = np.flatnonzero(ids[:, 0] == ids[:, 1])
     if len(loops):
-        raise G2oFormatError(path, int(numbers[loops[0]]), f"self-loop on camera {ids[loops[0], 0]}")
+        raise ViewGraphFormatError(path, int(numbers[loops[0]]),
+                                   f"self-loop on camera {ids[loops[0], 0]}")
     return ids
 
 
@@ -152,12 +165,12 @@ def _projected(path, numbers: np.ndarray, M: np.ndarray) -> tuple[np.ndarray, np
     its line."""
     R = so.project_to_rotations(M)
     corrections = np.linalg.norm(R - M, axis=(1, 2))
-    bad = np.flatnonzero((np.linalg.det(M) <= 0) | (corrections > ROTATION_TOLERANCE))
+    bad = np.flatnonzero((np.linalg.det(M) <= 0) | (corrections > PRINTED_ROTATION_TOLERANCE))
     if len(bad):
         k = bad[0]
-        raise G2oFormatError(path, int(numbers[k]),
-                             f"not a rotation (det {np.linalg.det(M[k]):.6g}, distance "
-                             f"{corrections[k]:.3g} to SO(3) > {ROTATION_TOLERANCE})")
+        raise ViewGraphFormatError(path, int(numbers[k]),
+                                   f"not a rotation (det {np.linalg.det(M[k]):.6g}, distance "
+                                   f"{corrections[k]:.3g} to SO(3) > {PRINTED_ROTATION_TOLERANCE})")
     return R, corrections
 
 
@@ -166,9 +179,9 @@ def _quaternions(path, numbers: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, 
     norms = np.linalg.norm(q, axis=1)
     bad = np.flatnonzero(np.abs(norms - 1) > QUATERNION_TOLERANCE)
     if len(bad):
-        raise G2oFormatError(path, int(numbers[bad[0]]),
-                             f"quaternion norm {norms[bad[0]]:.6g} is not 1 (tolerance "
-                             f"{QUATERNION_TOLERANCE})")
+        raise ViewGraphFormatError(path, int(numbers[bad[0]]),
+                                   f"quaternion norm {norms[bad[0]]:.6g} is not 1 (tolerance "
+                                   f"{QUATERNION_TOLERANCE})")
     return so.quaternions_to_rotations(q), np.abs(norms - 1)
 
 
@@ -176,13 +189,13 @@ def read_component(path) -> np.ndarray:
     """The camera ids of a 1DSfM ``cc.txt`` (integers >= 0, one or more per line, distinct)."""
     numbers, counts, rows = _table(path)
     if not rows:
-        raise G2oFormatError(path, 1, "no camera ids")
+        raise ViewGraphFormatError(path, 1, "no camera ids")
     lines = np.repeat(numbers, counts)
     values = _camera_ids(path, lines, [token for row in rows for token in row])
     unique, repeats = np.unique(values, return_counts=True)
     if (repeats > 1).any():
         k = np.flatnonzero(values == unique[repeats > 1][0])[1]
-        raise G2oFormatError(path, int(lines[k]), f"camera {values[k]} listed twice")
+        raise ViewGraphFormatError(path, int(lines[k]), f"camera {values[k]} listed twice")
     return unique
 
 
@@ -203,14 +216,19 @@ def read_1dsfm(path, component="auto") -> ViewGraphData:
     path : the ``EGs.txt`` file.
     component : ``"auto"`` (``cc.txt`` beside ``path`` when it exists), a path to a
         ``cc.txt``, an array of camera ids, or None (every camera of the file).
+
+    Returns
+    -------
+    ViewGraphData : with the file's translations; raises :class:`ViewGraphFormatError`
+        naming the first malformed line.
     """
     numbers, counts, rows = _table(path)
     if not rows:
-        raise G2oFormatError(path, 1, "no measurements")
+        raise ViewGraphFormatError(path, 1, "no measurements")
     bad = np.flatnonzero(counts != 14)
     if len(bad):
-        raise G2oFormatError(path, int(numbers[bad[0]]),
-                             f"expected 14 fields (i j R(9) t(3)), got {counts[bad[0]]}")
+        raise ViewGraphFormatError(path, int(numbers[bad[0]]),
+                                   f"expected 14 fields (i j R(9) t(3)), got {counts[bad[0]]}")
     edges = _ids(path, numbers, rows)
     values = _numbers(path, numbers, [row[2:] for row in rows], 12)
     R, corrections = _projected(path, numbers, values[:, :9].reshape(-1, 3, 3))
@@ -228,16 +246,26 @@ def read_1dsfm(path, component="auto") -> ViewGraphData:
 
 def read_relative_rotations(path) -> ViewGraphData:
     """A plain relative-rotation file (module docstring): per line ``i j`` and a quaternion
-    (x, y, z, w) or a row-major 3x3; the two may be mixed. ``corrections`` holds, per line,
-    |1 - norm| of a quaternion or the projection correction of a 3x3."""
+    (x, y, z, w) or a row-major 3x3; the two may be mixed.
+
+    Parameters
+    ----------
+    path : the file.
+
+    Returns
+    -------
+    ViewGraphData : without translations; ``corrections`` holds, per line, |1 - norm| of a
+        quaternion or the projection correction of a 3x3. Raises
+        :class:`ViewGraphFormatError` naming the first malformed line.
+    """
     numbers, counts, rows = _table(path)
     if not rows:
-        raise G2oFormatError(path, 1, "no measurements")
+        raise ViewGraphFormatError(path, 1, "no measurements")
     bad = np.flatnonzero((counts != 6) & (counts != 11))
     if len(bad):
-        raise G2oFormatError(path, int(numbers[bad[0]]),
-                             f"expected 6 fields (i j qx qy qz qw) or 11 (i j R(9)), got "
-                             f"{counts[bad[0]]}")
+        raise ViewGraphFormatError(path, int(numbers[bad[0]]),
+                                   f"expected 6 fields (i j qx qy qz qw) or 11 (i j R(9)), got "
+                                   f"{counts[bad[0]]}")
     R = np.empty((len(rows), 3, 3))
     corrections = np.empty(len(rows))
     edges = np.empty((len(rows), 2), dtype=np.int64)

@@ -12,7 +12,7 @@ import shonan_gtsam as sg
 from shonan_gtsam import colmap, robust
 from shonan_gtsam.accuracy import accuracy
 from shonan_gtsam.datasets import read_view_graph, view_graph_format
-from shonan_gtsam.io import G2oFormatError
+from shonan_gtsam.io import FormatError
 from shonan_gtsam.methods import as_problem
 from shonan_gtsam.synthetic import sfm_graph
 
@@ -236,7 +236,7 @@ def test_bad_databases_name_the_file_and_the_row(tmp_path):
     for path, message in cases:
         with pytest.raises(colmap.ColmapDatabaseError, match=message) as error:
             colmap.read_colmap_database(path)
-        assert isinstance(error.value, G2oFormatError) and isinstance(error.value, ValueError)
+        assert isinstance(error.value, FormatError) and isinstance(error.value, ValueError)
         assert str(error.value).startswith(f"{path}: ")
     with pytest.raises(FileNotFoundError):
         colmap.read_colmap_database(tmp_path / "absent.db")

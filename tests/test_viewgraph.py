@@ -7,7 +7,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from shonan_gtsam import datasets, viewgraph
-from shonan_gtsam.io import G2oFormatError
+from shonan_gtsam.viewgraph import ViewGraphFormatError
 
 R1 = Rotation.from_rotvec([0.1, -0.2, 0.3]).as_matrix()
 R2 = Rotation.from_rotvec([-0.5, 0.4, 0.1]).as_matrix()
@@ -58,7 +58,7 @@ def test_1dsfm_component_restricts_and_counts(tmp_path):
 ])
 def test_1dsfm_errors_name_file_and_line(tmp_path, line, reason):
     path = _write(tmp_path / "EGs.txt", _eg_line(0, 1, R1), "", line)
-    with pytest.raises(G2oFormatError, match=reason) as error:
+    with pytest.raises(ViewGraphFormatError, match=reason) as error:
         viewgraph.read_1dsfm(path, component=None)
     assert error.value.line == 3 and str(error.value).startswith(f"{path}:3: ")
 
@@ -79,12 +79,12 @@ def test_camera_ids_are_ascii_decimal_int64_exactly(tmp_path, ids, reason):
     assert viewgraph.read_1dsfm(exact, component=None).edges.tolist() == [
         [9007199254740993, 9007199254740992], [9223372036854775807, 0]]
     path = _write(tmp_path / "EGs.txt", f"0 1 {R} 0 0 0", f"{ids} {R} 0 0 0")
-    with pytest.raises(G2oFormatError, match=reason) as error:
+    with pytest.raises(ViewGraphFormatError, match=reason) as error:
         viewgraph.read_1dsfm(path, component=None)
     assert str(error.value).startswith(f"{path}:2: ")
     cc = tmp_path / "cc.txt"
     cc.write_text(f"0\n{ids.split()[0]}\n", encoding="utf-8")
-    with pytest.raises(G2oFormatError, match=f"cc.txt:2: {reason}"):
+    with pytest.raises(ViewGraphFormatError, match=f"cc.txt:2: {reason}"):
         viewgraph.read_component(cc)
 
 
@@ -94,23 +94,23 @@ def test_bytes_that_are_not_text_name_their_line(tmp_path):
     R = " ".join(f"{v:.6f}" for v in R1.ravel()).encode()
     path = tmp_path / "EGs.txt"
     path.write_bytes(b"0 1 " + R + b" 0 0 0 # caf\xe9\n1 2 " + R + b" 0 0 \xe9\n")
-    with pytest.raises(G2oFormatError, match=r":2: '\\xe9' is not a number"):
+    with pytest.raises(ViewGraphFormatError, match=r":2: '\\xe9' is not a number"):
         viewgraph.read_1dsfm(path, component=None)
     path.write_bytes(b"0 1 0 0 0 1 # \xe9\n1 2 0 0 0 \xd9\xa1\n")
-    with pytest.raises(G2oFormatError, match=r":2: '\u0661' is not a number"):
+    with pytest.raises(ViewGraphFormatError, match=r":2: '\u0661' is not a number"):
         viewgraph.read_relative_rotations(path)
 
 
 def test_component_errors(tmp_path):
     _write(tmp_path / "EGs.txt", _eg_line(0, 1, R1))
-    with pytest.raises(G2oFormatError, match=r"cc.txt:2: 'a' is not a camera id"):
+    with pytest.raises(ViewGraphFormatError, match=r"cc.txt:2: 'a' is not a camera id"):
         viewgraph.read_1dsfm(tmp_path / "EGs.txt", component=_write(tmp_path / "cc.txt", "0",
                                                                       "a"))
-    with pytest.raises(G2oFormatError, match=r"cc.txt:3: camera 0 listed twice"):
+    with pytest.raises(ViewGraphFormatError, match=r"cc.txt:3: camera 0 listed twice"):
         viewgraph.read_component(_write(tmp_path / "cc.txt", "0", "1", "0"))
-    with pytest.raises(G2oFormatError, match="no camera ids"):
+    with pytest.raises(ViewGraphFormatError, match="no camera ids"):
         viewgraph.read_component(_write(tmp_path / "cc.txt", ""))
-    with pytest.raises(G2oFormatError, match=":1: no measurements"):
+    with pytest.raises(ViewGraphFormatError, match=":1: no measurements"):
         viewgraph.read_1dsfm(_write(tmp_path / "empty.txt", "# nothing"))
 
 
@@ -134,7 +134,7 @@ def test_plain_file_quaternions_and_matrices(tmp_path):
 ])
 def test_plain_file_errors(tmp_path, line, reason):
     path = _write(tmp_path / "rel.txt", "0 1 0 0 0 1", line)
-    with pytest.raises(G2oFormatError, match=reason) as error:
+    with pytest.raises(ViewGraphFormatError, match=reason) as error:
         viewgraph.read_relative_rotations(path)
     assert error.value.line == 2
 
