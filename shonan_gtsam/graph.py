@@ -36,7 +36,16 @@ _DIMENSION = {**_BETWEEN, **_PRIOR}
 _MEASURED_NAME = {kind: kind.__name__.replace("BetweenFactor", "").replace("PriorFactor", "")
                   for kind in (*_BETWEEN, *_PRIOR)}
 
-ISOTROPY_TOLERANCE = 1e-9
+#: A gtsam noise model's rotation covariance Sigma_rot counts as isotropic (``from_graph``
+#: without ``reduction``) when max |Sigma_rot - sigma^2 I| <= this * sigma^2, sigma^2 =
+#: tr(Sigma_rot) / r: a test of the whole block, off-diagonal entries included, of the
+#: covariance gtsam computes from the model's square-root information. Not
+#: ``problem.VARIANCE_SPREAD_TOLERANCE`` (1e-12), which compares only the diagonal of a
+#: file's inverted information and decides a weight rather than an error; both values are
+#: kept as they were.
+NOISE_ISOTROPY_TOLERANCE = 1e-9
+#: The old name of :data:`NOISE_ISOTROPY_TOLERANCE`.
+ISOTROPY_TOLERANCE = NOISE_ISOTROPY_TOLERANCE
 
 #: The low 56 bits of a gtsam Symbol key hold its index, the high byte its character.
 _SYMBOL_INDEX_BITS = 56
@@ -90,7 +99,7 @@ def rotation_kappa(noise_model, rotation: slice, reduction: str | None, where: s
     if not np.isfinite(variance) or variance <= 0:
         raise ValueError(f"{where}: rotation variance {variance} must be finite and positive")
     if reduction is None:
-        if np.abs(cov - variance * np.eye(r)).max() > ISOTROPY_TOLERANCE * variance:
+        if np.abs(cov - variance * np.eye(r)).max() > NOISE_ISOTROPY_TOLERANCE * variance:
             raise ValueError(f"{where}: rotation noise is anisotropic (covariance diagonal "
                              f"{np.diag(cov)}); pass reduction='trace' to use kappa = "
                              "r / tr(Sigma_rot)")

@@ -94,10 +94,22 @@ class Problem:
     @classmethod
     def from_arrays(cls, edges, rotations, weights=None, *, keys=None,
                     project: bool = False) -> "Problem":
-        """Build from the user's keys: ``edges`` (m, 2) of keys, ``rotations`` (m, d, d).
+        """Build from the user's keys: measurements R_ij ~ R_i^T R_j with weights kappa_ij.
 
-        ``keys`` lists every key (isolated ones included) and fixes the index order; by
-        default it is the sorted set of keys in ``edges``. Keys must lie in [0, 2^63).
+        Parameters
+        ----------
+        edges : (m, 2) integer keys (i, j); any int64, negative ones included (an unsigned
+            key must be below 2^63).
+        rotations : (m, d, d) the measured R_ij.
+        weights : (m,) kappa_ij in :data:`WEIGHT_RANGE`, or None for kappa = 1.
+        keys : every key (isolated ones included), fixing the index order; by default the
+            sorted set of keys in ``edges``.
+        project : accept any finite matrix of positive determinant (projected to SO(d)).
+
+        Returns
+        -------
+        Problem : edges as indices into ``keys``.
+
         Raises ``ValueError`` on NaN/inf, non-rotations, weights outside
         :data:`WEIGHT_RANGE`, self-loops, unknown keys or an empty problem.
 
@@ -148,7 +160,19 @@ class Problem:
 
     @classmethod
     def from_g2o(cls, path, *, weights: str = "information", duplicates: str = "keep") -> "Problem":
-        """Read a g2o / TORO file (see :mod:`shonan_gtsam.io` and :meth:`from_pose_graph`)."""
+        """Read a g2o / TORO file (see :mod:`shonan_gtsam.io` and :meth:`from_pose_graph`).
+
+        Parameters
+        ----------
+        path : the file (``io.read_pose_graph``).
+        weights, duplicates : as :meth:`from_pose_graph`.
+
+        Returns
+        -------
+        Problem : keys = the file's vertex ids.
+
+        Raises :class:`~shonan_gtsam.io.G2oFormatError` (a ``ValueError``) naming the line
+        of a malformed edge or weight; ``OSError`` when the file cannot be read."""
         return cls.from_pose_graph(io.read_pose_graph(path), weights=weights,
                                    duplicates=duplicates)
 
@@ -189,6 +213,15 @@ class Problem:
     def from_graph(cls, graph: gtsam.NonlinearFactorGraph, *, reduction: str | None = None) -> "Problem":
         """Extract the rotation measurements of a graph's ``BetweenFactor{Rot2,Rot3,Pose2,Pose3}``
         and ``PriorFactor{Rot2,Rot3,Pose2,Pose3}``.
+
+        Parameters
+        ----------
+        graph : the ``gtsam.NonlinearFactorGraph``.
+        reduction : None (isotropic rotation noise required) or ``"trace"``.
+
+        Returns
+        -------
+        Problem : keys = the graph's keys, with ``world`` set when there are priors.
 
         kappa = 1/sigma^2 from each factor's noise model, which must be isotropic on the
         rotation part (the translation part of a pose model is ignored). With
@@ -507,9 +540,15 @@ def _check_int64(keys: np.ndarray, what: str) -> None:
                          "signed 64-bit integers")
 
 
-#: Relative spread below which the rotation variances of an edge count as equal
-#: (``weights="isotropic"``).
-ISOTROPY_TOLERANCE = 1e-12
+#: ``weights="isotropic"`` gives an edge kappa = 1/sigma^2 when the relative spread
+#: (max - min) / max of its rotation variances (the diagonal of the rotation block of the
+#: inverse of the file's information) is at most this, and kappa = 1 otherwise. Not
+#: ``graph.NOISE_ISOTROPY_TOLERANCE`` (1e-9), which tests a gtsam noise model's whole
+#: covariance block and raises rather than choosing a weight; both values are kept as they
+#: were.
+VARIANCE_SPREAD_TOLERANCE = 1e-12
+#: The old name of :data:`VARIANCE_SPREAD_TOLERANCE`.
+ISOTROPY_TOLERANCE = VARIANCE_SPREAD_TOLERANCE
 
 def _edge_weights(data: io.PoseGraphData, weights: str, keep: np.ndarray) -> np.ndarray:
     """kappa of every edge of ``data`` by the ``weights`` rule of ``Problem.from_pose_graph``,
@@ -553,7 +592,7 @@ def _isotropic_weights(data: io.PoseGraphData, keep: np.ndarray) -> np.ndarray:
         inverse = np.linalg.inv(np.where((sign == 0)[:, None, None], np.eye(info.shape[-1]), info))
         variances = np.diagonal(inverse[:, :r, :r], axis1=1, axis2=2)
         spread = np.ptp(variances, axis=1) / variances.max(axis=1)
-        kappa = np.where(spread <= ISOTROPY_TOLERANCE, 1 / variances[:, 0], 1.0)
+        kappa = np.where(spread <= VARIANCE_SPREAD_TOLERANCE, 1 / variances[:, 0], 1.0)
     return np.where(np.isfinite(variances).all(axis=1), kappa, np.nan)
 
 
