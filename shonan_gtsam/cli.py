@@ -74,9 +74,6 @@ NOT_FOR_POSES = {"method": "SL", "init": None, "seed": None, "eigensolver": None
                  "memory_budget": None, "weights": "information", "duplicates": "keep",
                  "rotations_csv": None}
 
-#: datasets.view_graph_format -> its name in messages.
-VIEW_GRAPHS = {"1dsfm": "1DSfM EGs.txt", "relative_rotations": "relative-rotation file", "colmap": "COLMAP database"}
-
 #: Seconds of silence after which the next progress record is printed; with a heartbeat
 #: every progress.HEARTBEAT_S, stderr is never quiet for more than about 2 s.
 PROGRESS_INTERVAL_S = 1.5
@@ -169,15 +166,15 @@ def _inner_progress(m: int):
     return line
 
 
-def write_out(out, path, problem, result) -> None:
-    """Rotations as g2o vertices; with the input's translations (when it has any), poses
-    whose translations solve the linear problem the rotations leave."""
+def write_out(out, data, problem, result) -> None:
+    """Rotations as g2o vertices; with the translations of the input ``data`` (its
+    ``io.PoseGraphData``, when it has any), poses whose translations solve the linear problem
+    the rotations leave."""
     import numpy as np
 
-    from .io import read_pose_graph, write_poses_g2o
+    from .io import write_poses_g2o
     from .posegraph import solve_translations
 
-    data = read_pose_graph(path)
     translations = None
     if data.has_translations:   # every measured translation, duplicates included
         order = np.argsort(problem.keys)
@@ -448,15 +445,16 @@ def _output_errors(args, source) -> list[str]:
     return errors
 
 
-def _write_outputs(args, path, problem, result) -> str | None:
-    """Write the requested outputs, each atomically; the first failure as one line, or None."""
+def _write_outputs(args, path, problem, result, data=None) -> str | None:
+    """Write the requested outputs, each atomically; the first failure as one line, or None.
+    ``data``: the input's ``io.PoseGraphData`` (read once), for --out without --poses."""
     from .io import atomic_output, write_poses_g2o, write_report
 
     try:
         if args.out is not None and args.poses:
             write_poses_g2o(args.out, result.keys, result.rotations, result.translations)
         elif args.out is not None:
-            write_out(args.out, path, problem, result)
+            write_out(args.out, data, problem, result)
         if args.summary_json is not None:
             write_report(args.summary_json, result)
         if args.rotations_csv is not None:
@@ -533,16 +531,17 @@ def _solve_poses(args, problem, report):
 def _run_solve(args) -> int:
     import numpy as np
 
-    from .datasets import resolve, view_graph_format
+    from .datasets import FORMATS, VIEW_GRAPH, detect_format, read, resolve
 
+    data = None
     try:
         path = resolve(args.input)
         errors = _output_errors(args, path)
-        kind = view_graph_format(path)
-        if kind is not None:
-            errors.append(f"{path} is a view graph ({VIEW_GRAPHS[kind]}: relative rotations, "
-                          f"typically with outliers), not a pose graph; average it robustly "
-                          f"with `shonan robust {args.input}`")
+        kind = detect_format(path)
+        if FORMATS[kind].returns == VIEW_GRAPH:
+            errors.append(f"{path} is a view graph ({FORMATS[kind].description}: relative "
+                          f"rotations, typically with outliers), not a pose graph; average it "
+                          f"robustly with `shonan robust {args.input}`")
         if errors:
             print(f"shonan: error: {'; '.join(errors)}", file=sys.stderr)
             return BAD_INPUT
@@ -553,7 +552,9 @@ def _run_solve(args) -> int:
             problem = PoseProblem.from_g2o(path)
         else:
             from .problem import Problem
-            problem = Problem.from_g2o(path, weights=args.weights, duplicates=args.duplicates)
+            data = read(path, kind)
+            problem = Problem.from_pose_graph(data, weights=args.weights,
+                                              duplicates=args.duplicates)
     except (ValueError, FileNotFoundError) as error:
         print(f"shonan: error: {error}", file=sys.stderr)
         return BAD_INPUT
@@ -577,7 +578,7 @@ def _run_solve(args) -> int:
         print(f"shonan: error: {_cli_words(str(error))}", file=sys.stderr)
         return BAD_INPUT
     print(pose_summary(result) if args.poses else result.summary(), flush=True)
-    failure = _write_outputs(args, path, problem, result)
+    failure = _write_outputs(args, path, problem, result, data)
     if failure is not None:
         print(f"shonan: error: the solve finished, but writing its output failed: {failure}",
               file=sys.stderr)
@@ -607,9 +608,8 @@ def robust_report(result, problem) -> dict:
 
 
 def _run_robust(args) -> int:
-    from .datasets import resolve, view_graph_format
+    from .datasets import FORMATS, VIEW_GRAPH, detect_format, read_problem, resolve
     from .io import _finite_or_none, write_report, write_text
-    from .methods import as_problem
     from .robust import solve_robust
     try:
         path = resolve(args.input)
@@ -617,13 +617,14 @@ def _run_robust(args) -> int:
         if errors:
             print(f"shonan: error: {'; '.join(errors)}", file=sys.stderr)
             return BAD_INPUT
-        problem = as_problem(path, caller="shonan robust")
+        kind = detect_format(path)
+        problem = read_problem(path, kind)
     except (ValueError, FileNotFoundError) as error:
         print(f"shonan: error: {error}", file=sys.stderr)
         return BAD_INPUT
     if not args.quiet:
-        kind = view_graph_format(path)
-        what = f"view graph ({VIEW_GRAPHS[kind]}), kappa = 1" if kind else "pose graph"
+        what = f"view graph ({FORMATS[kind].description}), kappa = 1" \
+            if FORMATS[kind].returns == VIEW_GRAPH else "pose graph"
         print(f"{path}: n = {problem.n}, m = {problem.m}, d = {problem.d}, {what}",
               file=sys.stderr)
     try:

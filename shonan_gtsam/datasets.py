@@ -37,11 +37,14 @@ from __future__ import annotations
 import copy
 import difflib
 import hashlib
+import importlib
 import json
 import os
 import tempfile
 import urllib.request
 import warnings
+from collections.abc import Callable
+from dataclasses import dataclass
 from functools import lru_cache
 from importlib import resources
 from pathlib import Path
@@ -321,47 +324,150 @@ def available(*, data_dir=None) -> list[tuple[str, dict, Path | None]]:
 
 #: View-graph formats by the field count of a measurement line (``shonan_gtsam.viewgraph``).
 VIEW_GRAPH_FIELDS = {14: "1dsfm", 6: "relative_rotations", 11: "relative_rotations"}
-#: Bytes read to recognize a view graph (its first measurement line).
+#: Bytes read to recognize a file's format (its first measurement line).
 _SNIFF_BYTES = 1 << 16
 
 
 #: The first 16 bytes of every SQLite 3 database file (a COLMAP database's).
 SQLITE_MAGIC = b"SQLite format 3\x00"
 
+#: What :func:`read` returns for a pose graph (``io.PoseGraphData``) and for a view graph
+#: (``viewgraph.ViewGraphData``).
+POSE_GRAPH, VIEW_GRAPH = "pose graph", "view graph"
 
-def view_graph_format(path) -> str | None:
-    """``"colmap"`` for a COLMAP database (a file starting with the SQLite 3 header, whatever
-    its suffix; ``shonan_gtsam.colmap``); ``"1dsfm"`` (``EGs.txt``: ``i j R(9) t(3)``) or
-    ``"relative_rotations"`` (``i j`` and a quaternion or a 3x3) when the first line that is
-    neither blank nor a ``#`` comment starts with a camera id (a decimal integer) and has that
-    format's field count; None otherwise (a pose graph: g2o and TORO lines start with a tag
-    such as ``EDGE_SE3:QUAT``)."""
-    with open(path, "rb") as handle:
-        head = handle.read(_SNIFF_BYTES)
-    if head.startswith(SQLITE_MAGIC):
-        return "colmap"
+
+@dataclass(frozen=True)
+class Format:
+    """A file format :func:`read` knows.
+
+    Attributes
+    ----------
+    description : its name in messages.
+    returns : :data:`POSE_GRAPH` or :data:`VIEW_GRAPH`, what its reader returns.
+    reader : ``"module.function"`` of its reader in this package (imported when used).
+    detect : whether a file is of this format, from its first bytes and the fields of its
+        first line that is neither blank nor a ``#`` comment (None: no such line).
+    """
+
+    description: str
+    returns: str
+    reader: str
+    detect: Callable[[bytes, list | None], bool]
+
+    def read(self, path):
+        """The reader's data of ``path``."""
+        module, function = self.reader.rsplit(".", 1)
+        return getattr(importlib.import_module(f".{module}", __package__), function)(path)
+
+
+def _view_graph_fields(name: str) -> Callable[[bytes, list | None], bool]:
+    """A first line starting with a camera id (a decimal integer), with ``name``'s field
+    count (:data:`VIEW_GRAPH_FIELDS`)."""
+    return lambda head, fields: (bool(fields) and fields[0].isdigit()
+                                 and VIEW_GRAPH_FIELDS.get(len(fields)) == name)
+
+
+#: format -> :class:`Format`, in the order :func:`detect_format` tries them: a COLMAP
+#: database by its SQLite header (whatever its suffix; ``shonan_gtsam.colmap``), the view
+#: graphs of ``shonan_gtsam.viewgraph`` by their first line, a TORO file by its first tag
+#: (``VERTEX3`` / ``EDGE3``), and g2o for every other file (its lines start with a tag such as
+#: ``EDGE_SE3:QUAT``). The g2o reader reads TORO lines too, so both name ``io.read_pose_graph``.
+FORMATS = {
+    "colmap": Format("COLMAP database", VIEW_GRAPH, "colmap.read_colmap_database",
+                     lambda head, fields: head.startswith(SQLITE_MAGIC)),
+    "1dsfm": Format("1DSfM EGs.txt", VIEW_GRAPH, "viewgraph.read_1dsfm",
+                    _view_graph_fields("1dsfm")),
+    "relative_rotations": Format("relative-rotation file", VIEW_GRAPH,
+                                 "viewgraph.read_relative_rotations",
+                                 _view_graph_fields("relative_rotations")),
+    "toro": Format("TORO pose graph", POSE_GRAPH, "io.read_pose_graph",
+                   lambda head, fields: bool(fields) and fields[0] in (b"VERTEX3", b"EDGE3")),
+    "g2o": Format("g2o pose graph", POSE_GRAPH, "io.read_pose_graph",
+                  lambda head, fields: True),
+}
+
+
+def _first_fields(head: bytes) -> list | None:
+    """The fields of the first line of ``head`` that is neither blank nor a ``#`` comment."""
     for line in head.split(b"\n"):
         fields = line.split()
-        if not fields or fields[0].startswith(b"#"):
-            continue
-        if not fields[0].isdigit():
-            return None
-        return VIEW_GRAPH_FIELDS.get(len(fields))
+        if fields and not fields[0].startswith(b"#"):
+            return fields
     return None
 
 
+def detect_format(path) -> str:
+    """The key of :data:`FORMATS` of the file ``path``: the first format whose ``detect``
+    accepts the file's first 64 KiB (``"g2o"`` when no other does)."""
+    with open(path, "rb") as handle:
+        head = handle.read(_SNIFF_BYTES)
+    fields = None if head.startswith(SQLITE_MAGIC) else _first_fields(head)
+    return next(name for name, spec in FORMATS.items() if spec.detect(head, fields))
+
+
+def view_graph_format(path) -> str | None:
+    """The :func:`detect_format` of a view graph (``"colmap"``, ``"1dsfm"``: ``EGs.txt``
+    ``i j R(9) t(3)``, or ``"relative_rotations"``: ``i j`` and a quaternion or a 3x3); None
+    for a pose graph."""
+    name = detect_format(path)
+    return name if FORMATS[name].returns == VIEW_GRAPH else None
+
+
+def read(path, format: str | None = None):
+    """The measurements of a file, read by its format's reader (:data:`FORMATS`).
+
+    Parameters
+    ----------
+    path : the file (a path, not a dataset name: :func:`resolve` turns one into a path).
+    format : a key of :data:`FORMATS`, or None for :func:`detect_format`'s.
+
+    Returns
+    -------
+    :class:`shonan_gtsam.io.PoseGraphData` for a pose graph (``"g2o"``, ``"toro"``), a
+    :class:`shonan_gtsam.viewgraph.ViewGraphData` for a view graph (a 1DSfM file restricted
+    to the ``cc.txt`` beside it, a COLMAP database to its largest connected component).
+
+    Raises
+    ------
+    ValueError : an unknown ``format``; a :class:`shonan_gtsam.io.FormatError` naming the file
+        (and line) for a malformed file.
+    OSError : the file cannot be read.
+    """
+    name = detect_format(path) if format is None else format
+    if name not in FORMATS:
+        raise ValueError(f"format must be one of {', '.join(map(repr, FORMATS))} or None, "
+                         f"got {format!r}")
+    return FORMATS[name].read(path)
+
+
+def read_problem(path, format: str | None = None):
+    """The :class:`shonan_gtsam.problem.Problem` of a file read by :func:`read`: a pose
+    graph's by ``Problem.from_pose_graph`` (its default weights, κ from the information), a
+    view graph's by ``ViewGraphData.problem()`` (κ = 1)."""
+    from .problem import Problem
+    name = detect_format(path) if format is None else format
+    data = read(path, name)
+    return Problem.from_pose_graph(data) if FORMATS[name].returns == POSE_GRAPH \
+        else data.problem()
+
+
 def read_view_graph(path):
-    """The :class:`shonan_gtsam.viewgraph.ViewGraphData` of a view-graph file
-    (:func:`view_graph_format`; a 1DSfM file restricted to the ``cc.txt`` beside it, a COLMAP
-    database to its largest connected component: ``colmap.read_colmap_database``)."""
-    from . import viewgraph
-    kind = view_graph_format(path)
-    if kind == "colmap":
-        from .colmap import read_colmap_database
-        return read_colmap_database(path)
-    if kind == "1dsfm":
-        return viewgraph.read_1dsfm(path)
-    if kind == "relative_rotations":
-        return viewgraph.read_relative_rotations(path)
-    raise ValueError(f"{path} is not a view graph (1DSfM EGs.txt, relative rotations or a "
-                     f"COLMAP database)")
+    """The :class:`shonan_gtsam.viewgraph.ViewGraphData` of a view-graph file (:func:`read`
+    of its :func:`view_graph_format`); ValueError for a pose graph.
+
+    Parameters
+    ----------
+    path : a 1DSfM ``EGs.txt`` (restricted to the ``cc.txt`` beside it), a relative-rotation
+        file or a COLMAP database (restricted to its largest connected component:
+        ``colmap.read_colmap_database``).
+
+    Returns
+    -------
+    :class:`shonan_gtsam.viewgraph.ViewGraphData` (a ``colmap.ColmapViewGraph`` for a
+    database).
+    """
+    name = view_graph_format(path)
+    if name is None:
+        raise ValueError(f"{path} is not a view graph (1DSfM EGs.txt, relative rotations or a "
+                         f"COLMAP database)")
+    return read(path, name)
