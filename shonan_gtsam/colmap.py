@@ -36,8 +36,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .datasets import SQLITE_MAGIC
 from . import so
+from .datasets import SQLITE_MAGIC
 from .io import QUATERNION_TOLERANCE, FormatError, write_text
 from .problem import Problem
 from .viewgraph import ViewGraphData

@@ -9,7 +9,6 @@ import numpy as np
 
 from .. import so
 
-
 #: Unit quaternions (n, 4) of rotation matrices (n, 3, 3), w >= 0.
 from_rotations = so.rotations_to_quaternions
 #: Rotation matrices (..., 3, 3) of quaternions (..., 4) (normalized first).
