@@ -31,6 +31,10 @@ the same file names do not collide.
 Every file found by name is checked against the registry's SHA-256 (the result is remembered per
 path, size and mtime, so repeated loads hash once); a mismatch raises :class:`ChecksumError`, and
 a downloaded file that fails the check is deleted.
+
+**Reading a file.** :data:`FORMATS` is the one table of the formats the package reads (format
+-> detector, reader, what it returns); :func:`read` dispatches a path to its reader,
+:func:`read_problem` turns the result into a ``Problem``, and a new reader is a new entry.
 """
 from __future__ import annotations
 
