@@ -36,10 +36,11 @@ from pathlib import Path
 
 import numpy as np
 
+from . import so
 from .datasets import SQLITE_MAGIC
-from .io import QUATERNION_TOLERANCE, G2oFormatError, write_text
+from .io import QUATERNION_TOLERANCE, FormatError, write_text
 from .problem import Problem
-from .viewgraph import ViewGraphData, _quaternions
+from .viewgraph import ViewGraphData
 
 #: COLMAP's ``kMaxNumImages``: pair_id = image_id1 * PAIR_ID_BASE + image_id2.
 PAIR_ID_BASE = 2147483647
@@ -56,18 +57,18 @@ ROTATIONS_HEADER = ("# IMAGE_ID QW QX QY QZ NAME: cam_from_world rotations (COLM
                     "world-to-camera convention, Hamilton, w first)\n")
 
 
-class ColmapDatabaseError(G2oFormatError):
+class ColmapDatabaseError(FormatError):
     """A file that is not a usable COLMAP database: ``path: [pair_id P (images i, j): ]reason``
-    (a :class:`ValueError`, as every reader's error; ``line`` is None, ``pair_id`` the row's
-    pair_id or None)."""
+    (a :class:`~shonan_gtsam.io.FormatError`, as every reader's error; ``line`` is None,
+    ``pair_id`` the row's pair_id or None)."""
 
     def __init__(self, path, reason: str, pair_id: int | None = None):
-        self.path, self.line, self.reason, self.pair_id = str(path), None, reason, pair_id
         where = ""
         if pair_id is not None:
             i, j = divmod(int(pair_id), PAIR_ID_BASE)
             where = f"two_view_geometries pair_id {pair_id} (images {i}, {j}): "
-        ValueError.__init__(self, f"{path}: {where}{reason}")
+        super().__init__(path, None, where + reason)
+        self.reason, self.pair_id = reason, pair_id
 
 
 @dataclass
@@ -179,6 +180,10 @@ def read_colmap_database(path, *, component: str | None = "largest") -> ColmapVi
     component : ``"largest"`` keeps the largest connected component of the edges (the others
         counted in ``outside_component``), None every edge.
 
+    Returns
+    -------
+    ColmapViewGraph : keys = image_ids, ``lines`` the rows' pair_ids.
+
     Rows without a pose are skipped, counted in :attr:`ColmapViewGraph.skipped`, and named in a
     :class:`SkippedPairsWarning`. Raises :class:`ColmapDatabaseError` naming the file, the
     reason and, for a bad row, its pair_id.
@@ -254,9 +259,9 @@ def read_colmap_database(path, *, component: str | None = "largest") -> ColmapVi
                                   f"relative pose ({_reasons(skipped)}); re-run the matcher "
                                   "with TwoViewGeometry.compute_relative_pose enabled")
     # R_21 from (qw, qx, qy, qz); our measurement is its transpose
-    R21, corrections = _quaternions(path, pair_id[keep], q[keep][:, [1, 2, 3, 0]])
+    R21 = so.quaternions_to_rotations(q[keep], scalar_first=True)
     data = ColmapViewGraph(str(path), edges[keep], np.swapaxes(R21, 1, 2), pair_id[keep],
-                           corrections, np.where(t_ok[keep, None], t[keep], np.nan),
+                           np.abs(norms[keep] - 1), np.where(t_ok[keep, None], t[keep], np.nan),
                            np.unique(edges[keep]), 0, inliers[keep], None, config[keep],
                            skipped, len(image_ids))
     if component == "largest":
@@ -328,12 +333,9 @@ def reconstruction_rotations(reconstruction, keys=None) -> tuple[np.ndarray, np.
 
 
 def rotation_quaternions_wxyz(R: np.ndarray) -> np.ndarray:
-    """(k, 4) unit quaternions (qw, qx, qy, qz), qw >= 0, of rotations R (k, 3, 3)."""
-    from scipy.spatial.transform import Rotation
-
-    q = Rotation.from_matrix(np.asarray(R, dtype=float).reshape(-1, 3, 3)).as_quat()
-    q = q[:, [3, 0, 1, 2]]
-    return np.where(q[:, :1] < 0, -q, q)
+    """(k, 4) unit quaternions (qw, qx, qy, qz), qw >= 0, of rotations R (k, 3, 3)
+    (:func:`shonan_gtsam.so.rotations_to_quaternions` in COLMAP's order)."""
+    return so.rotations_to_quaternions(np.reshape(R, (-1, 3, 3)), scalar_first=True)
 
 
 def write_rotations(path, keys, rotations, names=None) -> None:

@@ -1,7 +1,8 @@
 """Readers for pose-graph files (g2o and the TORO-style 3D format of gtsam's data).
 
-Every malformed line raises :class:`G2oFormatError` (a ``ValueError``) naming the file, the
-line number and the reason; nothing is silently dropped. Supported lines:
+Every malformed line raises :class:`G2oFormatError` (a :class:`FormatError`, every reader's
+``ValueError``) naming the file, the line number and the reason; nothing is silently
+dropped. Supported lines:
 
 ``VERTEX_SE3:QUAT id x y z qx qy qz qw``
 ``EDGE_SE3:QUAT i j x y z qx qy qz qw I_11 I_12 .. I_66`` (21 upper-triangular entries of the
@@ -37,19 +38,27 @@ from pathlib import Path
 
 import numpy as np
 
-from . import _core
+from . import _core, so
 
 #: Quaternions whose norm differs from 1 by more than this are rejected; closer ones are
 #: normalized (files print them to ~6 digits). Set in the C++ reader (cpp/g2o_reader.hpp).
 QUATERNION_TOLERANCE = _core.G2O_QUATERNION_TOLERANCE
 
 
-class G2oFormatError(ValueError):
-    """A malformed pose-graph file: ``path:line: reason``."""
+class FormatError(ValueError):
+    """A malformed input file: ``path:line: reason``, or ``path: reason`` where no line
+    applies (``line`` None). The base of every reader's error (:class:`G2oFormatError`,
+    :class:`~shonan_gtsam.viewgraph.ViewGraphFormatError`,
+    :class:`~shonan_gtsam.colmap.ColmapDatabaseError`): ``except FormatError`` catches a bad
+    file of any format, and a bad file is a ``ValueError``."""
 
-    def __init__(self, path, line: int, reason: str):
+    def __init__(self, path, line: int | None, reason: str):
         self.path, self.line, self.reason = str(path), line, reason
-        super().__init__(f"{path}:{line}: {reason}")
+        super().__init__(f"{path}: {reason}" if line is None else f"{path}:{line}: {reason}")
+
+
+class G2oFormatError(FormatError):
+    """A malformed pose-graph file (g2o or TORO): ``path:line: reason``."""
 
 
 class VertexPoses(Mapping):
@@ -224,12 +233,9 @@ def write_text(path, text: str) -> None:
 
 
 def rotation_to_quaternion(R: np.ndarray) -> np.ndarray:
-    """(qx, qy, qz, qw) of a rotation matrix, qw >= 0 (gtsam's Rot3.toQuaternion, as g2o)."""
-    import gtsam
-
-    q = gtsam.Rot3(R).toQuaternion()
-    out = np.array([q.x(), q.y(), q.z(), q.w()])
-    return -out if out[3] < 0 else out
+    """(qx, qy, qz, qw) of a rotation matrix, qw >= 0, g2o's order
+    (:func:`shonan_gtsam.so.rotations_to_quaternions`)."""
+    return so.rotations_to_quaternions(R)
 
 
 def write_poses_g2o(path, keys, rotations: np.ndarray, translations=None) -> None:
@@ -261,11 +267,9 @@ def write_measurements_g2o(path, edges: np.ndarray, rotations: np.ndarray,
     qw >= 0, information diag(I_3, kappa I_3) in g2o's [translation, rotation] order) in 3D,
     ``EDGE_SE2`` (information diag(1, 1, kappa)) in 2D; kappa = r / tr(Omega_rot^{-1}) as
     :meth:`Problem.from_g2o` reads it. Numbers to 17 significant digits; written atomically."""
-    from scipy.spatial.transform import Rotation
-
     d = rotations.shape[-1]
     if d == 3:
-        quaternions = Rotation.from_matrix(rotations).as_quat(canonical=True)
+        quaternions = so.rotations_to_quaternions(rotations)
         columns = np.column_stack([edges, quaternions, weights, weights, weights])
         fmt = ("EDGE_SE3:QUAT %d %d 0 0 0 %.17g %.17g %.17g %.17g "
                "1 0 0 0 0 0 1 0 0 0 0 1 0 0 0 %.17g 0 0 %.17g 0 %.17g")
