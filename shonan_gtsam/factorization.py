@@ -23,7 +23,7 @@ every trial shift) has the node graph of the problem with d x d blocks, so
 the problem reuses it (``cholesky(A, analysis=...)``). It also predicts the memory of a
 factorization before any numeric work, which :func:`choose_eigensolver` compares with a
 memory budget to pick the direct path (factorization, proven) or the iterative one
-(:mod:`shonan_gtsam.iterative`, estimated).
+(:func:`shonan_gtsam.eigen.lobpcg_eigenpairs`, estimated).
 
 Ctrl-C and deadlines act inside the C++: the analysis and the factorization poll Python's
 signal handlers every few milliseconds of work (also while AMD or METIS run, on a helper
@@ -90,16 +90,25 @@ def check_deadline(deadline: float | None = None) -> None:
 
 def analyse(A: sp.spmatrix, *, block: int = 0, ordering: str = "auto",
             deadline: float | None = None) -> _core.CholeskyAnalysis:
-    """Ordering and supernodal symbolic analysis of the pattern of A (lower triangle).
+    """Ordering and supernodal symbolic analysis of the pattern of A (lower triangle). Any
+    matrix whose b x b block graph lies within A's can be factored with it. Ctrl-C raises
+    ``KeyboardInterrupt`` within milliseconds.
 
-    Returns a ``_core.CholeskyAnalysis`` with ``ordering`` (the one chosen), ``nnz_L``,
-    ``nnz_A`` (lower triangle), ``fill`` = nnz_L / nnz_A, ``flops``, ``supernodes``,
-    ``factor_bytes`` (what one numeric factor keeps) and ``factorization_bytes`` (predicted
-    peak of one factorization: the panels, the update matrices alive at once, the permuted
-    copy of A). Any matrix whose b x b block graph lies within A's can be factored with it.
-    Ctrl-C raises ``KeyboardInterrupt`` within milliseconds; ``deadline`` (a
-    :func:`time.perf_counter` value; None: :func:`current_deadline`) raises
-    :class:`DeadlineExceeded`.
+    Parameters
+    ----------
+    A : square sparse matrix (its pattern is read).
+    block : the size b of the blocks whose graph is ordered (0: detected from the pattern).
+    ordering : one of :data:`ORDERINGS`.
+    deadline : a :func:`time.perf_counter` value (None: :func:`current_deadline`) past which
+        the analysis raises :class:`DeadlineExceeded`.
+
+    Returns
+    -------
+    _core.CholeskyAnalysis
+        ``ordering`` (the one chosen), ``nnz_L``, ``nnz_A`` (lower triangle), ``fill`` =
+        nnz_L / nnz_A, ``flops``, ``supernodes``, ``factor_bytes`` (what one numeric factor
+        keeps) and ``factorization_bytes`` (predicted peak of one factorization: the panels,
+        the update matrices alive at once, the permuted copy of A).
     """
     _check_ordering(ordering)
     return _core.cholesky_analysis(sp.csc_matrix(A), block=block, ordering=ordering,
@@ -107,9 +116,20 @@ def analyse(A: sp.spmatrix, *, block: int = 0, ordering: str = "auto",
 
 
 def graph_pattern(edges: np.ndarray, n: int, block: int) -> sp.csc_matrix:
-    """The pattern (ones) of the node graph of ``edges`` (m, 2) on n nodes with block x block
+    """The pattern (ones) of the node graph of ``edges`` on n nodes with block x block
     blocks: full blocks (i, j) and (j, i) of every edge, and the diagonal blocks; rows sorted
     (``_core.block_pattern``, cpp/block_sparse.hpp).
+
+    Parameters
+    ----------
+    edges : (m, 2) integer node pairs.
+    n : the number of nodes.
+    block : the block size.
+
+    Returns
+    -------
+    scipy.sparse.csc_matrix
+        (n block) x (n block), ones on the pattern.
 
     It is the connection Laplacian's pattern (:meth:`shonan_gtsam.Problem.laplacian` stores
     zeros where blocks vanish), whatever the values: parallel measurements with sum kappa
@@ -151,7 +171,7 @@ def minus_block_diagonal(A: sp.spmatrix, blocks: np.ndarray) -> sp.csc_matrix:
 def cholesky(A: sp.spmatrix, *, block: int = 0, ordering: str = "auto",
              analysis: _core.CholeskyAnalysis | None = None, precision: str = "double",
              deadline: float | None = None):
-    """Supernodal Cholesky of the symmetric matrix A (lower triangle read).
+    """Supernodal Cholesky P A P^T = L L^T of the symmetric matrix A (lower triangle read).
 
     Parameters
     ----------
@@ -159,14 +179,6 @@ def cholesky(A: sp.spmatrix, *, block: int = 0, ordering: str = "auto",
     block : size b of the blocks whose graph is ordered (d for the connection Laplacian and
         the certificate C, p(p-1)/2 for the LM systems); 0 detects it from the pattern.
     ordering : one of ``ORDERINGS``.
-
-    Returns
-    -------
-    The factor: ``positive_definite``, ``solve(b)`` for b of shape (N, k), ``error_bound``,
-    ``backward_bound()`` and ``residual_bound(A, budget)`` (bounds on sum |E| and ||E||_1 that
-    the certificate uses, cpp/margin.hpp),
-    ``fill`` (nnz(L) / nnz(lower A)), ``nnz_L``, ``ordering`` (the one used), ``block``,
-    ``factorize(A2)`` to refactor new values of the same pattern, ``analysis``.
     analysis : a shared :func:`analyse` of a pattern containing A's (then ``block`` and
         ``ordering`` are those of the analysis): no ordering is recomputed. Factors made from
         one analysis are independent: one that fails leaves the others intact.
@@ -178,6 +190,15 @@ def cholesky(A: sp.spmatrix, *, block: int = 0, ordering: str = "auto",
         :func:`deadline_scope` is open) at which the analysis or factorization stops with
         :class:`DeadlineExceeded`; Ctrl-C stops it within milliseconds (KeyboardInterrupt).
         ``factor.factorize(A2, deadline=...)`` takes one too.
+
+    Returns
+    -------
+    _core.Cholesky or _core.SingleCholesky
+        ``positive_definite``, ``solve(b)`` for b of shape (N, k), ``error_bound``,
+        ``backward_bound()`` and ``residual_bound(A, budget)`` (bounds on sum |E| and
+        ||E||_1 that the certificate uses, cpp/margin.hpp), ``fill`` (nnz(L) / nnz(lower
+        A)), ``nnz_L``, ``ordering`` (the one used), ``block``, ``factorize(A2)`` to refactor
+        new values of the same pattern, ``analysis``.
     """
     _check_ordering(ordering)
     if precision not in PRECISIONS:
@@ -187,6 +208,16 @@ def cholesky(A: sp.spmatrix, *, block: int = 0, ordering: str = "auto",
     factor = _core.Cholesky if precision == "double" else _core.SingleCholesky
     return factor(sp.csc_matrix(A), block=block, ordering=ordering, analysis=analysis,
                   deadline=current_deadline(deadline))
+
+
+def ldlt(A: sp.spmatrix):
+    """Eigen's simplicial LDL^T of the symmetric A (lower triangle read, AMD ordering,
+    cpp/ldlt.hpp): it completes wherever no pivot is zero, so it solves the semidefinite or
+    indefinite systems on which :func:`cholesky` stops. The factor: ``ok`` (no zero or
+    non-finite pivot), ``solve(b)`` for b (N, k), ``negative_pivots`` (the number of
+    eigenvalues <= 0), ``min_pivot``, ``error_bound`` and ``residual_bound(A, budget)``.
+    Invalid input raises ValueError. The certificate's proofs use :func:`cholesky`."""
+    return _core.SparseLDLT(sp.csc_matrix(A))
 
 
 def _check_ordering(ordering: str) -> None:
@@ -208,7 +239,7 @@ def summary(analysis: _core.CholeskyAnalysis | None, eigensolver: str) -> dict:
 
 # ---------------------------------------------------------------------------- memory
 #: The eigensolver paths: "direct" (sparse Cholesky: proven bounds, shift-invert Lanczos),
-#: "iterative" (LOBPCG, :mod:`shonan_gtsam.iterative`: estimated, nothing proven), "auto"
+#: "iterative" (LOBPCG, :mod:`shonan_gtsam.eigen`: estimated, nothing proven), "auto"
 #: (direct when its predicted memory fits the budget, else iterative).
 EIGENSOLVERS = ("auto", "direct", "iterative")
 #: Default memory budget: this fraction of the available physical memory.
@@ -250,10 +281,21 @@ def direct_bytes(analysis: _core.CholeskyAnalysis) -> int:
 
 
 def iterative_bytes(N: int, nnz: int, block: int) -> int:
-    """Predicted peak bytes of the iterative path on an N x N matrix with nnz stored
-    entries: the matrix and a shifted copy (value and index each), the block-Jacobi
-    preconditioner (block x block per block row) and LOBPCG's ~16 blocks of N x k vectors
-    (k = block + 2)."""
+    """Predicted peak bytes of the iterative path: the matrix and a shifted copy (value and
+    index each), the block-Jacobi preconditioner (block x block per block row) and LOBPCG's
+    ~16 blocks of N x k vectors (k = block + 2).
+
+    Parameters
+    ----------
+    N : the matrix order.
+    nnz : its stored entries.
+    block : the preconditioner's block size.
+
+    Returns
+    -------
+    int
+        24 nnz + 8 N block + 128 N (block + 2).
+    """
     return int(24 * nnz + 8 * N * block + 8 * 16 * N * (block + 2))
 
 
@@ -269,8 +311,20 @@ def memory_budget(budget: float | None) -> float:
 
 def memory_error(needed: float, budget: float | None, what: str,
                  remedy: str) -> MemoryError | None:
-    """None when ``needed`` bytes fit :func:`memory_budget` (``budget``), else the
-    ``MemoryError`` to raise, naming ``what`` needs them, the budget and the ``remedy``."""
+    """The ``MemoryError`` to raise where ``needed`` bytes exceed the budget.
+
+    Parameters
+    ----------
+    needed : the predicted bytes.
+    budget : bytes, or None (:func:`memory_budget`'s default).
+    what : what needs them, for the message.
+    remedy : what the user may do instead, for the message.
+
+    Returns
+    -------
+    MemoryError or None
+        None where ``needed`` fits, else the error naming ``what``, the budget and ``remedy``.
+    """
     limit = memory_budget(budget)
     if needed <= limit:
         return None
@@ -279,12 +333,22 @@ def memory_error(needed: float, budget: float | None, what: str,
 
 
 def choose_eigensolver(problem, eigensolver: str = "auto", budget: float | None = None):
-    """(path, analysis): "direct" with the problem's cached :meth:`cholesky_analysis
-    <shonan_gtsam.Problem.cholesky_analysis>`, or "iterative" with None.
+    """The eigensolver path of a problem under a memory budget: "auto" takes the direct path
+    when :func:`direct_bytes` fits the budget (:func:`memory_budget`), else the iterative one.
+    Raises ``MemoryError`` naming the bytes needed when the requested path (or, for "auto",
+    even the iterative one) does not fit.
 
-    "auto" takes the direct path when :func:`direct_bytes` fits the budget
-    (:func:`memory_budget`), else the iterative one. Raises ``MemoryError`` naming the bytes
-    needed when the requested path (or, for "auto", even the iterative one) does not fit.
+    Parameters
+    ----------
+    problem : a :class:`shonan_gtsam.Problem`.
+    eigensolver : one of :data:`EIGENSOLVERS`.
+    budget : bytes, or None (:func:`memory_budget`'s default).
+
+    Returns
+    -------
+    (path, analysis)
+        "direct" with the problem's cached :meth:`cholesky_analysis
+        <shonan_gtsam.Problem.cholesky_analysis>`, or "iterative" with None.
     """
     if eigensolver not in EIGENSOLVERS:
         raise ValueError(f"eigensolver must be one of {EIGENSOLVERS}, got {eigensolver!r}")
