@@ -67,7 +67,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
-from . import _core, factorization, so
+from . import factorization, so
 from .graph import Factors, check_gaussian, read_factors, unused_key
 from .methods import solve
 from .problem import Problem, _check_int64
@@ -335,7 +335,8 @@ def _solve_normal(H: sp.spmatrix, rhs: np.ndarray, free: np.ndarray, *, block: i
     ``block`` x ``block`` graph, or with a shared ``analysis`` whose pattern contains H's):
     the translation system is a block graph Laplacian, whose factorization costs what one of
     the rotation problem's does. Should that factorization not complete (H only
-    semidefinite), Eigen's simplicial LDL^T solves the restricted system instead.
+    semidefinite), Eigen's simplicial LDL^T (:func:`shonan_gtsam.factorization.ldlt`) solves
+    the restricted system instead.
     """
     x = np.zeros(rhs.shape)
     if not free.any():
@@ -351,7 +352,7 @@ def _solve_normal(H: sp.spmatrix, rhs: np.ndarray, free: np.ndarray, *, block: i
         index = np.flatnonzero(free)
         restricted = H[index][:, index].tocsc()
         solution = np.zeros_like(rhs)
-        solution[index] = _core.SparseLDLT(restricted).solve(rhs[index])
+        solution[index] = factorization.ldlt(restricted).solve(rhs[index])
     solution[~free] = 0.0
     return solution.reshape(x.shape)
 

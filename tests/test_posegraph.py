@@ -249,7 +249,7 @@ def test_translations_use_the_supernodal_factorization_with_the_rotation_problem
     proof core's, which holds every key once the prior's pendant anchor is left out: one
     ordering in all), and its solution is the dense least-squares one."""
     import shonan_gtsam.posegraph as posegraph
-    from shonan_gtsam import _core, factorization
+    from shonan_gtsam import factorization
 
     graph, truth = pose_graph(seed=12, noise=0.05, kinds=("full", "diagonal"))
     graph.add(gtsam.BetweenFactorPose3(X(7), X(0), truth[X(7)].between(truth[X(0)]),
@@ -274,7 +274,7 @@ def test_translations_use_the_supernodal_factorization_with_the_rotation_problem
 
     monkeypatch.setattr(factorization, "cholesky", recording)
     monkeypatch.setattr(factorization, "analyse", analyse)
-    monkeypatch.setattr(_core, "SparseLDLT", forbidden)
+    monkeypatch.setattr(factorization, "ldlt", forbidden)
     during = []
     real_translations = posegraph._translations
 
