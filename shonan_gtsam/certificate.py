@@ -24,15 +24,17 @@ A proven lambda_min(C) >= sigma - ||E||_1 - u max|diag| is reported beside it. T
 rests on an iterative eigensolver having converged.
 
 The eigenpair itself (reported, and the escape direction at a saddle, Shonan Thm 5) comes from
-thick-restart Lanczos in shift-invert mode around that proven sigma (:mod:`shonan_gtsam.lanczos`),
-with our Cholesky (factorization.py) as the inverse: on 10^4-node graphs one sparse factorization plus a few Lanczos steps
-on (C - sigma I)^-1 converge far faster than Lanczos or LOBPCG on C itself, whose smallest
-eigenvalues are clustered near zero. The eigenpair's residual ||C v - lambda v|| is always computed and reported.
+thick-restart Lanczos in shift-invert mode around that proven sigma
+(:func:`shonan_gtsam.eigen.shift_invert_eigs`), with our Cholesky (factorization.py) as the
+inverse: one sparse factorization plus a few Lanczos steps on (C - sigma I)^-1 converge far
+faster than Lanczos or LOBPCG on C itself, whose smallest eigenvalues are clustered near zero.
+The eigenpair's residual ||C v - lambda v|| is always computed and reported. The shift search
+and the eigensolvers live in :mod:`shonan_gtsam.eigen`; this module keeps the bound.
 
 All these factorizations share one ordering and symbolic analysis per problem
 (:meth:`Problem.cholesky_analysis`). When its predicted memory exceeds the budget (or on
 request: ``eigensolver="iterative"``), the eigenpair comes from LOBPCG instead
-(:mod:`shonan_gtsam.iterative`) and nothing is proven: ``Certificate.proven`` is False,
+(:func:`shonan_gtsam.eigen.lobpcg_eigenpairs`) and nothing is proven: ``Certificate.proven`` is False,
 ``bound`` is -inf and ``estimated_bound`` takes its place (status ``ESTIMATED_OPTIMAL`` at
 best).
 """
@@ -45,16 +47,13 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 
-from . import _core, factorization, iterative, lanczos, so
+from . import _core, eigen, factorization, so
+# Re-exported: their documented spellings before they moved to eigen.py.
+from .eigen import (DENSE_EIGEN_LIMIT, eigenvalue_margin, factor_shifted,  # noqa: F401
+                    gershgorin_lower, proven_lower_eigenvalue, proven_shift, shift_invert_eigs)
 from .problem import Problem
 from .result import LevelRecord, Result, Status
-
-_UNIT_ROUNDOFF = np.finfo(float).eps / 2
-#: Factor by which the trial shift grows while C - sigma I is not positive definite.
-_SHIFT_GROWTH = 8.0
-
 
 @dataclass
 class Certificate:
@@ -65,11 +64,13 @@ class Certificate:
     Attributes
     ----------
     trace : tr(Lambda) (= f(S)).
-    lambda_min : Lanczos' estimate of lambda_min(C) (:func:`shift_invert_eigs`).
+    lambda_min : Lanczos' estimate of lambda_min(C)
+        (:func:`shonan_gtsam.eigen.shift_invert_eigs`).
     eigenvector : (n, d) unit eigenvector blocks v_i of that eigenvalue.
     residual : ||C v - lambda_min v||.
     converged : whether Lanczos converged (or the dense fallback was used).
-    lambda_lower : proven lower bound on lambda_min(C) (LDL^T inertia, rounding included).
+    lambda_lower : proven lower bound on lambda_min(C) (a positive Cholesky of C - sigma I, rounding
+        included: :func:`shonan_gtsam.eigen.eigenvalue_margin`).
     bound : proven lower bound on the optimum f*: :func:`dual_bound`, or 0 where that is
         higher (f is a sum of squares; a noiseless problem's f(R) ~ 1e-23 is then proven
         within f(R) of f*, where the dual bound's rounding is about u sum(kappa)).
@@ -120,127 +121,6 @@ def certificate_matrix(L: sp.spmatrix, Lambda: np.ndarray) -> sp.csc_matrix:
     return factorization.minus_block_diagonal(L, Lambda)
 
 
-def factor_shifted(A: sp.spmatrix, sigma: float, block: int = 0, analysis=None,
-                   precision: str = "double"):
-    """(shifted, factor): shifted = A - sigma I (CSC) and its Cholesky factorization
-    (:func:`shonan_gtsam.factorization.cholesky`, blocks of size ``block``, 0: detected, or
-    reusing ``analysis``, a :func:`shonan_gtsam.factorization.analyse` of A's pattern, in
-    ``precision``) if every pivot is positive, else (shifted, None)."""
-    shifted = factorization.minus_block_diagonal(
-        A, np.broadcast_to(sigma * np.eye(1), (A.shape[0], 1, 1)))
-    factor = factorization.cholesky(shifted, block=block, analysis=analysis, precision=precision)
-    if not factor.positive_definite:
-        return shifted, None
-    return shifted, factor
-
-
-def eigenvalue_margin(shifted: sp.spmatrix, factor, norm1: float | None = None) -> float:
-    """m with lambda_min(A) >= sigma - m, for ``factor`` the positive LDL^T of
-    ``shifted`` = fl(A - sigma I): ||E||_2 <= ||E||_1 of the residual E = P shifted P^T -
-    L D L^T (evaluated in compensated arithmetic, cpp/margin.hpp), plus one rounding of
-    each shifted diagonal entry. ``norm1`` is that ||E||_1 bound when already computed."""
-    if norm1 is None:
-        norm1 = factor.residual_bound(shifted)[1]
-    diagonal = float(np.abs(shifted.diagonal()).max(initial=0.0))
-    return np.nextafter(norm1 + _UNIT_ROUNDOFF * diagonal * (1 + 4 * _UNIT_ROUNDOFF), np.inf)
-
-
-def proven_lower_eigenvalue(A: sp.spmatrix, sigma: float):
-    """(factorization, margin) if A - sigma I is positive definite, else (None, None).
-
-    A positive factorization proves lambda_min(A) >= sigma - margin (:func:`eigenvalue_margin`).
-    """
-    shifted, factor = factor_shifted(A, sigma)
-    if factor is None:
-        return None, None
-    return factor, eigenvalue_margin(shifted, factor)
-
-
-def gershgorin_lower(A: sp.spmatrix) -> float:
-    """min_i (a_ii - sum_{j != i} |a_ij|) <= lambda_min(A)."""
-    A = sp.csr_matrix(A)
-    diagonal = A.diagonal()
-    off = np.asarray(abs(A).sum(axis=1)).ravel() - np.abs(diagonal)
-    return float((diagonal - off).min())
-
-
-#: Largest matrix order for which the eigenpairs fall back to a dense ``eigh`` (about
-#: 72 MB and a few seconds at 3000) when shift-invert Lanczos returns too few vectors.
-DENSE_EIGEN_LIMIT = 3000
-
-
-def shift_invert_eigs(A: sp.spmatrix, factor, sigma: float, k: int, *, seed: int = 0,
-                      tol: float = 1e-10, deadline: float | None = None):
-    """k eigenpairs of A nearest above sigma, with ``factor`` a factorization of A - sigma I,
-    each Ritz pair (theta, x) of (A - sigma I)^-1 to ||OP x - theta x|| <= tol theta.
-
-    Returns (values, vectors, converged); on non-convergence the best available pairs.
-    The largest eigenpairs (theta, x) of (A - sigma I)^-1, one sparse solve per product,
-    give lambda = sigma + 1 / theta: for k = 1 by our thick-restart Lanczos
-    (:func:`shonan_gtsam.lanczos.largest_eigenpairs`; scipy 1.17's ARPACK spends more in
-    forming the Ritz vectors than in iterating), for k > 1 by scipy's ``eigsh``, whose many
-    implicit restarts let rounding reveal every copy of a multiple eigenvalue (single-vector
-    Lanczos finds one copy only: the d lowest eigenvalues of a noiseless graph's Laplacian
-    are one d-fold eigenvalue; :func:`shonan_gtsam.initialization.spectral_init` treats the
-    d = 2 case with k = 1). Weights spanning many decades can make (A - sigma I)^-1 too
-    ill-conditioned to converge; then a dense ``eigh`` of A gives the pairs, up to order
-    :data:`DENSE_EIGEN_LIMIT` (beyond it the unconverged ones are returned). These eigenpairs
-    are estimates (reported, and the escape direction), never part of the proof. Lanczos
-    stops at ``deadline`` (a ``time.perf_counter()`` value; None: the innermost
-    :func:`shonan_gtsam.factorization.deadline_scope`'s, as the factorizations) with its
-    current pairs.
-    """
-    deadline = factorization.current_deadline(deadline)
-    N = A.shape[0]
-    values, vectors, converged = np.zeros(0), np.zeros((N, 0)), False
-    solve = lambda x: factor.solve(x.reshape(-1, 1)).ravel()  # noqa: E731
-    v0 = np.random.default_rng(seed).standard_normal(N)
-    if k == 1 < N:
-        theta, vectors, converged = lanczos.largest_eigenpairs(
-            solve, N, k, v0, tol=tol, basis=20, max_products=max(1000, N), deadline=deadline)
-        values = sigma + 1.0 / theta
-        converged = converged and bool(np.all(np.isfinite(values)))
-    elif k < N:
-        inverse = spla.LinearOperator((N, N), matvec=solve, dtype=float)
-        try:
-            values, vectors = spla.eigsh(A, k=k, sigma=sigma, OPinv=inverse, which="LM",
-                                         v0=v0, ncv=min(N - 1, 2 * k + 6), tol=tol,
-                                         maxiter=max(1000, N))
-            converged = True
-        except spla.ArpackNoConvergence as failure:
-            if len(failure.eigenvalues) == k:
-                values, vectors = failure.eigenvalues, failure.eigenvectors
-        except spla.ArpackError:   # e.g. error 3 on tiny matrices (N close to ncv)
-            pass
-    if not converged and N <= DENSE_EIGEN_LIMIT and time.perf_counter() < deadline:
-        values, vectors = np.linalg.eigh(A.toarray())
-        values, vectors, converged = values[:k], vectors[:, :k], True
-    order = np.argsort(values)
-    return values[order], vectors[:, order], converged
-
-
-def proven_shift(A: sp.spmatrix, sigma: float, analysis=None, precision: str = "double"):
-    """(sigma', factor, shifted, first): the positive LDL^T ``factor`` of ``shifted`` =
-    A - sigma' I (:func:`factor_shifted`, every trial reusing ``analysis`` when given),
-    trying ``sigma`` first (``first``: it succeeded), then shifts from
-    min(8 sigma, -1e-3 mean(diag A)) growing by 8 down to the Gershgorin bound. A
-    ``"single"`` ``precision`` factor proves nothing: it only places the shift below the
-    float matrix's spectrum, for shift-invert."""
-    shifted, factor = factor_shifted(A, sigma, analysis=analysis, precision=precision)
-    if factor is not None:
-        return sigma, factor, shifted, True
-    scale = float(np.abs(A.diagonal()).mean()) or 1.0   # A's diagonal may be negative (RAveSS)
-    sigma = min(sigma * _SHIFT_GROWTH, -1e-3 * scale)
-    floor = gershgorin_lower(A)
-    shifted, factor = factor_shifted(A, sigma, analysis=analysis, precision=precision)
-    while factor is None:
-        if not sigma >= floor:
-            raise FloatingPointError("LDL^T failed below the Gershgorin bound")
-        sigma *= _SHIFT_GROWTH
-        shifted, factor = factor_shifted(A, sigma, analysis=analysis, precision=precision)
-    return sigma, factor, shifted, False
-
-
 def laplacian_rounding(problem: Problem) -> float:
     """Bound on sum_ab |L_ab - fl(L)_ab| over the off-diagonal blocks of the connection
     Laplacian as :meth:`Problem.laplacian` stores it (both triangles). Each stored entry is
@@ -251,17 +131,17 @@ def laplacian_rounding(problem: Problem) -> float:
     k = float(pairs.max())
     total = 2 * float(np.einsum("m,mab->", problem.weights, np.abs(problem.rotations)))
     # The factor 2 covers the rounding of ``total`` (m d^2 terms, m d^2 u << 1/2).
-    return np.nextafter(2 * total * k * _UNIT_ROUNDOFF / (1 - k * _UNIT_ROUNDOFF), np.inf)
+    return np.nextafter(2 * total * k * eigen.UNIT_ROUNDOFF / (1 - k * eigen.UNIT_ROUNDOFF), np.inf)
 
 
 def dual_bound(problem: Problem, shifted: sp.spmatrix, residual_sum: float):
-    """(bound, margin): a proven f* >= bound, given the positive LDL^T of ``shifted`` (the
+    """(bound, margin): a proven f* >= bound, given the positive Cholesky L L^T of ``shifted`` (the
     float matrix C - sigma I that was factored) and ``residual_sum`` >= sum_ab |E_ab| of its
     residual E (cpp/margin.hpp).
 
     For every Z >= 0 with Z_ii = I_d (so |Z_ab| <= 1) and Lambda' = BlockDiag(L - shifted),
     tr(L Z) = tr(Lambda') + tr(shifted Z) + tr(Delta Z) with Delta the rounding of L's
-    off-diagonal blocks (:func:`laplacian_rounding`), and tr(shifted Z) = tr(L D L^T Z') +
+    off-diagonal blocks (:func:`laplacian_rounding`), and tr(shifted Z) = tr(L L^T Z') +
     tr(E Z') >= -sum |E|. With f(R) = tr(L R^T R) + c, c = sum kappa (||R_ij||^2 - d),
 
         f* >= tr(Lambda') + c - sum |E| - sum |Delta|,
@@ -345,12 +225,12 @@ def _certify(problem: Problem, S: np.ndarray, *, slack: float, L, seed: int, eig
     scale = float(C.diagonal().mean()) or 1.0
     # Below ~8 u mean(diag C) the shift would not dominate C's own rounding (its null space
     # C R^T = 0 holds only to about u kappa); it costs d n |sigma| ~ 5e-15 sum(kappa).
-    sigma = -max(slack / (d * n), 8 * _UNIT_ROUNDOFF * scale)
+    sigma = -max(slack / (d * n), 8 * eigen.UNIT_ROUNDOFF * scale)
     if path == "iterative":
         return estimated_certificate(C, Lambda, sigma, seed=seed, start=start)
-    sigma, factor, shifted, psd_within_slack = proven_shift(C, sigma, analysis)
+    sigma, factor, shifted, psd_within_slack = eigen.proven_shift(C, sigma, analysis)
     if eigenpair or not psd_within_slack:
-        values, vectors, converged = shift_invert_eigs(C, factor, sigma, 1, seed=seed,
+        values, vectors, converged = eigen.shift_invert_eigs(C, factor, sigma, 1, seed=seed,
                                                        deadline=deadline)
     else:
         values, vectors, converged = np.zeros(0), np.zeros((n * d, 0)), False
@@ -362,7 +242,7 @@ def _certify(problem: Problem, S: np.ndarray, *, slack: float, L, seed: int, eig
             # to just below the Ritz value
             tighter = lam - max(2 * residual, 1e-6 * abs(lam))
             if tighter > sigma:
-                tight_shifted, tight_factor = factor_shifted(C, tighter, analysis=analysis)
+                tight_shifted, tight_factor = eigen.factor_shifted(C, tighter, analysis=analysis)
                 if tight_factor is not None:
                     sigma, factor, shifted = tighter, tight_factor, tight_shifted
     else:   # no Ritz pair (or none asked for): nothing to report or escape along
@@ -381,7 +261,7 @@ def _certify(problem: Problem, S: np.ndarray, *, slack: float, L, seed: int, eig
         except factorization.DeadlineExceeded:
             pass
     bound = max(bound, 0.0)   # f* >= 0 too: f is a sum of squares
-    lambda_lower = np.nextafter(sigma - eigenvalue_margin(shifted, factor, norm1), -np.inf)
+    lambda_lower = np.nextafter(sigma - eigen.eigenvalue_margin(shifted, factor, norm1), -np.inf)
     return Certificate(trace=float(np.trace(Lambda, axis1=1, axis2=2).sum()), lambda_min=lam,
                        eigenvector=v.reshape(n, d), residual=residual, converged=converged,
                        lambda_lower=float(lambda_lower), bound=bound, margin=margin,
@@ -413,7 +293,7 @@ def _certify_core(problem: Problem, S: np.ndarray, **options) -> Certificate:
 def estimated_certificate(C: sp.spmatrix, Lambda: np.ndarray, sigma: float, *, seed: int = 0,
                           start: float | None = None) -> Certificate:
     """The certificate without a factorization: lambda_min(C) and its eigenvector estimated
-    by block-Jacobi LOBPCG (:func:`shonan_gtsam.iterative.lowest_eigenpairs`) to a residual
+    by block-Jacobi LOBPCG (:func:`shonan_gtsam.eigen.lobpcg_eigenpairs`) to a residual
     of |sigma| (floored at 1e-10 mean(diag C)). Nothing is proven (``proven`` False,
     ``bound`` -inf): ``psd_within_slack`` says the converged estimate is >= sigma, and
     ``estimated_bound`` = tr(Lambda) + d n min(0, lambda - residual)."""
@@ -421,8 +301,8 @@ def estimated_certificate(C: sp.spmatrix, Lambda: np.ndarray, sigma: float, *, s
     n, d, _ = Lambda.shape
     scale = float(C.diagonal().mean()) or 1.0
     tol = max(abs(sigma), 1e-10 * abs(scale))
-    values, vectors, residuals, converged = iterative.lowest_eigenpairs(C, 1, block=d, tol=tol,
-                                                                        seed=seed)
+    values, vectors, residuals, converged = eigen.lobpcg_eigenpairs(C, 1, block=d, tol=tol,
+                                                                    seed=seed)
     lam, residual, v = float(values[0]), float(residuals[0]), vectors[:, 0]
     trace = float(np.trace(Lambda, axis1=1, axis2=2).sum())
     return Certificate(trace=trace, lambda_min=lam, eigenvector=v.reshape(n, d),

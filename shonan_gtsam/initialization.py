@@ -8,7 +8,6 @@ of the measurements, :func:`tree_start`), flagged ``stopped``.
 """
 from __future__ import annotations
 
-import collections
 import math
 import time
 
@@ -16,11 +15,9 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse import csgraph
 
-from . import so
-from . import certificate, factorization
-from .iterative import lowest_eigenpairs as iterative_eigenpairs
-from .certificate import proven_shift, shift_invert_eigs
-from .lanczos import Eigenpairs
+from . import eigen, factorization, so
+# Re-exported: their documented spellings before they moved to eigen.py.
+from .eigen import lowest_eigenpairs, lowest_eigenvectors  # noqa: F401
 from .problem import Problem
 from .rounding import round_solution
 
@@ -38,19 +35,6 @@ def random_init(problem: Problem, p: int, rng: np.random.Generator) -> np.ndarra
 START_TOL = 1e-4
 #: Precision of the spectral start's factor of L - sigma I (:func:`spectral_start`).
 START_PRECISION = "single"
-#: The range of L's diagonal (the weighted degrees) within which its factor is made in
-#: single precision (float's normal range is 1.2e-38 .. 3.4e38, and every entry of a
-#: positive semidefinite matrix and of its factor is at most its largest diagonal entry):
-#: weights beyond it, which Problem's WEIGHT_RANGE allows, take the double factor.
-SINGLE_RANGE = (1e-30, 1e30)
-#: Largest relative error bound of the single-precision start's solves (:func:`_single_error`)
-#: whose Lanczos pairs are taken as they are: 2e-4 to 6e-4 on the graphs of ``shonan bench
-#: scale``; weights over 16 decades (tests/test_robustness.py), a noiseless graph
-#: (lambda_1 = 0) or a nearly noiseless one (parking-garage) exceed it. Beyond it the pairs'
-#: residuals are checked in double (:func:`_ritz_in_double`), and only where they fail is
-#: the double factor made.
-SINGLE_ERROR = 1e-2
-
 #: Residual ||L x - theta x|| / mean(diag L) of the chordal start's Ritz vectors at which its
 #: iteration stops (:func:`chordal_start`): a start, which LM refines; at it the rounded
 #: start is as near the optimum as the spectral start's (docs/performance.md).
@@ -94,17 +78,18 @@ def spectral_start(problem: Problem, *, eigensolver: str = "auto",
     the eigensolver used (None on the iterative path), which can precondition LM
     (:func:`shonan_gtsam.native.pcg_plan`). The factor is in single precision
     (:data:`START_PRECISION`; :func:`shonan_gtsam.factorization.cholesky`) where float can
-    hold L and solve accurately enough (:data:`SINGLE_RANGE`, :data:`SINGLE_ERROR`; else in
-    double): the start needs its eigenvectors to :data:`START_TOL` only, and agrees with the
-    double factor's to 1e-5 (tested). On a 3D SLAM-like graph of 10^5 nodes the single factor
-    takes half the memory, factors 1.8x and solves 1.5x faster.
+    hold L and solve accurately enough (:data:`shonan_gtsam.eigen.SINGLE_RANGE`,
+    :data:`shonan_gtsam.eigen.SINGLE_ERROR`; else in double): the start needs its
+    eigenvectors to :data:`START_TOL` only, and agrees with the double factor's to 1e-5
+    (tested); the single factor takes half the memory (docs/performance.md: its speed).
 
     With Y (dn x d) those eigenvectors, Y Y^T is the best rank-d approximation of the
     relaxation's solution in the noiseless limit (L R^T = 0 there), so the blocks
     S_i = Y_i^T form a point of R^{d x d n} that Shonan Algorithm 1 rounds to SO(d)^n. The
-    eigenvectors come from :func:`lowest_eigenpairs`, by the path that ``eigensolver`` and
-    ``memory_budget`` choose (:func:`shonan_gtsam.factorization.choose_eigensolver`; the
-    direct one reuses the problem's :meth:`Problem.cholesky_analysis`).
+    eigenvectors come from :func:`shonan_gtsam.eigen.lowest_eigenpairs`, by the path that
+    ``eigensolver`` and ``memory_budget`` choose
+    (:func:`shonan_gtsam.factorization.choose_eigensolver`; the direct one reuses the
+    problem's :meth:`Problem.cholesky_analysis`).
 
     For d = 2 every block of L is a multiple of a rotation or of I, so L commutes with
     I_n (x) J (J the rotation by pi/2) and each eigenvalue is double, with eigenspace
@@ -130,14 +115,14 @@ def spectral_start(problem: Problem, *, eigensolver: str = "auto",
         raise ValueError("deadline must be a time.perf_counter() value or inf, got nan")
     if deadline == math.inf:
         return SpectralStart(*_spectral(problem, eigensolver, memory_budget, tol, precision))
-    recorder = _Recorder(deadline, 2 * _k(problem.d) + 6)
+    recorder = eigen.Recorder(deadline, 2 * _k(problem.d) + 6)
     try:
         if time.perf_counter() >= deadline:
-            raise _Stopped
+            raise eigen.Stopped
         with factorization.deadline_scope(deadline):
             return SpectralStart(*_spectral(problem, eigensolver, memory_budget, tol, precision,
                                             recorder))
-    except (_Stopped, factorization.DeadlineExceeded):
+    except (eigen.Stopped, factorization.DeadlineExceeded):
         pass
     k = _k(problem.d)
     vectors = recorder.ritz_vectors(problem.laplacian(), k) if recorder.has(k) else None
@@ -151,15 +136,15 @@ def _k(d: int) -> int:
 
 
 def _spectral(problem: Problem, eigensolver: str, memory_budget, tol, precision, recorder=None):
-    """(R, factor) of :func:`spectral_start`; ``recorder`` (a :class:`_Recorder`) watches
-    the shift-invert solves for the deadline."""
+    """(R, factor) of :func:`spectral_start`; ``recorder`` (a
+    :class:`shonan_gtsam.eigen.Recorder`) watches the shift-invert solves for the deadline."""
     path, analysis = factorization.choose_eigensolver(problem, eigensolver, memory_budget)
     k = _k(problem.d)
     L = problem.laplacian()
     if path == "iterative":
-        vectors, factor = lowest_eigenpairs(L, k, iterative=True)[1], None
+        vectors, factor = eigen.lowest_eigenpairs(L, k, iterative=True)[1], None
     else:
-        _, vectors, _, factor = _shift_invert_lowest(
+        _, vectors, _, factor = eigen.shift_invert_lowest(
             L, k, 0, analysis, START_TOL if tol is None else tol,
             START_PRECISION if precision is None else precision, recorder)
     return _rotations(problem, vectors), factor
@@ -174,131 +159,6 @@ def _rotations(problem: Problem, vectors: np.ndarray) -> np.ndarray:
     else:   # rows d i .. d i + d
         Y = vectors.reshape(n, d, d)
     return round_solution(np.swapaxes(Y, 1, 2))  # S_i = Y_i^T, shape (n, d, d)
-
-
-def lowest_eigenvectors(A, k: int, **options) -> np.ndarray:
-    """The k eigenvectors (columns) of the smallest eigenvalues of a sparse positive
-    semidefinite A (see :func:`lowest_eigenpairs`, which takes ``options``)."""
-    return lowest_eigenpairs(A, k, **options)[1]
-
-
-def lowest_eigenpairs(A, k: int, *, seed: int = 0, analysis=None, iterative: bool = False,
-                      tol: float = 1e-10, deadline: float = math.inf):
-    """(values, vectors, converged): the k smallest eigenpairs of a sparse symmetric A.
-
-    Shift-invert Lanczos around a shift that the Cholesky of A - sigma I proves is below the
-    spectrum (from sigma = -1e-6 mean(diag A)), every factorization reusing ``analysis``
-    (:func:`shonan_gtsam.factorization.analyse` of A's pattern) when given; where Lanczos
-    does not converge (weights spanning many decades make (A - sigma I)^-1 ill-conditioned)
-    a dense ``eigh`` gives the pairs up to order
-    :data:`shonan_gtsam.certificate.DENSE_EIGEN_LIMIT`, and beyond it the unconverged pairs
-    are returned with ``converged`` False (:func:`shonan_gtsam.certificate.shift_invert_eigs`):
-    still a start, whose result the certificate judges; where fewer than k come back,
-    ``FloatingPointError`` says why. With ``iterative`` there is no
-    factorization: Jacobi-preconditioned LOBPCG to a residual of 1e-4 mean(diag A)
-    (:func:`shonan_gtsam.iterative.lowest_eigenpairs`; enough for a start: on a 3000-node
-    SLAM graph its rounded cost is 6e-5 above the exact vectors', 7x faster than to 1e-8).
-    ``tol``: the shift-invert Lanczos tolerance
-    (:func:`shonan_gtsam.certificate.shift_invert_eigs`).
-
-    Returns a :class:`shonan_gtsam.lanczos.Eigenpairs` (unpacked as the triple). ``deadline``
-    (a :func:`time.perf_counter` value; inf: none, the result unchanged) stops the direct
-    path's factorizations (inside the C++) and solves: then the pairs are the Rayleigh-Ritz
-    pairs of A on the last solves' results, ``converged`` False and ``stopped`` True, or,
-    when no solve had finished, :class:`shonan_gtsam.factorization.DeadlineExceeded` is
-    raised. The iterative path does not stop inside.
-    """
-    if iterative:
-        scale = float(A.diagonal().mean()) or 1.0
-        values, vectors, _, converged = iterative_eigenpairs(A, k, block=1, tol=1e-4 * abs(scale),
-                                                             seed=seed)
-        return Eigenpairs(values, vectors, converged)
-    deadline = float(deadline)
-    if math.isnan(deadline):
-        raise ValueError("deadline must be a time.perf_counter() value or inf, got nan")
-    if deadline == math.inf:
-        return Eigenpairs(*_shift_invert_lowest(A, k, seed, analysis, tol)[:3])
-    recorder = _Recorder(deadline, 2 * k + 6)
-    try:
-        with factorization.deadline_scope(deadline):
-            return Eigenpairs(*_shift_invert_lowest(A, k, seed, analysis, tol, "double",
-                                                    recorder)[:3])
-    except _Stopped:
-        pass
-    except factorization.DeadlineExceeded:
-        if recorder.factor is None:
-            raise
-    pairs = recorder.ritz_pairs(A, k)
-    if pairs is None:
-        raise factorization.DeadlineExceeded("the deadline passed before the eigensolver's "
-                                             "first solves")
-    return Eigenpairs(*pairs, False, stopped=True)
-
-
-def _shift_invert_lowest(A, k: int, seed: int, analysis, tol: float, precision: str = "double",
-                         recorder=None):
-    """(values, vectors, converged, factor) of :func:`lowest_eigenpairs`' direct path, with
-    the factor of A - sigma I it used, in ``precision``. A ``"single"`` one is made only for
-    entries of A within :data:`SINGLE_RANGE`, and the double one replaces it where its
-    factorization fails, its Lanczos does not converge, or its solves may be less accurate
-    than :data:`SINGLE_ERROR` (:func:`_single_error`). A ``recorder`` (:class:`_Recorder`)
-    sees every solve and raises :class:`_Stopped` at its deadline."""
-    if precision == "single" and not _fits_single(A):
-        precision = "double"
-    scale = float(np.abs(A.diagonal()).mean()) or 1.0
-    try:
-        sigma, factor, _, _ = proven_shift(A, -1e-6 * scale, analysis, precision)
-        operator = factor if recorder is None else recorder.watch(factor)
-        values, vectors, converged = shift_invert_eigs(A, operator, sigma, k, seed=seed, tol=tol)
-    except FloatingPointError:
-        if precision == "double":
-            raise
-        converged = False
-    if precision == "single":
-        if converged and vectors.shape[1] == k and _single_error(A, sigma, values) > SINGLE_ERROR:
-            values, vectors, converged = _ritz_in_double(A, vectors, tol)
-        if not (converged and vectors.shape[1] == k):
-            return _shift_invert_lowest(A, k, seed, analysis, tol, "double", recorder)
-    if vectors.shape[1] == k:
-        return values, vectors, converged, factor
-    N, diagonal = A.shape[0], A.diagonal()
-    raise FloatingPointError(
-        f"shift-invert Lanczos returned {vectors.shape[1]} of the {k} lowest eigenvectors of "
-        f"a {N} x {N} matrix (diagonal from {diagonal.min():.3g} to {diagonal.max():.3g}: "
-        f"weights spanning many decades make it ill-conditioned), and it is above the dense "
-        f"fallback's limit {certificate.DENSE_EIGEN_LIMIT}; rescale or drop the weakest "
-        "measurements")
-
-
-def _ritz_in_double(A, vectors: np.ndarray, tol: float):
-    """(values, vectors, converged): the Rayleigh-Ritz pairs of A on the span of ``vectors``
-    (found with single-precision solves that may be inaccurate), converged when every
-    residual ||A x - theta x|| <= tol ||A||_inf: what the double factor's Lanczos guarantees
-    (its ||OP x - theta x|| <= tol theta, OP = (A - sigma I)^-1, gives
-    ||A x - lambda x|| <= tol ||A - sigma I||), whatever the single solves' error."""
-    basis, _ = np.linalg.qr(vectors)
-    product = A @ basis
-    values, rotation = np.linalg.eigh(basis.T @ product)
-    vectors, product = basis @ rotation, product @ rotation
-    residual = np.linalg.norm(product - vectors * values, axis=0).max()
-    norm = float(abs(A).sum(axis=1).max())
-    return values, vectors, bool(residual <= tol * norm)
-
-
-def _fits_single(A) -> bool:
-    """Whether the diagonal of the positive semidefinite A (the weighted degrees, for a
-    Laplacian: every entry of A and of its factor is at most the largest) lies within
-    :data:`SINGLE_RANGE`: a smaller off-diagonal entry that float flushes to zero perturbs A
-    by less than float's own rounding of the diagonal."""
-    diagonal = np.abs(A.diagonal())
-    return bool(SINGLE_RANGE[0] <= diagonal.min() and diagonal.max() <= SINGLE_RANGE[1])
-
-
-def _single_error(A, sigma: float, values: np.ndarray) -> float:
-    """u_float kappa(A - sigma I), the relative error bound of a single-precision solve, with
-    kappa <= (||A||_inf - sigma) / (lambda_1 - sigma) from the lowest Ritz value."""
-    norm = float(abs(A).sum(axis=1).max())
-    return float(np.finfo(np.float32).eps / 2 * (norm - sigma) / (values.min() - sigma))
 
 
 def chordal_start(problem: Problem, *, eigensolver: str = "auto",
@@ -326,8 +186,9 @@ def chordal_start(problem: Problem, *, eigensolver: str = "auto",
     :data:`CHORDAL_MAX_SOLVES` solves); they are rounded as the spectral start's
     (Shonan Algorithm 1). The residual is L's own, in double, so the factor may be in
     single precision (:data:`START_PRECISION`, where G's diagonal lies within
-    :data:`SINGLE_RANGE`): its solves only span the space. Where the single factor is not
-    positive definite or its iteration does not converge, the double one replaces it.
+    :data:`shonan_gtsam.eigen.SINGLE_RANGE`): its solves only span the space. Where the
+    single factor is not positive definite or its iteration does not converge, the double
+    one replaces it.
 
     G is positive definite for a connected graph. Where the eigensolver path is iterative
     (``eigensolver``, ``memory_budget``: :func:`shonan_gtsam.factorization.choose_eigensolver`)
@@ -364,7 +225,7 @@ def _chordal(problem: Problem, analysis, deadline: float) -> SpectralStart | Non
     G.sort_indices()
     B = -(L[:, anchor].toarray() * free[:, None])
     B[anchor] = np.eye(d)
-    for precision in (START_PRECISION, "double") if _fits_single(G) else ("double",):
+    for precision in (START_PRECISION, "double") if eigen.fits_single(G) else ("double",):
         factor = factorization.cholesky(G, analysis=analysis, precision=precision)
         if not factor.positive_definite:
             continue
@@ -450,62 +311,3 @@ def tree_start(problem: Problem) -> np.ndarray:
         T = T[up] @ T
         up = up[up]
     return so.project_to_rotations(T)
-
-
-class _Stopped(Exception):
-    """The spectral start's deadline passed between two solves."""
-
-
-class _Recorder:
-    """Watches the shift-invert solves of a deadline-bound spectral start: raises
-    :class:`_Stopped` before a solve once ``deadline`` has passed, and keeps the last
-    ``keep`` results OP x (they span the directions the eigensolver converges to) and the
-    last factor, for :meth:`ritz_vectors`."""
-
-    def __init__(self, deadline: float, keep: int):
-        self.deadline = deadline
-        self.results = collections.deque(maxlen=keep)
-        self.factor = None
-
-    def watch(self, factor):
-        self.factor = factor
-        return _Watched(factor, self)
-
-    def ritz_vectors(self, A, k: int):
-        """The k Rayleigh-Ritz vectors of A of smallest Ritz values on the span of the kept
-        results (N x k), or None when that span has fewer than k dimensions."""
-        pairs = self.ritz_pairs(A, k)
-        return None if pairs is None else pairs[1]
-
-    def has(self, k: int) -> bool:
-        """Whether k results are kept (else :meth:`ritz_vectors` is None, whatever A)."""
-        return len(self.results) >= k
-
-    def ritz_pairs(self, A, k: int):
-        """(values (k,), vectors (N, k)) of :meth:`ritz_vectors`, or None."""
-        if not self.has(k):
-            return None
-        U, s, _ = np.linalg.svd(np.column_stack(list(self.results)), full_matrices=False)
-        Q = U[:, s > 1e-10 * s[0]] if s[0] > 0 else U[:, :0]
-        if Q.shape[1] < k or not np.all(np.isfinite(Q)):
-            return None
-        H = Q.T @ (A @ Q)
-        values, W = np.linalg.eigh((H + H.T) / 2)
-        return values[:k], Q @ W[:, :k]
-
-
-class _Watched:
-    """A factor whose ``solve`` the :class:`_Recorder` watches (the rest is the factor's)."""
-
-    def __init__(self, factor, recorder: _Recorder):
-        self._factor, self._recorder = factor, recorder
-
-    def solve(self, b):
-        if time.perf_counter() >= self._recorder.deadline:
-            raise _Stopped
-        x = self._factor.solve(b)
-        self._recorder.results.extend(np.asarray(x).T)
-        return x
-
-    def __getattr__(self, name):
-        return getattr(self._factor, name)

@@ -53,9 +53,10 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import breadth_first_order, connected_components, dijkstra
 
-from . import _core, certificate, factorization, initialization, io, rounding, so
+from . import _core, certificate, eigen, factorization, initialization, io, rounding, so
 from . import progress as _progress
-from .certificate import Certificate, eigenvalue_margin, laplacian_rounding, proven_shift
+from .certificate import Certificate, laplacian_rounding
+from .eigen import UNIT_ROUNDOFF, eigenvalue_margin, proven_shift
 from .graph import key_text, read_factors, rotation_kappa, unused_key
 from .lm import LMSettings, damped_minimize
 from .lm import deadline as lm_deadline
@@ -64,7 +65,6 @@ from .problem import Problem, _checked_weights, read_only
 from .result import LevelRecord, Status, eigenvalue_text
 from .threads import one_blas_thread
 
-_UNIT_ROUNDOFF = np.finfo(float).eps / 2
 
 #: LM stops at a relative decrease of F below LM_RELATIVE_TOL; where that point's bound is not
 #: within the tolerance, it goes on to REFINE_RELATIVE_TOL (the critical point that the
@@ -93,13 +93,13 @@ _TANGENT = {3: (slice(0, 3), slice(3, 6)), 2: (slice(2, 3), slice(0, 2))}
 
 def _gamma(k: float) -> float:
     """gamma_k = k u / (1 - k u), rounded up."""
-    return float(np.nextafter(k * _UNIT_ROUNDOFF / (1 - k * _UNIT_ROUNDOFF), np.inf))
+    return float(np.nextafter(k * UNIT_ROUNDOFF / (1 - k * UNIT_ROUNDOFF), np.inf))
 
 
 def _gammas(k: np.ndarray) -> np.ndarray:
     """gamma_k = k u / (1 - k u) of an array of counts, rounded up."""
     k = np.asarray(k, dtype=float)
-    return np.nextafter(k * _UNIT_ROUNDOFF / (1 - k * _UNIT_ROUNDOFF) * (1 + 4 * _UNIT_ROUNDOFF),
+    return np.nextafter(k * UNIT_ROUNDOFF / (1 - k * UNIT_ROUNDOFF) * (1 + 4 * UNIT_ROUNDOFF),
                         np.inf)
 
 
@@ -397,7 +397,7 @@ class PoseProblem:
         blocks are the Laplacian's (:func:`shonan_gtsam.certificate.laplacian_rounding`)."""
         rows, cols, error = self._entry_errors
         return float(np.nextafter(_upper_sum(error * scale[rows] * scale[cols])
-                                  * (1 + 4 * _UNIT_ROUNDOFF), np.inf))
+                                  * (1 + 4 * UNIT_ROUNDOFF), np.inf))
 
     @cached_property
     def _entry_errors(self):
@@ -416,7 +416,7 @@ class PoseProblem:
                                      <= np.ldexp(1.0, np.minimum(finest + 53, 1023)))
         products = np.add.reduceat(np.where(rounded, absolute, 0.0), start)
         # (+ 2^-1074 per term: a product's absolute error where it underflows)
-        error = np.where(exact, 2 * _UNIT_ROUNDOFF * products, _gammas(count + 1) * total) \
+        error = np.where(exact, 2 * UNIT_ROUNDOFF * products, _gammas(count + 1) * total) \
             + count * np.ldexp(1.0, -1074)
         size = (self.d + 1) * self.n
         return code[start] // size, code[start] % size, error
@@ -605,12 +605,11 @@ def certify_poses(problem: PoseProblem, S: np.ndarray, t: np.ndarray, *, upper: 
     is_y[:, 0] = False
     is_y = is_y.ravel()
     mean_y = float(np.abs(C.diagonal()[is_y]).mean()) or 1.0
-    sigma = -max(slack / ((d + 1) * n - 1), 8 * _UNIT_ROUNDOFF * mean_y)
+    sigma = -max(slack / ((d + 1) * n - 1), 8 * UNIT_ROUNDOFF * mean_y)
     sigma, factor, shifted, first = proven_shift(C, sigma, problem.analysis)
     lam, v, residual, converged = np.nan, np.full(C.shape[0], np.nan), np.nan, False
     if eigenpair or not first:
-        values, vectors, converged = certificate.shift_invert_eigs(C, factor, sigma, 1,
-                                                                   seed=seed)
+        values, vectors, converged = eigen.shift_invert_eigs(C, factor, sigma, 1, seed=seed)
         if len(values):
             v = vectors[:, 0] / np.linalg.norm(vectors[:, 0])
             lam = float(values[0])
@@ -659,7 +658,7 @@ def _pose_dual_bound(problem: PoseProblem, shifted: sp.spmatrix, sigma: float,
     t_rows = np.flatnonzero(~is_y)
     t_rows = t_rows[t_rows != (d + 1) * problem.anchor]
     shift = float(np.nextafter(abs(sigma) * len(t_rows) * (1 + 2 * _gamma(2)), np.inf))
-    t_diagonal = _UNIT_ROUNDOFF * _upper_sum(np.abs(diagonal[t_rows]) * weight[t_rows] ** 2)
+    t_diagonal = UNIT_ROUNDOFF * _upper_sum(np.abs(diagonal[t_rows]) * weight[t_rows] ** 2)
     parts = np.array([residual_sum, problem._laplacian_rounding,
                       problem.entry_rounding(scale * weight), shift, t_diagonal])
     allowance = _upper_sum(parts)

@@ -3,7 +3,8 @@ import pytest
 import scipy.sparse as sp
 
 from shonan_gtsam import _core, so, solve
-from shonan_gtsam.certificate import certificate_matrix, certify, lambda_blocks, proven_lower_eigenvalue
+from shonan_gtsam.certificate import certificate_matrix, certify, lambda_blocks
+from shonan_gtsam.eigen import proven_lower_eigenvalue
 from conftest import random_problem
 
 

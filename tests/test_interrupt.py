@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from shonan_gtsam import factorization, initialization, lanczos, synthetic
+from shonan_gtsam import eigen, factorization, initialization, synthetic
 from shonan_gtsam.io import write_measurements_g2o
 
 #: Most seconds from SIGINT (or a deadline) to the exception (measured 10-80 ms on 2 loaded
@@ -110,9 +110,9 @@ def test_lanczos_stops_at_its_deadline_with_ritz_pairs():
     values = np.linspace(1.0, 2.0, 400)
     apply = lambda x: values * x   # noqa: E731
     v0 = rng.standard_normal(400)
-    done = lanczos.largest_eigenpairs(apply, 400, 2, v0, tol=1e-12)
+    done = eigen.largest_eigenpairs(apply, 400, 2, v0, tol=1e-12)
     assert done[2] and not done.stopped
-    stopped = lanczos.largest_eigenpairs(apply, 400, 2, v0, tol=1e-12,
+    stopped = eigen.largest_eigenpairs(apply, 400, 2, v0, tol=1e-12,
                                          deadline=time.perf_counter())
     theta, X, converged = stopped
     assert stopped.stopped and not converged and X.shape == (400, 2)
@@ -148,16 +148,16 @@ def test_spectral_start_stopped_inside_the_eigensolver_rounds_its_ritz_vectors(d
                                                                                 monkeypatch):
     problem, _ = synthetic.slam_graph(2000, d)
     full, factor = initialization.spectral_start(problem)
-    solve = initialization._Watched.solve
+    solve = eigen._Watched.solve
     calls = []
 
     def stop_after(self, b):   # the deadline, deterministically, after `solves` solves
         calls.append(1)
         if len(calls) > solves:
-            raise initialization._Stopped
+            raise eigen.Stopped
         return solve(self, b)
 
-    monkeypatch.setattr(initialization._Watched, "solve", stop_after)
+    monkeypatch.setattr(eigen._Watched, "solve", stop_after)
     out = initialization.spectral_start(problem, deadline=time.perf_counter() + 1e6)
     R, stopped_factor = out
     assert out.stopped and stopped_factor is not None and _valid_rotations(R, problem.n, d)

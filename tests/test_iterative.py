@@ -1,4 +1,4 @@
-"""The iterative eigensolver path (shonan_gtsam.iterative) against the direct one and dense
+"""The iterative eigensolver path (shonan_gtsam.eigen's LOBPCG) against the direct one and dense
 eigvalsh, the memory budget that chooses between them, and the status logic: estimated
 results are never certified."""
 import numpy as np
@@ -9,7 +9,7 @@ from shonan_gtsam import Status, factorization, so, solve, synthetic
 from shonan_gtsam.certificate import (certificate_matrix, certify, certify_rotations,
                                       lambda_blocks, unproven_status)
 from shonan_gtsam.initialization import spectral_init
-from shonan_gtsam.iterative import block_jacobi, lowest_eigenpairs
+from shonan_gtsam.eigen import block_jacobi, lobpcg_eigenpairs
 from conftest import random_problem
 
 
@@ -55,7 +55,7 @@ def test_iterative_direct_and_dense_lambda_min_agree(seed, p):
 def test_lobpcg_lowest_eigenpairs_match_eigh():
     problem, _ = synthetic.slam_graph(150, 2)
     L = problem.laplacian()
-    values, vectors, residuals, converged = lowest_eigenpairs(L, 2, block=2, tol=1e-9)
+    values, vectors, residuals, converged = lobpcg_eigenpairs(L, 2, block=2, tol=1e-9)
     exact = np.linalg.eigvalsh(L.toarray())[:2]
     assert converged and np.all(residuals <= 1e-9)
     np.testing.assert_allclose(values, exact, atol=1e-8)

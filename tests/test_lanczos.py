@@ -1,9 +1,9 @@
-"""Thick-restart Lanczos (shonan_gtsam.lanczos) against dense eigh."""
+"""Thick-restart Lanczos and shift-invert (shonan_gtsam.eigen) against dense eigh."""
 import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from shonan_gtsam import certificate, factorization, lanczos
+from shonan_gtsam import eigen, factorization
 from conftest import random_problem
 
 
@@ -18,7 +18,7 @@ def test_largest_eigenpairs_equal_dense_eigh(k, basis):
     """Small bases force many thick restarts; the pairs still converge to eigh's."""
     M = spd(120, k)
     values, vectors = np.linalg.eigh(M)
-    theta, X, converged = lanczos.largest_eigenpairs(
+    theta, X, converged = eigen.largest_eigenpairs(
         lambda x: M @ x, 120, k, np.ones(120), tol=1e-12, basis=basis)
     assert converged
     np.testing.assert_allclose(theta, values[::-1][:k], rtol=1e-10)
@@ -31,14 +31,14 @@ def test_invariant_start_and_exhausted_products():
     M = np.diag(np.arange(1.0, 31.0))
     e = np.zeros(30)
     e[-1] = 1.0                      # an eigenvector: the Krylov space is invariant at once
-    theta, X, converged = lanczos.largest_eigenpairs(lambda x: M @ x, 30, 3, e, tol=1e-12)
+    theta, X, converged = eigen.largest_eigenpairs(lambda x: M @ x, 30, 3, e, tol=1e-12)
     assert converged
     np.testing.assert_allclose(np.sort(theta)[::-1], [30, 29, 28], rtol=1e-10)
-    _, _, converged = lanczos.largest_eigenpairs(lambda x: M @ x, 30, 3, np.ones(30),
+    _, _, converged = eigen.largest_eigenpairs(lambda x: M @ x, 30, 3, np.ones(30),
                                                  tol=1e-14, basis=8, max_products=9)
     assert not converged
     with pytest.raises(ValueError):
-        lanczos.largest_eigenpairs(lambda x: x, 3, 3, np.ones(3))
+        eigen.largest_eigenpairs(lambda x: x, 3, 3, np.ones(3))
 
 
 @pytest.mark.parametrize("d", [2, 3])
@@ -47,7 +47,7 @@ def test_shift_invert_eigs_equal_dense_eigh_on_a_laplacian(d):
     L = problem.laplacian()
     sigma = -1e-3
     factor = factorization.cholesky((L - sigma * sp.identity(L.shape[0])).tocsc())
-    values, vectors, converged = certificate.shift_invert_eigs(L, factor, sigma, 3)
+    values, vectors, converged = eigen.shift_invert_eigs(L, factor, sigma, 3)
     assert converged
     dense = np.linalg.eigvalsh(L.toarray())[:3]
     np.testing.assert_allclose(values, dense, rtol=1e-8, atol=1e-12)
@@ -63,7 +63,7 @@ def test_k_above_one_finds_every_copy_of_a_multiple_eigenvalue():
         L = problem.laplacian()
         sigma = -1e-3
         factor = factorization.cholesky((L - sigma * sp.identity(L.shape[0])).tocsc())
-        values, vectors, converged = certificate.shift_invert_eigs(L, factor, sigma, d)
+        values, vectors, converged = eigen.shift_invert_eigs(L, factor, sigma, d)
         dense = np.linalg.eigvalsh(L.toarray())[:d]
         assert converged
         np.testing.assert_allclose(values, dense, atol=1e-9)

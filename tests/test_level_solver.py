@@ -313,7 +313,7 @@ def test_level_solver_is_built_once_per_problem_and_level():
 
 def laplacian_factor(problem):
     """The spectral start's factor of L - sigma I (sigma = -1e-6 mean(diag L))."""
-    from shonan_gtsam.certificate import proven_shift
+    from shonan_gtsam.eigen import proven_shift
 
     L = problem.laplacian()
     return proven_shift(L, -1e-6 * L.diagonal().mean(), problem.cholesky_analysis())[1]

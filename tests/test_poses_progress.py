@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from conftest import heartbeat_phases, local, progress_events
-from shonan_gtsam import Status, certificate, cli, factorization, poses, so, synthetic
+from shonan_gtsam import Status, cli, eigen, factorization, poses, so, synthetic
 from shonan_gtsam.lm import LMSettings
 from shonan_gtsam.poses import (PoseProblem, optimize_level, solve_poses, tree_translations)
 from shonan_gtsam.result import IterationRecord, LevelRecord, PhaseRecord
@@ -148,16 +148,16 @@ def test_lm_starts_no_step_it_predicts_past_its_deadline(graph):
 
 
 def test_the_certificate_eigenpair_stops_at_the_deadline_scope():
-    """certificate.shift_invert_eigs: the certificate's Lanczos ends with the enclosing
+    """eigen.shift_invert_eigs: the certificate's Lanczos ends with the enclosing
     deadline scope, as its factorizations do; outside one it runs to convergence."""
     problem = synthetic.slam_pose_graph(300, 2, seed=1)[0]
     L = problem.rotation_problem.laplacian()
     sigma = -1e-3
-    shifted, factor = certificate.factor_shifted(L, sigma)
-    values, _, converged = certificate.shift_invert_eigs(L, factor, sigma, 1)
+    shifted, factor = eigen.factor_shifted(L, sigma)
+    values, _, converged = eigen.shift_invert_eigs(L, factor, sigma, 1)
     assert converged
     with factorization.deadline_scope(time.perf_counter()):
-        _, _, converged = certificate.shift_invert_eigs(L, factor, sigma, 1)
+        _, _, converged = eigen.shift_invert_eigs(L, factor, sigma, 1)
     assert not converged
 
 

@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from shonan_gtsam import Problem, certificate, initialization, so, solve
+from shonan_gtsam import Problem, eigen, initialization, so, solve
 from shonan_gtsam.certificate import certify_rotations
 from conftest import random_problem
 
@@ -35,10 +35,10 @@ def test_weights_over_16_decades_solve(method):
 def test_eigensolver_failure_above_the_dense_limit_says_why(monkeypatch):
     """At the default 1e-10 the Lanczos of these weights fails (the spectral start's looser
     START_TOL converges, and the start is still returned)."""
-    monkeypatch.setattr(certificate, "DENSE_EIGEN_LIMIT", 10)
+    monkeypatch.setattr(eigen, "DENSE_EIGEN_LIMIT", 10)
     problem = _wide_weights()
     with pytest.raises(FloatingPointError, match="weights spanning many decades"):
-        initialization.lowest_eigenpairs(problem.laplacian(), 3)
+        eigen.lowest_eigenpairs(problem.laplacian(), 3)
     assert np.isfinite(problem.cost(initialization.spectral_init(problem)))
 
 

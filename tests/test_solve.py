@@ -126,14 +126,14 @@ def test_spectral_start_of_a_noiseless_graph_checks_its_float_pairs_in_double(mo
     ||L||_inf, what the double factor's Lanczos guarantees): they pass, the float factor
     serves the start, which is the truth to 1e-6. Where the check fails, the double factor
     serves, and the start is the truth to 1e-8."""
-    from shonan_gtsam import _core, initialization
+    from shonan_gtsam import _core, eigen, initialization
 
     problem, truth = random_problem(n=40, extra=60, d=3, noise=0.0, seed=0)
     R, factor = initialization.spectral_start(problem)
     assert isinstance(factor, _core.SingleCholesky)
     relative = R @ np.swapaxes(truth, 1, 2)
     assert np.abs(relative - relative[0]).max() <= 1e-6
-    monkeypatch.setattr(initialization, "_ritz_in_double",
+    monkeypatch.setattr(eigen, "_ritz_in_double",
                         lambda A, vectors, tol: (np.zeros(0), vectors, False))
     R, factor = initialization.spectral_start(problem)
     assert isinstance(factor, _core.Cholesky)
@@ -144,16 +144,16 @@ def test_spectral_start_of_a_noiseless_graph_checks_its_float_pairs_in_double(mo
 def test_ritz_in_double_accepts_what_double_lanczos_would():
     """The check of float-solve pairs: exact eigenvectors (any basis of their span) pass
     with their eigenvalues; vectors 1e-2 off do not pass at tol 1e-4."""
-    from shonan_gtsam import initialization
+    from shonan_gtsam import eigen
 
     problem, _ = random_problem(n=30, extra=40, d=3, noise=0.1, seed=1)
     A = problem.laplacian()
     values, vectors = np.linalg.eigh(A.toarray())
     mixed = vectors[:, :3] @ so.random_rotations(1, 3, np.random.default_rng(0))[0]
-    found, _, converged = initialization._ritz_in_double(A, mixed, 1e-4)
+    found, _, converged = eigen._ritz_in_double(A, mixed, 1e-4)
     assert converged and found == pytest.approx(values[:3], abs=1e-10 * values[-1])
     noisy = mixed + 1e-2 * np.random.default_rng(1).standard_normal(mixed.shape)
-    assert not initialization._ritz_in_double(A, noisy, 1e-4)[2]
+    assert not eigen._ritz_in_double(A, noisy, 1e-4)[2]
 
 
 @pytest.mark.parametrize("d", [2, 3])

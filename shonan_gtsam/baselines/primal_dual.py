@@ -25,7 +25,7 @@ import numpy as np
 
 from .. import so
 from ..certificate import certificate_matrix, lambda_blocks
-from ..initialization import lowest_eigenpairs
+from ..eigen import lowest_eigenpairs
 from ..lm import deadline as deadline_after
 from ..problem import Problem
 from ..result import Status
