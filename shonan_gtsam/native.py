@@ -44,25 +44,23 @@ LINEAR_SOLVERS = ("auto", "cholesky", "woodbury", "pcg")
 PCG_RTOL = 1e-10
 PCG_MAX_ITERATIONS = 1000
 #: A PCG iteration costs ~3 memory-bound multiply-adds per stored entry of the system, as
-#: long as 50-90 flops of the factorization's dense kernels (measured on random and
-#: SLAM-like graphs): 64 flops per entry and iteration.
+#: long as some 64 flops of the factorization's dense kernels (docs/performance.md).
 PCG_COST_PER_ENTRY = 64.0
 #: Under ``"auto"`` a PCG solve that does not converge may cost at most this fraction of
 #: one factorization, and PCG is tried only if that allows PCG_MIN_ITERATIONS iterations.
 PCG_BUDGET = 0.1
 PCG_MIN_ITERATIONS = 50
 #: A solve with a sparse factor costs about as long as this many flops of the factorization
-#: per stored entry of the factor (two memory-bound triangular sweeps; measured 45-48 on 3D
-#: SLAM-like graphs of 3e4-1e5 nodes).
+#: per stored entry of the factor (two memory-bound triangular sweeps; docs/performance.md).
 SOLVE_COST_PER_ENTRY = 48.0
 #: PCG preconditioned by the Laplacian factor stops at ||r|| <= LAPLACIAN_RTOL ||g||: an
 #: inexact Newton step with forcing term 1e-6, which LM (stopping at a relative decrease of
-#: 1e-6) does not notice: on 3D SLAM-like graphs of 3e4 nodes, the same two LM iterations and
-#: certificate as exact steps, with 4 and 11 PCG iterations instead of 6 and 23 at 1e-10.
+#: 1e-6) does not notice: the same LM iterations and certificate as exact steps, with fewer
+#: PCG iterations (docs/performance.md).
 LAPLACIAN_RTOL = 1e-6
 #: Under ``"auto"`` a PCG solve preconditioned by the Laplacian factor that does not converge
-#: may cost at most one factorization (near a solution it converges in 4-12 iterations), and
-#: it is tried only if that allows LAPLACIAN_MIN_ITERATIONS iterations.
+#: may cost at most one factorization, and it is tried only if that allows
+#: LAPLACIAN_MIN_ITERATIONS iterations.
 LAPLACIAN_BUDGET = 1.0
 LAPLACIAN_MIN_ITERATIONS = 10
 
@@ -92,9 +90,8 @@ def within_budget(solver: _core.LevelSolver, linear_solver: str, budget: float |
     else ``"pcg"`` for ``"auto"``, and ``MemoryError`` for ``"cholesky"`` / ``"woodbury"``.
 
     The system at level p has blocks of D = p(p-1)/2 per node where the certificate's have
-    d: (D/d)^2 times the entries, and its factor as much more (D = 10 at p = 5, d = 3: a
-    random graph of 2000 nodes and 10^4 edges predicts 3.1 GB at p = 5 against the
-    certificate's 0.4 GB), so a budget that the certificate fits may not hold the level's.
+    d: (D/d)^2 times the entries, and its factor as much more (D = 10 at p = 5, d = 3), so
+    a budget that the certificate fits may not hold the level's.
     """
     if linear_solver == "pcg":
         return linear_solver
@@ -120,18 +117,16 @@ def pcg_plan(solver: _core.LevelSolver, linear_solver: str, laplacian=None) -> t
     consistent configuration, H = J^T W J of GTSAM's error 0.5 f is 2 L in GTSAM's so(3)
     basis: the Jacobian of e_ij = Q_j - Q_i R_ij at Q_j = Q_i R_ij is
     Q_j [w_j - R_ij^T w_i]_x and ||[v]_x||_F^2 = 2 |v|^2 (Shonan eq. 47-48). So the steps are
-    PCG by r -> F^-1 r / 2 to LAPLACIAN_RTOL, 4-12 iterations on 3D SLAM-like graphs where
-    one factorization costs as long as 20-35 solves with F. ``"auto"`` uses it when
+    PCG by r -> F^-1 r / 2 to LAPLACIAN_RTOL, a few iterations where one factorization
+    costs as long as tens of solves with F (docs/performance.md). ``"auto"`` uses it when
     LAPLACIAN_BUDGET of a factorization allows LAPLACIAN_MIN_ITERATIONS (SOLVE_COST_PER_ENTRY
     per entry of F plus PCG_COST_PER_ENTRY per entry of the system), ``"pcg"`` always.
 
     Otherwise ``"pcg"``: PCG_MAX_ITERATIONS, block-Jacobi. ``"auto"``: PCG_BUDGET times the
     factorization's predicted flops (from the symbolic analysis), in iterations of
     PCG_COST_PER_ENTRY flops per stored entry, when that is at least PCG_MIN_ITERATIONS:
-    where fill makes the factorization expensive (dense random graphs: 3.2e10 flops and
-    1.5e5 entries at 3000 nodes of degree 10, 43 iterations, 100x faster), not on SLAM-like
-    graphs (2.3e4 flops per entry at 3e4 nodes, where PCG needs ~430 iterations and the
-    factorization is faster).
+    where fill makes the factorization expensive (dense random graphs), not on SLAM-like
+    graphs, where PCG needs hundreds of iterations and the factorization is faster.
     """
     if linear_solver not in ("auto", "pcg"):
         return 0, None
