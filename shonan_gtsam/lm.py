@@ -7,12 +7,12 @@ staircase take the same steps.
 Why not ``gtsam.LevenbergMarquardtOptimizer``? It works with our factors, but inside it every
 ``CustomFactor`` callback receives a *copy* of the optimizer's whole ``Values`` (pybind11
 copies a ``const Values&`` argument that has no Python wrapper), so one linearization costs
-O(n m): 2.2 s instead of 0.03 s on sphere2500 (n = 2500, m = 4949) on the same machine. Here the
-iterate is a Python-owned ``Values``, so callbacks see it without a copy, and each step is
-GTSAM's: ``graph.linearize``, ``Values.retract`` (SOn's Cayley retraction) and
-``graph.error``. The damped normal equations (A^T A + lambda I) delta = A^T b (GTSAM's default
-damping) are solved by GTSAM's multifrontal Cholesky or by conjugate gradients with a
-block-Jacobi preconditioner; lambda and the stopping rules follow GTSAM's LM.
+O(n m) (docs/performance.md, "Our LM driver"). Here the iterate is a Python-owned
+``Values``, so callbacks see it without a copy, and each step is GTSAM's: ``graph.linearize``,
+``Values.retract`` (SOn's Cayley retraction) and ``graph.error``. The damped normal equations
+(A^T A + lambda I) delta = A^T b (GTSAM's default damping) are solved by GTSAM's multifrontal
+Cholesky or by conjugate gradients with a block-Jacobi preconditioner; lambda and the
+stopping rules follow GTSAM's LM.
 """
 from __future__ import annotations
 
@@ -72,6 +72,12 @@ class _DampedSolver:
     Sherman-Morrison-Woodbury identity
     (H + A_d^T A_d)^-1 g = H^-1 g - H^-1 A_d^T (I + A_d H^-1 A_d^T)^-1 A_d H^-1 g,
     so the factorization stays as sparse as without the prior.
+    These solve a GTSAM-linearized graph of any factors and variable dimensions; the native
+    backend's PCG, block-Jacobi and Woodbury (``cpp/level_solver.hpp``) solve the level
+    system its C++ assembles (Jacobians of its own, SO(p) blocks fixed at compile time),
+    which such a graph does not have. Block-Jacobi here inverts the damped Gram blocks
+    (PCG needs them positive definite); :func:`shonan_gtsam.eigen.block_jacobi` inverts
+    blocks shifted below their spectra, for LOBPCG on an indefinite matrix.
     Both factorizations raise ``MemoryError`` where their predicted peak exceeds
     ``settings.memory_budget`` (:meth:`_analyse_within_budget`): Cholesky's from the
     symbolic analysis of the first linearization's pattern (:func:`_hessian_pattern`; an
