@@ -9,6 +9,8 @@
 #include <stdexcept>
 #include <vector>
 
+#include "types.hpp"
+
 namespace shonan {
 
 // Bound on ||E||_2 with L D L^T = P A P^T + E exactly, for a factorization computed in
@@ -17,20 +19,19 @@ namespace shonan {
 // longest inner product (any summation order, blocked algorithms included), and
 // || |L| |D|^{1/2} ||_2^2 <= || . ||_1 || . ||_inf. L is lower triangular CSC; its diagonal
 // is taken as stored, and as 1 where not stored (unit LDL^T). For L L^T pass D = ones.
-inline double demmel_backward_error_bound(
-    const Eigen::SparseMatrix<double, Eigen::ColMajor, int>& L, const Eigen::VectorXd& D) {
-  const Eigen::Index n = L.cols();
+inline double demmel_backward_error_bound(const SparseMatrix& L, const Vector& D) {
+  const Index n = L.cols();
   if (L.rows() != n || D.size() != n)
     throw std::invalid_argument("backward error bound: L must be square and match D");
-  const Eigen::VectorXd root = D.cwiseAbs().cwiseSqrt();
-  Eigen::VectorXd col_sum = Eigen::VectorXd::Zero(n), row_sum = Eigen::VectorXd::Zero(n);
+  const Vector root = D.cwiseAbs().cwiseSqrt();
+  Vector col_sum = Vector::Zero(n), row_sum = Vector::Zero(n);
   std::vector<long> row_terms(static_cast<std::size_t>(n), 1);
   std::vector<char> stored_diagonal(static_cast<std::size_t>(n), 0);
   long max_terms = 1;
-  for (Eigen::Index j = 0; j < n; ++j) {
+  for (Index j = 0; j < n; ++j) {
     long col_terms = 1;
-    for (Eigen::SparseMatrix<double, Eigen::ColMajor, int>::InnerIterator it(L, j); it; ++it) {
-      const Eigen::Index i = it.row();
+    for (SparseMatrix::InnerIterator it(L, j); it; ++it) {
+      const Index i = it.row();
       const double a = std::abs(it.value()) * root(j);
       col_sum(j) += a;
       row_sum(i) += a;
@@ -43,7 +44,7 @@ inline double demmel_backward_error_bound(
     }
     max_terms = std::max(max_terms, col_terms);
   }
-  for (Eigen::Index j = 0; j < n; ++j)
+  for (Index j = 0; j < n; ++j)
     if (!stored_diagonal[static_cast<std::size_t>(j)]) {
       col_sum(j) += root(j);
       row_sum(j) += root(j);

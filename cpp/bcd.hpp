@@ -17,6 +17,8 @@
 #include <cstdint>
 #include <stdexcept>
 
+#include "types.hpp"
+
 namespace shonan {
 
 // Adjacency of the data matrix W in CSR form: for node k, entries start[k] .. start[k+1]-1
@@ -26,28 +28,28 @@ struct BlockAdjacency {
   const std::int64_t* start;
   const std::int64_t* neighbour;
   const double* blocks;
-  Eigen::Index n;
-  Eigen::Index d;
+  Index n;
+  Index d;
 };
 
 // S^{-1/2} of a symmetric PSD d x d matrix, inverting only eigenvalues above a relative floor.
-inline Eigen::MatrixXd inverse_sqrt_psd(const Eigen::MatrixXd& S) {
-  Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> eig(S);
-  const Eigen::VectorXd& values = eig.eigenvalues();
+inline Matrix inverse_sqrt_psd(const Matrix& S) {
+  Eigen::SelfAdjointEigenSolver<Matrix> eig(S);
+  const Vector& values = eig.eigenvalues();
   const double floor = 1e-14 * std::max(values.cwiseAbs().maxCoeff(), 1e-300);
-  Eigen::VectorXd inv = Eigen::VectorXd::Zero(values.size());
-  for (Eigen::Index a = 0; a < values.size(); ++a)
+  Vector inv = Vector::Zero(values.size());
+  for (Index a = 0; a < values.size(); ++a)
     if (values(a) > floor) inv(a) = 1.0 / std::sqrt(values(a));
   return eig.eigenvectors() * inv.asDiagonal() * eig.eigenvectors().transpose();
 }
 
 // tr(W Z) = sum_k sum_j tr(W_jk^T Z_jk).
-inline double trace_WZ(const Eigen::Ref<const Eigen::MatrixXd>& Z, const BlockAdjacency& W) {
-  const Eigen::Index d = W.d;
+inline double trace_WZ(const ConstRef& Z, const BlockAdjacency& W) {
+  const Index d = W.d;
   double value = 0.0;
-  for (Eigen::Index k = 0; k < W.n; ++k)
+  for (Index k = 0; k < W.n; ++k)
     for (std::int64_t e = W.start[k]; e < W.start[k + 1]; ++e) {
-      const Eigen::Map<const Eigen::MatrixXd> Wjk(W.blocks + e * d * d, d, d);
+      const ConstMatrixMap Wjk(W.blocks + e * d * d, d, d);
       value += (Wjk.array() * Z.block(W.neighbour[e] * d, k * d, d, d).array()).sum();
     }
   return value;
@@ -73,24 +75,24 @@ class Timer {
 // `sweeps` passes of the block update over k = 0 .. n-1, in place on the dense symmetric
 // Z (dn x dn, column-major), stopping before any update once `seconds` have passed (each
 // update keeps Z feasible: PSD with identity diagonal blocks). Returns tr(W Z) at the end.
-inline double bcd_sweeps(Eigen::Ref<Eigen::MatrixXd> Z, const BlockAdjacency& W, int sweeps,
+inline double bcd_sweeps(Eigen::Ref<Matrix> Z, const BlockAdjacency& W, int sweeps,
                          double seconds = INFINITY) {
-  const Eigen::Index n = W.n, d = W.d, N = n * d;
+  const Index n = W.n, d = W.d, N = n * d;
   if (Z.rows() != N || Z.cols() != N) throw std::invalid_argument("Z must be dn x dn");
   const Timer timer(seconds);
-  Eigen::MatrixXd y(N, d), S(d, d);
+  Matrix y(N, d), S(d, d);
   for (int sweep = 0; sweep < sweeps; ++sweep) {
-    for (Eigen::Index k = 0; k < n; ++k) {
+    for (Index k = 0; k < n; ++k) {
       if (timer.expired()) return trace_WZ(Z, W);
       y.setZero();
       for (std::int64_t e = W.start[k]; e < W.start[k + 1]; ++e) {
-        const Eigen::Map<const Eigen::MatrixXd> Wjk(W.blocks + e * d * d, d, d);
+        const ConstMatrixMap Wjk(W.blocks + e * d * d, d, d);
         y.noalias() += Z.middleCols(W.neighbour[e] * d, d) * Wjk;
       }
       y.middleRows(k * d, d).setZero();            // B = Z_{-k,-k}: row block k excluded
       S.setZero();
       for (std::int64_t e = W.start[k]; e < W.start[k + 1]; ++e) {
-        const Eigen::Map<const Eigen::MatrixXd> Wjk(W.blocks + e * d * d, d, d);
+        const ConstMatrixMap Wjk(W.blocks + e * d * d, d, d);
         S.noalias() += Wjk.transpose() * y.middleRows(W.neighbour[e] * d, d);
       }
       y = y * inverse_sqrt_psd(0.5 * (S + S.transpose()));

@@ -35,24 +35,20 @@ const std::vector<Generator>& generators(int p) {
   return cache[p];
 }
 
-// A read-only column-major float64 matrix from numpy, viewed without a copy (nanobind
-// converts arrays of another layout or dtype first).
-using MatrixArg = nb::ndarray<const double, nb::ndim<2>, nb::f_contig, nb::device::cpu>;
-using ConstMap = Eigen::Map<const Matrix>;
+using bindings::MatrixArg;
 // A stack of n p x p matrices, C-contiguous, block k holding Q_k^T row-major (= Q_k
 // column-major).
 using StackArg = nb::ndarray<const double, nb::ndim<3>, nb::c_contig, nb::device::cpu>;
 
-ConstMap block(const StackArg& a, std::size_t k) {
+ConstMatrixMap block(const StackArg& a, std::size_t k) {
   if (k >= a.shape(0)) throw std::out_of_range("index beyond the stack of rotations");
   if (a.shape(1) != a.shape(2)) throw std::invalid_argument("the stack's blocks must be square");
-  const auto p = static_cast<Eigen::Index>(a.shape(1));
-  return ConstMap(a.data() + k * a.shape(1) * a.shape(2), p, p);
+  const auto p = static_cast<Index>(a.shape(1));
+  return ConstMatrixMap(a.data() + k * a.shape(1) * a.shape(2), p, p);
 }
 
-ConstMap view(const MatrixArg& a) {
-  return ConstMap(a.data(), static_cast<Eigen::Index>(a.shape(0)),
-                  static_cast<Eigen::Index>(a.shape(1)));
+ConstMatrixMap view(const MatrixArg& a) {
+  return ConstMatrixMap(a.data(), static_cast<Index>(a.shape(0)), static_cast<Index>(a.shape(1)));
 }
 
 using OutArray = nb::ndarray<double, nb::ndim<2>, nb::f_contig, nb::device::cpu>;
@@ -64,8 +60,8 @@ int level(int p, int d) {
   return p;
 }
 
-double* checked(OutArray& a, Eigen::Index rows, Eigen::Index cols) {
-  if (static_cast<Eigen::Index>(a.shape(0)) != rows || static_cast<Eigen::Index>(a.shape(1)) != cols)
+double* checked(OutArray& a, Index rows, Index cols) {
+  if (static_cast<Index>(a.shape(0)) != rows || static_cast<Index>(a.shape(1)) != cols)
     throw std::invalid_argument("buffer has the wrong shape");
   return a.data();
 }
@@ -215,13 +211,13 @@ NB_MODULE(_core, m) {
   m.def("bcd_sweeps", [](OutArray Z, IndexArray start, IndexArray neighbour, BlockArray blocks,
                          int sweeps, double seconds) {
         if (std::isnan(seconds)) throw std::invalid_argument("seconds must not be NaN");
-        const auto d = static_cast<Eigen::Index>(blocks.shape(1));
-        const auto n = static_cast<Eigen::Index>(start.shape(0)) - 1;
+        const auto d = static_cast<Index>(blocks.shape(1));
+        const auto n = static_cast<Index>(start.shape(0)) - 1;
         const auto nnz = static_cast<std::int64_t>(neighbour.shape(0));
         if (blocks.shape(2) != blocks.shape(1) || neighbour.shape(0) != blocks.shape(0) ||
             n < 1 || d < 1 || start.data()[0] != 0 || start.data()[n] != nnz)
           throw std::invalid_argument("inconsistent block adjacency");
-        for (Eigen::Index k = 0; k < n; ++k)
+        for (Index k = 0; k < n; ++k)
           if (start.data()[k + 1] < start.data()[k])
             throw std::invalid_argument("block adjacency: start must not decrease");
         for (std::int64_t e = 0; e < nnz; ++e) checked_index(neighbour.data()[e], n, "neighbour");

@@ -1,6 +1,6 @@
-// Array types and helpers shared by the level bindings (cpp/bindings_level.cpp,
-// cpp/bindings_poses.cpp): C-contiguous float64 / int64 inputs, shape messages, numpy
-// outputs that own their buffers.
+// Array types and helpers shared by the bindings (cpp/bindings*.cpp): C-contiguous float64 /
+// int64 inputs, column-major matrix views, shape messages, numpy outputs that own their
+// buffers.
 #pragma once
 #include <nanobind/nanobind.h>
 #include <nanobind/ndarray.h>
@@ -22,6 +22,9 @@ using Array1 = nb::ndarray<const double, nb::ndim<1>, nb::c_contig, nb::device::
 using Array2 = nb::ndarray<const double, nb::ndim<2>, nb::c_contig, nb::device::cpu>;
 using Array3 = nb::ndarray<const double, nb::ndim<3>, nb::c_contig, nb::device::cpu>;
 using Numpy = nb::ndarray<nb::numpy, double, nb::c_contig>;
+// A read-only column-major float64 matrix from numpy, viewed without a copy (nanobind
+// converts arrays of another layout or dtype first).
+using MatrixArg = nb::ndarray<const double, nb::ndim<2>, nb::f_contig, nb::device::cpu>;
 
 inline std::string shape_text(std::initializer_list<std::size_t> dims) {
   std::string s = "(";

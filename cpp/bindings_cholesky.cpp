@@ -23,8 +23,7 @@ namespace {
 constexpr double kNoDeadline = std::numeric_limits<double>::infinity();
 
 using Cholesky = SupernodalCholesky;
-using SparseMatrix = SupernodalCholesky::MatrixType;
-using MatrixArg = nb::ndarray<const double, nb::ndim<2>, nb::f_contig, nb::device::cpu>;
+using bindings::MatrixArg;
 
 CholeskyOrdering parse_ordering(const std::string& name) {
   if (name == "auto") return CholeskyOrdering::Auto;
@@ -141,10 +140,10 @@ nb::class_<Factor> bind_factor(nb::module_& m, const char* name, const char* doc
              const auto* data = b.data();
              for (std::size_t k = 0; k < b.size(); ++k)
                if (!std::isfinite(data[k])) throw std::invalid_argument("Cholesky.solve: non-finite b");
-             Eigen::Map<const Eigen::MatrixXd> B(data, static_cast<Eigen::Index>(b.shape(0)),
-                                                 static_cast<Eigen::Index>(b.shape(1)));
-             auto* x = new Eigen::MatrixXd(f.solve(B));
-             nb::capsule owner(x, [](void* p) noexcept { delete static_cast<Eigen::MatrixXd*>(p); });
+             ConstMatrixMap B(data, static_cast<Index>(b.shape(0)),
+                                                 static_cast<Index>(b.shape(1)));
+             auto* x = new Matrix(f.solve(B));
+             nb::capsule owner(x, [](void* p) noexcept { delete static_cast<Matrix*>(p); });
              const std::size_t shape[2] = {static_cast<std::size_t>(x->rows()),
                                            static_cast<std::size_t>(x->cols())};
              return nb::ndarray<nb::numpy, double, nb::f_contig>(x->data(), 2, shape, owner);

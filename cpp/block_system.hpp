@@ -17,11 +17,9 @@
 #include "aligned.hpp"
 #include "cholesky.hpp"
 #include "so.hpp"
+#include "types.hpp"
 
 namespace shonan {
-
-using SparseMatrix = Eigen::SparseMatrix<double, Eigen::ColMajor, int>;
-using ConstMatrixMap = Eigen::Map<const Matrix>;
 
 // A non-zero column of G_k P (P = [I_d; 0]): (G_k P) e_col = sign e_u.
 struct Column {
@@ -98,7 +96,7 @@ class BlockSystem {
   }
 
   int block() const { return w_; }
-  Eigen::Index size() const { return A_.rows(); }
+  Index size() const { return A_.rows(); }
   const SparseMatrix& pattern() const { return A_; }
   const AlignedDoubles& values() const { return values_; }
   const std::vector<int>& diagonal() const { return diagonal_; }
@@ -148,7 +146,7 @@ class BlockSystem {
     Vector y = Vector::Zero(x.size());
     const int* outer = A_.outerIndexPtr();
     const int* inner = A_.innerIndexPtr();
-    for (Eigen::Index j = 0; j < A_.cols(); ++j) {
+    for (Index j = 0; j < A_.cols(); ++j) {
       double sum = 0.0;
       const double xj = x[j];
       for (int e = outer[j]; e < outer[j + 1]; ++e) {
@@ -196,7 +194,7 @@ class BlockSystem {
     if (nnz > INT_MAX || N > INT_MAX)
       throw std::length_error("the level's system is too large for 32-bit sparse indices");
     A_ = SparseMatrix(static_cast<int>(N), static_cast<int>(N));
-    A_.resizeNonZeros(static_cast<Eigen::Index>(nnz));
+    A_.resizeNonZeros(static_cast<Index>(nnz));
     int* outer = A_.outerIndexPtr();
     int* inner = A_.innerIndexPtr();
     diagonal_.resize(N);

@@ -57,15 +57,13 @@
 #include "interrupt.hpp"
 #include "margin.hpp"
 #include "parallel.hpp"
+#include "types.hpp"
 
 namespace shonan {
 
 enum class CholeskyOrdering { Auto, AMD, METIS, Dense };
 
 namespace cholesky_detail {
-
-using Index = Eigen::Index;
-using SpMat = Eigen::SparseMatrix<double, Eigen::ColMajor, int>;
 
 // A symmetric node graph without its diagonal, CSC arrays (column j: adj[ptr[j]..ptr[j+1])).
 struct Graph {
@@ -80,14 +78,14 @@ struct Symbolic {
   double nnz_L = 0.0, flops = 0.0;  // scalar, for blocks of size b
 };
 
-inline Graph node_graph(const SpMat& A, int b) {
+inline Graph node_graph(const SparseMatrix& A, int b) {
   const int n = static_cast<int>(A.cols() / b);
   std::vector<int> mark(static_cast<std::size_t>(n), -1);
   std::vector<std::vector<int>> lower(static_cast<std::size_t>(n));
   for (int J = 0; J < n; ++J) {
     if ((J & 1023) == 0) interrupt::poll();
     for (int j = J * b; j < (J + 1) * b; ++j)
-      for (SpMat::InnerIterator it(A, j); it; ++it) {
+      for (SparseMatrix::InnerIterator it(A, j); it; ++it) {
         const int I = static_cast<int>(it.row()) / b;
         if (I > J && mark[I] != J) {
           mark[I] = J;
@@ -117,7 +115,7 @@ inline std::vector<int> amd_order(const Graph& g) {
     entries.emplace_back(j, j, 1.0);
     for (int e = g.ptr[j]; e < g.ptr[j + 1]; ++e) entries.emplace_back(g.adj[e], j, 1.0);
   }
-  SpMat symmetric(g.n, g.n);
+  SparseMatrix symmetric(g.n, g.n);
   symmetric.setFromTriplets(entries.begin(), entries.end());
   Eigen::PermutationMatrix<Eigen::Dynamic, Eigen::Dynamic, int> perm;
   Eigen::AMDOrdering<int>()(symmetric, perm);  // perm.indices()[new] = old (no polls inside)
@@ -266,7 +264,7 @@ inline Symbolic analyse(const Graph& g, const std::vector<int>& order, int b) {
 
 // The largest block size b <= 16 dividing N whose b x b blocks of the lower triangle are on
 // average at least 3/4 full (explicit zeros inside blocks cost work, never correctness).
-inline int detect_block(const SpMat& A) {
+inline int detect_block(const SparseMatrix& A) {
   const int N = static_cast<int>(A.cols());
   for (int b = std::min(16, N); b > 1; --b) {
     if (N % b) continue;
@@ -275,7 +273,7 @@ inline int detect_block(const SpMat& A) {
     for (int J = 0; J < N / b; ++J) {
       if ((J & 1023) == 0) interrupt::poll();
       for (int j = J * b; j < (J + 1) * b; ++j)
-        for (SpMat::InnerIterator it(A, j); it; ++it) {
+        for (SparseMatrix::InnerIterator it(A, j); it; ++it) {
           const int I = static_cast<int>(it.row()) / b;
           if (it.row() < j) continue;
           entries += 1;
@@ -379,7 +377,7 @@ bool factor_front(Eigen::Ref<Dense<Scalar>> panel, int nc, Eigen::Ref<Dense<Scal
 // matrices whose node graph lies within the analysed one, so that refactoring a new matrix
 // (another shift, another certificate of the same problem) re-runs no ordering.
 struct CholeskyAnalysis {
-  using MatrixType = Eigen::SparseMatrix<double, Eigen::ColMajor, int>;
+  using MatrixType = SparseMatrix;
   using Permutation = Eigen::PermutationMatrix<Eigen::Dynamic, Eigen::Dynamic, int>;
 
   int N = 0, block = 1;
@@ -475,7 +473,7 @@ class BasicSupernodalCholesky {
     if (!analysis_) throw std::logic_error("Cholesky: factorize before analyzePattern");
     const CholeskyAnalysis& a = *analysis_;
     a.check_size(A);
-    for (Eigen::Index j = 0; j < A.outerSize(); ++j)
+    for (Index j = 0; j < A.outerSize(); ++j)
       for (MatrixType::InnerIterator it(A, j); it; ++it)
         if (!std::isfinite(it.value())) throw std::invalid_argument("Cholesky: non-finite entry in A");
     interrupt::poll();
@@ -536,7 +534,7 @@ class BasicSupernodalCholesky {
   // x with A x = B (B: N x k), in the factor's precision. A float factor solves for B / 2^e,
   // 2^e near max |B| (exact scalings), so that B's magnitude never under- or overflows float.
   template <typename Rhs>
-  Eigen::MatrixXd solve(const Eigen::MatrixBase<Rhs>& B) const {
+  Matrix solve(const Eigen::MatrixBase<Rhs>& B) const {
     require_factor();
     const CholeskyAnalysis& a = *analysis_;
     if (B.rows() != a.N) throw std::invalid_argument("Cholesky.solve: wrong number of rows");
@@ -571,7 +569,7 @@ class BasicSupernodalCholesky {
     require_factor();
     const int N = analysis_->N;
     MatrixType L(N, N);
-    L.reserve(static_cast<Eigen::Index>(analysis_->nnz_L));
+    L.reserve(static_cast<Index>(analysis_->nnz_L));
     for (int s = 0; s < analysis_->supernodes(); ++s) {
       const auto [f, nc, nr, rows, panel] = supernode(s);
       for (int t = 0; t < nc; ++t) {
@@ -587,7 +585,7 @@ class BasicSupernodalCholesky {
   // Bound on ||E||_2 with L L^T = P A P^T + E (demmel_backward_error_bound, D = ones).
   double error_bound() const {
     if (error_bound_ < 0.0)
-      error_bound_ = demmel_backward_error_bound(matrixL(), Eigen::VectorXd::Ones(analysis_->N));
+      error_bound_ = demmel_backward_error_bound(matrixL(), Vector::Ones(analysis_->N));
     return error_bound_;
   }
 
@@ -602,7 +600,7 @@ class BasicSupernodalCholesky {
     MatrixType permuted(a.N, a.N);
     permuted.selfadjointView<Eigen::Lower>() = A.selfadjointView<Eigen::Lower>().twistedBy(a.P);
     permuted.makeCompressed();
-    return shonan::residual_bound(permuted, matrixL(), Eigen::VectorXd::Ones(a.N), false, budget);
+    return shonan::residual_bound(permuted, matrixL(), Vector::Ones(a.N), false, budget);
   }
 
   // A-priori bounds on sum_ab |E_ab| and ||E||_1 for E = P A P^T - L L^T, A the matrix this
@@ -625,8 +623,8 @@ class BasicSupernodalCholesky {
   const Analysis& analysis() const { return analysis_; }
   const Permutation& permutationP() const { return analysed().P; }
   const Permutation& permutationPinv() const { return analysed().Pinv; }
-  Eigen::Index rows() const { return analysed().N; }
-  Eigen::Index cols() const { return analysed().N; }
+  Index rows() const { return analysed().N; }
+  Index cols() const { return analysed().N; }
   int block_size() const { return analysed().block; }
   CholeskyOrdering ordering() const { return analysed().ordering; }
   long nnz_L() const { return analysed().nnz_L; }

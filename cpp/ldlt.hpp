@@ -12,22 +12,21 @@
 
 #include "backward_error.hpp"
 #include "margin.hpp"
+#include "types.hpp"
 
 namespace shonan {
-
-using SparseMatrix = Eigen::SparseMatrix<double, Eigen::ColMajor, int>;
 
 class SparseLDLT {
  public:
   explicit SparseLDLT(const SparseMatrix& A) : n_(A.rows()) {
     if (A.rows() != A.cols()) throw std::invalid_argument("SparseLDLT: A must be square");
-    for (Eigen::Index k = 0; k < A.nonZeros(); ++k)
+    for (Index k = 0; k < A.nonZeros(); ++k)
       if (!std::isfinite(A.valuePtr()[k]))
         throw std::invalid_argument("SparseLDLT: A has a non-finite entry");
     solver_.compute(A);
     ok_ = solver_.info() == Eigen::Success;
     if (ok_) {
-      const Eigen::VectorXd& D = solver_.vectorD();
+      const Vector& D = solver_.vectorD();
       negative_ = static_cast<long>((D.array() <= 0.0).count());
       min_pivot_ = D.minCoeff();
       error_bound_ = backward_error_bound(D);
@@ -56,21 +55,21 @@ class SparseLDLT {
     return shonan::residual_bound(permuted, solver_.matrixL().nestedExpression(),
                                   solver_.vectorD(), true, budget);
   }
-  Eigen::MatrixXd solve(const Eigen::Ref<const Eigen::MatrixXd>& b) const {
+  Matrix solve(const ConstRef& b) const {
     if (!ok_) throw std::runtime_error("SparseLDLT: factorization failed (zero or non-finite pivot)");
     if (b.rows() != n_) throw std::invalid_argument("SparseLDLT.solve: wrong number of rows");
     return solver_.solve(b);
   }
 
  private:
-  Eigen::Index n_;
+  Index n_;
   Eigen::SimplicialLDLT<SparseMatrix, Eigen::Lower, Eigen::AMDOrdering<int>> solver_;
   bool ok_ = false;
   long negative_ = 0;
   double min_pivot_ = 0.0;
   double error_bound_ = 0.0;
 
-  double backward_error_bound(const Eigen::VectorXd& D) const {
+  double backward_error_bound(const Vector& D) const {
     return demmel_backward_error_bound(solver_.matrixL().nestedExpression(), D);
   }
 };

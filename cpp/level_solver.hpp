@@ -25,10 +25,9 @@
 #include "karcher.hpp"
 #include "shonan_factor.hpp"
 #include "so.hpp"
+#include "types.hpp"
 
 namespace shonan {
-
-using RowMatrix = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
 
 // Cayley retraction of gtsam.SOn on n row-major p x p blocks: Q_k <- Q_k (I + X)(I - X)^{-1}
 // with X = Hat(xi_k / 2), xi_k the k-th D-vector. P is p at compile time (no allocation per
@@ -182,7 +181,7 @@ class LevelSolver {
     const AlignedDoubles Qc = column_major(Q);
     const int d = data_.d, n = data_.n;
     system_.clear();
-    g_.setZero(static_cast<Eigen::Index>(n) * D_);
+    g_.setZero(static_cast<Index>(n) * D_);
     std::vector<Matrix> gram(n);
     for (int node = 0; node < n; ++node)
       gram[node].noalias() = block(Qc, node).transpose() * block(Qc, node);
@@ -215,8 +214,8 @@ class LevelSolver {
           gi += ka[s].sign * Fi(ka[s].u, ka[s].col);
           gj += ka[s].sign * Fj(ka[s].u, ka[s].col);
         }
-        g_(static_cast<Eigen::Index>(i) * D_ + a) += w * gi;
-        g_(static_cast<Eigen::Index>(j) * D_ + a) -= w * gj;
+        g_(static_cast<Index>(i) * D_ + a) += w * gi;
+        g_(static_cast<Index>(j) * D_ + a) -= w * gj;
         for (int b = 0; b < D_; ++b) {
           const Column* kb = active_[b].data();
           const int nb = active_count_[b];
@@ -424,10 +423,10 @@ class LevelSolver {
     std::vector<Matrix> J;
     const Vector e = prior_error(Qc, &J);
     const double root = std::sqrt(beta_);
-    U_.resize(static_cast<Eigen::Index>(data_.n) * D_, D_);
+    U_.resize(static_cast<Index>(data_.n) * D_, D_);
     for (int node = 0; node < data_.n; ++node) {
-      U_.middleRows(static_cast<Eigen::Index>(node) * D_, D_) = root * J[node].transpose();
-      g_.segment(static_cast<Eigen::Index>(node) * D_, D_).noalias() -=
+      U_.middleRows(static_cast<Index>(node) * D_, D_) = root * J[node].transpose();
+      g_.segment(static_cast<Index>(node) * D_, D_).noalias() -=
           beta_ * J[node].transpose() * e;
     }
   }

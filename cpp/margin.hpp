@@ -18,6 +18,7 @@
 
 #include "interrupt.hpp"
 #include "parallel.hpp"
+#include "types.hpp"
 
 namespace shonan {
 
@@ -224,9 +225,9 @@ void accumulate(const Factor& f, double& total, double& max_column, double& prod
 // sum |E_ab| only by a second-order term 2 (K + 3)^2 u^2 sum (|A| + |L| D |L^T|). When even
 // a plain double evaluation, whose rounding adds at most gamma_{K+3} sum (|A| + |L| D |L^T|),
 // would stay below `budget`, that cheaper evaluation is used (budget = 0: always compensated).
-inline ResidualBound residual_bound(const Eigen::SparseMatrix<double, Eigen::ColMajor, int>& A,
-                                    const Eigen::SparseMatrix<double, Eigen::ColMajor, int>& L,
-                                    const Eigen::VectorXd& D, bool unit_diagonal,
+inline ResidualBound residual_bound(const SparseMatrix& A,
+                                    const SparseMatrix& L,
+                                    const Vector& D, bool unit_diagonal,
                                     double budget = 0.0) {
   using detail::inflate;
   using detail::kUnit;
@@ -380,7 +381,7 @@ ResidualBound cholesky_backward_bound(int n, Entries&& entries, const double* we
 }
 
 inline ResidualBound cholesky_backward_bound(
-    const Eigen::SparseMatrix<double, Eigen::ColMajor, int>& L) {
+    const SparseMatrix& L) {
   const int n = static_cast<int>(L.cols());
   detail::require(L.isCompressed() && L.rows() == n, "cholesky_backward_bound: L must be square");
   const int* Lp = L.outerIndexPtr();

@@ -23,6 +23,7 @@
 #include "interrupt.hpp"
 #include "level_solver.hpp"
 #include "so.hpp"
+#include "types.hpp"
 
 namespace shonan {
 
@@ -96,7 +97,7 @@ class PoseLevelSolver {
     check_finite(t);
     const int d = data_.d, n = data_.n, D = D_, w = width_;
     system_.clear();
-    g_.setZero(static_cast<Eigen::Index>(n) * w);
+    g_.setZero(static_cast<Index>(n) * w);
     std::vector<Matrix> gram(n);
     for (int node = 0; node < n; ++node)
       gram[node].noalias() = block(Qc, node).transpose() * block(Qc, node);
@@ -135,8 +136,8 @@ class PoseLevelSolver {
           gt += ka[s].sign * tij(ka[s].col) * Ti(ka[s].u);
           V.col(a) += (ka[s].sign * tij(ka[s].col)) * Qi.col(ka[s].u);
         }
-        g_(static_cast<Eigen::Index>(i) * w + a) += kap * gi + tau * gt;
-        g_(static_cast<Eigen::Index>(j) * w + a) -= kap * gj;
+        g_(static_cast<Index>(i) * w + a) += kap * gi + tau * gt;
+        g_(static_cast<Index>(j) * w + a) -= kap * gj;
         for (int b = 0; b < D; ++b) {
           const Column* kb = active_[b].data();
           const int nb = active_count_[b];
@@ -168,8 +169,8 @@ class PoseLevelSolver {
       system_.add_diagonal_block(i, Hii);
       system_.add_diagonal_block(j, Hjj);
       system_.add_edge_block(k, i, j, Hij);
-      g_.segment(static_cast<Eigen::Index>(i) * w + D, p_) += tau * et;
-      g_.segment(static_cast<Eigen::Index>(j) * w + D, p_) -= tau * et;
+      g_.segment(static_cast<Index>(i) * w + D, p_) += tau * et;
+      g_.segment(static_cast<Index>(j) * w + D, p_) -= tau * et;
       if (newton) {   // W_j += kappa Q_j^T E, W_i -= kappa Q_i^T E R^T + tau Q_i^T e t_ij^T
         Eigen::Map<Matrix>(W.data() + static_cast<std::size_t>(j) * p_ * d, p_, d) += kap * Fj;
         Eigen::Map<Matrix>(W.data() + static_cast<std::size_t>(i) * p_ * d, p_, d) -=

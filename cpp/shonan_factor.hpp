@@ -5,15 +5,14 @@
 #include <stdexcept>
 
 #include "so.hpp"
+#include "types.hpp"
 
 namespace shonan {
-
-using ConstRef = Eigen::Ref<const Matrix>;
 
 // Residual vec(Q_j P - Q_i P R_ij), column-major, length p*d, written into e.
 inline void shonan_error(const ConstRef& Qi, const ConstRef& Qj, const ConstRef& Rij,
                          Eigen::Ref<Vector> e) {
-  const Eigen::Index d = Rij.rows();
+  const Index d = Rij.rows();
   e.reshaped(Qi.rows(), d) = Qj.leftCols(d) - Qi.leftCols(d) * Rij;
 }
 
@@ -23,23 +22,23 @@ inline void shonan_error(const ConstRef& Qi, const ConstRef& Qj, const ConstRef&
 inline void shonan_jacobians(const ConstRef& Qi, const ConstRef& Qj, const ConstRef& Rij,
                              const std::vector<Generator>& gens, Eigen::Ref<Matrix> Hi,
                              Eigen::Ref<Matrix> Hj) {
-  const Eigen::Index p = Qi.rows(), d = Rij.rows();
+  const Index p = Qi.rows(), d = Rij.rows();
   Hi.setZero();
   Hj.setZero();
   const double* qi = Qi.data();
   const double* qj = Qj.data();
-  for (Eigen::Index k = 0; k < static_cast<Eigen::Index>(gens.size()); ++k) {
-    const Eigen::Index r = gens[k].row, c = gens[k].col;
+  for (Index k = 0; k < static_cast<Index>(gens.size()); ++k) {
+    const Index r = gens[k].row, c = gens[k].col;
     double* hj = Hj.col(k).data();
     double* hi = Hi.col(k).data();
     if (c < d)
-      for (Eigen::Index a = 0; a < p; ++a) hj[c * p + a] = qj[r * p + a];
+      for (Index a = 0; a < p; ++a) hj[c * p + a] = qj[r * p + a];
     if (r < d)
-      for (Eigen::Index a = 0; a < p; ++a) hj[r * p + a] = -qj[c * p + a];
-    for (Eigen::Index col = 0; col < d; ++col) {
+      for (Index a = 0; a < p; ++a) hj[r * p + a] = -qj[c * p + a];
+    for (Index col = 0; col < d; ++col) {
       const double wc = c < d ? -Rij(c, col) : 0.0;  // -(row c of R_ij) * Q_i(:, r)
       const double wr = r < d ? Rij(r, col) : 0.0;   // +(row r of R_ij) * Q_i(:, c)
-      for (Eigen::Index a = 0; a < p; ++a)
+      for (Index a = 0; a < p; ++a)
         hi[col * p + a] = wc * qi[r * p + a] + wr * qi[c * p + a];
     }
   }

@@ -4,10 +4,9 @@
 #include <cmath>
 #include <vector>
 
-namespace shonan {
+#include "types.hpp"
 
-using Matrix = Eigen::MatrixXd;
-using Vector = Eigen::VectorXd;
+namespace shonan {
 
 // One generator G_k of so(p): G_k(row, col) = +1, G_k(col, row) = -1.
 struct Generator {
