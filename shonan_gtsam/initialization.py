@@ -29,9 +29,8 @@ def random_init(problem: Problem, p: int, rng: np.random.Generator) -> np.ndarra
 
 
 #: Relative residual tolerance of the spectral start's eigenvectors (ARPACK's criterion,
-#: ||OP x - theta x|| <= tol theta for OP = (L - sigma I)^-1): a start, refined by LM. On a
-#: 3e4-node 3D SLAM-like graph 1e-4 takes 14 sparse solves where 1e-10 takes 23, and its
-#: rounded cost is 2e-10 relative above.
+#: ||OP x - theta x|| <= tol theta for OP = (L - sigma I)^-1): a start, refined by LM
+#: (docs/performance.md: the solves it saves).
 START_TOL = 1e-4
 #: Precision of the spectral start's factor of L - sigma I (:func:`spectral_start`).
 START_PRECISION = "single"
@@ -94,8 +93,7 @@ def spectral_start(problem: Problem, *, eigensolver: str = "auto",
     For d = 2 every block of L is a multiple of a rotation or of I, so L commutes with
     I_n (x) J (J the rotation by pi/2) and each eigenvalue is double, with eigenspace
     span{v, (I (x) J) v}: one eigenvector v gives both columns of Y. (Lanczos from one start
-    vector would otherwise wait for rounding errors to reveal the second copy: 134 instead of
-    ~35 sparse solves on a 10^5-node 2D graph.)
+    vector would otherwise wait for rounding errors to reveal the second copy.)
 
     ``tol`` and ``precision`` (default :data:`START_TOL` and :data:`START_PRECISION`, a
     start's) are the eigenvectors' tolerance and the factor's precision: chordal linear
