@@ -49,7 +49,8 @@ import scipy.sparse.linalg as spla
 
 from . import _core, factorization, iterative, lanczos, so
 from .problem import Problem
-from .result import LevelRecord, Result, Status
+from .options import tolerance_check
+from .result import LevelRecord, Result, Timings, classify
 
 _UNIT_ROUNDOFF = np.finfo(float).eps / 2
 #: Factor by which the trial shift grows while C - sigma I is not positive definite.
@@ -432,10 +433,8 @@ def estimated_certificate(C: sp.spmatrix, Lambda: np.ndarray, sigma: float, *, s
                        estimated_bound=max(0.0, trace + d * n * min(0.0, lam - residual)))
 
 
-def check_tolerances(rtol: float, atol: float) -> None:
-    """Raise ``ValueError`` unless rtol and atol are finite and >= 0."""
-    if not (np.isfinite(rtol) and np.isfinite(atol) and rtol >= 0 and atol >= 0):
-        raise ValueError(f"rtol and atol must be finite and >= 0, got rtol={rtol}, atol={atol}")
+#: The former name of :func:`shonan_gtsam.options.tolerance_check`.
+check_tolerances = tolerance_check
 
 
 def tolerance(problem: Problem, cost: float, rtol: float, atol: float) -> float:
@@ -443,45 +442,28 @@ def tolerance(problem: Problem, cost: float, rtol: float, atol: float) -> float:
     (:attr:`Problem.weight_scale`). The floor serves problems whose optimum is near 0; a
     heavy edge does not raise it, so where the proof's rounding (about u kappa_max) exceeds
     rtol |f| the status is PRECISION_LIMIT, never CERTIFIED."""
-    check_tolerances(rtol, atol)
+    tolerance_check(rtol, atol)
     return max(rtol * abs(cost), atol * problem.weight_scale)
 
 
-def solved_relaxation_status(cost: float, certificate: Certificate, tol: float) -> Status:
-    """Why a point whose C is PSD up to the tolerance is not certified: S solves the
-    relaxation, so no higher level can lower the bound. Either the rounded cost is far from
-    it (NOT_TIGHT), or the floating-point margin of the proof alone exceeds the tolerance."""
-    rounding_gap = cost - certificate.trace
-    # f(R) - f(S) at rank d is rounding, up to the relative noise of f or the proof's own
-    # margin (tr(Lambda) carries errors of u sum(kappa) as the Laplacian does).
-    noise = max(64 * np.finfo(float).eps * abs(cost), certificate.margin)
-    return Status.NOT_TIGHT if rounding_gap > max(0.5 * tol, noise) else Status.PRECISION_LIMIT
-
-
-def unproven_status(cost: float, estimate: float, certificate: Certificate, tol: float) -> Status:
-    """Status of a point whose certificate is an estimate (the iterative path): never
-    CERTIFIED. ESTIMATED_OPTIMAL when cost - ``estimate`` (the estimated lower bound) is
-    within the tolerance; else EIG_IMPRECISE when LOBPCG did not converge, NOT_TIGHT when the
-    estimated lambda_min is >= sigma_0 (the relaxation is solved, the rounding far from it),
-    SUBOPTIMAL otherwise (its Rayleigh quotient proves lambda_min(C) < 0)."""
-    if cost - estimate <= tol:
-        return Status.ESTIMATED_OPTIMAL
-    if not certificate.converged:
-        return Status.EIG_IMPRECISE
-    return Status.NOT_TIGHT if certificate.psd_within_slack else Status.SUBOPTIMAL
-
-
 def certify_rotations(problem: Problem, R: np.ndarray, method: str, *, rtol: float = 1e-6,
-                      atol: float = 1e-14, timings: dict | None = None,
-                      eigensolver: str = "auto", memory_budget: float | None = None,
-                      deadline: float = math.inf) -> Result:
+                      atol: float = 1e-14, seconds: float = 0.0, iterations: int = 0,
+                      out_of_time: bool = False, eigensolver: str = "auto",
+                      memory_budget: float | None = None, deadline: float = math.inf,
+                      timings: dict | None = None) -> Result:
     """A Result for rotations found by any method, certified exactly as the staircase does:
     the certificate of S = R (level p = d), bound f(R) - [tr(Lambda) + d n min(0, lambda)],
-    and the same tolerance, so that every method's result compares side by side
-    (``eigensolver``, ``memory_budget``, ``deadline``: :func:`certify`). The eigenpair is
-    computed (``lambda_min`` reported): the baselines' protocols test it (BD's
-    lambda_min >= -threshold, the papers' tables)."""
+    the same tolerance and the same :func:`shonan_gtsam.result.classify`, so that every
+    method's result compares side by side (``eigensolver``, ``memory_budget``, ``deadline``:
+    :func:`certify`). The eigenpair is computed (``lambda_min`` reported): the baselines'
+    protocols test it (BD's lambda_min >= -threshold, the papers' tables).
+
+    ``seconds`` and ``iterations`` are the method's own (``Timings.iterations``,
+    ``LevelRecord.iterations``; ``timings={"total": seconds}`` is the former spelling);
+    ``out_of_time``: the method stopped at its time limit (TIME_LIMIT unless certified)."""
     start = time.perf_counter()
+    if timings is not None:
+        seconds = timings.get("total", seconds)
     R = so.check_rotations(R, (problem.n, problem.d, problem.d), "rotations")
     cost = problem.cost(R)
     tol = tolerance(problem, cost, rtol, atol)
@@ -490,24 +472,16 @@ def certify_rotations(problem: Problem, R: np.ndarray, method: str, *, rtol: flo
                           memory_budget=np.inf,   # the budget is checked above
                           upper=cost, tolerance=tol)
     lower = certificate.lower_bound(problem.d, problem.n)
-    certified = cost - lower <= tol
-    if certified:
-        status = Status.CERTIFIED
-    elif not certificate.proven:
-        status = unproven_status(cost, certificate.estimated_bound, certificate, tol)
-    elif certificate.psd_within_slack:
-        status = solved_relaxation_status(cost, certificate, tol)
-    else:
-        status = Status.SUBOPTIMAL  # lambda_min(C) < 0 beyond the slack: not the optimum
-    record = LevelRecord(problem.d, 0, certificate.trace, certificate.lambda_min,
-                         certificate.lambda_lower, certificate.residual, 0.0,
+    status = classify(certificate, cost, tol, lower=lower,
+                      estimate=certificate.estimated_bound, out_of_time=out_of_time)
+    record = LevelRecord(problem.d, iterations, certificate.trace, certificate.lambda_min,
+                         certificate.lambda_lower, certificate.residual, seconds,
                          certificate.seconds)
-    timings = dict(timings or {})
-    timings["eig"] = time.perf_counter() - start
-    timings["total"] = timings.get("total", 0.0) + timings["eig"]
-    return Result(rotations=R, keys=problem.keys, cost=cost, lower_bound=lower,
-                  lambda_min=certificate.lambda_min, lambda_lower=certificate.lambda_lower,
-                  certified=certified, status=status,
-                  p=problem.d, method=method, tolerance=tol, levels=[record], timings=timings,
-                  estimated_lower_bound=certificate.estimated_bound,
-                  factorization=factorization.summary(analysis, path))
+    eig = time.perf_counter() - start
+    return Result.build(R, problem.keys, cost=cost, status=status, lower_bound=lower,
+                        estimated_lower_bound=certificate.estimated_bound,
+                        lambda_min=certificate.lambda_min,
+                        lambda_lower=certificate.lambda_lower, tolerance=tol, method=method,
+                        levels=[record],
+                        timings=Timings(total=seconds + eig, iterations=seconds, eig=eig),
+                        factorization=factorization.summary(analysis, path))

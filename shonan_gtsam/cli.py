@@ -17,6 +17,8 @@ import threading
 import time
 from pathlib import Path
 
+from .method_registry import METHODS
+
 
 #: Exit codes of ``shonan solve``.
 CERTIFIED, NOT_CERTIFIED, BAD_INPUT, OUTPUT_FAILED = 0, 1, 2, 3
@@ -36,23 +38,8 @@ Certifiably optimal rotation averaging (Shonan averaging) of a pose graph's rota
 
 `shonan COMMAND --help` explains each command's options."""
 
-#: One line per method for ``shonan solve --help``.
-METHOD_HELP = {
-    "SL": "Shonan staircase from p = d ('starting low', spectral start): the default",
-    "SA": "Shonan staircase from p = 5 (the Shonan paper's SA)",
-    "S3": "Shonan at the single level p = 3 (no escape; certificate still reported)",
-    "S4": "Shonan at the single level p = 4",
-    "S5": "Shonan at the single level p = 5",
-    "SK": "SA with a Karcher-mean gauge prior at every level (the Shonan paper's SK)",
-    "LM": "GTSAM's Levenberg-Marquardt on BetweenFactorRot3 (local; geodesic cost)",
-    "BD": "block-coordinate descent on the SDP relaxation (Eriksson et al. 2018)",
-    "RAveSS": "the RAveSS paper's primal-dual method (Moreira et al. 2021)",
-    "C-RAveSS": "closed-form optimum of a cycle graph (RAveSS Thm 4; cycles only)",
-    "govindu": "Govindu's quaternion method (Hartley et al.'s survey, Sec. 7.1.2)",
-    "chordal-linear": "chordal linear averaging, SVD then projection (Martinec & Pajdla)",
-    "block-jacobi": "block-Jacobi sweeps of single-rotation averaging (Hartley et al.)",
-    "l1-weiszfeld": "L1 averaging by Weiszfeld sweeps (Hartley et al., Sec. 7.5)",
-}
+#: One line per method for ``shonan solve --help`` (from the table of methods).
+METHOD_HELP = {name: method.help for name, method in METHODS.items()}
 
 SOLVE_EPILOG = "methods (all certified the same way afterwards):\n" + "\n".join(
     f"  {name:<15} {text}" for name, text in METHOD_HELP.items()) + """
@@ -72,7 +59,7 @@ OUTPUTS = {"out": None, "summary_json": ".json", "rotations_csv": ".csv", "plot"
 #: and one certificate path).
 NOT_FOR_POSES = {"method": "SL", "init": None, "seed": None, "eigensolver": None,
                  "memory_budget": None, "weights": "information", "duplicates": "keep",
-                 "rotations_csv": None}
+                 "rotations_csv": None, "report": "brief", "threads": None}
 
 #: datasets.view_graph_format -> its name in messages.
 VIEW_GRAPHS = {"1dsfm": "1DSfM EGs.txt", "relative_rotations": "relative-rotation file", "colmap": "COLMAP database"}
@@ -127,7 +114,7 @@ class _Progress:
         """``progress``: the level's LM iterations, cost, lambda_min and times."""
         from .result import eigenvalue_text
 
-        self.say(f"  p={record.p:<3d} LM {record.lm_iterations:3d} it  "
+        self.say(f"  p={record.p:<3d} LM {record.iterations:3d} it  "
                  f"{self.cost}={record.cost:.10g}  "
                  f"{eigenvalue_text(record.lambda_min, record.lambda_lower)}  "
                  f"LM {record.seconds_lm:.3f} s  eig {record.seconds_eig:.3f} s")
@@ -260,6 +247,9 @@ def _solve_parser(commands) -> argparse.ArgumentParser:
     run.add_argument("--memory-budget", type=float, default=None, metavar="GB",
                      help="memory the factorization may take (default: half the available "
                           "memory); a path that cannot fit stops with an error naming its size")
+    run.add_argument("--threads", type=int, default=None, metavar="N",
+                     help="threads of BLAS and of the C++ kernels (default: one BLAS thread, "
+                          "the kernels SHONAN_GTSAM_THREADS or every CPU)")
     run.add_argument("--weights", default="information",
                      choices=["information", "unit", "isotropic"],
                      help="kappa per edge: information = r / tr(Omega_rot^-1) from the file's "
@@ -290,6 +280,10 @@ def _solve_parser(commands) -> argparse.ArgumentParser:
     run.add_argument("--quiet", action="store_true",
                      help="nothing on stderr but errors (no header, no progress); the summary "
                           "line stays on stdout")
+    run.add_argument("--report", default="brief", choices=["brief", "full"],
+                     help="what stdout gets: the summary line (brief, the default), or that "
+                          "line, the table of levels, the timings and the factorization "
+                          "(full: Result.full_report)")
     return run
 
 
@@ -482,7 +476,7 @@ def _solve_rotations(args, problem, report):
     staircase = report is not None and args.method in PRESETS
     result = solve(problem, method=args.method, init=args.init, seed=args.seed,
                    p_max=args.p_max, rtol=args.rtol, atol=args.atol,
-                   time_limit=args.time_limit, anchor=args.anchor,
+                   time_limit=args.time_limit, anchor=args.anchor, threads=args.threads,
                    progress=report.level if staircase else None,
                    on_iteration=report.iteration if staircase else None,
                    on_phase=None if report is None else report.phase,
@@ -490,11 +484,11 @@ def _solve_rotations(args, problem, report):
                    memory_budget=None if args.memory_budget is None
                    else args.memory_budget * 1e9)
     if args.anchor is None and problem.world is None:
-        _smallest_keys_at_identity(problem, result)
+        result = _smallest_keys_at_identity(problem, result)
     return result
 
 
-def _smallest_keys_at_identity(problem, result) -> None:
+def _smallest_keys_at_identity(problem, result):
     """The CLI's default gauge: each connected component in the frame of its smallest key
     (R = I there), so that written rotations and poses start GTSAM's optimizer near a prior
     at the identity; the cost and the certificate do not depend on it."""
@@ -508,7 +502,8 @@ def _smallest_keys_at_identity(problem, result) -> None:
         members = np.flatnonzero(labels == label)
         a = members[np.argmin(problem.keys[members])]
         if problem.keys[a] not in isolated:
-            _fix_gauge(result, problem, int(a))
+            result = _fix_gauge(result, problem, int(a))
+    return result
 
 
 def _solve_poses(args, problem, report):
@@ -576,7 +571,8 @@ def _run_solve(args) -> int:
     except (ValueError, MemoryError) as error:  # e.g. C-RAveSS on a graph that is not a cycle
         print(f"shonan: error: {_cli_words(str(error))}", file=sys.stderr)
         return BAD_INPUT
-    print(pose_summary(result) if args.poses else result.summary(), flush=True)
+    print(pose_summary(result) if args.poses else
+          result.full_report() if args.report == "full" else result.brief_report(), flush=True)
     failure = _write_outputs(args, path, problem, result)
     if failure is not None:
         print(f"shonan: error: the solve finished, but writing its output failed: {failure}",

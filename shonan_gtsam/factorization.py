@@ -194,16 +194,17 @@ def _check_ordering(ordering: str) -> None:
         raise ValueError(f"ordering must be one of {ORDERINGS}, got {ordering!r}")
 
 
-def summary(analysis: _core.CholeskyAnalysis | None, eigensolver: str) -> dict:
-    """What :attr:`shonan_gtsam.Result.factorization` reports: the eigensolver path taken and,
-    for the direct path, the certificate's factorization (ordering, nnz_L, nnz_A, fill,
+def summary(analysis: _core.CholeskyAnalysis | None, eigensolver: str):
+    """What :attr:`shonan_gtsam.Result.factorization` reports
+    (:class:`shonan_gtsam.result.FactorizationInfo`): the eigensolver path taken and, for the
+    direct path, the certificate's factorization (ordering, nnz_L, nnz_A, fill,
     factor_bytes)."""
-    info = {"eigensolver": eigensolver}
-    if analysis is not None:
-        info.update(ordering=analysis.ordering, nnz_L=int(analysis.nnz_L),
-                    nnz_A=int(analysis.nnz_A), fill=float(analysis.fill),
-                    factor_bytes=int(analysis.factor_bytes))
-    return info
+    from .result import FactorizationInfo
+    if analysis is None:
+        return FactorizationInfo(eigensolver=eigensolver)
+    return FactorizationInfo(eigensolver=eigensolver, ordering=analysis.ordering,
+                             nnz_L=int(analysis.nnz_L), nnz_A=int(analysis.nnz_A),
+                             fill=float(analysis.fill), factor_bytes=int(analysis.factor_bytes))
 
 
 # ---------------------------------------------------------------------------- memory

@@ -19,7 +19,10 @@ import math
 import numbers
 from dataclasses import dataclass, field
 
-__all__ = ["SolveOptions", "RobustOptions", "PoseOptions", "with_keywords", "tolerance_check"]
+from .method_registry import METHODS, STAIRCASE_OPTIONS
+
+__all__ = ["SolveOptions", "RobustOptions", "PoseOptions", "with_keywords", "tolerance_check",
+           "check_levels"]
 
 
 def tolerance_check(rtol, atol) -> None:
@@ -41,7 +44,7 @@ def _is_int(value) -> bool:
 def _check_time_limit(time_limit) -> None:
     if time_limit is not None and not (_is_real(time_limit) and time_limit >= 0
                                        and not math.isnan(time_limit)):
-        raise ValueError(f"time_limit must be None or seconds >= 0, got {time_limit!r}")
+        raise ValueError(f"time_limit must be None or >= 0 seconds, got {time_limit!r}")
 
 
 def _check_count(name: str, value, low: int = 1, optional: bool = True) -> None:
@@ -51,11 +54,11 @@ def _check_count(name: str, value, low: int = 1, optional: bool = True) -> None:
         raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
 
 
-def _check_choice(name: str, value, choices, optional: bool = True) -> None:
-    if value is None and optional:
-        return
-    if value not in choices:
-        raise ValueError(f"{name} must be one of {list(choices)}, got {value!r}")
+def check_reduction(reduction) -> None:
+    """ValueError unless ``reduction`` is None or ``"trace"`` (how a gtsam graph's noise
+    models become kappa, :meth:`shonan_gtsam.problem.Problem.from_graph`)."""
+    if reduction not in (None, "trace"):
+        raise ValueError(f"reduction must be None or 'trace', got {reduction!r}")
 
 
 @dataclass(frozen=True)
@@ -64,7 +67,9 @@ class SolveOptions:
 
     Attributes
     ----------
-    method : a key of :data:`shonan_gtsam.methods.PRESETS` or of the baselines registry.
+    method : a key of :data:`shonan_gtsam.method_registry.METHODS` (a staircase preset of
+        :data:`shonan_gtsam.methods.PRESETS` or a baseline of
+        :data:`shonan_gtsam.methods.BASELINES`); each takes only some options (its entry).
     init : None (the method's default start), ``"spectral"``, ``"chordal"``, ``"random"``,
         an (n, d, d) array of rotations or ``gtsam.Values``.
     seed : seed of the random start.
@@ -76,7 +81,9 @@ class SolveOptions:
         options (:class:`shonan_gtsam.staircase.StaircaseOptions`).
     max_iterations : LM iterations per level (the staircase, LM) or the baseline's iterations.
     reduction : None or ``"trace"``: how a gtsam graph's noise models become kappa.
-    threads : threads of BLAS and of the C++ kernels, or None.
+    threads : threads of BLAS and of the C++ kernels for the call
+        (:func:`shonan_gtsam.threads.limited`); None: one BLAS thread and the kernels'
+        default (``SHONAN_GTSAM_THREADS``, else the CPUs this process may use).
     """
 
     method: str = "SL"
@@ -99,13 +106,14 @@ class SolveOptions:
     threads: int | None = None
 
     def validate(self) -> SolveOptions:
-        """Self, or ValueError naming the first option that is not valid (checks that need
-        the problem, such as p_min >= d, are the entry point's)."""
+        """Self, or ValueError naming the first option that is not valid, or not taken by
+        the method (:data:`shonan_gtsam.method_registry.METHODS`); the checks that need the
+        problem's d are :func:`check_levels`'."""
         tolerance_check(self.rtol, self.atol)
         _check_time_limit(self.time_limit)
-        _check_count("max_iterations", self.max_iterations)
+        _check_count("max_iterations", self.max_iterations, low=0)
         _check_count("threads", self.threads)
-        _check_choice("reduction", self.reduction, (None, "trace"), optional=False)
+        check_reduction(self.reduction)
         for name in ("p_min", "p_max"):
             value = getattr(self, name)
             if value is not None and not _is_int(value):
@@ -114,7 +122,52 @@ class SolveOptions:
                                                    and self.memory_budget > 0):
             raise ValueError(f"memory_budget must be None or bytes > 0, "
                              f"got {self.memory_budget!r}")
+        _check_method(self)
         return self
+
+
+def _check_method(options: SolveOptions) -> None:
+    """ValueError for an unknown method, or an option its entry of
+    :data:`~shonan_gtsam.method_registry.METHODS` does not take."""
+    name = options.method
+    if name not in METHODS:
+        raise ValueError(f"unknown method {name!r}; choose from {list(METHODS)}")
+    taken = METHODS[name].options
+    given = [option for option in STAIRCASE_OPTIONS
+             if getattr(options, option) is not None and option not in taken]
+    if given:
+        raise staircase_only_error(given, name)
+    given = [option for option in ("time_limit", "max_iterations")
+             if getattr(options, option) is not None and option not in taken]
+    if given:
+        raise ValueError(f"method {name!r} takes no {', '.join(given)}")
+    if options.init is not None and "init" not in taken:
+        raise ValueError(f"method {name!r} takes no initialization")
+
+
+def staircase_only_error(names, method: str) -> ValueError:
+    """The error for options (or callbacks) ``names`` given to a method outside the
+    staircase."""
+    return ValueError(f"{', '.join(names)}: options of the staircase presets, not of "
+                      f"method {method!r}")
+
+
+def check_levels(options: SolveOptions, d: int) -> None:
+    """The checks of :class:`SolveOptions` that need the problem's d: ValueError for a level
+    below d or p_max below the (preset's) p_min; the staircase's levels are p >= d (Shonan
+    Sec. 4)."""
+    for name in ("p_min", "p_max"):
+        value = getattr(options, name)
+        if value is not None and value < d:
+            raise ValueError(f"{name} = {value} is below d = {d}: the staircase's levels are "
+                             f"p >= d")
+    preset = METHODS[options.method].preset
+    if preset is not None and options.p_max is not None:
+        low = options.p_min if options.p_min is not None else max(preset["p_min"] or d, d)
+        if options.p_max < low:
+            start = "" if options.p_min is not None else \
+                f" (method {options.method} starts at p = {low})"
+            raise ValueError(f"p_max = {options.p_max} is below p_min = {low}{start}")
 
 
 @dataclass(frozen=True)

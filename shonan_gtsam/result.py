@@ -1,8 +1,10 @@
 """Result types shared by every solver: Status, Timings, FactorizationInfo, Report,
-PhaseRecord, IterationRecord, LevelRecord, Result."""
+PhaseRecord, IterationRecord, LevelRecord, Result, and :func:`classify`, the one place a
+solve's status is decided."""
 from __future__ import annotations
 
 import enum
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
 from typing import ClassVar
@@ -145,10 +147,16 @@ class IterationRecord:
 
 @dataclass
 class LevelRecord:
-    """One step of the Riemannian staircase at level p."""
+    """One step of the Riemannian staircase at level p (a baseline's result has one, at
+    p = d). Built as the level runs: the staircase adds the escape's seconds once it is done.
+
+    ``iterations`` counts the method's iterations at this level: LM's steps for the
+    staircase and LM, BD's sweeps, RAveSS's primal-dual steps (formerly ``lm_iterations``,
+    still readable); ``seconds_lm`` their time.
+    """
 
     p: int
-    lm_iterations: int
+    iterations: int
     cost: float               # f(S) of the lifted solution at this level
     lambda_min: float         # eigensolver's estimate of lambda_min(C) (Shonan eq. 21),
     #                           NaN where no eigenpair was computed (StaircaseOptions.eigenpair)
@@ -159,27 +167,144 @@ class LevelRecord:
     seconds_eig: float
     seconds_escape: float = 0.0
 
+    @property
+    def lm_iterations(self) -> int:
+        """The former name of :attr:`iterations`."""
+        return self.iterations
 
-@dataclass(repr=False)
-class Result:
-    """Rotations, certificate and timings of a solve.
 
-    ``cost`` is f(R) = sum kappa ||R_j - R_i R_ij||^2 at the returned rotations;
-    ``lower_bound`` a proven lower bound on the optimum f*, rounding included
-    (:func:`shonan_gtsam.certificate.dual_bound`); ``suboptimality = cost - lower_bound``
-    bounds f(R) - f*. Without a factorization (the iterative eigensolver) nothing is proven:
-    ``lower_bound`` is -inf and ``estimated_lower_bound`` holds the estimate
-    tr(Lambda) + d n min(0, lambda_min - residual); on the direct path the two are equal.
-    ``lambda_min`` is the eigensolver's estimate of lambda_min(C) at the last level's point
-    where its eigenpair was computed (an escape needed it, or ``eigenpair=True``), else NaN;
-    ``lambda_lower`` is the proven lower bound on it (the certificate's shift less its
-    rounding; NaN where nothing is proven).
-    ``factorization`` describes the certificate's eigensolver path
-    (:func:`shonan_gtsam.factorization.summary`): ``eigensolver`` ("direct" or
-    "iterative") and, when direct, the ``ordering``, ``nnz_L``, ``nnz_A``, ``fill``
-    (nnz(L)/nnz(A), lower triangles) and ``factor_bytes`` of the factorization that every
-    certificate of the problem shares; empty for a disconnected graph (see each of
-    ``components``).
+def meets_tolerance(certificate, cost: float, tolerance: float, lower: float,
+                    estimate: float = -math.inf) -> bool:
+    """cost - bound <= tolerance, the bound being ``lower`` (proven) where
+    ``certificate.proven``, else ``estimate`` (the iterative path's estimated bound)."""
+    return cost - (lower if getattr(certificate, "proven", True) else estimate) <= tolerance
+
+
+def classify(certificate, cost: float, tolerance: float, *, lower: float,
+             estimate: float = -math.inf, rounded_cost: float | None = None,
+             levels_left: bool | None = None, can_escape: bool = True,
+             stopped: bool = False, out_of_time: bool = False) -> Status | None:
+    """The status of a solve at a certified point: the one place every method's is decided.
+
+    Parameters
+    ----------
+    certificate : the point's certificate, duck-typed
+        (:class:`shonan_gtsam.certificate.Certificate`): ``proven`` (True if absent),
+        ``psd_within_slack`` (C - sigma_0 I >= 0, sigma_0 = -slack / (d n): no escape can
+        lower the bound), ``converged`` (its eigensolver), ``trace`` (tr(Lambda) = f(S)) and
+        ``margin`` (the proof's rounding allowance).
+    cost : f(R) of the best rotations (the result's cost).
+    tolerance : the suboptimality tolerance max(rtol f, atol m median(kappa)) of ``cost``.
+    lower, estimate : the proven and the estimated lower bound on f*.
+    rounded_cost : f(R) of this certificate's own rounding (default ``cost``).
+    levels_left : None for a single point (a baseline's result: negative curvature is
+        SUBOPTIMAL); for a staircase level, whether a higher level may follow (False: p_max).
+    can_escape : at a level below p_max, whether the escape has a direction (the staircase:
+        Lanczos converged; the pose staircase: its line search lowered F).
+    stopped, out_of_time : a callback asked to stop, the time limit passed (:func:`interrupted`).
+
+    Returns
+    -------
+    Status or None
+        CERTIFIED when the proven bound meets the tolerance; else (:func:`interrupted`)
+        STOPPED or TIME_LIMIT; else ESTIMATED_OPTIMAL when the estimated bound (iterative
+        path) meets it; where C is PSD within the slack, S solves the relaxation, so no
+        higher level can lower the bound: NOT_TIGHT when the rounding is far above tr(Lambda)
+        (:func:`_solved_relaxation_status`), else PRECISION_LIMIT (the proof's own margin
+        exceeds the tolerance); with negative curvature: SUBOPTIMAL at a single point
+        (EIG_IMPRECISE where an unproven eigensolver did not converge), MAX_RANK at p_max,
+        EIG_IMPRECISE without an escape direction, and None where the staircase escapes to
+        the next level.
+    """
+    proven = getattr(certificate, "proven", True)
+    if proven and meets_tolerance(certificate, cost, tolerance, lower):
+        return Status.CERTIFIED
+    status = interrupted(None, stopped=stopped, out_of_time=out_of_time)
+    if status is not None:
+        return status
+    if not proven and meets_tolerance(certificate, cost, tolerance, lower, estimate):
+        return Status.ESTIMATED_OPTIMAL
+    if certificate.psd_within_slack:
+        if not proven:    # on the iterative path psd_within_slack implies converged
+            return Status.NOT_TIGHT
+        return _solved_relaxation_status(cost if rounded_cost is None else rounded_cost,
+                                         certificate, tolerance)
+    if levels_left is None:
+        return Status.EIG_IMPRECISE if not (proven or certificate.converged) \
+            else Status.SUBOPTIMAL
+    if not levels_left:
+        return Status.MAX_RANK
+    return None if can_escape else Status.EIG_IMPRECISE
+
+
+def _solved_relaxation_status(cost: float, certificate, tolerance: float) -> Status:
+    """Why a point whose C is PSD up to the tolerance is not certified: S solves the
+    relaxation, so no higher level can lower the bound. Either the rounded cost is far from
+    it (NOT_TIGHT), or the floating-point margin of the proof alone exceeds the tolerance.
+    f(R) - f(S) at rank d is rounding, up to the relative noise of f or the proof's own
+    margin (tr(Lambda) carries errors of u sum(kappa) as the Laplacian does)."""
+    rounding_gap = cost - certificate.trace
+    noise = max(64 * np.finfo(float).eps * abs(cost), certificate.margin)
+    return Status.NOT_TIGHT if rounding_gap > max(0.5 * tolerance, noise) \
+        else Status.PRECISION_LIMIT
+
+
+def interrupted(status: Status | None, *, stopped: bool = False,
+                out_of_time: bool = False) -> Status | None:
+    """``status`` of a run that a callback stopped (STOPPED) or that ran out of time
+    (TIME_LIMIT), unless it is CERTIFIED: a proven bound within the tolerance stands
+    whenever it was reached. ``status`` itself when neither happened."""
+    if status is Status.CERTIFIED:
+        return status
+    if stopped:
+        return Status.STOPPED
+    return Status.TIME_LIMIT if out_of_time else status
+
+
+def combine_statuses(statuses, within: bool) -> Status:
+    """The status of parts solved apart (connected components, or a problem solved on its
+    proof core), judged on the whole: f* is the sum of their optima and the bound the sum of
+    their bounds, so the whole is CERTIFIED only when every part's bound is proven and the
+    whole's suboptimality is ``within`` its tolerance. Otherwise the first part's status that
+    is not CERTIFIED, or PRECISION_LIMIT when each part met its own tolerance but not the
+    whole its (a component near f = 0 certified at its absolute floor)."""
+    statuses = list(statuses)
+    if all(status is Status.CERTIFIED for status in statuses):
+        return Status.CERTIFIED if within else Status.PRECISION_LIMIT
+    return next(status for status in statuses if status is not Status.CERTIFIED)
+
+
+@dataclass(frozen=True, repr=False)
+class Result(Report):
+    """Rotations, certificate and timings of a solve, by any method; immutable (derive a
+    changed one with ``dataclasses.replace``), built by :meth:`build`.
+
+    Attributes
+    ----------
+    rotations : (n, d, d) the returned rotations R_i, under ``keys``.
+    keys : (n,) int64 keys (NaN rotations at ``isolated_keys``).
+    cost : f(R) = sum kappa ||R_j - R_i R_ij||^2 at the returned rotations.
+    lower_bound : a proven lower bound on the optimum f*, rounding included
+        (:func:`shonan_gtsam.certificate.dual_bound`), so ``suboptimality = cost -
+        lower_bound`` bounds f(R) - f*. Without a factorization (the iterative eigensolver)
+        nothing is proven: ``lower_bound`` is -inf and ``estimated_lower_bound`` holds the
+        estimate tr(Lambda) + d n min(0, lambda_min - residual); on the direct path the two
+        are equal.
+    lambda_min : the eigensolver's estimate of lambda_min(C) at the last level's point where
+        its eigenpair was computed (an escape needed it, or ``eigenpair=True``), else NaN.
+    lambda_lower : the proven lower bound on lambda_min(C) (the certificate's shift less its
+        rounding; NaN where nothing is proven).
+    status : how the solve ended (:func:`classify`); ``certified`` is ``status.certified``.
+    p : the last level; method : the method's name; tolerance : the suboptimality tolerance
+        max(rtol f, atol m median(kappa)) of ``cost``.
+    levels : the :class:`LevelRecord` of every level (a baseline's: one, at p = d).
+    timings : :class:`Timings`, the same fields for every method.
+    components : one Result per connected component of a disconnected graph.
+    isolated_keys : keys without measurements; world_key : the problem's virtual world key
+        (priors), R = I there; projection : the largest Frobenius correction of a
+        measurement projected to SO(d) (:attr:`Problem.projection`).
+    factorization : :class:`FactorizationInfo` of the certificate's eigensolver path (empty
+        for a disconnected graph: see each of ``components``).
     """
 
     rotations: np.ndarray
@@ -187,21 +312,43 @@ class Result:
     cost: float
     lower_bound: float
     lambda_min: float
-    certified: bool
     status: Status
     p: int
     method: str
     tolerance: float
-    levels: list[LevelRecord] = field(default_factory=list)
-    timings: dict = field(default_factory=dict)
-    components: list["Result"] = field(default_factory=list)   # per connected component
+    levels: tuple[LevelRecord, ...] = ()
+    timings: Timings = Timings()
+    components: tuple["Result", ...] = ()
     isolated_keys: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
-    world_key: int | None = None   # the problem's virtual world key (priors), R = I
-    #: Largest Frobenius correction of a measurement projected to SO(d) (Problem.projection).
+    world_key: int | None = None
     projection: float = 0.0
     estimated_lower_bound: float = np.nan
-    factorization: dict = field(default_factory=dict)
+    factorization: FactorizationInfo = FactorizationInfo()
     lambda_lower: float = np.nan
+
+    @classmethod
+    def build(cls, rotations: np.ndarray, keys: np.ndarray, *, cost: float, status: Status,
+              lower_bound: float, estimated_lower_bound: float, lambda_min: float,
+              lambda_lower: float, tolerance: float, method: str, levels, timings: Timings,
+              factorization: FactorizationInfo = FactorizationInfo(), components=(),
+              isolated_keys=None) -> Result:
+        """The one constructor of every method's result (the staircase, a certified point,
+        components assembled): levels and components as tuples, p the last level's (the
+        highest component's)."""
+        levels, components = tuple(levels), tuple(components)
+        p = max(part.p for part in components) if components else levels[-1].p
+        return cls(rotations=rotations, keys=keys, cost=float(cost), lower_bound=lower_bound,
+                   lambda_min=lambda_min, lambda_lower=lambda_lower, status=status, p=p,
+                   method=method, tolerance=tolerance, levels=levels, timings=timings,
+                   components=components,
+                   isolated_keys=np.zeros(0, np.int64) if isolated_keys is None
+                   else isolated_keys,
+                   estimated_lower_bound=estimated_lower_bound, factorization=factorization)
+
+    @property
+    def certified(self) -> bool:
+        """Whether ``status`` is CERTIFIED (:attr:`Status.certified`)."""
+        return self.status.certified
 
     @property
     def suboptimality(self) -> float:
@@ -227,7 +374,7 @@ class Result:
             solved &= self.keys != self.world_key
         return rotations_to_values(self.keys[solved], self.rotations[solved])
 
-    def summary(self) -> str:
+    def brief_report(self) -> str:
         """One line: status, cost, proven (or, without a factorization, estimated) bound,
         lambda_min (``lambda_min >= lambda_lower`` where no eigenpair was computed), p, time,
         and the connected components and isolated keys of a disconnected graph."""
@@ -239,7 +386,25 @@ class Result:
                      "(not proven)")
         return (f"{self.method}: {self.status.value}; f = {self.cost:.9g}, {bound}, "
                 f"{eigenvalue_text(self.lambda_min, self.lambda_lower, '.3g', ' ')}, p = {self.p}, "
-                f"{self.timings.get('total', float('nan')):.3f} s{projected}{self._parts_text()}")
+                f"{self.timings.total:.3f} s{projected}{self._parts_text()}")
+
+    def full_report(self) -> str:
+        """:meth:`brief_report`, then one row per level (p, iterations, cost f(S), lambda_min
+        or its proven lower bound, seconds of the iterations and of the certificate), the
+        timings and the certificate's factorization (as Ceres' ``FullReport``)."""
+        rows = [f"  {'p':>3} {'iterations':>10} {'f(S)':>17} {'lambda_min':>22} "
+                f"{'s iterations':>12} {'s certificate':>13}"]
+        rows += [f"  {r.p:>3d} {r.iterations:>10d} {r.cost:>17.10g} "
+                 f"{eigenvalue_text(r.lambda_min, r.lambda_lower):>22} "
+                 f"{r.seconds_lm:>12.3f} {r.seconds_eig:>13.3f}" for r in self.levels]
+        timings = ", ".join(f"{name} {seconds:.3f}" for name, seconds in self.timings.items())
+        info = self.factorization
+        factor = (f"{info.eigensolver}" + (f", ordering {info.ordering}, nnz(L) {info.nnz_L}, "
+                                           f"fill {info.fill:.3g}, {info.factor_bytes} bytes"
+                                           if info.eigensolver == "direct" else "")
+                  if info.eigensolver else "per component")
+        return "\n".join([self.brief_report(), "levels:", *rows, f"seconds: {timings}",
+                          f"certificate's eigensolver: {factor}"])
 
     def _relative_text(self) -> str:
         """The relative bound, or why there is none: when f is within the bound of 0 a

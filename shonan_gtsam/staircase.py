@@ -17,14 +17,14 @@ import gtsam
 import numpy as np
 
 from . import factorization, native, progress, so
-from .certificate import (Certificate, certify, solved_relaxation_status, tolerance,
-                          unproven_status)
+from .certificate import Certificate, certify, tolerance
 from .factors import KarcherMeanPrior, SharedPoint, build_graph, second_order_blocks
 from .graph import son_from_values, son_to_values
 from .lm import LMSettings, levenberg_marquardt
 from .lm import deadline as deadline_after
+from .method_registry import METHODS, STAIRCASE_OPTIONS
 from .problem import Problem
-from .result import LevelRecord, Result, Status, eigenvalue_text
+from .result import LevelRecord, Result, Timings, classify, eigenvalue_text, meets_tolerance
 from .rounding import round_solution
 
 __all__ = ["BACKENDS", "StaircaseOptions", "optimize_at", "certify", "escape", "round_solution",
@@ -105,6 +105,23 @@ class StaircaseOptions:
     on_iteration: object = None   # callable(IterationRecord) after each LM step, or None
     eigensolver: str = "auto"
     memory_budget: float | None = None
+
+    @classmethod
+    def from_solve_options(cls, options, d: int, *, progress=None,
+                           on_iteration=None) -> StaircaseOptions:
+        """The staircase options of :func:`shonan_gtsam.solve`'s ``options`` (a
+        :class:`shonan_gtsam.options.SolveOptions` of a preset method): the preset's values,
+        replaced by the options given (not None), levels raised to d, no time limit as inf."""
+        settings = dict(METHODS[options.method].preset)
+        settings.update({name: getattr(options, name) for name in (*STAIRCASE_OPTIONS,
+                                                                    "max_iterations")
+                         if getattr(options, name) is not None})
+        settings["p_min"] = max(d if settings["p_min"] is None else settings["p_min"], d)
+        settings["p_max"] = max(settings["p_max"], settings["p_min"])
+        return cls(rtol=options.rtol, atol=options.atol, progress=progress,
+                   on_iteration=on_iteration,
+                   time_limit=math.inf if options.time_limit is None else options.time_limit,
+                   **settings)
 
     def __post_init__(self):
         if self.backend not in BACKENDS:
@@ -241,9 +258,9 @@ def _solve_level(problem: Problem, Q: np.ndarray, options: StaircaseOptions, pat
     t0 = time.perf_counter()
     level = f"p = {Q.shape[-1]}"
     with progress.phase("optimize", level) as outcome:
-        Q, lm_iterations = optimize_at(problem, Q, options, relative_tol=relative_tol,
-                                       laplacian=laplacian, deadline=deadline)
-        outcome.text = f"{lm_iterations} iterations"
+        Q, iterations = optimize_at(problem, Q, options, relative_tol=relative_tol,
+                                    laplacian=laplacian, deadline=deadline)
+        outcome.text = f"{iterations} iterations"
     seconds_lm = time.perf_counter() - t0
     d = problem.d
     S = Q[:, :, :d]
@@ -257,7 +274,7 @@ def _solve_level(problem: Problem, Q: np.ndarray, options: StaircaseOptions, pat
                               memory_budget=math.inf, eigenpair=options.eigenpair,
                               deadline=deadline, upper=cost, tolerance=tol)
         outcome.text = _bound_text(problem, cost, certificate)
-    record = LevelRecord(Q.shape[-1], lm_iterations, certificate.trace,
+    record = LevelRecord(Q.shape[-1], iterations, certificate.trace,
                          certificate.lambda_min, certificate.lambda_lower,
                          certificate.residual, seconds_lm, certificate.seconds)
     return _Level(Q, R, cost, certificate, record)
@@ -313,53 +330,50 @@ def run(problem: Problem, Q0: np.ndarray, options: StaircaseOptions, method: str
             best_R, best_cost = level.R, level.cost
         lower = max(lower, level.certificate.lower_bound(d, n))
         estimate = max(estimate, level.certificate.estimated_bound)
-        met = lower if level.certificate.proven else estimate
-        return best_cost - met <= tolerance(problem, best_cost, options.rtol, options.atol)
+        return meets_tolerance(level.certificate, best_cost, tolerance_of(best_cost), lower,
+                               estimate)
+
+    def tolerance_of(cost: float) -> float:
+        return tolerance(problem, cost, options.rtol, options.atol)
 
     while status is None:
         level = _solve_level(problem, Q, options, path, deadline, laplacian=laplacian)
-        certified = absorb(level)
-        if not certified and time.perf_counter() < deadline:
+        if not absorb(level) and time.perf_counter() < deadline:
             # Not certified at LM's coarse tolerance: converge to a critical point (needed
             # both for the certificate and for the escape, Thm 5) and certify again.
             first = level.record
             level = _solve_level(problem, level.Q, options, path, deadline,
                                  options.refine_relative_tol, laplacian=laplacian)
-            level.record.lm_iterations += first.lm_iterations
-            level.record.seconds_lm += first.seconds_lm
-            level.record.seconds_eig += first.seconds_eig
-            certified = absorb(level)
+            _add_attempt(level.record, first)
+            absorb(level)
         record, certificate, Q = level.record, level.certificate, level.Q
         laplacian = None
         levels.append(record)
-        tol = tolerance(problem, level.cost, options.rtol, options.atol)
-        if certified and certificate.proven:
-            status = Status.CERTIFIED
-        elif time.perf_counter() >= deadline:
-            status = Status.TIME_LIMIT   # LM may have stopped short of a critical point
-        elif not certificate.proven and (certified or certificate.psd_within_slack):
-            status = unproven_status(best_cost, estimate, certificate, tol)
-        elif certificate.psd_within_slack:
-            status = solved_relaxation_status(level.cost, certificate, tol)
-        elif Q.shape[-1] >= options.p_max:
-            status = Status.MAX_RANK
-        elif not certificate.converged:
-            status = Status.EIG_IMPRECISE   # no reliable escape direction
-        else:
+        status = classify(certificate, best_cost, tolerance_of(best_cost), lower=lower,
+                          estimate=estimate, rounded_cost=level.cost,
+                          levels_left=Q.shape[-1] < options.p_max,
+                          can_escape=certificate.converged,
+                          out_of_time=time.perf_counter() >= deadline)
+        if status is None:
             t0 = time.perf_counter()
             with progress.phase("escape", f"p = {Q.shape[-1]} -> {Q.shape[-1] + 1}"):
                 Q = escape(problem, Q, certificate)
             record.seconds_escape = time.perf_counter() - t0
         if options.progress is not None:
             options.progress(record)
-    timings = {"total": time.perf_counter() - start,
-               "lm": sum(r.seconds_lm for r in levels),
-               "eig": sum(r.seconds_eig for r in levels),
-               "escape": sum(r.seconds_escape for r in levels)}
-    return Result(rotations=best_R, keys=problem.keys, cost=best_cost, lower_bound=lower,
-                  lambda_min=certificate.lambda_min, lambda_lower=certificate.lambda_lower,
-                  certified=status is Status.CERTIFIED,
-                  status=status, p=levels[-1].p, method=method,
-                  tolerance=tolerance(problem, best_cost, options.rtol, options.atol),
-                  levels=levels, timings=timings, estimated_lower_bound=estimate,
-                  factorization=factorization.summary(analysis, path))
+    timings = Timings(total=time.perf_counter() - start,
+                      iterations=sum(r.seconds_lm for r in levels),
+                      eig=sum(r.seconds_eig for r in levels),
+                      escape=sum(r.seconds_escape for r in levels))
+    return Result.build(best_R, problem.keys, cost=best_cost, status=status, lower_bound=lower,
+                        estimated_lower_bound=estimate, lambda_min=certificate.lambda_min,
+                        lambda_lower=certificate.lambda_lower,
+                        tolerance=tolerance_of(best_cost), method=method, levels=levels,
+                        timings=timings, factorization=factorization.summary(analysis, path))
+
+
+def _add_attempt(record: LevelRecord, first: LevelRecord) -> None:
+    """The level's record counts its first (coarse) attempt's iterations and seconds too."""
+    record.iterations += first.iterations
+    record.seconds_lm += first.seconds_lm
+    record.seconds_eig += first.seconds_eig

@@ -1,5 +1,5 @@
-"""Threads of a solve: the C++ kernels' own (``SHONAN_GTSAM_THREADS``, cpp/parallel.hpp) and
-one BLAS thread.
+"""Threads of a solve: the C++ kernels' own (``SHONAN_GTSAM_THREADS``, cpp/parallel.hpp, or
+``threads`` of the entry point: :func:`limited`) and one BLAS thread.
 
 The dense BLAS work of a solve is small (ARPACK's and Lanczos' bases of a few dozen vectors,
 Rayleigh-Ritz matrices): a thread pool gains nothing on it, and OpenBLAS's idle threads
@@ -10,8 +10,13 @@ the user's setting after.
 """
 from __future__ import annotations
 
+import contextlib
 import functools
+import os
 from functools import lru_cache
+
+#: The C++ kernels' thread count (cpp/parallel.hpp).
+_VARIABLE = "SHONAN_GTSAM_THREADS"
 
 
 @lru_cache(maxsize=1)
@@ -22,11 +27,32 @@ def _controller():
     return ThreadpoolController()
 
 
+@contextlib.contextmanager
+def limited(threads: int | None = None):
+    """A block run with BLAS limited to ``threads`` threads (None: one, module docstring)
+    and the C++ kernels to ``threads`` (``SHONAN_GTSAM_THREADS`` set for the block, read by
+    cpp/parallel.hpp at each parallel section; None: left as it is). The user's settings
+    are restored after."""
+    with _controller().limit(limits=1 if threads is None else threads, user_api="blas"):
+        if threads is None:
+            yield
+            return
+        previous = os.environ.get(_VARIABLE)
+        os.environ[_VARIABLE] = str(threads)
+        try:
+            yield
+        finally:
+            if previous is None:
+                del os.environ[_VARIABLE]
+            else:
+                os.environ[_VARIABLE] = previous
+
+
 def one_blas_thread(function):
     """``function`` run with BLAS limited to one thread (module docstring); its signature and
-    docstring are kept (``inspect.signature`` sees the original's)."""
+    docstring are kept."""
     @functools.wraps(function)
-    def limited(*args, **kwargs):
-        with _controller().limit(limits=1, user_api="blas"):
+    def limited_call(*args, **kwargs):
+        with limited():
             return function(*args, **kwargs)
-    return limited
+    return limited_call

@@ -227,7 +227,8 @@ def test_eigensolver_and_memory_budget_from_the_command_line(tmp_path):
     import json
     report = json.loads((tmp_path / "s.json").read_text())
     assert report["status"] == "ESTIMATED_OPTIMAL" and report["certified"] is False
-    assert report["factorization"] == {"eigensolver": "iterative"}
+    assert report["factorization"]["eigensolver"] == "iterative"
+    assert report["factorization"]["nnz_L"] == 0 and report["factorization"]["ordering"] == ""
     run = shonan("gtsam:pose3example-grid", "--memory-budget", "1e-6", cwd=tmp_path)
     assert run.returncode == 2 and "needs about" in run.stderr and "bytes" in run.stderr
     run = shonan("gtsam:pose3example-grid", "--summary-json", tmp_path / "d.json", cwd=tmp_path)

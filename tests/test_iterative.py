@@ -7,7 +7,8 @@ import scipy.sparse as sp
 
 from shonan_gtsam import Status, factorization, so, solve, synthetic
 from shonan_gtsam.certificate import (certificate_matrix, certify, certify_rotations,
-                                      lambda_blocks, unproven_status)
+                                      lambda_blocks)
+from shonan_gtsam.result import classify
 from shonan_gtsam.initialization import spectral_init
 from shonan_gtsam.iterative import block_jacobi, lowest_eigenpairs
 from conftest import random_problem
@@ -78,7 +79,8 @@ def test_solve_forced_iterative_is_estimated_optimal_at_the_direct_optimum(d):
     assert direct.estimated_lower_bound == direct.lower_bound
     assert estimated.status is Status.ESTIMATED_OPTIMAL and not estimated.certified
     assert estimated.lower_bound == -np.inf and estimated.suboptimality == np.inf
-    assert estimated.factorization == {"eigensolver": "iterative"}
+    assert estimated.factorization.eigensolver == "iterative"
+    assert estimated.factorization.nnz_L == 0 and estimated.factorization.ordering == ""
     assert estimated.cost == pytest.approx(direct.cost, rel=1e-8)
     assert estimated.cost - estimated.estimated_lower_bound <= estimated.tolerance
     assert all(np.isnan(level.lambda_lower) for level in estimated.levels)
@@ -106,16 +108,20 @@ def test_certify_rotations_iterative_is_never_certified():
 
 
 def test_unproven_status_logic():
+    """classify at a single point whose certificate is an estimate: never CERTIFIED."""
     problem, _ = random_problem(n=40, extra=40, d=3, noise=0.2, seed=1)
     S = so.random_rotations(problem.n, 3, np.random.default_rng(0))
     cert = certify(problem, S, slack=1e-6, eigensolver="iterative")
-    assert unproven_status(1.0, 1.0 - 1e-9, cert, 1e-6) is Status.ESTIMATED_OPTIMAL
+
+    def status(estimate):
+        return classify(cert, 1.0, 1e-6, lower=-np.inf, estimate=estimate)
+    assert status(1.0 - 1e-9) is Status.ESTIMATED_OPTIMAL
     cert.converged = False
-    assert unproven_status(1.0, 0.0, cert, 1e-6) is Status.EIG_IMPRECISE
+    assert status(0.0) is Status.EIG_IMPRECISE
     cert.converged, cert.psd_within_slack = True, True
-    assert unproven_status(1.0, 0.0, cert, 1e-6) is Status.NOT_TIGHT
+    assert status(0.0) is Status.NOT_TIGHT
     cert.psd_within_slack = False
-    assert unproven_status(1.0, 0.0, cert, 1e-6) is Status.SUBOPTIMAL
+    assert status(0.0) is Status.SUBOPTIMAL
 
 
 def test_memory_budget_chooses_the_path_and_errors_name_the_size():

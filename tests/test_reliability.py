@@ -2,7 +2,6 @@
 arrays, by one heavy edge, by components that each meet their own tolerance but not the
 total's, or by a time limit."""
 import dataclasses
-import functools
 
 import gtsam
 import numpy as np
@@ -257,6 +256,7 @@ def test_one_time_limit_serves_every_component(monkeypatch):
     limit); now every component's staircase runs to the one deadline of the call, and a
     timed baseline gets the time left."""
     from shonan_gtsam import methods
+    from shonan_gtsam.baselines import bcd
     a = synthetic.random_graph(30, 90, 0.1, seed=0)[0]
     b = synthetic.random_graph(20, 60, 0.1, seed=1)[0]
     problem = Problem.from_arrays(np.concatenate([a.edges, b.edges + a.n]),
@@ -270,13 +270,12 @@ def test_one_time_limit_serves_every_component(monkeypatch):
     monkeypatch.setattr(methods, "_initialize_and_run", recording)
     result = solve(problem, time_limit=30.0)
     assert len(result.components) == 2 and len(set(deadlines)) == 1
-    limits, bd = [], methods.BASELINES["BD"]
+    limits, bd = [], bcd.solve_bcd
 
-    @functools.wraps(bd)    # the same signature, which solve() reads
     def timed(problem, **options):
         limits.append(options["time_limit"])
         return bd(problem, **options)
-    monkeypatch.setitem(methods.BASELINES, "BD", timed)
+    monkeypatch.setattr(bcd, "solve_bcd", timed)   # METHODS["BD"] names it, imported per call
     solve(problem, method="BD", time_limit=30.0)
     assert len(limits) == 2 and limits[1] < limits[0] <= 30.0
 

@@ -91,7 +91,7 @@ def test_ravess_returns_its_lowest_cost_iterate(monkeypatch):
 @pytest.mark.parametrize("time_limit", [-1.0, math.nan])
 def test_a_time_limit_must_be_nonnegative(method, time_limit):
     problem, _ = synthetic.random_graph(10, 20, 0.1, seed=0)
-    with pytest.raises(ValueError, match=r"time_limit must be >= 0"):
+    with pytest.raises(ValueError, match=r"time_limit must be None or >= 0 seconds"):
         sg.solve(problem, method=method, time_limit=time_limit)
 
 

@@ -102,7 +102,7 @@ def govindu(problem: Problem, *, signs: bool = True, rtol: float = 1e-6,
     p = lowest_eigenvectors((M.T @ M).tocsc(), 1)[:, 0].reshape(problem.n, 4)
     R = _ours(p / np.linalg.norm(p, axis=1, keepdims=True))
     return certify_rotations(problem, R, "govindu" if signs else "govindu (unsigned)",
-                             rtol=rtol, atol=atol, timings={"total": time.perf_counter() - start})
+                             rtol=rtol, atol=atol, seconds=time.perf_counter() - start)
 
 
 def chordal_linear(problem: Problem, *, rtol: float = 1e-6, atol: float = 1e-14) -> Result:
@@ -115,7 +115,7 @@ def chordal_linear(problem: Problem, *, rtol: float = 1e-6, atol: float = 1e-14)
     start = time.perf_counter()
     R = spectral_init(problem, tol=1e-10, precision="double")
     return certify_rotations(problem, R, "chordal-linear", rtol=rtol, atol=atol,
-                             timings={"total": time.perf_counter() - start})
+                             seconds=time.perf_counter() - start)
 
 
 def block_jacobi(problem: Problem, *, metric: str = "chordal", order: int = 2,
@@ -139,7 +139,7 @@ def block_jacobi(problem: Problem, *, metric: str = "chordal", order: int = 2,
                                            core_metric(metric), order, algo, inner_tol,
                                            inner_max_iterations, tol, max_sweeps)
     return certify_rotations(problem, _ours(p), "block-jacobi", rtol=rtol, atol=atol,
-                             timings={"total": time.perf_counter() - start})
+                             seconds=time.perf_counter() - start)
 
 
 def l1_weiszfeld(problem: Problem, *, init=None, tol: float = 1e-7, max_sweeps: int = 5000,
@@ -155,7 +155,7 @@ def l1_weiszfeld(problem: Problem, *, init=None, tol: float = 1e-7, max_sweeps: 
     p, _, _ = _core.averaging.weiszfeld_sweeps(problem.n, _edges(problem), m, problem.weights,
                                                p0, tol, max_sweeps)
     return certify_rotations(problem, _ours(p), "l1-weiszfeld", rtol=rtol, atol=atol,
-                             timings={"total": time.perf_counter() - start})
+                             seconds=time.perf_counter() - start)
 
 
 def multiple_cost(problem: Problem, R, *, metric: str = "geodesic", order: int = 2) -> float:

@@ -28,6 +28,8 @@ a local method on O(d)^n, and only the identity start searches the full relaxati
 """
 from __future__ import annotations
 
+import dataclasses
+import math
 import time
 
 import numpy as np
@@ -36,7 +38,7 @@ from .. import _core, factorization
 from ..lm import deadline as deadline_after
 from ..problem import Problem
 from ..rounding import round_solution
-from ..result import Status
+from ..result import Status, Timings, interrupted
 from ..certificate import certify_rotations
 
 def block_adjacency(problem: Problem):
@@ -80,7 +82,7 @@ def _blocks(S: np.ndarray) -> np.ndarray:
 
 
 def solve_bcd(problem: Problem, *, init="identity", lambda_threshold: float | None = None,
-              time_limit: float = 60.0, rtol: float = 1e-6, atol: float = 1e-14,
+              time_limit: float | None = None, rtol: float = 1e-6, atol: float = 1e-14,
               memory_budget: float | None = None):
     """BD from ``init`` until its rounded factor is certified (or, with ``lambda_threshold``,
     the paper's test lambda_min >= -lambda_threshold: 1e-5 in Shonan Sec. 5.2, Table 2).
@@ -91,10 +93,11 @@ def solve_bcd(problem: Problem, *, init="identity", lambda_threshold: float | No
     Returns the shared :class:`Result` (certificate and bound as for every method) of the
     lowest-cost rounding seen, the start's included (with no time for a sweep, the start's);
     a run stopped by ``time_limit`` has status ``TIME_LIMIT`` unless that rounding's proven
-    bound meets the tolerance. ``levels[0].lm_iterations`` counts the sweeps begun.
+    bound meets the tolerance (None: no limit). ``levels[0].iterations`` counts the sweeps
+    begun, ``timings.iterations`` their seconds.
     """
     start_time = time.perf_counter()
-    deadline = deadline_after(time_limit, start_time)
+    deadline = deadline_after(math.inf if time_limit is None else time_limit, start_time)
     n, d = problem.n, problem.d
     error = factorization.memory_error(8 * (n * d) ** 2, memory_budget,
                                        f"BD's dense {n * d} x {n * d} SDP variable Z",
@@ -128,11 +131,12 @@ def solve_bcd(problem: Problem, *, init="identity", lambda_threshold: float | No
             break
         if t1 - t0 < check:                         # keep certification under half the time
             batch *= 2
-    best.timings = {**seconds, "total": time.perf_counter() - start_time}
-    best.levels[0].lm_iterations = sweeps
-    if not (best.certified or converged):
-        best.status = Status.TIME_LIMIT
-    return best
+    timings = Timings(total=time.perf_counter() - start_time, iterations=seconds["sweeps"],
+                      eig=seconds["eig"])
+    return dataclasses.replace(best, status=interrupted(best.status, out_of_time=not converged),
+                               timings=timings,
+                               levels=(dataclasses.replace(best.levels[0], iterations=sweeps,
+                                                           seconds_lm=seconds["sweeps"]),))
 
 
 def _converged(result, lambda_threshold: float | None) -> bool:

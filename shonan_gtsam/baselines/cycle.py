@@ -71,4 +71,4 @@ def solve_cycle(problem: Problem, *, rtol: float = 1e-6, atol: float = 1e-14):
     R = np.empty((n, 3, 3))
     R[nodes] = Y @ C[:n]
     return certify_rotations(problem, R, "C-RAveSS", rtol=rtol, atol=atol,
-                             timings={"total": time.perf_counter() - start})
+                             seconds=time.perf_counter() - start)

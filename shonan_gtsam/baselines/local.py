@@ -53,7 +53,6 @@ def solve_lm(problem: Problem, *, init: np.ndarray, max_iterations: int = 100,
     values = optimizer.optimize()
     get = values.atRot3 if problem.d == 3 else values.atRot2
     R = np.array([get(int(k)).matrix() for k in problem.keys])
-    result = certify_rotations(problem, R, "LM", rtol=rtol, atol=atol,
-                               timings={"total": time.perf_counter() - start})
-    result.levels[0].lm_iterations = optimizer.iterations()
-    return result
+    return certify_rotations(problem, R, "LM", rtol=rtol, atol=atol,
+                             seconds=time.perf_counter() - start,
+                             iterations=optimizer.iterations())

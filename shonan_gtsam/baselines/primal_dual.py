@@ -19,6 +19,7 @@ d eigenvectors (shift-invert around a proven shift, as in :mod:`shonan_gtsam.cer
 """
 from __future__ import annotations
 
+import math
 import time
 
 import numpy as np
@@ -28,7 +29,6 @@ from ..certificate import certificate_matrix, lambda_blocks
 from ..initialization import lowest_eigenpairs
 from ..lm import deadline as deadline_after
 from ..problem import Problem
-from ..result import Status
 from ..certificate import certify_rotations
 
 
@@ -49,10 +49,11 @@ def _anchor(X: np.ndarray) -> int:
 
 
 def solve_primal_dual(problem: Problem, *, eps: float = 1e-12, max_iterations: int = 100,
-                      time_limit: float = 60.0, rtol: float = 1e-6, atol: float = 1e-14):
+                      time_limit: float | None = None, rtol: float = 1e-6,
+                      atol: float = 1e-14):
     """RAveSS (Alg. 1) until the d lowest |eigenvalues| of Lambda - R~ are below
     eps mean(diag L) (the paper: 1e-15 with unit weights), ``max_iterations`` or
-    ``time_limit`` (an iteration starts only where it and the certificate, each taking
+    ``time_limit`` (seconds, None: no limit; an iteration starts only where it and the certificate, each taking
     about the last iteration's time, end before the limit; the first one, the spectral
     estimate, always runs); then the lowest-cost iterate is certified like every method:
     running out of time is ``Status.TIME_LIMIT`` unless its proven bound meets the
@@ -62,7 +63,7 @@ def solve_primal_dual(problem: Problem, *, eps: float = 1e-12, max_iterations: i
     if max_iterations < 1:
         raise ValueError(f"max_iterations must be >= 1, got {max_iterations}")
     start = time.perf_counter()
-    deadline = deadline_after(time_limit, start)
+    deadline = deadline_after(math.inf if time_limit is None else time_limit, start)
     n, d = problem.n, problem.d
     L = problem.laplacian()
     threshold = eps * float(L.diagonal().mean())
@@ -79,10 +80,6 @@ def solve_primal_dual(problem: Problem, *, eps: float = 1e-12, max_iterations: i
         now = time.perf_counter()   # the next iteration and the certificate: ~ this one each
         if iterations >= max_iterations or now + 2 * (now - began) >= deadline:
             break
-    seconds = time.perf_counter() - start
-    result = certify_rotations(problem, best, "RAveSS", rtol=rtol, atol=atol,
-                               timings={"total": seconds})
-    result.levels[0].lm_iterations = iterations
-    if not converged and not result.certified and iterations < max_iterations:
-        result.status = Status.TIME_LIMIT
-    return result
+    return certify_rotations(problem, best, "RAveSS", rtol=rtol, atol=atol,
+                             seconds=time.perf_counter() - start, iterations=iterations,
+                             out_of_time=not converged and iterations < max_iterations)
