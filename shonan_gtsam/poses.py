@@ -61,7 +61,7 @@ from .lm import LMSettings, damped_minimize
 from .lm import deadline as lm_deadline
 from .posegraph import _pose_values
 from .problem import Problem, _checked_weights, read_only
-from .result import LevelRecord, Status, eigenvalue_text
+from .result import LevelRecord, Status, classify, eigenvalue_text
 from .threads import one_blas_thread
 
 _UNIT_ROUNDOFF = np.finfo(float).eps / 2
@@ -1106,15 +1106,9 @@ def _staircase(problem: PoseProblem, rtol: float, atol: float, p_max: int,
                                   math.nan if record is None else record.lambda_lower,
                                   math.nan if record is None else record.residual,
                                   seconds_lm, seconds_proof))
-        if best[0] - lower <= tol:
-            status = Status.CERTIFIED
-        elif stopped:
-            status = Status.TIME_LIMIT
-        elif record.psd_within_slack:
-            status = certificate.solved_relaxation_status(best[0], record, tol)
-        elif p >= p_max:
-            status = Status.MAX_RANK
-        else:
+        status = classify(record, best[0], tol, lower=lower, levels_left=p < p_max,
+                          out_of_time=stopped)
+        if status is None:
             mark = time.perf_counter()
             with _progress.phase("escape", f"p = {p} -> {p + 1}"):
                 lifted = escape(problem, Q, t, proof, deadline=deadline)
@@ -1122,10 +1116,10 @@ def _staircase(problem: PoseProblem, rtol: float, atol: float, p_max: int,
             if lifted is not None:
                 (Q, t), rounded = lifted, None
                 p += 1
-            elif time.perf_counter() >= deadline:
-                status = Status.TIME_LIMIT
             else:
-                status = Status.EIG_IMPRECISE
+                status = classify(record, best[0], tol, lower=lower, levels_left=True,
+                                  can_escape=False,
+                                  out_of_time=time.perf_counter() >= deadline)
         if progress is not None:
             progress(levels[-1])
     cost, R, tr = best

@@ -62,9 +62,11 @@ def test_bad_tolerances_are_rejected(rtol, atol, method):
 def test_ravess_limits():
     problem, _ = random_problem(8, 4, 3, 0.1, 0)
     with pytest.raises(ValueError, match="max_iterations must be >= 1"):
-        solve(problem, method="RAveSS", max_iterations=-1)
+        solve(problem, method="RAveSS", max_iterations=0)
+    with pytest.raises(ValueError, match="max_iterations must be an integer >= 0"):
+        solve(problem, method="RAveSS", max_iterations=-1)      # SolveOptions.validate
     result = solve(problem, method="RAveSS", time_limit=0.0)   # one iteration, no crash
-    assert result.levels[0].lm_iterations == 1
+    assert result.levels[0].iterations == 1
 
 
 def test_certify_rotations_rejects_non_rotations():
