@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .averaging import mean
+from .result import Report
 
 #: Thresholds (degrees) of the fractions reported by :func:`accuracy`.
 THRESHOLDS_DEG = (1.0, 2.0, 5.0)
@@ -31,7 +32,7 @@ _AUC_BLOCK = 1 << 22
 
 
 @dataclass
-class Accuracy:
+class Accuracy(Report):
     """Angular errors of aligned estimates (degrees) and their statistics.
 
     Attributes
@@ -53,13 +54,24 @@ class Accuracy:
     missing: int
     auc: dict
 
-    def summary(self) -> str:
+    def brief_report(self) -> str:
+        """One line: the error's median, mean and max, the fractions within the thresholds,
+        the relative AUCs and the missing cameras (``summary()``, its former name)."""
         fractions = ", ".join(f"{100 * v:.1f} % <= {k:g} deg" for k, v in self.within.items())
         aucs = " / ".join(f"{100 * v:.1f}" for v in self.auc.values())
         return (f"error vs ground truth: median {self.median_deg:.3f} deg, mean "
                 f"{self.mean_deg:.3f}, max {self.max_deg:.3f}; {fractions}; relative AUC@"
                 f"{'/'.join(f'{k:g}' for k in self.auc)} deg {aucs} %"
                 + (f"; {self.missing} missing" if self.missing else ""))
+
+    def full_report(self) -> str:
+        """:meth:`brief_report`, then the error's quartiles and the alignment G."""
+        errors = self.errors_deg[np.isfinite(self.errors_deg)]
+        quartiles = np.percentile(errors, [25, 50, 75]) if len(errors) else [np.nan] * 3
+        rows = [" ".join(f"{value:+.6f}" for value in row) for row in self.alignment]
+        return "\n".join([self.brief_report(),
+                          "error quartiles (deg): " + ", ".join(f"{q:.3f}" for q in quartiles),
+                          "alignment G:", *(f"  {row}" for row in rows)])
 
 
 def angles_deg(A: np.ndarray) -> np.ndarray:

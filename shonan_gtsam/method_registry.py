@@ -89,7 +89,9 @@ METHODS = {
     "chordal-linear": Method("chordal linear averaging, SVD then projection (Martinec & Pajdla)",
                              function="averaging.multiple:chordal_linear"),
     "block-jacobi": Method("block-Jacobi sweeps of single-rotation averaging (Hartley et al.)",
-                           function="averaging.multiple:block_jacobi", options=("init",)),
+                           function="averaging.multiple:block_jacobi",
+                           options=("init", "max_iterations")),
     "l1-weiszfeld": Method("L1 averaging by Weiszfeld sweeps (Hartley et al., Sec. 7.5)",
-                           function="averaging.multiple:l1_weiszfeld", options=("init",)),
+                           function="averaging.multiple:l1_weiszfeld",
+                           options=("init", "max_iterations")),
 }

@@ -120,42 +120,53 @@ def chordal_linear(problem: Problem, *, rtol: float = 1e-6, atol: float = 1e-14)
 
 def block_jacobi(problem: Problem, *, metric: str = "chordal", order: int = 2,
                  algorithm: str | None = None, init=None, tol: float = 1e-7,
-                 max_sweeps: int = 5000, inner_tol: float = 1e-12,
+                 max_iterations: int = 5000, inner_tol: float = 1e-12,
                  inner_max_iterations: int = 100, rtol: float = 1e-6,
-                 atol: float = 1e-14) -> Result:
+                 atol: float = 1e-14, max_sweeps: int | None = None) -> Result:
     """Alg. 5: sweeps setting each R_j in turn to the ``metric`` L``order`` mean
     (:func:`shonan_gtsam.averaging.mean` with ``algorithm``, warm-started at R_j, to
     ``inner_tol``) of its neighbours' estimates R_i R_ij (weights kappa), until no rotation
-    moves by ``tol`` radians in a sweep or ``max_sweeps``. The default chordal L2 mean makes
-    each step the exact minimization of our cost f over R_j (block coordinate descent).
+    moves by ``tol`` radians in a sweep or ``max_iterations`` sweeps (``max_sweeps``, its
+    former name, still accepted). The default chordal L2 mean makes each step the exact
+    minimization of our cost f over R_j (block coordinate descent).
     ``init``: rotations (n, 3, 3) in our convention, or None for the spanning-tree propagation
     from the node with most neighbours. Each step lowers the inner cost; no convergence to a
-    global (or even local) minimum is claimed (Sec. 7.4)."""
+    global (or even local) minimum is claimed (Sec. 7.4). ``levels[0].iterations`` counts
+    the sweeps."""
     start = time.perf_counter()
     m = _paper_measurements(problem, "block-Jacobi averaging")
     _, algo = core_algorithm(metric, order, algorithm)
     p0 = _tree(problem, m) if init is None else _paper_start(problem, init)
-    p, _, _ = _core.averaging.block_jacobi(problem.n, _edges(problem), m, problem.weights, p0,
-                                           core_metric(metric), order, algo, inner_tol,
-                                           inner_max_iterations, tol, max_sweeps)
+    p, sweeps, _ = _core.averaging.block_jacobi(
+        problem.n, _edges(problem), m, problem.weights, p0, core_metric(metric), order, algo,
+        inner_tol, inner_max_iterations, tol, _sweeps(max_iterations, max_sweeps))
     return certify_rotations(problem, _ours(p), "block-jacobi", rtol=rtol, atol=atol,
-                             seconds=time.perf_counter() - start)
+                             seconds=time.perf_counter() - start, iterations=int(sweeps))
 
 
-def l1_weiszfeld(problem: Problem, *, init=None, tol: float = 1e-7, max_sweeps: int = 5000,
-                 rtol: float = 1e-6, atol: float = 1e-14) -> Result:
+def l1_weiszfeld(problem: Problem, *, init=None, tol: float = 1e-7,
+                 max_iterations: int = 5000, rtol: float = 1e-6, atol: float = 1e-14,
+                 max_sweeps: int | None = None) -> Result:
     """L1 averaging by Weiszfeld sweeps (Sec. 7.5): spanning-tree initialization from the node
     with most neighbours (or ``init``, our convention), then sweeps of one weighted Weiszfeld
     step (Sec. 5.4.1) per node on its neighbours' estimates, new values used at once, until no
-    rotation moves by ``tol`` radians in a sweep or ``max_sweeps``. It lowers
+    rotation moves by ``tol`` radians in a sweep or ``max_iterations`` sweeps
+    (``max_sweeps``, its former name, still accepted). It lowers
     sum kappa d_angle(R_ij, R_i^T R_j) (:func:`multiple_cost` with order 1), not f."""
     start = time.perf_counter()
     m = _paper_measurements(problem, "L1 Weiszfeld averaging")
     p0 = _tree(problem, m) if init is None else _paper_start(problem, init)
-    p, _, _ = _core.averaging.weiszfeld_sweeps(problem.n, _edges(problem), m, problem.weights,
-                                               p0, tol, max_sweeps)
+    p, sweeps, _ = _core.averaging.weiszfeld_sweeps(problem.n, _edges(problem), m,
+                                                    problem.weights, p0, tol,
+                                                    _sweeps(max_iterations, max_sweeps))
     return certify_rotations(problem, _ours(p), "l1-weiszfeld", rtol=rtol, atol=atol,
-                             seconds=time.perf_counter() - start)
+                             seconds=time.perf_counter() - start, iterations=int(sweeps))
+
+
+def _sweeps(max_iterations: int, max_sweeps: int | None) -> int:
+    """The sweep limit: ``max_sweeps`` (the former keyword) where given, else
+    ``max_iterations``."""
+    return max_iterations if max_sweeps is None else max_sweeps
 
 
 def multiple_cost(problem: Problem, R, *, metric: str = "geodesic", order: int = 2) -> float:

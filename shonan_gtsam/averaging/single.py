@@ -47,6 +47,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import _core
+from ..result import Report
 from . import inputs, quaternion
 
 #: (metric, order) -> the algorithms offered, the default first.
@@ -62,7 +63,7 @@ _CLOSED_FORMS = ("svd", "eigenvector")
 
 
 @dataclass(frozen=True)
-class MeanResult:
+class MeanResult(Report):
     """A single rotation mean.
 
     rotation : (3, 3) the mean R.
@@ -76,6 +77,16 @@ class MeanResult:
     cost: float
     iterations: int
     converged: bool
+
+    def brief_report(self) -> str:
+        """One line: the cost, the iterations and whether they converged."""
+        return (f"mean: cost {self.cost:.10g}, {self.iterations} iterations, "
+                f"{'converged' if self.converged else 'not converged'}")
+
+    def full_report(self) -> str:
+        """:meth:`brief_report`, then the mean rotation's rows."""
+        rows = (" ".join(f"{value:+.9f}" for value in row) for row in self.rotation)
+        return "\n".join([self.brief_report(), "rotation:", *(f"  {row}" for row in rows)])
 
 
 def core_metric(metric: str):
