@@ -235,3 +235,19 @@ def test_eigensolver_and_memory_budget_from_the_command_line(tmp_path):
     report = json.loads((tmp_path / "d.json").read_text())
     assert report["factorization"]["eigensolver"] == "direct"
     assert report["factorization"]["fill"] >= 1.0
+
+
+def test_report_full_prints_the_levels_timings_and_factorization(tmp_path):
+    """``--report full``: the summary line first (as the brief report), then the table of
+    levels, the timings and the certificate's factorization."""
+    brief = shonan("gtsam:pose3example-grid", "--quiet", cwd=tmp_path)
+    full = shonan("gtsam:pose3example-grid", "--quiet", "--report", "full", cwd=tmp_path)
+    assert full.returncode == brief.returncode == 0, full.stderr
+    lines = full.stdout.splitlines()
+    assert len(brief.stdout.splitlines()) == 1
+    assert lines[0].startswith("SL: certified optimum") and lines[1] == "levels:"
+    assert lines[2].split()[:2] == ["p", "iterations"] and lines[3].split()[0] == "3"
+    assert lines[4].startswith("seconds: total ") and "iterations " in lines[4]
+    assert lines[5].startswith("certificate's eigensolver: direct, ordering ")
+    poses = shonan("gtsam:pose3example-grid", "--poses", "--report", "full", cwd=tmp_path)
+    assert poses.returncode == 2 and "--report" in poses.stderr

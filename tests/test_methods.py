@@ -170,3 +170,26 @@ def test_methods_reject_what_they_cannot_do():
         sg.solve(big, method="BD")
     planar, _ = synthetic.random_graph(10, 20, 0.1, d=2, seed=0)
     assert sg.solve(planar, method="LM").rotations.shape == (10, 2, 2)
+
+
+def test_every_method_returns_a_frozen_result_with_the_same_timings():
+    """One Result type: frozen, ``certified`` read from ``status``, a Timings with the same
+    fields for every method (the method's iterations under ``iterations``, ``lm`` its
+    former key) and a FactorizationInfo; the method table derives PRESETS and BASELINES."""
+    import dataclasses
+
+    from shonan_gtsam.method_registry import METHODS
+    from shonan_gtsam.result import FactorizationInfo, Timings
+    assert set(sg.PRESETS) | set(sg.BASELINES) == set(METHODS)
+    problem, _ = synthetic.random_graph(12, 30, 0.1, seed=2)
+    for method in ("SL", "LM", "BD", "RAveSS", "block-jacobi"):
+        result = sg.solve(problem, method=method)
+        assert isinstance(result.timings, Timings) and result.timings["lm"] == \
+            result.timings.iterations and list(result.timings) == [
+                "total", "init", "iterations", "eig", "escape"]
+        assert isinstance(result.factorization, FactorizationInfo)
+        assert result.certified is result.status.certified is True, method
+        assert result.levels[0].iterations == result.levels[0].lm_iterations
+        with pytest.raises(dataclasses.FrozenInstanceError):
+            result.cost = 0.0
+    assert sg.solve(problem, method="BD").levels[0].iterations >= 1

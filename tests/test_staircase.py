@@ -227,3 +227,35 @@ def test_eigenpair_changes_no_bound_or_status(graph):
     assert f"lambda_min >= {lazy.lambda_lower:.3g}" in lazy.summary()
     assert len(lazy.levels) > 1 or graph != "escape"
     assert all(r.lambda_min < 0 for r in lazy.levels[:-1])
+
+
+def test_classify_decides_every_status_in_one_order():
+    """classify (result.py): CERTIFIED first (a proven bound within the tolerance survives a
+    stop and the time limit), then STOPPED, TIME_LIMIT, ESTIMATED_OPTIMAL, the solved
+    relaxation (NOT_TIGHT / PRECISION_LIMIT), and with negative curvature SUBOPTIMAL at a
+    single point, MAX_RANK at p_max, EIG_IMPRECISE without an escape, None to escape."""
+    from types import SimpleNamespace
+
+    from shonan_gtsam.result import classify, combine_statuses, interrupted
+
+    def cert(**fields):
+        return SimpleNamespace(**{**dict(proven=True, psd_within_slack=False, converged=True,
+                                         trace=1.0, margin=0.0), **fields})
+    assert classify(cert(), 1.0, 1e-6, lower=1.0, stopped=True) is Status.CERTIFIED
+    assert classify(cert(), 1.0, 1e-6, lower=0.0, stopped=True,
+                    out_of_time=True) is Status.STOPPED
+    assert classify(cert(), 1.0, 1e-6, lower=0.0, out_of_time=True) is Status.TIME_LIMIT
+    assert classify(cert(proven=False), 1.0, 1e-6, lower=1.0,
+                    estimate=1.0) is Status.ESTIMATED_OPTIMAL
+    psd = cert(psd_within_slack=True)
+    assert classify(psd, 1.0, 1e-6, lower=0.0) is Status.PRECISION_LIMIT
+    assert classify(psd, 1.0, 1e-6, lower=0.0, rounded_cost=2.0) is Status.NOT_TIGHT
+    assert classify(cert(), 1.0, 1e-6, lower=0.0) is Status.SUBOPTIMAL
+    assert classify(cert(proven=False, converged=False), 1.0, 1e-6,
+                    lower=-np.inf) is Status.EIG_IMPRECISE
+    assert classify(cert(), 1.0, 1e-6, lower=0.0, levels_left=False) is Status.MAX_RANK
+    assert classify(cert(), 1.0, 1e-6, lower=0.0, levels_left=True,
+                    can_escape=False) is Status.EIG_IMPRECISE
+    assert classify(cert(), 1.0, 1e-6, lower=0.0, levels_left=True) is None
+    assert interrupted(Status.NOT_TIGHT, out_of_time=True) is Status.TIME_LIMIT
+    assert combine_statuses([Status.CERTIFIED] * 2, False) is Status.PRECISION_LIMIT

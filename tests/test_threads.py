@@ -30,4 +30,27 @@ def test_the_limit_keeps_the_signature():
     import inspect
 
     assert "on_phase" in inspect.signature(sg.solve).parameters
+    assert "options" in inspect.signature(sg.solve).parameters
     assert inspect.signature(solve_robust).parameters["final"].default == "weighted"
+
+
+def test_threads_option_limits_blas_and_the_kernels_for_the_call(monkeypatch):
+    """``threads=N``: BLAS and the C++ kernels (SHONAN_GTSAM_THREADS, read at each parallel
+    section) run N threads during the call; the settings are the user's again after it."""
+    import os
+
+    from shonan_gtsam import _core
+    monkeypatch.delenv("SHONAN_GTSAM_THREADS", raising=False)
+    problem = synthetic.random_graph(60, 180, 0.1, seed=0)[0]
+    default = _core.threads()
+    seen = []
+    with threadpool_limits(limits=2, user_api="blas"):
+        before = blas_threads()
+        result = sg.solve(problem, threads=1,
+                          progress=lambda record: seen.append((blas_threads(), _core.threads())))
+        assert seen and all(set(blas) == {1} and kernels == 1 for blas, kernels in seen)
+        assert blas_threads() == before
+    assert "SHONAN_GTSAM_THREADS" not in os.environ and _core.threads() == default
+    assert result.cost == pytest.approx(sg.solve(problem).cost, rel=1e-12)
+    with pytest.raises(ValueError, match="threads must be an integer >= 1"):
+        sg.solve(problem, threads=0)
