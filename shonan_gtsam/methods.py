@@ -64,6 +64,10 @@ def solve(problem, options: SolveOptions | None = None, *, progress=None, on_ite
         unknown keyword a TypeError.
     progress : ``progress(LevelRecord)`` after each staircase level (presets only).
     on_iteration : ``on_iteration(IterationRecord)`` after each LM step (presets only).
+        A callback (of the three) that returns ``True`` (exactly ``True``; None, False or
+        anything else goes on) asks the staircase to stop: its deadline becomes now, so the
+        solve ends as at a time limit, with the best point and its proven bound, status
+        ``Status.STOPPED`` unless that point is certified. The baselines run to their end.
     on_phase : ``on_phase(PhaseRecord)`` (:class:`shonan_gtsam.result.PhaseRecord`) as each
         phase of the solve begins and ends (setup, start, optimize, rounding, certificate,
         escape, each connected component), and, from a helper thread, after every
@@ -96,7 +100,8 @@ def solve(problem, options: SolveOptions | None = None, *, progress=None, on_ite
 def _solve(problem, options: SolveOptions, method: Method, progress, on_iteration,
            on_phase) -> Result:
     """:func:`solve` with its options checked, under its thread limits."""
-    reporter = _progress.Reporter(on_phase)
+    deadline = _Deadline()
+    reporter = _progress.Reporter(_stopping(on_phase, deadline))
     with _progress.reporting(reporter), _progress.phase("solve", options.method) as outcome:
         problem = as_problem(problem, reduction=options.reduction)
         check_levels(options, problem.d)
@@ -104,13 +109,65 @@ def _solve(problem, options: SolveOptions, method: Method, progress, on_iteratio
         anchor = _anchor_index(problem, options.anchor)
         result = _solve_indexed(
             dataclasses.replace(problem, keys=np.arange(problem.n), world=None), options,
-            method, R0, reporter.serialized(progress), reporter.serialized(on_iteration))
+            method, R0, deadline, reporter.serialized(_stopping(progress, deadline)),
+            reporter.serialized(_stopping(on_iteration, deadline)))
         result = dataclasses.replace(_restore_keys(result, problem.keys),
                                      world_key=problem.world)
         if anchor is not None:
             result = _fix_gauge(result, problem, anchor)
         outcome.text = result.status.name
     return result
+
+
+class _Deadline:
+    """The deadline of a solve: a ``time.perf_counter()`` value (it compares and subtracts
+    as that float) that every check reads when it checks (LM's loop, the staircase's, the
+    certificate's :func:`shonan_gtsam.factorization.deadline_scope`). :meth:`start` sets it
+    ``time_limit`` seconds from now; :meth:`stop` (a callback's stop request) moves it to
+    now and sets ``stopped``, which makes the staircase's status STOPPED
+    (:func:`shonan_gtsam.result.classify`)."""
+
+    def __init__(self):
+        self.at, self.stopped = math.inf, False
+
+    def start(self, time_limit: float | None) -> None:
+        if not self.stopped:
+            self.at = deadline_after(math.inf if time_limit is None else time_limit)
+
+    def stop(self) -> None:
+        self.at, self.stopped = min(self.at, time.perf_counter()), True
+
+    def __float__(self) -> float:
+        return self.at
+
+    def __lt__(self, other) -> bool:
+        return self.at < other
+
+    def __le__(self, other) -> bool:
+        return self.at <= other
+
+    def __gt__(self, other) -> bool:
+        return self.at > other
+
+    def __ge__(self, other) -> bool:
+        return self.at >= other
+
+    def __sub__(self, other) -> float:
+        return self.at - other
+
+    def __rsub__(self, other) -> float:
+        return other - self.at
+
+
+def _stopping(callback, deadline: _Deadline):
+    """``callback`` whose return value ``True`` stops the solve (``deadline.stop()``)."""
+    if callback is None:
+        return None
+
+    def call(record) -> None:
+        if callback(record) is True:
+            deadline.stop()
+    return call
 
 
 def _anchor_index(problem: Problem, anchor) -> int | None:
@@ -194,12 +251,12 @@ def _fix_gauge(result: Result, problem: Problem, a: int) -> Result:
                                                          a), components=components)
 
 
-def _solve_indexed(problem: Problem, options: SolveOptions, method: Method, R0, progress,
-                   on_iteration) -> Result:
+def _solve_indexed(problem: Problem, options: SolveOptions, method: Method, R0,
+                   deadline: _Deadline, progress, on_iteration) -> Result:
     """:func:`solve` on a problem whose keys are its indices 0..n-1 (GTSAM keys). One
-    deadline serves every connected component."""
+    deadline, started here, serves every connected component."""
     rng = np.random.default_rng(options.seed)
-    deadline = deadline_after(math.inf if options.time_limit is None else options.time_limit)
+    deadline.start(options.time_limit)
     if method.preset is not None:
         staircase = StaircaseOptions.from_solve_options(options, problem.d, progress=progress,
                                                         on_iteration=on_iteration)

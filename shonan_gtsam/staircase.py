@@ -295,19 +295,32 @@ def run(problem: Problem, Q0: np.ndarray, options: StaircaseOptions, method: str
     """Shonan Algorithm 2 from Q0 (n, p_min, p_min).
 
     Every level is certified; the result keeps the lowest-cost rounded rotations seen and the
-    highest proven lower bound (each level's bound is valid for the same optimum f*). On the
-    iterative eigensolver path (``options.eigensolver``) the bounds are estimates and the
-    best status is ``ESTIMATED_OPTIMAL``. ``laplacian``: the spectral start's factor of
-    L - sigma I (:func:`shonan_gtsam.initialization.spectral_start`), offered to the first
-    level's LM (:func:`shonan_gtsam.native.pcg_plan`) and released after it.
+    highest proven lower bound (each level's bound is valid for the same optimum f*), and
+    its status is :func:`shonan_gtsam.result.classify`'s at the last level.
 
-    ``options.time_limit`` counts from ``deadline - time_limit`` (a ``time.perf_counter()``
-    value; by default from this call): LM stops at the deadline, and a level that ends past
-    it uncertified ends the run with TIME_LIMIT, its point's bound still proven.
+    Parameters
+    ----------
+    problem : the :class:`Problem`.
+    Q0 : (n, p_min, p_min) the start, each block in SO(p_min).
+    options : :class:`StaircaseOptions` (on the iterative eigensolver path the bounds are
+        estimates and the best status is ``ESTIMATED_OPTIMAL``).
+    method : the name the result reports.
+    laplacian : the spectral start's factor of L - sigma I
+        (:func:`shonan_gtsam.initialization.spectral_start`), offered to the first level's LM
+        (:func:`shonan_gtsam.native.pcg_plan`) and released after it.
+    deadline : a ``time.perf_counter()`` value (or an object that compares and subtracts as
+        one) at which LM and the certificate stop; by default ``options.time_limit`` from
+        this call. A level that ends past it uncertified ends the run with TIME_LIMIT (with
+        STOPPED where ``deadline.stopped``: a callback's stop request, :func:`shonan_gtsam.solve`),
+        its point's bound still proven.
 
-    Each level's phases (optimize, rounding, certificate, escape) are reported to the
-    enclosing :func:`shonan_gtsam.progress.reporting` scope (:func:`shonan_gtsam.solve`'s
-    ``on_phase``).
+    Returns
+    -------
+    Result
+        The best rounded rotations, the highest bound, one :class:`LevelRecord` per level.
+        Each level's phases (optimize, rounding, certificate, escape) are reported to the
+        enclosing :func:`shonan_gtsam.progress.reporting` scope (:func:`shonan_gtsam.solve`'s
+        ``on_phase``).
     """
     start = time.perf_counter()
     deadline = deadline_after(options.time_limit, start) if deadline is None else deadline
@@ -353,7 +366,8 @@ def run(problem: Problem, Q0: np.ndarray, options: StaircaseOptions, method: str
                           estimate=estimate, rounded_cost=level.cost,
                           levels_left=Q.shape[-1] < options.p_max,
                           can_escape=certificate.converged,
-                          out_of_time=time.perf_counter() >= deadline)
+                          out_of_time=time.perf_counter() >= deadline,
+                          stopped=getattr(deadline, "stopped", False))
         if status is None:
             t0 = time.perf_counter()
             with progress.phase("escape", f"p = {Q.shape[-1]} -> {Q.shape[-1] + 1}"):

@@ -9,7 +9,7 @@ import pytest
 
 from conftest import heartbeat_phases, progress_events
 import shonan_gtsam as sg
-from shonan_gtsam import cli, so
+from shonan_gtsam import Status, cli, so, synthetic
 from shonan_gtsam.result import PhaseRecord
 
 
@@ -115,3 +115,26 @@ def test_robust_progress_per_inner_problem():
     records = []
     result = sg.robust.solve_robust("gtsam:pose3example-grid", max_iterations=3, progress=records.append)
     assert records == result.iterations and len(records) >= 2
+
+
+def test_a_callback_returning_true_stops_the_solve_with_its_proven_bound():
+    """``on_iteration`` returning True after the first LM step: the deadline becomes now,
+    the solve ends STOPPED with the best point and a proven bound <= its cost; callbacks
+    returning False or None change nothing on a certified problem."""
+    problem, _ = synthetic.random_graph(200, 800, 0.2, seed=3)
+    steps = []
+
+    def first_only(record):
+        steps.append(record)
+        return True
+    stopped = sg.solve(problem, init="random", seed=1, on_iteration=first_only)
+    assert stopped.status is Status.STOPPED and not stopped.certified and len(steps) == 1
+    assert stopped.lower_bound <= stopped.cost and np.isfinite(stopped.cost)
+    assert stopped.levels[-1].iterations == 1
+    plain = sg.solve(problem)
+    assert plain.status is Status.CERTIFIED
+    quiet = sg.solve(problem, on_iteration=lambda record: False,
+                     progress=lambda record: None, on_phase=lambda record: None)
+    assert quiet.status is Status.CERTIFIED and quiet.cost == plain.cost
+    assert sg.solve(problem, on_phase=lambda record: record.phase == "start").status \
+        is Status.STOPPED
