@@ -52,9 +52,9 @@ class StaircaseOptions:
     linear_solver : ``"auto"`` (the default), ``"cholesky"``, ``"pcg"`` or ``"woodbury"``.
         For the ``"gtsam"`` backend: ``"cholesky"`` (GTSAM's multifrontal Cholesky; what
         ``"auto"`` means there), ``"pcg"`` (conjugate gradients with a block-Jacobi
-        preconditioner, as the paper's SK) or ``"woodbury"`` (sparse LDL^T plus a low-rank
-        update for the dense Karcher rows: the fastest for ``karcher``, see
-        :mod:`shonan_gtsam.lm`). For the native backend ``"cholesky"`` and ``"woodbury"``
+        preconditioner, as the paper's SK) or ``"woodbury"`` (the sparse Cholesky of the
+        Shonan rows plus a low-rank update for the dense Karcher rows, SK's default, see
+        :mod:`shonan_gtsam.lm` and docs/performance.md). For the native backend ``"cholesky"`` and ``"woodbury"``
         mean the same (sparse Cholesky, Woodbury for the Karcher rows), ``"pcg"`` is PCG on
         the same system (preconditioned by the spectral start's Laplacian factor at the first
         level of d = 3 problems, else block-Jacobi), and ``"auto"`` takes PCG only where one
@@ -75,11 +75,9 @@ class StaircaseOptions:
     lm_relative_tol, refine_relative_tol : LM stops at a relative error decrease below the
         first (cheap, and enough to certify from a good start); when that point is not
         certified, LM continues to the second, which gives the critical point that both the
-        certificate and the escape (Thm 5) need, and the level is certified again. A
-        certificate costs several LM iterations (a factorization of the same size plus the
-        eigensolver), so 1e-6 rather than a coarser 1e-4: on the shared SE-Sync graphs it
-        certifies the first time everywhere (1e-4 certified MIT only on the second
-        attempt), and a finer one only adds Newton steps.
+        certificate and the escape (Thm 5) need, and the level is certified again (a
+        certificate costs several LM iterations: docs/performance.md on the choice of
+        1e-6).
     eigensolver, memory_budget : the certificate's path
         (:func:`shonan_gtsam.factorization.choose_eigensolver`): ``"auto"`` (the default:
         the sparse Cholesky when its predicted memory fits ``memory_budget`` bytes, by
