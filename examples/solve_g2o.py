@@ -34,7 +34,7 @@ def main() -> None:
     for level in result.levels:
         eigenvalue = eigenvalue_text(level.lambda_min, level.lambda_lower, ".2e", " ")
         print(f"  p = {level.p}: f(S) = {level.cost:.9g}, {eigenvalue}, "
-              f"LM {level.lm_iterations} iterations ({level.seconds_lm:.3f} s), "
+              f"LM {level.iterations} iterations ({level.seconds_lm:.3f} s), "
               f"eigensolver {level.seconds_eig:.3f} s")
     print(result.summary())
     print(f"proven: f(R) - f* <= {result.suboptimality:.3g} "

@@ -63,7 +63,7 @@ def staircase_figure(result, path, title: str | None = None, dataset: str | None
                             textcoords="offset points", xytext=(10, 0), va="center",
                             fontsize=8)
         level = levels[0]
-        top.text(0.02, 0.04, f"one level, p = {level.p}: {level.lm_iterations} LM iterations "
+        top.text(0.02, 0.04, f"one level, p = {level.p}: {level.iterations} LM iterations "
                  f"({level.seconds_lm:.3g} s), certificate {level.seconds_eig:.3g} s\n"
                  f"f - proven lower bound = {result.suboptimality:.3g} "
                  f"({result.relative_suboptimality:.2g} relative)",

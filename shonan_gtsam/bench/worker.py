@@ -27,12 +27,12 @@ def _ours(path: str) -> dict:
     read = time.perf_counter() - start
     result = solve(problem, method="SL")
     timings = {k: float(v) for k, v in result.timings.items()}
-    report = dict(read=read, init=timings.get("init"), lm=timings.get("lm"),
+    report = dict(read=read, init=timings.get("init"), lm=timings.get("iterations"),
                   certificate=timings.get("eig"), solve=timings["total"],
                   total=read + timings["total"], status=result.status.name,
                   certified=bool(result.certified), p=int(result.p),
                   lambda_min=float(result.lambda_min), f=float(result.cost), timings=timings)
-    if "fill" in result.factorization:   # the certificate's factorization (issue 14 item 1)
+    if result.factorization.eigensolver == "direct":   # its factorization (issue 14 item 1)
         report["fill"] = float(result.factorization["fill"])
         report["ordering"] = result.factorization["ordering"]
     report["unit"] = level_unit(problem, result.rotations)
