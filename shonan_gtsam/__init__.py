@@ -29,19 +29,20 @@ _check_compiled()
 #: Subpackages and modules, imported on first access (PEP 562): ``import shonan_gtsam`` loads
 #: none of them, so the command line and a user's first import pay only for what they use.
 _MODULES = ("accuracy", "averaging", "baselines", "certificate", "colmap", "datasets",
-            "experiments", "factorization", "graph", "initialization", "io", "lm", "native",
-            "poses", "progress", "robust", "rounding", "so", "staircase",
+            "experiments", "factorization", "graph", "initialization", "io", "lm",
+            "method_registry", "native", "options", "poses", "progress", "robust", "rounding",
+            "so", "staircase",
             "synthetic", "threads", "viewgraph")
 
 #: Public names -> the module that defines them, imported on first access.
 _NAMES = {"KarcherMeanPrior": "factors", "ShonanFactor": "factors", "build_graph": "factors",
           "BASELINES": "methods", "PRESETS": "methods", "solve": "methods",
           "PoseInitialization": "posegraph", "initialize_poses": "posegraph",
-          "pose_initialization": "posegraph", "Problem": "problem",
+          "pose_initialization": "posegraph", "Problem": "problem", "SolveOptions": "options",
           "IterationRecord": "result", "LevelRecord": "result", "PhaseRecord": "result",
           "Result": "result", "Status": "result"}
 
-__all__ = ["Problem", "solve", "PRESETS", "BASELINES", "Result", "LevelRecord",
+__all__ = ["Problem", "solve", "SolveOptions", "PRESETS", "BASELINES", "Result", "LevelRecord",
            "IterationRecord", "PhaseRecord", "Status", "ShonanFactor", "KarcherMeanPrior",
            "build_graph", "initialize_poses", "pose_initialization", "PoseInitialization", *_MODULES]
 

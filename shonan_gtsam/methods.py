@@ -55,13 +55,10 @@ def solve(problem, options: SolveOptions | None = None, *, progress=None, on_ite
         plain least squares; with outliers use :func:`shonan_gtsam.robust.solve_robust`).
     options : :class:`shonan_gtsam.options.SolveOptions` (None: its defaults); ``keywords``
         are its fields and replace those of ``options``: ``solve(problem, method="SA")`` is
-        ``solve(problem, SolveOptions(method="SA"))``. ``SolveOptions`` documents each:
-        ``method`` (a key of :data:`PRESETS` or :data:`BASELINES`), ``init``, ``seed``,
-        ``anchor``, ``p_min``, ``p_max``, ``rtol``, ``atol``, ``time_limit``,
-        ``linear_solver``, ``karcher``, ``max_iterations``, ``backend``, ``eigensolver``,
-        ``memory_budget``, ``reduction``, ``eigenpair``, ``threads``. An option the method
-        does not take (:data:`shonan_gtsam.method_registry.METHODS`) is a ValueError, an
-        unknown keyword a TypeError.
+        ``solve(problem, SolveOptions(method="SA"))``; ``SolveOptions`` documents each.
+        An option the method does not take (its entry of
+        :data:`shonan_gtsam.method_registry.METHODS`) is a ValueError, an unknown keyword a
+        TypeError.
     progress : ``progress(LevelRecord)`` after each staircase level (presets only).
     on_iteration : ``on_iteration(IterationRecord)`` after each LM step (presets only).
         A callback (of the three) that returns ``True`` (exactly ``True``; None, False or

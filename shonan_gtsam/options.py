@@ -70,17 +70,47 @@ class SolveOptions:
     method : a key of :data:`shonan_gtsam.method_registry.METHODS` (a staircase preset of
         :data:`shonan_gtsam.methods.PRESETS` or a baseline of
         :data:`shonan_gtsam.methods.BASELINES`); each takes only some options (its entry).
-    init : None (the method's default start), ``"spectral"``, ``"chordal"``, ``"random"``,
-        an (n, d, d) array of rotations or ``gtsam.Values``.
+    init : None (the method's default: spectral for the staircase and LM), ``"spectral"``
+        (eigenvectors of the connection Laplacian, rounded), ``"chordal"`` (the anchored
+        chordal relaxation refined to those eigenvectors with its one factorization,
+        :func:`shonan_gtsam.initialization.chordal_start`), ``"random"`` (Haar-random,
+        seeded by ``seed``; at p_min for the staircase), an (n, d, d) array of rotations in
+        index order, or ``gtsam.Values`` of Rot2/Rot3 or Pose2/Pose3 (their rotations) under
+        the keys. A method without a start (C-RAveSS, RAveSS, govindu, chordal-linear)
+        raises if one is given.
     seed : seed of the random start.
-    anchor : the key (or ``gtsam.Symbol``) whose rotation is the identity in the result.
-    p_min, p_max : the staircase's lowest and highest level (integers >= d).
-    rtol, atol : certified means cost - bound <= max(rtol f, atol m median(kappa)).
-    time_limit : seconds for the whole call, or None.
-    linear_solver, karcher, backend, eigensolver, memory_budget, eigenpair : staircase
-        options (:class:`shonan_gtsam.staircase.StaircaseOptions`).
-    max_iterations : LM iterations per level (the staircase, LM) or the baseline's iterations.
-    reduction : None or ``"trace"``: how a gtsam graph's noise models become kappa.
+    anchor : the gauge (a key, or a ``gtsam.Symbol``). The cost is invariant under
+        R_i -> G R_i (one G per connected component); with ``anchor=KEY`` the returned
+        rotations are in the frame of that key: R_KEY = I (on its component), as SE-Sync
+        reports them. By default the problem's world key when it has one (prior factors),
+        otherwise the gauge the solver found (arbitrary).
+    p_min, p_max : the staircase's lowest and highest level (integers >= d; a preset's
+        values by default).
+    rtol, atol : the suboptimality tolerance max(rtol f, atol m median(kappa)) of every
+        method: certified means cost - bound <= it; atol = 1e-14 is the double-precision
+        floor (docs/certification.md), 0 for a purely relative tolerance.
+    time_limit : seconds for the whole call, every connected component included (None: no
+        limit); for the methods that take it (the staircase, BD, RAveSS). The staircase's
+        counts the spectral start and is checked inside LM: a run past it certifies its
+        last point without an eigenpair and ends with TIME_LIMIT unless that certifies.
+    linear_solver, karcher, backend : staircase options
+        (:class:`shonan_gtsam.staircase.StaircaseOptions`); ``backend`` is ``"native"`` (the
+        default: each level solved in C++) or ``"gtsam"`` (GTSAM's linearization of the
+        Shonan factors).
+    max_iterations : LM iterations per level (the staircase, LM) or the baseline's
+        iterations (RAveSS's steps, block-jacobi's and l1-weiszfeld's sweeps).
+    eigensolver, memory_budget : the path of the spectral start and of every certificate,
+        ``"auto"`` (default: the sparse Cholesky, proven, when its predicted memory fits
+        ``memory_budget`` bytes, by default half the available memory; else LOBPCG),
+        ``"direct"`` or ``"iterative"`` (LOBPCG: estimated, status ``ESTIMATED_OPTIMAL``
+        at best, never certified). ``MemoryError`` names the bytes needed when the path
+        cannot fit. Staircase presets only.
+    reduction : for a gtsam graph or list of factors (:meth:`Problem.from_graph`): None
+        (anisotropic rotation noise is an error) or ``"trace"`` (kappa = r / tr(Sigma_rot)).
+    eigenpair : True computes the certificate's eigenpair at every level
+        (``Result.lambda_min`` reported); by default only where an escape uses it, and
+        ``Result.lambda_lower`` (proven) bounds lambda_min elsewhere. Staircase presets
+        only; the baselines' certificate always computes it.
     threads : threads of BLAS and of the C++ kernels for the call
         (:func:`shonan_gtsam.threads.limited`); None: one BLAS thread and the kernels'
         default (``SHONAN_GTSAM_THREADS``, else the CPUs this process may use).

@@ -159,3 +159,21 @@ def test_result_repr_is_short_and_plain():
     assert len(text) < 300 and "array" not in text and "np.float64" not in text
     assert text.startswith("Result(method='SL', status=CERTIFIED, cost=82.1111")
     assert result.status is Status.CERTIFIED
+
+
+def test_solve_takes_solve_options_and_keywords_that_replace_their_fields():
+    """``solve(problem, SolveOptions(...), **fields)``: the keywords replace the options'
+    fields; an unknown keyword is a TypeError naming the options, a bad value a ValueError
+    from SolveOptions.validate, before any work."""
+    problem = sg.Problem.from_g2o(bundled("pose3example-grid.txt"))
+    options = sg.SolveOptions(method="SA", p_max=6)
+    by_options = sg.solve(problem, options)
+    assert by_options.method == "SA" and by_options.levels[0].p == 5
+    assert sg.solve(problem, options, method="SL").levels[0].p == 3
+    assert sg.solve(problem, method="SA", p_max=6).cost == by_options.cost
+    with pytest.raises(TypeError, match="unexpected keyword argument.*max_sweeps"):
+        sg.solve(problem, max_sweeps=3)
+    with pytest.raises(TypeError, match="takes a SolveOptions"):
+        sg.solve(problem, {"method": "SA"})
+    with pytest.raises(ValueError, match="rtol and atol must be finite"):
+        sg.SolveOptions(rtol=-1.0).validate()
