@@ -54,8 +54,9 @@ class StaircaseOptions:
         ``"auto"`` means there), ``"pcg"`` (conjugate gradients with a block-Jacobi
         preconditioner, as the paper's SK) or ``"woodbury"`` (the sparse Cholesky of the
         Shonan rows plus a low-rank update for the dense Karcher rows, SK's default, see
-        :mod:`shonan_gtsam.lm` and docs/performance.md). For the native backend ``"cholesky"`` and ``"woodbury"``
-        mean the same (sparse Cholesky, Woodbury for the Karcher rows), ``"pcg"`` is PCG on
+        :mod:`shonan_gtsam.lm` and docs/performance.md). For the native backend
+        ``"cholesky"`` and ``"woodbury"`` mean the same (sparse Cholesky, Woodbury for the
+        Karcher rows), ``"pcg"`` is PCG on
         the same system (preconditioned by the spectral start's Laplacian factor at the first
         level of d = 3 problems, else block-Jacobi), and ``"auto"`` takes PCG only where one
         factorization would cost more than its iteration cap, and factors from its first

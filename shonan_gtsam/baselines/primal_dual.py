@@ -53,9 +53,10 @@ def solve_primal_dual(problem: Problem, *, eps: float = 1e-12, max_iterations: i
                       atol: float = 1e-14):
     """RAveSS (Alg. 1) until the d lowest |eigenvalues| of Lambda - R~ are below
     eps mean(diag L) (the paper: 1e-15 with unit weights), ``max_iterations`` or
-    ``time_limit`` (seconds, None: no limit; an iteration starts only where it and the certificate, each taking
-    about the last iteration's time, end before the limit; the first one, the spectral
-    estimate, always runs); then the lowest-cost iterate is certified like every method:
+    ``time_limit`` (seconds, None: no limit; an iteration starts only where it and the
+    certificate, each taking about the last iteration's time, end before the limit; the
+    first one, the spectral estimate, always runs); then the lowest-cost iterate is
+    certified like every method:
     running out of time is ``Status.TIME_LIMIT`` unless its proven bound meets the
     tolerance; RAveSS has no optimality guarantee, and a fixed point that is not optimal
     (seen on cycle graphs, where the spectral start sits in the basin of a non-optimal
