@@ -273,7 +273,7 @@ def test_on_iteration_reports_every_step_alike_on_both_backends():
         result = sg.solve(problem, backend=backend, init="random", seed=1,
                           on_iteration=records[backend].append)
     native_records, gtsam_records = records["native"], records["gtsam"]
-    assert len(native_records) == len(gtsam_records) >= sum(r.lm_iterations for r in result.levels) - len(result.levels)
+    assert len(native_records) == len(gtsam_records) >= sum(r.iterations for r in result.levels) - len(result.levels)
     for mine, theirs in zip(native_records, gtsam_records):
         assert isinstance(mine, IterationRecord)
         assert mine.cost == pytest.approx(theirs.cost, rel=1e-9)

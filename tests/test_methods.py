@@ -133,7 +133,7 @@ def test_bcd_reports_the_time_limit_as_a_status():
     problem, start = table2_problem(50, 0.5, seed=1)
     result = solve_bcd(problem, init=start, time_limit=0.0)
     assert result.status is Status.TIME_LIMIT and not result.certified
-    assert result.levels[0].lm_iterations == 0                 # no time for a sweep
+    assert result.levels[0].iterations == 0                 # no time for a sweep
     assert result.cost == pytest.approx(problem.cost(start), rel=1e-12)    # the start
 
 
@@ -143,7 +143,7 @@ def test_ravess_first_step_is_the_spectral_start_and_noiseless_recovery():
     assert result.certified and result.cost < 1e-20
     aligned = truth[0] @ result.rotations[0].T @ result.rotations   # same gauge as the truth
     assert np.abs(aligned - truth).max() < 1e-9
-    assert result.levels[0].lm_iterations == 1                 # Lambda^0 is already optimal
+    assert result.levels[0].iterations == 1                 # Lambda^0 is already optimal
 
 
 def test_sk_solvers_agree():

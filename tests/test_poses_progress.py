@@ -28,7 +28,7 @@ def test_phase_records_in_order():
     assert lm and seen[:lm[0]] == [("solve", "begin"), ("start", "begin"), ("start", "end"),
                                    ("setup", "begin"), ("setup", "end"),
                                    ("optimize", "begin")]
-    assert seen[lm[0]:lm[-1] + 1] == ["lm"] * len(lm) == ["lm"] * result.levels[0].lm_iterations
+    assert seen[lm[0]:lm[-1] + 1] == ["lm"] * len(lm) == ["lm"] * result.levels[0].iterations
     assert seen[lm[-1] + 1:] == [("optimize", "end"), ("rounding", "begin"),
                                  ("rounding", "end"), ("certificate", "begin"),
                                  ("certificate", "end"), "level", ("solve", "end")]
@@ -101,7 +101,7 @@ def test_time_limit_zero_returns_the_chained_start_at_once(graph):
     result = solve_poses(fresh, time_limit=0)
     assert time.perf_counter() - began <= OVERRUN
     assert_valid_time_limit_result(result, fresh, reference)
-    assert result.lower_bound == 0.0 and result.levels[0].lm_iterations == 0
+    assert result.lower_bound == 0.0 and result.levels[0].iterations == 0
     assert math.isnan(result.levels[0].lambda_lower)
     for built in ("translation_factor", "analysis", "_assembly", "_level"):
         assert built not in fresh.__dict__, built

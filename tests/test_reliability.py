@@ -246,7 +246,7 @@ def test_the_staircase_stops_inside_lm_at_its_time_limit():
     result = solve(problem, init="random", time_limit=0.0, seed=0)
     assert result.status.name == "TIME_LIMIT" and not result.certified
     assert result.lower_bound <= result.cost
-    assert len(result.levels) == 1 and result.levels[0].lm_iterations == 0
+    assert len(result.levels) == 1 and result.levels[0].iterations == 0
     assert np.isnan(result.lambda_min)
     assert solve(problem, init="random", seed=0, time_limit=60).certified
 

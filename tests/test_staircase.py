@@ -166,7 +166,7 @@ def test_time_limit_stops_inside_the_first_level():
     assert limited.status is Status.TIME_LIMIT
     assert limited.certified is False
     assert len(limited.levels) == 1 and limited.p == 5
-    assert limited.levels[0].lm_iterations == 0 and np.isnan(limited.levels[0].lambda_min)
+    assert limited.levels[0].iterations == 0 and np.isnan(limited.levels[0].lambda_min)
     assert limited.lower_bound < limited.cost
     assert limited.suboptimality > limited.tolerance
     assert limited.cost > unlimited.cost
@@ -216,8 +216,8 @@ def test_eigenpair_changes_no_bound_or_status(graph):
     assert (lazy.lower_bound, lazy.cost, lazy.p, lazy.lambda_lower) == (
         full.lower_bound, full.cost, full.p, full.lambda_lower)
     assert np.array_equal(lazy.rotations, full.rotations)
-    assert [(r.p, r.lm_iterations, r.cost, r.lambda_lower) for r in lazy.levels] == [
-        (r.p, r.lm_iterations, r.cost, r.lambda_lower) for r in full.levels]
+    assert [(r.p, r.iterations, r.cost, r.lambda_lower) for r in lazy.levels] == [
+        (r.p, r.iterations, r.cost, r.lambda_lower) for r in full.levels]
     assert np.isnan(lazy.lambda_min) and full.lambda_lower <= full.lambda_min
     sigma_0 = -0.25 * lazy.tolerance / (problem.d * problem.n)
     # lambda_lower = sigma_0 less the factorization's rounding (||E||_1, a priori where that

@@ -51,7 +51,7 @@ def test_bd_without_time_for_a_sweep_returns_its_start(problem, optimum):
     start = so.random_rotations(problem.n, 3, np.random.default_rng(0))
     result = sg.solve(problem, method="BD", init=start, time_limit=0.0)
     assert_stopped_with_a_valid_bound(result, optimum)
-    assert result.levels[0].lm_iterations == 0
+    assert result.levels[0].iterations == 0
     assert result.cost == pytest.approx(problem.cost(start), rel=1e-12)
 
 
@@ -68,7 +68,7 @@ def test_ravess_starts_no_iteration_it_cannot_finish(monkeypatch):
     began = time.perf_counter()
     result = primal_dual.solve_primal_dual(problem, time_limit=0.5)
     assert time.perf_counter() - began <= 0.5
-    assert result.status is Status.TIME_LIMIT and result.levels[0].lm_iterations == 1
+    assert result.status is Status.TIME_LIMIT and result.levels[0].iterations == 1
 
 
 def test_ravess_returns_its_lowest_cost_iterate(monkeypatch):
