@@ -51,7 +51,7 @@ def test_bd_without_time_for_a_sweep_returns_its_start(problem, optimum):
     start = so.random_rotations(problem.n, 3, np.random.default_rng(0))
     result = sg.solve(problem, method="BD", init=start, time_limit=0.0)
     assert_stopped_with_a_valid_bound(result, optimum)
-    assert result.levels[0].lm_iterations == 0
+    assert result.levels[0].iterations == 0
     assert result.cost == pytest.approx(problem.cost(start), rel=1e-12)
 
 
@@ -68,7 +68,7 @@ def test_ravess_starts_no_iteration_it_cannot_finish(monkeypatch):
     began = time.perf_counter()
     result = primal_dual.solve_primal_dual(problem, time_limit=0.5)
     assert time.perf_counter() - began <= 0.5
-    assert result.status is Status.TIME_LIMIT and result.levels[0].lm_iterations == 1
+    assert result.status is Status.TIME_LIMIT and result.levels[0].iterations == 1
 
 
 def test_ravess_returns_its_lowest_cost_iterate(monkeypatch):
@@ -91,7 +91,7 @@ def test_ravess_returns_its_lowest_cost_iterate(monkeypatch):
 @pytest.mark.parametrize("time_limit", [-1.0, math.nan])
 def test_a_time_limit_must_be_nonnegative(method, time_limit):
     problem, _ = synthetic.random_graph(10, 20, 0.1, seed=0)
-    with pytest.raises(ValueError, match=r"time_limit must be >= 0"):
+    with pytest.raises(ValueError, match=r"time_limit must be None or >= 0 seconds"):
         sg.solve(problem, method=method, time_limit=time_limit)
 
 
