@@ -64,7 +64,7 @@ def main() -> None:
         data = colmap.read_colmap_database(path)
         print(data.summary())
         result = robust.solve_robust(data.problem())
-        print(result.summary())
+        print(result.brief_report())
         if reconstruction is not None:
             truth = colmap.reconstruction_rotations(reconstruction, keys=result.keys)[1]
             print(accuracy(result.rotations, truth).summary())

@@ -30,10 +30,7 @@ def main() -> None:
         problem, truth = synthetic.sfm_graph(args.cameras, 8 * args.cameras, math.radians(2),
                                              args.outliers, seed=0)
     result = robust.solve_robust(problem, loss="gm", scheme="irls")
-    print(result.summary())
-    for k, record in enumerate(result.iterations):
-        print(f"  inner problem {k}: loss {record.loss:.6g}, {record.inliers} inliers, "
-              f"{record.status.value}, bound {record.suboptimality:.2g}")
+    print(result.full_report())    # the line, then one row per inner problem, the timings
     if truth is not None:
         print("robust (IRLS-GM):", accuracy(result.rotations, truth).summary())
         print("plain SL:        ", accuracy(solve(problem, method="SL").rotations,

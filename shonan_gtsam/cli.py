@@ -294,8 +294,8 @@ def _solve_parser(commands) -> argparse.ArgumentParser:
 
 
 def _robust_parser(commands, options: bool = True) -> argparse.ArgumentParser:
-    """``shonan robust``: its options are :func:`shonan_gtsam.robust.solve_robust`'s, with
-    that function's defaults (one place for them). Without ``options`` only the command's
+    """``shonan robust``: its options are :class:`shonan_gtsam.options.RobustOptions`' (the
+    certificate's tolerance its ``inner`` one's), with their defaults (one place for them). Without ``options`` only the command's
     help line and description: what the other commands need, without importing the
     solver."""
     run = commands.add_parser(
@@ -313,19 +313,20 @@ def _robust_parser(commands, options: bool = True) -> argparse.ArgumentParser:
         formatter_class=argparse.RawDescriptionHelpFormatter)
     if not options:
         return run
-    import inspect
-
-    from .robust import COMPONENTS, FINALS, SCHEMES, STARTS, solve_robust
-    default = {name: parameter.default
-               for name, parameter in inspect.signature(solve_robust).parameters.items()}
+    from .options import RobustOptions
+    from .robust import COMPONENTS, FINALS, SCHEMES, STARTS
+    defaults = RobustOptions()
+    default = {**dataclasses.asdict(defaults.inner), **dataclasses.asdict(defaults)}
     run.add_argument("input", help="view-graph or pose-graph file, or a dataset name")
     run.add_argument("--loss", default=default["loss"], choices=list(SCHEMES),
                      help=f"robust loss: huber, cauchy, gm (Geman-McClure), l1/2, tls "
                           f"(default {default['loss']})")
     run.add_argument("--scheme", default=default["scheme"], choices=["irls", "gnc"],
                      help="IRLS or GNC (default: the loss's first; tls needs gnc)")
-    run.add_argument("--start", default=default["start"], choices=list(STARTS),
-                     help="start (default: l1 for IRLS, sl for GNC)")
+    run.add_argument("--init", "--start", dest="init", default=default["init"],
+                     choices=list(STARTS),
+                     help="start (default: l1 for IRLS, sl for GNC; --start is its former "
+                          "name)")
     run.add_argument("--scale-deg", type=float, default=default["scale_deg"], metavar="DEG",
                      help=f"loss scale c in degrees (default {default['scale_deg']:g})")
     run.add_argument("--inlier-deg", type=float, default=default["inlier_deg"], metavar="DEG",
@@ -340,8 +341,10 @@ def _robust_parser(commands, options: bool = True) -> argparse.ArgumentParser:
     run.add_argument("--max-iterations", type=int, default=default["max_iterations"],
                      metavar="N", help=f"inner problems of the scheme at most (default "
                                        f"{default['max_iterations']})")
-    run.add_argument("--tol", type=float, default=default["tol"],
-                     help=f"convergence tolerance of the scheme (default {default['tol']:g})")
+    run.add_argument("--step-tol", "--tol", dest="step_tol", type=float,
+                     default=default["step_tol"],
+                     help=f"stopping tolerance of the scheme (default {default['step_tol']:g}; "
+                          f"--tol is its former name)")
     run.add_argument("--rtol", type=float, default=default["rtol"],
                      help=f"certificate tolerance of every inner problem (default "
                           f"{default['rtol']:g})")
@@ -596,9 +599,10 @@ def robust_report(result, problem) -> dict:
         "method": result.method, "certified": bool(result.certified),
         "inliers": int(result.inliers.sum()), "m": int(len(result.inliers)),
         "n": int(len(result.keys)), "loss": float(result.loss),
-        "summary": result.summary(),
-        "iterations": [{k: (v.name if hasattr(v, "name") else v)
-                        for k, v in dataclasses.asdict(record).items()}
+        "summary": result.brief_report(),
+        "iterations": [{**{k: (v.name if hasattr(v, "name") else v)
+                           for k, v in dataclasses.asdict(record).items()},
+                        "certified": record.certified}
                        for record in result.iterations],
         "timings": {k: float(v) for k, v in result.timings.items()},
         "final": result_report(result.final),
@@ -610,6 +614,7 @@ def _run_robust(args) -> int:
     from .datasets import resolve, view_graph_format
     from .io import _finite_or_none, write_report, write_text
     from .methods import as_problem
+    from .options import RobustOptions, SolveOptions
     from .robust import solve_robust
     try:
         path = resolve(args.input)
@@ -627,16 +632,17 @@ def _run_robust(args) -> int:
         print(f"{path}: n = {problem.n}, m = {problem.m}, d = {problem.d}, {what}",
               file=sys.stderr)
     try:
-        result = solve_robust(problem, loss=args.loss, scheme=args.scheme, start=args.start,
-                              scale_deg=args.scale_deg, inlier_deg=args.inlier_deg,
-                              final=args.final, max_iterations=args.max_iterations,
-                              tol=args.tol, rtol=args.rtol, atol=args.atol,
-                              time_limit=args.time_limit, components=args.components,
+        options = RobustOptions(
+            loss=args.loss, scheme=args.scheme, init=args.init, scale_deg=args.scale_deg,
+            inlier_deg=args.inlier_deg, final=args.final, max_iterations=args.max_iterations,
+            step_tol=args.step_tol, time_limit=args.time_limit, components=args.components,
+            inner=SolveOptions(rtol=args.rtol, atol=args.atol))
+        result = solve_robust(problem, options,
                               progress=None if args.quiet else _inner_progress(problem.m))
     except (ValueError, MemoryError) as error:
         print(f"shonan: error: {_cli_words(str(error))}", file=sys.stderr)
         return BAD_INPUT
-    print(result.summary(), flush=True)
+    print(result.brief_report(), flush=True)
     try:
         if args.summary_json is not None:
             report = _finite_or_none(robust_report(result, problem))

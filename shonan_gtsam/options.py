@@ -123,18 +123,24 @@ class RobustOptions:
 
     Attributes
     ----------
-    loss, scheme : the robust loss and its scheme (``"irls"`` or ``"gnc"``).
-    init : the start (a key of :data:`shonan_gtsam.robust.STARTS`; None: the scheme's
-        default). Formerly ``start``.
-    scale_deg, inlier_deg : the loss scale and the inlier threshold, degrees.
-    final : the weights of the final inner problem.
+    loss, scheme : the robust loss (a key of :data:`shonan_gtsam.robust.LOSSES`) and its
+        scheme (``"irls"`` or ``"gnc"``; None: the loss's first, :attr:`effective_scheme`).
+    init : the start (a key of :data:`shonan_gtsam.robust.STARTS`; None: ``"l1"`` for IRLS,
+        ``"sl"`` for GNC, :attr:`effective_init`). Formerly ``start``.
+    scale_deg, inlier_deg : the loss scale and the inlier threshold, degrees (in
+        :data:`shonan_gtsam.robust.ANGLE_RANGE_DEG`).
+    final : the weights of the final inner problem (:data:`shonan_gtsam.robust.FINALS`).
     max_iterations : inner problems of the scheme (the final one not counted).
     step_tol : the scheme stops when no rotation moves by more than it (chordal) in an
         iteration, or the robust loss changes by less than it relative. Formerly ``tol``.
     time_limit : seconds for the whole call, or None.
     components : ``"each"`` or ``"largest"`` connected component.
     inner : the options of every inner problem (its ``rtol``, ``atol``, ``eigensolver``,
-        ``memory_budget``, ``backend``, ``threads``, ``reduction``, ...).
+        ``memory_budget``, ``backend``, ``linear_solver``, ``karcher``, ``max_iterations``
+        (LM iterations per level), ``p_max`` (the final problem's), ``reduction``,
+        ``threads``); the inner problems are SL staircases from the scheme's rotations, so
+        its ``method``, ``init``, ``seed``, ``anchor``, ``p_min``, ``eigenpair`` and
+        ``time_limit`` are not theirs (:data:`NOT_INNER`).
     """
 
     loss: str = "gm"
@@ -149,14 +155,54 @@ class RobustOptions:
     components: str = "each"
     inner: SolveOptions = field(default_factory=SolveOptions)
 
+    @property
+    def effective_scheme(self) -> str:
+        """The scheme that runs: ``scheme``, else the loss's first."""
+        from .robust import SCHEMES   # robust imports this module
+        return self.scheme or SCHEMES[self.loss][0]
+
+    @property
+    def effective_init(self) -> str:
+        """The start that runs: ``init``, else ``"l1"`` for IRLS and ``"sl"`` for GNC."""
+        return self.init or ("l1" if self.effective_scheme == "irls" else "sl")
+
     def validate(self) -> RobustOptions:
         """Self, or ValueError naming the first option that is not valid."""
+        from .robust import ANGLE_RANGE_DEG, COMPONENTS, FINALS, SCHEMES, STARTS
+        if self.loss not in SCHEMES:
+            raise ValueError(f"unknown loss {self.loss!r}; choose from {list(SCHEMES)}")
+        if self.scheme is not None and self.scheme not in SCHEMES[self.loss]:
+            raise ValueError(f"loss {self.loss!r} is minimized by {list(SCHEMES[self.loss])}, "
+                             f"not {self.scheme!r}")
+        _check_choice("init", self.init, STARTS)
+        _check_choice("final", self.final, FINALS, optional=False)
+        _check_choice("components", self.components, COMPONENTS, optional=False)
+        low, high = ANGLE_RANGE_DEG
+        for name in ("scale_deg", "inlier_deg"):
+            value = getattr(self, name)
+            if not (_is_real(value) and low <= value <= high):
+                raise ValueError(f"{name} must be an angle in (0, {high:g}] degrees (at least "
+                                 f"{low:g}, the measurements' accuracy), got {value!r}")
         _check_time_limit(self.time_limit)
         _check_count("max_iterations", self.max_iterations, optional=False)
         if not (_is_real(self.step_tol) and math.isfinite(self.step_tol) and self.step_tol >= 0):
             raise ValueError(f"step_tol must be finite and >= 0, got {self.step_tol!r}")
+        if not isinstance(self.inner, SolveOptions):
+            raise TypeError(f"inner must be a SolveOptions, got {type(self.inner).__name__}")
+        given = [name for name, default in NOT_INNER.items()
+                 if getattr(self.inner, name) != default]
+        if given:
+            raise ValueError(f"inner {', '.join(given)}: not options of the inner problems "
+                             f"(SL staircases from the scheme's rotations, within the "
+                             f"call's time_limit)")
         self.inner.validate()
         return self
+
+
+#: The fields of :class:`SolveOptions` that solve_robust's inner problems do not take -> the
+#: only value allowed in :attr:`RobustOptions.inner`.
+NOT_INNER = {"method": "SL", "init": None, "seed": None, "anchor": None, "p_min": None,
+             "eigenpair": None, "time_limit": None}
 
 
 @dataclass(frozen=True)

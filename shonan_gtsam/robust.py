@@ -44,9 +44,9 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import numbers
 import time
 import warnings
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -58,19 +58,14 @@ from . import factorization, so
 from .averaging import multiple as hartley
 from .averaging import quaternion
 from .averaging.multiple import align, spanning_tree_rotations
-from .certificate import check_tolerances
 from .initialization import spectral_init
 from .methods import PRESETS, as_problem
+from .options import RobustOptions, SolveOptions, with_keywords
 from .problem import Problem
-from .result import Result, Status
+from .result import Report, Result, Status, Timings
 from .staircase import StaircaseOptions, run
 from .threads import one_blas_thread
 
-#: loss -> the schemes that minimize it.
-SCHEMES = {"huber": ("irls",), "cauchy": ("irls",), "gm": ("irls", "gnc"), "l1/2": ("irls",),
-           "tls": ("gnc",)}
-IRLS_LOSSES = tuple(loss for loss, schemes in SCHEMES.items() if "irls" in schemes)
-GNC_LOSSES = tuple(loss for loss, schemes in SCHEMES.items() if "gnc" in schemes)
 #: The starts: the spectral (chordal linear) estimate refined by tangent-space L1 averaging
 #: (:func:`l1_rotations`), the spectral estimate alone, Hartley's L1 Weiszfeld averaging, a
 #: maximum spanning tree by kappa, the plain least-squares problem at rank d.
@@ -88,22 +83,111 @@ INNER_LIFT = 0
 #: :func:`l1_rotations`: at most L1_STEPS reweighted steps, residuals below L1_DELTA radians
 #: weighted as at L1_DELTA, stop when no rotation moves by more than L1_TOL radians.
 L1_STEPS, L1_DELTA, L1_TOL = 100, 1e-4, 1e-2
-#: Default seconds of a whole :func:`solve_robust` call (``time_limit``).
-TIME_LIMIT = 300.0
+#: Default seconds of a whole :func:`solve_robust` call (``RobustOptions.time_limit``).
+TIME_LIMIT = RobustOptions.time_limit
 #: The schemes also stop when the robust loss changes by at most ``tol`` times
 #: max(|loss|, LOSS_FLOOR sum(kappa) rho(c)): an absolute floor for losses near 0
 #: (noiseless data), where a relative change is rounding noise.
 LOSS_FLOOR = 1e-9
-#: The L1/2 weight (c / r)^(3/2) is taken at r >= L_HALF_CAP c (so w <= 1000).
-L_HALF_CAP = 1e-2
-#: Yang et al.'s mu update factor (RA-L 2020, Sec. V).
-GNC_FACTOR = 1.4
 #: Below this fraction of inlier edges :func:`solve_robust` warns (:class:`LowInlierWarning`).
 LOW_INLIER_FRACTION = 0.5
 #: [low, high] of ``scale_deg`` and ``inlier_deg`` (degrees): at most a half turn, and at
 #: least 1e-12 degrees, the accuracy of the measurements themselves (they are projected onto
 #: SO(d) to 1e-14, docs/conventions.md); below it c^2 and c^4 of the weights underflow to 0.
 ANGLE_RANGE_DEG = (1e-12, 180.0)
+
+
+#: The L1/2 weight (c / r)^(3/2) is taken at r >= L_HALF_CAP c (so w <= 1000).
+L_HALF_CAP = 1e-2
+#: Yang et al.'s mu update factor (RA-L 2020, Sec. V).
+GNC_FACTOR = 1.4
+_TINY = np.finfo(float).tiny
+
+
+@dataclass(frozen=True)
+class Loss:
+    """A robust loss rho of the chordal residual r at scale c, and what its schemes need.
+
+    Attributes
+    ----------
+    name : its key in :data:`LOSSES`.
+    rho : ``rho(r, c)`` per edge (r an array).
+    irls : the IRLS weight ``w(r, c) = rho'(r) / r``; None where IRLS does not minimize it.
+    fixed_point : rho'(r) / r up to a constant factor (:func:`fixed_point_weights`); the
+        IRLS weight where there is one.
+    gnc : the weight ``w(r, c, mu)`` of GNC's surrogate at mu (Yang, Antonante, Tzoumas,
+        Carlone, RA-L 2020); None where GNC does not minimize it.
+    gnc_initial_mu : ``mu_0(r_max, c)``, GNC's first mu.
+    gnc_next_mu : ``mu -> mu'``, one step of GNC's schedule.
+    gnc_converged : ``(w, mu, settled, tol) -> bool``, whether GNC stops after the inner
+        problem with weights w at mu (``settled``: the robust loss changed by at most ``tol``
+        relative, :meth:`_Inner.settled`).
+    """
+
+    name: str
+    rho: Callable
+    irls: Callable | None = None
+    fixed_point: Callable | None = None
+    gnc: Callable | None = None
+    gnc_initial_mu: Callable | None = None
+    gnc_next_mu: Callable | None = None
+    gnc_converged: Callable | None = None
+
+    def __post_init__(self):
+        if self.fixed_point is None:
+            object.__setattr__(self, "fixed_point", self.irls)
+
+    @property
+    def schemes(self) -> tuple[str, ...]:
+        """The schemes that minimize it, IRLS first (the default)."""
+        return tuple(scheme for scheme, weight in (("irls", self.irls), ("gnc", self.gnc))
+                     if weight is not None)
+
+
+def _tls_gnc_weights(r: np.ndarray, c: float, mu: float) -> np.ndarray:
+    """1 for r^2 <= mu/(mu+1) c^2, 0 for r^2 >= (mu+1)/mu c^2, c/r sqrt(mu (mu+1)) - mu
+    between (Yang et al., Prop. 4)."""
+    r2 = r ** 2
+    middle = c / np.sqrt(np.maximum(r2, _TINY)) * math.sqrt(mu * (mu + 1)) - mu
+    w = np.where(r2 >= (mu + 1) / mu * c ** 2, 0.0, middle)
+    return np.where(r2 <= mu / (mu + 1) * c ** 2, 1.0, w)
+
+
+def _tls_initial_mu(r_max: float, c: float) -> float:
+    """c^2 / (2 r_max^2 - c^2), inf when 2 r_max^2 <= c^2 (every residual already inside)."""
+    excess = 2 * r_max ** 2 - c ** 2
+    return c ** 2 / excess if excess > 0 else math.inf
+
+
+#: The losses, by name: Huber r^2/2 | c (r - c/2); Cauchy c^2/2 log(1 + r^2/c^2);
+#: Geman-McClure c^2 r^2 / (2 (c^2 + r^2)); L1/2 2 c^(3/2) sqrt(r); truncated least squares
+#: min(r^2, c^2) (Yang et al. eq. 2). GNC's Geman-McClure surrogate (Prop. 3) has the weight
+#: (mu c^2 / (r^2 + mu c^2))^2, mu from 2 r_max^2 / c^2 down by GNC_FACTOR to 1, and stops at
+#: mu = 1 once the loss settles; TLS's mu goes up by GNC_FACTOR until the weights are binary
+#: (sum w (1 - w) <= tol).
+LOSSES = {loss.name: loss for loss in (
+    Loss("huber", lambda r, c: np.where(r <= c, r ** 2 / 2, c * (r - c / 2)),
+         irls=lambda r, c: np.minimum(1.0, c / np.maximum(r, _TINY))),
+    Loss("cauchy", lambda r, c: c ** 2 / 2 * np.log1p((r / c) ** 2),
+         irls=lambda r, c: 1.0 / (1.0 + (r / c) ** 2)),
+    Loss("gm", lambda r, c: c ** 2 * r ** 2 / (2 * (c ** 2 + r ** 2)),
+         irls=lambda r, c: c ** 4 / (c ** 2 + r ** 2) ** 2,
+         gnc=lambda r, c, mu: (mu * c ** 2 / (r ** 2 + mu * c ** 2)) ** 2,
+         gnc_initial_mu=lambda r_max, c: max(1.0, 2 * r_max ** 2 / c ** 2),
+         gnc_next_mu=lambda mu: max(1.0, mu / GNC_FACTOR),
+         gnc_converged=lambda w, mu, settled, tol: mu == 1.0 and settled),
+    Loss("l1/2", lambda r, c: 2 * c ** 1.5 * np.sqrt(r),
+         irls=lambda r, c: (c / np.maximum(r, L_HALF_CAP * c)) ** 1.5),
+    Loss("tls", lambda r, c: np.minimum(r ** 2, c ** 2),
+         fixed_point=lambda r, c: (r <= c).astype(float),
+         gnc=_tls_gnc_weights, gnc_initial_mu=_tls_initial_mu,
+         gnc_next_mu=lambda mu: GNC_FACTOR * mu,
+         gnc_converged=lambda w, mu, settled, tol: float(np.sum(w * (1 - w))) <= tol),
+)}
+#: loss -> the schemes that minimize it.
+SCHEMES = {name: loss.schemes for name, loss in LOSSES.items()}
+IRLS_LOSSES = tuple(name for name, schemes in SCHEMES.items() if "irls" in schemes)
+GNC_LOSSES = tuple(name for name, schemes in SCHEMES.items() if "gnc" in schemes)
 
 
 class LowInlierWarning(UserWarning):
@@ -141,96 +225,87 @@ def residual_angles_deg(r: np.ndarray) -> np.ndarray:
     return np.degrees(2.0 * np.arcsin(np.clip(r / math.sqrt(8.0), 0.0, 1.0)))
 
 
+def _loss(name: str, scheme: str | None = None) -> Loss:
+    """``LOSSES[name]``; ValueError for an unknown loss, or one that ``scheme`` does not
+    minimize."""
+    if name not in LOSSES:
+        raise ValueError(f"unknown loss {name!r}; choose from {list(LOSSES)}")
+    loss = LOSSES[name]
+    if scheme is not None and scheme not in loss.schemes:
+        takes = IRLS_LOSSES if scheme == "irls" else GNC_LOSSES
+        raise ValueError(f"{scheme.upper()} takes the losses {list(takes)}, not {name!r}")
+    return loss
+
+
 def loss_values(loss: str, r: np.ndarray, c: float) -> np.ndarray:
-    """rho(r) per edge: huber r^2/2 | c (r - c/2); cauchy c^2/2 log(1 + r^2/c^2);
-    gm c^2 r^2 / (2 (c^2 + r^2)); l1/2 2 c^(3/2) sqrt(r); tls min(r^2, c^2) (Yang et al. eq. 2)."""
-    r = np.asarray(r, dtype=float)
-    if loss == "huber":
-        return np.where(r <= c, r ** 2 / 2, c * (r - c / 2))
-    if loss == "cauchy":
-        return c ** 2 / 2 * np.log1p((r / c) ** 2)
-    if loss == "gm":
-        return c ** 2 * r ** 2 / (2 * (c ** 2 + r ** 2))
-    if loss == "l1/2":
-        return 2 * c ** 1.5 * np.sqrt(r)
-    if loss == "tls":
-        return np.minimum(r ** 2, c ** 2)
-    raise ValueError(f"unknown loss {loss!r}; choose from {list(SCHEMES)}")
+    """rho(r) per edge of the loss named ``loss`` (:data:`LOSSES`)."""
+    return _loss(loss).rho(np.asarray(r, dtype=float), c)
 
 
 def irls_weights(loss: str, r: np.ndarray, c: float) -> np.ndarray:
-    """IRLS weights w = rho'(r) / r of :func:`loss_values`: huber min(1, c/r); cauchy
+    """IRLS weights w = rho'(r) / r (:attr:`Loss.irls`): huber min(1, c/r); cauchy
     1 / (1 + r^2/c^2); gm c^4 / (c^2 + r^2)^2; l1/2 (c / max(r, L_HALF_CAP c))^(3/2)."""
-    r = np.asarray(r, dtype=float)
-    if loss == "huber":
-        return np.minimum(1.0, c / np.maximum(r, np.finfo(float).tiny))
-    if loss == "cauchy":
-        return 1.0 / (1.0 + (r / c) ** 2)
-    if loss == "gm":
-        return c ** 4 / (c ** 2 + r ** 2) ** 2
-    if loss == "l1/2":
-        return (c / np.maximum(r, L_HALF_CAP * c)) ** 1.5
-    raise ValueError(f"IRLS takes the losses {list(IRLS_LOSSES)}, not {loss!r}")
+    return _loss(loss, "irls").irls(np.asarray(r, dtype=float), c)
 
 
 def fixed_point_weights(loss: str, r: np.ndarray, c: float) -> np.ndarray:
-    """rho'(r) / r up to a constant factor: :func:`irls_weights`, and for TLS
-    (rho = min(r^2, c^2)) 1 for r <= c, 0 beyond. Rotations that solve the weighted problem
-    with these weights of their own residuals are a stationary point of the robust loss."""
-    if loss == "tls":
-        return (np.asarray(r, dtype=float) <= c).astype(float)
-    return irls_weights(loss, r, c)
+    """rho'(r) / r up to a constant factor (:attr:`Loss.fixed_point`): :func:`irls_weights`,
+    and for TLS 1 for r <= c, 0 beyond. Rotations that solve the weighted problem with these
+    weights of their own residuals are a stationary point of the robust loss."""
+    return _loss(loss).fixed_point(np.asarray(r, dtype=float), c)
 
 
 def gnc_weights(loss: str, r: np.ndarray, c: float, mu: float) -> np.ndarray:
-    """The GNC weights of Yang et al. (RA-L 2020): Geman-McClure (Prop. 3)
-    (mu c^2 / (r^2 + mu c^2))^2; truncated least squares (Prop. 4) 1 for
+    """The GNC weights of Yang et al. (RA-L 2020, :attr:`Loss.gnc`): Geman-McClure
+    (Prop. 3) (mu c^2 / (r^2 + mu c^2))^2; truncated least squares (Prop. 4) 1 for
     r^2 <= mu/(mu+1) c^2, 0 for r^2 >= (mu+1)/mu c^2, c/r sqrt(mu (mu+1)) - mu between."""
-    r2 = np.asarray(r, dtype=float) ** 2
-    if loss == "gm":
-        return (mu * c ** 2 / (r2 + mu * c ** 2)) ** 2
-    if loss == "tls":
-        middle = c / np.sqrt(np.maximum(r2, np.finfo(float).tiny)) * math.sqrt(mu * (mu + 1)) - mu
-        w = np.where(r2 >= (mu + 1) / mu * c ** 2, 0.0, middle)
-        return np.where(r2 <= mu / (mu + 1) * c ** 2, 1.0, w)
-    raise ValueError(f"GNC takes the losses {list(GNC_LOSSES)}, not {loss!r}")
+    return _loss(loss, "gnc").gnc(np.asarray(r, dtype=float), c, mu)
 
 
 def gnc_initial_mu(loss: str, r_max: float, c: float) -> float:
-    """mu_0 of Yang et al.: gm 2 r_max^2 / c^2 (at least 1); tls c^2 / (2 r_max^2 - c^2)
-    (inf when 2 r_max^2 <= c^2: every residual is already inside the threshold)."""
-    if loss == "gm":
-        return max(1.0, 2 * r_max ** 2 / c ** 2)
-    if loss == "tls":
-        excess = 2 * r_max ** 2 - c ** 2
-        return c ** 2 / excess if excess > 0 else math.inf
-    raise ValueError(f"GNC takes the losses {list(GNC_LOSSES)}, not {loss!r}")
+    """mu_0 of Yang et al. (:attr:`Loss.gnc_initial_mu`): gm 2 r_max^2 / c^2 (at least 1);
+    tls c^2 / (2 r_max^2 - c^2) (inf when 2 r_max^2 <= c^2)."""
+    return _loss(loss, "gnc").gnc_initial_mu(r_max, c)
 
 
 def gnc_next_mu(loss: str, mu: float) -> float:
-    """One step of the schedule: gm mu / 1.4 down to 1; tls 1.4 mu."""
-    return max(1.0, mu / GNC_FACTOR) if loss == "gm" else GNC_FACTOR * mu
+    """One step of the schedule (:attr:`Loss.gnc_next_mu`): gm mu / 1.4 down to 1; tls
+    1.4 mu."""
+    return _loss(loss, "gnc").gnc_next_mu(mu)
 
 
-@dataclass
+@dataclass(frozen=True)
 class RobustIteration:
     """One inner weighted problem: its GNC mu (None for IRLS), the robust loss
-    sum kappa rho(r) and the inlier count at the rotations it returned, its certificate, and
-    the rank its staircase ended at."""
+    sum kappa rho(r) and the inlier count at the rotations it returned, its cost f and proven
+    suboptimality bound, its status, seconds, and the rank its staircase ended at."""
 
     mu: float | None
     loss: float
     inliers: int
     cost: float               # f of the inner weighted problem at its solution
     suboptimality: float      # proven bound on cost - optimum of that problem
-    certified: bool
     status: Status
     seconds: float
     rank: int = 0
 
+    @property
+    def certified(self) -> bool:
+        """Whether this inner problem's optimum is certified (:attr:`Status.certified`)."""
+        return self.status.certified
 
-@dataclass
-class RobustResult:
+
+@dataclass(frozen=True)
+class RobustTimings(Timings):
+    """:class:`~shonan_gtsam.result.Timings` of :func:`solve_robust`: ``init`` the start,
+    ``iterations`` the scheme's inner problems, ``final`` the final inner problem (summed
+    over the components), ``total`` the whole call."""
+
+    final: float = 0.0
+
+
+@dataclass(frozen=True, repr=False)
+class RobustResult(Report):
     """Rotations of a robust solve, per-edge weights and inlier flags, per-iteration records.
 
     What is certified: each inner weighted problem whose record says so (its optimum, by
@@ -253,8 +328,10 @@ class RobustResult:
     loss : sum kappa rho(r) at the returned rotations (the solved edges).
     final : the :class:`Result` of the final inner problem (module docstring); of the
         largest component when there are several.
+    method : ``"{scheme}-{loss}"``, e.g. ``"irls-gm"``.
     iterations : one :class:`RobustIteration` per inner problem, the final one last (the
         components' one after another).
+    timings : :class:`RobustTimings` (also read as a mapping: ``timings["total"]``).
     components : one :class:`RobustResult` per solved connected component (largest first)
         when the graph has several, else empty.
     """
@@ -267,9 +344,14 @@ class RobustResult:
     loss: float
     final: Result
     method: str
-    iterations: list[RobustIteration] = field(default_factory=list)
-    timings: dict = field(default_factory=dict)
-    components: list["RobustResult"] = field(default_factory=list)
+    iterations: tuple[RobustIteration, ...] = ()
+    timings: RobustTimings = field(default_factory=RobustTimings)
+    components: tuple["RobustResult", ...] = ()
+
+    @property
+    def status(self) -> Status:
+        """The final inner problem's status (:attr:`Result.status`)."""
+        return self.final.status
 
     @property
     def certified(self) -> bool:
@@ -280,7 +362,7 @@ class RobustResult:
         underflowing). The robust objective itself is never certified (class docstring)."""
         if self.components:
             return all(part.certified for part in self.components)
-        return self.final.certified and bool(self.inliers.any())
+        return self.status.certified and bool(self.inliers.any())
 
     @property
     def solved(self) -> np.ndarray:
@@ -292,24 +374,41 @@ class RobustResult:
         """How many of :attr:`iterations` are certified."""
         return sum(record.certified for record in self.iterations)
 
-    def summary(self) -> str:
+    def brief_report(self) -> str:
+        """One line: inliers, robust loss, inner problems certified, components, seconds, the
+        final inner problem's line, and the :class:`LowInlierWarning` text where it
+        applies."""
         final = self.final.summary() if self.inliers.any() else "no inliers, not certified"
         low = low_inlier_message(self.inliers[self.solved])
         parts = f", {len(self.components)} components" if self.components else ""
         return (f"{self.method}: {int(self.inliers.sum())}/{len(self.inliers)} inliers, robust "
                 f"loss {self.loss:.6g} (not certified), {self.inner_certified} of "
                 f"{len(self.iterations)} inner problems certified{parts}, "
-                f"{self.timings.get('total', float('nan')):.3f} s; final inner problem: "
+                f"{self.timings.total:.3f} s; final inner problem: "
                 f"{final}" + (f"; warning: {low}" if low else ""))
+
+    def full_report(self) -> str:
+        """:meth:`brief_report`, then a row per inner problem (mu, robust loss, inliers,
+        cost, proven bound, status, rank, seconds) and the timings."""
+        rows = [f"{'#':>3} {'mu':>9} {'loss':>12} {'inliers':>8} {'cost':>12} {'bound':>9} "
+                f"{'status':<17} {'p':>2} {'seconds':>8}"]
+        rows += [f"{k:>3} {'-' if r.mu is None else format(r.mu, '.3g'):>9} {r.loss:12.6g} "
+                 f"{r.inliers:8d} {r.cost:12.6g} {r.suboptimality:9.3g} {r.status.name:<17} "
+                 f"{r.rank:2d} {r.seconds:8.3f}" for k, r in enumerate(self.iterations)]
+        seconds = ", ".join(f"{name} {value:.3f}" for name, value in self.timings.items())
+        return "\n".join([self.brief_report(), *rows, f"timings (s): {seconds}"])
+
+    def __repr__(self) -> str:
+        """Short: the scalars, not the arrays."""
+        return (f"RobustResult(method={self.method!r}, status={self.status.name}, "
+                f"inliers={int(self.inliers.sum())}/{len(self.inliers)}, "
+                f"loss={self.loss:.6g}, iterations={len(self.iterations)}, "
+                f"components={len(self.components)})")
 
 
 @one_blas_thread
-def solve_robust(problem, *, loss: str = "gm", scheme: str | None = None,
-                 start: str | None = None, scale_deg: float = 5.0, inlier_deg: float = 10.0,
-                 final: str = "weighted", max_iterations: int = 50, tol: float = 1e-3,
-                 rtol: float = 1e-6, atol: float = 1e-14,
-                 time_limit: float | None = TIME_LIMIT, reduction: str | None = None,
-                 components: str = "each", progress=None) -> RobustResult:
+def solve_robust(problem, options: RobustOptions | None = None, *, progress=None,
+                 **keywords) -> RobustResult:
     """Robust rotation averaging (module docstring), every inner problem certified.
 
     Parameters
@@ -320,113 +419,134 @@ def solve_robust(problem, *, loss: str = "gm", scheme: str | None = None,
         a view graph (1DSfM ``EGs.txt``, relative rotations) or of a g2o / TORO file, or a
         dataset name (``"1dsfm:Madrid_Metropolis"``). With priors (:attr:`Problem.world`) the
         rotations are returned in the world frame.
-    loss : a key of :data:`SCHEMES` (``"gm"``: Geman-McClure, the SfM default).
-    scheme : ``"irls"`` or ``"gnc"``; default the first of ``SCHEMES[loss]``.
-    start : a key of :data:`STARTS`; default ``"l1"`` for IRLS, ``"sl"`` for GNC.
-    scale_deg : the loss scale c of Huber, Cauchy, Geman-McClure and L1/2 (degrees, in
-        :data:`ANGLE_RANGE_DEG`).
-    inlier_deg : the inlier threshold (degrees, in :data:`ANGLE_RANGE_DEG`); also the
-        truncation c of TLS. With no inlier the result is not certified
-        (:attr:`RobustResult.certified`).
-    final : the weights of the final inner problem (a key of :data:`FINALS`):
-        ``"weighted"`` (default) kappa rho'(r)/r on the inliers (the loss's own IRLS weights
-        at the scheme's rotations, binary for TLS: the M-estimate, what Theia and GLOMAP
-        return), ``"inliers"`` kappa on them (the plain SL problem on them: at 0 % outliers
-        the SL optimum). Which is more accurate depends on the inlier noise
-        (docs/robust.md): ``"inliers"`` under isotropic Gaussian noise in the tangent space,
-        ``"weighted"`` under noise peaked at zero (the random-axis, Gaussian-angle noise of
-        :mod:`.synthetic`); the default is never far from the better of the two.
-    max_iterations : limit (>= 1) on the inner problems of the scheme (the final one not
-        counted).
-    tol : (finite, >= 0) IRLS stops when no rotation moves by more than ``tol`` (chordal,
-        up to a global rotation: :func:`rotation_change`) in an iteration, GNC when the TLS
-        weights are binary or the GM schedule has reached mu = 1, and both when the robust
-        loss changes by less than ``tol`` relative (with the absolute floor of
-        :data:`LOSS_FLOOR`).
-    rtol, atol : the certificate tolerance of every inner solve (as :func:`solve`).
-    time_limit : seconds (>= 0) for the whole call (default :data:`TIME_LIMIT`), or None.
-        Checked inside every inner staircase's LM and between inner problems: at the
-        deadline the scheme stops and the final problem ends at its first LM step, with
-        status TIME_LIMIT. The time is bounded without it: the scheme's inner problems stop
-        at rank d + :data:`INNER_LIFT` (an inner problem whose relaxation is not tight there
-        is a local solution of its weighted problem, status MAX_RANK, not certified).
-    reduction : for a gtsam graph or list of factors, as :func:`shonan_gtsam.solve`.
-    components : a disconnected graph's connected components (:data:`COMPONENTS`):
-        ``"each"`` solved one after another (as Theia; :attr:`RobustResult.components`),
-        ``"largest"`` only the one with most cameras (as GLOMAP), the others' rotations
-        NaN. Isolated keys are never solved.
+    options : :class:`~shonan_gtsam.options.RobustOptions`, or None for its defaults.
     progress : ``progress(RobustIteration)`` after each inner problem (the final one too), or
         None.
+    **keywords : fields of :class:`~shonan_gtsam.options.RobustOptions`, replacing those of
+        ``options``:
+
+        loss : a key of :data:`LOSSES` (``"gm"``: Geman-McClure, the SfM default).
+        scheme : ``"irls"`` or ``"gnc"``; default the first of ``SCHEMES[loss]``.
+        init : a key of :data:`STARTS`; default ``"l1"`` for IRLS, ``"sl"`` for GNC
+            (formerly ``start``, still accepted with a DeprecationWarning).
+        scale_deg : the loss scale c of Huber, Cauchy, Geman-McClure and L1/2 (degrees, in
+            :data:`ANGLE_RANGE_DEG`).
+        inlier_deg : the inlier threshold (degrees, in :data:`ANGLE_RANGE_DEG`); also the
+            truncation c of TLS. With no inlier the result is not certified
+            (:attr:`RobustResult.certified`).
+        final : the weights of the final inner problem (a key of :data:`FINALS`):
+            ``"weighted"`` (default) kappa rho'(r)/r on the inliers (the loss's own IRLS
+            weights at the scheme's rotations, binary for TLS: the M-estimate, what Theia and
+            GLOMAP return), ``"inliers"`` kappa on them (the plain SL problem on them: at 0 %
+            outliers the SL optimum). Which is more accurate depends on the inlier noise
+            (docs/robust.md).
+        max_iterations : limit (>= 1) on the inner problems of the scheme (the final one not
+            counted).
+        step_tol : (finite, >= 0) IRLS stops when no rotation moves by more than it
+            (chordal, up to a global rotation: :func:`rotation_change`) in an iteration, GNC
+            when the TLS weights are binary or the GM schedule has reached mu = 1, and both
+            when the robust loss changes by less than it relative (with the absolute floor of
+            :data:`LOSS_FLOOR`). Formerly ``tol``, still accepted with a DeprecationWarning.
+        time_limit : seconds (>= 0) for the whole call (default :data:`TIME_LIMIT`), or
+            None. Checked inside every inner staircase's LM and between inner problems: at
+            the deadline the scheme stops and the final problem ends at its first LM step,
+            with status TIME_LIMIT.
+        components : a disconnected graph's connected components (:data:`COMPONENTS`):
+            ``"each"`` solved one after another (as Theia; :attr:`RobustResult.components`),
+            ``"largest"`` only the one with most cameras (as GLOMAP), the others' rotations
+            NaN. Isolated keys are never solved.
+        inner : a :class:`~shonan_gtsam.options.SolveOptions` of every inner problem: its
+            ``rtol``, ``atol`` (the certificate's tolerance), ``eigensolver``,
+            ``memory_budget``, ``backend``, ``linear_solver``, ``karcher``,
+            ``max_iterations`` (LM iterations per level), ``p_max`` (the final problem's
+            highest level, default SL's), ``reduction`` (for a gtsam graph) and ``threads``.
+            These fields are also taken as keywords of their own (``rtol=1e-8``).
+
+    Returns
+    -------
+    RobustResult
 
     Warns :class:`LowInlierWarning` when fewer than :data:`LOW_INLIER_FRACTION` of the edges
-    are inliers (:func:`low_inlier_message`, also appended to :meth:`RobustResult.summary`).
+    are inliers (:func:`low_inlier_message`, also appended to
+    :meth:`RobustResult.brief_report`).
     """
-    problem = as_problem(problem, reduction=reduction, caller="solve_robust")
-    scheme = _check(loss, scheme)
-    if final not in FINALS:
-        raise ValueError(f"unknown final {final!r}; choose from {list(FINALS)}")
-    start = start or ("l1" if scheme == "irls" else "sl")
-    if start not in STARTS:
-        raise ValueError(f"unknown start {start!r}; choose from {list(STARTS)}")
-    if components not in COMPONENTS:
-        raise ValueError(f"unknown components {components!r}; choose from {list(COMPONENTS)}")
-    _check_numbers(scale_deg=scale_deg, inlier_deg=inlier_deg, tol=tol,
-                   max_iterations=max_iterations, time_limit=time_limit)
-    check_tolerances(rtol, atol)
+    options = _robust_options(options, keywords)
+    problem = as_problem(problem, reduction=options.inner.reduction, caller="solve_robust")
     clock = time.perf_counter()
-    deadline = clock + (math.inf if time_limit is None else time_limit)
-    options = dict(loss=loss, scheme=scheme, start=start, scale_deg=scale_deg,
-                   inlier_deg=inlier_deg, final=final, max_iterations=max_iterations, tol=tol,
-                   rtol=rtol, atol=atol, progress=progress)
+    deadline = clock + (math.inf if options.time_limit is None else options.time_limit)
     count, labels = problem.components()
     if count == 1:
-        result = _solve_connected(problem, deadline=deadline, **options)
+        parts = [(np.arange(problem.n), _solve_connected(problem, options, deadline, progress))]
     else:
         sizes = np.bincount(labels)
         order = [k for k in np.argsort(-sizes, kind="stable") if sizes[k] > 1]
         if not order:
             raise ValueError("the graph has no edges")
-        result = _assemble(problem, [
-            (np.flatnonzero(labels == k),
-             _solve_connected(problem.subproblem(np.flatnonzero(labels == k)),
-                              deadline=deadline, **options))
-            for k in (order[:1] if components == "largest" else order)])
-    if problem.world is not None:
-        w = int(np.flatnonzero(problem.keys == problem.world)[0])
-        if np.isfinite(result.rotations[w]).all():
-            result.rotations = so.project_to_rotations(result.rotations[w].T @ result.rotations)
-    result.timings["total"] = time.perf_counter() - clock
+        parts = [(np.flatnonzero(labels == k),
+                  _solve_connected(problem.subproblem(np.flatnonzero(labels == k)), options,
+                                   deadline, progress))
+                 for k in (order[:1] if options.components == "largest" else order)]
+    result = _assemble(problem, parts, count > 1, clock)
     low = low_inlier_message(result.inliers[result.solved])
     if low:
-        warnings.warn(LowInlierWarning(low), stacklevel=2)
+        warnings.warn(LowInlierWarning(low), stacklevel=3)   # the caller of one_blas_thread
     return result
 
 
-def _solve_connected(problem: Problem, *, loss, scheme, start, scale_deg, inlier_deg, final,
-                     max_iterations, tol, rtol, atol, deadline, progress) -> RobustResult:
+#: solve_robust's former keywords -> their RobustOptions fields.
+RENAMED = {"start": "init", "tol": "step_tol"}
+
+
+def _robust_options(options: RobustOptions | None, keywords: dict) -> RobustOptions:
+    """``options`` with solve_robust's ``keywords``, validated: the :data:`RENAMED` ones
+    under their new names (with a DeprecationWarning), the fields of
+    :class:`~shonan_gtsam.options.SolveOptions` that are not RobustOptions' into ``inner``."""
+    for old, new in RENAMED.items():
+        if old in keywords:
+            warnings.warn(f"solve_robust({old}=...) is now {new}=...", DeprecationWarning,
+                          stacklevel=4)
+            keywords[new] = keywords.pop(old)
+    own = {f.name for f in dataclasses.fields(RobustOptions)}
+    inner = {name: keywords.pop(name) for name in list(keywords)
+             if name not in own and name in {f.name for f in dataclasses.fields(SolveOptions)}}
+    if inner:
+        base = keywords.get("inner", options.inner if options is not None else SolveOptions())
+        keywords["inner"] = dataclasses.replace(base, **inner)
+    return with_keywords(options, RobustOptions, keywords, "solve_robust")
+
+
+def _solve_connected(problem: Problem, options: RobustOptions, deadline: float,
+                     progress) -> RobustResult:
     """:func:`solve_robust` on a connected problem, up to the ``deadline``
     (:func:`time.perf_counter`)."""
     clock = time.perf_counter()
-    c = chordal(inlier_deg if loss == "tls" else scale_deg)
-    inner = _Inner(problem, loss, c, chordal(inlier_deg), rtol, atol,
+    loss, scheme = LOSSES[options.loss], options.effective_scheme
+    c = chordal(options.inlier_deg if loss.name == "tls" else options.scale_deg)
+    inner = _Inner(problem, loss, c, chordal(options.inlier_deg), options.inner,
                    max(0.0, deadline - clock), progress)
-    R = _start(problem, start, inner)
+    R = _start(problem, options.effective_init, inner)
+    started = time.perf_counter()
     step = _irls if scheme == "irls" else _gnc
-    R, w = step(problem, R, loss, c, inner, max_iterations, tol, start)
+    R, w = step(problem, R, loss, c, inner, options.max_iterations, options.step_tol,
+                options.effective_init)
     r = residuals(problem, R)
     inliers = r <= inner.threshold
-    kept = np.ones(problem.m) if final == "inliers" else fixed_point_weights(loss, r, c)
+    kept = np.ones(problem.m) if options.final == "inliers" else loss.fixed_point(r, c)
+    finishing = time.perf_counter()
     result = inner(np.where(inliers, kept, 0.0), R, final=True)
     r = inner.residuals
+    done = time.perf_counter()
     return RobustResult(result.rotations, problem.keys, w, inliers, residual_angles_deg(r),
-                        float(problem.weights @ loss_values(loss, r, c)), result,
-                        f"{scheme}-{loss}", inner.records,
-                        {"total": time.perf_counter() - clock})
+                        float(problem.weights @ loss.rho(r, c)), result,
+                        f"{scheme}-{loss.name}", tuple(inner.records),
+                        RobustTimings(total=done - clock, init=started - clock,
+                                      iterations=finishing - started, final=done - finishing))
 
 
-def _assemble(problem: Problem, parts: list) -> RobustResult:
-    """One :class:`RobustResult` of the whole problem from (node indices, result) of its
-    solved components, largest first."""
+def _assemble(problem: Problem, parts: list, disconnected: bool, clock: float) -> RobustResult:
+    """The :class:`RobustResult` of the whole problem from (node indices, result) of its
+    solved components, largest first (``disconnected``: they are its
+    :attr:`~RobustResult.components`), in the world frame of priors, timed from ``clock``."""
     rotations = np.full((problem.n, problem.d, problem.d), np.nan)
     weights, residual = np.zeros(problem.m), np.full(problem.m, np.nan)
     inliers = np.zeros(problem.m, bool)
@@ -437,25 +557,36 @@ def _assemble(problem: Problem, parts: list) -> RobustResult:
         edges = np.flatnonzero(inside[problem.edges].all(axis=1))   # subproblem's edge order
         weights[edges], inliers[edges] = part.weights, part.inliers
         residual[edges] = part.residuals_deg
+    if problem.world is not None:
+        w = int(np.flatnonzero(problem.keys == problem.world)[0])
+        if np.isfinite(rotations[w]).all():
+            rotations = so.project_to_rotations(rotations[w].T @ rotations)
     results = [part for _, part in parts]
+    phases = {name: sum(part.timings[name] for part in results)
+              for name in ("init", "iterations", "final")}
     return RobustResult(rotations, problem.keys, weights, inliers, residual,
                         sum(part.loss for part in results), results[0].final,
                         results[0].method,
-                        [record for part in results for record in part.iterations], {},
-                        results)
+                        tuple(record for part in results for record in part.iterations),
+                        RobustTimings(total=time.perf_counter() - clock, **phases),
+                        tuple(results) if disconnected else ())
 
 
 class _Inner:
-    """Solves and certifies the inner problems (weights kappa max(w, WEIGHT_FLOOR)) and keeps
+    """Solves and certifies the inner problems (weights kappa max(w, WEIGHT_FLOOR)) with the
+    staircase options of ``inner`` (a :class:`~shonan_gtsam.options.SolveOptions`), and keeps
     a :class:`RobustIteration` of each (passed to ``progress``), and the residuals of the last
     one's rotations."""
 
-    def __init__(self, problem: Problem, loss: str, c: float, threshold: float, rtol, atol,
-                 time_limit: float | None = None, progress=None):
+    def __init__(self, problem: Problem, loss: Loss, c: float, threshold: float,
+                 inner: SolveOptions, time_limit: float | None = None, progress=None):
         self.problem, self.loss, self.c, self.threshold = problem, loss, c, threshold
         self.progress = progress
+        given = {name: getattr(inner, name) for name in _STAIRCASE_FIELDS
+                 if getattr(inner, name) is not None}
         self.options = StaircaseOptions(p_min=problem.d, p_max=problem.d + INNER_LIFT,
-                                        rtol=rtol, atol=atol)
+                                        rtol=inner.rtol, atol=inner.atol, **given)
+        self.final_p_max = PRESETS["SL"]["p_max"] if inner.p_max is None else inner.p_max
         self.deadline = time.perf_counter() + (math.inf if time_limit is None else time_limit)
         self.records: list[RobustIteration] = []
 
@@ -464,26 +595,31 @@ class _Inner:
         """Whether the call's deadline has passed."""
         return time.perf_counter() >= self.deadline
 
+    def spectral(self, problem: Problem) -> np.ndarray:
+        """The spectral estimate of ``problem`` by the inner eigensolver's path."""
+        return spectral_init(problem, eigensolver=self.options.eigensolver,
+                             memory_budget=self.options.memory_budget)
+
     def __call__(self, w: np.ndarray, R0, mu: float | None = None, *,
                  final: bool = False) -> Result:
         """The SL staircase on weights kappa max(w, WEIGHT_FLOOR) from R0 (None: spectral),
-        up to rank d + INNER_LIFT, or for the ``final`` problem to SL's p_max, with its
+        up to rank d + INNER_LIFT, or for the ``final`` problem to ``final_p_max``, with its
         eigenpair; both stop at the call's deadline. The Lanczos eigenpair of the
         certificate, never part of the proof, is otherwise computed only where the staircase
         needs it (certificate.certify)."""
         began = time.perf_counter()
         p = self.problem
         weighted = p.reweighted(p.weights * np.maximum(w, WEIGHT_FLOOR))
-        R0 = spectral_init(weighted) if R0 is None else R0
+        R0 = self.spectral(weighted) if R0 is None else R0
         options = dataclasses.replace(self.options, eigenpair=final)
         if final:
-            options = dataclasses.replace(options, p_max=PRESETS["SL"]["p_max"])
+            options = dataclasses.replace(options, p_max=max(self.final_p_max, p.d))
         result = run(weighted, so.embed(R0, p.d), options, "SL", deadline=self.deadline)
         self.residuals = r = residuals(p, result.rotations)
         self.records.append(RobustIteration(
-            mu, float(p.weights @ loss_values(self.loss, r, self.c)),
-            int((r <= self.threshold).sum()), result.cost, result.suboptimality,
-            result.certified, result.status, time.perf_counter() - began, result.p))
+            mu, float(p.weights @ self.loss.rho(r, self.c)), int((r <= self.threshold).sum()),
+            result.cost, result.suboptimality, result.status, time.perf_counter() - began,
+            result.p))
         if self.progress is not None:
             self.progress(self.records[-1])
         return result
@@ -496,8 +632,14 @@ class _Inner:
     def settled(self, previous: float, current: float, tol: float) -> bool:
         """|previous - current| <= tol max(|current|, LOSS_FLOOR sum(kappa) rho(c))."""
         scale = LOSS_FLOOR * float(np.sum(self.problem.weights)) * float(
-            loss_values(self.loss, np.array([self.c]), self.c)[0])
+            self.loss.rho(np.array([self.c]), self.c)[0])
         return abs(previous - current) <= tol * max(abs(current), scale)
+
+
+#: The fields of an inner :class:`~shonan_gtsam.options.SolveOptions` that become the inner
+#: staircases' :class:`~shonan_gtsam.staircase.StaircaseOptions` where given.
+_STAIRCASE_FIELDS = ("linear_solver", "karcher", "max_iterations", "backend", "eigensolver",
+                     "memory_budget")
 
 
 def rotation_change(R: np.ndarray, R0: np.ndarray) -> float:
@@ -506,45 +648,12 @@ def rotation_change(R: np.ndarray, R0: np.ndarray) -> float:
     return float(np.linalg.norm(R - align(R0, R), axis=(1, 2)).max())
 
 
-def _check(loss: str, scheme: str | None) -> str:
-    """The scheme to run; ValueError for an unknown loss or scheme."""
-    if loss not in SCHEMES:
-        raise ValueError(f"unknown loss {loss!r}; choose from {list(SCHEMES)}")
-    scheme = scheme or SCHEMES[loss][0]
-    if scheme not in SCHEMES[loss]:
-        raise ValueError(f"loss {loss!r} is minimized by {list(SCHEMES[loss])}, not {scheme!r}")
-    return scheme
-
-
-def _check_numbers(*, scale_deg, inlier_deg, tol, max_iterations, time_limit) -> None:
-    """ValueError naming the first numeric option outside its range: the angles in
-    :data:`ANGLE_RANGE_DEG`, ``tol`` finite >= 0, ``max_iterations`` an integer >= 1,
-    ``time_limit`` None or >= 0 (inf allowed)."""
-    low, high = ANGLE_RANGE_DEG
-    for name, value in (("scale_deg", scale_deg), ("inlier_deg", inlier_deg)):
-        if not (_is_real(value) and low <= value <= high):
-            raise ValueError(f"{name} must be an angle in (0, {high:g}] degrees (at least "
-                             f"{low:g}, the measurements' accuracy), got {value!r}")
-    if not (_is_real(tol) and 0 <= tol < math.inf):
-        raise ValueError(f"tol must be finite and >= 0, got {tol!r}")
-    if not (isinstance(max_iterations, numbers.Integral) and not isinstance(max_iterations, bool)
-            and max_iterations >= 1):
-        raise ValueError(f"max_iterations must be an integer >= 1, got {max_iterations!r}")
-    if time_limit is not None and not (_is_real(time_limit) and time_limit >= 0):
-        raise ValueError(f"time_limit must be None or >= 0 seconds, got {time_limit!r}")
-
-
-def _is_real(value) -> bool:
-    """A real number (numpy's included), not a bool."""
-    return isinstance(value, numbers.Real) and not isinstance(value, bool)
-
-
 def _start(problem: Problem, start: str, inner) -> np.ndarray:
     """The starting rotations (n, d, d)."""
     if start == "spectral":
-        return spectral_init(problem)
+        return inner.spectral(problem)
     if start == "l1":
-        return l1_rotations(problem, spectral_init(problem))
+        return l1_rotations(problem, inner.spectral(problem))
     if start == "weiszfeld":
         return hartley.l1_weiszfeld(problem).rotations
     if start == "tree":
@@ -667,13 +776,13 @@ def _irls(problem, R, loss, c, inner, max_iterations, tol, start):
     ``"spectral"`` start the first weighted problem starts from its own spectral estimate
     (its weights differ most from those the unweighted estimate was found with), every other
     from the previous rotations."""
-    w = irls_weights(loss, residuals(problem, R), c)
+    w = loss.irls(residuals(problem, R), c)
     previous = math.inf
     for iteration in range(max_iterations):
         R_next = inner(w, None if iteration == 0 and start == "spectral" else R).rotations
         moved = rotation_change(R_next, R)
         R = R_next
-        w = irls_weights(loss, inner.residuals, c)
+        w = loss.irls(inner.residuals, c)
         current = inner.loss_value
         if moved <= tol or inner.settled(previous, current, tol) or inner.expired:
             break
@@ -684,20 +793,19 @@ def _irls(problem, R, loss, c, inner, max_iterations, tol, start):
 def _gnc(problem, R, loss, c, inner, max_iterations, tol, start=None):
     """GNC: weights of the surrogate at mu, the weighted problem solved, mu updated."""
     r = residuals(problem, R)
-    mu = gnc_initial_mu(loss, float(r.max()), c)
+    mu = loss.gnc_initial_mu(float(r.max()), c)
     w = np.ones(problem.m)
     if not math.isfinite(mu):
         return R, w
     previous = math.inf
     for _ in range(max_iterations):
-        w = gnc_weights(loss, r, c, mu)
+        w = loss.gnc(r, c, mu)
         R = inner(w, R, mu).rotations
         r = inner.residuals
         current = inner.loss_value
-        binary = loss == "tls" and float(np.sum(w * (1 - w))) <= tol
-        settled = inner.settled(previous, current, tol)
-        if binary or (loss == "gm" and mu == 1.0 and settled) or inner.expired:
+        if loss.gnc_converged(w, mu, inner.settled(previous, current, tol), tol) \
+                or inner.expired:
             break
         previous = current
-        mu = gnc_next_mu(loss, mu)
+        mu = loss.gnc_next_mu(mu)
     return R, w

@@ -8,6 +8,7 @@ from scipy.spatial.transform import Rotation
 
 from shonan_gtsam import robust, solve, synthetic
 from shonan_gtsam.accuracy import accuracy
+from shonan_gtsam.options import RobustOptions, SolveOptions
 from shonan_gtsam.problem import Problem
 from shonan_gtsam.result import Status
 
@@ -105,11 +106,12 @@ def test_weighted_final_is_a_fixed_point_of_the_loss():
     loss = "gm"
     problem, truth, bad = synthetic.sfm_graph(50, 400, math.radians(2), 0.3, seed=5,
                                               return_outliers=True)
-    result = robust.solve_robust(problem, loss=loss, final="weighted", tol=1e-8)
+    result = robust.solve_robust(problem, loss=loss, final="weighted", step_tol=1e-8)
     assert np.array_equal(result.inliers, ~bad) and result.certified
     c = robust.chordal(5.0)
     w = robust.fixed_point_weights(loss, robust.residuals(problem, result.rotations), c)
-    again = robust._Inner(problem, loss, c, robust.chordal(10.0), 1e-6, 1e-14)(
+    again = robust._Inner(problem, robust.LOSSES[loss], c, robust.chordal(10.0),
+                          SolveOptions())(
         np.where(result.inliers, w, 0.0), result.rotations)
     assert again.certified
     assert accuracy(again.rotations, result.rotations).max_deg < 1e-2
@@ -192,7 +194,7 @@ def test_l1_start_escapes_the_mirror_minimum():
     default start) every outlier is found and every camera is within 1 degree."""
     problem, truth, bad = synthetic.sfm_graph(50, 400, math.radians(1), 0.2, seed=5,
                                               outliers="structured", return_outliers=True)
-    assert accuracy(robust.solve_robust(problem, start="spectral").rotations,
+    assert accuracy(robust.solve_robust(problem, init="spectral").rotations,
                     truth).max_deg > 170
     result = robust.solve_robust(problem)
     assert np.array_equal(result.inliers, ~bad) and result.certified
@@ -265,7 +267,7 @@ def test_spanning_tree_start():
     redescending ones keep the wrong subtrees: their documented start is L1)."""
     problem, truth, bad = synthetic.sfm_graph(50, 400, math.radians(1), 0.2, seed=6,
                                               return_outliers=True)
-    result = robust.solve_robust(problem, loss="huber", start="tree")
+    result = robust.solve_robust(problem, loss="huber", init="tree")
     assert np.array_equal(result.inliers, ~bad)
 
 
@@ -286,11 +288,11 @@ def test_bad_arguments():
         robust.solve_robust(problem, loss="l2")
     with pytest.raises(ValueError, match="not 'irls'"):
         robust.solve_robust(problem, loss="tls", scheme="irls")
-    with pytest.raises(ValueError, match="unknown start"):
-        robust.solve_robust(problem, start="median")
-    with pytest.raises(ValueError, match="unknown final"):
+    with pytest.raises(ValueError, match="init must be one of"):
+        robust.solve_robust(problem, init="median")
+    with pytest.raises(ValueError, match="final must be one of"):
         robust.solve_robust(problem, final="all")
-    with pytest.raises(ValueError, match="unknown components"):
+    with pytest.raises(ValueError, match="components must be one of"):
         robust.solve_robust(problem, components="all")
 
 
@@ -354,13 +356,13 @@ def test_priors_keep_the_world_frame():
     (dict(loss="huber", inlier_deg=-5.0), r"inlier_deg .* got -5\.0"),
     (dict(loss="huber", inlier_deg=181.0), r"inlier_deg .* got 181\.0"),
     (dict(scale_deg="5"), r"scale_deg .* got '5'"),
-    (dict(tol=-1e-4), r"tol must be finite and >= 0, got -0\.0001"),
-    (dict(tol=math.nan), r"tol must be finite and >= 0, got nan"),
-    (dict(tol=math.inf), r"tol must be finite and >= 0, got inf"),
+    (dict(step_tol=-1e-4), r"step_tol must be finite and >= 0, got -0\.0001"),
+    (dict(step_tol=math.nan), r"step_tol must be finite and >= 0, got nan"),
+    (dict(step_tol=math.inf), r"step_tol must be finite and >= 0, got inf"),
     (dict(max_iterations=0), r"max_iterations must be an integer >= 1, got 0"),
     (dict(max_iterations=2.5), r"max_iterations .* got 2\.5"),
     (dict(max_iterations=True), r"max_iterations .* got True"),
-    (dict(time_limit=-1.0), r"time_limit must be None or >= 0 seconds, got -1\.0"),
+    (dict(time_limit=-1.0), r"time_limit must be None or seconds >= 0, got -1\.0"),
     (dict(time_limit=math.nan), r"time_limit .* got nan"),
     (dict(rtol=-1.0), r"rtol and atol must be finite and >= 0"),
     (dict(atol=math.nan), r"rtol and atol must be finite and >= 0"),
@@ -416,3 +418,61 @@ def test_bench_rows_name_the_outliers_noise_and_auc():
     assert ours["outliers"] == "twisted" and ours["noise"] == "isotropic"
     assert set(ours["auc"]) == {1.0, 5.0, 10.0} and ours["auc"][10.0] > 0.9
     assert ours["cpu_seconds"] > 0 and ours["inner_certified"] == ours["inner_problems"]
+
+
+# --- options, result and loss registry (issue 26) -----------------------------------------
+
+def test_the_loss_registry_gives_the_schemes():
+    assert robust.SCHEMES == {name: loss.schemes for name, loss in robust.LOSSES.items()}
+    assert robust.IRLS_LOSSES == ("huber", "cauchy", "gm", "l1/2")
+    assert robust.GNC_LOSSES == ("gm", "tls")
+    with pytest.raises(ValueError, match=r"IRLS takes the losses .*, not 'tls'"):
+        robust.irls_weights("tls", np.array([1.0]), 1.0)
+    with pytest.raises(ValueError, match="unknown loss 'l2'"):
+        robust.loss_values("l2", np.array([1.0]), 1.0)
+
+
+def test_former_keywords_start_and_tol_still_work():
+    problem, _ = synthetic.sfm_graph(20, 60, 0.01, 0.1, seed=1)
+    new = robust.solve_robust(problem, loss="huber", init="spectral", step_tol=1e-4)
+    with pytest.warns(DeprecationWarning, match=r"start=\.\.\.\) is now init"):
+        old = robust.solve_robust(problem, loss="huber", start="spectral", tol=1e-4)
+    assert np.array_equal(old.rotations, new.rotations)
+
+
+def test_options_object_and_keywords_are_the_same_call():
+    problem, _ = synthetic.sfm_graph(20, 60, 0.01, 0.1, seed=1)
+    options = RobustOptions(loss="huber", inner=SolveOptions(rtol=1e-8))
+    by_object = robust.solve_robust(problem, options)
+    by_keywords = robust.solve_robust(problem, loss="huber", rtol=1e-8)
+    assert np.array_equal(by_object.rotations, by_keywords.rotations)
+    assert by_object.final.tolerance == by_keywords.final.tolerance
+    with pytest.raises(TypeError, match="unexpected keyword argument"):
+        robust.solve_robust(problem, lose="huber")
+    with pytest.raises(ValueError, match="inner init, seed: not options of the inner"):
+        robust.solve_robust(problem, inner=SolveOptions(init="random", seed=3))
+
+
+def test_inner_problems_use_the_inner_eigensolver():
+    """eigensolver="iterative" reaches every inner staircase (and the spectral starts): no
+    factorization, so nothing is proven and the best status is ESTIMATED_OPTIMAL."""
+    problem, _ = synthetic.sfm_graph(20, 60, 0.01, 0.1, seed=1)
+    result = robust.solve_robust(problem, max_iterations=3, eigensolver="iterative", rtol=1e-4)
+    assert {record.status for record in result.iterations} == {Status.ESTIMATED_OPTIMAL}
+    assert result.final.factorization["eigensolver"] == "iterative"
+    assert not result.certified and result.status is Status.ESTIMATED_OPTIMAL
+    gtsam_backend = robust.solve_robust(problem, max_iterations=3, backend="gtsam")
+    assert gtsam_backend.certified
+
+
+def test_robust_result_is_immutable_with_two_reports():
+    problem, _ = synthetic.sfm_graph(20, 60, 0.01, 0.1, seed=1)
+    result = robust.solve_robust(problem)
+    with pytest.raises(AttributeError):
+        result.rotations = None
+    assert result.summary() == result.brief_report()
+    full = result.full_report().splitlines()
+    assert full[0] == result.brief_report() and "status" in full[1]
+    assert len(full) == len(result.iterations) + 3 and full[-1].startswith("timings (s): total")
+    assert result.timings["total"] == result.timings.total >= result.timings.final > 0
+    assert result.certified == result.iterations[-1].certified == result.status.certified
