@@ -296,16 +296,23 @@ def test_the_readme_rebuild_recipe_installs_the_build_requirements():
 
 
 def test_shonan_robust_defaults_are_solve_robusts():
-    """One place for the robust options' defaults: the CLI's are ``solve_robust``'s."""
+    """One place for the robust options' defaults: the CLI's are ``RobustOptions``' (the
+    certificate's tolerance its inner ``SolveOptions``')."""
     import argparse
-    import inspect
+    import dataclasses
 
     from shonan_gtsam.cli import _robust_parser
-    from shonan_gtsam.robust import solve_robust
+    from shonan_gtsam.options import RobustOptions
 
     parser = argparse.ArgumentParser()
     args = vars(_robust_parser(parser.add_subparsers()).parse_args(["graph.txt"]))
-    for name, parameter in inspect.signature(solve_robust).parameters.items():
+    defaults = RobustOptions()
+    for name, value in {**dataclasses.asdict(defaults.inner),
+                        **dataclasses.asdict(defaults)}.items():
         if name in args:
-            assert args[name] == parameter.default, name
-    assert {"loss", "start", "final", "components", "time_limit", "tol"} <= set(args)
+            assert args[name] == value, name
+    assert {"loss", "init", "final", "components", "time_limit", "step_tol", "rtol",
+            "atol"} <= set(args)
+    former = vars(_robust_parser(argparse.ArgumentParser().add_subparsers()).parse_args(
+        ["graph.txt", "--start", "tree", "--tol", "0.01"]))
+    assert former["init"] == "tree" and former["step_tol"] == 0.01
