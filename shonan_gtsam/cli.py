@@ -389,22 +389,6 @@ def _pose_option_error(args) -> str | None:
             f"{'it' if len(given) == 1 else 'them'}")
 
 
-def pose_summary(result) -> str:
-    """The summary line of ``shonan solve --poses``: status, F, the proven lower bound and
-    suboptimality, p and time (as :meth:`shonan_gtsam.Result.summary` for rotations)."""
-    from .io import POSE_METHOD
-
-    if result.suboptimality >= abs(result.cost):
-        relative = "absolute; F is within it of 0"
-    else:
-        relative = f"{result.relative_suboptimality:.3g} relative"
-    projected = (f"; measurements projected to SO(d), largest correction "
-                 f"{result.projection:.3g}" if result.projection > 0 else "")
-    return (f"{POSE_METHOD}: {result.status.value}; F = {result.cost:.9g}, lower bound "
-            f"{result.lower_bound:.9g}, bound {result.suboptimality:.3g} ({relative}), "
-            f"p = {result.p}, {result.timings.get('total', float('nan')):.3f} s{projected}")
-
-
 def _identity(path) -> tuple | str:
     """What names one file: (device, inode) of an existing path (hard and symbolic links
     alike), else its real path."""
@@ -520,14 +504,15 @@ def _solve_poses(args, problem, report):
     path's: a line per level as it ends, LM steps and phases after a silence; in the frame
     of --anchor, by default of the smallest key unless priors fix the frame
     (:meth:`~shonan_gtsam.poses.PoseResult.in_frame`: R = I and t = 0 there, exactly)."""
+    from .options import PoseOptions
     from .poses import solve_poses
 
-    options = {} if args.p_max is None else {"p_max": args.p_max}
-    result = solve_poses(problem, rtol=args.rtol, atol=args.atol,
-                         time_limit=args.time_limit,
+    given = {"p_max": args.p_max} if args.p_max is not None else {}
+    options = PoseOptions(rtol=args.rtol, atol=args.atol, time_limit=args.time_limit, **given)
+    result = solve_poses(problem, options,
                          progress=None if report is None else report.level,
                          on_iteration=None if report is None else report.iteration,
-                         on_phase=None if report is None else report.phase, **options)
+                         on_phase=None if report is None else report.phase)
     if args.anchor is not None:
         return result.in_frame(args.anchor)
     return result if result.world_key is not None else result.in_frame(result.keys.min())
@@ -579,7 +564,7 @@ def _run_solve(args) -> int:
     except (ValueError, MemoryError) as error:  # e.g. C-RAveSS on a graph that is not a cycle
         print(f"shonan: error: {_cli_words(str(error))}", file=sys.stderr)
         return BAD_INPUT
-    print(pose_summary(result) if args.poses else result.summary(), flush=True)
+    print(result.summary(), flush=True)
     failure = _write_outputs(args, path, problem, result)
     if failure is not None:
         print(f"shonan: error: the solve finished, but writing its output failed: {failure}",

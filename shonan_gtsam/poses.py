@@ -45,8 +45,9 @@ from __future__ import annotations
 import math
 import os
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from functools import cached_property
+from typing import ClassVar
 
 import gtsam
 import numpy as np
@@ -61,7 +62,8 @@ from .lm import LMSettings, damped_minimize
 from .lm import deadline as lm_deadline
 from .posegraph import _pose_values
 from .problem import Problem, _checked_weights, read_only
-from .result import LevelRecord, Status, eigenvalue_text
+from .options import PoseOptions, with_keywords
+from .result import LevelRecord, Report, Status, Timings, eigenvalue_text
 from .threads import one_blas_thread
 
 _UNIT_ROUNDOFF = np.finfo(float).eps / 2
@@ -864,15 +866,40 @@ def escape(problem: PoseProblem, Q: np.ndarray, t: np.ndarray, pose_certificate,
 
 
 # ---------------------------------------------------------------------------- solve
-@dataclass(repr=False)
-class PoseResult:
-    """Poses, proven bound and timings of :func:`solve_poses`.
+@dataclass(frozen=True)
+class PoseTimings(Timings):
+    """:class:`~shonan_gtsam.result.Timings` of :func:`solve_poses`: ``init`` the start
+    (spectral rotations, optimal translations; ``timings["start"]``, its former key),
+    ``setup`` the translation Laplacian's factor and the certificate's ordering,
+    ``iterations``, ``eig`` and ``escape`` the levels' LM, certificates and escapes (their
+    :class:`LevelRecord` seconds summed), ``total`` the whole call."""
 
-    ``rotations`` (n, d, d) and ``translations`` (n, d) under ``keys``, in the frame of
-    :attr:`PoseProblem.frame` (the world key of priors, else the first index: R = I, t = 0
-    there); ``cost`` F at them,
-    ``lower_bound`` a proven lower bound on F* (docs/certification.md, "The pose-graph
-    bound"); ``tolerance`` max(rtol F, atol m median(kappa + tau)).
+    _aliases: ClassVar[dict[str, str]] = {"lm": "iterations", "start": "init"}
+
+    setup: float = 0.0
+
+
+@dataclass(frozen=True, repr=False)
+class PoseResult(Report):
+    """Poses, proven bound and timings of :func:`solve_poses`; immutable (derive a changed
+    one with ``dataclasses.replace``, as :meth:`in_frame` does).
+
+    Attributes
+    ----------
+    rotations, translations : (n, d, d) and (n, d) under ``keys``, in the frame of
+        :attr:`PoseProblem.frame` (the world key of priors, else the first index: R = I,
+        t = 0 there).
+    keys : (n,) int64 keys.
+    cost : F at the poses (module docstring).
+    lower_bound : a proven lower bound on F* (docs/certification.md, "The pose-graph
+        bound"); ``suboptimality = cost - lower_bound`` bounds F - F*.
+    status : how the solve ended; ``certified`` is ``status.certified``.
+    p : the last level of the staircase.
+    tolerance : max(rtol F, atol m median(kappa + tau)).
+    levels : one :class:`~shonan_gtsam.result.LevelRecord` per level.
+    timings : :class:`PoseTimings` (also read as a mapping: ``timings["total"]``).
+    world_key : the world key of priors (the frame), or None.
+    projection : the largest Frobenius correction of a measurement projected to SO(d).
     """
 
     rotations: np.ndarray
@@ -883,14 +910,15 @@ class PoseResult:
     status: Status
     p: int
     tolerance: float
-    levels: list[LevelRecord] = field(default_factory=list)
-    timings: dict = field(default_factory=dict)
+    levels: tuple[LevelRecord, ...] = ()
+    timings: PoseTimings = PoseTimings()
     world_key: int | None = None
     projection: float = 0.0
 
     @property
     def certified(self) -> bool:
-        return self.status is Status.CERTIFIED
+        """Whether the proven bound meets the tolerance (:attr:`Status.certified`)."""
+        return self.status.certified
 
     @property
     def suboptimality(self) -> float:
@@ -899,6 +927,7 @@ class PoseResult:
 
     @property
     def relative_suboptimality(self) -> float:
+        """suboptimality / |cost| (inf when the cost is 0 and the bound is not)."""
         if self.cost == 0.0:
             return 0.0 if self.suboptimality == 0.0 else np.inf
         return self.suboptimality / abs(self.cost)
@@ -927,8 +956,34 @@ class PoseResult:
         a = int(where[0])
         R, t = _in_frame(self.rotations, self.translations, a)
         R[a] = np.eye(R.shape[-1])   # R_k^T R_k, exactly
-        return replace(self, rotations=R, translations=t, keys=self.keys.copy(),
-                       levels=list(self.levels), timings=dict(self.timings))
+        return replace(self, rotations=R, translations=t, keys=self.keys.copy())
+
+    def brief_report(self) -> str:
+        """One line (``shonan solve --poses`` prints it): status, F, the proven lower bound
+        and suboptimality, p and time, as :meth:`shonan_gtsam.Result.brief_report` for
+        rotations."""
+        if self.suboptimality >= abs(self.cost):
+            relative = "absolute; F is within it of 0"
+        else:
+            relative = f"{self.relative_suboptimality:.3g} relative"
+        projected = (f"; measurements projected to SO(d), largest correction "
+                     f"{self.projection:.3g}" if self.projection > 0 else "")
+        return (f"{io.POSE_METHOD}: {self.status.value}; F = {self.cost:.9g}, lower bound "
+                f"{self.lower_bound:.9g}, bound {self.suboptimality:.3g} ({relative}), "
+                f"p = {self.p}, {self.timings.total:.3f} s{projected}")
+
+    def full_report(self) -> str:
+        """:meth:`brief_report`, then one row per level (p, LM iterations, F(S, t),
+        lambda_min or its proven lower bound, seconds of LM, of the certificate and of the
+        escape) and the timings."""
+        rows = [f"  {'p':>3} {'iterations':>10} {'F(S,t)':>17} {'lambda_min':>22} "
+                f"{'s iterations':>12} {'s certificate':>13} {'s escape':>8}"]
+        rows += [f"  {r.p:>3d} {r.lm_iterations:>10d} {r.cost:>17.10g} "
+                 f"{eigenvalue_text(r.lambda_min, r.lambda_lower):>22} "
+                 f"{r.seconds_lm:>12.3f} {r.seconds_eig:>13.3f} {r.seconds_escape:>8.3f}"
+                 for r in self.levels]
+        timings = ", ".join(f"{name} {seconds:.3f}" for name, seconds in self.timings.items())
+        return "\n".join([self.brief_report(), "levels:", *rows, f"seconds: {timings}"])
 
     def __repr__(self) -> str:
         return (f"PoseResult(status={self.status.name}, cost={self.cost:.12g}, "
@@ -936,30 +991,31 @@ class PoseResult:
                 f"d={self.rotations.shape[-1]}, levels={len(self.levels)})")
 
 
+def _pose_result(problem: PoseProblem, best: tuple, lower: float, status: Status,
+                 levels: list, tolerance: float, *, init: float, setup: float,
+                 total: float) -> PoseResult:
+    """The :class:`PoseResult` of the staircase's ``best`` (F, R, t) rounded poses, in the
+    problem's frame, its timings from the phases' seconds and the ``levels``'."""
+    cost, R, t = best
+    R, t = _in_frame(R, t, problem.frame)
+    timings = PoseTimings(total=total, init=init, setup=setup,
+                          iterations=sum(level.seconds_lm for level in levels),
+                          eig=sum(level.seconds_eig for level in levels),
+                          escape=sum(level.seconds_escape for level in levels))
+    return PoseResult(R, t, problem.keys.copy(), cost, lower, status, levels[-1].p, tolerance,
+                      tuple(levels), timings, problem.world, problem.projection)
+
+
 @one_blas_thread
-def solve_poses(problem, *, rtol: float = 1e-6, atol: float = 1e-14, p_max: int = 10,
-                time_limit: float | None = None, max_iterations: int = 100,
-                seed: int = 0, progress=None, on_iteration=None,
-                on_phase=None) -> PoseResult:
+def solve_poses(problem, options: PoseOptions | None = None, *, progress=None,
+                on_iteration=None, on_phase=None, **keywords) -> PoseResult:
     """Certifiably optimal SE(d) pose-graph optimization (module docstring).
 
     Parameters
     ----------
     problem : :class:`PoseProblem`, ``gtsam.NonlinearFactorGraph`` of pose factors, or the
         path of a g2o / TORO file or a dataset name (:func:`as_pose_problem`).
-    rtol, atol : certified means F - lower_bound <= max(rtol F, atol m median(kappa + tau)).
-    p_max : the highest level of the staircase (from p = d).
-    time_limit : seconds for the whole call, reading the problem included. The setup's
-        factorizations and the certificate's (its Lanczos eigenpair too) stop inside at the
-        deadline (:func:`shonan_gtsam.factorization.deadline_scope`), the spectral start
-        returns its current estimate, and LM starts no linearization or damped solve that
-        it predicts to end past it (:class:`_PoseLevelModel`: those run in C++ without a
-        deadline); a level whose LM the deadline stopped is rounded but not certified. The
-        result is then TIME_LIMIT: the best rounded poses so far (the start's, where no
-        level ran: the spanning-tree chaining of rotations and translations when even the
-        spectral start and the translation factor had no time) and the best proven bound
-        (0 where none was proven).
-    max_iterations : LM iterations per level.
+    options : :class:`~shonan_gtsam.options.PoseOptions`, or None for its defaults.
     progress : ``progress(LevelRecord)`` after each level, as :func:`shonan_gtsam.solve`'s.
     on_iteration : ``on_iteration(IterationRecord)`` after each LM step (``cost`` is F).
     on_phase : ``on_phase(PhaseRecord)`` (:class:`shonan_gtsam.result.PhaseRecord`) as
@@ -970,20 +1026,42 @@ def solve_poses(problem, *, rtol: float = 1e-6, atol: float = 1e-14, p_max: int 
         a record while one lasts (:mod:`shonan_gtsam.progress`), as
         :func:`shonan_gtsam.solve`'s. No two of ``on_phase``, ``on_iteration`` and
         ``progress`` run at once.
+    **keywords : fields of :class:`~shonan_gtsam.options.PoseOptions`, replacing those of
+        ``options`` (the names of :func:`shonan_gtsam.solve`'s):
+
+        rtol, atol : certified means F - lower_bound <= max(rtol F, atol m median(kappa +
+            tau)).
+        p_max : the highest level of the staircase (from p = d; default 10).
+        time_limit : seconds for the whole call, reading the problem included. The setup's
+            factorizations and the certificate's (its Lanczos eigenpair too) stop inside at
+            the deadline (:func:`shonan_gtsam.factorization.deadline_scope`), the spectral
+            start returns its current estimate, and LM starts no linearization or damped
+            solve that it predicts to end past it (:class:`_PoseLevelModel`: those run in
+            C++ without a deadline); a level whose LM the deadline stopped is rounded but not
+            certified. The result is then TIME_LIMIT: the best rounded poses so far (the
+            start's, where no level ran: the spanning-tree chaining of rotations and
+            translations when even the spectral start and the translation factor had no
+            time) and the best proven bound (0 where none was proven).
+        max_iterations : LM iterations per level (default 100).
+        seed : seed of the certificate's random vectors (default 0).
+        threads : threads of BLAS and of the C++ kernels, or None.
 
     Returns
     -------
-    PoseResult, with ``status`` CERTIFIED, NOT_TIGHT / PRECISION_LIMIT (the relaxation is
-    solved but the bound is not within the tolerance), MAX_RANK, EIG_IMPRECISE (no escape
-    step lowers F) or TIME_LIMIT.
+    PoseResult
+        ``status`` CERTIFIED, NOT_TIGHT / PRECISION_LIMIT (the relaxation is solved but the
+        bound is not within the tolerance), MAX_RANK, EIG_IMPRECISE (no escape step lowers
+        F) or TIME_LIMIT.
     """
-    certificate.check_tolerances(rtol, atol)
+    options = with_keywords(options, PoseOptions, keywords, "solve_poses")
     start = time.perf_counter()
-    deadline = lm_deadline(math.inf if time_limit is None else time_limit, start)
+    deadline = lm_deadline(math.inf if options.time_limit is None else options.time_limit,
+                           start)
     reporter = _progress.Reporter(on_phase)
     with _progress.reporting(reporter), _progress.phase("solve", "poses") as outcome:
         problem = as_pose_problem(problem)
-        result = _staircase(problem, rtol, atol, p_max, max_iterations, seed, start, deadline,
+        result = _staircase(problem, options.rtol, options.atol, options.p_max,
+                            options.max_iterations, options.seed, start, deadline,
                             reporter.serialized(progress), reporter.serialized(on_iteration))
         outcome.text = result.status.name
     return result
@@ -1128,12 +1206,10 @@ def _staircase(problem: PoseProblem, rtol: float, atol: float, p_max: int,
                 status = Status.EIG_IMPRECISE
         if progress is not None:
             progress(levels[-1])
-    cost, R, tr = best
-    R, tr = _in_frame(R, tr, problem.frame)
-    timings["total"] = time.perf_counter() - start
-    return PoseResult(R, tr, problem.keys.copy(), cost, lower, status, levels[-1].p,
-                      certificate.tolerance(problem, cost, rtol, atol), levels, timings,
-                      problem.world, problem.projection)
+    return _pose_result(problem, best, lower, status, levels,
+                        certificate.tolerance(problem, best[0], rtol, atol),
+                        init=timings["start"], setup=timings["setup"],
+                        total=time.perf_counter() - start)
 
 
 def _in_frame(R: np.ndarray, t: np.ndarray, a: int):

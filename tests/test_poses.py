@@ -590,3 +590,35 @@ def test_escape_lowers_the_cost_one_level_up():
     assert Q4.shape == (problem.n, 4, 4) and t4.shape == (problem.n, 4)
     assert np.allclose(np.swapaxes(Q4, 1, 2) @ Q4, np.eye(4), atol=1e-12)
     assert problem.cost(Q4[:, :, :3], t4) < F
+
+
+# --- options and result (issue 26) -------------------------------------------------------
+
+def test_options_object_and_keywords_are_the_same_call():
+    from shonan_gtsam.options import PoseOptions
+    problem = random_pose_problem(7, 6, 3, 0.1, 1)
+    by_object = solve_poses(problem, PoseOptions(rtol=1e-8, max_iterations=50))
+    by_keywords = solve_poses(problem, rtol=1e-8, max_iterations=50)
+    assert by_object.cost == by_keywords.cost and by_object.tolerance == by_keywords.tolerance
+    with pytest.raises(TypeError, match="unexpected keyword argument"):
+        solve_poses(problem, pmax=4)
+    with pytest.raises(ValueError, match="rtol and atol"):
+        solve_poses(problem, PoseOptions(rtol=-1.0))
+
+
+def test_pose_result_is_immutable_with_two_reports():
+    problem = random_pose_problem(7, 6, 3, 0.1, 1)
+    result = solve_poses(problem)
+    with pytest.raises(AttributeError):
+        result.cost = 0.0
+    assert result.summary() == result.brief_report()
+    assert result.brief_report().startswith(f"{io.POSE_METHOD}: {result.status.value}; F = ")
+    full = result.full_report().splitlines()
+    assert full[0] == result.brief_report() and full[1] == "levels:"
+    assert len(full) == len(result.levels) + 4 and full[-1].startswith("seconds: total")
+    timings = result.timings
+    assert timings["start"] == timings.init and timings["total"] == timings.total > 0
+    assert timings.iterations == sum(level.seconds_lm for level in result.levels)
+    assert result.certified == result.status.certified
+    moved = result.in_frame(result.keys[1])
+    assert moved.timings == result.timings and moved.levels == result.levels

@@ -40,7 +40,7 @@ def test_phase_records_in_order():
     assert phases["solve", "end"].outcome == "CERTIFIED"
     steps = [r for r in records if isinstance(r, IterationRecord)]
     assert steps[-1].cost == pytest.approx(result.levels[0].cost, rel=1e-9)   # F, not 0.5 F
-    assert [r for r in records if isinstance(r, LevelRecord)] == result.levels
+    assert [r for r in records if isinstance(r, LevelRecord)] == list(result.levels)
 
 
 def test_escape_is_a_phase_between_levels():
