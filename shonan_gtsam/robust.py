@@ -6,8 +6,7 @@ sequence of weighted least-squares problems: the :class:`Problem` with weights
 kappa_ij w_ij, each solved by the Riemannian staircase (SL, from the previous rotations,
 :func:`shonan_gtsam.staircase.run`) up to rank d + :data:`INNER_LIFT` and certified like
 every other solve: the proof (a positive sparse Cholesky factor of C - sigma I) is made for
-every inner problem; one whose relaxation
-is not tight at that rank is a local solution of its weighted problem, reported MAX_RANK
+every inner problem; one whose relaxation is not tight at that rank is a local solution of its weighted problem, reported MAX_RANK
 (not certified), and the scheme goes on from it (climbing does not help the robust
 objective, which no inner certificate covers). The Lanczos eigenpair of C, which the proof
 never uses, is computed only for the final problem, which may climb to SL's p_max, and where
@@ -18,18 +17,23 @@ c = 2 sqrt(2) sin(theta / 2).
 - **IRLS** (Holland & Welsch; Chatterjee & Govindu, ICCV 2013, Sec. 4): weights
   w = rho'(r) / r of the residuals of the previous rotations, for :data:`IRLS_LOSSES` (Huber,
   Cauchy, Geman-McClure, L1/2), by default from tangent-space L1 averaging started at the
-  spectral estimate (``start="l1"``, :func:`l1_rotations`, Chatterjee & Govindu's first
+  spectral estimate (``init="l1"``, :func:`l1_rotations`, Chatterjee & Govindu's first
   stage: outliers that agree with each other, a mirror symmetry or twisted pairs, drag the
   least-squares spectral estimate into a wrong basin of the redescending losses, not the L1
   estimate), else from the spectral (chordal linear) estimate alone (``"spectral"``),
-  Hartley et al.'s L1 Weiszfeld averaging (``"weiszfeld"``, slow), a maximum spanning tree
-  by kappa (``"tree"``: a tree through outlier edges misplaces whole subtrees, which only
-  the convex Huber loss recovers from) or the least-squares problem (``"sl"``).
+  Hartley et al.'s L1 Weiszfeld averaging (``"weiszfeld"``), a maximum spanning tree by
+  kappa (``"tree"``: a tree through an outlier edge misplaces the subtree beyond it) or the
+  least-squares problem (``"sl"``); docs/robust.md compares them.
 - **GNC** (Yang, Antonante, Tzoumas, Carlone, RA-L 2020, Sec. III and Prop. 3-4) from the
-  least-squares problem solved at rank d (``start="sl"``; its optimum where that relaxation
+  least-squares problem solved at rank d (``init="sl"``; its optimum where that relaxation
   is tight, a local solution otherwise): truncated least squares, mu from
-  c^2 / (2 r_max^2 - c^2) up by 1.4 per step, and Geman-McClure, mu from 2 r_max^2 / c^2 down
-  by 1.4 to 1, with the closed-form weights of the surrogates.
+  c^2 / (2 r_max^2 - c^2) up by :data:`GNC_FACTOR` per step, and Geman-McClure, mu from
+  2 r_max^2 / c^2 down by :data:`GNC_FACTOR` to 1, with the closed-form weights of the
+  surrogates.
+
+Each loss is one :class:`Loss` of :data:`LOSSES` (rho, the IRLS and fixed-point weights, the
+GNC weight and schedule); the options are one :class:`~shonan_gtsam.options.RobustOptions`,
+its ``inner`` :class:`~shonan_gtsam.options.SolveOptions` those of every inner staircase.
 
 Weights below :data:`WEIGHT_FLOOR` are raised to it, so every inner problem keeps the input's
 edges and connectivity (its certificate is for exactly those weights). After the scheme
@@ -85,7 +89,7 @@ INNER_LIFT = 0
 L1_STEPS, L1_DELTA, L1_TOL = 100, 1e-4, 1e-2
 #: Default seconds of a whole :func:`solve_robust` call (``RobustOptions.time_limit``).
 TIME_LIMIT = RobustOptions.time_limit
-#: The schemes also stop when the robust loss changes by at most ``tol`` times
+#: The schemes also stop when the robust loss changes by at most ``step_tol`` times
 #: max(|loss|, LOSS_FLOOR sum(kappa) rho(c)): an absolute floor for losses near 0
 #: (noiseless data), where a relative change is rounding noise.
 LOSS_FLOOR = 1e-9

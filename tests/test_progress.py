@@ -114,4 +114,4 @@ def test_cli_small_solve_prints_as_before(tmp_path):
 def test_robust_progress_per_inner_problem():
     records = []
     result = sg.robust.solve_robust("gtsam:pose3example-grid", max_iterations=3, progress=records.append)
-    assert records == result.iterations and len(records) >= 2
+    assert records == list(result.iterations) and len(records) >= 2

@@ -30,4 +30,5 @@ def test_the_limit_keeps_the_signature():
     import inspect
 
     assert "on_phase" in inspect.signature(sg.solve).parameters
-    assert inspect.signature(solve_robust).parameters["final"].default == "weighted"
+    assert set(inspect.signature(solve_robust).parameters) == {"problem", "options", "progress",
+                                                                "keywords"}
