@@ -1043,7 +1043,8 @@ def solve_poses(problem, options: PoseOptions | None = None, *, progress=None,
             translations when even the spectral start and the translation factor had no
             time) and the best proven bound (0 where none was proven).
         max_iterations : LM iterations per level (default 100).
-        seed : seed of the certificate's random vectors (default 0).
+        seed : seed of the certificate's eigensolver (its eigenvector is the escape's
+            direction; default 0).
         threads : threads of BLAS and of the C++ kernels, or None.
 
     Returns

@@ -464,7 +464,8 @@ def solve_robust(problem, options: RobustOptions | None = None, *, progress=None
             ``memory_budget``, ``backend``, ``linear_solver``, ``karcher``,
             ``max_iterations`` (LM iterations per level), ``p_max`` (the final problem's
             highest level, default SL's), ``reduction`` (for a gtsam graph) and ``threads``.
-            These fields are also taken as keywords of their own (``rtol=1e-8``).
+            Those of its fields that RobustOptions has not (all these but ``max_iterations``)
+            are also keywords of their own (``rtol=1e-8``).
 
     Returns
     -------
