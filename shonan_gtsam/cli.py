@@ -295,9 +295,9 @@ def _solve_parser(commands) -> argparse.ArgumentParser:
 
 def _robust_parser(commands, options: bool = True) -> argparse.ArgumentParser:
     """``shonan robust``: its options are :class:`shonan_gtsam.options.RobustOptions`' (the
-    certificate's tolerance its ``inner`` one's), with their defaults (one place for them). Without ``options`` only the command's
-    help line and description: what the other commands need, without importing the
-    solver."""
+    certificate's tolerance its ``inner`` one's), with their defaults (one place for them).
+    Without ``options`` only the command's help line and description: what the other
+    commands need, without importing the solver."""
     run = commands.add_parser(
         "robust", help="robust rotation averaging of a view graph with outliers",
         description="Robust rotation averaging (IRLS or GNC, shonan_gtsam.robust): a sequence "

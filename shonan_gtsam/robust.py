@@ -6,13 +6,13 @@ sequence of weighted least-squares problems: the :class:`Problem` with weights
 kappa_ij w_ij, each solved by the Riemannian staircase (SL, from the previous rotations,
 :func:`shonan_gtsam.staircase.run`) up to rank d + :data:`INNER_LIFT` and certified like
 every other solve: the proof (a positive sparse Cholesky factor of C - sigma I) is made for
-every inner problem; one whose relaxation is not tight at that rank is a local solution of its weighted problem, reported MAX_RANK
-(not certified), and the scheme goes on from it (climbing does not help the robust
-objective, which no inner certificate covers). The Lanczos eigenpair of C, which the proof
-never uses, is computed only for the final problem, which may climb to SL's p_max, and where
-a certificate's first shift fails (:func:`shonan_gtsam.certificate.certify`). The loss
-scale and the inlier threshold are given in degrees and turned into chordal distances,
-c = 2 sqrt(2) sin(theta / 2).
+every inner problem; one whose relaxation is not tight at that rank is a local solution of
+its weighted problem, reported MAX_RANK (not certified), and the scheme goes on from it
+(climbing does not help the robust objective, which no inner certificate covers). The
+Lanczos eigenpair of C, which the proof never uses, is computed only for the final problem,
+which may climb to SL's p_max, and where a certificate's first shift fails
+(:func:`shonan_gtsam.certificate.certify`). The loss scale and the inlier threshold are given
+in degrees and turned into chordal distances, c = 2 sqrt(2) sin(theta / 2).
 
 - **IRLS** (Holland & Welsch; Chatterjee & Govindu, ICCV 2013, Sec. 4): weights
   w = rho'(r) / r of the residuals of the previous rotations, for :data:`IRLS_LOSSES` (Huber,
