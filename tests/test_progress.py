@@ -114,7 +114,7 @@ def test_cli_small_solve_prints_as_before(tmp_path):
 def test_robust_progress_per_inner_problem():
     records = []
     result = sg.robust.solve_robust("gtsam:pose3example-grid", max_iterations=3, progress=records.append)
-    assert records == result.iterations and len(records) >= 2
+    assert records == list(result.iterations) and len(records) >= 2
 
 
 def test_a_callback_returning_true_stops_the_solve_with_its_proven_bound():

@@ -31,7 +31,8 @@ def test_the_limit_keeps_the_signature():
 
     assert "on_phase" in inspect.signature(sg.solve).parameters
     assert "options" in inspect.signature(sg.solve).parameters
-    assert inspect.signature(solve_robust).parameters["final"].default == "weighted"
+    assert set(inspect.signature(solve_robust).parameters) == {"problem", "options", "progress",
+                                                                "keywords"}
 
 
 def test_threads_option_limits_blas_and_the_kernels_for_the_call(monkeypatch):
