@@ -12,6 +12,7 @@ import pytest
 SHONAN = str(Path(sys.executable).with_name("shonan"))
 
 
+@pytest.mark.e2e
 @pytest.mark.parametrize("suite, expected", [
     ("core", ["pose3example-grid  native ", "pose3example-grid  gtsam ",
               "scaling run: 2D SLAM-like", "slam2d      3000 "]),
@@ -47,6 +48,7 @@ echo "SESYNC_RESULT status=GlobalOpt n=9 m=11 d=3 Fxhat=$f t_read=0.1 t_total=$t
     return script
 
 
+@pytest.mark.e2e
 def test_bench_posegraph_quick_with_a_fake_sesync(tmp_path):
     """``posegraph --quick --sesync FAKE``: the fake runs on the original file with
     --threads 1 (and --tight) under one OpenMP thread; its t_total and Fxhat fill the row."""
@@ -111,6 +113,7 @@ def test_bench_posegraph_objective_at_gtsam_values_is_F(name):
         result.cost, rel=1e-10)
 
 
+@pytest.mark.e2e
 def test_bench_module_entry_point(tmp_path):
     run = subprocess.run([sys.executable, "-m", "shonan_gtsam.bench", "factor", "--quick"],
                          capture_output=True, text=True, timeout=120, cwd=tmp_path)

@@ -17,6 +17,7 @@ def shonan(*args, cwd):
                           capture_output=True, text=True, timeout=120, cwd=cwd)
 
 
+@pytest.mark.e2e
 def test_solve_bundled_dataset_by_name(tmp_path):
     run = shonan("noisyToyGraph", cwd=tmp_path)
     assert run.returncode == 0, run.stderr
@@ -33,6 +34,7 @@ def test_solve_bundled_dataset_by_name(tmp_path):
     assert "lambda_min>=" in progress[0]   # proven; no eigenpair where no escape needs it
 
 
+@pytest.mark.e2e
 def test_quiet_suppresses_progress(tmp_path):
     run = shonan("noisyToyGraph", "--quiet", cwd=tmp_path)
     assert run.returncode == 0, run.stderr
@@ -40,6 +42,7 @@ def test_quiet_suppresses_progress(tmp_path):
     assert "p=" not in run.stderr and "lambda_min" not in run.stderr
 
 
+@pytest.mark.e2e
 def test_missing_input_exits_2_naming_it(tmp_path):
     missing = tmp_path / "no_such_graph.g2o"
     run = shonan(missing, cwd=tmp_path)
@@ -49,6 +52,7 @@ def test_missing_input_exits_2_naming_it(tmp_path):
     assert len(errors) == 1 and str(missing) in errors[0]
 
 
+@pytest.mark.e2e
 def test_malformed_file_exits_2_with_path_and_line(tmp_path):
     path = tmp_path / "bad.g2o"
     path.write_text("VERTEX_SE2 0 0 0 0\n"
@@ -62,6 +66,7 @@ def test_malformed_file_exits_2_with_path_and_line(tmp_path):
     assert "abc" in run.stderr
 
 
+@pytest.mark.e2e
 def test_truncated_line_exits_2_with_path_and_line(tmp_path):
     path = tmp_path / "short.g2o"
     path.write_text("VERTEX_SE2 0 0 0 0\nEDGE_SE2 0 1 1 0\n")
@@ -70,6 +75,7 @@ def test_truncated_line_exits_2_with_path_and_line(tmp_path):
     assert f"{path}:2: " in run.stderr
 
 
+@pytest.mark.e2e
 def test_baseline_methods_from_the_command_line(tmp_path):
     run = shonan("gtsam:pose3example-grid", "--method", "RAveSS", cwd=tmp_path)
     assert run.returncode == 0, run.stderr
@@ -89,6 +95,7 @@ def installed(*args, cwd, env=None):
                           timeout=120, cwd=cwd, env=env)
 
 
+@pytest.mark.e2e
 def test_help_explains_methods_and_options_without_rest_markup(tmp_path):
     top = installed("--help", cwd=tmp_path)
     assert top.returncode == 0 and "``" not in top.stdout and ":func:" not in top.stdout
@@ -106,6 +113,7 @@ def test_help_explains_methods_and_options_without_rest_markup(tmp_path):
         assert f"  {suite} " in bench.stdout, suite
 
 
+@pytest.mark.e2e
 def test_tolerances_time_limit_and_anchor_from_the_command_line(tmp_path):
     run = installed("solve", "gtsam:pose3example-grid", "--rtol", "1e-3", "--atol", "1e-6",
                     "--time-limit", "60", "--anchor", "3", "--rotations-csv", "R.csv",
@@ -123,6 +131,7 @@ def test_tolerances_time_limit_and_anchor_from_the_command_line(tmp_path):
     assert strict.returncode == 1 and "certified optimum" not in strict.stdout
 
 
+@pytest.mark.e2e
 def test_ignored_options_are_errors(tmp_path):
     seed = installed("solve", "gtsam:pose3example-grid", "--seed", "3", cwd=tmp_path)
     assert seed.returncode == 2 and "--seed seeds the random start only" in seed.stderr
@@ -136,6 +145,7 @@ def test_ignored_options_are_errors(tmp_path):
     assert "gtsam:sphere2500" in ambiguous.stderr and "Traceback" not in ambiguous.stderr
 
 
+@pytest.mark.e2e
 @pytest.mark.skipif(not os.path.exists("/dev/full"), reason="needs Linux's /dev/full")
 def test_output_failure_after_the_solve_exits_3_in_one_line(tmp_path):
     for option in ("--out", "--plot"):
@@ -183,6 +193,7 @@ def test_output_paths_are_checked_before_the_solve(tmp_path, monkeypatch, capsys
     assert sorted(p.name for p in tmp_path.iterdir()) == ["X.g2o", "d", "hard.g2o", "soft.g2o"]
 
 
+@pytest.mark.e2e
 def test_summary_json_is_strict_json_with_null_for_non_finite_numbers(tmp_path):
     """--eigensolver iterative leaves the bound unproven (NaN) and lambda bounds infinite:
     RFC 8259 has no NaN/Infinity, so they are null."""
@@ -197,6 +208,7 @@ def test_summary_json_is_strict_json_with_null_for_non_finite_numbers(tmp_path):
     assert isinstance(report["cost"], float)
 
 
+@pytest.mark.e2e
 def test_plot_names_the_dataset(tmp_path):
     run = installed("solve", "gtsam:pose3example-grid", "--plot", "s.png", "--quiet",
                     cwd=tmp_path)
@@ -217,6 +229,7 @@ def test_progress_inside_a_level(monkeypatch, capsys):
     assert " LM it " not in capsys.readouterr().err
 
 
+@pytest.mark.e2e
 def test_eigensolver_and_memory_budget_from_the_command_line(tmp_path):
     """--eigensolver iterative: estimated, never certified; a budget too small for either
     path exits 2 naming the size it would need."""

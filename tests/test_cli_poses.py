@@ -209,6 +209,7 @@ def test_output_failure_exits_3(capsys):
     assert "writing its output failed" in err and "No space left" in err
 
 
+@pytest.mark.e2e
 def test_python_m_shonan_gtsam(tmp_path):
     """The command as a user runs it, in a subprocess."""
     run = subprocess.run([sys.executable, "-m", "shonan_gtsam", "solve",

@@ -270,6 +270,7 @@ def test_untransposed_relative_rotations_warn_of_few_inliers():
     assert "warning: only" in result.summary()
 
 
+@pytest.mark.e2e
 def test_shonan_robust_on_a_database_warns_once(tmp_path):
     problem, _ = sfm_graph(40, 400, math.radians(2), 0.0, seed=0)
     path = database_of(tmp_path / "wrong.db", problem, transpose=False)

@@ -347,6 +347,7 @@ def test_available_reports_bad_checksum_as_missing(isolated):
     assert rows["tinyGrid3D"] is None
 
 
+@pytest.mark.e2e
 def test_cli_datasets_lists_the_registry(tmp_path):
     result = subprocess.run([sys.executable, "-m", "shonan_gtsam", "datasets"], cwd=tmp_path,
                             capture_output=True, text=True, timeout=120)

@@ -87,6 +87,7 @@ def test_no_source_cites_a_design_file_the_repository_lacks():
 NUMBER = re.compile(r"-?\d+(?:\.\d+)?(?:e[+-]?\d+)?( s\b)?")
 
 
+@pytest.mark.e2e
 def test_getting_started_sample_output_is_what_the_command_prints(tmp_path):
     """The README's first command prints getting-started's sample, up to its times and to the
     last digit of the proven bounds (the a-posteriori residual's sum depends on the thread

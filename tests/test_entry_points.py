@@ -97,6 +97,7 @@ def test_view_graph_file_reads_through_as_problem(tmp_path):
     assert robust.solve_robust(str(egs)).certified
 
 
+@pytest.mark.e2e
 def test_shonan_solve_refuses_a_view_graph_naming_shonan_robust(tmp_path):
     problem, _ = sfm_graph(30, 120, 0.02, 0.1, seed=1)
     egs = write_egs(tmp_path / "EGs.txt", problem)
@@ -106,6 +107,7 @@ def test_shonan_solve_refuses_a_view_graph_naming_shonan_robust(tmp_path):
     assert "unknown tag" not in run.stderr
 
 
+@pytest.mark.e2e
 def test_shonan_robust_command(tmp_path):
     problem, _ = sfm_graph(30, 120, 0.02, 0.2, seed=1)
     egs = write_egs(tmp_path / "EGs.txt", problem)
@@ -162,6 +164,7 @@ def test_summary_prints_symbol_keys():
     assert str(x(0)) not in text
 
 
+@pytest.mark.e2e
 def test_cli_anchor_takes_a_symbol_name(tmp_path):
     path = tmp_path / "symbols.g2o"   # pose3example-grid with keys x0, x1, ...
     lines = []
@@ -222,12 +225,14 @@ def test_levels_below_d_are_rejected():
     assert sg.solve(problem, method="S3").p == 3
 
 
+@pytest.mark.e2e
 def test_quiet_prints_nothing_on_stderr(tmp_path):
     run = shonan("solve", "gtsam:pose3example-grid", "--quiet", cwd=tmp_path)
     assert run.returncode == 0 and run.stderr == ""
     assert run.stdout.startswith("SL: certified optimum")
 
 
+@pytest.mark.e2e
 def test_memory_error_names_the_cli_flags(tmp_path):
     run = shonan("solve", "gtsam:pose3example-grid", "--eigensolver", "direct",
                  "--memory-budget", "1e-9", cwd=tmp_path)
@@ -246,6 +251,7 @@ def test_csv_writes_no_negative_zero(tmp_path):
     assert "-0" not in fields and "0" in fields
 
 
+@pytest.mark.e2e
 @pytest.mark.parametrize("command", ["solve", "robust"])
 def test_readme_synopsis_lists_every_option(tmp_path, command):
     help_text = shonan(command, "--help", cwd=tmp_path).stdout

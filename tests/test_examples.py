@@ -3,6 +3,10 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
+pytestmark = pytest.mark.e2e   # every test here runs a subprocess
+
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 
 

@@ -10,6 +10,8 @@ import sys
 
 import pytest
 
+pytestmark = pytest.mark.e2e   # every test here runs a subprocess
+
 HERE = pathlib.Path(__file__).parent
 
 

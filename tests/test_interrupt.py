@@ -170,6 +170,7 @@ def test_spectral_start_stopped_inside_the_eigensolver_rounds_its_ritz_vectors(d
     assert not same.stopped and np.array_equal(same[0], full)
 
 
+@pytest.mark.e2e
 def test_shonan_solve_exits_130_on_ctrl_c_without_output(tmp_path):
     problem, _ = synthetic.slam_graph(40_000, 3, seed=3)   # a 6 s solve
     graph = tmp_path / "big.g2o"

@@ -13,6 +13,8 @@ from pathlib import Path
 
 import pytest
 
+pytestmark = pytest.mark.e2e   # every test here runs a subprocess
+
 CHILD = Path(__file__).with_name("fuzz_readers.py")
 
 

@@ -136,6 +136,7 @@ def test_unreadable_file_is_a_clear_os_error(tmp_path):
         read_pose_graph(tmp_path)
 
 
+@pytest.mark.e2e
 def test_long_line_is_rejected_without_splitting(tmp_path):
     """A 20 MB line is rejected by its field count; the reader's peak memory stays near the
     file's size (the old reader split the line first: 11 bytes per byte)."""
@@ -309,6 +310,7 @@ def test_rotation_precision_checks_its_argument(blocks, message):
         _core.rotation_precision(np.ones((3, 3)))  # not a stack
 
 
+@pytest.mark.e2e
 def test_cli_names_the_line_of_huge_information(tmp_path):
     """The CLI on a file with 1e308 information: exit 2 and file:line, no traceback."""
     path = write(tmp_path, se3_line(0, 1, diagonal_information([1] * 3, [1e308] * 3)) + "\n")

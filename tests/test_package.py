@@ -10,6 +10,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 
 
+@pytest.mark.e2e
 def test_documented_subpackages_are_attributes_after_import(tmp_path):
     code = ("import shonan_gtsam as sg; "
             "print(sg.datasets.resolve, sg.synthetic.random_graph, sg.staircase.optimize_at, "
@@ -22,6 +23,7 @@ def test_documented_subpackages_are_attributes_after_import(tmp_path):
     assert run.returncode == 0, run.stderr
 
 
+@pytest.mark.e2e
 def test_import_is_lazy_and_a_solve_loads_no_lab(tmp_path):
     """``import shonan_gtsam`` imports no submodule (PEP 562 ``__getattr__``); a solve loads
     neither scipy.spatial, matplotlib, Dask nor the experiments and benchmarks."""
@@ -44,6 +46,7 @@ def test_an_unknown_attribute_is_an_attribute_error():
         shonan_gtsam.solver
 
 
+@pytest.mark.e2e
 def test_import_from_the_repository_root_says_what_to_do():
     """From the root, ``import shonan_gtsam`` finds the source tree first: without the
     compiled extension there, the error says so (an editable install imports fine)."""
@@ -57,6 +60,7 @@ def test_import_from_the_repository_root_says_what_to_do():
     assert "circular import" not in run.stderr
 
 
+@pytest.mark.e2e
 @pytest.mark.slow
 def test_editable_install_imports_from_the_repository_root(tmp_path):
     """``pip install -e .`` (scikit-build-core's editable mode) into a fresh environment: the
@@ -75,6 +79,7 @@ def test_editable_install_imports_from_the_repository_root(tmp_path):
     assert run.stdout.startswith("SL: certified optimum")
 
 
+@pytest.mark.e2e
 def test_shonan_help_imports_neither_gtsam_nor_scipy(tmp_path):
     """``shonan --help`` and ``shonan solve --help`` answer without the solver's imports."""
     code = ("import sys\nfrom shonan_gtsam import cli\n"

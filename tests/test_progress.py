@@ -99,6 +99,7 @@ def test_cli_prints_the_phases_in_order(monkeypatch, capsys):
     assert shown[-1].endswith(" s, CERTIFIED")
 
 
+@pytest.mark.e2e
 def test_cli_small_solve_prints_as_before(tmp_path):
     """Below PROGRESS_INTERVAL_S: the reading line, the problem, one line per level."""
     run = subprocess.run([sys.executable, "-m", "shonan_gtsam", "solve",

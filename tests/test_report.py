@@ -36,6 +36,7 @@ def test_headline_names_rows_that_do_not_reproduce():
     assert "| b | 2 | **no** |" in table.markdown()
 
 
+@pytest.mark.e2e
 def test_quick_report_end_to_end(tmp_path):
     """--quick --workers 2: the Markdown, one CSV per table and the figures; the cycle rows
     (no dataset needed) hold the asserted claims."""

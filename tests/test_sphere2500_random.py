@@ -4,6 +4,8 @@ import pytest
 import shonan_gtsam as sg
 from shonan_gtsam import Status
 
+pytestmark = pytest.mark.slow   # the default suite certifies sphere2500 in test_solve.py
+
 #: Our cost f at the optimum: twice GTSAM 4.3.0's ShonanAveraging3.cost 44.328579.
 SPHERE2500_COST = 88.657158
 

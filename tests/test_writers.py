@@ -120,6 +120,7 @@ def test_translations_given_optimal_rotations_are_a_good_pose_initialization():
     assert from_ours == pytest.approx(from_file, rel=1e-6)
 
 
+@pytest.mark.e2e
 def test_cli_out_writes_poses_and_summary_json(tmp_path):
     out, report = tmp_path / "poses.g2o", tmp_path / "report.json"
     run = subprocess.run([sys.executable, "-m", "shonan_gtsam", "solve", "pose3example-grid",
@@ -132,6 +133,7 @@ def test_cli_out_writes_poses_and_summary_json(tmp_path):
     assert json.loads(report.read_text())["certified"] is True
 
 
+@pytest.mark.e2e
 def test_cli_says_when_repeated_measurements_are_kept(tmp_path):
     path = tmp_path / "dup.g2o"
     path.write_text("EDGE_SE2 0 1 1 0 0.1 1 0 0 1 0 4\nEDGE_SE2 1 0 -1 0 -0.1 1 0 0 1 0 9\n"
@@ -160,6 +162,7 @@ def test_measurements_g2o_read_back_as_the_same_problem(tmp_path, d):
                                problem.weights)
 
 
+@pytest.mark.e2e
 def test_cli_out_is_in_the_frame_of_each_components_smallest_vertex(tmp_path):
     """Without --anchor the written poses start GTSAM's optimizer at a prior's identity: the
     smallest vertex of each component at R = I, t = 0 (the solver's own frame is arbitrary)."""
