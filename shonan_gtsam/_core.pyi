@@ -561,6 +561,16 @@ def parse_g2o(text: bytes) -> dict:
     KeyboardInterrupt within milliseconds.
     """
 
+def quaternion_rotations(
+    q: Annotated[
+        NDArray[numpy.float64], dict(shape=(None, 4), order="C", device="cpu", writable=False)
+    ],
+) -> Annotated[NDArray[numpy.float64], dict(order="C")]:
+    """
+    Rotation matrices (n, 3, 3) of quaternions (n, 4) (x, y, z, w), each normalized first
+    (the g2o reader's conversion); ValueError for a zero or non-finite quaternion.
+    """
+
 def rotation_precision(
     blocks: Annotated[
         NDArray[numpy.float64],
