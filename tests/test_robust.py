@@ -362,7 +362,7 @@ def test_priors_keep_the_world_frame():
     (dict(max_iterations=0), r"max_iterations must be an integer >= 1, got 0"),
     (dict(max_iterations=2.5), r"max_iterations .* got 2\.5"),
     (dict(max_iterations=True), r"max_iterations .* got True"),
-    (dict(time_limit=-1.0), r"time_limit must be None or seconds >= 0, got -1\.0"),
+    (dict(time_limit=-1.0), r"time_limit must be None or >= 0 seconds, got -1\.0"),
     (dict(time_limit=math.nan), r"time_limit .* got nan"),
     (dict(rtol=-1.0), r"rtol and atol must be finite and >= 0"),
     (dict(atol=math.nan), r"rtol and atol must be finite and >= 0"),
