@@ -41,10 +41,11 @@ _NAMES = {"KarcherMeanPrior": "factors", "ShonanFactor": "factors", "build_graph
           "BASELINES": "methods", "PRESETS": "methods", "solve": "methods",
           "PoseInitialization": "posegraph", "initialize_poses": "posegraph",
           "pose_initialization": "posegraph", "Problem": "problem", "SolveOptions": "options",
+          "RobustOptions": "options", "PoseOptions": "options",
           "IterationRecord": "result", "LevelRecord": "result", "PhaseRecord": "result",
           "Result": "result", "Status": "result"}
 
-__all__ = ["Problem", "solve", "SolveOptions", "PRESETS", "BASELINES", "Result", "LevelRecord",
+__all__ = ["Problem", "solve", "SolveOptions", "RobustOptions", "PoseOptions", "PRESETS", "BASELINES", "Result", "LevelRecord",
            "IterationRecord", "PhaseRecord", "Status", "ShonanFactor", "KarcherMeanPrior",
            "build_graph", "initialize_poses", "pose_initialization", "PoseInitialization", *_MODULES]
 

@@ -132,7 +132,7 @@ def laplacian_rounding(problem: Problem) -> float:
     k = float(pairs.max())
     total = 2 * float(np.einsum("m,mab->", problem.weights, np.abs(problem.rotations)))
     # The factor 2 covers the rounding of ``total`` (m d^2 terms, m d^2 u << 1/2).
-    return np.nextafter(2 * total * k * eigen.UNIT_ROUNDOFF / (1 - k * eigen.UNIT_ROUNDOFF), np.inf)
+    return np.nextafter(2 * total * eigen.gamma(k), np.inf)
 
 
 def dual_bound(problem: Problem, shifted: sp.spmatrix, residual_sum: float):

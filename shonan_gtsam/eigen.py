@@ -52,6 +52,16 @@ from . import factorization
 #: The unit roundoff u of float64 (2^-53): every rounding bound of the package is in it.
 UNIT_ROUNDOFF = np.finfo(float).eps / 2
 
+
+def gamma(k):
+    """Higham's gamma_k = k u / (1 - k u) (Accuracy and Stability, Lemma 3.1) of a count or
+    an array of counts, rounded up: the factor (1 + 4u) covers the rounding of the three
+    operations, nextafter the last."""
+    k = np.asarray(k, dtype=float)
+    value = np.nextafter(k * UNIT_ROUNDOFF / (1 - k * UNIT_ROUNDOFF) * (1 + 4 * UNIT_ROUNDOFF),
+                         np.inf)
+    return float(value) if value.ndim == 0 else value
+
 #: Factor by which the trial shift grows while C - sigma I is not positive definite.
 _SHIFT_GROWTH = 8.0
 

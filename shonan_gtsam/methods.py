@@ -204,11 +204,8 @@ def as_problem(problem, *, reduction: str | None = None, caller: str = "solve") 
     if isinstance(problem, Problem):
         return problem
     if isinstance(problem, (str, os.PathLike)):
-        from .datasets import read_view_graph, resolve, view_graph_format
-        path = resolve(problem)
-        if view_graph_format(path) is not None:
-            return read_view_graph(path).problem()
-        return Problem.from_g2o(path)
+        from .datasets import read_problem, resolve
+        return read_problem(resolve(problem))
     raise TypeError(f"{caller}() takes a Problem, a gtsam.NonlinearFactorGraph, a list of "
                     f"gtsam between factors, a g2o/TORO or view-graph path or a dataset name; "
                     f"got {type(problem).__name__}")

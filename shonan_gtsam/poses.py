@@ -57,15 +57,16 @@ from scipy.sparse.csgraph import breadth_first_order, connected_components, dijk
 from . import _core, certificate, eigen, factorization, initialization, io, rounding, so
 from . import progress as _progress
 from .certificate import Certificate, laplacian_rounding
-from .eigen import UNIT_ROUNDOFF, eigenvalue_margin, proven_shift
+from .eigen import UNIT_ROUNDOFF, eigenvalue_margin, gamma, proven_shift
 from .graph import key_text, read_factors, rotation_kappa, unused_key
 from .lm import LMSettings, damped_minimize
 from .lm import deadline as lm_deadline
 from .posegraph import _pose_values
 from .problem import Problem, _checked_weights, read_only
 from .options import PoseOptions, with_keywords
-from .result import LevelRecord, Report, Status, Timings, classify, eigenvalue_text
-from .threads import one_blas_thread
+from .result import (LevelRecord, Report, Status, Timings, classify, eigenvalue_text,
+                     levels_table, timings_text)
+from .threads import limited
 
 
 #: LM stops at a relative decrease of F below LM_RELATIVE_TOL; where that point's bound is not
@@ -93,18 +94,6 @@ _PRIOR_POSE = (gtsam.PriorFactorPose2, gtsam.PriorFactorPose3)
 _TANGENT = {3: (slice(0, 3), slice(3, 6)), 2: (slice(2, 3), slice(0, 2))}
 
 
-def _gamma(k: float) -> float:
-    """gamma_k = k u / (1 - k u), rounded up."""
-    return float(np.nextafter(k * UNIT_ROUNDOFF / (1 - k * UNIT_ROUNDOFF), np.inf))
-
-
-def _gammas(k: np.ndarray) -> np.ndarray:
-    """gamma_k = k u / (1 - k u) of an array of counts, rounded up."""
-    k = np.asarray(k, dtype=float)
-    return np.nextafter(k * UNIT_ROUNDOFF / (1 - k * UNIT_ROUNDOFF) * (1 + 4 * UNIT_ROUNDOFF),
-                        np.inf)
-
-
 def _lowest_bit(x: np.ndarray) -> np.ndarray:
     """e with 2^e the lowest set bit of each float (x a multiple of 2^e; a large e for 0)."""
     fraction, exponent = np.frexp(x)
@@ -123,7 +112,7 @@ def _upper_sum(values: np.ndarray) -> float:
     """An upper bound on the exact sum of nonnegative floats: fl(sum) (1 + 2 gamma_N)."""
     values = np.asarray(values, dtype=float).ravel()
     total = float(values.sum())
-    return float(np.nextafter(total * (1 + 2 * _gamma(len(values) + 1)), np.inf))
+    return float(np.nextafter(total * (1 + 2 * gamma(len(values) + 1)), np.inf))
 
 
 @dataclass(frozen=True, eq=False)
@@ -414,11 +403,11 @@ class PoseProblem:
         count = np.diff(np.append(start, len(code)))
         total = np.add.reduceat(absolute, start)
         finest = np.minimum.reduceat(_lowest_bit(values), start)
-        exact = (finest >= -1021) & (np.nextafter(total * (1 + 2 * _gammas(count + 1)), np.inf)
+        exact = (finest >= -1021) & (np.nextafter(total * (1 + 2 * gamma(count + 1)), np.inf)
                                      <= np.ldexp(1.0, np.minimum(finest + 53, 1023)))
         products = np.add.reduceat(np.where(rounded, absolute, 0.0), start)
         # (+ 2^-1074 per term: a product's absolute error where it underflows)
-        error = np.where(exact, 2 * UNIT_ROUNDOFF * products, _gammas(count + 1) * total) \
+        error = np.where(exact, 2 * UNIT_ROUNDOFF * products, gamma(count + 1) * total) \
             + count * np.ldexp(1.0, -1074)
         size = (self.d + 1) * self.n
         return code[start] // size, code[start] % size, error
@@ -490,7 +479,7 @@ class PoseProblem:
             a, b, up = a + a[up], b + b[up], up[up]   # a, b are 0 at the anchor
         radius = a + np.sqrt(upper * b)
         # every operation above rounds by at most u relative, at most n + 8 of them
-        return np.nextafter(radius * (1 + 2 * _gamma(n + 8)), np.inf)
+        return np.nextafter(radius * (1 + 2 * gamma(n + 8)), np.inf)
 
 
     def _tree_graph(self, length: np.ndarray):
@@ -659,7 +648,7 @@ def _pose_dual_bound(problem: PoseProblem, shifted: sp.spmatrix, sigma: float,
     value, error = _core.accurate_sum_of_products(x, y, z)
     t_rows = np.flatnonzero(~is_y)
     t_rows = t_rows[t_rows != (d + 1) * problem.anchor]
-    shift = float(np.nextafter(abs(sigma) * len(t_rows) * (1 + 2 * _gamma(2)), np.inf))
+    shift = float(np.nextafter(abs(sigma) * len(t_rows) * (1 + 2 * gamma(2)), np.inf))
     t_diagonal = UNIT_ROUNDOFF * _upper_sum(np.abs(diagonal[t_rows]) * weight[t_rows] ** 2)
     parts = np.array([residual_sum, problem._laplacian_rounding,
                       problem.entry_rounding(scale * weight), shift, t_diagonal])
@@ -975,13 +964,8 @@ class PoseResult(Report):
         """:meth:`brief_report`, then one row per level (p, LM iterations, F(S, t),
         lambda_min or its proven lower bound, seconds of LM, of the certificate and of the
         escape) and the timings."""
-        rows = [f"  {'p':>3} {'iterations':>10} {'F(S,t)':>17} {'lambda_min':>22} "
-                f"{'s iterations':>12} {'s certificate':>13} {'s escape':>8}"]
-        rows += [f"  {r.p:>3d} {r.lm_iterations:>10d} {r.cost:>17.10g} "
-                 f"{eigenvalue_text(r.lambda_min, r.lambda_lower):>22} "
-                 f"{r.seconds_lm:>12.3f} {r.seconds_eig:>13.3f} {r.seconds_escape:>8.3f}"
-                 for r in self.levels]
-        timings = ", ".join(f"{name} {seconds:.3f}" for name, seconds in self.timings.items())
+        rows = levels_table(self.levels, "F(S,t)")
+        timings = timings_text(self.timings)
         return "\n".join([self.brief_report(), "levels:", *rows, f"seconds: {timings}"])
 
     def __repr__(self) -> str:
@@ -1005,7 +989,6 @@ def _pose_result(problem: PoseProblem, best: tuple, lower: float, status: Status
                       tuple(levels), timings, problem.world, problem.projection)
 
 
-@one_blas_thread
 def solve_poses(problem, options: PoseOptions | None = None, *, progress=None,
                 on_iteration=None, on_phase=None, **keywords) -> PoseResult:
     """Certifiably optimal SE(d) pose-graph optimization (module docstring).
@@ -1054,6 +1037,13 @@ def solve_poses(problem, options: PoseOptions | None = None, *, progress=None,
         F) or TIME_LIMIT.
     """
     options = with_keywords(options, PoseOptions, keywords, "solve_poses")
+    with limited(options.threads):
+        return _solve_poses(problem, options, progress, on_iteration, on_phase)
+
+
+def _solve_poses(problem, options: PoseOptions, progress, on_iteration,
+                 on_phase) -> PoseResult:
+    """:func:`solve_poses` with its options checked, under its thread limits."""
     start = time.perf_counter()
     deadline = lm_deadline(math.inf if options.time_limit is None else options.time_limit,
                            start)

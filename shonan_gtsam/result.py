@@ -392,12 +392,8 @@ class Result(Report):
         """:meth:`brief_report`, then one row per level (p, iterations, cost f(S), lambda_min
         or its proven lower bound, seconds of the iterations and of the certificate), the
         timings and the certificate's factorization (as Ceres' ``FullReport``)."""
-        rows = [f"  {'p':>3} {'iterations':>10} {'f(S)':>17} {'lambda_min':>22} "
-                f"{'s iterations':>12} {'s certificate':>13}"]
-        rows += [f"  {r.p:>3d} {r.iterations:>10d} {r.cost:>17.10g} "
-                 f"{eigenvalue_text(r.lambda_min, r.lambda_lower):>22} "
-                 f"{r.seconds_lm:>12.3f} {r.seconds_eig:>13.3f}" for r in self.levels]
-        timings = ", ".join(f"{name} {seconds:.3f}" for name, seconds in self.timings.items())
+        rows = levels_table(self.levels, "f(S)")
+        timings = timings_text(self.timings)
         info = self.factorization
         factor = (f"{info.eigensolver}" + (f", ordering {info.ordering}, nnz(L) {info.nnz_L}, "
                                            f"fill {info.fill:.3g}, {info.factor_bytes} bytes"
@@ -432,6 +428,24 @@ class Result(Report):
                 f"lambda_min={float(self.lambda_min):.3g}, p={int(self.p)}, "
                 f"n={len(self.keys)}, d={self.d}, levels={len(self.levels)}, "
                 f"components={len(self.components)}, isolated={len(self.isolated_keys)})")
+
+
+def levels_table(levels, cost: str) -> list[str]:
+    """The rows of a full report's level table: a header, then per level p, iterations, the
+    level's cost (column ``cost``), lambda_min or its proven lower bound, and the seconds of
+    its iterations, certificates and escape."""
+    rows = [f"  {'p':>3} {'iterations':>10} {cost:>17} {'lambda_min':>22} "
+            f"{'s iterations':>12} {'s certificate':>13} {'s escape':>8}"]
+    rows += [f"  {r.p:>3d} {r.iterations:>10d} {r.cost:>17.10g} "
+             f"{eigenvalue_text(r.lambda_min, r.lambda_lower):>22} "
+             f"{r.seconds_lm:>12.3f} {r.seconds_eig:>13.3f} {r.seconds_escape:>8.3f}"
+             for r in levels]
+    return rows
+
+
+def timings_text(timings: Timings) -> str:
+    """``name seconds, ...`` of every field of ``timings``."""
+    return ", ".join(f"{name} {seconds:.3f}" for name, seconds in timings.items())
 
 
 def eigenvalue_text(lambda_min: float, lambda_lower: float, spec: str = "+.3e",

@@ -68,7 +68,7 @@ from .options import RobustOptions, SolveOptions, with_keywords
 from .problem import Problem
 from .result import Report, Result, Status, Timings
 from .staircase import StaircaseOptions, run
-from .threads import one_blas_thread
+from .threads import limited
 
 #: The starts: the spectral (chordal linear) estimate refined by tangent-space L1 averaging
 #: (:func:`l1_rotations`), the spectral estimate alone, Hartley's L1 Weiszfeld averaging, a
@@ -410,7 +410,6 @@ class RobustResult(Report):
                 f"components={len(self.components)})")
 
 
-@one_blas_thread
 def solve_robust(problem, options: RobustOptions | None = None, *, progress=None,
                  **keywords) -> RobustResult:
     """Robust rotation averaging (module docstring), every inner problem certified.
@@ -476,6 +475,16 @@ def solve_robust(problem, options: RobustOptions | None = None, *, progress=None
     :meth:`RobustResult.brief_report`).
     """
     options = _robust_options(options, keywords)
+    with limited(options.inner.threads):
+        result = _solve_robust(problem, options, progress)
+    low = low_inlier_message(result.inliers[result.solved])
+    if low:
+        warnings.warn(LowInlierWarning(low), stacklevel=2)
+    return result
+
+
+def _solve_robust(problem, options: RobustOptions, progress) -> RobustResult:
+    """:func:`solve_robust` with its options checked, under its thread limits."""
     problem = as_problem(problem, reduction=options.inner.reduction, caller="solve_robust")
     clock = time.perf_counter()
     deadline = clock + (math.inf if options.time_limit is None else options.time_limit)
@@ -491,11 +500,7 @@ def solve_robust(problem, options: RobustOptions | None = None, *, progress=None
                   _solve_connected(problem.subproblem(np.flatnonzero(labels == k)), options,
                                    deadline, progress))
                  for k in (order[:1] if options.components == "largest" else order)]
-    result = _assemble(problem, parts, count > 1, clock)
-    low = low_inlier_message(result.inliers[result.solved])
-    if low:
-        warnings.warn(LowInlierWarning(low), stacklevel=3)   # the caller of one_blas_thread
-    return result
+    return _assemble(problem, parts, count > 1, clock)
 
 
 #: solve_robust's former keywords -> their RobustOptions fields.
@@ -587,10 +592,8 @@ class _Inner:
                  inner: SolveOptions, time_limit: float | None = None, progress=None):
         self.problem, self.loss, self.c, self.threshold = problem, loss, c, threshold
         self.progress = progress
-        given = {name: getattr(inner, name) for name in _STAIRCASE_FIELDS
-                 if getattr(inner, name) is not None}
-        self.options = StaircaseOptions(p_min=problem.d, p_max=problem.d + INNER_LIFT,
-                                        rtol=inner.rtol, atol=inner.atol, **given)
+        self.options = StaircaseOptions.from_solve_options(dataclasses.replace(
+            inner, method="SL", p_min=problem.d, p_max=problem.d + INNER_LIFT), problem.d)
         self.final_p_max = PRESETS["SL"]["p_max"] if inner.p_max is None else inner.p_max
         self.deadline = time.perf_counter() + (math.inf if time_limit is None else time_limit)
         self.records: list[RobustIteration] = []
@@ -639,12 +642,6 @@ class _Inner:
         scale = LOSS_FLOOR * float(np.sum(self.problem.weights)) * float(
             self.loss.rho(np.array([self.c]), self.c)[0])
         return abs(previous - current) <= tol * max(abs(current), scale)
-
-
-#: The fields of an inner :class:`~shonan_gtsam.options.SolveOptions` that become the inner
-#: staircases' :class:`~shonan_gtsam.staircase.StaircaseOptions` where given.
-_STAIRCASE_FIELDS = ("linear_solver", "karcher", "max_iterations", "backend", "eigensolver",
-                     "memory_budget")
 
 
 def rotation_change(R: np.ndarray, R0: np.ndarray) -> float:

@@ -4,14 +4,13 @@
 The dense BLAS work of a solve is small (ARPACK's and Lanczos' bases of a few dozen vectors,
 Rayleigh-Ritz matrices): a thread pool gains nothing on it, and OpenBLAS's idle threads
 spin after each call, taking the cores the C++ factorizations and assemblies run on
-(docs/performance.md, "BLAS threads"). So :func:`one_blas_thread` runs the entry points with
+(docs/performance.md, "BLAS threads"). So :func:`limited` runs the entry points with
 every BLAS library loaded (numpy's and scipy's OpenBLAS) limited to one thread, and restores
 the user's setting after.
 """
 from __future__ import annotations
 
 import contextlib
-import functools
 import os
 from functools import lru_cache
 
@@ -46,13 +45,3 @@ def limited(threads: int | None = None):
                 del os.environ[_VARIABLE]
             else:
                 os.environ[_VARIABLE] = previous
-
-
-def one_blas_thread(function):
-    """``function`` run with BLAS limited to one thread (module docstring); its signature and
-    docstring are kept."""
-    @functools.wraps(function)
-    def limited_call(*args, **kwargs):
-        with limited():
-            return function(*args, **kwargs)
-    return limited_call
