@@ -32,6 +32,7 @@ models): E at each start, and after LM from each (iterations, seconds). Equal fi
 mean both reached the same minimum of E. They need not: on SE-Sync's MIT.g2o (``--2d --g2o
 MIT.g2o``) LM from LAGO stops at E = 385.12, from ours at 20.60 (measured here).
 """
+
 import argparse
 import time
 
@@ -55,13 +56,16 @@ def helix_graph(poses: int, noise: float, seed: int, planar: bool):
         radius = 10.0 + (0.5 * k / per_turn if planar else 0.0)
         position = radius * np.array([np.cos(angle), np.sin(angle)])
         heading = angle + np.pi / 2
-        truth.append(gtsam.Pose2(*position, heading) if planar else
-                     gtsam.Pose3(gtsam.Rot3.Yaw(heading), [*position, 0.8 * k / per_turn]))
-    if planar:     # Pose2 tangent order [x, y, theta]
+        truth.append(
+            gtsam.Pose2(*position, heading)
+            if planar
+            else gtsam.Pose3(gtsam.Rot3.Yaw(heading), [*position, 0.8 * k / per_turn])
+        )
+    if planar:  # Pose2 tangent order [x, y, theta]
         odometry = noise * np.array([0.05, 0.15, 0.01])
         closure = noise * np.array([0.2, 0.3, 0.03])
         Between, Prior, dim = gtsam.BetweenFactorPose2, gtsam.PriorFactorPose2, 3
-    else:          # Pose3 tangent order [roll, pitch, yaw, x, y, z]
+    else:  # Pose3 tangent order [roll, pitch, yaw, x, y, z]
         odometry = noise * np.array([0.005, 0.005, 0.02, 0.05, 0.15, 0.1])
         closure = noise * np.array([0.02, 0.02, 0.05, 0.2, 0.3, 0.3])
         Between, Prior, dim = gtsam.BetweenFactorPose3, gtsam.PriorFactorPose3, 6
@@ -69,8 +73,9 @@ def helix_graph(poses: int, noise: float, seed: int, planar: bool):
     pairs = [(k, k + 1, odometry) for k in range(poses - 1)]
     pairs += [(k, k + per_turn, closure) for k in range(0, poses - per_turn, 3)]
     for i, j, sigmas in pairs:
-        measured = truth[i].between(truth[j]).compose(
-            Pose.Expmap(sigmas * rng.standard_normal(dim)))
+        measured = (
+            truth[i].between(truth[j]).compose(Pose.Expmap(sigmas * rng.standard_normal(dim)))
+        )
         graph.add(Between(X(i), X(j), measured, gtsam.noiseModel.Diagonal.Sigmas(sigmas)))
     graph.add(Prior(X(0), truth[0], gtsam.noiseModel.Diagonal.Sigmas(np.full(dim, 1e-3))))
     return graph, f"{'spiral' if planar else 'helix'} of {poses} poses x0..x{poses - 1}"
@@ -121,13 +126,18 @@ def refine(graph, initial):
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--poses", type=int, default=400, help="poses of the synthetic graph")
     parser.add_argument("--noise", type=float, default=1.0, help="scale of every sigma")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--2d", dest="planar", action="store_true",
-                        help="Pose2 (a planar spiral; a 2D file with --g2o)")
+    parser.add_argument(
+        "--2d",
+        dest="planar",
+        action="store_true",
+        help="Pose2 (a planar spiral; a 2D file with --g2o)",
+    )
     parser.add_argument("--g2o", metavar="FILE", help="a g2o file instead")
     args = parser.parse_args()
     if args.g2o:
@@ -140,23 +150,31 @@ def main() -> None:
     theirs = gtsam_initialization(graph, args.planar)
     seconds_theirs = time.perf_counter() - start
     start = time.perf_counter()
-    result = solve_poses(graph)      # or shonan_gtsam.initialize_poses(graph, certify="poses")
-    ours = result.values()           # Pose3 / Pose2 under the graph's own keys
+    result = solve_poses(graph)  # or shonan_gtsam.initialize_poses(graph, certify="poses")
+    ours = result.values()  # Pose3 / Pose2 under the graph's own keys
     seconds_ours = time.perf_counter() - start
-    print(f"solve_poses: {result.status.name}, F = {result.cost:.10g} >= proven bound "
-          f"{result.lower_bound:.10g} (F - F* <= {result.suboptimality:.3g}, relative "
-          f"{result.relative_suboptimality:.1e}), p = {result.p}, {seconds_ours:.3f} s")
+    print(
+        f"solve_poses: {result.status.name}, F = {result.cost:.10g} >= proven bound "
+        f"{result.lower_bound:.10g} (F - F* <= {result.suboptimality:.3g}, relative "
+        f"{result.relative_suboptimality:.1e}), p = {result.p}, {seconds_ours:.3f} s"
+    )
 
     label = "lago.initialize" if args.planar else "InitializePose3"
-    print(f"\n{'start':<22}{'init s':>8}{'GTSAM error at start':>22}{'LM iters':>10}"
-          f"{'LM s':>8}{'GTSAM error after LM':>22}")
+    print(
+        f"\n{'start':<22}{'init s':>8}{'GTSAM error at start':>22}{'LM iters':>10}"
+        f"{'LM s':>8}{'GTSAM error after LM':>22}"
+    )
     finals = {}
-    for name, initial, seconds in [(label, theirs, seconds_theirs),
-                                   ("solve_poses (ours)", ours, seconds_ours)]:
+    for name, initial, seconds in [
+        (label, theirs, seconds_theirs),
+        ("solve_poses (ours)", ours, seconds_ours),
+    ]:
         values, iterations, seconds_lm = refine(graph, initial)
         finals[name] = graph.error(values)
-        print(f"{name:<22}{seconds:>8.3f}{graph.error(initial):>22.10g}{iterations:>10d}"
-              f"{seconds_lm:>8.3f}{finals[name]:>22.10g}")
+        print(
+            f"{name:<22}{seconds:>8.3f}{graph.error(initial):>22.10g}{iterations:>10d}"
+            f"{seconds_lm:>8.3f}{finals[name]:>22.10g}"
+        )
     a, b = finals.values()
     print(f"\nfinal errors differ by {abs(a - b) / max(abs(a), abs(b), 1e-300):.1e} (relative)")
 

@@ -9,6 +9,7 @@ rotation and replaces a fraction by random ones, then reads the database with
 ``shonan_gtsam.colmap`` (sqlite3 only), solves it with ``robust.solve_robust`` and compares
 with the reconstruction's rotations. From the shell: ``shonan robust database.db``.
 """
+
 import argparse
 import tempfile
 from pathlib import Path
@@ -26,8 +27,12 @@ def synthetic_database(path: Path, images: int, outliers: float, sigma_deg: floa
 
     db = pycolmap.Database.open(str(path))
     options = pycolmap.SyntheticDatasetOptions(
-        num_rigs=1, num_cameras_per_rig=1, num_frames_per_rig=images, num_points3D=100,
-        two_view_geometry_has_relative_pose=True)
+        num_rigs=1,
+        num_cameras_per_rig=1,
+        num_frames_per_rig=images,
+        num_points3D=100,
+        two_view_geometry_has_relative_pose=True,
+    )
     reconstruction = pycolmap.synthesize_dataset(options, db)
     rng = np.random.default_rng(seed)
     pair_ids, geometries = db.read_two_view_geometries()
@@ -46,8 +51,9 @@ def synthetic_database(path: Path, images: int, outliers: float, sigma_deg: floa
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--database", help="a COLMAP database.db (no ground truth)")
     parser.add_argument("--images", type=int, default=30)
     parser.add_argument("--outliers", type=float, default=0.2)
@@ -59,8 +65,9 @@ def main() -> None:
         path = args.database
         if path is None:
             path = Path(folder) / "database.db"
-            reconstruction = synthetic_database(path, args.images, args.outliers,
-                                                args.sigma_deg, seed=0)
+            reconstruction = synthetic_database(
+                path, args.images, args.outliers, args.sigma_deg, seed=0
+            )
         data = colmap.read_colmap_database(path)
         print(data.summary())
         result = robust.solve_robust(data.problem())
@@ -69,8 +76,9 @@ def main() -> None:
             truth = colmap.reconstruction_rotations(reconstruction, keys=result.keys)[1]
             print(accuracy(result.rotations, truth).summary())
     if args.out:
-        colmap.write_rotations(args.out, result.keys, result.rotations,
-                               names=data.name_of(result.keys))
+        colmap.write_rotations(
+            args.out, result.keys, result.rotations, names=data.name_of(result.keys)
+        )
         print(f"wrote {args.out}")
 
 

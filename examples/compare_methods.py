@@ -12,6 +12,7 @@ staircases S3/S4/S5 (no escape) and the single-shot linear and L1 methods carry 
 C-RAveSS is the closed form of a *cycle* graph and is listed as "not applicable" on any other
 graph. The bar chart of the times is on a log scale (BD's sweeps take 10-100x the others).
 """
+
 import argparse
 
 import shonan_gtsam as sg
@@ -21,8 +22,9 @@ METHODS = list(sg.PRESETS) + list(sg.BASELINES)
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("data", nargs="?", help="registry name or g2o file")
     parser.add_argument("--plot", help="write a bar chart of the times to this file")
     args = parser.parse_args()
@@ -33,13 +35,15 @@ def main() -> None:
         problem, _ = random_graph(100, 300, 0.3, seed=0)
         name = "random graph (noise 0.3 rad)"
     print(f"{name}: n = {problem.n}, m = {problem.m}")
-    print(f"{'method':<15} {'f':>14} {'f/f*-1':>10} {'lambda_min>=':>12} {'rel. bound':>10} "
-          f"{'time [s]':>9}  status")
+    print(
+        f"{'method':<15} {'f':>14} {'f/f*-1':>10} {'lambda_min>=':>12} {'rel. bound':>10} "
+        f"{'time [s]':>9}  status"
+    )
     results, skipped = {}, {}
     for method in METHODS:
         try:
             results[method] = sg.solve(problem, method=method)
-        except ValueError as error:   # C-RAveSS on a graph that is not a cycle
+        except ValueError as error:  # C-RAveSS on a graph that is not a cycle
             skipped[method] = str(error)
     best = min(r.cost for r in results.values() if r.certified)
     for method in METHODS:
@@ -47,12 +51,16 @@ def main() -> None:
             print(f"{method:<15} not applicable: {skipped[method]}")
             continue
         r = results[method]
-        print(f"{method:<15} {r.cost:14.8g} {r.cost / best - 1:10.1e} {r.lambda_lower:12.1e} "
-              f"{r.relative_suboptimality:10.1e} {r.timings['total']:9.3f}  {r.status.name}")
+        print(
+            f"{method:<15} {r.cost:14.8g} {r.cost / best - 1:10.1e} {r.lambda_lower:12.1e} "
+            f"{r.relative_suboptimality:10.1e} {r.timings['total']:9.3f}  {r.status.name}"
+        )
     if args.plot:
         import matplotlib
+
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
+
         figure, axes = plt.subplots(figsize=(9, 3.8))
         colors = ["tab:green" if r.certified else "tab:gray" for r in results.values()]
         seconds = [max(r.timings["total"], 1e-4) for r in results.values()]
@@ -61,10 +69,12 @@ def main() -> None:
         axes.set_yscale("log")
         axes.set_ylim(min(seconds) / 2, max(seconds) * 3)
         axes.set_ylabel("time [s] (log scale)")
-        axes.set_title(f"{name} (n = {problem.n}, m = {problem.m}): time per method\n"
-                       "green: certified optimum, gray: not certified"
-                       + (f"; not applicable: {', '.join(skipped)}" if skipped else ""),
-                       fontsize=10)
+        axes.set_title(
+            f"{name} (n = {problem.n}, m = {problem.m}): time per method\n"
+            "green: certified optimum, gray: not certified"
+            + (f"; not applicable: {', '.join(skipped)}" if skipped else ""),
+            fontsize=10,
+        )
         axes.tick_params(axis="x", rotation=45)
         figure.tight_layout()
         figure.savefig(args.plot, dpi=100)

@@ -8,6 +8,7 @@ certified.
 dataset name (``robust.solve_robust("1dsfm:Madrid_Metropolis")``); from the shell,
 ``shonan robust 1dsfm:Madrid_Metropolis --summary-json s.json --rotations-csv R.csv``.
 """
+
 import argparse
 import math
 
@@ -23,18 +24,20 @@ def main() -> None:
     args = parser.parse_args()
     if args.egs:
         data = viewgraph.read_1dsfm(args.egs)
-        print(f"{args.egs}: {len(data.edges)} edges, {len(data.cameras)} cameras, largest "
-              f"projection to SO(3) {data.max_correction:.2g}")
+        print(
+            f"{args.egs}: {len(data.edges)} edges, {len(data.cameras)} cameras, largest "
+            f"projection to SO(3) {data.max_correction:.2g}"
+        )
         problem, truth = data.problem(), None
     else:
-        problem, truth = synthetic.sfm_graph(args.cameras, 8 * args.cameras, math.radians(2),
-                                             args.outliers, seed=0)
+        problem, truth = synthetic.sfm_graph(
+            args.cameras, 8 * args.cameras, math.radians(2), args.outliers, seed=0
+        )
     result = robust.solve_robust(problem, loss="gm", scheme="irls")
-    print(result.full_report())    # the line, then one row per inner problem, the timings
+    print(result.full_report())  # the line, then one row per inner problem, the timings
     if truth is not None:
         print("robust (IRLS-GM):", accuracy(result.rotations, truth).summary())
-        print("plain SL:        ", accuracy(solve(problem, method="SL").rotations,
-                                            truth).summary())
+        print("plain SL:        ", accuracy(solve(problem, method="SL").rotations, truth).summary())
 
 
 if __name__ == "__main__":

@@ -7,17 +7,20 @@ where it is (inside LM, an eigensolver or a factorization) and reports TIME_LIMI
 proven bound of the point reached; ``--phases`` prints each phase (setup, start, optimize,
 certificate, ...) as it begins and ends, and a line every half second while one lasts.
 """
+
 import argparse
 
 import shonan_gtsam as sg
-from shonan_gtsam.result import eigenvalue_text
 from shonan_gtsam.datasets import resolve
+from shonan_gtsam.result import eigenvalue_text
 
 
 def print_phase(record: sg.PhaseRecord) -> None:
     """One line per phase event: "begin", "running" (a heartbeat) or "end" with its outcome."""
-    print(f"  [{record.seconds:7.3f} s] {record.phase} {record.detail} {record.event} "
-          f"{record.outcome}".rstrip())
+    print(
+        f"  [{record.seconds:7.3f} s] {record.phase} {record.detail} {record.event} "
+        f"{record.outcome}".rstrip()
+    )
 
 
 def main() -> None:
@@ -29,16 +32,24 @@ def main() -> None:
     args = parser.parse_args()
     problem = sg.Problem.from_g2o(resolve(args.input))
     print(f"n = {problem.n} rotations, m = {problem.m} measurements, d = {problem.d}")
-    result = sg.solve(problem, method=args.method, time_limit=args.time_limit,
-                      on_phase=print_phase if args.phases else None)
+    result = sg.solve(
+        problem,
+        method=args.method,
+        time_limit=args.time_limit,
+        on_phase=print_phase if args.phases else None,
+    )
     for level in result.levels:
         eigenvalue = eigenvalue_text(level.lambda_min, level.lambda_lower, ".2e", " ")
-        print(f"  p = {level.p}: f(S) = {level.cost:.9g}, {eigenvalue}, "
-              f"LM {level.iterations} iterations ({level.seconds_lm:.3f} s), "
-              f"eigensolver {level.seconds_eig:.3f} s")
+        print(
+            f"  p = {level.p}: f(S) = {level.cost:.9g}, {eigenvalue}, "
+            f"LM {level.iterations} iterations ({level.seconds_lm:.3f} s), "
+            f"eigensolver {level.seconds_eig:.3f} s"
+        )
     print(result.summary())
-    print(f"proven: f(R) - f* <= {result.suboptimality:.3g} "
-          f"(lower bound on f*: {result.lower_bound:.9g})")
+    print(
+        f"proven: f(R) - f* <= {result.suboptimality:.3g} "
+        f"(lower bound on f*: {result.lower_bound:.9g})"
+    )
 
 
 if __name__ == "__main__":

@@ -10,6 +10,7 @@ Every subpackage the documentation names (``sg.datasets``, ``sg.synthetic``, ``s
 the papers' experiments are not part of the package: they live in the repository's
 benchmarks/ folder (``shonan bench``, ``python -m shonan_bench``).
 """
+
 __version__ = "0.1.0"
 
 
@@ -18,42 +19,97 @@ def _check_compiled() -> None:
     ``import shonan_gtsam`` from the repository root, which finds the source tree first."""
     from importlib.util import find_spec
     from pathlib import Path
+
     if find_spec(__name__ + "._core") is None:
         raise ImportError(
             f"shonan_gtsam was imported from {Path(__file__).parent}, a source tree without "
             "its compiled extension (_core). Install it (`pip install .`) and run Python from "
             "another directory than the repository root (or `python -P`), or install it in "
-            "place with `pip install -e .`")
+            "place with `pip install -e .`"
+        )
 
 
 _check_compiled()
 
 #: Subpackages and modules, imported on first access (PEP 562): ``import shonan_gtsam`` loads
 #: none of them, so the command line and a user's first import pay only for what they use.
-_MODULES = ("accuracy", "averaging", "baselines", "certificate", "colmap", "datasets",
-            "eigen", "factorization", "graph", "initialization", "io", "lm",
-            "method_registry", "native", "options", "poses", "progress", "robust", "rounding",
-            "so", "staircase",
-            "synthetic", "threads", "viewgraph")
+_MODULES = (
+    "accuracy",
+    "averaging",
+    "baselines",
+    "certificate",
+    "colmap",
+    "datasets",
+    "eigen",
+    "factorization",
+    "graph",
+    "initialization",
+    "io",
+    "lm",
+    "method_registry",
+    "native",
+    "options",
+    "poses",
+    "progress",
+    "robust",
+    "rounding",
+    "so",
+    "staircase",
+    "synthetic",
+    "threads",
+    "viewgraph",
+)
 
 #: Public names -> the module that defines them, imported on first access.
-_NAMES = {"KarcherMeanPrior": "factors", "ShonanFactor": "factors", "build_graph": "factors",
-          "BASELINES": "methods", "PRESETS": "methods", "solve": "methods",
-          "PoseInitialization": "posegraph", "initialize_poses": "posegraph",
-          "pose_initialization": "posegraph", "Problem": "problem", "SolveOptions": "options",
-          "RobustOptions": "options", "PoseOptions": "options",
-          "IterationRecord": "result", "LevelRecord": "result", "PhaseRecord": "result",
-          "Result": "result", "Status": "result"}
+_NAMES = {
+    "KarcherMeanPrior": "factors",
+    "ShonanFactor": "factors",
+    "build_graph": "factors",
+    "BASELINES": "methods",
+    "PRESETS": "methods",
+    "solve": "methods",
+    "PoseInitialization": "posegraph",
+    "initialize_poses": "posegraph",
+    "pose_initialization": "posegraph",
+    "Problem": "problem",
+    "SolveOptions": "options",
+    "RobustOptions": "options",
+    "PoseOptions": "options",
+    "IterationRecord": "result",
+    "LevelRecord": "result",
+    "PhaseRecord": "result",
+    "Result": "result",
+    "Status": "result",
+}
 
-__all__ = ["Problem", "solve", "SolveOptions", "RobustOptions", "PoseOptions", "PRESETS", "BASELINES", "Result", "LevelRecord",
-           "IterationRecord", "PhaseRecord", "Status", "ShonanFactor", "KarcherMeanPrior",
-           "build_graph", "initialize_poses", "pose_initialization", "PoseInitialization", *_MODULES]
+__all__ = [
+    "Problem",
+    "solve",
+    "SolveOptions",
+    "RobustOptions",
+    "PoseOptions",
+    "PRESETS",
+    "BASELINES",
+    "Result",
+    "LevelRecord",
+    "IterationRecord",
+    "PhaseRecord",
+    "Status",
+    "ShonanFactor",
+    "KarcherMeanPrior",
+    "build_graph",
+    "initialize_poses",
+    "pose_initialization",
+    "PoseInitialization",
+    *_MODULES,
+]
 
 
 def __getattr__(name: str):
     """The module or public name ``name``, imported now (and kept: the next access is a plain
     attribute lookup)."""
     from importlib import import_module
+
     if name in _MODULES:
         value = import_module(f".{name}", __name__)
     elif name in _NAMES:

@@ -14,6 +14,7 @@ e_ij is the angle between D_i = R_est,i R_gt,i^T and D_j (R_gt,i^T D_i^T D_j R_g
 relative error), so with unit quaternions q_i of D_i, cos(e_ij / 2) = |q_i . q_j|: all
 n(n-1)/2 pairs in blocks of rows, O(n) memory per row.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -59,19 +60,26 @@ class Accuracy(Report):
         the relative AUCs and the missing cameras (``summary()``, its former name)."""
         fractions = ", ".join(f"{100 * v:.1f} % <= {k:g} deg" for k, v in self.within.items())
         aucs = " / ".join(f"{100 * v:.1f}" for v in self.auc.values())
-        return (f"error vs ground truth: median {self.median_deg:.3f} deg, mean "
-                f"{self.mean_deg:.3f}, max {self.max_deg:.3f}; {fractions}; relative AUC@"
-                f"{'/'.join(f'{k:g}' for k in self.auc)} deg {aucs} %"
-                + (f"; {self.missing} missing" if self.missing else ""))
+        return (
+            f"error vs ground truth: median {self.median_deg:.3f} deg, mean "
+            f"{self.mean_deg:.3f}, max {self.max_deg:.3f}; {fractions}; relative AUC@"
+            f"{'/'.join(f'{k:g}' for k in self.auc)} deg {aucs} %"
+            + (f"; {self.missing} missing" if self.missing else "")
+        )
 
     def full_report(self) -> str:
         """:meth:`brief_report`, then the error's quartiles and the alignment G."""
         errors = self.errors_deg[np.isfinite(self.errors_deg)]
         quartiles = np.percentile(errors, [25, 50, 75]) if len(errors) else [np.nan] * 3
         rows = [" ".join(f"{value:+.6f}" for value in row) for row in self.alignment]
-        return "\n".join([self.brief_report(),
-                          "error quartiles (deg): " + ", ".join(f"{q:.3f}" for q in quartiles),
-                          "alignment G:", *(f"  {row}" for row in rows)])
+        return "\n".join(
+            [
+                self.brief_report(),
+                "error quartiles (deg): " + ", ".join(f"{q:.3f}" for q in quartiles),
+                "alignment G:",
+                *(f"  {row}" for row in rows),
+            ]
+        )
 
 
 def angles_deg(A: np.ndarray) -> np.ndarray:
@@ -86,8 +94,9 @@ def accuracy(estimate, truth) -> Accuracy:
     missing."""
     estimate, truth = np.asarray(estimate, dtype=float), np.asarray(truth, dtype=float)
     if estimate.shape != truth.shape or estimate.ndim != 3 or estimate.shape[1:] != (3, 3):
-        raise ValueError(f"estimate and truth must both be (n, 3, 3), got {estimate.shape} "
-                         f"and {truth.shape}")
+        raise ValueError(
+            f"estimate and truth must both be (n, 3, 3), got {estimate.shape} and {truth.shape}"
+        )
     if not np.isfinite(truth).all():
         raise ValueError("truth holds NaN or infinite values")
     present = np.isfinite(estimate).all(axis=(1, 2))
@@ -98,9 +107,16 @@ def accuracy(estimate, truth) -> Accuracy:
     errors = np.full(len(estimate), np.nan)
     errors[present] = angles_deg(np.swapaxes(T, 1, 2) @ G @ E)
     valid = errors[present]
-    return Accuracy(errors, G, float(valid.mean()), float(np.median(valid)), float(valid.max()),
-                    {t: float(np.mean(valid <= t)) for t in THRESHOLDS_DEG},
-                    int((~present).sum()), relative_auc(estimate, truth))
+    return Accuracy(
+        errors,
+        G,
+        float(valid.mean()),
+        float(np.median(valid)),
+        float(valid.max()),
+        {t: float(np.mean(valid <= t)) for t in THRESHOLDS_DEG},
+        int((~present).sum()),
+        relative_auc(estimate, truth),
+    )
 
 
 def relative_auc(estimate, truth, thresholds=AUC_THRESHOLDS_DEG) -> dict:
@@ -118,7 +134,7 @@ def relative_auc(estimate, truth, thresholds=AUC_THRESHOLDS_DEG) -> dict:
     limits = np.radians(np.asarray(thresholds, dtype=float))
     rows = max(1, _AUC_BLOCK // max(len(q), 1))
     for start in range(0, len(q), rows):
-        block = np.abs(q[start:start + rows] @ q[start:].T)
+        block = np.abs(q[start : start + rows] @ q[start:].T)
         upper = np.arange(block.shape[0])[:, None] < np.arange(block.shape[1])[None, :]
         e = 2 * np.arccos(np.minimum(block[upper], 1.0))
         e = e[e <= limits[-1]]

@@ -38,6 +38,7 @@ request: ``eigensolver="iterative"``), the eigenpair comes from LOBPCG instead
 ``bound`` is -inf and ``estimated_bound`` takes its place (status ``ESTIMATED_OPTIMAL`` at
 best).
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -49,12 +50,21 @@ import numpy as np
 import scipy.sparse as sp
 
 from . import _core, eigen, factorization, so
+
 # Re-exported: their documented spellings before they moved to eigen.py.
-from .eigen import (DENSE_EIGEN_LIMIT, eigenvalue_margin, factor_shifted,  # noqa: F401
-                    gershgorin_lower, proven_lower_eigenvalue, proven_shift, shift_invert_eigs)
-from .problem import Problem
+from .eigen import (  # noqa: F401
+    DENSE_EIGEN_LIMIT,
+    eigenvalue_margin,
+    factor_shifted,
+    gershgorin_lower,
+    proven_lower_eigenvalue,
+    proven_shift,
+    shift_invert_eigs,
+)
 from .options import tolerance_check
+from .problem import Problem
 from .result import LevelRecord, Result, Timings, classify
+
 
 @dataclass
 class Certificate:
@@ -164,11 +174,20 @@ def dual_bound(problem: Problem, shifted: sp.spmatrix, residual_sum: float):
     return float(bound), float(np.nextafter(error + allowance, np.inf))
 
 
-def certify(problem: Problem, S: np.ndarray, *, slack: float, L: sp.spmatrix | None = None,
-            seed: int = 0, eigensolver: str = "auto",
-            memory_budget: float | None = None, eigenpair: bool = True,
-            deadline: float = math.inf, upper: float = math.inf,
-            tolerance: float = 0.0) -> Certificate:
+def certify(
+    problem: Problem,
+    S: np.ndarray,
+    *,
+    slack: float,
+    L: sp.spmatrix | None = None,
+    seed: int = 0,
+    eigensolver: str = "auto",
+    memory_budget: float | None = None,
+    eigenpair: bool = True,
+    deadline: float = math.inf,
+    upper: float = math.inf,
+    tolerance: float = 0.0,
+) -> Certificate:
     """Certificate of S (n, p, d): Lambda, C, a proven lower bound on lambda_min(C), eigenpair.
 
     ``slack`` is the part of the suboptimality tolerance that the d n |lambda| term may take:
@@ -202,21 +221,51 @@ def certify(problem: Problem, S: np.ndarray, *, slack: float, L: sp.spmatrix | N
         return trivial_certificate(problem, S)
     try:
         with factorization.deadline_scope(deadline):
-            return _certify(problem, S, slack=slack, L=L, seed=seed, eigensolver=eigensolver,
-                            memory_budget=memory_budget, eigenpair=eigenpair,
-                            deadline=deadline, upper=upper, tolerance=tolerance)
+            return _certify(
+                problem,
+                S,
+                slack=slack,
+                L=L,
+                seed=seed,
+                eigensolver=eigensolver,
+                memory_budget=memory_budget,
+                eigenpair=eigenpair,
+                deadline=deadline,
+                upper=upper,
+                tolerance=tolerance,
+            )
     except factorization.DeadlineExceeded:
         return trivial_certificate(problem, S)
 
 
-def _certify(problem: Problem, S: np.ndarray, *, slack: float, L, seed: int, eigensolver: str,
-             memory_budget, eigenpair: bool, deadline: float, upper: float,
-             tolerance: float) -> Certificate:
+def _certify(
+    problem: Problem,
+    S: np.ndarray,
+    *,
+    slack: float,
+    L,
+    seed: int,
+    eigensolver: str,
+    memory_budget,
+    eigenpair: bool,
+    deadline: float,
+    upper: float,
+    tolerance: float,
+) -> Certificate:
     """:func:`certify` within its deadline."""
     if problem.proof_core is not None:
-        return _certify_core(problem, S, slack=slack, seed=seed, eigensolver=eigensolver,
-                             memory_budget=memory_budget, eigenpair=eigenpair,
-                             deadline=deadline, upper=upper, tolerance=tolerance)
+        return _certify_core(
+            problem,
+            S,
+            slack=slack,
+            seed=seed,
+            eigensolver=eigensolver,
+            memory_budget=memory_budget,
+            eigenpair=eigenpair,
+            deadline=deadline,
+            upper=upper,
+            tolerance=tolerance,
+        )
     start = time.perf_counter()
     n, p, d = S.shape
     path, analysis = factorization.choose_eigensolver(problem, eigensolver, memory_budget)
@@ -231,22 +280,23 @@ def _certify(problem: Problem, S: np.ndarray, *, slack: float, L, seed: int, eig
         return estimated_certificate(C, Lambda, sigma, seed=seed, start=start)
     sigma, factor, shifted, psd_within_slack = eigen.proven_shift(C, sigma, analysis)
     if eigenpair or not psd_within_slack:
-        values, vectors, converged = eigen.shift_invert_eigs(C, factor, sigma, 1, seed=seed,
-                                                       deadline=deadline)
+        values, vectors, converged = eigen.shift_invert_eigs(
+            C, factor, sigma, 1, seed=seed, deadline=deadline
+        )
     else:
         values, vectors, converged = np.zeros(0), np.zeros((n * d, 0)), False
     if len(values):
         v = vectors[:, 0] / np.linalg.norm(vectors[:, 0])
         lam = float(values[0])
         residual = float(np.linalg.norm(C @ v - lam * v))
-        if not psd_within_slack and time.perf_counter() < deadline:   # tighten the bound
+        if not psd_within_slack and time.perf_counter() < deadline:  # tighten the bound
             # to just below the Ritz value
             tighter = lam - max(2 * residual, 1e-6 * abs(lam))
             if tighter > sigma:
                 tight_shifted, tight_factor = eigen.factor_shifted(C, tighter, analysis=analysis)
                 if tight_factor is not None:
                     sigma, factor, shifted = tighter, tight_factor, tight_shifted
-    else:   # no Ritz pair (or none asked for): nothing to report or escape along
+    else:  # no Ritz pair (or none asked for): nothing to report or escape along
         v, lam, residual = np.full(n * d, np.nan), np.nan, np.nan
     # Rounding of the factorization: Higham's a-priori componentwise bound (passes over L)
     # when it is below the slack (1/4 of the tolerance, as much as the shift takes) or its
@@ -256,18 +306,26 @@ def _certify(problem: Problem, S: np.ndarray, *, slack: float, L, seed: int, eig
     residual_sum, norm1 = factor.backward_bound()
     bound, margin = dual_bound(problem, shifted, residual_sum)
     if not (residual_sum <= slack or upper - bound <= tolerance):
-        try:   # past the deadline, the a-priori bound stands
+        try:  # past the deadline, the a-priori bound stands
             residual_sum, norm1 = factor.residual_bound(shifted, slack, deadline=deadline)
             bound, margin = dual_bound(problem, shifted, residual_sum)
         except factorization.DeadlineExceeded:
             pass
-    bound = max(bound, 0.0)   # f* >= 0 too: f is a sum of squares
+    bound = max(bound, 0.0)  # f* >= 0 too: f is a sum of squares
     lambda_lower = np.nextafter(sigma - eigen.eigenvalue_margin(shifted, factor, norm1), -np.inf)
-    return Certificate(trace=float(np.trace(Lambda, axis1=1, axis2=2).sum()), lambda_min=lam,
-                       eigenvector=v.reshape(n, d), residual=residual, converged=converged,
-                       lambda_lower=float(lambda_lower), bound=bound, margin=margin,
-                       psd_within_slack=psd_within_slack, seconds=time.perf_counter() - start,
-                       estimated_bound=bound)
+    return Certificate(
+        trace=float(np.trace(Lambda, axis1=1, axis2=2).sum()),
+        lambda_min=lam,
+        eigenvector=v.reshape(n, d),
+        residual=residual,
+        converged=converged,
+        lambda_lower=float(lambda_lower),
+        bound=bound,
+        margin=margin,
+        psd_within_slack=psd_within_slack,
+        seconds=time.perf_counter() - start,
+        estimated_bound=bound,
+    )
 
 
 def trivial_certificate(problem: Problem, S: np.ndarray) -> Certificate:
@@ -275,9 +333,19 @@ def trivial_certificate(problem: Problem, S: np.ndarray) -> Certificate:
     squares) proves the bound 0; no eigenvalue is known (NaN) and no escape direction.
     ``trace`` is f(S) (= tr(Lambda) + c, c ~ 0), which needs no Laplacian."""
     n, _, d = S.shape
-    return Certificate(trace=problem.cost(S), lambda_min=np.nan, eigenvector=np.zeros((n, d)),
-                       residual=np.nan, converged=False, lambda_lower=np.nan, bound=0.0,
-                       margin=0.0, psd_within_slack=False, seconds=0.0, estimated_bound=0.0)
+    return Certificate(
+        trace=problem.cost(S),
+        lambda_min=np.nan,
+        eigenvector=np.zeros((n, d)),
+        residual=np.nan,
+        converged=False,
+        lambda_lower=np.nan,
+        bound=0.0,
+        margin=0.0,
+        psd_within_slack=False,
+        seconds=0.0,
+        estimated_bound=0.0,
+    )
 
 
 def _certify_core(problem: Problem, S: np.ndarray, **options) -> Certificate:
@@ -291,8 +359,9 @@ def _certify_core(problem: Problem, S: np.ndarray, **options) -> Certificate:
     return dataclasses.replace(certificate, eigenvector=vector)
 
 
-def estimated_certificate(C: sp.spmatrix, Lambda: np.ndarray, sigma: float, *, seed: int = 0,
-                          start: float | None = None) -> Certificate:
+def estimated_certificate(
+    C: sp.spmatrix, Lambda: np.ndarray, sigma: float, *, seed: int = 0, start: float | None = None
+) -> Certificate:
     """The certificate without a factorization: lambda_min(C) and its eigenvector estimated
     by block-Jacobi LOBPCG (:func:`shonan_gtsam.eigen.lobpcg_eigenpairs`) to a residual
     of |sigma| (floored at 1e-10 mean(diag C)). Nothing is proven (``proven`` False,
@@ -302,15 +371,25 @@ def estimated_certificate(C: sp.spmatrix, Lambda: np.ndarray, sigma: float, *, s
     n, d, _ = Lambda.shape
     scale = float(C.diagonal().mean()) or 1.0
     tol = max(abs(sigma), 1e-10 * abs(scale))
-    values, vectors, residuals, converged = eigen.lobpcg_eigenpairs(C, 1, block=d, tol=tol,
-                                                                    seed=seed)
+    values, vectors, residuals, converged = eigen.lobpcg_eigenpairs(
+        C, 1, block=d, tol=tol, seed=seed
+    )
     lam, residual, v = float(values[0]), float(residuals[0]), vectors[:, 0]
     trace = float(np.trace(Lambda, axis1=1, axis2=2).sum())
-    return Certificate(trace=trace, lambda_min=lam, eigenvector=v.reshape(n, d),
-                       residual=residual, converged=converged, lambda_lower=np.nan,
-                       bound=-np.inf, margin=0.0, psd_within_slack=converged and lam >= sigma,
-                       seconds=time.perf_counter() - start, proven=False,
-                       estimated_bound=max(0.0, trace + d * n * min(0.0, lam - residual)))
+    return Certificate(
+        trace=trace,
+        lambda_min=lam,
+        eigenvector=v.reshape(n, d),
+        residual=residual,
+        converged=converged,
+        lambda_lower=np.nan,
+        bound=-np.inf,
+        margin=0.0,
+        psd_within_slack=converged and lam >= sigma,
+        seconds=time.perf_counter() - start,
+        proven=False,
+        estimated_bound=max(0.0, trace + d * n * min(0.0, lam - residual)),
+    )
 
 
 #: The former name of :func:`shonan_gtsam.options.tolerance_check`.
@@ -326,11 +405,21 @@ def tolerance(problem: Problem, cost: float, rtol: float, atol: float) -> float:
     return max(rtol * abs(cost), atol * problem.weight_scale)
 
 
-def certify_rotations(problem: Problem, R: np.ndarray, method: str, *, rtol: float = 1e-6,
-                      atol: float = 1e-14, seconds: float = 0.0, iterations: int = 0,
-                      out_of_time: bool = False, eigensolver: str = "auto",
-                      memory_budget: float | None = None, deadline: float = math.inf,
-                      timings: dict | None = None) -> Result:
+def certify_rotations(
+    problem: Problem,
+    R: np.ndarray,
+    method: str,
+    *,
+    rtol: float = 1e-6,
+    atol: float = 1e-14,
+    seconds: float = 0.0,
+    iterations: int = 0,
+    out_of_time: bool = False,
+    eigensolver: str = "auto",
+    memory_budget: float | None = None,
+    deadline: float = math.inf,
+    timings: dict | None = None,
+) -> Result:
     """A Result for rotations found by any method, certified exactly as the staircase does:
     the certificate of S = R (level p = d), bound f(R) - [tr(Lambda) + d n min(0, lambda)],
     the same tolerance and the same :func:`shonan_gtsam.result.classify`, so that every
@@ -348,20 +437,48 @@ def certify_rotations(problem: Problem, R: np.ndarray, method: str, *, rtol: flo
     cost = problem.cost(R)
     tol = tolerance(problem, cost, rtol, atol)
     path, analysis = factorization.choose_eigensolver(problem, eigensolver, memory_budget)
-    certificate = certify(problem, R, slack=0.25 * tol, eigensolver=path, deadline=deadline,
-                          memory_budget=np.inf,   # the budget is checked above
-                          upper=cost, tolerance=tol)
+    certificate = certify(
+        problem,
+        R,
+        slack=0.25 * tol,
+        eigensolver=path,
+        deadline=deadline,
+        memory_budget=np.inf,  # the budget is checked above
+        upper=cost,
+        tolerance=tol,
+    )
     lower = certificate.lower_bound(problem.d, problem.n)
-    status = classify(certificate, cost, tol, lower=lower,
-                      estimate=certificate.estimated_bound, out_of_time=out_of_time)
-    record = LevelRecord(problem.d, iterations, certificate.trace, certificate.lambda_min,
-                         certificate.lambda_lower, certificate.residual, seconds,
-                         certificate.seconds)
+    status = classify(
+        certificate,
+        cost,
+        tol,
+        lower=lower,
+        estimate=certificate.estimated_bound,
+        out_of_time=out_of_time,
+    )
+    record = LevelRecord(
+        problem.d,
+        iterations,
+        certificate.trace,
+        certificate.lambda_min,
+        certificate.lambda_lower,
+        certificate.residual,
+        seconds,
+        certificate.seconds,
+    )
     eig = time.perf_counter() - start
-    return Result.build(R, problem.keys, cost=cost, status=status, lower_bound=lower,
-                        estimated_lower_bound=certificate.estimated_bound,
-                        lambda_min=certificate.lambda_min,
-                        lambda_lower=certificate.lambda_lower, tolerance=tol, method=method,
-                        levels=[record],
-                        timings=Timings(total=seconds + eig, iterations=seconds, eig=eig),
-                        factorization=factorization.summary(analysis, path))
+    return Result.build(
+        R,
+        problem.keys,
+        cost=cost,
+        status=status,
+        lower_bound=lower,
+        estimated_lower_bound=certificate.estimated_bound,
+        lambda_min=certificate.lambda_min,
+        lambda_lower=certificate.lambda_lower,
+        tolerance=tol,
+        method=method,
+        levels=[record],
+        timings=Timings(total=seconds + eig, iterations=seconds, eig=eig),
+        factorization=factorization.summary(analysis, path),
+    )

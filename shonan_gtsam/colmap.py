@@ -27,6 +27,7 @@ a ``pair_id`` naming an image absent from ``images``, and a database with no usa
 The database is opened read-only with the standard library's ``sqlite3``; pycolmap is needed
 only for :func:`reconstruction_rotations` (imported there).
 """
+
 from __future__ import annotations
 
 import sqlite3
@@ -45,16 +46,27 @@ from .viewgraph import ViewGraphData
 #: COLMAP's ``kMaxNumImages``: pair_id = image_id1 * PAIR_ID_BASE + image_id2.
 PAIR_ID_BASE = 2147483647
 #: COLMAP's TwoViewGeometry::ConfigurationType codes.
-CONFIGS = {0: "UNDEFINED", 1: "DEGENERATE", 2: "CALIBRATED", 3: "UNCALIBRATED", 4: "PLANAR",
-           5: "PANORAMIC", 6: "PLANAR_OR_PANORAMIC", 7: "WATERMARK", 8: "MULTIPLE",
-           9: "CALIBRATED_RIG"}
+CONFIGS = {
+    0: "UNDEFINED",
+    1: "DEGENERATE",
+    2: "CALIBRATED",
+    3: "UNCALIBRATED",
+    4: "PLANAR",
+    5: "PANORAMIC",
+    6: "PLANAR_OR_PANORAMIC",
+    7: "WATERMARK",
+    8: "MULTIPLE",
+    9: "CALIBRATED_RIG",
+}
 #: The configurations for which COLMAP estimates ``cam2_from_cam1`` (module docstring).
 POSE_CONFIGS = (2, 3, 4, 5, 6, 9)
 #: The skip reason of a pose configuration's row without a pose.
 NO_POSE = "no relative pose (qvec NULL, zero or the default pose)"
 #: Header of :func:`write_rotations`' files.
-ROTATIONS_HEADER = ("# IMAGE_ID QW QX QY QZ NAME: cam_from_world rotations (COLMAP's "
-                    "world-to-camera convention, Hamilton, w first)\n")
+ROTATIONS_HEADER = (
+    "# IMAGE_ID QW QX QY QZ NAME: cam_from_world rotations (COLMAP's "
+    "world-to-camera convention, Hamilton, w first)\n"
+)
 
 
 class ColmapDatabaseError(FormatError):
@@ -114,11 +126,15 @@ class ColmapViewGraph(ViewGraphData):
     def summary(self) -> str:
         skipped = sum(self.skipped.values())
         why = ", ".join(f"{count} {reason}" for reason, count in self.skipped.items())
-        outside = (f"; {self.outside_component} edges outside the largest connected component "
-                   f"left out" if self.outside_component else "")
-        return (f"{self.path}: {len(self.cameras)} of {self.images} images, {len(self.edges)} "
-                f"relative rotations; {skipped} rows skipped" + (f" ({why})" if why else "")
-                + outside)
+        outside = (
+            f"; {self.outside_component} edges outside the largest connected component left out"
+            if self.outside_component
+            else ""
+        )
+        return (
+            f"{self.path}: {len(self.cameras)} of {self.images} images, {len(self.edges)} "
+            f"relative rotations; {skipped} rows skipped" + (f" ({why})" if why else "") + outside
+        )
 
 
 class SkippedPairsWarning(UserWarning):
@@ -136,8 +152,9 @@ def _connect(path) -> sqlite3.Connection:
     if not Path(path).is_file():
         raise FileNotFoundError(f"{path}: no such file")
     if not is_colmap_database(path):
-        raise ColmapDatabaseError(path, "not a SQLite database (no 'SQLite format 3' header), "
-                                        "so not a COLMAP database")
+        raise ColmapDatabaseError(
+            path, "not a SQLite database (no 'SQLite format 3' header), so not a COLMAP database"
+        )
     return sqlite3.connect(f"{Path(path).resolve().as_uri()}?mode=ro", uri=True)
 
 
@@ -151,10 +168,14 @@ def _columns(connection, path, table: str, needed: tuple[str, ...]) -> None:
         raise ColmapDatabaseError(path, f"no table {table!r}: not a COLMAP database")
     missing = [c for c in needed if c not in have]
     if missing:
-        hint = (" (an old COLMAP's database, which stores no relative poses)"
-                if "qvec" in missing else "")
-        raise ColmapDatabaseError(path, f"table {table!r} has no column "
-                                        f"{', '.join(map(repr, missing))}{hint}")
+        hint = (
+            " (an old COLMAP's database, which stores no relative poses)"
+            if "qvec" in missing
+            else ""
+        )
+        raise ColmapDatabaseError(
+            path, f"table {table!r} has no column {', '.join(map(repr, missing))}{hint}"
+        )
 
 
 def _blobs(values, width: int) -> tuple[np.ndarray, np.ndarray]:
@@ -193,19 +214,24 @@ def read_colmap_database(path, *, component: str | None = "largest") -> ColmapVi
     connection = _connect(path)
     try:
         _columns(connection, path, "images", ("image_id", "name"))
-        _columns(connection, path, "two_view_geometries",
-                 ("pair_id", "rows", "config", "qvec", "tvec"))
+        _columns(
+            connection, path, "two_view_geometries", ("pair_id", "rows", "config", "qvec", "tvec")
+        )
         try:
             image_rows = connection.execute("SELECT image_id, name FROM images").fetchall()
-            rows = connection.execute("SELECT pair_id, rows, config, qvec, tvec FROM "
-                                      "two_view_geometries ORDER BY pair_id").fetchall()
+            rows = connection.execute(
+                "SELECT pair_id, rows, config, qvec, tvec FROM two_view_geometries ORDER BY pair_id"
+            ).fetchall()
         except sqlite3.DatabaseError as error:
             raise ColmapDatabaseError(path, f"unreadable SQLite database ({error})") from None
     finally:
         connection.close()
     if not rows:
-        raise ColmapDatabaseError(path, "table 'two_view_geometries' has no rows (run a "
-                                        "matcher, e.g. `colmap exhaustive_matcher`, first)")
+        raise ColmapDatabaseError(
+            path,
+            "table 'two_view_geometries' has no rows (run a "
+            "matcher, e.g. `colmap exhaustive_matcher`, first)",
+        )
     image_ids = np.array([row[0] for row in image_rows], dtype=np.int64)
     image_names = np.array([row[1] for row in image_rows], dtype=object)
     pair_id, inliers, config, qvec, tvec = zip(*rows)
@@ -227,14 +253,14 @@ def read_colmap_database(path, *, component: str | None = "largest") -> ColmapVi
     if len(bad):
         k = bad[0]
         absent = edges[k][~known[k]][0]
-        raise ColmapDatabaseError(path, f"image_id {absent} is not in table 'images'",
-                                  int(pair_id[k]))
+        raise ColmapDatabaseError(
+            path, f"image_id {absent} is not in table 'images'", int(pair_id[k])
+        )
 
     skipped = {}
     pose_config = np.isin(config, POSE_CONFIGS)
     for code in np.unique(config[~pose_config]).tolist():
-        skipped[f"config {CONFIGS.get(code, f'{code} (unknown)')}"] = int(
-            (config == code).sum())
+        skipped[f"config {CONFIGS.get(code, f'{code} (unknown)')}"] = int((config == code).sum())
     norms = np.linalg.norm(q, axis=1)
     default = (q == [1.0, 0.0, 0.0, 0.0]).all(axis=1) & (~t_ok | (t == 0).all(axis=1))
     null = np.array([v is None for v in qvec], dtype=bool)
@@ -246,24 +272,44 @@ def read_colmap_database(path, *, component: str | None = "largest") -> ColmapVi
     if len(bad):
         value = qvec[bad[0]]
         got = f"{len(value)} bytes" if isinstance(value, bytes) else type(value).__name__
-        raise ColmapDatabaseError(path, f"qvec is not a blob of 4 doubles (32 bytes), got "
-                                  f"{got}", int(pair_id[bad[0]]))
-    bad = np.flatnonzero(keep & ~(np.isfinite(q).all(axis=1)
-                                  & (np.abs(norms - 1) <= QUATERNION_TOLERANCE)))
+        raise ColmapDatabaseError(
+            path, f"qvec is not a blob of 4 doubles (32 bytes), got {got}", int(pair_id[bad[0]])
+        )
+    bad = np.flatnonzero(
+        keep & ~(np.isfinite(q).all(axis=1) & (np.abs(norms - 1) <= QUATERNION_TOLERANCE))
+    )
     if len(bad):
-        raise ColmapDatabaseError(path, f"qvec {q[bad[0]].tolist()} is not a unit quaternion "
-                                  f"(norm {norms[bad[0]]:.6g}, tolerance "
-                                  f"{QUATERNION_TOLERANCE})", int(pair_id[bad[0]]))
+        raise ColmapDatabaseError(
+            path,
+            f"qvec {q[bad[0]].tolist()} is not a unit quaternion "
+            f"(norm {norms[bad[0]]:.6g}, tolerance "
+            f"{QUATERNION_TOLERANCE})",
+            int(pair_id[bad[0]]),
+        )
     if not keep.any():
-        raise ColmapDatabaseError(path, f"none of the {len(rows)} two-view geometries has a "
-                                  f"relative pose ({_reasons(skipped)}); re-run the matcher "
-                                  "with TwoViewGeometry.compute_relative_pose enabled")
+        raise ColmapDatabaseError(
+            path,
+            f"none of the {len(rows)} two-view geometries has a "
+            f"relative pose ({_reasons(skipped)}); re-run the matcher "
+            "with TwoViewGeometry.compute_relative_pose enabled",
+        )
     # R_21 from (qw, qx, qy, qz); our measurement is its transpose
     R21 = so.quaternions_to_rotations(q[keep], scalar_first=True)
-    data = ColmapViewGraph(str(path), edges[keep], np.swapaxes(R21, 1, 2), pair_id[keep],
-                           np.abs(norms[keep] - 1), np.where(t_ok[keep, None], t[keep], np.nan),
-                           np.unique(edges[keep]), 0, inliers[keep], None, config[keep],
-                           skipped, len(image_ids))
+    data = ColmapViewGraph(
+        str(path),
+        edges[keep],
+        np.swapaxes(R21, 1, 2),
+        pair_id[keep],
+        np.abs(norms[keep] - 1),
+        np.where(t_ok[keep, None], t[keep], np.nan),
+        np.unique(edges[keep]),
+        0,
+        inliers[keep],
+        None,
+        config[keep],
+        skipped,
+        len(image_ids),
+    )
     if component == "largest":
         data = _largest_component(data)
     order = np.argsort(image_ids)
@@ -290,11 +336,21 @@ def _largest_component(data: ColmapViewGraph) -> ColmapViewGraph:
         return data
     largest = np.argmax(np.bincount(labels))
     keep = labels[i] == largest
-    return ColmapViewGraph(data.path, data.edges[keep], data.rotations[keep], data.lines[keep],
-                           data.corrections[keep], data.translations[keep],
-                           cameras[labels == largest], int((~keep).sum()),
-                           data.inlier_counts[keep], None, data.configs[keep], data.skipped,
-                           data.images)
+    return ColmapViewGraph(
+        data.path,
+        data.edges[keep],
+        data.rotations[keep],
+        data.lines[keep],
+        data.corrections[keep],
+        data.translations[keep],
+        cameras[labels == largest],
+        int((~keep).sum()),
+        data.inlier_counts[keep],
+        None,
+        data.configs[keep],
+        data.skipped,
+        data.images,
+    )
 
 
 def reconstruction_rotations(reconstruction, keys=None) -> tuple[np.ndarray, np.ndarray]:
@@ -310,15 +366,19 @@ def reconstruction_rotations(reconstruction, keys=None) -> tuple[np.ndarray, np.
     try:
         import pycolmap
     except ImportError:
-        raise ImportError("reconstruction_rotations needs pycolmap (pip install pycolmap) to "
-                          "read a COLMAP reconstruction") from None
+        raise ImportError(
+            "reconstruction_rotations needs pycolmap (pip install pycolmap) to "
+            "read a COLMAP reconstruction"
+        ) from None
     if not isinstance(reconstruction, pycolmap.Reconstruction):
         reconstruction = pycolmap.Reconstruction(str(reconstruction))
-    images = [(image_id, image) for image_id, image in reconstruction.images.items()
-              if image.has_pose]
+    images = [
+        (image_id, image) for image_id, image in reconstruction.images.items() if image.has_pose
+    ]
     ids = np.array([image_id for image_id, _ in images], dtype=np.int64)
-    C = np.array([image.cam_from_world().rotation.matrix() for _, image in images]
-                 ).reshape(-1, 3, 3)
+    C = np.array([image.cam_from_world().rotation.matrix() for _, image in images]).reshape(
+        -1, 3, 3
+    )
     order = np.argsort(ids)
     ids, R = ids[order], np.swapaxes(C[order], 1, 2)
     if keys is None:
@@ -327,8 +387,9 @@ def reconstruction_rotations(reconstruction, keys=None) -> tuple[np.ndarray, np.
     where = np.searchsorted(ids, keys).clip(max=max(len(ids) - 1, 0))
     found = (ids[where] == keys) if len(ids) else np.zeros(len(keys), dtype=bool)
     if not found.all():
-        raise ValueError(f"no registered image in the reconstruction for image_ids "
-                         f"{keys[~found][:10].tolist()}")
+        raise ValueError(
+            f"no registered image in the reconstruction for image_ids {keys[~found][:10].tolist()}"
+        )
     return keys, R[where]
 
 
@@ -353,8 +414,13 @@ def write_rotations(path, keys, rotations, names=None) -> None:
         raise ValueError(f"{len(names)} names for {len(keys)} keys")
     ok = np.isfinite(rotations).all(axis=(1, 2))
     q = rotation_quaternions_wxyz(np.swapaxes(rotations[ok], 1, 2))
-    tail = [""] * int(ok.sum()) if names is None else \
-        [f" {name}" for name, good in zip(names, ok) if good]
-    lines = [f"{key} {w!r} {x!r} {y!r} {z!r}{end}\n"
-             for key, (w, x, y, z), end in zip(keys[ok].tolist(), q.tolist(), tail)]
+    tail = (
+        [""] * int(ok.sum())
+        if names is None
+        else [f" {name}" for name, good in zip(names, ok) if good]
+    )
+    lines = [
+        f"{key} {w!r} {x!r} {y!r} {z!r}{end}\n"
+        for key, (w, x, y, z), end in zip(keys[ok].tolist(), q.tolist(), tail)
+    ]
     write_text(path, ROTATIONS_HEADER + "".join(lines))

@@ -36,6 +36,7 @@ a downloaded file that fails the check is deleted.
 -> detector, reader, what it returns); :func:`read` dispatches a path to its reader,
 :func:`read_problem` turns the result into a ``Problem``, and a new reader is a new entry.
 """
+
 from __future__ import annotations
 
 import copy
@@ -147,20 +148,21 @@ def _entry(name: str) -> tuple[str, dict]:
         if bare in reg and collection(reg[bare]) == group:
             return bare, reg[bare]
     else:
-        fits = [key for key in reg if key == name or key.split(":", 1)[-1] == name
-                and ":" in key]
+        fits = [key for key in reg if key == name or key.split(":", 1)[-1] == name and ":" in key]
         if len(fits) == 1:
             return fits[0], reg[fits[0]]
         if fits:
-            options = "; ".join(f"{qualified_name(key)} ({reg[key]['description']})"
-                                for key in fits)
-            raise AmbiguousNameError(f"dataset name {name!r} is ambiguous, name one of: "
-                                     f"{options}")
+            options = "; ".join(
+                f"{qualified_name(key)} ({reg[key]['description']})" for key in fits
+            )
+            raise AmbiguousNameError(f"dataset name {name!r} is ambiguous, name one of: {options}")
     names = [qualified_name(key) for key in reg] + list(reg)
     close = difflib.get_close_matches(name, names, n=3)
     hint = f"; did you mean {', '.join(close)}?" if close else ""
-    raise FileNotFoundError(f"{name!r} is neither an existing file nor a dataset name "
-                            f"(`shonan datasets` lists them){hint}")
+    raise FileNotFoundError(
+        f"{name!r} is neither an existing file nor a dataset name "
+        f"(`shonan datasets` lists them){hint}"
+    )
 
 
 def _verified(path: Path, name: str, entry: dict) -> Path:
@@ -170,7 +172,8 @@ def _verified(path: Path, name: str, entry: dict) -> Path:
         raise ChecksumError(
             f"{path}: SHA-256 {sha256(path)} differs from {expected} recorded for dataset "
             f"{name!r}; the file is corrupted or another version: delete or replace it "
-            f"(source: {entry.get('source') or 'none known'})")
+            f"(source: {entry.get('source') or 'none known'})"
+        )
     return path
 
 
@@ -190,6 +193,7 @@ def _bundled(entry: dict) -> Path | None:
         return None
     try:
         import gtsam
+
         return Path(gtsam.findExampleDataFile(entry["bundled"]))
     except (FileNotFoundError, RuntimeError):
         return None
@@ -214,12 +218,15 @@ def _missing(name: str, entry: dict, reason: str) -> FileNotFoundError:
     """The error for a dataset with no local copy: where to put it and where it comes from."""
     env = os.environ.get(ENV_VAR)
     url = entry.get("source")
-    where = (f"put {entry['file']} in a directory named by the environment variable {ENV_VAR} "
-             f"(top level or a sub-folder; now {'=' + env if env else 'unset'}) or in the cache "
-             f"directory {cache_dir()}")
+    where = (
+        f"put {entry['file']} in a directory named by the environment variable {ENV_VAR} "
+        f"(top level or a sub-folder; now {'=' + env if env else 'unset'}) or in the cache "
+        f"directory {cache_dir()}"
+    )
     source = f"; it is published at {url}" if url else "; no public source URL is known"
-    return FileNotFoundError(f"dataset {name!r} ({entry['file']}) was not found locally and "
-                             f"{reason}: {where}{source}")
+    return FileNotFoundError(
+        f"dataset {name!r} ({entry['file']}) was not found locally and {reason}: {where}{source}"
+    )
 
 
 def _cache_path(entry: dict) -> Path:
@@ -250,14 +257,20 @@ def _download(name: str, entry: dict, target: Path) -> Path:
     if not url:
         raise _missing(name, entry, "the registry has no source URL to download it from")
     if expected is None:
-        raise _missing(name, entry, "the registry has no checksum for it, so it is not "
-                                    "downloaded (an unverifiable file is never fetched)")
+        raise _missing(
+            name,
+            entry,
+            "the registry has no checksum for it, so it is not "
+            "downloaded (an unverifiable file is never fetched)",
+        )
     target.parent.mkdir(parents=True, exist_ok=True)
     fd, part = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".part")
     digest = hashlib.sha256()
     try:
-        with os.fdopen(fd, "wb") as out, \
-                urllib.request.urlopen(url, timeout=DOWNLOAD_TIMEOUT_S) as response:
+        with (
+            os.fdopen(fd, "wb") as out,
+            urllib.request.urlopen(url, timeout=DOWNLOAD_TIMEOUT_S) as response,
+        ):
             for chunk in iter(lambda: response.read(_CHUNK), b""):
                 digest.update(chunk)
                 out.write(chunk)
@@ -266,8 +279,10 @@ def _download(name: str, entry: dict, target: Path) -> Path:
         raise _missing(name, entry, f"downloading it failed ({error})") from error
     if digest.hexdigest() != expected:
         os.unlink(part)
-        raise ChecksumError(f"downloaded {url}: SHA-256 {digest.hexdigest()} differs from "
-                            f"{expected} recorded for dataset {name!r}; the file was deleted")
+        raise ChecksumError(
+            f"downloaded {url}: SHA-256 {digest.hexdigest()} differs from "
+            f"{expected} recorded for dataset {name!r}; the file was deleted"
+        )
     os.replace(part, target)
     return target
 
@@ -367,8 +382,9 @@ class Format:
 def _view_graph_fields(name: str) -> Callable[[bytes, list | None], bool]:
     """A first line starting with a camera id (a decimal integer), with ``name``'s field
     count (:data:`VIEW_GRAPH_FIELDS`)."""
-    return lambda head, fields: (bool(fields) and fields[0].isdigit()
-                                 and VIEW_GRAPH_FIELDS.get(len(fields)) == name)
+    return lambda head, fields: (
+        bool(fields) and fields[0].isdigit() and VIEW_GRAPH_FIELDS.get(len(fields)) == name
+    )
 
 
 #: format -> :class:`Format`, in the order :func:`detect_format` tries them: a COLMAP
@@ -377,17 +393,28 @@ def _view_graph_fields(name: str) -> Callable[[bytes, list | None], bool]:
 #: (``VERTEX3`` / ``EDGE3``), and g2o for every other file (its lines start with a tag such as
 #: ``EDGE_SE3:QUAT``). The g2o reader reads TORO lines too, so both name ``io.read_pose_graph``.
 FORMATS = {
-    "colmap": Format("COLMAP database", VIEW_GRAPH, "colmap.read_colmap_database",
-                     lambda head, fields: head.startswith(SQLITE_MAGIC)),
-    "1dsfm": Format("1DSfM EGs.txt", VIEW_GRAPH, "viewgraph.read_1dsfm",
-                    _view_graph_fields("1dsfm")),
-    "relative_rotations": Format("relative-rotation file", VIEW_GRAPH,
-                                 "viewgraph.read_relative_rotations",
-                                 _view_graph_fields("relative_rotations")),
-    "toro": Format("TORO pose graph", POSE_GRAPH, "io.read_pose_graph",
-                   lambda head, fields: bool(fields) and fields[0] in (b"VERTEX3", b"EDGE3")),
-    "g2o": Format("g2o pose graph", POSE_GRAPH, "io.read_pose_graph",
-                  lambda head, fields: True),
+    "colmap": Format(
+        "COLMAP database",
+        VIEW_GRAPH,
+        "colmap.read_colmap_database",
+        lambda head, fields: head.startswith(SQLITE_MAGIC),
+    ),
+    "1dsfm": Format(
+        "1DSfM EGs.txt", VIEW_GRAPH, "viewgraph.read_1dsfm", _view_graph_fields("1dsfm")
+    ),
+    "relative_rotations": Format(
+        "relative-rotation file",
+        VIEW_GRAPH,
+        "viewgraph.read_relative_rotations",
+        _view_graph_fields("relative_rotations"),
+    ),
+    "toro": Format(
+        "TORO pose graph",
+        POSE_GRAPH,
+        "io.read_pose_graph",
+        lambda head, fields: bool(fields) and fields[0] in (b"VERTEX3", b"EDGE3"),
+    ),
+    "g2o": Format("g2o pose graph", POSE_GRAPH, "io.read_pose_graph", lambda head, fields: True),
 }
 
 
@@ -439,8 +466,9 @@ def read(path, format: str | None = None):
     """
     name = detect_format(path) if format is None else format
     if name not in FORMATS:
-        raise ValueError(f"format must be one of {', '.join(map(repr, FORMATS))} or None, "
-                         f"got {format!r}")
+        raise ValueError(
+            f"format must be one of {', '.join(map(repr, FORMATS))} or None, got {format!r}"
+        )
     return FORMATS[name].read(path)
 
 
@@ -449,10 +477,10 @@ def read_problem(path, format: str | None = None):
     graph's by ``Problem.from_pose_graph`` (its default weights, κ from the information), a
     view graph's by ``ViewGraphData.problem()`` (κ = 1)."""
     from .problem import Problem
+
     name = detect_format(path) if format is None else format
     data = read(path, name)
-    return Problem.from_pose_graph(data) if FORMATS[name].returns == POSE_GRAPH \
-        else data.problem()
+    return Problem.from_pose_graph(data) if FORMATS[name].returns == POSE_GRAPH else data.problem()
 
 
 def read_view_graph(path):
@@ -472,6 +500,7 @@ def read_view_graph(path):
     """
     name = view_graph_format(path)
     if name is None:
-        raise ValueError(f"{path} is not a view graph (1DSfM EGs.txt, relative rotations or a "
-                         f"COLMAP database)")
+        raise ValueError(
+            f"{path} is not a view graph (1DSfM EGs.txt, relative rotations or a COLMAP database)"
+        )
     return read(path, name)

@@ -36,6 +36,7 @@ A ``deadline`` (a :func:`time.perf_counter` value; None: the innermost
 with the current Ritz pairs, and :class:`Recorder` stops a deadline-bound
 :func:`lowest_eigenpairs` between two solves.
 """
+
 from __future__ import annotations
 
 import collections
@@ -58,9 +59,11 @@ def gamma(k):
     an array of counts, rounded up: the factor (1 + 4u) covers the rounding of the three
     operations, nextafter the last."""
     k = np.asarray(k, dtype=float)
-    value = np.nextafter(k * UNIT_ROUNDOFF / (1 - k * UNIT_ROUNDOFF) * (1 + 4 * UNIT_ROUNDOFF),
-                         np.inf)
+    value = np.nextafter(
+        k * UNIT_ROUNDOFF / (1 - k * UNIT_ROUNDOFF) * (1 + 4 * UNIT_ROUNDOFF), np.inf
+    )
     return float(value) if value.ndim == 0 else value
+
 
 #: Factor by which the trial shift grows while C - sigma I is not positive definite.
 _SHIFT_GROWTH = 8.0
@@ -100,9 +103,17 @@ class Eigenpairs(tuple):
         return self
 
 
-def largest_eigenpairs(apply, N: int, k: int, v0: np.ndarray, *, tol: float = 1e-10,
-                       basis: int = 20, max_products: int = 1000,
-                       deadline: float = math.inf) -> Eigenpairs:
+def largest_eigenpairs(
+    apply,
+    N: int,
+    k: int,
+    v0: np.ndarray,
+    *,
+    tol: float = 1e-10,
+    basis: int = 20,
+    max_products: int = 1000,
+    deadline: float = math.inf,
+) -> Eigenpairs:
     """The k largest eigenpairs of a symmetric positive operator by thick-restart Lanczos
     with full reorthogonalization (module docstring), each to ||OP x - theta x|| <= tol theta.
 
@@ -131,25 +142,30 @@ def largest_eigenpairs(apply, N: int, k: int, v0: np.ndarray, *, tol: float = 1e
     V = np.zeros((N, m))
     T = np.zeros((m, m))
     V[:, 0] = v0 / np.linalg.norm(v0)
-    j, products = 0, 0      # V[:, :j] holds the basis; V[:, j] the next vector
+    j, products = 0, 0  # V[:, :j] holds the basis; V[:, j] the next vector
     while True:
-        if j >= k and time.perf_counter() >= deadline:   # T[:j, :j] = V[:, :j]^T OP V[:, :j]
+        if j >= k and time.perf_counter() >= deadline:  # T[:j, :j] = V[:, :j]^T OP V[:, :j]
             theta, Y = np.linalg.eigh(T[:j, :j])
             theta, Y = theta[::-1], Y[:, ::-1]
             return Eigenpairs(theta[:k], V[:, :j] @ Y[:, :k], False, stopped=True)
         w = apply(V[:, j])
         products += 1
-        for _ in range(2):   # classical Gram-Schmidt, twice: orthogonal to working precision
-            h = V[:, :j + 1].T @ w
-            w = w - V[:, :j + 1] @ h
-            T[:j + 1, j] += h
+        for _ in range(2):  # classical Gram-Schmidt, twice: orthogonal to working precision
+            h = V[:, : j + 1].T @ w
+            w = w - V[:, : j + 1] @ h
+            T[: j + 1, j] += h
         T[j, :j] = T[:j, j]
         j += 1
         beta = float(np.linalg.norm(w))
         invariant = beta <= 1e-14 * max(float(np.abs(T[:j, :j]).max()), 1e-300)
-        if not (invariant or j == m or j == N or products >= max_products
-                or (j >= k and (j - k) % 2 == 0)):
-            V[:, j] = w / beta   # Ritz pairs every other product: their eigh costs as much
+        if not (
+            invariant
+            or j == m
+            or j == N
+            or products >= max_products
+            or (j >= k and (j - k) % 2 == 0)
+        ):
+            V[:, j] = w / beta  # Ritz pairs every other product: their eigh costs as much
             continue
         theta, Y = np.linalg.eigh(T[:j, :j])
         theta, Y = theta[::-1], Y[:, ::-1]
@@ -158,15 +174,15 @@ def largest_eigenpairs(apply, N: int, k: int, v0: np.ndarray, *, tol: float = 1e
         if converged or (invariant and j >= k) or products >= max_products or j == N:
             X = V[:, :j] @ Y[:, :k]
             return Eigenpairs(theta[:k], X, converged or (invariant and j >= k))
-        if invariant:   # an invariant subspace smaller than k: continue from a fresh vector
+        if invariant:  # an invariant subspace smaller than k: continue from a fresh vector
             w = np.random.default_rng(products).standard_normal(N)
             w -= V[:, :j] @ (V[:, :j].T @ w)
             beta = float(np.linalg.norm(w))
-        if j == m:   # thick restart on the `keep` best Ritz vectors
+        if j == m:  # thick restart on the `keep` best Ritz vectors
             V[:, :keep] = V @ Y[:, :keep]
             T[:] = 0.0
             T[np.arange(keep), np.arange(keep)] = theta[:keep]
-            j = keep    # the next product fills the border T[:keep, keep] = beta Y[m-1, :keep]
+            j = keep  # the next product fills the border T[:keep, keep] = beta Y[m-1, :keep]
         V[:, j] = w / beta
 
 
@@ -181,8 +197,9 @@ def gershgorin_lower(A: sp.spmatrix) -> float:
     return float((diagonal - off).min())
 
 
-def factor_shifted(A: sp.spmatrix, sigma: float, block: int = 0, analysis=None,
-                   precision: str = "double"):
+def factor_shifted(
+    A: sp.spmatrix, sigma: float, block: int = 0, analysis=None, precision: str = "double"
+):
     """A - sigma I and its Cholesky factorization if every pivot is positive.
 
     Parameters
@@ -200,7 +217,8 @@ def factor_shifted(A: sp.spmatrix, sigma: float, block: int = 0, analysis=None,
         or None where a pivot is not positive.
     """
     shifted = factorization.minus_block_diagonal(
-        A, np.broadcast_to(sigma * np.eye(1), (A.shape[0], 1, 1)))
+        A, np.broadcast_to(sigma * np.eye(1), (A.shape[0], 1, 1))
+    )
     factor = factorization.cholesky(shifted, block=block, analysis=analysis, precision=precision)
     if not factor.positive_definite:
         return shifted, None
@@ -264,7 +282,7 @@ def proven_shift(A: sp.spmatrix, sigma: float, analysis=None, precision: str = "
     shifted, factor = factor_shifted(A, sigma, analysis=analysis, precision=precision)
     if factor is not None:
         return sigma, factor, shifted, True
-    scale = float(np.abs(A.diagonal()).mean()) or 1.0   # A's diagonal may be negative (RAveSS)
+    scale = float(np.abs(A.diagonal()).mean()) or 1.0  # A's diagonal may be negative (RAveSS)
     sigma = min(sigma * _SHIFT_GROWTH, -1e-3 * scale)
     floor = gershgorin_lower(A)
     shifted, factor = factor_shifted(A, sigma, analysis=analysis, precision=precision)
@@ -279,8 +297,16 @@ def proven_shift(A: sp.spmatrix, sigma: float, analysis=None, precision: str = "
 # ---------------------------------------------------------------------------- shift-invert
 
 
-def shift_invert_eigs(A: sp.spmatrix, factor, sigma: float, k: int, *, seed: int = 0,
-                      tol: float = 1e-10, deadline: float | None = None):
+def shift_invert_eigs(
+    A: sp.spmatrix,
+    factor,
+    sigma: float,
+    k: int,
+    *,
+    seed: int = 0,
+    tol: float = 1e-10,
+    deadline: float | None = None,
+):
     """k eigenpairs of A nearest above sigma, from the largest eigenpairs (theta, x) of
     (A - sigma I)^-1 (one sparse solve per product): lambda = sigma + 1 / theta.
 
@@ -318,20 +344,29 @@ def shift_invert_eigs(A: sp.spmatrix, factor, sigma: float, k: int, *, seed: int
     v0 = np.random.default_rng(seed).standard_normal(N)
     if k == 1 < N:
         theta, vectors, converged = largest_eigenpairs(
-            solve, N, k, v0, tol=tol, basis=20, max_products=max(1000, N), deadline=deadline)
+            solve, N, k, v0, tol=tol, basis=20, max_products=max(1000, N), deadline=deadline
+        )
         values = sigma + 1.0 / theta
         converged = converged and bool(np.all(np.isfinite(values)))
     elif k < N:
         inverse = spla.LinearOperator((N, N), matvec=solve, dtype=float)
         try:
-            values, vectors = spla.eigsh(A, k=k, sigma=sigma, OPinv=inverse, which="LM",
-                                         v0=v0, ncv=min(N - 1, 2 * k + 6), tol=tol,
-                                         maxiter=max(1000, N))
+            values, vectors = spla.eigsh(
+                A,
+                k=k,
+                sigma=sigma,
+                OPinv=inverse,
+                which="LM",
+                v0=v0,
+                ncv=min(N - 1, 2 * k + 6),
+                tol=tol,
+                maxiter=max(1000, N),
+            )
             converged = True
         except spla.ArpackNoConvergence as failure:
             if len(failure.eigenvalues) == k:
                 values, vectors = failure.eigenvalues, failure.eigenvectors
-        except spla.ArpackError:   # e.g. error 3 on tiny matrices (N close to ncv)
+        except spla.ArpackError:  # e.g. error 3 on tiny matrices (N close to ncv)
             pass
     if not converged and N <= DENSE_EIGEN_LIMIT and time.perf_counter() < deadline:
         values, vectors = np.linalg.eigh(A.toarray())
@@ -346,8 +381,16 @@ def lowest_eigenvectors(A, k: int, **options) -> np.ndarray:
     return lowest_eigenpairs(A, k, **options)[1]
 
 
-def lowest_eigenpairs(A, k: int, *, seed: int = 0, analysis=None, iterative: bool = False,
-                      tol: float = 1e-10, deadline: float = math.inf):
+def lowest_eigenpairs(
+    A,
+    k: int,
+    *,
+    seed: int = 0,
+    analysis=None,
+    iterative: bool = False,
+    tol: float = 1e-10,
+    deadline: float = math.inf,
+):
     """The k smallest eigenpairs of a sparse symmetric positive semidefinite A.
 
     Shift-invert Lanczos (:func:`shift_invert_eigs`) around a shift that the Cholesky of
@@ -382,8 +425,9 @@ def lowest_eigenpairs(A, k: int, *, seed: int = 0, analysis=None, iterative: boo
     """
     if iterative:
         scale = float(A.diagonal().mean()) or 1.0
-        values, vectors, _, converged = lobpcg_eigenpairs(A, k, block=1, tol=1e-4 * abs(scale),
-                                                          seed=seed)
+        values, vectors, _, converged = lobpcg_eigenpairs(
+            A, k, block=1, tol=1e-4 * abs(scale), seed=seed
+        )
         return Eigenpairs(values, vectors, converged)
     deadline = float(deadline)
     if math.isnan(deadline):
@@ -393,8 +437,9 @@ def lowest_eigenpairs(A, k: int, *, seed: int = 0, analysis=None, iterative: boo
     recorder = Recorder(deadline, 2 * k + 6)
     try:
         with factorization.deadline_scope(deadline):
-            return Eigenpairs(*shift_invert_lowest(A, k, seed, analysis, tol, "double",
-                                                   recorder)[:3])
+            return Eigenpairs(
+                *shift_invert_lowest(A, k, seed, analysis, tol, "double", recorder)[:3]
+            )
     except Stopped:
         pass
     except factorization.DeadlineExceeded:
@@ -402,13 +447,15 @@ def lowest_eigenpairs(A, k: int, *, seed: int = 0, analysis=None, iterative: boo
             raise
     pairs = recorder.ritz_pairs(A, k)
     if pairs is None:
-        raise factorization.DeadlineExceeded("the deadline passed before the eigensolver's "
-                                             "first solves")
+        raise factorization.DeadlineExceeded(
+            "the deadline passed before the eigensolver's first solves"
+        )
     return Eigenpairs(*pairs, False, stopped=True)
 
 
-def shift_invert_lowest(A, k: int, seed: int, analysis, tol: float, precision: str = "double",
-                        recorder=None):
+def shift_invert_lowest(
+    A, k: int, seed: int, analysis, tol: float, precision: str = "double", recorder=None
+):
     """:func:`lowest_eigenpairs`' direct path, with the factor of A - sigma I it used.
 
     A ``"single"`` factor is made only for entries of A within :data:`SINGLE_RANGE`
@@ -456,7 +503,8 @@ def shift_invert_lowest(A, k: int, seed: int, analysis, tol: float, precision: s
         f"a {N} x {N} matrix (diagonal from {diagonal.min():.3g} to {diagonal.max():.3g}: "
         f"weights spanning many decades make it ill-conditioned), and it is above the dense "
         f"fallback's limit {DENSE_EIGEN_LIMIT}; rescale or drop the weakest "
-        "measurements")
+        "measurements"
+    )
 
 
 def _ritz_in_double(A, vectors: np.ndarray, tol: float):
@@ -562,7 +610,7 @@ def block_jacobi(A: sp.spmatrix, block: int) -> spla.LinearOperator:
     N = A.shape[0]
     if N % block:
         raise ValueError(f"block size {block} does not divide the matrix size {N}")
-    A = sp.coo_matrix(sp.csr_matrix(A))   # duplicates summed
+    A = sp.coo_matrix(sp.csr_matrix(A))  # duplicates summed
     inside = A.row // block == A.col // block
     blocks = np.zeros((N // block, block, block))
     blocks[A.row[inside] // block, A.row[inside] % block, A.col[inside] % block] = A.data[inside]
@@ -574,11 +622,19 @@ def block_jacobi(A: sp.spmatrix, block: int) -> spla.LinearOperator:
     def apply(X):
         X = np.asarray(X).reshape(N, -1)
         return (inverse @ X.reshape(N // block, block, -1)).reshape(N, -1)
+
     return spla.LinearOperator((N, N), matvec=apply, matmat=apply, dtype=float)
 
 
-def lobpcg_eigenpairs(A: sp.spmatrix, k: int, *, block: int, tol: float, seed: int = 0,
-                      max_iterations: int = MAX_ITERATIONS):
+def lobpcg_eigenpairs(
+    A: sp.spmatrix,
+    k: int,
+    *,
+    block: int,
+    tol: float,
+    seed: int = 0,
+    max_iterations: int = MAX_ITERATIONS,
+):
     """Estimates of the k smallest eigenpairs of the symmetric A by block-Jacobi
     preconditioned LOBPCG (:func:`block_jacobi`; a block of k + 2 vectors, which keeps the
     wanted ones apart from the next). Estimates only (module docstring).
@@ -601,14 +657,15 @@ def lobpcg_eigenpairs(A: sp.spmatrix, k: int, *, block: int, tol: float, seed: i
     N = A.shape[0]
     size = min(k + 2, N)
     X = np.random.default_rng(seed).standard_normal((N, size))
-    if 5 * size >= N:   # LOBPCG needs N >> block: tiny matrices are solved densely
+    if 5 * size >= N:  # LOBPCG needs N >> block: tiny matrices are solved densely
         values, vectors = np.linalg.eigh(A.toarray())
     else:
         A = sp.csr_matrix(A)
-        with warnings.catch_warnings():   # non-convergence is reported by the residuals
+        with warnings.catch_warnings():  # non-convergence is reported by the residuals
             warnings.simplefilter("ignore", UserWarning)
-            values, vectors = spla.lobpcg(A, X, M=block_jacobi(A, block), tol=tol,
-                                          largest=False, maxiter=max_iterations)
+            values, vectors = spla.lobpcg(
+                A, X, M=block_jacobi(A, block), tol=tol, largest=False, maxiter=max_iterations
+            )
     order = np.argsort(values)[:k]
     values, vectors = values[order], vectors[:, order]
     vectors = vectors / np.linalg.norm(vectors, axis=0)

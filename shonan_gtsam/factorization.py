@@ -32,13 +32,14 @@ thread), so Ctrl-C raises ``KeyboardInterrupt`` within milliseconds; a ``deadlin
 raises :class:`DeadlineExceeded`. A stopped factorization leaves no factor; an uninterrupted
 one is bitwise that of a build without polling.
 """
+
 from __future__ import annotations
 
 import contextlib
 import contextvars
 import math
-import time
 import os
+import time
 
 import numpy as np
 import scipy.sparse as sp
@@ -88,8 +89,9 @@ def check_deadline(deadline: float | None = None) -> None:
         raise DeadlineExceeded("the deadline passed before the work began")
 
 
-def analyse(A: sp.spmatrix, *, block: int = 0, ordering: str = "auto",
-            deadline: float | None = None) -> _core.CholeskyAnalysis:
+def analyse(
+    A: sp.spmatrix, *, block: int = 0, ordering: str = "auto", deadline: float | None = None
+) -> _core.CholeskyAnalysis:
     """Ordering and supernodal symbolic analysis of the pattern of A (lower triangle). Any
     matrix whose b x b block graph lies within A's can be factored with it. Ctrl-C raises
     ``KeyboardInterrupt`` within milliseconds.
@@ -111,8 +113,9 @@ def analyse(A: sp.spmatrix, *, block: int = 0, ordering: str = "auto",
         the update matrices alive at once, the permuted copy of A).
     """
     _check_ordering(ordering)
-    return _core.cholesky_analysis(sp.csc_matrix(A), block=block, ordering=ordering,
-                                   deadline=current_deadline(deadline))
+    return _core.cholesky_analysis(
+        sp.csc_matrix(A), block=block, ordering=ordering, deadline=current_deadline(deadline)
+    )
 
 
 def graph_pattern(edges: np.ndarray, n: int, block: int) -> sp.csc_matrix:
@@ -138,7 +141,8 @@ def graph_pattern(edges: np.ndarray, n: int, block: int) -> sp.csc_matrix:
     """
     N = n * block
     indptr, indices, data = _core.block_pattern(
-        np.ascontiguousarray(edges, dtype=np.int64).reshape(-1, 2), n, block)
+        np.ascontiguousarray(edges, dtype=np.int64).reshape(-1, 2), n, block
+    )
     pattern = sp.csc_matrix((data, indices, indptr), shape=(N, N))
     pattern.has_sorted_indices = True
     return pattern
@@ -168,9 +172,15 @@ def minus_block_diagonal(A: sp.spmatrix, blocks: np.ndarray) -> sp.csc_matrix:
     return out
 
 
-def cholesky(A: sp.spmatrix, *, block: int = 0, ordering: str = "auto",
-             analysis: _core.CholeskyAnalysis | None = None, precision: str = "double",
-             deadline: float | None = None):
+def cholesky(
+    A: sp.spmatrix,
+    *,
+    block: int = 0,
+    ordering: str = "auto",
+    analysis: _core.CholeskyAnalysis | None = None,
+    precision: str = "double",
+    deadline: float | None = None,
+):
     """Supernodal Cholesky P A P^T = L L^T of the symmetric matrix A (lower triangle read).
 
     Parameters
@@ -206,8 +216,13 @@ def cholesky(A: sp.spmatrix, *, block: int = 0, ordering: str = "auto",
     if analysis is not None and block not in (0, analysis.block):
         raise ValueError(f"block {block} differs from the analysis' block {analysis.block}")
     factor = _core.Cholesky if precision == "double" else _core.SingleCholesky
-    return factor(sp.csc_matrix(A), block=block, ordering=ordering, analysis=analysis,
-                  deadline=current_deadline(deadline))
+    return factor(
+        sp.csc_matrix(A),
+        block=block,
+        ordering=ordering,
+        analysis=analysis,
+        deadline=current_deadline(deadline),
+    )
 
 
 def ldlt(A: sp.spmatrix):
@@ -231,11 +246,17 @@ def summary(analysis: _core.CholeskyAnalysis | None, eigensolver: str):
     direct path, the certificate's factorization (ordering, nnz_L, nnz_A, fill,
     factor_bytes)."""
     from .result import FactorizationInfo
+
     if analysis is None:
         return FactorizationInfo(eigensolver=eigensolver)
-    return FactorizationInfo(eigensolver=eigensolver, ordering=analysis.ordering,
-                             nnz_L=int(analysis.nnz_L), nnz_A=int(analysis.nnz_A),
-                             fill=float(analysis.fill), factor_bytes=int(analysis.factor_bytes))
+    return FactorizationInfo(
+        eigensolver=eigensolver,
+        ordering=analysis.ordering,
+        nnz_L=int(analysis.nnz_L),
+        nnz_A=int(analysis.nnz_A),
+        fill=float(analysis.fill),
+        factor_bytes=int(analysis.factor_bytes),
+    )
 
 
 # ---------------------------------------------------------------------------- memory
@@ -249,7 +270,7 @@ MEMORY_FRACTION = 0.5
 
 #: Seconds a reading of :func:`available_memory` is reused (a solve asks several times).
 MEMINFO_TTL_S = 1.0
-_meminfo: list = [-math.inf, 0]   # (time.monotonic() of the last reading, bytes)
+_meminfo: list = [-math.inf, 0]  # (time.monotonic() of the last reading, bytes)
 
 
 def available_memory() -> int:
@@ -310,8 +331,7 @@ def memory_budget(budget: float | None) -> float:
     return float(budget)
 
 
-def memory_error(needed: float, budget: float | None, what: str,
-                 remedy: str) -> MemoryError | None:
+def memory_error(needed: float, budget: float | None, what: str, remedy: str) -> MemoryError | None:
     """The ``MemoryError`` to raise where ``needed`` bytes exceed the budget.
 
     Parameters
@@ -329,8 +349,9 @@ def memory_error(needed: float, budget: float | None, what: str,
     limit = memory_budget(budget)
     if needed <= limit:
         return None
-    return MemoryError(f"{what} needs about {_size(needed)}, above the memory budget of "
-                       f"{_size(limit)}; {remedy}")
+    return MemoryError(
+        f"{what} needs about {_size(needed)}, above the memory budget of {_size(limit)}; {remedy}"
+    )
 
 
 def choose_eigensolver(problem, eigensolver: str = "auto", budget: float | None = None):
@@ -362,16 +383,20 @@ def choose_eigensolver(problem, eigensolver: str = "auto", budget: float | None 
         if needed <= limit:
             return "direct", analysis
         if eigensolver == "direct":
-            raise MemoryError(f"the sparse Cholesky of the {N} x {N} certificate needs about "
-                              f"{_size(needed)} (nnz(L) = {analysis.nnz_L}, {analysis.ordering} "
-                              f"ordering), above the memory budget of {_size(limit)}; use "
-                              "eigensolver='iterative' or 'auto' (estimated, not proven)")
+            raise MemoryError(
+                f"the sparse Cholesky of the {N} x {N} certificate needs about "
+                f"{_size(needed)} (nnz(L) = {analysis.nnz_L}, {analysis.ordering} "
+                f"ordering), above the memory budget of {_size(limit)}; use "
+                "eigensolver='iterative' or 'auto' (estimated, not proven)"
+            )
     if iterative <= limit:
         return "iterative", None
     direct = "" if eigensolver == "iterative" else f"the factorization {_size(needed)}, "
-    raise MemoryError(f"the {N} x {N} eigenproblem does not fit the memory budget of "
-                      f"{_size(limit)}: {direct}the iterative eigensolver needs about "
-                      f"{_size(iterative)}")
+    raise MemoryError(
+        f"the {N} x {N} eigenproblem does not fit the memory budget of "
+        f"{_size(limit)}: {direct}the iterative eigensolver needs about "
+        f"{_size(iterative)}"
+    )
 
 
 def _size(nbytes: float) -> str:

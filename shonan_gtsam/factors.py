@@ -3,11 +3,12 @@
 Both are ``gtsam.CustomFactor`` subclasses whose callbacks call the compiled kernels, so
 they work with GTSAM's own optimizers, noise models and any other factors in the graph.
 """
+
 from __future__ import annotations
 
 import gc
 from contextlib import contextmanager
-from functools import lru_cache
+from functools import cache, lru_cache
 
 import gtsam
 import numpy as np
@@ -23,7 +24,7 @@ def _isotropic(dim: int, precision: float):
     return gtsam.noiseModel.Isotropic.Precision(dim, precision)
 
 
-@lru_cache(maxsize=None)
+@cache
 def _level_buffers(p: int, d: int):
     """The error and Jacobian buffers shared by the factors of a level, with numpy views.
 
@@ -52,7 +53,7 @@ class SharedPoint:
     def publish(self, values: gtsam.Values, Q: np.ndarray) -> None:
         """Q (n, p, p) in the graph's index order, the matrices of ``values``."""
         self.values = values
-        self.QT = np.ascontiguousarray(np.swapaxes(Q, 1, 2))   # block k: Q_k column-major
+        self.QT = np.ascontiguousarray(np.swapaxes(Q, 1, 2))  # block k: Q_k column-major
 
 
 class ShonanFactor(gtsam.CustomFactor):
@@ -65,8 +66,17 @@ class ShonanFactor(gtsam.CustomFactor):
     ``point`` and ``indices`` (i, j) opt into a :class:`SharedPoint` (see there).
     """
 
-    def __init__(self, key_i: int, key_j: int, R_ij: np.ndarray, p: int, kappa: float = 1.0,
-                 *, point: SharedPoint | None = None, indices: tuple[int, int] | None = None):
+    def __init__(
+        self,
+        key_i: int,
+        key_j: int,
+        R_ij: np.ndarray,
+        p: int,
+        kappa: float = 1.0,
+        *,
+        point: SharedPoint | None = None,
+        indices: tuple[int, int] | None = None,
+    ):
         R_ij = np.array(R_ij, dtype=float)
         d = R_ij.shape[0]
         if not d <= p:
@@ -131,8 +141,9 @@ class KarcherMeanPrior(gtsam.CustomFactor):
         self.p, self.beta = p, beta
 
 
-def build_graph(problem: Problem, p: int,
-                point: SharedPoint | None = None) -> gtsam.NonlinearFactorGraph:
+def build_graph(
+    problem: Problem, p: int, point: SharedPoint | None = None
+) -> gtsam.NonlinearFactorGraph:
     """One :class:`ShonanFactor` per measurement at level p, on the problem's keys.
 
     The returned graph is an ordinary ``gtsam.NonlinearFactorGraph``: add priors, a
@@ -163,10 +174,14 @@ def _build(problem: Problem, p: int, point: SharedPoint | None) -> gtsam.Nonline
     # Python lists iterate several times faster than numpy rows.
     keys = problem.keys[problem.edges].tolist()
     indices = problem.edges.tolist() if point is not None else [None] * problem.m
-    for (key_i, key_j), R, kappa, ij in zip(keys, list(problem.rotations),
-                                            problem.weights.tolist(), indices):
-        graph.add(ShonanFactor(key_i, key_j, R, p, kappa, point=point,
-                               indices=None if ij is None else tuple(ij)))
+    for (key_i, key_j), R, kappa, ij in zip(
+        keys, list(problem.rotations), problem.weights.tolist(), indices
+    ):
+        graph.add(
+            ShonanFactor(
+                key_i, key_j, R, p, kappa, point=point, indices=None if ij is None else tuple(ij)
+            )
+        )
     return graph
 
 
@@ -186,16 +201,16 @@ def second_order_blocks(problem: Problem, Q: np.ndarray) -> np.ndarray:
     d = problem.d
     i, j = problem.edges.T
     kappa = problem.weights[:, None, None]
-    E = Q[j, :, :d] - Q[i, :, :d] @ problem.rotations                   # (m, p, d)
+    E = Q[j, :, :d] - Q[i, :, :d] @ problem.rotations  # (m, p, d)
     W = np.zeros((n, p, d))
     np.add.at(W, j, kappa * np.swapaxes(Q[j], 1, 2) @ E)
     np.add.at(W, i, -kappa * np.swapaxes(Q[i], 1, 2) @ E @ np.swapaxes(problem.rotations, 1, 2))
-    products = _generator_products(p)[:, :, :, :d]                        # (D, D, p, d)
+    products = _generator_products(p)[:, :, :, :d]  # (D, D, p, d)
     B = 0.5 * np.einsum("iac,klac->ikl", W, products)
     return B + np.swapaxes(B, 1, 2)
 
 
-@lru_cache(maxsize=None)
+@cache
 def _generator_products(p: int) -> np.ndarray:
     """G_k G_l for all pairs of so(p) generators, shape (D, D, p, p)."""
     G = so.basis(p)

@@ -1,4 +1,5 @@
 """GTSAM interop: rotation measurements out of a factor graph, rotations in and out of Values."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -7,12 +8,20 @@ import gtsam
 import numpy as np
 
 #: Between factors whose rotation part we average: class -> d.
-_BETWEEN = {gtsam.BetweenFactorRot3: 3, gtsam.BetweenFactorPose3: 3,
-            gtsam.BetweenFactorRot2: 2, gtsam.BetweenFactorPose2: 2}
+_BETWEEN = {
+    gtsam.BetweenFactorRot3: 3,
+    gtsam.BetweenFactorPose3: 3,
+    gtsam.BetweenFactorRot2: 2,
+    gtsam.BetweenFactorPose2: 2,
+}
 
 #: Prior factors: a rotation measured from the world frame, i.e. from a key fixed at I.
-_PRIOR = {gtsam.PriorFactorRot3: 3, gtsam.PriorFactorPose3: 3,
-          gtsam.PriorFactorRot2: 2, gtsam.PriorFactorPose2: 2}
+_PRIOR = {
+    gtsam.PriorFactorRot3: 3,
+    gtsam.PriorFactorPose3: 3,
+    gtsam.PriorFactorRot2: 2,
+    gtsam.PriorFactorPose2: 2,
+}
 
 #: Index range of the rotation in each measurement type's tangent space (GTSAM order).
 _ROTATION_SLICE = {
@@ -33,8 +42,10 @@ KINDS = (*_BETWEEN, *_PRIOR)
 _DIMENSION = {**_BETWEEN, **_PRIOR}
 
 #: The gtsam type a factor class measures (for error messages).
-_MEASURED_NAME = {kind: kind.__name__.replace("BetweenFactor", "").replace("PriorFactor", "")
-                  for kind in (*_BETWEEN, *_PRIOR)}
+_MEASURED_NAME = {
+    kind: kind.__name__.replace("BetweenFactor", "").replace("PriorFactor", "")
+    for kind in (*_BETWEEN, *_PRIOR)
+}
 
 #: A gtsam noise model's rotation covariance Sigma_rot counts as isotropic (``from_graph``
 #: without ``reduction``) when max |Sigma_rot - sigma^2 I| <= this * sigma^2, sigma^2 =
@@ -73,11 +84,15 @@ def check_gaussian(noise_model, where: str) -> None:
     """``ValueError`` unless the noise model is Gaussian with a finite covariance (not
     constrained, not robust: the certificate is for the least-squares cost)."""
     if isinstance(noise_model, gtsam.noiseModel.Constrained):
-        raise ValueError(f"constrained noise models are not supported ({where}): use a small "
-                         "sigma, e.g. gtsam.noiseModel.Isotropic.Sigma(dim, 1e-3)")
+        raise ValueError(
+            f"constrained noise models are not supported ({where}): use a small "
+            "sigma, e.g. gtsam.noiseModel.Isotropic.Sigma(dim, 1e-3)"
+        )
     if isinstance(noise_model, gtsam.noiseModel.Robust):
-        raise ValueError(f"{where}: robust noise models are not supported (the certificate "
-                         "is for the least-squares cost); pass the underlying Gaussian model")
+        raise ValueError(
+            f"{where}: robust noise models are not supported (the certificate "
+            "is for the least-squares cost); pass the underlying Gaussian model"
+        )
     if not hasattr(noise_model, "covariance"):
         raise ValueError(f"{where}: noise model {type(noise_model).__name__} has no covariance")
 
@@ -100,9 +115,11 @@ def rotation_kappa(noise_model, rotation: slice, reduction: str | None, where: s
         raise ValueError(f"{where}: rotation variance {variance} must be finite and positive")
     if reduction is None:
         if np.abs(cov - variance * np.eye(r)).max() > NOISE_ISOTROPY_TOLERANCE * variance:
-            raise ValueError(f"{where}: rotation noise is anisotropic (covariance diagonal "
-                             f"{np.diag(cov)}); pass reduction='trace' to use kappa = "
-                             "r / tr(Sigma_rot)")
+            raise ValueError(
+                f"{where}: rotation noise is anisotropic (covariance diagonal "
+                f"{np.diag(cov)}); pass reduction='trace' to use kappa = "
+                "r / tr(Sigma_rot)"
+            )
     elif reduction != "trace":
         raise ValueError(f"reduction must be None or 'trace', got {reduction!r}")
     return 1.0 / variance
@@ -147,11 +164,15 @@ class Factors:
         """(m,) kappa = 1/sigma^2 of each factor's rotation block (:func:`rotation_kappa`),
         computed once per distinct (noise model, rotation block)."""
         starts = np.array([_ROTATION_SLICE[kind].start for kind in KINDS])[self.kinds]
-        pairs, first, inverse = np.unique(np.stack([self.model, starts], 1), axis=0,
-                                          return_index=True, return_inverse=True)
-        values = [rotation_kappa(self.models[model], _ROTATION_SLICE[KINDS[self.kinds[k]]],
-                                 reduction, self.where(k))
-                  for (model, _), k in zip(pairs, first)]
+        pairs, first, inverse = np.unique(
+            np.stack([self.model, starts], 1), axis=0, return_index=True, return_inverse=True
+        )
+        values = [
+            rotation_kappa(
+                self.models[model], _ROTATION_SLICE[KINDS[self.kinds[k]]], reduction, self.where(k)
+            )
+            for (model, _), k in zip(pairs, first)
+        ]
         return np.array(values)[inverse.reshape(-1)]
 
 
@@ -160,11 +181,10 @@ def between_measurements(graph, reduction: str | None = None, anchor: int | None
     factors, and with an ``anchor`` key its priors as edges (anchor, k): :func:`read_factors`'
     table as the arrays this function returned before that one existed."""
     factors = read_factors(graph, anchor)
-    return factors.keys, factors.measured[:, :factors.d, :factors.d], factors.kappa(reduction)
+    return factors.keys, factors.measured[:, : factors.d, : factors.d], factors.kappa(reduction)
 
 
-def read_factors(graph, anchor: int | None = None, kinds=None,
-                 hint: str | None = None) -> Factors:
+def read_factors(graph, anchor: int | None = None, kinds=None, hint: str | None = None) -> Factors:
     """The between factors (and, with an ``anchor`` key the graph does not use, the prior
     factors as edges (anchor, k)) of ``graph`` in one pass: one loop of a few gtsam calls per
     factor, everything else on the stacked arrays.
@@ -175,8 +195,11 @@ def read_factors(graph, anchor: int | None = None, kinds=None,
     measurements, one without between factors and a non-finite measurement. A graph's
     ``gtsam.NonlinearFactorGraph`` or any sequence of factors (``size()``, ``at(k)``).
     """
-    accepted = {kind: code for code, kind in enumerate(KINDS)
-                if (kind in _BETWEEN or anchor is not None) and (kinds is None or kind in kinds)}
+    accepted = {
+        kind: code
+        for code, kind in enumerate(KINDS)
+        if (kind in _BETWEEN or anchor is not None) and (kinds is None or kind in kinds)
+    }
     positions, codes, keys, matrices, model, models = [], [], [], [], [], {}
     for index in range(graph.size()):
         factor = graph.at(index)
@@ -205,20 +228,27 @@ def read_factors(graph, anchor: int | None = None, kinds=None,
     measured = np.zeros((len(codes), d + 1, d + 1))
     measured[:, d, d] = 1.0
     shapes = np.array([np.shape(M)[0] for M in matrices], dtype=np.int64)
-    for size in np.unique(shapes):       # Rot matrices (d x d) and Pose ones (homogeneous)
+    for size in np.unique(shapes):  # Rot matrices (d x d) and Pose ones (homogeneous)
         rows = np.flatnonzero(shapes == size)
         measured[rows, :size, :size] = np.array([matrices[k] for k in rows])
-    factors = Factors(d, np.array(positions, dtype=np.int64), codes,
-                      np.array(keys, dtype=np.uint64).reshape(-1, 2), measured,
-                      [noise for _, noise in sorted(models.values(), key=lambda x: x[0])],
-                      np.array(model, dtype=np.int64))
+    factors = Factors(
+        d,
+        np.array(positions, dtype=np.int64),
+        codes,
+        np.array(keys, dtype=np.uint64).reshape(-1, 2),
+        measured,
+        [noise for _, noise in sorted(models.values(), key=lambda x: x[0])],
+        np.array(model, dtype=np.int64),
+    )
     bad = np.flatnonzero(~np.isfinite(measured).all(axis=(1, 2)))
     if len(bad):
         k = int(bad[0])
         kind = KINDS[codes[k]]
-        raise ValueError(f"{factors.where(k)} ({kind.__name__}): the measured "
-                         f"{_MEASURED_NAME[kind]} is not finite (NaN or inf in its "
-                         f"rotation or translation):\n{matrices[k]}")
+        raise ValueError(
+            f"{factors.where(k)} ({kind.__name__}): the measured "
+            f"{_MEASURED_NAME[kind]} is not finite (NaN or inf in its "
+            f"rotation or translation):\n{matrices[k]}"
+        )
     if factors.prior.all():
         raise ValueError("the graph has no between factors")
     return factors
@@ -226,8 +256,10 @@ def read_factors(graph, anchor: int | None = None, kinds=None,
 
 def _unaccepted(index: int, kind, hint: str | None) -> ValueError:
     """The error for a factor of a class :func:`read_factors` does not take."""
-    hint = hint or ("only BetweenFactor{Rot2,Rot3,Pose2,Pose3} and "
-                    "PriorFactor{Rot2,Rot3,Pose2,Pose3} carry rotation measurements")
+    hint = hint or (
+        "only BetweenFactor{Rot2,Rot3,Pose2,Pose3} and "
+        "PriorFactor{Rot2,Rot3,Pose2,Pose3} carry rotation measurements"
+    )
     return ValueError(f"factor {index} is a {kind.__name__}; {hint}")
 
 
@@ -237,18 +269,24 @@ def unused_key(keys) -> int:
     top = int(keys.max()) if len(keys) else -1
     if top + 1 < 2**63:
         return max(top + 1, 0)
-    free = np.setdiff1d(np.arange(len(keys) + 1), keys)   # some key in 0..len(keys) is free
+    free = np.setdiff1d(np.arange(len(keys) + 1), keys)  # some key in 0..len(keys) is free
     return int(free[0])
 
 
-def rotations_from_values(values: gtsam.Values, keys: np.ndarray, d: int,
-                          world: int | None = None) -> np.ndarray:
+def rotations_from_values(
+    values: gtsam.Values, keys: np.ndarray, d: int, world: int | None = None
+) -> np.ndarray:
     """(n, d, d) rotations of the Rot2/Rot3 or Pose2/Pose3 values under ``keys``; the
     ``world`` key (the virtual key of priors, ``Problem.world``) is the identity by definition
     and is never read from ``values``."""
-    kinds = ((values.atRot3, lambda x: x.matrix()),
-             (values.atPose3, lambda x: x.rotation().matrix())) if d == 3 else \
-        ((values.atRot2, lambda x: x.matrix()), (values.atPose2, lambda x: x.rotation().matrix()))
+    kinds = (
+        ((values.atRot3, lambda x: x.matrix()), (values.atPose3, lambda x: x.rotation().matrix()))
+        if d == 3
+        else (
+            (values.atRot2, lambda x: x.matrix()),
+            (values.atPose2, lambda x: x.rotation().matrix()),
+        )
+    )
     rotations = []
     for key in keys.tolist():
         if key == world:
@@ -256,8 +294,9 @@ def rotations_from_values(values: gtsam.Values, keys: np.ndarray, d: int,
             continue
         if not values.exists(key):
             missing = [k for k in keys.tolist() if k != world and not values.exists(k)]
-            raise ValueError(f"initial Values lack {len(missing)} keys, e.g. "
-                             f"{keys_text(missing, 5)}")
+            raise ValueError(
+                f"initial Values lack {len(missing)} keys, e.g. {keys_text(missing, 5)}"
+            )
         for get, rotation in kinds:
             try:
                 rotations.append(rotation(get(key)))
@@ -265,8 +304,9 @@ def rotations_from_values(values: gtsam.Values, keys: np.ndarray, d: int,
             except RuntimeError:
                 continue
         else:
-            raise ValueError(f"initial value of key {key_text(key)} is neither a Rot{d} nor a "
-                             f"Pose{d}")
+            raise ValueError(
+                f"initial value of key {key_text(key)} is neither a Rot{d} nor a Pose{d}"
+            )
     return np.array(rotations)
 
 
@@ -282,8 +322,10 @@ def gtsam_rotation(R: np.ndarray):
 def rotations_to_values(keys: np.ndarray, rotations: np.ndarray) -> gtsam.Values:
     """``gtsam.Values`` of Rot3 (d = 3) or Rot2 (d = 2) under the given keys."""
     if len(keys) and np.min(keys) < 0:
-        raise ValueError(f"key {int(np.min(keys))} is negative: gtsam keys are unsigned; use "
-                         "the rotations array with its keys instead of gtsam.Values")
+        raise ValueError(
+            f"key {int(np.min(keys))} is negative: gtsam keys are unsigned; use "
+            "the rotations array with its keys instead of gtsam.Values"
+        )
     values = gtsam.Values()
     for key, R in zip(keys, rotations):
         values.insert(int(key), gtsam_rotation(R))

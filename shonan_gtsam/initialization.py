@@ -6,6 +6,7 @@ factorizations (inside the C++) and the shift-invert eigensolver stop, and the s
 current Ritz vectors rounded to rotations (or, before any solve, the spanning-tree chaining
 of the measurements, :func:`tree_start`), flagged ``stopped``.
 """
+
 from __future__ import annotations
 
 import math
@@ -16,6 +17,7 @@ import scipy.sparse as sp
 from scipy.sparse import csgraph
 
 from . import eigen, factorization, so
+
 # Re-exported: their documented spellings before they moved to eigen.py.
 from .eigen import lowest_eigenpairs, lowest_eigenvectors  # noqa: F401
 from .problem import Problem
@@ -68,10 +70,15 @@ def spectral_init(problem: Problem, **options) -> np.ndarray:
     return spectral_start(problem, **options)[0]
 
 
-def spectral_start(problem: Problem, *, eigensolver: str = "auto",
-                   memory_budget: float | None = None, tol: float | None = None,
-                   precision: str | None = None,
-                   deadline: float = math.inf) -> SpectralStart:
+def spectral_start(
+    problem: Problem,
+    *,
+    eigensolver: str = "auto",
+    memory_budget: float | None = None,
+    tol: float | None = None,
+    precision: str | None = None,
+    deadline: float = math.inf,
+) -> SpectralStart:
     """(R, factor): rotations (n, d, d) from the d eigenvectors of L with the smallest
     eigenvalues, and the positive definite Cholesky factor of L - sigma I (sigma <= 0) that
     the eigensolver used (None on the iterative path), which can precondition LM
@@ -118,8 +125,9 @@ def spectral_start(problem: Problem, *, eigensolver: str = "auto",
         if time.perf_counter() >= deadline:
             raise eigen.Stopped
         with factorization.deadline_scope(deadline):
-            return SpectralStart(*_spectral(problem, eigensolver, memory_budget, tol, precision,
-                                            recorder))
+            return SpectralStart(
+                *_spectral(problem, eigensolver, memory_budget, tol, precision, recorder)
+            )
     except (eigen.Stopped, factorization.DeadlineExceeded):
         pass
     k = _k(problem.d)
@@ -143,8 +151,14 @@ def _spectral(problem: Problem, eigensolver: str, memory_budget, tol, precision,
         vectors, factor = eigen.lowest_eigenpairs(L, k, iterative=True)[1], None
     else:
         _, vectors, _, factor = eigen.shift_invert_lowest(
-            L, k, 0, analysis, START_TOL if tol is None else tol,
-            START_PRECISION if precision is None else precision, recorder)
+            L,
+            k,
+            0,
+            analysis,
+            START_TOL if tol is None else tol,
+            START_PRECISION if precision is None else precision,
+            recorder,
+        )
     return _rotations(problem, vectors), factor
 
 
@@ -154,14 +168,18 @@ def _rotations(problem: Problem, vectors: np.ndarray) -> np.ndarray:
     if d == 2:
         v = vectors.reshape(n, 2)
         Y = np.stack([v, v[:, ::-1] * [-1.0, 1.0]], axis=2)  # columns v_i, J v_i
-    else:   # rows d i .. d i + d
+    else:  # rows d i .. d i + d
         Y = vectors.reshape(n, d, d)
     return round_solution(np.swapaxes(Y, 1, 2))  # S_i = Y_i^T, shape (n, d, d)
 
 
-def chordal_start(problem: Problem, *, eigensolver: str = "auto",
-                  memory_budget: float | None = None,
-                  deadline: float = math.inf) -> SpectralStart:
+def chordal_start(
+    problem: Problem,
+    *,
+    eigensolver: str = "auto",
+    memory_budget: float | None = None,
+    deadline: float = math.inf,
+) -> SpectralStart:
     """(R, factor): the anchored chordal relaxation refined to the spectral start's
     eigenvectors with its own factor, rounded, and that positive definite Cholesky factor,
     which can precondition LM as the spectral start's does
@@ -199,14 +217,14 @@ def chordal_start(problem: Problem, *, eigensolver: str = "auto",
         with factorization.deadline_scope(deadline):
             if time.perf_counter() >= deadline:
                 raise factorization.DeadlineExceeded("the chordal start's deadline passed")
-            path, analysis = factorization.choose_eigensolver(problem, eigensolver,
-                                                              memory_budget)
+            path, analysis = factorization.choose_eigensolver(problem, eigensolver, memory_budget)
             start = None if path == "iterative" else _chordal(problem, analysis, deadline)
     except factorization.DeadlineExceeded:
         return SpectralStart(tree_start(problem), None, stopped=True)
     if start is None:
-        return spectral_start(problem, eigensolver=path, memory_budget=memory_budget,
-                              deadline=deadline)
+        return spectral_start(
+            problem, eigensolver=path, memory_budget=memory_budget, deadline=deadline
+        )
     return start
 
 
@@ -227,8 +245,7 @@ def _chordal(problem: Problem, analysis, deadline: float) -> SpectralStart | Non
         factor = factorization.cholesky(G, analysis=analysis, precision=precision)
         if not factor.positive_definite:
             continue
-        X, converged, stopped = _grounded_iteration(L, factor, factor.solve(B), anchor,
-                                                    deadline)
+        X, converged, stopped = _grounded_iteration(L, factor, factor.solve(B), anchor, deadline)
         if X is not None and (converged or stopped or precision == "double"):
             R = round_solution(np.swapaxes(X.reshape(n, d, d), 1, 2))
             return SpectralStart(R, factor, stopped=stopped)
@@ -261,10 +278,10 @@ def _grounded_iteration(L, factor, Y: np.ndarray, anchor: np.ndarray, deadline: 
         block, upper = np.linalg.qr(block)
         block = block[:, np.abs(np.diag(upper)) > 1e-12 * max(np.abs(upper).max(), 1e-300)]
         k = block.shape[1]
-        V[:, K:K + k], LV[:, K:K + k] = block, L @ block
-        H[:K + k, K:K + k] = V[:, :K + k].T @ LV[:, K:K + k]
-        M[:K + k, K:K + k] = LV[:, :K + k].T @ LV[:, K:K + k]
-        H[K:K + k, :K], M[K:K + k, :K] = H[:K, K:K + k].T, M[:K, K:K + k].T
+        V[:, K : K + k], LV[:, K : K + k] = block, L @ block
+        H[: K + k, K : K + k] = V[:, : K + k].T @ LV[:, K : K + k]
+        M[: K + k, K : K + k] = LV[:, : K + k].T @ LV[:, K : K + k]
+        H[K : K + k, :K], M[K : K + k, :K] = H[:K, K : K + k].T, M[:K, K : K + k].T
         K += k
         theta, W = np.linalg.eigh(0.5 * (H[:K, :K] + H[:K, :K].T))
         W = W[:, :d]
@@ -293,8 +310,7 @@ def tree_start(problem: Problem) -> np.ndarray:
     degree = np.bincount(i, problem.weights, n) + np.bincount(j, problem.weights, n)
     root = int(np.argmax(degree))
     graph = sp.coo_matrix((np.ones(problem.m), (i, j)), shape=(n, n)).tocsr()
-    _, parent = csgraph.breadth_first_order(graph, root, directed=False,
-                                            return_predecessors=True)
+    _, parent = csgraph.breadth_first_order(graph, root, directed=False, return_predecessors=True)
     # Each node's rotation relative to its parent (R_v = R_parent T_v), by an edge joining them.
     key = np.concatenate([i * n + j, j * n + i])
     relative = np.concatenate([problem.rotations, np.swapaxes(problem.rotations, 1, 2)])
@@ -305,7 +321,7 @@ def tree_start(problem: Problem) -> np.ndarray:
     found = order[np.searchsorted(key[order], parent[child] * n + child)]
     T[child] = relative[found]
     up[child] = parent[child]
-    while np.any(up != up[up]):   # pointer doubling: R_v = R_up(v) T_v, up(v) -> up(up(v))
+    while np.any(up != up[up]):  # pointer doubling: R_v = R_up(v) T_v, up(v) -> up(up(v))
         T = T[up] @ T
         up = up[up]
     return so.project_to_rotations(T)

@@ -25,6 +25,7 @@ with their checks, stopping at the first malformed line.
 
 The measured rotation of an edge is R_ij ~ R_i^T R_j (GTSAM's ``BetweenFactor``).
 """
+
 from __future__ import annotations
 
 import json
@@ -180,20 +181,31 @@ def read_pose_graph(path) -> PoseGraphData:
     if len(vertex_ids):
         unknown = np.flatnonzero(~np.isin(fixed, vertex_ids))
         if len(unknown):
-            raise G2oFormatError(path, int(records["fix_line"][unknown[0]]),
-                                 f"FIX names vertex {fixed[unknown[0]]}, which has no VERTEX line")
+            raise G2oFormatError(
+                path,
+                int(records["fix_line"][unknown[0]]),
+                f"FIX names vertex {fixed[unknown[0]]}, which has no VERTEX line",
+            )
         missing = ~np.isin(edges, vertex_ids)
         if missing.any():
             row, col = np.argwhere(missing)[0]
-            raise G2oFormatError(path, int(lines[row]), f"edge to vertex {edges[row, col]}, "
-                                 "which has no VERTEX line")
+            raise G2oFormatError(
+                path, int(lines[row]), f"edge to vertex {edges[row, col]}, which has no VERTEX line"
+            )
     norms, given = records["edge_quaternion_norm"], records["edge_has_information"].astype(bool)
     return PoseGraphData(
-        str(path), records["d"], edges, records["edge_rotation"], records["edge_translation"],
-        records["edge_information"], lines,
+        str(path),
+        records["d"],
+        edges,
+        records["edge_rotation"],
+        records["edge_translation"],
+        records["edge_information"],
+        lines,
         VertexPoses(vertex_ids, records["vertex_rotation"], records["vertex_translation"]),
-        fixed.tolist(), None if np.isnan(norms).any() else norms,
-        None if given.all() else given)
+        fixed.tolist(),
+        None if np.isnan(norms).any() else norms,
+        None if given.all() else given,
+    )
 
 
 # ---------------------------------------------------------------------------- writers
@@ -207,19 +219,21 @@ def atomic_output(path, suffix: str | None = None):
     in place."""
     target = Path(os.path.realpath(path))
     in_place = target.exists() and not target.is_file()
-    handle, temp = tempfile.mkstemp(prefix=f".{target.name}.",
-                                    suffix=target.suffix if suffix is None else suffix,
-                                    dir=None if in_place else target.parent)
+    handle, temp = tempfile.mkstemp(
+        prefix=f".{target.name}.",
+        suffix=target.suffix if suffix is None else suffix,
+        dir=None if in_place else target.parent,
+    )
     os.close(handle)
     try:
         yield Path(temp)
         if in_place:
-            with target.open("wb") as out:   # a write error (ENOSPC) raises here
+            with target.open("wb") as out:  # a write error (ENOSPC) raises here
                 out.write(Path(temp).read_bytes())
         else:
             umask = os.umask(0)
             os.umask(umask)
-            os.chmod(temp, 0o666 & ~umask)   # a new file's mode, not mkstemp's 0600
+            os.chmod(temp, 0o666 & ~umask)  # a new file's mode, not mkstemp's 0600
             os.replace(temp, target)
     finally:
         if os.path.lexists(temp):
@@ -255,13 +269,13 @@ def write_poses_g2o(path, keys, rotations: np.ndarray, translations=None) -> Non
             q = " ".join(f"{x:.17g}" for x in rotation_to_quaternion(R))
             lines.append(f"VERTEX_SE3:QUAT {int(key)} {position} {q}\n")
         else:
-            lines.append(f"VERTEX_SE2 {int(key)} {position} "
-                         f"{math.atan2(R[1, 0], R[0, 0]):.17g}\n")
+            lines.append(f"VERTEX_SE2 {int(key)} {position} {math.atan2(R[1, 0], R[0, 0]):.17g}\n")
     write_text(path, "".join(lines))
 
 
-def write_measurements_g2o(path, edges: np.ndarray, rotations: np.ndarray,
-                           weights: np.ndarray) -> None:
+def write_measurements_g2o(
+    path, edges: np.ndarray, rotations: np.ndarray, weights: np.ndarray
+) -> None:
     """Rotation measurements as g2o edges with zero translations, read back by
     :func:`read_pose_graph` (and GTSAM) as the same graph: ``EDGE_SE3:QUAT`` (quaternion with
     qw >= 0, information diag(I_3, kappa I_3) in g2o's [translation, rotation] order) in 3D,
@@ -271,11 +285,14 @@ def write_measurements_g2o(path, edges: np.ndarray, rotations: np.ndarray,
     if d == 3:
         quaternions = so.rotations_to_quaternions(rotations)
         columns = np.column_stack([edges, quaternions, weights, weights, weights])
-        fmt = ("EDGE_SE3:QUAT %d %d 0 0 0 %.17g %.17g %.17g %.17g "
-               "1 0 0 0 0 0 1 0 0 0 0 1 0 0 0 %.17g 0 0 %.17g 0 %.17g")
+        fmt = (
+            "EDGE_SE3:QUAT %d %d 0 0 0 %.17g %.17g %.17g %.17g "
+            "1 0 0 0 0 0 1 0 0 0 0 1 0 0 0 %.17g 0 0 %.17g 0 %.17g"
+        )
     elif d == 2:
-        columns = np.column_stack([edges, np.arctan2(rotations[:, 1, 0], rotations[:, 0, 0]),
-                                   weights])
+        columns = np.column_stack(
+            [edges, np.arctan2(rotations[:, 1, 0], rotations[:, 0, 0]), weights]
+        )
         fmt = "EDGE_SE2 %d %d 0 0 %.17g 1 0 0 1 0 %.17g"
     else:
         raise ValueError(f"g2o has no edge type for d = {d}")
@@ -297,35 +314,51 @@ def result_report(result) -> dict:
     from .poses import PoseResult
 
     def level(record):
-        return {k: float(v) if isinstance(v, (float, np.floating)) else v
-                for k, v in vars(record).items()}
+        return {
+            k: float(v) if isinstance(v, (float, np.floating)) else v
+            for k, v in vars(record).items()
+        }
 
     poses = isinstance(result, PoseResult)
     report = {
-        "method": POSE_METHOD if poses else result.method, "status": result.status.name,
-        "status_text": result.status.value, "certified": bool(result.certified),
-        "cost": float(result.cost), "lower_bound": float(result.lower_bound),
+        "method": POSE_METHOD if poses else result.method,
+        "status": result.status.name,
+        "status_text": result.status.value,
+        "certified": bool(result.certified),
+        "cost": float(result.cost),
+        "lower_bound": float(result.lower_bound),
         "suboptimality": float(result.suboptimality),
         "relative_suboptimality": float(result.relative_suboptimality),
-        "tolerance": float(result.tolerance)}
+        "tolerance": float(result.tolerance),
+    }
     if not poses:
-        report.update(lambda_min=float(result.lambda_min),
-                      lambda_lower=float(result.lambda_lower))
-    report.update({
-        "p": int(result.p), "n": int(len(result.keys)), "d": int(result.rotations.shape[-1]),
-        "levels": [level(r) for r in result.levels],
-        "timings": {k: float(v) for k, v in result.timings.items()}})
+        report.update(lambda_min=float(result.lambda_min), lambda_lower=float(result.lambda_lower))
+    report.update(
+        {
+            "p": int(result.p),
+            "n": int(len(result.keys)),
+            "d": int(result.rotations.shape[-1]),
+            "levels": [level(r) for r in result.levels],
+            "timings": {k: float(v) for k, v in result.timings.items()},
+        }
+    )
     if poses:
-        report.update(world_key=None if result.world_key is None else int(result.world_key),
-                      projection=float(result.projection))
+        report.update(
+            world_key=None if result.world_key is None else int(result.world_key),
+            projection=float(result.projection),
+        )
         return report
-    report.update({
-        "estimated_lower_bound": float(result.estimated_lower_bound),
-        "factorization": dict(result.factorization),
-        "isolated_keys": [int(k) for k in result.isolated_keys]})
+    report.update(
+        {
+            "estimated_lower_bound": float(result.estimated_lower_bound),
+            "factorization": dict(result.factorization),
+            "isolated_keys": [int(k) for k in result.isolated_keys],
+        }
+    )
     if result.components:
-        report["components"] = [dict(result_report(c), keys=[int(k) for k in c.keys])
-                                for c in result.components]
+        report["components"] = [
+            dict(result_report(c), keys=[int(k) for k in c.keys]) for c in result.components
+        ]
     return report
 
 

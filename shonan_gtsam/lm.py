@@ -14,12 +14,13 @@ O(n m) (docs/performance.md, "Our LM driver"). Here the iterate is a Python-owne
 Cholesky or by conjugate gradients with a block-Jacobi preconditioner; lambda and the
 stopping rules follow GTSAM's LM.
 """
+
 from __future__ import annotations
 
 import math
 import time
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cache
 
 import gtsam
 import numpy as np
@@ -35,17 +36,17 @@ class LMSettings:
     """Stopping rules and damping, with GTSAM's meaning and defaults unless noted."""
 
     max_iterations: int = 100
-    relative_tol: float = 1e-10       # GTSAM: 1e-5; certification needs a tighter critical point
+    relative_tol: float = 1e-10  # GTSAM: 1e-5; certification needs a tighter critical point
     absolute_tol: float = 0.0
     lambda_initial: float = 1e-5
     lambda_factor: float = 10.0
     lambda_max: float = 1e10
-    linear_solver: str = "cholesky"   # or "pcg", "woodbury"
+    linear_solver: str = "cholesky"  # or "pcg", "woodbury"
     pcg_tol: float = 1e-10
-    newton_switch: float = 1e-3       # use ``curvature`` once a step gains less than this
-    memory_budget: float | None = None   # bytes a factorization may take (ours; None: the
-                                         # default of factorization.memory_budget)
-    deadline: float = math.inf        # ``time.perf_counter()`` at which the loop stops (ours)
+    newton_switch: float = 1e-3  # use ``curvature`` once a step gains less than this
+    memory_budget: float | None = None  # bytes a factorization may take (ours; None: the
+    # default of factorization.memory_budget)
+    deadline: float = math.inf  # ``time.perf_counter()`` at which the loop stops (ours)
 
 
 def deadline(time_limit: float, start: float | None = None) -> float:
@@ -87,13 +88,15 @@ class _DampedSolver:
 
     def __init__(self, keys, dims, settings: LMSettings):
         if settings.linear_solver not in ("cholesky", "pcg", "woodbury"):
-            raise ValueError("linear_solver must be 'cholesky', 'pcg' or 'woodbury', got "
-                             f"{settings.linear_solver!r}")
+            raise ValueError(
+                "linear_solver must be 'cholesky', 'pcg' or 'woodbury', got "
+                f"{settings.linear_solver!r}"
+            )
         self.keys, self.dims, self.settings = keys, dims, settings
         self.ordering = None
 
     @staticmethod
-    @lru_cache(maxsize=None)
+    @cache
     def _damping_parts(dim: int):
         return np.eye(dim), np.zeros(dim), gtsam.noiseModel.Unit.Create(dim)
 
@@ -103,8 +106,11 @@ class _DampedSolver:
         if self.settings.linear_solver == "cholesky":
             if self.ordering is None:
                 pattern = _hessian_pattern(self.linear, self.keys, self.dims)
-                self._analyse_within_budget(pattern, 0, "GTSAM's multifrontal Cholesky "
-                                            "(predicted by our analysis of its pattern)")
+                self._analyse_within_budget(
+                    pattern,
+                    0,
+                    "GTSAM's multifrontal Cholesky (predicted by our analysis of its pattern)",
+                )
                 self.ordering = gtsam.Ordering.ColamdGaussianFactorGraph(self.linear)
             return
         self.A, b = _jacobian(self.linear, self.dims)
@@ -112,7 +118,7 @@ class _DampedSolver:
         if self.settings.linear_solver == "pcg":
             self.gram = _gram_blocks(self.A, self.dims)
             if blocks is not None:
-                self.gram[:, :blocks.shape[1], :blocks.shape[2]] += blocks
+                self.gram[:, : blocks.shape[1], : blocks.shape[2]] += blocks
 
     def solve(self, lam: float) -> gtsam.VectorValues | None:
         if self.settings.linear_solver == "cholesky":
@@ -127,24 +133,27 @@ class _DampedSolver:
             for key, dim in zip(self.keys, self.dims):
                 identity, zero, unit = self._damping_parts(int(dim))
                 damped.add(gtsam.JacobianFactor(int(key), np.sqrt(lam) * identity, zero, unit))
-        else:   # curvature plus damping; indefinite blocks are fine if the sum is not
+        else:  # curvature plus damping; indefinite blocks are fine if the sum is not
             for key, dim, block in zip(self.keys, self.dims, self.blocks):
                 identity, zero, _ = self._damping_parts(int(dim))
                 damped.add(gtsam.HessianFactor(int(key), block + lam * identity, zero, 0.0))
         try:
             return damped.optimize(self.ordering)
-        except RuntimeError:   # indeterminant system: let LM raise lambda
+        except RuntimeError:  # indeterminant system: let LM raise lambda
             return None
 
     def _analyse_within_budget(self, H, dense: float, what: str):
         """The symbolic analysis of H (blocks of the variables' one dimension, if one);
         ``MemoryError`` when its factorization plus ``dense`` bytes exceed the budget."""
         dims = np.asarray(self.dims)
-        block = int(dims[0]) if np.ptp(dims) == 0 else 0   # one block size: order its graph
+        block = int(dims[0]) if np.ptp(dims) == 0 else 0  # one block size: order its graph
         analysis = factorization.analyse(H, block=block)
-        error = factorization.memory_error(analysis.factorization_bytes + dense,
-                                           self.settings.memory_budget, what,
-                                           "use linear_solver='pcg' or a larger memory_budget")
+        error = factorization.memory_error(
+            analysis.factorization_bytes + dense,
+            self.settings.memory_budget,
+            what,
+            "use linear_solver='pcg' or a larger memory_budget",
+        )
         if error is not None:
             raise error
         return analysis
@@ -154,7 +163,7 @@ class _DampedSolver:
         size = self.gram.shape[1]
         diagonal = self.gram + lam * np.eye(size)
         eigenvalues = np.linalg.eigvalsh(diagonal)
-        if eigenvalues[:, 0].min() <= 0:   # B + lambda I too indefinite: raise lambda
+        if eigenvalues[:, 0].min() <= 0:  # B + lambda I too indefinite: raise lambda
             return None
         inverse = np.linalg.inv(diagonal)
         A, blocks = self.A, self.blocks
@@ -167,26 +176,31 @@ class _DampedSolver:
 
         operator = spla.LinearOperator((len(self.g),) * 2, dtype=float, matvec=apply)
         preconditioner = spla.LinearOperator(
-            operator.shape, dtype=float,
-            matvec=lambda x: layout.unpad(np.einsum("kab,kb->ka", inverse, layout.pad(x))))
-        delta, info = spla.cg(operator, self.g, rtol=self.settings.pcg_tol, M=preconditioner,
-                              maxiter=10 * len(self.g))
+            operator.shape,
+            dtype=float,
+            matvec=lambda x: layout.unpad(np.einsum("kab,kb->ka", inverse, layout.pad(x))),
+        )
+        delta, info = spla.cg(
+            operator, self.g, rtol=self.settings.pcg_tol, M=preconditioner, maxiter=10 * len(self.g)
+        )
         return _vector_values(self.keys, self.dims, delta) if info == 0 else None
-
 
     def _solve_woodbury(self, lam: float):
         layout = _BlockLayout(self.dims)
         A = self.A.tocsr()
-        per_variable = sp.csr_matrix((np.ones(A.nnz), layout.block[A.indices], A.indptr.copy()),
-                                     shape=(A.shape[0], len(self.dims)))
-        per_variable.sum_duplicates()                      # in place: hence the copy above
-        dense = np.diff(per_variable.indptr) > 2          # rows touching > 2 variables
+        per_variable = sp.csr_matrix(
+            (np.ones(A.nnz), layout.block[A.indices], A.indptr.copy()),
+            shape=(A.shape[0], len(self.dims)),
+        )
+        per_variable.sum_duplicates()  # in place: hence the copy above
+        dense = np.diff(per_variable.indptr) > 2  # rows touching > 2 variables
         A_s, A_d = A[~dense], A[dense].toarray()
         H = A_s.T @ A_s + lam * sp.identity(A.shape[1])
         if self.blocks is not None:
             H = H + _block_diagonal(self.blocks, self.dims)
-        analysis = self._analyse_within_budget(H, 6 * 8 * H.shape[0] * (1 + len(A_d)),
-                                               "the sparse Cholesky of Woodbury's sparse part")
+        analysis = self._analyse_within_budget(
+            H, 6 * 8 * H.shape[0] * (1 + len(A_d)), "the sparse Cholesky of Woodbury's sparse part"
+        )
         factor = factorization.cholesky(H, analysis=analysis)
         if not factor.positive_definite:
             return None
@@ -221,8 +235,9 @@ def _jacobian(linear: gtsam.GaussianFactorGraph, dims):
     rows, cols = rows.astype(np.int64) - 1, cols.astype(np.int64) - 1
     total = int(dims.sum())
     is_b = cols == total
-    A = sp.csc_matrix((entries[~is_b], (rows[~is_b], cols[~is_b])),
-                      shape=(int(rows.max()) + 1, total))
+    A = sp.csc_matrix(
+        (entries[~is_b], (rows[~is_b], cols[~is_b])), shape=(int(rows.max()) + 1, total)
+    )
     b = np.zeros(A.shape[0])
     b[rows[is_b]] = entries[is_b]
     return A, b
@@ -234,13 +249,20 @@ def _hessian_pattern(linear: gtsam.GaussianFactorGraph, keys, dims) -> sp.csc_ma
     links every two variables of one factor) and E the map of each scalar to its variable."""
     position = {key: k for k, key in enumerate(keys)}
     factors = [linear.at(f) for f in range(linear.size())]
-    touched = [[position[key] for key in factor.keys()] for factor in factors
-               if factor is not None]
-    F = sp.csr_matrix((np.ones(sum(map(len, touched))),
-                       (np.repeat(np.arange(len(touched)), list(map(len, touched))),
-                        np.concatenate(touched))), shape=(len(touched), len(keys)))
-    E = sp.csr_matrix((np.ones(int(np.sum(dims))),
-                       (np.arange(int(np.sum(dims))), np.repeat(np.arange(len(keys)), dims))))
+    touched = [[position[key] for key in factor.keys()] for factor in factors if factor is not None]
+    F = sp.csr_matrix(
+        (
+            np.ones(sum(map(len, touched))),
+            (np.repeat(np.arange(len(touched)), list(map(len, touched))), np.concatenate(touched)),
+        ),
+        shape=(len(touched), len(keys)),
+    )
+    E = sp.csr_matrix(
+        (
+            np.ones(int(np.sum(dims))),
+            (np.arange(int(np.sum(dims))), np.repeat(np.arange(len(keys)), dims)),
+        )
+    )
     return (E @ (F.T @ F + sp.identity(len(keys))) @ E.T).tocsc()
 
 
@@ -258,7 +280,7 @@ def _gram_blocks(A: sp.csc_matrix, dims) -> np.ndarray:
     owner = pieces % len(dims)
     gram = np.zeros((len(dims), layout.shape[1], layout.shape[1]))
     for k in range(layout.shape[1]):
-        np.add.at(gram[:, k, :], owner, X[:, k:k + 1] * X)
+        np.add.at(gram[:, k, :], owner, X[:, k : k + 1] * X)
     padding = np.arange(layout.shape[1]) >= dims[:, None]
     gram[:, np.arange(layout.shape[1]), np.arange(layout.shape[1])] += padding
     return gram
@@ -267,8 +289,10 @@ def _gram_blocks(A: sp.csc_matrix, dims) -> np.ndarray:
 def _block_diagonal(blocks: np.ndarray, dims) -> sp.csr_matrix:
     """Sparse block-diagonal matrix of the (identity-padded) per-variable blocks."""
     offsets = np.concatenate([[0], np.cumsum(dims)[:-1]])
-    k, a, b = np.nonzero((np.arange(blocks.shape[1]) < dims[:, None])[:, :, None]
-                         & (np.arange(blocks.shape[2]) < dims[:, None])[:, None, :])
+    k, a, b = np.nonzero(
+        (np.arange(blocks.shape[1]) < dims[:, None])[:, :, None]
+        & (np.arange(blocks.shape[2]) < dims[:, None])[:, None, :]
+    )
     size = int(dims.sum())
     return sp.csr_matrix((blocks[k, a, b], (offsets[k] + a, offsets[k] + b)), shape=(size, size))
 
@@ -334,8 +358,8 @@ def damped_minimize(model, x, settings: LMSettings, on_iteration=None, p: int = 
         accepted = False
         while lam <= settings.lambda_max and time.perf_counter() < settings.deadline:
             delta = model.solve(lam)
-            if delta is None:   # not positive definite: a shift of unknown size is missing
-                lam *= settings.lambda_factor ** 2
+            if delta is None:  # not positive definite: a shift of unknown size is missing
+                lam *= settings.lambda_factor**2
                 continue
             trial = model.retract(x, delta)
             trial_error = model.error(trial)
@@ -348,8 +372,11 @@ def damped_minimize(model, x, settings: LMSettings, on_iteration=None, p: int = 
         decrease = error - trial_error
         x, error = trial, trial_error
         if on_iteration is not None:
-            on_iteration(IterationRecord(p, iterations, 2.0 * error, 2.0 * decrease, lam,
-                                         time.perf_counter() - start))
+            on_iteration(
+                IterationRecord(
+                    p, iterations, 2.0 * error, 2.0 * decrease, lam, time.perf_counter() - start
+                )
+            )
         lam /= settings.lambda_factor
         newton = model.has_curvature and decrease <= settings.newton_switch * error
         if decrease <= settings.absolute_tol or decrease <= settings.relative_tol * error:
@@ -357,9 +384,16 @@ def damped_minimize(model, x, settings: LMSettings, on_iteration=None, p: int = 
     return x, iterations, error
 
 
-def levenberg_marquardt(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values,
-                        settings: LMSettings | None = None, error=None, curvature=None,
-                        before_linearize=None, on_iteration=None, p: int = 0):
+def levenberg_marquardt(
+    graph: gtsam.NonlinearFactorGraph,
+    values: gtsam.Values,
+    settings: LMSettings | None = None,
+    error=None,
+    curvature=None,
+    before_linearize=None,
+    on_iteration=None,
+    p: int = 0,
+):
     """Minimize ``graph.error`` from ``values``. Returns (values, iterations, error).
 
     ``error`` may replace ``graph.error`` by an equal but faster function of the values

@@ -5,6 +5,7 @@ run their own algorithm and are then certified exactly like the staircase's resu
 (:func:`shonan_gtsam.certificate.certify_rotations`), so any two compare side by side. Every
 method is an entry of :data:`shonan_gtsam.method_registry.METHODS`.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -18,15 +19,20 @@ import numpy as np
 
 from . import factorization, native, so, threads
 from . import progress as _progress
+from .certificate import tolerance
+from .graph import key_text, rotations_from_values
 from .initialization import chordal_start, random_init, spectral_start
 from .lm import deadline as deadline_after
-from .graph import key_text, rotations_from_values
 from .method_registry import CALLBACKS, METHODS, Method
-from .options import (SolveOptions, check_levels, check_reduction, staircase_only_error,
-                      with_keywords)
+from .options import (
+    SolveOptions,
+    check_levels,
+    check_reduction,
+    staircase_only_error,
+    with_keywords,
+)
 from .problem import Problem
 from .result import Result, Timings, combine_statuses
-from .certificate import tolerance
 from .staircase import StaircaseOptions, run
 
 #: method -> its staircase preset (p_min None means d): a view of :data:`METHODS`.
@@ -34,15 +40,23 @@ PRESETS = {name: method.preset for name, method in METHODS.items() if method.pre
 
 #: Methods outside the staircase, certified the same way (certificate.certify_rotations):
 #: a view of :data:`METHODS`, name -> function.
-BASELINES = {name: method.solver() for name, method in METHODS.items()
-             if method.function is not None}
+BASELINES = {
+    name: method.solver() for name, method in METHODS.items() if method.function is not None
+}
 
 #: The named starts (``solve(init=...)``).
 INITS = ("spectral", "chordal", "random")
 
 
-def solve(problem, options: SolveOptions | None = None, *, progress=None, on_iteration=None,
-          on_phase=None, **keywords) -> Result:
+def solve(
+    problem,
+    options: SolveOptions | None = None,
+    *,
+    progress=None,
+    on_iteration=None,
+    on_phase=None,
+    **keywords,
+) -> Result:
     """Rotation averaging by any method of the papers, certified.
 
     Parameters
@@ -86,16 +100,16 @@ def solve(problem, options: SolveOptions | None = None, *, progress=None, on_ite
     """
     options = with_keywords(options, SolveOptions, keywords, "solve")
     method = METHODS[options.method]
-    given = [name for name, value in zip(CALLBACKS, (progress, on_iteration))
-             if value is not None]
+    given = [name for name, value in zip(CALLBACKS, (progress, on_iteration)) if value is not None]
     if given and method.preset is None:
         raise staircase_only_error(given, options.method)
     with threads.limited(options.threads):
         return _solve(problem, options, method, progress, on_iteration, on_phase)
 
 
-def _solve(problem, options: SolveOptions, method: Method, progress, on_iteration,
-           on_phase) -> Result:
+def _solve(
+    problem, options: SolveOptions, method: Method, progress, on_iteration, on_phase
+) -> Result:
     """:func:`solve` with its options checked, under its thread limits."""
     deadline = _Deadline()
     reporter = _progress.Reporter(_stopping(on_phase, deadline))
@@ -105,11 +119,15 @@ def _solve(problem, options: SolveOptions, method: Method, progress, on_iteratio
         R0 = _initial_rotations(problem, options.init)
         anchor = _anchor_index(problem, options.anchor)
         result = _solve_indexed(
-            dataclasses.replace(problem, keys=np.arange(problem.n), world=None), options,
-            method, R0, deadline, reporter.serialized(_stopping(progress, deadline)),
-            reporter.serialized(_stopping(on_iteration, deadline)))
-        result = dataclasses.replace(_restore_keys(result, problem.keys),
-                                     world_key=problem.world)
+            dataclasses.replace(problem, keys=np.arange(problem.n), world=None),
+            options,
+            method,
+            R0,
+            deadline,
+            reporter.serialized(_stopping(progress, deadline)),
+            reporter.serialized(_stopping(on_iteration, deadline)),
+        )
+        result = dataclasses.replace(_restore_keys(result, problem.keys), world_key=problem.world)
         if anchor is not None:
             result = _fix_gauge(result, problem, anchor)
         outcome.text = result.status.name
@@ -164,6 +182,7 @@ def _stopping(callback, deadline: _Deadline):
     def call(record) -> None:
         if callback(record) is True:
             deadline.stop()
+
     return call
 
 
@@ -176,8 +195,10 @@ def _anchor_index(problem: Problem, anchor) -> int | None:
     if anchor is None:
         return None
     if anchor not in set(problem.keys.tolist()):
-        raise ValueError(f"anchor {key_text(anchor) if _is_int(anchor) else repr(anchor)} "
-                         f"is not a key of the problem")
+        raise ValueError(
+            f"anchor {key_text(anchor) if _is_int(anchor) else repr(anchor)} "
+            f"is not a key of the problem"
+        )
     return int(np.flatnonzero(problem.keys == anchor)[0])
 
 
@@ -190,25 +211,33 @@ def as_problem(problem, *, reduction: str | None = None, caller: str = "solve") 
     graph = None
     if isinstance(problem, gtsam.NonlinearFactorGraph):
         graph = problem
-    elif isinstance(problem, (list, tuple)) and problem and all(
-            isinstance(f, gtsam.NonlinearFactor) for f in problem):
+    elif (
+        isinstance(problem, (list, tuple))
+        and problem
+        and all(isinstance(f, gtsam.NonlinearFactor) for f in problem)
+    ):
         graph = gtsam.NonlinearFactorGraph()
         for factor in problem:
             graph.add(factor)
     if graph is not None:
         return Problem.from_graph(graph, reduction=reduction)
     if reduction is not None and isinstance(problem, (Problem, str, os.PathLike)):
-        raise ValueError("reduction applies to gtsam graphs and lists of factors (it reduces "
-                         "their noise models); a file's weights are chosen when it is read "
-                         "(Problem.from_g2o(path, weights=...))")
+        raise ValueError(
+            "reduction applies to gtsam graphs and lists of factors (it reduces "
+            "their noise models); a file's weights are chosen when it is read "
+            "(Problem.from_g2o(path, weights=...))"
+        )
     if isinstance(problem, Problem):
         return problem
     if isinstance(problem, (str, os.PathLike)):
         from .datasets import read_problem, resolve
+
         return read_problem(resolve(problem))
-    raise TypeError(f"{caller}() takes a Problem, a gtsam.NonlinearFactorGraph, a list of "
-                    f"gtsam between factors, a g2o/TORO or view-graph path or a dataset name; "
-                    f"got {type(problem).__name__}")
+    raise TypeError(
+        f"{caller}() takes a Problem, a gtsam.NonlinearFactorGraph, a list of "
+        f"gtsam between factors, a g2o/TORO or view-graph path or a dataset name; "
+        f"got {type(problem).__name__}"
+    )
 
 
 def _is_int(value) -> bool:
@@ -218,8 +247,11 @@ def _is_int(value) -> bool:
 def _restore_keys(result: Result, keys: np.ndarray) -> Result:
     """The result (and its components) with index keys 0..n-1 back to the user's keys."""
     return dataclasses.replace(
-        result, keys=keys[result.keys], isolated_keys=keys[result.isolated_keys],
-        components=tuple(_restore_keys(part, keys) for part in result.components))
+        result,
+        keys=keys[result.keys],
+        isolated_keys=keys[result.isolated_keys],
+        components=tuple(_restore_keys(part, keys) for part in result.components),
+    )
 
 
 def _fix_gauge(result: Result, problem: Problem, a: int) -> Result:
@@ -238,34 +270,50 @@ def _fix_gauge(result: Result, problem: Problem, a: int) -> Result:
         return rotations
 
     components = tuple(
-        dataclasses.replace(part, rotations=rotated(
-            part.rotations, slice(None), int(np.flatnonzero(part.keys == key)[0])))
-        if key in set(part.keys.tolist()) else part for part in result.components)
-    return dataclasses.replace(result, rotations=rotated(result.rotations, labels == labels[a],
-                                                         a), components=components)
+        dataclasses.replace(
+            part,
+            rotations=rotated(
+                part.rotations, slice(None), int(np.flatnonzero(part.keys == key)[0])
+            ),
+        )
+        if key in set(part.keys.tolist())
+        else part
+        for part in result.components
+    )
+    return dataclasses.replace(
+        result, rotations=rotated(result.rotations, labels == labels[a], a), components=components
+    )
 
 
-def _solve_indexed(problem: Problem, options: SolveOptions, method: Method, R0,
-                   deadline: _Deadline, progress, on_iteration) -> Result:
+def _solve_indexed(
+    problem: Problem,
+    options: SolveOptions,
+    method: Method,
+    R0,
+    deadline: _Deadline,
+    progress,
+    on_iteration,
+) -> Result:
     """:func:`solve` on a problem whose keys are its indices 0..n-1 (GTSAM keys). One
     deadline, started here, serves every connected component."""
     rng = np.random.default_rng(options.seed)
     deadline.start(options.time_limit)
     if method.preset is not None:
-        staircase = StaircaseOptions.from_solve_options(options, problem.d, progress=progress,
-                                                        on_iteration=on_iteration)
+        staircase = StaircaseOptions.from_solve_options(
+            options, problem.d, progress=progress, on_iteration=on_iteration
+        )
         init = method.init if options.init is None else options.init
 
         def solve_one(sub, R0_sub):
-            return _initialize_and_run(sub, R0_sub, init, staircase, options.method, rng,
-                                       deadline)
+            return _initialize_and_run(sub, R0_sub, init, staircase, options.method, rng, deadline)
     else:
         solve_one = _baseline(method, options, rng, deadline)
     solve_one = _on_the_core(solve_one, options.rtol, options.atol)
     count, labels = problem.components()
     if count > 1:
-        result = _solve_components(problem, labels, count, R0, solve_one, options.method,
-                                   options.rtol, options.atol)
+        result = _solve_components(
+            problem, labels, count, R0, solve_one, options.method, options.rtol, options.atol
+        )
     else:
         result = solve_one(problem, R0)
     return dataclasses.replace(result, projection=problem.projection)
@@ -277,6 +325,7 @@ def _on_the_core(solve_one, rtol: float, atol: float):
     exactly (:meth:`Problem.from_core`), the optimum is the core's, and neither the solver
     nor the proof meets their weights. The result is the whole problem's (its cost, its
     tolerance: CERTIFIED only where the core's bound meets it, :func:`combine_statuses`)."""
+
     def solve(problem: Problem, R0):
         if problem.proof_core is None:
             return solve_one(problem, R0)
@@ -286,8 +335,10 @@ def _on_the_core(solve_one, rtol: float, atol: float):
         cost = problem.cost(rotations)
         tol = tolerance(problem, cost, rtol, atol)
         status = combine_statuses([part.status], cost - part.lower_bound <= tol)
-        return dataclasses.replace(part, rotations=rotations, keys=problem.keys, cost=cost,
-                                   tolerance=tol, status=status)
+        return dataclasses.replace(
+            part, rotations=rotations, keys=problem.keys, cost=cost, tolerance=tol, status=status
+        )
+
     return solve
 
 
@@ -295,17 +346,20 @@ def _baseline(method: Method, options: SolveOptions, rng, deadline: float):
     """solve_one(problem, R0) for a baseline, passing the options it takes (a time limit as
     the time left until ``deadline``; :meth:`SolveOptions.validate` refused the others)."""
     init = method.init if options.init is None else options.init
-    max_iterations = {} if options.max_iterations is None else dict(
-        max_iterations=options.max_iterations)
+    max_iterations = (
+        {} if options.max_iterations is None else dict(max_iterations=options.max_iterations)
+    )
 
     def solve_one(problem, R0):
         taken = dict(max_iterations, rtol=options.rtol, atol=options.atol)
         if options.time_limit is not None:
             taken["time_limit"] = max(0.0, deadline - time.perf_counter())
         if "init" in method.options and init is not None:
-            taken["init"] = R0 if R0 is not None else _initial_point(problem, None, init,
-                                                                     problem.d, rng)[0]
+            taken["init"] = (
+                R0 if R0 is not None else _initial_point(problem, None, init, problem.d, rng)[0]
+            )
         return method.solver()(problem, **taken)
+
     return solve_one
 
 
@@ -316,14 +370,26 @@ def _initialize_and_run(problem, R0, init, options, method, rng, deadline) -> Re
     with _progress.phase("setup", "Laplacian and ordering"):
         _prepare(problem, options, deadline)
     with _progress.phase("start", init if isinstance(init, str) else "given"):
-        Q0, laplacian = _initial_point(problem, R0, init, options.p_min, rng,
-                                       options.eigensolver, options.memory_budget, deadline)
+        Q0, laplacian = _initial_point(
+            problem,
+            R0,
+            init,
+            options.p_min,
+            rng,
+            options.eigensolver,
+            options.memory_budget,
+            deadline,
+        )
     if options.backend != "native" or not native.blocks_are_d_by_d(problem.d, options.p_min):
-        laplacian = None   # it cannot precondition the first level: not kept
+        laplacian = None  # it cannot precondition the first level: not kept
     seconds_init = time.perf_counter() - start
     result = run(problem, Q0, options, method, laplacian=laplacian, deadline=deadline)
-    return dataclasses.replace(result, timings=dataclasses.replace(
-        result.timings, init=seconds_init, total=result.timings.total + seconds_init))
+    return dataclasses.replace(
+        result,
+        timings=dataclasses.replace(
+            result.timings, init=seconds_init, total=result.timings.total + seconds_init
+        ),
+    )
 
 
 def _prepare(problem: Problem, options, deadline: float) -> None:
@@ -333,8 +399,7 @@ def _prepare(problem: Problem, options, deadline: float) -> None:
     try:
         with factorization.deadline_scope(deadline):
             factorization.check_deadline()
-            factorization.choose_eigensolver(problem, options.eigensolver,
-                                             options.memory_budget)
+            factorization.choose_eigensolver(problem, options.eigensolver, options.memory_budget)
     except factorization.DeadlineExceeded:
         pass
 
@@ -352,8 +417,16 @@ def _initial_rotations(problem: Problem, init):
     return so.check_rotations(init, (problem.n, problem.d, problem.d), "initial rotations")
 
 
-def _initial_point(problem: Problem, R0, init, p: int, rng, eigensolver: str = "auto",
-                   memory_budget: float | None = None, deadline: float = math.inf):
+def _initial_point(
+    problem: Problem,
+    R0,
+    init,
+    p: int,
+    rng,
+    eigensolver: str = "auto",
+    memory_budget: float | None = None,
+    deadline: float = math.inf,
+):
     """(Q0 (n, p, p), the spectral or chordal start's Laplacian factor or None); those
     starts stop at ``deadline`` with their current estimate, rounded."""
     if R0 is not None:
@@ -361,11 +434,13 @@ def _initial_point(problem: Problem, R0, init, p: int, rng, eigensolver: str = "
     if init == "random":
         return random_init(problem, p, rng), None
     if init == "chordal":
-        R, factor = chordal_start(problem, eigensolver=eigensolver, memory_budget=memory_budget,
-                                  deadline=deadline)
+        R, factor = chordal_start(
+            problem, eigensolver=eigensolver, memory_budget=memory_budget, deadline=deadline
+        )
         return so.embed(R, p), factor
-    R, factor = spectral_start(problem, eigensolver=eigensolver, memory_budget=memory_budget,
-                               deadline=deadline)
+    R, factor = spectral_start(
+        problem, eigensolver=eigensolver, memory_budget=memory_budget, deadline=deadline
+    )
     return so.embed(R, p), factor
 
 
@@ -379,30 +454,35 @@ def _solve_components(problem, labels, count, R0, solve_one, method, rtol, atol)
     solved = np.flatnonzero(sizes > 1)
     for k, label in enumerate(solved):
         indices = np.flatnonzero(labels == label)
-        with _progress.phase("component", f"{k + 1} of {len(solved)}, n = {len(indices)}") \
-                as outcome:
-            result = solve_one(problem.subproblem(indices),
-                               None if R0 is None else R0[indices])
+        with _progress.phase(
+            "component", f"{k + 1} of {len(solved)}, n = {len(indices)}"
+        ) as outcome:
+            result = solve_one(problem.subproblem(indices), None if R0 is None else R0[indices])
             outcome.text = result.status.name
         rotations[indices] = result.rotations
         components.append(result)
     cost = sum(r.cost for r in components)
     lower = sum(r.lower_bound for r in components)
     tol = tolerance(problem, cost, rtol, atol)
-    return Result.build(rotations, problem.keys, cost=cost,
-                        status=combine_statuses([r.status for r in components],
-                                                cost - lower <= tol),
-                        lower_bound=lower,
-                        estimated_lower_bound=sum(r.estimated_lower_bound for r in components),
-                        lambda_min=_smallest([r.lambda_min for r in components]),
-                        lambda_lower=_smallest([r.lambda_lower for r in components]),
-                        tolerance=tol, method=method,
-                        levels=[level for r in components for level in r.levels],
-                        timings=Timings(total=time.perf_counter() - start),
-                        components=components, isolated_keys=isolated)
+    return Result.build(
+        rotations,
+        problem.keys,
+        cost=cost,
+        status=combine_statuses([r.status for r in components], cost - lower <= tol),
+        lower_bound=lower,
+        estimated_lower_bound=sum(r.estimated_lower_bound for r in components),
+        lambda_min=_smallest([r.lambda_min for r in components]),
+        lambda_lower=_smallest([r.lambda_lower for r in components]),
+        tolerance=tol,
+        method=method,
+        levels=[level for r in components for level in r.levels],
+        timings=Timings(total=time.perf_counter() - start),
+        components=components,
+        isolated_keys=isolated,
+    )
 
 
 def _smallest(values: list[float]) -> float:
     """The smallest of the components' eigenvalues (C is block diagonal over them), NaN
     where one of them is unknown."""
-    return float(np.min(values))   # NaN propagates
+    return float(np.min(values))  # NaN propagates

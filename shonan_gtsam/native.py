@@ -17,6 +17,7 @@ B.2, :class:`shonan_gtsam.factors.KarcherMeanPrior`) adds beta J_K^T J_K with J_
 The loop, its damping and stopping rules are :func:`shonan_gtsam.lm.damped_minimize`, the
 same as the GTSAM backend's.
 """
+
 from __future__ import annotations
 
 import weakref
@@ -29,7 +30,7 @@ from .problem import Problem
 
 #: Per problem, the level solver of its latest level (pattern and symbolic factorization
 #: kept while the staircase stays at that p; it only climbs, so older levels are released).
-_SOLVERS: "weakref.WeakKeyDictionary[Problem, _core.LevelSolver]" = weakref.WeakKeyDictionary()
+_SOLVERS: weakref.WeakKeyDictionary[Problem, _core.LevelSolver] = weakref.WeakKeyDictionary()
 
 #: ``linear_solver`` values the native backend accepts: ``"cholesky"`` (the sparse Cholesky,
 #: with Woodbury for the Karcher rows; ``"woodbury"`` means the same here), ``"pcg"``
@@ -77,8 +78,9 @@ def level_solver(problem: Problem, p: int) -> _core.LevelSolver:
     solver = _SOLVERS.get(problem)
     if solver is None or solver.p != p:
         shared = problem.cholesky_analysis() if blocks_are_d_by_d(problem.d, p) else None
-        solver = _core.LevelSolver(problem.edges, problem.rotations, problem.weights,
-                                   problem.n, p, analysis=shared)
+        solver = _core.LevelSolver(
+            problem.edges, problem.rotations, problem.weights, problem.n, p, analysis=shared
+        )
         _SOLVERS[problem] = solver
     return solver
 
@@ -97,10 +99,12 @@ def within_budget(solver: _core.LevelSolver, linear_solver: str, budget: float |
         return linear_solver
     N = solver.n * solver.tangent_dim
     error = factorization.memory_error(
-        solver.solve_bytes, budget,
+        solver.solve_bytes,
+        budget,
         f"the sparse Cholesky of the level-{solver.p} system ({N} x {N}, blocks "
         f"{solver.tangent_dim}{', Woodbury for the Karcher prior' if solver.has_prior else ''})",
-        "use linear_solver='pcg' (or 'auto', which then steps by PCG) or a larger memory_budget")
+        "use linear_solver='pcg' (or 'auto', which then steps by PCG) or a larger memory_budget",
+    )
     if error is None:
         return linear_solver
     if linear_solver == "auto":
@@ -134,8 +138,11 @@ def pcg_plan(solver: _core.LevelSolver, linear_solver: str, laplacian=None) -> t
     if laplacian is not None and blocks_are_d_by_d(solver.d, solver.p):
         if linear_solver == "pcg":
             return PCG_MAX_ITERATIONS, laplacian
-        cap = int(LAPLACIAN_BUDGET * flops / (SOLVE_COST_PER_ENTRY * laplacian.nnz_L
-                                              + PCG_COST_PER_ENTRY * entries))
+        cap = int(
+            LAPLACIAN_BUDGET
+            * flops
+            / (SOLVE_COST_PER_ENTRY * laplacian.nnz_L + PCG_COST_PER_ENTRY * entries)
+        )
         if cap >= LAPLACIAN_MIN_ITERATIONS:
             return min(cap, PCG_MAX_ITERATIONS), laplacian
     if linear_solver == "pcg":
@@ -152,13 +159,19 @@ class _LevelModel:
     as F^-1 / 2: :func:`pcg_plan`) or block-Jacobi; ``fallback`` (``"auto"``) factors
     instead from the first PCG solve that does not converge."""
 
-    def __init__(self, solver: _core.LevelSolver, newton: bool, pcg_cap: int = 0,
-                 fallback: bool = False, laplacian=None):
+    def __init__(
+        self,
+        solver: _core.LevelSolver,
+        newton: bool,
+        pcg_cap: int = 0,
+        fallback: bool = False,
+        laplacian=None,
+    ):
         self.solver, self.has_curvature = solver, newton
         self.pcg_cap, self.fallback, self.laplacian = pcg_cap, fallback, laplacian
 
     def error(self, Q: np.ndarray) -> float:
-        return 0.5 * self.solver.cost(Q)   # GTSAM's error, as the other backend's rules see it
+        return 0.5 * self.solver.cost(Q)  # GTSAM's error, as the other backend's rules see it
 
     def linearize(self, Q: np.ndarray, newton: bool) -> None:
         self.solver.linearize(Q, newton)
@@ -168,7 +181,7 @@ class _LevelModel:
             rtol = PCG_RTOL if self.laplacian is None else LAPLACIAN_RTOL
             status, delta, _ = self.solver.solve_pcg(lam, rtol, self.pcg_cap, self.laplacian, 0.5)
             if status != "not converged" or not self.fallback:
-                return delta      # None when indefinite: LM raises lambda
+                return delta  # None when indefinite: LM raises lambda
             self.pcg_cap = 0
         return self.solver.solve(lam)
 
@@ -177,9 +190,16 @@ class _LevelModel:
         return _core.cayley_retract(Q, delta)
 
 
-def optimize(problem: Problem, Q: np.ndarray, settings: LMSettings, *,
-             karcher: float | None = None, newton: bool = True, on_iteration=None,
-             laplacian=None):
+def optimize(
+    problem: Problem,
+    Q: np.ndarray,
+    settings: LMSettings,
+    *,
+    karcher: float | None = None,
+    newton: bool = True,
+    on_iteration=None,
+    laplacian=None,
+):
     """LM at level p = Q.shape[-1] from Q (n, p, p). Returns (Q*, iterations).
 
     ``karcher``: weight beta of the Karcher-mean prior anchored at Q (the SK variant), or
@@ -190,15 +210,17 @@ def optimize(problem: Problem, Q: np.ndarray, settings: LMSettings, *,
     factorization (:func:`within_budget`).
     """
     if settings.linear_solver not in LINEAR_SOLVERS:
-        raise ValueError(f"linear_solver must be one of {LINEAR_SOLVERS}, got "
-                         f"{settings.linear_solver!r}")
+        raise ValueError(
+            f"linear_solver must be one of {LINEAR_SOLVERS}, got {settings.linear_solver!r}"
+        )
     Q = np.ascontiguousarray(Q, dtype=float)
     p = Q.shape[-1]
     solver = level_solver(problem, p)
     solver.set_prior(Q, 0.0 if karcher is None else float(karcher))
     linear_solver = within_budget(solver, settings.linear_solver, settings.memory_budget)
     cap, preconditioner = pcg_plan(solver, linear_solver, laplacian)
-    model = _LevelModel(solver, newton, cap, fallback=linear_solver == "auto",
-                        laplacian=preconditioner)
+    model = _LevelModel(
+        solver, newton, cap, fallback=linear_solver == "auto", laplacian=preconditioner
+    )
     Q, iterations, _ = damped_minimize(model, Q, settings, on_iteration, p)
     return Q, iterations

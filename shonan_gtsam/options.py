@@ -12,6 +12,7 @@ outer loop, ``threads`` the BLAS and C++ threads (None: :mod:`shonan_gtsam.threa
 Callbacks (``progress``, ``on_iteration``, ``on_phase``) are not options: they are keywords of
 the entry points.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -21,15 +22,27 @@ from dataclasses import dataclass, field
 
 from .method_registry import METHODS, STAIRCASE_OPTIONS
 
-__all__ = ["SolveOptions", "RobustOptions", "PoseOptions", "with_keywords", "tolerance_check",
-           "check_levels"]
+__all__ = [
+    "SolveOptions",
+    "RobustOptions",
+    "PoseOptions",
+    "with_keywords",
+    "tolerance_check",
+    "check_levels",
+]
 
 
 def tolerance_check(rtol, atol) -> None:
     """ValueError unless rtol and atol are finite reals >= 0 (the suboptimality tolerance
     max(rtol f, atol m median(kappa)), :func:`shonan_gtsam.certificate.tolerance`)."""
-    if not (_is_real(rtol) and _is_real(atol) and math.isfinite(rtol) and math.isfinite(atol)
-            and rtol >= 0 and atol >= 0):
+    if not (
+        _is_real(rtol)
+        and _is_real(atol)
+        and math.isfinite(rtol)
+        and math.isfinite(atol)
+        and rtol >= 0
+        and atol >= 0
+    ):
         raise ValueError(f"rtol and atol must be finite and >= 0, got rtol={rtol}, atol={atol}")
 
 
@@ -42,8 +55,9 @@ def _is_int(value) -> bool:
 
 
 def _check_time_limit(time_limit) -> None:
-    if time_limit is not None and not (_is_real(time_limit) and time_limit >= 0
-                                       and not math.isnan(time_limit)):
+    if time_limit is not None and not (
+        _is_real(time_limit) and time_limit >= 0 and not math.isnan(time_limit)
+    ):
         raise ValueError(f"time_limit must be None or >= 0 seconds, got {time_limit!r}")
 
 
@@ -155,10 +169,10 @@ class SolveOptions:
             value = getattr(self, name)
             if value is not None and not _is_int(value):
                 raise ValueError(f"{name} must be an integer >= d, got {value!r}")
-        if self.memory_budget is not None and not (_is_real(self.memory_budget)
-                                                   and self.memory_budget > 0):
-            raise ValueError(f"memory_budget must be None or bytes > 0, "
-                             f"got {self.memory_budget!r}")
+        if self.memory_budget is not None and not (
+            _is_real(self.memory_budget) and self.memory_budget > 0
+        ):
+            raise ValueError(f"memory_budget must be None or bytes > 0, got {self.memory_budget!r}")
         _check_method(self)
         return self
 
@@ -170,12 +184,18 @@ def _check_method(options: SolveOptions) -> None:
     if name not in METHODS:
         raise ValueError(f"unknown method {name!r}; choose from {list(METHODS)}")
     taken = METHODS[name].options
-    given = [option for option in STAIRCASE_OPTIONS
-             if getattr(options, option) is not None and option not in taken]
+    given = [
+        option
+        for option in STAIRCASE_OPTIONS
+        if getattr(options, option) is not None and option not in taken
+    ]
     if given:
         raise staircase_only_error(given, name)
-    given = [option for option in ("time_limit", "max_iterations")
-             if getattr(options, option) is not None and option not in taken]
+    given = [
+        option
+        for option in ("time_limit", "max_iterations")
+        if getattr(options, option) is not None and option not in taken
+    ]
     if given:
         raise ValueError(f"method {name!r} takes no {', '.join(given)}")
     if options.init is not None and "init" not in taken:
@@ -185,8 +205,9 @@ def _check_method(options: SolveOptions) -> None:
 def staircase_only_error(names, method: str) -> ValueError:
     """The error for options (or callbacks) ``names`` given to a method outside the
     staircase."""
-    return ValueError(f"{', '.join(names)}: options of the staircase presets, not of "
-                      f"method {method!r}")
+    return ValueError(
+        f"{', '.join(names)}: options of the staircase presets, not of method {method!r}"
+    )
 
 
 def check_levels(options: SolveOptions, d: int) -> None:
@@ -196,14 +217,18 @@ def check_levels(options: SolveOptions, d: int) -> None:
     for name in ("p_min", "p_max"):
         value = getattr(options, name)
         if value is not None and value < d:
-            raise ValueError(f"{name} = {value} is below d = {d}: the staircase's levels are "
-                             f"p >= d")
+            raise ValueError(
+                f"{name} = {value} is below d = {d}: the staircase's levels are p >= d"
+            )
     preset = METHODS[options.method].preset
     if preset is not None and options.p_max is not None:
         low = options.p_min if options.p_min is not None else max(preset["p_min"] or d, d)
         if options.p_max < low:
-            start = "" if options.p_min is not None else \
-                f" (method {options.method} starts at p = {low})"
+            start = (
+                ""
+                if options.p_min is not None
+                else f" (method {options.method} starts at p = {low})"
+            )
             raise ValueError(f"p_max = {options.p_max} is below p_min = {low}{start}")
 
 
@@ -248,7 +273,8 @@ class RobustOptions:
     @property
     def effective_scheme(self) -> str:
         """The scheme that runs: ``scheme``, else the loss's first."""
-        from .robust import SCHEMES   # robust imports this module
+        from .robust import SCHEMES  # robust imports this module
+
         return self.scheme or SCHEMES[self.loss][0]
 
     @property
@@ -259,11 +285,14 @@ class RobustOptions:
     def validate(self) -> RobustOptions:
         """Self, or ValueError naming the first option that is not valid."""
         from .robust import ANGLE_RANGE_DEG, COMPONENTS, FINALS, SCHEMES, STARTS
+
         if self.loss not in SCHEMES:
             raise ValueError(f"unknown loss {self.loss!r}; choose from {list(SCHEMES)}")
         if self.scheme is not None and self.scheme not in SCHEMES[self.loss]:
-            raise ValueError(f"loss {self.loss!r} is minimized by {list(SCHEMES[self.loss])}, "
-                             f"not {self.scheme!r}")
+            raise ValueError(
+                f"loss {self.loss!r} is minimized by {list(SCHEMES[self.loss])}, "
+                f"not {self.scheme!r}"
+            )
         _check_choice("init", self.init, STARTS)
         _check_choice("final", self.final, FINALS, optional=False)
         _check_choice("components", self.components, COMPONENTS, optional=False)
@@ -271,28 +300,40 @@ class RobustOptions:
         for name in ("scale_deg", "inlier_deg"):
             value = getattr(self, name)
             if not (_is_real(value) and low <= value <= high):
-                raise ValueError(f"{name} must be an angle in (0, {high:g}] degrees (at least "
-                                 f"{low:g}, the measurements' accuracy), got {value!r}")
+                raise ValueError(
+                    f"{name} must be an angle in (0, {high:g}] degrees (at least "
+                    f"{low:g}, the measurements' accuracy), got {value!r}"
+                )
         _check_time_limit(self.time_limit)
         _check_count("max_iterations", self.max_iterations, optional=False)
         if not (_is_real(self.step_tol) and math.isfinite(self.step_tol) and self.step_tol >= 0):
             raise ValueError(f"step_tol must be finite and >= 0, got {self.step_tol!r}")
         if not isinstance(self.inner, SolveOptions):
             raise TypeError(f"inner must be a SolveOptions, got {type(self.inner).__name__}")
-        given = [name for name, default in NOT_INNER.items()
-                 if getattr(self.inner, name) != default]
+        given = [
+            name for name, default in NOT_INNER.items() if getattr(self.inner, name) != default
+        ]
         if given:
-            raise ValueError(f"inner {', '.join(given)}: not options of the inner problems "
-                             f"(SL staircases from the scheme's rotations, within the "
-                             f"call's time_limit)")
+            raise ValueError(
+                f"inner {', '.join(given)}: not options of the inner problems "
+                f"(SL staircases from the scheme's rotations, within the "
+                f"call's time_limit)"
+            )
         self.inner.validate()
         return self
 
 
 #: The fields of :class:`SolveOptions` that solve_robust's inner problems do not take -> the
 #: only value allowed in :attr:`RobustOptions.inner`.
-NOT_INNER = {"method": "SL", "init": None, "seed": None, "anchor": None, "p_min": None,
-             "eigenpair": None, "time_limit": None}
+NOT_INNER = {
+    "method": "SL",
+    "init": None,
+    "seed": None,
+    "anchor": None,
+    "p_min": None,
+    "eigenpair": None,
+    "time_limit": None,
+}
 
 
 @dataclass(frozen=True)
@@ -334,12 +375,14 @@ def with_keywords(options, default_type, keywords: dict, caller: str):
     if options is None:
         options = default_type()
     elif not isinstance(options, default_type):
-        raise TypeError(f"{caller}() takes a {default_type.__name__} as options, "
-                        f"got {type(options).__name__}")
+        raise TypeError(
+            f"{caller}() takes a {default_type.__name__} as options, got {type(options).__name__}"
+        )
     names = {f.name for f in dataclasses.fields(default_type)}
     unknown = sorted(set(keywords) - names)
     if unknown:
-        raise TypeError(f"{caller}() got unexpected keyword argument(s) {', '.join(unknown)}; "
-                        f"its options are {', '.join(sorted(names))}")
-    return dataclasses.replace(options, **keywords).validate() if keywords else \
-        options.validate()
+        raise TypeError(
+            f"{caller}() got unexpected keyword argument(s) {', '.join(unknown)}; "
+            f"its options are {', '.join(sorted(names))}"
+        )
+    return dataclasses.replace(options, **keywords).validate() if keywords else options.validate()

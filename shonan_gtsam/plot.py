@@ -1,6 +1,7 @@
 """Figures (matplotlib, the optional ``plot`` extra): the staircase of a solve, the
 trajectory of a pose-graph solve, the time-vs-n curves of the Shonan paper's Table 2, and the
 scaling benchmark's time vs n."""
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -10,11 +11,14 @@ def _pyplot():
     """matplotlib.pyplot on the Agg backend, or an ImportError naming the extra."""
     try:
         import matplotlib
+
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
-    except ImportError as error:   # pragma: no cover - depends on the environment
-        raise ImportError("plots need matplotlib: `pip install matplotlib`, or "
-                          "`pip install '.[plot]'` in a clone of shonan_gtsam") from error
+    except ImportError as error:  # pragma: no cover - depends on the environment
+        raise ImportError(
+            "plots need matplotlib: `pip install matplotlib`, or "
+            "`pip install '.[plot]'` in a clone of shonan_gtsam"
+        ) from error
     return plt
 
 
@@ -41,7 +45,7 @@ def staircase_figure(result, path, title: str | None = None, dataset: str | None
     top.legend(fontsize=8)
     lam = [level.lambda_min for level in levels]
     low = [float(level.lambda_lower) for level in levels]
-    if any(value == value for value in lam):   # NaN where no eigenpair was computed
+    if any(value == value for value in lam):  # NaN where no eigenpair was computed
         bottom.plot(p, lam, **style, label="lambda_min(C)")
     bottom.plot(p, low, linestyle="--", marker="v", label="proven lower bound")
     bottom.axhline(0.0, color="gray", linewidth=0.5)
@@ -52,26 +56,49 @@ def staircase_figure(result, path, title: str | None = None, dataset: str | None
     bottom.set_ylabel("eigenvalue")
     bottom.legend(fontsize=8)
     if single:
-        top.annotate(f"f = {levels[0].cost:.6g}", (p[0], levels[0].cost),
-                     textcoords="offset points", xytext=(10, 8), va="bottom", fontsize=8)
-        if lam[0] == lam[0]:   # NaN where no eigenpair was computed
-            bottom.annotate(f"lambda_min = {lam[0]:.2e}", (p[0], lam[0]),
-                            textcoords="offset points", xytext=(10, 0), va="center",
-                            fontsize=8)
-        if low[0] == low[0]:   # NaN on the iterative path: nothing proven
-            bottom.annotate(f"proven lower bound = {low[0]:.2e}", (p[0], low[0]),
-                            textcoords="offset points", xytext=(10, 0), va="center",
-                            fontsize=8)
+        top.annotate(
+            f"f = {levels[0].cost:.6g}",
+            (p[0], levels[0].cost),
+            textcoords="offset points",
+            xytext=(10, 8),
+            va="bottom",
+            fontsize=8,
+        )
+        if lam[0] == lam[0]:  # NaN where no eigenpair was computed
+            bottom.annotate(
+                f"lambda_min = {lam[0]:.2e}",
+                (p[0], lam[0]),
+                textcoords="offset points",
+                xytext=(10, 0),
+                va="center",
+                fontsize=8,
+            )
+        if low[0] == low[0]:  # NaN on the iterative path: nothing proven
+            bottom.annotate(
+                f"proven lower bound = {low[0]:.2e}",
+                (p[0], low[0]),
+                textcoords="offset points",
+                xytext=(10, 0),
+                va="center",
+                fontsize=8,
+            )
         level = levels[0]
-        top.text(0.02, 0.04, f"one level, p = {level.p}: {level.iterations} LM iterations "
-                 f"({level.seconds_lm:.3g} s), certificate {level.seconds_eig:.3g} s\n"
-                 f"f - proven lower bound = {result.suboptimality:.3g} "
-                 f"({result.relative_suboptimality:.2g} relative)",
-                 transform=top.transAxes, fontsize=8, va="bottom",
-                 bbox=dict(boxstyle="round", facecolor="white", alpha=0.8))
+        top.text(
+            0.02,
+            0.04,
+            f"one level, p = {level.p}: {level.iterations} LM iterations "
+            f"({level.seconds_lm:.3g} s), certificate {level.seconds_eig:.3g} s\n"
+            f"f - proven lower bound = {result.suboptimality:.3g} "
+            f"({result.relative_suboptimality:.2g} relative)",
+            transform=top.transAxes,
+            fontsize=8,
+            va="bottom",
+            bbox=dict(boxstyle="round", facecolor="white", alpha=0.8),
+        )
     name = f"{dataset}: " if dataset else ""
-    figure.suptitle(f"{name}{title or result.method}, n = {len(result.keys)}\n"
-                    f"{result.status.value}", fontsize=9)
+    figure.suptitle(
+        f"{name}{title or result.method}, n = {len(result.keys)}\n{result.status.value}", fontsize=9
+    )
     return _save(figure, path)
 
 
@@ -83,29 +110,45 @@ def trajectory_figure(result, edges, path, dataset: str | None = None) -> Path:
     (:attr:`PoseProblem.edges`). The title names ``dataset`` (when given), the status, n, m,
     F and the proven bound on F - F*. Saved to ``path``."""
     import numpy as np
+
     plt = _pyplot()
     t = np.asarray(result.translations, dtype=float)
     edges = np.asarray(edges)
     d = t.shape[-1]
     keys = np.asarray(result.keys)
     odometry = np.abs(keys[edges[:, 0]] - keys[edges[:, 1]]) == 1
-    segments = t[edges]                      # (m, 2, d)
+    segments = t[edges]  # (m, 2, d)
     figure = plt.figure(figsize=(7, 6.4))
     if d == 3:
         from mpl_toolkits.mplot3d.art3d import Line3DCollection
+
         axis = figure.add_subplot(projection="3d")
         lines = Line3DCollection
     else:
         from matplotlib.collections import LineCollection
+
         axis = figure.add_subplot()
         lines = LineCollection
-    for chosen, color, width, label in ((odometry, "C0", 0.6, "odometry"),
-                                        (~odometry, "C1", 0.4, "loop closures")):
+    for chosen, color, width, label in (
+        (odometry, "C0", 0.6, "odometry"),
+        (~odometry, "C1", 0.4, "loop closures"),
+    ):
         if chosen.any():
-            axis.add_collection(lines(segments[chosen], colors=color, linewidths=width,
-                                      label=f"{label} ({int(chosen.sum())})"))
-    axis.scatter(*t.T, s=0.6, color="k", label=f"poses ({len(t)})",
-                 **(dict(depthshade=False) if d == 3 else dict(zorder=3)))
+            axis.add_collection(
+                lines(
+                    segments[chosen],
+                    colors=color,
+                    linewidths=width,
+                    label=f"{label} ({int(chosen.sum())})",
+                )
+            )
+    axis.scatter(
+        *t.T,
+        s=0.6,
+        color="k",
+        label=f"poses ({len(t)})",
+        **(dict(depthshade=False) if d == 3 else dict(zorder=3)),
+    )
     low, high = t.min(axis=0), t.max(axis=0)
     centre, half = (low + high) / 2, max(float((high - low).max()) / 2, 1e-9) * 1.05
     for k, name in enumerate("xyz"[:d]):
@@ -117,9 +160,12 @@ def trajectory_figure(result, edges, path, dataset: str | None = None) -> Path:
         axis.set_aspect("equal")
     axis.legend(fontsize=8, loc="upper right", markerscale=6)
     name = f"{dataset}: " if dataset else ""
-    figure.suptitle(f"{name}SE({d}) poses, n = {len(t)}, m = {len(edges)}: "
-                    f"{result.status.value}\nF = {result.cost:.9g}, F - F* <= "
-                    f"{result.suboptimality:.3g}, p = {result.p}", fontsize=9)
+    figure.suptitle(
+        f"{name}SE({d}) poses, n = {len(t)}, m = {len(edges)}: "
+        f"{result.status.value}\nF = {result.cost:.9g}, F - F* <= "
+        f"{result.suboptimality:.3g}, p = {result.p}",
+        fontsize=9,
+    )
     return _save(figure, path)
 
 
@@ -130,17 +176,20 @@ def _symlog_axis(axis, values) -> None:
     import math
 
     from matplotlib.ticker import FixedLocator
+
     values = [v for v in values if math.isfinite(v)] or [0.0]
     magnitudes = [abs(v) for v in values if v != 0 and math.isfinite(v)]
     threshold = max(min(magnitudes, default=1e-12), 1e-300) / 10
     axis.set_yscale("symlog", linthresh=threshold)
     top, bottom = max(max(values), 0.0), min(min(values), 0.0)
-    axis.set_ylim(-10 * abs(bottom) - threshold if bottom < 0 else -threshold,
-                  10 * top + threshold if top > 0 else threshold)
+    axis.set_ylim(
+        -10 * abs(bottom) - threshold if bottom < 0 else -threshold,
+        10 * top + threshold if top > 0 else threshold,
+    )
     first = math.ceil(math.log10(threshold)) + 1
     last = math.floor(math.log10(max(magnitudes, default=1.0))) + 1
     step = max(1, math.ceil((last - first + 1) / 5))
-    decades = [10.0 ** k for k in range(last, first - 1, -step)]
+    decades = [10.0**k for k in range(last, first - 1, -step)]
     ticks = ([-x for x in decades] if bottom < 0 else []) + [0.0] + (decades if top > 0 else [])
     axis.yaxis.set_major_locator(FixedLocator(sorted(ticks)))
     axis.yaxis.set_minor_locator(FixedLocator([]))
@@ -155,18 +204,30 @@ def table2_time_figure(rows, path, published) -> Path:
     plt = _pyplot()
     sigmas = sorted({r["sigma"] for r in rows})
     methods = list(dict.fromkeys(r["method"] for r in rows))
-    figure, axes = plt.subplots(1, len(sigmas), sharey=True, figsize=(5 * len(sigmas), 4),
-                                squeeze=False)
+    figure, axes = plt.subplots(
+        1, len(sigmas), sharey=True, figsize=(5 * len(sigmas), 4), squeeze=False
+    )
     for axis, sigma in zip(axes[0], sigmas):
         for k, method in enumerate(methods):
-            ours = sorted((r["n"], r["seconds_all"]) for r in rows
-                          if r["sigma"] == sigma and r["method"] == method)
-            line, = axis.plot(*zip(*ours), "o-", color=f"C{k}", label=f"{method} (this run)")
-            paper = sorted((n, row[method][1]) for (n, s), row in published.items()
-                           if s == sigma and method in row and row[method][1] is not None)
+            ours = sorted(
+                (r["n"], r["seconds_all"])
+                for r in rows
+                if r["sigma"] == sigma and r["method"] == method
+            )
+            (line,) = axis.plot(*zip(*ours), "o-", color=f"C{k}", label=f"{method} (this run)")
+            paper = sorted(
+                (n, row[method][1])
+                for (n, s), row in published.items()
+                if s == sigma and method in row and row[method][1] is not None
+            )
             if paper:
-                axis.plot(*zip(*paper), "s--", color=line.get_color(), alpha=0.6,
-                          label=f"{method} (paper)")
+                axis.plot(
+                    *zip(*paper),
+                    "s--",
+                    color=line.get_color(),
+                    alpha=0.6,
+                    label=f"{method} (paper)",
+                )
         axis.set_xscale("log")
         axis.set_yscale("log")
         sizes = sorted({n for n, _ in published})
@@ -176,8 +237,9 @@ def table2_time_figure(rows, path, published) -> Path:
         axis.set_title(f"sigma = {sigma}")
     axes[0][0].set_ylabel("mean time [s]")
     axes[0][-1].legend(fontsize=7)
-    figure.suptitle("Shonan Table 2: cycle graphs from random starts, mean time over all runs",
-                    fontsize=9)
+    figure.suptitle(
+        "Shonan Table 2: cycle graphs from random starts, mean time over all runs", fontsize=9
+    )
     return _save(figure, path)
 
 
@@ -196,12 +258,14 @@ def staircase_traces_figure(trials, path, title: str = "") -> Path:
             top.plot(p, excess, "o-", color=f"C{k}", alpha=0.5, label=label)
             bottom.plot(p, lam, "o-", color=f"C{k}", alpha=0.5, label=label)
     from matplotlib.ticker import MaxNLocator
+
     for axis in (top, bottom):
         _symlog_axis(axis, [y for line in axis.get_lines() for y in line.get_ydata()])
         axis.axhline(0.0, color="gray", linewidth=0.5)
     top.set_ylabel("(f(S) - f*) / f*")
-    top.legend(fontsize=7, ncol=len(methods), loc="lower center", bbox_to_anchor=(0.5, 1.0),
-               frameon=False)
+    top.legend(
+        fontsize=7, ncol=len(methods), loc="lower center", bbox_to_anchor=(0.5, 1.0), frameon=False
+    )
     bottom.xaxis.set_major_locator(MaxNLocator(integer=True))
     bottom.set_xlabel("level p")
     bottom.set_ylabel("lambda_min(C)")
@@ -214,19 +278,26 @@ def scaling_figure(report: dict, path) -> Path:
     ``shonan_bench.scale.bench_scale`` report: one colour per family, ours solid and
     GTSAM dashed, the fitted exponent in each label. Saved to ``path``."""
     plt = _pyplot()
-    exponents = {(e["family"], e["solver"]): e["exponent"] for e in report["exponents"]
-                 if e["quantity"] == "total"}
+    exponents = {
+        (e["family"], e["solver"]): e["exponent"]
+        for e in report["exponents"]
+        if e["quantity"] == "total"
+    }
     figure, axis = plt.subplots(figsize=(7, 4.8))
     families = list(dict.fromkeys(c["family"] for c in report["cases"]))
     for k, family in enumerate(families):
         for solver, style in (("ours", "o-"), ("gtsam", "s--")):
-            done = sorted((c["n"], c["total"]) for c in report["cases"]
-                          if (c["family"], c["solver"]) == (family, solver) and "total" in c)
+            done = sorted(
+                (c["n"], c["total"])
+                for c in report["cases"]
+                if (c["family"], c["solver"]) == (family, solver) and "total" in c
+            )
             if not done:
                 continue
             slope = exponents.get((family, solver))
             label = f"{report['families'].get(family, family)}, {solver}" + (
-                f" (n^{slope:.2f})" if slope is not None else "")
+                f" (n^{slope:.2f})" if slope is not None else ""
+            )
             axis.plot(*zip(*done), style, color=f"C{k}", label=label)
     axis.set_xscale("log")
     axis.set_yscale("log")

@@ -56,6 +56,7 @@ pose-graph problem rather than of its rotations alone. The graph (priors joined 
 world key) must be connected, and its frame is that of the default: the world frame of the
 priors, else the smallest key at the identity.
 """
+
 from __future__ import annotations
 
 import time
@@ -80,11 +81,17 @@ if TYPE_CHECKING:
 CERTIFY = ("rotations", "poses")
 
 #: Factor classes a pose graph may hold.
-_POSE_FACTORS = (gtsam.BetweenFactorPose3, gtsam.PriorFactorPose3,
-                 gtsam.BetweenFactorPose2, gtsam.PriorFactorPose2)
-_HINT = ("a pose-graph initialization uses only BetweenFactorPose3 / PriorFactorPose3 (or the "
-         "Pose2 ones): initialize from a graph of those and optimize your full graph from the "
-         "result")
+_POSE_FACTORS = (
+    gtsam.BetweenFactorPose3,
+    gtsam.PriorFactorPose3,
+    gtsam.BetweenFactorPose2,
+    gtsam.PriorFactorPose2,
+)
+_HINT = (
+    "a pose-graph initialization uses only BetweenFactorPose3 / PriorFactorPose3 (or the "
+    "Pose2 ones): initialize from a graph of those and optimize your full graph from the "
+    "result"
+)
 #: Translation and rotation entries of each pose type's tangent vector (GTSAM's order:
 #: Pose3 [omega, v], Pose2 [x, y, theta]).
 _TANGENT = {3: (slice(3, 6), slice(0, 3)), 2: (slice(0, 2), slice(2, 3))}
@@ -148,9 +155,14 @@ class _PoseGraph:
         return self.ends[self.ends[:, 0] >= 0]
 
 
-def initialize_poses(graph: gtsam.NonlinearFactorGraph, *, method: str = "SL",
-                     reduction: str | None = "trace", certify: str = "rotations",
-                     **options) -> gtsam.Values:
+def initialize_poses(
+    graph: gtsam.NonlinearFactorGraph,
+    *,
+    method: str = "SL",
+    reduction: str | None = "trace",
+    certify: str = "rotations",
+    **options,
+) -> gtsam.Values:
     """Poses from certified rotations and the translations they leave (module docstring),
     or, with ``certify="poses"``, the certified optimum of the whole pose graph.
 
@@ -169,13 +181,19 @@ def initialize_poses(graph: gtsam.NonlinearFactorGraph, *, method: str = "SL",
     Returns ``gtsam.Values`` of Pose3 / Pose2 under the graph's keys; use
     :func:`pose_initialization` for the certificate too.
     """
-    return pose_initialization(graph, method=method, reduction=reduction, certify=certify,
-                               **options).values
+    return pose_initialization(
+        graph, method=method, reduction=reduction, certify=certify, **options
+    ).values
 
 
-def pose_initialization(graph: gtsam.NonlinearFactorGraph, *, method: str = "SL",
-                        reduction: str | None = "trace", certify: str = "rotations",
-                        **options) -> PoseInitialization:
+def pose_initialization(
+    graph: gtsam.NonlinearFactorGraph,
+    *,
+    method: str = "SL",
+    reduction: str | None = "trace",
+    certify: str = "rotations",
+    **options,
+) -> PoseInitialization:
     """:func:`initialize_poses` with its certificate (the rotation :class:`Result`, or with
     ``certify="poses"`` the :class:`shonan_gtsam.poses.PoseResult`) and timings."""
     if certify not in CERTIFY:
@@ -188,38 +206,46 @@ def pose_initialization(graph: gtsam.NonlinearFactorGraph, *, method: str = "SL"
     result = solve(problem, method=method, **options)
     anchor = problem.world
     R = _gauge(problem, result.rotations, anchor)
-    own = np.searchsorted(problem.keys, structure.keys)   # the graph's keys in the problem
+    own = np.searchsorted(problem.keys, structure.keys)  # the graph's keys in the problem
     seconds_rotations = time.perf_counter() - start
     t = _translations(structure, R[own], problem)
     values = _pose_values(structure.keys, R[own], t)
     total = time.perf_counter() - start
-    return PoseInitialization(values, result, anchor,
-                              {"rotations": seconds_rotations,
-                               "translations": total - seconds_rotations, "total": total})
+    return PoseInitialization(
+        values,
+        result,
+        anchor,
+        {"rotations": seconds_rotations, "translations": total - seconds_rotations, "total": total},
+    )
 
 
-def _certified_poses(graph: gtsam.NonlinearFactorGraph, method: str, reduction: str | None,
-                     options: dict) -> PoseInitialization:
+def _certified_poses(
+    graph: gtsam.NonlinearFactorGraph, method: str, reduction: str | None, options: dict
+) -> PoseInitialization:
     """``certify="poses"``: :func:`shonan_gtsam.poses.solve_poses` on the graph's pose
     factors (validated as the rotation path does, so errors name the factor the same way)."""
-    from .poses import solve_poses     # poses imports this module
+    from .poses import solve_poses  # poses imports this module
 
     if method != "SL" or reduction != "trace":
-        raise ValueError('certify="poses" solves SE-Sync\'s pose-graph problem, with its own '
-                         f"solver and noise reduction: method={method!r} and "
-                         f"reduction={reduction!r} apply to certify=\"rotations\" only")
+        raise ValueError(
+            'certify="poses" solves SE-Sync\'s pose-graph problem, with its own '
+            f"solver and noise reduction: method={method!r} and "
+            f'reduction={reduction!r} apply to certify="rotations" only'
+        )
     start = time.perf_counter()
     _pose_graph(graph)
     result = solve_poses(graph, **options)
     mark = time.perf_counter()
     values = result.values()
     total = time.perf_counter() - start
-    return PoseInitialization(values, result, result.world_key,
-                              {"poses": mark - start, "total": total}, certify="poses")
+    return PoseInitialization(
+        values, result, result.world_key, {"poses": mark - start, "total": total}, certify="poses"
+    )
 
 
-def poses_from_rotations(graph: gtsam.NonlinearFactorGraph,
-                         rotations: gtsam.Values) -> gtsam.Values:
+def poses_from_rotations(
+    graph: gtsam.NonlinearFactorGraph, rotations: gtsam.Values
+) -> gtsam.Values:
     """Poses with the given rotations and the translations minimizing the graph's cost.
 
     ``rotations``: ``gtsam.Values`` of Rot3 / Rot2 (any gauge) under every key of ``graph``
@@ -236,8 +262,13 @@ def poses_from_rotations(graph: gtsam.NonlinearFactorGraph,
     return _pose_values(structure.keys, R, _translations(structure, R))
 
 
-def solve_translations(n: int, edges: np.ndarray, rotations: np.ndarray,
-                       relative_translations: np.ndarray, weights: np.ndarray) -> np.ndarray:
+def solve_translations(
+    n: int,
+    edges: np.ndarray,
+    rotations: np.ndarray,
+    relative_translations: np.ndarray,
+    weights: np.ndarray,
+) -> np.ndarray:
     """Translations (n, d) minimizing sum w ||t_j - t_i - R_i t_ij||^2, one anchor per component.
 
     The isotropic form of the translation problem, for files read without a GTSAM graph
@@ -249,9 +280,10 @@ def solve_translations(n: int, edges: np.ndarray, rotations: np.ndarray,
     i, j = edges.T
     m = len(edges)
     root = np.sqrt(np.asarray(weights, dtype=float))
-    incidence = sp.coo_matrix((np.concatenate([-root, root]),
-                               (np.tile(np.arange(m), 2), np.concatenate([i, j]))),
-                              shape=(m, n)).tocsc()
+    incidence = sp.coo_matrix(
+        (np.concatenate([-root, root]), (np.tile(np.arange(m), 2), np.concatenate([i, j]))),
+        shape=(m, n),
+    ).tocsc()
     rhs = root[:, None] * np.einsum("mab,mb->ma", rotations[i], relative_translations)
     free = np.ones(n, bool)
     free[_references(n, edges)] = False
@@ -315,8 +347,9 @@ def _anchor_rotation(problem: Problem, R: np.ndarray, a: int) -> np.ndarray:
     return so.project_to_rotations(B[None])[0]
 
 
-def _least_squares(A: sp.spmatrix, b: np.ndarray, free: np.ndarray, *, block: int = 0,
-                   analysis=None) -> np.ndarray:
+def _least_squares(
+    A: sp.spmatrix, b: np.ndarray, free: np.ndarray, *, block: int = 0, analysis=None
+) -> np.ndarray:
     """argmin ||A x - b|| over the ``free`` entries of x (the others are 0); b may have
     several columns: :func:`_solve_normal` of H = A^T A, A^T b."""
     A = sp.csc_matrix(A)
@@ -324,8 +357,9 @@ def _least_squares(A: sp.spmatrix, b: np.ndarray, free: np.ndarray, *, block: in
     return _solve_normal((A.T @ A).tocsc(), rhs, free, block=block, analysis=analysis)
 
 
-def _solve_normal(H: sp.spmatrix, rhs: np.ndarray, free: np.ndarray, *, block: int = 0,
-                  analysis=None) -> np.ndarray:
+def _solve_normal(
+    H: sp.spmatrix, rhs: np.ndarray, free: np.ndarray, *, block: int = 0, analysis=None
+) -> np.ndarray:
     """argmin 0.5 x^T H x - rhs^T x over the ``free`` entries of x (the others are 0), H
     symmetric positive semidefinite; rhs may have several columns.
 
@@ -342,10 +376,11 @@ def _solve_normal(H: sp.spmatrix, rhs: np.ndarray, free: np.ndarray, *, block: i
     if not free.any():
         return x
     keep = free.astype(float)
-    rhs = (keep[:, None] * rhs.reshape(len(keep), -1))
+    rhs = keep[:, None] * rhs.reshape(len(keep), -1)
     H = (sp.diags(keep) @ sp.csc_matrix(H) @ sp.diags(keep) + sp.diags(1.0 - keep)).tocsc()
-    factor = factorization.cholesky(H, block=0 if analysis is not None else block,
-                                    analysis=analysis)
+    factor = factorization.cholesky(
+        H, block=0 if analysis is not None else block, analysis=analysis
+    )
     if factor.positive_definite:
         solution = np.asarray(factor.solve(rhs))
     else:
@@ -357,8 +392,9 @@ def _solve_normal(H: sp.spmatrix, rhs: np.ndarray, free: np.ndarray, *, block: i
     return solution.reshape(x.shape)
 
 
-def _translations(structure: _PoseGraph, R: np.ndarray,
-                  problem: Problem | None = None) -> np.ndarray:
+def _translations(
+    structure: _PoseGraph, R: np.ndarray, problem: Problem | None = None
+) -> np.ndarray:
     """World translations (n, d) minimizing the graph's cost at rotations R (n, d, d) of its
     keys (module docstring).
 
@@ -373,9 +409,10 @@ def _translations(structure: _PoseGraph, R: np.ndarray,
     free = np.ones(n, bool)
     free[_references(n, structure.edges, structure.priors)] = False
     if problem is None:
-        return _solve_normal(*_assemble(structure.ends, K, h, np.arange(n), n), np.repeat(free, d),
-                             block=d).reshape(n, d)
-    own = np.searchsorted(problem.keys, structure.keys)    # graph index -> problem index
+        return _solve_normal(
+            *_assemble(structure.ends, K, h, np.arange(n), n), np.repeat(free, d), block=d
+        ).reshape(n, d)
+    own = np.searchsorted(problem.keys, structure.keys)  # graph index -> problem index
     core = problem.proof_core
     if core is not None and np.array_equal(core[0], own):
         place, size, analysis = np.arange(n), n, core[1].cholesky_analysis()
@@ -383,8 +420,9 @@ def _translations(structure: _PoseGraph, R: np.ndarray,
         place, size, analysis = own, problem.n, problem.cholesky_analysis()
     on_system = np.zeros(size, bool)
     on_system[place] = free
-    t = _solve_normal(*_assemble(structure.ends, K, h, place, size), np.repeat(on_system, d),
-                      analysis=analysis)
+    t = _solve_normal(
+        *_assemble(structure.ends, K, h, place, size), np.repeat(on_system, d), analysis=analysis
+    )
     return t.reshape(size, d)[place]
 
 
@@ -397,10 +435,10 @@ def _edge_systems(structure: _PoseGraph, R: np.ndarray) -> tuple[np.ndarray, np.
     i, j = structure.ends.T
     Ri = np.where((i < 0)[:, None, None], np.eye(d), R[np.maximum(i, 0)])
     Rm, tm = factors.measured[:, :d, :d], factors.measured[:, :d, d]
-    RmT_RiT = np.einsum("mba,mcb->mac", Rm, Ri)                 # R~^T R_i^T
+    RmT_RiT = np.einsum("mba,mcb->mac", Rm, Ri)  # R~^T R_i^T
     omega, V_inv = _log_and_inverse_jacobian(RmT_RiT @ R[j])
     B = V_inv @ RmT_RiT
-    c = np.einsum("mab,mcb,mc->ma", V_inv, Rm, tm)               # V^-1 R~^T t~
+    c = np.einsum("mab,mcb,mc->ma", V_inv, Rm, tm)  # V^-1 R~^T t~
     information = np.array([model.information() for model in factors.models])
     Ott = information[:, translation, translation][factors.model]
     OtR = information[:, translation, rotation][factors.model]
@@ -423,14 +461,19 @@ def _log_and_inverse_jacobian(E: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     d = E.shape[-1]
     if d == 2:
         theta = np.arctan2(E[:, 1, 0], E[:, 0, 0])
-        return theta[:, None], (_half_cot(theta)[:, None, None] * np.eye(2)
-                                - 0.5 * theta[:, None, None] * np.array([[0.0, -1.0], [1.0, 0.0]]))
+        return theta[:, None], (
+            _half_cot(theta)[:, None, None] * np.eye(2)
+            - 0.5 * theta[:, None, None] * np.array([[0.0, -1.0], [1.0, 0.0]])
+        )
     omega = _so3_log(E)
     theta = np.linalg.norm(omega, axis=1)
     W = _skew(omega)
     small = theta < 1e-4
-    coefficient = np.where(small, 1.0 / 12.0 + theta ** 2 / 720.0,
-                           (1.0 - _half_cot(theta)) / np.where(small, 1.0, theta) ** 2)
+    coefficient = np.where(
+        small,
+        1.0 / 12.0 + theta**2 / 720.0,
+        (1.0 - _half_cot(theta)) / np.where(small, 1.0, theta) ** 2,
+    )
     return omega, np.eye(3) - 0.5 * W + coefficient[:, None, None] * (W @ W)
 
 
@@ -439,15 +482,16 @@ def _half_cot(theta: np.ndarray) -> np.ndarray:
     half = 0.5 * theta
     small = np.abs(theta) < 1e-4
     safe = np.where(small, 1.0, half)
-    return np.where(small, 1.0 - theta ** 2 / 12.0, safe * np.cos(safe) / np.sin(safe))
+    return np.where(small, 1.0 - theta**2 / 12.0, safe * np.cos(safe) / np.sin(safe))
 
 
 def _skew(omega: np.ndarray) -> np.ndarray:
     """[omega] (m, 3, 3), [omega] v = omega x v."""
     x, y, z = omega.T
     zero = np.zeros_like(x)
-    return np.stack([np.stack([zero, -z, y], -1), np.stack([z, zero, -x], -1),
-                     np.stack([-y, x, zero], -1)], -2)
+    return np.stack(
+        [np.stack([zero, -z, y], -1), np.stack([z, zero, -x], -1), np.stack([-y, x, zero], -1)], -2
+    )
 
 
 def _so3_log(E: np.ndarray) -> np.ndarray:
@@ -458,13 +502,14 @@ def _so3_log(E: np.ndarray) -> np.ndarray:
     column of sym(E) - cos(theta) I = (1 - cos theta) a a^T, signed to agree with v
     (accurate near pi, where v vanishes).
     """
-    v = 0.5 * np.stack([E[:, 2, 1] - E[:, 1, 2], E[:, 0, 2] - E[:, 2, 0],
-                        E[:, 1, 0] - E[:, 0, 1]], -1)
+    v = 0.5 * np.stack(
+        [E[:, 2, 1] - E[:, 1, 2], E[:, 0, 2] - E[:, 2, 0], E[:, 1, 0] - E[:, 0, 1]], -1
+    )
     s = np.linalg.norm(v, axis=1)
     c = np.clip(0.5 * (np.trace(E, axis1=1, axis2=2) - 1.0), -1.0, 1.0)
     theta = np.arctan2(s, c)
     tiny = s < 1e-8
-    ratio = np.where(tiny, 1.0 + s ** 2 / 6.0, theta / np.where(tiny, 1.0, s))
+    ratio = np.where(tiny, 1.0 + s**2 / 6.0, theta / np.where(tiny, 1.0, s))
     omega = ratio[:, None] * v
     wide = c < 0.0
     if wide.any():
@@ -477,8 +522,9 @@ def _so3_log(E: np.ndarray) -> np.ndarray:
     return omega
 
 
-def _assemble(ends: np.ndarray, K: np.ndarray, h: np.ndarray, place: np.ndarray,
-              size: int) -> tuple[sp.csc_matrix, np.ndarray]:
+def _assemble(
+    ends: np.ndarray, K: np.ndarray, h: np.ndarray, place: np.ndarray, size: int
+) -> tuple[sp.csc_matrix, np.ndarray]:
     """(H (size d x size d), rhs (size d,)) of the summed factor systems: K at the blocks
     (i, i) and (j, j), -K at (i, j) and (j, i), h at j and -h at i, with the graph's node k
     at system node place[k]; a prior's i (-1) is the fixed anchor (t = 0) and adds nothing."""
@@ -493,9 +539,12 @@ def _assemble(ends: np.ndarray, K: np.ndarray, h: np.ndarray, place: np.ndarray,
         cols = (d * v[:, None, None] + a[None, None, :]).repeat(d, axis=1)
         return rows.ravel(), cols.ravel(), values.ravel()
 
-    parts = [block(pj, pj, K), block(pi[between], pi[between], K[between]),
-             block(pi[between], pj[between], -K[between]),
-             block(pj[between], pi[between], -np.swapaxes(K[between], 1, 2))]
+    parts = [
+        block(pj, pj, K),
+        block(pi[between], pi[between], K[between]),
+        block(pi[between], pj[between], -K[between]),
+        block(pj[between], pi[between], -np.swapaxes(K[between], 1, 2)),
+    ]
     rows, cols, values = (np.concatenate(x) for x in zip(*parts))
     H = sp.coo_matrix((values, (rows, cols)), shape=(size * d,) * 2).tocsc()
     rhs = np.zeros((size, d))

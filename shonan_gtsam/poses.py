@@ -40,6 +40,7 @@ SE-Sync's rounding (Shonan Algorithm 1, optimal translations), and at a saddle t
 along the eigenvector of the scaled K of a negative eigenvalue into the new column of level
 p + 1.
 """
+
 from __future__ import annotations
 
 import math
@@ -61,13 +62,20 @@ from .eigen import UNIT_ROUNDOFF, eigenvalue_margin, gamma, proven_shift
 from .graph import key_text, read_factors, rotation_kappa, unused_key
 from .lm import LMSettings, damped_minimize
 from .lm import deadline as lm_deadline
+from .options import PoseOptions, with_keywords
 from .posegraph import _pose_values
 from .problem import Problem, _checked_weights, read_only
-from .options import PoseOptions, with_keywords
-from .result import (LevelRecord, Report, Status, Timings, classify, eigenvalue_text,
-                     levels_table, timings_text)
+from .result import (
+    LevelRecord,
+    Report,
+    Status,
+    Timings,
+    classify,
+    eigenvalue_text,
+    levels_table,
+    timings_text,
+)
 from .threads import limited
-
 
 #: LM stops at a relative decrease of F below LM_RELATIVE_TOL; where that point's bound is not
 #: within the tolerance, it goes on to REFINE_RELATIVE_TOL (the critical point that the
@@ -97,7 +105,7 @@ _TANGENT = {3: (slice(0, 3), slice(3, 6)), 2: (slice(2, 3), slice(0, 2))}
 def _lowest_bit(x: np.ndarray) -> np.ndarray:
     """e with 2^e the lowest set bit of each float (x a multiple of 2^e; a large e for 0)."""
     fraction, exponent = np.frexp(x)
-    mantissa = np.ldexp(np.abs(fraction), 53).astype(np.int64)      # exact: 53 bits
+    mantissa = np.ldexp(np.abs(fraction), 53).astype(np.int64)  # exact: 53 bits
     lowest = mantissa & -mantissa
     bit = exponent.astype(np.int64) - 53 + (np.frexp(lowest.astype(float))[1] - 1)
     return np.where(x == 0, np.iinfo(np.int32).max, bit)
@@ -180,8 +188,10 @@ class PoseProblem:
         from_v = dijkstra(graph, directed=False, indices=int(np.argmax(from_u)))
         centre = int(np.argmin(np.maximum(from_u, from_v)))
         from_centre = dijkstra(graph, directed=False, indices=centre)
-        score = [float(np.sum(np.ldexp(1.0, 2 * np.frexp(distance)[1])))
-                 for distance in (from_zero, from_centre)]
+        score = [
+            float(np.sum(np.ldexp(1.0, 2 * np.frexp(distance)[1])))
+            for distance in (from_zero, from_centre)
+        ]
         return 0 if score[0] <= score[1] else centre
 
     @cached_property
@@ -192,8 +202,18 @@ class PoseProblem:
 
     # ------------------------------------------------------------------ construction
     @classmethod
-    def from_arrays(cls, edges, rotations, translations, kappa, tau, *, keys=None,
-                    project: bool = False, world: int | None = None) -> "PoseProblem":
+    def from_arrays(
+        cls,
+        edges,
+        rotations,
+        translations,
+        kappa,
+        tau,
+        *,
+        keys=None,
+        project: bool = False,
+        world: int | None = None,
+    ) -> PoseProblem:
         """Build from the user's keys: ``edges`` (m, 2) of keys, ``rotations`` (m, d, d),
         ``translations`` (m, d), ``kappa`` and ``tau`` (m,).
 
@@ -206,25 +226,38 @@ class PoseProblem:
         m, d = rotation.m, rotation.d
         translations = np.asarray(translations)
         if translations.dtype.kind not in "iuf" or translations.shape != (m, d):
-            raise ValueError(f"translations must be real, of shape ({m}, {d}), got "
-                             f"{translations.shape} of dtype {translations.dtype}")
+            raise ValueError(
+                f"translations must be real, of shape ({m}, {d}), got "
+                f"{translations.shape} of dtype {translations.dtype}"
+            )
         translations = translations.astype(float)
         bad = np.flatnonzero(~np.isfinite(translations).all(axis=1))
         if len(bad):
-            raise ValueError(f"translation of edge {int(bad[0])} is not finite: "
-                             f"{translations[bad[0]]}")
+            raise ValueError(
+                f"translation of edge {int(bad[0])} is not finite: {translations[bad[0]]}"
+            )
         tau = _checked_weights(tau, rotation.edges)
         count, _ = connected_components(_adjacency(rotation.edges, rotation.n), directed=False)
         if count != 1:
-            raise ValueError(f"the pose graph has {count} connected components; solve each "
-                             "on its own (one gauge per component)")
+            raise ValueError(
+                f"the pose graph has {count} connected components; solve each "
+                "on its own (one gauge per component)"
+            )
         if world is not None and world not in set(rotation.keys.tolist()):
             raise ValueError(f"world key {world} is not a key of the problem")
-        return cls(rotation.edges, rotation.rotations, translations, rotation.weights, tau,
-                   rotation.keys, world, rotation.projection)
+        return cls(
+            rotation.edges,
+            rotation.rotations,
+            translations,
+            rotation.weights,
+            tau,
+            rotation.keys,
+            world,
+            rotation.projection,
+        )
 
     @classmethod
-    def from_g2o(cls, path) -> "PoseProblem":
+    def from_g2o(cls, path) -> PoseProblem:
         """Every edge of a g2o / TORO file (repeated measurements kept, as SE-Sync reads
         them) with SE-Sync's weights: kappa = d / (2 tr(Omega_RR^-1)), tau =
         d / tr(Omega_tt^-1) of the rotation and translation blocks of each edge's
@@ -240,16 +273,19 @@ class PoseProblem:
         for name, weight in (("rotation", kappa), ("translation", tau)):
             bad = np.flatnonzero(~(weight > 0) | ~np.isfinite(weight))
             if len(bad):
-                raise io.G2oFormatError(data.path, int(data.lines[bad[0]]),
-                                        f"the {name} block of the information is not "
-                                        "positive definite")
-        keys = np.union1d(np.unique(data.edges),
-                          np.fromiter(data.vertices, dtype=np.int64, count=len(data.vertices)))
-        return cls.from_arrays(data.edges, data.rotations, data.translations, kappa, tau,
-                               keys=keys)
+                raise io.G2oFormatError(
+                    data.path,
+                    int(data.lines[bad[0]]),
+                    f"the {name} block of the information is not positive definite",
+                )
+        keys = np.union1d(
+            np.unique(data.edges),
+            np.fromiter(data.vertices, dtype=np.int64, count=len(data.vertices)),
+        )
+        return cls.from_arrays(data.edges, data.rotations, data.translations, kappa, tau, keys=keys)
 
     @classmethod
-    def from_graph(cls, graph: gtsam.NonlinearFactorGraph) -> "PoseProblem":
+    def from_graph(cls, graph: gtsam.NonlinearFactorGraph) -> PoseProblem:
         """The ``BetweenFactorPose2/3`` and ``PriorFactorPose2/3`` of a graph (any other
         factor raises). A prior on key k is the edge (w, k) from a world key w the graph does
         not use (:attr:`world`, the anchor: R_w = I, t_w = 0), as GTSAM's prior error is the
@@ -266,20 +302,31 @@ class PoseProblem:
         """
         keys = np.array(graph.keyVector(), dtype=np.uint64).astype(np.int64)
         world = unused_key(keys)
-        factors = read_factors(graph, world, kinds=_BETWEEN_POSE + _PRIOR_POSE,
-                               hint="a pose graph holds BetweenFactorPose2/Pose3 and "
-                                    "PriorFactorPose2/Pose3 only")
+        factors = read_factors(
+            graph,
+            world,
+            kinds=_BETWEEN_POSE + _PRIOR_POSE,
+            hint="a pose graph holds BetweenFactorPose2/Pose3 and PriorFactorPose2/Pose3 only",
+        )
         d = factors.d
         rotation, translation = _TANGENT[d]
         pairs, first, inverse = np.unique(factors.model, return_index=True, return_inverse=True)
-        weights = np.array([_pose_weights(factors.models[model], rotation, translation, d,
-                                          factors.where(k)) for model, k in zip(pairs, first)])
+        weights = np.array(
+            [
+                _pose_weights(factors.models[model], rotation, translation, d, factors.where(k))
+                for model, k in zip(pairs, first)
+            ]
+        )
         kappa, tau = weights[inverse.reshape(-1)].T
         has_priors = bool(np.any(factors.keys[:, 0] == np.uint64(world)))
-        return cls.from_arrays(factors.keys.astype(np.int64),
-                               factors.measured[:, :d, :d].copy(),
-                               factors.measured[:, :d, d].copy(), kappa, tau,
-                               world=world if has_priors else None)
+        return cls.from_arrays(
+            factors.keys.astype(np.int64),
+            factors.measured[:, :d, :d].copy(),
+            factors.measured[:, :d, d].copy(),
+            kappa,
+            tau,
+            world=world if has_priors else None,
+        )
 
     # ------------------------------------------------------------------ the objective
     @cached_property
@@ -294,15 +341,19 @@ class PoseProblem:
         i, j = self.edges.T
         rotation = S[j] - S[i] @ self.rotations
         translation = t[j] - t[i] - np.einsum("mab,mb->ma", S[i], self.translations)
-        return (np.sqrt(self.kappa)[:, None, None] * rotation,
-                np.sqrt(self.tau)[:, None] * translation)
+        return (
+            np.sqrt(self.kappa)[:, None, None] * rotation,
+            np.sqrt(self.tau)[:, None] * translation,
+        )
 
     def cost(self, S: np.ndarray, t: np.ndarray) -> float:
         """F(S, t) (module docstring), for rotations S (n, d, d) or a lifted S (n, p, d)
         with t (n, p)."""
         rotation, translation = self.residuals(S, t)
-        return float(np.einsum("mab,mab->", rotation, rotation)
-                     + np.einsum("ma,ma->", translation, translation))
+        return float(
+            np.einsum("mab,mab->", rotation, rotation)
+            + np.einsum("ma,ma->", translation, translation)
+        )
 
     def point(self, S: np.ndarray, t: np.ndarray) -> np.ndarray:
         """Z ((d + 1) n, p): rows [t_i - t_anchor; S_i^T] per node (the anchor's t row 0)."""
@@ -321,18 +372,40 @@ class PoseProblem:
         n, m, d = self.n, self.m, self.d
         i, j = self.edges.T
         t_row = (d + 1) * np.arange(n)
-        y_row = t_row[:, None] + 1 + np.arange(d)                  # (n, d)
+        y_row = t_row[:, None] + 1 + np.arange(d)  # (n, d)
         tau = self.tau
-        scaled = tau[:, None] * self.translations                  # one rounding each
+        scaled = tau[:, None] * self.translations  # one rounding each
         ones = np.ones(d, dtype=np.int64)
-        rows = [t_row[i], t_row[j], t_row[i], t_row[j],
-                np.outer(t_row[j], ones).ravel(), y_row[i].ravel(),
-                np.outer(t_row[i], ones).ravel(), y_row[i].ravel()]
-        cols = [t_row[i], t_row[j], t_row[j], t_row[i],
-                y_row[i].ravel(), np.outer(t_row[j], ones).ravel(),
-                y_row[i].ravel(), np.outer(t_row[i], ones).ravel()]
-        values = [tau, tau, -tau, -tau, -scaled.ravel(), -scaled.ravel(),
-                  scaled.ravel(), scaled.ravel()]
+        rows = [
+            t_row[i],
+            t_row[j],
+            t_row[i],
+            t_row[j],
+            np.outer(t_row[j], ones).ravel(),
+            y_row[i].ravel(),
+            np.outer(t_row[i], ones).ravel(),
+            y_row[i].ravel(),
+        ]
+        cols = [
+            t_row[i],
+            t_row[j],
+            t_row[j],
+            t_row[i],
+            y_row[i].ravel(),
+            np.outer(t_row[j], ones).ravel(),
+            y_row[i].ravel(),
+            np.outer(t_row[i], ones).ravel(),
+        ]
+        values = [
+            tau,
+            tau,
+            -tau,
+            -tau,
+            -scaled.ravel(),
+            -scaled.ravel(),
+            scaled.ravel(),
+            scaled.ravel(),
+        ]
         rows, cols, values = map(np.concatenate, (rows, cols, values))
         anchor = t_row[self.anchor]
         keep = (rows != anchor) & (cols != anchor)
@@ -342,17 +415,25 @@ class PoseProblem:
         block_cols = np.broadcast_to(y_row[i][:, None, :], (m, d, d)).ravel()
         block_values = (scaled[:, :, None] * self.translations[:, None, :]).ravel()
         L = self.rotation_problem.laplacian().tocoo()
-        remap = y_row.ravel()                                       # Laplacian row -> M row
-        M = sp.coo_matrix((np.concatenate([values, block_values, L.data, [1.0]]),
-                           (np.concatenate([rows, block_rows, remap[L.row], [anchor]]),
-                            np.concatenate([cols, block_cols, remap[L.col], [anchor]]))),
-                          shape=((d + 1) * n,) * 2).tocsc()
+        remap = y_row.ravel()  # Laplacian row -> M row
+        M = sp.coo_matrix(
+            (
+                np.concatenate([values, block_values, L.data, [1.0]]),
+                (
+                    np.concatenate([rows, block_rows, remap[L.row], [anchor]]),
+                    np.concatenate([cols, block_cols, remap[L.col], [anchor]]),
+                ),
+            ),
+            shape=((d + 1) * n,) * 2,
+        ).tocsc()
         M.sort_indices()
         for name in ("data", "indices", "indptr"):
             getattr(M, name).setflags(write=False)
         rounded = np.concatenate([np.zeros(4 * m, bool), np.ones(4 * d * m, bool)])
-        rounded = rounded[keep] & ~_is_power_of_two(np.concatenate(
-            [tau] * 4 + [np.repeat(tau, d)] * 4))[keep]
+        rounded = (
+            rounded[keep]
+            & ~_is_power_of_two(np.concatenate([tau] * 4 + [np.repeat(tau, d)] * 4))[keep]
+        )
         return M, (rows, cols, values, rounded)
 
     @cached_property
@@ -361,10 +442,11 @@ class PoseProblem:
         the bound (:func:`_pose_dual_bound`)."""
         d, m = self.d, self.m
         R, t = self.rotations.reshape(-1), self.translations.reshape(-1)
-        return (np.concatenate([self.kappa, np.repeat(self.kappa, d * d),
-                                np.repeat(self.tau, d)]),
-                np.concatenate([np.full(m, float(d)), R, t]),
-                np.concatenate([np.ones(m), R, t]))
+        return (
+            np.concatenate([self.kappa, np.repeat(self.kappa, d * d), np.repeat(self.tau, d)]),
+            np.concatenate([np.full(m, float(d)), R, t]),
+            np.concatenate([np.ones(m), R, t]),
+        )
 
     @cached_property
     def _laplacian_rounding(self) -> float:
@@ -387,8 +469,11 @@ class PoseProblem:
         sum |term| (Higham, Accuracy and Stability, eq. 3.5). The Y rows' off-diagonal
         blocks are the Laplacian's (:func:`shonan_gtsam.certificate.laplacian_rounding`)."""
         rows, cols, error = self._entry_errors
-        return float(np.nextafter(_upper_sum(error * scale[rows] * scale[cols])
-                                  * (1 + 4 * UNIT_ROUNDOFF), np.inf))
+        return float(
+            np.nextafter(
+                _upper_sum(error * scale[rows] * scale[cols]) * (1 + 4 * UNIT_ROUNDOFF), np.inf
+            )
+        )
 
     @cached_property
     def _entry_errors(self):
@@ -403,12 +488,15 @@ class PoseProblem:
         count = np.diff(np.append(start, len(code)))
         total = np.add.reduceat(absolute, start)
         finest = np.minimum.reduceat(_lowest_bit(values), start)
-        exact = (finest >= -1021) & (np.nextafter(total * (1 + 2 * gamma(count + 1)), np.inf)
-                                     <= np.ldexp(1.0, np.minimum(finest + 53, 1023)))
+        exact = (finest >= -1021) & (
+            np.nextafter(total * (1 + 2 * gamma(count + 1)), np.inf)
+            <= np.ldexp(1.0, np.minimum(finest + 53, 1023))
+        )
         products = np.add.reduceat(np.where(rounded, absolute, 0.0), start)
         # (+ 2^-1074 per term: a product's absolute error where it underflows)
-        error = np.where(exact, 2 * UNIT_ROUNDOFF * products, gamma(count + 1) * total) \
-            + count * np.ldexp(1.0, -1074)
+        error = np.where(
+            exact, 2 * UNIT_ROUNDOFF * products, gamma(count + 1) * total
+        ) + count * np.ldexp(1.0, -1074)
         size = (self.d + 1) * self.n
         return code[start] // size, code[start] % size, error
 
@@ -417,9 +505,10 @@ class PoseProblem:
         """Symbolic analysis of the node graph with (d + 1) x (d + 1) blocks, shared by every
         certificate factorization of the problem (M's pattern lies within it)."""
         return factorization.analyse(
-            factorization.graph_pattern(self.edges, self.n, self.d + 1), block=self.d + 1)
+            factorization.graph_pattern(self.edges, self.n, self.d + 1), block=self.d + 1
+        )
 
-    def level_solver(self, p: int) -> "_core.PoseLevelSolver":
+    def level_solver(self, p: int) -> _core.PoseLevelSolver:
         """The native level-p system (:class:`_PoseLevelModel`), built once per (problem, p):
         its pattern and symbolic analysis (blocks D + p) are kept while the staircase stays
         at p; it only climbs, so an older level's is released. Where the blocks are the
@@ -428,8 +517,15 @@ class PoseProblem:
         if cached is None or cached.p != p:
             width = self.d * (self.d - 1) // 2 + (p - self.d) * self.d + p
             cached = _core.PoseLevelSolver(
-                self.edges, self.rotations, self.translations, self.kappa, self.tau, self.n,
-                p, analysis=self.analysis if width == self.d + 1 else None)
+                self.edges,
+                self.rotations,
+                self.translations,
+                self.kappa,
+                self.tau,
+                self.n,
+                p,
+                analysis=self.analysis if width == self.d + 1 else None,
+            )
             self.__dict__["_level"] = cached
         return cached
 
@@ -442,14 +538,21 @@ class PoseProblem:
         anchor numbered last, whose row and column are then dropped."""
         n, a = self.n, self.anchor
         order = np.arange(n)
-        order[a + 1:] -= 1
-        order[a] = n - 1                         # the others keep their order
+        order[a + 1 :] -= 1
+        order[a] = n - 1  # the others keep their order
         indptr, indices, data = _core.block_laplacian(
-            order[self.edges], np.ones((self.m, 1, 1)), self.tau, n)
-        keep = indices[:indptr[n - 1]] != n - 1   # the first n - 1 columns, without row n - 1
-        counts = np.add.reduceat(keep, indptr[:n - 1])   # every column holds its diagonal
-        L = sp.csc_matrix((data[:indptr[n - 1]][keep], indices[:indptr[n - 1]][keep],
-                           np.concatenate([[0], np.cumsum(counts)])), shape=(n - 1, n - 1))
+            order[self.edges], np.ones((self.m, 1, 1)), self.tau, n
+        )
+        keep = indices[: indptr[n - 1]] != n - 1  # the first n - 1 columns, without row n - 1
+        counts = np.add.reduceat(keep, indptr[: n - 1])  # every column holds its diagonal
+        L = sp.csc_matrix(
+            (
+                data[: indptr[n - 1]][keep],
+                indices[: indptr[n - 1]][keep],
+                np.concatenate([[0], np.cumsum(counts)]),
+            ),
+            shape=(n - 1, n - 1),
+        )
         factor = factorization.cholesky(L)
         if not factor.positive_definite:
             raise FloatingPointError("the translation Laplacian is not positive definite")
@@ -464,23 +567,24 @@ class PoseProblem:
         n = self.n
         norms = np.linalg.norm(self.translations, axis=1)
         graph, unique, best = self._tree_graph(norms + np.sqrt(upper / self.tau))
-        _, parent = dijkstra(graph, directed=False, indices=self.anchor,
-                             return_predecessors=True)
+        _, parent = dijkstra(graph, directed=False, indices=self.anchor, return_predecessors=True)
         child = np.flatnonzero(parent >= 0)
         if len(child) != n - 1:
             raise ValueError("the pose graph is not connected")
-        edge = best[np.searchsorted(unique, np.minimum(child, parent[child]) * n
-                                    + np.maximum(child, parent[child]))]
+        edge = best[
+            np.searchsorted(
+                unique, np.minimum(child, parent[child]) * n + np.maximum(child, parent[child])
+            )
+        ]
         a, b = np.zeros(n), np.zeros(n)
         a[child], b[child] = norms[edge], 1.0 / self.tau[edge]
         up = np.arange(n)
         up[child] = parent[child]
-        for _ in range(max(1, int(np.ceil(np.log2(n))))):   # pointer jumping to the anchor
-            a, b, up = a + a[up], b + b[up], up[up]   # a, b are 0 at the anchor
+        for _ in range(max(1, int(np.ceil(np.log2(n))))):  # pointer jumping to the anchor
+            a, b, up = a + a[up], b + b[up], up[up]  # a, b are 0 at the anchor
         radius = a + np.sqrt(upper * b)
         # every operation above rounds by at most u relative, at most n + 8 of them
         return np.nextafter(radius * (1 + 2 * gamma(n + 8)), np.inf)
-
 
     def _tree_graph(self, length: np.ndarray):
         """(graph, pairs, edges): the node graph (CSR) whose weight on each adjacent pair is
@@ -505,17 +609,20 @@ def _adjacency(edges: np.ndarray, n: int) -> sp.csr_matrix:
 def _pose_weights(noise, rotation: slice, translation: slice, d: int, where: str):
     """(kappa, tau) = (d / (2 tr Sigma_rot), d / tr Sigma_t) of a Gaussian noise model
     (:meth:`PoseProblem.from_graph`)."""
-    if not isinstance(noise, (gtsam.noiseModel.Robust, gtsam.noiseModel.Constrained)) \
-            and hasattr(noise, "covariance"):
+    if not isinstance(noise, (gtsam.noiseModel.Robust, gtsam.noiseModel.Constrained)) and hasattr(
+        noise, "covariance"
+    ):
         if not np.isfinite(noise.covariance()).all():
-            raise ValueError(f"{where}: the noise model's information is singular (its "
-                             "covariance is not finite)")
+            raise ValueError(
+                f"{where}: the noise model's information is singular (its covariance is not finite)"
+            )
     r = so.dim(d)
     kappa = d / (2 * r) * rotation_kappa(noise, rotation, "trace", where)
     variance = float(np.trace(np.atleast_2d(noise.covariance())[translation, translation]))
     if not (np.isfinite(variance) and variance > 0):
-        raise ValueError(f"{where}: no translation information (translation covariance "
-                         f"trace {variance})")
+        raise ValueError(
+            f"{where}: no translation information (translation covariance trace {variance})"
+        )
     return kappa, d / variance
 
 
@@ -528,9 +635,12 @@ def as_pose_problem(problem) -> PoseProblem:
         return PoseProblem.from_graph(problem)
     if isinstance(problem, (str, os.PathLike)):
         from .datasets import resolve
+
         return PoseProblem.from_g2o(resolve(problem))
-    raise TypeError("solve_poses() takes a PoseProblem, a gtsam.NonlinearFactorGraph, a "
-                    f"g2o/TORO path or a dataset name; got {type(problem).__name__}")
+    raise TypeError(
+        "solve_poses() takes a PoseProblem, a gtsam.NonlinearFactorGraph, a "
+        f"g2o/TORO path or a dataset name; got {type(problem).__name__}"
+    )
 
 
 # ---------------------------------------------------------------------------- certificate
@@ -560,9 +670,17 @@ def lambda_blocks(problem: PoseProblem, Z: np.ndarray) -> np.ndarray:
     return 0.5 * (blocks + np.swapaxes(blocks, 1, 2))
 
 
-def certify_poses(problem: PoseProblem, S: np.ndarray, t: np.ndarray, *, upper: float,
-                  slack: float, tolerance: float = 0.0, seed: int = 0,
-                  eigenpair: bool = True) -> PoseCertificate:
+def certify_poses(
+    problem: PoseProblem,
+    S: np.ndarray,
+    t: np.ndarray,
+    *,
+    upper: float,
+    slack: float,
+    tolerance: float = 0.0,
+    seed: int = 0,
+    eigenpair: bool = True,
+) -> PoseCertificate:
     """A proven lower bound on F* from the point (S (n, p, d), t (n, p)).
 
     ``upper`` is any number (the cost of the best rounded poses): the bound holds for the
@@ -583,15 +701,16 @@ def certify_poses(problem: PoseProblem, S: np.ndarray, t: np.ndarray, *, upper: 
     padded[:, 1:, 1:] = Lambda
     K = certificate.certificate_matrix(problem.data_matrix(), padded)
     radius = problem.translation_radius(max(float(upper), 0.0))
-    bounded = bool(np.all(np.isfinite(radius)))   # else only F* >= 0 is proven
+    bounded = bool(np.all(np.isfinite(radius)))  # else only F* >= 0 is proven
     scale = np.ones((n, d + 1))
     scale[:, 0] = np.ldexp(1.0, np.maximum(np.frexp(np.where(bounded, radius, 0.0))[1], 0))
     # 2^e > radius (frexp: radius = f 2^e, f < 1), and >= 1
     scale = scale.ravel()
     K = K.tocsc()
     column = np.repeat(np.arange(K.shape[1]), np.diff(K.indptr))
-    C = sp.csc_matrix((K.data * scale[K.indices] * scale[column], K.indices, K.indptr),
-                      shape=K.shape)                                  # exact: powers of two
+    C = sp.csc_matrix(
+        (K.data * scale[K.indices] * scale[column], K.indices, K.indptr), shape=K.shape
+    )  # exact: powers of two
     is_y = np.ones((n, d + 1), bool)
     is_y[:, 0] = False
     is_y = is_y.ravel()
@@ -615,26 +734,42 @@ def certify_poses(problem: PoseProblem, S: np.ndarray, t: np.ndarray, *, upper: 
     weight = weight.ravel()
     bound, margin = _pose_dual_bound(problem, shifted, sigma, scale, weight, is_y, residual_sum)
     if not (residual_sum <= slack or upper - bound <= tolerance):
-        try:   # past the deadline (factorization.deadline_scope), the a-priori bound stands
+        try:  # past the deadline (factorization.deadline_scope), the a-priori bound stands
             residual_sum, norm1 = factor.residual_bound(
-                shifted, slack, deadline=factorization.current_deadline())
-            bound, margin = _pose_dual_bound(problem, shifted, sigma, scale, weight, is_y,
-                                             residual_sum)
+                shifted, slack, deadline=factorization.current_deadline()
+            )
+            bound, margin = _pose_dual_bound(
+                problem, shifted, sigma, scale, weight, is_y, residual_sum
+            )
         except factorization.DeadlineExceeded:
             pass
     bound = max(0.0, min(float(upper), bound)) if bounded else 0.0
     lambda_lower = np.nextafter(sigma - eigenvalue_margin(shifted, factor, norm1), -np.inf)
-    record = Certificate(trace=float(np.trace(Lambda, axis1=1, axis2=2).sum()),
-                         lambda_min=lam, eigenvector=v.reshape(n, d + 1), residual=residual,
-                         converged=converged, lambda_lower=float(lambda_lower), bound=bound,
-                         margin=margin, psd_within_slack=first,
-                         seconds=time.perf_counter() - start, estimated_bound=bound)
+    record = Certificate(
+        trace=float(np.trace(Lambda, axis1=1, axis2=2).sum()),
+        lambda_min=lam,
+        eigenvector=v.reshape(n, d + 1),
+        residual=residual,
+        converged=converged,
+        lambda_lower=float(lambda_lower),
+        bound=bound,
+        margin=margin,
+        psd_within_slack=first,
+        seconds=time.perf_counter() - start,
+        estimated_bound=bound,
+    )
     return PoseCertificate(record, scale.reshape(n, d + 1))
 
 
-def _pose_dual_bound(problem: PoseProblem, shifted: sp.spmatrix, sigma: float,
-                     scale: np.ndarray, weight: np.ndarray, is_y: np.ndarray,
-                     residual_sum: float):
+def _pose_dual_bound(
+    problem: PoseProblem,
+    shifted: sp.spmatrix,
+    sigma: float,
+    scale: np.ndarray,
+    weight: np.ndarray,
+    is_y: np.ndarray,
+    residual_sum: float,
+):
     """(B, margin): the bound of docs/certification.md, "The pose-graph bound", given the
     factored A = ``shifted`` (= fl(D K D - sigma I)), the scale D, the weights w
     (|W'_ab| <= w_a w_b), which rows are Y rows, and ``residual_sum`` >= sum w_a w_b |E_ab|
@@ -642,16 +777,27 @@ def _pose_dual_bound(problem: PoseProblem, shifted: sp.spmatrix, sigma: float,
     d = problem.d
     diagonal = shifted.diagonal()
     y_diagonal = diagonal[is_y]
-    x, y, z = (np.concatenate([terms, extra]) for terms, extra in zip(
-        problem._trace_terms, (y_diagonal, np.full(len(y_diagonal), -1.0),
-                               np.ones(len(y_diagonal)))))
+    x, y, z = (
+        np.concatenate([terms, extra])
+        for terms, extra in zip(
+            problem._trace_terms,
+            (y_diagonal, np.full(len(y_diagonal), -1.0), np.ones(len(y_diagonal))),
+        )
+    )
     value, error = _core.accurate_sum_of_products(x, y, z)
     t_rows = np.flatnonzero(~is_y)
     t_rows = t_rows[t_rows != (d + 1) * problem.anchor]
     shift = float(np.nextafter(abs(sigma) * len(t_rows) * (1 + 2 * gamma(2)), np.inf))
     t_diagonal = UNIT_ROUNDOFF * _upper_sum(np.abs(diagonal[t_rows]) * weight[t_rows] ** 2)
-    parts = np.array([residual_sum, problem._laplacian_rounding,
-                      problem.entry_rounding(scale * weight), shift, t_diagonal])
+    parts = np.array(
+        [
+            residual_sum,
+            problem._laplacian_rounding,
+            problem.entry_rounding(scale * weight),
+            shift,
+            t_diagonal,
+        ]
+    )
     allowance = _upper_sum(parts)
     bound = np.nextafter(np.nextafter(value - error, -np.inf) - allowance, -np.inf)
     return float(bound), float(np.nextafter(error + allowance, np.inf))
@@ -702,14 +848,15 @@ class _PoseLevelModel:
 
     has_curvature = True
 
-    def __init__(self, problem: PoseProblem, p: int, deadline: float = math.inf,
-                 pace: _Pace | None = None):
+    def __init__(
+        self, problem: PoseProblem, p: int, deadline: float = math.inf, pace: _Pace | None = None
+    ):
         self.problem, self.p = problem, p
         self.solver = problem.level_solver(p)
         self.deadline = deadline
         self.pace = _Pace() if pace is None else pace
         self.x, self.linearizations = None, 0
-        self._seconds_solve, self._seconds_linearize = None, 0.0   # longest timed here
+        self._seconds_solve, self._seconds_linearize = None, 0.0  # longest timed here
 
     def _predicted_solve(self) -> float:
         if self._seconds_solve is not None:
@@ -741,15 +888,21 @@ class _PoseLevelModel:
         return self.solver.retract(*x, delta)
 
 
-def optimize_level(problem: PoseProblem, Q: np.ndarray, t: np.ndarray,
-                   settings: LMSettings, on_iteration=None, pace: _Pace | None = None):
+def optimize_level(
+    problem: PoseProblem,
+    Q: np.ndarray,
+    t: np.ndarray,
+    settings: LMSettings,
+    on_iteration=None,
+    pace: _Pace | None = None,
+):
     """Damped Newton at level p = Q.shape[-1] from (Q, t) (:class:`_PoseLevelModel`) until
     ``settings.deadline``: none is started past it, and no linearization or damped solve
     predicted to end past it (``pace``: the solve's seconds per flop so far).
     ``on_iteration(IterationRecord)`` after each accepted step (``cost`` F).
     Returns ((Q, t), iterations, stopped), ``stopped`` True when the deadline ended LM."""
     x = (np.ascontiguousarray(Q, dtype=float), np.ascontiguousarray(t, dtype=float))
-    if time.perf_counter() >= settings.deadline:   # no level system to build for it
+    if time.perf_counter() >= settings.deadline:  # no level system to build for it
         return x, 0, True
     model = _PoseLevelModel(problem, Q.shape[-1], settings.deadline, pace)
     try:
@@ -767,8 +920,9 @@ def optimal_translations(problem: PoseProblem, S: np.ndarray) -> np.ndarray:
     i, j = problem.edges.T
     flow = problem.tau[:, None] * np.einsum("mab,mb->ma", S[i], problem.translations)
     n, p = problem.n, flow.shape[1]
-    rhs = np.stack([np.bincount(j, flow[:, c], n) - np.bincount(i, flow[:, c], n)
-                    for c in range(p)], axis=1)   # B^T flow
+    rhs = np.stack(
+        [np.bincount(j, flow[:, c], n) - np.bincount(i, flow[:, c], n) for c in range(p)], axis=1
+    )  # B^T flow
     free = np.arange(n) != problem.anchor
     t = np.zeros_like(rhs)
     t[free] = np.asarray(problem.translation_factor.solve(np.ascontiguousarray(rhs[free])))
@@ -785,9 +939,9 @@ def tree_translations(problem: PoseProblem, R: np.ndarray) -> np.ndarray:
     i, j = problem.edges[:, 0], problem.edges[:, 1]
     graph = sp.coo_matrix((np.ones(problem.m), (i, j)), shape=(n, n)).tocsr()
     _, parent = breadth_first_order(graph, 0, directed=False, return_predecessors=True)
-    offset = np.einsum("mab,mb->ma", R[i], problem.translations)      # t_j - t_i
-    key = np.concatenate([i * n + j, j * n + i])                      # (parent, child) codes
-    value = np.concatenate([offset, -offset])                         # t_child - t_parent
+    offset = np.einsum("mab,mb->ma", R[i], problem.translations)  # t_j - t_i
+    key = np.concatenate([i * n + j, j * n + i])  # (parent, child) codes
+    value = np.concatenate([offset, -offset])  # t_child - t_parent
     order = np.argsort(key, kind="stable")
     child = np.flatnonzero(parent >= 0)
     found = order[np.searchsorted(key[order], parent[child] * n + child)]
@@ -795,7 +949,7 @@ def tree_translations(problem: PoseProblem, R: np.ndarray) -> np.ndarray:
     t[child] = value[found]
     up = np.arange(n)
     up[child] = parent[child]
-    while np.any(up != up[up]):   # pointer doubling: t_v = (t_v - t_up(v)) + t_up(v)
+    while np.any(up != up[up]):  # pointer doubling: t_v = (t_v - t_up(v)) + t_up(v)
         t, up = t + t[up], up[up]
     return t
 
@@ -818,8 +972,14 @@ def round_poses(problem: PoseProblem, S: np.ndarray, translations=None):
     return R, (optimal_translations if translations is None else translations)(problem, R)
 
 
-def escape(problem: PoseProblem, Q: np.ndarray, t: np.ndarray, pose_certificate,
-           max_halvings: int = 40, deadline: float = math.inf):
+def escape(
+    problem: PoseProblem,
+    Q: np.ndarray,
+    t: np.ndarray,
+    pose_certificate,
+    max_halvings: int = 40,
+    deadline: float = math.inf,
+):
     """The start of level p + 1 from a saddle (Q, t) of level p (Shonan Thm 5): the lift
     (diag(Q_i, 1), [t_i, 0]) moved along the direction whose new column is
     v = scale * eigenvector (negative curvature of K): in Q coordinates x_(p, b) = v_{Y_i, b},
@@ -828,7 +988,7 @@ def escape(problem: PoseProblem, Q: np.ndarray, t: np.ndarray, pose_certificate,
     value) passes first (the line search checks it before each trial)."""
     n, p, _ = Q.shape
     d = problem.d
-    v = (pose_certificate.scale * pose_certificate.certificate.eigenvector)
+    v = pose_certificate.scale * pose_certificate.certificate.eigenvector
     if not np.all(np.isfinite(v)) or time.perf_counter() >= deadline:
         return None
     lifted = np.zeros((n, p + 1, p + 1))
@@ -838,7 +998,7 @@ def escape(problem: PoseProblem, Q: np.ndarray, t: np.ndarray, pose_certificate,
     model = _PoseLevelModel(problem, p + 1)
     D = model.solver.tangent_dim
     direction = np.zeros((n, model.solver.width))
-    new = [stiefel_generator(p + 1, d, p, b) for b in range(d)]    # generators (p, b), b < d
+    new = [stiefel_generator(p + 1, d, p, b) for b in range(d)]  # generators (p, b), b < d
     direction[:, new] = v[:, 1:]
     direction[:, D + p] = v[:, 0]
     base = model.error((lifted, t_lifted))
@@ -922,12 +1082,14 @@ class PoseResult(Report):
 
     def values(self) -> gtsam.Values:
         """``gtsam.Values`` of Pose3 / Pose2 under the user's keys (the world key omitted)."""
-        solved = self.keys != self.world_key if self.world_key is not None else \
-            np.ones(len(self.keys), bool)
-        return _pose_values(self.keys[solved], self.rotations[solved],
-                            self.translations[solved])
+        solved = (
+            self.keys != self.world_key
+            if self.world_key is not None
+            else np.ones(len(self.keys), bool)
+        )
+        return _pose_values(self.keys[solved], self.rotations[solved], self.translations[solved])
 
-    def in_frame(self, key) -> "PoseResult":
+    def in_frame(self, key) -> PoseResult:
         """The same solution in the frame of vertex ``key`` (an integer or a
         ``gtsam.Symbol``): poses (R_k^T R_i, R_k^T (t_i - t_k)), so R = I, t = 0 at ``key``;
         F, the bound and the status are unchanged (F is invariant under a common rigid
@@ -939,11 +1101,13 @@ class PoseResult(Report):
         if len(where) == 0:
             raise ValueError(f"anchor {key_text(key)} is not a key of the problem")
         if self.world_key is not None and key != self.world_key:
-            raise ValueError(f"anchor {key_text(key)}: the problem's priors fix the frame "
-                             f"(the world key {key_text(self.world_key)})")
+            raise ValueError(
+                f"anchor {key_text(key)}: the problem's priors fix the frame "
+                f"(the world key {key_text(self.world_key)})"
+            )
         a = int(where[0])
         R, t = _in_frame(self.rotations, self.translations, a)
-        R[a] = np.eye(R.shape[-1])   # R_k^T R_k, exactly
+        R[a] = np.eye(R.shape[-1])  # R_k^T R_k, exactly
         return replace(self, rotations=R, translations=t, keys=self.keys.copy())
 
     def brief_report(self) -> str:
@@ -954,11 +1118,16 @@ class PoseResult(Report):
             relative = "absolute; F is within it of 0"
         else:
             relative = f"{self.relative_suboptimality:.3g} relative"
-        projected = (f"; measurements projected to SO(d), largest correction "
-                     f"{self.projection:.3g}" if self.projection > 0 else "")
-        return (f"{io.POSE_METHOD}: {self.status.value}; F = {self.cost:.9g}, lower bound "
-                f"{self.lower_bound:.9g}, bound {self.suboptimality:.3g} ({relative}), "
-                f"p = {self.p}, {self.timings.total:.3f} s{projected}")
+        projected = (
+            f"; measurements projected to SO(d), largest correction {self.projection:.3g}"
+            if self.projection > 0
+            else ""
+        )
+        return (
+            f"{io.POSE_METHOD}: {self.status.value}; F = {self.cost:.9g}, lower bound "
+            f"{self.lower_bound:.9g}, bound {self.suboptimality:.3g} ({relative}), "
+            f"p = {self.p}, {self.timings.total:.3f} s{projected}"
+        )
 
     def full_report(self) -> str:
         """:meth:`brief_report`, then one row per level (p, LM iterations, F(S, t),
@@ -969,28 +1138,62 @@ class PoseResult(Report):
         return "\n".join([self.brief_report(), "levels:", *rows, f"seconds: {timings}"])
 
     def __repr__(self) -> str:
-        return (f"PoseResult(status={self.status.name}, cost={self.cost:.12g}, "
-                f"suboptimality={self.suboptimality:.3g}, p={self.p}, n={len(self.keys)}, "
-                f"d={self.rotations.shape[-1]}, levels={len(self.levels)})")
+        return (
+            f"PoseResult(status={self.status.name}, cost={self.cost:.12g}, "
+            f"suboptimality={self.suboptimality:.3g}, p={self.p}, n={len(self.keys)}, "
+            f"d={self.rotations.shape[-1]}, levels={len(self.levels)})"
+        )
 
 
-def _pose_result(problem: PoseProblem, best: tuple, lower: float, status: Status,
-                 levels: list, tolerance: float, *, init: float, setup: float,
-                 total: float) -> PoseResult:
+def _pose_result(
+    problem: PoseProblem,
+    best: tuple,
+    lower: float,
+    status: Status,
+    levels: list,
+    tolerance: float,
+    *,
+    init: float,
+    setup: float,
+    total: float,
+) -> PoseResult:
     """The :class:`PoseResult` of the staircase's ``best`` (F, R, t) rounded poses, in the
     problem's frame, its timings from the phases' seconds and the ``levels``'."""
     cost, R, t = best
     R, t = _in_frame(R, t, problem.frame)
-    timings = PoseTimings(total=total, init=init, setup=setup,
-                          iterations=sum(level.seconds_lm for level in levels),
-                          eig=sum(level.seconds_eig for level in levels),
-                          escape=sum(level.seconds_escape for level in levels))
-    return PoseResult(R, t, problem.keys.copy(), cost, lower, status, levels[-1].p, tolerance,
-                      tuple(levels), timings, problem.world, problem.projection)
+    timings = PoseTimings(
+        total=total,
+        init=init,
+        setup=setup,
+        iterations=sum(level.seconds_lm for level in levels),
+        eig=sum(level.seconds_eig for level in levels),
+        escape=sum(level.seconds_escape for level in levels),
+    )
+    return PoseResult(
+        R,
+        t,
+        problem.keys.copy(),
+        cost,
+        lower,
+        status,
+        levels[-1].p,
+        tolerance,
+        tuple(levels),
+        timings,
+        problem.world,
+        problem.projection,
+    )
 
 
-def solve_poses(problem, options: PoseOptions | None = None, *, progress=None,
-                on_iteration=None, on_phase=None, **keywords) -> PoseResult:
+def solve_poses(
+    problem,
+    options: PoseOptions | None = None,
+    *,
+    progress=None,
+    on_iteration=None,
+    on_phase=None,
+    **keywords,
+) -> PoseResult:
     """Certifiably optimal SE(d) pose-graph optimization (module docstring).
 
     Parameters
@@ -1041,18 +1244,25 @@ def solve_poses(problem, options: PoseOptions | None = None, *, progress=None,
         return _solve_poses(problem, options, progress, on_iteration, on_phase)
 
 
-def _solve_poses(problem, options: PoseOptions, progress, on_iteration,
-                 on_phase) -> PoseResult:
+def _solve_poses(problem, options: PoseOptions, progress, on_iteration, on_phase) -> PoseResult:
     """:func:`solve_poses` with its options checked, under its thread limits."""
     start = time.perf_counter()
-    deadline = lm_deadline(math.inf if options.time_limit is None else options.time_limit,
-                           start)
+    deadline = lm_deadline(math.inf if options.time_limit is None else options.time_limit, start)
     reporter = _progress.Reporter(on_phase)
     with _progress.reporting(reporter), _progress.phase("solve", "poses") as outcome:
         problem = as_pose_problem(problem)
-        result = _staircase(problem, options.rtol, options.atol, options.p_max,
-                            options.max_iterations, options.seed, start, deadline,
-                            reporter.serialized(progress), reporter.serialized(on_iteration))
+        result = _staircase(
+            problem,
+            options.rtol,
+            options.atol,
+            options.p_max,
+            options.max_iterations,
+            options.seed,
+            start,
+            deadline,
+            reporter.serialized(progress),
+            reporter.serialized(on_iteration),
+        )
         outcome.text = result.status.name
     return result
 
@@ -1084,8 +1294,9 @@ def _setup(problem: PoseProblem, deadline: float) -> None:
         pass
 
 
-def _certify_within(problem: PoseProblem, S: np.ndarray, t: np.ndarray, deadline: float,
-                    **options) -> "PoseCertificate | None":
+def _certify_within(
+    problem: PoseProblem, S: np.ndarray, t: np.ndarray, deadline: float, **options
+) -> PoseCertificate | None:
     """:func:`certify_poses` of (S, t) within ``deadline``'s
     :func:`~shonan_gtsam.factorization.deadline_scope` (its factorizations and Lanczos stop
     there), or None when the deadline passes before its bound is proven. M is built first
@@ -1100,9 +1311,18 @@ def _certify_within(problem: PoseProblem, S: np.ndarray, t: np.ndarray, deadline
         return None
 
 
-def _staircase(problem: PoseProblem, rtol: float, atol: float, p_max: int,
-               max_iterations: int, seed: int, start: float, deadline: float, progress,
-               on_iteration) -> PoseResult:
+def _staircase(
+    problem: PoseProblem,
+    rtol: float,
+    atol: float,
+    p_max: int,
+    max_iterations: int,
+    seed: int,
+    start: float,
+    deadline: float,
+    progress,
+    on_iteration,
+) -> PoseResult:
     """:func:`solve_poses` on a :class:`PoseProblem`, its phases reported."""
     d = problem.d
     timings = {"setup": time.perf_counter() - start}
@@ -1111,7 +1331,7 @@ def _staircase(problem: PoseProblem, rtol: float, atol: float, p_max: int,
         R0 = start_rotations(problem, deadline)
         t0, factored = _start_translations(problem, R0, deadline)
         start_cost = problem.cost(R0, t0)
-        best = (start_cost, R0, t0)   # (cost, R, t) of the best rounded poses
+        best = (start_cost, R0, t0)  # (cost, R, t) of the best rounded poses
         outcome.text = f"F = {start_cost:.10g}"
     timings["start"] = time.perf_counter() - mark
     mark = time.perf_counter()
@@ -1120,7 +1340,7 @@ def _staircase(problem: PoseProblem, rtol: float, atol: float, p_max: int,
     timings["setup"] += time.perf_counter() - mark
     translations = optimal_translations if factored else tree_translations
     Q, t = so.embed(R0, d), t0
-    rounded = best   # the rounding of the current point Q, while LM has not moved it
+    rounded = best  # the rounding of the current point Q, while LM has not moved it
     pace = _Pace()
     lower, levels, status, p = 0.0, [], None, d
     while status is None:
@@ -1129,18 +1349,20 @@ def _staircase(problem: PoseProblem, rtol: float, atol: float, p_max: int,
         proof, record = None, None
         for relative_tol in (LM_RELATIVE_TOL, REFINE_RELATIVE_TOL):
             mark = time.perf_counter()
-            settings = LMSettings(max_iterations=max_iterations, deadline=deadline,
-                                  relative_tol=relative_tol,
-                                  absolute_tol=1e-15 * problem.weight_scale)
+            settings = LMSettings(
+                max_iterations=max_iterations,
+                deadline=deadline,
+                relative_tol=relative_tol,
+                absolute_tol=1e-15 * problem.weight_scale,
+            )
             with _progress.phase("optimize", level) as outcome:
-                (Q, t), more, stopped = optimize_level(problem, Q, t, settings, on_iteration,
-                                                       pace)
+                (Q, t), more, stopped = optimize_level(problem, Q, t, settings, on_iteration, pace)
                 outcome.text = f"{more} iterations"
             iterations += more
             seconds_lm += time.perf_counter() - mark
             mark = time.perf_counter()
             S = Q[:, :, :d]
-            if more or rounded is None:   # (no linearization: Q and its rounding unchanged)
+            if more or rounded is None:  # (no linearization: Q and its rounding unchanged)
                 with _progress.phase("rounding", level):
                     R, tr = round_poses(problem, S, translations)
                     rounded = (problem.cost(R, tr), R, tr)
@@ -1148,34 +1370,49 @@ def _staircase(problem: PoseProblem, rtol: float, atol: float, p_max: int,
                 best = rounded
             tol = certificate.tolerance(problem, best[0], rtol, atol)
             stopped = stopped or time.perf_counter() >= deadline
-            if stopped:    # no certificate: it could not end by the deadline
+            if stopped:  # no certificate: it could not end by the deadline
                 seconds_proof += time.perf_counter() - mark
                 break
             t = optimal_translations(problem, S)
             with _progress.phase("certificate", level) as outcome:
-                proof = _certify_within(problem, S, t, deadline, upper=best[0],
-                                        slack=0.25 * tol, tolerance=tol, seed=seed,
-                                        eigenpair=False)
+                proof = _certify_within(
+                    problem,
+                    S,
+                    t,
+                    deadline,
+                    upper=best[0],
+                    slack=0.25 * tol,
+                    tolerance=tol,
+                    seed=seed,
+                    eigenpair=False,
+                )
                 if proof is not None:
                     record = proof.certificate
                     lower = max(lower, record.bound)
-                    outcome.text = (f"bound {max(0.0, best[0] - lower):.3g}, "
-                                    + eigenvalue_text(record.lambda_min, record.lambda_lower,
-                                                      space=" "))
+                    outcome.text = f"bound {max(0.0, best[0] - lower):.3g}, " + eigenvalue_text(
+                        record.lambda_min, record.lambda_lower, space=" "
+                    )
                 else:
                     outcome.text = "stopped at the deadline"
             seconds_proof += time.perf_counter() - mark
             stopped = proof is None or time.perf_counter() >= deadline
             if best[0] - lower <= tol or stopped:
                 break
-        levels.append(LevelRecord(p, iterations,
-                                  start_cost if t is t0 else problem.cost(S, t),
-                                  math.nan if record is None else record.lambda_min,
-                                  math.nan if record is None else record.lambda_lower,
-                                  math.nan if record is None else record.residual,
-                                  seconds_lm, seconds_proof))
-        status = classify(record, best[0], tol, lower=lower, levels_left=p < p_max,
-                          out_of_time=stopped)
+        levels.append(
+            LevelRecord(
+                p,
+                iterations,
+                start_cost if t is t0 else problem.cost(S, t),
+                math.nan if record is None else record.lambda_min,
+                math.nan if record is None else record.lambda_lower,
+                math.nan if record is None else record.residual,
+                seconds_lm,
+                seconds_proof,
+            )
+        )
+        status = classify(
+            record, best[0], tol, lower=lower, levels_left=p < p_max, out_of_time=stopped
+        )
         if status is None:
             mark = time.perf_counter()
             with _progress.phase("escape", f"p = {p} -> {p + 1}"):
@@ -1185,15 +1422,28 @@ def _staircase(problem: PoseProblem, rtol: float, atol: float, p_max: int,
                 (Q, t), rounded = lifted, None
                 p += 1
             else:
-                status = classify(record, best[0], tol, lower=lower, levels_left=True,
-                                  can_escape=False,
-                                  out_of_time=time.perf_counter() >= deadline)
+                status = classify(
+                    record,
+                    best[0],
+                    tol,
+                    lower=lower,
+                    levels_left=True,
+                    can_escape=False,
+                    out_of_time=time.perf_counter() >= deadline,
+                )
         if progress is not None:
             progress(levels[-1])
-    return _pose_result(problem, best, lower, status, levels,
-                        certificate.tolerance(problem, best[0], rtol, atol),
-                        init=timings["start"], setup=timings["setup"],
-                        total=time.perf_counter() - start)
+    return _pose_result(
+        problem,
+        best,
+        lower,
+        status,
+        levels,
+        certificate.tolerance(problem, best[0], rtol, atol),
+        init=timings["start"],
+        setup=timings["setup"],
+        total=time.perf_counter() - start,
+    )
 
 
 def _in_frame(R: np.ndarray, t: np.ndarray, a: int):

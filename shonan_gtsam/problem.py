@@ -3,6 +3,7 @@
 Convention (Shonan eq. 1, GTSAM's ``BetweenFactor``): ``R_ij ~ R_i^T R_j``, and the cost every
 solver reports is ``f(R) = sum_ij kappa_ij ||R_j - R_i R_ij||_F^2`` (twice GTSAM's factor error).
 """
+
 from __future__ import annotations
 
 import warnings
@@ -92,8 +93,9 @@ class Problem:
 
     # ------------------------------------------------------------------ construction
     @classmethod
-    def from_arrays(cls, edges, rotations, weights=None, *, keys=None,
-                    project: bool = False) -> "Problem":
+    def from_arrays(
+        cls, edges, rotations, weights=None, *, keys=None, project: bool = False
+    ) -> Problem:
         """Build from the user's keys: measurements R_ij ~ R_i^T R_j with weights kappa_ij.
 
         Parameters
@@ -129,7 +131,11 @@ class Problem:
         if not np.issubdtype(edges.dtype, np.integer):
             raise ValueError(f"edges must hold integer keys, got dtype {edges.dtype}")
         m = len(edges)
-        if rotations.ndim != 3 or rotations.shape[0] != m or rotations.shape[1] != rotations.shape[2]:
+        if (
+            rotations.ndim != 3
+            or rotations.shape[0] != m
+            or rotations.shape[1] != rotations.shape[2]
+        ):
             raise ValueError(f"rotations must be ({m}, d, d), got shape {rotations.shape}")
         if rotations.shape[1] < 2:
             raise ValueError("rotations must be at least 2x2")
@@ -137,12 +143,15 @@ class Problem:
         weights = _checked_weights(np.ones(m) if weights is None else weights, edges)
         loops = np.flatnonzero(edges[:, 0] == edges[:, 1])
         if len(loops):
-            raise ValueError(f"edge {int(loops[0])} is a self-loop on key "
-                             f"{int(edges[loops[0], 0])}")
+            raise ValueError(
+                f"edge {int(loops[0])} is a self-loop on key {int(edges[loops[0], 0])}"
+            )
         keys = np.unique(edges) if keys is None else np.asarray(keys)
         if keys.ndim != 1 or len(keys) == 0 or not np.issubdtype(keys.dtype, np.integer):
-            raise ValueError(f"keys must be a non-empty 1-D array of integers, got shape {keys.shape} "
-                             f"and dtype {keys.dtype}")
+            raise ValueError(
+                f"keys must be a non-empty 1-D array of integers, got shape {keys.shape} "
+                f"and dtype {keys.dtype}"
+            )
         _check_int64(edges, "edge key")
         _check_int64(keys, "key")
         edges, keys = edges.astype(np.int64), keys.astype(np.int64)
@@ -159,7 +168,7 @@ class Problem:
         return cls(index, rotations, weights, keys, projection=correction)
 
     @classmethod
-    def from_g2o(cls, path, *, weights: str = "information", duplicates: str = "keep") -> "Problem":
+    def from_g2o(cls, path, *, weights: str = "information", duplicates: str = "keep") -> Problem:
         """Read a g2o / TORO file (see :mod:`shonan_gtsam.io` and :meth:`from_pose_graph`).
 
         Parameters
@@ -173,12 +182,12 @@ class Problem:
 
         Raises :class:`~shonan_gtsam.io.G2oFormatError` (a ``ValueError``) naming the line
         of a malformed edge or weight; ``OSError`` when the file cannot be read."""
-        return cls.from_pose_graph(io.read_pose_graph(path), weights=weights,
-                                   duplicates=duplicates)
+        return cls.from_pose_graph(io.read_pose_graph(path), weights=weights, duplicates=duplicates)
 
     @classmethod
-    def from_pose_graph(cls, data: io.PoseGraphData, *, weights: str = "information",
-                        duplicates: str = "keep") -> "Problem":
+    def from_pose_graph(
+        cls, data: io.PoseGraphData, *, weights: str = "information", duplicates: str = "keep"
+    ) -> Problem:
         """The rotation measurements of a parsed pose-graph file.
 
         weights : ``"information"`` gives kappa = r / tr(Omega_rot^{-1}) from the rotation block
@@ -205,12 +214,16 @@ class Problem:
         """
         keep = duplicate_mask(data.edges, duplicates)
         kappa = _edge_weights(data, weights, keep)
-        keys = np.union1d(np.unique(data.edges),
-                          np.fromiter(data.vertices, dtype=np.int64, count=len(data.vertices)))
+        keys = np.union1d(
+            np.unique(data.edges),
+            np.fromiter(data.vertices, dtype=np.int64, count=len(data.vertices)),
+        )
         return cls.from_arrays(data.edges[keep], data.rotations[keep], kappa[keep], keys=keys)
 
     @classmethod
-    def from_graph(cls, graph: gtsam.NonlinearFactorGraph, *, reduction: str | None = None) -> "Problem":
+    def from_graph(
+        cls, graph: gtsam.NonlinearFactorGraph, *, reduction: str | None = None
+    ) -> Problem:
         """Extract the rotation measurements of a graph's ``BetweenFactor{Rot2,Rot3,Pose2,Pose3}``
         and ``PriorFactor{Rot2,Rot3,Pose2,Pose3}``.
 
@@ -241,15 +254,16 @@ class Problem:
         return cls.from_factors(read_factors(graph, world), world, reduction=reduction)
 
     @classmethod
-    def from_factors(cls, factors, world: int, *, reduction: str | None = None) -> "Problem":
+    def from_factors(cls, factors, world: int, *, reduction: str | None = None) -> Problem:
         """:meth:`from_graph` of factors already read (:func:`shonan_gtsam.graph.read_factors`
         with anchor ``world``): edges (i, j) or (world, k) with R_ij the measurements'
         rotation blocks and kappa their noise models' (``reduction`` as in
         :meth:`from_graph`)."""
         d = factors.d
         # gtsam keys are unsigned 64-bit: from_arrays rejects those beyond int64.
-        problem = cls.from_arrays(factors.keys, factors.measured[:, :d, :d],
-                                  factors.kappa(reduction))
+        problem = cls.from_arrays(
+            factors.keys, factors.measured[:, :d, :d], factors.kappa(reduction)
+        )
         has_priors = bool(np.any(factors.keys == np.uint64(world)))
         return replace(problem, world=world) if has_priors else problem
 
@@ -298,7 +312,7 @@ class Problem:
         return entry[1]
 
     @cached_property
-    def proof_core(self) -> tuple[np.ndarray, "Problem"] | None:
+    def proof_core(self) -> tuple[np.ndarray, Problem] | None:
         """(indices, subproblem) on which certificates are proven, or None: the whole problem.
 
         A leaf (a node with one measurement, such as the world key of a single prior) can
@@ -314,7 +328,7 @@ class Problem:
         indices, core = self._derived("core", self._core, self.edges, self.weights)
         if indices is None:
             return None
-        keys = self.keys[indices]      # a copy's core: the same core, under the copy's keys
+        keys = self.keys[indices]  # a copy's core: the same core, under the copy's keys
         world = self.world if self.world is not None and self.world in keys else None
         return indices, replace(core, keys=keys, world=world, projection=self.projection)
 
@@ -342,19 +356,19 @@ class Problem:
         for round_ in range(int(rounds.max()), 0, -1):
             k = np.flatnonzero(rounds == round_)
             i, j = self.edges[k].T
-            forward = known[i]                               # i known: set j
+            forward = known[i]  # i known: set j
             full[j[forward]] = full[i[forward]] @ self.rotations[k[forward]]
             back = ~forward
             full[i[back]] = full[j[back]] @ np.swapaxes(self.rotations[k[back]], 1, 2)
             known[j[forward]] = known[i[back]] = True
         return full
 
-    def reweighted(self, weights: np.ndarray) -> "Problem":
+    def reweighted(self, weights: np.ndarray) -> Problem:
         """The same measurements with weights ``weights`` (m,) (robust reweighting), sharing
         this problem's :meth:`cholesky_analysis` (it depends on the pattern only, so no
         reweighting orders the graph again); its Laplacian is assembled on the same pattern."""
         other = replace(self, weights=_checked_weights(weights, self.edges))
-        other.__dict__["_cholesky_analysis"] = self._cholesky_analysis   # the cached slot
+        other.__dict__["_cholesky_analysis"] = self._cholesky_analysis  # the cached slot
         return other
 
     @cached_property
@@ -364,8 +378,9 @@ class Problem:
         (:func:`factorization.minus_block_diagonal`). L is symmetric: its CSC arrays are its
         CSR arrays."""
         N = self.n * self.d
-        indptr, indices, data = _core.block_laplacian(self.edges, self.rotations, self.weights,
-                                                      self.n)
+        indptr, indices, data = _core.block_laplacian(
+            self.edges, self.rotations, self.weights, self.n
+        )
         L = sp.csr_matrix((data, indices, indptr), shape=(N, N))
         L.has_sorted_indices = True
         return _read_only_sparse(L)
@@ -398,7 +413,7 @@ class Problem:
         adjacency = sp.coo_matrix((np.ones(self.m), (i, j)), shape=(self.n, self.n))
         return connected_components(adjacency, directed=False)
 
-    def subproblem(self, indices: np.ndarray) -> "Problem":
+    def subproblem(self, indices: np.ndarray) -> Problem:
         """The problem restricted to ``indices`` (edges with both ends inside)."""
         indices = np.asarray(indices)
         inside = np.zeros(self.n, bool)
@@ -408,8 +423,14 @@ class Problem:
         remap[indices] = np.arange(len(indices))
         keys = self.keys[indices]
         world = self.world if self.world is not None and self.world in keys else None
-        return Problem(remap[self.edges[keep]], self.rotations[keep], self.weights[keep], keys,
-                       world=world, projection=self.projection)
+        return Problem(
+            remap[self.edges[keep]],
+            self.rotations[keep],
+            self.weights[keep],
+            keys,
+            world=world,
+            projection=self.projection,
+        )
 
 
 #: Measurements within this of SO(d) (R^T R = I, det R = 1) are rotations to working
@@ -430,12 +451,13 @@ def _measured_rotations(rotations: np.ndarray, edges: np.ndarray, project: bool)
         reason = "NaN/inf or det <= 0, so it has no nearest rotation"
     else:
         bad = so.rotation_errors(rotations, ROTATION_TOLERANCE, deviation)
-        reason = (f"NaN/inf, R^T R != I or det != 1 beyond {ROTATION_TOLERANCE}; pass "
-                  "project=True, or so.project_to_rotations, to use the nearest rotations")
+        reason = (
+            f"NaN/inf, R^T R != I or det != 1 beyond {ROTATION_TOLERANCE}; pass "
+            "project=True, or so.project_to_rotations, to use the nearest rotations"
+        )
     if len(bad):
         k = int(bad[0])
-        raise ValueError(f"measurement {k} (edge {_pair(edges[k])}) is not a rotation "
-                         f"({reason})")
+        raise ValueError(f"measurement {k} (edge {_pair(edges[k])}) is not a rotation ({reason})")
     inexact = so.rotation_errors(rotations, EXACT_TOLERANCE, deviation)
     if not len(inexact):
         return rotations, 0.0
@@ -443,8 +465,10 @@ def _measured_rotations(rotations: np.ndarray, edges: np.ndarray, project: bool)
     projected[inexact] = so.project_to_rotations(rotations[inexact])
     if not np.isfinite(projected).all():
         k = int(np.flatnonzero(~np.isfinite(projected).all(axis=(1, 2)))[0])
-        raise ValueError(f"measurement {k} (edge {_pair(edges[k])}): its nearest rotation "
-                         "is not finite (entries too large)")
+        raise ValueError(
+            f"measurement {k} (edge {_pair(edges[k])}): its nearest rotation "
+            "is not finite (entries too large)"
+        )
     correction = float(np.linalg.norm(projected - rotations, axis=(1, 2)).max())
     return projected, correction
 
@@ -460,7 +484,7 @@ def _peel_rounds(edges: np.ndarray, n: int, rounds: int) -> np.ndarray:
     only the edges of the nodes that became leaves."""
     ends = edges.ravel()
     order = np.argsort(ends, kind="stable")
-    incident = order // 2                                   # edge ids, grouped by node
+    incident = order // 2  # edge ids, grouped by node
     start = np.searchsorted(ends[order], np.arange(n + 1))
     degree = np.bincount(ends, minlength=n)
     removed = np.zeros(len(edges), np.int64)
@@ -471,7 +495,7 @@ def _peel_rounds(edges: np.ndarray, n: int, rounds: int) -> np.ndarray:
         count = start[leaves + 1] - start[leaves]
         offset = np.arange(count.sum()) - np.repeat(np.cumsum(count) - count, count)
         found = np.unique(incident[np.repeat(start[leaves], count) + offset])
-        found = found[removed[found] == 0]                  # each leaf's one live edge
+        found = found[removed[found] == 0]  # each leaf's one live edge
         removed[found] = round_
         touched = edges[found].ravel()
         degree -= np.bincount(touched, minlength=n)
@@ -495,7 +519,7 @@ def read_only(array: np.ndarray) -> np.ndarray:
 
 def _read_only_sparse(matrix: sp.spmatrix) -> sp.spmatrix:
     """A compressed sparse matrix whose data, indices and index pointers are read-only."""
-    matrix.has_sorted_indices    # noqa: B018  (computed and cached before freezing)
+    matrix.has_sorted_indices  # noqa: B018  (computed and cached before freezing)
     for name in ("data", "indices", "indptr"):
         getattr(matrix, name).setflags(write=False)
     return matrix
@@ -512,9 +536,11 @@ def _checked_weights(weights, edges: np.ndarray) -> np.ndarray:
     invalid = np.flatnonzero(~(weights >= low) | ~(weights <= high))
     if len(invalid):
         k = invalid[0]
-        raise ValueError(f"weight {float(weights[k])} of edge {_pair(edges[k])} must be "
-                         f"finite, positive and in [{low:g}, {high:g}] (the solution "
-                         "does not change when all weights are scaled by one factor)")
+        raise ValueError(
+            f"weight {float(weights[k])} of edge {_pair(edges[k])} must be "
+            f"finite, positive and in [{low:g}, {high:g}] (the solution "
+            "does not change when all weights are scaled by one factor)"
+        )
     return weights
 
 
@@ -536,8 +562,9 @@ def _check_int64(keys: np.ndarray, what: str) -> None:
     """Raise unless keys fit int64 (numpy would wrap unsigned keys >= 2^63 to negative).
     Any int64 key is fine, negative ones included: solve() maps keys to indices."""
     if keys.size and keys.dtype.kind == "u" and keys.max() > np.iinfo(np.int64).max:
-        raise ValueError(f"{what} {int(keys.max())} exceeds 2^63 - 1: keys are stored as "
-                         "signed 64-bit integers")
+        raise ValueError(
+            f"{what} {int(keys.max())} exceeds 2^63 - 1: keys are stored as signed 64-bit integers"
+        )
 
 
 #: ``weights="isotropic"`` gives an edge kappa = 1/sigma^2 when the relative spread
@@ -550,6 +577,7 @@ VARIANCE_SPREAD_TOLERANCE = 1e-12
 #: The old name of :data:`VARIANCE_SPREAD_TOLERANCE`.
 ISOTROPY_TOLERANCE = VARIANCE_SPREAD_TOLERANCE
 
+
 def _edge_weights(data: io.PoseGraphData, weights: str, keep: np.ndarray) -> np.ndarray:
     """kappa of every edge of ``data`` by the ``weights`` rule of ``Problem.from_pose_graph``,
     checked (with the file's line) on the ``keep`` edges."""
@@ -559,10 +587,13 @@ def _edge_weights(data: io.PoseGraphData, weights: str, keep: np.ndarray) -> np.
         raise ValueError(f"weights must be 'information', 'unit' or 'isotropic', got {weights!r}")
     missing = data.missing_information & keep
     if missing.any():
-        warnings.warn(f"{data.path}: {int(missing.sum())} of {int(keep.sum())} edges have no "
-                      f"information block (first on line {data.lines[missing][0]}): identity "
-                      f"information, kappa = 1, for weights={weights!r}", UserWarning,
-                      stacklevel=3)
+        warnings.warn(
+            f"{data.path}: {int(missing.sum())} of {int(keep.sum())} edges have no "
+            f"information block (first on line {data.lines[missing][0]}): identity "
+            f"information, kappa = 1, for weights={weights!r}",
+            UserWarning,
+            stacklevel=3,
+        )
     if weights == "information":
         kappa = io.rotation_precision(data.rotation_information)
         reason = "rotation information"
@@ -572,9 +603,14 @@ def _edge_weights(data: io.PoseGraphData, weights: str, keep: np.ndarray) -> np.
     low, high = WEIGHT_RANGE
     bad = np.flatnonzero(keep & ~((kappa >= low) & (kappa <= high)))
     if len(bad):
-        raise io.G2oFormatError(data.path, int(data.lines[bad[0]]), (
-            f"weights={weights!r}: kappa = {kappa[bad[0]]:.3g} from the {reason} is outside "
-            f"[{low:g}, {high:g}], the range the solvers handle"))
+        raise io.G2oFormatError(
+            data.path,
+            int(data.lines[bad[0]]),
+            (
+                f"weights={weights!r}: kappa = {kappa[bad[0]]:.3g} from the {reason} is outside "
+                f"[{low:g}, {high:g}], the range the solvers handle"
+            ),
+        )
     return kappa
 
 
@@ -585,8 +621,11 @@ def _isotropic_weights(data: io.PoseGraphData, keep: np.ndarray) -> np.ndarray:
     sign, _ = np.linalg.slogdet(info)
     singular = np.flatnonzero(keep & (sign == 0))
     if len(singular):
-        raise io.G2oFormatError(data.path, int(data.lines[singular[0]]), (
-            "weights='isotropic' needs the inverse of the information, which is singular"))
+        raise io.G2oFormatError(
+            data.path,
+            int(data.lines[singular[0]]),
+            ("weights='isotropic' needs the inverse of the information, which is singular"),
+        )
     r = data.rotation_information.shape[-1]
     with np.errstate(all="ignore"):
         inverse = np.linalg.inv(np.where((sign == 0)[:, None, None], np.eye(info.shape[-1]), info))
@@ -601,10 +640,11 @@ def duplicate_mask(edges: np.ndarray, duplicates: str) -> np.ndarray:
     if duplicates == "keep":
         return np.ones(len(edges), bool)
     if duplicates == "first":
-        _, index = np.unique(edges, return_inverse=True)          # keys -> 0..n-1
+        _, index = np.unique(edges, return_inverse=True)  # keys -> 0..n-1
         pairs = np.sort(index.reshape(-1, 2), axis=1)
-        _, first = np.unique(pairs[:, 0] * (int(index.max()) + 1) + pairs[:, 1],
-                             return_index=True)                  # one int64 code per pair
+        _, first = np.unique(
+            pairs[:, 0] * (int(index.max()) + 1) + pairs[:, 1], return_index=True
+        )  # one int64 code per pair
         mask = np.zeros(len(edges), bool)
         mask[first] = True
         return mask

@@ -9,6 +9,7 @@ the innermost open phase): also while a factorization or an eigensolver runs in 
 releases the GIL. The scope's :meth:`Reporter.serialized` callbacks (LM iterations, levels)
 share its lock, so no two callbacks of a solve ever run at once.
 """
+
 from __future__ import annotations
 
 import contextlib
@@ -39,7 +40,7 @@ class Reporter:
         self.on_phase = on_phase
         self.interval = HEARTBEAT_S if interval is None else interval
         self._lock = threading.RLock()
-        self._open: list[tuple[str, str, float]] = []   # (phase, detail, began)
+        self._open: list[tuple[str, str, float]] = []  # (phase, detail, began)
         self._last = time.perf_counter()
         self._stop: threading.Event | None = None
         self._thread: threading.Thread | None = None
@@ -53,6 +54,7 @@ class Reporter:
             with self._lock:
                 self._last = time.perf_counter()
                 callback(record)
+
         return deliver
 
     @contextlib.contextmanager
@@ -65,8 +67,9 @@ class Reporter:
             self._emit(PhaseRecord(name, "begin", 0.0, detail))
             if self._thread is None:
                 self._stop = threading.Event()
-                self._thread = threading.Thread(target=self._beat, args=(self._stop,),
-                                                name="shonan-progress", daemon=True)
+                self._thread = threading.Thread(
+                    target=self._beat, args=(self._stop,), name="shonan-progress", daemon=True
+                )
                 self._thread.start()
         outcome = Outcome()
         try:
@@ -74,8 +77,7 @@ class Reporter:
         except BaseException:
             self._close(None)
             raise
-        self._close(PhaseRecord(name, "end", time.perf_counter() - began, detail,
-                                outcome.text))
+        self._close(PhaseRecord(name, "end", time.perf_counter() - began, detail, outcome.text))
 
     def _emit(self, record: PhaseRecord) -> None:
         self._last = time.perf_counter()
@@ -100,7 +102,7 @@ class Reporter:
         wait = self.interval
         while not stop.wait(wait):
             with self._lock:
-                if stop.is_set():   # the last phase closed while this waited
+                if stop.is_set():  # the last phase closed while this waited
                     return
                 now = time.perf_counter()
                 wait = self._last + self.interval - now

@@ -1,6 +1,7 @@
 """Result types shared by every solver: Status, Timings, FactorizationInfo, Report,
 PhaseRecord, IterationRecord, LevelRecord, Result, and :func:`classify`, the one place a
 solve's status is decided."""
+
 from __future__ import annotations
 
 import enum
@@ -23,11 +24,15 @@ class Status(enum.Enum):
     EIG_IMPRECISE = "eigensolver did not converge; optimality not verified"
     TIME_LIMIT = "time limit reached"
     NOT_TIGHT = "relaxation not tight: rounded cost above the certified lower bound"
-    PRECISION_LIMIT = ("not certified: the bound's floating-point margin exceeds the tolerance "
-                       "(no higher rank can lower it)")
+    PRECISION_LIMIT = (
+        "not certified: the bound's floating-point margin exceeds the tolerance "
+        "(no higher rank can lower it)"
+    )
     SUBOPTIMAL = "not certified: lambda_min(C) < 0 beyond the tolerance (suboptimal or unconverged)"
-    ESTIMATED_OPTIMAL = ("lambda_min(C) estimated >= -tol/(d n), not proven: no factorization "
-                         "(iterative eigensolver)")
+    ESTIMATED_OPTIMAL = (
+        "lambda_min(C) estimated >= -tol/(d n), not proven: no factorization "
+        "(iterative eigensolver)"
+    )
     STOPPED = "stopped by a callback"
 
     @property
@@ -56,7 +61,7 @@ class _Fields(Mapping):
         return len(self._names())
 
     def _names(self) -> tuple[str, ...]:
-        return tuple(f.name for f in fields(self))   # type: ignore[arg-type]
+        return tuple(f.name for f in fields(self))  # type: ignore[arg-type]
 
 
 @dataclass(frozen=True)
@@ -157,12 +162,12 @@ class LevelRecord:
 
     p: int
     iterations: int
-    cost: float               # f(S) of the lifted solution at this level
-    lambda_min: float         # eigensolver's estimate of lambda_min(C) (Shonan eq. 21),
+    cost: float  # f(S) of the lifted solution at this level
+    lambda_min: float  # eigensolver's estimate of lambda_min(C) (Shonan eq. 21),
     #                           NaN where no eigenpair was computed (StaircaseOptions.eigenpair)
-    lambda_lower: float       # proven lower bound on lambda_min(C), from a positive Cholesky
+    lambda_lower: float  # proven lower bound on lambda_min(C), from a positive Cholesky
     #                           of C - sigma I (NaN on the iterative path: nothing proven)
-    eig_residual: float       # ||C v - lambda v|| of the computed eigenpair (unit v), or NaN
+    eig_residual: float  # ||C v - lambda v|| of the computed eigenpair (unit v), or NaN
     seconds_lm: float
     seconds_eig: float
     seconds_escape: float = 0.0
@@ -173,17 +178,27 @@ class LevelRecord:
         return self.iterations
 
 
-def meets_tolerance(certificate, cost: float, tolerance: float, lower: float,
-                    estimate: float = -math.inf) -> bool:
+def meets_tolerance(
+    certificate, cost: float, tolerance: float, lower: float, estimate: float = -math.inf
+) -> bool:
     """cost - bound <= tolerance, the bound being ``lower`` (proven) where
     ``certificate.proven``, else ``estimate`` (the iterative path's estimated bound)."""
     return cost - (lower if getattr(certificate, "proven", True) else estimate) <= tolerance
 
 
-def classify(certificate, cost: float, tolerance: float, *, lower: float,
-             estimate: float = -math.inf, rounded_cost: float | None = None,
-             levels_left: bool | None = None, can_escape: bool = True,
-             stopped: bool = False, out_of_time: bool = False) -> Status | None:
+def classify(
+    certificate,
+    cost: float,
+    tolerance: float,
+    *,
+    lower: float,
+    estimate: float = -math.inf,
+    rounded_cost: float | None = None,
+    levels_left: bool | None = None,
+    can_escape: bool = True,
+    stopped: bool = False,
+    out_of_time: bool = False,
+) -> Status | None:
     """The status of a solve at a certified point: the one place every method's is decided.
 
     Parameters
@@ -225,13 +240,13 @@ def classify(certificate, cost: float, tolerance: float, *, lower: float,
     if not proven and meets_tolerance(certificate, cost, tolerance, lower, estimate):
         return Status.ESTIMATED_OPTIMAL
     if certificate.psd_within_slack:
-        if not proven:    # on the iterative path psd_within_slack implies converged
+        if not proven:  # on the iterative path psd_within_slack implies converged
             return Status.NOT_TIGHT
-        return _solved_relaxation_status(cost if rounded_cost is None else rounded_cost,
-                                         certificate, tolerance)
+        return _solved_relaxation_status(
+            cost if rounded_cost is None else rounded_cost, certificate, tolerance
+        )
     if levels_left is None:
-        return Status.EIG_IMPRECISE if not (proven or certificate.converged) \
-            else Status.SUBOPTIMAL
+        return Status.EIG_IMPRECISE if not (proven or certificate.converged) else Status.SUBOPTIMAL
     if not levels_left:
         return Status.MAX_RANK
     return None if can_escape else Status.EIG_IMPRECISE
@@ -245,12 +260,14 @@ def _solved_relaxation_status(cost: float, certificate, tolerance: float) -> Sta
     margin (tr(Lambda) carries errors of u sum(kappa) as the Laplacian does)."""
     rounding_gap = cost - certificate.trace
     noise = max(64 * np.finfo(float).eps * abs(cost), certificate.margin)
-    return Status.NOT_TIGHT if rounding_gap > max(0.5 * tolerance, noise) \
-        else Status.PRECISION_LIMIT
+    return (
+        Status.NOT_TIGHT if rounding_gap > max(0.5 * tolerance, noise) else Status.PRECISION_LIMIT
+    )
 
 
-def interrupted(status: Status | None, *, stopped: bool = False,
-                out_of_time: bool = False) -> Status | None:
+def interrupted(
+    status: Status | None, *, stopped: bool = False, out_of_time: bool = False
+) -> Status | None:
     """``status`` of a run that a callback stopped (STOPPED) or that ran out of time
     (TIME_LIMIT), unless it is CERTIFIED: a proven bound within the tolerance stands
     whenever it was reached. ``status`` itself when neither happened."""
@@ -318,7 +335,7 @@ class Result(Report):
     tolerance: float
     levels: tuple[LevelRecord, ...] = ()
     timings: Timings = Timings()
-    components: tuple["Result", ...] = ()
+    components: tuple[Result, ...] = ()
     isolated_keys: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
     world_key: int | None = None
     projection: float = 0.0
@@ -327,23 +344,48 @@ class Result(Report):
     lambda_lower: float = np.nan
 
     @classmethod
-    def build(cls, rotations: np.ndarray, keys: np.ndarray, *, cost: float, status: Status,
-              lower_bound: float, estimated_lower_bound: float, lambda_min: float,
-              lambda_lower: float, tolerance: float, method: str, levels, timings: Timings,
-              factorization: FactorizationInfo = FactorizationInfo(), components=(),
-              isolated_keys=None) -> Result:
+    def build(
+        cls,
+        rotations: np.ndarray,
+        keys: np.ndarray,
+        *,
+        cost: float,
+        status: Status,
+        lower_bound: float,
+        estimated_lower_bound: float,
+        lambda_min: float,
+        lambda_lower: float,
+        tolerance: float,
+        method: str,
+        levels,
+        timings: Timings,
+        factorization: FactorizationInfo = FactorizationInfo(),
+        components=(),
+        isolated_keys=None,
+    ) -> Result:
         """The one constructor of every method's result (the staircase, a certified point,
         components assembled): levels and components as tuples, p the last level's (the
         highest component's)."""
         levels, components = tuple(levels), tuple(components)
         p = max(part.p for part in components) if components else levels[-1].p
-        return cls(rotations=rotations, keys=keys, cost=float(cost), lower_bound=lower_bound,
-                   lambda_min=lambda_min, lambda_lower=lambda_lower, status=status, p=p,
-                   method=method, tolerance=tolerance, levels=levels, timings=timings,
-                   components=components,
-                   isolated_keys=np.zeros(0, np.int64) if isolated_keys is None
-                   else isolated_keys,
-                   estimated_lower_bound=estimated_lower_bound, factorization=factorization)
+        return cls(
+            rotations=rotations,
+            keys=keys,
+            cost=float(cost),
+            lower_bound=lower_bound,
+            lambda_min=lambda_min,
+            lambda_lower=lambda_lower,
+            status=status,
+            p=p,
+            method=method,
+            tolerance=tolerance,
+            levels=levels,
+            timings=timings,
+            components=components,
+            isolated_keys=np.zeros(0, np.int64) if isolated_keys is None else isolated_keys,
+            estimated_lower_bound=estimated_lower_bound,
+            factorization=factorization,
+        )
 
     @property
     def certified(self) -> bool:
@@ -378,15 +420,22 @@ class Result(Report):
         """One line: status, cost, proven (or, without a factorization, estimated) bound,
         lambda_min (``lambda_min >= lambda_lower`` where no eigenpair was computed), p, time,
         and the connected components and isolated keys of a disconnected graph."""
-        projected = (f"; measurements projected to SO(d), largest correction "
-                     f"{self.projection:.3g}" if self.projection > 0 else "")
+        projected = (
+            f"; measurements projected to SO(d), largest correction {self.projection:.3g}"
+            if self.projection > 0
+            else ""
+        )
         bound = f"bound {self.suboptimality:.3g} ({self._relative_text()})"
         if self.lower_bound == -np.inf and np.isfinite(self.estimated_lower_bound):
-            bound = (f"estimated bound {max(0.0, self.cost - self.estimated_lower_bound):.3g} "
-                     "(not proven)")
-        return (f"{self.method}: {self.status.value}; f = {self.cost:.9g}, {bound}, "
-                f"{eigenvalue_text(self.lambda_min, self.lambda_lower, '.3g', ' ')}, p = {self.p}, "
-                f"{self.timings.total:.3f} s{projected}{self._parts_text()}")
+            bound = (
+                f"estimated bound {max(0.0, self.cost - self.estimated_lower_bound):.3g} "
+                "(not proven)"
+            )
+        return (
+            f"{self.method}: {self.status.value}; f = {self.cost:.9g}, {bound}, "
+            f"{eigenvalue_text(self.lambda_min, self.lambda_lower, '.3g', ' ')}, p = {self.p}, "
+            f"{self.timings.total:.3f} s{projected}{self._parts_text()}"
+        )
 
     def full_report(self) -> str:
         """:meth:`brief_report`, then one row per level (p, iterations, cost f(S), lambda_min
@@ -395,12 +444,26 @@ class Result(Report):
         rows = levels_table(self.levels, "f(S)")
         timings = timings_text(self.timings)
         info = self.factorization
-        factor = (f"{info.eigensolver}" + (f", ordering {info.ordering}, nnz(L) {info.nnz_L}, "
-                                           f"fill {info.fill:.3g}, {info.factor_bytes} bytes"
-                                           if info.eigensolver == "direct" else "")
-                  if info.eigensolver else "per component")
-        return "\n".join([self.brief_report(), "levels:", *rows, f"seconds: {timings}",
-                          f"certificate's eigensolver: {factor}"])
+        factor = (
+            f"{info.eigensolver}"
+            + (
+                f", ordering {info.ordering}, nnz(L) {info.nnz_L}, "
+                f"fill {info.fill:.3g}, {info.factor_bytes} bytes"
+                if info.eigensolver == "direct"
+                else ""
+            )
+            if info.eigensolver
+            else "per component"
+        )
+        return "\n".join(
+            [
+                self.brief_report(),
+                "levels:",
+                *rows,
+                f"seconds: {timings}",
+                f"certificate's eigensolver: {factor}",
+            ]
+        )
 
     def _relative_text(self) -> str:
         """The relative bound, or why there is none: when f is within the bound of 0 a
@@ -410,36 +473,46 @@ class Result(Report):
         return f"{self.relative_suboptimality:.3g} relative"
 
     def _parts_text(self) -> str:
-        """"; k connected components ..." of a disconnected graph, or ""."""
+        """ "; k connected components ..." of a disconnected graph, or ""."""
         text = ""
         if self.components:
-            parts = [f"{len(part.keys)} keys {_keys_text(part.keys)} ({part.status.name})"
-                     for part in self.components]
+            parts = [
+                f"{len(part.keys)} keys {_keys_text(part.keys)} ({part.status.name})"
+                for part in self.components
+            ]
             text += f"; {len(parts)} connected components solved apart: {', '.join(parts)}"
         if len(self.isolated_keys):
-            text += (f"; {len(self.isolated_keys)} isolated keys without measurements "
-                     f"{_keys_text(self.isolated_keys)} (NaN rotations)")
+            text += (
+                f"; {len(self.isolated_keys)} isolated keys without measurements "
+                f"{_keys_text(self.isolated_keys)} (NaN rotations)"
+            )
         return text
 
     def __repr__(self) -> str:
         """Short: the scalars, not the arrays."""
-        return (f"Result(method={self.method!r}, status={self.status.name}, "
-                f"cost={float(self.cost):.10g}, suboptimality={float(self.suboptimality):.3g}, "
-                f"lambda_min={float(self.lambda_min):.3g}, p={int(self.p)}, "
-                f"n={len(self.keys)}, d={self.d}, levels={len(self.levels)}, "
-                f"components={len(self.components)}, isolated={len(self.isolated_keys)})")
+        return (
+            f"Result(method={self.method!r}, status={self.status.name}, "
+            f"cost={float(self.cost):.10g}, suboptimality={float(self.suboptimality):.3g}, "
+            f"lambda_min={float(self.lambda_min):.3g}, p={int(self.p)}, "
+            f"n={len(self.keys)}, d={self.d}, levels={len(self.levels)}, "
+            f"components={len(self.components)}, isolated={len(self.isolated_keys)})"
+        )
 
 
 def levels_table(levels, cost: str) -> list[str]:
     """The rows of a full report's level table: a header, then per level p, iterations, the
     level's cost (column ``cost``), lambda_min or its proven lower bound, and the seconds of
     its iterations, certificates and escape."""
-    rows = [f"  {'p':>3} {'iterations':>10} {cost:>17} {'lambda_min':>22} "
-            f"{'s iterations':>12} {'s certificate':>13} {'s escape':>8}"]
-    rows += [f"  {r.p:>3d} {r.iterations:>10d} {r.cost:>17.10g} "
-             f"{eigenvalue_text(r.lambda_min, r.lambda_lower):>22} "
-             f"{r.seconds_lm:>12.3f} {r.seconds_eig:>13.3f} {r.seconds_escape:>8.3f}"
-             for r in levels]
+    rows = [
+        f"  {'p':>3} {'iterations':>10} {cost:>17} {'lambda_min':>22} "
+        f"{'s iterations':>12} {'s certificate':>13} {'s escape':>8}"
+    ]
+    rows += [
+        f"  {r.p:>3d} {r.iterations:>10d} {r.cost:>17.10g} "
+        f"{eigenvalue_text(r.lambda_min, r.lambda_lower):>22} "
+        f"{r.seconds_lm:>12.3f} {r.seconds_eig:>13.3f} {r.seconds_escape:>8.3f}"
+        for r in levels
+    ]
     return rows
 
 
@@ -448,8 +521,9 @@ def timings_text(timings: Timings) -> str:
     return ", ".join(f"{name} {seconds:.3f}" for name, seconds in timings.items())
 
 
-def eigenvalue_text(lambda_min: float, lambda_lower: float, spec: str = "+.3e",
-                    space: str = "") -> str:
+def eigenvalue_text(
+    lambda_min: float, lambda_lower: float, spec: str = "+.3e", space: str = ""
+) -> str:
     """``lambda_min=x`` where the eigenpair was computed, else the proven
     ``lambda_min>=lower`` (``lambda_min=nan`` where neither is known), the numbers in
     format ``spec``, ``space`` around the sign."""

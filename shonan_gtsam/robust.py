@@ -44,6 +44,7 @@ rotations (:func:`fixed_point_weights`): the M-estimate of the loss itself; with
 ``final="inliers"`` weights kappa on the inliers and kappa * WEIGHT_FLOOR on the outliers
 (the rejection step of SfM pipelines; with no outlier found exactly the plain SL problem).
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -144,23 +145,26 @@ class Loss:
     @property
     def schemes(self) -> tuple[str, ...]:
         """The schemes that minimize it, IRLS first (the default)."""
-        return tuple(scheme for scheme, weight in (("irls", self.irls), ("gnc", self.gnc))
-                     if weight is not None)
+        return tuple(
+            scheme
+            for scheme, weight in (("irls", self.irls), ("gnc", self.gnc))
+            if weight is not None
+        )
 
 
 def _tls_gnc_weights(r: np.ndarray, c: float, mu: float) -> np.ndarray:
     """1 for r^2 <= mu/(mu+1) c^2, 0 for r^2 >= (mu+1)/mu c^2, c/r sqrt(mu (mu+1)) - mu
     between (Yang et al., Prop. 4)."""
-    r2 = r ** 2
+    r2 = r**2
     middle = c / np.sqrt(np.maximum(r2, _TINY)) * math.sqrt(mu * (mu + 1)) - mu
-    w = np.where(r2 >= (mu + 1) / mu * c ** 2, 0.0, middle)
-    return np.where(r2 <= mu / (mu + 1) * c ** 2, 1.0, w)
+    w = np.where(r2 >= (mu + 1) / mu * c**2, 0.0, middle)
+    return np.where(r2 <= mu / (mu + 1) * c**2, 1.0, w)
 
 
 def _tls_initial_mu(r_max: float, c: float) -> float:
     """c^2 / (2 r_max^2 - c^2), inf when 2 r_max^2 <= c^2 (every residual already inside)."""
-    excess = 2 * r_max ** 2 - c ** 2
-    return c ** 2 / excess if excess > 0 else math.inf
+    excess = 2 * r_max**2 - c**2
+    return c**2 / excess if excess > 0 else math.inf
 
 
 #: The losses, by name: Huber r^2/2 | c (r - c/2); Cauchy c^2/2 log(1 + r^2/c^2);
@@ -169,25 +173,44 @@ def _tls_initial_mu(r_max: float, c: float) -> float:
 #: (mu c^2 / (r^2 + mu c^2))^2, mu from 2 r_max^2 / c^2 down by GNC_FACTOR to 1, and stops at
 #: mu = 1 once the loss settles; TLS's mu goes up by GNC_FACTOR until the weights are binary
 #: (sum w (1 - w) <= tol).
-LOSSES = {loss.name: loss for loss in (
-    Loss("huber", lambda r, c: np.where(r <= c, r ** 2 / 2, c * (r - c / 2)),
-         irls=lambda r, c: np.minimum(1.0, c / np.maximum(r, _TINY))),
-    Loss("cauchy", lambda r, c: c ** 2 / 2 * np.log1p((r / c) ** 2),
-         irls=lambda r, c: 1.0 / (1.0 + (r / c) ** 2)),
-    Loss("gm", lambda r, c: c ** 2 * r ** 2 / (2 * (c ** 2 + r ** 2)),
-         irls=lambda r, c: c ** 4 / (c ** 2 + r ** 2) ** 2,
-         gnc=lambda r, c, mu: (mu * c ** 2 / (r ** 2 + mu * c ** 2)) ** 2,
-         gnc_initial_mu=lambda r_max, c: max(1.0, 2 * r_max ** 2 / c ** 2),
-         gnc_next_mu=lambda mu: max(1.0, mu / GNC_FACTOR),
-         gnc_converged=lambda w, mu, settled, tol: mu == 1.0 and settled),
-    Loss("l1/2", lambda r, c: 2 * c ** 1.5 * np.sqrt(r),
-         irls=lambda r, c: (c / np.maximum(r, L_HALF_CAP * c)) ** 1.5),
-    Loss("tls", lambda r, c: np.minimum(r ** 2, c ** 2),
-         fixed_point=lambda r, c: (r <= c).astype(float),
-         gnc=_tls_gnc_weights, gnc_initial_mu=_tls_initial_mu,
-         gnc_next_mu=lambda mu: GNC_FACTOR * mu,
-         gnc_converged=lambda w, mu, settled, tol: float(np.sum(w * (1 - w))) <= tol),
-)}
+LOSSES = {
+    loss.name: loss
+    for loss in (
+        Loss(
+            "huber",
+            lambda r, c: np.where(r <= c, r**2 / 2, c * (r - c / 2)),
+            irls=lambda r, c: np.minimum(1.0, c / np.maximum(r, _TINY)),
+        ),
+        Loss(
+            "cauchy",
+            lambda r, c: c**2 / 2 * np.log1p((r / c) ** 2),
+            irls=lambda r, c: 1.0 / (1.0 + (r / c) ** 2),
+        ),
+        Loss(
+            "gm",
+            lambda r, c: c**2 * r**2 / (2 * (c**2 + r**2)),
+            irls=lambda r, c: c**4 / (c**2 + r**2) ** 2,
+            gnc=lambda r, c, mu: (mu * c**2 / (r**2 + mu * c**2)) ** 2,
+            gnc_initial_mu=lambda r_max, c: max(1.0, 2 * r_max**2 / c**2),
+            gnc_next_mu=lambda mu: max(1.0, mu / GNC_FACTOR),
+            gnc_converged=lambda w, mu, settled, tol: mu == 1.0 and settled,
+        ),
+        Loss(
+            "l1/2",
+            lambda r, c: 2 * c**1.5 * np.sqrt(r),
+            irls=lambda r, c: (c / np.maximum(r, L_HALF_CAP * c)) ** 1.5,
+        ),
+        Loss(
+            "tls",
+            lambda r, c: np.minimum(r**2, c**2),
+            fixed_point=lambda r, c: (r <= c).astype(float),
+            gnc=_tls_gnc_weights,
+            gnc_initial_mu=_tls_initial_mu,
+            gnc_next_mu=lambda mu: GNC_FACTOR * mu,
+            gnc_converged=lambda w, mu, settled, tol: float(np.sum(w * (1 - w))) <= tol,
+        ),
+    )
+}
 #: loss -> the schemes that minimize it.
 SCHEMES = {name: loss.schemes for name, loss in LOSSES.items()}
 IRLS_LOSSES = tuple(name for name, schemes in SCHEMES.items() if "irls" in schemes)
@@ -207,10 +230,12 @@ def low_inlier_message(inliers: np.ndarray) -> str | None:
     fraction = float(np.mean(inliers)) if len(inliers) else 1.0
     if fraction >= LOW_INLIER_FRACTION:
         return None
-    return (f"only {int(np.sum(inliers))} of {len(inliers)} edges ({100 * fraction:.1f} %) "
-            f"are inliers (below {100 * LOW_INLIER_FRACTION:g} %): check the measurement "
-            f"convention, R_ij ~ R_i^T R_j (transposed relative rotations, such as COLMAP's "
-            f"cam2_from_cam1 given untransposed, give a certified optimum with few inliers)")
+    return (
+        f"only {int(np.sum(inliers))} of {len(inliers)} edges ({100 * fraction:.1f} %) "
+        f"are inliers (below {100 * LOW_INLIER_FRACTION:g} %): check the measurement "
+        f"convention, R_ij ~ R_i^T R_j (transposed relative rotations, such as COLMAP's "
+        f"cam2_from_cam1 given untransposed, give a certified optimum with few inliers)"
+    )
 
 
 def chordal(angle_deg: float) -> float:
@@ -287,8 +312,8 @@ class RobustIteration:
     mu: float | None
     loss: float
     inliers: int
-    cost: float               # f of the inner weighted problem at its solution
-    suboptimality: float      # proven bound on cost - optimum of that problem
+    cost: float  # f of the inner weighted problem at its solution
+    suboptimality: float  # proven bound on cost - optimum of that problem
     status: Status
     seconds: float
     rank: int = 0
@@ -350,7 +375,7 @@ class RobustResult(Report):
     method: str
     iterations: tuple[RobustIteration, ...] = ()
     timings: RobustTimings = field(default_factory=RobustTimings)
-    components: tuple["RobustResult", ...] = ()
+    components: tuple[RobustResult, ...] = ()
 
     @property
     def status(self) -> Status:
@@ -385,33 +410,43 @@ class RobustResult(Report):
         final = self.final.summary() if self.inliers.any() else "no inliers, not certified"
         low = low_inlier_message(self.inliers[self.solved])
         parts = f", {len(self.components)} components" if self.components else ""
-        return (f"{self.method}: {int(self.inliers.sum())}/{len(self.inliers)} inliers, robust "
-                f"loss {self.loss:.6g} (not certified), {self.inner_certified} of "
-                f"{len(self.iterations)} inner problems certified{parts}, "
-                f"{self.timings.total:.3f} s; final inner problem: "
-                f"{final}" + (f"; warning: {low}" if low else ""))
+        return (
+            f"{self.method}: {int(self.inliers.sum())}/{len(self.inliers)} inliers, robust "
+            f"loss {self.loss:.6g} (not certified), {self.inner_certified} of "
+            f"{len(self.iterations)} inner problems certified{parts}, "
+            f"{self.timings.total:.3f} s; final inner problem: "
+            f"{final}" + (f"; warning: {low}" if low else "")
+        )
 
     def full_report(self) -> str:
         """:meth:`brief_report`, then a row per inner problem (mu, robust loss, inliers,
         cost, proven bound, status, rank, seconds) and the timings."""
-        rows = [f"{'#':>3} {'mu':>9} {'loss':>12} {'inliers':>8} {'cost':>12} {'bound':>9} "
-                f"{'status':<17} {'p':>2} {'seconds':>8}"]
-        rows += [f"{k:>3} {'-' if r.mu is None else format(r.mu, '.3g'):>9} {r.loss:12.6g} "
-                 f"{r.inliers:8d} {r.cost:12.6g} {r.suboptimality:9.3g} {r.status.name:<17} "
-                 f"{r.rank:2d} {r.seconds:8.3f}" for k, r in enumerate(self.iterations)]
+        rows = [
+            f"{'#':>3} {'mu':>9} {'loss':>12} {'inliers':>8} {'cost':>12} {'bound':>9} "
+            f"{'status':<17} {'p':>2} {'seconds':>8}"
+        ]
+        rows += [
+            f"{k:>3} {'-' if r.mu is None else format(r.mu, '.3g'):>9} {r.loss:12.6g} "
+            f"{r.inliers:8d} {r.cost:12.6g} {r.suboptimality:9.3g} {r.status.name:<17} "
+            f"{r.rank:2d} {r.seconds:8.3f}"
+            for k, r in enumerate(self.iterations)
+        ]
         seconds = ", ".join(f"{name} {value:.3f}" for name, value in self.timings.items())
         return "\n".join([self.brief_report(), *rows, f"timings (s): {seconds}"])
 
     def __repr__(self) -> str:
         """Short: the scalars, not the arrays."""
-        return (f"RobustResult(method={self.method!r}, status={self.status.name}, "
-                f"inliers={int(self.inliers.sum())}/{len(self.inliers)}, "
-                f"loss={self.loss:.6g}, iterations={len(self.iterations)}, "
-                f"components={len(self.components)})")
+        return (
+            f"RobustResult(method={self.method!r}, status={self.status.name}, "
+            f"inliers={int(self.inliers.sum())}/{len(self.inliers)}, "
+            f"loss={self.loss:.6g}, iterations={len(self.iterations)}, "
+            f"components={len(self.components)})"
+        )
 
 
-def solve_robust(problem, options: RobustOptions | None = None, *, progress=None,
-                 **keywords) -> RobustResult:
+def solve_robust(
+    problem, options: RobustOptions | None = None, *, progress=None, **keywords
+) -> RobustResult:
     """Robust rotation averaging (module docstring), every inner problem certified.
 
     Parameters
@@ -496,10 +531,15 @@ def _solve_robust(problem, options: RobustOptions, progress) -> RobustResult:
         order = [k for k in np.argsort(-sizes, kind="stable") if sizes[k] > 1]
         if not order:
             raise ValueError("the graph has no edges")
-        parts = [(np.flatnonzero(labels == k),
-                  _solve_connected(problem.subproblem(np.flatnonzero(labels == k)), options,
-                                   deadline, progress))
-                 for k in (order[:1] if options.components == "largest" else order)]
+        parts = [
+            (
+                np.flatnonzero(labels == k),
+                _solve_connected(
+                    problem.subproblem(np.flatnonzero(labels == k)), options, deadline, progress
+                ),
+            )
+            for k in (order[:1] if options.components == "largest" else order)
+        ]
     return _assemble(problem, parts, count > 1, clock)
 
 
@@ -513,32 +553,45 @@ def _robust_options(options: RobustOptions | None, keywords: dict) -> RobustOpti
     :class:`~shonan_gtsam.options.SolveOptions` that are not RobustOptions' into ``inner``."""
     for old, new in RENAMED.items():
         if old in keywords:
-            warnings.warn(f"solve_robust({old}=...) is now {new}=...", DeprecationWarning,
-                          stacklevel=4)
+            warnings.warn(
+                f"solve_robust({old}=...) is now {new}=...", DeprecationWarning, stacklevel=4
+            )
             keywords[new] = keywords.pop(old)
     own = {f.name for f in dataclasses.fields(RobustOptions)}
-    inner = {name: keywords.pop(name) for name in list(keywords)
-             if name not in own and name in {f.name for f in dataclasses.fields(SolveOptions)}}
+    inner = {
+        name: keywords.pop(name)
+        for name in list(keywords)
+        if name not in own and name in {f.name for f in dataclasses.fields(SolveOptions)}
+    }
     if inner:
         base = keywords.get("inner", options.inner if options is not None else SolveOptions())
         keywords["inner"] = dataclasses.replace(base, **inner)
     return with_keywords(options, RobustOptions, keywords, "solve_robust")
 
 
-def _solve_connected(problem: Problem, options: RobustOptions, deadline: float,
-                     progress) -> RobustResult:
+def _solve_connected(
+    problem: Problem, options: RobustOptions, deadline: float, progress
+) -> RobustResult:
     """:func:`solve_robust` on a connected problem, up to the ``deadline``
     (:func:`time.perf_counter`)."""
     clock = time.perf_counter()
     loss, scheme = LOSSES[options.loss], options.effective_scheme
     c = chordal(options.inlier_deg if loss.name == "tls" else options.scale_deg)
-    inner = _Inner(problem, loss, c, chordal(options.inlier_deg), options.inner,
-                   max(0.0, deadline - clock), progress)
+    inner = _Inner(
+        problem,
+        loss,
+        c,
+        chordal(options.inlier_deg),
+        options.inner,
+        max(0.0, deadline - clock),
+        progress,
+    )
     R = _start(problem, options.effective_init, inner)
     started = time.perf_counter()
     step = _irls if scheme == "irls" else _gnc
-    R, w = step(problem, R, loss, c, inner, options.max_iterations, options.step_tol,
-                options.effective_init)
+    R, w = step(
+        problem, R, loss, c, inner, options.max_iterations, options.step_tol, options.effective_init
+    )
     r = residuals(problem, R)
     inliers = r <= inner.threshold
     kept = np.ones(problem.m) if options.final == "inliers" else loss.fixed_point(r, c)
@@ -546,11 +599,23 @@ def _solve_connected(problem: Problem, options: RobustOptions, deadline: float,
     result = inner(np.where(inliers, kept, 0.0), R, final=True)
     r = inner.residuals
     done = time.perf_counter()
-    return RobustResult(result.rotations, problem.keys, w, inliers, residual_angles_deg(r),
-                        float(problem.weights @ loss.rho(r, c)), result,
-                        f"{scheme}-{loss.name}", tuple(inner.records),
-                        RobustTimings(total=done - clock, init=started - clock,
-                                      iterations=finishing - started, final=done - finishing))
+    return RobustResult(
+        result.rotations,
+        problem.keys,
+        w,
+        inliers,
+        residual_angles_deg(r),
+        float(problem.weights @ loss.rho(r, c)),
+        result,
+        f"{scheme}-{loss.name}",
+        tuple(inner.records),
+        RobustTimings(
+            total=done - clock,
+            init=started - clock,
+            iterations=finishing - started,
+            final=done - finishing,
+        ),
+    )
 
 
 def _assemble(problem: Problem, parts: list, disconnected: bool, clock: float) -> RobustResult:
@@ -564,7 +629,7 @@ def _assemble(problem: Problem, parts: list, disconnected: bool, clock: float) -
         rotations[nodes] = part.rotations
         inside = np.zeros(problem.n, bool)
         inside[nodes] = True
-        edges = np.flatnonzero(inside[problem.edges].all(axis=1))   # subproblem's edge order
+        edges = np.flatnonzero(inside[problem.edges].all(axis=1))  # subproblem's edge order
         weights[edges], inliers[edges] = part.weights, part.inliers
         residual[edges] = part.residuals_deg
     if problem.world is not None:
@@ -572,14 +637,23 @@ def _assemble(problem: Problem, parts: list, disconnected: bool, clock: float) -
         if np.isfinite(rotations[w]).all():
             rotations = so.project_to_rotations(rotations[w].T @ rotations)
     results = [part for _, part in parts]
-    phases = {name: sum(part.timings[name] for part in results)
-              for name in ("init", "iterations", "final")}
-    return RobustResult(rotations, problem.keys, weights, inliers, residual,
-                        sum(part.loss for part in results), results[0].final,
-                        results[0].method,
-                        tuple(record for part in results for record in part.iterations),
-                        RobustTimings(total=time.perf_counter() - clock, **phases),
-                        tuple(results) if disconnected else ())
+    phases = {
+        name: sum(part.timings[name] for part in results)
+        for name in ("init", "iterations", "final")
+    }
+    return RobustResult(
+        rotations,
+        problem.keys,
+        weights,
+        inliers,
+        residual,
+        sum(part.loss for part in results),
+        results[0].final,
+        results[0].method,
+        tuple(record for part in results for record in part.iterations),
+        RobustTimings(total=time.perf_counter() - clock, **phases),
+        tuple(results) if disconnected else (),
+    )
 
 
 class _Inner:
@@ -588,12 +662,22 @@ class _Inner:
     a :class:`RobustIteration` of each (passed to ``progress``), and the residuals of the last
     one's rotations."""
 
-    def __init__(self, problem: Problem, loss: Loss, c: float, threshold: float,
-                 inner: SolveOptions, time_limit: float | None = None, progress=None):
+    def __init__(
+        self,
+        problem: Problem,
+        loss: Loss,
+        c: float,
+        threshold: float,
+        inner: SolveOptions,
+        time_limit: float | None = None,
+        progress=None,
+    ):
         self.problem, self.loss, self.c, self.threshold = problem, loss, c, threshold
         self.progress = progress
-        self.options = StaircaseOptions.from_solve_options(dataclasses.replace(
-            inner, method="SL", p_min=problem.d, p_max=problem.d + INNER_LIFT), problem.d)
+        self.options = StaircaseOptions.from_solve_options(
+            dataclasses.replace(inner, method="SL", p_min=problem.d, p_max=problem.d + INNER_LIFT),
+            problem.d,
+        )
         self.final_p_max = PRESETS["SL"]["p_max"] if inner.p_max is None else inner.p_max
         self.deadline = time.perf_counter() + (math.inf if time_limit is None else time_limit)
         self.records: list[RobustIteration] = []
@@ -605,11 +689,13 @@ class _Inner:
 
     def spectral(self, problem: Problem) -> np.ndarray:
         """The spectral estimate of ``problem`` by the inner eigensolver's path."""
-        return spectral_init(problem, eigensolver=self.options.eigensolver,
-                             memory_budget=self.options.memory_budget)
+        return spectral_init(
+            problem, eigensolver=self.options.eigensolver, memory_budget=self.options.memory_budget
+        )
 
-    def __call__(self, w: np.ndarray, R0, mu: float | None = None, *,
-                 final: bool = False) -> Result:
+    def __call__(
+        self, w: np.ndarray, R0, mu: float | None = None, *, final: bool = False
+    ) -> Result:
         """The SL staircase on weights kappa max(w, WEIGHT_FLOOR) from R0 (None: spectral),
         up to rank d + INNER_LIFT, or for the ``final`` problem to ``final_p_max``, with its
         eigenpair; both stop at the call's deadline. The Lanczos eigenpair of the
@@ -624,10 +710,18 @@ class _Inner:
             options = dataclasses.replace(options, p_max=max(self.final_p_max, p.d))
         result = run(weighted, so.embed(R0, p.d), options, "SL", deadline=self.deadline)
         self.residuals = r = residuals(p, result.rotations)
-        self.records.append(RobustIteration(
-            mu, float(p.weights @ self.loss.rho(r, self.c)), int((r <= self.threshold).sum()),
-            result.cost, result.suboptimality, result.status, time.perf_counter() - began,
-            result.p))
+        self.records.append(
+            RobustIteration(
+                mu,
+                float(p.weights @ self.loss.rho(r, self.c)),
+                int((r <= self.threshold).sum()),
+                result.cost,
+                result.suboptimality,
+                result.status,
+                time.perf_counter() - began,
+                result.p,
+            )
+        )
         if self.progress is not None:
             self.progress(self.records[-1])
         return result
@@ -639,8 +733,11 @@ class _Inner:
 
     def settled(self, previous: float, current: float, tol: float) -> bool:
         """|previous - current| <= tol max(|current|, LOSS_FLOOR sum(kappa) rho(c))."""
-        scale = LOSS_FLOOR * float(np.sum(self.problem.weights)) * float(
-            self.loss.rho(np.array([self.c]), self.c)[0])
+        scale = (
+            LOSS_FLOOR
+            * float(np.sum(self.problem.weights))
+            * float(self.loss.rho(np.array([self.c]), self.c)[0])
+        )
         return abs(previous - current) <= tol * max(abs(current), scale)
 
 
@@ -660,11 +757,17 @@ def _start(problem: Problem, start: str, inner) -> np.ndarray:
         return hartley.l1_weiszfeld(problem).rotations
     if start == "tree":
         return _maximum_spanning_tree(problem)
-    return inner(np.ones(problem.m), None).rotations           # "sl"
+    return inner(np.ones(problem.m), None).rotations  # "sl"
 
 
-def l1_rotations(problem: Problem, R: np.ndarray, *, steps: int = L1_STEPS,
-                 delta: float = L1_DELTA, tol: float = L1_TOL) -> np.ndarray:
+def l1_rotations(
+    problem: Problem,
+    R: np.ndarray,
+    *,
+    steps: int = L1_STEPS,
+    delta: float = L1_DELTA,
+    tol: float = L1_TOL,
+) -> np.ndarray:
     """Tangent-space L1 rotation averaging (Chatterjee & Govindu, ICCV 2013, Sec. 3-4; the
     first stage of Theia's and GLOMAP's averagers) from R (n, 3, 3), by reweighted steps.
 
@@ -683,15 +786,14 @@ def l1_rotations(problem: Problem, R: np.ndarray, *, steps: int = L1_STEPS,
     n, m = problem.n, problem.m
     i, j = problem.edges.T
     e = np.arange(m)
-    A = sp.csr_matrix((np.r_[np.ones(m), -np.ones(m)], (np.r_[e, e], np.r_[i, j])),
-                      shape=(m, n))
+    A = sp.csr_matrix((np.r_[np.ones(m), -np.ones(m)], (np.r_[e, e], np.r_[i, j])), shape=(m, n))
     kappa = problem.weights
     ridge = 1e-10 * 2 * float(kappa.sum()) / n
     L, assembly, diagonal = _scalar_laplacian_assembly(problem.edges, n)
     factor = None
     measured = np.ascontiguousarray(quaternion.from_rotations(problem.rotations).T)
     q = np.ascontiguousarray(quaternion.from_rotations(R).T)
-    flip = np.array([[-1.0], [-1.0], [-1.0], [1.0]])             # the conjugate
+    flip = np.array([[-1.0], [-1.0], [-1.0], [1.0]])  # the conjugate
     for _ in range(steps):
         b, theta = _qlog(_qmul(_qmul(q[:, i], measured), flip * q[:, j]))
         w = kappa / np.maximum(theta, delta)
@@ -731,8 +833,14 @@ def _qmul(p: np.ndarray, q: np.ndarray) -> np.ndarray:
     """Products p q of unit quaternions stored by component, (4, k): rows x, y, z, w (the
     order of :mod:`.averaging.quaternion`; contiguous rows make this elementwise)."""
     (a, b, c, w), (x, y, z, v) = p, q
-    return np.stack([w * x + v * a + b * z - c * y, w * y + v * b + c * x - a * z,
-                     w * z + v * c + a * y - b * x, w * v - a * x - b * y - c * z])
+    return np.stack(
+        [
+            w * x + v * a + b * z - c * y,
+            w * y + v * b + c * x - a * z,
+            w * z + v * c + a * y - b * x,
+            w * v - a * x - b * y - c * z,
+        ]
+    )
 
 
 def _qlog(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -741,8 +849,9 @@ def _qlog(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     v, w = q[:3], q[3]
     sine = np.sqrt(v[0] ** 2 + v[1] ** 2 + v[2] ** 2)
     theta = 2 * np.arctan2(sine, np.abs(w))
-    scale = np.where(w < 0, -1.0, 1.0) * np.where(sine > 0, theta / np.where(sine > 0, sine, 1),
-                                                  2.0)
+    scale = np.where(w < 0, -1.0, 1.0) * np.where(
+        sine > 0, theta / np.where(sine > 0, sine, 1), 2.0
+    )
     return (v * scale).T, theta
 
 
@@ -757,19 +866,21 @@ def _maximum_spanning_tree(problem: Problem) -> np.ndarray:
     """Rotations propagated along a maximum spanning tree by kappa (the largest kappa of
     repeated pairs), from the node with most tree neighbours."""
     i, j = np.sort(problem.edges, axis=1).T
-    order = np.argsort(-problem.weights, kind="stable")   # keep the heaviest of repeated pairs
+    order = np.argsort(-problem.weights, kind="stable")  # keep the heaviest of repeated pairs
     pair = i[order] * problem.n + j[order]
     _, first = np.unique(pair, return_index=True)
     keep = order[first]
     # minimum_spanning_tree of (max kappa + 1 - kappa) > 0 maximizes the sum of kappa
     cost = problem.weights.max() + 1.0 - problem.weights[keep]
-    tree = minimum_spanning_tree(coo_matrix((cost, (i[keep], j[keep])),
-                                            shape=(problem.n, problem.n))).tocoo()
+    tree = minimum_spanning_tree(
+        coo_matrix((cost, (i[keep], j[keep])), shape=(problem.n, problem.n))
+    ).tocoo()
     lookup = dict(zip((i[keep] * problem.n + j[keep]).tolist(), keep.tolist()))
     edges = np.sort(np.stack([tree.row, tree.col], 1), axis=1)
     chosen = np.array([lookup[a * problem.n + b] for a, b in edges.tolist()], dtype=np.int64)
-    sub = Problem(problem.edges[chosen], problem.rotations[chosen], problem.weights[chosen],
-                  problem.keys)
+    sub = Problem(
+        problem.edges[chosen], problem.rotations[chosen], problem.weights[chosen], problem.keys
+    )
     return spanning_tree_rotations(sub)
 
 
@@ -805,8 +916,7 @@ def _gnc(problem, R, loss, c, inner, max_iterations, tol, start=None):
         R = inner(w, R, mu).rotations
         r = inner.residuals
         current = inner.loss_value
-        if loss.gnc_converged(w, mu, inner.settled(previous, current, tol), tol) \
-                or inner.expired:
+        if loss.gnc_converged(w, mu, inner.settled(previous, current, tol), tol) or inner.expired:
             break
         previous = current
         mu = loss.gnc_next_mu(mu)

@@ -1,4 +1,5 @@
 """Rounding a Stiefel point to rotations: Shonan Algorithm 1."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -16,8 +17,8 @@ def round_solution(S: np.ndarray) -> np.ndarray:
     n, p, d = S.shape
     gram = np.einsum("iak,ibk->ab", S, S)
     _, vectors = np.linalg.eigh(gram)
-    U_d = vectors[:, ::-1][:, :d]                      # top-d left singular vectors
-    R = np.einsum("ak,iab->ikb", U_d, S)               # blocks of U_d^T S
+    U_d = vectors[:, ::-1][:, :d]  # top-d left singular vectors
+    R = np.einsum("ak,iab->ikb", U_d, S)  # blocks of U_d^T S
     if np.count_nonzero(so.det(R) > 0) < -(-n // 2):
         R[:, -1, :] *= -1.0
     return so.project_to_rotations(R)

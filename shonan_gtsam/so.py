@@ -4,9 +4,10 @@ GTSAM's ``SOn::Hat`` basis is recursive, not the i<j order (e.g. for p = 4,
 ``Hat(1..6) = [[0,-6,5,3],[6,0,-4,-2],[-5,4,0,1],[-3,2,-1,0]]``); the compiled core
 defines the generators once and everything here takes them from it.
 """
+
 from __future__ import annotations
 
-from functools import lru_cache
+from functools import cache
 
 import numpy as np
 
@@ -21,7 +22,7 @@ def dim(p: int) -> int:
     return p * (p - 1) // 2
 
 
-@lru_cache(maxsize=None)
+@cache
 def basis(p: int) -> np.ndarray:
     """The generators G_k of so(p) in GTSAM's order, shape (p(p-1)/2, p, p)."""
     gens = np.zeros((dim(p), p, p))
@@ -134,9 +135,11 @@ def det(R: np.ndarray) -> np.ndarray:
         return R[..., 0, 0] * R[..., 1, 1] - R[..., 0, 1] * R[..., 1, 0]
     if d == 3:
         r = [[R[..., i, j] for j in range(3)] for i in range(3)]
-        return (r[0][0] * (r[1][1] * r[2][2] - r[1][2] * r[2][1])
-                - r[0][1] * (r[1][0] * r[2][2] - r[1][2] * r[2][0])
-                + r[0][2] * (r[1][0] * r[2][1] - r[1][1] * r[2][0]))
+        return (
+            r[0][0] * (r[1][1] * r[2][2] - r[1][2] * r[2][1])
+            - r[0][1] * (r[1][0] * r[2][2] - r[1][2] * r[2][0])
+            + r[0][2] * (r[1][0] * r[2][1] - r[1][1] * r[2][0])
+        )
     return np.linalg.det(R)
 
 
@@ -164,7 +167,9 @@ def check_rotations(R, shape: tuple, name: str) -> np.ndarray:
         raise ValueError(f"{name} must have shape {tuple(shape)}, got {R.shape}")
     bad = rotation_errors(R, ROTATION_TOLERANCE)
     if len(bad):
-        raise ValueError(f"{name}[{int(bad[0])}] is not a rotation (NaN/inf, R^T R != I or "
-                         f"det != 1 beyond {ROTATION_TOLERANCE}); so.project_to_rotations "
-                         "gives the nearest rotations")
+        raise ValueError(
+            f"{name}[{int(bad[0])}] is not a rotation (NaN/inf, R^T R != I or "
+            f"det != 1 beyond {ROTATION_TOLERANCE}); so.project_to_rotations "
+            "gives the nearest rotations"
+        )
     return R

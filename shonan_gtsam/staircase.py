@@ -7,6 +7,7 @@
 true lifted cost) and ``round_solution`` (line 13, Algorithm 1) can be driven by hand;
 :func:`run` chains them from p_min to p_max.
 """
+
 from __future__ import annotations
 
 import math
@@ -27,8 +28,16 @@ from .problem import Problem
 from .result import LevelRecord, Result, Timings, classify, eigenvalue_text, meets_tolerance
 from .rounding import round_solution
 
-__all__ = ["BACKENDS", "StaircaseOptions", "optimize_at", "certify", "escape", "round_solution",
-           "run", "tolerance"]
+__all__ = [
+    "BACKENDS",
+    "StaircaseOptions",
+    "optimize_at",
+    "certify",
+    "escape",
+    "round_solution",
+    "run",
+    "tolerance",
+]
 
 #: The level solvers behind :func:`optimize_at`.
 BACKENDS = ("native", "gtsam")
@@ -99,41 +108,56 @@ class StaircaseOptions:
     refine_relative_tol: float = 1e-13
     newton: bool = True
     eigenpair: bool = False
-    progress: object = None   # callable(LevelRecord) after each level, or None
+    progress: object = None  # callable(LevelRecord) after each level, or None
     backend: str = "native"
-    on_iteration: object = None   # callable(IterationRecord) after each LM step, or None
+    on_iteration: object = None  # callable(IterationRecord) after each LM step, or None
     eigensolver: str = "auto"
     memory_budget: float | None = None
 
     @classmethod
-    def from_solve_options(cls, options, d: int, *, progress=None,
-                           on_iteration=None) -> StaircaseOptions:
+    def from_solve_options(
+        cls, options, d: int, *, progress=None, on_iteration=None
+    ) -> StaircaseOptions:
         """The staircase options of :func:`shonan_gtsam.solve`'s ``options`` (a
         :class:`shonan_gtsam.options.SolveOptions` of a preset method): the preset's values,
         replaced by the options given (not None), levels raised to d, no time limit as inf."""
         settings = dict(METHODS[options.method].preset)
-        settings.update({name: getattr(options, name) for name in (*STAIRCASE_OPTIONS,
-                                                                    "max_iterations")
-                         if getattr(options, name) is not None})
+        settings.update(
+            {
+                name: getattr(options, name)
+                for name in (*STAIRCASE_OPTIONS, "max_iterations")
+                if getattr(options, name) is not None
+            }
+        )
         settings["p_min"] = max(d if settings["p_min"] is None else settings["p_min"], d)
         settings["p_max"] = max(settings["p_max"], settings["p_min"])
-        return cls(rtol=options.rtol, atol=options.atol, progress=progress,
-                   on_iteration=on_iteration,
-                   time_limit=math.inf if options.time_limit is None else options.time_limit,
-                   **settings)
+        return cls(
+            rtol=options.rtol,
+            atol=options.atol,
+            progress=progress,
+            on_iteration=on_iteration,
+            time_limit=math.inf if options.time_limit is None else options.time_limit,
+            **settings,
+        )
 
     def __post_init__(self):
         if self.backend not in BACKENDS:
             raise ValueError(f"backend must be one of {BACKENDS}, got {self.backend!r}")
         if self.eigensolver not in factorization.EIGENSOLVERS:
-            raise ValueError(f"eigensolver must be one of {factorization.EIGENSOLVERS}, "
-                             f"got {self.eigensolver!r}")
+            raise ValueError(
+                f"eigensolver must be one of {factorization.EIGENSOLVERS}, got {self.eigensolver!r}"
+            )
 
 
-def optimize_at(problem: Problem, Q: np.ndarray, options: StaircaseOptions,
-                graph: gtsam.NonlinearFactorGraph | None = None,
-                relative_tol: float | None = None, laplacian=None,
-                deadline: float = math.inf):
+def optimize_at(
+    problem: Problem,
+    Q: np.ndarray,
+    options: StaircaseOptions,
+    graph: gtsam.NonlinearFactorGraph | None = None,
+    relative_tol: float | None = None,
+    laplacian=None,
+    deadline: float = math.inf,
+):
     """Line 3: Levenberg-Marquardt on the Shonan factors at level p = Q.shape[-1] from Q
     (n, p, p), by ``options.backend`` (the Karcher prior anchored at Q when
     ``options.karcher`` is set).
@@ -144,29 +168,42 @@ def optimize_at(problem: Problem, Q: np.ndarray, options: StaircaseOptions,
     backend's steps (:func:`shonan_gtsam.native.pcg_plan`). LM stops at ``deadline`` (a
     ``time.perf_counter()`` value). Returns (Q*, iterations).
     """
-    if time.perf_counter() >= deadline:   # nothing to set up a level solver for
+    if time.perf_counter() >= deadline:  # nothing to set up a level solver for
         return Q, 0
-    settings = LMSettings(max_iterations=options.max_iterations,
-                          relative_tol=options.lm_relative_tol if relative_tol is None
-                          else relative_tol,
-                          absolute_tol=1e-15 * problem.weight_scale,
-                          linear_solver="cholesky" if options.linear_solver == "auto"
-                          and (graph is not None or options.backend == "gtsam")
-                          else options.linear_solver, deadline=deadline,
-                          memory_budget=options.memory_budget)
+    settings = LMSettings(
+        max_iterations=options.max_iterations,
+        relative_tol=options.lm_relative_tol if relative_tol is None else relative_tol,
+        absolute_tol=1e-15 * problem.weight_scale,
+        linear_solver="cholesky"
+        if options.linear_solver == "auto" and (graph is not None or options.backend == "gtsam")
+        else options.linear_solver,
+        deadline=deadline,
+        memory_budget=options.memory_budget,
+    )
     if graph is None and options.backend == "native":
-        return native.optimize(problem, Q, settings, karcher=options.karcher,
-                               newton=options.newton, on_iteration=options.on_iteration,
-                               laplacian=laplacian)
+        return native.optimize(
+            problem,
+            Q,
+            settings,
+            karcher=options.karcher,
+            newton=options.newton,
+            on_iteration=options.on_iteration,
+            laplacian=laplacian,
+        )
     return _optimize_gtsam(problem, Q, options, settings, graph)
 
 
-def _optimize_gtsam(problem: Problem, Q: np.ndarray, options: StaircaseOptions,
-                    settings: LMSettings, graph: gtsam.NonlinearFactorGraph | None):
+def _optimize_gtsam(
+    problem: Problem,
+    Q: np.ndarray,
+    options: StaircaseOptions,
+    settings: LMSettings,
+    graph: gtsam.NonlinearFactorGraph | None,
+):
     """:func:`optimize_at` by :mod:`shonan_gtsam.lm` over GTSAM's linearization."""
     p = Q.shape[-1]
     error, point = None, None
-    order = np.argsort(problem.keys)   # LM works in sorted-key order
+    order = np.argsort(problem.keys)  # LM works in sorted-key order
     cache = {}
 
     def matrices(values):
@@ -183,14 +220,21 @@ def _optimize_gtsam(problem: Problem, Q: np.ndarray, options: StaircaseOptions,
         graph = build_graph(problem, p, point)
         if options.karcher is not None:
             graph.add(KarcherMeanPrior(problem.keys, Q, options.karcher))
-        else:   # GTSAM's error of these factors is half our cost: evaluate it vectorized
+        else:  # GTSAM's error of these factors is half our cost: evaluate it vectorized
             d = problem.d
             error = lambda values: 0.5 * problem.cost(matrices(values)[:, :, :d])  # noqa: E731
-    own = point is not None     # our graph: its second-order term and shared point are known
+    own = point is not None  # our graph: its second-order term and shared point are known
     publish = (lambda values: point.publish(values, matrices(values))) if own else None
-    values, iterations, _ = levenberg_marquardt(graph, son_to_values(problem.keys, Q), settings,
-                                                error, curvature if own and options.newton
-                                                else None, publish, options.on_iteration, p)
+    values, iterations, _ = levenberg_marquardt(
+        graph,
+        son_to_values(problem.keys, Q),
+        settings,
+        error,
+        curvature if own and options.newton else None,
+        publish,
+        options.on_iteration,
+        p,
+    )
     return son_from_values(values, problem.keys), iterations
 
 
@@ -210,8 +254,9 @@ def _rank2_exp(w: np.ndarray, t: float) -> np.ndarray:
     return np.eye(p + 1) + np.sin(theta) * K + (1 - np.cos(theta)) * (K @ K)
 
 
-def escape(problem: Problem, Q: np.ndarray, certificate: Certificate,
-           max_halvings: int = 40) -> np.ndarray:
+def escape(
+    problem: Problem, Q: np.ndarray, certificate: Certificate, max_halvings: int = 40
+) -> np.ndarray:
     """Lines 7-9: lift Q (n, p, p) to Q+ = diag(Q, 1) (eq. 27) and step along eq. 28.
 
     Q_i(t) = Q_i+ exp(t [[0, -v_i], [v_i^T, 0]]) with v the unit eigenvector of lambda_min
@@ -248,17 +293,24 @@ class _Level:
     record: LevelRecord
 
 
-def _solve_level(problem: Problem, Q: np.ndarray, options: StaircaseOptions, path: str,
-                 deadline: float, relative_tol: float | None = None,
-                 laplacian=None) -> _Level:
+def _solve_level(
+    problem: Problem,
+    Q: np.ndarray,
+    options: StaircaseOptions,
+    path: str,
+    deadline: float,
+    relative_tol: float | None = None,
+    laplacian=None,
+) -> _Level:
     """Lines 3-5 and the rounding of one level, with LM's time and iterations recorded (LM
     and the certificate stop at ``deadline``: past it the bound is what was proven by then,
     at worst 0, :func:`shonan_gtsam.certificate.trivial_certificate`)."""
     t0 = time.perf_counter()
     level = f"p = {Q.shape[-1]}"
     with progress.phase("optimize", level) as outcome:
-        Q, iterations = optimize_at(problem, Q, options, relative_tol=relative_tol,
-                                    laplacian=laplacian, deadline=deadline)
+        Q, iterations = optimize_at(
+            problem, Q, options, relative_tol=relative_tol, laplacian=laplacian, deadline=deadline
+        )
         outcome.text = f"{iterations} iterations"
     seconds_lm = time.perf_counter() - t0
     d = problem.d
@@ -269,13 +321,28 @@ def _solve_level(problem: Problem, Q: np.ndarray, options: StaircaseOptions, pat
     tol = tolerance(problem, cost, options.rtol, options.atol)
     with progress.phase("certificate", level) as outcome:
         # The budget was checked once, when run() chose the path.
-        certificate = certify(problem, S, slack=0.25 * tol, eigensolver=path,
-                              memory_budget=math.inf, eigenpair=options.eigenpair,
-                              deadline=deadline, upper=cost, tolerance=tol)
+        certificate = certify(
+            problem,
+            S,
+            slack=0.25 * tol,
+            eigensolver=path,
+            memory_budget=math.inf,
+            eigenpair=options.eigenpair,
+            deadline=deadline,
+            upper=cost,
+            tolerance=tol,
+        )
         outcome.text = _bound_text(problem, cost, certificate)
-    record = LevelRecord(Q.shape[-1], iterations, certificate.trace,
-                         certificate.lambda_min, certificate.lambda_lower,
-                         certificate.residual, seconds_lm, certificate.seconds)
+    record = LevelRecord(
+        Q.shape[-1],
+        iterations,
+        certificate.trace,
+        certificate.lambda_min,
+        certificate.lambda_lower,
+        certificate.residual,
+        seconds_lm,
+        certificate.seconds,
+    )
     return _Level(Q, R, cost, certificate, record)
 
 
@@ -286,11 +353,20 @@ def _bound_text(problem: Problem, cost: float, certificate: Certificate) -> str:
         bound = f"bound {max(0.0, cost - certificate.lower_bound(problem.d, problem.n)):.3g}"
     else:
         bound = f"estimated bound {max(0.0, cost - certificate.estimated_bound):.3g}"
-    return f"{bound}, {eigenvalue_text(certificate.lambda_min, certificate.lambda_lower, space=' ')}"
+    return (
+        f"{bound}, {eigenvalue_text(certificate.lambda_min, certificate.lambda_lower, space=' ')}"
+    )
 
 
-def run(problem: Problem, Q0: np.ndarray, options: StaircaseOptions, method: str = "", *,
-        laplacian=None, deadline: float | None = None) -> Result:
+def run(
+    problem: Problem,
+    Q0: np.ndarray,
+    options: StaircaseOptions,
+    method: str = "",
+    *,
+    laplacian=None,
+    deadline: float | None = None,
+) -> Result:
     """Shonan Algorithm 2 from Q0 (n, p_min, p_min).
 
     Every level is certified; the result keeps the lowest-cost rounded rotations seen and the
@@ -327,9 +403,10 @@ def run(problem: Problem, Q0: np.ndarray, options: StaircaseOptions, method: str
     try:
         with factorization.deadline_scope(deadline):
             factorization.check_deadline()
-            path, analysis = factorization.choose_eigensolver(problem, options.eigensolver,
-                                                              options.memory_budget)
-    except factorization.DeadlineExceeded:   # no time to order: every certificate trivial
+            path, analysis = factorization.choose_eigensolver(
+                problem, options.eigensolver, options.memory_budget
+            )
+    except factorization.DeadlineExceeded:  # no time to order: every certificate trivial
         path, analysis = "direct", None
     Q, levels, best_R, best_cost, lower, status = Q0, [], None, math.inf, -math.inf, None
     estimate = -math.inf
@@ -342,8 +419,9 @@ def run(problem: Problem, Q0: np.ndarray, options: StaircaseOptions, method: str
             best_R, best_cost = level.R, level.cost
         lower = max(lower, level.certificate.lower_bound(d, n))
         estimate = max(estimate, level.certificate.estimated_bound)
-        return meets_tolerance(level.certificate, best_cost, tolerance_of(best_cost), lower,
-                               estimate)
+        return meets_tolerance(
+            level.certificate, best_cost, tolerance_of(best_cost), lower, estimate
+        )
 
     def tolerance_of(cost: float) -> float:
         return tolerance(problem, cost, options.rtol, options.atol)
@@ -354,19 +432,32 @@ def run(problem: Problem, Q0: np.ndarray, options: StaircaseOptions, method: str
             # Not certified at LM's coarse tolerance: converge to a critical point (needed
             # both for the certificate and for the escape, Thm 5) and certify again.
             first = level.record
-            level = _solve_level(problem, level.Q, options, path, deadline,
-                                 options.refine_relative_tol, laplacian=laplacian)
+            level = _solve_level(
+                problem,
+                level.Q,
+                options,
+                path,
+                deadline,
+                options.refine_relative_tol,
+                laplacian=laplacian,
+            )
             _add_attempt(level.record, first)
             absorb(level)
         record, certificate, Q = level.record, level.certificate, level.Q
         laplacian = None
         levels.append(record)
-        status = classify(certificate, best_cost, tolerance_of(best_cost), lower=lower,
-                          estimate=estimate, rounded_cost=level.cost,
-                          levels_left=Q.shape[-1] < options.p_max,
-                          can_escape=certificate.converged,
-                          out_of_time=time.perf_counter() >= deadline,
-                          stopped=getattr(deadline, "stopped", False))
+        status = classify(
+            certificate,
+            best_cost,
+            tolerance_of(best_cost),
+            lower=lower,
+            estimate=estimate,
+            rounded_cost=level.cost,
+            levels_left=Q.shape[-1] < options.p_max,
+            can_escape=certificate.converged,
+            out_of_time=time.perf_counter() >= deadline,
+            stopped=getattr(deadline, "stopped", False),
+        )
         if status is None:
             t0 = time.perf_counter()
             with progress.phase("escape", f"p = {Q.shape[-1]} -> {Q.shape[-1] + 1}"):
@@ -374,15 +465,27 @@ def run(problem: Problem, Q0: np.ndarray, options: StaircaseOptions, method: str
             record.seconds_escape = time.perf_counter() - t0
         if options.progress is not None:
             options.progress(record)
-    timings = Timings(total=time.perf_counter() - start,
-                      iterations=sum(r.seconds_lm for r in levels),
-                      eig=sum(r.seconds_eig for r in levels),
-                      escape=sum(r.seconds_escape for r in levels))
-    return Result.build(best_R, problem.keys, cost=best_cost, status=status, lower_bound=lower,
-                        estimated_lower_bound=estimate, lambda_min=certificate.lambda_min,
-                        lambda_lower=certificate.lambda_lower,
-                        tolerance=tolerance_of(best_cost), method=method, levels=levels,
-                        timings=timings, factorization=factorization.summary(analysis, path))
+    timings = Timings(
+        total=time.perf_counter() - start,
+        iterations=sum(r.seconds_lm for r in levels),
+        eig=sum(r.seconds_eig for r in levels),
+        escape=sum(r.seconds_escape for r in levels),
+    )
+    return Result.build(
+        best_R,
+        problem.keys,
+        cost=best_cost,
+        status=status,
+        lower_bound=lower,
+        estimated_lower_bound=estimate,
+        lambda_min=certificate.lambda_min,
+        lambda_lower=certificate.lambda_lower,
+        tolerance=tolerance_of(best_cost),
+        method=method,
+        levels=levels,
+        timings=timings,
+        factorization=factorization.summary(analysis, path),
+    )
 
 
 def _add_attempt(record: LevelRecord, first: LevelRecord) -> None:

@@ -5,6 +5,7 @@ convention R_ij = R_i^T R_j E_ij with E_ij a random-axis rotation by an angle ~ 
 (Shonan Sec. 5.2 / Table 2, RAveSS Sec. 6 / Table 2); :func:`sfm_graph` also draws
 E_ij = exp([w]x) with w ~ N(0, sigma^2 I_3) (``noise="isotropic"``).
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -16,6 +17,7 @@ from .problem import Problem
 def axis_angle_rotations(angles: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     """Rotations (len(angles), 3, 3) about uniformly random axes by the given angles."""
     from scipy.spatial.transform import Rotation
+
     axes = rng.standard_normal((len(angles), 3))
     axes /= np.linalg.norm(axes, axis=1, keepdims=True)
     return Rotation.from_rotvec(axes * np.asarray(angles)[:, None]).as_matrix()
@@ -36,6 +38,7 @@ def isotropic_noise_rotations(m: int, sigma: float, rng: np.random.Generator) ->
     """m rotations exp([w]x), w ~ N(0, sigma^2 I_3): isotropic Gaussian noise in the tangent
     space (angle |w| Maxwell-distributed, RMS angle sqrt(3) sigma)."""
     from scipy.spatial.transform import Rotation
+
     return Rotation.from_rotvec(sigma * rng.standard_normal((m, 3))).as_matrix()
 
 
@@ -65,6 +68,7 @@ def _measure(truth, edges, sigma, rng, weights=None, noise: str = "axis-angle") 
 def cycle_graph(n: int, sigma: float, *, seed: int = 0) -> tuple[Problem, np.ndarray]:
     """n poses on a circular trajectory (R_i = Rz(2 pi i / n)), edges (i, i+1 mod n)."""
     from scipy.spatial.transform import Rotation
+
     if n < 3:
         raise ValueError("a cycle needs at least 3 poses")
     rng = np.random.default_rng(seed)
@@ -73,15 +77,16 @@ def cycle_graph(n: int, sigma: float, *, seed: int = 0) -> tuple[Problem, np.nda
     return _measure(truth, edges, sigma, rng), truth
 
 
-def random_graph(n: int, m: int, sigma: float, *, d: int = 3,
-                 seed: int = 0) -> tuple[Problem, np.ndarray]:
+def random_graph(
+    n: int, m: int, sigma: float, *, d: int = 3, seed: int = 0
+) -> tuple[Problem, np.ndarray]:
     """Haar-random rotations; a random spanning tree plus m - (n - 1) distinct random edges."""
     if not n - 1 <= m <= n * (n - 1) // 2:
         raise ValueError(f"m must be between n - 1 = {n - 1} and n(n-1)/2 = {n * (n - 1) // 2}")
     rng = np.random.default_rng(seed)
     truth = so.random_rotations(n, d, rng)
     order = rng.permutation(n)
-    parents = order[rng.integers(0, np.arange(1, n))]        # each node links to an earlier one
+    parents = order[rng.integers(0, np.arange(1, n))]  # each node links to an earlier one
     tree = np.sort(np.stack([parents, order[1:]], 1), axis=1)
     pairs = {tuple(e) for e in tree.tolist()}
     while len(pairs) < m:
@@ -90,8 +95,9 @@ def random_graph(n: int, m: int, sigma: float, *, d: int = 3,
     return _measure(truth, np.array(sorted(pairs)), sigma, rng), truth
 
 
-def slam_graph(n: int, d: int = 3, sigma: float = 0.05, *, closures: float = 1.0,
-               seed: int = 0) -> tuple[Problem, np.ndarray]:
+def slam_graph(
+    n: int, d: int = 3, sigma: float = 0.05, *, closures: float = 1.0, seed: int = 0
+) -> tuple[Problem, np.ndarray]:
     """SLAM-like: n poses on a lawnmower trajectory over a square grid (d = 2) or a stack of
     square layers (d = 3), the odometry chain (k, k + 1), and loop closures from each pose to
     the pose visited before it at the same place in the previous row (and, for d = 3, the
@@ -107,9 +113,10 @@ def slam_graph(n: int, d: int = 3, sigma: float = 0.05, *, closures: float = 1.0
     k = np.arange(n)
     layer, place = np.divmod(k, w * w) if d == 3 else (np.zeros(n, int), k)
     row, step = np.divmod(place, w)
-    column = np.where(row % 2 == 0, step, w - 1 - step)            # boustrophedon rows
-    previous_row = layer * w * w + (row - 1) * w + np.where((row - 1) % 2 == 0, column,
-                                                            w - 1 - column)
+    column = np.where(row % 2 == 0, step, w - 1 - step)  # boustrophedon rows
+    previous_row = (
+        layer * w * w + (row - 1) * w + np.where((row - 1) % 2 == 0, column, w - 1 - column)
+    )
     candidates = [np.stack([previous_row, k], 1)[row > 0]]
     if d == 3:
         candidates.append(np.stack([k - w * w, k], 1)[layer > 0])
@@ -121,8 +128,15 @@ def slam_graph(n: int, d: int = 3, sigma: float = 0.05, *, closures: float = 1.0
     return _measure(truth, edges, sigma, rng), truth
 
 
-def slam_pose_graph(n: int, d: int = 3, sigma: float = 0.05, sigma_t: float = 0.05, *,
-                    closures: float = 1.0, seed: int = 0):
+def slam_pose_graph(
+    n: int,
+    d: int = 3,
+    sigma: float = 0.05,
+    sigma_t: float = 0.05,
+    *,
+    closures: float = 1.0,
+    seed: int = 0,
+):
     """The graph of :func:`slam_graph` with translations: pose k at its grid place
     (column, row[, layer]) with unit spacing, t~_ij = R_i^T (t_j - t_i) + e, e ~ N(0,
     sigma_t^2 I_d), and SE-Sync's weights of that noise, kappa = d / (2 tr Sigma_rot) with
@@ -144,8 +158,9 @@ def slam_pose_graph(n: int, d: int = 3, sigma: float = 0.05, sigma_t: float = 0.
     m, r = len(i), so.dim(d)
     kappa = np.full(m, d / (2 * r * sigma**2))
     tau = np.full(m, 1 / sigma_t**2)
-    problem = PoseProblem.from_arrays(rotation_problem.edges, rotation_problem.rotations,
-                                      measured, kappa, tau, keys=np.arange(n))
+    problem = PoseProblem.from_arrays(
+        rotation_problem.edges, rotation_problem.rotations, measured, kappa, tau, keys=np.arange(n)
+    )
     return problem, truth, position
 
 
@@ -153,9 +168,17 @@ def slam_pose_graph(n: int, d: int = 3, sigma: float = 0.05, sigma_t: float = 0.
 OUTLIER_KINDS = ("uniform", "structured", "twisted", "consistent")
 
 
-def sfm_graph(n: int, m: int, sigma: float, outlier_fraction: float, *, seed: int = 0,
-              outliers: str = "uniform", noise: str = "axis-angle",
-              return_outliers: bool = False):
+def sfm_graph(
+    n: int,
+    m: int,
+    sigma: float,
+    outlier_fraction: float,
+    *,
+    seed: int = 0,
+    outliers: str = "uniform",
+    noise: str = "axis-angle",
+    return_outliers: bool = False,
+):
     """SfM-like: cameras on a sphere looking at its centre, edges between cameras with
     overlapping views (:func:`view_graph`: the nearest pairs by viewing angle, kept
     connected, m edges), and a fraction of the measurements replaced by outliers.
@@ -183,10 +206,10 @@ def sfm_graph(n: int, m: int, sigma: float, outlier_fraction: float, *, seed: in
     rng = np.random.default_rng(seed)
     centres = rng.standard_normal((n, 3))
     centres /= np.linalg.norm(centres, axis=1, keepdims=True)
-    z = -centres                                          # optical axis towards the centre
+    z = -centres  # optical axis towards the centre
     x = np.cross(z, rng.standard_normal((n, 3)))
     x /= np.linalg.norm(x, axis=1, keepdims=True)
-    truth = np.stack([x, np.cross(z, x), z], axis=2)      # columns: camera axes in the world
+    truth = np.stack([x, np.cross(z, x), z], axis=2)  # columns: camera axes in the world
     edges = view_graph(z, m)
     problem = _measure(truth, edges, sigma, rng, noise=noise)
     bad = rng.random(len(edges)) < outlier_fraction
@@ -247,8 +270,8 @@ def view_graph(axes: np.ndarray, m: int) -> np.ndarray:
         angle, pairs = _angles(axes, pairs), _codes(*pairs.T, n)
         pairs = pairs[np.lexsort((pairs, angle))[:m]]
         new = ~np.isin(pairs, spanning)
-        last = np.searchsorted(np.cumsum(new), extra)       # the extra-th pair not in the tree
-        spanning = np.sort(np.concatenate([spanning, pairs[:last + 1][new[:last + 1]]]))
+        last = np.searchsorted(np.cumsum(new), extra)  # the extra-th pair not in the tree
+        spanning = np.sort(np.concatenate([spanning, pairs[: last + 1][new[: last + 1]]]))
     return np.stack(np.divmod(spanning, n), 1)
 
 
@@ -269,8 +292,7 @@ def _first_of_each(values: np.ndarray) -> np.ndarray:
 
 def _angles(axes: np.ndarray, pairs: np.ndarray) -> np.ndarray:
     """Viewing angles arccos(z_i . z_j) of the pairs (k, 2)."""
-    return np.arccos(np.clip(np.einsum("ij,ij->i", axes[pairs[:, 0]], axes[pairs[:, 1]]),
-                             -1, 1))
+    return np.arccos(np.clip(np.einsum("ij,ij->i", axes[pairs[:, 0]], axes[pairs[:, 1]]), -1, 1))
 
 
 def _hull_edges(axes: np.ndarray) -> np.ndarray:
@@ -293,10 +315,12 @@ def _spanning_tree(axes: np.ndarray, candidates: np.ndarray) -> np.ndarray:
 
     n = len(axes)
     pairs = np.stack(np.divmod(candidates[_first_of_each(candidates)], n), 1)
-    weights = _angles(axes, pairs) + 1e-9                     # 0 would mean "no edge"
+    weights = _angles(axes, pairs) + 1e-9  # 0 would mean "no edge"
     graph = coo_matrix((weights, (pairs[:, 0], pairs[:, 1])), shape=(n, n))
     tree = minimum_spanning_tree(graph.tocsr()).tocoo()
     if tree.nnz != n - 1:
-        raise RuntimeError(f"the view graph's candidate edges leave {n - tree.nnz} "
-                           "components (cameras in a degenerate position)")
+        raise RuntimeError(
+            f"the view graph's candidate edges leave {n - tree.nnz} "
+            "components (cameras in a degenerate position)"
+        )
     return np.sort(_codes(tree.row, tree.col, n))

@@ -8,6 +8,7 @@ spin after each call, taking the cores the C++ factorizations and assemblies run
 every BLAS library loaded (numpy's and scipy's OpenBLAS) limited to one thread, and restores
 the user's setting after.
 """
+
 from __future__ import annotations
 
 import contextlib
@@ -23,6 +24,7 @@ def _controller():
     """threadpoolctl's view of the BLAS libraries loaded now (built once: a few ms)."""
     import scipy.sparse.linalg  # noqa: F401  (loads scipy's OpenBLAS, ARPACK's)
     from threadpoolctl import ThreadpoolController
+
     return ThreadpoolController()
 
 

@@ -24,6 +24,7 @@ whitespace, and a comment may hold any bytes. Camera ids are ASCII decimal integ
 (no hexadecimal, digit separators or non-ASCII digits, which Python's ``float`` would take),
 finite.
 """
+
 from __future__ import annotations
 
 import re
@@ -48,6 +49,7 @@ ROTATION_TOLERANCE = PRINTED_ROTATION_TOLERANCE
 class ViewGraphFormatError(FormatError):
     """A malformed view-graph file (1DSfM ``EGs.txt``, ``cc.txt``, relative rotations):
     ``path:line: reason``."""
+
 
 #: A byte no number may hold: with these excluded, what ``float`` accepts is ASCII decimal or
 #: scientific notation, or a spelling of NaN / infinity (rejected as not finite).
@@ -125,8 +127,12 @@ def _numbers(path, numbers: np.ndarray, rows: list[list[bytes]], width: int) -> 
             raise ValueError("a byte outside numbers")
         values = np.array(flat, dtype=float)
     except ValueError:
-        line, token = next((line, token) for line, row in zip(numbers, rows)
-                           for token in row if not _is_number(token))
+        line, token = next(
+            (line, token)
+            for line, row in zip(numbers, rows)
+            for token in row
+            if not _is_number(token)
+        )
         raise ViewGraphFormatError(path, int(line), f"{_text(token)} is not a number") from None
     values = values.reshape(len(rows), width)
     bad = np.flatnonzero(~np.isfinite(values).all(axis=1))
@@ -140,11 +146,15 @@ def _camera_ids(path, lines, tokens: list[bytes]) -> np.ndarray:
     exactly; a bad one names its line."""
     ids = []
     for line, token in zip(lines, tokens):
-        value = int(token) if token.isdigit() else -1   # bytes.isdigit: ASCII digits only
+        value = int(token) if token.isdigit() else -1  # bytes.isdigit: ASCII digits only
         if not 0 <= value <= _INT64_MAX:
-            raise ViewGraphFormatError(path, int(line), f"{_text(token)} is not a camera id: "
-                                       "camera ids must be integers >= 0 and below 2^63, in "
-                                       "ASCII decimal")
+            raise ViewGraphFormatError(
+                path,
+                int(line),
+                f"{_text(token)} is not a camera id: "
+                "camera ids must be integers >= 0 and below 2^63, in "
+                "ASCII decimal",
+            )
         ids.append(value)
     return np.array(ids, dtype=np.int64)
 
@@ -155,8 +165,9 @@ def _ids(path, numbers: np.ndarray, rows: list[list[bytes]]) -> np.ndarray:
     ids = _camera_ids(path, np.repeat(numbers, 2), tokens).reshape(-1, 2)
     loops = np.flatnonzero(ids[:, 0] == ids[:, 1])
     if len(loops):
-        raise ViewGraphFormatError(path, int(numbers[loops[0]]),
-                                   f"self-loop on camera {ids[loops[0], 0]}")
+        raise ViewGraphFormatError(
+            path, int(numbers[loops[0]]), f"self-loop on camera {ids[loops[0], 0]}"
+        )
     return ids
 
 
@@ -168,9 +179,12 @@ def _projected(path, numbers: np.ndarray, M: np.ndarray) -> tuple[np.ndarray, np
     bad = np.flatnonzero((np.linalg.det(M) <= 0) | (corrections > PRINTED_ROTATION_TOLERANCE))
     if len(bad):
         k = bad[0]
-        raise ViewGraphFormatError(path, int(numbers[k]),
-                                   f"not a rotation (det {np.linalg.det(M[k]):.6g}, distance "
-                                   f"{corrections[k]:.3g} to SO(3) > {PRINTED_ROTATION_TOLERANCE})")
+        raise ViewGraphFormatError(
+            path,
+            int(numbers[k]),
+            f"not a rotation (det {np.linalg.det(M[k]):.6g}, distance "
+            f"{corrections[k]:.3g} to SO(3) > {PRINTED_ROTATION_TOLERANCE})",
+        )
     return R, corrections
 
 
@@ -179,9 +193,11 @@ def _quaternions(path, numbers: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, 
     norms = np.linalg.norm(q, axis=1)
     bad = np.flatnonzero(np.abs(norms - 1) > QUATERNION_TOLERANCE)
     if len(bad):
-        raise ViewGraphFormatError(path, int(numbers[bad[0]]),
-                                   f"quaternion norm {norms[bad[0]]:.6g} is not 1 (tolerance "
-                                   f"{QUATERNION_TOLERANCE})")
+        raise ViewGraphFormatError(
+            path,
+            int(numbers[bad[0]]),
+            f"quaternion norm {norms[bad[0]]:.6g} is not 1 (tolerance {QUATERNION_TOLERANCE})",
+        )
     return so.quaternions_to_rotations(q), np.abs(norms - 1)
 
 
@@ -202,10 +218,16 @@ def read_component(path) -> np.ndarray:
 def _restrict(data: ViewGraphData, cameras: np.ndarray) -> ViewGraphData:
     """``data`` without the edges that leave ``cameras`` (counted in outside_component)."""
     keep = np.isin(data.edges, cameras).all(axis=1)
-    return ViewGraphData(data.path, data.edges[keep], data.rotations[keep], data.lines[keep],
-                         data.corrections[keep],
-                         None if data.translations is None else data.translations[keep],
-                         cameras, int((~keep).sum()))
+    return ViewGraphData(
+        data.path,
+        data.edges[keep],
+        data.rotations[keep],
+        data.lines[keep],
+        data.corrections[keep],
+        None if data.translations is None else data.translations[keep],
+        cameras,
+        int((~keep).sum()),
+    )
 
 
 def read_1dsfm(path, component="auto") -> ViewGraphData:
@@ -227,13 +249,13 @@ def read_1dsfm(path, component="auto") -> ViewGraphData:
         raise ViewGraphFormatError(path, 1, "no measurements")
     bad = np.flatnonzero(counts != 14)
     if len(bad):
-        raise ViewGraphFormatError(path, int(numbers[bad[0]]),
-                                   f"expected 14 fields (i j R(9) t(3)), got {counts[bad[0]]}")
+        raise ViewGraphFormatError(
+            path, int(numbers[bad[0]]), f"expected 14 fields (i j R(9) t(3)), got {counts[bad[0]]}"
+        )
     edges = _ids(path, numbers, rows)
     values = _numbers(path, numbers, [row[2:] for row in rows], 12)
     R, corrections = _projected(path, numbers, values[:, :9].reshape(-1, 3, 3))
-    data = ViewGraphData(str(path), edges, R, numbers, corrections, values[:, 9:],
-                         np.unique(edges))
+    data = ViewGraphData(str(path), edges, R, numbers, corrections, values[:, 9:], np.unique(edges))
     if isinstance(component, str) and component == "auto":
         beside = Path(path).with_name("cc.txt")
         component = beside if beside.is_file() else None
@@ -263,9 +285,11 @@ def read_relative_rotations(path) -> ViewGraphData:
         raise ViewGraphFormatError(path, 1, "no measurements")
     bad = np.flatnonzero((counts != 6) & (counts != 11))
     if len(bad):
-        raise ViewGraphFormatError(path, int(numbers[bad[0]]),
-                                   f"expected 6 fields (i j qx qy qz qw) or 11 (i j R(9)), got "
-                                   f"{counts[bad[0]]}")
+        raise ViewGraphFormatError(
+            path,
+            int(numbers[bad[0]]),
+            f"expected 6 fields (i j qx qy qz qw) or 11 (i j R(9)), got {counts[bad[0]]}",
+        )
     R = np.empty((len(rows), 3, 3))
     corrections = np.empty(len(rows))
     edges = np.empty((len(rows), 2), dtype=np.int64)

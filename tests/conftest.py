@@ -21,7 +21,9 @@ def bundled(name: str) -> str:
     return gtsam.findExampleDataFile(name)
 
 
-def random_problem(n: int, extra: int, d: int, noise: float, seed: int) -> tuple[Problem, np.ndarray]:
+def random_problem(
+    n: int, extra: int, d: int, noise: float, seed: int
+) -> tuple[Problem, np.ndarray]:
     """A connected random graph (a spanning path plus ``extra`` random edges) with noisy
     relative rotations R_ij = R_i^T R_j exp(noise); returns (problem, ground truth)."""
     rng = np.random.default_rng(seed)
@@ -40,6 +42,7 @@ def random_problem(n: int, extra: int, d: int, noise: float, seed: int) -> tuple
 
 def _expm(X):
     from scipy.linalg import expm
+
     return expm(X)
 
 
@@ -60,6 +63,7 @@ def progress_events(records):
     """(phase, event) of the phase records, heartbeats left out, "lm" per LM step and "level"
     per level record."""
     from shonan_gtsam.result import IterationRecord, LevelRecord
+
     out = []
     for record in records:
         if isinstance(record, IterationRecord):
@@ -76,7 +80,9 @@ def heartbeat_phases(monkeypatch, run):
     (no timing assumed): ``run(on_phase)`` solves and returns its result, which must be
     certified; afterwards no progress thread is left."""
     import threading
+
     from shonan_gtsam import factorization, progress
+
     monkeypatch.setattr(progress, "HEARTBEAT_S", 0.01)
     beat, inside = threading.Event(), set()
 

@@ -7,6 +7,7 @@ file and a line of it. Anything else prints the case and exits 1; a crash kills 
 (the parent sees the signal). ``--huge`` adds 100 MB lines. The last line of the output is a
 JSON summary: cases, parsed, rejected, and the reasons seen.
 """
+
 from __future__ import annotations
 
 import json
@@ -24,11 +25,47 @@ from shonan_gtsam import Problem
 from shonan_gtsam.io import G2oFormatError, read_pose_graph
 
 INT64_MAX = 2**63 - 1
-HUGE_IDS = [str(INT64_MAX), str(INT64_MAX + 1), str(2**64), str(2**64 + 1), str(10**30),
-            "9" * 400, "0" * 1000 + "1", str(-2**63), "-1", "00", "1_0", "\u0663", "+1"]
-SPECIAL_NUMBERS = ["nan", "-nan", "NaN", "inf", "-inf", "Infinity", "1e999", "-1e400",
-                   "1e308", "-1e308", "1.7976931348623157e308", "5e-324", "1e-320", "1e-400",
-                   "0", "-0", "1e-300", "1e300", "0x1p3", "1_0", "\u0661", "", "#", "\x00"]
+HUGE_IDS = [
+    str(INT64_MAX),
+    str(INT64_MAX + 1),
+    str(2**64),
+    str(2**64 + 1),
+    str(10**30),
+    "9" * 400,
+    "0" * 1000 + "1",
+    str(-(2**63)),
+    "-1",
+    "00",
+    "1_0",
+    "\u0663",
+    "+1",
+]
+SPECIAL_NUMBERS = [
+    "nan",
+    "-nan",
+    "NaN",
+    "inf",
+    "-inf",
+    "Infinity",
+    "1e999",
+    "-1e400",
+    "1e308",
+    "-1e308",
+    "1.7976931348623157e308",
+    "5e-324",
+    "1e-320",
+    "1e-400",
+    "0",
+    "-0",
+    "1e-300",
+    "1e300",
+    "0x1p3",
+    "1_0",
+    "\u0661",
+    "",
+    "#",
+    "\x00",
+]
 
 
 def valid_text(rng: random.Random) -> str:
@@ -54,12 +91,18 @@ def valid_text(rng: random.Random) -> str:
         else:
             q = np.array([rng.gauss(0, 1) for _ in range(4)])
             q /= np.linalg.norm(q)
-            entries = [rng.uniform(1, 100) if r == c else rng.uniform(-0.1, 0.1)
-                       for r in range(6) for c in range(r, 6)]
+            entries = [
+                rng.uniform(1, 100) if r == c else rng.uniform(-0.1, 0.1)
+                for r in range(6)
+                for c in range(r, 6)
+            ]
             block = " " + " ".join(f"{v!r}" for v in entries)
             if style == "SE3:QUAT":
-                lines.append(f"EDGE_SE3:QUAT {a} {b} 1 2 3 " + " ".join(repr(float(v)) for v in q)
-                             + (block if info else ""))
+                lines.append(
+                    f"EDGE_SE3:QUAT {a} {b} 1 2 3 "
+                    + " ".join(repr(float(v)) for v in q)
+                    + (block if info else "")
+                )
             else:
                 lines.append(f"EDGE3 {a} {b} 1 2 3 0.1 -0.2 0.3" + block)
     if rng.random() < 0.2:
@@ -79,9 +122,20 @@ def replace_field(rng, text: str, pool) -> str:
 
 def case(rng: random.Random, huge: bool) -> tuple[str, bytes]:
     """(kind, file content) of one hostile case."""
-    kind = rng.choice(["huge id", "special number", "binary garbage", "garbage inside",
-                       "truncated", "empty", "near 2^63", "long line", "valid"]
-                      + (["100 MB line"] if huge else []))
+    kind = rng.choice(
+        [
+            "huge id",
+            "special number",
+            "binary garbage",
+            "garbage inside",
+            "truncated",
+            "empty",
+            "near 2^63",
+            "long line",
+            "valid",
+        ]
+        + (["100 MB line"] if huge else [])
+    )
     if kind == "huge id":
         return kind, replace_field(rng, valid_text(rng), HUGE_IDS).encode()
     if kind == "special number":
@@ -94,13 +148,26 @@ def case(rng: random.Random, huge: bool) -> tuple[str, bytes]:
     if kind == "garbage inside":
         raw = valid_text(rng).encode()
         at = rng.randint(0, len(raw))
-        return kind, raw[:at] + bytes(rng.randrange(256) for _ in range(rng.randint(1, 20))) + raw[at:]
+        return kind, raw[:at] + bytes(rng.randrange(256) for _ in range(rng.randint(1, 20))) + raw[
+            at:
+        ]
     if kind == "truncated":
         raw = valid_text(rng).encode()
-        return kind, raw[:rng.randint(0, len(raw))]
+        return kind, raw[: rng.randint(0, len(raw))]
     if kind == "empty":
-        return kind, rng.choice([b"", b"\n", b"\n\n\n", b"   \t\n", b"# comment\n", b"\xef\xbb\xbf",
-                                 b"VERTEX_SE2 0 0 0 0\n", b"FIX 0\n", b"\r\n\r\n"])
+        return kind, rng.choice(
+            [
+                b"",
+                b"\n",
+                b"\n\n\n",
+                b"   \t\n",
+                b"# comment\n",
+                b"\xef\xbb\xbf",
+                b"VERTEX_SE2 0 0 0 0\n",
+                b"FIX 0\n",
+                b"\r\n\r\n",
+            ]
+        )
     if kind == "near 2^63":
         keys = [INT64_MAX - rng.randint(0, 3) for _ in range(2)]
         if keys[0] == keys[1]:
@@ -153,8 +220,16 @@ def main() -> int:
                 return 1
             path.unlink()
     parsed = outcomes.pop("parsed", 0)
-    print(json.dumps({"cases": count, "parsed": parsed, "rejected": sum(outcomes.values()),
-                      "reasons": dict(outcomes.most_common(12))}))
+    print(
+        json.dumps(
+            {
+                "cases": count,
+                "parsed": parsed,
+                "rejected": sum(outcomes.values()),
+                "reasons": dict(outcomes.most_common(12)),
+            }
+        )
+    )
     return 0
 
 

@@ -10,6 +10,7 @@ with L the connection Laplacian (built here from the measurements, not by
 and is what makes tr(L Z) + c equal f(R) at Z = R^T R for measurements that are only almost
 rotations. f_SDP <= f* <= f(R) for any rotations R.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -47,15 +48,18 @@ def sdp_optimum(problem, *, tol: float = 1e-10) -> SdpSolution:
 
     n, d = problem.n, problem.d
     L = dense_laplacian(problem.edges, problem.rotations, problem.weights, n)
-    c = float(np.sum(problem.weights * (np.einsum("mab,mab->m", problem.rotations,
-                                                  problem.rotations) - d)))
+    c = float(
+        np.sum(
+            problem.weights * (np.einsum("mab,mab->m", problem.rotations, problem.rotations) - d)
+        )
+    )
     scale = max(float(np.abs(L).max()), 1e-300)
     Z = cp.Variable((d * n, d * n), symmetric=True)
-    constraints = [Z >> 0] + [Z[d * i:d * i + d, d * i:d * i + d] == np.eye(d)
-                              for i in range(n)]
+    constraints = [Z >> 0] + [
+        Z[d * i : d * i + d, d * i : d * i + d] == np.eye(d) for i in range(n)
+    ]
     sdp = cp.Problem(cp.Minimize(cp.trace((L / scale) @ Z)), constraints)
-    sdp.solve(solver=cp.CLARABEL, tol_gap_abs=tol, tol_gap_rel=tol, tol_feas=tol,
-              max_iter=500)
+    sdp.solve(solver=cp.CLARABEL, tol_gap_abs=tol, tol_gap_rel=tol, tol_feas=tol, max_iter=500)
     if sdp.status not in ("optimal", "optimal_inaccurate"):
         raise RuntimeError(f"the SDP oracle failed: {sdp.status}")
     primal = float(np.trace(L @ Z.value)) + c

@@ -1,4 +1,5 @@
 """Accuracy against ground truth (shonan_gtsam.accuracy)."""
+
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
@@ -11,12 +12,12 @@ def test_errors_after_alignment_are_the_planted_angles():
     rng = np.random.default_rng(0)
     truth = random_initialization(9, rng)
     G = Rotation.from_rotvec([0.3, -1.0, 2.0]).as_matrix()
-    planted = np.array([0, 0, 0, 0, 0, 0, 0.5, 3.0, 90.0])       # degrees
+    planted = np.array([0, 0, 0, 0, 0, 0, 0.5, 3.0, 90.0])  # degrees
     E = Rotation.from_rotvec(np.radians(planted)[:, None] * [[0, 0, 1]]).as_matrix()
-    estimate = G @ truth @ E                                       # gauge G, errors E
+    estimate = G @ truth @ E  # gauge G, errors E
     result = acc.accuracy(estimate, truth)
     np.testing.assert_allclose(result.errors_deg, planted, atol=1e-6)
-    np.testing.assert_allclose(result.alignment, G.T, atol=1e-8)   # the L1 mean ignores 90 deg
+    np.testing.assert_allclose(result.alignment, G.T, atol=1e-8)  # the L1 mean ignores 90 deg
     assert result.median_deg == pytest.approx(0, abs=1e-6)
     assert result.max_deg == pytest.approx(90) and result.mean_deg == pytest.approx(93.5 / 9)
     assert result.within == pytest.approx({1.0: 7 / 9, 2.0: 7 / 9, 5.0: 8 / 9})

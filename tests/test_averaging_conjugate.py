@@ -1,4 +1,5 @@
 """Conjugate rotation averaging (Hartley et al. 2013, Sec. 6): R_i S = S L_i."""
+
 import warnings
 
 import numpy as np
@@ -27,10 +28,17 @@ def angle(A, B):
 
 def local_minimum(f, S):
     """The lowest f(S exp(x)) Nelder-Mead finds near S."""
-    return minimize(lambda x: f(S @ Rotation.from_rotvec(x).as_matrix()), np.zeros(3),
-                    method="Nelder-Mead", options=dict(xatol=1e-10, fatol=1e-14, maxiter=3000,
-                                                       initial_simplex=0.05 * np.vstack(
-                                                           [np.zeros(3), np.eye(3)]))).fun
+    return minimize(
+        lambda x: f(S @ Rotation.from_rotvec(x).as_matrix()),
+        np.zeros(3),
+        method="Nelder-Mead",
+        options=dict(
+            xatol=1e-10,
+            fatol=1e-14,
+            maxiter=3000,
+            initial_simplex=0.05 * np.vstack([np.zeros(3), np.eye(3)]),
+        ),
+    ).fun
 
 
 @pytest.mark.parametrize("method", METHODS)
@@ -55,8 +63,10 @@ def test_linear_quaternion_solution_minimizes_the_squared_quaternion_distance():
     S, R, L, w = pairs(12, 0.1, seed=3)
     quat = averaging.conjugate(R, L, method="quaternion", weights=w)
     assert averaging.conjugate_conditions(R, L, quat).satisfied
+
     def f(X):
         return averaging.conjugate_cost(R, L, X, metric="quaternion", order=2, weights=w)
+
     assert f(quat) <= local_minimum(f, quat) + 1e-13
     assert angle(averaging.conjugate(R, L, method="axis", weights=w), quat) < 1e-9
 
@@ -74,12 +84,12 @@ def test_park_martin_minimizes_the_log_distance():
 def test_geodesic_l1_is_a_minimum_of_the_l1_cost():
     """Alg. 4: a (local) minimum of sum w d_angle(R_i S, S L_i), below the L2 solutions."""
     S, R, L, w = pairs(15, 0.05, seed=5)
-    L[0] = L[0] @ Rotation.from_rotvec([0.0, 0.0, 1.0]).as_matrix()     # an outlier
+    L[0] = L[0] @ Rotation.from_rotvec([0.0, 0.0, 1.0]).as_matrix()  # an outlier
     l1 = averaging.conjugate(R, L, method="geodesic-l1", weights=w)
     f = lambda X: averaging.conjugate_cost(R, L, X, weights=w)  # noqa: E731
     assert f(l1) <= local_minimum(f, l1) + 1e-9
     assert f(l1) < f(averaging.conjugate(R, L, weights=w))
-    assert angle(l1, S) < angle(averaging.conjugate(R, L, weights=w), S)   # robust to it
+    assert angle(l1, S) < angle(averaging.conjugate(R, L, weights=w), S)  # robust to it
 
 
 def test_conditions_fail_near_pi_and_the_linear_methods_say_so():

@@ -1,15 +1,20 @@
 """Multiple rotation averaging (Hartley et al. 2013, Sec. 7): the paper's examples, and the
 four methods against the certified optimum of ``solve(problem, method="SL")``."""
+
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
 import shonan_gtsam as sg
-from shonan_gtsam import averaging, so, synthetic
 from conftest import random_problem
+from shonan_gtsam import averaging, so, synthetic
 
-METHODS = {"govindu": averaging.govindu, "chordal-linear": averaging.chordal_linear,
-           "block-jacobi": averaging.block_jacobi, "l1-weiszfeld": averaging.l1_weiszfeld}
+METHODS = {
+    "govindu": averaging.govindu,
+    "chordal-linear": averaging.chordal_linear,
+    "block-jacobi": averaging.block_jacobi,
+    "l1-weiszfeld": averaging.l1_weiszfeld,
+}
 
 
 def max_error(R, truth):
@@ -29,7 +34,7 @@ def test_unsigned_quaternion_system_has_determinant_16():
     problem = three_cycle()
     M = averaging.quaternion_system(problem, signs=False).toarray()
     assert M.shape == (12, 12)
-    assert np.linalg.det(M) == pytest.approx(16.0, rel=1e-12)      # no exact solution
+    assert np.linalg.det(M) == pytest.approx(16.0, rel=1e-12)  # no exact solution
     assert np.linalg.svd(M, compute_uv=False).min() > 0.5
     unsigned = averaging.govindu(problem, signs=False)
     assert unsigned.cost > 1.0 and not unsigned.certified
@@ -38,7 +43,7 @@ def test_unsigned_quaternion_system_has_determinant_16():
 def test_signed_quaternion_system_solves_the_cycle():
     problem = three_cycle()
     M = averaging.quaternion_system(problem).toarray()
-    assert np.linalg.svd(M, compute_uv=False).min() < 1e-12          # an exact solution
+    assert np.linalg.svd(M, compute_uv=False).min() < 1e-12  # an exact solution
     result = averaging.govindu(problem)
     assert result.cost < 1e-20 and result.certified
 
@@ -47,7 +52,7 @@ def cycle_minima(n=8):
     """Sec. 7.3: a noiseless cycle of 2 pi / n steps about one axis, its true rotations
     (cost 0) and the identities (sum d_angle^2 = 4 pi^2 / n)."""
     problem, truth = synthetic.cycle_graph(n, 0.0)
-    return problem, ((truth, 0.0), (np.tile(np.eye(3), (n, 1, 1)), 4 * np.pi ** 2 / n))
+    return problem, ((truth, 0.0), (np.tile(np.eye(3), (n, 1, 1)), 4 * np.pi**2 / n))
 
 
 def test_cycle_minima_have_the_stated_costs_and_are_critical_with_psd_hessian():
@@ -77,11 +82,13 @@ def derivatives(problem, R, h=1e-4):
     """Central-difference gradient and Hessian of sum d_angle^2 at R_i exp(x_i)."""
     N = 3 * problem.n
     f = lambda x: averaging.multiple_cost(  # noqa: E731
-        problem, R @ Rotation.from_rotvec(x.reshape(-1, 3)).as_matrix())
+        problem, R @ Rotation.from_rotvec(x.reshape(-1, 3)).as_matrix()
+    )
     E = h * np.eye(N)
     gradient = np.array([(f(e) - f(-e)) / (2 * h) for e in E])
-    hessian = np.array([[(f(a + b) - f(a - b) - f(b - a) + f(-a - b)) / (4 * h * h)
-                         for b in E] for a in E])
+    hessian = np.array(
+        [[(f(a + b) - f(a - b) - f(b - a) + f(-a - b)) / (4 * h * h) for b in E] for a in E]
+    )
     return gradient, hessian
 
 
@@ -106,15 +113,23 @@ def test_methods_against_the_certified_optimum():
         assert results[name].cost <= 1.001 * sl.cost
     assert results["block-jacobi"].cost == pytest.approx(sl.cost, rel=1e-7)
     assert results["block-jacobi"].certified
-    l1 = {name: averaging.multiple_cost(problem, r.rotations, order=1)
-          for name, r in results.items()}
+    l1 = {
+        name: averaging.multiple_cost(problem, r.rotations, order=1) for name, r in results.items()
+    }
     assert l1["l1-weiszfeld"] < min(v for k, v in l1.items() if k != "l1-weiszfeld")
     assert l1["l1-weiszfeld"] < averaging.multiple_cost(problem, sl.rotations, order=1)
 
 
-@pytest.mark.parametrize("metric, order, algorithm", [
-    ("geodesic", 2, None), ("geodesic", 1, "weiszfeld"), ("quaternion", 2, None),
-    ("chordal", 2, "eigenvector"), ("chordal", 1, None)])
+@pytest.mark.parametrize(
+    "metric, order, algorithm",
+    [
+        ("geodesic", 2, None),
+        ("geodesic", 1, "weiszfeld"),
+        ("quaternion", 2, None),
+        ("chordal", 2, "eigenvector"),
+        ("chordal", 1, None),
+    ],
+)
 def test_block_jacobi_takes_any_single_mean(metric, order, algorithm):
     """With the metric's mean as the inner step, Alg. 5 lowers that metric's cost below the
     value at the optimum of ours (f, the chordal L2 cost)."""
@@ -138,8 +153,10 @@ def test_planar_and_disconnected_problems():
         with pytest.raises(ValueError, match="SO\\(3\\)"):
             sg.solve(planar, method=name)
     three, _ = random_problem(n=6, extra=2, d=3, noise=0.0, seed=2)
-    apart = sg.Problem.from_arrays(np.vstack([three.edges, three.edges + 6]),
-                                   np.concatenate([three.rotations, three.rotations]))
+    apart = sg.Problem.from_arrays(
+        np.vstack([three.edges, three.edges + 6]),
+        np.concatenate([three.rotations, three.rotations]),
+    )
     for name in ("govindu", "block-jacobi", "l1-weiszfeld"):
         with pytest.raises(ValueError, match="connected"):
             getattr(averaging, name.replace("-", "_"))(apart)

@@ -1,5 +1,6 @@
 """Single rotation averaging (Hartley et al. 2013, Sec. 5): the paper's statements, checked
 numerically against scipy (Rotation, optimize) and brute-force multi-start minimization."""
+
 import numpy as np
 import pytest
 from scipy.optimize import minimize
@@ -7,9 +8,11 @@ from scipy.spatial.transform import Rotation
 
 from shonan_gtsam import averaging, so
 
-COMBINATIONS = [(metric, order, algorithm)
-                for (metric, order), algorithms in averaging.ALGORITHMS.items()
-                for algorithm in algorithms]
+COMBINATIONS = [
+    (metric, order, algorithm)
+    for (metric, order), algorithms in averaging.ALGORITHMS.items()
+    for algorithm in algorithms
+]
 
 
 def ball(n, radius, seed):
@@ -30,11 +33,14 @@ def cost(R, w, S, metric, order):
 def quaternion_cost(q, w, s, metric, order):
     """sum w d(R_i, S)^order from quaternions (x, y, z, w) q_i and s (Table 2), fast enough
     for the brute-force searches."""
-    v = s[3] * q[:, :3] - q[:, 3:] * s[:3] - np.cross(s[:3], q[:, :3])   # vector part of s* q_i
+    v = s[3] * q[:, :3] - q[:, 3:] * s[:3] - np.cross(s[:3], q[:, :3])  # vector part of s* q_i
     theta = 2 * np.arctan2(np.linalg.norm(v, axis=1), np.abs(q @ s))
-    d = {"geodesic": theta, "chordal": 2 * np.sqrt(2) * np.sin(theta / 2),
-         "quaternion": 2 * np.sin(theta / 4)}[metric]
-    return float(w @ d ** order)
+    d = {
+        "geodesic": theta,
+        "chordal": 2 * np.sqrt(2) * np.sin(theta / 2),
+        "quaternion": 2 * np.sin(theta / 4),
+    }[metric]
+    return float(w @ d**order)
 
 
 def brute_force(R, w, metric, order, starts=6, seed=0):
@@ -43,11 +49,24 @@ def brute_force(R, w, metric, order, starts=6, seed=0):
     q = Rotation.from_matrix(R).as_quat()
     best = (np.inf, None)
     for S0 in Rotation.concatenate([Rotation.from_matrix(R), Rotation.random(starts, rng)]):
-        f = lambda x: quaternion_cost(q, w, (S0 * Rotation.from_rotvec(x)).as_quat(),  # noqa: E731
-                                      metric, order)
-        out = minimize(f, np.zeros(3), method="Nelder-Mead",
-                       options=dict(xatol=1e-10, fatol=1e-13, maxiter=4000, initial_simplex=
-                                    0.3 * np.vstack([np.zeros(3), np.eye(3)])))
+        f = lambda x: quaternion_cost(
+            q,
+            w,
+            (S0 * Rotation.from_rotvec(x)).as_quat(),  # noqa: E731
+            metric,
+            order,
+        )
+        out = minimize(
+            f,
+            np.zeros(3),
+            method="Nelder-Mead",
+            options=dict(
+                xatol=1e-10,
+                fatol=1e-13,
+                maxiter=4000,
+                initial_simplex=0.3 * np.vstack([np.zeros(3), np.eye(3)]),
+            ),
+        )
         if out.fun < best[0]:
             best = (out.fun, (S0 * Rotation.from_rotvec(out.x)).as_matrix())
     return best
@@ -105,9 +124,12 @@ def test_signed_sum_resigns_outside_the_ball():
     R = so.random_rotations(20, 3, rng)
     result = averaging.mean(R, metric="quaternion", init=R[7])
     assert result.converged and result.iterations >= 1
+
     def f(x):
-        return cost(R, np.ones(20), result.rotation @ Rotation.from_rotvec(x).as_matrix(),
-                    "quaternion", 2)
+        return cost(
+            R, np.ones(20), result.rotation @ Rotation.from_rotvec(x).as_matrix(), "quaternion", 2
+        )
+
     assert minimize(f, np.zeros(3), method="Nelder-Mead").fun >= result.cost - 1e-12
 
 
@@ -126,8 +148,12 @@ def test_geodesic_median_satisfies_lemma_3(algorithm):
     _, R, w = ball(25, 0.7, seed=11)
     S = averaging.mean(R, metric="geodesic", order=1, weights=w, algorithm=algorithm).rotation
     v = Rotation.from_matrix(S.T @ R).as_rotvec()
-    median = minimize(lambda y: w @ np.linalg.norm(v - y, axis=1), v.mean(axis=0),
-                      method="Nelder-Mead", options=dict(xatol=1e-12, fatol=1e-14)).x
+    median = minimize(
+        lambda y: w @ np.linalg.norm(v - y, axis=1),
+        v.mean(axis=0),
+        method="Nelder-Mead",
+        options=dict(xatol=1e-12, fatol=1e-14),
+    ).x
     assert np.linalg.norm(median) < 1e-8
 
 
@@ -136,9 +162,10 @@ def test_median_at_a_sample_eq_18():
     at the start of Alg. 2, and Weiszfeld's iteration converges to it (linearly: 1/theta_4
     grows as it approaches, so it reaches the sample only in the limit)."""
     _, R, w = ball(10, 0.5, seed=13)
-    w[4] = w.sum()                       # |r| <= sum of the other weights < w_4
-    gradient = averaging.mean(R, metric="geodesic", order=1, weights=w, algorithm="gradient",
-                              init="best-sample")
+    w[4] = w.sum()  # |r| <= sum of the other weights < w_4
+    gradient = averaging.mean(
+        R, metric="geodesic", order=1, weights=w, algorithm="gradient", init="best-sample"
+    )
     assert gradient.iterations == 0 and np.allclose(gradient.rotation, R[4], atol=1e-12)
     weiszfeld = averaging.mean(R, metric="geodesic", order=1, weights=w)
     assert weiszfeld.converged and angle(weiszfeld.rotation, R[4]) < 1e-8
@@ -148,8 +175,9 @@ def test_gradient_leaves_a_sample_that_is_not_the_median():
     """Started at a sample that is not the median, Alg. 2 steps along eq. 18's direction and
     reaches the Weiszfeld median."""
     _, R, w = ball(10, 0.5, seed=17)
-    from_sample = averaging.mean(R, metric="geodesic", order=1, weights=w, algorithm="gradient",
-                                 init=R[0])
+    from_sample = averaging.mean(
+        R, metric="geodesic", order=1, weights=w, algorithm="gradient", init=R[0]
+    )
     weiszfeld = averaging.mean(R, metric="geodesic", order=1, weights=w)
     assert from_sample.iterations > 0
     assert angle(from_sample.rotation, weiszfeld.rotation) < 1e-6
@@ -160,11 +188,16 @@ def test_gradient_leaves_a_sample_that_is_not_the_median():
 def test_integer_weights_repeat_samples(metric, order, algorithm):
     _, R, _ = ball(6, 1.0, seed=19)
     counts = np.array([1, 3, 2, 1, 4, 2])
-    weighted = averaging.mean(R, metric=metric, order=order, weights=counts.astype(float),
-                              algorithm=algorithm)
-    repeated = averaging.mean(np.repeat(R, counts, axis=0), metric=metric, order=order,
-                              algorithm=algorithm, init=None if algorithm in ("svd", "eigenvector")
-                              else weighted.rotation)
+    weighted = averaging.mean(
+        R, metric=metric, order=order, weights=counts.astype(float), algorithm=algorithm
+    )
+    repeated = averaging.mean(
+        np.repeat(R, counts, axis=0),
+        metric=metric,
+        order=order,
+        algorithm=algorithm,
+        init=None if algorithm in ("svd", "eigenvector") else weighted.rotation,
+    )
     assert angle(weighted.rotation, repeated.rotation) < 1e-8
     assert weighted.cost == pytest.approx(repeated.cost, rel=1e-9)
 
@@ -181,23 +214,26 @@ def test_distances_follow_table_2():
     assert np.allclose(averaging.distances(R, S, metric="quaternion"), quat)
 
 
-@pytest.mark.parametrize("bad, kwargs, match", [
-    (np.zeros((0, 3, 3)), {}, "non-empty"),
-    (np.ones((4, 3, 3)), {}, "not a rotation"),
-    (np.full((2, 3, 3), np.nan), {}, "not a rotation"),
-    (np.eye(3), {}, r"\(n, 3, 3\)"),
-    (np.tile(np.eye(2), (3, 1, 1)), {}, r"\(n, 3, 3\)"),
-    (np.tile(np.eye(3), (3, 1, 1)), {"weights": [1.0, -1.0, 1.0]}, "finite and >= 0"),
-    (np.tile(np.eye(3), (3, 1, 1)), {"weights": [1.0, np.nan, 1.0]}, "finite and >= 0"),
-    (np.tile(np.eye(3), (3, 1, 1)), {"weights": [1.0, 1.0]}, "shape"),
-    (np.tile(np.eye(3), (3, 1, 1)), {"weights": [0.0, 0.0, 0.0]}, "all be zero"),
-    (np.tile(np.eye(3), (3, 1, 1)), {"metric": "log"}, "metric"),
-    (np.tile(np.eye(3), (3, 1, 1)), {"order": 3}, "order"),
-    (np.tile(np.eye(3), (3, 1, 1)), {"algorithm": "weiszfeld"}, "computed by"),
-    (np.tile(np.eye(3), (3, 1, 1)), {"metric": "chordal", "init": np.eye(3)}, "no init"),
-    (np.tile(np.eye(3), (3, 1, 1)), {"init": "median"}, "init must be"),
-    (np.tile(np.eye(3), (3, 1, 1)), {"init": 2 * np.eye(3)}, "init"),
-])
+@pytest.mark.parametrize(
+    "bad, kwargs, match",
+    [
+        (np.zeros((0, 3, 3)), {}, "non-empty"),
+        (np.ones((4, 3, 3)), {}, "not a rotation"),
+        (np.full((2, 3, 3), np.nan), {}, "not a rotation"),
+        (np.eye(3), {}, r"\(n, 3, 3\)"),
+        (np.tile(np.eye(2), (3, 1, 1)), {}, r"\(n, 3, 3\)"),
+        (np.tile(np.eye(3), (3, 1, 1)), {"weights": [1.0, -1.0, 1.0]}, "finite and >= 0"),
+        (np.tile(np.eye(3), (3, 1, 1)), {"weights": [1.0, np.nan, 1.0]}, "finite and >= 0"),
+        (np.tile(np.eye(3), (3, 1, 1)), {"weights": [1.0, 1.0]}, "shape"),
+        (np.tile(np.eye(3), (3, 1, 1)), {"weights": [0.0, 0.0, 0.0]}, "all be zero"),
+        (np.tile(np.eye(3), (3, 1, 1)), {"metric": "log"}, "metric"),
+        (np.tile(np.eye(3), (3, 1, 1)), {"order": 3}, "order"),
+        (np.tile(np.eye(3), (3, 1, 1)), {"algorithm": "weiszfeld"}, "computed by"),
+        (np.tile(np.eye(3), (3, 1, 1)), {"metric": "chordal", "init": np.eye(3)}, "no init"),
+        (np.tile(np.eye(3), (3, 1, 1)), {"init": "median"}, "init must be"),
+        (np.tile(np.eye(3), (3, 1, 1)), {"init": 2 * np.eye(3)}, "init"),
+    ],
+)
 def test_bad_inputs_raise(bad, kwargs, match):
     with pytest.raises(ValueError, match=match):
         averaging.mean(bad, **kwargs)

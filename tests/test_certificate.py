@@ -2,10 +2,10 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
+from conftest import random_problem
 from shonan_gtsam import _core, so, solve
 from shonan_gtsam.certificate import certificate_matrix, certify, lambda_blocks
 from shonan_gtsam.eigen import proven_lower_eigenvalue
-from conftest import random_problem
 
 
 def dense_certificate(problem, S):
@@ -33,10 +33,10 @@ def test_certificate_matches_dense_eigh(seed, p):
     assert cert.converged
     assert abs(cert.lambda_min - eigenvalues[0]) <= 1e-9 * max(1, abs(eigenvalues[0]))
     v = cert.eigenvector.ravel()
-    if eigenvalues[1] - eigenvalues[0] > 1e-6:       # simple eigenvalue: same vector up to sign
+    if eigenvalues[1] - eigenvalues[0] > 1e-6:  # simple eigenvalue: same vector up to sign
         assert abs(abs(v @ eigenvectors[:, 0]) - 1) < 1e-8
     assert np.linalg.norm(C @ v - cert.lambda_min * v) <= 1e-8
-    assert cert.lambda_lower <= eigenvalues[0]       # proven bound is below the truth
+    assert cert.lambda_lower <= eigenvalues[0]  # proven bound is below the truth
     assert cert.trace == pytest.approx(problem.cost(S), rel=1e-12)
 
 
@@ -77,16 +77,18 @@ def test_certificate_without_eigenpair_proves_the_same_bound(seed):
     problem, _ = random_problem(n=25, extra=30, d=3, noise=0.1, seed=seed)
     result = solve(problem, method="SL", seed=seed)
     assert result.certified
-    S, slack = result.rotations, 0.25 * result.tolerance   # the staircase's slack
+    S, slack = result.rotations, 0.25 * result.tolerance  # the staircase's slack
     full = certify(problem, S, slack=slack)
     bare = certify(problem, S, slack=slack, eigenpair=False)
     assert full.psd_within_slack and bare.psd_within_slack
-    assert (bare.bound, bare.lambda_lower, bare.margin) == (full.bound, full.lambda_lower,
-                                                            full.margin)
+    assert (bare.bound, bare.lambda_lower, bare.margin) == (
+        full.bound,
+        full.lambda_lower,
+        full.margin,
+    )
     assert np.isnan(bare.lambda_min) and np.isnan(bare.residual) and not bare.converged
     assert bare.lower_bound(3, problem.n) == full.lower_bound(3, problem.n)
     R = so.random_rotations(problem.n, 3, np.random.default_rng(seed))
     saddle = certify(problem, R, slack=1e-9, eigenpair=False)
     assert not saddle.psd_within_slack and saddle.converged
-    assert saddle.lambda_min == pytest.approx(certify(problem, R, slack=1e-9).lambda_min,
-                                              rel=1e-9)
+    assert saddle.lambda_min == pytest.approx(certify(problem, R, slack=1e-9).lambda_min, rel=1e-9)

@@ -1,4 +1,5 @@
 """``shonan solve`` end to end, in a subprocess (``python -m shonan_gtsam``)."""
+
 import json
 import os
 import re
@@ -13,8 +14,13 @@ from conftest import bundled, lab_env
 
 
 def shonan(*args, cwd):
-    return subprocess.run([sys.executable, "-m", "shonan_gtsam", "solve", *map(str, args)],
-                          capture_output=True, text=True, timeout=120, cwd=cwd)
+    return subprocess.run(
+        [sys.executable, "-m", "shonan_gtsam", "solve", *map(str, args)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=cwd,
+    )
 
 
 @pytest.mark.e2e
@@ -31,7 +37,7 @@ def test_solve_bundled_dataset_by_name(tmp_path):
     assert "noisyToyGraph.txt: n = 4, m = 5, d = 2" in run.stderr
     progress = [line for line in run.stderr.splitlines() if "p=" in line]
     assert len(progress) == 1 and progress[0].lstrip().startswith("p=2 ")
-    assert "lambda_min>=" in progress[0]   # proven; no eigenpair where no escape needs it
+    assert "lambda_min>=" in progress[0]  # proven; no eigenpair where no escape needs it
 
 
 @pytest.mark.e2e
@@ -55,10 +61,12 @@ def test_missing_input_exits_2_naming_it(tmp_path):
 @pytest.mark.e2e
 def test_malformed_file_exits_2_with_path_and_line(tmp_path):
     path = tmp_path / "bad.g2o"
-    path.write_text("VERTEX_SE2 0 0 0 0\n"
-                    "VERTEX_SE2 1 1 0 0\n"
-                    "EDGE_SE2 0 1 1 0 0.1 1 0 0 1 0 1\n"
-                    "EDGE_SE2 1 0 1 0 abc 1 0 0 1 0 1\n")
+    path.write_text(
+        "VERTEX_SE2 0 0 0 0\n"
+        "VERTEX_SE2 1 1 0 0\n"
+        "EDGE_SE2 0 1 1 0 0.1 1 0 0 1 0 1\n"
+        "EDGE_SE2 1 0 1 0 abc 1 0 0 1 0 1\n"
+    )
     run = shonan(path, cwd=tmp_path)
     assert run.returncode == 2
     assert run.stdout == ""
@@ -91,8 +99,9 @@ SHONAN = str(Path(sys.executable).with_name("shonan"))
 
 
 def installed(*args, cwd, env=None):
-    return subprocess.run([SHONAN, *map(str, args)], capture_output=True, text=True,
-                          timeout=120, cwd=cwd, env=env)
+    return subprocess.run(
+        [SHONAN, *map(str, args)], capture_output=True, text=True, timeout=120, cwd=cwd, env=env
+    )
 
 
 @pytest.mark.e2e
@@ -101,11 +110,31 @@ def test_help_explains_methods_and_options_without_rest_markup(tmp_path):
     assert top.returncode == 0 and "``" not in top.stdout and ":func:" not in top.stdout
     assert "shonan solve INPUT" in top.stdout and "shonan datasets" in top.stdout
     solve = installed("solve", "--help", cwd=tmp_path).stdout
-    for text in ("SL ", "starting low", "SA ", "S3 ", "SK ", "Karcher", "BD ", "RAveSS",
-                 "--seed", "random start", "--p-max", "highest staircase level",
-                 "--weights", "information matrix", "--duplicates", "first only",
-                 "--rtol", "--atol", "--time-limit", "--anchor", "--summary-json",
-                 "--rotations-csv", "exit status: 0 certified"):
+    for text in (
+        "SL ",
+        "starting low",
+        "SA ",
+        "S3 ",
+        "SK ",
+        "Karcher",
+        "BD ",
+        "RAveSS",
+        "--seed",
+        "random start",
+        "--p-max",
+        "highest staircase level",
+        "--weights",
+        "information matrix",
+        "--duplicates",
+        "first only",
+        "--rtol",
+        "--atol",
+        "--time-limit",
+        "--anchor",
+        "--summary-json",
+        "--rotations-csv",
+        "exit status: 0 certified",
+    ):
         assert text in solve, text
     bench = installed("bench", "--help", cwd=tmp_path, env=lab_env())
     assert bench.returncode == 0
@@ -115,19 +144,36 @@ def test_help_explains_methods_and_options_without_rest_markup(tmp_path):
 
 @pytest.mark.e2e
 def test_tolerances_time_limit_and_anchor_from_the_command_line(tmp_path):
-    run = installed("solve", "gtsam:pose3example-grid", "--rtol", "1e-3", "--atol", "1e-6",
-                    "--time-limit", "60", "--anchor", "3", "--rotations-csv", "R.csv",
-                    "--summary-json", "summary.json", "--quiet", cwd=tmp_path)
+    run = installed(
+        "solve",
+        "gtsam:pose3example-grid",
+        "--rtol",
+        "1e-3",
+        "--atol",
+        "1e-6",
+        "--time-limit",
+        "60",
+        "--anchor",
+        "3",
+        "--rotations-csv",
+        "R.csv",
+        "--summary-json",
+        "summary.json",
+        "--quiet",
+        cwd=tmp_path,
+    )
     assert run.returncode == 0, run.stderr
     import json
+
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["tolerance"] == pytest.approx(1e-3 * summary["cost"], rel=1e-6)
     rows = (tmp_path / "R.csv").read_text().splitlines()
     assert rows[0].startswith("key,r11") and rows[4].split(",")[0] == "3"
     R3 = np.array(rows[4].split(",")[1:], dtype=float).reshape(3, 3)
     np.testing.assert_allclose(R3, np.eye(3), atol=1e-12)
-    strict = installed("solve", "gtsam:pose3example-grid", "--rtol", "0", "--atol", "0",
-                       "--quiet", cwd=tmp_path)
+    strict = installed(
+        "solve", "gtsam:pose3example-grid", "--rtol", "0", "--atol", "0", "--quiet", cwd=tmp_path
+    )
     assert strict.returncode == 1 and "certified optimum" not in strict.stdout
 
 
@@ -137,8 +183,7 @@ def test_ignored_options_are_errors(tmp_path):
     assert seed.returncode == 2 and "--seed seeds the random start only" in seed.stderr
     low = installed("solve", "gtsam:pose3example-grid", "--p-max", "2", cwd=tmp_path)
     assert low.returncode == 2 and "--p-max 2 is below d = 3" in low.stderr
-    suffix = installed("solve", "gtsam:pose3example-grid", "--summary-json", "x.csv",
-                       cwd=tmp_path)
+    suffix = installed("solve", "gtsam:pose3example-grid", "--summary-json", "x.csv", cwd=tmp_path)
     assert suffix.returncode == 2 and "use a .json file" in suffix.stderr
     ambiguous = installed("solve", "sphere2500", cwd=tmp_path)
     assert ambiguous.returncode == 2 and "sesync:sphere2500" in ambiguous.stderr
@@ -149,8 +194,9 @@ def test_ignored_options_are_errors(tmp_path):
 @pytest.mark.skipif(not os.path.exists("/dev/full"), reason="needs Linux's /dev/full")
 def test_output_failure_after_the_solve_exits_3_in_one_line(tmp_path):
     for option in ("--out", "--plot"):
-        run = installed("solve", "gtsam:pose3example-grid", option, "/dev/full", "--quiet",
-                        cwd=tmp_path)
+        run = installed(
+            "solve", "gtsam:pose3example-grid", option, "/dev/full", "--quiet", cwd=tmp_path
+        )
         assert run.returncode == 3, (option, run.stderr)
         assert run.stdout.startswith("SL: certified optimum")
         assert run.stderr.count("\n") == 1 and "Traceback" not in run.stderr  # the error only
@@ -159,8 +205,9 @@ def test_output_failure_after_the_solve_exits_3_in_one_line(tmp_path):
     (fake / "matplotlib").mkdir(parents=True)
     (fake / "matplotlib" / "__init__.py").write_text("raise ImportError('no matplotlib')\n")
     env = {**os.environ, "PYTHONPATH": str(fake)}
-    plot = installed("solve", "gtsam:pose3example-grid", "--plot", "s.png", "--quiet",
-                     cwd=tmp_path, env=env)
+    plot = installed(
+        "solve", "gtsam:pose3example-grid", "--plot", "s.png", "--quiet", cwd=tmp_path, env=env
+    )
     assert plot.returncode == 3 and "Traceback" not in plot.stderr
     assert "pip install matplotlib" in plot.stderr and "'.[plot]'" in plot.stderr
     assert "shonan_gtsam[plot]" not in plot.stderr
@@ -174,15 +221,18 @@ def test_output_paths_are_checked_before_the_solve(tmp_path, monkeypatch, capsys
     (tmp_path / "hard.g2o").hardlink_to(source)
     (tmp_path / "soft.g2o").symlink_to(source)
     (tmp_path / "d").mkdir()
-    cases = {("--out", "X.g2o"): "the same file as the input",
-             ("--out", "./hard.g2o"): "the same file as the input",
-             ("--out", "soft.g2o"): "the same file as the input",
-             ("--out", "no/x.g2o"): "does not exist",
-             ("--out", "d"): "not a file name",
-             ("--plot", ""): "not a file name",
-             ("--rotations-csv", "d/.csv"): "use a .csv file",
-             ("--out", "s.json", "--summary-json", "s.json"): "the same file as --out s.json"}
+    cases = {
+        ("--out", "X.g2o"): "the same file as the input",
+        ("--out", "./hard.g2o"): "the same file as the input",
+        ("--out", "soft.g2o"): "the same file as the input",
+        ("--out", "no/x.g2o"): "does not exist",
+        ("--out", "d"): "not a file name",
+        ("--plot", ""): "not a file name",
+        ("--rotations-csv", "d/.csv"): "use a .csv file",
+        ("--out", "s.json", "--summary-json", "s.json"): "the same file as --out s.json",
+    }
     from shonan_gtsam import cli
+
     monkeypatch.chdir(tmp_path)
     for args, reason in cases.items():
         assert cli.main(["solve", str(source), *args]) == 2, args
@@ -197,12 +247,20 @@ def test_output_paths_are_checked_before_the_solve(tmp_path, monkeypatch, capsys
 def test_summary_json_is_strict_json_with_null_for_non_finite_numbers(tmp_path):
     """--eigensolver iterative leaves the bound unproven (NaN) and lambda bounds infinite:
     RFC 8259 has no NaN/Infinity, so they are null."""
-    run = shonan("gtsam:pose3example-grid", "--eigensolver", "iterative", "--quiet",
-                 "--summary-json", tmp_path / "s.json", cwd=tmp_path)
+    run = shonan(
+        "gtsam:pose3example-grid",
+        "--eigensolver",
+        "iterative",
+        "--quiet",
+        "--summary-json",
+        tmp_path / "s.json",
+        cwd=tmp_path,
+    )
     assert run.returncode == 1, run.stderr
 
     def reject(constant):
         raise ValueError(f"{constant} is not JSON")
+
     report = json.loads((tmp_path / "s.json").read_text(), parse_constant=reject)
     assert report["lower_bound"] is None and report["suboptimality"] is None
     assert isinstance(report["cost"], float)
@@ -210,8 +268,7 @@ def test_summary_json_is_strict_json_with_null_for_non_finite_numbers(tmp_path):
 
 @pytest.mark.e2e
 def test_plot_names_the_dataset(tmp_path):
-    run = installed("solve", "gtsam:pose3example-grid", "--plot", "s.png", "--quiet",
-                    cwd=tmp_path)
+    run = installed("solve", "gtsam:pose3example-grid", "--plot", "s.png", "--quiet", cwd=tmp_path)
     assert run.returncode == 0, run.stderr
     assert (tmp_path / "s.png").stat().st_size > 0
 
@@ -219,9 +276,9 @@ def test_plot_names_the_dataset(tmp_path):
 def test_progress_inside_a_level(monkeypatch, capsys):
     """One line per LM iteration (throttled to PROGRESS_INTERVAL_S; 0 here)."""
     from shonan_gtsam import cli
+
     monkeypatch.setattr(cli, "PROGRESS_INTERVAL_S", 0.0)
-    assert cli.main(["solve", "gtsam:pose3example-grid", "--init", "random", "--seed",
-                     "1"]) == 0
+    assert cli.main(["solve", "gtsam:pose3example-grid", "--init", "random", "--seed", "1"]) == 0
     lines = [line for line in capsys.readouterr().err.splitlines() if " LM it " in line]
     assert len(lines) >= 3
     assert re.match(r"  p=3 +LM it +1  f\(S\)=\S+  gain \S+  lambda \S+  \d+\.\d s", lines[0])
@@ -233,11 +290,19 @@ def test_progress_inside_a_level(monkeypatch, capsys):
 def test_eigensolver_and_memory_budget_from_the_command_line(tmp_path):
     """--eigensolver iterative: estimated, never certified; a budget too small for either
     path exits 2 naming the size it would need."""
-    run = shonan("gtsam:pose3example-grid", "--eigensolver", "iterative", "--quiet",
-                 "--summary-json", tmp_path / "s.json", cwd=tmp_path)
-    assert run.returncode == 1, run.stderr    # solved, not certified
+    run = shonan(
+        "gtsam:pose3example-grid",
+        "--eigensolver",
+        "iterative",
+        "--quiet",
+        "--summary-json",
+        tmp_path / "s.json",
+        cwd=tmp_path,
+    )
+    assert run.returncode == 1, run.stderr  # solved, not certified
     assert run.stdout.startswith("SL: lambda_min(C) estimated") and "not proven" in run.stdout
     import json
+
     report = json.loads((tmp_path / "s.json").read_text())
     assert report["status"] == "ESTIMATED_OPTIMAL" and report["certified"] is False
     assert report["factorization"]["eigensolver"] == "iterative"

@@ -1,5 +1,6 @@
 """``shonan solve FILE --poses``: certified pose-graph optimization from the command line
 (in process, ``cli.main``; one subprocess test)."""
+
 import json
 import os
 import re
@@ -14,8 +15,10 @@ from shonan_gtsam import cli
 from shonan_gtsam.io import read_pose_graph
 from shonan_gtsam.poses import PoseProblem, solve_poses
 
-SUMMARY = re.compile(r"poses: certified optimum; F = (\S+), lower bound (\S+), bound (\S+) "
-                     r"\((\S+) relative\), p = (\d+), \d+\.\d{3} s")
+SUMMARY = re.compile(
+    r"poses: certified optimum; F = (\S+), lower bound (\S+), bound (\S+) "
+    r"\((\S+) relative\), p = (\d+), \d+\.\d{3} s"
+)
 
 
 def solve(capsys, *args):
@@ -32,12 +35,13 @@ def written_poses(out, source, keys):
     both = out.with_name("with_edges.g2o")
     both.write_text(out.read_text() + "".join(edges))
     vertices = read_pose_graph(both).vertices
-    return (np.array([vertices[int(k)][0] for k in keys]),
-            np.array([vertices[int(k)][1] for k in keys]))
+    return (
+        np.array([vertices[int(k)][0] for k in keys]),
+        np.array([vertices[int(k)][1] for k in keys]),
+    )
 
 
-@pytest.mark.parametrize("name, n, m, p", [("tinyGrid3D", 9, 11, 3),
-                                           ("smallGrid3D", 125, 297, 3)])
+@pytest.mark.parametrize("name, n, m, p", [("tinyGrid3D", 9, 11, 3), ("smallGrid3D", 125, 297, 3)])
 def test_summary_line_and_progress(name, n, m, p, capsys):
     path = local(f"sesync:{name}")
     status, out, err = solve(capsys, path)
@@ -67,6 +71,7 @@ def test_out_and_summary_json(tmp_path, monkeypatch, capsys):
 
     def reject(constant):
         raise ValueError(f"{constant} is not JSON")
+
     report = json.loads((tmp_path / "s.json").read_text(), parse_constant=reject)
     assert report["method"] == "poses" and report["status"] == "CERTIFIED"
     assert report["certified"] is True and report["p"] == 3
@@ -75,7 +80,7 @@ def test_out_and_summary_json(tmp_path, monkeypatch, capsys):
     assert 0 < report["suboptimality"] <= report["tolerance"]
     assert report["tolerance"] == pytest.approx(1e-6 * report["cost"])
     assert [level["p"] for level in report["levels"]] == [3]
-    assert report["levels"][0]["lambda_min"] is None    # not computed: null, not NaN
+    assert report["levels"][0]["lambda_min"] is None  # not computed: null, not NaN
     assert report["timings"]["total"] > 0
     assert "lambda_min" not in report and "factorization" not in report
     assert f"F = {report['cost']:.9g}," in out
@@ -85,14 +90,15 @@ def test_out_and_summary_json(tmp_path, monkeypatch, capsys):
     assert len(lines) == 125 and all(line.startswith("VERTEX_SE3:QUAT ") for line in lines)
     R, t = written_poses(tmp_path / "o.g2o", path, problem.keys)
     assert problem.cost(R, t) == pytest.approx(report["cost"], rel=1e-9)
-    np.testing.assert_allclose(R[0], np.eye(3), atol=1e-12)   # the default frame: key 0
+    np.testing.assert_allclose(R[0], np.eye(3), atol=1e-12)  # the default frame: key 0
     np.testing.assert_array_equal(t[0], 0.0)
 
 
 def test_plot_writes_a_png(tmp_path, capsys):
     pytest.importorskip("matplotlib")
-    status, _, _ = solve(capsys, local("sesync:tinyGrid3D"), "--plot", tmp_path / "t.png",
-                         "--quiet")
+    status, _, _ = solve(
+        capsys, local("sesync:tinyGrid3D"), "--plot", tmp_path / "t.png", "--quiet"
+    )
     assert status == cli.CERTIFIED
     data = (tmp_path / "t.png").read_bytes()
     assert data.startswith(b"\x89PNG\r\n\x1a\n") and len(data) > 10_000
@@ -102,8 +108,9 @@ def test_2d_graph(tmp_path, capsys):
     """MIT (SE(2)): VERTEX_SE2 output with the same F, an x-y trajectory plot."""
     pytest.importorskip("matplotlib")
     path = local("sesync:MIT")
-    status, out, err = solve(capsys, path, "--out", tmp_path / "o.g2o",
-                             "--plot", tmp_path / "t.png")
+    status, out, err = solve(
+        capsys, path, "--out", tmp_path / "o.g2o", "--plot", tmp_path / "t.png"
+    )
     assert status == cli.CERTIFIED
     match = SUMMARY.fullmatch(out.strip())
     assert match and match.group(5) == "2"
@@ -121,14 +128,23 @@ def test_anchor_gives_that_pose_the_identity(tmp_path, capsys):
     path = local("sesync:tinyGrid3D")
     problem = PoseProblem.from_g2o(path)
     key = int(problem.keys[5])
-    status, out, _ = solve(capsys, path, "--anchor", key, "--out", tmp_path / "a.g2o",
-                           "--summary-json", tmp_path / "a.json", "--quiet")
+    status, out, _ = solve(
+        capsys,
+        path,
+        "--anchor",
+        key,
+        "--out",
+        tmp_path / "a.g2o",
+        "--summary-json",
+        tmp_path / "a.json",
+        "--quiet",
+    )
     assert status == cli.CERTIFIED
     R, t = written_poses(tmp_path / "a.g2o", path, problem.keys)
     np.testing.assert_allclose(R[5], np.eye(3), atol=1e-15)
     np.testing.assert_array_equal(t[5], 0.0)
     F = json.loads((tmp_path / "a.json").read_text())["cost"]
-    assert problem.cost(R, t) == pytest.approx(F, rel=1e-9)   # the same F in any frame
+    assert problem.cost(R, t) == pytest.approx(F, rel=1e-9)  # the same F in any frame
     status, out, err = solve(capsys, path, "--anchor", 99)
     assert status == cli.BAD_INPUT and out == ""
     assert "shonan: error: --anchor 99 is not a key of the graph" in err
@@ -141,8 +157,9 @@ def test_in_frame():
     moved = result.in_frame(problem.keys[3])
     assert np.array_equal(moved.rotations[3], np.eye(3))
     assert np.array_equal(moved.translations[3], np.zeros(3))
-    assert problem.cost(moved.rotations, moved.translations) == pytest.approx(result.cost,
-                                                                               rel=1e-12)
+    assert problem.cost(moved.rotations, moved.translations) == pytest.approx(
+        result.cost, rel=1e-12
+    )
     assert (moved.cost, moved.status, moved.p) == (result.cost, result.status, result.p)
     back = moved.in_frame(problem.keys[0])
     np.testing.assert_allclose(back.translations, result.translations, atol=1e-12)
@@ -150,10 +167,19 @@ def test_in_frame():
         result.in_frame(99)
 
 
-@pytest.mark.parametrize("option", [["--method", "SA"], ["--init", "spectral"],
-                                    ["--seed", "1"], ["--eigensolver", "direct"],
-                                    ["--memory-budget", "1"], ["--weights", "unit"],
-                                    ["--duplicates", "first"], ["--rotations-csv", "r.csv"]])
+@pytest.mark.parametrize(
+    "option",
+    [
+        ["--method", "SA"],
+        ["--init", "spectral"],
+        ["--seed", "1"],
+        ["--eigensolver", "direct"],
+        ["--memory-budget", "1"],
+        ["--weights", "unit"],
+        ["--duplicates", "first"],
+        ["--rotations-csv", "r.csv"],
+    ],
+)
 def test_options_that_do_not_apply_are_errors(option, capsys):
     with pytest.raises(SystemExit) as stop:
         cli.main(["solve", str(local("sesync:tinyGrid3D")), "--poses", *option])
@@ -177,13 +203,17 @@ def test_default_valued_options_are_accepted(capsys):
 
 def test_bad_input_exits_2(tmp_path, capsys):
     singular = tmp_path / "singular.g2o"
-    singular.write_text("VERTEX_SE2 0 0 0 0\nVERTEX_SE2 1 1 0 0\n"
-                        "EDGE_SE2 0 1 1 0 0.1 1 0 0 1 0 1\n"
-                        "EDGE_SE2 1 0 -1 0 -0.1 1 1 0 1 0 1\n")   # translation block [[1,1],[1,1]]
+    singular.write_text(
+        "VERTEX_SE2 0 0 0 0\nVERTEX_SE2 1 1 0 0\n"
+        "EDGE_SE2 0 1 1 0 0.1 1 0 0 1 0 1\n"
+        "EDGE_SE2 1 0 -1 0 -0.1 1 1 0 1 0 1\n"
+    )  # translation block [[1,1],[1,1]]
     status, out, err = solve(capsys, singular)
     assert status == cli.BAD_INPUT and out == ""
-    assert (f"shonan: error: {singular}:4: the translation block of the information is not "
-            "positive definite") in err
+    assert (
+        f"shonan: error: {singular}:4: the translation block of the information is not "
+        "positive definite"
+    ) in err
     malformed = tmp_path / "bad.g2o"
     malformed.write_text("VERTEX_SE2 0 0 0 0\nEDGE_SE2 0 1 1 0 abc 1 0 0 1 0 1\n")
     status, out, err = solve(capsys, malformed)
@@ -195,16 +225,14 @@ def test_bad_input_exits_2(tmp_path, capsys):
 
 
 def test_not_certified_exits_1(capsys):
-    status, out, _ = solve(capsys, local("sesync:tinyGrid3D"), "--rtol", 0, "--atol", 0,
-                           "--quiet")
+    status, out, _ = solve(capsys, local("sesync:tinyGrid3D"), "--rtol", 0, "--atol", 0, "--quiet")
     assert status == cli.NOT_CERTIFIED and "certified optimum" not in out
     assert out.startswith("poses: ") and "F = " in out
 
 
 @pytest.mark.skipif(not os.path.exists("/dev/full"), reason="needs Linux's /dev/full")
 def test_output_failure_exits_3(capsys):
-    status, out, err = solve(capsys, local("sesync:tinyGrid3D"), "--out", "/dev/full",
-                             "--quiet")
+    status, out, err = solve(capsys, local("sesync:tinyGrid3D"), "--out", "/dev/full", "--quiet")
     assert status == cli.OUTPUT_FAILED and out.startswith("poses: certified optimum")
     assert "writing its output failed" in err and "No space left" in err
 
@@ -212,9 +240,13 @@ def test_output_failure_exits_3(capsys):
 @pytest.mark.e2e
 def test_python_m_shonan_gtsam(tmp_path):
     """The command as a user runs it, in a subprocess."""
-    run = subprocess.run([sys.executable, "-m", "shonan_gtsam", "solve",
-                          str(local("sesync:tinyGrid3D")), "--poses"],
-                         capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    run = subprocess.run(
+        [sys.executable, "-m", "shonan_gtsam", "solve", str(local("sesync:tinyGrid3D")), "--poses"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=tmp_path,
+    )
     assert run.returncode == 0, run.stderr
     assert SUMMARY.fullmatch(run.stdout.strip()), run.stdout
     assert "reading " in run.stderr and "SE(3) poses" in run.stderr

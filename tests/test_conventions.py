@@ -1,5 +1,6 @@
 """The cost converters, and the wrong-direction pitfall of gtsam#1627: measurements fed as
 R_j R_i^T instead of R_i^T R_j give a certified, low-cost optimum of the wrong problem."""
+
 import gtsam
 import numpy as np
 import pytest
@@ -17,11 +18,16 @@ def test_gtsam_cost_is_the_frobenius_between_error():
     graph = gtsam.NonlinearFactorGraph()
     values = gtsam.Values()
     for (i, j), Rij, kappa in zip(problem.edges, problem.rotations, problem.weights):
-        graph.add(gtsam.FrobeniusBetweenFactorRot3(int(i), int(j), gtsam.Rot3(Rij),
-                                                   gtsam.noiseModel.Isotropic.Precision(3, kappa)))
+        graph.add(
+            gtsam.FrobeniusBetweenFactorRot3(
+                int(i), int(j), gtsam.Rot3(Rij), gtsam.noiseModel.Isotropic.Precision(3, kappa)
+            )
+        )
     for k, Rk in enumerate(R):
         values.insert(k, gtsam.Rot3(Rk))
-    assert sg.Problem.gtsam_error_from_cost(problem.cost(R)) == pytest.approx(graph.error(values), rel=1e-12)
+    assert sg.Problem.gtsam_error_from_cost(problem.cost(R)) == pytest.approx(
+        graph.error(values), rel=1e-12
+    )
 
 
 def test_ravess_value_in_the_ravess_convention():
@@ -32,8 +38,9 @@ def test_ravess_value_in_the_ravess_convention():
     R = so.random_rotations(problem.n, 3, np.random.default_rng(3))
     theirs = np.swapaxes(R, 1, 2)
     i, j = problem.edges.T
-    traces = np.trace(problem.rotations @ theirs[j] @ np.swapaxes(theirs[i], 1, 2),
-                      axis1=1, axis2=2)
+    traces = np.trace(
+        problem.rotations @ theirs[j] @ np.swapaxes(theirs[i], 1, 2), axis1=1, axis2=2
+    )
     value = -(3 * problem.n + 2 * traces.sum())
     assert problem.ravess_objective_from_cost(problem.cost(R)) == pytest.approx(value, rel=1e-12)
 
@@ -57,7 +64,7 @@ def test_wrong_measurement_direction_gives_a_certified_low_cost_and_wrong_rotati
     assert ok.cost < 1e-12
 
     def worst_error_degrees(R):
-        G = truth[0] @ R[0].T   # align the gauge at index 0
+        G = truth[0] @ R[0].T  # align the gauge at index 0
         relative = np.swapaxes(G @ R, 1, 2) @ truth
         return np.degrees(np.linalg.norm(Rotation.from_matrix(relative).as_rotvec(), axis=1).max())
 
@@ -71,9 +78,11 @@ def test_wrong_measurement_direction_gives_a_certified_low_cost_and_wrong_rotati
 def _correlated_g2o(path, information):
     """Two EDGE_SE3:QUAT lines with the 6x6 ``information`` (g2o order [t, R])."""
     upper = " ".join(f"{information[a, b]:.17g}" for a in range(6) for b in range(a, 6))
-    path.write_text("".join(f"VERTEX_SE3:QUAT {k} {k} 0 0 0 0 0 1\n" for k in range(3))
-                    + f"EDGE_SE3:QUAT 0 1 1 0 0 0 0 0 1 {upper}\n"
-                    + f"EDGE_SE3:QUAT 1 2 1 0 0 0 0 0 1 {upper}\n")
+    path.write_text(
+        "".join(f"VERTEX_SE3:QUAT {k} {k} 0 0 0 0 0 1\n" for k in range(3))
+        + f"EDGE_SE3:QUAT 0 1 1 0 0 0 0 0 1 {upper}\n"
+        + f"EDGE_SE3:QUAT 1 2 1 0 0 0 0 0 1 {upper}\n"
+    )
     return path
 
 
@@ -85,7 +94,7 @@ def test_file_kappa_is_conditional_and_gtsam_kappa_marginal(tmp_path):
     S = O_RR - O_Rt O_tt^-1 O_tR (the marginal information of the rotation). S <= O_RR, so
     the graph's kappa is the smaller one, equal only without rotation-translation coupling."""
     eye = np.eye(3)
-    example = np.block([[eye, eye], [eye, 10 * eye]])      # kappa 10 against 9
+    example = np.block([[eye, eye], [eye, 10 * eye]])  # kappa 10 against 9
     B = np.random.default_rng(3).standard_normal((6, 6))
     random = B @ B.T + np.eye(6)
     uncoupled = random.copy()

@@ -1,13 +1,14 @@
 """Issue 17.4: every binding of the compiled core checks its arguments and raises; none may
 crash the interpreter (found by ASan/UBSan: heap overflow in the BCD sweep, null-pointer UB
 in best_sample and propagate, Eigen assertion aborts in SparseLDLT, UB in so_hat p = 1)."""
+
 import numpy as np
 import pytest
 import scipy.sparse as sp
 
+from conftest import random_problem
 from shonan_gtsam import _core, so
 from shonan_gtsam.baselines.bcd import block_adjacency
-from conftest import random_problem
 
 avg = _core.averaging
 ERRORS = (ValueError, IndexError, TypeError)
@@ -19,14 +20,17 @@ def _bcd_arguments():
     return Z, *block_adjacency(problem)
 
 
-@pytest.mark.parametrize("mutate", [
-    lambda Z, s, nb, b: (Z[:6, :6].copy(order="F"), s, nb, b),         # Z of the wrong size
-    lambda Z, s, nb, b: (Z, s - 3, nb, b),                              # negative starts
-    lambda Z, s, nb, b: (Z, s[::-1].copy(), nb, b),                     # decreasing starts
-    lambda Z, s, nb, b: (Z, s[:1].copy(), nb, b),                       # n = 0
-    lambda Z, s, nb, b: (Z, s, nb + 100, b),                            # neighbours beyond n
-    lambda Z, s, nb, b: (Z, s, nb, b[:, :0, :0].copy()),                # d = 0
-])
+@pytest.mark.parametrize(
+    "mutate",
+    [
+        lambda Z, s, nb, b: (Z[:6, :6].copy(order="F"), s, nb, b),  # Z of the wrong size
+        lambda Z, s, nb, b: (Z, s - 3, nb, b),  # negative starts
+        lambda Z, s, nb, b: (Z, s[::-1].copy(), nb, b),  # decreasing starts
+        lambda Z, s, nb, b: (Z, s[:1].copy(), nb, b),  # n = 0
+        lambda Z, s, nb, b: (Z, s, nb + 100, b),  # neighbours beyond n
+        lambda Z, s, nb, b: (Z, s, nb, b[:, :0, :0].copy()),  # d = 0
+    ],
+)
 def test_bcd_sweeps_rejects_inconsistent_input(mutate):
     Z, start, neighbour, blocks = _bcd_arguments()
     with pytest.raises(ERRORS):
@@ -47,18 +51,31 @@ def test_checks_raise_what_checks_hpp_promises():
         _core.SparseLDLT(sp.csc_matrix(np.array([[np.inf, 0.0], [0.0, 1.0]])))
     assert not isinstance(error.value, IndexError)
     with pytest.raises(ValueError, match="quaternions must be finite"):
-        avg.mean(np.full((1, 4), np.nan), np.ones(1), avg.Metric.geodesic, 2,
-                 avg.Algorithm.manton, None, 1e-9, 10)
+        avg.mean(
+            np.full((1, 4), np.nan),
+            np.ones(1),
+            avg.Metric.geodesic,
+            2,
+            avg.Algorithm.manton,
+            None,
+            1e-9,
+            10,
+        )
 
 
-@pytest.mark.parametrize("matrix, message", [
-    (sp.csc_matrix((0, 0)), "square and non-empty"),
-    (sp.csc_matrix(np.ones((2, 3))), "square and non-empty"),
-    (sp.csc_matrix((np.ones(3), np.array([0, 0, 1]), np.array([0, 2, 3])), shape=(2, 2)),
-     "duplicate entries"),
-    (sp.csc_matrix(np.array([[1.0, np.nan], [np.nan, 1.0]])), "non-finite"),
-    (sp.csc_matrix(np.array([[np.inf, 0.0], [0.0, 1.0]])), "non-finite"),
-])
+@pytest.mark.parametrize(
+    "matrix, message",
+    [
+        (sp.csc_matrix((0, 0)), "square and non-empty"),
+        (sp.csc_matrix(np.ones((2, 3))), "square and non-empty"),
+        (
+            sp.csc_matrix((np.ones(3), np.array([0, 0, 1]), np.array([0, 2, 3])), shape=(2, 2)),
+            "duplicate entries",
+        ),
+        (sp.csc_matrix(np.array([[1.0, np.nan], [np.nan, 1.0]])), "non-finite"),
+        (sp.csc_matrix(np.array([[np.inf, 0.0], [0.0, 1.0]])), "non-finite"),
+    ],
+)
 def test_sparse_ldlt_rejects_bad_matrices(matrix, message):
     if "duplicate" in message:
         assert not matrix.has_canonical_format

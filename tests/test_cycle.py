@@ -1,5 +1,6 @@
 """C-RAveSS (RAveSS Thm 4) on edge orders and topologies; its optimality on the Table 2 rows
 is checked in tests/regression/test_ravess_table2.py."""
+
 import numpy as np
 import pytest
 
@@ -26,21 +27,24 @@ def test_edges_stored_against_the_walk_and_shuffled():
 
 
 def test_rejects_other_topologies_and_unequal_weights():
-    path, _ = synthetic.random_graph(10, 9, 0.1, seed=0)        # a tree
+    path, _ = synthetic.random_graph(10, 9, 0.1, seed=0)  # a tree
     with pytest.raises(ValueError, match="cycle graph"):
         sg.solve(path, method="C-RAveSS")
     dense, _ = synthetic.random_graph(10, 20, 0.1, seed=0)
     with pytest.raises(ValueError, match="cycle graph"):
         solve_cycle(dense)
     two, _ = synthetic.cycle_graph(10, 0.1, seed=0)
-    both = sg.Problem.from_arrays(np.vstack([two.edges, two.edges + 10]),
-                                  np.concatenate([two.rotations, two.rotations]))
+    both = sg.Problem.from_arrays(
+        np.vstack([two.edges, two.edges + 10]), np.concatenate([two.rotations, two.rotations])
+    )
     with pytest.raises(ValueError, match="single cycle|cycle graph"):
         solve_cycle(both)
     cycle, _ = synthetic.cycle_graph(10, 0.1, seed=0)
     weighted = sg.Problem.from_arrays(cycle.edges, cycle.rotations, np.arange(1.0, 11.0))
     with pytest.raises(ValueError, match="equal weights"):
         solve_cycle(weighted)
-    planar = sg.Problem.from_arrays(cycle.edges, so.random_rotations(10, 2, np.random.default_rng(0)))
+    planar = sg.Problem.from_arrays(
+        cycle.edges, so.random_rotations(10, 2, np.random.default_rng(0))
+    )
     with pytest.raises(ValueError, match="SO\\(3\\)"):
         solve_cycle(planar)

@@ -1,4 +1,5 @@
 """The dataset registry, local lookup, cache, checksums and (file://, offline) downloads."""
+
 import hashlib
 import json
 import os
@@ -15,10 +16,22 @@ from shonan_gtsam import datasets
 from shonan_gtsam.io import read_pose_graph
 
 SHARED = os.environ.get(datasets.ENV_VAR)
-SKIP_SHARED = ("set SHONAN_GTSAM_DATA to the benchmark copies (../shared/datasets, as CI does) "
-               "to check the registry against INVENTORY.jsonl and the files")
-REQUIRED = {"file", "source", "sha256", "size", "d", "n", "m", "unique_pairs", "format",
-            "description"}
+SKIP_SHARED = (
+    "set SHONAN_GTSAM_DATA to the benchmark copies (../shared/datasets, as CI does) "
+    "to check the registry against INVENTORY.jsonl and the files"
+)
+REQUIRED = {
+    "file",
+    "source",
+    "sha256",
+    "size",
+    "d",
+    "n",
+    "m",
+    "unique_pairs",
+    "format",
+    "description",
+}
 #: The keys of each companion file of a multi-file dataset.
 COMPANION = {"file", "path", "source", "sha256", "size"}
 
@@ -46,14 +59,25 @@ def toy(monkeypatch, tmp_path):
     source = tmp_path / "src" / "toy.g2o"
     source.parent.mkdir()
     source.write_bytes(content)
-    entry = {"file": "toy.g2o", "path": None, "source": source.as_uri(),
-             "sha256": hashlib.sha256(content).hexdigest(), "size": len(content), "d": 3, "n": 5,
-             "m": 6, "unique_pairs": 6, "format": "g2o", "description": "test entry"}
+    entry = {
+        "file": "toy.g2o",
+        "path": None,
+        "source": source.as_uri(),
+        "sha256": hashlib.sha256(content).hexdigest(),
+        "size": len(content),
+        "d": 3,
+        "n": 5,
+        "m": 6,
+        "unique_pairs": 6,
+        "format": "g2o",
+        "description": "test entry",
+    }
     monkeypatch.setattr(datasets, "_registry", lambda: {"toy": entry})
     return entry, content
 
 
 # --- the registry --------------------------------------------------------------------------
+
 
 def test_registry_ships_as_package_data():
     path = resources.files("shonan_gtsam").joinpath("registry.json")
@@ -141,6 +165,7 @@ def test_gtsam_bundled_names():
 
 # --- local lookup --------------------------------------------------------------------------
 
+
 def test_explicit_path_is_returned(tmp_path):
     path = tmp_path / "any.g2o"
     path.write_text("garbage is not checked")
@@ -152,10 +177,12 @@ def test_load_by_name_through_env(monkeypatch, isolated):
     monkeypatch.setenv(datasets.ENV_VAR, str(shared))
     assert datasets.load("smallGrid3D", download=False) == shared / "sesync" / "smallGrid3D.g2o"
     assert datasets.load("smallGrid3D_SO3", download=False) == (
-        shared / "ravess" / "smallGrid3D_SO3.g2o")
+        shared / "ravess" / "smallGrid3D_SO3.g2o"
+    )
     assert datasets.resolve("sesync:sphere2500") == shared / "sesync" / "sphere2500.g2o"
     assert datasets.load("ravess:smallGrid3D_SO3", download=False) == (
-        shared / "ravess" / "smallGrid3D_SO3.g2o")
+        shared / "ravess" / "smallGrid3D_SO3.g2o"
+    )
 
 
 def test_multi_file_dataset_through_env(monkeypatch, isolated):
@@ -174,16 +201,28 @@ def scene(monkeypatch, tmp_path):
     files = {}
     for file, text in (("main.txt", b"main\n"), ("side.txt", b"side\n")):
         (source / file).write_bytes(text)
-        files[file] = {"file": file, "path": f"set/scene/{file}", "source": (source / file).as_uri(),
-                       "sha256": hashlib.sha256(text).hexdigest(), "size": len(text)}
-    entry = dict(files["main.txt"], d=3, n=2, m=1, unique_pairs=1, format="1dsfm",
-                 description="test entry", companions=[files["side.txt"]])
+        files[file] = {
+            "file": file,
+            "path": f"set/scene/{file}",
+            "source": (source / file).as_uri(),
+            "sha256": hashlib.sha256(text).hexdigest(),
+            "size": len(text),
+        }
+    entry = dict(
+        files["main.txt"],
+        d=3,
+        n=2,
+        m=1,
+        unique_pairs=1,
+        format="1dsfm",
+        description="test entry",
+        companions=[files["side.txt"]],
+    )
     monkeypatch.setattr(datasets, "_registry", lambda: {"set:scene": entry})
     return source
 
 
-def test_multi_file_dataset_download_and_companion_checks(isolated, scene, tmp_path,
-                                                          monkeypatch):
+def test_multi_file_dataset_download_and_companion_checks(isolated, scene, tmp_path, monkeypatch):
     path = datasets.load("set:scene")
     assert path == isolated / "set" / "scene" / "main.txt"
     assert (path.parent / "side.txt").read_bytes() == b"side\n"
@@ -218,8 +257,7 @@ def test_env_dir_searched_top_level_and_subfolders(monkeypatch, isolated, toy, t
 def test_bare_sphere2500_is_ambiguous_and_qualified_names_are_not(monkeypatch, isolated):
     """SE-Sync's sphere2500.g2o and gtsam's sphere2500.txt are different problems (f 1770.7 vs
     88.66): the bare name must not pick one depending on the environment."""
-    with pytest.raises(datasets.AmbiguousNameError,
-                       match="sesync:sphere2500.*gtsam:sphere2500"):
+    with pytest.raises(datasets.AmbiguousNameError, match="sesync:sphere2500.*gtsam:sphere2500"):
         datasets.load("sphere2500", download=False)
     monkeypatch.setenv(datasets.ENV_VAR, str(_shared()))
     with pytest.raises(datasets.AmbiguousNameError):
@@ -229,7 +267,7 @@ def test_bare_sphere2500_is_ambiguous_and_qualified_names_are_not(monkeypatch, i
     assert datasets.resolve("sesync:sphere2500").name == "sphere2500.g2o"
     assert datasets.qualified_name("sphere2500") == "sesync:sphere2500"
     assert datasets.qualified_name("gtsam:Klaus3") == "gtsam:Klaus3"
-    assert datasets.qualified_name("rim") == "rim"    # not in the registry: load says so
+    assert datasets.qualified_name("rim") == "rim"  # not in the registry: load says so
     with pytest.raises(FileNotFoundError, match="neither an existing file nor a dataset"):
         datasets.load(datasets.qualified_name("rim"), download=False)
     assert datasets.resolve("Klaus3") == Path(gtsam.findExampleDataFile("Klaus3.g2o"))
@@ -284,6 +322,7 @@ def test_verification_is_cached(monkeypatch, isolated, toy):
 
 # --- missing files and downloads -----------------------------------------------------------
 
+
 def test_missing_without_download_says_where_to_put_it(isolated):
     with pytest.raises(FileNotFoundError) as error:
         datasets.load("torus3D", download=False)
@@ -332,6 +371,7 @@ def test_download_failure_names_the_url(isolated, toy, tmp_path):
 
 # --- available() and the CLI ---------------------------------------------------------------
 
+
 def test_available(isolated):
     rows = {name: path for name, _, path in datasets.available()}
     assert set(rows) == set(datasets.registry())
@@ -349,20 +389,25 @@ def test_available_reports_bad_checksum_as_missing(isolated):
 
 @pytest.mark.e2e
 def test_cli_datasets_lists_the_registry(tmp_path):
-    result = subprocess.run([sys.executable, "-m", "shonan_gtsam", "datasets"], cwd=tmp_path,
-                            capture_output=True, text=True, timeout=120)
+    result = subprocess.run(
+        [sys.executable, "-m", "shonan_gtsam", "datasets"],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert result.returncode == 0, result.stderr
     lines = result.stdout.splitlines()
     assert lines[0].split()[:4] == ["name", "d", "n", "m"]
     small = next(line for line in lines if line.split()[0] == "smallGrid3D")
     assert small.split()[1:4] == ["3", "125", "297"]
-    table = lines[:lines.index("")]
+    table = lines[: lines.index("")]
     assert len(table) == 1 + len(datasets.registry())
     # the README promises each dataset's source URL and SHA-256
     entry = datasets.registry()["smallGrid3D"]
-    sources = "\n".join(lines[len(table):])
+    sources = "\n".join(lines[len(table) :])
     assert entry["source"] in sources and entry["sha256"] in sources
     assert "gtsam's bundled sphere2500.txt" in sources
-    names = [line.split()[0] for line in table[1:]]   # names that `shonan solve` accepts
+    names = [line.split()[0] for line in table[1:]]  # names that `shonan solve` accepts
     assert "sesync:sphere2500" in names and "gtsam:sphere2500" in names
     assert "sphere2500" not in names and "Klaus3" in names

@@ -1,4 +1,5 @@
 """docs/api.md stays true: every name it lists exists where it says."""
+
 import dataclasses
 import importlib
 import re
@@ -39,14 +40,14 @@ def documented_names():
         if not bullet:
             continue
         head, rest = bullet.group(1), bullet.group(3)
-        if module is None:   # "- `shonan_gtsam.mod`: `a(...)`, `b`"
+        if module is None:  # "- `shonan_gtsam.mod`: `a(...)`, `b`"
             for name in re.findall(NAME, rest):
                 out.append((head, name))
             continue
         else:
             out.append((module, head))
             target = getattr(importlib.import_module(module), head.split(".")[0], None)
-            if isinstance(target, type) and "." not in head:   # its attributes and methods
+            if isinstance(target, type) and "." not in head:  # its attributes and methods
                 for name in re.findall(NAME, rest):
                     out.append((module, f"{head}.{name}"))
     return out
@@ -69,17 +70,22 @@ def test_documented_name_exists(module, dotted):
 
 
 def test_reference_lists_many_names():
-    assert len(documented_names()) >= 40   # the parser did not silently miss the lists
+    assert len(documented_names()) >= 40  # the parser did not silently miss the lists
 
 
 def test_no_source_cites_a_design_file_the_repository_lacks():
     """The project's design document is docs/design.md: no module, C++ file, example or test
     cites the workspace's upper-case design file, which is not part of the repository."""
     root = Path(__file__).resolve().parents[1]
-    files = [p for folder in ("shonan_gtsam", "cpp", "examples", "tests")
-             for p in (root / folder).rglob("*") if p.suffix in (".py", ".hpp", ".cpp")]
-    citing = [str(p.relative_to(root)) for p in files
-              if "DESIGN" + ".md" in p.read_text(encoding="utf-8")]
+    files = [
+        p
+        for folder in ("shonan_gtsam", "cpp", "examples", "tests")
+        for p in (root / folder).rglob("*")
+        if p.suffix in (".py", ".hpp", ".cpp")
+    ]
+    citing = [
+        str(p.relative_to(root)) for p in files if "DESIGN" + ".md" in p.read_text(encoding="utf-8")
+    ]
     assert files and not citing
 
 
@@ -94,13 +100,21 @@ def test_getting_started_sample_output_is_what_the_command_prints(tmp_path):
     count): words, counts and f exactly."""
     import subprocess
     import sys
+
     text = (API.parent / "getting-started.md").read_text()
     sample = text.split("The first one prints", 1)[1].split("```\n", 2)[1].splitlines()
-    run = subprocess.run([sys.executable, "-m", "shonan_gtsam", "solve", "gtsam:sphere2500"],
-                         capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    run = subprocess.run(
+        [sys.executable, "-m", "shonan_gtsam", "solve", "gtsam:sphere2500"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        cwd=tmp_path,
+    )
     assert run.returncode == 0, run.stderr
-    printed = [re.sub(r"\S+(?=/gtsam/Data/)", "...", line)
-               for line in (run.stderr + run.stdout).splitlines()]
+    printed = [
+        re.sub(r"\S+(?=/gtsam/Data/)", "...", line)
+        for line in (run.stderr + run.stdout).splitlines()
+    ]
     assert len(printed) == len(sample), printed
     for documented, actual in zip(sample, printed):
         assert NUMBER.sub("#", documented) == NUMBER.sub("#", actual), (documented, actual)

@@ -1,6 +1,7 @@
 """The supernodal Cholesky (cpp/cholesky.hpp via shonan_gtsam.factorization) against dense
 numpy and Eigen's SparseLDLT: factors, solves, orderings, refactorization, PD decisions near
 the boundary, the rounding margin and invalid input."""
+
 import sys
 
 import numpy as np
@@ -23,8 +24,9 @@ def block_pattern_matrix(n, b, degree, rng, shift=1.0):
         rows += [(i * b + r).ravel(), (j * b + c).ravel()]
         cols += [(j * b + c).ravel(), (i * b + r).ravel()]
         vals += [block.ravel(), block.ravel()]
-    A = sp.csc_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
-                      shape=(n * b, n * b))
+    A = sp.csc_matrix(
+        (np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(n * b, n * b)
+    )
     return (A + sp.diags(np.asarray(abs(A).sum(axis=1)).ravel() + shift)).tocsc()
 
 
@@ -46,8 +48,9 @@ def test_factor_and_solve_match_dense(b, ordering):
     assert factor.fill == pytest.approx(factor.nnz_L / sp.tril(A).nnz)
     B = rng.standard_normal((A.shape[0], 3))
     np.testing.assert_allclose(factor.solve(B), np.linalg.solve(dense, B), rtol=1e-10, atol=1e-12)
-    np.testing.assert_allclose(factor.solve(B), _core.SparseLDLT(A).solve(B), rtol=1e-10,
-                               atol=1e-12)
+    np.testing.assert_allclose(
+        factor.solve(B), _core.SparseLDLT(A).solve(B), rtol=1e-10, atol=1e-12
+    )
 
 
 @pytest.mark.parametrize("d", [2, 3])
@@ -70,7 +73,7 @@ def test_orderings_agree():
 
 
 def test_dense_fallback_on_a_dense_graph():
-    problem, _ = synthetic.random_graph(40, 40 * 39 // 2, 0.1, seed=0)   # complete graph
+    problem, _ = synthetic.random_graph(40, 40 * 39 // 2, 0.1, seed=0)  # complete graph
     factor = cholesky(problem.laplacian() + sp.identity(120))
     assert factor.ordering == "dense" and factor.supernodes == 1 and factor.positive_definite
 
@@ -82,7 +85,7 @@ def test_refactorization_with_new_values():
     B = rng.standard_normal((A.shape[0], 1))
     for shift in (0.5, 10.0):
         A2 = A.copy()
-        A2.data *= rng.uniform(0.5, 1.5, A2.nnz)                # new values, same pattern
+        A2.data *= rng.uniform(0.5, 1.5, A2.nnz)  # new values, same pattern
         A2 = ((A2 + A2.T) / 2 + shift * sp.identity(A.shape[0])).tocsc()
         A2 = A2 + sp.diags(np.asarray(abs(A2).sum(axis=1)).ravel())
         factor.factorize(A2)
@@ -125,7 +128,7 @@ def test_error_bound_bounds_the_backward_error():
 def test_not_positive_definite_is_a_result_not_an_error():
     A = sp.csc_matrix(np.diag([1.0, -1.0, 2.0]))
     assert not cholesky(A).positive_definite
-    assert not cholesky(sp.csc_matrix((3, 3))).positive_definite   # zero matrix
+    assert not cholesky(sp.csc_matrix((3, 3))).positive_definite  # zero matrix
 
 
 def test_invalid_input_raises():
@@ -165,6 +168,7 @@ def test_factors_sharing_one_analysis_match_fresh_ones_and_survive_a_failed_tria
     """One symbolic analysis serves every shift of the pattern (no re-ordering), and a factor
     that fails (not positive definite) leaves the proven one made before it intact."""
     from shonan_gtsam.factorization import analyse
+
     rng = np.random.default_rng(3)
     A = block_pattern_matrix(200, 3, 4, rng)
     analysis = analyse(A, block=3)
@@ -198,10 +202,14 @@ def test_the_problem_analyses_its_pattern_once(monkeypatch):
     """Every factorization of a solve (spectral initialization, each level's certificate,
     each trial shift, the tightening step) reuses the problem's one analysis."""
     from shonan_gtsam import factorization, solve
+
     calls = []
     original = factorization.analyse
-    monkeypatch.setattr(factorization, "analyse",
-                        lambda *args, **kwargs: calls.append(1) or original(*args, **kwargs))
+    monkeypatch.setattr(
+        factorization,
+        "analyse",
+        lambda *args, **kwargs: calls.append(1) or original(*args, **kwargs),
+    )
     problem, _ = synthetic.random_graph(80, 240, 0.3, d=3, seed=2)
     result = solve(problem, method="SL", init="random", seed=1)
     assert len(calls) == 1 and len(result.levels) >= 1
@@ -229,12 +237,14 @@ def test_single_precision_factor(ordering):
     x = single.solve(B)
     assert x.dtype == np.float64
     assert np.abs(x - exact).max() <= 1e-5 * np.abs(exact).max()
-    assert np.abs(x - exact).max() > 1e-12 * np.abs(exact).max()   # float, not double
-    for tiny_or_huge in (1e-300, 1e300):           # far outside float's range: scaled
+    assert np.abs(x - exact).max() > 1e-12 * np.abs(exact).max()  # float, not double
+    for tiny_or_huge in (1e-300, 1e300):  # far outside float's range: scaled
         y = single.solve(tiny_or_huge * B) / tiny_or_huge
         assert np.abs(y - exact).max() <= 1e-5 * np.abs(exact).max()
-    assert not any(hasattr(single, name) for name in
-                   ("error_bound", "backward_bound", "residual_bound", "matrix_L"))
+    assert not any(
+        hasattr(single, name)
+        for name in ("error_bound", "backward_bound", "residual_bound", "matrix_L")
+    )
     lowest = np.linalg.eigvalsh(A.toarray())[0]
     single.factorize((A - 2 * lowest * sp.identity(A.shape[0])).tocsc())
     assert not single.positive_definite
@@ -249,6 +259,7 @@ def test_laplacian_and_pattern_assembled_in_blocks_equal_a_dense_assembly(d):
     sorted; a node without edges keeps its diagonal block (zeros)."""
     from shonan_gtsam import Problem, so
     from shonan_gtsam.factorization import graph_pattern
+
     rng = np.random.default_rng(d)
     n = 12
     edges = np.array([(k, k + 1) for k in range(n - 2)] + [(0, 5), (5, 0), (3, 7), (3, 7)])
@@ -257,10 +268,10 @@ def test_laplacian_and_pattern_assembled_in_blocks_equal_a_dense_assembly(d):
     problem = Problem(edges, R, kappa, np.arange(n))
     dense = np.zeros((n * d, n * d))
     for (i, j), Rij, k in zip(edges, R, kappa):
-        dense[i * d:(i + 1) * d, j * d:(j + 1) * d] -= k * Rij
-        dense[j * d:(j + 1) * d, i * d:(i + 1) * d] -= k * Rij.T
+        dense[i * d : (i + 1) * d, j * d : (j + 1) * d] -= k * Rij
+        dense[j * d : (j + 1) * d, i * d : (i + 1) * d] -= k * Rij.T
         for v in (i, j):
-            dense[v * d:(v + 1) * d, v * d:(v + 1) * d] += k * np.eye(d)
+            dense[v * d : (v + 1) * d, v * d : (v + 1) * d] += k * np.eye(d)
     L = problem.laplacian()
     np.testing.assert_allclose(L.toarray(), dense, rtol=0, atol=1e-14)
     pattern = graph_pattern(edges, n, d)
@@ -269,15 +280,20 @@ def test_laplacian_and_pattern_assembled_in_blocks_equal_a_dense_assembly(d):
     nodes |= np.eye(n, dtype=bool)
     np.testing.assert_array_equal(pattern.toarray() != 0, np.kron(nodes, np.ones((d, d))) != 0)
     for M in (L, pattern):
-        assert np.array_equal(M.indptr, pattern.indptr) and np.array_equal(M.indices, pattern.indices)
+        assert np.array_equal(M.indptr, pattern.indptr) and np.array_equal(
+            M.indices, pattern.indices
+        )
         assert all((np.diff(M.indices[a:b]) > 0).all() for a, b in zip(M.indptr, M.indptr[1:]))
 
 
 def test_minus_block_diagonal_changes_values_only_and_falls_back_off_the_pattern():
     from shonan_gtsam.factorization import minus_block_diagonal
+
     rng = np.random.default_rng(1)
-    A = (block_pattern_matrix(10, 3, 3, rng) + sp.kron(sp.identity(10), np.full((3, 3), 0.1))).tocsc()
-    A.sort_indices()   # full diagonal blocks stored
+    A = (
+        block_pattern_matrix(10, 3, 3, rng) + sp.kron(sp.identity(10), np.full((3, 3), 0.1))
+    ).tocsc()
+    A.sort_indices()  # full diagonal blocks stored
     blocks = rng.standard_normal((10, 3, 3))
     blocks = blocks + np.swapaxes(blocks, 1, 2)
     expected = A.toarray() - sp.block_diag(list(blocks)).toarray()
@@ -285,11 +301,12 @@ def test_minus_block_diagonal_changes_values_only_and_falls_back_off_the_pattern
         out = minus_block_diagonal(matrix, blocks)
         assert out.format == "csc"
         np.testing.assert_array_equal(out.toarray(), expected)
-        assert np.array_equal(out.indices, A.indices)   # the same pattern, values changed
-    sparse_diagonal = sp.csc_matrix(np.diag(np.arange(1.0, 31.0)))   # lacks off-diagonal entries
+        assert np.array_equal(out.indices, A.indices)  # the same pattern, values changed
+    sparse_diagonal = sp.csc_matrix(np.diag(np.arange(1.0, 31.0)))  # lacks off-diagonal entries
     out = minus_block_diagonal(sparse_diagonal, blocks)
-    np.testing.assert_array_equal(out.toarray(), sparse_diagonal.toarray()
-                                  - sp.block_diag(list(blocks)).toarray())
+    np.testing.assert_array_equal(
+        out.toarray(), sparse_diagonal.toarray() - sp.block_diag(list(blocks)).toarray()
+    )
     shift = minus_block_diagonal(sparse_diagonal, np.full((30, 1, 1), 0.5))
     np.testing.assert_array_equal(shift.toarray(), np.diag(np.arange(1.0, 31.0) - 0.5))
 
@@ -300,12 +317,14 @@ def test_a_refactorization_reuses_the_previous_factors_pages():
     matrix again after the previous factor is gone maps almost no new pages for its panels
     and update matrices."""
     import resource
+
     from shonan_gtsam.factorization import analyse
+
     rng = np.random.default_rng(3)
     A = block_pattern_matrix(1000, 3, 3, rng)
     analysis = analyse(A, block=3)
     panel_pages = 8 * analysis.nnz_L / 4096
-    assert panel_pages > 1000 and analysis.factorization_bytes < 2 ** 26
+    assert panel_pages > 1000 and analysis.factorization_bytes < 2**26
 
     def faults_of_one_factorization():
         before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt

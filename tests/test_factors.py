@@ -16,8 +16,10 @@ def values_of(Qs, keys=(0, 1)):
 
 def numerical_jacobians(factor, Qs, keys, eps=1e-6):
     """Central differences of the unwhitened error through gtsam.SOn.retract."""
+
     def error(values):
         return factor.unwhitenedError(values)
+
     out = []
     for index, key in enumerate(keys):
         p = Qs[index].shape[0]
@@ -57,8 +59,9 @@ def test_shonan_factor_equals_gtsam_shonan_factor3(p):
     R = so.random_rotations(1, 3, rng)[0]
     values = values_of(Qs)
     ours = ShonanFactor(0, 1, R, p, kappa=2.5)
-    ref = gtsam.ShonanFactor3(0, 1, gtsam.Rot3(R), p,
-                              gtsam.noiseModel.Isotropic.Precision(3 * p, 2.5))
+    ref = gtsam.ShonanFactor3(
+        0, 1, gtsam.Rot3(R), p, gtsam.noiseModel.Isotropic.Precision(3 * p, 2.5)
+    )
     assert abs(ours.error(values) - ref.error(values)) <= 1e-10
     A, b = ours.linearize(values).jacobian()
     A_ref, b_ref = ref.linearize(values).jacobian()
@@ -75,8 +78,10 @@ def test_shonan_factor_rejects_d_above_p():
 def test_karcher_prior_jacobians_match_finite_differences(p):
     rng = np.random.default_rng(p)
     anchors = so.random_rotations(3, p, rng)
-    Qs = [gtsam.SOn.FromMatrix(A).retract(0.3 * rng.standard_normal(so.dim(p))).matrix()
-          for A in anchors]
+    Qs = [
+        gtsam.SOn.FromMatrix(A).retract(0.3 * rng.standard_normal(so.dim(p))).matrix()
+        for A in anchors
+    ]
     factor = KarcherMeanPrior([0, 1, 2], anchors, beta=1.0)
     A, _ = factor.linearize(values_of(Qs, (0, 1, 2))).jacobian()
     numeric = numerical_jacobians(factor, Qs, (0, 1, 2))
@@ -122,7 +127,8 @@ def test_shared_point_gives_the_same_linearization():
     other = gtsam.Values()
     for key, M in zip(problem.keys, so.random_rotations(problem.n, 5, rng)):
         other.insert(int(key), gtsam.SOn.FromMatrix(M))
-    np.testing.assert_array_equal(shared.linearize(other).jacobian()[0],
-                                  plain.linearize(other).jacobian()[0])
+    np.testing.assert_array_equal(
+        shared.linearize(other).jacobian()[0], plain.linearize(other).jacobian()[0]
+    )
     with pytest.raises(ValueError, match="together"):
         ShonanFactor(0, 1, np.eye(3), 3, point=point)

@@ -2,6 +2,7 @@
 (tests/fuzz_cases.py): it must exit normally, and every rejected case must raise ValueError
 (huge ids, int64 overflow, NaN/inf anywhere, empty graphs, keys near 2^63, wrong dtypes
 and shapes)."""
+
 import collections
 import json
 import pathlib
@@ -10,14 +11,19 @@ import sys
 
 import pytest
 
-pytestmark = pytest.mark.e2e   # every test here runs a subprocess
+pytestmark = pytest.mark.e2e  # every test here runs a subprocess
 
 HERE = pathlib.Path(__file__).parent
 
 
 def _fuzz(count: int, seed: int):
-    run = subprocess.run([sys.executable, str(HERE / "fuzz_cases.py"), str(count), str(seed)],
-                         capture_output=True, text=True, timeout=1800, cwd=HERE)
+    run = subprocess.run(
+        [sys.executable, str(HERE / "fuzz_cases.py"), str(count), str(seed)],
+        capture_output=True,
+        text=True,
+        timeout=1800,
+        cwd=HERE,
+    )
     lines = [json.loads(line) for line in run.stdout.splitlines()]
     last = lines[-1]["case"] if lines else None
     assert run.returncode == 0, f"crashed after case {last!r}: {run.stderr[-2000:]}"

@@ -7,6 +7,7 @@ factorization; a deadline raises DeadlineExceeded (a TimeoutError). The spectral
 Lanczos stop at a deadline with a valid estimate; ``shonan solve`` exits 130 on Ctrl-C with one
 line on stderr and no output file.
 """
+
 from __future__ import annotations
 
 import os
@@ -74,7 +75,7 @@ def test_ctrl_c_stops_a_long_factorization():
 
 def test_ctrl_c_stops_the_analysis_inside_the_ordering():
     A = _random_graph(150_000, 8)
-    fired = _interrupt_after(0.3)     # inside AMD or METIS, which run on a helper thread
+    fired = _interrupt_after(0.3)  # inside AMD or METIS, which run on a helper thread
     start = time.perf_counter()
     with pytest.raises(KeyboardInterrupt):
         factorization.analyse(A, block=1, ordering="metis")
@@ -89,7 +90,7 @@ def test_deadline_stops_the_factorization_and_the_factor_is_unchanged_without_on
         factorization.cholesky(A, analysis=analysis, deadline=deadline)
     assert isinstance(raised.value, TimeoutError)
     assert time.perf_counter() - deadline < LATENCY_S
-    with factorization.deadline_scope(time.perf_counter() + 0.3):   # a scope's deadline
+    with factorization.deadline_scope(time.perf_counter() + 0.3):  # a scope's deadline
         with pytest.raises(TimeoutError):
             factorization.cholesky(A, analysis=analysis)
     # Polling reads nothing the kernels compute: a factor with a far deadline is bitwise
@@ -108,12 +109,11 @@ def test_deadline_stops_the_factorization_and_the_factor_is_unchanged_without_on
 def test_lanczos_stops_at_its_deadline_with_ritz_pairs():
     rng = np.random.default_rng(1)
     values = np.linspace(1.0, 2.0, 400)
-    apply = lambda x: values * x   # noqa: E731
+    apply = lambda x: values * x  # noqa: E731
     v0 = rng.standard_normal(400)
     done = eigen.largest_eigenpairs(apply, 400, 2, v0, tol=1e-12)
     assert done[2] and not done.stopped
-    stopped = eigen.largest_eigenpairs(apply, 400, 2, v0, tol=1e-12,
-                                         deadline=time.perf_counter())
+    stopped = eigen.largest_eigenpairs(apply, 400, 2, v0, tol=1e-12, deadline=time.perf_counter())
     theta, X, converged = stopped
     assert stopped.stopped and not converged and X.shape == (400, 2)
     assert np.allclose(X.T @ X, np.eye(2))
@@ -127,8 +127,11 @@ def _cost(problem, R: np.ndarray) -> float:
 
 
 def _valid_rotations(R: np.ndarray, n: int, d: int) -> bool:
-    return (R.shape == (n, d, d) and np.allclose(R @ np.swapaxes(R, 1, 2), np.eye(d))
-            and np.allclose(np.linalg.det(R), 1.0))
+    return (
+        R.shape == (n, d, d)
+        and np.allclose(R @ np.swapaxes(R, 1, 2), np.eye(d))
+        and np.allclose(np.linalg.det(R), 1.0)
+    )
 
 
 @pytest.mark.parametrize("d", [2, 3])
@@ -144,14 +147,15 @@ def test_spectral_start_with_a_passed_deadline_returns_a_valid_start_at_once(d):
 
 
 @pytest.mark.parametrize("d, solves", [(2, 3), (3, 8)])
-def test_spectral_start_stopped_inside_the_eigensolver_rounds_its_ritz_vectors(d, solves,
-                                                                                monkeypatch):
+def test_spectral_start_stopped_inside_the_eigensolver_rounds_its_ritz_vectors(
+    d, solves, monkeypatch
+):
     problem, _ = synthetic.slam_graph(2000, d)
     full, factor = initialization.spectral_start(problem)
     solve = eigen._Watched.solve
     calls = []
 
-    def stop_after(self, b):   # the deadline, deterministically, after `solves` solves
+    def stop_after(self, b):  # the deadline, deterministically, after `solves` solves
         calls.append(1)
         if len(calls) > solves:
             raise eigen.Stopped
@@ -172,20 +176,33 @@ def test_spectral_start_stopped_inside_the_eigensolver_rounds_its_ritz_vectors(d
 
 @pytest.mark.e2e
 def test_shonan_solve_exits_130_on_ctrl_c_without_output(tmp_path):
-    problem, _ = synthetic.slam_graph(40_000, 3, seed=3)   # a 6 s solve
+    problem, _ = synthetic.slam_graph(40_000, 3, seed=3)  # a 6 s solve
     graph = tmp_path / "big.g2o"
     write_measurements_g2o(graph, problem.edges, problem.rotations, problem.weights)
     out = tmp_path / "out.g2o"
     report = tmp_path / "summary.json"
     process = subprocess.Popen(
-        [sys.executable, "-m", "shonan_gtsam", "solve", str(graph),
-         "--out", str(out), "--summary-json", str(report)],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path,
-        env={**os.environ, "PYTHONUNBUFFERED": "1"})   # not the source tree's package
+        [
+            sys.executable,
+            "-m",
+            "shonan_gtsam",
+            "solve",
+            str(graph),
+            "--out",
+            str(out),
+            "--summary-json",
+            str(report),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=tmp_path,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+    )  # not the source tree's package
     assert process.stderr.readline().startswith("reading ")
-    first = process.stderr.readline()          # "<path>: n = ..., m = ..., d = 3" once read
+    first = process.stderr.readline()  # "<path>: n = ..., m = ..., d = 3" once read
     assert "n = 40000" in first, first
-    time.sleep(0.5)                            # into the spectral start's analysis/factor
+    time.sleep(0.5)  # into the spectral start's analysis/factor
     sent = time.perf_counter()
     process.send_signal(signal.SIGINT)
     try:
@@ -194,7 +211,7 @@ def test_shonan_solve_exits_130_on_ctrl_c_without_output(tmp_path):
         process.kill()
     elapsed = time.perf_counter() - sent
     assert process.returncode == 130, rest
-    lines = rest.splitlines()   # progress lines, if any, then one line for the interruption
+    lines = rest.splitlines()  # progress lines, if any, then one line for the interruption
     assert lines[-1] == "shonan: interrupted" and "Traceback" not in rest, rest
     assert sum("interrupt" in line for line in lines) == 1, rest
     assert elapsed < 1.0 + LATENCY_S

@@ -4,6 +4,7 @@ near 2^63. A crash (the child killed by a signal) or any exception but ``G2oForm
 fails. The cases are in ``fuzz_readers.py``; a fast slice runs by default, more under
 ``-m slow``.
 """
+
 from __future__ import annotations
 
 import json
@@ -13,14 +14,19 @@ from pathlib import Path
 
 import pytest
 
-pytestmark = pytest.mark.e2e   # every test here runs a subprocess
+pytestmark = pytest.mark.e2e  # every test here runs a subprocess
 
 CHILD = Path(__file__).with_name("fuzz_readers.py")
 
 
 def run_fuzz(tmp_path, seed: int, count: int, flags=()) -> dict:
-    out = subprocess.run([sys.executable, str(CHILD), str(seed), str(count), *flags],
-                         capture_output=True, text=True, cwd=tmp_path, timeout=3000)
+    out = subprocess.run(
+        [sys.executable, str(CHILD), str(seed), str(count), *flags],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+        timeout=3000,
+    )
     assert out.returncode >= 0, f"the reader crashed (signal {-out.returncode}):\n{out.stdout}"
     assert out.returncode == 0, out.stdout + out.stderr
     summary = json.loads(out.stdout.strip().splitlines()[-1])

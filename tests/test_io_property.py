@@ -12,6 +12,7 @@ Expected values are computed by an oracle written from the documented file forma
 docstring of ``shonan_gtsam.io``) with gtsam's own ``Rot2`` / ``Rot3`` constructors, not from
 the reader's tables.
 """
+
 from __future__ import annotations
 
 import io
@@ -29,8 +30,9 @@ from hypothesis import strategies as st
 from shonan_gtsam import Problem
 from shonan_gtsam.io import G2oFormatError, read_pose_graph
 
-SETTINGS = dict(deadline=None, suppress_health_check=[HealthCheck.too_slow,
-                                                      HealthCheck.data_too_large])
+SETTINGS = dict(
+    deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large]
+)
 INT64_MAX = 2**63 - 1
 #: The specified quaternion tolerance (shonan_gtsam.io.QUATERNION_TOLERANCE), fixed here so that
 #: a change of the reader's constant is caught rather than followed.
@@ -40,11 +42,21 @@ QUATERNION_TOLERANCE = 1e-3
 # Documented layout of every tag: number of ids, number of pose values, information size and
 # the information's coordinate order in the file, written as GTSAM [rotation, translation]
 # tangent indices (g2o SE2: x y theta; g2o SE3: t r; TORO EDGE3: r t).
-ID_COUNT = {"VERTEX_SE2": 1, "VERTEX_SE3:QUAT": 1, "VERTEX3": 1, "FIX": 1,
-            "EDGE_SE2": 2, "EDGE_SE3:QUAT": 2, "EDGE3": 2}
+ID_COUNT = {
+    "VERTEX_SE2": 1,
+    "VERTEX_SE3:QUAT": 1,
+    "VERTEX3": 1,
+    "FIX": 1,
+    "EDGE_SE2": 2,
+    "EDGE_SE3:QUAT": 2,
+    "EDGE3": 2,
+}
 POSE_COUNT = {"SE2": 3, "SE3:QUAT": 7, "3": 6}
-FILE_TO_GTSAM = {"EDGE_SE2": [1, 2, 0], "EDGE_SE3:QUAT": [3, 4, 5, 0, 1, 2],
-                 "EDGE3": [0, 1, 2, 3, 4, 5]}
+FILE_TO_GTSAM = {
+    "EDGE_SE2": [1, 2, 0],
+    "EDGE_SE3:QUAT": [3, 4, 5, 0, 1, 2],
+    "EDGE3": [0, 1, 2, 3, 4, 5],
+}
 KNOWN_TAGS = set(ID_COUNT)
 
 
@@ -118,12 +130,12 @@ class Model:
         """1-based physical line numbers of the data lines."""
         return [k + 1 for k, l in enumerate(self.lines) if isinstance(l, Content)]
 
-    def with_line(self, number: int, tokens: list) -> "Model":
+    def with_line(self, number: int, tokens: list) -> Model:
         lines = list(self.lines)
         lines[number - 1] = replace(lines[number - 1], tokens=list(tokens))
         return replace(self, lines=lines)
 
-    def without_fillers(self) -> "Model":
+    def without_fillers(self) -> Model:
         return replace(self, lines=[l for l in self.lines if isinstance(l, Content)])
 
 
@@ -155,21 +167,22 @@ class Expected:
 def oracle(model: Model) -> Expected:
     """What the reader must return for a valid ``model``."""
     out = Expected(model.d)
-    for number, line in zip(model.content_numbers(), (l for l in model.lines
-                                                        if isinstance(l, Content))):
+    for number, line in zip(
+        model.content_numbers(), (l for l in model.lines if isinstance(l, Content))
+    ):
         tag, rest = line.tokens[0], line.tokens[1:]
-        ids = [int(t) for t in rest[:ID_COUNT[tag]]]
+        ids = [int(t) for t in rest[: ID_COUNT[tag]]]
         if tag == "FIX":
             out.fixed.extend(ids)
             continue
-        values = [float(t) for t in rest[ID_COUNT[tag]:]]
+        values = [float(t) for t in rest[ID_COUNT[tag] :]]
         R, t = oracle_pose(tag, values)
         if line.kind == "vertex":
             out.vertices[ids[0]] = (R, t)
             continue
         k = 3 if model.d == 2 else 6
         F = np.zeros((k, k))
-        F[np.triu_indices(k)] = values[POSE_COUNT[_pose_kind(tag)]:]
+        F[np.triu_indices(k)] = values[POSE_COUNT[_pose_kind(tag)] :]
         F = F + np.triu(F, 1).T
         g = FILE_TO_GTSAM[tag]
         G = np.zeros((k, k))
@@ -189,8 +202,19 @@ LEADS = st.sampled_from(["", "", "", " ", "\t", "  \t"])
 TRAILS = st.sampled_from(["", "", "", " ", "\t", " \t  "])
 COMMENT_TEXT = st.text(st.characters(codec="utf-8", exclude_characters="\r\n"), max_size=20)
 FILLERS = st.one_of(
-    st.sampled_from(["", " ", "\t", " \t\f\v ", "#", "# EDGE_SE2 0 0 nan", "#VERTEX_SE2 x",
-                     "  # indented comment", "##"]),
+    st.sampled_from(
+        [
+            "",
+            " ",
+            "\t",
+            " \t\f\v ",
+            "#",
+            "# EDGE_SE2 0 0 nan",
+            "#VERTEX_SE2 x",
+            "  # indented comment",
+            "##",
+        ]
+    ),
     st.builds(lambda lead, text: lead + "#" + text, LEADS, COMMENT_TEXT),
 )
 IDS = st.one_of(st.integers(0, 30), st.integers(0, INT64_MAX))
@@ -218,11 +242,15 @@ def _pose_tokens(tag: str, rng, fmt) -> list:
     kind = _pose_kind(tag)
     big = rng.random() < 0.1  # angles far outside [-pi, pi] are legal
     if kind == "SE2":
-        values = [*(10 * rng.standard_normal(2)), rng.uniform(-50, 50) if big
-                  else rng.uniform(-math.pi, math.pi)]
+        values = [
+            *(10 * rng.standard_normal(2)),
+            rng.uniform(-50, 50) if big else rng.uniform(-math.pi, math.pi),
+        ]
     elif kind == "3":
-        values = [*(10 * rng.standard_normal(3)),
-                  *(rng.uniform(-50, 50, 3) if big else rng.uniform(-math.pi, math.pi, 3))]
+        values = [
+            *(10 * rng.standard_normal(3)),
+            *(rng.uniform(-50, 50, 3) if big else rng.uniform(-math.pi, math.pi, 3)),
+        ]
     else:
         values = [*(10 * rng.standard_normal(3)), *_unit_quaternion(rng)]
     return [fmt(float(v)) for v in values]
@@ -244,8 +272,14 @@ def g2o_files(draw, styles=("SE2", "SE3:QUAT", "3", "mixed"), declare=None) -> M
     d = 2 if style == "SE2" else 3
     n = draw(st.integers(2, 6))
     ids = draw(st.lists(IDS, min_size=n, max_size=n, unique=True))
-    pairs = [(a, (a + step) % n) for a, step in draw(st.lists(
-        st.tuples(st.integers(0, n - 1), st.integers(1, n - 1)), min_size=1, max_size=8))]
+    pairs = [
+        (a, (a + step) % n)
+        for a, step in draw(
+            st.lists(
+                st.tuples(st.integers(0, n - 1), st.integers(1, n - 1)), min_size=1, max_size=8
+            )
+        )
+    ]
     declare = draw(st.integers(0, 9)) > 0 if declare is None else declare
     fixes = draw(st.lists(st.sampled_from(ids), max_size=1))
     rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
@@ -265,8 +299,9 @@ def g2o_files(draw, styles=("SE2", "SE3:QUAT", "3", "mixed"), declare=None) -> M
             content.append([t, str(i), *_pose_tokens(t, rng, fmt)])
     for a, b in pairs:
         t = tag("EDGE")
-        content.append([t, str(ids[a]), str(ids[b]), *_pose_tokens(t, rng, fmt),
-                        *_info_tokens(t, rng, fmt)])
+        content.append(
+            [t, str(ids[a]), str(ids[b]), *_pose_tokens(t, rng, fmt), *_info_tokens(t, rng, fmt)]
+        )
     content += [["FIX", str(i)] for i in fixes]
     if draw(st.booleans()):  # any order is legal: edges may precede their vertices
         content = draw(st.permutations(content))
@@ -276,8 +311,13 @@ def g2o_files(draw, styles=("SE2", "SE3:QUAT", "3", "mixed"), declare=None) -> M
         lines += draw(st.lists(FILLERS, max_size=2))
         lines.append(Content(tokens, draw(LEADS), draw(SEPARATORS), draw(TRAILS)))
     lines += draw(st.lists(FILLERS, max_size=2))
-    return Model(d, lines, draw(st.sampled_from(["\n", "\r\n"])), draw(st.booleans()),
-                 set(ids) if declare else set())
+    return Model(
+        d,
+        lines,
+        draw(st.sampled_from(["\n", "\r\n"])),
+        draw(st.booleans()),
+        set(ids) if declare else set(),
+    )
 
 
 # ---------------------------------------------------------------------------- helpers
@@ -309,8 +349,7 @@ def assert_matches_oracle(data, expected: Expected, path) -> None:
     np.testing.assert_array_equal(data.lines, expected.lines)
     assert data.rotations.shape == (m, d, d)
     eye = np.broadcast_to(np.eye(d), data.rotations.shape)
-    np.testing.assert_allclose(np.swapaxes(data.rotations, 1, 2) @ data.rotations, eye,
-                               atol=1e-12)
+    np.testing.assert_allclose(np.swapaxes(data.rotations, 1, 2) @ data.rotations, eye, atol=1e-12)
     np.testing.assert_allclose(np.linalg.det(data.rotations), 1.0, atol=1e-12)
     np.testing.assert_allclose(data.rotations, expected.rotations, atol=1e-12)
     np.testing.assert_array_equal(data.translations, expected.translations)
@@ -363,28 +402,89 @@ def test_valid_files_parse_as_written(workdir, model):
 
 # ---------------------------------------------------------------------------- 2. corruptions
 NON_NUMERIC = st.one_of(
-    st.sampled_from(["x", "abc", "1.2.3", "--1", "0x10", "1e", "e5", "1,5", "1..0", "++1",
-                     "nanx", "infinite", "1+2", "\u00bd", "true", "None", "1e+", ".", "-",
-                     "1_", "_1", "1__0", "#", "1#", "\x00"]),
+    st.sampled_from(
+        [
+            "x",
+            "abc",
+            "1.2.3",
+            "--1",
+            "0x10",
+            "1e",
+            "e5",
+            "1,5",
+            "1..0",
+            "++1",
+            "nanx",
+            "infinite",
+            "1+2",
+            "\u00bd",
+            "true",
+            "None",
+            "1e+",
+            ".",
+            "-",
+            "1_",
+            "_1",
+            "1__0",
+            "#",
+            "1#",
+            "\x00",
+        ]
+    ),
     st.text(st.characters(codec="utf-8"), min_size=1, max_size=8),
 ).filter(lambda t: is_one_token(t) and not parses_as_float(t) and not parses_as_int(t))
-NON_FINITE = st.sampled_from(["nan", "NaN", "-nan", "+nan", "inf", "-inf", "+inf", "Inf",
-                              "INF", "infinity", "-Infinity", "1e999", "-1e400", "1e309"])
+NON_FINITE = st.sampled_from(
+    [
+        "nan",
+        "NaN",
+        "-nan",
+        "+nan",
+        "inf",
+        "-inf",
+        "+inf",
+        "Inf",
+        "INF",
+        "infinity",
+        "-Infinity",
+        "1e999",
+        "-1e400",
+        "1e309",
+    ]
+)
 NON_INTEGER = st.one_of(
     st.sampled_from(["1.5", "2.0", "0.0", "1e3", "3.", "-.5", ".5", "1e-3", "7.000", "1E2"]),
     st.floats(allow_nan=False, allow_infinity=False).map(repr),  # always has '.' or 'e'
 )
-NEAR_MISS_TAGS = ["EDGE_SE2:QUAT", "edge_se2", "Edge_SE2", "VERTEX_SE3", "EDGE_SE3",
-                  "VERTEX_SE3:QUAT:", "EDGE2", "VERTEX2", "FIX1", "FIXED", "EDGE_SE3:QUAT\x00",
-                  "VERTEX_SE2,", "EDGE_SE3:EXPMAP", "EDGE_SE2_XY"]
-UNKNOWN_TAGS = st.one_of(st.sampled_from(NEAR_MISS_TAGS),
-                         st.text(st.characters(codec="utf-8"), min_size=1, max_size=12)).filter(
-    lambda t: is_one_token(t) and t not in KNOWN_TAGS and not t.startswith("#"))
-ZERO_OR_NEGATIVE = st.one_of(st.sampled_from(["0", "-0", "0.0", "-0.0", "0e0", "-0e5"]),
-                             st.floats(1e-300, 1e300).map(lambda v: repr(-v)))
-SCALES = st.one_of(st.floats(-10, 10), st.floats(1 - 3e-3, 1 + 3e-3),
-                   st.floats(1 - 9e-4, 1 + 9e-4), st.floats(-1 - 9e-4, -1 + 9e-4),
-                   st.sampled_from([0.0, 2.0, 1e10, 1e-10, -1.0, 1.0005, 0.998]))
+NEAR_MISS_TAGS = [
+    "EDGE_SE2:QUAT",
+    "edge_se2",
+    "Edge_SE2",
+    "VERTEX_SE3",
+    "EDGE_SE3",
+    "VERTEX_SE3:QUAT:",
+    "EDGE2",
+    "VERTEX2",
+    "FIX1",
+    "FIXED",
+    "EDGE_SE3:QUAT\x00",
+    "VERTEX_SE2,",
+    "EDGE_SE3:EXPMAP",
+    "EDGE_SE2_XY",
+]
+UNKNOWN_TAGS = st.one_of(
+    st.sampled_from(NEAR_MISS_TAGS), st.text(st.characters(codec="utf-8"), min_size=1, max_size=12)
+).filter(lambda t: is_one_token(t) and t not in KNOWN_TAGS and not t.startswith("#"))
+ZERO_OR_NEGATIVE = st.one_of(
+    st.sampled_from(["0", "-0", "0.0", "-0.0", "0e0", "-0e5"]),
+    st.floats(1e-300, 1e300).map(lambda v: repr(-v)),
+)
+SCALES = st.one_of(
+    st.floats(-10, 10),
+    st.floats(1 - 3e-3, 1 + 3e-3),
+    st.floats(1 - 9e-4, 1 + 9e-4),
+    st.floats(-1 - 9e-4, -1 + 9e-4),
+    st.sampled_from([0.0, 2.0, 1e10, 1e-10, -1.0, 1.0005, 0.998]),
+)
 
 
 def _id_positions(c: Content) -> list:
@@ -409,7 +509,7 @@ def _rotation_diagonal_positions(c: Content) -> list:
 def drop_field(draw, model, c):
     """Remove one field after the tag: the field count no longer matches the tag."""
     k = draw(st.integers(1, len(c.tokens) - 1))
-    return c.tokens[:k] + c.tokens[k + 1:], r"needs \d+ fields, found \d+"
+    return c.tokens[:k] + c.tokens[k + 1 :], r"needs \d+ fields, found \d+"
 
 
 def add_field(draw, model, c):
@@ -465,8 +565,11 @@ def undeclared_vertex(draw, model, c):
     """Point one endpoint of an edge to an id no VERTEX line declares (file has VERTEX
     lines, every other edge is fine, so this edge is the first, and only, offender)."""
     tokens = list(c.tokens)
-    new = draw(st.one_of(st.integers(0, 40), st.integers(0, INT64_MAX))
-               .filter(lambda i: i not in model.declared))
+    new = draw(
+        st.one_of(st.integers(0, 40), st.integers(0, INT64_MAX)).filter(
+            lambda i: i not in model.declared
+        )
+    )
     tokens[draw(st.sampled_from([1, 2]))] = str(new)
     return tokens, "no VERTEX line"
 
@@ -517,8 +620,22 @@ CORRUPTIONS = {
 
 def test_corruption_tokens_are_what_they_claim():
     """Sanity of the strategies' fixed lists (the drawn ones are filtered)."""
-    for t in ["nan", "NaN", "-nan", "+nan", "inf", "-inf", "+inf", "Inf", "INF", "infinity",
-              "-Infinity", "1e999", "-1e400", "1e309"]:
+    for t in [
+        "nan",
+        "NaN",
+        "-nan",
+        "+nan",
+        "inf",
+        "-inf",
+        "+inf",
+        "Inf",
+        "INF",
+        "infinity",
+        "-Infinity",
+        "1e999",
+        "-1e400",
+        "1e309",
+    ]:
         assert not math.isfinite(float(t)) and not parses_as_int(t)
     for t in ["1.5", "2.0", "0.0", "1e3", "3.", "-.5", ".5", "1e-3", "7.000", "1E2"]:
         assert parses_as_float(t) and not parses_as_int(t)
@@ -527,8 +644,10 @@ def test_corruption_tokens_are_what_they_claim():
 
 
 # Models each corruption needs (quaternion lines; VERTEX lines to be undeclared).
-MODELS = {scale_quaternion: g2o_files(styles=("SE3:QUAT", "mixed")),
-          undeclared_vertex: g2o_files(declare=True)}
+MODELS = {
+    scale_quaternion: g2o_files(styles=("SE3:QUAT", "mixed")),
+    undeclared_vertex: g2o_files(declare=True),
+}
 
 
 @pytest.mark.parametrize("corruption", list(CORRUPTIONS), ids=lambda f: f.__name__)
@@ -536,8 +655,9 @@ MODELS = {scale_quaternion: g2o_files(styles=("SE3:QUAT", "mixed")),
 @given(data=st.data())
 def test_corrupted_line_is_reported(workdir, corruption, data):
     model = data.draw(MODELS.get(corruption, g2o_files()), label="model")
-    numbers = [k for k in model.content_numbers()
-               if CORRUPTIONS[corruption](model, model.lines[k - 1])]
+    numbers = [
+        k for k in model.content_numbers() if CORRUPTIONS[corruption](model, model.lines[k - 1])
+    ]
     assume(numbers)
     number = data.draw(st.sampled_from(numbers), label="line")
     tokens, reason = corruption(data.draw, model, model.lines[number - 1])
@@ -558,30 +678,42 @@ def test_corrupted_line_is_reported(workdir, corruption, data):
 
 
 # ---------------------------------------------------------------------------- 3. normalization
-UNIT_QUATERNIONS = st.lists(st.floats(-1, 1), min_size=4, max_size=4).filter(
-    lambda q: np.linalg.norm(q) > 0.1).map(lambda q: np.array(q) / np.linalg.norm(q))
+UNIT_QUATERNIONS = (
+    st.lists(st.floats(-1, 1), min_size=4, max_size=4)
+    .filter(lambda q: np.linalg.norm(q) > 0.1)
+    .map(lambda q: np.array(q) / np.linalg.norm(q))
+)
 WITHIN_TOLERANCE = st.floats(1 - 0.999 * QUATERNION_TOLERANCE, 1 + 0.999 * QUATERNION_TOLERANCE)
 
 
 @settings(max_examples=100, **SETTINGS)
-@given(q_vertex=UNIT_QUATERNIONS, q_edge=UNIT_QUATERNIONS, s_vertex=WITHIN_TOLERANCE,
-       s_edge=WITHIN_TOLERANCE, flip=st.booleans())
-def test_quaternions_within_tolerance_are_normalized(workdir, q_vertex, q_edge, s_vertex,
-                                                     s_edge, flip):
+@given(
+    q_vertex=UNIT_QUATERNIONS,
+    q_edge=UNIT_QUATERNIONS,
+    s_vertex=WITHIN_TOLERANCE,
+    s_edge=WITHIN_TOLERANCE,
+    flip=st.booleans(),
+)
+def test_quaternions_within_tolerance_are_normalized(
+    workdir, q_vertex, q_edge, s_vertex, s_edge, flip
+):
     sign = -1.0 if flip else 1.0
     qv = [repr(float(v)) for v in sign * s_vertex * q_vertex]
     qe = [repr(float(v)) for v in s_edge * q_edge]
     assume(abs(np.linalg.norm([float(v) for v in qv]) - 1) < 0.9995 * QUATERNION_TOLERANCE)
     assume(abs(np.linalg.norm([float(v) for v in qe]) - 1) < 0.9995 * QUATERNION_TOLERANCE)
     info = " ".join("1" if a == b else "0" for a in range(6) for b in range(a, 6))
-    text = (f"VERTEX_SE3:QUAT 0 0 0 0 0 0 0 1\nVERTEX_SE3:QUAT 1 1 2 3 {' '.join(qv)}\n"
-            f"EDGE_SE3:QUAT 0 1 1 2 3 {' '.join(qe)} {info}\n")
+    text = (
+        f"VERTEX_SE3:QUAT 0 0 0 0 0 0 0 1\nVERTEX_SE3:QUAT 1 1 2 3 {' '.join(qv)}\n"
+        f"EDGE_SE3:QUAT 0 1 1 2 3 {' '.join(qe)} {info}\n"
+    )
     path = write(workdir, text)
     data = read_pose_graph(path)
 
     def rotation(tokens):
         x, y, z, w = np.array([float(v) for v in tokens]) / np.linalg.norm(
-            [float(v) for v in tokens])
+            [float(v) for v in tokens]
+        )
         return gtsam.Rot3.Quaternion(w, x, y, z).matrix()
 
     np.testing.assert_allclose(data.rotations[0], rotation(qe), atol=1e-12, rtol=0)
@@ -606,8 +738,9 @@ def test_comments_and_blank_lines_are_ignored(workdir, model):
     assert with_fillers.fixed == without.fixed
     edge_numbers = [k for k in model.content_numbers() if model.lines[k - 1].kind == "edge"]
     np.testing.assert_array_equal(with_fillers.lines, edge_numbers)
-    np.testing.assert_array_equal(without.lines, [k for k in bare.content_numbers()
-                                                  if bare.lines[k - 1].kind == "edge"])
+    np.testing.assert_array_equal(
+        without.lines, [k for k in bare.content_numbers() if bare.lines[k - 1].kind == "edge"]
+    )
 
 
 @settings(max_examples=100, **SETTINGS)
@@ -620,8 +753,9 @@ def test_comments_do_not_shift_error_lines(workdir, data):
     tokens[1] = "-1"  # a negative id: invalid on every kind of line
     corrupted = model.with_line(number, tokens)
     bare = corrupted.without_fillers()
-    bare_number = [k for k, l in enumerate(corrupted.lines, 1)
-                   if isinstance(l, Content)].index(number) + 1
+    bare_number = [k for k, l in enumerate(corrupted.lines, 1) if isinstance(l, Content)].index(
+        number
+    ) + 1
     assert_clean_error(write(workdir, corrupted.render()), number, "negative")
     assert_clean_error(write(workdir, bare.render()), bare_number, "negative")
 
@@ -654,8 +788,11 @@ def assert_parses_or_clean_error(workdir, text: str) -> None:
     assert data.information.shape == (m, k, k)
     for array in (data.rotations, data.translations, data.information):
         assert np.all(np.isfinite(array))
-    np.testing.assert_allclose(np.swapaxes(data.rotations, 1, 2) @ data.rotations,
-                               np.broadcast_to(np.eye(d), data.rotations.shape), atol=1e-9)
+    np.testing.assert_allclose(
+        np.swapaxes(data.rotations, 1, 2) @ data.rotations,
+        np.broadcast_to(np.eye(d), data.rotations.shape),
+        atol=1e-9,
+    )
     np.testing.assert_allclose(np.linalg.det(data.rotations), 1.0, atol=1e-9)
     np.testing.assert_array_equal(data.information, np.swapaxes(data.information, 1, 2))
     # Positive definite, judged after symmetric diagonal scaling (unit diagonal): eigvalsh's
@@ -687,9 +824,32 @@ SOUP_TOKENS = st.one_of(
     st.integers(INT64_MAX - 2, 2**70).map(str),
     st.floats(allow_nan=True, allow_infinity=True).map(repr),
     st.floats(-1e3, 1e3).map("{:.3g}".format),
-    st.sampled_from(["nan", "inf", "-inf", "1e308", "-1e308", "1e-320", "0", "-0", "1",
-                     "0.5", "1_0", "\u0661", "\uff11", "+1", "00", "1e999", "x", "#", "",
-                     "\x00", "\u00a0", "\u2028"]),
+    st.sampled_from(
+        [
+            "nan",
+            "inf",
+            "-inf",
+            "1e308",
+            "-1e308",
+            "1e-320",
+            "0",
+            "-0",
+            "1",
+            "0.5",
+            "1_0",
+            "\u0661",
+            "\uff11",
+            "+1",
+            "00",
+            "1e999",
+            "x",
+            "#",
+            "",
+            "\x00",
+            "\u00a0",
+            "\u2028",
+        ]
+    ),
     st.text(st.characters(codec="utf-8", exclude_characters="\r\n"), max_size=4),
 )
 
@@ -701,9 +861,17 @@ def token_soup(draw) -> str:
     lines = []
     for _ in range(draw(st.integers(1, 8))):
         tag = draw(st.sampled_from(sorted(KNOWN_TAGS) + ["#", "BOGUS"]))
-        count = 1 if tag in ("#", "BOGUS") else ID_COUNT[tag] + (
-            0 if tag == "FIX" else POSE_COUNT[_pose_kind(tag)]
-            + ({"EDGE_SE2": 6, "EDGE_SE3:QUAT": 21, "EDGE3": 21}.get(tag, 0)))
+        count = (
+            1
+            if tag in ("#", "BOGUS")
+            else ID_COUNT[tag]
+            + (
+                0
+                if tag == "FIX"
+                else POSE_COUNT[_pose_kind(tag)]
+                + ({"EDGE_SE2": 6, "EDGE_SE3:QUAT": 21, "EDGE3": 21}.get(tag, 0))
+            )
+        )
         count = max(0, count + draw(st.sampled_from([0, 0, 0, 0, -1, 1])))
         fields = draw(st.lists(SOUP_TOKENS, min_size=count, max_size=count))
         lines.append(" ".join([tag, *fields]))
@@ -747,11 +915,13 @@ def mutated_files(draw) -> str:
         b = draw(st.integers(a, min(len(text), a + 10)))
         edit = draw(st.sampled_from(["insert", "delete", "replace", "duplicate", "truncate"]))
         junk = draw(st.text(st.characters(codec="utf-8"), min_size=1, max_size=5))
-        text = {"insert": text[:a] + junk + text[a:],
-                "delete": text[:a] + text[b:],
-                "replace": text[:a] + junk + text[b:],
-                "duplicate": text[:b] + text[a:b] + text[b:],
-                "truncate": text[:a]}[edit]
+        text = {
+            "insert": text[:a] + junk + text[a:],
+            "delete": text[:a] + text[b:],
+            "replace": text[:a] + junk + text[b:],
+            "duplicate": text[:b] + text[a:b] + text[b:],
+            "truncate": text[:a],
+        }[edit]
     return text
 
 
@@ -761,11 +931,14 @@ def test_mutated_files_parse_or_fail_cleanly(workdir, text):
     assert_parses_or_clean_error(workdir, text)
 
 
-@pytest.mark.parametrize("raw", [
-    b"VERTEX_SE2 0 0 0 0\n\xff\xfe 1 0 0 0\n",          # invalid start bytes
-    b"VERTEX_SE2 0 0 0 0\n# caf\xe9 (latin-1 comment)\n",  # valid latin-1, invalid UTF-8
-    b"EDGE_SE2 0 1 1 0 0.1 1 0 0 1 0 1\n\xc3",           # truncated 2-byte sequence at EOF
-])
+@pytest.mark.parametrize(
+    "raw",
+    [
+        b"VERTEX_SE2 0 0 0 0\n\xff\xfe 1 0 0 0\n",  # invalid start bytes
+        b"VERTEX_SE2 0 0 0 0\n# caf\xe9 (latin-1 comment)\n",  # valid latin-1, invalid UTF-8
+        b"EDGE_SE2 0 1 1 0 0.1 1 0 0 1 0 1\n\xc3",  # truncated 2-byte sequence at EOF
+    ],
+)
 def test_invalid_utf8_is_a_value_error(workdir, raw):
     """Invalid UTF-8 gives a G2oFormatError naming the file and line 2."""
     path = write(workdir, raw)
@@ -777,13 +950,39 @@ def test_invalid_utf8_is_a_value_error(workdir, raw):
 def test_a_rotation_block_of_widely_scaled_entries_is_positive_definite(tmp_path):
     """The case hypothesis found: a positive definite rotation information with one diagonal
     entry 9.3e18 is read (eigvalsh alone calls it indefinite: its error is u ||A||)."""
-    line = ("EDGE3 0 1 1 2 3 0.1 0.2 0.3 " + " ".join(["19.93", "0.47", "3.09", "0", "0", "0",
-            "27.09", "-1.33", "0", "0", "0", "9270148515310629889", "0", "0", "0", "20", "0",
-            "0", "22", "0", "22"]) + "\n")
+    line = (
+        "EDGE3 0 1 1 2 3 0.1 0.2 0.3 "
+        + " ".join(
+            [
+                "19.93",
+                "0.47",
+                "3.09",
+                "0",
+                "0",
+                "0",
+                "27.09",
+                "-1.33",
+                "0",
+                "0",
+                "0",
+                "9270148515310629889",
+                "0",
+                "0",
+                "0",
+                "20",
+                "0",
+                "0",
+                "22",
+                "0",
+                "22",
+            ]
+        )
+        + "\n"
+    )
     path = tmp_path / "scaled.g2o"
     path.write_text(line)
     from shonan_gtsam.io import read_pose_graph
+
     block = read_pose_graph(path).rotation_information[0]
-    assert np.all(np.linalg.eigvalsh(block / np.sqrt(np.outer(np.diag(block), np.diag(block))))
-                  > 0)
+    assert np.all(np.linalg.eigvalsh(block / np.sqrt(np.outer(np.diag(block), np.diag(block)))) > 0)
     assert np.linalg.cholesky(block)[2, 2] > 0

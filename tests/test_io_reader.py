@@ -4,6 +4,7 @@ blocks (issue 13 item 4) and the reader holes of issue 17 item 5, each against a
 
 The subprocess fuzzing of the readers is in ``test_io_fuzz.py``.
 """
+
 from __future__ import annotations
 
 import random
@@ -41,17 +42,43 @@ def error_of(path) -> G2oFormatError:
 def random_tokens(count: int, seed: int) -> list:
     """Decimal and scientific spellings of many magnitudes, as files and printf write them."""
     rng = random.Random(seed)
-    special = ["0", "-0", "1.", "-.5", ".5e1", "1E5", "+1.5", "-0.0", "00012.5000", "1e-22",
-               "1e22", "1e23", "123456789012345e-22", "999999999999999e22", "1e-310",
-               "5e-324", "1e-400", "0.1", "+.5", "9007199254740993", "2.2250738585072011e-308"]
+    special = [
+        "0",
+        "-0",
+        "1.",
+        "-.5",
+        ".5e1",
+        "1E5",
+        "+1.5",
+        "-0.0",
+        "00012.5000",
+        "1e-22",
+        "1e22",
+        "1e23",
+        "123456789012345e-22",
+        "999999999999999e22",
+        "1e-310",
+        "5e-324",
+        "1e-400",
+        "0.1",
+        "+.5",
+        "9007199254740993",
+        "2.2250738585072011e-308",
+    ]
     tokens = []
     for _ in range(count):
         x = rng.uniform(-1e3, 1e3) * 10.0 ** rng.randint(-30, 30)
         kind = rng.randrange(6)
-        tokens.append([repr(x), f"{x:.{rng.randint(0, 17)}g}", f"{x:.{rng.randint(0, 15)}e}",
-                       f"{x:.{rng.randint(0, 20)}f}",
-                       str(rng.randint(-10 ** rng.randint(1, 20), 10 ** rng.randint(1, 20))),
-                       rng.choice(special)][kind])
+        tokens.append(
+            [
+                repr(x),
+                f"{x:.{rng.randint(0, 17)}g}",
+                f"{x:.{rng.randint(0, 15)}e}",
+                f"{x:.{rng.randint(0, 20)}f}",
+                str(rng.randint(-(10 ** rng.randint(1, 20)), 10 ** rng.randint(1, 20))),
+                rng.choice(special),
+            ][kind]
+        )
     return tokens
 
 
@@ -67,20 +94,47 @@ def test_numbers_are_read_exactly_as_python_float():
     np.testing.assert_array_equal(got.view(np.int64), expected.view(np.int64))
 
 
-@pytest.mark.parametrize("token", ["1_0", "\u0663", "\uff11", "0x10", "1e", "1e+", "nan(1)",
-                                   "++1", "+-1", "1,5", "1..0", "infinite", ".", "-", "\x00"])
+@pytest.mark.parametrize(
+    "token",
+    [
+        "1_0",
+        "\u0663",
+        "\uff11",
+        "0x10",
+        "1e",
+        "1e+",
+        "nan(1)",
+        "++1",
+        "+-1",
+        "1,5",
+        "1..0",
+        "infinite",
+        ".",
+        "-",
+        "\x00",
+    ],
+)
 def test_numbers_python_or_c_would_misread_are_rejected(tmp_path, token):
     """Digit separators, non-ASCII digits, hexadecimal, NaN payloads: not g2o numbers."""
     error = error_of(write(tmp_path, f"VERTEX_SE2 0 0 0 0\nVERTEX_SE2 1 {token} 0 0\n"))
     assert error.line == 2 and "non-numeric" in error.reason
 
 
-@pytest.mark.parametrize("token, reason", [
-    ("1_0", "not an integer"), ("\u0663", "not an integer"), ("\u0661\u0660", "not an integer"),
-    ("+5", "not an integer"), ("5.0", "not an integer"), ("-3", "is negative"),
-    ("9223372036854775808", "64-bit"), ("18446744073709551617", "64-bit"),
-    ("1" * 400, "64-bit"), ("-" + "9" * 30, "is negative"),
-])
+@pytest.mark.parametrize(
+    "token, reason",
+    [
+        ("1_0", "not an integer"),
+        ("\u0663", "not an integer"),
+        ("\u0661\u0660", "not an integer"),
+        ("+5", "not an integer"),
+        ("5.0", "not an integer"),
+        ("-3", "is negative"),
+        ("9223372036854775808", "64-bit"),
+        ("18446744073709551617", "64-bit"),
+        ("1" * 400, "64-bit"),
+        ("-" + "9" * 30, "is negative"),
+    ],
+)
 def test_ids_are_ascii_digits(tmp_path, token, reason):
     """g2o ids are ASCII digits: Python's int() would read '1_0' as 10 and '\u0663' as 3."""
     error = error_of(write(tmp_path, f"EDGE_SE2 0 {token} 1 0 0.1 {INFO_SE2}\n"))
@@ -117,6 +171,7 @@ def test_signal_handlers_run_while_the_reader_parses():
 
     def stop(signum, frame):
         raise Stop
+
     previous = signal.signal(signal.SIGALRM, stop)
     try:
         signal.setitimer(signal.ITIMER_REAL, whole / 10)
@@ -151,9 +206,11 @@ def test_long_line_is_rejected_without_splitting(tmp_path):
         f"    read_pose_graph({str(path)!r})\n"
         "except G2oFormatError as error:\n"
         "    print(error.line, error.reason)\n"
-        "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before)\n")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         check=True, cwd=tmp_path)  # not the source tree
+        "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before)\n"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=tmp_path
+    )  # not the source tree
     first, grown = out.stdout.strip().splitlines()
     assert first.startswith("2 EDGE_SE2 needs 11 fields, found 10000002")
     assert int(grown) * 1024 < 3 * size
@@ -162,20 +219,27 @@ def test_long_line_is_rejected_without_splitting(tmp_path):
 # ---------------------------------------------------------------------------- no information
 def test_edges_without_information_have_identity_information(tmp_path):
     """RAveSS's files: EDGE_SE3:QUAT i j x y z qx qy qz qw (and EDGE_SE2 i j x y theta)."""
-    path = write(tmp_path, "EDGE_SE3:QUAT 0 1 1 2 3 0 0 0.6 0.8\n"
-                           f"EDGE_SE3:QUAT 1 2 0 0 0 0 0 0 1 {INFO_SE3.replace('1', '4')}\n"
-                           "EDGE_SE3:QUAT 2 0 0 0 0 0.6 0 0 0.8\n")
+    path = write(
+        tmp_path,
+        "EDGE_SE3:QUAT 0 1 1 2 3 0 0 0.6 0.8\n"
+        f"EDGE_SE3:QUAT 1 2 0 0 0 0 0 0 1 {INFO_SE3.replace('1', '4')}\n"
+        "EDGE_SE3:QUAT 2 0 0 0 0 0.6 0 0 0.8\n",
+    )
     data = read_pose_graph(path)
     np.testing.assert_array_equal(data.information_given, [False, True, False])
     np.testing.assert_array_equal(data.missing_information, [True, False, True])
     np.testing.assert_array_equal(data.information[0], np.eye(6))
     np.testing.assert_array_equal(data.information[1], 4 * np.eye(6))
-    np.testing.assert_allclose(data.rotations[0], [[0.28, -0.96, 0], [0.96, 0.28, 0],
-                                                   [0, 0, 1]], atol=1e-15)
+    np.testing.assert_allclose(
+        data.rotations[0], [[0.28, -0.96, 0], [0.96, 0.28, 0], [0, 0, 1]], atol=1e-15
+    )
     np.testing.assert_array_equal(data.translations[0], [1, 2, 3])
     for weights, kappa in [("information", [1, 4, 1]), ("isotropic", [1, 4, 1])]:
-        with pytest.warns(UserWarning, match=r"2 of 3 edges have no information block "
-                                             r"\(first on line 1\)"):
+        with pytest.warns(
+            UserWarning,
+            match=r"2 of 3 edges have no information block "
+            r"\(first on line 1\)",
+        ):
             problem = Problem.from_g2o(path, weights=weights)
         np.testing.assert_allclose(problem.weights, kappa)
     with warnings.catch_warnings():
@@ -184,13 +248,17 @@ def test_edges_without_information_have_identity_information(tmp_path):
 
 
 def test_2d_edges_without_information(tmp_path):
-    path = write(tmp_path, f"VERTEX_SE2 0 0 0 0\nVERTEX_SE2 1 1 0 0\nEDGE_SE2 0 1 1 0 0.5\n"
-                           f"EDGE_SE2 1 0 -1 0 -0.5 {INFO_SE2.replace('1', '9')}\n")
+    path = write(
+        tmp_path,
+        f"VERTEX_SE2 0 0 0 0\nVERTEX_SE2 1 1 0 0\nEDGE_SE2 0 1 1 0 0.5\n"
+        f"EDGE_SE2 1 0 -1 0 -0.5 {INFO_SE2.replace('1', '9')}\n",
+    )
     data = read_pose_graph(path)
     np.testing.assert_array_equal(data.information_given, [False, True])
     np.testing.assert_array_equal(data.information[0], np.eye(3))
-    np.testing.assert_allclose(data.rotations[0], [[np.cos(.5), -np.sin(.5)],
-                                                   [np.sin(.5), np.cos(.5)]], atol=1e-15)
+    np.testing.assert_allclose(
+        data.rotations[0], [[np.cos(0.5), -np.sin(0.5)], [np.sin(0.5), np.cos(0.5)]], atol=1e-15
+    )
     with pytest.warns(UserWarning, match="1 of 2 edges"):
         np.testing.assert_allclose(Problem.from_g2o(path).weights, [1, 9])
 
@@ -200,11 +268,14 @@ def test_files_with_information_everywhere_say_so(tmp_path):
     assert data.information_given is None and not data.missing_information.any()
 
 
-@pytest.mark.parametrize("line, reason", [
-    ("EDGE_SE3:QUAT 0 1 1 2 3 0 0 0 1 1", r"needs 30 fields, found 10 \(or 9 without"),
-    ("EDGE_SE2 0 1 1 0", r"needs 11 fields, found 4 \(or 5 without"),
-    ("EDGE3 0 1 1 2 3 0 0 0", "needs 29 fields, found 8$"),  # TORO lines keep their block
-])
+@pytest.mark.parametrize(
+    "line, reason",
+    [
+        ("EDGE_SE3:QUAT 0 1 1 2 3 0 0 0 1 1", r"needs 30 fields, found 10 \(or 9 without"),
+        ("EDGE_SE2 0 1 1 0", r"needs 11 fields, found 4 \(or 5 without"),
+        ("EDGE3 0 1 1 2 3 0 0 0", "needs 29 fields, found 8$"),  # TORO lines keep their block
+    ],
+)
 def test_partial_information_is_rejected(tmp_path, line, reason):
     error = error_of(write(tmp_path, line + "\n"))
     assert error.line == 1 and re.search(reason, error.reason), error.reason
@@ -223,8 +294,13 @@ def diagonal_information(translation, rotation):
 @pytest.mark.parametrize("value", [1e308, 1e200])
 def test_huge_information_is_named_by_line(tmp_path, value):
     """kappa = 1e308 would overflow the solvers (a raw ArpackError before): the file's line."""
-    path = write(tmp_path, se3_line(0, 1, diagonal_information([1] * 3, [1] * 3)) + "\n"
-                 + se3_line(1, 2, diagonal_information([1] * 3, [value] * 3)) + "\n")
+    path = write(
+        tmp_path,
+        se3_line(0, 1, diagonal_information([1] * 3, [1] * 3))
+        + "\n"
+        + se3_line(1, 2, diagonal_information([1] * 3, [value] * 3))
+        + "\n",
+    )
     read_pose_graph(path)  # a valid file
     with pytest.raises(G2oFormatError, match=r"kappa = .* outside \[1e-150, 1e\+150\]") as failure:
         Problem.from_g2o(path)
@@ -246,15 +322,26 @@ def test_tiny_information_is_named_by_line(tmp_path, value, where):
 def test_isotropic_weights_on_singular_information(tmp_path):
     """A singular translation block makes the full information singular: weights="isotropic"
     (which inverts it) names the line instead of a bare LinAlgError."""
-    path = write(tmp_path, se3_line(0, 1, diagonal_information([1] * 3, [4] * 3)) + "\n"
-                 + se3_line(1, 2, diagonal_information([0, 1, 1], [4] * 3)) + "\n")
+    path = write(
+        tmp_path,
+        se3_line(0, 1, diagonal_information([1] * 3, [4] * 3))
+        + "\n"
+        + se3_line(1, 2, diagonal_information([0, 1, 1], [4] * 3))
+        + "\n",
+    )
     assert Problem.from_g2o(path).m == 2  # the rotation block alone is fine
     with pytest.raises(G2oFormatError, match="singular") as failure:
         Problem.from_g2o(path, weights="isotropic")
     assert failure.value.line == 2
     # dropped duplicates are not checked: the weights of the kept edges are
-    dup = write(tmp_path, se3_line(0, 1, diagonal_information([1] * 3, [4] * 3)) + "\n"
-                + se3_line(1, 0, diagonal_information([0, 1, 1], [4] * 3)) + "\n", "dup.g2o")
+    dup = write(
+        tmp_path,
+        se3_line(0, 1, diagonal_information([1] * 3, [4] * 3))
+        + "\n"
+        + se3_line(1, 0, diagonal_information([0, 1, 1], [4] * 3))
+        + "\n",
+        "dup.g2o",
+    )
     kept = Problem.from_g2o(dup, weights="isotropic", duplicates="first")
     np.testing.assert_allclose(kept.weights, [4.0])
 
@@ -270,8 +357,7 @@ def test_isotropic_weights_match_numpy_inverse(tmp_path):
             info[:3, 3:] = info[3:, :3] = 0
             info[:3, :3] = (k + 1) * np.eye(3)  # isotropic rotation variance 1 / (k + 1)
         variances = np.diag(np.linalg.inv(info))[:3]
-        expected.append(1 / variances[0] if np.ptp(variances) <= 1e-12 * variances.max()
-                        else 1.0)
+        expected.append(1 / variances[0] if np.ptp(variances) <= 1e-12 * variances.max() else 1.0)
         perm = [3, 4, 5, 0, 1, 2]  # g2o order: [translation, rotation]
         lines.append(se3_line(k, k + 1, info[np.ix_(perm, perm)][np.triu_indices(6)]))
     path = write(tmp_path, "\n".join(lines) + "\n")
@@ -286,7 +372,9 @@ def test_rotation_precision_against_inverse():
     rng = np.random.default_rng(0)
     B = rng.standard_normal((2000, 3, 3))
     scale = 10.0 ** rng.uniform(-100, 100, (2000, 1, 1))  # condition numbers up to ~1e6
-    spd = scale * (B @ np.swapaxes(B, 1, 2) + 1e-6 * np.eye(3) * (B ** 2).sum(axis=(1, 2))[:, None, None])
+    spd = scale * (
+        B @ np.swapaxes(B, 1, 2) + 1e-6 * np.eye(3) * (B**2).sum(axis=(1, 2))[:, None, None]
+    )
     kappa = io.rotation_precision(spd)
     expected = 3 / np.trace(np.linalg.inv(spd), axis1=1, axis2=2)
     np.testing.assert_allclose(kappa, expected, rtol=1e-8)
@@ -299,10 +387,15 @@ def test_rotation_precision_against_inverse():
     np.testing.assert_array_equal(io.rotation_precision(np.array([[[4.0]], [[0.0]]])), [4, np.nan])
 
 
-@pytest.mark.parametrize("blocks, message", [
-    (np.full((1, 3, 3), np.nan), "finite"), (np.ones((2, 2, 2)), r"\(m, 3, 3\)"),
-    (np.ones((1, 3, 4)), r"\(m, 3, 3\)"), (np.triu(np.ones((3, 3)))[None], "symmetric"),
-])
+@pytest.mark.parametrize(
+    "blocks, message",
+    [
+        (np.full((1, 3, 3), np.nan), "finite"),
+        (np.ones((2, 2, 2)), r"\(m, 3, 3\)"),
+        (np.ones((1, 3, 4)), r"\(m, 3, 3\)"),
+        (np.triu(np.ones((3, 3)))[None], "symmetric"),
+    ],
+)
 def test_rotation_precision_checks_its_argument(blocks, message):
     with pytest.raises(ValueError, match=message):
         io.rotation_precision(blocks)
@@ -315,7 +408,6 @@ def test_cli_names_the_line_of_huge_information(tmp_path):
     """The CLI on a file with 1e308 information: exit 2 and file:line, no traceback."""
     path = write(tmp_path, se3_line(0, 1, diagonal_information([1] * 3, [1e308] * 3)) + "\n")
     shonan = str(Path(sys.executable).with_name("shonan"))
-    out = subprocess.run([shonan, "solve", str(path)], capture_output=True, text=True,
-                         cwd=tmp_path)
+    out = subprocess.run([shonan, "solve", str(path)], capture_output=True, text=True, cwd=tmp_path)
     assert out.returncode == 2 and "Traceback" not in out.stderr
     assert f"{path}:1: weights='information': kappa = 1e+308" in out.stderr

@@ -1,17 +1,17 @@
 """The iterative eigensolver path (shonan_gtsam.eigen's LOBPCG) against the direct one and dense
 eigvalsh, the memory budget that chooses between them, and the status logic: estimated
 results are never certified."""
+
 import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from shonan_gtsam import Status, factorization, so, solve, synthetic
-from shonan_gtsam.certificate import (certificate_matrix, certify, certify_rotations,
-                                      lambda_blocks)
-from shonan_gtsam.result import classify
-from shonan_gtsam.initialization import spectral_init
-from shonan_gtsam.eigen import block_jacobi, lobpcg_eigenpairs
 from conftest import random_problem
+from shonan_gtsam import Status, factorization, so, solve, synthetic
+from shonan_gtsam.certificate import certificate_matrix, certify, certify_rotations, lambda_blocks
+from shonan_gtsam.eigen import block_jacobi, lobpcg_eigenpairs
+from shonan_gtsam.initialization import spectral_init
+from shonan_gtsam.result import classify
 
 
 def test_block_jacobi_inverts_the_shifted_diagonal_blocks():
@@ -19,12 +19,14 @@ def test_block_jacobi_inverts_the_shifted_diagonal_blocks():
     blocks = rng.standard_normal((50, 3, 3))
     blocks = blocks @ np.swapaxes(blocks, 1, 2) + np.eye(3)
     off = sp.random(150, 150, 0.02, random_state=1, format="csr")
-    off = off - sp.block_diag([off[3 * k:3 * k + 3, 3 * k:3 * k + 3].toarray() for k in range(50)])
+    off = off - sp.block_diag(
+        [off[3 * k : 3 * k + 3, 3 * k : 3 * k + 3].toarray() for k in range(50)]
+    )
     A = sp.block_diag(list(blocks), format="csr") + off + off.T
     X = rng.standard_normal((150, 2))
     mu = min(0.0, np.linalg.eigvalsh(blocks).min()) - 0.5 * A.diagonal().mean()
     expected = np.linalg.solve(blocks - mu * np.eye(3), X.reshape(50, 3, 2)).reshape(150, 2)
-    M = block_jacobi(A, 3)   # off-block entries ignored
+    M = block_jacobi(A, 3)  # off-block entries ignored
     np.testing.assert_allclose(M.matmat(X), expected, rtol=1e-10)
     with pytest.raises(ValueError, match="does not divide"):
         block_jacobi(A, 4)
@@ -37,8 +39,9 @@ def test_iterative_direct_and_dense_lambda_min_agree(seed, p):
     the iterative residual; the iterative certificate proves nothing."""
     problem, _ = random_problem(n=60, extra=80, d=3, noise=0.3, seed=seed)
     S = so.random_rotations(problem.n, p, np.random.default_rng(seed))[:, :, :3]
-    dense = np.linalg.eigvalsh(certificate_matrix(problem.laplacian(),
-                                                  lambda_blocks(problem, S)).toarray())[0]
+    dense = np.linalg.eigvalsh(
+        certificate_matrix(problem.laplacian(), lambda_blocks(problem, S)).toarray()
+    )[0]
     direct = certify(problem, S, slack=1e-6, eigensolver="direct")
     estimate = certify(problem, S, slack=1e-6, eigensolver="iterative")
     assert direct.proven and direct.lambda_lower <= dense
@@ -49,8 +52,11 @@ def test_iterative_direct_and_dense_lambda_min_agree(seed, p):
     assert estimate.lower_bound(3, problem.n) == -np.inf
     v = estimate.eigenvector.ravel()
     assert abs(np.linalg.norm(v) - 1) < 1e-12
-    assert estimate.estimated_bound == pytest.approx(max(   # never below 0: f* >= 0
-        0.0, estimate.trace + 3 * problem.n * min(0.0, estimate.lambda_min - estimate.residual)))
+    assert estimate.estimated_bound == pytest.approx(
+        max(  # never below 0: f* >= 0
+            0.0, estimate.trace + 3 * problem.n * min(0.0, estimate.lambda_min - estimate.residual)
+        )
+    )
 
 
 def test_lobpcg_lowest_eigenpairs_match_eigh():
@@ -115,6 +121,7 @@ def test_unproven_status_logic():
 
     def status(estimate):
         return classify(cert, 1.0, 1e-6, lower=-np.inf, estimate=estimate)
+
     assert status(1.0 - 1e-9) is Status.ESTIMATED_OPTIMAL
     cert.converged = False
     assert status(0.0) is Status.EIG_IMPRECISE

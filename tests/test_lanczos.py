@@ -1,10 +1,11 @@
 """Thick-restart Lanczos and shift-invert (shonan_gtsam.eigen) against dense eigh."""
+
 import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from shonan_gtsam import eigen, factorization
 from conftest import random_problem
+from shonan_gtsam import eigen, factorization
 
 
 def spd(N: int, seed: int) -> np.ndarray:
@@ -19,7 +20,8 @@ def test_largest_eigenpairs_equal_dense_eigh(k, basis):
     M = spd(120, k)
     values, vectors = np.linalg.eigh(M)
     theta, X, converged = eigen.largest_eigenpairs(
-        lambda x: M @ x, 120, k, np.ones(120), tol=1e-12, basis=basis)
+        lambda x: M @ x, 120, k, np.ones(120), tol=1e-12, basis=basis
+    )
     assert converged
     np.testing.assert_allclose(theta, values[::-1][:k], rtol=1e-10)
     np.testing.assert_allclose(X.T @ X, np.eye(k), atol=1e-12)
@@ -30,12 +32,13 @@ def test_largest_eigenpairs_equal_dense_eigh(k, basis):
 def test_invariant_start_and_exhausted_products():
     M = np.diag(np.arange(1.0, 31.0))
     e = np.zeros(30)
-    e[-1] = 1.0                      # an eigenvector: the Krylov space is invariant at once
+    e[-1] = 1.0  # an eigenvector: the Krylov space is invariant at once
     theta, X, converged = eigen.largest_eigenpairs(lambda x: M @ x, 30, 3, e, tol=1e-12)
     assert converged
     np.testing.assert_allclose(np.sort(theta)[::-1], [30, 29, 28], rtol=1e-10)
-    _, _, converged = eigen.largest_eigenpairs(lambda x: M @ x, 30, 3, np.ones(30),
-                                                 tol=1e-14, basis=8, max_products=9)
+    _, _, converged = eigen.largest_eigenpairs(
+        lambda x: M @ x, 30, 3, np.ones(30), tol=1e-14, basis=8, max_products=9
+    )
     assert not converged
     with pytest.raises(ValueError):
         eigen.largest_eigenpairs(lambda x: x, 3, 3, np.ones(3))

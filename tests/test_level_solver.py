@@ -4,18 +4,19 @@ Oracles: GTSAM's linearization of our ShonanFactor / KarcherMeanPrior graph (its
 (A^T A, A^T b)), factors.second_order_blocks, Problem.cost, gtsam.SOn.retract, dense numpy
 solves, and the GTSAM backend's certified optimum.
 """
+
 import gtsam
 import numpy as np
 import pytest
 import scipy.linalg
 
 import shonan_gtsam as sg
+from conftest import local, random_problem
 from shonan_gtsam import _core, native, so
 from shonan_gtsam.factors import KarcherMeanPrior, build_graph, second_order_blocks
 from shonan_gtsam.graph import son_to_values
 from shonan_gtsam.result import IterationRecord
 from shonan_gtsam.staircase import StaircaseOptions
-from conftest import local, random_problem
 
 LEVELS = [(d, p) for d in (2, 3) for p in range(d, 7)]
 
@@ -29,8 +30,11 @@ def symmetric(lower) -> np.ndarray:
 def level(d: int, p: int, seed: int = 1):
     problem, _ = random_problem(n=12, extra=15, d=d, noise=0.2, seed=seed)
     Q = so.random_rotations(problem.n, p, np.random.default_rng(seed))
-    return problem, Q, _core.LevelSolver(problem.edges, problem.rotations, problem.weights,
-                                         problem.n, p)
+    return (
+        problem,
+        Q,
+        _core.LevelSolver(problem.edges, problem.rotations, problem.weights, problem.n, p),
+    )
 
 
 def gtsam_system(graph, keys, Q):
@@ -73,8 +77,9 @@ def test_karcher_prior_system_and_woodbury_step(d, p):
     problem, Q, solver = level(d, p, seed=3)
     beta, lam = 2.0, 1e-2
     solver.set_prior(Q, beta)
-    X = _core.cayley_retract(Q, 0.1 * np.random.default_rng(4).standard_normal(
-        (problem.n, so.dim(p))))
+    X = _core.cayley_retract(
+        Q, 0.1 * np.random.default_rng(4).standard_normal((problem.n, so.dim(p)))
+    )
     graph = build_graph(problem, p)
     graph.add(KarcherMeanPrior(problem.keys, Q, beta))
     H, g = gtsam_system(graph, problem.keys, X)
@@ -83,8 +88,9 @@ def test_karcher_prior_system_and_woodbury_step(d, p):
     full = symmetric(solver.hessian()) + U @ U.T
     assert np.abs(full - H).max() <= 1e-12 * np.abs(H).max()
     assert np.abs(solver.gradient() - g).max() <= 1e-12 * np.abs(g).max()
-    assert solver.cost(X) == pytest.approx(2 * graph.error(son_to_values(problem.keys, X)),
-                                           rel=1e-12)
+    assert solver.cost(X) == pytest.approx(
+        2 * graph.error(son_to_values(problem.keys, X)), rel=1e-12
+    )
     step = solver.solve(lam)
     expected = np.linalg.solve(H + lam * np.eye(len(H)), g)
     np.testing.assert_allclose(step.ravel(), expected, rtol=0, atol=1e-9 * np.abs(expected).max())
@@ -97,8 +103,9 @@ def test_step_solves_the_damped_system(d, p):
     H, g, lam = symmetric(solver.hessian()), solver.gradient(), 1e-3
     step = solver.solve(lam)
     assert step.shape == (problem.n, so.dim(p))
-    np.testing.assert_allclose(step.ravel(), np.linalg.solve(H + lam * np.eye(len(H)), g),
-                               rtol=1e-8, atol=1e-10)
+    np.testing.assert_allclose(
+        step.ravel(), np.linalg.solve(H + lam * np.eye(len(H)), g), rtol=1e-8, atol=1e-10
+    )
 
 
 @pytest.mark.parametrize("d, p", [(2, 2), (2, 4), (3, 3), (3, 5)])
@@ -106,8 +113,9 @@ def test_step_solves_the_damped_system(d, p):
 def test_pcg_step_equals_the_factored_step(d, p, beta):
     problem, Q, solver = level(d, p, seed=8)
     solver.set_prior(Q, beta)
-    X = _core.cayley_retract(Q, 0.1 * np.random.default_rng(9).standard_normal(
-        (problem.n, so.dim(p))))
+    X = _core.cayley_retract(
+        Q, 0.1 * np.random.default_rng(9).standard_normal((problem.n, so.dim(p)))
+    )
     solver.linearize(X, False)
     lam = 1e-3
     factored = solver.solve(lam)
@@ -135,8 +143,7 @@ def test_auto_linear_solver_iterates_on_dense_graphs_only():
     from shonan_gtsam import synthetic
 
     def solver(problem, p=3):
-        return _core.LevelSolver(problem.edges, problem.rotations, problem.weights,
-                                 problem.n, p)
+        return _core.LevelSolver(problem.edges, problem.rotations, problem.weights, problem.n, p)
 
     dense, _ = synthetic.random_graph(1500, 7500, 0.05, seed=1)
     slam, _ = synthetic.slam_graph(30000, 3)
@@ -270,10 +277,15 @@ def test_on_iteration_reports_every_step_alike_on_both_backends():
     records = {}
     for backend in ("native", "gtsam"):
         records[backend] = []
-        result = sg.solve(problem, backend=backend, init="random", seed=1,
-                          on_iteration=records[backend].append)
+        result = sg.solve(
+            problem, backend=backend, init="random", seed=1, on_iteration=records[backend].append
+        )
     native_records, gtsam_records = records["native"], records["gtsam"]
-    assert len(native_records) == len(gtsam_records) >= sum(r.iterations for r in result.levels) - len(result.levels)
+    assert (
+        len(native_records)
+        == len(gtsam_records)
+        >= sum(r.iterations for r in result.levels) - len(result.levels)
+    )
     for mine, theirs in zip(native_records, gtsam_records):
         assert isinstance(mine, IterationRecord)
         assert mine.cost == pytest.approx(theirs.cost, rel=1e-9)
@@ -355,8 +367,9 @@ def test_pcg_rejects_a_preconditioner_of_another_size_or_scale():
     problem, _ = synthetic.slam_graph(200, 3, 0.05, seed=5)
     other, _ = synthetic.slam_graph(201, 3, 0.05, seed=5)
     solver = native.level_solver(problem, 3)
-    solver.linearize(np.ascontiguousarray(so.random_rotations(200, 3, np.random.default_rng(0))),
-                     False)
+    solver.linearize(
+        np.ascontiguousarray(so.random_rotations(200, 3, np.random.default_rng(0))), False
+    )
     with pytest.raises(ValueError, match="size"):
         solver.solve_pcg(1.0, 1e-8, 10, laplacian_factor(other), 0.5)
     for scale in (0.0, -1.0, float("nan")):
@@ -371,18 +384,30 @@ def test_level_solver_shares_the_problems_analysis_where_blocks_are_d_by_d():
 
     problem, _ = synthetic.slam_graph(500, 3, 0.05, seed=6)
     Q = np.ascontiguousarray(so.random_rotations(500, 3, np.random.default_rng(1)))
-    shared = _core.LevelSolver(problem.edges, problem.rotations, problem.weights, 500, 3,
-                               analysis=problem.cholesky_analysis())
+    shared = _core.LevelSolver(
+        problem.edges,
+        problem.rotations,
+        problem.weights,
+        500,
+        3,
+        analysis=problem.cholesky_analysis(),
+    )
     own = _core.LevelSolver(problem.edges, problem.rotations, problem.weights, 500, 3)
     for solver in (shared, own):
         solver.linearize(Q, False)
     assert np.abs(shared.solve(1.0) - own.solve(1.0)).max() <= 1e-10
     assert shared.factor_flops == problem.cholesky_analysis().flops
     with pytest.raises(ValueError, match="shared analysis"):
-        _core.LevelSolver(problem.edges, problem.rotations, problem.weights, 500, 4,
-                          analysis=problem.cholesky_analysis())
+        _core.LevelSolver(
+            problem.edges,
+            problem.rotations,
+            problem.weights,
+            500,
+            4,
+            analysis=problem.cholesky_analysis(),
+        )
     plane, _ = synthetic.slam_graph(500, 2, 0.05, seed=6)
-    assert native.level_solver(plane, 2).tangent_dim == 1   # D != d: its own analysis
+    assert native.level_solver(plane, 2).tangent_dim == 1  # D != d: its own analysis
 
 
 def test_the_laplacian_preconditions_only_levels_of_its_size():

@@ -1,17 +1,17 @@
 """The rigorous rounding margin of the certificate (cpp/margin.hpp, certificate.dual_bound):
 exact rational arithmetic for the residual bounds, dense eigvalsh and the independent SDP
 oracle (tests/sdp_oracle.py) for the bound on f*, on cases built to make rounding large."""
+
 from fractions import Fraction
 
 import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from shonan_gtsam import Problem, Status, _core, so, solve
-from shonan_gtsam.certificate import (certificate_matrix, certify, lambda_blocks,
-                                      laplacian_rounding)
 from conftest import random_problem
 from sdp_oracle import sdp_optimum
+from shonan_gtsam import Problem, Status, _core, so, solve
+from shonan_gtsam.certificate import certificate_matrix, certify, lambda_blocks, laplacian_rounding
 
 
 def dense_ldlt(A):
@@ -33,8 +33,10 @@ def exact_residual(A, L, D):
     E = np.empty((n, n), dtype=object)
     for i in range(n):
         for j in range(n):
-            E[i, j] = abs(Fraction(float(A[i, j])) - sum(F[i][k] * Dq[k] * F[j][k]
-                                                          for k in range(n) if F[i][k] and F[j][k]))
+            E[i, j] = abs(
+                Fraction(float(A[i, j]))
+                - sum(F[i][k] * Dq[k] * F[j][k] for k in range(n) if F[i][k] and F[j][k])
+            )
     return E
 
 
@@ -97,7 +99,7 @@ def test_residual_bound_reads_the_lower_triangle_of_any_pattern():
     L = np.tril(rng.standard_normal((n, n)) * (rng.random((n, n)) < 0.3), -1)
     D = rng.uniform(0.1, 10, n)
     A = L @ np.diag(D) @ L.T + np.diag(rng.uniform(0, 1e-3, n))
-    A_lower = np.tril(A) + np.triu(rng.standard_normal((n, n)), 1)   # upper part is ignored
+    A_lower = np.tril(A) + np.triu(rng.standard_normal((n, n)), 1)  # upper part is ignored
     E = exact_residual(np.tril(A) + np.tril(A, -1).T, L + np.eye(n), D)
     total, _ = _core.residual_bound(sp.csc_matrix(A_lower), sp.csc_matrix(L), D, True)
     assert float(E.sum()) <= total <= float(E.sum()) * (1 + 1e-12) + 1e-25
@@ -155,24 +157,27 @@ def test_accurate_sum_of_products_encloses_the_exact_sum():
     rng = np.random.default_rng(1)
     x = rng.standard_normal(500) * np.logspace(-8, 8, 500)
     y, z = rng.standard_normal(500), rng.standard_normal(500)
-    x = np.concatenate([x, -x])    # exact cancellation of the large part
-    y, z = np.concatenate([y, y]), np.concatenate([z, z * (1 + 2 ** -40)])
+    x = np.concatenate([x, -x])  # exact cancellation of the large part
+    y, z = np.concatenate([y, y]), np.concatenate([z, z * (1 + 2**-40)])
     exact = sum(Fraction(a) * Fraction(b) * Fraction(c) for a, b, c in zip(x, y, z))
     value, error = _core.accurate_sum_of_products(x, y, z)
     assert abs(Fraction(value) - exact) <= Fraction(error)
     # Plain summation loses everything here (u sum|terms| ~ 1e-8 >> |sum| ~ 6e-5); Sum2's
     # bound is u |sum| + gamma_N^2 sum|terms|.
     assert error <= 1e-10 * abs(float(exact))
-    assert _core.accurate_sum_of_products(np.array([1e308, 1e308]), np.ones(2), np.ones(2))[1] \
+    assert (
+        _core.accurate_sum_of_products(np.array([1e308, 1e308]), np.ones(2), np.ones(2))[1]
         == np.inf
+    )
 
 
 def test_laplacian_rounding_bounds_the_stored_laplacian():
     """Parallel edges in both directions make entries sums of several products."""
     problem, _ = random_problem(n=6, extra=4, d=3, noise=0.3, seed=2)
     edges = np.concatenate([problem.edges, problem.edges[:, ::-1], problem.edges[:2]])
-    R = np.concatenate([problem.rotations, np.swapaxes(problem.rotations, 1, 2),
-                        problem.rotations[:2]])
+    R = np.concatenate(
+        [problem.rotations, np.swapaxes(problem.rotations, 1, 2), problem.rotations[:2]]
+    )
     w = np.concatenate([problem.weights, 1e6 * problem.weights, 1e-6 * problem.weights[:2]])
     doubled = Problem.from_arrays(edges, R, w)
     stored = doubled.laplacian().toarray()
@@ -206,10 +211,10 @@ def check_against_oracles(problem, result):
     assert result.lower_bound <= result.cost
     rng = np.random.default_rng(0)
     for p in (problem.d, problem.d + 2):
-        S = so.random_rotations(problem.n, p, rng)[:, :, :problem.d]
+        S = so.random_rotations(problem.n, p, rng)[:, :, : problem.d]
         cert = certify(problem, S, slack=1e-9)
         assert cert.bound <= oracle.primal + oracle.accuracy
-        proven, T = problem, S      # lambda_lower is of the C the bound is proven on
+        proven, T = problem, S  # lambda_lower is of the C the bound is proven on
         if problem.proof_core is not None:
             indices, proven = problem.proof_core
             T = S[indices]
@@ -224,9 +229,9 @@ def test_bound_below_sdp_oracle_with_weights_over_twelve_decades(d, seed, chain)
     result = solve(problem, atol=0.0, seed=seed)
     oracle = check_against_oracles(problem, result)
     floor = 1e-14 * problem.weights.sum()
-    if result.cost > 1e3 * floor:     # the margin fits in rtol = 1e-6 without a floor
+    if result.cost > 1e3 * floor:  # the margin fits in rtol = 1e-6 without a floor
         assert result.certified
-    else:                             # f* at the floor of what double precision proves
+    else:  # f* at the floor of what double precision proves
         assert result.status is Status.PRECISION_LIMIT
         # That floor is 1e-14 sum(kappa), the heaviest weights' (issue 27: the default one,
         # 1e-14 m median(kappa), follows no single weight); asked for, it certifies.
@@ -240,8 +245,9 @@ def test_bound_below_sdp_oracle_with_weights_over_twelve_decades(d, seed, chain)
 @pytest.mark.parametrize("d", [2, 3])
 @pytest.mark.parametrize("chain", [False, True])
 def test_bound_below_sdp_oracle_many(d, seed, chain):
-    problem = log_uniform_problem(30 if d == 2 else 25, d, seed, chain=chain,
-                                  noise=[0.0, 1e-6, 0.05, 0.3, 1.0, 2.0][seed])
+    problem = log_uniform_problem(
+        30 if d == 2 else 25, d, seed, chain=chain, noise=[0.0, 1e-6, 0.05, 0.3, 1.0, 2.0][seed]
+    )
     # Random starts: the spectral start's shift-invert Lanczos does not converge on some of
     # these chains (weights over 12 decades), and the bound is what is tested here.
     result = solve(problem, atol=0.0, seed=seed, init="random")
@@ -271,7 +277,7 @@ def test_backward_bound_reads_every_entry_of_the_supernodal_panels():
     assert factor.positive_definite and factor.supernodes > 1000
     L = abs(factor.matrix_L().tocsc())
     rows = np.bincount(L.indices, minlength=L.shape[0]).astype(float)
-    u = 2.0 ** -53
+    u = 2.0**-53
     g = np.sqrt((rows + 1) * u / (1 - (rows + 1) * u))
     c = L.T @ g
     total, norm1 = factor.backward_bound()

@@ -1,13 +1,14 @@
 """Every method of the papers through solve(): same optimum, same Result, honest statuses."""
+
 import numpy as np
 import pytest
 import scipy.sparse as sp
 
 import shonan_gtsam as sg
+from shonan_bench.paper import run_trials, summarize, table2_problem
 from shonan_gtsam import Status, _core, datasets, so, synthetic
 from shonan_gtsam.baselines.bcd import block_adjacency, sdp_value, solve_bcd
 from shonan_gtsam.baselines.primal_dual import solve_primal_dual
-from shonan_bench.paper import run_trials, summarize, table2_problem
 
 GLOBAL = ["SA", "SL", "SK", "BD", "RAveSS"]
 
@@ -62,15 +63,18 @@ def test_table2_staircase_always_succeeds_single_level_methods_do_not():
     seeds 0..9: SA and SL certify every time; S3 and LM fall into other minima."""
     configs = [(50, sigma, seed) for sigma in (0.2, 0.5) for seed in range(5)]
     trials = run_trials(configs, ["SA", "SL", "S3", "LM"])
-    counts = {method: sum(t.success for t in trials if t.method == method)
-              for method in ("SA", "SL", "S3", "LM")}
-    certified = {method: sum(t.certified for t in trials if t.method == method)
-                 for method in ("SA", "SL")}
+    counts = {
+        method: sum(t.success for t in trials if t.method == method)
+        for method in ("SA", "SL", "S3", "LM")
+    }
+    certified = {
+        method: sum(t.certified for t in trials if t.method == method) for method in ("SA", "SL")
+    }
     assert certified == {"SA": 10, "SL": 10} and counts["SA"] == counts["SL"] == 10
     assert counts == {"SA": 10, "SL": 10, "S3": 6, "LM": 5}
     for row in summarize(trials):
         if row["method"] in ("SA", "SL"):
-            assert abs(row["error"]) < 1e-4      # percent, over successful runs
+            assert abs(row["error"]) < 1e-4  # percent, over successful runs
 
 
 def test_lm_is_gtsams_geodesic_optimum_and_says_so():
@@ -88,10 +92,10 @@ def dense_sweep(Z, W, d):
     Z = Z.copy()
     N = Z.shape[0]
     for k in range(N // d):
-        block, rest = np.r_[k * d:(k + 1) * d], np.r_[0:k * d, (k + 1) * d:N]
+        block, rest = np.r_[k * d : (k + 1) * d], np.r_[0 : k * d, (k + 1) * d : N]
         B, Wk = Z[np.ix_(rest, rest)], W[np.ix_(rest, block)]
         values, vectors = np.linalg.eigh(Wk.T @ B @ Wk)
-        y = B @ Wk @ vectors @ np.diag(values ** -0.5) @ vectors.T
+        y = B @ Wk @ vectors @ np.diag(values**-0.5) @ vectors.T
         Z[np.ix_(rest, block)], Z[np.ix_(block, rest)] = y, y.T
     return Z
 
@@ -102,9 +106,9 @@ def test_bcd_sweep_matches_the_dense_closed_form_update():
     problem, _ = synthetic.random_graph(8, 14, 0.4, seed=5)
     n, d = problem.n, problem.d
     L = problem.laplacian()
-    W = (sp.diags(L.diagonal()) - L).toarray()          # W_ij = kappa_ij R_ij (L = D - W)
+    W = (sp.diags(L.diagonal()) - L).toarray()  # W_ij = kappa_ij R_ij (L = D - W)
     X = np.swapaxes(so.random_rotations(n, d, np.random.default_rng(0)), 1, 2).reshape(-1, d)
-    Z0 = 0.5 * X @ X.T + 0.5 * np.eye(n * d)             # feasible, full rank
+    Z0 = 0.5 * X @ X.T + 0.5 * np.eye(n * d)  # feasible, full rank
     Z = np.asfortranarray(Z0.copy())
     adjacency = block_adjacency(problem)
     value = _core.bcd_sweeps(Z, *adjacency, 1)
@@ -116,7 +120,7 @@ def test_bcd_sweep_matches_the_dense_closed_form_update():
         assert value >= previous - 1e-12
         previous = value
     assert np.allclose(Z, Z.T) and np.linalg.eigvalsh(Z).min() > -1e-10
-    assert np.allclose([Z[k * d:(k + 1) * d, k * d:(k + 1) * d] for k in range(n)], np.eye(d))
+    assert np.allclose([Z[k * d : (k + 1) * d, k * d : (k + 1) * d] for k in range(n)], np.eye(d))
     assert sdp_value(problem, value) == pytest.approx(np.trace(L @ Z))
 
 
@@ -133,24 +137,26 @@ def test_bcd_reports_the_time_limit_as_a_status():
     problem, start = table2_problem(50, 0.5, seed=1)
     result = solve_bcd(problem, init=start, time_limit=0.0)
     assert result.status is Status.TIME_LIMIT and not result.certified
-    assert result.levels[0].iterations == 0                 # no time for a sweep
-    assert result.cost == pytest.approx(problem.cost(start), rel=1e-12)    # the start
+    assert result.levels[0].iterations == 0  # no time for a sweep
+    assert result.cost == pytest.approx(problem.cost(start), rel=1e-12)  # the start
 
 
 def test_ravess_first_step_is_the_spectral_start_and_noiseless_recovery():
     problem, truth = synthetic.random_graph(20, 50, 0.0, seed=7)
     result = solve_primal_dual(problem)
     assert result.certified and result.cost < 1e-20
-    aligned = truth[0] @ result.rotations[0].T @ result.rotations   # same gauge as the truth
+    aligned = truth[0] @ result.rotations[0].T @ result.rotations  # same gauge as the truth
     assert np.abs(aligned - truth).max() < 1e-9
-    assert result.levels[0].iterations == 1                 # Lambda^0 is already optimal
+    assert result.levels[0].iterations == 1  # Lambda^0 is already optimal
 
 
 def test_sk_solvers_agree():
     problem, _ = synthetic.random_graph(20, 40, 0.2, seed=8)
-    costs = [sg.solve(problem, method="SK", linear_solver=s, backend="gtsam").cost
-             for s in ("woodbury", "pcg", "cholesky")]
-    costs.append(sg.solve(problem, method="SK").cost)   # native: Cholesky + Woodbury
+    costs = [
+        sg.solve(problem, method="SK", linear_solver=s, backend="gtsam").cost
+        for s in ("woodbury", "pcg", "cholesky")
+    ]
+    costs.append(sg.solve(problem, method="SK").cost)  # native: Cholesky + Woodbury
     assert costs == pytest.approx([costs[0]] * 4, rel=1e-7)
 
 
@@ -164,8 +170,10 @@ def test_methods_reject_what_they_cannot_do():
         sg.solve(tree, method="LM", time_limit=1.0)
     with pytest.raises(ValueError, match="unknown method"):
         sg.solve(tree, method="SDP")
-    big = sg.Problem.from_arrays(np.stack([np.arange(100000), np.arange(1, 100001)], 1),
-                                 np.repeat(np.eye(3)[None], 100000, 0))
+    big = sg.Problem.from_arrays(
+        np.stack([np.arange(100000), np.arange(1, 100001)], 1),
+        np.repeat(np.eye(3)[None], 100000, 0),
+    )
     with pytest.raises(MemoryError, match="dense"):
         sg.solve(big, method="BD")
     planar, _ = synthetic.random_graph(10, 20, 0.1, d=2, seed=0)
@@ -180,13 +188,16 @@ def test_every_method_returns_a_frozen_result_with_the_same_timings():
 
     from shonan_gtsam.method_registry import METHODS
     from shonan_gtsam.result import FactorizationInfo, Timings
+
     assert set(sg.PRESETS) | set(sg.BASELINES) == set(METHODS)
     problem, _ = synthetic.random_graph(12, 30, 0.1, seed=2)
     for method in ("SL", "LM", "BD", "RAveSS", "block-jacobi"):
         result = sg.solve(problem, method=method)
-        assert isinstance(result.timings, Timings) and result.timings["lm"] == \
-            result.timings.iterations and list(result.timings) == [
-                "total", "init", "iterations", "eig", "escape"]
+        assert (
+            isinstance(result.timings, Timings)
+            and result.timings["lm"] == result.timings.iterations
+            and list(result.timings) == ["total", "init", "iterations", "eig", "escape"]
+        )
         assert isinstance(result.factorization, FactorizationInfo)
         assert result.certified is result.status.certified is True, method
         assert result.levels[0].iterations == result.levels[0].lm_iterations

@@ -11,16 +11,18 @@ long one is ``-m slow``. SHONAN_ORACLE_EXAMPLES and SHONAN_ORACLE_MAX_N override
 run's number of graphs and largest n (30; Clarabel takes ~45 s at n = 20 with weights over
 16 decades), and SHONAN_ORACLE_LOG names a file that gets one JSON line per (graph, method).
 """
+
 import json
 import os
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings, strategies as st
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
+from sdp_oracle import sdp_optimum
 from shonan_gtsam import Problem, so, solve
 from shonan_gtsam.methods import BASELINES, PRESETS
-from sdp_oracle import sdp_optimum
 
 METHODS = list(PRESETS) + list(BASELINES)
 SHAPES = ["tree", "cycle", "complete", "random", "disconnected", "duplicates"]
@@ -46,11 +48,12 @@ def _pairs(shape: str, n: int, rng) -> np.ndarray:
     extra = [tuple(rng.choice(n, 2, replace=False)) for _ in range(n)]
     if shape == "random":
         return np.array(path + extra)
-    if shape == "disconnected":     # two components and an isolated key (n >= 5)
+    if shape == "disconnected":  # two components and an isolated key (n >= 5)
         half = n // 2
-        return np.array([e for e in path + extra
-                         if (e[0] < half) == (e[1] < half) and n - 1 not in e])
-    return np.array(path + extra + [(j, i) for i, j in path[: n // 2]])   # duplicates
+        return np.array(
+            [e for e in path + extra if (e[0] < half) == (e[1] < half) and n - 1 not in e]
+        )
+    return np.array(path + extra + [(j, i) for i, j in path[: n // 2]])  # duplicates
 
 
 def make_problem(shape, n, d, noise, weights, measurements, seed) -> Problem:
@@ -64,16 +67,20 @@ def make_problem(shape, n, d, noise, weights, measurements, seed) -> Problem:
     else:
         xi = NOISE[noise] * rng.standard_normal((len(edges), so.dim(d)))
         from scipy.linalg import expm
-        R = np.swapaxes(truth[edges[:, 0]], 1, 2) @ truth[edges[:, 1]] @ np.array(
-            [expm(so.hat(x, d)) for x in xi])
-    kappa = (np.ones(len(edges)) if weights == "uniform"
-             else 10 ** rng.uniform(-8, 8, len(edges)))
+
+        R = (
+            np.swapaxes(truth[edges[:, 0]], 1, 2)
+            @ truth[edges[:, 1]]
+            @ np.array([expm(so.hat(x, d)) for x in xi])
+        )
+    kappa = np.ones(len(edges)) if weights == "uniform" else 10 ** rng.uniform(-8, 8, len(edges))
     if measurements == "almost":
         R = R * (1 - 3e-7)
     elif measurements == "projected":
         R = R + 1e-2 * rng.standard_normal(R.shape)
-    return Problem.from_arrays(edges, R, kappa, keys=np.arange(n),
-                               project=measurements == "projected")
+    return Problem.from_arrays(
+        edges, R, kappa, keys=np.arange(n), project=measurements == "projected"
+    )
 
 
 def apply_variant(problem: Problem, variant: str, seed: int) -> tuple[Problem, Problem]:
@@ -90,10 +97,12 @@ def apply_variant(problem: Problem, variant: str, seed: int) -> tuple[Problem, P
     n, d, m = problem.n, problem.d, problem.m
     edges, R, w = problem.edges, problem.rotations, problem.weights
     if variant == "heavy-leaf":
-        heavy = Problem.from_arrays(np.concatenate([edges, [[0, n]]]),
-                                    np.concatenate([R, so.random_rotations(1, d, rng)]),
-                                    np.concatenate([w, [10 ** rng.uniform(4, 16)]]),
-                                    keys=np.arange(n + 1))
+        heavy = Problem.from_arrays(
+            np.concatenate([edges, [[0, n]]]),
+            np.concatenate([R, so.random_rotations(1, d, rng)]),
+            np.concatenate([w, [10 ** rng.uniform(4, 16)]]),
+            keys=np.arange(n + 1),
+        )
         return heavy, problem
     if variant == "heavy-edge":
         w = w.copy()
@@ -101,12 +110,18 @@ def apply_variant(problem: Problem, variant: str, seed: int) -> tuple[Problem, P
         heavy = Problem.from_arrays(edges, R, w, keys=np.arange(n))
         return heavy, heavy
     if variant == "cancelling":
-        signs = ([np.eye(2), -np.eye(2)] if d == 2 else
-                 [np.diag(s) for s in ([1, 1, 1], [1, -1, -1], [-1, 1, -1], [-1, -1, 1])])
+        signs = (
+            [np.eye(2), -np.eye(2)]
+            if d == 2
+            else [np.diag(s) for s in ([1, 1, 1], [1, -1, -1], [-1, 1, -1], [-1, -1, 1])]
+        )
         k = len(signs)
-        extra = Problem.from_arrays(np.concatenate([edges, np.tile([[0, 1]], (k, 1))]),
-                                    np.concatenate([R, signs]), np.concatenate([w, np.ones(k)]),
-                                    keys=np.arange(n))
+        extra = Problem.from_arrays(
+            np.concatenate([edges, np.tile([[0, 1]], (k, 1))]),
+            np.concatenate([R, signs]),
+            np.concatenate([w, np.ones(k)]),
+            keys=np.arange(n),
+        )
         return extra, extra
     if variant == "mutated":
         weights = w.copy()
@@ -120,14 +135,19 @@ def apply_variant(problem: Problem, variant: str, seed: int) -> tuple[Problem, P
         cycle = np.array([(k, (k + 1) % 5) for k in range(5)]) + n
         truth = so.random_rotations(5, d, rng)
         Rc = np.swapaxes(truth[cycle[:, 0] - n], 1, 2) @ truth[cycle[:, 1] - n]
-        both = Problem.from_arrays(np.concatenate([edges, cycle]), np.concatenate([R, Rc]),
-                                   np.concatenate([w, np.full(5, 1e4)]), keys=np.arange(n + 5))
+        both = Problem.from_arrays(
+            np.concatenate([edges, cycle]),
+            np.concatenate([R, Rc]),
+            np.concatenate([w, np.full(5, 1e4)]),
+            keys=np.arange(n + 5),
+        )
         return both, both
     return problem, problem
 
 
-def check_methods(problem: Problem, regime: dict, oracle_problem: Problem | None = None
-                  ) -> list[dict]:
+def check_methods(
+    problem: Problem, regime: dict, oracle_problem: Problem | None = None
+) -> list[dict]:
     """Run every method, check its bound against the oracle (of ``oracle_problem``, a problem
     with the same optimum, by default ``problem``); one record per method run."""
     oracle = sdp_optimum(problem if oracle_problem is None else oracle_problem)
@@ -135,8 +155,12 @@ def check_methods(problem: Problem, regime: dict, oracle_problem: Problem | None
     # Clarabel meets Z_ii = I to its feasibility tolerance 1e-10 on L / max|L|: tr(L Z) may
     # be off by that times max|L| d n (weights over 16 decades made f_SDP come out < 0).
     feasibility = 1e-10 * float(problem.laplacian().diagonal().max()) * problem.d * problem.n
-    slack = (oracle.accuracy + feasibility + 1e-9 * abs(oracle.primal)
-             + 1e-12 * float(problem.weights.sum()))
+    slack = (
+        oracle.accuracy
+        + feasibility
+        + 1e-9 * abs(oracle.primal)
+        + 1e-12 * float(problem.weights.sum())
+    )
     records = []
     for method in METHODS:
         options = {"time_limit": 5.0} if method in TIMED else {}
@@ -151,17 +175,23 @@ def check_methods(problem: Problem, regime: dict, oracle_problem: Problem | None
         assert result.cost - oracle.primal <= result.suboptimality + slack, where
         if result.certified:
             assert result.cost - oracle.primal <= max(1e-6 * result.cost, floor) + slack, where
-        records.append(dict(regime, method=method, certified=bool(result.certified),
-                            status=result.status.name))
+        records.append(
+            dict(regime, method=method, certified=bool(result.certified), status=result.status.name)
+        )
     return records
 
 
-regimes = st.fixed_dictionaries({
-    "shape": st.sampled_from(SHAPES), "d": st.sampled_from([2, 3]),
-    "noise": st.sampled_from(list(NOISE)), "weights": st.sampled_from(WEIGHTS),
-    "measurements": st.sampled_from(MEASUREMENTS), "variant": st.sampled_from(VARIANTS),
-    "seed": st.integers(0, 2**31),
-})
+regimes = st.fixed_dictionaries(
+    {
+        "shape": st.sampled_from(SHAPES),
+        "d": st.sampled_from([2, 3]),
+        "noise": st.sampled_from(list(NOISE)),
+        "weights": st.sampled_from(WEIGHTS),
+        "measurements": st.sampled_from(MEASUREMENTS),
+        "variant": st.sampled_from(VARIANTS),
+        "seed": st.integers(0, 2**31),
+    }
+)
 
 
 def _run(regime: dict, n: int) -> None:
@@ -182,8 +212,11 @@ def test_no_false_certificate_fast(regime, n):
 
 
 @pytest.mark.slow
-@settings(max_examples=int(os.environ.get("SHONAN_ORACLE_EXAMPLES", 100)), deadline=None,
-          suppress_health_check=list(HealthCheck))
+@settings(
+    max_examples=int(os.environ.get("SHONAN_ORACLE_EXAMPLES", 100)),
+    deadline=None,
+    suppress_health_check=list(HealthCheck),
+)
 @given(regime=regimes, n=st.integers(3, int(os.environ.get("SHONAN_ORACLE_MAX_N", 30))))
 def test_no_false_certificate_wide(regime, n):
     _run(regime, n)
@@ -192,8 +225,18 @@ def test_no_false_certificate_wide(regime, n):
 @pytest.mark.parametrize("variant", VARIANTS[1:])
 def test_every_variant_holds(variant):
     """Issue 27's cases, one each, in the default run."""
-    _run(dict(shape="random", d=3, noise="small", weights="uniform", measurements="exact",
-              variant=variant, seed=3), 6)
+    _run(
+        dict(
+            shape="random",
+            d=3,
+            noise="small",
+            weights="uniform",
+            measurements="exact",
+            variant=variant,
+            seed=3,
+        ),
+        6,
+    )
 
 
 @pytest.mark.parametrize("shape", SHAPES)
@@ -204,8 +247,20 @@ def test_every_shape_builds(shape):
 
 #: Cases the wide slice found, kept: RAveSS's dual matrix had a negative mean diagonal, and
 #: the shift search grew a positive shift until it overflowed ("non-finite entry in A").
-FOUND = [(dict(shape="random", d=3, noise="pure", weights="log-uniform", measurements="exact",
-               variant="cancelling", seed=19540469), 3)]
+FOUND = [
+    (
+        dict(
+            shape="random",
+            d=3,
+            noise="pure",
+            weights="log-uniform",
+            measurements="exact",
+            variant="cancelling",
+            seed=19540469,
+        ),
+        3,
+    )
+]
 
 
 @pytest.mark.parametrize("regime, n", FOUND)

@@ -1,5 +1,6 @@
 """The package as a user first imports it: its subpackages, the source tree, and the type stub
 of the compiled core."""
+
 import ast
 import subprocess
 import sys
@@ -14,14 +15,17 @@ ROOT = Path(__file__).resolve().parents[1]
 
 @pytest.mark.e2e
 def test_documented_subpackages_are_attributes_after_import(tmp_path):
-    code = ("import shonan_gtsam as sg; "
-            "print(sg.datasets.resolve, sg.synthetic.random_graph, sg.staircase.optimize_at, "
-            "sg.so.basis, "
-            "sg.averaging.mean, sg.baselines.cycle.solve_cycle, sg.certificate.certify, "
-            "sg.io.read_pose_graph, sg.graph.rotation_kappa, "
-            "sg.initialization.spectral_init)")
-    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         timeout=120, cwd=tmp_path)
+    code = (
+        "import shonan_gtsam as sg; "
+        "print(sg.datasets.resolve, sg.synthetic.random_graph, sg.staircase.optimize_at, "
+        "sg.so.basis, "
+        "sg.averaging.mean, sg.baselines.cycle.solve_cycle, sg.certificate.certify, "
+        "sg.io.read_pose_graph, sg.graph.rotation_kappa, "
+        "sg.initialization.spectral_init)"
+    )
+    run = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=120, cwd=tmp_path
+    )
     assert run.returncode == 0, run.stderr
 
 
@@ -31,21 +35,30 @@ def test_import_is_lazy_and_a_solve_loads_no_lab(tmp_path):
     a solve loads neither scipy.spatial, matplotlib, Dask, the command line nor the benchmarks
     and experiments (shonan_bench, importable here). (argparse itself comes with scipy.sparse,
     through numpy.testing's unittest.)"""
-    code = ("import sys, shonan_gtsam as sg; "
-            "print(sorted(m for m in sys.modules if m.startswith(('shonan_gtsam.', 'scipy', "
-            "'gtsam', 'argparse')))); sg.solve('gtsam:toyExample'); "
-            "print(sorted(m for m in sys.modules if m.startswith(('scipy.spatial', 'matplotlib', "
-            "'dask', 'shonan_bench', 'shonan_gtsam.cli')))); "
-            "from shonan_gtsam import Problem, solve; print(sg.Problem is Problem, "
-            "'solve' in dir(sg))")
-    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         timeout=120, cwd=tmp_path, env=lab_env())
+    code = (
+        "import sys, shonan_gtsam as sg; "
+        "print(sorted(m for m in sys.modules if m.startswith(('shonan_gtsam.', 'scipy', "
+        "'gtsam', 'argparse')))); sg.solve('gtsam:toyExample'); "
+        "print(sorted(m for m in sys.modules if m.startswith(('scipy.spatial', 'matplotlib', "
+        "'dask', 'shonan_bench', 'shonan_gtsam.cli')))); "
+        "from shonan_gtsam import Problem, solve; print(sg.Problem is Problem, "
+        "'solve' in dir(sg))"
+    )
+    run = subprocess.run(
+        [sys.executable, "-c", code],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=tmp_path,
+        env=lab_env(),
+    )
     assert run.returncode == 0, run.stderr
     assert run.stdout.splitlines() == ["[]", "[]", "True True"]
 
 
 def test_an_unknown_attribute_is_an_attribute_error():
     import shonan_gtsam
+
     with pytest.raises(AttributeError, match="no attribute 'solver'"):
         shonan_gtsam.solver
 
@@ -54,9 +67,14 @@ def test_an_unknown_attribute_is_an_attribute_error():
 def test_import_from_the_repository_root_says_what_to_do():
     """From the root, ``import shonan_gtsam`` finds the source tree first: without the
     compiled extension there, the error says so (an editable install imports fine)."""
-    run = subprocess.run([sys.executable, "-c", "import shonan_gtsam"], capture_output=True,
-                         text=True, timeout=120, cwd=ROOT)
-    if run.returncode == 0:     # the source tree has its extension (pip install -e .)
+    run = subprocess.run(
+        [sys.executable, "-c", "import shonan_gtsam"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=ROOT,
+    )
+    if run.returncode == 0:  # the source tree has its extension (pip install -e .)
         return
     last = run.stderr.strip().splitlines()[-1]
     assert last.startswith("ImportError: shonan_gtsam was imported from ")
@@ -72,13 +90,29 @@ def test_editable_install_imports_from_the_repository_root(tmp_path):
     venv = tmp_path / "venv"
     subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True, timeout=300)
     python = str(venv / "bin" / "python")
-    install = subprocess.run([python, "-m", "pip", "install", "-q", "-e", str(ROOT),
-                              f"--config-settings=build-dir={tmp_path / 'build'}"],
-                             capture_output=True, text=True, timeout=1800)
+    install = subprocess.run(
+        [
+            python,
+            "-m",
+            "pip",
+            "install",
+            "-q",
+            "-e",
+            str(ROOT),
+            f"--config-settings=build-dir={tmp_path / 'build'}",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=1800,
+    )
     assert install.returncode == 0, install.stderr[-3000:]
-    run = subprocess.run([python, "-c", "import shonan_gtsam as sg; "
-                          "print(sg.solve('gtsam:toyExample').summary())"],
-                         capture_output=True, text=True, timeout=300, cwd=ROOT)
+    run = subprocess.run(
+        [python, "-c", "import shonan_gtsam as sg; print(sg.solve('gtsam:toyExample').summary())"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        cwd=ROOT,
+    )
     assert run.returncode == 0, run.stderr
     assert run.stdout.startswith("SL: certified optimum")
 
@@ -86,12 +120,15 @@ def test_editable_install_imports_from_the_repository_root(tmp_path):
 @pytest.mark.e2e
 def test_shonan_help_imports_neither_gtsam_nor_scipy(tmp_path):
     """``shonan --help`` and ``shonan solve --help`` answer without the solver's imports."""
-    code = ("import sys\nfrom shonan_gtsam import cli\n"
-            "for argv in (['--help'], ['solve', '--help']):\n"
-            "    try:\n        cli.main(argv)\n    except SystemExit:\n        pass\n"
-            "print([m for m in ('gtsam', 'scipy') if m in sys.modules])")
-    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         timeout=120, cwd=tmp_path)
+    code = (
+        "import sys\nfrom shonan_gtsam import cli\n"
+        "for argv in (['--help'], ['solve', '--help']):\n"
+        "    try:\n        cli.main(argv)\n    except SystemExit:\n        pass\n"
+        "print([m for m in ('gtsam', 'scipy') if m in sys.modules])"
+    )
+    run = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=120, cwd=tmp_path
+    )
     assert run.returncode == 0, run.stderr
     assert run.stdout.splitlines()[-1] == "[]"
 

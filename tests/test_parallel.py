@@ -1,6 +1,7 @@
 """The supernodal Cholesky's large fronts on several threads (cpp/parallel.hpp, the tiled
 path of cpp/cholesky.hpp): the thread count (SHONAN_GTSAM_THREADS), factors bitwise
 independent of it, against dense numpy, positive-definiteness decisions and the certificate."""
+
 import numpy as np
 import pytest
 import scipy.sparse as sp
@@ -45,7 +46,7 @@ def test_invalid_thread_count_raises_only_where_threads_are_used(monkeypatch):
     monkeypatch.setenv("SHONAN_GTSAM_THREADS", "zero")
     with pytest.raises(ValueError, match="SHONAN_GTSAM_THREADS"):
         cholesky(sp.csc_matrix(A))
-    assert cholesky(sp.csc_matrix(A[:50, :50])).positive_definite   # small fronts: no threads
+    assert cholesky(sp.csc_matrix(A[:50, :50])).positive_definite  # small fronts: no threads
 
 
 def test_factor_bitwise_independent_of_the_thread_count(monkeypatch):
@@ -86,8 +87,11 @@ def test_tiled_fronts_match_dense_numpy(threads, ordering, monkeypatch):
 def test_not_positive_definite_through_the_tiled_path(threads, monkeypatch):
     A = two_cliques(300, 300, np.random.default_rng(3))
     lowest = np.linalg.eigvalsh(A)[0]
-    for shift, expected in ((lowest * (1 - 1e-6), True), (lowest * (1 + 1e-6), False),
-                            (np.abs(A).max() * 10, False)):
+    for shift, expected in (
+        (lowest * (1 - 1e-6), True),
+        (lowest * (1 + 1e-6), False),
+        (np.abs(A).max() * 10, False),
+    ):
         f = factor(sp.csc_matrix(A - shift * np.eye(len(A))), threads, monkeypatch)
         assert f.positive_definite is expected
         if not expected:
@@ -104,7 +108,7 @@ def test_entry_outside_the_pattern_raises_from_the_threads(threads, monkeypatch)
     A = two_cliques(300, 300, np.random.default_rng(4))
     analysis = analyse(sp.csc_matrix(A), ordering="amd")
     B = A.copy()
-    B[0, -1] = B[-1, 0] = 0.5   # couples the two cliques' own nodes: outside the pattern
+    B[0, -1] = B[-1, 0] = 0.5  # couples the two cliques' own nodes: outside the pattern
     with pytest.raises(ValueError, match="outside the analysed pattern"):
         factor(sp.csc_matrix(B), threads, monkeypatch, analysis=analysis)
     assert factor(sp.csc_matrix(A), threads, monkeypatch, analysis=analysis).positive_definite
@@ -123,8 +127,7 @@ def test_single_precision_tiled_fronts(monkeypatch):
     rng = np.random.default_rng(5)
     A = sp.csc_matrix(two_cliques(300, 300, rng))
     b = rng.standard_normal((A.shape[0], 2))
-    x = [factor(A, t, monkeypatch, ordering="dense", precision="single").solve(b)
-         for t in THREADS]
+    x = [factor(A, t, monkeypatch, ordering="dense", precision="single").solve(b) for t in THREADS]
     assert all(np.array_equal(xt, x[0]) for xt in x[1:])
     exact = np.linalg.solve(A.toarray(), b)
     assert np.abs(x[0] - exact).max() <= 1e-5 * np.abs(exact).max()

@@ -1,11 +1,12 @@
 """Pose-graph initialization: translations against GTSAM's own cost, exact recovery of
 noiseless graphs, priors as anchors, keys, Pose2/Pose3, and GTSAM LM from the result."""
+
 import gtsam
 import numpy as np
 import pytest
 
-from conftest import bundled
 import shonan_gtsam as sg
+from conftest import bundled
 from shonan_gtsam import datasets, so
 from shonan_gtsam.posegraph import initialize_poses, pose_initialization, poses_from_rotations
 
@@ -14,8 +15,9 @@ X = lambda i: gtsam.symbol("x", i)  # noqa: E731
 
 def random_pose(d, rng, scale=3.0):
     if d == 3:
-        return gtsam.Pose3(gtsam.Rot3(so.random_rotations(1, 3, rng)[0]),
-                           scale * rng.standard_normal(3))
+        return gtsam.Pose3(
+            gtsam.Rot3(so.random_rotations(1, 3, rng)[0]), scale * rng.standard_normal(3)
+        )
     x, y = scale * rng.standard_normal(2)
     return gtsam.Pose2(x, y, rng.uniform(-np.pi, np.pi))
 
@@ -73,7 +75,7 @@ def test_translations_minimize_gtsams_cost_given_any_rotations(d):
     rng = np.random.default_rng(2)
     keys = sorted(truth)
     rotations = gtsam.Values()
-    for k in keys:   # not the optimal rotations: any rotations will do
+    for k in keys:  # not the optimal rotations: any rotations will do
         R = truth[k].rotation()
         rotations.insert(k, R.compose(R.Expmap(0.2 * rng.standard_normal(3 if d == 3 else 1))))
     ours = poses_from_rotations(graph, rotations)
@@ -102,7 +104,7 @@ def test_noiseless_graph_recovered_exactly_with_symbol_keys(d):
     values = initialize_poses(graph)
     keys = sorted(truth)
     assert sorted(values.keys()) == keys
-    first = truth[keys[0]]   # gauge: the smallest key is the identity
+    first = truth[keys[0]]  # gauge: the smallest key is the identity
     expected = [first.between(truth[k]) for k in keys]
     assert_poses_equal(poses_of(values, keys, d), expected)
 
@@ -140,8 +142,11 @@ def test_values_init_of_a_graph_with_priors_and_huge_keys():
         start.insert(key, pose)
     assert pose_initialization(graph, init=start).result.certified
     huge = gtsam.NonlinearFactorGraph(graph)
-    huge.add(gtsam.BetweenFactorPose3(2**63 + 1, k, gtsam.Pose3(),
-                                      gtsam.noiseModel.Isotropic.Sigma(6, 0.1)))
+    huge.add(
+        gtsam.BetweenFactorPose3(
+            2**63 + 1, k, gtsam.Pose3(), gtsam.noiseModel.Isotropic.Sigma(6, 0.1)
+        )
+    )
     for run in (sg.solve, pose_initialization):
         with pytest.raises(ValueError, match="9223372036854775809 exceeds 2"):
             run(huge)
@@ -165,8 +170,9 @@ def test_disconnected_components_each_get_an_anchor():
     assert_poses_equal(poses_of(init.values, sorted(truth), 2), [truth[k] for k in sorted(truth)])
     keys_c = sorted(truth_c)
     first = truth_c[keys_c[0]]
-    assert_poses_equal(poses_of(init.values, keys_c, 2),
-                       [first.between(truth_c[k]) for k in keys_c])
+    assert_poses_equal(
+        poses_of(init.values, keys_c, 2), [first.between(truth_c[k]) for k in keys_c]
+    )
 
 
 def test_anisotropic_rotation_noise_is_reduced_to_kappa_or_rejected():
@@ -194,8 +200,9 @@ def anchored(graph, initial):
     initialization needs one)."""
     out = gtsam.NonlinearFactorGraph(graph)
     key = min(initial.keys())
-    out.add(gtsam.PriorFactorPose3(key, initial.atPose3(key),
-                                   gtsam.noiseModel.Isotropic.Sigma(6, 1e-3)))
+    out.add(
+        gtsam.PriorFactorPose3(key, initial.atPose3(key), gtsam.noiseModel.Isotropic.Sigma(6, 1e-3))
+    )
     return out
 
 
@@ -206,8 +213,11 @@ def sesync_sphere2500():
         pytest.skip(str(missing))
 
 
-@pytest.mark.parametrize("path", [lambda: bundled("pose3example-grid.txt"), sesync_sphere2500],
-                         ids=["pose3example-grid", "sphere2500"])
+@pytest.mark.parametrize(
+    "path",
+    [lambda: bundled("pose3example-grid.txt"), sesync_sphere2500],
+    ids=["pose3example-grid", "sphere2500"],
+)
 def test_gtsam_lm_from_ours_at_least_as_low_as_from_chordal(path):
     graph, initial = gtsam.readG2o(path(), True)
     graph = anchored(graph, initial)
@@ -223,8 +233,9 @@ def test_unsupported_graphs_raise_clearly():
     with pytest.raises(ValueError, match="factor 15 is a BetweenFactorPoint3"):
         initialize_poses(point)
     robust = gtsam.NonlinearFactorGraph()
-    huber = gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Huber.Create(1.0),
-                                           gtsam.noiseModel.Isotropic.Sigma(6, 0.1))
+    huber = gtsam.noiseModel.Robust.Create(
+        gtsam.noiseModel.mEstimator.Huber.Create(1.0), gtsam.noiseModel.Isotropic.Sigma(6, 0.1)
+    )
     robust.add(gtsam.BetweenFactorPose3(X(0), X(1), gtsam.Pose3(), huber))
     with pytest.raises(ValueError, match="robust"):
         initialize_poses(robust)
@@ -242,7 +253,8 @@ def test_unsupported_graphs_raise_clearly():
 
 @pytest.mark.parametrize("tight", [False, True], ids=["problem", "core"])
 def test_translations_use_the_supernodal_factorization_with_the_rotation_problems_ordering(
-        monkeypatch, tight):
+    monkeypatch, tight
+):
     """Why the translations scale like the rotation solve (issue 25): the system is factored
     by factorization.cholesky (supernodal, no simplicial LDL^T) with the symbolic analysis
     the rotation solve made (the problem's, the anchor held at 0, or, with a tight prior, its
@@ -252,10 +264,19 @@ def test_translations_use_the_supernodal_factorization_with_the_rotation_problem
     from shonan_gtsam import factorization
 
     graph, truth = pose_graph(seed=12, noise=0.05, kinds=("full", "diagonal"))
-    graph.add(gtsam.BetweenFactorPose3(X(7), X(0), truth[X(7)].between(truth[X(0)]),
-                                       random_model(3, np.random.default_rng(17), "full")))
-    prior = (gtsam.noiseModel.Isotropic.Sigma(6, 1e-4) if tight     # no leaves but the anchor
-             else random_model(3, np.random.default_rng(13), "full"))
+    graph.add(
+        gtsam.BetweenFactorPose3(
+            X(7),
+            X(0),
+            truth[X(7)].between(truth[X(0)]),
+            random_model(3, np.random.default_rng(17), "full"),
+        )
+    )
+    prior = (
+        gtsam.noiseModel.Isotropic.Sigma(6, 1e-4)
+        if tight  # no leaves but the anchor
+        else random_model(3, np.random.default_rng(13), "full")
+    )
     graph.add(gtsam.PriorFactorPose3(X(3), truth[X(3)], prior))
     calls, analyses = [], []
     real, real_analyse = factorization.cholesky, factorization.analyse
@@ -295,7 +316,7 @@ def test_translations_use_the_supernodal_factorization_with_the_rotation_problem
         analysis, size = core.cholesky_analysis(), len(truth)
     else:
         assert problem.proof_core is None
-        analysis, size = problem.cholesky_analysis(), problem.n   # the anchor included, at 0
+        analysis, size = problem.cholesky_analysis(), problem.n  # the anchor included, at 0
     assert len(during) == 1 and during[0][1] is analysis and during[0][0] == (3 * size,) * 2
     translation_calls = during
     assert translation_calls[0][2].positive_definite
@@ -313,7 +334,7 @@ def test_translations_use_the_supernodal_factorization_with_the_rotation_problem
     zero = np.zeros(3 * len(keys))
     e0 = errors(zero)
     J = np.array([errors(np.eye(len(zero))[c]) - e0 for c in range(len(zero))]).T
-    dense = np.linalg.solve(J.T @ J, -J.T @ e0)    # the prior fixes the gauge: J has full rank
+    dense = np.linalg.solve(J.T @ J, -J.T @ e0)  # the prior fixes the gauge: J has full rank
     ours = np.array([init.values.atPose3(k).translation() for k in keys]).ravel()
     np.testing.assert_allclose(ours, dense, rtol=0, atol=1e-9 * np.abs(dense).max())
 
@@ -322,6 +343,7 @@ def test_least_squares_fixes_entries_and_rejects_an_undetermined_system():
     """The fixed entries are 0 and the free ones the restricted minimizer; a free entry no
     row constrains is a RuntimeError (as with the former LDL^T), not a silent answer."""
     import scipy.sparse as sparse
+
     from shonan_gtsam.posegraph import _least_squares
 
     rng = np.random.default_rng(14)
@@ -341,8 +363,9 @@ def test_gtsam_lm_from_ours_converges_to_the_optimum_from_the_truth():
     """A small noisy graph with a prior: GTSAM's LM from our initialization reaches the cost
     it reaches from the ground truth, in a few iterations (as it did with the former
     translation solver: the initialization is the same to ~1e-12)."""
-    graph, truth = pose_graph(n=30, extra=40, seed=16, noise=0.05,
-                              kinds=("full", "diagonal", "isotropic"))
+    graph, truth = pose_graph(
+        n=30, extra=40, seed=16, noise=0.05, kinds=("full", "diagonal", "isotropic")
+    )
     graph.add(gtsam.PriorFactorPose3(X(0), truth[X(0)], gtsam.noiseModel.Isotropic.Sigma(6, 0.01)))
     true_values = gtsam.Values()
     for key, pose in truth.items():
@@ -383,12 +406,15 @@ def test_logmap_of_the_direct_assembly_is_gtsams(d):
         ours = np.concatenate([w, inverse @ u]) if d == 3 else np.concatenate([inverse @ u, w])
         np.testing.assert_allclose(ours, expected, rtol=0, atol=1e-7)
         theta = np.linalg.norm(w)
-        sine = np.sinc(theta / np.pi)                                   # sin(theta) / theta
+        sine = np.sinc(theta / np.pi)  # sin(theta) / theta
         versine = 2 * np.sin(theta / 2) ** 2 / theta if theta else 0.0  # (1 - cos) / theta
         if d == 3:
             W = _skew(w[None])[0]
-            third = (1 / 6 - theta ** 2 / 120 + theta ** 4 / 5040 if theta < 1e-2
-                     else (theta - np.sin(theta)) / theta ** 3)
+            third = (
+                1 / 6 - theta**2 / 120 + theta**4 / 5040
+                if theta < 1e-2
+                else (theta - np.sin(theta)) / theta**3
+            )
             V = np.eye(3) + (versine / theta if theta else 0.5) * W + third * W @ W
         else:
             V = sine * np.eye(2) + np.sign(w[0]) * versine * np.array([[0.0, -1.0], [1.0, 0.0]])
@@ -401,20 +427,33 @@ def slam_graph(d):
     rng = np.random.default_rng(19 + d)
     n = 12
     if d == 3:
-        truth = [gtsam.Pose3(gtsam.Rot3.Yaw(2 * np.pi * k / n),
-                             [5 * np.cos(2 * np.pi * k / n), 5 * np.sin(2 * np.pi * k / n),
-                              0.1 * k]) for k in range(n)]
+        truth = [
+            gtsam.Pose3(
+                gtsam.Rot3.Yaw(2 * np.pi * k / n),
+                [5 * np.cos(2 * np.pi * k / n), 5 * np.sin(2 * np.pi * k / n), 0.1 * k],
+            )
+            for k in range(n)
+        ]
         sigmas = np.array([0.01, 0.02, 0.05, 0.05, 0.1, 0.2])
         Between, Prior, Pose = gtsam.BetweenFactorPose3, gtsam.PriorFactorPose3, gtsam.Pose3
     else:
-        truth = [gtsam.Pose2(5 * np.cos(2 * np.pi * k / n), 5 * np.sin(2 * np.pi * k / n),
-                             2 * np.pi * k / n + np.pi / 2) for k in range(n)]
+        truth = [
+            gtsam.Pose2(
+                5 * np.cos(2 * np.pi * k / n),
+                5 * np.sin(2 * np.pi * k / n),
+                2 * np.pi * k / n + np.pi / 2,
+            )
+            for k in range(n)
+        ]
         sigmas = np.array([0.05, 0.2, 0.03])
         Between, Prior, Pose = gtsam.BetweenFactorPose2, gtsam.PriorFactorPose2, gtsam.Pose2
     graph = gtsam.NonlinearFactorGraph()
     for i, j in [(k, (k + 1) % n) for k in range(n)] + [(0, 6), (3, 9)]:
-        measured = truth[i].between(truth[j]).compose(
-            Pose.Expmap(sigmas * rng.standard_normal(len(sigmas))))
+        measured = (
+            truth[i]
+            .between(truth[j])
+            .compose(Pose.Expmap(sigmas * rng.standard_normal(len(sigmas))))
+        )
         graph.add(Between(X(i), X(j), measured, gtsam.noiseModel.Diagonal.Sigmas(sigmas)))
     graph.add(Prior(X(4), truth[4], gtsam.noiseModel.Diagonal.Sigmas(0.1 * sigmas)))
     return graph
@@ -459,8 +498,9 @@ def test_certify_poses_gives_the_certified_pose_graph_optimum(d):
     init = pose_initialization(free, certify="poses")
     assert init.anchor is None and init.result.certified
     first = min(init.values.keys())
-    np.testing.assert_allclose(poses_of(init.values, [first], d)[0].matrix(), np.eye(d + 1),
-                               atol=1e-12)
+    np.testing.assert_allclose(
+        poses_of(init.values, [first], d)[0].matrix(), np.eye(d + 1), atol=1e-12
+    )
 
 
 def test_certify_poses_rejects_rotation_options_and_unknown_choices():
@@ -471,4 +511,4 @@ def test_certify_poses_rejects_rotation_options_and_unknown_choices():
         with pytest.raises(ValueError, match='certify="rotations" only'):
             initialize_poses(graph, certify="poses", **options)
     with pytest.raises(TypeError):
-        initialize_poses(graph, certify="poses", init="random")   # not a solve_poses option
+        initialize_poses(graph, certify="poses", init="random")  # not a solve_poses option

@@ -1,31 +1,46 @@
 """Certified SE(d) pose-graph optimization (shonan_gtsam.poses): the objective and its data
 matrix, the proven bound against an independent SDP solve and SE-Sync's optima, the level
 system's derivatives, and the errors of bad input."""
+
 import gtsam
 import numpy as np
 import pytest
 import scipy.sparse as sp
+
 from conftest import local
 from sdp_oracle import SdpSolution
-
-from shonan_gtsam import io, so
+from shonan_gtsam import _core, io, so
 from shonan_gtsam.certificate import certificate_matrix
-from shonan_gtsam import _core
-from shonan_gtsam.poses import (PoseProblem, _PoseLevelModel, certify_poses, lambda_blocks,
-                                optimal_translations, solve_poses, stiefel_generator)
+from shonan_gtsam.poses import (
+    PoseProblem,
+    _PoseLevelModel,
+    certify_poses,
+    lambda_blocks,
+    optimal_translations,
+    solve_poses,
+    stiefel_generator,
+)
 from shonan_gtsam.result import Status
 
 #: SE-Sync's certified optima F* (GlobalOpt at rank 5, its g2o reader), issue 23.
-SESYNC_OPTIMA = {"tinyGrid3D": 18.519386832583, "smallGrid3D": 1025.3980207411,
-                 "parking-garage": 1.2624841351, "sphere2500": 1687.0056711263,
-                 "sphere_bignoise_vertex3": 2961756.5054745, "torus3D": 24227.041529069,
-                 "cubicle": 717.13403923868, "MIT": 61.154115524781,
-                 "intel": 52.348227286002, "manhattan": 6431.3913872069,
-                 "city10000": 638.62461965136}
+SESYNC_OPTIMA = {
+    "tinyGrid3D": 18.519386832583,
+    "smallGrid3D": 1025.3980207411,
+    "parking-garage": 1.2624841351,
+    "sphere2500": 1687.0056711263,
+    "sphere_bignoise_vertex3": 2961756.5054745,
+    "torus3D": 24227.041529069,
+    "cubicle": 717.13403923868,
+    "MIT": 61.154115524781,
+    "intel": 52.348227286002,
+    "manhattan": 6431.3913872069,
+    "city10000": 638.62461965136,
+}
 
 
-def random_pose_problem(n: int, extra: int, d: int, noise: float, seed: int,
-                        parallel: int = 0) -> PoseProblem:
+def random_pose_problem(
+    n: int, extra: int, d: int, noise: float, seed: int, parallel: int = 0
+) -> PoseProblem:
     """A connected random pose graph (a path plus ``extra`` random edges and ``parallel``
     repeated measurements) with noisy relative poses and random weights."""
     rng = np.random.default_rng(seed)
@@ -41,13 +56,14 @@ def random_pose_problem(n: int, extra: int, d: int, noise: float, seed: int,
     perturb = so.project_to_rotations(np.eye(d) + noise * rng.standard_normal((len(edges), d, d)))
     Rij = np.swapaxes(R[i], 1, 2) @ R[j] @ perturb
     tij = np.einsum("mba,mb->ma", R[i], t[j] - t[i]) + noise * rng.standard_normal((len(edges), d))
-    return PoseProblem.from_arrays(edges, Rij, tij, rng.uniform(0.5, 2, len(edges)),
-                                   rng.uniform(0.5, 2, len(edges)))
+    return PoseProblem.from_arrays(
+        edges, Rij, tij, rng.uniform(0.5, 2, len(edges)), rng.uniform(0.5, 2, len(edges))
+    )
 
 
 def random_point(problem: PoseProblem, p: int, seed: int):
     rng = np.random.default_rng(seed)
-    S = so.random_rotations(problem.n, p, rng)[:, :, :problem.d]
+    S = so.random_rotations(problem.n, p, rng)[:, :, : problem.d]
     return S, rng.standard_normal((problem.n, p))
 
 
@@ -58,10 +74,11 @@ def dense_data_matrix(problem: PoseProblem) -> np.ndarray:
     n, d = problem.n, problem.d
     N = (d + 1) * n
     M = np.zeros((N, N))
-    T = lambda k: (d + 1) * k                        # noqa: E731
-    Y = lambda k: slice((d + 1) * k + 1, (d + 1) * k + 1 + d)   # noqa: E731
-    for (i, j), R, t, kappa, tau in zip(problem.edges, problem.rotations, problem.translations,
-                                        problem.kappa, problem.tau):
+    T = lambda k: (d + 1) * k  # noqa: E731
+    Y = lambda k: slice((d + 1) * k + 1, (d + 1) * k + 1 + d)  # noqa: E731
+    for (i, j), R, t, kappa, tau in zip(
+        problem.edges, problem.rotations, problem.translations, problem.kappa, problem.tau
+    ):
         w = np.zeros(N)
         w[T(j)] += 1
         w[T(i)] -= 1
@@ -87,9 +104,12 @@ def test_cost_is_the_trace_of_the_data_matrix(d, p):
     F = problem.cost(S, t)
     assert np.isclose(np.einsum("ap,ap->", Z, M @ Z), F, rtol=1e-12)
     # the direct form, edge by edge
-    direct = sum(k * np.sum((S[j] - S[i] @ R) ** 2) + w * np.sum((t[j] - t[i] - S[i] @ x) ** 2)
-                 for (i, j), R, x, k, w in zip(problem.edges, problem.rotations,
-                                               problem.translations, problem.kappa, problem.tau))
+    direct = sum(
+        k * np.sum((S[j] - S[i] @ R) ** 2) + w * np.sum((t[j] - t[i] - S[i] @ x) ** 2)
+        for (i, j), R, x, k, w in zip(
+            problem.edges, problem.rotations, problem.translations, problem.kappa, problem.tau
+        )
+    )
     assert np.isclose(F, direct, rtol=1e-12)
 
 
@@ -107,7 +127,7 @@ def pose_sdp_optimum(problem: PoseProblem, *, tol: float = 1e-10) -> SdpSolution
     scale = float(np.abs(M).max())
     W = cp.Variable(M.shape, symmetric=True)
     blocks = [[index[(d + 1) * i + 1 + r] for r in range(d)] for i in range(n)]
-    constraints = [W >> 0] + [W[b[0]:b[-1] + 1, b[0]:b[-1] + 1] == np.eye(d) for b in blocks]
+    constraints = [W >> 0] + [W[b[0] : b[-1] + 1, b[0] : b[-1] + 1] == np.eye(d) for b in blocks]
     sdp = cp.Problem(cp.Minimize(cp.trace((M / scale) @ W)), constraints)
     sdp.solve(solver=cp.CLARABEL, tol_gap_abs=tol, tol_gap_rel=tol, tol_feas=tol, max_iter=500)
     assert sdp.status in ("optimal", "optimal_inaccurate"), sdp.status
@@ -124,7 +144,7 @@ def test_bound_against_the_sdp_oracle(d, noise, seed):
     sdp = pose_sdp_optimum(problem)
     assert result.lower_bound <= sdp.primal + sdp.accuracy
     assert sdp.dual - sdp.accuracy <= result.cost
-    if result.certified:   # tight: our F is the SDP optimum
+    if result.certified:  # tight: our F is the SDP optimum
         assert result.cost - sdp.primal <= result.tolerance + sdp.accuracy
 
 
@@ -148,9 +168,9 @@ def test_bound_holds_at_any_point():
         upper = problem.cost(S, t)
         proof = certify_poses(problem, S, t, upper=upper, slack=1e-8 * upper)
         assert 0 <= proof.certificate.bound <= best.cost
-        assert not proof.certificate.psd_within_slack      # far from critical
+        assert not proof.certificate.psd_within_slack  # far from critical
         assert proof.certificate.lambda_min < 0
-        v = (proof.scale * proof.certificate.eigenvector).ravel()   # negative curvature of K
+        v = (proof.scale * proof.certificate.eigenvector).ravel()  # negative curvature of K
         Lambda = lambda_blocks(problem, problem.point(S, t))
         padded = np.zeros((problem.n, problem.d + 1, problem.d + 1))
         padded[:, 1:, 1:] = Lambda
@@ -167,11 +187,16 @@ def test_entry_rounding_bounds_the_stored_translation_entries(unit):
     """rho_T against M's translation entries in exact rational arithmetic, with random
     weights tau and with tau = 1 (every t-t entry an exact integer sum)."""
     from fractions import Fraction
+
     problem = random_pose_problem(8, 8, 3, 0.1, seed=3, parallel=3)
     if unit:
-        problem = PoseProblem.from_arrays(problem.edges, problem.rotations,
-                                          problem.translations, problem.kappa,
-                                          np.ones(problem.m))
+        problem = PoseProblem.from_arrays(
+            problem.edges,
+            problem.rotations,
+            problem.translations,
+            problem.kappa,
+            np.ones(problem.m),
+        )
     n, d = problem.n, problem.d
     exact = {}
     for (i, j), t, tau in zip(problem.edges, problem.translations, problem.tau):
@@ -180,17 +205,20 @@ def test_entry_rounding_bounds_the_stored_translation_entries(unit):
             w[(d + 1) * i + 1 + r] = -Fraction(float(t[r]))
         for a, wa in w.items():
             for b, wb in w.items():
-                if (a % (d + 1) == 0 or b % (d + 1) == 0):
+                if a % (d + 1) == 0 or b % (d + 1) == 0:
                     exact[a, b] = exact.get((a, b), 0) + Fraction(float(tau)) * wa * wb
     M = problem.data_matrix().toarray()
     anchor = (d + 1) * problem.anchor
     scale = np.random.default_rng(0).uniform(0, 300, (d + 1) * n)
-    error = sum(Fraction(float(scale[a])) * Fraction(float(scale[b])) * abs(Fraction(M[a, b]) - v)
-                for (a, b), v in exact.items() if anchor not in (a, b))
+    error = sum(
+        Fraction(float(scale[a])) * Fraction(float(scale[b])) * abs(Fraction(M[a, b]) - v)
+        for (a, b), v in exact.items()
+        if anchor not in (a, b)
+    )
     bound = problem.entry_rounding(scale)
     assert error <= Fraction(bound)
     t_only = np.where(np.arange(len(scale)) % (d + 1) == 0, scale, 0.0)
-    if unit:   # integer sums of +-1: the t-t entries are exact
+    if unit:  # integer sums of +-1: the t-t entries are exact
         assert problem.entry_rounding(t_only) <= 1e-300
     else:
         assert problem.entry_rounding(t_only) > 0
@@ -198,7 +226,8 @@ def test_entry_rounding_bounds_the_stored_translation_entries(unit):
 
 def test_lowest_bit():
     from shonan_gtsam.poses import _lowest_bit
-    x = np.array([1.0, 3.0, 0.75, -6.0, 0.1, 2.0 ** -1000])
+
+    x = np.array([1.0, 3.0, 0.75, -6.0, 0.1, 2.0**-1000])
     bits = _lowest_bit(x)
     assert list(bits[:4]) == [0, 0, -2, 1] and bits[5] == -1000
     assert np.all(np.ldexp(x, -bits) % 2 == 1)
@@ -209,6 +238,7 @@ def test_weighted_backward_bound(seed):
     """Above the factor's weighted residual (in extended precision), and at most the
     factor's own a-priori bound for weights <= 1."""
     from shonan_gtsam import factorization
+
     weighted_backward_bound = _core.weighted_backward_bound
     rng = np.random.default_rng(seed)
     B = sp.random(120, 120, density=0.05, random_state=seed)
@@ -232,10 +262,20 @@ def eigen_quaternion_matrices(q: np.ndarray) -> np.ndarray:
     normalizing them: what SE-Sync's reader stores as R~ for the file's printed quaternion
     (not a rotation where |q| != 1)."""
     x, y, z, w = q.T
-    return np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w),
-                     2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w),
-                     2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-                    1).reshape(-1, 3, 3)
+    return np.stack(
+        [
+            1 - 2 * (y * y + z * z),
+            2 * (x * y - z * w),
+            2 * (x * z + y * w),
+            2 * (x * y + z * w),
+            1 - 2 * (x * x + z * z),
+            2 * (y * z - x * w),
+            2 * (x * z - y * w),
+            2 * (y * z + x * w),
+            1 - 2 * (x * x + y * y),
+        ],
+        1,
+    ).reshape(-1, 3, 3)
 
 
 def sesync_convention_cost(path, problem: PoseProblem, R: np.ndarray, t: np.ndarray) -> float:
@@ -251,16 +291,23 @@ def sesync_convention_cost(path, problem: PoseProblem, R: np.ndarray, t: np.ndar
         measured = problem.rotations
     inner = np.einsum("mab,mab->m", R[j], R[i] @ measured)
     translation = t[j] - t[i] - np.einsum("mab,mb->ma", R[i], problem.translations)
-    return float(problem.kappa @ (2 * problem.d - 2 * inner)
-                 + problem.tau @ np.einsum("ma,ma->m", translation, translation))
+    return float(
+        problem.kappa @ (2 * problem.d - 2 * inner)
+        + problem.tau @ np.einsum("ma,ma->m", translation, translation)
+    )
 
 
 #: The SE-Sync graphs that take over a second: in the slow run.
 LARGE = {"cubicle", "sphere_bignoise_vertex3", "torus3D", "city10000"}
 
 
-@pytest.mark.parametrize("name", [pytest.param(name, marks=pytest.mark.slow) if name in LARGE
-                                  else name for name in sorted(SESYNC_OPTIMA)])
+@pytest.mark.parametrize(
+    "name",
+    [
+        pytest.param(name, marks=pytest.mark.slow) if name in LARGE else name
+        for name in sorted(SESYNC_OPTIMA)
+    ],
+)
 def test_sesync_optima(name):
     """Certified on every SE-Sync graph, and SE-Sync's F* reproduced: our optimum evaluated
     as SE-Sync evaluates F (:func:`sesync_convention_cost`) is within 1e-6 of F*. Our own
@@ -273,12 +320,13 @@ def test_sesync_optima(name):
     F_star = SESYNC_OPTIMA[name]
     assert result.status is Status.CERTIFIED
     assert result.relative_suboptimality <= 1e-6
-    assert problem.cost(result.rotations, result.translations) == pytest.approx(result.cost,
-                                                                              rel=1e-12)
+    assert problem.cost(result.rotations, result.translations) == pytest.approx(
+        result.cost, rel=1e-12
+    )
     F_sesync = sesync_convention_cost(path, problem, result.rotations, result.translations)
     assert abs(F_sesync - F_star) <= 1e-6 * F_star
     if problem.d == 2:
-        assert F_sesync == pytest.approx(result.cost, rel=1e-9)   # cancellation in 2d - 2<,>
+        assert F_sesync == pytest.approx(result.cost, rel=1e-9)  # cancellation in 2d - 2<,>
 
 
 # ------------------------------------------------------------------ the level system
@@ -306,37 +354,54 @@ def numpy_level_system(problem: PoseProblem, Q: np.ndarray, t: np.ndarray):
     S = Q[:, :, :d]
     i, j = problem.edges.T
     k, s = np.sqrt(problem.kappa), np.sqrt(problem.tau)
-    A = np.einsum("nab,kbc->nkac", Q, EP)                           # (n, D, p, d)
+    A = np.einsum("nab,kbc->nkac", Q, EP)  # (n, D, p, d)
     blocks = [  # (row offset, values (m, rows, cols), column node, column offset)
         (0, (k[:, None, None, None] * A[j]).reshape(m, D, p * d).swapaxes(1, 2), j, 0),
-        (0, -(k[:, None, None, None] * (A[i] @ problem.rotations[:, None]))
-         .reshape(m, D, p * d).swapaxes(1, 2), i, 0),
+        (
+            0,
+            -(k[:, None, None, None] * (A[i] @ problem.rotations[:, None]))
+            .reshape(m, D, p * d)
+            .swapaxes(1, 2),
+            i,
+            0,
+        ),
         (p * d, -s[:, None, None] * np.einsum("mkac,mc->mak", A[i], problem.translations), i, 0),
         (p * d, -s[:, None, None] * np.eye(p), i, D),
-        (p * d, s[:, None, None] * np.eye(p), j, D)]
+        (p * d, s[:, None, None] * np.eye(p), j, D),
+    ]
     rows_per_edge = p * d + p
     rows, cols, data = [], [], []
     for row0, value, node, col0 in blocks:
         value = np.broadcast_to(value, (m,) + value.shape[1:])
         r_, c_ = value.shape[1:]
-        rows.append(np.broadcast_to((rows_per_edge * np.arange(m) + row0)[:, None, None]
-                                    + np.arange(r_)[None, :, None], value.shape).ravel())
-        cols.append(np.broadcast_to((width * node + col0)[:, None, None]
-                                    + np.arange(c_)[None, None, :], value.shape).ravel())
+        rows.append(
+            np.broadcast_to(
+                (rows_per_edge * np.arange(m) + row0)[:, None, None] + np.arange(r_)[None, :, None],
+                value.shape,
+            ).ravel()
+        )
+        cols.append(
+            np.broadcast_to(
+                (width * node + col0)[:, None, None] + np.arange(c_)[None, None, :], value.shape
+            ).ravel()
+        )
         data.append(value.ravel())
-    J = sp.csc_matrix((np.concatenate(data), (np.concatenate(rows), np.concatenate(cols))),
-                      shape=(rows_per_edge * m, width * n))
+    J = sp.csc_matrix(
+        (np.concatenate(data), (np.concatenate(rows), np.concatenate(cols))),
+        shape=(rows_per_edge * m, width * n),
+    )
     rotation, translation = problem.residuals(S, t)
     r = np.concatenate([rotation.reshape(m, p * d), translation], axis=1).ravel()
-    G = np.zeros((n, p, d))          # Euclidean gradient of 0.5 F in S
+    G = np.zeros((n, p, d))  # Euclidean gradient of 0.5 F in S
     np.add.at(G, j, k[:, None, None] * rotation)
     np.add.at(G, i, -(k[:, None, None] * rotation) @ np.swapaxes(problem.rotations, 1, 2))
     np.add.at(G, i, -s[:, None, None] * translation[:, :, None] * problem.translations[:, None, :])
     B = np.einsum("nac,klac->nkl", np.swapaxes(Q, 1, 2) @ G, EEP)
     curvature = np.zeros((n * width, n * width))
     for node in range(n):
-        curvature[width * node:width * node + D, width * node:width * node + D] = \
-            0.5 * (B[node] + B[node].T)
+        curvature[width * node : width * node + D, width * node : width * node + D] = 0.5 * (
+            B[node] + B[node].T
+        )
 
     def retract(delta):
         delta = delta.reshape(n, width)
@@ -371,7 +436,7 @@ def test_native_level_system_equals_the_numpy_oracle(d, p):
     delta = 0.1 * rng.standard_normal((problem.n, solver.width))
     for native, oracle in zip(solver.retract(Q, t, delta), retract(delta)):
         assert np.abs(native - oracle).max() <= 1e-12
-    solver.linearize(Q, t, False)     # J^T J + lam I: positive definite
+    solver.linearize(Q, t, False)  # J^T J + lam I: positive definite
     lam = 1e-3 * scale
     step = solver.solve(lam)
     H = native_hessian(solver) + lam * np.eye(len(gradient))
@@ -409,12 +474,15 @@ def test_level_solver_rejects_bad_input():
         return _core.PoseLevelSolver(*changed, n, p)
 
     for index, value, message in [
-            (0, problem.edges + problem.n, "outside"), (0, problem.edges[:, :1].copy(), "shape"),
-            (1, problem.rotations[:-1].copy(), "shape"), (2, problem.translations[:, :2].copy(),
-                                                          "shape"),
-            (2, np.where(np.eye(problem.m, 3, dtype=bool), np.nan, problem.translations),
-             "not finite"), (3, -problem.kappa, "positive"), (4, 0 * problem.tau, "positive"),
-            (4, problem.tau[:-1].copy(), "shape")]:
+        (0, problem.edges + problem.n, "outside"),
+        (0, problem.edges[:, :1].copy(), "shape"),
+        (1, problem.rotations[:-1].copy(), "shape"),
+        (2, problem.translations[:, :2].copy(), "shape"),
+        (2, np.where(np.eye(problem.m, 3, dtype=bool), np.nan, problem.translations), "not finite"),
+        (3, -problem.kappa, "positive"),
+        (4, 0 * problem.tau, "positive"),
+        (4, problem.tau[:-1].copy(), "shape"),
+    ]:
         with pytest.raises(errors, match=message):
             build(index, value)
     with pytest.raises(errors, match="at least d"):
@@ -446,8 +514,9 @@ def test_level_solver_reaches_the_translation_optimum():
     Z = problem.point(S, t)
     gradient = (problem.data_matrix() @ Z).reshape(problem.n, problem.d + 1, -1)[:, 0]
     gradient[problem.anchor] = 0
-    assert np.abs(gradient).max() <= 1e-9 * np.abs(problem.data_matrix()).max() * \
-        max(1.0, np.abs(t).max())
+    assert np.abs(gradient).max() <= 1e-9 * np.abs(problem.data_matrix()).max() * max(
+        1.0, np.abs(t).max()
+    )
 
 
 def test_anchor_at_the_centre_and_output_in_the_first_frame():
@@ -458,8 +527,7 @@ def test_anchor_at_the_centre_and_output_in_the_first_frame():
     result = solve_poses(problem)
     assert result.certified
     assert np.allclose(result.rotations[0], np.eye(2)) and np.allclose(result.translations[0], 0)
-    assert np.isclose(problem.cost(result.rotations, result.translations), result.cost,
-                      rtol=1e-12)
+    assert np.isclose(problem.cost(result.rotations, result.translations), result.cost, rtol=1e-12)
 
 
 # ------------------------------------------------------------------ input and output
@@ -469,16 +537,22 @@ def pose_graph(d: int, sigma_rot: float = 0.1, sigma_t: float = 0.2, prior: bool
     if d == 3:
         model = gtsam.noiseModel.Diagonal.Sigmas(np.array([sigma_rot] * 3 + [sigma_t] * 3))
         step = gtsam.Pose3(gtsam.Rot3.Yaw(np.pi / 2 + 0.05), np.array([1.0, 0.02, 0.0]))
-        factor, prior_factor, origin = gtsam.BetweenFactorPose3, gtsam.PriorFactorPose3, \
-            gtsam.Pose3()
+        factor, prior_factor, origin = (
+            gtsam.BetweenFactorPose3,
+            gtsam.PriorFactorPose3,
+            gtsam.Pose3(),
+        )
     else:
         model = gtsam.noiseModel.Diagonal.Sigmas(np.array([sigma_t, sigma_t, sigma_rot]))
         step = gtsam.Pose2(1.0, 0.02, np.pi / 2 + 0.05)
-        factor, prior_factor, origin = gtsam.BetweenFactorPose2, gtsam.PriorFactorPose2, \
-            gtsam.Pose2()
+        factor, prior_factor, origin = (
+            gtsam.BetweenFactorPose2,
+            gtsam.PriorFactorPose2,
+            gtsam.Pose2(),
+        )
     for k in range(4):
         graph.add(factor(k, (k + 1) % 4, step, model))
-    graph.add(factor(0, 1, step, model))                 # a repeated measurement
+    graph.add(factor(0, 1, step, model))  # a repeated measurement
     if prior:
         graph.add(prior_factor(0, origin, model))
     return graph, model
@@ -490,14 +564,14 @@ def test_from_graph_weights_priors_and_values(d):
     graph, _ = pose_graph(d, sigma_rot, sigma_t)
     problem = PoseProblem.from_graph(graph)
     assert problem.m == 6 and problem.n == 5 and problem.world is not None
-    assert np.allclose(problem.kappa, d / (2 * so.dim(d) * sigma_rot ** 2))   # SE-Sync's
-    assert np.allclose(problem.tau, 1 / sigma_t ** 2)
+    assert np.allclose(problem.kappa, d / (2 * so.dim(d) * sigma_rot**2))  # SE-Sync's
+    assert np.allclose(problem.tau, 1 / sigma_t**2)
     result = solve_poses(graph)
     assert result.certified
     values = result.values()
-    assert values.size() == 4        # the world key left out
+    assert values.size() == 4  # the world key left out
     pose = values.atPose3(0) if d == 3 else values.atPose2(0)
-    assert np.allclose(pose.matrix(), np.eye(d + 1), atol=0.2)   # near its prior
+    assert np.allclose(pose.matrix(), np.eye(d + 1), atol=0.2)  # near its prior
     # F of the returned values equals the result's cost
     get = values.atPose3 if d == 3 else values.atPose2
     R = np.array([get(k).rotation().matrix() for k in range(4)] + [np.eye(d)])
@@ -511,10 +585,12 @@ def test_from_g2o_uses_sesync_weights():
     data = io.read_pose_graph(local("smallGrid3D"))
     problem = PoseProblem.from_g2o(local("smallGrid3D"))
     covariance = np.linalg.inv
-    assert np.allclose(problem.kappa, 3 / (2 * np.trace(covariance(data.information[:, :3, :3]),
-                                                        axis1=1, axis2=2)))
-    assert np.allclose(problem.tau, 3 / np.trace(covariance(data.information[:, 3:, 3:]),
-                                                 axis1=1, axis2=2))
+    assert np.allclose(
+        problem.kappa, 3 / (2 * np.trace(covariance(data.information[:, :3, :3]), axis1=1, axis2=2))
+    )
+    assert np.allclose(
+        problem.tau, 3 / np.trace(covariance(data.information[:, 3:, 3:]), axis1=1, axis2=2)
+    )
     assert problem.m == len(data.edges) == 297
 
 
@@ -542,8 +618,11 @@ def test_from_graph_errors():
     with pytest.raises(ValueError, match="factor 6.*robust"):
         PoseProblem.from_graph(graph)
     graph, _ = pose_graph(3)
-    graph.add(gtsam.BetweenFactorPose3(
-        1, 3, gtsam.Pose3(), gtsam.noiseModel.Gaussian.Information(np.diag([1.0] * 3 + [0] * 3))))
+    graph.add(
+        gtsam.BetweenFactorPose3(
+            1, 3, gtsam.Pose3(), gtsam.noiseModel.Gaussian.Information(np.diag([1.0] * 3 + [0] * 3))
+        )
+    )
     with pytest.raises(ValueError, match="factor 6.*singular"):
         PoseProblem.from_graph(graph)
     graph, _ = pose_graph(3)
@@ -579,6 +658,7 @@ def test_escape_lowers_the_cost_one_level_up():
     """From a point with negative curvature at p = 3, the escape's lift to p = 4 along
     scale * eigenvector lowers F."""
     from shonan_gtsam.poses import escape
+
     problem = random_pose_problem(12, 10, 3, 0.3, seed=5)
     rng = np.random.default_rng(0)
     Q = so.random_rotations(problem.n, 3, rng)
@@ -594,8 +674,10 @@ def test_escape_lowers_the_cost_one_level_up():
 
 # --- options and result (issue 26) -------------------------------------------------------
 
+
 def test_options_object_and_keywords_are_the_same_call():
     from shonan_gtsam.options import PoseOptions
+
     problem = random_pose_problem(7, 6, 3, 0.1, 1)
     by_object = solve_poses(problem, PoseOptions(rtol=1e-8, max_iterations=50))
     by_keywords = solve_poses(problem, rtol=1e-8, max_iterations=50)

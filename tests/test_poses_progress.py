@@ -1,6 +1,7 @@
 """solve_poses as solve for a user who waits: its phases (on_phase, PhaseRecord), levels and LM
 steps as they happen, a time limit that limits (TIME_LIMIT with the best rounded poses and a
 proven bound), and ``shonan solve --poses`` printing its levels live."""
+
 import math
 import time
 
@@ -10,7 +11,7 @@ import pytest
 from conftest import heartbeat_phases, local, progress_events
 from shonan_gtsam import Status, cli, eigen, factorization, poses, so, synthetic
 from shonan_gtsam.lm import LMSettings
-from shonan_gtsam.poses import (PoseProblem, optimize_level, solve_poses, tree_translations)
+from shonan_gtsam.poses import PoseProblem, optimize_level, solve_poses, tree_translations
 from shonan_gtsam.result import IterationRecord, LevelRecord, PhaseRecord
 
 #: Seconds a limited run may overrun its limit here: the measured overruns are below 0.05 s
@@ -20,18 +21,33 @@ OVERRUN = 1.0
 
 def test_phase_records_in_order():
     records = []
-    result = solve_poses(local("sesync:smallGrid3D"), on_phase=records.append,
-                         on_iteration=records.append, progress=records.append)
+    result = solve_poses(
+        local("sesync:smallGrid3D"),
+        on_phase=records.append,
+        on_iteration=records.append,
+        progress=records.append,
+    )
     assert result.certified and result.p == 3
     seen = progress_events(records)
     lm = [k for k, item in enumerate(seen) if item == "lm"]
-    assert lm and seen[:lm[0]] == [("solve", "begin"), ("start", "begin"), ("start", "end"),
-                                   ("setup", "begin"), ("setup", "end"),
-                                   ("optimize", "begin")]
-    assert seen[lm[0]:lm[-1] + 1] == ["lm"] * len(lm) == ["lm"] * result.levels[0].iterations
-    assert seen[lm[-1] + 1:] == [("optimize", "end"), ("rounding", "begin"),
-                                 ("rounding", "end"), ("certificate", "begin"),
-                                 ("certificate", "end"), "level", ("solve", "end")]
+    assert lm and seen[: lm[0]] == [
+        ("solve", "begin"),
+        ("start", "begin"),
+        ("start", "end"),
+        ("setup", "begin"),
+        ("setup", "end"),
+        ("optimize", "begin"),
+    ]
+    assert seen[lm[0] : lm[-1] + 1] == ["lm"] * len(lm) == ["lm"] * result.levels[0].iterations
+    assert seen[lm[-1] + 1 :] == [
+        ("optimize", "end"),
+        ("rounding", "begin"),
+        ("rounding", "end"),
+        ("certificate", "begin"),
+        ("certificate", "end"),
+        "level",
+        ("solve", "end"),
+    ]
     phases = {(r.phase, r.event): r for r in records if isinstance(r, PhaseRecord)}
     assert phases["solve", "begin"].detail == "poses"
     assert phases["optimize", "begin"].detail == phases["certificate", "end"].detail == "p = 3"
@@ -39,7 +55,7 @@ def test_phase_records_in_order():
     assert "lambda_min >= " in phases["certificate", "end"].outcome
     assert phases["solve", "end"].outcome == "CERTIFIED"
     steps = [r for r in records if isinstance(r, IterationRecord)]
-    assert steps[-1].cost == pytest.approx(result.levels[0].cost, rel=1e-9)   # F, not 0.5 F
+    assert steps[-1].cost == pytest.approx(result.levels[0].cost, rel=1e-9)  # F, not 0.5 F
     assert [r for r in records if isinstance(r, LevelRecord)] == list(result.levels)
 
 
@@ -51,18 +67,22 @@ def test_escape_is_a_phase_between_levels():
     assert result.p == 3 and [level.p for level in result.levels] == [2, 3]
     seen = progress_events(records)
     escapes = [r for r in records if isinstance(r, PhaseRecord) and r.phase == "escape"]
-    assert [(r.event, r.detail) for r in escapes] == [("begin", "p = 2 -> 3"),
-                                                      ("end", "p = 2 -> 3")]
+    assert [(r.event, r.detail) for r in escapes] == [
+        ("begin", "p = 2 -> 3"),
+        ("end", "p = 2 -> 3"),
+    ]
     first = seen.index(("escape", "begin"))
     assert seen[first - 1] == ("certificate", "end")
-    assert seen[first + 1:first + 4] == [("escape", "end"), "level", ("optimize", "begin")]
+    assert seen[first + 1 : first + 4] == [("escape", "end"), "level", ("optimize", "begin")]
     assert seen.count("level") == 2 and result.levels[0].seconds_escape > 0
 
 
 def test_heartbeats_from_inside_the_start_and_the_certificate(monkeypatch):
     """The helper thread reports the innermost phase while the solver is busy in it
     (conftest.heartbeat_phases), for the pose solver as test_progress.py's for rotations."""
-    inside = heartbeat_phases(monkeypatch, lambda on_phase: solve_poses(local("sesync:tinyGrid3D"), on_phase=on_phase))
+    inside = heartbeat_phases(
+        monkeypatch, lambda on_phase: solve_poses(local("sesync:tinyGrid3D"), on_phase=on_phase)
+    )
     assert {"start", "certificate"} <= inside
 
 
@@ -81,8 +101,9 @@ def assert_valid_time_limit_result(result, problem, reference):
     assert result.status is Status.TIME_LIMIT and not result.certified
     R, t = result.rotations, result.translations
     assert np.all(np.isfinite(R)) and np.all(np.isfinite(t))
-    np.testing.assert_allclose(np.swapaxes(R, 1, 2) @ R, np.broadcast_to(np.eye(3), R.shape),
-                               atol=1e-9)
+    np.testing.assert_allclose(
+        np.swapaxes(R, 1, 2) @ R, np.broadcast_to(np.eye(3), R.shape), atol=1e-9
+    )
     assert np.all(np.linalg.det(R) > 0)
     np.testing.assert_allclose(R[problem.frame], np.eye(3), atol=1e-12)
     assert result.cost == pytest.approx(problem.cost(R, t), rel=1e-9)
@@ -95,8 +116,9 @@ def test_time_limit_zero_returns_the_chained_start_at_once(graph):
     """Nothing that cannot poll the deadline is built: no translation factor, no ordering,
     no M; the start is the spanning-tree chaining of rotations and translations."""
     problem, reference, _ = graph
-    fresh = PoseProblem.from_arrays(problem.edges, problem.rotations, problem.translations,
-                                    problem.kappa, problem.tau)
+    fresh = PoseProblem.from_arrays(
+        problem.edges, problem.rotations, problem.translations, problem.kappa, problem.tau
+    )
     began = time.perf_counter()
     result = solve_poses(fresh, time_limit=0)
     assert time.perf_counter() - began <= OVERRUN
@@ -114,12 +136,11 @@ def test_a_small_time_limit_stops_with_the_best_poses_so_far(graph):
     result = solve_poses(problem, time_limit=limit)
     assert time.perf_counter() - began <= limit + OVERRUN
     assert_valid_time_limit_result(result, problem, reference)
-    assert result.cost < solve_poses(problem, time_limit=0).cost   # better than the chaining
+    assert result.cost < solve_poses(problem, time_limit=0).cost  # better than the chaining
 
 
 def test_the_cli_reports_a_time_limit(capsys):
-    status = cli.main(["solve", str(local("sesync:smallGrid3D")), "--poses", "--time-limit",
-                       "0"])
+    status = cli.main(["solve", str(local("sesync:smallGrid3D")), "--poses", "--time-limit", "0"])
     out, err = capsys.readouterr()
     assert status == cli.NOT_CERTIFIED
     assert out.startswith("poses: time limit reached; F = ")
@@ -169,8 +190,12 @@ def test_tree_translations_are_exact_for_exact_measurements():
     edges = np.array([(k, k + 1) for k in range(n - 1)] + [(0, 30), (12, 45), (59, 7)])
     i, j = edges.T
     problem = PoseProblem.from_arrays(
-        edges, np.swapaxes(R[i], 1, 2) @ R[j], np.einsum("mba,mb->ma", R[i], t[j] - t[i]),
-        np.ones(len(edges)), np.ones(len(edges)))
+        edges,
+        np.swapaxes(R[i], 1, 2) @ R[j],
+        np.einsum("mba,mb->ma", R[i], t[j] - t[i]),
+        np.ones(len(edges)),
+        np.ones(len(edges)),
+    )
     chained = tree_translations(problem, R)
     np.testing.assert_allclose(chained, t - t[0], atol=1e-10)
     assert problem.cost(R, chained) == pytest.approx(0.0, abs=1e-18)

@@ -2,9 +2,9 @@ import gtsam
 import numpy as np
 import pytest
 
+from conftest import bundled, random_problem
 from shonan_gtsam import Problem, so
 from shonan_gtsam.io import G2oFormatError, read_pose_graph
-from conftest import bundled, random_problem
 
 
 def test_laplacian_gives_the_cost():
@@ -27,16 +27,19 @@ def test_keys_are_remapped_and_kept():
     np.testing.assert_array_equal(problem.keys[problem.edges], edges)
 
 
-@pytest.mark.parametrize("mutate, message", [
-    (lambda e, R, w: (e, R * np.nan, w), "not a rotation"),
-    (lambda e, R, w: (e, R * 1.1, w), "not a rotation"),
-    (lambda e, R, w: (e, -R, w), "not a rotation"),
-    (lambda e, R, w: (e, R, -w), "positive"),
-    (lambda e, R, w: (e, R, w * 0), "positive"),
-    (lambda e, R, w: (e, R, w * np.inf), "positive"),
-    (lambda e, R, w: (np.array([[1, 1], [1, 2]]), R, w), "self-loop"),
-    (lambda e, R, w: (e[:0], R[:0], w[:0]), "non-empty"),
-])
+@pytest.mark.parametrize(
+    "mutate, message",
+    [
+        (lambda e, R, w: (e, R * np.nan, w), "not a rotation"),
+        (lambda e, R, w: (e, R * 1.1, w), "not a rotation"),
+        (lambda e, R, w: (e, -R, w), "not a rotation"),
+        (lambda e, R, w: (e, R, -w), "positive"),
+        (lambda e, R, w: (e, R, w * 0), "positive"),
+        (lambda e, R, w: (e, R, w * np.inf), "positive"),
+        (lambda e, R, w: (np.array([[1, 1], [1, 2]]), R, w), "self-loop"),
+        (lambda e, R, w: (e[:0], R[:0], w[:0]), "non-empty"),
+    ],
+)
 def test_from_arrays_rejects_bad_input(mutate, message):
     edges = np.array([[1, 2], [2, 3]])
     R = so.random_rotations(2, 3, np.random.default_rng(0))
@@ -59,8 +62,9 @@ def test_g2o_reader_matches_gtsam(name):
     assert problem.m == len(factors)
     for index in (0, len(factors) // 2, len(factors) - 1):
         factor = factors[index]
-        np.testing.assert_allclose(problem.rotations[index],
-                                   factor.measured().rotation().matrix(), atol=1e-9)
+        np.testing.assert_allclose(
+            problem.rotations[index], factor.measured().rotation().matrix(), atol=1e-9
+        )
         sigma = factor.noiseModel().sigmas()[0]
         assert problem.weights[index] == pytest.approx(1 / sigma**2)
         assert tuple(problem.keys[problem.edges[index]]) == tuple(factor.keys())
@@ -76,14 +80,20 @@ def test_2d_reader_matches_gtsam():
     graph, _ = gtsam.readG2o(path, False)
     assert problem.d == 2 and problem.m == graph.size()
     for index in range(graph.size()):
-        np.testing.assert_allclose(problem.rotations[index],
-                                   graph.at(index).measured().rotation().matrix(), atol=1e-12)
+        np.testing.assert_allclose(
+            problem.rotations[index], graph.at(index).measured().rotation().matrix(), atol=1e-12
+        )
 
 
 def test_duplicates_and_unit_weights(tmp_path):
-    lines = ["VERTEX_SE2 0 0 0 0", "VERTEX_SE2 1 1 0 0", "VERTEX_SE2 2 1 1 0",
-             "EDGE_SE2 0 1 1 0 0.1 1 0 0 1 0 4", "EDGE_SE2 1 0 -1 0 -0.1 1 0 0 1 0 9",
-             "EDGE_SE2 1 2 0 1 0.2 1 0 0 1 0 4"]
+    lines = [
+        "VERTEX_SE2 0 0 0 0",
+        "VERTEX_SE2 1 1 0 0",
+        "VERTEX_SE2 2 1 1 0",
+        "EDGE_SE2 0 1 1 0 0.1 1 0 0 1 0 4",
+        "EDGE_SE2 1 0 -1 0 -0.1 1 0 0 1 0 9",
+        "EDGE_SE2 1 2 0 1 0.2 1 0 0 1 0 4",
+    ]
     path = tmp_path / "dup.g2o"
     path.write_text("\n".join(lines) + "\n")
     keep = Problem.from_g2o(path)
@@ -93,16 +103,22 @@ def test_duplicates_and_unit_weights(tmp_path):
     np.testing.assert_array_equal(first.edges, [[0, 1], [1, 2]])
 
 
-@pytest.mark.parametrize("line, reason", [
-    ("EDGE_SE2 0 1 1 0 0.1 1 0 0 1 0", "needs 11 fields"),
-    ("EDGE_SE2 0 1 1 0 x 1 0 0 1 0 1", "non-numeric"),
-    ("EDGE_SE2 0 1 1 0 nan 1 0 0 1 0 1", "NaN"),
-    ("EDGE_SE2 0 0 1 0 0.1 1 0 0 1 0 1", "self-loop"),
-    ("EDGE_SE2 0 1 1 0 0.1 1 0 0 1 0 -1", "positive"),
-    ("EDGE_SE2 0 7 1 0 0.1 1 0 0 1 0 1", "no VERTEX line"),
-    ("EDGE_FOO 0 1", "unknown tag"),
-    ("EDGE_SE3:QUAT 0 1 0 0 0 0 0 0 2 " + " ".join(["1"] * 21), "is 3D but earlier lines are 2D"),
-])
+@pytest.mark.parametrize(
+    "line, reason",
+    [
+        ("EDGE_SE2 0 1 1 0 0.1 1 0 0 1 0", "needs 11 fields"),
+        ("EDGE_SE2 0 1 1 0 x 1 0 0 1 0 1", "non-numeric"),
+        ("EDGE_SE2 0 1 1 0 nan 1 0 0 1 0 1", "NaN"),
+        ("EDGE_SE2 0 0 1 0 0.1 1 0 0 1 0 1", "self-loop"),
+        ("EDGE_SE2 0 1 1 0 0.1 1 0 0 1 0 -1", "positive"),
+        ("EDGE_SE2 0 7 1 0 0.1 1 0 0 1 0 1", "no VERTEX line"),
+        ("EDGE_FOO 0 1", "unknown tag"),
+        (
+            "EDGE_SE3:QUAT 0 1 0 0 0 0 0 0 2 " + " ".join(["1"] * 21),
+            "is 3D but earlier lines are 2D",
+        ),
+    ],
+)
 def test_malformed_lines_name_file_and_line(tmp_path, line, reason):
     path = tmp_path / "bad.g2o"
     path.write_text(f"VERTEX_SE2 0 0 0 0\nVERTEX_SE2 1 1 0 0\n{line}\n")
@@ -113,10 +129,34 @@ def test_malformed_lines_name_file_and_line(tmp_path, line, reason):
 
 def test_non_unit_quaternion(tmp_path):
     path = tmp_path / "bad.g2o"
-    info = " ".join(["1", "0", "0", "0", "0", "0", "1", "0", "0", "0", "0", "1", "0", "0", "0",
-                     "1", "0", "0", "1", "0", "1"])
-    path.write_text(f"EDGE_SE3:QUAT 0 1 0 0 0 0 0 0 1.0001 {info}\n"
-                    f"EDGE_SE3:QUAT 1 2 0 0 0 0 0 0 1.1 {info}\n")
+    info = " ".join(
+        [
+            "1",
+            "0",
+            "0",
+            "0",
+            "0",
+            "0",
+            "1",
+            "0",
+            "0",
+            "0",
+            "0",
+            "1",
+            "0",
+            "0",
+            "0",
+            "1",
+            "0",
+            "0",
+            "1",
+            "0",
+            "1",
+        ]
+    )
+    path.write_text(
+        f"EDGE_SE3:QUAT 0 1 0 0 0 0 0 0 1.0001 {info}\nEDGE_SE3:QUAT 1 2 0 0 0 0 0 0 1.1 {info}\n"
+    )
     with pytest.raises(G2oFormatError, match="quaternion norm") as failure:
         read_pose_graph(path)
     assert failure.value.line == 2
@@ -135,7 +175,8 @@ def test_isotropic_weights_and_quaternion_norms(tmp_path):
     path = tmp_path / "mixed.g2o"
     path.write_text(
         f"EDGE_SE3:QUAT 0 1 0 0 0 0 0 0 1.0000002 {se3_information([1, 2, 3], [25, 25, 25])}\n"
-        f"EDGE_SE3:QUAT 1 2 0 0 0 0 0 0.6 0.8 {se3_information([4, 4, 4], [10, 20, 20])}\n")
+        f"EDGE_SE3:QUAT 1 2 0 0 0 0 0 0.6 0.8 {se3_information([4, 4, 4], [10, 20, 20])}\n"
+    )
     problem = Problem.from_g2o(path, weights="isotropic")
     np.testing.assert_allclose(problem.weights, [25.0, 1.0], rtol=1e-12)
     np.testing.assert_allclose(read_pose_graph(path).quaternion_norms, [1.0000002, 1.0])
@@ -146,13 +187,19 @@ def test_isotropic_weights_and_quaternion_norms(tmp_path):
 def test_from_graph_between_factors_and_noise_models():
     graph = gtsam.NonlinearFactorGraph()
     R = gtsam.Rot3.Rz(0.3)
-    graph.add(gtsam.BetweenFactorPose3(1, 2, gtsam.Pose3(R, np.zeros(3)),
-                                       gtsam.noiseModel.Diagonal.Sigmas([.1, .1, .1, 1, 2, 3])))
+    graph.add(
+        gtsam.BetweenFactorPose3(
+            1,
+            2,
+            gtsam.Pose3(R, np.zeros(3)),
+            gtsam.noiseModel.Diagonal.Sigmas([0.1, 0.1, 0.1, 1, 2, 3]),
+        )
+    )
     graph.add(gtsam.BetweenFactorRot3(2, 3, R, gtsam.noiseModel.Isotropic.Sigma(3, 0.5)))
     problem = Problem.from_graph(graph)
     np.testing.assert_allclose(problem.weights, [100.0, 4.0])
     np.testing.assert_allclose(problem.rotations[0], R.matrix())
-    graph.add(gtsam.BetweenFactorRot3(3, 4, R, gtsam.noiseModel.Diagonal.Sigmas([.1, .2, .3])))
+    graph.add(gtsam.BetweenFactorRot3(3, 4, R, gtsam.noiseModel.Diagonal.Sigmas([0.1, 0.2, 0.3])))
     with pytest.raises(ValueError, match="anisotropic"):
         Problem.from_graph(graph)
     reduced = Problem.from_graph(graph, reduction="trace")
@@ -171,13 +218,19 @@ def test_from_graph_between_factors_and_noise_models():
 
 def test_from_graph_2d_and_robust_rejected():
     graph = gtsam.NonlinearFactorGraph()
-    graph.add(gtsam.BetweenFactorPose2(0, 1, gtsam.Pose2(1, 0, 0.2),
-                                       gtsam.noiseModel.Diagonal.Sigmas([1, 1, 0.1])))
-    graph.add(gtsam.BetweenFactorRot2(1, 2, gtsam.Rot2(0.1), gtsam.noiseModel.Isotropic.Sigma(1, 0.2)))
+    graph.add(
+        gtsam.BetweenFactorPose2(
+            0, 1, gtsam.Pose2(1, 0, 0.2), gtsam.noiseModel.Diagonal.Sigmas([1, 1, 0.1])
+        )
+    )
+    graph.add(
+        gtsam.BetweenFactorRot2(1, 2, gtsam.Rot2(0.1), gtsam.noiseModel.Isotropic.Sigma(1, 0.2))
+    )
     problem = Problem.from_graph(graph)
     np.testing.assert_allclose(problem.weights, [100.0, 25.0])
-    robust = gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Huber.Create(1.0),
-                                            gtsam.noiseModel.Isotropic.Sigma(1, 0.2))
+    robust = gtsam.noiseModel.Robust.Create(
+        gtsam.noiseModel.mEstimator.Huber.Create(1.0), gtsam.noiseModel.Isotropic.Sigma(1, 0.2)
+    )
     graph.add(gtsam.BetweenFactorRot2(2, 3, gtsam.Rot2(0.1), robust))
     with pytest.raises(ValueError, match="robust"):
         Problem.from_graph(graph)
@@ -192,13 +245,19 @@ def test_components_and_subproblem():
     assert sub.n == 3 and sub.m == 2 and list(sub.keys) == [0, 1, 2]
 
 
-@pytest.mark.parametrize("content, line, reason", [
-    (b"EDGE_SE2 0 9223372036854775808 1 0 0.1 1 0 0 1 0 1\n", 1, "64-bit"),
-    (b"VERTEX_SE2 0 0 0 0\nVERTEX_SE2 1 0 0 0 \xff\n", 2, "not UTF-8"),
-    (b"EDGE_SE2 0 1 1 0 0.1 1 0 0 1 0 1e-310\n", 1, "invertible"),
-    (b"VERTEX_SE2 0 0 0 0\nVERTEX_SE2 1 0 0 0\nEDGE_SE2 0 1 1 0 0.1 1 0 0 1 0 1\nFIX 7\n", 4,
-     "FIX names vertex 7"),
-])
+@pytest.mark.parametrize(
+    "content, line, reason",
+    [
+        (b"EDGE_SE2 0 9223372036854775808 1 0 0.1 1 0 0 1 0 1\n", 1, "64-bit"),
+        (b"VERTEX_SE2 0 0 0 0\nVERTEX_SE2 1 0 0 0 \xff\n", 2, "not UTF-8"),
+        (b"EDGE_SE2 0 1 1 0 0.1 1 0 0 1 0 1e-310\n", 1, "invertible"),
+        (
+            b"VERTEX_SE2 0 0 0 0\nVERTEX_SE2 1 0 0 0\nEDGE_SE2 0 1 1 0 0.1 1 0 0 1 0 1\nFIX 7\n",
+            4,
+            "FIX names vertex 7",
+        ),
+    ],
+)
 def test_reader_edge_cases_name_the_line(tmp_path, content, line, reason):
     path = tmp_path / "edge.g2o"
     path.write_bytes(content)
@@ -209,8 +268,9 @@ def test_reader_edge_cases_name_the_line(tmp_path, content, line, reason):
 
 def test_reader_accepts_utf8_bom(tmp_path):
     path = tmp_path / "bom.g2o"
-    path.write_bytes(b"\xef\xbb\xbfVERTEX_SE2 0 0 0 0\nVERTEX_SE2 1 1 0 0\n"
-                     b"EDGE_SE2 0 1 1 0 0.1 1 0 0 1 0 1\n")
+    path.write_bytes(
+        b"\xef\xbb\xbfVERTEX_SE2 0 0 0 0\nVERTEX_SE2 1 1 0 0\nEDGE_SE2 0 1 1 0 0.1 1 0 0 1 0 1\n"
+    )
     assert read_pose_graph(path).edges.tolist() == [[0, 1]]
 
 

@@ -1,4 +1,5 @@
 """Progress records: phases in order, heartbeats from inside long phases, the CLI's lines."""
+
 import re
 import subprocess
 import sys
@@ -7,25 +8,40 @@ import threading
 import numpy as np
 import pytest
 
-from conftest import heartbeat_phases, progress_events
 import shonan_gtsam as sg
+from conftest import heartbeat_phases, progress_events
 from shonan_gtsam import Status, cli, so, synthetic
 from shonan_gtsam.result import PhaseRecord
 
 
 def test_phase_records_in_order():
     records = []
-    result = sg.solve("gtsam:pose3example-grid", on_phase=records.append,
-                      on_iteration=records.append, progress=records.append)
+    result = sg.solve(
+        "gtsam:pose3example-grid",
+        on_phase=records.append,
+        on_iteration=records.append,
+        progress=records.append,
+    )
     assert result.certified
     seen = progress_events(records)
     lm = [k for k, item in enumerate(seen) if item == "lm"]
-    assert lm and seen[:lm[0]] == [("solve", "begin"), ("setup", "begin"), ("setup", "end"),
-                                   ("start", "begin"), ("start", "end"),
-                                   ("optimize", "begin")]
-    assert seen[lm[-1] + 1:] == [("optimize", "end"), ("rounding", "begin"),
-                                 ("rounding", "end"), ("certificate", "begin"),
-                                 ("certificate", "end"), "level", ("solve", "end")]
+    assert lm and seen[: lm[0]] == [
+        ("solve", "begin"),
+        ("setup", "begin"),
+        ("setup", "end"),
+        ("start", "begin"),
+        ("start", "end"),
+        ("optimize", "begin"),
+    ]
+    assert seen[lm[-1] + 1 :] == [
+        ("optimize", "end"),
+        ("rounding", "begin"),
+        ("rounding", "end"),
+        ("certificate", "begin"),
+        ("certificate", "end"),
+        "level",
+        ("solve", "end"),
+    ]
     phases = {(r.phase, r.event): r for r in records if isinstance(r, PhaseRecord)}
     assert phases["optimize", "begin"].detail == "p = 3"
     assert re.match(r"bound \S+, lambda_min >?= \S+$", phases["certificate", "end"].outcome)
@@ -46,14 +62,16 @@ def test_components_are_phases():
 def test_heartbeats_from_inside_the_start_and_the_certificate(monkeypatch):
     """The helper thread reports the innermost phase while the solver is busy inside it
     (conftest.heartbeat_phases)."""
-    inside = heartbeat_phases(monkeypatch, lambda on_phase: sg.solve("gtsam:pose3example-grid", on_phase=on_phase))
+    inside = heartbeat_phases(
+        monkeypatch, lambda on_phase: sg.solve("gtsam:pose3example-grid", on_phase=on_phase)
+    )
     assert {"start", "certificate"} <= inside
 
 
 def test_an_exception_ends_the_phases_silently():
     records = []
     with pytest.raises(ValueError, match="anchor"):
-        sg.solve("gtsam:pose3example-grid", anchor=10 ** 9, on_phase=records.append)
+        sg.solve("gtsam:pose3example-grid", anchor=10**9, on_phase=records.append)
     assert progress_events(records) == [("solve", "begin")]
     assert not [t for t in threading.enumerate() if t.name == "shonan-progress"]
 
@@ -86,13 +104,26 @@ def test_cli_prints_the_phases_in_order(monkeypatch, capsys):
     lines = capsys.readouterr().err.splitlines()
     assert lines[0].startswith("reading ") and lines[0].endswith("pose3example-grid.txt ...")
     assert lines[1].endswith("pose3example-grid.txt: n = 27, m = 44, d = 3")
-    shown = [line for line in lines[2:] if not re.search(r" \.\.\. \S+ s$", line)
-             and " LM it " not in line]   # heartbeats and LM steps left out
-    expected = ["solve SL ...", "setup Laplacian and ordering ...",
-                "setup Laplacian and ordering: ", "start spectral ...", "start spectral: ",
-                "optimize p = 3 ...", "optimize p = 3: ", "rounding p = 3 ...",
-                "rounding p = 3: ", "certificate p = 3 ...", "certificate p = 3: ",
-                "p=3   LM", "solve SL: "]
+    shown = [
+        line
+        for line in lines[2:]
+        if not re.search(r" \.\.\. \S+ s$", line) and " LM it " not in line
+    ]  # heartbeats and LM steps left out
+    expected = [
+        "solve SL ...",
+        "setup Laplacian and ordering ...",
+        "setup Laplacian and ordering: ",
+        "start spectral ...",
+        "start spectral: ",
+        "optimize p = 3 ...",
+        "optimize p = 3: ",
+        "rounding p = 3 ...",
+        "rounding p = 3: ",
+        "certificate p = 3 ...",
+        "certificate p = 3: ",
+        "p=3   LM",
+        "solve SL: ",
+    ]
     assert len(shown) == len(expected)
     assert all(line.startswith("  " + text) for line, text in zip(shown, expected))
     assert re.search(r"s, bound \S+, lambda_min >?= \S+$", shown[10])
@@ -102,9 +133,12 @@ def test_cli_prints_the_phases_in_order(monkeypatch, capsys):
 @pytest.mark.e2e
 def test_cli_small_solve_prints_as_before(tmp_path):
     """Below PROGRESS_INTERVAL_S: the reading line, the problem, one line per level."""
-    run = subprocess.run([sys.executable, "-m", "shonan_gtsam", "solve",
-                          "gtsam:pose3example-grid"], capture_output=True, text=True,
-                         cwd=tmp_path)
+    run = subprocess.run(
+        [sys.executable, "-m", "shonan_gtsam", "solve", "gtsam:pose3example-grid"],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+    )
     assert run.returncode == 0, run.stderr
     lines = run.stderr.splitlines()
     assert lines[0].startswith("reading ") and lines[0].endswith("pose3example-grid.txt ...")
@@ -114,7 +148,9 @@ def test_cli_small_solve_prints_as_before(tmp_path):
 
 def test_robust_progress_per_inner_problem():
     records = []
-    result = sg.robust.solve_robust("gtsam:pose3example-grid", max_iterations=3, progress=records.append)
+    result = sg.robust.solve_robust(
+        "gtsam:pose3example-grid", max_iterations=3, progress=records.append
+    )
     assert records == list(result.iterations) and len(records) >= 2
 
 
@@ -128,14 +164,20 @@ def test_a_callback_returning_true_stops_the_solve_with_its_proven_bound():
     def first_only(record):
         steps.append(record)
         return True
+
     stopped = sg.solve(problem, init="random", seed=1, on_iteration=first_only)
     assert stopped.status is Status.STOPPED and not stopped.certified and len(steps) == 1
     assert stopped.lower_bound <= stopped.cost and np.isfinite(stopped.cost)
     assert stopped.levels[-1].iterations == 1
     plain = sg.solve(problem)
     assert plain.status is Status.CERTIFIED
-    quiet = sg.solve(problem, on_iteration=lambda record: False,
-                     progress=lambda record: None, on_phase=lambda record: None)
+    quiet = sg.solve(
+        problem,
+        on_iteration=lambda record: False,
+        progress=lambda record: None,
+        on_phase=lambda record: None,
+    )
     assert quiet.status is Status.CERTIFIED and quiet.cost == plain.cost
-    assert sg.solve(problem, on_phase=lambda record: record.phase == "start").status \
-        is Status.STOPPED
+    assert (
+        sg.solve(problem, on_phase=lambda record: record.phase == "start").status is Status.STOPPED
+    )

@@ -1,13 +1,14 @@
 """The reader registry (``datasets.FORMATS``, ``read``, ``detect_format``), the readers' one
 error base (``io.FormatError``) and the CLI reading its input once."""
+
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from conftest import bundled, random_problem
 from shonan_gtsam import cli, datasets, io, so, viewgraph
 from shonan_gtsam.problem import Problem
-from conftest import bundled, random_problem
 
 QUATERNION_LINE = "0 1 0 0 0.7071067811865476 0.7071067811865476\n"
 
@@ -22,22 +23,30 @@ def files(tmp_path):
     rotations.write_text("# i j qx qy qz qw\n" + QUATERNION_LINE)
     egs = tmp_path / "EGs.txt"
     egs.write_text("0 1 1 0 0 0 1 0 0 0 1 0 0 1\n")
-    return {"g2o": g2o, "toro": Path(bundled("sphere2500.txt")), "relative_rotations": rotations,
-            "1dsfm": egs}
+    return {
+        "g2o": g2o,
+        "toro": Path(bundled("sphere2500.txt")),
+        "relative_rotations": rotations,
+        "1dsfm": egs,
+    }
 
 
 def test_each_format_is_detected_and_read_by_its_reader(files):
     for name, path in files.items():
         assert datasets.detect_format(path) == name
         data = datasets.read(path)
-        expected = io.PoseGraphData if datasets.FORMATS[name].returns == datasets.POSE_GRAPH \
+        expected = (
+            io.PoseGraphData
+            if datasets.FORMATS[name].returns == datasets.POSE_GRAPH
             else viewgraph.ViewGraphData
+        )
         assert isinstance(data, expected), name
-        assert datasets.view_graph_format(path) == (
-            None if expected is io.PoseGraphData else name)
+        assert datasets.view_graph_format(path) == (None if expected is io.PoseGraphData else name)
     data = datasets.read(files["relative_rotations"], "relative_rotations")
-    np.testing.assert_allclose(data.rotations[0], so.quaternions_to_rotations(
-        np.array([0, 0, 0.7071067811865476, 0.7071067811865476])))
+    np.testing.assert_allclose(
+        data.rotations[0],
+        so.quaternions_to_rotations(np.array([0, 0, 0.7071067811865476, 0.7071067811865476])),
+    )
 
 
 def test_read_problem_is_the_problem_of_each_reader(files):
@@ -57,8 +66,9 @@ def test_an_unknown_format_is_a_value_error(files):
 def test_every_reader_error_is_a_format_error_and_view_graphs_not_g2o(tmp_path):
     bad = tmp_path / "rotations.txt"
     bad.write_text("0 1 0 0 0 2\n")
-    with pytest.raises(viewgraph.ViewGraphFormatError, match="rotations.txt:1: quaternion norm"
-                       ) as error:
+    with pytest.raises(
+        viewgraph.ViewGraphFormatError, match="rotations.txt:1: quaternion norm"
+    ) as error:
         datasets.read(bad)
     assert isinstance(error.value, io.FormatError) and isinstance(error.value, ValueError)
     assert not isinstance(error.value, io.G2oFormatError)
@@ -83,6 +93,7 @@ def _count_reads(monkeypatch, path) -> list:
         if self.resolve() == Path(path).resolve():
             reads.append(self)
         return original(self)
+
     monkeypatch.setattr(Path, "read_bytes", counting)
     return reads
 

@@ -1,16 +1,17 @@
 """Issue 27, items 1-3 and 6: a certificate cannot be made false by editing a problem's
 arrays, by one heavy edge, by components that each meet their own tolerance but not the
 total's, or by a time limit."""
+
 import dataclasses
 
 import gtsam
 import numpy as np
 import pytest
 
+from conftest import bundled, local
 from shonan_gtsam import Problem, so, solve, synthetic
 from shonan_gtsam.certificate import certify_rotations
 from shonan_gtsam.methods import BASELINES, PRESETS
-from conftest import bundled, local
 
 #: Methods with a time limit, kept short (a run that hits it must still hold its bound).
 TIMED = set(PRESETS) | {"BD", "RAveSS"}
@@ -30,8 +31,12 @@ def test_reweighted_copies_the_callers_weights():
     assert q.weights[0] == 1.0
     R = solve(q).rotations
     certified = certify_rotations(q, R, "SL")
-    optimum = solve(Problem.from_arrays(problem.edges, problem.rotations, np.ones(problem.m),
-                                        keys=problem.keys), method="SA")
+    optimum = solve(
+        Problem.from_arrays(
+            problem.edges, problem.rotations, np.ones(problem.m), keys=problem.keys
+        ),
+        method="SA",
+    )
     assert certified.certified
     assert certified.lower_bound <= optimum.cost + 1e-12
 
@@ -39,13 +44,23 @@ def test_reweighted_copies_the_callers_weights():
 @pytest.mark.parametrize("make", ["from_arrays", "reweighted", "subproblem", "replace"])
 def test_every_array_of_a_problem_is_read_only(make):
     problem = _problem()
-    problem = {"from_arrays": lambda: problem,
-               "reweighted": lambda: problem.reweighted(np.full(problem.m, 2.0)),
-               "subproblem": lambda: problem.subproblem(np.arange(problem.n)),
-               "replace": lambda: dataclasses.replace(problem, weights=np.ones(problem.m))}[make]()
+    problem = {
+        "from_arrays": lambda: problem,
+        "reweighted": lambda: problem.reweighted(np.full(problem.m, 2.0)),
+        "subproblem": lambda: problem.subproblem(np.arange(problem.n)),
+        "replace": lambda: dataclasses.replace(problem, weights=np.ones(problem.m)),
+    }[make]()
     L = problem.laplacian()
-    for array in (problem.edges, problem.rotations, problem.weights, problem.keys,
-                  problem.rotations.reshape(-1), L.data, L.indices, L.indptr):
+    for array in (
+        problem.edges,
+        problem.rotations,
+        problem.weights,
+        problem.keys,
+        problem.rotations.reshape(-1),
+        L.data,
+        L.indices,
+        L.indptr,
+    ):
         with pytest.raises(ValueError, match="read-only"):
             array[0] = array[0]
 
@@ -74,10 +89,12 @@ def _with_leaf(problem: Problem, kappa: float, seed=0) -> Problem:
     """``problem`` plus a new key hanging on key 0 by one edge of weight kappa: the new key
     can match it exactly, so the optimum is the problem's own."""
     R = so.random_rotations(1, problem.d, np.random.default_rng(seed))
-    return Problem.from_arrays(np.concatenate([problem.edges, [[0, problem.n]]]),
-                               np.concatenate([problem.rotations, R]),
-                               np.concatenate([problem.weights, [kappa]]),
-                               keys=np.arange(problem.n + 1))
+    return Problem.from_arrays(
+        np.concatenate([problem.edges, [[0, problem.n]]]),
+        np.concatenate([problem.rotations, R]),
+        np.concatenate([problem.weights, [kappa]]),
+        keys=np.arange(problem.n + 1),
+    )
 
 
 def _with_heavy_edge(problem: Problem, kappa: float, k=5) -> Problem:
@@ -91,7 +108,7 @@ def _run(problem: Problem, method: str):
     options = {"time_limit": 2.0} if method in TIMED else {}
     try:
         return solve(problem, method=method, **options)
-    except ValueError as error:   # C-RAveSS on unequal weights
+    except ValueError as error:  # C-RAveSS on unequal weights
         assert "C-RAveSS needs" in str(error)
         return None
 
@@ -167,12 +184,14 @@ def test_pendant_trees_are_matched_exactly_from_the_core():
     base = _problem(30, 80, 0.1, 1)
     R = so.random_rotations(5, 3, np.random.default_rng(0))
     chain = np.array([[0, 30], [30, 31], [32, 31], [32, 33], [33, 34]])
-    problem = Problem.from_arrays(np.concatenate([base.edges, chain]),
-                                  np.concatenate([base.rotations, R]),
-                                  np.concatenate([base.weights, [1e16, 1, 1, 1, 1]]),
-                                  keys=np.arange(35))
+    problem = Problem.from_arrays(
+        np.concatenate([base.edges, chain]),
+        np.concatenate([base.rotations, R]),
+        np.concatenate([base.weights, [1e16, 1, 1, 1, 1]]),
+        keys=np.arange(35),
+    )
     indices, core = problem.proof_core
-    assert indices.max() < 30          # the chain (and any leaf of the graph) left out
+    assert indices.max() < 30  # the chain (and any leaf of the graph) left out
     core_result = solve(core)
     full = problem.from_core(core_result.rotations)
     assert np.array_equal(full[indices], core_result.rotations) and np.isfinite(full).all()
@@ -194,7 +213,9 @@ def test_a_heavy_prior_on_a_shared_graph_keeps_its_optimum(name):
         problem = Problem.from_arrays(
             np.concatenate([base.keys[base.edges], [[first, -1]]]),
             np.concatenate([base.rotations, so.random_rotations(1, 3, np.random.default_rng(0))]),
-            np.concatenate([base.weights, [kappa]]), keys=np.append(base.keys, -1))
+            np.concatenate([base.weights, [kappa]]),
+            keys=np.append(base.keys, -1),
+        )
         result = solve(problem)
         assert result.certified, (name, kappa, result.summary())
         assert abs(result.cost - optimum) <= 1e-6 * optimum
@@ -203,8 +224,7 @@ def test_a_heavy_prior_on_a_shared_graph_keeps_its_optimum(name):
 
 def test_the_absolute_floor_ignores_one_heavy_weight():
     problem = _problem(30, 80, 0.1, 1)
-    assert _with_leaf(problem, 1e16).weight_scale == pytest.approx(problem.weight_scale,
-                                                                   rel=0.05)
+    assert _with_leaf(problem, 1e16).weight_scale == pytest.approx(problem.weight_scale, rel=0.05)
 
 
 # ----------------------------------------------------------------------------- item 3
@@ -213,10 +233,12 @@ def _two_components() -> Problem:
     1e-14 m 1e4) and another of weights 1 (certified at 1e-6 of its f)."""
     a = synthetic.random_graph(20, 60, 1e-7, seed=1)[0]
     b = synthetic.random_graph(50, 200, 1e-4, seed=2)[0]
-    return Problem.from_arrays(np.concatenate([a.edges, b.edges + a.n]),
-                               np.concatenate([a.rotations, b.rotations]),
-                               np.concatenate([np.full(a.m, 1e4), np.ones(b.m)]),
-                               keys=np.arange(a.n + b.n))
+    return Problem.from_arrays(
+        np.concatenate([a.edges, b.edges + a.n]),
+        np.concatenate([a.rotations, b.rotations]),
+        np.concatenate([np.full(a.m, 1e4), np.ones(b.m)]),
+        keys=np.arange(a.n + b.n),
+    )
 
 
 def test_components_are_judged_on_the_total():
@@ -257,16 +279,20 @@ def test_one_time_limit_serves_every_component(monkeypatch):
     timed baseline gets the time left."""
     from shonan_gtsam import methods
     from shonan_gtsam.baselines import bcd
+
     a = synthetic.random_graph(30, 90, 0.1, seed=0)[0]
     b = synthetic.random_graph(20, 60, 0.1, seed=1)[0]
-    problem = Problem.from_arrays(np.concatenate([a.edges, b.edges + a.n]),
-                                  np.concatenate([a.rotations, b.rotations]),
-                                  keys=np.arange(a.n + b.n))
+    problem = Problem.from_arrays(
+        np.concatenate([a.edges, b.edges + a.n]),
+        np.concatenate([a.rotations, b.rotations]),
+        keys=np.arange(a.n + b.n),
+    )
     deadlines, run = [], methods._initialize_and_run
 
     def recording(*args):
         deadlines.append(args[-1])
         return run(*args)
+
     monkeypatch.setattr(methods, "_initialize_and_run", recording)
     result = solve(problem, time_limit=30.0)
     assert len(result.components) == 2 and len(set(deadlines)) == 1
@@ -275,7 +301,8 @@ def test_one_time_limit_serves_every_component(monkeypatch):
     def timed(problem, **options):
         limits.append(options["time_limit"])
         return bd(problem, **options)
-    monkeypatch.setattr(bcd, "solve_bcd", timed)   # METHODS["BD"] names it, imported per call
+
+    monkeypatch.setattr(bcd, "solve_bcd", timed)  # METHODS["BD"] names it, imported per call
     solve(problem, method="BD", time_limit=30.0)
     assert len(limits) == 2 and limits[1] < limits[0] <= 30.0
 
@@ -284,7 +311,9 @@ def test_past_its_deadline_a_certificate_is_the_trivial_one():
     """No ordering, factorization or eigenpair once the deadline has passed: f* >= 0 is the
     bound proven (a time limit of 0 on 10^5 poses took 9 s in two factorizations)."""
     import time
+
     from shonan_gtsam.certificate import certify
+
     problem = synthetic.random_graph(300, 3000, 0.3, seed=0)[0]
     R = so.random_rotations(problem.n, 3, np.random.default_rng(0))
     certificate = certify(problem, R, slack=1e-6, deadline=time.perf_counter())

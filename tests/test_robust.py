@@ -1,4 +1,5 @@
 """Robust rotation averaging (shonan_gtsam.robust): losses, schedules, planted outliers."""
+
 import math
 import warnings
 
@@ -12,11 +13,18 @@ from shonan_gtsam.options import RobustOptions, SolveOptions
 from shonan_gtsam.problem import Problem
 from shonan_gtsam.result import Status
 
-VARIANTS = [("gm", "irls"), ("huber", "irls"), ("cauchy", "irls"), ("l1/2", "irls"),
-            ("tls", "gnc"), ("gm", "gnc")]
+VARIANTS = [
+    ("gm", "irls"),
+    ("huber", "irls"),
+    ("cauchy", "irls"),
+    ("l1/2", "irls"),
+    ("tls", "gnc"),
+    ("gm", "gnc"),
+]
 
 
 # --- losses and schedules, hand-computed ---------------------------------------------------
+
 
 def test_irls_weights_by_hand():
     r = np.array([0.5, 2.0])
@@ -67,10 +75,12 @@ def test_chordal_and_residual_angles():
         A = Rotation.from_rotvec([0, 0, math.radians(angle)]).as_matrix()
         assert robust.chordal(angle) == pytest.approx(np.linalg.norm(A - np.eye(3)), abs=1e-12)
         assert robust.residual_angles_deg(np.array([robust.chordal(angle)])) == pytest.approx(
-            [angle], abs=1e-9)
+            [angle], abs=1e-9
+        )
 
 
 # --- solves --------------------------------------------------------------------------------
+
 
 @pytest.mark.parametrize("loss,scheme", [("gm", "irls"), ("tls", "gnc")])
 def test_no_outliers_gives_the_plain_sl_optimum(loss, scheme):
@@ -104,15 +114,16 @@ def test_weighted_final_is_a_fixed_point_of_the_loss():
     moves them by < 0.01 degree (Geman-McClure; Cauchy's slower IRLS stops on the loss
     change 0.012 degree away on this graph), and the outliers are still found."""
     loss = "gm"
-    problem, truth, bad = synthetic.sfm_graph(50, 400, math.radians(2), 0.3, seed=5,
-                                              return_outliers=True)
+    problem, truth, bad = synthetic.sfm_graph(
+        50, 400, math.radians(2), 0.3, seed=5, return_outliers=True
+    )
     result = robust.solve_robust(problem, loss=loss, final="weighted", step_tol=1e-8)
     assert np.array_equal(result.inliers, ~bad) and result.certified
     c = robust.chordal(5.0)
     w = robust.fixed_point_weights(loss, robust.residuals(problem, result.rotations), c)
-    again = robust._Inner(problem, robust.LOSSES[loss], c, robust.chordal(10.0),
-                          SolveOptions())(
-        np.where(result.inliers, w, 0.0), result.rotations)
+    again = robust._Inner(problem, robust.LOSSES[loss], c, robust.chordal(10.0), SolveOptions())(
+        np.where(result.inliers, w, 0.0), result.rotations
+    )
     assert again.certified
     assert accuracy(again.rotations, result.rotations).max_deg < 1e-2
     # its final cost is that weighted problem's (the inliers' weights are not 1)
@@ -126,8 +137,9 @@ def test_planted_outliers_are_all_found(loss, scheme, kind, fraction):
     """Uniform outliers at 30 %, mirrored ones (a symmetric scene) at 15 %: above that the
     mirrored edges of a camera can outvote its true ones (at 20 % IRLS flips one camera by
     180 degrees on this graph while GNC does not)."""
-    problem, truth, bad = synthetic.sfm_graph(50, 400, math.radians(1), fraction, seed=5,
-                                              outliers=kind, return_outliers=True)
+    problem, truth, bad = synthetic.sfm_graph(
+        50, 400, math.radians(1), fraction, seed=5, outliers=kind, return_outliers=True
+    )
     result = robust.solve_robust(problem, loss=loss, scheme=scheme)
     assert np.array_equal(result.inliers, ~bad)
     assert result.method == f"{scheme}-{loss}" and result.certified
@@ -148,8 +160,9 @@ def test_time_limit_stops_every_inner_staircase_and_says_so():
     problem, _ = synthetic.sfm_graph(50, 400, math.radians(2), 0.5, seed=5)
     assert solve(problem, method="SL").p > 3
     result = robust.solve_robust(problem, loss="tls", time_limit=0.0)
-    assert all(record.status is Status.TIME_LIMIT and not record.certified
-               for record in result.iterations)
+    assert all(
+        record.status is Status.TIME_LIMIT and not record.certified for record in result.iterations
+    )
     assert not result.certified and result.final.status is Status.TIME_LIMIT
 
 
@@ -192,18 +205,19 @@ def test_l1_start_escapes_the_mirror_minimum():
     """20 % mirrored outliers (a symmetric scene): from the least-squares spectral estimate
     IRLS-GM keeps one camera turned by 180 degrees; from the tangent-space L1 estimate (the
     default start) every outlier is found and every camera is within 1 degree."""
-    problem, truth, bad = synthetic.sfm_graph(50, 400, math.radians(1), 0.2, seed=5,
-                                              outliers="structured", return_outliers=True)
-    assert accuracy(robust.solve_robust(problem, init="spectral").rotations,
-                    truth).max_deg > 170
+    problem, truth, bad = synthetic.sfm_graph(
+        50, 400, math.radians(1), 0.2, seed=5, outliers="structured", return_outliers=True
+    )
+    assert accuracy(robust.solve_robust(problem, init="spectral").rotations, truth).max_deg > 170
     result = robust.solve_robust(problem)
     assert np.array_equal(result.inliers, ~bad) and result.certified
     assert accuracy(result.rotations, truth).max_deg < 1.0
 
 
 def test_twisted_pairs_are_found():
-    problem, truth, bad = synthetic.sfm_graph(50, 400, math.radians(1), 0.25, seed=5,
-                                              outliers="twisted", return_outliers=True)
+    problem, truth, bad = synthetic.sfm_graph(
+        50, 400, math.radians(1), 0.25, seed=5, outliers="twisted", return_outliers=True
+    )
     result = robust.solve_robust(problem)
     assert np.array_equal(result.inliers, ~bad)
     assert accuracy(result.rotations, truth).max_deg < 1.0
@@ -227,9 +241,10 @@ def test_quaternion_helpers_match_scipy():
     a, b = Rotation.from_rotvec(x), Rotation.random(50, random_state=2)
     product = Rotation.from_quat(robust._qmul(a.as_quat().T, b.as_quat().T).T)
     assert product.as_matrix() == pytest.approx((a * b).as_matrix(), abs=1e-14)
-    assert Rotation.from_quat(robust._qexp(x).T).as_matrix() == pytest.approx(a.as_matrix(),
-                                                                               abs=1e-14)
-    v, theta = robust._qlog(-a.as_quat().T)          # either sign of the quaternion
+    assert Rotation.from_quat(robust._qexp(x).T).as_matrix() == pytest.approx(
+        a.as_matrix(), abs=1e-14
+    )
+    v, theta = robust._qlog(-a.as_quat().T)  # either sign of the quaternion
     assert v == pytest.approx(a.as_rotvec(), abs=1e-14)
     assert theta == pytest.approx(np.linalg.norm(a.as_rotvec(), axis=1), abs=1e-14)
 
@@ -239,34 +254,41 @@ def test_relative_auc_by_brute_force():
     camera's pairs count, never within."""
     rng = np.random.default_rng(3)
     truth = synthetic.random_initialization(25, rng)
-    estimate = Rotation.random(random_state=4).as_matrix() @ truth @ \
-        synthetic.axis_angle_rotations(rng.normal(0, math.radians(3), 25), rng)
+    estimate = (
+        Rotation.random(random_state=4).as_matrix()
+        @ truth
+        @ synthetic.axis_angle_rotations(rng.normal(0, math.radians(3), 25), rng)
+    )
     estimate[7] = np.nan
     errors = []
     for i in range(25):
         for j in range(i + 1, 25):
             E = (estimate[i].T @ estimate[j]) @ (truth[i].T @ truth[j]).T
-            errors.append(np.degrees(np.arccos(np.clip((np.trace(E) - 1) / 2, -1, 1)))
-                          if np.isfinite(E).all() else np.inf)
+            errors.append(
+                np.degrees(np.arccos(np.clip((np.trace(E) - 1) / 2, -1, 1)))
+                if np.isfinite(E).all()
+                else np.inf
+            )
     errors = np.array(errors)
     auc = accuracy(estimate, truth).auc
     for t in (1.0, 5.0, 10.0):
-        assert auc[t] == pytest.approx(np.sum(1 - errors[errors <= t] / t) / len(errors),
-                                       abs=1e-12)
+        assert auc[t] == pytest.approx(np.sum(1 - errors[errors <= t] / t) / len(errors), abs=1e-12)
     assert accuracy(truth, truth).auc == {1.0: 1.0, 5.0: 1.0, 10.0: 1.0}
 
 
 def test_plain_sl_fails_where_robust_succeeds():
-    problem, truth, bad = synthetic.sfm_graph(50, 400, math.radians(1), 0.3, seed=5,
-                                              return_outliers=True)
+    problem, truth, bad = synthetic.sfm_graph(
+        50, 400, math.radians(1), 0.3, seed=5, return_outliers=True
+    )
     assert accuracy(solve(problem, method="SL").rotations, truth).median_deg > 3.0
 
 
 def test_spanning_tree_start():
     """A tree through outliers is a bad start: the convex Huber loss recovers from it (the
     redescending ones keep the wrong subtrees: their documented start is L1)."""
-    problem, truth, bad = synthetic.sfm_graph(50, 400, math.radians(1), 0.2, seed=6,
-                                              return_outliers=True)
+    problem, truth, bad = synthetic.sfm_graph(
+        50, 400, math.radians(1), 0.2, seed=6, return_outliers=True
+    )
     result = robust.solve_robust(problem, loss="huber", init="tree")
     assert np.array_equal(result.inliers, ~bad)
 
@@ -298,13 +320,18 @@ def test_bad_arguments():
 
 def _two_scenes():
     """Two disjoint SfM graphs (30 and 20 cameras, 20 % outliers) and an isolated key."""
-    a, truth_a, bad_a = synthetic.sfm_graph(30, 240, math.radians(1), 0.2, seed=1,
-                                            return_outliers=True)
-    b, truth_b, bad_b = synthetic.sfm_graph(20, 160, math.radians(1), 0.2, seed=2,
-                                            return_outliers=True)
-    problem = Problem(np.concatenate([a.edges, b.edges + 30]),
-                      np.concatenate([a.rotations, b.rotations]),
-                      np.concatenate([a.weights, b.weights]), np.arange(51))
+    a, truth_a, bad_a = synthetic.sfm_graph(
+        30, 240, math.radians(1), 0.2, seed=1, return_outliers=True
+    )
+    b, truth_b, bad_b = synthetic.sfm_graph(
+        20, 160, math.radians(1), 0.2, seed=2, return_outliers=True
+    )
+    problem = Problem(
+        np.concatenate([a.edges, b.edges + 30]),
+        np.concatenate([a.rotations, b.rotations]),
+        np.concatenate([a.weights, b.weights]),
+        np.arange(51),
+    )
     return problem, (truth_a, truth_b), np.concatenate([bad_a, bad_b])
 
 
@@ -320,11 +347,11 @@ def test_every_component_or_the_largest():
     assert np.isnan(each.rotations[50]).all()
     assert len(each.iterations) == sum(len(p.iterations) for p in each.components)
     with warnings.catch_warnings():
-        warnings.simplefilter("error", robust.LowInlierWarning)   # counted on solved edges
+        warnings.simplefilter("error", robust.LowInlierWarning)  # counted on solved edges
         largest = robust.solve_robust(problem, components="largest")
     assert len(largest.components) == 1 and np.isnan(largest.rotations[30:]).all()
     assert accuracy(largest.rotations[:30], truth_a).max_deg < 1.0
-    assert np.isnan(largest.residuals_deg[240:]).all()     # the second scene's edges
+    assert np.isnan(largest.residuals_deg[240:]).all()  # the second scene's edges
 
 
 def test_priors_keep_the_world_frame():
@@ -332,42 +359,51 @@ def test_priors_keep_the_world_frame():
     back in the world frame, R_world = I, without an alignment."""
     problem, truth = synthetic.sfm_graph(30, 240, math.radians(1), 0.2, seed=4)
     priors = np.stack([np.full(30, 30), np.arange(30)], 1)
-    world = Problem(np.concatenate([problem.edges, priors]),
-                    np.concatenate([problem.rotations, truth]),
-                    np.concatenate([problem.weights, np.ones(30)]),
-                    np.r_[np.arange(30), 99], world=99)
+    world = Problem(
+        np.concatenate([problem.edges, priors]),
+        np.concatenate([problem.rotations, truth]),
+        np.concatenate([problem.weights, np.ones(30)]),
+        np.r_[np.arange(30), 99],
+        world=99,
+    )
     result = robust.solve_robust(world)
     assert result.rotations[30] == pytest.approx(np.eye(3), abs=1e-12)
-    angles = robust.residual_angles_deg(np.linalg.norm(result.rotations[:30] - truth,
-                                                       axis=(1, 2)))
+    angles = robust.residual_angles_deg(np.linalg.norm(result.rotations[:30] - truth, axis=(1, 2)))
     assert angles.max() < 1.0
 
 
 # --- option checks (issue 27.11) ---------------------------------------------------------
 
-@pytest.mark.parametrize("options, message", [
-    (dict(loss="cauchy", scale_deg=0.0), r"scale_deg must be an angle in \(0, 180\].*got 0\.0"),
-    (dict(loss="gm", scheme="gnc", scale_deg=0.0), r"scale_deg .* got 0\.0"),
-    (dict(loss="tls", inlier_deg=0.0), r"inlier_deg .* got 0\.0"),
-    (dict(loss="l1/2", scale_deg=math.nan), r"scale_deg .* got nan"),
-    (dict(loss="l1/2", scale_deg=1e6), r"scale_deg .* got 1000000\.0"),
-    (dict(loss="huber", scale_deg=-1.0), r"scale_deg .* got -1\.0"),
-    (dict(loss="huber", scale_deg=math.inf), r"scale_deg .* got inf"),
-    (dict(loss="huber", inlier_deg=-5.0), r"inlier_deg .* got -5\.0"),
-    (dict(loss="huber", inlier_deg=181.0), r"inlier_deg .* got 181\.0"),
-    (dict(scale_deg="5"), r"scale_deg .* got '5'"),
-    (dict(step_tol=-1e-4), r"step_tol must be finite and >= 0, got -0\.0001"),
-    (dict(step_tol=math.nan), r"step_tol must be finite and >= 0, got nan"),
-    (dict(step_tol=math.inf), r"step_tol must be finite and >= 0, got inf"),
-    (dict(max_iterations=0), r"max_iterations must be an integer >= 1, got 0"),
-    (dict(max_iterations=2.5), r"max_iterations .* got 2\.5"),
-    (dict(max_iterations=True), r"max_iterations .* got True"),
-    (dict(time_limit=-1.0), r"time_limit must be None or >= 0 seconds, got -1\.0"),
-    (dict(time_limit=math.nan), r"time_limit .* got nan"),
-    (dict(rtol=-1.0), r"rtol and atol must be finite and >= 0"),
-    (dict(atol=math.nan), r"rtol and atol must be finite and >= 0"),
-    (dict(loss="L2"), r"unknown loss 'L2'; choose from \['huber', 'cauchy', 'gm', 'l1/2', 'tls'\]"),
-])
+
+@pytest.mark.parametrize(
+    "options, message",
+    [
+        (dict(loss="cauchy", scale_deg=0.0), r"scale_deg must be an angle in \(0, 180\].*got 0\.0"),
+        (dict(loss="gm", scheme="gnc", scale_deg=0.0), r"scale_deg .* got 0\.0"),
+        (dict(loss="tls", inlier_deg=0.0), r"inlier_deg .* got 0\.0"),
+        (dict(loss="l1/2", scale_deg=math.nan), r"scale_deg .* got nan"),
+        (dict(loss="l1/2", scale_deg=1e6), r"scale_deg .* got 1000000\.0"),
+        (dict(loss="huber", scale_deg=-1.0), r"scale_deg .* got -1\.0"),
+        (dict(loss="huber", scale_deg=math.inf), r"scale_deg .* got inf"),
+        (dict(loss="huber", inlier_deg=-5.0), r"inlier_deg .* got -5\.0"),
+        (dict(loss="huber", inlier_deg=181.0), r"inlier_deg .* got 181\.0"),
+        (dict(scale_deg="5"), r"scale_deg .* got '5'"),
+        (dict(step_tol=-1e-4), r"step_tol must be finite and >= 0, got -0\.0001"),
+        (dict(step_tol=math.nan), r"step_tol must be finite and >= 0, got nan"),
+        (dict(step_tol=math.inf), r"step_tol must be finite and >= 0, got inf"),
+        (dict(max_iterations=0), r"max_iterations must be an integer >= 1, got 0"),
+        (dict(max_iterations=2.5), r"max_iterations .* got 2\.5"),
+        (dict(max_iterations=True), r"max_iterations .* got True"),
+        (dict(time_limit=-1.0), r"time_limit must be None or >= 0 seconds, got -1\.0"),
+        (dict(time_limit=math.nan), r"time_limit .* got nan"),
+        (dict(rtol=-1.0), r"rtol and atol must be finite and >= 0"),
+        (dict(atol=math.nan), r"rtol and atol must be finite and >= 0"),
+        (
+            dict(loss="L2"),
+            r"unknown loss 'L2'; choose from \['huber', 'cauchy', 'gm', 'l1/2', 'tls'\]",
+        ),
+    ],
+)
 def test_every_option_is_checked_up_front(options, message):
     problem, _ = synthetic.sfm_graph(20, 60, 0.01, 0.0, seed=1)
     with pytest.raises(ValueError, match=message):
@@ -377,8 +413,9 @@ def test_every_option_is_checked_up_front(options, message):
 def test_angles_at_the_ends_of_their_range_are_accepted():
     problem, _ = synthetic.sfm_graph(20, 60, 0.01, 0.0, seed=1)
     low, high = robust.ANGLE_RANGE_DEG
-    assert robust.solve_robust(problem, loss="huber", scale_deg=high, inlier_deg=high,
-                               max_iterations=np.int64(3)).certified
+    assert robust.solve_robust(
+        problem, loss="huber", scale_deg=high, inlier_deg=high, max_iterations=np.int64(3)
+    ).certified
     assert robust.solve_robust(problem, loss="cauchy", scale_deg=low).loss > 0
 
 
@@ -387,8 +424,9 @@ def test_no_inliers_is_never_certified(loss):
     """With an inlier threshold below every residual the final problem keeps no edge at full
     weight (all at WEIGHT_FLOOR): its optimum certifies nothing about the robust problem."""
     problem, _ = synthetic.sfm_graph(20, 60, 0.01, 0.0, seed=1)
-    result = robust.solve_robust(problem, loss=loss, inlier_deg=robust.ANGLE_RANGE_DEG[0],
-                                 max_iterations=5)
+    result = robust.solve_robust(
+        problem, loss=loss, inlier_deg=robust.ANGLE_RANGE_DEG[0], max_iterations=5
+    )
     assert not result.inliers.any()
     assert not result.certified
     assert "no inliers, not certified" in result.summary()
@@ -410,9 +448,16 @@ def test_peer_from_its_tree_and_with_counts(peer):
 def test_bench_rows_name_the_outliers_noise_and_auc():
     from shonan_bench import robust as bench
 
-    rows = bench.bench_robust(sizes=(30,), sigmas_deg=(1.0,), fractions=(0.2,),
-                              variants=[bench.DEFAULT_VARIANT], outliers=("twisted",),
-                              noises=("isotropic",), baselines=False, progress=lambda _: None)
+    rows = bench.bench_robust(
+        sizes=(30,),
+        sigmas_deg=(1.0,),
+        fractions=(0.2,),
+        variants=[bench.DEFAULT_VARIANT],
+        outliers=("twisted",),
+        noises=("isotropic",),
+        baselines=False,
+        progress=lambda _: None,
+    )
     assert {row["method"] for row in rows} <= {bench.DEFAULT_VARIANT, *bench.PEERS}
     ours = next(row for row in rows if row["method"] == bench.DEFAULT_VARIANT)
     assert ours["outliers"] == "twisted" and ours["noise"] == "isotropic"
@@ -421,6 +466,7 @@ def test_bench_rows_name_the_outliers_noise_and_auc():
 
 
 # --- options, result and loss registry (issue 26) -----------------------------------------
+
 
 def test_the_loss_registry_gives_the_schemes():
     assert robust.SCHEMES == {name: loss.schemes for name, loss in robust.LOSSES.items()}

@@ -1,10 +1,11 @@
 """Issue 17.2, 17.3, 17.5: inputs that ended in opaque errors or were wrongly accepted."""
+
 import numpy as np
 import pytest
 
-from shonan_gtsam import Problem, eigen, initialization, so, solve
-from shonan_gtsam.certificate import certify_rotations
 from conftest import random_problem
+from shonan_gtsam import Problem, eigen, initialization, solve
+from shonan_gtsam.certificate import certify_rotations
 
 
 def _wide_weights(seed=5, n=28, d=3):
@@ -12,8 +13,9 @@ def _wide_weights(seed=5, n=28, d=3):
     initialization's Lanczos return no vector (SL, chordal-linear, govindu, RAveSS)."""
     rng = np.random.default_rng(seed)
     rng.integers(5, 40), rng.integers(2, 4)
-    problem, _ = random_problem(n, int(rng.integers(0, 2 * n)), d,
-                                float(rng.choice([0.01, 0.1, 1.0])), seed)
+    problem, _ = random_problem(
+        n, int(rng.integers(0, 2 * n)), d, float(rng.choice([0.01, 0.1, 1.0])), seed
+    )
     weights = 10 ** rng.uniform(-8, 8, problem.m)
     return Problem.from_arrays(problem.keys[problem.edges], problem.rotations, weights)
 
@@ -46,12 +48,14 @@ def test_eigensolver_failure_above_the_dense_limit_says_why(monkeypatch):
 def test_extreme_weights_are_rejected(weight):
     problem, _ = random_problem(5, 2, 3, 0.1, 0)
     with pytest.raises(ValueError, match=r"weight .* of edge \(0, 1\) must be finite, positive"):
-        Problem.from_arrays(problem.keys[problem.edges], problem.rotations,
-                            np.full(problem.m, weight))
+        Problem.from_arrays(
+            problem.keys[problem.edges], problem.rotations, np.full(problem.m, weight)
+        )
 
 
-@pytest.mark.parametrize("rtol, atol", [(np.nan, 1e-10), (-1.0, 1e-10), (1e-6, -1.0),
-                                        (np.inf, 1e-10)])
+@pytest.mark.parametrize(
+    "rtol, atol", [(np.nan, 1e-10), (-1.0, 1e-10), (1e-6, -1.0), (np.inf, 1e-10)]
+)
 @pytest.mark.parametrize("method", ["SL", "chordal-linear"])
 def test_bad_tolerances_are_rejected(rtol, atol, method):
     problem, _ = random_problem(5, 2, 3, 0.1, 0)
@@ -64,8 +68,8 @@ def test_ravess_limits():
     with pytest.raises(ValueError, match="max_iterations must be >= 1"):
         solve(problem, method="RAveSS", max_iterations=0)
     with pytest.raises(ValueError, match="max_iterations must be an integer >= 0"):
-        solve(problem, method="RAveSS", max_iterations=-1)      # SolveOptions.validate
-    result = solve(problem, method="RAveSS", time_limit=0.0)   # one iteration, no crash
+        solve(problem, method="RAveSS", max_iterations=-1)  # SolveOptions.validate
+    result = solve(problem, method="RAveSS", time_limit=0.0)  # one iteration, no crash
     assert result.levels[0].iterations == 1
 
 

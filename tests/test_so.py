@@ -60,10 +60,16 @@ def test_polar_projection_of_3x3_blocks_is_the_svds():
 
     rng = np.random.default_rng(5)
     R = so.random_rotations(300, 3, rng)
-    M = np.concatenate([R + 1e-9 * rng.standard_normal(R.shape),
-                        R + 0.3 * rng.standard_normal(R.shape),
-                        5.0 * rng.standard_normal((300, 3, 3)),
-                        -R, np.zeros((2, 3, 3)), np.ones((2, 3, 3))])
+    M = np.concatenate(
+        [
+            R + 1e-9 * rng.standard_normal(R.shape),
+            R + 0.3 * rng.standard_normal(R.shape),
+            5.0 * rng.standard_normal((300, 3, 3)),
+            -R,
+            np.zeros((2, 3, 3)),
+            np.ones((2, 3, 3)),
+        ]
+    )
     ours = so.project_to_rotations(M)
     np.testing.assert_allclose(ours, _svd_projection(M), rtol=0, atol=1e-13)
     assert so.rotation_errors(ours, 1e-13).size == 0
@@ -78,7 +84,7 @@ def test_quaternion_conversions_invert_each_other_in_both_orders():
     from scipy.spatial.transform import Rotation
 
     R = so.random_rotations(50, 3, np.random.default_rng(4))
-    R[0] = np.diag([1.0, -1.0, -1.0])                    # angle pi: w = 0
+    R[0] = np.diag([1.0, -1.0, -1.0])  # angle pi: w = 0
     q = so.rotations_to_quaternions(R)
     assert np.all(q[:, 3] >= 0)
     np.testing.assert_allclose(np.linalg.norm(q, axis=1), 1, atol=1e-15)
@@ -87,8 +93,9 @@ def test_quaternion_conversions_invert_each_other_in_both_orders():
     np.testing.assert_allclose(Rotation.from_quat(q).as_matrix(), R, atol=1e-14)
     wxyz = so.rotations_to_quaternions(R, scalar_first=True)
     np.testing.assert_array_equal(wxyz, q[:, [3, 0, 1, 2]])
-    np.testing.assert_array_equal(so.quaternions_to_rotations(wxyz, scalar_first=True),
-                                  so.quaternions_to_rotations(q))
+    np.testing.assert_array_equal(
+        so.quaternions_to_rotations(wxyz, scalar_first=True), so.quaternions_to_rotations(q)
+    )
     assert so.quaternions_to_rotations(q.reshape(5, 10, 4)).shape == (5, 10, 3, 3)
     with pytest.raises(ValueError, match="finite and non-zero"):
         so.quaternions_to_rotations(np.zeros(4))
@@ -101,5 +108,6 @@ def test_the_g2o_reader_uses_the_same_quaternion_conversion(tmp_path):
     q /= np.linalg.norm(q)
     path = tmp_path / "one.g2o"
     path.write_text("EDGE_SE3:QUAT 0 1 0 0 0 " + " ".join(map(repr, q.tolist())) + "\n")
-    np.testing.assert_array_equal(read_pose_graph(path).rotations[0],
-                                  so.quaternions_to_rotations(q))
+    np.testing.assert_array_equal(
+        read_pose_graph(path).rotations[0], so.quaternions_to_rotations(q)
+    )

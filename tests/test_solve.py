@@ -1,12 +1,13 @@
 """End-to-end: certified optima equal GTSAM's, on its bundled data and on synthetic graphs."""
+
 import gtsam
 import numpy as np
 import pytest
 import scipy.linalg
 
 import shonan_gtsam as sg
-from shonan_gtsam import Status, so
 from conftest import bundled, random_problem
+from shonan_gtsam import Status, so
 
 #: GTSAM 4.3.0's ShonanAveraging3.cost at the optimum (its 0.5 sum kappa ||.||^2), measured
 #: with run(3, 10) from many seeds; our cost f is twice that (docs/conventions.md).
@@ -56,10 +57,10 @@ def test_2d_spectral_init_is_the_rounded_lowest_eigenspace(seed, monkeypatch):
     monkeypatch.setattr(initialization, "START_PRECISION", "double")
     problem, _ = random_problem(n=30, extra=40, d=2, noise=0.2, seed=seed)
     values, vectors = np.linalg.eigh(problem.laplacian().toarray())
-    assert values[1] - values[0] <= 1e-12 * values[-1]          # the pair is exact
+    assert values[1] - values[0] <= 1e-12 * values[-1]  # the pair is exact
     dense = rounding.round_solution(np.swapaxes(vectors[:, :2].reshape(-1, 2, 2), 1, 2))
     ours = initialization.spectral_init(problem)
-    relative = np.swapaxes(dense, 1, 2) @ ours                     # constant if equal up to G
+    relative = np.swapaxes(dense, 1, 2) @ ours  # constant if equal up to G
     assert np.abs(relative - relative[0]).max() <= 1e-8
 
 
@@ -97,7 +98,7 @@ def test_spectral_start_in_single_precision(d, monkeypatch):
     monkeypatch.setattr(initialization, "START_PRECISION", "double")
     R_double, factor_double = initialization.spectral_start(problem)
     assert isinstance(factor_double, _core.Cholesky)
-    relative = R @ np.swapaxes(R_double, 1, 2)     # one global rotation G: R = G R_double
+    relative = R @ np.swapaxes(R_double, 1, 2)  # one global rotation G: R = G R_double
     assert np.abs(relative - relative[0]).max() <= 1e-5
     double = sg.solve(problem)
     assert single.certified and double.certified
@@ -133,8 +134,9 @@ def test_spectral_start_of_a_noiseless_graph_checks_its_float_pairs_in_double(mo
     assert isinstance(factor, _core.SingleCholesky)
     relative = R @ np.swapaxes(truth, 1, 2)
     assert np.abs(relative - relative[0]).max() <= 1e-6
-    monkeypatch.setattr(eigen, "_ritz_in_double",
-                        lambda A, vectors, tol: (np.zeros(0), vectors, False))
+    monkeypatch.setattr(
+        eigen, "_ritz_in_double", lambda A, vectors, tol: (np.zeros(0), vectors, False)
+    )
     R, factor = initialization.spectral_start(problem)
     assert isinstance(factor, _core.Cholesky)
     relative = R @ np.swapaxes(truth, 1, 2)
@@ -160,8 +162,11 @@ def test_ritz_in_double_accepts_what_double_lanczos_would():
 @pytest.mark.parametrize("seed", range(3))
 def test_random_graphs_all_inits_agree(d, seed):
     problem, truth = random_problem(n=40, extra=60, d=d, noise=0.1, seed=seed)
-    results = [sg.solve(problem, method=m, init=i, seed=seed)
-               for m in ("SL", "SA") for i in ("spectral", "random")]
+    results = [
+        sg.solve(problem, method=m, init=i, seed=seed)
+        for m in ("SL", "SA")
+        for i in ("spectral", "random")
+    ]
     assert all(r.certified for r in results)
     costs = [r.cost for r in results]
     assert max(costs) - min(costs) <= 1e-6 * min(costs)
@@ -172,8 +177,14 @@ def test_symbol_keys_round_trip_through_values():
     keys = np.array([gtsam.symbol("x", 100 + k) for k in range(problem.n)])
     graph = gtsam.NonlinearFactorGraph()
     for (i, j), R, kappa in zip(problem.edges, problem.rotations, problem.weights):
-        graph.add(gtsam.BetweenFactorRot3(int(keys[i]), int(keys[j]), gtsam.Rot3(R),
-                                          gtsam.noiseModel.Isotropic.Precision(3, kappa)))
+        graph.add(
+            gtsam.BetweenFactorRot3(
+                int(keys[i]),
+                int(keys[j]),
+                gtsam.Rot3(R),
+                gtsam.noiseModel.Isotropic.Precision(3, kappa),
+            )
+        )
     result = sg.solve(graph)
     assert result.certified
     values = result.values()
@@ -200,9 +211,12 @@ def test_disconnected_graph_solved_per_component():
     a, _ = random_problem(n=10, extra=8, d=3, noise=0.05, seed=1)
     b, _ = random_problem(n=8, extra=6, d=3, noise=0.05, seed=2)
     edges = np.vstack([a.edges, b.edges + 100])
-    problem = sg.Problem.from_arrays(edges, np.concatenate([a.rotations, b.rotations]),
-                                     np.concatenate([a.weights, b.weights]),
-                                     keys=np.concatenate([a.keys, b.keys + 100, [500]]))
+    problem = sg.Problem.from_arrays(
+        edges,
+        np.concatenate([a.rotations, b.rotations]),
+        np.concatenate([a.weights, b.weights]),
+        keys=np.concatenate([a.keys, b.keys + 100, [500]]),
+    )
     result = sg.solve(problem)
     assert len(result.components) == 2 and result.certified
     assert list(result.isolated_keys) == [500]
@@ -216,7 +230,7 @@ def test_disconnected_graph_solved_per_component():
     full = sg.solve(problem, eigenpair=True)
     assert full.lambda_min == min(part.lambda_min for part in full.components)
     with pytest.raises(ValueError, match="eigenpair"):
-        sg.solve(problem, method="C-RAveSS", eigenpair=True)   # a staircase option
+        sg.solve(problem, method="C-RAveSS", eigenpair=True)  # a staircase option
 
 
 def test_initial_values_and_bad_method():

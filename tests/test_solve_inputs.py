@@ -1,12 +1,13 @@
 """What solve() accepts: any int64 keys, files, factor lists, Pose Values, rotation priors,
 and the gauge (anchor=KEY)."""
+
 import gtsam
 import numpy as np
 import pytest
 
 import shonan_gtsam as sg
-from shonan_gtsam import Status
 from conftest import bundled, random_problem
+from shonan_gtsam import Status
 
 #: Every method that runs on a general (non-cycle) graph.
 GENERAL_METHODS = [m for m in list(sg.PRESETS) + list(sg.BASELINES) if m != "C-RAveSS"]
@@ -14,8 +15,9 @@ GENERAL_METHODS = [m for m in list(sg.PRESETS) + list(sg.BASELINES) if m != "C-R
 
 def shifted(problem, keys):
     """The same measurements under other keys (keys[index])."""
-    return sg.Problem.from_arrays(keys[problem.edges], problem.rotations, problem.weights,
-                                  keys=keys)
+    return sg.Problem.from_arrays(
+        keys[problem.edges], problem.rotations, problem.weights, keys=keys
+    )
 
 
 @pytest.mark.parametrize("method", GENERAL_METHODS)
@@ -32,13 +34,17 @@ def test_negative_and_huge_int64_keys_work_on_every_method(method):
 def test_negative_keys_per_component_and_isolated():
     a, _ = random_problem(n=8, extra=6, d=3, noise=0.05, seed=1)
     b, _ = random_problem(n=6, extra=4, d=3, noise=0.05, seed=2)
-    problem = sg.Problem.from_arrays(np.vstack([a.edges - 100, b.edges - 50]),
-                                     np.concatenate([a.rotations, b.rotations]),
-                                     keys=np.concatenate([a.keys - 100, b.keys - 50, [-1]]))
+    problem = sg.Problem.from_arrays(
+        np.vstack([a.edges - 100, b.edges - 50]),
+        np.concatenate([a.rotations, b.rotations]),
+        keys=np.concatenate([a.keys - 100, b.keys - 50, [-1]]),
+    )
     result = sg.solve(problem)
     assert result.certified and list(result.isolated_keys) == [-1]
-    assert [list(part.keys) for part in result.components] == [list(a.keys - 100),
-                                                               list(b.keys - 50)]
+    assert [list(part.keys) for part in result.components] == [
+        list(a.keys - 100),
+        list(b.keys - 50),
+    ]
     with pytest.raises(ValueError, match="negative"):
         result.values()
 
@@ -125,7 +131,9 @@ def test_values_init_on_a_graph_with_priors_needs_no_world_key(method):
     noise = gtsam.noiseModel.Isotropic.Sigma(3, 0.1)
     graph = gtsam.NonlinearFactorGraph()
     for k in range(5):
-        measured = truth[k].between(truth[k + 1]).compose(gtsam.Rot3.Expmap(0.1 * rng.normal(size=3)))
+        measured = (
+            truth[k].between(truth[k + 1]).compose(gtsam.Rot3.Expmap(0.1 * rng.normal(size=3)))
+        )
         graph.add(gtsam.BetweenFactorRot3(k, k + 1, measured, noise))
     graph.add(gtsam.PriorFactorRot3(2, truth[2], noise))
     start = gtsam.Values()
@@ -141,15 +149,19 @@ def test_summary_of_a_disconnected_noiseless_graph():
     """f ~ 0: no absurd relative bound; the components and isolated keys are named."""
     a, _ = random_problem(n=5, extra=3, d=3, noise=0.0, seed=1)
     b, _ = random_problem(n=4, extra=2, d=3, noise=0.0, seed=2)
-    problem = sg.Problem.from_arrays(np.vstack([a.edges, b.edges + 10]),
-                                     np.concatenate([a.rotations, b.rotations]),
-                                     keys=np.concatenate([a.keys, b.keys + 10, [99]]))
+    problem = sg.Problem.from_arrays(
+        np.vstack([a.edges, b.edges + 10]),
+        np.concatenate([a.rotations, b.rotations]),
+        keys=np.concatenate([a.keys, b.keys + 10, [99]]),
+    )
     result = sg.solve(problem)
     summary = result.summary()
     assert "e+" not in summary.split("bound")[1].split(")")[0]
     assert "absolute; f is within it of 0" in summary
-    assert ("2 connected components solved apart: 5 keys [0, 1, 2, 3, ...] (CERTIFIED), "
-            "4 keys [10, 11, 12, 13] (CERTIFIED)") in summary
+    assert (
+        "2 connected components solved apart: 5 keys [0, 1, 2, 3, ...] (CERTIFIED), "
+        "4 keys [10, 11, 12, 13] (CERTIFIED)"
+    ) in summary
     assert "1 isolated keys without measurements [99]" in summary
 
 

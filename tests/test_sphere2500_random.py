@@ -1,10 +1,11 @@
 """sphere2500 from Haar-random starts: SA certifies GTSAM's optimum from every seed."""
+
 import pytest
 
 import shonan_gtsam as sg
 from shonan_gtsam import Status
 
-pytestmark = pytest.mark.slow   # the default suite certifies sphere2500 in test_solve.py
+pytestmark = pytest.mark.slow  # the default suite certifies sphere2500 in test_solve.py
 
 #: Our cost f at the optimum: twice GTSAM 4.3.0's ShonanAveraging3.cost 44.328579.
 SPHERE2500_COST = 88.657158

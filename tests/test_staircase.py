@@ -1,25 +1,31 @@
 """Shonan Algorithm 2 driven by hand through shonan_gtsam.staircase, and its options."""
+
 import numpy as np
 import pytest
 
 import shonan_gtsam as sg
+from conftest import random_problem
 from shonan_gtsam import Status, so
 from shonan_gtsam.graph import son_to_values
-from shonan_gtsam.staircase import (StaircaseOptions, certify, escape, optimize_at,
-                                    round_solution, tolerance)
-from conftest import random_problem
+from shonan_gtsam.staircase import (
+    StaircaseOptions,
+    certify,
+    escape,
+    optimize_at,
+    round_solution,
+    tolerance,
+)
 
 #: A verified trap: from this Haar-random start, LM at p = 3 converges to a critical point
 #: with cost 15.12 while the certified optimum is 8.765 (lambda_min(C) = -0.475 there).
 SADDLE_PROBLEM = dict(n=30, extra=15, d=3, noise=0.3, seed=0)
 SADDLE_INIT_SEED = 100
-TIGHT = 1e-13   # LM's relative tolerance for a critical point to machine precision
+TIGHT = 1e-13  # LM's relative tolerance for a critical point to machine precision
 
 
 def gradient_norm(problem, Q):
     """||J^T e|| of GTSAM's linearization: the Riemannian gradient of 0.5 f at Q."""
-    A, b = sg.build_graph(problem, Q.shape[-1]).linearize(
-        son_to_values(problem.keys, Q)).jacobian()
+    A, b = sg.build_graph(problem, Q.shape[-1]).linearize(son_to_values(problem.keys, Q)).jacobian()
     return float(np.linalg.norm(A.T @ b))
 
 
@@ -38,8 +44,7 @@ def is_rotation_stack(Q, atol=1e-12):
 def saddle():
     problem, _ = random_problem(**SADDLE_PROBLEM)
     Q0 = so.random_rotations(problem.n, 3, np.random.default_rng(SADDLE_INIT_SEED))
-    Q, iterations = optimize_at(problem, Q0, StaircaseOptions(p_min=3, p_max=3),
-                                relative_tol=TIGHT)
+    Q, iterations = optimize_at(problem, Q0, StaircaseOptions(p_min=3, p_max=3), relative_tol=TIGHT)
     optimum = sg.solve(problem, method="SL")
     assert optimum.certified
     return problem, Q, iterations, optimum
@@ -70,7 +75,7 @@ def test_single_level_s3_stuck_at_a_saddle_then_escape_reaches_the_optimum(saddl
     assert is_rotation_stack(Q_up, atol=1e-10)
     f_escaped = problem.cost(Q_up[:, :, :d])
     assert f_escaped < f_saddle
-    assert f_escaped < f_saddle - 1e-3   # a real descent step, not a rounding-level change
+    assert f_escaped < f_saddle - 1e-3  # a real descent step, not a rounding-level change
 
     # Line 3 at p = 4 from there, then line 4-5: certified at the global optimum.
     Q4, _ = optimize_at(problem, Q_up, StaircaseOptions(p_min=4, p_max=4), relative_tol=TIGHT)
@@ -103,18 +108,22 @@ def test_embedding_a_critical_point_keeps_cost_and_criticality(saddle, which):
     problem, Q, _, _ = saddle
     d = problem.d
     if which == "optimum":
-        Q, _ = optimize_at(problem, so.embed(sg.solve(problem).rotations, 4),
-                           StaircaseOptions(p_min=4, p_max=4), relative_tol=TIGHT)
+        Q, _ = optimize_at(
+            problem,
+            so.embed(sg.solve(problem).rotations, 4),
+            StaircaseOptions(p_min=4, p_max=4),
+            relative_tol=TIGHT,
+        )
     p = Q.shape[-1]
     Q_plus = so.embed(Q, p + 1)
     assert Q_plus.shape == (problem.n, p + 1, p + 1) and is_rotation_stack(Q_plus)
     np.testing.assert_array_equal(Q_plus[:, :p, :p], Q)
     np.testing.assert_array_equal(Q_plus[:, p, p], 1.0)
-    assert problem.cost(Q_plus[:, :, :d]) == pytest.approx(problem.cost(Q[:, :, :d]),
-                                                           rel=1e-14)
+    assert problem.cost(Q_plus[:, :, :d]) == pytest.approx(problem.cost(Q[:, :, :d]), rel=1e-14)
     graph_p, graph_up = sg.build_graph(problem, p), sg.build_graph(problem, p + 1)
     assert graph_up.error(son_to_values(problem.keys, Q_plus)) == pytest.approx(
-        graph_p.error(son_to_values(problem.keys, Q)), rel=1e-12)
+        graph_p.error(son_to_values(problem.keys, Q)), rel=1e-12
+    )
     assert gradient_norm(problem, Q) < 1e-8
     assert gradient_norm(problem, Q_plus) < 1e-8
     before, _ = certificate_of(problem, Q[:, :, :d])
@@ -129,12 +138,12 @@ def test_round_solution_recovers_a_rank_d_factor_up_to_gauge(d, p, seed):
     rng = np.random.default_rng(100 * d + 10 * p + seed)
     n = 12
     R = so.random_rotations(n, d, rng)
-    U, _ = np.linalg.qr(rng.standard_normal((p, d)))   # p x d, orthonormal columns
-    S = U @ R                                           # S_i = U R_i, shape (n, p, d)
+    U, _ = np.linalg.qr(rng.standard_normal((p, d)))  # p x d, orthonormal columns
+    S = U @ R  # S_i = U R_i, shape (n, p, d)
     rounded = round_solution(S)
     assert rounded.shape == (n, d, d) and is_rotation_stack(rounded, atol=1e-12)
     G = rounded[0] @ R[0].T
-    assert is_rotation_stack(G[None], atol=1e-12)      # one global rotation, not a reflection
+    assert is_rotation_stack(G[None], atol=1e-12)  # one global rotation, not a reflection
     np.testing.assert_allclose(rounded, G @ R, atol=1e-12)
     # In 9 of these 18 cases eigh's basis U_d of span(U) has det(U_d^T U) = -1, so both
     # branches of Algorithm 1's sign flip (lines 3-6) are exercised.
@@ -145,8 +154,9 @@ def test_round_solution_recovers_a_rank_d_factor_up_to_gauge(d, p, seed):
 def test_karcher_sk_variant_certified_at_the_sa_cost(seed, backend, linear_solver):
     problem, _ = random_problem(n=25, extra=30, d=3, noise=0.15, seed=seed)
     plain = sg.solve(problem, method="SA")
-    karcher = sg.solve(problem, method="SA", karcher=1.0, linear_solver=linear_solver,
-                       backend=backend)
+    karcher = sg.solve(
+        problem, method="SA", karcher=1.0, linear_solver=linear_solver, backend=backend
+    )
     assert plain.certified and karcher.certified
     assert karcher.status is Status.CERTIFIED
     assert karcher.cost == pytest.approx(plain.cost, rel=1e-6)
@@ -177,9 +187,15 @@ def test_on_iteration_reports_every_lm_iteration():
     the cost falls by ``decrease`` and the last one is the level's f(S)."""
     import shonan_gtsam as sg
     from conftest import bundled
+
     records = []
-    result = sg.solve(bundled("pose3example-grid.txt"), method="SA", init="random", seed=2,
-                      on_iteration=records.append)
+    result = sg.solve(
+        bundled("pose3example-grid.txt"),
+        method="SA",
+        init="random",
+        seed=2,
+        on_iteration=records.append,
+    )
     assert records and all(isinstance(r, sg.IterationRecord) for r in records)
     assert {r.p for r in records} == {level.p for level in result.levels}
     first_level = [r for r in records if r.p == result.levels[0].p]
@@ -191,11 +207,11 @@ def test_on_iteration_reports_every_lm_iteration():
     assert all(r.decrease > 0 and r.lam > 0 for r in records)
 
 
-
 def _escaping_problem():
     """SADDLE_PROBLEM from its trap start: SL escapes from p = 3 before it certifies."""
-    return random_problem(**SADDLE_PROBLEM)[0], dict(method="SL", init="random",
-                                                      seed=SADDLE_INIT_SEED)
+    return random_problem(**SADDLE_PROBLEM)[0], dict(
+        method="SL", init="random", seed=SADDLE_INIT_SEED
+    )
 
 
 @pytest.mark.parametrize("graph", ["smallGrid3D", "parking-garage", "escape"])
@@ -206,6 +222,7 @@ def test_eigenpair_changes_no_bound_or_status(graph):
     proven PSD within the slack (whose lambda_lower is that shift less its rounding), and
     the summary gives the proven lambda_min >= ...; an escape's level has its eigenpair."""
     from conftest import local
+
     if graph == "escape":
         problem, options = _escaping_problem()
     else:
@@ -214,10 +231,15 @@ def test_eigenpair_changes_no_bound_or_status(graph):
     full = sg.solve(problem, **options, eigenpair=True)
     assert lazy.status is full.status and lazy.certified
     assert (lazy.lower_bound, lazy.cost, lazy.p, lazy.lambda_lower) == (
-        full.lower_bound, full.cost, full.p, full.lambda_lower)
+        full.lower_bound,
+        full.cost,
+        full.p,
+        full.lambda_lower,
+    )
     assert np.array_equal(lazy.rotations, full.rotations)
     assert [(r.p, r.iterations, r.cost, r.lambda_lower) for r in lazy.levels] == [
-        (r.p, r.iterations, r.cost, r.lambda_lower) for r in full.levels]
+        (r.p, r.iterations, r.cost, r.lambda_lower) for r in full.levels
+    ]
     assert np.isnan(lazy.lambda_min) and full.lambda_lower <= full.lambda_min
     sigma_0 = -0.25 * lazy.tolerance / (problem.d * problem.n)
     # lambda_lower = sigma_0 less the factorization's rounding (||E||_1, a priori where that
@@ -239,23 +261,32 @@ def test_classify_decides_every_status_in_one_order():
     from shonan_gtsam.result import classify, combine_statuses, interrupted
 
     def cert(**fields):
-        return SimpleNamespace(**{**dict(proven=True, psd_within_slack=False, converged=True,
-                                         trace=1.0, margin=0.0), **fields})
+        return SimpleNamespace(
+            **{
+                **dict(proven=True, psd_within_slack=False, converged=True, trace=1.0, margin=0.0),
+                **fields,
+            }
+        )
+
     assert classify(cert(), 1.0, 1e-6, lower=1.0, stopped=True) is Status.CERTIFIED
-    assert classify(cert(), 1.0, 1e-6, lower=0.0, stopped=True,
-                    out_of_time=True) is Status.STOPPED
+    assert classify(cert(), 1.0, 1e-6, lower=0.0, stopped=True, out_of_time=True) is Status.STOPPED
     assert classify(cert(), 1.0, 1e-6, lower=0.0, out_of_time=True) is Status.TIME_LIMIT
-    assert classify(cert(proven=False), 1.0, 1e-6, lower=1.0,
-                    estimate=1.0) is Status.ESTIMATED_OPTIMAL
+    assert (
+        classify(cert(proven=False), 1.0, 1e-6, lower=1.0, estimate=1.0) is Status.ESTIMATED_OPTIMAL
+    )
     psd = cert(psd_within_slack=True)
     assert classify(psd, 1.0, 1e-6, lower=0.0) is Status.PRECISION_LIMIT
     assert classify(psd, 1.0, 1e-6, lower=0.0, rounded_cost=2.0) is Status.NOT_TIGHT
     assert classify(cert(), 1.0, 1e-6, lower=0.0) is Status.SUBOPTIMAL
-    assert classify(cert(proven=False, converged=False), 1.0, 1e-6,
-                    lower=-np.inf) is Status.EIG_IMPRECISE
+    assert (
+        classify(cert(proven=False, converged=False), 1.0, 1e-6, lower=-np.inf)
+        is Status.EIG_IMPRECISE
+    )
     assert classify(cert(), 1.0, 1e-6, lower=0.0, levels_left=False) is Status.MAX_RANK
-    assert classify(cert(), 1.0, 1e-6, lower=0.0, levels_left=True,
-                    can_escape=False) is Status.EIG_IMPRECISE
+    assert (
+        classify(cert(), 1.0, 1e-6, lower=0.0, levels_left=True, can_escape=False)
+        is Status.EIG_IMPRECISE
+    )
     assert classify(cert(), 1.0, 1e-6, lower=0.0, levels_left=True) is None
     assert interrupted(Status.NOT_TIGHT, out_of_time=True) is Status.TIME_LIMIT
     assert combine_statuses([Status.CERTIFIED] * 2, False) is Status.PRECISION_LIMIT

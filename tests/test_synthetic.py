@@ -9,14 +9,17 @@ def angles_of(R):
     return np.arccos(np.clip((np.trace(R, axis1=1, axis2=2) - 1) / 2, -1, 1))
 
 
-@pytest.mark.parametrize("make", [
-    lambda s, seed: synthetic.cycle_graph(30, s, seed=seed),
-    lambda s, seed: synthetic.random_graph(40, 100, s, seed=seed),
-    lambda s, seed: synthetic.random_graph(40, 100, s, d=2, seed=seed),
-    lambda s, seed: synthetic.sfm_graph(40, 200, s, 0.0, seed=seed),
-    lambda s, seed: synthetic.slam_graph(50, 2, s, seed=seed),
-    lambda s, seed: synthetic.slam_graph(70, 3, s, seed=seed),
-])
+@pytest.mark.parametrize(
+    "make",
+    [
+        lambda s, seed: synthetic.cycle_graph(30, s, seed=seed),
+        lambda s, seed: synthetic.random_graph(40, 100, s, seed=seed),
+        lambda s, seed: synthetic.random_graph(40, 100, s, d=2, seed=seed),
+        lambda s, seed: synthetic.sfm_graph(40, 200, s, 0.0, seed=seed),
+        lambda s, seed: synthetic.slam_graph(50, 2, s, seed=seed),
+        lambda s, seed: synthetic.slam_graph(70, 3, s, seed=seed),
+    ],
+)
 def test_noiseless_truth_has_zero_cost_and_seeds_reproduce(make):
     problem, truth = make(0.0, 3)
     assert problem.cost(truth) == pytest.approx(0.0, abs=1e-20)
@@ -61,10 +64,10 @@ def test_slam_graph_is_a_chain_with_local_loop_closures(d):
     problem, _ = synthetic.slam_graph(4000, d, seed=1)
     i, j = problem.edges.T
     assert np.all(i < j) and len(np.unique(problem.edges, axis=0)) == len(i)
-    assert np.isin(np.arange(3999), i[j - i == 1]).all()                 # odometry chain
-    assert 2 * len(i) / 4000 == pytest.approx(4.0, abs=0.3)               # average degree
+    assert np.isin(np.arange(3999), i[j - i == 1]).all()  # odometry chain
+    assert 2 * len(i) / 4000 == pytest.approx(4.0, abs=0.3)  # average degree
     w = int(np.ceil(4000 ** (1 / d)))
-    assert (j - i).max() <= (w * w if d == 3 else 2 * w)                   # closures are local
+    assert (j - i).max() <= (w * w if d == 3 else 2 * w)  # closures are local
 
 
 @pytest.mark.parametrize("d", [2, 3])
@@ -72,6 +75,7 @@ def test_slam_pose_graph_measures_the_truth(d):
     """Noiseless: the truth has cost 0 and every measurement is the true relative pose;
     noisy: SE-Sync's weights of the noise, and the certified optimum near the truth."""
     from shonan_gtsam.poses import solve_poses
+
     problem, R, t = synthetic.slam_pose_graph(300, d, sigma=1e-12, sigma_t=1e-12)
     assert problem.cost(R, t) == pytest.approx(0.0, abs=1e-12 * problem.kappa.sum())
     problem, R, t = synthetic.slam_pose_graph(300, d, sigma=0.05, sigma_t=0.1, seed=2)
@@ -79,7 +83,7 @@ def test_slam_pose_graph_measures_the_truth(d):
     assert problem.kappa == pytest.approx(1 / (0.05**2 if d == 2 else 2 * 0.05**2))
     result = solve_poses(problem)
     assert result.certified
-    gauge = R[0] @ result.rotations[0].T     # R_i -> G R_i leaves F unchanged
+    gauge = R[0] @ result.rotations[0].T  # R_i -> G R_i leaves F unchanged
     assert np.abs(gauge @ result.rotations - R).max() < 0.3
     assert result.cost <= problem.cost(R, t)
 
@@ -96,8 +100,10 @@ def test_generators_reject_bad_sizes():
 
 
 def test_solve_certifies_synthetic_problems():
-    for problem, _ in (synthetic.cycle_graph(50, 0.5, seed=2),
-                       synthetic.sfm_graph(50, 300, 0.1, 0.0, seed=2)):
+    for problem, _ in (
+        synthetic.cycle_graph(50, 0.5, seed=2),
+        synthetic.sfm_graph(50, 300, 0.1, 0.0, seed=2),
+    ):
         assert sg.solve(problem).certified
 
 
@@ -106,13 +112,14 @@ def test_sfm_graph_outlier_kinds():
 
     plain, _ = synthetic.sfm_graph(60, 400, 0.01, 0.3, seed=4)
     uniform, truth, bad = synthetic.sfm_graph(60, 400, 0.01, 0.3, seed=4, return_outliers=True)
-    np.testing.assert_array_equal(plain.rotations, uniform.rotations)   # same stream as before
-    mirrored, truth_m, bad_m = synthetic.sfm_graph(60, 400, 0.01, 0.3, seed=4,
-                                                   outliers="structured", return_outliers=True)
+    np.testing.assert_array_equal(plain.rotations, uniform.rotations)  # same stream as before
+    mirrored, truth_m, bad_m = synthetic.sfm_graph(
+        60, 400, 0.01, 0.3, seed=4, outliers="structured", return_outliers=True
+    )
     np.testing.assert_array_equal(bad, bad_m)
     np.testing.assert_array_equal(truth, truth_m)
     angles = residual_angles_deg(residuals(mirrored, truth))
-    assert (angles[bad] > 175).all() and (angles[~bad] < 5).all()   # pi about z, plus noise
+    assert (angles[bad] > 175).all() and (angles[~bad] < 5).all()  # pi about z, plus noise
     with pytest.raises(ValueError, match="outliers must be"):
         synthetic.sfm_graph(10, 20, 0.1, 0.1, outliers="gaussian")
 
@@ -138,8 +145,23 @@ def unit_axes(n, seed):
     return axes / np.linalg.norm(axes, axis=1, keepdims=True)
 
 
-@pytest.mark.parametrize("n, m", [(2, 1), (3, 2), (4, 8), (5, 10), (6, 18), (20, 60), (40, 10),
-                                  (50, 400), (80, 600), (30, 10_000), (300, 1500), (1500, 15000)])
+@pytest.mark.parametrize(
+    "n, m",
+    [
+        (2, 1),
+        (3, 2),
+        (4, 8),
+        (5, 10),
+        (6, 18),
+        (20, 60),
+        (40, 10),
+        (50, 400),
+        (80, 600),
+        (30, 10_000),
+        (300, 1500),
+        (1500, 15000),
+    ],
+)
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_view_graph_equals_the_dense_construction(n, m, seed):
     axes = unit_axes(n, seed)
@@ -151,7 +173,7 @@ def test_sfm_graph_of_1e5_cameras_builds_in_seconds():
 
     start = time.perf_counter()
     problem, truth = synthetic.sfm_graph(100_000, 500_000, 0.05, 0.0, seed=0)
-    assert time.perf_counter() - start < 60        # ~6 s here; the n x n version needed 80 GB
+    assert time.perf_counter() - start < 60  # ~6 s here; the n x n version needed 80 GB
     assert problem.m == 500_000 and problem.components()[0] == 1
     assert truth.shape == (100_000, 3, 3)
 

@@ -1,4 +1,5 @@
 """A solve runs BLAS on one thread (shonan_gtsam.threads) and gives the user's setting back."""
+
 import pytest
 from threadpoolctl import threadpool_info, threadpool_limits
 
@@ -8,8 +9,9 @@ from shonan_gtsam.robust import solve_robust
 
 
 def blas_threads():
-    return [library["num_threads"] for library in threadpool_info()
-            if library["user_api"] == "blas"]
+    return [
+        library["num_threads"] for library in threadpool_info() if library["user_api"] == "blas"
+    ]
 
 
 @pytest.mark.parametrize("entry", ["solve", "solve_robust"])
@@ -17,7 +19,7 @@ def test_blas_runs_on_one_thread_inside_and_as_the_user_set_it_after(entry):
     problem = synthetic.random_graph(60, 180, 0.1, seed=0)[0]
     seen = []
     with threadpool_limits(limits=2, user_api="blas"):
-        before = blas_threads()   # 2, or fewer for a library built for fewer
+        before = blas_threads()  # 2, or fewer for a library built for fewer
         if entry == "solve":
             sg.solve(problem, progress=lambda record: seen.append(blas_threads()))
         else:
@@ -31,8 +33,12 @@ def test_the_limit_keeps_the_signature():
 
     assert "on_phase" in inspect.signature(sg.solve).parameters
     assert "options" in inspect.signature(sg.solve).parameters
-    assert set(inspect.signature(solve_robust).parameters) == {"problem", "options", "progress",
-                                                                "keywords"}
+    assert set(inspect.signature(solve_robust).parameters) == {
+        "problem",
+        "options",
+        "progress",
+        "keywords",
+    }
 
 
 def test_threads_option_limits_blas_and_the_kernels_for_the_call(monkeypatch):
@@ -41,14 +47,18 @@ def test_threads_option_limits_blas_and_the_kernels_for_the_call(monkeypatch):
     import os
 
     from shonan_gtsam import _core
+
     monkeypatch.delenv("SHONAN_GTSAM_THREADS", raising=False)
     problem = synthetic.random_graph(60, 180, 0.1, seed=0)[0]
     default = _core.threads()
     seen = []
     with threadpool_limits(limits=2, user_api="blas"):
         before = blas_threads()
-        result = sg.solve(problem, threads=1,
-                          progress=lambda record: seen.append((blas_threads(), _core.threads())))
+        result = sg.solve(
+            problem,
+            threads=1,
+            progress=lambda record: seen.append((blas_threads(), _core.threads())),
+        )
         assert seen and all(set(blas) == {1} and kernels == 1 for blas, kernels in seen)
         assert blas_threads() == before
     assert "SHONAN_GTSAM_THREADS" not in os.environ and _core.threads() == default

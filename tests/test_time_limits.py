@@ -1,6 +1,7 @@
 """Issue 27.6: a time limit limits. BD (sweeps and initialization), RAveSS (iterations) and the
 staircase (inside LM) stop near it with Status.TIME_LIMIT, the best point so far and its
 proven bound; time_limit=0 returns the start, rounded and certified."""
+
 import math
 import time
 
@@ -43,7 +44,7 @@ def test_a_run_ends_within_its_time_limit(problem, optimum, method, init, time_l
     result = sg.solve(problem, method=method, init=init, time_limit=time_limit)
     assert time.perf_counter() - began <= time_limit + OVERRUN
     assert result.lower_bound <= optimum * (1 + 1e-12) <= result.cost * (1 + 1e-12)
-    if time_limit == 0 or method == "BD":   # RAveSS and SL may finish within 0.3 s
+    if time_limit == 0 or method == "BD":  # RAveSS and SL may finish within 0.3 s
         assert_stopped_with_a_valid_bound(result, optimum)
 
 
@@ -64,6 +65,7 @@ def test_ravess_starts_no_iteration_it_cannot_finish(monkeypatch):
     def slow_step(*args, **kwargs):
         time.sleep(0.3)
         return step(*args, **kwargs)
+
     monkeypatch.setattr(primal_dual, "primal_step", slow_step)
     began = time.perf_counter()
     result = primal_dual.solve_primal_dual(problem, time_limit=0.5)
@@ -78,10 +80,11 @@ def test_ravess_returns_its_lowest_cost_iterate(monkeypatch):
 
     def worse_second_step(*args, **kwargs):
         R, values, ok = step(*args, **kwargs)
-        if costs:                                  # turn the second iterate into a bad one
+        if costs:  # turn the second iterate into a bad one
             R = so.random_rotations(problem.n, 3, np.random.default_rng(5))
         costs.append(problem.cost(R))
         return R, values, False
+
     monkeypatch.setattr(primal_dual, "primal_step", worse_second_step)
     result = primal_dual.solve_primal_dual(problem, max_iterations=2)
     assert costs[1] > costs[0] and result.cost == pytest.approx(costs[0], rel=1e-12)
@@ -100,7 +103,7 @@ def test_bcd_sweeps_stop_once_their_seconds_have_passed():
     Z = np.asfortranarray(np.eye(36))
     adjacency = block_adjacency(problem)
     _core.bcd_sweeps(Z, *adjacency, 5, 0.0)
-    np.testing.assert_array_equal(Z, np.eye(36))              # no update started
+    np.testing.assert_array_equal(Z, np.eye(36))  # no update started
     _core.bcd_sweeps(Z, *adjacency, 1, math.inf)
     assert not np.array_equal(Z, np.eye(36))
     with pytest.raises(ValueError, match="NaN"):
@@ -135,4 +138,5 @@ def test_past_its_deadline_a_solve_builds_no_pattern_laplacian_or_analysis(monke
     assert result.status is Status.TIME_LIMIT and result.lower_bound == 0.0
     assert result.cost == pytest.approx(problem.cost(result.rotations))
     assert np.isfinite(result.cost) and result.cost < problem.cost(
-        np.broadcast_to(np.eye(3), (problem.n, 3, 3)))
+        np.broadcast_to(np.eye(3), (problem.n, 3, 3))
+    )

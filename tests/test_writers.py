@@ -1,16 +1,15 @@
 import json
+import subprocess
+import sys
 
 import gtsam
 import numpy as np
 import pytest
 
 import shonan_gtsam as sg
-import subprocess
-import sys
-
+from conftest import bundled, random_problem
 from shonan_gtsam.io import write_measurements_g2o, write_poses_g2o, write_report
 from shonan_gtsam.posegraph import solve_translations
-from conftest import bundled, random_problem
 
 
 @pytest.mark.parametrize("d", [2, 3])
@@ -31,6 +30,7 @@ def test_a_failed_write_leaves_the_old_file_and_no_temporary(tmp_path, monkeypat
     (here the second vertex) keeps the previous content, and the new file gets the mode a
     plain open() would give it."""
     from shonan_gtsam import io
+
     problem, _ = random_problem(n=6, extra=4, d=3, noise=0.05, seed=1)
     result = sg.solve(problem)
     path = tmp_path / "out.g2o"
@@ -42,6 +42,7 @@ def test_a_failed_write_leaves_the_old_file_and_no_temporary(tmp_path, monkeypat
         if len(calls) == 2:
             raise OSError("disk failed")
         return np.array([0.0, 0.0, 0.0, 1.0])
+
     monkeypatch.setattr(io, "rotation_to_quaternion", failing)
     with pytest.raises(OSError, match="disk failed"):
         write_poses_g2o(path, result.keys, result.rotations)
@@ -73,9 +74,11 @@ def test_json_and_csv_reports(tmp_path):
 
 def test_report_of_disconnected_problem_lists_components(tmp_path):
     a, _ = random_problem(n=6, extra=4, d=3, noise=0.05, seed=1)
-    problem = sg.Problem.from_arrays(np.vstack([a.edges, a.edges + 10]),
-                                     np.concatenate([a.rotations, a.rotations]),
-                                     keys=np.concatenate([a.keys, a.keys + 10, [99]]))
+    problem = sg.Problem.from_arrays(
+        np.vstack([a.edges, a.edges + 10]),
+        np.concatenate([a.rotations, a.rotations]),
+        keys=np.concatenate([a.keys, a.keys + 10, [99]]),
+    )
     result = sg.solve(problem)
     write_report(tmp_path / "r.json", result)
     report = json.loads((tmp_path / "r.json").read_text())
@@ -109,7 +112,7 @@ def test_translations_given_optimal_rotations_are_a_good_pose_initialization():
     gradient = np.zeros_like(t)
     np.add.at(gradient, j, tau[:, None] * residual)
     np.add.at(gradient, i, -tau[:, None] * residual)
-    np.testing.assert_allclose(gradient[1:], 0, atol=1e-9)   # index 0 is the anchor
+    np.testing.assert_allclose(gradient[1:], 0, atol=1e-9)  # index 0 is the anchor
     graph, initial = gtsam.readG2o(path, True)
     ours = gtsam.Values()
     for key, R, position in zip(problem.keys, result.rotations, t):
@@ -123,26 +126,48 @@ def test_translations_given_optimal_rotations_are_a_good_pose_initialization():
 @pytest.mark.e2e
 def test_cli_out_writes_poses_and_summary_json(tmp_path):
     out, report = tmp_path / "poses.g2o", tmp_path / "report.json"
-    run = subprocess.run([sys.executable, "-m", "shonan_gtsam", "solve", "pose3example-grid",
-                          "--out", str(out), "--summary-json", str(report), "--quiet"],
-                         capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    run = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "shonan_gtsam",
+            "solve",
+            "pose3example-grid",
+            "--out",
+            str(out),
+            "--summary-json",
+            str(report),
+            "--quiet",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=tmp_path,
+    )
     assert run.returncode == 0, run.stderr
     _, values = gtsam.readG2o(str(out), True)
     assert values.size() == 27
-    assert np.abs(values.atPose3(5).translation()).max() > 0.1   # real translations
+    assert np.abs(values.atPose3(5).translation()).max() > 0.1  # real translations
     assert json.loads(report.read_text())["certified"] is True
 
 
 @pytest.mark.e2e
 def test_cli_says_when_repeated_measurements_are_kept(tmp_path):
     path = tmp_path / "dup.g2o"
-    path.write_text("EDGE_SE2 0 1 1 0 0.1 1 0 0 1 0 4\nEDGE_SE2 1 0 -1 0 -0.1 1 0 0 1 0 9\n"
-                    "EDGE_SE2 1 2 0 1 0.2 1 0 0 1 0 4\n")
-    command = [sys.executable, "-m", "shonan_gtsam", "solve", str(path)]   # the header says it
+    path.write_text(
+        "EDGE_SE2 0 1 1 0 0.1 1 0 0 1 0 4\nEDGE_SE2 1 0 -1 0 -0.1 1 0 0 1 0 9\n"
+        "EDGE_SE2 1 2 0 1 0.2 1 0 0 1 0 4\n"
+    )
+    command = [sys.executable, "-m", "shonan_gtsam", "solve", str(path)]  # the header says it
     kept = subprocess.run(command, capture_output=True, text=True, timeout=120, cwd=tmp_path)
     assert kept.returncode == 0 and "1 repeated measurements of a pair kept" in kept.stderr
-    first = subprocess.run(command + ["--duplicates", "first"], capture_output=True, text=True,
-                           timeout=120, cwd=tmp_path)
+    first = subprocess.run(
+        command + ["--duplicates", "first"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=tmp_path,
+    )
     assert first.returncode == 0 and "repeated measurements" not in first.stderr
 
 
@@ -158,8 +183,9 @@ def test_measurements_g2o_read_back_as_the_same_problem(tmp_path, d):
     kind = gtsam.ShonanAveraging2 if d == 2 else gtsam.ShonanAveraging3
     assert kind(str(path)).numberMeasurements() == problem.m
     with pytest.raises(ValueError, match="d = 4"):
-        write_measurements_g2o(path, problem.edges, np.tile(np.eye(4), (problem.m, 1, 1)),
-                               problem.weights)
+        write_measurements_g2o(
+            path, problem.edges, np.tile(np.eye(4), (problem.m, 1, 1)), problem.weights
+        )
 
 
 @pytest.mark.e2e
@@ -171,12 +197,16 @@ def test_cli_out_is_in_the_frame_of_each_components_smallest_vertex(tmp_path):
     lines.append("EDGE_SE2 5 3 -1.5 0.5 -0.55 10 0 0 10 0 10")
     path.write_text("\n".join(lines) + "\n")
     out = tmp_path / "poses.g2o"
-    run = subprocess.run([sys.executable, "-m", "shonan_gtsam", "solve", str(path), "--out",
-                          str(out), "--quiet"], capture_output=True, text=True, timeout=120,
-                         cwd=tmp_path)
+    run = subprocess.run(
+        [sys.executable, "-m", "shonan_gtsam", "solve", str(path), "--out", str(out), "--quiet"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=tmp_path,
+    )
     assert run.returncode == 0, run.stderr
     _, values = gtsam.readG2o(str(out), False)
-    for key in (3, 7):   # components {3, 4, 5} and {7, 8}
+    for key in (3, 7):  # components {3, 4, 5} and {7, 8}
         pose = values.atPose2(key)
         assert abs(pose.theta()) < 1e-12 and np.abs(pose.translation()).max() < 1e-12
     assert abs(values.atPose2(4).theta() - 0.3) < 0.1

@@ -45,20 +45,37 @@ optimum, or fails), our status and proven relative gap.
 ``sesync_rot`` is not a dependency: ``--sesync PATH`` or ``$SHONAN_SESYNC`` names it, and
 without it the SE-Sync columns are left empty with a note.
 """
+
 from __future__ import annotations
 
 import argparse
 import sys
 
 from .averaging import bench_multiple, bench_single_means, print_averaging
-from .gtsam_peer import gtsam_fast
 from .common import DATASETS, median_time
-from .core import (CORE_QUICK_SIZES, CORE_SCALING_SIZES, bench_core, bench_factor,
-                   core_scaling, print_core)
+from .core import (
+    CORE_QUICK_SIZES,
+    CORE_SCALING_SIZES,
+    bench_core,
+    bench_factor,
+    core_scaling,
+    print_core,
+)
+from .gtsam_peer import gtsam_fast
 from .posegraph import POSEGRAPH_DATASETS, bench_posegraph, gtsam_lm
 
-__all__ = ["main", "bench_core", "bench_factor", "bench_single_means", "bench_multiple",
-           "bench_posegraph", "gtsam_fast", "gtsam_lm", "median_time", "SUITES"]
+__all__ = [
+    "main",
+    "bench_core",
+    "bench_factor",
+    "bench_single_means",
+    "bench_multiple",
+    "bench_posegraph",
+    "gtsam_fast",
+    "gtsam_lm",
+    "median_time",
+    "SUITES",
+]
 
 #: The suites, in ``--help`` order.
 SUITES = ["core", "factor", "averaging", "posegraph", "robust", "scale", "paper"]
@@ -91,27 +108,41 @@ def main(argv=None) -> None:
     argv = sys.argv[1:] if argv is None else list(argv)
     if argv[:1] == ["paper"]:
         from .report import main as report_main
+
         report_main(argv[1:])
         return
     if argv[:1] == ["robust"]:
         from .robust import main as robust_main
+
         robust_main(argv[1:])
         return
     if argv[:1] == ["scale"]:
         from .scale import main as scale_main
+
         scale_main(argv[1:])
         return
-    parser = argparse.ArgumentParser(prog="shonan bench", description=DESCRIPTION,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        prog="shonan bench",
+        description=DESCRIPTION,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     parser.add_argument("suite", nargs="?", default="core", choices=SUITES)
     parser.add_argument("--repeats", type=int, default=3, help="runs per timing (median)")
     parser.add_argument("--quick", action="store_true", help="tiny inputs (smoke test)")
-    parser.add_argument("--max-n", type=int, default=None,
-                        help="core: the largest graph of the scaling run (default "
-                             f"{CORE_SCALING_SIZES[-1]}; 0 leaves the scaling run out)")
-    parser.add_argument("--sesync", metavar="PATH", default=None,
-                        help="posegraph: SE-Sync's sesync_rot binary (default $SHONAN_SESYNC; "
-                             "without either the SE-Sync columns are skipped)")
+    parser.add_argument(
+        "--max-n",
+        type=int,
+        default=None,
+        help="core: the largest graph of the scaling run (default "
+        f"{CORE_SCALING_SIZES[-1]}; 0 leaves the scaling run out)",
+    )
+    parser.add_argument(
+        "--sesync",
+        metavar="PATH",
+        default=None,
+        help="posegraph: SE-Sync's sesync_rot binary (default $SHONAN_SESYNC; "
+        "without either the SE-Sync columns are skipped)",
+    )
     args = parser.parse_args(argv)
     repeats = 1 if args.quick else args.repeats
     if args.suite == "averaging":
@@ -120,8 +151,11 @@ def main(argv=None) -> None:
         print_averaging(bench_single_means(n, repeats), bench_multiple(name), n, repeats, name)
         return
     if args.suite == "posegraph":
-        bench_posegraph(["tinyGrid3D"] if args.quick else POSEGRAPH_DATASETS,
-                        repeats=repeats, sesync=args.sesync)
+        bench_posegraph(
+            ["tinyGrid3D"] if args.quick else POSEGRAPH_DATASETS,
+            repeats=repeats,
+            sesync=args.sesync,
+        )
         return
     if args.suite == "core":
         print_core(bench_core(repeats, ["pose3example-grid"] if args.quick else DATASETS))

@@ -1,4 +1,5 @@
 """``python -m shonan_bench``."""
+
 from . import main
 
 main()

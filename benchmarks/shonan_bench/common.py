@@ -1,4 +1,5 @@
 """Shared helpers of the benchmarks: timing and the bundled datasets."""
+
 from __future__ import annotations
 
 import statistics

@@ -1,4 +1,5 @@
 """GTSAM's own ``ShonanAveraging3``, the peer every benchmark compares with."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -30,8 +31,11 @@ def gtsam_from_problem(problem: Problem) -> gtsam.ShonanAveraging3:
     them), isotropic noise of precision kappa (d = 3 only), in :func:`gtsam_parameters`."""
     measurements = gtsam.BinaryMeasurementsRot3()
     for (i, j), R, kappa in zip(problem.edges.tolist(), problem.rotations, problem.weights):
-        measurements.append(gtsam.BinaryMeasurementRot3(
-            i, j, gtsam.Rot3(R), gtsam.noiseModel.Isotropic.Precision(3, float(kappa))))
+        measurements.append(
+            gtsam.BinaryMeasurementRot3(
+                i, j, gtsam.Rot3(R), gtsam.noiseModel.Isotropic.Precision(3, float(kappa))
+            )
+        )
     return gtsam.ShonanAveraging3(measurements, gtsam_parameters())
 
 
@@ -61,8 +65,13 @@ def lift(rotations: np.ndarray, p: int) -> gtsam.Values:
     return values
 
 
-def gtsam_staircase(shonan: gtsam.ShonanAveraging3, rotations: np.ndarray, p_min: int,
-                    p_max: int, threshold: float = -1e-4) -> GtsamRun:
+def gtsam_staircase(
+    shonan: gtsam.ShonanAveraging3,
+    rotations: np.ndarray,
+    p_min: int,
+    p_max: int,
+    threshold: float = -1e-4,
+) -> GtsamRun:
     """``shonan.run(initial, p_min, p_max)`` of GTSAM 4.3, step for step through its own C++
     calls (``tryOptimizingAt``, ``computeMinEigenVector``, ``initializeWithDescent``,
     ``roundSolution``), so that its last lifted point can be checked.
@@ -80,5 +89,4 @@ def gtsam_staircase(shonan: gtsam.ShonanAveraging3, rotations: np.ndarray, p_min
             return GtsamRun(shonan.roundSolution(Q), float(lambda_min), p, Q)
         if p < p_max:
             Q = shonan.initializeWithDescent(p + 1, Q, vector, lambda_min)
-    raise RuntimeError(f"GTSAM's staircase did not reach lambda_min > {threshold} by p = "
-                       f"{p_max}")
+    raise RuntimeError(f"GTSAM's staircase did not reach lambda_min > {threshold} by p = {p_max}")

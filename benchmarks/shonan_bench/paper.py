@@ -32,6 +32,7 @@ Method and a Closed-Form for Cycle Graphs", ICCV 2021):
 - Table 2: the closed-form C-RAveSS on cycle graphs (the Table 2 generator above), |lambda_0|
   at machine precision, and delta* = f(SA) - f(C-RAveSS) (orders of magnitude).
 """
+
 from __future__ import annotations
 
 import sys
@@ -42,13 +43,13 @@ from pathlib import Path
 import numpy as np
 
 from shonan_gtsam import io
-from shonan_gtsam.certificate import certificate_matrix, certify, lambda_blocks
-from .gtsam_peer import gtsam_from_problem, gtsam_staircase
+from shonan_gtsam.certificate import certificate_matrix, certify, certify_rotations, lambda_blocks
 from shonan_gtsam.methods import PRESETS, solve
 from shonan_gtsam.problem import Problem, duplicate_mask
 from shonan_gtsam.result import Result
-from shonan_gtsam.certificate import certify_rotations
 from shonan_gtsam.synthetic import cycle_graph, random_initialization
+
+from .gtsam_peer import gtsam_from_problem, gtsam_staircase
 
 #: The published values live with the regression tests that check them, in this repository's
 #: tests/regression/paper_values.py; the lab reads them from there (and the report as
@@ -56,8 +57,7 @@ from shonan_gtsam.synthetic import cycle_graph, random_initialization
 PUBLISHED = Path(__file__).resolve().parents[2] / "tests" / "regression"
 if str(PUBLISHED) not in sys.path:
     sys.path.append(str(PUBLISHED))
-from paper_values import (RAVESS_TABLE1, RAVESS_TABLE2, SHONAN_TABLE1,  # noqa: E402,F401
-                          SHONAN_TABLE2, SHONAN_YFCC)
+from paper_values import RAVESS_TABLE1, RAVESS_TABLE2, SHONAN_TABLE1, SHONAN_TABLE2, SHONAN_YFCC  # noqa: E402,F401
 
 #: The Shonan paper's success test (Sec. 5.2).
 SUCCESS_LAMBDA, SUCCESS_RELATIVE_COST = -1e-4, 0.05
@@ -100,8 +100,11 @@ class Trial:
     def false_certificate(self) -> bool:
         """The method's lambda_min passed the paper's test, but lambda_checked proves its
         lifted point has an eigenvalue below -1e-4 (GTSAM only)."""
-        return (self.lambda_checked is not None and self.lambda_min >= SUCCESS_LAMBDA
-                and self.lambda_checked < SUCCESS_LAMBDA)
+        return (
+            self.lambda_checked is not None
+            and self.lambda_min >= SUCCESS_LAMBDA
+            and self.lambda_checked < SUCCESS_LAMBDA
+        )
 
     @property
     def error(self) -> float:
@@ -154,16 +157,22 @@ def ravess_objective(problem: Problem, R: np.ndarray, norms: np.ndarray | None =
     i, j = problem.edges.T
     measured = problem.rotations
     if norms is not None:
-        s2 = (norms ** 2)[:, None, None]
+        s2 = (norms**2)[:, None, None]
         measured = (1 - s2) * np.eye(problem.d) + s2 * measured
     traces = np.einsum("mba,mbc,mca->m", R[j], R[i], measured)
     return -(problem.d * problem.n + 2 * float(traces.sum()))
 
 
 # ---------------------------------------------------------------------------- solvers
-def run_gtsam(problem: Problem, init: np.ndarray, *, p_min: int = P_MIN, p_max: int = 30,
-              rtol: float = 1e-6,
-              atol: float = 1e-14) -> tuple[Result, float, float, int, float]:
+def run_gtsam(
+    problem: Problem,
+    init: np.ndarray,
+    *,
+    p_min: int = P_MIN,
+    p_max: int = 30,
+    rtol: float = 1e-6,
+    atol: float = 1e-14,
+) -> tuple[Result, float, float, int, float]:
     """GTSAM 4.3's ``ShonanAveraging3.run(initial, p_min, p_max)`` from rotations ``init``
     (GTSAM lifts them to SO(p_min)), in :func:`shonan_bench.gtsam_peer.gtsam_parameters`,
     through :func:`~shonan_bench.gtsam_peer.gtsam_staircase` (the same calls as ``run``).
@@ -179,8 +188,13 @@ def run_gtsam(problem: Problem, init: np.ndarray, *, p_min: int = P_MIN, p_max: 
     run = gtsam_staircase(shonan, init, p_min, p_max)
     seconds = time.perf_counter() - start
     R = np.array([run.values.atRot3(k).matrix() for k in range(problem.n)])
-    return (certify_rotations(problem, R, GTSAM, rtol=rtol, atol=atol), run.lambda_min,
-            seconds, run.p, lifted_lambda(problem, run.lifted))
+    return (
+        certify_rotations(problem, R, GTSAM, rtol=rtol, atol=atol),
+        run.lambda_min,
+        seconds,
+        run.p,
+        lifted_lambda(problem, run.lifted),
+    )
 
 
 def lifted_lambda(problem: Problem, S: np.ndarray) -> float:
@@ -197,15 +211,23 @@ def lifted_lambda(problem: Problem, S: np.ndarray) -> float:
 def _start(method: str, start: np.ndarray, seed: int) -> dict:
     """solve() arguments of the paper's protocol for each method: its random start, and for
     the staircase the eigenpair at every level (lambda_min is reported)."""
-    if method in PRESETS:   # Haar-random at p_min (Shonan Sec. 5)
+    if method in PRESETS:  # Haar-random at p_min (Shonan Sec. 5)
         return dict(init="random", seed=seed, eigenpair=True)
     if method in ("LM", "BD"):
-        return dict(init=start)                   # angles uniform in (-pi, pi)
+        return dict(init=start)  # angles uniform in (-pi, pi)
     return {}
 
 
-def run_method(problem: Problem, method: str, start: np.ndarray, seed: int, optimum: float, *,
-               time_limit: float = 60.0, **ids) -> Trial:
+def run_method(
+    problem: Problem,
+    method: str,
+    start: np.ndarray,
+    seed: int,
+    optimum: float,
+    *,
+    time_limit: float = 60.0,
+    **ids,
+) -> Trial:
     """One method (a solve() method or :data:`GTSAM`) from the trial's start, as a Trial
     against the optimal cost ``optimum``; ``ids`` are the Trial's n, sigma and dataset."""
     if method == GTSAM:
@@ -219,40 +241,86 @@ def run_method(problem: Problem, method: str, start: np.ndarray, seed: int, opti
         result = solve(problem, method=method, **options)
         lambda_min, seconds, p = result.lambda_min, result.timings["total"], result.p
         levels = tuple((r.p, r.cost, r.lambda_min) for r in result.levels)
-    return Trial(seed=seed, method=method, cost=result.cost, optimum=optimum,
-                 lambda_min=lambda_min, certified=result.certified, status=result.status.name,
-                 seconds=seconds, p=p, levels=levels, lambda_checked=lambda_checked, **ids)
+    return Trial(
+        seed=seed,
+        method=method,
+        cost=result.cost,
+        optimum=optimum,
+        lambda_min=lambda_min,
+        certified=result.certified,
+        status=result.status.name,
+        seconds=seconds,
+        p=p,
+        levels=levels,
+        lambda_checked=lambda_checked,
+        **ids,
+    )
 
 
 # ---------------------------------------------------------------------------- protocols
-def run_trial(n: int, sigma: float, seed: int, methods, *, time_limit: float = 60.0,
-              optimum: Result | None = None) -> list[Trial]:
+def run_trial(
+    n: int,
+    sigma: float,
+    seed: int,
+    methods,
+    *,
+    time_limit: float = 60.0,
+    optimum: Result | None = None,
+) -> list[Trial]:
     """Each method on the seeded Table 2 trial, against C-RAveSS's certified closed-form
     optimum (``"C-RAveSS"`` may itself be one of the methods)."""
     problem, start = table2_problem(n, sigma, seed)
     optimum = solve(problem, method="C-RAveSS") if optimum is None else optimum
-    return [run_method(problem, method, start, seed, optimum.cost, time_limit=time_limit,
-                       n=n, sigma=sigma) for method in methods]
+    return [
+        run_method(
+            problem, method, start, seed, optimum.cost, time_limit=time_limit, n=n, sigma=sigma
+        )
+        for method in methods
+    ]
 
 
 def run_trials(configs, methods, *, time_limit: float = 60.0, map=map) -> list[Trial]:
     """All trials of ``configs`` (iterable of (n, sigma, seed)); ``map`` may be a parallel
     map (e.g. a Dask client's), each call being independent and seeded."""
+
     def table2_trials(config):
         n, sigma, seed = config
         return run_trial(n, sigma, seed, methods, time_limit=time_limit)
+
     return [trial for trials in map(table2_trials, list(configs)) for trial in trials]
 
 
-def dataset_trials(name: str, problem: Problem, seeds, methods, *, optimum: float,
-                   time_limit: float = 60.0, map=map) -> list[Trial]:
+def dataset_trials(
+    name: str,
+    problem: Problem,
+    seeds,
+    methods,
+    *,
+    optimum: float,
+    time_limit: float = 60.0,
+    map=map,
+) -> list[Trial]:
     """App. C's protocol on one graph: each method from each seeded random start (Haar at
     p_min for the staircase presets, :func:`random_start` for LM, BD and GTSAM), against
     the certified optimal cost ``optimum``; ``map`` as in :func:`run_trials`."""
+
     def appendix_c_trials(seed):
         start = random_start(problem.n, seed)
-        return [run_method(problem, method, start, seed, optimum, time_limit=time_limit,
-                           n=problem.n, sigma=None, dataset=name) for method in methods]
+        return [
+            run_method(
+                problem,
+                method,
+                start,
+                seed,
+                optimum,
+                time_limit=time_limit,
+                n=problem.n,
+                sigma=None,
+                dataset=name,
+            )
+            for method in methods
+        ]
+
     return [trial for trials in map(appendix_c_trials, list(seeds)) for trial in trials]
 
 
@@ -269,15 +337,22 @@ def summarize(trials: list[Trial]) -> list[dict]:
     for (dataset, n, sigma, method), group in groups.items():
         good = [t for t in group if t.success]
         times = [t.seconds for t in good]
-        rows.append(dict(dataset=dataset, n=n, sigma=sigma, method=method, runs=len(group),
-                         error=100 * float(np.mean([t.error for t in good])) if good else np.nan,
-                         seconds=float(np.mean(times)) if good else np.nan,
-                         seconds_min=min(times, default=np.nan),
-                         seconds_max=max(times, default=np.nan),
-                         seconds_all=float(np.mean([t.seconds for t in group])),
-                         success=len(good) / len(group),
-                         certified=float(np.mean([t.certified for t in group])),
-                         false_certificates=float(np.mean([t.false_certificate
-                                                           for t in group])),
-                         paper=None if dataset else SHONAN_TABLE2.get((n, sigma), {}).get(method)))
+        rows.append(
+            dict(
+                dataset=dataset,
+                n=n,
+                sigma=sigma,
+                method=method,
+                runs=len(group),
+                error=100 * float(np.mean([t.error for t in good])) if good else np.nan,
+                seconds=float(np.mean(times)) if good else np.nan,
+                seconds_min=min(times, default=np.nan),
+                seconds_max=max(times, default=np.nan),
+                seconds_all=float(np.mean([t.seconds for t in group])),
+                success=len(good) / len(group),
+                certified=float(np.mean([t.certified for t in group])),
+                false_certificates=float(np.mean([t.false_certificate for t in group])),
+                paper=None if dataset else SHONAN_TABLE2.get((n, sigma), {}).get(method),
+            )
+        )
     return rows

@@ -1,5 +1,6 @@
 """``posegraph`` suite: the whole call ``solve_poses(path)`` against SE-Sync and GTSAM's LM on
 the SE-Sync graphs (see :mod:`shonan_bench`)."""
+
 from __future__ import annotations
 
 import math
@@ -17,9 +18,20 @@ from shonan_gtsam.poses import PoseProblem, solve_poses
 
 #: The SE-Sync graphs the posegraph suite looks for, 3D then 2D (rim is not in the registry:
 #: it runs when a copy is added there).
-POSEGRAPH_DATASETS = ["tinyGrid3D", "smallGrid3D", "parking-garage", "sphere2500",
-                      "sphere_bignoise_vertex3", "torus3D", "cubicle", "rim", "intel", "MIT",
-                      "manhattan", "city10000"]
+POSEGRAPH_DATASETS = [
+    "tinyGrid3D",
+    "smallGrid3D",
+    "parking-garage",
+    "sphere2500",
+    "sphere_bignoise_vertex3",
+    "torus3D",
+    "cubicle",
+    "rim",
+    "intel",
+    "MIT",
+    "manhattan",
+    "city10000",
+]
 
 #: SE-Sync's construction takes seconds under OpenMP's default threads on a shared machine:
 #: one thread each, as ../shared/peers/run.py runs it.
@@ -33,8 +45,9 @@ def sesync_binary(option: str | None = None) -> tuple[str | None, str]:
     ``$SHONAN_SESYNC``; None with the reason when neither names an executable."""
     given = option or os.environ.get("SHONAN_SESYNC")
     if not given:
-        return None, ("SE-Sync columns skipped: no sesync_rot binary (--sesync PATH or "
-                      "SHONAN_SESYNC)")
+        return None, (
+            "SE-Sync columns skipped: no sesync_rot binary (--sesync PATH or SHONAN_SESYNC)"
+        )
     found = shutil.which(given)
     if found is None:
         return None, f"SE-Sync columns skipped: {given!r} is not an executable file"
@@ -55,8 +68,13 @@ def run_sesync(binary: str, path: str, options=()) -> dict:
     """One ``sesync_rot path --threads 1 [options]`` run: its SESYNC_RESULT, ``seconds`` =
     its t_total (read + construction + solve, process start excluded), ``F`` = Fxhat."""
     command = [binary, path, "--threads", "1", *options]
-    run = subprocess.run(command, capture_output=True, text=True, timeout=SESYNC_TIMEOUT,
-                         env=dict(os.environ, **ONE_THREAD))
+    run = subprocess.run(
+        command,
+        capture_output=True,
+        text=True,
+        timeout=SESYNC_TIMEOUT,
+        env=dict(os.environ, **ONE_THREAD),
+    )
     if run.returncode != 0:
         raise RuntimeError(f"rc={run.returncode}: {(run.stderr or run.stdout).strip()[-200:]}")
     result = parse_sesync(run.stdout)
@@ -67,8 +85,13 @@ def run_ours(path: str) -> dict:
     """The whole call ``solve_poses(path)`` timed: F, proven bound, status."""
     start = time.perf_counter()
     result = solve_poses(path)
-    return dict(seconds=time.perf_counter() - start, F=result.cost, status=result.status.name,
-                gap=result.relative_suboptimality, result=result)
+    return dict(
+        seconds=time.perf_counter() - start,
+        F=result.cost,
+        status=result.status.name,
+        gap=result.relative_suboptimality,
+        result=result,
+    )
 
 
 def anchored(graph: gtsam.NonlinearFactorGraph, d: int) -> gtsam.NonlinearFactorGraph:
@@ -76,8 +99,7 @@ def anchored(graph: gtsam.NonlinearFactorGraph, d: int) -> gtsam.NonlinearFactor
     prior = gtsam.PriorFactorPose3 if d == 3 else gtsam.PriorFactorPose2
     identity = gtsam.Pose3() if d == 3 else gtsam.Pose2()
     out = gtsam.NonlinearFactorGraph(graph)
-    out.add(prior(min(graph.keys()), identity,
-                  gtsam.noiseModel.Isotropic.Sigma(3 * (d - 1), 1e-3)))
+    out.add(prior(min(graph.keys()), identity, gtsam.noiseModel.Isotropic.Sigma(3 * (d - 1), 1e-3)))
     return out
 
 
@@ -92,8 +114,9 @@ def chordal(graph: gtsam.NonlinearFactorGraph, d: int, path: str) -> tuple[gtsam
     except (RuntimeError, ValueError) as error:
         if "noise model" not in str(error):
             raise
-    unit, _ = gtsam.load2D(path, gtsam.noiseModel.Unit.Create(3),
-                           noiseFormat=gtsam.NoiseFormat.NoiseFormatG2O)
+    unit, _ = gtsam.load2D(
+        path, gtsam.noiseModel.Unit.Create(3), noiseFormat=gtsam.NoiseFormat.NoiseFormatG2O
+    )
     return gtsam.lago.initialize(anchored(unit, 2)), "LAGO on unit noise (full information)"
 
 
@@ -106,8 +129,12 @@ def gtsam_lm(graph: gtsam.NonlinearFactorGraph, initial: gtsam.Values) -> dict:
     start = time.perf_counter()
     optimizer = gtsam.LevenbergMarquardtOptimizer(graph, initial, params)
     values = optimizer.optimize()
-    return dict(values=values, cost=graph.error(values), iterations=optimizer.iterations(),
-                seconds_lm=time.perf_counter() - start)
+    return dict(
+        values=values,
+        cost=graph.error(values),
+        iterations=optimizer.iterations(),
+        seconds_lm=time.perf_counter() - start,
+    )
 
 
 def run_gtsam(path: str, d: int) -> dict:
@@ -119,15 +146,20 @@ def run_gtsam(path: str, d: int) -> dict:
     full = anchored(graph, d)
     initial, note = chordal(full, d, path)
     lm = gtsam_lm(full, initial)
-    return dict(seconds=time.perf_counter() - start, values=lm["values"],
-                error=graph.error(lm["values"]), iterations=lm["iterations"], note=note)
+    return dict(
+        seconds=time.perf_counter() - start,
+        values=lm["values"],
+        error=graph.error(lm["values"]),
+        iterations=lm["iterations"],
+        note=note,
+    )
 
 
 def pose_arrays(values: gtsam.Values, d: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(keys, R (n, d, d), t (n, d)) of the Pose3 / Pose2 values, in key order."""
     keys = np.sort(np.array(values.keys(), dtype=np.uint64)).astype(np.int64)
     if d == 3:
-        rows = gtsam.utilities.extractPose3(values)   # [R row-major, t] per pose (GTSAM 4.3)
+        rows = gtsam.utilities.extractPose3(values)  # [R row-major, t] per pose (GTSAM 4.3)
         return keys, rows[:, :9].reshape(-1, 3, 3), rows[:, 9:]
     x, y, theta = gtsam.utilities.extractPose2(values).T
     c, s = np.cos(theta), np.sin(theta)
@@ -159,8 +191,12 @@ def bench_graph(path: str, sesync: str | None, repeats: int) -> dict:
     problem = PoseProblem.from_g2o(path)
     methods = {"ours": lambda: run_ours(path), "gtsam": lambda: run_gtsam(path, problem.d)}
     if sesync is not None:
-        methods.update({name: (lambda o=options: run_sesync(sesync, path, o))
-                        for name, options in SESYNC_RUNS.items()})
+        methods.update(
+            {
+                name: (lambda o=options: run_sesync(sesync, path, o))
+                for name, options in SESYNC_RUNS.items()
+            }
+        )
     runs = {name: [] for name in methods}
     for _ in range(repeats):
         for name, method in methods.items():
@@ -184,8 +220,9 @@ def summary(runs) -> dict | str:
     return dict(runs[-1], seconds=median(run["seconds"] for run in runs))
 
 
-def bench_posegraph(names=POSEGRAPH_DATASETS, *, repeats: int = 3,
-                    sesync: str | None = None) -> dict:
+def bench_posegraph(
+    names=POSEGRAPH_DATASETS, *, repeats: int = 3, sesync: str | None = None
+) -> dict:
     """name -> bench_graph's row with the methods summarized, for each dataset found
     locally; prints the table (:func:`print_posegraph`)."""
     binary, note = sesync_binary(sesync)
@@ -202,10 +239,26 @@ def bench_posegraph(names=POSEGRAPH_DATASETS, *, repeats: int = 3,
     return rows
 
 
-COLUMNS = ["graph", "n", "m", "ours s", "SE-Sync s", "SE-Sync --tight s", "GTSAM s",
-           "ours/SE-Sync", "ours/SE-Sync --tight", "ours/GTSAM", "F ours", "F SE-Sync",
-           "F SE-Sync --tight", "F GTSAM", "GTSAM error", "GTSAM error from ours", "status",
-           "proven rel. gap"]
+COLUMNS = [
+    "graph",
+    "n",
+    "m",
+    "ours s",
+    "SE-Sync s",
+    "SE-Sync --tight s",
+    "GTSAM s",
+    "ours/SE-Sync",
+    "ours/SE-Sync --tight",
+    "ours/GTSAM",
+    "F ours",
+    "F SE-Sync",
+    "F SE-Sync --tight",
+    "F GTSAM",
+    "GTSAM error",
+    "GTSAM error from ours",
+    "status",
+    "proven rel. gap",
+]
 
 
 def _get(row: dict, method: str, key: str, spec: str) -> str:
@@ -223,36 +276,52 @@ def _ratio(row: dict, method: str) -> str:
 
 def table_row(name: str, row: dict) -> str:
     """One Markdown row of :data:`COLUMNS`."""
-    cells = [name, str(row["n"]), str(row["m"]),
-             *(_get(row, method, "seconds", ".3f")
-               for method in ("ours", "sesync", "sesync_tight", "gtsam")),
-             *(_ratio(row, method) for method in ("sesync", "sesync_tight", "gtsam")),
-             *(_get(row, method, "F", ".10g")
-               for method in ("ours", "sesync", "sesync_tight", "gtsam")),
-             _get(row, "gtsam", "error", ".10g"), _get(row, "ours", "gtsam_error", ".10g"),
-             _get(row, "ours", "status", ""),
-             _get(row, "ours", "gap", ".1e")]
+    cells = [
+        name,
+        str(row["n"]),
+        str(row["m"]),
+        *(
+            _get(row, method, "seconds", ".3f")
+            for method in ("ours", "sesync", "sesync_tight", "gtsam")
+        ),
+        *(_ratio(row, method) for method in ("sesync", "sesync_tight", "gtsam")),
+        *(_get(row, method, "F", ".10g") for method in ("ours", "sesync", "sesync_tight", "gtsam")),
+        _get(row, "gtsam", "error", ".10g"),
+        _get(row, "ours", "gtsam_error", ".10g"),
+        _get(row, "ours", "status", ""),
+        _get(row, "ours", "gap", ".1e"),
+    ]
     return "| " + " | ".join(cells) + " |"
 
 
 def row_notes(name: str, row: dict) -> list[str]:
     """The failures, SE-Sync statuses other than GlobalOpt and GTSAM's LM iterations."""
-    notes = [f"{name}: {method} failed: {value}" for method, value in row.items()
-             if isinstance(value, str)]
-    notes += [f"{name}: SE-Sync{' --tight' if method == 'sesync_tight' else ''} status "
-              f"{row[method]['status']}" for method in SESYNC_RUNS
-              if isinstance(row.get(method), dict) and row[method]["status"] != "GlobalOpt"]
+    notes = [
+        f"{name}: {method} failed: {value}"
+        for method, value in row.items()
+        if isinstance(value, str)
+    ]
+    notes += [
+        f"{name}: SE-Sync{' --tight' if method == 'sesync_tight' else ''} status "
+        f"{row[method]['status']}"
+        for method in SESYNC_RUNS
+        if isinstance(row.get(method), dict) and row[method]["status"] != "GlobalOpt"
+    ]
     if isinstance(row.get("gtsam"), dict):
         gtsam_run = row["gtsam"]
-        notes.append(f"{name}: GTSAM LM iterations {gtsam_run['iterations']}"
-                     + (f", {gtsam_run['note']}" if gtsam_run["note"] else ""))
+        notes.append(
+            f"{name}: GTSAM LM iterations {gtsam_run['iterations']}"
+            + (f", {gtsam_run['note']}" if gtsam_run["note"] else "")
+        )
     return notes
 
 
 def print_posegraph(rows: dict, notes: list[str], repeats: int) -> None:
     """The Markdown table (times: median of ``repeats``) and the notes."""
-    print(f"posegraph: whole call, median of {repeats} (methods alternating); F = SE-Sync's "
-          "objective; GTSAM = readG2o + chordal init + LM, its error 0.5 sum ||e||^2\n")
+    print(
+        f"posegraph: whole call, median of {repeats} (methods alternating); F = SE-Sync's "
+        "objective; GTSAM = readG2o + chordal init + LM, its error 0.5 sum ||e||^2\n"
+    )
     print("| " + " | ".join(COLUMNS) + " |")
     print("|" + "---|" * len(COLUMNS))
     for name, row in rows.items():

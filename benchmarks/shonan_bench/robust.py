@@ -41,6 +41,7 @@ loss sum rho_GM(r) at 5 degrees of its rotations (one yardstick for every method
 the final inner problem's cost and certificate, and the median angular distance between each
 pair of methods' rotations after alignment.
 """
+
 from __future__ import annotations
 
 import itertools
@@ -55,9 +56,16 @@ from shonan_gtsam.accuracy import accuracy
 from shonan_gtsam.problem import Problem
 
 #: (loss, scheme, final) of every robust variant; --quick runs the first five.
-VARIANTS = [("gm", "irls", "inliers"), ("gm", "irls", "weighted"), ("tls", "gnc", "inliers"),
-            ("huber", "irls", "inliers"), ("l1/2", "irls", "weighted"),
-            ("cauchy", "irls", "inliers"), ("l1/2", "irls", "inliers"), ("gm", "gnc", "inliers")]
+VARIANTS = [
+    ("gm", "irls", "inliers"),
+    ("gm", "irls", "weighted"),
+    ("tls", "gnc", "inliers"),
+    ("huber", "irls", "inliers"),
+    ("l1/2", "irls", "weighted"),
+    ("cauchy", "irls", "inliers"),
+    ("l1/2", "irls", "inliers"),
+    ("gm", "gnc", "inliers"),
+]
 QUICK_VARIANTS = 5
 FRACTIONS = (0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8)
 SIZES, QUICK_SIZES = (100, 1000, 5000), (100, 1000)
@@ -102,8 +110,9 @@ def pytheia_robust(problem: Problem, counts=None, *, tree: bool = False) -> np.n
         infos[(i, j)] = info
     start = np.zeros((problem.n, 3))
     if tree:
-        start = Rotation.from_matrix(np.swapaxes(robust._maximum_spanning_tree(problem), 1,
-                                                 2)).as_rotvec()
+        start = Rotation.from_matrix(
+            np.swapaxes(robust._maximum_spanning_tree(problem), 1, 2)
+        ).as_rotvec()
     estimator = pt.sfm.RobustRotationEstimator(pt.sfm.RobustRotationEstimatorOptions())
     out = estimator.EstimateRotations(infos, {k: start[k] for k in range(problem.n)})
     R = Rotation.from_rotvec(np.stack([out[k] for k in range(problem.n)])).as_matrix()
@@ -118,12 +127,15 @@ def pycolmap_rotation_averaging(problem: Problem, counts=None) -> np.ndarray:
     import pycolmap
 
     reconstruction = pycolmap.Reconstruction()
-    reconstruction.add_camera_with_trivial_rig(pycolmap.Camera(
-        model="SIMPLE_PINHOLE", width=640, height=480, params=[500.0, 320.0, 240.0],
-        camera_id=1))
+    reconstruction.add_camera_with_trivial_rig(
+        pycolmap.Camera(
+            model="SIMPLE_PINHOLE", width=640, height=480, params=[500.0, 320.0, 240.0], camera_id=1
+        )
+    )
     for k in range(problem.n):
         reconstruction.add_image_with_trivial_frame(
-            pycolmap.Image(name=str(k), camera_id=1, image_id=k + 1))
+            pycolmap.Image(name=str(k), camera_id=1, image_id=k + 1)
+        )
     graph = pycolmap.PoseGraph()
     for e, ((i, j), R) in enumerate(zip(problem.edges.tolist(), problem.rotations)):
         edge = pycolmap.PoseGraphEdge(pycolmap.Rigid3d(pycolmap.Rotation3d(R.T), np.zeros(3)))
@@ -142,10 +154,14 @@ def pycolmap_rotation_averaging(problem: Problem, counts=None) -> np.ndarray:
 
 
 #: The peers: name -> (package, (problem, counts=None) -> rotations).
-PEERS = {"pytheia-robust": ("pytheia", pytheia_robust),
-         "pytheia-tree": ("pytheia", lambda problem, counts=None: pytheia_robust(
-             problem, counts, tree=True)),
-         "pycolmap": ("pycolmap", pycolmap_rotation_averaging)}
+PEERS = {
+    "pytheia-robust": ("pytheia", pytheia_robust),
+    "pytheia-tree": (
+        "pytheia",
+        lambda problem, counts=None: pytheia_robust(problem, counts, tree=True),
+    ),
+    "pycolmap": ("pycolmap", pycolmap_rotation_averaging),
+}
 
 
 def installed_peers(progress=print) -> dict:
@@ -156,26 +172,35 @@ def installed_peers(progress=print) -> dict:
     found = {name: run for name, (package, run) in PEERS.items() if find_spec(package)}
     missing = sorted(set(PEERS) - set(found))
     if missing:
-        progress(f"not installed, left out: {', '.join(missing)} (pip install "
-                 "'shonan_gtsam[peers]')")
+        progress(
+            f"not installed, left out: {', '.join(missing)} (pip install 'shonan_gtsam[peers]')"
+        )
     return found
 
 
 def _ours(loss: str, scheme: str, final: str):
     """problem -> (rotations, extra row fields) of one robust variant."""
+
     def run(problem):
         result = robust.solve_robust(problem, loss=loss, scheme=scheme, final=final)
         return result.rotations, {
-            "certified": result.certified, "inner_certified": result.inner_certified,
-            "inner_problems": len(result.iterations), "robust_loss": result.loss,
-            "result": result}
+            "certified": result.certified,
+            "inner_certified": result.inner_certified,
+            "inner_problems": len(result.iterations),
+            "robust_loss": result.loss,
+            "result": result,
+        }
+
     return run
 
 
 def _sl(problem):
     result = solve(problem, method="SL", time_limit=TIME_LIMIT)
-    return result.rotations, {"certified": result.certified, "status": result.status.name,
-                              "result": result}
+    return result.rotations, {
+        "certified": result.certified,
+        "status": result.status.name,
+        "result": result,
+    }
 
 
 def _methods(variants: list[tuple], bad: np.ndarray | None, peers: dict, counts=None):
@@ -192,8 +217,9 @@ def _methods(variants: list[tuple], bad: np.ndarray | None, peers: dict, counts=
 
 def _inliers_only(problem: Problem, bad: np.ndarray) -> Problem:
     keep = ~bad
-    return Problem(problem.edges[keep], problem.rotations[keep], problem.weights[keep],
-                   problem.keys)
+    return Problem(
+        problem.edges[keep], problem.rotations[keep], problem.weights[keep], problem.keys
+    )
 
 
 def _timed(run, problem):
@@ -204,9 +230,19 @@ def _timed(run, problem):
     return R, extra, time.perf_counter() - start
 
 
-def bench_robust(*, quick: bool = False, sizes=None, sigmas_deg=None, fractions=FRACTIONS,
-                 variants=None, seeds=(0,), outliers=OUTLIERS, noises=NOISES,
-                 baselines: bool = True, progress=print) -> list[dict]:
+def bench_robust(
+    *,
+    quick: bool = False,
+    sizes=None,
+    sigmas_deg=None,
+    fractions=FRACTIONS,
+    variants=None,
+    seeds=(0,),
+    outliers=OUTLIERS,
+    noises=NOISES,
+    baselines: bool = True,
+    progress=print,
+) -> list[dict]:
     """The synthetic rows of the module docstring (``variants``: names for
     :func:`chosen_variants`; the peers always run, SL and SL-inliers-only with
     ``baselines``), one graph per seed of ``seeds``, outlier kind of ``outliers``
@@ -222,9 +258,16 @@ def bench_robust(*, quick: bool = False, sizes=None, sigmas_deg=None, fractions=
     rows, peers = [], installed_peers(progress)
     for n, noise, sigma, kind in itertools.product(sizes, noises, sigmas_deg, outliers):
         for fraction, seed in itertools.product(fractions, seeds):
-            problem, truth, bad = synthetic.sfm_graph(n, 10 * n, math.radians(sigma),
-                                                      fraction, seed=seed, outliers=kind,
-                                                      noise=noise, return_outliers=True)
+            problem, truth, bad = synthetic.sfm_graph(
+                n,
+                10 * n,
+                math.radians(sigma),
+                fraction,
+                seed=seed,
+                outliers=kind,
+                noise=noise,
+                return_outliers=True,
+            )
             methods = _methods(variants, bad, peers)
             if not baselines:
                 methods.pop("SL"), methods.pop("SL-inliers-only")
@@ -232,19 +275,36 @@ def bench_robust(*, quick: bool = False, sizes=None, sigmas_deg=None, fractions=
                 R, extra, seconds = _timed(run, problem)
                 extra.pop("result", None)
                 a = accuracy(R, truth)
-                rows.append({"method": name, "peer": peer, "outliers": kind, "noise": noise,
-                             "outlier_fraction": fraction, "n": n, "sigma_deg": sigma,
-                             "seed": seed, "median_deg": a.median_deg, "mean_deg": a.mean_deg,
-                             "auc": a.auc, "seconds": seconds, "missing": a.missing, **extra})
-                progress(f"n={n} {noise} sigma={sigma:g} {kind} {fraction:.0%} seed={seed} "
-                         f"{name:20s} median {a.median_deg:8.3f} deg mean {a.mean_deg:8.3f} "
-                         f"AUC@1/5/10 {' / '.join(f'{100 * v:5.1f}' for v in a.auc.values())}"
-                         f" {extra['cpu_seconds']:7.2f} s cpu {seconds:7.2f} s")
+                rows.append(
+                    {
+                        "method": name,
+                        "peer": peer,
+                        "outliers": kind,
+                        "noise": noise,
+                        "outlier_fraction": fraction,
+                        "n": n,
+                        "sigma_deg": sigma,
+                        "seed": seed,
+                        "median_deg": a.median_deg,
+                        "mean_deg": a.mean_deg,
+                        "auc": a.auc,
+                        "seconds": seconds,
+                        "missing": a.missing,
+                        **extra,
+                    }
+                )
+                progress(
+                    f"n={n} {noise} sigma={sigma:g} {kind} {fraction:.0%} seed={seed} "
+                    f"{name:20s} median {a.median_deg:8.3f} deg mean {a.mean_deg:8.3f} "
+                    f"AUC@1/5/10 {' / '.join(f'{100 * v:5.1f}' for v in a.auc.values())}"
+                    f" {extra['cpu_seconds']:7.2f} s cpu {seconds:7.2f} s"
+                )
     return rows
 
 
-def bench_view_graph(path, *, inlier_deg: float = 10.0, variants=None,
-                     progress=print) -> list[dict]:
+def bench_view_graph(
+    path, *, inlier_deg: float = 10.0, variants=None, progress=print
+) -> list[dict]:
     """The view-graph rows of the module docstring for a 1DSfM ``EGs.txt`` (its largest
     component, ``cc.txt``) or a COLMAP database (its largest component), ``variants`` as
     :func:`chosen_variants` (default ``--quick``'s): ``dataset``, ``method``, ``peer``,
@@ -264,31 +324,43 @@ def bench_view_graph(path, *, inlier_deg: float = 10.0, variants=None,
         problem, dataset = read_1dsfm(path).problem(), Path(path).parent.name
     threshold, scale = robust.chordal(inlier_deg), robust.chordal(5.0)
     rows, estimates = [], {}
-    methods = _methods(chosen_variants(variants, quick=True), None, installed_peers(progress),
-                       counts)
+    methods = _methods(
+        chosen_variants(variants, quick=True), None, installed_peers(progress), counts
+    )
     for name, (peer, run) in methods.items():
         R, extra, seconds = _timed(run, problem)
         result = extra.pop("result", None)
         found = ~np.isnan(R[:, 0, 0])
         r = robust.residuals(problem, np.where(found[:, None, None], R, np.eye(3)))
         counted = found[problem.edges].all(axis=1)
-        row = {"dataset": dataset, "method": name, "peer": peer, "n": problem.n,
-               "m": problem.m, "seconds": seconds,
-               "inliers": int((r[counted] <= threshold).sum()),
-               "loss": float(problem.weights[counted]
-                             @ robust.loss_values("gm", r[counted], scale)),
-               "missing": int((~found).sum()), **extra}
+        row = {
+            "dataset": dataset,
+            "method": name,
+            "peer": peer,
+            "n": problem.n,
+            "m": problem.m,
+            "seconds": seconds,
+            "inliers": int((r[counted] <= threshold).sum()),
+            "loss": float(problem.weights[counted] @ robust.loss_values("gm", r[counted], scale)),
+            "missing": int((~found).sum()),
+            **extra,
+        }
         if result is not None:
             final = getattr(result, "final", result)
             row.update(cost=final.cost, suboptimality=final.suboptimality)
         rows.append(row)
         estimates[name] = R
-        progress(f"{dataset} {name:20s} {extra['cpu_seconds']:7.2f} s cpu {seconds:7.2f} s, "
-                 f"{row['inliers']} of {problem.m} edges within {inlier_deg:g} deg, GM loss "
-                 f"{row['loss']:.6g}")
+        progress(
+            f"{dataset} {name:20s} {extra['cpu_seconds']:7.2f} s cpu {seconds:7.2f} s, "
+            f"{row['inliers']} of {problem.m} edges within {inlier_deg:g} deg, GM loss "
+            f"{row['loss']:.6g}"
+        )
     for row in rows:
-        row["distance_deg"] = {other: accuracy(estimates[row["method"]], R).median_deg
-                               for other, R in estimates.items() if other != row["method"]}
+        row["distance_deg"] = {
+            other: accuracy(estimates[row["method"]], R).median_deg
+            for other, R in estimates.items()
+            if other != row["method"]
+        }
     return rows
 
 
@@ -297,6 +369,7 @@ def plot_rows(rows: list[dict], path, n: int, sigma_deg: float) -> None:
     and noise sigma_deg (the mean over seeds; each method in the same colour in every
     figure)."""
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
@@ -306,18 +379,27 @@ def plot_rows(rows: list[dict], path, n: int, sigma_deg: float) -> None:
     for method in dict.fromkeys(r["method"] for r in chosen):
         mine = [r for r in chosen if r["method"] == method]
         fractions = sorted({r["outlier_fraction"] for r in mine})
-        medians = [np.mean([r["median_deg"] for r in mine if r["outlier_fraction"] == f])
-                   for f in fractions]
-        ax.plot([100 * f for f in fractions], medians,
-                marker="o", linestyle="--" if mine[0]["peer"] else "-", label=method,
-                color=plt.cm.tab20(every.index(method) % 20))   # one colour per method
+        medians = [
+            np.mean([r["median_deg"] for r in mine if r["outlier_fraction"] == f])
+            for f in fractions
+        ]
+        ax.plot(
+            [100 * f for f in fractions],
+            medians,
+            marker="o",
+            linestyle="--" if mine[0]["peer"] else "-",
+            label=method,
+            color=plt.cm.tab20(every.index(method) % 20),
+        )  # one colour per method
     ax.set_yscale("log")
     ax.set_xlabel("outlier fraction (%)")
     ax.set_ylabel("median angular error (deg)")
     graphs = len({r.get("seed", 0) for r in chosen})
-    ax.set_title(f"synthetic SfM graph, n = {n}, m = {10 * n}, noise {sigma_deg:g} deg, "
-                 "uniform outliers" + (f" (mean of {graphs} graphs)" if graphs > 1 else ""),
-                 fontsize=10)
+    ax.set_title(
+        f"synthetic SfM graph, n = {n}, m = {10 * n}, noise {sigma_deg:g} deg, "
+        "uniform outliers" + (f" (mean of {graphs} graphs)" if graphs > 1 else ""),
+        fontsize=10,
+    )
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
@@ -327,40 +409,76 @@ def plot_rows(rows: list[dict], path, n: int, sigma_deg: float) -> None:
 def main(argv) -> None:
     import argparse
 
-    parser = argparse.ArgumentParser(prog="shonan bench robust", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--quick", action="store_true",
-                        help="graphs of <= 1000 cameras, noise 2 deg, five robust variants")
+    parser = argparse.ArgumentParser(
+        prog="shonan bench robust",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument(
+        "--quick",
+        action="store_true",
+        help="graphs of <= 1000 cameras, noise 2 deg, five robust variants",
+    )
     parser.add_argument("--sizes", type=int, nargs="+", help="override the graph sizes")
     parser.add_argument("--sigmas", type=float, nargs="+", help="override the noise (deg)")
-    parser.add_argument("--fractions", type=float, nargs="+", help="override the outlier "
-                        "fractions")
-    parser.add_argument("--outliers", nargs="+", default=list(OUTLIERS),
-                        choices=synthetic.OUTLIER_KINDS, help="outlier kinds (default uniform)")
-    parser.add_argument("--noise", nargs="+", default=list(NOISES),
-                        choices=synthetic.NOISE_MODELS, help="inlier noise models (default "
-                        "axis-angle: random axis, Gaussian angle)")
-    parser.add_argument("--no-baselines", action="store_true", help="leave out SL and SL on "
-                        "the inliers")
-    parser.add_argument("--seeds", type=int, default=1, help="graphs per setting (seeds 0 .. "
-                        "K-1; the figure shows the mean of their median errors)")
-    parser.add_argument("--variants", nargs="+", help="only these robust variants (e.g. "
-                        "irls-gm-weighted irls-l1/2-weighted; default: all, or --quick's)")
-    parser.add_argument("--view-graph", help="also run a 1DSfM EGs.txt (e.g. "
-                        "$SHONAN_GTSAM_DATA/1dsfm/Madrid_Metropolis/EGs.txt) or a COLMAP "
-                        "database (its inlier counts as weights)")
+    parser.add_argument("--fractions", type=float, nargs="+", help="override the outlier fractions")
+    parser.add_argument(
+        "--outliers",
+        nargs="+",
+        default=list(OUTLIERS),
+        choices=synthetic.OUTLIER_KINDS,
+        help="outlier kinds (default uniform)",
+    )
+    parser.add_argument(
+        "--noise",
+        nargs="+",
+        default=list(NOISES),
+        choices=synthetic.NOISE_MODELS,
+        help="inlier noise models (default axis-angle: random axis, Gaussian angle)",
+    )
+    parser.add_argument(
+        "--no-baselines", action="store_true", help="leave out SL and SL on the inliers"
+    )
+    parser.add_argument(
+        "--seeds",
+        type=int,
+        default=1,
+        help="graphs per setting (seeds 0 .. "
+        "K-1; the figure shows the mean of their median errors)",
+    )
+    parser.add_argument(
+        "--variants",
+        nargs="+",
+        help="only these robust variants (e.g. "
+        "irls-gm-weighted irls-l1/2-weighted; default: all, or --quick's)",
+    )
+    parser.add_argument(
+        "--view-graph",
+        help="also run a 1DSfM EGs.txt (e.g. "
+        "$SHONAN_GTSAM_DATA/1dsfm/Madrid_Metropolis/EGs.txt) or a COLMAP "
+        "database (its inlier counts as weights)",
+    )
     parser.add_argument("--json", help="write the rows to this file")
-    parser.add_argument("--plot", help="write the figure (error vs outlier fraction of the "
-                        "first size and noise) here")
+    parser.add_argument(
+        "--plot",
+        help="write the figure (error vs outlier fraction of the first size and noise) here",
+    )
     args = parser.parse_args(argv)
     try:
         chosen_variants(args.variants)
     except ValueError as error:
         parser.error(str(error))
-    rows = bench_robust(quick=args.quick, sizes=args.sizes, sigmas_deg=args.sigmas,
-                        fractions=tuple(args.fractions or FRACTIONS), variants=args.variants,
-                        seeds=range(args.seeds), outliers=tuple(args.outliers),
-                        noises=tuple(args.noise), baselines=not args.no_baselines)
+    rows = bench_robust(
+        quick=args.quick,
+        sizes=args.sizes,
+        sigmas_deg=args.sigmas,
+        fractions=tuple(args.fractions or FRACTIONS),
+        variants=args.variants,
+        seeds=range(args.seeds),
+        outliers=tuple(args.outliers),
+        noises=tuple(args.noise),
+        baselines=not args.no_baselines,
+    )
     if args.plot:
         plot_rows(rows, args.plot, rows[0]["n"], rows[0]["sigma_deg"])
     if args.view_graph:

@@ -1,5 +1,6 @@
 """The child process of ``shonan bench scale``: ``python -m shonan_bench.worker SOLVER
 FILE D`` reads and solves one g2o file and prints one JSON line (:func:`measure`)."""
+
 from __future__ import annotations
 
 import json
@@ -13,8 +14,9 @@ def measure(solver: str, path: str, d: int) -> dict:
     times (s), status, and peak / post-import RSS (MB)."""
     before = _rss_mb()
     report = _ours(path) if solver == "ours" else _gtsam(path, d)
-    report.update(rss_imports_mb=before,
-                  peak_rss_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)
+    report.update(
+        rss_imports_mb=before, peak_rss_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    )
     return report
 
 
@@ -27,12 +29,21 @@ def _ours(path: str) -> dict:
     read = time.perf_counter() - start
     result = solve(problem, method="SL")
     timings = {k: float(v) for k, v in result.timings.items()}
-    report = dict(read=read, init=timings.get("init"), lm=timings.get("iterations"),
-                  certificate=timings.get("eig"), solve=timings["total"],
-                  total=read + timings["total"], status=result.status.name,
-                  certified=bool(result.certified), p=int(result.p),
-                  lambda_min=float(result.lambda_min), f=float(result.cost), timings=timings)
-    if result.factorization.eigensolver == "direct":   # its factorization (issue 14 item 1)
+    report = dict(
+        read=read,
+        init=timings.get("init"),
+        lm=timings.get("iterations"),
+        certificate=timings.get("eig"),
+        solve=timings["total"],
+        total=read + timings["total"],
+        status=result.status.name,
+        certified=bool(result.certified),
+        p=int(result.p),
+        lambda_min=float(result.lambda_min),
+        f=float(result.cost),
+        timings=timings,
+    )
+    if result.factorization.eigensolver == "direct":  # its factorization (issue 14 item 1)
         report["fill"] = float(result.factorization["fill"])
         report["ordering"] = result.factorization["ordering"]
     report["unit"] = level_unit(problem, result.rotations)
@@ -64,8 +75,15 @@ def _gtsam(path: str, d: int) -> dict:
     read = time.perf_counter() - start
     values, lambda_min = shonan.run(d, 10)
     solve = time.perf_counter() - start - read
-    return dict(read=read, solve=solve, total=read + solve, status="ESTIMATED",
-                certified=None, lambda_min=float(lambda_min), f=2 * shonan.cost(values))
+    return dict(
+        read=read,
+        solve=solve,
+        total=read + solve,
+        status="ESTIMATED",
+        certified=None,
+        lambda_min=float(lambda_min),
+        f=2 * shonan.cost(values),
+    )
 
 
 def _rss_mb() -> float:

@@ -9,11 +9,33 @@
 The multiple-averaging functions take a :class:`~shonan_gtsam.Problem` (R_ij ~ R_i^T R_j) and
 convert to the paper's R_ij R_i = R_j internally (see :mod:`.multiple`).
 """
+
 from .conjugate import ConjugateConditions, conjugate, conjugate_conditions, conjugate_cost
-from .multiple import (align, block_jacobi, chordal_linear, govindu, l1_weiszfeld,
-                       multiple_cost, quaternion_system)
+from .multiple import (
+    align,
+    block_jacobi,
+    chordal_linear,
+    govindu,
+    l1_weiszfeld,
+    multiple_cost,
+    quaternion_system,
+)
 from .single import ALGORITHMS, MeanResult, distances, mean
 
-__all__ = ["mean", "MeanResult", "ALGORITHMS", "distances", "conjugate", "conjugate_conditions",
-           "ConjugateConditions", "conjugate_cost", "govindu", "quaternion_system",
-           "chordal_linear", "block_jacobi", "l1_weiszfeld", "multiple_cost", "align"]
+__all__ = [
+    "mean",
+    "MeanResult",
+    "ALGORITHMS",
+    "distances",
+    "conjugate",
+    "conjugate_conditions",
+    "ConjugateConditions",
+    "conjugate_cost",
+    "govindu",
+    "quaternion_system",
+    "chordal_linear",
+    "block_jacobi",
+    "l1_weiszfeld",
+    "multiple_cost",
+    "align",
+]

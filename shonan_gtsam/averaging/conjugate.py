@@ -27,6 +27,7 @@ All need two pairs whose rotation axes are not parallel (Sec. 6, minimal configu
 (rotation angles near pi, where the axis sign is ambiguous); ``"quaternion"`` and ``"axis"``
 warn when they fail at their solution.
 """
+
 from __future__ import annotations
 
 import warnings
@@ -59,32 +60,46 @@ class ConjugateConditions:
 def conjugate_conditions(R, L, S) -> ConjugateConditions:
     """Check conditions 1-3 of Sec. 6 for pairs (R_i, L_i) at the rotation S."""
     from scipy.spatial.transform import Rotation
+
     R, L = _pairs(R, L)
     S = inputs.rotation(S, "S")
-    theta_max = float(max(Rotation.from_matrix(R).magnitude().max(),
-                          Rotation.from_matrix(L).magnitude().max()))
+    theta_max = float(
+        max(Rotation.from_matrix(R).magnitude().max(), Rotation.from_matrix(L).magnitude().max())
+    )
     delta_max = float(_residual_angles(R, L, S).max())
     satisfied = theta_max < np.pi and theta_max + delta_max / 2 <= np.pi
     if satisfied:
-        message = (f"conditions 1-3 hold: theta_max = {theta_max:.4g} < pi and theta_max + "
-                   f"delta_max/2 = {theta_max + delta_max / 2:.4g} <= pi")
+        message = (
+            f"conditions 1-3 hold: theta_max = {theta_max:.4g} < pi and theta_max + "
+            f"delta_max/2 = {theta_max + delta_max / 2:.4g} <= pi"
+        )
     else:
-        message = (f"conditions 1-3 of Sec. 6 fail: theta_max = {theta_max:.4g} rad, delta_max "
-                   f"= {delta_max:.4g} rad, theta_max + delta_max/2 = "
-                   f"{theta_max + delta_max / 2:.4g} (must be <= pi with theta_max < pi); "
-                   "rotation angles near pi make the axis signs ambiguous, so the quaternion "
-                   "and axis solutions may not minimize the quaternion distance")
+        message = (
+            f"conditions 1-3 of Sec. 6 fail: theta_max = {theta_max:.4g} rad, delta_max "
+            f"= {delta_max:.4g} rad, theta_max + delta_max/2 = "
+            f"{theta_max + delta_max / 2:.4g} (must be <= pi with theta_max < pi); "
+            "rotation angles near pi make the axis signs ambiguous, so the quaternion "
+            "and axis solutions may not minimize the quaternion distance"
+        )
     return ConjugateConditions(theta_max, delta_max, bool(satisfied), message)
 
 
-def conjugate(R, L, *, method: str = "quaternion", weights=None, tol: float = 1e-10,
-              max_iterations: int = 1000) -> np.ndarray:
+def conjugate(
+    R,
+    L,
+    *,
+    method: str = "quaternion",
+    weights=None,
+    tol: float = 1e-10,
+    max_iterations: int = 1000,
+) -> np.ndarray:
     """The rotation S (3, 3) with R_i S ~ S L_i for R, L of shape (n, 3, 3) (module docstring).
 
     weights : (n,) w_i >= 0; ones by default. ``tol`` and ``max_iterations`` bound the
     iterations of ``"geodesic-l1"`` (step length in radians).
     """
     from scipy.spatial.transform import Rotation
+
     R, L = _pairs(R, L)
     w = inputs.weights(weights, len(R))
     if method not in METHODS:
@@ -113,11 +128,14 @@ def conjugate_cost(R, L, S, *, metric: str = "geodesic", order: int = 1, weights
     R, L = _pairs(R, L)
     w = inputs.weights(weights, len(R))
     theta = _residual_angles(R, L, inputs.rotation(S, "S"))
-    d = {"geodesic": theta, "chordal": 2 * np.sqrt(2) * np.sin(theta / 2),
-         "quaternion": 2 * np.sin(theta / 4)}.get(metric)
+    d = {
+        "geodesic": theta,
+        "chordal": 2 * np.sqrt(2) * np.sin(theta / 2),
+        "quaternion": 2 * np.sin(theta / 4),
+    }.get(metric)
     if d is None:
         raise ValueError(f"metric must be 'geodesic', 'chordal' or 'quaternion', got {metric!r}")
-    return float(w @ d ** order)
+    return float(w @ d**order)
 
 
 def _pairs(R, L):
@@ -130,6 +148,7 @@ def _pairs(R, L):
 def _residual_angles(R, L, S) -> np.ndarray:
     """d_angle(R_i S, S L_i): the angle of (R_i S)^T S L_i."""
     from scipy.spatial.transform import Rotation
+
     return Rotation.from_matrix(np.swapaxes(R @ S, 1, 2) @ S @ L).magnitude()
 
 

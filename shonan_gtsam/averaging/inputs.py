@@ -1,4 +1,5 @@
 """Checks of the arrays the averaging functions take, with clear ValueErrors."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -11,12 +12,15 @@ def rotations(R, name: str = "rotations") -> np.ndarray:
     """R as a float (n, 3, 3) array of rotations, n >= 1."""
     R = np.asarray(R, dtype=float)
     if R.ndim != 3 or R.shape[1:] != (3, 3) or len(R) == 0:
-        raise ValueError(f"{name} must be a non-empty (n, 3, 3) array of SO(3) rotations, "
-                         f"got shape {R.shape}")
+        raise ValueError(
+            f"{name} must be a non-empty (n, 3, 3) array of SO(3) rotations, got shape {R.shape}"
+        )
     bad = so.rotation_errors(R, ROTATION_TOLERANCE)
     if len(bad):
-        raise ValueError(f"{name}[{bad[0]}] is not a rotation (NaN/inf, R^T R != I or "
-                         f"det != 1 beyond {ROTATION_TOLERANCE})")
+        raise ValueError(
+            f"{name}[{bad[0]}] is not a rotation (NaN/inf, R^T R != I or "
+            f"det != 1 beyond {ROTATION_TOLERANCE})"
+        )
     return R
 
 

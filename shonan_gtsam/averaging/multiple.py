@@ -13,6 +13,7 @@ Sec. 7.2). Weights kappa weight the equations (Govindu: by sqrt(kappa)) and the 
 The quaternion methods need SO(3) and a connected graph (ValueError otherwise);
 ``chordal_linear`` takes any d.
 """
+
 from __future__ import annotations
 
 import time
@@ -21,10 +22,10 @@ import numpy as np
 import scipy.sparse as sp
 
 from .. import _core, so
+from ..certificate import certify_rotations
 from ..initialization import lowest_eigenvectors, spectral_init
 from ..problem import Problem
 from ..result import Result
-from ..certificate import certify_rotations
 from . import inputs, quaternion
 from .single import core_algorithm, core_metric, distances
 
@@ -60,8 +61,9 @@ def _tree(problem: Problem, m: np.ndarray) -> np.ndarray:
     return _core.averaging.propagate(problem.n, _edges(problem), m)
 
 
-def spanning_tree_rotations(problem: Problem,
-                            method: str = "the spanning-tree start") -> np.ndarray:
+def spanning_tree_rotations(
+    problem: Problem, method: str = "the spanning-tree start"
+) -> np.ndarray:
     """Rotations (n, 3, 3) propagated along a spanning tree from the node with most
     neighbours (Sec. 7.1.2, :func:`_tree`), in our convention; ``method`` names the caller
     in the error for a non-3D or disconnected problem."""
@@ -81,18 +83,21 @@ def quaternion_system(problem: Problem, *, signs: bool = True) -> sp.csr_matrix:
         predicted = np.einsum("eab,eb->ea", quaternion.left_matrix(m), p[i])
         eps = np.where(np.einsum("ea,ea->e", predicted, p[j]) >= 0, 1.0, -1.0)
     root = np.sqrt(problem.weights)
-    blocks = np.concatenate([root[:, None, None] * quaternion.left_matrix(m),
-                             -(root * eps)[:, None, None] * np.eye(4)])
+    blocks = np.concatenate(
+        [root[:, None, None] * quaternion.left_matrix(m), -(root * eps)[:, None, None] * np.eye(4)]
+    )
     rows = np.tile(np.arange(problem.m), 2)
     cols = np.concatenate([i, j])
     r = (4 * rows[:, None, None] + np.arange(4)[None, :, None]).repeat(4, axis=2)
     c = (4 * cols[:, None, None] + np.arange(4)[None, None, :]).repeat(4, axis=1)
-    return sp.csr_matrix((blocks.ravel(), (r.ravel(), c.ravel())),
-                         shape=(4 * problem.m, 4 * problem.n))
+    return sp.csr_matrix(
+        (blocks.ravel(), (r.ravel(), c.ravel())), shape=(4 * problem.m, 4 * problem.n)
+    )
 
 
-def govindu(problem: Problem, *, signs: bool = True, rtol: float = 1e-6,
-            atol: float = 1e-14) -> Result:
+def govindu(
+    problem: Problem, *, signs: bool = True, rtol: float = 1e-6, atol: float = 1e-14
+) -> Result:
     """Govindu's quaternion method (Sec. 7.1.2): the least-squares null vector of
     :func:`quaternion_system` (the eigenvector of the smallest eigenvalue of M^T M), each
     4-block normalized. ``signs=False`` solves the unsigned equations (24) instead.
@@ -101,8 +106,14 @@ def govindu(problem: Problem, *, signs: bool = True, rtol: float = 1e-6,
     M = quaternion_system(problem, signs=signs)
     p = lowest_eigenvectors((M.T @ M).tocsc(), 1)[:, 0].reshape(problem.n, 4)
     R = _ours(p / np.linalg.norm(p, axis=1, keepdims=True))
-    return certify_rotations(problem, R, "govindu" if signs else "govindu (unsigned)",
-                             rtol=rtol, atol=atol, seconds=time.perf_counter() - start)
+    return certify_rotations(
+        problem,
+        R,
+        "govindu" if signs else "govindu (unsigned)",
+        rtol=rtol,
+        atol=atol,
+        seconds=time.perf_counter() - start,
+    )
 
 
 def chordal_linear(problem: Problem, *, rtol: float = 1e-6, atol: float = 1e-14) -> Result:
@@ -114,15 +125,26 @@ def chordal_linear(problem: Problem, *, rtol: float = 1e-6, atol: float = 1e-14)
     1e-10 in double, not to a start's accuracy): any d."""
     start = time.perf_counter()
     R = spectral_init(problem, tol=1e-10, precision="double")
-    return certify_rotations(problem, R, "chordal-linear", rtol=rtol, atol=atol,
-                             seconds=time.perf_counter() - start)
+    return certify_rotations(
+        problem, R, "chordal-linear", rtol=rtol, atol=atol, seconds=time.perf_counter() - start
+    )
 
 
-def block_jacobi(problem: Problem, *, metric: str = "chordal", order: int = 2,
-                 algorithm: str | None = None, init=None, tol: float = 1e-7,
-                 max_iterations: int = 5000, inner_tol: float = 1e-12,
-                 inner_max_iterations: int = 100, rtol: float = 1e-6,
-                 atol: float = 1e-14, max_sweeps: int | None = None) -> Result:
+def block_jacobi(
+    problem: Problem,
+    *,
+    metric: str = "chordal",
+    order: int = 2,
+    algorithm: str | None = None,
+    init=None,
+    tol: float = 1e-7,
+    max_iterations: int = 5000,
+    inner_tol: float = 1e-12,
+    inner_max_iterations: int = 100,
+    rtol: float = 1e-6,
+    atol: float = 1e-14,
+    max_sweeps: int | None = None,
+) -> Result:
     """Alg. 5: sweeps setting each R_j in turn to the ``metric`` L``order`` mean
     (:func:`shonan_gtsam.averaging.mean` with ``algorithm``, warm-started at R_j, to
     ``inner_tol``) of its neighbours' estimates R_i R_ij (weights kappa), until no rotation
@@ -138,15 +160,40 @@ def block_jacobi(problem: Problem, *, metric: str = "chordal", order: int = 2,
     _, algo = core_algorithm(metric, order, algorithm)
     p0 = _tree(problem, m) if init is None else _paper_start(problem, init)
     p, sweeps, _ = _core.averaging.block_jacobi(
-        problem.n, _edges(problem), m, problem.weights, p0, core_metric(metric), order, algo,
-        inner_tol, inner_max_iterations, tol, _sweeps(max_iterations, max_sweeps))
-    return certify_rotations(problem, _ours(p), "block-jacobi", rtol=rtol, atol=atol,
-                             seconds=time.perf_counter() - start, iterations=int(sweeps))
+        problem.n,
+        _edges(problem),
+        m,
+        problem.weights,
+        p0,
+        core_metric(metric),
+        order,
+        algo,
+        inner_tol,
+        inner_max_iterations,
+        tol,
+        _sweeps(max_iterations, max_sweeps),
+    )
+    return certify_rotations(
+        problem,
+        _ours(p),
+        "block-jacobi",
+        rtol=rtol,
+        atol=atol,
+        seconds=time.perf_counter() - start,
+        iterations=int(sweeps),
+    )
 
 
-def l1_weiszfeld(problem: Problem, *, init=None, tol: float = 1e-7,
-                 max_iterations: int = 5000, rtol: float = 1e-6, atol: float = 1e-14,
-                 max_sweeps: int | None = None) -> Result:
+def l1_weiszfeld(
+    problem: Problem,
+    *,
+    init=None,
+    tol: float = 1e-7,
+    max_iterations: int = 5000,
+    rtol: float = 1e-6,
+    atol: float = 1e-14,
+    max_sweeps: int | None = None,
+) -> Result:
     """L1 averaging by Weiszfeld sweeps (Sec. 7.5): spanning-tree initialization from the node
     with most neighbours (or ``init``, our convention), then sweeps of one weighted Weiszfeld
     step (Sec. 5.4.1) per node on its neighbours' estimates, new values used at once, until no
@@ -156,11 +203,18 @@ def l1_weiszfeld(problem: Problem, *, init=None, tol: float = 1e-7,
     start = time.perf_counter()
     m = _paper_measurements(problem, "L1 Weiszfeld averaging")
     p0 = _tree(problem, m) if init is None else _paper_start(problem, init)
-    p, sweeps, _ = _core.averaging.weiszfeld_sweeps(problem.n, _edges(problem), m,
-                                                    problem.weights, p0, tol,
-                                                    _sweeps(max_iterations, max_sweeps))
-    return certify_rotations(problem, _ours(p), "l1-weiszfeld", rtol=rtol, atol=atol,
-                             seconds=time.perf_counter() - start, iterations=int(sweeps))
+    p, sweeps, _ = _core.averaging.weiszfeld_sweeps(
+        problem.n, _edges(problem), m, problem.weights, p0, tol, _sweeps(max_iterations, max_sweeps)
+    )
+    return certify_rotations(
+        problem,
+        _ours(p),
+        "l1-weiszfeld",
+        rtol=rtol,
+        atol=atol,
+        seconds=time.perf_counter() - start,
+        iterations=int(sweeps),
+    )
 
 
 def _sweeps(max_iterations: int, max_sweeps: int | None) -> int:
@@ -175,7 +229,7 @@ def multiple_cost(problem: Problem, R, *, metric: str = "geodesic", order: int =
     i, j = problem.edges.T
     relative = np.swapaxes(R[i], 1, 2) @ R[j] @ np.swapaxes(problem.rotations, 1, 2)
     d = distances(relative, np.eye(3), metric=metric)
-    return float(problem.weights @ d ** order)
+    return float(problem.weights @ d**order)
 
 
 def align(R, reference) -> np.ndarray:

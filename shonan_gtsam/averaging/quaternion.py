@@ -3,6 +3,7 @@
 The paper writes quaternions scalar first, (cos(theta/2), sin(theta/2) v); here the scalar is
 the last coefficient, and the multiplication matrices of eq. 26 are written in that order.
 """
+
 from __future__ import annotations
 
 import numpy as np

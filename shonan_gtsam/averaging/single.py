@@ -40,6 +40,7 @@ the paper suggests below it; ``init="best-sample"`` gives its line 2, at n^2 cos
 Weiszfeld iterate at a sample is handled by Vardi and Zhang's step (1 - kink/|r|)^+, which is
 zero exactly when eq. 18 says the sample is the median, instead of displacing the iterate.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -80,8 +81,10 @@ class MeanResult(Report):
 
     def brief_report(self) -> str:
         """One line: the cost, the iterations and whether they converged."""
-        return (f"mean: cost {self.cost:.10g}, {self.iterations} iterations, "
-                f"{'converged' if self.converged else 'not converged'}")
+        return (
+            f"mean: cost {self.cost:.10g}, {self.iterations} iterations, "
+            f"{'converged' if self.converged else 'not converged'}"
+        )
 
     def full_report(self) -> str:
         """:meth:`brief_report`, then the mean rotation's rows."""
@@ -107,9 +110,17 @@ def core_algorithm(metric: str, order: int, algorithm: str | None):
     return name, getattr(_core.averaging.Algorithm, name.replace("-", "_"))
 
 
-def mean(rotations, *, metric: str = "geodesic", order: int = 2, weights=None,
-         algorithm: str | None = None, init=None, tol: float = 1e-10,
-         max_iterations: int = 1000) -> MeanResult:
+def mean(
+    rotations,
+    *,
+    metric: str = "geodesic",
+    order: int = 2,
+    weights=None,
+    algorithm: str | None = None,
+    init=None,
+    tol: float = 1e-10,
+    max_iterations: int = 1000,
+) -> MeanResult:
     """The weighted mean of rotations (n, 3, 3) under ``metric`` and ``order`` (module table).
 
     Parameters
@@ -131,8 +142,9 @@ def mean(rotations, *, metric: str = "geodesic", order: int = 2, weights=None,
     name, algo = core_algorithm(metric, order, algorithm)
     q = quaternion.from_rotations(R)
     start = _start(q, w, core, order, name, init)
-    s, cost, iterations, converged = _core.averaging.mean(q, w, core, order, algo, start, tol,
-                                                          max_iterations)
+    s, cost, iterations, converged = _core.averaging.mean(
+        q, w, core, order, algo, start, tol, max_iterations
+    )
     return MeanResult(quaternion.to_rotations(s), float(cost), int(iterations), bool(converged))
 
 
@@ -152,6 +164,7 @@ def _start(q, w, core, order, name, init):
 def distances(rotations, S, *, metric: str = "geodesic") -> np.ndarray:
     """d(R_i, S) for rotations (n, 3, 3) and a rotation S (3, 3) (Table 2)."""
     from scipy.spatial.transform import Rotation
+
     R = inputs.rotations(rotations)
     S = inputs.rotation(S, "S")
     core_metric(metric)

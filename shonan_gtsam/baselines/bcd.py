@@ -26,6 +26,7 @@ X X^T with X_i = R0_i^T, the Shonan paper's random initialization). Note that th
 y in range(B) with a zero Schur complement, so rank(Z) never grows: from a rank-d start BD is
 a local method on O(d)^n, and only the identity start searches the full relaxation.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -35,17 +36,18 @@ import time
 import numpy as np
 
 from .. import _core, factorization
+from ..certificate import certify_rotations
 from ..lm import deadline as deadline_after
 from ..problem import Problem
-from ..rounding import round_solution
 from ..result import Status, Timings, interrupted
-from ..certificate import certify_rotations
+from ..rounding import round_solution
+
 
 def block_adjacency(problem: Problem):
     """(start, neighbour, blocks) of W in CSR form: for node k, its entries e give the
     neighbour j and blocks[e] = W_jk^T (row-major, i.e. W_jk column-major for the kernel)."""
     i, j = problem.edges.T
-    kappa_R = problem.weights[:, None, None] * problem.rotations        # W_ij
+    kappa_R = problem.weights[:, None, None] * problem.rotations  # W_ij
     # Entry of node k = i lists j with W_ji = W_ij^T; entry of node k = j lists i with W_ij.
     owner = np.concatenate([i, j])
     neighbour = np.concatenate([j, i])
@@ -81,9 +83,16 @@ def _blocks(S: np.ndarray) -> np.ndarray:
     return S.reshape(d, S.shape[1] // d, d).transpose(1, 0, 2)
 
 
-def solve_bcd(problem: Problem, *, init="identity", lambda_threshold: float | None = None,
-              time_limit: float | None = None, rtol: float = 1e-6, atol: float = 1e-14,
-              memory_budget: float | None = None):
+def solve_bcd(
+    problem: Problem,
+    *,
+    init="identity",
+    lambda_threshold: float | None = None,
+    time_limit: float | None = None,
+    rtol: float = 1e-6,
+    atol: float = 1e-14,
+    memory_budget: float | None = None,
+):
     """BD from ``init`` until its rounded factor is certified (or, with ``lambda_threshold``,
     the paper's test lambda_min >= -lambda_threshold: 1e-5 in Shonan Sec. 5.2, Table 2).
     ``MemoryError`` before any allocation where the dense Z (8 (dn)^2 bytes) exceeds
@@ -99,16 +108,19 @@ def solve_bcd(problem: Problem, *, init="identity", lambda_threshold: float | No
     start_time = time.perf_counter()
     deadline = deadline_after(math.inf if time_limit is None else time_limit, start_time)
     n, d = problem.n, problem.d
-    error = factorization.memory_error(8 * (n * d) ** 2, memory_budget,
-                                       f"BD's dense {n * d} x {n * d} SDP variable Z",
-                                       f"use SL or RAveSS for n = {n}, or a larger memory_budget")
+    error = factorization.memory_error(
+        8 * (n * d) ** 2,
+        memory_budget,
+        f"BD's dense {n * d} x {n * d} SDP variable Z",
+        f"use SL or RAveSS for n = {n}, or a larger memory_budget",
+    )
     if error is not None:
         raise error
     X, rank_d = _initial_factor(problem, init)
     adjacency = block_adjacency(problem)
     began = time.perf_counter()
     best = certify_rotations(problem, round_solution(_blocks(X.T)), "BD", rtol=rtol, atol=atol)
-    check = time.perf_counter() - began    # the last rounding's seconds, kept in reserve
+    check = time.perf_counter() - began  # the last rounding's seconds, kept in reserve
     seconds = {"sweeps": 0.0, "eig": check}
     converged = _converged(best, lambda_threshold)
     Z = None if converged or deadline - time.perf_counter() <= check else _initial_Z(X, rank_d)
@@ -129,14 +141,19 @@ def solve_bcd(problem: Problem, *, init="identity", lambda_threshold: float | No
             best = result
         if converged:
             break
-        if t1 - t0 < check:                         # keep certification under half the time
+        if t1 - t0 < check:  # keep certification under half the time
             batch *= 2
-    timings = Timings(total=time.perf_counter() - start_time, iterations=seconds["sweeps"],
-                      eig=seconds["eig"])
-    return dataclasses.replace(best, status=interrupted(best.status, out_of_time=not converged),
-                               timings=timings,
-                               levels=(dataclasses.replace(best.levels[0], iterations=sweeps,
-                                                           seconds_lm=seconds["sweeps"]),))
+    timings = Timings(
+        total=time.perf_counter() - start_time, iterations=seconds["sweeps"], eig=seconds["eig"]
+    )
+    return dataclasses.replace(
+        best,
+        status=interrupted(best.status, out_of_time=not converged),
+        timings=timings,
+        levels=(
+            dataclasses.replace(best.levels[0], iterations=sweeps, seconds_lm=seconds["sweeps"]),
+        ),
+    )
 
 
 def _converged(result, lambda_threshold: float | None) -> bool:

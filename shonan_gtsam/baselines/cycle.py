@@ -11,14 +11,15 @@ the cycle error). Other roots (angle (gamma + 2 pi l) / n) give the other statio
 The closed form holds for equal weights (the papers' protocol); with unequal weights the
 error does not spread evenly and this raises.
 """
+
 from __future__ import annotations
 
 import time
 
 import numpy as np
 
-from ..problem import Problem
 from ..certificate import certify_rotations
+from ..problem import Problem
 
 
 def cycle_order(problem: Problem):
@@ -29,8 +30,10 @@ def cycle_order(problem: Problem):
     n, m = problem.n, problem.m
     degree = np.bincount(problem.edges.ravel(), minlength=n)
     if m != n or n < 3 or np.any(degree != 2):
-        raise ValueError(f"C-RAveSS needs a cycle graph (every node of degree 2, m = n >= 3); "
-                         f"got n = {n}, m = {m}, degrees {sorted(set(degree.tolist()))}")
+        raise ValueError(
+            f"C-RAveSS needs a cycle graph (every node of degree 2, m = n >= 3); "
+            f"got n = {n}, m = {m}, degrees {sorted(set(degree.tolist()))}"
+        )
     incident = [[] for _ in range(n)]
     for index, (i, j) in enumerate(problem.edges.tolist()):
         incident[i].append(index)
@@ -53,6 +56,7 @@ def cycle_order(problem: Problem):
 def solve_cycle(problem: Problem, *, rtol: float = 1e-6, atol: float = 1e-14):
     """The global optimum of a 3D cycle graph in closed form, with its certificate."""
     from scipy.spatial.transform import Rotation
+
     start = time.perf_counter()
     if problem.d != 3:
         raise ValueError("C-RAveSS is derived for SO(3)")
@@ -64,11 +68,12 @@ def solve_cycle(problem: Problem, *, rtol: float = 1e-6, atol: float = 1e-14):
     n = problem.n
     C = np.empty((n + 1, 3, 3))
     C[0] = np.eye(3)
-    for k in range(n):                      # sequential product: n 3x3 products
+    for k in range(n):  # sequential product: n 3x3 products
         C[k + 1] = C[k] @ M[k]
     root = Rotation.from_matrix(C[n]).as_rotvec() / n
     Y = Rotation.from_rotvec(-np.arange(n)[:, None] * root).as_matrix()
     R = np.empty((n, 3, 3))
     R[nodes] = Y @ C[:n]
-    return certify_rotations(problem, R, "C-RAveSS", rtol=rtol, atol=atol,
-                             seconds=time.perf_counter() - start)
+    return certify_rotations(
+        problem, R, "C-RAveSS", rtol=rtol, atol=atol, seconds=time.perf_counter() - start
+    )

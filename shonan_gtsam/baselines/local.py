@@ -9,6 +9,7 @@ above the chordal optimum and is usually not certified (Shonan Table 2 counts su
 lambda_min >= -1e-4 or a cost within 5% of the optimum). No certificate is assumed: the
 result is certified like every method's, and says what it is.
 """
+
 from __future__ import annotations
 
 import time
@@ -16,12 +17,14 @@ import time
 import gtsam
 import numpy as np
 
+from ..certificate import certify_rotations
 from ..graph import gtsam_rotation, rotations_to_values
 from ..problem import Problem
-from ..certificate import certify_rotations
 
-_FACTORS = {3: (gtsam.BetweenFactorRot3, gtsam.PriorFactorRot3),
-            2: (gtsam.BetweenFactorRot2, gtsam.PriorFactorRot2)}
+_FACTORS = {
+    3: (gtsam.BetweenFactorRot3, gtsam.PriorFactorRot3),
+    2: (gtsam.BetweenFactorRot2, gtsam.PriorFactorRot2),
+}
 
 
 def rotation_graph(problem: Problem, first: np.ndarray) -> gtsam.NonlinearFactorGraph:
@@ -34,25 +37,45 @@ def rotation_graph(problem: Problem, first: np.ndarray) -> gtsam.NonlinearFactor
     keys = problem.keys
     graph = gtsam.NonlinearFactorGraph()
     for (i, j), R, kappa in zip(problem.edges.tolist(), problem.rotations, problem.weights):
-        graph.add(between(int(keys[i]), int(keys[j]), gtsam_rotation(R),
-                          gtsam.noiseModel.Isotropic.Precision(dim, float(kappa))))
-    graph.add(prior(int(keys[0]), gtsam_rotation(first),
-                    gtsam.noiseModel.Isotropic.Sigma(dim, 1e-6)))
+        graph.add(
+            between(
+                int(keys[i]),
+                int(keys[j]),
+                gtsam_rotation(R),
+                gtsam.noiseModel.Isotropic.Precision(dim, float(kappa)),
+            )
+        )
+    graph.add(
+        prior(int(keys[0]), gtsam_rotation(first), gtsam.noiseModel.Isotropic.Sigma(dim, 1e-6))
+    )
     return graph
 
 
-def solve_lm(problem: Problem, *, init: np.ndarray, max_iterations: int = 100,
-             rtol: float = 1e-6, atol: float = 1e-14):
+def solve_lm(
+    problem: Problem,
+    *,
+    init: np.ndarray,
+    max_iterations: int = 100,
+    rtol: float = 1e-6,
+    atol: float = 1e-14,
+):
     """GTSAM LM (default parameters, ``max_iterations``) from rotations ``init`` (n, d, d)."""
     start = time.perf_counter()
     graph = rotation_graph(problem, init[0])
     params = gtsam.LevenbergMarquardtParams()
     params.setMaxIterations(max_iterations)
     optimizer = gtsam.LevenbergMarquardtOptimizer(
-        graph, rotations_to_values(problem.keys, init), params)
+        graph, rotations_to_values(problem.keys, init), params
+    )
     values = optimizer.optimize()
     get = values.atRot3 if problem.d == 3 else values.atRot2
     R = np.array([get(int(k)).matrix() for k in problem.keys])
-    return certify_rotations(problem, R, "LM", rtol=rtol, atol=atol,
-                             seconds=time.perf_counter() - start,
-                             iterations=optimizer.iterations())
+    return certify_rotations(
+        problem,
+        R,
+        "LM",
+        rtol=rtol,
+        atol=atol,
+        seconds=time.perf_counter() - start,
+        iterations=optimizer.iterations(),
+    )

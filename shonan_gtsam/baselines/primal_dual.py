@@ -17,6 +17,7 @@ the dual update *is* the certificate of the primal iterate, and Lambda^0 - R~ is
 Laplacian L (D the weighted degree). So each iteration is one certificate-style eigensolve with
 d eigenvectors (shift-invert around a proven shift, as in :mod:`shonan_gtsam.certificate`).
 """
+
 from __future__ import annotations
 
 import math
@@ -25,19 +26,18 @@ import time
 import numpy as np
 
 from .. import so
-from ..certificate import certificate_matrix, lambda_blocks
+from ..certificate import certificate_matrix, certify_rotations, lambda_blocks
 from ..eigen import lowest_eigenpairs
 from ..lm import deadline as deadline_after
 from ..problem import Problem
-from ..certificate import certify_rotations
 
 
 def primal_step(M, d: int, n: int, seed: int = 0):
     """Eq. 12-13: (rotations (n, d, d) in our convention, the d lowest eigenvalues,
     converged)."""
     values, vectors, converged = lowest_eigenpairs(M, d, seed=seed)  # the paper's sigma = -1e-6
-    X = vectors.reshape(n, d, d)                                 # blocks X_i = R'_i
-    X = X @ np.linalg.inv(X[_anchor(X)])                         # anchor: X X_1^{-1}
+    X = vectors.reshape(n, d, d)  # blocks X_i = R'_i
+    X = X @ np.linalg.inv(X[_anchor(X)])  # anchor: X X_1^{-1}
     return so.project_to_rotations(np.swapaxes(X, 1, 2)), values, converged
 
 
@@ -48,9 +48,15 @@ def _anchor(X: np.ndarray) -> int:
     return 0 if condition[0] < 1e12 else int(np.argmin(condition))
 
 
-def solve_primal_dual(problem: Problem, *, eps: float = 1e-12, max_iterations: int = 100,
-                      time_limit: float | None = None, rtol: float = 1e-6,
-                      atol: float = 1e-14):
+def solve_primal_dual(
+    problem: Problem,
+    *,
+    eps: float = 1e-12,
+    max_iterations: int = 100,
+    time_limit: float | None = None,
+    rtol: float = 1e-6,
+    atol: float = 1e-14,
+):
     """RAveSS (Alg. 1) until the d lowest |eigenvalues| of Lambda - R~ are below
     eps mean(diag L) (the paper: 1e-15 with unit weights), ``max_iterations`` or
     ``time_limit`` (seconds, None: no limit; an iteration starts only where it and the
@@ -69,18 +75,25 @@ def solve_primal_dual(problem: Problem, *, eps: float = 1e-12, max_iterations: i
     L = problem.laplacian()
     threshold = eps * float(L.diagonal().mean())
     M, iterations, converged, best, best_cost = L, 0, False, None, np.inf
-    while not converged:    # at least one iteration, whatever the limits
+    while not converged:  # at least one iteration, whatever the limits
         began = time.perf_counter()
         R, values, ok = primal_step(M, d, n)
         iterations += 1
         cost = problem.cost(R)
         if cost < best_cost:
             best, best_cost = R, cost
-        M = certificate_matrix(L, lambda_blocks(problem, R, L))     # dual update, eq. 14
+        M = certificate_matrix(L, lambda_blocks(problem, R, L))  # dual update, eq. 14
         converged = ok and np.abs(values).max() < threshold
-        now = time.perf_counter()   # the next iteration and the certificate: ~ this one each
+        now = time.perf_counter()  # the next iteration and the certificate: ~ this one each
         if iterations >= max_iterations or now + 2 * (now - began) >= deadline:
             break
-    return certify_rotations(problem, best, "RAveSS", rtol=rtol, atol=atol,
-                             seconds=time.perf_counter() - start, iterations=iterations,
-                             out_of_time=not converged and iterations < max_iterations)
+    return certify_rotations(
+        problem,
+        best,
+        "RAveSS",
+        rtol=rtol,
+        atol=atol,
+        seconds=time.perf_counter() - start,
+        iterations=iterations,
+        out_of_time=not converged and iterations < max_iterations,
+    )

@@ -1,10 +1,12 @@
 """The Table 2 cycle trials shared by the Shonan and RAveSS Table 2 checks: one run each of SA,
 LM and C-RAveSS on the seeded problem (n, sigma, seed) for every seed of SEEDS, computed once
 per (n, sigma) in a test session."""
+
 import functools
 
-from shonan_bench import paper
 from paper_values import SHONAN_TABLE2
+
+from shonan_bench import paper
 
 #: The fixed seed list of the Table 2 checks.
 SEEDS = range(10)
@@ -17,7 +19,7 @@ def row_id(config) -> str:
     return f"n{n}-sigma{sigma}"
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def trials(n: int, sigma: float) -> dict:
     """method -> [Trial per seed] for SA, LM and C-RAveSS on the (n, sigma) row."""
     out = {}

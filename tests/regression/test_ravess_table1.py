@@ -11,14 +11,15 @@ by more than half a unit of the last decimal. SE-Sync's sphere2500 is not a Tabl
 paper's "Sphere" is sphere_bignoise_vertex3, n = 2200); its SE-Sync optimum is checked with
 the re-normalized reading only.
 """
+
 import functools
 
 import pytest
+from paper_values import RAVESS_TABLE1
 
 import shonan_gtsam as sg
-from shonan_bench import paper
-from paper_values import RAVESS_TABLE1
 from conftest import local
+from shonan_bench import paper
 
 pytestmark = pytest.mark.regression
 
@@ -43,7 +44,7 @@ def ids(name):
     return f"ravess-table1-{row['label']}" if row else f"datasets-README-{name}"
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def solved(name):
     """(problem, quaternion norms, default solve) of a graph in the paper's reading."""
     problem, norms = paper.ravess_problem(local(name))
@@ -57,8 +58,11 @@ def test_certified_at_renormalized_optimum(name):
     problem, _, result = solved(name)
     assert result.certified
     assert paper.ravess_objective(problem, result.rotations) == pytest.approx(
-        problem.ravess_objective_from_cost(result.cost), abs=1e-9)
-    assert problem.ravess_objective_from_cost(result.cost) == pytest.approx(RENORMALIZED[name], abs=1e-4)
+        problem.ravess_objective_from_cost(result.cost), abs=1e-9
+    )
+    assert problem.ravess_objective_from_cost(result.cost) == pytest.approx(
+        RENORMALIZED[name], abs=1e-4
+    )
     assert problem.ravess_objective_from_cost(result.lower_bound) <= RENORMALIZED[name] + 1e-4
 
 
@@ -69,6 +73,7 @@ def test_f_star_as_printed(name):
     problem, norms, result = solved(name)
     published = RAVESS_TABLE1[name]["f_star"]
     assert paper.ravess_objective(problem, result.rotations, norms) == pytest.approx(
-        published, abs=PRINTED)
+        published, abs=PRINTED
+    )
     renormalized = abs(problem.ravess_objective_from_cost(result.cost) - published)
     assert (renormalized > PRINTED) == (name in UNNORMALIZED_ONLY)

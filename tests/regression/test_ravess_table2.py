@@ -9,12 +9,13 @@ the certified tolerance max(1e-6 f, 1e-10 sum kappa), 1e-10 or less here. The se
 of the Shonan Table 2 checks (the paper averages 20 simulations); the same checks run on the
 RAveSS authors' own cycle files (cycleN_0.5_SO3), where they are present.
 """
+
 import pytest
+from cycle_trials import CONFIGS, row_id, trials
+from paper_values import RAVESS_TABLE2
 
 import shonan_gtsam as sg
-from paper_values import RAVESS_TABLE2
 from conftest import local
-from cycle_trials import CONFIGS, row_id, trials
 
 pytestmark = pytest.mark.regression
 
@@ -28,8 +29,9 @@ def certified_tolerance(optimum: float, m: int) -> float:
     return max(RTOL * optimum, ATOL * m)
 
 
-@pytest.mark.parametrize("n, sigma", [pytest.param(*c, id=f"ravess-table2-{row_id(c)}")
-                                      for c in CONFIGS])
+@pytest.mark.parametrize(
+    "n, sigma", [pytest.param(*c, id=f"ravess-table2-{row_id(c)}") for c in CONFIGS]
+)
 def test_closed_form_certified_and_shonan_within_delta(n, sigma):
     rows = trials(n, sigma)
     assert all(t.certified and t.status == "CERTIFIED" for t in rows["C-RAveSS"])
@@ -39,8 +41,9 @@ def test_closed_form_certified_and_shonan_within_delta(n, sigma):
     assert all(d <= certified_tolerance(t.optimum, n) for d, t in zip(deltas, rows["SA"]))
 
 
-@pytest.mark.parametrize("n", [pytest.param(n, id=f"ravess-table2-data-cycle{n}-sigma0.5")
-                               for n in (20, 50, 100, 200)])
+@pytest.mark.parametrize(
+    "n", [pytest.param(n, id=f"ravess-table2-data-cycle{n}-sigma0.5") for n in (20, 50, 100, 200)]
+)
 def test_ravess_cycle_files(n):
     problem = sg.Problem.from_g2o(local(f"cycle{n}_0.5_SO3"), weights="unit")
     closed = sg.solve(problem, method="C-RAveSS")

@@ -15,14 +15,15 @@ starts at p = 5, where S5 succeeds every time: SL is about ten times slower. SK 
 smallGrid3D only: on parking-garage one SK run did not converge at p = 5 within 200 LM
 iterations (118 s).
 """
+
 import functools
 
 import numpy as np
 import pytest
 
 import shonan_gtsam as sg
-from shonan_bench import paper, report
 from conftest import local
+from shonan_bench import paper, report
 
 pytestmark = pytest.mark.regression
 
@@ -45,7 +46,7 @@ def row(name, method=None):
     return pytest.param(*args, id=label, marks=[pytest.mark.slow] if slow else [])
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def problem_and_optimum(name):
     problem = paper.table1_problem(local(name))
     return problem, sg.solve(problem).cost
@@ -58,14 +59,15 @@ def trials(name, method):
     return [t for t in group_trials(name, group) if t.method == method]
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def group_trials(name, methods):
     problem, optimum = problem_and_optimum(name)
     return paper.dataset_trials(name, problem, SEEDS, list(methods), optimum=optimum)
 
 
-@pytest.mark.parametrize("name, method", [row(name, method) for name, counts in SUCCESSES.items()
-                                          for method in counts])
+@pytest.mark.parametrize(
+    "name, method", [row(name, method) for name, counts in SUCCESSES.items() for method in counts]
+)
 def test_success_fraction(name, method):
     runs = trials(name, method)
     assert sum(t.success for t in runs) == SUCCESSES[name][method]

@@ -24,16 +24,17 @@ the printed value lies above the bracket, instead of matching it. The paper's te
 terminal level depends on the start and on where the local solver stops, not only on the
 problem). The extracted paper text lost the torus row, so torus3D has no published value.
 """
+
 import functools
 import math
 
 import pytest
+from paper_values import SHONAN_TABLE1
 
 import shonan_gtsam as sg
-from shonan_gtsam import Status
-from shonan_bench import paper
-from paper_values import SHONAN_TABLE1
 from conftest import local
+from shonan_bench import paper
+from shonan_gtsam import Status
 
 pytestmark = pytest.mark.regression
 
@@ -58,14 +59,16 @@ LAMBDA_THRESHOLD = -1e-4
 #: Half a unit of the 4th significant digit of the printed f_SDP (x.xxx e k).
 PRINTED_DIGITS = 4
 
-ROWS = [pytest.param("smallGrid3D", id="shonan-table1-smallGrid"),
-        pytest.param("parking-garage", id="shonan-table1-garage"),
-        pytest.param("sphere2500", id="shonan-table1-sphere", marks=pytest.mark.slow),
-        pytest.param("cubicle", id="shonan-table1-cubicle", marks=pytest.mark.slow),
-        pytest.param("torus3D", id="shonan-table1-torus", marks=pytest.mark.slow)]
+ROWS = [
+    pytest.param("smallGrid3D", id="shonan-table1-smallGrid"),
+    pytest.param("parking-garage", id="shonan-table1-garage"),
+    pytest.param("sphere2500", id="shonan-table1-sphere", marks=pytest.mark.slow),
+    pytest.param("cubicle", id="shonan-table1-cubicle", marks=pytest.mark.slow),
+    pytest.param("torus3D", id="shonan-table1-torus", marks=pytest.mark.slow),
+]
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def solved(name):
     problem = paper.table1_problem(local(name))
     return problem, sg.solve(problem, method="SA", init="random", seed=0, eigenpair=True)
@@ -105,7 +108,10 @@ def test_f_sdp(name):
     the lowest certified value; smallGrid matches the print to its precision; elsewhere the
     printed value lies above the bracket (module docstring)."""
     problem, result = solved(name)
-    ours, lower = problem.gtsam_error_from_cost(result.cost), problem.gtsam_error_from_cost(result.lower_bound)
+    ours, lower = (
+        problem.gtsam_error_from_cost(result.cost),
+        problem.gtsam_error_from_cost(result.lower_bound),
+    )
     reference = MEASURED[name][0]
     assert lower <= reference * (1 + ROUNDING) and reference <= ours * (1 + ROUNDING)
     published = SHONAN_TABLE1[name]["f_sdp"]

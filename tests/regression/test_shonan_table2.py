@@ -9,25 +9,35 @@ exactly. BD is slower than SA for n >= 50 (the paper: "substantially slower"): t
 mean times is measured in the same test; BD stops at a 1 s time limit, so its mean is a lower
 bound on its time and the ratio a lower bound on the true ratio.
 """
+
 import numpy as np
 import pytest
+from cycle_trials import CONFIGS, SEEDS, row_id, trials
 
 from shonan_bench import paper
-from cycle_trials import CONFIGS, SEEDS, row_id, trials
 
 pytestmark = pytest.mark.regression
 
 #: LM successes out of the 10 seeds, per row (measured here).
-LM_SUCCESSES = {(20, 0.2): 4, (20, 0.5): 3, (50, 0.2): 6, (50, 0.5): 5,
-                (100, 0.2): 3, (100, 0.5): 6, (200, 0.2): 6, (200, 0.5): 6}
+LM_SUCCESSES = {
+    (20, 0.2): 4,
+    (20, 0.5): 3,
+    (50, 0.2): 6,
+    (50, 0.5): 5,
+    (100, 0.2): 3,
+    (100, 0.5): 6,
+    (200, 0.2): 6,
+    (200, 0.5): 6,
+}
 #: BD's time limit in the timing check (s).
 BD_TIME_LIMIT = 1.0
 #: Seeds of the timing check.
 TIMING_SEEDS = range(3)
 
 
-@pytest.mark.parametrize("n, sigma", [pytest.param(*c, id=f"shonan-table2-{row_id(c)}")
-                                      for c in CONFIGS])
+@pytest.mark.parametrize(
+    "n, sigma", [pytest.param(*c, id=f"shonan-table2-{row_id(c)}") for c in CONFIGS]
+)
 def test_success_rates(n, sigma):
     """SA 10/10 and LM the measured count, below 10, over seeds 0..9."""
     rows = trials(n, sigma)
@@ -38,13 +48,16 @@ def test_success_rates(n, sigma):
 
 BD_ROWS = [pytest.param(50, 0.5, id="shonan-table2-n50-sigma0.5")] + [
     pytest.param(n, sigma, id=f"shonan-table2-{row_id((n, sigma))}", marks=pytest.mark.slow)
-    for n, sigma in CONFIGS if n >= 50 and (n, sigma) != (50, 0.5)]
+    for n, sigma in CONFIGS
+    if n >= 50 and (n, sigma) != (50, 0.5)
+]
 
 
 @pytest.mark.parametrize("n, sigma", BD_ROWS)
 def test_bd_slower_than_sa(n, sigma):
     """mean time(BD) / mean time(SA) > 1 over seeds 0..2, both measured in this process."""
-    runs = paper.run_trials([(n, sigma, seed) for seed in TIMING_SEEDS], ["SA", "BD"],
-                            time_limit=BD_TIME_LIMIT)
+    runs = paper.run_trials(
+        [(n, sigma, seed) for seed in TIMING_SEEDS], ["SA", "BD"], time_limit=BD_TIME_LIMIT
+    )
     seconds = {m: np.mean([t.seconds for t in runs if t.method == m]) for m in ("SA", "BD")}
     assert seconds["BD"] / seconds["SA"] > 1
