@@ -45,6 +45,7 @@ import dataclasses
 import math
 import time
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import scipy.sparse as sp
@@ -64,6 +65,9 @@ from .eigen import (  # noqa: F401
 from .options import tolerance_check
 from .problem import Problem
 from .result import LevelRecord, Result, Timings, classify
+
+if TYPE_CHECKING:
+    from .poses import PoseProblem
 
 
 @dataclass
@@ -396,7 +400,7 @@ def estimated_certificate(
 check_tolerances = tolerance_check
 
 
-def tolerance(problem: Problem, cost: float, rtol: float, atol: float) -> float:
+def tolerance(problem: Problem | PoseProblem, cost: float, rtol: float, atol: float) -> float:
     """Absolute suboptimality tolerance max(rtol |f|, atol m median(kappa))
     (:attr:`Problem.weight_scale`). The floor serves problems whose optimum is near 0; a
     heavy edge does not raise it, so where the proof's rounding (about u kappa_max) exceeds

@@ -17,8 +17,13 @@ import sys
 import threading
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from .method_registry import METHODS
+
+if TYPE_CHECKING:
+    from .poses import PoseProblem
+    from .problem import Problem
 
 #: Exit codes of ``shonan solve``.
 CERTIFIED, NOT_CERTIFIED, BAD_INPUT, OUTPUT_FAILED = 0, 1, 2, 3
@@ -734,6 +739,7 @@ def _run_solve(args) -> int:
             return BAD_INPUT
         if not args.quiet:
             print(f"reading {path} ...", file=sys.stderr, flush=True)
+        problem: Problem | PoseProblem
         if args.poses:  # the solver's imports, after the first line
             from .poses import PoseProblem
 

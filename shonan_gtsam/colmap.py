@@ -98,9 +98,10 @@ class ColmapViewGraph(ViewGraphData):
     images : number of rows of the ``images`` table.
     """
 
-    inlier_counts: np.ndarray = None
-    names: np.ndarray = None
-    configs: np.ndarray = None
+    # (defaults only because ViewGraphData's last field has one: the reader passes them all)
+    inlier_counts: np.ndarray = field(default_factory=lambda: np.empty(0, np.int64))
+    names: np.ndarray = field(default_factory=lambda: np.empty(0, object))
+    configs: np.ndarray = field(default_factory=lambda: np.empty(0, np.int64))
     skipped: dict = field(default_factory=dict)
     images: int = 0
 
@@ -234,10 +235,10 @@ def read_colmap_database(path, *, component: str | None = "largest") -> ColmapVi
         )
     image_ids = np.array([row[0] for row in image_rows], dtype=np.int64)
     image_names = np.array([row[1] for row in image_rows], dtype=object)
-    pair_id, inliers, config, qvec, tvec = zip(*rows)
-    pair_id = np.array(pair_id, dtype=np.int64)
-    inliers = np.array(inliers, dtype=np.int64)
-    config = np.array(config, dtype=np.int64)
+    pair_id_column, inliers_column, config_column, qvec, tvec = zip(*rows)
+    pair_id = np.array(pair_id_column, dtype=np.int64)
+    inliers = np.array(inliers_column, dtype=np.int64)
+    config = np.array(config_column, dtype=np.int64)
     q, q_ok = _blobs(qvec, 4)
     t, t_ok = _blobs(tvec, 3)
 
@@ -295,6 +296,8 @@ def read_colmap_database(path, *, component: str | None = "largest") -> ColmapVi
         )
     # R_21 from (qw, qx, qy, qz); our measurement is its transpose
     R21 = so.quaternions_to_rotations(q[keep], scalar_first=True)
+    cameras = np.unique(edges[keep])
+    order = np.argsort(image_ids)
     data = ColmapViewGraph(
         str(path),
         edges[keep],
@@ -302,18 +305,16 @@ def read_colmap_database(path, *, component: str | None = "largest") -> ColmapVi
         pair_id[keep],
         np.abs(norms[keep] - 1),
         np.where(t_ok[keep, None], t[keep], np.nan),
-        np.unique(edges[keep]),
+        cameras,
         0,
         inliers[keep],
-        None,
+        image_names[order][np.searchsorted(image_ids[order], cameras)],
         config[keep],
         skipped,
         len(image_ids),
     )
     if component == "largest":
         data = _largest_component(data)
-    order = np.argsort(image_ids)
-    data.names = image_names[order][np.searchsorted(image_ids[order], data.cameras)]
     if skipped or data.outside_component:
         warnings.warn(SkippedPairsWarning(data.summary()), stacklevel=2)
     return data
@@ -336,6 +337,8 @@ def _largest_component(data: ColmapViewGraph) -> ColmapViewGraph:
         return data
     largest = np.argmax(np.bincount(labels))
     keep = labels[i] == largest
+    in_largest = labels == largest
+    assert data.translations is not None  # the reader's: NaN rows where tvec is missing
     return ColmapViewGraph(
         data.path,
         data.edges[keep],
@@ -343,10 +346,10 @@ def _largest_component(data: ColmapViewGraph) -> ColmapViewGraph:
         data.lines[keep],
         data.corrections[keep],
         data.translations[keep],
-        cameras[labels == largest],
+        cameras[in_largest],
         int((~keep).sum()),
         data.inlier_counts[keep],
-        None,
+        data.names[in_largest],
         data.configs[keep],
         data.skipped,
         data.images,

@@ -382,8 +382,8 @@ class Format:
 def _view_graph_fields(name: str) -> Callable[[bytes, list | None], bool]:
     """A first line starting with a camera id (a decimal integer), with ``name``'s field
     count (:data:`VIEW_GRAPH_FIELDS`)."""
-    return lambda head, fields: (
-        bool(fields) and fields[0].isdigit() and VIEW_GRAPH_FIELDS.get(len(fields)) == name
+    return lambda head, fields: bool(
+        fields and fields[0].isdigit() and VIEW_GRAPH_FIELDS.get(len(fields)) == name
     )
 
 
@@ -412,7 +412,7 @@ FORMATS = {
         "TORO pose graph",
         POSE_GRAPH,
         "io.read_pose_graph",
-        lambda head, fields: bool(fields) and fields[0] in (b"VERTEX3", b"EDGE3"),
+        lambda head, fields: bool(fields and fields[0] in (b"VERTEX3", b"EDGE3")),
     ),
     "g2o": Format("g2o pose graph", POSE_GRAPH, "io.read_pose_graph", lambda head, fields: True),
 }

@@ -200,7 +200,12 @@ def read_factors(graph, anchor: int | None = None, kinds=None, hint: str | None 
         for code, kind in enumerate(KINDS)
         if (kind in _BETWEEN or anchor is not None) and (kinds is None or kind in kinds)
     }
-    positions, codes, keys, matrices, model, models = [], [], [], [], [], {}
+    positions: list[int] = []
+    kind_codes: list[int] = []
+    keys: list[list[int]] = []
+    matrices: list[np.ndarray] = []
+    model: list[int] = []
+    models: dict[int, tuple[int, gtsam.noiseModel.Base]] = {}  # id(noise) -> (index, noise)
     for index in range(graph.size()):
         factor = graph.at(index)
         if factor is None:
@@ -213,13 +218,14 @@ def read_factors(graph, anchor: int | None = None, kinds=None, hint: str | None 
             keys.append(factor.keys())
             matrices.append(factor.measured().matrix())
         else:
+            assert anchor is not None  # a prior is accepted only with an anchor
             keys.append([anchor, factor.keys()[0]])
             matrices.append(factor.prior().matrix())
         noise = factor.noiseModel()
         model.append(models.setdefault(id(noise), (len(models), noise))[0])
         positions.append(index)
-        codes.append(code)
-    codes = np.array(codes, dtype=np.int64)
+        kind_codes.append(code)
+    codes = np.array(kind_codes, dtype=np.int64)
     dims = np.array([_DIMENSION[kind] for kind in KINDS])[codes]
     if len(dims) and (dims != dims[0]).any():
         mixed = int(np.flatnonzero(dims != dims[0])[0])

@@ -74,7 +74,7 @@ class VertexPoses(Mapping):
     def __init__(self, ids: np.ndarray, rotations: np.ndarray, translations: np.ndarray):
         self.ids = np.asarray(ids, dtype=np.int64)
         self.rotations, self.translations = rotations, translations
-        self._rows = None
+        self._rows: dict[int, int] | None = None  # id -> row, made on first lookup
 
     def __len__(self) -> int:
         return len(self.ids)
@@ -130,7 +130,8 @@ class PoseGraphData:
 
     @property
     def translation_precision(self) -> np.ndarray:
-        """(m,) tau = d / tr(Omega_t^{-1}) of the translation block Omega_t (isotropic reduction)."""
+        """(m,) tau = d / tr(Omega_t^{-1}) of the translation block Omega_t (isotropic
+        reduction)."""
         r = 1 if self.d == 2 else 3
         block = self.information[:, r:, r:]
         return self.d / np.trace(np.linalg.inv(block), axis1=1, axis2=2)

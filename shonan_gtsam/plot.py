@@ -27,8 +27,9 @@ def staircase_figure(result, path, title: str | None = None, dataset: str | None
 
     The title names ``dataset`` (when given), ``title`` (default: the method), the status, n
     and the final level. lambda_min (where its eigenpair was computed) and its proven lower
-    bound are drawn on a symmetric log axis whose linear range and limits follow the data (a decade of margin either side), with
-    one labelled tick per decade at most, so no label overlaps and no value sits on an edge.
+    bound are drawn on a symmetric log axis whose linear range and limits follow the data (a
+    decade of margin either side), with one labelled tick per decade at most, so no label
+    overlaps and no value sits on an edge.
     A single-level solve (one point per panel) has its values written beside the points:
     f, the proven lower bound and their gap, lambda_min and its proven lower bound, and the
     level's LM iterations and times.

@@ -66,6 +66,7 @@ from typing import TYPE_CHECKING
 import gtsam
 import numpy as np
 import scipy.sparse as sp
+from numpy.typing import ArrayLike
 from scipy.sparse.csgraph import connected_components
 
 from . import factorization, so
@@ -308,11 +309,11 @@ def _pose_graph(graph: gtsam.NonlinearFactorGraph) -> _PoseGraph:
     return _PoseGraph(factors, anchor, own, ends)
 
 
-def _signed_keys(keys: list) -> np.ndarray:
+def _signed_keys(keys: ArrayLike) -> np.ndarray:
     """gtsam keys (unsigned 64-bit) as int64; ValueError beyond 2^63 - 1, as Problem's."""
-    keys = np.array(keys, dtype=np.uint64)
-    _check_int64(keys, "key")
-    return keys.astype(np.int64)
+    unsigned = np.array(keys, dtype=np.uint64)
+    _check_int64(unsigned, "key")
+    return unsigned.astype(np.int64)
 
 
 def _references(n: int, edges: np.ndarray, anchored=()) -> np.ndarray:

@@ -376,37 +376,42 @@ class PoseProblem:
         tau = self.tau
         scaled = tau[:, None] * self.translations  # one rounding each
         ones = np.ones(d, dtype=np.int64)
-        rows = [
-            t_row[i],
-            t_row[j],
-            t_row[i],
-            t_row[j],
-            np.outer(t_row[j], ones).ravel(),
-            y_row[i].ravel(),
-            np.outer(t_row[i], ones).ravel(),
-            y_row[i].ravel(),
-        ]
-        cols = [
-            t_row[i],
-            t_row[j],
-            t_row[j],
-            t_row[i],
-            y_row[i].ravel(),
-            np.outer(t_row[j], ones).ravel(),
-            y_row[i].ravel(),
-            np.outer(t_row[i], ones).ravel(),
-        ]
-        values = [
-            tau,
-            tau,
-            -tau,
-            -tau,
-            -scaled.ravel(),
-            -scaled.ravel(),
-            scaled.ravel(),
-            scaled.ravel(),
-        ]
-        rows, cols, values = map(np.concatenate, (rows, cols, values))
+        rows = np.concatenate(
+            [
+                t_row[i],
+                t_row[j],
+                t_row[i],
+                t_row[j],
+                np.outer(t_row[j], ones).ravel(),
+                y_row[i].ravel(),
+                np.outer(t_row[i], ones).ravel(),
+                y_row[i].ravel(),
+            ]
+        )
+        cols = np.concatenate(
+            [
+                t_row[i],
+                t_row[j],
+                t_row[j],
+                t_row[i],
+                y_row[i].ravel(),
+                np.outer(t_row[j], ones).ravel(),
+                y_row[i].ravel(),
+                np.outer(t_row[i], ones).ravel(),
+            ]
+        )
+        values = np.concatenate(
+            [
+                tau,
+                tau,
+                -tau,
+                -tau,
+                -scaled.ravel(),
+                -scaled.ravel(),
+                scaled.ravel(),
+                scaled.ravel(),
+            ]
+        )
         anchor = t_row[self.anchor]
         keep = (rows != anchor) & (cols != anchor)
         rows, cols, values = rows[keep], cols[keep], values[keep]
@@ -702,7 +707,7 @@ def certify_poses(
     K = certificate.certificate_matrix(problem.data_matrix(), padded)
     radius = problem.translation_radius(max(float(upper), 0.0))
     bounded = bool(np.all(np.isfinite(radius)))  # else only F* >= 0 is proven
-    scale = np.ones((n, d + 1))
+    scale: np.ndarray = np.ones((n, d + 1))  # (n, d + 1), then raveled
     scale[:, 0] = np.ldexp(1.0, np.maximum(np.frexp(np.where(bounded, radius, 0.0))[1], 0))
     # 2^e > radius (frexp: radius = f 2^e, f < 1), and >= 1
     scale = scale.ravel()
@@ -711,7 +716,7 @@ def certify_poses(
     C = sp.csc_matrix(
         (K.data * scale[K.indices] * scale[column], K.indices, K.indptr), shape=K.shape
     )  # exact: powers of two
-    is_y = np.ones((n, d + 1), bool)
+    is_y: np.ndarray = np.ones((n, d + 1), bool)  # (n, d + 1), then raveled
     is_y[:, 0] = False
     is_y = is_y.ravel()
     mean_y = float(np.abs(C.diagonal()[is_y]).mean()) or 1.0
@@ -725,7 +730,7 @@ def certify_poses(
             lam = float(values[0])
             residual = float(np.linalg.norm(C @ v - lam * v))
     # |W'_ab| <= w_a w_b: w = l / s on the t rows (0 at the anchor), 1 on the Y rows
-    weight = np.ones((n, d + 1))
+    weight: np.ndarray = np.ones((n, d + 1))  # (n, d + 1), then raveled
     if bounded:
         weight[:, 0] = radius / scale.reshape(n, d + 1)[:, 0]
     weight[problem.anchor, 0] = 0.0
@@ -823,6 +828,10 @@ class _Pace:
         self.per_flop = SOLVE_SECONDS_PER_FLOP
 
 
+#: A point of :class:`_PoseLevelModel`: (Q (n, p, p), t (n, p)).
+_LevelPoint = tuple[np.ndarray, np.ndarray]
+
+
 class _PoseLevelModel:
     """Level p of the translation-explicit relaxation as a model of
     :func:`shonan_gtsam.lm.damped_minimize` on x = (Q (n, p, p), t (n, p)), S_i = Q_i P,
@@ -855,18 +864,20 @@ class _PoseLevelModel:
         self.solver = problem.level_solver(p)
         self.deadline = deadline
         self.pace = _Pace() if pace is None else pace
-        self.x, self.linearizations = None, 0
-        self._seconds_solve, self._seconds_linearize = None, 0.0  # longest timed here
+        self.x: _LevelPoint | None = None
+        self.linearizations = 0
+        self._seconds_solve: float | None = None  # longest timed here
+        self._seconds_linearize = 0.0  # longest timed here
 
     def _predicted_solve(self) -> float:
         if self._seconds_solve is not None:
             return self._seconds_solve
         return self.pace.per_flop * self.solver.factor_flops
 
-    def error(self, x) -> float:
+    def error(self, x: _LevelPoint) -> float:
         return 0.5 * self.solver.cost(*x)
 
-    def linearize(self, x, newton: bool) -> None:
+    def linearize(self, x: _LevelPoint, newton: bool) -> None:
         self.x = x
         began = time.perf_counter()
         if began + self._seconds_linearize + self._predicted_solve() > self.deadline:
@@ -884,7 +895,7 @@ class _PoseLevelModel:
         self.pace.per_flop = self._seconds_solve / max(self.solver.factor_flops, 1.0)
         return delta
 
-    def retract(self, x, delta: np.ndarray):
+    def retract(self, x: _LevelPoint, delta: np.ndarray) -> _LevelPoint:
         return self.solver.retract(*x, delta)
 
 
@@ -1275,7 +1286,7 @@ def _start_translations(problem: PoseProblem, R: np.ndarray, deadline: float):
     try:
         with factorization.deadline_scope(deadline):
             factorization.check_deadline()
-            problem.anchor
+            _ = problem.anchor  # computed and cached on first access
             factorization.check_deadline()
             return optimal_translations(problem, R), True
     except factorization.DeadlineExceeded:
@@ -1289,7 +1300,7 @@ def _setup(problem: PoseProblem, deadline: float) -> None:
     try:
         with factorization.deadline_scope(deadline):
             factorization.check_deadline()
-            problem.analysis
+            _ = problem.analysis  # computed and cached on first access
     except factorization.DeadlineExceeded:
         pass
 
@@ -1340,7 +1351,8 @@ def _staircase(
     timings["setup"] += time.perf_counter() - mark
     translations = optimal_translations if factored else tree_translations
     Q, t = so.embed(R0, d), t0
-    rounded = best  # the rounding of the current point Q, while LM has not moved it
+    # the rounding (cost, R, t) of the current point Q, while LM has not moved it
+    rounded: tuple[float, np.ndarray, np.ndarray] | None = best
     pace = _Pace()
     lower, levels, status, p = 0.0, [], None, d
     while status is None:

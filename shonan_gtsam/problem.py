@@ -277,10 +277,10 @@ class Problem:
         return self._laplacian
 
     def cholesky_analysis(self):
-        """The ordering and supernodal symbolic analysis (:func:`shonan_gtsam.factorization.analyse`,
-        blocks d x d) of the graph's pattern (every edge's blocks, whatever their values:
-        the connection Laplacian's nonzeros and more where measurements cancel), computed
-        once per problem.
+        """The ordering and supernodal symbolic analysis
+        (:func:`shonan_gtsam.factorization.analyse`, blocks d x d) of the graph's pattern
+        (every edge's blocks, whatever their values: the connection Laplacian's nonzeros and
+        more where measurements cancel), computed once per problem.
 
         Every matrix the certificate and the spectral initialization factor (L - sigma I,
         C - sigma I of any level and shift) has this node graph, so all their factorizations
@@ -347,6 +347,7 @@ class Problem:
         each pendant key matches its one edge exactly (R_j = R_i R_ij, R_i = R_j R_ij^T),
         round by round from the core outward, so f = the core's f and the problem's optimum
         is reached from the core's."""
+        assert self.proof_core is not None  # only a problem with a proof core has core keys
         indices, _ = self.proof_core
         rounds = _peel_rounds(self.edges, self.n, PEEL_ROUNDS)
         full = np.full((self.n, self.d, self.d), np.nan)
@@ -507,7 +508,7 @@ def read_only(array: np.ndarray) -> np.ndarray:
     """``array`` itself when neither it nor any array it views can be written, else a
     read-only copy: an array a problem holds cannot change under its Laplacian or a proof."""
     array = np.asarray(array)
-    base = array
+    base: np.ndarray | None = array
     while isinstance(base, np.ndarray):
         if base.flags.writeable:
             array = array.copy()

@@ -274,33 +274,43 @@ def loss_values(loss: str, r: np.ndarray, c: float) -> np.ndarray:
 def irls_weights(loss: str, r: np.ndarray, c: float) -> np.ndarray:
     """IRLS weights w = rho'(r) / r (:attr:`Loss.irls`): huber min(1, c/r); cauchy
     1 / (1 + r^2/c^2); gm c^4 / (c^2 + r^2)^2; l1/2 (c / max(r, L_HALF_CAP c))^(3/2)."""
-    return _loss(loss, "irls").irls(np.asarray(r, dtype=float), c)
+    weight = _loss(loss, "irls").irls
+    assert weight is not None  # _loss checked that IRLS minimizes it
+    return weight(np.asarray(r, dtype=float), c)
 
 
 def fixed_point_weights(loss: str, r: np.ndarray, c: float) -> np.ndarray:
     """rho'(r) / r up to a constant factor (:attr:`Loss.fixed_point`): :func:`irls_weights`,
     and for TLS 1 for r <= c, 0 beyond. Rotations that solve the weighted problem with these
     weights of their own residuals are a stationary point of the robust loss."""
-    return _loss(loss).fixed_point(np.asarray(r, dtype=float), c)
+    weight = _loss(loss).fixed_point
+    assert weight is not None  # Loss.__post_init__ sets it (to irls where not given)
+    return weight(np.asarray(r, dtype=float), c)
 
 
 def gnc_weights(loss: str, r: np.ndarray, c: float, mu: float) -> np.ndarray:
     """The GNC weights of Yang et al. (RA-L 2020, :attr:`Loss.gnc`): Geman-McClure
     (Prop. 3) (mu c^2 / (r^2 + mu c^2))^2; truncated least squares (Prop. 4) 1 for
     r^2 <= mu/(mu+1) c^2, 0 for r^2 >= (mu+1)/mu c^2, c/r sqrt(mu (mu+1)) - mu between."""
-    return _loss(loss, "gnc").gnc(np.asarray(r, dtype=float), c, mu)
+    weight = _loss(loss, "gnc").gnc
+    assert weight is not None  # _loss checked that GNC minimizes it
+    return weight(np.asarray(r, dtype=float), c, mu)
 
 
 def gnc_initial_mu(loss: str, r_max: float, c: float) -> float:
     """mu_0 of Yang et al. (:attr:`Loss.gnc_initial_mu`): gm 2 r_max^2 / c^2 (at least 1);
     tls c^2 / (2 r_max^2 - c^2) (inf when 2 r_max^2 <= c^2)."""
-    return _loss(loss, "gnc").gnc_initial_mu(r_max, c)
+    initial_mu = _loss(loss, "gnc").gnc_initial_mu
+    assert initial_mu is not None  # every loss GNC minimizes has its schedule
+    return initial_mu(r_max, c)
 
 
 def gnc_next_mu(loss: str, mu: float) -> float:
     """One step of the schedule (:attr:`Loss.gnc_next_mu`): gm mu / 1.4 down to 1; tls
     1.4 mu."""
-    return _loss(loss, "gnc").gnc_next_mu(mu)
+    next_mu = _loss(loss, "gnc").gnc_next_mu
+    assert next_mu is not None  # every loss GNC minimizes has its schedule
+    return next_mu(mu)
 
 
 @dataclass(frozen=True)
@@ -594,7 +604,9 @@ def _solve_connected(
     )
     r = residuals(problem, R)
     inliers = r <= inner.threshold
-    kept = np.ones(problem.m) if options.final == "inliers" else loss.fixed_point(r, c)
+    kept = (
+        np.ones(problem.m) if options.final == "inliers" else fixed_point_weights(loss.name, r, c)
+    )
     finishing = time.perf_counter()
     result = inner(np.where(inliers, kept, 0.0), R, final=True)
     r = inner.residuals
@@ -776,13 +788,13 @@ def l1_rotations(
     b_ij + x_i - x_j to first order: b + A x with A the (m, n) incidence matrix (+1 at i,
     -1 at j), the same for the three components. One step minimizes
     sum kappa_ij ||b_ij + x_i - x_j||_2 reweighted at x = 0: weights
-    w = kappa / max(theta, delta) (theta = ||b||, the residual angle), x solving (A^T W A + eps I) x = -A^T W b (eps = 1e-10
-    times the mean weighted degree: A^T W b sums to 0 over the nodes, so it only fixes the
-    gauge), one sparse Cholesky of a fixed pattern per step (:mod:`.factorization`; the
-    Laplacian's values are M w + eps on the diagonal, M the fixed assembly map). Stops
-    after ``steps`` or when max ||x_i|| <= ``tol``. Unlike the chordal least-squares
-    estimate it is not dragged by outliers that agree with each other (a mirror symmetry,
-    twisted pairs)."""
+    w = kappa / max(theta, delta) (theta = ||b||, the residual angle), x solving
+    (A^T W A + eps I) x = -A^T W b (eps = 1e-10 times the mean weighted degree: A^T W b sums
+    to 0 over the nodes, so it only fixes the gauge), one sparse Cholesky of a fixed pattern
+    per step (:mod:`.factorization`; the Laplacian's values are M w + eps on the diagonal, M
+    the fixed assembly map). Stops after ``steps`` or when max ||x_i|| <= ``tol``. Unlike the
+    chordal least-squares estimate it is not dragged by outliers that agree with each other (a
+    mirror symmetry, twisted pairs)."""
     n, m = problem.n, problem.m
     i, j = problem.edges.T
     e = np.arange(m)

@@ -263,11 +263,12 @@ def view_graph(axes: np.ndarray, m: int) -> np.ndarray:
     first = _first_of_each(knn)
     codes = knn[first]
     radius = np.partition(distances[near][first], m - 1)[m - 1] if m > 0 else 0.0
-    spanning = _spanning_tree(axes, np.concatenate([codes, _codes(*_hull_edges(axes).T, n)]))
+    hull = _hull_edges(axes)
+    spanning = _spanning_tree(axes, np.concatenate([codes, _codes(hull[:, 0], hull[:, 1], n)]))
     extra = m - len(spanning)
     if extra > 0:
         pairs = tree.query_pairs(radius * (1 + 1e-6) + 1e-300, output_type="ndarray")
-        angle, pairs = _angles(axes, pairs), _codes(*pairs.T, n)
+        angle, pairs = _angles(axes, pairs), _codes(pairs[:, 0], pairs[:, 1], n)
         pairs = pairs[np.lexsort((pairs, angle))[:m]]
         new = ~np.isin(pairs, spanning)
         last = np.searchsorted(np.cumsum(new), extra)  # the extra-th pair not in the tree

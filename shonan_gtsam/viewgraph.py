@@ -8,11 +8,11 @@ one array, the checks run on arrays.
 1DSfM (Wilson & Snavely, ECCV 2014) ``EGs.txt``: one line ``i j R(9, row-major) t(3)`` per
 epipolar geometry. Theia's reader (``read_1dsfm.cc``) reads R as the rotation from camera 2 to
 camera 1 (Bundler's camera frame), i.e. ``R = R_i^T R_j`` for camera-to-world rotations R_i: our
-convention (docs/conventions.md, Shonan eq. 1) as printed, so R is used without transposition. The file
-prints R to 6 decimals (||R^T R - I|| up to ~3e-6): each R is projected to SO(3) and the Frobenius
-norm of each correction is kept (:attr:`ViewGraphData.corrections`). ``cc.txt`` lists the camera
-ids of the largest connected component; with it, the edges with an endpoint outside are left
-out and counted (:attr:`ViewGraphData.outside_component`).
+convention (docs/conventions.md, Shonan eq. 1) as printed, so R is used without transposition.
+The file prints R to 6 decimals (||R^T R - I|| up to ~3e-6): each R is projected to SO(3) and
+the Frobenius norm of each correction is kept (:attr:`ViewGraphData.corrections`). ``cc.txt``
+lists the camera ids of the largest connected component; with it, the edges with an endpoint
+outside are left out and counted (:attr:`ViewGraphData.outside_component`).
 
 Plain relative-rotation files: one measurement per line, ``i j qx qy qz qw`` (unit quaternion,
 Hamilton, g2o's order) or ``i j r11 r12 r13 r21 r22 r23 r31 r32 r33`` (row-major 3x3), both
