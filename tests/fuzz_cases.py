@@ -166,11 +166,12 @@ def random_cases(rng, count: int):
         if rng.random() < 0.3:
             R.flat[rng.integers(R.size)] = rng.choice(BAD_NUMBERS)
         w = 10 ** rng.uniform(-200, 200, m) if rng.random() < 0.3 else rng.random(m)
+        project = bool(rng.random() < 0.5)
         cases.append(
             (
                 f"random {index}",
-                lambda e=e, R=R, w=w, p=bool(rng.random() < 0.5): Problem.from_arrays(
-                    e, R, w, project=p
+                lambda e=e, R=R, w=w, project=project: Problem.from_arrays(
+                    e, R, w, project=project
                 ),
             )
         )

@@ -48,17 +48,16 @@ def brute_force(R, w, metric, order, starts=6, seed=0):
     rng = np.random.default_rng(seed)
     q = Rotation.from_matrix(R).as_quat()
     best = (np.inf, None)
+
+    def cost(x, S0):
+        """The cost at S0 exp(x)."""
+        return quaternion_cost(q, w, (S0 * Rotation.from_rotvec(x)).as_quat(), metric, order)
+
     for S0 in Rotation.concatenate([Rotation.from_matrix(R), Rotation.random(starts, rng)]):
-        f = lambda x: quaternion_cost(
-            q,
-            w,
-            (S0 * Rotation.from_rotvec(x)).as_quat(),  # noqa: E731
-            metric,
-            order,
-        )
         out = minimize(
-            f,
+            cost,
             np.zeros(3),
+            args=(S0,),
             method="Nelder-Mead",
             options=dict(
                 xatol=1e-10,

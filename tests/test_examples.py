@@ -112,8 +112,8 @@ def test_staircase_by_hand_example(tmp_path):
     )
     assert run.returncode == 0, run.stderr
     lines = run.stdout.splitlines()
-    assert lines[0].startswith("p = 3:") and any("escape to p = 4" in l for l in lines)
-    assert any(l.startswith("p = 4:") for l in lines) and "  certified: " in run.stdout
+    assert lines[0].startswith("p = 3:") and any("escape to p = 4" in line for line in lines)
+    assert any(line.startswith("p = 4:") for line in lines) and "  certified: " in run.stdout
 
 
 def test_compare_methods_example(tmp_path):
@@ -240,7 +240,7 @@ def test_robust_sfm_example(tmp_path):
     )
     assert run.returncode == 0, run.stderr
     assert "irls-gm:" in run.stdout and "final inner problem: SL: certified optimum" in run.stdout
-    robust_line = next(l for l in run.stdout.splitlines() if l.startswith("robust"))
+    robust_line = next(line for line in run.stdout.splitlines() if line.startswith("robust"))
     assert float(robust_line.split("median ")[1].split()[0]) < 1.0
 
 

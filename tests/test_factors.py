@@ -21,7 +21,7 @@ def numerical_jacobians(factor, Qs, keys, eps=1e-6):
         return factor.unwhitenedError(values)
 
     out = []
-    for index, key in enumerate(keys):
+    for index, _key in enumerate(keys):
         p = Qs[index].shape[0]
         J = np.zeros((len(error(values_of(Qs, keys))), so.dim(p)))
         for k in range(so.dim(p)):

@@ -123,12 +123,14 @@ class Model:
     declared: set = field(default_factory=set)
 
     def render(self) -> str:
-        text = self.newline.join(l.render() if isinstance(l, Content) else l for l in self.lines)
+        text = self.newline.join(
+            line.render() if isinstance(line, Content) else line for line in self.lines
+        )
         return text + (self.newline if self.final_newline else "")
 
     def content_numbers(self) -> list:
         """1-based physical line numbers of the data lines."""
-        return [k + 1 for k, l in enumerate(self.lines) if isinstance(l, Content)]
+        return [k + 1 for k, line in enumerate(self.lines) if isinstance(line, Content)]
 
     def with_line(self, number: int, tokens: list) -> Model:
         lines = list(self.lines)
@@ -136,7 +138,7 @@ class Model:
         return replace(self, lines=lines)
 
     def without_fillers(self) -> Model:
-        return replace(self, lines=[l for l in self.lines if isinstance(l, Content)])
+        return replace(self, lines=[line for line in self.lines if isinstance(line, Content)])
 
 
 # ---------------------------------------------------------------------------- the oracle
@@ -168,7 +170,7 @@ def oracle(model: Model) -> Expected:
     """What the reader must return for a valid ``model``."""
     out = Expected(model.d)
     for number, line in zip(
-        model.content_numbers(), (l for l in model.lines if isinstance(l, Content))
+        model.content_numbers(), (entry for entry in model.lines if isinstance(entry, Content))
     ):
         tag, rest = line.tokens[0], line.tokens[1:]
         ids = [int(t) for t in rest[: ID_COUNT[tag]]]
@@ -753,9 +755,9 @@ def test_comments_do_not_shift_error_lines(workdir, data):
     tokens[1] = "-1"  # a negative id: invalid on every kind of line
     corrupted = model.with_line(number, tokens)
     bare = corrupted.without_fillers()
-    bare_number = [k for k, l in enumerate(corrupted.lines, 1) if isinstance(l, Content)].index(
-        number
-    ) + 1
+    bare_number = [
+        k for k, line in enumerate(corrupted.lines, 1) if isinstance(line, Content)
+    ].index(number) + 1
     assert_clean_error(write(workdir, corrupted.render()), number, "negative")
     assert_clean_error(write(workdir, bare.render()), bare_number, "negative")
 

@@ -87,7 +87,7 @@ def central_hessian(f, D, eps=1e-4):
     for a in range(D):
         for b in range(D):
 
-            def at(sa, sb):
+            def at(sa, sb, a=a, b=b):
                 x = np.zeros(D)
                 x[a] += sa * eps
                 x[b] += sb * eps
@@ -137,7 +137,7 @@ def test_second_order_blocks_complete_the_exact_hessian(d, p):
     i, j = (int(k) for k in problem.edges[0])
     for a_node, b_node in [(i, i), (j, j), (i, j)]:
 
-        def f(x):
+        def f(x, a_node=a_node, b_node=b_node):
             if a_node == b_node:
                 return error_after({a_node: x[:D] + x[D:]})
             return error_after({a_node: x[:D], b_node: x[D:]})

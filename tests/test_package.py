@@ -60,7 +60,7 @@ def test_an_unknown_attribute_is_an_attribute_error():
     import shonan_gtsam
 
     with pytest.raises(AttributeError, match="no attribute 'solver'"):
-        shonan_gtsam.solver
+        _ = shonan_gtsam.solver  # the module's __getattr__ must raise
 
 
 @pytest.mark.e2e

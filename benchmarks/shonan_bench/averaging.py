@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import time
+from functools import partial
 
 import gtsam
 import numpy as np
@@ -28,8 +29,8 @@ def bench_single_means(n: int, repeats: int) -> list[dict]:
     for (metric, order), algorithms in averaging.ALGORITHMS.items():
         for algorithm in algorithms:
             seconds, out = median_time(
-                lambda: averaging.mean(
-                    R, metric=metric, order=order, weights=w, algorithm=algorithm
+                partial(
+                    averaging.mean, R, metric=metric, order=order, weights=w, algorithm=algorithm
                 ),
                 repeats,
             )
@@ -39,7 +40,7 @@ def bench_single_means(n: int, repeats: int) -> list[dict]:
                 single.core_algorithm(metric, order, algorithm)[1],
             )
             core_seconds, _ = median_time(
-                lambda: _core.averaging.mean(q, w, *core, None, 1e-10, 1000), repeats
+                partial(_core.averaging.mean, q, w, *core, None, 1e-10, 1000), repeats
             )
             error = np.degrees(averaging.distances(out.rotation[None], center)[0])
             rows.append(

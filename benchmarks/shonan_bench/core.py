@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import statistics
 import time
+from functools import partial
 
 import gtsam
 import numpy as np
@@ -30,9 +31,9 @@ def bench_core(repeats: int, names=tuple(DATASETS)) -> list[dict]:
         problem = Problem.from_g2o(path)
         oracle = gtsam.ShonanAveraging3(path)  # GTSAM's cost of any rotations we return
         ours = {
-            BACKENDS["native"]: lambda: solve(problem, method="SL"),
-            BACKENDS["gtsam"]: lambda: solve(problem, method="SL", backend="gtsam"),
-            "ours SA random": lambda: solve(problem, method="SA", init="random", seed=0),
+            BACKENDS["native"]: partial(solve, problem, method="SL"),
+            BACKENDS["gtsam"]: partial(solve, problem, method="SL", backend="gtsam"),
+            "ours SA random": partial(solve, problem, method="SA", init="random", seed=0),
         }
         for label, run in ours.items():
             seconds, result = median_time(run, repeats)
@@ -53,8 +54,8 @@ def bench_core(repeats: int, names=tuple(DATASETS)) -> list[dict]:
         initial = default.initializeRandomly()
         # Only run() is timed, as only solve() is for us (file reading excluded for both).
         for label, run in {
-            "gtsam run(3,10) FAST-Sync CHOLESKY": lambda: fast.run(3, 10),
-            "gtsam run(initial,3,10) random": lambda: default.run(initial, 3, 10),
+            "gtsam run(3,10) FAST-Sync CHOLESKY": partial(fast.run, 3, 10),
+            "gtsam run(initial,3,10) random": partial(default.run, initial, 3, 10),
         }.items():
             seconds, (values, lam) = median_time(run, repeats)
             cost = oracle.cost(values)

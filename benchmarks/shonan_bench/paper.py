@@ -152,7 +152,8 @@ def ravess_objective(problem: Problem, R: np.ndarray, norms: np.ndarray | None =
     With ``norms`` the measurement of each edge is the matrix the quaternion formula gives for
     the quaternion as printed, q = s q^ with s = |q|: M = (1 - s^2) I + s^2 R(q^) (each entry
     of the formula is quadratic in q and equals the identity's at q = 0); without, the
-    re-normalized rotation R(q^), where f equals ``problem.ravess_objective_from_cost(problem.cost(R))``.
+    re-normalized rotation R(q^), where f equals
+    ``problem.ravess_objective_from_cost(problem.cost(R))``.
     """
     i, j = problem.edges.T
     measured = problem.rotations

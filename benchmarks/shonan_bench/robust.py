@@ -36,10 +36,10 @@ unchanged; no other entry point takes relative rotations).
 
 On a view graph (:func:`bench_view_graph`: a 1DSfM ``EGs.txt``, e.g. Madrid_Metropolis, or a
 COLMAP database, whose inlier counts are kappa for ours and the peers' weights; no ground
-truth): per method the wall and CPU time, the inlier count (edges within ``inlier_deg`` at its rotations), the robust
-loss sum rho_GM(r) at 5 degrees of its rotations (one yardstick for every method), for ours
-the final inner problem's cost and certificate, and the median angular distance between each
-pair of methods' rotations after alignment.
+truth): per method the wall and CPU time, the inlier count (edges within ``inlier_deg`` at its
+rotations), the robust loss sum rho_GM(r) at 5 degrees of its rotations (one yardstick for
+every method), for ours the final inner problem's cost and certificate, and the median angular
+distance between each pair of methods' rotations after alignment.
 """
 
 from __future__ import annotations

@@ -90,7 +90,7 @@ def _rss_mb() -> float:
     """The current resident set size (MB), from /proc/self/status (0 where there is none)."""
     try:
         with open("/proc/self/status") as status:
-            line = next(l for l in status if l.startswith("VmRSS:"))
+            line = next(row for row in status if row.startswith("VmRSS:"))
         return int(line.split()[1]) / 1024
     except (OSError, StopIteration):
         return 0.0

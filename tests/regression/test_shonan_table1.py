@@ -6,10 +6,10 @@ measurement (Table 1's m counts cubicle's 16869 edges, duplicates included) and 
 Pose3 noise model with ``ConvertPose3NoiseModel``: kappa = 1/sigma^2 when the three rotation
 sigmas are equal, and kappa = 1 (``defaultToUnit``) otherwise; its printed f_SDP is GTSAM's
 cost 0.5 sum kappa ||R_j - R_i R_ij||^2. That is :func:`shonan_bench.paper.table1_problem`
-(``weights="isotropic"``) and ``Problem.gtsam_error_from_cost``. The evidence: smallGrid3D (sigma = 0.2
-on every edge) gives 484.976, printed 4.850e2, while unit weights give 19.40 and our cost f
-(no 0.5) 969.95; sphere2500 and parking-garage have anisotropic rotation noise on every edge,
-so the paper's code used unit weights there, and cubicle mixes both (6099 isotropic edges).
+(``weights="isotropic"``) and ``Problem.gtsam_error_from_cost``. The evidence: smallGrid3D
+(sigma = 0.2 on every edge) gives 484.976, printed 4.850e2, while unit weights give 19.40 and our
+cost f (no 0.5) 969.95; sphere2500 and parking-garage have anisotropic rotation noise on every
+edge, so the paper's code used unit weights there, and cubicle mixes both (6099 isotropic edges).
 
 Rows that cannot match. The printed f_SDP of sphere (5.024), garage (0.2043) and cubicle
 (31.29) lie above the certified optimum of the same problem (4.432858, 0.001291839,
@@ -20,9 +20,10 @@ None of the other readings tried (kappa from the information trace, unit weights
 1/sigma_z^2, the smallest eigenvalue of the rotation information, with f or 0.5 f) gives the
 printed values as optima either. So these rows assert that the run's proven bracket
 [lower bound, cost] holds the lowest value we have certified (a measured constant), and that
-the printed value lies above the bracket, instead of matching it. The paper's terminal p for sphere is 6; from these seeds ours is 5 (a single run's
-terminal level depends on the start and on where the local solver stops, not only on the
-problem). The extracted paper text lost the torus row, so torus3D has no published value.
+the printed value lies above the bracket, instead of matching it. The paper's terminal p for
+sphere is 6; from these seeds ours is 5 (a single run's terminal level depends on the start and
+on where the local solver stops, not only on the problem). The extracted paper text lost the
+torus row, so torus3D has no published value.
 """
 
 import functools
