@@ -34,8 +34,8 @@ and the eigensolvers live in :mod:`shonan_gtsam.eigen`; this module keeps the bo
 All these factorizations share one ordering and symbolic analysis per problem
 (:meth:`Problem.cholesky_analysis`). When its predicted memory exceeds the budget (or on
 request: ``eigensolver="iterative"``), the eigenpair comes from LOBPCG instead
-(:func:`shonan_gtsam.eigen.lobpcg_eigenpairs`) and nothing is proven: ``Certificate.proven`` is False,
-``bound`` is -inf and ``estimated_bound`` takes its place (status ``ESTIMATED_OPTIMAL`` at
+(:func:`shonan_gtsam.eigen.lobpcg_eigenpairs`) and nothing is proven: ``Certificate.proven`` is
+False, ``bound`` is -inf and ``estimated_bound`` takes its place (status ``ESTIMATED_OPTIMAL`` at
 best).
 """
 
@@ -351,6 +351,7 @@ def trivial_certificate(problem: Problem, S: np.ndarray) -> Certificate:
 def _certify_core(problem: Problem, S: np.ndarray, **options) -> Certificate:
     """:func:`certify` on :attr:`Problem.proof_core`, whose bound bounds the problem's f*;
     the eigenvector is zero on the nodes left out."""
+    assert problem.proof_core is not None  # the caller checked that there is a core
     indices, core = problem.proof_core
     certificate = certify(core, S[indices], **options)
     n, d = problem.n, problem.d
@@ -456,6 +457,7 @@ def certify_rotations(
         estimate=certificate.estimated_bound,
         out_of_time=out_of_time,
     )
+    assert status is not None  # classify decides every single point (levels_left=None)
     record = LevelRecord(
         problem.d,
         iterations,

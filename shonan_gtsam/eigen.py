@@ -97,6 +97,8 @@ class Eigenpairs(tuple):
     deadline ended the iteration (then ``converged`` is False and the pairs are the current
     Ritz pairs)."""
 
+    stopped: bool
+
     def __new__(cls, theta, X, converged, stopped: bool = False):
         self = super().__new__(cls, (theta, X, converged))
         self.stopped = stopped
@@ -550,7 +552,7 @@ class Recorder:
 
     def __init__(self, deadline: float, keep: int):
         self.deadline = deadline
-        self.results = collections.deque(maxlen=keep)
+        self.results: collections.deque[np.ndarray] = collections.deque(maxlen=keep)
         self.factor = None
 
     def watch(self, factor):
@@ -567,7 +569,7 @@ class Recorder:
         """Whether k results are kept (else :meth:`ritz_vectors` is None, whatever A)."""
         return len(self.results) >= k
 
-    def ritz_pairs(self, A, k: int):
+    def ritz_pairs(self, A, k: int) -> tuple[np.ndarray, np.ndarray] | None:
         """(values (k,), vectors (N, k)) of :meth:`ritz_vectors`, or None."""
         if not self.has(k):
             return None

@@ -40,13 +40,15 @@ import contextvars
 import math
 import os
 import time
+from typing import cast
 
 import numpy as np
 import scipy.sparse as sp
 
 from . import _core
 
-#: Orderings: "auto" (AMD, or METIS where it predicts less fill on costly factors, or dense), or forced.
+#: Orderings: "auto" (AMD, or METIS where it predicts less fill on costly factors, or dense), or
+#: forced.
 ORDERINGS = ("auto", "amd", "metis", "dense")
 
 
@@ -155,7 +157,8 @@ def minus_block_diagonal(A: sp.spmatrix, blocks: np.ndarray) -> sp.csc_matrix:
     sorted (a CSR A's arrays are then its CSC ones); else the sparse difference."""
     n, d, _ = blocks.shape
     if A.format in ("csc", "csr") and A.has_sorted_indices:
-        positions = _core.diagonal_block_positions(A.indptr, A.indices, n, d)
+        # an int64 array (n, d, d): the binding returns it as an object (its stub says so)
+        positions = cast(np.ndarray, _core.diagonal_block_positions(A.indptr, A.indices, n, d))
         stored = positions >= 0
         if stored.all() or not np.any(blocks[~stored]):
             data = np.array(A.data)

@@ -48,7 +48,8 @@ class SharedPoint:
     """
 
     def __init__(self):
-        self.values, self.QT = None, None
+        self.values: gtsam.Values | None = None
+        self.QT: np.ndarray | None = None
 
     def publish(self, values: gtsam.Values, Q: np.ndarray) -> None:
         """Q (n, p, p) in the graph's index order, the matrices of ``values``."""
@@ -92,6 +93,7 @@ class ShonanFactor(gtsam.CustomFactor):
 
         def evaluate(_, values, H):
             if H is not None and values is shared.values:
+                assert shared.QT is not None  # published with shared.values
                 linearize_at(shared.QT, i, j)
             else:
                 Qi = values.atSOn(key_i).matrix()

@@ -49,6 +49,8 @@ class SpectralStart(tuple):
     when its deadline cut the eigensolver short (R is then the current Ritz vectors rounded,
     or :func:`tree_start` when no solve had finished; a valid start either way)."""
 
+    stopped: bool
+
     def __new__(cls, R: np.ndarray, factor, stopped: bool = False):
         self = super().__new__(cls, (R, factor))
         self.stopped = stopped

@@ -93,7 +93,7 @@ class _DampedSolver:
                 f"{settings.linear_solver!r}"
             )
         self.keys, self.dims, self.settings = keys, dims, settings
-        self.ordering = None
+        self.ordering: gtsam.Ordering | None = None  # chosen by the first Cholesky linearize
 
     @staticmethod
     @cache
@@ -137,6 +137,7 @@ class _DampedSolver:
             for key, dim, block in zip(self.keys, self.dims, self.blocks):
                 identity, zero, _ = self._damping_parts(int(dim))
                 damped.add(gtsam.HessianFactor(int(key), block + lam * identity, zero, 0.0))
+        assert self.ordering is not None, "linearize runs before solve"
         try:
             return damped.optimize(self.ordering)
         except RuntimeError:  # indeterminant system: let LM raise lambda

@@ -58,6 +58,7 @@ class Method:
 
     def solver(self):
         """The baseline's function, imported now."""
+        assert self.function is not None, "only a baseline has a function"
         module, name = self.function.split(":")
         return getattr(import_module(f"shonan_gtsam.{module}"), name)
 

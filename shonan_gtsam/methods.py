@@ -263,7 +263,7 @@ def _fix_gauge(result: Result, problem: Problem, a: int) -> Result:
     _, labels = problem.components()
     G = result.rotations[a].T.copy()
 
-    def rotated(rotations: np.ndarray, members: np.ndarray, at: int) -> np.ndarray:
+    def rotated(rotations: np.ndarray, members: np.ndarray | slice, at: int) -> np.ndarray:
         rotations = rotations.copy()
         rotations[members] = so.project_to_rotations(G @ rotations[members])
         rotations[at] = np.eye(problem.d)
@@ -342,7 +342,7 @@ def _on_the_core(solve_one, rtol: float, atol: float):
     return solve
 
 
-def _baseline(method: Method, options: SolveOptions, rng, deadline: float):
+def _baseline(method: Method, options: SolveOptions, rng, deadline: _Deadline):
     """solve_one(problem, R0) for a baseline, passing the options it takes (a time limit as
     the time left until ``deadline``; :meth:`SolveOptions.validate` refused the others)."""
     init = method.init if options.init is None else options.init

@@ -23,7 +23,9 @@ from .result import PhaseRecord
 #: Seconds without a record after which the innermost open phase reports "running".
 HEARTBEAT_S = 0.5
 
-_CURRENT = contextvars.ContextVar("shonan_gtsam_progress", default=None)
+_CURRENT: contextvars.ContextVar[Reporter | None] = contextvars.ContextVar(
+    "shonan_gtsam_progress", default=None
+)
 
 
 @dataclass
@@ -92,6 +94,8 @@ class Reporter:
                 self._emit(record)
             if self._open:
                 return
+            # The outermost phase started the heartbeat, so both are set until here.
+            assert self._stop is not None and self._thread is not None
             self._stop.set()
             thread, self._stop, self._thread = self._thread, None, None
         thread.join()

@@ -12,7 +12,9 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import gtsam
 import numpy as np
@@ -25,7 +27,15 @@ from .lm import LMSettings, levenberg_marquardt
 from .lm import deadline as deadline_after
 from .method_registry import METHODS, STAIRCASE_OPTIONS
 from .problem import Problem
-from .result import LevelRecord, Result, Timings, classify, eigenvalue_text, meets_tolerance
+from .result import (
+    IterationRecord,
+    LevelRecord,
+    Result,
+    Timings,
+    classify,
+    eigenvalue_text,
+    meets_tolerance,
+)
 from .rounding import round_solution
 
 __all__ = [
@@ -108,9 +118,9 @@ class StaircaseOptions:
     refine_relative_tol: float = 1e-13
     newton: bool = True
     eigenpair: bool = False
-    progress: object = None  # callable(LevelRecord) after each level, or None
+    progress: Callable[[LevelRecord], object] | None = None  # after each level
     backend: str = "native"
-    on_iteration: object = None  # callable(IterationRecord) after each LM step, or None
+    on_iteration: Callable[[IterationRecord], object] | None = None  # after each LM step
     eigensolver: str = "auto"
     memory_budget: float | None = None
 
@@ -121,7 +131,9 @@ class StaircaseOptions:
         """The staircase options of :func:`shonan_gtsam.solve`'s ``options`` (a
         :class:`shonan_gtsam.options.SolveOptions` of a preset method): the preset's values,
         replaced by the options given (not None), levels raised to d, no time limit as inf."""
-        settings = dict(METHODS[options.method].preset)
+        preset = METHODS[options.method].preset
+        assert preset is not None, "options.method names a preset"
+        settings = dict(preset)
         settings.update(
             {
                 name: getattr(options, name)
@@ -204,7 +216,7 @@ def _optimize_gtsam(
     p = Q.shape[-1]
     error, point = None, None
     order = np.argsort(problem.keys)  # LM works in sorted-key order
-    cache = {}
+    cache: dict[str, Any] = {}  # "values": the last Values seen, "Q": its matrices
 
     def matrices(values):
         """Q (n, p, p) of values, extracted once per Values object."""
@@ -224,7 +236,7 @@ def _optimize_gtsam(
             d = problem.d
             error = lambda values: 0.5 * problem.cost(matrices(values)[:, :, :d])  # noqa: E731
     own = point is not None  # our graph: its second-order term and shared point are known
-    publish = (lambda values: point.publish(values, matrices(values))) if own else None
+    publish = None if point is None else lambda values: point.publish(values, matrices(values))
     values, iterations, _ = levenberg_marquardt(
         graph,
         son_to_values(problem.keys, Q),
@@ -471,6 +483,7 @@ def run(
         eig=sum(r.seconds_eig for r in levels),
         escape=sum(r.seconds_escape for r in levels),
     )
+    assert best_R is not None  # the first level's finite cost is below inf
     return Result.build(
         best_R,
         problem.keys,

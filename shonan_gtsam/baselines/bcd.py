@@ -43,7 +43,7 @@ from ..result import Status, Timings, interrupted
 from ..rounding import round_solution
 
 
-def block_adjacency(problem: Problem):
+def block_adjacency(problem: Problem) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(start, neighbour, blocks) of W in CSR form: for node k, its entries e give the
     neighbour j and blocks[e] = W_jk^T (row-major, i.e. W_jk column-major for the kernel)."""
     i, j = problem.edges.T
@@ -146,9 +146,11 @@ def solve_bcd(
     timings = Timings(
         total=time.perf_counter() - start_time, iterations=seconds["sweeps"], eig=seconds["eig"]
     )
+    status = interrupted(best.status, out_of_time=not converged)
+    assert status is not None  # interrupted keeps or replaces a status, never drops it
     return dataclasses.replace(
         best,
-        status=interrupted(best.status, out_of_time=not converged),
+        status=status,
         timings=timings,
         levels=(
             dataclasses.replace(best.levels[0], iterations=sweeps, seconds_lm=seconds["sweeps"]),

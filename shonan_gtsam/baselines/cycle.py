@@ -34,7 +34,7 @@ def cycle_order(problem: Problem):
             f"C-RAveSS needs a cycle graph (every node of degree 2, m = n >= 3); "
             f"got n = {n}, m = {m}, degrees {sorted(set(degree.tolist()))}"
         )
-    incident = [[] for _ in range(n)]
+    incident: list[list[int]] = [[] for _ in range(n)]
     for index, (i, j) in enumerate(problem.edges.tolist()):
         incident[i].append(index)
         incident[j].append(index)

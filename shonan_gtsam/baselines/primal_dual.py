@@ -87,6 +87,7 @@ def solve_primal_dual(
         now = time.perf_counter()  # the next iteration and the certificate: ~ this one each
         if iterations >= max_iterations or now + 2 * (now - began) >= deadline:
             break
+    assert best is not None  # at least one iteration ran, and its finite cost is below inf
     return certify_rotations(
         problem,
         best,
