@@ -509,11 +509,16 @@ def levels_table(levels, cost: str) -> list[str]:
     ]
     rows += [
         f"  {r.p:>3d} {r.iterations:>10d} {r.cost:>17.10g} "
-        f"{eigenvalue_text(r.lambda_min, r.lambda_lower):>22} "
+        f"{_eigenvalue_cell(r.lambda_min, r.lambda_lower):>22} "
         f"{r.seconds_lm:>12.3f} {r.seconds_eig:>13.3f} {r.seconds_escape:>8.3f}"
         for r in levels
     ]
     return rows
+
+
+def _eigenvalue_cell(lambda_min: float, lambda_lower: float) -> str:
+    """The lambda_min column's cell: the estimate, or ``>=`` its proven lower bound."""
+    return eigenvalue_text(lambda_min, lambda_lower).removeprefix("lambda_min").lstrip("=")
 
 
 def timings_text(timings: Timings) -> str:
