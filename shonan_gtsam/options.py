@@ -8,7 +8,7 @@ point takes one of them, or its fields as keywords (``solve(problem, method="SA"
 replace its fields. The same name means the same thing everywhere: ``init`` the start,
 ``rtol`` / ``atol`` the certificate's tolerance (:func:`tolerance_check`), ``time_limit``
 seconds for the whole call (None: no limit), ``max_iterations`` the iterations of the method's
-outer loop, ``threads`` the BLAS and C++ threads (None: :mod:`shonan_gtsam.threads`' default).
+outer loop, ``threads`` the C++ kernels' threads (BLAS runs on one: :mod:`shonan_gtsam.threads`).
 Callbacks (``progress``, ``on_iteration``, ``on_phase``) are not options: they are keywords of
 the entry points.
 """
@@ -132,8 +132,8 @@ class SolveOptions:
         (``Result.lambda_min`` reported); by default only where an escape uses it, and
         ``Result.lambda_lower`` (proven) bounds lambda_min elsewhere. Staircase presets
         only; the baselines' certificate always computes it.
-    threads : threads of BLAS and of the C++ kernels for the call
-        (:func:`shonan_gtsam.threads.limited`); None: one BLAS thread and the kernels'
+    threads : threads of the C++ kernels for the call (BLAS runs on one thread whatever
+        it is, :func:`shonan_gtsam.threads.limited`); None: the kernels'
         default (``SHONAN_GTSAM_THREADS``, else the CPUs this process may use).
     """
 
@@ -347,7 +347,7 @@ class PoseOptions:
     time_limit : seconds for the whole call, or None.
     max_iterations : LM iterations per level.
     seed : seed of the escape's and the eigensolver's random vectors.
-    threads : threads of BLAS and of the C++ kernels, or None.
+    threads : threads of the C++ kernels (BLAS runs on one), or None.
     """
 
     rtol: float = 1e-6

@@ -1,5 +1,5 @@
 """Threads of a solve: the C++ kernels' own (``SHONAN_GTSAM_THREADS``, cpp/parallel.hpp, or
-``threads`` of the entry point: :func:`limited`) and one BLAS thread.
+``threads`` of the entry point: :func:`limited`) and one BLAS thread, whatever ``threads``.
 
 The dense BLAS work of a solve is small (ARPACK's and Lanczos' bases of a few dozen vectors,
 Rayleigh-Ritz matrices): a thread pool gains nothing on it, and OpenBLAS's idle threads
@@ -30,11 +30,11 @@ def _controller():
 
 @contextlib.contextmanager
 def limited(threads: int | None = None):
-    """A block run with BLAS limited to ``threads`` threads (None: one, module docstring)
+    """A block run with BLAS limited to one thread (whatever ``threads``: module docstring)
     and the C++ kernels to ``threads`` (``SHONAN_GTSAM_THREADS`` set for the block, read by
     cpp/parallel.hpp at each parallel section; None: left as it is). The user's settings
     are restored after."""
-    with _controller().limit(limits=1 if threads is None else threads, user_api="blas"):
+    with _controller().limit(limits=1, user_api="blas"):
         if threads is None:
             yield
             return

@@ -41,9 +41,10 @@ def test_the_limit_keeps_the_signature():
     }
 
 
-def test_threads_option_limits_blas_and_the_kernels_for_the_call(monkeypatch):
-    """``threads=N``: BLAS and the C++ kernels (SHONAN_GTSAM_THREADS, read at each parallel
-    section) run N threads during the call; the settings are the user's again after it."""
+def test_threads_option_limits_the_kernels_and_keeps_blas_at_one_thread(monkeypatch):
+    """``threads=N``: the C++ kernels (SHONAN_GTSAM_THREADS, read at each parallel section)
+    run N threads during the call, BLAS one whatever N; the settings are the user's again
+    after it."""
     import os
 
     from shonan_gtsam import _core
@@ -56,10 +57,10 @@ def test_threads_option_limits_blas_and_the_kernels_for_the_call(monkeypatch):
         before = blas_threads()
         result = sg.solve(
             problem,
-            threads=1,
+            threads=2,
             progress=lambda record: seen.append((blas_threads(), _core.threads())),
         )
-        assert seen and all(set(blas) == {1} and kernels == 1 for blas, kernels in seen)
+        assert seen and all(set(blas) == {1} and kernels == 2 for blas, kernels in seen)
         assert blas_threads() == before
     assert "SHONAN_GTSAM_THREADS" not in os.environ and _core.threads() == default
     assert result.cost == pytest.approx(sg.solve(problem).cost, rel=1e-12)
