@@ -28,6 +28,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from . import factorization
+from .options import check_time_limit
 from .result import IterationRecord
 
 
@@ -49,12 +50,14 @@ class LMSettings:
     deadline: float = math.inf  # ``time.perf_counter()`` at which the loop stops (ours)
 
 
-def deadline(time_limit: float, start: float | None = None) -> float:
+def deadline(time_limit: float | None, start: float | None = None) -> float:
     """The :attr:`LMSettings.deadline` of a run given ``time_limit`` seconds from ``start``
-    (a ``time.perf_counter()`` value, default now): start + time_limit. ``time_limit`` must
-    be >= 0 (0: stop at the first check; ``math.inf``: no limit); ValueError otherwise."""
-    if not time_limit >= 0:
-        raise ValueError(f"time_limit must be >= 0 seconds (inf for none), got {time_limit!r}")
+    (a ``time.perf_counter()`` value, default now): start + time_limit. ``time_limit`` is
+    None or ``math.inf`` (no limit) or >= 0 (0: stop at the first check); ValueError
+    otherwise (:func:`shonan_gtsam.options.check_time_limit`, the one message)."""
+    check_time_limit(time_limit)
+    if time_limit is None:
+        return math.inf
     return (time.perf_counter() if start is None else start) + time_limit
 
 

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import numbers
 import os
 import time
 
@@ -26,6 +25,7 @@ from .lm import deadline as deadline_after
 from .method_registry import CALLBACKS, METHODS, Method
 from .options import (
     SolveOptions,
+    _is_int,
     check_levels,
     check_reduction,
     staircase_only_error,
@@ -147,7 +147,7 @@ class _Deadline:
 
     def start(self, time_limit: float | None) -> None:
         if not self.stopped:
-            self.at = deadline_after(math.inf if time_limit is None else time_limit)
+            self.at = deadline_after(time_limit)
 
     def stop(self) -> None:
         self.at, self.stopped = min(self.at, time.perf_counter()), True
@@ -238,10 +238,6 @@ def as_problem(problem, *, reduction: str | None = None, caller: str = "solve") 
         f"gtsam between factors, a g2o/TORO or view-graph path or a dataset name; "
         f"got {type(problem).__name__}"
     )
-
-
-def _is_int(value) -> bool:
-    return isinstance(value, numbers.Integral) and not isinstance(value, bool)
 
 
 def _restore_keys(result: Result, keys: np.ndarray) -> Result:

@@ -29,6 +29,7 @@ __all__ = [
     "with_keywords",
     "tolerance_check",
     "check_levels",
+    "check_time_limit",
 ]
 
 
@@ -54,7 +55,8 @@ def _is_int(value) -> bool:
     return isinstance(value, numbers.Integral) and not isinstance(value, bool)
 
 
-def _check_time_limit(time_limit) -> None:
+def check_time_limit(time_limit) -> None:
+    """ValueError unless ``time_limit`` is None (no limit) or seconds >= 0 (inf included)."""
     if time_limit is not None and not (
         _is_real(time_limit) and time_limit >= 0 and not math.isnan(time_limit)
     ):
@@ -161,7 +163,7 @@ class SolveOptions:
         the method (:data:`shonan_gtsam.method_registry.METHODS`); the checks that need the
         problem's d are :func:`check_levels`'."""
         tolerance_check(self.rtol, self.atol)
-        _check_time_limit(self.time_limit)
+        check_time_limit(self.time_limit)
         _check_count("max_iterations", self.max_iterations, low=0)
         _check_count("threads", self.threads)
         check_reduction(self.reduction)
@@ -304,7 +306,7 @@ class RobustOptions:
                     f"{name} must be an angle in (0, {high:g}] degrees (at least "
                     f"{low:g}, the measurements' accuracy), got {value!r}"
                 )
-        _check_time_limit(self.time_limit)
+        check_time_limit(self.time_limit)
         _check_count("max_iterations", self.max_iterations, optional=False)
         if not (_is_real(self.step_tol) and math.isfinite(self.step_tol) and self.step_tol >= 0):
             raise ValueError(f"step_tol must be finite and >= 0, got {self.step_tol!r}")
@@ -361,7 +363,7 @@ class PoseOptions:
     def validate(self) -> PoseOptions:
         """Self, or ValueError naming the first option that is not valid."""
         tolerance_check(self.rtol, self.atol)
-        _check_time_limit(self.time_limit)
+        check_time_limit(self.time_limit)
         _check_count("max_iterations", self.max_iterations, optional=False)
         _check_count("p_max", self.p_max, low=2, optional=False)
         _check_count("threads", self.threads)

@@ -1258,7 +1258,7 @@ def solve_poses(
 def _solve_poses(problem, options: PoseOptions, progress, on_iteration, on_phase) -> PoseResult:
     """:func:`solve_poses` with its options checked, under its thread limits."""
     start = time.perf_counter()
-    deadline = lm_deadline(math.inf if options.time_limit is None else options.time_limit, start)
+    deadline = lm_deadline(options.time_limit, start)
     reporter = _progress.Reporter(on_phase)
     with _progress.reporting(reporter), _progress.phase("solve", "poses") as outcome:
         problem = as_pose_problem(problem)

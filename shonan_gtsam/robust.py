@@ -64,6 +64,7 @@ from .averaging import multiple as hartley
 from .averaging import quaternion
 from .averaging.multiple import align, spanning_tree_rotations
 from .initialization import spectral_init
+from .lm import deadline as deadline_after
 from .methods import PRESETS, as_problem
 from .options import RobustOptions, SolveOptions, with_keywords
 from .problem import Problem
@@ -532,7 +533,7 @@ def _solve_robust(problem, options: RobustOptions, progress) -> RobustResult:
     """:func:`solve_robust` with its options checked, under its thread limits."""
     problem = as_problem(problem, reduction=options.inner.reduction, caller="solve_robust")
     clock = time.perf_counter()
-    deadline = clock + (math.inf if options.time_limit is None else options.time_limit)
+    deadline = deadline_after(options.time_limit, clock)
     count, labels = problem.components()
     if count == 1:
         parts = [(np.arange(problem.n), _solve_connected(problem, options, deadline, progress))]
@@ -691,7 +692,7 @@ class _Inner:
             problem.d,
         )
         self.final_p_max = PRESETS["SL"]["p_max"] if inner.p_max is None else inner.p_max
-        self.deadline = time.perf_counter() + (math.inf if time_limit is None else time_limit)
+        self.deadline = deadline_after(time_limit)
         self.records: list[RobustIteration] = []
 
     @property

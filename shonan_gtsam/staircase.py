@@ -110,7 +110,7 @@ class StaircaseOptions:
     p_max: int
     rtol: float = 1e-6
     atol: float = 1e-14
-    time_limit: float = math.inf
+    time_limit: float | None = None
     linear_solver: str = "auto"
     karcher: float | None = None
     max_iterations: int = 100
@@ -148,7 +148,7 @@ class StaircaseOptions:
             atol=options.atol,
             progress=progress,
             on_iteration=on_iteration,
-            time_limit=math.inf if options.time_limit is None else options.time_limit,
+            time_limit=options.time_limit,
             **settings,
         )
 

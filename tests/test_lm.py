@@ -226,6 +226,7 @@ def test_lm_stops_at_the_first_check_past_its_deadline(backend):
 def test_deadline_validates_the_time_limit():
     assert deadline(2.0, start=10.0) == 12.0
     assert deadline(math.inf) == math.inf
+    assert deadline(None) == math.inf
     for bad in (-1.0, math.nan):
-        with pytest.raises(ValueError, match=r"time_limit must be >= 0 seconds.*got"):
+        with pytest.raises(ValueError, match=r"time_limit must be None or >= 0 seconds.*got"):
             deadline(bad)

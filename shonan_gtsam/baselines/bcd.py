@@ -30,7 +30,6 @@ a local method on O(d)^n, and only the identity start searches the full relaxati
 from __future__ import annotations
 
 import dataclasses
-import math
 import time
 
 import numpy as np
@@ -106,7 +105,7 @@ def solve_bcd(
     begun, ``timings.iterations`` their seconds.
     """
     start_time = time.perf_counter()
-    deadline = deadline_after(math.inf if time_limit is None else time_limit, start_time)
+    deadline = deadline_after(time_limit, start_time)
     n, d = problem.n, problem.d
     error = factorization.memory_error(
         8 * (n * d) ** 2,

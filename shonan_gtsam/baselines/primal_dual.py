@@ -20,7 +20,6 @@ d eigenvectors (shift-invert around a proven shift, as in :mod:`shonan_gtsam.cer
 
 from __future__ import annotations
 
-import math
 import time
 
 import numpy as np
@@ -70,7 +69,7 @@ def solve_primal_dual(
     if max_iterations < 1:
         raise ValueError(f"max_iterations must be >= 1, got {max_iterations}")
     start = time.perf_counter()
-    deadline = deadline_after(math.inf if time_limit is None else time_limit, start)
+    deadline = deadline_after(time_limit, start)
     n, d = problem.n, problem.d
     L = problem.laplacian()
     threshold = eps * float(L.diagonal().mean())
