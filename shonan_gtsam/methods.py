@@ -404,9 +404,7 @@ def _initial_rotations(problem: Problem, init):
     """Rotations (n, d, d) of an explicit init, or None for the named ones (and None)."""
     if init is None:
         return None
-    if isinstance(init, str):
-        if init not in INITS:
-            raise ValueError(f"init must be one of {INITS}, rotations or Values; got {init!r}")
+    if isinstance(init, str):  # a named start (SolveOptions.validate checked the name)
         return None
     if isinstance(init, gtsam.Values):
         return rotations_from_values(init, problem.keys, problem.d, problem.world)

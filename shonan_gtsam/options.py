@@ -167,6 +167,7 @@ class SolveOptions:
         _check_count("max_iterations", self.max_iterations, low=0)
         _check_count("threads", self.threads)
         check_reduction(self.reduction)
+        _check_choices(self)
         for name in ("p_min", "p_max"):
             value = getattr(self, name)
             if value is not None and not _is_int(value):
@@ -177,6 +178,29 @@ class SolveOptions:
             raise ValueError(f"memory_budget must be None or bytes > 0, got {self.memory_budget!r}")
         _check_method(self)
         return self
+
+
+def _check_choices(options: SolveOptions) -> None:
+    """ValueError for a :class:`SolveOptions` field outside its choices: ``eigensolver``,
+    ``linear_solver``, ``backend``, a named ``init``, ``karcher`` (a weight >= 0),
+    ``eigenpair`` (a bool) and ``seed`` (an integer >= 0), each None or valid."""
+    # the modules that define the choices import this one: imported when an option is checked
+    from .factorization import EIGENSOLVERS
+    from .methods import INITS
+    from .native import LINEAR_SOLVERS
+    from .staircase import BACKENDS
+
+    _check_choice("eigensolver", options.eigensolver, EIGENSOLVERS)
+    _check_choice("linear_solver", options.linear_solver, LINEAR_SOLVERS)
+    _check_choice("backend", options.backend, BACKENDS)
+    if isinstance(options.init, str) and options.init not in INITS:
+        raise ValueError(f"init must be one of {INITS}, rotations or Values; got {options.init!r}")
+    karcher = options.karcher
+    if karcher is not None and not (_is_real(karcher) and 0 <= karcher < math.inf):
+        raise ValueError(f"karcher must be None or a finite weight >= 0, got {karcher!r}")
+    if options.eigenpair is not None and not isinstance(options.eigenpair, bool):
+        raise ValueError(f"eigenpair must be None, True or False, got {options.eigenpair!r}")
+    _check_count("seed", options.seed, low=0)
 
 
 def _check_method(options: SolveOptions) -> None:

@@ -189,3 +189,25 @@ def test_solve_takes_solve_options_and_keywords_that_replace_their_fields():
         sg.solve(problem, {"method": "SA"})
     with pytest.raises(ValueError, match="rtol and atol must be finite"):
         sg.SolveOptions(rtol=-1.0).validate()
+
+
+@pytest.mark.parametrize(
+    "field, value, message",
+    [
+        ("eigensolver", "x", r"eigensolver must be one of \['auto', 'direct', 'iterative'\]"),
+        ("linear_solver", "y", r"linear_solver must be one of \['auto', 'cholesky'"),
+        ("backend", "z", r"backend must be one of \['native', 'gtsam'\], got 'z'"),
+        ("karcher", -1, r"karcher must be None or a finite weight >= 0, got -1"),
+        ("init", "bogus", r"init must be one of \('spectral', 'chordal', 'random'\)"),
+        ("eigenpair", "yes", r"eigenpair must be None, True or False, got 'yes'"),
+        ("seed", "a", r"seed must be an integer >= 0, got 'a'"),
+    ],
+)
+def test_solve_options_check_every_choice(field, value, message):
+    """SolveOptions.validate refuses a value outside a field's choices (each imported from
+    the module that defines it), and RobustOptions.validate the same in ``inner``."""
+    with pytest.raises(ValueError, match=message):
+        sg.SolveOptions(**{field: value}).validate()
+    if field not in ("init", "seed", "eigenpair"):  # not inner options (NOT_INNER)
+        with pytest.raises(ValueError, match=message):
+            sg.RobustOptions(inner=sg.SolveOptions(**{field: value})).validate()
