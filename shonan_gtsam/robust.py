@@ -560,12 +560,15 @@ RENAMED = {"start": "init", "tol": "step_tol"}
 
 def _robust_options(options: RobustOptions | None, keywords: dict) -> RobustOptions:
     """``options`` with solve_robust's ``keywords``, validated: the :data:`RENAMED` ones
-    under their new names (with a DeprecationWarning), the fields of
+    under their new names (with a DeprecationWarning; TypeError with the new one as well),
+    the fields of
     :class:`~shonan_gtsam.options.SolveOptions` that are not RobustOptions' into ``inner``."""
     for old, new in RENAMED.items():
         if old in keywords:
-            warnings.warn(
-                f"solve_robust({old}=...) is now {new}=...", DeprecationWarning, stacklevel=4
+            if new in keywords:
+                raise TypeError(f"solve_robust() got {new} and its former name {old}: give one")
+            warnings.warn(  # blamed on solve_robust's caller
+                f"solve_robust({old}=...) is now {new}=...", DeprecationWarning, stacklevel=3
             )
             keywords[new] = keywords.pop(old)
     own = {f.name for f in dataclasses.fields(RobustOptions)}

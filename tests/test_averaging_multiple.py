@@ -165,3 +165,17 @@ def test_planar_and_disconnected_problems():
         assert len(result.components) == 2 and result.certified and result.cost < 1e-12
     with pytest.raises(ValueError, match="init must hold"):
         averaging.block_jacobi(three, init=so.random_rotations(5, 3, np.random.default_rng(0)))
+
+
+@pytest.mark.parametrize("sweep", [averaging.block_jacobi, averaging.l1_weiszfeld])
+def test_max_sweeps_is_the_former_max_iterations(sweep):
+    """``max_sweeps`` still limits the sweeps, with a DeprecationWarning on the caller's
+    line; with ``max_iterations`` as well it is a TypeError."""
+    problem = three_cycle()
+    new = sweep(problem, max_iterations=2)
+    with pytest.warns(DeprecationWarning, match="max_sweeps=... is now max_iterations") as caught:
+        old = sweep(problem, max_sweeps=2)
+    assert {warning.filename for warning in caught} == {__file__}
+    assert np.array_equal(old.rotations, new.rotations) and old.levels[0].iterations <= 2
+    with pytest.raises(TypeError, match="not both"):
+        sweep(problem, max_iterations=2, max_sweeps=2)

@@ -481,9 +481,13 @@ def test_the_loss_registry_gives_the_schemes():
 def test_former_keywords_start_and_tol_still_work():
     problem, _ = synthetic.sfm_graph(20, 60, 0.01, 0.1, seed=1)
     new = robust.solve_robust(problem, loss="huber", init="spectral", step_tol=1e-4)
-    with pytest.warns(DeprecationWarning, match=r"start=\.\.\.\) is now init"):
+    with pytest.warns(DeprecationWarning, match=r"(start|tol)=\.\.\.\) is now") as caught:
         old = robust.solve_robust(problem, loss="huber", start="spectral", tol=1e-4)
     assert np.array_equal(old.rotations, new.rotations)
+    assert {warning.filename for warning in caught} == {__file__}  # the caller's line
+    for both in (dict(tol=1e-4, step_tol=1e-4), dict(start="l1", init="l1")):
+        with pytest.raises(TypeError, match="former name"):
+            robust.solve_robust(problem, loss="huber", **both)
 
 
 def test_options_object_and_keywords_are_the_same_call():

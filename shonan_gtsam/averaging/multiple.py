@@ -17,6 +17,7 @@ The quaternion methods need SO(3) and a connected graph (ValueError otherwise);
 from __future__ import annotations
 
 import time
+import warnings
 
 import numpy as np
 import scipy.sparse as sp
@@ -28,6 +29,9 @@ from ..problem import Problem
 from ..result import Result
 from . import inputs, quaternion
 from .single import core_algorithm, core_metric, distances
+
+#: The sweeps of :func:`block_jacobi` and :func:`l1_weiszfeld` by default.
+MAX_SWEEPS = 5000
 
 
 def _paper_measurements(problem: Problem, method: str) -> np.ndarray:
@@ -138,7 +142,7 @@ def block_jacobi(
     algorithm: str | None = None,
     init=None,
     tol: float = 1e-7,
-    max_iterations: int = 5000,
+    max_iterations: int | None = None,
     inner_tol: float = 1e-12,
     inner_max_iterations: int = 100,
     rtol: float = 1e-6,
@@ -148,9 +152,10 @@ def block_jacobi(
     """Alg. 5: sweeps setting each R_j in turn to the ``metric`` L``order`` mean
     (:func:`shonan_gtsam.averaging.mean` with ``algorithm``, warm-started at R_j, to
     ``inner_tol``) of its neighbours' estimates R_i R_ij (weights kappa), until no rotation
-    moves by ``tol`` radians in a sweep or ``max_iterations`` sweeps (``max_sweeps``, its
-    former name, still accepted). The default chordal L2 mean makes each step the exact
-    minimization of our cost f over R_j (block coordinate descent).
+    moves by ``tol`` radians in a sweep or ``max_iterations`` sweeps (None: :data:`MAX_SWEEPS`;
+    ``max_sweeps``, its former name, is still accepted with a DeprecationWarning).
+    The default chordal L2 mean makes each step the exact minimization of our cost f over
+    R_j (block coordinate descent).
     ``init``: rotations (n, 3, 3) in our convention, or None for the spanning-tree propagation
     from the node with most neighbours. Each step lowers the inner cost; no convergence to a
     global (or even local) minimum is claimed (Sec. 7.4). ``levels[0].iterations`` counts
@@ -189,7 +194,7 @@ def l1_weiszfeld(
     *,
     init=None,
     tol: float = 1e-7,
-    max_iterations: int = 5000,
+    max_iterations: int | None = None,
     rtol: float = 1e-6,
     atol: float = 1e-14,
     max_sweeps: int | None = None,
@@ -198,7 +203,8 @@ def l1_weiszfeld(
     with most neighbours (or ``init``, our convention), then sweeps of one weighted Weiszfeld
     step (Sec. 5.4.1) per node on its neighbours' estimates, new values used at once, until no
     rotation moves by ``tol`` radians in a sweep or ``max_iterations`` sweeps
-    (``max_sweeps``, its former name, still accepted). It lowers
+    (None: :data:`MAX_SWEEPS`; ``max_sweeps``, its former name, is still accepted with a
+    DeprecationWarning). It lowers
     sum kappa d_angle(R_ij, R_i^T R_j) (:func:`multiple_cost` with order 1), not f."""
     start = time.perf_counter()
     m = _paper_measurements(problem, "L1 Weiszfeld averaging")
@@ -217,10 +223,16 @@ def l1_weiszfeld(
     )
 
 
-def _sweeps(max_iterations: int, max_sweeps: int | None) -> int:
-    """The sweep limit: ``max_sweeps`` (the former keyword) where given, else
-    ``max_iterations``."""
-    return max_iterations if max_sweeps is None else max_sweeps
+def _sweeps(max_iterations: int | None, max_sweeps: int | None) -> int:
+    """The sweep limit: ``max_iterations``, else ``max_sweeps`` (the former keyword, with a
+    DeprecationWarning blamed on the sweeping function's caller), else :data:`MAX_SWEEPS`;
+    TypeError when both are given."""
+    if max_sweeps is None:
+        return MAX_SWEEPS if max_iterations is None else max_iterations
+    if max_iterations is not None:
+        raise TypeError("give max_iterations or its former name max_sweeps, not both")
+    warnings.warn("max_sweeps=... is now max_iterations=...", DeprecationWarning, stacklevel=3)
+    return max_sweeps
 
 
 def multiple_cost(problem: Problem, R, *, metric: str = "geodesic", order: int = 2) -> float:
