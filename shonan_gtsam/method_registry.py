@@ -102,7 +102,7 @@ METHODS = {
     "BD": Method(
         "block-coordinate descent on the SDP relaxation (Eriksson et al. 2018)",
         function="baselines.bcd:solve_bcd",
-        options=("init", "time_limit"),
+        options=("init", "time_limit", "max_iterations"),
     ),
     "RAveSS": Method(
         "the RAveSS paper's primal-dual method (Moreira et al. 2021)",

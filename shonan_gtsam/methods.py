@@ -138,16 +138,20 @@ class _Deadline:
     """The deadline of a solve: a ``time.perf_counter()`` value (it compares and subtracts
     as that float) that every check reads when it checks (LM's loop, the staircase's, the
     certificate's :func:`shonan_gtsam.factorization.deadline_scope`). :meth:`start` sets it
-    ``time_limit`` seconds from now; :meth:`stop` (a callback's stop request) moves it to
-    now and sets ``stopped``, which makes the staircase's status STOPPED
-    (:func:`shonan_gtsam.result.classify`)."""
+    and ``limit`` ``time_limit`` seconds from now; :meth:`stop` (a callback's stop request)
+    moves it (not ``limit``, the time limit alone, which the baselines take) to now and sets
+    ``stopped``, which makes the staircase's status STOPPED
+    (:func:`shonan_gtsam.result.classify`). A stop takes effect at the next check of LM or
+    of the staircase: a start or a certificate in progress, which read the deadline as a
+    float when they began, finishes first."""
 
     def __init__(self):
-        self.at, self.stopped = math.inf, False
+        self.at, self.limit, self.stopped = math.inf, math.inf, False
 
     def start(self, time_limit: float | None) -> None:
+        self.limit = deadline_after(time_limit)
         if not self.stopped:
-            self.at = deadline_after(time_limit)
+            self.at = self.limit
 
     def stop(self) -> None:
         self.at, self.stopped = min(self.at, time.perf_counter()), True
@@ -340,23 +344,37 @@ def _on_the_core(solve_one, rtol: float, atol: float):
 
 def _baseline(method: Method, options: SolveOptions, rng, deadline: _Deadline):
     """solve_one(problem, R0) for a baseline, passing the options it takes (a time limit as
-    the time left until ``deadline``; :meth:`SolveOptions.validate` refused the others)."""
+    the time left until ``deadline.limit``: a baseline ignores a stop request and runs to
+    its own end; :meth:`SolveOptions.validate` refused the others). The start it is given
+    is timed into ``timings.init`` and ``total``."""
     init = method.init if options.init is None else options.init
     max_iterations = (
         {} if options.max_iterations is None else dict(max_iterations=options.max_iterations)
     )
 
     def solve_one(problem, R0):
+        start = time.perf_counter()
         taken = dict(max_iterations, rtol=options.rtol, atol=options.atol)
-        if options.time_limit is not None:
-            taken["time_limit"] = max(0.0, deadline - time.perf_counter())
         if "init" in method.options and init is not None:
             taken["init"] = (
                 R0 if R0 is not None else _initial_point(problem, None, init, problem.d, rng)[0]
             )
-        return method.solver()(problem, **taken)
+        seconds_init = time.perf_counter() - start
+        if options.time_limit is not None:
+            taken["time_limit"] = max(0.0, deadline.limit - time.perf_counter())
+        return _with_init_time(method.solver()(problem, **taken), seconds_init)
 
     return solve_one
+
+
+def _with_init_time(result: Result, seconds_init: float) -> Result:
+    """``result`` with its start's ``seconds_init`` in ``timings.init`` and ``total``."""
+    return dataclasses.replace(
+        result,
+        timings=dataclasses.replace(
+            result.timings, init=seconds_init, total=result.timings.total + seconds_init
+        ),
+    )
 
 
 def _initialize_and_run(problem, R0, init, options, method, rng, deadline) -> Result:
@@ -379,12 +397,8 @@ def _initialize_and_run(problem, R0, init, options, method, rng, deadline) -> Re
     if options.backend != "native" or not native.blocks_are_d_by_d(problem.d, options.p_min):
         laplacian = None  # it cannot precondition the first level: not kept
     seconds_init = time.perf_counter() - start
-    result = run(problem, Q0, options, method, laplacian=laplacian, deadline=deadline)
-    return dataclasses.replace(
-        result,
-        timings=dataclasses.replace(
-            result.timings, init=seconds_init, total=result.timings.total + seconds_init
-        ),
+    return _with_init_time(
+        run(problem, Q0, options, method, laplacian=laplacian, deadline=deadline), seconds_init
     )
 
 

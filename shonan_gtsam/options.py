@@ -121,7 +121,7 @@ class SolveOptions:
         default: each level solved in C++) or ``"gtsam"`` (GTSAM's linearization of the
         Shonan factors).
     max_iterations : LM iterations per level (the staircase, LM) or the baseline's
-        iterations (RAveSS's steps, block-jacobi's and l1-weiszfeld's sweeps).
+        iterations (RAveSS's steps, BD's, block-jacobi's and l1-weiszfeld's sweeps).
     eigensolver, memory_budget : the path of the spectral start and of every certificate,
         ``"auto"`` (default: the sparse Cholesky, proven, when its predicted memory fits
         ``memory_budget`` bytes, by default half the available memory; else LOBPCG),

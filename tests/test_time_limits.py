@@ -140,3 +140,40 @@ def test_past_its_deadline_a_solve_builds_no_pattern_laplacian_or_analysis(monke
     assert np.isfinite(result.cost) and result.cost < problem.cost(
         np.broadcast_to(np.eye(3), (problem.n, 3, 3))
     )
+
+
+def test_bd_without_a_limit_ends_by_itself(monkeypatch):
+    """time_limit None: BD ends where its certificate is only estimated (the iterative path:
+    ESTIMATED_OPTIMAL at best, never CERTIFIED) and at its sweep cap ``max_iterations``."""
+    import functools
+
+    from shonan_gtsam.baselines import bcd
+    from shonan_gtsam.certificate import certify_rotations
+
+    problem = synthetic.random_graph(80, 200, 0.1, seed=0)[0]
+    capped = sg.solve(problem, method="BD", max_iterations=3)
+    assert capped.levels[0].iterations <= 3 and capped.status is not Status.TIME_LIMIT
+    estimated = functools.partial(certify_rotations, eigensolver="iterative")
+    monkeypatch.setattr(bcd, "certify_rotations", estimated)
+    result = sg.solve(problem, method="BD")
+    assert result.status is Status.ESTIMATED_OPTIMAL
+    assert result.levels[0].iterations < bcd.MAX_SWEEPS
+
+
+def test_a_stop_request_leaves_a_baseline_running_to_its_end():
+    """A callback returning True stops the staircase only: BD under a time limit ignores it
+    (not STOPPED, not cut short: the same sweeps as without the callback)."""
+    problem = synthetic.random_graph(40, 120, 0.1, seed=1)[0]
+    plain = sg.solve(problem, method="BD", time_limit=30.0)
+    asked = sg.solve(problem, method="BD", time_limit=30.0, on_phase=lambda record: True)
+    assert asked.status is plain.status is Status.CERTIFIED
+    assert asked.levels[0].iterations == plain.levels[0].iterations >= 1
+    assert asked.cost == plain.cost
+
+
+@pytest.mark.parametrize("method", ["BD", "LM", "block-jacobi"])
+def test_a_baselines_start_is_timed_into_init_and_total(method):
+    problem = synthetic.random_graph(40, 120, 0.1, seed=1)[0]
+    timings = sg.solve(problem, method=method, init="spectral").timings
+    assert timings.init > 0
+    assert timings.total >= timings.init + timings.iterations

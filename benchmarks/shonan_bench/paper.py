@@ -237,7 +237,7 @@ def run_method(
     else:
         lambda_checked = None
         options = _start(method, start, seed)
-        if method == "BD":
+        if method in ("BD", "RAveSS"):  # the protocol caps their time
             options["time_limit"] = time_limit
         result = solve(problem, method=method, **options)
         lambda_min, seconds, p = result.lambda_min, result.timings["total"], result.p

@@ -228,7 +228,7 @@ def ravess1_run(name: str) -> dict:
     run(3, 30) (FAST-Sync)."""
     problem, norms = paper.ravess_problem(local_file(name))
     ours = solve(problem)
-    ravess = solve(problem, method="RAveSS")
+    ravess = solve(problem, method="RAveSS", time_limit=60.0)  # the protocol's cap
     shonan = gtsam_from_problem(problem)
     start = time.perf_counter()
     values, gtsam_lambda = shonan.run(problem.d, 30)

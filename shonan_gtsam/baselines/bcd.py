@@ -13,7 +13,8 @@ in C++. Z is dense: memory 8 (dn)^2 bytes, so BD is for the small problems the p
 Termination follows the Shonan paper (Sec. 5.2): the rank-d factor of Z is rounded
 (Algorithm 1) and certified; BD stops once lambda_min(C) >= -``lambda_threshold`` (1e-5 in the
 paper; by default, once certified like every method here) or at ``time_limit``, which is
-reported as ``Status.TIME_LIMIT`` (unless the bound meets the tolerance), never as a solution.
+reported as ``Status.TIME_LIMIT`` (unless the bound meets the tolerance), never as a solution;
+without a limit it also ends when the sweeps stall or after ``max_iterations`` sweeps.
 The start is rounded and certified first; then the limit is checked before Z is built and
 before every block update (``cpp/bcd.hpp``), keeping the last rounding and certificate's
 time in reserve for the one after the sweeps. The rank-d factor is a subspace-iteration
@@ -40,6 +41,10 @@ from ..lm import deadline as deadline_after
 from ..problem import Problem
 from ..result import Status, Timings, interrupted
 from ..rounding import round_solution
+
+#: The sweeps of a BD run by default (``max_iterations`` None): the bound that ends a run
+#: without a time limit whose rounding never certifies nor stalls.
+MAX_SWEEPS = 10_000
 
 
 def block_adjacency(problem: Problem) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -88,12 +93,17 @@ def solve_bcd(
     init="identity",
     lambda_threshold: float | None = None,
     time_limit: float | None = None,
+    max_iterations: int | None = None,
     rtol: float = 1e-6,
     atol: float = 1e-14,
     memory_budget: float | None = None,
 ):
     """BD from ``init`` until its rounded factor is certified (or, with ``lambda_threshold``,
-    the paper's test lambda_min >= -lambda_threshold: 1e-5 in Shonan Sec. 5.2, Table 2).
+    the paper's test lambda_min >= -lambda_threshold: 1e-5 in Shonan Sec. 5.2, Table 2),
+    estimated optimal (the iterative certificate), or the relaxation is solved; or until
+    the sweeps stall (a batch lowers f_SDP by no more than the certificate's tolerance: the
+    rounding cannot gain more), ``max_iterations`` sweeps (None: :data:`MAX_SWEEPS`) or
+    ``time_limit``; so a run without a limit ends by itself.
     ``MemoryError`` before any allocation where the dense Z (8 (dn)^2 bytes) exceeds
     ``memory_budget`` (bytes; None: :func:`shonan_gtsam.factorization.memory_budget`'s
     default, half the available memory).
@@ -101,8 +111,9 @@ def solve_bcd(
     Returns the shared :class:`Result` (certificate and bound as for every method) of the
     lowest-cost rounding seen, the start's included (with no time for a sweep, the start's);
     a run stopped by ``time_limit`` has status ``TIME_LIMIT`` unless that rounding's proven
-    bound meets the tolerance (None: no limit). ``levels[0].iterations`` counts the sweeps
-    begun, ``timings.iterations`` their seconds.
+    bound meets the tolerance (None: no limit); one that stalls or reaches
+    ``max_iterations`` keeps its rounding's status (SUBOPTIMAL at best uncertified).
+    ``levels[0].iterations`` counts the sweeps begun, ``timings.iterations`` their seconds.
     """
     start_time = time.perf_counter()
     deadline = deadline_after(time_limit, start_time)
@@ -123,29 +134,33 @@ def solve_bcd(
     seconds = {"sweeps": 0.0, "eig": check}
     converged = _converged(best, lambda_threshold)
     Z = None if converged or deadline - time.perf_counter() <= check else _initial_Z(X, rank_d)
-    sweeps, batch = 0, 1
-    while Z is not None and deadline - time.perf_counter() > check:
+    cap = MAX_SWEEPS if max_iterations is None else max_iterations
+    sweeps, batch, trace_WZ, stalled = 0, 1, -np.inf, False
+    while Z is not None and sweeps < cap and deadline - time.perf_counter() > check:
         t0 = time.perf_counter()
-        _core.bcd_sweeps(Z, *adjacency, batch, deadline - t0 - check)
+        batch = min(batch, cap - sweeps)
+        previous, trace_WZ = trace_WZ, _core.bcd_sweeps(Z, *adjacency, batch, deadline - t0 - check)
         sweeps += batch
         t1 = time.perf_counter()
         S, X = rank_d_factor(Z, X)
         result = certify_rotations(problem, round_solution(S), "BD", rtol=rtol, atol=atol)
         t2 = time.perf_counter()
+        # f_SDP fell by tr(W Z) - previous in a batch the deadline did not cut short
+        stalled = trace_WZ - previous <= result.tolerance and t1 < deadline - check
         seconds["sweeps"] += t1 - t0
         seconds["eig"] += t2 - t1
         check = t2 - t1
         converged = _converged(result, lambda_threshold)
         if result.cost < best.cost or converged:
             best = result
-        if converged:
+        if converged or stalled:
             break
         if t1 - t0 < check:  # keep certification under half the time
             batch *= 2
     timings = Timings(
         total=time.perf_counter() - start_time, iterations=seconds["sweeps"], eig=seconds["eig"]
     )
-    status = interrupted(best.status, out_of_time=not converged)
+    status = interrupted(best.status, out_of_time=not (converged or stalled or sweeps >= cap))
     assert status is not None  # interrupted keeps or replaces a status, never drops it
     return dataclasses.replace(
         best,
@@ -159,10 +174,16 @@ def solve_bcd(
 
 def _converged(result, lambda_threshold: float | None) -> bool:
     """The paper's test lambda_min >= -threshold, or (threshold None) the shared one: the
-    bound is within the tolerance, or the relaxation is solved (NOT_TIGHT, PRECISION_LIMIT)."""
+    bound is within the tolerance (or estimated so: ESTIMATED_OPTIMAL, the iterative path's
+    best), or the relaxation is solved (NOT_TIGHT, PRECISION_LIMIT)."""
     if lambda_threshold is not None:
         return result.lambda_min >= -lambda_threshold
-    return result.status in (Status.CERTIFIED, Status.NOT_TIGHT, Status.PRECISION_LIMIT)
+    return result.status in (
+        Status.CERTIFIED,
+        Status.ESTIMATED_OPTIMAL,
+        Status.NOT_TIGHT,
+        Status.PRECISION_LIMIT,
+    )
 
 
 def _initial_factor(problem: Problem, init):
