@@ -74,8 +74,6 @@ NOT_FOR_POSES = {
     "weights": "information",
     "duplicates": "keep",
     "rotations_csv": None,
-    "report": "brief",
-    "threads": None,
 }
 
 #: Seconds of silence after which the next progress record is printed; with a heartbeat
@@ -330,14 +328,7 @@ def _solve_parser(commands) -> argparse.ArgumentParser:
         help="memory the factorization may take (default: half the available "
         "memory); a path that cannot fit stops with an error naming its size",
     )
-    run.add_argument(
-        "--threads",
-        type=int,
-        default=None,
-        metavar="N",
-        help="threads of BLAS and of the C++ kernels (default: one BLAS thread, "
-        "the kernels SHONAN_GTSAM_THREADS or every CPU)",
-    )
+    _add_threads(run)
     run.add_argument(
         "--weights",
         default="information",
@@ -405,9 +396,21 @@ def _solve_parser(commands) -> argparse.ArgumentParser:
         choices=["brief", "full"],
         help="what stdout gets: the summary line (brief, the default), or that "
         "line, the table of levels, the timings and the factorization "
-        "(full: Result.full_report)",
+        "(full: Result.full_report, PoseResult.full_report with --poses)",
     )
     return run
+
+
+def _add_threads(run: argparse.ArgumentParser) -> None:
+    """``--threads N``: the C++ kernels' threads (the options' ``threads``)."""
+    run.add_argument(
+        "--threads",
+        type=int,
+        default=None,
+        metavar="N",
+        help="threads of the C++ kernels (default: SHONAN_GTSAM_THREADS or every CPU; "
+        "BLAS runs on one thread)",
+    )
 
 
 def _robust_parser(commands, options: bool = True) -> argparse.ArgumentParser:
@@ -523,6 +526,7 @@ def _robust_parser(commands, options: bool = True) -> argparse.ArgumentParser:
         metavar="SECONDS",
         help=f"seconds for the whole call (default {default['time_limit']:g})",
     )
+    _add_threads(run)
     run.add_argument(
         "--summary-json",
         default=None,
@@ -705,7 +709,9 @@ def _solve_poses(args, problem, report):
     from .poses import solve_poses
 
     given = {"p_max": args.p_max} if args.p_max is not None else {}
-    options = PoseOptions(rtol=args.rtol, atol=args.atol, time_limit=args.time_limit, **given)
+    options = PoseOptions(
+        rtol=args.rtol, atol=args.atol, time_limit=args.time_limit, threads=args.threads, **given
+    )
     result = solve_poses(
         problem,
         options,
@@ -855,7 +861,7 @@ def _run_robust(args) -> int:
             step_tol=args.step_tol,
             time_limit=args.time_limit,
             components=args.components,
-            inner=SolveOptions(rtol=args.rtol, atol=args.atol),
+            inner=SolveOptions(rtol=args.rtol, atol=args.atol, threads=args.threads),
         )
         result = solve_robust(
             problem, options, progress=None if args.quiet else _inner_progress(problem.m)

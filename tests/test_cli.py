@@ -328,4 +328,5 @@ def test_report_full_prints_the_levels_timings_and_factorization(tmp_path):
     assert lines[4].startswith("seconds: total ") and "iterations " in lines[4]
     assert lines[5].startswith("certificate's eigensolver: direct, ordering ")
     poses = shonan("gtsam:pose3example-grid", "--poses", "--report", "full", cwd=tmp_path)
-    assert poses.returncode == 2 and "--report" in poses.stderr
+    assert poses.returncode == 0, poses.stderr  # PoseResult.full_report
+    assert poses.stdout.startswith("poses: certified optimum") and "levels:" in poses.stdout

@@ -250,3 +250,26 @@ def test_python_m_shonan_gtsam(tmp_path):
     assert run.returncode == 0, run.stderr
     assert SUMMARY.fullmatch(run.stdout.strip()), run.stdout
     assert "reading " in run.stderr and "SE(3) poses" in run.stderr
+
+
+@pytest.mark.parametrize("command", ["poses", "robust"])
+def test_threads_reach_the_options(command, monkeypatch, capsys):
+    """``--threads N`` with ``--poses`` is PoseOptions.threads, with ``shonan robust`` the
+    inner problems' (RobustOptions.inner.threads)."""
+    import shonan_gtsam.poses
+    import shonan_gtsam.robust
+
+    module = shonan_gtsam.poses if command == "poses" else shonan_gtsam.robust
+    entry = solve_poses if command == "poses" else shonan_gtsam.robust.solve_robust
+    seen = []
+
+    def recorded(problem, options, **callbacks):
+        seen.append(options.threads if command == "poses" else options.inner.threads)
+        return entry(problem, options, **callbacks)
+
+    monkeypatch.setattr(module, entry.__name__, recorded)
+    path = str(local("sesync:tinyGrid3D"))
+    arguments = ["solve", path, "--poses"] if command == "poses" else ["robust", path]
+    cli.main([*arguments, "--threads", "1", "--quiet"])
+    capsys.readouterr()
+    assert seen == [1]
