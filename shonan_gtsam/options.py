@@ -29,6 +29,7 @@ __all__ = [
     "with_keywords",
     "tolerance_check",
     "check_levels",
+    "check_level",
     "check_time_limit",
 ]
 
@@ -241,11 +242,7 @@ def check_levels(options: SolveOptions, d: int) -> None:
     below d or p_max below the (preset's) p_min; the staircase's levels are p >= d (Shonan
     Sec. 4)."""
     for name in ("p_min", "p_max"):
-        value = getattr(options, name)
-        if value is not None and value < d:
-            raise ValueError(
-                f"{name} = {value} is below d = {d}: the staircase's levels are p >= d"
-            )
+        check_level(name, getattr(options, name), d)
     preset = METHODS[options.method].preset
     if preset is not None and options.p_max is not None:
         low = options.p_min if options.p_min is not None else max(preset["p_min"] or d, d)
@@ -256,6 +253,13 @@ def check_levels(options: SolveOptions, d: int) -> None:
                 else f" (method {options.method} starts at p = {low})"
             )
             raise ValueError(f"p_max = {options.p_max} is below p_min = {low}{start}")
+
+
+def check_level(name: str, value: int | None, d: int) -> None:
+    """ValueError for a staircase level ``name`` = ``value`` below d (None: the default,
+    accepted): the levels are p >= d (Shonan Sec. 4; SE-Sync's too)."""
+    if value is not None and value < d:
+        raise ValueError(f"{name} = {value} is below d = {d}: the staircase's levels are p >= d")
 
 
 @dataclass(frozen=True)
@@ -369,7 +373,8 @@ class PoseOptions:
     Attributes
     ----------
     rtol, atol : certified means F - bound <= max(rtol F, atol m median(kappa + tau)).
-    p_max : the staircase's highest level (from p = d).
+    p_max : the staircase's highest level (from p = d; at least d, checked by
+        :func:`shonan_gtsam.poses.solve_poses` where d is known).
     time_limit : seconds for the whole call, or None.
     max_iterations : LM iterations per level.
     seed : seed of the escape's and the eigensolver's random vectors.

@@ -62,7 +62,7 @@ from .eigen import UNIT_ROUNDOFF, eigenvalue_margin, gamma, proven_shift
 from .graph import key_text, read_factors, rotation_kappa, unused_key
 from .lm import LMSettings, damped_minimize
 from .lm import deadline as lm_deadline
-from .options import PoseOptions, with_keywords
+from .options import PoseOptions, check_level, with_keywords
 from .posegraph import _pose_values
 from .problem import Problem, _checked_weights, read_only
 from .result import (
@@ -1227,7 +1227,8 @@ def solve_poses(
 
         rtol, atol : certified means F - lower_bound <= max(rtol F, atol m median(kappa +
             tau)).
-        p_max : the highest level of the staircase (from p = d; default 10).
+        p_max : the highest level of the staircase (from p = d; default 10; below d a
+            ValueError).
         time_limit : seconds for the whole call, reading the problem included. The setup's
             factorizations and the certificate's (its Lanczos eigenpair too) stop inside at
             the deadline (:func:`shonan_gtsam.factorization.deadline_scope`), the spectral
@@ -1241,7 +1242,7 @@ def solve_poses(
         max_iterations : LM iterations per level (default 100).
         seed : seed of the certificate's eigensolver (its eigenvector is the escape's
             direction; default 0).
-        threads : threads of BLAS and of the C++ kernels, or None.
+        threads : threads of the C++ kernels (BLAS runs on one), or None.
 
     Returns
     -------
@@ -1262,6 +1263,7 @@ def _solve_poses(problem, options: PoseOptions, progress, on_iteration, on_phase
     reporter = _progress.Reporter(on_phase)
     with _progress.reporting(reporter), _progress.phase("solve", "poses") as outcome:
         problem = as_pose_problem(problem)
+        check_level("p_max", options.p_max, problem.d)
         result = _staircase(
             problem,
             options.rtol,

@@ -704,3 +704,10 @@ def test_pose_result_is_immutable_with_two_reports():
     assert result.certified == result.status.certified
     moved = result.in_frame(result.keys[1])
     assert moved.timings == result.timings and moved.levels == result.levels
+
+
+def test_p_max_below_d_is_an_error():
+    """solve_poses(p_max=2) on a 3-D graph: a ValueError as solve's levels below d, not a
+    silent run at p = 3."""
+    with pytest.raises(ValueError, match=r"p_max = 2 is below d = 3: the staircase's levels"):
+        solve_poses(local("sesync:tinyGrid3D"), p_max=2)
