@@ -70,9 +70,12 @@ from .result import (
     Report,
     Status,
     Timings,
+    bound_text,
     classify,
     eigenvalue_text,
     levels_table,
+    projection_text,
+    relative_suboptimality,
     timings_text,
 )
 from .threads import limited
@@ -1087,9 +1090,7 @@ class PoseResult(Report):
     @property
     def relative_suboptimality(self) -> float:
         """suboptimality / |cost| (inf when the cost is 0 and the bound is not)."""
-        if self.cost == 0.0:
-            return 0.0 if self.suboptimality == 0.0 else np.inf
-        return self.suboptimality / abs(self.cost)
+        return relative_suboptimality(self.suboptimality, self.cost)
 
     def values(self) -> gtsam.Values:
         """``gtsam.Values`` of Pose3 / Pose2 under the user's keys (the world key omitted)."""
@@ -1125,19 +1126,10 @@ class PoseResult(Report):
         """One line (``shonan solve --poses`` prints it): status, F, the proven lower bound
         and suboptimality, p and time, as :meth:`shonan_gtsam.Result.brief_report` for
         rotations."""
-        if self.suboptimality >= abs(self.cost):
-            relative = "absolute; F is within it of 0"
-        else:
-            relative = f"{self.relative_suboptimality:.3g} relative"
-        projected = (
-            f"; measurements projected to SO(d), largest correction {self.projection:.3g}"
-            if self.projection > 0
-            else ""
-        )
         return (
             f"{io.POSE_METHOD}: {self.status.value}; F = {self.cost:.9g}, lower bound "
-            f"{self.lower_bound:.9g}, bound {self.suboptimality:.3g} ({relative}), "
-            f"p = {self.p}, {self.timings.total:.3f} s{projected}"
+            f"{self.lower_bound:.9g}, {bound_text(self.suboptimality, self.cost, 'F')}, "
+            f"p = {self.p}, {self.timings.total:.3f} s{projection_text(self.projection)}"
         )
 
     def full_report(self) -> str:

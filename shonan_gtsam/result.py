@@ -400,9 +400,7 @@ class Result(Report):
     @property
     def relative_suboptimality(self) -> float:
         """suboptimality / |cost| (inf when the cost is 0 and the bound is not)."""
-        if self.cost == 0.0:
-            return 0.0 if self.suboptimality == 0.0 else np.inf
-        return self.suboptimality / abs(self.cost)
+        return relative_suboptimality(self.suboptimality, self.cost)
 
     @property
     def d(self) -> int:
@@ -420,12 +418,7 @@ class Result(Report):
         """One line: status, cost, proven (or, without a factorization, estimated) bound,
         lambda_min (``lambda_min >= lambda_lower`` where no eigenpair was computed), p, time,
         and the connected components and isolated keys of a disconnected graph."""
-        projected = (
-            f"; measurements projected to SO(d), largest correction {self.projection:.3g}"
-            if self.projection > 0
-            else ""
-        )
-        bound = f"bound {self.suboptimality:.3g} ({self._relative_text()})"
+        bound = bound_text(self.suboptimality, self.cost, "f")
         if self.lower_bound == -np.inf and np.isfinite(self.estimated_lower_bound):
             bound = (
                 f"estimated bound {max(0.0, self.cost - self.estimated_lower_bound):.3g} "
@@ -434,7 +427,7 @@ class Result(Report):
         return (
             f"{self.method}: {self.status.value}; f = {self.cost:.9g}, {bound}, "
             f"{eigenvalue_text(self.lambda_min, self.lambda_lower, '.3g', ' ')}, p = {self.p}, "
-            f"{self.timings.total:.3f} s{projected}{self._parts_text()}"
+            f"{self.timings.total:.3f} s{projection_text(self.projection)}{self._parts_text()}"
         )
 
     def full_report(self) -> str:
@@ -464,13 +457,6 @@ class Result(Report):
                 f"certificate's eigensolver: {factor}",
             ]
         )
-
-    def _relative_text(self) -> str:
-        """The relative bound, or why there is none: when f is within the bound of 0 a
-        relative bound says nothing (it grows without limit as f -> 0)."""
-        if self.suboptimality >= abs(self.cost):
-            return "absolute; f is within it of 0"
-        return f"{self.relative_suboptimality:.3g} relative"
 
     def _parts_text(self) -> str:
         """ "; k connected components ..." of a disconnected graph, or ""."""
@@ -519,6 +505,32 @@ def levels_table(levels, cost: str) -> list[str]:
 def _eigenvalue_cell(lambda_min: float, lambda_lower: float) -> str:
     """The lambda_min column's cell: the estimate, or ``>=`` its proven lower bound."""
     return eigenvalue_text(lambda_min, lambda_lower).removeprefix("lambda_min").lstrip("=")
+
+
+def relative_suboptimality(suboptimality: float, cost: float) -> float:
+    """suboptimality / |cost| (inf when the cost is 0 and the bound is not)."""
+    if cost == 0.0:
+        return 0.0 if suboptimality == 0.0 else np.inf
+    return suboptimality / abs(cost)
+
+
+def bound_text(suboptimality: float, cost: float, name: str) -> str:
+    """``bound b (r relative)`` of a brief report, the cost called ``name``; when the cost
+    is within the bound of 0 the bound is given as absolute: a relative one says nothing
+    there (it grows without limit as the cost -> 0)."""
+    if suboptimality >= abs(cost):
+        relative = f"absolute; {name} is within it of 0"
+    else:
+        relative = f"{relative_suboptimality(suboptimality, cost):.3g} relative"
+    return f"bound {suboptimality:.3g} ({relative})"
+
+
+def projection_text(projection: float) -> str:
+    """The brief report's clause on measurements projected to SO(d) (the largest Frobenius
+    correction), or "" where none was."""
+    if projection > 0:
+        return f"; measurements projected to SO(d), largest correction {projection:.3g}"
+    return ""
 
 
 def timings_text(timings: Timings) -> str:

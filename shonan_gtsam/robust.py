@@ -68,7 +68,7 @@ from .lm import deadline as deadline_after
 from .methods import PRESETS, as_problem
 from .options import RobustOptions, SolveOptions, with_keywords
 from .problem import Problem
-from .result import Report, Result, Status, Timings
+from .result import Report, Result, Status, Timings, timings_text
 from .staircase import StaircaseOptions, run
 from .threads import limited
 
@@ -338,8 +338,9 @@ class RobustIteration:
 @dataclass(frozen=True)
 class RobustTimings(Timings):
     """:class:`~shonan_gtsam.result.Timings` of :func:`solve_robust`: ``init`` the start,
-    ``iterations`` the scheme's inner problems, ``final`` the final inner problem (summed
-    over the components), ``total`` the whole call."""
+    ``iterations`` the scheme's inner problems, ``final`` the final inner problem, ``eig``
+    and ``escape`` the certificates and escapes of every inner problem (the final one
+    included; each summed over the components), ``total`` the whole call."""
 
     final: float = 0.0
 
@@ -418,7 +419,7 @@ class RobustResult(Report):
         """One line: inliers, robust loss, inner problems certified, components, seconds, the
         final inner problem's line, and the :class:`LowInlierWarning` text where it
         applies."""
-        final = self.final.summary() if self.inliers.any() else "no inliers, not certified"
+        final = self.final.brief_report() if self.inliers.any() else "no inliers, not certified"
         low = low_inlier_message(self.inliers[self.solved])
         parts = f", {len(self.components)} components" if self.components else ""
         return (
@@ -442,8 +443,7 @@ class RobustResult(Report):
             f"{r.rank:2d} {r.seconds:8.3f}"
             for k, r in enumerate(self.iterations)
         ]
-        seconds = ", ".join(f"{name} {value:.3f}" for name, value in self.timings.items())
-        return "\n".join([self.brief_report(), *rows, f"timings (s): {seconds}"])
+        return "\n".join([self.brief_report(), *rows, f"seconds: {timings_text(self.timings)}"])
 
     def __repr__(self) -> str:
         """Short: the scalars, not the arrays."""
@@ -630,6 +630,7 @@ def _solve_connected(
             init=started - clock,
             iterations=finishing - started,
             final=done - finishing,
+            **inner.seconds,
         ),
     )
 
@@ -655,7 +656,7 @@ def _assemble(problem: Problem, parts: list, disconnected: bool, clock: float) -
     results = [part for _, part in parts]
     phases = {
         name: sum(part.timings[name] for part in results)
-        for name in ("init", "iterations", "final")
+        for name in ("init", "iterations", "eig", "escape", "final")
     }
     return RobustResult(
         rotations,
@@ -697,6 +698,8 @@ class _Inner:
         self.final_p_max = PRESETS["SL"]["p_max"] if inner.p_max is None else inner.p_max
         self.deadline = deadline_after(time_limit)
         self.records: list[RobustIteration] = []
+        #: the inner problems' certificates and escapes, summed (RobustTimings)
+        self.seconds = {"eig": 0.0, "escape": 0.0}
 
     @property
     def expired(self) -> bool:
@@ -725,6 +728,8 @@ class _Inner:
         if final:
             options = dataclasses.replace(options, p_max=max(self.final_p_max, p.d))
         result = run(weighted, so.embed(R0, p.d), options, "SL", deadline=self.deadline)
+        for name in self.seconds:
+            self.seconds[name] += result.timings[name]
         self.residuals = r = residuals(p, result.rotations)
         self.records.append(
             RobustIteration(

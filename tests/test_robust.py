@@ -523,6 +523,9 @@ def test_robust_result_is_immutable_with_two_reports():
     assert result.summary() == result.brief_report()
     full = result.full_report().splitlines()
     assert full[0] == result.brief_report() and "status" in full[1]
-    assert len(full) == len(result.iterations) + 3 and full[-1].startswith("timings (s): total")
+    assert len(full) == len(result.iterations) + 3 and full[-1].startswith("seconds: total")
     assert result.timings["total"] == result.timings.total >= result.timings.final > 0
+    # the inner problems' certificates, summed (escapes: 0 where every one certified at p = d)
+    assert result.timings.total > result.timings.eig >= result.final.timings.eig > 0
+    assert result.timings.escape >= result.final.timings.escape >= 0
     assert result.certified == result.iterations[-1].certified == result.status.certified
