@@ -12,6 +12,7 @@ import dataclasses
 import math
 import os
 import time
+from collections.abc import Mapping
 
 import gtsam
 import numpy as np
@@ -38,11 +39,29 @@ from .staircase import StaircaseOptions, run
 #: method -> its staircase preset (p_min None means d): a view of :data:`METHODS`.
 PRESETS = {name: method.preset for name, method in METHODS.items() if method.preset is not None}
 
+
+class _Baselines(Mapping):
+    """name -> function of the methods of :data:`METHODS` outside the staircase, each
+    function imported when it is looked up (:meth:`Method.solver`), as the registry says."""
+
+    def __init__(self):
+        self._names = tuple(name for name, method in METHODS.items() if method.function)
+
+    def __getitem__(self, name: str):
+        if name not in self._names:
+            raise KeyError(name)
+        return METHODS[name].solver()
+
+    def __iter__(self):
+        return iter(self._names)
+
+    def __len__(self) -> int:
+        return len(self._names)
+
+
 #: Methods outside the staircase, certified the same way (certificate.certify_rotations):
-#: a view of :data:`METHODS`, name -> function.
-BASELINES = {
-    name: method.solver() for name, method in METHODS.items() if method.function is not None
-}
+#: a view of :data:`METHODS`, name -> function (imported on lookup).
+BASELINES: Mapping = _Baselines()
 
 #: The named starts (``solve(init=...)``).
 INITS = ("spectral", "chordal", "random")
