@@ -74,7 +74,7 @@ def main() -> None:
         print(result.brief_report())
         if reconstruction is not None:
             truth = colmap.reconstruction_rotations(reconstruction, keys=result.keys)[1]
-            print(accuracy(result.rotations, truth).summary())
+            print(accuracy(result.rotations, truth).brief_report())
     if args.out:
         colmap.write_rotations(
             args.out, result.keys, result.rotations, names=data.name_of(result.keys)

@@ -68,7 +68,7 @@ def main() -> None:
     print(f"graph: {graph.size()} factors on {len(truth)} poses X(0)..X({len(truth) - 1})")
 
     init = sg.pose_initialization(graph)  # or sg.initialize_poses(graph): Values only
-    print(f"rotations: {init.result.summary()}")
+    print(f"rotations: {init.result.brief_report()}")
     print(
         f"initialization: GTSAM cost {graph.error(init.values):.6g} in "
         f"{init.timings['total']:.3f} s; X(0) = prior: "

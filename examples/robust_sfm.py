@@ -36,8 +36,11 @@ def main() -> None:
     result = robust.solve_robust(problem, loss="gm", scheme="irls")
     print(result.full_report())  # the line, then one row per inner problem, the timings
     if truth is not None:
-        print("robust (IRLS-GM):", accuracy(result.rotations, truth).summary())
-        print("plain SL:        ", accuracy(solve(problem, method="SL").rotations, truth).summary())
+        print("robust (IRLS-GM):", accuracy(result.rotations, truth).brief_report())
+        print(
+            "plain SL:        ",
+            accuracy(solve(problem, method="SL").rotations, truth).brief_report(),
+        )
 
 
 if __name__ == "__main__":

@@ -45,7 +45,7 @@ def main() -> None:
             f"LM {level.iterations} iterations ({level.seconds_lm:.3f} s), "
             f"eigensolver {level.seconds_eig:.3f} s"
         )
-    print(result.summary())
+    print(result.brief_report())
     print(
         f"proven: f(R) - f* <= {result.suboptimality:.3g} "
         f"(lower bound on f*: {result.lower_bound:.9g})"

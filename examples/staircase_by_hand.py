@@ -70,7 +70,7 @@ def main() -> None:
             f"  escape to p = {p + 1}: f drops from {certificate.trace:.6f} to "
             f"{problem.cost(Q[:, :, :d]):.6f}"
         )
-    print(f"sg.solve (spectral init, SL): {sg.solve(problem).summary()}")
+    print(f"sg.solve (spectral init, SL): {sg.solve(problem).brief_report()}")
 
 
 if __name__ == "__main__":

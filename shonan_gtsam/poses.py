@@ -91,10 +91,9 @@ REFINE_RELATIVE_TOL = 1e-13
 
 #: Seconds per predicted multiply-add (``PoseLevelSolver.factor_flops``) of a level's damped
 #: solve that LM assumes before it has timed one: the solve runs in C++ without a deadline,
-#: so LM starts none it predicts to end past its deadline (:class:`_PoseLevelModel`). The
-#: first level's narrow blocks (D + p = 3 in 2D, 6 in 3D) ran at 7e-11 (sphere2500) and
-#: 8e-11 (a 10^5-pose 2D graph) s per flop; wider blocks of higher levels run faster, and
-#: every later prediction is the timed one (docs/api.md, ``solve_poses``).
+#: so LM starts none it predicts to end past its deadline (:class:`_PoseLevelModel`). It
+#: bounds the first level's narrow blocks (measured: docs/performance.md, "Numbers behind
+#: ..."); every later prediction is the timed one (docs/api.md, ``solve_poses``).
 SOLVE_SECONDS_PER_FLOP = 1e-10
 
 #: The pose factors :meth:`PoseProblem.from_graph` reads (priors: edges from a world key).

@@ -226,7 +226,8 @@ def classify(
         path) meets it; where C is PSD within the slack, S solves the relaxation, so no
         higher level can lower the bound: NOT_TIGHT when the rounding is far above tr(Lambda)
         (:func:`_solved_relaxation_status`), else PRECISION_LIMIT (the proof's own margin
-        exceeds the tolerance); with negative curvature: SUBOPTIMAL at a single point
+        exceeds the tolerance); on the iterative path (no proof, so no margin) NOT_TIGHT
+        without that test; with negative curvature: SUBOPTIMAL at a single point
         (EIG_IMPRECISE where an unproven eigensolver did not converge), MAX_RANK at p_max,
         EIG_IMPRECISE without an escape direction, and None where the staircase escapes to
         the next level.
