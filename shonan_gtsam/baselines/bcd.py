@@ -14,7 +14,7 @@ Termination follows the Shonan paper (Sec. 5.2): the rank-d factor of Z is round
 (Algorithm 1) and certified; BD stops once lambda_min(C) >= -``lambda_threshold`` (1e-5 in the
 paper; by default, once certified like every method here) or at ``time_limit``, which is
 reported as ``Status.TIME_LIMIT`` (unless the bound meets the tolerance), never as a solution;
-without a limit it also ends when the sweeps stall or after ``max_iterations`` sweeps.
+without a limit it also ends when the sweeps stall, and after ``max_iterations`` sweeps.
 The start is rounded and certified first; then the limit is checked before Z is built and
 before every block update (``cpp/bcd.hpp``), keeping the last rounding and certificate's
 time in reserve for the one after the sweeps. The rank-d factor is a subspace-iteration
@@ -31,6 +31,7 @@ a local method on O(d)^n, and only the identity start searches the full relaxati
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 
 import numpy as np
@@ -42,8 +43,8 @@ from ..problem import Problem
 from ..result import Status, Timings, interrupted
 from ..rounding import round_solution
 
-#: The sweeps of a BD run by default (``max_iterations`` None): the bound that ends a run
-#: without a time limit whose rounding never certifies nor stalls.
+#: The sweeps of a BD run without a time limit by default (``max_iterations`` None): what
+#: ends one whose rounding never certifies nor stalls.
 MAX_SWEEPS = 10_000
 
 
@@ -100,10 +101,11 @@ def solve_bcd(
 ):
     """BD from ``init`` until its rounded factor is certified (or, with ``lambda_threshold``,
     the paper's test lambda_min >= -lambda_threshold: 1e-5 in Shonan Sec. 5.2, Table 2),
-    estimated optimal (the iterative certificate), or the relaxation is solved; or until
-    the sweeps stall (a batch lowers f_SDP by no more than the certificate's tolerance: the
-    rounding cannot gain more), ``max_iterations`` sweeps (None: :data:`MAX_SWEEPS`) or
-    ``time_limit``; so a run without a limit ends by itself.
+    estimated optimal (the iterative certificate), or the relaxation is solved; or at
+    ``time_limit``, or after ``max_iterations`` sweeps. Without a time limit (None) a run
+    ends by itself: ``max_iterations`` None is then :data:`MAX_SWEEPS` (with a limit, no
+    cap: the papers' protocol), and it also ends when the sweeps stall (a batch lowers
+    f_SDP by no more than the certificate's tolerance).
     ``MemoryError`` before any allocation where the dense Z (8 (dn)^2 bytes) exceeds
     ``memory_budget`` (bytes; None: :func:`shonan_gtsam.factorization.memory_budget`'s
     default, half the available memory).
@@ -134,19 +136,20 @@ def solve_bcd(
     seconds = {"sweeps": 0.0, "eig": check}
     converged = _converged(best, lambda_threshold)
     Z = None if converged or deadline - time.perf_counter() <= check else _initial_Z(X, rank_d)
-    cap = MAX_SWEEPS if max_iterations is None else max_iterations
+    unlimited = time_limit is None
+    cap = max_iterations if max_iterations is not None else MAX_SWEEPS if unlimited else math.inf
     sweeps, batch, trace_WZ, stalled = 0, 1, -np.inf, False
     while Z is not None and sweeps < cap and deadline - time.perf_counter() > check:
         t0 = time.perf_counter()
-        batch = min(batch, cap - sweeps)
+        batch = int(min(batch, cap - sweeps))
         previous, trace_WZ = trace_WZ, _core.bcd_sweeps(Z, *adjacency, batch, deadline - t0 - check)
         sweeps += batch
         t1 = time.perf_counter()
         S, X = rank_d_factor(Z, X)
         result = certify_rotations(problem, round_solution(S), "BD", rtol=rtol, atol=atol)
         t2 = time.perf_counter()
-        # f_SDP fell by tr(W Z) - previous in a batch the deadline did not cut short
-        stalled = trace_WZ - previous <= result.tolerance and t1 < deadline - check
+        # f_SDP fell by tr(W Z) - previous in the batch
+        stalled = unlimited and trace_WZ - previous <= result.tolerance
         seconds["sweeps"] += t1 - t0
         seconds["eig"] += t2 - t1
         check = t2 - t1
