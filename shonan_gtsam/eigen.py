@@ -1,14 +1,20 @@
 """Eigenpairs and proven shifts: the one place the package computes eigenvalues.
 
-Three paths serve the certificate, the spectral start and the baselines:
+Four paths serve the certificate, the spectral and chordal starts and the baselines:
 
 - Shift-invert (:func:`shift_invert_eigs`): with sigma proven below the spectrum of a
   symmetric A (:func:`proven_shift`: a Cholesky of A - sigma I with positive pivots,
   :mod:`shonan_gtsam.factorization`), the largest eigenvalues theta of OP = (A - sigma I)^-1
   are 1 / (lambda - sigma) for the lowest lambda of A, found by thick-restart Lanczos
   (:func:`largest_eigenpairs`) or scipy's ``eigsh``, one sparse solve per product.
-  :func:`lowest_eigenpairs` runs it from sigma = -1e-6 mean(diag A), in single precision
-  where that is accurate enough.
+  :func:`lowest_eigenpairs` runs it from sigma = -1e-6 mean(diag A) with a double factor;
+  :func:`shift_invert_lowest`, its direct path, takes the factor's precision, and the
+  spectral start asks for single precision, which serves where it is accurate enough
+  (:data:`SINGLE_RANGE`, :data:`SINGLE_ERROR`).
+- Block Krylov (:func:`block_krylov_lowest`): Rayleigh-Ritz pairs of A (:func:`ritz`,
+  :func:`rayleigh_ritz`) on the space that the solves of a nearby G grow from start blocks,
+  to a residual checked in A itself (the chordal start's G: the Laplacian grounded at an
+  anchor).
 - Proven bounds (:func:`proven_lower_eigenvalue`, :func:`eigenvalue_margin`): a positive
   factorization of fl(A - sigma I) proves lambda_min(A) >= sigma - ||E||_1 - u max|diag|;
   :func:`gershgorin_lower` bounds the shift search from below.
@@ -186,6 +192,103 @@ def largest_eigenpairs(
             T[np.arange(keep), np.arange(keep)] = theta[:keep]
             j = keep  # the next product fills the border T[:keep, keep] = beta Y[m-1, :keep]
         V[:, j] = w / beta
+
+
+# ---------------------------------------------------------------------------- Rayleigh-Ritz
+
+
+def ritz(H: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """(theta (k,), W (K, k)): the k lowest eigenpairs of the symmetric part of the
+    projection H = Q^T A Q (K x K) of a symmetric A on an orthonormal basis Q (N x K), whose
+    Rayleigh-Ritz pairs are (theta_i, Q w_i): the best approximations of A's eigenpairs from
+    span(Q) (Parlett, The Symmetric Eigenvalue Problem, Sec. 11.4)."""
+    theta, W = np.linalg.eigh(0.5 * (H + H.T))
+    return theta[:k], W[:, :k]
+
+
+def rayleigh_ritz(A, basis: np.ndarray, k: int, *, orthonormalize: str = "svd"):
+    """(theta (k,), X (N, k), A X): the k Rayleigh-Ritz pairs of smallest values of the
+    symmetric A on span(``basis``) (:func:`ritz`), or None when that span has fewer than k
+    dimensions or is not finite.
+
+    ``orthonormalize`` makes the orthonormal basis Q: ``"svd"`` keeps the left singular
+    vectors of singular value > 1e-10 s_1 (columns that are nearly dependent, as the last
+    solves' results are, span fewer dimensions), ``"qr"`` keeps every column (vectors already
+    nearly orthonormal)."""
+    if orthonormalize == "qr":
+        Q = np.linalg.qr(basis)[0]
+    else:
+        U, s, _ = np.linalg.svd(basis, full_matrices=False)
+        Q = U[:, s > 1e-10 * s[0]] if s[0] > 0 else U[:, :0]
+    if Q.shape[1] < k or not np.all(np.isfinite(Q)):
+        return None
+    product = A @ Q
+    theta, W = ritz(Q.T @ product, k)
+    return theta, Q @ W, product @ W
+
+
+def block_krylov_lowest(
+    A,
+    solve,
+    blocks: list[np.ndarray],
+    k: int,
+    *,
+    tol: float,
+    max_solves: int,
+    deadline: float = math.inf,
+    twin=None,
+) -> Eigenpairs | None:
+    """The k Rayleigh-Ritz pairs of smallest values of the symmetric A on the block Krylov
+    space span{B_1, ..., B_s, S B_s, S^2 B_s, ...} of the start ``blocks`` B (N x b each)
+    and the operator S = ``solve`` (x (N, c) -> G^-1 x for a G near A), grown one block
+    solve at a time until every residual ||A x - theta x|| <= ``tol`` (``converged``; checked
+    once all start blocks are in) or after ``max_solves`` solves.
+
+    Each new block is orthogonalized twice against the orthonormal basis V; H = V^T A V and
+    M = (A V)^T (A V) grow by its rows, so the residual of a Ritz pair (theta, V w) is
+    sqrt(w^T M w - theta^2) without forming it. ``twin``, an orthogonal J (x (N,) -> J x)
+    with J^2 = -I that commutes with A and G, makes the space J-invariant: one column of each
+    block is solved, the other is J times it (blocks of two columns).
+
+    Returns
+    -------
+    Eigenpairs or None
+        (theta (k,) ascending, X (N, k), converged), ``stopped`` when ``deadline`` (a
+        :func:`time.perf_counter` value) cut the iteration short; None where a solve is not
+        finite.
+    """
+    N = A.shape[0]
+    width = sum(block.shape[1] for block in blocks) + max_solves * blocks[-1].shape[1]
+    V, AV = np.zeros((N, width)), np.zeros((N, width))
+    H, M = np.zeros((width, width)), np.zeros((width, width))
+    K, block, converged, stopped = 0, blocks[0], False, False
+    for step in range(max_solves + len(blocks)):
+        if not np.all(np.isfinite(block)):
+            return None
+        for _ in range(2):
+            block = block - V[:, :K] @ (V[:, :K].T @ block)
+        block, upper = np.linalg.qr(block)
+        block = block[:, np.abs(np.diag(upper)) > 1e-12 * max(np.abs(upper).max(), 1e-300)]
+        b = block.shape[1]
+        V[:, K : K + b], AV[:, K : K + b] = block, A @ block
+        H[: K + b, K : K + b] = V[:, : K + b].T @ AV[:, K : K + b]
+        M[: K + b, K : K + b] = AV[:, : K + b].T @ AV[:, K : K + b]
+        H[K : K + b, :K], M[K : K + b, :K] = H[:K, K : K + b].T, M[:K, K : K + b].T
+        K += b
+        theta, W = ritz(H[:K, :K], k)
+        squares = np.einsum("ki,kl,li->i", W, M[:K, :K], W) - theta**2
+        converged = step >= len(blocks) - 1 and (np.sqrt(max(squares.max(), 0.0)) <= tol or b == 0)
+        stopped = not converged and time.perf_counter() >= deadline
+        if converged or stopped or step >= max_solves + len(blocks) - 1:
+            break
+        if step + 1 < len(blocks):
+            block = blocks[step + 1]
+        elif twin is None:
+            block = solve(block)
+        else:
+            x = solve(block[:, :1])[:, 0]
+            block = np.column_stack([x, twin(x)])
+    return Eigenpairs(theta, V[:, :K] @ W, converged, stopped=stopped)
 
 
 # ---------------------------------------------------------------------------- shifts and bounds
@@ -511,14 +614,14 @@ def shift_invert_lowest(
 
 def _ritz_in_double(A, vectors: np.ndarray, tol: float):
     """(values, vectors, converged): the Rayleigh-Ritz pairs of A on the span of ``vectors``
-    (found with single-precision solves that may be inaccurate), converged when every
-    residual ||A x - theta x|| <= tol ||A||_inf: what the double factor's Lanczos guarantees
-    (its ||OP x - theta x|| <= tol theta, OP = (A - sigma I)^-1, gives
+    (found with single-precision solves that may be inaccurate; :func:`rayleigh_ritz`),
+    converged when every residual ||A x - theta x|| <= tol ||A||_inf: what the double factor's
+    Lanczos guarantees (its ||OP x - theta x|| <= tol theta, OP = (A - sigma I)^-1, gives
     ||A x - lambda x|| <= tol ||A - sigma I||), whatever the single solves' error."""
-    basis, _ = np.linalg.qr(vectors)
-    product = A @ basis
-    values, rotation = np.linalg.eigh(basis.T @ product)
-    vectors, product = basis @ rotation, product @ rotation
+    pairs = rayleigh_ritz(A, vectors, vectors.shape[1], orthonormalize="qr")
+    if pairs is None:
+        return np.zeros(0), vectors, False
+    values, vectors, product = pairs
     residual = np.linalg.norm(product - vectors * values, axis=0).max()
     norm = float(abs(A).sum(axis=1).max())
     return values, vectors, bool(residual <= tol * norm)
@@ -570,16 +673,12 @@ class Recorder:
         return len(self.results) >= k
 
     def ritz_pairs(self, A, k: int) -> tuple[np.ndarray, np.ndarray] | None:
-        """(values (k,), vectors (N, k)) of :meth:`ritz_vectors`, or None."""
+        """(values (k,), vectors (N, k)) of :meth:`ritz_vectors` (:func:`rayleigh_ritz`), or
+        None."""
         if not self.has(k):
             return None
-        U, s, _ = np.linalg.svd(np.column_stack(list(self.results)), full_matrices=False)
-        Q = U[:, s > 1e-10 * s[0]] if s[0] > 0 else U[:, :0]
-        if Q.shape[1] < k or not np.all(np.isfinite(Q)):
-            return None
-        H = Q.T @ (A @ Q)
-        values, W = np.linalg.eigh((H + H.T) / 2)
-        return values[:k], Q @ W[:, :k]
+        pairs = rayleigh_ritz(A, np.column_stack(list(self.results)), k)
+        return None if pairs is None else pairs[:2]
 
 
 class _Watched:

@@ -19,7 +19,12 @@ from scipy.sparse import csgraph
 from . import eigen, factorization, so
 
 # Re-exported: their documented spellings before they moved to eigen.py.
-from .eigen import lowest_eigenpairs, lowest_eigenvectors  # noqa: F401
+from .eigen import (  # noqa: F401
+    SINGLE_ERROR,
+    SINGLE_RANGE,
+    lowest_eigenpairs,
+    lowest_eigenvectors,
+)
 from .problem import Problem
 from .rounding import round_solution
 
@@ -169,7 +174,7 @@ def _rotations(problem: Problem, vectors: np.ndarray) -> np.ndarray:
     d, n = problem.d, problem.n
     if d == 2:
         v = vectors.reshape(n, 2)
-        Y = np.stack([v, v[:, ::-1] * [-1.0, 1.0]], axis=2)  # columns v_i, J v_i
+        Y = np.stack([v, _quarter_turn(v)], axis=2)  # columns v_i, J v_i
     else:  # rows d i .. d i + d
         Y = vectors.reshape(n, d, d)
     return round_solution(np.swapaxes(Y, 1, 2))  # S_i = Y_i^T, shape (n, d, d)
@@ -198,8 +203,9 @@ def chordal_start(
     G = L + Delta with Delta supported on block row and column a (rank <= 2d), so an
     eigenvector of L of eigenvalue lambda, v = (G - lambda I)^-1 Delta v, lies near the block
     Krylov space of G^-1 on range(G^-1 Delta) = span{E_a, Y} (E_a: the anchor's unit vectors;
-    G^-1 E_a = E_a). :func:`_grounded_iteration` grows that space one block solve at a time
-    and takes the Rayleigh-Ritz vectors of L of the d smallest values, until their residual
+    G^-1 E_a = E_a). :func:`shonan_gtsam.eigen.block_krylov_lowest` grows that space one block
+    solve at a time and takes the Rayleigh-Ritz vectors of L of the d smallest values (for
+    d = 2 on the J-invariant space, :func:`spectral_start`), until their residual
     ||L x - theta x|| is below :data:`CHORDAL_TOL` mean(diag L) (or after
     :data:`CHORDAL_MAX_SOLVES` solves); they are rounded as the spectral start's
     (Shonan Algorithm 1). The residual is L's own, in double, so the factor may be in
@@ -243,63 +249,34 @@ def _chordal(problem: Problem, analysis, deadline: float) -> SpectralStart | Non
     G.sort_indices()
     B = -(L[:, anchor].toarray() * free[:, None])
     B[anchor] = np.eye(d)
+    E = np.zeros((n * d, d))  # the anchor's unit vectors: G^-1 E = E
+    E[anchor] = np.eye(d)
+    tolerance = CHORDAL_TOL * (float(np.abs(L.diagonal()).mean()) or 1.0)
     for precision in (START_PRECISION, "double") if eigen.fits_single(G) else ("double",):
         factor = factorization.cholesky(G, analysis=analysis, precision=precision)
         if not factor.positive_definite:
             continue
-        X, converged, stopped = _grounded_iteration(L, factor, factor.solve(B), anchor, deadline)
-        if X is not None and (converged or stopped or precision == "double"):
-            R = round_solution(np.swapaxes(X.reshape(n, d, d), 1, 2))
-            return SpectralStart(R, factor, stopped=stopped)
+        pairs = eigen.block_krylov_lowest(
+            L,
+            factor.solve,
+            [E, factor.solve(B)],
+            d,
+            tol=tolerance,
+            max_solves=CHORDAL_MAX_SOLVES,
+            deadline=deadline,
+            twin=_quarter_turn if d == 2 else None,
+        )
+        if pairs is not None and (pairs[2] or pairs.stopped or precision == "double"):
+            R = round_solution(np.swapaxes(pairs[1].reshape(n, d, d), 1, 2))
+            return SpectralStart(R, factor, stopped=pairs.stopped)
     return None
 
 
-def _grounded_iteration(L, factor, Y: np.ndarray, anchor: np.ndarray, deadline: float):
-    """(X, converged, stopped): the d Rayleigh-Ritz vectors of L of smallest values (N x d)
-    on the block Krylov space span{E_a, Y, G^-1 Y, G^-2 Y, ...} of ``factor`` (G), grown
-    until their residual meets :data:`CHORDAL_TOL` (``converged``, :func:`chordal_start`).
-
-    Each new block is orthogonalized twice against the orthonormal basis V; H = V^T L V and
-    M = (L V)^T (L V) grow by its rows, so the residual of a Ritz pair (theta, V w) is
-    sqrt(w^T M w - theta^2) without forming it. For d = 2, L and G commute with I (x) J (J
-    the rotation by pi/2, :func:`spectral_start`), so the space is J-invariant and one
-    column of each block is solved, the other is J times it. X is None where a solve is
-    not finite; ``stopped`` when ``deadline`` cut the iteration short."""
-    N, d = Y.shape
-    tolerance = CHORDAL_TOL * (float(np.abs(L.diagonal()).mean()) or 1.0)
-    width = d * (CHORDAL_MAX_SOLVES + 2)
-    V, LV = np.zeros((N, width)), np.zeros((N, width))
-    H, M = np.zeros((width, width)), np.zeros((width, width))
-    V[anchor, :d] = np.eye(d)
-    K, block, converged, stopped = 0, V[:, :d].copy(), False, False
-    for solves in range(CHORDAL_MAX_SOLVES + 2):
-        if not np.all(np.isfinite(block)):
-            return None, False, False
-        for _ in range(2):
-            block = block - V[:, :K] @ (V[:, :K].T @ block)
-        block, upper = np.linalg.qr(block)
-        block = block[:, np.abs(np.diag(upper)) > 1e-12 * max(np.abs(upper).max(), 1e-300)]
-        k = block.shape[1]
-        V[:, K : K + k], LV[:, K : K + k] = block, L @ block
-        H[: K + k, K : K + k] = V[:, : K + k].T @ LV[:, K : K + k]
-        M[: K + k, K : K + k] = LV[:, : K + k].T @ LV[:, K : K + k]
-        H[K : K + k, :K], M[K : K + k, :K] = H[:K, K : K + k].T, M[:K, K : K + k].T
-        K += k
-        theta, W = np.linalg.eigh(0.5 * (H[:K, :K] + H[:K, :K].T))
-        W = W[:, :d]
-        squares = np.einsum("ki,kl,li->i", W, M[:K, :K], W) - theta[:d] ** 2
-        converged = solves > 0 and (np.sqrt(max(squares.max(), 0.0)) <= tolerance or k == 0)
-        stopped = not converged and time.perf_counter() >= deadline
-        if converged or stopped or solves > CHORDAL_MAX_SOLVES:
-            break
-        if solves == 0:
-            block = Y
-        elif d == 2:
-            x = factor.solve(block[:, :1]).reshape(-1, 2)
-            block = np.column_stack([x.ravel(), (x[:, ::-1] * [-1.0, 1.0]).ravel()])
-        else:
-            block = factor.solve(block)
-    return V[:, :K] @ W, converged, stopped
+def _quarter_turn(v: np.ndarray) -> np.ndarray:
+    """(I_n (x) J) v, J the rotation by pi/2: each consecutive pair (a, b) of the entries of
+    v (shape (2n,) or (n, 2)) becomes (-b, a)."""
+    pairs = v.reshape(-1, 2)
+    return (pairs[:, ::-1] * [-1.0, 1.0]).reshape(v.shape)
 
 
 def tree_start(problem: Problem) -> np.ndarray:
