@@ -129,6 +129,7 @@ def relative_auc(estimate, truth, thresholds=AUC_THRESHOLDS_DEG) -> dict:
     pairs = n * (n - 1) // 2
     present = np.isfinite(estimate).all(axis=(1, 2))
     D = estimate[present] @ np.swapaxes(truth[present], 1, 2)
+    # scipy's conversion, not so.rotations_to_quaternions (docs/design.md: quaternion <-> matrix)
     q = Rotation.from_matrix(D).as_quat() if len(D) else np.zeros((0, 4))
     sums = np.zeros(len(thresholds))
     limits = np.radians(np.asarray(thresholds, dtype=float))

@@ -232,8 +232,10 @@ def ldlt(A: sp.spmatrix):
     """Eigen's simplicial LDL^T of the symmetric A (lower triangle read, AMD ordering,
     cpp/ldlt.hpp): it completes wherever no pivot is zero, so it solves the semidefinite or
     indefinite systems on which :func:`cholesky` stops. The factor: ``ok`` (no zero or
-    non-finite pivot), ``solve(b)`` for b (N, k), ``negative_pivots`` (the number of
-    eigenvalues <= 0), ``min_pivot``, ``error_bound`` and ``residual_bound(A, budget)``.
+    non-finite pivot), ``solve(b)`` for b (N, k), ``negative_pivots`` (the number of pivots
+    < 0, by Sylvester's law of inertia that of eigenvalues < 0 of the matrix factored exactly,
+    P A P^T + E; no pivot is zero when ``ok``), ``min_pivot``, ``error_bound`` and
+    ``residual_bound(A, budget)``.
     Invalid input raises ValueError. The certificate's proofs use :func:`cholesky`."""
     return _core.SparseLDLT(sp.csc_matrix(A))
 

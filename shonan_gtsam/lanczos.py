@@ -1,3 +1,4 @@
-"""Deprecated spelling: thick-restart Lanczos lives in :mod:`shonan_gtsam.eigen`."""
+"""The former home of thick-restart Lanczos (now :mod:`shonan_gtsam.eigen`), kept so old
+imports work."""
 
 from .eigen import Eigenpairs, largest_eigenpairs  # noqa: F401
