@@ -9,7 +9,9 @@ mean over successful runs (as the paper's); the total time of each method over a
 follows the table, and BD (10 s time limit per run, often reached) dominates the wall time.
 The full table, with the paper's numbers and GTSAM beside ours, is ``shonan bench paper``.
 The protocol is the benchmarks' (``shonan_bench.paper``, in the repository's benchmarks/
-folder, not installed with the package): this script finds it beside itself.
+folder, which reads the published values from tests/regression/paper_values.py): neither is
+installed with the package, so this script runs in a checkout of the repository only, where
+it finds them beside itself.
 """
 
 import argparse
