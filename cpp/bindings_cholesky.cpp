@@ -140,8 +140,7 @@ nb::class_<Factor> bind_factor(nb::module_& m, const char* name, const char* doc
              const auto* data = b.data();
              for (std::size_t k = 0; k < b.size(); ++k)
                if (!std::isfinite(data[k])) throw std::invalid_argument("Cholesky.solve: non-finite b");
-             ConstMatrixMap B(data, static_cast<Index>(b.shape(0)),
-                                                 static_cast<Index>(b.shape(1)));
+             ConstMatrixMap B(data, static_cast<Index>(b.shape(0)), static_cast<Index>(b.shape(1)));
              auto* x = new Matrix(f.solve(B));
              nb::capsule owner(x, [](void* p) noexcept { delete static_cast<Matrix*>(p); });
              const std::size_t shape[2] = {static_cast<std::size_t>(x->rows()),

@@ -426,8 +426,7 @@ class LevelSolver {
     U_.resize(static_cast<Index>(data_.n) * D_, D_);
     for (int node = 0; node < data_.n; ++node) {
       U_.middleRows(static_cast<Index>(node) * D_, D_) = root * J[node].transpose();
-      g_.segment(static_cast<Index>(node) * D_, D_).noalias() -=
-          beta_ * J[node].transpose() * e;
+      g_.segment(static_cast<Index>(node) * D_, D_).noalias() -= beta_ * J[node].transpose() * e;
     }
   }
 };

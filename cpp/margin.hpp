@@ -225,10 +225,8 @@ void accumulate(const Factor& f, double& total, double& max_column, double& prod
 // sum |E_ab| only by a second-order term 2 (K + 3)^2 u^2 sum (|A| + |L| D |L^T|). When even
 // a plain double evaluation, whose rounding adds at most gamma_{K+3} sum (|A| + |L| D |L^T|),
 // would stay below `budget`, that cheaper evaluation is used (budget = 0: always compensated).
-inline ResidualBound residual_bound(const SparseMatrix& A,
-                                    const SparseMatrix& L,
-                                    const Vector& D, bool unit_diagonal,
-                                    double budget = 0.0) {
+inline ResidualBound residual_bound(const SparseMatrix& A, const SparseMatrix& L, const Vector& D,
+                                    bool unit_diagonal, double budget = 0.0) {
   using detail::inflate;
   using detail::kUnit;
   using detail::require;
@@ -380,8 +378,7 @@ ResidualBound cholesky_backward_bound(int n, Entries&& entries, const double* we
   return {abs_sum, norm1};
 }
 
-inline ResidualBound cholesky_backward_bound(
-    const SparseMatrix& L) {
+inline ResidualBound cholesky_backward_bound(const SparseMatrix& L) {
   const int n = static_cast<int>(L.cols());
   detail::require(L.isCompressed() && L.rows() == n, "cholesky_backward_bound: L must be square");
   const int* Lp = L.outerIndexPtr();

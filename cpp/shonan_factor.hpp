@@ -38,8 +38,7 @@ inline void shonan_jacobians(const ConstRef& Qi, const ConstRef& Qj, const Const
     for (Index col = 0; col < d; ++col) {
       const double wc = c < d ? -Rij(c, col) : 0.0;  // -(row c of R_ij) * Q_i(:, r)
       const double wr = r < d ? Rij(r, col) : 0.0;   // +(row r of R_ij) * Q_i(:, c)
-      for (Index a = 0; a < p; ++a)
-        hi[col * p + a] = wc * qi[r * p + a] + wr * qi[c * p + a];
+      for (Index a = 0; a < p; ++a) hi[col * p + a] = wc * qi[r * p + a] + wr * qi[c * p + a];
     }
   }
 }
