@@ -71,3 +71,44 @@ def test_k_above_one_finds_every_copy_of_a_multiple_eigenvalue():
         assert converged
         np.testing.assert_allclose(values, dense, atol=1e-9)
         assert np.linalg.matrix_rank(vectors, tol=1e-6) == d
+
+
+def test_rayleigh_ritz_on_an_eigenvector_span_gives_its_eigenpairs():
+    """Exact eigenvectors (mixed, with a dependent column the SVD basis drops) give their
+    eigenvalues and A X; fewer dimensions than k give None."""
+    M = spd(60, 7)
+    values, vectors = np.linalg.eigh(M)
+    mixed = vectors[:, :3] @ np.linalg.qr(np.random.default_rng(0).standard_normal((3, 3)))[0]
+    basis = np.column_stack([mixed, mixed @ [1.0, 2.0, 3.0]])
+    theta, X, MX = eigen.rayleigh_ritz(M, basis, 3)
+    np.testing.assert_allclose(theta, values[:3], rtol=1e-12)
+    np.testing.assert_allclose(MX, M @ X, atol=1e-12)
+    np.testing.assert_allclose(np.abs(X.T @ vectors[:, :3]), np.eye(3), atol=1e-10)
+    theta_qr = eigen.rayleigh_ritz(M, mixed, 3, orthonormalize="qr")[0]
+    np.testing.assert_allclose(theta_qr, values[:3], rtol=1e-12)
+    assert eigen.rayleigh_ritz(M, basis, 4) is None
+
+
+@pytest.mark.parametrize("d", [2, 3])
+def test_block_krylov_lowest_with_a_grounded_laplacian_equals_dense_eigh(d):
+    """Solves of L grounded at node 0 (its block row and column those of I) grow the space
+    from the anchor's unit vectors: the d lowest pairs of L to the residual asked, for d = 2
+    with one column solved per block (L commutes with I (x) J)."""
+    problem, _ = random_problem(n=40, extra=60, d=d, noise=0.1, seed=2)
+    L = problem.laplacian()
+    N = L.shape[0]
+    free = np.ones(N)
+    free[:d] = 0.0
+    G = (sp.diags(free) @ L @ sp.diags(free) + sp.diags(1.0 - free)).tocsc()
+    G_inverse = np.linalg.inv(G.toarray())
+    E = np.eye(N)[:, :d]
+    start = G_inverse @ (-(L[:, :d].toarray() * free[:, None]) + E)
+    twin = (lambda x: (x.reshape(-1, 2)[:, ::-1] * [-1.0, 1.0]).ravel()) if d == 2 else None
+    tol = 1e-9 * float(L.diagonal().mean())
+    pairs = eigen.block_krylov_lowest(
+        L, lambda b: G_inverse @ b, [E, start], d, tol=tol, max_solves=40, twin=twin
+    )
+    assert pairs is not None and pairs[2] and not pairs.stopped
+    theta, X, _ = pairs
+    np.testing.assert_allclose(theta, np.linalg.eigvalsh(L.toarray())[:d], atol=10 * tol)
+    assert np.linalg.norm(L @ X - X * theta, axis=0).max() <= 1.01 * tol
