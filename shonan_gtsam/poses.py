@@ -73,6 +73,7 @@ from .result import (
     bound_text,
     classify,
     eigenvalue_text,
+    freeze_arrays,
     levels_table,
     projection_text,
     relative_suboptimality,
@@ -1075,6 +1076,9 @@ class PoseResult(Report):
     timings: PoseTimings = PoseTimings()
     world_key: int | None = None
     projection: float = 0.0
+
+    def __post_init__(self):
+        freeze_arrays(self)
 
     @property
     def certified(self) -> bool:

@@ -14,6 +14,7 @@ import gtsam
 import numpy as np
 
 from .graph import keys_text, rotations_to_values
+from .problem import read_only
 
 
 class Status(enum.Enum):
@@ -292,6 +293,16 @@ def combine_statuses(statuses, within: bool) -> Status:
     return next(status for status in statuses if status is not Status.CERTIFIED)
 
 
+def freeze_arrays(result) -> None:
+    """Every array field of the frozen dataclass ``result`` made read-only
+    (:func:`shonan_gtsam.problem.read_only`: a copy where it, or an array it views, could
+    still be written): a result's arrays cannot change after its bound was proven."""
+    for name in (f.name for f in fields(result)):
+        value = getattr(result, name)
+        if isinstance(value, np.ndarray):
+            object.__setattr__(result, name, read_only(value))
+
+
 @dataclass(frozen=True, repr=False)
 class Result(Report):
     """Rotations, certificate and timings of a solve, by any method; immutable (derive a
@@ -343,6 +354,9 @@ class Result(Report):
     estimated_lower_bound: float = np.nan
     factorization: FactorizationInfo = FactorizationInfo()
     lambda_lower: float = np.nan
+
+    def __post_init__(self):
+        freeze_arrays(self)
 
     @classmethod
     def build(

@@ -68,7 +68,7 @@ from .lm import deadline as deadline_after
 from .methods import PRESETS, as_problem
 from .options import RobustOptions, SolveOptions, with_keywords
 from .problem import Problem
-from .result import Report, Result, Status, Timings, timings_text
+from .result import Report, Result, Status, Timings, freeze_arrays, timings_text
 from .staircase import StaircaseOptions, run
 from .threads import limited
 
@@ -388,6 +388,9 @@ class RobustResult(Report):
     iterations: tuple[RobustIteration, ...] = ()
     timings: RobustTimings = field(default_factory=RobustTimings)
     components: tuple[RobustResult, ...] = ()
+
+    def __post_init__(self):
+        freeze_arrays(self)
 
     @property
     def status(self) -> Status:

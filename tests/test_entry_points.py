@@ -2,6 +2,7 @@
 the options their messages name), keys as the user wrote them, bad noise input, smaller CLI
 and API fixes."""
 
+import dataclasses
 import json
 import re
 import subprocess
@@ -290,8 +291,10 @@ def test_memory_error_names_the_cli_flags(tmp_path):
 
 def test_csv_writes_no_negative_zero(tmp_path):
     problem = sg.Problem.from_g2o(bundled("pose3example-grid.txt"))
-    result = sg.solve(problem, anchor=0)
-    result.rotations[0] = np.where(np.eye(3) == 1, 1.0, -0.0)
+    solved = sg.solve(problem, anchor=0)
+    rotations = solved.rotations.copy()
+    rotations[0] = np.where(np.eye(3) == 1, 1.0, -0.0)
+    result = dataclasses.replace(solved, rotations=rotations)
     assert np.signbit(result.rotations[0, 0, 1])
     sg.io.write_report(tmp_path / "R.csv", result)
     fields = [

@@ -204,3 +204,25 @@ def test_every_method_returns_a_frozen_result_with_the_same_timings():
         with pytest.raises(dataclasses.FrozenInstanceError):
             result.cost = 0.0
     assert sg.solve(problem, method="BD").levels[0].iterations >= 1
+
+
+def test_result_arrays_cannot_be_edited_after_the_proof():
+    """Every array of a Result, PoseResult and RobustResult is read-only (a copy where the
+    solver's or the caller's array could still be written), so the rotations cannot drift
+    from the cost and the bound proven for them; ``dataclasses.replace`` gives an edited
+    result."""
+    from shonan_gtsam import poses, robust
+
+    problem, _ = synthetic.random_graph(12, 30, 0.1, seed=2)
+    given = so.random_rotations(12, 3, np.random.default_rng(0))
+    results = [
+        sg.solve(problem),
+        sg.solve(problem, method="LM", init=given),
+        robust.solve_robust(problem, time_limit=None),
+        poses.solve_poses(synthetic.slam_pose_graph(20, d=2, seed=0)[0]),
+    ]
+    for result in results:
+        for name in ("rotations", "keys"):
+            with pytest.raises(ValueError, match="read-only"):
+                getattr(result, name)[0] = 0
+    assert given.flags.writeable and not results[1].rotations.flags.writeable
