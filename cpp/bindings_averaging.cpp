@@ -10,7 +10,9 @@
 #include <optional>
 
 #include "averaging.hpp"
+#include "bindings_arrays.hpp"
 #include "checks.hpp"
+#include "l1_step.hpp"
 
 namespace nb = nanobind;
 namespace avg = shonan::averaging;
@@ -89,6 +91,27 @@ struct SweepInput {
 }  // namespace
 
 void bind_averaging(nb::module_& m) {
+  m.def("l1_residuals", [](EdgeArray edges, QuatArray measured, QuatArray q, VectorArray kappa,
+                           double delta) {
+          const std::size_t count = edges.shape(0), n = q.shape(0);
+          if (measured.shape(0) != count || kappa.shape(0) != count)
+            throw std::invalid_argument("one measurement and one weight per edge are needed");
+          for (std::size_t e = 0; e < count; ++e)
+            for (int end = 0; end < 2; ++end)
+              shonan::checked_index(edges(e, end), static_cast<std::int64_t>(n), "edge index");
+          std::vector<double> weight(count), rhs(3 * n, 0.0);
+          {
+            nb::gil_scoped_release release;
+            shonan::l1_residuals(static_cast<std::int64_t>(count), edges.data(), measured.data(),
+                                 q.data(), kappa.data(), delta, weight.data(), rhs.data());
+          }
+          return std::make_tuple(shonan::bindings::to_numpy(std::move(weight), {count}),
+                                 shonan::bindings::to_numpy(std::move(rhs), {n, 3}));
+        }, nb::arg("edges"), nb::arg("measured"), nb::arg("q"), nb::arg("kappa"), nb::arg("delta"),
+        "The residual pass of one tangent-space L1 step (cpp/l1_step.hpp): (w (m,), rhs (n, 3)) "
+        "with b_e = log(q_i m_e q_j^*), w_e = kappa_e / max(|b_e|, delta), rhs = -A^T diag(w) b; "
+        "quaternions (x, y, z, w).");
+
   nb::module_ a = m.def_submodule(
       "averaging", "Hartley et al.'s rotation averaging on unit quaternions (x, y, z, w).");
 

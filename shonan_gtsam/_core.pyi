@@ -7,6 +7,28 @@ import numpy
 import scipy.sparse
 from numpy.typing import NDArray
 
+def l1_residuals(
+    edges: Annotated[
+        NDArray[numpy.int64], dict(shape=(None, 2), order="C", device="cpu", writable=False)
+    ],
+    measured: Annotated[
+        NDArray[numpy.float64], dict(shape=(None, 4), order="C", device="cpu", writable=False)
+    ],
+    q: Annotated[
+        NDArray[numpy.float64], dict(shape=(None, 4), order="C", device="cpu", writable=False)
+    ],
+    kappa: Annotated[
+        NDArray[numpy.float64], dict(shape=(None,), order="C", device="cpu", writable=False)
+    ],
+    delta: float,
+) -> tuple[
+    Annotated[NDArray[numpy.float64], dict(order="C")],
+    Annotated[NDArray[numpy.float64], dict(order="C")],
+]:
+    """
+    The residual pass of one tangent-space L1 step (cpp/l1_step.hpp): (w (m,), rhs (n, 3)) with b_e = log(q_i m_e q_j^*), w_e = kappa_e / max(|b_e|, delta), rhs = -A^T diag(w) b; quaternions (x, y, z, w).
+    """
+
 class DeadlineExceeded(TimeoutError):
     pass
 

@@ -59,7 +59,7 @@ import scipy.sparse as sp
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import minimum_spanning_tree
 
-from . import factorization, so
+from . import _core, factorization, so
 from .averaging import multiple as hartley
 from .averaging import quaternion
 from .averaging.multiple import align, spanning_tree_rotations
@@ -807,27 +807,23 @@ def l1_rotations(
     the fixed assembly map). Stops after ``steps`` or when max ||x_i|| <= ``tol``. Unlike the
     chordal least-squares estimate it is not dragged by outliers that agree with each other (a
     mirror symmetry, twisted pairs)."""
-    n, m = problem.n, problem.m
-    i, j = problem.edges.T
-    e = np.arange(m)
-    A = sp.csr_matrix((np.r_[np.ones(m), -np.ones(m)], (np.r_[e, e], np.r_[i, j])), shape=(m, n))
-    kappa = problem.weights
+    n = problem.n
+    edges = np.ascontiguousarray(problem.edges, dtype=np.int64)
+    kappa = np.ascontiguousarray(problem.weights, dtype=float)
     ridge = 1e-10 * 2 * float(kappa.sum()) / n
-    L, assembly, diagonal = _scalar_laplacian_assembly(problem.edges, n)
+    L, assembly, diagonal = _scalar_laplacian_assembly(edges, n)
     factor = None
-    measured = np.ascontiguousarray(quaternion.from_rotations(problem.rotations).T)
-    q = np.ascontiguousarray(quaternion.from_rotations(R).T)
-    flip = np.array([[-1.0], [-1.0], [-1.0], [1.0]])  # the conjugate
+    measured = np.ascontiguousarray(quaternion.from_rotations(problem.rotations))
+    q = np.ascontiguousarray(quaternion.from_rotations(R).T)  # (4, n): rows x, y, z, w
     for _ in range(steps):
-        b, theta = _qlog(_qmul(_qmul(q[:, i], measured), flip * q[:, j]))
-        w = kappa / np.maximum(theta, delta)
+        w, rhs = _core.l1_residuals(edges, measured, np.ascontiguousarray(q.T), kappa, delta)
         L.data = assembly @ w
         L.data[diagonal] += ridge
         if factor is None:
             factor = factorization.cholesky(L, block=1)
         else:
             factor.factorize(L)
-        x = factor.solve(-(A.T @ (w[:, None] * b)))
+        x = factor.solve(rhs)
         q = _qmul(_qexp(x), q)
         q /= np.linalg.norm(q, axis=0)
         if np.linalg.norm(x, axis=1).max() <= tol:
@@ -865,18 +861,6 @@ def _qmul(p: np.ndarray, q: np.ndarray) -> np.ndarray:
             w * v - a * x - b * y - c * z,
         ]
     )
-
-
-def _qlog(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Rotation vectors (k, 3) of unit quaternions q (4, k) and their angles theta (k,) in
-    [0, pi]: theta = 2 atan2(|v|, |w|), b = theta sign(w) v / |v|."""
-    v, w = q[:3], q[3]
-    sine = np.sqrt(v[0] ** 2 + v[1] ** 2 + v[2] ** 2)
-    theta = 2 * np.arctan2(sine, np.abs(w))
-    scale = np.where(w < 0, -1.0, 1.0) * np.where(
-        sine > 0, theta / np.where(sine > 0, sine, 1), 2.0
-    )
-    return (v * scale).T, theta
 
 
 def _qexp(x: np.ndarray) -> np.ndarray:

@@ -244,9 +244,32 @@ def test_quaternion_helpers_match_scipy():
     assert Rotation.from_quat(robust._qexp(x).T).as_matrix() == pytest.approx(
         a.as_matrix(), abs=1e-14
     )
-    v, theta = robust._qlog(-a.as_quat().T)  # either sign of the quaternion
-    assert v == pytest.approx(a.as_rotvec(), abs=1e-14)
-    assert theta == pytest.approx(np.linalg.norm(a.as_rotvec(), axis=1), abs=1e-14)
+
+
+def test_l1_residuals_against_scipy():
+    """_core.l1_residuals (cpp/l1_step.hpp): b_e = log(R_i R_ij R_j^T) as a rotation vector,
+    whatever the signs of the quaternions, w_e = kappa_e / max(|b_e|, delta) and
+    rhs = -A^T diag(w) b, against scipy and a loop over the edges; a bad index is an error."""
+    from shonan_gtsam import _core
+
+    rng = np.random.default_rng(4)
+    n, m, delta = 12, 40, 1e-4
+    edges = rng.integers(0, n, (m, 2))
+    nodes, measured = Rotation.random(n, random_state=5), Rotation.random(m, random_state=6)
+    kappa = rng.uniform(0.5, 2.0, m)
+    sign = np.where(rng.random(n) < 0.5, -1.0, 1.0)[:, None]
+    w, rhs = _core.l1_residuals(edges, measured.as_quat(), sign * nodes.as_quat(), kappa, delta)
+    i, j = edges.T
+    b = (nodes[i] * measured * nodes[j].inv()).as_rotvec()
+    theta = np.linalg.norm(b, axis=1)
+    assert w == pytest.approx(kappa / np.maximum(theta, delta), rel=1e-12)
+    expected = np.zeros((n, 3))
+    for e in range(m):
+        expected[i[e]] -= w[e] * b[e]
+        expected[j[e]] += w[e] * b[e]
+    assert rhs == pytest.approx(expected, abs=1e-12)
+    with pytest.raises(IndexError, match="edge index"):
+        _core.l1_residuals(edges + n, measured.as_quat(), nodes.as_quat(), kappa, delta)
 
 
 def test_relative_auc_by_brute_force():
