@@ -381,7 +381,6 @@ def choose_eigensolver(problem, eigensolver: str = "auto", budget: float | None 
         raise ValueError(f"eigensolver must be one of {EIGENSOLVERS}, got {eigensolver!r}")
     limit = memory_budget(budget)
     N = problem.n * problem.d
-    iterative = iterative_bytes(N, problem.laplacian().nnz + N * problem.d, problem.d)
     if eigensolver != "iterative":
         analysis = problem.cholesky_analysis()
         needed = direct_bytes(analysis)
@@ -394,6 +393,7 @@ def choose_eigensolver(problem, eigensolver: str = "auto", budget: float | None 
                 f"ordering), above the memory budget of {_size(limit)}; use "
                 "eigensolver='iterative' or 'auto' (estimated, not proven)"
             )
+    iterative = iterative_bytes(N, problem.laplacian().nnz + N * problem.d, problem.d)
     if iterative <= limit:
         return "iterative", None
     direct = "" if eigensolver == "iterative" else f"the factorization {_size(needed)}, "

@@ -40,8 +40,8 @@ class Problem:
     projection : largest ||P(R_ij) - R_ij||_F over the measurements as given, P the nearest
         rotation, which replaced them (:meth:`from_arrays`); 0 for exact rotations.
 
-    What depends on the edges alone (the symbolic analysis) or on the edges and weights
-    (the proof core's indices and its analysis) is kept in a store that copies made by
+    What depends on the edges alone (the symbolic analysis, the proof core's graph and its
+    analysis) or on the edges and weights (the proof core) is kept in a store that copies made by
     ``dataclasses.replace`` share (``solve`` solves a copy with keys 0..n-1): computed once
     for all of them, checked against the arrays it was derived from.
     """
@@ -333,14 +333,25 @@ class Problem:
         return indices, replace(core, keys=keys, world=world, projection=self.projection)
 
     def _core(self):
-        """(indices, subproblem) of :attr:`proof_core`, or (None, None)."""
+        """(indices, subproblem) of :attr:`proof_core`, or (None, None): the subproblem of
+        :meth:`_core_graph` with this problem's weights, sharing its symbolic analysis."""
+        pendant, indices, inner, graph = self._derived("core graph", self._core_graph, self.edges)
+        if graph is None or self.weights[pendant].max() <= self.weights[~pendant].max():
+            return None, None
+        return indices, graph.reweighted(self.weights[inner])
+
+    def _core_graph(self):
+        """(pendant, indices, inner, subproblem) of the graph alone: which edges hang in trees
+        (:func:`_peel_rounds`), the other edges' nodes, which edges join two of those nodes,
+        and the subproblem on them (None where no edge or every edge is pendant). Reweighted
+        problems (robust averaging) share it and so its ordering."""
         pendant = _peel_rounds(self.edges, self.n, PEEL_ROUNDS) > 0
         if not pendant.any() or pendant.all():
-            return None, None
-        if self.weights[pendant].max() <= self.weights[~pendant].max():
-            return None, None
+            return pendant, None, None, None
         indices = np.unique(self.edges[~pendant])
-        return indices, self.subproblem(indices)
+        inside = np.zeros(self.n, bool)
+        inside[indices] = True
+        return pendant, indices, inside[self.edges].all(axis=1), self.subproblem(indices)
 
     def from_core(self, R: np.ndarray) -> np.ndarray:
         """Rotations (n, d, d) of every key from those (k, d, d) of :attr:`proof_core`'s keys:

@@ -363,6 +363,32 @@ def test_reweighted_shares_the_cholesky_analysis():
     assert abs(other.laplacian() - fresh.laplacian()).max() == 0.0
 
 
+def test_reweighted_proof_cores_share_their_analysis():
+    """A reweighted problem's proof core has the new weights on its edges and the symbolic
+    analysis of the first core (the pendant trees depend on the graph alone): robust
+    averaging's inner problems order their core once; a reweighting that makes no pendant
+    edge the heaviest has no core."""
+    base, _ = random_problem(20, 30, 3, 0.1, 0)
+    R = so.random_rotations(2, 3, np.random.default_rng(1))
+    problem = Problem.from_arrays(
+        np.concatenate([base.edges, [[0, 20], [20, 21]]]),
+        np.concatenate([base.rotations, R]),
+        np.concatenate([base.weights, [1e8, 1.0]]),
+        keys=np.arange(22),
+    )
+    indices, core = problem.proof_core
+    weights = np.linspace(0.5, 2.0, problem.m)
+    weights[-2] = 1e9
+    other_indices, other = problem.reweighted(weights).proof_core
+    assert np.array_equal(indices, other_indices)
+    assert other.cholesky_analysis() is core.cholesky_analysis()
+    fresh = problem.subproblem(indices)
+    inner = np.isin(problem.edges, indices).all(axis=1)
+    assert np.array_equal(other.weights, weights[inner]) and other.m == fresh.m
+    assert np.array_equal(other.edges, fresh.edges)
+    assert problem.reweighted(np.ones(problem.m)).proof_core is None
+
+
 def test_between_measurements_is_read_factors_as_arrays():
     """The spelling before ``graph.read_factors`` keeps working: edges, rotations, kappa."""
     import gtsam
