@@ -105,7 +105,8 @@ class BlockSystem {
 
   // Lower triangle of the symmetric r x r block M (r <= w) added at the top left of node c's
   // diagonal block.
-  void add_diagonal_block(int c, const Matrix& M) {
+  template <class Block>
+  void add_diagonal_block(int c, const Eigen::MatrixBase<Block>& M) {
     const int* outer = A_.outerIndexPtr();
     const int r = static_cast<int>(M.rows());
     for (int a = 0; a < r; ++a) {
@@ -115,7 +116,8 @@ class BlockSystem {
   }
 
   // Block (i, j) = Hij (w x w) of edge k added at its lower-triangle place (max, min).
-  void add_edge_block(std::size_t k, int i, int j, const Matrix& Hij) {
+  template <class Block>
+  void add_edge_block(std::size_t k, int i, int j, const Eigen::MatrixBase<Block>& Hij) {
     const int lo = std::min(i, j);
     const bool transpose = i < j;   // the lower block is (j, i) = Hij^T
     const int* outer = A_.outerIndexPtr();

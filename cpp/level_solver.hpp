@@ -182,68 +182,19 @@ class LevelSolver {
     const int d = data_.d, n = data_.n;
     system_.clear();
     g_.setZero(static_cast<Index>(n) * D_);
-    std::vector<Matrix> gram(n);
-    for (int node = 0; node < n; ++node)
-      gram[node].noalias() = block(Qc, node).transpose() * block(Qc, node);
     AlignedDoubles W(newton ? static_cast<std::size_t>(n) * p_ * d : 0, 0.0);
-    Matrix E(p_, d), Fi(p_, d), Fj(p_, d), T(p_, d), cross(p_, p_), M(d, d);
-    Matrix Hii(D_, D_), Hjj(D_, D_), Hij(D_, D_);
     struct Unfinished {  // a stop (cpp/interrupt.hpp) mid-assembly leaves no linearization
       Vector& g;
       bool done = false;
       ~Unfinished() { if (!done) g.resize(0); }
     } unfinished{g_};
-    for (std::size_t k = 0; k < data_.m(); ++k) {
-      if ((k & 511) == 0) interrupt::poll();
-      const int i = data_.i[k], j = data_.j[k];
-      const double w = data_.kappa[k];
-      const auto Qi = block(Qc, i), Qj = block(Qc, j);
-      const auto R = data_.rotation(k);
-      E.noalias() = Qj.leftCols(d) - Qi.leftCols(d) * R;
-      Fj.noalias() = Qj.transpose() * E;
-      T.noalias() = Qi.transpose() * E;
-      Fi.noalias() = T * R.transpose();
-      cross.noalias() = Qi.transpose() * Qj;
-      M.noalias() = R * R.transpose();
-      const Matrix &Gi = gram[i], &Gj = gram[j];
-      for (int a = 0; a < D_; ++a) {
-        const Column* ka = active_[a].data();
-        const int na = active_count_[a];
-        double gi = 0.0, gj = 0.0;
-        for (int s = 0; s < na; ++s) {
-          gi += ka[s].sign * Fi(ka[s].u, ka[s].col);
-          gj += ka[s].sign * Fj(ka[s].u, ka[s].col);
-        }
-        g_(static_cast<Index>(i) * D_ + a) += w * gi;
-        g_(static_cast<Index>(j) * D_ + a) -= w * gj;
-        for (int b = 0; b < D_; ++b) {
-          const Column* kb = active_[b].data();
-          const int nb = active_count_[b];
-          double ii = 0.0, jj = 0.0, ij = 0.0;
-          for (int s = 0; s < na; ++s)
-            for (int t = 0; t < nb; ++t) {
-              const double st = ka[s].sign * kb[t].sign;
-              const int u = ka[s].u, v = kb[t].u, x = ka[s].col, y = kb[t].col;
-              ij += st * cross(u, v) * R(x, y);
-              if (b > a) continue;
-              ii += st * Gi(u, v) * M(y, x);
-              if (x == y) jj += st * Gj(u, v);
-            }
-          Hij(a, b) = -w * ij;
-          if (b <= a) {
-            Hii(a, b) = w * ii;
-            Hjj(a, b) = w * jj;
-          }
-        }
-      }
-      system_.add_diagonal_block(i, Hii);
-      system_.add_diagonal_block(j, Hjj);
-      system_.add_edge_block(k, i, j, Hij);
-      if (newton) {   // W_j += kappa Q_j^T E, W_i -= kappa Q_i^T E R^T
-        Eigen::Map<Matrix>(W.data() + static_cast<std::size_t>(j) * p_ * d, p_, d) += w * Fj;
-        Eigen::Map<Matrix>(W.data() + static_cast<std::size_t>(i) * p_ * d, p_, d) -= w * Fi;
-      }
-    }
+    if (p_ == 2 && d == 2) assemble<2, 2>(Qc, newton, W);
+    else if (p_ == 3 && d == 2) assemble<3, 2>(Qc, newton, W);
+    else if (p_ == 4 && d == 2) assemble<4, 2>(Qc, newton, W);
+    else if (p_ == 3 && d == 3) assemble<3, 3>(Qc, newton, W);
+    else if (p_ == 4 && d == 3) assemble<4, 3>(Qc, newton, W);
+    else if (p_ == 5 && d == 3) assemble<5, 3>(Qc, newton, W);
+    else assemble<Eigen::Dynamic, Eigen::Dynamic>(Qc, newton, W);
     if (newton) add_second_order(W);
     if (has_prior()) linearize_prior(Qc);
     unfinished.done = true;
@@ -393,6 +344,78 @@ class LevelSolver {
 
   ConstMatrixMap block(const AlignedDoubles& Qc, int node) const {
     return ConstMatrixMap(Qc.data() + static_cast<std::size_t>(node) * p_ * p_, p_, p_);
+  }
+
+  // linearize's pass over the edges with p = P and d = Dd fixed at compile time (the levels
+  // met most: fixed-size products, no loop over a runtime size), or Eigen::Dynamic for any.
+  template <int P, int Dd>
+  void assemble(const AlignedDoubles& Qc, bool newton, AlignedDoubles& W) {
+    constexpr int DD = P == Eigen::Dynamic ? Eigen::Dynamic : P * (P - 1) / 2;
+    using PxP = Eigen::Matrix<double, P, P>;
+    using PxD = Eigen::Matrix<double, P, Dd>;
+    using DxD = Eigen::Matrix<double, Dd, Dd>;
+    using Tangent = Eigen::Matrix<double, DD, DD>;
+    const int d = data_.d, n = data_.n, p = p_;
+    const std::size_t pp = static_cast<std::size_t>(p) * p;
+    auto node_block = [&](int node) { return Eigen::Map<const PxP>(Qc.data() + node * pp, p, p); };
+    std::vector<PxP, Eigen::aligned_allocator<PxP>> gram(n);
+    for (int node = 0; node < n; ++node)
+      gram[node].noalias() = node_block(node).transpose() * node_block(node);
+    PxD E(p, d), Fi(p, d), Fj(p, d), T(p, d);
+    PxP cross(p, p);
+    DxD M(d, d);
+    Tangent Hii(D_, D_), Hjj(D_, D_), Hij(D_, D_);
+    for (std::size_t k = 0; k < data_.m(); ++k) {
+      if ((k & 511) == 0) interrupt::poll();
+      const int i = data_.i[k], j = data_.j[k];
+      const double w = data_.kappa[k];
+      const auto Qi = node_block(i), Qj = node_block(j);
+      const Eigen::Map<const DxD> R(data_.R.data() + k * d * d, d, d);
+      E.noalias() = Qj.template leftCols<Dd>(d) - Qi.template leftCols<Dd>(d) * R;
+      Fj.noalias() = Qj.transpose() * E;
+      T.noalias() = Qi.transpose() * E;
+      Fi.noalias() = T * R.transpose();
+      cross.noalias() = Qi.transpose() * Qj;
+      M.noalias() = R * R.transpose();
+      const PxP &Gi = gram[i], &Gj = gram[j];
+      for (int a = 0; a < D_; ++a) {
+        const Column* ka = active_[a].data();
+        const int na = active_count_[a];
+        double gi = 0.0, gj = 0.0;
+        for (int s = 0; s < na; ++s) {
+          gi += ka[s].sign * Fi(ka[s].u, ka[s].col);
+          gj += ka[s].sign * Fj(ka[s].u, ka[s].col);
+        }
+        g_(static_cast<Index>(i) * D_ + a) += w * gi;
+        g_(static_cast<Index>(j) * D_ + a) -= w * gj;
+        for (int b = 0; b < D_; ++b) {
+          const Column* kb = active_[b].data();
+          const int nb = active_count_[b];
+          double ii = 0.0, jj = 0.0, ij = 0.0;
+          for (int s = 0; s < na; ++s)
+            for (int t = 0; t < nb; ++t) {
+              const double st = ka[s].sign * kb[t].sign;
+              const int u = ka[s].u, v = kb[t].u, x = ka[s].col, y = kb[t].col;
+              ij += st * cross(u, v) * R(x, y);
+              if (b > a) continue;
+              ii += st * Gi(u, v) * M(y, x);
+              if (x == y) jj += st * Gj(u, v);
+            }
+          Hij(a, b) = -w * ij;
+          if (b <= a) {
+            Hii(a, b) = w * ii;
+            Hjj(a, b) = w * jj;
+          }
+        }
+      }
+      system_.add_diagonal_block(i, Hii);
+      system_.add_diagonal_block(j, Hjj);
+      system_.add_edge_block(k, i, j, Hij);
+      if (newton) {   // W_j += kappa Q_j^T E, W_i -= kappa Q_i^T E R^T
+        Eigen::Map<PxD>(W.data() + static_cast<std::size_t>(j) * p * d, p, d) += w * Fj;
+        Eigen::Map<PxD>(W.data() + static_cast<std::size_t>(i) * p * d, p, d) -= w * Fi;
+      }
+    }
   }
 
   // B_i[k, l] = 0.5 <[W_i, 0], G_k G_l + G_l G_k> (factors.second_order_blocks).
