@@ -95,88 +95,22 @@ class PoseLevelSolver {
     std::lock_guard<std::mutex> lock(mutex_);
     const AlignedDoubles Qc = column_major_blocks(Q, data_.n, p_);
     check_finite(t);
-    const int d = data_.d, n = data_.n, D = D_, w = width_;
+    const int d = data_.d, n = data_.n;
     system_.clear();
-    g_.setZero(static_cast<Index>(n) * w);
-    std::vector<Matrix> gram(n);
-    for (int node = 0; node < n; ++node)
-      gram[node].noalias() = block(Qc, node).transpose() * block(Qc, node);
+    g_.setZero(static_cast<Index>(n) * width_);
     AlignedDoubles W(newton ? static_cast<std::size_t>(n) * p_ * d : 0, 0.0);
-    Matrix E(p_, d), Fi(p_, d), Fj(p_, d), T(p_, d), cross(p_, p_), M(d, d), V(p_, D);
-    Vector et(p_), Ti(p_), VTe(D);
-    Matrix Hii = Matrix::Zero(w, w), Hjj = Matrix::Zero(w, w), Hij = Matrix::Zero(w, w);
     struct Unfinished {  // a stop (cpp/interrupt.hpp) mid-assembly leaves no linearization
       Vector& g;
       bool done = false;
       ~Unfinished() { if (!done) g.resize(0); }
     } unfinished{g_};
-    for (std::size_t k = 0; k < data_.m(); ++k) {
-      if ((k & 511) == 0) interrupt::poll();
-      const int i = data_.i[k], j = data_.j[k];
-      const double kap = data_.kappa[k], tau = tau_[k];
-      const auto Qi = block(Qc, i), Qj = block(Qc, j);
-      const auto R = data_.rotation(k);
-      const Eigen::Map<const Vector> tij(t_.data() + k * d, d);
-      residuals(Qc, t, k, E, et);
-      Fj.noalias() = Qj.transpose() * E;
-      T.noalias() = Qi.transpose() * E;
-      Fi.noalias() = T * R.transpose();
-      Ti.noalias() = Qi.transpose() * et;
-      cross.noalias() = Qi.transpose() * Qj;
-      M.noalias() = R * R.transpose();
-      const Matrix &Gi = gram[i], &Gj = gram[j];
-      for (int a = 0; a < D; ++a) {
-        const Column* ka = active_[a].data();
-        const int na = active_count_[a];
-        double gi = 0.0, gj = 0.0, gt = 0.0;
-        V.col(a).setZero();
-        for (int s = 0; s < na; ++s) {
-          gi += ka[s].sign * Fi(ka[s].u, ka[s].col);
-          gj += ka[s].sign * Fj(ka[s].u, ka[s].col);
-          gt += ka[s].sign * tij(ka[s].col) * Ti(ka[s].u);
-          V.col(a) += (ka[s].sign * tij(ka[s].col)) * Qi.col(ka[s].u);
-        }
-        g_(static_cast<Index>(i) * w + a) += kap * gi + tau * gt;
-        g_(static_cast<Index>(j) * w + a) -= kap * gj;
-        for (int b = 0; b < D; ++b) {
-          const Column* kb = active_[b].data();
-          const int nb = active_count_[b];
-          double ii = 0.0, jj = 0.0, ij = 0.0;
-          for (int s = 0; s < na; ++s)
-            for (int q = 0; q < nb; ++q) {
-              const double st = ka[s].sign * kb[q].sign;
-              const int u = ka[s].u, v = kb[q].u, x = ka[s].col, y = kb[q].col;
-              ij += st * cross(u, v) * R(x, y);
-              if (b > a) continue;
-              ii += st * Gi(u, v) * M(y, x);
-              if (x == y) jj += st * Gj(u, v);
-            }
-          Hij(a, b) = -kap * ij;
-          if (b <= a) {
-            Hii(a, b) = kap * ii;
-            Hjj(a, b) = kap * jj;
-          }
-        }
-      }
-      // the translation residual's blocks (lower triangles of Hii, Hjj suffice)
-      Hii.topLeftCorner(D, D).triangularView<Eigen::Lower>() +=
-          (tau * (V.transpose() * V)).eval();
-      Hii.bottomLeftCorner(p_, D) = tau * V;
-      Hii.bottomRightCorner(p_, p_) = tau * Matrix::Identity(p_, p_);
-      Hjj.bottomRightCorner(p_, p_) = tau * Matrix::Identity(p_, p_);
-      Hij.topRightCorner(D, p_) = -tau * V.transpose();
-      Hij.bottomRightCorner(p_, p_) = -tau * Matrix::Identity(p_, p_);
-      system_.add_diagonal_block(i, Hii);
-      system_.add_diagonal_block(j, Hjj);
-      system_.add_edge_block(k, i, j, Hij);
-      g_.segment(static_cast<Index>(i) * w + D, p_) += tau * et;
-      g_.segment(static_cast<Index>(j) * w + D, p_) -= tau * et;
-      if (newton) {   // W_j += kappa Q_j^T E, W_i -= kappa Q_i^T E R^T + tau Q_i^T e t_ij^T
-        Eigen::Map<Matrix>(W.data() + static_cast<std::size_t>(j) * p_ * d, p_, d) += kap * Fj;
-        Eigen::Map<Matrix>(W.data() + static_cast<std::size_t>(i) * p_ * d, p_, d) -=
-            kap * Fi + tau * Ti * tij.transpose();
-      }
-    }
+    if (p_ == 2 && d == 2) assemble<2, 2>(Qc, t, newton, W);
+    else if (p_ == 3 && d == 2) assemble<3, 2>(Qc, t, newton, W);
+    else if (p_ == 4 && d == 2) assemble<4, 2>(Qc, t, newton, W);
+    else if (p_ == 3 && d == 3) assemble<3, 3>(Qc, t, newton, W);
+    else if (p_ == 4 && d == 3) assemble<4, 3>(Qc, t, newton, W);
+    else if (p_ == 5 && d == 3) assemble<5, 3>(Qc, t, newton, W);
+    else assemble<Eigen::Dynamic, Eigen::Dynamic>(Qc, t, newton, W);
     if (newton) {
       Matrix B;
       for (int node = 0; node < n; ++node) {
@@ -256,6 +190,104 @@ class PoseLevelSolver {
   void check_finite(const double* t) const {
     for (std::size_t k = 0; k < static_cast<std::size_t>(data_.n) * p_; ++k)
       if (!std::isfinite(t[k])) throw std::invalid_argument("t is not finite");
+  }
+
+  // linearize's pass over the edges with p = P and d = Dd fixed at compile time (the levels
+  // met most), or Eigen::Dynamic for any: as cpp/level_solver.hpp's assemble.
+  template <int P, int Dd>
+  void assemble(const AlignedDoubles& Qc, const double* t, bool newton, AlignedDoubles& W) {
+    constexpr bool fixed = P != Eigen::Dynamic;
+    constexpr int DT = fixed ? Dd * (Dd - 1) / 2 + (P - Dd) * Dd : Eigen::Dynamic;
+    constexpr int WT = fixed ? DT + P : Eigen::Dynamic;
+    using PxP = Eigen::Matrix<double, P, P>;
+    using PxD = Eigen::Matrix<double, P, Dd>;
+    using DxD = Eigen::Matrix<double, Dd, Dd>;
+    using PxT = Eigen::Matrix<double, P, DT>;
+    using PVec = Eigen::Matrix<double, P, 1>;
+    using DVec = Eigen::Matrix<double, Dd, 1>;
+    using Block = Eigen::Matrix<double, WT, WT>;
+    const int d = data_.d, n = data_.n, p = p_, D = D_, w = width_;
+    const std::size_t pp = static_cast<std::size_t>(p) * p;
+    auto node_block = [&](int node) { return Eigen::Map<const PxP>(Qc.data() + node * pp, p, p); };
+    std::vector<PxP, Eigen::aligned_allocator<PxP>> gram(n);
+    for (int node = 0; node < n; ++node)
+      gram[node].noalias() = node_block(node).transpose() * node_block(node);
+    PxD E(p, d), Fi(p, d), Fj(p, d), T(p, d);
+    PxP cross(p, p);
+    DxD M(d, d);
+    PxT V(p, D);
+    PVec et(p), Ti(p);
+    Block Hii = Block::Zero(w, w), Hjj = Block::Zero(w, w), Hij = Block::Zero(w, w);
+    for (std::size_t k = 0; k < data_.m(); ++k) {
+      if ((k & 511) == 0) interrupt::poll();
+      const int i = data_.i[k], j = data_.j[k];
+      const double kap = data_.kappa[k], tau = tau_[k];
+      const auto Qi = node_block(i), Qj = node_block(j);
+      const Eigen::Map<const DxD> R(data_.R.data() + k * d * d, d, d);
+      const Eigen::Map<const DVec> tij(t_.data() + k * d, d);
+      E.noalias() = Qj.template leftCols<Dd>(d) - Qi.template leftCols<Dd>(d) * R;
+      et = Eigen::Map<const PVec>(t + static_cast<std::size_t>(j) * p, p) -
+           Eigen::Map<const PVec>(t + static_cast<std::size_t>(i) * p, p);
+      et.noalias() -= Qi.template leftCols<Dd>(d) * tij;
+      Fj.noalias() = Qj.transpose() * E;
+      T.noalias() = Qi.transpose() * E;
+      Fi.noalias() = T * R.transpose();
+      Ti.noalias() = Qi.transpose() * et;
+      cross.noalias() = Qi.transpose() * Qj;
+      M.noalias() = R * R.transpose();
+      const PxP &Gi = gram[i], &Gj = gram[j];
+      for (int a = 0; a < D; ++a) {
+        const Column* ka = active_[a].data();
+        const int na = active_count_[a];
+        double gi = 0.0, gj = 0.0, gt = 0.0;
+        V.col(a).setZero();
+        for (int s = 0; s < na; ++s) {
+          gi += ka[s].sign * Fi(ka[s].u, ka[s].col);
+          gj += ka[s].sign * Fj(ka[s].u, ka[s].col);
+          gt += ka[s].sign * tij(ka[s].col) * Ti(ka[s].u);
+          V.col(a) += (ka[s].sign * tij(ka[s].col)) * Qi.col(ka[s].u);
+        }
+        g_(static_cast<Index>(i) * w + a) += kap * gi + tau * gt;
+        g_(static_cast<Index>(j) * w + a) -= kap * gj;
+        for (int b = 0; b < D; ++b) {
+          const Column* kb = active_[b].data();
+          const int nb = active_count_[b];
+          double ii = 0.0, jj = 0.0, ij = 0.0;
+          for (int s = 0; s < na; ++s)
+            for (int q = 0; q < nb; ++q) {
+              const double st = ka[s].sign * kb[q].sign;
+              const int u = ka[s].u, v = kb[q].u, x = ka[s].col, y = kb[q].col;
+              ij += st * cross(u, v) * R(x, y);
+              if (b > a) continue;
+              ii += st * Gi(u, v) * M(y, x);
+              if (x == y) jj += st * Gj(u, v);
+            }
+          Hij(a, b) = -kap * ij;
+          if (b <= a) {
+            Hii(a, b) = kap * ii;
+            Hjj(a, b) = kap * jj;
+          }
+        }
+      }
+      // the translation residual's blocks (lower triangles of Hii, Hjj suffice)
+      Hii.topLeftCorner(D, D).template triangularView<Eigen::Lower>() +=
+          (tau * (V.transpose() * V)).eval();
+      Hii.bottomLeftCorner(p, D) = tau * V;
+      Hii.bottomRightCorner(p, p) = tau * PxP::Identity(p, p);
+      Hjj.bottomRightCorner(p, p) = tau * PxP::Identity(p, p);
+      Hij.topRightCorner(D, p) = -tau * V.transpose();
+      Hij.bottomRightCorner(p, p) = -tau * PxP::Identity(p, p);
+      system_.add_diagonal_block(i, Hii);
+      system_.add_diagonal_block(j, Hjj);
+      system_.add_edge_block(k, i, j, Hij);
+      g_.segment(static_cast<Index>(i) * w + D, p) += tau * et;
+      g_.segment(static_cast<Index>(j) * w + D, p) -= tau * et;
+      if (newton) {   // W_j += kappa Q_j^T E, W_i -= kappa Q_i^T E R^T + tau Q_i^T e t_ij^T
+        Eigen::Map<PxD>(W.data() + static_cast<std::size_t>(j) * p * d, p, d) += kap * Fj;
+        Eigen::Map<PxD>(W.data() + static_cast<std::size_t>(i) * p * d, p, d) -=
+            kap * Fi + tau * Ti * tij.transpose();
+      }
+    }
   }
 
   // E = S_j - S_i R_ij (p x d) and e = t_j - t_i - S_i t_ij of edge k.
