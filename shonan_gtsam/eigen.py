@@ -147,7 +147,7 @@ def largest_eigenpairs(
         raise ValueError(f"need 1 <= k < N, got k = {k}, N = {N}")
     m = min(N, max(basis, 2 * k + 2))
     keep = min(m - 1, max(k + 1, m // 2))
-    V = np.zeros((N, m))
+    V = np.zeros((N, m), order="F")  # contiguous columns
     T = np.zeros((m, m))
     V[:, 0] = v0 / np.linalg.norm(v0)
     j, products = 0, 0  # V[:, :j] holds the basis; V[:, j] the next vector
