@@ -204,16 +204,20 @@ void bind_cholesky(nb::module_& m) {
         "else ValueError), otherwise the CPUs this process may run on.");
 
   m.def("cholesky_analysis", [](const SparseMatrix& A, int block, const std::string& ordering,
-                                 double deadline) {
+                                 double deadline, std::shared_ptr<CholeskyAnalysis> like) {
           const CholeskyOrdering o = parse_ordering(ordering);
+          if (like && block < 1) throw std::invalid_argument("`like` needs a block size >= 1");
           interrupt::PythonHook hook(deadline);
           nb::gil_scoped_release release;
-          return held(CholeskyAnalysis::analyse(A, block, o));
+          return held(like ? CholeskyAnalysis::analyse_like(A, block, *like)
+                           : CholeskyAnalysis::analyse(A, block, o));
         }, nb::arg("A"), nb::kw_only(), nb::arg("block") = 0, nb::arg("ordering") = "auto",
-        nb::arg("deadline") = kNoDeadline,
+        nb::arg("deadline") = kNoDeadline, nb::arg("like").none() = nb::none(),
         "Ordering and supernodal symbolic analysis of A's pattern (lower triangle), blocks of "
-        "size `block` (0: detected). Signals are checked between its steps (not inside AMD or "
-        "METIS); at ``deadline`` (time.perf_counter()) DeadlineExceeded is raised.");
+        "size `block` (0: detected); with ``like`` (an analysis of the same node graph, any "
+        "block size) in its node ordering, none computed (``ordering`` unused). Signals are "
+        "checked between its steps (not inside AMD or METIS); at ``deadline`` "
+        "(time.perf_counter()) DeadlineExceeded is raised.");
 
   bind_factor<Cholesky>(m, "Cholesky",
                         "Supernodal sparse Cholesky P A P^T = L L^T (lower triangle of A read); "

@@ -75,8 +75,9 @@ void bind_level(nb::module_& m) {
            },
            nb::arg("edges"), nb::arg("R"), nb::arg("kappa"), nb::arg("n"), nb::arg("p"),
            nb::kw_only(), nb::arg("analysis").none() = nb::none(),
-           "``analysis``: a shared CholeskyAnalysis of the node graph with D x D blocks (the "
-           "problem's when D = d) instead of a new ordering; its size and block must match.")
+           "``analysis``: a shared CholeskyAnalysis of the node graph (the problem's): itself "
+           "where its blocks are the level's D x D, else its node ordering (no new ordering); "
+           "its node count must be n.")
       .def_prop_ro("n", &LevelSolver::n)
       .def_prop_ro("p", &LevelSolver::p)
       .def_prop_ro("d", &LevelSolver::d)

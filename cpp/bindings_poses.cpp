@@ -75,8 +75,9 @@ void bind_poses(nb::module_& m) {
            },
            nb::arg("edges"), nb::arg("R"), nb::arg("t"), nb::arg("kappa"), nb::arg("tau"),
            nb::arg("n"), nb::arg("p"), nb::kw_only(), nb::arg("analysis").none() = nb::none(),
-           "``analysis``: a shared CholeskyAnalysis of the node graph with (D + p) x (D + p) "
-           "blocks instead of a new ordering; its size and block must match.")
+           "``analysis``: a shared CholeskyAnalysis of the node graph (the problem's): itself "
+           "where its blocks are the level's (D + p) x (D + p), else its node ordering (no new "
+           "ordering); its node count must be n.")
       .def_prop_ro("n", &PoseLevelSolver::n)
       .def_prop_ro("p", &PoseLevelSolver::p)
       .def_prop_ro("d", &PoseLevelSolver::d)

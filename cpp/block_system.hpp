@@ -77,21 +77,23 @@ class BlockSystem {
   BlockSystem() = default;
 
   // The pattern of n nodes with w x w blocks and edges (i[k], j[k]) (indices in 0..n-1, no
-  // self-loops, checked by the caller). analysis: a symbolic analysis of that pattern to
-  // share (size n w, blocks w), or null to analyse it here.
+  // self-loops, checked by the caller). analysis: a symbolic analysis of the node graph to
+  // share: itself where its blocks are w x w, else its node ordering (another block size,
+  // CholeskyAnalysis::analyse_like); or null to analyse (and order) the pattern here.
   BlockSystem(int n, const std::vector<int>& i, const std::vector<int>& j, int w,
               SupernodalCholesky::Analysis analysis)
       : w_(w) {
     build(n, i, j);
     if (!analysis) {
       factorization_.setBlockSize(w_).analyzePattern(A_);
-    } else if (analysis->N == A_.rows() && analysis->block == w_) {
+    } else if (analysis->N % analysis->block || analysis->N / analysis->block != n) {
+      throw std::invalid_argument("the shared analysis is of " +
+                                  std::to_string(analysis->N / analysis->block) +
+                                  " nodes, the level's system of " + std::to_string(n));
+    } else if (analysis->block == w_) {
       factorization_ = SupernodalCholesky(std::move(analysis));
     } else {
-      throw std::invalid_argument("the shared analysis is of size " + std::to_string(analysis->N) +
-                                  " with blocks " + std::to_string(analysis->block) +
-                                  ", the level's system of size " + std::to_string(A_.rows()) +
-                                  " with blocks " + std::to_string(w_));
+      factorization_.analyzePatternLike(A_, w_, *analysis);
     }
   }
 

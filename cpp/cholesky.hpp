@@ -387,6 +387,7 @@ struct CholeskyAnalysis {
   // dense column-major panel (columns x (columns + rows below)) at panel_ptr[s] of the values.
   std::vector<int> first{0}, row_ptr{0}, rows, child_ptr{0}, children;
   std::vector<std::size_t> panel_ptr{0};
+  std::vector<int> node_order;  // node_order[k] = old node at new position k
   long nnz_L = 0, nnz_A = 0;
   double flops = 0.0;
   // Largest number of doubles held by update matrices at once during factorize (postorder).
@@ -406,6 +407,12 @@ struct CholeskyAnalysis {
   // triangle), blocks of size `requested_block` (0: detect) ordered by `requested`.
   static std::shared_ptr<const CholeskyAnalysis> analyse(const MatrixType& A, int requested_block,
                                                          CholeskyOrdering requested);
+  // The analysis of A's pattern with blocks of size `block` in the node ordering of `like`,
+  // an analysis of the same node graph with any block size (the connection Laplacian's, for
+  // a level system of other blocks): no ordering is computed. Any node ordering is valid for
+  // any pattern; the shared one is the fill-reducing one where the node graphs agree.
+  static std::shared_ptr<const CholeskyAnalysis> analyse_like(const MatrixType& A, int block,
+                                                              const CholeskyAnalysis& like);
 
   // Throws unless A (square, size N) can be factored with this analysis (entries outside the
   // pattern are detected during factorize).
@@ -418,6 +425,8 @@ struct CholeskyAnalysis {
   // Predicted sparse flops above this fraction of dense flops N^3/3 choose the dense front.
   static constexpr double kDenseWork = 0.5;
   static constexpr double kMetisWork = 2e8;   // flops of AMD's factor (see analyse)
+  // Checks A and its block size, sets N, block and nnz_A.
+  void start(const MatrixType& A, int requested_block);
   void build_supernodes(const cholesky_detail::Graph& g, const cholesky_detail::Symbolic& sym);
   static std::vector<int> relaxed(const std::vector<int>& fundamental,
                                   const cholesky_detail::Symbolic& sym);
@@ -461,6 +470,15 @@ class BasicSupernodalCholesky {
   // A new analysis of A's pattern (other factors sharing the previous one keep it).
   void analyzePattern(const MatrixType& A) {
     analysis_ = CholeskyAnalysis::analyse(A, requested_block_, requested_ordering_);
+    values_.clear();
+    factored_ = false;
+    info_ = Eigen::Success;
+  }
+
+  // A new analysis of A's pattern (blocks `block`) in the node ordering of `like`
+  // (CholeskyAnalysis::analyse_like).
+  void analyzePatternLike(const MatrixType& A, int block, const CholeskyAnalysis& like) {
+    analysis_ = CholeskyAnalysis::analyse_like(A, block, like);
     values_.clear();
     factored_ = false;
     info_ = Eigen::Success;
@@ -725,18 +743,9 @@ using SingleSupernodalCholesky = BasicSupernodalCholesky<float>;
 inline std::shared_ptr<const CholeskyAnalysis> CholeskyAnalysis::analyse(
     const MatrixType& A, int requested_block, CholeskyOrdering requested) {
   using namespace cholesky_detail;
-  if (requested_block < 0) throw std::invalid_argument("Cholesky: block size must be >= 0");
-  if (A.rows() != A.cols()) throw std::invalid_argument("Cholesky: A must be square");
-  if (A.rows() == 0) throw std::invalid_argument("Cholesky: A is empty");
   auto out = std::make_shared<CholeskyAnalysis>();
   CholeskyAnalysis& a = *out;
-  a.N = static_cast<int>(A.rows());
-  a.block = requested_block ? requested_block : detect_block(A);
-  if (a.N % a.block)
-    throw std::invalid_argument("Cholesky: block size " + std::to_string(a.block) +
-                                " does not divide the matrix size " + std::to_string(a.N));
-  for (int j = 0; j < a.N; ++j)
-    for (MatrixType::InnerIterator it(A, j); it; ++it) a.nnz_A += it.row() >= j;
+  a.start(A, requested_block);
   const Graph g = node_graph(A, a.block);
   const double dense_flops = static_cast<double>(a.N) * a.N * a.N / 3.0;
   Symbolic best;
@@ -768,8 +777,49 @@ inline std::shared_ptr<const CholeskyAnalysis> CholeskyAnalysis::analyse(
     best.flops = dense_flops;
   }
   a.flops = best.flops;
+  a.node_order = best.order;
   a.build_supernodes(g, best);
   return out;
+}
+
+inline std::shared_ptr<const CholeskyAnalysis> CholeskyAnalysis::analyse_like(
+    const MatrixType& A, int block, const CholeskyAnalysis& like) {
+  using namespace cholesky_detail;
+  if (block < 1) throw std::invalid_argument("Cholesky: block size must be >= 1");
+  auto out = std::make_shared<CholeskyAnalysis>();
+  CholeskyAnalysis& a = *out;
+  a.start(A, block);
+  const Graph g = node_graph(A, a.block);
+  if (static_cast<std::size_t>(g.n) != like.node_order.size())
+    throw std::invalid_argument("Cholesky: the shared ordering is of " +
+                                std::to_string(like.node_order.size()) + " nodes, the pattern has " +
+                                std::to_string(g.n));
+  a.ordering = like.ordering;
+  Symbolic best;
+  if (a.ordering == CholeskyOrdering::Dense) {
+    best.order = like.node_order;
+    best.flops = static_cast<double>(a.N) * a.N * a.N / 3.0;
+  } else {
+    best = cholesky_detail::analyse(g, like.node_order, a.block);
+  }
+  a.flops = best.flops;
+  a.node_order = best.order;
+  a.build_supernodes(g, best);
+  return out;
+}
+
+inline void CholeskyAnalysis::start(const MatrixType& A, int requested_block) {
+  using namespace cholesky_detail;
+  if (requested_block < 0) throw std::invalid_argument("Cholesky: block size must be >= 0");
+  if (A.rows() != A.cols()) throw std::invalid_argument("Cholesky: A must be square");
+  if (A.rows() == 0) throw std::invalid_argument("Cholesky: A is empty");
+  N = static_cast<int>(A.rows());
+  block = requested_block ? requested_block : detect_block(A);
+  if (N % block)
+    throw std::invalid_argument("Cholesky: block size " + std::to_string(block) +
+                                " does not divide the matrix size " + std::to_string(N));
+  for (int j = 0; j < N; ++j)
+    for (MatrixType::InnerIterator it(A, j); it; ++it) nnz_A += it.row() >= j;
 }
 
 // Relaxed amalgamation (as CHOLMOD's): a supernode merges into its parent when the two are

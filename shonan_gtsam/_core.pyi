@@ -55,7 +55,7 @@ class LevelSolver:
         analysis: CholeskyAnalysis | None = None,
     ) -> None:
         """
-        ``analysis``: a shared CholeskyAnalysis of the node graph with D x D blocks (the problem's when D = d) instead of a new ordering; its size and block must match.
+        ``analysis``: a shared CholeskyAnalysis of the node graph (the problem's): itself where its blocks are the level's D x D, else its node ordering (no new ordering); its node count must be n.
         """
 
     @property
@@ -212,7 +212,7 @@ class PoseLevelSolver:
         analysis: CholeskyAnalysis | None = None,
     ) -> None:
         """
-        ``analysis``: a shared CholeskyAnalysis of the node graph with (D + p) x (D + p) blocks instead of a new ordering; its size and block must match.
+        ``analysis``: a shared CholeskyAnalysis of the node graph (the problem's): itself where its blocks are the level's (D + p) x (D + p), else its node ordering (no new ordering); its node count must be n.
         """
 
     @property
@@ -404,9 +404,10 @@ def cholesky_analysis(
     block: int = 0,
     ordering: str = "auto",
     deadline: float = float("inf"),
+    like: CholeskyAnalysis | None = None,
 ) -> CholeskyAnalysis:
     """
-    Ordering and supernodal symbolic analysis of A's pattern (lower triangle), blocks of size `block` (0: detected). Signals are checked between its steps (not inside AMD or METIS); at ``deadline`` (time.perf_counter()) DeadlineExceeded is raised.
+    Ordering and supernodal symbolic analysis of A's pattern (lower triangle), blocks of size `block` (0: detected); with ``like`` (an analysis of the same node graph, any block size) in its node ordering, none computed (``ordering`` unused). Signals are checked between its steps (not inside AMD or METIS); at ``deadline`` (time.perf_counter()) DeadlineExceeded is raised.
     """
 
 class Cholesky:

@@ -92,7 +92,12 @@ def check_deadline(deadline: float | None = None) -> None:
 
 
 def analyse(
-    A: sp.spmatrix, *, block: int = 0, ordering: str = "auto", deadline: float | None = None
+    A: sp.spmatrix,
+    *,
+    block: int = 0,
+    ordering: str = "auto",
+    deadline: float | None = None,
+    like: _core.CholeskyAnalysis | None = None,
 ) -> _core.CholeskyAnalysis:
     """Ordering and supernodal symbolic analysis of the pattern of A (lower triangle). Any
     matrix whose b x b block graph lies within A's can be factored with it. Ctrl-C raises
@@ -105,6 +110,9 @@ def analyse(
     ordering : one of :data:`ORDERINGS`.
     deadline : a :func:`time.perf_counter` value (None: :func:`current_deadline`) past which
         the analysis raises :class:`DeadlineExceeded`.
+    like : an analysis of the same node graph with any block size, whose node ordering is
+        taken (no ordering is computed, ``ordering`` unused; ``block`` must be given): one
+        ordering serves the Laplacian, the level systems and the pose certificate.
 
     Returns
     -------
@@ -116,7 +124,11 @@ def analyse(
     """
     _check_ordering(ordering)
     return _core.cholesky_analysis(
-        sp.csc_matrix(A), block=block, ordering=ordering, deadline=current_deadline(deadline)
+        sp.csc_matrix(A),
+        block=block,
+        ordering=ordering,
+        deadline=current_deadline(deadline),
+        like=like,
     )
 
 

@@ -73,13 +73,18 @@ def blocks_are_d_by_d(d: int, p: int) -> bool:
 
 
 def level_solver(problem: Problem, p: int) -> _core.LevelSolver:
-    """The problem's :class:`_core.LevelSolver` at level p, built once while p is unchanged;
-    where its blocks are d x d (p = d = 3) it shares the problem's Cholesky analysis."""
+    """The problem's :class:`_core.LevelSolver` at level p, built once while p is unchanged,
+    on the problem's Cholesky analysis: the same where its blocks are d x d (p = d = 3),
+    else its node ordering (no new ordering)."""
     solver = _SOLVERS.get(problem)
     if solver is None or solver.p != p:
-        shared = problem.cholesky_analysis() if blocks_are_d_by_d(problem.d, p) else None
         solver = _core.LevelSolver(
-            problem.edges, problem.rotations, problem.weights, problem.n, p, analysis=shared
+            problem.edges,
+            problem.rotations,
+            problem.weights,
+            problem.n,
+            p,
+            analysis=problem.cholesky_analysis(),
         )
         _SOLVERS[problem] = solver
     return solver

@@ -511,19 +511,23 @@ class PoseProblem:
     @cached_property
     def analysis(self):
         """Symbolic analysis of the node graph with (d + 1) x (d + 1) blocks, shared by every
-        certificate factorization of the problem (M's pattern lies within it)."""
+        certificate factorization of the problem (M's pattern lies within it), in the node
+        ordering of the rotation problem's analysis (that of the spectral start's
+        factorization): one ordering of the graph for the whole solve."""
         return factorization.analyse(
-            factorization.graph_pattern(self.edges, self.n, self.d + 1), block=self.d + 1
+            factorization.graph_pattern(self.edges, self.n, self.d + 1),
+            block=self.d + 1,
+            like=self.rotation_problem.cholesky_analysis(),
         )
 
     def level_solver(self, p: int) -> _core.PoseLevelSolver:
         """The native level-p system (:class:`_PoseLevelModel`), built once per (problem, p):
         its pattern and symbolic analysis (blocks D + p) are kept while the staircase stays
-        at p; it only climbs, so an older level's is released. Where the blocks are the
-        certificate's, (d + 1) x (d + 1) (d = p = 2), it shares :attr:`analysis`."""
+        at p; it only climbs, so an older level's is released. It shares :attr:`analysis`
+        where the blocks are the certificate's, (d + 1) x (d + 1) (d = p = 2), else that
+        analysis' node ordering."""
         cached = self.__dict__.get("_level")
         if cached is None or cached.p != p:
-            width = self.d * (self.d - 1) // 2 + (p - self.d) * self.d + p
             cached = _core.PoseLevelSolver(
                 self.edges,
                 self.rotations,
@@ -532,7 +536,7 @@ class PoseProblem:
                 self.tau,
                 self.n,
                 p,
-                analysis=self.analysis if width == self.d + 1 else None,
+                analysis=self.analysis,
             )
             self.__dict__["_level"] = cached
         return cached

@@ -379,35 +379,60 @@ def test_pcg_rejects_a_preconditioner_of_another_size_or_scale():
 
 def test_level_solver_shares_the_problems_analysis_where_blocks_are_d_by_d():
     """p = d = 3: the problem's Cholesky analysis (no second ordering), the same steps as a
-    solver with its own; an analysis of another size or block is refused."""
+    solver with its own; at other levels (blocks D != d) its node ordering, the same steps
+    again; an analysis of another node count is refused."""
     from shonan_gtsam import synthetic
 
     problem, _ = synthetic.slam_graph(500, 3, 0.05, seed=6)
-    Q = np.ascontiguousarray(so.random_rotations(500, 3, np.random.default_rng(1)))
-    shared = _core.LevelSolver(
-        problem.edges,
-        problem.rotations,
-        problem.weights,
-        500,
-        3,
-        analysis=problem.cholesky_analysis(),
-    )
-    own = _core.LevelSolver(problem.edges, problem.rotations, problem.weights, 500, 3)
-    for solver in (shared, own):
-        solver.linearize(Q, False)
-    assert np.abs(shared.solve(1.0) - own.solve(1.0)).max() <= 1e-10
-    assert shared.factor_flops == problem.cholesky_analysis().flops
-    with pytest.raises(ValueError, match="shared analysis"):
-        _core.LevelSolver(
+    for p in (3, 4, 5):
+        Q = np.ascontiguousarray(so.random_rotations(500, p, np.random.default_rng(1)))
+        shared = _core.LevelSolver(
             problem.edges,
             problem.rotations,
             problem.weights,
             500,
+            p,
+            analysis=problem.cholesky_analysis(),
+        )
+        own = _core.LevelSolver(problem.edges, problem.rotations, problem.weights, 500, p)
+        for solver in (shared, own):
+            solver.linearize(Q, False)
+        step = own.solve(1.0)
+        assert np.abs(shared.solve(1.0) - step).max() <= 1e-10 * np.abs(step).max()
+        if p == 3:
+            assert shared.factor_flops == problem.cholesky_analysis().flops
+    with pytest.raises(ValueError, match="shared analysis is of 500 nodes"):
+        _core.LevelSolver(
+            problem.edges[:-1] % 400,
+            problem.rotations[:-1],
+            problem.weights[:-1],
+            400,
             4,
             analysis=problem.cholesky_analysis(),
         )
     plane, _ = synthetic.slam_graph(500, 2, 0.05, seed=6)
-    assert native.level_solver(plane, 2).tangent_dim == 1  # D != d: its own analysis
+    assert native.level_solver(plane, 2).tangent_dim == 1  # D != d: its node ordering
+
+
+def test_an_analysis_in_another_analysis_node_ordering():
+    """factorization.analyse(like=): the pattern's own supernodes in the node ordering of an
+    analysis with other blocks (nnz(L) = the same node structure with b x b blocks), no
+    ordering computed; a node count that differs is an error."""
+    from shonan_gtsam import factorization, synthetic
+
+    problem, _ = synthetic.slam_graph(3000, 3, 0.05, seed=2)
+    three = problem.cholesky_analysis()
+    n = problem.n
+    node_entries = (three.nnz_L - 6 * n) // 9  # strictly lower node blocks of L
+    for b in (1, 4, 6):
+        pattern = factorization.graph_pattern(problem.edges, n, b)
+        alike = factorization.analyse(pattern, block=b, like=three)
+        assert alike.ordering == three.ordering
+        assert alike.nnz_L == b * b * node_entries + b * (b + 1) // 2 * n
+    with pytest.raises(ValueError, match="shared ordering is of 3000 nodes"):
+        factorization.analyse(
+            factorization.graph_pattern(problem.edges % 2000, 2000, 3), block=3, like=three
+        )
 
 
 def test_the_laplacian_preconditions_only_levels_of_its_size():
