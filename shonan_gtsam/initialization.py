@@ -38,7 +38,7 @@ def random_init(problem: Problem, p: int, rng: np.random.Generator) -> np.ndarra
 #: Relative residual tolerance of the spectral start's eigenvectors (ARPACK's criterion,
 #: ||OP x - theta x|| <= tol theta for OP = (L - sigma I)^-1): a start, refined by LM
 #: (docs/performance.md: the solves it saves).
-START_TOL = 1e-4
+START_TOL = 1e-2
 #: Precision of the spectral start's factor of L - sigma I (:func:`spectral_start`).
 START_PRECISION = "single"
 #: Residual ||L x - theta x|| / mean(diag L) of the chordal start's Ritz vectors at which its
