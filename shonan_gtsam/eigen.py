@@ -259,7 +259,7 @@ def block_krylov_lowest(
     """
     N = A.shape[0]
     width = sum(block.shape[1] for block in blocks) + max_solves * blocks[-1].shape[1]
-    V, AV = np.zeros((N, width)), np.zeros((N, width))
+    V, AV = np.zeros((N, width), order="F"), np.zeros((N, width), order="F")  # contiguous columns
     H, M = np.zeros((width, width)), np.zeros((width, width))
     K, block, converged, stopped = 0, blocks[0], False, False
     for step in range(max_solves + len(blocks)):
