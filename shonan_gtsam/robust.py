@@ -89,6 +89,12 @@ INNER_LIFT = 0
 #: :func:`l1_rotations`: at most L1_STEPS reweighted steps, residuals below L1_DELTA radians
 #: weighted as at L1_DELTA, stop when no rotation moves by more than L1_TOL radians.
 L1_STEPS, L1_DELTA, L1_TOL = 100, 1e-4, 1e-2
+#: Eigenvector tolerance of the spectral estimates the schemes start from (the L1 start's
+#: input; the first IRLS problem's after the ``"spectral"`` start): the L1 steps and IRLS
+#: refine it only to their step tolerances, where LM refines the staircase's start (looser,
+#: :data:`shonan_gtsam.initialization.START_TOL`). On Madrid_Metropolis a 1e-2 estimate
+#: doubled the L1 steps and gave the first inner problem 17 LM iterations instead of 3.
+ESTIMATE_TOL = 1e-4
 #: Default seconds of a whole :func:`solve_robust` call (``RobustOptions.time_limit``).
 TIME_LIMIT = RobustOptions.time_limit
 #: The schemes also stop when the robust loss changes by at most ``step_tol`` times
@@ -712,7 +718,10 @@ class _Inner:
     def spectral(self, problem: Problem) -> np.ndarray:
         """The spectral estimate of ``problem`` by the inner eigensolver's path."""
         return spectral_init(
-            problem, eigensolver=self.options.eigensolver, memory_budget=self.options.memory_budget
+            problem,
+            eigensolver=self.options.eigensolver,
+            memory_budget=self.options.memory_budget,
+            tol=ESTIMATE_TOL,
         )
 
     def __call__(
