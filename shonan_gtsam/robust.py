@@ -92,8 +92,7 @@ L1_STEPS, L1_DELTA, L1_TOL = 100, 1e-4, 1e-2
 #: Eigenvector tolerance of the spectral estimates the schemes start from (the L1 start's
 #: input; the first IRLS problem's after the ``"spectral"`` start): the L1 steps and IRLS
 #: refine it only to their step tolerances, where LM refines the staircase's start (looser,
-#: :data:`shonan_gtsam.initialization.START_TOL`). On Madrid_Metropolis a 1e-2 estimate
-#: doubled the L1 steps and gave the first inner problem 17 LM iterations instead of 3.
+#: :data:`shonan_gtsam.initialization.START_TOL`; docs/performance.md).
 ESTIMATE_TOL = 1e-4
 #: Default seconds of a whole :func:`solve_robust` call (``RobustOptions.time_limit``).
 TIME_LIMIT = RobustOptions.time_limit
