@@ -141,9 +141,7 @@ def laplacian_rounding(problem: Problem) -> float:
     Laplacian as :meth:`Problem.laplacian` stores it (both triangles). Each stored entry is
     the float sum of the k <= k_max products -kappa r of the edges on its pair of nodes, so
     its error is at most gamma_k sum |kappa r| (Higham, Accuracy and Stability, eq. 3.5)."""
-    i, j = np.sort(problem.edges, axis=1).T
-    pairs = sp.coo_matrix((np.ones(problem.m), (i, j)), shape=(problem.n, problem.n)).tocsr()
-    k = float(pairs.max())
+    k = float(problem.pair_multiplicity)
     total = 2 * float(np.einsum("m,mab->", problem.weights, np.abs(problem.rotations)))
     # The factor 2 covers the rounding of ``total`` (m d^2 terms, m d^2 u << 1/2).
     return np.nextafter(2 * total * eigen.gamma(k), np.inf)

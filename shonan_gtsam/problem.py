@@ -301,6 +301,17 @@ class Problem:
         pattern = factorization.graph_pattern(self.edges, self.n, self.d)
         return factorization.analyse(pattern, block=self.d)
 
+    @property
+    def pair_multiplicity(self) -> int:
+        """The most measurements on one pair of nodes (either direction): of the edges alone,
+        so reweighted copies share it."""
+        return self._derived("pair multiplicity", self._pair_multiplicity, self.edges)
+
+    def _pair_multiplicity(self) -> int:
+        i, j = np.sort(self.edges, axis=1).T
+        pairs = sp.coo_matrix((np.ones(self.m), (i, j)), shape=(self.n, self.n)).tocsr()
+        return int(pairs.max())
+
     def _derived(self, name: str, compute, *sources):
         """``compute()``, kept in the store shared with this problem's copies (class
         docstring) while ``sources`` (arrays of the problem: edges, weights) are the very

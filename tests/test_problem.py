@@ -363,6 +363,20 @@ def test_reweighted_shares_the_cholesky_analysis():
     assert abs(other.laplacian() - fresh.laplacian()).max() == 0.0
 
 
+def test_pair_multiplicity_counts_both_directions_and_is_shared():
+    """Problem.pair_multiplicity: the most measurements on one node pair, (i, j) and (j, i)
+    alike (the laplacian_rounding's k), computed once for a problem and its reweightings."""
+    base, _ = random_problem(20, 30, 3, 0.1, 0)
+    assert base.pair_multiplicity == 1
+    e = np.concatenate([base.edges, base.edges[:2, ::-1], base.edges[:1]])
+    R = np.concatenate([base.rotations, np.swapaxes(base.rotations[:2], 1, 2), base.rotations[:1]])
+    problem = Problem.from_arrays(e, R, keys=base.keys)
+    assert problem.pair_multiplicity == 3
+    other = problem.reweighted(np.linspace(1.0, 2.0, problem.m))
+    assert other.pair_multiplicity == 3
+    assert other._shared["pair multiplicity"] is problem._shared["pair multiplicity"]
+
+
 def test_reweighted_proof_cores_share_their_analysis():
     """A reweighted problem's proof core has the new weights on its edges and the symbolic
     analysis of the first core (the pendant trees depend on the graph alone): robust
