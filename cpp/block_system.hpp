@@ -43,6 +43,47 @@ inline void active_columns(const std::vector<Generator>& gens, int d,
   }
 }
 
+// One edge's rotation terms, shared by the level solvers (cpp/level_solver.hpp,
+// cpp/pose_level.hpp). From Fi = Q_i^T E R^T, Fj = Q_j^T E, cross = Q_i^T Q_j, M = R R^T and
+// the grams Gi = Q_i^T Q_i, Gj = Q_j^T Q_j: per generator k (G_k P with the signed unit
+// columns active[k]) the gradient sums gi_k = sum_s sign_s Fi(u_s, col_s) and gj_k, and w times
+// the edge's blocks of J^T J in the top-left corners of Hii, Hjj (lower triangles) and Hij.
+template <class Dense, class Gram, class Square, class Rotation, class Vec, class Block>
+void rotation_terms(const std::vector<std::array<Column, 2>>& active,
+                    const std::vector<int>& count, double w, const Dense& Fi, const Dense& Fj,
+                    const Gram& cross, const Gram& Gi, const Gram& Gj, const Square& M,
+                    const Rotation& R, Vec& gi, Vec& gj, Block& Hii, Block& Hjj, Block& Hij) {
+  const int D = static_cast<int>(count.size());
+  for (int a = 0; a < D; ++a) {
+    const Column* ka = active[a].data();
+    const int na = count[a];
+    gi(a) = gj(a) = 0.0;
+    for (int s = 0; s < na; ++s) {
+      gi(a) += ka[s].sign * Fi(ka[s].u, ka[s].col);
+      gj(a) += ka[s].sign * Fj(ka[s].u, ka[s].col);
+    }
+    for (int b = 0; b < D; ++b) {
+      const Column* kb = active[b].data();
+      const int nb = count[b];
+      double ii = 0.0, jj = 0.0, ij = 0.0;
+      for (int s = 0; s < na; ++s)
+        for (int t = 0; t < nb; ++t) {
+          const double st = ka[s].sign * kb[t].sign;
+          const int u = ka[s].u, v = kb[t].u, x = ka[s].col, y = kb[t].col;
+          ij += st * cross(u, v) * R(x, y);
+          if (b > a) continue;
+          ii += st * Gi(u, v) * M(y, x);
+          if (x == y) jj += st * Gj(u, v);
+        }
+      Hij(a, b) = -w * ij;
+      if (b <= a) {
+        Hii(a, b) = w * ii;
+        Hjj(a, b) = w * jj;
+      }
+    }
+  }
+}
+
 // <M, G_k G_l> with G = e_r e_c^T - e_c e_r^T, M given entrywise.
 template <class Entry>
 double generator_product(const Entry& M, const Generator& gk, const Generator& gl) {

@@ -365,6 +365,7 @@ class LevelSolver {
     PxP cross(p, p);
     DxD M(d, d);
     Tangent Hii(D_, D_), Hjj(D_, D_), Hij(D_, D_);
+    Eigen::Matrix<double, DD, 1> gi(D_), gj(D_);
     for (std::size_t k = 0; k < data_.m(); ++k) {
       if ((k & 511) == 0) interrupt::poll();
       const int i = data_.i[k], j = data_.j[k];
@@ -377,36 +378,11 @@ class LevelSolver {
       Fi.noalias() = T * R.transpose();
       cross.noalias() = Qi.transpose() * Qj;
       M.noalias() = R * R.transpose();
-      const PxP &Gi = gram[i], &Gj = gram[j];
+      rotation_terms(active_, active_count_, w, Fi, Fj, cross, gram[i], gram[j], M, R, gi, gj,
+                     Hii, Hjj, Hij);
       for (int a = 0; a < D_; ++a) {
-        const Column* ka = active_[a].data();
-        const int na = active_count_[a];
-        double gi = 0.0, gj = 0.0;
-        for (int s = 0; s < na; ++s) {
-          gi += ka[s].sign * Fi(ka[s].u, ka[s].col);
-          gj += ka[s].sign * Fj(ka[s].u, ka[s].col);
-        }
-        g_(static_cast<Index>(i) * D_ + a) += w * gi;
-        g_(static_cast<Index>(j) * D_ + a) -= w * gj;
-        for (int b = 0; b < D_; ++b) {
-          const Column* kb = active_[b].data();
-          const int nb = active_count_[b];
-          double ii = 0.0, jj = 0.0, ij = 0.0;
-          for (int s = 0; s < na; ++s)
-            for (int t = 0; t < nb; ++t) {
-              const double st = ka[s].sign * kb[t].sign;
-              const int u = ka[s].u, v = kb[t].u, x = ka[s].col, y = kb[t].col;
-              ij += st * cross(u, v) * R(x, y);
-              if (b > a) continue;
-              ii += st * Gi(u, v) * M(y, x);
-              if (x == y) jj += st * Gj(u, v);
-            }
-          Hij(a, b) = -w * ij;
-          if (b <= a) {
-            Hii(a, b) = w * ii;
-            Hjj(a, b) = w * jj;
-          }
-        }
+        g_(static_cast<Index>(i) * D_ + a) += w * gi(a);
+        g_(static_cast<Index>(j) * D_ + a) -= w * gj(a);
       }
       system_.add_diagonal_block(i, Hii);
       system_.add_diagonal_block(j, Hjj);

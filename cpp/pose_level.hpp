@@ -218,6 +218,7 @@ class PoseLevelSolver {
     PxT V(p, D);
     PVec et(p), Ti(p);
     Block Hii = Block::Zero(w, w), Hjj = Block::Zero(w, w), Hij = Block::Zero(w, w);
+    Eigen::Matrix<double, DT, 1> gi(D), gj(D);
     for (std::size_t k = 0; k < data_.m(); ++k) {
       if ((k & 511) == 0) interrupt::poll();
       const int i = data_.i[k], j = data_.j[k];
@@ -235,39 +236,18 @@ class PoseLevelSolver {
       Ti.noalias() = Qi.transpose() * et;
       cross.noalias() = Qi.transpose() * Qj;
       M.noalias() = R * R.transpose();
-      const PxP &Gi = gram[i], &Gj = gram[j];
-      for (int a = 0; a < D; ++a) {
+      rotation_terms(active_, active_count_, kap, Fi, Fj, cross, gram[i], gram[j], M, R, gi, gj,
+                     Hii, Hjj, Hij);
+      for (int a = 0; a < D; ++a) {  // the translation residual's V column and gradient
         const Column* ka = active_[a].data();
-        const int na = active_count_[a];
-        double gi = 0.0, gj = 0.0, gt = 0.0;
+        double gt = 0.0;
         V.col(a).setZero();
-        for (int s = 0; s < na; ++s) {
-          gi += ka[s].sign * Fi(ka[s].u, ka[s].col);
-          gj += ka[s].sign * Fj(ka[s].u, ka[s].col);
+        for (int s = 0; s < active_count_[a]; ++s) {
           gt += ka[s].sign * tij(ka[s].col) * Ti(ka[s].u);
           V.col(a) += (ka[s].sign * tij(ka[s].col)) * Qi.col(ka[s].u);
         }
-        g_(static_cast<Index>(i) * w + a) += kap * gi + tau * gt;
-        g_(static_cast<Index>(j) * w + a) -= kap * gj;
-        for (int b = 0; b < D; ++b) {
-          const Column* kb = active_[b].data();
-          const int nb = active_count_[b];
-          double ii = 0.0, jj = 0.0, ij = 0.0;
-          for (int s = 0; s < na; ++s)
-            for (int q = 0; q < nb; ++q) {
-              const double st = ka[s].sign * kb[q].sign;
-              const int u = ka[s].u, v = kb[q].u, x = ka[s].col, y = kb[q].col;
-              ij += st * cross(u, v) * R(x, y);
-              if (b > a) continue;
-              ii += st * Gi(u, v) * M(y, x);
-              if (x == y) jj += st * Gj(u, v);
-            }
-          Hij(a, b) = -kap * ij;
-          if (b <= a) {
-            Hii(a, b) = kap * ii;
-            Hjj(a, b) = kap * jj;
-          }
-        }
+        g_(static_cast<Index>(i) * w + a) += kap * gi(a) + tau * gt;
+        g_(static_cast<Index>(j) * w + a) -= kap * gj(a);
       }
       // the translation residual's blocks (lower triangles of Hii, Hjj suffice)
       Hii.topLeftCorner(D, D).template triangularView<Eigen::Lower>() +=
