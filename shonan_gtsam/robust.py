@@ -784,7 +784,7 @@ def _start(problem: Problem, start: str, inner) -> np.ndarray:
     if start == "spectral":
         return inner.spectral(problem)
     if start == "l1":
-        return l1_rotations(problem, inner.spectral(problem))
+        return l1_rotations(problem, inner.spectral(problem), deadline=inner.deadline)
     if start == "weiszfeld":
         return hartley.l1_weiszfeld(problem).rotations
     if start == "tree":
@@ -799,6 +799,7 @@ def l1_rotations(
     steps: int = L1_STEPS,
     delta: float = L1_DELTA,
     tol: float = L1_TOL,
+    deadline: float = math.inf,
 ) -> np.ndarray:
     """Tangent-space L1 rotation averaging (Chatterjee & Govindu, ICCV 2013, Sec. 3-4; the
     first stage of Theia's and GLOMAP's averagers) from R (n, 3, 3), by reweighted steps.
@@ -812,7 +813,8 @@ def l1_rotations(
     (A^T W A + eps I) x = -A^T W b (eps = 1e-10 times the mean weighted degree: A^T W b sums
     to 0 over the nodes, so it only fixes the gauge), one sparse Cholesky of a fixed pattern
     per step (:mod:`.factorization`; the Laplacian's values are M w + eps on the diagonal, M
-    the fixed assembly map). Stops after ``steps`` or when max ||x_i|| <= ``tol``. Unlike the
+    the fixed assembly map). Stops after ``steps``, when max ||x_i|| <= ``tol``, or at
+    ``deadline`` (a :func:`time.perf_counter` value) before the next step. Unlike the
     chordal least-squares estimate it is not dragged by outliers that agree with each other (a
     mirror symmetry, twisted pairs)."""
     n = problem.n
@@ -834,7 +836,7 @@ def l1_rotations(
         x = factor.solve(rhs)
         q = _qmul(_qexp(x), q)
         q /= np.linalg.norm(q, axis=0)
-        if np.linalg.norm(x, axis=1).max() <= tol:
+        if np.linalg.norm(x, axis=1).max() <= tol or time.perf_counter() >= deadline:
             break
     return so.project_to_rotations(quaternion.to_rotations(q.T))
 

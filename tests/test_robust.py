@@ -234,6 +234,16 @@ def test_l1_rotations_recover_exact_rotations_through_consistent_outliers():
     assert found.median_deg < 0.01 and found.max_deg < 1.0
 
 
+def test_l1_rotations_stop_at_their_deadline():
+    """l1_rotations(deadline=): past it no further step starts (one step, as steps=1)."""
+    problem, truth = synthetic.sfm_graph(60, 480, 0.0, 0.3, seed=2, outliers="consistent")
+    rng = np.random.default_rng(0)
+    start = truth @ synthetic.axis_angle_rotations(np.full(60, math.radians(10)), rng)
+    one = robust.l1_rotations(problem, start, steps=1)
+    assert np.array_equal(robust.l1_rotations(problem, start, deadline=0.0), one)
+    assert not np.array_equal(robust.l1_rotations(problem, start), one)
+
+
 def test_quaternion_helpers_match_scipy():
     rng = np.random.default_rng(1)
     x = rng.standard_normal((50, 3))
